@@ -37,7 +37,7 @@ fn check_angle(name: &'static str, deg: f64, max_deg: f64) -> Result<f64> {
 /// `cos(a/2) / (2 sin(a/2))`: finite for every accepted angle, ~1e-17 at `a = pi`.
 fn half_cot_half(a: f64) -> f64 {
     let h = 0.5 * a;
-    0.5 * h.cos() / h.sin()
+    0.5 * libm::cos(h) / libm::sin(h)
 }
 
 /// The error amplification matrix (4.43): maps errors of the measured
@@ -47,7 +47,7 @@ pub fn amplification_matrix(alpha_z_deg: f64, alpha_x_deg: f64) -> Result<Matrix
     let az = check_angle("alpha_z", alpha_z_deg, MAX_ANGLE_DEG)?;
     let ax = check_angle("alpha_x", alpha_x_deg, MAX_ALPHA_X_DEG)?;
     let cz = half_cot_half(az);
-    let tx = (0.5 * ax).tan();
+    let tx = libm::tan(0.5 * ax);
     Ok(Matrix3::new(
         0.5,
         -cz,
@@ -57,7 +57,7 @@ pub fn amplification_matrix(alpha_z_deg: f64, alpha_x_deg: f64) -> Result<Matrix
         0.0,
         -tx * cz,
         -0.5 * tx,
-        1.0 / ax.sin(),
+        1.0 / libm::sin(ax),
     ))
 }
 
@@ -209,7 +209,7 @@ pub fn max_angle_for_travel_deg(tool_length_mm: f64, max_travel_mm: f64) -> Resu
     ensure_positive("tool length (mm)", tool_length_mm)?;
     ensure_positive("maximum travel (mm)", max_travel_mm)?;
     let s = (max_travel_mm / (2.0 * tool_length_mm)).min(1.0);
-    Ok((2.0 * s.asin()).to_degrees())
+    Ok((2.0 * libm::asin(s)).to_degrees())
 }
 
 /// Searches the rotation angles (within `limits`) that minimise the predicted

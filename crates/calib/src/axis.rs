@@ -73,7 +73,7 @@ pub fn angle_from_image_vertical_deg(
     camera.validate()?;
     ensure_finite("tool direction", direction_px.iter())?;
     let d = camera_direction(camera, 0, direction_px)?;
-    Ok(d.x.atan2(d.y).to_degrees())
+    Ok(libm::atan2(d.x, d.y).to_degrees())
 }
 
 /// The smallest rotation taking the flange +Z to `axis` (tool frame orientation).
@@ -96,7 +96,7 @@ fn axis_from_angles(
 ) -> Result<Vector3<f64>> {
     let mut scatter = Matrix3::zeros();
     for (v, &th) in views.iter().zip(angles) {
-        let d = Vector3::new(th.sin(), th.cos(), 0.0);
+        let d = Vector3::new(libm::sin(th), libm::cos(th), 0.0);
         let n_cam = d.cross(&Vector3::z());
         let n_flange = v.flange.rotation.inverse() * (camera.rotation * n_cam);
         scatter += n_flange * n_flange.transpose();
@@ -115,7 +115,7 @@ fn axis_from_angles(
         .try_normalize(f64::EPSILON)
         .ok_or_else(independence_error)?;
     // Orientation: the projection in view 0 must point like the detected direction.
-    let d0 = Vector3::new(angles[0].sin(), angles[0].cos(), 0.0);
+    let d0 = Vector3::new(libm::sin(angles[0]), libm::cos(angles[0]), 0.0);
     let in_cam = camera.rotation.inverse() * (views[0].flange.rotation * axis);
     if in_cam.dot(&d0) < 0.0 {
         axis = -axis;
@@ -164,7 +164,7 @@ pub fn tool_axis_from_views(
     let angles: Vec<f64> = views
         .iter()
         .enumerate()
-        .map(|(k, v)| camera_direction(camera, k, &v.direction_px).map(|d| d.x.atan2(d.y)))
+        .map(|(k, v)| camera_direction(camera, k, &v.direction_px).map(|d| libm::atan2(d.x, d.y)))
         .collect::<Result<_>>()?;
     let axis = axis_from_angles(camera, views, &angles)?;
     // Numerical Jacobian of the axis with respect to each view angle.

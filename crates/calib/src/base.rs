@@ -282,7 +282,7 @@ pub fn fit_camera_base(
     ensure_positive("fitted alpha (mm/px)", alpha)?;
     ensure_positive("fitted beta (mm/px)", beta)?;
     let (r1, r2) = (fit.a / alpha, fit.b / beta);
-    let skew_deg = (r1.dot(&r2).clamp(-1.0, 1.0).acos().to_degrees() - 90.0).abs();
+    let skew_deg = (libm::acos(r1.dot(&r2).clamp(-1.0, 1.0)).to_degrees() - 90.0).abs();
     // Nearest orthonormal pair (polar decomposition of [r1 r2]).
     let m = Matrix3x2::from_columns(&[r1, r2]);
     let svd = m.svd(true, true);

@@ -192,7 +192,7 @@ impl Nakagami {
 
     /// `Gamma(m + 1/2) / Gamma(m)`.
     fn gamma_ratio(&self) -> f64 {
-        (ln_gamma(self.m + 0.5) - ln_gamma(self.m)).exp()
+        libm::exp(ln_gamma(self.m + 0.5) - ln_gamma(self.m))
     }
 
     /// Mean `Gamma(m + 1/2) / Gamma(m) sqrt(Omega / m)` (tables 5.2, 5.4).
@@ -221,10 +221,11 @@ impl Nakagami {
             return 0.0;
         }
         let m = self.m;
-        let ln = std::f64::consts::LN_2 + m * m.ln() - ln_gamma(m) - m * self.omega.ln()
-            + (2.0 * m - 1.0) * x.ln()
-            - m / self.omega * x * x;
-        ln.exp()
+        let ln =
+            std::f64::consts::LN_2 + m * libm::log(m) - ln_gamma(m) - m * libm::log(self.omega)
+                + (2.0 * m - 1.0) * libm::log(x)
+                - m / self.omega * x * x;
+        libm::exp(ln)
     }
 
     /// Cumulative probability `P(X <= x)`: the regularised lower incomplete
@@ -281,7 +282,7 @@ pub fn ln_gamma(x: f64) -> f64 {
     if x < 0.5 {
         // Reflection: Gamma(x) Gamma(1 - x) = pi / sin(pi x).
         let pi = std::f64::consts::PI;
-        return (pi / (pi * x).sin()).abs().ln() - ln_gamma(1.0 - x);
+        return libm::log((pi / libm::sin(pi * x)).abs()) - ln_gamma(1.0 - x);
     }
     let x = x - 1.0;
     let mut a = COEF[0];
@@ -289,7 +290,7 @@ pub fn ln_gamma(x: f64) -> f64 {
     for (i, c) in COEF.iter().enumerate().skip(1) {
         a += c / (x + i as f64);
     }
-    0.5 * (2.0 * std::f64::consts::PI).ln() + (x + 0.5) * t.ln() - t + a.ln()
+    0.5 * libm::log(2.0 * std::f64::consts::PI) + (x + 0.5) * libm::log(t) - t + libm::log(a)
 }
 
 /// Regularised lower incomplete gamma `P(a, x)` (series / continued fraction).
@@ -297,7 +298,7 @@ pub fn regularized_lower_gamma(a: f64, x: f64) -> f64 {
     if x <= 0.0 {
         return 0.0;
     }
-    let ln_pre = a * x.ln() - x - ln_gamma(a);
+    let ln_pre = a * libm::log(x) - x - ln_gamma(a);
     if x < a + 1.0 {
         let mut sum = 1.0 / a;
         let mut term = sum;
@@ -310,7 +311,7 @@ pub fn regularized_lower_gamma(a: f64, x: f64) -> f64 {
                 break;
             }
         }
-        (sum.ln() + ln_pre).exp().min(1.0)
+        libm::exp(libm::log(sum) + ln_pre).min(1.0)
     } else {
         // Lentz's continued fraction for Q(a, x).
         let tiny = 1e-300;
@@ -336,6 +337,6 @@ pub fn regularized_lower_gamma(a: f64, x: f64) -> f64 {
                 break;
             }
         }
-        (1.0 - (ln_pre.exp() * h)).clamp(0.0, 1.0)
+        (1.0 - (libm::exp(ln_pre) * h)).clamp(0.0, 1.0)
     }
 }

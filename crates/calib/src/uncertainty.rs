@@ -67,7 +67,7 @@ impl NoiseModel {
     /// Standard deviation (mm) of one image-plane coordinate of the tip relative
     /// to the flange, for a pixel scale in mm/px: pixel noise and robot noise add.
     pub fn image_plane_sigma_mm(&self, scale_mm_per_px: f64) -> f64 {
-        (self.pixel_sigma_px * scale_mm_per_px).hypot(self.robot_sigma_mm)
+        libm::hypot(self.pixel_sigma_px * scale_mm_per_px, self.robot_sigma_mm)
     }
 }
 

@@ -261,7 +261,7 @@ fn recommendation_finds_the_thesis_optimum_and_respects_limits() {
     assert!(rec.angles.alpha_y_deg.unwrap() <= 45.0);
     assert!(rec.prediction.rms_mm.is_finite() && rec.prediction.bound95_mm > rec.prediction.rms_mm);
     let a =
-        max_angle_for_travel_deg(200.0, 2.0 * 200.0 * (10f64.to_radians() / 2.0).sin()).unwrap();
+        max_angle_for_travel_deg(200.0, 2.0 * 200.0 * libm::sin(10f64.to_radians() / 2.0)).unwrap();
     assert!((a - 10.0).abs() < 1e-9);
 }
 

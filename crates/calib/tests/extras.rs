@@ -14,9 +14,9 @@ fn sphere_poses(cell: &Cell, n: usize, rng: &mut SplitMix64, sigma: f64) -> Vec<
         .map(|i| {
             let a = i as f64;
             let r = Cell::initial_rotation(Vector3::new(
-                0.35 * (a * 1.7).sin(),
-                0.3 * (a * 0.9).cos(),
-                0.5 * a.sin(),
+                0.35 * libm::sin(a * 1.7),
+                0.3 * libm::cos(a * 0.9),
+                0.5 * libm::sin(a),
             ));
             iso(&r, &(cell.target + rng.normal3(sigma) - r * cell.tcp))
         })

@@ -162,9 +162,9 @@ fn fixed_point_least_squares_spread_matches_its_covariance() {
             .map(|i| {
                 let a = i as f64;
                 let r = Cell::initial_rotation(Vector3::new(
-                    0.3 * (a * 1.3).sin(),
-                    0.25 * (a * 0.7).cos(),
-                    0.4 * a.sin(),
+                    0.3 * libm::sin(a * 1.3),
+                    0.25 * libm::cos(a * 0.7),
+                    0.4 * libm::sin(a),
                 ));
                 // The tip misses the common point by N(0, sigma^2) per axis.
                 common::iso(&r, &(cell.target + rng.normal3(sigma) - r * cell.tcp))
@@ -195,9 +195,9 @@ fn residuals_raise_an_optimistic_noise_model() {
             .map(|i| {
                 let a = i as f64;
                 let r = Cell::initial_rotation(Vector3::new(
-                    0.3 * (a * 1.3).sin(),
-                    0.25 * (a * 0.7).cos(),
-                    0.4 * a.sin(),
+                    0.3 * libm::sin(a * 1.3),
+                    0.25 * libm::cos(a * 0.7),
+                    0.4 * libm::sin(a),
                 ));
                 common::iso(&r, &(cell.target + rng.normal3(true_sigma) - r * cell.tcp))
             })

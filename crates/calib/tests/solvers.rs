@@ -123,9 +123,9 @@ fn fixed_point_poses(cell: &Cell, n: usize) -> Vec<FlangePose> {
         .map(|i| {
             let a = i as f64;
             let r = Cell::initial_rotation(Vector3::new(
-                0.3 * (a * 1.3).sin(),
-                0.25 * (a * 0.7).cos(),
-                0.4 * a.sin(),
+                0.3 * libm::sin(a * 1.3),
+                0.25 * libm::cos(a * 0.7),
+                0.4 * libm::sin(a),
             ));
             common::iso(&r, &(cell.target - r * cell.tcp))
         })

@@ -96,9 +96,9 @@ pub fn rotation_from_abc_deg(a_deg: f64, b_deg: f64, c_deg: f64) -> Rotation3<f6
 
 /// `Rz(a) * Ry(b) * Rx(c)` with the angles in radians.
 pub fn rotation_from_abc_rad(a: f64, b: f64, c: f64) -> Rotation3<f64> {
-    let (sa, ca) = a.sin_cos();
-    let (sb, cb) = b.sin_cos();
-    let (sc, cc) = c.sin_cos();
+    let (sa, ca) = libm::sincos(a);
+    let (sb, cb) = libm::sincos(b);
+    let (sc, cc) = libm::sincos(c);
     Rotation3::from_matrix_unchecked(Matrix3::new(
         ca * cb,
         ca * sb * sc - sa * cc,
@@ -122,16 +122,16 @@ pub fn abc_deg_from_rotation(r: &Rotation3<f64>) -> (f64, f64, f64) {
 pub fn abc_rad_from_rotation(r: &Rotation3<f64>) -> (f64, f64, f64) {
     let m = r.matrix();
     let sb = (-m[(2, 0)]).clamp(-1.0, 1.0);
-    let cb = m[(0, 0)].hypot(m[(1, 0)]);
-    let b = sb.atan2(cb);
+    let cb = libm::hypot(m[(0, 0)], m[(1, 0)]);
+    let b = libm::atan2(sb, cb);
     if cb > GIMBAL_EPS {
-        let a = m[(1, 0)].atan2(m[(0, 0)]);
-        let c = m[(2, 1)].atan2(m[(2, 2)]);
+        let a = libm::atan2(m[(1, 0)], m[(0, 0)]);
+        let c = libm::atan2(m[(2, 1)], m[(2, 2)]);
         (a, b, c)
     } else {
         // Gimbal lock: only A - C (B = +90) or A + C (B = -90) is defined; put it all in A.
         // With C = 0 both cases (A - C at B = +90, A + C at B = -90) read the same entries.
-        ((-m[(0, 1)]).atan2(m[(1, 1)]), b, 0.0)
+        (libm::atan2(-m[(0, 1)], m[(1, 1)]), b, 0.0)
     }
 }
 

@@ -1183,8 +1183,8 @@ impl Procedure {
         let mut plan = Vec::new();
         for pass in 0..passes {
             let phi = std::f64::consts::FRAC_PI_2 * pass as f64 / passes as f64;
-            let xa = [phi.cos(), phi.sin(), 0.0];
-            let ya = [-phi.sin(), phi.cos(), 0.0];
+            let xa = [libm::cos(phi), libm::sin(phi), 0.0];
+            let ya = [-libm::sin(phi), libm::cos(phi), 0.0];
             let za = [0.0, 0.0, 1.0];
             plan.push(Planned {
                 pass,
@@ -1376,7 +1376,7 @@ impl Procedure {
         // Axes mixing all three directions of W_pi, alternating in sign.
         let s = if index.is_multiple_of(2) { 1.0 } else { -1.0 };
         let k = index as f64 * 0.7;
-        [k.cos(), s * k.sin().abs().max(0.5), s]
+        [libm::cos(k), s * libm::sin(k).abs().max(0.5), s]
     }
 
     fn verify_next(&mut self, mut index: usize) -> Step {
@@ -1535,7 +1535,7 @@ impl Procedure {
                 let a = m.tip.direction_deg.to_radians();
                 AxisView {
                     flange: m.flange.to_isometry(),
-                    direction_px: Vector2::new(a.cos(), a.sin()),
+                    direction_px: Vector2::new(libm::cos(a), libm::sin(a)),
                 }
             })
             .collect();

@@ -2,7 +2,7 @@
 //! exactly these bits too (same seed, same result on every target).
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
-use tcpcal_procedure::{Procedure, ProcedureConfig, Twin, TwinConfig, run};
+use tcpcal_procedure::{Procedure, ProcedureConfig, RunReport, Twin, TwinConfig, run};
 
 /// The reduced set-up shared with the wasm test (1024 px sensor, full frames, one pass).
 pub fn small() -> (TwinConfig, ProcedureConfig) {
@@ -16,26 +16,58 @@ pub fn small() -> (TwinConfig, ProcedureConfig) {
     (twin, cfg)
 }
 
-/// `f64::to_bits` of the TCP X, Y, Z found natively (re-record with `--nocapture` when the
-/// vision, sim or procedure algorithms change).
-pub const EXPECTED_TCP_BITS: [u64; 3] = [
-    4616343626322287488,
-    13850240183064828309,
-    4640804605842345042,
-];
-
-#[cfg_attr(not(target_arch = "wasm32"), test)]
-#[allow(dead_code)]
-fn small_calibration_gives_the_recorded_bits() {
+/// Runs the small calibration; returns the report and the procedure's final state.
+pub fn run_small() -> (RunReport, Procedure) {
     let (twin_cfg, cfg) = small();
     let mut twin = Twin::new(twin_cfg).expect("twin");
     let mut p = Procedure::new(cfg);
     let rep = run(&mut p, &mut twin).expect("driver");
-    let r = rep.outcome.expect("calibration");
+    (rep, p)
+}
+
+/// FNV-1a over the JSON of the whole final procedure state (every pose, detection and
+/// intermediate solution it kept) and of the report's counters. JSON floats are written
+/// shortest-round-trip, so two runs have the same fingerprint only if every float has the
+/// same bits.
+pub fn fingerprint(rep: &RunReport, p: &Procedure) -> u64 {
+    let state = serde_json::to_string(p).expect("state serialises");
+    let result = serde_json::to_string(&rep.outcome).expect("outcome serialises");
+    let counters = format!(
+        "{} {} {:016x}",
+        rep.moves,
+        rep.images,
+        rep.robot_time_s.to_bits()
+    );
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for b in state.bytes().chain(result.bytes()).chain(counters.bytes()) {
+        h ^= u64::from(b);
+        h = h.wrapping_mul(0x0000_0100_0000_01b3);
+    }
+    h
+}
+
+/// `f64::to_bits` of the TCP X, Y, Z found natively (re-record with `--nocapture` when the
+/// vision, sim or procedure algorithms change).
+pub const EXPECTED_TCP_BITS: [u64; 3] = [
+    4616343626322287872,
+    13850240183064828334,
+    4640804605842345046,
+];
+
+/// [`fingerprint`] of the native run (re-record together with [`EXPECTED_TCP_BITS`]).
+pub const EXPECTED_FINGERPRINT: u64 = 0xc6ef_9389_18e0_8fbf;
+
+#[cfg_attr(not(target_arch = "wasm32"), test)]
+#[allow(dead_code)]
+fn small_calibration_gives_the_recorded_bits() {
+    let (rep, p) = run_small();
+    let r = rep.outcome.as_ref().expect("calibration");
     let bits = [r.tool.x.to_bits(), r.tool.y.to_bits(), r.tool.z.to_bits()];
+    let fp = fingerprint(&rep, &p);
     println!(
-        "bits {bits:?} tcp {} {} {} moves {}",
+        "bits {bits:?} fingerprint {fp:#018x} tcp {} {} {} moves {}",
         r.tool.x, r.tool.y, r.tool.z, rep.moves
     );
     assert_eq!(bits, EXPECTED_TCP_BITS);
+    assert_eq!(fp, EXPECTED_FINGERPRINT);
 }

@@ -1,10 +1,11 @@
-//! The procedure in the browser: one small calibration against the twin, compared with the
-//! result recorded natively (`tests/small_twin.rs`).
+//! The procedure in the browser: one small calibration against the twin (robot noise, image
+//! noise, real vision), which must give the very bits recorded natively in
+//! `tests/small_twin.rs`: the TCP and a fingerprint of the whole final procedure state.
 //!
-//! Not bit-identical yet: std's sin/cos/atan2/acos on wasm32 (compiler-builtins libm) and
-//! on x86-64 Linux (glibc) differ in the last ulp; in the robot crate's IK these ulps grow
-//! enough to flip a 6-decimal rounding of a reported pose now and then, which moves the
-//! TCP by about 1e-5 mm. The test therefore bounds the difference at 1e-4 mm.
+//! This holds because the pure crates never call std's transcendental functions (they are the
+//! platform's libm: glibc natively, compiler-builtins in wasm32, which differ in the last
+//! ulp); they call the `libm` crate, nalgebra is built with `libm-force`, and clippy's
+//! `disallowed-methods` (clippy.toml) keeps it so.
 #![cfg(target_arch = "wasm32")]
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
@@ -16,21 +17,22 @@ wasm_bindgen_test::wasm_bindgen_test_configure!(run_in_browser);
 #[allow(dead_code)]
 mod small_twin;
 
-/// Largest accepted difference to the native result, mm.
-const MAX_PLATFORM_DIFFERENCE_MM: f64 = 1e-4;
-
 #[wasm_bindgen_test]
-fn small_calibration_matches_native() {
-    let (twin_cfg, cfg) = small_twin::small();
-    let mut twin = tcpcal_procedure::Twin::new(twin_cfg).expect("twin");
-    let mut p = tcpcal_procedure::Procedure::new(cfg);
-    let rep = tcpcal_procedure::run(&mut p, &mut twin).expect("driver");
-    let r = rep.outcome.expect("calibration");
-    let native = small_twin::EXPECTED_TCP_BITS.map(f64::from_bits);
-    for (got, want) in [r.tool.x, r.tool.y, r.tool.z].iter().zip(native) {
-        assert!(
-            (got - want).abs() < MAX_PLATFORM_DIFFERENCE_MM,
-            "{got} vs native {want}"
-        );
-    }
+fn small_calibration_is_bit_identical_to_native() {
+    let (rep, p) = small_twin::run_small();
+    let r = rep.outcome.as_ref().expect("calibration");
+    let bits = [r.tool.x.to_bits(), r.tool.y.to_bits(), r.tool.z.to_bits()];
+    assert_eq!(
+        bits,
+        small_twin::EXPECTED_TCP_BITS,
+        "TCP {} {} {} differs from the native run",
+        r.tool.x,
+        r.tool.y,
+        r.tool.z
+    );
+    assert_eq!(
+        small_twin::fingerprint(&rep, &p),
+        small_twin::EXPECTED_FINGERPRINT,
+        "the final procedure state differs from the native run"
+    );
 }

@@ -56,7 +56,7 @@ const REACH_SLACK: f64 = 1e-12;
 /// The A3 value in degrees at which the arm is stretched (S bit 1 flips there):
 /// atan2(A4 offset, forearm) = 3.888 deg.
 pub fn stretched_a3_deg() -> f64 {
-    A4_OFFSET_MM.atan2(FOREARM_MM).to_degrees()
+    libm::atan2(A4_OFFSET_MM, FOREARM_MM).to_degrees()
 }
 
 /// Why no axis values reach a pose.
@@ -149,8 +149,8 @@ pub fn forward_isometry(axes: &Axes) -> Isometry3<f64> {
 /// Closed-form flange position and rotation: arm in the A1 plane, then the wrist.
 fn flange_position_rotation(axes: &Axes) -> (Vector3<f64>, Rotation3<f64>) {
     let [q1, q2, q3, q4, q5, q6] = axes.to_radians();
-    let (s2, c2) = q2.sin_cos();
-    let (s23, c23) = (q2 + q3).sin_cos();
+    let (s2, c2) = libm::sincos(q2);
+    let (s23, c23) = libm::sincos(q2 + q3);
     // Wrist centre in the A1 frame's x-z plane (rotation about +Y maps x to (cos, -sin)).
     let u = A2_OFFSET_MM + UPPER_ARM_MM * c2 + FOREARM_MM * c23 + A4_OFFSET_MM * s23;
     let v = A1_HEIGHT_MM - UPPER_ARM_MM * s2 - FOREARM_MM * s23 + A4_OFFSET_MM * c23;
@@ -210,9 +210,9 @@ pub fn wrist_centre(flange: &KukaFrame) -> Vector3<f64> {
 pub fn wrist_centre_x_in_a1_mm(axes: &Axes) -> f64 {
     let [_, q2, q3, ..] = axes.to_radians();
     A2_OFFSET_MM
-        + UPPER_ARM_MM * q2.cos()
-        + FOREARM_MM * (q2 + q3).cos()
-        + A4_OFFSET_MM * (q2 + q3).sin()
+        + UPPER_ARM_MM * libm::cos(q2)
+        + FOREARM_MM * libm::cos(q2 + q3)
+        + A4_OFFSET_MM * libm::sin(q2 + q3)
 }
 
 /// KUKA Status S of the axes (convention in the module doc).
@@ -387,15 +387,15 @@ fn geometric_solutions(flange: &KukaFrame, near: &Axes) -> Result<Vec<[f64; 6]>,
     let near_rad = near.to_radians();
     let r_flange = flange.rotation();
     let wc = wrist_centre(flange);
-    let radial = wc.x.hypot(wc.y);
+    let radial = libm::hypot(wc.x, wc.y);
     // A1 rotates about -Z: the wrist centre is Rz(-q1) * (u, 0, v).
     let q1_front = if radial < SHOULDER_SINGULAR_MM {
         wrap_rad(near_rad[0])
     } else {
-        -wc.y.atan2(wc.x)
+        -libm::atan2(wc.y, wc.x)
     };
-    let forearm = FOREARM_MM.hypot(A4_OFFSET_MM);
-    let phi = A4_OFFSET_MM.atan2(FOREARM_MM);
+    let forearm = libm::hypot(FOREARM_MM, A4_OFFSET_MM);
+    let phi = libm::atan2(A4_OFFSET_MM, FOREARM_MM);
     let max_reach = UPPER_ARM_MM + forearm;
     let min_reach = (UPPER_ARM_MM - forearm).abs();
     let mut out = Vec::with_capacity(8);
@@ -415,7 +415,7 @@ fn geometric_solutions(flange: &KukaFrame, near: &Axes) -> Result<Vec<[f64; 6]>,
         if !(-1.0 - REACH_SLACK..=1.0 + REACH_SLACK).contains(&k) {
             continue;
         }
-        let elbow = k.clamp(-1.0, 1.0).acos();
+        let elbow = libm::acos(k.clamp(-1.0, 1.0));
         let elbows: &[f64] = if elbow == 0.0 {
             &[0.0]
         } else {
@@ -423,17 +423,17 @@ fn geometric_solutions(flange: &KukaFrame, near: &Axes) -> Result<Vec<[f64; 6]>,
         };
         for e in elbows {
             let q3 = phi + e;
-            let (s3, c3) = q3.sin_cos();
+            let (s3, c3) = libm::sincos(q3);
             // Wrist centre in the A2 link frame before A2 rotates (x, z components).
             let wu = UPPER_ARM_MM + FOREARM_MM * c3 + A4_OFFSET_MM * s3;
             let wv = -FOREARM_MM * s3 + A4_OFFSET_MM * c3;
             // Rotation about +Y by q2 turns the x-z plane by -q2.
-            let q2 = wrap_rad(wv.atan2(wu) - dv.atan2(du));
+            let q2 = wrap_rad(libm::atan2(wv, wu) - libm::atan2(dv, du));
             let r03 = rot_z(-q1) * rot_y(q2 + q3);
             let m_rot = r03.inverse() * r_flange * flange_from_link6().inverse();
             // m = Rx(-q4) Ry(q5) Rx(-q6): an X-Y-X Euler decomposition.
             let m = m_rot.matrix();
-            let s5 = m[(1, 0)].hypot(m[(2, 0)]);
+            let s5 = libm::hypot(m[(1, 0)], m[(2, 0)]);
             let c5 = m[(0, 0)];
             if s5 < WRIST_SINGULAR_SIN {
                 if c5 < 0.0 {
@@ -441,18 +441,18 @@ fn geometric_solutions(flange: &KukaFrame, near: &Axes) -> Result<Vec<[f64; 6]>,
                     continue;
                 }
                 // m = Rx(-(q4 + q6)).
-                let sum = -m[(2, 1)].atan2(m[(1, 1)]);
+                let sum = -libm::atan2(m[(2, 1)], m[(1, 1)]);
                 let q4 = wrap_rad(near_rad[3]);
                 out.push([q1, q2, q3, q4, 0.0, sum - q4]);
                 continue;
             }
-            let q5 = s5.atan2(c5);
-            let q4 = -m[(1, 0)].atan2(-m[(2, 0)]);
+            let q5 = libm::atan2(s5, c5);
+            let q4 = -libm::atan2(m[(1, 0)], -m[(2, 0)]);
             for (q4, q5) in [(q4, q5), (wrap_rad(q4 + std::f64::consts::PI), -q5)] {
                 // A6 from the residual rotation, so that the solution reproduces the pose
                 // exactly even where A4 is ill-conditioned (|sin A5| tiny).
                 let rest = (rot_x(-q4) * rot_y(q5)).inverse() * m_rot;
-                let q6 = -rest[(2, 1)].atan2(rest[(1, 1)]);
+                let q6 = -libm::atan2(rest[(2, 1)], rest[(1, 1)]);
                 out.push([q1, q2, q3, q4, q5, q6]);
             }
         }

@@ -438,7 +438,7 @@ impl MotionCheck {
             return Some(SingularityKind::Elbow);
         }
         let wc = wrist_centre(&KukaFrame::from_isometry(&forward_isometry(axes)));
-        if wc.x.hypot(wc.y) < c.overhead_singularity_mm {
+        if libm::hypot(wc.x, wc.y) < c.overhead_singularity_mm {
             return Some(SingularityKind::Overhead);
         }
         None

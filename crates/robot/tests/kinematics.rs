@@ -26,7 +26,7 @@ const M_TO_MM: f64 = 1000.0;
 /// Rodrigues' formula, written out (independent of nalgebra's axis-angle code).
 fn rodrigues(axis: [f64; 3], angle: f64) -> Matrix3<f64> {
     let [x, y, z] = axis;
-    let (s, c) = angle.sin_cos();
+    let (s, c) = libm::sincos(angle);
     let t = 1.0 - c;
     Matrix3::new(
         t * x * x + c,
@@ -103,7 +103,7 @@ fn compare(m: &Matrix4<f64>, iso: &nalgebra::Isometry3<f64>) -> (f64, f64) {
         d[(0, 2)] - d[(2, 0)],
         d[(1, 0)] - d[(0, 1)],
     );
-    let angle = (0.5 * skew.norm()).atan2(0.5 * (d.trace() - 1.0));
+    let angle = libm::atan2(0.5 * skew.norm(), 0.5 * (d.trace() - 1.0));
     (dp, angle)
 }
 
@@ -165,7 +165,9 @@ fn fk_matches_urdf_on_1000_random_axis_vectors() {
 /// A1 axis) singularities.
 fn regular(q: &Axes) -> bool {
     let wc = tcpcal_robot::kinematics::wrist_centre(&forward(q));
-    q.0[4].abs() > 5.0 && (q.0[2] - stretched_a3_deg()).abs() > 5.0 && wc.x.hypot(wc.y) > 50.0
+    q.0[4].abs() > 5.0
+        && (q.0[2] - stretched_a3_deg()).abs() > 5.0
+        && libm::hypot(wc.x, wc.y) > 50.0
 }
 
 #[test]
@@ -286,8 +288,8 @@ fn ik_solutions_reach_the_pose_near_singularities() {
     let (mut worst_mm, mut worst_rad) = (0.0_f64, 0.0_f64);
     for i in 0..3000 {
         let mut q = rng.axes_within(&limits);
-        let tiny =
-            10f64.powf(-8.0 + 6.0 * rng.next_f64()) * if rng.next_f64() < 0.5 { -1.0 } else { 1.0 };
+        let tiny = libm::pow(10f64, -8.0 + 6.0 * rng.next_f64())
+            * if rng.next_f64() < 0.5 { -1.0 } else { 1.0 };
         match i % 3 {
             0 => q.0[4] = tiny,
             1 => q.0[2] = stretched_a3_deg() + tiny,

@@ -231,7 +231,7 @@ impl ToolModel {
         let tip_len = match self.tip {
             TipGeometry::Cone { half_angle_deg } => {
                 check_angle(half_angle_deg)?;
-                r / half_angle_deg.to_radians().tan()
+                r / libm::tan(half_angle_deg.to_radians())
             }
             TipGeometry::Chisel {
                 half_angle_deg,
@@ -243,7 +243,7 @@ impl ToolModel {
                         "chisel end diameter must be between 0 and the rod diameter".into(),
                     ));
                 }
-                (r - end_diameter_mm / 2.0) / half_angle_deg.to_radians().tan()
+                (r - end_diameter_mm / 2.0) / libm::tan(half_angle_deg.to_radians())
             }
             TipGeometry::Rounded => r,
         };
@@ -294,7 +294,7 @@ struct Circle3 {
 
 impl Circle3 {
     fn point(&self, phi: f64) -> Vector3<f64> {
-        self.centre + self.radius * (phi.cos() * self.e1 + phi.sin() * self.e2)
+        self.centre + self.radius * (libm::cos(phi) * self.e1 + libm::sin(phi) * self.e2)
     }
 }
 
@@ -329,7 +329,7 @@ fn contour_points(
 /// Angle of `p` on `circle`.
 fn angle_on(circle: &Circle3, p: &Vector3<f64>) -> f64 {
     let d = p - circle.centre;
-    d.dot(&circle.e2).atan2(d.dot(&circle.e1))
+    libm::atan2(d.dot(&circle.e2), d.dot(&circle.e1))
 }
 
 /// The 3D points of the arc of `circle` from `from` to `to` (exclusive) on the side whose
@@ -390,7 +390,7 @@ pub fn silhouette(
     let mut front: Vec<Vector3<f64>> = Vec::new();
     match tool.tip {
         TipGeometry::Cone { half_angle_deg } => {
-            let slope = half_angle_deg.to_radians().tan();
+            let slope = libm::tan(half_angle_deg.to_radians());
             let t0 = len - r / slope;
             let (l, rr) = contour_points(&origin, &axis, &eye, t0, r, 0.0)?;
             let (cl, cr) = contour_points(&origin, &axis, &eye, t0, r, -slope)?;
@@ -402,7 +402,7 @@ pub fn silhouette(
             half_angle_deg,
             end_diameter_mm,
         } => {
-            let slope = half_angle_deg.to_radians().tan();
+            let slope = libm::tan(half_angle_deg.to_radians());
             let re = end_diameter_mm / 2.0;
             let t0 = len - (r - re) / slope;
             let (l, rr) = contour_points(&origin, &axis, &eye, t0, r, 0.0)?;
@@ -719,7 +719,10 @@ mod tests {
             let flange = default_flange_pose(&tool);
             let r = render(&cam, &tool, &flange, &clean()).unwrap();
             assert!(r.tip_in_view);
-            let d = (r.silhouette_tip_px.0 - r.tip_px.0).hypot(r.silhouette_tip_px.1 - r.tip_px.1);
+            let d = libm::hypot(
+                r.silhouette_tip_px.0 - r.tip_px.0,
+                r.silhouette_tip_px.1 - r.tip_px.1,
+            );
             // The tool axis leans towards the camera by asin(21.95 / 188.9) = 6.7 deg: the
             // chisel's end face shows as a thin ellipse (semi-axis r_e sin(tilt)), the ball's
             // pole projects R (1 - cos(tilt)) short of its outline. Both in pixels at 0.021 mm/px.

@@ -22,8 +22,8 @@ fn main() {
         let (du, dv) = (det.u - t.tip.0, det.v - t.tip.1);
         println!(
             "err along {:.4} across {:.4}",
-            du * a.cos() + dv * a.sin(),
-            -du * a.sin() + dv * a.cos()
+            du * libm::cos(a) + dv * libm::sin(a),
+            -du * libm::sin(a) + dv * libm::cos(a)
         );
     }
     if std::env::var("PROBE_POINTS").is_ok() {

@@ -33,7 +33,7 @@ fn disc(cx: f64, cy: f64, r: f64) -> Vec<(f64, f64)> {
     (0..200)
         .map(|k| {
             let a = k as f64 * std::f64::consts::TAU / 200.0;
-            (cx + r * a.cos(), cy + r * a.sin())
+            (cx + r * libm::cos(a), cy + r * libm::sin(a))
         })
         .collect()
 }

@@ -83,7 +83,7 @@ pub fn centring_error(
 ) -> (f64, f64, f64) {
     let du = det.u - width as f64 / 2.0;
     let dv = det.v - height as f64 / 2.0;
-    let px = du.hypot(dv);
+    let px = libm::hypot(du, dv);
     (du, dv, px * mm_per_px)
 }
 
@@ -281,7 +281,7 @@ impl LiveView {
             if self.overlays.direction {
                 let rad = d.direction_deg.to_radians();
                 let len = w.max(h);
-                let (x0, y0) = to_canvas(d.u - rad.cos() * len, d.v - rad.sin() * len);
+                let (x0, y0) = to_canvas(d.u - libm::cos(rad) * len, d.v - libm::sin(rad) * len);
                 let (x1, y1) = to_canvas(d.u, d.v);
                 ctx.set_stroke_style_str("#00d0ff");
                 ctx.begin_path();

@@ -36,7 +36,7 @@ pub fn symmetric_range(values: impl Iterator<Item = f64>) -> f64 {
 
 /// The smallest of 1, 2, 2.5, 5 times a power of ten not below `x`.
 pub fn nice_ceil(x: f64) -> f64 {
-    let p = 10f64.powf(x.log10().floor());
+    let p = libm::pow(10f64, libm::log10(x).floor());
     for m in [1.0, 2.0, 2.5, 5.0, 10.0] {
         if m * p >= x * (1.0 - 1e-12) {
             return m * p;
@@ -50,7 +50,7 @@ fn normal_pdf(x: f64, mean: f64, sigma: f64) -> f64 {
         return 0.0;
     }
     let z = (x - mean) / sigma;
-    (-0.5 * z * z).exp() / (sigma * (2.0 * std::f64::consts::PI).sqrt())
+    libm::exp(-0.5 * z * z) / (sigma * (2.0 * std::f64::consts::PI).sqrt())
 }
 
 /// A rectangle on the canvas, in canvas pixels.

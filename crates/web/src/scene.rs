@@ -124,7 +124,7 @@ impl Scene {
         let v = d.cross(&u);
         let ring = |r: f64, centre: Vector3<f64>, k: usize| {
             let t = std::f64::consts::TAU * k as f64 / ROUND_SEGMENTS as f64;
-            centre + (u * t.cos() + v * t.sin()) * r
+            centre + (u * libm::cos(t) + v * libm::sin(t)) * r
         };
         for k in 0..ROUND_SEGMENTS {
             let (a0, a1) = (ring(radius_a, a, k), ring(radius_a, a, k + 1));

@@ -75,9 +75,9 @@ impl Orbit {
     pub fn eye(&self) -> Vector3<f64> {
         self.target
             + Vector3::new(
-                self.pitch.cos() * self.yaw.cos(),
-                self.pitch.cos() * self.yaw.sin(),
-                self.pitch.sin(),
+                libm::cos(self.pitch) * libm::cos(self.yaw),
+                libm::cos(self.pitch) * libm::sin(self.yaw),
+                libm::sin(self.pitch),
             ) * self.distance_mm
     }
 

@@ -32,7 +32,7 @@ impl SplitMix64 {
     pub fn normal(&mut self) -> f64 {
         let u1 = 1.0 - self.uniform();
         let u2 = self.uniform();
-        (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+        (-2.0 * libm::log(u1)).sqrt() * libm::cos(std::f64::consts::TAU * u2)
     }
     pub fn normal3(&mut self, sigma: f64) -> Vector3<f64> {
         Vector3::new(self.normal(), self.normal(), self.normal()) * sigma
