@@ -18,7 +18,7 @@ use tcpcal_geometry::KukaFrame;
 use tcpcal_protocol::{
     ErrorCode, LinkState, Motion, MoveOutcome, MoveRequest, MoveTarget, RobotState, ServerMessage,
 };
-use tcpcal_robot::krl::{E6Axis, E6Pos, Frame, KrlValue};
+use tcpcal_robot::krl::{E6Axis, E6Pos, KrlValue};
 use tcpcal_robot::{Axes, MotionCheck, MotionConfig, MotionKind, MotionTarget};
 use tcpcal_sim::controller::{names, status};
 use tcpcal_sim::kvp::Command;
@@ -719,11 +719,8 @@ impl Actor {
         conn.write(names::MOVE, move_type.to_string()).await?;
         conn.write(names::VEL, req.vel_pct.to_string()).await?;
         if self.last_tool != Some(tool) {
-            conn.write(
-                names::TOOL,
-                KrlValue::Frame(Frame::from_kuka(&tool)).to_krl(),
-            )
-            .await?;
+            conn.write(names::TOOL, KrlValue::Frame(tool).to_krl())
+                .await?;
             self.last_tool = Some(tool);
         }
         // 3. Sequence.

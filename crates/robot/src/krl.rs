@@ -121,22 +121,9 @@ pub enum KrlParseError {
     },
 }
 
-/// KRL FRAME: a coordinate system, X, Y, Z in mm and A, B, C in degrees.
-#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
-pub struct Frame {
-    /// X in mm.
-    pub x: f64,
-    /// Y in mm.
-    pub y: f64,
-    /// Z in mm.
-    pub z: f64,
-    /// A (about Z) in degrees.
-    pub a: f64,
-    /// B (about Y) in degrees.
-    pub b: f64,
-    /// C (about X) in degrees.
-    pub c: f64,
-}
+/// KRL FRAME: a coordinate system, X, Y, Z in mm and A, B, C in degrees. It is exactly the
+/// geometry crate's [`KukaFrame`] (same fields, same convention), so no conversion is needed.
+pub type Frame = KukaFrame;
 
 /// KRL POS: a Cartesian pose with optional Status and Turn.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
@@ -225,25 +212,6 @@ pub enum KrlValue {
     Pos(Pos),
     /// Any other (or partial) aggregate.
     Struct(Aggregate),
-}
-
-impl Frame {
-    /// The frame as a [`KukaFrame`].
-    pub fn to_kuka(&self) -> KukaFrame {
-        KukaFrame::new(self.x, self.y, self.z, self.a, self.b, self.c)
-    }
-
-    /// A FRAME from a [`KukaFrame`].
-    pub fn from_kuka(f: &KukaFrame) -> Self {
-        Self {
-            x: f.x,
-            y: f.y,
-            z: f.z,
-            a: f.a,
-            b: f.b,
-            c: f.c,
-        }
-    }
 }
 
 impl Pos {
@@ -388,7 +356,7 @@ impl KrlValue {
                 t: p.t,
                 e: [None; 6],
             }),
-            KrlValue::Frame(f) => Ok(E6Pos::from_kuka(&f.to_kuka(), None, None)),
+            KrlValue::Frame(f) => Ok(E6Pos::from_kuka(f, None, None)),
             KrlValue::Struct(a) => match build_typed(StructKind::E6Pos, &a.fields, 0)? {
                 Built::Complete(KrlValue::E6Pos(p)) => Ok(p),
                 _ => Err(missing(StructKind::E6Pos, &a.fields)),
@@ -593,7 +561,7 @@ macro_rules! display_via_value {
         }
     )*};
 }
-display_via_value!(E6Pos, E6Axis, Frame, Pos);
+display_via_value!(E6Pos, E6Axis, Pos);
 
 fn wrong_type(expected: &'static str, found: &KrlValue) -> KrlParseError {
     KrlParseError::WrongType {
@@ -1215,9 +1183,7 @@ mod tests {
         assert!(KrlValue::Int(1).assign(&KrlValue::Real(3.0)).is_err());
         assert!(KrlValue::Bool(false).assign(&KrlValue::Int(1)).is_err());
         // A full FRAME can be written into an E6POS variable (fields are a subset).
-        let f = KrlValue::Frame(Frame::from_kuka(&KukaFrame::new(
-            7.0, 8.0, 9.0, 1.0, 2.0, 3.0,
-        )));
+        let f = KrlValue::Frame(KukaFrame::new(7.0, 8.0, 9.0, 1.0, 2.0, 3.0));
         let new = cur.assign(&f).unwrap().as_e6pos().unwrap();
         assert_eq!((new.x, new.a, new.t), (7.0, 1.0, Some(10)));
     }

@@ -33,7 +33,7 @@ use std::collections::BTreeMap;
 
 use nalgebra::Vector3;
 use tcpcal_geometry::KukaFrame;
-use tcpcal_robot::krl::{E6Axis, E6Pos, Frame, KrlParseError, KrlValue};
+use tcpcal_robot::krl::{E6Axis, E6Pos, KrlParseError, KrlValue};
 use thiserror::Error;
 
 use crate::kvp::{self, Command, Reply, Request};
@@ -374,7 +374,7 @@ fn round_report(v: f64) -> f64 {
 }
 
 fn frame_value(f: &KukaFrame) -> KrlValue {
-    KrlValue::Frame(Frame::from_kuka(f))
+    KrlValue::Frame(*f)
 }
 
 impl Controller {
