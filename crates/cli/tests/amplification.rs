@@ -1,19 +1,9 @@
 //! `tcpcal amplification` end to end: one JSON object, the thesis matrices, exit 2 on bad angles.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-use std::process::Command;
+mod common;
 
-fn tcpcal(args: &[&str]) -> (i32, String, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_tcpcal"))
-        .args(args)
-        .output()
-        .expect("run tcpcal");
-    (
-        out.status.code().unwrap_or(-1),
-        String::from_utf8_lossy(&out.stdout).into_owned(),
-        String::from_utf8_lossy(&out.stderr).into_owned(),
-    )
-}
+use common::tcpcal;
 
 fn matrix(out: &str) -> Vec<Vec<f64>> {
     let v: serde_json::Value = serde_json::from_str(out.trim()).unwrap();

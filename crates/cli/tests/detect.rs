@@ -3,7 +3,9 @@
 #![allow(clippy::expect_used)]
 
 use std::path::{Path, PathBuf};
-use std::process::Command;
+mod common;
+
+use common::tcpcal;
 
 use image::{ImageBuffer, Luma, Rgb};
 
@@ -20,18 +22,6 @@ fn expected() -> Vec<serde_json::Value> {
         .clone()
 }
 
-fn run(args: &[&str]) -> (i32, String, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_tcpcal"))
-        .args(args)
-        .output()
-        .expect("run tcpcal");
-    (
-        out.status.code().unwrap_or(-1),
-        String::from_utf8_lossy(&out.stdout).into_owned(),
-        String::from_utf8_lossy(&out.stderr).into_owned(),
-    )
-}
-
 fn tmp_dir(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("tcpcal-detect-{}-{name}", std::process::id()));
     std::fs::create_dir_all(&d).expect("temp dir");
@@ -39,7 +29,7 @@ fn tmp_dir(name: &str) -> PathBuf {
 }
 
 fn detect_json(path: &Path) -> serde_json::Map<String, serde_json::Value> {
-    let (code, out, err) = run(&["detect", path.to_str().expect("utf8 path"), "--json"]);
+    let (code, out, err) = tcpcal(&["detect", path.to_str().expect("utf8 path"), "--json"]);
     assert_eq!(code, 0, "{}: {err}", path.display());
     assert_eq!(out.lines().count(), 1, "exactly one line: {out}");
     let v: serde_json::Value = serde_json::from_str(out.trim()).expect("one JSON object");
@@ -56,7 +46,7 @@ fn regression_set_gives_the_recorded_tips() {
         let file = rec["file"].as_str().expect("file");
         let path = data_dir().join(file);
         if rec.get("error").is_some() {
-            let (code, out, err) = run(&["detect", path.to_str().expect("utf8"), "--json"]);
+            let (code, out, err) = tcpcal(&["detect", path.to_str().expect("utf8"), "--json"]);
             assert_eq!(code, 2, "{file}");
             assert!(out.is_empty(), "{file}: nothing on stdout on failure");
             assert!(
@@ -126,7 +116,7 @@ fn png_tiff_8_16_bit_and_colour_give_the_same_tip() {
 
 #[test]
 fn human_output_without_json() {
-    let (code, out, _) = run(&[
+    let (code, out, _) = tcpcal(&[
         "detect",
         data_dir().join("chisel_up.pgm").to_str().expect("utf8"),
     ]);
@@ -140,7 +130,7 @@ fn bad_files_fail_with_words_and_exit_2() {
     let garbage = dir.join("garbage.png");
     std::fs::write(&garbage, b"this is not an image at all").expect("write");
     for path in [garbage, dir.join("missing.png")] {
-        let (code, out, err) = run(&["detect", path.to_str().expect("utf8"), "--json"]);
+        let (code, out, err) = tcpcal(&["detect", path.to_str().expect("utf8"), "--json"]);
         assert_eq!(code, 2, "{err}");
         assert!(out.is_empty());
         assert!(

@@ -2,63 +2,17 @@
 //! malformed / truncated / oversized requests, several clients at once, idle timeout.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-use std::io::{BufRead, BufReader, Read, Write};
+use std::io::{Read, Write};
 use std::net::TcpStream;
-use std::process::{Child, Command, Stdio};
-use std::sync::mpsc::{Receiver, channel};
 use std::thread;
 use std::time::Duration;
 
+mod common;
+
+use common::KrcSim;
 use tcpcal_sim::kvp::{Decoded, Limits, Reply, Request, decode_reply, encode_request};
 
-/// A running `tcpcal krc-sim`, killed on drop.
-struct Server {
-    child: Child,
-    port: u16,
-    log: Receiver<String>,
-}
-
-impl Drop for Server {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
-    }
-}
-
-fn start(extra: &[&str]) -> Server {
-    let mut child = Command::new(env!("CARGO_BIN_EXE_tcpcal"))
-        .args(["krc-sim", "--listen", "127.0.0.1:0", "--seed", "4"])
-        .args(extra)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::null())
-        .spawn()
-        .expect("start tcpcal krc-sim");
-    let stdout = child.stdout.take().expect("stdout");
-    let (tx, rx) = channel();
-    thread::spawn(move || {
-        for line in BufReader::new(stdout).lines().map_while(Result::ok) {
-            if tx.send(line).is_err() {
-                break;
-            }
-        }
-    });
-    let first = rx
-        .recv_timeout(Duration::from_secs(20))
-        .expect("krc-sim prints its address");
-    let port = first
-        .split("127.0.0.1:")
-        .nth(1)
-        .and_then(|s| s.split_whitespace().next())
-        .and_then(|s| s.parse().ok())
-        .unwrap_or_else(|| panic!("no port in {first:?}"));
-    Server {
-        child,
-        port,
-        log: rx,
-    }
-}
-
-fn connect(s: &Server) -> TcpStream {
+fn connect(s: &KrcSim) -> TcpStream {
     let c = TcpStream::connect(("127.0.0.1", s.port)).expect("connect");
     c.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
     c
@@ -102,7 +56,7 @@ fn closed(c: &mut TcpStream) -> bool {
 
 #[test]
 fn bridge_handshake_moves_once_and_is_logged() {
-    let s = start(&["--noise-mm", "0"]);
+    let s = KrcSim::start(4, &["--noise-mm", "0"]);
     let mut c = connect(&s);
     assert!(call(&mut c, &Request::read(1, "TCPCAL_GO")).value == "FALSE");
     let done: i32 = call(&mut c, &Request::read(2, "TCPCAL_DONE_SEQ"))
@@ -164,7 +118,7 @@ fn bridge_handshake_moves_once_and_is_logged() {
 
 #[test]
 fn unknown_variables_and_bad_values_get_failure_replies() {
-    let s = start(&[]);
+    let s = KrcSim::start(4, &[]);
     let mut c = connect(&s);
     let r = call(&mut c, &Request::read(7, "NO_SUCH_VARIABLE"));
     assert!(!r.ok && r.value.is_empty());
@@ -177,7 +131,7 @@ fn unknown_variables_and_bad_values_get_failure_replies() {
 
 #[test]
 fn malformed_truncated_and_oversized_requests_never_break_the_server() {
-    let s = start(&[]);
+    let s = KrcSim::start(4, &[]);
     // Bad mode, framed: failure reply with the id, connection stays usable.
     let mut c = connect(&s);
     c.write_all(&[0x12, 0x34, 0x00, 0x04, 0x09, 0x00, 0x01, b'X'])
@@ -214,7 +168,7 @@ fn malformed_truncated_and_oversized_requests_never_break_the_server() {
 
 #[test]
 fn several_clients_at_once() {
-    let s = start(&[]);
+    let s = KrcSim::start(4, &[]);
     let port = s.port;
     let handles: Vec<_> = (0..8)
         .map(|k| {
@@ -236,7 +190,7 @@ fn several_clients_at_once() {
 
 #[test]
 fn idle_clients_are_dropped() {
-    let s = start(&["--idle-timeout-s", "0.3"]);
+    let s = KrcSim::start(4, &["--idle-timeout-s", "0.3"]);
     let mut c = connect(&s);
     assert!(call(&mut c, &Request::read(1, "$OV_PRO")).ok);
     thread::sleep(Duration::from_millis(900));

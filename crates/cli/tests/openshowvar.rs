@@ -6,24 +6,16 @@
 //! py-openshowvar with pip. Without Python or PyPI it FAILS: it never passes silently.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
-use std::sync::mpsc::channel;
-use std::thread;
+use std::process::Command;
 use std::time::Duration;
+
+mod common;
+
+use common::KrcSim;
 
 /// The client version the test pins.
 const PY_OPENSHOWVAR: &str = "py-openshowvar==1.1.7";
-
-struct Server(Child);
-
-impl Drop for Server {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
 
 fn venv_python() -> PathBuf {
     let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join("venv-openshowvar");
@@ -99,31 +91,8 @@ print(json.dumps(out))
 #[test]
 fn py_openshowvar_reads_writes_and_moves_the_twin() {
     let python = venv_python();
-    let mut child = Command::new(env!("CARGO_BIN_EXE_tcpcal"))
-        .args(["krc-sim", "--listen", "127.0.0.1:0", "--seed", "1"])
-        .stdout(Stdio::piped())
-        .stderr(Stdio::null())
-        .spawn()
-        .expect("start tcpcal krc-sim");
-    let stdout = child.stdout.take().expect("stdout");
-    let server = Server(child);
-    let (tx, rx) = channel();
-    thread::spawn(move || {
-        for line in BufReader::new(stdout).lines().map_while(Result::ok) {
-            if tx.send(line).is_err() {
-                break;
-            }
-        }
-    });
-    let first = rx
-        .recv_timeout(Duration::from_secs(20))
-        .expect("address line");
-    let port = first
-        .split("127.0.0.1:")
-        .nth(1)
-        .and_then(|s| s.split_whitespace().next())
-        .expect("port in the first line")
-        .to_string();
+    let server = KrcSim::start(1, &[]);
+    let port = server.port.to_string();
 
     let out = Command::new(&python)
         .args(["-c", SCRIPT, &port])
@@ -154,7 +123,8 @@ fn py_openshowvar_reads_writes_and_moves_the_twin() {
         "unknown variable must fail: {}",
         v["unknown"]
     );
-    let line = rx
+    let line = server
+        .log
         .recv_timeout(Duration::from_secs(5))
         .expect("the simulator's move log");
     assert!(line.starts_with("move seq=1 PTP_AXES"), "{line}");

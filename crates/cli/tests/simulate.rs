@@ -1,29 +1,24 @@
 //! `tcpcal simulate` end to end: the JSON has the documented keys and sane figures.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-use std::process::Command;
+mod common;
+
+use common::tcpcal;
 
 #[test]
 fn simulate_json_has_the_chapter_5_figures() {
-    let out = Command::new(env!("CARGO_BIN_EXE_tcpcal"))
-        .args([
-            "simulate",
-            "--runs",
-            "2",
-            "--seed",
-            "5",
-            "--study",
-            "precision",
-            "--json",
-        ])
-        .output()
-        .expect("run tcpcal");
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("one JSON object");
+    let (code, out, err) = tcpcal(&[
+        "simulate",
+        "--runs",
+        "2",
+        "--seed",
+        "5",
+        "--study",
+        "precision",
+        "--json",
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let v: serde_json::Value = serde_json::from_str(&out).expect("one JSON object");
     let max = v["max_distance_mm"].as_f64().expect("max_distance_mm");
     assert!(max > 0.0 && max < 0.1, "max distance {max}");
     for key in ["sigma_mm", "mean_error_mm"] {
@@ -38,14 +33,6 @@ fn simulate_json_has_the_chapter_5_figures() {
 
 #[test]
 fn simulate_rejects_bad_arguments() {
-    let out = Command::new(env!("CARGO_BIN_EXE_tcpcal"))
-        .args(["simulate", "--runs", "1"])
-        .output()
-        .expect("run tcpcal");
-    assert_eq!(out.status.code(), Some(2));
-    let out = Command::new(env!("CARGO_BIN_EXE_tcpcal"))
-        .args(["simulate", "--angle", "-3"])
-        .output()
-        .expect("run tcpcal");
-    assert_eq!(out.status.code(), Some(2));
+    assert_eq!(tcpcal(&["simulate", "--runs", "1"]).0, 2);
+    assert_eq!(tcpcal(&["simulate", "--angle", "-3"]).0, 2);
 }
