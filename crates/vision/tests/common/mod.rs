@@ -3,6 +3,7 @@
 #![allow(dead_code, clippy::expect_used)]
 
 use tcpcal_vision::GrayImage;
+use tcpcal_vision::synth::{RenderParams, TipShape, ToolSpec, render_tool};
 
 /// Every regression image: file name and PGM bytes.
 pub const CASES: &[(&str, &[u8])] = &[
@@ -54,6 +55,35 @@ pub fn parse_pgm(bytes: &[u8]) -> Option<GrayImage> {
     let (w, h): (usize, usize) = (fields[1].parse().ok()?, fields[2].parse().ok()?);
     let data = bytes.get(pos + 1..pos + 1 + w * h)?.to_vec();
     GrayImage::new(w, h, data).ok()
+}
+
+/// Every regression case whose detection differs from the recorded one, explained.
+pub fn regression_failures() -> Vec<String> {
+    CASES
+        .iter()
+        .filter_map(|(file, bytes)| check_case(file, bytes).err())
+        .collect()
+}
+
+/// Renders "cone_down" again with the parameters `examples/gen_regression.rs` used for it.
+pub fn render_cone_down() -> GrayImage {
+    let spec = ToolSpec {
+        tip_u: 241.37,
+        tip_v: 300.81,
+        direction_deg: 93.0,
+        width_px: 120.0,
+        shape: TipShape::Cone {
+            half_angle_deg: 30.0,
+        },
+    };
+    let p = RenderParams {
+        background: 215.0,
+        object: 25.0,
+        blur_sigma_px: 1.2,
+        noise_sigma: 1.5,
+        seed: 1,
+    };
+    render_tool(480, 480, &spec, &p).image
 }
 
 /// FNV-1a 64-bit hash (the renderer's bit-identity check).
