@@ -57,18 +57,23 @@ fn median(v: &mut [f64]) -> f64 {
     }
 }
 
-fn line_once(pts: &[(f64, f64)]) -> Option<Line> {
-    let n = pts.len();
-    if n < 2 {
-        return None;
-    }
+/// Mean of the points (the caller ensures there is at least one).
+fn centroid(pts: &[(f64, f64)]) -> (f64, f64) {
     let (mut mx, mut my) = (0.0, 0.0);
     for p in pts {
         mx += p.0;
         my += p.1;
     }
-    mx /= n as f64;
-    my /= n as f64;
+    let n = pts.len() as f64;
+    (mx / n, my / n)
+}
+
+fn line_once(pts: &[(f64, f64)]) -> Option<Line> {
+    let n = pts.len();
+    if n < 2 {
+        return None;
+    }
+    let (mx, my) = centroid(pts);
     let (mut sxx, mut syy, mut sxy) = (0.0, 0.0, 0.0);
     for p in pts {
         let (x, y) = (p.0 - mx, p.1 - my);
@@ -159,13 +164,7 @@ fn circle_once(pts: &[(f64, f64)]) -> Option<Circle> {
         return None;
     }
     // Centre the data for conditioning.
-    let (mut mx, mut my) = (0.0, 0.0);
-    for p in pts {
-        mx += p.0;
-        my += p.1;
-    }
-    mx /= n as f64;
-    my /= n as f64;
+    let (mx, my) = centroid(pts);
     // Kasa: x^2 + y^2 + D x + E y + F = 0.
     let mut a = [[0.0; 3]; 3];
     let mut b = [0.0; 3];
