@@ -333,17 +333,7 @@ impl Procedure {
             return;
         };
         match o.pending {
-            Pending::Move { motion, resent } => {
-                let from = self.robot.map_or(motion.flange, |r| r.flange);
-                self.issue_read(
-                    Some(LostMove {
-                        motion,
-                        from,
-                        resent,
-                    }),
-                    0,
-                );
-            }
+            Pending::Move { motion, resent } => self.read_after_lost_move(motion, resent),
             Pending::ReadPose { after_lost, reads } => self.issue_read(after_lost, reads),
             Pending::Grab { roi, attempt, lost } => self.issue_grab_with(roi, attempt, lost),
         }
@@ -465,6 +455,19 @@ impl Procedure {
             pending: Pending::ReadPose { after_lost, reads },
             issued: false,
         });
+    }
+
+    /// A move was sent but its outcome is unknown: read the pose to find out whether it ran.
+    fn read_after_lost_move(&mut self, motion: MoveRequest, resent: bool) {
+        let from = self.robot.map_or(motion.flange, |r| r.flange);
+        self.issue_read(
+            Some(LostMove {
+                motion,
+                from,
+                resent,
+            }),
+            0,
+        );
     }
 
     fn issue_grab_with(&mut self, roi: Option<Roi>, attempt: usize, lost: usize) {
@@ -646,15 +649,7 @@ impl Procedure {
             (Pending::Move { motion, resent }, Observation::ReplyLost { .. }) => {
                 self.message =
                     "no reply to the move; reading the pose to see where the robot is".into();
-                let from = self.robot.map_or(motion.flange, |r| r.flange);
-                self.issue_read(
-                    Some(LostMove {
-                        motion,
-                        from,
-                        resent,
-                    }),
-                    0,
-                );
+                self.read_after_lost_move(motion, resent);
                 Ok(())
             }
             (
