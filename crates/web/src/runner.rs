@@ -391,6 +391,26 @@ fn preview_check(
     }
 }
 
+/// Checks a move, shows the verdict, tells the observers and keeps the plan for the 3D
+/// preview. Returns the refusal, if any, and when the preview animation ends (ms).
+fn plan_move(
+    app: &Shared,
+    from: &Axes,
+    target: &MotionTarget,
+    kind: MotionKind,
+) -> (Option<String>, f64) {
+    let plan = preview_check(app, from, target, kind);
+    show_plan(app, &plan);
+    publish(
+        app,
+        "plan",
+        serde_json::json!({ "path": plan.path.iter().map(|a| a.0).collect::<Vec<_>>(), "refused": plan.refused }),
+    );
+    let outcome = (plan.refused.clone(), plan.started_ms + plan.duration_ms);
+    app.borrow_mut().planned = Some(plan);
+    outcome
+}
+
 fn show_plan(app: &Shared, plan: &PlannedMove) {
     let a = app.borrow();
     if let Some(el) = a.doc.get_element_by_id("move-check") {
@@ -428,15 +448,7 @@ fn manual_move(app: &Shared) {
     if !app.borrow().is_operator() {
         return;
     }
-    let plan = preview_check(app, &from, &MotionTarget::Axes(target), MotionKind::Ptp);
-    show_plan(app, &plan);
-    publish(
-        app,
-        "plan",
-        serde_json::json!({ "path": plan.path.iter().map(|a| a.0).collect::<Vec<_>>(), "refused": plan.refused }),
-    );
-    let refused = plan.refused.clone();
-    app.borrow_mut().planned = Some(plan);
+    let (refused, _) = plan_move(app, &from, &MotionTarget::Axes(target), MotionKind::Ptp);
     match refused {
         Some(why) => app.borrow_mut().log(
             Level::Error,
@@ -597,21 +609,12 @@ pub fn tick(app: &Shared, now_ms: f64) {
         Step::Nothing => {}
         Step::Progress(p) => show_progress(app, &p),
         Step::Preview { request_id, motion } => {
-            let plan = preview_check(
+            let (refused, until) = plan_move(
                 app,
                 &motion.from_axes,
                 &MotionTarget::Axes(motion.axes),
                 motion.kind,
             );
-            show_plan(app, &plan);
-            publish(
-                app,
-                "plan",
-                serde_json::json!({ "path": plan.path.iter().map(|a| a.0).collect::<Vec<_>>(), "refused": plan.refused }),
-            );
-            let refused = plan.refused.clone();
-            let until = plan.started_ms + plan.duration_ms;
-            app.borrow_mut().planned = Some(plan);
             let vel = dom::number(&app.borrow().doc, "speed", 20.0).clamp(1.0, 100.0) as u8;
             RUNNER.with(|r| {
                 if let Some(r) = r.borrow_mut().as_mut() {
