@@ -2,7 +2,7 @@
 
 use wasm_bindgen::JsCast;
 use wasm_bindgen::prelude::*;
-use web_sys::{Document, Element, HtmlElement, HtmlInputElement};
+use web_sys::{Document, Element, HtmlCanvasElement, HtmlElement, HtmlInputElement};
 
 /// The element with `id`, as the type asked for.
 pub fn by_id<T: JsCast>(doc: &Document, id: &str) -> Option<T> {
@@ -63,6 +63,20 @@ pub fn listen<E: JsCast + 'static>(target: &Element, event: &str, mut f: impl Fn
     });
     let _ = target.add_event_listener_with_callback(event, cb.as_ref().unchecked_ref());
     cb.forget();
+}
+
+/// Resizes the canvas' backing store to its CSS size (at least 1 x 1) when they differ, so
+/// drawings stay sharp; returns that size in pixels.
+pub fn fit_canvas(canvas: &HtmlCanvasElement) -> (u32, u32) {
+    let (w, h) = (
+        canvas.client_width().max(1) as u32,
+        canvas.client_height().max(1) as u32,
+    );
+    if canvas.width() != w || canvas.height() != h {
+        canvas.set_width(w);
+        canvas.set_height(h);
+    }
+    (w, h)
 }
 
 /// Milliseconds since the page loaded (for frame rates and animation).

@@ -151,6 +151,16 @@ fn context_2d(canvas: &HtmlCanvasElement) -> Result<CanvasRenderingContext2d, St
         .map_err(|_| "2D context has an unexpected type".to_string())
 }
 
+/// Strokes a "+" of half-width `half` px centred on (x, y), in the current style.
+fn cross(ctx: &CanvasRenderingContext2d, x: f64, y: f64, half: f64) {
+    ctx.begin_path();
+    ctx.move_to(x - half, y);
+    ctx.line_to(x + half, y);
+    ctx.move_to(x, y - half);
+    ctx.line_to(x, y + half);
+    ctx.stroke();
+}
+
 impl LiveView {
     /// A live view drawing into `canvas`.
     pub fn new(canvas: HtmlCanvasElement, document: &web_sys::Document) -> Result<Self, String> {
@@ -205,19 +215,6 @@ impl LiveView {
         self.mm_per_px = mm_per_px;
     }
 
-    /// The canvas size in CSS pixels, resizing the backing store to it.
-    fn fit_canvas(&self) -> (f64, f64) {
-        let (w, h) = (
-            self.canvas.client_width().max(1) as u32,
-            self.canvas.client_height().max(1) as u32,
-        );
-        if self.canvas.width() != w || self.canvas.height() != h {
-            self.canvas.set_width(w);
-            self.canvas.set_height(h);
-        }
-        (f64::from(w), f64::from(h))
-    }
-
     /// Zooms at a canvas point (mouse wheel).
     pub fn zoom(&mut self, factor: f64, cx: f64, cy: f64) {
         if let Some(t) = self.transform.as_mut() {
@@ -237,7 +234,8 @@ impl LiveView {
 
     /// Draws the frame and the vector overlays.
     pub fn draw(&mut self) {
-        let (cw, ch) = self.fit_canvas();
+        let (cw, ch) = crate::dom::fit_canvas(&self.canvas);
+        let (cw, ch) = (f64::from(cw), f64::from(ch));
         if !self.dirty && self.drawn_size == (cw, ch) {
             return;
         }
@@ -270,12 +268,7 @@ impl LiveView {
         if self.overlays.centre {
             ctx.set_stroke_style_str("#2ecc71");
             let (cx, cy) = to_canvas(w / 2.0, h / 2.0);
-            ctx.begin_path();
-            ctx.move_to(cx - 12.0, cy);
-            ctx.line_to(cx + 12.0, cy);
-            ctx.move_to(cx, cy - 12.0);
-            ctx.line_to(cx, cy + 12.0);
-            ctx.stroke();
+            cross(ctx, cx, cy, 12.0);
         }
         if let Some(d) = self.detection {
             if self.overlays.direction {
@@ -293,12 +286,7 @@ impl LiveView {
                 let (x, y) = to_canvas(d.u, d.v);
                 ctx.set_stroke_style_str("#ff3030");
                 ctx.set_line_width(2.0);
-                ctx.begin_path();
-                ctx.move_to(x - 16.0, y);
-                ctx.line_to(x + 16.0, y);
-                ctx.move_to(x, y - 16.0);
-                ctx.line_to(x, y + 16.0);
-                ctx.stroke();
+                cross(ctx, x, y, 16.0);
             }
         }
         // Text panel: tip, centring error, stats or the error.

@@ -183,14 +183,7 @@ impl Renderer {
     /// Draws the scene from the orbit viewpoint, sized to the canvas' CSS size.
     pub fn draw(&self, scene: &Scene, orbit: &Orbit) {
         let gl = &self.gl;
-        let (w, h) = (
-            self.canvas.client_width().max(1) as u32,
-            self.canvas.client_height().max(1) as u32,
-        );
-        if self.canvas.width() != w || self.canvas.height() != h {
-            self.canvas.set_width(w);
-            self.canvas.set_height(h);
-        }
+        let (w, h) = crate::dom::fit_canvas(&self.canvas);
         gl.viewport(0, 0, w as i32, h as i32);
         gl.clear_color(0.97, 0.975, 0.98, 1.0);
         gl.clear(Gl::COLOR_BUFFER_BIT | Gl::DEPTH_BUFFER_BIT);
