@@ -160,12 +160,7 @@ fn fixed_point_least_squares_spread_matches_its_covariance() {
         let mut rng = SplitMix64::new(seed);
         let poses: Vec<FlangePose> = (0..6)
             .map(|i| {
-                let a = i as f64;
-                let r = Cell::initial_rotation(Vector3::new(
-                    0.3 * libm::sin(a * 1.3),
-                    0.25 * libm::cos(a * 0.7),
-                    0.4 * libm::sin(a),
-                ));
+                let r = Cell::fixed_point_rotation(i);
                 // The tip misses the common point by N(0, sigma^2) per axis.
                 common::iso(&r, &(cell.target + rng.normal3(sigma) - r * cell.tcp))
             })
@@ -193,12 +188,7 @@ fn residuals_raise_an_optimistic_noise_model() {
         let mut rng = SplitMix64::new(seed);
         let poses: Vec<FlangePose> = (0..8)
             .map(|i| {
-                let a = i as f64;
-                let r = Cell::initial_rotation(Vector3::new(
-                    0.3 * libm::sin(a * 1.3),
-                    0.25 * libm::cos(a * 0.7),
-                    0.4 * libm::sin(a),
-                ));
+                let r = Cell::fixed_point_rotation(i);
                 common::iso(&r, &(cell.target + rng.normal3(true_sigma) - r * cell.tcp))
             })
             .collect();

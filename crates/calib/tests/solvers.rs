@@ -121,12 +121,7 @@ fn image_plane_least_squares_uses_pixel_offsets() {
 fn fixed_point_poses(cell: &Cell, n: usize) -> Vec<FlangePose> {
     (0..n)
         .map(|i| {
-            let a = i as f64;
-            let r = Cell::initial_rotation(Vector3::new(
-                0.3 * libm::sin(a * 1.3),
-                0.25 * libm::cos(a * 0.7),
-                0.4 * libm::sin(a),
-            ));
+            let r = Cell::fixed_point_rotation(i);
             common::iso(&r, &(cell.target - r * cell.tcp))
         })
         .collect()

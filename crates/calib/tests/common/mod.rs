@@ -86,6 +86,17 @@ impl Cell {
             * Rotation3::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI)
     }
 
+    /// Flange rotation of pose `i` of the fixed-point sets: [`Cell::initial_rotation`] with a
+    /// tilt that differs from pose to pose, so every set is well conditioned.
+    pub fn fixed_point_rotation(i: usize) -> Rotation3<f64> {
+        let a = i as f64;
+        Self::initial_rotation(Vector3::new(
+            0.3 * libm::sin(a * 1.3),
+            0.25 * libm::cos(a * 0.7),
+            0.4 * libm::sin(a),
+        ))
+    }
+
     /// The flange position that puts the tip on the optical axis point's image
     /// position after rotating about the flange from `start` (Algorithm 4.1:
     /// the flange moves in the image plane only, depth unchanged).
