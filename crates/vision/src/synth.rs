@@ -854,52 +854,30 @@ mod tests {
             noise_sigma: 0.0,
             seed: 1,
         };
-        let img = render_polygon(20, 20, &square(5.0, 5.0, 15.0, 15.0), &p);
+        let square_with =
+            |params: &RenderParams| render_polygon(20, 20, &square(5.0, 5.0, 15.0, 15.0), params);
+        let img = square_with(&p);
         assert_eq!(img.get(0, 0), Some(200));
         assert_eq!(img.get(10, 10), Some(40));
-        let blurred = render_polygon(
-            20,
-            20,
-            &square(5.0, 5.0, 15.0, 15.0),
-            &RenderParams {
-                blur_sigma_px: 1.5,
-                ..p
-            },
-        );
+        let blurred = square_with(&RenderParams {
+            blur_sigma_px: 1.5,
+            ..p
+        });
         let b = blurred.get(5, 10).map(i32::from).unwrap_or(0);
         assert!(b > 40 && b < 200, "edge pixel blurred: {b}");
         assert_eq!(blurred.get(10, 10), Some(40));
         // blur preserves the total darkness
         let dark = |im: &GrayImage| im.data().iter().map(|&g| 200.0 - f64::from(g)).sum::<f64>();
         assert!((dark(&img) - dark(&blurred)).abs() < 0.01 * dark(&img));
-        let n1 = render_polygon(
-            20,
-            20,
-            &square(5.0, 5.0, 15.0, 15.0),
-            &RenderParams {
+        let noisy = |seed| {
+            square_with(&RenderParams {
                 noise_sigma: 3.0,
+                seed,
                 ..p
-            },
-        );
-        let n2 = render_polygon(
-            20,
-            20,
-            &square(5.0, 5.0, 15.0, 15.0),
-            &RenderParams {
-                noise_sigma: 3.0,
-                ..p
-            },
-        );
-        let n3 = render_polygon(
-            20,
-            20,
-            &square(5.0, 5.0, 15.0, 15.0),
-            &RenderParams {
-                noise_sigma: 3.0,
-                seed: 2,
-                ..p
-            },
-        );
+            })
+        };
+        // The same seed gives the same noise, another seed other noise.
+        let (n1, n2, n3) = (noisy(1), noisy(1), noisy(2));
         assert_eq!(n1, n2);
         assert_ne!(n1, n3);
         let bg: Vec<f64> = n1.row(0).iter().map(|&g| f64::from(g) - 200.0).collect();
