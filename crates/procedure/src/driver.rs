@@ -9,7 +9,7 @@
 use nalgebra::{Rotation3, Unit, Vector3};
 use serde::{Deserialize, Serialize};
 use tcpcal_geometry::KukaFrame;
-use tcpcal_robot::krl::{E6Axis, E6Pos, KrlValue};
+use tcpcal_robot::krl::{E6Pos, KrlValue};
 use tcpcal_robot::{Axes, JointLimits, MotionCheck, MotionKind, MotionTarget, inverse};
 use tcpcal_sim::camera::{CameraModel, ToolModel, default_flange_pose, silhouette};
 use tcpcal_sim::controller::{Controller, ControllerConfig, ControllerEvent, names, status};
@@ -299,7 +299,6 @@ impl Twin {
             Some(i32::from(motion.turn)),
         );
         self.write(names::TARGET, &KrlValue::E6Pos(pos).to_krl())?;
-        let _ = E6Axis::from_axes_deg(motion.axes.0);
         let kind = match motion.kind {
             MotionKind::Ptp => "1",
             MotionKind::Lin => "2",
