@@ -21,7 +21,7 @@ use crate::histogram::{Threshold, histogram_sampled, valley_threshold};
 use crate::keypoint::{optimise_tip, tool_direction};
 use crate::mask::Mask;
 use crate::thinning::thin;
-use crate::{GrayImage, filters, math};
+use crate::{GrayImage, filters};
 
 /// Smallest image side accepted, pixels.
 pub const MIN_IMAGE_SIDE: usize = 32;
@@ -235,7 +235,7 @@ fn run(img: &GrayImage, mut dbg: Option<&mut DebugImages>) -> Result<Detection, 
     );
     let f0 = Frame {
         o: centroid,
-        d: (math::cos(axis_rad), math::sin(axis_rad)),
+        d: (libm::cos(axis_rad), libm::sin(axis_rad)),
     };
     let s_of: Vec<f64> = centers.iter().map(|&p| f0.local(p).0).collect();
     let smin = s_of.iter().copied().fold(f64::MAX, f64::min);
@@ -276,7 +276,7 @@ fn run(img: &GrayImage, mut dbg: Option<&mut DebugImages>) -> Result<Detection, 
     }
     let frame = Frame {
         o: coarse_tip,
-        d: (math::cos(axis_rad), math::sin(axis_rad)),
+        d: (libm::cos(axis_rad), libm::sin(axis_rad)),
     };
 
     // Coarse width profile along the axis -> shank width and shoulder position.
@@ -351,7 +351,7 @@ fn run(img: &GrayImage, mut dbg: Option<&mut DebugImages>) -> Result<Detection, 
         let refined = refine(&pts, &frame, half_w0, shoulder_back, bin, contrast)?;
         let turn = (refined.dir.0 * frame.d.0 + refined.dir.1 * frame.d.1).clamp(-1.0, 1.0);
         pass += 1;
-        if pass >= 3 || math::acos(turn).to_degrees() < RESAMPLE_ANGLE_DEG {
+        if pass >= 3 || libm::acos(turn).to_degrees() < RESAMPLE_ANGLE_DEG {
             break refined;
         }
         let f = Frame {
@@ -380,7 +380,7 @@ fn run(img: &GrayImage, mut dbg: Option<&mut DebugImages>) -> Result<Detection, 
     if u < keep_off || v < keep_off || u > w as f64 - keep_off || v > h as f64 - keep_off {
         return Err(VisionError::TipOutsideImage);
     }
-    let mut dir = math::atan2(refined.dir.1, refined.dir.0).to_degrees();
+    let mut dir = libm::atan2(refined.dir.1, refined.dir.0).to_degrees();
     if dir < 0.0 {
         dir += 360.0;
     }
@@ -933,7 +933,7 @@ fn refine(
         let mut apex_s = s_ext;
         let mut alpha = 30f64.to_radians();
         for _ in 0..4 {
-            let excl_apex = corner / math::sin(alpha).max(0.2);
+            let excl_apex = corner / libm::sin(alpha).max(0.2);
             let pick = |sign: f64, leave_s: f64| -> Vec<(f64, f64)> {
                 near.iter()
                     .copied()
@@ -957,8 +957,8 @@ fn refine(
                 break;
             }
             let Some(a) = fl.intersect(&fr) else { break };
-            let al = math::atan2(fl.dir.1.abs(), fl.dir.0.abs());
-            let ar = math::atan2(fr.dir.1.abs(), fr.dir.0.abs());
+            let al = libm::atan2(fl.dir.1.abs(), fl.dir.0.abs());
+            let ar = libm::atan2(fr.dir.1.abs(), fr.dir.0.abs());
             alpha = (0.5 * (al + ar)).clamp(0.05, 1.5);
             apex_s = a.0.max(s_ext);
             flanks = Some((fl, fr));
@@ -1007,8 +1007,8 @@ fn refine(
         };
         let (sym, rms, n) = match flanks {
             Some((fl, fr)) => {
-                let al = math::atan2(fl.dir.1.abs(), fl.dir.0.abs()).to_degrees();
-                let ar = math::atan2(fr.dir.1.abs(), fr.dir.0.abs()).to_degrees();
+                let al = libm::atan2(fl.dir.1.abs(), fl.dir.0.abs()).to_degrees();
+                let ar = libm::atan2(fr.dir.1.abs(), fr.dir.0.abs()).to_degrees();
                 (
                     1.0 / (1.0 + ((al - ar) / 3.0).powi(2)),
                     cone_rms.unwrap_or(1.0),

@@ -69,7 +69,7 @@ impl Gradient {
     /// four-quadrant angle; the thesis' `arctan(|Gy| / |Gx|)` is its first-quadrant fold).
     pub fn direction(&self, i: usize, j: usize) -> f64 {
         let k = j * self.width + i;
-        crate::math::atan2(f64::from(self.gy[k]), f64::from(self.gx[k]))
+        libm::atan2(f64::from(self.gy[k]), f64::from(self.gx[k]))
     }
 }
 

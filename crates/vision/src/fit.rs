@@ -1,8 +1,6 @@
 //! Robust least-squares fits used by the sub-pixel refinement: straight lines (orthogonal
 //! regression) and circles (algebraic fit refined geometrically), each with outlier trimming.
 
-use crate::math;
-
 /// Rounds of outlier trimming after the first fit.
 const TRIM_ROUNDS: usize = 3;
 /// Residuals beyond this many robust standard deviations are dropped.
@@ -81,8 +79,8 @@ fn line_once(pts: &[(f64, f64)]) -> Option<Line> {
         syy += y * y;
         sxy += x * y;
     }
-    let ang = 0.5 * math::atan2(2.0 * sxy, sxx - syy);
-    let dir = (math::cos(ang), math::sin(ang));
+    let ang = 0.5 * libm::atan2(2.0 * sxy, sxx - syy);
+    let dir = (libm::cos(ang), libm::sin(ang));
     let mut lo = f64::MAX;
     let mut hi = f64::MIN;
     let mut ss = 0.0;
@@ -273,7 +271,7 @@ mod tests {
         let pts: Vec<(f64, f64)> = (0..30)
             .map(|k| {
                 let a = -1.2 + 2.4 * k as f64 / 29.0;
-                (10.0 + 7.0 * math::cos(a), -4.0 + 7.0 * math::sin(a))
+                (10.0 + 7.0 * libm::cos(a), -4.0 + 7.0 * libm::sin(a))
             })
             .collect();
         let c = fit_circle(&pts).expect("circle");

@@ -1,9 +1,9 @@
 //! Gray-level histogram (thesis 3.2.1) and the dynamic threshold at the valley between
 //! its two highest peaks (thesis 3.2.2, equation 3.3).
 
+use crate::GrayImage;
 use crate::error::VisionError;
 use crate::mask::Mask;
-use crate::{GrayImage, math};
 
 /// Number of gray levels of an 8-bit image.
 pub const LEVELS: usize = 256;
@@ -97,7 +97,7 @@ impl Threshold {
 pub fn smooth_histogram(hist: &[u32; LEVELS]) -> [f64; LEVELS] {
     let r = (3.0 * HIST_SMOOTH_SIGMA).ceil() as i64;
     let w: Vec<f64> = (-r..=r)
-        .map(|d| math::exp(-((d * d) as f64) / (2.0 * HIST_SMOOTH_SIGMA * HIST_SMOOTH_SIGMA)))
+        .map(|d| libm::exp(-((d * d) as f64) / (2.0 * HIST_SMOOTH_SIGMA * HIST_SMOOTH_SIGMA)))
         .collect();
     let mut out = [0.0; LEVELS];
     for (x, o) in out.iter_mut().enumerate() {

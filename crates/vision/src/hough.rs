@@ -1,7 +1,5 @@
 //! Hough transform for straight lines (thesis 3.2.6, algorithm 3.3).
 
-use crate::math;
-
 /// Number of orientation bins over 180 deg (1 deg steps as in the thesis).
 pub const THETA_BINS: usize = 180;
 
@@ -119,7 +117,7 @@ pub fn hough_accumulate(
     let table: Vec<(f64, f64)> = (0..THETA_BINS)
         .map(|t| {
             let a = (t as f64 * 180.0 / THETA_BINS as f64).to_radians();
-            (math::cos(a), math::sin(a))
+            (libm::cos(a), libm::sin(a))
         })
         .collect();
     for &(x, y) in points {

@@ -4,7 +4,6 @@
 
 use crate::hough::{HoughLine, hough_lines};
 use crate::mask::Mask;
-use crate::math;
 
 /// Thesis 3.3.1.2: the tool direction is the strongest Hough line of the skeleton. Returns
 /// the line (its direction `theta' = theta + 90 deg` is the tool axis, up to sign).
@@ -20,14 +19,14 @@ pub fn tool_direction(skeleton: &Mask) -> Option<HoughLine> {
 /// Equation 3.10: coordinates of `p` in the frame rotated by `angle_rad` (x' along the
 /// direction `(cos a, sin a)`), about `origin`.
 pub fn rotate_into(p: (f64, f64), origin: (f64, f64), angle_rad: f64) -> (f64, f64) {
-    let (c, s) = (math::cos(angle_rad), math::sin(angle_rad));
+    let (c, s) = (libm::cos(angle_rad), libm::sin(angle_rad));
     let (x, y) = (p.0 - origin.0, p.1 - origin.1);
     (c * x + s * y, -s * x + c * y)
 }
 
 /// Inverse of [`rotate_into`].
 pub fn rotate_out(q: (f64, f64), origin: (f64, f64), angle_rad: f64) -> (f64, f64) {
-    let (c, s) = (math::cos(angle_rad), math::sin(angle_rad));
+    let (c, s) = (libm::cos(angle_rad), libm::sin(angle_rad));
     (origin.0 + c * q.0 - s * q.1, origin.1 + s * q.0 + c * q.1)
 }
 

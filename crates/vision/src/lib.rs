@@ -19,7 +19,6 @@
 
 pub mod error;
 pub mod image;
-pub(crate) mod math;
 pub mod synth;
 
 pub use error::VisionError;

@@ -40,7 +40,6 @@
 //! the axis. [`crate::detect()`] estimates exactly this point.
 
 pub use crate::image::GrayImage;
-use crate::math;
 
 /// Blur kernels extend to this many standard deviations.
 const BLUR_KERNEL_SIGMAS: f64 = 4.0;
@@ -306,7 +305,7 @@ pub(crate) fn gaussian_kernel(sigma: f64) -> Vec<f32> {
     let mut k: Vec<f64> = (0..=2 * r)
         .map(|i| {
             let d = i as f64 - r as f64;
-            math::exp(-d * d / (2.0 * sigma * sigma))
+            libm::exp(-d * d / (2.0 * sigma * sigma))
         })
         .collect();
     let s: f64 = k.iter().sum();
@@ -568,7 +567,7 @@ impl ToolSpec {
     /// Unit axis vector (pointing to the tip) and unit normal (90 deg clockwise on screen).
     fn frame(&self) -> ((f64, f64), (f64, f64)) {
         let a = self.direction_deg.to_radians();
-        let d = (math::cos(a), math::sin(a));
+        let d = (libm::cos(a), libm::sin(a));
         (d, (-d.1, d.0))
     }
 
@@ -576,11 +575,11 @@ impl ToolSpec {
     pub fn tip_length_px(&self) -> f64 {
         let h = 0.5 * self.width_px;
         match self.shape {
-            TipShape::Cone { half_angle_deg } => h / math::tan(half_angle_deg.to_radians()),
+            TipShape::Cone { half_angle_deg } => h / libm::tan(half_angle_deg.to_radians()),
             TipShape::Chisel {
                 half_angle_deg,
                 end_width_px,
-            } => (h - 0.5 * end_width_px).max(0.0) / math::tan(half_angle_deg.to_radians()),
+            } => (h - 0.5 * end_width_px).max(0.0) / libm::tan(half_angle_deg.to_radians()),
             TipShape::Rounded => h,
         }
     }
@@ -613,7 +612,7 @@ impl ToolSpec {
                     let (s, q) = if k == half_steps {
                         (0.0, 0.0)
                     } else {
-                        (h * math::cos(phi) - h, h * math::sin(phi))
+                        (h * libm::cos(phi) - h, h * libm::sin(phi))
                     };
                     pts.push(at(s, q));
                 }
@@ -638,7 +637,7 @@ fn arc_half_steps(radius: f64) -> usize {
     if radius <= ARC_MAX_SAGITTA_PX {
         return 1;
     }
-    let max_angle = 2.0 * math::acos(1.0 - ARC_MAX_SAGITTA_PX / radius);
+    let max_angle = 2.0 * libm::acos(1.0 - ARC_MAX_SAGITTA_PX / radius);
     ((std::f64::consts::FRAC_PI_2 / max_angle).ceil() as usize).clamp(4, 4096)
 }
 
