@@ -2,6 +2,7 @@
 //! KR 10 R1100 sixx model, advanced by the wall clock, with the reference tool mounted
 //! and the default cell camera. Ground truth stays here; only the test hooks expose it.
 
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 
@@ -23,6 +24,8 @@ pub struct Twin {
     pub tool: ToolModel,
     /// The camera of the cell.
     pub camera: CameraModel,
+    /// Fault injection: the link fails right after the next write of `TCPCAL_GO`.
+    link_drop_after_go: AtomicBool,
 }
 
 impl std::fmt::Debug for Twin {
@@ -35,6 +38,12 @@ impl Twin {
     /// A twin whose robot starts with the tool tip in the camera's view (as after the
     /// operator's jog), seeded for reproducible noise.
     pub fn new(seed: u64) -> Arc<Self> {
+        Self::with_controller_tool(seed, KukaFrame::identity())
+    }
+
+    /// Like [`Twin::new`], with `TCPCAL_TOOL` and `$TOOL` holding `controller_tool`, as a
+    /// controller does that an earlier session (or the pendant) left a tool on.
+    pub fn with_controller_tool(seed: u64, controller_tool: KukaFrame) -> Arc<Self> {
         let tool = ToolModel::default();
         let limits = JointLimits::default();
         let start = inverse(&default_flange_pose(&tool), &HOME, &limits)
@@ -43,6 +52,7 @@ impl Twin {
         let config = ControllerConfig {
             seed,
             initial_axes_deg: start,
+            tool: controller_tool,
             ..ControllerConfig::default()
         };
         let controller = Controller::new(config, Box::new(Kr10Model::default()));
@@ -50,7 +60,19 @@ impl Twin {
             controller: Mutex::new(controller),
             tool,
             camera: CameraModel::default_cell(),
+            link_drop_after_go: AtomicBool::new(false),
         })
+    }
+
+    /// Fault injection for tests: the bridge's link to the twin fails right after its next
+    /// `TCPCAL_GO` write reached the controller, as a KUKAVARPROXY connection that drops.
+    pub fn drop_link_after_next_go(&self) {
+        self.link_drop_after_go.store(true, Ordering::SeqCst);
+    }
+
+    /// Consumes an injected link drop (see [`Twin::drop_link_after_next_go`]).
+    pub fn take_link_drop_after_go(&self) -> bool {
+        self.link_drop_after_go.swap(false, Ordering::SeqCst)
     }
 
     fn lock(&self) -> MutexGuard<'_, Controller> {

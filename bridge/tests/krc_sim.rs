@@ -189,6 +189,7 @@ async fn hundred_moves_with_ten_simulator_kills_never_repeat_a_move() {
             },
             vel_pct: if kill { 5 } else { 50 },
             tool: None,
+            from_axes_deg: None,
         });
         ws.send(Message::text(req.encode())).await.unwrap();
         if kill {
@@ -227,7 +228,9 @@ async fn hundred_moves_with_ten_simulator_kills_never_repeat_a_move() {
             _ => unreachable!(),
         };
         if kill {
-            assert_eq!(outcome, MoveOutcome::Interrupted, "move {id}: {message}");
+            // The restarted simulator is a restarted program: the bridge followed the move
+            // after reconnecting and reports that the request was dropped, never re-sent.
+            assert_eq!(outcome, MoveOutcome::Dropped, "move {id}: {message}");
             assert!(message.contains("not sent again"), "{message}");
             interrupted.push(i);
         } else {

@@ -115,6 +115,7 @@ fn axes_move(id: u64, axes_deg: [f64; 6]) -> ClientMessage {
         target: MoveTarget::Axes { axes_deg },
         vel_pct: 50,
         tool: None,
+        from_axes_deg: None,
     })
 }
 
@@ -184,7 +185,8 @@ async fn operator_moves_and_observers_see_plan_and_result() {
         wait_for(&mut obs, |m| matches!(m, ServerMessage::MoveStarted { .. })).await,
         ServerMessage::MoveStarted {
             request: MoveRequest { id: 1, .. },
-            seq: 1
+            seq: 1,
+            ..
         }
     ));
     assert_eq!(result_of(&mut obs, 1).await.0, MoveOutcome::Done);
@@ -208,6 +210,7 @@ async fn operator_moves_and_observers_see_plan_and_result() {
             },
             vel_pct: 20,
             tool: None,
+            from_axes_deg: None,
         }),
     )
     .await;
@@ -265,6 +268,7 @@ async fn unsafe_moves_are_rejected_before_the_controller() {
             },
             vel_pct: 10,
             tool: None,
+            from_axes_deg: None,
         }),
     )
     .await;
@@ -288,6 +292,7 @@ async fn unsafe_moves_are_rejected_before_the_controller() {
             },
             vel_pct: 10,
             tool: None,
+            from_axes_deg: None,
         }),
     )
     .await;
@@ -415,7 +420,8 @@ async fn stop_and_lost_operator_pause_until_start() {
     let state = wait_connected(&mut op).await;
     let mut t = state.axes_deg.unwrap();
 
-    // Stop during a slow move: the override drops to 0 and the robot holds.
+    // Stop during a slow move: the override drops to 0, the move is cancelled on the
+    // controller (TCPCAL_ABORT) and its result says so.
     t[0] += 20.0;
     send(
         &mut op,
@@ -431,7 +437,14 @@ async fn stop_and_lost_operator_pause_until_start() {
     wait_for(&mut op, |m| matches!(m, ServerMessage::MoveStarted { .. })).await;
     tokio::time::sleep(Duration::from_millis(200)).await;
     send(&mut op, &ClientMessage::Stop).await;
-    wait_for(&mut op, |m| matches!(m, ServerMessage::State { state } if state.stopped && state.override_pct == Some(0))).await;
+    let (outcome, axes, message) = result_of(&mut op, 1).await;
+    assert_eq!(outcome, MoveOutcome::Stopped, "{message}");
+    assert!(message.contains("will not resume"), "{message}");
+    let reached = axes.unwrap();
+    assert!(
+        reached[0] > state.axes_deg.unwrap()[0] && reached[0] < t[0],
+        "braked part way: {reached:?}"
+    );
     let twin = b.services.twin.clone().unwrap();
     let held = twin.true_flange();
     tokio::time::sleep(Duration::from_millis(300)).await;
@@ -439,10 +452,11 @@ async fn stop_and_lost_operator_pause_until_start() {
     // Further moves are refused while stopped.
     send(&mut op, &axes_move(2, t)).await;
     assert_eq!(error_code(&mut op).await.0, ErrorCode::Paused);
-    // Start resumes the held move at the old override; it completes.
+    // Start allows moves again, but never resumes the cancelled move.
     send(&mut op, &ClientMessage::Start).await;
-    let (outcome, _, message) = result_of(&mut op, 1).await;
-    assert_eq!(outcome, MoveOutcome::Done, "{message}");
+    wait_for(&mut op, |m| matches!(m, ServerMessage::State { state } if !state.stopped && state.override_pct.is_some_and(|o| o > 0))).await;
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    assert_eq!(twin.true_flange(), held, "start resumed the stopped move");
 
     // The operator goes away: paused, the next operator must start first.
     drop(op);

@@ -123,6 +123,13 @@ fn log_event(event: &ControllerEvent) {
                 f.c
             );
         }
+        ControllerEvent::Aborted(m) => println!(
+            "aborted seq={} axes [{}] -> braked at [{}] after {:.3} s",
+            m.seq,
+            fmt_axes(&m.from_deg),
+            fmt_axes(&m.to_deg),
+            m.end_s - m.start_s
+        ),
         ControllerEvent::Refused {
             seq,
             status,

@@ -321,7 +321,7 @@ impl Twin {
                         return Ok(Err(format!("controller stopped: {message}")));
                     }
                     ControllerEvent::Moved(_) => self.executed_moves += 1,
-                    ControllerEvent::Started { .. } => {}
+                    ControllerEvent::Started { .. } | ControllerEvent::Aborted(_) => {}
                 }
             }
             waited += CONTROLLER_STEP_S;

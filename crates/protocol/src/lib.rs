@@ -12,7 +12,7 @@ pub use tcpcal_geometry::KukaFrame;
 pub mod frame;
 
 /// Version of the browser <-> bridge protocol; both sides refuse a mismatch.
-pub const PROTOCOL_VERSION: u32 = 1;
+pub const PROTOCOL_VERSION: u32 = 2;
 
 /// Largest text message either side accepts, in bytes.
 pub const MAX_TEXT_MESSAGE_BYTES: usize = 64 * 1024;
@@ -53,7 +53,8 @@ pub enum ClientMessage {
     /// Operator only: one motion. The bridge re-checks it (limits, max step, workspace)
     /// and answers [`ServerMessage::MoveResult`] with the same `id`.
     Move(MoveRequest),
-    /// Operator only: halt the robot at once (override to 0) and refuse moves until `start`.
+    /// Anyone: halt the robot at once (override to 0, the move in flight is cancelled) and
+    /// refuse moves until the operator sends `start`. Never refused.
     Stop,
     /// Operator only: allow moves again after `stop` or after a lost operator paused the bridge.
     Start,
@@ -135,6 +136,12 @@ pub struct MoveRequest {
     /// Tool (TCP in the flange frame) the pose refers to; the flange when absent.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub tool: Option<KukaFrame>,
+    /// The axes the page previewed the move from, degrees. The bridge reads `$AXIS_ACT`
+    /// just before it starts the move and refuses it when the robot is elsewhere, so a
+    /// preview can never be shown for a move that starts from another pose. Absent: the
+    /// axes of the bridge's last state.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub from_axes_deg: Option<[f64; 6]>,
 }
 
 /// How a move request ended.
@@ -152,8 +159,11 @@ pub enum MoveOutcome {
     /// The link to the controller was lost during the move; after reconnecting the
     /// bridge read the controller's state (in the result) and did not send it again.
     Interrupted,
-    /// No answer within the time allowed (stopped with a message, or held by `stop`).
+    /// No answer within the time allowed (the controller stopped with a message).
     Timeout,
+    /// Cancelled by `stop` while it ran: the robot stands where it was braked (the pose
+    /// in the result); it is never resumed.
+    Stopped,
 }
 
 /// Where the link to the controller stands.
@@ -183,8 +193,13 @@ pub struct RobotState {
     pub observers: usize,
     /// `$AXIS_ACT`, degrees, when known.
     pub axes_deg: Option<[f64; 6]>,
-    /// `$POS_ACT` (active TCP in base), mm / deg, when known.
+    /// The flange pose in the robot base, mm / deg, when known: `$POS_ACT` with the
+    /// `$TOOL` and `$BASE` read from the controller taken out, so a tool left on the
+    /// controller by someone else never passes for the flange.
     pub pose: Option<KukaFrame>,
+    /// `$TOOL` as read from the controller (the frame `$POS_ACT` refers to), when known.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tool: Option<KukaFrame>,
     /// `$OV_PRO`, percent, when known.
     pub override_pct: Option<i32>,
     /// `TCPCAL_DONE_SEQ`, when known.
@@ -228,6 +243,13 @@ pub enum ServerMessage {
         request: MoveRequest,
         /// The controller sequence number used (`TCPCAL_SEQ`).
         seq: i32,
+        /// The axes the bridge checked the move from (`$AXIS_ACT` read just before), degrees.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        from_axes_deg: Option<[f64; 6]>,
+        /// The target axes of the checked solution: exactly what the controller is sent
+        /// (its S and T, or these axes for an axis move), degrees.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        axes_deg: Option<[f64; 6]>,
     },
     /// How a [`ClientMessage::Move`] ended (sent to every client).
     MoveResult {
@@ -243,7 +265,7 @@ pub enum ServerMessage {
         /// `$AXIS_ACT` after the move, when read.
         #[serde(default, skip_serializing_if = "Option::is_none")]
         axes_deg: Option<[f64; 6]>,
-        /// `$POS_ACT` after the move, when read.
+        /// The flange pose after the move (as [`RobotState::pose`]), when read.
         #[serde(default, skip_serializing_if = "Option::is_none")]
         pose: Option<KukaFrame>,
     },

@@ -27,6 +27,16 @@ use crate::limits::{Axes, JointLimits};
 /// so that a hostile configuration cannot exhaust memory.
 pub const MAX_INTERPOLATION_POINTS: usize = 100_000;
 
+/// Default largest TCP reorientation of one motion, degrees: about twice the calibration's
+/// largest single turn (31.7 deg over 16 twin runs, `examples/travel.rs` of the procedure).
+pub const DEFAULT_MAX_STEP_DEG: f64 = 65.0;
+
+/// Default largest travel of each axis in one motion, degrees: about twice what the
+/// calibration's own moves need (A1..A6 at most 12.8, 12.3, 15.8, 36.0, 33.8, 44.0 deg
+/// over 16 twin runs, `examples/travel.rs` of the procedure), far below a configuration
+/// flip (A4 and A6 by 180 deg, A5 by twice its angle).
+pub const DEFAULT_MAX_AXIS_STEP_DEG: [f64; 6] = [30.0, 30.0, 35.0, 75.0, 70.0, 90.0];
+
 /// An axis-aligned box in the robot base frame, mm.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct WorkspaceBox {
@@ -65,6 +75,10 @@ pub struct MotionConfig {
     pub max_step_mm: f64,
     /// Largest TCP rotation one motion may make, degrees.
     pub max_step_deg: f64,
+    /// Largest travel of each axis A1..A6 in one motion, degrees: a configuration change
+    /// (A4 and A6 by 180 deg, a wrist flip) can leave the TCP where it is and still sweep
+    /// the tool through the cell, so the step in Cartesian space alone does not bound it.
+    pub max_axis_step_deg: [f64; 6],
     /// Interpolation step of LIN along the path, mm.
     pub interpolation_step_mm: f64,
     /// Interpolation step of LIN orientation and of PTP axes, degrees.
@@ -93,7 +107,8 @@ impl Default for MotionConfig {
             limits: JointLimits::default(),
             workspace: WorkspaceBox::default(),
             max_step_mm: 500.0,
-            max_step_deg: 180.0,
+            max_step_deg: DEFAULT_MAX_STEP_DEG,
+            max_axis_step_deg: DEFAULT_MAX_AXIS_STEP_DEG,
             interpolation_step_mm: 1.0,
             interpolation_step_deg: 0.5,
             max_axis_jump_deg: 5.0,
@@ -220,6 +235,19 @@ pub enum MotionError {
         /// Configured maximum translation, mm.
         max_mm: f64,
         /// Configured maximum rotation, degrees.
+        max_deg: f64,
+    },
+    /// One axis would travel further in this motion than allowed (a configuration change
+    /// or a large reorientation).
+    #[error(
+        "A{axis} would travel {travel_deg:.1} deg in one motion, the maximum is {max_deg} deg (a change of arm configuration or a large turn); split it into smaller moves or choose the solution nearer the current axes"
+    )]
+    AxisStepTooLarge {
+        /// Axis number 1..6.
+        axis: usize,
+        /// Travel of that axis over the motion, degrees.
+        travel_deg: f64,
+        /// Configured maximum, degrees.
         max_deg: f64,
     },
     /// An axis would jump between two fine LIN steps (a singularity or configuration
@@ -389,8 +417,10 @@ impl MotionCheck {
                 "the motion configuration needs positive finite steps and speeds (speed fraction at most 1)",
             );
         }
-        if [c.max_step_mm, c.max_step_deg].iter().any(|v| v.is_nan()) {
-            return bad("the maximum step is NaN");
+        if [c.max_step_mm, c.max_step_deg].iter().any(|v| v.is_nan())
+            || c.max_axis_step_deg.iter().any(|v| v.is_nan() || *v < 0.0)
+        {
+            return bad("the maximum steps must be numbers >= 0 (mm, deg, deg per axis)");
         }
         // A NaN threshold would silently disable its check: refuse it (fail safe).
         if [
@@ -426,6 +456,21 @@ impl MotionCheck {
                 .unwrap_or(f64::NAN),
             fraction,
         }
+    }
+
+    /// Refuses a motion in which one axis travels further than configured.
+    fn check_axis_travel(&self, from: &Axes, to: &Axes) -> Result<(), MotionError> {
+        for (i, max_deg) in self.config.max_axis_step_deg.iter().enumerate() {
+            let travel_deg = (to.0[i] - from.0[i]).abs();
+            if travel_deg > *max_deg {
+                return Err(MotionError::AxisStepTooLarge {
+                    axis: i + 1,
+                    travel_deg,
+                    max_deg: *max_deg,
+                });
+            }
+        }
+        Ok(())
     }
 
     /// The singularity at `axes`, if it is within the configured distances.
@@ -477,6 +522,7 @@ impl MotionCheck {
         tool: &Isometry3<f64>,
     ) -> Result<MotionPlan, MotionError> {
         let c = &self.config;
+        self.check_axis_travel(current, goal)?;
         let travel = current.max_abs_diff_deg(goal);
         let steps = step_count(travel / c.interpolation_step_deg);
         let mut path = Vec::with_capacity(steps + 1);
@@ -557,6 +603,7 @@ impl MotionCheck {
             path.push(q);
             prev = q;
         }
+        self.check_axis_travel(current, &prev)?;
         Ok(MotionPlan {
             kind: MotionKind::Lin,
             path,

@@ -59,6 +59,9 @@ pub mod names {
     pub const TARGET_AX: &str = "TCPCAL_TARGET_AX";
     /// FRAME: `$TOOL` the program uses for the moves.
     pub const TOOL: &str = "TCPCAL_TOOL";
+    /// BOOL: PC sets TRUE to cancel the move in flight (the program brakes, reports
+    /// `ABORTED` and never resumes it); the PC sets it FALSE before the next request.
+    pub const ABORT: &str = "TCPCAL_ABORT";
     /// CHAR[]: the robot's name.
     pub const ROBNAME: &str = "$ROBNAME[]";
     /// CHAR[]: the robot model.
@@ -89,6 +92,8 @@ pub mod status {
     pub const READY: i32 = 2;
     /// `TCPCAL_GO` with `TCPCAL_SEQ == TCPCAL_DONE_SEQ`: nothing moved.
     pub const STALE_SEQ: i32 = 3;
+    /// Cancelled by `TCPCAL_ABORT`: the robot braked where it was (or never started).
+    pub const ABORTED: i32 = 4;
     /// Unknown move type: nothing moved.
     pub const BAD_MOVE: i32 = 10;
     /// Speed outside 1..100: nothing moved.
@@ -267,6 +272,8 @@ pub enum ControllerEvent {
     },
     /// A move finished.
     Moved(MoveRecord),
+    /// A move was cancelled by `TCPCAL_ABORT`; the record ends where the robot braked.
+    Aborted(MoveRecord),
     /// A request was refused with a status code; nothing moved.
     Refused {
         /// Sequence number.
@@ -397,6 +404,7 @@ impl Controller {
         put(names::VEL, KrlValue::Int(10), true);
         put(names::STATUS, KrlValue::Int(status::READY), true);
         put(names::TOOL, frame_value(&config.tool), true);
+        put(names::ABORT, KrlValue::Bool(false), true);
         if let Some((lo, hi)) = model.soft_limits_deg() {
             for i in 0..6 {
                 put(
@@ -650,6 +658,20 @@ impl Controller {
                         break;
                     }
                 }
+                Program::Moving(m)
+                    if matches!(
+                        self.vars.get(names::ABORT),
+                        Some(Var {
+                            value: KrlValue::Bool(true),
+                            ..
+                        })
+                    ) =>
+                {
+                    // The interrupt on TCPCAL_ABORT: BRAKE, RESUME past the move.
+                    let m = m.clone();
+                    self.abort_move(m, &mut events);
+                    break;
+                }
                 Program::Moving(m) => {
                     let ov = f64::from(match self.vars.get(names::OV_PRO) {
                         Some(Var {
@@ -699,6 +721,11 @@ impl Controller {
             return;
         }
         self.set(names::STATUS, KrlValue::Int(status::BUSY));
+        if matches!(self.get(names::ABORT), Some(KrlValue::Bool(true))) {
+            let reason = "TCPCAL_ABORT is TRUE: not starting (the PC clears it before a request)";
+            self.refuse(seq, status::ABORTED, reason.into(), events);
+            return;
+        }
         match self.check(seq) {
             Ok(active) => {
                 events.push(ControllerEvent::Started {
@@ -798,6 +825,27 @@ impl Controller {
             progress: 0.0,
             start_s: self.time_s,
         })
+    }
+
+    /// Ends a move where it is (KRL `BRAKE` then `RESUME` in the abort interrupt).
+    fn abort_move(&mut self, m: ActiveMove, events: &mut Vec<ControllerEvent>) {
+        let reached = self.current_axes();
+        self.axes = reached;
+        self.program = Program::Waiting;
+        let record = MoveRecord {
+            seq: m.seq,
+            move_type: m.move_type,
+            from_deg: m.from,
+            to_deg: reached,
+            start_s: m.start_s,
+            end_s: self.time_s,
+            true_flange: self.true_flange_pose(),
+        };
+        self.log.push(record.clone());
+        self.set(names::STATUS, KrlValue::Int(status::ABORTED));
+        self.set(names::DONE_SEQ, KrlValue::Int(m.seq));
+        self.set(names::GO, KrlValue::Bool(false));
+        events.push(ControllerEvent::Aborted(record));
     }
 
     fn finish_move(&mut self, m: ActiveMove, events: &mut Vec<ControllerEvent>) {

@@ -356,6 +356,7 @@ fn wire_move(id: u64, m: &tcpcal_procedure::MoveRequest, vel_pct: u8) -> WireMov
         },
         vel_pct,
         tool: None,
+        from_axes_deg: Some(m.from_axes.0),
     }
 }
 
@@ -461,6 +462,7 @@ fn manual_move(app: &Shared) {
                 target: WireTarget::Axes { axes_deg: target.0 },
                 vel_pct: 20,
                 tool: None,
+                from_axes_deg: Some(from.0),
             };
             send_move(app, wire);
             app.borrow_mut().log(Level::Info, "manual move sent");
@@ -526,10 +528,12 @@ pub fn on_server_message(app: &Shared, msg: ServerMessage) {
                 | (MoveOutcome::Interrupted | MoveOutcome::Timeout | MoveOutcome::Dropped, _, _) => {
                     Observation::ReplyLost { id }
                 }
-                (MoveOutcome::Rejected | MoveOutcome::Refused, _, _) => Observation::MoveRefused {
-                    id,
-                    reason: message.clone(),
-                },
+                (MoveOutcome::Rejected | MoveOutcome::Refused | MoveOutcome::Stopped, _, _) => {
+                    Observation::MoveRefused {
+                        id,
+                        reason: message.clone(),
+                    }
+                }
             };
             if outcome != MoveOutcome::Done {
                 app.borrow_mut().log(
