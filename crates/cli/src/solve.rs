@@ -52,6 +52,8 @@ struct Session {
     tips: BTreeMap<u64, Vector2<f64>>,
     /// Recorded frames, by move id.
     frames: BTreeMap<u64, PathBuf>,
+    /// Non-empty lines that are not JSON (a torn last line after a crash).
+    skipped_lines: usize,
 }
 
 fn f64s<const N: usize>(v: &Value) -> Option<[f64; N]> {
@@ -84,7 +86,7 @@ fn camera_base(data: &Value) -> Result<CameraBase, String> {
     .map_err(|e| format!("camera_base record: {e}"))
 }
 
-/// Reads `session.jsonl` of `dir`; lines that are not records are skipped.
+/// Reads `session.jsonl` of `dir`; lines that are not JSON are skipped and counted.
 fn read_session(dir: &Path) -> Result<Session, String> {
     let path = dir.join(RECORDS_FILE);
     let text = std::fs::read_to_string(&path).map_err(|e| {
@@ -95,8 +97,12 @@ fn read_session(dir: &Path) -> Result<Session, String> {
     })?;
     let mut s = Session::default();
     for line in text.lines() {
-        // A crash can leave a partial last line: skip what does not parse.
+        // A crash can leave a partial line (and a restarted bridge continues after it):
+        // skip what does not parse, and say how many.
         let Ok(rec) = serde_json::from_str::<Value>(line) else {
+            if !line.trim().is_empty() {
+                s.skipped_lines += 1;
+            }
             continue;
         };
         let msg = &rec["msg"];
@@ -151,6 +157,13 @@ fn detect_frame(path: &Path) -> Result<Vector2<f64>, String> {
 /// Runs `tcpcal solve`.
 pub fn run(args: &SolveArgs) -> Result<(), String> {
     let session = read_session(&args.session_dir)?;
+    if session.skipped_lines > 0 {
+        eprintln!(
+            "warning: skipped {} line(s) of {} that are not JSON records (a line cut off when the bridge was killed)",
+            session.skipped_lines,
+            args.session_dir.join(RECORDS_FILE).display()
+        );
+    }
     let camera = session.camera.ok_or(
         "the session has no camera_base record: the browser publishes it after the camera-base step; record a session that got that far",
     )?;
@@ -185,6 +198,7 @@ pub fn run(args: &SolveArgs) -> Result<(), String> {
         "rms_residual_mm": est.rms_residual_mm,
         "observations": observations.len(),
         "skipped": skipped,
+        "skipped_lines": session.skipped_lines,
         "tool_data_krl": format!("$TOOL_DATA[1]={{X {:.3},Y {:.3},Z {:.3},A 0.0,B 0.0,C 0.0}}", t.x, t.y, t.z),
     });
     println!(
@@ -263,12 +277,15 @@ mod tests {
                 json!({"op": "event", "kind": "detection", "data": {"move_id": id, "tip_px": [1024.0 + d.x / alpha, 1024.0 + d.y / beta]}}),
             );
         }
-        // A refused move and a torn last line are ignored.
+        // A refused move, a torn line a restarted bridge continued after, a blank line and
+        // a torn last line are ignored; the two torn lines are counted.
         line(json!({"op": "move_result", "id": 99, "outcome": "refused", "message": ""}));
+        writeln!(f, "{{\"t_us\": 1, \"msg\": {{\"op\"\n").unwrap_or_else(|e| panic!("{e}"));
         write!(f, "{{\"t_us\": 1, \"msg\": {{\"op\"").unwrap_or_else(|e| panic!("{e}"));
         drop(f);
         let s = read_session(&dir).unwrap_or_else(|e| panic!("{e}"));
         assert_eq!(s.poses.len(), poses.len());
+        assert_eq!(s.skipped_lines, 2);
         let obs: Vec<_> = s
             .poses
             .iter()
