@@ -10,6 +10,7 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use tokio::net::{TcpListener, TcpStream};
+use tokio::sync::Semaphore;
 
 pub mod camera;
 pub mod hub;
@@ -28,6 +29,16 @@ pub use tcpcal_robot::MotionConfig;
 /// How long a client may take to send its request head or its hello.
 pub const REQUEST_TIMEOUT: Duration = Duration::from_secs(10);
 
+/// Default of [`Config::max_connections`]: room for the operator, many observers and the
+/// page's file requests, while bounding what a flood of connections can cost.
+pub const DEFAULT_MAX_CONNECTIONS: usize = 256;
+
+/// Default of [`Config::write_timeout`].
+pub const DEFAULT_WRITE_TIMEOUT: Duration = Duration::from_secs(10);
+
+/// Refused connections answered at once (503); beyond that they are closed unanswered.
+const MAX_REFUSALS_IN_FLIGHT: usize = 32;
+
 /// Settings of a running bridge.
 #[derive(Debug, Clone)]
 pub struct Config {
@@ -41,6 +52,11 @@ pub struct Config {
     pub test_hooks: bool,
     /// Binning of the frames sent to observers (1: full resolution).
     pub observer_binning: u8,
+    /// Most connections (HTTP and WebSocket) served at once; more are refused with 503.
+    pub max_connections: usize,
+    /// How long one write to a client may block before the client counts as not reading
+    /// and is dropped (HTTP responses; available to WebSocket sessions too).
+    pub write_timeout: Duration,
 }
 
 impl Config {
@@ -52,6 +68,8 @@ impl Config {
             extra_origins: Vec::new(),
             test_hooks: false,
             observer_binning: camera::DEFAULT_OBSERVER_BINNING,
+            max_connections: DEFAULT_MAX_CONNECTIONS,
+            write_timeout: DEFAULT_WRITE_TIMEOUT,
         }
     }
 }
@@ -196,6 +214,8 @@ pub(crate) struct Shared {
 }
 
 /// Accepts connections until `shutdown` completes, then stops accepting and returns.
+/// At most [`Config::max_connections`] are served at once; one more is answered
+/// `503 too many connections` and closed.
 pub async fn serve(
     listener: TcpListener,
     config: Arc<Config>,
@@ -204,12 +224,28 @@ pub async fn serve(
 ) {
     let services = Arc::new(services);
     let shared = Arc::new(Shared::default());
+    let slots = Arc::new(Semaphore::new(
+        config.max_connections.min(Semaphore::MAX_PERMITS),
+    ));
+    let refusals = Arc::new(Semaphore::new(MAX_REFUSALS_IN_FLIGHT));
     tokio::pin!(shutdown);
     loop {
         tokio::select! {
             _ = &mut shutdown => break,
             accepted = listener.accept() => match accepted {
                 Ok((stream, peer)) => {
+                    let Ok(slot) = slots.clone().try_acquire_owned() else {
+                        // Over the cap: a short answer, never a session; past the refusals
+                        // in flight the connection is just closed.
+                        if let Ok(refusal) = refusals.clone().try_acquire_owned() {
+                            let (max, timeout) = (config.max_connections, config.write_timeout);
+                            tokio::spawn(async move {
+                                http::refuse_busy(stream, max, timeout).await;
+                                drop(refusal);
+                            });
+                        }
+                        continue;
+                    };
                     // Small control messages must not wait for Nagle behind frames.
                     let _ = stream.set_nodelay(true);
                     let config = config.clone();
@@ -219,6 +255,7 @@ pub async fn serve(
                         if let Err(e) = handle(stream, config, services, shared).await {
                             eprintln!("connection from {peer}: {e}");
                         }
+                        drop(slot);
                     });
                 }
                 Err(e) => {
@@ -227,6 +264,25 @@ pub async fn serve(
                 }
             }
         }
+    }
+}
+
+/// Ends a bridge after [`serve`] returned, before the process exits: records
+/// `{"op":"bridge_stopped","signal":..}` and makes the session log durable on disk.
+/// `signal` names what stopped it (`SIGTERM`, `SIGINT`).
+pub async fn shutdown(services: &Services, signal: &str) {
+    let Some(log) = services.hub.log().cloned() else {
+        return;
+    };
+    log.record(
+        "bridge",
+        serde_json::json!({ "op": "bridge_stopped", "signal": signal }),
+    );
+    let dir = log.dir().display().to_string();
+    match tokio::task::spawn_blocking(move || log.flush()).await {
+        Ok(Ok(())) => {}
+        Ok(Err(e)) => eprintln!("session log: cannot flush {dir} to disk: {e}"),
+        Err(e) => eprintln!("session log: flushing {dir} failed: {e}"),
     }
 }
 
@@ -239,6 +295,12 @@ async fn handle(
     let head = tokio::time::timeout(REQUEST_TIMEOUT, http::peek_head(&stream))
         .await
         .map_err(|_| "no request within the timeout".to_string())??;
+    // A foreign Host is a page of another site whose name was pointed at this bridge (DNS
+    // rebinding): refused for files, test hooks and WebSocket upgrades alike.
+    let local = stream.local_addr().map_err(|e| e.to_string())?;
+    if !http::host_allowed(head.header("host"), local, &config) {
+        return http::refuse_host(stream, &head, config.write_timeout).await;
+    }
     if head.is_websocket_upgrade() {
         session::run(stream, &head, config, services, shared).await
     } else {

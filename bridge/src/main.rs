@@ -134,6 +134,8 @@ async fn run(args: Args) -> Result<(), String> {
         extra_origins: args.allow_origin,
         test_hooks: args.test_hooks,
         observer_binning: args.observer_binning,
+        max_connections: tcpcal_bridge::DEFAULT_MAX_CONNECTIONS,
+        write_timeout: tcpcal_bridge::DEFAULT_WRITE_TIMEOUT,
     });
     println!(
         "tcpcal-bridge {} listening on http://{addr}/",
