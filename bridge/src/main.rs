@@ -1,9 +1,10 @@
 //! `tcpcal-bridge`: serves the tcpcal browser app and its WebSocket on one port.
 
 use std::net::SocketAddr;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::sync::Arc;
+use std::time::Duration;
 
 use clap::Parser;
 use tcpcal_bridge::{Config, serve};
@@ -13,15 +14,24 @@ use tcpcal_bridge::{Config, serve};
 #[command(name = "tcpcal-bridge", version, about)]
 struct Args {
     /// Address to listen on. 127.0.0.1 keeps the bridge private to this machine;
-    /// any other address requires --token.
+    /// any other address requires an operator token (--token-file or TCPCAL_TOKEN).
     #[arg(long, default_value = "127.0.0.1:8080")]
     listen: SocketAddr,
     /// Directory of the browser app (index.html, pkg/).
     #[arg(long, default_value = "web")]
     web_dir: PathBuf,
-    /// Operator token; a random one is made and printed when absent.
+    /// File holding the operator token (one line; keep it chmod 600). The token may also
+    /// come from the environment variable TCPCAL_TOKEN; a random one is made and printed
+    /// when neither (nor --token) is given.
+    #[arg(long, value_name = "PATH")]
+    token_file: Option<PathBuf>,
+    /// Operator token on the command line: visible to every user of this machine (ps,
+    /// /proc/PID/cmdline); prefer --token-file or TCPCAL_TOKEN.
     #[arg(long)]
     token: Option<String>,
+    /// Most connections (HTTP and WebSocket) served at once; more get 503.
+    #[arg(long, default_value_t = tcpcal_bridge::DEFAULT_MAX_CONNECTIONS)]
+    max_connections: usize,
     /// Further allowed Origins for the WebSocket (e.g. http://cell-pc:8080); repeatable.
     #[arg(long = "allow-origin")]
     allow_origin: Vec<String>,
@@ -69,7 +79,11 @@ fn main() -> ExitCode {
             return ExitCode::from(2);
         }
     };
-    match runtime.block_on(run(args)) {
+    let result = runtime.block_on(run(args));
+    // Tasks of connections still open are dropped; a blocked camera read does not hold
+    // the exit up for longer than this.
+    runtime.shutdown_timeout(SHUTDOWN_GRACE);
+    match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("error: {e}");
@@ -78,12 +92,109 @@ fn main() -> ExitCode {
     }
 }
 
-async fn run(args: Args) -> Result<(), String> {
-    if !args.listen.ip().is_loopback() && args.token.is_none() {
+/// How long the exit waits for blocking tasks (camera reads, log writes) to end.
+const SHUTDOWN_GRACE: Duration = Duration::from_secs(2);
+
+/// The environment variable that may carry the operator token.
+const TOKEN_ENV: &str = "TCPCAL_TOKEN";
+
+/// The operator token from --token-file, TCPCAL_TOKEN or --token (at most one of them),
+/// or None when none is given.
+fn operator_token(args: &Args) -> Result<Option<String>, String> {
+    let env = std::env::var_os(TOKEN_ENV);
+    let given: Vec<&str> = [
+        args.token_file.as_ref().map(|_| "--token-file"),
+        env.as_ref().map(|_| TOKEN_ENV),
+        args.token.as_ref().map(|_| "--token"),
+    ]
+    .into_iter()
+    .flatten()
+    .collect();
+    if given.len() > 1 {
         return Err(format!(
-            "listening on {} exposes the robot to the network: pass --token with a secret operator token",
+            "the operator token is given {} ways ({}): give exactly one (--token-file PATH or {TOKEN_ENV}; unset the other)",
+            given.len(),
+            given.join(", ")
+        ));
+    }
+    let token = if let Some(path) = &args.token_file {
+        let text = std::fs::read_to_string(path).map_err(|e| {
+            format!(
+                "cannot read the token file {}: {e} (write the operator token into it, one line)",
+                path.display()
+            )
+        })?;
+        warn_if_others_can_read(path);
+        let token = text.trim();
+        if token.is_empty() {
+            return Err(format!(
+                "the token file {} is empty: write the operator token into it (one line)",
+                path.display()
+            ));
+        }
+        token.to_string()
+    } else if let Some(value) = env {
+        let token = value
+            .into_string()
+            .map_err(|_| format!("{TOKEN_ENV} is not valid UTF-8: set it to a printable token"))?;
+        if token.trim().is_empty() {
+            return Err(format!(
+                "{TOKEN_ENV} is set but empty: set it to the operator token or unset it"
+            ));
+        }
+        token.trim().to_string()
+    } else if let Some(token) = &args.token {
+        if token.is_empty() {
+            return Err("--token must not be empty".into());
+        }
+        eprintln!(
+            "warning: --token is visible to other users of this machine (ps, /proc/PID/cmdline); prefer --token-file PATH or {TOKEN_ENV}"
+        );
+        token.clone()
+    } else {
+        return Ok(None);
+    };
+    Ok(Some(token))
+}
+
+/// Warns when a token file can be read by other users than its owner.
+fn warn_if_others_can_read(path: &Path) {
+    use std::os::unix::fs::PermissionsExt;
+    if let Ok(meta) = std::fs::metadata(path)
+        && meta.permissions().mode() & 0o077 != 0
+    {
+        eprintln!(
+            "warning: the token file {} can be read by other users: chmod 600 it",
+            path.display()
+        );
+    }
+}
+
+/// Waits for SIGINT (Ctrl-C) or SIGTERM and names the one that came.
+async fn stop_signal(mut term: tokio::signal::unix::Signal) -> &'static str {
+    tokio::select! {
+        r = tokio::signal::ctrl_c() => match r {
+            Ok(()) => "SIGINT",
+            Err(e) => {
+                eprintln!("warning: cannot listen for Ctrl-C ({e}); stop the bridge with SIGTERM");
+                term.recv().await;
+                "SIGTERM"
+            }
+        },
+        _ = term.recv() => "SIGTERM",
+    }
+}
+
+async fn run(args: Args) -> Result<(), String> {
+    let given_token = operator_token(&args)?;
+    if !args.listen.ip().is_loopback() && given_token.is_none() {
+        return Err(format!(
+            "listening on {} exposes the robot to the network: give a secret operator token with --token-file PATH or {TOKEN_ENV}",
             args.listen
         ));
+    }
+    if args.max_connections == 0 {
+        return Err("--max-connections must be at least 1".into());
     }
     if !args.web_dir.join("index.html").is_file() {
         return Err(format!(
@@ -91,8 +202,7 @@ async fn run(args: Args) -> Result<(), String> {
             args.web_dir.display()
         ));
     }
-    let token = match args.token {
-        Some(t) if t.is_empty() => return Err("--token must not be empty".into()),
+    let token = match given_token {
         Some(t) => t,
         None => tcpcal_bridge::random_token()
             .map_err(|e| format!("cannot make an operator token: {e}"))?,
@@ -134,7 +244,7 @@ async fn run(args: Args) -> Result<(), String> {
         extra_origins: args.allow_origin,
         test_hooks: args.test_hooks,
         observer_binning: args.observer_binning,
-        max_connections: tcpcal_bridge::DEFAULT_MAX_CONNECTIONS,
+        max_connections: args.max_connections,
         write_timeout: tcpcal_bridge::DEFAULT_WRITE_TIMEOUT,
     });
     println!(
@@ -155,11 +265,19 @@ async fn run(args: Args) -> Result<(), String> {
     if config.test_hooks {
         println!("test hooks on: /test/ground-truth, /test/move-log (never use in production)");
     }
-    println!("press Ctrl-C to stop");
-    let shutdown = async {
-        let _ = tokio::signal::ctrl_c().await;
+    let term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())
+        .map_err(|e| format!("cannot listen for SIGTERM: {e}"))?;
+    println!("press Ctrl-C (or send SIGTERM) to stop");
+    let stopped_by = Arc::new(std::sync::OnceLock::new());
+    let shutdown = {
+        let stopped_by = stopped_by.clone();
+        async move {
+            let _ = stopped_by.set(stop_signal(term).await);
+        }
     };
-    serve(listener, config, services, shutdown).await;
-    println!("tcpcal-bridge stopped");
+    serve(listener, config, services.clone(), shutdown).await;
+    let signal = stopped_by.get().copied().unwrap_or("unknown");
+    tcpcal_bridge::shutdown(&services, signal).await;
+    println!("tcpcal-bridge stopped ({signal})");
     Ok(())
 }
