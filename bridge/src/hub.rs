@@ -2,6 +2,7 @@
 
 use std::sync::Arc;
 
+use serde_json::Value;
 use tcpcal_protocol::ServerMessage;
 use tokio::sync::broadcast;
 use tokio_tungstenite::tungstenite::Utf8Bytes;
@@ -26,11 +27,18 @@ impl Hub {
         Self { tx, log }
     }
 
-    /// Sends a message to every client and records it.
+    /// Sends a message to every client and records it (with any `token` a relayed client
+    /// record carried redacted).
     pub fn publish(&self, msg: &ServerMessage) {
         let text = msg.encode();
         if let Some(log) = &self.log {
-            log.record_text("server", &text);
+            match serde_json::from_str::<Value>(&text) {
+                Ok(mut value) => {
+                    redact_tokens(&mut value);
+                    log.record("server", value);
+                }
+                Err(_) => log.record_text("server", &text),
+            }
         }
         let _ = self.tx.send(Utf8Bytes::from(text));
     }
@@ -43,5 +51,26 @@ impl Hub {
     /// The session log, when one is kept.
     pub fn log(&self) -> Option<&Arc<SessionLog>> {
         self.log.as_ref()
+    }
+}
+
+/// What a redacted value is replaced with in the session log.
+pub const REDACTED: &str = "<redacted>";
+
+/// Replaces the value of every `token` field, at any depth, with [`REDACTED`]: the session
+/// log is shared for support and must never carry the operator token.
+pub fn redact_tokens(value: &mut Value) {
+    match value {
+        Value::Object(map) => {
+            for (key, v) in map.iter_mut() {
+                if key.eq_ignore_ascii_case("token") {
+                    *v = Value::String(REDACTED.into());
+                } else {
+                    redact_tokens(v);
+                }
+            }
+        }
+        Value::Array(items) => items.iter_mut().for_each(redact_tokens),
+        _ => {}
     }
 }

@@ -41,6 +41,38 @@ pub struct Config {
     pub test_hooks: bool,
     /// Binning of the frames sent to observers (1: full resolution).
     pub observer_binning: u8,
+    /// Liveness, write timeout and rate limit of each WebSocket client.
+    pub session: SessionLimits,
+}
+
+/// How long the bridge waits on a WebSocket client and how much it lets one send: a client
+/// that stalls or floods must not hold the operator role or make the bridge do unbounded work.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SessionLimits {
+    /// How often the bridge sends a WebSocket Ping to each client, to learn that it is alive.
+    pub ping_interval: Duration,
+    /// A client that sends nothing (not even a Pong) for this long is disconnected; for the
+    /// operator that is a lost operator (pause, role freed).
+    pub idle_timeout: Duration,
+    /// Longest time one message to a client may take to be written; a client that stops
+    /// reading is disconnected after it.
+    pub write_timeout: Duration,
+    /// Messages per second each client may send on average (token bucket refill).
+    pub msgs_per_s: u32,
+    /// Messages each client may send at once above the average (token bucket size).
+    pub msg_burst: u32,
+}
+
+impl Default for SessionLimits {
+    fn default() -> Self {
+        Self {
+            ping_interval: Duration::from_secs(5),
+            idle_timeout: Duration::from_secs(15),
+            write_timeout: Duration::from_secs(10),
+            msgs_per_s: 50,
+            msg_burst: 100,
+        }
+    }
 }
 
 impl Config {
@@ -52,6 +84,7 @@ impl Config {
             extra_origins: Vec::new(),
             test_hooks: false,
             observer_binning: camera::DEFAULT_OBSERVER_BINNING,
+            session: SessionLimits::default(),
         }
     }
 }

@@ -134,6 +134,7 @@ async fn run(args: Args) -> Result<(), String> {
         extra_origins: args.allow_origin,
         test_hooks: args.test_hooks,
         observer_binning: args.observer_binning,
+        session: tcpcal_bridge::SessionLimits::default(),
     });
     println!(
         "tcpcal-bridge {} listening on http://{addr}/",

@@ -1,23 +1,31 @@
 //! One WebSocket client: origin check at the upgrade, the hello exchange, then messages.
 
 use std::sync::Arc;
-use std::sync::atomic::Ordering;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::time::Duration;
 
 use futures_util::stream::SplitSink;
 use futures_util::{SinkExt, StreamExt};
+use serde_json::{Value, json};
 use tcpcal_protocol::{
-    ClientMessage, ErrorCode, MAX_TEXT_MESSAGE_BYTES, PROTOCOL_VERSION, Role, ServerMessage,
+    ClientMessage, DecodeError, ErrorCode, MAX_TEXT_MESSAGE_BYTES, PROTOCOL_VERSION, Role,
+    ServerMessage,
 };
 use tokio::net::TcpStream;
 use tokio::sync::{mpsc, watch};
+use tokio::time::{Instant, MissedTickBehavior};
 use tokio_tungstenite::WebSocketStream;
 use tokio_tungstenite::tungstenite::Message;
 use tokio_tungstenite::tungstenite::Utf8Bytes;
 use tokio_tungstenite::tungstenite::handshake::server::{ErrorResponse, Request, Response};
 use tokio_tungstenite::tungstenite::http::StatusCode;
 use tokio_tungstenite::tungstenite::protocol::WebSocketConfig;
+use tokio_tungstenite::tungstenite::protocol::frame::CloseFrame;
+use tokio_tungstenite::tungstenite::protocol::frame::coding::CloseCode;
 
 use crate::http::RequestHead;
+use crate::hub::redact_tokens;
+use crate::log::SessionLog;
 use crate::{Config, REQUEST_TIMEOUT, Services, Shared};
 
 /// Largest message the bridge accepts from a browser (frames only go the other way).
@@ -55,6 +63,46 @@ fn forbidden(why: String) -> ErrorResponse {
     resp
 }
 
+/// Longest client name (from the hello) kept for the session log and messages, in characters.
+const MAX_NAME_CHARS: usize = 80;
+/// Longest reply text kept in a session log record, in characters.
+const MAX_LOGGED_MESSAGE_CHARS: usize = 300;
+/// A client that goes on sending this many times its burst while rate-limited is closed.
+const CLOSE_AFTER_BURSTS: u64 = 10;
+
+/// Connection ids, for telling clients apart in the session log.
+static NEXT_CLIENT_ID: AtomicU64 = AtomicU64::new(1);
+
+/// Who is on the other end of one connection, as the session log names it.
+#[derive(Debug, Clone)]
+struct Client {
+    id: u64,
+    role: Role,
+    name: String,
+    peer: String,
+}
+
+impl Client {
+    fn json(&self) -> Value {
+        json!({ "id": self.id, "role": self.role, "client": self.name, "peer": self.peer })
+    }
+
+    fn source(&self) -> &'static str {
+        match self.role {
+            Role::Operator => "operator",
+            Role::Observer => "observer",
+        }
+    }
+}
+
+/// At most `max` characters of `text`.
+fn clip(text: &str, max: usize) -> String {
+    match text.char_indices().nth(max) {
+        Some((i, _)) => format!("{}...", &text[..i]),
+        None => text.to_string(),
+    }
+}
+
 /// Runs a WebSocket session to its end.
 pub(crate) async fn run(
     stream: TcpStream,
@@ -64,6 +112,10 @@ pub(crate) async fn run(
     shared: Arc<Shared>,
 ) -> Result<(), String> {
     let local = stream.local_addr().map_err(|e| e.to_string())?;
+    let peer = stream
+        .peer_addr()
+        .map(|a| a.to_string())
+        .unwrap_or_else(|_| "unknown".into());
     let allowed = own_origins(local, &config);
     let path_ok = head.path == tcpcal_protocol::WS_PATH;
     let callback = move |req: &Request, resp: Response| -> Result<Response, ErrorResponse> {
@@ -91,9 +143,9 @@ pub(crate) async fn run(
 
     // The hello comes first.
     let first = tokio::time::timeout(REQUEST_TIMEOUT, ws.next()).await;
-    let hello = match first {
-        Ok(Some(Ok(Message::Text(t)))) => ClientMessage::decode(t.as_str()).ok(),
-        _ => None,
+    let (hello, hello_bytes) = match first {
+        Ok(Some(Ok(Message::Text(t)))) => (ClientMessage::decode(t.as_str()).ok(), t.len()),
+        _ => (None, 0),
     };
     let Some(ClientMessage::Hello {
         protocol_version,
@@ -105,6 +157,7 @@ pub(crate) async fn run(
             &mut ws,
             ErrorCode::HelloRequired,
             "the first message must be a hello".into(),
+            config.session.write_timeout,
         )
         .await;
     };
@@ -112,7 +165,13 @@ pub(crate) async fn run(
         let message = format!(
             "this bridge speaks protocol {PROTOCOL_VERSION}, the page {protocol_version}: reload the page from this bridge"
         );
-        return refuse(&mut ws, ErrorCode::VersionMismatch, message).await;
+        return refuse(
+            &mut ws,
+            ErrorCode::VersionMismatch,
+            message,
+            config.session.write_timeout,
+        )
+        .await;
     }
     let wants_operator = token.as_deref() == Some(config.token.as_str());
     let role = if wants_operator
@@ -125,6 +184,12 @@ pub(crate) async fn run(
     } else {
         Role::Observer
     };
+    let client = Client {
+        id: NEXT_CLIENT_ID.fetch_add(1, Ordering::Relaxed),
+        role,
+        name: clip(&client, MAX_NAME_CHARS),
+        peer,
+    };
     let robot = services.robot.clone();
     match role {
         Role::Operator => robot.update(|s| s.operator_connected = true),
@@ -136,18 +201,15 @@ pub(crate) async fn run(
     if let Some(log) = services.hub.log() {
         log.record(
             "bridge",
-            serde_json::json!({ "op": "client_connected", "role": role, "client": client }),
+            json!({ "op": "client_connected", "role": role, "client": client.name, "id": client.id, "peer": client.peer }),
         );
     }
-    let result = session_loop(
-        ws,
-        role,
-        wants_operator,
-        token.is_some(),
-        &config,
-        &services,
-    )
-    .await;
+    let greeting = Greeting {
+        wanted_operator: wants_operator,
+        sent_token: token.is_some(),
+        hello_bytes,
+    };
+    let (result, counts) = session_loop(ws, &client, greeting, &config, &services).await;
     match role {
         Role::Operator => {
             shared.operator_present.store(false, Ordering::SeqCst);
@@ -162,9 +224,19 @@ pub(crate) async fn run(
         }
     }
     if let Some(log) = services.hub.log() {
+        let reason = match &result {
+            Ok(()) => "closed by the client".to_string(),
+            Err(e) => e.clone(),
+        };
         log.record(
             "bridge",
-            serde_json::json!({ "op": "client_disconnected", "role": role }),
+            json!({
+                "op": "client_disconnected",
+                "role": role,
+                "client": client.json(),
+                "reason": reason,
+                "counts": counts.json(),
+            }),
         );
     }
     result
@@ -175,13 +247,17 @@ async fn refuse(
     ws: &mut WebSocketStream<TcpStream>,
     code: ErrorCode,
     message: String,
+    write_timeout: Duration,
 ) -> Result<(), String> {
-    let _ = ws
-        .send(Message::text(
-            ServerMessage::Error { code, message }.encode(),
-        ))
-        .await;
-    let _ = ws.close(None).await;
+    let _ = tokio::time::timeout(write_timeout, async {
+        let _ = ws
+            .send(Message::text(
+                ServerMessage::Error { code, message }.encode(),
+            ))
+            .await;
+        let _ = ws.close(None).await;
+    })
+    .await;
     Ok(())
 }
 
@@ -197,7 +273,8 @@ fn error(code: ErrorCode, message: impl Into<String>) -> ServerMessage {
 
 /// Writes to one client: direct replies first, then broadcasts (state, results), then the
 /// newest frame. A frame never queues: while one is being sent, newer ones replace each
-/// other in the watch channel and only the newest is sent next.
+/// other in the watch channel and only the newest is sent next. Every write must finish
+/// within `write_timeout`; returns why it gave up, or `None` when told to stop.
 async fn writer(
     mut sink: SplitSink<WebSocketStream<TcpStream>, Message>,
     mut direct: mpsc::Receiver<Message>,
@@ -205,7 +282,8 @@ async fn writer(
     mut frames: Option<watch::Receiver<Option<Arc<crate::camera::FramePacket>>>>,
     binning: u8,
     robot: Arc<crate::Robot>,
-) {
+    write_timeout: Duration,
+) -> Option<String> {
     use tokio::sync::broadcast::error::RecvError;
     if let Some(f) = frames.as_mut() {
         f.mark_changed();
@@ -240,27 +318,302 @@ async fn writer(
             }
         };
         let closing = matches!(msg, Message::Close(_));
-        if sink.send(msg).await.is_err() || closing {
-            break;
+        match tokio::time::timeout(write_timeout, sink.send(msg)).await {
+            Ok(Ok(())) if closing => break,
+            Ok(Ok(())) => {}
+            Ok(Err(e)) => return Some(format!("cannot write to the client: {e}")),
+            Err(_) => {
+                return Some(format!(
+                    "the client read nothing for {} ms: disconnected as stalled",
+                    write_timeout.as_millis()
+                ));
+            }
         }
     }
-    let _ = sink.close().await;
+    let _ = tokio::time::timeout(write_timeout, sink.close()).await;
+    None
+}
+
+/// What the hello exchange left for the session loop to tell the client.
+struct Greeting {
+    wanted_operator: bool,
+    sent_token: bool,
+    hello_bytes: usize,
+}
+
+/// Messages of one client that are counted rather than logged one by one.
+#[derive(Debug, Default)]
+struct Counts {
+    ping: u64,
+    get_state: u64,
+    refused: u64,
+    rate_limited: u64,
+}
+
+impl Counts {
+    fn json(&self) -> Value {
+        json!({
+            "ping": self.ping,
+            "get_state": self.get_state,
+            "refused": self.refused,
+            "rate_limited": self.rate_limited,
+        })
+    }
+}
+
+/// What the rate limit decided about one incoming message.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Admit {
+    /// Within the limit: handle it.
+    Accept,
+    /// Over the limit, the first time in this episode: drop it and tell the client.
+    DropAndTell,
+    /// Over the limit again: drop it silently.
+    Drop,
+    /// Far over the limit: close the connection.
+    Close,
+}
+
+/// A token bucket of one client's messages: `rate` per second on average, `burst` at once.
+#[derive(Debug)]
+struct RateLimit {
+    rate: f64,
+    burst: f64,
+    tokens: f64,
+    last: Instant,
+    /// Messages dropped since the bucket was last full.
+    dropped: u64,
+    told: bool,
+}
+
+impl RateLimit {
+    fn new(rate: u32, burst: u32, now: Instant) -> Self {
+        let burst = f64::from(burst.max(1));
+        Self {
+            rate: f64::from(rate.max(1)),
+            burst,
+            tokens: burst,
+            last: now,
+            dropped: 0,
+            told: false,
+        }
+    }
+
+    fn admit(&mut self, now: Instant) -> Admit {
+        let dt = now.saturating_duration_since(self.last).as_secs_f64();
+        self.last = now;
+        self.tokens = (self.tokens + dt * self.rate).min(self.burst);
+        if self.tokens >= self.burst {
+            // The client has been calm for a whole burst: a new episode starts.
+            self.dropped = 0;
+            self.told = false;
+        }
+        if self.tokens >= 1.0 {
+            self.tokens -= 1.0;
+            return Admit::Accept;
+        }
+        self.dropped += 1;
+        // The burst is at least 1, so this is a whole number.
+        if self.dropped as f64 > self.burst * CLOSE_AFTER_BURSTS as f64 {
+            Admit::Close
+        } else if self.told {
+            Admit::Drop
+        } else {
+            self.told = true;
+            Admit::DropAndTell
+        }
+    }
+}
+
+/// What one connection needs to answer and log its messages.
+struct Session<'a> {
+    client: &'a Client,
+    tx: mpsc::Sender<Message>,
+    log: Option<Arc<SessionLog>>,
+    write_timeout: Duration,
+    counts: Counts,
+}
+
+impl Session<'_> {
+    /// Queues a message for the writer; false when the client is gone or stopped reading.
+    async fn send(&self, msg: &ServerMessage) -> bool {
+        matches!(
+            tokio::time::timeout(
+                self.write_timeout,
+                self.tx.send(Message::text(msg.encode()))
+            )
+            .await,
+            Ok(Ok(()))
+        )
+    }
+
+    /// Sends an error reply and logs it, summarised: what was asked (`request`: op and size,
+    /// never the payload), the code, and `logged` (the reply text when `None`).
+    async fn refuse(
+        &mut self,
+        request: Value,
+        code: ErrorCode,
+        message: String,
+        logged: Option<String>,
+    ) -> bool {
+        self.counts.refused += 1;
+        self.log_reply(request, code, logged.as_deref().unwrap_or(&message));
+        self.send(&error(code, message)).await
+    }
+
+    fn log_reply(&self, request: Value, code: ErrorCode, message: &str) {
+        if let Some(log) = &self.log {
+            log.record(
+                "server",
+                json!({
+                    "op": "error",
+                    "code": code,
+                    "message": clip(message, MAX_LOGGED_MESSAGE_CHARS),
+                    "to": self.client.json(),
+                    "request": request,
+                }),
+            );
+        }
+    }
+
+    /// Logs an accepted command in full (as the bridge decoded it: unknown fields dropped,
+    /// any `token` redacted) with who sent it.
+    fn log_command(&self, msg: &ClientMessage) {
+        let Some(log) = &self.log else { return };
+        let mut v = serde_json::to_value(msg).unwrap_or_else(|_| json!({ "op": op_name(msg) }));
+        redact_tokens(&mut v);
+        if let Value::Object(map) = &mut v {
+            map.insert("from".into(), self.client.json());
+        }
+        log.record(self.client.source(), v);
+    }
+
+    /// Answers one message; the role decides what is allowed. False when the client
+    /// stopped reading its replies.
+    async fn handle(&mut self, msg: ClientMessage, bytes: usize, services: &Services) -> bool {
+        let robot = &services.robot;
+        let role = self.client.role;
+        let op = op_name(&msg);
+        let request = json!({ "op": op, "bytes": bytes });
+        let operator_only = matches!(
+            msg,
+            ClientMessage::Move(_) | ClientMessage::Start | ClientMessage::Publish { .. }
+        );
+        if operator_only && role == Role::Observer {
+            let message = format!(
+                "observers are read-only: {op} refused; control needs the operator link with the token printed by tcpcal-bridge (stop is allowed to everyone)"
+            );
+            return self
+                .refuse(request, ErrorCode::Forbidden, message, None)
+                .await;
+        }
+        if matches!(
+            msg,
+            ClientMessage::Move(_)
+                | ClientMessage::Stop
+                | ClientMessage::Start
+                | ClientMessage::Publish { .. }
+        ) {
+            self.log_command(&msg);
+        }
+        match msg {
+            ClientMessage::Ping { id } => {
+                self.counts.ping += 1;
+                self.send(&ServerMessage::Pong { id }).await
+            }
+            ClientMessage::GetState => {
+                self.counts.get_state += 1;
+                self.send(&ServerMessage::State {
+                    state: robot.state(),
+                })
+                .await
+            }
+            ClientMessage::Hello { .. } => {
+                self.refuse(
+                    request,
+                    ErrorCode::BadMessage,
+                    "hello was already exchanged; send it once per connection".into(),
+                    None,
+                )
+                .await
+            }
+            ClientMessage::Move(req) => match robot.request_move(req) {
+                Ok(()) => true,
+                Err(r) => self.refuse(request, r.code, r.message, None).await,
+            },
+            ClientMessage::Stop => {
+                robot.stop();
+                if role == Role::Observer {
+                    let who = format!("observer {:?} at {}", self.client.name, self.client.peer);
+                    robot.update(|s| {
+                        s.message = format!(
+                            "stopped by {who}: override 0, no further moves until the operator sends start"
+                        );
+                    });
+                }
+                true
+            }
+            ClientMessage::Start => {
+                robot.start_moves();
+                true
+            }
+            ClientMessage::Publish { kind, data } => {
+                services.hub.publish(&ServerMessage::Event { kind, data });
+                true
+            }
+        }
+    }
+}
+
+/// The `op` of a client message.
+fn op_name(msg: &ClientMessage) -> &'static str {
+    match msg {
+        ClientMessage::Hello { .. } => "hello",
+        ClientMessage::Ping { .. } => "ping",
+        ClientMessage::Move(_) => "move",
+        ClientMessage::Stop => "stop",
+        ClientMessage::Start => "start",
+        ClientMessage::GetState => "get_state",
+        ClientMessage::Publish { .. } => "publish",
+    }
+}
+
+/// A decode error for the session log: what kind and where, never the client's text
+/// (serde quotes the offending value, which may be anything the client sent).
+fn decode_error_summary(e: &DecodeError) -> String {
+    match e {
+        DecodeError::TooLarge(_) => e.to_string(),
+        DecodeError::Invalid(j) => format!(
+            "not a valid tcpcal message ({:?} error at line {} column {})",
+            j.classify(),
+            j.line(),
+            j.column()
+        ),
+        DecodeError::UnknownOp(_) => "unknown op".into(),
+    }
 }
 
 async fn session_loop(
     ws: WebSocketStream<TcpStream>,
-    role: Role,
-    wanted_operator: bool,
-    sent_token: bool,
+    client: &Client,
+    greeting_info: Greeting,
     config: &Config,
     services: &Services,
-) -> Result<(), String> {
+) -> (Result<(), String>, Counts) {
     let robot = services.robot.clone();
+    let role = client.role;
     let (sink, mut stream) = ws.split();
     let (tx, rx) = mpsc::channel::<Message>(DIRECT_QUEUE);
     let binning = match role {
         Role::Operator => 1,
         Role::Observer => config.observer_binning.max(1),
+    };
+    let mut session = Session {
+        client,
+        tx,
+        log: services.hub.log().cloned(),
+        write_timeout: config.session.write_timeout,
+        counts: Counts::default(),
     };
     // Subscribe before queueing the greeting so nothing published in between is lost.
     let broadcast = services.hub.subscribe();
@@ -276,12 +629,17 @@ async fn session_loop(
             .unwrap_or_else(|| "none".into()),
     };
     let mut greeting = vec![hello];
-    if role == Role::Observer && sent_token {
-        let message = if wanted_operator {
+    if role == Role::Observer && greeting_info.sent_token {
+        let message = if greeting_info.wanted_operator {
             "another operator is connected: you are an observer (read-only)"
         } else {
             "wrong operator token: you are an observer (read-only)"
         };
+        session.log_reply(
+            json!({ "op": "hello", "bytes": greeting_info.hello_bytes }),
+            ErrorCode::Forbidden,
+            message,
+        );
         greeting.push(error(ErrorCode::Forbidden, message));
     }
     if let Some(cam) = &services.camera {
@@ -298,113 +656,143 @@ async fn session_loop(
         state: robot.state(),
     });
     for m in greeting {
-        let _ = tx.try_send(Message::text(m.encode()));
+        let _ = session.tx.try_send(Message::text(m.encode()));
     }
     let frames = services.camera.as_ref().map(|c| c.frames.clone());
-    let writer_task = tokio::spawn(writer(sink, rx, broadcast, frames, binning, robot.clone()));
-    let log = services.hub.log().cloned();
-    let source = match role {
-        Role::Operator => "operator",
-        Role::Observer => "observer",
-    };
+    let mut writer_task = tokio::spawn(writer(
+        sink,
+        rx,
+        broadcast,
+        frames,
+        binning,
+        robot.clone(),
+        config.session.write_timeout,
+    ));
+    let mut writer_done = false;
 
-    let mut result = Ok(());
-    while let Some(msg) = stream.next().await {
+    let now = Instant::now();
+    let mut limit = RateLimit::new(config.session.msgs_per_s, config.session.msg_burst, now);
+    let ping_every = config.session.ping_interval.max(Duration::from_millis(10));
+    let mut ping = tokio::time::interval_at(now + ping_every, ping_every);
+    ping.set_missed_tick_behavior(MissedTickBehavior::Delay);
+    let idle = tokio::time::sleep(config.session.idle_timeout);
+    tokio::pin!(idle);
+
+    let result = loop {
+        let next = tokio::select! {
+            m = stream.next() => m,
+            () = &mut idle => {
+                let why = format!(
+                    "nothing received for {} ms, not even a pong: disconnected as unresponsive",
+                    config.session.idle_timeout.as_millis()
+                );
+                let _ = session.tx.try_send(Message::Close(Some(CloseFrame {
+                    code: CloseCode::Away,
+                    reason: "no pong: the bridge closes an unresponsive connection".into(),
+                })));
+                break Err(why);
+            }
+            _ = ping.tick() => {
+                // A full queue means the writer is stuck; its write timeout ends the session.
+                let _ = session.tx.try_send(Message::Ping(Default::default()));
+                continue;
+            }
+            w = &mut writer_task => {
+                writer_done = true;
+                break Err(match w {
+                    Ok(Some(why)) => why,
+                    Ok(None) => "the connection's writer ended".into(),
+                    Err(e) => format!("the connection's writer failed: {e}"),
+                });
+            }
+        };
+        let Some(msg) = next else { break Ok(()) };
+        // Anything at all from the client, a pong included, shows it is alive.
+        idle.as_mut()
+            .reset(Instant::now() + config.session.idle_timeout);
         let msg = match msg {
             Ok(m) => m,
             Err(tokio_tungstenite::tungstenite::Error::Capacity(e)) => {
-                let _ = tx
-                    .send(Message::text(
-                        error(
-                            ErrorCode::TooLarge,
-                            format!("message refused: {e}; the connection is closed"),
-                        )
-                        .encode(),
-                    ))
+                let message = format!("message refused: {e}; the connection is closed");
+                session
+                    .refuse(json!({ "op": null }), ErrorCode::TooLarge, message, None)
                     .await;
-                break;
+                break Err(format!("message over the size limit: {e}"));
             }
-            Err(e) => {
-                result = Err(e.to_string());
-                break;
-            }
+            Err(e) => break Err(e.to_string()),
         };
-        let reply = match msg {
-            Message::Text(text) => {
-                let decoded = ClientMessage::decode(text.as_str());
-                if let (Some(log), Ok(_)) = (&log, &decoded) {
-                    log.record_text(source, text.as_str());
-                }
-                match decoded {
-                    Ok(m) => handle(m, role, services),
-                    Err(e) => Some(error(e.code(), e.to_string())),
-                }
-            }
-            Message::Binary(_) => Some(error(
-                ErrorCode::BadMessage,
-                "the bridge accepts no binary messages from clients",
-            )),
-            Message::Close(_) => break,
-            Message::Ping(_) | Message::Pong(_) | Message::Frame(_) => None,
-        };
-        if let Some(reply) = reply
-            && tx.send(Message::text(reply.encode())).await.is_err()
-        {
-            break;
+        if matches!(msg, Message::Close(_)) {
+            break Ok(());
         }
-    }
-    drop(tx);
-    // Let the writer flush what is queued, but never wait on a client that stopped reading.
-    let _ = tokio::time::timeout(std::time::Duration::from_secs(1), async {
-        let _ = (&mut { writer_task }).await;
-    })
-    .await;
-    result
-}
-
-/// Answers one message; the role decides what is allowed.
-fn handle(msg: ClientMessage, role: Role, services: &Services) -> Option<ServerMessage> {
-    let robot = &services.robot;
-    let op = match &msg {
-        ClientMessage::Move(_) => "move",
-        ClientMessage::Stop => "stop",
-        ClientMessage::Start => "start",
-        ClientMessage::Publish { .. } => "publish",
-        _ => "",
+        match limit.admit(Instant::now()) {
+            Admit::Accept => {}
+            Admit::Drop => {
+                session.counts.rate_limited += 1;
+                continue;
+            }
+            Admit::DropAndTell => {
+                session.counts.rate_limited += 1;
+                let message = format!(
+                    "too many messages: a client may send {} per second (bursts of {}); the bridge drops the excess unanswered until the client slows down",
+                    config.session.msgs_per_s, config.session.msg_burst
+                );
+                let request = json!({ "bytes": msg.len(), "rate_limited": true });
+                if !session
+                    .refuse(request, ErrorCode::Busy, message, None)
+                    .await
+                {
+                    break Err("the client stopped reading its replies".into());
+                }
+                continue;
+            }
+            Admit::Close => {
+                session.counts.rate_limited += 1;
+                let message = format!(
+                    "far too many messages (over {} per second): the connection is closed; reconnect and send fewer",
+                    config.session.msgs_per_s
+                );
+                let request = json!({ "bytes": msg.len(), "rate_limited": true });
+                session
+                    .refuse(request, ErrorCode::Busy, message, None)
+                    .await;
+                break Err("closed for sending far more messages than the rate limit".into());
+            }
+        }
+        let keep = match msg {
+            Message::Text(text) => match ClientMessage::decode(text.as_str()) {
+                Ok(m) => session.handle(m, text.len(), services).await,
+                Err(e) => {
+                    let request = json!({ "op": null, "bytes": text.len() });
+                    let logged = decode_error_summary(&e);
+                    session
+                        .refuse(request, e.code(), e.to_string(), Some(logged))
+                        .await
+                }
+            },
+            Message::Binary(b) => {
+                let request = json!({ "op": null, "binary": true, "bytes": b.len() });
+                let message = "the bridge accepts no binary messages from clients".to_string();
+                session
+                    .refuse(request, ErrorCode::BadMessage, message, None)
+                    .await
+            }
+            Message::Ping(_) | Message::Pong(_) | Message::Frame(_) | Message::Close(_) => true,
+        };
+        if !keep {
+            break Err("the client stopped reading its replies: disconnected as stalled".into());
+        }
     };
-    if !op.is_empty() && role == Role::Observer {
-        return Some(error(
-            ErrorCode::Forbidden,
-            format!(
-                "observers are read-only: {op} refused; control needs the operator link with the token printed by tcpcal-bridge"
-            ),
-        ));
+    let counts = std::mem::take(&mut session.counts);
+    drop(session);
+    // Let the writer flush what is queued, but never wait on a client that stopped reading.
+    if !writer_done
+        && tokio::time::timeout(Duration::from_secs(1), &mut writer_task)
+            .await
+            .is_err()
+    {
+        writer_task.abort();
     }
-    match msg {
-        ClientMessage::Ping { id } => Some(ServerMessage::Pong { id }),
-        ClientMessage::Hello { .. } => {
-            Some(error(ErrorCode::BadMessage, "hello was already exchanged"))
-        }
-        ClientMessage::GetState => Some(ServerMessage::State {
-            state: robot.state(),
-        }),
-        ClientMessage::Move(req) => robot
-            .request_move(req)
-            .err()
-            .map(|r| error(r.code, r.message)),
-        ClientMessage::Stop => {
-            robot.stop();
-            None
-        }
-        ClientMessage::Start => {
-            robot.start_moves();
-            None
-        }
-        ClientMessage::Publish { kind, data } => {
-            services.hub.publish(&ServerMessage::Event { kind, data });
-            None
-        }
-    }
+    (result, counts)
 }
 
 #[cfg(test)]

@@ -320,8 +320,8 @@ async fn observers_cannot_command_and_bad_input_is_refused_while_others_are_serv
     assert!(message.contains("wrong operator token"), "{message}");
 
     for (m, op_name) in [
+        // Stop is allowed to everyone (issue 12, item 8; tests/hardening_sessions.rs).
         (axes_move(1, state.axes_deg.unwrap()), "move"),
-        (ClientMessage::Stop, "stop"),
         (ClientMessage::Start, "start"),
         (
             ClientMessage::Publish {
@@ -341,7 +341,7 @@ async fn observers_cannot_command_and_bad_input_is_refused_while_others_are_serv
     }
     assert!(
         !b.services.robot.state().stopped,
-        "the observer's stop had no effect"
+        "the observer's commands had no effect"
     );
 
     // Malformed, unknown op, wrong fields, binary, oversized text: each refused, session kept.
