@@ -74,3 +74,21 @@ pub fn redact_tokens(value: &mut Value) {
         _ => {}
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn tokens_are_redacted_at_any_depth() {
+        let mut v = serde_json::json!({
+            "op": "event",
+            "data": {"token": "secret", "items": [{"Token": "secret"}, 1]},
+            "tokens": 3,
+        });
+        redact_tokens(&mut v);
+        assert!(!v.to_string().contains("secret"), "{v}");
+        assert_eq!(v["data"]["token"], REDACTED);
+        assert_eq!(v["tokens"], 3);
+    }
+}

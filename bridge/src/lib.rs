@@ -52,7 +52,7 @@ pub struct SessionLimits {
     /// How often the bridge sends a WebSocket Ping to each client, to learn that it is alive.
     pub ping_interval: Duration,
     /// A client that sends nothing (not even a Pong) for this long is disconnected; for the
-    /// operator that is a lost operator (pause, role freed).
+    /// operator that is a lost operator (pause, role freed). Keep it a few ping intervals.
     pub idle_timeout: Duration,
     /// Longest time one message to a client may take to be written; a client that stops
     /// reading is disconnected after it.

@@ -812,4 +812,33 @@ mod tests {
         assert!(!origin_allowed(Some("http://127.0.0.1:8081"), &allowed));
         assert!(!origin_allowed(Some("null"), &allowed));
     }
+
+    #[test]
+    fn rate_limit_accepts_a_burst_tells_once_then_closes() {
+        let t0 = Instant::now();
+        let mut limit = RateLimit::new(50, 100, t0);
+        assert!((0..100).all(|_| limit.admit(t0) == Admit::Accept));
+        assert_eq!(limit.admit(t0), Admit::DropAndTell);
+        assert!((0..999).all(|_| limit.admit(t0) == Admit::Drop));
+        assert_eq!(limit.admit(t0), Admit::Close);
+        // 20 ms later one message more is allowed; after 2 s of calm, a whole burst again.
+        let mut limit = RateLimit::new(50, 100, t0);
+        (0..101).for_each(|_| {
+            limit.admit(t0);
+        });
+        assert_eq!(limit.admit(t0 + Duration::from_millis(21)), Admit::Accept);
+        let calm = t0 + Duration::from_secs(3);
+        assert!((0..100).all(|_| limit.admit(calm) == Admit::Accept));
+        assert_eq!(
+            limit.admit(calm),
+            Admit::DropAndTell,
+            "a new episode is told again"
+        );
+    }
+
+    #[test]
+    fn clip_keeps_whole_characters() {
+        assert_eq!(clip("abc", 5), "abc");
+        assert_eq!(clip("äöüß", 2), "äö...");
+    }
 }

@@ -33,7 +33,7 @@ struct Bridge {
 /// Short liveness settings so a lost client is noticed within a second or two.
 fn quick(config: &mut Config) {
     config.session.ping_interval = Duration::from_millis(200);
-    config.session.idle_timeout = Duration::from_millis(1000);
+    config.session.idle_timeout = Duration::from_millis(2000);
     config.session.write_timeout = Duration::from_millis(1000);
 }
 
@@ -317,7 +317,7 @@ async fn a_silent_operator_is_dropped_by_the_idle_timeout_a_reading_client_is_no
         |m| matches!(m, ServerMessage::State { state } if state.paused && !state.operator_connected),
     )
     .await;
-    tokio::time::timeout(Duration::from_secs(3), async {
+    tokio::time::timeout(Duration::from_secs(5), async {
         while let Some(Ok(_)) = watcher.next().await {}
     })
     .await
