@@ -583,12 +583,14 @@ fn op_name(msg: &ClientMessage) -> &'static str {
 fn decode_error_summary(e: &DecodeError) -> String {
     match e {
         DecodeError::TooLarge(_) => e.to_string(),
-        DecodeError::Invalid(j) => format!(
-            "not a valid tcpcal message ({:?} error at line {} column {})",
-            j.classify(),
-            j.line(),
-            j.column()
-        ),
+        DecodeError::Invalid(j) => match j.classify() {
+            serde_json::error::Category::Syntax | serde_json::error::Category::Eof => format!(
+                "not JSON: syntax error at line {} column {}",
+                j.line(),
+                j.column()
+            ),
+            _ => "not a valid tcpcal message: a field is missing or has the wrong type".into(),
+        },
         DecodeError::UnknownOp(_) => "unknown op".into(),
     }
 }

@@ -409,18 +409,28 @@ async fn a_flooding_observer_cannot_fill_the_log_or_starve_the_operator() {
     let drain = tokio::spawn(async move {
         let mut busy = 0usize;
         let mut other_errors = 0usize;
-        while let Ok(Some(Ok(m))) = tokio::time::timeout(WAIT, stream.next()).await {
-            if let Message::Text(t) = m
-                && let Ok(ServerMessage::Error { code, .. }) = ServerMessage::decode(t.as_str())
-            {
-                if code == ErrorCode::Busy {
-                    busy += 1;
-                } else {
-                    other_errors += 1;
+        let mut reset = false;
+        loop {
+            match tokio::time::timeout(WAIT, stream.next()).await {
+                Ok(Some(Ok(Message::Text(t)))) => {
+                    if let Ok(ServerMessage::Error { code, .. }) = ServerMessage::decode(t.as_str())
+                    {
+                        if code == ErrorCode::Busy {
+                            busy += 1;
+                        } else {
+                            other_errors += 1;
+                        }
+                    }
                 }
+                Ok(Some(Ok(_))) => {}
+                Ok(Some(Err(_))) => {
+                    reset = true;
+                    break;
+                }
+                Ok(None) | Err(_) => break,
             }
         }
-        (busy, other_errors)
+        (busy, other_errors, reset)
     });
     let pad = "x".repeat(4000);
     let flood = tokio::spawn(async move {
@@ -442,7 +452,7 @@ async fn a_flooding_observer_cannot_fill_the_log_or_starve_the_operator() {
         .await
         .expect("the flood ends")
         .unwrap();
-    let (busy, other_errors) = tokio::time::timeout(Duration::from_secs(60), drain)
+    let (busy, other_errors, reset) = tokio::time::timeout(Duration::from_secs(60), drain)
         .await
         .expect("the flooder's connection ends")
         .unwrap();
@@ -454,9 +464,23 @@ async fn a_flooding_observer_cannot_fill_the_log_or_starve_the_operator() {
         grown < 64 * 1024,
         "10k padded get_state wrote {grown} bytes of session log"
     );
+    // Closing on a client with unread bytes in flight resets the socket, which may discard
+    // the replies before the client reads them; the log shows what the bridge sent.
     assert!(
-        busy >= 1,
-        "the flooder is told once that it is rate-limited"
+        busy >= 1 || reset,
+        "the flooder is told that it is rate-limited"
+    );
+    let told = log_records(&dir)
+        .iter()
+        .filter(|r| {
+            r["msg"]["op"] == "error"
+                && r["msg"]["code"] == "busy"
+                && r["msg"]["to"]["client"] == "flooder"
+        })
+        .count();
+    assert!(
+        (1..=2).contains(&told),
+        "told the flooder {told} times (once, and once more when closing)"
     );
     assert!(
         busy + other_errors <= 3,
