@@ -26,6 +26,9 @@ pub use hub::Hub;
 pub use link::{LinkConfig, Robot, RobotEndpoint};
 pub use tcpcal_robot::MotionConfig;
 
+/// How long shutting down waits for the move in flight to be cancelled and reported.
+pub const SHUTDOWN_MOVE_WAIT: Duration = Duration::from_secs(3);
+
 /// How long a client may take to send its request head or its hello.
 pub const REQUEST_TIMEOUT: Duration = Duration::from_secs(10);
 
@@ -55,8 +58,40 @@ pub struct Config {
     /// Most connections (HTTP and WebSocket) served at once; more are refused with 503.
     pub max_connections: usize,
     /// How long one write to a client may block before the client counts as not reading
-    /// and is dropped (HTTP responses; available to WebSocket sessions too).
+    /// and is dropped (HTTP responses; WebSocket sessions have their own in `session`).
     pub write_timeout: Duration,
+    /// Liveness, write timeout and rate limit of each WebSocket client.
+    pub session: SessionLimits,
+}
+
+/// How long the bridge waits on a WebSocket client and how much it lets one send: a client
+/// that stalls or floods must not hold the operator role or make the bridge do unbounded work.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SessionLimits {
+    /// How often the bridge sends a WebSocket Ping to each client, to learn that it is alive.
+    pub ping_interval: Duration,
+    /// A client that sends nothing (not even a Pong) for this long is disconnected; for the
+    /// operator that is a lost operator (pause, role freed). Keep it a few ping intervals.
+    pub idle_timeout: Duration,
+    /// Longest time one message to a client may take to be written; a client that stops
+    /// reading is disconnected after it.
+    pub write_timeout: Duration,
+    /// Messages per second each client may send on average (token bucket refill).
+    pub msgs_per_s: u32,
+    /// Messages each client may send at once above the average (token bucket size).
+    pub msg_burst: u32,
+}
+
+impl Default for SessionLimits {
+    fn default() -> Self {
+        Self {
+            ping_interval: Duration::from_secs(5),
+            idle_timeout: Duration::from_secs(15),
+            write_timeout: Duration::from_secs(10),
+            msgs_per_s: 50,
+            msg_burst: 100,
+        }
+    }
 }
 
 impl Config {
@@ -70,6 +105,7 @@ impl Config {
             observer_binning: camera::DEFAULT_OBSERVER_BINNING,
             max_connections: DEFAULT_MAX_CONNECTIONS,
             write_timeout: DEFAULT_WRITE_TIMEOUT,
+            session: SessionLimits::default(),
         }
     }
 }
@@ -271,12 +307,27 @@ pub async fn serve(
 /// `{"op":"bridge_stopped","signal":..}` and makes the session log durable on disk.
 /// `signal` names what stopped it (`SIGTERM`, `SIGINT`).
 pub async fn shutdown(services: &Services, signal: &str) {
+    // The move in flight is cancelled on the controller and its result published (and
+    // logged) before the bridge goes; an unattended robot does not finish it.
+    let was_moving = services.robot.is_busy();
+    let reported = services.robot.shutdown(SHUTDOWN_MOVE_WAIT).await;
+    if !reported {
+        eprintln!(
+            "the move in flight did not report its end within {} s: look at the robot and the pendant",
+            SHUTDOWN_MOVE_WAIT.as_secs()
+        );
+    }
     let Some(log) = services.hub.log().cloned() else {
         return;
     };
     log.record(
         "bridge",
-        serde_json::json!({ "op": "bridge_stopped", "signal": signal }),
+        serde_json::json!({
+            "op": "bridge_stopped",
+            "signal": signal,
+            "move_in_flight": was_moving,
+            "move_reported": reported,
+        }),
     );
     let dir = log.dir().display().to_string();
     match tokio::task::spawn_blocking(move || log.flush()).await {

@@ -246,6 +246,7 @@ async fn run(args: Args) -> Result<(), String> {
         observer_binning: args.observer_binning,
         max_connections: args.max_connections,
         write_timeout: tcpcal_bridge::DEFAULT_WRITE_TIMEOUT,
+        session: tcpcal_bridge::SessionLimits::default(),
     });
     println!(
         "tcpcal-bridge {} listening on http://{addr}/",

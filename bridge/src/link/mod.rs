@@ -270,6 +270,8 @@ pub struct Robot {
     jobs: mpsc::Sender<Job>,
     state: watch::Sender<RobotState>,
     stopped: watch::Sender<bool>,
+    /// The bridge is shutting down: the move in flight is cancelled (not the override).
+    shutting_down: watch::Sender<bool>,
     busy: AtomicBool,
     check: MotionCheck,
     start_tolerance_deg: f64,
@@ -458,10 +460,12 @@ impl Robot {
         let (jobs_tx, jobs_rx) = mpsc::channel(1);
         let (state_tx, _) = watch::channel(initial_state());
         let (stop_tx, stop_rx) = watch::channel(false);
+        let (shutdown_tx, shutdown_rx) = watch::channel(false);
         let robot = Arc::new(Self {
             jobs: jobs_tx,
             state: state_tx,
             stopped: stop_tx,
+            shutting_down: shutdown_tx,
             busy: AtomicBool::new(false),
             check: MotionCheck::new(motion),
             start_tolerance_deg: link.start_tolerance_deg,
@@ -477,6 +481,7 @@ impl Robot {
             robot: Arc::downgrade(&robot),
             jobs: jobs_rx,
             stop: stop_rx,
+            shutting_down: shutdown_rx,
             resume_override: None,
             applied_stop: false,
             in_flight: None,
@@ -537,6 +542,21 @@ impl Robot {
     /// True while a move is on its way to or on the controller.
     pub fn is_busy(&self) -> bool {
         self.busy.load(Ordering::SeqCst)
+    }
+
+    /// The bridge is stopping: the move in flight is cancelled on the controller (the
+    /// override stays as it is) and its result reported; waits for it up to `wait`.
+    /// Returns false when the move's end could not be learnt in time.
+    pub async fn shutdown(&self, wait: Duration) -> bool {
+        self.shutting_down.send_replace(true);
+        let deadline = Instant::now() + wait;
+        while self.is_busy() {
+            if Instant::now() >= deadline {
+                return false;
+            }
+            tokio::time::sleep(Duration::from_millis(20)).await;
+        }
+        true
     }
 
     fn reject(&self, id: u64, message: String) -> Refusal {
@@ -666,6 +686,7 @@ struct Actor {
     robot: std::sync::Weak<Robot>,
     jobs: mpsc::Receiver<Job>,
     stop: watch::Receiver<bool>,
+    shutting_down: watch::Receiver<bool>,
     /// `$OV_PRO` before `stop` set it to 0.
     resume_override: Option<i32>,
     /// Whether the controller's override reflects the current stop request.
@@ -800,6 +821,9 @@ impl Actor {
     /// can resume, and the state is read again.
     async fn apply_stop(&mut self, conn: &mut Conn) -> Result<(), LinkError> {
         let stopped = *self.stop.borrow_and_update();
+        if *self.shutting_down.borrow() && !stopped {
+            self.cancel_in_flight(conn).await?;
+        }
         if stopped {
             if !self.applied_stop {
                 let ov = conn.read_int(names::OV_PRO).await?;
@@ -810,19 +834,7 @@ impl Actor {
                 self.applied_stop = true;
                 self.set_state(|s| s.override_pct = Some(0));
             }
-            if let Some(mut f) = self.in_flight
-                && f.flag_sent
-                && !f.abort_sent
-            {
-                match conn.write(names::ABORT, "TRUE".into()).await {
-                    Ok(()) => {}
-                    Err(LinkError::Refused(_)) => self.held_seq = Some(f.seq),
-                    Err(e) => return Err(e),
-                }
-                f.abort_sent = true;
-                self.in_flight = Some(f);
-            }
-            return Ok(());
+            return self.cancel_in_flight(conn).await;
         }
         if !self.applied_stop && self.resume_override.is_none() {
             return Ok(());
@@ -856,6 +868,24 @@ impl Actor {
             LinkState::Connected,
             "moves allowed: the controller's state was read again; nothing resumes, send a new move".into(),
         );
+        Ok(())
+    }
+
+    /// Writes `TCPCAL_ABORT` = TRUE once for the move in flight, if its flag was sent. A
+    /// `tcpcal.src` without the variable leaves the move held (`held_seq`).
+    async fn cancel_in_flight(&mut self, conn: &mut Conn) -> Result<(), LinkError> {
+        if let Some(mut f) = self.in_flight
+            && f.flag_sent
+            && !f.abort_sent
+        {
+            match conn.write(names::ABORT, "TRUE".into()).await {
+                Ok(()) => {}
+                Err(LinkError::Refused(_)) => self.held_seq = Some(f.seq),
+                Err(e) => return Err(e),
+            }
+            f.abort_sent = true;
+            self.in_flight = Some(f);
+        }
         Ok(())
     }
 
@@ -1099,7 +1129,7 @@ impl Actor {
             );
             return self.abandon(conn, MoveOutcome::Rejected, message).await;
         }
-        if *self.stop.borrow() {
+        if *self.stop.borrow() || *self.shutting_down.borrow() {
             let message = format!("move {id} was stopped before it started; nothing moved");
             return self.abandon(conn, MoveOutcome::Stopped, message).await;
         }
@@ -1202,7 +1232,9 @@ impl Actor {
             Ending::Finished(status::ABORTED) => (
                 MoveOutcome::Stopped,
                 status::ABORTED,
-                format!("move {id} was cancelled by stop; {reached}; it will not resume{relinked}"),
+                format!(
+                    "move {id} was cancelled (stop, or the bridge shutting down); {reached}; it will not resume{relinked}"
+                ),
             ),
             Ending::Finished(code) => (
                 MoveOutcome::Refused,
