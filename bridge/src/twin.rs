@@ -10,9 +10,10 @@ use serde_json::json;
 use tcpcal_geometry::KukaFrame;
 use tcpcal_robot::{HOME, JointLimits, inverse};
 use tcpcal_sim::camera::{CameraModel, ToolModel, default_flange_pose};
+use tcpcal_sim::controller::names;
 use tcpcal_sim::controller::{Controller, ControllerConfig};
 use tcpcal_sim::kr10::Kr10Model;
-use tcpcal_sim::kvp::{Reply, Request};
+use tcpcal_sim::kvp::{self, Command, Reply, Request};
 
 /// How often the twin's clock advances the controller.
 const TICK: Duration = Duration::from_millis(5);
@@ -26,6 +27,9 @@ pub struct Twin {
     pub camera: CameraModel,
     /// Fault injection: the link fails right after the next write of `TCPCAL_GO`.
     link_drop_after_go: AtomicBool,
+    /// Fault injection: `TCPCAL_ABORT` is unknown, as on a controller with an older
+    /// `tcpcal.src`.
+    without_abort: AtomicBool,
 }
 
 impl std::fmt::Debug for Twin {
@@ -61,6 +65,7 @@ impl Twin {
             tool,
             camera: CameraModel::default_cell(),
             link_drop_after_go: AtomicBool::new(false),
+            without_abort: AtomicBool::new(false),
         })
     }
 
@@ -101,7 +106,28 @@ impl Twin {
 
     /// Answers one KUKAVARPROXY request, as the controller's KUKAVARPROXY would.
     pub fn handle(&self, request: &Request) -> Reply {
+        if self.without_abort.load(Ordering::SeqCst)
+            && request.name.eq_ignore_ascii_case(names::ABORT)
+        {
+            let mode = match request.command {
+                Command::Read => kvp::MODE_READ,
+                Command::Write(_) => kvp::MODE_WRITE,
+            };
+            return Reply::failure(request.msg_id, mode, "");
+        }
         self.lock().handle(request)
+    }
+
+    /// Fault injection for tests: the controller runs an older `tcpcal.src` without
+    /// `TCPCAL_ABORT` (reads and writes of it fail, as KUKAVARPROXY answers unknown names).
+    pub fn emulate_controller_without_abort(&self) {
+        self.without_abort.store(true, Ordering::SeqCst);
+    }
+
+    /// Fault injection for tests: the operator restarts `tcpcal.src` on the pendant (a
+    /// move in flight stops where it is and is dropped; status READY).
+    pub fn restart_program(&self) {
+        self.lock().restart_program();
     }
 
     /// The flange pose the robot really has (with repeatability noise), base frame.

@@ -1,0 +1,247 @@
+//! Shared by the bridge's integration tests: a bridge on 127.0.0.1 around given services,
+//! WebSocket clients, waiting for messages, and `tcpcal krc-sim` processes.
+#![allow(clippy::unwrap_used, clippy::expect_used, dead_code)]
+
+use std::io::{BufRead, BufReader};
+use std::net::SocketAddr;
+use std::path::PathBuf;
+use std::process::{Child, Command, Stdio};
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+use futures_util::{SinkExt, StreamExt};
+use tcpcal_bridge::{Config, Services, serve};
+use tcpcal_protocol::{
+    ClientMessage, LinkState, MoveOutcome, PROTOCOL_VERSION, RobotState, ServerMessage,
+};
+use tokio_tungstenite::tungstenite::Message;
+
+/// Operator token of the test bridges.
+pub const TOKEN: &str = "common-test-token";
+/// Longest wait for any expected message.
+pub const WAIT: Duration = Duration::from_secs(60);
+
+/// A WebSocket client.
+pub type Ws =
+    tokio_tungstenite::WebSocketStream<tokio_tungstenite::MaybeTlsStream<tokio::net::TcpStream>>;
+
+/// A bridge serving `services` on an ephemeral port; dropped, it stops accepting.
+pub struct Bridge {
+    pub addr: SocketAddr,
+    pub services: Services,
+    _stop: tokio::sync::oneshot::Sender<()>,
+}
+
+/// Serves `services` on 127.0.0.1:0 with the test token.
+pub async fn serve_services(services: Services) -> Bridge {
+    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+    let addr = listener.local_addr().unwrap();
+    let config = Config::new(
+        PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../web"),
+        TOKEN.into(),
+    );
+    let (tx, rx) = tokio::sync::oneshot::channel::<()>();
+    tokio::spawn(serve(listener, Arc::new(config), services.clone(), async {
+        let _ = rx.await;
+    }));
+    Bridge {
+        addr,
+        services,
+        _stop: tx,
+    }
+}
+
+/// Connects and sends the hello (with the operator token when given).
+pub async fn connect(addr: SocketAddr, token: Option<&str>) -> Ws {
+    let (mut ws, _) = tokio_tungstenite::connect_async(format!("ws://{addr}/ws"))
+        .await
+        .unwrap();
+    let hello = ClientMessage::Hello {
+        protocol_version: PROTOCOL_VERSION,
+        token: token.map(String::from),
+        client: "test".into(),
+    };
+    ws.send(Message::text(hello.encode())).await.unwrap();
+    ws
+}
+
+/// The next text message that `pred` accepts (others are skipped).
+pub async fn wait_for(ws: &mut Ws, mut pred: impl FnMut(&ServerMessage) -> bool) -> ServerMessage {
+    tokio::time::timeout(WAIT, async {
+        loop {
+            if let Message::Text(t) = ws.next().await.expect("open").expect("ok") {
+                let m = ServerMessage::decode(t.as_str()).expect("decode");
+                if pred(&m) {
+                    return m;
+                }
+            }
+        }
+    })
+    .await
+    .expect("expected message in time")
+}
+
+/// Sends one client message.
+pub async fn send(ws: &mut Ws, m: &ClientMessage) {
+    ws.send(Message::text(m.encode())).await.unwrap();
+}
+
+/// Asks for the state until the link is connected, the axes known and nothing moves.
+pub async fn idle_state(ws: &mut Ws) -> RobotState {
+    loop {
+        send(ws, &ClientMessage::GetState).await;
+        if let ServerMessage::State { state } =
+            wait_for(ws, |m| matches!(m, ServerMessage::State { .. })).await
+            && state.link == LinkState::Connected
+            && state.axes_deg.is_some()
+            && !state.moving
+        {
+            return state;
+        }
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+}
+
+/// What a move result says.
+#[derive(Debug, Clone)]
+pub struct Finished {
+    pub outcome: MoveOutcome,
+    pub message: String,
+    pub axes_deg: Option<[f64; 6]>,
+    pub pose: Option<tcpcal_protocol::KukaFrame>,
+}
+
+/// Waits for the result of move `want`.
+pub async fn result_of(ws: &mut Ws, want: u64) -> Finished {
+    match wait_for(
+        ws,
+        |m| matches!(m, ServerMessage::MoveResult { id, .. } if *id == want),
+    )
+    .await
+    {
+        ServerMessage::MoveResult {
+            outcome,
+            message,
+            axes_deg,
+            pose,
+            ..
+        } => Finished {
+            outcome,
+            message,
+            axes_deg,
+            pose,
+        },
+        _ => unreachable!(),
+    }
+}
+
+/// Waits for `move_started` of move `want`: (seq, from axes, checked target axes).
+pub async fn started(ws: &mut Ws, want: u64) -> (i32, [f64; 6], [f64; 6]) {
+    match wait_for(
+        ws,
+        |m| matches!(m, ServerMessage::MoveStarted { request, .. } if request.id == want),
+    )
+    .await
+    {
+        ServerMessage::MoveStarted {
+            seq,
+            from_axes_deg,
+            axes_deg,
+            ..
+        } => (
+            seq,
+            from_axes_deg.expect("from axes"),
+            axes_deg.expect("checked axes"),
+        ),
+        _ => unreachable!(),
+    }
+}
+
+/// The `tcpcal` binary: `TCPCAL_BIN`, else this target directory (built by `cargo test
+/// --workspace`), else built here into a separate target directory.
+pub fn tcpcal_bin() -> PathBuf {
+    if let Some(p) = std::env::var_os("TCPCAL_BIN") {
+        return PathBuf::from(p);
+    }
+    let exe = std::env::current_exe().unwrap();
+    let profile_dir = exe.parent().and_then(|d| d.parent()).unwrap().to_path_buf();
+    let here = profile_dir.join("tcpcal");
+    if here.is_file() {
+        return here;
+    }
+    // Not built yet: build it into its own target directory (this one is locked by the
+    // running `cargo test`).
+    let target = profile_dir.join("krc-sim-build");
+    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+    let status = Command::new(cargo)
+        .args([
+            "build",
+            "-p",
+            "tcpcal-cli",
+            "--bin",
+            "tcpcal",
+            "--target-dir",
+        ])
+        .arg(&target)
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .status()
+        .expect("cargo build tcpcal");
+    assert!(status.success(), "cannot build tcpcal");
+    target.join("debug/tcpcal")
+}
+
+/// One `tcpcal krc-sim` process; its stdout lines go to `log`.
+pub fn spawn_sim(
+    bin: &PathBuf,
+    listen: &str,
+    extra: &[&str],
+    log: &Arc<Mutex<Vec<String>>>,
+) -> (Child, SocketAddr) {
+    let mut child = Command::new(bin)
+        .args(["krc-sim", "--listen", listen, "--noise-mm", "0"])
+        .args(extra)
+        .stdout(Stdio::piped())
+        .spawn()
+        .expect("start tcpcal krc-sim");
+    let out = child.stdout.take().unwrap();
+    let (tx, rx) = std::sync::mpsc::channel();
+    let log = log.clone();
+    std::thread::spawn(move || {
+        let mut tx = Some(tx);
+        for line in BufReader::new(out).lines().map_while(Result::ok) {
+            if let Some(rest) = line.split("listening on ").nth(1)
+                && let Some(t) = tx.take()
+            {
+                let addr = rest
+                    .split_whitespace()
+                    .next()
+                    .unwrap_or_default()
+                    .to_string();
+                let _ = t.send(addr);
+            }
+            log.lock().unwrap().push(line);
+        }
+    });
+    let addr = rx
+        .recv_timeout(Duration::from_secs(30))
+        .expect("krc-sim says where it listens");
+    (child, addr.parse().expect("address"))
+}
+
+/// The executed moves in a krc-sim log: (from axes, to axes) per `move seq=` line.
+pub fn sim_moves(log: &Arc<Mutex<Vec<String>>>) -> Vec<([f64; 6], [f64; 6])> {
+    let parse = |s: &str| -> [f64; 6] {
+        let v: Vec<f64> = s.split_whitespace().map(|x| x.parse().unwrap()).collect();
+        [v[0], v[1], v[2], v[3], v[4], v[5]]
+    };
+    log.lock()
+        .unwrap()
+        .iter()
+        .filter(|l| l.starts_with("move seq="))
+        .map(|l| {
+            let from = l.split("axes [").nth(1).unwrap().split(']').next().unwrap();
+            let to = l.split("-> [").nth(1).unwrap().split(']').next().unwrap();
+            (parse(from), parse(to))
+        })
+        .collect()
+}
