@@ -20,6 +20,10 @@ const TOKEN: &str = "bench-operator-token";
 const WIDTH: u32 = 2048;
 const FPS: f64 = 25.0;
 const PING_EVERY: Duration = Duration::from_millis(100);
+/// Stalled observers connected at once after the main run (issue 12: memory stays bounded).
+const STALLED_MANY: usize = 200;
+/// How long they stay connected before the memory is read.
+const STALLED_HOLD: Duration = Duration::from_secs(5);
 
 fn unix_us() -> u64 {
     SystemTime::now()
@@ -151,14 +155,8 @@ async fn main() {
     let seconds: u64 = get("--seconds").and_then(|s| s.parse().ok()).unwrap_or(60);
 
     let mut child = Command::new(&bridge)
-        .args([
-            "--listen",
-            "127.0.0.1:0",
-            "--web-dir",
-            &web_dir,
-            "--token",
-            TOKEN,
-        ])
+        .args(["--listen", "127.0.0.1:0", "--web-dir", &web_dir])
+        .env("TCPCAL_TOKEN", TOKEN)
         .args([
             "--camera",
             &format!("pattern:{WIDTH}x{WIDTH}"),
@@ -191,6 +189,16 @@ async fn main() {
     let mut obs = obs.await.expect("observer");
     let (hwm_kib, rss_kib) = peak_memory_kib(child.id());
     drop(stalled);
+    // Many observers that stop reading while full frames stream: each may cost at most
+    // one frame in flight plus its socket buffers until the write timeout drops it.
+    let before_kib = peak_memory_kib(child.id()).1;
+    let mut many = Vec::with_capacity(STALLED_MANY);
+    for _ in 0..STALLED_MANY {
+        many.push(connect(&addr, None).await);
+    }
+    tokio::time::sleep(STALLED_HOLD).await;
+    let with_many_kib = peak_memory_kib(child.id()).1;
+    drop(many);
     let _ = child.kill();
     let _ = child.wait();
 
@@ -218,6 +226,15 @@ async fn main() {
         "bridge memory: peak resident {:.1} MiB (VmHWM), at the end {:.1} MiB",
         hwm_kib as f64 / 1024.0,
         rss_kib as f64 / 1024.0
+    );
+    let grown_kib = with_many_kib.saturating_sub(before_kib);
+    println!(
+        "{STALLED_MANY} stalled observers for {} s: resident {:.1} -> {:.1} MiB, {:.0} KiB per stalled observer ({:.2} of the 1.2 MB each measured before issue 12)",
+        STALLED_HOLD.as_secs(),
+        before_kib as f64 / 1024.0,
+        with_many_kib as f64 / 1024.0,
+        grown_kib as f64 / STALLED_MANY as f64,
+        grown_kib as f64 * 1024.0 / STALLED_MANY as f64 / 1.2e6
     );
     let op_fps = op.frames as f64 / measured;
     if op_fps < FPS * 0.9 {

@@ -628,3 +628,25 @@ async fn stop_without_abort_support_keeps_the_move_held_until_the_program_is_res
     tokio::time::sleep(Duration::from_millis(300)).await;
     assert_eq!(twin.true_flange(), held, "the dropped move resumed");
 }
+
+/// Found while testing item 8: `start` wrote the override saved at `stop` back over one the
+/// pendant operator had set in between.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn start_keeps_an_override_set_on_the_pendant_while_stopped() {
+    let twin = Twin::new(10);
+    let b = twin_bridge(twin.clone()).await;
+    let mut op = connect(b.addr, Some(TOKEN)).await;
+    idle_state(&mut op).await;
+    send(&mut op, &ClientMessage::Stop).await;
+    wait_for(&mut op, |m| {
+        matches!(m, ServerMessage::State { state } if state.stopped && state.override_pct == Some(0))
+    })
+    .await;
+    twin_call(&twin, names::OV_PRO, Command::Write("30".into()));
+    send(&mut op, &ClientMessage::Start).await;
+    wait_for(&mut op, |m| {
+        matches!(m, ServerMessage::State { state } if !state.stopped && state.override_pct.is_some_and(|o| o > 0))
+    })
+    .await;
+    assert_eq!(twin_call(&twin, names::OV_PRO, Command::Read), "30");
+}

@@ -23,9 +23,10 @@ function required(name) {
 /** Starts tcpcal-bridge on 127.0.0.1 with a free port; resolves to { url, token, proc, stop() }. */
 export async function startBridge(extraArgs = [], listen = '127.0.0.1:0') {
   const token = 'e2e-operator-token';
+  // The token goes through the environment, not the command line (visible in /proc).
   const proc = spawn(required('TCPCAL_BRIDGE'), [
-    '--listen', listen, '--web-dir', required('TCPCAL_WEB_DIR'), '--token', token, ...extraArgs,
-  ], { stdio: ['ignore', 'pipe', 'pipe'] });
+    '--listen', listen, '--web-dir', required('TCPCAL_WEB_DIR'), ...extraArgs,
+  ], { stdio: ['ignore', 'pipe', 'pipe'], env: { ...process.env, TCPCAL_TOKEN: token } });
   let log = '';
   proc.stderr.on('data', (d) => { log += d; });
   const url = await new Promise((resolve, reject) => {

@@ -859,7 +859,11 @@ impl Actor {
             self.held_seq = None;
         }
         if let Some(ov) = self.resume_override.take() {
-            conn.write(names::OV_PRO, ov.to_string()).await?;
+            // Restore only the bridge's own 0: an override someone set on the pendant while
+            // stopped is theirs to keep.
+            if conn.read_int(names::OV_PRO).await? == 0 {
+                conn.write(names::OV_PRO, ov.to_string()).await?;
+            }
         }
         self.applied_stop = false;
         let snap = self.snapshot(conn).await?;
