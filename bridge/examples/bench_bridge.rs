@@ -24,6 +24,8 @@ const PING_EVERY: Duration = Duration::from_millis(100);
 const STALLED_MANY: usize = 200;
 /// How long they stay connected before the memory is read.
 const STALLED_HOLD: Duration = Duration::from_secs(5);
+/// Further wait, beyond the bridge's 10 s write timeout, before the memory is read again.
+const STALLED_DROPPED_AFTER: Duration = Duration::from_secs(12);
 
 fn unix_us() -> u64 {
     SystemTime::now()
@@ -198,6 +200,9 @@ async fn main() {
     }
     tokio::time::sleep(STALLED_HOLD).await;
     let with_many_kib = peak_memory_kib(child.id()).1;
+    // The bridge's write timeout drops them; their memory must come back.
+    tokio::time::sleep(STALLED_DROPPED_AFTER).await;
+    let after_kib = peak_memory_kib(child.id()).1;
     drop(many);
     let _ = child.kill();
     let _ = child.wait();
@@ -235,6 +240,12 @@ async fn main() {
         with_many_kib as f64 / 1024.0,
         grown_kib as f64 / STALLED_MANY as f64,
         grown_kib as f64 * 1024.0 / STALLED_MANY as f64 / 1.2e6
+    );
+    println!(
+        "{} s later (the write timeout drops stalled clients): resident {:.1} MiB ({:.2} of before they connected)",
+        STALLED_DROPPED_AFTER.as_secs(),
+        after_kib as f64 / 1024.0,
+        after_kib as f64 / before_kib.max(1) as f64
     );
     let op_fps = op.frames as f64 / measured;
     if op_fps < FPS * 0.9 {
