@@ -10,6 +10,8 @@ fn main() -> Result<(), String> {
     } else {
         StudyKind::Accuracy
     };
+    // A developer tool timing itself natively: the pure-crate clock ban is for library code.
+    #[allow(clippy::disallowed_methods)]
     let t0 = std::time::Instant::now();
     let cfg = twin_config(kind, seed, 2048);
     let mut twin = Twin::new(cfg).map_err(|e| e.to_string())?;

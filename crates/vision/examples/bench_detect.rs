@@ -21,6 +21,8 @@ fn main() {
     let args: Vec<String> = std::env::args().collect();
     let n: u64 = args.get(1).and_then(|s| s.parse().ok()).unwrap_or(10);
     let out_dir = args.get(2);
+    // A developer tool timing itself natively: the pure-crate clock ban is for library code.
+    #[allow(clippy::disallowed_methods)]
     let render_start = Instant::now();
     let images: Vec<_> = (0..n)
         .map(|k| random_tool_image(SIDE, SIDE, 7000 + k, &RandomRanges::default()))
@@ -49,6 +51,8 @@ fn main() {
     }
     // Reset the peak-RSS counter (Linux), so the figure below covers detection, not rendering.
     let _ = std::fs::write("/proc/self/clear_refs", "5");
+    // A developer tool timing itself natively: the pure-crate clock ban is for library code.
+    #[allow(clippy::disallowed_methods)]
     let start = Instant::now();
     for _ in 0..ROUNDS {
         for t in &images {

@@ -2,15 +2,17 @@
 //!
 //! - `cargo xtask run [BRIDGE ARGS]`: installs what is missing, builds the wasm app,
 //!   starts `tcpcal-bridge` on the digital twin and prints the URL.
-//! - `cargo xtask test`: installs what is missing and runs every test: native,
-//!   wasm in headless Chromium, browser end-to-end.
-//! - `cargo xtask check`: formatting and clippy, natively and for wasm32.
+//! - `cargo xtask test`: runs `cargo xtask check`, installs what is missing and runs every
+//!   test: native, wasm in headless Chromium, browser end-to-end.
+//! - `cargo xtask check`: the pure crates' clippy.toml, formatting and clippy, natively and
+//!   for wasm32.
 //! - `cargo xtask bench NAME`: benchmarks that print ratios against a reference.
 
 mod bench_bridge;
 mod bench_vision;
 mod gige;
 mod install;
+mod lints;
 mod steps;
 
 use std::path::{Path, PathBuf};

@@ -160,8 +160,10 @@ fn wasm_suites(root: &Path) -> Result<Vec<(String, PathBuf)>, String> {
     Ok(suites)
 }
 
-/// `cargo xtask test`: every test there is; fails if any part fails or runs no test.
+/// `cargo xtask test`: `cargo xtask check` first (CI runs this, so style and lints are
+/// enforced there), then every test there is; fails if any part fails or runs no test.
 pub fn test(root: &Path) -> Result<(), String> {
+    check(root)?;
     let t = phase("install what is missing");
     install::wasm_target()?;
     install::wasm_bindgen_cli(root)?;
@@ -279,9 +281,13 @@ fn tap_count(out: &str, key: &str) -> usize {
         .unwrap_or(0)
 }
 
-/// `cargo xtask check`: what CI would reject on style: fmt, clippy native and wasm32.
+/// `cargo xtask check`: what CI would reject on style: the pure crates' clippy.toml, fmt,
+/// clippy native and wasm32.
 pub fn check(root: &Path) -> Result<(), String> {
     install::wasm_target()?;
+    let t = phase("pure crates' clippy.toml");
+    crate::lints::check_pure_configs(root)?;
+    phase_done("pure crates' clippy.toml", t);
     let t = phase("cargo fmt --check");
     run_cmd(
         cargo()
