@@ -1,10 +1,11 @@
 //! What goes in and out of the procedure: requests, observations, progress, the result
 //! and the typed failures.
 
-use serde::{Deserialize, Serialize};
+use serde::{Deserialize, Deserializer, Serialize, Serializer};
+use tcpcal_calib::CalibError;
 use tcpcal_geometry::KukaFrame;
-use tcpcal_robot::{Axes, MotionKind};
-use tcpcal_vision::GrayImage;
+use tcpcal_robot::{Axes, MotionError, MotionKind};
+use tcpcal_vision::{GrayImage, VisionError};
 use thiserror::Error;
 
 /// A rectangle of the full camera image (pixels): what the camera should deliver.
@@ -284,7 +285,8 @@ pub struct CalibrationResult {
     pub observations: usize,
 }
 
-/// Why the calibration stopped without a result. Every message says what to do.
+/// Why the calibration stopped without a result. Every message says what to do; the
+/// `reason` fields carry the typed error of the crate that failed (see [`Cause`]).
 #[derive(Debug, Clone, PartialEq, Error, Serialize, Deserialize)]
 pub enum Failure {
     /// The operator aborted.
@@ -299,7 +301,7 @@ pub enum Failure {
         /// Where.
         step: StepName,
         /// The detector's reason (says what to check).
-        reason: String,
+        reason: Cause<DetectionProblem>,
     },
     /// The tip left the camera view and a smaller motion did not bring it back.
     #[error(
@@ -317,7 +319,7 @@ pub enum Failure {
         /// Where.
         step: StepName,
         /// The motion check's reason.
-        reason: String,
+        reason: Cause<CheckProblem>,
     },
     /// The controller refused a move or stopped.
     #[error(
@@ -353,7 +355,7 @@ pub enum Failure {
     )]
     CameraBase {
         /// What was wrong.
-        reason: String,
+        reason: Cause<BaseProblem>,
     },
     /// Algorithm 4.1 did not bring the tip to the image centre.
     #[error(
@@ -373,7 +375,7 @@ pub enum Failure {
         /// Where.
         step: StepName,
         /// The solver's reason.
-        reason: String,
+        reason: Cause<CalibError>,
     },
     /// The verification found the tip moving too much about the computed TCP.
     #[error(
@@ -392,6 +394,127 @@ pub enum Failure {
     MoveBudget {
         /// Configured maximum.
         max_moves: usize,
+    },
+}
+
+/// The typed error behind a [`Failure`], or only its text once the state was restored.
+///
+/// A procedure's state serialises (to resume a session), but the other crates' errors do not
+/// (they hold `&'static str`s): the cause is stored as its operator-facing text, so the JSON is
+/// the message itself, and a restored cause keeps that text without the type.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Cause<E> {
+    /// The error as the failing crate returned it.
+    Typed(E),
+    /// The text of an error restored from storage.
+    Restored(String),
+}
+
+impl<E> Cause<E> {
+    /// The typed error, unless this cause was restored from storage.
+    pub fn typed(&self) -> Option<&E> {
+        match self {
+            Cause::Typed(e) => Some(e),
+            Cause::Restored(_) => None,
+        }
+    }
+}
+
+impl<E> From<E> for Cause<E> {
+    fn from(e: E) -> Self {
+        Cause::Typed(e)
+    }
+}
+
+impl<E: std::fmt::Display> std::fmt::Display for Cause<E> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Cause::Typed(e) => e.fmt(f),
+            Cause::Restored(text) => f.write_str(text),
+        }
+    }
+}
+
+impl<E: std::error::Error + 'static> std::error::Error for Cause<E> {
+    fn source(&self) -> Option<&(dyn std::error::Error + 'static)> {
+        match self {
+            Cause::Typed(e) => Some(e),
+            Cause::Restored(_) => None,
+        }
+    }
+}
+
+impl<E: std::fmt::Display> Serialize for Cause<E> {
+    fn serialize<S: Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
+        serializer.collect_str(self)
+    }
+}
+
+impl<'de, E> Deserialize<'de> for Cause<E> {
+    fn deserialize<D: Deserializer<'de>>(deserializer: D) -> Result<Self, D::Error> {
+        String::deserialize(deserializer).map(Cause::Restored)
+    }
+}
+
+/// Why no tip measurement could be had (the reason of [`Failure::Detection`]).
+#[derive(Debug, Clone, PartialEq, Error)]
+pub enum DetectionProblem {
+    /// The vision crate found no tip in the frame.
+    #[error(transparent)]
+    Vision(#[from] VisionError),
+    /// A detector elsewhere (e.g. a web worker) reported no tip, in its words.
+    #[error("{0}")]
+    Remote(String),
+    /// A detection done elsewhere carried NaN or infinite numbers.
+    #[error("the detection has non-finite numbers")]
+    NonFinite,
+    /// The camera delivered nothing several times in a row.
+    #[error("the camera delivers no frames: check its cable and power")]
+    NoFrames,
+    /// The first frame did not say how large the sensor is.
+    #[error("the image size is unknown (the first frame had no size)")]
+    NoImageSize,
+}
+
+/// Why a move was not planned (the reason of [`Failure::MotionCheck`]).
+#[derive(Debug, Clone, PartialEq, Error)]
+pub enum CheckProblem {
+    /// The robot crate's motion check refused it.
+    #[error(transparent)]
+    Motion(#[from] MotionError),
+    /// No pose has been reported yet to check from.
+    #[error("the robot pose is not known yet")]
+    PoseUnknown,
+    /// The computed target has NaN or infinite numbers.
+    #[error("the computed target is not finite")]
+    NonFiniteTarget,
+    /// Every angle of a rotation was below the smallest allowed one before one was tried.
+    #[error("no rotation angle of at least {min_deg} deg (the configured minimum) was left to try")]
+    NoAngle {
+        /// The configured smallest angle, degrees.
+        min_deg: f64,
+    },
+}
+
+/// Why the camera base could not be determined (the reason of [`Failure::CameraBase`]).
+#[derive(Debug, Clone, PartialEq, Error)]
+pub enum BaseProblem {
+    /// The calibration crate's fit or scale computation failed.
+    #[error(transparent)]
+    Calib(#[from] CalibError),
+    /// The planar moves' translations do not span three dimensions.
+    #[error("the planar moves were not independent")]
+    NotIndependent,
+    /// The tip moved along one image line only.
+    #[error("the tip did not move in two image directions")]
+    NoTwoDirections,
+    /// The fit was asked with the wrong number of samples.
+    #[error("the camera base needs {needed} samples, got {got}")]
+    Samples {
+        /// Samples needed.
+        needed: usize,
+        /// Samples there were.
+        got: usize,
     },
 }
 

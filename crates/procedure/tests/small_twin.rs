@@ -55,7 +55,7 @@ pub const EXPECTED_TCP_BITS: [u64; 3] = [
 ];
 
 /// [`fingerprint`] of the native run (re-record together with [`EXPECTED_TCP_BITS`]).
-pub const EXPECTED_FINGERPRINT: u64 = 0xc6ef_9389_18e0_8fbf;
+pub const EXPECTED_FINGERPRINT: u64 = 0x3642_636b_82e1_e403;
 
 #[cfg_attr(not(target_arch = "wasm32"), test)]
 #[allow(dead_code)]

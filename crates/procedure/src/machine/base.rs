@@ -1,0 +1,205 @@
+//! Step 1, the camera base `R_pi` (thesis 4.3): three chained planar moves whose image
+//! Jacobian gives the viewing ray and the fit of `R_pi`, alpha, beta (4.14), repeated at the
+//! image centre when the tip started far from it; or, with `R_pi` given (4.3.1), one diagonal
+//! move for alpha, beta (4.16).
+
+use nalgebra::{Matrix2x3, Matrix3, Vector3};
+use serde::{Deserialize, Serialize};
+use tcpcal_calib::{
+    BaseFitOptions, CameraBase, PlanarSample, fit_camera_base, pixel_scales_from_move,
+};
+use tcpcal_geometry::rotation_from_abc_deg;
+use tcpcal_robot::MotionKind;
+
+use super::centring::Goal;
+use super::{Calibrated, Meas, Phase, Procedure, Step, Then, Transition, View, frame_from};
+use crate::types::{BaseProblem, DetectionProblem, Failure, StepName};
+
+/// Chained planar moves of the camera-base step (base X, Y, Z or `W_pi` x, y, z).
+pub(super) const BASE_MOVES: usize = 3;
+
+/// The planar moves in progress.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub(super) struct Base {
+    view: View,
+    /// When repeating the moves at the image centre: the first fit, whose axes they follow.
+    refine: Option<CameraBase>,
+    /// `samples[0]` is where the moves start.
+    pub(super) samples: Vec<Meas>,
+}
+
+/// The diagonal move with a given `R_pi`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub(super) struct GivenBase {
+    view: View,
+    /// `R_pi` as KUKA A, B, C, degrees.
+    abc_deg: [f64; 3],
+    /// The measurement before the move.
+    pub(super) start: Meas,
+}
+
+fn fail(reason: BaseProblem) -> Failure {
+    Failure::CameraBase {
+        reason: reason.into(),
+    }
+}
+
+impl Procedure {
+    /// The first measurement: the camera-base step begins.
+    pub(super) fn start(&self, m: Meas) -> Step<Transition> {
+        let Some(view) = self.view else {
+            return Err(Failure::Detection {
+                step: StepName::Start,
+                reason: DetectionProblem::NoImageSize.into(),
+            });
+        };
+        if let Some(given) = self.config.camera_base {
+            let [a, b, c] = given.abc_deg;
+            let r = rotation_from_abc_deg(a, b, c);
+            let d = self.config.base_step_mm;
+            let target = frame_from(
+                &m.flange.rotation(),
+                &(m.flange.translation() + r * Vector3::new(d, d, 0.0)),
+            );
+            let phase = Phase::GivenBase(GivenBase {
+                view,
+                abc_deg: given.abc_deg,
+                start: m,
+            });
+            return Ok(Transition::new(phase, Then::Move(target, MotionKind::Lin))
+                .message("measuring the pixel scales with one diagonal move".into()));
+        }
+        self.base_step(Base {
+            view,
+            refine: None,
+            samples: vec![m],
+        })
+    }
+
+    /// The planar moves again at the image centre, along the axes of the first fit.
+    pub(super) fn refine_base(&self, cal: Calibrated, m: Meas) -> Step<Transition> {
+        Ok(self
+            .base_step(Base {
+                view: cal.view,
+                refine: Some(cal.camera),
+                samples: vec![m],
+            })?
+            .or_message("refining the camera base at the image centre".into()))
+    }
+
+    /// Next planar move, or the fit once all samples are in.
+    pub(super) fn base_step(&self, b: Base) -> Step<Transition> {
+        let n = b.samples.len();
+        let d = self.config.base_step_mm;
+        let (Some(first), Some(last)) = (b.samples.first().copied(), b.samples.last().copied())
+        else {
+            return Err(fail(BaseProblem::Samples {
+                needed: BASE_MOVES + 1,
+                got: 0,
+            }));
+        };
+        if n <= BASE_MOVES {
+            let dirs: [Vector3<f64>; 3] = match b.refine {
+                Some(c) => [
+                    c.to_base(&Vector3::x()),
+                    c.to_base(&Vector3::y()),
+                    c.to_base(&Vector3::z()),
+                ],
+                None => [Vector3::x(), Vector3::y(), Vector3::z()],
+            };
+            let target = frame_from(
+                &first.flange.rotation(),
+                &(last.flange.translation() + dirs[n - 1] * d),
+            );
+            return Ok(
+                Transition::new(Phase::Base(b), Then::Move(target, MotionKind::Lin))
+                    .message(format!("camera base: planar move {n} of {BASE_MOVES}")),
+            );
+        }
+        let camera = self.fit_base(&b)?;
+        let cal = Calibrated {
+            view: b.view,
+            camera,
+        };
+        let offset = (b.view.reference() - last.tip_px()).norm();
+        let (goal, start_offset_px) = match b.refine {
+            // At the centre already: centre, then the first stage.
+            Some(_) => (Goal::Initial { may_refine: false }, 0.0),
+            None => (
+                Goal::Initial { may_refine: true },
+                (b.view.reference() - first.tip_px()).norm(),
+            ),
+        };
+        Ok(self
+            .start_centring(cal, goal, start_offset_px, last)?
+            .or_message(format!(
+                "camera base found (alpha {:.5} mm/px); centring the tip ({offset:.0} px away)",
+                camera.alpha_mm_per_px
+            )))
+    }
+
+    /// Camera base from chained moves along three independent directions (4.14).
+    fn fit_base(&self, b: &Base) -> Step<CameraBase> {
+        let &[s0, s1, s2, s3] = b.samples.as_slice() else {
+            return Err(fail(BaseProblem::Samples {
+                needed: BASE_MOVES + 1,
+                got: b.samples.len(),
+            }));
+        };
+        let p0 = s0.flange.translation();
+        let q0 = s0.tip_px();
+        let dp = Matrix3::from_columns(&[
+            s1.flange.translation() - p0,
+            s2.flange.translation() - p0,
+            s3.flange.translation() - p0,
+        ]);
+        let dq = Matrix2x3::from_columns(&[s1.tip_px() - q0, s2.tip_px() - q0, s3.tip_px() - q0]);
+        let inv = dp
+            .try_inverse()
+            .ok_or_else(|| fail(BaseProblem::NotIndependent))?;
+        // Image Jacobian (px per mm): its null space is the viewing ray.
+        let j = dq * inv;
+        let ju = Vector3::new(j[(0, 0)], j[(0, 1)], j[(0, 2)]);
+        let jv = Vector3::new(j[(1, 0)], j[(1, 1)], j[(1, 2)]);
+        let ray = ju
+            .cross(&jv)
+            .try_normalize(1e-12)
+            .ok_or_else(|| fail(BaseProblem::NoTwoDirections))?;
+        let planar: Vec<PlanarSample> = b
+            .samples
+            .iter()
+            .map(|s| {
+                let p = s.flange.translation();
+                PlanarSample {
+                    flange_mm: p - ray * (p - p0).dot(&ray),
+                    tip_px: s.tip_px(),
+                }
+            })
+            .collect();
+        let (w, h) = b.view.size;
+        let mut options = BaseFitOptions::for_image(w as u32, h as u32);
+        options.reference_px = b.view.reference();
+        let fit = fit_camera_base(&planar, &options).map_err(|e| fail(e.into()))?;
+        Ok(fit.camera)
+    }
+
+    /// The diagonal move is done: alpha, beta from the tip's image motion (4.16).
+    pub(super) fn given_base(&self, g: GivenBase, m: Meas) -> Step<Transition> {
+        let [a, b, c] = g.abc_deg;
+        let scales =
+            pixel_scales_from_move(self.config.base_step_mm, &g.start.tip_px(), &m.tip_px())
+                .map_err(|e| fail(e.into()))?;
+        let camera = CameraBase::new(
+            rotation_from_abc_deg(a, b, c),
+            scales.x,
+            scales.y,
+            g.view.reference(),
+        )
+        .map_err(|e| fail(e.into()))?;
+        let cal = Calibrated {
+            view: g.view,
+            camera,
+        };
+        self.start_centring(cal, Goal::Initial { may_refine: false }, 0.0, m)
+    }
+}

@@ -1,0 +1,184 @@
+//! Step 2, centring the tip on the reference point with Algorithm 4.1 (per-axis gains doubled
+//! when a move fell short, halved on overshoot), and what the centred measurement is for.
+
+use nalgebra::Vector3;
+use serde::{Deserialize, Serialize};
+use tcpcal_robot::MotionKind;
+
+use super::stages::{Stage1Pose, Stage2};
+use super::{Calibrated, Meas, Phase, Procedure, Step, Then, Transition, frame_from};
+use crate::types::{Failure, StepName};
+
+/// Algorithm 4.1 adapts a gain only when the commanded offset exceeded this many px.
+const MIN_ADAPT_PX: f64 = 0.5;
+/// Algorithm 4.1 gain limits (multiples of the fitted scale).
+const GAIN_RANGE: (f64, f64) = (1.0 / 16.0, 16.0);
+
+/// What a centred measurement is for, with what that step has measured so far.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub(super) enum Goal {
+    /// Centring after the camera base; `may_refine`: the planar moves may be repeated at
+    /// the centre when the tip started far from it.
+    Initial { may_refine: bool },
+    /// First stage, after a rotation by `angle_deg` about the flange.
+    Stage1 { pose: Stage1Pose, angle_deg: f64 },
+    /// Second-stage orientation `index`, rotated by `angle_deg` about the TCP estimate.
+    Stage2 {
+        stage2: Box<Stage2>,
+        index: usize,
+        angle_deg: f64,
+    },
+}
+
+impl Goal {
+    /// The thesis step this centring belongs to.
+    pub(super) fn step(&self) -> StepName {
+        match self {
+            Goal::Initial { .. } => StepName::Centring,
+            Goal::Stage1 { .. } => StepName::FirstStage,
+            Goal::Stage2 { .. } => StepName::SecondStage,
+        }
+    }
+
+    /// The TCP estimate this step works with, if it has one yet.
+    pub(super) fn tcp_mm(&self) -> Option<&Vector3<f64>> {
+        match self {
+            Goal::Stage2 { stage2, .. } => Some(&stage2.tcp_mm),
+            _ => None,
+        }
+    }
+}
+
+/// The state of Algorithm 4.1.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub(super) struct Run {
+    moves: usize,
+    gain: [f64; 2],
+    last_cmd_px: Option<[f64; 2]>,
+    start_offset_px: f64,
+}
+
+impl Procedure {
+    /// Algorithm 4.1 begins with measurement `m`; `start_offset_px` is how far from the
+    /// reference point the tip was before the step that led here.
+    pub(super) fn start_centring(
+        &self,
+        cal: Calibrated,
+        goal: Goal,
+        start_offset_px: f64,
+        m: Meas,
+    ) -> Step<Transition> {
+        let run = Run {
+            moves: 0,
+            gain: [1.0, 1.0],
+            last_cmd_px: None,
+            start_offset_px,
+        };
+        self.centring_step(cal, goal, run, m)
+    }
+
+    /// One iteration of Algorithm 4.1.
+    pub(super) fn centring_step(
+        &self,
+        cal: Calibrated,
+        mut goal: Goal,
+        run: Run,
+        m: Meas,
+    ) -> Step<Transition> {
+        let camera = cal.camera;
+        let e = cal.view.reference() - m.tip_px();
+        if let Goal::Stage2 { stage2, .. } = &mut goal
+            && e.norm() <= self.config.max_observation_offset_px
+        {
+            stage2.observations.push(m);
+        }
+        // Step 4: at the centre -> stop.
+        if e.norm() <= self.config.centring_tolerance_px {
+            return self.on_centred(cal, goal, m, run.start_offset_px);
+        }
+        if run.moves >= self.config.centring_max_moves {
+            return Err(Failure::Centring {
+                step: goal.step(),
+                iterations: run.moves,
+                offset_px: e.norm(),
+            });
+        }
+        // Steps 5-8: double the gain when the move was too short, halve it on overshoot.
+        let mut gain = run.gain;
+        if let Some(d) = run.last_cmd_px {
+            for (k, g) in gain.iter_mut().enumerate() {
+                if d[k].abs() > MIN_ADAPT_PX {
+                    let ratio = e[k] / d[k];
+                    if ratio >= 0.5 {
+                        *g *= 2.0;
+                    } else if ratio <= -0.5 {
+                        *g /= 2.0;
+                    }
+                    *g = g.clamp(GAIN_RANGE.0, GAIN_RANGE.1);
+                }
+            }
+        }
+        // Steps 2-3 (4.15): move in the image plane of W_pi by alpha dx, beta dy.
+        let delta_w = Vector3::new(
+            gain[0] * camera.alpha_mm_per_px * e.x,
+            gain[1] * camera.beta_mm_per_px * e.y,
+            0.0,
+        );
+        let target = frame_from(
+            &m.flange.rotation(),
+            &(m.flange.translation() + camera.to_base(&delta_w)),
+        );
+        let run = Run {
+            moves: run.moves + 1,
+            gain,
+            last_cmd_px: Some([e.x, e.y]),
+            start_offset_px: run.start_offset_px,
+        };
+        Ok(Transition::new(
+            Phase::Centring { cal, goal, run },
+            Then::Move(target, MotionKind::Lin),
+        )
+        .message(format!("centring: tip {:.1} px from the centre", e.norm())))
+    }
+
+    /// The tip is at the reference point: the step the centring served goes on.
+    fn on_centred(
+        &self,
+        cal: Calibrated,
+        goal: Goal,
+        m: Meas,
+        start_offset_px: f64,
+    ) -> Step<Transition> {
+        match goal {
+            Goal::Initial { may_refine } => {
+                if may_refine && start_offset_px > self.config.base_refine_offset_px {
+                    return self.refine_base(cal, m);
+                }
+                self.stage1_rotate(
+                    cal,
+                    Stage1Pose::Z { p1: m },
+                    self.config.first_stage_angle_deg,
+                )
+            }
+            Goal::Stage1 { pose, .. } => match pose {
+                Stage1Pose::Z { p1 } => self.stage1_rotate(
+                    cal,
+                    Stage1Pose::X { p1, p2: m },
+                    self.config.first_stage_angle_deg,
+                ),
+                Stage1Pose::X { p1, p2 } => self.rough_tcp(cal, p1, p2, m),
+            },
+            Goal::Stage2 {
+                mut stage2,
+                index,
+                angle_deg,
+            } => {
+                if let Some(slot) = stage2.done.get_mut(index) {
+                    *slot = Some((m, angle_deg));
+                }
+                self.update_estimate(&cal, &mut stage2);
+                self.stage2_next(cal, stage2, index + 1)
+            }
+        }
+    }
+}

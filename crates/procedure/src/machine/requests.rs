@@ -1,0 +1,417 @@
+//! Requests out, answers in: request ids, the motion check before every move, lost replies
+//! (re-read the pose, resend a move that did not run), frame retries and the area of
+//! interest. Nothing here decides what the calibration does next; measurements go on to
+//! [`Procedure::on_measurement`].
+
+use serde::{Deserialize, Serialize};
+use tcpcal_geometry::KukaFrame;
+use tcpcal_robot::{MotionKind, MotionTarget};
+
+use super::{Meas, Phase, Procedure, RobotState, Step, View};
+use crate::types::{
+    CheckProblem, DetectionProblem, Failure, InputError, MoveRequest, Observation, Request, Roi,
+    TipMeasurement,
+};
+
+/// A lost reply is followed by at most this many pose reads.
+const MAX_POSE_READS: usize = 3;
+/// After a lost reply the robot counts as at a pose closer than this, mm.
+const AT_POSE_MM: f64 = 0.2;
+/// ... and turned less than this from it, degrees.
+const AT_POSE_DEG: f64 = 0.05;
+/// Frames lost in a row before the camera counts as gone.
+const MAX_LOST_FRAMES: usize = 3;
+
+/// What the outstanding request is for.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+enum Pending {
+    /// Reading the pose at the start or after a lost reply.
+    ReadPose {
+        after_lost: Option<LostMove>,
+        reads: usize,
+    },
+    /// A move.
+    Move { motion: MoveRequest, resent: bool },
+    /// A frame.
+    Grab {
+        roi: Option<Roi>,
+        attempt: usize,
+        lost: usize,
+    },
+}
+
+/// A move whose reply was lost.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub(super) struct LostMove {
+    motion: MoveRequest,
+    /// The pose before the move.
+    from: KukaFrame,
+    resent: bool,
+}
+
+/// The outstanding request.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub(super) struct Outstanding {
+    pub(super) request: Request,
+    pending: Pending,
+    /// True once [`Procedure::poll`] handed it out.
+    pub(super) issued: bool,
+}
+
+/// Distance (mm) and angle (deg) between two flange poses.
+fn distance(a: &KukaFrame, b: &KukaFrame) -> (f64, f64) {
+    let t = (a.translation() - b.translation()).norm();
+    let r = a.rotation().angle_to(&b.rotation()).to_degrees();
+    (t, r)
+}
+
+impl Procedure {
+    /// After the state was restored from storage: whatever was in flight when the session
+    /// ended is re-synchronised (a move becomes a pose read that finds out whether it
+    /// happened; a frame or pose read is requested again under a new id).
+    pub fn resume_after_restart(&mut self) {
+        let Some(o) = self.outstanding.take() else {
+            return;
+        };
+        match o.pending {
+            Pending::Move { motion, resent } => self.read_after_lost_move(motion, resent),
+            Pending::ReadPose { after_lost, reads } => self.issue_read(after_lost, reads),
+            Pending::Grab { roi, attempt, lost } => self.issue_grab_with(roi, attempt, lost),
+        }
+    }
+
+    fn new_id(&mut self) -> u64 {
+        let id = self.next_id;
+        self.next_id += 1;
+        id
+    }
+
+    pub(super) fn issue_read(&mut self, after_lost: Option<LostMove>, reads: usize) {
+        let id = self.new_id();
+        self.outstanding = Some(Outstanding {
+            request: Request::ReadPose { id },
+            pending: Pending::ReadPose { after_lost, reads },
+            issued: false,
+        });
+    }
+
+    /// A move was sent but its outcome is unknown: read the pose to find out whether it ran.
+    fn read_after_lost_move(&mut self, motion: MoveRequest, resent: bool) {
+        let from = self.robot.map_or(motion.flange, |r| r.flange);
+        self.issue_read(
+            Some(LostMove {
+                motion,
+                from,
+                resent,
+            }),
+            0,
+        );
+    }
+
+    fn issue_grab_with(&mut self, roi: Option<Roi>, attempt: usize, lost: usize) {
+        let id = self.new_id();
+        self.outstanding = Some(Outstanding {
+            request: Request::Grab { id, roi },
+            pending: Pending::Grab { roi, attempt, lost },
+            issued: false,
+        });
+    }
+
+    /// A frame: a square around the reference point once the camera base is known.
+    fn issue_grab(&mut self) {
+        let roi = self.roi();
+        self.issue_grab_with(roi, 0, 0);
+    }
+
+    fn roi(&self) -> Option<Roi> {
+        let side = self.config.roi_px;
+        let View { size: (w, h), .. } = self.view?;
+        // Centred on where the tip is expected: near the last sample during the planar
+        // moves (5 mm is about 240 px), at the reference point once centring has begun.
+        let r = match &self.phase {
+            Phase::Base(b) => {
+                let last = b.samples.last()?;
+                [last.tip.u_px, last.tip.v_px]
+            }
+            Phase::GivenBase(g) => [g.start.tip.u_px, g.start.tip.v_px],
+            Phase::Start | Phase::Finished { .. } => return None,
+            Phase::Rotated { cal, .. }
+            | Phase::Centring { cal, .. }
+            | Phase::Verify { cal, .. } => cal.view.reference_px,
+        };
+        if side == 0 || side >= w || side >= h {
+            return None;
+        }
+        let x = (r[0] - side as f64 / 2.0)
+            .round()
+            .clamp(0.0, (w - side) as f64) as usize;
+        let y = (r[1] - side as f64 / 2.0)
+            .round()
+            .clamp(0.0, (h - side) as f64) as usize;
+        Some(Roi {
+            x,
+            y,
+            width: side,
+            height: side,
+        })
+    }
+
+    /// Checks a move from the last reported axes; the plan or the check's reason.
+    pub(super) fn plan(
+        &self,
+        flange: KukaFrame,
+        kind: MotionKind,
+    ) -> Result<MoveRequest, CheckProblem> {
+        let Some(robot) = self.robot else {
+            return Err(CheckProblem::PoseUnknown);
+        };
+        if !flange.is_finite() {
+            return Err(CheckProblem::NonFiniteTarget);
+        }
+        let target = MotionTarget::Pose {
+            pose: flange,
+            configuration: None,
+        };
+        let plan = self
+            .check
+            .check(&robot.axes, &target, kind, &KukaFrame::identity())?;
+        Ok(MoveRequest {
+            flange,
+            kind,
+            status: plan.target.status,
+            turn: plan.target.turn,
+            axes: plan.target.axes,
+            from_axes: robot.axes,
+            duration_s: plan.duration_s,
+        })
+    }
+
+    pub(super) fn issue_move(&mut self, motion: MoveRequest, resent: bool) -> Step {
+        if self.moves >= self.config.max_moves {
+            return Err(Failure::MoveBudget {
+                max_moves: self.config.max_moves,
+            });
+        }
+        self.moves += 1;
+        let id = self.new_id();
+        self.outstanding = Some(Outstanding {
+            request: Request::Move { id, motion },
+            pending: Pending::Move { motion, resent },
+            issued: false,
+        });
+        Ok(())
+    }
+
+    /// Takes the answer to the outstanding request. A stale or mismatched observation is
+    /// rejected and changes nothing.
+    pub fn handle(&mut self, obs: Observation) -> Result<(), InputError> {
+        if self.outcome.is_some() {
+            return Err(InputError::Finished);
+        }
+        let expected = self.outstanding.as_ref().map(|o| o.request.id());
+        if expected != Some(obs.id()) {
+            return Err(InputError::UnexpectedId {
+                got: obs.id(),
+                expected,
+            });
+        }
+        let Some(out) = self.outstanding.take() else {
+            return Err(InputError::UnexpectedId {
+                got: obs.id(),
+                expected,
+            });
+        };
+        let id = obs.id();
+        let r = match (out.pending.clone(), obs) {
+            (Pending::ReadPose { after_lost, .. }, Observation::Pose { flange, axes, .. }) => {
+                if !flange.is_finite() || !axes.is_finite() {
+                    self.outstanding = Some(out);
+                    return Err(InputError::NonFinite {
+                        what: "reported pose",
+                    });
+                }
+                self.robot = Some(RobotState { flange, axes });
+                self.after_pose_read(after_lost)
+            }
+            (Pending::ReadPose { after_lost, reads }, Observation::ReplyLost { .. }) => {
+                if reads + 1 >= MAX_POSE_READS {
+                    Err(Failure::ControllerLost { step: self.step() })
+                } else {
+                    self.message = "no reply from the controller; reading the pose again".into();
+                    self.issue_read(after_lost, reads + 1);
+                    Ok(())
+                }
+            }
+            (Pending::Move { .. }, Observation::MoveDone { flange, axes, .. }) => {
+                if !flange.is_finite() || !axes.is_finite() {
+                    self.outstanding = Some(out);
+                    return Err(InputError::NonFinite {
+                        what: "reported pose",
+                    });
+                }
+                self.robot = Some(RobotState { flange, axes });
+                self.issue_grab();
+                Ok(())
+            }
+            (Pending::Move { .. }, Observation::MoveRefused { reason, .. }) => {
+                Err(Failure::MoveRefused {
+                    step: self.step(),
+                    reason,
+                })
+            }
+            (Pending::Move { motion, resent }, Observation::ReplyLost { .. }) => {
+                self.message =
+                    "no reply to the move; reading the pose to see where the robot is".into();
+                self.read_after_lost_move(motion, resent);
+                Ok(())
+            }
+            (
+                Pending::Grab { roi, attempt, .. },
+                Observation::Frame {
+                    image,
+                    origin,
+                    full_size,
+                    ..
+                },
+            ) => {
+                self.images += 1;
+                self.note_size(full_size);
+                let det = tcpcal_vision::detect(&image)
+                    .map(|d| TipMeasurement {
+                        u_px: d.u + origin.0 as f64,
+                        v_px: d.v + origin.1 as f64,
+                        direction_deg: d.direction_deg,
+                        confidence: d.confidence,
+                    })
+                    .map_err(DetectionProblem::from);
+                self.on_detection(det, roi, attempt)
+            }
+            (
+                Pending::Grab { roi, attempt, .. },
+                Observation::Detection {
+                    result, full_size, ..
+                },
+            ) => {
+                self.images += 1;
+                self.note_size(full_size);
+                let result = match result {
+                    Ok(t)
+                        if t.u_px.is_finite()
+                            && t.v_px.is_finite()
+                            && t.direction_deg.is_finite() =>
+                    {
+                        Ok(t)
+                    }
+                    Ok(_) => Err(DetectionProblem::NonFinite),
+                    Err(reason) => Err(DetectionProblem::Remote(reason)),
+                };
+                self.on_detection(result, roi, attempt)
+            }
+            (Pending::Grab { roi, attempt, lost }, Observation::FrameLost { .. }) => {
+                if lost + 1 >= MAX_LOST_FRAMES {
+                    Err(Failure::Detection {
+                        step: self.step(),
+                        reason: DetectionProblem::NoFrames.into(),
+                    })
+                } else {
+                    self.issue_grab_with(roi, attempt, lost + 1);
+                    Ok(())
+                }
+            }
+            (pending, _) => {
+                let expected = match pending {
+                    Pending::ReadPose { .. } => "a pose read (Pose or ReplyLost)",
+                    Pending::Move { .. } => "a move (MoveDone, MoveRefused or ReplyLost)",
+                    Pending::Grab { .. } => "a frame grab (Frame, Detection or FrameLost)",
+                };
+                self.outstanding = Some(out);
+                return Err(InputError::WrongKind { id, expected });
+            }
+        };
+        self.run(r);
+        Ok(())
+    }
+
+    fn note_size(&mut self, full: (usize, usize)) {
+        if self.view.is_none() && full.0 > 0 && full.1 > 0 {
+            let reference_px = self
+                .config
+                .reference_px
+                .unwrap_or([full.0 as f64 / 2.0, full.1 as f64 / 2.0]);
+            self.view = Some(View {
+                size: full,
+                reference_px,
+            });
+        }
+    }
+
+    /// The pose read at the start, or after a lost reply: did the lost move run?
+    fn after_pose_read(&mut self, after_lost: Option<LostMove>) -> Step {
+        let Some(lost) = after_lost else {
+            self.issue_grab();
+            return Ok(());
+        };
+        let Some(robot) = self.robot else {
+            return Err(Failure::ControllerLost { step: self.step() });
+        };
+        let (dt, dr) = distance(&robot.flange, &lost.motion.flange);
+        if dt < AT_POSE_MM && dr < AT_POSE_DEG {
+            self.message = "the move had been executed".into();
+            self.issue_grab();
+            return Ok(());
+        }
+        let (ft, fr) = distance(&robot.flange, &lost.from);
+        if ft < AT_POSE_MM && fr < AT_POSE_DEG && !lost.resent {
+            // Not moved: the same target, checked again from the axes just read.
+            self.message = "the move had not been executed; requesting it again".into();
+            let step = self.step();
+            let motion = self
+                .plan(lost.motion.flange, lost.motion.kind)
+                .map_err(|reason| Failure::MotionCheck {
+                    step,
+                    reason: reason.into(),
+                })?;
+            // The resent move is not counted twice against the budget.
+            self.moves = self.moves.saturating_sub(1);
+            return self.issue_move(motion, true);
+        }
+        Err(Failure::RobotNotWhereExpected {
+            step: self.step(),
+            distance_mm: dt,
+        })
+    }
+
+    fn on_detection(
+        &mut self,
+        det: Result<TipMeasurement, DetectionProblem>,
+        roi: Option<Roi>,
+        attempt: usize,
+    ) -> Step {
+        match det {
+            Ok(tip) => {
+                let Some(robot) = self.robot else {
+                    return Err(Failure::ControllerLost { step: self.step() });
+                };
+                let m = Meas {
+                    flange: robot.flange,
+                    axes: robot.axes,
+                    tip,
+                };
+                self.on_measurement(m)
+            }
+            Err(reason) => {
+                if roi.is_some() {
+                    // The tip may be outside the area of interest: look at the whole image.
+                    self.issue_grab_with(None, attempt, 0);
+                    Ok(())
+                } else if attempt + 1 < self.config.detection_attempts.max(1) {
+                    self.message = format!("no tip found ({reason}); grabbing again");
+                    self.issue_grab_with(None, attempt + 1, 0);
+                    Ok(())
+                } else {
+                    self.on_tip_lost(reason)
+                }
+            }
+        }
+    }
+}
