@@ -301,6 +301,7 @@ pub enum Failure {
         /// Where.
         step: StepName,
         /// The detector's reason (says what to check).
+        #[source]
         reason: Cause<DetectionProblem>,
     },
     /// The tip left the camera view and a smaller motion did not bring it back.
@@ -319,6 +320,7 @@ pub enum Failure {
         /// Where.
         step: StepName,
         /// The motion check's reason.
+        #[source]
         reason: Cause<CheckProblem>,
     },
     /// The controller refused a move or stopped.
@@ -355,6 +357,7 @@ pub enum Failure {
     )]
     CameraBase {
         /// What was wrong.
+        #[source]
         reason: Cause<BaseProblem>,
     },
     /// Algorithm 4.1 did not bring the tip to the image centre.
@@ -375,6 +378,7 @@ pub enum Failure {
         /// Where.
         step: StepName,
         /// The solver's reason.
+        #[source]
         reason: Cause<CalibError>,
     },
     /// The verification found the tip moving too much about the computed TCP.

@@ -1,0 +1,485 @@
+//! The state machine fed by hand-written observations (no twin, no rendering): the lost-move
+//! paths (the reply of a move lost, the re-read pose showing it did or did not run, a resend)
+//! and the fallbacks (area of interest to full frame, grab again, smaller angles after the tip
+//! left the view, lost frames, a refused move), and a whole calibration against a
+//! side-looking orthographic camera computed in a few lines.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
+use nalgebra::{Point3, Vector3};
+use tcpcal_geometry::KukaFrame;
+use tcpcal_procedure::{
+    Action, Failure, MoveRequest, Observation, Procedure, ProcedureConfig, Request, StepName,
+    TipMeasurement,
+};
+use tcpcal_robot::{Axes, forward};
+
+/// A start away from the wrist singularity of HOME (A5 = 0).
+const START: Axes = Axes([0.0, -90.0, 90.0, 0.0, 30.0, 0.0]);
+/// Sensor size, px.
+const SIZE: (usize, usize) = (2048, 2048);
+/// Scale of the scripted camera, mm per px.
+const MM_PER_PX: f64 = 0.02;
+/// The tool of the scripted cell: TCP in the flange frame, mm.
+const TCP: [f64; 3] = [2.0, -3.0, 150.0];
+
+/// An orthographic camera looking along base +Y: u along base X, v along base -Z, with the
+/// tip `offset_px` from the centre at the start pose.
+struct Camera {
+    origin: Vector3<f64>,
+}
+
+impl Camera {
+    fn new(offset_px: [f64; 2]) -> Self {
+        let tip = Self::tip_mm(&forward(&START));
+        let origin = tip - Vector3::new(offset_px[0] * MM_PER_PX, 0.0, -offset_px[1] * MM_PER_PX);
+        Self { origin }
+    }
+
+    fn tip_mm(flange: &KukaFrame) -> Vector3<f64> {
+        (flange.to_isometry() * Point3::new(TCP[0], TCP[1], TCP[2])).coords
+    }
+
+    /// Where the tip appears, px; the direction shank -> tip in the image, degrees.
+    fn see(&self, flange: &KukaFrame) -> TipMeasurement {
+        let d = Self::tip_mm(flange) - self.origin;
+        let axis = flange.rotation() * Vector3::new(TCP[0], TCP[1], TCP[2]);
+        TipMeasurement {
+            u_px: SIZE.0 as f64 / 2.0 + d.x / MM_PER_PX,
+            v_px: SIZE.1 as f64 / 2.0 - d.z / MM_PER_PX,
+            direction_deg: libm::atan2(-axis.z, axis.x).to_degrees(),
+            confidence: 1.0,
+        }
+    }
+}
+
+/// The scripted robot and camera: moves land exactly on their target.
+struct Cell {
+    camera: Camera,
+    flange: KukaFrame,
+    axes: Axes,
+    /// Field of view half-width, px: outside it the detector finds nothing.
+    fov_px: f64,
+}
+
+impl Cell {
+    fn new(offset_px: [f64; 2]) -> Self {
+        Self {
+            camera: Camera::new(offset_px),
+            flange: forward(&START),
+            axes: START,
+            fov_px: 1000.0,
+        }
+    }
+
+    fn pose(&self, id: u64) -> Observation {
+        Observation::Pose {
+            id,
+            flange: self.flange,
+            axes: self.axes,
+        }
+    }
+
+    fn arrive(&mut self, m: &MoveRequest) {
+        self.flange = m.flange;
+        self.axes = m.axes;
+    }
+
+    fn detection(&self, id: u64) -> Observation {
+        let tip = self.camera.see(&self.flange);
+        let (du, dv) = (
+            tip.u_px - SIZE.0 as f64 / 2.0,
+            tip.v_px - SIZE.1 as f64 / 2.0,
+        );
+        let result = if du.abs() < self.fov_px && dv.abs() < self.fov_px {
+            Ok(tip)
+        } else {
+            Err("the tool tip is at or outside the image border".into())
+        };
+        Observation::Detection {
+            id,
+            result,
+            full_size: SIZE,
+        }
+    }
+
+    /// Answers one request the normal way.
+    fn answer(&mut self, req: &Request) -> Observation {
+        match req {
+            Request::ReadPose { id } => self.pose(*id),
+            Request::Move { id, motion } => {
+                self.arrive(motion);
+                Observation::MoveDone {
+                    id: *id,
+                    flange: self.flange,
+                    axes: self.axes,
+                }
+            }
+            Request::Grab { id, .. } => self.detection(*id),
+        }
+    }
+}
+
+fn next(p: &mut Procedure) -> Request {
+    match p.poll() {
+        Action::Request(r) => r.clone(),
+        other => panic!("expected a request, got {other:?}"),
+    }
+}
+
+fn config() -> ProcedureConfig {
+    ProcedureConfig {
+        roi_px: 0,
+        ..ProcedureConfig::default()
+    }
+}
+
+/// Reads the pose and the first frame: the procedure then asks for the first planar move.
+fn to_first_move(p: &mut Procedure, cell: &mut Cell) -> (u64, MoveRequest) {
+    for _ in 0..2 {
+        let req = next(p);
+        assert!(!matches!(req, Request::Move { .. }), "{req:?}");
+        p.handle(cell.answer(&req)).unwrap();
+    }
+    match next(p) {
+        Request::Move { id, motion } => (id, motion),
+        other => panic!("expected the first planar move, got {other:?}"),
+    }
+}
+
+fn read_id(p: &mut Procedure) -> u64 {
+    match next(p) {
+        Request::ReadPose { id } => id,
+        other => panic!("expected a pose read, got {other:?}"),
+    }
+}
+
+#[test]
+fn lost_reply_of_a_move_that_ran_is_not_repeated() {
+    let mut cell = Cell::new([10.0, 5.0]);
+    let mut p = Procedure::new(config());
+    let (id, motion) = to_first_move(&mut p, &mut cell);
+    cell.arrive(&motion);
+    p.handle(Observation::ReplyLost { id }).unwrap();
+    let read = read_id(&mut p);
+    p.handle(cell.pose(read)).unwrap();
+    assert!(matches!(next(&mut p), Request::Grab { .. }));
+    assert_eq!(p.moves(), 1);
+}
+
+#[test]
+fn lost_move_that_did_not_run_is_resent_once_then_fails() {
+    let mut cell = Cell::new([10.0, 5.0]);
+    let mut p = Procedure::new(config());
+    let (id, motion) = to_first_move(&mut p, &mut cell);
+    p.handle(Observation::ReplyLost { id }).unwrap();
+    let read = read_id(&mut p);
+    p.handle(cell.pose(read)).unwrap();
+    // The same target, checked again, not counted twice.
+    let (id, resent) = match next(&mut p) {
+        Request::Move { id, motion } => (id, motion),
+        other => panic!("expected the move again, got {other:?}"),
+    };
+    assert_eq!(resent.flange, motion.flange);
+    assert_eq!(p.moves(), 1);
+    // Lost again and still not run: never a second resend.
+    p.handle(Observation::ReplyLost { id }).unwrap();
+    let read = read_id(&mut p);
+    p.handle(cell.pose(read)).unwrap();
+    match p.poll() {
+        Action::Failed(Failure::RobotNotWhereExpected { step, .. }) => {
+            assert_eq!(*step, StepName::CameraBase)
+        }
+        other => panic!("expected RobotNotWhereExpected, got {other:?}"),
+    }
+}
+
+#[test]
+fn lost_move_that_ended_elsewhere_fails_with_the_distance() {
+    let mut cell = Cell::new([10.0, 5.0]);
+    let mut p = Procedure::new(config());
+    let (id, _) = to_first_move(&mut p, &mut cell);
+    p.handle(Observation::ReplyLost { id }).unwrap();
+    let read = read_id(&mut p);
+    let mut moved = cell.flange;
+    moved.z += 10.0;
+    cell.flange = moved;
+    p.handle(cell.pose(read)).unwrap();
+    match p.poll() {
+        Action::Failed(f @ Failure::RobotNotWhereExpected { distance_mm, .. }) => {
+            assert!(*distance_mm > 5.0, "{distance_mm}");
+            assert!(f.to_string().contains("nobody jogged it"), "{f}");
+        }
+        other => panic!("expected RobotNotWhereExpected, got {other:?}"),
+    }
+}
+
+#[test]
+fn a_controller_that_never_answers_the_pose_read_is_lost() {
+    let mut cell = Cell::new([10.0, 5.0]);
+    let mut p = Procedure::new(config());
+    let (id, _) = to_first_move(&mut p, &mut cell);
+    p.handle(Observation::ReplyLost { id }).unwrap();
+    for _ in 0..3 {
+        let read = read_id(&mut p);
+        p.handle(Observation::ReplyLost { id: read }).unwrap();
+    }
+    assert!(matches!(
+        p.poll(),
+        Action::Failed(Failure::ControllerLost { .. })
+    ));
+}
+
+#[test]
+fn refused_move_and_lost_frames_fail_with_what_to_do() {
+    let mut cell = Cell::new([10.0, 5.0]);
+    let mut p = Procedure::new(config());
+    let (id, _) = to_first_move(&mut p, &mut cell);
+    p.handle(Observation::MoveRefused {
+        id,
+        reason: "status 20".into(),
+    })
+    .unwrap();
+    assert!(p.failure().unwrap().to_string().contains("pendant"));
+
+    let mut p = Procedure::new(config());
+    let read = read_id(&mut p);
+    p.handle(cell.pose(read)).unwrap();
+    for _ in 0..3 {
+        let id = next(&mut p).id();
+        p.handle(Observation::FrameLost { id }).unwrap();
+    }
+    match p.failure() {
+        Some(f @ Failure::Detection { reason, .. }) => {
+            assert!(reason.to_string().contains("cable"), "{f}")
+        }
+        other => panic!("expected a detection failure, got {other:?}"),
+    }
+}
+
+#[test]
+fn missed_tip_in_the_area_of_interest_is_looked_for_in_the_full_frame_then_again() {
+    let mut cell = Cell::new([10.0, 5.0]);
+    let mut p = Procedure::new(ProcedureConfig::default());
+    let (id, motion) = to_first_move(&mut p, &mut cell);
+    cell.arrive(&motion);
+    p.handle(Observation::MoveDone {
+        id,
+        flange: cell.flange,
+        axes: cell.axes,
+    })
+    .unwrap();
+    let no_tip = |id| Observation::Detection {
+        id,
+        result: Err("no dark object found".into()),
+        full_size: SIZE,
+    };
+    let rois: Vec<bool> = (0..3)
+        .map(|_| {
+            let req = next(&mut p);
+            let Request::Grab { id, roi } = req else {
+                panic!("expected a grab, got {req:?}");
+            };
+            p.handle(no_tip(id)).unwrap();
+            roi.is_some()
+        })
+        .collect();
+    // ROI, full frame, full frame again (detection_attempts = 2), then the reason.
+    assert_eq!(rois, [true, false, false]);
+    match p.failure() {
+        Some(Failure::Detection { step, reason }) => {
+            assert_eq!(*step, StepName::CameraBase);
+            assert_eq!(reason.to_string(), "no dark object found");
+        }
+        other => panic!("expected a detection failure, got {other:?}"),
+    }
+}
+
+/// Drives the procedure against `cell` to the end; returns the result or the failure and
+/// the rotation angle (deg) of each move that turned the flange.
+fn calibrate(p: &mut Procedure, cell: &mut Cell) -> (Result<[f64; 3], Failure>, Vec<f64>) {
+    let mut turns = Vec::new();
+    for _ in 0..2000 {
+        let req = match p.poll() {
+            Action::Request(r) => r.clone(),
+            Action::Done(r) => return (Ok([r.tool.x, r.tool.y, r.tool.z]), turns),
+            Action::Failed(f) => return (Err(f.clone()), turns),
+            Action::Paused => panic!("paused"),
+        };
+        if let Request::Move { motion, .. } = &req {
+            let turn = cell.flange.rotation().angle_to(&motion.flange.rotation());
+            if turn > 1e-9 {
+                turns.push(turn.to_degrees());
+            }
+        }
+        let obs = cell.answer(&req);
+        p.handle(obs).unwrap();
+    }
+    panic!("the procedure did not end");
+}
+
+#[test]
+fn exact_observations_give_the_exact_tcp() {
+    let mut cell = Cell::new([80.0, -60.0]);
+    let mut p = Procedure::new(config());
+    let (tcp, _) = calibrate(&mut p, &mut cell);
+    let tcp = tcp.unwrap();
+    for k in 0..3 {
+        assert!((tcp[k] - TCP[k]).abs() < 1e-3, "{tcp:?}");
+    }
+    assert_eq!(p.progress().step, StepName::Finished);
+}
+
+#[test]
+fn tip_leaving_the_view_in_the_first_stage_halves_the_angle() {
+    // 4 deg about the flange moves the tip ~10 mm (500 px): outside a 300 px half-width.
+    let mut cell = Cell::new([10.0, 5.0]);
+    cell.fov_px = 300.0;
+    let cfg = ProcedureConfig {
+        first_stage_angle_deg: 4.0,
+        ..config()
+    };
+    let mut p = Procedure::new(cfg);
+    let (tcp, turns) = calibrate(&mut p, &mut cell);
+    assert!(tcp.is_ok(), "{tcp:?}");
+    assert!((turns[0] - 4.0).abs() < 1e-6, "{turns:?}");
+    // The tip came back at 2 deg after the first try was lost.
+    assert!(turns.iter().any(|a| (a - 2.0).abs() < 1e-6), "{turns:?}");
+}
+
+#[test]
+fn tip_leaving_the_view_with_no_smaller_angle_left_fails() {
+    let mut cell = Cell::new([10.0, 5.0]);
+    cell.fov_px = 300.0;
+    let cfg = ProcedureConfig {
+        first_stage_angle_deg: 4.0,
+        min_angle_deg: 3.0,
+        ..config()
+    };
+    let mut p = Procedure::new(cfg);
+    let (tcp, _) = calibrate(&mut p, &mut cell);
+    match tcp {
+        Err(Failure::TipLeftView { step, angle_deg }) => {
+            assert_eq!(step, StepName::FirstStage);
+            assert_eq!(angle_deg, 4.0);
+        }
+        other => panic!("expected TipLeftView, got {other:?}"),
+    }
+}
+
+#[test]
+fn a_rotation_no_angle_of_which_passes_the_check_fails_with_the_check_reason() {
+    // The motion check allows only tiny rotations: the first stage finds no angle.
+    let mut cfg = config();
+    cfg.motion.max_step_deg = 0.1;
+    let mut cell = Cell::new([10.0, 5.0]);
+    let mut p = Procedure::new(cfg);
+    let (tcp, _) = calibrate(&mut p, &mut cell);
+    match tcp {
+        Err(f @ Failure::MotionCheck { step, .. }) => {
+            assert_eq!(step, StepName::FirstStage);
+            let typed = match &f {
+                Failure::MotionCheck { reason, .. } => reason.typed().cloned(),
+                _ => None,
+            };
+            assert!(
+                matches!(
+                    typed,
+                    Some(tcpcal_procedure::types::CheckProblem::Motion(_))
+                ),
+                "{f}"
+            );
+            // The source chain reaches the robot crate's error.
+            let source = std::error::Error::source(&f).map(|s| s.to_string());
+            assert!(
+                source.is_some_and(|s| s.contains("motion too large")),
+                "{f}"
+            );
+        }
+        other => panic!("expected a motion-check failure, got {other:?}"),
+    }
+}
+
+#[test]
+fn tip_lost_in_the_second_stage_and_in_verification_uses_a_smaller_angle() {
+    // Wide second-stage rotations (22.5 deg about the TCP) are fine; make the tip vanish
+    // for the first wide rotation and for the first verification rotation.
+    let mut cell = Cell::new([10.0, 5.0]);
+    let mut p = Procedure::new(config());
+    let mut lost_stage2 = false;
+    let mut lost_verify = false;
+    let mut turns_after = Vec::new();
+    loop {
+        let req = match p.poll() {
+            Action::Request(r) => r.clone(),
+            Action::Done(_) => break,
+            other => panic!("{other:?}"),
+        };
+        let step = p.step();
+        if let Request::Move { motion, .. } = &req {
+            let turn = cell.flange.rotation().angle_to(&motion.flange.rotation());
+            if lost_stage2 && turn > 1e-9 {
+                turns_after.push((step, turn.to_degrees()));
+            }
+        }
+        let mut obs = cell.answer(&req);
+        if let Observation::Detection { id, .. } = obs {
+            let rotated = cell.flange.rotation().angle_to(&forward(&START).rotation()) > 0.2;
+            let lose = (step == StepName::SecondStage && rotated && !lost_stage2)
+                || (step == StepName::Verification && !lost_verify);
+            if lose {
+                obs = Observation::Detection {
+                    id,
+                    result: Err("scripted loss".into()),
+                    full_size: SIZE,
+                };
+                // Lost for both attempts, then the procedure must pick a smaller angle.
+                if let Request::Grab { id: again, .. } = {
+                    p.handle(obs).unwrap();
+                    next(&mut p)
+                } {
+                    p.handle(Observation::Detection {
+                        id: again,
+                        result: Err("scripted loss".into()),
+                        full_size: SIZE,
+                    })
+                    .unwrap();
+                }
+                if step == StepName::SecondStage {
+                    lost_stage2 = true;
+                } else {
+                    lost_verify = true;
+                }
+                continue;
+            }
+        }
+        p.handle(obs).unwrap();
+    }
+    assert!(lost_stage2 && lost_verify);
+    let r = p.result().unwrap();
+    assert!((r.tool.z - TCP[2]).abs() < 1e-3, "{:?}", r.tool);
+    assert_eq!(r.verification_residuals_mm.len(), 2);
+    // After the loss the second stage turned back by about half of 22.5 deg.
+    assert!(
+        turns_after
+            .iter()
+            .any(|(s, a)| *s == StepName::SecondStage && (a - 11.25).abs() < 0.5),
+        "{turns_after:?}"
+    );
+}
+
+#[test]
+fn a_restored_failure_keeps_its_text_without_the_type() {
+    let mut cfg = config();
+    cfg.motion.max_step_deg = 0.1;
+    let mut cell = Cell::new([10.0, 5.0]);
+    let mut p = Procedure::new(cfg);
+    let _ = calibrate(&mut p, &mut cell);
+    let json = serde_json::to_string(&p).unwrap();
+    let restored: Procedure = serde_json::from_str(&json).unwrap();
+    let (a, b) = (p.failure().unwrap(), restored.failure().unwrap());
+    assert_eq!(a.to_string(), b.to_string());
+    match b {
+        Failure::MotionCheck { reason, .. } => assert!(reason.typed().is_none()),
+        other => panic!("{other:?}"),
+    }
+}
