@@ -32,6 +32,7 @@ pub mod histogram;
 pub mod hough;
 pub mod keypoint;
 pub mod mask;
+mod subpixel;
 pub mod thinning;
 
 pub use detect::{DebugImages, Detection, TipKind, detect, detect_with_debug};
