@@ -407,10 +407,14 @@ impl Procedure {
     /// from the configuration before.
     fn stage2_plan_len(&self) -> usize {
         match &self.phase {
-            Phase::Rotated { goal, .. } | Phase::Centring { goal, .. } => match goal {
-                Goal::Stage2 { stage2, .. } => return stage2.plan.len(),
-                _ => {}
-            },
+            Phase::Rotated {
+                goal: Goal::Stage2 { stage2, .. },
+                ..
+            }
+            | Phase::Centring {
+                goal: Goal::Stage2 { stage2, .. },
+                ..
+            } => return stage2.plan.len(),
             Phase::Verify { verify, .. } => return verify.solved.stage2.plan.len(),
             _ => {}
         }
@@ -500,7 +504,7 @@ impl Procedure {
                     if half < self.config.min_angle_deg {
                         return Err(Failure::TipLeftView { step, angle_deg });
                     }
-                    self.stage1_rotate(cal, pose, half)?
+                    self.stage1_rotate(cal, *pose, half)?
                 }
                 Goal::Stage2 {
                     stage2,

@@ -21,7 +21,10 @@ pub(super) enum Goal {
     /// the centre when the tip started far from it.
     Initial { may_refine: bool },
     /// First stage, after a rotation by `angle_deg` about the flange.
-    Stage1 { pose: Stage1Pose, angle_deg: f64 },
+    Stage1 {
+        pose: Box<Stage1Pose>,
+        angle_deg: f64,
+    },
     /// Second-stage orientation `index`, rotated by `angle_deg` about the TCP estimate.
     Stage2 {
         stage2: Box<Stage2>,
@@ -160,7 +163,7 @@ impl Procedure {
                     self.config.first_stage_angle_deg,
                 )
             }
-            Goal::Stage1 { pose, .. } => match pose {
+            Goal::Stage1 { pose, .. } => match *pose {
                 Stage1Pose::Z { p1 } => self.stage1_rotate(
                     cal,
                     Stage1Pose::X { p1, p2: m },

@@ -121,7 +121,7 @@ impl Procedure {
             match self.plan(target, MotionKind::Ptp) {
                 Ok(motion) => {
                     let goal = Goal::Stage1 {
-                        pose,
+                        pose: Box::new(pose),
                         angle_deg: angle,
                     };
                     return Ok(Transition::new(
