@@ -8,11 +8,11 @@ use std::time::{Duration, Instant};
 
 use serde_json::json;
 use tcpcal_geometry::KukaFrame;
+use tcpcal_kuka::kvp::{Reply, Request};
 use tcpcal_robot::{HOME, JointLimits, inverse};
 use tcpcal_sim::camera::{CameraModel, ToolModel, default_flange_pose};
 use tcpcal_sim::controller::{Controller, ControllerConfig};
 use tcpcal_sim::kr10::Kr10Model;
-use tcpcal_sim::kvp::{Reply, Request};
 
 /// How often the twin's clock advances the controller.
 const TICK: Duration = Duration::from_millis(5);
@@ -129,7 +129,7 @@ impl Twin {
             .iter()
             .map(|m| {
                 json!({
-                    "seq": m.seq, "move_type": m.move_type, "from_deg": m.from_deg,
+                    "seq": m.seq, "move_type": m.move_type.code(), "from_deg": m.from_deg,
                     "to_deg": m.to_deg, "start_s": m.start_s, "end_s": m.end_s,
                     "true_flange": m.true_flange,
                 })

@@ -1,10 +1,10 @@
 //! One KUKAVARPROXY connection over TCP: length-framed replies (never one `recv`),
-//! message ids matched, a timeout per request. The wire codec is `tcpcal_sim::kvp`.
+//! message ids matched, a timeout per request. The wire codec is `tcpcal_kuka::kvp`.
 
 use std::net::SocketAddr;
 use std::time::Duration;
 
-use tcpcal_sim::kvp::{self, Command, FrameBuffer, Limits, Reply, Request};
+use tcpcal_kuka::kvp::{self, Command, FrameBuffer, Limits, Reply, Request};
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio::net::TcpStream;
 

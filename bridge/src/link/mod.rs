@@ -23,13 +23,13 @@ use std::time::{Duration, Instant};
 
 use tcpcal_geometry::KukaFrame;
 use tcpcal_geometry::wrap_deg;
+use tcpcal_kuka::krl::{E6Axis, E6Pos, KrlValue, format_real};
+use tcpcal_kuka::kvp::Command;
+use tcpcal_kuka::{MoveType, names, status};
 use tcpcal_protocol::{
     ErrorCode, LinkState, Motion, MoveOutcome, MoveRequest, MoveTarget, RobotState, ServerMessage,
 };
-use tcpcal_robot::krl::{E6Axis, E6Pos, KrlValue, format_real};
 use tcpcal_robot::{Axes, MotionCheck, MotionConfig, MotionKind, MotionPlan, MotionTarget};
-use tcpcal_sim::controller::{names, status};
-use tcpcal_sim::kvp::Command;
 use tokio::sync::{mpsc, watch};
 
 use crate::hub::Hub;
@@ -171,7 +171,7 @@ impl Conn {
             Conn::Tcp(c) => c.call(name, command).await?,
             Conn::Twin(t) => {
                 let is_go = name == names::GO && matches!(command, Command::Write(_));
-                let reply = t.handle(&tcpcal_sim::kvp::Request {
+                let reply = t.handle(&tcpcal_kuka::kvp::Request {
                     msg_id: 1,
                     name: name.to_string(),
                     command,
@@ -1057,13 +1057,17 @@ impl Actor {
         // 4. The complete target: S and T of the checked solution, or its axes.
         let (move_type, target_name, target_text) = match req.target {
             MoveTarget::Axes { axes_deg } => (
-                3,
+                MoveType::PtpAxes,
                 names::TARGET_AX,
                 KrlValue::E6Axis(E6Axis::from_axes_deg(axes_deg)).to_krl(),
             ),
             MoveTarget::Pose { pose, .. } => {
                 let (s, t) = (i32::from(plan.target.status), i32::from(plan.target.turn));
-                let kind = if req.motion == Motion::Lin { 2 } else { 1 };
+                let kind = if req.motion == Motion::Lin {
+                    MoveType::Lin
+                } else {
+                    MoveType::Ptp
+                };
                 (
                     kind,
                     names::TARGET,
@@ -1072,7 +1076,8 @@ impl Actor {
             }
         };
         conn.write(target_name, target_text.clone()).await?;
-        conn.write(names::MOVE, move_type.to_string()).await?;
+        conn.write(names::MOVE, move_type.code().to_string())
+            .await?;
         conn.write(names::VEL, req.vel_pct.to_string()).await?;
         let abort_known = match conn.write(names::ABORT, "FALSE".into()).await {
             Ok(()) => true,
@@ -1096,7 +1101,7 @@ impl Actor {
             _ => false,
         };
         let readback = [
-            (names::MOVE, move_type),
+            (names::MOVE, move_type.code()),
             (names::VEL, i32::from(req.vel_pct)),
             (names::SEQ, seq),
         ];

@@ -16,11 +16,12 @@ use std::time::{Duration, Instant};
 
 use clap::Args;
 use tcpcal_geometry::KukaFrame;
+use tcpcal_kuka::MoveType;
+use tcpcal_kuka::kvp::{FrameBuffer, Limits, encode_reply};
 use tcpcal_sim::controller::{
     Controller, ControllerConfig, ControllerEvent, DEFAULT_NOISE_SIGMA_MM,
 };
 use tcpcal_sim::kr10::Kr10Model;
-use tcpcal_sim::kvp::{FrameBuffer, Limits, encode_reply};
 
 /// KUKAVARPROXY drops a client after this long without a request.
 const DEFAULT_IDLE_TIMEOUT_S: f64 = 30.0;
@@ -104,9 +105,9 @@ fn log_event(event: &ControllerEvent) {
         ControllerEvent::Started { .. } => {}
         ControllerEvent::Moved(m) => {
             let kind = match m.move_type {
-                1 => "PTP",
-                2 => "LIN",
-                _ => "PTP_AXES",
+                MoveType::Ptp => "PTP",
+                MoveType::Lin => "LIN",
+                MoveType::PtpAxes => "PTP_AXES",
             };
             let f = &m.true_flange;
             println!(
@@ -182,7 +183,7 @@ fn serve(mut stream: TcpStream, twin: &Mutex<Twin>, idle: Duration) -> Result<()
     }
 }
 
-fn send(stream: &mut TcpStream, reply: &tcpcal_sim::kvp::Reply) -> Result<(), String> {
+fn send(stream: &mut TcpStream, reply: &tcpcal_kuka::kvp::Reply) -> Result<(), String> {
     let bytes = encode_reply(reply).map_err(|e| e.to_string())?;
     // One write per reply: clients such as py-openshowvar read a reply with a single recv.
     stream

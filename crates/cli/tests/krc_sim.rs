@@ -10,7 +10,7 @@ use std::time::Duration;
 mod common;
 
 use common::KrcSim;
-use tcpcal_sim::kvp::{Decoded, Limits, Reply, Request, decode_reply, encode_request};
+use tcpcal_kuka::kvp::{Decoded, Limits, Reply, Request, decode_reply, encode_request};
 
 fn connect(s: &KrcSim) -> TcpStream {
     let c = TcpStream::connect(("127.0.0.1", s.port)).expect("connect");

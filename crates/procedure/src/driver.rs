@@ -9,7 +9,8 @@
 use nalgebra::{Rotation3, Unit, Vector3};
 use serde::{Deserialize, Serialize};
 use tcpcal_geometry::KukaFrame;
-use tcpcal_robot::krl::{E6Pos, KrlValue};
+use tcpcal_kuka::MoveType;
+use tcpcal_kuka::krl::{E6Pos, KrlValue};
 use tcpcal_robot::{Axes, JointLimits, MotionCheck, MotionKind, MotionTarget, inverse};
 use tcpcal_sim::camera::{CameraModel, ToolModel, default_flange_pose, silhouette};
 use tcpcal_sim::controller::{Controller, ControllerConfig, ControllerEvent, names, status};
@@ -300,10 +301,10 @@ impl Twin {
         );
         self.write(names::TARGET, &KrlValue::E6Pos(pos).to_krl())?;
         let kind = match motion.kind {
-            MotionKind::Ptp => "1",
-            MotionKind::Lin => "2",
+            MotionKind::Ptp => MoveType::Ptp,
+            MotionKind::Lin => MoveType::Lin,
         };
-        self.write(names::MOVE, kind)?;
+        self.write(names::MOVE, &kind.code().to_string())?;
         self.write(names::VEL, &MOVE_VEL_PCT.to_string())?;
         self.seq += 1;
         self.write(names::SEQ, &self.seq.to_string())?;

@@ -6,8 +6,7 @@ use std::hint::black_box;
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use tcpcal_robot::{
-    Axes, JointLimits, KrlValue, KukaFrame, MotionCheck, MotionKind, MotionTarget, forward,
-    inverse_all,
+    Axes, JointLimits, KukaFrame, MotionCheck, MotionKind, MotionTarget, forward, inverse_all,
 };
 
 fn bench(c: &mut Criterion) {
@@ -45,10 +44,6 @@ fn bench(c: &mut Criterion) {
                 .check(&q, black_box(&target), MotionKind::Ptp, &tool)
                 .unwrap()
         })
-    });
-    let text = "{E6POS: X 620.0, Y 0.0, Z 995.0, A 0.0, B 90.0, C 0.0, S 6, T 2, E1 0.0, E2 0.0, E3 0.0, E4 0.0, E5 0.0, E6 0.0}";
-    c.bench_function("krl_parse_e6pos", |b| {
-        b.iter(|| KrlValue::parse(black_box(text)).unwrap())
     });
 }
 

@@ -5,14 +5,13 @@
 //! - [`motion`]: "simulate before execute": PTP/LIN interpolation as the controller moves,
 //!   reporting the first joint limit, singularity, workspace or step-size problem.
 //! - [`limits`]: axis values, software limits and axis speeds (thesis table 2.2).
-//! - [`krl`]: KRL value text (E6POS, E6AXIS, FRAME, POS, BOOL, INT, REAL, ...):
-//!   typed values, formatting and a tolerant parser with exact round trip.
+//!
+//! KRL value text (E6POS, E6AXIS, ...) moved to `tcpcal-kuka` (the controller protocol).
 //!
 //! Pure code: no I/O, no clocks, no threads; compiles for `wasm32-unknown-unknown`.
 //! Millimetres and degrees at every interface, radians inside.
 
 pub mod kinematics;
-pub mod krl;
 pub mod limits;
 pub mod motion;
 
@@ -20,7 +19,6 @@ pub use kinematics::{
     IkSolution, KinematicsError, LinkFrames, forward, forward_isometry, inverse, inverse_all,
     inverse_continuous, inverse_with_configuration, link_frames, status_bits, turn_bits,
 };
-pub use krl::{Aggregate, E6Axis, E6Pos, Frame, KrlParseError, KrlValue, Pos};
 pub use limits::{Axes, HOME, JointLimits};
 pub use motion::{
     MotionCheck, MotionConfig, MotionError, MotionKind, MotionPlan, MotionTarget, SingularityKind,

@@ -4,8 +4,8 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use tcpcal_robot::{
-    Axes, HOME, JointLimits, KrlValue, KukaFrame, MotionCheck, MotionKind, MotionTarget, forward,
-    inverse, link_frames,
+    Axes, HOME, JointLimits, KukaFrame, MotionCheck, MotionKind, MotionTarget, forward, inverse,
+    link_frames,
 };
 use wasm_bindgen_test::wasm_bindgen_test;
 
@@ -34,9 +34,7 @@ fn ik_round_trip_in_the_browser() {
 }
 
 #[wasm_bindgen_test]
-fn krl_and_motion_check_in_the_browser() {
-    let v = KrlValue::parse("{E6POS: X 1.5E+02, Y -0.0, Z 3, A 0, B 90, C 0, S 2, T 10}").unwrap();
-    assert_eq!(KrlValue::parse(&v.to_krl()).unwrap(), v);
+fn motion_check_in_the_browser() {
     let start = Axes([0.0, -60.0, 60.0, 0.0, 30.0, 0.0]);
     let p = forward(&start);
     let target = KukaFrame { z: p.z - 50.0, ..p };

@@ -33,76 +33,14 @@ use std::collections::BTreeMap;
 
 use nalgebra::Vector3;
 use tcpcal_geometry::KukaFrame;
-use tcpcal_robot::krl::{E6Axis, E6Pos, KrlParseError, KrlValue};
+use tcpcal_kuka::MoveType;
+use tcpcal_kuka::krl::{E6Axis, E6Pos, KrlParseError, KrlValue};
 use thiserror::Error;
 
-use crate::kvp::{self, Command, Reply, Request};
 use crate::rng::SimRng;
+use tcpcal_kuka::kvp::{self, Command, Reply, Request};
 
-/// Names of the KRL variables of `krl/tcpcal.dat` and the system variables served.
-pub mod names {
-    /// BOOL: PC sets TRUE to request a move, the robot sets FALSE when done or refused.
-    pub const GO: &str = "TCPCAL_GO";
-    /// INT: sequence number of the requested move.
-    pub const SEQ: &str = "TCPCAL_SEQ";
-    /// INT: sequence number of the last finished request.
-    pub const DONE_SEQ: &str = "TCPCAL_DONE_SEQ";
-    /// INT: move type (1 PTP, 2 LIN, 3 PTP to axes).
-    pub const MOVE: &str = "TCPCAL_MOVE";
-    /// INT: speed in percent, 1..100.
-    pub const VEL: &str = "TCPCAL_VEL";
-    /// INT: outcome of the last request (see [`super::status`]).
-    pub const STATUS: &str = "TCPCAL_STATUS";
-    /// E6POS: Cartesian target of the active TCP in the robot base.
-    pub const TARGET: &str = "TCPCAL_TARGET";
-    /// E6AXIS: axis target for move type 3.
-    pub const TARGET_AX: &str = "TCPCAL_TARGET_AX";
-    /// FRAME: `$TOOL` the program uses for the moves.
-    pub const TOOL: &str = "TCPCAL_TOOL";
-    /// BOOL: PC sets TRUE to cancel the move in flight (the program brakes, reports
-    /// `ABORTED` and never resumes it); the PC sets it FALSE before the next request.
-    pub const ABORT: &str = "TCPCAL_ABORT";
-    /// CHAR[]: the robot's name.
-    pub const ROBNAME: &str = "$ROBNAME[]";
-    /// CHAR[]: the robot model.
-    pub const MODEL_NAME: &str = "$MODEL_NAME[]";
-    /// E6AXIS: current axes (read-only).
-    pub const AXIS_ACT: &str = "$AXIS_ACT";
-    /// E6POS: current TCP pose in `$BASE` (read-only).
-    pub const POS_ACT: &str = "$POS_ACT";
-    /// FRAME: active tool in the flange frame.
-    pub const SYS_TOOL: &str = "$TOOL";
-    /// FRAME: active base in the world frame.
-    pub const SYS_BASE: &str = "$BASE";
-    /// INT: program override in percent, 0..100.
-    pub const OV_PRO: &str = "$OV_PRO";
-    /// BOOL: a stop message is active (read-only).
-    pub const STOPMESS: &str = "$STOPMESS";
-    /// ENUM: operating mode (read-only, `#AUT` in the twin).
-    pub const MODE_OP: &str = "$MODE_OP";
-}
-
-/// `TCPCAL_STATUS` codes (same as the constants in `krl/tcpcal.dat`).
-pub mod status {
-    /// The move was executed.
-    pub const OK: i32 = 0;
-    /// Checking or moving (stays so when the controller stopped with a message).
-    pub const BUSY: i32 = 1;
-    /// The program (re)started; any pending request was dropped.
-    pub const READY: i32 = 2;
-    /// `TCPCAL_GO` with `TCPCAL_SEQ == TCPCAL_DONE_SEQ`: nothing moved.
-    pub const STALE_SEQ: i32 = 3;
-    /// Cancelled by `TCPCAL_ABORT`: the robot braked where it was (or never started).
-    pub const ABORTED: i32 = 4;
-    /// Unknown move type: nothing moved.
-    pub const BAD_MOVE: i32 = 10;
-    /// Speed outside 1..100: nothing moved.
-    pub const BAD_VEL: i32 = 11;
-    /// No axis solution for the target: nothing moved.
-    pub const UNREACHABLE: i32 = 20;
-    /// 30 + n: the target puts axis An outside its software limits.
-    pub const LIMIT_BASE: i32 = 30;
-}
+pub use tcpcal_kuka::{names, status};
 
 /// Value of `$ROBNAME[]` in the twin.
 pub const DEFAULT_ROBNAME: &str = "TCPCAL TWIN KR10";
@@ -119,10 +57,6 @@ pub const HOME_AXES_DEG: [f64; 6] = [0.0, -90.0, 90.0, 0.0, 0.0, 0.0];
 /// Reported REALs are rounded to this many decimals (the KR C4 stores REAL as 32-bit float,
 /// and py-openshowvar reads a reply with a single 256-byte `recv`).
 const REPORT_DECIMALS: i32 = 6;
-/// Move types of `TCPCAL_MOVE`.
-const MOVE_PTP: i32 = 1;
-const MOVE_LIN: i32 = 2;
-const MOVE_PTP_AXES: i32 = 3;
 /// Valid range of `TCPCAL_VEL` and `$OV_PRO`.
 const PERCENT_MAX: i32 = 100;
 
@@ -246,8 +180,8 @@ pub enum VarError {
 pub struct MoveRecord {
     /// `TCPCAL_SEQ` of the request.
     pub seq: i32,
-    /// `TCPCAL_MOVE` (1 PTP, 2 LIN, 3 PTP to axes).
-    pub move_type: i32,
+    /// `TCPCAL_MOVE` of the request.
+    pub move_type: MoveType,
     /// Axes at the start, degrees.
     pub from_deg: [f64; 6],
     /// Axes at the end, degrees.
@@ -296,7 +230,7 @@ pub enum ControllerEvent {
 #[derive(Debug, Clone, PartialEq)]
 struct ActiveMove {
     seq: i32,
-    move_type: i32,
+    move_type: MoveType,
     from: [f64; 6],
     to: [f64; 6],
     /// Duration at 100 % override, s.
@@ -400,7 +334,7 @@ impl Controller {
         put(names::GO, KrlValue::Bool(false), true);
         put(names::SEQ, KrlValue::Int(0), true);
         put(names::DONE_SEQ, KrlValue::Int(0), true);
-        put(names::MOVE, KrlValue::Int(MOVE_PTP), true);
+        put(names::MOVE, KrlValue::Int(MoveType::Ptp.code()), true);
         put(names::VEL, KrlValue::Int(10), true);
         put(names::STATUS, KrlValue::Int(status::READY), true);
         put(names::TOOL, frame_value(&config.tool), true);
@@ -765,7 +699,7 @@ impl Controller {
                 reason: format!("TCPCAL_VEL {vel} is outside 1..100 percent"),
             });
         }
-        let move_type = self.int(names::MOVE);
+        let move_code = self.int(names::MOVE);
         // The program sets $TOOL = TCPCAL_TOOL and $BASE = $NULLFRAME before moving.
         let tool = self.frame(names::TOOL);
         self.set(names::SYS_TOOL, frame_value(&tool));
@@ -775,25 +709,25 @@ impl Controller {
             .and_then(|v| v.as_e6pos().ok())
             .unwrap_or_default();
         let flange = target_tcp.to_kuka().compose(&tool.inverse());
+        let Some(move_type) = MoveType::from_code(move_code) else {
+            return Err(CheckError::Refused {
+                code: status::BAD_MOVE,
+                reason: format!("TCPCAL_MOVE {move_code} is not 1 (PTP), 2 (LIN) or 3 (PTP axes)"),
+            });
+        };
         let target = match move_type {
-            MOVE_PTP => MoveTarget::Ptp {
+            MoveType::Ptp => MoveTarget::Ptp {
                 flange,
                 s: target_tcp.s,
                 t: target_tcp.t,
             },
-            MOVE_LIN => MoveTarget::Lin { flange, tool },
-            MOVE_PTP_AXES => MoveTarget::Axes(
+            MoveType::Lin => MoveTarget::Lin { flange, tool },
+            MoveType::PtpAxes => MoveTarget::Axes(
                 self.get(names::TARGET_AX)
                     .and_then(|v| v.as_e6axis().ok())
                     .map(|a| a.a)
                     .unwrap_or(self.axes),
             ),
-            other => {
-                return Err(CheckError::Refused {
-                    code: status::BAD_MOVE,
-                    reason: format!("TCPCAL_MOVE {other} is not 1 (PTP), 2 (LIN) or 3 (PTP axes)"),
-                });
-            }
         };
         let to = self
             .model
@@ -805,7 +739,7 @@ impl Controller {
         let mut nominal_s = (0..6)
             .map(|i| (to[i] - self.axes[i]).abs() / (speed[i] * fraction))
             .fold(0.0, f64::max);
-        if move_type == MOVE_LIN {
+        if move_type == MoveType::Lin {
             let from_tcp = self.model.flange_pose(&self.axes).compose(&tool);
             let to_tcp = self.model.flange_pose(&to).compose(&tool);
             let dist = (to_tcp.translation() - from_tcp.translation()).norm();
@@ -876,7 +810,7 @@ impl Controller {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::kvp::{Reply, Request};
+    use tcpcal_kuka::kvp::{Reply, Request};
 
     /// A stand-in robot for the loop logic: a gantry whose axes are X-1000, Y, Z-500 (mm)
     /// and A, B, C (deg) of the flange. Axis limits +-500 mm / +-170 deg; below Z 0 is
@@ -946,10 +880,15 @@ mod tests {
     }
 
     /// The bridge's side of the handshake, up to raising the flag.
-    fn request(c: &mut Controller, target: &str, move_type: i32) -> i32 {
+    fn request(c: &mut Controller, target: &str, move_type: MoveType) -> i32 {
+        request_code(c, target, move_type.code())
+    }
+
+    /// A request with a raw `TCPCAL_MOVE` code (also one the program refuses).
+    fn request_code(c: &mut Controller, target: &str, code: i32) -> i32 {
         let seq = int(c, names::DONE_SEQ) + 1;
         c.write(names::TARGET, target).unwrap();
-        c.write(names::MOVE, &move_type.to_string()).unwrap();
+        c.write(names::MOVE, &code.to_string()).unwrap();
         c.write(names::SEQ, &seq.to_string()).unwrap();
         c.write(names::GO, "TRUE").unwrap();
         seq
@@ -959,7 +898,11 @@ mod tests {
     fn handshake_moves_once_and_echoes_the_sequence() {
         let mut c = ctl(0.0);
         assert_eq!(int(&c, names::STATUS), status::READY);
-        let seq = request(&mut c, "{X 1100, Y 20, Z 450, A 10, B 0, C 0}", 1);
+        let seq = request(
+            &mut c,
+            "{X 1100, Y 20, Z 450, A 10, B 0, C 0}",
+            MoveType::Ptp,
+        );
         // Until time passes the program has not seen the flag.
         assert!(go(&c));
         let ev = c.advance(0.0);
@@ -1029,23 +972,23 @@ mod tests {
         let cases = [
             (
                 "{X 1000, Y 0, Z -10, A 0, B 0, C 0}",
-                1,
+                MoveType::Ptp.code(),
                 status::UNREACHABLE,
             ),
             (
                 "{X 1600, Y 0, Z 500, A 0, B 0, C 0}",
-                1,
+                MoveType::Ptp.code(),
                 status::LIMIT_BASE + 1,
             ),
             (
                 "{X 1000, Y 0, Z 500, A 0, B 0, C 179}",
-                2,
+                MoveType::Lin.code(),
                 status::LIMIT_BASE + 6,
             ),
             ("{X 1000, Y 0, Z 500, A 0, B 0, C 0}", 7, status::BAD_MOVE),
         ];
         for (target, mt, code) in cases {
-            let seq = request(&mut c, target, mt);
+            let seq = request_code(&mut c, target, mt);
             let ev = c.advance(1.0);
             assert!(
                 matches!(&ev[0], ControllerEvent::Refused { status, .. } if *status == code),
@@ -1056,7 +999,7 @@ mod tests {
             assert!(!go(&c));
         }
         c.write(names::VEL, "0").unwrap();
-        request(&mut c, "{X 1000, Y 0, Z 500, A 0, B 0, C 0}", 1);
+        request(&mut c, "{X 1000, Y 0, Z 500, A 0, B 0, C 0}", MoveType::Ptp);
         c.advance(1.0);
         assert_eq!(int(&c, names::STATUS), status::BAD_VEL);
         assert!(c.move_log().is_empty());
@@ -1066,7 +1009,11 @@ mod tests {
     #[test]
     fn path_problem_stops_the_controller_until_restart() {
         let mut c = ctl(0.0);
-        let seq = request(&mut c, "{X 1000, Y 450, Z 500, A 0, B 0, C 0}", 2);
+        let seq = request(
+            &mut c,
+            "{X 1000, Y 450, Z 500, A 0, B 0, C 0}",
+            MoveType::Lin,
+        );
         let ev = c.advance(1.0);
         assert!(matches!(&ev[0], ControllerEvent::Stopped { .. }));
         assert!(go(&c));
@@ -1086,7 +1033,7 @@ mod tests {
         let mut c = ctl(0.0);
         c.write(names::TOOL, "{X 0, Y 0, Z 100, A 0, B 0, C 0}")
             .unwrap();
-        request(&mut c, "{X 1000, Y 0, Z 600, A 0, B 0, C 0}", 1);
+        request(&mut c, "{X 1000, Y 0, Z 600, A 0, B 0, C 0}", MoveType::Ptp);
         c.advance(10.0);
         // Flange at Z 500 (axes 0), TCP 100 mm further along flange +Z (= world +Z here).
         assert_eq!(c.current_axes(), [0.0; 6]);
@@ -1115,7 +1062,11 @@ mod tests {
             let mut errs = Vec::new();
             for i in 0..400 {
                 let x = 1000.0 + f64::from(i % 2) * 10.0;
-                request(&mut c, &format!("{{X {x}, Y 0, Z 500, A 0, B 0, C 0}}"), 1);
+                request(
+                    &mut c,
+                    &format!("{{X {x}, Y 0, Z 500, A 0, B 0, C 0}}"),
+                    MoveType::Ptp,
+                );
                 c.advance(10.0);
                 let t = c.true_flange_pose();
                 errs.extend([t.x - x, t.y, t.z - 500.0]);

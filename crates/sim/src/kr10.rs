@@ -141,7 +141,8 @@ impl RobotModel for Kr10Model {
 mod tests {
     use super::*;
     use crate::controller::{Controller, ControllerConfig, ControllerEvent, names, status};
-    use tcpcal_robot::KrlValue;
+    use tcpcal_kuka::MoveType;
+    use tcpcal_kuka::krl::KrlValue;
 
     fn twin() -> Controller {
         Controller::new(
@@ -160,10 +161,10 @@ mod tests {
             .unwrap()
     }
 
-    fn run(c: &mut Controller, target: &str, move_type: i32) -> Vec<ControllerEvent> {
+    fn run(c: &mut Controller, target: &str, move_type: MoveType) -> Vec<ControllerEvent> {
         let seq: i32 = c.read(names::DONE_SEQ).unwrap().parse::<i32>().unwrap() + 1;
         c.write(names::TARGET, target).unwrap();
-        c.write(names::MOVE, &move_type.to_string()).unwrap();
+        c.write(names::MOVE, &move_type.code().to_string()).unwrap();
         c.write(names::SEQ, &seq.to_string()).unwrap();
         c.write(names::GO, "TRUE").unwrap();
         c.advance(100.0)
@@ -197,14 +198,18 @@ mod tests {
             "{{X 650, Y 0, Z 450, A 0, B 180, C 0, S {}, T {}}}",
             sol.status, sol.turn
         );
-        let ev = run(&mut c, &target, 1);
+        let ev = run(&mut c, &target, MoveType::Ptp);
         assert!(
             matches!(ev.last(), Some(ControllerEvent::Moved(_))),
             "{ev:?}"
         );
         let p = pos_act(&c);
         assert!((p.x - 650.0).abs() < 1e-5 && p.y.abs() < 1e-5 && (p.z - 450.0).abs() < 1e-5);
-        let ev = run(&mut c, "{X 660, Y 5, Z 440, A 0, B 180, C 0}", 2);
+        let ev = run(
+            &mut c,
+            "{X 660, Y 5, Z 440, A 0, B 180, C 0}",
+            MoveType::Lin,
+        );
         assert!(
             matches!(ev.last(), Some(ControllerEvent::Moved(_))),
             "{ev:?}"
@@ -217,14 +222,18 @@ mod tests {
     #[test]
     fn out_of_reach_and_limits_are_refused_like_the_krl_check() {
         let mut c = twin();
-        run(&mut c, "{X 3000, Y 0, Z 450, A 0, B 180, C 0}", 1);
+        run(
+            &mut c,
+            "{X 3000, Y 0, Z 450, A 0, B 180, C 0}",
+            MoveType::Ptp,
+        );
         assert_eq!(
             c.read(names::STATUS).unwrap(),
             status::UNREACHABLE.to_string()
         );
         c.write(names::TARGET_AX, "{A1 0, A2 -90, A3 170, A4 0, A5 0, A6 0}")
             .unwrap();
-        run(&mut c, "{X 620}", 3);
+        run(&mut c, "{X 620}", MoveType::PtpAxes);
         assert_eq!(
             c.read(names::STATUS).unwrap(),
             (status::LIMIT_BASE + 3).to_string()
@@ -236,7 +245,11 @@ mod tests {
     fn lin_through_the_wrist_singularity_stops_the_controller() {
         // HOME has A5 = 0: a LIN from there starts in the wrist singularity.
         let mut c = twin();
-        let ev = run(&mut c, "{X 650, Y 20, Z 800, A 0, B 90, C 0}", 2);
+        let ev = run(
+            &mut c,
+            "{X 650, Y 20, Z 800, A 0, B 90, C 0}",
+            MoveType::Lin,
+        );
         assert!(
             matches!(ev.last(), Some(ControllerEvent::Stopped { .. })),
             "{ev:?}"

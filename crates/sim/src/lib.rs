@@ -1,7 +1,7 @@
 //! The digital twin of the calibration cell.
 //!
-//! * [`kvp`]: the KUKAVARPROXY wire codec (requests and replies, incremental decoding).
-//! * [`controller`]: the simulated KR C4 running the `krl/tcpcal.src` loop.
+//! * [`controller`]: the simulated KR C4 running the `krl/tcpcal.src` loop (names, status
+//!   codes, KRL values and the KUKAVARPROXY codec come from `tcpcal-kuka`).
 //! * [`kr10`]: the KR 10 R1100 sixx (robot crate kinematics) as the controller's robot model.
 //! * [`camera`]: the simulated camera (pinhole, backlit tool silhouette, ground truth).
 //! * [`rng`]: the seeded random generator behind every noise source.
@@ -12,5 +12,4 @@
 pub mod camera;
 pub mod controller;
 pub mod kr10;
-pub mod kvp;
 pub mod rng;

@@ -3,25 +3,13 @@
 #![cfg(target_arch = "wasm32")]
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
+use tcpcal_kuka::MoveType;
 use tcpcal_sim::camera::{CameraModel, ToolModel, default_flange_pose, render};
 use tcpcal_sim::controller::{Controller, ControllerConfig, names, status};
-use tcpcal_sim::kvp::{Decoded, Limits, Request, decode_request, encode_request};
 use tcpcal_vision::synth::RenderParams;
 use wasm_bindgen_test::wasm_bindgen_test;
 
 wasm_bindgen_test::wasm_bindgen_test_configure!(run_in_browser);
-
-#[wasm_bindgen_test]
-fn kvp_round_trip_in_the_browser() {
-    let bytes = encode_request(&Request::write(3, "TCPCAL_GO", "TRUE")).unwrap();
-    match decode_request(&bytes, &Limits::default()).unwrap() {
-        Decoded::Complete { message, consumed } => {
-            assert_eq!(message, Request::write(3, "TCPCAL_GO", "TRUE"));
-            assert_eq!(consumed, bytes.len());
-        }
-        Decoded::NeedMore(_) => panic!("incomplete"),
-    }
-}
 
 #[wasm_bindgen_test]
 fn controller_moves_once_in_the_browser() {
@@ -31,7 +19,8 @@ fn controller_moves_once_in_the_browser() {
         "{A1 10, A2 -80, A3 85, A4 0, A5 30, A6 5}",
     )
     .unwrap();
-    c.write(names::MOVE, "3").unwrap();
+    c.write(names::MOVE, &MoveType::PtpAxes.code().to_string())
+        .unwrap();
     c.write(names::SEQ, "1").unwrap();
     c.write(names::GO, "TRUE").unwrap();
     c.advance(10.0);

@@ -3,7 +3,8 @@
 
 use tcpcal_geometry::KukaFrame;
 use tcpcal_protocol::{Motion, MoveOutcome, MoveRequest, MoveTarget, ServerMessage};
-use tcpcal_robot::krl::{E6Axis, E6Pos, KrlValue};
+use tcpcal_kuka::MoveType;
+use tcpcal_kuka::krl::{E6Axis, E6Pos, KrlValue};
 use tcpcal_robot::{Axes, HOME, JointLimits, kinematics};
 use tcpcal_sim::camera::{self, CameraModel, ToolModel};
 use tcpcal_sim::controller::{Controller, ControllerConfig, names};
@@ -89,13 +90,13 @@ impl Twin {
         self.seq += 1;
         let (move_type, target) = match (&m.motion, &m.target) {
             (Motion::Ptp, MoveTarget::Pose { pose, s, t }) => {
-                (1, (Some(E6Pos::from_kuka(pose, *s, *t)), None))
+                (MoveType::Ptp, (Some(E6Pos::from_kuka(pose, *s, *t)), None))
             }
             (Motion::Lin, MoveTarget::Pose { pose, s, t }) => {
-                (2, (Some(E6Pos::from_kuka(pose, *s, *t)), None))
+                (MoveType::Lin, (Some(E6Pos::from_kuka(pose, *s, *t)), None))
             }
             (_, MoveTarget::Axes { axes_deg }) => {
-                (3, (None, Some(E6Axis::from_axes_deg(*axes_deg))))
+                (MoveType::PtpAxes, (None, Some(E6Axis::from_axes_deg(*axes_deg))))
             }
         };
         let mut writes: Vec<(&str, String)> = Vec::new();
@@ -105,7 +106,7 @@ impl Twin {
         if let Some(a) = target.1 {
             writes.push((names::TARGET_AX, KrlValue::E6Axis(a).to_krl()));
         }
-        writes.push((names::MOVE, move_type.to_string()));
+        writes.push((names::MOVE, move_type.code().to_string()));
         writes.push((names::VEL, m.vel_pct.clamp(1, 100).to_string()));
         writes.push((names::SEQ, self.seq.to_string()));
         writes.push((names::GO, "TRUE".to_string()));

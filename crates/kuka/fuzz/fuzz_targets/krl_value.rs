@@ -3,7 +3,7 @@
 #![no_main]
 
 use libfuzzer_sys::fuzz_target;
-use tcpcal_robot::KrlValue;
+use tcpcal_kuka::krl::KrlValue;
 
 fuzz_target!(|data: &[u8]| {
     let text = String::from_utf8_lossy(data);

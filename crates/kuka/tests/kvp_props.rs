@@ -4,7 +4,7 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use proptest::prelude::*;
-use tcpcal_sim::kvp::{
+use tcpcal_kuka::kvp::{
     Decoded, FrameBuffer, Limits, Reply, Request, decode_reply, decode_request, encode_reply,
     encode_request,
 };

@@ -4,7 +4,7 @@
 #![no_main]
 
 use libfuzzer_sys::fuzz_target;
-use tcpcal_sim::kvp::{Decoded, FrameBuffer, Limits, decode_reply, decode_request};
+use tcpcal_kuka::kvp::{Decoded, FrameBuffer, Limits, decode_reply, decode_request};
 
 fuzz_target!(|data: &[u8]| {
     let limits = Limits::default();
