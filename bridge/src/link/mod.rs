@@ -1,20 +1,17 @@
 //! The robot link: the `krl/` handshake over KUKAVARPROXY (or with the in-process twin),
 //! keep-alive, reconnect with backoff, stop by override, and the bridge's own motion check.
 //!
-//! One task (the link actor) owns the connection and runs one move at a time:
-//! read `TCPCAL_GO` (must be FALSE) and `TCPCAL_DONE_SEQ` = d; write the tool and read it
-//! back; read `$AXIS_ACT` and check the move from there (it must be where the page
-//! previewed it from) with the tool the controller holds; write the complete target (the
-//! S and T of the checked solution, the axes for an axis move), move type, speed,
-//! `TCPCAL_ABORT` = FALSE and `TCPCAL_SEQ` = d + 1; read all of it back and `$AXIS_ACT`
-//! again; only then write `TCPCAL_GO` = TRUE and poll until `TCPCAL_GO` is FALSE and
-//! `TCPCAL_DONE_SEQ` echoes the sequence. The robot runs exactly the move that was checked,
-//! and nothing an earlier request or another client left on the controller.
+//! One task (the link actor) owns the connection and runs one move at a time through
+//! `tcpcal_kuka::handshake::Handshake`, the krl/ handshake as a sans-IO state machine: this
+//! module is only its IO loop (KUKAVARPROXY socket or the in-process twin, tokio time) and
+//! the bridge's own motion check, which the handshake asks for from `$AXIS_ACT` with the
+//! tool the controller holds. The robot runs exactly the move that was checked, and nothing
+//! an earlier request or another client left on the controller.
 //!
 //! Once the flag may have been written, the move is never written again: if the connection
-//! drops, the actor reconnects and follows the move in flight to its end, then reports its
-//! real outcome. `stop` sets the override to 0 and cancels the move in flight
-//! (`TCPCAL_ABORT`); `start` never resumes it.
+//! drops, the actor reconnects and the handshake follows the move in flight to its end,
+//! then reports its real outcome. `stop` sets the override to 0 and cancels the move in
+//! flight (`TCPCAL_ABORT`); `start` never resumes it.
 
 use std::net::SocketAddr;
 use std::sync::Arc;
@@ -22,10 +19,18 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use tcpcal_geometry::KukaFrame;
-use tcpcal_geometry::wrap_deg;
-use tcpcal_kuka::krl::{E6Axis, E6Pos, KrlValue, format_real};
+use tcpcal_kuka::handshake::{
+    Checked, Handshake, HandshakeConfig, HandshakeError, HeldCheck, MoveOutcome as KukaOutcome,
+    MoveSpec, MoveTarget as HsTarget, Poll, Reply, Snapshot, StateRead,
+};
+use tcpcal_kuka::krl::KrlValue;
+use tcpcal_kuka::krl::real::axes_apart;
+pub use tcpcal_kuka::krl::real::{
+    KRL_REAL_MAX, KRL_REAL_TOLERANCE, krl_angle, krl_frame, krl_real,
+};
 use tcpcal_kuka::kvp::Command;
-use tcpcal_kuka::{MoveType, names, status};
+use tcpcal_kuka::names;
+pub use tcpcal_kuka::status_text;
 use tcpcal_protocol::{
     ErrorCode, LinkState, Motion, MoveOutcome, MoveRequest, MoveTarget, RobotState, ServerMessage,
 };
@@ -40,15 +45,6 @@ pub mod kvp;
 /// Default of [`LinkConfig::start_tolerance_deg`]: 0.02 deg is ~0.35 mm at the arm's reach,
 /// well above the jitter of `$AXIS_ACT` at standstill.
 pub const DEFAULT_START_TOLERANCE_DEG: f64 = 0.02;
-
-/// How far a number written to the controller may be from the 32-bit KRL REAL the
-/// controller stores after parsing it (mm or degrees).
-pub const KRL_REAL_TOLERANCE: f64 = 1e-3;
-
-/// Largest magnitude of any number the bridge writes to the controller (mm or degrees):
-/// no cell coordinate, axis or angle comes near it, and a client that sends more means
-/// something else than it says (3.6e9 deg).
-pub const KRL_REAL_MAX: f64 = 1e5;
 
 /// Timing of the link; `Default` suits a KR C4 behind KUKAVARPROXY.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -166,7 +162,8 @@ impl Conn {
         }
     }
 
-    async fn call(&mut self, name: &str, command: Command) -> Result<String, LinkError> {
+    /// One request; the failure trailer is [`Reply::Refused`], not an error.
+    async fn exchange(&mut self, name: &str, command: Command) -> Result<Reply, LinkError> {
         let reply = match self {
             Conn::Tcp(c) => c.call(name, command).await?,
             Conn::Twin(t) => {
@@ -184,55 +181,41 @@ impl Conn {
                 reply
             }
         };
-        if reply.ok {
-            Ok(reply.value)
+        Ok(if reply.ok {
+            Reply::Value(reply.value)
         } else {
-            Err(LinkError::Refused(name.to_string()))
+            Reply::Refused
+        })
+    }
+
+    async fn call(&mut self, name: &str, command: Command) -> Result<String, LinkError> {
+        match self.exchange(name, command).await? {
+            Reply::Value(v) => Ok(v),
+            Reply::Refused => Err(LinkError::Refused(name.to_string())),
         }
     }
 
-    async fn read(&mut self, name: &str) -> Result<KrlValue, LinkError> {
-        let text = self.call(name, Command::Read).await?;
-        KrlValue::parse(&text).map_err(|_| LinkError::BadValue {
-            name: name.into(),
-            value: text,
-        })
-    }
-
     async fn read_int(&mut self, name: &str) -> Result<i32, LinkError> {
-        let v = self.read(name).await?;
-        v.as_int().map_err(|_| LinkError::BadValue {
-            name: name.into(),
-            value: v.to_krl(),
-        })
-    }
-
-    async fn read_bool(&mut self, name: &str) -> Result<bool, LinkError> {
-        let v = self.read(name).await?;
-        v.as_bool().map_err(|_| LinkError::BadValue {
-            name: name.into(),
-            value: v.to_krl(),
-        })
+        let text = self.call(name, Command::Read).await?;
+        KrlValue::parse(&text)
+            .and_then(|v| v.as_int())
+            .map_err(|_| LinkError::BadValue {
+                name: name.into(),
+                value: text,
+            })
     }
 
     async fn write(&mut self, name: &str, value: String) -> Result<(), LinkError> {
         self.call(name, Command::Write(value)).await.map(|_| ())
     }
+}
 
-    async fn read_frame(&mut self, name: &str) -> Result<KukaFrame, LinkError> {
-        let v = self.read(name).await?;
-        v.as_kuka_frame().map_err(|_| LinkError::BadValue {
-            name: name.into(),
-            value: v.to_krl(),
-        })
-    }
-
-    async fn read_axes(&mut self, name: &str) -> Result<[f64; 6], LinkError> {
-        let v = self.read(name).await?;
-        v.as_e6axis().map(|a| a.a).map_err(|_| LinkError::BadValue {
-            name: name.into(),
-            value: v.to_krl(),
-        })
+impl From<HandshakeError> for LinkError {
+    fn from(e: HandshakeError) -> Self {
+        match e {
+            HandshakeError::Refused(name) => LinkError::Refused(name),
+            HandshakeError::BadValue { name, value } => LinkError::BadValue { name, value },
+        }
     }
 }
 
@@ -246,23 +229,12 @@ struct Job {
 }
 
 /// The move the actor is working on; it survives a dropped connection.
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone)]
 struct InFlight {
+    /// The request as the controller will store it.
     request: MoveRequest,
-    /// `TCPCAL_SEQ` written (0 before).
-    seq: i32,
-    /// True once `TCPCAL_GO` may have reached the controller: never written again.
-    flag_sent: bool,
-    /// `$AXIS_ACT` read just before the flag (the preview's axes before that).
-    from_axes: [f64; 6],
-    /// Time allowed while the robot may move (not counting time held by `stop`).
-    allowed: Duration,
-    /// Time spent so far while the robot may move.
-    active: Duration,
-    /// Connections lost while following the move.
-    link_drops: u32,
-    /// `TCPCAL_ABORT` was written TRUE for this move.
-    abort_sent: bool,
+    /// The krl/ handshake of the move (never writes the move again once started).
+    handshake: Handshake,
 }
 
 /// What the sessions hold: state, commands, stop.
@@ -321,53 +293,6 @@ fn initial_state() -> RobotState {
     }
 }
 
-/// The value a 32-bit KRL REAL holds after the controller parses `v` as we write it, or
-/// why `v` cannot be sent: not finite, beyond a REAL, or changed by more than
-/// [`KRL_REAL_TOLERANCE`] (3.6e9 deg is stored up to 128 deg off).
-pub fn krl_real(v: f64, what: &str) -> Result<f64, String> {
-    if !v.is_finite() {
-        return Err(format!("{what} = {v} is not a finite number"));
-    }
-    if v.abs() > KRL_REAL_MAX {
-        return Err(format!(
-            "{what} = {v:e} is beyond +-{KRL_REAL_MAX:e}: no coordinate or angle of a cell is that large"
-        ));
-    }
-    let stored = format_real(v)
-        .parse::<f32>()
-        .map_err(|e| format!("{what} = {v} cannot be written as a KRL REAL: {e}"))?;
-    if !stored.is_finite() {
-        return Err(format!(
-            "{what} = {v:e} does not fit a KRL REAL (32 bit, at most about 3.4e38)"
-        ));
-    }
-    let back = f64::from(stored);
-    if (back - v).abs() > KRL_REAL_TOLERANCE {
-        return Err(format!(
-            "{what} = {v} would be stored as {back} by the controller (KRL REAL is 32 bit); send mm and degrees of a cell, not {v:e}"
-        ));
-    }
-    Ok(back)
-}
-
-/// An angle of a pose or frame as the controller will hold it, in (-180, 180].
-pub fn krl_angle(v: f64, what: &str) -> Result<f64, String> {
-    let raw = krl_real(v, what)?;
-    krl_real(wrap_deg(raw), what)
-}
-
-/// A pose or frame as the controller will hold it (angles in (-180, 180]).
-pub fn krl_frame(f: &KukaFrame, what: &str) -> Result<KukaFrame, String> {
-    Ok(KukaFrame::new(
-        krl_real(f.x, &format!("{what} X"))?,
-        krl_real(f.y, &format!("{what} Y"))?,
-        krl_real(f.z, &format!("{what} Z"))?,
-        krl_angle(f.a, &format!("{what} A"))?,
-        krl_angle(f.b, &format!("{what} B"))?,
-        krl_angle(f.c, &format!("{what} C"))?,
-    ))
-}
-
 /// The request with every number replaced by what the controller will store, or why it
 /// cannot be sent. The motion check then runs on exactly the values the robot gets.
 pub fn controller_request(request: &MoveRequest) -> Result<MoveRequest, String> {
@@ -423,32 +348,6 @@ pub fn controller_request(request: &MoveRequest) -> Result<MoveRequest, String> 
     Ok(r)
 }
 
-/// The largest per-axis difference and the axis (1..6) where it occurs.
-fn axes_apart(a: &[f64; 6], b: &[f64; 6]) -> (usize, f64) {
-    a.iter()
-        .zip(b)
-        .map(|(x, y)| (x - y).abs())
-        .enumerate()
-        .fold((1, 0.0), |m, (i, d)| if d > m.1 { (i + 1, d) } else { m })
-}
-
-/// True when two frames agree within the KRL REAL tolerance (angles compared wrapped).
-fn frames_match(a: &KukaFrame, b: &KukaFrame) -> bool {
-    let lin = [(a.x, b.x), (a.y, b.y), (a.z, b.z)];
-    let ang = [(a.a, b.a), (a.b, b.b), (a.c, b.c)];
-    lin.iter().all(|(x, y)| (x - y).abs() <= KRL_REAL_TOLERANCE)
-        && ang
-            .iter()
-            .all(|(x, y)| wrap_deg(x - y).abs() <= KRL_REAL_TOLERANCE)
-}
-
-fn fmt_frame(f: &KukaFrame) -> String {
-    format!(
-        "X {:.3} Y {:.3} Z {:.3} A {:.3} B {:.3} C {:.3}",
-        f.x, f.y, f.z, f.a, f.b, f.c
-    )
-}
-
 impl Robot {
     /// Starts the link actor for `endpoint`; moves are checked against `motion`.
     pub fn start(
@@ -485,6 +384,7 @@ impl Robot {
             resume_override: None,
             applied_stop: false,
             in_flight: None,
+            origin: tokio::time::Instant::now(),
             held_seq: None,
         };
         tokio::spawn(actor.run());
@@ -666,20 +566,6 @@ fn check_motion(
         .map_err(|e| format!("motion refused by the bridge's check, nothing sent: {e}"))
 }
 
-/// The state read after connecting or after a move.
-#[derive(Debug, Clone, Copy)]
-struct Snapshot {
-    go: bool,
-    done_seq: i32,
-    status: i32,
-    override_pct: i32,
-    /// Flange pose: `$BASE * $POS_ACT * $TOOL^-1`.
-    flange: Option<KukaFrame>,
-    /// `$TOOL`.
-    tool: Option<KukaFrame>,
-    axes: Option<[f64; 6]>,
-}
-
 struct Actor {
     endpoint: RobotEndpoint,
     config: LinkConfig,
@@ -693,31 +579,11 @@ struct Actor {
     applied_stop: bool,
     /// The move being prepared, executed or followed after a reconnect.
     in_flight: Option<InFlight>,
+    /// Origin of the handshake's time.
+    origin: tokio::time::Instant,
     /// A move `stop` could not cancel (a `tcpcal.src` without `TCPCAL_ABORT`): held at
     /// override 0 on the controller; `start` refuses to release the override while it is.
     held_seq: Option<i32>,
-}
-
-/// KRL INT wrap of the sequence counter (krl/README.md, handshake step 3).
-fn next_seq(done: i32) -> i32 {
-    if !(0..i32::MAX).contains(&done) {
-        1
-    } else {
-        done + 1
-    }
-}
-
-/// How a followed move ended, before the pose is read.
-#[derive(Debug, Clone, Copy, PartialEq)]
-enum Ending {
-    /// `TCPCAL_DONE_SEQ` echoed the sequence with this status.
-    Finished(i32),
-    /// `TCPCAL_GO` went FALSE without the echo (program restarted), with this status.
-    Dropped(i32),
-    /// Still running after the time allowed, with this status.
-    Timeout(i32),
-    /// `stop` could not cancel it: it is held at override 0 on the controller.
-    Held,
 }
 
 impl Actor {
@@ -760,23 +626,20 @@ impl Actor {
                 LinkState::Connected,
                 "connected to the controller".into(),
             );
-            let result = match self.in_flight {
-                Some(f) if !f.flag_sent => {
-                    self.in_flight = None;
-                    self.report_not_started(&f, &snap);
-                    Ok(())
-                }
-                Some(mut f) => {
-                    f.link_drops += 1;
-                    self.in_flight = Some(f);
-                    self.set_state(|s| {
-                        s.moving = true;
-                        s.message = format!(
-                            "reconnected during move {} (seq {}): following it to its end; it is not sent again",
-                            f.request.id, f.seq
-                        );
-                    });
-                    self.follow(&mut conn).await
+            let now = self.now();
+            let result = match self.in_flight.as_mut() {
+                Some(f) => {
+                    f.handshake.handle_reconnected(&snap, now);
+                    if f.handshake.started() {
+                        let (id, seq) = (f.request.id, f.handshake.seq());
+                        self.set_state(|s| {
+                            s.moving = true;
+                            s.message = format!(
+                                "reconnected during move {id} (seq {seq}): following it to its end; it is not sent again"
+                            );
+                        });
+                    }
+                    self.drive(&mut conn).await
                 }
                 None => Ok(()),
             };
@@ -840,9 +703,12 @@ impl Actor {
             return Ok(());
         }
         if let Some(seq) = self.held_seq {
-            let go = conn.read_bool(names::GO).await?;
-            let on_controller = conn.read_int(names::SEQ).await?;
-            if go && on_controller == seq {
+            let mut check = HeldCheck::new(seq);
+            while let Some(name) = check.poll() {
+                let reply = conn.exchange(name, Command::Read).await?;
+                check.handle_reply(&reply)?;
+            }
+            if check.still_held() == Some(true) {
                 // Releasing the override would finish the cancelled move: stay stopped.
                 if let Some(r) = self.robot.upgrade() {
                     r.stopped.send_replace(true);
@@ -871,47 +737,29 @@ impl Actor {
         Ok(())
     }
 
-    /// Writes `TCPCAL_ABORT` = TRUE once for the move in flight, if its flag was sent. A
-    /// `tcpcal.src` without the variable leaves the move held (`held_seq`).
-    async fn cancel_in_flight(&mut self, conn: &mut Conn) -> Result<(), LinkError> {
-        if let Some(mut f) = self.in_flight
-            && f.flag_sent
-            && !f.abort_sent
-        {
-            match conn.write(names::ABORT, "TRUE".into()).await {
-                Ok(()) => {}
-                Err(LinkError::Refused(_)) => self.held_seq = Some(f.seq),
-                Err(e) => return Err(e),
-            }
-            f.abort_sent = true;
-            self.in_flight = Some(f);
+    /// Cancels the move in flight: the handshake writes `TCPCAL_ABORT` = TRUE once if its
+    /// flag was sent (a `tcpcal.src` without the variable leaves it held), or abandons it
+    /// before the flag.
+    async fn cancel_in_flight(&mut self, _conn: &mut Conn) -> Result<(), LinkError> {
+        if let Some(f) = self.in_flight.as_mut() {
+            f.handshake.cancel();
         }
         Ok(())
     }
 
+    /// The handshake's time: since the actor started, on tokio's clock.
+    fn now(&self) -> Duration {
+        self.origin.elapsed()
+    }
+
     async fn snapshot(&self, conn: &mut Conn) -> Result<Snapshot, LinkError> {
-        let go = conn.read_bool(names::GO).await?;
-        let done_seq = conn.read_int(names::DONE_SEQ).await?;
-        let status = conn.read_int(names::STATUS).await?;
-        let override_pct = conn.read_int(names::OV_PRO).await?;
-        // The pose refers to the $TOOL and $BASE active now, whoever set them.
-        let tool = conn.read_frame(names::SYS_TOOL).await?;
-        let base = conn.read_frame(names::SYS_BASE).await?;
-        let pos = conn.read(names::POS_ACT).await?;
-        let axes = conn.read(names::AXIS_ACT).await?;
-        let flange = pos
-            .as_e6pos()
-            .ok()
-            .map(|p| base.compose(&p.to_kuka()).compose(&tool.inverse()));
-        Ok(Snapshot {
-            go,
-            done_seq,
-            status,
-            override_pct,
-            flange,
-            tool: Some(tool),
-            axes: axes.as_e6axis().ok().map(|a| a.a),
-        })
+        let mut read = StateRead::new();
+        while let Some(name) = read.poll() {
+            let reply = conn.exchange(name, Command::Read).await?;
+            read.handle_reply(&reply)?;
+        }
+        read.snapshot()
+            .ok_or_else(|| LinkError::Protocol("the state read did not complete".into()))
     }
 
     fn apply_snapshot(&self, snap: &Snapshot, link: LinkState, message: String) {
@@ -961,371 +809,138 @@ impl Actor {
         }
     }
 
-    /// Ends the move being prepared without starting it: nothing was sent that can move.
-    async fn abandon(
-        &mut self,
-        conn: &mut Conn,
-        outcome: MoveOutcome,
-        message: String,
-    ) -> Result<(), LinkError> {
-        let Some(f) = self.in_flight.take() else {
-            return Ok(());
-        };
-        let snap = self.snapshot(conn).await?;
-        self.apply_snapshot(&snap, LinkState::Connected, message.clone());
-        self.finish(
-            f.request.id,
-            outcome,
-            Some(snap.status),
-            message,
-            Some(&snap),
-        );
-        Ok(())
-    }
-
-    /// After a reconnect: the link dropped before `TCPCAL_GO` was written.
-    fn report_not_started(&self, f: &InFlight, snap: &Snapshot) {
-        let message = format!(
-            "the link dropped before move {} was started; it was not sent again and nothing moved (controller: DONE_SEQ {}, GO {})",
-            f.request.id, snap.done_seq, snap.go
-        );
-        self.finish(
-            f.request.id,
-            MoveOutcome::Interrupted,
-            Some(snap.status),
-            message,
-            Some(snap),
-        );
-    }
-
-    /// The handshake of krl/README.md for one move, with every value read back and the
-    /// check repeated from the axes and tool the controller reports just before the flag.
+    /// Runs the handshake of a new move.
     async fn execute(&mut self, conn: &mut Conn, job: Job) -> Result<(), LinkError> {
         let req = job.request;
-        let id = req.id;
         self.set_state(|s| s.moving = true);
-        // From here until the result, a connection failure leaves the move in flight.
-        self.in_flight = Some(InFlight {
-            request: req,
-            seq: 0,
-            flag_sent: false,
-            from_axes: job.preview_from,
-            allowed: Duration::ZERO,
-            active: Duration::ZERO,
-            link_drops: 0,
-            abort_sent: false,
-        });
-        // 1. Idle?
-        if conn.read_bool(names::GO).await? {
-            let message = "TCPCAL_GO is still TRUE: the controller is executing an earlier request (or stopped with a message: look at the pendant); nothing sent".to_string();
-            return self.abandon(conn, MoveOutcome::Refused, message).await;
-        }
-        let done = conn.read_int(names::DONE_SEQ).await?;
-        // 2. The tool, read back: the check uses the tool the controller holds.
-        let tool = req.tool.unwrap_or_default();
-        conn.write(names::TOOL, KrlValue::Frame(tool).to_krl())
-            .await?;
-        let tool_held = conn.read_frame(names::TOOL).await?;
-        if !frames_match(&tool_held, &tool) {
-            let message = format!(
-                "the controller holds TCPCAL_TOOL {} after the bridge wrote {}; nothing moved",
-                fmt_frame(&tool_held),
-                fmt_frame(&tool)
-            );
-            return self.abandon(conn, MoveOutcome::Refused, message).await;
-        }
-        // 3. Where the robot is now, and the check from there.
-        let axes_now = conn.read_axes(names::AXIS_ACT).await?;
-        let (axis, apart) = axes_apart(&axes_now, &job.preview_from);
-        if apart > self.config.start_tolerance_deg {
-            let message = format!(
-                "the robot moved since this move was previewed (A{axis} is at {:.3} deg, the preview started at {:.3} deg): preview it again from the current pose; nothing sent",
-                axes_now[axis - 1],
-                job.preview_from[axis - 1]
-            );
-            return self.abandon(conn, MoveOutcome::Rejected, message).await;
-        }
-        let check = match self.robot.upgrade() {
-            Some(r) => r.check,
-            None => return Ok(()),
+        let target = match req.target {
+            MoveTarget::Axes { axes_deg } => HsTarget::Axes(axes_deg),
+            MoveTarget::Pose { pose, .. } if req.motion == Motion::Lin => HsTarget::Lin(pose),
+            MoveTarget::Pose { pose, .. } => HsTarget::Ptp(pose),
         };
-        let plan = match check_motion(&check, &axes_now, &req, &tool_held) {
-            Ok(p) => p,
-            Err(message) => return self.abandon(conn, MoveOutcome::Rejected, message).await,
-        };
-        let target_axes = plan.target.axes.0;
-        // 4. The complete target: S and T of the checked solution, or its axes.
-        let (move_type, target_name, target_text) = match req.target {
-            MoveTarget::Axes { axes_deg } => (
-                MoveType::PtpAxes,
-                names::TARGET_AX,
-                KrlValue::E6Axis(E6Axis::from_axes_deg(axes_deg)).to_krl(),
-            ),
-            MoveTarget::Pose { pose, .. } => {
-                let (s, t) = (i32::from(plan.target.status), i32::from(plan.target.turn));
-                let kind = if req.motion == Motion::Lin {
-                    MoveType::Lin
-                } else {
-                    MoveType::Ptp
-                };
-                (
-                    kind,
-                    names::TARGET,
-                    KrlValue::E6Pos(E6Pos::from_kuka(&pose, Some(s), Some(t))).to_krl(),
-                )
-            }
-        };
-        conn.write(target_name, target_text.clone()).await?;
-        conn.write(names::MOVE, move_type.code().to_string())
-            .await?;
-        conn.write(names::VEL, req.vel_pct.to_string()).await?;
-        let abort_known = match conn.write(names::ABORT, "FALSE".into()).await {
-            Ok(()) => true,
-            Err(LinkError::Refused(_)) => false,
-            Err(e) => return Err(e),
-        };
-        let seq = next_seq(done);
-        conn.write(names::SEQ, seq.to_string()).await?;
-        // 5. Read everything back, and the axes once more, right before the flag.
-        let expected = KrlValue::parse(&target_text).ok();
-        let held = conn.read(target_name).await?;
-        let target_ok = match (&req.target, expected) {
-            (MoveTarget::Axes { .. }, Some(KrlValue::E6Axis(want))) => held
-                .as_e6axis()
-                .is_ok_and(|h| axes_apart(&h.a, &want.a).1 <= KRL_REAL_TOLERANCE),
-            (MoveTarget::Pose { .. }, Some(KrlValue::E6Pos(want))) => {
-                held.as_e6pos().is_ok_and(|h| {
-                    h.s == want.s && h.t == want.t && frames_match(&h.to_kuka(), &want.to_kuka())
-                })
-            }
-            _ => false,
-        };
-        let readback = [
-            (names::MOVE, move_type.code()),
-            (names::VEL, i32::from(req.vel_pct)),
-            (names::SEQ, seq),
-        ];
-        let mut mismatch = (!target_ok).then(|| format!("{target_name} reads {}", held.to_krl()));
-        for (name, want) in readback {
-            let got = conn.read_int(name).await?;
-            if mismatch.is_none() && got != want {
-                mismatch = Some(format!("{name} reads {got}, the bridge wrote {want}"));
-            }
-        }
-        if mismatch.is_none() && abort_known && conn.read_bool(names::ABORT).await? {
-            mismatch = Some("TCPCAL_ABORT reads TRUE after the bridge cleared it".into());
-        }
-        if mismatch.is_none() && !frames_match(&conn.read_frame(names::TOOL).await?, &tool_held) {
-            mismatch = Some("TCPCAL_TOOL changed while the move was prepared".into());
-        }
-        if let Some(m) = mismatch {
-            let message = format!(
-                "another client changed the request on the controller ({m}); nothing moved"
-            );
-            return self.abandon(conn, MoveOutcome::Refused, message).await;
-        }
-        let axes_last = conn.read_axes(names::AXIS_ACT).await?;
-        let (axis, apart) = axes_apart(&axes_last, &axes_now);
-        if apart > self.config.start_tolerance_deg {
-            let message = format!(
-                "the robot moved while the move was prepared (A{axis} {:.3} -> {:.3} deg): preview it again; nothing sent",
-                axes_now[axis - 1],
-                axes_last[axis - 1]
-            );
-            return self.abandon(conn, MoveOutcome::Rejected, message).await;
-        }
-        if *self.stop.borrow() || *self.shutting_down.borrow() {
-            let message = format!("move {id} was stopped before it started; nothing moved");
-            return self.abandon(conn, MoveOutcome::Stopped, message).await;
-        }
-        // 6. Flag: from now on the move may be executing; it is never written again.
-        let ov = self
+        let override_pct = self
             .robot
             .upgrade()
             .and_then(|r| r.state().override_pct)
-            .unwrap_or(100)
-            .max(1);
-        let expected_s =
-            plan.duration_s * 100.0 / f64::from(req.vel_pct.max(1)) * 100.0 / f64::from(ov);
-        let allowed =
-            Duration::from_secs_f64(expected_s.clamp(0.0, 3600.0)) * 2 + self.config.move_margin;
-        if let Some(robot) = self.robot.upgrade() {
-            robot.hub.publish(&ServerMessage::MoveStarted {
-                request: req,
-                seq,
-                from_axes_deg: Some(axes_last),
-                axes_deg: Some(target_axes),
-            });
-        }
+            .unwrap_or(100);
+        let spec = MoveSpec {
+            id: req.id,
+            target,
+            vel_pct: req.vel_pct,
+            tool: req.tool.unwrap_or_default(),
+            preview_from: job.preview_from,
+            override_pct,
+        };
+        let config = HandshakeConfig {
+            poll_interval: self.config.poll,
+            move_margin: self.config.move_margin,
+            start_tolerance_deg: self.config.start_tolerance_deg,
+        };
+        // From here until the result, a connection failure leaves the move in flight.
         self.in_flight = Some(InFlight {
             request: req,
-            seq,
-            flag_sent: true,
-            from_axes: axes_last,
-            allowed,
-            active: Duration::ZERO,
-            link_drops: 0,
-            abort_sent: false,
+            handshake: Handshake::new(spec, config, self.now()),
         });
-        conn.write(names::GO, "TRUE".into()).await?;
-        self.follow(conn).await
+        self.drive(conn).await
     }
 
-    /// Polls the move in flight to its end (also after a reconnect) and reports it.
-    async fn follow(&mut self, conn: &mut Conn) -> Result<(), LinkError> {
-        let Some(start) = self.in_flight else {
-            return Ok(());
-        };
-        let seq = start.seq;
-        let mut last = Instant::now();
-        let ending = loop {
-            tokio::time::sleep(self.config.poll).await;
+    /// The IO loop around the handshake of the move in flight: its requests over the
+    /// connection, the motion check, tokio time, stop; reports the move's end.
+    async fn drive(&mut self, conn: &mut Conn) -> Result<(), LinkError> {
+        loop {
             self.apply_stop(conn).await?;
-            if self.held_seq == Some(seq) {
-                break Ending::Held;
+            let now = self.now();
+            let applied_stop = self.applied_stop;
+            let Some(f) = self.in_flight.as_mut() else {
+                return Ok(());
+            };
+            f.handshake.set_override_held(applied_stop);
+            f.handshake.handle_timeout(now);
+            let command = match f.handshake.poll() {
+                Poll::Read(name) => (name, Command::Read),
+                Poll::Write(name, value) => (name, Command::Write(value)),
+                Poll::Check { axes, tool } => {
+                    let Some(robot) = self.robot.upgrade() else {
+                        return Ok(());
+                    };
+                    let result =
+                        check_motion(&robot.check, &axes, &f.request, &tool).map(|plan| Checked {
+                            status: plan.target.status,
+                            turn: plan.target.turn,
+                            target_axes: plan.target.axes.0,
+                            duration_s: plan.duration_s,
+                        });
+                    f.handshake.handle_check(result);
+                    continue;
+                }
+                Poll::Started {
+                    seq,
+                    from_axes,
+                    target_axes,
+                } => {
+                    if let Some(robot) = self.robot.upgrade() {
+                        robot.hub.publish(&ServerMessage::MoveStarted {
+                            request: f.request,
+                            seq,
+                            from_axes_deg: Some(from_axes),
+                            axes_deg: Some(target_axes),
+                        });
+                    }
+                    continue;
+                }
+                Poll::WaitUntil(t) => {
+                    tokio::time::sleep_until(self.origin + t).await;
+                    continue;
+                }
+                Poll::Relink => {
+                    return Err(LinkError::Io(
+                        "the link to the controller was lost during the move".into(),
+                    ));
+                }
+                Poll::Done(report) => {
+                    self.in_flight = None;
+                    if report.held {
+                        self.held_seq = Some(report.seq);
+                    }
+                    let outcome = match report.outcome {
+                        KukaOutcome::Done => MoveOutcome::Done,
+                        KukaOutcome::Stopped => MoveOutcome::Stopped,
+                        KukaOutcome::Refused => MoveOutcome::Refused,
+                        KukaOutcome::Rejected => MoveOutcome::Rejected,
+                        KukaOutcome::Dropped => MoveOutcome::Dropped,
+                        KukaOutcome::Timeout => MoveOutcome::Timeout,
+                        KukaOutcome::Interrupted => MoveOutcome::Interrupted,
+                    };
+                    if let (Some(snap), false) =
+                        (&report.snapshot, report.outcome == KukaOutcome::Interrupted)
+                    {
+                        self.apply_snapshot(snap, LinkState::Connected, report.message.clone());
+                    }
+                    self.finish(
+                        report.id,
+                        outcome,
+                        report.status_code,
+                        report.message,
+                        report.snapshot.as_ref(),
+                    );
+                    return Ok(());
+                }
+            };
+            let (name, command) = command;
+            match conn.exchange(name, command).await {
+                Ok(reply) => f.handshake.handle_reply(reply)?,
+                Err(e) => {
+                    f.handshake.handle_link_lost();
+                    return Err(e);
+                }
             }
-            let now = Instant::now();
-            if let Some(f) = self.in_flight.as_mut()
-                && !self.applied_stop
-            {
-                f.active += now - last;
-            }
-            last = now;
-            let go = conn.read_bool(names::GO).await?;
-            let done_now = conn.read_int(names::DONE_SEQ).await?;
-            if !go && done_now == seq {
-                break Ending::Finished(conn.read_int(names::STATUS).await?);
-            }
-            if !go {
-                break Ending::Dropped(conn.read_int(names::STATUS).await?);
-            }
-            if self.in_flight.is_some_and(|f| f.active > f.allowed) {
-                break Ending::Timeout(conn.read_int(names::STATUS).await?);
-            }
-        };
-        let Some(f) = self.in_flight else {
-            return Ok(());
-        };
-        // 7. Pose reached; the move stays in flight until it is read (a drop here
-        // reconnects and follows it again, which ends at once).
-        let snap = self.snapshot(conn).await?;
-        self.in_flight = None;
-        let id = f.request.id;
-        let reached = match (snap.axes, snap.flange) {
-            (Some(a), Some(p))
-                if axes_apart(&a, &f.from_axes).1 > self.config.start_tolerance_deg =>
-            {
-                format!("the robot moved and stands at {}", fmt_frame(&p))
-            }
-            (Some(_), _) => "the robot had not moved".to_string(),
-            _ => "the pose could not be read".to_string(),
-        };
-        let relinked = if f.link_drops > 0 {
-            format!(
-                " (the link to the controller dropped {} time(s) during the move; the bridge reconnected and followed it, it was not sent again)",
-                f.link_drops
-            )
-        } else {
-            String::new()
-        };
-        let (outcome, code, message) = match ending {
-            Ending::Finished(status::OK) => (
-                MoveOutcome::Done,
-                status::OK,
-                format!("move {id} done (seq {seq}){relinked}"),
-            ),
-            Ending::Finished(status::ABORTED) => (
-                MoveOutcome::Stopped,
-                status::ABORTED,
-                format!(
-                    "move {id} was cancelled (stop, or the bridge shutting down); {reached}; it will not resume{relinked}"
-                ),
-            ),
-            Ending::Finished(code) => (
-                MoveOutcome::Refused,
-                code,
-                format!(
-                    "the controller refused move {id}: {}; nothing moved{relinked}",
-                    status_text(code)
-                ),
-            ),
-            Ending::Dropped(code) => (
-                MoveOutcome::Dropped,
-                code,
-                format!(
-                    "move {id} (seq {seq}) ended without its sequence echo (status {code}: {}): the KRL program was restarted or the start flag never reached it; {reached}{relinked}",
-                    status_text(code)
-                ),
-            ),
-            Ending::Timeout(code) => (
-                MoveOutcome::Timeout,
-                code,
-                format!(
-                    "move {id} did not finish in {:.0} s (status {code}): the controller may have stopped with a message, look at the pendant; {reached}{relinked}",
-                    f.allowed.as_secs_f64()
-                ),
-            ),
-            Ending::Held => (
-                MoveOutcome::Stopped,
-                snap.status,
-                format!(
-                    "move {id} was stopped: held at override 0, but this tcpcal.src has no TCPCAL_ABORT, so the controller still holds it; restart tcpcal.src on the pendant to drop it before pressing start; {reached}"
-                ),
-            ),
-        };
-        self.apply_snapshot(&snap, LinkState::Connected, message.clone());
-        self.finish(id, outcome, Some(code), message, Some(&snap));
-        Ok(())
-    }
-}
-
-/// `TCPCAL_STATUS` in words (krl/README.md).
-pub fn status_text(code: i32) -> String {
-    match code {
-        status::OK => "OK".into(),
-        status::BUSY => "busy (or stopped with a message)".into(),
-        status::READY => "program restarted".into(),
-        status::STALE_SEQ => "stale sequence number, nothing moved".into(),
-        status::ABORTED => "cancelled by TCPCAL_ABORT (stop)".into(),
-        status::BAD_MOVE => "bad move type".into(),
-        status::BAD_VEL => "speed outside 1..100".into(),
-        status::UNREACHABLE => "target unreachable (no INVERSE solution)".into(),
-        c if (status::LIMIT_BASE + 1..=status::LIMIT_BASE + 6).contains(&c) => {
-            format!("A{} outside its software limits", c - status::LIMIT_BASE)
         }
-        c => format!("status {c}"),
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn sequence_wraps_like_krl_int() {
-        assert_eq!(next_seq(0), 1);
-        assert_eq!(next_seq(41), 42);
-        assert_eq!(next_seq(i32::MAX), 1);
-        assert_eq!(next_seq(-5), 1);
-    }
-
-    #[test]
-    fn krl_reals_that_a_controller_cannot_hold_are_refused() {
-        assert_eq!(krl_real(620.5, "X"), Ok(620.5));
-        assert!(krl_real(1e308, "A").is_err());
-        assert!(krl_real(3.6e9, "A").is_err());
-        // Below the magnitude limit, but a 32-bit REAL rounds it by ~0.004.
-        assert!(krl_real(70000.004, "X").is_err());
-        assert!(krl_real(f64::NAN, "A").is_err());
-        assert!(krl_real(f64::INFINITY, "A").is_err());
-        // 650.1 is stored as the nearest f32: the check must use exactly that value.
-        let stored = krl_real(650.1, "X").unwrap_or(0.0);
-        assert_eq!(stored, f64::from(650.1f32));
-        assert_eq!(krl_angle(540.0, "A"), Ok(180.0));
-        assert_eq!(krl_angle(-180.0, "A"), Ok(180.0));
-        assert_eq!(krl_angle(-190.0, "A"), Ok(170.0));
-        assert!(krl_angle(3.6e9, "A").is_err());
-    }
 
     #[test]
     fn endpoints_parse() {

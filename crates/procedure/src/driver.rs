@@ -8,13 +8,16 @@
 
 use nalgebra::{Rotation3, Unit, Vector3};
 use serde::{Deserialize, Serialize};
+use std::time::Duration;
 use tcpcal_geometry::KukaFrame;
-use tcpcal_kuka::MoveType;
-use tcpcal_kuka::krl::{E6Pos, KrlValue};
+
+use tcpcal_kuka::handshake::{Checked, HandshakeConfig, MoveOutcome, MoveSpec, MoveTarget};
+use tcpcal_kuka::krl::KrlValue;
 use tcpcal_robot::{Axes, JointLimits, MotionCheck, MotionKind, MotionTarget, inverse};
 use tcpcal_sim::camera::{CameraModel, ToolModel, default_flange_pose, silhouette};
-use tcpcal_sim::controller::{Controller, ControllerConfig, ControllerEvent, names, status};
+use tcpcal_sim::controller::{Controller, ControllerConfig, ControllerEvent, names};
 use tcpcal_sim::kr10::Kr10Model;
+use tcpcal_sim::link::run_move;
 use tcpcal_vision::GrayImage;
 use tcpcal_vision::synth::{RenderParams, render_polygon};
 use thiserror::Error;
@@ -24,12 +27,10 @@ use crate::types::{Action, CalibrationResult, Failure, Observation, Request, Roi
 
 /// Simulated time step while waiting for the controller, s.
 const CONTROLLER_STEP_S: f64 = 0.02;
-/// Longest simulated wait for one move, s.
-const MOVE_TIMEOUT_S: f64 = 60.0;
 /// Simulated time to grab and transfer one frame, s (25 fps camera).
 const FRAME_TIME_S: f64 = 0.04;
 /// `TCPCAL_VEL` used for every move, percent.
-const MOVE_VEL_PCT: i32 = 50;
+const MOVE_VEL_PCT: u8 = 50;
 /// Requests answered before the driver gives up on a procedure that never ends.
 const MAX_REQUESTS: usize = 5000;
 
@@ -133,7 +134,6 @@ pub struct Twin {
     controller: Controller,
     config: TwinConfig,
     check: MotionCheck,
-    seq: i32,
     frames: usize,
     move_requests: usize,
     /// Moves whose request failed the re-check the bridge would do (must stay 0).
@@ -167,7 +167,6 @@ impl Twin {
             controller,
             config,
             check: MotionCheck::default(),
-            seq: 0,
             frames: 0,
             move_requests: 0,
             unchecked_moves: 0,
@@ -214,13 +213,6 @@ impl Twin {
         Ok((pos.to_kuka(), Axes::new(axes.a)))
     }
 
-    fn write(&mut self, name: &str, value: &str) -> Result<(), DriverError> {
-        self.controller
-            .write(name, value)
-            .map(|_| ())
-            .map_err(|e| DriverError::Controller(format!("{name} := {value}: {e}")))
-    }
-
     /// Executes one request the way the bridge would, returning the observation.
     pub fn execute(&mut self, request: &Request) -> Result<Observation, DriverError> {
         match request {
@@ -235,19 +227,6 @@ impl Twin {
             Request::Move { id, motion } => {
                 let k = self.move_requests;
                 self.move_requests += 1;
-                // The bridge re-validates every motion from the controller's axes.
-                let (_, axes) = self.reported()?;
-                let target = MotionTarget::Pose {
-                    pose: motion.flange,
-                    configuration: Some((motion.status, motion.turn)),
-                };
-                if self
-                    .check
-                    .check(&axes, &target, motion.kind, &KukaFrame::identity())
-                    .is_err()
-                {
-                    self.unchecked_moves += 1;
-                }
                 let faults = &self.config.faults;
                 if faults.refuse_moves.contains(&k) {
                     return Ok(Observation::MoveRefused {
@@ -288,63 +267,77 @@ impl Twin {
         }
     }
 
-    /// The `tcpcal.src` handshake: target, move type, speed, sequence, GO; then simulated
-    /// time until GO is cleared. `Err` carries the controller's refusal.
+    /// The `krl/` handshake of `tcpcal-kuka` against the simulated controller, as the
+    /// bridge runs it (tool, check from `$AXIS_ACT`, read-back, GO, poll on simulated
+    /// time). `Err` carries the controller's refusal.
     fn run_move(
         &mut self,
         motion: &crate::types::MoveRequest,
     ) -> Result<Result<(), String>, DriverError> {
-        let pos = E6Pos::from_kuka(
-            &motion.flange,
-            Some(i32::from(motion.status)),
-            Some(i32::from(motion.turn)),
-        );
-        self.write(names::TARGET, &KrlValue::E6Pos(pos).to_krl())?;
-        let kind = match motion.kind {
-            MotionKind::Ptp => MoveType::Ptp,
-            MotionKind::Lin => MoveType::Lin,
+        let (_, from) = self.reported()?;
+        let target = match motion.kind {
+            MotionKind::Ptp => MoveTarget::Ptp(motion.flange),
+            MotionKind::Lin => MoveTarget::Lin(motion.flange),
         };
-        self.write(names::MOVE, &kind.code().to_string())?;
-        self.write(names::VEL, &MOVE_VEL_PCT.to_string())?;
-        self.seq += 1;
-        self.write(names::SEQ, &self.seq.to_string())?;
-        self.write(names::GO, "TRUE")?;
-        let mut waited = 0.0;
-        let mut refusal = None;
-        while waited < MOVE_TIMEOUT_S {
-            for e in self.controller.advance(CONTROLLER_STEP_S) {
-                match e {
-                    ControllerEvent::Refused { reason, status, .. } => {
-                        refusal = Some(format!("status {status}: {reason}"));
-                    }
-                    ControllerEvent::Stopped { message, .. } => {
-                        self.controller.restart_program();
-                        return Ok(Err(format!("controller stopped: {message}")));
-                    }
-                    ControllerEvent::Moved(_) => self.executed_moves += 1,
-                    ControllerEvent::Started { .. } | ControllerEvent::Aborted(_) => {}
-                }
-            }
-            waited += CONTROLLER_STEP_S;
-            let go = self
-                .controller
-                .read(names::GO)
-                .map_err(|e| DriverError::Controller(e.to_string()))?;
-            if go.trim().eq_ignore_ascii_case("FALSE") {
-                break;
-            }
-        }
-        if let Some(r) = refusal {
-            return Ok(Err(r));
-        }
-        let st = self
-            .controller
-            .read(names::STATUS)
+        let spec = MoveSpec {
+            id: self.move_requests as u64,
+            target,
+            vel_pct: MOVE_VEL_PCT,
+            tool: KukaFrame::identity(),
+            preview_from: from.0,
+            override_pct: 100,
+        };
+        let config = HandshakeConfig {
+            poll_interval: Duration::from_secs_f64(CONTROLLER_STEP_S),
+            ..HandshakeConfig::default()
+        };
+        let check = self.check;
+        let configuration = Some((motion.status, motion.turn));
+        let kind = motion.kind;
+        let mut rejected = false;
+        let mut check_fn = |axes: &[f64; 6], tool: &KukaFrame| {
+            let target = MotionTarget::Pose {
+                pose: motion.flange,
+                configuration,
+            };
+            check
+                .check(&Axes::new(*axes), &target, kind, tool)
+                .map(|plan| Checked {
+                    status: plan.target.status,
+                    turn: plan.target.turn,
+                    target_axes: plan.target.axes.0,
+                    duration_s: plan.duration_s,
+                })
+                .map_err(|e| {
+                    rejected = true;
+                    format!("the twin's check refused the move: {e}")
+                })
+        };
+        let run = run_move(&mut self.controller, spec, config, &mut check_fn)
             .map_err(|e| DriverError::Controller(e.to_string()))?;
-        if st.trim() == status::OK.to_string() {
-            Ok(Ok(()))
-        } else {
-            Ok(Err(format!("TCPCAL_STATUS {}", st.trim())))
+        if rejected {
+            self.unchecked_moves += 1;
+        }
+        let mut refusal = None;
+        for e in &run.events {
+            match e {
+                ControllerEvent::Refused { reason, status, .. } => {
+                    refusal = Some(format!("status {status}: {reason}"));
+                }
+                ControllerEvent::Stopped { message, .. } => {
+                    refusal = Some(format!("controller stopped: {message}"));
+                }
+                ControllerEvent::Moved(_) => self.executed_moves += 1,
+                ControllerEvent::Started { .. } | ControllerEvent::Aborted(_) => {}
+            }
+        }
+        if self.controller.stop_message().is_some() {
+            self.controller.restart_program();
+        }
+        match (run.report.outcome, refusal) {
+            (MoveOutcome::Done, _) => Ok(Ok(())),
+            (_, Some(r)) => Ok(Err(r)),
+            (_, None) => Ok(Err(run.report.message)),
         }
     }
 

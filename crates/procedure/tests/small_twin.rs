@@ -55,7 +55,9 @@ pub const EXPECTED_TCP_BITS: [u64; 3] = [
 ];
 
 /// [`fingerprint`] of the native run (re-record together with [`EXPECTED_TCP_BITS`]).
-pub const EXPECTED_FINGERPRINT: u64 = 0xc6ef_9389_18e0_8fbf;
+/// Re-recorded when the twin driver moved onto the `tcpcal-kuka` handshake (issue 13):
+/// the TCP bits stayed, the state and counters of the run changed.
+pub const EXPECTED_FINGERPRINT: u64 = 0x711b_9a90_f779_8ea7;
 
 #[cfg_attr(not(target_arch = "wasm32"), test)]
 #[allow(dead_code)]

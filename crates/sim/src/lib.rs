@@ -2,6 +2,7 @@
 //!
 //! * [`controller`]: the simulated KR C4 running the `krl/tcpcal.src` loop (names, status
 //!   codes, KRL values and the KUKAVARPROXY codec come from `tcpcal-kuka`).
+//! * [`link`]: the move handshake of `tcpcal-kuka` driven against the controller on simulated time.
 //! * [`kr10`]: the KR 10 R1100 sixx (robot crate kinematics) as the controller's robot model.
 //! * [`camera`]: the simulated camera (pinhole, backlit tool silhouette, ground truth).
 //! * [`rng`]: the seeded random generator behind every noise source.
@@ -12,4 +13,5 @@
 pub mod camera;
 pub mod controller;
 pub mod kr10;
+pub mod link;
 pub mod rng;

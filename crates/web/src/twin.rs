@@ -1,19 +1,22 @@
 //! The digital twin inside the page (demo mode): the simulated KR C4 running the
 //! `krl/` program's handshake, and the simulated camera rendering its true pose.
 
+use std::time::Duration;
 use tcpcal_geometry::KukaFrame;
 use tcpcal_protocol::{Motion, MoveOutcome, MoveRequest, MoveTarget, ServerMessage};
-use tcpcal_kuka::MoveType;
-use tcpcal_kuka::krl::{E6Axis, E6Pos, KrlValue};
-use tcpcal_robot::{Axes, HOME, JointLimits, kinematics};
+
+use tcpcal_kuka::handshake::{
+    Checked, HandshakeConfig, MoveOutcome as HsOutcome, MoveSpec, MoveTarget as HsTarget,
+};
+use tcpcal_kuka::krl::KrlValue;
+use tcpcal_robot::{Axes, HOME, JointLimits, MotionCheck, MotionKind, MotionTarget, kinematics};
 use tcpcal_sim::camera::{self, CameraModel, ToolModel};
 use tcpcal_sim::controller::{Controller, ControllerConfig, names};
 use tcpcal_sim::kr10::Kr10Model;
+use tcpcal_sim::link::run_move;
 use tcpcal_vision::GrayImage;
 use tcpcal_vision::synth::RenderParams;
 
-/// Simulated seconds one move may take before the twin gives up.
-const MAX_MOVE_S: f64 = 60.0;
 /// Simulated time step, s.
 const STEP_S: f64 = 0.05;
 
@@ -22,7 +25,8 @@ pub struct Twin {
     controller: Controller,
     camera: CameraModel,
     tool: ToolModel,
-    seq: i32,
+    /// Moves run so far (varies the sensor noise of the frames).
+    moves: u64,
     frame_seed: u64,
 }
 
@@ -43,7 +47,7 @@ impl Twin {
             controller: Controller::new(config, Box::new(Kr10Model::default())),
             camera: CameraModel::default_cell(),
             tool,
-            seq: 0,
+            moves: 0,
             frame_seed: seed.wrapping_mul(0x9e37_79b9_7f4a_7c15),
         }
     }
@@ -66,7 +70,7 @@ impl Twin {
     /// Renders the camera image at the robot's true pose, with fresh sensor noise.
     pub fn grab(&self) -> Result<GrayImage, String> {
         let params = RenderParams {
-            seed: self.frame_seed ^ self.seq as u64,
+            seed: self.frame_seed ^ self.moves,
             ..RenderParams::default()
         };
         camera::render(
@@ -85,65 +89,75 @@ impl Twin {
         self.grab()
     }
 
-    /// Runs one move through the program's handshake, as the bridge would, and answers like the bridge.
+    /// Runs one move through the `tcpcal-kuka` handshake against the twin's controller,
+    /// with the bridge's motion check and simulated time, and answers like the bridge.
     pub fn execute(&mut self, m: &MoveRequest) -> ServerMessage {
-        self.seq += 1;
-        let (move_type, target) = match (&m.motion, &m.target) {
-            (Motion::Ptp, MoveTarget::Pose { pose, s, t }) => {
-                (MoveType::Ptp, (Some(E6Pos::from_kuka(pose, *s, *t)), None))
-            }
-            (Motion::Lin, MoveTarget::Pose { pose, s, t }) => {
-                (MoveType::Lin, (Some(E6Pos::from_kuka(pose, *s, *t)), None))
-            }
-            (_, MoveTarget::Axes { axes_deg }) => {
-                (MoveType::PtpAxes, (None, Some(E6Axis::from_axes_deg(*axes_deg))))
-            }
+        self.moves += 1;
+        let target = match (&m.motion, &m.target) {
+            (Motion::Ptp, MoveTarget::Pose { pose, .. }) => HsTarget::Ptp(*pose),
+            (Motion::Lin, MoveTarget::Pose { pose, .. }) => HsTarget::Lin(*pose),
+            (_, MoveTarget::Axes { axes_deg }) => HsTarget::Axes(*axes_deg),
         };
-        let mut writes: Vec<(&str, String)> = Vec::new();
-        if let Some(p) = target.0 {
-            writes.push((names::TARGET, KrlValue::E6Pos(p).to_krl()));
+        let configuration = match m.target {
+            MoveTarget::Pose {
+                s: Some(s),
+                t: Some(t),
+                ..
+            } => u8::try_from(s).ok().zip(u8::try_from(t).ok()),
+            _ => None,
+        };
+        let spec = MoveSpec {
+            id: m.id,
+            target,
+            vel_pct: m.vel_pct.clamp(1, 100),
+            tool: m.tool.unwrap_or_default(),
+            preview_from: self.axes(),
+            override_pct: 100,
+        };
+        let config = HandshakeConfig {
+            poll_interval: Duration::from_secs_f64(STEP_S),
+            ..HandshakeConfig::default()
+        };
+        let check = MotionCheck::default();
+        let kind = match m.motion {
+            Motion::Ptp => MotionKind::Ptp,
+            Motion::Lin => MotionKind::Lin,
+        };
+        let mut check_fn = |axes: &[f64; 6], tool: &KukaFrame| {
+            let goal = match target {
+                HsTarget::Axes(a) => MotionTarget::Axes(Axes(a)),
+                HsTarget::Ptp(pose) | HsTarget::Lin(pose) => MotionTarget::Pose {
+                    pose,
+                    configuration,
+                },
+            };
+            check
+                .check(&Axes(*axes), &goal, kind, tool)
+                .map(|plan| Checked {
+                    status: plan.target.status,
+                    turn: plan.target.turn,
+                    target_axes: plan.target.axes.0,
+                    duration_s: plan.duration_s,
+                })
+                .map_err(|e| format!("motion refused by the twin's check, nothing sent: {e}"))
+        };
+        let run = match run_move(&mut self.controller, spec, config, &mut check_fn) {
+            Ok(run) => run,
+            Err(e) => return self.result(m.id, MoveOutcome::Rejected, e.to_string()),
+        };
+        if self.controller.stop_message().is_some() {
+            self.controller.restart_program();
         }
-        if let Some(a) = target.1 {
-            writes.push((names::TARGET_AX, KrlValue::E6Axis(a).to_krl()));
-        }
-        writes.push((names::MOVE, move_type.code().to_string()));
-        writes.push((names::VEL, m.vel_pct.clamp(1, 100).to_string()));
-        writes.push((names::SEQ, self.seq.to_string()));
-        writes.push((names::GO, "TRUE".to_string()));
-        for (name, value) in writes {
-            if let Err(e) = self.controller.write(name, &value) {
-                return self.result(
-                    m.id,
-                    MoveOutcome::Rejected,
-                    format!("the twin refused {name}: {e}"),
-                );
-            }
-        }
-        let mut t = 0.0;
-        while t < MAX_MOVE_S {
-            self.controller.advance(STEP_S);
-            t += STEP_S;
-            if self.read_bool(names::GO) == Some(false) && !self.controller.is_moving() {
-                break;
-            }
-        }
-        let status = self.read_int(names::STATUS).unwrap_or(-1);
-        let done = self.read_int(names::DONE_SEQ) == Some(self.seq);
-        match (status, done) {
-            (0, true) => self.result(m.id, MoveOutcome::Done, "done".to_string()),
-            (code, _) => self.result(
-                m.id,
-                MoveOutcome::Refused,
-                format!("the controller refused the move (TCPCAL_STATUS {code})"),
-            ),
-        }
-    }
-
-    fn read_bool(&self, name: &str) -> Option<bool> {
-        KrlValue::parse(&self.controller.read(name).ok()?)
-            .ok()?
-            .as_bool()
-            .ok()
+        let outcome = match run.report.outcome {
+            HsOutcome::Done => MoveOutcome::Done,
+            HsOutcome::Stopped => MoveOutcome::Stopped,
+            HsOutcome::Rejected => MoveOutcome::Rejected,
+            HsOutcome::Dropped => MoveOutcome::Dropped,
+            HsOutcome::Timeout => MoveOutcome::Timeout,
+            HsOutcome::Interrupted => MoveOutcome::Interrupted,
+            HsOutcome::Refused => MoveOutcome::Refused,
+        };
+        self.result(m.id, outcome, run.report.message)
     }
 
     fn read_int(&self, name: &str) -> Option<i32> {
