@@ -18,12 +18,12 @@ use tcpcal_bridge::twin::Twin;
 use tcpcal_bridge::{
     Hub, LinkConfig, MotionConfig, Robot, RobotEndpoint, ServiceOptions, Services,
 };
+use tcpcal_kuka::kvp::{Command, Request};
 use tcpcal_protocol::{
     ClientMessage, KukaFrame, Motion, MoveOutcome, MoveRequest, MoveTarget, ServerMessage,
 };
 use tcpcal_robot::{Axes, JointLimits, forward, inverse_all};
 use tcpcal_sim::controller::names;
-use tcpcal_sim::kvp::{Command, Request};
 
 // ---------------------------------------------------------------------------------------
 // Helpers
