@@ -241,7 +241,7 @@ pub enum ServerMessage {
     MoveStarted {
         /// The request.
         request: MoveRequest,
-        /// The controller sequence number used (`TCPCAL_SEQ`).
+        /// The controller sequence number used (the handshake's sequence variable, `tcpcal_kuka::names::SEQ`).
         seq: i32,
         /// The axes the bridge checked the move from (`$AXIS_ACT` read just before), degrees.
         #[serde(default, skip_serializing_if = "Option::is_none")]

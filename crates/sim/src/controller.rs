@@ -178,7 +178,7 @@ pub enum VarError {
 /// One executed move, for logs and for tests that prove no move runs twice.
 #[derive(Debug, Clone, PartialEq)]
 pub struct MoveRecord {
-    /// `TCPCAL_SEQ` of the request.
+    /// Sequence number of the request ([`names::SEQ`]).
     pub seq: i32,
     /// `TCPCAL_MOVE` of the request.
     pub move_type: MoveType,
@@ -650,7 +650,11 @@ impl Controller {
             events.push(ControllerEvent::Refused {
                 seq,
                 status: status::STALE_SEQ,
-                reason: format!("TCPCAL_SEQ {seq} equals TCPCAL_DONE_SEQ: not moving twice"),
+                reason: format!(
+                    "{} {seq} equals {}: not moving twice",
+                    names::SEQ,
+                    names::DONE_SEQ
+                ),
             });
             return;
         }

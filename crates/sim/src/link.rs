@@ -39,6 +39,10 @@ fn reply(result: Result<String, crate::controller::VarError>) -> Reply {
     }
 }
 
+/// The motion check the handshake asks for: from the axes and the tool the controller
+/// reports, the checked solution or why the move is refused.
+pub type MotionCheckFn<'a> = dyn FnMut(&[f64; 6], &KukaFrame) -> Result<Checked, String> + 'a;
+
 /// Runs `spec` through the handshake against `controller`; `check` is the motion check
 /// from the axes and tool the controller reports (the robot crate's `MotionCheck`).
 /// Simulated time advances by the handshake's poll interval while the robot moves.
@@ -46,7 +50,7 @@ pub fn run_move(
     controller: &mut Controller,
     spec: MoveSpec,
     config: HandshakeConfig,
-    check: &mut dyn FnMut(&[f64; 6], &KukaFrame) -> Result<Checked, String>,
+    check: &mut MotionCheckFn<'_>,
 ) -> Result<MoveRun, TwinLinkError> {
     // The handshake's clock starts at zero for each move, so the controller advances by
     // exactly the poll interval (no rounding of an absolute time).
