@@ -71,8 +71,18 @@ fn ptp_to_pose_uses_nearest_or_requested_configuration() {
     let flipped_s = plan.target.status ^ 4;
     let q = plan.target.axes.0;
     let flipped = Axes([q[0], q[1], q[2], q[3] - 180.0, -q[4], q[5] - 180.0]);
+    let flip = MotionTarget::Pose {
+        pose: target,
+        configuration: Some((flipped_s, turn_bits(&flipped))),
+    };
+    // The default check limits each axis' travel: a wrist flip at the same TCP is refused.
+    assert!(matches!(
+        check.check(&start, &flip, MotionKind::Ptp, &TOOL),
+        Err(MotionError::AxisStepTooLarge { axis: 4, .. })
+    ));
     let wide = MotionCheck::new(MotionConfig {
         max_step_deg: 360.0,
+        max_axis_step_deg: [360.0; 6],
         ..Default::default()
     });
     let plan2 = wide
@@ -96,7 +106,12 @@ fn ptp_to_pose_uses_nearest_or_requested_configuration() {
 
 #[test]
 fn joint_limit_is_reported_with_axis_and_value() {
-    let check = MotionCheck::default();
+    // Steps wide enough that the limits, not the step size, refuse these moves.
+    let check = MotionCheck::new(MotionConfig {
+        max_step_deg: 360.0,
+        max_axis_step_deg: [360.0; 6],
+        ..Default::default()
+    });
     let goal = Axes([0.0, -90.0, 90.0, 0.0, 121.0, 0.0]);
     let err = check
         .check(
