@@ -557,8 +557,8 @@ impl Session<'_> {
                 robot.start_moves();
                 true
             }
-            ClientMessage::Publish { kind, data } => {
-                services.hub.publish(&ServerMessage::Event { kind, data });
+            ClientMessage::Publish { event } => {
+                services.hub.publish(&ServerMessage::Event { event });
                 true
             }
         }

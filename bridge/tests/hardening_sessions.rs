@@ -10,6 +10,7 @@ use std::time::Duration;
 
 use futures_util::{SinkExt, StreamExt};
 use tcpcal_bridge::{Config, ServiceOptions, Services, serve, start_services};
+use tcpcal_protocol::SessionEvent;
 use tcpcal_protocol::{
     ClientMessage, ErrorCode, LinkState, Motion, MoveRequest, MoveTarget, PROTOCOL_VERSION, Role,
     ServerMessage,
@@ -509,8 +510,9 @@ async fn replies_sent_only_to_the_requester_are_logged_without_their_payload() {
     send(
         &mut obs,
         &ClientMessage::Publish {
-            kind: "result".into(),
-            data: serde_json::json!({"marker": "REFUSED-PAYLOAD-7f3a"}),
+            event: SessionEvent::Failed {
+                reason: "REFUSED-PAYLOAD-7f3a".into(),
+            },
         },
     )
     .await;
@@ -577,15 +579,13 @@ async fn a_second_hello_with_the_token_is_not_logged() {
     let mut obs = connect_as(b.addr, Some(TOKEN), "second-tab").await;
     assert_eq!(role_of(&mut obs).await, Role::Observer);
     send(&mut obs, &hello).await;
-    // The operator publishes a record that carries the token.
-    send(
-        &mut op,
-        &ClientMessage::Publish {
-            kind: "note".into(),
-            data: serde_json::json!({"text": "copied settings", "token": TOKEN}),
-        },
-    )
-    .await;
+    // The operator publishes a record that carries the token (in a field the typed event
+    // does not have: it must not survive into the log either).
+    op.send(Message::text(format!(
+        r#"{{"op":"publish","event":{{"kind":"start","step_mode":false,"token":"{TOKEN}"}}}}"#
+    )))
+    .await
+    .unwrap();
     for ws in [&mut op, &mut obs] {
         let seen = ping_collect(ws, 1).await;
         assert!(

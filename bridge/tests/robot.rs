@@ -9,6 +9,7 @@ use std::time::Duration;
 
 use futures_util::{SinkExt, StreamExt};
 use tcpcal_bridge::{Config, ServiceOptions, Services, serve, start_services};
+use tcpcal_protocol::event::{DetectionEvent, SessionEvent, TipOutcome};
 use tcpcal_protocol::frame::decode_frame;
 use tcpcal_protocol::{
     ClientMessage, ErrorCode, KukaFrame, LinkState, Motion, MoveOutcome, MoveRequest, MoveTarget,
@@ -222,14 +223,16 @@ async fn operator_moves_and_observers_see_plan_and_result() {
     send(
         &mut op,
         &ClientMessage::Publish {
-            kind: "detection".into(),
-            data: serde_json::json!({"tip_px": [1.5, 2.5]}),
+            event: SessionEvent::Detection(DetectionEvent {
+                move_id: Some(2),
+                outcome: TipOutcome::Found { tip_px: [1.5, 2.5] },
+            }),
         },
     )
     .await;
     assert!(matches!(
         wait_for(&mut obs, |m| matches!(m, ServerMessage::Event { .. })).await,
-        ServerMessage::Event { kind, .. } if kind == "detection"
+        ServerMessage::Event { event: SessionEvent::Detection(d) } if d.move_id == Some(2)
     ));
 }
 
@@ -330,8 +333,9 @@ async fn observers_cannot_command_and_bad_input_is_refused_while_others_are_serv
         (ClientMessage::Start, "start"),
         (
             ClientMessage::Publish {
-                kind: "result".into(),
-                data: serde_json::Value::Null,
+                event: SessionEvent::Failed {
+                    reason: "observer".into(),
+                },
             },
             "publish",
         ),
@@ -586,8 +590,10 @@ async fn session_log_records_commands_results_and_frames() {
     send(
         &mut op,
         &ClientMessage::Publish {
-            kind: "detection".into(),
-            data: serde_json::json!({"move_id": 7, "tip_px": [3.0, 4.0]}),
+            event: SessionEvent::Detection(DetectionEvent {
+                move_id: Some(7),
+                outcome: TipOutcome::Found { tip_px: [3.0, 4.0] },
+            }),
         },
     )
     .await;

@@ -3,16 +3,16 @@
 //!
 //! The session log (`session.jsonl`, one JSON record per line, `{t_us, source, msg}`)
 //! holds what the bridge saw: the move results with the flange pose read after each move
-//! (`$POS_ACT` with the flange as tool), the records the operator's browser published
-//! (`event` messages), and optionally PNG frames taken after each move. The solve needs:
+//! (`$POS_ACT` with the flange as tool), the session events the operator's browser
+//! published (`event` messages, [`tcpcal_protocol::SessionEvent`]; logs of protocol
+//! version 2, with an untyped `kind` and `data`, are read too), and optionally PNG frames
+//! taken after each move. The solve needs:
 //!
-//! - the camera base: the last `event` of kind `camera_base` with
-//!   `{abc_deg: [A, B, C], alpha_mm_per_px, beta_mm_per_px, reference_px: [u, v]}`
-//!   (the procedure publishes it after its camera-base step);
-//! - for each completed move (`move_result`, outcome `done`) the tip in the image: an
-//!   `event` of kind `detection` with `{move_id, tip_px: [u, v]}`, or else the move's
-//!   recorded frame (`frame` record with `meta.move_id`), detected again here with
-//!   `tcpcal_vision::detect`.
+//! - the camera base: the last [`SessionEvent::CameraBase`] (the procedure publishes it
+//!   after its camera-base step);
+//! - for each completed move (`move_result`, outcome `done`) the tip in the image: a
+//!   [`SessionEvent::Detection`] with the move's id, or else the move's recorded frame
+//!   (`frame` record with `meta.move_id`), detected again here with `tcpcal_vision::detect`.
 //!
 //! Then the image-plane least squares of the thesis (4.5.2, `solve_image_plane`) gives
 //! the TCP in the flange frame with its uncertainty.
@@ -25,6 +25,8 @@ use nalgebra::Vector2;
 use serde_json::Value;
 use tcpcal_calib::{CameraBase, NoiseModel, TipObservation, solve_image_plane};
 use tcpcal_geometry::{KukaFrame, rotation_from_abc_deg};
+use tcpcal_protocol::SessionEvent;
+use tcpcal_protocol::event::{CameraBaseEvent, DetectionEvent, TipOutcome, logged_event};
 
 /// Records file inside a session directory (as written by the bridge).
 const RECORDS_FILE: &str = "session.jsonl";
@@ -54,33 +56,21 @@ struct Session {
     frames: BTreeMap<u64, PathBuf>,
     /// Non-empty lines that are not JSON (a torn last line after a crash).
     skipped_lines: usize,
+    /// `event` records of a kind this version does not know (or malformed), ignored.
+    unknown_events: usize,
 }
 
-fn f64s<const N: usize>(v: &Value) -> Option<[f64; N]> {
-    let a = v.as_array()?;
-    if a.len() != N {
-        return None;
-    }
-    let mut out = [0.0; N];
-    for (o, x) in out.iter_mut().zip(a) {
-        *o = x.as_f64()?;
-    }
-    Some(out)
-}
+/// What the camera-base record must hold, for the error when it does not.
+const CAMERA_BASE_FIELDS: &str =
+    "camera_base record needs abc_deg [A,B,C], alpha_mm_per_px, beta_mm_per_px, reference_px [u,v]";
 
-fn camera_base(data: &Value) -> Result<CameraBase, String> {
-    let bad = || {
-        "camera_base record needs abc_deg [A,B,C], alpha_mm_per_px, beta_mm_per_px, reference_px [u,v]"
-            .to_string()
-    };
-    let [a, b, c] = f64s::<3>(&data["abc_deg"]).ok_or_else(bad)?;
-    let alpha = data["alpha_mm_per_px"].as_f64().ok_or_else(bad)?;
-    let beta = data["beta_mm_per_px"].as_f64().ok_or_else(bad)?;
-    let [u, v] = f64s::<2>(&data["reference_px"]).ok_or_else(bad)?;
+fn camera_base(c: &CameraBaseEvent) -> Result<CameraBase, String> {
+    let [a, b, cc] = c.abc_deg;
+    let [u, v] = c.reference_px;
     CameraBase::new(
-        rotation_from_abc_deg(a, b, c),
-        alpha,
-        beta,
+        rotation_from_abc_deg(a, b, cc),
+        c.alpha_mm_per_px,
+        c.beta_mm_per_px,
         Vector2::new(u, v),
     )
     .map_err(|e| format!("camera_base record: {e}"))
@@ -115,20 +105,22 @@ fn read_session(dir: &Path) -> Result<Session, String> {
                     s.poses.insert(id, pose);
                 }
             }
-            Some("event") => {
-                let data = &msg["data"];
-                match msg["kind"].as_str() {
-                    Some("camera_base") => s.camera = Some(camera_base(data)?),
-                    Some("detection") => {
-                        if let (Some(id), Some([u, v])) =
-                            (data["move_id"].as_u64(), f64s::<2>(&data["tip_px"]))
-                        {
-                            s.tips.insert(id, Vector2::new(u, v));
-                        }
-                    }
-                    _ => {}
+            // Version 3 and version 2 records alike; other kinds carry nothing the solve
+            // needs, and a detection without a tip or move id pairs with no pose.
+            Some("event") => match logged_event(msg) {
+                Ok(SessionEvent::CameraBase(c)) => s.camera = Some(camera_base(&c)?),
+                Ok(SessionEvent::Detection(DetectionEvent {
+                    move_id: Some(id),
+                    outcome: TipOutcome::Found { tip_px: [u, v] },
+                })) => {
+                    s.tips.insert(id, Vector2::new(u, v));
                 }
-            }
+                Ok(_) => {}
+                Err(e) if e.kind() == Some("camera_base") => {
+                    return Err(format!("{CAMERA_BASE_FIELDS}: {e}"));
+                }
+                Err(_) => s.unknown_events += 1,
+            },
             Some("frame") => {
                 if let (Some(id), Some(file)) =
                     (msg["meta"]["move_id"].as_u64(), msg["file"].as_str())
@@ -199,6 +191,7 @@ pub fn run(args: &SolveArgs) -> Result<(), String> {
         "observations": observations.len(),
         "skipped": skipped,
         "skipped_lines": session.skipped_lines,
+        "unknown_events": session.unknown_events,
         "tool_data_krl": format!("$TOOL_DATA[1]={{X {:.3},Y {:.3},Z {:.3},A 0.0,B 0.0,C 0.0}}", t.x, t.y, t.z),
     });
     println!(
@@ -265,7 +258,7 @@ mod tests {
             writeln!(f, "{}", json!({"t_us": 0, "source": "x", "msg": v}))
                 .unwrap_or_else(|e| panic!("{e}"))
         };
-        line(json!({"op": "event", "kind": "camera_base", "data": {
+        line(json!({"op": "event", "event": {"kind": "camera_base",
             "abc_deg": cam_abc, "alpha_mm_per_px": alpha, "beta_mm_per_px": beta, "reference_px": [1024.0, 1024.0]}}));
         for (i, p) in poses.iter().enumerate() {
             let id = i as u64 + 1;
@@ -274,7 +267,7 @@ mod tests {
             );
             let d = tip_cam(p) - t0;
             line(
-                json!({"op": "event", "kind": "detection", "data": {"move_id": id, "tip_px": [1024.0 + d.x / alpha, 1024.0 + d.y / beta]}}),
+                json!({"op": "event", "event": {"kind": "detection", "move_id": id, "tip_px": [1024.0 + d.x / alpha, 1024.0 + d.y / beta]}}),
             );
         }
         // A refused move, a torn line a restarted bridge continued after, a blank line and

@@ -9,10 +9,14 @@
 use serde::{Deserialize, Serialize};
 pub use tcpcal_geometry::KukaFrame;
 
+pub mod event;
 pub mod frame;
 
+pub use event::SessionEvent;
+
 /// Version of the browser <-> bridge protocol; both sides refuse a mismatch.
-pub const PROTOCOL_VERSION: u32 = 2;
+/// 3: session events are typed ([`SessionEvent`]) instead of a free `kind` and `data`.
+pub const PROTOCOL_VERSION: u32 = 3;
 
 /// Largest text message either side accepts, in bytes.
 pub const MAX_TEXT_MESSAGE_BYTES: usize = 64 * 1024;
@@ -60,14 +64,12 @@ pub enum ClientMessage {
     Start,
     /// Ask for a [`ServerMessage::State`] now (anyone).
     GetState,
-    /// Operator only: a record the browser made (planned moves, a detection, a result);
-    /// the bridge writes it to the session log and relays it to every client as
-    /// [`ServerMessage::Event`].
+    /// Operator only: a record of the calibration the browser runs (plan, detection,
+    /// progress, result); the bridge writes it to the session log and relays it to every
+    /// client as [`ServerMessage::Event`].
     Publish {
-        /// What it is, e.g. `plan`, `detection`, `result`.
-        kind: String,
-        /// The record itself.
-        data: serde_json::Value,
+        /// The record.
+        event: SessionEvent,
     },
 }
 
@@ -286,10 +288,8 @@ pub enum ServerMessage {
     },
     /// A record published by the operator's browser (plan, detection, result), relayed.
     Event {
-        /// What it is.
-        kind: String,
         /// The record.
-        data: serde_json::Value,
+        event: SessionEvent,
     },
     /// A request was refused or failed; the connection stays open.
     Error {
@@ -456,6 +456,40 @@ mod tests {
             ClientMessage::decode(r#"{"op":"stop"}"#).ok(),
             Some(ClientMessage::Stop)
         );
+    }
+
+    #[test]
+    fn publish_and_event_carry_a_typed_session_event() {
+        let text = r#"{"op":"publish","event":{"kind":"failed","reason":"no tip found"}}"#;
+        let m = ClientMessage::decode(text).unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!(
+            m,
+            ClientMessage::Publish {
+                event: SessionEvent::Failed {
+                    reason: "no tip found".into()
+                }
+            }
+        );
+        assert_eq!(ClientMessage::decode(&m.encode()).ok(), Some(m));
+        let relayed = ServerMessage::Event {
+            event: SessionEvent::Start { step_mode: true },
+        };
+        let text = relayed.encode();
+        assert_eq!(
+            text,
+            r#"{"op":"event","event":{"kind":"start","step_mode":true}}"#
+        );
+        assert_eq!(ServerMessage::decode(&text).ok(), Some(relayed));
+        // Version 2's free kind and data, and kinds the protocol does not know, are refused.
+        for old in [
+            r#"{"op":"publish","kind":"detection","data":{"tip_px":[1,2]}}"#,
+            r#"{"op":"publish","event":{"kind":"note","text":"hi"}}"#,
+        ] {
+            assert!(
+                matches!(ClientMessage::decode(old), Err(DecodeError::Invalid(_))),
+                "{old}"
+            );
+        }
     }
 
     #[test]

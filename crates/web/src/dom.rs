@@ -4,6 +4,17 @@ use wasm_bindgen::JsCast;
 use wasm_bindgen::prelude::*;
 use web_sys::{Document, Element, HtmlCanvasElement, HtmlElement, HtmlInputElement};
 
+/// Severity of a line in the page's log.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Level {
+    /// Normal progress.
+    Info,
+    /// Something the operator should notice.
+    Warn,
+    /// Something failed.
+    Error,
+}
+
 /// The element with `id`, as the type asked for.
 pub fn by_id<T: JsCast>(doc: &Document, id: &str) -> Option<T> {
     doc.get_element_by_id(id)?.dyn_into::<T>().ok()

@@ -10,6 +10,7 @@ pub mod connection;
 pub mod dom;
 pub mod live;
 pub mod observer;
+pub mod plan;
 pub mod plots;
 pub mod runner;
 pub mod scene;
@@ -31,14 +32,10 @@ pub fn show_state(document: &web_sys::Document, state: &ConnectionState) {
     }
 }
 
-thread_local! {
-    static APP: std::cell::RefCell<Option<app::Shared>> = const { std::cell::RefCell::new(None) };
-}
-
-/// Entry point, called by `web/main.js` once the module is loaded.
+/// Entry point, called by `web/main.js` once the module is loaded. No global holds the
+/// app: the page's event listeners and the animation loop own it (they live as long as
+/// the page).
 #[wasm_bindgen]
 pub fn start() -> Result<(), JsValue> {
-    let app = app::start()?;
-    APP.with(|a| *a.borrow_mut() = Some(app));
-    Ok(())
+    app::start().map(drop)
 }

@@ -1,18 +1,18 @@
-//! What every page shows of a calibration: progress and result. The operator's
-//! page calls these directly; observers get the same data as relayed events.
+//! What every page shows of a calibration: progress, the checked move and the result.
+//! The operator's page shows the events it publishes, observers the same events
+//! relayed by the bridge; these functions take only the page and what they draw.
 
 use tcpcal_procedure::{CalibrationResult, Progress};
-use tcpcal_robot::Axes;
+use web_sys::Document;
 
-use crate::app::{Level, PlannedMove, Shared};
 use crate::dom::{self, set_text};
+use crate::plan::PlannedMove;
 
 /// Shows the procedure's progress: bar, step, moves done and left.
-pub fn show_progress(app: &Shared, p: &Progress) {
-    let a = app.borrow();
+pub fn show_progress(doc: &Document, p: &Progress) {
     let total = (p.moves_done + p.moves_left_estimate).max(1);
     let pct = 100.0 * p.moves_done as f64 / total as f64;
-    if let Some(bar) = dom::by_id::<web_sys::HtmlElement>(&a.doc, "progress-bar") {
+    if let Some(bar) = dom::by_id::<web_sys::HtmlElement>(doc, "progress-bar") {
         let _ = bar.style().set_property("width", &format!("{pct:.0}%"));
     }
     let est = p
@@ -20,7 +20,7 @@ pub fn show_progress(app: &Shared, p: &Progress) {
         .map(|t| format!(" · TCP estimate {:.3}, {:.3}, {:.3} mm", t[0], t[1], t[2]))
         .unwrap_or_default();
     set_text(
-        &a.doc,
+        doc,
         "progress-text",
         &format!(
             "step: {}{} · moves done {} · about {} left · images {}{} · {}",
@@ -36,9 +36,7 @@ pub fn show_progress(app: &Shared, p: &Progress) {
 }
 
 /// Fills the result panel and enables copy and download.
-pub fn show_result(app: &Shared, r: &CalibrationResult) {
-    let a = app.borrow();
-    let d = &a.doc;
+pub fn show_result(d: &Document, r: &CalibrationResult) {
     let t = &r.tool;
     let s = &r.sigma_mm;
     set_text(d, "r-x", &format!("{:.3} ± {:.3}", t.x, 1.96 * s[0]));
@@ -71,60 +69,21 @@ pub fn show_result(app: &Shared, r: &CalibrationResult) {
     }
 }
 
-/// A record relayed by the bridge from the operator's page.
-pub fn on_event(app: &Shared, kind: &str, data: &serde_json::Value) {
-    if app.borrow().is_operator() {
-        return;
-    }
-    match kind {
-        "progress" => {
-            if let Ok(p) = serde_json::from_value::<Progress>(data.clone()) {
-                show_progress(app, &p);
+/// Writes the browser's verdict on a planned move under the preview (operator's page).
+pub fn show_check(doc: &Document, plan: &PlannedMove) {
+    if let Some(el) = doc.get_element_by_id("move-check") {
+        match &plan.refused {
+            None => {
+                el.set_class_name("move-check ok");
+                el.set_text_content(Some(&format!(
+                    "planned move checked: {} interpolation points, within limits and workspace",
+                    plan.path.len()
+                )));
+            }
+            Some(why) => {
+                el.set_class_name("move-check refused");
+                el.set_text_content(Some(&format!("move refused, not sent: {why}")));
             }
         }
-        "result" => {
-            if let Ok(r) = serde_json::from_value::<CalibrationResult>(data.clone()) {
-                show_result(app, &r);
-                app.borrow_mut().log(
-                    Level::Info,
-                    &format!("operator's calibration finished: {}", r.tool_data_krl),
-                );
-            }
-        }
-        "plan" => {
-            let path: Vec<Axes> = data
-                .get("path")
-                .and_then(|p| serde_json::from_value::<Vec<[f64; 6]>>(p.clone()).ok())
-                .unwrap_or_default()
-                .into_iter()
-                .map(Axes)
-                .collect();
-            let refused = data
-                .get("refused")
-                .and_then(|r| r.as_str())
-                .map(str::to_string);
-            let mut a = app.borrow_mut();
-            a.planned = Some(PlannedMove {
-                path,
-                refused,
-                started_ms: dom::now_ms(),
-                duration_ms: 450.0,
-            });
-        }
-        "failed" => {
-            let why = data
-                .get("reason")
-                .and_then(|r| r.as_str())
-                .unwrap_or("unknown reason")
-                .to_string();
-            app.borrow_mut().log(
-                Level::Error,
-                &format!("operator's calibration failed: {why}"),
-            );
-        }
-        "start" => app
-            .borrow_mut()
-            .log(Level::Info, "the operator started a calibration"),
-        _ => {}
     }
 }

@@ -1,20 +1,22 @@
-//! Accuracy and precision studies on the in-page twin (thesis 5.2, 5.3), one
-//! calibration per animation frame so the page stays responsive, then plotted.
-
-use std::cell::RefCell;
+//! Accuracy and precision studies on the in-page twin (thesis 5.2, 5.3): the state of
+//! a study, one calibration at a time (the page schedules one per animation frame so it
+//! stays responsive), and its plot. It takes the page only to draw.
 
 use nalgebra::Vector3;
 use tcpcal_procedure::study::twin_config;
 use tcpcal_procedure::{Procedure, ProcedureConfig, StudyKind, Twin, run};
 use wasm_bindgen::JsCast;
 
-use crate::app::{Level, Shared};
 use crate::dom::{self, set_text};
 
 /// Sensor side of the studies' camera, px (the reference camera).
 const SENSOR_PX: usize = tcpcal_sim::camera::SENSOR_PX;
+/// Seed of the first calibration of a study; run i uses `FIRST_SEED + i`.
+const FIRST_SEED: u64 = 1000;
 
-struct Study {
+/// A study in progress: how many calibrations, and the TCPs found so far.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Study {
     accuracy: bool,
     runs: usize,
     done: usize,
@@ -23,46 +25,91 @@ struct Study {
     truth: Vector3<f64>,
 }
 
-thread_local! {
-    static STUDY: RefCell<Option<Study>> = const { RefCell::new(None) };
-}
-
-/// Starts a study with the kind and number of runs from the form.
-pub fn run_from_form(app: &Shared) {
-    let (accuracy, runs) = {
-        let a = app.borrow();
-        let kind = dom::by_id::<web_sys::HtmlSelectElement>(&a.doc, "study-kind")
-            .map(|s| s.value())
-            .unwrap_or_default();
-        (
-            kind != "precision",
-            dom::number(&a.doc, "study-runs", 10.0).clamp(2.0, 200.0) as usize,
-        )
-    };
-    STUDY.with(|s| {
-        *s.borrow_mut() = Some(Study {
+impl Study {
+    /// A study of `runs` calibrations; accuracy (against the ground truth, random start
+    /// offsets) or precision (against the mean, the same start).
+    pub fn new(accuracy: bool, runs: usize) -> Self {
+        Self {
             accuracy,
             runs,
             done: 0,
             failed: 0,
             results: Vec::new(),
             truth: Vector3::zeros(),
-        })
-    });
-    app.borrow_mut().log(
-        Level::Info,
-        &format!(
-            "{} study of {runs} calibrations started on the in-page twin",
-            if accuracy { "accuracy" } else { "precision" }
-        ),
-    );
-    schedule_next(app.clone());
-}
+        }
+    }
 
-fn schedule_next(app: Shared) {
-    let Some(w) = web_sys::window() else { return };
-    let cb = wasm_bindgen::closure::Closure::once_into_js(move || step(&app));
-    let _ = w.set_timeout_with_callback_and_timeout_and_arguments_0(cb.unchecked_ref(), 0);
+    /// True for an accuracy study.
+    pub fn is_accuracy(&self) -> bool {
+        self.accuracy
+    }
+
+    /// Index of the next calibration.
+    pub fn next_index(&self) -> usize {
+        self.done + self.failed
+    }
+
+    /// True when every calibration has run.
+    pub fn is_finished(&self) -> bool {
+        self.next_index() >= self.runs
+    }
+
+    /// Runs the next calibration and records it; its failure, if any.
+    pub fn step(&mut self) -> Result<(), String> {
+        let seed = FIRST_SEED + self.next_index() as u64;
+        self.record(calibrate_once(seed, self.accuracy))
+    }
+
+    /// Records one calibration: the TCP found and the true TCP, or why not.
+    pub fn record(
+        &mut self,
+        result: Result<(Vector3<f64>, Vector3<f64>), String>,
+    ) -> Result<(), String> {
+        match result {
+            Ok((t, truth)) => {
+                self.done += 1;
+                self.results.push(t);
+                self.truth = truth;
+                Ok(())
+            }
+            Err(e) => {
+                self.failed += 1;
+                Err(e)
+            }
+        }
+    }
+
+    /// The errors the plot shows, mm: TCP minus ground truth (accuracy) or minus the mean
+    /// TCP (precision).
+    pub fn errors(&self) -> Vec<Vector3<f64>> {
+        if self.accuracy {
+            self.results.iter().map(|r| r - self.truth).collect()
+        } else {
+            let n = self.results.len().max(1) as f64;
+            let mean = self.results.iter().sum::<Vector3<f64>>() / n;
+            self.results.iter().map(|r| r - mean).collect()
+        }
+    }
+
+    /// Draws the study's plot and summary into the page.
+    pub fn draw(&self, doc: &web_sys::Document) {
+        let errors = self.errors();
+        let title = if self.accuracy {
+            "accuracy study: TCP minus ground truth"
+        } else {
+            "precision study: TCP minus mean TCP"
+        };
+        let max_d = errors.iter().map(|e| e.norm()).fold(0.0, f64::max);
+        set_text(
+            doc,
+            "study-text",
+            &format!(
+                "{title}: {} done, {} failed of {}; max distance {:.4} mm",
+                self.done, self.failed, self.runs, max_d
+            ),
+        );
+        paint(doc, &errors, title);
+    }
 }
 
 /// Runs one whole calibration against a fresh twin of the procedure's own driver, with
@@ -81,72 +128,6 @@ pub fn calibrate_once(seed: u64, accuracy: bool) -> Result<(Vector3<f64>, Vector
         .outcome
         .map(|r| (Vector3::new(r.tool.x, r.tool.y, r.tool.z), truth))
         .map_err(|f| f.to_string())
-}
-
-fn step(app: &Shared) {
-    let Some((accuracy, index)) =
-        STUDY.with(|s| s.borrow().as_ref().map(|s| (s.accuracy, s.done + s.failed)))
-    else {
-        return;
-    };
-    let seed = 1000 + index as u64;
-    let result = calibrate_once(seed, accuracy);
-    let finished = STUDY.with(|s| {
-        let mut s = s.borrow_mut();
-        let Some(st) = s.as_mut() else { return true };
-        match &result {
-            Ok((t, truth)) => {
-                st.done += 1;
-                st.results.push(*t);
-                st.truth = *truth;
-            }
-            Err(_) => st.failed += 1,
-        }
-        st.done + st.failed >= st.runs
-    });
-    if let Err(e) = &result {
-        app.borrow_mut().log(
-            Level::Warn,
-            &format!("study calibration {index} failed: {e}"),
-        );
-    }
-    draw(app);
-    if !finished {
-        schedule_next(app.clone());
-    } else {
-        app.borrow_mut().log(Level::Info, "study finished");
-    }
-}
-
-/// Draws the study's plots and summary.
-fn draw(app: &Shared) {
-    STUDY.with(|s| {
-        let s = s.borrow();
-        let Some(st) = s.as_ref() else { return };
-        let errors: Vec<Vector3<f64>> = if st.accuracy {
-            st.results.iter().map(|r| r - st.truth).collect()
-        } else {
-            let n = st.results.len().max(1) as f64;
-            let mean = st.results.iter().sum::<Vector3<f64>>() / n;
-            st.results.iter().map(|r| r - mean).collect()
-        };
-        let a = app.borrow();
-        let title = if st.accuracy {
-            "accuracy study: TCP minus ground truth"
-        } else {
-            "precision study: TCP minus mean TCP"
-        };
-        let max_d = errors.iter().map(|e| e.norm()).fold(0.0, f64::max);
-        set_text(
-            &a.doc,
-            "study-text",
-            &format!(
-                "{title}: {} done, {} failed of {}; max distance {:.4} mm",
-                st.done, st.failed, st.runs, max_d
-            ),
-        );
-        paint(&a.doc, &errors, title);
-    });
 }
 
 /// Draws the study figure for `errors` (mm) into the study canvas.
@@ -168,10 +149,33 @@ fn paint(doc: &web_sys::Document, errors: &[Vector3<f64>], title: &str) {
 }
 
 /// Before any study: the canvas says what it will show and how to get it.
-pub fn show_empty(app: &Shared) {
-    paint(
-        &app.borrow().doc,
-        &[],
-        "accuracy and precision studies: none run yet",
-    );
+pub fn show_empty(doc: &web_sys::Document) {
+    paint(doc, &[], "accuracy and precision studies: none run yet");
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn errors_are_against_the_truth_or_the_mean_and_failures_count_as_runs() {
+        let truth = Vector3::new(1.0, 2.0, 3.0);
+        let mut acc = Study::new(true, 3);
+        assert!(acc.record(Ok((Vector3::new(1.5, 2.0, 3.0), truth))).is_ok());
+        assert!(acc.record(Err("no tip".into())).is_err());
+        assert!(!acc.is_finished());
+        assert!(acc.record(Ok((Vector3::new(1.0, 1.0, 3.0), truth))).is_ok());
+        assert!(acc.is_finished());
+        assert_eq!(
+            acc.errors(),
+            vec![Vector3::new(0.5, 0.0, 0.0), Vector3::new(0.0, -1.0, 0.0)]
+        );
+        let mut pre = Study::new(false, 2);
+        let _ = pre.record(Ok((Vector3::new(1.0, 0.0, 0.0), truth)));
+        let _ = pre.record(Ok((Vector3::new(3.0, 0.0, 0.0), truth)));
+        assert_eq!(
+            pre.errors(),
+            vec![Vector3::new(-1.0, 0.0, 0.0), Vector3::new(1.0, 0.0, 0.0)]
+        );
+    }
 }

@@ -1,5 +1,8 @@
-//! The operator's app: binds the page's elements to the connection, the live
-//! view, the 3D preview and the calibration runner.
+//! The page's app: owns the connection to the bridge (or the in-page twin), the live
+//! view, the 3D preview, the calibration runner, the session record and the study, and
+//! binds the page's elements to them. [`workflow`] carries out the runner's effects.
+
+mod workflow;
 
 use std::cell::RefCell;
 use std::collections::VecDeque;
@@ -17,10 +20,14 @@ use web_sys::{
 };
 
 use crate::connection::{self, ConnectionState};
-use crate::dom::{self, by_id, set_text};
+use crate::dom::{self, Level, by_id, set_text};
 use crate::live::LiveView;
+use crate::plan::PlannedMove;
+use crate::runner::Runner;
 use crate::scene::{self, Scene, SceneConfig};
+use crate::study::Study;
 use crate::view3d::{Orbit, Renderer};
+pub use workflow::{Backend, SessionRecord};
 
 /// Delay before the page tries the bridge again after losing it, in ms.
 const RECONNECT_DELAY_MS: i32 = 1000;
@@ -28,30 +35,6 @@ const RECONNECT_DELAY_MS: i32 = 1000;
 const MAX_LOG_LINES: usize = 400;
 /// Frames used for the frame-rate estimate.
 const FPS_WINDOW: usize = 30;
-
-/// Severity of a log line.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Level {
-    /// Normal progress.
-    Info,
-    /// Something the operator should notice.
-    Warn,
-    /// Something failed.
-    Error,
-}
-
-/// What the preview currently shows of a planned move.
-#[derive(Debug, Clone)]
-pub struct PlannedMove {
-    /// Axis path of the move as the controller would interpolate it.
-    pub path: Vec<Axes>,
-    /// None when the move passed its check, else why it failed.
-    pub refused: Option<String>,
-    /// When the animation started, ms.
-    pub started_ms: f64,
-    /// Animation length, ms.
-    pub duration_ms: f64,
-}
 
 /// Everything the page holds.
 pub struct App {
@@ -102,6 +85,16 @@ pub struct App {
     log_len: usize,
     /// What the 3D view showed when last drawn (it is redrawn only on change).
     last_scene_key: Option<String>,
+    /// Where moves go: the bridge or the in-page twin.
+    backend: Backend,
+    /// The calibration in progress (or finished), when one was started here.
+    runner: Option<Runner>,
+    /// The events this page published, for the session download.
+    session: Vec<SessionRecord>,
+    /// The study in progress, if any.
+    study: Option<Study>,
+    /// Bumped by each study started: the steps of a replaced study stop.
+    study_generation: u64,
 }
 
 /// Shared handle to the app.
@@ -424,8 +417,8 @@ pub fn connect(app: &Shared) {
                 a.socket = None;
                 a.set_state(ConnectionState::Lost(why.clone()));
                 a.log(Level::Error, &format!("bridge lost: {why}"));
+                a.on_bridge_lost();
             }
-            crate::runner::on_bridge_lost(&app);
             let a = app.clone();
             schedule(move || connect(&a), RECONNECT_DELAY_MS);
         })
@@ -489,7 +482,7 @@ fn on_text(app: &Shared, text: &str) {
                 a.set_state(next);
             }
         }
-        other => crate::runner::on_server_message(app, other),
+        other => app.borrow_mut().on_server_message(other),
     }
 }
 
@@ -584,9 +577,9 @@ fn animation_loop(app: Shared) {
     let f: Frame = Rc::new(RefCell::new(None));
     let g = f.clone();
     *g.borrow_mut() = Some(Closure::new(move |now: f64| {
-        crate::runner::tick(&app, now);
         {
             let mut a = app.borrow_mut();
+            a.tick(now);
             a.analyse_pending_frame();
             a.draw(now);
         }
@@ -650,13 +643,18 @@ pub fn start() -> Result<Shared, JsValue> {
         drag: None,
         log_len: 0,
         last_scene_key: None,
+        backend: Backend::Bridge,
+        runner: None,
+        session: Vec::new(),
+        study: None,
+        study_generation: 0,
     }));
     install_view_controls(&app);
-    crate::runner::install(&app);
-    crate::study::show_empty(&app);
+    workflow::install(&app);
+    crate::study::show_empty(&doc);
     let demo = connection::demo_requested(&location.search().unwrap_or_default(), &hash);
     if demo {
-        crate::runner::start_demo(&app);
+        app.borrow_mut().start_demo();
     } else {
         connect(&app);
     }

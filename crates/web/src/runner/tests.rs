@@ -1,0 +1,367 @@
+//! Native tests of the runner's decisions, against the in-page twin (no browser).
+
+use super::*;
+use crate::twin::Twin;
+use tcpcal_protocol::ServerMessage;
+
+/// A page around the runner: the twin, the page clock and the newest analysed frame.
+struct Page {
+    twin: Twin,
+    runner: Runner,
+    now_ms: f64,
+    frame_id: u64,
+    frame: FrameStamp,
+    detection: Option<(Result<TipMeasurement, String>, (usize, usize))>,
+    in_flight: Option<WireMove>,
+    events: Vec<SessionEvent>,
+    sent: Vec<WireMove>,
+    asked_state: usize,
+}
+
+impl Page {
+    fn new(step_mode: bool) -> Self {
+        let twin = Twin::new(1);
+        let runner = Runner::new(RunnerSettings {
+            procedure: ProcedureConfig::default(),
+            step_mode,
+            vel_pct: 20,
+        });
+        Self {
+            twin,
+            runner,
+            now_ms: 1000.0,
+            frame_id: 0,
+            frame: FrameStamp::default(),
+            detection: None,
+            in_flight: None,
+            events: Vec::new(),
+            sent: Vec::new(),
+            asked_state: 0,
+        }
+    }
+
+    fn input(&self, pose_known: bool) -> TickInput {
+        TickInput {
+            now_ms: self.now_ms,
+            frame: self.frame,
+            detection: self.detection.clone(),
+            pose: pose_known.then(|| (self.twin.flange_reported(), Axes(self.twin.axes()))),
+        }
+    }
+
+    fn take(&mut self, effects: Vec<Effect>) {
+        for e in effects {
+            match e {
+                Effect::Event(ev) => self.events.push(ev),
+                Effect::Send(w) => {
+                    self.sent.push(w);
+                    self.in_flight = Some(w);
+                }
+                Effect::AskState => self.asked_state += 1,
+                Effect::ConfirmEnabled(_) => {}
+                Effect::Ignored(why) => panic!("{why}"),
+            }
+        }
+    }
+
+    fn tick(&mut self, dt_ms: f64) {
+        self.now_ms += dt_ms;
+        let input = self.input(true);
+        let effects = self.runner.tick(&input);
+        self.take(effects);
+    }
+
+    /// Runs the move in flight on the twin and reports its result as the bridge would.
+    fn complete_move(&mut self) -> MoveReport {
+        let wire = self
+            .in_flight
+            .take()
+            .unwrap_or_else(|| panic!("no move in flight"));
+        let report = match self.twin.execute(&wire) {
+            ServerMessage::MoveResult {
+                id,
+                outcome,
+                message,
+                axes_deg,
+                pose,
+                ..
+            } => MoveReport {
+                id,
+                outcome,
+                message,
+                axes_deg,
+                pose,
+            },
+            other => panic!("{other:?}"),
+        };
+        let effects = self
+            .runner
+            .on_move_result(&report, self.frame_id, self.now_ms);
+        self.take(effects);
+        report
+    }
+
+    /// A new frame of the twin, captured at `captured_ms` and analysed now.
+    fn frame(&mut self, captured_ms: f64) {
+        let img = self.twin.grab_fresh().unwrap_or_else(|e| panic!("{e}"));
+        let size = (img.width(), img.height());
+        let det = tcpcal_vision::detect(&img)
+            .map(|d| TipMeasurement {
+                u_px: d.u,
+                v_px: d.v,
+                direction_deg: d.direction_deg,
+                confidence: d.confidence,
+            })
+            .map_err(|e| e.to_string());
+        self.frame_id += 1;
+        self.frame = FrameStamp {
+            analysed_ms: self.now_ms,
+            id: self.frame_id,
+            captured_ms,
+        };
+        self.detection = Some((det, size));
+    }
+
+    fn detections(&self) -> Vec<&DetectionEvent> {
+        self.events
+            .iter()
+            .filter_map(|e| match e {
+                SessionEvent::Detection(d) => Some(d),
+                _ => None,
+            })
+            .collect()
+    }
+
+    /// Ticks (answering frame waits with fresh frames) until a move is sent.
+    fn until_sent(&mut self) {
+        for _ in 0..2000 {
+            if self.in_flight.is_some() {
+                return;
+            }
+            if self.runner.wants_frame_after(self.frame.analysed_ms) {
+                self.now_ms += SETTLE_MS;
+                let t = self.now_ms;
+                self.frame(t);
+            }
+            self.tick(16.0);
+        }
+        panic!("no move was sent: {:?}", self.events.last());
+    }
+}
+
+#[test]
+fn an_unknown_pose_is_asked_for_at_most_every_retry_interval() {
+    let mut p = Page::new(false);
+    let mut asked = Vec::new();
+    for i in 0..100 {
+        p.now_ms += 20.0;
+        let input = p.input(false);
+        let effects = p.runner.tick(&input);
+        if effects.contains(&Effect::AskState) {
+            asked.push(i);
+        }
+        assert!(
+            !effects.iter().any(|e| matches!(e, Effect::Send(_))),
+            "nothing moves before the pose is known"
+        );
+    }
+    // 2 s of ticks: asked at the first read and then every 500 ms (25 ticks).
+    assert_eq!(asked.len(), 4, "{asked:?}");
+    assert!(asked.windows(2).all(|w| w[1] - w[0] == 25), "{asked:?}");
+}
+
+#[test]
+fn a_move_is_previewed_checked_then_sent_and_only_fresh_frames_count() {
+    let mut p = Page::new(false);
+    p.until_sent();
+    // Every sent move was previewed first, as a plan that passed the check.
+    let plans = p
+        .events
+        .iter()
+        .filter(|e| matches!(e, SessionEvent::Plan(PlanEvent { refused: None, .. })))
+        .count();
+    assert_eq!(plans, p.sent.len());
+    let wire = p.sent[p.sent.len() - 1];
+    assert!(wire.from_axes_deg.is_some());
+    assert_eq!(wire.vel_pct, 20);
+    assert!(matches!(
+        wire.target,
+        WireTarget::Pose {
+            s: Some(_),
+            t: Some(_),
+            ..
+        }
+    ));
+    let before = p.detections().len();
+    let report = p.complete_move();
+    assert_eq!(report.outcome, MoveOutcome::Done);
+    let result_ms = p.now_ms;
+    // The procedure now waits for a frame showing the robot after the move.
+    for _ in 0..10 {
+        if p.runner.wants_frame_after(p.frame.analysed_ms) {
+            break;
+        }
+        p.tick(16.0);
+    }
+    assert!(p.runner.wants_frame_after(p.frame.analysed_ms));
+    // A frame captured before the result arrived is not used, however late it is analysed.
+    p.now_ms += 2.0 * SETTLE_MS;
+    p.frame(result_ms - 5.0);
+    p.tick(16.0);
+    assert_eq!(p.detections().len(), before, "a stale frame was used");
+    // A frame captured after it is.
+    p.frame(result_ms + 30.0);
+    p.tick(16.0);
+    let dets = p.detections();
+    assert_eq!(dets.len(), before + 1);
+    assert_eq!(dets[before].move_id, Some(report.id));
+    assert!(matches!(dets[before].outcome, TipOutcome::Found { .. }));
+}
+
+#[test]
+fn a_frame_from_before_the_move_result_is_not_used_even_with_a_late_stamp() {
+    let mut p = Page::new(false);
+    p.until_sent();
+    let before = p.detections().len();
+    // The frame that arrives with the result has the id the page knew then.
+    let report = p.complete_move();
+    p.tick(16.0);
+    p.now_ms += 2.0 * SETTLE_MS;
+    let t = p.now_ms;
+    p.frame(t);
+    p.frame_id -= 1; // the same source id as the last frame received before the result
+    p.frame.id = p.frame_id;
+    p.tick(16.0);
+    p.tick(16.0);
+    assert_eq!(p.detections().len(), before);
+    p.frame(t + 10.0);
+    p.tick(16.0);
+    assert_eq!(
+        p.detections().last().map(|d| d.move_id),
+        Some(Some(report.id))
+    );
+}
+
+#[test]
+fn step_mode_sends_only_after_confirm() {
+    let mut p = Page::new(true);
+    for _ in 0..2000 {
+        if p.runner.wants_frame_after(p.frame.analysed_ms) {
+            p.now_ms += SETTLE_MS;
+            let t = p.now_ms;
+            p.frame(t);
+        }
+        p.tick(16.0);
+        if matches!(p.runner.pending, Pending::Preview { .. }) {
+            break;
+        }
+    }
+    assert!(matches!(p.runner.pending, Pending::Preview { .. }));
+    for _ in 0..100 {
+        p.tick(50.0);
+    }
+    assert!(p.sent.is_empty(), "sent without confirmation");
+    p.runner.confirm();
+    p.tick(16.0);
+    assert_eq!(p.sent.len(), 1);
+}
+
+#[test]
+fn a_lost_bridge_during_a_move_pauses_and_the_move_counts_as_lost() {
+    let mut p = Page::new(false);
+    p.until_sent();
+    let effects = p.runner.bridge_lost();
+    assert!(effects.is_empty(), "{effects:?}");
+    p.in_flight = None;
+    let sent = p.sent.len();
+    for _ in 0..50 {
+        p.tick(100.0);
+    }
+    assert_eq!(p.sent.len(), sent, "nothing is sent while paused");
+    let paused = p.events.iter().rev().find_map(|e| match e {
+        SessionEvent::Progress(pr) => Some(pr.paused),
+        _ => None,
+    });
+    assert_eq!(paused, Some(true));
+    // After resuming, the procedure re-reads the pose before it moves again.
+    p.runner.resume();
+    p.until_sent();
+    assert_eq!(p.sent.len(), sent + 1);
+}
+
+#[test]
+fn move_outcomes_map_to_observations() {
+    let pose = KukaFrame::new(600.0, 0.0, 500.0, 0.0, 90.0, 0.0);
+    let report = |outcome, pose: Option<KukaFrame>| MoveReport {
+        id: 4,
+        outcome,
+        message: "why".into(),
+        axes_deg: pose.map(|_| [0.0, -90.0, 90.0, 0.0, 0.0, 0.0]),
+        pose,
+    };
+    assert!(matches!(
+        observation_for(&report(MoveOutcome::Done, Some(pose))),
+        Observation::MoveDone { id: 4, .. }
+    ));
+    // Done without a pose read back: the procedure must find out where the robot is.
+    for o in [
+        MoveOutcome::Interrupted,
+        MoveOutcome::Timeout,
+        MoveOutcome::Dropped,
+    ] {
+        assert!(matches!(
+            observation_for(&report(o, Some(pose))),
+            Observation::ReplyLost { id: 4 }
+        ));
+    }
+    assert!(matches!(
+        observation_for(&report(MoveOutcome::Done, None)),
+        Observation::ReplyLost { id: 4 }
+    ));
+    for o in [
+        MoveOutcome::Rejected,
+        MoveOutcome::Refused,
+        MoveOutcome::Stopped,
+    ] {
+        assert!(matches!(
+            observation_for(&report(o, None)),
+            Observation::MoveRefused { id: 4, ref reason } if reason == "why"
+        ));
+    }
+}
+
+#[test]
+fn a_result_for_another_move_is_not_fed_to_the_procedure() {
+    let mut p = Page::new(false);
+    p.until_sent();
+    let wire = p.in_flight.unwrap_or_else(|| panic!("in flight"));
+    let other = MoveReport {
+        id: wire.id + 1_000_000_000,
+        outcome: MoveOutcome::Done,
+        message: "manual".into(),
+        axes_deg: None,
+        pose: None,
+    };
+    let effects = p.runner.on_move_result(&other, 0, p.now_ms);
+    assert!(effects.is_empty());
+    assert_eq!(
+        p.runner.pending,
+        Pending::Move {
+            request_id: wire.id
+        }
+    );
+}
+
+#[test]
+fn stop_aborts_and_publishes_the_failure() {
+    let mut p = Page::new(false);
+    p.until_sent();
+    p.runner.stop();
+    p.tick(16.0);
+    p.tick(16.0);
+    assert!(p.runner.is_finished());
+    assert!(matches!(
+        p.events.last(),
+        Some(SessionEvent::Failed { reason }) if reason.contains("aborted")
+    ));
+}
