@@ -633,5 +633,18 @@ async fn session_log_records_commands_results_and_frames() {
         has("server", "event") && has("operator", "publish"),
         "the detection"
     );
+    // The relayed event is logged typed, as `tcpcal solve` reads it back.
+    let logged: Vec<SessionEvent> = records
+        .iter()
+        .filter(|r| r["source"] == "server" && r["msg"]["op"] == "event")
+        .filter_map(|r| tcpcal_protocol::event::logged_event(&r["msg"]).ok())
+        .collect();
+    assert_eq!(
+        logged,
+        [SessionEvent::Detection(DetectionEvent {
+            move_id: Some(7),
+            outcome: TipOutcome::Found { tip_px: [3.0, 4.0] },
+        })]
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -4,6 +4,14 @@
 //! mode, runs the digital twin inside the page), shows the live camera image with
 //! the detection drawn on it and a 3D preview of the robot, and runs the
 //! calibration procedure: every move is previewed and checked before it is sent.
+//!
+//! Modules, bottom up (nothing imports upwards, there is no global state):
+//! - `dom`, `connection`, `plots`, `scene`, `view3d`, `live`: helpers and views;
+//! - `plan`: the browser's check of a move and its preview; `twin`: the in-page twin;
+//! - `runner`: the calibration's decisions, pure (effects out, native tests);
+//! - `observer`, `study`: draw progress, results and studies, given the page;
+//! - `app`: owns the connection, the runner, the session record and the study, and
+//!   carries out the runner's effects; the page's listeners and animation loop own it.
 
 pub mod app;
 pub mod connection;

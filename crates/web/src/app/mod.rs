@@ -27,7 +27,7 @@ use crate::runner::Runner;
 use crate::scene::{self, Scene, SceneConfig};
 use crate::study::Study;
 use crate::view3d::{Orbit, Renderer};
-pub use workflow::{Backend, SessionRecord};
+use workflow::{Backend, SessionRecord};
 
 /// Delay before the page tries the bridge again after losing it, in ms.
 const RECONNECT_DELAY_MS: i32 = 1000;
