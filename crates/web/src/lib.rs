@@ -4,12 +4,21 @@
 //! mode, runs the digital twin inside the page), shows the live camera image with
 //! the detection drawn on it and a 3D preview of the robot, and runs the
 //! calibration procedure: every move is previewed and checked before it is sent.
+//!
+//! Modules, bottom up (nothing imports upwards, there is no global state):
+//! - `dom`, `connection`, `plots`, `scene`, `view3d`, `live`: helpers and views;
+//! - `plan`: the browser's check of a move and its preview; `twin`: the in-page twin;
+//! - `runner`: the calibration's decisions, pure (effects out, native tests);
+//! - `observer`, `study`: draw progress, results and studies, given the page;
+//! - `app`: owns the connection, the runner, the session record and the study, and
+//!   carries out the runner's effects; the page's listeners and animation loop own it.
 
 pub mod app;
 pub mod connection;
 pub mod dom;
 pub mod live;
 pub mod observer;
+pub mod plan;
 pub mod plots;
 pub mod runner;
 pub mod scene;
@@ -31,14 +40,10 @@ pub fn show_state(document: &web_sys::Document, state: &ConnectionState) {
     }
 }
 
-thread_local! {
-    static APP: std::cell::RefCell<Option<app::Shared>> = const { std::cell::RefCell::new(None) };
-}
-
-/// Entry point, called by `web/main.js` once the module is loaded.
+/// Entry point, called by `web/main.js` once the module is loaded. No global holds the
+/// app: the page's event listeners and the animation loop own it (they live as long as
+/// the page).
 #[wasm_bindgen]
 pub fn start() -> Result<(), JsValue> {
-    let app = app::start()?;
-    APP.with(|a| *a.borrow_mut() = Some(app));
-    Ok(())
+    app::start().map(drop)
 }
