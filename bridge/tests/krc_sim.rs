@@ -7,14 +7,14 @@
 //! `cargo test --workspace`), else it is built here into a separate target directory.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-use std::io::{BufRead, BufReader};
-use std::net::SocketAddr;
+mod common;
+
 use std::path::PathBuf;
-use std::process::{Child, Command, Stdio};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
-use futures_util::{SinkExt, StreamExt};
+use common::{spawn_sim, tcpcal_bin, wait_for};
+use futures_util::SinkExt;
 use tcpcal_bridge::{Config, LinkConfig, ServiceOptions, serve, start_services};
 use tcpcal_protocol::{
     ClientMessage, LinkState, Motion, MoveOutcome, MoveRequest, MoveTarget, PROTOCOL_VERSION,
@@ -26,89 +26,7 @@ const TOKEN: &str = "krc-sim-test";
 const MOVES: usize = 100;
 /// Every KILL_EVERY-th move is interrupted by killing the simulator.
 const KILL_EVERY: usize = 10;
-const WAIT: Duration = Duration::from_secs(60);
 const HOME: [f64; 6] = [0.0, -90.0, 90.0, 0.0, 0.0, 0.0];
-
-type Ws =
-    tokio_tungstenite::WebSocketStream<tokio_tungstenite::MaybeTlsStream<tokio::net::TcpStream>>;
-
-fn tcpcal_bin() -> PathBuf {
-    if let Some(p) = std::env::var_os("TCPCAL_BIN") {
-        return PathBuf::from(p);
-    }
-    let exe = std::env::current_exe().unwrap();
-    let profile_dir = exe.parent().and_then(|d| d.parent()).unwrap().to_path_buf();
-    let here = profile_dir.join("tcpcal");
-    if here.is_file() {
-        return here;
-    }
-    // Not built yet: build it into its own target directory (this one is locked by the
-    // running `cargo test`).
-    let target = profile_dir.join("krc-sim-build");
-    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
-    let status = Command::new(cargo)
-        .args([
-            "build",
-            "-p",
-            "tcpcal-cli",
-            "--bin",
-            "tcpcal",
-            "--target-dir",
-        ])
-        .arg(&target)
-        .current_dir(env!("CARGO_MANIFEST_DIR"))
-        .status()
-        .expect("cargo build tcpcal");
-    assert!(status.success(), "cannot build tcpcal");
-    target.join("debug/tcpcal")
-}
-
-/// One krc-sim process; its stdout lines go to the shared log.
-fn spawn_sim(bin: &PathBuf, listen: &str, log: &Arc<Mutex<Vec<String>>>) -> (Child, SocketAddr) {
-    let mut child = Command::new(bin)
-        .args(["krc-sim", "--listen", listen, "--noise-mm", "0"])
-        .stdout(Stdio::piped())
-        .spawn()
-        .expect("start tcpcal krc-sim");
-    let out = child.stdout.take().unwrap();
-    let (tx, rx) = std::sync::mpsc::channel();
-    let log = log.clone();
-    std::thread::spawn(move || {
-        let mut tx = Some(tx);
-        for line in BufReader::new(out).lines().map_while(Result::ok) {
-            if let Some(rest) = line.split("listening on ").nth(1)
-                && let Some(t) = tx.take()
-            {
-                let addr = rest
-                    .split_whitespace()
-                    .next()
-                    .unwrap_or_default()
-                    .to_string();
-                let _ = t.send(addr);
-            }
-            log.lock().unwrap().push(line);
-        }
-    });
-    let addr = rx
-        .recv_timeout(Duration::from_secs(30))
-        .expect("krc-sim says where it listens");
-    (child, addr.parse().expect("address"))
-}
-
-async fn next(ws: &mut Ws, mut pred: impl FnMut(&ServerMessage) -> bool) -> ServerMessage {
-    tokio::time::timeout(WAIT, async {
-        loop {
-            if let Message::Text(t) = ws.next().await.expect("open").expect("ok") {
-                let m = ServerMessage::decode(t.as_str()).expect("decode");
-                if pred(&m) {
-                    return m;
-                }
-            }
-        }
-    })
-    .await
-    .expect("message in time")
-}
 
 /// A distinct target near HOME for move `i` (small steps, so any start is within reach).
 fn target(i: usize) -> [f64; 6] {
@@ -127,7 +45,7 @@ fn target(i: usize) -> [f64; 6] {
 async fn hundred_moves_with_ten_simulator_kills_never_repeat_a_move() {
     let bin = tcpcal_bin();
     let sim_log = Arc::new(Mutex::new(Vec::new()));
-    let (mut sim, sim_addr) = spawn_sim(&bin, "127.0.0.1:0", &sim_log);
+    let (mut sim, sim_addr) = spawn_sim(&bin, "127.0.0.1:0", &[], &sim_log);
 
     let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
     let addr = listener.local_addr().unwrap();
@@ -168,7 +86,8 @@ async fn hundred_moves_with_ten_simulator_kills_never_repeat_a_move() {
             ws.send(Message::text(ClientMessage::GetState.encode()))
                 .await
                 .unwrap();
-            let ready = match next(&mut ws, |m| matches!(m, ServerMessage::State { .. })).await {
+            let ready = match wait_for(&mut ws, |m| matches!(m, ServerMessage::State { .. })).await
+            {
                 ServerMessage::State { state } => {
                     state.link == LinkState::Connected && state.axes_deg.is_some() && !state.moving
                 }
@@ -193,7 +112,7 @@ async fn hundred_moves_with_ten_simulator_kills_never_repeat_a_move() {
         });
         ws.send(Message::text(req.encode())).await.unwrap();
         if kill {
-            next(
+            wait_for(
                 &mut ws,
                 |m| matches!(m, ServerMessage::MoveStarted { request, .. } if request.id == id),
             )
@@ -202,12 +121,12 @@ async fn hundred_moves_with_ten_simulator_kills_never_repeat_a_move() {
             tokio::time::sleep(Duration::from_millis(300)).await;
             sim.kill().unwrap();
             sim.wait().unwrap();
-            next(&mut ws, |m| matches!(m, ServerMessage::State { state } if state.link == LinkState::Reconnecting)).await;
+            wait_for(&mut ws, |m| matches!(m, ServerMessage::State { state } if state.link == LinkState::Reconnecting)).await;
             let listen = sim_addr.to_string();
-            let restarted = spawn_sim(&bin, &listen, &sim_log);
+            let restarted = spawn_sim(&bin, &listen, &[], &sim_log);
             sim = restarted.0;
         }
-        let (outcome, message) = match next(
+        let (outcome, message) = match wait_for(
             &mut ws,
             |m| matches!(m, ServerMessage::MoveResult { id: r, .. } if *r == id),
         )
