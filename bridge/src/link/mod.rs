@@ -131,19 +131,9 @@ pub enum LinkError {
     /// Bytes that are not KUKAVARPROXY.
     #[error("unreadable reply from the controller: {0}")]
     Protocol(String),
-    /// The controller answered with the failure trailer.
-    #[error(
-        "the controller refused {0}; is tcpcal.dat loaded and tcpcal.src running (see krl/README.md)?"
-    )]
-    Refused(String),
-    /// A value that does not parse as the expected KRL type.
-    #[error("unexpected value of {name}: {value:?}")]
-    BadValue {
-        /// Variable.
-        name: String,
-        /// Text received.
-        value: String,
-    },
+    /// The controller's answer cannot be used (refused, or not the expected KRL type).
+    #[error(transparent)]
+    Controller(#[from] HandshakeError),
 }
 
 /// A connection of either kind.
@@ -191,7 +181,7 @@ impl Conn {
     async fn call(&mut self, name: &str, command: Command) -> Result<String, LinkError> {
         match self.exchange(name, command).await? {
             Reply::Value(v) => Ok(v),
-            Reply::Refused => Err(LinkError::Refused(name.to_string())),
+            Reply::Refused => Err(HandshakeError::Refused(name.to_string()).into()),
         }
     }
 
@@ -199,23 +189,17 @@ impl Conn {
         let text = self.call(name, Command::Read).await?;
         KrlValue::parse(&text)
             .and_then(|v| v.as_int())
-            .map_err(|_| LinkError::BadValue {
-                name: name.into(),
-                value: text,
+            .map_err(|_| {
+                HandshakeError::BadValue {
+                    name: name.into(),
+                    value: text,
+                }
+                .into()
             })
     }
 
     async fn write(&mut self, name: &str, value: String) -> Result<(), LinkError> {
         self.call(name, Command::Write(value)).await.map(|_| ())
-    }
-}
-
-impl From<HandshakeError> for LinkError {
-    fn from(e: HandshakeError) -> Self {
-        match e {
-            HandshakeError::Refused(name) => LinkError::Refused(name),
-            HandshakeError::BadValue { name, value } => LinkError::BadValue { name, value },
-        }
     }
 }
 
