@@ -5,11 +5,13 @@
 
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
-use std::sync::Arc;
 use std::time::Duration;
 
+mod common;
+
+use common::{Bridge, Ws, connect_as, send, serve_with, wait_within};
 use futures_util::{SinkExt, StreamExt};
-use tcpcal_bridge::{Config, ServiceOptions, Services, serve, start_services};
+use tcpcal_bridge::{Config, ServiceOptions, start_services};
 use tcpcal_protocol::SessionEvent;
 use tcpcal_protocol::{
     ClientMessage, ErrorCode, LinkState, Motion, MoveRequest, MoveTarget, PROTOCOL_VERSION, Role,
@@ -22,15 +24,6 @@ const TOKEN: &str = "hardening-test-token-5f1d";
 /// Longest wait for any expected message.
 const WAIT: Duration = Duration::from_secs(30);
 
-type Ws =
-    tokio_tungstenite::WebSocketStream<tokio_tungstenite::MaybeTlsStream<tokio::net::TcpStream>>;
-
-struct Bridge {
-    addr: SocketAddr,
-    services: Services,
-    _stop: tokio::sync::oneshot::Sender<()>,
-}
-
 /// Short liveness settings so a lost client is noticed within a second or two.
 fn quick(config: &mut Config) {
     config.session.ping_interval = Duration::from_millis(200);
@@ -39,13 +32,6 @@ fn quick(config: &mut Config) {
 }
 
 async fn start(camera: &str, session_dir: Option<PathBuf>, tune: fn(&mut Config)) -> Bridge {
-    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
-    let addr = listener.local_addr().unwrap();
-    let mut config = Config::new(
-        PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../web"),
-        TOKEN.into(),
-    );
-    tune(&mut config);
     let services = start_services(&ServiceOptions {
         camera: camera.into(),
         fps: 50.0,
@@ -53,15 +39,7 @@ async fn start(camera: &str, session_dir: Option<PathBuf>, tune: fn(&mut Config)
         ..ServiceOptions::default()
     })
     .unwrap();
-    let (tx, rx) = tokio::sync::oneshot::channel::<()>();
-    tokio::spawn(serve(listener, Arc::new(config), services.clone(), async {
-        let _ = rx.await;
-    }));
-    Bridge {
-        addr,
-        services,
-        _stop: tx,
-    }
+    serve_with(services, TOKEN, tune).await
 }
 
 fn session_dir(name: &str) -> PathBuf {
@@ -81,40 +59,9 @@ fn log_records(dir: &Path) -> Vec<serde_json::Value> {
         .collect()
 }
 
-async fn connect_as(addr: SocketAddr, token: Option<&str>, client: &str) -> Ws {
-    let (mut ws, _) = tokio_tungstenite::connect_async(format!("ws://{addr}/ws"))
-        .await
-        .unwrap();
-    let hello = ClientMessage::Hello {
-        protocol_version: PROTOCOL_VERSION,
-        token: token.map(String::from),
-        client: client.into(),
-    };
-    ws.send(Message::text(hello.encode())).await.unwrap();
-    ws
-}
-
 /// The next text message that `pred` accepts (others are skipped).
-async fn wait_for(ws: &mut Ws, mut pred: impl FnMut(&ServerMessage) -> bool) -> ServerMessage {
-    tokio::time::timeout(WAIT, async {
-        loop {
-            match ws.next().await.expect("open").expect("ok") {
-                Message::Text(t) => {
-                    let m = ServerMessage::decode(t.as_str()).expect("decode");
-                    if pred(&m) {
-                        return m;
-                    }
-                }
-                _ => continue,
-            }
-        }
-    })
-    .await
-    .expect("expected message in time")
-}
-
-async fn send(ws: &mut Ws, m: &ClientMessage) {
-    ws.send(Message::text(m.encode())).await.unwrap();
+async fn wait_for(ws: &mut Ws, pred: impl FnMut(&ServerMessage) -> bool) -> ServerMessage {
+    wait_within(ws, WAIT, pred).await
 }
 
 async fn role_of(ws: &mut Ws) -> Role {

@@ -4,16 +4,18 @@
 
 use std::net::SocketAddr;
 use std::path::PathBuf;
-use std::sync::Arc;
 use std::time::Duration;
 
+mod common;
+
+use common::{Bridge, Ws, connect, send, serve_with, wait_within};
 use futures_util::{SinkExt, StreamExt};
-use tcpcal_bridge::{Config, ServiceOptions, Services, serve, start_services};
+use tcpcal_bridge::{ServiceOptions, start_services};
 use tcpcal_protocol::event::{DetectionEvent, SessionEvent, TipOutcome};
 use tcpcal_protocol::frame::decode_frame;
 use tcpcal_protocol::{
     ClientMessage, ErrorCode, KukaFrame, LinkState, Motion, MoveOutcome, MoveRequest, MoveTarget,
-    PROTOCOL_VERSION, Role, ServerMessage,
+    Role, ServerMessage,
 };
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio_tungstenite::tungstenite::Message;
@@ -22,27 +24,11 @@ const TOKEN: &str = "robot-test-token";
 /// Longest wait for any expected message.
 const WAIT: Duration = Duration::from_secs(30);
 
-type Ws =
-    tokio_tungstenite::WebSocketStream<tokio_tungstenite::MaybeTlsStream<tokio::net::TcpStream>>;
-
-struct Bridge {
-    addr: SocketAddr,
-    services: Services,
-    _stop: tokio::sync::oneshot::Sender<()>,
-}
-
 async fn start(camera: &str, test_hooks: bool) -> Bridge {
     start_with(camera, test_hooks, None).await
 }
 
 async fn start_with(camera: &str, test_hooks: bool, session_dir: Option<PathBuf>) -> Bridge {
-    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
-    let addr = listener.local_addr().unwrap();
-    let mut config = Config::new(
-        PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../web"),
-        TOKEN.into(),
-    );
-    config.test_hooks = test_hooks;
     let services = start_services(&ServiceOptions {
         camera: camera.into(),
         fps: 50.0,
@@ -51,51 +37,12 @@ async fn start_with(camera: &str, test_hooks: bool, session_dir: Option<PathBuf>
         ..ServiceOptions::default()
     })
     .unwrap();
-    let (tx, rx) = tokio::sync::oneshot::channel::<()>();
-    tokio::spawn(serve(listener, Arc::new(config), services.clone(), async {
-        let _ = rx.await;
-    }));
-    Bridge {
-        addr,
-        services,
-        _stop: tx,
-    }
-}
-
-async fn connect(addr: SocketAddr, token: Option<&str>) -> Ws {
-    let (mut ws, _) = tokio_tungstenite::connect_async(format!("ws://{addr}/ws"))
-        .await
-        .unwrap();
-    let hello = ClientMessage::Hello {
-        protocol_version: PROTOCOL_VERSION,
-        token: token.map(String::from),
-        client: "test".into(),
-    };
-    ws.send(Message::text(hello.encode())).await.unwrap();
-    ws
+    serve_with(services, TOKEN, |c| c.test_hooks = test_hooks).await
 }
 
 /// The next text message that `pred` accepts (others are skipped).
-async fn wait_for(ws: &mut Ws, mut pred: impl FnMut(&ServerMessage) -> bool) -> ServerMessage {
-    tokio::time::timeout(WAIT, async {
-        loop {
-            match ws.next().await.expect("open").expect("ok") {
-                Message::Text(t) => {
-                    let m = ServerMessage::decode(t.as_str()).expect("decode");
-                    if pred(&m) {
-                        return m;
-                    }
-                }
-                _ => continue,
-            }
-        }
-    })
-    .await
-    .expect("expected message in time")
-}
-
-async fn send(ws: &mut Ws, m: &ClientMessage) {
-    ws.send(Message::text(m.encode())).await.unwrap();
+async fn wait_for(ws: &mut Ws, pred: impl FnMut(&ServerMessage) -> bool) -> ServerMessage {
+    wait_within(ws, WAIT, pred).await
 }
 
 async fn wait_connected(ws: &mut Ws) -> tcpcal_protocol::RobotState {

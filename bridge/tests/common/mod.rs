@@ -34,12 +34,18 @@ pub struct Bridge {
 
 /// Serves `services` on 127.0.0.1:0 with the test token.
 pub async fn serve_services(services: Services) -> Bridge {
+    serve_with(services, TOKEN, |_| {}).await
+}
+
+/// Serves `services` on 127.0.0.1:0 with `token`; `tune` adjusts the configuration.
+pub async fn serve_with(services: Services, token: &str, tune: impl FnOnce(&mut Config)) -> Bridge {
     let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
     let addr = listener.local_addr().unwrap();
-    let config = Config::new(
+    let mut config = Config::new(
         PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../web"),
-        TOKEN.into(),
+        token.into(),
     );
+    tune(&mut config);
     let (tx, rx) = tokio::sync::oneshot::channel::<()>();
     tokio::spawn(serve(listener, Arc::new(config), services.clone(), async {
         let _ = rx.await;
@@ -53,21 +59,35 @@ pub async fn serve_services(services: Services) -> Bridge {
 
 /// Connects and sends the hello (with the operator token when given).
 pub async fn connect(addr: SocketAddr, token: Option<&str>) -> Ws {
+    connect_as(addr, token, "test").await
+}
+
+/// Connects and sends the hello naming the client `client`.
+pub async fn connect_as(addr: SocketAddr, token: Option<&str>, client: &str) -> Ws {
     let (mut ws, _) = tokio_tungstenite::connect_async(format!("ws://{addr}/ws"))
         .await
         .unwrap();
     let hello = ClientMessage::Hello {
         protocol_version: PROTOCOL_VERSION,
         token: token.map(String::from),
-        client: "test".into(),
+        client: client.into(),
     };
     ws.send(Message::text(hello.encode())).await.unwrap();
     ws
 }
 
-/// The next text message that `pred` accepts (others are skipped).
-pub async fn wait_for(ws: &mut Ws, mut pred: impl FnMut(&ServerMessage) -> bool) -> ServerMessage {
-    tokio::time::timeout(WAIT, async {
+/// The next text message that `pred` accepts (others are skipped), within [`WAIT`].
+pub async fn wait_for(ws: &mut Ws, pred: impl FnMut(&ServerMessage) -> bool) -> ServerMessage {
+    wait_within(ws, WAIT, pred).await
+}
+
+/// The next text message that `pred` accepts (others are skipped), within `limit`.
+pub async fn wait_within(
+    ws: &mut Ws,
+    limit: Duration,
+    mut pred: impl FnMut(&ServerMessage) -> bool,
+) -> ServerMessage {
+    tokio::time::timeout(limit, async {
         loop {
             if let Message::Text(t) = ws.next().await.expect("open").expect("ok") {
                 let m = ServerMessage::decode(t.as_str()).expect("decode");
