@@ -1,6 +1,7 @@
 //! Fan-out of server messages to every client, and the session log of what passed.
 
 use std::sync::Arc;
+use std::time::{Instant, SystemTime, UNIX_EPOCH};
 
 use serde_json::Value;
 use tcpcal_protocol::ServerMessage;
@@ -13,18 +14,60 @@ use crate::log::SessionLog;
 /// gets a fresh state instead).
 pub const BROADCAST_CAPACITY: usize = 256;
 
+/// The bridge's one clock: frame timestamps and the end of moves are both measured on it,
+/// so a page can tell a frame grabbed after a move ended from one grabbed before.
+#[derive(Debug, Clone, Copy)]
+pub struct BridgeClock {
+    origin: Instant,
+    origin_unix_us: u64,
+}
+
+impl BridgeClock {
+    /// A clock whose time 0 is now.
+    pub fn start() -> Self {
+        let origin_unix_us = SystemTime::now()
+            .duration_since(UNIX_EPOCH)
+            .map(|d| u64::try_from(d.as_micros()).unwrap_or(0))
+            .unwrap_or(0);
+        Self {
+            origin: Instant::now(),
+            origin_unix_us,
+        }
+    }
+
+    /// Microseconds since time 0.
+    pub fn now_us(&self) -> u64 {
+        u64::try_from(self.origin.elapsed().as_micros()).unwrap_or(u64::MAX)
+    }
+
+    /// Unix time (us) of time 0.
+    pub fn origin_unix_us(&self) -> u64 {
+        self.origin_unix_us
+    }
+}
+
 /// Every client subscribes here; the robot link and the sessions publish.
 #[derive(Debug)]
 pub struct Hub {
     tx: broadcast::Sender<Utf8Bytes>,
     log: Option<Arc<SessionLog>>,
+    clock: BridgeClock,
 }
 
 impl Hub {
     /// A hub that records to `log` when given.
     pub fn new(log: Option<Arc<SessionLog>>) -> Self {
         let (tx, _) = broadcast::channel(BROADCAST_CAPACITY);
-        Self { tx, log }
+        Self {
+            tx,
+            log,
+            clock: BridgeClock::start(),
+        }
+    }
+
+    /// The clock of frame timestamps and move ends.
+    pub fn clock(&self) -> BridgeClock {
+        self.clock
     }
 
     /// Sends a message to every client and records it (with any `token` a relayed client

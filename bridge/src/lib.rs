@@ -175,7 +175,7 @@ pub fn start_services(opts: &ServiceOptions) -> Result<Services, String> {
         None
     } else {
         let spec = CameraSpec::parse(&opts.camera).map_err(|e| e.to_string())?;
-        Some(camera::start(spec, opts.fps, twin.clone()).map_err(|e| e.to_string())?)
+        Some(camera::start(spec, opts.fps, twin.clone(), hub.clock()).map_err(|e| e.to_string())?)
     };
     let robot = Robot::start(endpoint, opts.link, opts.motion, hub.clone());
     if let (Some(log), Some(cam), true) = (log, &camera, opts.log_frames) {
@@ -203,17 +203,22 @@ async fn log_frames_after_moves(log: Arc<log::SessionLog>, mut feed: CameraFeed,
             outcome: tcpcal_protocol::MoveOutcome::Done,
             pose,
             axes_deg,
+            ended_us,
             ..
         }) = tcpcal_protocol::ServerMessage::decode(text.as_str())
         else {
             continue;
         };
-        feed.frames.borrow_and_update();
-        if feed.frames.changed().await.is_err() {
-            return;
-        }
-        let Some(packet) = feed.frames.borrow_and_update().clone() else {
-            continue;
+        // The first frame grabbed after the move's end (one grabbed before can come later).
+        let ended_us = ended_us.unwrap_or(0);
+        let packet = loop {
+            let newest = feed.frames.borrow_and_update().clone();
+            if let Some(p) = newest.filter(|p| p.header.timestamp_us >= ended_us) {
+                break p;
+            }
+            if feed.frames.changed().await.is_err() {
+                return;
+            }
         };
         let log = log.clone();
         let meta = serde_json::json!({ "move_id": id, "pose": pose, "axes_deg": axes_deg, "frame_id": packet.header.frame_id });

@@ -48,7 +48,12 @@ fn fake_camera() -> Fake {
 fn open_feed() -> camera::CameraFeed {
     let deadline = Instant::now() + Duration::from_secs(20);
     loop {
-        match camera::start(CameraSpec::Gige(ADDRESS.into()), 10.0, None) {
+        match camera::start(
+            CameraSpec::Gige(ADDRESS.into()),
+            10.0,
+            None,
+            tcpcal_bridge::hub::BridgeClock::start(),
+        ) {
             Ok(feed) => return feed,
             Err(e) if Instant::now() < deadline => {
                 eprintln!("waiting for the fake camera: {e}");

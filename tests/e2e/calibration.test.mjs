@@ -5,6 +5,7 @@
 import { test } from 'node:test';
 import assert from 'node:assert/strict';
 import path from 'node:path';
+import { rmSync, writeFileSync } from 'node:fs';
 import { startBridge, launchBrowser, watchErrors, OUT_DIR } from './lib.mjs';
 
 const CALIBRATION_TIMEOUT_MS = 8 * 60 * 1000;
@@ -48,7 +49,10 @@ async function canvasColours(page, id) {
 test('one-button calibration on the twin: result within 0.05 mm, observer sees it read-only', { timeout: CALIBRATION_TIMEOUT_MS + 60000 }, async () => {
   // 5 fps: the twin renders 2048 x 2048 frames, and this machine shares two cores
   // between the bridge, the operator's page and the observer's page.
-  const bridge = await startBridge(['--test-hooks', '--camera-fps', '5']);
+  // The session log (every command, reply, state and result) stays in OUT_DIR.
+  const sessionDir = path.join(OUT_DIR, 'session-calibration');
+  rmSync(sessionDir, { recursive: true, force: true });
+  const bridge = await startBridge(['--test-hooks', '--camera-fps', '5', '--session-dir', sessionDir]);
   const browser = await launchBrowser();
   try {
     const op = await browser.newPage({ viewport: { width: 1600, height: 1300 } });
@@ -109,6 +113,8 @@ test('one-button calibration on the twin: result within 0.05 mm, observer sees i
   } finally {
     await browser.close();
     await bridge.stop();
+    // The bridge's log (every move_started / move_result) stays for a failed run to be read.
+    writeFileSync(path.join(OUT_DIR, 'bridge-calibration.log'), bridge.log());
   }
 });
 

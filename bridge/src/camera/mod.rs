@@ -11,12 +11,13 @@
 
 use std::path::PathBuf;
 use std::sync::{Arc, OnceLock};
-use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+use std::time::{Duration, Instant};
 
 use bytes::Bytes;
 use tcpcal_protocol::frame::{FrameHeader, PixelFormat, encode_frame};
 use tokio::sync::watch;
 
+use crate::hub::BridgeClock;
 use crate::twin::Twin;
 
 mod folder;
@@ -252,18 +253,16 @@ pub struct CameraFeed {
 
 /// Opens the source on its own thread and streams from it until the process ends.
 /// Fails when the source cannot be opened.
+/// Frames are stamped on `clock`, the clock the robot link reports the end of moves on.
 pub fn start(
     spec: CameraSpec,
     fps: f64,
     twin: Option<Arc<Twin>>,
+    clock: BridgeClock,
 ) -> Result<CameraFeed, CameraError> {
     let (tx, rx) = watch::channel(None);
     let (info_tx, info_rx) = std::sync::mpsc::channel();
-    let origin = Instant::now();
-    let origin_unix_us = SystemTime::now()
-        .duration_since(UNIX_EPOCH)
-        .map(|d| u64::try_from(d.as_micros()).unwrap_or(0))
-        .unwrap_or(0);
+    let origin_unix_us = clock.origin_unix_us();
     std::thread::Builder::new()
         .name("camera".into())
         .spawn(move || {
@@ -282,7 +281,7 @@ pub fn start(
                 fps: source.fps(),
                 clock_origin_unix_us: origin_unix_us,
             }));
-            capture_loop(source.as_mut(), &tx, origin);
+            capture_loop(source.as_mut(), &tx, clock);
         })
         .map_err(|e| CameraError::Device {
             source_name: "camera thread".into(),
@@ -301,7 +300,7 @@ const RETRY_AFTER_ERROR: Duration = Duration::from_millis(500);
 fn capture_loop(
     source: &mut dyn CameraSource,
     tx: &watch::Sender<Option<Arc<FramePacket>>>,
-    origin: Instant,
+    clock: BridgeClock,
 ) {
     let mut frame_id = 0u64;
     let mut last_error = String::new();
@@ -309,7 +308,7 @@ fn capture_loop(
         // Stamped when the grab starts: no frame can show a scene from before its stamp
         // (the twin samples the robot pose then; a real camera exposes after it), which is
         // what the browser needs to tell frames taken after a move from stale ones.
-        let grab_started = origin.elapsed();
+        let grab_started_us = clock.now_us();
         match source.grab() {
             Ok(img) => {
                 if img.pixels.len() != img.width as usize * img.height as usize {
@@ -318,7 +317,7 @@ fn capture_loop(
                 frame_id += 1;
                 let header = FrameHeader {
                     frame_id,
-                    timestamp_us: u64::try_from(grab_started.as_micros()).unwrap_or(u64::MAX),
+                    timestamp_us: grab_started_us,
                     width: img.width,
                     height: img.height,
                     format: PixelFormat::Mono8,

@@ -451,6 +451,7 @@ impl Robot {
             message: message.clone(),
             axes_deg: None,
             pose: None,
+            ended_us: None,
         });
         refusal(ErrorCode::MotionRejected, message)
     }
@@ -793,6 +794,7 @@ impl Actor {
                 message,
                 axes_deg: snap.and_then(|s| s.axes),
                 pose: snap.and_then(|s| s.flange),
+                ended_us: Some(r.hub.clock().now_us()),
             });
         }
     }

@@ -270,6 +270,11 @@ pub enum ServerMessage {
         /// The flange pose after the move (as [`RobotState::pose`]), when read.
         #[serde(default, skip_serializing_if = "Option::is_none")]
         pose: Option<KukaFrame>,
+        /// When the bridge had read the move's end, on the clock of the frames'
+        /// `timestamp_us`: only frames stamped at or after it show where the move left the
+        /// robot (a frame grabbed earlier can arrive later).
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        ended_us: Option<u64>,
     },
     /// The camera stream that follows as binary frames (sent after hello).
     Camera {

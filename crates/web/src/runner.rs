@@ -41,6 +41,9 @@ pub struct FrameStamp {
     pub id: u64,
     /// When it was captured, on the page's clock (estimated), ms.
     pub captured_ms: f64,
+    /// When the bridge started grabbing it, on the bridge's clock (the frame header's
+    /// `timestamp_us`); `None` for the in-page twin's frames.
+    pub stamp_us: Option<u64>,
 }
 
 /// What the page knows at one animation frame.
@@ -69,6 +72,8 @@ pub struct MoveReport {
     pub axes_deg: Option<[f64; 6]>,
     /// The flange pose after the move, when read.
     pub pose: Option<KukaFrame>,
+    /// When the bridge had read the move's end, on the frames' clock (us), when known.
+    pub ended_us: Option<u64>,
 }
 
 /// What the page must do for the runner.
@@ -125,6 +130,9 @@ pub struct Runner {
     min_frame_id: u64,
     /// Frames captured before this time (page clock, ms) may show the robot moving.
     min_capture_ms: f64,
+    /// Frames the bridge stamped before this (its clock, us) may show the robot moving:
+    /// exact where the page's estimate of the capture time is not.
+    min_stamp_us: Option<u64>,
     /// Id of the last move that finished (for the session log's detection records).
     last_move_id: Option<u64>,
     /// When the bridge was last asked for its state while a pose was unknown, ms.
@@ -188,6 +196,7 @@ impl Runner {
             last_progress: None,
             min_frame_id: 0,
             min_capture_ms: 0.0,
+            min_stamp_us: None,
             last_move_id: None,
             state_asked_ms: f64::NEG_INFINITY,
         }
@@ -259,6 +268,7 @@ impl Runner {
             self.pending = Pending::Idle;
             self.min_frame_id = newest_frame_id + 1;
             self.min_capture_ms = now_ms;
+            self.min_stamp_us = report.ended_us;
             self.last_move_id = Some(report.id);
         }
         out
@@ -291,10 +301,17 @@ impl Runner {
             } => {
                 // Only a frame captured after the move ended shows where the robot is now.
                 let f = input.frame;
+                // The bridge's own stamps when both are known: the page's estimate of the
+                // capture time carries the frame's transfer time and can pass a frame
+                // grabbed while the robot was still moving.
+                let captured_after = match (self.min_stamp_us, f.stamp_us) {
+                    (Some(ended), Some(stamp)) => stamp >= ended,
+                    _ => f.captured_ms >= self.min_capture_ms,
+                };
                 if now_ms >= after_ms
                     && f.analysed_ms >= after_ms
                     && f.id >= min_frame_id
-                    && f.captured_ms >= self.min_capture_ms
+                    && captured_after
                 {
                     self.pending = Pending::Idle;
                     self.use_frame(request_id, input, &mut out);

@@ -175,6 +175,7 @@ impl Twin {
             message,
             axes_deg: Some(self.axes()),
             pose: Some(self.flange_reported()),
+            ended_us: None,
         }
     }
 }

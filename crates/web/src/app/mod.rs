@@ -76,6 +76,9 @@ pub struct App {
     /// Capture time of the newest analysed frame on the page's clock, ms (estimated).
     pub last_frame_capture_ms: f64,
     pending_frame_capture_ms: f64,
+    /// The bridge's stamp of the newest analysed frame (its clock, us); `None` in demo mode.
+    pub last_frame_stamp_us: Option<u64>,
+    pending_frame_stamp_us: Option<u64>,
     /// Smallest (receipt time - capture stamp) seen, ms: the bridge-to-page clock
     /// offset plus the shortest delivery time.
     clock_offset_ms: Option<f64>,
@@ -242,6 +245,7 @@ impl App {
                         .map_or(now - stamp_ms, |o| o.min(now - stamp_ms));
                     self.clock_offset_ms = Some(offset);
                     self.pending_frame_capture_ms = stamp_ms + offset;
+                    self.pending_frame_stamp_us = Some(header.timestamp_us);
                     self.frame_times.push_back(now);
                     while self.frame_times.len() > FPS_WINDOW {
                         self.frame_times.pop_front();
@@ -260,6 +264,7 @@ impl App {
         };
         self.last_frame_id = self.pending_frame_id;
         self.last_frame_capture_ms = self.pending_frame_capture_ms;
+        self.last_frame_stamp_us = self.pending_frame_stamp_us;
         self.show_frame(frame);
     }
 
@@ -277,6 +282,7 @@ impl App {
         self.received_frame_id += 1;
         self.pending_frame_id = self.received_frame_id;
         self.pending_frame_capture_ms = dom::now_ms();
+        self.pending_frame_stamp_us = None;
         self.pending_frame = Some(frame);
     }
 
@@ -638,6 +644,8 @@ pub fn start() -> Result<Shared, JsValue> {
         last_frame_id: 0,
         last_frame_capture_ms: 0.0,
         pending_frame_capture_ms: 0.0,
+        last_frame_stamp_us: None,
+        pending_frame_stamp_us: None,
         clock_offset_ms: None,
         mm_per_px: tcpcal_sim::camera::MM_PER_PX_AT_WORKING_DISTANCE,
         drag: None,

@@ -303,6 +303,7 @@ impl App {
                 analysed_ms: self.last_frame_at_ms,
                 id: self.last_frame_id,
                 captured_ms: self.last_frame_capture_ms,
+                stamp_us: self.last_frame_stamp_us,
             },
             detection: self.last_frame.as_ref().map(|(frame, det)| {
                 let tip = det.clone().map(|d| TipMeasurement {
@@ -426,6 +427,7 @@ impl App {
                 message,
                 axes_deg,
                 pose,
+                ended_us,
                 ..
             } => self.on_move_result(MoveReport {
                 id,
@@ -433,6 +435,7 @@ impl App {
                 message,
                 axes_deg,
                 pose,
+                ended_us,
             }),
             ServerMessage::MoveStarted { request, .. } if !self.is_operator() => {
                 self.log(

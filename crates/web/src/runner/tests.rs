@@ -73,6 +73,11 @@ impl Page {
 
     /// Runs the move in flight on the twin and reports its result as the bridge would.
     fn complete_move(&mut self) -> MoveReport {
+        self.complete_move_ended(None)
+    }
+
+    /// Like [`Page::complete_move`], with the bridge's stamp of the move's end.
+    fn complete_move_ended(&mut self, ended_us: Option<u64>) -> MoveReport {
         let wire = self
             .in_flight
             .take()
@@ -91,6 +96,7 @@ impl Page {
                 message,
                 axes_deg,
                 pose,
+                ended_us,
             },
             other => panic!("{other:?}"),
         };
@@ -103,6 +109,11 @@ impl Page {
 
     /// A new frame of the twin, captured at `captured_ms` and analysed now.
     fn frame(&mut self, captured_ms: f64) {
+        self.frame_stamped(captured_ms, None);
+    }
+
+    /// Like [`Page::frame`], with the bridge's grab stamp.
+    fn frame_stamped(&mut self, captured_ms: f64, stamp_us: Option<u64>) {
         let img = self.twin.grab_fresh().unwrap_or_else(|e| panic!("{e}"));
         let size = (img.width(), img.height());
         let det = tcpcal_vision::detect(&img)
@@ -118,6 +129,7 @@ impl Page {
             analysed_ms: self.now_ms,
             id: self.frame_id,
             captured_ms,
+            stamp_us,
         };
         self.detection = Some((det, size));
     }
@@ -243,6 +255,36 @@ fn a_frame_from_before_the_move_result_is_not_used_even_with_a_late_stamp() {
 }
 
 #[test]
+fn a_frame_the_bridge_grabbed_before_the_move_ended_is_not_used_whenever_it_arrives() {
+    // A 2048 x 2048 frame takes longer to reach the page than a move result: the page's
+    // estimate of its capture time can fall after the result although the bridge grabbed
+    // it while the robot was still moving. The bridge's own stamps decide.
+    let mut p = Page::new(false);
+    p.until_sent();
+    let before = p.detections().len();
+    let ended_us = 5_000_000;
+    let report = p.complete_move_ended(Some(ended_us));
+    let result_ms = p.now_ms;
+    p.tick(16.0);
+    p.now_ms += 2.0 * SETTLE_MS;
+    p.frame_stamped(result_ms + 50.0, Some(ended_us - 10_000));
+    p.tick(16.0);
+    p.tick(16.0);
+    assert_eq!(
+        p.detections().len(),
+        before,
+        "a frame grabbed mid-move was used"
+    );
+    p.frame_stamped(result_ms + 60.0, Some(ended_us + 1));
+    p.tick(16.0);
+    assert_eq!(
+        p.detections().last().map(|d| d.move_id),
+        Some(Some(report.id))
+    );
+    assert_eq!(p.detections().len(), before + 1);
+}
+
+#[test]
 fn step_mode_sends_only_after_confirm() {
     let mut p = Page::new(true);
     for _ in 0..2000 {
@@ -298,6 +340,7 @@ fn move_outcomes_map_to_observations() {
         message: "why".into(),
         axes_deg: pose.map(|_| [0.0, -90.0, 90.0, 0.0, 0.0, 0.0]),
         pose,
+        ended_us: None,
     };
     assert!(matches!(
         observation_for(&report(MoveOutcome::Done, Some(pose))),
@@ -341,6 +384,7 @@ fn a_result_for_another_move_is_not_fed_to_the_procedure() {
         message: "manual".into(),
         axes_deg: None,
         pose: None,
+        ended_us: None,
     };
     let effects = p.runner.on_move_result(&other, 0, p.now_ms);
     assert!(effects.is_empty());
