@@ -16,7 +16,7 @@ use tcpcal_robot::{
     turn_bits,
 };
 
-use crate::controller::{MoveTarget, PlanError, RobotModel};
+use crate::model::{MoveTarget, PlanError, RobotModel};
 
 /// Half size of the box the twin controller itself allows the TCP in, mm (no limit in practice).
 const CONTROLLER_WORKSPACE_MM: f64 = 1.0e6;

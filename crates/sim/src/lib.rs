@@ -3,6 +3,8 @@
 //! * [`controller`]: the simulated KR C4 running the `krl/tcpcal.src` loop (names, status
 //!   codes, KRL values and the KUKAVARPROXY codec come from `tcpcal-kuka`).
 //! * [`link`]: the move handshake of `tcpcal-kuka` driven against the controller on simulated time.
+//! * [`model`]: what the controller needs of a robot ([`model::RobotModel`], move targets,
+//!   refusals); the controller and the models both depend on it, not on each other.
 //! * [`kr10`]: the KR 10 R1100 sixx (robot crate kinematics) as the controller's robot model.
 //! * [`camera`]: the simulated camera (pinhole, backlit tool silhouette, ground truth).
 //! * [`rng`]: the seeded random generator behind every noise source.
@@ -14,4 +16,5 @@ pub mod camera;
 pub mod controller;
 pub mod kr10;
 pub mod link;
+pub mod model;
 pub mod rng;

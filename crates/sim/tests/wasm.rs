@@ -6,6 +6,7 @@
 use tcpcal_kuka::MoveType;
 use tcpcal_sim::camera::{CameraModel, ToolModel, default_flange_pose, render};
 use tcpcal_sim::controller::{Controller, ControllerConfig, names, status};
+use tcpcal_sim::kr10::Kr10Model;
 use tcpcal_vision::synth::RenderParams;
 use wasm_bindgen_test::wasm_bindgen_test;
 
@@ -13,7 +14,7 @@ wasm_bindgen_test::wasm_bindgen_test_configure!(run_in_browser);
 
 #[wasm_bindgen_test]
 fn controller_moves_once_in_the_browser() {
-    let mut c = Controller::kr10(ControllerConfig::default());
+    let mut c = Controller::new(ControllerConfig::default(), Box::new(Kr10Model::default()));
     c.write(
         names::TARGET_AX,
         "{A1 10, A2 -80, A3 85, A4 0, A5 30, A6 5}",
