@@ -2,8 +2,9 @@
 //! chapter-5 table (thesis 5.2 accuracy, 5.3 precision) and the 4-point sphere baseline.
 
 use clap::{Args, ValueEnum};
-use tcpcal_procedure::study::MethodStats;
-use tcpcal_procedure::{ProcedureConfig, StudyConfig, StudyKind, StudyReport, run_study};
+use tcpcal_procedure::ProcedureConfig;
+use tcpcal_sim::study::MethodStats;
+use tcpcal_sim::{StudyConfig, StudyKind, StudyReport, run_study};
 
 /// Which study to run.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]

@@ -1,6 +1,6 @@
 //! tcpcal-procedure: the autonomous TCP calibration (thesis 4.3-4.6, 6.2) as a
-//! deterministic sans-IO state machine, and a pure driver that runs it against the
-//! digital twin.
+//! deterministic sans-IO state machine. It knows nothing of the digital twin: the driver
+//! that runs it against the twin, and the studies, live in `tcpcal-sim`.
 //!
 //! Driving it (the browser app, the bridge, the CLI and the tests all do this):
 //!
@@ -27,15 +27,11 @@
 //! randomness; compiles for `wasm32-unknown-unknown`.
 
 pub mod config;
-pub mod driver;
 pub mod machine;
-pub mod study;
 pub mod types;
 
 pub use config::{GivenCameraBase, ProcedureConfig};
-pub use driver::{DriverError, Faults, RunReport, Twin, TwinConfig, run};
 pub use machine::Procedure;
-pub use study::{StudyConfig, StudyKind, StudyReport, run_study};
 pub use types::{
     Action, CalibrationResult, Failure, InputError, MoveRequest, Observation, Progress, Request,
     Roi, StepName, TipMeasurement,

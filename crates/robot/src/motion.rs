@@ -28,12 +28,12 @@ use crate::limits::{Axes, JointLimits};
 pub const MAX_INTERPOLATION_POINTS: usize = 100_000;
 
 /// Default largest TCP reorientation of one motion, degrees: about twice the calibration's
-/// largest single turn (31.7 deg over 16 twin runs, `examples/travel.rs` of the procedure).
+/// largest single turn (31.7 deg over 16 twin runs, `examples/travel.rs` of tcpcal-sim).
 pub const DEFAULT_MAX_STEP_DEG: f64 = 65.0;
 
 /// Default largest travel of each axis in one motion, degrees: about twice what the
 /// calibration's own moves need (A1..A6 at most 12.8, 12.3, 15.8, 36.0, 33.8, 44.0 deg
-/// over 16 twin runs, `examples/travel.rs` of the procedure), far below a configuration
+/// over 16 twin runs, `examples/travel.rs` of tcpcal-sim), far below a configuration
 /// flip (A4 and A6 by 180 deg, A5 by twice its angle).
 pub const DEFAULT_MAX_AXIS_STEP_DEG: [f64; 6] = [30.0, 30.0, 35.0, 75.0, 70.0, 90.0];
 

@@ -8,13 +8,21 @@
 //! * [`kr10`]: the KR 10 R1100 sixx (robot crate kinematics) as the controller's robot model.
 //! * [`camera`]: the simulated camera (pinhole, backlit tool silhouette, ground truth).
 //! * [`rng`]: the seeded random generator behind every noise source.
+//! * [`driver`]: runs `tcpcal-procedure` against the twin (used by `tcpcal simulate`, the
+//!   page's studies and the tests); ground truth and injected faults stay on this side.
+//! * [`study`]: the chapter-5 accuracy and precision studies over many seeded runs.
 //!
 //! Everything here is pure (no sockets, clocks, threads or unseeded randomness)
 //! and compiles for `wasm32-unknown-unknown`; the network shell is `tcpcal krc-sim`.
 
 pub mod camera;
 pub mod controller;
+pub mod driver;
 pub mod kr10;
 pub mod link;
 pub mod model;
 pub mod rng;
+pub mod study;
+
+pub use driver::{DriverError, Faults, RunReport, Twin, TwinConfig, run};
+pub use study::{StudyConfig, StudyKind, StudyReport, run_study};

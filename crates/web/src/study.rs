@@ -3,8 +3,9 @@
 //! stays responsive), and its plot. It takes the page only to draw.
 
 use nalgebra::Vector3;
-use tcpcal_procedure::study::twin_config;
-use tcpcal_procedure::{Procedure, ProcedureConfig, StudyKind, Twin, run};
+use tcpcal_procedure::{Procedure, ProcedureConfig};
+use tcpcal_sim::study::twin_config;
+use tcpcal_sim::{StudyKind, Twin, run};
 use wasm_bindgen::JsCast;
 
 use crate::dom::{self, set_text};

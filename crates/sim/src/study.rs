@@ -5,11 +5,10 @@
 use nalgebra::{Rotation3, Unit, Vector3};
 use serde::{Deserialize, Serialize};
 use tcpcal_calib::{Nakagami, PointStatistics, four_point_sphere};
-use tcpcal_sim::rng::SimRng;
+use tcpcal_procedure::{Procedure, ProcedureConfig};
 
-use crate::config::ProcedureConfig;
 use crate::driver::{Twin, TwinConfig, run};
-use crate::machine::Procedure;
+use crate::rng::SimRng;
 
 /// Largest random lateral offset of the start tip from the image centre, mm (accuracy study).
 pub const START_OFFSET_MM: f64 = 6.0;
@@ -51,7 +50,7 @@ impl Default for StudyConfig {
             seed: 1,
             kind: StudyKind::Accuracy,
             procedure: ProcedureConfig::default(),
-            sensor_px: tcpcal_sim::camera::SENSOR_PX,
+            sensor_px: crate::camera::SENSOR_PX,
         }
     }
 }

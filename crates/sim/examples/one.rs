@@ -1,6 +1,8 @@
-//! Developer probe: one calibration against the twin (`cargo run --example one -- SEED accuracy|precision`).
-use tcpcal_procedure::study::twin_config;
-use tcpcal_procedure::{Procedure, ProcedureConfig, StudyKind, Twin, run};
+//! Developer probe: one calibration against the twin
+//! (`cargo run --release -p tcpcal-sim --example one -- SEED accuracy|precision`).
+use tcpcal_procedure::{Procedure, ProcedureConfig};
+use tcpcal_sim::study::twin_config;
+use tcpcal_sim::{StudyKind, Twin, run};
 
 fn main() -> Result<(), String> {
     let args: Vec<String> = std::env::args().collect();

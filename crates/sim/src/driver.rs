@@ -14,16 +14,18 @@ use tcpcal_geometry::KukaFrame;
 use tcpcal_kuka::handshake::{Checked, HandshakeConfig, MoveOutcome, MoveSpec, MoveTarget};
 use tcpcal_kuka::krl::KrlValue;
 use tcpcal_robot::{Axes, JointLimits, MotionCheck, MotionKind, MotionTarget, inverse};
-use tcpcal_sim::camera::{CameraModel, ToolModel, default_flange_pose, silhouette};
-use tcpcal_sim::controller::{Controller, ControllerConfig, ControllerEvent, names};
-use tcpcal_sim::kr10::Kr10Model;
-use tcpcal_sim::link::run_move;
 use tcpcal_vision::GrayImage;
 use tcpcal_vision::synth::{RenderParams, render_polygon};
 use thiserror::Error;
 
-use crate::machine::Procedure;
-use crate::types::{Action, CalibrationResult, Failure, Observation, Request, Roi};
+use tcpcal_procedure::{
+    Action, CalibrationResult, Failure, MoveRequest, Observation, Procedure, Request, Roi,
+};
+
+use crate::camera::{CameraModel, ToolModel, default_flange_pose, silhouette};
+use crate::controller::{Controller, ControllerConfig, ControllerEvent, names};
+use crate::kr10::Kr10Model;
+use crate::link::run_move;
 
 /// Simulated time step while waiting for the controller, s.
 const CONTROLLER_STEP_S: f64 = 0.02;
@@ -77,7 +79,7 @@ impl TwinConfig {
             camera: CameraModel::default_cell(),
             render: RenderParams::default(),
             start_flange: default_flange_pose(&tool),
-            robot_sigma_mm: tcpcal_sim::controller::DEFAULT_NOISE_SIGMA_MM,
+            robot_sigma_mm: crate::controller::DEFAULT_NOISE_SIGMA_MM,
             faults: Faults::default(),
         }
     }
@@ -150,7 +152,7 @@ impl Twin {
         let limits = JointLimits::default();
         let start = inverse(
             &config.start_flange,
-            &Axes::new(tcpcal_sim::controller::HOME_AXES_DEG),
+            &Axes::new(crate::controller::HOME_AXES_DEG),
             &limits,
         )
         .map_err(|e| DriverError::StartUnreachable(e.to_string()))?;
@@ -270,10 +272,7 @@ impl Twin {
     /// The `krl/` handshake of `tcpcal-kuka` against the simulated controller, as the
     /// bridge runs it (tool, check from `$AXIS_ACT`, read-back, GO, poll on simulated
     /// time). `Err` carries the controller's refusal.
-    fn run_move(
-        &mut self,
-        motion: &crate::types::MoveRequest,
-    ) -> Result<Result<(), String>, DriverError> {
+    fn run_move(&mut self, motion: &MoveRequest) -> Result<Result<(), String>, DriverError> {
         let (_, from) = self.reported()?;
         let target = match motion.kind {
             MotionKind::Ptp => MoveTarget::Ptp(motion.flange),

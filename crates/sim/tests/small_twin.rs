@@ -2,7 +2,8 @@
 //! exactly these bits too (same seed, same result on every target).
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
-use tcpcal_procedure::{Procedure, ProcedureConfig, RunReport, Twin, TwinConfig, run};
+use tcpcal_procedure::{Procedure, ProcedureConfig};
+use tcpcal_sim::{RunReport, Twin, TwinConfig, run};
 
 /// The reduced set-up shared with the wasm test (1024 px sensor, full frames, one pass).
 pub fn small() -> (TwinConfig, ProcedureConfig) {

@@ -1,7 +1,8 @@
 //! Acceptance figures of issue 6 on the digital twin (thesis 5.2, 5.3), 50 runs each.
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
-use tcpcal_procedure::{ProcedureConfig, StudyConfig, StudyKind, run_study};
+use tcpcal_procedure::ProcedureConfig;
+use tcpcal_sim::{StudyConfig, StudyKind, run_study};
 
 const RUNS: usize = 50;
 

@@ -1,10 +1,11 @@
 //! Developer probe: the largest axis travel and TCP reorientation of any single move the
 //! calibration makes on the twin, over many seeds and both study start poses
-//! (`cargo run --release -p tcpcal-procedure --example travel -- RUNS`). The motion check's
+//! (`cargo run --release -p tcpcal-sim --example travel -- RUNS`). The motion check's
 //! per-move limits (`MotionConfig::max_axis_step_deg`, `max_step_deg`) are set from it.
-use tcpcal_procedure::study::twin_config;
-use tcpcal_procedure::{Procedure, ProcedureConfig, StudyKind, Twin, run};
+use tcpcal_procedure::{Procedure, ProcedureConfig};
 use tcpcal_robot::{Axes, forward};
+use tcpcal_sim::study::twin_config;
+use tcpcal_sim::{StudyKind, Twin, run};
 
 fn main() -> Result<(), String> {
     let runs: u64 = std::env::args()
