@@ -1,8 +1,8 @@
 //! Developer probe: one calibration against the twin
 //! (`cargo run --release -p tcpcal-sim --example one -- SEED accuracy|precision`).
 use tcpcal_procedure::{Procedure, ProcedureConfig};
-use tcpcal_sim::study::twin_config;
-use tcpcal_sim::{StudyKind, Twin, run};
+use tcpcal_sim::study::cell_config;
+use tcpcal_sim::{Driver, StudyKind, run};
 
 fn main() -> Result<(), String> {
     let args: Vec<String> = std::env::args().collect();
@@ -15,8 +15,8 @@ fn main() -> Result<(), String> {
     // A developer tool timing itself natively: the pure-crate clock ban is for library code.
     #[allow(clippy::disallowed_methods)]
     let t0 = std::time::Instant::now();
-    let cfg = twin_config(kind, seed, 2048);
-    let mut twin = Twin::new(cfg).map_err(|e| e.to_string())?;
+    let cfg = cell_config(kind, seed, 2048);
+    let mut twin = Driver::new(cfg).map_err(|e| e.to_string())?;
     let mut p = Procedure::new(ProcedureConfig::default());
     let rep = run(&mut p, &mut twin).map_err(|e| e.to_string())?;
     println!("{:?}", t0.elapsed());

@@ -4,8 +4,8 @@
 //! per-move limits (`MotionConfig::max_axis_step_deg`, `max_step_deg`) are set from it.
 use tcpcal_procedure::{Procedure, ProcedureConfig};
 use tcpcal_robot::{Axes, forward};
-use tcpcal_sim::study::twin_config;
-use tcpcal_sim::{StudyKind, Twin, run};
+use tcpcal_sim::study::cell_config;
+use tcpcal_sim::{Driver, StudyKind, run};
 
 fn main() -> Result<(), String> {
     let runs: u64 = std::env::args()
@@ -17,14 +17,14 @@ fn main() -> Result<(), String> {
     let mut step_max = 0.0f64;
     for kind in [StudyKind::Accuracy, StudyKind::Precision] {
         for seed in 0..runs {
-            let cfg = twin_config(kind, seed, 2048);
-            let mut twin = Twin::new(cfg).map_err(|e| e.to_string())?;
+            let cfg = cell_config(kind, seed, 2048);
+            let mut twin = Driver::new(cfg).map_err(|e| e.to_string())?;
             let mut p = Procedure::new(ProcedureConfig::default());
             let rep = run(&mut p, &mut twin).map_err(|e| e.to_string())?;
             if let Err(f) = &rep.outcome {
                 println!("{kind:?} seed {seed} failed: {f}");
             }
-            for m in twin.controller().move_log() {
+            for m in twin.cell().move_log() {
                 for (i, v) in axis_max.iter_mut().enumerate() {
                     *v = v.max((m.to_deg[i] - m.from_deg[i]).abs());
                 }

@@ -1,5 +1,7 @@
 //! The digital twin of the calibration cell.
 //!
+//! * [`cell`]: the one twin [`Cell`] (controller, mounted tool, camera, faults, ground
+//!   truth, frames) that the bridge, the page's demo and the driver all use.
 //! * [`controller`]: the simulated KR C4 running the `krl/tcpcal.src` loop (names, status
 //!   codes, KRL values and the KUKAVARPROXY codec come from `tcpcal-kuka`).
 //! * [`link`]: the move handshake of `tcpcal-kuka` driven against the controller on simulated time.
@@ -16,6 +18,7 @@
 //! and compiles for `wasm32-unknown-unknown`; the network shell is `tcpcal krc-sim`.
 
 pub mod camera;
+pub mod cell;
 pub mod controller;
 pub mod driver;
 pub mod kr10;
@@ -24,5 +27,6 @@ pub mod model;
 pub mod rng;
 pub mod study;
 
-pub use driver::{DriverError, Faults, RunReport, Twin, TwinConfig, run};
+pub use cell::{Cell, CellConfig, CellError, Exposure, Faults};
+pub use driver::{Driver, DriverError, RunReport, run};
 pub use study::{StudyConfig, StudyKind, StudyReport, run_study};

@@ -8,6 +8,7 @@ use tcpcal_geometry::KukaFrame;
 use tcpcal_kuka::handshake::{
     Checked, Handshake, HandshakeConfig, MoveReport, MoveSpec, Poll, Reply, StateRead,
 };
+use tcpcal_robot::{Axes, MotionCheck, MotionError, MotionKind, MotionTarget};
 
 use crate::controller::{Controller, ControllerEvent};
 
@@ -42,6 +43,25 @@ fn reply(result: Result<String, crate::controller::VarError>) -> Reply {
 /// The motion check the handshake asks for: from the axes and the tool the controller
 /// reports, the checked solution or why the move is refused.
 pub type MotionCheckFn<'a> = dyn FnMut(&[f64; 6], &KukaFrame) -> Result<Checked, String> + 'a;
+
+/// The robot crate's motion check as the bridge runs it before `TCPCAL_GO`, in the form the
+/// handshake asks for: from the axes and tool the controller reports, the checked solution.
+pub fn motion_check(
+    check: &MotionCheck,
+    axes: &[f64; 6],
+    target: &MotionTarget,
+    kind: MotionKind,
+    tool: &KukaFrame,
+) -> Result<Checked, MotionError> {
+    check
+        .check(&Axes(*axes), target, kind, tool)
+        .map(|plan| Checked {
+            status: plan.target.status,
+            turn: plan.target.turn,
+            target_axes: plan.target.axes.0,
+            duration_s: plan.duration_s,
+        })
+}
 
 /// Runs `spec` through the handshake against `controller`; `check` is the motion check
 /// from the axes and tool the controller reports (the robot crate's `MotionCheck`).

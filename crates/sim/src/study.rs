@@ -7,7 +7,8 @@ use serde::{Deserialize, Serialize};
 use tcpcal_calib::{Nakagami, PointStatistics, four_point_sphere};
 use tcpcal_procedure::{Procedure, ProcedureConfig};
 
-use crate::driver::{Twin, TwinConfig, run};
+use crate::cell::CellConfig;
+use crate::driver::{Driver, run};
 use crate::rng::SimRng;
 
 /// Largest random lateral offset of the start tip from the image centre, mm (accuracy study).
@@ -148,9 +149,9 @@ fn stats(points: &[Vector3<f64>], truth: &Vector3<f64>) -> Option<MethodStats> {
     })
 }
 
-/// The twin of run `seed`: the default cell, with a random start for the accuracy study.
-pub fn twin_config(kind: StudyKind, seed: u64, sensor_px: usize) -> TwinConfig {
-    let base = TwinConfig::default_cell(seed).with_sensor_px(sensor_px);
+/// The cell of run `seed`: the default cell, with a random start for the accuracy study.
+pub fn cell_config(kind: StudyKind, seed: u64, sensor_px: usize) -> CellConfig {
+    let base = CellConfig::default_cell(seed).with_sensor_px(sensor_px);
     match kind {
         StudyKind::Precision => base,
         StudyKind::Accuracy => {
@@ -171,7 +172,7 @@ pub fn twin_config(kind: StudyKind, seed: u64, sensor_px: usize) -> TwinConfig {
 
 /// The manual 4-point method with the robot noise of the twin: four poses tilted about the
 /// true tip, each reported with the repeatability noise of the robot.
-fn sphere_baseline(cfg: &TwinConfig, seed: u64) -> Option<Vector3<f64>> {
+fn sphere_baseline(cfg: &CellConfig, seed: u64) -> Option<Vector3<f64>> {
     let mut rng = SimRng::new(seed ^ 0x5151_7E7E_0F0F_1234);
     let f = cfg.start_flange.to_isometry();
     let tip = cfg.tool.tcp_base(&cfg.start_flange);
@@ -198,9 +199,9 @@ pub fn run_study(cfg: &StudyConfig) -> StudyReport {
     let mut truth = Vector3::zeros();
     for k in 0..cfg.runs {
         let seed = cfg.seed.wrapping_add(k as u64);
-        let twin_cfg = twin_config(cfg.kind, seed, cfg.sensor_px);
-        truth = twin_cfg.tool.tcp_mm;
-        let sphere = sphere_baseline(&twin_cfg, seed).map(|t| [t.x, t.y, t.z]);
+        let cell_cfg = cell_config(cfg.kind, seed, cfg.sensor_px);
+        truth = cell_cfg.tool.tcp_mm;
+        let sphere = sphere_baseline(&cell_cfg, seed).map(|t| [t.x, t.y, t.z]);
         let mut run_rec = StudyRun {
             seed,
             tcp_mm: None,
@@ -212,11 +213,11 @@ pub fn run_study(cfg: &StudyConfig) -> StudyReport {
             unchecked_moves: 0,
             sphere_tcp_mm: sphere,
         };
-        match Twin::new(twin_cfg) {
+        match Driver::new(cell_cfg) {
             Err(e) => run_rec.failure = Some(e.to_string()),
-            Ok(mut twin) => {
+            Ok(mut driver) => {
                 let mut p = Procedure::new(cfg.procedure.clone());
-                match run(&mut p, &mut twin) {
+                match run(&mut p, &mut driver) {
                     Err(e) => run_rec.failure = Some(e.to_string()),
                     Ok(rep) => {
                         run_rec.moves = rep.moves;

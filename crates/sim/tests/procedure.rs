@@ -4,11 +4,11 @@
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
 use tcpcal_procedure::{Action, Failure, Observation, Procedure, ProcedureConfig, StepName};
-use tcpcal_sim::study::twin_config;
-use tcpcal_sim::{Faults, RunReport, StudyKind, Twin, TwinConfig, run};
+use tcpcal_sim::study::cell_config;
+use tcpcal_sim::{CellConfig, Driver, Faults, RunReport, StudyKind, run};
 
-fn calibrate(twin_cfg: TwinConfig, cfg: ProcedureConfig) -> (RunReport, Procedure) {
-    let mut twin = Twin::new(twin_cfg).expect("twin");
+fn calibrate(twin_cfg: CellConfig, cfg: ProcedureConfig) -> (RunReport, Procedure) {
+    let mut twin = Driver::new(twin_cfg).expect("twin");
     let mut p = Procedure::new(cfg);
     let rep = run(&mut p, &mut twin).expect("driver");
     (rep, p)
@@ -22,7 +22,7 @@ fn error_mm(rep: &RunReport) -> f64 {
 
 #[test]
 fn one_calibration_finds_the_tcp_with_checked_moves() {
-    let (rep, p) = calibrate(TwinConfig::default_cell(7), ProcedureConfig::default());
+    let (rep, p) = calibrate(CellConfig::default_cell(7), ProcedureConfig::default());
     let r = rep.outcome.as_ref().expect("result");
     assert!(error_mm(&rep) < 0.05, "error {} mm", error_mm(&rep));
     assert_eq!(rep.unchecked_moves, 0);
@@ -49,7 +49,7 @@ fn one_calibration_finds_the_tcp_with_checked_moves() {
 
 #[test]
 fn failed_detection_mid_procedure_is_retried() {
-    let mut twin = TwinConfig::default_cell(3);
+    let mut twin = CellConfig::default_cell(3);
     twin.faults = Faults {
         blank_frames: vec![12, 13],
         ..Faults::default()
@@ -61,7 +61,7 @@ fn failed_detection_mid_procedure_is_retried() {
 
 #[test]
 fn persistent_detection_failure_fails_cleanly_with_reason() {
-    let mut twin = TwinConfig::default_cell(3);
+    let mut twin = CellConfig::default_cell(3);
     twin.faults.blank_frames = (8..40).collect();
     let (rep, _) = calibrate(twin, ProcedureConfig::default());
     match rep.outcome {
@@ -76,7 +76,7 @@ fn persistent_detection_failure_fails_cleanly_with_reason() {
 
 #[test]
 fn refused_move_fails_cleanly_with_reason() {
-    let mut twin = TwinConfig::default_cell(4);
+    let mut twin = CellConfig::default_cell(4);
     twin.faults.refuse_moves = vec![10];
     let (rep, p) = calibrate(twin, ProcedureConfig::default());
     match &rep.outcome {
@@ -92,11 +92,11 @@ fn refused_move_fails_cleanly_with_reason() {
 
 #[test]
 fn lost_controller_replies_are_resynchronised() {
-    let mut twin_cfg = TwinConfig::default_cell(5);
+    let mut twin_cfg = CellConfig::default_cell(5);
     // Move 6 executes but its reply is lost; move 15 never reaches the controller.
     twin_cfg.faults.lose_reply_after_move = vec![6];
     twin_cfg.faults.lose_request = vec![15];
-    let mut twin = Twin::new(twin_cfg).expect("twin");
+    let mut twin = Driver::new(twin_cfg).expect("twin");
     let mut p = Procedure::new(ProcedureConfig::default());
     let rep = run(&mut p, &mut twin).expect("driver");
     assert!(error_mm(&rep) < 0.05);
@@ -113,7 +113,7 @@ fn tool_leaving_the_view_leads_to_a_smaller_angle() {
         first_stage_angle_deg: 10.0,
         ..ProcedureConfig::default()
     };
-    let (rep, _) = calibrate(TwinConfig::default_cell(6), cfg);
+    let (rep, _) = calibrate(CellConfig::default_cell(6), cfg);
     assert!(error_mm(&rep) < 0.05, "{:?}", rep.outcome);
     assert_eq!(rep.unchecked_moves, 0);
 }
@@ -125,7 +125,7 @@ fn tool_leaving_the_view_without_a_way_back_fails_with_reason() {
         min_angle_deg: 8.0,
         ..ProcedureConfig::default()
     };
-    let (rep, _) = calibrate(TwinConfig::default_cell(6), cfg);
+    let (rep, _) = calibrate(CellConfig::default_cell(6), cfg);
     match rep.outcome {
         Err(f @ Failure::TipLeftView { .. }) => assert!(f.to_string().contains("jog")),
         other => panic!("expected TipLeftView, got {other:?}"),
@@ -138,7 +138,7 @@ fn motion_check_failure_is_never_sent() {
     // the check and the procedure stops without requesting it.
     let mut cfg = ProcedureConfig::default();
     cfg.motion.max_step_mm = 1.0;
-    let (rep, _) = calibrate(TwinConfig::default_cell(2), cfg);
+    let (rep, _) = calibrate(CellConfig::default_cell(2), cfg);
     assert!(
         matches!(rep.outcome, Err(Failure::MotionCheck { .. })),
         "{:?}",
@@ -150,18 +150,18 @@ fn motion_check_failure_is_never_sent() {
 #[test]
 fn same_seed_same_result_bit_for_bit() {
     let a = calibrate(
-        twin_config(StudyKind::Accuracy, 11, 2048),
+        cell_config(StudyKind::Accuracy, 11, 2048),
         ProcedureConfig::default(),
     )
     .0;
     let b = calibrate(
-        twin_config(StudyKind::Accuracy, 11, 2048),
+        cell_config(StudyKind::Accuracy, 11, 2048),
         ProcedureConfig::default(),
     )
     .0;
     assert_eq!(a.outcome, b.outcome);
     let c = calibrate(
-        twin_config(StudyKind::Accuracy, 12, 2048),
+        cell_config(StudyKind::Accuracy, 12, 2048),
         ProcedureConfig::default(),
     )
     .0;
@@ -169,7 +169,7 @@ fn same_seed_same_result_bit_for_bit() {
 }
 
 /// Drives `n` requests by hand.
-fn drive(p: &mut Procedure, twin: &mut Twin, n: usize) {
+fn drive(p: &mut Procedure, twin: &mut Driver, n: usize) {
     for _ in 0..n {
         let req = match p.poll() {
             Action::Request(r) => r.clone(),
@@ -182,8 +182,8 @@ fn drive(p: &mut Procedure, twin: &mut Twin, n: usize) {
 
 #[test]
 fn pause_resume_and_serde_restart_give_the_same_result() {
-    let reference = calibrate(TwinConfig::default_cell(9), ProcedureConfig::default()).0;
-    let mut twin = Twin::new(TwinConfig::default_cell(9)).expect("twin");
+    let reference = calibrate(CellConfig::default_cell(9), ProcedureConfig::default()).0;
+    let mut twin = Driver::new(CellConfig::default_cell(9)).expect("twin");
     let mut p = Procedure::new(ProcedureConfig::default());
     drive(&mut p, &mut twin, 25);
     // Pause: the next request is held back.
@@ -213,7 +213,7 @@ fn pause_resume_and_serde_restart_give_the_same_result() {
 
 #[test]
 fn abort_stops_at_any_step() {
-    let mut twin = Twin::new(TwinConfig::default_cell(1)).expect("twin");
+    let mut twin = Driver::new(CellConfig::default_cell(1)).expect("twin");
     let mut p = Procedure::new(ProcedureConfig::default());
     drive(&mut p, &mut twin, 30);
     let step = p.step();
@@ -227,7 +227,7 @@ fn abort_stops_at_any_step() {
 
 #[test]
 fn progress_counts_down() {
-    let mut twin = Twin::new(TwinConfig::default_cell(1)).expect("twin");
+    let mut twin = Driver::new(CellConfig::default_cell(1)).expect("twin");
     let mut p = Procedure::new(ProcedureConfig::default());
     let start = p.progress().moves_left_estimate;
     drive(&mut p, &mut twin, 40);

@@ -3,11 +3,11 @@
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
 use tcpcal_procedure::{Procedure, ProcedureConfig};
-use tcpcal_sim::{RunReport, Twin, TwinConfig, run};
+use tcpcal_sim::{CellConfig, Driver, RunReport, run};
 
 /// The reduced set-up shared with the wasm test (1024 px sensor, full frames, one pass).
-pub fn small() -> (TwinConfig, ProcedureConfig) {
-    let twin = TwinConfig::default_cell(42).with_sensor_px(1024);
+pub fn small() -> (CellConfig, ProcedureConfig) {
+    let twin = CellConfig::default_cell(42).with_sensor_px(1024);
     let cfg = ProcedureConfig {
         roi_px: 0,
         base_step_mm: 3.0,
@@ -20,7 +20,7 @@ pub fn small() -> (TwinConfig, ProcedureConfig) {
 /// Runs the small calibration; returns the report and the procedure's final state.
 pub fn run_small() -> (RunReport, Procedure) {
     let (twin_cfg, cfg) = small();
-    let mut twin = Twin::new(twin_cfg).expect("twin");
+    let mut twin = Driver::new(twin_cfg).expect("twin");
     let mut p = Procedure::new(cfg);
     let rep = run(&mut p, &mut twin).expect("driver");
     (rep, p)

@@ -4,8 +4,8 @@
 
 use nalgebra::Vector3;
 use tcpcal_procedure::{Procedure, ProcedureConfig};
-use tcpcal_sim::study::twin_config;
-use tcpcal_sim::{StudyKind, Twin, run};
+use tcpcal_sim::study::cell_config;
+use tcpcal_sim::{Driver, StudyKind, run};
 use wasm_bindgen::JsCast;
 
 use crate::dom::{self, set_text};
@@ -113,7 +113,7 @@ impl Study {
     }
 }
 
-/// Runs one whole calibration against a fresh twin of the procedure's own driver, with
+/// Runs one whole calibration against a fresh cell through `tcpcal-sim`'s driver, with
 /// the start pose of `tcpcal simulate`'s studies: the TCP found and the true TCP, or why not.
 pub fn calibrate_once(seed: u64, accuracy: bool) -> Result<(Vector3<f64>, Vector3<f64>), String> {
     let kind = if accuracy {
@@ -121,7 +121,7 @@ pub fn calibrate_once(seed: u64, accuracy: bool) -> Result<(Vector3<f64>, Vector
     } else {
         StudyKind::Precision
     };
-    let mut twin = Twin::new(twin_config(kind, seed, SENSOR_PX)).map_err(|e| e.to_string())?;
+    let mut twin = Driver::new(cell_config(kind, seed, SENSOR_PX)).map_err(|e| e.to_string())?;
     let mut procedure = Procedure::new(ProcedureConfig::default());
     let report = run(&mut procedure, &mut twin).map_err(|e| e.to_string())?;
     let truth = report.true_tcp_mm;
