@@ -191,7 +191,7 @@ impl App {
 
     /// Starts the demo: the twin runs inside the page, no bridge needed.
     pub fn start_demo(&mut self) {
-        let twin = Twin::new(1);
+        let mut twin = Twin::new(1);
         self.axes = Axes(twin.axes());
         self.fill_manual_axes(&twin.axes());
         self.role = Some(Role::Operator);
@@ -208,9 +208,7 @@ impl App {
         self.log(Level::Info, "demo mode: digital twin in the browser");
         let frame = twin.grab();
         self.backend = Backend::Demo(Box::new(twin));
-        if let Ok(frame) = frame {
-            self.show_frame(frame);
-        }
+        self.show_frame(frame);
     }
 
     fn start_calibration(&mut self) {
@@ -344,10 +342,8 @@ impl App {
         let Backend::Demo(twin) = &mut self.backend else {
             return;
         };
-        match twin.grab_fresh() {
-            Ok(f) => self.set_demo_frame(f),
-            Err(e) => self.log(Level::Error, &format!("twin camera: {e}")),
-        }
+        let frame = twin.grab();
+        self.set_demo_frame(frame);
     }
 
     fn apply(&mut self, effects: Vec<Effect>) {
@@ -472,11 +468,9 @@ impl App {
             return;
         };
         let result = twin.execute(&wire);
-        let frame = twin.grab().ok();
+        let frame = twin.grab();
         self.on_server_message(result);
-        if let Some(f) = frame {
-            self.set_demo_frame(f);
-        }
+        self.set_demo_frame(frame);
     }
 
     /// The operator's manual move (axes typed in): previewed, checked, and sent only when it passes.

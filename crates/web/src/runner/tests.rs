@@ -103,7 +103,7 @@ impl Page {
 
     /// A new frame of the twin, captured at `captured_ms` and analysed now.
     fn frame(&mut self, captured_ms: f64) {
-        let img = self.twin.grab_fresh().unwrap_or_else(|e| panic!("{e}"));
+        let img = self.twin.grab();
         let size = (img.width(), img.height());
         let det = tcpcal_vision::detect(&img)
             .map(|d| TipMeasurement {
