@@ -1,36 +1,22 @@
-//! The digital twin in-process: the simulated KR C4 of `tcpcal_sim::controller` on the
-//! KR 10 R1100 sixx model, advanced by the wall clock, with the reference tool mounted
-//! and the default cell camera. Ground truth stays here; only the test hooks expose it.
+//! The digital twin in-process: `tcpcal-sim`'s [`Cell`] (the simulated KR C4 on the
+//! KR 10 R1100 sixx model, the reference tool mounted, the default cell camera) behind a
+//! mutex, advanced by the wall clock. Ground truth stays in the cell; only the test hooks
+//! expose it.
 
-use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 
 use serde_json::json;
 use tcpcal_geometry::KukaFrame;
-use tcpcal_kuka::kvp::{self, Command};
 use tcpcal_kuka::kvp::{Reply, Request};
-use tcpcal_robot::{HOME, JointLimits, inverse};
-use tcpcal_sim::camera::{CameraModel, ToolModel, default_flange_pose};
-use tcpcal_sim::controller::names;
-use tcpcal_sim::controller::{Controller, ControllerConfig};
-use tcpcal_sim::kr10::Kr10Model;
+use tcpcal_sim::{Cell, CellConfig};
 
 /// How often the twin's clock advances the controller.
 const TICK: Duration = Duration::from_millis(5);
 
-/// The twin controller, tool and camera of the default cell.
+/// The twin cell, shared by the robot link, the camera and the test endpoints.
 pub struct Twin {
-    controller: Mutex<Controller>,
-    /// The tool really mounted (ground truth: its TCP is what calibration must find).
-    pub tool: ToolModel,
-    /// The camera of the cell.
-    pub camera: CameraModel,
-    /// Fault injection: the link fails right after the next write of `TCPCAL_GO`.
-    link_drop_after_go: AtomicBool,
-    /// Fault injection: `TCPCAL_ABORT` is unknown, as on a controller with an older
-    /// `tcpcal.src`.
-    without_abort: AtomicBool,
+    cell: Mutex<Cell>,
 }
 
 impl std::fmt::Debug for Twin {
@@ -49,47 +35,22 @@ impl Twin {
     /// Like [`Twin::new`], with `TCPCAL_TOOL` and `$TOOL` holding `controller_tool`, as a
     /// controller does that an earlier session (or the pendant) left a tool on.
     pub fn with_controller_tool(seed: u64, controller_tool: KukaFrame) -> Arc<Self> {
-        let tool = ToolModel::default();
-        let limits = JointLimits::default();
-        let start = inverse(&default_flange_pose(&tool), &HOME, &limits)
-            .map(|s| s.axes.0)
-            .unwrap_or(HOME.0);
-        let config = ControllerConfig {
-            seed,
-            initial_axes_deg: start,
-            tool: controller_tool,
-            ..ControllerConfig::default()
-        };
-        let controller = Controller::new(config, Box::new(Kr10Model::default()));
+        let config = CellConfig::default_cell(seed).with_controller_tool(controller_tool);
         Arc::new(Self {
-            controller: Mutex::new(controller),
-            tool,
-            camera: CameraModel::default_cell(),
-            link_drop_after_go: AtomicBool::new(false),
-            without_abort: AtomicBool::new(false),
+            cell: Mutex::new(Cell::new_or_home(config)),
         })
     }
 
-    /// Fault injection for tests: the bridge's link to the twin fails right after its next
-    /// `TCPCAL_GO` write reached the controller, as a KUKAVARPROXY connection that drops.
-    pub fn drop_link_after_next_go(&self) {
-        self.link_drop_after_go.store(true, Ordering::SeqCst);
-    }
-
-    /// Consumes an injected link drop (see [`Twin::drop_link_after_next_go`]).
-    pub fn take_link_drop_after_go(&self) -> bool {
-        self.link_drop_after_go.swap(false, Ordering::SeqCst)
-    }
-
-    fn lock(&self) -> MutexGuard<'_, Controller> {
-        // A panic while holding the lock cannot leave the controller half-updated in a
-        // way that matters more than stopping the twin would; keep serving.
-        self.controller
+    /// The cell, locked. Keep the guard short: the clock and the link wait on it.
+    pub fn lock(&self) -> MutexGuard<'_, Cell> {
+        // A panic while holding the lock cannot leave the cell half-updated in a way that
+        // matters more than stopping the twin would; keep serving.
+        self.cell
             .lock()
             .unwrap_or_else(std::sync::PoisonError::into_inner)
     }
 
-    /// Advances the controller with the wall clock until the twin is dropped.
+    /// Advances the cell with the wall clock until the twin is dropped.
     pub fn spawn_clock(self: &Arc<Self>) {
         let weak = Arc::downgrade(self);
         tokio::spawn(async move {
@@ -107,22 +68,19 @@ impl Twin {
 
     /// Answers one KUKAVARPROXY request, as the controller's KUKAVARPROXY would.
     pub fn handle(&self, request: &Request) -> Reply {
-        if self.without_abort.load(Ordering::SeqCst)
-            && request.name.eq_ignore_ascii_case(names::ABORT)
-        {
-            let mode = match request.command {
-                Command::Read => kvp::MODE_READ,
-                Command::Write(_) => kvp::MODE_WRITE,
-            };
-            return Reply::failure(request.msg_id, mode, "");
-        }
         self.lock().handle(request)
+    }
+
+    /// Fault injection for tests: the bridge's link to the twin fails right after its next
+    /// `TCPCAL_GO` write reached the controller, as a KUKAVARPROXY connection that drops.
+    pub fn drop_link_after_next_go(&self) {
+        self.lock().faults_mut().drop_link_after_go = true;
     }
 
     /// Fault injection for tests: the controller runs an older `tcpcal.src` without
     /// `TCPCAL_ABORT` (reads and writes of it fail, as KUKAVARPROXY answers unknown names).
     pub fn emulate_controller_without_abort(&self) {
-        self.without_abort.store(true, Ordering::SeqCst);
+        self.lock().faults_mut().without_abort = true;
     }
 
     /// Fault injection for tests: the operator restarts `tcpcal.src` on the pendant (a
@@ -133,25 +91,26 @@ impl Twin {
 
     /// The flange pose the robot really has (with repeatability noise), base frame.
     pub fn true_flange(&self) -> KukaFrame {
-        self.lock().true_flange_pose()
+        self.lock().true_flange()
     }
 
     /// Ground truth for tests: the tool's TCP in the flange frame and where it really is.
     pub fn ground_truth(&self) -> serde_json::Value {
-        let flange = self.true_flange();
-        let tcp = self.tool.tcp_base(&flange);
+        let cell = self.lock();
+        let tcp_flange = cell.true_tcp_mm();
+        let tcp = cell.true_tcp_base_mm();
         json!({
-            "tcp_flange_mm": [self.tool.tcp_mm.x, self.tool.tcp_mm.y, self.tool.tcp_mm.z],
-            "true_flange": flange,
+            "tcp_flange_mm": [tcp_flange.x, tcp_flange.y, tcp_flange.z],
+            "true_flange": cell.true_flange(),
             "tcp_base_mm": [tcp.x, tcp.y, tcp.z],
-            "camera_pose": self.camera.pose,
+            "camera_pose": cell.camera().pose,
         })
     }
 
     /// The controller's own log of executed moves.
     pub fn move_log(&self) -> serde_json::Value {
-        let c = self.lock();
-        let moves: Vec<_> = c
+        let cell = self.lock();
+        let moves: Vec<_> = cell
             .move_log()
             .iter()
             .map(|m| {

@@ -4,30 +4,30 @@ use std::sync::Arc;
 use std::time::Instant;
 
 use tcpcal_geometry::KukaFrame;
-use tcpcal_sim::camera::render;
-use tcpcal_vision::synth::RenderParams;
 
 use super::{CameraError, CameraSource, Image, pace};
 use crate::twin::Twin;
 
-/// Renders the twin's backlit tool from the robot's true flange pose. A frame is
-/// rendered again only when the pose changed; otherwise the last image is repeated.
+/// Renders the twin's backlit tool from the robot's true flange pose (the cell's next
+/// frame, rendered outside the twin's lock). A frame is rendered again only when the pose
+/// changed; otherwise the last image is repeated.
 pub struct SimCamera {
     twin: Arc<Twin>,
+    size: (u32, u32),
     fps: f64,
     next: Instant,
-    params: RenderParams,
     last: Option<(KukaFrame, Vec<u8>)>,
 }
 
 impl SimCamera {
-    /// The default cell camera of `twin` at `fps`.
+    /// The cell camera of `twin` at `fps`.
     pub fn new(twin: Arc<Twin>, fps: f64) -> Self {
+        let camera = *twin.lock().camera();
         Self {
             twin,
+            size: (camera.width_px as u32, camera.height_px as u32),
             fps,
             next: Instant::now(),
-            params: RenderParams::default(),
             last: None,
         }
     }
@@ -38,10 +38,7 @@ impl CameraSource for SimCamera {
         "sim".into()
     }
     fn size(&self) -> (u32, u32) {
-        (
-            self.twin.camera.width_px as u32,
-            self.twin.camera.height_px as u32,
-        )
+        self.size
     }
     fn fps(&self) -> f64 {
         self.fps
@@ -49,20 +46,13 @@ impl CameraSource for SimCamera {
     fn grab(&mut self) -> Result<Image, CameraError> {
         pace(&mut self.next, self.fps);
         let flange = self.twin.true_flange();
-        let (w, h) = self.size();
+        let (w, h) = self.size;
         let pixels = match &self.last {
             Some((pose, px)) if *pose == flange => px.clone(),
             _ => {
-                self.params.seed = self.params.seed.wrapping_add(1);
-                let px = match render(&self.twin.camera, &self.twin.tool, &flange, &self.params) {
-                    Ok(r) => r.image.into_data(),
-                    // The tool is behind the camera plane: the camera sees only the backlight.
-                    Err(_) => vec![
-                        self.params.background.clamp(0.0, 255.0) as u8;
-                        w as usize * h as usize
-                    ],
-                };
-                self.last = Some((flange, px.clone()));
+                let exposure = self.twin.lock().expose(None);
+                let px = exposure.render().into_data();
+                self.last = Some((exposure.flange(), px.clone()));
                 px
             }
         };

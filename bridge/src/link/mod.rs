@@ -157,13 +157,14 @@ impl Conn {
         let reply = match self {
             Conn::Tcp(c) => c.call(name, command).await?,
             Conn::Twin(t) => {
-                let is_go = name == names::GO && matches!(command, Command::Write(_));
-                let reply = t.handle(&tcpcal_kuka::kvp::Request {
+                let request = tcpcal_kuka::kvp::Request {
                     msg_id: 1,
                     name: name.to_string(),
                     command,
-                });
-                if is_go && t.take_link_drop_after_go() {
+                };
+                let mut cell = t.lock();
+                let reply = cell.handle(&request);
+                if cell.link_drops_after(&request) {
                     return Err(LinkError::Io(
                         "the twin's link was dropped after TCPCAL_GO (injected fault)".into(),
                     ));
