@@ -5,7 +5,7 @@
 use std::path::Path;
 
 /// Directories under `crates/` that are shells (may read clocks and start threads).
-const SHELL_CRATES: &[&str] = &["cli", "xtask", "web"];
+pub const SHELL_CRATES: &[&str] = &["cli", "xtask", "web"];
 
 /// What a pure crate bans beyond the workspace list (sans-IO: time passed in, no threads).
 pub const PURE_BANS: &[&str] = &[

@@ -4,12 +4,14 @@
 //!   starts `tcpcal-bridge` on the digital twin and prints the URL.
 //! - `cargo xtask test`: runs `cargo xtask check`, installs what is missing and runs every
 //!   test: native, wasm in headless Chromium, browser end-to-end.
-//! - `cargo xtask check`: the pure crates' clippy.toml, formatting and clippy, natively and
-//!   for wasm32.
+//! - `cargo xtask check`: the pure crates' clippy.toml, the dependency direction (no pure
+//!   crate on a shell, `procedure` not on `sim`), formatting and clippy, natively and for
+//!   wasm32.
 //! - `cargo xtask bench NAME`: benchmarks that print ratios against a reference.
 
 mod bench_bridge;
 mod bench_vision;
+mod deps;
 mod gige;
 mod install;
 mod lints;

@@ -281,13 +281,16 @@ fn tap_count(out: &str, key: &str) -> usize {
         .unwrap_or(0)
 }
 
-/// `cargo xtask check`: what CI would reject on style: the pure crates' clippy.toml, fmt,
-/// clippy native and wasm32.
+/// `cargo xtask check`: what CI would reject on style and structure: the pure crates'
+/// clippy.toml, the dependency direction (`cargo metadata`), fmt, clippy native and wasm32.
 pub fn check(root: &Path) -> Result<(), String> {
     install::wasm_target()?;
     let t = phase("pure crates' clippy.toml");
     crate::lints::check_pure_configs(root)?;
     phase_done("pure crates' clippy.toml", t);
+    let t = phase("dependency direction (cargo metadata)");
+    crate::deps::check_dependency_direction(root)?;
+    phase_done("dependency direction (cargo metadata)", t);
     let t = phase("cargo fmt --check");
     run_cmd(
         cargo()
