@@ -164,8 +164,14 @@ pub fn check_dependency_direction(root: &Path) -> Result<(), String> {
 mod tests {
     use super::*;
 
+    /// A fixture package: its name and its dependencies with their `kind` (None: normal).
+    type Package = (
+        &'static str,
+        &'static [(&'static str, Option<&'static str>)],
+    );
+
     /// A workspace as `cargo metadata --no-deps` prints it, cut to what the check reads.
-    fn metadata(packages: &[(&str, &[(&str, Option<&str>)])]) -> String {
+    fn metadata(packages: &[Package]) -> String {
         let packages: Vec<serde_json::Value> = packages
             .iter()
             .map(|(name, deps)| {
@@ -180,11 +186,11 @@ mod tests {
         serde_json::json!({ "packages": packages, "version": 1 }).to_string()
     }
 
-    fn check(packages: &[(&str, &[(&str, Option<&str>)])]) -> Vec<String> {
+    fn check(packages: &[Package]) -> Vec<String> {
         violations(&graph(&metadata(packages)).unwrap())
     }
 
-    const GOOD: &[(&str, &[(&str, Option<&str>)])] = &[
+    const GOOD: &[Package] = &[
         ("tcpcal-geometry", &[]),
         ("tcpcal-procedure", &[("tcpcal-geometry", None)]),
         (
