@@ -1,17 +1,32 @@
 //! The digital twin of the calibration cell.
 //!
+//! * [`cell`]: the one twin [`Cell`] (controller, mounted tool, camera, faults, ground
+//!   truth, frames) that the bridge, the page's demo and the driver all use.
 //! * [`controller`]: the simulated KR C4 running the `krl/tcpcal.src` loop (names, status
 //!   codes, KRL values and the KUKAVARPROXY codec come from `tcpcal-kuka`).
 //! * [`link`]: the move handshake of `tcpcal-kuka` driven against the controller on simulated time.
+//! * [`model`]: what the controller needs of a robot ([`model::RobotModel`], move targets,
+//!   refusals); the controller and the models both depend on it, not on each other.
 //! * [`kr10`]: the KR 10 R1100 sixx (robot crate kinematics) as the controller's robot model.
 //! * [`camera`]: the simulated camera (pinhole, backlit tool silhouette, ground truth).
 //! * [`rng`]: the seeded random generator behind every noise source.
+//! * [`driver`]: runs `tcpcal-procedure` against the twin (used by `tcpcal simulate`, the
+//!   page's studies and the tests); ground truth and injected faults stay on this side.
+//! * [`study`]: the chapter-5 accuracy and precision studies over many seeded runs.
 //!
 //! Everything here is pure (no sockets, clocks, threads or unseeded randomness)
 //! and compiles for `wasm32-unknown-unknown`; the network shell is `tcpcal krc-sim`.
 
 pub mod camera;
+pub mod cell;
 pub mod controller;
+pub mod driver;
 pub mod kr10;
 pub mod link;
+pub mod model;
 pub mod rng;
+pub mod study;
+
+pub use cell::{Cell, CellConfig, CellError, Exposure, Faults};
+pub use driver::{Driver, DriverError, RunReport, run};
+pub use study::{StudyConfig, StudyKind, StudyReport, run_study};

@@ -114,7 +114,7 @@ impl Page {
 
     /// Like [`Page::frame`], with the bridge's grab stamp.
     fn frame_stamped(&mut self, captured_ms: f64, stamp_us: Option<u64>) {
-        let img = self.twin.grab_fresh().unwrap_or_else(|e| panic!("{e}"));
+        let img = self.twin.grab();
         let size = (img.width(), img.height());
         let det = tcpcal_vision::detect(&img)
             .map(|d| TipMeasurement {
