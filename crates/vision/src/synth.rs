@@ -45,8 +45,6 @@ pub use crate::image::GrayImage;
 const BLUR_KERNEL_SIGMAS: f64 = 4.0;
 /// Below this sigma (px) no blur is applied.
 const MIN_BLUR_SIGMA_PX: f64 = 1e-3;
-/// Maximum chord sagitta (px) when a rounded tip is discretised into a polygon.
-const ARC_MAX_SAGITTA_PX: f64 = 1e-3;
 
 /// How a silhouette is turned into gray levels.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -521,125 +519,13 @@ pub fn render_polygon(
     render_polygons(width, height, &[polygon.to_vec()], params)
 }
 
-/// Shape of the tool's end as seen in the silhouette.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum TipShape {
-    /// A cone: two straight flanks meeting at the apex (the tip).
-    Cone {
-        /// Half opening angle of the cone, degrees (between a flank and the axis).
-        half_angle_deg: f64,
-    },
-    /// A chisel / truncated cone: straight flanks ending in a flat end edge perpendicular to
-    /// the axis; the tip is the midpoint of that edge.
-    Chisel {
-        /// Angle between a flank and the axis, degrees (90 gives a square rod end).
-        half_angle_deg: f64,
-        /// Length of the flat end edge, pixels.
-        end_width_px: f64,
-    },
-    /// A hemispherical (ball) end of radius `width / 2`; the tip is its extreme point along the axis.
-    Rounded,
-}
+mod clutter;
+mod families;
+mod tool;
 
-/// A rod-shaped tool in the image: a straight shank of constant width coming from outside
-/// the image and ending in a tip of the given shape.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct ToolSpec {
-    /// Tip position, u (pixels).
-    pub tip_u: f64,
-    /// Tip position, v (pixels).
-    pub tip_v: f64,
-    /// Direction in which the tool points (from shank to tip), degrees from the +u axis
-    /// towards +v (clockwise on screen, since v points down).
-    pub direction_deg: f64,
-    /// Shank width (diameter), pixels.
-    pub width_px: f64,
-    /// Shape of the end.
-    pub shape: TipShape,
-}
-
-impl ToolSpec {
-    /// The exactly known tip `(u, v)`.
-    pub fn tip(&self) -> (f64, f64) {
-        (self.tip_u, self.tip_v)
-    }
-
-    /// Unit axis vector (pointing to the tip) and unit normal (90 deg clockwise on screen).
-    fn frame(&self) -> ((f64, f64), (f64, f64)) {
-        let a = self.direction_deg.to_radians();
-        let d = (libm::cos(a), libm::sin(a));
-        (d, (-d.1, d.0))
-    }
-
-    /// Distance from the tip back to where the shank reaches its full width, pixels.
-    pub fn tip_length_px(&self) -> f64 {
-        let h = 0.5 * self.width_px;
-        match self.shape {
-            TipShape::Cone { half_angle_deg } => h / libm::tan(half_angle_deg.to_radians()),
-            TipShape::Chisel {
-                half_angle_deg,
-                end_width_px,
-            } => (h - 0.5 * end_width_px).max(0.0) / libm::tan(half_angle_deg.to_radians()),
-            TipShape::Rounded => h,
-        }
-    }
-
-    /// The silhouette polygon; the shank extends `reach_px` back from the tip.
-    pub fn outline(&self, reach_px: f64) -> Vec<(f64, f64)> {
-        let (d, n) = self.frame();
-        let t = (self.tip_u, self.tip_v);
-        let h = 0.5 * self.width_px;
-        let at = |s: f64, q: f64| (t.0 + s * d.0 + q * n.0, t.1 + s * d.1 + q * n.1);
-        let lc = self.tip_length_px();
-        let mut pts = Vec::new();
-        match self.shape {
-            TipShape::Cone { .. } => {
-                pts.push(at(0.0, 0.0));
-                pts.push(at(-lc, h));
-            }
-            TipShape::Chisel { end_width_px, .. } => {
-                let e = 0.5 * end_width_px.min(self.width_px);
-                pts.push(at(0.0, -e));
-                pts.push(at(0.0, e));
-                pts.push(at(-lc, h));
-            }
-            TipShape::Rounded => {
-                // Semicircle around c = tip - h d, from +n through +d to -n; the tip is a vertex.
-                let half_steps = arc_half_steps(h);
-                for k in 0..=2 * half_steps {
-                    let phi = std::f64::consts::FRAC_PI_2
-                        - std::f64::consts::PI * k as f64 / (2 * half_steps) as f64;
-                    let (s, q) = if k == half_steps {
-                        (0.0, 0.0)
-                    } else {
-                        (h * libm::cos(phi) - h, h * libm::sin(phi))
-                    };
-                    pts.push(at(s, q));
-                }
-                pts.reverse();
-                // Now from -n side to +n side; continue with the +n side of the shank.
-                let mut out = vec![at(-reach_px, -h)];
-                out.extend(pts);
-                out.push(at(-reach_px, h));
-                return out;
-            }
-        }
-        pts.push(at(-reach_px, h));
-        pts.push(at(-reach_px, -h));
-        pts.push(at(-lc, -h));
-        pts
-    }
-}
-
-/// Number of arc segments per quarter circle so that the chord sagitta stays below
-/// [`ARC_MAX_SAGITTA_PX`].
-fn arc_half_steps(radius: f64) -> usize {
-    if radius <= ARC_MAX_SAGITTA_PX {
-        return 1;
-    }
-    let max_angle = 2.0 * libm::acos(1.0 - ARC_MAX_SAGITTA_PX / radius);
-    ((std::f64::consts::FRAC_PI_2 / max_angle).ceil() as usize).clamp(4, 4096)
-}
+pub use clutter::{Clutter, render_scene};
+pub use families::{Family, FamilyCase, family_case};
+pub use tool::{TipShape, ToolSpec};
 
 /// A rendered test image with its exact tip.
 #[derive(Debug, Clone, PartialEq)]
@@ -672,7 +558,7 @@ pub fn render_tool(
 }
 
 /// Shank length that surely leaves the image.
-fn reach_for(width: usize, height: usize, spec: &ToolSpec) -> f64 {
+pub(crate) fn reach_for(width: usize, height: usize, spec: &ToolSpec) -> f64 {
     let diag = ((width * width + height * height) as f64).sqrt();
     let (u, v) = (spec.tip_u.abs(), spec.tip_v.abs());
     diag + u + v + spec.width_px + 16.0
