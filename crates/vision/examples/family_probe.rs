@@ -24,15 +24,33 @@ fn main() {
                         cover += 1;
                     }
                     if verbose || e > 0.3 {
-                        println!("  {} seed {s}: err {e:.3} sigma {:.3} kind {:?} spec {:?} blur {:.2} mm/px {:.4}", f.name(), d.sigma_px, dbg.tip_kind, c.test.spec, c.test.params.blur_sigma_px, c.mm_per_px);
+                        println!(
+                            "  {} seed {s}: err {e:.3} sigma {:.3} kind {:?} spec {:?} blur {:.2} mm/px {:.4}",
+                            f.name(),
+                            d.sigma_px,
+                            dbg.tip_kind,
+                            c.test.spec,
+                            c.test.params.blur_sigma_px,
+                            c.mm_per_px
+                        );
                     }
                 }
                 Err(e) => {
                     fails += 1;
-                    println!("  {} seed {s}: FAIL {e} spec {:?} blur {:.2}", f.name(), c.test.spec, c.test.params.blur_sigma_px);
+                    println!(
+                        "  {} seed {s}: FAIL {e} spec {:?} blur {:.2}",
+                        f.name(),
+                        c.test.spec,
+                        c.test.params.blur_sigma_px
+                    );
                 }
             }
         }
-        println!("{:8} ok {ok}/{n} mean {:.4} max {:.4} cover {cover}/{ok} fails {fails}", f.name(), sum / ok.max(1) as f64, max);
+        println!(
+            "{:8} ok {ok}/{n} mean {:.4} max {:.4} cover {cover}/{ok} fails {fails}",
+            f.name(),
+            sum / ok.max(1) as f64,
+            max
+        );
     }
 }

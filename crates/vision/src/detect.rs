@@ -15,12 +15,11 @@
 //! Points within a few blur widths of corners are left out, where blur bends the iso-line.
 
 use crate::components::label;
+use crate::endfit::{self, CORNER_PAD_PX, CORNER_SIGMAS};
 use crate::error::VisionError;
 use crate::histogram::{Threshold, histogram_sampled, valley_threshold};
-use crate::keypoint::{optimise_tip, tool_direction};
 use crate::mask::Mask;
-use crate::subpixel;
-use crate::thinning::thin;
+use crate::select::pick_tool;
 use crate::{GrayImage, filters};
 
 /// Smallest image side accepted, pixels.
@@ -29,21 +28,41 @@ pub const MIN_IMAGE_SIDE: usize = 32;
 const HIST_SAMPLING_MIN_SIDE: usize = 1024;
 /// Coarse grid cells per image side the block size aims at.
 const COARSE_TARGET_CELLS: usize = 256;
-/// Largest coarse block size, pixels.
-const MAX_BLOCK: usize = 8;
+/// Largest coarse block size, pixels: a 0.4 mm needle at 0.05 mm/px is 8 px wide and must
+/// still fill whole blocks.
+const MAX_BLOCK: usize = 4;
 /// Dark objects smaller than this (pixels) are ignored as dust.
 const MIN_OBJECT_AREA_PX: usize = 150;
 /// Largest blur the refinement margins are sized for, pixels.
 pub(crate) const MAX_BLUR_SIGMA_PX: f64 = 3.0;
-/// The tip window reaches at least this far behind the shoulder, px: a thin tool's
-/// 0.75 x width alone would leave too little straight shank for the side lines.
+/// The fit window reaches at least this far behind the tip, px.
 const MIN_WINDOW_BACK_PX: f64 = 24.0;
+/// ... and at most this far, px: longer flanks add little and cost time.
+const MAX_WINDOW_BACK_PX: f64 = 480.0;
+/// The coarse width profile is kept this far behind the tip, px.
+const MAX_PROFILE_PX: f64 = 1200.0;
+/// The coarse midline (axis) uses this much of the profile behind the tip, px.
+const MIDLINE_MAX_PX: f64 = 600.0;
+/// A step in width (nozzle front, needle body) is a widening over this many bins ...
+const STEP_BINS: usize = 2;
+/// ... by more than this many blocks ...
+const STEP_MIN_BLOCKS: f64 = 6.0;
+/// ... and more than this share of the width before it (a 45 deg cone widens by 2 px/px).
+const STEP_MIN_RATIO: f64 = 1.0;
+/// The window extends this many (largest) blur sigmas beyond the outline.
+const WINDOW_PAD_SIGMAS: f64 = 4.0;
+/// Cells at least this share of the farthest cell's distance from the contact make the
+/// first tip estimate.
+const FAR_SHARE: f64 = 0.92;
+/// Before a step in width the outline runs parallel: within this many blocks over the
+/// [`STEP_BINS`] before it.
+const PARALLEL_BLOCKS: f64 = 2.0;
+/// An outline point's owner is looked for this many cells around it.
+const OWNER_REACH: i64 = 2;
+/// sqrt(2 pi).
+const SQRT_2PI: f64 = 2.506_628_274_631_000_7;
 /// Fewest pixel samples for a local tool or background level.
 const MIN_LEVEL_SAMPLES: usize = 16;
-/// Corner exclusion: this many blur sigmas plus [`CORNER_PAD_PX`].
-pub(crate) const CORNER_SIGMAS: f64 = 2.5;
-/// Constant part of the corner exclusion, pixels.
-pub(crate) const CORNER_PAD_PX: f64 = 1.0;
 /// If the refined axis turns by more than this from the coarse one, the outline is sampled again, deg.
 const RESAMPLE_ANGLE_DEG: f64 = 2.0;
 /// The detected tool tip.
@@ -55,9 +74,17 @@ pub struct Detection {
     pub v: f64,
     /// Direction the tool points (shank to tip), degrees from +u towards +v, in [0, 360).
     pub direction_deg: f64,
-    /// Confidence in [0, 1]: how well the outline matches a symmetric tool model.
+    /// Fit quality in [0, 1]: 1 / (1 + (rms / 0.25 px)^2) of the end model's worst
+    /// residual RMS (a shape check, not a probability; use `sigma_px` for accuracy).
     pub confidence: f64,
+    /// 1-sigma uncertainty of the tip, pixels (larger principal axis of the fit covariance
+    /// propagated to the tip). The true tip lies within `TIP_95_FACTOR * sigma_px` in at
+    /// least 90 % of the validation renders (tests/accuracy_matrix.rs).
+    pub sigma_px: f64,
 }
+
+/// `TIP_95_FACTOR * sigma_px` is the 95 % radius of the tip (2-D normal: sqrt(chi2(2, 0.95))).
+pub const TIP_95_FACTOR: f64 = 2.447_746_830_680_816;
 
 /// Which end shape the refinement recognised.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -66,7 +93,9 @@ pub enum TipKind {
     Cone,
     /// Flanks ending in a flat edge.
     Chisel,
-    /// A rounded end.
+    /// Parallel sides ending in a flat edge (flat rod, torch wire, needle).
+    Flat,
+    /// A rounded end (hemisphere, ball).
     Rounded,
 }
 
@@ -115,6 +144,16 @@ impl Frame {
     fn n(&self) -> (f64, f64) {
         (-self.d.1, self.d.0)
     }
+    /// A direction in image coordinates expressed in the frame.
+    pub(crate) fn local_dir(&self, v: (f64, f64)) -> (f64, f64) {
+        let n = self.n();
+        (v.0 * self.d.0 + v.1 * self.d.1, v.0 * n.0 + v.1 * n.1)
+    }
+    /// A direction in the frame expressed in image coordinates.
+    pub(crate) fn image_dir(&self, q: (f64, f64)) -> (f64, f64) {
+        let n = self.n();
+        (q.0 * self.d.0 + q.1 * n.0, q.0 * self.d.1 + q.1 * n.1)
+    }
     pub(crate) fn local(&self, p: (f64, f64)) -> (f64, f64) {
         let (x, y) = (p.0 - self.o.0, p.1 - self.o.1);
         let n = self.n();
@@ -135,6 +174,8 @@ pub(crate) struct EdgePoint {
     pub(crate) p: (f64, f64),
     /// Intensity slope across the edge (gray levels / px, along the edge normal).
     pub(crate) slope: f64,
+    /// Unit edge normal, pointing from the tool to the background.
+    pub(crate) normal: (f64, f64),
 }
 
 fn run(img: &GrayImage, mut dbg: Option<&mut DebugImages>) -> Result<Detection, VisionError> {
@@ -168,205 +209,141 @@ fn run(img: &GrayImage, mut dbg: Option<&mut DebugImages>) -> Result<Detection, 
         d.block = b;
     }
 
-    // The tool: the one significant connected dark object.
+    // The tool: the one dark object that enters from the border like a tool.
     let dark_mask = Mask::from_fn(grid.bw, grid.bh, |i, j| grid.is_dark(i, j));
     let labels = label(&dark_mask);
     let min_cells = MIN_OBJECT_AREA_PX.div_ceil(b * b).max(2);
-    let big: Vec<usize> = (0..labels.count)
-        .filter(|&k| labels.sizes[k] >= min_cells)
-        .collect();
-    if big.is_empty() {
-        return Err(VisionError::NoDarkObject);
+    let cand = pick_tool(&labels, grid.bw, grid.bh, min_cells)?;
+    let id = cand.id;
+    let bin = b as f64;
+    let (fi, fj) = cand.far;
+    if fi == 0 || fj == 0 || fi + 1 == grid.bw || fj + 1 == grid.bh {
+        return Err(VisionError::TipOutsideImage);
     }
-    if big.len() > 1 {
-        return Err(VisionError::SeveralObjects { count: big.len() });
-    }
-    let id = big[0] as u32 + 1;
     let cells: Vec<(usize, usize)> = (0..grid.bw * grid.bh)
         .filter(|&k| labels.labels[k] == id)
         .map(|k| (k % grid.bw, k / grid.bw))
         .collect();
+    let at_border =
+        |(i, j): (usize, usize)| i == 0 || j == 0 || i + 1 == grid.bw || j + 1 == grid.bh;
 
-    // Thinning (3.2.7-3.2.8) of the coarse silhouette and its largest Hough line (3.3.1.2).
-    let (cx0, cy0, cx1, cy1) = cells
-        .iter()
-        .fold((usize::MAX, usize::MAX, 0, 0), |a, &(i, j)| {
-            (a.0.min(i), a.1.min(j), a.2.max(i), a.3.max(j))
-        });
-    let crop = Mask::from_fn(cx1 - cx0 + 3, cy1 - cy0 + 3, |i, j| {
-        i >= 1 && j >= 1 && {
-            let (gi, gj) = (i - 1 + cx0, j - 1 + cy0);
-            gi <= cx1 && gj <= cy1 && labels.labels[gj * grid.bw + gi] == id
+    // Coarse axis: from the contact towards the farthest cell, then the midline of the
+    // width profile near the tip (bins cut by the image border left out), twice.
+    // Thesis 3.3.3: the mean of the cells nearly as far as the farthest one (both corners
+    // of a flat end, the cap of a ball), so the first axis points at the end's centre.
+    let far_cut = FAR_SHARE * cand.reach;
+    let (mut sx, mut sy, mut nf) = (0.0, 0.0, 0.0);
+    for &(i, j) in &cells {
+        let (x, y) = (
+            i as f64 + 0.5 - cand.contact.0,
+            j as f64 + 0.5 - cand.contact.1,
+        );
+        if x * x + y * y >= far_cut * far_cut {
+            let c = grid.cell_center(i, j);
+            sx += c.0;
+            sy += c.1;
+            nf += 1.0;
         }
-    });
-    let skeleton = thin(&crop);
-    if let Some(d) = dbg.as_deref_mut() {
-        let mut sk = GrayImage::filled(w, h, 0);
-        for (i, j) in skeleton.points() {
-            let (gi, gj) = (i + cx0 - 1, j + cy0 - 1);
-            for y in gj * b..((gj + 1) * b).min(h) {
-                for x in gi * b..((gi + 1) * b).min(w) {
-                    sk.set(x, y, 255);
-                }
-            }
-        }
-        d.skeleton = Some(sk);
     }
-    let line = tool_direction(&skeleton).ok_or(VisionError::TipNotMeasurable {
-        reason: "the silhouette has no skeleton",
-    })?;
-    let mut axis_rad = shank_direction(&grid, &labels.labels, id, &cells)
-        .unwrap_or_else(|| line.line_direction_deg().to_radians());
-
-    // Orientation: the tip is the end without border contact (3.3.2).
-    let centers: Vec<(f64, f64)> = cells.iter().map(|&(i, j)| grid.cell_center(i, j)).collect();
-    let centroid = centers
-        .iter()
-        .fold((0.0, 0.0), |a, p| (a.0 + p.0, a.1 + p.1));
-    let centroid = (
-        centroid.0 / centers.len() as f64,
-        centroid.1 / centers.len() as f64,
-    );
-    let f0 = Frame {
-        o: centroid,
-        d: (libm::cos(axis_rad), libm::sin(axis_rad)),
+    let tip0 = if nf > 0.0 {
+        (sx / nf, sy / nf)
+    } else {
+        grid.cell_center(fi, fj)
     };
-    let s_of: Vec<f64> = centers.iter().map(|&p| f0.local(p).0).collect();
-    let smin = s_of.iter().copied().fold(f64::MAX, f64::min);
-    let smax = s_of.iter().copied().fold(f64::MIN, f64::max);
-    let length = (smax - smin).max(b as f64);
-    let area_px = (cells.len() * b * b) as f64;
-    let width_est = area_px / length;
-    let zone = (1.5 * width_est).max(2.0 * b as f64).min(0.4 * length);
-    let (mut c_lo, mut c_hi) = (0usize, 0usize);
-    for (k, &(i, j)) in cells.iter().enumerate() {
-        if i == 0 || j == 0 || i + 1 == grid.bw || j + 1 == grid.bh {
-            if s_of[k] < smin + zone {
-                c_lo += 1;
-            }
-            if s_of[k] > smax - zone {
-                c_hi += 1;
-            }
-        }
-    }
-    match (c_lo > 0, c_hi > 0) {
-        (false, false) => return Err(VisionError::NotAtBorder),
-        (true, true) => {
-            let reach = (c_lo.min(c_hi) * b) as f64;
-            return Err(if reach >= 0.5 * width_est {
-                VisionError::NoTipInView
-            } else {
-                VisionError::TipOutsideImage
-            });
-        }
-        (false, true) => axis_rad += std::f64::consts::PI,
-        (true, false) => {}
-    }
-    // 3.3.2-3.3.3 on the coarse cells: extreme point and mean of its neighbours.
-    let coarse_tip =
-        optimise_tip(&centers, centroid, axis_rad, b as f64).ok_or(VisionError::NoDarkObject)?;
-    if let Some(d) = dbg.as_deref_mut() {
-        d.coarse_tip = Some(coarse_tip);
-    }
-    let frame = Frame {
-        o: coarse_tip,
-        d: (libm::cos(axis_rad), libm::sin(axis_rad)),
+    let contact = (cand.contact.0 * bin, cand.contact.1 * bin);
+    let (dx, dy) = (tip0.0 - contact.0, tip0.1 - contact.1);
+    let dn = (dx * dx + dy * dy).sqrt().max(1e-9);
+    let mut frame = Frame {
+        o: tip0,
+        d: (dx / dn, dy / dn),
     };
-
-    // Coarse width profile along the axis -> shank width and shoulder position.
-    let bin = b as f64;
-    let nbins = ((length / bin).ceil() as usize + 2).min(100_000);
-    // Extent across the axis per bin (robust against cell/bin aliasing).
-    let mut lo_t = vec![f64::MAX; nbins];
-    let mut hi_t = vec![f64::MIN; nbins];
-    for &p in &centers {
-        let q = frame.local(p);
-        let s = -q.0;
-        if s >= -bin {
-            let k = ((s + bin) / bin) as usize;
-            if k < nbins {
-                lo_t[k] = lo_t[k].min(q.1);
-                hi_t[k] = hi_t[k].max(q.1);
-            }
-        }
+    let mut profile;
+    for _ in 0..3 {
+        profile = Profile::of(&grid, &cells, &frame, bin, &at_border);
+        let Some((a, c)) = profile.midline(bin) else {
+            break;
+        };
+        let n = frame.n();
+        let norm = (1.0 + c * c).sqrt();
+        let d_new = ((frame.d.0 + c * n.0) / norm, (frame.d.1 + c * n.1) / norm);
+        frame = Frame {
+            o: (frame.o.0 + a * n.0, frame.o.1 + a * n.1),
+            d: d_new,
+        };
     }
-    let widths: Vec<f64> = (0..nbins)
-        .map(|k| {
-            if hi_t[k] >= lo_t[k] {
-                hi_t[k] - lo_t[k] + bin
-            } else {
-                0.0
-            }
-        })
-        .collect();
-    let look = ((4.0 * width_est / bin) as usize + 2).min(nbins);
-    let w_max = widths[..look]
+    // The coarse tip: the outermost cell along the axis.
+    let s_max = cells
         .iter()
-        .copied()
-        .fold(0.0, f64::max)
-        .max(2.0 * bin);
-    let shoulder_bin = (0..look).find(|&k| widths[k] >= 0.9 * w_max).unwrap_or(0);
-    let shoulder_back = (shoulder_bin as f64 * bin - bin).max(0.0); // distance tip -> shoulder
-    let half_w0 = 0.5 * w_max;
-    let margin = 6.0 * MAX_BLUR_SIGMA_PX.min(2.5) + 2.0 * bin;
-    let back =
-        (shoulder_back + (0.75 * w_max).max(MIN_WINDOW_BACK_PX) + 2.0 * bin).min(length + bin);
+        .map(|&(i, j)| frame.local(grid.cell_center(i, j)).0)
+        .fold(f64::MIN, f64::max);
+    frame.o = frame.image((s_max + 0.5 * bin, 0.0));
+    profile = Profile::of(&grid, &cells, &frame, bin, &at_border);
+    if let Some(d) = dbg.as_deref_mut() {
+        d.coarse_tip = Some(frame.o);
+    }
+    // Window: back to the first step in width (a torch nozzle, a needle's body), at most
+    // MAX_WINDOW_BACK_PX, and across the widest part of it.
+    let back = profile.window_back(bin);
+    let half_t =
+        profile.max_half_width(back, bin) + WINDOW_PAD_SIGMAS * MAX_BLUR_SIGMA_PX + 2.0 * bin;
+    let margin = WINDOW_PAD_SIGMAS * MAX_BLUR_SIGMA_PX + 2.0 * bin;
 
     // Local levels near the tip set the iso-level (half way between tool and background).
     let reach = ((3.0 * MAX_BLUR_SIGMA_PX) / bin).ceil() as usize;
     let band = grid.edge_band(reach);
-    let (dark, bright) = local_levels(
-        img,
-        &grid,
-        &frame,
-        (-back, margin + half_w0),
-        2.0 * half_w0 + margin,
-        &band,
-    )
-    .unwrap_or((dark, bright));
+    let (dark, bright) =
+        local_levels(img, &grid, &frame, (-back, margin), half_t, &band).unwrap_or((dark, bright));
     let mid = 0.5 * (dark + bright);
-
-    // Sub-pixel outline points in the tip window.
     let contrast = bright - dark;
-    let mut frame = frame;
-    let mut pass = 0;
-    let refined = loop {
+    let owner = Owner {
+        labels: &labels.labels,
+        grid: &grid,
+        id,
+    };
+
+    let mut refined = None;
+    for pass in 0..2 {
         let pts = outline_points(
             img,
             &grid,
             &frame,
             (-back, margin),
-            half_w0 + margin,
+            half_t,
             mid,
             &band,
+            &owner,
         );
         if let Some(d) = dbg.as_deref_mut() {
             d.edge_points = pts.iter().map(|e| e.p).collect();
         }
-        let refined = subpixel::refine(&pts, &frame, half_w0, shoulder_back, bin, contrast)?;
-        let turn = (refined.dir.0 * frame.d.0 + refined.dir.1 * frame.d.1).clamp(-1.0, 1.0);
-        pass += 1;
-        if pass >= 3 || libm::acos(turn).to_degrees() < RESAMPLE_ANGLE_DEG {
-            break refined;
+        let slopes: Vec<f64> = pts.iter().map(|e| e.slope).collect();
+        let slope = crate::fit::median_of(&slopes).max(1e-6);
+        // Total edge spread (blur and pixel), from the peak slope of an erf-shaped edge.
+        let sigma = (contrast / (SQRT_2PI * slope)).clamp(0.4, MAX_BLUR_SIGMA_PX * 2.0);
+        let r = endfit::refine(&pts, &frame, sigma)?;
+        let turn = (r.dir.0 * frame.d.0 + r.dir.1 * frame.d.1).clamp(-1.0, 1.0);
+        let again = pass == 0 && libm::acos(turn).to_degrees() > RESAMPLE_ANGLE_DEG;
+        let tip = r.tip;
+        let dir = r.dir;
+        refined = Some((r, sigma));
+        if !again {
+            break;
         }
-        let f = Frame {
-            o: refined.axis_o,
-            d: refined.dir,
-        };
-        let s0 = f.local(frame.o).0;
-        frame = Frame {
-            o: f.image((s0, 0.0)),
-            d: refined.dir,
-        };
+        frame = Frame { o: tip, d: dir };
+    }
+    let Some((refined, sigma)) = refined else {
+        return Err(VisionError::TipNotMeasurable {
+            reason: "the fit did not converge",
+        });
     };
     if let Some(d) = dbg.as_deref_mut() {
-        d.edges = Some(tip_edges(img, &frame, (-back, margin), half_w0 + margin));
+        d.edges = Some(tip_edges(img, &frame, (-back, margin), half_t));
     }
     if let Some(d) = dbg {
         d.tip_kind = Some(refined.kind);
     }
     let (u, v) = refined.tip;
-    let keep_off = CORNER_SIGMAS * refined.sigma + CORNER_PAD_PX;
+    let keep_off = CORNER_SIGMAS * sigma + CORNER_PAD_PX;
     if !(u.is_finite() && v.is_finite()) {
         return Err(VisionError::TipNotMeasurable {
             reason: "the fit did not converge",
@@ -387,70 +364,160 @@ fn run(img: &GrayImage, mut dbg: Option<&mut DebugImages>) -> Result<Detection, 
         v,
         direction_deg: dir,
         confidence: refined.confidence,
+        sigma_px: refined.sigma_px,
     })
 }
 
-/// Direction (radians, modulo pi) of the shank from the coarse outline: the strongest pair of
-/// nearly parallel Hough lines of the silhouette's boundary (image borders excluded) that lie
-/// at least a third of the mean width apart. `None` when there is no such pair; the skeleton
-/// direction of thesis 3.3.1.2 is used then.
-fn shank_direction(grid: &Grid, labels: &[u32], id: u32, cells: &[(usize, usize)]) -> Option<f64> {
-    let inside = |i: i64, j: i64| {
-        i >= 0
-            && j >= 0
-            && (i as usize) < grid.bw
-            && (j as usize) < grid.bh
-            && labels[j as usize * grid.bw + i as usize] == id
-    };
-    let in_grid =
-        |i: i64, j: i64| i >= 0 && j >= 0 && (i as usize) < grid.bw && (j as usize) < grid.bh;
-    let boundary: Vec<(f64, f64)> = cells
-        .iter()
-        .filter(|&&(i, j)| {
-            let (i, j) = (i as i64, j as i64);
-            [(1, 0), (-1, 0), (0, 1), (0, -1)]
-                .iter()
-                .any(|&(di, dj)| in_grid(i + di, j + dj) && !inside(i + di, j + dj))
-        })
-        .map(|&(i, j)| (i as f64, j as f64))
-        .collect();
-    if boundary.len() < 8 {
-        return None;
-    }
-    let acc = crate::hough::hough_lines(&boundary);
-    let lines = acc.lines(6.0);
-    let mean_width = cells.len() as f64 / (boundary.len() as f64 * 0.5).max(1.0);
-    let mut best: Option<(u32, f64)> = None;
-    for (a, la) in lines.iter().enumerate().take(40) {
-        for lb in lines.iter().skip(a + 1).take(40) {
-            let mut dt = (la.theta_deg - lb.theta_deg).abs();
-            let flipped = dt > 90.0;
-            if flipped {
-                dt = 180.0 - dt;
-            }
-            if dt > PARALLEL_TOL_DEG {
-                continue;
-            }
-            let rb = if flipped { -lb.r } else { lb.r };
-            if (la.r - rb).abs() < mean_width / 3.0 {
-                continue;
-            }
-            let score = la.votes.min(lb.votes);
-            if best.is_none_or(|b| score > b.0) {
-                let (ta, mut tb) = (la.theta_deg, lb.theta_deg);
-                if flipped {
-                    tb += if tb < ta { 180.0 } else { -180.0 };
-                }
-                best = Some((score, 0.5 * (ta + tb) + 90.0));
-            }
-        }
-    }
-    best.map(|(_, deg)| deg.to_radians())
+/// Which coarse cells an outline point belongs to: the nearest dark cell around it must be
+/// the tool's (so specks and clutter next to the tool add no points).
+struct Owner<'a> {
+    labels: &'a [u32],
+    grid: &'a Grid,
+    id: u32,
 }
 
-/// Two boundary lines count as the parallel shank sides within this angle, degrees.
-const PARALLEL_TOL_DEG: f64 = 4.0;
+impl Owner<'_> {
+    fn is_tool(&self, p: (f64, f64)) -> bool {
+        let b = self.grid.b as f64;
+        let (ci, cj) = ((p.0 / b) as i64, (p.1 / b) as i64);
+        let mut best = (f64::MAX, 0u32);
+        for dj in -OWNER_REACH..=OWNER_REACH {
+            for di in -OWNER_REACH..=OWNER_REACH {
+                let (i, j) = (ci + di, cj + dj);
+                if i < 0 || j < 0 || i as usize >= self.grid.bw || j as usize >= self.grid.bh {
+                    continue;
+                }
+                let l = self.labels[j as usize * self.grid.bw + i as usize];
+                if l == 0 {
+                    continue;
+                }
+                let c = self.grid.cell_center(i as usize, j as usize);
+                let d2 = (c.0 - p.0).powi(2) + (c.1 - p.1).powi(2);
+                if d2 < best.0 {
+                    best = (d2, l);
+                }
+            }
+        }
+        best.1 == self.id
+    }
+}
 
+/// The coarse silhouette's extent across the axis per bin behind the tip.
+#[derive(Debug, Clone, Default)]
+struct Profile {
+    lo: Vec<f64>,
+    hi: Vec<f64>,
+    /// Whether the bin's extreme cells lie on the image border (cut by it).
+    cut: Vec<bool>,
+}
+
+impl Profile {
+    fn of(
+        grid: &Grid,
+        cells: &[(usize, usize)],
+        frame: &Frame,
+        bin: f64,
+        at_border: &dyn Fn((usize, usize)) -> bool,
+    ) -> Self {
+        let nbins = ((MAX_PROFILE_PX / bin) as usize).max(4);
+        let mut p = Profile {
+            lo: vec![f64::MAX; nbins],
+            hi: vec![f64::MIN; nbins],
+            cut: vec![false; nbins],
+        };
+        let mut lo_b = vec![false; nbins];
+        let mut hi_b = vec![false; nbins];
+        for &c in cells {
+            let q = frame.local(grid.cell_center(c.0, c.1));
+            let s = -q.0;
+            if s < -bin {
+                continue;
+            }
+            let k = ((s.max(0.0)) / bin) as usize;
+            if k >= nbins {
+                continue;
+            }
+            let edge = at_border(c);
+            if q.1 < p.lo[k] {
+                p.lo[k] = q.1;
+                lo_b[k] = edge;
+            }
+            if q.1 > p.hi[k] {
+                p.hi[k] = q.1;
+                hi_b[k] = edge;
+            }
+        }
+        for k in 0..nbins {
+            p.cut[k] = lo_b[k] || hi_b[k] || p.hi[k] < p.lo[k];
+        }
+        p
+    }
+
+    /// Bins in view and not cut by the border, from the tip back (stops at the first cut).
+    fn clean(&self) -> usize {
+        self.cut.iter().position(|&c| c).unwrap_or(self.cut.len())
+    }
+
+    /// Least-squares line `t = a + c * (-s)` through the bins' midpoints: offset and slope.
+    fn midline(&self, bin: f64) -> Option<(f64, f64)> {
+        let n = self.clean().min((MIDLINE_MAX_PX / bin) as usize);
+        if n < 3 {
+            return None;
+        }
+        let (mut sx, mut sy, mut sxx, mut sxy) = (0.0, 0.0, 0.0, 0.0);
+        for k in 0..n {
+            let x = -(k as f64 + 0.5) * bin;
+            let y = 0.5 * (self.lo[k] + self.hi[k]);
+            sx += x;
+            sy += y;
+            sxx += x * x;
+            sxy += x * y;
+        }
+        let m = n as f64;
+        let det = m * sxx - sx * sx;
+        if det.abs() < 1e-9 {
+            return None;
+        }
+        let c = (m * sxy - sx * sy) / det;
+        let a = (sy - c * sx) / m;
+        Some((a, c))
+    }
+
+    fn width(&self, k: usize, bin: f64) -> f64 {
+        if self.hi[k] >= self.lo[k] {
+            self.hi[k] - self.lo[k] + bin
+        } else {
+            0.0
+        }
+    }
+
+    /// How far behind the tip the fit window reaches, px: to a step in width or the border.
+    fn window_back(&self, bin: f64) -> f64 {
+        let n = self.clean().max(1);
+        let cap = ((MAX_WINDOW_BACK_PX / bin) as usize).min(n);
+        let mut end = cap;
+        for k in 2 * STEP_BINS..cap {
+            let (w0, w1) = (self.width(k - STEP_BINS, bin), self.width(k, bin));
+            let wp = self.width(k - 2 * STEP_BINS, bin);
+            if w1 - w0 > (STEP_MIN_BLOCKS * bin).max(STEP_MIN_RATIO * w0)
+                && (w0 - wp).abs() <= PARALLEL_BLOCKS * bin
+            {
+                end = k.saturating_sub(STEP_BINS);
+                break;
+            }
+        }
+        let back = end as f64 * bin;
+        back.max(MIN_WINDOW_BACK_PX).min(n as f64 * bin + bin)
+    }
+
+    fn max_half_width(&self, back: f64, bin: f64) -> f64 {
+        let k1 = ((back / bin) as usize + 1).min(self.lo.len());
+        (0..k1)
+            .filter(|&k| self.hi[k] >= self.lo[k])
+            .map(|k| self.lo[k].abs().max(self.hi[k].abs()) + bin)
+            .fold(bin, f64::max)
+    }
+}
 /// Mean gray levels of the dark and bright modes (within +-8 levels of each peak).
 fn refined_levels(hist: &[u32; 256], thr: &Threshold) -> (f64, f64) {
     let mean_around = |p: u8| {
@@ -676,6 +743,7 @@ fn outline_points(
     half_t: f64,
     mid: f64,
     band: &[bool],
+    owner: &Owner,
 ) -> Vec<EdgePoint> {
     let (w, h) = (img.width(), img.height());
     let (x0, y0, x1, y1) = window_bbox(frame, s, half_t, w, h);
@@ -709,8 +777,12 @@ fn outline_points(
                             let g = (gx * gx + gy * gy).sqrt();
                             if gx.abs() >= 0.4 * g {
                                 let p = (i as f64 + 0.5 + (mid - a) / gx, j as f64 + 0.5);
-                                if in_window(p) {
-                                    out.push(EdgePoint { p, slope: g });
+                                if in_window(p) && owner.is_tool(p) {
+                                    out.push(EdgePoint {
+                                        p,
+                                        slope: g,
+                                        normal: (gx / g, gy / g),
+                                    });
                                 }
                             }
                         }
@@ -726,8 +798,12 @@ fn outline_points(
                             let g = (gx * gx + gy * gy).sqrt();
                             if gy.abs() >= 0.4 * g {
                                 let p = (i as f64 + 0.5, j as f64 + 0.5 + (mid - a) / gy);
-                                if in_window(p) {
-                                    out.push(EdgePoint { p, slope: g });
+                                if in_window(p) && owner.is_tool(p) {
+                                    out.push(EdgePoint {
+                                        p,
+                                        slope: g,
+                                        normal: (gx / g, gy / g),
+                                    });
                                 }
                             }
                         }

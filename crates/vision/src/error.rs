@@ -53,6 +53,14 @@ pub enum VisionError {
         /// Number of significant dark objects found.
         count: usize,
     },
+    /// Two or more dark objects enter the view like a tool: which one is the tool is unclear.
+    #[error(
+        "{count} tool-like dark objects enter the view, so the tool tip is ambiguous: remove the other object (fixture, cable) from the camera's view or move the tool away from it"
+    )]
+    TwoToolCandidates {
+        /// Number of tool-like objects.
+        count: usize,
+    },
     /// The dark object does not reach any image border, so it is not a tool entering the view.
     #[error(
         "the dark object does not reach the image border, so it cannot be the tool entering the view: clean the backlight, or move the tool so its shank enters from one side"

@@ -21,9 +21,20 @@ pub struct Line {
     pub inliers: usize,
     /// Extent of the inliers along the line, pixels.
     pub span: f64,
+    /// Sum of the squared positions of the inliers along the line about `point`, px^2 (for
+    /// the line's covariance: the angle's variance is residual variance / this).
+    pub sxx: f64,
 }
 
 impl Line {
+    /// Variance of the line's normal offset at the foot of `p`, for residual variance `var`
+    /// per point and `corr` points per independent sample: var (1/n + a^2 / Sxx) * corr.
+    pub fn offset_variance(&self, p: (f64, f64), var: f64, corr: f64) -> f64 {
+        let a = (p.0 - self.point.0) * self.dir.0 + (p.1 - self.point.1) * self.dir.1;
+        let n = self.inliers.max(1) as f64;
+        var * corr * (1.0 / n + a * a / self.sxx.max(1e-9))
+    }
+
     /// Signed orthogonal distance of `p` (positive to the left of `dir`, y-down frame:
     /// along `(-dir.1, dir.0)`).
     pub fn distance(&self, p: (f64, f64)) -> f64 {
@@ -92,12 +103,18 @@ fn line_once(pts: &[(f64, f64)]) -> Option<Line> {
         hi = hi.max(along);
         ss += d * d;
     }
+    let mut sxx = 0.0;
+    for p in pts {
+        let along = (p.0 - mx) * dir.0 + (p.1 - my) * dir.1;
+        sxx += along * along;
+    }
     Some(Line {
         point: (mx, my),
         dir,
         rms: (ss / n as f64).sqrt(),
         inliers: n,
         span: hi - lo,
+        sxx,
     })
 }
 
@@ -133,6 +150,9 @@ pub struct Circle {
     pub rms: f64,
     /// Number of inliers.
     pub inliers: usize,
+    /// Inverse of the Gauss-Newton normal matrix of (centre u, centre v, radius): times the
+    /// residual variance it is the covariance of the fit.
+    pub inv_normal: [[f64; 3]; 3],
 }
 
 fn solve3(a: [[f64; 3]; 3], b: [f64; 3]) -> Option<[f64; 3]> {
@@ -205,15 +225,35 @@ fn circle_once(pts: &[(f64, f64)]) -> Option<Circle> {
         }
     }
     let mut ss = 0.0;
+    let mut jtj = [[0.0; 3]; 3];
     for p in pts {
-        let d = ((p.0 - mx - cx).powi(2) + (p.1 - my - cy).powi(2)).sqrt() - r;
+        let (dx, dy) = (p.0 - mx - cx, p.1 - my - cy);
+        let di = (dx * dx + dy * dy).sqrt().max(1e-12);
+        let d = di - r;
         ss += d * d;
+        let j = [-dx / di, -dy / di, -1.0];
+        for rr in 0..3 {
+            for cc in 0..3 {
+                jtj[rr][cc] += j[rr] * j[cc];
+            }
+        }
+    }
+    let mut inv_normal = [[0.0; 3]; 3];
+    for (k, col) in [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]
+        .into_iter()
+        .enumerate()
+    {
+        let x = solve3(jtj, col).unwrap_or([f64::INFINITY; 3]);
+        for r in 0..3 {
+            inv_normal[r][k] = x[r];
+        }
     }
     Some(Circle {
         center: (cx + mx, cy + my),
         radius: r,
         rms: (ss / n as f64).sqrt(),
         inliers: n,
+        inv_normal,
     })
 }
 
@@ -261,6 +301,7 @@ mod tests {
             rms: 0.0,
             inliers: 2,
             span: 1.0,
+            sxx: 1.0,
         };
         let p = l.intersect(&v).expect("crossing");
         assert!((p.0 - 3.0).abs() < 1e-9 && (p.1 - 2.5).abs() < 1e-9);

@@ -26,14 +26,15 @@ pub use image::GrayImage;
 
 pub mod components;
 pub mod detect;
+mod endfit;
 pub mod filters;
 pub mod fit;
 pub mod histogram;
 pub mod hough;
 pub mod keypoint;
 pub mod mask;
-mod subpixel;
+mod select;
 pub mod thinning;
 
-pub use detect::{DebugImages, Detection, TipKind, detect, detect_with_debug};
+pub use detect::{DebugImages, Detection, TIP_95_FACTOR, TipKind, detect, detect_with_debug};
 pub use mask::Mask;

@@ -90,9 +90,7 @@ fn draw_shape(family: Family, rng: &mut Rng, mm_per_px: f64) -> (f64, TipShape) 
             let d = rng.range(1.0, 8.0);
             (
                 px(d * rng.range(0.4, 0.7)),
-                TipShape::Ball {
-                    diameter_px: px(d),
-                },
+                TipShape::Ball { diameter_px: px(d) },
             )
         }
         Family::Torch => (

@@ -138,11 +138,10 @@ impl ToolSpec {
                 if x >= 2.0 * r {
                     h
                 } else {
-                    (r * r - (r - x) * (r - x)).max(0.0).sqrt().max(if x > r {
-                        h
-                    } else {
-                        0.0
-                    })
+                    (r * r - (r - x) * (r - x))
+                        .max(0.0)
+                        .sqrt()
+                        .max(if x > r { h } else { 0.0 })
                 }
             }
             TipShape::Torch {

@@ -1,0 +1,469 @@
+//! The sub-pixel fit of the tool's end: the outline points near the tip (iso-level points,
+//! each with its outward edge normal) are split into the two sides and the front by their
+//! normals; points near the other group are left out (blur bends the iso-line within a few
+//! sigma of a corner, everywhere else the 50 % level of a blurred straight edge lies exactly
+//! on the edge). Each side gives a line grown backwards from the front while the outline
+//! stays straight. Then:
+//! - a flat front (chisel, flat end, torch wire, needle): the front line crossed with the
+//!   sides' bisector;
+//! - no flat front: the two side lines' intersection (cone apex);
+//! - a front that a circle fits better than a line: a ball, tip = centre + radius along the
+//!   axis (radius corrected for the blur's inward shift of a curved iso-line).
+//!
+//! Each tip comes with its covariance from the fits' residuals (line offsets and angles,
+//! circle centre and radius, propagated to the tip), inflated for the correlation of
+//! neighbouring points; [`Refined::sigma_px`] is its larger principal 1-sigma.
+
+use crate::detect::{EdgePoint, Frame, TipKind};
+use crate::error::VisionError;
+use crate::fit::{Circle, Line, fit_circle, fit_line};
+
+/// Normals with an axial component above this are front points (cos 30 deg).
+const FRONT_MIN_AXIAL: f64 = 0.866;
+/// Normals with a sideways component above this are side points (cos 60 deg).
+const SIDE_MIN_CROSS: f64 = 0.5;
+/// A point closer than this many blur sigmas (plus [`CORNER_PAD_PX`]) to another group is
+/// bent by the corner and left out.
+pub(crate) const CORNER_SIGMAS: f64 = 3.0;
+/// Constant part of the corner exclusion, px.
+pub(crate) const CORNER_PAD_PX: f64 = 1.0;
+/// Fewest points of a fitted side or front line.
+const MIN_FIT_POINTS: usize = 6;
+/// A side line starts with the points of this length behind its first point, px (times
+/// blur sigma, at least [`MIN_START_PX`]).
+const START_SIGMAS: f64 = 4.0;
+/// See [`START_SIGMAS`], px.
+const MIN_START_PX: f64 = 6.0;
+/// A side line grows by this factor per step.
+const GROW_FACTOR: f64 = 1.4;
+/// A side has left its line where three successive points are off by more than this
+/// (px, or 4 x the line's RMS if larger).
+const LEAVE_TOL_PX: f64 = 0.5;
+/// A flat front must span this many sigmas (plus 2 px) of kept points.
+const FLAT_MIN_SPAN_SIGMAS: f64 = 1.0;
+/// A ball is preferred when a line leaves this many times the circle's RMS on the front.
+const BALL_RMS_RATIO: f64 = 2.0;
+/// ... and the line's RMS exceeds this, px.
+const BALL_MIN_LINE_RMS_PX: f64 = 0.15;
+/// Neighbouring outline points are correlated by the blur and the pixel grid: the residual
+/// variance counts once per this many points per blur sigma (at least once per point).
+const CORR_POINTS_PER_SIGMA: f64 = 1.5;
+/// Floor of the per-point residual RMS, px (quantisation and interpolation ripple).
+const RMS_FLOOR_PX: f64 = 0.04;
+/// Model error floor added to the tip variance, px (1 sigma).
+const MODEL_FLOOR_PX: f64 = 0.012;
+/// Axis direction uncertainty used when no side line measures it, rad (1 sigma).
+const COARSE_AXIS_SIGMA_RAD: f64 = 0.01;
+
+/// Result of the end fit.
+pub(crate) struct Refined {
+    /// The tip, image px.
+    pub(crate) tip: (f64, f64),
+    /// Unit direction of the axis towards the tip (image).
+    pub(crate) dir: (f64, f64),
+    /// Which end model fitted.
+    pub(crate) kind: TipKind,
+    /// 1-sigma tip uncertainty, px (larger principal axis of the covariance).
+    pub(crate) sigma_px: f64,
+    /// Fit quality in [0, 1] (see `Detection::confidence`).
+    pub(crate) confidence: f64,
+}
+
+/// A point in the tip frame with its outward normal.
+#[derive(Clone, Copy)]
+struct Q {
+    p: (f64, f64),
+    n: (f64, f64),
+}
+
+/// Bucket grid of points for neighbour queries within `cell` px (linear time).
+struct Buckets {
+    cell: f64,
+    x0: f64,
+    y0: f64,
+    w: usize,
+    h: usize,
+    heads: Vec<Vec<(f64, f64)>>,
+}
+
+impl Buckets {
+    fn new(pts: &[(f64, f64)], cell: f64) -> Self {
+        let cell = cell.max(0.5);
+        let (mut x0, mut y0, mut x1, mut y1) = (f64::MAX, f64::MAX, f64::MIN, f64::MIN);
+        for p in pts {
+            x0 = x0.min(p.0);
+            y0 = y0.min(p.1);
+            x1 = x1.max(p.0);
+            y1 = y1.max(p.1);
+        }
+        if pts.is_empty() {
+            (x0, y0, x1, y1) = (0.0, 0.0, 0.0, 0.0);
+        }
+        let w = (((x1 - x0) / cell) as usize + 1).min(4096);
+        let h = (((y1 - y0) / cell) as usize + 1).min(4096);
+        let mut heads = vec![Vec::new(); w * h];
+        let mut b = Self {
+            cell,
+            x0,
+            y0,
+            w,
+            h,
+            heads: Vec::new(),
+        };
+        for &p in pts {
+            let (i, j) = b.idx(p);
+            heads[j * w + i].push(p);
+        }
+        b.heads = heads;
+        b
+    }
+    fn idx(&self, p: (f64, f64)) -> (usize, usize) {
+        let i = (((p.0 - self.x0) / self.cell).max(0.0) as usize).min(self.w - 1);
+        let j = (((p.1 - self.y0) / self.cell).max(0.0) as usize).min(self.h - 1);
+        (i, j)
+    }
+    /// Whether any stored point lies within `self.cell` of `p`.
+    fn near(&self, p: (f64, f64)) -> bool {
+        let (i, j) = self.idx(p);
+        let r2 = self.cell * self.cell;
+        for jj in j.saturating_sub(1)..(j + 2).min(self.h) {
+            for ii in i.saturating_sub(1)..(i + 2).min(self.w) {
+                for q in &self.heads[jj * self.w + ii] {
+                    let (dx, dy) = (q.0 - p.0, q.1 - p.1);
+                    if dx * dx + dy * dy < r2 {
+                        return true;
+                    }
+                }
+            }
+        }
+        false
+    }
+}
+
+/// A straight side grown backwards from its front-most point (points sorted by s, descending).
+fn grow_side(side: &[(f64, f64)], sigma: f64) -> Option<Line> {
+    let first = side.first()?.0;
+    let mut len = (START_SIGMAS * sigma).max(MIN_START_PX);
+    let take = |len: f64| -> Vec<(f64, f64)> {
+        side.iter()
+            .copied()
+            .take_while(|q| q.0 >= first - len)
+            .collect()
+    };
+    let mut line = fit_line(&take(len)).filter(|l| l.inliers >= MIN_FIT_POINTS)?;
+    let total = first - side.last()?.0;
+    while len < total {
+        let next = len * GROW_FACTOR;
+        let tol = LEAVE_TOL_PX.max(4.0 * line.rms);
+        // Points of the new stretch: where do three successive ones leave the line?
+        let stretch: Vec<(f64, f64)> = side
+            .iter()
+            .copied()
+            .filter(|q| q.0 < first - len && q.0 >= first - next)
+            .collect();
+        let off: Vec<bool> = stretch
+            .iter()
+            .map(|&q| line.distance(q).abs() > tol)
+            .collect();
+        if let Some(k) =
+            (0..off.len().saturating_sub(2)).find(|&k| off[k] && off[k + 1] && off[k + 2])
+        {
+            // Keep the straight part up to a blur width before the bend.
+            let cut = stretch[k].0 + CORNER_SIGMAS * sigma + CORNER_PAD_PX;
+            let pts: Vec<(f64, f64)> = side.iter().copied().filter(|q| q.0 >= cut).collect();
+            if let Some(l) = fit_line(&pts).filter(|l| l.inliers >= MIN_FIT_POINTS) {
+                line = l;
+            }
+            return Some(line);
+        }
+        len = next;
+        if let Some(l) = fit_line(&take(len)) {
+            line = l;
+        }
+    }
+    Some(line)
+}
+
+/// Covariance (2 x 2) of the crossing of two lines with normals `n1`, `n2` whose offsets at
+/// the crossing have variances `v1`, `v2`.
+fn crossing_cov(n1: (f64, f64), n2: (f64, f64), v1: f64, v2: f64) -> [[f64; 2]; 2] {
+    let det = n1.0 * n2.1 - n1.1 * n2.0;
+    if det.abs() < 1e-9 {
+        return [[f64::INFINITY, 0.0], [0.0, f64::INFINITY]];
+    }
+    // M = [n1; n2], M^-1 = 1/det [[n2.1, -n1.1], [-n2.0, n1.0]].
+    let a = [[n2.1 / det, -n1.1 / det], [-n2.0 / det, n1.0 / det]];
+    let mut c = [[0.0; 2]; 2];
+    for r in 0..2 {
+        for k in 0..2 {
+            c[r][k] = a[r][0] * a[k][0] * v1 + a[r][1] * a[k][1] * v2;
+        }
+    }
+    c
+}
+
+/// Larger principal standard deviation of a 2 x 2 covariance.
+fn principal_sigma(c: [[f64; 2]; 2]) -> f64 {
+    let tr = c[0][0] + c[1][1];
+    let det = c[0][0] * c[1][1] - c[0][1] * c[1][0];
+    let disc = (0.25 * tr * tr - det).max(0.0).sqrt();
+    (0.5 * tr + disc).max(0.0).sqrt()
+}
+
+fn normal_of(l: &Line) -> (f64, f64) {
+    (-l.dir.1, l.dir.0)
+}
+
+/// Fits the end to `pts` in `frame` (axis towards the tip); `sigma` is the edge blur, px.
+pub(crate) fn refine(pts: &[EdgePoint], frame: &Frame, sigma: f64) -> Result<Refined, VisionError> {
+    if pts.len() < 3 * MIN_FIT_POINTS {
+        return Err(VisionError::TipNotMeasurable {
+            reason: "too few outline points near the tip",
+        });
+    }
+    let q: Vec<Q> = pts
+        .iter()
+        .map(|e| Q {
+            p: frame.local(e.p),
+            n: frame.local_dir(e.normal),
+        })
+        .collect();
+    let corner = CORNER_SIGMAS * sigma + CORNER_PAD_PX;
+    let corr = (CORR_POINTS_PER_SIGMA * sigma).max(1.0);
+    let s_ext = q.iter().map(|x| x.p.0).fold(f64::MIN, f64::max);
+    let group = |x: &Q| -> u8 {
+        if x.n.0 > FRONT_MIN_AXIAL {
+            0
+        } else if x.n.1 < -SIDE_MIN_CROSS && x.p.1 < 0.0 {
+            1
+        } else if x.n.1 > SIDE_MIN_CROSS && x.p.1 > 0.0 {
+            2
+        } else {
+            3
+        }
+    };
+    let g: Vec<u8> = q.iter().map(group).collect();
+    let pick = |k: u8| -> Vec<(f64, f64)> {
+        q.iter()
+            .zip(&g)
+            .filter(|(_, gg)| **gg == k)
+            .map(|(x, _)| x.p)
+            .collect()
+    };
+    let (front, left, right) = (pick(0), pick(1), pick(2));
+    let other = |k: u8| -> Buckets {
+        let pts: Vec<(f64, f64)> = q
+            .iter()
+            .zip(&g)
+            .filter(|(_, gg)| **gg != k && **gg != 3)
+            .map(|(x, _)| x.p)
+            .collect();
+        Buckets::new(&pts, corner)
+    };
+    let keep = |v: &[(f64, f64)], k: u8| -> Vec<(f64, f64)> {
+        let b = other(k);
+        let mut out: Vec<(f64, f64)> = v.iter().copied().filter(|&p| !b.near(p)).collect();
+        out.sort_by(|a, b| b.0.total_cmp(&a.0));
+        out
+    };
+    let (left_k, right_k) = (keep(&left, 1), keep(&right, 2));
+    let fl = grow_side(&left_k, sigma);
+    let fr = grow_side(&right_k, sigma);
+    let front_k = keep(&front, 0);
+    let front_span = front_k.iter().map(|p| p.1).fold(f64::MIN, f64::max)
+        - front_k.iter().map(|p| p.1).fold(f64::MAX, f64::min);
+    let flat_front =
+        front_k.len() >= MIN_FIT_POINTS && front_span >= FLAT_MIN_SPAN_SIGMAS * sigma + 2.0;
+    let front_line = if flat_front { fit_line(&front_k) } else { None };
+    // The ball candidate: a circle through the front and the side points near it.
+    let cap: Vec<(f64, f64)> = q.iter().filter(|x| x.n.0 > 0.3).map(|x| x.p).collect();
+    let circle: Option<Circle> = if cap.len() >= 2 * MIN_FIT_POINTS {
+        fit_circle(&cap).filter(|c| c.inliers >= 2 * MIN_FIT_POINTS && c.radius.is_finite())
+    } else {
+        None
+    };
+    let var_of = |l: &Line| l.rms.max(RMS_FLOOR_PX).powi(2);
+    // Axis: bisector of the side lines, or the frame's axis.
+    let axis = match (&fl, &fr) {
+        (Some(a), Some(b)) => {
+            let o = |d: (f64, f64)| if d.0 < 0.0 { (-d.0, -d.1) } else { d };
+            let (da, db) = (o(a.dir), o(b.dir));
+            let s = (da.0 + db.0, da.1 + db.1);
+            let nrm = (s.0 * s.0 + s.1 * s.1).sqrt();
+            (nrm > 1e-9).then(|| (a, b, (s.0 / nrm, s.1 / nrm)))
+        }
+        _ => None,
+    };
+    let ball = circle.filter(|c| {
+        let line_rms = front_line.map_or(f64::INFINITY, |l| l.rms);
+        let cone_like = !flat_front && axis.is_some();
+        c.radius > 2.0 * sigma
+            && c.rms * BALL_RMS_RATIO < line_rms
+            && line_rms > BALL_MIN_LINE_RMS_PX
+            && !cone_like
+    });
+    let cone_ball = circle.filter(|c| {
+        // A cone whose "flanks" are the arcs of a ball: the circle explains the cap better.
+        !flat_front
+            && c.radius > 2.0 * sigma
+            && c.rms
+                < 0.5
+                    * fl.map_or(f64::INFINITY, |l| l.rms)
+                        .max(fr.map_or(f64::INFINITY, |l| l.rms))
+                        .max(BALL_MIN_LINE_RMS_PX)
+    });
+    let (tip, cov, kind, rms, extra) = if let Some(c) = ball.or(cone_ball) {
+        // A blurred disc's 50 % iso-line lies inside it by sigma^2 / (2 R).
+        let r = c.radius;
+        let big_r = 0.5 * (r + (r * r + 2.0 * sigma * sigma).sqrt());
+        // The ball's sides are arcs, not lines: the axis is the coarse midline's (the frame).
+        let (d, sd) = ((1.0, 0.0), COARSE_AXIS_SIGMA_RAD);
+        let tip = (c.center.0 + big_r * d.0, c.center.1 + big_r * d.1);
+        let var = c.rms.max(RMS_FLOOR_PX).powi(2) * corr;
+        let m = c.inv_normal;
+        // tip = centre + R d: J = [I, d] over (cu, cv, R), plus the axis angle across d.
+        let jm = [[1.0, 0.0, d.0], [0.0, 1.0, d.1]];
+        let mut cov = [[0.0; 2]; 2];
+        for r_ in 0..2 {
+            for k in 0..2 {
+                let mut acc = 0.0;
+                for a in 0..3 {
+                    for b in 0..3 {
+                        acc += jm[r_][a] * m[a][b] * jm[k][b];
+                    }
+                }
+                cov[r_][k] = acc * var;
+            }
+        }
+        let across = (big_r * sd).powi(2);
+        let nrm = (-d.1, d.0);
+        for r_ in 0..2 {
+            for k in 0..2 {
+                let nn = [nrm.0, nrm.1];
+                cov[r_][k] += across * nn[r_] * nn[k];
+            }
+        }
+        (tip, cov, TipKind::Rounded, c.rms, 0.0)
+    } else if let (Some(f), true) = (front_line, flat_front) {
+        let (p, axis_n, v_axis, rms_s) = match axis {
+            Some((a, b, d)) => {
+                // Axis: midway between the side lines at the front, along the bisector.
+                let t_at = |l: &Line, s_: f64| {
+                    if l.dir.0.abs() < 1e-9 {
+                        l.point.1
+                    } else {
+                        l.point.1 + (s_ - l.point.0) * l.dir.1 / l.dir.0
+                    }
+                };
+                let s_f = f.point.0;
+                let mid = (s_f, 0.5 * (t_at(a, s_f) + t_at(b, s_f)));
+                let axis_line = Line {
+                    point: mid,
+                    dir: d,
+                    rms: 0.0,
+                    inliers: 2,
+                    span: 0.0,
+                    sxx: 1.0,
+                };
+                let p = f
+                    .intersect(&axis_line)
+                    .ok_or(VisionError::TipNotMeasurable {
+                        reason: "the flat end is parallel to the axis",
+                    })?;
+                let va = a.offset_variance(p, var_of(a), corr);
+                let vb = b.offset_variance(p, var_of(b), corr);
+                (p, (-d.1, d.0), 0.25 * (va + vb), a.rms.max(b.rms))
+            }
+            None => {
+                // No side lines: the front's own midpoint across the axis.
+                let tmid = 0.5
+                    * (front_k.iter().map(|p| p.1).fold(f64::MIN, f64::max)
+                        + front_k.iter().map(|p| p.1).fold(f64::MAX, f64::min));
+                let axis_line = Line {
+                    point: (0.0, tmid),
+                    dir: (1.0, 0.0),
+                    rms: 0.0,
+                    inliers: 2,
+                    span: 0.0,
+                    sxx: 1.0,
+                };
+                let p = f
+                    .intersect(&axis_line)
+                    .ok_or(VisionError::TipNotMeasurable {
+                        reason: "the flat end is parallel to the axis",
+                    })?;
+                (p, (0.0, 1.0), (2.0 * sigma).powi(2), 0.0)
+            }
+        };
+        let vf = f.offset_variance(p, var_of(&f), corr);
+        let kind = if axis.is_some_and(|(a, b, _)| {
+            let o = |d: (f64, f64)| if d.0 < 0.0 { (-d.0, -d.1) } else { d };
+            let (da, db) = (o(a.dir), o(b.dir));
+            (da.0 * db.0 + da.1 * db.1) < libm::cos(4f64.to_radians())
+        }) {
+            TipKind::Chisel
+        } else {
+            TipKind::Flat
+        };
+        // Asymmetric sides (one fitted on a flank, the other on the shank, or a bump) make
+        // the bisector unreliable: their angle difference times the lever is added.
+        let asym = axis.map_or(0.0, |(a, b, _)| {
+            let ang = |l: &Line| libm::atan2(l.dir.1.abs(), l.dir.0.abs());
+            let lever = ((a.point.0 - p.0).abs() + (b.point.0 - p.0).abs()) * 0.5;
+            0.5 * (ang(a) - ang(b)).abs() * lever
+        });
+        (
+            p,
+            crossing_cov(normal_of(&f), axis_n, vf, v_axis),
+            kind,
+            f.rms.max(rms_s),
+            asym,
+        )
+    } else {
+        let (a, b) = match (fl, fr) {
+            (Some(a), Some(b)) => (a, b),
+            _ => {
+                return Err(VisionError::TipNotMeasurable {
+                    reason: "the flanks of the tip could not be fitted",
+                });
+            }
+        };
+        let apex = a.intersect(&b).ok_or(VisionError::TipNotMeasurable {
+            reason: "the flanks are parallel",
+        })?;
+        let va = a.offset_variance(apex, var_of(&a), corr);
+        let vb = b.offset_variance(apex, var_of(&b), corr);
+        (
+            apex,
+            crossing_cov(normal_of(&a), normal_of(&b), va, vb),
+            TipKind::Cone,
+            a.rms.max(b.rms),
+            0.0,
+        )
+    };
+    let _ = s_ext;
+    if !(tip.0.is_finite() && tip.1.is_finite()) {
+        return Err(VisionError::TipNotMeasurable {
+            reason: "the fit did not converge",
+        });
+    }
+    let sigma_px =
+        (principal_sigma(cov).powi(2) + MODEL_FLOOR_PX * MODEL_FLOOR_PX + extra * extra).sqrt();
+    let dir_local = match (kind, axis) {
+        (TipKind::Rounded, _) | (_, None) => (1.0, 0.0),
+        (_, Some((_, _, d))) => d,
+    };
+    let dir = frame.image_dir(dir_local);
+    let confidence = 1.0 / (1.0 + (rms / 0.25).powi(2));
+    Ok(Refined {
+        tip: frame.image(tip),
+        dir,
+        kind,
+        sigma_px: if sigma_px.is_finite() {
+            sigma_px
+        } else {
+            f64::MAX
+        },
+        confidence,
+    })
+}

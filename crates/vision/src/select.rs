@@ -1,0 +1,140 @@
+//! Which dark object is the tool: specks are ignored, objects that do not reach the border
+//! or that cross the image (touch the border in two separate places, like a cable) hold no
+//! tip, and of the objects that enter from one place on the border the tool-like ones are
+//! kept; two tool-like candidates are refused. Works on the coarse grid's labels, linear time.
+
+use crate::components::Labels;
+use crate::error::VisionError;
+
+/// An object counts as tool-like when it reaches at least this share of its border contact
+/// length into the image (a fixture edge along a border is wide and shallow).
+const MIN_TOOL_ELONGATION: f64 = 0.35;
+/// Border contacts of one object separated by at most this many cells are one contact.
+const CONTACT_GAP_CELLS: usize = 2;
+
+/// A dark object entering from the border, with what the tip search needs.
+#[derive(Debug, Clone)]
+pub(crate) struct Candidate {
+    /// Label of the object (1-based).
+    pub(crate) id: u32,
+    /// Centroid of its border cells, grid cells.
+    pub(crate) contact: (f64, f64),
+    /// Number of border cells.
+    pub(crate) contact_cells: usize,
+    /// Its cell farthest from `contact`, grid cells.
+    pub(crate) far: (usize, usize),
+    /// Distance from `contact` to `far`, cells.
+    pub(crate) reach: f64,
+}
+
+/// The grid cells of the border in order around the image (clockwise from the top-left).
+fn perimeter(bw: usize, bh: usize) -> Vec<(usize, usize)> {
+    let mut p = Vec::with_capacity(2 * (bw + bh));
+    p.extend((0..bw).map(|i| (i, 0)));
+    p.extend((1..bh).map(|j| (bw - 1, j)));
+    if bh > 1 {
+        p.extend((0..bw.saturating_sub(1)).rev().map(|i| (i, bh - 1)));
+    }
+    if bw > 1 {
+        p.extend((1..bh.saturating_sub(1)).rev().map(|j| (0, j)));
+    }
+    p
+}
+
+/// Picks the tool among the labelled objects of a `bw x bh` grid; objects smaller than
+/// `min_cells` are specks.
+pub(crate) fn pick_tool(
+    labels: &Labels,
+    bw: usize,
+    bh: usize,
+    min_cells: usize,
+) -> Result<Candidate, VisionError> {
+    let big = |id: u32| id > 0 && labels.sizes[id as usize - 1] >= min_cells;
+    if !(1..=labels.count as u32).any(big) {
+        return Err(VisionError::NoDarkObject);
+    }
+    // Contact runs per object along the perimeter (cyclic).
+    let per = perimeter(bw, bh);
+    let n = labels.count;
+    let mut runs = vec![0usize; n];
+    let mut cells = vec![0usize; n];
+    let mut sum = vec![(0.0f64, 0.0f64); n];
+    let mut last_seen = vec![usize::MAX; n];
+    let mut first_seen = vec![usize::MAX; n];
+    for (k, &(i, j)) in per.iter().enumerate() {
+        let id = labels.labels[j * bw + i];
+        if !big(id) {
+            continue;
+        }
+        let x = id as usize - 1;
+        if last_seen[x] == usize::MAX || k - last_seen[x] > CONTACT_GAP_CELLS + 1 {
+            runs[x] += 1;
+        }
+        if first_seen[x] == usize::MAX {
+            first_seen[x] = k;
+        }
+        last_seen[x] = k;
+        cells[x] += 1;
+        sum[x].0 += i as f64 + 0.5;
+        sum[x].1 += j as f64 + 0.5;
+    }
+    // The run that wraps around the start of the perimeter is one run, not two.
+    for x in 0..n {
+        if runs[x] > 1 && first_seen[x] + per.len() - last_seen[x] <= CONTACT_GAP_CELLS + 1 {
+            runs[x] -= 1;
+        }
+    }
+    let entering: Vec<usize> = (0..n).filter(|&x| runs[x] == 1).collect();
+    if entering.is_empty() {
+        return Err(if (0..n).any(|x| runs[x] > 1) {
+            VisionError::NoTipInView
+        } else {
+            VisionError::NotAtBorder
+        });
+    }
+    // Farthest cell from the contact centroid, per entering object (one pass).
+    let contact: Vec<(f64, f64)> = (0..n)
+        .map(|x| {
+            let c = cells[x].max(1) as f64;
+            (sum[x].0 / c, sum[x].1 / c)
+        })
+        .collect();
+    let mut far = vec![((0usize, 0usize), -1.0f64); n];
+    for j in 0..bh {
+        for i in 0..bw {
+            let id = labels.labels[j * bw + i];
+            if id == 0 {
+                continue;
+            }
+            let x = id as usize - 1;
+            if runs[x] != 1 {
+                continue;
+            }
+            let (dx, dy) = (i as f64 + 0.5 - contact[x].0, j as f64 + 0.5 - contact[x].1);
+            let d2 = dx * dx + dy * dy;
+            if d2 > far[x].1 {
+                far[x] = ((i, j), d2);
+            }
+        }
+    }
+    let cand = |x: usize| Candidate {
+        id: x as u32 + 1,
+        contact: contact[x],
+        contact_cells: cells[x],
+        far: far[x].0,
+        reach: far[x].1.max(0.0).sqrt(),
+    };
+    let all: Vec<Candidate> = entering.iter().map(|&x| cand(x)).collect();
+    if all.len() == 1 {
+        return Ok(all[0].clone());
+    }
+    let toolish: Vec<&Candidate> = all
+        .iter()
+        .filter(|c| c.reach >= MIN_TOOL_ELONGATION * c.contact_cells as f64)
+        .collect();
+    match toolish.len() {
+        1 => Ok(toolish[0].clone()),
+        0 => Err(VisionError::TwoToolCandidates { count: all.len() }),
+        k => Err(VisionError::TwoToolCandidates { count: k }),
+    }
+}
