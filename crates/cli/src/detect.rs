@@ -3,7 +3,8 @@
 //! Reads PNG, TIFF and PGM/PNM, 8 or 16 bit, gray or colour (converted to gray with the
 //! `image` crate's luma weights). 16-bit images are scaled to 8 bit by their brightest
 //! pixel, so 10/12-bit camera data in a 16-bit container keeps its contrast. With `--json`
-//! the result is exactly one JSON object `{"u", "v", "direction_deg", "confidence"}`.
+//! the result is exactly one JSON object `{"u", "v", "direction_deg", "confidence", "sigma_px"}`
+//! (`sigma_px`: the tip's 1-sigma uncertainty in pixels; 2.45 x sigma_px is its 95 % radius).
 
 use std::path::PathBuf;
 
@@ -16,7 +17,7 @@ use tcpcal_vision::{GrayImage, detect};
 pub struct DetectArgs {
     /// Image file (PNG, TIFF or PGM; 8 or 16 bit; colour is converted to gray).
     pub image: PathBuf,
-    /// Print exactly one JSON object {"u","v","direction_deg","confidence"}.
+    /// Print exactly one JSON object {"u","v","direction_deg","confidence","sigma_px"}.
     #[arg(long)]
     pub json: bool,
 }
@@ -31,12 +32,13 @@ pub fn run(args: &DetectArgs) -> Result<(), String> {
             "v": d.v,
             "direction_deg": d.direction_deg,
             "confidence": d.confidence,
+            "sigma_px": d.sigma_px,
         });
         println!("{obj}");
     } else {
         println!(
-            "tip u {:.3} px, v {:.3} px; tool direction {:.2} deg; confidence {:.2}",
-            d.u, d.v, d.direction_deg, d.confidence
+            "tip u {:.3} px, v {:.3} px (sigma {:.3} px); tool direction {:.2} deg; confidence {:.2}",
+            d.u, d.v, d.sigma_px, d.direction_deg, d.confidence
         );
     }
     Ok(())

@@ -36,7 +36,7 @@ fn detect_json(path: &Path) -> serde_json::Map<String, serde_json::Value> {
     let obj = v.as_object().expect("object").clone();
     let mut keys: Vec<&str> = obj.keys().map(String::as_str).collect();
     keys.sort_unstable();
-    assert_eq!(keys, ["confidence", "direction_deg", "u", "v"]);
+    assert_eq!(keys, ["confidence", "direction_deg", "sigma_px", "u", "v"]);
     obj
 }
 
@@ -56,7 +56,7 @@ fn regression_set_gives_the_recorded_tips() {
             continue;
         }
         let obj = detect_json(&path);
-        for key in ["u", "v", "direction_deg", "confidence"] {
+        for key in ["u", "v", "direction_deg", "confidence", "sigma_px"] {
             let got = obj[key].as_f64().expect("number");
             let want = rec[key].as_f64().expect("number");
             assert!((got - want).abs() < 1e-9, "{file} {key}: {got} vs {want}");

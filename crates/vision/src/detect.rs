@@ -57,6 +57,13 @@ const FAR_SHARE: f64 = 0.92;
 /// Before a step in width the outline runs parallel: within this many blocks over the
 /// [`STEP_BINS`] before it.
 const PARALLEL_BLOCKS: f64 = 2.0;
+/// The fine tip may lie this many blocks (plus [`COARSE_GAP_SIGMAS`] blur sigmas) from the
+/// coarse one: a cell is dark from half coverage on, and blur rounds a sharp apex off.
+const COARSE_GAP_BLOCKS: f64 = 4.0;
+/// See [`COARSE_GAP_BLOCKS`].
+const COARSE_GAP_SIGMAS: f64 = 8.0;
+/// The tool and background levels are measured this far behind the tip, px.
+const LEVEL_BACK_PX: f64 = 64.0;
 /// An outline point's owner is looked for this many cells around it.
 const OWNER_REACH: i64 = 2;
 /// sqrt(2 pi).
@@ -301,6 +308,7 @@ fn run(img: &GrayImage, mut dbg: Option<&mut DebugImages>) -> Result<Detection, 
         id,
     };
 
+    let coarse_tip = frame.o;
     let mut refined = None;
     for pass in 0..2 {
         let pts = outline_points(
@@ -343,6 +351,15 @@ fn run(img: &GrayImage, mut dbg: Option<&mut DebugImages>) -> Result<Detection, 
         d.tip_kind = Some(refined.kind);
     }
     let (u, v) = refined.tip;
+    // A fine tip far from the coarse silhouette's end means a wrong model or segment: its
+    // sigma is at least that distance, so no consumer takes it for an accurate tip.
+    let gap = ((u - coarse_tip.0).powi(2) + (v - coarse_tip.1).powi(2)).sqrt();
+    let gap_tol = COARSE_GAP_BLOCKS * bin + COARSE_GAP_SIGMAS * sigma;
+    let sigma_px = if gap > gap_tol {
+        refined.sigma_px.max(gap)
+    } else {
+        refined.sigma_px
+    };
     let keep_off = CORNER_SIGMAS * sigma + CORNER_PAD_PX;
     if !(u.is_finite() && v.is_finite()) {
         return Err(VisionError::TipNotMeasurable {
@@ -364,7 +381,7 @@ fn run(img: &GrayImage, mut dbg: Option<&mut DebugImages>) -> Result<Detection, 
         v,
         direction_deg: dir,
         confidence: refined.confidence,
-        sigma_px: refined.sigma_px,
+        sigma_px,
     })
 }
 

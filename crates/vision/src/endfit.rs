@@ -42,7 +42,7 @@ const LEAVE_TOL_PX: f64 = 0.5;
 /// A flat front must span this many sigmas (plus 2 px) of kept points.
 const FLAT_MIN_SPAN_SIGMAS: f64 = 1.0;
 /// A ball is preferred when a line leaves this many times the circle's RMS on the front.
-const BALL_RMS_RATIO: f64 = 2.0;
+const BALL_RMS_RATIO: f64 = 1.2;
 /// ... and the line's RMS exceeds this, px.
 const BALL_MIN_LINE_RMS_PX: f64 = 0.15;
 /// Neighbouring outline points are correlated by the blur and the pixel grid: the residual

@@ -815,6 +815,7 @@ mod tests {
                     40.0 * (50.0 - spec.tip_length_px()) + 30.0 * spec.tip_length_px()
                 }
                 TipShape::Rounded => 40.0 * 30.0 + std::f64::consts::PI * 200.0,
+                _ => unreachable!("only the three shapes above are listed"),
             };
             assert!(
                 (area - expected).abs() < 0.05,

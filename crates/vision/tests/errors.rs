@@ -97,10 +97,28 @@ fn dim_tool_is_low_contrast() {
 }
 
 #[test]
-fn tool_and_a_blob_are_several_objects() {
-    let tool = cone(150.0, 200.0, 90.0, 60.0).outline(1000.0);
-    let img = render_polygons(SIDE, SIDE, &[tool, disc(320.0, 320.0, 25.0)], &params());
-    assert_eq!(detect(&img), Err(VisionError::SeveralObjects { count: 2 }));
+fn a_blob_that_does_not_reach_the_border_is_ignored() {
+    let spec = cone(150.0, 200.0, 90.0, 60.0);
+    let img = render_polygons(
+        SIDE,
+        SIDE,
+        &[spec.outline(1000.0), disc(320.0, 320.0, 25.0)],
+        &params(),
+    );
+    let d = detect(&img).expect("the tool is found next to the blob");
+    let e = ((d.u - spec.tip_u).powi(2) + (d.v - spec.tip_v).powi(2)).sqrt();
+    assert!(e < 0.1, "tip error {e} px");
+}
+
+#[test]
+fn two_tools_are_refused_as_ambiguous() {
+    let a = cone(150.0, 200.0, 90.0, 60.0).outline(1000.0);
+    let b = cone(330.0, 250.0, 270.0, 60.0).outline(1000.0);
+    let img = render_polygons(SIDE, SIDE, &[a, b], &params());
+    assert_eq!(
+        detect(&img),
+        Err(VisionError::TwoToolCandidates { count: 2 })
+    );
 }
 
 #[test]
@@ -179,6 +197,7 @@ fn every_error_explains_what_to_do() {
             min: 25,
         },
         VisionError::SeveralObjects { count: 2 },
+        VisionError::TwoToolCandidates { count: 2 },
         VisionError::NotAtBorder,
         VisionError::NoTipInView,
         VisionError::TipOutsideImage,

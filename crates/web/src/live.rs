@@ -359,6 +359,7 @@ mod tests {
             v: 1024.0,
             direction_deg: 90.0,
             confidence: 1.0,
+            sigma_px: 0.05,
         };
         let (du, dv, mm) = centring_error(&d, 2048, 2048, 0.021);
         assert_eq!((du, dv), (3.0, 0.0));
