@@ -231,6 +231,30 @@ fn run(img: &GrayImage, mut dbg: Option<&mut DebugImages>) -> Result<Detection, 
         .filter(|&k| labels.labels[k] == id)
         .map(|k| (k % grid.bw, k / grid.bw))
         .collect();
+    if let Some(d) = dbg.as_deref_mut() {
+        // Thesis 3.2.7-3.2.8 for display only: the skeleton of the coarse silhouette.
+        let (cx0, cy0, cx1, cy1) = cells
+            .iter()
+            .fold((usize::MAX, usize::MAX, 0, 0), |a, &(i, j)| {
+                (a.0.min(i), a.1.min(j), a.2.max(i), a.3.max(j))
+            });
+        let crop = Mask::from_fn(cx1 - cx0 + 3, cy1 - cy0 + 3, |i, j| {
+            i >= 1 && j >= 1 && {
+                let (gi, gj) = (i - 1 + cx0, j - 1 + cy0);
+                gi <= cx1 && gj <= cy1 && labels.labels[gj * grid.bw + gi] == id
+            }
+        });
+        let mut sk = GrayImage::filled(w, h, 0);
+        for (i, j) in crate::thinning::thin(&crop).points() {
+            let (gi, gj) = (i + cx0 - 1, j + cy0 - 1);
+            for y in gj * b..((gj + 1) * b).min(h) {
+                for x in gi * b..((gi + 1) * b).min(w) {
+                    sk.set(x, y, 255);
+                }
+            }
+        }
+        d.skeleton = Some(sk);
+    }
     let at_border =
         |(i, j): (usize, usize)| i == 0 || j == 0 || i + 1 == grid.bw || j + 1 == grid.bh;
 
@@ -298,8 +322,12 @@ fn run(img: &GrayImage, mut dbg: Option<&mut DebugImages>) -> Result<Detection, 
     // Local levels near the tip set the iso-level (half way between tool and background).
     let reach = ((3.0 * MAX_BLUR_SIGMA_PX) / bin).ceil() as usize;
     let band = grid.edge_band(reach);
-    let (dark, bright) =
-        local_levels(img, &grid, &frame, (-back, margin), half_t, &band).unwrap_or((dark, bright));
+    // Levels from near the tip only, so an uneven backlight does not shift the iso-level.
+    let level_back = back.min(LEVEL_BACK_PX);
+    let level_half = profile.max_half_width(level_back, bin) + margin;
+    let (dark, bright) = local_levels(img, &grid, &frame, (-level_back, margin), level_half, &band)
+        .or_else(|| local_levels(img, &grid, &frame, (-back, margin), half_t, &band))
+        .unwrap_or((dark, bright));
     let mid = 0.5 * (dark + bright);
     let contrast = bright - dark;
     let owner = Owner {

@@ -52,6 +52,12 @@ const CORR_POINTS_PER_SIGMA: f64 = 1.5;
 const RMS_FLOOR_PX: f64 = 0.04;
 /// Model error floor added to the tip variance, px (1 sigma).
 const MODEL_FLOOR_PX: f64 = 0.012;
+/// Residual RMS above which the model is taken as not matching the end, px.
+const MISMATCH_RMS_PX: f64 = 0.2;
+/// Tip sigma added per px of residual RMS beyond [`MISMATCH_RMS_PX`].
+const MISMATCH_GAIN: f64 = 2.0;
+/// Straight sides behind a ball's centre within this angle are a rod's parallel sides, deg.
+const PARALLEL_SIDES_DEG: f64 = 3.0;
 /// Axis direction uncertainty used when no side line measures it, rad (1 sigma).
 const COARSE_AXIS_SIGMA_RAD: f64 = 0.01;
 
@@ -312,12 +318,41 @@ pub(crate) fn refine(pts: &[EdgePoint], frame: &Frame, sigma: f64) -> Result<Ref
                         .max(fr.map_or(f64::INFINITY, |l| l.rms))
                         .max(BALL_MIN_LINE_RMS_PX)
     });
+    let mut ball_dir = (1.0, 0.0);
     let (tip, cov, kind, rms, extra) = if let Some(c) = ball.or(cone_ball) {
         // A blurred disc's 50 % iso-line lies inside it by sigma^2 / (2 R).
         let r = c.radius;
         let big_r = 0.5 * (r + (r * r + 2.0 * sigma * sigma).sqrt());
-        // The ball's sides are arcs, not lines: the axis is the coarse midline's (the frame).
-        let (d, sd) = ((1.0, 0.0), COARSE_AXIS_SIGMA_RAD);
+        // The axis: parallel straight sides behind the centre (a hemispherical rod end),
+        // else the coarse midline's (the frame): a ball's sides are arcs.
+        let behind = |v: &[(f64, f64)]| -> Vec<(f64, f64)> {
+            v.iter()
+                .copied()
+                .filter(|p| p.0 < c.center.0 - corner)
+                .collect()
+        };
+        let (sl, sr) = (
+            grow_side(&behind(&left_k), sigma),
+            grow_side(&behind(&right_k), sigma),
+        );
+        let straight = |l: &Line| l.rms < MISMATCH_RMS_PX && l.span >= (0.5 * r).max(10.0);
+        let (d, sd) = match (sl, sr) {
+            (Some(a), Some(b)) if straight(&a) && straight(&b) => {
+                let o = |d: (f64, f64)| if d.0 < 0.0 { (-d.0, -d.1) } else { d };
+                let (da, db) = (o(a.dir), o(b.dir));
+                if da.0 * db.0 + da.1 * db.1 > libm::cos(PARALLEL_SIDES_DEG.to_radians()) {
+                    let sm = (da.0 + db.0, da.1 + db.1);
+                    let nm = (sm.0 * sm.0 + sm.1 * sm.1).sqrt();
+                    let sa = var_of(&a) * corr / a.sxx.max(1e-9);
+                    let sb = var_of(&b) * corr / b.sxx.max(1e-9);
+                    ((sm.0 / nm, sm.1 / nm), (0.25 * (sa + sb)).sqrt())
+                } else {
+                    ((1.0, 0.0), COARSE_AXIS_SIGMA_RAD)
+                }
+            }
+            _ => ((1.0, 0.0), COARSE_AXIS_SIGMA_RAD),
+        };
+        ball_dir = d;
         let tip = (c.center.0 + big_r * d.0, c.center.1 + big_r * d.1);
         let var = c.rms.max(RMS_FLOOR_PX).powi(2) * corr;
         let m = c.inv_normal;
@@ -447,10 +482,16 @@ pub(crate) fn refine(pts: &[EdgePoint], frame: &Frame, sigma: f64) -> Result<Ref
             reason: "the fit did not converge",
         });
     }
-    let sigma_px =
-        (principal_sigma(cov).powi(2) + MODEL_FLOOR_PX * MODEL_FLOOR_PX + extra * extra).sqrt();
+    // A residual RMS well above the edge noise means the end is not the fitted shape.
+    let mismatch = MISMATCH_GAIN * (rms - MISMATCH_RMS_PX).max(0.0);
+    let sigma_px = (principal_sigma(cov).powi(2)
+        + MODEL_FLOOR_PX * MODEL_FLOOR_PX
+        + extra * extra
+        + mismatch * mismatch)
+        .sqrt();
     let dir_local = match (kind, axis) {
-        (TipKind::Rounded, _) | (_, None) => (1.0, 0.0),
+        (TipKind::Rounded, _) => ball_dir,
+        (_, None) => (1.0, 0.0),
         (_, Some((_, _, d))) => d,
     };
     let dir = frame.image_dir(dir_local);

@@ -12,6 +12,10 @@ const MIN_TOOL_ELONGATION: f64 = 0.35;
 /// Border contacts of one object separated by at most this many cells are one contact.
 const CONTACT_GAP_CELLS: usize = 2;
 
+/// A second border contact shorter than this share of the first is the tool's tip cut off
+/// by the border (not a shank leaving the image).
+const CUT_TIP_SHARE: f64 = 0.5;
+
 /// A dark object entering from the border, with what the tip search needs.
 #[derive(Debug, Clone)]
 pub(crate) struct Candidate {
@@ -57,6 +61,7 @@ pub(crate) fn pick_tool(
     let per = perimeter(bw, bh);
     let n = labels.count;
     let mut runs = vec![0usize; n];
+    let mut run_len: Vec<Vec<usize>> = vec![Vec::new(); n];
     let mut cells = vec![0usize; n];
     let mut sum = vec![(0.0f64, 0.0f64); n];
     let mut last_seen = vec![usize::MAX; n];
@@ -69,6 +74,10 @@ pub(crate) fn pick_tool(
         let x = id as usize - 1;
         if last_seen[x] == usize::MAX || k - last_seen[x] > CONTACT_GAP_CELLS + 1 {
             runs[x] += 1;
+            run_len[x].push(0);
+        }
+        if let Some(l) = run_len[x].last_mut() {
+            *l += 1;
         }
         if first_seen[x] == usize::MAX {
             first_seen[x] = k;
@@ -82,11 +91,22 @@ pub(crate) fn pick_tool(
     for x in 0..n {
         if runs[x] > 1 && first_seen[x] + per.len() - last_seen[x] <= CONTACT_GAP_CELLS + 1 {
             runs[x] -= 1;
+            let last = run_len[x].pop().unwrap_or(0);
+            run_len[x][0] += last;
         }
     }
     let entering: Vec<usize> = (0..n).filter(|&x| runs[x] == 1).collect();
     if entering.is_empty() {
-        return Err(if (0..n).any(|x| runs[x] > 1) {
+        // An object whose second contact is short is a tool whose tip is cut by the border.
+        let cut_tip = (0..n).any(|x| {
+            runs[x] == 2 && {
+                let (a, b) = (run_len[x][0], run_len[x][1]);
+                (a.min(b) as f64) < CUT_TIP_SHARE * a.max(b) as f64
+            }
+        });
+        return Err(if cut_tip {
+            VisionError::TipOutsideImage
+        } else if (0..n).any(|x| runs[x] > 1) {
             VisionError::NoTipInView
         } else {
             VisionError::NotAtBorder
