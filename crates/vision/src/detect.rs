@@ -341,7 +341,6 @@ fn run(img: &GrayImage, mut dbg: Option<&mut DebugImages>) -> Result<Detection, 
     for pass in 0..2 {
         let pts = outline_points(
             img,
-            &grid,
             &frame,
             (-back, margin),
             half_t,
@@ -782,7 +781,6 @@ fn local_levels(
 /// coarse blocks near the outline.
 fn outline_points(
     img: &GrayImage,
-    grid: &Grid,
     frame: &Frame,
     s: (f64, f64),
     half_t: f64,
@@ -790,6 +788,7 @@ fn outline_points(
     band: &[bool],
     owner: &Owner,
 ) -> Vec<EdgePoint> {
+    let grid = owner.grid;
     let (w, h) = (img.width(), img.height());
     let (x0, y0, x1, y1) = window_bbox(frame, s, half_t, w, h);
     let b = grid.b;
