@@ -49,13 +49,13 @@ pub fn fingerprint(rep: &RunReport, p: &Procedure) -> u64 {
 /// `f64::to_bits` of the TCP X, Y, Z found natively (re-record with `--nocapture` when the
 /// vision, sim or procedure algorithms change).
 pub const EXPECTED_TCP_BITS: [u64; 3] = [
-    4616343626322287872,
-    13850240183064828334,
-    4640804605842345046,
+    4616343618688345408,
+    13850240190564527859,
+    4640804604748934753,
 ];
 
 /// [`fingerprint`] of the native run (re-record together with [`EXPECTED_TCP_BITS`]).
-pub const EXPECTED_FINGERPRINT: u64 = 0x3642_636b_82e1_e403;
+pub const EXPECTED_FINGERPRINT: u64 = 0x1799_c236_b6db_eb1c;
 
 #[cfg_attr(not(target_arch = "wasm32"), test)]
 #[allow(dead_code)]
