@@ -339,15 +339,7 @@ fn run(img: &GrayImage, mut dbg: Option<&mut DebugImages>) -> Result<Detection, 
     let coarse_tip = frame.o;
     let mut refined = None;
     for pass in 0..2 {
-        let pts = outline_points(
-            img,
-            &frame,
-            (-back, margin),
-            half_t,
-            mid,
-            &band,
-            &owner,
-        );
+        let pts = outline_points(img, &frame, (-back, margin), half_t, mid, &band, &owner);
         if let Some(d) = dbg.as_deref_mut() {
             d.edge_points = pts.iter().map(|e| e.p).collect();
         }

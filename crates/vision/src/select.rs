@@ -7,7 +7,7 @@ use crate::components::Labels;
 use crate::error::VisionError;
 
 /// An object counts as tool-like when it reaches at least this share of its border contact
-/// length into the image (a fixture edge along a border is wide and shallow).
+/// length away from the border (a fixture or cable along a border is long and shallow).
 const MIN_TOOL_ELONGATION: f64 = 0.35;
 /// Border contacts of one object separated by at most this many cells are one contact.
 const CONTACT_GAP_CELLS: usize = 2;
@@ -29,6 +29,8 @@ pub(crate) struct Candidate {
     pub(crate) far: (usize, usize),
     /// Distance from `contact` to `far`, cells.
     pub(crate) reach: f64,
+    /// Largest distance of a cell from the image border, cells.
+    pub(crate) depth: f64,
 }
 
 /// The grid cells of the border in order around the image (clockwise from the top-left).
@@ -120,6 +122,7 @@ pub(crate) fn pick_tool(
         })
         .collect();
     let mut far = vec![((0usize, 0usize), -1.0f64); n];
+    let mut depth = vec![0usize; n];
     for j in 0..bh {
         for i in 0..bw {
             let id = labels.labels[j * bw + i];
@@ -130,6 +133,7 @@ pub(crate) fn pick_tool(
             if runs[x] != 1 {
                 continue;
             }
+            depth[x] = depth[x].max(i.min(j).min(bw - 1 - i).min(bh - 1 - j));
             let (dx, dy) = (i as f64 + 0.5 - contact[x].0, j as f64 + 0.5 - contact[x].1);
             let d2 = dx * dx + dy * dy;
             if d2 > far[x].1 {
@@ -143,6 +147,7 @@ pub(crate) fn pick_tool(
         contact_cells: cells[x],
         far: far[x].0,
         reach: far[x].1.max(0.0).sqrt(),
+        depth: depth[x] as f64,
     };
     let all: Vec<Candidate> = entering.iter().map(|&x| cand(x)).collect();
     if all.len() == 1 {
@@ -150,7 +155,7 @@ pub(crate) fn pick_tool(
     }
     let toolish: Vec<&Candidate> = all
         .iter()
-        .filter(|c| c.reach >= MIN_TOOL_ELONGATION * c.contact_cells as f64)
+        .filter(|c| c.depth >= MIN_TOOL_ELONGATION * c.contact_cells as f64)
         .collect();
     match toolish.len() {
         1 => Ok(toolish[0].clone()),
