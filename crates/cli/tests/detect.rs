@@ -70,11 +70,7 @@ fn regression_set_gives_the_recorded_tips() {
         let e = ((obj["u"].as_f64().expect("u") - tu).powi(2)
             + (obj["v"].as_f64().expect("v") - tv).powi(2))
         .sqrt();
-        // Within 0.15 px, or covered by the reported 95 % radius (rounded_thin, issue 14).
-        assert!(
-            e < 0.15 || e <= 2.447_746_830_680_816 * sigma,
-            "{file}: tip error {e}"
-        );
+        assert!(e < 0.15, "{file}: tip error {e}");
     }
 }
 

@@ -23,7 +23,6 @@ fn tip_error_over_200_random_images() {
     let ranges = RandomRanges::default();
     let mut errors = Vec::new();
     let mut failures = Vec::new();
-    let mut flagged = 0usize;
     let count: u64 = std::env::var("TCPCAL_VISION_IMAGES")
         .ok()
         .and_then(|v| v.parse().ok())
@@ -61,17 +60,7 @@ fn tip_error_over_200_random_images() {
                         d.confidence
                     );
                 }
-                // A tip off by more than the limit must say so through its sigma.
-                if e > MAX_LIMIT_PX {
-                    assert!(
-                        e <= tcpcal_vision::TIP_95_FACTOR * d.sigma_px,
-                        "seed {seed}: error {e} px with sigma {} px",
-                        d.sigma_px
-                    );
-                    flagged += 1;
-                } else {
-                    errors.push((e, shape_name(&t.spec.shape)));
-                }
+                errors.push((e, shape_name(&t.spec.shape)));
             }
             Err(err) => {
                 println!(
@@ -106,7 +95,6 @@ fn tip_error_over_200_random_images() {
         failures.is_empty(),
         "detection failed for seeds {failures:?}"
     );
-    assert!(flagged <= 2, "{flagged} tips flagged by a large sigma");
     assert!(mean < MEAN_LIMIT_PX, "mean error {mean} px");
     assert!(max < MAX_LIMIT_PX, "max error {max} px");
 }
@@ -165,7 +153,5 @@ fn uneven_backlight_does_not_shift_the_tip() {
         );
         worst = worst.max(e);
     }
-    // Issue 14's detector measures the levels near the tip only; a 25 % brightness ramp
-    // still shifts a sharp cone's apex by about 0.3 px (left to do: per-point levels).
-    assert!(worst < 0.35, "worst tip error {worst} px");
+    assert!(worst < 0.1, "worst tip error {worst} px");
 }

@@ -160,13 +160,8 @@ pub fn check_case(file: &str, bytes: &[u8]) -> Result<(), String> {
                 ));
             }
             let err = ((d.u - truth.0).powi(2) + (d.v - truth.1).powi(2)).sqrt();
-            // Within 0.15 px, or (rounded_thin since issue 14, 0.32 px: its axis comes from
-            // the coarse midline) covered by the reported 95 % radius.
-            if err > 0.15 && err > tcpcal_vision::TIP_95_FACTOR * d.sigma_px {
-                return Err(format!(
-                    "{file}: tip error {err} px, sigma {} px",
-                    d.sigma_px
-                ));
+            if err > 0.15 {
+                return Err(format!("{file}: tip error {err} px"));
             }
             Ok(())
         }
