@@ -45,6 +45,9 @@ const FLAT_MIN_SPAN_SIGMAS: f64 = 1.0;
 const BALL_RMS_RATIO: f64 = 1.2;
 /// ... and the line's RMS exceeds this, px.
 const BALL_MIN_LINE_RMS_PX: f64 = 0.15;
+/// ... or the circle's RMS is below this, px (a small cap whose few front points a line
+/// still fits fairly well).
+const BALL_MAX_CIRCLE_RMS_PX: f64 = 0.1;
 /// Neighbouring outline points are correlated by the blur and the pixel grid: the residual
 /// variance counts once per this many points per blur sigma (at least once per point).
 const CORR_POINTS_PER_SIGMA: f64 = 1.5;
@@ -282,7 +285,14 @@ pub(crate) fn refine(pts: &[EdgePoint], frame: &Frame, sigma: f64) -> Result<Ref
         front_k.len() >= MIN_FIT_POINTS && front_span >= FLAT_MIN_SPAN_SIGMAS * sigma + 2.0;
     let front_line = if flat_front { fit_line(&front_k) } else { None };
     // The ball candidate: a circle through the front and the side points near it.
-    let cap: Vec<(f64, f64)> = q.iter().filter(|x| x.n.0 > 0.3).map(|x| x.p).collect();
+    // A cap's points with n.0 > 0.3 lie within 0.7 R of its front, and R is at most the
+    // largest |t| among them: farther back they are side points with noisy normals.
+    let cap_all: Vec<(f64, f64)> = q.iter().filter(|x| x.n.0 > 0.3).map(|x| x.p).collect();
+    let t_ref = cap_all.iter().map(|p| p.1.abs()).fold(0.0, f64::max);
+    let cap: Vec<(f64, f64)> = cap_all
+        .into_iter()
+        .filter(|p| p.0 >= s_ext - t_ref - corner)
+        .collect();
     let circle: Option<Circle> = if cap.len() >= 2 * MIN_FIT_POINTS {
         fit_circle(&cap).filter(|c| c.inliers >= 2 * MIN_FIT_POINTS && c.radius.is_finite())
     } else {
@@ -305,7 +315,7 @@ pub(crate) fn refine(pts: &[EdgePoint], frame: &Frame, sigma: f64) -> Result<Ref
         let cone_like = !flat_front && axis.is_some();
         c.radius > 2.0 * sigma
             && c.rms * BALL_RMS_RATIO < line_rms
-            && line_rms > BALL_MIN_LINE_RMS_PX
+            && (line_rms > BALL_MIN_LINE_RMS_PX || c.rms <= BALL_MAX_CIRCLE_RMS_PX)
             && !cone_like
     });
     let cone_ball = circle.filter(|c| {
