@@ -72,6 +72,10 @@ const SQRT_2PI: f64 = 2.506_628_274_631_000_7;
 const MIN_LEVEL_SAMPLES: usize = 16;
 /// If the refined axis turns by more than this from the coarse one, the outline is sampled again, deg.
 const RESAMPLE_ANGLE_DEG: f64 = 2.0;
+/// A border contact longer than this share of the shorter image side, with the tool
+/// reaching (from the contact's centre) less far than that contact is long, is a tool
+/// wider than the view.
+const WIDE_CONTACT_SHARE: f64 = 0.6;
 /// The detected tool tip.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Detection {
@@ -223,6 +227,15 @@ fn run(img: &GrayImage, mut dbg: Option<&mut DebugImages>) -> Result<Detection, 
     let cand = pick_tool(&labels, grid.bw, grid.bh, min_cells)?;
     let id = cand.id;
     let bin = b as f64;
+    // A tool whose border contact spans most of the view: neither its direction nor which
+    // end is the tip can be told from the silhouette (issue 14: refused, not guessed).
+    if cand.contact_cells as f64 * bin > WIDE_CONTACT_SHARE * w.min(h) as f64
+        && cand.reach < cand.contact_cells as f64
+    {
+        return Err(VisionError::TipNotMeasurable {
+            reason: "the tool is wider than most of the view",
+        });
+    }
     let (fi, fj) = cand.far;
     if fi == 0 || fj == 0 || fi + 1 == grid.bw || fj + 1 == grid.bh {
         return Err(VisionError::TipOutsideImage);

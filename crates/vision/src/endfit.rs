@@ -64,6 +64,10 @@ const PARALLEL_SIDES_DEG: f64 = 3.0;
 /// Axis direction uncertainty used when no side line measures it, rad (1 sigma).
 const COARSE_AXIS_SIGMA_RAD: f64 = 0.01;
 
+/// A cone apex may lie this many blur sigmas (over the sine of the half angle) beyond the
+/// outline's farthest point.
+const APEX_ROUNDING_SIGMAS: f64 = 1.5;
+
 /// Result of the end fit.
 pub(crate) struct Refined {
     /// The tip, image px.
@@ -478,15 +482,26 @@ pub(crate) fn refine(pts: &[EdgePoint], frame: &Frame, sigma: f64) -> Result<Ref
         })?;
         let va = a.offset_variance(apex, var_of(&a), corr);
         let vb = b.offset_variance(apex, var_of(&b), corr);
+        // Blur rounds a sharp apex off by a few sigma over sin(half angle); an apex much
+        // farther beyond the outline's end is a flat end the front test missed (a chisel
+        // with a short edge): its distance is added to the sigma.
+        let o = |d: (f64, f64)| if d.0 < 0.0 { (-d.0, -d.1) } else { d };
+        let (da, db) = (o(a.dir), o(b.dir));
+        // sin(half angle) = sqrt((1 - cos(angle)) / 2).
+        let half_sin = (0.5 * (1.0 - (da.0 * db.0 + da.1 * db.1).clamp(-1.0, 1.0)))
+            .sqrt()
+            .max(0.05);
+        let beyond = apex.0 - s_ext;
+        let allowed = APEX_ROUNDING_SIGMAS * sigma / half_sin + CORNER_PAD_PX;
+        let extra = if beyond > allowed { beyond } else { 0.0 };
         (
             apex,
             crossing_cov(normal_of(&a), normal_of(&b), va, vb),
             TipKind::Cone,
             a.rms.max(b.rms),
-            0.0,
+            extra,
         )
     };
-    let _ = s_ext;
     if !(tip.0.is_finite() && tip.1.is_finite()) {
         return Err(VisionError::TipNotMeasurable {
             reason: "the fit did not converge",
