@@ -88,8 +88,11 @@ fn run(family: Family, seeds: u64) -> Stats {
 #[test]
 #[ignore = "issue 14: one silent wrong flat-end tip left, see the report"]
 fn families_cone_flat_torch_needle() {
-    for f in [Family::Cone, Family::Flat, Family::Torch, Family::Needle] {
-        let st = run(f, 3);
+    let all: Vec<(Family, Stats)> = [Family::Cone, Family::Flat, Family::Torch, Family::Needle]
+        .into_iter()
+        .map(|f| (f, run(f, 3)))
+        .collect();
+    for (f, st) in all {
         assert!(st.silent.is_empty(), "{:?}: {:#?}", f, st.silent);
         assert!(
             st.failed.len() + st.flagged <= 3,
@@ -147,9 +150,15 @@ fn cone_apex_bias_across_blur() {
                 ..RenderParams::default()
             };
             let t = render_scene(800, 600, Some(&spec), &[], &p);
-            let Ok(d) = detect(&t.image) else {
-                println!("blur {blur} direction {}: not detected", spec.direction_deg);
-                continue;
+            let d = match detect(&t.image) {
+                Ok(d) => d,
+                Err(e) => {
+                    println!(
+                        "blur {blur} direction {}: not detected: {e:?}",
+                        spec.direction_deg
+                    );
+                    continue;
+                }
             };
             // Bias along the tool axis (inside the apex is negative).
             let a = spec.direction_deg.to_radians();
