@@ -29,6 +29,7 @@ pub mod detect;
 mod endfit;
 pub mod filters;
 pub mod fit;
+mod grid;
 pub mod histogram;
 pub mod hough;
 pub mod keypoint;

@@ -83,10 +83,10 @@ fn run(family: Family, seeds: u64) -> Stats {
 }
 
 /// Cones, flat ends, torch wires and needles: accurate, sigma covers the error, no silent
-/// wrong tip. Ignored until the one flat case (640x480, blur 1.5, seed 12: 131 px off with a
-/// small sigma) is fixed; run with `--ignored` to print the table.
+/// wrong tip. No silent tip is left; ignored because too many renders are refused (tools
+/// wider than the view, torch wires); run with `--ignored` to print the table.
 #[test]
-#[ignore = "issue 14: one silent wrong flat-end tip left, see the report"]
+#[ignore = "issue 14: no silent tip left; fails on refusals: 4 cones wider than the view (bound <= 3), torch 5"]
 fn families_cone_flat_torch_needle() {
     let all: Vec<(Family, Stats)> = [Family::Cone, Family::Flat, Family::Torch, Family::Needle]
         .into_iter()
@@ -119,7 +119,7 @@ fn families_cone_flat_torch_needle() {
 /// Chisels and balls: known gaps (tools wider than the view, balls on a stem whose axis the
 /// coarse midline gets wrong); printed, not asserted until fixed.
 #[test]
-#[ignore = "issue 14: chisel/ball gaps, see the report"]
+#[ignore = "issue 14: passes (no silent tip); chisels: 11 refused, balls: 22 of 27 flagged by sigma"]
 fn families_chisel_ball() {
     for f in [Family::Chisel, Family::Ball] {
         let st = run(f, 3);
