@@ -36,7 +36,7 @@ fn detect_json(path: &Path) -> serde_json::Map<String, serde_json::Value> {
     let obj = v.as_object().expect("object").clone();
     let mut keys: Vec<&str> = obj.keys().map(String::as_str).collect();
     keys.sort_unstable();
-    assert_eq!(keys, ["confidence", "direction_deg", "u", "v"]);
+    assert_eq!(keys, ["confidence", "direction_deg", "sigma_px", "u", "v"]);
     obj
 }
 
@@ -56,6 +56,8 @@ fn regression_set_gives_the_recorded_tips() {
             continue;
         }
         let obj = detect_json(&path);
+        let sigma = obj["sigma_px"].as_f64().expect("sigma_px");
+        assert!(sigma > 0.0 && sigma.is_finite(), "{file}: sigma {sigma}");
         for key in ["u", "v", "direction_deg", "confidence"] {
             let got = obj[key].as_f64().expect("number");
             let want = rec[key].as_f64().expect("number");

@@ -14,6 +14,7 @@ fn shape_name(s: &TipShape) -> &'static str {
         TipShape::Cone { .. } => "cone",
         TipShape::Chisel { .. } => "chisel",
         TipShape::Rounded => "rounded",
+        _ => "other",
     }
 }
 

@@ -97,10 +97,28 @@ fn dim_tool_is_low_contrast() {
 }
 
 #[test]
-fn tool_and_a_blob_are_several_objects() {
-    let tool = cone(150.0, 200.0, 90.0, 60.0).outline(1000.0);
-    let img = render_polygons(SIDE, SIDE, &[tool, disc(320.0, 320.0, 25.0)], &params());
-    assert_eq!(detect(&img), Err(VisionError::SeveralObjects { count: 2 }));
+fn a_blob_that_does_not_reach_the_border_is_ignored() {
+    let spec = cone(150.0, 200.0, 90.0, 60.0);
+    let img = render_polygons(
+        SIDE,
+        SIDE,
+        &[spec.outline(1000.0), disc(320.0, 320.0, 25.0)],
+        &params(),
+    );
+    let d = detect(&img).expect("the tool is found next to the blob");
+    let e = ((d.u - spec.tip_u).powi(2) + (d.v - spec.tip_v).powi(2)).sqrt();
+    assert!(e < 0.1, "tip error {e} px");
+}
+
+#[test]
+fn two_tools_are_refused_as_ambiguous() {
+    let a = cone(150.0, 200.0, 90.0, 60.0).outline(1000.0);
+    let b = cone(330.0, 250.0, 270.0, 60.0).outline(1000.0);
+    let img = render_polygons(SIDE, SIDE, &[a, b], &params());
+    assert_eq!(
+        detect(&img),
+        Err(VisionError::TwoToolCandidates { count: 2 })
+    );
 }
 
 #[test]
@@ -154,10 +172,20 @@ fn needle_thin_tool_is_not_measurable() {
         },
     );
     let r = detect(&t.image);
-    assert!(
-        matches!(r, Err(VisionError::TipNotMeasurable { .. })),
-        "{r:?}"
-    );
+    // Refused, or measured with a sigma that covers the error: never a silent wrong tip.
+    match r {
+        Ok(d) => {
+            let e = ((d.u - 200.0).powi(2) + (d.v - 100.0).powi(2)).sqrt();
+            assert!(e <= tcpcal_vision::TIP_95_FACTOR * d.sigma_px, "{d:?}");
+        }
+        Err(e) => assert!(
+            matches!(
+                e,
+                VisionError::TipNotMeasurable { .. } | VisionError::TipOutsideImage
+            ),
+            "{e:?}"
+        ),
+    }
 }
 
 #[test]
@@ -179,6 +207,7 @@ fn every_error_explains_what_to_do() {
             min: 25,
         },
         VisionError::SeveralObjects { count: 2 },
+        VisionError::TwoToolCandidates { count: 2 },
         VisionError::NotAtBorder,
         VisionError::NoTipInView,
         VisionError::TipOutsideImage,
