@@ -73,10 +73,6 @@ const SQRT_2PI: f64 = 2.506_628_274_631_000_7;
 const MIN_LEVEL_SAMPLES: usize = 16;
 /// If the refined axis turns by more than this from the coarse one, the outline is sampled again, deg.
 const RESAMPLE_ANGLE_DEG: f64 = 2.0;
-/// A border contact longer than this share of the shorter image side, with the tool
-/// reaching (from the contact's centre) less far than that contact is long, is a tool
-/// wider than the view.
-const WIDE_CONTACT_SHARE: f64 = 0.6;
 /// The detected tool tip.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Detection {
@@ -228,15 +224,6 @@ fn run(img: &GrayImage, mut dbg: Option<&mut DebugImages>) -> Result<Detection, 
     let cand = pick_tool(&labels, grid.bw, grid.bh, min_cells)?;
     let id = cand.id;
     let bin = b as f64;
-    // A tool whose border contact spans most of the view: neither its direction nor which
-    // end is the tip can be told from the silhouette (issue 14: refused, not guessed).
-    if cand.contact_cells as f64 * bin > WIDE_CONTACT_SHARE * w.min(h) as f64
-        && cand.reach < cand.contact_cells as f64
-    {
-        return Err(VisionError::TipNotMeasurable {
-            reason: "the tool is wider than most of the view",
-        });
-    }
     let (fi, fj) = cand.far;
     if fi == 0 || fj == 0 || fi + 1 == grid.bw || fj + 1 == grid.bh {
         return Err(VisionError::TipOutsideImage);
@@ -277,13 +264,10 @@ fn run(img: &GrayImage, mut dbg: Option<&mut DebugImages>) -> Result<Detection, 
     // Thesis 3.3.3: the mean of the cells nearly as far as the farthest one (both corners
     // of a flat end, the cap of a ball), so the first axis points at the end's centre.
     let far_cut = FAR_SHARE * cand.reach;
+    let dist = crate::select::contact_distance(&labels, grid.bw, grid.bh);
     let (mut sx, mut sy, mut nf) = (0.0, 0.0, 0.0);
     for &(i, j) in &cells {
-        let (x, y) = (
-            i as f64 + 0.5 - cand.contact.0,
-            j as f64 + 0.5 - cand.contact.1,
-        );
-        if x * x + y * y >= far_cut * far_cut {
+        if dist[j * grid.bw + i] >= far_cut {
             let c = grid.cell_center(i, j);
             sx += c.0;
             sy += c.1;
@@ -386,8 +370,9 @@ fn run(img: &GrayImage, mut dbg: Option<&mut DebugImages>) -> Result<Detection, 
     let (u, v) = refined.tip;
     // A fine tip far from the coarse silhouette's end means a wrong model or segment: its
     // sigma is at least that distance, so no consumer takes it for an accurate tip.
-    let gap = ((u - coarse_tip.0).powi(2) + (v - coarse_tip.1).powi(2)).sqrt();
     let gap_tol = COARSE_GAP_BLOCKS * bin + COARSE_GAP_SIGMAS * sigma;
+    let gap = gap_to_tool(&grid, &labels.labels, id, (u, v), gap_tol)
+        .unwrap_or_else(|| ((u - coarse_tip.0).powi(2) + (v - coarse_tip.1).powi(2)).sqrt());
     let sigma_px = if gap > gap_tol {
         refined.sigma_px.max(gap)
     } else {
@@ -416,6 +401,30 @@ fn run(img: &GrayImage, mut dbg: Option<&mut DebugImages>) -> Result<Detection, 
         confidence: refined.confidence,
         sigma_px,
     })
+}
+
+/// Distance from `p` to the nearest of the tool's coarse cells (their squares), when one is
+/// within `reach` px: a fine tip on the silhouette's outline is within a cell of it.
+fn gap_to_tool(grid: &Grid, labels: &[u32], id: u32, p: (f64, f64), reach: f64) -> Option<f64> {
+    let b = grid.b as f64;
+    let r = (reach / b).ceil() as i64 + 1;
+    let (ci, cj) = ((p.0 / b).floor() as i64, (p.1 / b).floor() as i64);
+    let mut best: Option<f64> = None;
+    for j in (cj - r).max(0)..=(cj + r).min(grid.bh as i64 - 1) {
+        for i in (ci - r).max(0)..=(ci + r).min(grid.bw as i64 - 1) {
+            if labels[j as usize * grid.bw + i as usize] != id {
+                continue;
+            }
+            let (x0, y0) = (i as f64 * b, j as f64 * b);
+            let dx = (x0 - p.0).max(p.0 - (x0 + b)).max(0.0);
+            let dy = (y0 - p.1).max(p.1 - (y0 + b)).max(0.0);
+            let d = (dx * dx + dy * dy).sqrt();
+            if best.is_none_or(|x| d < x) {
+                best = Some(d);
+            }
+        }
+    }
+    best.filter(|&d| d <= reach)
 }
 
 /// Which coarse cells an outline point belongs to: the nearest dark cell around it must be

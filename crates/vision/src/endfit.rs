@@ -61,8 +61,14 @@ const MISMATCH_RMS_PX: f64 = 0.2;
 const MISMATCH_GAIN: f64 = 2.0;
 /// Straight sides behind a ball's centre within this angle are a rod's parallel sides, deg.
 const PARALLEL_SIDES_DEG: f64 = 3.0;
-/// Axis direction uncertainty used when no side line measures it, rad (1 sigma).
-const COARSE_AXIS_SIGMA_RAD: f64 = 0.01;
+/// The middle of a narrow flat end is used up to this many blur sigmas from its sides.
+const NARROW_FRONT_SIGMAS: f64 = 2.0;
+/// A circle fitted to the end is a ball only if its radius is at most this multiple of
+/// the end's half width (a flat front fits a circle of huge radius just as well).
+const BALL_MAX_RADIUS_RATIO: f64 = 1.5;
+/// Axis direction uncertainty of a ball whose stem shows no straight sides, rad (1 sigma):
+/// a circle looks the same from every direction, so its pole is not measured.
+const UNSEEN_AXIS_SIGMA_RAD: f64 = 0.1;
 
 /// A cone apex may lie this many blur sigmas (over the sine of the half angle) beyond the
 /// outline's farthest point.
@@ -285,9 +291,32 @@ pub(crate) fn refine(pts: &[EdgePoint], frame: &Frame, sigma: f64) -> Result<Ref
     let front_k = keep(&front, 0);
     let front_span = front_k.iter().map(|p| p.1).fold(f64::MIN, f64::max)
         - front_k.iter().map(|p| p.1).fold(f64::MAX, f64::min);
-    let flat_front =
+    let mut flat_front =
         front_k.len() >= MIN_FIT_POINTS && front_span >= FLAT_MIN_SPAN_SIGMAS * sigma + 2.0;
-    let front_line = if flat_front { fit_line(&front_k) } else { None };
+    let mut front_line = if flat_front { fit_line(&front_k) } else { None };
+    // A narrow flat end (needle, wire) under strong blur: the corner margins leave too
+    // little of the front, but between parallel sides its middle is straight and unbent.
+    if !flat_front && let (Some(a), Some(b)) = (&fl, &fr) {
+        let o = |d: (f64, f64)| if d.0 < 0.0 { (-d.0, -d.1) } else { d };
+        let (da, db) = (o(a.dir), o(b.dir));
+        if da.0 * db.0 + da.1 * db.1 > libm::cos(PARALLEL_SIDES_DEG.to_radians()) {
+            let t_at = |l: &Line| l.point.1 + (s_ext - l.point.0) * l.dir.1 / l.dir.0.max(1e-9);
+            let (ta, tb) = (t_at(a), t_at(b));
+            let mid = 0.5 * (ta + tb);
+            let keep = (0.5 * (ta - tb).abs() - NARROW_FRONT_SIGMAS * sigma).max(1.0);
+            let narrow: Vec<(f64, f64)> = front
+                .iter()
+                .copied()
+                .filter(|p| (p.1 - mid).abs() <= keep)
+                .collect();
+            if narrow.len() >= MIN_FIT_POINTS
+                && let Some(l) = fit_line(&narrow)
+            {
+                flat_front = true;
+                front_line = Some(l);
+            }
+        }
+    }
     // The ball candidate: a circle through the front and the side points near it.
     // A cap's points with n.0 > 0.3 lie within 0.7 R of its front, and R is at most the
     // largest |t| among them: farther back they are side points with noisy normals.
@@ -298,7 +327,11 @@ pub(crate) fn refine(pts: &[EdgePoint], frame: &Frame, sigma: f64) -> Result<Ref
         .filter(|p| p.0 >= s_ext - t_ref - corner)
         .collect();
     let circle: Option<Circle> = if cap.len() >= 2 * MIN_FIT_POINTS {
-        fit_circle(&cap).filter(|c| c.inliers >= 2 * MIN_FIT_POINTS && c.radius.is_finite())
+        fit_circle(&cap).filter(|c| {
+            c.inliers >= 2 * MIN_FIT_POINTS
+                && c.radius.is_finite()
+                && c.radius <= BALL_MAX_RADIUS_RATIO * t_ref
+        })
     } else {
         None
     };
@@ -324,13 +357,15 @@ pub(crate) fn refine(pts: &[EdgePoint], frame: &Frame, sigma: f64) -> Result<Ref
     });
     let cone_ball = circle.filter(|c| {
         // A cone whose "flanks" are the arcs of a ball: the circle explains the cap better.
+        // Straight flanks (both fitted within BALL_MIN_LINE_RMS_PX) are a cone, however
+        // well a few points round its apex fit a small circle.
+        let flank_rms = fl
+            .map_or(f64::INFINITY, |l| l.rms)
+            .max(fr.map_or(f64::INFINITY, |l| l.rms));
         !flat_front
             && c.radius > 2.0 * sigma
-            && c.rms
-                < 0.5
-                    * fl.map_or(f64::INFINITY, |l| l.rms)
-                        .max(fr.map_or(f64::INFINITY, |l| l.rms))
-                        .max(BALL_MIN_LINE_RMS_PX)
+            && flank_rms > BALL_MIN_LINE_RMS_PX
+            && c.rms < 0.5 * flank_rms
     });
     let mut ball_dir = (1.0, 0.0);
     let (tip, cov, kind, rms, extra) = if let Some(c) = ball.or(cone_ball) {
@@ -339,19 +374,37 @@ pub(crate) fn refine(pts: &[EdgePoint], frame: &Frame, sigma: f64) -> Result<Ref
         let big_r = 0.5 * (r + (r * r + 2.0 * sigma * sigma).sqrt());
         // The axis: parallel straight sides behind the centre (a hemispherical rod end),
         // else the coarse midline's (the frame): a ball's sides are arcs.
-        let behind = |v: &[(f64, f64)]| -> Vec<(f64, f64)> {
+        // Side points behind the centre; `off_ball` keeps only those off the ball's circle.
+        let behind = |v: &[(f64, f64)], off_ball: bool| -> Vec<(f64, f64)> {
             v.iter()
                 .copied()
-                .filter(|p| p.0 < c.center.0 - corner)
+                .filter(|p| {
+                    p.0 < c.center.0 - corner
+                        && (!off_ball
+                            || ((p.0 - c.center.0).powi(2) + (p.1 - c.center.1).powi(2)).sqrt()
+                                > big_r + corner)
+                })
                 .collect()
         };
-        let (sl, sr) = (
-            grow_side(&behind(&left_k), sigma),
-            grow_side(&behind(&right_k), sigma),
-        );
-        let straight = |l: &Line| l.rms < MISMATCH_RMS_PX && l.span >= (0.5 * r).max(10.0);
+        let sides = |off_ball: bool| {
+            (
+                grow_side(&behind(&left_k, off_ball), sigma),
+                grow_side(&behind(&right_k, off_ball), sigma),
+            )
+        };
+        // A rod's hemispherical end has straight sides from the centre back (as long as half
+        // the radius at least); a ball on a thinner stem has them only off the ball (the
+        // stem), where a short stem measures the axis less well (its sigma says so).
+        let (mut sl, mut sr) = sides(false);
+        let min_span = (0.5 * r).max(10.0);
+        let straight = |l: &Line, span: f64| l.rms < MISMATCH_RMS_PX && l.span >= span;
+        if !(sl.is_some_and(|l| straight(&l, min_span))
+            && sr.is_some_and(|l| straight(&l, min_span)))
+        {
+            (sl, sr) = sides(true);
+        }
         let (d, sd) = match (sl, sr) {
-            (Some(a), Some(b)) if straight(&a) && straight(&b) => {
+            (Some(a), Some(b)) if straight(&a, 10.0) && straight(&b, 10.0) => {
                 let o = |d: (f64, f64)| if d.0 < 0.0 { (-d.0, -d.1) } else { d };
                 let (da, db) = (o(a.dir), o(b.dir));
                 if da.0 * db.0 + da.1 * db.1 > libm::cos(PARALLEL_SIDES_DEG.to_radians()) {
@@ -361,10 +414,10 @@ pub(crate) fn refine(pts: &[EdgePoint], frame: &Frame, sigma: f64) -> Result<Ref
                     let sb = var_of(&b) * corr / b.sxx.max(1e-9);
                     ((sm.0 / nm, sm.1 / nm), (0.25 * (sa + sb)).sqrt())
                 } else {
-                    ((1.0, 0.0), COARSE_AXIS_SIGMA_RAD)
+                    ((1.0, 0.0), UNSEEN_AXIS_SIGMA_RAD)
                 }
             }
-            _ => ((1.0, 0.0), COARSE_AXIS_SIGMA_RAD),
+            _ => ((1.0, 0.0), UNSEEN_AXIS_SIGMA_RAD),
         };
         ball_dir = d;
         let tip = (c.center.0 + big_r * d.0, c.center.1 + big_r * d.1);

@@ -25,9 +25,9 @@ pub(crate) struct Candidate {
     pub(crate) contact: (f64, f64),
     /// Number of border cells.
     pub(crate) contact_cells: usize,
-    /// Its cell farthest from `contact`, grid cells.
+    /// Its cell farthest from its border contact (inside the object), grid cells.
     pub(crate) far: (usize, usize),
-    /// Distance from `contact` to `far`, cells.
+    /// Distance of `far` from the border contact inside the object, cells.
     pub(crate) reach: f64,
     /// Largest distance of a cell from the image border, cells.
     pub(crate) depth: f64,
@@ -114,13 +114,16 @@ pub(crate) fn pick_tool(
             VisionError::NotAtBorder
         });
     }
-    // Farthest cell from the contact centroid, per entering object (one pass).
+    // Centroid of each object's border contact (the entry, for the first axis guess).
     let contact: Vec<(f64, f64)> = (0..n)
         .map(|x| {
             let c = cells[x].max(1) as f64;
             (sum[x].0 / c, sum[x].1 / c)
         })
         .collect();
+    // Farthest cell from the object's border contact, measured inside the object: a cone
+    // wider than the view still has its apex farthest from where it touches the border.
+    let dist = contact_distance(labels, bw, bh);
     let mut far = vec![((0usize, 0usize), -1.0f64); n];
     let mut depth = vec![0usize; n];
     for j in 0..bh {
@@ -134,10 +137,9 @@ pub(crate) fn pick_tool(
                 continue;
             }
             depth[x] = depth[x].max(i.min(j).min(bw - 1 - i).min(bh - 1 - j));
-            let (dx, dy) = (i as f64 + 0.5 - contact[x].0, j as f64 + 0.5 - contact[x].1);
-            let d2 = dx * dx + dy * dy;
-            if d2 > far[x].1 {
-                far[x] = ((i, j), d2);
+            let d = dist[j * bw + i];
+            if d > far[x].1 {
+                far[x] = ((i, j), d);
             }
         }
     }
@@ -146,7 +148,7 @@ pub(crate) fn pick_tool(
         contact: contact[x],
         contact_cells: cells[x],
         far: far[x].0,
-        reach: far[x].1.max(0.0).sqrt(),
+        reach: far[x].1.max(0.0),
         depth: depth[x] as f64,
     };
     let all: Vec<Candidate> = entering.iter().map(|&x| cand(x)).collect();
@@ -162,4 +164,71 @@ pub(crate) fn pick_tool(
         0 => Err(VisionError::TwoToolCandidates { count: all.len() }),
         k => Err(VisionError::TwoToolCandidates { count: k }),
     }
+}
+
+/// Chamfer weights of a straight and a diagonal grid step (3-4 chamfer, scaled to cells).
+const CHAMFER: (f64, f64) = (1.0, 4.0 / 3.0);
+/// Forward/backward chamfer sweeps at most (one pair is exact for convex objects; bends
+/// need a few more, and a bound keeps the cost linear).
+const CHAMFER_SWEEPS: usize = 4;
+
+/// Per cell, the distance (cells) to the nearest border cell of its own object, measured
+/// inside the object (chamfer sweeps that never cross to another label); 0 for background.
+pub(crate) fn contact_distance(labels: &Labels, bw: usize, bh: usize) -> Vec<f64> {
+    let l = &labels.labels;
+    let mut d = vec![f64::INFINITY; bw * bh];
+    for j in 0..bh {
+        for i in 0..bw {
+            let k = j * bw + i;
+            if l[k] == 0 || i == 0 || j == 0 || i + 1 == bw || j + 1 == bh {
+                d[k] = 0.0;
+            }
+        }
+    }
+    let fwd: [(i64, i64, f64); 4] = [
+        (-1, 0, CHAMFER.0),
+        (-1, -1, CHAMFER.1),
+        (0, -1, CHAMFER.0),
+        (1, -1, CHAMFER.1),
+    ];
+    let relax = |d: &mut Vec<f64>, i: usize, j: usize, sign: i64| -> bool {
+        let k = j * bw + i;
+        let mut best = d[k];
+        for &(di, dj, w) in &fwd {
+            let (ni, nj) = (i as i64 + sign * di, j as i64 + sign * dj);
+            if ni < 0 || nj < 0 || ni as usize >= bw || nj as usize >= bh {
+                continue;
+            }
+            let q = nj as usize * bw + ni as usize;
+            if l[q] == l[k] {
+                best = best.min(d[q] + w);
+            }
+        }
+        let changed = best < d[k];
+        d[k] = best;
+        changed
+    };
+    for _ in 0..CHAMFER_SWEEPS {
+        let mut changed = false;
+        for j in 0..bh {
+            for i in 0..bw {
+                changed |= relax(&mut d, i, j, 1);
+            }
+        }
+        for j in (0..bh).rev() {
+            for i in (0..bw).rev() {
+                changed |= relax(&mut d, i, j, -1);
+            }
+        }
+        if !changed {
+            break;
+        }
+    }
+    // Cells no sweep reached (an object without border contact) keep no distance.
+    for v in &mut d {
+        if !v.is_finite() {
+            *v = 0.0;
+        }
+    }
+    d
 }

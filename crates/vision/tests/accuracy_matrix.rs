@@ -82,22 +82,23 @@ fn run(family: Family, seeds: u64) -> Stats {
     st
 }
 
-/// Cones, flat ends, torch wires and needles: accurate, sigma covers the error, no silent
-/// wrong tip. No silent tip is left; ignored because too many renders are refused (tools
-/// wider than the view, torch wires); run with `--ignored` to print the table.
+/// Most renders of a family that may be refused or flagged (sigma above
+/// [`ACCEPT_SIGMA_PX`]), of 27: a wire leaving the view apart from its nozzle (two objects),
+/// needle ends cut by the border under 3 px blur, chisels whose short edge is blurred.
+const MAX_NOT_ACCEPTED: usize = 4;
+
+/// Every family: accurate, the reported sigma covers the true error as a 95 % bound in at
+/// least 90 % of the accepted renders, no silent wrong tip, few refusals.
 #[test]
-#[ignore = "issue 14: no silent tip left; fails on refusals: 4 cones wider than the view (bound <= 3), torch 5"]
-fn families_cone_flat_torch_needle() {
-    let all: Vec<(Family, Stats)> = [Family::Cone, Family::Flat, Family::Torch, Family::Needle]
-        .into_iter()
-        .map(|f| (f, run(f, 3)))
-        .collect();
+fn families_accuracy_and_sigma() {
+    let all: Vec<(Family, Stats)> = Family::ALL.into_iter().map(|f| (f, run(f, 3))).collect();
     for (f, st) in all {
         assert!(st.silent.is_empty(), "{:?}: {:#?}", f, st.silent);
         assert!(
-            st.failed.len() + st.flagged <= 3,
-            "{:?}: {:#?}",
+            st.failed.len() + st.flagged <= MAX_NOT_ACCEPTED,
+            "{:?}: flagged {}, failed {:#?}",
             f,
+            st.flagged,
             st.failed
         );
         assert!(
@@ -116,19 +117,8 @@ fn families_cone_flat_torch_needle() {
     }
 }
 
-/// Chisels and balls: known gaps (tools wider than the view, balls on a stem whose axis the
-/// coarse midline gets wrong); printed, not asserted until fixed.
-#[test]
-#[ignore = "issue 14: passes (no silent tip); chisels: 11 refused, balls: 22 of 27 flagged by sigma"]
-fn families_chisel_ball() {
-    for f in [Family::Chisel, Family::Ball] {
-        let st = run(f, 3);
-        assert!(st.silent.is_empty(), "{:?}: {:#?}", f, st.silent);
-    }
-}
-
-/// Apex bias of a cone over the blur levels: the mean error stays <= 0.05 px (over the
-/// detected images; some directions of this wide 15 deg cone are still refused, printed).
+/// Apex bias of a cone over the blur levels: the mean error stays <= 0.05 px, and every
+/// direction of this sharp 15 deg cone is detected.
 #[test]
 fn cone_apex_bias_across_blur() {
     for blur in [0.5, 1.0, 2.0, 3.0] {
@@ -152,13 +142,7 @@ fn cone_apex_bias_across_blur() {
             let t = render_scene(800, 600, Some(&spec), &[], &p);
             let d = match detect(&t.image) {
                 Ok(d) => d,
-                Err(e) => {
-                    println!(
-                        "blur {blur} direction {}: not detected: {e:?}",
-                        spec.direction_deg
-                    );
-                    continue;
-                }
+                Err(e) => panic!("blur {blur} direction {}: {e:?}", spec.direction_deg),
             };
             // Bias along the tool axis (inside the apex is negative).
             let a = spec.direction_deg.to_radians();
