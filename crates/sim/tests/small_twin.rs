@@ -56,7 +56,7 @@ pub const EXPECTED_TCP_BITS: [u64; 3] = [
 ];
 
 /// [`fingerprint`] of the native run (re-record together with [`EXPECTED_TCP_BITS`]).
-pub const EXPECTED_FINGERPRINT: u64 = 0x316a_3358_e373_8f22;
+pub const EXPECTED_FINGERPRINT: u64 = 0x1799_c236_b6db_eb1c;
 
 #[cfg_attr(not(target_arch = "wasm32"), test)]
 #[allow(dead_code)]

@@ -16,6 +16,9 @@ use tcpcal_vision::{TIP_95_FACTOR, detect};
 const SIZE: (usize, usize) = (1600, 1200);
 /// Timed rounds per image.
 const ROUNDS: usize = 3;
+/// A detection whose 95 % radius (2.45 sigma) exceeds this is flagged: a consumer rejects
+/// it, so it counts apart from the accuracy figures, px.
+const ACCEPT_95_PX: f64 = 1.0;
 
 fn main() {
     let args: Vec<String> = std::env::args().collect();
@@ -29,9 +32,12 @@ fn main() {
         std::process::exit(2);
     }
     let mut truth = String::from("[\n");
-    println!("family   n  ours_mean_px ours_max_px ours_ms  in_2.45sigma failures");
+    println!(
+        "family   n  ours_mean_px ours_max_px ours_ms  in_2.45sigma failures flagged (accepted: 95 % radius <= {ACCEPT_95_PX} px)"
+    );
     for f in Family::ALL {
-        let (mut sum, mut max, mut ms, mut ok, mut cover, mut fail) = (0.0, 0.0f64, 0.0, 0, 0, 0);
+        let (mut sum, mut max, mut ms, mut ok, mut cover, mut fail, mut flagged) =
+            (0.0, 0.0f64, 0.0, 0, 0, 0, 0);
         for k in 0..per {
             let c = family_case(f, SIZE.0, SIZE.1, 9000 + k, None);
             let name = format!("{}_{k:03}.pgm", f.name());
@@ -57,6 +63,13 @@ fn main() {
             match r {
                 Ok(d) => {
                     let e = ((d.u - c.test.tip.0).powi(2) + (d.v - c.test.tip.1).powi(2)).sqrt();
+                    if e > 0.5 {
+                        eprintln!("{name}: error {e:.3} px, sigma {:.3} px", d.sigma_px);
+                    }
+                    if TIP_95_FACTOR * d.sigma_px > ACCEPT_95_PX {
+                        flagged += 1;
+                        continue;
+                    }
                     sum += e;
                     max = max.max(e);
                     ok += 1;
@@ -68,7 +81,7 @@ fn main() {
             }
         }
         println!(
-            "{:8} {per:2} {:12.4} {:11.4} {:7.2} {:6}/{:<5} {fail}",
+            "{:8} {per:2} {:12.4} {:11.4} {:7.2} {:6}/{:<5} {fail:8} {flagged}",
             f.name(),
             sum / f64::from(ok.max(1)),
             max,

@@ -73,6 +73,10 @@ const SQRT_2PI: f64 = 2.506_628_274_631_000_7;
 const MIN_LEVEL_SAMPLES: usize = 16;
 /// If the refined axis turns by more than this from the coarse one, the outline is sampled again, deg.
 const RESAMPLE_ANGLE_DEG: f64 = 2.0;
+/// A border contact longer than this share of the shorter image side, with the tool
+/// reaching (from the contact's centre) less far than that contact is long, is a tool
+/// wider than the view.
+const WIDE_CONTACT_SHARE: f64 = 0.6;
 /// The detected tool tip.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Detection {
@@ -186,7 +190,57 @@ pub(crate) struct EdgePoint {
     pub(crate) normal: (f64, f64),
 }
 
-fn run(img: &GrayImage, mut dbg: Option<&mut DebugImages>) -> Result<Detection, VisionError> {
+/// How the first tip estimate is found among the tool's coarse cells.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum FirstTip {
+    /// Farthest from the centre of the border contact (thesis 3.3.3).
+    FromContactCentre,
+    /// Farthest from the border contact measured inside the object (for tools wider than
+    /// the view, whose contact centre says little).
+    InsideFromContact,
+}
+
+/// Largest distance between the tips of the two first-tip strategies before a wide tool's
+/// detection counts as ambiguous, px (its sigma becomes at least that distance).
+const STRATEGY_AGREE_PX: f64 = 1.0;
+
+fn run(img: &GrayImage, dbg: Option<&mut DebugImages>) -> Result<Detection, VisionError> {
+    let (first, wide) = run_with(img, dbg, FirstTip::FromContactCentre);
+    if !wide {
+        return first;
+    }
+    // A tool wider than the view: the two ways of finding the end must agree.
+    let (second, _) = run_with(img, None, FirstTip::InsideFromContact);
+    match (first, second) {
+        (Ok(a), Ok(b)) => {
+            let d = ((a.u - b.u).powi(2) + (a.v - b.v).powi(2)).sqrt();
+            let mut best = if a.sigma_px <= b.sigma_px { a } else { b };
+            if d > STRATEGY_AGREE_PX {
+                best.sigma_px = best.sigma_px.max(d);
+            }
+            Ok(best)
+        }
+        (Ok(a), Err(_)) | (Err(_), Ok(a)) => Ok(a),
+        (Err(e), Err(_)) => Err(e),
+    }
+}
+
+fn run_with(
+    img: &GrayImage,
+    dbg: Option<&mut DebugImages>,
+    first_tip: FirstTip,
+) -> (Result<Detection, VisionError>, bool) {
+    let mut wide = false;
+    let r = run_once(img, dbg, first_tip, &mut wide);
+    (r, wide)
+}
+
+fn run_once(
+    img: &GrayImage,
+    mut dbg: Option<&mut DebugImages>,
+    first_tip: FirstTip,
+    wide_out: &mut bool,
+) -> Result<Detection, VisionError> {
     let (w, h) = (img.width(), img.height());
     if w < MIN_IMAGE_SIDE || h < MIN_IMAGE_SIDE {
         return Err(VisionError::ImageTooSmall {
@@ -225,9 +279,17 @@ fn run(img: &GrayImage, mut dbg: Option<&mut DebugImages>) -> Result<Detection, 
     let id = cand.id;
     let bin = b as f64;
     let (fi, fj) = cand.far;
-    if fi == 0 || fj == 0 || fi + 1 == grid.bw || fj + 1 == grid.bh {
+    // Every cell of the object on the border: nothing of it is inside the view.
+    if cand.reach <= 0.0 {
         return Err(VisionError::TipOutsideImage);
     }
+    // A tool whose border contact spans most of the view: unless both sides of its end are
+    // fitted (flanks of a cone or chisel, a rod's sides), neither the end's middle nor its
+    // direction can be told from the silhouette (issue 14: refused, not guessed; checked
+    // after the fit).
+    let wide = cand.contact_cells as f64 * bin > WIDE_CONTACT_SHARE * w.min(h) as f64
+        && cand.reach < cand.contact_cells as f64;
+    *wide_out = wide;
     let cells: Vec<(usize, usize)> = (0..grid.bw * grid.bh)
         .filter(|&k| labels.labels[k] == id)
         .map(|k| (k % grid.bw, k / grid.bw))
@@ -263,11 +325,33 @@ fn run(img: &GrayImage, mut dbg: Option<&mut DebugImages>) -> Result<Detection, 
     // width profile near the tip (bins cut by the image border left out), twice.
     // Thesis 3.3.3: the mean of the cells nearly as far as the farthest one (both corners
     // of a flat end, the cap of a ball), so the first axis points at the end's centre.
-    let far_cut = FAR_SHARE * cand.reach;
-    let dist = crate::select::contact_distance(&labels, grid.bw, grid.bh);
+    let inside = match first_tip {
+        FirstTip::FromContactCentre => None,
+        FirstTip::InsideFromContact => {
+            Some(crate::select::contact_distance(&labels, grid.bw, grid.bh))
+        }
+    };
+    let far_of = |i: usize, j: usize| -> f64 {
+        match &inside {
+            Some(dist) => dist[j * grid.bw + i],
+            None => {
+                let (x, y) = (
+                    i as f64 + 0.5 - cand.contact.0,
+                    j as f64 + 0.5 - cand.contact.1,
+                );
+                (x * x + y * y).sqrt()
+            }
+        }
+    };
+    let reach = cells
+        .iter()
+        .filter(|&&c| !at_border(c))
+        .map(|&(i, j)| far_of(i, j))
+        .fold(0.0, f64::max);
+    let far_cut = FAR_SHARE * reach;
     let (mut sx, mut sy, mut nf) = (0.0, 0.0, 0.0);
     for &(i, j) in &cells {
-        if dist[j * grid.bw + i] >= far_cut {
+        if !at_border((i, j)) && far_of(i, j) >= far_cut {
             let c = grid.cell_center(i, j);
             sx += c.0;
             sy += c.1;
@@ -367,17 +451,34 @@ fn run(img: &GrayImage, mut dbg: Option<&mut DebugImages>) -> Result<Detection, 
     if let Some(d) = dbg {
         d.tip_kind = Some(refined.kind);
     }
+    if wide && !refined.sides {
+        return Err(VisionError::TipNotMeasurable {
+            reason: "the tool is wider than most of the view",
+        });
+    }
     let (u, v) = refined.tip;
     // A fine tip far from the coarse silhouette's end means a wrong model or segment: its
     // sigma is at least that distance, so no consumer takes it for an accurate tip.
     let gap_tol = COARSE_GAP_BLOCKS * bin + COARSE_GAP_SIGMAS * sigma;
     let gap = gap_to_tool(&grid, &labels.labels, id, (u, v), gap_tol)
         .unwrap_or_else(|| ((u - coarse_tip.0).powi(2) + (v - coarse_tip.1).powi(2)).sqrt());
-    let sigma_px = if gap > gap_tol {
+    let mut sigma_px = if gap > gap_tol {
         refined.sigma_px.max(gap)
     } else {
         refined.sigma_px
     };
+    // The tip is the tool's end along its own direction: tool cells well beyond it mean the
+    // fit measured some other corner of the silhouette; that distance becomes its sigma.
+    let beyond = cells
+        .iter()
+        .map(|&(i, j)| {
+            let c = grid.cell_center(i, j);
+            (c.0 - u) * refined.dir.0 + (c.1 - v) * refined.dir.1
+        })
+        .fold(f64::MIN, f64::max);
+    if beyond > gap_tol {
+        sigma_px = sigma_px.max(beyond);
+    }
     let keep_off = CORNER_SIGMAS * sigma + CORNER_PAD_PX;
     if !(u.is_finite() && v.is_finite()) {
         return Err(VisionError::TipNotMeasurable {

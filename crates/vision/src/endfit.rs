@@ -86,6 +86,9 @@ pub(crate) struct Refined {
     pub(crate) sigma_px: f64,
     /// Fit quality in [0, 1] (see `Detection::confidence`).
     pub(crate) confidence: f64,
+    /// Whether both sides (flanks or shank sides) were fitted: without them the end's
+    /// middle comes from the outline's extent alone.
+    pub(crate) sides: bool,
 }
 
 /// A point in the tip frame with its outward normal.
@@ -584,5 +587,6 @@ pub(crate) fn refine(pts: &[EdgePoint], frame: &Frame, sigma: f64) -> Result<Ref
             f64::MAX
         },
         confidence,
+        sides: axis.is_some(),
     })
 }

@@ -25,9 +25,9 @@ pub(crate) struct Candidate {
     pub(crate) contact: (f64, f64),
     /// Number of border cells.
     pub(crate) contact_cells: usize,
-    /// Its cell farthest from its border contact (inside the object), grid cells.
+    /// Its cell farthest from `contact` and not on the image border, grid cells.
     pub(crate) far: (usize, usize),
-    /// Distance of `far` from the border contact inside the object, cells.
+    /// Distance from `contact` to `far`, cells.
     pub(crate) reach: f64,
     /// Largest distance of a cell from the image border, cells.
     pub(crate) depth: f64,
@@ -121,9 +121,9 @@ pub(crate) fn pick_tool(
             (sum[x].0 / c, sum[x].1 / c)
         })
         .collect();
-    // Farthest cell from the object's border contact, measured inside the object: a cone
-    // wider than the view still has its apex farthest from where it touches the border.
-    let dist = contact_distance(labels, bw, bh);
+    // Farthest cell from the contact centroid, per entering object (one pass); cells on the
+    // image border are the contact itself, never the tip (a cone wider than the view has its
+    // contact's far ends on the border, its apex inside).
     let mut far = vec![((0usize, 0usize), -1.0f64); n];
     let mut depth = vec![0usize; n];
     for j in 0..bh {
@@ -136,10 +136,15 @@ pub(crate) fn pick_tool(
             if runs[x] != 1 {
                 continue;
             }
-            depth[x] = depth[x].max(i.min(j).min(bw - 1 - i).min(bh - 1 - j));
-            let d = dist[j * bw + i];
-            if d > far[x].1 {
-                far[x] = ((i, j), d);
+            let edge = i.min(j).min(bw - 1 - i).min(bh - 1 - j);
+            depth[x] = depth[x].max(edge);
+            if edge == 0 {
+                continue;
+            }
+            let (dx, dy) = (i as f64 + 0.5 - contact[x].0, j as f64 + 0.5 - contact[x].1);
+            let d2 = dx * dx + dy * dy;
+            if d2 > far[x].1 {
+                far[x] = ((i, j), d2);
             }
         }
     }
@@ -148,7 +153,7 @@ pub(crate) fn pick_tool(
         contact: contact[x],
         contact_cells: cells[x],
         far: far[x].0,
-        reach: far[x].1.max(0.0),
+        reach: far[x].1.max(0.0).sqrt(),
         depth: depth[x] as f64,
     };
     let all: Vec<Candidate> = entering.iter().map(|&x| cand(x)).collect();
