@@ -20,6 +20,7 @@ use crate::error::VisionError;
 use crate::grid::Grid;
 use crate::histogram::{Threshold, histogram_sampled, valley_threshold};
 use crate::mask::Mask;
+use crate::profile::Profile;
 use crate::select::pick_tool;
 use crate::{GrayImage, filters};
 
@@ -36,28 +37,11 @@ const MAX_BLOCK: usize = 4;
 const MIN_OBJECT_AREA_PX: usize = 150;
 /// Largest blur the refinement margins are sized for, pixels.
 pub(crate) const MAX_BLUR_SIGMA_PX: f64 = 3.0;
-/// The fit window reaches at least this far behind the tip, px.
-const MIN_WINDOW_BACK_PX: f64 = 24.0;
-/// ... and at most this far, px: longer flanks add little and cost time.
-const MAX_WINDOW_BACK_PX: f64 = 480.0;
-/// The coarse width profile is kept this far behind the tip, px.
-const MAX_PROFILE_PX: f64 = 1200.0;
-/// The coarse midline (axis) uses this much of the profile behind the tip, px.
-const MIDLINE_MAX_PX: f64 = 600.0;
-/// A step in width (nozzle front, needle body) is a widening over this many bins ...
-const STEP_BINS: usize = 2;
-/// ... by more than this many blocks ...
-const STEP_MIN_BLOCKS: f64 = 6.0;
-/// ... and more than this share of the width before it (a 45 deg cone widens by 2 px/px).
-const STEP_MIN_RATIO: f64 = 1.0;
 /// The window extends this many (largest) blur sigmas beyond the outline.
 const WINDOW_PAD_SIGMAS: f64 = 4.0;
 /// Cells at least this share of the farthest cell's distance from the contact make the
 /// first tip estimate.
 const FAR_SHARE: f64 = 0.92;
-/// Before a step in width the outline runs parallel: within this many blocks over the
-/// [`STEP_BINS`] before it.
-const PARALLEL_BLOCKS: f64 = 2.0;
 /// The fine tip may lie this many blocks (plus [`COARSE_GAP_SIGMAS`] blur sigmas) from the
 /// coarse one: a cell is dark from half coverage on, and blur rounds a sharp apex off.
 const COARSE_GAP_BLOCKS: f64 = 4.0;
@@ -562,122 +546,6 @@ impl Owner<'_> {
     }
 }
 
-/// The coarse silhouette's extent across the axis per bin behind the tip.
-#[derive(Debug, Clone, Default)]
-struct Profile {
-    lo: Vec<f64>,
-    hi: Vec<f64>,
-    /// Whether the bin's extreme cells lie on the image border (cut by it).
-    cut: Vec<bool>,
-}
-
-impl Profile {
-    fn of(
-        grid: &Grid,
-        cells: &[(usize, usize)],
-        frame: &Frame,
-        bin: f64,
-        at_border: &dyn Fn((usize, usize)) -> bool,
-    ) -> Self {
-        let nbins = ((MAX_PROFILE_PX / bin) as usize).max(4);
-        let mut p = Profile {
-            lo: vec![f64::MAX; nbins],
-            hi: vec![f64::MIN; nbins],
-            cut: vec![false; nbins],
-        };
-        let mut lo_b = vec![false; nbins];
-        let mut hi_b = vec![false; nbins];
-        for &c in cells {
-            let q = frame.local(grid.cell_center(c.0, c.1));
-            let s = -q.0;
-            if s < -bin {
-                continue;
-            }
-            let k = ((s.max(0.0)) / bin) as usize;
-            if k >= nbins {
-                continue;
-            }
-            let edge = at_border(c);
-            if q.1 < p.lo[k] {
-                p.lo[k] = q.1;
-                lo_b[k] = edge;
-            }
-            if q.1 > p.hi[k] {
-                p.hi[k] = q.1;
-                hi_b[k] = edge;
-            }
-        }
-        for k in 0..nbins {
-            p.cut[k] = lo_b[k] || hi_b[k] || p.hi[k] < p.lo[k];
-        }
-        p
-    }
-
-    /// Bins in view and not cut by the border, from the tip back (stops at the first cut).
-    fn clean(&self) -> usize {
-        self.cut.iter().position(|&c| c).unwrap_or(self.cut.len())
-    }
-
-    /// Least-squares line `t = a + c * (-s)` through the bins' midpoints: offset and slope.
-    fn midline(&self, bin: f64) -> Option<(f64, f64)> {
-        let n = self.clean().min((MIDLINE_MAX_PX / bin) as usize);
-        if n < 3 {
-            return None;
-        }
-        let (mut sx, mut sy, mut sxx, mut sxy) = (0.0, 0.0, 0.0, 0.0);
-        for k in 0..n {
-            let x = -(k as f64 + 0.5) * bin;
-            let y = 0.5 * (self.lo[k] + self.hi[k]);
-            sx += x;
-            sy += y;
-            sxx += x * x;
-            sxy += x * y;
-        }
-        let m = n as f64;
-        let det = m * sxx - sx * sx;
-        if det.abs() < 1e-9 {
-            return None;
-        }
-        let c = (m * sxy - sx * sy) / det;
-        let a = (sy - c * sx) / m;
-        Some((a, c))
-    }
-
-    fn width(&self, k: usize, bin: f64) -> f64 {
-        if self.hi[k] >= self.lo[k] {
-            self.hi[k] - self.lo[k] + bin
-        } else {
-            0.0
-        }
-    }
-
-    /// How far behind the tip the fit window reaches, px: to a step in width or the border.
-    fn window_back(&self, bin: f64) -> f64 {
-        let n = self.clean().max(1);
-        let cap = ((MAX_WINDOW_BACK_PX / bin) as usize).min(n);
-        let mut end = cap;
-        for k in 2 * STEP_BINS..cap {
-            let (w0, w1) = (self.width(k - STEP_BINS, bin), self.width(k, bin));
-            let wp = self.width(k - 2 * STEP_BINS, bin);
-            if w1 - w0 > (STEP_MIN_BLOCKS * bin).max(STEP_MIN_RATIO * w0)
-                && (w0 - wp).abs() <= PARALLEL_BLOCKS * bin
-            {
-                end = k.saturating_sub(STEP_BINS);
-                break;
-            }
-        }
-        let back = end as f64 * bin;
-        back.max(MIN_WINDOW_BACK_PX).min(n as f64 * bin + bin)
-    }
-
-    fn max_half_width(&self, back: f64, bin: f64) -> f64 {
-        let k1 = ((back / bin) as usize + 1).min(self.lo.len());
-        (0..k1)
-            .filter(|&k| self.hi[k] >= self.lo[k])
-            .map(|k| self.lo[k].abs().max(self.hi[k].abs()) + bin)
-            .fold(bin, f64::max)
-    }
-}
 /// Mean gray levels of the dark and bright modes (within +-8 levels of each peak).
 fn refined_levels(hist: &[u32; 256], thr: &Threshold) -> (f64, f64) {
     let mean_around = |p: u8| {

@@ -34,6 +34,7 @@ pub mod histogram;
 pub mod hough;
 pub mod keypoint;
 pub mod mask;
+mod profile;
 mod select;
 pub mod thinning;
 
