@@ -75,10 +75,13 @@ def main():
         else:
             f["err"].append(float(np.hypot(tip[0] - rec["u"], tip[1] - rec["v"])))
     print(f"opencv {cv2.__version__}, threads {cv2.getNumThreads()}")
-    print("family   n  cv_mean_px  cv_max_px  cv_ms  failures")
+    print("family   n  cv_mean_px  cv_median_px  cv_max_px  within_1px  cv_ms  failures")
     for name, f in fams.items():
         e = f["err"] or [float("nan")]
-        print(f"{name:8} {len(f['ms']):2} {np.mean(e):10.4f} {np.max(e):10.4f} {np.mean(f['ms']):6.2f}  {f['fail']}")
+        near = sum(1 for x in f["err"] if x <= 1.0)
+        print(f"{name:8} {len(f['ms']):2} {np.mean(e):10.4f} {np.median(e):12.4f} {np.max(e):10.4f} {near:6}/{len(f['ms']):<4} {np.mean(f['ms']):6.2f}  {f['fail']}")
+    all_ms = [m for f in fams.values() for m in f["ms"]]
+    print(f"opencv flank fit: {np.mean(all_ms):.2f} ms/image ({len(all_ms)} images)")
     return 0
 
 

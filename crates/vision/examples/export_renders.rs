@@ -35,6 +35,7 @@ fn main() {
     println!(
         "family   n  ours_mean_px ours_max_px ours_ms  in_2.45sigma failures flagged (accepted: 95 % radius <= {ACCEPT_95_PX} px)"
     );
+    let (mut all_ms, mut all_n) = (0.0, 0usize);
     for f in Family::ALL {
         let (mut sum, mut max, mut ms, mut ok, mut cover, mut fail, mut flagged) =
             (0.0, 0.0f64, 0.0, 0, 0, 0, 0);
@@ -59,7 +60,10 @@ fn main() {
             for _ in 1..ROUNDS {
                 r = detect(std::hint::black_box(&c.test.image));
             }
-            ms += t0.elapsed().as_secs_f64() * 1000.0 / ROUNDS as f64;
+            let took = t0.elapsed().as_secs_f64() * 1000.0 / ROUNDS as f64;
+            ms += took;
+            all_ms += took;
+            all_n += 1;
             match r {
                 Ok(d) => {
                     let e = ((d.u - c.test.tip.0).powi(2) + (d.v - c.test.tip.1).powi(2)).sqrt();
@@ -90,6 +94,10 @@ fn main() {
             ok
         );
     }
+    println!(
+        "ours families: {:.2} ms/image ({all_n} images)",
+        all_ms / all_n.max(1) as f64
+    );
     if truth.ends_with(",\n") {
         truth.truncate(truth.len() - 2);
         truth.push('\n');

@@ -188,13 +188,14 @@ enum FirstTip {
 /// detection counts as ambiguous, px (its sigma becomes at least that distance).
 const STRATEGY_AGREE_PX: f64 = 1.0;
 
-fn run(img: &GrayImage, dbg: Option<&mut DebugImages>) -> Result<Detection, VisionError> {
-    let (first, wide) = run_with(img, dbg, FirstTip::FromContactCentre);
-    if !wide {
+fn run(img: &GrayImage, mut dbg: Option<&mut DebugImages>) -> Result<Detection, VisionError> {
+    let prep = prepare(img, dbg.as_deref_mut())?;
+    let first = finish(img, &prep, dbg, FirstTip::FromContactCentre);
+    if !prep.wide {
         return first;
     }
     // A tool wider than the view: the two ways of finding the end must agree.
-    let (second, _) = run_with(img, None, FirstTip::InsideFromContact);
+    let second = finish(img, &prep, None, FirstTip::InsideFromContact);
     match (first, second) {
         (Ok(a), Ok(b)) => {
             let d = ((a.u - b.u).powi(2) + (a.v - b.v).powi(2)).sqrt();
@@ -209,22 +210,21 @@ fn run(img: &GrayImage, dbg: Option<&mut DebugImages>) -> Result<Detection, Visi
     }
 }
 
-fn run_with(
-    img: &GrayImage,
-    dbg: Option<&mut DebugImages>,
-    first_tip: FirstTip,
-) -> (Result<Detection, VisionError>, bool) {
-    let mut wide = false;
-    let r = run_once(img, dbg, first_tip, &mut wide);
-    (r, wide)
+/// What the linear passes over the image found: levels, the coarse grid, its labels and
+/// the tool among them.
+struct Prepared {
+    dark: f64,
+    bright: f64,
+    grid: Grid,
+    labels: crate::components::Labels,
+    cand: crate::select::Candidate,
+    wide: bool,
+    cells: Vec<(usize, usize)>,
+    /// Coarse cells near a change of class (where the outline can be).
+    band: Vec<bool>,
 }
 
-fn run_once(
-    img: &GrayImage,
-    mut dbg: Option<&mut DebugImages>,
-    first_tip: FirstTip,
-    wide_out: &mut bool,
-) -> Result<Detection, VisionError> {
+fn prepare(img: &GrayImage, mut dbg: Option<&mut DebugImages>) -> Result<Prepared, VisionError> {
     let (w, h) = (img.width(), img.height());
     if w < MIN_IMAGE_SIDE || h < MIN_IMAGE_SIDE {
         return Err(VisionError::ImageTooSmall {
@@ -251,7 +251,7 @@ fn run_once(
     // Coarse grid: dark-pixel counts per block (one pass over the image).
     let b = (w.min(h) / COARSE_TARGET_CELLS).clamp(1, MAX_BLOCK);
     let grid = Grid::new(img, b, thr.level);
-    if let Some(d) = dbg.as_deref_mut() {
+    if let Some(d) = dbg {
         d.block = b;
     }
 
@@ -262,7 +262,6 @@ fn run_once(
     let cand = pick_tool(&labels, grid.bw, grid.bh, min_cells)?;
     let id = cand.id;
     let bin = b as f64;
-    let (fi, fj) = cand.far;
     // Every cell of the object on the border: nothing of it is inside the view.
     if cand.reach <= 0.0 {
         return Err(VisionError::TipOutsideImage);
@@ -273,11 +272,46 @@ fn run_once(
     // after the fit).
     let wide = cand.contact_cells as f64 * bin > WIDE_CONTACT_SHARE * w.min(h) as f64
         && cand.reach < cand.contact_cells as f64;
-    *wide_out = wide;
     let cells: Vec<(usize, usize)> = (0..grid.bw * grid.bh)
         .filter(|&k| labels.labels[k] == id)
         .map(|k| (k % grid.bw, k / grid.bw))
         .collect();
+    let band = grid.edge_band(((3.0 * MAX_BLUR_SIGMA_PX) / bin).ceil() as usize);
+    Ok(Prepared {
+        dark,
+        bright,
+        grid,
+        labels,
+        cand,
+        wide,
+        cells,
+        band,
+    })
+}
+
+/// The fine tip from the prepared coarse silhouette, starting from `first_tip`.
+fn finish(
+    img: &GrayImage,
+    prep: &Prepared,
+    mut dbg: Option<&mut DebugImages>,
+    first_tip: FirstTip,
+) -> Result<Detection, VisionError> {
+    let (w, h) = (img.width(), img.height());
+    let Prepared {
+        dark,
+        bright,
+        grid,
+        labels,
+        cand,
+        wide,
+        cells,
+        band,
+    } = prep;
+    let (dark, bright, wide) = (*dark, *bright, *wide);
+    let id = cand.id;
+    let b = grid.b;
+    let bin = b as f64;
+    let (fi, fj) = cand.far;
     if let Some(d) = dbg.as_deref_mut() {
         // Thesis 3.2.7-3.2.8 for display only: the skeleton of the coarse silhouette.
         let (cx0, cy0, cx1, cy1) = cells
@@ -312,7 +346,7 @@ fn run_once(
     let inside = match first_tip {
         FirstTip::FromContactCentre => None,
         FirstTip::InsideFromContact => {
-            Some(crate::select::contact_distance(&labels, grid.bw, grid.bh))
+            Some(crate::select::contact_distance(labels, grid.bw, grid.bh))
         }
     };
     let far_of = |i: usize, j: usize| -> f64 {
@@ -334,7 +368,7 @@ fn run_once(
         .fold(0.0, f64::max);
     let far_cut = FAR_SHARE * reach;
     let (mut sx, mut sy, mut nf) = (0.0, 0.0, 0.0);
-    for &(i, j) in &cells {
+    for &(i, j) in cells.iter() {
         if !at_border((i, j)) && far_of(i, j) >= far_cut {
             let c = grid.cell_center(i, j);
             sx += c.0;
@@ -356,7 +390,7 @@ fn run_once(
     };
     let mut profile;
     for _ in 0..3 {
-        profile = Profile::of(&grid, &cells, &frame, bin, &at_border);
+        profile = Profile::of(grid, cells, &frame, bin, &at_border);
         let Some((a, c)) = profile.midline(bin) else {
             break;
         };
@@ -374,7 +408,7 @@ fn run_once(
         .map(|&(i, j)| frame.local(grid.cell_center(i, j)).0)
         .fold(f64::MIN, f64::max);
     frame.o = frame.image((s_max + 0.5 * bin, 0.0));
-    profile = Profile::of(&grid, &cells, &frame, bin, &at_border);
+    profile = Profile::of(grid, cells, &frame, bin, &at_border);
     if let Some(d) = dbg.as_deref_mut() {
         d.coarse_tip = Some(frame.o);
     }
@@ -386,26 +420,24 @@ fn run_once(
     let margin = WINDOW_PAD_SIGMAS * MAX_BLUR_SIGMA_PX + 2.0 * bin;
 
     // Local levels near the tip set the iso-level (half way between tool and background).
-    let reach = ((3.0 * MAX_BLUR_SIGMA_PX) / bin).ceil() as usize;
-    let band = grid.edge_band(reach);
     // Levels from near the tip only, so an uneven backlight does not shift the iso-level.
     let level_back = back.min(LEVEL_BACK_PX);
     let level_half = profile.max_half_width(level_back, bin) + margin;
-    let (dark, bright) = local_levels(img, &grid, &frame, (-level_back, margin), level_half, &band)
-        .or_else(|| local_levels(img, &grid, &frame, (-back, margin), half_t, &band))
+    let (dark, bright) = local_levels(img, grid, &frame, (-level_back, margin), level_half, band)
+        .or_else(|| local_levels(img, grid, &frame, (-back, margin), half_t, band))
         .unwrap_or((dark, bright));
     let mid = 0.5 * (dark + bright);
     let contrast = bright - dark;
     let owner = Owner {
         labels: &labels.labels,
-        grid: &grid,
+        grid,
         id,
     };
 
     let coarse_tip = frame.o;
     let mut refined = None;
     for pass in 0..2 {
-        let pts = outline_points(img, &frame, (-back, margin), half_t, mid, &band, &owner);
+        let pts = outline_points(img, &frame, (-back, margin), half_t, mid, band, &owner);
         if let Some(d) = dbg.as_deref_mut() {
             d.edge_points = pts.iter().map(|e| e.p).collect();
         }
@@ -444,7 +476,7 @@ fn run_once(
     // A fine tip far from the coarse silhouette's end means a wrong model or segment: its
     // sigma is at least that distance, so no consumer takes it for an accurate tip.
     let gap_tol = COARSE_GAP_BLOCKS * bin + COARSE_GAP_SIGMAS * sigma;
-    let gap = gap_to_tool(&grid, &labels.labels, id, (u, v), gap_tol)
+    let gap = gap_to_tool(grid, &labels.labels, id, (u, v), gap_tol)
         .unwrap_or_else(|| ((u - coarse_tip.0).powi(2) + (v - coarse_tip.1).powi(2)).sqrt());
     let mut sigma_px = if gap > gap_tol {
         refined.sigma_px.max(gap)

@@ -90,15 +90,21 @@ impl Grid {
     /// outline can be. Linear time (separable running maximum).
     pub(crate) fn edge_band(&self, reach: usize) -> Vec<bool> {
         let (bw, bh) = (self.bw, self.bh);
+        let mut cls = Vec::with_capacity(bw * bh);
+        for j in 0..bh {
+            for i in 0..bw {
+                cls.push(self.class(i, j));
+            }
+        }
         let mut change = vec![false; bw * bh];
         for j in 0..bh {
             for i in 0..bw {
-                let own = self.class(i, j);
+                let own = cls[j * bw + i];
                 let mut c = own == 1;
                 for (di, dj) in [(1i64, 0i64), (0, 1), (1, 1), (1, -1)] {
                     let (ni, nj) = (i as i64 + di, j as i64 + dj);
                     if ni >= 0 && nj >= 0 && (ni as usize) < bw && (nj as usize) < bh {
-                        let other = self.class(ni as usize, nj as usize);
+                        let other = cls[nj as usize * bw + ni as usize];
                         if other != own {
                             c = true;
                             change[nj as usize * bw + ni as usize] = true;

@@ -13,6 +13,8 @@ use crate::install::{self, CHROMEDRIVER, run_cmd};
 /// Number of rendered images natively (override with TCPCAL_BENCH_IMAGES); the wasm bench
 /// uses the first 6 of the same seeds.
 const DEFAULT_IMAGES: u32 = 6;
+/// Renders per tool family for the OpenCV flank-fit comparison.
+const FAMILY_RENDERS: u32 = 8;
 /// Python packages of the OpenCV reference, from PyPI.
 const PY_PACKAGES: &[&str] = &["opencv-contrib-python-headless", "numpy"];
 
@@ -175,6 +177,44 @@ pub fn run(root: &Path) -> Result<(), String> {
     let wasm_ms =
         criterion_mid_ms(&wasm_out).ok_or("the wasm bench printed no `time: [..]` line")?;
 
+    // 4. Issue 14: the tool families (1600 x 1200) against the best OpenCV method a user
+    // would write (Otsu, contours, cv2.fitLine on the flanks, intersected), same renders.
+    let family_dir = target_dir(root).join("bench").join("family-renders");
+    let ours_fam = capture(
+        Command::new(cargo())
+            .args([
+                "run",
+                "--quiet",
+                "--release",
+                "-p",
+                "tcpcal-vision",
+                "--example",
+                "export_renders",
+                "--",
+            ])
+            .arg(&family_dir)
+            .arg(FAMILY_RENDERS.to_string())
+            .current_dir(root),
+    )?;
+    let ours_fam_ms = number_after(&ours_fam, "ours families:", "ms/image")
+        .ok_or("export_renders printed no `ours families: <ms> ms/image` line")?;
+    let cv_fam = capture(
+        Command::new(&python)
+            .arg(root.join("crates/vision/bench/opencv_baseline.py"))
+            .arg(&family_dir)
+            .current_dir(root),
+    )?;
+    let cv_fam_ms = number_after(&cv_fam, "opencv flank fit:", "ms/image")
+        .ok_or("opencv_baseline.py printed no `opencv flank fit: <ms> ms/image` line")?;
+
+    println!();
+    println!("tool families, 1600 x 1200, {FAMILY_RENDERS} renders per family");
+    println!("  ours                          {ours_fam_ms:10.2} ms/image");
+    println!("  OpenCV flank fit              {cv_fam_ms:10.2} ms/image");
+    println!(
+        "  ratio ours/OpenCV             {:10.4} (target <= 1.0)",
+        ours_fam_ms / cv_fam_ms
+    );
     println!();
     println!("vision benchmark, 2048 x 2048, {images} images");
     println!("  ours (native)                 {native_ms:10.2} ms/image");
