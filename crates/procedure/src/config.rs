@@ -9,6 +9,13 @@ pub const DEFAULT_FIRST_STAGE_ANGLE_DEG: f64 = 1.0;
 /// Default second-stage rotation about the rough TCP, degrees (pi/8 as in thesis 5.2).
 pub const DEFAULT_SECOND_STAGE_ANGLE_DEG: f64 = 22.5;
 
+/// Default [`ProcedureConfig::max_tip_radius95_px`], px (see its documentation).
+pub const DEFAULT_MAX_TIP_RADIUS95_PX: f64 = 1.0;
+/// Default [`ProcedureConfig::max_tip_disagreement_px`], px.
+pub const DEFAULT_MAX_TIP_DISAGREEMENT_PX: f64 = 5.0;
+/// Default [`ProcedureConfig::tip_prediction_share`].
+pub const DEFAULT_TIP_PREDICTION_SHARE: f64 = 0.25;
+
 /// A camera rotation `R_pi` given by the operator (thesis 4.3.1), so no planar moves are needed.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct GivenCameraBase {
@@ -55,8 +62,32 @@ pub struct ProcedureConfig {
     pub verification_rotations: usize,
     /// Verification fails when the tip moves more than this, mm.
     pub verification_limit_mm: f64,
-    /// Grabs per image before a detection failure counts.
+    /// Grabs per image before a detection failure counts (a missed tip or a rejected one:
+    /// too imprecise, or away from the expected tip).
     pub detection_attempts: usize,
+    /// Largest acceptable 95 % radius of a tip measurement, px: `TIP_95_FACTOR * sigma_px`
+    /// of the detector. A less precise detection is grabbed again, and fails the calibration
+    /// with [`crate::types::DetectionProblem::Imprecise`] when every attempt is. A tip off by
+    /// this much moves a centred observation by `radius * alpha` (about 0.02 mm per px on the
+    /// reference cell).
+    pub max_tip_radius95_px: f64,
+    /// Largest distance between the tip seen after a known move and the tip that move
+    /// predicts, px, for a move of zero length: once the camera base is known, a flange
+    /// translation of `d` (base frame) moves the tip by `(d_x / alpha, d_y / beta)` of
+    /// `R_pi^T d` (4.15), so the tip after every centring move and every refining planar
+    /// move has an expected position. A detection farther from it than this plus
+    /// [`ProcedureConfig::tip_prediction_share`] of the predicted displacement is grabbed
+    /// again, and fails with [`crate::types::DetectionProblem::Disagrees`]. Rotations before
+    /// the TCP is known are not predicted.
+    pub max_tip_disagreement_px: f64,
+    /// Share of the predicted tip displacement added to `max_tip_disagreement_px` (the
+    /// fitted scales, the viewing ray off the optical axis and lens distortion are not exact
+    /// over long moves; Algorithm 4.1's gain adaptation corrects such errors).
+    pub tip_prediction_share: f64,
+    /// Refuse detections that carry no uncertainty (`sigma_px: None`, a detector older than
+    /// the field). Off by default: such detections are then only checked against the
+    /// expected tip, their precision is unknown.
+    pub require_tip_sigma: bool,
     /// Side of the square area of interest requested once the tip position is known, px
     /// (0: always full frames).
     pub roi_px: usize,
@@ -90,6 +121,10 @@ impl Default for ProcedureConfig {
             verification_rotations: 2,
             verification_limit_mm: 0.25,
             detection_attempts: 2,
+            max_tip_radius95_px: DEFAULT_MAX_TIP_RADIUS95_PX,
+            max_tip_disagreement_px: DEFAULT_MAX_TIP_DISAGREEMENT_PX,
+            tip_prediction_share: DEFAULT_TIP_PREDICTION_SHARE,
+            require_tip_sigma: false,
             roi_px: 1024,
             motion: MotionConfig::default(),
             noise: NoiseModel::default(),

@@ -23,7 +23,10 @@
 //!
 //! The state ([`Procedure`]) serialises with serde; after restoring it call
 //! [`Procedure::resume_after_restart`]. [`Procedure::progress`] gives the step, the moves
-//! done and an estimate of the moves left. Pure: no I/O, clocks, threads or unseeded
+//! done and an estimate of the moves left. Every tip measurement is checked before it is
+//! used (its 95 % radius, and after a translation its distance to the tip the camera base
+//! predicts; [`ProcedureConfig::max_tip_radius95_px`]), grabbed again when rejected, and
+//! the calibration fails with a [`DetectionProblem`] rather than use it. Pure: no I/O, clocks, threads or unseeded
 //! randomness; compiles for `wasm32-unknown-unknown`.
 
 pub mod config;
@@ -31,8 +34,8 @@ pub mod machine;
 pub mod types;
 
 pub use config::{GivenCameraBase, ProcedureConfig};
-pub use machine::Procedure;
+pub use machine::{Procedure, TipChecks};
 pub use types::{
-    Action, CalibrationResult, Failure, InputError, MoveRequest, Observation, Progress, Request,
-    Roi, StepName, TipMeasurement,
+    Action, CalibrationResult, DetectionProblem, Failure, InputError, MoveRequest, Observation,
+    Progress, Request, Roi, StepName, TipMeasurement,
 };

@@ -32,12 +32,14 @@
 //! transition function [`Procedure::transition`]); `requests` holds the request/answer
 //! plumbing (ids, lost replies, frame retries), and one module per thesis step holds what that
 //! step computes: `base` (1), `centring` (2), `stages` (3, 4), `verify` (5), `axis` (6),
-//! `finish` (7). Each [`Phase`] variant carries what its step needs, so no step looks up a
+//! `finish` (7); `checks` holds the checks every tip measurement passes before a step sees
+//! it (its 95 % radius, its distance to the tip a translation predicts). Each [`Phase`] variant carries what its step needs, so no step looks up a
 //! value that might not be there yet.
 
 mod axis;
 mod base;
 mod centring;
+mod checks;
 mod finish;
 mod requests;
 mod stages;
@@ -54,6 +56,8 @@ use crate::types::{
     Action, CalibrationResult, DetectionProblem, Failure, MoveRequest, Progress, StepName,
     TipMeasurement,
 };
+
+pub use checks::TipChecks;
 
 use base::{Base, GivenBase};
 use centring::{Goal, Run};
@@ -224,6 +228,13 @@ pub struct Procedure {
     moves: usize,
     images: usize,
     message: String,
+    /// The last measurement the calibration accepted (what a translation's expected tip is
+    /// predicted from).
+    #[serde(default)]
+    last_meas: Option<Meas>,
+    /// What the tip checks saw so far.
+    #[serde(default)]
+    tip_checks: TipChecks,
 }
 
 /// Internal result: a failure ends the procedure.
@@ -265,6 +276,8 @@ impl Procedure {
             moves: 0,
             images: 0,
             message: "reading the robot pose".into(),
+            last_meas: None,
+            tip_checks: TipChecks::default(),
         };
         p.issue_read(None, 0);
         p
@@ -347,6 +360,11 @@ impl Procedure {
     /// Frames or detections received so far.
     pub fn images(&self) -> usize {
         self.images
+    }
+
+    /// What the tip checks (precision, agreement with the expected tip) saw so far.
+    pub fn tip_checks(&self) -> &TipChecks {
+        &self.tip_checks
     }
 
     /// The current step.

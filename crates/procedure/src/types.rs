@@ -33,8 +33,24 @@ pub struct TipMeasurement {
     pub v_px: f64,
     /// Direction the tool points (shank to tip) in the image, degrees from +u towards +v.
     pub direction_deg: f64,
-    /// Detector confidence in [0, 1].
+    /// Detector confidence in [0, 1] (a shape check of the fit; the procedure does not use it).
     pub confidence: f64,
+    /// 1-sigma uncertainty of the tip position, px (the detector's fit covariance,
+    /// [`tcpcal_vision::Detection::sigma_px`]); `TIP_95_FACTOR * sigma_px` is its 95 % radius.
+    ///
+    /// `None` when the detector did not report it (a client or a stored state older than this
+    /// field): the precision is then unknown and not checked, unless
+    /// [`crate::ProcedureConfig::require_tip_sigma`] refuses such detections; the check
+    /// against the expected tip after a move applies either way.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sigma_px: Option<f64>,
+}
+
+impl TipMeasurement {
+    /// The 95 % radius of the tip, px (`TIP_95_FACTOR * sigma_px`), when the sigma is known.
+    pub fn radius95_px(&self) -> Option<f64> {
+        self.sigma_px.map(|s| tcpcal_vision::TIP_95_FACTOR * s)
+    }
 }
 
 /// The step the procedure is in (for the UI and the failure messages).
@@ -295,8 +311,9 @@ pub enum Failure {
         /// Where.
         step: StepName,
     },
-    /// The tip could not be found in the image, even after retries.
-    #[error("no tool tip found during {step}: {reason}")]
+    /// The tip could not be found in the image, or was found but rejected (too imprecise,
+    /// or away from where the last move must have put it), even after retries.
+    #[error("no usable tool tip during {step}: {reason}")]
     Detection {
         /// Where.
         step: StepName,
@@ -478,6 +495,38 @@ pub enum DetectionProblem {
     /// The first frame did not say how large the sensor is.
     #[error("the image size is unknown (the first frame had no size)")]
     NoImageSize,
+    /// The tip was found in every image tried, but its 95 % radius exceeded
+    /// [`crate::ProcedureConfig::max_tip_radius95_px`].
+    #[error(
+        "the tip could not be measured precisely enough: 95 % radius {radius95_px:.2} px > {limit_px:.2} px in {images} images; check focus, backlight and clutter near the tip"
+    )]
+    Imprecise {
+        /// 95 % radius of the last image, px.
+        radius95_px: f64,
+        /// The configured limit, px.
+        limit_px: f64,
+        /// Images tried.
+        images: usize,
+    },
+    /// The tip was seen farther from where the last move must have put it than
+    /// [`crate::ProcedureConfig::max_tip_disagreement_px`] (plus its share of the move) allows.
+    #[error(
+        "the tip was seen {offset_px:.1} px from where the move must have put it (limit {limit_px:.1} px) in {images} images; check that the camera and the tool are fixed and that nothing else in view looks like the tip"
+    )]
+    Disagrees {
+        /// Distance between the seen and the expected tip in the last image, px.
+        offset_px: f64,
+        /// The limit for this move, px.
+        limit_px: f64,
+        /// Images tried.
+        images: usize,
+    },
+    /// The detection reported no uncertainty and
+    /// [`crate::ProcedureConfig::require_tip_sigma`] is set.
+    #[error(
+        "the detector reported no tip uncertainty (sigma_px), which this configuration requires; update the page or detector, or clear require_tip_sigma"
+    )]
+    NoSigma,
 }
 
 /// Why a move was not planned (the reason of [`Failure::MotionCheck`]).

@@ -48,6 +48,7 @@ impl Camera {
             v_px: SIZE.1 as f64 / 2.0 - d.z / MM_PER_PX,
             direction_deg: libm::atan2(-axis.z, axis.x).to_degrees(),
             confidence: 1.0,
+            sigma_px: Some(0.05),
         }
     }
 }

@@ -23,7 +23,7 @@ pub(super) const BASE_MOVES: usize = 3;
 pub(super) struct Base {
     view: View,
     /// When repeating the moves at the image centre: the first fit, whose axes they follow.
-    refine: Option<CameraBase>,
+    pub(super) refine: Option<CameraBase>,
     /// `samples[0]` is where the moves start.
     pub(super) samples: Vec<Meas>,
 }

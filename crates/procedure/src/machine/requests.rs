@@ -282,6 +282,7 @@ impl Procedure {
                         v_px: d.v + origin.1 as f64,
                         direction_deg: d.direction_deg,
                         confidence: d.confidence,
+                        sigma_px: Some(d.sigma_px),
                     })
                     .map_err(DetectionProblem::from);
                 self.on_detection(det, roi, attempt)
@@ -298,7 +299,8 @@ impl Procedure {
                     Ok(t)
                         if t.u_px.is_finite()
                             && t.v_px.is_finite()
-                            && t.direction_deg.is_finite() =>
+                            && t.direction_deg.is_finite()
+                            && t.sigma_px.is_none_or(|s| s.is_finite() && s >= 0.0) =>
                     {
                         Ok(t)
                     }
@@ -397,7 +399,23 @@ impl Procedure {
                     axes: robot.axes,
                     tip,
                 };
-                self.on_measurement(m)
+                match self.check_tip(&m) {
+                    Ok(()) => {
+                        self.last_meas = Some(m);
+                        self.on_measurement(m)
+                    }
+                    // Grabbed again (same area: the tip was found in it) while attempts
+                    // are left, then the reason ends the calibration.
+                    Err(rejection) if attempt + 1 < self.config.detection_attempts.max(1) => {
+                        self.message = format!("{rejection}; grabbing again");
+                        self.issue_grab_with(roi, attempt + 1, 0);
+                        Ok(())
+                    }
+                    Err(rejection) => Err(Failure::Detection {
+                        step: self.step(),
+                        reason: rejection.problem(attempt + 1).into(),
+                    }),
+                }
             }
             Err(reason) => {
                 if roi.is_some() {
