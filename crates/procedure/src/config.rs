@@ -9,12 +9,16 @@ pub const DEFAULT_FIRST_STAGE_ANGLE_DEG: f64 = 1.0;
 /// Default second-stage rotation about the rough TCP, degrees (pi/8 as in thesis 5.2).
 pub const DEFAULT_SECOND_STAGE_ANGLE_DEG: f64 = 22.5;
 
-/// Default [`ProcedureConfig::max_tip_radius95_px`], px (see its documentation).
+/// Default [`ProcedureConfig::max_tip_radius95_px`], px: a tip more than 1 px off must not
+/// be accepted (issue 14), and good twin images give at most 0.035 px
+/// (`cargo run --release -p tcpcal-sim --example tip_checks`).
 pub const DEFAULT_MAX_TIP_RADIUS95_PX: f64 = 1.0;
-/// Default [`ProcedureConfig::max_tip_disagreement_px`], px.
+/// Default [`ProcedureConfig::max_tip_disagreement_px`], px: robot repeatability
+/// (0.03 mm, 1.5 px) and detection noise twice over; short moves on the twin stay within
+/// 2.5 px.
 pub const DEFAULT_MAX_TIP_DISAGREEMENT_PX: f64 = 5.0;
 /// Default [`ProcedureConfig::tip_prediction_share`].
-pub const DEFAULT_TIP_PREDICTION_SHARE: f64 = 0.25;
+pub const DEFAULT_TIP_PREDICTION_SHARE: f64 = 0.15;
 
 /// A camera rotation `R_pi` given by the operator (thesis 4.3.1), so no planar moves are needed.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -76,13 +80,18 @@ pub struct ProcedureConfig {
     /// translation of `d` (base frame) moves the tip by `(d_x / alpha, d_y / beta)` of
     /// `R_pi^T d` (4.15), so the tip after every centring move and every refining planar
     /// move has an expected position. A detection farther from it than this plus
-    /// [`ProcedureConfig::tip_prediction_share`] of the predicted displacement is grabbed
+    /// [`ProcedureConfig::tip_prediction_share`] of the move's length (in px, `|d| / alpha`)
+    /// is grabbed
     /// again, and fails with [`crate::types::DetectionProblem::Disagrees`]. Rotations before
     /// the TCP is known are not predicted.
     pub max_tip_disagreement_px: f64,
-    /// Share of the predicted tip displacement added to `max_tip_disagreement_px` (the
-    /// fitted scales, the viewing ray off the optical axis and lens distortion are not exact
-    /// over long moves; Algorithm 4.1's gain adaptation corrects such errors).
+    /// Share of the move's length (px, `|d| / alpha`) added to `max_tip_disagreement_px`:
+    /// the fitted base's direction and scales, the viewing ray off the optical axis and lens
+    /// distortion are not exact over long moves (Algorithm 4.1's gain adaptation corrects
+    /// such errors; a share of 0.15 still admits a base 8 deg or 15 % off). On the twin a
+    /// move is off by at most 4.5 % of its length (`cargo run --release -p tcpcal-sim
+    /// --example tip_checks`), while a 30 px detector error is caught after any move
+    /// shorter than 160 px (every centring move but the first after the camera base).
     pub tip_prediction_share: f64,
     /// Refuse detections that carry no uncertainty (`sigma_px: None`, a detector older than
     /// the field). Off by default: such detections are then only checked against the

@@ -8,8 +8,8 @@
 use nalgebra::{Point3, Vector3};
 use tcpcal_geometry::KukaFrame;
 use tcpcal_procedure::{
-    Action, Failure, MoveRequest, Observation, Procedure, ProcedureConfig, Request, StepName,
-    TipMeasurement,
+    Action, DetectionProblem, Failure, MoveRequest, Observation, Procedure, ProcedureConfig,
+    Request, StepName, TipMeasurement,
 };
 use tcpcal_robot::{Axes, forward};
 
@@ -483,4 +483,242 @@ fn a_restored_failure_keeps_its_text_without_the_type() {
         Failure::MotionCheck { reason, .. } => assert!(reason.typed().is_none()),
         other => panic!("{other:?}"),
     }
+}
+
+// ---------------------------------------------------------------------------------------
+// The tip checks: precision (95 % radius) and agreement with the tip a translation predicts
+
+/// What a tampering hook is told about each detection: the step, whether the move before it
+/// was a pure translation, and how many grabs since that move came before this one.
+#[derive(Debug, Clone, Copy)]
+struct Seen {
+    step: StepName,
+    after_translation: bool,
+    grab: usize,
+}
+
+/// Like [`calibrate`], letting `tamper` change each detected tip; returns the outcome and
+/// every progress message.
+fn calibrate_tampered(
+    p: &mut Procedure,
+    cell: &mut Cell,
+    mut tamper: impl FnMut(Seen, &mut TipMeasurement),
+) -> (Result<[f64; 3], Failure>, Vec<String>) {
+    let mut messages = Vec::new();
+    let mut after_translation = false;
+    let mut grab = 0;
+    for _ in 0..2000 {
+        let req = match p.poll() {
+            Action::Request(r) => r.clone(),
+            Action::Done(r) => return (Ok([r.tool.x, r.tool.y, r.tool.z]), messages),
+            Action::Failed(f) => return (Err(f.clone()), messages),
+            Action::Paused => panic!("paused"),
+        };
+        if let Request::Move { motion, .. } = &req {
+            after_translation = cell.flange.rotation().angle_to(&motion.flange.rotation()) < 1e-9;
+            grab = 0;
+        }
+        let step = p.step();
+        let mut obs = cell.answer(&req);
+        if let Observation::Detection {
+            result: Ok(tip), ..
+        } = &mut obs
+        {
+            tamper(
+                Seen {
+                    step,
+                    after_translation,
+                    grab,
+                },
+                tip,
+            );
+            grab += 1;
+        }
+        p.handle(obs).unwrap();
+        messages.push(p.progress().message);
+    }
+    panic!("the procedure did not end");
+}
+
+/// The untampered result of the cell the tip-check tests use.
+fn reference_tcp() -> [f64; 3] {
+    let mut cell = Cell::new([80.0, -60.0]);
+    let mut p = Procedure::new(config());
+    let (tcp, _) = calibrate_tampered(&mut p, &mut cell, |_, _| {});
+    assert_eq!(p.tip_checks().rejected, 0);
+    tcp.unwrap()
+}
+
+/// The first grab after a first-stage centring move: a translation of ~130 px (1 deg about
+/// the flange moves the tip of a 150 mm tool 2.6 mm), after which a tip 30 px off is outside
+/// the limit (5 px + 15 % of 130 px). The first centring move after the camera base is
+/// longer (~300 px): a 30 px error there passes, and the next move's check catches it.
+fn first_after_centring_move(s: Seen) -> bool {
+    s.step == StepName::FirstStage && s.after_translation && s.grab == 0
+}
+
+#[test]
+fn an_imprecise_detection_is_grabbed_again_and_the_next_one_used() {
+    let mut cell = Cell::new([80.0, -60.0]);
+    let mut p = Procedure::new(config());
+    let mut done = false;
+    let (tcp, messages) = calibrate_tampered(&mut p, &mut cell, |s, tip| {
+        if first_after_centring_move(s) && !done {
+            tip.sigma_px = Some(2.0);
+            done = true;
+        }
+    });
+    assert!(done);
+    // The re-grab's tip is the one used: the result is exactly the untampered one.
+    assert_eq!(tcp.unwrap(), reference_tcp());
+    assert_eq!(p.tip_checks().rejected, 1);
+    assert!(
+        messages
+            .iter()
+            .any(|m| m.contains("95 % radius 4.90 px > 1.00 px") && m.contains("grabbing again")),
+        "{messages:?}"
+    );
+}
+
+#[test]
+fn a_tip_that_stays_imprecise_fails_with_what_to_check() {
+    let mut cell = Cell::new([80.0, -60.0]);
+    let mut p = Procedure::new(config());
+    let (tcp, _) = calibrate_tampered(&mut p, &mut cell, |s, tip| {
+        if s.step == StepName::FirstStage {
+            tip.sigma_px = Some(1.3);
+        }
+    });
+    let f = tcp.unwrap_err();
+    match &f {
+        Failure::Detection { step, reason } => {
+            assert_eq!(*step, StepName::FirstStage);
+            match reason.typed() {
+                Some(DetectionProblem::Imprecise {
+                    radius95_px,
+                    limit_px,
+                    images,
+                }) => {
+                    assert!((radius95_px - 1.3 * 2.4477).abs() < 1e-3, "{radius95_px}");
+                    assert_eq!((*limit_px, *images), (1.0, 2));
+                }
+                other => panic!("expected Imprecise, got {other:?}"),
+            }
+        }
+        other => panic!("expected a detection failure, got {other:?}"),
+    }
+    let text = f.to_string();
+    assert!(
+        text.contains("precisely enough: 95 % radius 3.18 px > 1.00 px in 2 images")
+            && text.contains("check focus, backlight and clutter near the tip"),
+        "{text}"
+    );
+}
+
+#[test]
+fn a_confident_tip_30_px_off_after_a_translation_is_grabbed_again_never_used() {
+    let mut cell = Cell::new([80.0, -60.0]);
+    let mut p = Procedure::new(config());
+    let mut done = false;
+    let (tcp, messages) = calibrate_tampered(&mut p, &mut cell, |s, tip| {
+        if first_after_centring_move(s) && !done {
+            tip.u_px += 30.0;
+            done = true;
+        }
+    });
+    assert!(done);
+    assert_eq!(tcp.unwrap(), reference_tcp());
+    assert_eq!(p.tip_checks().rejected, 1);
+    assert!(
+        messages
+            .iter()
+            .any(|m| m.contains("tip 30.0 px from where the move must have put it")),
+        "{messages:?}"
+    );
+}
+
+#[test]
+fn a_confident_tip_that_stays_30_px_off_fails_with_the_disagreement() {
+    let mut cell = Cell::new([80.0, -60.0]);
+    let mut p = Procedure::new(config());
+    let (tcp, _) = calibrate_tampered(&mut p, &mut cell, |s, tip| {
+        if s.step == StepName::FirstStage && s.after_translation {
+            tip.u_px += 30.0;
+        }
+    });
+    let f = tcp.unwrap_err();
+    match &f {
+        Failure::Detection { step, reason } => {
+            assert_eq!(*step, StepName::FirstStage);
+            match reason.typed() {
+                Some(DetectionProblem::Disagrees {
+                    offset_px,
+                    limit_px,
+                    images,
+                }) => {
+                    assert!((offset_px - 30.0).abs() < 0.1, "{offset_px}");
+                    assert!(*limit_px < 30.0, "{limit_px}");
+                    assert_eq!(*images, 2);
+                }
+                other => panic!("expected Disagrees, got {other:?}"),
+            }
+        }
+        other => panic!("expected a detection failure, got {other:?}"),
+    }
+    assert!(
+        f.to_string()
+            .contains("check that the camera and the tool are fixed")
+    );
+    // Nothing after the failure: no result, and the last TCP estimate is not a result.
+    assert!(p.result().is_none());
+}
+
+#[test]
+fn a_detection_without_sigma_is_used_unless_required() {
+    let mut cell = Cell::new([80.0, -60.0]);
+    let mut p = Procedure::new(config());
+    let (tcp, _) = calibrate_tampered(&mut p, &mut cell, |_, tip| tip.sigma_px = None);
+    assert_eq!(tcp.unwrap(), reference_tcp());
+    assert!(p.tip_checks().without_sigma > 0);
+
+    let mut cell = Cell::new([80.0, -60.0]);
+    let mut p = Procedure::new(ProcedureConfig {
+        require_tip_sigma: true,
+        ..config()
+    });
+    let (tcp, _) = calibrate_tampered(&mut p, &mut cell, |_, tip| tip.sigma_px = None);
+    match tcp {
+        Err(Failure::Detection { reason, .. }) => {
+            assert_eq!(reason.typed(), Some(&DetectionProblem::NoSigma))
+        }
+        other => panic!("expected NoSigma, got {other:?}"),
+    }
+}
+
+#[test]
+fn a_non_finite_or_negative_sigma_is_refused() {
+    let mut cell = Cell::new([10.0, 5.0]);
+    let mut p = Procedure::new(config());
+    let (tcp, _) = calibrate_tampered(&mut p, &mut cell, |_, tip| tip.sigma_px = Some(-1.0));
+    match tcp {
+        Err(Failure::Detection { reason, .. }) => {
+            assert_eq!(reason.typed(), Some(&DetectionProblem::NonFinite))
+        }
+        other => panic!("expected NonFinite, got {other:?}"),
+    }
+}
+
+#[test]
+fn measurements_and_configs_older_than_sigma_still_parse() {
+    let tip: TipMeasurement =
+        serde_json::from_str(r#"{"u_px":1.0,"v_px":2.0,"direction_deg":90.0,"confidence":1.0}"#)
+            .unwrap();
+    assert_eq!(tip.sigma_px, None);
+    // A missing sigma is not written either, so older readers parse new measurements.
+    assert!(!serde_json::to_string(&tip).unwrap().contains("sigma"));
+    let cfg: ProcedureConfig = serde_json::from_str(r#"{"roi_px":0}"#).unwrap();
+    assert_eq!(
+        cfg.max_tip_radius95_px,
+        ProcedureConfig::default().max_tip_radius95_px
+    );
 }

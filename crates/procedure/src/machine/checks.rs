@@ -104,16 +104,19 @@ impl Procedure {
     fn known_camera(&self) -> Option<CameraBase> {
         match &self.phase {
             Phase::Base(b) => b.refine,
-            Phase::Rotated { cal, .. } | Phase::Centring { cal, .. } | Phase::Verify { cal, .. } => {
-                Some(cal.camera)
-            }
+            Phase::Rotated { cal, .. }
+            | Phase::Centring { cal, .. }
+            | Phase::Verify { cal, .. } => Some(cal.camera),
             Phase::Start | Phase::GivenBase(_) | Phase::Finished { .. } => None,
         }
     }
 
-    /// Where the tip must be seen at `m`'s pose, and the length of the predicted shift, px:
-    /// after a translation from the last accepted measurement, once the camera base is
-    /// known (4.15: `R_pi^T d` scaled by 1 / alpha, 1 / beta).
+    /// Where the tip must be seen at `m`'s pose after a translation `d` from the last
+    /// accepted measurement, once the camera base is known (4.15: `R_pi^T d` scaled by
+    /// 1 / alpha, 1 / beta), and the length of `d` in px (`|d| / alpha`): the base's error in
+    /// direction and scale acts on the whole move, also on its part along the optical axis
+    /// (the refining planar move along z of the first fit, whose z is the viewing ray where
+    /// the tip started, not at the centre).
     fn predicted_tip(&self, m: &Meas) -> Option<(Vector2<f64>, f64)> {
         let last = self.last_meas?;
         let camera = self.known_camera()?;
@@ -127,10 +130,9 @@ impl Procedure {
         }
         let d = camera.to_camera(&(m.flange.translation() - last.flange.translation()));
         let shift = Vector2::new(d.x / camera.alpha_mm_per_px, d.y / camera.beta_mm_per_px);
-        shift
-            .iter()
-            .all(|v| v.is_finite())
-            .then(|| (last.tip_px() + shift, shift.norm()))
+        let move_px = d.norm() / camera.alpha_mm_per_px.min(camera.beta_mm_per_px);
+        (shift.iter().all(|v| v.is_finite()) && move_px.is_finite())
+            .then(|| (last.tip_px() + shift, move_px))
     }
 
     /// Checks a measurement before it is used, and records what the check saw.
@@ -166,8 +168,8 @@ impl Procedure {
                 }
             }
         }
-        if let Some((expected, shift_px)) = self.predicted_tip(m) {
-            let limit_px = self.config.max_tip_disagreement_px + share * shift_px;
+        if let Some((expected, move_px)) = self.predicted_tip(m) {
+            let limit_px = self.config.max_tip_disagreement_px + share * move_px;
             let offset_px = (m.tip_px() - expected).norm();
             let stats = &mut self.tip_checks;
             stats.predicted += 1;
