@@ -309,6 +309,7 @@ impl App {
                     v_px: d.v,
                     direction_deg: d.direction_deg,
                     confidence: d.confidence,
+                    sigma_px: Some(d.sigma_px),
                 });
                 (tip, (frame.width(), frame.height()))
             }),

@@ -122,6 +122,7 @@ impl Page {
                 v_px: d.v,
                 direction_deg: d.direction_deg,
                 confidence: d.confidence,
+                sigma_px: Some(d.sigma_px),
             })
             .map_err(|e| e.to_string());
         self.frame_id += 1;
@@ -408,4 +409,57 @@ fn stop_aborts_and_publishes_the_failure() {
         p.events.last(),
         Some(SessionEvent::Failed { reason }) if reason.contains("aborted")
     ));
+}
+
+#[test]
+fn an_imprecise_tip_is_grabbed_again_then_fails_with_what_to_check() {
+    let mut p = Page::new(false);
+    for _ in 0..400 {
+        if p.events
+            .iter()
+            .any(|e| matches!(e, SessionEvent::Failed { .. }))
+        {
+            break;
+        }
+        if p.runner.wants_frame_after(p.frame.analysed_ms) {
+            p.now_ms += SETTLE_MS;
+            let t = p.now_ms;
+            p.frame(t);
+            // The detector's own sigma travels with the tip; make it far too large.
+            if let Some((Ok(tip), _)) = &mut p.detection {
+                assert!(tip.sigma_px.is_some_and(|s| s < 0.1), "{tip:?}");
+                tip.sigma_px = Some(5.0);
+            }
+        }
+        p.tick(16.0);
+    }
+    let messages: Vec<&str> = p
+        .events
+        .iter()
+        .filter_map(|e| match e {
+            SessionEvent::Progress(pr) => Some(pr.message.as_str()),
+            _ => None,
+        })
+        .collect();
+    assert!(
+        messages
+            .iter()
+            .any(|m| m.contains("too imprecise") && m.contains("grabbing again")),
+        "{messages:?}"
+    );
+    let reason = p.events.iter().find_map(|e| match e {
+        SessionEvent::Failed { reason } => Some(reason.clone()),
+        _ => None,
+    });
+    assert!(
+        reason
+            .as_ref()
+            .is_some_and(|r| r.contains("precisely enough")
+                && r.contains("in 2 images")
+                && r.contains("check focus")),
+        "{reason:?}"
+    );
+    // Two images, both published for the session log; no move was sent with them.
+    assert_eq!(p.detections().len(), 2);
+    assert!(p.sent.is_empty());
 }
