@@ -48,6 +48,24 @@ fn one_calibration_finds_the_tcp_with_checked_moves() {
 }
 
 #[test]
+fn good_twin_images_pass_every_tip_check_with_margin() {
+    let (rep, p) = calibrate(CellConfig::default_cell(7), ProcedureConfig::default());
+    assert!(error_mm(&rep) < 0.05, "error {} mm", error_mm(&rep));
+    let (c, d) = (p.tip_checks(), ProcedureConfig::default());
+    assert_eq!(c.rejected, 0, "{c:?}");
+    assert_eq!((c.checked, c.without_sigma), (rep.images, 0), "{c:?}");
+    // The centring and refining moves were checked against their predicted tips.
+    assert!(c.predicted >= 5, "{c:?}");
+    // Good images are 30 times more precise than the limit, moves within half their limit.
+    let radius = c.largest_radius95_px.unwrap_or(f64::INFINITY);
+    assert!(radius < d.max_tip_radius95_px / 10.0, "{c:?}");
+    assert!(
+        c.largest_disagreement_share.unwrap_or(f64::INFINITY) < 0.5,
+        "{c:?}"
+    );
+}
+
+#[test]
 fn failed_detection_mid_procedure_is_retried() {
     let mut twin = CellConfig::default_cell(3);
     twin.faults = Faults {
