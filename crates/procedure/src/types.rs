@@ -198,7 +198,9 @@ pub enum Observation {
         /// Full sensor width and height, pixels.
         full_size: (usize, usize),
     },
-    /// A detection done elsewhere (e.g. in a web worker) instead of a frame.
+    /// A detection done elsewhere (e.g. in a web worker) instead of a frame. Its tip passes
+    /// the same checks as one detected here; fill [`TipMeasurement::sigma_px`] from the
+    /// detector's `sigma_px` (a NaN or negative sigma is refused as non-finite).
     Detection {
         /// Id of the request answered.
         id: u64,

@@ -154,7 +154,7 @@ impl Procedure {
         match m.tip.radius95_px() {
             Some(radius95_px) => {
                 stats.largest_radius95_px = larger(stats.largest_radius95_px, radius95_px);
-                if radius95_px > radius_limit {
+                if !radius95_px.is_finite() || radius95_px > radius_limit {
                     return Err(Rejection::Imprecise {
                         radius95_px,
                         limit_px: radius_limit,
