@@ -1,7 +1,7 @@
 //! Requests out, answers in: request ids, the motion check before every move, lost replies
 //! (re-read the pose, resend a move that did not run), frame retries (also of a tip the
-//! `checks` rejected) and the area of interest. Nothing here decides what the calibration does next; measurements go on to
-//! [`Procedure::on_measurement`].
+//! `checks` rejected) and the area of interest. Nothing here decides what the calibration
+//! does next; measurements go on to [`Procedure::on_measurement`].
 
 use serde::{Deserialize, Serialize};
 use tcpcal_geometry::KukaFrame;
