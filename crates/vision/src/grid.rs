@@ -13,6 +13,8 @@ pub(crate) struct Grid {
     pub(crate) w: usize,
     pub(crate) h: usize,
     pub(crate) counts: Vec<u16>,
+    /// Counted pixels of a block not cut by the image's right or bottom edge.
+    full_area: u16,
 }
 
 impl Grid {
@@ -46,6 +48,21 @@ impl Grid {
                         .map(|&v| u16::from(v))
                         .sum::<u16>();
                 }
+            } else if b == 4 {
+                let mut chunks = dark.chunks_exact(4);
+                for (c, chunk) in crow.iter_mut().zip(&mut chunks) {
+                    let mut bytes = [0u8; 4];
+                    bytes.copy_from_slice(chunk);
+                    let x = u32::from_le_bytes(bytes);
+                    *c += (x.wrapping_mul(0x0101_0101) >> 24) as u16;
+                }
+                if let Some(c) = crow.get_mut(w / 4) {
+                    *c += chunks
+                        .remainder()
+                        .iter()
+                        .map(|&v| u16::from(v))
+                        .sum::<u16>();
+                }
             } else {
                 for (c, chunk) in crow.iter_mut().zip(dark.chunks(b)) {
                     *c += chunk.iter().map(|&v| u16::from(v)).sum::<u16>();
@@ -53,6 +70,7 @@ impl Grid {
             }
         }
         Self {
+            full_area: (b * b.div_ceil(row_step)) as u16,
             b,
             row_step,
             bw,
@@ -65,6 +83,9 @@ impl Grid {
 
     /// Number of counted pixels of block `(i, j)`.
     pub(crate) fn area(&self, i: usize, j: usize) -> u16 {
+        if i + 1 < self.bw && j + 1 < self.bh {
+            return self.full_area;
+        }
         let cw = (self.w - i * self.b).min(self.b);
         let ch = (self.h - j * self.b).min(self.b);
         (cw * ch.div_ceil(self.row_step)) as u16
