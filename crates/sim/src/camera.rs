@@ -14,24 +14,25 @@
 //! lands at u = c_u + f x / z, v = c_v + f y / z, with the pixel (i, j) centred at
 //! (i + 0.5, j + 0.5) and the principal point at the image centre.
 //!
+//! Any other camera is a [`CameraModel`] of its own size, focal length, principal point,
+//! radial distortion (k1, k2 of the normalised radius) and pose.
+//!
 //! # Tool
 //!
-//! A rod of 8 mm diameter from the flange centre along the tool axis (flange centre to TCP)
-//! ending in a cone (apex = TCP), a chisel (truncated cone, TCP = centre of the end face) or
-//! a rounded end (hemisphere, TCP = its pole). The silhouette is computed exactly in 3D: for
-//! a surface of revolution with radius r(t) along the axis, the contour seen from the
-//! projection centre O is where the surface normal is perpendicular to the viewing ray,
-//! i.e. at the angle phi around the axis with cos(phi) = (r' d.w - r) / rho
-//! (w = axis point - O, rho = |w| perpendicular to the axis). Rod and cone contours are
-//! straight generators; the chisel's end rim and the ball's tangency circle are sampled
-//! finely. The 2D polygon is rendered by `tcpcal_vision::synth` (exact area coverage,
-//! Gaussian blur, seeded sensor noise).
+//! The tool and its exact 3D silhouette are in [`crate::tool`] (re-exported here); the
+//! polygons are rendered by `tcpcal_vision::synth` (exact area coverage, Gaussian blur,
+//! seeded sensor noise), with the image effects of [`crate::effects`] in the cell.
 
 use nalgebra::{Point3, Vector2, Vector3};
 use tcpcal_geometry::KukaFrame;
 use tcpcal_vision::GrayImage;
-use tcpcal_vision::synth::{RenderParams, render_polygon};
+use tcpcal_vision::synth::{RenderParams, render_polygons};
 use thiserror::Error;
+
+pub use crate::tool::{
+    Bend, DEFAULT_CONE_HALF_ANGLE_DEG, REFERENCE_TCP_MM, ROD_DIAMETER_MM, Silhouette, TipGeometry,
+    ToolModel, silhouette,
+};
 
 /// Sensor width and height of the reference camera, pixels.
 pub const SENSOR_PX: usize = 2048;
@@ -41,16 +42,11 @@ pub const PIXEL_PITCH_MM: f64 = 0.0055;
 pub const LENS_FOCAL_MM: f64 = 50.0;
 /// Object-side pixel size at the working distance, mm/px (thesis: ~0.021 mm).
 pub const MM_PER_PX_AT_WORKING_DISTANCE: f64 = 0.021;
-/// Rod diameter of the reference tool, mm.
-pub const ROD_DIAMETER_MM: f64 = 8.0;
-/// TCP of the reference tool in the flange frame, mm (thesis table 5.1).
-pub const REFERENCE_TCP_MM: [f64; 3] = [4.11, -21.95, 187.58];
-/// Default half opening angle of the cone tip, degrees.
-pub const DEFAULT_CONE_HALF_ANGLE_DEG: f64 = 30.0;
 /// Default tip position of the cell (tool pointing down), base frame, mm.
 pub const DEFAULT_TIP_MM: [f64; 3] = [650.0, 0.0, 450.0];
-/// Samples of a curved arc (ball tangency circle, chisel rim) per full turn.
-const ARC_SAMPLES_PER_TURN: usize = 8192;
+/// Longest silhouette edge (px, undistorted) drawn straight when the lens distorts: edges
+/// are subdivided so that straight 3D lines bend as the lens bends them.
+const DISTORTED_EDGE_PX: f64 = 2.0;
 /// Nearest a silhouette point may come to the camera plane, mm (in front of the lens).
 const MIN_DEPTH_MM: f64 = 1.0;
 
@@ -85,6 +81,10 @@ pub struct CameraModel {
     pub cv_px: f64,
     /// Camera frame (x = u, y = v, z = optical axis) in the base frame.
     pub pose: KukaFrame,
+    /// Radial distortion k1 (of r^2, r in normalised image coordinates x/z, y/z).
+    pub k1: f64,
+    /// Radial distortion k2 (of r^4).
+    pub k2: f64,
 }
 
 /// Object distance of the reference lens at the reference scale, mm (about 241).
@@ -105,6 +105,8 @@ impl CameraModel {
             cu_px: SENSOR_PX as f64 / 2.0,
             cv_px: SENSOR_PX as f64 / 2.0,
             pose,
+            k1: 0.0,
+            k2: 0.0,
         }
     }
 
@@ -136,15 +138,61 @@ impl CameraModel {
             .coords
     }
 
+    /// True when the lens distorts (k1 or k2 not zero).
+    pub fn is_distorted(&self) -> bool {
+        self.k1 != 0.0 || self.k2 != 0.0
+    }
+
     /// Pixel (u, v) of a base-frame point; `None` when it is not in front of the camera.
+    /// With distortion, the normalised coordinates scale by 1 + k1 r^2 + k2 r^4.
     pub fn project(&self, p_base: &Vector3<f64>) -> Option<(f64, f64)> {
         let c = self.to_camera(p_base);
-        (c.z >= MIN_DEPTH_MM).then(|| {
-            (
+        if c.z < MIN_DEPTH_MM {
+            return None;
+        }
+        if !self.is_distorted() {
+            return Some((
                 self.cu_px + self.focal_px * c.x / c.z,
                 self.cv_px + self.focal_px * c.y / c.z,
-            )
-        })
+            ));
+        }
+        let (x, y) = (c.x / c.z, c.y / c.z);
+        let r2 = x * x + y * y;
+        let g = 1.0 + self.k1 * r2 + self.k2 * r2 * r2;
+        Some((
+            self.cu_px + self.focal_px * x * g,
+            self.cv_px + self.focal_px * y * g,
+        ))
+    }
+
+    /// Pixels of a closed 3D outline; with distortion every edge is first subdivided into
+    /// pieces of at most 2 px so that the lens bends it.
+    pub fn project_outline(
+        &self,
+        outline: &[Vector3<f64>],
+    ) -> Result<Vec<(f64, f64)>, CameraError> {
+        let project = |p: &Vector3<f64>| self.project(p).ok_or(CameraError::BehindCamera);
+        if !self.is_distorted() {
+            return outline.iter().map(project).collect();
+        }
+        let n = outline.len();
+        let mut out = Vec::with_capacity(n * 4);
+        for k in 0..n {
+            let (a, b) = (outline[k], outline[(k + 1) % n]);
+            let (pa, pb) = (self.to_camera(&a), self.to_camera(&b));
+            if pa.z < MIN_DEPTH_MM || pb.z < MIN_DEPTH_MM {
+                return Err(CameraError::BehindCamera);
+            }
+            let du = self.focal_px * (pa.x / pa.z - pb.x / pb.z);
+            let dv = self.focal_px * (pa.y / pa.z - pb.y / pb.z);
+            let pieces = (libm::hypot(du, dv) / DISTORTED_EDGE_PX)
+                .ceil()
+                .clamp(1.0, 1.0e5) as usize;
+            for i in 0..pieces {
+                out.push(project(&(a + (b - a) * (i as f64 / pieces as f64)))?);
+            }
+        }
+        Ok(out)
     }
 
     /// Object-side size of one pixel at `depth_mm` along the optical axis, mm/px.
@@ -155,114 +203,6 @@ impl CameraModel {
     /// True when (u, v) lies inside the image.
     pub fn in_image(&self, (u, v): (f64, f64)) -> bool {
         u >= 0.0 && v >= 0.0 && u <= self.width_px as f64 && v <= self.height_px as f64
-    }
-}
-
-/// Shape of the tool's end.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum TipGeometry {
-    /// Cone with its apex at the TCP.
-    Cone {
-        /// Half opening angle (flank to axis), degrees, in (0, 90).
-        half_angle_deg: f64,
-    },
-    /// Truncated cone; the TCP is the centre of the flat end face.
-    Chisel {
-        /// Half opening angle (flank to axis), degrees, in (0, 90).
-        half_angle_deg: f64,
-        /// Diameter of the flat end face, mm (less than the rod diameter).
-        end_diameter_mm: f64,
-    },
-    /// Hemisphere of the rod's radius; the TCP is its pole.
-    Rounded,
-}
-
-/// The tool mounted on the flange.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct ToolModel {
-    /// TCP in the flange frame, mm; the tool axis runs from the flange centre to it.
-    pub tcp_mm: Vector3<f64>,
-    /// Rod diameter, mm.
-    pub rod_diameter_mm: f64,
-    /// The end.
-    pub tip: TipGeometry,
-}
-
-impl Default for ToolModel {
-    /// The tool of the thesis (table 5.1) with a 30 deg cone tip.
-    fn default() -> Self {
-        let [x, y, z] = REFERENCE_TCP_MM;
-        Self {
-            tcp_mm: Vector3::new(x, y, z),
-            rod_diameter_mm: ROD_DIAMETER_MM,
-            tip: TipGeometry::Cone {
-                half_angle_deg: DEFAULT_CONE_HALF_ANGLE_DEG,
-            },
-        }
-    }
-}
-
-impl ToolModel {
-    /// Length from the flange centre to the TCP, mm.
-    pub fn length_mm(&self) -> f64 {
-        self.tcp_mm.norm()
-    }
-
-    /// The TCP in the base frame for a flange pose.
-    pub fn tcp_base(&self, flange: &KukaFrame) -> Vector3<f64> {
-        flange
-            .to_isometry()
-            .transform_point(&Point3::from(self.tcp_mm))
-            .coords
-    }
-
-    /// Checks that the dimensions describe a tool (positive sizes, tip shorter than the tool).
-    fn validate(&self) -> Result<(), CameraError> {
-        let r = self.rod_diameter_mm / 2.0;
-        if !(r.is_finite() && r > 0.0) {
-            return Err(CameraError::BadTool("rod diameter must be positive".into()));
-        }
-        let len = self.length_mm();
-        if !(len.is_finite() && len > 0.0) {
-            return Err(CameraError::BadTool(
-                "TCP must not be at the flange centre".into(),
-            ));
-        }
-        let tip_len = match self.tip {
-            TipGeometry::Cone { half_angle_deg } => {
-                check_angle(half_angle_deg)?;
-                r / libm::tan(half_angle_deg.to_radians())
-            }
-            TipGeometry::Chisel {
-                half_angle_deg,
-                end_diameter_mm,
-            } => {
-                check_angle(half_angle_deg)?;
-                if !(end_diameter_mm > 0.0 && end_diameter_mm < self.rod_diameter_mm) {
-                    return Err(CameraError::BadTool(
-                        "chisel end diameter must be between 0 and the rod diameter".into(),
-                    ));
-                }
-                (r - end_diameter_mm / 2.0) / libm::tan(half_angle_deg.to_radians())
-            }
-            TipGeometry::Rounded => r,
-        };
-        if tip_len >= len {
-            return Err(CameraError::BadTool(
-                "the tip is longer than the tool".into(),
-            ));
-        }
-        Ok(())
-    }
-}
-
-fn check_angle(a: f64) -> Result<(), CameraError> {
-    if a > 0.0 && a < 90.0 {
-        Ok(())
-    } else {
-        Err(CameraError::BadTool(
-            "tip half angle must be between 0 and 90 degrees".into(),
-        ))
     }
 }
 
@@ -282,182 +222,6 @@ pub struct Rendered {
     pub tcp_base_mm: Vector3<f64>,
     /// True when the tip pixel is inside the image.
     pub tip_in_view: bool,
-}
-
-/// A circle in 3D (centre, unit normal, radius) from which silhouette arcs are sampled.
-struct Circle3 {
-    centre: Vector3<f64>,
-    e1: Vector3<f64>,
-    e2: Vector3<f64>,
-    radius: f64,
-}
-
-impl Circle3 {
-    fn point(&self, phi: f64) -> Vector3<f64> {
-        self.centre + self.radius * (libm::cos(phi) * self.e1 + libm::sin(phi) * self.e2)
-    }
-}
-
-/// Contour points of the cross-section at `station` (radius `r`, slope `dr` = dr/dt) seen
-/// from `eye`: (left, right) as seen looking along the axis.
-fn contour_points(
-    origin: &Vector3<f64>,
-    axis: &Vector3<f64>,
-    eye: &Vector3<f64>,
-    station: f64,
-    r: f64,
-    dr: f64,
-) -> Result<(Vector3<f64>, Vector3<f64>), CameraError> {
-    let c = origin + axis * station;
-    let w = c - eye;
-    let along = w.dot(axis);
-    let w_perp = w - axis * along;
-    let rho = w_perp.norm();
-    let cos_phi = (dr * along - r) / rho;
-    if cos_phi.is_nan() || cos_phi.abs() >= 1.0 {
-        return Err(CameraError::InsideTool);
-    }
-    let e1 = w_perp / rho;
-    let e2 = axis.cross(&e1);
-    let sin_phi = (1.0 - cos_phi * cos_phi).sqrt();
-    Ok((
-        c + r * (cos_phi * e1 + sin_phi * e2),
-        c + r * (cos_phi * e1 - sin_phi * e2),
-    ))
-}
-
-/// Angle of `p` on `circle`.
-fn angle_on(circle: &Circle3, p: &Vector3<f64>) -> f64 {
-    let d = p - circle.centre;
-    libm::atan2(d.dot(&circle.e2), d.dot(&circle.e1))
-}
-
-/// The 3D points of the arc of `circle` from `from` to `to` (exclusive) on the side whose
-/// middle scores higher (the side that reaches farther towards the tip in the image).
-fn forward_arc(
-    circle: &Circle3,
-    from: &Vector3<f64>,
-    to: &Vector3<f64>,
-    score: impl Fn(&Vector3<f64>) -> f64,
-) -> Vec<Vector3<f64>> {
-    let a0 = angle_on(circle, from);
-    let a1 = angle_on(circle, to);
-    let tau = std::f64::consts::TAU;
-    let ccw = (a1 - a0).rem_euclid(tau);
-    let cw = ccw - tau;
-    let mid = |span: f64| score(&circle.point(a0 + span / 2.0));
-    let span = if mid(ccw) >= mid(cw) { ccw } else { cw };
-    let n = ((span.abs() / tau) * ARC_SAMPLES_PER_TURN as f64)
-        .ceil()
-        .max(2.0) as usize;
-    (1..n)
-        .map(|k| circle.point(a0 + span * k as f64 / n as f64))
-        .collect()
-}
-
-/// A silhouette outline in pixels (closed polygon) and the projected TCP, pixels.
-pub type Silhouette = (Vec<(f64, f64)>, (f64, f64));
-
-/// The tool's silhouette polygon in pixels and the projected TCP, for a flange pose.
-pub fn silhouette(
-    camera: &CameraModel,
-    tool: &ToolModel,
-    flange: &KukaFrame,
-) -> Result<Silhouette, CameraError> {
-    tool.validate()?;
-    let iso = flange.to_isometry();
-    let origin = iso.translation.vector;
-    let axis = iso.rotation * (tool.tcp_mm / tool.length_mm());
-    let tcp = tool.tcp_base(flange);
-    let eye = camera.centre_base();
-    let len = tool.length_mm();
-    let r = tool.rod_diameter_mm / 2.0;
-    // Image direction of the tool axis, for choosing the outer side of curved ends.
-    let tip_2d = camera.project(&tcp).ok_or(CameraError::BehindCamera)?;
-    let back_2d = camera
-        .project(&(tcp - axis * r))
-        .ok_or(CameraError::BehindCamera)?;
-    let dir_2d = Vector2::new(tip_2d.0 - back_2d.0, tip_2d.1 - back_2d.1);
-    let score = |p: &Vector3<f64>| {
-        camera
-            .project(p)
-            .map_or(f64::NEG_INFINITY, |(u, v)| dir_2d.x * u + dir_2d.y * v)
-    };
-
-    let (rod_l0, rod_r0) = contour_points(&origin, &axis, &eye, 0.0, r, 0.0)?;
-    let mut left: Vec<Vector3<f64>> = vec![rod_l0];
-    let mut right: Vec<Vector3<f64>> = vec![rod_r0];
-    let mut front: Vec<Vector3<f64>> = Vec::new();
-    match tool.tip {
-        TipGeometry::Cone { half_angle_deg } => {
-            let slope = libm::tan(half_angle_deg.to_radians());
-            let t0 = len - r / slope;
-            let (l, rr) = contour_points(&origin, &axis, &eye, t0, r, 0.0)?;
-            let (cl, cr) = contour_points(&origin, &axis, &eye, t0, r, -slope)?;
-            left.extend([l, cl]);
-            right.extend([rr, cr]);
-            front.push(tcp);
-        }
-        TipGeometry::Chisel {
-            half_angle_deg,
-            end_diameter_mm,
-        } => {
-            let slope = libm::tan(half_angle_deg.to_radians());
-            let re = end_diameter_mm / 2.0;
-            let t0 = len - (r - re) / slope;
-            let (l, rr) = contour_points(&origin, &axis, &eye, t0, r, 0.0)?;
-            let (cl, cr) = contour_points(&origin, &axis, &eye, t0, r, -slope)?;
-            let (el, er) = contour_points(&origin, &axis, &eye, len, re, -slope)?;
-            left.extend([l, cl, el]);
-            right.extend([rr, cr, er]);
-            let e1 = axis
-                .cross(&Vector3::x())
-                .try_normalize(1e-9)
-                .unwrap_or_else(|| axis.cross(&Vector3::y()).normalize());
-            let rim = Circle3 {
-                centre: tcp,
-                e1,
-                e2: axis.cross(&e1),
-                radius: re,
-            };
-            front = forward_arc(&rim, &el, &er, score);
-            if front.is_empty() {
-                front.push(tcp);
-            }
-        }
-        TipGeometry::Rounded => {
-            let centre = tcp - axis * r;
-            let t0 = len - r;
-            let (l, rr) = contour_points(&origin, &axis, &eye, t0, r, 0.0)?;
-            left.push(l);
-            right.push(rr);
-            // Tangency circle of the ball seen from the eye.
-            let w = centre - eye;
-            let dist2 = w.norm_squared();
-            if dist2 <= r * r {
-                return Err(CameraError::InsideTool);
-            }
-            let n = w / dist2.sqrt();
-            let e1 = n
-                .cross(&axis)
-                .try_normalize(1e-12)
-                .ok_or(CameraError::InsideTool)?;
-            let circle = Circle3 {
-                centre: centre - w * (r * r / dist2),
-                e1,
-                e2: n.cross(&e1),
-                radius: r * (1.0 - r * r / dist2).sqrt(),
-            };
-            front = forward_arc(&circle, &l, &rr, score);
-        }
-    }
-    let project = |p: &Vector3<f64>| camera.project(p).ok_or(CameraError::BehindCamera);
-    let mut polygon = Vec::with_capacity(left.len() + front.len() + right.len());
-    for p in left.iter().chain(front.iter()).chain(right.iter().rev()) {
-        polygon.push(project(p)?);
-    }
-    let tip_px = project(&tcp)?;
-    Ok((polygon, tip_px))
 }
 
 /// Where the projected tool axis (the line from `back_px` through `tip_px`) leaves the
@@ -498,18 +262,19 @@ pub fn render(
     flange: &KukaFrame,
     params: &RenderParams,
 ) -> Result<Rendered, CameraError> {
-    let (polygon, tip_px) = silhouette(camera, tool, flange)?;
+    let (polygons, tip_px) = silhouette(camera, tool, flange)?;
     let iso = flange.to_isometry();
-    let axis = iso.rotation * (tool.tcp_mm / tool.length_mm());
+    let axis = iso.rotation * tool.axis_mm();
     let tcp = tool.tcp_base(flange);
     let back_px = camera
         .project(&(tcp - axis * tool.rod_diameter_mm))
         .ok_or(CameraError::BehindCamera)?;
-    let image = render_polygon(camera.width_px, camera.height_px, &polygon, params);
+    let image = render_polygons(camera.width_px, camera.height_px, &polygons, params);
+    let tip_polygon = polygons.last().map_or(&[][..], Vec::as_slice);
     Ok(Rendered {
         image,
         tip_px,
-        silhouette_tip_px: silhouette_tip(&polygon, tip_px, back_px),
+        silhouette_tip_px: silhouette_tip(tip_polygon, tip_px, back_px),
         tcp_base_mm: tcp,
         tip_in_view: camera.in_image(tip_px),
     })
@@ -627,7 +392,8 @@ mod tests {
         // A pose off the image centre and tilted, so nothing is symmetric by accident.
         let base = default_flange_pose(&tool);
         let flange = KukaFrame::new(base.x + 3.3, base.y + 1.7, base.z - 2.9, 12.0, 172.0, 6.0);
-        let (polygon, tip_px) = silhouette(&cam, &tool, &flange).unwrap();
+        let (polygons, tip_px) = silhouette(&cam, &tool, &flange).unwrap();
+        let polygon = polygons[0].clone();
 
         // Analytic projection of the TCP: the default camera sits at (650, -d, 450) looking
         // along base +Y with u along +X and v along -Z.

@@ -17,7 +17,7 @@ use tcpcal_kuka::kvp::{self, Command, Reply, Request};
 use tcpcal_procedure::Roi;
 use tcpcal_robot::{Axes, JointLimits, inverse};
 use tcpcal_vision::GrayImage;
-use tcpcal_vision::synth::{RenderParams, render_polygon};
+use tcpcal_vision::synth::RenderParams;
 use thiserror::Error;
 
 use crate::camera::{CameraModel, ToolModel, default_flange_pose, silhouette};
@@ -25,7 +25,8 @@ use crate::controller::{
     Controller, ControllerConfig, ControllerEvent, DEFAULT_NOISE_SIGMA_MM, HOME_AXES_DEG,
     MoveRecord, VarError, names,
 };
-use crate::kr10::Kr10Model;
+use crate::effects::{ImageEffects, Window, render_with_effects};
+use crate::kr10::{Kr10Model, RobotErrors};
 use crate::link::{MotionCheckFn, MoveRun, TwinLinkError, run_move};
 
 /// Multiplier that spreads the cell's seed over the per-frame noise seeds (the 64-bit
@@ -74,6 +75,12 @@ pub struct CellConfig {
     pub robot_sigma_mm: f64,
     /// Injected faults.
     pub faults: Faults,
+    /// Vignetting and clutter added to every frame.
+    pub effects: ImageEffects,
+    /// Kinematic errors of the real arm (the camera sees them, the controller does not).
+    pub robot_errors: RobotErrors,
+    /// Axes the start pose's solution is chosen nearest to (HOME when `None`).
+    pub start_near_axes: Option<[f64; 6]>,
 }
 
 impl CellConfig {
@@ -90,6 +97,9 @@ impl CellConfig {
             controller_tool: KukaFrame::identity(),
             robot_sigma_mm: DEFAULT_NOISE_SIGMA_MM,
             faults: Faults::default(),
+            effects: ImageEffects::default(),
+            robot_errors: RobotErrors::default(),
+            start_near_axes: None,
         }
     }
 
@@ -132,7 +142,7 @@ impl CellConfig {
     pub fn start_axes(&self) -> Result<[f64; 6], CellError> {
         inverse(
             &self.start_flange,
-            &Axes::new(HOME_AXES_DEG),
+            &Axes::new(self.start_near_axes.unwrap_or(HOME_AXES_DEG)),
             &JointLimits::default(),
         )
         .map(|s| s.axes.0)
@@ -162,6 +172,7 @@ pub struct Exposure {
     /// The flange pose the robot really had (ground truth, with repeatability noise).
     flange: KukaFrame,
     params: RenderParams,
+    effects: ImageEffects,
     roi: Roi,
     blank: bool,
 }
@@ -176,21 +187,28 @@ impl Exposure {
     /// (behind its lens plane) or a blanked frame gives the plain backlight.
     pub fn render(&self) -> GrayImage {
         let r = self.roi;
+        let window = Window {
+            origin: (r.x, r.y),
+            size: (r.width, r.height),
+            full: (self.camera.width_px, self.camera.height_px),
+        };
         if self.blank {
             let mut blank = self.params;
             blank.object = blank.background;
-            return render_polygon(r.width, r.height, &[], &blank);
+            return render_with_effects(&window, vec![vec![]], &ImageEffects::default(), &blank);
         }
-        match silhouette(&self.camera, &self.tool, &self.flange) {
-            Ok((polygon, _)) => {
-                let shifted: Vec<(f64, f64)> = polygon
-                    .iter()
-                    .map(|(u, v)| (u - r.x as f64, v - r.y as f64))
-                    .collect();
-                render_polygon(r.width, r.height, &shifted, &self.params)
-            }
-            Err(_) => render_polygon(r.width, r.height, &[], &self.params),
-        }
+        let tool = match silhouette(&self.camera, &self.tool, &self.flange) {
+            Ok((polygons, _)) => polygons
+                .iter()
+                .map(|p| {
+                    p.iter()
+                        .map(|(u, v)| (u - r.x as f64, v - r.y as f64))
+                        .collect()
+                })
+                .collect(),
+            Err(_) => vec![vec![]],
+        };
+        render_with_effects(&window, tool, &self.effects, &self.params)
     }
 }
 
@@ -201,6 +219,7 @@ pub struct Cell {
     tool: ToolModel,
     camera: CameraModel,
     render: RenderParams,
+    effects: ImageEffects,
     seed: u64,
     faults: Faults,
     /// Frames exposed so far (numbers the per-frame noise and the blank-frame faults).
@@ -230,13 +249,17 @@ impl Cell {
                 initial_axes_deg: axes,
                 ..ControllerConfig::default()
             },
-            Box::new(Kr10Model::default()),
+            Box::new(Kr10Model {
+                errors: config.robot_errors,
+                ..Kr10Model::default()
+            }),
         );
         Self {
             controller,
             tool: config.tool,
             camera: config.camera,
             render: config.render,
+            effects: config.effects,
             seed: config.seed,
             faults: config.faults,
             frames: 0,
@@ -256,6 +279,11 @@ impl Cell {
     /// The camera of the cell.
     pub fn camera(&self) -> &CameraModel {
         &self.camera
+    }
+
+    /// Ground truth: the end section's axis in the flange frame (unit vector).
+    pub fn true_tool_axis(&self) -> Vector3<f64> {
+        self.tool.axis_mm()
     }
 
     /// The faults being injected.
@@ -399,6 +427,7 @@ impl Cell {
             tool: self.tool,
             flange: self.controller.true_flange_pose(),
             params,
+            effects: self.effects.clone(),
             roi: roi.copied().unwrap_or(full),
             blank: self.faults.blank_frames.contains(&k),
         }

@@ -405,7 +405,7 @@ impl Controller {
 
     /// The flange pose the robot really has (ground truth, with repeatability noise), world frame.
     pub fn true_flange_pose(&self) -> KukaFrame {
-        let mut f = self.model.flange_pose(&self.current_axes());
+        let mut f = self.model.true_flange_pose(&self.current_axes());
         f.x += self.pose_error_mm.x;
         f.y += self.pose_error_mm.y;
         f.z += self.pose_error_mm.z;

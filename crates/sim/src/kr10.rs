@@ -7,7 +7,8 @@
 //! the limits is refused (the KRL pre-check), a problem on the way (singularity, axis jump,
 //! unreachable path point) stops the controller with a message, as a KR C4 stops there.
 
-use tcpcal_geometry::KukaFrame;
+use nalgebra::{Rotation3, Unit, Vector3};
+use tcpcal_geometry::{KukaFrame, rotation_from_abc_deg};
 use tcpcal_robot::motion::{
     MotionCheck, MotionConfig, MotionError, MotionKind, MotionTarget, WorkspaceBox,
 };
@@ -28,6 +29,70 @@ const CONTROLLER_MAX_STEP_DEG: f64 = 360.0;
 pub struct Kr10Model {
     /// Software limits and speeds (`$SOFTN_END`, `$SOFTP_END`, axis speeds).
     pub limits: JointLimits,
+    /// How the real arm differs from the nominal kinematics the controller computes with.
+    pub errors: RobotErrors,
+}
+
+/// Kinematic errors of a real arm: the controller reports the nominal forward kinematics
+/// of its axes, the camera sees the arm with these errors (true = nominal + error).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct RobotErrors {
+    /// Zero (mastering) error of each axis A1..A6, degrees: the true joint angle is the
+    /// reported one plus this.
+    pub joint_zero_deg: [f64; 6],
+    /// Length error of each link, mm, along its nominal offset: A1 height (z 400), A2
+    /// offset (x 25), upper arm (x 560), A4 offset (z 35), forearm (x 515), wrist to flange (x 80).
+    pub link_mm: [f64; 6],
+}
+
+impl RobotErrors {
+    /// True when the arm is exactly the nominal one.
+    pub fn is_none(&self) -> bool {
+        self.joint_zero_deg
+            .iter()
+            .chain(&self.link_mm)
+            .all(|v| *v == 0.0)
+    }
+
+    /// The flange pose of the real arm for the reported axes: the chain of the robot
+    /// crate's `link_frames` with the link and zero errors applied.
+    pub fn true_flange(&self, axes_deg: &[f64; 6]) -> KukaFrame {
+        use tcpcal_robot::kinematics::{
+            A1_HEIGHT_MM, A2_OFFSET_MM, A4_OFFSET_MM, FOREARM_MM, UPPER_ARM_MM, WRIST_TO_FLANGE_MM,
+        };
+        let q: Vec<f64> = axes_deg
+            .iter()
+            .zip(&self.joint_zero_deg)
+            .map(|(a, e)| (a + e).to_radians())
+            .collect();
+        let l = &self.link_mm;
+        let origins = [
+            Vector3::new(0.0, 0.0, A1_HEIGHT_MM + l[0]),
+            Vector3::new(A2_OFFSET_MM + l[1], 0.0, 0.0),
+            Vector3::new(UPPER_ARM_MM + l[2], 0.0, 0.0),
+            Vector3::new(0.0, 0.0, A4_OFFSET_MM + l[3]),
+            Vector3::new(FOREARM_MM + l[4], 0.0, 0.0),
+            Vector3::new(WRIST_TO_FLANGE_MM + l[5], 0.0, 0.0),
+        ];
+        let rot = |axis: Unit<Vector3<f64>>, a: f64| Rotation3::from_axis_angle(&axis, a);
+        let joints = [
+            rot(Vector3::z_axis(), -q[0]),
+            rot(Vector3::y_axis(), q[1]),
+            rot(Vector3::y_axis(), q[2]),
+            rot(Vector3::x_axis(), -q[3]),
+            rot(Vector3::y_axis(), q[4]),
+            rot(Vector3::x_axis(), -q[5]),
+        ];
+        let mut p = Vector3::zeros();
+        let mut r = Rotation3::identity();
+        for (origin, joint) in origins.iter().zip(joints) {
+            p += r * origin;
+            r *= joint;
+        }
+        // KUKA FLANGE relative to link 6: +90 deg about Y.
+        let flange = r * rotation_from_abc_deg(0.0, 90.0, 0.0);
+        KukaFrame::from_parts(&flange, &p)
+    }
 }
 
 fn refusal(e: KinematicsError) -> PlanError {
@@ -84,6 +149,14 @@ impl Kr10Model {
 impl RobotModel for Kr10Model {
     fn flange_pose(&self, axes_deg: &[f64; 6]) -> KukaFrame {
         forward(&Axes(*axes_deg))
+    }
+
+    fn true_flange_pose(&self, axes_deg: &[f64; 6]) -> KukaFrame {
+        if self.errors.is_none() {
+            forward(&Axes(*axes_deg))
+        } else {
+            self.errors.true_flange(axes_deg)
+        }
     }
 
     fn status_turn(&self, axes_deg: &[f64; 6]) -> (i32, i32) {
@@ -168,6 +241,29 @@ mod tests {
         c.write(names::SEQ, &seq.to_string()).unwrap();
         c.write(names::GO, "TRUE").unwrap();
         c.advance(100.0)
+    }
+
+    #[test]
+    fn errors_of_zero_give_the_nominal_arm_and_errors_move_the_true_flange() {
+        let axes = [10.0, -80.0, 95.0, 20.0, -30.0, 40.0];
+        let nominal = forward(&Axes(axes));
+        let exact = RobotErrors::default().true_flange(&axes);
+        assert!((exact.translation() - nominal.translation()).norm() < 1e-9);
+        assert!(exact.rotation().angle_to(&nominal.rotation()) < 1e-12);
+        let link = RobotErrors {
+            link_mm: [0.0, 0.0, 0.5, 0.0, 0.0, 0.0],
+            ..RobotErrors::default()
+        };
+        let d = (link.true_flange(&axes).translation() - nominal.translation()).norm();
+        assert!((d - 0.5).abs() < 1e-9, "{d}");
+        let zero = RobotErrors {
+            joint_zero_deg: [0.0, 0.0, 0.0, 0.0, 0.0, 0.1],
+            ..RobotErrors::default()
+        };
+        let t = zero.true_flange(&axes);
+        assert!((t.translation() - nominal.translation()).norm() < 1e-9);
+        let angle = t.rotation().angle_to(&nominal.rotation()).to_degrees();
+        assert!((angle - 0.1).abs() < 1e-9, "{angle}");
     }
 
     #[test]

@@ -8,7 +8,9 @@
 //! * [`model`]: what the controller needs of a robot ([`model::RobotModel`], move targets,
 //!   refusals); the controller and the models both depend on it, not on each other.
 //! * [`kr10`]: the KR 10 R1100 sixx (robot crate kinematics) as the controller's robot model.
-//! * [`camera`]: the simulated camera (pinhole, backlit tool silhouette, ground truth).
+//! * [`camera`]: the simulated camera (pinhole with radial distortion, ground truth).
+//! * [`tool`]: the tool families as surfaces of revolution (bent necks too), their silhouette.
+//! * [`effects`]: vignetting and clutter fixed in the camera image.
 //! * [`rng`]: the seeded random generator behind every noise source.
 //! * [`driver`]: runs `tcpcal-procedure` against the twin (used by `tcpcal simulate`, the
 //!   page's studies and the tests); ground truth and injected faults stay on this side.
@@ -21,11 +23,13 @@ pub mod camera;
 pub mod cell;
 pub mod controller;
 pub mod driver;
+pub mod effects;
 pub mod kr10;
 pub mod link;
 pub mod model;
 pub mod rng;
 pub mod study;
+pub mod tool;
 
 pub use cell::{Cell, CellConfig, CellError, Exposure, Faults};
 pub use driver::{Driver, DriverError, RunReport, run};

@@ -52,6 +52,11 @@ pub enum PlanError {
 pub trait RobotModel: Send {
     /// Flange pose in the world frame for axes in degrees.
     fn flange_pose(&self, axes_deg: &[f64; 6]) -> KukaFrame;
+    /// Flange pose the real arm has for axes in degrees (its kinematic errors applied); the
+    /// nominal one for a perfect arm.
+    fn true_flange_pose(&self, axes_deg: &[f64; 6]) -> KukaFrame {
+        self.flange_pose(axes_deg)
+    }
     /// KUKA Status and Turn bits of an axis configuration.
     fn status_turn(&self, axes_deg: &[f64; 6]) -> (i32, i32);
     /// The axes at the end of the move from `current_deg`, or why it cannot be done.
