@@ -11,6 +11,7 @@ mod amplification;
 mod detect;
 mod kinematics;
 mod krc_sim;
+mod matrix;
 mod simulate;
 mod solve;
 

@@ -1,10 +1,14 @@
 //! `tcpcal simulate`: the whole procedure against the digital twin, repeated, with the
 //! chapter-5 table (thesis 5.2 accuracy, 5.3 precision) and the 4-point sphere baseline.
 
+use std::path::PathBuf;
+
 use clap::{Args, ValueEnum};
 use tcpcal_procedure::ProcedureConfig;
-use tcpcal_sim::study::MethodStats;
-use tcpcal_sim::{StudyConfig, StudyKind, StudyReport, run_study};
+use tcpcal_sim::study::{MethodStats, cell_config_on};
+use tcpcal_sim::{StudyConfig, StudyKind, StudyReport, run_study, run_study_with};
+
+use crate::matrix;
 
 /// Which study to run.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -33,6 +37,16 @@ pub struct SimulateArgs {
     /// Print one JSON object instead of the table.
     #[arg(long)]
     json: bool,
+    /// Run the study on the cell described in this JSON file (see `cells/`).
+    #[arg(long, value_name = "FILE", conflicts_with = "matrix")]
+    cell: Option<PathBuf>,
+    /// Run every cell of this folder (and its subfolders) and print one row per cell; exits
+    /// non-zero when a cell misses the bar.
+    #[arg(long, value_name = "DIR")]
+    matrix: Option<PathBuf>,
+    /// Write the first frame of the cell (at its start pose) to this PNG and stop.
+    #[arg(long, value_name = "PNG", requires = "cell")]
+    snapshot: Option<PathBuf>,
 }
 
 /// Runs the study and prints the table or the JSON.
@@ -47,7 +61,7 @@ pub fn run(args: &SimulateArgs) -> Result<(), String> {
         }
         procedure.second_stage_angle_deg = a;
     }
-    let cfg = StudyConfig {
+    let mut cfg = StudyConfig {
         runs: args.runs,
         seed: args.seed,
         kind: match args.study {
@@ -57,7 +71,28 @@ pub fn run(args: &SimulateArgs) -> Result<(), String> {
         procedure,
         ..StudyConfig::default()
     };
-    let report = run_study(&cfg);
+    if let Some(dir) = &args.matrix {
+        return matrix::run(dir, &cfg, args.json);
+    }
+    let report = match &args.cell {
+        None => run_study(&cfg),
+        Some(path) => {
+            let (desc, base) = matrix::load(path)?;
+            if let Some(png) = &args.snapshot {
+                return matrix::snapshot(&base, png);
+            }
+            cfg.seed = base.seed;
+            let report = run_study_with(&cfg, |seed| cell_config_on(&base, cfg.kind, seed));
+            if !args.json {
+                println!("cell {}: {}", path.display(), desc.description);
+                print!(
+                    "{}",
+                    matrix::table(&[matrix::row(&path.display().to_string(), &desc, &report)])
+                );
+            }
+            report
+        }
+    };
     if args.json {
         println!("{}", json(&report)?);
     } else {

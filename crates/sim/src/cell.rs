@@ -197,17 +197,25 @@ impl Exposure {
             blank.object = blank.background;
             return render_with_effects(&window, vec![vec![]], &ImageEffects::default(), &blank);
         }
-        let tool = match silhouette(&self.camera, &self.tool, &self.flange) {
-            Ok((polygons, _)) => polygons
+        let shift = |polygons: Vec<Vec<(f64, f64)>>| -> Vec<Vec<(f64, f64)>> {
+            polygons
                 .iter()
                 .map(|p| {
                     p.iter()
                         .map(|(u, v)| (u - r.x as f64, v - r.y as f64))
                         .collect()
                 })
-                .collect(),
+                .collect()
+        };
+        let mut tool = match silhouette(&self.camera, &self.tool, &self.flange) {
+            Ok((polygons, _)) => shift(polygons),
             Err(_) => vec![vec![]],
         };
+        if let Some(second) = &self.effects.second_tool {
+            if let Ok((polygons, _)) = silhouette(&self.camera, &self.tool, second) {
+                tool.extend(shift(polygons));
+            }
+        }
         render_with_effects(&window, tool, &self.effects, &self.params)
     }
 }

@@ -2,6 +2,7 @@
 //! towards the corners) and clutter fixed in the camera image (fixture edges and cables
 //! touching the border, dust specks), rendered together with the tool's silhouette.
 
+use tcpcal_geometry::KukaFrame;
 use tcpcal_vision::GrayImage;
 use tcpcal_vision::synth::{Clutter, RenderParams, Rng, render_polygons};
 
@@ -15,12 +16,15 @@ pub struct ImageEffects {
     pub vignetting: f64,
     /// Dark objects in view that are not the tool, in full-image pixels.
     pub clutter: Vec<Clutter>,
+    /// A second tool of the same kind in view, at this flange pose (base frame), mounted
+    /// nowhere: the cell of two tools, which the detector must refuse.
+    pub second_tool: Option<KukaFrame>,
 }
 
 impl ImageEffects {
     /// True when nothing is added (the plain renderer gives the image).
     pub fn is_none(&self) -> bool {
-        self.vignetting == 0.0 && self.clutter.is_empty()
+        self.vignetting == 0.0 && self.clutter.is_empty() && self.second_tool.is_none()
     }
 }
 

@@ -10,6 +10,7 @@
 //! * [`kr10`]: the KR 10 R1100 sixx (robot crate kinematics) as the controller's robot model.
 //! * [`camera`]: the simulated camera (pinhole with radial distortion, ground truth).
 //! * [`tool`]: the tool families as surfaces of revolution (bent necks too), their silhouette.
+//! * [`desc`]: cells as data (JSON, serde only), converted into a [`CellConfig`].
 //! * [`effects`]: vignetting and clutter fixed in the camera image.
 //! * [`rng`]: the seeded random generator behind every noise source.
 //! * [`driver`]: runs `tcpcal-procedure` against the twin (used by `tcpcal simulate`, the
@@ -22,6 +23,7 @@
 pub mod camera;
 pub mod cell;
 pub mod controller;
+pub mod desc;
 pub mod driver;
 pub mod effects;
 pub mod kr10;
@@ -32,5 +34,6 @@ pub mod study;
 pub mod tool;
 
 pub use cell::{Cell, CellConfig, CellError, Exposure, Faults};
+pub use desc::{CellDesc, DescError};
 pub use driver::{Driver, DriverError, RunReport, run};
-pub use study::{StudyConfig, StudyKind, StudyReport, run_study};
+pub use study::{StudyConfig, StudyKind, StudyReport, run_study, run_study_with};

@@ -77,6 +77,9 @@ pub struct StudyRun {
     pub unchecked_moves: usize,
     /// The 4-point sphere baseline TCP of the same seed, mm.
     pub sphere_tcp_mm: Option<[f64; 3]>,
+    /// Angle between the tool axis found and the true one, degrees.
+    #[serde(default)]
+    pub axis_error_deg: Option<f64>,
 }
 
 /// Statistics of one method.
@@ -193,14 +196,44 @@ fn sphere_baseline(cfg: &CellConfig, seed: u64) -> Option<Vector3<f64>> {
     four_point_sphere(&poses, sigma).ok().map(|e| e.tcp_mm)
 }
 
-/// Runs the study.
+/// The cell of run `seed` of a study on `base` (a cell from a description): its own seed,
+/// and for the accuracy study a random start around the base's, scaled to the field of view
+/// (lateral and depth offsets up to 15 % of the shorter side, at most the default study's).
+pub fn cell_config_on(base: &CellConfig, kind: StudyKind, seed: u64) -> CellConfig {
+    let mut cfg = base.clone();
+    cfg.seed = seed;
+    if kind == StudyKind::Precision {
+        return cfg;
+    }
+    let cam = &cfg.camera;
+    let tip = cfg.tool.tcp_base(&cfg.start_flange);
+    let depth = cam.to_camera(&tip).z.max(1.0);
+    let fov_mm = cam.mm_per_px_at(depth) * cam.width_px.min(cam.height_px) as f64;
+    let lateral = (0.15 * fov_mm).min(START_OFFSET_MM);
+    let along = (0.15 * fov_mm).min(START_DEPTH_MM);
+    let mut rng = SimRng::new(seed ^ 0xA5A5_5A5A_DEAD_BEEF);
+    let mut u = || 2.0 * rng.uniform() - 1.0;
+    let rot = cam.pose.rotation();
+    let offset = rot * Vector3::new(u() * lateral, u() * lateral, u() * along);
+    let axis = Vector3::new(u(), u(), u());
+    let tilt = u() * START_TILT_DEG;
+    cfg.with_start_offset(offset, axis, tilt)
+}
+
+/// Runs the study on the default cell.
 pub fn run_study(cfg: &StudyConfig) -> StudyReport {
+    run_study_with(cfg, |seed| cell_config(cfg.kind, seed, cfg.sensor_px))
+}
+
+/// Runs the study on the cells `make` gives for each run's seed.
+pub fn run_study_with(cfg: &StudyConfig, make: impl Fn(u64) -> CellConfig) -> StudyReport {
     let mut runs = Vec::new();
     let mut truth = Vector3::zeros();
     for k in 0..cfg.runs {
         let seed = cfg.seed.wrapping_add(k as u64);
-        let cell_cfg = cell_config(cfg.kind, seed, cfg.sensor_px);
+        let cell_cfg = make(seed);
         truth = cell_cfg.tool.tcp_mm;
+        let true_axis = cell_cfg.tool.axis_mm();
         let sphere = sphere_baseline(&cell_cfg, seed).map(|t| [t.x, t.y, t.z]);
         let mut run_rec = StudyRun {
             seed,
@@ -212,6 +245,7 @@ pub fn run_study(cfg: &StudyConfig) -> StudyReport {
             robot_time_s: 0.0,
             unchecked_moves: 0,
             sphere_tcp_mm: sphere,
+            axis_error_deg: None,
         };
         match Driver::new(cell_cfg) {
             Err(e) => run_rec.failure = Some(e.to_string()),
@@ -230,6 +264,14 @@ pub fn run_study(cfg: &StudyConfig) -> StudyReport {
                                 let e = t - rep.true_tcp_mm;
                                 run_rec.tcp_mm = Some([t.x, t.y, t.z]);
                                 run_rec.error_mm = Some([e.x, e.y, e.z]);
+                                let found = Vector3::from(r.tool_axis);
+                                run_rec.axis_error_deg = Some(
+                                    libm::acos(
+                                        (found.dot(&true_axis) / found.norm().max(1e-12))
+                                            .clamp(-1.0, 1.0),
+                                    )
+                                    .to_degrees(),
+                                );
                             }
                             Err(f) => run_rec.failure = Some(f.to_string()),
                         }

@@ -1,0 +1,264 @@
+//! `tcpcal simulate --cell FILE` and `--matrix DIR`: cells described as JSON (see `cells/`),
+//! the study on each, one row per cell, and the bar every shipped cell must meet.
+
+use std::fmt::Write as _;
+use std::io::Write as _;
+use std::path::{Path, PathBuf};
+
+use serde::Serialize;
+use tcpcal_sim::study::cell_config_on;
+use tcpcal_sim::{Cell, CellConfig, CellDesc, StudyConfig, StudyReport, run_study_with};
+
+/// Largest TCP error a shipped cell may show in any run, mm (issue 14).
+pub const MAX_TCP_ERROR_MM: f64 = 0.05;
+/// Largest tool-axis angle error a shipped cell may show in any run, degrees (issue 14).
+pub const MAX_AXIS_ERROR_DEG: f64 = 0.2;
+
+/// One row of the matrix.
+#[derive(Debug, Clone, Serialize)]
+pub struct Row {
+    /// The cell's file, relative to the matrix folder.
+    pub name: String,
+    /// The cell's description.
+    pub description: String,
+    /// Why the cell must fail, for cells impossible by design.
+    pub impossible_by_design: Option<String>,
+    /// Calibrations run.
+    pub runs: usize,
+    /// Calibrations that gave a result.
+    pub successes: usize,
+    /// Largest TCP error of the successful runs, mm.
+    pub max_tcp_error_mm: Option<f64>,
+    /// RMS TCP error of the successful runs, mm.
+    pub rms_tcp_error_mm: Option<f64>,
+    /// Largest tool-axis angle error of the successful runs, degrees.
+    pub max_axis_error_deg: Option<f64>,
+    /// Mean robot moves per calibration.
+    pub mean_moves: f64,
+    /// The first failure's reason.
+    pub first_failure: Option<String>,
+    /// True when the cell meets its bar (or, impossible by design, failed with a reason).
+    pub pass: bool,
+}
+
+/// Reads and checks a cell file.
+pub fn load(path: &Path) -> Result<(CellDesc, CellConfig), String> {
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| format!("cannot read {}: {e}", path.display()))?;
+    let desc = CellDesc::from_json(&text).map_err(|e| format!("{}: {e}", path.display()))?;
+    let config = desc
+        .to_config()
+        .map_err(|e| format!("{}: {e}", path.display()))?;
+    Ok((desc, config))
+}
+
+/// Writes the cell's first frame at its start pose to `png` and prints where the true tip is.
+pub fn snapshot(config: &CellConfig, png: &Path) -> Result<(), String> {
+    let mut cell = Cell::new(config.clone()).map_err(|e| e.to_string())?;
+    let tcp = cell.true_tcp_base_mm();
+    let tip = cell.camera().project(&tcp);
+    let image = cell.grab(None);
+    let (w, h) = (image.width() as u32, image.height() as u32);
+    let buffer = image::GrayImage::from_raw(w, h, image.data().to_vec())
+        .ok_or("the frame has an inconsistent size")?;
+    buffer
+        .save(png)
+        .map_err(|e| format!("cannot write {}: {e}", png.display()))?;
+    match tip {
+        Some((u, v)) => println!(
+            "true tip at u {u:.3} px, v {v:.3} px ({}); frame {w} x {h} written to {}",
+            if cell.camera().in_image((u, v)) {
+                "in view"
+            } else {
+                "OUT OF VIEW"
+            },
+            png.display()
+        ),
+        None => println!(
+            "the tip is behind the camera; frame written to {}",
+            png.display()
+        ),
+    }
+    match tcpcal_vision::detect(&image) {
+        Ok(d) => println!(
+            "detected tip u {:.3} px, v {:.3} px (sigma {:.3} px)",
+            d.u, d.v, d.sigma_px
+        ),
+        Err(e) => println!("detection failed: {e}"),
+    }
+    Ok(())
+}
+
+/// The matrix row of a study on a cell.
+pub fn row(name: &str, desc: &CellDesc, r: &StudyReport) -> Row {
+    let errors: Vec<f64> = r
+        .runs
+        .iter()
+        .filter_map(|x| x.error_mm)
+        .map(|e| (e[0] * e[0] + e[1] * e[1] + e[2] * e[2]).sqrt())
+        .collect();
+    let axes: Vec<f64> = r.runs.iter().filter_map(|x| x.axis_error_deg).collect();
+    let successes = errors.len();
+    let max = errors.iter().copied().reduce(f64::max);
+    let rms = (successes > 0)
+        .then(|| (errors.iter().map(|e| e * e).sum::<f64>() / successes as f64).sqrt());
+    let axis = axes.iter().copied().reduce(f64::max);
+    let first_failure = r.runs.iter().find_map(|x| x.failure.clone());
+    let pass = match &desc.impossible_by_design {
+        Some(_) => successes == 0 && first_failure.as_ref().is_some_and(|f| !f.is_empty()),
+        None => {
+            successes == r.runs.len()
+                && max.is_some_and(|m| m <= MAX_TCP_ERROR_MM)
+                && axis.is_some_and(|a| a <= MAX_AXIS_ERROR_DEG)
+        }
+    };
+    Row {
+        name: name.to_string(),
+        description: desc.description.clone(),
+        impossible_by_design: desc.impossible_by_design.clone(),
+        runs: r.runs.len(),
+        successes,
+        max_tcp_error_mm: max,
+        rms_tcp_error_mm: rms,
+        max_axis_error_deg: axis,
+        mean_moves: r.moves_mean,
+        first_failure,
+        pass,
+    }
+}
+
+fn opt(v: Option<f64>, digits: usize) -> String {
+    v.map_or("-".into(), |x| format!("{x:.digits$}"))
+}
+
+const HEADER: &str = "cell                                      ok     max mm   rms mm  axis deg  moves  bar   first failure\n";
+
+/// One line of the table.
+fn line(r: &Row) -> String {
+    let bar = match (&r.impossible_by_design, r.pass) {
+        (Some(_), true) => "fails as designed",
+        (None, true) => "pass",
+        (_, false) => "MISS",
+    };
+    let mut failure = r.first_failure.clone().unwrap_or_default();
+    if failure.len() > 160 {
+        let cut = (0..=160)
+            .rev()
+            .find(|i| failure.is_char_boundary(*i))
+            .unwrap_or(0);
+        failure.truncate(cut);
+        failure.push_str("...");
+    }
+    format!(
+        "{:<40} {:>2}/{:<2} {:>8} {:>8} {:>9} {:>6.1}  {:<5} {}\n",
+        r.name,
+        r.successes,
+        r.runs,
+        opt(r.max_tcp_error_mm, 4),
+        opt(r.rms_tcp_error_mm, 4),
+        opt(r.max_axis_error_deg, 3),
+        r.mean_moves,
+        bar,
+        failure
+    )
+}
+
+/// The table of rows.
+pub fn table(rows: &[Row]) -> String {
+    let mut out = String::from(HEADER);
+    for r in rows {
+        out += &line(r);
+    }
+    out
+}
+
+/// Every `.json` file under `dir`, sorted.
+fn cell_files(dir: &Path) -> Result<Vec<PathBuf>, String> {
+    let mut out = Vec::new();
+    let mut stack = vec![dir.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        let entries =
+            std::fs::read_dir(&d).map_err(|e| format!("cannot read {}: {e}", d.display()))?;
+        for entry in entries {
+            let path = entry
+                .map_err(|e| format!("cannot read {}: {e}", d.display()))?
+                .path();
+            if path.is_dir() {
+                stack.push(path);
+            } else if path.extension().is_some_and(|x| x == "json") {
+                out.push(path);
+            }
+        }
+    }
+    out.sort();
+    if out.is_empty() {
+        return Err(format!("no cell files (*.json) in {}", dir.display()));
+    }
+    Ok(out)
+}
+
+/// Runs the matrix: the study on every cell of `dir`, a row each, printed as it finishes
+/// (or one JSON array at the end); `Err` when any cell misses its bar.
+pub fn run(dir: &Path, cfg: &StudyConfig, json: bool) -> Result<(), String> {
+    let files = cell_files(dir)?;
+    let mut rows = Vec::new();
+    if !json {
+        print!("{HEADER}");
+    }
+    for path in &files {
+        let name = path.strip_prefix(dir).unwrap_or(path).display().to_string();
+        let row = match load(path) {
+            Err(e) => Row {
+                name: name.clone(),
+                description: String::new(),
+                impossible_by_design: None,
+                runs: 0,
+                successes: 0,
+                max_tcp_error_mm: None,
+                rms_tcp_error_mm: None,
+                max_axis_error_deg: None,
+                mean_moves: 0.0,
+                first_failure: Some(e),
+                pass: false,
+            },
+            Ok((desc, base)) => {
+                let study = StudyConfig {
+                    seed: base.seed,
+                    ..cfg.clone()
+                };
+                let report = run_study_with(&study, |seed| cell_config_on(&base, study.kind, seed));
+                row(&name, &desc, &report)
+            }
+        };
+        if !json {
+            print!("{}", line(&row));
+            let _ = std::io::stdout().flush();
+        }
+        rows.push(row);
+    }
+    if json {
+        println!(
+            "{}",
+            serde_json::to_string(&rows).map_err(|e| e.to_string())?
+        );
+    }
+    let missed: Vec<&str> = rows
+        .iter()
+        .filter(|r| !r.pass)
+        .map(|r| r.name.as_str())
+        .collect();
+    if missed.is_empty() {
+        Ok(())
+    } else {
+        let mut msg = String::new();
+        let _ = write!(
+            msg,
+            "{} of {} cells missed the bar (success {n}/{n}, TCP <= {MAX_TCP_ERROR_MM} mm, axis <= {MAX_AXIS_ERROR_DEG} deg; impossible cells must fail with a reason): {}",
+            missed.len(),
+            rows.len(),
+            missed.join(", "),
+            n = cfg.runs
+        );
+        Err(msg)
+    }
+}
