@@ -10,6 +10,8 @@
 //! of several parts (nozzle and wire, body and needle, stem and ball, neck and end section)
 //! gives one polygon per part; the renderer draws their union.
 
+#[cfg(test)]
+use nalgebra::Rotation3;
 use nalgebra::{Point3, Vector2, Vector3};
 use tcpcal_geometry::KukaFrame;
 
@@ -635,3 +637,6 @@ pub fn signed_area(p: &[(f64, f64)]) -> f64 {
         .sum::<f64>()
         / 2.0
 }
+
+#[cfg(test)]
+mod tests;

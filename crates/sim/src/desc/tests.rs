@@ -68,7 +68,9 @@ fn values_out_of_range_name_the_field_and_the_range() {
     assert!(m.contains("64 to 8192"), "{m}");
     let (f, _) = invalid_field(with(|v| v["tool"]["half_angle_deg"] = 80.0.into()));
     assert_eq!(f, "tool.half_angle_deg");
-    let (f, m) = invalid_field(with(|v| v["robot"] = serde_json::json!({"link_mm": [0, 0, 9, 0, 0, 0]})));
+    let (f, m) = invalid_field(with(|v| {
+        v["robot"] = serde_json::json!({"link_mm": [0, 0, 9, 0, 0, 0]})
+    }));
     assert_eq!(f, "robot.link_mm[2]");
     assert!(m.contains("-5 to 5"), "{m}");
     let (f, _) = invalid_field(with(|v| {
@@ -108,7 +110,10 @@ fn a_bent_neck_gives_the_end_section_its_own_axis() {
     })
     .unwrap();
     let a = c.tool.axis_mm();
-    assert!((a - Vector3::new(0.5, 0.0, 0.75_f64.sqrt())).norm() < 1e-12, "{a}");
+    assert!(
+        (a - Vector3::new(0.5, 0.0, 0.75_f64.sqrt())).norm() < 1e-12,
+        "{a}"
+    );
     // The start puts the tool axis (not the flange axis) down.
     let down = c.start_flange.rotation() * a;
     assert!((down + Vector3::z()).norm() < 1e-9, "{down}");
@@ -123,7 +128,10 @@ fn an_aimed_camera_sees_its_target_at_the_principal_point_and_rolls() {
     })
     .unwrap();
     let (u, v) = c.camera.project(&Vector3::new(650.0, 0.0, 450.0)).unwrap();
-    assert!((u - 1000.0).abs() < 1e-6 && (v - 1100.0).abs() < 1e-6, "{u} {v}");
+    assert!(
+        (u - 1000.0).abs() < 1e-6 && (v - 1100.0).abs() < 1e-6,
+        "{u} {v}"
+    );
     // Rolled 90 deg: a point above the target (base +Z) appears to the left of it... or
     // right, by the sign convention: u turns towards v, so "up" (-v) becomes -u.
     let (u2, v2) = c.camera.project(&Vector3::new(650.0, 0.0, 451.0)).unwrap();
@@ -141,7 +149,10 @@ fn start_axes_and_second_tool_and_effects_convert() {
     .unwrap();
     let axes = c.start_axes().unwrap();
     let want = [0.0, -90.0, 90.0, 0.0, 30.0, 0.0];
-    assert!(axes.iter().zip(want).all(|(a, w)| (a - w).abs() < 1e-9), "{axes:?}");
+    assert!(
+        axes.iter().zip(want).all(|(a, w)| (a - w).abs() < 1e-9),
+        "{axes:?}"
+    );
     let second = c.effects.second_tool.unwrap();
     assert!((second.x - c.start_flange.x - 12.0).abs() < 1e-9);
     assert_eq!(c.effects.clutter.len(), 1);
