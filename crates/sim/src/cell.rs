@@ -211,10 +211,12 @@ impl Exposure {
             Ok((polygons, _)) => shift(polygons),
             Err(_) => vec![vec![]],
         };
-        if let Some(second) = &self.effects.second_tool {
-            if let Ok((polygons, _)) = silhouette(&self.camera, &self.tool, second) {
-                tool.extend(shift(polygons));
-            }
+        if let Some(Ok((polygons, _))) = self
+            .effects
+            .second_tool
+            .map(|second| silhouette(&self.camera, &self.tool, &second))
+        {
+            tool.extend(shift(polygons));
         }
         render_with_effects(&window, tool, &self.effects, &self.params)
     }

@@ -317,7 +317,7 @@ impl CellDesc {
 
     /// The twin cell this describes, after checking every range.
     pub fn to_config(&self) -> Result<CellConfig, DescError> {
-        let mut ck = Checker::default();
+        let mut ck = Checker;
         let camera = self.camera_model(&mut ck)?;
         let tool = self.tool_model(&mut ck)?;
         let (start_flange, start_near_axes) = self.start_pose(&tool, &mut ck)?;
