@@ -138,6 +138,8 @@ pub struct ServiceOptions {
     pub log_frames: bool,
     /// Seed of the twin's noise.
     pub seed: u64,
+    /// The twin cell to run instead of the default one (`--cell FILE`; needs robot `sim`).
+    pub cell: Option<tcpcal_sim::CellConfig>,
     /// Timing of the robot link.
     pub link: LinkConfig,
     /// The motion check of every move.
@@ -153,6 +155,7 @@ impl Default for ServiceOptions {
             session_dir: None,
             log_frames: false,
             seed: 0,
+            cell: None,
             link: LinkConfig::default(),
             motion: MotionConfig::default(),
         }
@@ -166,7 +169,18 @@ pub fn start_services(opts: &ServiceOptions) -> Result<Services, String> {
         None => None,
     };
     let hub = Arc::new(Hub::new(log.clone()));
-    let endpoint = RobotEndpoint::parse(&opts.robot, opts.seed)?;
+    let endpoint = match &opts.cell {
+        None => RobotEndpoint::parse(&opts.robot, opts.seed)?,
+        Some(cell) if opts.robot == "sim" => {
+            RobotEndpoint::Twin(twin::Twin::from_cell(cell.clone())?)
+        }
+        Some(_) => {
+            return Err(format!(
+                "--cell describes a digital twin cell: use it with --robot sim, not {}",
+                opts.robot
+            ));
+        }
+    };
     let twin = match &endpoint {
         RobotEndpoint::Twin(t) => Some(t.clone()),
         RobotEndpoint::Kvp(_) => None,

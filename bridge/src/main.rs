@@ -62,6 +62,10 @@ struct Args {
     /// Seed of the twin's noise.
     #[arg(long, default_value_t = 0)]
     seed: u64,
+    /// Run this twin cell (a `cells/*.json` description) instead of the default one; needs
+    /// `--robot sim` (and `--camera sim` to see it).
+    #[arg(long, value_name = "FILE")]
+    cell: Option<PathBuf>,
     /// Serve GET /test/ground-truth and /test/move-log (twin only, for end-to-end tests).
     #[arg(long)]
     test_hooks: bool,
@@ -90,6 +94,15 @@ fn main() -> ExitCode {
             ExitCode::from(2)
         }
     }
+}
+
+/// Reads and checks a cell description (`--cell FILE`).
+fn load_cell(path: &Path) -> Result<tcpcal_sim::CellConfig, String> {
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| format!("cannot read the cell file {}: {e}", path.display()))?;
+    tcpcal_sim::CellDesc::from_json(&text)
+        .and_then(|d| d.to_config())
+        .map_err(|e| format!("{}: {e}", path.display()))
 }
 
 /// How long the exit waits for blocking tasks (camera reads, log writes) to end.
@@ -228,6 +241,10 @@ async fn run(args: Args) -> Result<(), String> {
     if args.observer_binning == 0 {
         return Err("--observer-binning must be at least 1".into());
     }
+    let cell = match &args.cell {
+        None => None,
+        Some(path) => Some(load_cell(path)?),
+    };
     let services = tcpcal_bridge::start_services(&tcpcal_bridge::ServiceOptions {
         robot: args.robot.clone(),
         camera: args.camera.clone(),
@@ -235,6 +252,7 @@ async fn run(args: Args) -> Result<(), String> {
         session_dir: args.session_dir.clone(),
         log_frames: args.log_frames,
         seed: args.seed,
+        cell,
         link: tcpcal_bridge::LinkConfig::default(),
         motion,
     })?;

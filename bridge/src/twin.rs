@@ -41,6 +41,15 @@ impl Twin {
         })
     }
 
+    /// A twin of the cell `config` (e.g. from a `cells/*.json` description); a start pose
+    /// the robot cannot reach is an error here, so a bad cell file stops the bridge at start.
+    pub fn from_cell(config: CellConfig) -> Result<Arc<Self>, String> {
+        let cell = Cell::new(config).map_err(|e| format!("the cell cannot be set up: {e}"))?;
+        Ok(Arc::new(Self {
+            cell: Mutex::new(cell),
+        }))
+    }
+
     /// The cell, locked. Keep the guard short: the clock and the link wait on it.
     pub fn lock(&self) -> MutexGuard<'_, Cell> {
         // A panic while holding the lock cannot leave the cell half-updated in a way that
