@@ -17,6 +17,9 @@ pub const DEFAULT_MAX_TIP_RADIUS95_PX: f64 = 1.0;
 /// (0.03 mm, 1.5 px) and detection noise twice over; short moves on the twin stay within
 /// 2.5 px.
 pub const DEFAULT_MAX_TIP_DISAGREEMENT_PX: f64 = 5.0;
+/// Default [`ProcedureConfig::tip_check_robot_mm`], mm: the KR 10's pose repeatability
+/// (+-0.02 mm) with margin for the small pose errors a real arm adds.
+pub const DEFAULT_TIP_CHECK_ROBOT_MM: f64 = 0.05;
 /// Default [`ProcedureConfig::tip_prediction_share`].
 pub const DEFAULT_TIP_PREDICTION_SHARE: f64 = 0.15;
 
@@ -93,6 +96,10 @@ pub struct ProcedureConfig {
     /// --example tip_checks`), while a 30 px detector error is caught after any move
     /// shorter than 160 px (every centring move but the first after the camera base).
     pub tip_prediction_share: f64,
+    /// Robot pose repeatability allowed for in the expected-tip check, mm: converted to px
+    /// with the measured pixel scale and added to its limit, so a camera that resolves
+    /// 0.005 mm/px does not take the robot's own scatter for a wrong tip.
+    pub tip_check_robot_mm: f64,
     /// Refuse detections that carry no uncertainty (`sigma_px: None`, a detector older than
     /// the field). Off by default: such detections are then only checked against the
     /// expected tip, their precision is unknown.
@@ -132,6 +139,7 @@ impl Default for ProcedureConfig {
             detection_attempts: 2,
             max_tip_radius95_px: DEFAULT_MAX_TIP_RADIUS95_PX,
             max_tip_disagreement_px: DEFAULT_MAX_TIP_DISAGREEMENT_PX,
+            tip_check_robot_mm: DEFAULT_TIP_CHECK_ROBOT_MM,
             tip_prediction_share: DEFAULT_TIP_PREDICTION_SHARE,
             require_tip_sigma: false,
             roi_px: 1024,

@@ -551,6 +551,17 @@ impl Procedure {
             Phase::Verify { cal, verify } => self.verify_retry(cal, verify)?.or_message(format!(
                 "tip lost in verification ({reason}); smaller angle"
             )),
+            Phase::Base(b) => match self.base_shorter(b) {
+                Some(t) => t?.or_message(format!(
+                    "tip lost in a planar move ({reason}); shorter moves from the start pose"
+                )),
+                None => {
+                    return Err(Failure::Detection {
+                        step,
+                        reason: reason.into(),
+                    });
+                }
+            },
             _ => {
                 return Err(Failure::Detection {
                     step,

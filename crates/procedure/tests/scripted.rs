@@ -262,6 +262,7 @@ fn missed_tip_in_the_area_of_interest_is_looked_for_in_the_full_frame_then_again
     let mut cell = Cell::new([10.0, 5.0]);
     let mut p = Procedure::new(ProcedureConfig::default());
     let (id, motion) = to_first_move(&mut p, &mut cell);
+    let start = cell.flange;
     cell.arrive(&motion);
     p.handle(Observation::MoveDone {
         id,
@@ -284,8 +285,36 @@ fn missed_tip_in_the_area_of_interest_is_looked_for_in_the_full_frame_then_again
             roi.is_some()
         })
         .collect();
-    // ROI, full frame, full frame again (detection_attempts = 2), then the reason.
+    // ROI, full frame, full frame again (detection_attempts = 2), then shorter planar moves
+    // from the start pose (the tip may have left a small view) ...
     assert_eq!(rois, [true, false, false]);
+    assert!(p.failure().is_none(), "{:?}", p.failure());
+    let mut steps_mm = Vec::new();
+    for _ in 0..200 {
+        if p.failure().is_some() {
+            break;
+        }
+        match next(&mut p) {
+            Request::Move { id, motion } => {
+                cell.arrive(&motion);
+                steps_mm.push((cell.flange.translation() - start.translation()).norm());
+                p.handle(Observation::MoveDone {
+                    id,
+                    flange: cell.flange,
+                    axes: cell.axes,
+                })
+                .unwrap();
+            }
+            Request::Grab { id, .. } => p.handle(no_tip(id)).unwrap(),
+            other => p.handle(cell.answer(&other)).unwrap(),
+        }
+    }
+    // ... each half as long (5 mm -> 2.5, 1.25, 0.625, 0.3125), then the reason.
+    assert_eq!(steps_mm.len(), 4, "{steps_mm:?}");
+    for (k, d) in steps_mm.iter().enumerate() {
+        let want = 5.0 / f64::from(2u32 << k);
+        assert!((d - want).abs() < 1e-6, "move {k}: {d} mm, want {want}");
+    }
     match p.failure() {
         Some(Failure::Detection { step, reason }) => {
             assert_eq!(*step, StepName::CameraBase);

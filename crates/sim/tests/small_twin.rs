@@ -61,7 +61,7 @@ pub const EXPECTED_TCP_BITS: [u64; 3] = [
 /// tip's `sigma_px`, the check limits in the configuration, the last accepted measurement
 /// and the checks' statistics): with those fields removed from the JSON, the state hashes to
 /// the previous 0x1799_c236_b6db_eb1c, and the TCP bits are unchanged.
-pub const EXPECTED_FINGERPRINT: u64 = 0x722b_7548_7123_3cf1;
+pub const EXPECTED_FINGERPRINT: u64 = 0x7999_0adc_dc20_e1d9;
 
 #[cfg_attr(not(target_arch = "wasm32"), test)]
 #[allow(dead_code)]

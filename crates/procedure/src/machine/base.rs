@@ -26,7 +26,14 @@ pub(super) struct Base {
     pub(super) refine: Option<CameraBase>,
     /// `samples[0]` is where the moves start.
     pub(super) samples: Vec<Meas>,
+    /// Length of each planar move, mm, once shortened because the tip left the view
+    /// (`None`: `ProcedureConfig::base_step_mm`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub(super) step_mm: Option<f64>,
 }
+
+/// The planar moves are shortened at most down to the configured step over this factor.
+const MIN_BASE_STEP_SHARE: f64 = 1.0 / 16.0;
 
 /// The diagonal move with a given `R_pi`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -73,6 +80,7 @@ impl Procedure {
             view,
             refine: None,
             samples: vec![m],
+            step_mm: None,
         })
     }
 
@@ -83,6 +91,7 @@ impl Procedure {
                 view: cal.view,
                 refine: Some(cal.camera),
                 samples: vec![m],
+                step_mm: None,
             })?
             .or_message("refining the camera base at the image centre".into()))
     }
@@ -90,7 +99,7 @@ impl Procedure {
     /// Next planar move, or the fit once all samples are in.
     pub(super) fn base_step(&self, b: Base) -> Step<Transition> {
         let n = b.samples.len();
-        let d = self.config.base_step_mm;
+        let d = b.step_mm.unwrap_or(self.config.base_step_mm);
         let (Some(first), Some(last)) = (b.samples.first().copied(), b.samples.last().copied())
         else {
             return Err(fail(BaseProblem::Samples {
@@ -181,6 +190,23 @@ impl Procedure {
         options.reference_px = b.view.reference();
         let fit = fit_camera_base(&planar, &options).map_err(|e| fail(e.into()))?;
         Ok(fit.camera)
+    }
+
+    /// The tip left the view during the planar moves (a small field of view): the moves
+    /// start again from the first pose at half the length, down to
+    /// [`MIN_BASE_STEP_SHARE`] of the configured step; `None` when that is reached.
+    pub(super) fn base_shorter(&self, b: Base) -> Option<Step<Transition>> {
+        let d = b.step_mm.unwrap_or(self.config.base_step_mm) / 2.0;
+        let first = *b.samples.first()?;
+        if d < self.config.base_step_mm * MIN_BASE_STEP_SHARE {
+            return None;
+        }
+        Some(self.base_step(Base {
+            view: b.view,
+            refine: b.refine,
+            samples: vec![first],
+            step_mm: Some(d),
+        }))
     }
 
     /// The diagonal move is done: alpha, beta from the tip's image motion (4.16).

@@ -113,11 +113,12 @@ impl Procedure {
 
     /// Where the tip must be seen at `m`'s pose after a translation `d` from the last
     /// accepted measurement, once the camera base is known (4.15: `R_pi^T d` scaled by
-    /// 1 / alpha, 1 / beta), and the length of `d` in px (`|d| / alpha`): the base's error in
+    /// 1 / alpha, 1 / beta), the length of `d` in px (`|d| / alpha`) and the robot's
+    /// repeatability in px: the base's error in
     /// direction and scale acts on the whole move, also on its part along the optical axis
     /// (the refining planar move along z of the first fit, whose z is the viewing ray where
     /// the tip started, not at the centre).
-    fn predicted_tip(&self, m: &Meas) -> Option<(Vector2<f64>, f64)> {
+    fn predicted_tip(&self, m: &Meas) -> Option<(Vector2<f64>, f64, f64)> {
         let last = self.last_meas?;
         let camera = self.known_camera()?;
         let turn_deg = last
@@ -131,8 +132,10 @@ impl Procedure {
         let d = camera.to_camera(&(m.flange.translation() - last.flange.translation()));
         let shift = Vector2::new(d.x / camera.alpha_mm_per_px, d.y / camera.beta_mm_per_px);
         let move_px = d.norm() / camera.alpha_mm_per_px.min(camera.beta_mm_per_px);
-        (shift.iter().all(|v| v.is_finite()) && move_px.is_finite())
-            .then(|| (last.tip_px() + shift, move_px))
+        let robot_px =
+            self.config.tip_check_robot_mm / camera.alpha_mm_per_px.min(camera.beta_mm_per_px);
+        (shift.iter().all(|v| v.is_finite()) && move_px.is_finite() && robot_px.is_finite())
+            .then(|| (last.tip_px() + shift, move_px, robot_px))
     }
 
     /// Checks a measurement before it is used, and records what the check saw.
@@ -168,8 +171,8 @@ impl Procedure {
                 }
             }
         }
-        if let Some((expected, move_px)) = self.predicted_tip(m) {
-            let limit_px = self.config.max_tip_disagreement_px + share * move_px;
+        if let Some((expected, move_px, robot_px)) = self.predicted_tip(m) {
+            let limit_px = self.config.max_tip_disagreement_px + share * move_px + robot_px;
             let offset_px = (m.tip_px() - expected).norm();
             let stats = &mut self.tip_checks;
             stats.predicted += 1;

@@ -411,6 +411,11 @@ impl Procedure {
                         self.issue_grab_with(roi, attempt + 1, 0);
                         Ok(())
                     }
+                    // In the planar moves an imprecise tip is mostly one leaving the
+                    // view: shorter moves are tried as for a lost tip.
+                    Err(rejection) if matches!(self.phase, super::Phase::Base(_)) => {
+                        self.on_tip_lost(rejection.problem(attempt + 1))
+                    }
                     Err(rejection) => Err(Failure::Detection {
                         step: self.step(),
                         reason: rejection.problem(attempt + 1).into(),
