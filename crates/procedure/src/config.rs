@@ -43,6 +43,11 @@ pub struct ProcedureConfig {
     /// Repeat the planar moves at the image centre when the tip started farther than this
     /// from it (px): the base then describes the line the tip is held on.
     pub base_refine_offset_px: f64,
+    /// The planar moves repeated at the image centre move the tip this share of the way
+    /// to the nearest border (longer moves fix the camera axes, and with them the tool
+    /// axis, better against the robot's scatter); they are repeated whenever that is at
+    /// least 1.5 times the first moves' length.
+    pub base_refine_share: f64,
     /// Algorithm 4.1 stops when the tip is this close to the reference point, px.
     pub centring_tolerance_px: f64,
     /// Algorithm 4.1 gives up after this many moves.
@@ -124,6 +129,7 @@ impl Default for ProcedureConfig {
             camera_base: None,
             base_step_mm: 5.0,
             base_refine_offset_px: 50.0,
+            base_refine_share: 0.5,
             centring_tolerance_px: 2.0,
             centring_max_moves: 10,
             first_stage_angle_deg: DEFAULT_FIRST_STAGE_ANGLE_DEG,

@@ -50,18 +50,17 @@ pub fn fingerprint(rep: &RunReport, p: &Procedure) -> u64 {
 /// `f64::to_bits` of the TCP X, Y, Z found natively (re-record with `--nocapture` when the
 /// vision, sim or procedure algorithms change).
 pub const EXPECTED_TCP_BITS: [u64; 3] = [
-    4616343618688345408,
-    13850240190564527859,
-    4640804604748934753,
+    4616297408772228608,
+    13850248780517062391,
+    4640804411271584173,
 ];
 
 /// [`fingerprint`] of the native run (re-record together with [`EXPECTED_TCP_BITS`]).
 ///
-/// Re-recorded for issue 14's tip checks, which add fields to the serialised state (each
-/// tip's `sigma_px`, the check limits in the configuration, the last accepted measurement
-/// and the checks' statistics): with those fields removed from the JSON, the state hashes to
-/// the previous 0x1799_c236_b6db_eb1c, and the TCP bits are unchanged.
-pub const EXPECTED_FINGERPRINT: u64 = 0x7999_0adc_dc20_e1d9;
+/// Re-recorded for issue 14's camera base at the image centre: the planar moves are repeated
+/// there with longer moves, the one along the viewing ray first (24 moves; TCP error 0.036
+/// -> 0.027 mm on this small twin).
+pub const EXPECTED_FINGERPRINT: u64 = 0x06d7_db2f_cc13_c823;
 
 #[cfg_attr(not(target_arch = "wasm32"), test)]
 #[allow(dead_code)]

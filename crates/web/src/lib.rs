@@ -8,12 +8,14 @@
 //! Modules, bottom up (nothing imports upwards, there is no global state):
 //! - `dom`, `connection`, `plots`, `scene`, `view3d`, `live`: helpers and views;
 //! - `plan`: the browser's check of a move and its preview; `twin`: the in-page twin;
+//!   `cells`: the shipped `cells/*.json`, embedded, for the demo's cell picker;
 //! - `runner`: the calibration's decisions, pure (effects out, native tests);
 //! - `observer`, `study`: draw progress, results and studies, given the page;
 //! - `app`: owns the connection, the runner, the session record and the study, and
 //!   carries out the runner's effects; the page's listeners and animation loop own it.
 
 pub mod app;
+pub mod cells;
 pub mod connection;
 pub mod dom;
 pub mod live;

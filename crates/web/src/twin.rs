@@ -32,6 +32,19 @@ impl Twin {
         }
     }
 
+    /// A twin of the cell `config` (a shipped `cells/*.json`), seeded by the cell; a start
+    /// pose the robot cannot reach is an error (the page then keeps its current cell).
+    pub fn from_config(config: CellConfig) -> Result<Self, String> {
+        Cell::new(config)
+            .map(|cell| Self { cell })
+            .map_err(|e| format!("the cell cannot be set up: {e}"))
+    }
+
+    /// Where the tool's true TCP is now, base frame, mm (for the preview's scale).
+    pub fn true_tcp_base_mm(&self) -> nalgebra::Vector3<f64> {
+        self.cell.true_tcp_base_mm()
+    }
+
     /// Current axes, degrees.
     pub fn axes(&self) -> [f64; 6] {
         self.cell.axes()

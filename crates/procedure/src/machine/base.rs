@@ -13,6 +13,7 @@ use tcpcal_robot::MotionKind;
 
 use super::centring::Goal;
 use super::{Calibrated, Meas, Phase, Procedure, Step, Then, Transition, View, frame_from};
+use crate::ProcedureConfig;
 use crate::types::{BaseProblem, DetectionProblem, Failure, StepName};
 
 /// Chained planar moves of the camera-base step (base X, Y, Z or `W_pi` x, y, z).
@@ -34,6 +35,9 @@ pub(super) struct Base {
 
 /// The planar moves are shortened at most down to the configured step over this factor.
 const MIN_BASE_STEP_SHARE: f64 = 1.0 / 16.0;
+/// The planar moves are repeated at the image centre when they can be at least this many
+/// times longer there than the first ones were.
+const MIN_REFINE_GAIN: f64 = 1.5;
 
 /// The diagonal move with a given `R_pi`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -99,7 +103,7 @@ impl Procedure {
     /// Next planar move, or the fit once all samples are in.
     pub(super) fn base_step(&self, b: Base) -> Step<Transition> {
         let n = b.samples.len();
-        let d = b.step_mm.unwrap_or(self.config.base_step_mm);
+        let d = b.step_mm.unwrap_or_else(|| self.full_step_mm(&b));
         let (Some(first), Some(last)) = (b.samples.first().copied(), b.samples.last().copied())
         else {
             return Err(fail(BaseProblem::Samples {
@@ -109,10 +113,13 @@ impl Procedure {
         };
         if n <= BASE_MOVES {
             let dirs: [Vector3<f64>; 3] = match b.refine {
+                // Along the viewing ray first, while the tip is at the reference point: the
+                // fitted ray is then the one through that point, which the tool axis needs
+                // (6.2); taken after the lateral moves it would be tilted by their offset.
                 Some(c) => [
+                    c.to_base(&Vector3::z()),
                     c.to_base(&Vector3::x()),
                     c.to_base(&Vector3::y()),
-                    c.to_base(&Vector3::z()),
                 ],
                 None => [Vector3::x(), Vector3::y(), Vector3::z()],
             };
@@ -134,10 +141,17 @@ impl Procedure {
         let (goal, start_offset_px) = match b.refine {
             // At the centre already: centre, then the first stage.
             Some(_) => (Goal::Initial { may_refine: false }, 0.0),
-            None => (
-                Goal::Initial { may_refine: true },
-                (b.view.reference() - first.tip_px()).norm(),
-            ),
+            None => {
+                let start_offset_px = (b.view.reference() - first.tip_px()).norm();
+                let far = start_offset_px > self.config.base_refine_offset_px;
+                let longer = refine_step_mm(&self.config, &b.view, &camera) >= MIN_REFINE_GAIN * d;
+                (
+                    Goal::Initial {
+                        may_refine: far || longer,
+                    },
+                    start_offset_px,
+                )
+            }
         };
         Ok(self
             .start_centring(cal, goal, start_offset_px, last)?
@@ -196,9 +210,10 @@ impl Procedure {
     /// start again from the first pose at half the length, down to
     /// [`MIN_BASE_STEP_SHARE`] of the configured step; `None` when that is reached.
     pub(super) fn base_shorter(&self, b: Base) -> Option<Step<Transition>> {
-        let d = b.step_mm.unwrap_or(self.config.base_step_mm) / 2.0;
+        let full = self.full_step_mm(&b);
+        let d = b.step_mm.unwrap_or(full) / 2.0;
         let first = *b.samples.first()?;
-        if d < self.config.base_step_mm * MIN_BASE_STEP_SHARE {
+        if d < full * MIN_BASE_STEP_SHARE {
             return None;
         }
         Some(self.base_step(Base {
@@ -207,6 +222,15 @@ impl Procedure {
             samples: vec![first],
             step_mm: Some(d),
         }))
+    }
+
+    /// Length of the planar moves before any shortening: the configured step for the first
+    /// moves, and at the image centre as far as [`refine_step_mm`] allows.
+    fn full_step_mm(&self, b: &Base) -> f64 {
+        match &b.refine {
+            Some(c) => refine_step_mm(&self.config, &b.view, c).max(self.config.base_step_mm),
+            None => self.config.base_step_mm,
+        }
     }
 
     /// The diagonal move is done: alpha, beta from the tip's image motion (4.16).
@@ -228,4 +252,17 @@ impl Procedure {
         };
         self.start_centring(cal, Goal::Initial { may_refine: false }, 0.0, m)
     }
+}
+
+/// Length (mm) of the planar moves repeated at the image centre: the tip moves
+/// `base_refine_share` of the way from the reference point to the nearest border at the
+/// scale of the first fit. The robot's scatter tilts the fitted axes by about its size
+/// over this length, and the tool axis with them (thesis 6.2).
+fn refine_step_mm(config: &ProcedureConfig, view: &View, camera: &CameraBase) -> f64 {
+    let (w, h) = (view.size.0 as f64, view.size.1 as f64);
+    let r = view.reference();
+    let room_px = r.x.min(w - r.x).min(r.y).min(h - r.y).max(0.0);
+    let scale = camera.alpha_mm_per_px.min(camera.beta_mm_per_px);
+    let d = config.base_refine_share * room_px * scale;
+    if d.is_finite() { d.max(0.0) } else { 0.0 }
 }

@@ -17,8 +17,8 @@ const GAIN_RANGE: (f64, f64) = (1.0 / 16.0, 16.0);
 /// What a centred measurement is for, with what that step has measured so far.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub(super) enum Goal {
-    /// Centring after the camera base; `may_refine`: the planar moves may be repeated at
-    /// the centre when the tip started far from it.
+    /// Centring after the camera base; `may_refine`: the planar moves are repeated at
+    /// the centre (the tip started far from it, or they can be longer there).
     Initial { may_refine: bool },
     /// First stage, after a rotation by `angle_deg` about the flange.
     Stage1 {
@@ -97,7 +97,7 @@ impl Procedure {
         }
         // Step 4: at the centre -> stop.
         if e.norm() <= self.config.centring_tolerance_px {
-            return self.on_centred(cal, goal, m, run.start_offset_px);
+            return self.on_centred(cal, goal, m);
         }
         if run.moves >= self.config.centring_max_moves {
             return Err(Failure::Centring {
@@ -150,11 +150,10 @@ impl Procedure {
         cal: Calibrated,
         goal: Goal,
         m: Meas,
-        start_offset_px: f64,
     ) -> Step<Transition> {
         match goal {
             Goal::Initial { may_refine } => {
-                if may_refine && start_offset_px > self.config.base_refine_offset_px {
+                if may_refine {
                     return self.refine_base(cal, m);
                 }
                 self.stage1_rotate(

@@ -357,13 +357,17 @@ impl Procedure {
             return Err(Failure::ControllerLost { step: self.step() });
         };
         let (dt, dr) = distance(&robot.flange, &lost.motion.flange);
-        if dt < AT_POSE_MM && dr < AT_POSE_DEG {
+        let (ft, fr) = distance(&robot.flange, &lost.from);
+        let at_target = dt < AT_POSE_MM && dr < AT_POSE_DEG;
+        let at_start = ft < AT_POSE_MM && fr < AT_POSE_DEG;
+        // A move shorter than the tolerance leaves both true: it is requested again (a null
+        // move if it had run), so the robot is surely at the target the next image is for.
+        if at_target && !(at_start && !lost.resent) {
             self.message = "the move had been executed".into();
             self.issue_grab();
             return Ok(());
         }
-        let (ft, fr) = distance(&robot.flange, &lost.from);
-        if ft < AT_POSE_MM && fr < AT_POSE_DEG && !lost.resent {
+        if at_start && !lost.resent {
             // Not moved: the same target, checked again from the axes just read.
             self.message = "the move had not been executed; requesting it again".into();
             let step = self.step();

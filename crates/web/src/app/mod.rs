@@ -2,7 +2,10 @@
 //! view, the 3D preview, the calibration runner, the session record and the study, and
 //! binds the page's elements to them. [`workflow`] carries out the runner's effects.
 
+mod picker;
 mod workflow;
+
+pub use picker::cell_from_query;
 
 use std::cell::RefCell;
 use std::collections::VecDeque;
@@ -98,6 +101,8 @@ pub struct App {
     study: Option<Study>,
     /// Bumped by each study started: the steps of a replaced study stop.
     study_generation: u64,
+    /// The shipped cell the demo twin runs (below `cells/`); `None` outside demo mode.
+    demo_cell: Option<&'static str>,
 }
 
 /// Shared handle to the app.
@@ -656,13 +661,16 @@ pub fn start() -> Result<Shared, JsValue> {
         session: Vec::new(),
         study: None,
         study_generation: 0,
+        demo_cell: None,
     }));
     install_view_controls(&app);
     workflow::install(&app);
+    picker::install(&app);
     crate::study::show_empty(&doc);
     let demo = connection::demo_requested(&location.search().unwrap_or_default(), &hash);
     if demo {
-        app.borrow_mut().start_demo();
+        let cell = cell_from_query(&location.search().unwrap_or_default(), &hash);
+        app.borrow_mut().start_demo(cell.as_deref());
     } else {
         connect(&app);
     }

@@ -67,7 +67,7 @@ fn motion_config(doc: &web_sys::Document) -> MotionConfig {
 }
 
 /// Writes the predicted TCP error (amplification matrix, thesis 4.43) for the entered angles.
-fn update_prediction(doc: &web_sys::Document, mm_per_px: f64) {
+pub(super) fn update_prediction(doc: &web_sys::Document, mm_per_px: f64) {
     let az = dom::number(doc, "angle-z", 22.5);
     let ax = dom::number(doc, "angle-x", 22.5);
     let ay = dom::number(doc, "angle-y", 0.0);
@@ -189,8 +189,9 @@ impl App {
         matches!(self.backend, Backend::Demo(_))
     }
 
-    /// Starts the demo: the twin runs inside the page, no bridge needed.
-    pub fn start_demo(&mut self) {
+    /// Starts the demo: the twin runs inside the page, no bridge needed, on the shipped
+    /// cell `cell` (below `cells/`) or the reference cell.
+    pub fn start_demo(&mut self, cell: Option<&str>) {
         let mut twin = Twin::new(1);
         self.axes = Axes(twin.axes());
         self.fill_manual_axes(&twin.axes());
@@ -206,9 +207,24 @@ impl App {
             "demo mode: the digital twin runs in this page, no bridge or robot",
         );
         self.log(Level::Info, "demo mode: digital twin in the browser");
+        // The default twin first, so the page has one even if the cell cannot load.
         let frame = twin.grab();
         self.backend = Backend::Demo(Box::new(twin));
-        self.show_frame(frame);
+        let cell = match cell {
+            Some(name) if crate::cells::find(name).is_none() => {
+                self.log(
+                    Level::Warn,
+                    &format!("no shipped cell {name}: the reference cell is shown"),
+                );
+                crate::cells::DEFAULT_CELL
+            }
+            Some(name) => name,
+            None => crate::cells::DEFAULT_CELL,
+        };
+        self.pick_cell(cell);
+        if self.demo_cell.is_none() {
+            self.show_frame(frame);
+        }
     }
 
     fn start_calibration(&mut self) {
@@ -292,6 +308,7 @@ impl App {
     /// One step of the runner per animation frame.
     pub fn tick(&mut self, now_ms: f64) {
         self.demo_refresh();
+        self.sync_picker();
         if self.runner.is_none() {
             return;
         }
