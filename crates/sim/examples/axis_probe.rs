@@ -14,6 +14,10 @@ fn main() -> Result<(), String> {
         runs(&base, n);
         return Ok(());
     }
+    if let Some(seed) = std::env::var("AXIS_PROBE_SEED").ok().and_then(|v| v.parse().ok()) {
+        first_frame(&base, seed);
+        return Ok(());
+    }
     let axes = [Vector3::x(), Vector3::y(), Vector3::z()];
     for (ai, ax) in axes.iter().enumerate() {
         for deg in [-22.5, 0.0, 22.5] {
@@ -83,4 +87,18 @@ fn runs(base: &tcpcal_sim::CellConfig, n: u64) {
             v.x, v.y, v.z, r.camera_scale_mm_per_px, r.tool_axis, r.axis_to_tcp_line_deg
         );
     }
+}
+
+/// Writes the first frame of the accuracy-study run `seed` of the cell (set AXIS_PROBE_SEED)
+/// to /tmp/axis_probe.pgm and prints its detection.
+#[allow(dead_code)]
+fn first_frame(base: &tcpcal_sim::CellConfig, seed: u64) {
+    let cfg = tcpcal_sim::study::cell_config_on(base, tcpcal_sim::StudyKind::Accuracy, seed);
+    let Ok(mut cell) = Cell::new(cfg) else {
+        println!("unreachable");
+        return;
+    };
+    let img = cell.grab(None);
+    std::fs::write("/tmp/axis_probe.pgm", img.to_pgm()).ok();
+    println!("{:?}", tcpcal_vision::detect(&img));
 }

@@ -33,6 +33,11 @@ const COARSE_TARGET_CELLS: usize = 256;
 /// Largest coarse block size, pixels: a 0.4 mm needle at 0.05 mm/px is 8 px wide and must
 /// still fill whole blocks.
 const MAX_BLOCK: usize = 4;
+/// A second tip on the tool's object counts when the notch between it and the tip is at
+/// least this share of the border contact's length (about half the tool's width) ...
+const NOTCH_CONTACT_SHARE: f64 = 0.25;
+/// ... and at least this many coarse cells (grid steps and staircases stay below).
+const MIN_NOTCH_CELLS: f64 = 8.0;
 /// Dark objects smaller than this (pixels) are ignored as dust.
 const MIN_OBJECT_AREA_PX: usize = 150;
 /// Largest blur the refinement margins are sized for, pixels.
@@ -276,6 +281,16 @@ fn prepare(img: &GrayImage, mut dbg: Option<&mut DebugImages>) -> Result<Prepare
         .filter(|&k| labels.labels[k] == id)
         .map(|k| (k % grid.bw, k / grid.bw))
         .collect();
+    // A second tip on the same object (another tool or a fixture merged with the tool's
+    // silhouette): refused like two separate tools (issue 14).
+    if !wide {
+        let notch = crate::select::second_tip_prominence(&cells, grid.bw, grid.bh, &cand);
+        if notch >= (NOTCH_CONTACT_SHARE * cand.contact_cells as f64).max(MIN_NOTCH_CELLS) {
+            return Err(VisionError::TwoTipsInOneObject {
+                notch_px: (notch * bin) as usize,
+            });
+        }
+    }
     let band = grid.edge_band(((3.0 * MAX_BLUR_SIGMA_PX) / bin).ceil() as usize);
     Ok(Prepared {
         dark,

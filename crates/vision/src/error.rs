@@ -61,6 +61,15 @@ pub enum VisionError {
         /// Number of tool-like objects.
         count: usize,
     },
+    /// The tool's silhouette merges with another object that ends in a tip of its own (a
+    /// second tool, a fixture's corner): which tip is the tool's is unclear.
+    #[error(
+        "the tool's silhouette merges with another object that has a tip of its own ({notch_px} px deep notch between them), so the tool tip is ambiguous: remove the other object from the camera's view or move the tool away from it"
+    )]
+    TwoTipsInOneObject {
+        /// Depth of the notch between the two tips along the tool direction, pixels.
+        notch_px: usize,
+    },
     /// The dark object does not reach any image border, so it is not a tool entering the view.
     #[error(
         "the dark object does not reach the image border, so it cannot be the tool entering the view: clean the backlight, or move the tool so its shank enters from one side"

@@ -237,3 +237,107 @@ pub(crate) fn contact_distance(labels: &Labels, bw: usize, bh: usize) -> Vec<f64
     }
     d
 }
+
+/// Resolution of the axial coordinate in [`second_tip_prominence`]: buckets per cell.
+const AXIAL_BUCKETS_PER_CELL: f64 = 2.0;
+
+/// How far (cells, along the tool direction) a second tip of the candidate's object stands
+/// out: the largest prominence of a local maximum of the axial coordinate other than the
+/// tip itself (how far one must go back towards the contact to reach the higher tip from
+/// it). A tool ends in one tip (flat faces and nozzle rims are plateaus, prominence about
+/// one cell); a second tool or a fixture merged with it shows a notch. Linear: counting
+/// sort of the object's cells by axial coordinate, then union-find (topographic
+/// persistence) over 8-neighbours.
+pub(crate) fn second_tip_prominence(
+    object: &[(usize, usize)],
+    bw: usize,
+    bh: usize,
+    cand: &Candidate,
+) -> f64 {
+    let (fx, fy) = (cand.far.0 as f64 + 0.5, cand.far.1 as f64 + 0.5);
+    let (dx, dy) = (fx - cand.contact.0, fy - cand.contact.1);
+    let norm = (dx * dx + dy * dy).sqrt();
+    if !(norm > 0.0) {
+        return 0.0;
+    }
+    let (ux, uy) = (dx / norm, dy / norm);
+    let axial = |k: usize| {
+        let (i, j) = (k % bw, k / bw);
+        (i as f64 + 0.5 - cand.contact.0) * ux + (j as f64 + 0.5 - cand.contact.1) * uy
+    };
+    let cells: Vec<usize> = object.iter().map(|&(i, j)| j * bw + i).collect();
+    if cells.len() < 3 {
+        return 0.0;
+    }
+    let lo = cells.iter().map(|&k| axial(k)).fold(f64::INFINITY, f64::min);
+    let bucket = |k: usize| ((axial(k) - lo) * AXIAL_BUCKETS_PER_CELL) as usize;
+    let nb = cells.iter().map(|&k| bucket(k)).max().unwrap_or(0) + 1;
+    // Counting sort, highest bucket first.
+    let mut start = vec![0usize; nb + 1];
+    for &k in &cells {
+        start[nb - bucket(k)] += 1;
+    }
+    for b in 1..=nb {
+        start[b] += start[b - 1];
+    }
+    let mut order = vec![0usize; cells.len()];
+    for &k in &cells {
+        let b = nb - 1 - bucket(k);
+        order[start[b]] = k;
+        start[b] += 1;
+    }
+    // Union-find over compact indices; `slot[k]` is the compact index of grid cell k once
+    // it has been reached in the descending sweep.
+    const NONE: u32 = u32::MAX;
+    let mut slot = vec![NONE; bw * bh];
+    let mut parent: Vec<u32> = Vec::with_capacity(cells.len());
+    let mut peak: Vec<f64> = Vec::with_capacity(cells.len());
+    fn find(parent: &mut [u32], mut x: u32) -> u32 {
+        while parent[x as usize] != x {
+            let p = parent[x as usize];
+            parent[x as usize] = parent[p as usize];
+            x = p;
+        }
+        x
+    }
+    let mut best = 0.0f64;
+    for &k in &order {
+        let s = axial(k);
+        let me = parent.len() as u32;
+        parent.push(me);
+        peak.push(s);
+        slot[k] = me;
+        let (i, j) = ((k % bw) as i64, (k / bw) as i64);
+        for (di, dj) in [
+            (-1, -1),
+            (0, -1),
+            (1, -1),
+            (-1, 0),
+            (1, 0),
+            (-1, 1),
+            (0, 1),
+            (1, 1),
+        ] {
+            let (ni, nj) = (i + di, j + dj);
+            if ni < 0 || nj < 0 || ni as usize >= bw || nj as usize >= bh {
+                continue;
+            }
+            let other = slot[nj as usize * bw + ni as usize];
+            if other == NONE {
+                continue;
+            }
+            let (a, b) = (find(&mut parent, me), find(&mut parent, other));
+            if a == b {
+                continue;
+            }
+            let (low, high) = if peak[a as usize] < peak[b as usize] {
+                (a, b)
+            } else {
+                (b, a)
+            };
+            best = best.max(peak[low as usize] - s);
+            parent[low as usize] = high;
+        }
+    }
+    best
+}

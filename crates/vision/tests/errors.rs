@@ -122,6 +122,25 @@ fn two_tools_are_refused_as_ambiguous() {
 }
 
 #[test]
+fn two_tools_whose_silhouettes_merge_are_refused_as_ambiguous() {
+    // Side by side, the rods overlapping by 5 px: one dark object with two tips.
+    let a = cone(170.0, 260.0, 90.0, 60.0).outline(1000.0);
+    let b = cone(225.0, 190.0, 90.0, 60.0).outline(1000.0);
+    let img = render_polygons(SIDE, SIDE, &[a, b], &params());
+    match detect(&img) {
+        Err(VisionError::TwoTipsInOneObject { notch_px }) => {
+            assert!((25..=60).contains(&notch_px), "notch {notch_px} px")
+        }
+        other => panic!("expected two tips in one object, got {other:?}"),
+    }
+    // Apart, the same tools are two candidates; one alone is found.
+    let one = cone(170.0, 260.0, 90.0, 60.0);
+    let img = render_polygons(SIDE, SIDE, &[one.outline(1000.0)], &params());
+    let d = detect(&img).expect("one tool");
+    assert!((d.u - one.tip_u).hypot(d.v - one.tip_v) < 0.1);
+}
+
+#[test]
 fn floating_object_is_not_at_border() {
     let img = render_polygons(SIDE, SIDE, &[disc(200.0, 200.0, 60.0)], &params());
     assert_eq!(detect(&img), Err(VisionError::NotAtBorder));
@@ -208,6 +227,7 @@ fn every_error_explains_what_to_do() {
         },
         VisionError::SeveralObjects { count: 2 },
         VisionError::TwoToolCandidates { count: 2 },
+        VisionError::TwoTipsInOneObject { notch_px: 40 },
         VisionError::NotAtBorder,
         VisionError::NoTipInView,
         VisionError::TipOutsideImage,
