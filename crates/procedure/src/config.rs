@@ -40,13 +40,10 @@ pub struct ProcedureConfig {
     pub camera_base: Option<GivenCameraBase>,
     /// Length of each planar move of the camera-base step, mm.
     pub base_step_mm: f64,
-    /// Repeat the planar moves at the image centre when the tip started farther than this
-    /// from it (px): the base then describes the line the tip is held on.
-    pub base_refine_offset_px: f64,
-    /// The planar moves repeated at the image centre move the tip this share of the way
-    /// to the nearest border (longer moves fix the camera axes, and with them the tool
-    /// axis, better against the robot's scatter); they are repeated whenever that is at
-    /// least 1.5 times the first moves' length.
+    /// The planar moves are repeated once the tip is at the reference point, the one along
+    /// the viewing ray first (the ray through that point is what the tool axis needs, 6.2);
+    /// the sideways ones move the tip this share of the way to the nearest border (longer
+    /// moves fix the camera axes better against the robot's scatter).
     pub base_refine_share: f64,
     /// Algorithm 4.1 stops when the tip is this close to the reference point, px.
     pub centring_tolerance_px: f64,
@@ -128,7 +125,6 @@ impl Default for ProcedureConfig {
             reference_px: None,
             camera_base: None,
             base_step_mm: 5.0,
-            base_refine_offset_px: 50.0,
             base_refine_share: 0.5,
             centring_tolerance_px: 2.0,
             centring_max_moves: 10,

@@ -8,9 +8,11 @@
 //! Steps (thesis 4.3-4.6, 6.2):
 //! 1. camera base: three chained planar moves along base X, Y, Z; the image Jacobian's
 //!    null space is the viewing ray, the moves projected on the plane across it give
-//!    `R_pi`, alpha, beta ([`tcpcal_calib::fit_camera_base`], 4.14). If the tip started far
-//!    from the centre the moves are repeated there, so the base describes the line the tip
-//!    is held on. With `R_pi` given (4.3.1) one diagonal move gives alpha, beta (4.16).
+//!    `R_pi`, alpha, beta ([`tcpcal_calib::fit_camera_base`], 4.14). Once the tip is at the
+//!    centre the moves are repeated there, along the first fit's ray first (then the fitted
+//!    ray is the one through the centre, not tilted by the sideways moves) and sideways as
+//!    far as the view allows. With `R_pi` given (4.3.1) one diagonal move gives alpha, beta
+//!    (4.16).
 //! 2. centring with Algorithm 4.1 (per-axis gains doubled or halved, tolerance, move cap).
 //! 3. first stage: rotations about the flange by a small angle about z, then x of `W_pi`,
 //!    each re-centred; the analytic solution (4.40-4.41) gives a rough TCP.
@@ -391,20 +393,25 @@ impl Procedure {
         let stage2_total = self.stage2_plan_len() as f64 * per_rotation;
         let verify = c.verification_rotations as f64;
         let stage1 = 2.0 * (1.0 + 2.0);
-        let base = if c.camera_base.is_some() { 1.0 } else { 3.0 };
+        let base = if c.camera_base.is_some() {
+            1.0
+        } else {
+            (base::BASE_MOVES + base::REFINE_MOVES) as f64 + 1.0
+        };
         let centre = 3.0;
         let left = match &self.phase {
             Phase::Start => base + centre + stage1 + stage2_total + verify,
-            Phase::Base(b) => {
-                (base::BASE_MOVES + 1).saturating_sub(b.samples.len()) as f64
-                    + centre
-                    + stage1
-                    + stage2_total
-                    + verify
-            }
+            Phase::Base(b) => base::moves_left(b) as f64 + centre + stage1 + stage2_total + verify,
             Phase::GivenBase(_) => 1.0 + centre + stage1 + stage2_total + verify,
             Phase::Rotated { goal, .. } | Phase::Centring { goal, .. } => match goal {
-                Goal::Initial { .. } => 2.0 + stage1 + stage2_total + verify,
+                Goal::Initial { may_refine } => {
+                    let refine = if *may_refine {
+                        base::REFINE_MOVES as f64 + 2.0
+                    } else {
+                        0.0
+                    };
+                    2.0 + refine + stage1 + stage2_total + verify
+                }
                 Goal::Stage1 { pose, .. } => {
                     (if pose.about_x() { 2.0 } else { 5.0 }) + stage2_total + verify
                 }

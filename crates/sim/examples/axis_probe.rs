@@ -10,11 +10,17 @@ fn main() -> Result<(), String> {
     let text = std::fs::read_to_string(path).map_err(|e| e.to_string())?;
     let desc = CellDesc::from_json(&text).map_err(|e| e.to_string())?;
     let base = desc.to_config().map_err(|e| e.to_string())?;
-    if let Some(n) = std::env::var("AXIS_PROBE_RUNS").ok().and_then(|v| v.parse().ok()) {
+    if let Some(n) = std::env::var("AXIS_PROBE_RUNS")
+        .ok()
+        .and_then(|v| v.parse().ok())
+    {
         runs(&base, n);
         return Ok(());
     }
-    if let Some(seed) = std::env::var("AXIS_PROBE_SEED").ok().and_then(|v| v.parse().ok()) {
+    if let Some(seed) = std::env::var("AXIS_PROBE_SEED")
+        .ok()
+        .and_then(|v| v.parse().ok())
+    {
         first_frame(&base, seed);
         return Ok(());
     }
@@ -68,7 +74,15 @@ fn runs(base: &tcpcal_sim::CellConfig, n: u64) {
     for k in 0..n {
         let mut cfg = base.clone();
         cfg.seed += k;
+        if std::env::var("AXIS_PROBE_NOISELESS").is_ok() {
+            cfg.robot_sigma_mm = 0.0;
+        }
         let true_rot = cfg.camera.pose.to_isometry().rotation.to_rotation_matrix();
+        println!(
+            "true z {:?} x {:?}",
+            true_rot.matrix().column(2).as_slice(),
+            true_rot.matrix().column(0).as_slice()
+        );
         let Ok(mut driver) = tcpcal_sim::Driver::new(cfg) else {
             continue;
         };
@@ -80,7 +94,10 @@ fn runs(base: &tcpcal_sim::CellConfig, n: u64) {
         let [a, b, c] = r.camera_abc_deg;
         let est = rotation_from_abc_deg(a, b, c);
         let d = est.inverse() * true_rot;
-        let (ax, ang) = d.axis_angle().map(|(a, g)| (a.into_inner(), g)).unwrap_or((Vector3::z(), 0.0));
+        let (ax, ang) = d
+            .axis_angle()
+            .map(|(a, g)| (a.into_inner(), g))
+            .unwrap_or((Vector3::z(), 0.0));
         let v = ax * ang.to_degrees();
         println!(
             "seed {k}: camera rot err (in cam frame) [{:+.3} {:+.3} {:+.3}] deg, scale {:?}, axis {:?}, axis_to_tcp_line {:.3}",

@@ -50,17 +50,17 @@ pub fn fingerprint(rep: &RunReport, p: &Procedure) -> u64 {
 /// `f64::to_bits` of the TCP X, Y, Z found natively (re-record with `--nocapture` when the
 /// vision, sim or procedure algorithms change).
 pub const EXPECTED_TCP_BITS: [u64; 3] = [
-    4616297408772228608,
-    13850248780517062391,
-    4640804411271584173,
+    4616325326085661952,
+    13850240716205191082,
+    4640803563590100286,
 ];
 
 /// [`fingerprint`] of the native run (re-record together with [`EXPECTED_TCP_BITS`]).
 ///
-/// Re-recorded for issue 14's camera base at the image centre: the planar moves are repeated
-/// there with longer moves, the one along the viewing ray first (24 moves; TCP error 0.036
-/// -> 0.027 mm on this small twin).
-pub const EXPECTED_FINGERPRINT: u64 = 0x06d7_db2f_cc13_c823;
+/// Re-recorded for issue 14's camera base at the image centre: the planar moves are always
+/// repeated there, along the viewing ray first, then across the centre to both sides
+/// (26 moves; TCP error 0.036 -> 0.018 mm on this small twin).
+pub const EXPECTED_FINGERPRINT: u64 = 0x4b7d_ab70_8520_a637;
 
 #[cfg_attr(not(target_arch = "wasm32"), test)]
 #[allow(dead_code)]

@@ -269,7 +269,10 @@ pub(crate) fn second_tip_prominence(
     if cells.len() < 3 {
         return 0.0;
     }
-    let lo = cells.iter().map(|&k| axial(k)).fold(f64::INFINITY, f64::min);
+    let lo = cells
+        .iter()
+        .map(|&k| axial(k))
+        .fold(f64::INFINITY, f64::min);
     let bucket = |k: usize| ((axial(k) - lo) * AXIAL_BUCKETS_PER_CELL) as usize;
     let nb = cells.iter().map(|&k| bucket(k)).max().unwrap_or(0) + 1;
     // Counting sort, highest bucket first.

@@ -128,6 +128,24 @@ pub fn scene_config(config: &CellConfig, true_tcp_base_mm: &nalgebra::Vector3<f6
     }
 }
 
+/// The demo's comparison of a result with the twin's ground truth (flange frame): the TCP
+/// error and the tool axis' angle from the true end axis.
+pub fn truth_text(
+    found_tcp_mm: &nalgebra::Vector3<f64>,
+    found_axis: &nalgebra::Vector3<f64>,
+    true_tcp_mm: &nalgebra::Vector3<f64>,
+    true_axis: &nalgebra::Vector3<f64>,
+) -> String {
+    let err = (found_tcp_mm - true_tcp_mm).norm();
+    let a = found_axis;
+    let cos = a.dot(true_axis) / (a.norm() * true_axis.norm()).max(1e-12);
+    let axis_deg = libm::acos(cos.clamp(-1.0, 1.0)).to_degrees();
+    format!(
+        "twin ground truth: TCP [{:.3}, {:.3}, {:.3}] mm; error {err:.4} mm; tool axis {axis_deg:.3} deg off",
+        true_tcp_mm.x, true_tcp_mm.y, true_tcp_mm.z
+    )
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -229,5 +247,18 @@ mod tests {
             r.camera_range_mm
         );
         assert!((r.camera_half_field_mm - d.camera_half_field_mm).abs() < 0.2);
+    }
+
+    #[test]
+    fn the_truth_line_gives_the_tcp_error_and_the_axis_angle() {
+        let a = 0.1f64.to_radians();
+        let t = truth_text(
+            &nalgebra::Vector3::new(1.0, 2.0, 100.03),
+            &nalgebra::Vector3::new(0.0, libm::sin(a), libm::cos(a)),
+            &nalgebra::Vector3::new(1.0, 2.0, 100.0),
+            &nalgebra::Vector3::z(),
+        );
+        assert!(t.contains("error 0.0300 mm"), "{t}");
+        assert!(t.contains("tool axis 0.100 deg off"), "{t}");
     }
 }

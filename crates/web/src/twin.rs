@@ -45,6 +45,17 @@ impl Twin {
         self.cell.true_tcp_base_mm()
     }
 
+    /// The mounted tool's true TCP in the flange frame, mm (the ground truth the demo's
+    /// result is compared with).
+    pub fn true_tcp_mm(&self) -> nalgebra::Vector3<f64> {
+        self.cell.true_tcp_mm()
+    }
+
+    /// The mounted tool's true end axis in the flange frame (unit).
+    pub fn true_tool_axis(&self) -> nalgebra::Vector3<f64> {
+        self.cell.true_tool_axis()
+    }
+
     /// Current axes, degrees.
     pub fn axes(&self) -> [f64; 6] {
         self.cell.axes()

@@ -1,6 +1,6 @@
 //! Step 1, the camera base `R_pi` (thesis 4.3): three chained planar moves whose image
-//! Jacobian gives the viewing ray and the fit of `R_pi`, alpha, beta (4.14), repeated at the
-//! image centre when the tip started far from it; or, with `R_pi` given (4.3.1), one diagonal
+//! Jacobian gives the viewing ray and the fit of `R_pi`, alpha, beta (4.14), repeated once the
+//! tip is at the reference point, along the ray first; or, with `R_pi` given (4.3.1), one diagonal
 //! move for alpha, beta (4.16).
 
 use nalgebra::{Matrix2x3, Matrix3, Vector3};
@@ -16,8 +16,20 @@ use super::{Calibrated, Meas, Phase, Procedure, Step, Then, Transition, View, fr
 use crate::ProcedureConfig;
 use crate::types::{BaseProblem, DetectionProblem, Failure, StepName};
 
-/// Chained planar moves of the camera-base step (base X, Y, Z or `W_pi` x, y, z).
+/// Chained planar moves of the first camera-base step (base X, Y, Z).
 pub(super) const BASE_MOVES: usize = 3;
+/// The moves repeated at the reference point, chained, in `W_pi` (x, y in sideways steps,
+/// z in steps along the ray): along the ray first, then across the reference point to both
+/// sides in x and in y, so each sideways direction is measured over twice the step.
+const REFINE_PATTERN: [[f64; 3]; 5] = [
+    [0.0, 0.0, 1.0],
+    [1.0, 0.0, 0.0],
+    [-2.0, 0.0, 0.0],
+    [1.0, 1.0, 0.0],
+    [0.0, -2.0, 0.0],
+];
+/// Number of moves repeated at the reference point.
+pub(super) const REFINE_MOVES: usize = REFINE_PATTERN.len();
 
 /// The planar moves in progress.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -35,9 +47,6 @@ pub(super) struct Base {
 
 /// The planar moves are shortened at most down to the configured step over this factor.
 const MIN_BASE_STEP_SHARE: f64 = 1.0 / 16.0;
-/// The planar moves are repeated at the image centre when they can be at least this many
-/// times longer there than the first ones were.
-const MIN_REFINE_GAIN: f64 = 1.5;
 
 /// The diagonal move with a given `R_pi`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -103,7 +112,8 @@ impl Procedure {
     /// Next planar move, or the fit once all samples are in.
     pub(super) fn base_step(&self, b: Base) -> Step<Transition> {
         let n = b.samples.len();
-        let d = b.step_mm.unwrap_or_else(|| self.full_step_mm(&b));
+        let (sideways, along_ray) = self.full_steps_mm(&b);
+        let d = b.step_mm.unwrap_or(sideways);
         let (Some(first), Some(last)) = (b.samples.first().copied(), b.samples.last().copied())
         else {
             return Err(fail(BaseProblem::Samples {
@@ -111,25 +121,27 @@ impl Procedure {
                 got: 0,
             }));
         };
-        if n <= BASE_MOVES {
-            let dirs: [Vector3<f64>; 3] = match b.refine {
+        let total = moves_of(&b);
+        if n <= total {
+            let step = match b.refine {
                 // Along the viewing ray first, while the tip is at the reference point: the
                 // fitted ray is then the one through that point, which the tool axis needs
-                // (6.2); taken after the lateral moves it would be tilted by their offset.
-                Some(c) => [
-                    c.to_base(&Vector3::z()),
-                    c.to_base(&Vector3::x()),
-                    c.to_base(&Vector3::y()),
-                ],
-                None => [Vector3::x(), Vector3::y(), Vector3::z()],
+                // (6.2); taken after the sideways moves it would be tilted by their offset.
+                // That move keeps the tip where it is, so it may be longer than the sideways
+                // ones (shortened in the same ratio).
+                Some(c) => {
+                    let [x, y, z] = REFINE_PATTERN[n - 1];
+                    c.to_base(&Vector3::new(x * d, y * d, z * along_ray * d / sideways))
+                }
+                None => [Vector3::x(), Vector3::y(), Vector3::z()][n - 1] * d,
             };
             let target = frame_from(
                 &first.flange.rotation(),
-                &(last.flange.translation() + dirs[n - 1] * d),
+                &(last.flange.translation() + step),
             );
             return Ok(
                 Transition::new(Phase::Base(b), Then::Move(target, MotionKind::Lin))
-                    .message(format!("camera base: planar move {n} of {BASE_MOVES}")),
+                    .message(format!("camera base: planar move {n} of {total}")),
             );
         }
         let camera = self.fit_base(&b)?;
@@ -141,17 +153,10 @@ impl Procedure {
         let (goal, start_offset_px) = match b.refine {
             // At the centre already: centre, then the first stage.
             Some(_) => (Goal::Initial { may_refine: false }, 0.0),
-            None => {
-                let start_offset_px = (b.view.reference() - first.tip_px()).norm();
-                let far = start_offset_px > self.config.base_refine_offset_px;
-                let longer = refine_step_mm(&self.config, &b.view, &camera) >= MIN_REFINE_GAIN * d;
-                (
-                    Goal::Initial {
-                        may_refine: far || longer,
-                    },
-                    start_offset_px,
-                )
-            }
+            None => (
+                Goal::Initial { may_refine: true },
+                (b.view.reference() - first.tip_px()).norm(),
+            ),
         };
         Ok(self
             .start_centring(cal, goal, start_offset_px, last)?
@@ -161,9 +166,9 @@ impl Procedure {
             )))
     }
 
-    /// Camera base from chained moves along three independent directions (4.14).
+    /// Camera base from chained moves spanning three independent directions (4.14).
     fn fit_base(&self, b: &Base) -> Step<CameraBase> {
-        let &[s0, s1, s2, s3] = b.samples.as_slice() else {
+        let Some(s0) = b.samples.first().filter(|_| b.samples.len() > BASE_MOVES) else {
             return Err(fail(BaseProblem::Samples {
                 needed: BASE_MOVES + 1,
                 got: b.samples.len(),
@@ -171,17 +176,21 @@ impl Procedure {
         };
         let p0 = s0.flange.translation();
         let q0 = s0.tip_px();
-        let dp = Matrix3::from_columns(&[
-            s1.flange.translation() - p0,
-            s2.flange.translation() - p0,
-            s3.flange.translation() - p0,
-        ]);
-        let dq = Matrix2x3::from_columns(&[s1.tip_px() - q0, s2.tip_px() - q0, s3.tip_px() - q0]);
-        let inv = dp
+        // Least squares of the image motion over the flange motion (exact for three moves).
+        let mut m = Matrix3::zeros();
+        let mut c = Matrix2x3::zeros();
+        for s in &b.samples[1..] {
+            let dp = s.flange.translation() - p0;
+            let dq = s.tip_px() - q0;
+            m += dp * dp.transpose();
+            c += dq * dp.transpose();
+        }
+        let inv = m
             .try_inverse()
+            .filter(|_| m.determinant().abs() > f64::EPSILON * m.norm().powi(3))
             .ok_or_else(|| fail(BaseProblem::NotIndependent))?;
         // Image Jacobian (px per mm): its null space is the viewing ray.
-        let j = dq * inv;
+        let j = c * inv;
         let ju = Vector3::new(j[(0, 0)], j[(0, 1)], j[(0, 2)]);
         let jv = Vector3::new(j[(1, 0)], j[(1, 1)], j[(1, 2)]);
         let ray = ju
@@ -210,7 +219,7 @@ impl Procedure {
     /// start again from the first pose at half the length, down to
     /// [`MIN_BASE_STEP_SHARE`] of the configured step; `None` when that is reached.
     pub(super) fn base_shorter(&self, b: Base) -> Option<Step<Transition>> {
-        let full = self.full_step_mm(&b);
+        let (full, _) = self.full_steps_mm(&b);
         let d = b.step_mm.unwrap_or(full) / 2.0;
         let first = *b.samples.first()?;
         if d < full * MIN_BASE_STEP_SHARE {
@@ -224,12 +233,19 @@ impl Procedure {
         }))
     }
 
-    /// Length of the planar moves before any shortening: the configured step for the first
-    /// moves, and at the image centre as far as [`refine_step_mm`] allows.
-    fn full_step_mm(&self, b: &Base) -> f64 {
+    /// Lengths (mm) of the sideways planar moves and of the one along the viewing ray before
+    /// any shortening: the configured step for the first moves; at the reference point as
+    /// far as [`refine_step_mm`] allows sideways, and at least the configured step along the
+    /// ray (the tip stays where it is).
+    fn full_steps_mm(&self, b: &Base) -> (f64, f64) {
+        let step = self.config.base_step_mm;
         match &b.refine {
-            Some(c) => refine_step_mm(&self.config, &b.view, c).max(self.config.base_step_mm),
-            None => self.config.base_step_mm,
+            Some(c) => {
+                let sideways =
+                    refine_step_mm(&self.config, &b.view, c).max(step * MIN_BASE_STEP_SHARE);
+                (sideways, sideways.max(step))
+            }
+            None => (step, step),
         }
     }
 
@@ -265,4 +281,21 @@ fn refine_step_mm(config: &ProcedureConfig, view: &View, camera: &CameraBase) ->
     let scale = camera.alpha_mm_per_px.min(camera.beta_mm_per_px);
     let d = config.base_refine_share * room_px * scale;
     if d.is_finite() { d.max(0.0) } else { 0.0 }
+}
+
+/// Number of planar moves of this pass: three at the start, the refine pattern at the
+/// reference point.
+fn moves_of(b: &Base) -> usize {
+    if b.refine.is_some() {
+        REFINE_MOVES
+    } else {
+        BASE_MOVES
+    }
+}
+
+/// Planar moves still to come in this pass and, at the start, in the one repeated at the
+/// reference point (for the progress estimate).
+pub(super) fn moves_left(b: &Base) -> usize {
+    let later = if b.refine.is_some() { 0 } else { REFINE_MOVES };
+    (moves_of(b) + 1).saturating_sub(b.samples.len()) + later
 }

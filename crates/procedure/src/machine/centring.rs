@@ -17,8 +17,8 @@ const GAIN_RANGE: (f64, f64) = (1.0 / 16.0, 16.0);
 /// What a centred measurement is for, with what that step has measured so far.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub(super) enum Goal {
-    /// Centring after the camera base; `may_refine`: the planar moves are repeated at
-    /// the centre (the tip started far from it, or they can be longer there).
+    /// Centring after the camera base; `may_refine`: after the first planar moves, which
+    /// are then repeated at the centre.
     Initial { may_refine: bool },
     /// First stage, after a rotation by `angle_deg` about the flange.
     Stage1 {
@@ -145,12 +145,7 @@ impl Procedure {
     }
 
     /// The tip is at the reference point: the step the centring served goes on.
-    fn on_centred(
-        &self,
-        cal: Calibrated,
-        goal: Goal,
-        m: Meas,
-    ) -> Step<Transition> {
+    fn on_centred(&self, cal: Calibrated, goal: Goal, m: Meas) -> Step<Transition> {
         match goal {
             Goal::Initial { may_refine } => {
                 if may_refine {

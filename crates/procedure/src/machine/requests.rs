@@ -126,12 +126,28 @@ impl Procedure {
     fn roi(&self) -> Option<Roi> {
         let side = self.config.roi_px;
         let View { size: (w, h), .. } = self.view?;
-        // Centred on where the tip is expected: near the last sample during the planar
-        // moves (5 mm is about 240 px), at the reference point once centring has begun.
+        // Centred on where the tip is expected: near the last sample during the first planar
+        // moves (5 mm is about 240 px), where the first fit predicts it during the repeated
+        // ones (they cross the view), at the reference point once centring has begun.
         let r = match &self.phase {
             Phase::Base(b) => {
                 let last = b.samples.last()?;
-                [last.tip.u_px, last.tip.v_px]
+                match (b.refine, self.robot) {
+                    (Some(c), Some(robot)) => {
+                        let d =
+                            c.to_camera(&(robot.flange.translation() - last.flange.translation()));
+                        let p = [
+                            last.tip.u_px + d.x / c.alpha_mm_per_px,
+                            last.tip.v_px + d.y / c.beta_mm_per_px,
+                        ];
+                        if p.iter().all(|v| v.is_finite()) {
+                            p
+                        } else {
+                            [last.tip.u_px, last.tip.v_px]
+                        }
+                    }
+                    _ => [last.tip.u_px, last.tip.v_px],
+                }
             }
             Phase::GivenBase(g) => [g.start.tip.u_px, g.start.tip.v_px],
             Phase::Start | Phase::Finished { .. } => return None,

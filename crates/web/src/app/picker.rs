@@ -124,6 +124,7 @@ impl App {
             });
         }
         self.show_error(None);
+        dom::set_hidden(&self.doc, "r-truth", true);
         set_text(&self.doc, "progress-text", "idle");
         update_prediction(&self.doc, self.mm_per_px);
         self.log(

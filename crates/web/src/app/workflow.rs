@@ -420,6 +420,7 @@ impl App {
                     "operator's calibration finished"
                 };
                 self.log(Level::Info, &format!("{who}: {}", r.tool_data_krl));
+                self.show_truth(r);
             }
             SessionEvent::Failed { reason } if own => {
                 self.log(Level::Error, &format!("calibration failed: {reason}"));
@@ -430,6 +431,25 @@ impl App {
                 &format!("operator's calibration failed: {reason}"),
             ),
         }
+    }
+
+    /// Demo mode: the result against the twin's ground truth, under the result (the twin
+    /// knows the tool it renders; a real cell does not).
+    fn show_truth(&mut self, r: &tcpcal_procedure::CalibrationResult) {
+        let truth = match &self.backend {
+            super::Backend::Demo(twin) => Some((twin.true_tcp_mm(), twin.true_tool_axis())),
+            _ => None,
+        };
+        let Some((tcp, axis)) = truth else {
+            dom::set_hidden(&self.doc, "r-truth", true);
+            return;
+        };
+        let found = nalgebra::Vector3::new(r.tool.x, r.tool.y, r.tool.z);
+        let text =
+            crate::cells::truth_text(&found, &nalgebra::Vector3::from(r.tool_axis), &tcp, &axis);
+        set_text(&self.doc, "r-truth", &text);
+        dom::set_hidden(&self.doc, "r-truth", false);
+        self.log(Level::Info, &format!("demo: {text}"));
     }
 
     /// Answers from the bridge that concern the runner or the observers.
