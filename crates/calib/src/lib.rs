@@ -60,6 +60,7 @@
 pub mod amplification;
 pub mod analytic;
 pub mod axis;
+pub mod axis_joint;
 pub mod base;
 pub mod camera;
 pub mod error;
@@ -81,6 +82,7 @@ pub use analytic::{AnalyticPoses, analytic_combined, analytic_tcp};
 pub use axis::{
     AxisView, ToolAxis, angle_from_image_vertical_deg, rotation_for_axis, tool_axis_from_views,
 };
+pub use axis_joint::{JointAxis, tool_axis_with_camera};
 pub use base::{
     BaseFitOptions, CameraBaseFit, PlanarSample, TaughtBase, fit_camera_base,
     kuka_three_point_base, pixel_scales_from_move,

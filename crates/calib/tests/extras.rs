@@ -7,6 +7,7 @@ use std::f64::consts::FRAC_PI_2;
 
 use common::{Cell, SCALE_MM_PER_PX, SplitMix64, iso};
 use nalgebra::{Matrix3, Rotation3, Vector2, Vector3};
+use tcpcal_calib::axis_joint::MIN_JOINT_VIEWS;
 use tcpcal_calib::*;
 
 fn sphere_poses(cell: &Cell, n: usize, rng: &mut SplitMix64, sigma: f64) -> Vec<FlangePose> {
@@ -346,4 +347,93 @@ fn point_statistics_of_known_points() {
         PointStatistics::from_points(&[Vector3::new(f64::NAN, 0.0, 0.0), Vector3::zeros()])
             .is_err()
     );
+}
+
+/// Stage-2-like views: the start orientation turned by +-22.5 deg about the camera's x, y and
+/// z, and by both about x and y; directions as the true camera sees them, with noise.
+fn stage2_views(
+    cell: &Cell,
+    truth: &CameraBase,
+    axis_f: &Vector3<f64>,
+    sigma_deg: f64,
+    rng: &mut SplitMix64,
+) -> Vec<AxisView> {
+    let r0 = Cell::initial_rotation(Vector3::new(0.05, -0.08, 0.4));
+    let a = 22.5f64.to_radians();
+    let mut rs = vec![r0];
+    for axis in [Vector3::x(), Vector3::y(), Vector3::z()] {
+        for s in [-1.0, 1.0] {
+            rs.push(cell.rotate_cam(&r0, axis, s * a));
+        }
+    }
+    for (sx, sy) in [(1.0, 1.0), (1.0, -1.0), (-1.0, 1.0), (-1.0, -1.0)] {
+        let r = cell.rotate_cam(&r0, Vector3::x(), sx * a);
+        rs.push(cell.rotate_cam(&r, Vector3::y(), sy * a));
+    }
+    rs.iter()
+        .map(|r| {
+            let c = truth.to_camera(&(r * axis_f));
+            let th = libm::atan2(c.x, c.y) + rng.normal() * sigma_deg.to_radians();
+            AxisView {
+                flange: iso(r, &Vector3::new(600.0, 0.0, 700.0)),
+                direction_px: Vector2::new(
+                    libm::sin(th) / truth.alpha_mm_per_px,
+                    libm::cos(th) / truth.beta_mm_per_px,
+                ),
+            }
+        })
+        .collect()
+}
+
+#[test]
+fn joint_axis_fit_removes_the_camera_base_rotation_and_aspect_error() {
+    let cell = Cell::twin();
+    let axis_f = cell.tcp.normalize();
+    let mut rng = SplitMix64::new(14);
+    // The camera base the procedure has: turned by ~0.3 deg and 0.4 % off in aspect.
+    let mut est = cell.camera;
+    est.rotation *= Rotation3::new(Vector3::new(0.004, -0.003, 0.005));
+    est.alpha_mm_per_px *= 1.004;
+    let views = stage2_views(&cell, &cell.camera, &axis_f, 0.003, &mut rng);
+    let angle = |a: &Vector3<f64>| libm::acos(a.dot(&axis_f).clamp(-1.0, 1.0)).to_degrees();
+    let linear = tool_axis_from_views(&est, &views, &cell.tcp, 0.2).unwrap();
+    let joint = tool_axis_with_camera(&est, &views, &cell.tcp, 0.2, 1.0).unwrap();
+    let (el, ej) = (angle(&linear.axis_flange), angle(&joint.axis.axis_flange));
+    assert!(
+        el > 0.2,
+        "the linear axis carries the base's error: {el} deg"
+    );
+    assert!(ej < 0.02, "joint axis off by {ej} deg (linear {el})");
+    // The correction found is the base's rotation error, undone.
+    let c = joint.camera_correction_deg;
+    let want = Vector3::new(-0.004, 0.003, -0.005).map(f64::to_degrees);
+    assert!((c - want).norm() < 0.1, "{c:?} vs {want:?}");
+    assert!(
+        joint.direction_sigma_deg < 0.01,
+        "{}",
+        joint.direction_sigma_deg
+    );
+    // Its bound covers the true error; where the views hardly fix the camera, the prior on
+    // its rotation (1 deg here) is what the bound carries.
+    let b = joint.axis.bound95_deg;
+    assert!(b >= ej && b < 0.5, "bound {b} deg, error {ej} deg");
+}
+
+#[test]
+fn joint_axis_fit_needs_enough_views_and_keeps_the_linear_result_otherwise() {
+    let cell = Cell::twin();
+    let axis_f = cell.tcp.normalize();
+    let mut rng = SplitMix64::new(15);
+    let views = stage2_views(&cell, &cell.camera, &axis_f, 0.003, &mut rng);
+    let few = &views[..MIN_JOINT_VIEWS - 1];
+    let linear = tool_axis_from_views(&cell.camera, few, &cell.tcp, 0.2).unwrap();
+    let joint = tool_axis_with_camera(&cell.camera, few, &cell.tcp, 0.2, 1.0).unwrap();
+    assert_eq!(joint.axis, linear);
+    assert_eq!(joint.camera_correction_deg, Vector3::zeros());
+    // Bad input is refused as by the linear method.
+    let r = tool_axis_with_camera(&cell.camera, &views, &cell.tcp, 0.2, 0.0);
+    assert!(r.is_err(), "{r:?}");
+    let mut bad = views.clone();
+    bad[3].direction_px = Vector2::new(f64::NAN, 1.0);
+    assert!(tool_axis_with_camera(&cell.camera, &bad, &cell.tcp, 0.2, 1.0).is_err());
 }

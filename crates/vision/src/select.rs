@@ -257,7 +257,7 @@ pub(crate) fn second_tip_prominence(
     let (fx, fy) = (cand.far.0 as f64 + 0.5, cand.far.1 as f64 + 0.5);
     let (dx, dy) = (fx - cand.contact.0, fy - cand.contact.1);
     let norm = (dx * dx + dy * dy).sqrt();
-    if !(norm > 0.0) {
+    if norm.is_nan() || norm <= 0.0 {
         return 0.0;
     }
     let (ux, uy) = (dx / norm, dy / norm);

@@ -137,7 +137,7 @@ fn two_tools_whose_silhouettes_merge_are_refused_as_ambiguous() {
     let one = cone(170.0, 260.0, 90.0, 60.0);
     let img = render_polygons(SIDE, SIDE, &[one.outline(1000.0)], &params());
     let d = detect(&img).expect("one tool");
-    assert!((d.u - one.tip_u).hypot(d.v - one.tip_v) < 0.1);
+    assert!(libm::hypot(d.u - one.tip_u, d.v - one.tip_v) < 0.1);
 }
 
 #[test]

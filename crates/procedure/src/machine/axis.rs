@@ -1,14 +1,19 @@
 //! Step 6, the tool axis orientation (thesis 6.2): from the tool directions the camera saw in
-//! the second-stage views, with the TCP known.
+//! the second-stage views, with the TCP known, fitted together with a correction of the
+//! camera base's rotation ([`tcpcal_calib::tool_axis_with_camera`]).
 
 use nalgebra::Vector2;
-use tcpcal_calib::{AxisView, CalibError, ToolAxis, tool_axis_from_views};
+use tcpcal_calib::{AxisView, CalibError, ToolAxis, tool_axis_with_camera};
 
 use super::Calibrated;
 use super::verify::Solved;
 
-/// Standard deviation assumed for each detected tool direction, degrees.
+/// Standard deviation assumed for each detected tool direction, degrees (until the joint
+/// fit's residuals give their own).
 const DIRECTION_SIGMA_DEG: f64 = 0.2;
+/// Prior standard deviation of the camera base's rotation per axis, degrees: the planar
+/// moves' robot scatter over their length (0.1-0.3 deg), with a margin.
+const CAMERA_SIGMA_DEG: f64 = 1.0;
 
 /// The tool axis from every centred second-stage view.
 pub(super) fn tool_axis(cal: &Calibrated, solved: &Solved) -> Result<ToolAxis, CalibError> {
@@ -25,10 +30,12 @@ pub(super) fn tool_axis(cal: &Calibrated, solved: &Solved) -> Result<ToolAxis, C
             }
         })
         .collect();
-    tool_axis_from_views(
+    tool_axis_with_camera(
         &cal.camera,
         &views,
         &solved.estimate.tcp_mm,
         DIRECTION_SIGMA_DEG,
+        CAMERA_SIGMA_DEG,
     )
+    .map(|j| j.axis)
 }

@@ -378,12 +378,13 @@ impl Procedure {
         let at_start = ft < AT_POSE_MM && fr < AT_POSE_DEG;
         // A move shorter than the tolerance leaves both true: it is requested again (a null
         // move if it had run), so the robot is surely at the target the next image is for.
-        if at_target && !(at_start && !lost.resent) {
+        let resend = at_start && !lost.resent;
+        if at_target && !resend {
             self.message = "the move had been executed".into();
             self.issue_grab();
             return Ok(());
         }
-        if at_start && !lost.resent {
+        if resend {
             // Not moved: the same target, checked again from the axes just read.
             self.message = "the move had not been executed; requesting it again".into();
             let step = self.step();
