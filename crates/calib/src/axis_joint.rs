@@ -25,6 +25,8 @@ pub const MIN_JOINT_VIEWS: usize = 8;
 const MIN_AXIS_TO_RAY_DEG: f64 = 15.0;
 /// Smallest direction sigma (deg) the residuals may give.
 const MIN_DIRECTION_SIGMA_DEG: f64 = 1e-4;
+/// Views whose direction residual exceeds this many robust (MAD) sigmas are left out.
+const OUTLIER_MADS: f64 = 4.0;
 /// Gauss-Newton iterations at most.
 const MAX_ITERATIONS: usize = 20;
 /// Parameter step (rad) below which Gauss-Newton has converged.
@@ -213,9 +215,11 @@ pub fn tool_axis_with_camera(
             .to_radians(),
         camera_sigma: camera_sigma_deg.to_radians(),
     };
-    // Once with the given direction sigma, then with the one the residuals show.
+    // Once with the given direction sigma, then with the one the residuals show, leaving out
+    // views whose direction is off by more than OUTLIER_MADS robust sigmas (a flank the
+    // noise bent), while MIN_JOINT_VIEWS remain.
     let mut fit = None;
-    for _ in 0..2 {
+    for round in 0..3 {
         let Some((x, n)) = p.solve() else {
             return Ok(fallback);
         };
@@ -223,7 +227,30 @@ pub fn tool_axis_with_camera(
         let dof = d.len().saturating_sub(PARAMS).max(1) as f64;
         let rms = (d.iter().map(|v| v * v).sum::<f64>() / dof).sqrt();
         fit = Some((x, n, rms));
-        p.direction_sigma = rms.max(MIN_DIRECTION_SIGMA_DEG.to_radians());
+        if round == 2 {
+            break;
+        }
+        let mut abs: Vec<f64> = d.iter().map(|v| v.abs()).collect();
+        abs.sort_by(f64::total_cmp);
+        let robust = 1.4826 * abs[abs.len() / 2];
+        let limit = (OUTLIER_MADS * robust).max(MIN_DIRECTION_SIGMA_DEG.to_radians());
+        let kept: Vec<(&AxisView, f64)> = p
+            .views
+            .iter()
+            .zip(&d)
+            .filter(|(_, r)| r.abs() <= limit)
+            .map(|(v, _)| *v)
+            .collect();
+        if kept.len() >= MIN_JOINT_VIEWS && kept.len() < p.views.len() {
+            p.views = kept;
+            let dof = p.views.len().saturating_sub(PARAMS).max(1) as f64;
+            let inl: Vec<f64> = d.iter().copied().filter(|r| r.abs() <= limit).collect();
+            p.direction_sigma = (inl.iter().map(|v| v * v).sum::<f64>() / dof)
+                .sqrt()
+                .max(MIN_DIRECTION_SIGMA_DEG.to_radians());
+        } else {
+            p.direction_sigma = rms.max(MIN_DIRECTION_SIGMA_DEG.to_radians());
+        }
     }
     let Some((x, n, rms)) = fit else {
         return Ok(fallback);

@@ -1,6 +1,10 @@
 //! Developer probe: the detected tool direction against the true projected tool axis
 //! for views of a cell turned about the tip
-//! (`cargo run --release -p tcpcal-sim --example axis_probe -- cells/reference.json`).
+//! (`cargo run --release -p tcpcal-sim --example axis_probe -- cells/reference.json`);
+//! `AXIS_PROBE_RUNS=N` runs N calibrations and prints the camera base's rotation error
+//! (`AXIS_PROBE_NOISELESS=1`: robot without scatter) and, for a failed run, 30 frames at
+//! the pose it stopped at (those detected with sigma > 0.3 px written to /tmp);
+//! `AXIS_PROBE_SEED=S` writes the first frame of accuracy-study run S to /tmp.
 use nalgebra::Vector3;
 use tcpcal_sim::{Cell, CellDesc};
 
@@ -83,14 +87,52 @@ fn runs(base: &tcpcal_sim::CellConfig, n: u64) {
             true_rot.matrix().column(2).as_slice(),
             true_rot.matrix().column(0).as_slice()
         );
-        let Ok(mut driver) = tcpcal_sim::Driver::new(cfg) else {
+        let Ok(mut driver) = tcpcal_sim::Driver::new(cfg.clone()) else {
             continue;
         };
         let mut p = tcpcal_procedure::Procedure::new(tcpcal_procedure::ProcedureConfig::default());
         let Ok(rep) = tcpcal_sim::run(&mut p, &mut driver) else {
             continue;
         };
-        let Ok(r) = rep.outcome else { continue };
+        let r = match rep.outcome {
+            Ok(r) => r,
+            Err(f) => {
+                let mut again = base.clone();
+                again.seed += k + 1000;
+                again.start_flange = driver.cell().true_flange();
+                again.start_near_axes = Some(driver.cell().axes());
+                let Ok(mut cell) = Cell::new(again) else {
+                    println!("seed {k}: FAILED {f}");
+                    continue;
+                };
+                let (w, h) = (cell.camera().width_px, cell.camera().height_px);
+                let side = 1024.min(w).min(h);
+                let roi = tcpcal_procedure::Roi {
+                    x: (w - side) / 2,
+                    y: (h - side) / 2,
+                    width: side,
+                    height: side,
+                };
+                for extra in 0..30 {
+                    let img = cell.grab(Some(&roi));
+                    if let Ok(d) = tcpcal_vision::detect(&img)
+                        && d.sigma_px > 0.3
+                    {
+                        std::fs::write(format!("/tmp/axis_probe_bad{k}_{extra}.pgm"), img.to_pgm())
+                            .ok();
+                        println!("  frame {extra}: {d:?}");
+                    }
+                }
+                let img = cell.grab(Some(&roi));
+                let path = format!("/tmp/axis_probe_fail{k}.pgm");
+                std::fs::write(&path, img.to_pgm()).ok();
+                println!(
+                    "seed {k}: FAILED {f}\n  again: {:?} ({path})",
+                    tcpcal_vision::detect(&img)
+                );
+                continue;
+            }
+        };
         let [a, b, c] = r.camera_abc_deg;
         let est = rotation_from_abc_deg(a, b, c);
         let d = est.inverse() * true_rot;

@@ -27,11 +27,16 @@ const SIDE_MIN_CROSS: f64 = 0.5;
 pub(crate) const CORNER_SIGMAS: f64 = 3.0;
 /// Constant part of the corner exclusion, px.
 pub(crate) const CORNER_PAD_PX: f64 = 1.0;
+/// Largest RMS (px) of a circle that may be taken for a ball end.
+const BALL_MAX_RMS_PX: f64 = 1.0;
 /// Fewest points of a fitted side or front line.
 const MIN_FIT_POINTS: usize = 6;
 /// A side line starts with the points of this length behind its first point, px (times
 /// blur sigma, at least [`MIN_START_PX`]).
 const START_SIGMAS: f64 = 4.0;
+/// A side line's first stretch is doubled at most this many times less one when its fit
+/// has too few inliers.
+const START_RETRIES: usize = 3;
 /// See [`START_SIGMAS`], px.
 const MIN_START_PX: f64 = 6.0;
 /// A side line grows by this factor per step.
@@ -172,8 +177,17 @@ fn grow_side(side: &[(f64, f64)], sigma: f64) -> Option<Line> {
             .take_while(|q| q.0 >= first - len)
             .collect()
     };
-    let mut line = fit_line(&take(len)).filter(|l| l.inliers >= MIN_FIT_POINTS)?;
     let total = first - side.last()?.0;
+    // Noise can leave too few inliers in the first stretch: start longer, a few times.
+    let mut line = None;
+    for _ in 0..START_RETRIES {
+        line = fit_line(&take(len)).filter(|l| l.inliers >= MIN_FIT_POINTS);
+        if line.is_some() || len >= total {
+            break;
+        }
+        len *= 2.0;
+    }
+    let mut line = line?;
     while len < total {
         let next = len * GROW_FACTOR;
         let tol = LEAVE_TOL_PX.max(4.0 * line.rms);
@@ -337,7 +351,10 @@ pub(crate) fn refine(pts: &[EdgePoint], frame: &Frame, sigma: f64) -> Result<Ref
         })
     } else {
         None
-    };
+    }
+    // A "circle" whose points scatter by a pixel or more about it is no ball end (a cone
+    // with a flank the noise hid, say): neither ball candidate may take it.
+    .filter(|c| c.rms < BALL_MAX_RMS_PX);
     let var_of = |l: &Line| l.rms.max(RMS_FLOOR_PX).powi(2);
     // Axis: bisector of the side lines, or the frame's axis.
     let axis = match (&fl, &fr) {
