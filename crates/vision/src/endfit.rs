@@ -27,6 +27,13 @@ const SIDE_MIN_CROSS: f64 = 0.5;
 pub(crate) const CORNER_SIGMAS: f64 = 3.0;
 /// Constant part of the corner exclusion, px.
 pub(crate) const CORNER_PAD_PX: f64 = 1.0;
+/// A slanted round end face is fitted on the front points within this share of the half
+/// width from the axis (the blurred corners beyond are left out).
+const SLANT_MAX_ACROSS: f64 = 0.9;
+/// The ellipse of a slanted end face must be this many blur sigmas deep ...
+const SLANT_MIN_DEPTH_SIGMAS: f64 = 1.0;
+/// ... and fit this many times better than a straight front.
+const SLANT_RMS_GAIN: f64 = 2.0;
 /// Largest RMS (px) of a circle that may be taken for a ball end.
 const BALL_MAX_RMS_PX: f64 = 1.0;
 /// Fewest points of a fitted side or front line.
@@ -218,6 +225,61 @@ fn grow_side(side: &[(f64, f64)], sigma: f64) -> Option<Line> {
         }
     }
     Some(line)
+}
+
+/// The centre of a round end face seen at a slant (see the flat branch of the end fit), in
+/// frame coordinates: the front points `front` fitted by `s = s0 + b sqrt(1 - (t / half)^2)`
+/// in the frame of the axis through `mid` along `dir` (linear least squares in s0, b), with
+/// the fit's RMS (px) and the variance factor of s0 (times RMS^2 and correlation). `None`
+/// unless the ellipse is clearly there: b beyond [`SLANT_MIN_DEPTH_SIGMAS`] blur sigmas and a
+/// fit at least [`SLANT_RMS_GAIN`] times tighter than the straight front's (`line_rms`).
+fn slanted_face_centre(
+    front: &[(f64, f64)],
+    mid: (f64, f64),
+    dir: (f64, f64),
+    half: f64,
+    line_rms: f64,
+    sigma: f64,
+) -> Option<((f64, f64), f64, f64)> {
+    if half.is_nan() || half <= 2.0 * sigma {
+        return None;
+    }
+    let n = (-dir.1, dir.0);
+    let rows: Vec<(f64, f64)> = front
+        .iter()
+        .filter_map(|p| {
+            let (x, y) = (p.0 - mid.0, p.1 - mid.1);
+            let (s_, t_) = (x * dir.0 + y * dir.1, x * n.0 + y * n.1);
+            let r = t_ / half;
+            (r.abs() < SLANT_MAX_ACROSS).then(|| (s_, (1.0 - r * r).sqrt()))
+        })
+        .collect();
+    if rows.len() < 2 * MIN_FIT_POINTS {
+        return None;
+    }
+    // Normal equations of s = s0 + b w.
+    let (mut n1, mut sw, mut sww, mut ss, mut ssw) = (0.0, 0.0, 0.0, 0.0, 0.0);
+    for &(s_, w) in &rows {
+        n1 += 1.0;
+        sw += w;
+        sww += w * w;
+        ss += s_;
+        ssw += s_ * w;
+    }
+    let det = n1 * sww - sw * sw;
+    if det.abs() < 1e-9 * n1 * n1 {
+        return None;
+    }
+    let s0 = (ss * sww - sw * ssw) / det;
+    let b = (n1 * ssw - sw * ss) / det;
+    let rms = (rows
+        .iter()
+        .map(|&(s_, w)| (s_ - s0 - b * w).powi(2))
+        .sum::<f64>()
+        / (n1 - 2.0).max(1.0))
+    .sqrt();
+    (b > SLANT_MIN_DEPTH_SIGMAS * sigma && rms * SLANT_RMS_GAIN < line_rms)
+        .then(|| ((mid.0 + s0 * dir.0, mid.1 + s0 * dir.1), rms, sww / det))
 }
 
 /// Covariance (2 x 2) of the crossing of two lines with normals `n1`, `n2` whose offsets at
@@ -467,6 +529,7 @@ pub(crate) fn refine(pts: &[EdgePoint], frame: &Frame, sigma: f64) -> Result<Ref
         }
         (tip, cov, TipKind::Rounded, c.rms, 0.0)
     } else if let (Some(f), true) = (front_line, flat_front) {
+        let mut slanted: Option<(f64, f64)> = None;
         let (p, axis_n, v_axis, rms_s) = match axis {
             Some((a, b, d)) => {
                 // Axis: midway between the side lines at the front, along the bisector.
@@ -487,11 +550,25 @@ pub(crate) fn refine(pts: &[EdgePoint], frame: &Frame, sigma: f64) -> Result<Ref
                     span: 0.0,
                     sxx: 1.0,
                 };
-                let p = f
+                let mut p = f
                     .intersect(&axis_line)
                     .ok_or(VisionError::TipNotMeasurable {
                         reason: "the flat end is parallel to the axis",
                     })?;
+                // A round end face seen at a slant: the front is the outer half of an
+                // ellipse whose major axis joins where the sides end; the face's centre is
+                // the ellipse's centre, not the line through the front.
+                let half = 0.5 * (t_at(a, s_f) - t_at(b, s_f)).abs();
+                let o = |d: (f64, f64)| if d.0 < 0.0 { (-d.0, -d.1) } else { d };
+                let (da, db) = (o(a.dir), o(b.dir));
+                let parallel = da.0 * db.0 + da.1 * db.1 >= libm::cos(4f64.to_radians());
+                if parallel
+                    && let Some((c, rms_e, v0)) =
+                        slanted_face_centre(&front_k, mid, d, half, f.rms, sigma)
+                {
+                    p = c;
+                    slanted = Some((rms_e, rms_e.max(RMS_FLOOR_PX).powi(2) * corr * v0));
+                }
                 let va = a.offset_variance(p, var_of(a), corr);
                 let vb = b.offset_variance(p, var_of(b), corr);
                 (p, (-d.1, d.0), 0.25 * (va + vb), a.rms.max(b.rms))
@@ -517,7 +594,10 @@ pub(crate) fn refine(pts: &[EdgePoint], frame: &Frame, sigma: f64) -> Result<Ref
                 (p, (0.0, 1.0), (2.0 * sigma).powi(2), 0.0)
             }
         };
-        let vf = f.offset_variance(p, var_of(&f), corr);
+        let (vf, front_rms) = match slanted {
+            Some((rms_e, v0)) => (v0, rms_e),
+            None => (f.offset_variance(p, var_of(&f), corr), f.rms),
+        };
         let kind = if axis.is_some_and(|(a, b, _)| {
             let o = |d: (f64, f64)| if d.0 < 0.0 { (-d.0, -d.1) } else { d };
             let (da, db) = (o(a.dir), o(b.dir));
@@ -536,9 +616,17 @@ pub(crate) fn refine(pts: &[EdgePoint], frame: &Frame, sigma: f64) -> Result<Ref
         });
         (
             p,
-            crossing_cov(normal_of(&f), axis_n, vf, v_axis),
+            crossing_cov(
+                match (slanted, axis) {
+                    (Some(_), Some((_, _, d))) => d,
+                    _ => normal_of(&f),
+                },
+                axis_n,
+                vf,
+                v_axis,
+            ),
             kind,
-            f.rms.max(rms_s),
+            front_rms.max(rms_s),
             asym,
         )
     } else {
