@@ -45,7 +45,9 @@ pub struct ProcedureConfig {
     /// the sideways ones move the tip this share of the way to the nearest border (longer
     /// moves fix the camera axes better against the robot's scatter).
     pub base_refine_share: f64,
-    /// Algorithm 4.1 stops when the tip is this close to the reference point, px.
+    /// Algorithm 4.1 stops when the tip is this close to the reference point, px (at least
+    /// half of `tip_check_robot_mm` at the measured scale: a 0.005 mm/px camera sees the
+    /// robot's scatter as 2 px).
     pub centring_tolerance_px: f64,
     /// Algorithm 4.1 gives up after this many moves.
     pub centring_max_moves: usize,

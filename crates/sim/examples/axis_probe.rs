@@ -76,8 +76,12 @@ fn main() -> Result<(), String> {
 fn runs(base: &tcpcal_sim::CellConfig, n: u64) {
     use tcpcal_geometry::rotation_from_abc_deg;
     for k in 0..n {
-        let mut cfg = base.clone();
-        cfg.seed += k;
+        let mut cfg = if std::env::var("AXIS_PROBE_STUDY").is_ok() {
+            tcpcal_sim::study::cell_config_on(base, tcpcal_sim::StudyKind::Accuracy, base.seed + k)
+        } else {
+            base.clone()
+        };
+        cfg.seed = base.seed + k;
         if std::env::var("AXIS_PROBE_NOISELESS").is_ok() {
             cfg.robot_sigma_mm = 0.0;
         }

@@ -95,8 +95,16 @@ impl Procedure {
         {
             stage2.observations.push(m);
         }
-        // Step 4: at the centre -> stop.
-        if e.norm() <= self.config.centring_tolerance_px {
+        // Step 4: at the centre -> stop. A fine camera resolves the robot's own scatter: the
+        // tolerance is never below half the repeatability allowed for in the tip check.
+        let scale = camera.alpha_mm_per_px.min(camera.beta_mm_per_px);
+        let robot_px = 0.5 * self.config.tip_check_robot_mm / scale;
+        let tolerance = if robot_px.is_finite() {
+            self.config.centring_tolerance_px.max(robot_px)
+        } else {
+            self.config.centring_tolerance_px
+        };
+        if e.norm() <= tolerance {
             return self.on_centred(cal, goal, m);
         }
         if run.moves >= self.config.centring_max_moves {
