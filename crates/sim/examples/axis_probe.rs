@@ -56,9 +56,10 @@ fn main() -> Result<(), String> {
                         e += 360.0;
                     }
                     println!(
-                        "axis {ai} {deg:+5.1}: tip err ({:+.3}, {:+.3}) px dir {true_dir:8.3} err {e:+.3} deg  tip at ({:.0},{:.0})",
+                        "axis {ai} {deg:+5.1}: tip err ({:+.3}, {:+.3}) px sigma {:.3} dir {true_dir:8.3} err {e:+.3} deg  tip at ({:.0},{:.0})",
                         d.u - p0.0,
                         d.v - p0.1,
+                        d.sigma_px,
                         p0.0,
                         p0.1
                     );
