@@ -507,10 +507,7 @@ impl Procedure {
                 self.base_step(b)?
             }
             Phase::GivenBase(g) => self.given_base(g, m)?,
-            Phase::Rotated { cal, goal } => {
-                let offset = (cal.view.reference() - m.tip_px()).norm();
-                self.start_centring(cal, goal, offset, m)?
-            }
+            Phase::Rotated { cal, goal } => self.start_centring(cal, goal, m)?,
             Phase::Centring { cal, goal, run } => self.centring_step(cal, goal, run, m)?,
             Phase::Verify { cal, verify } => self.verify_measured(cal, verify, m)?,
             Phase::Finished { .. } => return Ok(()),

@@ -59,8 +59,10 @@ pub const EXPECTED_TCP_BITS: [u64; 3] = [
 ///
 /// Re-recorded for issue 14's camera base at the image centre: the planar moves are always
 /// repeated there, along the viewing ray first, then across the centre to both sides
-/// (26 moves; TCP error 0.036 -> 0.018 mm on this small twin).
-pub const EXPECTED_FINGERPRINT: u64 = 0x4b7d_ab70_8520_a637;
+/// (26 moves; TCP error 0.036 -> 0.018 mm on this small twin). Then once more for the
+/// serialised layout only: the centring state no longer carries its unused start offset
+/// (TCP bits unchanged; with it the state hashed to 0x4b7d_ab70_8520_a637).
+pub const EXPECTED_FINGERPRINT: u64 = 0xa75a_4ae8_cbeb_9162;
 
 #[cfg_attr(not(target_arch = "wasm32"), test)]
 #[allow(dead_code)]

@@ -150,20 +150,15 @@ impl Procedure {
             camera,
         };
         let offset = (b.view.reference() - last.tip_px()).norm();
-        let (goal, start_offset_px) = match b.refine {
-            // At the centre already: centre, then the first stage.
-            Some(_) => (Goal::Initial { may_refine: false }, 0.0),
-            None => (
-                Goal::Initial { may_refine: true },
-                (b.view.reference() - first.tip_px()).norm(),
-            ),
+        // After the first moves the centring leads to their repetition at the centre; after
+        // that, to the first stage.
+        let goal = Goal::Initial {
+            may_refine: b.refine.is_none(),
         };
-        Ok(self
-            .start_centring(cal, goal, start_offset_px, last)?
-            .or_message(format!(
-                "camera base found (alpha {:.5} mm/px); centring the tip ({offset:.0} px away)",
-                camera.alpha_mm_per_px
-            )))
+        Ok(self.start_centring(cal, goal, last)?.or_message(format!(
+            "camera base found (alpha {:.5} mm/px); centring the tip ({offset:.0} px away)",
+            camera.alpha_mm_per_px
+        )))
     }
 
     /// Camera base from chained moves spanning three independent directions (4.14).
@@ -266,7 +261,7 @@ impl Procedure {
             view: g.view,
             camera,
         };
-        self.start_centring(cal, Goal::Initial { may_refine: false }, 0.0, m)
+        self.start_centring(cal, Goal::Initial { may_refine: false }, m)
     }
 }
 

@@ -58,24 +58,15 @@ pub(super) struct Run {
     moves: usize,
     gain: [f64; 2],
     last_cmd_px: Option<[f64; 2]>,
-    start_offset_px: f64,
 }
 
 impl Procedure {
-    /// Algorithm 4.1 begins with measurement `m`; `start_offset_px` is how far from the
-    /// reference point the tip was before the step that led here.
-    pub(super) fn start_centring(
-        &self,
-        cal: Calibrated,
-        goal: Goal,
-        start_offset_px: f64,
-        m: Meas,
-    ) -> Step<Transition> {
+    /// Algorithm 4.1 begins with measurement `m`.
+    pub(super) fn start_centring(&self, cal: Calibrated, goal: Goal, m: Meas) -> Step<Transition> {
         let run = Run {
             moves: 0,
             gain: [1.0, 1.0],
             last_cmd_px: None,
-            start_offset_px,
         };
         self.centring_step(cal, goal, run, m)
     }
@@ -97,8 +88,7 @@ impl Procedure {
         }
         // Step 4: at the centre -> stop. A fine camera resolves the robot's own scatter: the
         // tolerance is never below half the repeatability allowed for in the tip check.
-        let scale = camera.alpha_mm_per_px.min(camera.beta_mm_per_px);
-        let robot_px = 0.5 * self.config.tip_check_robot_mm / scale;
+        let robot_px = 0.5 * self.robot_scatter_px(&camera);
         let tolerance = if robot_px.is_finite() {
             self.config.centring_tolerance_px.max(robot_px)
         } else {
@@ -143,7 +133,6 @@ impl Procedure {
             moves: run.moves + 1,
             gain,
             last_cmd_px: Some([e.x, e.y]),
-            start_offset_px: run.start_offset_px,
         };
         Ok(Transition::new(
             Phase::Centring { cal, goal, run },

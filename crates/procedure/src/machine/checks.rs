@@ -7,7 +7,7 @@
 //! [`ProcedureConfig::max_tip_radius95_px`]: crate::ProcedureConfig::max_tip_radius95_px
 //! [`ProcedureConfig::max_tip_disagreement_px`]: crate::ProcedureConfig::max_tip_disagreement_px
 
-use nalgebra::Vector2;
+use nalgebra::{Vector2, Vector3};
 use serde::{Deserialize, Serialize};
 use tcpcal_calib::CameraBase;
 
@@ -111,6 +111,12 @@ impl Procedure {
         }
     }
 
+    /// The robot repeatability allowed for in the tip checks (`tip_check_robot_mm`) in px at
+    /// `camera`'s scale.
+    pub(super) fn robot_scatter_px(&self, camera: &CameraBase) -> f64 {
+        self.config.tip_check_robot_mm / camera.alpha_mm_per_px.min(camera.beta_mm_per_px)
+    }
+
     /// Where the tip must be seen at `m`'s pose after a translation `d` from the last
     /// accepted measurement, once the camera base is known (4.15: `R_pi^T d` scaled by
     /// 1 / alpha, 1 / beta), the length of `d` in px (`|d| / alpha`) and the robot's
@@ -129,11 +135,10 @@ impl Procedure {
         if turn_deg > SAME_ORIENTATION_DEG {
             return None;
         }
-        let d = camera.to_camera(&(m.flange.translation() - last.flange.translation()));
-        let shift = Vector2::new(d.x / camera.alpha_mm_per_px, d.y / camera.beta_mm_per_px);
+        let d = m.flange.translation() - last.flange.translation();
+        let shift = image_shift(&camera, &d);
         let move_px = d.norm() / camera.alpha_mm_per_px.min(camera.beta_mm_per_px);
-        let robot_px =
-            self.config.tip_check_robot_mm / camera.alpha_mm_per_px.min(camera.beta_mm_per_px);
+        let robot_px = self.robot_scatter_px(&camera);
         (shift.iter().all(|v| v.is_finite()) && move_px.is_finite() && robot_px.is_finite())
             .then(|| (last.tip_px() + shift, move_px, robot_px))
     }
@@ -188,4 +193,11 @@ impl Procedure {
         }
         Ok(())
     }
+}
+
+/// How far (px) a flange translation `d` (base frame, mm, orientation unchanged) moves the
+/// tip in the image (4.15: `R_pi^T d` scaled by 1 / alpha, 1 / beta).
+pub(super) fn image_shift(camera: &CameraBase, d: &Vector3<f64>) -> Vector2<f64> {
+    let c = camera.to_camera(d);
+    Vector2::new(c.x / camera.alpha_mm_per_px, c.y / camera.beta_mm_per_px)
 }

@@ -134,14 +134,10 @@ impl Procedure {
                 let last = b.samples.last()?;
                 match (b.refine, self.robot) {
                     (Some(c), Some(robot)) => {
-                        let d =
-                            c.to_camera(&(robot.flange.translation() - last.flange.translation()));
-                        let p = [
-                            last.tip.u_px + d.x / c.alpha_mm_per_px,
-                            last.tip.v_px + d.y / c.beta_mm_per_px,
-                        ];
+                        let d = robot.flange.translation() - last.flange.translation();
+                        let p = last.tip_px() + super::checks::image_shift(&c, &d);
                         if p.iter().all(|v| v.is_finite()) {
-                            p
+                            [p.x, p.y]
                         } else {
                             [last.tip.u_px, last.tip.v_px]
                         }
