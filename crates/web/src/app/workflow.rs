@@ -192,7 +192,7 @@ impl App {
     /// Starts the demo: the twin runs inside the page, no bridge needed, on the shipped
     /// cell `cell` (below `cells/`) or the reference cell.
     pub fn start_demo(&mut self, cell: Option<&str>) {
-        let mut twin = Twin::new(1);
+        let twin = Twin::new(1);
         self.axes = Axes(twin.axes());
         self.fill_manual_axes(&twin.axes());
         self.role = Some(Role::Operator);
@@ -208,7 +208,6 @@ impl App {
         );
         self.log(Level::Info, "demo mode: digital twin in the browser");
         // The default twin first, so the page has one even if the cell cannot load.
-        let frame = twin.grab();
         self.backend = Backend::Demo(Box::new(twin));
         let cell = match cell {
             Some(name) if crate::cells::find(name).is_none() => {
@@ -222,7 +221,11 @@ impl App {
             None => crate::cells::DEFAULT_CELL,
         };
         self.pick_cell(cell);
-        if self.demo_cell.is_none() {
+        // Its frame only when the cell did not load (a cell renders its own).
+        if self.demo_cell.is_none()
+            && let Backend::Demo(twin) = &mut self.backend
+        {
+            let frame = twin.grab();
             self.show_frame(frame);
         }
     }
