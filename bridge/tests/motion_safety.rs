@@ -364,10 +364,15 @@ async fn numbers_a_krl_real_cannot_hold_and_axis_flips_are_refused() {
     let mut op = connect(b.addr, Some(TOKEN)).await;
     let st = idle_state(&mut op).await;
     let (p, axes) = (st.pose.unwrap(), st.axes_deg.unwrap());
-    let cases: Vec<(&str, MoveRequest)> = vec![
+    // Each case names the reason it must be refused for: the first guard that meets it,
+    // before anything is written to the controller (a later guard, such as the read back
+    // of the target, would still refuse, but only after the controller held the value).
+    let flip = flipped_configuration(&p, &axes);
+    let cases: Vec<(&str, MoveRequest, &str)> = vec![
         (
             "LIN with A 3.6e9",
             pose_move(1, Motion::Lin, KukaFrame { a: 3.6e9, ..p }, None),
+            "beyond +-",
         ),
         (
             "PTP with A = B = 1e308",
@@ -381,28 +386,48 @@ async fn numbers_a_krl_real_cannot_hold_and_axis_flips_are_refused() {
                 },
                 None,
             ),
+            "beyond +-",
         ),
-        ("tool angles 1e308", {
-            let mut r = pose_move(3, Motion::Ptp, p, None);
-            r.tool = Some(KukaFrame::new(0.0, 0.0, 0.0, 1e308, 1e308, 1e308));
-            r
-        }),
+        (
+            "tool angles 1e308",
+            {
+                let mut r = pose_move(3, Motion::Ptp, p, None);
+                r.tool = Some(KukaFrame::new(0.0, 0.0, 0.0, 1e308, 1e308, 1e308));
+                r
+            },
+            "tool A",
+        ),
         (
             "X rounded by the 32-bit REAL",
             pose_move(4, Motion::Ptp, KukaFrame { x: 70000.004, ..p }, None),
+            "32 bit",
         ),
-        ("A6 by 180 deg (same TCP, flipped tool)", {
-            let mut a = axes;
-            a[5] += 180.0;
-            axes_move(5, a, 50)
-        }),
+        (
+            "A6 by 180 deg (same TCP, tool turned: the reorientation limit)",
+            {
+                let mut a = axes;
+                a[5] += 180.0;
+                axes_move(5, a, 50)
+            },
+            "turn 180.0 deg",
+        ),
+        (
+            "the same pose in the wrist-flipped configuration (zero displacement)",
+            pose_move(7, Motion::Ptp, p, Some(flip)),
+            "would travel",
+        ),
     ];
-    for (what, r) in cases {
+    for (what, r, why) in cases {
         let res = request(&mut op, r).await;
         assert_eq!(
             res.outcome,
             MoveOutcome::Rejected,
             "{what}: {}",
+            res.message
+        );
+        assert!(
+            res.message.contains(why),
+            "{what}: refused for another reason than \"{why}\": {}",
             res.message
         );
     }
