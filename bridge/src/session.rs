@@ -497,7 +497,11 @@ impl Session<'_> {
         let request = json!({ "op": op, "bytes": bytes });
         let operator_only = matches!(
             msg,
-            ClientMessage::Move(_) | ClientMessage::Start | ClientMessage::Publish { .. }
+            ClientMessage::Move(_)
+                | ClientMessage::Start
+                | ClientMessage::Publish { .. }
+                | ClientMessage::ToolRead { .. }
+                | ClientMessage::ToolWrite { .. }
         );
         if operator_only && role == Role::Observer {
             let message = format!(
@@ -513,6 +517,7 @@ impl Session<'_> {
                 | ClientMessage::Stop
                 | ClientMessage::Start
                 | ClientMessage::Publish { .. }
+                | ClientMessage::ToolWrite { .. }
         ) {
             self.log_command(&msg);
         }
@@ -561,6 +566,19 @@ impl Session<'_> {
                 services.hub.publish(&ServerMessage::Event { event });
                 true
             }
+            ClientMessage::ToolRead { id, n } => match robot.request_tool_read(id, n) {
+                Ok(()) => true,
+                Err(r) => self.refuse(request, r.code, r.message, None).await,
+            },
+            ClientMessage::ToolWrite {
+                id,
+                n,
+                frame,
+                expect_old,
+            } => match robot.request_tool_write(id, n, frame, expect_old) {
+                Ok(()) => true,
+                Err(r) => self.refuse(request, r.code, r.message, None).await,
+            },
         }
     }
 }
@@ -575,6 +593,8 @@ fn op_name(msg: &ClientMessage) -> &'static str {
         ClientMessage::Start => "start",
         ClientMessage::GetState => "get_state",
         ClientMessage::Publish { .. } => "publish",
+        ClientMessage::ToolRead { .. } => "tool_read",
+        ClientMessage::ToolWrite { .. } => "tool_write",
     }
 }
 

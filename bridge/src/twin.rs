@@ -86,6 +86,12 @@ impl Twin {
         self.lock().faults_mut().drop_link_after_go = true;
     }
 
+    /// Fault injection for tests: the bridge's link to the twin fails right after its next
+    /// write of `name` reached the controller (the write took effect, its reply is lost).
+    pub fn drop_link_after_next_write_of(&self, name: &str) {
+        self.lock().faults_mut().drop_link_after_write = Some(name.to_string());
+    }
+
     /// Fault injection for tests: the controller runs an older `tcpcal.src` without
     /// `TCPCAL_ABORT` (reads and writes of it fail, as KUKAVARPROXY answers unknown names).
     pub fn emulate_controller_without_abort(&self) {

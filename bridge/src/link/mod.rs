@@ -41,6 +41,9 @@ use crate::hub::Hub;
 use crate::twin::Twin;
 
 pub mod kvp;
+mod tool;
+
+use tool::ToolJob;
 
 /// Default of [`LinkConfig::start_tolerance_deg`]: 0.02 deg is ~0.35 mm at the arm's reach,
 /// well above the jitter of `$AXIS_ACT` at standstill.
@@ -213,6 +216,13 @@ struct Job {
     preview_from: [f64; 6],
 }
 
+/// What the link actor is asked to do: one move, or one read or write of a tool slot.
+#[derive(Debug)]
+enum Work {
+    Move(Job),
+    Tool(ToolJob),
+}
+
 /// The move the actor is working on; it survives a dropped connection.
 #[derive(Debug, Clone)]
 struct InFlight {
@@ -224,7 +234,7 @@ struct InFlight {
 
 /// What the sessions hold: state, commands, stop.
 pub struct Robot {
-    jobs: mpsc::Sender<Job>,
+    jobs: mpsc::Sender<Work>,
     state: watch::Sender<RobotState>,
     stopped: watch::Sender<bool>,
     /// The bridge is shutting down: the move in flight is cancelled (not the override).
@@ -369,6 +379,7 @@ impl Robot {
             resume_override: None,
             applied_stop: false,
             in_flight: None,
+            tool_in_flight: None,
             origin: tokio::time::Instant::now(),
             held_seq: None,
         };
@@ -508,15 +519,15 @@ impl Robot {
         if self.busy.swap(true, Ordering::SeqCst) {
             return Err(refusal(
                 ErrorCode::Busy,
-                "a move is executing; wait for its move_result",
+                "a move or a tool write is executing; wait for its result",
             ));
         }
         if self
             .jobs
-            .try_send(Job {
+            .try_send(Work::Move(Job {
                 request,
                 preview_from,
-            })
+            }))
             .is_err()
         {
             self.busy.store(false, Ordering::SeqCst);
@@ -556,7 +567,7 @@ struct Actor {
     endpoint: RobotEndpoint,
     config: LinkConfig,
     robot: std::sync::Weak<Robot>,
-    jobs: mpsc::Receiver<Job>,
+    jobs: mpsc::Receiver<Work>,
     stop: watch::Receiver<bool>,
     shutting_down: watch::Receiver<bool>,
     /// `$OV_PRO` before `stop` set it to 0.
@@ -565,6 +576,8 @@ struct Actor {
     applied_stop: bool,
     /// The move being prepared, executed or followed after a reconnect.
     in_flight: Option<InFlight>,
+    /// The tool write being made or read back after a reconnect.
+    tool_in_flight: Option<tcpcal_kuka::tooldata::ToolWrite>,
     /// Origin of the handshake's time.
     origin: tokio::time::Instant,
     /// A move `stop` could not cancel (a `tcpcal.src` without `TCPCAL_ABORT`): held at
@@ -627,6 +640,7 @@ impl Actor {
                     }
                     self.drive(&mut conn).await
                 }
+                None if self.tool_in_flight.is_some() => self.resume_tool(&mut conn).await,
                 None => Ok(()),
             };
             let result = match result {
@@ -651,7 +665,10 @@ impl Actor {
             tokio::select! {
                 job = self.jobs.recv() => {
                     let Some(job) = job else { return Ok(()) };
-                    self.execute(conn, job).await?;
+                    match job {
+                        Work::Move(job) => self.execute(conn, job).await?,
+                        Work::Tool(job) => self.execute_tool(conn, job).await?,
+                    }
                     keepalive.reset();
                 }
                 _ = keepalive.tick() => {

@@ -52,6 +52,14 @@ pub struct KrcSimArgs {
     /// Drop a client after this many seconds without a request.
     #[arg(long = "idle-timeout-s", default_value_t = DEFAULT_IDLE_TIMEOUT_S)]
     idle_timeout_s: f64,
+    /// Fault for tests: close the client's connection right after the first write of this
+    /// variable took effect, without its reply (a link lost between write and read back).
+    #[arg(long = "drop-link-after-write", value_name = "NAME")]
+    drop_link_after_write: Option<String>,
+    /// Fault for tests: close the client's connection when the first write of this
+    /// variable arrives, before it takes effect (a request lost with the link).
+    #[arg(long = "drop-link-before-write", value_name = "NAME")]
+    drop_link_before_write: Option<String>,
 }
 
 /// Parses `X,Y,Z,A,B,C`.
@@ -142,8 +150,37 @@ fn log_event(event: &ControllerEvent) {
     }
 }
 
+/// A `--drop-link-*-write` fault: the variable, until a write of it consumed it.
+type DropOnWrite = Mutex<Option<String>>;
+
+/// The link faults of the command line, shared by the clients' threads.
+struct Faults {
+    before: DropOnWrite,
+    after: DropOnWrite,
+}
+
+/// True when `request` consumes the armed fault.
+fn drops_after(request: &tcpcal_kuka::kvp::Request, armed: &DropOnWrite) -> bool {
+    if !matches!(request.command, tcpcal_kuka::kvp::Command::Write(_)) {
+        return false;
+    }
+    let mut guard = armed.lock().unwrap_or_else(|p| p.into_inner());
+    let hit = guard
+        .as_deref()
+        .is_some_and(|n| n.trim().eq_ignore_ascii_case(request.name.trim()));
+    if hit {
+        *guard = None;
+    }
+    hit
+}
+
 /// Serves one client until it disconnects, misbehaves beyond repair, or idles out.
-fn serve(mut stream: TcpStream, twin: &Mutex<Twin>, idle: Duration) -> Result<(), String> {
+fn serve(
+    mut stream: TcpStream,
+    twin: &Mutex<Twin>,
+    idle: Duration,
+    armed: &Faults,
+) -> Result<(), String> {
     stream
         .set_read_timeout(Some(idle))
         .and_then(|()| stream.set_write_timeout(Some(WRITE_TIMEOUT)))
@@ -165,7 +202,26 @@ fn serve(mut stream: TcpStream, twin: &Mutex<Twin>, idle: Duration) -> Result<()
         loop {
             let reply = match frames.next_request() {
                 Ok(None) => break,
-                Ok(Some(request)) => sync(twin).controller.handle(&request),
+                Ok(Some(request)) => {
+                    if drops_after(&request, &armed.before) {
+                        println!("fault: link dropped before the write of {}", request.name);
+                        flush();
+                        return Err(format!(
+                            "closed before the write of {} (--drop-link-before-write)",
+                            request.name
+                        ));
+                    }
+                    let reply = sync(twin).controller.handle(&request);
+                    if drops_after(&request, &armed.after) {
+                        println!("fault: link dropped after the write of {}", request.name);
+                        flush();
+                        return Err(format!(
+                            "closed after the write of {} (--drop-link-after-write)",
+                            request.name
+                        ));
+                    }
+                    reply
+                }
                 Err((error, reply)) => {
                     let Some(reply) = reply else {
                         return Err(format!("malformed request, closing: {error}"));
@@ -237,6 +293,10 @@ pub fn run(args: &KrcSimArgs) -> Result<(), String> {
         }
     });
 
+    let armed = Arc::new(Faults {
+        before: Mutex::new(args.drop_link_before_write.clone()),
+        after: Mutex::new(args.drop_link_after_write.clone()),
+    });
     let clients = Arc::new(AtomicUsize::new(0));
     for incoming in listener.incoming() {
         let stream = match incoming {
@@ -256,9 +316,10 @@ pub fn run(args: &KrcSimArgs) -> Result<(), String> {
         clients.fetch_add(1, Ordering::SeqCst);
         let twin = Arc::clone(&twin);
         let count = Arc::clone(&clients);
+        let armed = Arc::clone(&armed);
         thread::spawn(move || {
             eprintln!("krc-sim: {peer}: connected");
-            match serve(stream, &twin, idle) {
+            match serve(stream, &twin, idle, &armed) {
                 Ok(()) => eprintln!("krc-sim: {peer}: disconnected"),
                 Err(e) => eprintln!("krc-sim: {peer}: {e}"),
             }

@@ -9,6 +9,8 @@
 //!   the style of quinn-proto's `Connection`: the only place the `TCPCAL_*` handshake is
 //!   written. Its drivers (the bridge's KUKAVARPROXY loop, the twin driver, the page's
 //!   demo) do the IO and pass the time in.
+//! * [`tooldata`]: writing a calibrated TCP into `$TOOL_DATA[n]` (read, compare with what
+//!   the operator confirmed, write, read back; never written twice after a dropped link).
 //!
 //! Pure code: no IO, clocks or threads; depends on `tcpcal-geometry` only and compiles for
 //! `wasm32-unknown-unknown`.
@@ -17,5 +19,6 @@ pub mod handshake;
 pub mod krl;
 pub mod kvp;
 pub mod program;
+pub mod tooldata;
 
 pub use program::{MoveType, names, next_seq, status, status_text};

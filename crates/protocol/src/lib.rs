@@ -71,6 +71,28 @@ pub enum ClientMessage {
         /// The record.
         event: SessionEvent,
     },
+    /// Operator only: read `$TOOL_DATA[n]` from the controller; answered to every client
+    /// as [`ServerMessage::ToolData`] with the same `id`.
+    ToolRead {
+        /// Echoed back.
+        id: u64,
+        /// Tool slot 1..16.
+        n: u8,
+    },
+    /// Operator only: write a TCP into `$TOOL_DATA[n]`. The bridge reads the slot first and
+    /// writes only if it still holds `expect_old` (what the operator saw and confirmed),
+    /// then reads it back; the outcome goes to every client as [`ServerMessage::ToolWritten`].
+    /// Refused while a move runs. "Restore" is the same request with the old value.
+    ToolWrite {
+        /// Echoed back.
+        id: u64,
+        /// Tool slot 1..16.
+        n: u8,
+        /// The new value (flange frame, mm and degrees).
+        frame: KukaFrame,
+        /// The value the operator saw in the slot when confirming.
+        expect_old: KukaFrame,
+    },
 }
 
 /// The `op` values of [`ClientMessage`], to tell an unknown op from a malformed message.
@@ -82,6 +104,8 @@ pub const CLIENT_OPS: &[&str] = &[
     "start",
     "get_state",
     "publish",
+    "tool_read",
+    "tool_write",
 ];
 
 /// Default speed of a move in percent of the axis speeds.
@@ -166,6 +190,25 @@ pub enum MoveOutcome {
     /// Cancelled by `stop` while it ran: the robot stands where it was braked (the pose
     /// in the result); it is never resumed.
     Stopped,
+}
+
+/// How a tool write ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ToolWriteOutcome {
+    /// Written and read back equal (0.001 mm / 0.001 deg).
+    Written,
+    /// The slot no longer held the value the operator confirmed: nothing written.
+    Changed,
+    /// The controller refused the write: the slot keeps its old value.
+    Refused,
+    /// Read back different from what was written: check the slot on the pendant.
+    Mismatch,
+    /// The link dropped after the write was sent; read back after the reconnect, the slot
+    /// holds its old value. Nothing was written again.
+    NotWritten,
+    /// The link dropped before the write was sent: nothing written.
+    Interrupted,
 }
 
 /// Where the link to the controller stands.
@@ -296,6 +339,34 @@ pub enum ServerMessage {
         /// The record.
         event: SessionEvent,
     },
+    /// `$TOOL_DATA[n]` as read for [`ClientMessage::ToolRead`] (sent to every client).
+    ToolData {
+        /// The request's id.
+        id: u64,
+        /// Tool slot.
+        n: u8,
+        /// The value the controller holds, when it could be read.
+        frame: Option<KukaFrame>,
+        /// In words (why it could not be read, when it could not).
+        message: String,
+    },
+    /// How a [`ClientMessage::ToolWrite`] ended (sent to every client and logged).
+    ToolWritten {
+        /// The request's id.
+        id: u64,
+        /// Tool slot.
+        n: u8,
+        /// What happened.
+        outcome: ToolWriteOutcome,
+        /// The slot's value before the write (what "restore" writes back), when read.
+        old: Option<KukaFrame>,
+        /// The value sent, as the controller stores it (32-bit REALs).
+        written: KukaFrame,
+        /// The slot's value read after the write, when read.
+        read_back: Option<KukaFrame>,
+        /// In words, for the operator.
+        message: String,
+    },
     /// A request was refused or failed; the connection stays open.
     Error {
         /// Machine-readable kind of error.
@@ -329,6 +400,9 @@ pub enum ErrorCode {
     Busy,
     /// The controller is not connected (or its axes are not known yet).
     RobotUnavailable,
+    /// A tool write that cannot be sent (slot outside 1..16, a value a KRL REAL cannot
+    /// hold); nothing was written.
+    ToolRejected,
 }
 
 /// Why a received text message could not be used.

@@ -53,6 +53,9 @@ pub struct Faults {
     /// The KUKAVARPROXY link drops right after the next `TCPCAL_GO` write reached the
     /// controller; consumed by [`Cell::link_drops_after`].
     pub drop_link_after_go: bool,
+    /// The link drops right after the next write of this variable reached the controller
+    /// (its reply is lost); consumed by [`Cell::link_drops_after`].
+    pub drop_link_after_write: Option<String>,
 }
 
 /// How a cell is set up: what is mounted, where the camera is, where the robot starts.
@@ -377,16 +380,25 @@ impl Cell {
     }
 
     /// True when the link drops after `request` (just handled): a `TCPCAL_GO` write while
-    /// the `drop_link_after_go` fault is set, which this consumes.
+    /// the `drop_link_after_go` fault is set, or a write of the variable named by
+    /// `drop_link_after_write`; the fault is consumed.
     pub fn link_drops_after(&mut self, request: &Request) -> bool {
-        let is_go = request.name.eq_ignore_ascii_case(names::GO)
-            && matches!(request.command, Command::Write(_));
-        if is_go && self.faults.drop_link_after_go {
-            self.faults.drop_link_after_go = false;
-            true
-        } else {
-            false
+        if !matches!(request.command, Command::Write(_)) {
+            return false;
         }
+        if request.name.eq_ignore_ascii_case(names::GO) && self.faults.drop_link_after_go {
+            self.faults.drop_link_after_go = false;
+            return true;
+        }
+        let named = self
+            .faults
+            .drop_link_after_write
+            .as_deref()
+            .is_some_and(|n| n.trim().eq_ignore_ascii_case(request.name.trim()));
+        if named {
+            self.faults.drop_link_after_write = None;
+        }
+        named
     }
 
     /// Advances simulated time by `dt_s` seconds (see [`Controller::advance`]).

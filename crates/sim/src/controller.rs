@@ -35,6 +35,7 @@ use nalgebra::Vector3;
 use tcpcal_geometry::KukaFrame;
 use tcpcal_kuka::MoveType;
 use tcpcal_kuka::krl::{E6Axis, E6Pos, KrlParseError, KrlValue};
+use tcpcal_kuka::tooldata::{TOOL_SLOTS, tool_data_name};
 use thiserror::Error;
 
 use crate::model::{MoveTarget, PlanError, RobotModel};
@@ -282,6 +283,12 @@ impl Controller {
         put(names::STATUS, KrlValue::Int(status::READY), true);
         put(names::TOOL, frame_value(&config.tool), true);
         put(names::ABORT, KrlValue::Bool(false), true);
+        // The tool table of $config.dat: kept for the life of the controller.
+        for n in 1..=TOOL_SLOTS {
+            if let Ok(name) = tool_data_name(n) {
+                put(&name, frame_value(&KukaFrame::identity()), true);
+            }
+        }
         if let Some((lo, hi)) = model.soft_limits_deg() {
             for i in 0..6 {
                 put(
