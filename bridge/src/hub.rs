@@ -44,6 +44,11 @@ impl BridgeClock {
     pub fn origin_unix_us(&self) -> u64 {
         self.origin_unix_us
     }
+
+    /// Unix time now, microseconds (on this clock, so it never goes backwards).
+    pub fn unix_us(&self) -> i64 {
+        i64::try_from(self.origin_unix_us.saturating_add(self.now_us())).unwrap_or(i64::MAX)
+    }
 }
 
 /// Every client subscribes here; the robot link and the sessions publish.

@@ -20,6 +20,7 @@ pub mod twin;
 
 mod http;
 mod session;
+pub mod store;
 
 pub use camera::{CameraFeed, CameraSpec};
 pub use hub::Hub;
@@ -121,6 +122,8 @@ pub struct Services {
     pub twin: Option<Arc<twin::Twin>>,
     /// Fan-out to all clients.
     pub hub: Arc<Hub>,
+    /// The tool library and history, when the bridge keeps one (`--data-dir`).
+    pub store: Option<Arc<store::Store>>,
 }
 
 /// How to start the [`Services`].
@@ -134,6 +137,8 @@ pub struct ServiceOptions {
     pub fps: f64,
     /// Session log directory, if any.
     pub session_dir: Option<PathBuf>,
+    /// Directory of the tool database (`tcpcal.sqlite`), if any.
+    pub data_dir: Option<PathBuf>,
     /// Also write a PNG of the first frame after every completed move.
     pub log_frames: bool,
     /// Seed of the twin's noise.
@@ -153,6 +158,7 @@ impl Default for ServiceOptions {
             camera: "sim".into(),
             fps: camera::DEFAULT_FPS,
             session_dir: None,
+            data_dir: None,
             log_frames: false,
             seed: 0,
             cell: None,
@@ -166,6 +172,12 @@ impl Default for ServiceOptions {
 pub fn start_services(opts: &ServiceOptions) -> Result<Services, String> {
     let log = match &opts.session_dir {
         Some(dir) => Some(Arc::new(log::SessionLog::open(dir)?)),
+        None => None,
+    };
+    let store = match &opts.data_dir {
+        Some(dir) => Some(Arc::new(
+            store::Store::open(dir).map_err(|e| e.to_string())?,
+        )),
         None => None,
     };
     let hub = Arc::new(Hub::new(log.clone()));
@@ -192,6 +204,9 @@ pub fn start_services(opts: &ServiceOptions) -> Result<Services, String> {
         Some(camera::start(spec, opts.fps, twin.clone(), hub.clock()).map_err(|e| e.to_string())?)
     };
     let robot = Robot::start(endpoint, opts.link, opts.motion, hub.clone());
+    if let Some(store) = &store {
+        robot.attach_store(store.clone(), opts.session_dir.clone());
+    }
     if let (Some(log), Some(cam), true) = (log, &camera, opts.log_frames) {
         tokio::spawn(log_frames_after_moves(log, cam.clone(), hub.clone()));
     }
@@ -200,6 +215,7 @@ pub fn start_services(opts: &ServiceOptions) -> Result<Services, String> {
         camera,
         twin,
         hub,
+        store,
     })
 }
 

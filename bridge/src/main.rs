@@ -52,6 +52,11 @@ struct Args {
     /// Session log directory: JSON lines of every command, reply, state and result.
     #[arg(long)]
     session_dir: Option<PathBuf>,
+    /// Directory of the tool library and history (tcpcal.sqlite): every calibration, check
+    /// and controller write. Default: `tcpcal-data` beside --session-dir; without either,
+    /// no history is kept.
+    #[arg(long)]
+    data_dir: Option<PathBuf>,
     /// With --session-dir: also save the first frame after every completed move as PNG.
     #[arg(long)]
     log_frames: bool,
@@ -245,11 +250,19 @@ async fn run(args: Args) -> Result<(), String> {
         None => None,
         Some(path) => Some(load_cell(path)?),
     };
+    let data_dir = args.data_dir.clone().or_else(|| {
+        args.session_dir.as_ref().map(|s| {
+            s.parent()
+                .unwrap_or(std::path::Path::new("."))
+                .join("tcpcal-data")
+        })
+    });
     let services = tcpcal_bridge::start_services(&tcpcal_bridge::ServiceOptions {
         robot: args.robot.clone(),
         camera: args.camera.clone(),
         fps: args.camera_fps,
         session_dir: args.session_dir.clone(),
+        data_dir: data_dir.clone(),
         log_frames: args.log_frames,
         seed: args.seed,
         cell,
@@ -270,6 +283,10 @@ async fn run(args: Args) -> Result<(), String> {
         "tcpcal-bridge {} listening on http://{addr}/",
         env!("CARGO_PKG_VERSION")
     );
+    match &services.store {
+        Some(store) => println!("tool history: {}", store.path().display()),
+        None => println!("tool history: off (give --data-dir DIR to keep one)"),
+    }
     println!("operator: http://{addr}/#token={token}");
     println!("observers (read-only): http://{addr}/");
     println!(

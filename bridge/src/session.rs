@@ -9,7 +9,7 @@ use futures_util::{SinkExt, StreamExt};
 use serde_json::{Value, json};
 use tcpcal_protocol::{
     ClientMessage, DecodeError, ErrorCode, MAX_TEXT_MESSAGE_BYTES, PROTOCOL_VERSION, Role,
-    ServerMessage,
+    ServerMessage, SessionEvent,
 };
 use tokio::net::TcpStream;
 use tokio::sync::{mpsc, watch};
@@ -502,6 +502,7 @@ impl Session<'_> {
                 | ClientMessage::Publish { .. }
                 | ClientMessage::ToolRead { .. }
                 | ClientMessage::ToolWrite { .. }
+                | ClientMessage::ToolSave { .. }
         );
         if operator_only && role == Role::Observer {
             let message = format!(
@@ -518,6 +519,7 @@ impl Session<'_> {
                 | ClientMessage::Start
                 | ClientMessage::Publish { .. }
                 | ClientMessage::ToolWrite { .. }
+                | ClientMessage::ToolSave { .. }
         ) {
             self.log_command(&msg);
         }
@@ -563,8 +565,48 @@ impl Session<'_> {
                 true
             }
             ClientMessage::Publish { event } => {
+                // A result is in the tool history before anyone sees it relayed.
+                let unrecorded = match (&event, &services.store) {
+                    (SessionEvent::Result(r), Some(store)) => {
+                        let row = calibration_record(r, services);
+                        store.add_record(&row, services.hub.clock().unix_us()).err()
+                    }
+                    _ => None,
+                };
                 services.hub.publish(&ServerMessage::Event { event });
-                true
+                match unrecorded {
+                    Some(e) => {
+                        let message = format!(
+                            "the calibration result was NOT recorded in the tool history: {e}; copy it from the result panel"
+                        );
+                        self.refuse(request, ErrorCode::StoreUnavailable, message, None)
+                            .await
+                    }
+                    None => true,
+                }
+            }
+            ClientMessage::ToolsGet => match tools_message(services) {
+                Ok(m) => self.send(&m).await,
+                Err(message) => {
+                    self.refuse(request, ErrorCode::StoreUnavailable, message, None)
+                        .await
+                }
+            },
+            ClientMessage::ToolSave { tool } => {
+                let saved = match &services.store {
+                    Some(store) => store.save_tool(&tool).map_err(|e| e.to_string()),
+                    None => Err(NO_STORE.to_string()),
+                };
+                match saved.and_then(|()| tools_message(services)) {
+                    Ok(m) => {
+                        services.hub.publish(&m);
+                        true
+                    }
+                    Err(message) => {
+                        self.refuse(request, ErrorCode::StoreUnavailable, message, None)
+                            .await
+                    }
+                }
             }
             ClientMessage::ToolRead { id, n } => match robot.request_tool_read(id, n) {
                 Ok(()) => true,
@@ -595,6 +637,41 @@ fn op_name(msg: &ClientMessage) -> &'static str {
         ClientMessage::Publish { .. } => "publish",
         ClientMessage::ToolRead { .. } => "tool_read",
         ClientMessage::ToolWrite { .. } => "tool_write",
+        ClientMessage::ToolsGet => "tools_get",
+        ClientMessage::ToolSave { .. } => "tool_save",
+    }
+}
+
+/// Why there is no tool history.
+const NO_STORE: &str = "this bridge keeps no tool history: start tcpcal-bridge with --data-dir DIR (cargo xtask run does)";
+
+/// The tool library and history as one message.
+fn tools_message(services: &Services) -> Result<ServerMessage, String> {
+    let store = services
+        .store
+        .as_ref()
+        .ok_or_else(|| NO_STORE.to_string())?;
+    let tools = store.tools().map_err(|e| e.to_string())?;
+    let records = store.history(None).map_err(|e| e.to_string())?;
+    Ok(ServerMessage::Tools { tools, records })
+}
+
+/// The history row of a calibration result the page published.
+fn calibration_record(
+    r: &tcpcal_protocol::event::CalibrationResult,
+    services: &Services,
+) -> crate::store::NewRecord {
+    crate::store::NewRecord {
+        kind: tcpcal_protocol::RecordKind::Calibration,
+        n: None,
+        frame: Some(r.tool),
+        bound95_mm: Some(r.bound95_mm),
+        residual_mm: Some(r.verification_residual_mm),
+        moves: u32::try_from(r.moves).ok(),
+        outcome: "calibrated".into(),
+        old: None,
+        session: services.hub.log().map(|l| l.dir().display().to_string()),
+        detail: serde_json::to_value(r).unwrap_or(Value::Null),
     }
 }
 

@@ -99,6 +99,7 @@ async fn twin_bridge(twin: Arc<Twin>) -> Bridge {
         camera: None,
         twin: Some(twin),
         hub,
+        store: None,
     })
     .await
 }

@@ -244,6 +244,8 @@ pub struct Robot {
     start_tolerance_deg: f64,
     hub: Arc<Hub>,
     description: String,
+    /// Where tool writes are recorded (with the session log directory), once attached.
+    store: std::sync::OnceLock<(Arc<crate::store::Store>, Option<std::path::PathBuf>)>,
 }
 
 impl std::fmt::Debug for Robot {
@@ -365,6 +367,7 @@ impl Robot {
             start_tolerance_deg: link.start_tolerance_deg,
             hub,
             description: endpoint.describe(),
+            store: std::sync::OnceLock::new(),
         });
         if let RobotEndpoint::Twin(t) = &endpoint {
             t.spawn_clock();
@@ -385,6 +388,16 @@ impl Robot {
         };
         tokio::spawn(actor.run());
         robot
+    }
+
+    /// Records every tool write in `store` from now on (`session_dir`: the session log
+    /// the rows name). A second store is ignored.
+    pub fn attach_store(
+        &self,
+        store: Arc<crate::store::Store>,
+        session_dir: Option<std::path::PathBuf>,
+    ) {
+        let _ = self.store.set((store, session_dir));
     }
 
     /// What the bridge drives, in words.

@@ -13,6 +13,8 @@ use tcpcal_kuka::tooldata::{
 use tcpcal_protocol::{ErrorCode, LinkState, ServerMessage, ToolWriteOutcome};
 
 use super::{Actor, Conn, LinkError, Refusal, Robot, Work, refusal};
+use crate::store::NewRecord;
+use tcpcal_protocol::RecordKind;
 
 /// A tool-slot request on its way to the link actor.
 #[derive(Debug)]
@@ -71,6 +73,18 @@ impl Robot {
             return Err(refusal(ErrorCode::Busy, "the link is busy; try again"));
         }
         Ok(())
+    }
+}
+
+/// The outcome as one word of the history.
+pub(crate) fn outcome_word(o: ToolWriteOutcome) -> &'static str {
+    match o {
+        ToolWriteOutcome::Written => "written",
+        ToolWriteOutcome::Changed => "changed",
+        ToolWriteOutcome::Refused => "refused",
+        ToolWriteOutcome::Mismatch => "mismatch",
+        ToolWriteOutcome::NotWritten => "not_written",
+        ToolWriteOutcome::Interrupted => "interrupted",
     }
 }
 
@@ -185,17 +199,43 @@ impl Actor {
         }
     }
 
+    /// Records the write (before anyone is told of it), frees the link, tells every client.
     fn finish_tool(&mut self, report: tcpcal_kuka::tooldata::ToolWriteReport) {
         self.tool_in_flight = None;
+        let outcome = outcome(report.outcome);
+        let mut message = report.message;
+        if let Some(robot) = self.robot.upgrade()
+            && let Some((store, session)) = robot.store.get()
+        {
+            let row = NewRecord {
+                kind: RecordKind::Write,
+                n: Some(report.n),
+                frame: Some(report.written),
+                bound95_mm: None,
+                residual_mm: None,
+                moves: None,
+                outcome: outcome_word(outcome).into(),
+                old: report.old,
+                session: session.as_ref().map(|p| p.display().to_string()),
+                detail: serde_json::json!({
+                    "read_back": report.read_back,
+                    "message": message,
+                    "request_id": report.id,
+                }),
+            };
+            if let Err(e) = store.add_record(&row, robot.hub.clock().unix_us()) {
+                message = format!("{message}; NOT recorded in the tool history: {e}");
+            }
+        }
         self.release();
         self.publish(&ServerMessage::ToolWritten {
             id: report.id,
             n: report.n,
-            outcome: outcome(report.outcome),
+            outcome,
             old: report.old,
             written: report.written,
             read_back: report.read_back,
-            message: report.message,
+            message,
         });
     }
 }

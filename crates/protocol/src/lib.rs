@@ -11,8 +11,10 @@ pub use tcpcal_geometry::KukaFrame;
 
 pub mod event;
 pub mod frame;
+pub mod tools;
 
 pub use event::SessionEvent;
+pub use tools::{RecordKind, ToolInfo, ToolRecord};
 
 /// Version of the browser <-> bridge protocol; both sides refuse a mismatch.
 /// 3: session events are typed ([`SessionEvent`]) instead of a free `kind` and `data`.
@@ -79,6 +81,14 @@ pub enum ClientMessage {
         /// Tool slot 1..16.
         n: u8,
     },
+    /// Anyone: the tool library and the history ([`ServerMessage::Tools`], to this client).
+    ToolsGet,
+    /// Operator only: add or change a tool of the library; every client gets the new
+    /// [`ServerMessage::Tools`].
+    ToolSave {
+        /// The tool.
+        tool: ToolInfo,
+    },
     /// Operator only: write a TCP into `$TOOL_DATA[n]`. The bridge reads the slot first and
     /// writes only if it still holds `expect_old` (what the operator saw and confirmed),
     /// then reads it back; the outcome goes to every client as [`ServerMessage::ToolWritten`].
@@ -106,6 +116,8 @@ pub const CLIENT_OPS: &[&str] = &[
     "publish",
     "tool_read",
     "tool_write",
+    "tools_get",
+    "tool_save",
 ];
 
 /// Default speed of a move in percent of the axis speeds.
@@ -367,6 +379,13 @@ pub enum ServerMessage {
         /// In words, for the operator.
         message: String,
     },
+    /// The tool library and every history row, oldest first.
+    Tools {
+        /// The tools.
+        tools: Vec<ToolInfo>,
+        /// The history.
+        records: Vec<ToolRecord>,
+    },
     /// A request was refused or failed; the connection stays open.
     Error {
         /// Machine-readable kind of error.
@@ -403,6 +422,8 @@ pub enum ErrorCode {
     /// A tool write that cannot be sent (slot outside 1..16, a value a KRL REAL cannot
     /// hold); nothing was written.
     ToolRejected,
+    /// The bridge keeps no tool database, or it could not be read or written.
+    StoreUnavailable,
 }
 
 /// Why a received text message could not be used.

@@ -71,7 +71,16 @@ pub fn run(root: &Path, bridge_args: &[String]) -> Result<(), String> {
     phase_done("build tcpcal-bridge", t);
     let bridge = target_dir(root).join("release/tcpcal-bridge");
     let mut cmd = Command::new(bridge);
-    cmd.arg("--web-dir").arg(root.join("web")).args(bridge_args);
+    cmd.arg("--web-dir").arg(root.join("web"));
+    if !bridge_args
+        .iter()
+        .any(|a| a == "--data-dir" || a.starts_with("--data-dir="))
+    {
+        // The tool history of a development machine lives with the build.
+        cmd.arg("--data-dir")
+            .arg(target_dir(root).join("tcpcal-data"));
+    }
+    cmd.args(bridge_args);
     println!("[xtask] starting tcpcal-bridge (Ctrl-C stops it)");
     exec(cmd)
 }

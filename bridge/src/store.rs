@@ -1,0 +1,450 @@
+//! The tool library and its history in SQLite (bundled, so nothing is installed): every
+//! calibration, check and controller write, kept across restarts and crashes.
+//!
+//! One file `tcpcal.sqlite` in the data directory, WAL journal with `synchronous = FULL`:
+//! a row is on disk when [`Store::add_record`] returns, so whatever the page was told was
+//! recorded survives a SIGKILL (or a power cut) of the bridge. The schema carries its
+//! version in `PRAGMA user_version`; [`MIGRATIONS`] bring an older file up to date and a
+//! newer one is refused rather than misread.
+
+use std::path::{Path, PathBuf};
+use std::sync::{Mutex, MutexGuard};
+
+use rusqlite::{Connection, OptionalExtension, params};
+use tcpcal_geometry::KukaFrame;
+use tcpcal_protocol::{RecordKind, ToolInfo, ToolRecord};
+
+/// The schema this bridge writes.
+pub const SCHEMA_VERSION: i64 = 1;
+
+/// `MIGRATIONS[v]` brings a file from version `v` to `v + 1`.
+const MIGRATIONS: &[&str] = &["
+    CREATE TABLE tools (
+        n INTEGER PRIMARY KEY CHECK (n BETWEEN 1 AND 16),
+        name TEXT NOT NULL,
+        tip TEXT NOT NULL DEFAULT '',
+        tolerance_mm REAL NOT NULL CHECK (tolerance_mm > 0),
+        notes TEXT NOT NULL DEFAULT ''
+    );
+    CREATE TABLE records (
+        id INTEGER PRIMARY KEY AUTOINCREMENT,
+        t_us INTEGER NOT NULL,
+        kind TEXT NOT NULL CHECK (kind IN ('calibration', 'check', 'write')),
+        n INTEGER CHECK (n IS NULL OR n BETWEEN 1 AND 16),
+        x REAL, y REAL, z REAL, a REAL, b REAL, c REAL,
+        bound95_mm REAL,
+        residual_mm REAL,
+        moves INTEGER,
+        outcome TEXT NOT NULL,
+        old_x REAL, old_y REAL, old_z REAL, old_a REAL, old_b REAL, old_c REAL,
+        software TEXT NOT NULL,
+        session TEXT,
+        detail TEXT NOT NULL
+    );
+    CREATE INDEX records_by_tool ON records (n, t_us);
+"];
+
+/// Why the store cannot be used.
+#[derive(Debug, thiserror::Error)]
+pub enum StoreError {
+    /// The data directory or the file cannot be created or opened.
+    #[error("cannot open the tool database {path}: {reason}")]
+    Open {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        reason: String,
+    },
+    /// Written by a newer tcpcal: not read, so nothing is misread or lost.
+    #[error(
+        "the tool database {path} has schema version {found}, newer than this bridge's {SCHEMA_VERSION}: update tcpcal-bridge or use another --data-dir"
+    )]
+    NewerSchema {
+        /// The file.
+        path: PathBuf,
+        /// Its version.
+        found: i64,
+    },
+    /// A value that cannot be stored (slot outside 1..16, a tolerance <= 0, NaN).
+    #[error("not stored: {0}")]
+    Invalid(String),
+    /// SQLite failed.
+    #[error("tool database: {0}")]
+    Sql(#[from] rusqlite::Error),
+}
+
+/// A history row to add (the id and time are given by the store).
+#[derive(Debug, Clone, PartialEq)]
+pub struct NewRecord {
+    /// What it records.
+    pub kind: RecordKind,
+    /// Tool slot, when known.
+    pub n: Option<u8>,
+    /// The TCP.
+    pub frame: Option<KukaFrame>,
+    /// 95 % bound, mm.
+    pub bound95_mm: Option<f64>,
+    /// Residual or deviation, mm.
+    pub residual_mm: Option<f64>,
+    /// Robot moves.
+    pub moves: Option<u32>,
+    /// Outcome in one word.
+    pub outcome: String,
+    /// A write's old value.
+    pub old: Option<KukaFrame>,
+    /// Session log directory.
+    pub session: Option<String>,
+    /// Everything else, JSON.
+    pub detail: serde_json::Value,
+}
+
+/// The tool database (see the module docs).
+#[derive(Debug)]
+pub struct Store {
+    path: PathBuf,
+    conn: Mutex<Connection>,
+}
+
+fn frame_cols(f: Option<&KukaFrame>) -> [Option<f64>; 6] {
+    match f {
+        Some(f) => [
+            Some(f.x),
+            Some(f.y),
+            Some(f.z),
+            Some(f.a),
+            Some(f.b),
+            Some(f.c),
+        ],
+        None => [None; 6],
+    }
+}
+
+fn frame_from(cols: [Option<f64>; 6]) -> Option<KukaFrame> {
+    match cols {
+        [Some(x), Some(y), Some(z), Some(a), Some(b), Some(c)] => {
+            Some(KukaFrame::new(x, y, z, a, b, c))
+        }
+        _ => None,
+    }
+}
+
+fn kind_text(k: RecordKind) -> &'static str {
+    match k {
+        RecordKind::Calibration => "calibration",
+        RecordKind::Check => "check",
+        RecordKind::Write => "write",
+    }
+}
+
+fn kind_of(text: &str) -> RecordKind {
+    match text {
+        "calibration" => RecordKind::Calibration,
+        "check" => RecordKind::Check,
+        _ => RecordKind::Write,
+    }
+}
+
+fn finite(what: &str, v: Option<f64>) -> Result<(), StoreError> {
+    match v {
+        Some(x) if !x.is_finite() => {
+            Err(StoreError::Invalid(format!("{what} = {x} is not finite")))
+        }
+        _ => Ok(()),
+    }
+}
+
+impl Store {
+    /// Opens (or creates) `tcpcal.sqlite` in `dir`, creating `dir` as needed, and brings the
+    /// schema up to date.
+    pub fn open(dir: &Path) -> Result<Self, StoreError> {
+        let path = dir.join("tcpcal.sqlite");
+        let open_err = |reason: String| StoreError::Open {
+            path: path.clone(),
+            reason,
+        };
+        std::fs::create_dir_all(dir).map_err(|e| open_err(e.to_string()))?;
+        let conn = Connection::open(&path).map_err(|e| open_err(e.to_string()))?;
+        conn.pragma_update(None, "journal_mode", "WAL")?;
+        conn.pragma_update(None, "synchronous", "FULL")?;
+        conn.pragma_update(None, "foreign_keys", "ON")?;
+        conn.busy_timeout(std::time::Duration::from_secs(5))?;
+        let found: i64 = conn.pragma_query_value(None, "user_version", |r| r.get(0))?;
+        if found > SCHEMA_VERSION {
+            return Err(StoreError::NewerSchema { path, found });
+        }
+        for (v, sql) in MIGRATIONS.iter().enumerate().skip(found.max(0) as usize) {
+            let tx = conn.unchecked_transaction()?;
+            tx.execute_batch(sql)?;
+            tx.pragma_update(None, "user_version", v as i64 + 1)?;
+            tx.commit()?;
+        }
+        Ok(Self {
+            path,
+            conn: Mutex::new(conn),
+        })
+    }
+
+    /// The database file.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    fn lock(&self) -> MutexGuard<'_, Connection> {
+        // A panic while holding the lock leaves SQLite itself consistent (transactions).
+        self.conn
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
+    }
+
+    /// Adds or changes a tool.
+    pub fn save_tool(&self, t: &ToolInfo) -> Result<(), StoreError> {
+        if !(1..=16).contains(&t.n) {
+            return Err(StoreError::Invalid(format!(
+                "tool number {} is not a controller slot 1..16",
+                t.n
+            )));
+        }
+        if !(t.tolerance_mm.is_finite() && t.tolerance_mm > 0.0) {
+            return Err(StoreError::Invalid(format!(
+                "the check tolerance must be a positive number of mm, got {}",
+                t.tolerance_mm
+            )));
+        }
+        if t.name.trim().is_empty() {
+            return Err(StoreError::Invalid("a tool needs a name".into()));
+        }
+        self.lock().execute(
+            "INSERT INTO tools (n, name, tip, tolerance_mm, notes) VALUES (?1, ?2, ?3, ?4, ?5)
+             ON CONFLICT(n) DO UPDATE SET name = ?2, tip = ?3, tolerance_mm = ?4, notes = ?5",
+            params![t.n, t.name, t.tip, t.tolerance_mm, t.notes],
+        )?;
+        Ok(())
+    }
+
+    /// The tools, by slot.
+    pub fn tools(&self) -> Result<Vec<ToolInfo>, StoreError> {
+        let conn = self.lock();
+        let mut st =
+            conn.prepare("SELECT n, name, tip, tolerance_mm, notes FROM tools ORDER BY n")?;
+        let rows = st.query_map([], |r| {
+            Ok(ToolInfo {
+                n: r.get(0)?,
+                name: r.get(1)?,
+                tip: r.get(2)?,
+                tolerance_mm: r.get(3)?,
+                notes: r.get(4)?,
+            })
+        })?;
+        Ok(rows.collect::<Result<_, _>>()?)
+    }
+
+    /// One tool, when the library has it.
+    pub fn tool(&self, n: u8) -> Result<Option<ToolInfo>, StoreError> {
+        Ok(self.tools()?.into_iter().find(|t| t.n == n))
+    }
+
+    /// Records one row at `t_us`; it is on disk when this returns. Returns its id.
+    pub fn add_record(&self, r: &NewRecord, t_us: i64) -> Result<i64, StoreError> {
+        if let Some(n) = r.n
+            && !(1..=16).contains(&n)
+        {
+            return Err(StoreError::Invalid(format!("tool number {n} is not 1..16")));
+        }
+        let f = frame_cols(r.frame.as_ref());
+        let o = frame_cols(r.old.as_ref());
+        for v in f.iter().chain(o.iter()) {
+            finite("a frame value", *v)?;
+        }
+        finite("the 95 % bound", r.bound95_mm)?;
+        finite("the residual", r.residual_mm)?;
+        let conn = self.lock();
+        conn.execute(
+            "INSERT INTO records (t_us, kind, n, x, y, z, a, b, c, bound95_mm, residual_mm,
+                 moves, outcome, old_x, old_y, old_z, old_a, old_b, old_c, software, session, detail)
+             VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13, ?14, ?15, ?16, ?17,
+                 ?18, ?19, ?20, ?21, ?22)",
+            params![
+                t_us,
+                kind_text(r.kind),
+                r.n,
+                f[0],
+                f[1],
+                f[2],
+                f[3],
+                f[4],
+                f[5],
+                r.bound95_mm,
+                r.residual_mm,
+                r.moves,
+                r.outcome,
+                o[0],
+                o[1],
+                o[2],
+                o[3],
+                o[4],
+                o[5],
+                env!("CARGO_PKG_VERSION"),
+                r.session,
+                r.detail.to_string(),
+            ],
+        )?;
+        Ok(conn.last_insert_rowid())
+    }
+
+    /// Every row (of tool `n`, or all), oldest first.
+    pub fn history(&self, n: Option<u8>) -> Result<Vec<ToolRecord>, StoreError> {
+        let conn = self.lock();
+        let mut st = conn.prepare(
+            "SELECT id, t_us, kind, n, x, y, z, a, b, c, bound95_mm, residual_mm, moves, outcome,
+                 old_x, old_y, old_z, old_a, old_b, old_c, software, session, detail
+             FROM records WHERE ?1 IS NULL OR n = ?1 ORDER BY id",
+        )?;
+        let rows = st.query_map(params![n], |r| {
+            let kind: String = r.get(2)?;
+            let detail: String = r.get(22)?;
+            Ok(ToolRecord {
+                id: r.get(0)?,
+                t_us: r.get(1)?,
+                kind: kind_of(&kind),
+                n: r.get(3)?,
+                frame: frame_from([
+                    r.get(4)?,
+                    r.get(5)?,
+                    r.get(6)?,
+                    r.get(7)?,
+                    r.get(8)?,
+                    r.get(9)?,
+                ]),
+                bound95_mm: r.get(10)?,
+                residual_mm: r.get(11)?,
+                moves: r.get(12)?,
+                outcome: r.get(13)?,
+                old: frame_from([
+                    r.get(14)?,
+                    r.get(15)?,
+                    r.get(16)?,
+                    r.get(17)?,
+                    r.get(18)?,
+                    r.get(19)?,
+                ]),
+                software: r.get(20)?,
+                session: r.get(21)?,
+                detail: serde_json::from_str(&detail).unwrap_or(serde_json::Value::Null),
+            })
+        })?;
+        Ok(rows.collect::<Result<_, _>>()?)
+    }
+
+    /// The newest row of tool `n` of `kind`, if any.
+    pub fn latest(&self, n: u8, kind: RecordKind) -> Result<Option<ToolRecord>, StoreError> {
+        let id: Option<i64> = self
+            .lock()
+            .query_row(
+                "SELECT max(id) FROM records WHERE n = ?1 AND kind = ?2",
+                params![n, kind_text(kind)],
+                |r| r.get(0),
+            )
+            .optional()?
+            .flatten();
+        Ok(match id {
+            Some(id) => self.history(Some(n))?.into_iter().find(|r| r.id == id),
+            None => None,
+        })
+    }
+
+    /// SQLite's own consistency check of the whole file.
+    pub fn integrity_ok(&self) -> Result<bool, StoreError> {
+        let text: String = self
+            .lock()
+            .query_row("PRAGMA integrity_check", [], |r| r.get(0))?;
+        Ok(text == "ok")
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn dir(name: &str) -> PathBuf {
+        let d = std::env::temp_dir().join(format!("tcpcal-store-{name}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        d
+    }
+
+    fn write(n: u8) -> NewRecord {
+        NewRecord {
+            kind: RecordKind::Write,
+            n: Some(n),
+            frame: Some(KukaFrame::new(0.5, -1.0, 160.0, 0.0, 0.3, 0.0)),
+            bound95_mm: None,
+            residual_mm: None,
+            moves: None,
+            outcome: "written".into(),
+            old: Some(KukaFrame::identity()),
+            session: None,
+            detail: serde_json::json!({"message": "ok"}),
+        }
+    }
+
+    #[test]
+    fn tools_and_rows_survive_reopening() {
+        let d = dir("reopen");
+        {
+            let s = Store::open(&d).unwrap();
+            s.save_tool(&ToolInfo {
+                n: 2,
+                name: "torch".into(),
+                tip: "wire".into(),
+                tolerance_mm: 0.1,
+                notes: String::new(),
+            })
+            .unwrap();
+            assert_eq!(s.add_record(&write(2), 10).unwrap(), 1);
+            assert_eq!(s.add_record(&write(3), 11).unwrap(), 2);
+        }
+        let s = Store::open(&d).unwrap();
+        assert_eq!(s.tools().unwrap()[0].name, "torch");
+        let h = s.history(Some(2)).unwrap();
+        assert_eq!(h.len(), 1);
+        assert_eq!(h[0].old, Some(KukaFrame::identity()));
+        assert_eq!(h[0].frame, write(2).frame);
+        assert_eq!(s.history(None).unwrap().len(), 2);
+        assert_eq!(s.latest(3, RecordKind::Write).unwrap().unwrap().id, 2);
+        assert!(s.latest(3, RecordKind::Check).unwrap().is_none());
+        assert!(s.integrity_ok().unwrap());
+    }
+
+    #[test]
+    fn bad_values_are_refused_with_a_reason() {
+        let s = Store::open(&dir("bad")).unwrap();
+        let mut t = ToolInfo {
+            n: 17,
+            name: "x".into(),
+            tip: String::new(),
+            tolerance_mm: 0.1,
+            notes: String::new(),
+        };
+        assert!(matches!(s.save_tool(&t), Err(StoreError::Invalid(_))));
+        t.n = 1;
+        t.tolerance_mm = 0.0;
+        assert!(matches!(s.save_tool(&t), Err(StoreError::Invalid(_))));
+        let mut r = write(1);
+        r.frame = Some(KukaFrame::new(f64::NAN, 0.0, 0.0, 0.0, 0.0, 0.0));
+        assert!(matches!(s.add_record(&r, 1), Err(StoreError::Invalid(_))));
+        assert!(s.history(None).unwrap().is_empty());
+    }
+
+    #[test]
+    fn a_newer_schema_is_refused_not_misread() {
+        let d = dir("newer");
+        drop(Store::open(&d).unwrap());
+        let c = Connection::open(d.join("tcpcal.sqlite")).unwrap();
+        c.pragma_update(None, "user_version", SCHEMA_VERSION + 1)
+            .unwrap();
+        drop(c);
+        assert!(matches!(
+            Store::open(&d),
+            Err(StoreError::NewerSchema { found, .. }) if found == SCHEMA_VERSION + 1
+        ));
+    }
+}

@@ -1,0 +1,242 @@
+//! Issue 15, part 3: the tool history in SQLite loses nothing. The bridge binary records
+//! calibrations and controller writes; it is killed with SIGKILL while it records them,
+//! restarted on the same data directory, and every row the page was told about is there,
+//! in a consistent database. Observers read the library, only the operator changes it.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+mod common;
+
+use std::io::{BufRead, BufReader};
+use std::net::SocketAddr;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::Duration;
+
+use common::{TOKEN, Ws, connect, send, wait_for};
+use tcpcal_bridge::store::Store;
+use tcpcal_protocol::event::CalibrationResult;
+use tcpcal_protocol::{
+    ClientMessage, ErrorCode, KukaFrame, RecordKind, ServerMessage, SessionEvent, ToolInfo,
+    ToolWriteOutcome,
+};
+
+fn data_dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("tcpcal-tool-store-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+/// The bridge binary on the twin with a data directory; returns it and its address.
+fn spawn_bridge(data: &Path) -> (Child, SocketAddr) {
+    let web = Path::new(env!("CARGO_MANIFEST_DIR")).join("../web");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_tcpcal-bridge"))
+        .args([
+            "--listen",
+            "127.0.0.1:0",
+            "--camera",
+            "none",
+            "--robot",
+            "sim",
+        ])
+        .arg("--web-dir")
+        .arg(web)
+        .arg("--data-dir")
+        .arg(data)
+        .env("TCPCAL_TOKEN", TOKEN)
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("start tcpcal-bridge");
+    let out = child.stdout.take().unwrap();
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        let mut tx = Some(tx);
+        for line in BufReader::new(out).lines().map_while(Result::ok) {
+            if let Some(rest) = line.split("listening on http://").nth(1)
+                && let Some(t) = tx.take()
+            {
+                let _ = t.send(rest.trim_end_matches('/').to_string());
+            }
+        }
+    });
+    let addr = rx
+        .recv_timeout(Duration::from_secs(60))
+        .expect("the bridge prints its address")
+        .parse()
+        .unwrap();
+    (child, addr)
+}
+
+/// A calibration result told apart by `moves`.
+fn result(moves: usize) -> CalibrationResult {
+    let tool = KukaFrame::new(0.41, -1.08, 160.05 + moves as f64 * 1e-3, 0.0, 0.31, -0.15);
+    CalibrationResult {
+        tool,
+        sigma_mm: [0.002; 3],
+        bound95_mm: 0.009,
+        verification_residual_mm: 0.004,
+        verification_residuals_mm: vec![0.004],
+        tool_data_krl: String::new(),
+        rough_tcp_mm: [tool.x, tool.y, tool.z],
+        analytic_tcp_mm: vec![],
+        analytic_combined_tcp_mm: None,
+        second_stage_angles_deg: [22.5, 22.5, 22.5],
+        tool_axis: [0.0, 0.0, 1.0],
+        axis_to_tcp_line_deg: 0.4,
+        camera_abc_deg: [0.0; 3],
+        camera_scale_mm_per_px: [0.02, 0.02],
+        moves,
+        images: moves,
+        observations: moves,
+    }
+}
+
+async fn wait_connected(op: &mut Ws) {
+    wait_for(op, |m| {
+        matches!(m, ServerMessage::State { state } if state.link == tcpcal_protocol::LinkState::Connected && state.axes_deg.is_some())
+    })
+    .await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn every_acknowledged_row_survives_a_sigkill_while_recording() {
+    let data = data_dir("kill");
+    let mut acked_results = Vec::new();
+    let mut acked_writes: Vec<(u8, KukaFrame)> = Vec::new();
+    let mut slots: [KukaFrame; 17];
+    let mut i = 0usize;
+    // Pairs of (result, write), each acknowledged before the next; on the last write's
+    // acknowledgement the bridge is killed at once. Four rounds on the same file (the
+    // twin restarts with empty tool slots, so each round starts from identity).
+    for round in 0..4 {
+        let (mut bridge, addr) = spawn_bridge(&data);
+        let mut op = connect(addr, Some(TOKEN)).await;
+        wait_connected(&mut op).await;
+        slots = [KukaFrame::identity(); 17];
+        let kill_after = 8 * (round + 1) + round;
+        loop {
+            let n = (i % 16 + 1) as u8;
+            let frame = result(i).tool;
+            send(
+                &mut op,
+                &ClientMessage::Publish {
+                    event: SessionEvent::Result(Box::new(result(i))),
+                },
+            )
+            .await;
+            send(
+                &mut op,
+                &ClientMessage::ToolWrite {
+                    id: i as u64,
+                    n,
+                    frame,
+                    expect_old: slots[n as usize],
+                },
+            )
+            .await;
+            let mut got_result = false;
+            let mut got_write = false;
+            while !(got_result && got_write) {
+                match wait_for(&mut op, |m| {
+                    matches!(
+                        m,
+                        ServerMessage::Event {
+                            event: SessionEvent::Result(_)
+                        } | ServerMessage::ToolWritten { .. }
+                    )
+                })
+                .await
+                {
+                    ServerMessage::Event {
+                        event: SessionEvent::Result(r),
+                    } => {
+                        acked_results.push(r.moves);
+                        got_result = true;
+                    }
+                    ServerMessage::ToolWritten {
+                        outcome, written, ..
+                    } => {
+                        assert_eq!(outcome, ToolWriteOutcome::Written);
+                        slots[n as usize] = written;
+                        acked_writes.push((n, written));
+                        got_write = true;
+                        if i == kill_after {
+                            // Killed the moment the page learns of the write: the row must
+                            // already be on disk.
+                            bridge.kill().unwrap();
+                            bridge.wait().unwrap();
+                            break;
+                        }
+                    }
+                    _ => unreachable!(),
+                }
+            }
+            i += 1;
+            if i > kill_after {
+                break;
+            }
+        }
+    }
+    assert_eq!(acked_writes.len(), i);
+
+    // The file as the killed bridge left it.
+    let store = Store::open(&data).unwrap();
+    assert!(store.integrity_ok().unwrap());
+    let rows = store.history(None).unwrap();
+    for m in &acked_results {
+        assert!(
+            rows.iter()
+                .any(|r| r.kind == RecordKind::Calibration && r.moves == Some(*m as u32)),
+            "calibration {m} acknowledged but not recorded"
+        );
+    }
+    for (n, f) in &acked_writes {
+        assert!(
+            rows.iter().any(|r| r.kind == RecordKind::Write
+                && r.n == Some(*n)
+                && r.frame == Some(*f)
+                && r.outcome == "written"),
+            "write of tool {n} acknowledged but not recorded"
+        );
+    }
+    drop(store);
+
+    // A restarted bridge serves the same history; observers read, only the operator saves.
+    let (mut bridge, addr) = spawn_bridge(&data);
+    let mut obs = connect(addr, None).await;
+    send(&mut obs, &ClientMessage::ToolsGet).await;
+    let ServerMessage::Tools { records, .. } =
+        wait_for(&mut obs, |m| matches!(m, ServerMessage::Tools { .. })).await
+    else {
+        unreachable!()
+    };
+    assert_eq!(records.len(), rows.len());
+    let tool = ToolInfo {
+        n: 1,
+        name: "cone 30".into(),
+        tip: "cone".into(),
+        tolerance_mm: 0.1,
+        notes: String::new(),
+    };
+    send(&mut obs, &ClientMessage::ToolSave { tool: tool.clone() }).await;
+    let ServerMessage::Error { code, .. } =
+        wait_for(&mut obs, |m| matches!(m, ServerMessage::Error { .. })).await
+    else {
+        unreachable!()
+    };
+    assert_eq!(code, ErrorCode::Forbidden);
+    let mut op = connect(addr, Some(TOKEN)).await;
+    wait_connected(&mut op).await;
+    send(&mut op, &ClientMessage::ToolSave { tool: tool.clone() }).await;
+    // Every client gets the new library.
+    let ServerMessage::Tools { tools, .. } =
+        wait_for(&mut obs, |m| matches!(m, ServerMessage::Tools { .. })).await
+    else {
+        unreachable!()
+    };
+    assert_eq!(tools, vec![tool]);
+    bridge.kill().unwrap();
+    bridge.wait().unwrap();
+    let _ = std::fs::remove_dir_all(&data);
+}
