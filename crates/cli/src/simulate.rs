@@ -17,6 +17,9 @@ pub enum Study {
     Accuracy,
     /// One initial position (thesis 5.3).
     Precision,
+    /// The TCP check (issue 15): calibrate, then check the tool unchanged and with its TCP
+    /// shifted by --shift-mm in a random direction; one JSON line per check.
+    Check,
 }
 
 /// Arguments of `tcpcal simulate`.
@@ -37,6 +40,9 @@ pub struct SimulateArgs {
     /// Print one JSON object instead of the table.
     #[arg(long)]
     json: bool,
+    /// With --study check: how far the bent tool's TCP is shifted, mm.
+    #[arg(long, default_value_t = 0.3)]
+    shift_mm: f64,
     /// Run the study on the cell described in this JSON file (see `cells/`).
     #[arg(long, value_name = "FILE", conflicts_with = "matrix")]
     cell: Option<PathBuf>,
@@ -61,11 +67,14 @@ pub fn run(args: &SimulateArgs) -> Result<(), String> {
         }
         procedure.second_stage_angle_deg = a;
     }
+    if args.study == Study::Check {
+        return check_study(args);
+    }
     let mut cfg = StudyConfig {
         runs: args.runs,
         seed: args.seed,
         kind: match args.study {
-            Study::Accuracy => StudyKind::Accuracy,
+            Study::Accuracy | Study::Check => StudyKind::Accuracy,
             Study::Precision => StudyKind::Precision,
         },
         procedure,
@@ -110,6 +119,63 @@ pub fn run(args: &SimulateArgs) -> Result<(), String> {
                 .unwrap_or_default()
         ));
     }
+    Ok(())
+}
+
+/// `--study check`: per seed, a calibration, then a check of the unchanged tool and one of
+/// the tool with its TCP shifted; one JSON line per check, a summary on stderr.
+fn check_study(args: &SimulateArgs) -> Result<(), String> {
+    if !(args.shift_mm.is_finite() && args.shift_mm > 0.0) {
+        return Err(format!(
+            "--shift-mm {} must be a positive number of mm",
+            args.shift_mm
+        ));
+    }
+    let sensor = match &args.cell {
+        Some(_) => None,
+        None => Some(StudyConfig::default().sensor_px),
+    };
+    let base = match &args.cell {
+        Some(path) => Some(matrix::load(path)?.1),
+        None => None,
+    };
+    let (mut unchanged_passed, mut bent_failed, mut worst_truth, mut worst_shift) =
+        (0usize, 0usize, 0.0f64, 0.0f64);
+    for k in 0..args.runs as u64 {
+        let seed = args.seed + k;
+        for shift in [0.0, args.shift_mm] {
+            let run = match (&base, sensor) {
+                (Some(cfg), _) => {
+                    let mut cfg = cfg.clone();
+                    cfg.seed = seed;
+                    tcpcal_sim::check::check_run_on(&cfg, seed, shift)
+                }
+                (None, Some(px)) => tcpcal_sim::check::check_run(seed, px, shift),
+                (None, None) => unreachable!("a sensor size or a cell"),
+            };
+            match run {
+                Ok(r) => {
+                    println!("{}", serde_json::to_string(&r).map_err(|e| e.to_string())?);
+                    if shift == 0.0 {
+                        unchanged_passed += usize::from(r.passed);
+                    } else {
+                        bent_failed += usize::from(!r.passed);
+                        worst_truth = worst_truth.max(r.error_vs_truth_mm);
+                        worst_shift = worst_shift.max(r.error_vs_shift_mm);
+                    }
+                }
+                Err(e) => println!(
+                    "{}",
+                    serde_json::json!({"seed": seed, "shift_norm_mm": shift, "error": e})
+                ),
+            }
+        }
+    }
+    eprintln!(
+        "check study: unchanged tool passed {unchanged_passed}/{n}, tool shifted {s} mm failed {bent_failed}/{n}; reported deviation off the real one by at most {worst_truth:.4} mm, off the shift by at most {worst_shift:.4} mm (the shift plus the calibration's own error)",
+        n = args.runs,
+        s = args.shift_mm
+    );
     Ok(())
 }
 

@@ -29,10 +29,12 @@
 //! the calibration fails with a [`DetectionProblem`] rather than use it. Pure: no I/O, clocks, threads or unseeded
 //! randomness; compiles for `wasm32-unknown-unknown`.
 
+pub mod check;
 pub mod config;
 pub mod machine;
 pub mod types;
 
+pub use check::{CheckAction, CheckConfig, CheckError, CheckResult, TcpCheck};
 pub use config::{GivenCameraBase, ProcedureConfig};
 pub use machine::{Procedure, TipChecks};
 pub use types::{

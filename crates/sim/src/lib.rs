@@ -22,6 +22,7 @@
 
 pub mod camera;
 pub mod cell;
+pub mod check;
 pub mod controller;
 pub mod desc;
 pub mod driver;

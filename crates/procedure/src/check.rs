@@ -1,0 +1,468 @@
+//! The TCP check (issue 15): is this tool still where the stored TCP says, in a few moves?
+//!
+//! From where the tip is in view, the flange is turned by `angle_deg` both ways about the
+//! camera's z (the optical axis), x and y axes through the *stored* TCP, and brought back
+//! (7 moves, 8 views).
+//! Were the stored TCP right, the tip would not move in the image: it is the centre of
+//! every rotation (the thesis' verification step, 4.6). A tool whose real tip sits `d` from
+//! the stored TCP (flange frame) is seen at `c + J_i d` in view i, with
+//! `J_i = S P R_pi^T R_F,i` (R_F,i the reported flange rotation, R_pi the camera base,
+//! P the image-plane projection, S the pixels per mm). Rotations about z fix d across the
+//! optical axis, those about x fix it along it; `c` and `d` are fitted by least squares to
+//! every view, and the 95 % bound of `d` comes from the fit's residuals. Sans-IO, with the
+//! procedure's [`Request`]s and [`Observation`]s, so every driver of the calibration can
+//! run it.
+
+use nalgebra::{DMatrix, DVector, Matrix3, Vector2, Vector3};
+use serde::{Deserialize, Serialize};
+use tcpcal_calib::{CameraAxis, CameraBase, rotate_about_camera_axis};
+use tcpcal_geometry::{KukaFrame, rotation_from_abc_deg};
+use tcpcal_robot::{Axes, MotionCheck, MotionConfig, MotionKind, MotionTarget};
+use thiserror::Error;
+
+use crate::types::{InputError, MoveRequest, Observation, Request};
+
+/// Default angle of the check's rotations, degrees.
+pub const DEFAULT_CHECK_ANGLE_DEG: f64 = 40.0;
+/// Default pass/fail tolerance of the TCP deviation, mm.
+pub const DEFAULT_CHECK_TOLERANCE_MM: f64 = 0.1;
+/// chi-square of 3 degrees of freedom at 95 %: the 95 % radius of a 3D normal is
+/// `sqrt(7.815 * largest eigenvalue)` of its covariance (bounding sphere of the ellipsoid).
+const CHI2_3_95: f64 = 7.814_727_903_251_178;
+/// A frame is grabbed again this many times when the tip is not found.
+const GRAB_ATTEMPTS: usize = 3;
+
+/// What the check needs to know: the stored TCP and the camera base of the last calibration.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CheckConfig {
+    /// The stored TCP, flange frame, mm.
+    pub tcp_mm: [f64; 3],
+    /// The camera base `R_pi` as KUKA A, B, C, degrees (from the calibration result).
+    pub camera_abc_deg: [f64; 3],
+    /// alpha, beta: mm per pixel along image u and v.
+    pub camera_scale_mm_per_px: [f64; 2],
+    /// Angle of each rotation, degrees.
+    pub angle_deg: f64,
+    /// The tool passes when the deviation is at most this, mm.
+    pub tolerance_mm: f64,
+    /// The motion check every move passes before it is requested.
+    pub motion: MotionConfig,
+    /// A tip whose 95 % radius is larger than this is grabbed again, px.
+    pub max_tip_radius95_px: f64,
+}
+
+impl CheckConfig {
+    /// A check of `tcp_mm` with the camera of a calibration result and default settings.
+    pub fn new(tcp_mm: [f64; 3], camera_abc_deg: [f64; 3], scale: [f64; 2]) -> Self {
+        Self {
+            tcp_mm,
+            camera_abc_deg,
+            camera_scale_mm_per_px: scale,
+            angle_deg: DEFAULT_CHECK_ANGLE_DEG,
+            tolerance_mm: DEFAULT_CHECK_TOLERANCE_MM,
+            motion: MotionConfig::default(),
+            max_tip_radius95_px: 1.0,
+        }
+    }
+}
+
+/// What the check found.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CheckResult {
+    /// Where the real tip is from the stored TCP, flange frame, mm.
+    pub deviation_mm: [f64; 3],
+    /// Its length, mm.
+    pub deviation_norm_mm: f64,
+    /// Radius of the sphere enclosing the 95 % ellipsoid of the deviation, mm.
+    pub bound95_mm: f64,
+    /// True when the deviation is within the tolerance.
+    pub passed: bool,
+    /// The tolerance it was checked against, mm.
+    pub tolerance_mm: f64,
+    /// The stored TCP corrected by the deviation, flange frame, mm.
+    pub corrected_tcp_mm: [f64; 3],
+    /// RMS of the fit's image residuals, px.
+    pub residual_rms_px: f64,
+    /// Robot moves made (the last brings the flange back where it started).
+    pub moves: usize,
+    /// Frames used.
+    pub images: usize,
+}
+
+/// Why the check stopped without a result. Each message says what to do.
+#[derive(Debug, Clone, PartialEq, Error)]
+pub enum CheckError {
+    /// The configuration cannot be used.
+    #[error("the check cannot start: {0}")]
+    Config(String),
+    /// The tip was not found (or not precisely) after retries.
+    #[error(
+        "the tip was not found in view {view} ({reason}): if the tool is far from the stored TCP the rotations take it out of view; put the tip in view and check again, or recalibrate"
+    )]
+    TipNotFound {
+        /// View number (0: the start).
+        view: usize,
+        /// The detector's reason.
+        reason: String,
+    },
+    /// A rotation failed the motion check (nothing was sent).
+    #[error(
+        "the rotation of the check was refused by the motion check, nothing sent: {0}; move the tool to a pose with more room and check again"
+    )]
+    Motion(String),
+    /// The controller refused or lost a move.
+    #[error(
+        "the controller did not complete a move of the check ({0}); check the robot, then check again"
+    )]
+    Move(String),
+    /// The views do not determine the deviation.
+    #[error("the views do not determine the TCP (degenerate geometry); recalibrate instead")]
+    Degenerate,
+}
+
+/// What the check wants next.
+#[derive(Debug, Clone, PartialEq)]
+pub enum CheckAction {
+    /// Execute this request and answer with [`TcpCheck::handle`].
+    Request(Request),
+    /// Finished with a result.
+    Done(CheckResult),
+    /// Finished without one.
+    Failed(CheckError),
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Pending {
+    ReadPose,
+    Move { view: usize },
+    Grab { view: usize, attempt: usize },
+}
+
+/// The TCP check state machine (see the module docs).
+#[derive(Debug, Clone)]
+pub struct TcpCheck {
+    config: CheckConfig,
+    camera: CameraBase,
+    check: MotionCheck,
+    rotations: Vec<(CameraAxis, f64)>,
+    outstanding: Option<(u64, Pending, Request)>,
+    next_id: u64,
+    start: Option<KukaFrame>,
+    axes: Option<Axes>,
+    /// Reported flange pose and tip of every view.
+    views: Vec<(KukaFrame, Vector2<f64>)>,
+    pending_flange: Option<KukaFrame>,
+    moves: usize,
+    images: usize,
+    end: Option<Result<CheckResult, CheckError>>,
+}
+
+fn rotation_camera(abc: &[f64; 3]) -> nalgebra::Rotation3<f64> {
+    rotation_from_abc_deg(abc[0], abc[1], abc[2])
+}
+
+impl TcpCheck {
+    /// A check; fails when the configuration cannot be used (non-finite numbers, a
+    /// non-positive scale, tolerance or angle, an angle over 45 deg).
+    pub fn new(config: CheckConfig) -> Result<Self, CheckError> {
+        let finite = config
+            .tcp_mm
+            .iter()
+            .chain(config.camera_abc_deg.iter())
+            .chain(config.camera_scale_mm_per_px.iter())
+            .all(|v| v.is_finite());
+        if !finite {
+            return Err(CheckError::Config("non-finite TCP or camera base".into()));
+        }
+        if !(config.angle_deg > 1.0 && config.angle_deg <= 45.0) {
+            return Err(CheckError::Config(format!(
+                "the rotation angle must be in (1, 45] deg, got {}",
+                config.angle_deg
+            )));
+        }
+        if !(config.tolerance_mm.is_finite() && config.tolerance_mm > 0.0) {
+            return Err(CheckError::Config(format!(
+                "the tolerance must be a positive number of mm, got {}",
+                config.tolerance_mm
+            )));
+        }
+        let [alpha, beta] = config.camera_scale_mm_per_px;
+        let camera = CameraBase::new(
+            rotation_camera(&config.camera_abc_deg),
+            alpha,
+            beta,
+            Vector2::zeros(),
+        )
+        .map_err(|e| CheckError::Config(e.to_string()))?;
+        let check = MotionCheck::new(config.motion);
+        let a = config.angle_deg;
+        Ok(Self {
+            // No two in a row about the same axis: consecutive views differ by two
+            // orthogonal turns of `a` (56 deg for 40), not by 2a.
+            rotations: vec![
+                (CameraAxis::Z, a),
+                (CameraAxis::X, a),
+                (CameraAxis::Z, -a),
+                (CameraAxis::Y, a),
+                (CameraAxis::X, -a),
+                (CameraAxis::Y, -a),
+            ],
+            config,
+            camera,
+            check,
+            outstanding: None,
+            next_id: 1,
+            start: None,
+            axes: None,
+            views: Vec::new(),
+            pending_flange: None,
+            moves: 0,
+            images: 0,
+            end: None,
+        })
+    }
+
+    fn issue(&mut self, pending: Pending, make: impl FnOnce(u64) -> Request) {
+        let id = self.next_id;
+        self.next_id += 1;
+        self.outstanding = Some((id, pending, make(id)));
+    }
+
+    /// What to do next.
+    pub fn poll(&mut self) -> CheckAction {
+        if let Some(end) = &self.end {
+            return match end {
+                Ok(r) => CheckAction::Done(r.clone()),
+                Err(e) => CheckAction::Failed(e.clone()),
+            };
+        }
+        if self.outstanding.is_none() && self.start.is_none() {
+            self.issue(Pending::ReadPose, |id| Request::ReadPose { id });
+        }
+        match &self.outstanding {
+            Some((_, _, r)) => CheckAction::Request(r.clone()),
+            None => CheckAction::Failed(CheckError::Degenerate),
+        }
+    }
+
+    fn fail(&mut self, e: CheckError) {
+        self.outstanding = None;
+        self.end = Some(Err(e));
+    }
+
+    fn grab(&mut self, view: usize, attempt: usize) {
+        self.issue(Pending::Grab { view, attempt }, |id| Request::Grab {
+            id,
+            roi: None,
+        });
+    }
+
+    /// Plans the move to `flange` from the last reported axes for view `view`.
+    fn move_to(&mut self, flange: KukaFrame, view: usize) {
+        let Some(axes) = self.axes else {
+            self.fail(CheckError::Move("the robot's axes are unknown".into()));
+            return;
+        };
+        let target = MotionTarget::Pose {
+            pose: flange,
+            configuration: None,
+        };
+        match self
+            .check
+            .check(&axes, &target, MotionKind::Ptp, &KukaFrame::identity())
+        {
+            Ok(plan) => {
+                let motion = MoveRequest {
+                    flange,
+                    kind: MotionKind::Ptp,
+                    status: plan.target.status,
+                    turn: plan.target.turn,
+                    axes: plan.target.axes,
+                    from_axes: axes,
+                    duration_s: plan.duration_s,
+                };
+                self.moves += 1;
+                self.issue(Pending::Move { view }, |id| Request::Move { id, motion });
+            }
+            Err(e) => self.fail(CheckError::Motion(e.to_string())),
+        }
+    }
+
+    /// The next view's rotation, or the way back, or the result.
+    fn next_view(&mut self) {
+        let Some(start) = self.start else { return };
+        // Views so far: the start, then one per rotation.
+        let k = self.views.len();
+        let n = self.rotations.len();
+        match self.rotations.get(k.saturating_sub(1)) {
+            Some(&(axis, angle)) if k >= 1 => {
+                let tcp = Vector3::from(self.config.tcp_mm);
+                match rotate_about_camera_axis(
+                    &start.to_isometry(),
+                    &self.camera,
+                    axis,
+                    angle,
+                    &tcp,
+                ) {
+                    Ok(pose) => self.move_to(KukaFrame::from_isometry(&pose), k),
+                    Err(e) => self.fail(CheckError::Motion(e.to_string())),
+                }
+            }
+            // Back where the check started: one more view, with the robot's own scatter.
+            _ if k == n + 1 => self.move_to(start, k),
+            _ => self.finish(),
+        }
+    }
+
+    /// An answer to the outstanding request.
+    pub fn handle(&mut self, obs: Observation) -> Result<(), InputError> {
+        if self.end.is_some() {
+            return Err(InputError::Finished);
+        }
+        let Some((id, pending, _)) = self.outstanding else {
+            return Err(InputError::UnexpectedId {
+                got: obs.id(),
+                expected: None,
+            });
+        };
+        if obs.id() != id {
+            return Err(InputError::UnexpectedId {
+                got: obs.id(),
+                expected: Some(id),
+            });
+        }
+        self.outstanding = None;
+        match (pending, obs) {
+            (Pending::ReadPose, Observation::Pose { flange, axes, .. }) => {
+                if !flange.is_finite() || !axes.0.iter().all(|v| v.is_finite()) {
+                    return Err(InputError::NonFinite { what: "pose" });
+                }
+                self.start = Some(flange);
+                self.axes = Some(axes);
+                self.pending_flange = Some(flange);
+                self.grab(0, 0);
+            }
+            (Pending::Move { view }, Observation::MoveDone { flange, axes, .. }) => {
+                if !flange.is_finite() || !axes.0.iter().all(|v| v.is_finite()) {
+                    return Err(InputError::NonFinite { what: "pose" });
+                }
+                self.axes = Some(axes);
+                self.pending_flange = Some(flange);
+                self.grab(view, 0);
+            }
+            (Pending::Move { .. }, Observation::MoveRefused { reason, .. }) => {
+                self.fail(CheckError::Move(reason));
+            }
+            (Pending::Move { .. }, Observation::ReplyLost { .. }) => {
+                self.fail(CheckError::Move("no reply from the controller".into()));
+            }
+            (Pending::Grab { view, attempt }, obs) => {
+                let tip = match obs {
+                    Observation::Frame { image, origin, .. } => {
+                        self.images += 1;
+                        tcpcal_vision::detect(&image)
+                            .map_err(|e| e.to_string())
+                            .and_then(|d| {
+                                if tcpcal_vision::TIP_95_FACTOR * d.sigma_px
+                                    > self.config.max_tip_radius95_px
+                                {
+                                    Err(format!(
+                                        "the tip could not be measured precisely enough (95 % radius {:.2} px)",
+                                        tcpcal_vision::TIP_95_FACTOR * d.sigma_px
+                                    ))
+                                } else {
+                                    Ok(Vector2::new(d.u + origin.0 as f64, d.v + origin.1 as f64))
+                                }
+                            })
+                    }
+                    Observation::Detection { result, .. } => {
+                        self.images += 1;
+                        result.and_then(|t| {
+                            if t.u_px.is_finite() && t.v_px.is_finite() {
+                                Ok(Vector2::new(t.u_px, t.v_px))
+                            } else {
+                                Err("non-finite tip".into())
+                            }
+                        })
+                    }
+                    Observation::FrameLost { .. } => Err("no frame from the camera".into()),
+                    _ => {
+                        return Err(InputError::WrongKind {
+                            id,
+                            expected: "a frame or a detection",
+                        });
+                    }
+                };
+                match (tip, self.pending_flange) {
+                    (Ok(tip), Some(flange)) => {
+                        self.views.push((flange, tip));
+                        self.next_view();
+                    }
+                    (Err(_), _) if attempt + 1 < GRAB_ATTEMPTS => self.grab(view, attempt + 1),
+                    (Err(reason), _) => self.fail(CheckError::TipNotFound { view, reason }),
+                    (Ok(_), None) => self.fail(CheckError::Degenerate),
+                }
+            }
+            (Pending::ReadPose, _) => {
+                return Err(InputError::WrongKind {
+                    id,
+                    expected: "the pose",
+                });
+            }
+            (Pending::Move { .. }, _) => {
+                return Err(InputError::WrongKind {
+                    id,
+                    expected: "the end of a move",
+                });
+            }
+        }
+        Ok(())
+    }
+
+    /// Fits `c` and `d` to every view.
+    fn finish(&mut self) {
+        let n = self.views.len();
+        let r_pi_t = self.camera.rotation.inverse();
+        let [alpha, beta] = self.config.camera_scale_mm_per_px;
+        let mut a = DMatrix::<f64>::zeros(2 * n, 5);
+        let mut b = DVector::<f64>::zeros(2 * n);
+        for (i, (flange, tip)) in self.views.iter().enumerate() {
+            let j: Matrix3<f64> = r_pi_t.matrix() * flange.rotation().matrix();
+            for row in 0..2 {
+                let s = if row == 0 { 1.0 / alpha } else { 1.0 / beta };
+                a[(2 * i + row, row)] = 1.0;
+                for col in 0..3 {
+                    a[(2 * i + row, 2 + col)] = s * j[(row, col)];
+                }
+                b[2 * i + row] = tip[row];
+            }
+        }
+        let ata = a.transpose() * &a;
+        let Some(inv) = ata.clone().try_inverse() else {
+            self.fail(CheckError::Degenerate);
+            return;
+        };
+        let x = &inv * a.transpose() * &b;
+        let res = &b - &a * &x;
+        let dof = (2 * n).saturating_sub(5).max(1) as f64;
+        let rss = res.norm_squared();
+        let sigma2 = rss / dof;
+        let cov_d = inv.view((2, 2), (3, 3)) * sigma2;
+        let eig = cov_d.clone_owned().symmetric_eigen();
+        let lmax = eig.eigenvalues.iter().copied().fold(0.0f64, f64::max);
+        let d = [x[2], x[3], x[4]];
+        let norm = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
+        let t = self.config.tcp_mm;
+        self.end = Some(Ok(CheckResult {
+            deviation_mm: d,
+            deviation_norm_mm: norm,
+            bound95_mm: (CHI2_3_95 * lmax).sqrt(),
+            passed: norm <= self.config.tolerance_mm,
+            tolerance_mm: self.config.tolerance_mm,
+            corrected_tcp_mm: [t[0] + d[0], t[1] + d[1], t[2] + d[2]],
+            residual_rms_px: (rss / (2 * n) as f64).sqrt(),
+            moves: self.moves,
+            images: self.images,
+        }));
+    }
+}

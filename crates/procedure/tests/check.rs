@@ -1,0 +1,135 @@
+//! The TCP check's machine on scripted observations (no twin): a tip seen exactly where a
+//! tool with a known deviation would be gives back that deviation; failures say what to do.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use nalgebra::{Vector2, Vector3};
+use tcpcal_geometry::{KukaFrame, rotation_from_abc_deg};
+use tcpcal_procedure::{CheckAction, CheckConfig, CheckError, Observation, Request, TcpCheck};
+use tcpcal_robot::{Axes, JointLimits, inverse_all};
+
+const ABC: [f64; 3] = [0.0, 0.0, -90.0];
+const SCALE: [f64; 2] = [0.02, 0.021];
+
+fn start() -> (KukaFrame, Axes) {
+    let flange = KukaFrame::new(600.0, 0.0, 500.0, 0.0, 90.0, 0.0);
+    let near = Axes([0.0, -90.0, 90.0, 0.0, 45.0, 0.0]);
+    let sol = inverse_all(&flange, &near, &JointLimits::default())
+        .unwrap()
+        .into_iter()
+        .min_by(|a, b| {
+            let d = |s: &tcpcal_robot::IkSolution| {
+                s.axes
+                    .0
+                    .iter()
+                    .zip(near.0.iter())
+                    .map(|(x, y)| (x - y).abs())
+                    .sum::<f64>()
+            };
+            d(a).total_cmp(&d(b))
+        })
+        .unwrap();
+    (flange, sol.axes)
+}
+
+/// Where a tool whose tip is `tcp + d` (flange frame) is seen at `flange`.
+fn seen(flange: &KukaFrame, tcp: &Vector3<f64>, d: &Vector3<f64>) -> Vector2<f64> {
+    let r_pi = rotation_from_abc_deg(ABC[0], ABC[1], ABC[2]);
+    let tip = flange.translation() + flange.rotation() * (tcp + d);
+    let c = r_pi.inverse() * tip;
+    Vector2::new(1000.0 + c.x / SCALE[0], 800.0 + c.y / SCALE[1])
+}
+
+fn run(d: Vector3<f64>, refuse_move: Option<usize>, blind: bool) -> CheckAction {
+    let tcp = Vector3::new(1.0, -2.0, 150.0);
+    let mut check = TcpCheck::new(CheckConfig::new([tcp.x, tcp.y, tcp.z], ABC, SCALE)).unwrap();
+    let (flange0, axes0) = start();
+    let mut at = (flange0, axes0);
+    let mut moves = 0;
+    for _ in 0..100 {
+        let obs = match check.poll() {
+            CheckAction::Request(Request::ReadPose { id }) => Observation::Pose {
+                id,
+                flange: at.0,
+                axes: at.1,
+            },
+            CheckAction::Request(Request::Move { id, motion }) => {
+                moves += 1;
+                if refuse_move == Some(moves) {
+                    Observation::MoveRefused {
+                        id,
+                        reason: "status 20".into(),
+                    }
+                } else {
+                    at = (motion.flange, motion.axes);
+                    Observation::MoveDone {
+                        id,
+                        flange: motion.flange,
+                        axes: motion.axes,
+                    }
+                }
+            }
+            CheckAction::Request(Request::Grab { id, .. }) => {
+                let p = seen(&at.0, &tcp, &d);
+                Observation::Detection {
+                    id,
+                    result: if blind {
+                        Err("no dark object".into())
+                    } else {
+                        Ok(tcpcal_procedure::TipMeasurement {
+                            u_px: p.x,
+                            v_px: p.y,
+                            direction_deg: 90.0,
+                            confidence: 1.0,
+                            sigma_px: Some(0.01),
+                        })
+                    },
+                    full_size: (2048, 1600),
+                }
+            }
+            other => return other,
+        };
+        check.handle(obs).unwrap();
+    }
+    panic!("the check did not finish");
+}
+
+#[test]
+fn a_known_deviation_is_found_and_judged_against_the_tolerance() {
+    for (d, pass) in [
+        (Vector3::zeros(), true),
+        (Vector3::new(0.05, -0.03, 0.04), true),
+        (Vector3::new(0.2, 0.1, -0.2), false),
+    ] {
+        let CheckAction::Done(r) = run(d, None, false) else {
+            panic!("no result")
+        };
+        let got = Vector3::from(r.deviation_mm);
+        assert!((got - d).norm() < 1e-6, "{got} vs {d}");
+        assert_eq!(r.passed, pass);
+        assert_eq!(r.moves, 7);
+        assert!(r.bound95_mm < 1e-6, "exact data: {}", r.bound95_mm);
+        let c = Vector3::from(r.corrected_tcp_mm);
+        assert!((c - Vector3::new(1.0, -2.0, 150.0) - d).norm() < 1e-6);
+    }
+}
+
+#[test]
+fn a_refused_move_and_a_tip_never_found_fail_with_what_to_do() {
+    match run(Vector3::zeros(), Some(3), false) {
+        CheckAction::Failed(CheckError::Move(reason)) => assert!(reason.contains("status 20")),
+        other => panic!("{other:?}"),
+    }
+    match run(Vector3::zeros(), None, true) {
+        CheckAction::Failed(e @ CheckError::TipNotFound { view: 0, .. }) => {
+            assert!(e.to_string().contains("recalibrate"), "{e}");
+        }
+        other => panic!("{other:?}"),
+    }
+    assert!(matches!(
+        TcpCheck::new(CheckConfig {
+            angle_deg: 90.0,
+            ..CheckConfig::new([0.0; 3], ABC, SCALE)
+        }),
+        Err(CheckError::Config(_))
+    ));
+}

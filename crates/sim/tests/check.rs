@@ -1,0 +1,29 @@
+//! Issue 15, part 2: the TCP check on the twin. An unchanged tool passes; a tool whose TCP
+//! was shifted by 0.3 mm fails, and the deviation it reports is within 0.03 mm of the
+//! shift; at most 8 moves and 15 s of robot time.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use tcpcal_sim::check::check_run;
+
+/// Sensor side of these runs (the reference camera's 2048 px at the same scale would only
+/// be slower).
+const SENSOR_PX: usize = 1024;
+
+#[test]
+fn an_unchanged_tool_passes_and_a_bent_one_fails_with_its_shift() {
+    let runs = std::env::var("TCPCAL_CHECK_RUNS")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(4u64);
+    for seed in 1..=runs {
+        let same = check_run(seed, SENSOR_PX, 0.0).unwrap();
+        println!("{}", serde_json::to_string(&same).unwrap());
+        assert!(same.passed, "seed {seed}: {same:?}");
+        assert!(same.moves <= 8 && same.robot_time_s <= 15.0, "{same:?}");
+        let bent = check_run(seed, SENSOR_PX, 0.3).unwrap();
+        println!("{}", serde_json::to_string(&bent).unwrap());
+        assert!(!bent.passed, "seed {seed}: {bent:?}");
+        assert!(bent.error_vs_truth_mm <= 0.03, "seed {seed}: {bent:?}");
+        assert!(bent.moves <= 8 && bent.robot_time_s <= 15.0, "{bent:?}");
+    }
+}
