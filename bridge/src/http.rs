@@ -18,6 +18,8 @@ const MAX_HEAD_BYTES: usize = 16 * 1024;
 pub(crate) struct RequestHead {
     pub method: String,
     pub path: String,
+    /// The query string after `?` (without it), empty when none.
+    pub query: String,
     pub headers: Vec<(String, String)>,
     /// Length of the head in bytes, including the blank line.
     pub len: usize,
@@ -85,10 +87,14 @@ fn parse_head(bytes: &[u8]) -> Result<RequestHead, String> {
         .filter_map(|l| l.split_once(':'))
         .map(|(k, v)| (k.trim().to_string(), v.trim().to_string()))
         .collect();
-    let path = target.split(['?', '#']).next().unwrap_or("/").to_string();
+    let before_fragment = target.split('#').next().unwrap_or("/");
+    let (path, query) = before_fragment
+        .split_once('?')
+        .unwrap_or((before_fragment, ""));
     Ok(RequestHead {
         method: method.to_string(),
-        path,
+        path: path.to_string(),
+        query: query.to_string(),
         headers,
         len: bytes.len(),
     })
@@ -389,9 +395,16 @@ pub(crate) async fn respond(
     }
     if config.test_hooks && head.path.starts_with("/test/") {
         let json = "application/json";
+        let query = head.query.as_str();
         let body = match (head.path.as_str(), &services.twin) {
             ("/test/ground-truth", Some(t)) => Some(t.ground_truth()),
             ("/test/move-log", Some(t)) => Some(t.move_log()),
+            // `?dx=..&dy=..&dz=..` mm in the flange frame: the tool bent after a collision.
+            ("/test/bend-tool", Some(t)) => Some(
+                bend_query(query)
+                    .and_then(|s| t.bend_tool(s))
+                    .unwrap_or_else(|e| serde_json::json!({ "error": e })),
+            ),
             _ => None,
         };
         return match body {
@@ -447,6 +460,24 @@ pub(crate) async fn respond(
         }
         None => write_response(stream, "404 Not Found", text, not_found, send_body, timeout).await,
     }
+}
+
+/// `dx=..&dy=..&dz=..` of the bend-tool test hook, mm (missing ones are 0).
+fn bend_query(query: &str) -> Result<[f64; 3], String> {
+    let mut shift = [0.0; 3];
+    for pair in query.split('&').filter(|p| !p.is_empty()) {
+        let (k, v) = pair
+            .split_once('=')
+            .ok_or_else(|| format!("{pair:?} is not key=value"))?;
+        let i = match k {
+            "dx" => 0,
+            "dy" => 1,
+            "dz" => 2,
+            _ => return Err(format!("unknown key {k:?}: use dx, dy, dz (mm)")),
+        };
+        shift[i] = v.parse::<f64>().map_err(|e| format!("{k}={v:?}: {e}"))?;
+    }
+    Ok(shift)
 }
 
 #[cfg(test)]

@@ -122,6 +122,12 @@ impl Twin {
         })
     }
 
+    /// Test hook: bends the mounted tool by `shift_mm` (flange frame); the new truth.
+    pub fn bend_tool(&self, shift_mm: [f64; 3]) -> Result<serde_json::Value, String> {
+        self.lock().bend_tool(shift_mm)?;
+        Ok(self.ground_truth())
+    }
+
     /// The controller's own log of executed moves.
     pub fn move_log(&self) -> serde_json::Value {
         let cell = self.lock();

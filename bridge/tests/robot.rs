@@ -521,6 +521,24 @@ async fn test_hooks_only_when_enabled() {
     );
     let log = http_get(on.addr, "/test/move-log").await;
     assert!(log.contains("\"moves\":[]"), "{log}");
+    // The tool bent by 0.3 mm along flange x: the truth follows.
+    let bent = http_get(on.addr, "/test/bend-tool?dx=0.3").await;
+    assert!(bent.starts_with("HTTP/1.1 200"), "{bent}");
+    let gt = http_get(on.addr, "/test/ground-truth").await;
+    let body: serde_json::Value =
+        serde_json::from_str(gt.split("\r\n\r\n").nth(1).unwrap()).unwrap();
+    let before: serde_json::Value =
+        serde_json::from_str(bent.split("\r\n\r\n").nth(1).unwrap()).unwrap();
+    assert_eq!(body["tcp_flange_mm"], before["tcp_flange_mm"]);
+    let x = body["tcp_flange_mm"][0].as_f64().unwrap();
+    assert!((x - (4.11 + 0.3)).abs() < 1e-9, "{x}");
+    let bad = http_get(on.addr, "/test/bend-tool?dq=1").await;
+    assert!(bad.contains("unknown key"), "{bad}");
+    assert!(
+        http_get(off.addr, "/test/bend-tool?dx=1")
+            .await
+            .starts_with("HTTP/1.1 404")
+    );
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

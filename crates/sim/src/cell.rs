@@ -289,6 +289,19 @@ impl Cell {
         &self.tool
     }
 
+    /// Bends the mounted tool: its TCP moves by `shift_mm` (flange frame), as after a
+    /// collision (the ground truth changes with it). Refuses non-finite or > 10 mm shifts.
+    pub fn bend_tool(&mut self, shift_mm: [f64; 3]) -> Result<(), String> {
+        let shift_mm = Vector3::from(shift_mm);
+        if !shift_mm.iter().all(|v| v.is_finite()) || shift_mm.norm() > 10.0 {
+            return Err(format!(
+                "a tool bend must be finite and at most 10 mm, got {shift_mm:?}"
+            ));
+        }
+        self.tool.tcp_mm += shift_mm;
+        Ok(())
+    }
+
     /// The camera of the cell.
     pub fn camera(&self) -> &CameraModel {
         &self.camera
