@@ -84,6 +84,10 @@ for _ in range(1000):
 out['status'] = r('TCPCAL_STATUS')
 out['axis_act'] = r('$AXIS_ACT')
 out['unknown'] = c.read('NO_SUCH_VARIABLE', debug=False)
+# The tool table, as the bridge writes a calibrated TCP into it.
+out['tool_before'] = r('$TOOL_DATA[3]')
+w('$TOOL_DATA[3]', '{X 0.4213, Y -1.0871, Z 160.0534, A 0.0, B 0.3127, C -0.1489}')
+out['tool_after'] = r('$TOOL_DATA[3]')
 c.close()
 print(json.dumps(out))
 "#;
@@ -123,6 +127,16 @@ fn py_openshowvar_reads_writes_and_moves_the_twin() {
         "unknown variable must fail: {}",
         v["unknown"]
     );
+    assert!(
+        v["tool_before"]
+            .as_str()
+            .unwrap()
+            .starts_with("{FRAME: X 0.0, Y 0.0, Z 0.0"),
+        "{}",
+        v["tool_before"]
+    );
+    let after = v["tool_after"].as_str().unwrap();
+    assert!(after.contains("Z 160.053") && after.contains("C -0.148"), "{after}");
     let line = server
         .log
         .recv_timeout(Duration::from_secs(5))
