@@ -50,9 +50,9 @@ pub fn fingerprint(rep: &RunReport, p: &Procedure) -> u64 {
 /// `f64::to_bits` of the TCP X, Y, Z found natively (re-record with `--nocapture` when the
 /// vision, sim or procedure algorithms change).
 pub const EXPECTED_TCP_BITS: [u64; 3] = [
-    4616325326085661952,
-    13850240716205191082,
-    4640803563590100286,
+    4616325326166020096,
+    13850240717409059225,
+    4640803563607280346,
 ];
 
 /// [`fingerprint`] of the native run (re-record together with [`EXPECTED_TCP_BITS`]).
@@ -61,8 +61,10 @@ pub const EXPECTED_TCP_BITS: [u64; 3] = [
 /// repeated there, along the viewing ray first, then across the centre to both sides
 /// (26 moves; TCP error 0.036 -> 0.018 mm on this small twin). Then once more for the
 /// serialised layout only: the centring state no longer carries its unused start offset
-/// (TCP bits unchanged; with it the state hashed to 0x4b7d_ab70_8520_a637).
-pub const EXPECTED_FINGERPRINT: u64 = 0xa75a_4ae8_cbeb_9162;
+/// (TCP bits unchanged; with it the state hashed to 0x4b7d_ab70_8520_a637). Then for the
+/// vision's side growth that tells a bend from correlated noise (issue 14, cone30_blur_noise):
+/// TCP error 0.017611 -> 0.017608 mm (was 0xa75a_4ae8_cbeb_9162).
+pub const EXPECTED_FINGERPRINT: u64 = 0xd3be_b9a4_3d01_dc28;
 
 #[cfg_attr(not(target_arch = "wasm32"), test)]
 #[allow(dead_code)]

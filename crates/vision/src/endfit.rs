@@ -48,9 +48,16 @@ const START_RETRIES: usize = 3;
 const MIN_START_PX: f64 = 6.0;
 /// A side line grows by this factor per step.
 const GROW_FACTOR: f64 = 1.4;
-/// A side has left its line where three successive points are off by more than this
-/// (px, or 4 x the line's RMS if larger).
+/// A point is off a side's line by more than this (px, or [`LEAVE_SIGMAS`] standard
+/// deviations of the point's predicted residual if larger); see [`LEAVE_RUN_SAMPLES`].
 const LEAVE_TOL_PX: f64 = 0.5;
+/// See [`LEAVE_TOL_PX`]: the predicted residual of a point of the next stretch is its own
+/// noise (the line's RMS) plus the line's offset uncertainty extrapolated to it (a short
+/// first stretch under blur and noise measures the angle poorly: a degree or two).
+const LEAVE_SIGMAS: f64 = 4.0;
+/// A side leaves its line where its points stay off it, on one side, for this many
+/// independent samples (at least this many points).
+const LEAVE_RUN_SAMPLES: f64 = 3.0;
 /// A flat front must span this many sigmas (plus 2 px) of kept points.
 const FLAT_MIN_SPAN_SIGMAS: f64 = 1.0;
 /// A ball is preferred when a line leaves this many times the circle's RMS on the front.
@@ -195,24 +202,47 @@ fn grow_side(side: &[(f64, f64)], sigma: f64) -> Option<Line> {
         len *= 2.0;
     }
     let mut line = line?;
+    let corr = (CORR_POINTS_PER_SIGMA * sigma).max(1.0);
+    // Neighbouring points share the blur's noise: a departure counts when it lasts for
+    // LEAVE_RUN_SAMPLES independent samples, all to the same side.
+    let run = ((LEAVE_RUN_SAMPLES * corr).ceil() as usize).max(LEAVE_RUN_SAMPLES as usize);
     while len < total {
         let next = len * GROW_FACTOR;
-        let tol = LEAVE_TOL_PX.max(4.0 * line.rms);
-        // Points of the new stretch: where do three successive ones leave the line?
-        let stretch: Vec<(f64, f64)> = side
+        // Residual variance per point: the fit's RMS leaves out the two degrees of freedom
+        // of the line, counted in independent samples (a short stretch has few).
+        let n_eff = line.inliers as f64 / corr;
+        let dof = if n_eff > 3.0 {
+            n_eff / (n_eff - 2.0)
+        } else {
+            3.0
+        };
+        let var = line.rms.max(RMS_FLOOR_PX).powi(2) * dof;
+        let tol = |q: (f64, f64)| {
+            LEAVE_TOL_PX.max(LEAVE_SIGMAS * (var + line.offset_variance(q, var, corr)).sqrt())
+        };
+        // Points from the new stretch on: where does the outline leave the line for good?
+        let rest = &side[side.partition_point(|q| q.0 >= first - len)..];
+        let in_stretch = rest.iter().take_while(|q| q.0 >= first - next).count();
+        let off: Vec<i8> = rest
             .iter()
-            .copied()
-            .filter(|q| q.0 < first - len && q.0 >= first - next)
+            .take(in_stretch + run)
+            .map(|&q| {
+                let d = line.distance(q);
+                if d.abs() <= tol(q) {
+                    0
+                } else if d > 0.0 {
+                    1
+                } else {
+                    -1
+                }
+            })
             .collect();
-        let off: Vec<bool> = stretch
-            .iter()
-            .map(|&q| line.distance(q).abs() > tol)
-            .collect();
-        if let Some(k) =
-            (0..off.len().saturating_sub(2)).find(|&k| off[k] && off[k + 1] && off[k + 2])
-        {
+        let bend = (0..in_stretch).find(|&k| {
+            off[k] != 0 && k + run <= off.len() && off[k..k + run].iter().all(|&o| o == off[k])
+        });
+        if let Some(k) = bend {
             // Keep the straight part up to a blur width before the bend.
-            let cut = stretch[k].0 + CORNER_SIGMAS * sigma + CORNER_PAD_PX;
+            let cut = rest[k].0 + CORNER_SIGMAS * sigma + CORNER_PAD_PX;
             let pts: Vec<(f64, f64)> = side.iter().copied().filter(|q| q.0 >= cut).collect();
             if let Some(l) = fit_line(&pts).filter(|l| l.inliers >= MIN_FIT_POINTS) {
                 line = l;
