@@ -55,6 +55,9 @@ const LEAVE_TOL_PX: f64 = 0.5;
 /// noise (the line's RMS) plus the line's offset uncertainty extrapolated to it (a short
 /// first stretch under blur and noise measures the angle poorly: a degree or two).
 const LEAVE_SIGMAS: f64 = 4.0;
+/// A side's start is an arc, not a straight piece ending in a corner, when its line's RMS
+/// exceeds this multiple of the RMS of the straight outline behind it (see `grow_side`).
+const CURVED_START_RMS_RATIO: f64 = 3.0;
 /// A side leaves its line where its points stay off it, on one side, for this many
 /// independent samples (at least this many points).
 const LEAVE_RUN_SAMPLES: f64 = 3.0;
@@ -182,7 +185,16 @@ impl Buckets {
 }
 
 /// A straight side grown backwards from its front-most point (points sorted by s, descending).
+///
+/// Where the outline leaves the line after a start that is itself curved (the arc by which a
+/// slanted end face's ellipse turns into a rod's side, a rounded corner), the side is the
+/// straight outline behind that arc: the start's line scatters [`CURVED_START_RMS_RATIO`]
+/// times more than the line grown from where the outline left it.
 fn grow_side(side: &[(f64, f64)], sigma: f64) -> Option<Line> {
+    grow_side_from(side, sigma, true)
+}
+
+fn grow_side_from(side: &[(f64, f64)], sigma: f64, may_skip_start: bool) -> Option<Line> {
     let first = side.first()?.0;
     let mut len = (START_SIGMAS * sigma).max(MIN_START_PX);
     let take = |len: f64| -> Vec<(f64, f64)> {
@@ -241,6 +253,13 @@ fn grow_side(side: &[(f64, f64)], sigma: f64) -> Option<Line> {
             off[k] != 0 && k + run <= off.len() && off[k..k + run].iter().all(|&o| o == off[k])
         });
         if let Some(k) = bend {
+            if may_skip_start
+                && let Some(l) = grow_side_from(&rest[k..], sigma, false)
+                && l.span > line.span
+                && line.rms > CURVED_START_RMS_RATIO * l.rms.max(RMS_FLOOR_PX)
+            {
+                return Some(l);
+            }
             // Keep the straight part up to a blur width before the bend.
             let cut = rest[k].0 + CORNER_SIGMAS * sigma + CORNER_PAD_PX;
             let pts: Vec<(f64, f64)> = side.iter().copied().filter(|q| q.0 >= cut).collect();
