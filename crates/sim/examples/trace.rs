@@ -1,0 +1,76 @@
+//! Developer probe: runs the procedure on one accuracy-study run of a cell and, for every
+//! frame it grabs, compares the detection with the true projected TCP
+//! (`cargo run --release -p tcpcal-sim --example trace -- CELL.json SEED`); frames whose
+//! detection is more than `TRACE_PX` (default 0.5) px off are written to /tmp/trace_N.pgm.
+use tcpcal_procedure::{Action, Observation, Procedure, ProcedureConfig, Request};
+use tcpcal_sim::{CellDesc, Driver, StudyKind};
+
+fn main() -> Result<(), String> {
+    let args: Vec<String> = std::env::args().collect();
+    let path = args.get(1).ok_or("usage: trace CELL.json SEED")?;
+    let text = std::fs::read_to_string(path).map_err(|e| e.to_string())?;
+    let desc = CellDesc::from_json(&text).map_err(|e| e.to_string())?;
+    let base = desc.to_config().map_err(|e| e.to_string())?;
+    let seed: u64 = args
+        .get(2)
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(base.seed);
+    let limit: f64 = std::env::var("TRACE_PX")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(0.5);
+    let cfg = tcpcal_sim::study::cell_config_on(&base, StudyKind::Accuracy, seed);
+    let mut driver = Driver::new(cfg).map_err(|e| e.to_string())?;
+    let mut p = Procedure::new(ProcedureConfig::default());
+    let mut frame = 0;
+    for _ in 0..100_000 {
+        let request = match p.poll() {
+            Action::Request(r) => r.clone(),
+            Action::Paused => {
+                p.resume();
+                continue;
+            }
+            Action::Done(r) => {
+                let e = r.tool.x - driver.true_tcp_mm().x;
+                let f = r.tool.y - driver.true_tcp_mm().y;
+                let g = r.tool.z - driver.true_tcp_mm().z;
+                println!("done: TCP error ({e:+.4}, {f:+.4}, {g:+.4}) mm");
+                return Ok(());
+            }
+            Action::Failed(f) => {
+                println!("failed: {f}");
+                return Ok(());
+            }
+        };
+        let obs = driver.execute(&request).map_err(|e| e.to_string())?;
+        if let (Request::Grab { .. }, Observation::Frame { image, origin, .. }) = (&request, &obs) {
+            let cell = driver.cell();
+            let truth = cell.camera().project(&cell.true_tcp_base_mm());
+            let det = tcpcal_vision::detect(image);
+            match (truth, det) {
+                (Some(t), Ok(d)) => {
+                    let (u, v) = (d.u + origin.0 as f64, d.v + origin.1 as f64);
+                    let err = ((u - t.0).powi(2) + (v - t.1).powi(2)).sqrt();
+                    let mark = if err > limit { " <-- off" } else { "" };
+                    println!(
+                        "frame {frame:3}: err {err:7.3} px ({:+.3}, {:+.3}) sigma {:.3} at ({:.0}, {:.0}) roi origin {origin:?} {}x{}{mark}",
+                        u - t.0,
+                        v - t.1,
+                        d.sigma_px,
+                        t.0,
+                        t.1,
+                        image.width(),
+                        image.height()
+                    );
+                    if err > limit {
+                        std::fs::write(format!("/tmp/trace_{frame}.pgm"), image.to_pgm()).ok();
+                    }
+                }
+                (t, d) => println!("frame {frame:3}: truth {t:?} detection {d:?}"),
+            }
+            frame += 1;
+        }
+        let _ = p.handle(obs);
+    }
+    Ok(())
+}
