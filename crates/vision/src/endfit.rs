@@ -30,10 +30,17 @@ pub(crate) const CORNER_PAD_PX: f64 = 1.0;
 /// A slanted round end face is fitted on the front points within this share of the half
 /// width from the axis (the blurred corners beyond are left out).
 const SLANT_MAX_ACROSS: f64 = 0.9;
-/// The ellipse of a slanted end face must be this many blur sigmas deep ...
-const SLANT_MIN_DEPTH_SIGMAS: f64 = 1.0;
+/// The ellipse of a slanted end face must be this many of its standard deviations deep
+/// (a shallow ellipse a line fits well: a 5 deg tilt of a 1 mm wire at 0.02 mm/px is 2 px deep,
+/// a line through its front 0.6 px ahead of the face's centre) ...
+const SLANT_MIN_DEPTH_SDS: f64 = 3.0;
 /// ... and fit this many times better than a straight front.
 const SLANT_RMS_GAIN: f64 = 2.0;
+/// Sides within this angle are parallel (a rod's, whose end face may be seen at a slant), deg.
+const SLANT_PARALLEL_DEG: f64 = 4.0;
+/// A slanted end face's half ellipse is at most this share of the half width deep (a tilt of
+/// up to 50 deg); a rod's hemispherical end is a half circle (share 1), a ball end.
+const SLANT_MAX_DEPTH_SHARE: f64 = 0.75;
 /// Largest RMS (px) of a circle that may be taken for a ball end.
 const BALL_MAX_RMS_PX: f64 = 1.0;
 /// Fewest points of a fitted side or front line.
@@ -280,8 +287,9 @@ fn grow_side_from(side: &[(f64, f64)], sigma: f64, may_skip_start: bool) -> Opti
 /// frame coordinates: the front points `front` fitted by `s = s0 + b sqrt(1 - (t / half)^2)`
 /// in the frame of the axis through `mid` along `dir` (linear least squares in s0, b), with
 /// the fit's RMS (px) and the variance factor of s0 (times RMS^2 and correlation). `None`
-/// unless the ellipse is clearly there: b beyond [`SLANT_MIN_DEPTH_SIGMAS`] blur sigmas and a
-/// fit at least [`SLANT_RMS_GAIN`] times tighter than the straight front's (`line_rms`).
+/// unless the ellipse is clearly there: b beyond [`SLANT_MIN_DEPTH_SDS`] of its standard
+/// deviations and a fit at least [`SLANT_RMS_GAIN`] times tighter than the straight front's
+/// (`line_rms`).
 fn slanted_face_centre(
     front: &[(f64, f64)],
     mid: (f64, f64),
@@ -289,7 +297,7 @@ fn slanted_face_centre(
     half: f64,
     line_rms: f64,
     sigma: f64,
-) -> Option<((f64, f64), f64, f64)> {
+) -> Option<Slant> {
     if half.is_nan() || half <= 2.0 * sigma {
         return None;
     }
@@ -327,8 +335,62 @@ fn slanted_face_centre(
         .sum::<f64>()
         / (n1 - 2.0).max(1.0))
     .sqrt();
-    (b > SLANT_MIN_DEPTH_SIGMAS * sigma && rms * SLANT_RMS_GAIN < line_rms)
-        .then(|| ((mid.0 + s0 * dir.0, mid.1 + s0 * dir.1), rms, sww / det))
+    // The depth's standard deviation, with neighbouring points correlated by the blur.
+    let corr = (CORR_POINTS_PER_SIGMA * sigma).max(1.0);
+    let sd_b = rms.max(RMS_FLOOR_PX) * (corr * n1 / det).sqrt();
+    (b > SLANT_MIN_DEPTH_SDS * sd_b && rms * SLANT_RMS_GAIN < line_rms).then(|| Slant {
+        centre: (mid.0 + s0 * dir.0, mid.1 + s0 * dir.1),
+        rms,
+        v0: sww / det,
+        depth: b,
+        half,
+    })
+}
+
+/// A round end face seen at a slant (see [`slanted_face_centre`]).
+#[derive(Clone, Copy)]
+struct Slant {
+    /// The face's centre, frame coordinates.
+    centre: (f64, f64),
+    /// RMS of the ellipse fit, px.
+    rms: f64,
+    /// Variance factor of the centre along the axis (times RMS^2 and correlation).
+    v0: f64,
+    /// Depth of the half ellipse (its semi-axis along the tool axis), px.
+    depth: f64,
+    /// Half width of the end (the ellipse's other semi-axis), px.
+    half: f64,
+}
+
+/// The slanted round end face between parallel side lines `a`, `b` (bisector `d`) whose front
+/// points `front` the line `f` fits: the ellipse's major axis joins the sides where `f` crosses
+/// them.
+fn slant_between(
+    a: &Line,
+    b: &Line,
+    d: (f64, f64),
+    f: &Line,
+    front: &[(f64, f64)],
+    sigma: f64,
+) -> Option<Slant> {
+    let o = |d: (f64, f64)| if d.0 < 0.0 { (-d.0, -d.1) } else { d };
+    let (da, db) = (o(a.dir), o(b.dir));
+    if da.0 * db.0 + da.1 * db.1 < libm::cos(SLANT_PARALLEL_DEG.to_radians()) {
+        return None;
+    }
+    let s_f = f.point.0;
+    let (ta, tb) = (t_at(a, s_f), t_at(b, s_f));
+    let mid = (s_f, 0.5 * (ta + tb));
+    slanted_face_centre(front, mid, d, 0.5 * (ta - tb).abs(), f.rms, sigma)
+}
+
+/// Where the line `l` crosses `s = s_`, its t (frame coordinates).
+fn t_at(l: &Line, s_: f64) -> f64 {
+    if l.dir.0.abs() < 1e-9 {
+        l.point.1
+    } else {
+        l.point.1 + (s_ - l.point.0) * l.dir.1 / l.dir.0
+    }
 }
 
 /// Covariance (2 x 2) of the crossing of two lines with normals `n1`, `n2` whose offsets at
@@ -478,10 +540,18 @@ pub(crate) fn refine(pts: &[EdgePoint], frame: &Frame, sigma: f64) -> Result<Ref
         }
         _ => None,
     };
+    // A round end face at a slant between parallel sides: a half ellipse, shallower than the
+    // half circle of a rod's hemispherical end (a circle may fit it better than a line does).
+    let slant = match (&axis, &front_line, flat_front) {
+        (Some((a, b, d)), Some(f), true) => slant_between(a, b, *d, f, &front_k, sigma),
+        _ => None,
+    };
+    let slanted_face = slant.is_some_and(|sl| sl.depth < SLANT_MAX_DEPTH_SHARE * sl.half);
     let ball = circle.filter(|c| {
         let line_rms = front_line.map_or(f64::INFINITY, |l| l.rms);
         let cone_like = !flat_front && axis.is_some();
-        c.radius > 2.0 * sigma
+        !slanted_face
+            && c.radius > 2.0 * sigma
             && c.rms * BALL_RMS_RATIO < line_rms
             && (line_rms > BALL_MIN_LINE_RMS_PX || c.rms <= BALL_MAX_CIRCLE_RMS_PX)
             && !cone_like
@@ -582,13 +652,6 @@ pub(crate) fn refine(pts: &[EdgePoint], frame: &Frame, sigma: f64) -> Result<Ref
         let (p, axis_n, v_axis, rms_s) = match axis {
             Some((a, b, d)) => {
                 // Axis: midway between the side lines at the front, along the bisector.
-                let t_at = |l: &Line, s_: f64| {
-                    if l.dir.0.abs() < 1e-9 {
-                        l.point.1
-                    } else {
-                        l.point.1 + (s_ - l.point.0) * l.dir.1 / l.dir.0
-                    }
-                };
                 let s_f = f.point.0;
                 let mid = (s_f, 0.5 * (t_at(a, s_f) + t_at(b, s_f)));
                 let axis_line = Line {
@@ -607,16 +670,9 @@ pub(crate) fn refine(pts: &[EdgePoint], frame: &Frame, sigma: f64) -> Result<Ref
                 // A round end face seen at a slant: the front is the outer half of an
                 // ellipse whose major axis joins where the sides end; the face's centre is
                 // the ellipse's centre, not the line through the front.
-                let half = 0.5 * (t_at(a, s_f) - t_at(b, s_f)).abs();
-                let o = |d: (f64, f64)| if d.0 < 0.0 { (-d.0, -d.1) } else { d };
-                let (da, db) = (o(a.dir), o(b.dir));
-                let parallel = da.0 * db.0 + da.1 * db.1 >= libm::cos(4f64.to_radians());
-                if parallel
-                    && let Some((c, rms_e, v0)) =
-                        slanted_face_centre(&front_k, mid, d, half, f.rms, sigma)
-                {
-                    p = c;
-                    slanted = Some((rms_e, rms_e.max(RMS_FLOOR_PX).powi(2) * corr * v0));
+                if let Some(sl) = slant {
+                    p = sl.centre;
+                    slanted = Some((sl.rms, sl.rms.max(RMS_FLOOR_PX).powi(2) * corr * sl.v0));
                 }
                 let va = a.offset_variance(p, var_of(a), corr);
                 let vb = b.offset_variance(p, var_of(b), corr);
