@@ -800,3 +800,90 @@ pub(crate) fn refine(pts: &[EdgePoint], frame: &Frame, sigma: f64) -> Result<Ref
         sides: axis.is_some(),
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Deterministic pseudo-noise in [-amp, amp] (a fixed LCG: tests stay reproducible).
+    fn noise(n: usize, amp: f64) -> Vec<f64> {
+        let mut x: u64 = 0x2545_f491_4f6c_dd1d;
+        (0..n)
+            .map(|_| {
+                x = x
+                    .wrapping_mul(6_364_136_223_846_793_005)
+                    .wrapping_add(1_442_695_040_888_963_407);
+                amp * (2.0 * ((x >> 11) as f64 / (1u64 << 53) as f64) - 1.0)
+            })
+            .collect()
+    }
+
+    fn sorted(mut v: Vec<(f64, f64)>) -> Vec<(f64, f64)> {
+        v.sort_by(|a, b| b.0.total_cmp(&a.0));
+        v
+    }
+
+    #[test]
+    fn a_side_starting_on_the_arc_of_a_slanted_face_is_the_straight_side_behind_it() {
+        // Needle side at t = -37 px; its front 16 px of outline are the arc by which the face's
+        // ellipse (depth 15 px) turns into it, as in a 22.5 deg view of a 0.4 mm needle.
+        let (a, b) = (37.0, 15.0);
+        let e = noise(800, 0.02);
+        let mut pts = Vec::new();
+        for (k, ek) in e.iter().take(40).enumerate() {
+            let th = std::f64::consts::FRAC_PI_2 * (k as f64 / 40.0) * 0.6;
+            pts.push((b * libm::sin(th), -a * libm::cos(th) + ek));
+        }
+        for k in 0..400 {
+            pts.push((-(k as f64), -a + e[400 + k]));
+        }
+        let l = grow_side(&sorted(pts), 1.1).expect("a side line");
+        assert!(l.dir.1.abs() < 1e-3, "side along the axis: {:?}", l.dir);
+        assert!(l.span > 300.0, "the whole straight side: span {}", l.span);
+        assert!((l.point.1 + a).abs() < 0.01, "{:?}", l.point);
+    }
+
+    #[test]
+    fn a_flank_ending_in_a_corner_keeps_its_own_line() {
+        // Left flank of a 30 deg cone from 10 px behind the apex to the shank at t = -160 px.
+        let tan30 = libm::tan(30f64.to_radians());
+        let e = noise(700, 0.1);
+        let mut pts = Vec::new();
+        let corner_s = -160.0 / tan30;
+        for (k, ek) in e.iter().take(600).enumerate() {
+            let s = -10.0 - 0.5 * k as f64;
+            let t = if s > corner_s { s * tan30 } else { -160.0 };
+            pts.push((s, t + ek));
+        }
+        let l = grow_side(&sorted(pts), 1.0).expect("a flank line");
+        let ang = libm::atan2(l.dir.1.abs(), l.dir.0.abs()).to_degrees();
+        assert!((ang - 30.0).abs() < 0.1, "flank angle {ang}");
+        // The flank is (277 - 10) / cos 30 = 308 px long along its line.
+        let flank = (-corner_s - 10.0) / libm::cos(30f64.to_radians());
+        assert!(
+            l.span > 0.8 * flank && l.span <= flank,
+            "flank only: span {}",
+            l.span
+        );
+    }
+
+    #[test]
+    fn a_shallow_slanted_face_gives_its_centre_not_its_front() {
+        // A 1 mm wire at 0.02 mm/px tilted 1.7 deg: a half ellipse 0.75 px deep, 25 px wide.
+        let (half, depth) = (25.0, 0.75);
+        let e = noise(200, 0.01);
+        let front: Vec<(f64, f64)> = (0..90)
+            .map(|k| {
+                let t = -22.0 + 0.5 * k as f64;
+                (depth * (1.0 - (t / half) * (t / half)).sqrt() + e[k], t)
+            })
+            .collect();
+        let line = fit_line(&front).expect("front line");
+        let sl = slanted_face_centre(&front, (0.0, 0.0), (1.0, 0.0), half, line.rms, 1.1)
+            .expect("the ellipse is significant");
+        assert!(sl.centre.0.abs() < 0.02, "centre {:?}", sl.centre);
+        assert!((sl.depth - depth).abs() < 0.05, "depth {}", sl.depth);
+        // The line through the front is well ahead of the centre.
+        assert!(line.point.0 > 0.5, "line at {}", line.point.0);
+    }
+}
