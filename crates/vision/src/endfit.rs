@@ -30,10 +30,17 @@ pub(crate) const CORNER_PAD_PX: f64 = 1.0;
 /// A slanted round end face is fitted on the front points within this share of the half
 /// width from the axis (the blurred corners beyond are left out).
 const SLANT_MAX_ACROSS: f64 = 0.9;
-/// The ellipse of a slanted end face must be this many blur sigmas deep ...
-const SLANT_MIN_DEPTH_SIGMAS: f64 = 1.0;
+/// The ellipse of a slanted end face must be this many of its standard deviations deep
+/// (a shallow ellipse a line fits well: a 5 deg tilt of a 1 mm wire at 0.02 mm/px is 2 px deep,
+/// a line through its front 0.6 px ahead of the face's centre) ...
+const SLANT_MIN_DEPTH_SDS: f64 = 3.0;
 /// ... and fit this many times better than a straight front.
 const SLANT_RMS_GAIN: f64 = 2.0;
+/// Sides within this angle are parallel (a rod's, whose end face may be seen at a slant), deg.
+const SLANT_PARALLEL_DEG: f64 = 4.0;
+/// A slanted end face's half ellipse is at most this share of the half width deep (a tilt of
+/// up to 50 deg); a rod's hemispherical end is a half circle (share 1), a ball end.
+const SLANT_MAX_DEPTH_SHARE: f64 = 0.75;
 /// Largest RMS (px) of a circle that may be taken for a ball end.
 const BALL_MAX_RMS_PX: f64 = 1.0;
 /// Fewest points of a fitted side or front line.
@@ -48,9 +55,19 @@ const START_RETRIES: usize = 3;
 const MIN_START_PX: f64 = 6.0;
 /// A side line grows by this factor per step.
 const GROW_FACTOR: f64 = 1.4;
-/// A side has left its line where three successive points are off by more than this
-/// (px, or 4 x the line's RMS if larger).
+/// A point is off a side's line by more than this (px, or [`LEAVE_SIGMAS`] standard
+/// deviations of the point's predicted residual if larger); see [`LEAVE_RUN_SAMPLES`].
 const LEAVE_TOL_PX: f64 = 0.5;
+/// See [`LEAVE_TOL_PX`]: the predicted residual of a point of the next stretch is its own
+/// noise (the line's RMS) plus the line's offset uncertainty extrapolated to it (a short
+/// first stretch under blur and noise measures the angle poorly: a degree or two).
+const LEAVE_SIGMAS: f64 = 4.0;
+/// A side's start is an arc, not a straight piece ending in a corner, when its line's RMS
+/// exceeds this multiple of the RMS of the straight outline behind it (see `grow_side`).
+const CURVED_START_RMS_RATIO: f64 = 3.0;
+/// A side leaves its line where its points stay off it, on one side, for this many
+/// independent samples (at least this many points).
+const LEAVE_RUN_SAMPLES: f64 = 3.0;
 /// A flat front must span this many sigmas (plus 2 px) of kept points.
 const FLAT_MIN_SPAN_SIGMAS: f64 = 1.0;
 /// A ball is preferred when a line leaves this many times the circle's RMS on the front.
@@ -175,7 +192,16 @@ impl Buckets {
 }
 
 /// A straight side grown backwards from its front-most point (points sorted by s, descending).
+///
+/// Where the outline leaves the line after a start that is itself curved (the arc by which a
+/// slanted end face's ellipse turns into a rod's side, a rounded corner), the side is the
+/// straight outline behind that arc: the start's line scatters [`CURVED_START_RMS_RATIO`]
+/// times more than the line grown from where the outline left it.
 fn grow_side(side: &[(f64, f64)], sigma: f64) -> Option<Line> {
+    grow_side_from(side, sigma, true)
+}
+
+fn grow_side_from(side: &[(f64, f64)], sigma: f64, may_skip_start: bool) -> Option<Line> {
     let first = side.first()?.0;
     let mut len = (START_SIGMAS * sigma).max(MIN_START_PX);
     let take = |len: f64| -> Vec<(f64, f64)> {
@@ -195,24 +221,54 @@ fn grow_side(side: &[(f64, f64)], sigma: f64) -> Option<Line> {
         len *= 2.0;
     }
     let mut line = line?;
+    let corr = (CORR_POINTS_PER_SIGMA * sigma).max(1.0);
+    // Neighbouring points share the blur's noise: a departure counts when it lasts for
+    // LEAVE_RUN_SAMPLES independent samples, all to the same side.
+    let run = ((LEAVE_RUN_SAMPLES * corr).ceil() as usize).max(LEAVE_RUN_SAMPLES as usize);
     while len < total {
         let next = len * GROW_FACTOR;
-        let tol = LEAVE_TOL_PX.max(4.0 * line.rms);
-        // Points of the new stretch: where do three successive ones leave the line?
-        let stretch: Vec<(f64, f64)> = side
+        // Residual variance per point: the fit's RMS leaves out the two degrees of freedom
+        // of the line, counted in independent samples (a short stretch has few).
+        let n_eff = line.inliers as f64 / corr;
+        let dof = if n_eff > 3.0 {
+            n_eff / (n_eff - 2.0)
+        } else {
+            3.0
+        };
+        let var = line.rms.max(RMS_FLOOR_PX).powi(2) * dof;
+        let tol = |q: (f64, f64)| {
+            LEAVE_TOL_PX.max(LEAVE_SIGMAS * (var + line.offset_variance(q, var, corr)).sqrt())
+        };
+        // Points from the new stretch on: where does the outline leave the line for good?
+        let rest = &side[side.partition_point(|q| q.0 >= first - len)..];
+        let in_stretch = rest.iter().take_while(|q| q.0 >= first - next).count();
+        let off: Vec<i8> = rest
             .iter()
-            .copied()
-            .filter(|q| q.0 < first - len && q.0 >= first - next)
+            .take(in_stretch + run)
+            .map(|&q| {
+                let d = line.distance(q);
+                if d.abs() <= tol(q) {
+                    0
+                } else if d > 0.0 {
+                    1
+                } else {
+                    -1
+                }
+            })
             .collect();
-        let off: Vec<bool> = stretch
-            .iter()
-            .map(|&q| line.distance(q).abs() > tol)
-            .collect();
-        if let Some(k) =
-            (0..off.len().saturating_sub(2)).find(|&k| off[k] && off[k + 1] && off[k + 2])
-        {
+        let bend = (0..in_stretch).find(|&k| {
+            off[k] != 0 && k + run <= off.len() && off[k..k + run].iter().all(|&o| o == off[k])
+        });
+        if let Some(k) = bend {
+            if may_skip_start
+                && let Some(l) = grow_side_from(&rest[k..], sigma, false)
+                && l.span > line.span
+                && line.rms > CURVED_START_RMS_RATIO * l.rms.max(RMS_FLOOR_PX)
+            {
+                return Some(l);
+            }
             // Keep the straight part up to a blur width before the bend.
-            let cut = stretch[k].0 + CORNER_SIGMAS * sigma + CORNER_PAD_PX;
+            let cut = rest[k].0 + CORNER_SIGMAS * sigma + CORNER_PAD_PX;
             let pts: Vec<(f64, f64)> = side.iter().copied().filter(|q| q.0 >= cut).collect();
             if let Some(l) = fit_line(&pts).filter(|l| l.inliers >= MIN_FIT_POINTS) {
                 line = l;
@@ -231,8 +287,9 @@ fn grow_side(side: &[(f64, f64)], sigma: f64) -> Option<Line> {
 /// frame coordinates: the front points `front` fitted by `s = s0 + b sqrt(1 - (t / half)^2)`
 /// in the frame of the axis through `mid` along `dir` (linear least squares in s0, b), with
 /// the fit's RMS (px) and the variance factor of s0 (times RMS^2 and correlation). `None`
-/// unless the ellipse is clearly there: b beyond [`SLANT_MIN_DEPTH_SIGMAS`] blur sigmas and a
-/// fit at least [`SLANT_RMS_GAIN`] times tighter than the straight front's (`line_rms`).
+/// unless the ellipse is clearly there: b beyond [`SLANT_MIN_DEPTH_SDS`] of its standard
+/// deviations and a fit at least [`SLANT_RMS_GAIN`] times tighter than the straight front's
+/// (`line_rms`).
 fn slanted_face_centre(
     front: &[(f64, f64)],
     mid: (f64, f64),
@@ -240,7 +297,7 @@ fn slanted_face_centre(
     half: f64,
     line_rms: f64,
     sigma: f64,
-) -> Option<((f64, f64), f64, f64)> {
+) -> Option<Slant> {
     if half.is_nan() || half <= 2.0 * sigma {
         return None;
     }
@@ -278,8 +335,62 @@ fn slanted_face_centre(
         .sum::<f64>()
         / (n1 - 2.0).max(1.0))
     .sqrt();
-    (b > SLANT_MIN_DEPTH_SIGMAS * sigma && rms * SLANT_RMS_GAIN < line_rms)
-        .then(|| ((mid.0 + s0 * dir.0, mid.1 + s0 * dir.1), rms, sww / det))
+    // The depth's standard deviation, with neighbouring points correlated by the blur.
+    let corr = (CORR_POINTS_PER_SIGMA * sigma).max(1.0);
+    let sd_b = rms.max(RMS_FLOOR_PX) * (corr * n1 / det).sqrt();
+    (b > SLANT_MIN_DEPTH_SDS * sd_b && rms * SLANT_RMS_GAIN < line_rms).then(|| Slant {
+        centre: (mid.0 + s0 * dir.0, mid.1 + s0 * dir.1),
+        rms,
+        v0: sww / det,
+        depth: b,
+        half,
+    })
+}
+
+/// A round end face seen at a slant (see [`slanted_face_centre`]).
+#[derive(Clone, Copy)]
+struct Slant {
+    /// The face's centre, frame coordinates.
+    centre: (f64, f64),
+    /// RMS of the ellipse fit, px.
+    rms: f64,
+    /// Variance factor of the centre along the axis (times RMS^2 and correlation).
+    v0: f64,
+    /// Depth of the half ellipse (its semi-axis along the tool axis), px.
+    depth: f64,
+    /// Half width of the end (the ellipse's other semi-axis), px.
+    half: f64,
+}
+
+/// The slanted round end face between parallel side lines `a`, `b` (bisector `d`) whose front
+/// points `front` the line `f` fits: the ellipse's major axis joins the sides where `f` crosses
+/// them.
+fn slant_between(
+    a: &Line,
+    b: &Line,
+    d: (f64, f64),
+    f: &Line,
+    front: &[(f64, f64)],
+    sigma: f64,
+) -> Option<Slant> {
+    let o = |d: (f64, f64)| if d.0 < 0.0 { (-d.0, -d.1) } else { d };
+    let (da, db) = (o(a.dir), o(b.dir));
+    if da.0 * db.0 + da.1 * db.1 < libm::cos(SLANT_PARALLEL_DEG.to_radians()) {
+        return None;
+    }
+    let s_f = f.point.0;
+    let (ta, tb) = (t_at(a, s_f), t_at(b, s_f));
+    let mid = (s_f, 0.5 * (ta + tb));
+    slanted_face_centre(front, mid, d, 0.5 * (ta - tb).abs(), f.rms, sigma)
+}
+
+/// Where the line `l` crosses `s = s_`, its t (frame coordinates).
+fn t_at(l: &Line, s_: f64) -> f64 {
+    if l.dir.0.abs() < 1e-9 {
+        l.point.1
+    } else {
+        l.point.1 + (s_ - l.point.0) * l.dir.1 / l.dir.0
+    }
 }
 
 /// Covariance (2 x 2) of the crossing of two lines with normals `n1`, `n2` whose offsets at
@@ -429,10 +540,18 @@ pub(crate) fn refine(pts: &[EdgePoint], frame: &Frame, sigma: f64) -> Result<Ref
         }
         _ => None,
     };
+    // A round end face at a slant between parallel sides: a half ellipse, shallower than the
+    // half circle of a rod's hemispherical end (a circle may fit it better than a line does).
+    let slant = match (&axis, &front_line, flat_front) {
+        (Some((a, b, d)), Some(f), true) => slant_between(a, b, *d, f, &front_k, sigma),
+        _ => None,
+    };
+    let slanted_face = slant.is_some_and(|sl| sl.depth < SLANT_MAX_DEPTH_SHARE * sl.half);
     let ball = circle.filter(|c| {
         let line_rms = front_line.map_or(f64::INFINITY, |l| l.rms);
         let cone_like = !flat_front && axis.is_some();
-        c.radius > 2.0 * sigma
+        !slanted_face
+            && c.radius > 2.0 * sigma
             && c.rms * BALL_RMS_RATIO < line_rms
             && (line_rms > BALL_MIN_LINE_RMS_PX || c.rms <= BALL_MAX_CIRCLE_RMS_PX)
             && !cone_like
@@ -533,13 +652,6 @@ pub(crate) fn refine(pts: &[EdgePoint], frame: &Frame, sigma: f64) -> Result<Ref
         let (p, axis_n, v_axis, rms_s) = match axis {
             Some((a, b, d)) => {
                 // Axis: midway between the side lines at the front, along the bisector.
-                let t_at = |l: &Line, s_: f64| {
-                    if l.dir.0.abs() < 1e-9 {
-                        l.point.1
-                    } else {
-                        l.point.1 + (s_ - l.point.0) * l.dir.1 / l.dir.0
-                    }
-                };
                 let s_f = f.point.0;
                 let mid = (s_f, 0.5 * (t_at(a, s_f) + t_at(b, s_f)));
                 let axis_line = Line {
@@ -558,16 +670,9 @@ pub(crate) fn refine(pts: &[EdgePoint], frame: &Frame, sigma: f64) -> Result<Ref
                 // A round end face seen at a slant: the front is the outer half of an
                 // ellipse whose major axis joins where the sides end; the face's centre is
                 // the ellipse's centre, not the line through the front.
-                let half = 0.5 * (t_at(a, s_f) - t_at(b, s_f)).abs();
-                let o = |d: (f64, f64)| if d.0 < 0.0 { (-d.0, -d.1) } else { d };
-                let (da, db) = (o(a.dir), o(b.dir));
-                let parallel = da.0 * db.0 + da.1 * db.1 >= libm::cos(4f64.to_radians());
-                if parallel
-                    && let Some((c, rms_e, v0)) =
-                        slanted_face_centre(&front_k, mid, d, half, f.rms, sigma)
-                {
-                    p = c;
-                    slanted = Some((rms_e, rms_e.max(RMS_FLOOR_PX).powi(2) * corr * v0));
+                if let Some(sl) = slant {
+                    p = sl.centre;
+                    slanted = Some((sl.rms, sl.rms.max(RMS_FLOOR_PX).powi(2) * corr * sl.v0));
                 }
                 let va = a.offset_variance(p, var_of(a), corr);
                 let vb = b.offset_variance(p, var_of(b), corr);
@@ -694,4 +799,91 @@ pub(crate) fn refine(pts: &[EdgePoint], frame: &Frame, sigma: f64) -> Result<Ref
         confidence,
         sides: axis.is_some(),
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Deterministic pseudo-noise in [-amp, amp] (a fixed LCG: tests stay reproducible).
+    fn noise(n: usize, amp: f64) -> Vec<f64> {
+        let mut x: u64 = 0x2545_f491_4f6c_dd1d;
+        (0..n)
+            .map(|_| {
+                x = x
+                    .wrapping_mul(6_364_136_223_846_793_005)
+                    .wrapping_add(1_442_695_040_888_963_407);
+                amp * (2.0 * ((x >> 11) as f64 / (1u64 << 53) as f64) - 1.0)
+            })
+            .collect()
+    }
+
+    fn sorted(mut v: Vec<(f64, f64)>) -> Vec<(f64, f64)> {
+        v.sort_by(|a, b| b.0.total_cmp(&a.0));
+        v
+    }
+
+    #[test]
+    fn a_side_starting_on_the_arc_of_a_slanted_face_is_the_straight_side_behind_it() {
+        // Needle side at t = -37 px; its front 16 px of outline are the arc by which the face's
+        // ellipse (depth 15 px) turns into it, as in a 22.5 deg view of a 0.4 mm needle.
+        let (a, b) = (37.0, 15.0);
+        let e = noise(800, 0.02);
+        let mut pts = Vec::new();
+        for (k, ek) in e.iter().take(40).enumerate() {
+            let th = std::f64::consts::FRAC_PI_2 * (k as f64 / 40.0) * 0.6;
+            pts.push((b * libm::sin(th), -a * libm::cos(th) + ek));
+        }
+        for k in 0..400 {
+            pts.push((-(k as f64), -a + e[400 + k]));
+        }
+        let l = grow_side(&sorted(pts), 1.1).expect("a side line");
+        assert!(l.dir.1.abs() < 1e-3, "side along the axis: {:?}", l.dir);
+        assert!(l.span > 300.0, "the whole straight side: span {}", l.span);
+        assert!((l.point.1 + a).abs() < 0.01, "{:?}", l.point);
+    }
+
+    #[test]
+    fn a_flank_ending_in_a_corner_keeps_its_own_line() {
+        // Left flank of a 30 deg cone from 10 px behind the apex to the shank at t = -160 px.
+        let tan30 = libm::tan(30f64.to_radians());
+        let e = noise(700, 0.1);
+        let mut pts = Vec::new();
+        let corner_s = -160.0 / tan30;
+        for (k, ek) in e.iter().take(600).enumerate() {
+            let s = -10.0 - 0.5 * k as f64;
+            let t = if s > corner_s { s * tan30 } else { -160.0 };
+            pts.push((s, t + ek));
+        }
+        let l = grow_side(&sorted(pts), 1.0).expect("a flank line");
+        let ang = libm::atan2(l.dir.1.abs(), l.dir.0.abs()).to_degrees();
+        assert!((ang - 30.0).abs() < 0.1, "flank angle {ang}");
+        // The flank is (277 - 10) / cos 30 = 308 px long along its line.
+        let flank = (-corner_s - 10.0) / libm::cos(30f64.to_radians());
+        assert!(
+            l.span > 0.8 * flank && l.span <= flank,
+            "flank only: span {}",
+            l.span
+        );
+    }
+
+    #[test]
+    fn a_shallow_slanted_face_gives_its_centre_not_its_front() {
+        // A 1 mm wire at 0.02 mm/px tilted 1.7 deg: a half ellipse 0.75 px deep, 25 px wide.
+        let (half, depth) = (25.0, 0.75);
+        let e = noise(200, 0.01);
+        let front: Vec<(f64, f64)> = (0..90)
+            .map(|k| {
+                let t = -22.0 + 0.5 * k as f64;
+                (depth * (1.0 - (t / half) * (t / half)).sqrt() + e[k], t)
+            })
+            .collect();
+        let line = fit_line(&front).expect("front line");
+        let sl = slanted_face_centre(&front, (0.0, 0.0), (1.0, 0.0), half, line.rms, 1.1)
+            .expect("the ellipse is significant");
+        assert!(sl.centre.0.abs() < 0.02, "centre {:?}", sl.centre);
+        assert!((sl.depth - depth).abs() < 0.05, "depth {}", sl.depth);
+        // The line through the front is well ahead of the centre.
+        assert!(line.point.0 > 0.5, "line at {}", line.point.0);
+    }
 }
