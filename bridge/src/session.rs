@@ -192,7 +192,15 @@ pub(crate) async fn run(
     };
     let robot = services.robot.clone();
     match role {
-        Role::Operator => robot.update(|s| s.operator_connected = true),
+        Role::Operator => {
+            let since = std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)
+                .map_or(0, |d| u64::try_from(d.as_millis()).unwrap_or(u64::MAX));
+            robot.update(|s| {
+                s.operator_connected = true;
+                s.operator_since_unix_ms = Some(since);
+            })
+        }
         Role::Observer => {
             let n = shared.observers.fetch_add(1, Ordering::SeqCst) + 1;
             robot.update(|s| s.observers = n);

@@ -267,6 +267,7 @@ fn initial_state() -> RobotState {
         paused: false,
         moving: false,
         operator_connected: false,
+        operator_since_unix_ms: None,
         observers: 0,
         axes_deg: None,
         pose: None,
@@ -419,6 +420,7 @@ impl Robot {
         self.update(|s| {
             s.paused = true;
             s.operator_connected = false;
+            s.operator_since_unix_ms = None;
             s.message =
                 "the operator's connection was lost: paused, no further moves until start".into();
         });

@@ -191,6 +191,10 @@ pub struct RobotState {
     pub moving: bool,
     /// Whether an operator is connected.
     pub operator_connected: bool,
+    /// When the connected operator's page connected, Unix time in ms (for "another
+    /// operator is in control since 10:42"); absent from older bridges.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub operator_since_unix_ms: Option<u64>,
     /// Number of observers connected.
     pub observers: usize,
     /// `$AXIS_ACT`, degrees, when known.
