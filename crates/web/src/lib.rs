@@ -10,6 +10,8 @@
 //! - `plan`: the browser's check of a move and its preview; `twin`: the in-page twin;
 //!   `cells`: the shipped `cells/*.json`, embedded, for the demo's cell picker;
 //! - `runner`: the calibration's decisions, pure (effects out, native tests);
+//! - `ui`: the operator screen's state machine (run, readiness, who is in control), pure,
+//!   from which every button follows; `ui_dom` writes it into the page;
 //! - `observer`, `study`: draw progress, results and studies, given the page;
 //! - `app`: owns the connection, the runner, the session record and the study, and
 //!   carries out the runner's effects; the page's listeners and animation loop own it.
@@ -26,6 +28,8 @@ pub mod runner;
 pub mod scene;
 pub mod study;
 pub mod twin;
+pub mod ui;
+pub mod ui_dom;
 pub mod view3d;
 
 use connection::ConnectionState;

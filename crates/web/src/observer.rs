@@ -2,49 +2,103 @@
 //! The operator's page shows the events it publishes, observers the same events
 //! relayed by the bridge; these functions take only the page and what they draw.
 
-use tcpcal_procedure::{CalibrationResult, Progress};
+use tcpcal_procedure::{CalibrationResult, Progress, StepName};
 use web_sys::Document;
 
 use crate::dom::{self, set_text};
 use crate::plan::PlannedMove;
 
-/// Shows the procedure's progress: bar, step, moves done and left.
+/// The stages of a calibration in the operator's words, in order, with the step each is.
+pub const STAGES: [(StepName, &str); 7] = [
+    (StepName::Start, "read pose"),
+    (StepName::CameraBase, "camera orientation"),
+    (StepName::Centring, "centre the tip"),
+    (StepName::FirstStage, "rough TCP"),
+    (StepName::SecondStage, "precise TCP"),
+    (StepName::Verification, "check"),
+    (StepName::ToolAxis, "tool axis"),
+];
+
+/// Each stage's state for the current step: done, now, or to come (`Finished`: all done).
+pub fn checklist(step: StepName) -> Vec<(&'static str, &'static str)> {
+    let now = STAGES.iter().position(|(s, _)| *s == step);
+    STAGES
+        .iter()
+        .enumerate()
+        .map(|(i, (_, name))| {
+            let state = match now {
+                None => "done",
+                Some(n) if i < n => "done",
+                Some(n) if i == n => "now",
+                Some(_) => "todo",
+            };
+            (*name, state)
+        })
+        .collect()
+}
+
+/// Shows the procedure's progress: the bar, the stage checklist and what it does now.
+/// The move number and the time left are in the run status ([`crate::ui`]).
 pub fn show_progress(doc: &Document, p: &Progress) {
     let total = (p.moves_done + p.moves_left_estimate).max(1);
     let pct = 100.0 * p.moves_done as f64 / total as f64;
     if let Some(bar) = dom::by_id::<web_sys::HtmlElement>(doc, "progress-bar") {
         let _ = bar.style().set_property("width", &format!("{pct:.0}%"));
     }
-    let est = p
-        .tcp_estimate_mm
-        .map(|t| format!(" · TCP estimate {:.3}, {:.3}, {:.3} mm", t[0], t[1], t[2]))
-        .unwrap_or_default();
-    set_text(
-        doc,
-        "progress-text",
-        &format!(
-            "step: {}{} · moves done {} · about {} left · images {}{} · {}",
-            p.step,
-            if p.paused { " (paused)" } else { "" },
-            p.moves_done,
-            p.moves_left_estimate,
-            p.images,
-            est,
-            p.message
-        ),
-    );
+    show_checklist(doc, p.step);
+    set_text(doc, "progress-text", &p.message);
+}
+
+fn show_checklist(doc: &Document, step: StepName) {
+    let Some(list) = doc.get_element_by_id("checklist") else {
+        return;
+    };
+    list.set_inner_html("");
+    for (name, state) in checklist(step) {
+        if let Ok(li) = doc.create_element("li") {
+            li.set_text_content(Some(name));
+            li.set_class_name(state);
+            if state == "now" {
+                let _ = li.set_attribute("aria-current", "step");
+            }
+            let _ = list.append_child(&li);
+        }
+    }
+}
+
+/// Empties the result panel for a new run.
+pub fn clear_result(d: &Document) {
+    for id in ["r-x", "r-y", "r-z", "r-a", "r-b", "r-c"] {
+        set_text(d, id, "–");
+    }
+    set_text(d, "r-bound", "95% bound: –");
+    set_text(d, "r-verify", "check: –");
+    set_text(d, "tool-data", "no result yet");
+    set_text(d, "copy-note", "");
+    dom::set_hidden(d, "r-truth", true);
+    show_checklist(d, StepName::Start);
+}
+
+/// Brings the result panel into view (it may be below the screen on small displays).
+pub fn reveal_result(d: &Document) {
+    if let Some(el) = d.get_element_by_id("result") {
+        let opts = web_sys::ScrollIntoViewOptions::new();
+        opts.set_block(web_sys::ScrollLogicalPosition::Nearest);
+        opts.set_behavior(web_sys::ScrollBehavior::Smooth);
+        el.scroll_into_view_with_scroll_into_view_options(&opts);
+    }
 }
 
 /// Fills the result panel and enables copy and download.
 pub fn show_result(d: &Document, r: &CalibrationResult) {
     let t = &r.tool;
     let s = &r.sigma_mm;
-    set_text(d, "r-x", &format!("{:.3} ± {:.3}", t.x, 1.96 * s[0]));
-    set_text(d, "r-y", &format!("{:.3} ± {:.3}", t.y, 1.96 * s[1]));
-    set_text(d, "r-z", &format!("{:.3} ± {:.3}", t.z, 1.96 * s[2]));
-    set_text(d, "r-a", &format!("{:.3}", t.a));
-    set_text(d, "r-b", &format!("{:.3}", t.b));
-    set_text(d, "r-c", &format!("{:.3}", t.c));
+    set_text(d, "r-x", &format!("{:.3} ± {:.3} mm", t.x, 1.96 * s[0]));
+    set_text(d, "r-y", &format!("{:.3} ± {:.3} mm", t.y, 1.96 * s[1]));
+    set_text(d, "r-z", &format!("{:.3} ± {:.3} mm", t.z, 1.96 * s[2]));
+    set_text(d, "r-a", &format!("{:.3} deg", t.a));
+    set_text(d, "r-b", &format!("{:.3} deg", t.b));
+    set_text(d, "r-c", &format!("{:.3} deg", t.c));
     set_text(
         d,
         "r-bound",
@@ -57,13 +111,12 @@ pub fn show_result(d: &Document, r: &CalibrationResult) {
         d,
         "r-verify",
         &format!(
-            "verification residual: {:.4} mm (tip motion while rotating about the computed TCP) · {} moves, {} images",
+            "check: the tip moved {:.4} mm while turning about the found TCP · {} moves, {} images",
             r.verification_residual_mm, r.moves, r.images
         ),
     );
     set_text(d, "tool-data", &r.tool_data_krl);
-    dom::set_disabled(d, "btn-copy", false);
-    dom::set_disabled(d, "btn-download", false);
+    show_checklist(d, StepName::Finished);
     if let Some(bar) = dom::by_id::<web_sys::HtmlElement>(d, "progress-bar") {
         let _ = bar.style().set_property("width", "100%");
     }
@@ -85,5 +138,25 @@ pub fn show_check(doc: &Document, plan: &PlannedMove) {
                 el.set_text_content(Some(&format!("move refused, not sent: {why}")));
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_checklist_marks_done_now_and_to_come() {
+        let c = checklist(StepName::FirstStage);
+        assert_eq!(c.len(), 7);
+        assert_eq!(c[0], ("read pose", "done"));
+        assert_eq!(c[2], ("centre the tip", "done"));
+        assert_eq!(c[3], ("rough TCP", "now"));
+        assert_eq!(c[6], ("tool axis", "todo"));
+        assert!(
+            checklist(StepName::Finished)
+                .iter()
+                .all(|(_, s)| *s == "done")
+        );
     }
 }

@@ -15,6 +15,7 @@ use tcpcal_protocol::{Motion, MoveOutcome, MoveRequest as WireMove, MoveTarget a
 use tcpcal_robot::{Axes, MotionConfig, MotionKind, MotionTarget};
 
 use crate::plan::{PREVIEW_MS, check_move};
+use crate::ui::Wait;
 
 /// Least time between two state requests while the robot's pose is unknown, ms.
 pub const STATE_RETRY_MS: f64 = 500.0;
@@ -137,6 +138,10 @@ pub struct Runner {
     last_move_id: Option<u64>,
     /// When the bridge was last asked for its state while a pose was unknown, ms.
     state_asked_ms: f64,
+    /// What the runner waited for at the last tick, and since when (page clock, ms).
+    wait: Option<(Wait, f64)>,
+    /// The request the wait is for.
+    wait_id: u64,
 }
 
 /// The procedure's observation for a move result: done with a pose, lost (the outcome
@@ -199,6 +204,8 @@ impl Runner {
             min_stamp_us: None,
             last_move_id: None,
             state_asked_ms: f64::NEG_INFINITY,
+            wait: None,
+            wait_id: 0,
         }
     }
 
@@ -222,25 +229,41 @@ impl Runner {
         self.confirmed = true;
     }
 
-    /// Stop: the procedure is aborted; nothing is waited for any more.
+    /// Stop: the procedure is aborted; nothing is waited for any more. The run ends as
+    /// stopped by the operator, not as a failure: no `Failed` event follows.
     pub fn stop(&mut self) {
         self.procedure.abort();
         self.pending = Pending::Idle;
+        self.finished = true;
+        self.wait = None;
     }
 
-    /// The bridge went away: a move in flight has an unknown outcome; the procedure
-    /// pauses and re-reads the pose when resumed.
-    pub fn bridge_lost(&mut self) -> Vec<Effect> {
-        let mut out = Vec::new();
-        if let Pending::Move { request_id } | Pending::Preview { request_id, .. } = self.pending {
-            let r = self
-                .procedure
-                .handle(Observation::ReplyLost { id: request_id });
-            ignored(&mut out, r);
-            self.pending = Pending::Idle;
-            self.procedure.pause();
-        }
-        out
+    /// What the runner waits for and since when (page clock, ms), as of the last tick:
+    /// the screen ends waits for the pose or an image that last too long.
+    pub fn wait(&self) -> Option<(Wait, f64)> {
+        self.wait
+    }
+
+    fn note_wait(&mut self, now_ms: f64) {
+        let what = match &self.pending {
+            Pending::Idle => None,
+            Pending::Preview { .. } if self.step_mode => Some((Wait::Confirm, 0)),
+            Pending::Preview { request_id, .. } | Pending::Move { request_id } => {
+                Some((Wait::Move, *request_id))
+            }
+            Pending::Frame { request_id, .. } => Some((Wait::Frame, *request_id)),
+            Pending::Pose { request_id } => Some((Wait::Pose, *request_id)),
+        };
+        self.wait = match (what, self.wait) {
+            (None, _) => None,
+            (Some((w, id)), Some((old, since))) if old == w && self.wait_id == id => {
+                Some((old, since))
+            }
+            (Some((w, id)), _) => {
+                self.wait_id = id;
+                Some((w, now_ms))
+            }
+        };
     }
 
     /// True while a frame newer than one analysed at `analysed_ms` is awaited (the
@@ -320,6 +343,11 @@ impl Runner {
             Pending::Pose { request_id } => self.read_pose(request_id, input, &mut out),
             Pending::Idle => self.poll(input, &mut out),
         }
+        if self.finished {
+            self.wait = None;
+        } else {
+            self.note_wait(now_ms);
+        }
         out
     }
 
@@ -334,6 +362,12 @@ impl Runner {
         match self.procedure.poll() {
             Action::Request(Request::Move { id, motion }) => {
                 let (id, motion) = (*id, *motion);
+                // The move's number counts from now, on every page: publish it first.
+                let progress = self.procedure.progress();
+                if self.last_progress.as_ref() != Some(&progress) {
+                    self.last_progress = Some(progress.clone());
+                    out.push(Effect::Event(SessionEvent::Progress(progress)));
+                }
                 self.preview(id, &motion, now_ms, out);
             }
             Action::Request(Request::ReadPose { id }) => {

@@ -29,6 +29,7 @@ use crate::plan::PlannedMove;
 use crate::runner::Runner;
 use crate::scene::{self, Scene, SceneConfig};
 use crate::study::Study;
+use crate::ui::{Controls, RobotFacts, Ui};
 use crate::view3d::{Orbit, Renderer};
 use workflow::{Backend, SessionRecord};
 
@@ -103,6 +104,12 @@ pub struct App {
     study_generation: u64,
     /// The shipped cell the demo twin runs (below `cells/`); `None` outside demo mode.
     demo_cell: Option<&'static str>,
+    /// The operator screen's state: run, readiness, who is in control.
+    pub ui: Ui,
+    /// What the page last showed of [`Ui::controls`] (the DOM is written only on change).
+    shown_controls: Option<Controls>,
+    /// The last result shown, for the tool number and the download's name.
+    result: Option<tcpcal_procedure::CalibrationResult>,
 }
 
 /// Shared handle to the app.
@@ -157,43 +164,46 @@ impl App {
 
     fn set_state(&mut self, state: ConnectionState) {
         crate::show_state(&self.doc, &state);
-        if let ConnectionState::Connected { role, .. } = &state {
-            self.role = Some(*role);
-            let observer = *role == Role::Observer;
-            dom::set_hidden(&self.doc, "banner", !observer);
-            set_text(
-                &self.doc,
-                "banner",
-                "Remote support view: read-only. You see the operator's camera, preview, progress and results; commands are disabled.",
-            );
-            if let Some(body) = self.doc.body() {
-                body.set_class_name(if observer { "observer" } else { "operator" });
-            }
-            for id in [
-                "btn-stop",
-                "btn-start",
-                "btn-pause",
-                "btn-resume",
-                "btn-study",
-                "btn-confirm",
-            ] {
-                if observer {
-                    dom::set_disabled(&self.doc, id, true);
-                }
-            }
-            if !observer {
-                dom::set_disabled(&self.doc, "btn-stop", false);
-            }
-        }
+        let now = dom::now_ms();
         match &state {
-            ConnectionState::Lost(why) => self.show_error(Some(&format!(
-                "Bridge lost: {why}. Reconnecting by itself; check that tcpcal-bridge is running."
-            ))),
-            ConnectionState::Refused(why) => self.show_error(Some(why)),
-            ConnectionState::Connected { .. } => self.show_error(None),
-            ConnectionState::Connecting => {}
+            ConnectionState::Connected { role, .. } => {
+                self.role = Some(*role);
+                self.ui.connected(*role, now);
+                if let Some(body) = self.doc.body() {
+                    body.set_class_name(if *role == Role::Observer {
+                        "observer"
+                    } else {
+                        "operator"
+                    });
+                }
+                self.show_error(None);
+            }
+            ConnectionState::Lost(why) => {
+                self.ui.bridge_lost(why);
+                self.show_error(Some(&format!(
+                    "Bridge lost: {why}. Reconnecting by itself; check that tcpcal-bridge is running."
+                )));
+            }
+            ConnectionState::Refused(why) => {
+                self.ui.refused(why);
+                self.show_error(Some(why));
+            }
+            ConnectionState::Connecting => self.ui.connecting(),
         }
         self.state = state;
+        self.show_controls();
+    }
+
+    /// Writes what follows from the screen's state into the page: every button's
+    /// visibility, enabled state and label, the status, the lights and the banner. Only
+    /// what changed since the last call is written.
+    pub fn show_controls(&mut self) {
+        let c = self.ui.controls(dom::now_ms());
+        if self.shown_controls.as_ref() == Some(&c) {
+            return;
+        }
+        crate::ui_dom::show(&self.doc, &c, self.shown_controls.as_ref());
+        self.shown_controls = Some(c);
     }
 
     fn on_robot_state(&mut self, state: RobotState) {
@@ -213,12 +223,21 @@ impl App {
                 if observers == 1 { "" } else { "s" }
             ),
         );
-        if state.link != tcpcal_protocol::LinkState::Connected {
-            self.show_error(Some("Controller lost: the bridge is reconnecting to the robot controller. No move is sent meanwhile."));
-        } else if matches!(self.state, ConnectionState::Connected { .. }) {
-            self.show_error(None);
-        }
+        let link_ok = state.link == tcpcal_protocol::LinkState::Connected;
+        let since = state
+            .operator_since_unix_ms
+            .map(|ms| crate::ui_dom::clock_hh_mm(ms as f64));
+        self.ui.robot(
+            RobotFacts {
+                link_ok,
+                pose_known: link_ok && state.pose.is_some() && state.axes_deg.is_some(),
+                stopped: state.stopped,
+                operator_connected: state.operator_connected,
+            },
+            since,
+        );
         self.robot = Some(state);
+        self.show_controls();
     }
 
     /// Puts the robot's axes into the manual-move form, as the starting point for a jog.
@@ -241,6 +260,7 @@ impl App {
                     pixels.to_vec(),
                 ) {
                     self.pending_frame = Some(img);
+                    self.ui.frame(dom::now_ms());
                     self.pending_frame_id = header.frame_id;
                     self.received_frame_id = self.received_frame_id.max(header.frame_id);
                     let now = dom::now_ms();
@@ -285,6 +305,7 @@ impl App {
             self.frame_times.pop_front();
         }
         self.received_frame_id += 1;
+        self.ui.frame(dom::now_ms());
         self.pending_frame_id = self.received_frame_id;
         self.pending_frame_capture_ms = dom::now_ms();
         self.pending_frame_stamp_us = None;
@@ -491,6 +512,9 @@ fn on_text(app: &Shared, text: &str) {
             if !matches!(a.state, ConnectionState::Connected { .. }) {
                 let next = connection::on_text(&a.state, text);
                 a.set_state(next);
+            } else if code == tcpcal_protocol::ErrorCode::Forbidden && !a.is_operator() {
+                a.ui.operator_refused(&message);
+                a.show_controls();
             }
         }
         other => app.borrow_mut().on_server_message(other),
@@ -662,11 +686,16 @@ pub fn start() -> Result<Shared, JsValue> {
         study: None,
         study_generation: 0,
         demo_cell: None,
+        ui: Ui::new(),
+        shown_controls: None,
+        result: None,
     }));
     install_view_controls(&app);
     workflow::install(&app);
     picker::install(&app);
     crate::study::show_empty(&doc);
+    crate::observer::clear_result(&doc);
+    app.borrow_mut().show_controls();
     let demo = connection::demo_requested(&location.search().unwrap_or_default(), &hash);
     if demo {
         let cell = cell_from_query(&location.search().unwrap_or_default(), &hash);

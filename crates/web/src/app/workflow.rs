@@ -18,6 +18,7 @@ use crate::plan::{PlannedMove, check_move};
 use crate::runner::{Effect, FrameStamp, MoveReport, Runner, RunnerSettings, TickInput};
 use crate::study::Study;
 use crate::twin::Twin;
+use crate::ui::StartDecision;
 
 /// Ids of manual moves start here, far from the procedure's.
 const MANUAL_ID_BASE: u64 = 1_000_000_000;
@@ -123,8 +124,10 @@ pub fn install(app: &Shared) {
         });
     }
     update_prediction(&doc, mm_per_px);
-    let handlers: [ButtonHandler; 7] = [
-        ("btn-start", App::start_calibration),
+    let handlers: [ButtonHandler; 9] = [
+        ("btn-start", App::start_pressed),
+        ("btn-restart-yes", |a| a.restart_answer(true)),
+        ("btn-restart-no", |a| a.restart_answer(false)),
         ("btn-stop", App::stop),
         ("btn-pause", App::pause),
         ("btn-resume", App::resume),
@@ -134,8 +137,27 @@ pub fn install(app: &Shared) {
     ];
     for (id, handler) in handlers {
         let a = app.clone();
-        dom::on::<web_sys::Event>(&doc, id, "click", move |_| handler(&mut a.borrow_mut()));
+        dom::on::<web_sys::Event>(&doc, id, "click", move |_| {
+            let mut a = a.borrow_mut();
+            handler(&mut a);
+            a.show_controls();
+        });
     }
+    for id in ["base-planar", "base-entered"] {
+        dom::on::<web_sys::Event>(&doc, id, "change", {
+            let doc = doc.clone();
+            move |_| {
+                let entered = dom::checked(&doc, "base-entered");
+                for id in ["base-a", "base-b", "base-c"] {
+                    dom::set_disabled(&doc, id, !entered);
+                }
+            }
+        });
+    }
+    let a = app.clone();
+    dom::on::<web_sys::Event>(&doc, "tool-number", "input", move |_| {
+        a.borrow().show_tool_data();
+    });
     let a = app.clone();
     dom::on::<web_sys::Event>(&doc, "btn-manual", "click", move |_| {
         a.borrow_mut().manual_move()
@@ -230,8 +252,38 @@ impl App {
         }
     }
 
+    /// Start pressed: begins a run when ready, asks first when one is going on, and
+    /// otherwise says why not.
+    fn start_pressed(&mut self) {
+        match self.ui.start_pressed(dom::now_ms()) {
+            StartDecision::Begin => self.start_calibration(),
+            StartDecision::Ask => {}
+            StartDecision::Refused(why) => self.log(Level::Warn, &format!("not started: {why}")),
+        }
+    }
+
+    /// The answer to "stop the run and start over?".
+    fn restart_answer(&mut self, start_over: bool) {
+        match self.ui.restart_answer(start_over, dom::now_ms()) {
+            StartDecision::Begin => {
+                let at = self.ui.move_no();
+                self.halt();
+                self.log(
+                    Level::Warn,
+                    &format!("run stopped by the operator at move {at} to start over"),
+                );
+                self.start_calibration();
+            }
+            StartDecision::Ask => {}
+            StartDecision::Refused(why) if start_over => {
+                self.log(Level::Warn, &format!("not started: {why}"))
+            }
+            StartDecision::Refused(_) => {}
+        }
+    }
+
     fn start_calibration(&mut self) {
-        if !self.is_operator() {
+        if !self.ui.in_control() {
             self.log(Level::Error, "only the operator can start a calibration");
             return;
         }
@@ -249,8 +301,8 @@ impl App {
         self.publish(SessionEvent::Start { step_mode });
     }
 
-    /// Stop: halts at once. The bridge holds the robot; the procedure is aborted.
-    pub fn stop(&mut self) {
+    /// Halts the robot and ends the run here (STOP, or the restart's first half).
+    fn halt(&mut self) {
         if !self.is_demo() {
             self.send(&ClientMessage::Stop);
         }
@@ -258,27 +310,59 @@ impl App {
             r.stop();
         }
         self.planned = None;
-        self.log(Level::Warn, "STOP: motion halted, calibration aborted");
+        self.ui.stop();
+    }
+
+    /// Stop: halts at once. The bridge holds the robot; the run ends as stopped by the
+    /// operator (not as a failure).
+    pub fn stop(&mut self) {
+        let running = matches!(
+            self.ui.run(),
+            crate::ui::Run::Running | crate::ui::Run::Paused
+        );
+        let at = self.ui.move_no();
+        self.halt();
+        if running {
+            self.log(
+                Level::Warn,
+                &format!("stopped by the operator at move {at}: the robot holds"),
+            );
+        } else {
+            self.log(Level::Warn, "STOP: the robot holds");
+        }
     }
 
     fn pause(&mut self) {
+        if !self.ui.pause() {
+            return;
+        }
         if let Some(r) = self.runner.as_mut() {
             r.pause();
         }
         self.log(
             Level::Info,
-            "paused: the current move finishes, no new move is sent",
+            &format!(
+                "paused at move {}: the current move finishes, no new move is sent",
+                self.ui.move_no()
+            ),
         );
     }
 
     fn resume(&mut self) {
+        // Only a paused run resumes; after STOP or a lost bridge the run is over.
+        if !self.ui.resume() {
+            return;
+        }
         if !self.is_demo() {
             self.send(&ClientMessage::Start);
         }
         if let Some(r) = self.runner.as_mut() {
             r.resume();
         }
-        self.log(Level::Info, "resumed");
+        self.log(
+            Level::Info,
+            &format!("resumed at move {}", self.ui.move_no()),
+        );
     }
 
     fn confirm(&mut self) {
@@ -293,18 +377,56 @@ impl App {
             .get_element_by_id("tool-data")
             .and_then(|e| e.text_content())
             .unwrap_or_default();
-        if let Some(w) = web_sys::window() {
-            let _ = w.navigator().clipboard().write_text(&text);
-        }
-        self.log(Level::Info, "copied the $TOOL_DATA line");
+        set_text(&self.doc, "copy-note", "");
+        let Some(w) = web_sys::window() else { return };
+        let doc = self.doc.clone();
+        let ok =
+            wasm_bindgen::closure::Closure::<dyn FnMut(wasm_bindgen::JsValue)>::new(move |_| {
+                set_text(&doc, "copy-note", "Copied")
+            });
+        let doc = self.doc.clone();
+        let failed =
+            wasm_bindgen::closure::Closure::<dyn FnMut(wasm_bindgen::JsValue)>::new(move |_| {
+                set_text(
+                    &doc,
+                    "copy-note",
+                    "Not copied: select the line and copy it by hand",
+                )
+            });
+        let _ = w
+            .navigator()
+            .clipboard()
+            .write_text(&text)
+            .then2(&ok, &failed);
+        // Each lives until the promise settles: one copy, two small closures.
+        ok.forget();
+        failed.forget();
+        self.log(Level::Info, &format!("copied: {text}"));
     }
 
-    /// The bridge went away: a move in flight has an unknown outcome; the procedure
-    /// pauses and re-reads after reconnecting.
+    /// The result's `$TOOL_DATA` line for the tool number in the form (1..16).
+    pub(super) fn show_tool_data(&self) {
+        let Some(r) = &self.result else { return };
+        let n = dom::number(&self.doc, "tool-number", 1.0).clamp(1.0, 16.0) as u32;
+        set_text(&self.doc, "tool-data", &tool_data_line(&r.tool_data_krl, n));
+        set_text(&self.doc, "copy-note", "");
+    }
+
+    /// The bridge went away: the run going on is lost (the bridge ends or halts the move in
+    /// flight by itself); after reconnecting the page says so and offers Start.
     pub fn on_bridge_lost(&mut self) {
         if let Some(r) = self.runner.as_mut() {
-            let effects = r.bridge_lost();
-            self.apply(effects);
+            r.stop();
+        }
+        self.planned = None;
+        let at = self.ui.move_no();
+        let was_running = matches!(
+            self.ui.run(),
+            crate::ui::Run::Running | crate::ui::Run::Paused
+        );
+        // The state machine already moved to lost in `set_state`.
+        if was_running || matches!(self.ui.run(), crate::ui::Run::Lost { .. }) {
+            self.log(Level::Error, &format!("the run was lost at move {at}"));
         }
     }
 
@@ -312,6 +434,11 @@ impl App {
     pub fn tick(&mut self, now_ms: f64) {
         self.demo_refresh();
         self.sync_picker();
+        self.run_tick(now_ms);
+        self.show_controls();
+    }
+
+    fn run_tick(&mut self, now_ms: f64) {
         if self.runner.is_none() {
             return;
         }
@@ -349,6 +476,14 @@ impl App {
             None => Vec::new(),
         };
         self.apply(effects);
+        let wait = self.runner.as_ref().and_then(|r| r.wait());
+        if let Some(why) = self.ui.waiting(wait, now_ms) {
+            // Nothing moves while the page waits for the pose or an image: the run ends.
+            if let Some(r) = self.runner.as_mut() {
+                r.stop();
+            }
+            self.publish(SessionEvent::Failed { reason: why });
+        }
     }
 
     /// In demo mode the twin's camera delivers a frame when asked: render one for a
@@ -372,7 +507,7 @@ impl App {
         for effect in effects {
             match effect {
                 Effect::Event(event) => self.publish(event),
-                Effect::ConfirmEnabled(on) => dom::set_disabled(&self.doc, "btn-confirm", !on),
+                Effect::ConfirmEnabled(on) => self.ui.confirm_pending(on),
                 Effect::Send(wire) => self.send_move(wire),
                 Effect::AskState => {
                     self.send(&ClientMessage::GetState);
@@ -398,14 +533,20 @@ impl App {
     /// Shows a session event: this page's own (`own`) or the operator's, relayed.
     fn show_event(&mut self, event: &SessionEvent, own: bool) {
         match event {
-            SessionEvent::Start { .. } => self.log(
-                Level::Info,
-                if own {
-                    "calibration started"
-                } else {
-                    "the operator started a calibration"
-                },
-            ),
+            SessionEvent::Start { step_mode } => {
+                self.ui.run_started(*step_mode, dom::now_ms());
+                self.result = None;
+                observer::clear_result(&self.doc);
+                self.show_error(None);
+                self.log(
+                    Level::Info,
+                    if own {
+                        "calibration started"
+                    } else {
+                        "the operator started a calibration"
+                    },
+                )
+            }
             SessionEvent::Plan(p) => {
                 let plan = PlannedMove::from_event(p, dom::now_ms());
                 if own {
@@ -414,9 +555,16 @@ impl App {
                 self.planned = Some(plan);
             }
             SessionEvent::Detection(_) | SessionEvent::CameraBase(_) => {}
-            SessionEvent::Progress(p) => observer::show_progress(&self.doc, p),
+            SessionEvent::Progress(p) => {
+                self.ui.progress(p.moves_done, p.moves_left_estimate);
+                observer::show_progress(&self.doc, p);
+            }
             SessionEvent::Result(r) => {
+                self.ui.finished();
                 observer::show_result(&self.doc, r);
+                self.result = Some((**r).clone());
+                self.show_tool_data();
+                observer::reveal_result(&self.doc);
                 let who = if own {
                     "calibration finished"
                 } else {
@@ -426,13 +574,17 @@ impl App {
                 self.show_truth(r);
             }
             SessionEvent::Failed { reason } if own => {
+                self.ui.failed(reason);
                 self.log(Level::Error, &format!("calibration failed: {reason}"));
                 self.show_error(Some(&format!("Calibration failed: {reason}")));
             }
-            SessionEvent::Failed { reason } => self.log(
-                Level::Error,
-                &format!("operator's calibration failed: {reason}"),
-            ),
+            SessionEvent::Failed { reason } => {
+                self.ui.failed(reason);
+                self.log(
+                    Level::Error,
+                    &format!("operator's calibration failed: {reason}"),
+                )
+            }
         }
     }
 
@@ -474,11 +626,17 @@ impl App {
                 pose,
                 ended_us,
             }),
-            ServerMessage::MoveStarted { request, .. } if !self.is_operator() => {
+            // The procedure's move number (as on the operator's page), not the request id.
+            ServerMessage::MoveStarted { request, .. }
+                if !self.is_operator() && request.id < MANUAL_ID_BASE =>
+            {
                 self.log(
                     Level::Info,
-                    &format!("operator's move {} started", request.id),
+                    &format!("operator's move {} started", self.ui.move_no()),
                 );
+            }
+            ServerMessage::MoveStarted { .. } if !self.is_operator() => {
+                self.log(Level::Info, "operator's manual move started");
             }
             ServerMessage::Event { event } if !self.is_operator() => self.show_event(&event, false),
             _ => {}
@@ -593,6 +751,17 @@ impl App {
         let Some(window) = web_sys::window() else {
             return;
         };
+        let tool = self
+            .result
+            .as_ref()
+            .map(|_| {
+                format!(
+                    "_tool{}",
+                    dom::number(&self.doc, "tool-number", 1.0).clamp(1.0, 16.0) as u32
+                )
+            })
+            .unwrap_or_default();
+        let name = format!("tcpcal-session_{}{tool}.json", crate::ui_dom::stamp_now());
         let parts = js_sys::Array::of1(&wasm_bindgen::JsValue::from_str(&text));
         let props = web_sys::BlobPropertyBag::new();
         props.set_type("application/json");
@@ -607,10 +776,35 @@ impl App {
             && let Ok(a) = el.dyn_into::<web_sys::HtmlAnchorElement>()
         {
             a.set_href(&url);
-            a.set_download("tcpcal-session.json");
+            a.set_download(&name);
             a.click();
         }
         let _ = web_sys::Url::revoke_object_url(&url);
-        self.log(Level::Info, "session downloaded");
+        self.log(Level::Info, &format!("session downloaded as {name}"));
+    }
+}
+
+/// `$TOOL_DATA[1]={X ..}` with the tool number `n` instead of the procedure's.
+pub fn tool_data_line(krl: &str, n: u32) -> String {
+    match krl.split_once('=') {
+        Some((_, value)) => format!("$TOOL_DATA[{n}]={value}"),
+        None => krl.to_string(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::tool_data_line;
+
+    #[test]
+    fn the_tool_number_goes_into_the_line() {
+        assert_eq!(
+            tool_data_line(
+                "$TOOL_DATA[1]={X 1.0, Y 2.0, Z 3.0, A 0.0, B 0.0, C 0.0}",
+                7
+            ),
+            "$TOOL_DATA[7]={X 1.0, Y 2.0, Z 3.0, A 0.0, B 0.0, C 0.0}"
+        );
+        assert_eq!(tool_data_line("garbage", 3), "garbage");
     }
 }

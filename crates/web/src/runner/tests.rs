@@ -310,29 +310,6 @@ fn step_mode_sends_only_after_confirm() {
 }
 
 #[test]
-fn a_lost_bridge_during_a_move_pauses_and_the_move_counts_as_lost() {
-    let mut p = Page::new(false);
-    p.until_sent();
-    let effects = p.runner.bridge_lost();
-    assert!(effects.is_empty(), "{effects:?}");
-    p.in_flight = None;
-    let sent = p.sent.len();
-    for _ in 0..50 {
-        p.tick(100.0);
-    }
-    assert_eq!(p.sent.len(), sent, "nothing is sent while paused");
-    let paused = p.events.iter().rev().find_map(|e| match e {
-        SessionEvent::Progress(pr) => Some(pr.paused),
-        _ => None,
-    });
-    assert_eq!(paused, Some(true));
-    // After resuming, the procedure re-reads the pose before it moves again.
-    p.runner.resume();
-    p.until_sent();
-    assert_eq!(p.sent.len(), sent + 1);
-}
-
-#[test]
 fn move_outcomes_map_to_observations() {
     let pose = KukaFrame::new(600.0, 0.0, 500.0, 0.0, 90.0, 0.0);
     let report = |outcome, pose: Option<KukaFrame>| MoveReport {
@@ -398,17 +375,34 @@ fn a_result_for_another_move_is_not_fed_to_the_procedure() {
 }
 
 #[test]
-fn stop_aborts_and_publishes_the_failure() {
+fn stop_ends_the_run_without_a_failure() {
     let mut p = Page::new(false);
     p.until_sent();
+    assert!(matches!(p.runner.wait(), Some((Wait::Move, _))));
+    let sent = p.sent.len();
     p.runner.stop();
-    p.tick(16.0);
-    p.tick(16.0);
+    for _ in 0..20 {
+        p.tick(16.0);
+    }
     assert!(p.runner.is_finished());
-    assert!(matches!(
-        p.events.last(),
-        Some(SessionEvent::Failed { reason }) if reason.contains("aborted")
-    ));
+    assert_eq!(p.runner.wait(), None);
+    assert_eq!(p.sent.len(), sent, "nothing is sent after STOP");
+    assert!(
+        !p.events
+            .iter()
+            .any(|e| matches!(e, SessionEvent::Failed { .. })),
+        "a STOP is not a failure"
+    );
+}
+
+#[test]
+fn the_wait_keeps_its_start_until_the_request_changes() {
+    let mut p = Page::new(false);
+    p.until_sent();
+    let (what, since) = p.runner.wait().expect("waiting for the move");
+    assert_eq!(what, Wait::Move);
+    p.tick(500.0);
+    assert_eq!(p.runner.wait(), Some((Wait::Move, since)));
 }
 
 #[test]

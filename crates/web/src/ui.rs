@@ -1,0 +1,717 @@
+//! The operator screen as one pure state machine: where the run stands (idle, running,
+//! paused, stopped, lost, finished, failed), whether the bridge, the robot and the camera
+//! are ready (each with a plain reason), and who is in control. Every button's enabled
+//! state and label, the status sentence and the readiness lights follow from it
+//! ([`Ui::controls`]); the page only writes them into the DOM. No DOM, socket or clock
+//! here (time comes in as `now_ms`), so native tests drive it directly.
+
+use tcpcal_protocol::Role;
+
+/// Grace after connecting before a missing first camera image counts as a fault, ms.
+pub const FIRST_FRAME_GRACE_MS: f64 = 3000.0;
+/// A camera that sent nothing for this long is shown as lost, ms.
+pub const CAMERA_STALE_MS: f64 = 5000.0;
+/// Longest wait for the robot's pose or a camera image during a run before it ends, ms.
+pub const WAIT_LIMIT_MS: f64 = 15000.0;
+/// A move still running after this long is flagged (the run keeps waiting for it), ms.
+pub const MOVE_WAIT_LIMIT_MS: f64 = 60000.0;
+
+/// The reason shown while no camera image has arrived.
+pub const NO_CAMERA_IMAGE: &str = "No camera image: check the cable and the light";
+
+/// One readiness light: green with what is fine, amber while waiting, red with what to do.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Light {
+    /// Ready; the text says what is connected.
+    Ok(String),
+    /// Not ready yet, expected to come by itself.
+    Waiting(String),
+    /// Not ready; the text says what to check.
+    Bad(String),
+}
+
+impl Light {
+    /// True when this part is ready.
+    pub fn is_ok(&self) -> bool {
+        matches!(self, Light::Ok(_))
+    }
+
+    /// The text beside the light.
+    pub fn text(&self) -> &str {
+        match self {
+            Light::Ok(t) | Light::Waiting(t) | Light::Bad(t) => t,
+        }
+    }
+
+    /// CSS class of the light: `ok`, `wait` or `bad`.
+    pub fn class(&self) -> &'static str {
+        match self {
+            Light::Ok(_) => "ok",
+            Light::Waiting(_) => "wait",
+            Light::Bad(_) => "bad",
+        }
+    }
+}
+
+/// The page's link to the bridge, as the screen needs it.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Link {
+    /// Opening the socket or waiting for the hello.
+    Connecting,
+    /// Connected (since `since_ms`, page clock).
+    Connected {
+        /// When the hello was answered, ms.
+        since_ms: f64,
+    },
+    /// The bridge refused the page; why.
+    Refused(String),
+    /// The connection dropped; the page retries by itself.
+    Lost(String),
+    /// Demo mode: the twin runs in the page, no bridge.
+    Demo,
+}
+
+/// What the bridge says of the robot, reduced to what readiness needs.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct RobotFacts {
+    /// The controller link is up.
+    pub link_ok: bool,
+    /// `$AXIS_ACT` and the flange pose have been read.
+    pub pose_known: bool,
+    /// The bridge is stopped (after a STOP, until the operator's start).
+    pub stopped: bool,
+    /// An operator page is connected to the bridge.
+    pub operator_connected: bool,
+}
+
+/// Where the calibration run stands.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Run {
+    /// No run yet (or the page was reloaded).
+    Idle,
+    /// A run is going on.
+    Running,
+    /// Paused by the operator: the current move finished, none is sent.
+    Paused,
+    /// Stopped by the operator at this move.
+    Stopped {
+        /// The move number when STOP was pressed.
+        at_move: usize,
+    },
+    /// The bridge went away during the run at this move; the run is over.
+    Lost {
+        /// The move number when the bridge went away.
+        at_move: usize,
+        /// True once the page is connected again.
+        reconnected: bool,
+    },
+    /// The calibration finished with a result.
+    Finished {
+        /// Moves it took.
+        moves: usize,
+    },
+    /// The calibration ended without a result.
+    Failed {
+        /// The move number when it failed.
+        at_move: usize,
+        /// Why, saying what to do.
+        reason: String,
+    },
+}
+
+/// What the runner waits for, to time out waits that should not last.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Wait {
+    /// The robot's pose.
+    Pose,
+    /// A camera image taken after the last move.
+    Frame,
+    /// A move's result.
+    Move,
+    /// The operator's confirmation of a previewed move (step mode): never times out.
+    Confirm,
+}
+
+/// The answer to pressing Start.
+#[derive(Debug, Clone, PartialEq)]
+pub enum StartDecision {
+    /// Begin a new run now.
+    Begin,
+    /// A run is going on: the restart question is now shown.
+    Ask,
+    /// Start is not possible; why.
+    Refused(String),
+}
+
+/// One button as the screen wants it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Button {
+    /// Shown at all.
+    pub visible: bool,
+    /// Can be pressed.
+    pub enabled: bool,
+    /// Its text.
+    pub label: &'static str,
+}
+
+impl Button {
+    fn new(visible: bool, enabled: bool, label: &'static str) -> Self {
+        Self {
+            visible,
+            enabled: visible && enabled,
+            label,
+        }
+    }
+}
+
+/// The status sentence's tone (also its CSS class).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Tone {
+    /// Nothing wrong.
+    Info,
+    /// Needs the operator's attention.
+    Warn,
+    /// Something failed.
+    Bad,
+    /// Finished with a result.
+    Done,
+}
+
+impl Tone {
+    /// CSS class name.
+    pub fn class(self) -> &'static str {
+        match self {
+            Tone::Info => "info",
+            Tone::Warn => "warn",
+            Tone::Bad => "bad",
+            Tone::Done => "done",
+        }
+    }
+}
+
+/// Everything the page shows that follows from the state.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Controls {
+    /// Start (or "Start over..." during a run, which asks first).
+    pub start: Button,
+    /// Why Start is disabled, when it is.
+    pub start_reason: Option<String>,
+    /// Pause: only while running.
+    pub pause: Button,
+    /// Resume: only while paused.
+    pub resume: Button,
+    /// STOP: always visible; enabled for the operator (and in demo mode).
+    pub stop: Button,
+    /// Step mode's "Confirm move".
+    pub confirm: Button,
+    /// The manual jog.
+    pub manual: Button,
+    /// The studies (in-page twin).
+    pub study: Button,
+    /// Copy the `$TOOL_DATA` line.
+    pub copy: Button,
+    /// Download the session record.
+    pub download: Button,
+    /// The set-up inputs (camera base, angles, mode) are locked during a run.
+    pub form_locked: bool,
+    /// The restart question is open.
+    pub ask_restart: bool,
+    /// The status sentence under the buttons.
+    pub status: String,
+    /// Its tone.
+    pub tone: Tone,
+    /// The lights: bridge, robot, camera.
+    pub lights: [(&'static str, Light); 3],
+    /// The read-only banner, for a page that is not in control.
+    pub banner: Option<String>,
+}
+
+/// The screen's state.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Ui {
+    link: Link,
+    role: Option<Role>,
+    /// The bridge refused us the operator role although we sent a token.
+    operator_refused: Option<String>,
+    /// When the operator in control connected, as "HH:MM" (local), when known.
+    operator_since: Option<String>,
+    robot: Option<RobotFacts>,
+    last_frame_ms: Option<f64>,
+    run: Run,
+    ask_restart: bool,
+    move_no: usize,
+    moves_left: usize,
+    run_started_ms: f64,
+    step_mode: bool,
+    confirm_pending: bool,
+    has_result: bool,
+    has_session: bool,
+    wait: Option<(Wait, f64)>,
+    now_ms: f64,
+}
+
+impl Default for Ui {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl Ui {
+    /// A page that is connecting to the bridge, with no run.
+    pub fn new() -> Self {
+        Self {
+            link: Link::Connecting,
+            role: None,
+            operator_refused: None,
+            operator_since: None,
+            robot: None,
+            last_frame_ms: None,
+            run: Run::Idle,
+            ask_restart: false,
+            move_no: 0,
+            moves_left: 0,
+            run_started_ms: 0.0,
+            step_mode: false,
+            confirm_pending: false,
+            has_result: false,
+            has_session: false,
+            wait: None,
+            now_ms: 0.0,
+        }
+    }
+
+    /// Where the run stands.
+    pub fn run(&self) -> &Run {
+        &self.run
+    }
+
+    /// The move number shown everywhere: moves requested so far in this run.
+    pub fn move_no(&self) -> usize {
+        self.move_no
+    }
+
+    /// True when this page commands the robot (operator, or demo mode).
+    pub fn in_control(&self) -> bool {
+        self.link == Link::Demo || self.role == Some(Role::Operator)
+    }
+
+    /// Demo mode: the twin in the page is always ready.
+    pub fn demo(&mut self, now_ms: f64) {
+        self.link = Link::Demo;
+        self.role = Some(Role::Operator);
+        self.last_frame_ms = Some(now_ms);
+    }
+
+    /// The socket is opening.
+    pub fn connecting(&mut self) {
+        if self.link != Link::Demo {
+            self.link = Link::Connecting;
+        }
+    }
+
+    /// The bridge answered the hello with this role.
+    pub fn connected(&mut self, role: Role, now_ms: f64) {
+        self.link = Link::Connected { since_ms: now_ms };
+        self.role = Some(role);
+        if role == Role::Operator {
+            self.operator_refused = None;
+        }
+        self.robot = None;
+        self.last_frame_ms = None;
+        if let Run::Lost { at_move, .. } = self.run {
+            self.run = Run::Lost {
+                at_move,
+                reconnected: true,
+            };
+        }
+    }
+
+    /// The bridge said why we are not the operator ("another operator is connected").
+    pub fn operator_refused(&mut self, why: &str) {
+        self.operator_refused = Some(why.to_string());
+    }
+
+    /// The bridge refused the connection.
+    pub fn refused(&mut self, why: &str) {
+        self.link = Link::Refused(why.to_string());
+    }
+
+    /// The connection to the bridge dropped: a run going on is lost.
+    pub fn bridge_lost(&mut self, why: &str) {
+        self.link = Link::Lost(why.to_string());
+        self.robot = None;
+        self.ask_restart = false;
+        self.wait = None;
+        self.confirm_pending = false;
+        if matches!(self.run, Run::Running | Run::Paused) {
+            self.run = Run::Lost {
+                at_move: self.move_no,
+                reconnected: false,
+            };
+        }
+    }
+
+    /// The bridge's robot state; `operator_since` is when the operator in control
+    /// connected, formatted "HH:MM". An observer sees the operator's STOP here.
+    pub fn robot(&mut self, facts: RobotFacts, operator_since: Option<String>) {
+        self.operator_since = operator_since;
+        if facts.stopped && !self.in_control() && matches!(self.run, Run::Running | Run::Paused) {
+            self.run = Run::Stopped {
+                at_move: self.move_no,
+            };
+        }
+        self.robot = Some(facts);
+    }
+
+    /// A camera image arrived.
+    pub fn frame(&mut self, now_ms: f64) {
+        self.last_frame_ms = Some(now_ms);
+    }
+
+    /// The three readiness lights at `now_ms`.
+    pub fn readiness(&self, now_ms: f64) -> [(&'static str, Light); 3] {
+        let bridge = match &self.link {
+            Link::Demo => Light::Ok("in-page twin (demo)".into()),
+            Link::Connected { .. } => Light::Ok("connected".into()),
+            Link::Connecting => Light::Waiting("connecting to the bridge...".into()),
+            Link::Lost(_) => Light::Bad(
+                "Bridge lost: check that tcpcal-bridge is running (the page reconnects by itself)"
+                    .into(),
+            ),
+            Link::Refused(why) => Light::Bad(format!("Bridge refused this page: {why}")),
+        };
+        let robot = match (&self.link, self.robot) {
+            (Link::Demo, _) => Light::Ok("digital twin".into()),
+            (Link::Connected { .. }, Some(r)) if !r.link_ok => Light::Bad(
+                "Controller not answering: check that the controller is on and KUKAVARPROXY runs"
+                    .into(),
+            ),
+            (Link::Connected { .. }, Some(r)) if !r.pose_known => {
+                Light::Waiting("reading the robot's pose...".into())
+            }
+            (Link::Connected { .. }, Some(_)) => Light::Ok("controller connected".into()),
+            (Link::Connected { .. }, None) => {
+                Light::Waiting("waiting for the robot's state...".into())
+            }
+            _ => Light::Bad("unknown: no bridge".into()),
+        };
+        let camera = match (&self.link, self.last_frame_ms) {
+            (Link::Demo, _) => Light::Ok("twin camera".into()),
+            (Link::Connected { .. }, Some(t)) if now_ms - t > CAMERA_STALE_MS => {
+                Light::Bad(format!(
+                    "No camera image for {:.0} s: check the cable and the light",
+                    (now_ms - t) / 1000.0
+                ))
+            }
+            (Link::Connected { .. }, Some(_)) => Light::Ok("images arriving".into()),
+            (Link::Connected { since_ms }, None) if now_ms - since_ms < FIRST_FRAME_GRACE_MS => {
+                Light::Waiting("waiting for the first camera image...".into())
+            }
+            (Link::Connected { .. }, None) => Light::Bad(NO_CAMERA_IMAGE.into()),
+            _ => Light::Bad("unknown: no bridge".into()),
+        };
+        [("Bridge", bridge), ("Robot", robot), ("Camera", camera)]
+    }
+
+    /// Why a run cannot start now (the first light that is not green), if anything.
+    pub fn not_ready(&self, now_ms: f64) -> Option<String> {
+        if !self.in_control() {
+            return Some(self.read_only_text());
+        }
+        self.readiness(now_ms)
+            .into_iter()
+            .find(|(_, l)| !l.is_ok())
+            .map(|(name, l)| match l {
+                Light::Waiting(t) => format!("{name}: {t}"),
+                other => other.text().to_string(),
+            })
+    }
+
+    fn read_only_text(&self) -> String {
+        let who = match (
+            &self.operator_since,
+            self.robot.map(|r| r.operator_connected),
+        ) {
+            (Some(since), Some(true)) => format!("Another operator is in control since {since}"),
+            (None, Some(true)) => "Another operator is in control".to_string(),
+            _ => "No operator is in control".to_string(),
+        };
+        let why = match &self.operator_refused {
+            Some(w) if w.contains("wrong") => " (wrong operator token)",
+            _ => "",
+        };
+        format!(
+            "{who}{why}: this page is read-only. You see the camera, the preview, the progress and the result."
+        )
+    }
+
+    /// Start was pressed at `now_ms`.
+    pub fn start_pressed(&mut self, now_ms: f64) -> StartDecision {
+        if let Some(why) = self.not_ready(now_ms) {
+            return StartDecision::Refused(why);
+        }
+        if matches!(self.run, Run::Running | Run::Paused) {
+            self.ask_restart = true;
+            return StartDecision::Ask;
+        }
+        StartDecision::Begin
+    }
+
+    /// The operator answered the restart question: true starts over (the caller stops the
+    /// current run and begins a new one), false keeps the run going.
+    pub fn restart_answer(&mut self, start_over: bool, now_ms: f64) -> StartDecision {
+        if !self.ask_restart {
+            return StartDecision::Refused("no restart was asked".into());
+        }
+        self.ask_restart = false;
+        if !start_over {
+            return StartDecision::Refused("the run goes on".into());
+        }
+        match self.not_ready(now_ms) {
+            Some(why) => StartDecision::Refused(why),
+            None => StartDecision::Begin,
+        }
+    }
+
+    /// A run began (here, or the operator's, seen by an observer).
+    pub fn run_started(&mut self, step_mode: bool, now_ms: f64) {
+        self.run = Run::Running;
+        self.ask_restart = false;
+        self.move_no = 0;
+        self.moves_left = 0;
+        self.run_started_ms = now_ms;
+        self.step_mode = step_mode;
+        self.confirm_pending = false;
+        self.has_result = false;
+        self.has_session = true;
+        self.wait = None;
+    }
+
+    /// The procedure's progress: moves requested so far and the estimate of those left.
+    pub fn progress(&mut self, moves_done: usize, moves_left: usize) {
+        self.move_no = moves_done;
+        self.moves_left = moves_left;
+    }
+
+    /// Pause pressed; false when there is nothing to pause.
+    pub fn pause(&mut self) -> bool {
+        if self.run == Run::Running && self.in_control() {
+            self.run = Run::Paused;
+            true
+        } else {
+            false
+        }
+    }
+
+    /// Resume pressed; false (nothing happens) unless the run is paused.
+    pub fn resume(&mut self) -> bool {
+        if self.run == Run::Paused && self.in_control() {
+            self.run = Run::Running;
+            true
+        } else {
+            false
+        }
+    }
+
+    /// STOP pressed on this page: a run going on ends as stopped by the operator.
+    pub fn stop(&mut self) {
+        self.ask_restart = false;
+        self.confirm_pending = false;
+        self.wait = None;
+        if matches!(self.run, Run::Running | Run::Paused) {
+            self.run = Run::Stopped {
+                at_move: self.move_no,
+            };
+        }
+    }
+
+    /// The calibration finished with a result.
+    pub fn finished(&mut self) {
+        self.run = Run::Finished {
+            moves: self.move_no,
+        };
+        self.has_result = true;
+        self.ask_restart = false;
+        self.wait = None;
+        self.confirm_pending = false;
+    }
+
+    /// The calibration ended without a result.
+    pub fn failed(&mut self, reason: &str) {
+        if matches!(self.run, Run::Stopped { .. }) {
+            return;
+        }
+        self.run = Run::Failed {
+            at_move: self.move_no,
+            reason: reason.to_string(),
+        };
+        self.ask_restart = false;
+        self.wait = None;
+        self.confirm_pending = false;
+    }
+
+    /// Step mode: a checked move waits (true) or no longer waits for the confirmation.
+    pub fn confirm_pending(&mut self, on: bool) {
+        self.confirm_pending = on && self.run == Run::Running;
+    }
+
+    /// What the runner waits for and since when (page clock, ms), at `now_ms`. Returns the
+    /// reason the run must end when a wait for the pose or an image lasted too long (the
+    /// caller ends the run; the state is then failed with that reason).
+    pub fn waiting(&mut self, wait: Option<(Wait, f64)>, now_ms: f64) -> Option<String> {
+        self.now_ms = now_ms;
+        self.wait = wait;
+        if self.run != Run::Running {
+            return None;
+        }
+        let (what, since) = wait?;
+        if now_ms - since <= WAIT_LIMIT_MS {
+            return None;
+        }
+        let secs = WAIT_LIMIT_MS / 1000.0;
+        let reason = match what {
+            Wait::Pose => format!(
+                "The robot's pose was not read for {secs:.0} s: check the controller and its link (KUKAVARPROXY), then Start"
+            ),
+            Wait::Frame => format!(
+                "No camera image for {secs:.0} s: check the cable and the light, then Start"
+            ),
+            Wait::Move | Wait::Confirm => return None,
+        };
+        self.failed(&reason);
+        Some(reason)
+    }
+
+    /// "move 11 of about 39, about 30 s left" (the time from this run's pace so far).
+    pub fn progress_text(&self, now_ms: f64) -> String {
+        let total = self.move_no + self.moves_left;
+        let mut text = format!("move {} of about {}", self.move_no, total);
+        if !self.step_mode && self.move_no >= 3 && self.moves_left > 0 {
+            let per_move_ms = (now_ms - self.run_started_ms) / self.move_no as f64;
+            let left_s = (per_move_ms * self.moves_left as f64 / 1000.0).max(1.0);
+            if left_s >= 90.0 {
+                text.push_str(&format!(", about {:.0} min left", left_s / 60.0));
+            } else {
+                text.push_str(&format!(
+                    ", about {:.0} s left",
+                    (left_s / 5.0).ceil() * 5.0
+                ));
+            }
+        }
+        text
+    }
+
+    /// The status sentence and its tone at `now_ms`.
+    fn status(&self, now_ms: f64) -> (String, Tone) {
+        let not_ready = self.not_ready(now_ms);
+        match &self.run {
+            Run::Idle => match not_ready {
+                None => ("Ready: press Start.".into(), Tone::Info),
+                Some(why) if !self.in_control() => (why, Tone::Info),
+                Some(why) => (format!("Not ready: {why}."), Tone::Warn),
+            },
+            Run::Running => {
+                let mut text = format!("Running: {}.", self.progress_text(now_ms));
+                let mut tone = Tone::Info;
+                match self.wait {
+                    Some((Wait::Move, since)) if now_ms - since > MOVE_WAIT_LIMIT_MS => {
+                        text = format!(
+                            "Move {} has not ended for {:.0} s: check the robot (drives on, override, no fault on the pendant), or press STOP.",
+                            self.move_no,
+                            (now_ms - since) / 1000.0
+                        );
+                        tone = Tone::Warn;
+                    }
+                    Some((Wait::Confirm, _)) if self.confirm_pending => {
+                        text.push_str(" Check the move in the preview, then press Confirm move.");
+                    }
+                    _ => {}
+                }
+                (text, tone)
+            }
+            Run::Paused => (
+                format!(
+                    "Paused at move {}: press Resume to go on, or Start over.",
+                    self.move_no
+                ),
+                Tone::Warn,
+            ),
+            Run::Stopped { at_move } => (
+                format!("Stopped by the operator at move {at_move}. Press Start for a new run."),
+                Tone::Warn,
+            ),
+            Run::Lost {
+                at_move,
+                reconnected: false,
+            } => (
+                format!(
+                    "Bridge lost at move {at_move}: the robot ends or halts that move by itself; the page reconnects."
+                ),
+                Tone::Bad,
+            ),
+            Run::Lost {
+                at_move,
+                reconnected: true,
+            } => (
+                format!("The run was lost at move {at_move}: check the robot, then Start."),
+                Tone::Bad,
+            ),
+            Run::Finished { moves } => (
+                format!("Finished in {moves} moves: the result is below."),
+                Tone::Done,
+            ),
+            Run::Failed { at_move, reason } => {
+                (format!("Failed at move {at_move}: {reason}"), Tone::Bad)
+            }
+        }
+    }
+
+    /// Every button, the status and the lights, as they follow from the state at `now_ms`.
+    pub fn controls(&self, now_ms: f64) -> Controls {
+        let control = self.in_control();
+        let not_ready = self.not_ready(now_ms);
+        let active = matches!(self.run, Run::Running | Run::Paused);
+        let start_label = if active { "Start over..." } else { "Start" };
+        let start = Button::new(
+            true,
+            control && not_ready.is_none() && !self.ask_restart,
+            start_label,
+        );
+        let start_reason = match (&not_ready, start.enabled) {
+            (Some(why), false) => Some(why.clone()),
+            _ => None,
+        };
+        let idle = !active;
+        let (status, tone) = self.status(now_ms);
+        Controls {
+            start,
+            start_reason,
+            pause: Button::new(self.run == Run::Running, control, "Pause"),
+            resume: Button::new(self.run == Run::Paused, control, "Resume"),
+            stop: Button::new(true, control && self.link != Link::Connecting, "STOP"),
+            confirm: Button::new(
+                control && self.step_mode && active,
+                self.confirm_pending && self.run == Run::Running,
+                "Confirm move",
+            ),
+            manual: Button::new(
+                true,
+                control && idle && not_ready.is_none(),
+                "Preview & move",
+            ),
+            study: Button::new(true, control && idle, "Run study"),
+            copy: Button::new(true, self.has_result, "Copy"),
+            download: Button::new(true, self.has_session && idle, "Download session"),
+            form_locked: !control || active,
+            ask_restart: self.ask_restart,
+            status,
+            tone,
+            lights: self.readiness(now_ms),
+            banner: (!control && matches!(self.link, Link::Connected { .. }))
+                .then(|| self.read_only_text()),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests;

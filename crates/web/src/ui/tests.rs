@@ -1,0 +1,350 @@
+use super::*;
+
+/// A connected operator page at t = 0 with the robot and the camera ready.
+fn ready() -> Ui {
+    let mut ui = Ui::new();
+    ui.connected(Role::Operator, 0.0);
+    ui.robot(
+        RobotFacts {
+            link_ok: true,
+            pose_known: true,
+            stopped: false,
+            operator_connected: true,
+        },
+        Some("10:42".into()),
+    );
+    ui.frame(100.0);
+    ui
+}
+
+fn running() -> Ui {
+    let mut ui = ready();
+    assert_eq!(ui.start_pressed(200.0), StartDecision::Begin);
+    ui.run_started(false, 200.0);
+    ui.progress(8, 31);
+    ui.frame(300.0);
+    ui
+}
+
+#[test]
+fn a_ready_page_offers_start_only() {
+    let ui = ready();
+    let c = ui.controls(500.0);
+    assert!(c.start.enabled && c.start.label == "Start");
+    assert_eq!(c.start_reason, None);
+    assert!(!c.pause.visible && !c.resume.visible);
+    assert!(c.stop.visible && c.stop.enabled);
+    assert!(!c.copy.enabled && !c.download.enabled);
+    assert!(c.manual.enabled && !c.form_locked);
+    assert_eq!(c.status, "Ready: press Start.");
+    assert!(c.lights.iter().all(|(_, l)| l.is_ok()), "{:?}", c.lights);
+}
+
+#[test]
+fn no_controller_disables_start_with_the_reason() {
+    let mut ui = ready();
+    ui.robot(
+        RobotFacts {
+            link_ok: false,
+            ..RobotFacts::default()
+        },
+        None,
+    );
+    let c = ui.controls(500.0);
+    assert!(!c.start.enabled);
+    assert!(
+        c.start_reason
+            .as_deref()
+            .unwrap_or("")
+            .contains("Controller not answering")
+    );
+    assert_eq!(c.lights[1].1.class(), "bad");
+    assert!(!c.manual.enabled, "no jog without a controller");
+    assert!(matches!(ui.start_pressed(500.0), StartDecision::Refused(_)));
+    assert!(c.status.starts_with("Not ready: Controller not answering"));
+}
+
+#[test]
+fn an_unknown_robot_state_disables_start() {
+    let mut ui = Ui::new();
+    ui.connected(Role::Operator, 0.0);
+    ui.frame(10.0);
+    let c = ui.controls(100.0);
+    assert!(!c.start.enabled);
+    assert_eq!(c.lights[1].1.class(), "wait");
+    assert!(
+        c.start_reason
+            .unwrap_or_default()
+            .starts_with("Robot: waiting")
+    );
+}
+
+#[test]
+fn no_camera_image_disables_start_after_the_grace() {
+    let mut ui = Ui::new();
+    ui.connected(Role::Operator, 0.0);
+    ui.robot(
+        RobotFacts {
+            link_ok: true,
+            pose_known: true,
+            ..RobotFacts::default()
+        },
+        None,
+    );
+    let early = ui.controls(FIRST_FRAME_GRACE_MS - 1.0);
+    assert!(!early.start.enabled);
+    assert_eq!(early.lights[2].1.class(), "wait");
+    let late = ui.controls(FIRST_FRAME_GRACE_MS + 1.0);
+    assert!(!late.start.enabled);
+    assert_eq!(late.start_reason.as_deref(), Some(NO_CAMERA_IMAGE));
+    assert_eq!(late.lights[2].1.class(), "bad");
+    // A camera that stops sending turns red again.
+    ui.frame(10_000.0);
+    assert!(ui.controls(10_001.0).start.enabled);
+    let stale = ui.controls(10_000.0 + CAMERA_STALE_MS + 1.0);
+    assert!(!stale.start.enabled);
+    assert!(stale.lights[2].1.text().starts_with("No camera image for"));
+}
+
+#[test]
+fn while_running_start_asks_first_and_pause_replaces_resume() {
+    let mut ui = running();
+    let c = ui.controls(400.0);
+    assert_eq!(c.start.label, "Start over...");
+    assert!(c.start.enabled);
+    assert!(c.pause.visible && c.pause.enabled);
+    assert!(!c.resume.visible && !c.resume.enabled);
+    assert!(c.form_locked && !c.manual.enabled && !c.study.enabled);
+    assert!(c.status.starts_with("Running: move 8 of about 39"));
+    assert_eq!(ui.start_pressed(400.0), StartDecision::Ask);
+    let asked = ui.controls(400.0);
+    assert!(asked.ask_restart && !asked.start.enabled);
+    // "No": the run goes on untouched.
+    assert!(matches!(
+        ui.restart_answer(false, 400.0),
+        StartDecision::Refused(_)
+    ));
+    assert_eq!(ui.run(), &Run::Running);
+    assert!(!ui.controls(400.0).ask_restart);
+    // "Yes": the caller stops and begins anew.
+    assert_eq!(ui.start_pressed(400.0), StartDecision::Ask);
+    assert_eq!(ui.restart_answer(true, 400.0), StartDecision::Begin);
+    // An answer without a question does nothing.
+    assert!(matches!(
+        ui.restart_answer(true, 400.0),
+        StartDecision::Refused(_)
+    ));
+}
+
+#[test]
+fn resume_exists_only_when_paused() {
+    let mut ui = running();
+    assert!(!ui.resume(), "resume while running does nothing");
+    assert!(ui.pause());
+    let c = ui.controls(500.0);
+    assert!(c.resume.visible && c.resume.enabled);
+    assert!(!c.pause.visible);
+    assert!(c.status.starts_with("Paused at move 8"));
+    assert!(ui.resume());
+    assert_eq!(ui.run(), &Run::Running);
+}
+
+#[test]
+fn stop_reads_stopped_by_the_operator_and_resume_does_not_pretend() {
+    let mut ui = running();
+    ui.stop();
+    assert_eq!(ui.run(), &Run::Stopped { at_move: 8 });
+    // The runner's abort arrives as a failure afterwards: it stays a stop.
+    ui.failed("aborted by the operator");
+    assert_eq!(ui.run(), &Run::Stopped { at_move: 8 });
+    let c = ui.controls(600.0);
+    assert_eq!(
+        c.status,
+        "Stopped by the operator at move 8. Press Start for a new run."
+    );
+    assert_eq!(c.tone, Tone::Warn);
+    assert!(!c.resume.visible && !c.pause.visible);
+    assert!(!ui.resume(), "resume after STOP does nothing and says so");
+    assert_eq!(c.start.label, "Start");
+    assert!(c.start.enabled && c.download.enabled);
+    assert_eq!(ui.start_pressed(600.0), StartDecision::Begin);
+}
+
+#[test]
+fn a_lost_bridge_ends_the_run_and_says_what_became_of_it() {
+    let mut ui = running();
+    ui.bridge_lost("connection closed, code 1006");
+    let c = ui.controls(700.0);
+    assert!(matches!(
+        ui.run(),
+        Run::Lost {
+            at_move: 8,
+            reconnected: false
+        }
+    ));
+    assert!(c.status.starts_with("Bridge lost at move 8"));
+    assert!(!c.start.enabled && !c.resume.visible && !c.pause.visible);
+    assert_eq!(c.lights[0].1.class(), "bad");
+    ui.connected(Role::Operator, 1000.0);
+    let c = ui.controls(1000.0);
+    assert_eq!(
+        c.status,
+        "The run was lost at move 8: check the robot, then Start."
+    );
+    assert!(!c.start.enabled, "robot state and camera not known yet");
+    ui.robot(
+        RobotFacts {
+            link_ok: true,
+            pose_known: true,
+            ..RobotFacts::default()
+        },
+        None,
+    );
+    ui.frame(1100.0);
+    let c = ui.controls(1200.0);
+    assert!(c.start.enabled && c.start.label == "Start");
+    assert_eq!(
+        c.status,
+        "The run was lost at move 8: check the robot, then Start."
+    );
+}
+
+#[test]
+fn a_long_wait_for_an_image_ends_the_run_with_what_to_do() {
+    let mut ui = running();
+    assert_eq!(
+        ui.waiting(Some((Wait::Frame, 1000.0)), 1000.0 + WAIT_LIMIT_MS),
+        None
+    );
+    let why = ui.waiting(Some((Wait::Frame, 1000.0)), 1001.0 + WAIT_LIMIT_MS);
+    let why = why.unwrap_or_default();
+    assert!(why.contains("check the cable and the light"), "{why}");
+    assert!(matches!(ui.run(), Run::Failed { at_move: 8, .. }));
+    assert!(
+        ui.controls(20_000.0)
+            .status
+            .starts_with("Failed at move 8: No camera image")
+    );
+    // A pose that never comes.
+    let mut ui = running();
+    let why = ui
+        .waiting(Some((Wait::Pose, 0.0)), WAIT_LIMIT_MS + 1.0)
+        .unwrap_or_default();
+    assert!(why.contains("controller"), "{why}");
+}
+
+#[test]
+fn a_long_move_warns_but_the_run_keeps_waiting() {
+    let mut ui = running();
+    assert_eq!(
+        ui.waiting(Some((Wait::Move, 0.0)), MOVE_WAIT_LIMIT_MS + 1.0),
+        None
+    );
+    assert_eq!(ui.run(), &Run::Running);
+    let c = ui.controls(MOVE_WAIT_LIMIT_MS + 1.0);
+    assert_eq!(c.tone, Tone::Warn);
+    assert!(c.status.contains("check the robot"), "{}", c.status);
+    // The operator's confirmation never times out.
+    assert_eq!(ui.waiting(Some((Wait::Confirm, 0.0)), 1e9), None);
+}
+
+#[test]
+fn a_second_operator_tab_is_told_who_is_in_control() {
+    let mut ui = Ui::new();
+    ui.connected(Role::Observer, 0.0);
+    ui.operator_refused("another operator is connected: you are an observer (read-only)");
+    ui.robot(
+        RobotFacts {
+            link_ok: true,
+            pose_known: true,
+            operator_connected: true,
+            ..RobotFacts::default()
+        },
+        Some("10:42".into()),
+    );
+    ui.frame(10.0);
+    let c = ui.controls(100.0);
+    let banner = c.banner.unwrap_or_default();
+    assert!(
+        banner.starts_with("Another operator is in control since 10:42"),
+        "{banner}"
+    );
+    assert!(banner.contains("read-only"));
+    for b in [&c.start, &c.pause, &c.resume, &c.stop, &c.manual, &c.study] {
+        assert!(!b.enabled, "{b:?}");
+    }
+    assert!(c.form_locked);
+    // The operator's run as the observer sees it: one move number, and the STOP.
+    ui.run_started(false, 200.0);
+    ui.progress(13, 26);
+    assert!(
+        ui.controls(300.0)
+            .status
+            .starts_with("Running: move 13 of about 39")
+    );
+    ui.robot(
+        RobotFacts {
+            link_ok: true,
+            pose_known: true,
+            stopped: true,
+            operator_connected: true,
+        },
+        Some("10:42".into()),
+    );
+    assert_eq!(ui.run(), &Run::Stopped { at_move: 13 });
+}
+
+#[test]
+fn finishing_enables_copy_and_download() {
+    let mut ui = running();
+    ui.progress(39, 0);
+    ui.finished();
+    ui.frame(49_000.0);
+    let c = ui.controls(50_000.0);
+    assert!(c.copy.enabled && c.download.enabled && c.start.enabled);
+    assert_eq!(c.tone, Tone::Done);
+    assert_eq!(c.status, "Finished in 39 moves: the result is below.");
+}
+
+#[test]
+fn the_time_left_comes_from_the_pace_so_far() {
+    let mut ui = ready();
+    ui.run_started(false, 0.0);
+    ui.progress(10, 30);
+    // 10 moves in 10 s: 30 left take about 30 s.
+    assert_eq!(
+        ui.progress_text(10_000.0),
+        "move 10 of about 40, about 30 s left"
+    );
+    ui.progress(1, 39);
+    assert_eq!(
+        ui.progress_text(1000.0),
+        "move 1 of about 40",
+        "too early to tell"
+    );
+    // Step mode waits for the operator: no time is promised.
+    ui.run_started(true, 0.0);
+    ui.progress(10, 30);
+    assert_eq!(ui.progress_text(10_000.0), "move 10 of about 40");
+}
+
+#[test]
+fn step_mode_confirm_follows_the_preview() {
+    let mut ui = ready();
+    ui.run_started(true, 0.0);
+    assert!(ui.controls(0.0).confirm.visible);
+    assert!(!ui.controls(0.0).confirm.enabled);
+    ui.confirm_pending(true);
+    assert!(ui.controls(0.0).confirm.enabled);
+    ui.stop();
+    assert!(!ui.controls(0.0).confirm.visible);
+}
+
+#[test]
+fn demo_mode_is_ready_without_a_bridge() {
+    let mut ui = Ui::new();
+    ui.demo(0.0);
+    let c = ui.controls(1e6);
+    assert!(c.start.enabled && c.stop.enabled, "{c:?}");
+    assert_eq!(c.banner, None);
+}
