@@ -69,6 +69,7 @@ test('one-button calibration on the twin: result within 0.05 mm, observer sees i
     // The live view shows the tool with the detection drawn on it.
     await op.waitForFunction(() => /tip u [\d.]+ v/.test(document.getElementById('live-stats').textContent + '') ||
       document.getElementById('live-stats').textContent.includes('fps'), null, { timeout: 30000 });
+    await op.click('details.toggles-fold summary');
     for (const id of ['ov-mask']) await op.check(`#${id}`);
     await op.waitForTimeout(500);
     await op.locator('section.live').screenshot({ path: path.join(OUT_DIR, 'live-view.png') });
@@ -82,7 +83,7 @@ test('one-button calibration on the twin: result within 0.05 mm, observer sees i
     await op.locator('#move-check.ok').waitFor({ timeout: 60000 });
     await op.locator('section.preview').screenshot({ path: path.join(OUT_DIR, 'preview-mid-move.png') });
     assert.ok(await canvasColours(op, 'preview-canvas') > 20, '3D preview is not blank');
-    await obs.waitForFunction(() => /moves done [1-9]/.test(document.getElementById('progress-text').textContent), null, { timeout: 60000 });
+    await obs.waitForFunction(() => /move [1-9]/.test(document.getElementById('run-status').textContent), null, { timeout: 60000 });
 
     // Wait for the result or a failure, reporting progress meanwhile.
     const started = Date.now();
@@ -91,8 +92,8 @@ test('one-button calibration on the twin: result within 0.05 mm, observer sees i
       if (/^\$TOOL_DATA\[\d+\]=\{X /.test(text)) break;
       const failed = await op.locator('#error').isVisible() ? await op.locator('#error').textContent() : '';
       assert.ok(!/Calibration failed/.test(failed), failed);
-      assert.ok(Date.now() - started < CALIBRATION_TIMEOUT_MS, `no result after ${CALIBRATION_TIMEOUT_MS} ms: ${await op.locator('#progress-text').textContent()}`);
-      console.log(`# ${Math.round((Date.now() - started) / 1000)} s: ${await op.locator('#progress-text').textContent()}`);
+      assert.ok(Date.now() - started < CALIBRATION_TIMEOUT_MS, `no result after ${CALIBRATION_TIMEOUT_MS} ms: ${await op.locator('#run-status').textContent()}`);
+      console.log(`# ${Math.round((Date.now() - started) / 1000)} s: ${await op.locator('#run-status').textContent()} ${await op.locator('#progress-text').textContent()}`);
       await op.waitForTimeout(15000);
     }
     const line = await op.locator('#tool-data').textContent();
@@ -153,7 +154,7 @@ test('killing the bridge mid-run shows "bridge lost" and the page reconnects whe
     await op.goto(`${bridge.url}#token=${bridge.token}`);
     await op.locator('#status', { hasText: 'connected' }).waitFor({ timeout: 20000 });
     await op.click('#btn-start');
-    await op.waitForFunction(() => /moves done [2-9]/.test(document.getElementById('progress-text').textContent), null, { timeout: 60000 });
+    await op.waitForFunction(() => /move [2-9]/.test(document.getElementById('run-status').textContent), null, { timeout: 60000 });
     const listen = new URL(bridge.url).host;
     bridge.proc.kill('SIGKILL');
     await op.locator('#status', { hasText: 'bridge lost' }).waitFor({ timeout: 10000 });

@@ -43,7 +43,7 @@ test('demo mode calibrates a picked cell within 0.05 mm of its ground truth', { 
     await page.locator('#log', { hasText: 'demo cell cone45_vga.json' }).waitFor({ timeout: 10000 });
     await page.fill('#speed', '100');
     await page.click('#btn-start');
-    await page.waitForFunction(() => /moves done [1-9]/.test(document.getElementById('progress-text').textContent), null, { timeout: 60000 });
+    await page.waitForFunction(() => /move [1-9]/.test(document.getElementById('run-status').textContent), null, { timeout: 60000 });
     assert.ok(await page.locator('#cell-select').isDisabled(), 'the cell cannot change while a calibration runs');
     await page.screenshot({ path: path.join(OUT_DIR, 'demo-cell-running.png') });
 

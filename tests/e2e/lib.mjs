@@ -39,7 +39,8 @@ export async function startBridge(extraArgs = [], listen = '127.0.0.1:0') {
     proc.on('exit', (code) => { clearTimeout(timer); reject(new Error(`bridge exited with ${code}:\n${log}`)); });
   });
   const stop = () => new Promise((resolve) => {
-    if (proc.exitCode !== null) return resolve();
+    // Already gone (exited, or killed by a test): 'exit' will not fire again.
+    if (proc.exitCode !== null || proc.signalCode !== null) return resolve();
     proc.once('exit', () => resolve());
     proc.kill('SIGINT');
   });

@@ -652,7 +652,9 @@ impl App {
             self.axes = Axes(axes);
         }
         self.planned = None;
-        if report.outcome != MoveOutcome::Done {
+        if report.outcome == MoveOutcome::Stopped {
+            self.log(Level::Warn, "the move was halted by STOP");
+        } else if report.outcome != MoveOutcome::Done {
             self.log(
                 Level::Error,
                 &format!("move refused ({:?}): {}", report.outcome, report.message),
