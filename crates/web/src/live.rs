@@ -240,12 +240,22 @@ impl LiveView {
             return;
         }
         self.dirty = false;
+        // A canvas that changed size (window resized) keeps the image fitted, unless the
+        // operator zoomed or panned it.
+        let (w, h) = (self.frame_size.0 as f64, self.frame_size.1 as f64);
+        let (ow, oh) = self.drawn_size;
+        if (ow, oh) != (cw, ch)
+            && self
+                .transform
+                .is_some_and(|t| t == ViewTransform::fit(w, h, ow, oh))
+        {
+            self.transform = None;
+        }
         self.drawn_size = (cw, ch);
         let ctx = &self.ctx;
         ctx.set_transform(1.0, 0.0, 0.0, 1.0, 0.0, 0.0).ok();
         ctx.set_fill_style_str("#20242a");
         ctx.fill_rect(0.0, 0.0, cw, ch);
-        let (w, h) = (self.frame_size.0 as f64, self.frame_size.1 as f64);
         if w == 0.0 {
             ctx.set_fill_style_str("#c8ccd2");
             ctx.set_font("16px system-ui, sans-serif");

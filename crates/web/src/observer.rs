@@ -6,7 +6,7 @@ use tcpcal_procedure::{CalibrationResult, Progress, StepName};
 use web_sys::Document;
 
 use crate::dom::{self, set_text};
-use crate::plan::PlannedMove;
+use crate::plan::{MoveSummary, PlannedMove};
 
 /// The stages of a calibration in the operator's words, in order, with the step each is.
 pub const STAGES: [(StepName, &str); 7] = [
@@ -122,20 +122,32 @@ pub fn show_result(d: &Document, r: &CalibrationResult) {
     }
 }
 
-/// Writes the browser's verdict on a planned move under the preview (operator's page).
-pub fn show_check(doc: &Document, plan: &PlannedMove) {
+/// Writes the browser's verdict on a planned move under the preview: what the move does
+/// in words (`summary`), the axis changes, the tip's travel, and whether it passed.
+pub fn show_check(doc: &Document, plan: &PlannedMove, summary: Option<&MoveSummary>) {
     if let Some(el) = doc.get_element_by_id("move-check") {
+        let what = summary.map(|s| s.text()).unwrap_or_default();
+        let _ = el.set_attribute(
+            "title",
+            &format!("{} interpolation points checked", plan.path.len()),
+        );
         match &plan.refused {
             None => {
                 el.set_class_name("move-check ok");
                 el.set_text_content(Some(&format!(
-                    "planned move checked: {} interpolation points, within limits and workspace",
-                    plan.path.len()
+                    "Next move: {what}. Checked: within the axis limits and the workspace."
                 )));
             }
             Some(why) => {
                 el.set_class_name("move-check refused");
-                el.set_text_content(Some(&format!("move refused, not sent: {why}")));
+                el.set_text_content(Some(&format!(
+                    "Move refused, not sent: {why}{}",
+                    if what.is_empty() {
+                        String::new()
+                    } else {
+                        format!(" (it would {what})")
+                    }
+                )));
             }
         }
     }

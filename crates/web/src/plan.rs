@@ -2,9 +2,120 @@
 //! the bridge uses, then animated in the 3D view (on the operator's page and, from the
 //! relayed plan event, on every observer's).
 
+use nalgebra::{Isometry3, Point3, Vector3};
 use tcpcal_geometry::KukaFrame;
 use tcpcal_protocol::event::PlanEvent;
 use tcpcal_robot::{Axes, MotionCheck, MotionConfig, MotionKind, MotionTarget};
+
+/// Smallest rotation (deg) or axis change (deg) a move summary mentions.
+const MENTION_DEG: f64 = 0.05;
+/// A rotation axis within this angle (deg) of a camera axis is named after it.
+const AXIS_NAME_TOLERANCE_DEG: f64 = 10.0;
+
+/// What a planned move does, in the operator's words: a sentence, the axis changes and
+/// how far the tool tip travels.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MoveSummary {
+    /// "rotate 22.5 deg about the camera's z axis", "move 5.0 mm along the camera's x axis".
+    pub sentence: String,
+    /// Axis changes larger than [`MENTION_DEG`]: (axis number 1..6, change in deg).
+    pub joints: Vec<(usize, f64)>,
+    /// Straight-line distance the tool tip travels, mm.
+    pub tip_travel_mm: f64,
+}
+
+impl MoveSummary {
+    /// One line: the sentence, the tip travel and the axis changes.
+    pub fn text(&self) -> String {
+        let joints: Vec<String> = self
+            .joints
+            .iter()
+            .map(|(i, d)| format!("A{i} {d:+.1}°"))
+            .collect();
+        format!(
+            "{}; the tip travels {:.1} mm; {}",
+            self.sentence,
+            self.tip_travel_mm,
+            if joints.is_empty() {
+                "no axis changes".to_string()
+            } else {
+                joints.join(", ")
+            }
+        )
+    }
+}
+
+/// Names `v` (a unit vector in camera coordinates) after the camera axis it lies along.
+fn camera_axis_name(v: &Vector3<f64>) -> Option<String> {
+    let tol = AXIS_NAME_TOLERANCE_DEG.to_radians();
+    [
+        ("x", Vector3::x()),
+        ("y", Vector3::y()),
+        ("z", Vector3::z()),
+    ]
+    .into_iter()
+    .find_map(|(name, axis)| {
+        let c = v.dot(&axis).clamp(-1.0, 1.0);
+        let angle = libm::acos(c.abs());
+        (angle <= tol).then(|| {
+            let sign = if c < 0.0 { "-" } else { "" };
+            format!("the camera's {sign}{name} axis")
+        })
+    })
+}
+
+/// Describes the move from `from` to `to` for a tool tip at `tool_tip_mm` (flange frame)
+/// and a camera at `camera` (base frame): the rotation or translation in camera axes,
+/// the axis changes and the tip's travel.
+pub fn describe(
+    from: &Axes,
+    to: &Axes,
+    tool_tip_mm: &Vector3<f64>,
+    camera: &Isometry3<f64>,
+) -> MoveSummary {
+    let a = tcpcal_robot::forward_isometry(from);
+    let b = tcpcal_robot::forward_isometry(to);
+    let tip = Point3::from(*tool_tip_mm);
+    let tip_travel_mm = ((b * tip) - (a * tip)).norm();
+    let rel = b.rotation * a.rotation.inverse();
+    let angle_deg = rel.angle().to_degrees();
+    let to_camera = camera.rotation.inverse();
+    let sentence = if angle_deg >= MENTION_DEG {
+        let axis = rel
+            .axis()
+            .map(|u| to_camera * u.into_inner())
+            .unwrap_or_else(Vector3::z);
+        match camera_axis_name(&axis) {
+            Some(name) => format!("rotate {angle_deg:.1} deg about {name}"),
+            None => format!(
+                "rotate {angle_deg:.1} deg about ({:.2}, {:.2}, {:.2}) in camera axes",
+                axis.x, axis.y, axis.z
+            ),
+        }
+    } else {
+        let d = to_camera * (b.translation.vector - a.translation.vector);
+        let len = d.norm();
+        let along = (len > 1e-6).then(|| camera_axis_name(&(d / len))).flatten();
+        let in_plane =
+            len > 1e-6 && (d.z / len).abs() <= libm::sin(AXIS_NAME_TOLERANCE_DEG.to_radians());
+        match along {
+            Some(name) => format!("move {len:.1} mm along {name}, no rotation"),
+            None if in_plane => format!("move {len:.1} mm in the image plane, no rotation"),
+            None => format!("move {len:.1} mm, no rotation"),
+        }
+    };
+    let joints = (0..6)
+        .filter_map(|i| {
+            let d = to.0[i] - from.0[i];
+            (d.abs() >= MENTION_DEG).then_some((i + 1, d))
+        })
+        .collect();
+    MoveSummary {
+        sentence,
+        joints,
+        tip_travel_mm,
+    }
+}
 
 /// Length of the preview animation of a move, ms.
 pub const PREVIEW_MS: f64 = 450.0;
@@ -64,6 +175,57 @@ pub fn check_move(
 mod tests {
     use super::*;
     use tcpcal_robot::HOME;
+
+    #[test]
+    fn a_turn_of_a6_is_a_rotation_about_the_flange_axis_in_camera_words() {
+        let mut to = HOME;
+        to.0[5] += 22.5;
+        // A camera whose z axis is the flange's +Z at HOME (the flange points down at HOME
+        // after A5 = 0? take it from the kinematics, so the test does not guess).
+        let f = tcpcal_robot::forward_isometry(&HOME);
+        let camera = Isometry3::from_parts(nalgebra::Translation3::identity(), f.rotation);
+        let s = describe(&HOME, &to, &Vector3::new(0.0, 0.0, 100.0), &camera);
+        assert!(
+            s.sentence.starts_with("rotate 22.5 deg about the camera's"),
+            "{}",
+            s.sentence
+        );
+        assert!(s.sentence.ends_with("z axis"), "{}", s.sentence);
+        assert_eq!(s.joints, vec![(6, 22.5)]);
+        // A tip on the flange axis does not move when A6 turns.
+        assert!(s.tip_travel_mm < 1e-6, "{}", s.tip_travel_mm);
+        let off = describe(&HOME, &to, &Vector3::new(10.0, 0.0, 100.0), &camera);
+        // 2 * 10 mm * sin(11.25 deg) = 3.90 mm.
+        assert!(
+            (off.tip_travel_mm - 3.902).abs() < 0.01,
+            "{}",
+            off.tip_travel_mm
+        );
+        assert!(
+            off.text().contains("the tip travels 3.9 mm; A6 +22.5°"),
+            "{}",
+            off.text()
+        );
+    }
+
+    #[test]
+    fn a_pure_translation_names_its_camera_axis() {
+        let camera = Isometry3::identity();
+        let from = HOME;
+        let target = tcpcal_robot::forward(&from);
+        let moved = KukaFrame {
+            z: target.z + 5.0,
+            ..target
+        };
+        let to = tcpcal_robot::inverse_continuous(&moved, &from).expect("reachable");
+        let s = describe(&from, &to, &Vector3::zeros(), &camera);
+        assert_eq!(
+            s.sentence,
+            "move 5.0 mm along the camera's z axis, no rotation"
+        );
+        assert!((s.tip_travel_mm - 5.0).abs() < 1e-6);
+        assert!(!s.joints.is_empty());
+    }
 
     #[test]
     fn a_small_axis_move_passes_and_a_limit_violation_is_refused_with_its_target() {

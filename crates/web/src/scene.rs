@@ -24,6 +24,8 @@ pub const REFUSED: Rgb = [0.85, 0.10, 0.10];
 pub const GRID: Rgb = [0.75, 0.77, 0.80];
 /// The planned path of the TCP.
 pub const PATH: Rgb = [0.10, 0.60, 0.25];
+/// The target of a planned move, drawn as a second (ghost) arm.
+pub const GHOST: Rgb = [0.35, 0.78, 0.45];
 
 /// Segments used around cylinders and cones.
 const ROUND_SEGMENTS: usize = 16;

@@ -608,7 +608,10 @@ impl Ui {
             Run::Idle => match not_ready {
                 None => ("Ready: press Start.".into(), Tone::Info),
                 Some(why) if !self.in_control() => (why, Tone::Info),
-                Some(why) => (format!("Not ready: {why}."), Tone::Warn),
+                Some(_) => (
+                    "Not ready: fix what is red or amber above, then press Start.".into(),
+                    Tone::Warn,
+                ),
             },
             Run::Running => {
                 let mut text = format!("Running: {}.", self.progress_text(now_ms));

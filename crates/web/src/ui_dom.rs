@@ -56,6 +56,16 @@ pub fn show(doc: &Document, c: &Controls, prev: Option<&Controls>) {
     for (id, b, p) in buttons {
         button(doc, id, b, p);
     }
+    // Start is the main action only when it starts; "Start over..." is not.
+    if prev.map(|p| p.start.label) != Some(c.start.label)
+        && let Some(el) = doc.get_element_by_id("btn-start")
+    {
+        el.set_class_name(if c.start.label == "Start" {
+            "primary"
+        } else {
+            ""
+        });
+    }
     if prev.map(|p| &p.start_reason) != Some(&c.start_reason) {
         dom::set_hidden(doc, "start-reason", c.start_reason.is_none());
         set_text(doc, "start-reason", c.start_reason.as_deref().unwrap_or(""));

@@ -224,6 +224,18 @@ impl App {
             ),
         );
         let link_ok = state.link == tcpcal_protocol::LinkState::Connected;
+        // Without the robot's axes the preview draws a pose nobody measured: say so.
+        if self.renderer.is_some() {
+            set_text(
+                &self.doc,
+                "preview-info",
+                if state.axes_deg.is_none() {
+                    "· robot pose unknown: drawn at HOME, not where it is"
+                } else {
+                    ""
+                },
+            );
+        }
         let since = state
             .operator_since_unix_ms
             .map(|ms| crate::ui_dom::clock_hh_mm(ms as f64));
@@ -376,10 +388,24 @@ impl App {
                     scene::PATH
                 };
                 scene::add_path(&mut s, &p.path, &self.scene_config, color);
-                (
-                    p.path[i.min(p.path.len() - 1)],
-                    p.refused.as_ref().map(|_| scene::REFUSED),
-                )
+                let last = p.path[p.path.len() - 1];
+                if t < 1.0 {
+                    // The preview animation: the arm runs along the path.
+                    (
+                        p.path[i.min(p.path.len() - 1)],
+                        p.refused.as_ref().map(|_| scene::REFUSED),
+                    )
+                } else {
+                    // Then the target stays as a ghost arm and the solid arm is where
+                    // the robot is (step mode waits here for the confirmation).
+                    let ghost = if p.refused.is_some() {
+                        scene::REFUSED
+                    } else {
+                        scene::GHOST
+                    };
+                    scene::add_robot(&mut s, &last, &self.scene_config, Some(ghost));
+                    (self.axes, None)
+                }
             }
             _ => (self.axes, None),
         };

@@ -549,9 +549,16 @@ impl App {
             }
             SessionEvent::Plan(p) => {
                 let plan = PlannedMove::from_event(p, dom::now_ms());
-                if own {
-                    observer::show_check(&self.doc, &plan);
-                }
+                let summary = match (plan.path.first(), plan.path.last()) {
+                    (Some(from), Some(to)) => Some(crate::plan::describe(
+                        from,
+                        to,
+                        &self.scene_config.tool_tip_mm,
+                        &self.scene_config.camera,
+                    )),
+                    _ => None,
+                };
+                observer::show_check(&self.doc, &plan, summary.as_ref());
                 self.planned = Some(plan);
             }
             SessionEvent::Detection(_) | SessionEvent::CameraBase(_) => {}

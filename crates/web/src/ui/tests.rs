@@ -61,7 +61,7 @@ fn no_controller_disables_start_with_the_reason() {
     assert_eq!(c.lights[1].1.class(), "bad");
     assert!(!c.manual.enabled, "no jog without a controller");
     assert!(matches!(ui.start_pressed(500.0), StartDecision::Refused(_)));
-    assert!(c.status.starts_with("Not ready: Controller not answering"));
+    assert!(c.status.starts_with("Not ready: fix what is red"));
 }
 
 #[test]
