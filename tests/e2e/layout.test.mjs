@@ -158,3 +158,37 @@ test('keyboard: Start right after STOP, a 3 px focus ring; axe finds nothing ser
     await bridge.stop();
   }
 });
+
+test('when the run is done the result is on the screen at 1024x768 (demo twin)', { timeout: 360000 }, async () => {
+  const bridge = await startBridge();
+  const browser = await launchBrowser();
+  try {
+    const page = await browser.newPage({ viewport: { width: 1024, height: 768 } });
+    const errors = watchErrors(page);
+    // A small camera (640 x 480) keeps the in-page twin quick on a shared machine.
+    await page.goto(`${bridge.url}?demo&cell=cone45_vga`);
+    await page.locator('#btn-start:enabled').waitFor({ timeout: 30000 });
+    await page.fill('#speed', '100');
+    await page.click('#btn-start');
+    await page.locator('#tool-data', { hasText: /^\$TOOL_DATA\[1\]=\{X / }).waitFor({ timeout: 300000 });
+    await page.waitForTimeout(1000);
+    const parts = [...RUN_PARTS.filter((p) => p !== '#result'), '#result-table', '#tool-data', '#btn-copy', '#btn-download'];
+    const out = await page.evaluate((selectors) => selectors.filter((sel) => {
+      const r = document.querySelector(sel).getBoundingClientRect();
+      return r.top < 0 || r.bottom > innerHeight || r.right > innerWidth;
+    }), parts);
+    assert.deepEqual(out, [], 'the finished run with its result is not all on the screen');
+    assert.deepEqual(await smallTargets(page), [], 'targets under 44 px with the result shown');
+    // The tool number goes into the line, Copy says so, the download is named.
+    await page.fill('#tool-number', '4');
+    await page.locator('#tool-data', { hasText: /^\$TOOL_DATA\[4\]=\{X / }).waitFor({ timeout: 5000 });
+    assert.match(await page.locator('#r-a').textContent(), /deg$/);
+    const [download] = await Promise.all([page.waitForEvent('download'), page.click('#btn-download')]);
+    assert.match(download.suggestedFilename(), /^tcpcal-session_\d{4}-\d\d-\d\d_\d{4}_tool4\.json$/);
+    await page.screenshot({ path: path.join(OUT_DIR, 'layout-result-1024x768.png') });
+    assert.deepEqual(errors, []);
+  } finally {
+    await browser.close();
+    await bridge.stop();
+  }
+});

@@ -99,22 +99,25 @@ pub fn show_result(d: &Document, r: &CalibrationResult) {
     set_text(d, "r-a", &format!("{:.3} deg", t.a));
     set_text(d, "r-b", &format!("{:.3} deg", t.b));
     set_text(d, "r-c", &format!("{:.3} deg", t.c));
-    set_text(
-        d,
-        "r-bound",
-        &format!(
-            "95% bound: {:.4} mm (radius of the sphere around the TCP)",
-            r.bound95_mm
-        ),
-    );
+    set_text(d, "r-bound", &format!("95% bound: {:.4} mm", r.bound95_mm));
+    if let Some(el) = d.get_element_by_id("r-bound") {
+        let _ = el.set_attribute(
+            "title",
+            "radius of the sphere that holds the TCP with 95 % probability",
+        );
+    }
     set_text(
         d,
         "r-verify",
         &format!(
-            "check: the tip moved {:.4} mm while turning about the found TCP · {} moves, {} images",
-            r.verification_residual_mm, r.moves, r.images
+            "check: the tip moved {:.4} mm turning about the TCP",
+            r.verification_residual_mm
         ),
     );
+    set_text(d, "move-check", "no move planned");
+    if let Some(el) = d.get_element_by_id("move-check") {
+        el.set_class_name("move-check");
+    }
     set_text(d, "tool-data", &r.tool_data_krl);
     show_checklist(d, StepName::Finished);
     if let Some(bar) = dom::by_id::<web_sys::HtmlElement>(d, "progress-bar") {

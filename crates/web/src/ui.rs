@@ -704,7 +704,7 @@ impl Ui {
             ),
             study: Button::new(true, control && idle, "Run study"),
             copy: Button::new(true, self.has_result, "Copy"),
-            download: Button::new(true, self.has_session && idle, "Download session"),
+            download: Button::new(true, self.has_session && idle, "Download"),
             form_locked: !control || active,
             ask_restart: self.ask_restart,
             status,

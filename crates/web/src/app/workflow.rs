@@ -218,6 +218,7 @@ impl App {
         self.axes = Axes(twin.axes());
         self.fill_manual_axes(&twin.axes());
         self.role = Some(Role::Operator);
+        self.ui.demo(dom::now_ms());
         let doc = self.doc.clone();
         set_text(&doc, "status", "demo");
         if let Some(el) = doc.get_element_by_id("status") {
