@@ -173,9 +173,11 @@ test('when the run is done the result is on the screen at 1024x768 (demo twin)',
     await page.locator('#tool-data', { hasText: /^\$TOOL_DATA\[1\]=\{X / }).waitFor({ timeout: 300000 });
     await page.waitForTimeout(1000);
     const parts = [...RUN_PARTS.filter((p) => p !== '#result'), '#result-table', '#tool-data', '#btn-copy', '#btn-download'];
-    const out = await page.evaluate((selectors) => selectors.filter((sel) => {
-      const r = document.querySelector(sel).getBoundingClientRect();
-      return r.top < 0 || r.bottom > innerHeight || r.right > innerWidth;
+    const out = await page.evaluate((selectors) => selectors.flatMap((sel) => {
+      const el = document.querySelector(sel);
+      if (!el) return [`${sel} missing`];
+      const r = el.getBoundingClientRect();
+      return r.top < 0 || r.bottom > innerHeight || r.right > innerWidth ? [`${sel} at ${Math.round(r.top)}..${Math.round(r.bottom)}`] : [];
     }), parts);
     assert.deepEqual(out, [], 'the finished run with its result is not all on the screen');
     assert.deepEqual(await smallTargets(page), [], 'targets under 44 px with the result shown');
