@@ -57,7 +57,7 @@ impl ConnectionState {
             ConnectionState::Refused(why) => format!("The bridge refused the connection: {why}"),
             ConnectionState::Lost(why) => {
                 format!(
-                    "Bridge lost ({why}). Reconnecting by itself; check that tcpcal-bridge is running."
+                    "Bridge lost: check that tcpcal-bridge is running; the page reconnects by itself ({why})."
                 )
             }
         }

@@ -19,8 +19,12 @@ pub const STAGES: [(StepName, &str); 7] = [
     (StepName::ToolAxis, "tool axis"),
 ];
 
-/// Each stage's state for the current step: done, now, or to come (`Finished`: all done).
-pub fn checklist(step: StepName) -> Vec<(&'static str, &'static str)> {
+/// Each stage's state for the current step: done, now, or to come (`Finished`: all done;
+/// `None`, no run: all to come).
+pub fn checklist(step: Option<StepName>) -> Vec<(&'static str, &'static str)> {
+    let Some(step) = step else {
+        return STAGES.iter().map(|(_, name)| (*name, "todo")).collect();
+    };
     let now = STAGES.iter().position(|(s, _)| *s == step);
     STAGES
         .iter()
@@ -45,11 +49,11 @@ pub fn show_progress(doc: &Document, p: &Progress) {
     if let Some(bar) = dom::by_id::<web_sys::HtmlElement>(doc, "progress-bar") {
         let _ = bar.style().set_property("width", &format!("{pct:.0}%"));
     }
-    show_checklist(doc, p.step);
+    show_checklist(doc, Some(p.step));
     set_text(doc, "progress-text", &p.message);
 }
 
-fn show_checklist(doc: &Document, step: StepName) {
+fn show_checklist(doc: &Document, step: Option<StepName>) {
     let Some(list) = doc.get_element_by_id("checklist") else {
         return;
     };
@@ -76,7 +80,11 @@ pub fn clear_result(d: &Document) {
     set_text(d, "tool-data", "no result yet");
     set_text(d, "copy-note", "");
     dom::set_hidden(d, "r-truth", true);
-    show_checklist(d, StepName::Start);
+    show_checklist(d, None);
+    set_text(d, "progress-text", "");
+    if let Some(bar) = dom::by_id::<web_sys::HtmlElement>(d, "progress-bar") {
+        let _ = bar.style().set_property("width", "0%");
+    }
 }
 
 /// Brings the result panel into view (it may be below the screen on small displays).
@@ -119,7 +127,7 @@ pub fn show_result(d: &Document, r: &CalibrationResult) {
         el.set_class_name("move-check");
     }
     set_text(d, "tool-data", &r.tool_data_krl);
-    show_checklist(d, StepName::Finished);
+    show_checklist(d, Some(StepName::Finished));
     if let Some(bar) = dom::by_id::<web_sys::HtmlElement>(d, "progress-bar") {
         let _ = bar.style().set_property("width", "100%");
     }
@@ -162,16 +170,17 @@ mod tests {
 
     #[test]
     fn the_checklist_marks_done_now_and_to_come() {
-        let c = checklist(StepName::FirstStage);
+        let c = checklist(Some(StepName::FirstStage));
         assert_eq!(c.len(), 7);
         assert_eq!(c[0], ("read pose", "done"));
         assert_eq!(c[2], ("centre the tip", "done"));
         assert_eq!(c[3], ("rough TCP", "now"));
         assert_eq!(c[6], ("tool axis", "todo"));
         assert!(
-            checklist(StepName::Finished)
+            checklist(Some(StepName::Finished))
                 .iter()
                 .all(|(_, s)| *s == "done")
         );
+        assert!(checklist(None).iter().all(|(_, s)| *s == "todo"));
     }
 }

@@ -45,6 +45,91 @@ pub fn nice_ceil(x: f64) -> f64 {
     10.0 * p
 }
 
+/// Tick values for an axis over [lo, hi]: at most `max_ticks` multiples of a nice step
+/// (1, 2, 2.5 or 5 times a power of ten), with the decimals their labels need.
+pub fn ticks(lo: f64, hi: f64, max_ticks: usize) -> (Vec<f64>, usize) {
+    if !lo.is_finite() || !hi.is_finite() || hi <= lo || max_ticks < 2 {
+        return (Vec::new(), 0);
+    }
+    let step = nice_ceil((hi - lo) / (max_ticks - 1) as f64);
+    let first = libm::ceil(lo / step - 1e-9);
+    let mut out = Vec::new();
+    let mut k = first;
+    while k * step <= hi + step * 1e-9 && out.len() <= max_ticks {
+        // -0 prints as "-0": a tick at zero is zero.
+        let v = k * step;
+        out.push(if v.abs() < step * 1e-9 { 0.0 } else { v });
+        k += 1.0;
+    }
+    let mut decimals = (-libm::log10(step).floor()).max(0.0) as usize;
+    let mantissa = step / libm::pow(10f64, libm::log10(step).floor());
+    if (mantissa - 2.5).abs() < 1e-9 {
+        decimals += 1;
+    }
+    (out, decimals)
+}
+
+/// Tick marks and their values under the bottom edge of `a` for [lo, hi].
+fn x_ticks(ctx: &CanvasRenderingContext2d, a: Area, lo: f64, hi: f64) {
+    let (ts, decimals) = ticks(lo, hi, ((a.w / 55.0) as usize).clamp(2, 7));
+    ctx.set_stroke_style_str("#5b6573");
+    ctx.set_fill_style_str("#3d4550");
+    ctx.set_font("10px system-ui, sans-serif");
+    ctx.set_text_align("center");
+    for t in ts {
+        let px = a.x + a.w * (t - lo) / (hi - lo);
+        ctx.begin_path();
+        ctx.move_to(px, a.y + a.h);
+        ctx.line_to(px, a.y + a.h + 4.0);
+        ctx.stroke();
+        let _ = ctx.fill_text(&format!("{t:.decimals$}"), px, a.y + a.h + 13.0);
+    }
+    ctx.set_text_align("start");
+}
+
+/// Tick marks and their values left of `a` for [lo, hi] upwards (`fraction` of the height
+/// holds hi: histograms leave 10 % free above the highest bar).
+fn y_ticks(ctx: &CanvasRenderingContext2d, a: Area, lo: f64, hi: f64, fraction: f64) {
+    let (ts, decimals) = ticks(lo, hi, ((a.h / 30.0) as usize).clamp(2, 6));
+    ctx.set_stroke_style_str("#5b6573");
+    ctx.set_fill_style_str("#3d4550");
+    ctx.set_font("10px system-ui, sans-serif");
+    ctx.set_text_align("right");
+    for t in ts {
+        let py = a.y + a.h - a.h * fraction * (t - lo) / (hi - lo);
+        ctx.begin_path();
+        ctx.move_to(a.x - 4.0, py);
+        ctx.line_to(a.x, py);
+        ctx.stroke();
+        let _ = ctx.fill_text(&format!("{t:.decimals$}"), a.x - 6.0, py + 3.5);
+    }
+    ctx.set_text_align("start");
+}
+
+/// Integer count ticks (0..=max) left of a histogram.
+fn count_ticks(ctx: &CanvasRenderingContext2d, a: Area, max_count: f64) {
+    let top = max_count.max(1.0);
+    // Counts are whole numbers: at least a step of 1.
+    let (ts, _) = ticks(0.0, top, ((a.h / 30.0) as usize).clamp(2, 6));
+    let step = ts.get(1).copied().unwrap_or(1.0).max(1.0);
+    let n = (top / step).floor() as usize;
+    let whole: Vec<f64> = (0..=n).map(|i| libm::round(i as f64 * step)).collect();
+    ctx.set_stroke_style_str("#5b6573");
+    ctx.set_fill_style_str("#3d4550");
+    ctx.set_font("10px system-ui, sans-serif");
+    ctx.set_text_align("right");
+    for t in whole {
+        let py = a.y + a.h - a.h * 0.9 * t / top;
+        ctx.begin_path();
+        ctx.move_to(a.x - 4.0, py);
+        ctx.line_to(a.x, py);
+        ctx.stroke();
+        let _ = ctx.fill_text(&format!("{t:.0}"), a.x - 6.0, py + 3.5);
+    }
+    ctx.set_text_align("start");
+    let _ = ctx.fill_text("count", a.x + 4.0, a.y + 11.0);
+}
+
 fn normal_pdf(x: f64, mean: f64, sigma: f64) -> f64 {
     if sigma <= 0.0 {
         return 0.0;
@@ -73,11 +158,9 @@ fn frame(ctx: &CanvasRenderingContext2d, a: Area, title: &str, x_label: &str) {
     let _ = ctx.fill_text(title, a.x + 6.0, a.y - 6.0);
     ctx.set_fill_style_str("#5b6573");
     ctx.set_font("11px system-ui, sans-serif");
-    let _ = ctx.fill_text(
-        x_label,
-        a.x + a.w - 6.0 - 7.0 * x_label.len() as f64,
-        a.y + a.h + 14.0,
-    );
+    ctx.set_text_align("right");
+    let _ = ctx.fill_text(x_label, a.x + a.w, a.y + a.h + 26.0);
+    ctx.set_text_align("start");
 }
 
 fn scatter(
@@ -92,8 +175,10 @@ fn scatter(
         ctx,
         a,
         title,
-        &format!("{} [mm], {} up, ±{range}", labels.0, labels.1),
+        &format!("{} [mm] right, {} [mm] up", labels.0, labels.1),
     );
+    x_ticks(ctx, a, -range, range);
+    y_ticks(ctx, a, -range, range, 1.0);
     let to = |x: f64, y: f64| {
         (
             a.x + a.w * (0.5 + x / (2.0 * range)),
@@ -177,7 +262,8 @@ pub fn draw_study(
     let cell_w = (width - 4.0 * pad) / 3.0;
     let cell_h = ((height - 40.0 - 3.0 * pad) / 2.0).max(60.0);
     let row1 = 40.0 + pad * 0.6;
-    let row2 = row1 + cell_h + pad * 1.3;
+    // Room under the scatters for their tick values and axis names.
+    let row2 = row1 + cell_h + pad * 1.6;
     let names = ["x", "y", "z"];
     let proj = [(0, 1), (1, 2), (0, 2)];
     for (k, (i, j)) in proj.into_iter().enumerate() {
@@ -219,8 +305,10 @@ pub fn draw_study(
                 "{} error: mean {:+.4}, σ {:.4} mm",
                 names[axis], mean, sigma
             ),
-            "mm",
+            &format!("{} error [mm]", names[axis]),
         );
+        x_ticks(ctx, a, -range, range);
+        count_ticks(ctx, a, max_count);
         bars(ctx, a, &counts, max_count);
         // Expected count per bin of the fitted normal: n * bin width * pdf.
         let bin_w = 2.0 * range / BINS as f64;
@@ -242,12 +330,13 @@ pub fn draw_study(
             ctx,
             a,
             &format!(
-                "distance: max {:.4} mm, Nakagami mean {:.4}",
-                stats.max_distance_mm,
-                nak.mean()
+                "distance from the mean: max {:.4} mm",
+                stats.max_distance_mm
             ),
-            "mm",
+            "distance from the mean [mm]",
         );
+        x_ticks(ctx, a, 0.0, top);
+        count_ticks(ctx, a, max_count);
         bars(ctx, a, &hist.counts, max_count);
         let n = errors.len() as f64;
         let bin_w = top / BINS as f64;
@@ -271,6 +360,21 @@ mod tests {
         assert_eq!(nice_ceil(0.02), 0.02);
         assert_eq!(nice_ceil(0.21), 0.25);
         assert_eq!(symmetric_range([0.01, -0.03].into_iter()), 0.05);
+    }
+
+    #[test]
+    fn ticks_are_nice_and_cover_the_range() {
+        let (t, d) = ticks(-0.05, 0.05, 5);
+        assert_eq!(t, vec![-0.05, -0.025, 0.0, 0.025, 0.05]);
+        assert_eq!(d, 3);
+        let (t, d) = ticks(0.0, 7.0, 4);
+        assert_eq!(t, vec![0.0, 2.5, 5.0]);
+        assert_eq!(d, 1);
+        let (t, d) = ticks(0.0, 0.02, 3);
+        assert_eq!(t, vec![0.0, 0.01, 0.02]);
+        assert_eq!(d, 2);
+        assert_eq!(ticks(1.0, 1.0, 5).0, Vec::<f64>::new());
+        assert_eq!(ticks(f64::NAN, 1.0, 5).0, Vec::<f64>::new());
     }
 
     #[test]

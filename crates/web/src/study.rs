@@ -100,13 +100,28 @@ impl Study {
         } else {
             "precision study: TCP minus mean TCP"
         };
-        let max_d = errors.iter().map(|e| e.norm()).fold(0.0, f64::max);
+        // The figures the plot shows, with the same names: the spread is the distance
+        // from the mean TCP; an accuracy study also has the error against the truth.
+        let spread = tcpcal_calib::PointStatistics::from_points(&errors)
+            .map(|s| {
+                format!(
+                    "; largest distance from the mean {:.4} mm",
+                    s.max_distance_mm
+                )
+            })
+            .unwrap_or_default();
+        let error = if self.accuracy {
+            let max_e = errors.iter().map(|e| e.norm()).fold(0.0, f64::max);
+            format!("; largest error against the true TCP {max_e:.4} mm")
+        } else {
+            String::new()
+        };
         set_text(
             doc,
             "study-text",
             &format!(
-                "{title}: {} done, {} failed of {}; max distance {:.4} mm",
-                self.done, self.failed, self.runs, max_d
+                "{title}: {} done, {} failed of {}{error}{spread}",
+                self.done, self.failed, self.runs
             ),
         );
         paint(doc, &errors, title);

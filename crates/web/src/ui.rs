@@ -242,12 +242,13 @@ pub struct Ui {
     move_no: usize,
     moves_left: usize,
     run_started_ms: f64,
+    /// The move number the pace is measured from (0, or where an observer joined).
+    pace_from_move: usize,
     step_mode: bool,
     confirm_pending: bool,
     has_result: bool,
     has_session: bool,
     wait: Option<(Wait, f64)>,
-    now_ms: f64,
 }
 
 impl Default for Ui {
@@ -271,12 +272,12 @@ impl Ui {
             move_no: 0,
             moves_left: 0,
             run_started_ms: 0.0,
+            pace_from_move: 0,
             step_mode: false,
             confirm_pending: false,
             has_result: false,
             has_session: false,
             wait: None,
-            now_ms: 0.0,
         }
     }
 
@@ -480,6 +481,7 @@ impl Ui {
         self.move_no = 0;
         self.moves_left = 0;
         self.run_started_ms = now_ms;
+        self.pace_from_move = 0;
         self.step_mode = step_mode;
         self.confirm_pending = false;
         self.has_result = false;
@@ -487,10 +489,20 @@ impl Ui {
         self.wait = None;
     }
 
-    /// The procedure's progress: moves requested so far and the estimate of those left.
-    pub fn progress(&mut self, moves_done: usize, moves_left: usize) {
+    /// The procedure's progress: moves requested so far, the estimate of those left, and
+    /// whether it is paused. A page not in control follows the operator's run by it (it
+    /// may have joined after the start).
+    pub fn progress(&mut self, moves_done: usize, moves_left: usize, paused: bool, now_ms: f64) {
         self.move_no = moves_done;
         self.moves_left = moves_left;
+        if !self.in_control() && matches!(self.run, Run::Idle | Run::Running | Run::Paused) {
+            if self.run == Run::Idle {
+                // Joined mid-run: the pace counts from here.
+                self.run_started_ms = now_ms;
+                self.pace_from_move = moves_done;
+            }
+            self.run = if paused { Run::Paused } else { Run::Running };
+        }
     }
 
     /// Pause pressed; false when there is nothing to pause.
@@ -559,7 +571,6 @@ impl Ui {
     /// reason the run must end when a wait for the pose or an image lasted too long (the
     /// caller ends the run; the state is then failed with that reason).
     pub fn waiting(&mut self, wait: Option<(Wait, f64)>, now_ms: f64) -> Option<String> {
-        self.now_ms = now_ms;
         self.wait = wait;
         if self.run != Run::Running {
             return None;
@@ -586,8 +597,9 @@ impl Ui {
     pub fn progress_text(&self, now_ms: f64) -> String {
         let total = self.move_no + self.moves_left;
         let mut text = format!("move {} of about {}", self.move_no, total);
-        if !self.step_mode && self.move_no >= 3 && self.moves_left > 0 {
-            let per_move_ms = (now_ms - self.run_started_ms) / self.move_no as f64;
+        let paced = self.move_no.saturating_sub(self.pace_from_move);
+        if !self.step_mode && paced >= 3 && self.moves_left > 0 {
+            let per_move_ms = (now_ms - self.run_started_ms) / paced as f64;
             let left_s = (per_move_ms * self.moves_left as f64 / 1000.0).max(1.0);
             if left_s >= 90.0 {
                 text.push_str(&format!(", about {:.0} min left", left_s / 60.0));
@@ -680,8 +692,9 @@ impl Ui {
             control && not_ready.is_none() && !self.ask_restart,
             start_label,
         );
+        // A page not in control has the banner for the reason, not a second copy.
         let start_reason = match (&not_ready, start.enabled) {
-            (Some(why), false) => Some(why.clone()),
+            (Some(why), false) if control => Some(why.clone()),
             _ => None,
         };
         let idle = !active;

@@ -181,7 +181,7 @@ impl App {
             ConnectionState::Lost(why) => {
                 self.ui.bridge_lost(why);
                 self.show_error(Some(&format!(
-                    "Bridge lost: {why}. Reconnecting by itself; check that tcpcal-bridge is running."
+                    "Bridge lost: check that tcpcal-bridge is running; the page reconnects by itself ({why})."
                 )));
             }
             ConnectionState::Refused(why) => {
@@ -465,8 +465,9 @@ pub fn connect(app: &Shared) {
     let on_close = {
         let app = app.clone();
         Closure::<dyn FnMut(CloseEvent)>::new(move |ev: CloseEvent| {
+            // The WebSocket close code is for the log, not for the operator.
             let why = if ev.reason().is_empty() {
-                format!("connection closed, code {}", ev.code())
+                "the connection dropped".to_string()
             } else {
                 ev.reason()
             };
@@ -474,7 +475,10 @@ pub fn connect(app: &Shared) {
                 let mut a = app.borrow_mut();
                 a.socket = None;
                 a.set_state(ConnectionState::Lost(why.clone()));
-                a.log(Level::Error, &format!("bridge lost: {why}"));
+                a.log(
+                    Level::Error,
+                    &format!("bridge lost: {why} (WebSocket close code {})", ev.code()),
+                );
                 a.on_bridge_lost();
             }
             let a = app.clone();

@@ -564,7 +564,8 @@ impl App {
             }
             SessionEvent::Detection(_) | SessionEvent::CameraBase(_) => {}
             SessionEvent::Progress(p) => {
-                self.ui.progress(p.moves_done, p.moves_left_estimate);
+                self.ui
+                    .progress(p.moves_done, p.moves_left_estimate, p.paused, dom::now_ms());
                 observer::show_progress(&self.doc, p);
             }
             SessionEvent::Result(r) => {

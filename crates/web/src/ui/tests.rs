@@ -21,7 +21,7 @@ fn running() -> Ui {
     let mut ui = ready();
     assert_eq!(ui.start_pressed(200.0), StartDecision::Begin);
     ui.run_started(false, 200.0);
-    ui.progress(8, 31);
+    ui.progress(8, 31, false, 0.0);
     ui.frame(300.0);
     ui
 }
@@ -270,13 +270,14 @@ fn a_second_operator_tab_is_told_who_is_in_control() {
         "{banner}"
     );
     assert!(banner.contains("read-only"));
+    assert_eq!(c.start_reason, None, "the banner says it once");
     for b in [&c.start, &c.pause, &c.resume, &c.stop, &c.manual, &c.study] {
         assert!(!b.enabled, "{b:?}");
     }
     assert!(c.form_locked);
     // The operator's run as the observer sees it: one move number, and the STOP.
     ui.run_started(false, 200.0);
-    ui.progress(13, 26);
+    ui.progress(13, 26, false, 0.0);
     assert!(
         ui.controls(300.0)
             .status
@@ -295,9 +296,35 @@ fn a_second_operator_tab_is_told_who_is_in_control() {
 }
 
 #[test]
+fn an_observer_who_joins_mid_run_follows_it_from_the_progress() {
+    let mut ui = Ui::new();
+    ui.connected(Role::Observer, 0.0);
+    ui.progress(5, 30, false, 0.0);
+    assert_eq!(ui.progress_text(0.0), "move 5 of about 35", "no pace yet");
+    assert_eq!(ui.run(), &Run::Running);
+    ui.progress(6, 29, true, 0.0);
+    assert_eq!(ui.run(), &Run::Paused);
+    // Joined at move 5: the pace counts from there (3 moves in 3 s, 27 left: 27 s -> 30 s).
+    ui.progress(8, 27, false, 3000.0);
+    assert_eq!(ui.run(), &Run::Running);
+    assert_eq!(
+        ui.progress_text(3000.0),
+        "move 8 of about 35, about 30 s left"
+    );
+    ui.finished();
+    // A late progress does not reopen a finished run.
+    ui.progress(6, 29, false, 0.0);
+    assert!(matches!(ui.run(), Run::Finished { .. }));
+    // The operator's own page is driven by its buttons, not by the progress.
+    let mut op = ready();
+    op.progress(3, 30, true, 0.0);
+    assert_eq!(op.run(), &Run::Idle);
+}
+
+#[test]
 fn finishing_enables_copy_and_download() {
     let mut ui = running();
-    ui.progress(39, 0);
+    ui.progress(39, 0, false, 0.0);
     ui.finished();
     ui.frame(49_000.0);
     let c = ui.controls(50_000.0);
@@ -310,13 +337,13 @@ fn finishing_enables_copy_and_download() {
 fn the_time_left_comes_from_the_pace_so_far() {
     let mut ui = ready();
     ui.run_started(false, 0.0);
-    ui.progress(10, 30);
+    ui.progress(10, 30, false, 0.0);
     // 10 moves in 10 s: 30 left take about 30 s.
     assert_eq!(
         ui.progress_text(10_000.0),
         "move 10 of about 40, about 30 s left"
     );
-    ui.progress(1, 39);
+    ui.progress(1, 39, false, 0.0);
     assert_eq!(
         ui.progress_text(1000.0),
         "move 1 of about 40",
@@ -324,7 +351,7 @@ fn the_time_left_comes_from_the_pace_so_far() {
     );
     // Step mode waits for the operator: no time is promised.
     ui.run_started(true, 0.0);
-    ui.progress(10, 30);
+    ui.progress(10, 30, false, 0.0);
     assert_eq!(ui.progress_text(10_000.0), "move 10 of about 40");
 }
 
