@@ -175,17 +175,23 @@ test('a second operator tab is told who is in control since when, and counts the
     await op.fill('#speed', '100');
     await op.click('#btn-start');
     await untilMove(second, 5);
-    // One move number: the second tab's log, its status and the operator's status agree.
-    for (let i = 0; i < 3; i++) {
-      await second.waitForTimeout(700);
-      const started = await logLines(second, /operator's move \d+ started/);
-      assert.ok(started.length > 0, 'the second tab logs the operator\'s moves');
-      const logged = Number(/move (\d+)/.exec(started.at(-1))[1]);
-      const shown = await runMove(second);
-      const opShown = await runMove(op);
-      assert.ok(shown - logged >= 0 && shown - logged <= 1, `log says move ${logged}, status move ${shown}`);
-      assert.ok(Math.abs(opShown - shown) <= 1, `operator shows move ${opShown}, second tab ${shown}`);
-    }
+    // One move number: once the operator stops, the operator's page, the second tab's
+    // status and its log of the operator's moves all name the same move (the log may
+    // end one before when STOP came while the last move was only previewed).
+    await op.click('#btn-stop');
+    await op.locator('#run-status', { hasText: /^Stopped by the operator at move \d+/ }).waitFor({ timeout: 10000 });
+    const opAt = await runMove(op);
+    await second.locator('#run-status', { hasText: /^Stopped by the operator at move \d+/ }).waitFor({ timeout: 20000 }).catch(() => {});
+    await second.waitForTimeout(1500);
+    const started = await logLines(second, /operator's move \d+ started/);
+    assert.ok(started.length >= 3, `the second tab logs the operator's moves: ${started}`);
+    const logged = Number(/move (\d+)/.exec(started.at(-1))[1]);
+    const shown = await runMove(second);
+    assert.equal(shown, opAt, `the operator stopped at move ${opAt}, the second tab says ${await second.locator('#run-status').textContent()}`);
+    assert.ok(opAt - logged >= 0 && opAt - logged <= 1, `the second tab's log ends at move ${logged}, the operator at ${opAt}`);
+    // Its log counts 1, 2, 3...: the same numbers as the operator's progress.
+    const numbers = started.map((l) => Number(/move (\d+)/.exec(l)[1]));
+    assert.deepEqual(numbers, numbers.map((_, i) => numbers[0] + i), `moves in the second tab's log: ${numbers}`);
   } finally {
     await browser.close();
     await bridge.stop();
