@@ -152,7 +152,7 @@ test('Start is refused with the reason without a controller or a camera image', 
   }
 });
 
-test('a second operator tab is told who is in control since when, and counts the same moves', { timeout: 240000 }, async () => {
+test('a second operator tab is told who is in control since when, counts the same moves, and takes control once the operator is gone', { timeout: 240000 }, async () => {
   const bridge = await startBridge(['--test-hooks', '--camera-fps', '5']);
   const browser = await launchBrowser();
   try {
@@ -192,6 +192,16 @@ test('a second operator tab is told who is in control since when, and counts the
     // Its log counts 1, 2, 3...: the same numbers as the operator's progress.
     const numbers = started.map((l) => Number(/move (\d+)/.exec(l)[1]));
     assert.deepEqual(numbers, numbers.map((_, i) => numbers[0] + i), `moves in the second tab's log: ${numbers}`);
+
+    // The operator closes the page: the tab with the operator link may take control.
+    await op.close();
+    await second.locator('#btn-take-control:visible').waitFor({ timeout: 15000 });
+    assert.match(await second.locator('#banner').textContent(), /No operator is in control/);
+    await second.click('#btn-take-control');
+    await second.locator('#status-detail', { hasText: /· operator ·/ }).waitFor({ timeout: 15000 });
+    await second.locator('#banner').waitFor({ state: 'hidden', timeout: 5000 });
+    await second.locator('#btn-start:enabled').waitFor({ timeout: 20000 });
+    assert.ok(await second.locator('#btn-take-control').isHidden());
   } finally {
     await browser.close();
     await bridge.stop();

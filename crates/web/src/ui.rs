@@ -224,6 +224,9 @@ pub struct Controls {
     pub lights: [(&'static str, Light); 3],
     /// The read-only banner, for a page that is not in control.
     pub banner: Option<String>,
+    /// "Take control": a read-only page with the operator link, while no operator is
+    /// connected (the one in control closed the page or lost the connection).
+    pub take_control: Button,
 }
 
 /// The screen's state.
@@ -233,6 +236,8 @@ pub struct Ui {
     role: Option<Role>,
     /// The bridge refused us the operator role although we sent a token.
     operator_refused: Option<String>,
+    /// This page was opened with the operator link (it holds the token).
+    has_token: bool,
     /// When the operator in control connected, as "HH:MM" (local), when known.
     operator_since: Option<String>,
     robot: Option<RobotFacts>,
@@ -264,6 +269,7 @@ impl Ui {
             link: Link::Connecting,
             role: None,
             operator_refused: None,
+            has_token: false,
             operator_since: None,
             robot: None,
             last_frame_ms: None,
@@ -294,6 +300,20 @@ impl Ui {
     /// True when this page commands the robot (operator, or demo mode).
     pub fn in_control(&self) -> bool {
         self.link == Link::Demo || self.role == Some(Role::Operator)
+    }
+
+    /// The page was opened with the operator link (`#token=...`).
+    pub fn set_has_token(&mut self, has: bool) {
+        self.has_token = has;
+    }
+
+    /// True when this read-only page may take control now: it has the operator link and
+    /// no operator is connected.
+    pub fn can_take_control(&self) -> bool {
+        !self.in_control()
+            && self.has_token
+            && matches!(self.link, Link::Connected { .. })
+            && self.robot.is_some_and(|r| !r.operator_connected)
     }
 
     /// Demo mode: the twin in the page is always ready.
@@ -435,6 +455,10 @@ impl Ui {
         ) {
             (Some(since), Some(true)) => format!("Another operator is in control since {since}"),
             (None, Some(true)) => "Another operator is in control".to_string(),
+            _ if self.can_take_control() => {
+                return "No operator is in control: this page is read-only until you press Take control."
+                    .to_string();
+            }
             _ => "No operator is in control".to_string(),
         };
         let why = match &self.operator_refused {
@@ -725,6 +749,7 @@ impl Ui {
             lights: self.readiness(now_ms),
             banner: (!control && matches!(self.link, Link::Connected { .. }))
                 .then(|| self.read_only_text()),
+            take_control: Button::new(self.can_take_control(), true, "Take control"),
         }
     }
 }

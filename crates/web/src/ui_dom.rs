@@ -42,7 +42,7 @@ fn button(doc: &Document, id: &str, b: &Button, prev: Option<&Button>) {
 
 /// Shows `c` on the page; `prev` is what was shown before (None: write everything).
 pub fn show(doc: &Document, c: &Controls, prev: Option<&Controls>) {
-    let buttons: [(&str, &Button, Option<&Button>); 9] = [
+    let buttons: [(&str, &Button, Option<&Button>); 10] = [
         ("btn-start", &c.start, prev.map(|p| &p.start)),
         ("btn-pause", &c.pause, prev.map(|p| &p.pause)),
         ("btn-resume", &c.resume, prev.map(|p| &p.resume)),
@@ -52,6 +52,11 @@ pub fn show(doc: &Document, c: &Controls, prev: Option<&Controls>) {
         ("btn-study", &c.study, prev.map(|p| &p.study)),
         ("btn-copy", &c.copy, prev.map(|p| &p.copy)),
         ("btn-download", &c.download, prev.map(|p| &p.download)),
+        (
+            "btn-take-control",
+            &c.take_control,
+            prev.map(|p| &p.take_control),
+        ),
     ];
     for (id, b, p) in buttons {
         button(doc, id, b, p);

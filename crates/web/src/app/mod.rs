@@ -490,6 +490,27 @@ pub fn connect(app: &Shared) {
     app.borrow_mut().socket = Some(ws);
 }
 
+/// A read-only page with the operator link takes control while no operator is
+/// connected: it says hello again with its token on a new connection (the bridge grants
+/// the operator role to the first such hello).
+fn take_control(app: &Shared) {
+    if !app.borrow().ui.can_take_control() {
+        return;
+    }
+    let old = app.borrow_mut().socket.take();
+    if let Some(ws) = old {
+        // This close is ours: it must not show "bridge lost" nor schedule a reconnect.
+        ws.set_onclose(None);
+        ws.set_onmessage(None);
+        let _ = ws.close();
+    }
+    app.borrow_mut().log(
+        Level::Info,
+        "taking control: connecting again with the operator link",
+    );
+    connect(app);
+}
+
 fn on_text(app: &Shared, text: &str) {
     let msg = match ServerMessage::decode(text) {
         Ok(m) => m,
@@ -722,6 +743,13 @@ pub fn start() -> Result<Shared, JsValue> {
     }));
     install_view_controls(&app);
     workflow::install(&app);
+    {
+        let mut a = app.borrow_mut();
+        let has_token = a.token.is_some();
+        a.ui.set_has_token(has_token);
+    }
+    let a = app.clone();
+    dom::on::<web_sys::Event>(&doc, "btn-take-control", "click", move |_| take_control(&a));
     picker::install(&app);
     crate::study::show_empty(&doc);
     crate::observer::clear_result(&doc);

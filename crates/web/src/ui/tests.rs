@@ -322,6 +322,36 @@ fn an_observer_who_joins_mid_run_follows_it_from_the_progress() {
 }
 
 #[test]
+fn the_operator_link_takes_control_once_the_operator_is_gone() {
+    let mut ui = Ui::new();
+    ui.set_has_token(true);
+    ui.connected(Role::Observer, 0.0);
+    let operator = |connected| RobotFacts {
+        link_ok: true,
+        pose_known: true,
+        stopped: false,
+        operator_connected: connected,
+    };
+    ui.robot(operator(true), Some("10:42".into()));
+    assert!(
+        !ui.controls(0.0).take_control.visible,
+        "not while someone is in control"
+    );
+    ui.robot(operator(false), None);
+    let c = ui.controls(0.0);
+    assert!(c.take_control.visible && c.take_control.enabled);
+    assert!(c.banner.unwrap_or_default().contains("press Take control"));
+    // Without the operator link (a remote supporter) there is nothing to take.
+    let mut remote = Ui::new();
+    remote.connected(Role::Observer, 0.0);
+    remote.robot(operator(false), None);
+    assert!(!remote.controls(0.0).take_control.visible);
+    // Once the operator, the button goes.
+    ui.connected(Role::Operator, 1.0);
+    assert!(!ui.controls(1.0).take_control.visible);
+}
+
+#[test]
 fn finishing_enables_copy_and_download() {
     let mut ui = running();
     ui.progress(39, 0, false, 0.0);
