@@ -49,7 +49,10 @@ pub fn show_progress(doc: &Document, p: &Progress) {
     if let Some(bar) = dom::by_id::<web_sys::HtmlElement>(doc, "progress-bar") {
         let _ = bar.style().set_property("width", &format!("{pct:.0}%"));
     }
-    show_checklist(doc, Some(p.step));
+    // "Finished" also ends a failed run: all stages are ticked by the result only.
+    if p.step != StepName::Finished {
+        show_checklist(doc, Some(p.step));
+    }
     set_text(doc, "progress-text", &p.message);
 }
 
@@ -122,15 +125,26 @@ pub fn show_result(d: &Document, r: &CalibrationResult) {
             r.verification_residual_mm
         ),
     );
-    set_text(d, "move-check", "no move planned");
-    if let Some(el) = d.get_element_by_id("move-check") {
-        el.set_class_name("move-check");
-    }
+    clear_check(d);
     set_text(d, "tool-data", &r.tool_data_krl);
     show_checklist(d, Some(StepName::Finished));
     if let Some(bar) = dom::by_id::<web_sys::HtmlElement>(d, "progress-bar") {
         let _ = bar.style().set_property("width", "100%");
     }
+}
+
+/// Clears the planned move's note under the preview (the run ended: nothing is next); a
+/// refusal stays, it says why the move was not sent.
+pub fn clear_check(doc: &Document) {
+    let Some(el) = doc.get_element_by_id("move-check") else {
+        return;
+    };
+    if el.class_name().contains("refused") {
+        return;
+    }
+    el.set_text_content(Some("no move planned"));
+    el.set_class_name("move-check");
+    let _ = el.remove_attribute("title");
 }
 
 /// Writes the browser's verdict on a planned move under the preview: what the move does

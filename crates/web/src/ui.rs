@@ -19,6 +19,51 @@ pub const MOVE_WAIT_LIMIT_MS: f64 = 60000.0;
 /// The reason shown while no camera image has arrived.
 pub const NO_CAMERA_IMAGE: &str = "No camera image: check the cable and the light";
 
+/// Words that start what an operator should do ("check that the backlight is on").
+const ADVICE_VERBS: [&str; 14] = [
+    "check",
+    "remove",
+    "move",
+    "make",
+    "acknowledge",
+    "preview",
+    "start",
+    "press",
+    "reduce",
+    "increase",
+    "look",
+    "jog",
+    "turn",
+    "clean",
+];
+
+/// A failure reason with what to do first: "check that the backlight is on. (no dark
+/// object found ...)" from "no dark object found ...: check that the backlight is on".
+/// A reason without advice stays as it is.
+pub fn lead_with_advice(reason: &str) -> String {
+    let starts_advice = |s: &str| {
+        let s = s.trim_start().to_lowercase();
+        ADVICE_VERBS
+            .iter()
+            .any(|v| s.starts_with(v) && s[v.len()..].starts_with([' ', ',']))
+    };
+    if starts_advice(reason) {
+        return reason.trim().to_string();
+    }
+    let cut = reason
+        .match_indices(": ")
+        .map(|(i, _)| i)
+        .find(|&i| starts_advice(&reason[i + 2..]));
+    match cut {
+        Some(i) => format!(
+            "{}. ({})",
+            reason[i + 2..].trim().trim_end_matches('.'),
+            reason[..i].trim()
+        ),
+        None => reason.to_string(),
+    }
+}
+
 /// One readiness light: green with what is fine, amber while waiting, red with what to do.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Light {
@@ -414,7 +459,7 @@ impl Ui {
             (Link::Connected { .. }, None) => {
                 Light::Waiting("waiting for the robot's state...".into())
             }
-            _ => Light::Bad("unknown: no bridge".into()),
+            _ => Light::Waiting("unknown without the bridge".into()),
         };
         let camera = match (&self.link, self.last_frame_ms) {
             (Link::Demo, _) => Light::Ok("twin camera".into()),
@@ -429,7 +474,7 @@ impl Ui {
                 Light::Waiting("waiting for the first camera image...".into())
             }
             (Link::Connected { .. }, None) => Light::Bad(NO_CAMERA_IMAGE.into()),
-            _ => Light::Bad("unknown: no bridge".into()),
+            _ => Light::Waiting("unknown without the bridge".into()),
         };
         [("Bridge", bridge), ("Robot", robot), ("Camera", camera)]
     }
@@ -699,9 +744,10 @@ impl Ui {
                 format!("Finished in {moves} moves: the result is below."),
                 Tone::Done,
             ),
-            Run::Failed { at_move, reason } => {
-                (format!("Failed at move {at_move}: {reason}"), Tone::Bad)
-            }
+            Run::Failed { at_move, reason } => (
+                format!("Failed at move {at_move}: {}", lead_with_advice(reason)),
+                Tone::Bad,
+            ),
         }
     }
 
@@ -716,9 +762,11 @@ impl Ui {
             control && not_ready.is_none() && !self.ask_restart,
             start_label,
         );
-        // A page not in control has the banner for the reason, not a second copy.
+        // A page not in control has the banner for the reason, a lost or refused bridge
+        // the error bar: no second copy under Start.
+        let bridge_down = matches!(self.link, Link::Lost(_) | Link::Refused(_));
         let start_reason = match (&not_ready, start.enabled) {
-            (Some(why), false) if control => Some(why.clone()),
+            (Some(why), false) if control && !bridge_down => Some(why.clone()),
             _ => None,
         };
         let idle = !active;

@@ -311,6 +311,8 @@ impl App {
             r.stop();
         }
         self.planned = None;
+        observer::clear_check(&self.doc);
+        set_text(&self.doc, "progress-text", "");
         self.ui.stop();
     }
 
@@ -420,6 +422,7 @@ impl App {
             r.stop();
         }
         self.planned = None;
+        observer::clear_check(&self.doc);
         let at = self.ui.move_no();
         let was_running = matches!(
             self.ui.run(),
@@ -584,8 +587,12 @@ impl App {
             }
             SessionEvent::Failed { reason } if own => {
                 self.ui.failed(reason);
+                observer::clear_check(&self.doc);
                 self.log(Level::Error, &format!("calibration failed: {reason}"));
-                self.show_error(Some(&format!("Calibration failed: {reason}")));
+                self.show_error(Some(&format!(
+                    "Calibration failed: {}",
+                    crate::ui::lead_with_advice(reason)
+                )));
             }
             SessionEvent::Failed { reason } => {
                 self.ui.failed(reason);

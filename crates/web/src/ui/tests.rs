@@ -185,6 +185,12 @@ fn a_lost_bridge_ends_the_run_and_says_what_became_of_it() {
     assert!(c.status.starts_with("Bridge lost at move 8"));
     assert!(!c.start.enabled && !c.resume.visible && !c.pause.visible);
     assert_eq!(c.lights[0].1.class(), "bad");
+    assert_eq!(
+        c.lights[1].1.class(),
+        "wait",
+        "the robot is unknown, not faulty"
+    );
+    assert_eq!(c.start_reason, None, "the error bar says why, once");
     ui.connected(Role::Operator, 1000.0);
     let c = ui.controls(1000.0);
     assert_eq!(
@@ -223,7 +229,7 @@ fn a_long_wait_for_an_image_ends_the_run_with_what_to_do() {
     assert!(
         ui.controls(20_000.0)
             .status
-            .starts_with("Failed at move 8: No camera image")
+            .starts_with("Failed at move 8: check the cable and the light")
     );
     // A pose that never comes.
     let mut ui = running();
@@ -349,6 +355,35 @@ fn the_operator_link_takes_control_once_the_operator_is_gone() {
     // Once the operator, the button goes.
     ui.connected(Role::Operator, 1.0);
     assert!(!ui.controls(1.0).take_control.visible);
+}
+
+#[test]
+fn failures_lead_with_what_to_do() {
+    assert_eq!(
+        lead_with_advice(
+            "no usable tool tip during start: no dark object found (the gray-level histogram has a single peak): check that the backlight is on and the tool is in view"
+        ),
+        "check that the backlight is on and the tool is in view. (no usable tool tip during start: no dark object found (the gray-level histogram has a single peak))"
+    );
+    assert_eq!(
+        lead_with_advice("the move failed: acknowledge messages on the pendant and start again"),
+        "acknowledge messages on the pendant and start again. (the move failed)"
+    );
+    assert_eq!(
+        lead_with_advice("No camera image for 15 s: check the cable and the light, then Start"),
+        "check the cable and the light, then Start. (No camera image for 15 s)"
+    );
+    // Already leading with advice, or without any: unchanged.
+    assert_eq!(lead_with_advice("check the robot"), "check the robot");
+    assert_eq!(
+        lead_with_advice("the solver diverged"),
+        "the solver diverged"
+    );
+    // "start" inside a word is not advice.
+    assert_eq!(
+        lead_with_advice("failed: starting pose unknown"),
+        "failed: starting pose unknown"
+    );
 }
 
 #[test]
