@@ -29,6 +29,7 @@ use crate::plan::PlannedMove;
 use crate::runner::Runner;
 use crate::scene::{self, Scene, SceneConfig};
 use crate::study::Study;
+use crate::ui::{Controls, RobotFacts, Ui};
 use crate::view3d::{Orbit, Renderer};
 use workflow::{Backend, SessionRecord};
 
@@ -103,6 +104,12 @@ pub struct App {
     study_generation: u64,
     /// The shipped cell the demo twin runs (below `cells/`); `None` outside demo mode.
     demo_cell: Option<&'static str>,
+    /// The operator screen's state: run, readiness, who is in control.
+    pub ui: Ui,
+    /// What the page last showed of [`Ui::controls`] (the DOM is written only on change).
+    shown_controls: Option<Controls>,
+    /// The last result shown, for the tool number and the download's name.
+    result: Option<tcpcal_procedure::CalibrationResult>,
 }
 
 /// Shared handle to the app.
@@ -157,43 +164,46 @@ impl App {
 
     fn set_state(&mut self, state: ConnectionState) {
         crate::show_state(&self.doc, &state);
-        if let ConnectionState::Connected { role, .. } = &state {
-            self.role = Some(*role);
-            let observer = *role == Role::Observer;
-            dom::set_hidden(&self.doc, "banner", !observer);
-            set_text(
-                &self.doc,
-                "banner",
-                "Remote support view: read-only. You see the operator's camera, preview, progress and results; commands are disabled.",
-            );
-            if let Some(body) = self.doc.body() {
-                body.set_class_name(if observer { "observer" } else { "operator" });
-            }
-            for id in [
-                "btn-stop",
-                "btn-start",
-                "btn-pause",
-                "btn-resume",
-                "btn-study",
-                "btn-confirm",
-            ] {
-                if observer {
-                    dom::set_disabled(&self.doc, id, true);
-                }
-            }
-            if !observer {
-                dom::set_disabled(&self.doc, "btn-stop", false);
-            }
-        }
+        let now = dom::now_ms();
         match &state {
-            ConnectionState::Lost(why) => self.show_error(Some(&format!(
-                "Bridge lost: {why}. Reconnecting by itself; check that tcpcal-bridge is running."
-            ))),
-            ConnectionState::Refused(why) => self.show_error(Some(why)),
-            ConnectionState::Connected { .. } => self.show_error(None),
-            ConnectionState::Connecting => {}
+            ConnectionState::Connected { role, .. } => {
+                self.role = Some(*role);
+                self.ui.connected(*role, now);
+                if let Some(body) = self.doc.body() {
+                    body.set_class_name(if *role == Role::Observer {
+                        "observer"
+                    } else {
+                        "operator"
+                    });
+                }
+                self.show_error(None);
+            }
+            ConnectionState::Lost(why) => {
+                self.ui.bridge_lost(why);
+                self.show_error(Some(&format!(
+                    "Bridge lost: check that tcpcal-bridge is running; the page reconnects by itself ({why})."
+                )));
+            }
+            ConnectionState::Refused(why) => {
+                self.ui.refused(why);
+                self.show_error(Some(why));
+            }
+            ConnectionState::Connecting => self.ui.connecting(),
         }
         self.state = state;
+        self.show_controls();
+    }
+
+    /// Writes what follows from the screen's state into the page: every button's
+    /// visibility, enabled state and label, the status, the lights and the banner. Only
+    /// what changed since the last call is written.
+    pub fn show_controls(&mut self) {
+        let c = self.ui.controls(dom::now_ms());
+        if self.shown_controls.as_ref() == Some(&c) {
+            return;
+        }
+        crate::ui_dom::show(&self.doc, &c, self.shown_controls.as_ref());
+        self.shown_controls = Some(c);
     }
 
     fn on_robot_state(&mut self, state: RobotState) {
@@ -213,12 +223,33 @@ impl App {
                 if observers == 1 { "" } else { "s" }
             ),
         );
-        if state.link != tcpcal_protocol::LinkState::Connected {
-            self.show_error(Some("Controller lost: the bridge is reconnecting to the robot controller. No move is sent meanwhile."));
-        } else if matches!(self.state, ConnectionState::Connected { .. }) {
-            self.show_error(None);
+        let link_ok = state.link == tcpcal_protocol::LinkState::Connected;
+        // Without the robot's axes the preview draws a pose nobody measured: say so.
+        if self.renderer.is_some() {
+            set_text(
+                &self.doc,
+                "preview-info",
+                if state.axes_deg.is_none() {
+                    "· robot pose unknown: drawn at HOME, not where it is"
+                } else {
+                    ""
+                },
+            );
         }
+        let since = state
+            .operator_since_unix_ms
+            .map(|ms| crate::ui_dom::clock_hh_mm(ms as f64));
+        self.ui.robot(
+            RobotFacts {
+                link_ok,
+                pose_known: link_ok && state.pose.is_some() && state.axes_deg.is_some(),
+                stopped: state.stopped,
+                operator_connected: state.operator_connected,
+            },
+            since,
+        );
         self.robot = Some(state);
+        self.show_controls();
     }
 
     /// Puts the robot's axes into the manual-move form, as the starting point for a jog.
@@ -241,6 +272,7 @@ impl App {
                     pixels.to_vec(),
                 ) {
                     self.pending_frame = Some(img);
+                    self.ui.frame(dom::now_ms());
                     self.pending_frame_id = header.frame_id;
                     self.received_frame_id = self.received_frame_id.max(header.frame_id);
                     let now = dom::now_ms();
@@ -285,6 +317,7 @@ impl App {
             self.frame_times.pop_front();
         }
         self.received_frame_id += 1;
+        self.ui.frame(dom::now_ms());
         self.pending_frame_id = self.received_frame_id;
         self.pending_frame_capture_ms = dom::now_ms();
         self.pending_frame_stamp_us = None;
@@ -355,10 +388,24 @@ impl App {
                     scene::PATH
                 };
                 scene::add_path(&mut s, &p.path, &self.scene_config, color);
-                (
-                    p.path[i.min(p.path.len() - 1)],
-                    p.refused.as_ref().map(|_| scene::REFUSED),
-                )
+                let last = p.path[p.path.len() - 1];
+                if t < 1.0 {
+                    // The preview animation: the arm runs along the path.
+                    (
+                        p.path[i.min(p.path.len() - 1)],
+                        p.refused.as_ref().map(|_| scene::REFUSED),
+                    )
+                } else {
+                    // Then the target stays as a ghost arm and the solid arm is where
+                    // the robot is (step mode waits here for the confirmation).
+                    let ghost = if p.refused.is_some() {
+                        scene::REFUSED
+                    } else {
+                        scene::GHOST
+                    };
+                    scene::add_robot(&mut s, &last, &self.scene_config, Some(ghost));
+                    (self.axes, None)
+                }
             }
             _ => (self.axes, None),
         };
@@ -418,8 +465,9 @@ pub fn connect(app: &Shared) {
     let on_close = {
         let app = app.clone();
         Closure::<dyn FnMut(CloseEvent)>::new(move |ev: CloseEvent| {
+            // The WebSocket close code is for the log, not for the operator.
             let why = if ev.reason().is_empty() {
-                format!("connection closed, code {}", ev.code())
+                "the connection dropped".to_string()
             } else {
                 ev.reason()
             };
@@ -427,7 +475,10 @@ pub fn connect(app: &Shared) {
                 let mut a = app.borrow_mut();
                 a.socket = None;
                 a.set_state(ConnectionState::Lost(why.clone()));
-                a.log(Level::Error, &format!("bridge lost: {why}"));
+                a.log(
+                    Level::Error,
+                    &format!("bridge lost: {why} (WebSocket close code {})", ev.code()),
+                );
                 a.on_bridge_lost();
             }
             let a = app.clone();
@@ -437,6 +488,27 @@ pub fn connect(app: &Shared) {
     ws.set_onclose(Some(on_close.as_ref().unchecked_ref()));
     on_close.forget();
     app.borrow_mut().socket = Some(ws);
+}
+
+/// A read-only page with the operator link takes control while no operator is
+/// connected: it says hello again with its token on a new connection (the bridge grants
+/// the operator role to the first such hello).
+fn take_control(app: &Shared) {
+    if !app.borrow().ui.can_take_control() {
+        return;
+    }
+    let old = app.borrow_mut().socket.take();
+    if let Some(ws) = old {
+        // This close is ours: it must not show "bridge lost" nor schedule a reconnect.
+        ws.set_onclose(None);
+        ws.set_onmessage(None);
+        let _ = ws.close();
+    }
+    app.borrow_mut().log(
+        Level::Info,
+        "taking control: connecting again with the operator link",
+    );
+    connect(app);
 }
 
 fn on_text(app: &Shared, text: &str) {
@@ -491,6 +563,9 @@ fn on_text(app: &Shared, text: &str) {
             if !matches!(a.state, ConnectionState::Connected { .. }) {
                 let next = connection::on_text(&a.state, text);
                 a.set_state(next);
+            } else if code == tcpcal_protocol::ErrorCode::Forbidden && !a.is_operator() {
+                a.ui.operator_refused(&message);
+                a.show_controls();
             }
         }
         other => app.borrow_mut().on_server_message(other),
@@ -662,11 +737,23 @@ pub fn start() -> Result<Shared, JsValue> {
         study: None,
         study_generation: 0,
         demo_cell: None,
+        ui: Ui::new(),
+        shown_controls: None,
+        result: None,
     }));
     install_view_controls(&app);
     workflow::install(&app);
+    {
+        let mut a = app.borrow_mut();
+        let has_token = a.token.is_some();
+        a.ui.set_has_token(has_token);
+    }
+    let a = app.clone();
+    dom::on::<web_sys::Event>(&doc, "btn-take-control", "click", move |_| take_control(&a));
     picker::install(&app);
     crate::study::show_empty(&doc);
+    crate::observer::clear_result(&doc);
+    app.borrow_mut().show_controls();
     let demo = connection::demo_requested(&location.search().unwrap_or_default(), &hash);
     if demo {
         let cell = cell_from_query(&location.search().unwrap_or_default(), &hash);
