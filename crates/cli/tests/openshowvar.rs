@@ -136,7 +136,10 @@ fn py_openshowvar_reads_writes_and_moves_the_twin() {
         v["tool_before"]
     );
     let after = v["tool_after"].as_str().unwrap();
-    assert!(after.contains("Z 160.053") && after.contains("C -0.148"), "{after}");
+    assert!(
+        after.contains("Z 160.053") && after.contains("C -0.148"),
+        "{after}"
+    );
     let line = server
         .log
         .recv_timeout(Duration::from_secs(5))
