@@ -29,6 +29,15 @@ pub const DEFAULT_CHECK_TOLERANCE_MM: f64 = 0.1;
 /// chi-square of 3 degrees of freedom at 95 %: the 95 % radius of a 3D normal is
 /// `sqrt(7.815 * largest eigenvalue)` of its covariance (bounding sphere of the ellipsoid).
 const CHI2_3_95: f64 = 7.814_727_903_251_178;
+/// `3 F(3, k; 0.95)` for k = 1..=20 residual degrees of freedom: the 95 % quantile when the
+/// noise is estimated from the same residuals (k = 11 for the 8 views of a check).
+const F3_95_TIMES_3: [f64; 20] = [
+    647.2, 57.49, 27.83, 19.77, 16.22, 14.28, 13.04, 12.20, 11.59, 11.12, 10.76, 10.47, 10.23,
+    10.03, 9.87, 9.72, 9.60, 9.49, 9.39, 9.30,
+];
+/// The robot's pose repeatability, mm (1 sigma per axis): the least the tip scatters from
+/// view to view, whatever the residuals of one check say.
+pub const DEFAULT_ROBOT_SIGMA_MM: f64 = 0.01;
 /// A frame is grabbed again this many times when the tip is not found.
 const GRAB_ATTEMPTS: usize = 3;
 
@@ -49,6 +58,8 @@ pub struct CheckConfig {
     pub motion: MotionConfig,
     /// A tip whose 95 % radius is larger than this is grabbed again, px.
     pub max_tip_radius95_px: f64,
+    /// The robot's repeatability, mm (1 sigma per axis): a floor of the view-to-view scatter.
+    pub robot_sigma_mm: f64,
 }
 
 impl CheckConfig {
@@ -62,6 +73,7 @@ impl CheckConfig {
             tolerance_mm: DEFAULT_CHECK_TOLERANCE_MM,
             motion: MotionConfig::default(),
             max_tip_radius95_px: 1.0,
+            robot_sigma_mm: DEFAULT_ROBOT_SIGMA_MM,
         }
     }
 }
@@ -444,9 +456,12 @@ impl TcpCheck {
         };
         let x = &inv * a.transpose() * &b;
         let res = &b - &a * &x;
-        let dof = (2 * n).saturating_sub(5).max(1) as f64;
+        let dof = (2 * n).saturating_sub(5).max(1);
         let rss = res.norm_squared();
-        let sigma2 = rss / dof;
+        // Pixels are not square in general: the floor in px along the coarser axis.
+        let floor_px = self.config.robot_sigma_mm.max(0.0) / alpha.min(beta);
+        let sigma2 = (rss / dof as f64).max(floor_px * floor_px);
+        let quantile = F3_95_TIMES_3.get(dof - 1).copied().unwrap_or(CHI2_3_95);
         let cov_d = inv.view((2, 2), (3, 3)) * sigma2;
         let eig = cov_d.clone_owned().symmetric_eigen();
         let lmax = eig.eigenvalues.iter().copied().fold(0.0f64, f64::max);
@@ -456,7 +471,7 @@ impl TcpCheck {
         self.end = Some(Ok(CheckResult {
             deviation_mm: d,
             deviation_norm_mm: norm,
-            bound95_mm: (CHI2_3_95 * lmax).sqrt(),
+            bound95_mm: (quantile * lmax).sqrt(),
             passed: norm <= self.config.tolerance_mm,
             tolerance_mm: self.config.tolerance_mm,
             corrected_tcp_mm: [t[0] + d[0], t[1] + d[1], t[2] + d[2]],

@@ -40,8 +40,26 @@ fn seen(flange: &KukaFrame, tcp: &Vector3<f64>, d: &Vector3<f64>) -> Vector2<f64
 }
 
 fn run(d: Vector3<f64>, refuse_move: Option<usize>, blind: bool) -> CheckAction {
+    run_with(
+        d,
+        refuse_move,
+        blind,
+        tcpcal_procedure::check::DEFAULT_ROBOT_SIGMA_MM,
+    )
+}
+
+fn run_with(
+    d: Vector3<f64>,
+    refuse_move: Option<usize>,
+    blind: bool,
+    robot_sigma_mm: f64,
+) -> CheckAction {
     let tcp = Vector3::new(1.0, -2.0, 150.0);
-    let mut check = TcpCheck::new(CheckConfig::new([tcp.x, tcp.y, tcp.z], ABC, SCALE)).unwrap();
+    let mut check = TcpCheck::new(CheckConfig {
+        robot_sigma_mm,
+        ..CheckConfig::new([tcp.x, tcp.y, tcp.z], ABC, SCALE)
+    })
+    .unwrap();
     let (flange0, axes0) = start();
     let mut at = (flange0, axes0);
     let mut moves = 0;
@@ -100,7 +118,7 @@ fn a_known_deviation_is_found_and_judged_against_the_tolerance() {
         (Vector3::new(0.05, -0.03, 0.04), true),
         (Vector3::new(0.2, 0.1, -0.2), false),
     ] {
-        let CheckAction::Done(r) = run(d, None, false) else {
+        let CheckAction::Done(r) = run_with(d, None, false, 0.0) else {
             panic!("no result")
         };
         let got = Vector3::from(r.deviation_mm);
@@ -108,6 +126,15 @@ fn a_known_deviation_is_found_and_judged_against_the_tolerance() {
         assert_eq!(r.passed, pass);
         assert_eq!(r.moves, 7);
         assert!(r.bound95_mm < 1e-6, "exact data: {}", r.bound95_mm);
+        // With the robot's repeatability as a floor, exact data still has a bound.
+        let CheckAction::Done(f) = run(d, None, false) else {
+            panic!("no result")
+        };
+        assert!(
+            f.bound95_mm > 0.01 && f.bound95_mm < 0.06,
+            "{}",
+            f.bound95_mm
+        );
         let c = Vector3::from(r.corrected_tcp_mm);
         assert!((c - Vector3::new(1.0, -2.0, 150.0) - d).norm() < 1e-6);
     }
