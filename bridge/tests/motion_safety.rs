@@ -28,6 +28,24 @@ use tcpcal_sim::controller::names;
 // ---------------------------------------------------------------------------------------
 // Helpers
 
+/// How the moves of a scenario run: the twin's fast, or krc-sim's slow enough that each
+/// takes seconds as on a real arm (the bridge's reads then happen while the robot moves).
+#[derive(Clone, Copy)]
+struct Pace {
+    vel_pct: u8,
+    /// Length of the scenario's own moves, mm (Cartesian) or degrees (one axis).
+    size: f64,
+}
+
+const FAST: Pace = Pace {
+    vel_pct: 50,
+    size: 5.0,
+};
+const SLOW: Pace = Pace {
+    vel_pct: 1,
+    size: 40.0,
+};
+
 fn pose_move(id: u64, motion: Motion, pose: KukaFrame, st: Option<(i32, i32)>) -> MoveRequest {
     MoveRequest {
         id,
@@ -83,6 +101,22 @@ fn flipped_configuration(pose: &KukaFrame, axes: &[f64; 6]) -> (i32, i32) {
         .find(|s| (s.axes.0[3] - axes[3]).abs() > 90.0 && (s.axes.0[0] - axes[0]).abs() < 1.0)
         .expect("a wrist-flipped solution within the limits");
     (i32::from(flip.status), i32::from(flip.turn))
+}
+
+/// krc-sim's log shows a move of the scenario that took seconds.
+fn assert_slow(log: &Arc<Mutex<Vec<String>>>) {
+    let secs: Vec<f64> = log
+        .lock()
+        .unwrap()
+        .iter()
+        .filter(|l| l.starts_with("move seq="))
+        .filter_map(|l| l.split("] in ").nth(1)?.split(' ').next()?.parse().ok())
+        .collect();
+    eprintln!("krc-sim moves took {secs:?} s");
+    assert!(
+        secs.iter().any(|t| *t >= 1.0),
+        "no move of the scenario took a second: {secs:?}"
+    );
 }
 
 /// A bridge on the in-process twin.
@@ -209,7 +243,7 @@ impl AsyncCall for KvpConnection {
 
 /// The scenarios of item 1 and 4 against any controller; `executed` returns the controller's
 /// own (from, to) log of executed moves.
-async fn st_scenario(op: &mut Ws, executed: &dyn Fn() -> Vec<([f64; 6], [f64; 6])>) {
+async fn st_scenario(op: &mut Ws, pace: Pace, executed: &dyn Fn() -> Vec<([f64; 6], [f64; 6])>) {
     let st = idle_state(op).await;
     let (p, axes) = (st.pose.unwrap(), st.axes_deg.unwrap());
     let before = executed().len();
@@ -228,12 +262,10 @@ async fn st_scenario(op: &mut Ws, executed: &dyn Fn() -> Vec<([f64; 6], [f64; 6]
     let r = request(op, partial).await;
     assert_eq!(r.outcome, MoveOutcome::Rejected, "{}", r.message);
     assert_eq!(executed().len(), before, "nothing ran");
-    // A LIN of 5 mm, then a PTP to where the robot is without S/T: a null move, not a flip.
-    send(
-        op,
-        &ClientMessage::Move(pose_move(3, Motion::Lin, shifted(&p, 5.0), None)),
-    )
-    .await;
+    // A LIN, then a PTP to where the robot is without S/T: a null move, not a flip.
+    let mut lin = pose_move(3, Motion::Lin, shifted(&p, pace.size), None);
+    lin.vel_pct = pace.vel_pct;
+    send(op, &ClientMessage::Move(lin)).await;
     let (_, _, checked3) = started(op, 3).await;
     let r = result_of(op, 3).await;
     assert_eq!(r.outcome, MoveOutcome::Done, "{}", r.message);
@@ -271,7 +303,7 @@ async fn twin_runs_the_checked_configuration_and_never_a_partial_one() {
     let b = twin_bridge(twin.clone()).await;
     let mut op = connect(b.addr, Some(TOKEN)).await;
     let t = twin.clone();
-    st_scenario(&mut op, &move || {
+    st_scenario(&mut op, FAST, &move || {
         twin_moves(&t)
             .into_iter()
             .map(|(_, f, to)| (f, to))
@@ -293,7 +325,8 @@ async fn krc_sim_runs_the_checked_configuration_and_never_a_partial_one() {
     let r = request(&mut op, axes_move(100, away, 100)).await;
     assert_eq!(r.outcome, MoveOutcome::Done, "{}", r.message);
     let l = log.clone();
-    st_scenario(&mut op, &move || sim_moves(&l)).await;
+    st_scenario(&mut op, SLOW, &move || sim_moves(&l)).await;
+    assert_slow(&log);
     sim.kill().unwrap();
     sim.wait().unwrap();
 }
@@ -301,13 +334,25 @@ async fn krc_sim_runs_the_checked_configuration_and_never_a_partial_one() {
 // ---------------------------------------------------------------------------------------
 // 2. Stale start: the check starts from $AXIS_ACT read just before the flag.
 
-async fn stale_scenario(op: &mut Ws, other: &mut impl AsyncCall, executed: &dyn Fn() -> usize) {
+async fn stale_scenario(
+    op: &mut Ws,
+    other: &mut impl AsyncCall,
+    pace: Pace,
+    executed: &dyn Fn() -> usize,
+) {
     let st = idle_state(op).await;
     let stale = st.axes_deg.unwrap();
     let before = executed();
     let mut moved = stale;
     moved[0] += 25.0;
     move_behind_the_bridge(other, moved).await;
+    // The controller's log line may arrive a moment after GO went FALSE.
+    for _ in 0..100 {
+        if executed() > before {
+            break;
+        }
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
     assert_eq!(executed(), before + 1);
     // The page previews a small move from the axes it knows; the robot is elsewhere.
     let mut small = stale;
@@ -322,8 +367,8 @@ async fn stale_scenario(op: &mut Ws, other: &mut impl AsyncCall, executed: &dyn 
     let fresh = idle_state(op).await.axes_deg.unwrap();
     assert!(apart(&fresh, &moved) < 1e-3, "{fresh:?}");
     let mut small = fresh;
-    small[5] += 1.0;
-    let mut r = axes_move(11, small, 50);
+    small[5] += pace.size;
+    let mut r = axes_move(11, small, pace.vel_pct);
     r.from_axes_deg = Some(fresh);
     let res = request(op, r).await;
     assert_eq!(res.outcome, MoveOutcome::Done, "{}", res.message);
@@ -336,7 +381,7 @@ async fn twin_refuses_a_move_previewed_from_where_the_robot_no_longer_is() {
     let mut op = connect(b.addr, Some(TOKEN)).await;
     let mut other = twin.clone();
     let t = twin.clone();
-    stale_scenario(&mut op, &mut other, &move || twin_moves(&t).len()).await;
+    stale_scenario(&mut op, &mut other, FAST, &move || twin_moves(&t).len()).await;
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -350,7 +395,8 @@ async fn krc_sim_refuses_a_move_previewed_from_where_the_robot_no_longer_is() {
         .await
         .unwrap();
     let l = log.clone();
-    stale_scenario(&mut op, &mut other, &move || sim_moves(&l).len()).await;
+    stale_scenario(&mut op, &mut other, SLOW, &move || sim_moves(&l).len()).await;
+    assert_slow(&log);
     sim.kill().unwrap();
     sim.wait().unwrap();
 }
@@ -455,7 +501,11 @@ async fn numbers_a_krl_real_cannot_hold_and_axis_flips_are_refused() {
 // ---------------------------------------------------------------------------------------
 // 5. A tool left on the controller: poses are flange poses, checked with the tool it holds.
 
-async fn left_tool_scenario(op: &mut Ws, executed: &dyn Fn() -> Vec<([f64; 6], [f64; 6])>) {
+async fn left_tool_scenario(
+    op: &mut Ws,
+    pace: Pace,
+    executed: &dyn Fn() -> Vec<([f64; 6], [f64; 6])>,
+) {
     let st = idle_state(op).await;
     let axes = st.axes_deg.unwrap();
     let flange = forward(&Axes(axes));
@@ -468,15 +518,18 @@ async fn left_tool_scenario(op: &mut Ws, executed: &dyn Fn() -> Vec<([f64; 6], [
     );
     let tool = st.tool.expect("$TOOL read");
     assert!((tool.z - 150.0).abs() < 1e-6, "{tool:?}");
-    // The procedure's first planar move: 5 mm from the flange pose.
-    let res = request(op, pose_move(1, Motion::Ptp, shifted(&pose, 5.0), None)).await;
+    // The procedure's first planar move from the flange pose.
+    let mut first = pose_move(1, Motion::Ptp, shifted(&pose, pace.size), None);
+    first.vel_pct = pace.vel_pct;
+    let res = request(op, first).await;
     assert_eq!(res.outcome, MoveOutcome::Done, "{}", res.message);
     let log = executed();
     let (from, to) = log.last().unwrap();
     let d = flange_distance(from, to);
     assert!(
-        (d - 5.0).abs() < 0.01,
-        "the flange moved {d} mm for a 5 mm move"
+        (d - pace.size).abs() < 0.01,
+        "the flange moved {d} mm for a {} mm move",
+        pace.size
     );
 }
 
@@ -486,7 +539,7 @@ async fn twin_with_a_tool_left_on_the_controller_moves_the_flange_as_checked() {
     let b = twin_bridge(twin.clone()).await;
     let mut op = connect(b.addr, Some(TOKEN)).await;
     let t = twin.clone();
-    left_tool_scenario(&mut op, &move || {
+    left_tool_scenario(&mut op, FAST, &move || {
         twin_moves(&t)
             .into_iter()
             .map(|(_, f, to)| (f, to))
@@ -507,7 +560,8 @@ async fn krc_sim_with_a_tool_left_on_the_controller_moves_the_flange_as_checked(
     let b = kvp_bridge(addr).await;
     let mut op = connect(b.addr, Some(TOKEN)).await;
     let l = log.clone();
-    left_tool_scenario(&mut op, &move || sim_moves(&l)).await;
+    left_tool_scenario(&mut op, SLOW, &move || sim_moves(&l)).await;
+    assert_slow(&log);
     sim.kill().unwrap();
     sim.wait().unwrap();
 }
