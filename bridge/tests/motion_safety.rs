@@ -10,14 +10,11 @@ use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use common::{
-    Bridge, TOKEN, Ws, connect, idle_state, result_of, send, serve_services, sim_moves, spawn_sim,
-    started, tcpcal_bin, wait_for,
+    TOKEN, Ws, connect, idle_state, kvp_bridge, result_of, send, sim_moves, spawn_sim, started,
+    tcpcal_bin, twin_bridge, wait_for,
 };
 use tcpcal_bridge::link::kvp::KvpConnection;
 use tcpcal_bridge::twin::Twin;
-use tcpcal_bridge::{
-    Hub, LinkConfig, MotionConfig, Robot, RobotEndpoint, ServiceOptions, Services,
-};
 use tcpcal_kuka::kvp::{Command, Request};
 use tcpcal_protocol::{
     ClientMessage, KukaFrame, Motion, MoveOutcome, MoveRequest, MoveTarget, ServerMessage,
@@ -117,41 +114,6 @@ fn assert_slow(log: &Arc<Mutex<Vec<String>>>) {
         secs.iter().any(|t| *t >= 1.0),
         "no move of the scenario took a second: {secs:?}"
     );
-}
-
-/// A bridge on the in-process twin.
-async fn twin_bridge(twin: Arc<Twin>) -> Bridge {
-    let hub = Arc::new(Hub::new(None));
-    let robot = Robot::start(
-        RobotEndpoint::Twin(twin.clone()),
-        LinkConfig::default(),
-        MotionConfig::default(),
-        hub.clone(),
-    );
-    serve_services(Services {
-        robot,
-        camera: None,
-        twin: Some(twin),
-        hub,
-        store: None,
-    })
-    .await
-}
-
-/// A bridge on KUKAVARPROXY at `addr`.
-async fn kvp_bridge(addr: std::net::SocketAddr) -> Bridge {
-    let services = tcpcal_bridge::start_services(&ServiceOptions {
-        robot: format!("kvp://{addr}"),
-        camera: "none".into(),
-        link: LinkConfig {
-            backoff_min: Duration::from_millis(50),
-            backoff_max: Duration::from_millis(400),
-            ..LinkConfig::default()
-        },
-        ..ServiceOptions::default()
-    })
-    .unwrap();
-    serve_services(services).await
 }
 
 /// (seq, from, to) of every move the twin's controller executed.

@@ -11,69 +11,21 @@ use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use common::{
-    Bridge, TOKEN, Ws, connect, idle_state, send, serve_services, spawn_sim, tcpcal_bin, wait_for,
+    TOKEN, Ws, connect, idle_state, kvp_bridge, send, spawn_sim, tcpcal_bin, twin_bridge, wait_for,
 };
 use tcpcal_bridge::link::kvp::KvpConnection;
 use tcpcal_bridge::twin::Twin;
-use tcpcal_bridge::{
-    Hub, LinkConfig, MotionConfig, Robot, RobotEndpoint, ServiceOptions, Services,
-};
 use tcpcal_kuka::krl::KrlValue;
+use tcpcal_kuka::krl::real::frames_match;
 use tcpcal_kuka::kvp::Command;
 use tcpcal_protocol::{
     ClientMessage, ErrorCode, KukaFrame, Motion, MoveRequest, MoveTarget, ServerMessage,
     ToolWriteOutcome,
 };
 
-async fn twin_bridge(twin: Arc<Twin>) -> Bridge {
-    let hub = Arc::new(Hub::new(None));
-    let robot = Robot::start(
-        RobotEndpoint::Twin(twin.clone()),
-        LinkConfig::default(),
-        MotionConfig::default(),
-        hub.clone(),
-    );
-    serve_services(Services {
-        robot,
-        camera: None,
-        twin: Some(twin),
-        hub,
-        store: None,
-    })
-    .await
-}
-
-async fn kvp_bridge(addr: std::net::SocketAddr) -> Bridge {
-    let services = tcpcal_bridge::start_services(&ServiceOptions {
-        robot: format!("kvp://{addr}"),
-        camera: "none".into(),
-        link: LinkConfig {
-            backoff_min: Duration::from_millis(50),
-            backoff_max: Duration::from_millis(400),
-            ..LinkConfig::default()
-        },
-        ..ServiceOptions::default()
-    })
-    .unwrap();
-    serve_services(services).await
-}
-
 /// A calibrated TCP with numbers a 32-bit REAL does not hold exactly.
 fn calibrated() -> KukaFrame {
     KukaFrame::new(0.4213, -1.0871, 160.0534, 0.0, 0.3127, -0.1489)
-}
-
-fn near(a: &KukaFrame, b: &KukaFrame) -> bool {
-    [
-        (a.x, b.x),
-        (a.y, b.y),
-        (a.z, b.z),
-        (a.a, b.a),
-        (a.b, b.b),
-        (a.c, b.c),
-    ]
-    .iter()
-    .all(|(p, q)| (p - q).abs() <= 1e-3)
 }
 
 async fn read_tool(ws: &mut Ws, id: u64, n: u8) -> Option<KukaFrame> {
@@ -148,13 +100,20 @@ async fn write_and_restore(op: &mut Ws, n: u8) {
     let before = read_tool(op, 1, n).await.unwrap();
     let w = write_tool(op, 2, n, calibrated(), before).await;
     assert_eq!(w.outcome, ToolWriteOutcome::Written, "{}", w.message);
-    assert!(near(&w.old.unwrap(), &before));
-    assert!(near(&w.read_back.unwrap(), &calibrated()), "{}", w.message);
-    assert!(near(&read_tool(op, 3, n).await.unwrap(), &calibrated()));
+    assert!(frames_match(&w.old.unwrap(), &before));
+    assert!(
+        frames_match(&w.read_back.unwrap(), &calibrated()),
+        "{}",
+        w.message
+    );
+    assert!(frames_match(
+        &read_tool(op, 3, n).await.unwrap(),
+        &calibrated()
+    ));
     // Restore: the old value back, through the same check.
     let r = write_tool(op, 4, n, before, calibrated()).await;
     assert_eq!(r.outcome, ToolWriteOutcome::Written, "{}", r.message);
-    assert!(near(&read_tool(op, 5, n).await.unwrap(), &before));
+    assert!(frames_match(&read_tool(op, 5, n).await.unwrap(), &before));
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -186,7 +145,7 @@ async fn twin_writes_reads_back_and_restores_a_tool_and_observers_only_watch() {
         .unwrap()
         .as_kuka_frame()
         .unwrap();
-    assert!(near(&v, &KukaFrame::identity()));
+    assert!(frames_match(&v, &KukaFrame::identity()));
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -220,7 +179,10 @@ async fn bad_slots_values_a_changed_slot_and_a_running_move_write_nothing() {
     assert_eq!(w.outcome, ToolWriteOutcome::Written);
     let w = write_tool(&mut op, 3, 3, calibrated(), KukaFrame::identity()).await;
     assert_eq!(w.outcome, ToolWriteOutcome::Changed, "{}", w.message);
-    assert!(near(&read_tool(&mut op, 4, 3).await.unwrap(), &pendant));
+    assert!(frames_match(
+        &read_tool(&mut op, 4, 3).await.unwrap(),
+        &pendant
+    ));
     // While a move runs the write is refused.
     let mut axes = st.axes_deg.unwrap();
     axes[0] += 10.0;
@@ -249,7 +211,10 @@ async fn bad_slots_values_a_changed_slot_and_a_running_move_write_nothing() {
     .await;
     let (code, message) = error_code(&mut op).await;
     assert_eq!(code, ErrorCode::Busy, "{message}");
-    assert!(near(&read_tool_after_move(&mut op, 6, 3).await, &pendant));
+    assert!(frames_match(
+        &read_tool_after_move(&mut op, 6, 3).await,
+        &pendant
+    ));
 }
 
 /// Reads a slot once the move in flight has ended.
@@ -296,7 +261,10 @@ async fn krc_sim_writes_reads_back_and_restores_a_tool() {
     write_and_restore(&mut op, 5).await;
     let w = write_tool(&mut op, 10, 5, calibrated(), KukaFrame::identity()).await;
     assert_eq!(w.outcome, ToolWriteOutcome::Written, "{}", w.message);
-    assert!(near(&held_on(addr, "$TOOL_DATA[5]").await, &calibrated()));
+    assert!(frames_match(
+        &held_on(addr, "$TOOL_DATA[5]").await,
+        &calibrated()
+    ));
     sim.kill().unwrap();
     sim.wait().unwrap();
 }
@@ -340,10 +308,10 @@ async fn krc_sim_write_lost_with_the_link_is_reported_and_not_retried() {
     idle_state(&mut op).await;
     let w = write_tool(&mut op, 1, 7, calibrated(), KukaFrame::identity()).await;
     assert_eq!(w.outcome, ToolWriteOutcome::NotWritten, "{}", w.message);
-    assert!(near(&w.read_back.unwrap(), &KukaFrame::identity()));
+    assert!(frames_match(&w.read_back.unwrap(), &KukaFrame::identity()));
     // Not retried blindly: the controller still holds the old value.
     tokio::time::sleep(Duration::from_millis(300)).await;
-    assert!(near(
+    assert!(frames_match(
         &held_on(addr, "$TOOL_DATA[7]").await,
         &KukaFrame::identity()
     ));

@@ -10,7 +10,10 @@ use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use futures_util::{SinkExt, StreamExt};
-use tcpcal_bridge::{Config, Services, serve};
+use tcpcal_bridge::twin::Twin;
+use tcpcal_bridge::{
+    Config, Hub, LinkConfig, MotionConfig, Robot, RobotEndpoint, ServiceOptions, Services, serve,
+};
 use tcpcal_protocol::{
     ClientMessage, LinkState, MoveOutcome, PROTOCOL_VERSION, RobotState, ServerMessage,
 };
@@ -35,6 +38,41 @@ pub struct Bridge {
 /// Serves `services` on 127.0.0.1:0 with the test token.
 pub async fn serve_services(services: Services) -> Bridge {
     serve_with(services, TOKEN, |_| {}).await
+}
+
+/// A bridge on the in-process twin.
+pub async fn twin_bridge(twin: Arc<Twin>) -> Bridge {
+    let hub = Arc::new(Hub::new(None));
+    let robot = Robot::start(
+        RobotEndpoint::Twin(twin.clone()),
+        LinkConfig::default(),
+        MotionConfig::default(),
+        hub.clone(),
+    );
+    serve_services(Services {
+        robot,
+        camera: None,
+        twin: Some(twin),
+        hub,
+        store: None,
+    })
+    .await
+}
+
+/// A bridge on KUKAVARPROXY at `addr`, reconnecting quickly.
+pub async fn kvp_bridge(addr: SocketAddr) -> Bridge {
+    let services = tcpcal_bridge::start_services(&ServiceOptions {
+        robot: format!("kvp://{addr}"),
+        camera: "none".into(),
+        link: LinkConfig {
+            backoff_min: Duration::from_millis(50),
+            backoff_max: Duration::from_millis(400),
+            ..LinkConfig::default()
+        },
+        ..ServiceOptions::default()
+    })
+    .unwrap();
+    serve_services(services).await
 }
 
 /// Serves `services` on 127.0.0.1:0 with `token`; `tune` adjusts the configuration.
