@@ -20,7 +20,7 @@ use tcpcal_geometry::{KukaFrame, rotation_from_abc_deg};
 use tcpcal_robot::{Axes, MotionCheck, MotionConfig, MotionKind, MotionTarget};
 use thiserror::Error;
 
-use crate::types::{InputError, MoveRequest, Observation, Request};
+use crate::types::{InputError, MoveRequest, Observation, Request, TipMeasurement};
 
 /// Default angle of the check's rotations, degrees.
 pub const DEFAULT_CHECK_ANGLE_DEG: f64 = 40.0;
@@ -369,29 +369,18 @@ impl TcpCheck {
                 self.fail(CheckError::Move("no reply from the controller".into()));
             }
             (Pending::Grab { view, attempt }, obs) => {
-                let tip = match obs {
+                let measured = match obs {
                     Observation::Frame { image, origin, .. } => {
                         self.images += 1;
                         tcpcal_vision::detect(&image)
+                            .map(|d| TipMeasurement::from_detection(&d, origin))
                             .map_err(|e| e.to_string())
-                            .and_then(|d| {
-                                if tcpcal_vision::TIP_95_FACTOR * d.sigma_px
-                                    > self.config.max_tip_radius95_px
-                                {
-                                    Err(format!(
-                                        "the tip could not be measured precisely enough (95 % radius {:.2} px)",
-                                        tcpcal_vision::TIP_95_FACTOR * d.sigma_px
-                                    ))
-                                } else {
-                                    Ok(Vector2::new(d.u + origin.0 as f64, d.v + origin.1 as f64))
-                                }
-                            })
                     }
                     Observation::Detection { result, .. } => {
                         self.images += 1;
                         result.and_then(|t| {
-                            if t.u_px.is_finite() && t.v_px.is_finite() {
-                                Ok(Vector2::new(t.u_px, t.v_px))
+                            if t.is_usable() {
+                                Ok(t)
                             } else {
                                 Err("non-finite tip".into())
                             }
@@ -405,6 +394,13 @@ impl TcpCheck {
                         });
                     }
                 };
+                // The same precision bar for a tip detected here and one detected elsewhere.
+                let tip = measured.and_then(|t| match t.radius95_px() {
+                    Some(r) if r > self.config.max_tip_radius95_px => Err(format!(
+                        "the tip could not be measured precisely enough (95 % radius {r:.2} px)"
+                    )),
+                    _ => Ok(Vector2::new(t.u_px, t.v_px)),
+                });
                 match (tip, self.pending_flange) {
                     (Ok(tip), Some(flange)) => {
                         self.views.push((flange, tip));

@@ -47,6 +47,27 @@ pub struct TipMeasurement {
 }
 
 impl TipMeasurement {
+    /// The tip of a detection made on an image whose top-left corner is `origin` in the full
+    /// image (an area of interest), in full-image pixels.
+    pub fn from_detection(d: &tcpcal_vision::Detection, origin: (usize, usize)) -> Self {
+        Self {
+            u_px: d.u + origin.0 as f64,
+            v_px: d.v + origin.1 as f64,
+            direction_deg: d.direction_deg,
+            confidence: d.confidence,
+            sigma_px: Some(d.sigma_px),
+        }
+    }
+
+    /// True when every number can be used (a detection done elsewhere may send anything):
+    /// finite position and direction, and a sigma, when given, finite and not negative.
+    pub fn is_usable(&self) -> bool {
+        self.u_px.is_finite()
+            && self.v_px.is_finite()
+            && self.direction_deg.is_finite()
+            && self.sigma_px.is_none_or(|s| s.is_finite() && s >= 0.0)
+    }
+
     /// The 95 % radius of the tip, px (`TIP_95_FACTOR * sigma_px`), when the sigma is known.
     pub fn radius95_px(&self) -> Option<f64> {
         self.sigma_px.map(|s| tcpcal_vision::TIP_95_FACTOR * s)

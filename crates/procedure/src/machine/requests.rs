@@ -289,13 +289,7 @@ impl Procedure {
                 self.images += 1;
                 self.note_size(full_size);
                 let det = tcpcal_vision::detect(&image)
-                    .map(|d| TipMeasurement {
-                        u_px: d.u + origin.0 as f64,
-                        v_px: d.v + origin.1 as f64,
-                        direction_deg: d.direction_deg,
-                        confidence: d.confidence,
-                        sigma_px: Some(d.sigma_px),
-                    })
+                    .map(|d| TipMeasurement::from_detection(&d, origin))
                     .map_err(DetectionProblem::from);
                 self.on_detection(det, roi, attempt)
             }
@@ -308,14 +302,7 @@ impl Procedure {
                 self.images += 1;
                 self.note_size(full_size);
                 let result = match result {
-                    Ok(t)
-                        if t.u_px.is_finite()
-                            && t.v_px.is_finite()
-                            && t.direction_deg.is_finite()
-                            && t.sigma_px.is_none_or(|s| s.is_finite() && s >= 0.0) =>
-                    {
-                        Ok(t)
-                    }
+                    Ok(t) if t.is_usable() => Ok(t),
                     Ok(_) => Err(DetectionProblem::NonFinite),
                     Err(reason) => Err(DetectionProblem::Remote(reason)),
                 };
