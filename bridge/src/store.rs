@@ -10,7 +10,7 @@
 use std::path::{Path, PathBuf};
 use std::sync::{Mutex, MutexGuard};
 
-use rusqlite::{Connection, OptionalExtension, params};
+use rusqlite::{Connection, params};
 use tcpcal_geometry::KukaFrame;
 use tcpcal_protocol::{RecordKind, ToolInfo, ToolRecord};
 
@@ -293,13 +293,28 @@ impl Store {
 
     /// Every row (of tool `n`, or all), oldest first.
     pub fn history(&self, n: Option<u8>) -> Result<Vec<ToolRecord>, StoreError> {
+        self.rows("WHERE ?1 IS NULL OR n = ?1 ORDER BY id", params![n])
+    }
+
+    /// The newest row of tool `n` of `kind`, if any.
+    pub fn latest(&self, n: u8, kind: RecordKind) -> Result<Option<ToolRecord>, StoreError> {
+        Ok(self
+            .rows(
+                "WHERE n = ?1 AND kind = ?2 ORDER BY id DESC LIMIT 1",
+                params![n, kind_text(kind)],
+            )?
+            .pop())
+    }
+
+    /// The rows `tail` (a WHERE / ORDER clause) selects.
+    fn rows(&self, tail: &str, args: impl rusqlite::Params) -> Result<Vec<ToolRecord>, StoreError> {
         let conn = self.lock();
-        let mut st = conn.prepare(
+        let mut st = conn.prepare(&format!(
             "SELECT id, t_us, kind, n, x, y, z, a, b, c, bound95_mm, residual_mm, moves, outcome,
                  old_x, old_y, old_z, old_a, old_b, old_c, software, session, detail
-             FROM records WHERE ?1 IS NULL OR n = ?1 ORDER BY id",
-        )?;
-        let rows = st.query_map(params![n], |r| {
+             FROM records {tail}"
+        ))?;
+        let rows = st.query_map(args, |r| {
             let kind: String = r.get(2)?;
             let detail: String = r.get(22)?;
             Ok(ToolRecord {
@@ -333,23 +348,6 @@ impl Store {
             })
         })?;
         Ok(rows.collect::<Result<_, _>>()?)
-    }
-
-    /// The newest row of tool `n` of `kind`, if any.
-    pub fn latest(&self, n: u8, kind: RecordKind) -> Result<Option<ToolRecord>, StoreError> {
-        let id: Option<i64> = self
-            .lock()
-            .query_row(
-                "SELECT max(id) FROM records WHERE n = ?1 AND kind = ?2",
-                params![n, kind_text(kind)],
-                |r| r.get(0),
-            )
-            .optional()?
-            .flatten();
-        Ok(match id {
-            Some(id) => self.history(Some(n))?.into_iter().find(|r| r.id == id),
-            None => None,
-        })
     }
 
     /// SQLite's own consistency check of the whole file.
