@@ -159,6 +159,13 @@ struct Faults {
     after: DropOnWrite,
 }
 
+/// Logs a `--drop-link-WHEN-write` fault firing on `name`; the reason the client is closed.
+fn dropped(when: &str, name: &str) -> String {
+    println!("fault: link dropped {when} the write of {name}");
+    flush();
+    format!("closed {when} the write of {name} (--drop-link-{when}-write)")
+}
+
 /// True when `request` consumes the armed fault.
 fn drops_after(request: &tcpcal_kuka::kvp::Request, armed: &DropOnWrite) -> bool {
     if !matches!(request.command, tcpcal_kuka::kvp::Command::Write(_)) {
@@ -204,21 +211,11 @@ fn serve(
                 Ok(None) => break,
                 Ok(Some(request)) => {
                     if drops_after(&request, &armed.before) {
-                        println!("fault: link dropped before the write of {}", request.name);
-                        flush();
-                        return Err(format!(
-                            "closed before the write of {} (--drop-link-before-write)",
-                            request.name
-                        ));
+                        return Err(dropped("before", &request.name));
                     }
                     let reply = sync(twin).controller.handle(&request);
                     if drops_after(&request, &armed.after) {
-                        println!("fault: link dropped after the write of {}", request.name);
-                        flush();
-                        return Err(format!(
-                            "closed after the write of {} (--drop-link-after-write)",
-                            request.name
-                        ));
+                        return Err(dropped("after", &request.name));
                     }
                     reply
                 }
