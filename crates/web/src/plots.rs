@@ -91,11 +91,23 @@ fn x_ticks(ctx: &CanvasRenderingContext2d, a: Area, lo: f64, hi: f64) {
 /// holds hi: histograms leave 10 % free above the highest bar).
 fn y_ticks(ctx: &CanvasRenderingContext2d, a: Area, lo: f64, hi: f64, fraction: f64) {
     let (ts, decimals) = ticks(lo, hi, ((a.h / 30.0) as usize).clamp(2, 6));
+    draw_y_ticks(ctx, a, &ts, (lo, hi, fraction), decimals);
+}
+
+/// Draws the tick marks `values` left of `a`, on the scale (lo, hi, fraction) of
+/// [`y_ticks`], labelled with `decimals` decimals.
+fn draw_y_ticks(
+    ctx: &CanvasRenderingContext2d,
+    a: Area,
+    values: &[f64],
+    (lo, hi, fraction): (f64, f64, f64),
+    decimals: usize,
+) {
     ctx.set_stroke_style_str("#5b6573");
     ctx.set_fill_style_str("#3d4550");
     ctx.set_font("10px system-ui, sans-serif");
     ctx.set_text_align("right");
-    for t in ts {
+    for &t in values {
         let py = a.y + a.h - a.h * fraction * (t - lo) / (hi - lo);
         ctx.begin_path();
         ctx.move_to(a.x - 4.0, py);
@@ -114,19 +126,7 @@ fn count_ticks(ctx: &CanvasRenderingContext2d, a: Area, max_count: f64) {
     let step = ts.get(1).copied().unwrap_or(1.0).max(1.0);
     let n = (top / step).floor() as usize;
     let whole: Vec<f64> = (0..=n).map(|i| libm::round(i as f64 * step)).collect();
-    ctx.set_stroke_style_str("#5b6573");
-    ctx.set_fill_style_str("#3d4550");
-    ctx.set_font("10px system-ui, sans-serif");
-    ctx.set_text_align("right");
-    for t in whole {
-        let py = a.y + a.h - a.h * 0.9 * t / top;
-        ctx.begin_path();
-        ctx.move_to(a.x - 4.0, py);
-        ctx.line_to(a.x, py);
-        ctx.stroke();
-        let _ = ctx.fill_text(&format!("{t:.0}"), a.x - 6.0, py + 3.5);
-    }
-    ctx.set_text_align("start");
+    draw_y_ticks(ctx, a, &whole, (0.0, top, 0.9), 0);
     let _ = ctx.fill_text("count", a.x + 4.0, a.y + 11.0);
 }
 
