@@ -9,6 +9,7 @@
 
 use tcpcal_geometry::KukaFrame;
 
+use crate::handshake::reply::frame_of;
 use crate::handshake::{HandshakeError, Reply};
 use crate::krl::KrlValue;
 use crate::krl::real::{fmt_frame, frames_match, krl_frame};
@@ -171,7 +172,7 @@ impl ToolWrite {
     fn reply(&mut self, reply: &Reply) -> Result<(), HandshakeError> {
         self.step = match self.step {
             Step::ReadOld => {
-                let old = self.frame_of(reply)?;
+                let old = frame_of(&self.name, reply)?;
                 self.old = Some(old);
                 if frames_match(&old, &self.spec.expect_old) {
                     Step::Write
@@ -201,7 +202,7 @@ impl ToolWrite {
                 Reply::Value(_) => Step::ReadBack,
             },
             Step::ReadBack => {
-                let back = self.frame_of(reply)?;
+                let back = frame_of(&self.name, reply)?;
                 self.read_back(back)
             }
             Step::LinkLost | Step::Done(_) => return Ok(()),
@@ -267,18 +268,6 @@ impl ToolWrite {
             read_back,
             message,
         })
-    }
-
-    fn frame_of(&self, reply: &Reply) -> Result<KukaFrame, HandshakeError> {
-        match reply {
-            Reply::Value(text) => KrlValue::parse(text)
-                .and_then(|v| v.as_kuka_frame())
-                .map_err(|_| HandshakeError::BadValue {
-                    name: self.name.clone(),
-                    value: text.clone(),
-                }),
-            Reply::Refused => Err(HandshakeError::Refused(self.name.clone())),
-        }
     }
 
     /// The link dropped: a write not yet sent ends as interrupted; a sent one is read back

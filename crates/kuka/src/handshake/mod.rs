@@ -21,7 +21,7 @@
 //! ([`MoveReport::held`]), and [`HeldCheck`] tells the driver whether releasing the
 //! override would finish it.
 
-mod reply;
+pub(crate) mod reply;
 mod state;
 mod types;
 

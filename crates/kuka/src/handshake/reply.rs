@@ -56,7 +56,7 @@ pub(super) fn bool_of(name: &str, reply: &Reply) -> Result<bool, HandshakeError>
     v.as_bool().map_err(|_| bad(name, &v.to_krl()))
 }
 
-pub(super) fn frame_of(name: &str, reply: &Reply) -> Result<KukaFrame, HandshakeError> {
+pub(crate) fn frame_of(name: &str, reply: &Reply) -> Result<KukaFrame, HandshakeError> {
     let v = value_of(name, reply)?;
     v.as_kuka_frame().map_err(|_| bad(name, &v.to_krl()))
 }
