@@ -38,6 +38,11 @@ const F3_95_TIMES_3: [f64; 20] = [
 /// The robot's pose repeatability, mm (1 sigma per axis): the least the tip scatters from
 /// view to view, whatever the residuals of one check say.
 pub const DEFAULT_ROBOT_SIGMA_MM: f64 = 0.01;
+/// A rotation the motion check refuses is tried again this much smaller...
+const ANGLE_BACKOFF: f64 = 0.75;
+/// ...down to this angle, degrees (below it the deviation along the optical axis is poorly
+/// determined; the check then fails with the motion check's reason).
+pub const MIN_CHECK_ANGLE_DEG: f64 = 20.0;
 /// A frame is grabbed again this many times when the tip is not found.
 const GRAB_ATTEMPTS: usize = 3;
 
@@ -269,34 +274,64 @@ impl TcpCheck {
         });
     }
 
-    /// Plans the move to `flange` from the last reported axes for view `view`.
-    fn move_to(&mut self, flange: KukaFrame, view: usize) {
-        let Some(axes) = self.axes else {
-            self.fail(CheckError::Move("the robot's axes are unknown".into()));
-            return;
-        };
+    /// The move to `flange` from the last reported axes, checked, or why not.
+    fn plan(&self, flange: KukaFrame) -> Result<MoveRequest, CheckError> {
+        let axes = self
+            .axes
+            .ok_or_else(|| CheckError::Move("the robot's axes are unknown".into()))?;
         let target = MotionTarget::Pose {
             pose: flange,
             configuration: None,
         };
-        match self
+        let plan = self
             .check
             .check(&axes, &target, MotionKind::Ptp, &KukaFrame::identity())
-        {
-            Ok(plan) => {
-                let motion = MoveRequest {
-                    flange,
-                    kind: MotionKind::Ptp,
-                    status: plan.target.status,
-                    turn: plan.target.turn,
-                    axes: plan.target.axes,
-                    from_axes: axes,
-                    duration_s: plan.duration_s,
-                };
+            .map_err(|e| CheckError::Motion(e.to_string()))?;
+        Ok(MoveRequest {
+            flange,
+            kind: MotionKind::Ptp,
+            status: plan.target.status,
+            turn: plan.target.turn,
+            axes: plan.target.axes,
+            from_axes: axes,
+            duration_s: plan.duration_s,
+        })
+    }
+
+    /// Requests the checked move for view `view`, or fails with why it cannot be made.
+    fn issue_move(&mut self, planned: Result<MoveRequest, CheckError>, view: usize) {
+        match planned {
+            Ok(motion) => {
                 self.moves += 1;
                 self.issue(Pending::Move { view }, |id| Request::Move { id, motion });
             }
-            Err(e) => self.fail(CheckError::Motion(e.to_string())),
+            Err(e) => self.fail(e),
+        }
+    }
+
+    /// The rotation `(axis, angle)` about the stored TCP from the start, checked; where the
+    /// motion check refuses it (an axis limit, a wrist turn too large for one move), the
+    /// same rotation by a smaller angle, down to [`MIN_CHECK_ANGLE_DEG`]. The fit uses the
+    /// poses reached, so views at different angles fit together.
+    fn plan_rotation(
+        &self,
+        start: &KukaFrame,
+        axis: CameraAxis,
+        angle: f64,
+    ) -> Result<MoveRequest, CheckError> {
+        let tcp = Vector3::from(self.config.tcp_mm);
+        let mut a = angle;
+        loop {
+            let planned =
+                rotate_about_camera_axis(&start.to_isometry(), &self.camera, axis, a, &tcp)
+                    .map_err(|e| CheckError::Motion(e.to_string()))
+                    .and_then(|pose| self.plan(KukaFrame::from_isometry(&pose)));
+            match planned {
+                Err(CheckError::Motion(_)) if (a * ANGLE_BACKOFF).abs() >= MIN_CHECK_ANGLE_DEG => {
+                    a *= ANGLE_BACKOFF;
+                }
+                other => return other,
+            }
         }
     }
 
@@ -308,20 +343,14 @@ impl TcpCheck {
         let n = self.rotations.len();
         match self.rotations.get(k.saturating_sub(1)) {
             Some(&(axis, angle)) if k >= 1 => {
-                let tcp = Vector3::from(self.config.tcp_mm);
-                match rotate_about_camera_axis(
-                    &start.to_isometry(),
-                    &self.camera,
-                    axis,
-                    angle,
-                    &tcp,
-                ) {
-                    Ok(pose) => self.move_to(KukaFrame::from_isometry(&pose), k),
-                    Err(e) => self.fail(CheckError::Motion(e.to_string())),
-                }
+                let planned = self.plan_rotation(&start, axis, angle);
+                self.issue_move(planned, k);
             }
             // Back where the check started: one more view, with the robot's own scatter.
-            _ if k == n + 1 => self.move_to(start, k),
+            _ if k == n + 1 => {
+                let planned = self.plan(start);
+                self.issue_move(planned, k);
+            }
             _ => self.finish(),
         }
     }

@@ -27,3 +27,27 @@ fn an_unchanged_tool_passes_and_a_bent_one_fails_with_its_shift() {
         assert!(bent.moves <= 8 && bent.robot_time_s <= 15.0, "{bent:?}");
     }
 }
+
+/// A cell not tuned for the check: a camera rolled 18 deg and yawed 28 deg. Its start pose
+/// leaves no room for a 40 deg turn about every camera axis (A4 would travel 77 deg in one
+/// move); the check turns that view less, down to 20 deg. (torch_bent45 still fails: the
+/// moves between its views swing A1 past its per-move limit; the check says so.)
+#[test]
+fn the_check_works_on_a_cell_it_was_not_tuned_on() {
+    let name = "cone22_1600_rolled18_yaw28.json";
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../cells")
+        .join(name);
+    let desc = tcpcal_sim::CellDesc::from_json(&std::fs::read_to_string(&path).unwrap()).unwrap();
+    let cfg = desc.to_config().unwrap();
+    let same = tcpcal_sim::check::check_run_on(&cfg, 1, 0.0).unwrap();
+    println!("{name}: {}", serde_json::to_string(&same).unwrap());
+    assert!(same.passed, "{name}: {same:?}");
+    let bent = tcpcal_sim::check::check_run_on(&cfg, 1, 0.3).unwrap();
+    println!("{name}: {}", serde_json::to_string(&bent).unwrap());
+    assert!(!bent.passed, "{name}: {bent:?}");
+    assert!(
+        bent.error_vs_truth_mm <= bent.bound95_mm,
+        "{name}: {bent:?}"
+    );
+}
