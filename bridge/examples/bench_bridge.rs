@@ -63,6 +63,7 @@ async fn connect(addr: &str, token: Option<&str>) -> Ws {
         protocol_version: PROTOCOL_VERSION,
         token: token.map(String::from),
         client: "bench".into(),
+        ticket: None,
     };
     ws.send(Message::text(hello.encode())).await.expect("hello");
     ws

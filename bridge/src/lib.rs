@@ -282,6 +282,35 @@ pub(crate) struct Shared {
     pub operator_present: std::sync::atomic::AtomicBool,
     /// Connected observers.
     pub observers: std::sync::atomic::AtomicUsize,
+    /// A request for control and an accepted hand-over.
+    pub handover: std::sync::Mutex<Handover>,
+}
+
+/// How long an accepted hand-over keeps the operator role for the requester's ticket.
+pub(crate) const HANDOVER_HOLD: std::time::Duration = std::time::Duration::from_secs(10);
+
+/// A read-only page's request for control, and the hand-over the operator accepted.
+#[derive(Debug, Default)]
+pub(crate) struct Handover {
+    /// The pending request: the requester's connection id, its ticket and its name.
+    pub pending: Option<(u64, String, String)>,
+    /// Accepted: only the hello with this ticket becomes the operator until the instant.
+    pub reserved: Option<(String, std::time::Instant)>,
+}
+
+impl Handover {
+    /// Whether a hello with `ticket` may take the operator role now; expires a stale
+    /// reservation.
+    pub fn admits(&mut self, ticket: Option<&str>, now: std::time::Instant) -> bool {
+        match &self.reserved {
+            Some((t, until)) if now < *until => ticket == Some(t.as_str()),
+            Some(_) => {
+                self.reserved = None;
+                true
+            }
+            None => true,
+        }
+    }
 }
 
 /// Accepts connections until `shutdown` completes, then stops accepting and returns.

@@ -95,6 +95,15 @@ impl Client {
     }
 }
 
+/// The lock, also after a panic elsewhere (the hand-over data stays consistent: every
+/// change is one assignment).
+fn lock<T>(m: &std::sync::Mutex<T>) -> std::sync::MutexGuard<'_, T> {
+    m.lock().unwrap_or_else(std::sync::PoisonError::into_inner)
+}
+
+/// Shortest and longest ticket of a request for control, characters.
+const TICKET_CHARS: std::ops::RangeInclusive<usize> = 8..=64;
+
 /// At most `max` characters of `text`.
 fn clip(text: &str, max: usize) -> String {
     match text.char_indices().nth(max) {
@@ -151,6 +160,7 @@ pub(crate) async fn run(
         protocol_version,
         token,
         client,
+        ticket,
     }) = hello
     else {
         return refuse(
@@ -174,15 +184,21 @@ pub(crate) async fn run(
         .await;
     }
     let wants_operator = token.as_deref() == Some(config.token.as_str());
-    let role = if wants_operator
-        && shared
-            .operator_present
-            .compare_exchange(false, true, Ordering::SeqCst, Ordering::SeqCst)
-            .is_ok()
-    {
-        Role::Operator
-    } else {
-        Role::Observer
+    let role = {
+        // One lock for the reservation check and the claim: a hand-over is never raced.
+        let mut handover = lock(&shared.handover);
+        if wants_operator
+            && handover.admits(ticket.as_deref(), std::time::Instant::now())
+            && shared
+                .operator_present
+                .compare_exchange(false, true, Ordering::SeqCst, Ordering::SeqCst)
+                .is_ok()
+        {
+            handover.reserved = None;
+            Role::Operator
+        } else {
+            Role::Observer
+        }
     };
     let client = Client {
         id: NEXT_CLIENT_ID.fetch_add(1, Ordering::Relaxed),
@@ -217,13 +233,25 @@ pub(crate) async fn run(
         sent_token: token.is_some(),
         hello_bytes,
     };
-    let (result, counts) = session_loop(ws, &client, greeting, &config, &services).await;
+    let (result, counts, handed_to) =
+        session_loop(ws, &client, greeting, &config, &services, &shared).await;
     match role {
         Role::Operator => {
+            // A request to this operator is moot: the requester may take control now.
+            lock(&shared.handover).pending = None;
             shared.operator_present.store(false, Ordering::SeqCst);
-            robot.pause_for_lost_operator();
+            match &handed_to {
+                Some(to) => robot.pause_for_handover(to),
+                None => robot.pause_for_lost_operator(),
+            }
         }
         Role::Observer => {
+            let mut handover = lock(&shared.handover);
+            if handover.pending.as_ref().is_some_and(|p| p.0 == client.id) {
+                handover.pending = None;
+                robot.update(|s| s.control_request = None);
+            }
+            drop(handover);
             let n = shared
                 .observers
                 .fetch_sub(1, Ordering::SeqCst)
@@ -232,9 +260,10 @@ pub(crate) async fn run(
         }
     }
     if let Some(log) = services.hub.log() {
-        let reason = match &result {
-            Ok(()) => "closed by the client".to_string(),
-            Err(e) => e.clone(),
+        let reason = match (&result, &handed_to) {
+            (_, Some(to)) => format!("control handed over to {to}"),
+            (Ok(()), None) => "closed by the client".to_string(),
+            (Err(e), None) => e.clone(),
         };
         log.record(
             "bridge",
@@ -436,6 +465,11 @@ impl RateLimit {
 /// What one connection needs to answer and log its messages.
 struct Session<'a> {
     client: &'a Client,
+    /// The hello carried the operator token (a read-only page may ask for control).
+    wanted_operator: bool,
+    shared: &'a Shared,
+    /// Set when this operator handed control over: to whom. The session then ends.
+    handed_to: Option<String>,
     tx: mpsc::Sender<Message>,
     log: Option<Arc<SessionLog>>,
     write_timeout: Duration,
@@ -511,6 +545,7 @@ impl Session<'_> {
                 | ClientMessage::ToolRead { .. }
                 | ClientMessage::ToolWrite { .. }
                 | ClientMessage::ToolSave { .. }
+                | ClientMessage::AnswerControl { .. }
         );
         if operator_only && role == Role::Observer {
             let message = format!(
@@ -528,6 +563,7 @@ impl Session<'_> {
                 | ClientMessage::Publish { .. }
                 | ClientMessage::ToolWrite { .. }
                 | ClientMessage::ToolSave { .. }
+                | ClientMessage::AnswerControl { .. }
         ) {
             self.log_command(&msg);
         }
@@ -629,7 +665,127 @@ impl Session<'_> {
                 Ok(()) => true,
                 Err(r) => self.refuse(request, r.code, r.message, None).await,
             },
+            ClientMessage::RequestControl { ticket } => match self.request_control(ticket, robot) {
+                Ok(()) => true,
+                Err((code, message)) => self.refuse(request, code, message, None).await,
+            },
+            ClientMessage::AnswerControl { accept } => match self.answer_control(accept, robot) {
+                Ok(None) => true,
+                Ok(Some(to)) => {
+                    let message = format!(
+                        "you handed control to {to}: this page is read-only now (it can ask for control back)"
+                    );
+                    self.handed_to = Some(to);
+                    self.send(&error(ErrorCode::HandedOver, message)).await
+                }
+                Err((code, message)) => self.refuse(request, code, message, None).await,
+            },
         }
+    }
+
+    /// A read-only page with the operator token asks for control.
+    fn request_control(
+        &self,
+        ticket: String,
+        robot: &crate::Robot,
+    ) -> Result<(), (ErrorCode, String)> {
+        if self.client.role == Role::Operator {
+            return Err((
+                ErrorCode::BadMessage,
+                "this page is already the operator".into(),
+            ));
+        }
+        if !self.wanted_operator {
+            return Err((
+                ErrorCode::Forbidden,
+                "only a page opened with the operator link can ask for control".into(),
+            ));
+        }
+        if !TICKET_CHARS.contains(&ticket.chars().count()) {
+            return Err((
+                ErrorCode::BadMessage,
+                format!(
+                    "a control ticket has {} to {} characters",
+                    TICKET_CHARS.start(),
+                    TICKET_CHARS.end()
+                ),
+            ));
+        }
+        if !self.shared.operator_present.load(Ordering::SeqCst) {
+            return Err((
+                ErrorCode::BadMessage,
+                "no operator is connected: press Take control".into(),
+            ));
+        }
+        let mut handover = lock(&self.shared.handover);
+        if let Some((id, _, who)) = &handover.pending
+            && *id != self.client.id
+        {
+            return Err((
+                ErrorCode::Busy,
+                format!("{who} has already asked for control; wait for the operator's answer"),
+            ));
+        }
+        let ip = self
+            .client
+            .peer
+            .rsplit_once(':')
+            .map_or(self.client.peer.as_str(), |(ip, _)| ip);
+        let who = format!("the page at {ip}");
+        handover.pending = Some((self.client.id, ticket, who.clone()));
+        drop(handover);
+        let since_unix_ms = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map_or(0, |d| u64::try_from(d.as_millis()).unwrap_or(u64::MAX));
+        robot.update(|s| {
+            s.control_request = Some(tcpcal_protocol::ControlRequest {
+                client: who.clone(),
+                since_unix_ms,
+            });
+        });
+        if let Some(log) = &self.log {
+            log.record(
+                "bridge",
+                json!({ "op": "control_requested", "by": self.client.json() }),
+            );
+        }
+        Ok(())
+    }
+
+    /// The operator answers the pending request; `Some(who)` when control is handed over.
+    fn answer_control(
+        &self,
+        accept: bool,
+        robot: &crate::Robot,
+    ) -> Result<Option<String>, (ErrorCode, String)> {
+        let mut handover = lock(&self.shared.handover);
+        if handover.pending.is_none() {
+            return Err((
+                ErrorCode::BadMessage,
+                "nobody is asking for control (the request was withdrawn)".into(),
+            ));
+        }
+        if accept && robot.state().moving {
+            return Err((
+                ErrorCode::Busy,
+                "a move is running: wait for it (or STOP), then hand over".into(),
+            ));
+        }
+        let Some((_, ticket, who)) = handover.pending.take() else {
+            return Ok(None);
+        };
+        if accept {
+            handover.reserved = Some((ticket, std::time::Instant::now() + crate::HANDOVER_HOLD));
+        }
+        drop(handover);
+        robot.update(|s| s.control_request = None);
+        if let Some(log) = &self.log {
+            log.record(
+                "bridge",
+                json!({ "op": "control_answered", "accept": accept, "to": who, "by": self.client.json() }),
+            );
+        }
+        Ok(accept.then_some(who))
     }
 }
 
@@ -647,6 +803,8 @@ fn op_name(msg: &ClientMessage) -> &'static str {
         ClientMessage::ToolWrite { .. } => "tool_write",
         ClientMessage::ToolsGet => "tools_get",
         ClientMessage::ToolSave { .. } => "tool_save",
+        ClientMessage::RequestControl { .. } => "request_control",
+        ClientMessage::AnswerControl { .. } => "answer_control",
     }
 }
 
@@ -706,7 +864,8 @@ async fn session_loop(
     greeting_info: Greeting,
     config: &Config,
     services: &Services,
-) -> (Result<(), String>, Counts) {
+    shared: &Shared,
+) -> (Result<(), String>, Counts, Option<String>) {
     let robot = services.robot.clone();
     let role = client.role;
     let (sink, mut stream) = ws.split();
@@ -717,6 +876,9 @@ async fn session_loop(
     };
     let mut session = Session {
         client,
+        wanted_operator: greeting_info.wanted_operator,
+        shared,
+        handed_to: None,
         tx,
         log: services.hub.log().cloned(),
         write_timeout: config.session.write_timeout,
@@ -888,8 +1050,16 @@ async fn session_loop(
         if !keep {
             break Err("the client stopped reading its replies: disconnected as stalled".into());
         }
+        if session.handed_to.is_some() {
+            let _ = session.tx.try_send(Message::Close(Some(CloseFrame {
+                code: CloseCode::Normal,
+                reason: "control handed over".into(),
+            })));
+            break Ok(());
+        }
     };
     let counts = std::mem::take(&mut session.counts);
+    let handed_to = session.handed_to.take();
     drop(session);
     // Let the writer flush what is queued, but never wait on a client that stopped reading.
     if !writer_done
@@ -899,7 +1069,7 @@ async fn session_loop(
     {
         writer_task.abort();
     }
-    (result, counts)
+    (result, counts, handed_to)
 }
 
 #[cfg(test)]

@@ -188,6 +188,7 @@ async fn raw_client(addr: SocketAddr, token: &str) -> (tokio::net::TcpStream, St
         protocol_version: PROTOCOL_VERSION,
         token: Some(token.into()),
         client: "raw".into(),
+        ticket: None,
     };
     s.write_all(&masked_text(hello.encode().as_bytes()))
         .await
@@ -518,6 +519,7 @@ async fn a_second_hello_with_the_token_is_not_logged() {
         protocol_version: PROTOCOL_VERSION,
         token: Some(TOKEN.into()),
         client: "twice".into(),
+        ticket: None,
     };
     let mut op = connect_as(b.addr, Some(TOKEN), "operator-page").await;
     assert_eq!(role_of(&mut op).await, Role::Operator);

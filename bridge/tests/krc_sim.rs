@@ -76,6 +76,7 @@ async fn hundred_moves_with_ten_simulator_kills_never_repeat_a_move() {
         protocol_version: PROTOCOL_VERSION,
         token: Some(TOKEN.into()),
         client: "krc-sim test".into(),
+        ticket: None,
     };
     ws.send(Message::text(hello.encode())).await.unwrap();
 

@@ -72,6 +72,7 @@ async fn hello(
         protocol_version: PROTOCOL_VERSION,
         token: token.map(String::from),
         client: "test".into(),
+        ticket: None,
     };
     ws.send(Message::text(m.encode())).await.expect("send");
     next_server(ws).await

@@ -280,6 +280,7 @@ fn initial_state() -> RobotState {
         moving: false,
         operator_connected: false,
         operator_since_unix_ms: None,
+        control_request: None,
         observers: 0,
         axes_deg: None,
         pose: None,
@@ -439,12 +440,25 @@ impl Robot {
         });
     }
 
+    /// The operator handed control to `to`: paused like a lost operator, until the new
+    /// operator sends `start`.
+    pub fn pause_for_handover(&self, to: &str) {
+        self.update(|s| {
+            s.paused = true;
+            s.operator_connected = false;
+            s.operator_since_unix_ms = None;
+            s.control_request = None;
+            s.message = format!("the operator handed control to {to}: paused until start");
+        });
+    }
+
     /// The operator's connection was lost: no further moves until an operator sends `start`.
     pub fn pause_for_lost_operator(&self) {
         self.update(|s| {
             s.paused = true;
             s.operator_connected = false;
             s.operator_since_unix_ms = None;
+            s.control_request = None;
             s.message =
                 "the operator's connection was lost: paused, no further moves until start".into();
         });

@@ -109,6 +109,7 @@ pub async fn connect_as(addr: SocketAddr, token: Option<&str>, client: &str) -> 
         protocol_version: PROTOCOL_VERSION,
         token: token.map(String::from),
         client: client.into(),
+        ticket: None,
     };
     ws.send(Message::text(hello.encode())).await.unwrap();
     ws

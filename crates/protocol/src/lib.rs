@@ -50,6 +50,10 @@ pub enum ClientMessage {
         /// Free text naming the client, for the session log.
         #[serde(default)]
         client: String,
+        /// The ticket of a [`ClientMessage::RequestControl`] the operator accepted: while
+        /// the hand-over is reserved, only the hello with this ticket becomes the operator.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        ticket: Option<String>,
     },
     /// Liveness probe; the bridge answers [`ServerMessage::Pong`] with the same `id`.
     Ping {
@@ -103,6 +107,20 @@ pub enum ClientMessage {
         /// The value the operator saw in the slot when confirming.
         expect_old: KukaFrame,
     },
+    /// A read-only page that holds the operator token asks the operator for control. The
+    /// request shows in [`RobotState::control_request`]; the `ticket` (chosen by the page)
+    /// is what its next hello shows when the operator hands over.
+    RequestControl {
+        /// The requester's own ticket, 8 to 64 characters.
+        ticket: String,
+    },
+    /// Operator only: the answer to the pending [`ClientMessage::RequestControl`]. Accepted,
+    /// the operator's connection is closed ([`ErrorCode::HandedOver`]) and the operator
+    /// role is kept for the requester's ticket for a few seconds.
+    AnswerControl {
+        /// True hands control over; false keeps it.
+        accept: bool,
+    },
 }
 
 /// The `op` values of [`ClientMessage`], to tell an unknown op from a malformed message.
@@ -118,6 +136,8 @@ pub const CLIENT_OPS: &[&str] = &[
     "tool_write",
     "tools_get",
     "tool_save",
+    "request_control",
+    "answer_control",
 ];
 
 /// Default speed of a move in percent of the axis speeds.
@@ -233,6 +253,15 @@ pub enum LinkState {
     Reconnecting,
 }
 
+/// A pending request for control ([`ClientMessage::RequestControl`]).
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct ControlRequest {
+    /// The requesting page's name (from its hello).
+    pub client: String,
+    /// When it asked, Unix time in ms.
+    pub since_unix_ms: u64,
+}
+
 /// The robot as the bridge sees it; sent to every client on every change.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct RobotState {
@@ -250,6 +279,10 @@ pub struct RobotState {
     /// operator is in control since 10:42"); absent from older bridges.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub operator_since_unix_ms: Option<u64>,
+    /// A read-only page that asks the operator for control, until the operator answers
+    /// or the requester leaves.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub control_request: Option<ControlRequest>,
     /// Number of observers connected.
     pub observers: usize,
     /// `$AXIS_ACT`, degrees, when known.
@@ -428,6 +461,9 @@ pub enum ErrorCode {
     ToolRejected,
     /// The bridge keeps no tool database, or it could not be read or written.
     StoreUnavailable,
+    /// This operator handed control over to the page that asked for it; the connection
+    /// closes and the page is read-only from now on.
+    HandedOver,
 }
 
 /// Why a received text message could not be used.
@@ -511,6 +547,7 @@ mod tests {
             protocol_version: PROTOCOL_VERSION,
             token: None,
             client: "test".into(),
+            ticket: None,
         };
         let text = m.encode();
         assert!(text.contains(r#""op":"hello""#), "{text}");

@@ -70,6 +70,7 @@ pub fn hello(token: Option<String>) -> String {
         protocol_version: PROTOCOL_VERSION,
         token,
         client: "tcpcal-web".to_string(),
+        ticket: None,
     }
     .encode()
 }
