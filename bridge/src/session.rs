@@ -778,7 +778,11 @@ impl Session<'_> {
             handover.reserved = Some((ticket, std::time::Instant::now() + crate::HANDOVER_HOLD));
         }
         drop(handover);
-        robot.update(|s| s.control_request = None);
+        if !accept {
+            robot.update(|s| s.control_request = None);
+        }
+        // Accepted, the request goes with the operator, in one state (`pause_for_handover`):
+        // the requester must never see it answered while the operator is still there.
         if let Some(log) = &self.log {
             log.record(
                 "bridge",

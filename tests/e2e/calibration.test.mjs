@@ -64,7 +64,7 @@ test('one-button calibration on the twin: result within 0.05 mm, observer sees i
     await obs.locator('#status', { hasText: 'connected' }).waitFor({ timeout: 20000 });
     await obs.locator('#banner', { hasText: 'read-only' }).waitFor({ timeout: 5000 });
     assert.ok(await obs.locator('#btn-start').isDisabled(), 'observer has no working Start');
-    assert.ok(await obs.locator('#btn-stop').isDisabled(), 'observer has no working Stop');
+    assert.ok(await obs.locator('#btn-stop').isEnabled(), 'anyone may press STOP, an observer too');
 
     // The live view shows the tool with the detection drawn on it.
     await op.waitForFunction(() => /tip u [\d.]+ v/.test(document.getElementById('live-stats').textContent + '') ||

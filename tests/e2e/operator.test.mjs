@@ -207,3 +207,55 @@ test('a second operator tab is told who is in control since when, counts the sam
     await bridge.stop();
   }
 });
+
+test('a second tab with the operator link requests control; the operator keeps it, then hands it over between runs', { timeout: 180000 }, async () => {
+  const bridge = await startBridge(['--camera-fps', '5']);
+  const browser = await launchBrowser();
+  try {
+    const { page: op, errors } = await openOperator(browser, bridge);
+    const second = await browser.newPage({ viewport: { width: 1280, height: 800 } });
+    await second.goto(`${bridge.url}#token=${bridge.token}`);
+    await second.locator('#banner', { hasText: /^Another operator is in control/ }).waitFor({ timeout: 20000 });
+    // A supporter without the operator link cannot ask.
+    const remote = await browser.newPage({ viewport: { width: 1280, height: 800 } });
+    await remote.goto(bridge.url);
+    await remote.locator('#banner', { hasText: 'read-only' }).waitFor({ timeout: 20000 });
+    assert.ok(await remote.locator('#btn-request-control').isHidden(), 'no request without the operator link');
+
+    // Asked and kept.
+    await second.click('#btn-request-control');
+    await second.locator('#banner', { hasText: 'waiting for the operator' }).waitFor({ timeout: 10000 });
+    await op.locator('#handover-ask:visible', { hasText: /asks for control/ }).waitFor({ timeout: 10000 });
+    await op.screenshot({ path: path.join(OUT_DIR, 'handover-ask.png') });
+    await op.click('#btn-keep-control');
+    await second.locator('#banner', { hasText: 'The operator kept control' }).waitFor({ timeout: 10000 });
+    await op.locator('#handover-ask').waitFor({ state: 'hidden', timeout: 5000 });
+    assert.match(await op.locator('#status-detail').textContent(), /· operator ·/);
+
+    // During a run, the operator cannot hand over (the run would be lost).
+    await op.locator('#btn-start:enabled').waitFor({ timeout: 20000 });
+    await op.fill('#speed', '100');
+    await op.click('#btn-start');
+    await untilMove(op, 2);
+    await second.click('#btn-request-control');
+    await op.locator('#handover-ask:visible', { hasText: /Finish or stop the run first/ }).waitFor({ timeout: 10000 });
+    assert.ok(await op.locator('#btn-hand-over').isDisabled(), 'no hand-over during a run');
+    await op.click('#btn-stop');
+    await op.locator('#run-status', { hasText: /^Stopped by the operator/ }).waitFor({ timeout: 10000 });
+
+    // Stopped: handed over. The second tab becomes the operator, the first read-only.
+    await op.locator('#btn-hand-over:enabled').waitFor({ timeout: 10000 });
+    await op.click('#btn-hand-over');
+    await second.locator('#status-detail', { hasText: /· operator ·/ }).waitFor({ timeout: 15000 });
+    await second.locator('#btn-start:enabled').waitFor({ timeout: 20000 });
+    await op.locator('#status-detail', { hasText: /observer/ }).waitFor({ timeout: 15000 });
+    await op.locator('#banner', { hasText: /^Another operator is in control/ }).waitFor({ timeout: 10000 });
+    assert.ok(await op.locator('#btn-request-control').isVisible(), 'the old operator may ask back');
+    assert.ok(await op.locator('#error').isHidden(), `no "bridge lost" after a hand-over: ${await op.locator('#error').textContent()}`);
+    await op.screenshot({ path: path.join(OUT_DIR, 'handover-done.png') });
+    assert.deepEqual(errors, [], 'no page errors');
+  } finally {
+    await browser.close();
+    await bridge.stop();
+  }
+});

@@ -65,12 +65,12 @@ impl ConnectionState {
 }
 
 /// The hello the page sends first on every (re)connection.
-pub fn hello(token: Option<String>) -> String {
+pub fn hello(token: Option<String>, ticket: Option<String>) -> String {
     ClientMessage::Hello {
         protocol_version: PROTOCOL_VERSION,
         token,
         client: "tcpcal-web".to_string(),
-        ticket: None,
+        ticket,
     }
     .encode()
 }
@@ -177,7 +177,7 @@ mod tests {
         assert_eq!(token_from_hash(""), None);
         assert_eq!(ws_url("http:", "127.0.0.1:8080"), "ws://127.0.0.1:8080/ws");
         assert_eq!(ws_url("https:", "h"), "wss://h/ws");
-        assert!(hello(Some("t".into())).contains(r#""token":"t""#));
+        assert!(hello(Some("t".into()), None).contains(r#""token":"t""#));
         assert!(demo_requested("?demo", ""));
         assert!(demo_requested("", "#token=x&demo"));
         assert!(!demo_requested("?x=1", "#token=demo"));

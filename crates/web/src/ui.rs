@@ -272,6 +272,27 @@ pub struct Controls {
     /// "Take control": a read-only page with the operator link, while no operator is
     /// connected (the one in control closed the page or lost the connection).
     pub take_control: Button,
+    /// "Request control": a read-only page with the operator link asks the operator.
+    pub request_control: Button,
+    /// The operator's question when another page asks for control ("... asks for control").
+    pub handover_ask: Option<String>,
+    /// The operator's answers: hand control over (not during a run), or keep it.
+    pub hand_over: Button,
+    /// Keeps control; the requester is told.
+    pub keep_control: Button,
+}
+
+/// This page's own request for control.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum MyRequest {
+    /// None asked (or answered and forgotten).
+    None,
+    /// Sent; the bridge has not shown it yet.
+    Sent,
+    /// The bridge shows it to the operator.
+    Shown,
+    /// The operator kept control.
+    Declined,
 }
 
 /// The screen's state.
@@ -299,6 +320,9 @@ pub struct Ui {
     has_result: bool,
     has_session: bool,
     wait: Option<(Wait, f64)>,
+    /// Who asks the operator for control, as the bridge names them.
+    control_request: Option<String>,
+    my_request: MyRequest,
 }
 
 impl Default for Ui {
@@ -329,6 +353,8 @@ impl Ui {
             has_result: false,
             has_session: false,
             wait: None,
+            control_request: None,
+            my_request: MyRequest::None,
         }
     }
 
@@ -359,6 +385,50 @@ impl Ui {
             && self.has_token
             && matches!(self.link, Link::Connected { .. })
             && self.robot.is_some_and(|r| !r.operator_connected)
+    }
+
+    /// True when this read-only page may ask the operator for control: it has the
+    /// operator link, an operator is connected, and no request is pending.
+    pub fn can_request_control(&self) -> bool {
+        !self.in_control()
+            && self.has_token
+            && matches!(self.link, Link::Connected { .. })
+            && self.robot.is_some_and(|r| r.operator_connected)
+            && self.control_request.is_none()
+            && matches!(self.my_request, MyRequest::None | MyRequest::Declined)
+    }
+
+    /// This page sent its request for control.
+    pub fn request_sent(&mut self) {
+        self.my_request = MyRequest::Sent;
+    }
+
+    /// The bridge refused this page's request (another page asked first, say).
+    pub fn request_refused(&mut self) {
+        self.my_request = MyRequest::None;
+    }
+
+    /// This page's own request for control.
+    pub fn my_request(&self) -> MyRequest {
+        self.my_request
+    }
+
+    /// The pending request for control in the bridge's state (who asks), after
+    /// [`Ui::robot`] of the same state. True when this page's request was granted: the
+    /// operator left with it pending (handed over), and the page takes control now.
+    pub fn control_request(&mut self, who: Option<String>) -> bool {
+        self.control_request = who;
+        let operator_gone = self.robot.is_some_and(|r| !r.operator_connected);
+        match (self.my_request, &self.control_request) {
+            (MyRequest::Sent, Some(_)) => self.my_request = MyRequest::Shown,
+            (MyRequest::Sent | MyRequest::Shown, None) if operator_gone => {
+                self.my_request = MyRequest::None;
+                return true;
+            }
+            (MyRequest::Shown, None) => self.my_request = MyRequest::Declined,
+            _ => {}
+        }
+        false
     }
 
     /// Demo mode: the twin in the page is always ready.
@@ -510,8 +580,16 @@ impl Ui {
             Some(w) if w.contains("wrong") => " (wrong operator token)",
             _ => "",
         };
+        let request = match self.my_request {
+            MyRequest::Sent | MyRequest::Shown => {
+                " You asked for control: waiting for the operator's answer."
+            }
+            MyRequest::Declined => " The operator kept control.",
+            MyRequest::None if self.has_token => " Press Request control to ask for it.",
+            MyRequest::None => "",
+        };
         format!(
-            "{who}{why}: this page is read-only. You see the camera, the preview, the progress and the result."
+            "{who}{why}: this page is read-only. You see the camera, the preview, the progress and the result.{request}"
         )
     }
 
@@ -776,7 +854,12 @@ impl Ui {
             start_reason,
             pause: Button::new(self.run == Run::Running, control, "Pause"),
             resume: Button::new(self.run == Run::Paused, control, "Resume"),
-            stop: Button::new(true, control && self.link != Link::Connecting, "STOP"),
+            // Anyone may stop the robot (the bridge never refuses a STOP).
+            stop: Button::new(
+                true,
+                matches!(self.link, Link::Demo | Link::Connected { .. }),
+                "STOP",
+            ),
             confirm: Button::new(
                 control && self.step_mode && active,
                 self.confirm_pending && self.run == Run::Running,
@@ -798,6 +881,38 @@ impl Ui {
             banner: (!control && matches!(self.link, Link::Connected { .. }))
                 .then(|| self.read_only_text()),
             take_control: Button::new(self.can_take_control(), true, "Take control"),
+            request_control: Button::new(
+                !control
+                    && self.has_token
+                    && self.robot.is_some_and(|r| r.operator_connected)
+                    && matches!(self.link, Link::Connected { .. }),
+                self.can_request_control(),
+                match self.my_request {
+                    MyRequest::Sent | MyRequest::Shown => "Asked: waiting...",
+                    _ => "Request control",
+                },
+            ),
+            handover_ask: self
+                .control_request
+                .as_ref()
+                .filter(|_| control && self.link != Link::Demo)
+                .map(|who| {
+                    if active {
+                        format!(
+                            "{who} asks for control. Finish or stop the run first, then hand over."
+                        )
+                    } else {
+                        format!(
+                            "{who} asks for control. Hand it over? This page becomes read-only."
+                        )
+                    }
+                }),
+            hand_over: Button::new(control && self.control_request.is_some(), idle, "Hand over"),
+            keep_control: Button::new(
+                control && self.control_request.is_some(),
+                true,
+                "Keep control",
+            ),
         }
     }
 }

@@ -42,7 +42,7 @@ fn button(doc: &Document, id: &str, b: &Button, prev: Option<&Button>) {
 
 /// Shows `c` on the page; `prev` is what was shown before (None: write everything).
 pub fn show(doc: &Document, c: &Controls, prev: Option<&Controls>) {
-    let buttons: [(&str, &Button, Option<&Button>); 10] = [
+    let buttons: [(&str, &Button, Option<&Button>); 13] = [
         ("btn-start", &c.start, prev.map(|p| &p.start)),
         ("btn-pause", &c.pause, prev.map(|p| &p.pause)),
         ("btn-resume", &c.resume, prev.map(|p| &p.resume)),
@@ -56,6 +56,17 @@ pub fn show(doc: &Document, c: &Controls, prev: Option<&Controls>) {
             "btn-take-control",
             &c.take_control,
             prev.map(|p| &p.take_control),
+        ),
+        (
+            "btn-request-control",
+            &c.request_control,
+            prev.map(|p| &p.request_control),
+        ),
+        ("btn-hand-over", &c.hand_over, prev.map(|p| &p.hand_over)),
+        (
+            "btn-keep-control",
+            &c.keep_control,
+            prev.map(|p| &p.keep_control),
         ),
     ];
     for (id, b, p) in buttons {
@@ -101,6 +112,14 @@ pub fn show(doc: &Document, c: &Controls, prev: Option<&Controls>) {
                 why.set_text_content(Some(light.text()));
             }
         }
+    }
+    if prev.map(|p| &p.handover_ask) != Some(&c.handover_ask) {
+        dom::set_hidden(doc, "handover-ask", c.handover_ask.is_none());
+        set_text(
+            doc,
+            "handover-text",
+            c.handover_ask.as_deref().unwrap_or(""),
+        );
     }
     if prev.map(|p| &p.banner) != Some(&c.banner) {
         dom::set_hidden(doc, "banner", c.banner.is_none());

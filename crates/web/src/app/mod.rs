@@ -110,6 +110,11 @@ pub struct App {
     shown_controls: Option<Controls>,
     /// The last result shown, for the tool number and the download's name.
     result: Option<tcpcal_procedure::CalibrationResult>,
+    /// The ticket of this page's request for control, shown in the next hello once the
+    /// operator hands over.
+    control_ticket: Option<String>,
+    /// This operator page handed control over: its connection closes by design.
+    handed_over: bool,
 }
 
 /// Shared handle to the app.
@@ -168,6 +173,9 @@ impl App {
         match &state {
             ConnectionState::Connected { role, .. } => {
                 self.role = Some(*role);
+                if *role == Role::Operator {
+                    self.control_ticket = None;
+                }
                 self.ui.connected(*role, now);
                 if let Some(body) = self.doc.body() {
                     body.set_class_name(if *role == Role::Observer {
@@ -206,7 +214,9 @@ impl App {
         self.shown_controls = Some(c);
     }
 
-    fn on_robot_state(&mut self, state: RobotState) {
+    /// A new robot state; true when this page's request for control was granted (the
+    /// caller then takes control).
+    fn on_robot_state(&mut self, state: RobotState) -> bool {
         if let Some(axes) = state.axes_deg {
             self.axes = Axes(axes);
             if self.robot.is_none() {
@@ -248,8 +258,48 @@ impl App {
             },
             since,
         );
+        let who = state.control_request.as_ref().map(|r| r.client.clone());
+        let granted = self.ui.control_request(who);
         self.robot = Some(state);
         self.show_controls();
+        granted
+    }
+
+    /// A read-only page with the operator link asks the operator for control.
+    fn request_control(&mut self) {
+        if !self.ui.can_request_control() {
+            return;
+        }
+        let ticket = new_ticket();
+        if self.send(&ClientMessage::RequestControl {
+            ticket: ticket.clone(),
+        }) {
+            self.control_ticket = Some(ticket);
+            self.ui.request_sent();
+            self.log(Level::Info, "asked the operator for control");
+        }
+    }
+
+    /// The operator answers a request for control.
+    fn answer_control(&mut self, accept: bool) {
+        if accept
+            && matches!(
+                self.ui.run(),
+                crate::ui::Run::Running | crate::ui::Run::Paused
+            )
+        {
+            return;
+        }
+        if self.send(&ClientMessage::AnswerControl { accept }) {
+            self.log(
+                Level::Info,
+                if accept {
+                    "handing control over: this page becomes read-only"
+                } else {
+                    "kept control"
+                },
+            );
+        }
     }
 
     /// Puts the robot's axes into the manual-move form, as the starting point for a jog.
@@ -442,7 +492,10 @@ pub fn connect(app: &Shared) {
         Closure::<dyn FnMut()>::new(move || {
             let a = app.borrow();
             if let Some(ws) = &a.socket {
-                let _ = ws.send_with_str(&connection::hello(a.token.clone()));
+                let _ = ws.send_with_str(&connection::hello(
+                    a.token.clone(),
+                    a.control_ticket.clone(),
+                ));
             }
         })
     };
@@ -474,6 +527,13 @@ pub fn connect(app: &Shared) {
             {
                 let mut a = app.borrow_mut();
                 a.socket = None;
+                if a.handed_over {
+                    // Closed by design after a hand-over: come back read-only, at once.
+                    a.handed_over = false;
+                    drop(a);
+                    connect(&app);
+                    return;
+                }
                 a.set_state(ConnectionState::Lost(why.clone()));
                 a.log(
                     Level::Error,
@@ -511,6 +571,19 @@ fn take_control(app: &Shared) {
     connect(app);
 }
 
+/// A fresh ticket for a request for control (it only tells pages that hold the same
+/// operator link apart, so the page's random numbers are enough).
+fn new_ticket() -> String {
+    (0..4)
+        .map(|_| {
+            format!(
+                "{:08x}",
+                (js_sys::Math::random() * f64::from(u32::MAX)) as u32
+            )
+        })
+        .collect()
+}
+
 fn on_text(app: &Shared, text: &str) {
     let msg = match ServerMessage::decode(text) {
         Ok(m) => m,
@@ -540,7 +613,14 @@ fn on_text(app: &Shared, text: &str) {
                 ),
             );
         }
-        ServerMessage::State { state } => app.borrow_mut().on_robot_state(state),
+        ServerMessage::State { state } => {
+            let granted = app.borrow_mut().on_robot_state(state);
+            if granted {
+                app.borrow_mut()
+                    .log(Level::Info, "the operator handed control to this page");
+                take_control(app);
+            }
+        }
         ServerMessage::Camera {
             source,
             width,
@@ -563,6 +643,14 @@ fn on_text(app: &Shared, text: &str) {
             if !matches!(a.state, ConnectionState::Connected { .. }) {
                 let next = connection::on_text(&a.state, text);
                 a.set_state(next);
+            } else if code == tcpcal_protocol::ErrorCode::HandedOver {
+                a.handed_over = true;
+                a.show_controls();
+            } else if a.ui.my_request() == crate::ui::MyRequest::Sent && !a.is_operator() {
+                // The only request a read-only page sends that can be refused.
+                a.ui.request_refused();
+                a.control_ticket = None;
+                a.show_controls();
             } else if code == tcpcal_protocol::ErrorCode::Forbidden && !a.is_operator() {
                 a.ui.operator_refused(&message);
                 a.show_controls();
@@ -740,6 +828,8 @@ pub fn start() -> Result<Shared, JsValue> {
         ui: Ui::new(),
         shown_controls: None,
         result: None,
+        control_ticket: None,
+        handed_over: false,
     }));
     install_view_controls(&app);
     workflow::install(&app);

@@ -124,7 +124,7 @@ pub fn install(app: &Shared) {
         });
     }
     update_prediction(&doc, mm_per_px);
-    let handlers: [ButtonHandler; 9] = [
+    let handlers: [ButtonHandler; 12] = [
         ("btn-start", App::start_pressed),
         ("btn-restart-yes", |a| a.restart_answer(true)),
         ("btn-restart-no", |a| a.restart_answer(false)),
@@ -134,6 +134,9 @@ pub fn install(app: &Shared) {
         ("btn-confirm", App::confirm),
         ("btn-copy", App::copy_tool_data),
         ("btn-download", App::download_session),
+        ("btn-request-control", App::request_control),
+        ("btn-hand-over", |a| a.answer_control(true)),
+        ("btn-keep-control", |a| a.answer_control(false)),
     ];
     for (id, handler) in handlers {
         let a = app.clone();
@@ -330,8 +333,13 @@ impl App {
                 Level::Warn,
                 &format!("stopped by the operator at move {at}: the robot holds"),
             );
-        } else {
+        } else if self.is_operator() || self.is_demo() {
             self.log(Level::Warn, "STOP: the robot holds");
+        } else {
+            self.log(
+                Level::Warn,
+                "STOP sent from this read-only page: the robot holds until the operator starts again",
+            );
         }
     }
 

@@ -277,9 +277,10 @@ fn a_second_operator_tab_is_told_who_is_in_control() {
     );
     assert!(banner.contains("read-only"));
     assert_eq!(c.start_reason, None, "the banner says it once");
-    for b in [&c.start, &c.pause, &c.resume, &c.stop, &c.manual, &c.study] {
+    for b in [&c.start, &c.pause, &c.resume, &c.manual, &c.study] {
         assert!(!b.enabled, "{b:?}");
     }
+    assert!(c.stop.enabled, "anyone may stop the robot");
     assert!(c.form_locked);
     // The operator's run as the observer sees it: one move number, and the STOP.
     ui.run_started(false, 200.0);
@@ -439,4 +440,92 @@ fn demo_mode_is_ready_without_a_bridge() {
     let c = ui.controls(1e6);
     assert!(c.start.enabled && c.stop.enabled, "{c:?}");
     assert_eq!(c.banner, None);
+}
+
+fn facts(operator_connected: bool) -> RobotFacts {
+    RobotFacts {
+        link_ok: true,
+        pose_known: true,
+        stopped: false,
+        operator_connected,
+    }
+}
+
+#[test]
+fn a_page_with_the_operator_link_asks_for_control_and_is_told_the_answer() {
+    let mut ui = Ui::new();
+    ui.set_has_token(true);
+    ui.connected(Role::Observer, 0.0);
+    ui.robot(facts(true), Some("10:42".into()));
+    assert!(!ui.control_request(None));
+    let c = ui.controls(0.0);
+    assert!(c.request_control.visible && c.request_control.enabled);
+    assert!(c.banner.unwrap_or_default().contains("Request control"));
+    assert!(
+        c.handover_ask.is_none() && !c.hand_over.visible,
+        "only the operator answers"
+    );
+    // Anyone may press STOP, a read-only page included.
+    assert!(c.stop.enabled);
+
+    ui.request_sent();
+    // A state from before the bridge saw the request changes nothing.
+    assert!(!ui.control_request(None));
+    assert_eq!(ui.my_request(), MyRequest::Sent);
+    assert!(!ui.control_request(Some("the page at 10.0.0.7".into())));
+    let c = ui.controls(0.0);
+    assert!(c.request_control.visible && !c.request_control.enabled);
+    assert!(
+        c.banner
+            .unwrap_or_default()
+            .contains("waiting for the operator")
+    );
+    // The operator keeps control: the request is gone, the operator still there.
+    assert!(!ui.control_request(None));
+    assert_eq!(ui.my_request(), MyRequest::Declined);
+    let c = ui.controls(0.0);
+    assert!(c.banner.unwrap_or_default().contains("kept control"));
+    assert!(c.request_control.enabled, "it may ask again");
+
+    // Asked again and handed over: the operator leaves with the request pending.
+    ui.request_sent();
+    assert!(!ui.control_request(Some("the page at 10.0.0.7".into())));
+    ui.robot(facts(false), None);
+    assert!(
+        ui.control_request(None),
+        "granted: the page takes control now"
+    );
+    assert!(ui.can_take_control());
+}
+
+#[test]
+fn another_page_asking_stops_nothing_and_the_operator_hands_over_only_between_runs() {
+    let mut ui = running();
+    assert!(!ui.control_request(Some("the page at 10.0.0.7".into())));
+    let c = ui.controls(400.0);
+    let ask = c.handover_ask.unwrap_or_default();
+    assert!(
+        ask.contains("the page at 10.0.0.7 asks for control"),
+        "{ask}"
+    );
+    assert!(ask.contains("Finish or stop the run first"), "{ask}");
+    assert!(
+        c.hand_over.visible && !c.hand_over.enabled,
+        "not during a run"
+    );
+    assert!(c.keep_control.visible && c.keep_control.enabled);
+    assert_eq!(ui.run(), &Run::Running, "the run goes on");
+    // A request withdrawn or answered: the question goes.
+    ui.control_request(None);
+    assert!(ui.controls(400.0).handover_ask.is_none());
+
+    let mut idle = ready();
+    idle.control_request(Some("the page at 10.0.0.7".into()));
+    let c = idle.controls(500.0);
+    assert!(c.hand_over.enabled);
+    assert!(c.handover_ask.unwrap_or_default().contains("Hand it over?"));
+    assert!(
+        !c.request_control.visible,
+        "the operator does not ask itself"
+    );
 }
