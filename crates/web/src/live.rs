@@ -299,30 +299,37 @@ impl LiveView {
                 cross(ctx, x, y, 16.0);
             }
         }
-        // Text panel: tip, centring error, stats or the error.
+        // Text panel, in an operator's words: found or not, how far off centre, how
+        // sure; the position in pixels last. Wrapped to the view, never cut off.
         ctx.set_font("13px ui-monospace, monospace");
-        let mut lines = Vec::new();
+        let box_w = (cw.min(560.0) - 16.0).max(40.0);
+        let mut text = Vec::new();
         match (&self.detection, &self.error) {
             (Some(d), _) => {
-                let (du, dv, mm) =
+                let (_, _, mm) =
                     centring_error(d, self.frame_size.0, self.frame_size.1, self.mm_per_px);
-                lines.push(format!(
-                    "tip u {:.2} v {:.2} px  dir {:.1} deg  conf {:.2}",
-                    d.u, d.v, d.direction_deg, d.confidence
-                ));
+                text.push(format!("Tip found (to within {:.2} px)", 2.0 * d.sigma_px));
                 if self.overlays.centre {
-                    lines.push(format!("centring error {du:+.2}, {dv:+.2} px = {mm:.3} mm"));
+                    text.push(format!("{mm:.3} mm from the image centre"));
                 }
+                text.push(format!(
+                    "at {:.1}, {:.1} px; tool axis {:.1} deg",
+                    d.u, d.v, d.direction_deg
+                ));
             }
-            (None, Some(e)) => lines.push(format!("tool not found: {e}")),
+            (None, Some(e)) => text.push(format!("Tool not found: {e}")),
             (None, None) => {}
         }
-        if !self.stats.is_empty() {
-            lines.push(self.stats.clone());
+        let lines: Vec<String> = text
+            .iter()
+            .flat_map(|t| wrap(t, box_w - 16.0, |s| measure(ctx, s)))
+            .collect();
+        if lines.is_empty() {
+            return;
         }
         let box_h = 8.0 + 18.0 * lines.len() as f64;
         ctx.set_fill_style_str("rgba(0,0,0,0.6)");
-        ctx.fill_rect(8.0, 8.0, cw.min(560.0) - 16.0, box_h);
+        ctx.fill_rect(8.0, 8.0, box_w, box_h);
         ctx.set_fill_style_str(if self.detection.is_none() && self.error.is_some() {
             "#ff8080"
         } else {
@@ -332,6 +339,34 @@ impl LiveView {
             let _ = ctx.fill_text(l, 16.0, 24.0 + 18.0 * i as f64);
         }
     }
+}
+
+/// The width of `text` in the context's font, px.
+fn measure(ctx: &CanvasRenderingContext2d, text: &str) -> f64 {
+    ctx.measure_text(text).map_or(0.0, |m| m.width())
+}
+
+/// `text` broken at spaces into lines no wider than `max_w` by `width` (a word longer
+/// than a line stands alone).
+pub fn wrap(text: &str, max_w: f64, width: impl Fn(&str) -> f64) -> Vec<String> {
+    let mut lines = Vec::new();
+    let mut line = String::new();
+    for word in text.split_whitespace() {
+        let candidate = if line.is_empty() {
+            word.to_string()
+        } else {
+            format!("{line} {word}")
+        };
+        if width(&candidate) <= max_w || line.is_empty() {
+            line = candidate;
+        } else {
+            lines.push(std::mem::replace(&mut line, word.to_string()));
+        }
+    }
+    if !line.is_empty() {
+        lines.push(line);
+    }
+    lines
 }
 
 #[cfg(test)]
@@ -360,6 +395,21 @@ mod tests {
         let u = (cx - t.x) / t.scale;
         t.zoom_at(2.0, cx, cy);
         assert!(((cx - t.x) / t.scale - u).abs() < 1e-9);
+    }
+
+    #[test]
+    fn overlay_text_wraps_to_the_view_and_keeps_every_word() {
+        let width = |s: &str| 8.0 * s.chars().count() as f64;
+        let text = "Tool not found: 2 separate dark objects are in view";
+        let lines = wrap(text, 8.0 * 20.0, width);
+        assert!(lines.iter().all(|l| width(l) <= 160.0), "{lines:?}");
+        assert_eq!(lines.join(" "), text);
+        assert_eq!(wrap("short", 160.0, width), vec!["short"]);
+        // A word wider than the line stands alone rather than being lost.
+        assert_eq!(
+            wrap("a verylongword b", 40.0, width),
+            vec!["a", "verylongword", "b"]
+        );
     }
 
     #[test]
