@@ -66,8 +66,11 @@ use centring::{Goal, Run};
 use requests::Outstanding;
 use verify::Verify;
 
-/// Expected centring moves after a rotation (for the progress estimate).
-const EXPECTED_CENTRING_MOVES: f64 = 0.6;
+/// Expected centring moves after a rotation, before the run has shown its own (for the
+/// progress estimate; on the shipped cells the second stage needs about 0.1).
+const EXPECTED_CENTRING_MOVES: f64 = 0.2;
+/// How many rotations the expectation above weighs against the run's own count.
+const CENTRING_PRIOR_ROTATIONS: f64 = 6.0;
 
 /// One measurement: the reported pose and where the camera saw the tip.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -237,6 +240,10 @@ pub struct Procedure {
     /// What the tip checks saw so far.
     #[serde(default)]
     tip_checks: TipChecks,
+    /// The move count when the second stage began: its pace so far is what the estimate
+    /// of the moves left learns from.
+    #[serde(default)]
+    stage2_from_move: Option<usize>,
 }
 
 /// Internal result: a failure ends the procedure.
@@ -280,6 +287,7 @@ impl Procedure {
             message: "reading the robot pose".into(),
             last_meas: None,
             tip_checks: TipChecks::default(),
+            stage2_from_move: None,
         };
         p.issue_read(None, 0);
         p
@@ -389,7 +397,25 @@ impl Procedure {
 
     fn moves_left_estimate(&self) -> usize {
         let c = &self.config;
-        let per_rotation = 1.0 + EXPECTED_CENTRING_MOVES;
+        let mut per_rotation = 1.0 + EXPECTED_CENTRING_MOVES;
+        if let (
+            Phase::Rotated {
+                goal: Goal::Stage2 { index, .. },
+                ..
+            }
+            | Phase::Centring {
+                goal: Goal::Stage2 { index, .. },
+                ..
+            },
+            Some(from),
+        ) = (&self.phase, self.stage2_from_move)
+        {
+            // The rotations begun so far took these moves: learn the pace from them.
+            let begun = (*index + 1) as f64;
+            let used = self.moves.saturating_sub(from) as f64;
+            per_rotation = (used + CENTRING_PRIOR_ROTATIONS * per_rotation)
+                / (begun + CENTRING_PRIOR_ROTATIONS);
+        }
         let stage2_total = self.stage2_plan_len() as f64 * per_rotation;
         let verify = c.verification_rotations as f64;
         let stage1 = 2.0 * (1.0 + 2.0);
@@ -417,7 +443,7 @@ impl Procedure {
                 }
                 Goal::Stage2 { index, .. } => {
                     let rest = self.stage2_plan_len().saturating_sub(index + 1) as f64;
-                    rest * per_rotation + EXPECTED_CENTRING_MOVES + verify
+                    rest * per_rotation + (per_rotation - 1.0) + verify
                 }
             },
             Phase::Verify { verify: v, .. } => {
@@ -457,6 +483,9 @@ impl Procedure {
             self.message = message;
         }
         self.phase = t.phase;
+        if self.stage2_from_move.is_none() && self.phase.step() == StepName::SecondStage {
+            self.stage2_from_move = Some(self.moves);
+        }
         match t.then {
             Then::Move(target, kind) => {
                 let step = self.step();
