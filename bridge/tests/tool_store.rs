@@ -83,6 +83,7 @@ fn result(moves: usize) -> CalibrationResult {
         analytic_combined_tcp_mm: None,
         second_stage_angles_deg: [22.5, 22.5, 22.5],
         tool_axis: [0.0, 0.0, 1.0],
+        axis_bound95_deg: 0.02,
         axis_to_tcp_line_deg: 0.4,
         camera_abc_deg: [0.0; 3],
         camera_scale_mm_per_px: [0.02, 0.02],

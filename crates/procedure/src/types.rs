@@ -310,6 +310,10 @@ pub struct CalibrationResult {
     pub second_stage_angles_deg: [f64; 3],
     /// Tool axis in the flange frame (unit vector).
     pub tool_axis: [f64; 3],
+    /// 95 % bound of the tool axis direction, degrees: how far B and C may be off (A, the
+    /// turn about the axis, is not measured: it follows from B and C for a round tool).
+    #[serde(default)]
+    pub axis_bound95_deg: f64,
     /// Angle between the tool axis and the line flange centre -> TCP, degrees.
     pub axis_to_tcp_line_deg: f64,
     /// Camera base `R_pi` as KUKA A, B, C (deg), and alpha, beta (mm/px).

@@ -107,14 +107,28 @@ pub fn show_result(d: &Document, r: &CalibrationResult) {
     set_text(d, "r-x", &format!("{:.3} ± {:.3} mm", t.x, 1.96 * s[0]));
     set_text(d, "r-y", &format!("{:.3} ± {:.3} mm", t.y, 1.96 * s[1]));
     set_text(d, "r-z", &format!("{:.3} ± {:.3} mm", t.z, 1.96 * s[2]));
+    let axis = r.axis_bound95_deg;
     set_text(d, "r-a", &format!("{:.3} deg", t.a));
-    set_text(d, "r-b", &format!("{:.3} deg", t.b));
-    set_text(d, "r-c", &format!("{:.3} deg", t.c));
-    set_text(d, "r-bound", &format!("95% bound: {:.4} mm", r.bound95_mm));
+    set_text(d, "r-b", &format!("{:.3} ± {axis:.3} deg", t.b));
+    set_text(d, "r-c", &format!("{:.3} ± {axis:.3} deg", t.c));
+    if let Some(el) = d.get_element_by_id("r-a") {
+        let _ = el.set_attribute(
+            "title",
+            "A follows from B and C: a round tool has no turn about its axis to measure",
+        );
+    }
+    set_text(
+        d,
+        "r-bound",
+        &format!(
+            "95% bound: TCP {:.4} mm, tool axis {axis:.3} deg",
+            r.bound95_mm
+        ),
+    );
     if let Some(el) = d.get_element_by_id("r-bound") {
         let _ = el.set_attribute(
             "title",
-            "radius of the sphere that holds the TCP with 95 % probability",
+            "the TCP lies in a sphere of this radius, and the tool axis within this angle, with 95 % probability",
         );
     }
     set_text(

@@ -104,6 +104,7 @@ impl Procedure {
                 stage2.widest_deg(AxisKind::Y),
             ],
             tool_axis: v3(&axis.axis_flange),
+            axis_bound95_deg: axis.bound95_deg,
             axis_to_tcp_line_deg: axis_to_line,
             camera_abc_deg: [ca, cb, cc],
             camera_scale_mm_per_px: [camera.alpha_mm_per_px, camera.beta_mm_per_px],
