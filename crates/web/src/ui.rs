@@ -798,8 +798,12 @@ impl Ui {
                 ),
                 Tone::Warn,
             ),
-            Run::Stopped { at_move } => (
+            Run::Stopped { at_move } if self.in_control() => (
                 format!("Stopped by the operator at move {at_move}. Press Start for a new run."),
+                Tone::Warn,
+            ),
+            Run::Stopped { at_move } => (
+                format!("Stopped by the operator at move {at_move}."),
                 Tone::Warn,
             ),
             Run::Lost {
