@@ -151,8 +151,18 @@ pub enum CheckAction {
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum Pending {
     ReadPose,
-    Move { view: usize },
-    Grab { view: usize, attempt: usize },
+    Move {
+        view: usize,
+    },
+    /// Back to the start first: from the previous view the next turn is too large for one
+    /// move (a TCP far off the flange axis swings A1 between views).
+    Detour {
+        view: usize,
+    },
+    Grab {
+        view: usize,
+        attempt: usize,
+    },
 }
 
 /// The TCP check state machine (see the module docs).
@@ -165,6 +175,8 @@ pub struct TcpCheck {
     outstanding: Option<(u64, Pending, Request)>,
     next_id: u64,
     start: Option<KukaFrame>,
+    /// The axes where the check started (detours go back there).
+    start_axes: Option<Axes>,
     axes: Option<Axes>,
     /// Reported flange pose and tip of every view.
     views: Vec<(KukaFrame, Vector2<f64>)>,
@@ -230,6 +242,7 @@ impl TcpCheck {
             outstanding: None,
             next_id: 1,
             start: None,
+            start_axes: None,
             axes: None,
             views: Vec::new(),
             pending_flange: None,
@@ -276,9 +289,12 @@ impl TcpCheck {
 
     /// The move to `flange` from the last reported axes, checked, or why not.
     fn plan(&self, flange: KukaFrame) -> Result<MoveRequest, CheckError> {
-        let axes = self
-            .axes
-            .ok_or_else(|| CheckError::Move("the robot's axes are unknown".into()))?;
+        self.plan_from(self.axes, flange)
+    }
+
+    /// The move to `flange` from `axes`, checked, or why not.
+    fn plan_from(&self, axes: Option<Axes>, flange: KukaFrame) -> Result<MoveRequest, CheckError> {
+        let axes = axes.ok_or_else(|| CheckError::Move("the robot's axes are unknown".into()))?;
         let target = MotionTarget::Pose {
             pose: flange,
             configuration: None,
@@ -315,6 +331,7 @@ impl TcpCheck {
     /// poses reached, so views at different angles fit together.
     fn plan_rotation(
         &self,
+        from: Option<Axes>,
         start: &KukaFrame,
         axis: CameraAxis,
         angle: f64,
@@ -325,7 +342,7 @@ impl TcpCheck {
             let planned =
                 rotate_about_camera_axis(&start.to_isometry(), &self.camera, axis, a, &tcp)
                     .map_err(|e| CheckError::Motion(e.to_string()))
-                    .and_then(|pose| self.plan(KukaFrame::from_isometry(&pose)));
+                    .and_then(|pose| self.plan_from(from, KukaFrame::from_isometry(&pose)));
             match planned {
                 Err(CheckError::Motion(_)) if (a * ANGLE_BACKOFF).abs() >= MIN_CHECK_ANGLE_DEG => {
                     a *= ANGLE_BACKOFF;
@@ -343,8 +360,23 @@ impl TcpCheck {
         let n = self.rotations.len();
         match self.rotations.get(k.saturating_sub(1)) {
             Some(&(axis, angle)) if k >= 1 => {
-                let planned = self.plan_rotation(&start, axis, angle);
-                self.issue_move(planned, k);
+                let direct = self.plan_rotation(self.axes, &start, axis, angle);
+                // Refused from the previous view but fine from the start: go back first.
+                let detour = matches!(direct, Err(CheckError::Motion(_)))
+                    && k >= 2
+                    && self
+                        .plan_rotation(self.start_axes, &start, axis, angle)
+                        .is_ok();
+                match self.plan(start) {
+                    Ok(back) if detour => {
+                        self.moves += 1;
+                        self.issue(Pending::Detour { view: k }, |id| Request::Move {
+                            id,
+                            motion: back,
+                        });
+                    }
+                    _ => self.issue_move(direct, k),
+                }
             }
             // Back where the check started: one more view, with the robot's own scatter.
             _ if k == n + 1 => {
@@ -379,6 +411,7 @@ impl TcpCheck {
                     return Err(InputError::NonFinite { what: "pose" });
                 }
                 self.start = Some(flange);
+                self.start_axes = Some(axes);
                 self.axes = Some(axes);
                 self.pending_flange = Some(flange);
                 self.grab(0, 0);
@@ -391,10 +424,26 @@ impl TcpCheck {
                 self.pending_flange = Some(flange);
                 self.grab(view, 0);
             }
-            (Pending::Move { .. }, Observation::MoveRefused { reason, .. }) => {
+            (Pending::Detour { view }, Observation::MoveDone { axes, .. }) => {
+                if !axes.0.iter().all(|v| v.is_finite()) {
+                    return Err(InputError::NonFinite { what: "pose" });
+                }
+                self.axes = Some(axes);
+                match (self.start, self.rotations.get(view.saturating_sub(1))) {
+                    (Some(start), Some(&(axis, angle))) => {
+                        let planned = self.plan_rotation(self.axes, &start, axis, angle);
+                        self.issue_move(planned, view);
+                    }
+                    _ => self.fail(CheckError::Degenerate),
+                }
+            }
+            (
+                Pending::Move { .. } | Pending::Detour { .. },
+                Observation::MoveRefused { reason, .. },
+            ) => {
                 self.fail(CheckError::Move(reason));
             }
-            (Pending::Move { .. }, Observation::ReplyLost { .. }) => {
+            (Pending::Move { .. } | Pending::Detour { .. }, Observation::ReplyLost { .. }) => {
                 self.fail(CheckError::Move("no reply from the controller".into()));
             }
             (Pending::Grab { view, attempt }, obs) => {
@@ -446,7 +495,7 @@ impl TcpCheck {
                     expected: "the pose",
                 });
             }
-            (Pending::Move { .. }, _) => {
+            (Pending::Move { .. } | Pending::Detour { .. }, _) => {
                 return Err(InputError::WrongKind {
                     id,
                     expected: "the end of a move",
