@@ -63,6 +63,12 @@ pub struct Config {
     pub write_timeout: Duration,
     /// Liveness, write timeout and rate limit of each WebSocket client.
     pub session: SessionLimits,
+    /// The observer link's secret at start (the operator can revoke it for a new one): a
+    /// page that presents it may watch. Never matches when empty.
+    pub observer_token: String,
+    /// Pages from this machine (loopback) may watch without the observer token; off
+    /// loopback no one watches without it. Tests turn it off to act as a remote page.
+    pub loopback_observers_open: bool,
 }
 
 /// How long the bridge waits on a WebSocket client and how much it lets one send: a client
@@ -107,6 +113,8 @@ impl Config {
             max_connections: DEFAULT_MAX_CONNECTIONS,
             write_timeout: DEFAULT_WRITE_TIMEOUT,
             session: SessionLimits::default(),
+            observer_token: random_token().unwrap_or_default(),
+            loopback_observers_open: true,
         }
     }
 }
@@ -276,7 +284,7 @@ pub fn random_token() -> std::io::Result<String> {
 }
 
 /// State shared by all connections of one bridge.
-#[derive(Debug, Default)]
+#[derive(Debug)]
 pub(crate) struct Shared {
     /// Whether an operator is connected (only one at a time).
     pub operator_present: std::sync::atomic::AtomicBool,
@@ -284,6 +292,20 @@ pub(crate) struct Shared {
     pub observers: std::sync::atomic::AtomicUsize,
     /// A request for control and an accepted hand-over.
     pub handover: std::sync::Mutex<Handover>,
+    /// The observer link's secret now, and how often it was revoked (observer sessions
+    /// that came in with an older one close when it changes).
+    pub observer_link: tokio::sync::watch::Sender<(u64, String)>,
+}
+
+impl Shared {
+    fn new(config: &Config) -> Self {
+        Self {
+            operator_present: Default::default(),
+            observers: Default::default(),
+            handover: Default::default(),
+            observer_link: tokio::sync::watch::Sender::new((0, config.observer_token.clone())),
+        }
+    }
 }
 
 /// How long an accepted hand-over keeps the operator role for the requester's ticket.
@@ -323,7 +345,7 @@ pub async fn serve(
     shutdown: impl Future<Output = ()>,
 ) {
     let services = Arc::new(services);
-    let shared = Arc::new(Shared::default());
+    let shared = Arc::new(Shared::new(&config));
     let slots = Arc::new(Semaphore::new(
         config.max_connections.min(Semaphore::MAX_PERMITS),
     ));

@@ -29,6 +29,12 @@ struct Args {
     /// /proc/PID/cmdline); prefer --token-file or TCPCAL_TOKEN.
     #[arg(long)]
     token: Option<String>,
+    /// File holding the observer link's token (one line): a page opened with
+    /// `#observer=TOKEN` may watch from another machine. It may also come from
+    /// TCPCAL_OBSERVER_TOKEN; a random one is made when neither is given. The operator's
+    /// page shows the link and can revoke it.
+    #[arg(long, value_name = "PATH")]
+    observer_token_file: Option<PathBuf>,
     /// Most connections (HTTP and WebSocket) served at once; more get 503.
     #[arg(long, default_value_t = tcpcal_bridge::DEFAULT_MAX_CONNECTIONS)]
     max_connections: usize,
@@ -115,30 +121,45 @@ const SHUTDOWN_GRACE: Duration = Duration::from_secs(2);
 
 /// The environment variable that may carry the operator token.
 const TOKEN_ENV: &str = "TCPCAL_TOKEN";
+/// The environment variable that may carry the observer link's token.
+const OBSERVER_TOKEN_ENV: &str = "TCPCAL_OBSERVER_TOKEN";
 
-/// The operator token from --token-file, TCPCAL_TOKEN or --token (at most one of them),
-/// or None when none is given.
-fn operator_token(args: &Args) -> Result<Option<String>, String> {
-    let env = std::env::var_os(TOKEN_ENV);
+/// Where a secret may come from: a file, an environment variable, and (only for the
+/// operator token, with a warning) the command line.
+struct SecretSource<'a> {
+    what: &'a str,
+    file_flag: &'a str,
+    file: Option<&'a Path>,
+    env: &'a str,
+    cli_flag: &'a str,
+    cli: Option<&'a str>,
+}
+
+/// The secret from exactly one of its sources, or None when none is given.
+fn secret(src: &SecretSource) -> Result<Option<String>, String> {
+    let env = std::env::var_os(src.env);
     let given: Vec<&str> = [
-        args.token_file.as_ref().map(|_| "--token-file"),
-        env.as_ref().map(|_| TOKEN_ENV),
-        args.token.as_ref().map(|_| "--token"),
+        src.file.map(|_| src.file_flag),
+        env.as_ref().map(|_| src.env),
+        src.cli.map(|_| src.cli_flag),
     ]
     .into_iter()
     .flatten()
     .collect();
+    let what = src.what;
     if given.len() > 1 {
         return Err(format!(
-            "the operator token is given {} ways ({}): give exactly one (--token-file PATH or {TOKEN_ENV}; unset the other)",
+            "the {what} is given {} ways ({}): give exactly one ({} PATH or {}; unset the other)",
             given.len(),
-            given.join(", ")
+            given.join(", "),
+            src.file_flag,
+            src.env
         ));
     }
-    let token = if let Some(path) = &args.token_file {
+    let token = if let Some(path) = src.file {
         let text = std::fs::read_to_string(path).map_err(|e| {
             format!(
-                "cannot read the token file {}: {e} (write the operator token into it, one line)",
+                "cannot read the token file {}: {e} (write the {what} into it, one line)",
                 path.display()
             )
         })?;
@@ -146,33 +167,61 @@ fn operator_token(args: &Args) -> Result<Option<String>, String> {
         let token = text.trim();
         if token.is_empty() {
             return Err(format!(
-                "the token file {} is empty: write the operator token into it (one line)",
+                "the token file {} is empty: write the {what} into it (one line)",
                 path.display()
             ));
         }
         token.to_string()
     } else if let Some(value) = env {
+        let name = src.env;
         let token = value
             .into_string()
-            .map_err(|_| format!("{TOKEN_ENV} is not valid UTF-8: set it to a printable token"))?;
+            .map_err(|_| format!("{name} is not valid UTF-8: set it to a printable token"))?;
         if token.trim().is_empty() {
             return Err(format!(
-                "{TOKEN_ENV} is set but empty: set it to the operator token or unset it"
+                "{name} is set but empty: set it to the {what} or unset it"
             ));
         }
         token.trim().to_string()
-    } else if let Some(token) = &args.token {
+    } else if let Some(token) = src.cli {
         if token.is_empty() {
-            return Err("--token must not be empty".into());
+            return Err(format!("{} must not be empty", src.cli_flag));
         }
         eprintln!(
-            "warning: --token is visible to other users of this machine (ps, /proc/PID/cmdline); prefer --token-file PATH or {TOKEN_ENV}"
+            "warning: {} is visible to other users of this machine (ps, /proc/PID/cmdline); prefer {} PATH or {}",
+            src.cli_flag, src.file_flag, src.env
         );
-        token.clone()
+        token.to_string()
     } else {
         return Ok(None);
     };
     Ok(Some(token))
+}
+
+/// The operator token from --token-file, TCPCAL_TOKEN or --token (at most one of them),
+/// or None when none is given.
+fn operator_token(args: &Args) -> Result<Option<String>, String> {
+    secret(&SecretSource {
+        what: "operator token",
+        file_flag: "--token-file",
+        file: args.token_file.as_deref(),
+        env: TOKEN_ENV,
+        cli_flag: "--token",
+        cli: args.token.as_deref(),
+    })
+}
+
+/// The observer link's token from --observer-token-file or TCPCAL_OBSERVER_TOKEN (never
+/// the command line), or None when none is given.
+fn observer_token(args: &Args) -> Result<Option<String>, String> {
+    secret(&SecretSource {
+        what: "observer token",
+        file_flag: "--observer-token-file",
+        file: args.observer_token_file.as_deref(),
+        env: OBSERVER_TOKEN_ENV,
+        cli_flag: "",
+        cli: None,
+    })
 }
 
 /// Warns when a token file can be read by other users than its owner.
@@ -224,6 +273,16 @@ async fn run(args: Args) -> Result<(), String> {
         Some(t) => t,
         None => tcpcal_bridge::random_token()
             .map_err(|e| format!("cannot make an operator token: {e}"))?,
+    };
+    let observer_token = match observer_token(&args)? {
+        Some(t) if t == token => {
+            return Err(
+                "the observer token equals the operator token: give observers their own".into(),
+            );
+        }
+        Some(t) => t,
+        None => tcpcal_bridge::random_token()
+            .map_err(|e| format!("cannot make an observer token: {e}"))?,
     };
     let listener = tokio::net::TcpListener::bind(args.listen)
         .await
@@ -278,6 +337,8 @@ async fn run(args: Args) -> Result<(), String> {
         max_connections: args.max_connections,
         write_timeout: tcpcal_bridge::DEFAULT_WRITE_TIMEOUT,
         session: tcpcal_bridge::SessionLimits::default(),
+        observer_token: observer_token.clone(),
+        loopback_observers_open: true,
     });
     println!(
         "tcpcal-bridge {} listening on http://{addr}/",
@@ -288,7 +349,8 @@ async fn run(args: Args) -> Result<(), String> {
         None => println!("tool history: off (give --data-dir DIR to keep one)"),
     }
     println!("operator: http://{addr}/#token={token}");
-    println!("observers (read-only): http://{addr}/");
+    println!("observers (read-only): http://{addr}/#observer={observer_token}");
+    println!("(pages on this machine may watch without the observer link: http://{addr}/)");
     println!(
         "robot: {}; camera: {}",
         services.robot.description(),

@@ -121,10 +121,11 @@ pub(crate) async fn run(
     shared: Arc<Shared>,
 ) -> Result<(), String> {
     let local = stream.local_addr().map_err(|e| e.to_string())?;
-    let peer = stream
-        .peer_addr()
+    let peer_addr = stream.peer_addr().ok();
+    let peer = peer_addr
         .map(|a| a.to_string())
-        .unwrap_or_else(|_| "unknown".into());
+        .unwrap_or_else(|| "unknown".into());
+    let from_loopback = peer_addr.is_some_and(|a| a.ip().is_loopback());
     let allowed = own_origins(local, &config);
     let path_ok = head.path == tcpcal_protocol::WS_PATH;
     let callback = move |req: &Request, resp: Response| -> Result<Response, ErrorResponse> {
@@ -200,6 +201,39 @@ pub(crate) async fn run(
             Role::Observer
         }
     };
+    // Who may watch: the operator link, the observer link, or (when allowed) this machine.
+    let link_epoch = {
+        let link = shared.observer_link.borrow();
+        (!link.1.is_empty() && token.as_deref() == Some(link.1.as_str())).then_some(link.0)
+    };
+    if role == Role::Observer
+        && !wants_operator
+        && link_epoch.is_none()
+        && !(from_loopback && config.loopback_observers_open)
+    {
+        let message = if token.is_some() {
+            "this observer link is not (or no longer) valid: ask the operator for the current one (Remote support, in the operator's page)"
+        } else {
+            "watching this bridge from another machine needs the observer link: ask the operator for it (Remote support, in the operator's page)"
+        };
+        if let Some(log) = services.hub.log() {
+            log.record(
+                "bridge",
+                json!({ "op": "observer_refused", "peer": peer, "sent_token": token.is_some() }),
+            );
+        }
+        return refuse(
+            &mut ws,
+            ErrorCode::ObserverLinkRequired,
+            message.into(),
+            config.session.write_timeout,
+        )
+        .await;
+    }
+    // An observer that came in with the observer link leaves when it is revoked.
+    let revocable = (role == Role::Observer && !wants_operator)
+        .then_some(link_epoch)
+        .flatten();
     let client = Client {
         id: NEXT_CLIENT_ID.fetch_add(1, Ordering::Relaxed),
         role,
@@ -233,8 +267,10 @@ pub(crate) async fn run(
         sent_token: token.is_some(),
         hello_bytes,
     };
-    let (result, counts, handed_to) =
-        session_loop(ws, &client, greeting, &config, &services, &shared).await;
+    let (result, counts, handed_to) = session_loop(
+        ws, &client, greeting, &config, &services, &shared, revocable,
+    )
+    .await;
     match role {
         Role::Operator => {
             // A request to this operator is moot: the requester may take control now.
@@ -546,6 +582,7 @@ impl Session<'_> {
                 | ClientMessage::ToolWrite { .. }
                 | ClientMessage::ToolSave { .. }
                 | ClientMessage::AnswerControl { .. }
+                | ClientMessage::RevokeObserverLink
         );
         if operator_only && role == Role::Observer {
             let message = format!(
@@ -564,6 +601,7 @@ impl Session<'_> {
                 | ClientMessage::ToolWrite { .. }
                 | ClientMessage::ToolSave { .. }
                 | ClientMessage::AnswerControl { .. }
+                | ClientMessage::RevokeObserverLink
         ) {
             self.log_command(&msg);
         }
@@ -664,6 +702,20 @@ impl Session<'_> {
             } => match robot.request_tool_write(id, n, frame, expect_old) {
                 Ok(()) => true,
                 Err(r) => self.refuse(request, r.code, r.message, None).await,
+            },
+            ClientMessage::RevokeObserverLink => match crate::random_token() {
+                Ok(token) => {
+                    self.shared.observer_link.send_modify(|link| {
+                        link.0 += 1;
+                        link.1 = token.clone();
+                    });
+                    self.send(&ServerMessage::ObserverLink { token }).await
+                }
+                Err(e) => {
+                    let message =
+                        format!("cannot make a new observer link: {e}; the old one stays valid");
+                    self.refuse(request, ErrorCode::Busy, message, None).await
+                }
             },
             ClientMessage::RequestControl { ticket } => match self.request_control(ticket, robot) {
                 Ok(()) => true,
@@ -809,6 +861,7 @@ fn op_name(msg: &ClientMessage) -> &'static str {
         ClientMessage::ToolSave { .. } => "tool_save",
         ClientMessage::RequestControl { .. } => "request_control",
         ClientMessage::AnswerControl { .. } => "answer_control",
+        ClientMessage::RevokeObserverLink => "revoke_observer_link",
     }
 }
 
@@ -869,6 +922,7 @@ async fn session_loop(
     config: &Config,
     services: &Services,
     shared: &Shared,
+    revocable: Option<u64>,
 ) -> (Result<(), String>, Counts, Option<String>) {
     let robot = services.robot.clone();
     let role = client.role;
@@ -902,6 +956,12 @@ async fn session_loop(
             .unwrap_or_else(|| "none".into()),
     };
     let mut greeting = vec![hello];
+    if role == Role::Operator {
+        greeting.push(ServerMessage::ObserverLink {
+            token: shared.observer_link.borrow().1.clone(),
+        });
+    }
+    let mut link_rx = shared.observer_link.subscribe();
     if role == Role::Observer && greeting_info.sent_token {
         let message = if greeting_info.wanted_operator {
             "another operator is connected: you are an observer (read-only)"
@@ -964,6 +1024,19 @@ async fn session_loop(
                     reason: "no pong: the bridge closes an unresponsive connection".into(),
                 })));
                 break Err(why);
+            }
+            changed = link_rx.changed(), if revocable.is_some() => {
+                let revoked = changed.is_err() || Some(link_rx.borrow_and_update().0) != revocable;
+                if revoked {
+                    let message = "the observer link was revoked by the operator: ask for the new one";
+                    let _ = session.tx.try_send(Message::text(error(ErrorCode::ObserverLinkRequired, message).encode()));
+                    let _ = session.tx.try_send(Message::Close(Some(CloseFrame {
+                        code: CloseCode::Policy,
+                        reason: "observer link revoked".into(),
+                    })));
+                    break Err("its observer link was revoked".into());
+                }
+                continue;
             }
             _ = ping.tick() => {
                 // A full queue means the writer is stuck; its write timeout ends the session.

@@ -114,6 +114,8 @@ pub enum ClientMessage {
         /// The requester's own ticket, 8 to 64 characters.
         ticket: String,
     },
+    /// Operator only: a new observer link; pages watching with the old one are closed.
+    RevokeObserverLink,
     /// Operator only: the answer to the pending [`ClientMessage::RequestControl`]. Accepted,
     /// the operator's connection is closed ([`ErrorCode::HandedOver`]) and the operator
     /// role is kept for the requester's ticket for a few seconds.
@@ -138,6 +140,7 @@ pub const CLIENT_OPS: &[&str] = &[
     "tool_save",
     "request_control",
     "answer_control",
+    "revoke_observer_link",
 ];
 
 /// Default speed of a move in percent of the axis speeds.
@@ -416,6 +419,12 @@ pub enum ServerMessage {
         /// In words, for the operator.
         message: String,
     },
+    /// To the operator only: the observer link's secret (a page opened with
+    /// `#observer=TOKEN` may watch from another machine), at hello and after each revoke.
+    ObserverLink {
+        /// The secret of the link.
+        token: String,
+    },
     /// The tool library and every history row, oldest first.
     Tools {
         /// The tools.
@@ -464,6 +473,9 @@ pub enum ErrorCode {
     /// This operator handed control over to the page that asked for it; the connection
     /// closes and the page is read-only from now on.
     HandedOver,
+    /// Watching from another machine needs the observer link (or it was revoked); the
+    /// connection closes.
+    ObserverLinkRequired,
 }
 
 /// Why a received text message could not be used.

@@ -1,0 +1,140 @@
+//! Issue 16, remote support: off loopback no one watches without the observer link; the
+//! operator's page gets the link and can revoke it, which closes the pages that watch with
+//! it. On 127.0.0.1 with `loopback_observers_open` off, so that this machine's pages are
+//! treated as remote ones.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use std::net::SocketAddr;
+use std::time::Duration;
+
+mod common;
+
+use common::{TOKEN, Ws, send, serve_with, wait_within};
+use futures_util::{SinkExt, StreamExt};
+use tcpcal_bridge::{ServiceOptions, start_services};
+use tcpcal_protocol::{ClientMessage, ErrorCode, PROTOCOL_VERSION, Role, ServerMessage};
+use tokio_tungstenite::tungstenite::Message;
+
+const WAIT: Duration = Duration::from_secs(30);
+const OBSERVER_TOKEN: &str = "observer-link-secret-1234";
+
+/// What the bridge answers a hello with `token`: the role, or the refusal.
+async fn hello(addr: SocketAddr, token: Option<&str>) -> (Ws, Result<Role, (ErrorCode, String)>) {
+    let (mut ws, _) = tokio_tungstenite::connect_async(format!("ws://{addr}/ws"))
+        .await
+        .unwrap();
+    let hello = ClientMessage::Hello {
+        protocol_version: PROTOCOL_VERSION,
+        token: token.map(String::from),
+        client: "observer link test".into(),
+        ticket: None,
+    };
+    ws.send(Message::text(hello.encode())).await.unwrap();
+    let first = wait_within(&mut ws, WAIT, |m| {
+        matches!(m, ServerMessage::Hello { .. } | ServerMessage::Error { .. })
+    })
+    .await;
+    let answer = match first {
+        ServerMessage::Hello { role, .. } => Ok(role),
+        ServerMessage::Error { code, message } => Err((code, message)),
+        _ => unreachable!(),
+    };
+    (ws, answer)
+}
+
+async fn observer_link(ws: &mut Ws) -> String {
+    match wait_within(ws, WAIT, |m| {
+        matches!(m, ServerMessage::ObserverLink { .. })
+    })
+    .await
+    {
+        ServerMessage::ObserverLink { token } => token,
+        _ => unreachable!(),
+    }
+}
+
+/// Reads until the bridge closes; the error it sent before, if any.
+async fn closed_with(ws: &mut Ws) -> Option<(ErrorCode, String)> {
+    let mut error = None;
+    let done = tokio::time::timeout(WAIT, async {
+        while let Some(m) = ws.next().await {
+            match m {
+                Ok(Message::Text(t)) => {
+                    if let Ok(ServerMessage::Error { code, message }) =
+                        ServerMessage::decode(t.as_str())
+                    {
+                        error = Some((code, message));
+                    }
+                }
+                Ok(Message::Close(_)) | Err(_) => return,
+                _ => {}
+            }
+        }
+    })
+    .await;
+    assert!(done.is_ok(), "the bridge closed the connection");
+    error
+}
+
+#[tokio::test]
+async fn off_loopback_only_the_observer_link_watches_and_a_revoked_link_is_closed_and_refused() {
+    let services = start_services(&ServiceOptions::default()).unwrap();
+    let bridge = serve_with(services, TOKEN, |c| {
+        c.observer_token = OBSERVER_TOKEN.into();
+        c.loopback_observers_open = false;
+    })
+    .await;
+    let addr = bridge.addr;
+
+    // No token, a wrong one: refused with what to do, and closed.
+    for token in [None, Some("guessed")] {
+        let (mut ws, answer) = hello(addr, token).await;
+        let (code, message) = answer.expect_err("refused");
+        assert_eq!(code, ErrorCode::ObserverLinkRequired);
+        assert!(message.contains("ask the operator"), "{message}");
+        closed_with(&mut ws).await;
+    }
+    // The observer link watches; the operator's page is given the link.
+    let (mut watcher, answer) = hello(addr, Some(OBSERVER_TOKEN)).await;
+    assert_eq!(answer, Ok(Role::Observer));
+    let (mut op, answer) = hello(addr, Some(TOKEN)).await;
+    assert_eq!(answer, Ok(Role::Operator));
+    assert_eq!(observer_link(&mut op).await, OBSERVER_TOKEN);
+    // An observer cannot revoke.
+    send(&mut watcher, &ClientMessage::RevokeObserverLink).await;
+    match wait_within(&mut watcher, WAIT, |m| {
+        matches!(m, ServerMessage::Error { .. })
+    })
+    .await
+    {
+        ServerMessage::Error { code, .. } => assert_eq!(code, ErrorCode::Forbidden),
+        _ => unreachable!(),
+    }
+
+    // Revoked: the watcher is told and closed, the old link is refused, the new one works.
+    send(&mut op, &ClientMessage::RevokeObserverLink).await;
+    let fresh = observer_link(&mut op).await;
+    assert_ne!(fresh, OBSERVER_TOKEN);
+    assert!(fresh.len() >= 32, "a new random secret: {fresh}");
+    let (code, message) = closed_with(&mut watcher).await.expect("told why");
+    assert_eq!(code, ErrorCode::ObserverLinkRequired);
+    assert!(message.contains("revoked"), "{message}");
+    let (_, answer) = hello(addr, Some(OBSERVER_TOKEN)).await;
+    assert_eq!(
+        answer.map_err(|e| e.0),
+        Err(ErrorCode::ObserverLinkRequired)
+    );
+    let (_, answer) = hello(addr, Some(&fresh)).await;
+    assert_eq!(answer, Ok(Role::Observer));
+    // The operator link may always watch (a second operator tab is an observer).
+    let (_, answer) = hello(addr, Some(TOKEN)).await;
+    assert_eq!(answer, Ok(Role::Observer));
+}
+
+#[tokio::test]
+async fn pages_on_this_machine_watch_without_the_link_by_default() {
+    let services = start_services(&ServiceOptions::default()).unwrap();
+    let bridge = serve_with(services, TOKEN, |_| {}).await;
+    let (_ws, answer) = hello(bridge.addr, None).await;
+    assert_eq!(answer, Ok(Role::Observer));
+}
