@@ -35,6 +35,10 @@ struct Args {
     /// page shows the link and can revoke it.
     #[arg(long, value_name = "PATH")]
     observer_token_file: Option<PathBuf>,
+    /// Require the observer link from pages on this machine too (a shared PC where other
+    /// users must not watch); by default only pages from other machines need it.
+    #[arg(long)]
+    observer_link_everywhere: bool,
     /// Most connections (HTTP and WebSocket) served at once; more get 503.
     #[arg(long, default_value_t = tcpcal_bridge::DEFAULT_MAX_CONNECTIONS)]
     max_connections: usize,
@@ -338,7 +342,7 @@ async fn run(args: Args) -> Result<(), String> {
         write_timeout: tcpcal_bridge::DEFAULT_WRITE_TIMEOUT,
         session: tcpcal_bridge::SessionLimits::default(),
         observer_token: observer_token.clone(),
-        loopback_observers_open: true,
+        loopback_observers_open: !args.observer_link_everywhere,
     });
     println!(
         "tcpcal-bridge {} listening on http://{addr}/",
@@ -350,7 +354,9 @@ async fn run(args: Args) -> Result<(), String> {
     }
     println!("operator: http://{addr}/#token={token}");
     println!("observers (read-only): http://{addr}/#observer={observer_token}");
-    println!("(pages on this machine may watch without the observer link: http://{addr}/)");
+    if !args.observer_link_everywhere {
+        println!("(pages on this machine may watch without the observer link: http://{addr}/)");
+    }
     println!(
         "robot: {}; camera: {}",
         services.robot.description(),

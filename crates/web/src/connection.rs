@@ -114,6 +114,20 @@ pub fn token_from_hash(hash: &str) -> Option<String> {
         .map(str::to_string)
 }
 
+/// The observer link's token in a location hash like `#observer=abc`, if any.
+pub fn observer_token_from_hash(hash: &str) -> Option<String> {
+    hash.trim_start_matches('#')
+        .split('&')
+        .find_map(|kv| kv.strip_prefix("observer="))
+        .filter(|t| !t.is_empty())
+        .map(str::to_string)
+}
+
+/// The link a supporter watches with: this page's address with `#observer=TOKEN`.
+pub fn observer_link(origin: &str, path: &str, token: &str) -> String {
+    format!("{origin}{path}#observer={token}")
+}
+
 /// Whether the page asks for demo mode (`?demo` or `#demo`): the twin runs in the page.
 pub fn demo_requested(search: &str, hash: &str) -> bool {
     let has = |s: &str| {
@@ -174,6 +188,16 @@ mod tests {
         assert_eq!(token_from_hash("#token=abc"), Some("abc".into()));
         assert_eq!(token_from_hash("#x=1&token=q"), Some("q".into()));
         assert_eq!(token_from_hash("#token="), None);
+        assert_eq!(observer_token_from_hash("#observer=o1"), Some("o1".into()));
+        assert_eq!(
+            token_from_hash("#observer=o1"),
+            None,
+            "never the operator's"
+        );
+        assert_eq!(
+            observer_link("https://cell:8080", "/", "o1"),
+            "https://cell:8080/#observer=o1"
+        );
         assert_eq!(token_from_hash(""), None);
         assert_eq!(ws_url("http:", "127.0.0.1:8080"), "ws://127.0.0.1:8080/ws");
         assert_eq!(ws_url("https:", "h"), "wss://h/ws");

@@ -46,6 +46,8 @@ pub struct App {
     pub doc: Document,
     url: String,
     token: Option<String>,
+    /// The observer link's token this page was opened with (`#observer=`), if any.
+    watch_token: Option<String>,
     /// Connection to the bridge.
     pub state: ConnectionState,
     socket: Option<WebSocket>,
@@ -493,7 +495,7 @@ pub fn connect(app: &Shared) {
             let a = app.borrow();
             if let Some(ws) = &a.socket {
                 let _ = ws.send_with_str(&connection::hello(
-                    a.token.clone(),
+                    a.token.clone().or_else(|| a.watch_token.clone()),
                     a.control_ticket.clone(),
                 ));
             }
@@ -532,6 +534,14 @@ pub fn connect(app: &Shared) {
                     a.handed_over = false;
                     drop(a);
                     connect(&app);
+                    return;
+                }
+                if matches!(a.state, ConnectionState::Refused(_)) {
+                    // The bridge said why it closed (no observer link, a revoked one, an
+                    // old page): that stays on screen, not "bridge lost"; try again later.
+                    drop(a);
+                    let again = app.clone();
+                    schedule(move || connect(&again), REFUSED_RETRY_MS);
                     return;
                 }
                 a.set_state(ConnectionState::Lost(why.clone()));
@@ -584,6 +594,9 @@ fn new_ticket() -> String {
         .collect()
 }
 
+/// How long a page the bridge refused waits before it tries again, ms.
+const REFUSED_RETRY_MS: i32 = 10_000;
+
 fn on_text(app: &Shared, text: &str) {
     let msg = match ServerMessage::decode(text) {
         Ok(m) => m,
@@ -621,6 +634,22 @@ fn on_text(app: &Shared, text: &str) {
                 take_control(app);
             }
         }
+        ServerMessage::ObserverLink { token } => {
+            let a = app.borrow();
+            let link = web_sys::window().map(|w| w.location()).and_then(|l| {
+                Some(connection::observer_link(
+                    &l.origin().ok()?,
+                    &l.pathname().ok()?,
+                    &token,
+                ))
+            });
+            if let (Some(link), Some(input)) = (
+                link,
+                by_id::<web_sys::HtmlInputElement>(&a.doc, "observer-link"),
+            ) {
+                input.set_value(&link);
+            }
+        }
         ServerMessage::Camera {
             source,
             width,
@@ -643,6 +672,9 @@ fn on_text(app: &Shared, text: &str) {
             if !matches!(a.state, ConnectionState::Connected { .. }) {
                 let next = connection::on_text(&a.state, text);
                 a.set_state(next);
+            } else if code == tcpcal_protocol::ErrorCode::ObserverLinkRequired {
+                // The link this page watches with was revoked: the bridge closes it.
+                a.set_state(ConnectionState::Refused(message.clone()));
             } else if code == tcpcal_protocol::ErrorCode::HandedOver {
                 a.handed_over = true;
                 a.show_controls();
@@ -774,6 +806,7 @@ pub fn start() -> Result<Shared, JsValue> {
     let url = connection::ws_url(&location.protocol()?, &location.host()?);
     let hash = location.hash().unwrap_or_default();
     let token = connection::token_from_hash(&hash);
+    let watch_token = connection::observer_token_from_hash(&hash);
     let live_canvas: HtmlCanvasElement = by_id(&doc, "live-canvas").ok_or("no live canvas")?;
     let live = LiveView::new(live_canvas, &doc)?;
     let renderer = by_id::<HtmlCanvasElement>(&doc, "preview-canvas").map(Renderer::new);
@@ -793,6 +826,7 @@ pub fn start() -> Result<Shared, JsValue> {
         doc: doc.clone(),
         url,
         token,
+        watch_token,
         state: ConnectionState::Connecting,
         socket: None,
         role: None,

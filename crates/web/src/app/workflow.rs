@@ -124,7 +124,7 @@ pub fn install(app: &Shared) {
         });
     }
     update_prediction(&doc, mm_per_px);
-    let handlers: [ButtonHandler; 12] = [
+    let handlers: [ButtonHandler; 14] = [
         ("btn-start", App::start_pressed),
         ("btn-restart-yes", |a| a.restart_answer(true)),
         ("btn-restart-no", |a| a.restart_answer(false)),
@@ -137,6 +137,8 @@ pub fn install(app: &Shared) {
         ("btn-request-control", App::request_control),
         ("btn-hand-over", |a| a.answer_control(true)),
         ("btn-keep-control", |a| a.answer_control(false)),
+        ("btn-copy-observer", App::copy_observer_link),
+        ("btn-revoke-observer", App::revoke_observer_link),
     ];
     for (id, handler) in handlers {
         let a = app.clone();
@@ -388,31 +390,33 @@ impl App {
             .get_element_by_id("tool-data")
             .and_then(|e| e.text_content())
             .unwrap_or_default();
-        set_text(&self.doc, "copy-note", "");
-        let Some(w) = web_sys::window() else { return };
-        let doc = self.doc.clone();
-        let ok =
-            wasm_bindgen::closure::Closure::<dyn FnMut(wasm_bindgen::JsValue)>::new(move |_| {
-                set_text(&doc, "copy-note", "Copied")
-            });
-        let doc = self.doc.clone();
-        let failed =
-            wasm_bindgen::closure::Closure::<dyn FnMut(wasm_bindgen::JsValue)>::new(move |_| {
-                set_text(
-                    &doc,
-                    "copy-note",
-                    "Not copied: select the line and copy it by hand",
-                )
-            });
-        let _ = w
-            .navigator()
-            .clipboard()
-            .write_text(&text)
-            .then2(&ok, &failed);
-        // Each lives until the promise settles: one copy, two small closures.
-        ok.forget();
-        failed.forget();
+        copy_text(&self.doc, &text, "copy-note");
         self.log(Level::Info, &format!("copied: {text}"));
+    }
+
+    /// Copies the observer link for the supporter.
+    fn copy_observer_link(&mut self) {
+        let link = dom::by_id::<web_sys::HtmlInputElement>(&self.doc, "observer-link")
+            .map(|i| i.value())
+            .unwrap_or_default();
+        if !link.is_empty() {
+            copy_text(&self.doc, &link, "observer-note");
+        }
+    }
+
+    /// A new observer link: pages watching with the old one are closed by the bridge.
+    fn revoke_observer_link(&mut self) {
+        if self.send(&ClientMessage::RevokeObserverLink) {
+            set_text(
+                &self.doc,
+                "observer-note",
+                "Revoked: give the supporter the new link",
+            );
+            self.log(
+                Level::Info,
+                "observer link revoked: pages watching with it are closed",
+            );
+        }
     }
 
     /// The result's `$TOOL_DATA` line for the tool number in the form (1..16).
@@ -833,4 +837,31 @@ mod tests {
         );
         assert_eq!(tool_data_line("garbage", 3), "garbage");
     }
+}
+
+/// Copies `text` to the clipboard and says in `note_id` whether it worked.
+fn copy_text(doc: &web_sys::Document, text: &str, note_id: &'static str) {
+    set_text(doc, note_id, "");
+    let Some(w) = web_sys::window() else { return };
+    let d = doc.clone();
+    let ok = wasm_bindgen::closure::Closure::<dyn FnMut(wasm_bindgen::JsValue)>::new(move |_| {
+        set_text(&d, note_id, "Copied")
+    });
+    let d = doc.clone();
+    let failed =
+        wasm_bindgen::closure::Closure::<dyn FnMut(wasm_bindgen::JsValue)>::new(move |_| {
+            set_text(
+                &d,
+                note_id,
+                "Not copied: select the text and copy it by hand",
+            )
+        });
+    let _ = w
+        .navigator()
+        .clipboard()
+        .write_text(text)
+        .then2(&ok, &failed);
+    // Each lives until the promise settles: one copy, two small closures.
+    ok.forget();
+    failed.forget();
 }

@@ -1,0 +1,50 @@
+// Remote support (issue 16): the operator's page shows the observer link; a supporter's
+// page with it watches, one without it is refused with what to do, and after the operator
+// revokes the link the supporter's page is closed and told. The bridge runs with
+// --observer-link-everywhere, so that pages on this machine count as remote ones.
+import { test } from 'node:test';
+import assert from 'node:assert/strict';
+import path from 'node:path';
+import { startBridge, launchBrowser, watchErrors, OUT_DIR } from './lib.mjs';
+
+test('a supporter watches with the observer link, not without it, and not after it is revoked', { timeout: 120000 }, async () => {
+  const bridge = await startBridge(['--camera-fps', '5', '--observer-link-everywhere']);
+  const browser = await launchBrowser();
+  try {
+    const op = await browser.newPage({ viewport: { width: 1280, height: 800 } });
+    const errors = watchErrors(op);
+    await op.goto(`${bridge.url}#token=${bridge.token}`);
+    await op.locator('#status', { hasText: 'connected' }).waitFor({ timeout: 20000 });
+    await op.waitForFunction(() => document.getElementById('observer-link').value.includes('#observer='), null, { timeout: 10000 });
+    const link = await op.locator('#observer-link').inputValue();
+    assert.ok(link.startsWith(bridge.url), `the link points at this bridge: ${link}`);
+    assert.ok(!link.includes(bridge.token), 'the observer link never carries the operator token');
+
+    // Without the link: refused with what to do.
+    const stranger = await browser.newPage({ viewport: { width: 1280, height: 800 } });
+    await stranger.goto(bridge.url);
+    await stranger.locator('#error', { hasText: 'needs the observer link' }).waitFor({ timeout: 20000 });
+    assert.ok(!(await stranger.locator('#status').textContent()).includes('connected'));
+
+    // With it: a read-only view of the camera.
+    const supporter = await browser.newPage({ viewport: { width: 1280, height: 800 } });
+    await supporter.goto(link);
+    await supporter.locator('#status', { hasText: 'connected' }).waitFor({ timeout: 20000 });
+    await supporter.locator('#banner', { hasText: 'read-only' }).waitFor({ timeout: 10000 });
+    assert.ok(await supporter.locator('#support').isHidden(), 'a supporter is not given the link');
+    await supporter.screenshot({ path: path.join(OUT_DIR, 'support-observer.png') });
+
+    // Revoked: the supporter is closed and told; the operator has a new link.
+    await op.click('#btn-revoke-observer');
+    await op.waitForFunction((old) => {
+      const v = document.getElementById('observer-link').value;
+      return v.includes('#observer=') && v !== old;
+    }, link, { timeout: 10000 });
+    await supporter.locator('#error', { hasText: /revoked|not \(or no longer\) valid/ }).waitFor({ timeout: 20000 });
+    await op.screenshot({ path: path.join(OUT_DIR, 'support-operator.png') });
+    assert.deepEqual(errors, [], 'no page errors on the operator page');
+  } finally {
+    await browser.close();
+    await bridge.stop();
+  }
+});
