@@ -822,23 +822,6 @@ pub fn tool_data_line(krl: &str, n: u32) -> String {
     }
 }
 
-#[cfg(test)]
-mod tests {
-    use super::tool_data_line;
-
-    #[test]
-    fn the_tool_number_goes_into_the_line() {
-        assert_eq!(
-            tool_data_line(
-                "$TOOL_DATA[1]={X 1.0, Y 2.0, Z 3.0, A 0.0, B 0.0, C 0.0}",
-                7
-            ),
-            "$TOOL_DATA[7]={X 1.0, Y 2.0, Z 3.0, A 0.0, B 0.0, C 0.0}"
-        );
-        assert_eq!(tool_data_line("garbage", 3), "garbage");
-    }
-}
-
 /// Copies `text` to the clipboard and says in `note_id` whether it worked.
 fn copy_text(doc: &web_sys::Document, text: &str, note_id: &'static str) {
     set_text(doc, note_id, "");
@@ -864,4 +847,21 @@ fn copy_text(doc: &web_sys::Document, text: &str, note_id: &'static str) {
     // Each lives until the promise settles: one copy, two small closures.
     ok.forget();
     failed.forget();
+}
+
+#[cfg(test)]
+mod tests {
+    use super::tool_data_line;
+
+    #[test]
+    fn the_tool_number_goes_into_the_line() {
+        assert_eq!(
+            tool_data_line(
+                "$TOOL_DATA[1]={X 1.0, Y 2.0, Z 3.0, A 0.0, B 0.0, C 0.0}",
+                7
+            ),
+            "$TOOL_DATA[7]={X 1.0, Y 2.0, Z 3.0, A 0.0, B 0.0, C 0.0}"
+        );
+        assert_eq!(tool_data_line("garbage", 3), "garbage");
+    }
 }
