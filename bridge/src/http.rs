@@ -5,8 +5,11 @@ use std::net::{IpAddr, SocketAddr};
 use std::path::{Component, Path, PathBuf};
 use std::time::Duration;
 
+use tokio::io::AsyncWrite;
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio::net::TcpStream;
+
+use crate::tls::{Conn, Io};
 
 use crate::{Config, Services};
 
@@ -63,6 +66,27 @@ pub(crate) async fn peek_head(stream: &TcpStream) -> Result<RequestHead, String>
             tokio::time::sleep(std::time::Duration::from_millis(5)).await;
         }
         last = n;
+    }
+}
+
+/// Reads the request head off a TLS connection (which cannot be peeked at) and returns it
+/// with every byte read, to be read again in front of the rest ([`Io`]).
+pub(crate) async fn read_head(conn: &mut Conn) -> Result<(RequestHead, Vec<u8>), String> {
+    let mut buf = Vec::with_capacity(4096);
+    let mut chunk = [0u8; 4096];
+    loop {
+        let n = conn.read(&mut chunk).await.map_err(|e| e.to_string())?;
+        if n == 0 {
+            return Err("connection closed before a request".into());
+        }
+        buf.extend_from_slice(&chunk[..n]);
+        if let Some(end) = find_head_end(&buf) {
+            let head = parse_head(&buf[..end])?;
+            return Ok((head, buf));
+        }
+        if buf.len() >= MAX_HEAD_BYTES {
+            return Err(format!("request head larger than {MAX_HEAD_BYTES} bytes"));
+        }
     }
 }
 
@@ -160,7 +184,7 @@ fn response_head(status: &str, ctype: &str, len: u64) -> String {
 /// Writes all of `bytes`, or fails when the client has not taken them within `timeout`
 /// (a client that stops reading is dropped instead of holding the connection forever).
 async fn write_timed(
-    stream: &mut TcpStream,
+    stream: &mut (impl AsyncWrite + Unpin),
     bytes: &[u8],
     timeout: Duration,
 ) -> Result<(), String> {
@@ -174,7 +198,7 @@ async fn write_timed(
 }
 
 /// Ends the response: FIN after the data, bounded by the write timeout.
-async fn finish(stream: &mut TcpStream, timeout: Duration) -> Result<(), String> {
+async fn finish(stream: &mut (impl AsyncWrite + Unpin), timeout: Duration) -> Result<(), String> {
     match tokio::time::timeout(timeout, stream.shutdown()).await {
         Ok(r) => r.map_err(|e| e.to_string()),
         Err(_) => Err(format!(
@@ -185,7 +209,7 @@ async fn finish(stream: &mut TcpStream, timeout: Duration) -> Result<(), String>
 }
 
 async fn write_response(
-    mut stream: TcpStream,
+    mut stream: Io,
     status: &str,
     ctype: &str,
     body: &[u8],
@@ -206,7 +230,7 @@ const FILE_CHUNK_BYTES: usize = 64 * 1024;
 
 /// Sends an open file of `len` bytes in [`FILE_CHUNK_BYTES`] chunks.
 async fn send_file(
-    mut stream: TcpStream,
+    mut stream: Io,
     mut file: tokio::fs::File,
     len: u64,
     ctype: &str,
@@ -314,7 +338,7 @@ pub(crate) fn host_allowed(host: Option<&str>, local: SocketAddr, config: &Confi
 
 /// Answers a request whose `Host` is not this bridge's (400 without one, else 421).
 pub(crate) async fn refuse_host(
-    mut stream: TcpStream,
+    mut stream: Io,
     head: &RequestHead,
     timeout: Duration,
 ) -> Result<(), String> {
@@ -357,7 +381,7 @@ pub(crate) async fn refuse_host(
 
 /// Answers a plain HTTP request with a file of the app, 404, 405 or 403.
 pub(crate) async fn respond(
-    mut stream: TcpStream,
+    mut stream: Io,
     head: &RequestHead,
     config: &Config,
     services: &Services,

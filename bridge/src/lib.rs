@@ -21,6 +21,7 @@ pub mod twin;
 mod http;
 mod session;
 pub mod store;
+pub mod tls;
 
 pub use camera::{CameraFeed, CameraSpec};
 pub use hub::Hub;
@@ -69,6 +70,8 @@ pub struct Config {
     /// Pages from this machine (loopback) may watch without the observer token; off
     /// loopback no one watches without it. Tests turn it off to act as a remote page.
     pub loopback_observers_open: bool,
+    /// TLS on the one port (`https://`, `wss://`); plain HTTP when `None`.
+    pub tls: Option<tls::Tls>,
 }
 
 /// How long the bridge waits on a WebSocket client and how much it lets one send: a client
@@ -115,6 +118,7 @@ impl Config {
             session: SessionLimits::default(),
             observer_token: random_token().unwrap_or_default(),
             loopback_observers_open: true,
+            tls: None,
         }
     }
 }
@@ -429,17 +433,33 @@ async fn handle(
     services: Arc<Services>,
     shared: Arc<Shared>,
 ) -> Result<(), String> {
-    let head = tokio::time::timeout(REQUEST_TIMEOUT, http::peek_head(&stream))
+    let local = stream.local_addr().map_err(|e| e.to_string())?;
+    let peer = stream.peer_addr().ok();
+    let opened = async {
+        match &config.tls {
+            // Plain: the head is peeked at and read again by whoever answers.
+            None => {
+                let head = http::peek_head(&stream).await?;
+                Ok::<_, String>((head, tls::Io::new(Vec::new(), tls::Conn::Plain(stream))))
+            }
+            // TLS: the handshake, then the head read and put back in front.
+            Some(t) => {
+                let mut conn = t.accept(stream).await?;
+                let (head, read) = http::read_head(&mut conn).await?;
+                Ok((head, tls::Io::new(read, conn)))
+            }
+        }
+    };
+    let (head, stream) = tokio::time::timeout(REQUEST_TIMEOUT, opened)
         .await
         .map_err(|_| "no request within the timeout".to_string())??;
     // A foreign Host is a page of another site whose name was pointed at this bridge (DNS
     // rebinding): refused for files, test hooks and WebSocket upgrades alike.
-    let local = stream.local_addr().map_err(|e| e.to_string())?;
     if !http::host_allowed(head.header("host"), local, &config) {
         return http::refuse_host(stream, &head, config.write_timeout).await;
     }
     if head.is_websocket_upgrade() {
-        session::run(stream, &head, config, services, shared).await
+        session::run(stream, local, peer, &head, config, services, shared).await
     } else {
         http::respond(stream, &head, &config, &services).await
     }

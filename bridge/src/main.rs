@@ -14,9 +14,32 @@ use tcpcal_bridge::{Config, serve};
 #[command(name = "tcpcal-bridge", version, about)]
 struct Args {
     /// Address to listen on. 127.0.0.1 keeps the bridge private to this machine;
-    /// any other address requires an operator token (--token-file or TCPCAL_TOKEN).
+    /// any other address requires an operator token (--token-file or TCPCAL_TOKEN) and
+    /// TLS (--tls-cert/--tls-key or --tls-self-signed) or --insecure-plain-http.
     #[arg(long, default_value = "127.0.0.1:8080")]
     listen: SocketAddr,
+    /// TLS certificate chain (PEM), with --tls-key: the page is served over https://.
+    #[arg(
+        long,
+        value_name = "PATH",
+        requires = "tls_key",
+        conflicts_with = "tls_self_signed"
+    )]
+    tls_cert: Option<PathBuf>,
+    /// TLS private key (PEM) of --tls-cert.
+    #[arg(long, value_name = "PATH", requires = "tls_cert")]
+    tls_key: Option<PathBuf>,
+    /// TLS with a self-signed certificate made at start (for the listen address, localhost
+    /// and --tls-name); its SHA-256 fingerprint is printed for the supporter to compare.
+    #[arg(long)]
+    tls_self_signed: bool,
+    /// A further name for the self-signed certificate (the cell PC's DNS name); repeatable.
+    #[arg(long = "tls-name", value_name = "NAME")]
+    tls_names: Vec<String>,
+    /// Serve plain HTTP off loopback: everyone on the network can read the camera and the
+    /// tokens in transit. Only for a network you trust completely.
+    #[arg(long)]
+    insecure_plain_http: bool,
     /// Directory of the browser app (index.html, pkg/).
     #[arg(long, default_value = "web")]
     web_dir: PathBuf,
@@ -256,7 +279,41 @@ async fn stop_signal(mut term: tokio::signal::unix::Signal) -> &'static str {
     }
 }
 
+/// Why the bridge must not listen as asked: off loopback it needs TLS, unless plain HTTP is
+/// asked for explicitly.
+fn check_listen(listen: SocketAddr, tls: bool, insecure_plain_http: bool) -> Result<(), String> {
+    if !listen.ip().is_loopback() && !tls && !insecure_plain_http {
+        return Err(format!(
+            "listening on {listen} in plain HTTP would send the camera and the tokens over the network in clear text: give --tls-cert PATH --tls-key PATH, or --tls-self-signed (or, on a network you trust completely, --insecure-plain-http)"
+        ));
+    }
+    Ok(())
+}
+
+/// The TLS the arguments ask for, if any.
+fn tls_of(args: &Args) -> Result<Option<tcpcal_bridge::tls::Tls>, String> {
+    match (&args.tls_cert, &args.tls_key, args.tls_self_signed) {
+        (Some(cert), Some(key), _) => tcpcal_bridge::tls::Tls::from_pem_files(cert, key).map(Some),
+        (_, _, true) => {
+            let mut names = vec!["localhost".to_string(), "127.0.0.1".to_string()];
+            if !args.listen.ip().is_unspecified() {
+                names.push(args.listen.ip().to_string());
+            }
+            names.extend(args.tls_names.iter().cloned());
+            names.dedup();
+            tcpcal_bridge::tls::Tls::self_signed(&names).map(Some)
+        }
+        _ => Ok(None),
+    }
+}
+
 async fn run(args: Args) -> Result<(), String> {
+    check_listen(
+        args.listen,
+        args.tls_cert.is_some() || args.tls_self_signed,
+        args.insecure_plain_http,
+    )?;
+    let tls = tls_of(&args)?;
     let given_token = operator_token(&args)?;
     if !args.listen.ip().is_loopback() && given_token.is_none() {
         return Err(format!(
@@ -343,19 +400,29 @@ async fn run(args: Args) -> Result<(), String> {
         session: tcpcal_bridge::SessionLimits::default(),
         observer_token: observer_token.clone(),
         loopback_observers_open: !args.observer_link_everywhere,
+        tls: tls.clone(),
     });
+    let scheme = if tls.is_some() { "https" } else { "http" };
+    // Printed before the address, so that whoever waits for the address has them.
+    if let Some(t) = &tls {
+        println!(
+            "TLS certificate SHA-256 fingerprint: {}",
+            t.fingerprint_sha256
+        );
+        println!("TLS public key SHA-256 (base64): {}", t.spki_sha256_base64);
+    }
     println!(
-        "tcpcal-bridge {} listening on http://{addr}/",
+        "tcpcal-bridge {} listening on {scheme}://{addr}/",
         env!("CARGO_PKG_VERSION")
     );
     match &services.store {
         Some(store) => println!("tool history: {}", store.path().display()),
         None => println!("tool history: off (give --data-dir DIR to keep one)"),
     }
-    println!("operator: http://{addr}/#token={token}");
-    println!("observers (read-only): http://{addr}/#observer={observer_token}");
+    println!("operator: {scheme}://{addr}/#token={token}");
+    println!("observers (read-only): {scheme}://{addr}/#observer={observer_token}");
     if !args.observer_link_everywhere {
-        println!("(pages on this machine may watch without the observer link: http://{addr}/)");
+        println!("(pages on this machine may watch without the observer link: {scheme}://{addr}/)");
     }
     println!(
         "robot: {}; camera: {}",
@@ -384,4 +451,25 @@ async fn run(args: Args) -> Result<(), String> {
     tcpcal_bridge::shutdown(&services, signal).await;
     println!("tcpcal-bridge stopped ({signal})");
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::check_listen;
+
+    #[test]
+    fn off_loopback_plain_http_needs_the_explicit_flag() {
+        let lan = "192.168.10.5:8080"
+            .parse()
+            .unwrap_or_else(|_| unreachable!());
+        let local = "127.0.0.1:8080".parse().unwrap_or_else(|_| unreachable!());
+        let refused = check_listen(lan, false, false).unwrap_err();
+        assert!(refused.contains("--tls-self-signed"), "{refused}");
+        assert!(check_listen(lan, true, false).is_ok());
+        assert!(check_listen(lan, false, true).is_ok());
+        assert!(
+            check_listen(local, false, false).is_ok(),
+            "loopback stays plain"
+        );
+    }
 }

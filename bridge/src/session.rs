@@ -11,7 +11,6 @@ use tcpcal_protocol::{
     ClientMessage, DecodeError, ErrorCode, MAX_TEXT_MESSAGE_BYTES, PROTOCOL_VERSION, Role,
     ServerMessage, SessionEvent,
 };
-use tokio::net::TcpStream;
 use tokio::sync::{mpsc, watch};
 use tokio::time::{Instant, MissedTickBehavior};
 use tokio_tungstenite::WebSocketStream;
@@ -26,6 +25,7 @@ use tokio_tungstenite::tungstenite::protocol::frame::coding::CloseCode;
 use crate::http::RequestHead;
 use crate::hub::redact_tokens;
 use crate::log::SessionLog;
+use crate::tls::Io;
 use crate::{Config, REQUEST_TIMEOUT, Services, Shared};
 
 /// Largest message the bridge accepts from a browser (frames only go the other way).
@@ -35,11 +35,16 @@ const MAX_INCOMING_BYTES: usize = 4 * MAX_TEXT_MESSAGE_BYTES;
 /// that reached the bridge at `local` with `Host: host`.
 fn own_origins(local: std::net::SocketAddr, config: &Config) -> Vec<String> {
     let port = local.port();
-    let mut origins = vec![format!("http://{local}")];
+    let scheme = if config.tls.is_some() {
+        "https"
+    } else {
+        "http"
+    };
+    let mut origins = vec![format!("{scheme}://{local}")];
     if local.ip().is_loopback() {
-        origins.push(format!("http://localhost:{port}"));
-        origins.push(format!("http://127.0.0.1:{port}"));
-        origins.push(format!("http://[::1]:{port}"));
+        origins.push(format!("{scheme}://localhost:{port}"));
+        origins.push(format!("{scheme}://127.0.0.1:{port}"));
+        origins.push(format!("{scheme}://[::1]:{port}"));
     }
     origins.extend(config.extra_origins.iter().cloned());
     origins
@@ -113,15 +118,16 @@ fn clip(text: &str, max: usize) -> String {
 }
 
 /// Runs a WebSocket session to its end.
+#[allow(clippy::too_many_arguments)]
 pub(crate) async fn run(
-    stream: TcpStream,
+    stream: Io,
+    local: std::net::SocketAddr,
+    peer_addr: Option<std::net::SocketAddr>,
     head: &RequestHead,
     config: Arc<Config>,
     services: Arc<Services>,
     shared: Arc<Shared>,
 ) -> Result<(), String> {
-    let local = stream.local_addr().map_err(|e| e.to_string())?;
-    let peer_addr = stream.peer_addr().ok();
     let peer = peer_addr
         .map(|a| a.to_string())
         .unwrap_or_else(|| "unknown".into());
@@ -317,7 +323,7 @@ pub(crate) async fn run(
 
 /// Sends an error and closes: for a client that broke the opening of the protocol.
 async fn refuse(
-    ws: &mut WebSocketStream<TcpStream>,
+    ws: &mut WebSocketStream<Io>,
     code: ErrorCode,
     message: String,
     write_timeout: Duration,
@@ -349,7 +355,7 @@ fn error(code: ErrorCode, message: impl Into<String>) -> ServerMessage {
 /// other in the watch channel and only the newest is sent next. Every write must finish
 /// within `write_timeout`; returns why it gave up, or `None` when told to stop.
 async fn writer(
-    mut sink: SplitSink<WebSocketStream<TcpStream>, Message>,
+    mut sink: SplitSink<WebSocketStream<Io>, Message>,
     mut direct: mpsc::Receiver<Message>,
     mut broadcast: tokio::sync::broadcast::Receiver<Utf8Bytes>,
     mut frames: Option<watch::Receiver<Option<Arc<crate::camera::FramePacket>>>>,
@@ -916,7 +922,7 @@ fn decode_error_summary(e: &DecodeError) -> String {
 }
 
 async fn session_loop(
-    ws: WebSocketStream<TcpStream>,
+    ws: WebSocketStream<Io>,
     client: &Client,
     greeting_info: Greeting,
     config: &Config,

@@ -203,6 +203,22 @@ impl AsyncCall for KvpConnection {
 // ---------------------------------------------------------------------------------------
 // 1. S and T: the complete target with the checked solution's S and T.
 
+/// The controller's log once it holds `n` moves (krc-sim's log lines come through a
+/// reader thread and may trail the bridge's report on a busy machine), at most 5 s.
+async fn settled(
+    executed: &dyn Fn() -> Vec<([f64; 6], [f64; 6])>,
+    n: usize,
+) -> Vec<([f64; 6], [f64; 6])> {
+    for _ in 0..100 {
+        let log = executed();
+        if log.len() >= n {
+            return log;
+        }
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    executed()
+}
+
 /// The scenarios of item 1 and 4 against any controller; `executed` returns the controller's
 /// own (from, to) log of executed moves.
 async fn st_scenario(op: &mut Ws, pace: Pace, executed: &dyn Fn() -> Vec<([f64; 6], [f64; 6])>) {
@@ -240,7 +256,7 @@ async fn st_scenario(op: &mut Ws, pace: Pace, executed: &dyn Fn() -> Vec<([f64; 
     let (_, from4, checked4) = started(op, 4).await;
     let r = result_of(op, 4).await;
     assert_eq!(r.outcome, MoveOutcome::Done, "{}", r.message);
-    let log = executed();
+    let log = settled(executed, before + 2).await;
     assert_eq!(log.len(), before + 2, "{log:?}");
     // The controller ran exactly the checked solutions.
     assert!(
@@ -483,10 +499,11 @@ async fn left_tool_scenario(
     // The procedure's first planar move from the flange pose.
     let mut first = pose_move(1, Motion::Ptp, shifted(&pose, pace.size), None);
     first.vel_pct = pace.vel_pct;
+    let before = executed().len();
     let res = request(op, first).await;
     assert_eq!(res.outcome, MoveOutcome::Done, "{}", res.message);
-    let log = executed();
-    let (from, to) = log.last().unwrap();
+    let log = settled(executed, before + 1).await;
+    let (from, to) = log.last().expect("the controller logged the move");
     let d = flange_distance(from, to);
     assert!(
         (d - pace.size).abs() < 0.01,

@@ -33,7 +33,7 @@ export async function startBridge(extraArgs = [], listen = '127.0.0.1:0') {
     const timer = setTimeout(() => reject(new Error(`bridge did not start within 20 s:\n${log}`)), 20000);
     proc.stdout.on('data', (d) => {
       log += d;
-      const m = /listening on (http:\/\/[^\s]+)/.exec(log);
+      const m = /listening on (https?:\/\/[^\s]+)/.exec(log);
       if (m) { clearTimeout(timer); resolve(m[1]); }
     });
     proc.on('exit', (code) => { clearTimeout(timer); reject(new Error(`bridge exited with ${code}:\n${log}`)); });
@@ -44,14 +44,16 @@ export async function startBridge(extraArgs = [], listen = '127.0.0.1:0') {
     proc.once('exit', () => resolve());
     proc.kill('SIGINT');
   });
-  return { url, token, proc, stop, log: () => log };
+  // With TLS, the key the browser is told to trust (--ignore-certificate-errors-spki-list).
+  const spki = /TLS public key SHA-256 \(base64\): (\S+)/.exec(log)?.[1];
+  return { url, token, proc, stop, log: () => log, spki };
 }
 
 /** Launches Debian's Chromium headless (never a downloaded browser). */
-export async function launchBrowser() {
+export async function launchBrowser(extraArgs = []) {
   return chromium.launch({
     executablePath: process.env.TCPCAL_CHROMIUM ?? '/usr/bin/chromium',
-    args: CHROMIUM_ARGS,
+    args: [...CHROMIUM_ARGS, ...extraArgs],
     headless: true,
   });
 }

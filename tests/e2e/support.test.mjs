@@ -48,3 +48,46 @@ test('a supporter watches with the observer link, not without it, and not after 
     await bridge.stop();
   }
 });
+
+test('over https with a self-signed certificate: the operator calibrates, a supporter with the link sees it, one without is refused', { timeout: 300000 }, async () => {
+  const cell = path.resolve('../../cells/cone45_vga.json');
+  const bridge = await startBridge(['--tls-self-signed', '--test-hooks', '--cell', cell, '--observer-link-everywhere']);
+  assert.ok(bridge.url.startsWith('https://127.0.0.1:'), bridge.url);
+  assert.ok(bridge.spki, 'the bridge prints the key to trust');
+  // The test trusts exactly this certificate's key, nothing else.
+  const browser = await launchBrowser([`--ignore-certificate-errors-spki-list=${bridge.spki}`]);
+  try {
+    const op = await browser.newPage({ viewport: { width: 1280, height: 800 } });
+    const errors = watchErrors(op);
+    await op.goto(`${bridge.url}#token=${bridge.token}`);
+    await op.locator('#status', { hasText: 'connected' }).waitFor({ timeout: 20000 });
+    assert.match(await op.evaluate(() => location.protocol), /^https:$/);
+    await op.waitForFunction(() => document.getElementById('observer-link').value.startsWith('https://'), null, { timeout: 10000 });
+    const link = await op.locator('#observer-link').inputValue();
+
+    const supporter = await browser.newPage({ viewport: { width: 1280, height: 800 } });
+    await supporter.goto(link);
+    await supporter.locator('#banner', { hasText: 'read-only' }).waitFor({ timeout: 20000 });
+    const stranger = await browser.newPage({ viewport: { width: 1280, height: 800 } });
+    await stranger.goto(bridge.url);
+    await stranger.locator('#error', { hasText: 'needs the observer link' }).waitFor({ timeout: 20000 });
+
+    await op.locator('#btn-start:enabled').waitFor({ timeout: 30000 });
+    await op.fill('#speed', '100');
+    await op.click('#btn-start');
+    await op.locator('#tool-data', { hasText: /^\$TOOL_DATA\[\d+\]=\{X / }).waitFor({ timeout: 240000 });
+    const line = (await op.locator('#tool-data').textContent()).trim();
+    const truth = await op.evaluate(async () => (await fetch('/test/ground-truth')).json());
+    const m = /X ([-\d.]+),Y ([-\d.]+),Z ([-\d.]+)/.exec(line);
+    const [gx, gy, gz] = truth.tcp_flange_mm;
+    const dist = Math.hypot(Number(m[1]) - gx, Number(m[2]) - gy, Number(m[3]) - gz);
+    console.log(`# over https: ${line}; ${dist.toFixed(4)} mm from the ground truth`);
+    assert.ok(dist <= 0.05, `TCP ${dist} mm from the ground truth`);
+    await supporter.locator('#tool-data', { hasText: line }).waitFor({ timeout: 20000 });
+    await supporter.screenshot({ path: path.join(OUT_DIR, 'https-supporter.png') });
+    assert.deepEqual(errors, [], 'no page errors');
+  } finally {
+    await browser.close();
+    await bridge.stop();
+  }
+});
