@@ -573,19 +573,27 @@ impl Session<'_> {
                 true
             }
             ClientMessage::Publish { event } => {
-                // A result is in the tool history before anyone sees it relayed.
-                let unrecorded = match (&event, &services.store) {
-                    (SessionEvent::Result(r), Some(store)) => {
-                        let row = calibration_record(r, services);
-                        store.add_record(&row, services.hub.clock().unix_us()).err()
+                // A result or a check is in the tool history before anyone sees it relayed.
+                let row = match &event {
+                    SessionEvent::Result(r) => {
+                        Some(("calibration result", calibration_record(r, services)))
                     }
+                    SessionEvent::Check(c) => Some(("check result", check_record(c, services))),
+                    _ => None,
+                };
+                let unrecorded = match (row, &services.store) {
+                    (Some((what, row)), Some(store)) => store
+                        .add_record(&row, services.hub.clock().unix_us())
+                        .err()
+                        .map(|e| (what, e.to_string())),
+                    // Without --data-dir nothing is kept, as the page is told at ToolsGet.
                     _ => None,
                 };
                 services.hub.publish(&ServerMessage::Event { event });
                 match unrecorded {
-                    Some(e) => {
+                    Some((what, e)) => {
                         let message = format!(
-                            "the calibration result was NOT recorded in the tool history: {e}; copy it from the result panel"
+                            "the {what} was NOT recorded in the tool history: {e}; copy it from the page"
                         );
                         self.refuse(request, ErrorCode::StoreUnavailable, message, None)
                             .await
@@ -680,6 +688,33 @@ fn calibration_record(
         old: None,
         session: services.hub.log().map(|l| l.dir().display().to_string()),
         detail: serde_json::to_value(r).unwrap_or(Value::Null),
+    }
+}
+
+/// The history row of a TCP check the page published: the TCP it measured (the stored
+/// one corrected), its 95 % bound, the deviation as the residual, passed or failed.
+fn check_record(
+    c: &tcpcal_protocol::event::CheckEvent,
+    services: &Services,
+) -> crate::store::NewRecord {
+    let r = &c.result;
+    crate::store::NewRecord {
+        kind: tcpcal_protocol::RecordKind::Check,
+        n: Some(c.n),
+        frame: Some(c.corrected()),
+        bound95_mm: Some(r.bound95_mm),
+        residual_mm: Some(r.deviation_norm_mm),
+        moves: u32::try_from(r.moves).ok(),
+        outcome: if r.passed { "passed" } else { "failed" }.into(),
+        old: None,
+        session: services.hub.log().map(|l| l.dir().display().to_string()),
+        detail: json!({
+            "stored": c.stored,
+            "deviation_mm": r.deviation_mm,
+            "tolerance_mm": r.tolerance_mm,
+            "residual_rms_px": r.residual_rms_px,
+            "images": r.images,
+        }),
     }
 }
 

@@ -240,3 +240,59 @@ async fn every_acknowledged_row_survives_a_sigkill_while_recording() {
     bridge.wait().unwrap();
     let _ = std::fs::remove_dir_all(&data);
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_published_check_is_in_the_history_before_it_is_relayed() {
+    let data = data_dir("check");
+    let (mut bridge, addr) = spawn_bridge(&data);
+    let mut op = connect(addr, Some(TOKEN)).await;
+    wait_connected(&mut op).await;
+    let stored = KukaFrame::new(4.11, -21.95, 187.58, 0.0, 6.7, 1.3);
+    let check = tcpcal_protocol::event::CheckEvent {
+        n: 3,
+        stored,
+        result: tcpcal_protocol::event::CheckResult {
+            deviation_mm: [0.2, -0.1, 0.2],
+            deviation_norm_mm: 0.3,
+            bound95_mm: 0.012,
+            passed: false,
+            tolerance_mm: 0.1,
+            corrected_tcp_mm: [4.31, -22.05, 187.78],
+            residual_rms_px: 0.08,
+            moves: 7,
+            images: 8,
+        },
+    };
+    send(
+        &mut op,
+        &ClientMessage::Publish {
+            event: SessionEvent::Check(Box::new(check.clone())),
+        },
+    )
+    .await;
+    wait_for(
+        &mut op,
+        |m| matches!(m, ServerMessage::Event { event: SessionEvent::Check(c) } if c.n == 3),
+    )
+    .await;
+    send(&mut op, &ClientMessage::ToolsGet).await;
+    let ServerMessage::Tools { records, .. } =
+        wait_for(&mut op, |m| matches!(m, ServerMessage::Tools { .. })).await
+    else {
+        unreachable!()
+    };
+    let row = records
+        .iter()
+        .find(|r| r.kind == RecordKind::Check)
+        .expect("the check is recorded");
+    assert_eq!(row.n, Some(3));
+    assert_eq!(row.outcome, "failed");
+    assert_eq!(row.frame, Some(check.corrected()));
+    assert_eq!(row.residual_mm, Some(0.3));
+    assert_eq!(row.bound95_mm, Some(0.012));
+    assert_eq!(row.moves, Some(7));
+    assert_eq!(row.detail["stored"]["z"], 187.58);
+    bridge.kill().unwrap();
+    bridge.wait().unwrap();
+    let _ = std::fs::remove_dir_all(&data);
+}

@@ -11,7 +11,8 @@
 
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
-pub use tcpcal_procedure::{CalibrationResult, Progress};
+use tcpcal_geometry::KukaFrame;
+pub use tcpcal_procedure::{CalibrationResult, CheckResult, Progress};
 
 /// One record of a calibration session, published by the operator's page.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -38,6 +39,9 @@ pub enum SessionEvent {
         /// Why, in the operator's words (says what to do).
         reason: String,
     },
+    /// A TCP check of a controller tool slot finished with a result (issue 15); the
+    /// bridge records it in the tool history before relaying it.
+    Check(Box<CheckEvent>),
 }
 
 impl SessionEvent {
@@ -51,7 +55,28 @@ impl SessionEvent {
             SessionEvent::Progress(_) => "progress",
             SessionEvent::Result(_) => "result",
             SessionEvent::Failed { .. } => "failed",
+            SessionEvent::Check(_) => "check",
         }
+    }
+}
+
+/// A TCP check's result with what was checked: the tool slot and the TCP taken as stored.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CheckEvent {
+    /// The controller tool slot checked, 1..16.
+    pub n: u8,
+    /// The TCP the check turned about (flange frame); its A, B, C stay in a correction.
+    pub stored: KukaFrame,
+    /// What the check found.
+    pub result: CheckResult,
+}
+
+impl CheckEvent {
+    /// The TCP the check measured: the stored one corrected by the deviation, with the
+    /// stored orientation (what "accept the correction" writes).
+    pub fn corrected(&self) -> KukaFrame {
+        let [x, y, z] = self.result.corrected_tcp_mm;
+        KukaFrame::new(x, y, z, self.stored.a, self.stored.b, self.stored.c)
     }
 }
 
@@ -206,12 +231,50 @@ mod tests {
             SessionEvent::Failed {
                 reason: "no tip".into(),
             },
+            SessionEvent::Check(Box::new(CheckEvent {
+                n: 1,
+                stored: KukaFrame::new(4.11, -21.95, 187.58, 0.0, 6.7, 1.3),
+                result: CheckResult {
+                    deviation_mm: [0.1, 0.2, -0.2],
+                    deviation_norm_mm: 0.3,
+                    bound95_mm: 0.02,
+                    passed: false,
+                    tolerance_mm: 0.1,
+                    corrected_tcp_mm: [4.21, -21.75, 187.38],
+                    residual_rms_px: 0.1,
+                    moves: 7,
+                    images: 8,
+                },
+            })),
         ];
         for e in events {
             let v = serde_json::to_value(&e).unwrap_or_default();
             assert_eq!(v["kind"], e.kind(), "{v}");
             assert_eq!(serde_json::from_value::<SessionEvent>(v).ok(), Some(e));
         }
+    }
+
+    #[test]
+    fn a_correction_keeps_the_stored_orientation() {
+        let e = CheckEvent {
+            n: 2,
+            stored: KukaFrame::new(1.0, 2.0, 3.0, 10.0, 20.0, 30.0),
+            result: CheckResult {
+                deviation_mm: [0.5, 0.0, 0.0],
+                deviation_norm_mm: 0.5,
+                bound95_mm: 0.01,
+                passed: false,
+                tolerance_mm: 0.1,
+                corrected_tcp_mm: [1.5, 2.0, 3.0],
+                residual_rms_px: 0.1,
+                moves: 7,
+                images: 8,
+            },
+        };
+        assert_eq!(
+            e.corrected(),
+            KukaFrame::new(1.5, 2.0, 3.0, 10.0, 20.0, 30.0)
+        );
     }
 
     #[test]

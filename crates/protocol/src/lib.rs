@@ -18,7 +18,9 @@ pub use tools::{RecordKind, ToolInfo, ToolRecord};
 
 /// Version of the browser <-> bridge protocol; both sides refuse a mismatch.
 /// 3: session events are typed ([`SessionEvent`]) instead of a free `kind` and `data`.
-pub const PROTOCOL_VERSION: u32 = 3;
+/// 4: the `check` session event (a TCP check's result, recorded in the tool history);
+/// a version-3 bridge could not read it, so a page of version 4 needs a bridge of 4.
+pub const PROTOCOL_VERSION: u32 = 4;
 
 /// Largest text message either side accepts, in bytes.
 pub const MAX_TEXT_MESSAGE_BYTES: usize = 64 * 1024;
