@@ -13,6 +13,8 @@
 //! - `ui`: the operator screen's state machine (run, readiness, who is in control), pure,
 //!   from which every button follows; `ui_dom` writes it into the page;
 //! - `observer`, `study`: draw progress, results and studies, given the page;
+//! - `tools`: the production workflow's decisions (write and confirm, check, history),
+//!   pure; `tools_dom` writes them into the page;
 //! - `app`: owns the connection, the runner, the session record and the study, and
 //!   carries out the runner's effects; the page's listeners and animation loop own it.
 
@@ -27,6 +29,8 @@ pub mod plots;
 pub mod runner;
 pub mod scene;
 pub mod study;
+pub mod tools;
+pub mod tools_dom;
 pub mod twin;
 pub mod ui;
 pub mod ui_dom;

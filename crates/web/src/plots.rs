@@ -344,6 +344,164 @@ pub fn draw_study(
     }
 }
 
+/// One measurement of the drift plot: time (s since the first), X, Y, Z (mm) and the
+/// tool-axis angle (deg), the 95 % bound of X, Y, Z (mm), and whether a check made it
+/// (else a calibration).
+pub type DriftSample = (f64, [f64; 4], f64, bool);
+
+/// The value range of one drift panel: every value with its bound, padded, at least
+/// `min_span` wide (a steady tool still shows a readable scale).
+pub fn drift_range(values: &[(f64, f64)], min_span: f64) -> (f64, f64) {
+    let lo = values
+        .iter()
+        .map(|(v, b)| v - b)
+        .filter(|v| v.is_finite())
+        .fold(f64::INFINITY, f64::min);
+    let hi = values
+        .iter()
+        .map(|(v, b)| v + b)
+        .filter(|v| v.is_finite())
+        .fold(f64::NEG_INFINITY, f64::max);
+    if !(lo.is_finite() && hi.is_finite()) {
+        return (0.0, 1.0);
+    }
+    let mid = 0.5 * (lo + hi);
+    let half = (0.5 * (hi - lo) * 1.15).max(0.5 * min_span);
+    (mid - half, mid + half)
+}
+
+/// The time axis of the drift plot for a span of `span_s` seconds: (divisor, unit).
+pub fn drift_time_unit(span_s: f64) -> (f64, &'static str) {
+    if span_s < 120.0 {
+        (1.0, "s")
+    } else if span_s < 2.0 * 3600.0 {
+        (60.0, "min")
+    } else if span_s < 3.0 * 86_400.0 {
+        (3600.0, "h")
+    } else {
+        (86_400.0, "days")
+    }
+}
+
+/// Draws the drift of a tool's TCP: X, Y, Z (mm, with their 95 % bounds as bars) and the
+/// tool-axis angle (deg) against time since `since` (the first measurement, in words),
+/// calibrations as dots, checks as squares, into a canvas of `width` x `height`.
+pub fn draw_drift(
+    ctx: &CanvasRenderingContext2d,
+    width: f64,
+    height: f64,
+    samples: &[DriftSample],
+    title: &str,
+    since: &str,
+) {
+    ctx.set_fill_style_str("#f4f5f7");
+    ctx.fill_rect(0.0, 0.0, width, height);
+    ctx.set_fill_style_str("#1d232b");
+    ctx.set_font("bold 14px system-ui, sans-serif");
+    let _ = ctx.fill_text(title, 10.0, 20.0);
+    if samples.is_empty() {
+        ctx.set_font("13px system-ui, sans-serif");
+        let _ = ctx.fill_text(
+            "no calibration or check of this tool yet: calibrate, write it to the tool, then check it",
+            10.0,
+            44.0,
+        );
+        return;
+    }
+    ctx.set_font("12px system-ui, sans-serif");
+    ctx.set_fill_style_str("#1d5ac8");
+    ctx.begin_path();
+    let _ = ctx.arc(width - 250.0, 16.0, 4.0, 0.0, std::f64::consts::TAU);
+    ctx.fill();
+    ctx.set_fill_style_str("#1d232b");
+    let _ = ctx.fill_text("calibration", width - 242.0, 20.0);
+    ctx.set_fill_style_str("#b35c00");
+    ctx.fill_rect(width - 160.0, 12.0, 8.0, 8.0);
+    ctx.set_fill_style_str("#1d232b");
+    let _ = ctx.fill_text("check (bars: 95% bound)", width - 148.0, 20.0);
+    let span = samples.iter().map(|s| s.0).fold(0.0f64, f64::max);
+    let (div, unit) = drift_time_unit(span);
+    let t_hi = if span > 0.0 { span / div * 1.05 } else { 1.0 };
+    let t_lo = if span > 0.0 { -span / div * 0.05 } else { -1.0 };
+    let names = [
+        ("X [mm]", 0.02),
+        ("Y [mm]", 0.02),
+        ("Z [mm]", 0.02),
+        ("tool axis angle [deg]", 0.02),
+    ];
+    let left = 74.0;
+    let top = 40.0;
+    let gap = 34.0;
+    let panel_h = ((height - top - 30.0 - 3.0 * gap) / 4.0).max(40.0);
+    let panel_w = (width - left - 16.0).max(60.0);
+    for (k, (name, min_span)) in names.iter().enumerate() {
+        let vals: Vec<(f64, f64)> = samples
+            .iter()
+            .map(|s| (s.1[k], if k < 3 { s.2 } else { 0.0 }))
+            .collect();
+        let (lo, hi) = drift_range(&vals, *min_span);
+        let a = Area {
+            x: left,
+            y: top + k as f64 * (panel_h + gap),
+            w: panel_w,
+            h: panel_h,
+        };
+        let x_label = if k == 3 {
+            format!("time since {since} [{unit}]")
+        } else {
+            String::new()
+        };
+        frame(ctx, a, name, &x_label);
+        x_ticks(ctx, a, t_lo, t_hi);
+        y_ticks(ctx, a, lo, hi, 1.0);
+        let to = |t: f64, v: f64| {
+            (
+                a.x + a.w * (t / div - t_lo) / (t_hi - t_lo),
+                a.y + a.h * (1.0 - (v - lo) / (hi - lo)),
+            )
+        };
+        // The line through the measurements, then each with its bound.
+        ctx.set_stroke_style_str("#9aa3ad");
+        ctx.set_line_width(1.0);
+        ctx.begin_path();
+        for (i, s) in samples.iter().enumerate() {
+            let (px, py) = to(s.0, s.1[k]);
+            if i == 0 {
+                ctx.move_to(px, py);
+            } else {
+                ctx.line_to(px, py);
+            }
+        }
+        ctx.stroke();
+        for s in samples {
+            let (px, py) = to(s.0, s.1[k]);
+            let color = if s.3 { "#b35c00" } else { "#1d5ac8" };
+            ctx.set_stroke_style_str(color);
+            ctx.set_fill_style_str(color);
+            if k < 3 && s.2 > 0.0 {
+                let (_, y0) = to(s.0, s.1[k] - s.2);
+                let (_, y1) = to(s.0, s.1[k] + s.2);
+                ctx.set_line_width(1.5);
+                ctx.begin_path();
+                ctx.move_to(px, y0);
+                ctx.line_to(px, y1);
+                ctx.move_to(px - 4.0, y0);
+                ctx.line_to(px + 4.0, y0);
+                ctx.move_to(px - 4.0, y1);
+                ctx.line_to(px + 4.0, y1);
+                ctx.stroke();
+            }
+            if s.3 {
+                ctx.fill_rect(px - 4.0, py - 4.0, 8.0, 8.0);
+            } else {
+                ctx.begin_path();
+                let _ = ctx.arc(px, py, 4.5, 0.0, std::f64::consts::TAU);
+                ctx.fill();
+            }
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -375,6 +533,19 @@ mod tests {
         assert_eq!(d, 2);
         assert_eq!(ticks(1.0, 1.0, 5).0, Vec::<f64>::new());
         assert_eq!(ticks(f64::NAN, 1.0, 5).0, Vec::<f64>::new());
+    }
+
+    #[test]
+    fn drift_ranges_hold_every_bound_and_a_readable_span() {
+        let (lo, hi) = drift_range(&[(187.58, 0.01), (187.88, 0.01)], 0.02);
+        assert!(lo < 187.57 && hi > 187.89, "{lo} {hi}");
+        let (lo, hi) = drift_range(&[(4.11, 0.0)], 0.02);
+        assert!((hi - lo - 0.02).abs() < 1e-12 && (0.5 * (lo + hi) - 4.11).abs() < 1e-12);
+        assert_eq!(drift_range(&[], 0.02), (0.0, 1.0));
+        assert_eq!(drift_time_unit(30.0), (1.0, "s"));
+        assert_eq!(drift_time_unit(600.0).1, "min");
+        assert_eq!(drift_time_unit(86_400.0).1, "h");
+        assert_eq!(drift_time_unit(30.0 * 86_400.0).1, "days");
     }
 
     #[test]

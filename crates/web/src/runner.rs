@@ -1,15 +1,16 @@
-//! The decisions of the operator's page while a calibration runs, as a pure state
-//! machine: the procedure's requests become previews, checked moves to send, pose reads
-//! and frame waits; move results and frames become the procedure's observations. It
+//! The decisions of the operator's page while a calibration or a TCP check runs, as a pure
+//! state machine: the procedure's (or the check's) requests become previews, checked moves
+//! to send, pose reads and frame waits; move results and frames become its observations. It
 //! touches no DOM, socket or clock (time comes in as `now_ms`): [`crate::app`] carries
 //! out the [`Effect`]s, and native tests drive it directly.
 
 use tcpcal_geometry::KukaFrame;
 use tcpcal_procedure::{
-    Action, InputError, Observation, Procedure, ProcedureConfig, Progress, Request, TipMeasurement,
+    Action, CheckAction, CheckConfig, InputError, Observation, Procedure, ProcedureConfig,
+    Progress, Request, TcpCheck, TipMeasurement,
 };
 use tcpcal_protocol::event::{
-    CameraBaseEvent, DetectionEvent, PlanEvent, SessionEvent, TipOutcome,
+    CameraBaseEvent, CheckEvent, DetectionEvent, PlanEvent, SessionEvent, TipOutcome,
 };
 use tcpcal_protocol::{Motion, MoveOutcome, MoveRequest as WireMove, MoveTarget as WireTarget};
 use tcpcal_robot::{Axes, MotionConfig, MotionKind, MotionTarget};
@@ -21,6 +22,11 @@ use crate::ui::Wait;
 pub const STATE_RETRY_MS: f64 = 500.0;
 /// Shortest wait after a move before a frame counts as showing its result, ms.
 pub const SETTLE_MS: f64 = 60.0;
+/// The moves of a TCP check go to the bridge with ids from here: the session log never
+/// pairs them with the calibration's moves (`tcpcal solve` re-solves by move id).
+pub const CHECK_ID_BASE: u64 = 500_000_000;
+/// Moves of a TCP check (six turns and the way back), for its progress.
+pub const CHECK_MOVES: usize = 7;
 
 /// What the runner needs from the form when a calibration starts.
 #[derive(Debug, Clone)]
@@ -90,6 +96,90 @@ pub enum Effect {
     AskState,
     /// The procedure refused an observation (stale id, wrong kind); it asks again.
     Ignored(String),
+    /// A TCP check requested its move number `n` (1..): the run's progress.
+    CheckMove(usize),
+    /// The TCP check stopped without a result: why, and what to do.
+    CheckFailed(String),
+}
+
+/// What the runner drives: the calibration, or a TCP check of a stored tool.
+enum Machine {
+    Calibration(Procedure),
+    Check {
+        check: TcpCheck,
+        /// The controller slot checked.
+        n: u8,
+        /// The TCP checked, as stored (its A, B, C kept for the correction).
+        stored: KukaFrame,
+        paused: bool,
+        moves: usize,
+    },
+}
+
+/// The next thing the machine wants, owned (the procedure lends its request).
+enum Next {
+    Request(Request),
+    Paused,
+    Done(Vec<Effect>),
+    Failed(Effect),
+}
+
+impl Machine {
+    fn handle(&mut self, obs: Observation) -> Result<(), InputError> {
+        match self {
+            Machine::Calibration(p) => p.handle(obs),
+            Machine::Check { check, .. } => check.handle(obs),
+        }
+    }
+
+    /// The id a request of the machine has on the wire.
+    fn wire_id(&self, id: u64) -> u64 {
+        match self {
+            Machine::Calibration(_) => id,
+            Machine::Check { .. } => CHECK_ID_BASE + id,
+        }
+    }
+
+    fn next(&mut self, detection_size: (usize, usize)) -> Next {
+        match self {
+            Machine::Calibration(p) => match p.poll() {
+                Action::Request(r) => Next::Request(r.clone()),
+                Action::Paused => Next::Paused,
+                Action::Done(result) => {
+                    let result = result.clone();
+                    let (w, h) = detection_size;
+                    Next::Done(vec![
+                        Effect::Event(SessionEvent::CameraBase(CameraBaseEvent {
+                            abc_deg: result.camera_abc_deg,
+                            alpha_mm_per_px: result.camera_scale_mm_per_px[0],
+                            beta_mm_per_px: result.camera_scale_mm_per_px[1],
+                            reference_px: [w as f64 / 2.0, h as f64 / 2.0],
+                        })),
+                        Effect::Event(SessionEvent::Result(Box::new(result))),
+                    ])
+                }
+                Action::Failed(f) => Next::Failed(Effect::Event(SessionEvent::Failed {
+                    reason: f.to_string(),
+                })),
+            },
+            Machine::Check { paused: true, .. } => Next::Paused,
+            Machine::Check {
+                check, n, stored, ..
+            } => match check.poll() {
+                CheckAction::Request(r) => Next::Request(r),
+                CheckAction::Done(result) => {
+                    Next::Done(vec![Effect::Event(SessionEvent::Check(Box::new(
+                        CheckEvent {
+                            n: *n,
+                            stored: *stored,
+                            result,
+                        },
+                    )))])
+                }
+                CheckAction::Failed(e) => Next::Failed(Effect::CheckFailed(e.to_string())),
+            },
+        }
+    }
 }
 
 /// What the runner waits for.
@@ -119,7 +209,7 @@ enum Pending {
 
 /// The running calibration.
 pub struct Runner {
-    procedure: Procedure,
+    machine: Machine,
     motion: MotionConfig,
     vel_pct: u8,
     pending: Pending,
@@ -192,7 +282,7 @@ impl Runner {
     pub fn new(settings: RunnerSettings) -> Self {
         Self {
             motion: settings.procedure.motion,
-            procedure: Procedure::new(settings.procedure),
+            machine: Machine::Calibration(Procedure::new(settings.procedure)),
             vel_pct: settings.vel_pct.clamp(1, 100),
             pending: Pending::Idle,
             step_mode: settings.step_mode,
@@ -209,6 +299,39 @@ impl Runner {
         }
     }
 
+    /// A TCP check of tool slot `n` whose stored TCP is `stored` (the check turns about
+    /// `config.tcp_mm`), its moves at `vel_pct` and, with `step_mode`, each confirmed;
+    /// fails when the configuration cannot be used (says why).
+    pub fn new_check(
+        config: CheckConfig,
+        n: u8,
+        stored: KukaFrame,
+        step_mode: bool,
+        vel_pct: u8,
+    ) -> Result<Self, String> {
+        let motion = config.motion;
+        let check = TcpCheck::new(config).map_err(|e| e.to_string())?;
+        let mut r = Self::new(RunnerSettings {
+            procedure: ProcedureConfig::default(),
+            step_mode,
+            vel_pct,
+        });
+        r.motion = motion;
+        r.machine = Machine::Check {
+            check,
+            n,
+            stored,
+            paused: false,
+            moves: 0,
+        };
+        Ok(r)
+    }
+
+    /// True when this runs a TCP check (not a calibration).
+    pub fn is_check(&self) -> bool {
+        matches!(self.machine, Machine::Check { .. })
+    }
+
     /// True once the procedure finished or failed (nothing more happens).
     pub fn is_finished(&self) -> bool {
         self.finished
@@ -216,12 +339,18 @@ impl Runner {
 
     /// Pause: the current move finishes, no new one is sent.
     pub fn pause(&mut self) {
-        self.procedure.pause();
+        match &mut self.machine {
+            Machine::Calibration(p) => p.pause(),
+            Machine::Check { paused, .. } => *paused = true,
+        }
     }
 
     /// Resume after a pause.
     pub fn resume(&mut self) {
-        self.procedure.resume();
+        match &mut self.machine {
+            Machine::Calibration(p) => p.resume(),
+            Machine::Check { paused, .. } => *paused = false,
+        }
     }
 
     /// Step mode: the operator confirmed the previewed move.
@@ -232,7 +361,9 @@ impl Runner {
     /// Stop: the procedure is aborted; nothing is waited for any more. The run ends as
     /// stopped by the operator, not as a failure: no `Failed` event follows.
     pub fn stop(&mut self) {
-        self.procedure.abort();
+        if let Machine::Calibration(p) = &mut self.machine {
+            p.abort();
+        }
         self.pending = Pending::Idle;
         self.finished = true;
         self.wait = None;
@@ -282,12 +413,18 @@ impl Runner {
         now_ms: f64,
     ) -> Vec<Effect> {
         let mut out = Vec::new();
-        if self.pending
-            == (Pending::Move {
-                request_id: report.id,
-            })
-        {
-            ignored(&mut out, self.procedure.handle(observation_for(report)));
+        let request_id = match self.pending {
+            Pending::Move { request_id } if self.machine.wire_id(request_id) == report.id => {
+                Some(request_id)
+            }
+            _ => None,
+        };
+        if let Some(request_id) = request_id {
+            let own = MoveReport {
+                id: request_id,
+                ..report.clone()
+            };
+            ignored(&mut out, self.machine.handle(observation_for(&own)));
             self.pending = Pending::Idle;
             self.min_frame_id = newest_frame_id + 1;
             self.min_capture_ms = now_ms;
@@ -352,53 +489,53 @@ impl Runner {
     }
 
     fn poll(&mut self, input: &TickInput, out: &mut Vec<Effect>) {
-        let progress = self.procedure.progress();
-        if self.last_progress.as_ref() != Some(&progress) {
-            self.last_progress = Some(progress.clone());
-            out.push(Effect::Event(SessionEvent::Progress(progress)));
-            return;
+        if let Machine::Calibration(p) = &self.machine {
+            let progress = p.progress();
+            if self.last_progress.as_ref() != Some(&progress) {
+                self.last_progress = Some(progress.clone());
+                out.push(Effect::Event(SessionEvent::Progress(progress)));
+                return;
+            }
         }
         let now_ms = input.now_ms;
-        match self.procedure.poll() {
-            Action::Request(Request::Move { id, motion }) => {
-                let (id, motion) = (*id, *motion);
-                // The move's number counts from now, on every page: publish it first.
-                let progress = self.procedure.progress();
-                if self.last_progress.as_ref() != Some(&progress) {
-                    self.last_progress = Some(progress.clone());
-                    out.push(Effect::Event(SessionEvent::Progress(progress)));
+        let size = input.detection.as_ref().map_or((0, 0), |(_, size)| *size);
+        match self.machine.next(size) {
+            Next::Request(Request::Move { id, motion }) => {
+                match &mut self.machine {
+                    // The move's number counts from now, on every page: publish it first.
+                    Machine::Calibration(p) => {
+                        let progress = p.progress();
+                        if self.last_progress.as_ref() != Some(&progress) {
+                            self.last_progress = Some(progress.clone());
+                            out.push(Effect::Event(SessionEvent::Progress(progress)));
+                        }
+                    }
+                    Machine::Check { moves, .. } => {
+                        *moves += 1;
+                        out.push(Effect::CheckMove(*moves));
+                    }
                 }
                 self.preview(id, &motion, now_ms, out);
             }
-            Action::Request(Request::ReadPose { id }) => {
-                let id = *id;
+            Next::Request(Request::ReadPose { id }) => {
                 self.pending = Pending::Pose { request_id: id };
                 self.read_pose(id, input, out);
             }
-            Action::Request(Request::Grab { id, .. }) => {
+            Next::Request(Request::Grab { id, .. }) => {
                 self.pending = Pending::Frame {
-                    request_id: *id,
+                    request_id: id,
                     after_ms: now_ms + SETTLE_MS,
                     min_frame_id: self.min_frame_id,
                 };
             }
-            Action::Paused => {}
-            Action::Done(result) => {
-                let result = result.clone();
+            Next::Paused => {}
+            Next::Done(effects) => {
                 self.finished = true;
-                let (w, h) = input.detection.as_ref().map_or((0, 0), |(_, size)| *size);
-                out.push(Effect::Event(SessionEvent::CameraBase(CameraBaseEvent {
-                    abc_deg: result.camera_abc_deg,
-                    alpha_mm_per_px: result.camera_scale_mm_per_px[0],
-                    beta_mm_per_px: result.camera_scale_mm_per_px[1],
-                    reference_px: [w as f64 / 2.0, h as f64 / 2.0],
-                })));
-                out.push(Effect::Event(SessionEvent::Result(Box::new(result))));
+                out.extend(effects);
             }
-            Action::Failed(f) => {
-                let reason = f.to_string();
+            Next::Failed(effect) => {
                 self.finished = true;
-                out.push(Effect::Event(SessionEvent::Failed { reason }));
+                out.push(effect);
             }
         }
     }
@@ -422,7 +559,7 @@ impl Runner {
         out.push(Effect::Event(SessionEvent::Plan(plan)));
         match refused {
             Some(reason) => {
-                let r = self.procedure.handle(Observation::MoveRefused {
+                let r = self.machine.handle(Observation::MoveRefused {
                     id: request_id,
                     reason,
                 });
@@ -432,7 +569,7 @@ impl Runner {
             None => {
                 self.pending = Pending::Preview {
                     request_id,
-                    wire: wire_move(request_id, motion, self.vel_pct),
+                    wire: wire_move(self.machine.wire_id(request_id), motion, self.vel_pct),
                     until_ms: now_ms + PREVIEW_MS,
                 };
                 self.confirmed = false;
@@ -444,7 +581,7 @@ impl Runner {
     fn read_pose(&mut self, request_id: u64, input: &TickInput, out: &mut Vec<Effect>) {
         match input.pose {
             Some((flange, axes)) => {
-                let r = self.procedure.handle(Observation::Pose {
+                let r = self.machine.handle(Observation::Pose {
                     id: request_id,
                     flange,
                     axes,
@@ -472,11 +609,14 @@ impl Runner {
             },
             Err(e) => TipOutcome::Missed { reason: e.clone() },
         };
-        out.push(Effect::Event(SessionEvent::Detection(DetectionEvent {
-            move_id: self.last_move_id,
-            outcome,
-        })));
-        let r = self.procedure.handle(Observation::Detection {
+        // The check's detections stay out of the session log's calibration records.
+        if !self.is_check() {
+            out.push(Effect::Event(SessionEvent::Detection(DetectionEvent {
+                move_id: self.last_move_id,
+                outcome,
+            })));
+        }
+        let r = self.machine.handle(Observation::Detection {
             id: request_id,
             result: result.clone(),
             full_size: *size,

@@ -617,6 +617,17 @@ impl Ui {
         self.confirm_pending = false;
     }
 
+    /// A TCP check finished with a verdict (shown with the tools; the calibration's
+    /// result, if any, stays).
+    pub fn check_finished(&mut self) {
+        self.run = Run::Finished {
+            moves: self.move_no,
+        };
+        self.ask_restart = false;
+        self.wait = None;
+        self.confirm_pending = false;
+    }
+
     /// The calibration ended without a result.
     pub fn failed(&mut self, reason: &str) {
         if matches!(self.run, Run::Stopped { .. }) {

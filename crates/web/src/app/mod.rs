@@ -3,6 +3,7 @@
 //! binds the page's elements to them. [`workflow`] carries out the runner's effects.
 
 mod picker;
+mod production;
 mod workflow;
 
 pub use picker::cell_from_query;
@@ -110,6 +111,8 @@ pub struct App {
     shown_controls: Option<Controls>,
     /// The last result shown, for the tool number and the download's name.
     result: Option<tcpcal_procedure::CalibrationResult>,
+    /// The production workflow: tool writes, checks, the library and its history.
+    tools: crate::tools::Tools,
 }
 
 /// Shared handle to the app.
@@ -527,6 +530,8 @@ fn on_text(app: &Shared, text: &str) {
             let next = connection::on_text(&app.borrow().state, text);
             let mut a = app.borrow_mut();
             a.set_state(next);
+            // The tool library and its history, for every page.
+            a.send(&ClientMessage::ToolsGet);
             let role = a.role;
             a.log(
                 Level::Info,
@@ -566,6 +571,8 @@ fn on_text(app: &Shared, text: &str) {
             } else if code == tcpcal_protocol::ErrorCode::Forbidden && !a.is_operator() {
                 a.ui.operator_refused(&message);
                 a.show_controls();
+            } else {
+                a.on_tool_refusal(code, &message);
             }
         }
         other => app.borrow_mut().on_server_message(other),
@@ -740,9 +747,11 @@ pub fn start() -> Result<Shared, JsValue> {
         ui: Ui::new(),
         shown_controls: None,
         result: None,
+        tools: crate::tools::Tools::new(),
     }));
     install_view_controls(&app);
     workflow::install(&app);
+    production::install(&app);
     {
         let mut a = app.borrow_mut();
         let has_token = a.token.is_some();
@@ -754,6 +763,7 @@ pub fn start() -> Result<Shared, JsValue> {
     crate::study::show_empty(&doc);
     crate::observer::clear_result(&doc);
     app.borrow_mut().show_controls();
+    app.borrow().show_tools();
     let demo = connection::demo_requested(&location.search().unwrap_or_default(), &hash);
     if demo {
         let cell = cell_from_query(&location.search().unwrap_or_default(), &hash);

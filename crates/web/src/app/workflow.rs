@@ -61,7 +61,7 @@ fn config_from_form(doc: &web_sys::Document) -> ProcedureConfig {
     cfg
 }
 
-fn motion_config(doc: &web_sys::Document) -> MotionConfig {
+pub(super) fn motion_config(doc: &web_sys::Document) -> MotionConfig {
     let mut m = MotionConfig::default();
     m.max_step_mm = dom::number(doc, "max-step", m.max_step_mm).max(1.0);
     m
@@ -517,6 +517,8 @@ impl App {
                     self.send(&ClientMessage::GetState);
                 }
                 Effect::Ignored(why) => web_sys::console::warn_1(&why.into()),
+                Effect::CheckMove(k) => self.on_check_move(k),
+                Effect::CheckFailed(why) => self.on_check_failed(&why),
             }
         }
     }
@@ -584,6 +586,7 @@ impl App {
                 };
                 self.log(Level::Info, &format!("{who}: {}", r.tool_data_krl));
                 self.show_truth(r);
+                self.show_tools();
             }
             SessionEvent::Failed { reason } if own => {
                 self.ui.failed(reason);
@@ -601,6 +604,7 @@ impl App {
                     &format!("operator's calibration failed: {reason}"),
                 )
             }
+            SessionEvent::Check(c) => self.on_check_event(c, own),
         }
     }
 
@@ -625,6 +629,9 @@ impl App {
 
     /// Answers from the bridge that concern the runner or the observers.
     pub fn on_server_message(&mut self, msg: ServerMessage) {
+        if self.on_tool_message(&msg) {
+            return;
+        }
         match msg {
             ServerMessage::MoveResult {
                 id,

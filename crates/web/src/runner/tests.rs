@@ -16,6 +16,7 @@ struct Page {
     events: Vec<SessionEvent>,
     sent: Vec<WireMove>,
     asked_state: usize,
+    check_moves: Vec<usize>,
 }
 
 impl Page {
@@ -37,6 +38,7 @@ impl Page {
             events: Vec::new(),
             sent: Vec::new(),
             asked_state: 0,
+            check_moves: Vec::new(),
         }
     }
 
@@ -60,6 +62,8 @@ impl Page {
                 Effect::AskState => self.asked_state += 1,
                 Effect::ConfirmEnabled(_) => {}
                 Effect::Ignored(why) => panic!("{why}"),
+                Effect::CheckMove(n) => self.check_moves.push(n),
+                Effect::CheckFailed(why) => panic!("{why}"),
             }
         }
     }
@@ -456,4 +460,63 @@ fn an_imprecise_tip_is_grabbed_again_then_fails_with_what_to_check() {
     // Two images, both published for the session log; no move was sent with them.
     assert_eq!(p.detections().len(), 2);
     assert!(p.sent.is_empty());
+}
+
+#[test]
+fn a_tcp_check_is_previewed_move_by_move_with_its_own_ids_and_passes_an_unchanged_tool() {
+    // The camera base of a calibration of the same cell, as the page has it from a result.
+    let mut driver = tcpcal_sim::Driver::new(tcpcal_sim::CellConfig::default_cell(1))
+        .unwrap_or_else(|e| panic!("{e}"));
+    let mut procedure = Procedure::new(ProcedureConfig::default());
+    let calib = tcpcal_sim::run(&mut procedure, &mut driver)
+        .unwrap_or_else(|e| panic!("{e}"))
+        .outcome
+        .unwrap_or_else(|f| panic!("{f}"));
+    let t = calib.tool;
+    let config = CheckConfig::new(
+        [t.x, t.y, t.z],
+        calib.camera_abc_deg,
+        calib.camera_scale_mm_per_px,
+    );
+    let mut p = Page::new(false);
+    p.runner = Runner::new_check(config, 4, t, false, 30).unwrap_or_else(|e| panic!("{e}"));
+    assert!(p.runner.is_check());
+    for _ in 0..CHECK_MOVES + 1 {
+        if p.runner.is_finished() {
+            break;
+        }
+        for _ in 0..2000 {
+            if p.in_flight.is_some() || p.runner.is_finished() {
+                break;
+            }
+            if p.runner.wants_frame_after(p.frame.analysed_ms) {
+                p.now_ms += SETTLE_MS;
+                let t = p.now_ms;
+                p.frame(t);
+            }
+            p.tick(16.0);
+        }
+        if p.in_flight.is_some() {
+            p.complete_move();
+        }
+    }
+    assert!(p.runner.is_finished(), "{:?}", p.events.last());
+    assert_eq!(p.sent.len(), CHECK_MOVES);
+    assert_eq!(p.check_moves, (1..=CHECK_MOVES).collect::<Vec<_>>());
+    assert!(p.sent.iter().all(|w| w.id > CHECK_ID_BASE && w.vel_pct == 30));
+    // Every move was previewed as a plan that passed; no detection goes to the session log.
+    let plans = p
+        .events
+        .iter()
+        .filter(|e| matches!(e, SessionEvent::Plan(PlanEvent { refused: None, .. })))
+        .count();
+    assert_eq!(plans, CHECK_MOVES);
+    assert!(p.detections().is_empty());
+    let Some(SessionEvent::Check(c)) = p.events.last() else {
+        panic!("no check result: {:?}", p.events.last());
+    };
+    assert_eq!((c.n, c.stored), (4, t));
+    assert!(c.result.passed, "{:?}", c.result);
+    assert!(c.result.deviation_norm_mm < 0.05, "{:?}", c.result);
+    assert_eq!(c.result.moves, CHECK_MOVES);
 }
