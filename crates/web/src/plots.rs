@@ -453,7 +453,9 @@ pub fn draw_drift(
         };
         frame(ctx, a, name, &x_label);
         x_ticks(ctx, a, t_lo, t_hi);
-        y_ticks(ctx, a, lo, hi, 1.0);
+        // Short panels: at least three values on the axis (y_ticks would give one).
+        let (ts, decimals) = ticks(lo, hi, 5);
+        draw_y_ticks(ctx, a, &ts, (lo, hi, 1.0), decimals);
         let to = |t: f64, v: f64| {
             (
                 a.x + a.w * (t / div - t_lo) / (t_hi - t_lo),

@@ -104,9 +104,9 @@ pub enum Effect {
 
 /// What the runner drives: the calibration, or a TCP check of a stored tool.
 enum Machine {
-    Calibration(Procedure),
+    Calibration(Box<Procedure>),
     Check {
-        check: TcpCheck,
+        check: Box<TcpCheck>,
         /// The controller slot checked.
         n: u8,
         /// The TCP checked, as stored (its A, B, C kept for the correction).
@@ -167,15 +167,13 @@ impl Machine {
                 check, n, stored, ..
             } => match check.poll() {
                 CheckAction::Request(r) => Next::Request(r),
-                CheckAction::Done(result) => {
-                    Next::Done(vec![Effect::Event(SessionEvent::Check(Box::new(
-                        CheckEvent {
-                            n: *n,
-                            stored: *stored,
-                            result,
-                        },
-                    )))])
-                }
+                CheckAction::Done(result) => Next::Done(vec![Effect::Event(SessionEvent::Check(
+                    Box::new(CheckEvent {
+                        n: *n,
+                        stored: *stored,
+                        result,
+                    }),
+                ))]),
                 CheckAction::Failed(e) => Next::Failed(Effect::CheckFailed(e.to_string())),
             },
         }
@@ -219,8 +217,11 @@ pub struct Runner {
     last_progress: Option<Progress>,
     /// Frames with a smaller source id may show the robot before the last move ended.
     min_frame_id: u64,
-    /// Frames captured before this time (page clock, ms) may show the robot moving.
+    /// Frames captured before this time (page clock, ms) may show the robot moving, or
+    /// the cell before the run started (a tool changed since).
     min_capture_ms: f64,
+    /// The run has had its first tick (its start time is the first frame bar).
+    ticked: bool,
     /// Frames the bridge stamped before this (its clock, us) may show the robot moving:
     /// exact where the page's estimate of the capture time is not.
     min_stamp_us: Option<u64>,
@@ -282,7 +283,7 @@ impl Runner {
     pub fn new(settings: RunnerSettings) -> Self {
         Self {
             motion: settings.procedure.motion,
-            machine: Machine::Calibration(Procedure::new(settings.procedure)),
+            machine: Machine::Calibration(Box::new(Procedure::new(settings.procedure))),
             vel_pct: settings.vel_pct.clamp(1, 100),
             pending: Pending::Idle,
             step_mode: settings.step_mode,
@@ -291,6 +292,7 @@ impl Runner {
             last_progress: None,
             min_frame_id: 0,
             min_capture_ms: 0.0,
+            ticked: false,
             min_stamp_us: None,
             last_move_id: None,
             state_asked_ms: f64::NEG_INFINITY,
@@ -318,7 +320,7 @@ impl Runner {
         });
         r.motion = motion;
         r.machine = Machine::Check {
-            check,
+            check: Box::new(check),
             n,
             stored,
             paused: false,
@@ -441,6 +443,12 @@ impl Runner {
             return out;
         }
         let now_ms = input.now_ms;
+        if !self.ticked {
+            // Only what the camera saw after the start counts: a frame still in flight
+            // from before may show a tool since changed (bent, swapped, cleaned).
+            self.ticked = true;
+            self.min_capture_ms = self.min_capture_ms.max(now_ms);
+        }
         match self.pending.clone() {
             Pending::Preview {
                 request_id,

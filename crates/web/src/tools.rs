@@ -216,7 +216,7 @@ pub fn history(records: &[ToolRecord], n: u8) -> Vec<&ToolRecord> {
 pub fn tool_axis_angle_deg(f: &KukaFrame) -> f64 {
     let r = rotation_from_abc_deg(f.a, f.b, f.c);
     let z = r * nalgebra::Vector3::z();
-    z.z.clamp(-1.0, 1.0).acos().to_degrees()
+    libm::acos(z.z.clamp(-1.0, 1.0)).to_degrees()
 }
 
 /// One point of the drift plot: a measurement of the TCP (calibration or check).
@@ -562,7 +562,12 @@ impl Tools {
         frame: Option<KukaFrame>,
         message: &str,
     ) -> Option<ReadFor> {
-        if let WriteFlow::Reading { id: want, n, new, why } = self.write
+        if let WriteFlow::Reading {
+            id: want,
+            n,
+            new,
+            why,
+        } = self.write
             && want == id
         {
             self.write = match frame {
@@ -898,7 +903,10 @@ mod tests {
             ..ctx
         });
         assert!(!observer.write.enabled && !observer.check.enabled && !observer.save.enabled);
-        assert!(observer.write.visible, "observers see the buttons, disabled");
+        assert!(
+            observer.write.visible,
+            "observers see the buttons, disabled"
+        );
         let running = t.buttons(&Context {
             running: true,
             ..ctx

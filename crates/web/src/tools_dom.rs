@@ -214,7 +214,10 @@ pub fn show_check(doc: &Document, t: &Tools) {
                         String::new()
                     } else {
                         let f = c.corrected();
-                        format!(" Corrected TCP: X {:.3}, Y {:.3}, Z {:.3} mm.", f.x, f.y, f.z)
+                        format!(
+                            " Corrected TCP: X {:.3}, Y {:.3}, Z {:.3} mm.",
+                            f.x, f.y, f.z
+                        )
                     }
                 ),
                 if r.passed {

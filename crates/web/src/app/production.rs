@@ -242,7 +242,10 @@ impl App {
                 ));
                 self.log(
                     Level::Info,
-                    &format!("TCP check of tool {n} started (tolerance {:.3} mm)", self.tools.tolerance_mm(n)),
+                    &format!(
+                        "TCP check of tool {n} started (tolerance {:.3} mm)",
+                        self.tools.tolerance_mm(n)
+                    ),
                 );
             }
             Err(e) => self.tools.check_note = Some(format!("The check cannot start: {e}")),
@@ -302,7 +305,10 @@ impl App {
         );
         match tool {
             Ok(tool) => {
-                self.log(Level::Info, &format!("saving tool {}: {}", tool.n, tool.name));
+                self.log(
+                    Level::Info,
+                    &format!("saving tool {}: {}", tool.n, tool.name),
+                );
                 self.send(&ClientMessage::ToolSave { tool });
                 dom::set_text(d, "tool-edit-note", "");
             }
@@ -318,7 +324,10 @@ impl App {
         if tools_dom::download(&name, "text/csv", &text) {
             self.log(
                 Level::Info,
-                &format!("history of tool {n} ({} rows) downloaded as {name}", rows.len()),
+                &format!(
+                    "history of tool {n} ({} rows) downloaded as {name}",
+                    rows.len()
+                ),
             );
         }
     }
@@ -338,7 +347,10 @@ impl App {
                     None => {}
                 }
                 if !self.is_operator() {
-                    self.log(Level::Info, &format!("operator read $TOOL_DATA[{n}]: {message}"));
+                    self.log(
+                        Level::Info,
+                        &format!("operator read $TOOL_DATA[{n}]: {message}"),
+                    );
                 }
             }
             ServerMessage::ToolWritten {
@@ -357,7 +369,10 @@ impl App {
                 } else {
                     Level::Error
                 };
-                self.log(level, &format!("$TOOL_DATA[{n}] write: {outcome:?}: {message}"));
+                self.log(
+                    level,
+                    &format!("$TOOL_DATA[{n}] write: {outcome:?}: {message}"),
+                );
                 self.send(&ClientMessage::ToolsGet);
             }
             ServerMessage::Tools { tools, records } => {

@@ -503,7 +503,11 @@ fn a_tcp_check_is_previewed_move_by_move_with_its_own_ids_and_passes_an_unchange
     assert!(p.runner.is_finished(), "{:?}", p.events.last());
     assert_eq!(p.sent.len(), CHECK_MOVES);
     assert_eq!(p.check_moves, (1..=CHECK_MOVES).collect::<Vec<_>>());
-    assert!(p.sent.iter().all(|w| w.id > CHECK_ID_BASE && w.vel_pct == 30));
+    assert!(
+        p.sent
+            .iter()
+            .all(|w| w.id > CHECK_ID_BASE && w.vel_pct == 30)
+    );
     // Every move was previewed as a plan that passed; no detection goes to the session log.
     let plans = p
         .events
@@ -519,4 +523,28 @@ fn a_tcp_check_is_previewed_move_by_move_with_its_own_ids_and_passes_an_unchange
     assert!(c.result.passed, "{:?}", c.result);
     assert!(c.result.deviation_norm_mm < 0.05, "{:?}", c.result);
     assert_eq!(c.result.moves, CHECK_MOVES);
+}
+
+#[test]
+fn a_frame_captured_before_the_run_started_is_not_its_first_view() {
+    // A tool bent (or swapped) just before Start: a frame still in flight from before shows
+    // the old tool, and must not be the first view of the run.
+    let mut p = Page::new(false);
+    let t0 = p.now_ms;
+    p.tick(16.0);
+    assert!(p.runner.wants_frame_after(p.frame.analysed_ms) || p.detections().is_empty());
+    for _ in 0..10 {
+        p.now_ms += SETTLE_MS;
+        p.frame(t0 - 50.0);
+        p.tick(16.0);
+    }
+    assert!(
+        p.detections().is_empty(),
+        "a frame from before the start was used"
+    );
+    let t = p.now_ms;
+    p.frame(t);
+    p.tick(16.0);
+    p.tick(16.0);
+    assert_eq!(p.detections().len(), 1);
 }
