@@ -60,7 +60,14 @@ async function check(page) {
   await page.locator('#btn-check:not([disabled])').waitFor({ timeout: 30000 });
   await page.click('#btn-check');
   const started = Date.now();
-  await page.locator('#check-result', { hasText: /PASSED|FAILED/ }).waitFor({ timeout: CHECK_TIMEOUT_MS });
+  try {
+    await page.locator('#check-result', { hasText: /PASSED|FAILED/ }).waitFor({ timeout: CHECK_TIMEOUT_MS });
+  } catch (e) {
+    // What the page said, for the failure to be read.
+    await page.screenshot({ path: path.join(OUT_DIR, 'production-check-timeout.png'), fullPage: true });
+    const said = await page.evaluate(() => ['run-status', 'check-result', 'error', 'log'].map((id) => `${id}: ${document.getElementById(id).textContent.slice(-3000)}`).join('\n'));
+    throw new Error(`${e.message}\n${said}`);
+  }
   const text = await page.locator('#check-result').textContent();
   console.log(`# check in ${((Date.now() - started) / 1000).toFixed(1)} s: ${text}`);
   return text;

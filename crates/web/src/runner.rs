@@ -64,6 +64,8 @@ pub struct TickInput {
     pub detection: Option<(Result<TipMeasurement, String>, (usize, usize))>,
     /// The robot's flange pose and axes, when known (bridge state or in-page twin).
     pub pose: Option<(KukaFrame, Axes)>,
+    /// Source id of the newest frame received, analysed or not.
+    pub received_id: u64,
 }
 
 /// How a move ended, as [`tcpcal_protocol::ServerMessage::MoveResult`] reports it.
@@ -217,11 +219,11 @@ pub struct Runner {
     last_progress: Option<Progress>,
     /// Frames with a smaller source id may show the robot before the last move ended.
     min_frame_id: u64,
-    /// Frames captured before this time (page clock, ms) may show the robot moving, or
-    /// the cell before the run started (a tool changed since).
+    /// Frames captured before this time (page clock, ms) may show the robot moving.
     min_capture_ms: f64,
-    /// The run has had its first tick (its start time is the first frame bar).
-    ticked: bool,
+    /// When the run had its first tick (page clock, ms): frames from before may show the
+    /// cell as it was before the start (a tool bent, swapped or cleaned since).
+    started_ms: Option<f64>,
     /// Frames the bridge stamped before this (its clock, us) may show the robot moving:
     /// exact where the page's estimate of the capture time is not.
     min_stamp_us: Option<u64>,
@@ -292,7 +294,7 @@ impl Runner {
             last_progress: None,
             min_frame_id: 0,
             min_capture_ms: 0.0,
-            ticked: false,
+            started_ms: None,
             min_stamp_us: None,
             last_move_id: None,
             state_asked_ms: f64::NEG_INFINITY,
@@ -443,11 +445,11 @@ impl Runner {
             return out;
         }
         let now_ms = input.now_ms;
-        if !self.ticked {
-            // Only what the camera saw after the start counts: a frame still in flight
-            // from before may show a tool since changed (bent, swapped, cleaned).
-            self.ticked = true;
-            self.min_capture_ms = self.min_capture_ms.max(now_ms);
+        if self.started_ms.is_none() {
+            // Only what the camera saw after the start counts: not a frame the page had
+            // received by then (it may show a tool since bent, swapped or cleaned).
+            self.started_ms = Some(now_ms);
+            self.min_frame_id = self.min_frame_id.max(input.received_id + 1);
         }
         match self.pending.clone() {
             Pending::Preview {
@@ -474,7 +476,14 @@ impl Runner {
                 // grabbed while the robot was still moving.
                 let captured_after = match (self.min_stamp_us, f.stamp_us) {
                     (Some(ended), Some(stamp)) => stamp >= ended,
-                    _ => f.captured_ms >= self.min_capture_ms,
+                    // The bridge's frames before the first move: the page's estimate of
+                    // their capture time lags when the camera's clock runs slow; the frame
+                    // id (newer than any received at the start) decides.
+                    (None, Some(_)) => f.captured_ms >= self.min_capture_ms,
+                    // The in-page twin's frames are stamped on the page's own clock.
+                    (_, None) => {
+                        f.captured_ms >= self.min_capture_ms.max(self.started_ms.unwrap_or(0.0))
+                    }
                 };
                 if now_ms >= after_ms
                     && f.analysed_ms >= after_ms

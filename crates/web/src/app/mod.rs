@@ -763,7 +763,6 @@ pub fn start() -> Result<Shared, JsValue> {
     crate::study::show_empty(&doc);
     crate::observer::clear_result(&doc);
     app.borrow_mut().show_controls();
-    app.borrow().show_tools();
     let demo = connection::demo_requested(&location.search().unwrap_or_default(), &hash);
     if demo {
         let cell = cell_from_query(&location.search().unwrap_or_default(), &hash);
@@ -771,6 +770,7 @@ pub fn start() -> Result<Shared, JsValue> {
     } else {
         connect(&app);
     }
+    app.borrow().show_tools();
     animation_loop(app.clone());
     Ok(app)
 }

@@ -13,6 +13,9 @@ use crate::runner::{CHECK_MOVES, Runner};
 use crate::tools::{self, CameraBase, Context, ReadFor, WhyWrite};
 use crate::tools_dom;
 
+/// What the Tools view says in the demo.
+const DEMO_NOTE: &str = "The demo has no controller and keeps no history: writing to a tool, checking it and the Tools view need tcpcal-bridge (cargo xtask run).";
+
 /// A button's id and what a click on it does.
 type ButtonHandler = (&'static str, fn(&mut App));
 
@@ -107,6 +110,22 @@ impl App {
         tools_dom::show_write(&self.doc, &self.tools.write);
         tools_dom::show_check(&self.doc, &self.tools);
         tools_dom::show_library(&self.doc, &self.tools, self.hist_n());
+        if self.is_demo() {
+            dom::set_text(&self.doc, "tools-note", DEMO_NOTE);
+            dom::set_hidden(&self.doc, "tools-note", false);
+        }
+    }
+
+    /// A check going on ended without a verdict (STOP, a lost bridge): says so.
+    pub(super) fn check_interrupted(&mut self, why: &str) {
+        if self
+            .runner
+            .as_ref()
+            .is_some_and(|r| r.is_check() && !r.is_finished())
+        {
+            self.tools.check_note = Some(format!("The check ended without a verdict: {why}."));
+            self.show_tools();
+        }
     }
 
     fn fill_tool_form(&self, n: u8) {

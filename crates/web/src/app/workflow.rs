@@ -307,6 +307,7 @@ impl App {
         if !self.is_demo() {
             self.send(&ClientMessage::Stop);
         }
+        self.check_interrupted("stopped by the operator");
         if let Some(r) = self.runner.as_mut() {
             r.stop();
         }
@@ -418,6 +419,7 @@ impl App {
     /// The bridge went away: the run going on is lost (the bridge ends or halts the move in
     /// flight by itself); after reconnecting the page says so and offers Start.
     pub fn on_bridge_lost(&mut self) {
+        self.check_interrupted("the bridge was lost");
         if let Some(r) = self.runner.as_mut() {
             r.stop();
         }
@@ -474,6 +476,7 @@ impl App {
                         _ => None,
                     }),
             },
+            received_id: self.received_frame_id,
         };
         let effects = match self.runner.as_mut() {
             Some(r) => r.tick(&input),

@@ -48,6 +48,7 @@ impl Page {
             frame: self.frame,
             detection: self.detection.clone(),
             pose: pose_known.then(|| (self.twin.flange_reported(), Axes(self.twin.axes()))),
+            received_id: self.frame_id,
         }
     }
 
