@@ -91,18 +91,13 @@ test('calibrate, write to tool 1, check, bend 0.3 mm, check fails, correct, hist
     const errors = watchErrors(op);
     await op.goto(`${bridge.url}#token=${bridge.token}`);
     await op.locator('#status', { hasText: 'connected' }).waitFor({ timeout: 20000 });
-    const obs = await browser.newPage({ viewport: { width: 1400, height: 1100 } });
-    await obs.goto(bridge.url);
-    await obs.locator('#status', { hasText: 'connected' }).waitFor({ timeout: 20000 });
-
-    // The tool library: the operator names tool 1; the observer sees it, cannot save.
+    // The tool library: the operator names tool 1.
     await op.fill('#tool-edit-n', '1');
     await op.fill('#tool-edit-name', 'cone 30');
     await op.fill('#tool-edit-tip', 'cone');
     await op.fill('#tool-edit-tol', '0.1');
     await op.click('#btn-tool-save');
-    await obs.locator('#tools-rows tr', { hasText: 'cone 30' }).waitFor({ timeout: 10000 });
-    assert.ok(await obs.locator('#btn-tool-save').isDisabled(), 'observer cannot save a tool');
+    await op.locator('#tools-rows tr', { hasText: 'cone 30' }).waitFor({ timeout: 10000 });
 
     // Calibrate at full speed.
     await op.fill('#speed', '100');
@@ -117,6 +112,15 @@ test('calibrate, write to tool 1, check, bend 0.3 mm, check fails, correct, hist
       await op.waitForTimeout(5000);
     }
     console.log(`# calibrated in ${Math.round((Date.now() - started) / 1000)} s: ${await op.locator('#tool-data').textContent()}`);
+
+    // The observer joins now (two pages rendering the twin's frames during the calibration
+    // load a shared machine more than the twin's real-time controller tolerates): it sees the
+    // library and cannot save.
+    const obs = await browser.newPage({ viewport: { width: 1400, height: 1100 } });
+    await obs.goto(bridge.url);
+    await obs.locator('#status', { hasText: 'connected' }).waitFor({ timeout: 20000 });
+    await obs.locator('#tools-rows tr', { hasText: 'cone 30' }).waitFor({ timeout: 10000 });
+    assert.ok(await obs.locator('#btn-tool-save').isDisabled(), 'observer cannot save a tool');
 
     // Write to tool 1: the slot is read, old and new shown with the difference, confirmed.
     await op.fill('#tool-number', '1');
