@@ -617,6 +617,14 @@ impl Ui {
         self.confirm_pending = false;
     }
 
+    /// A TCP check began on this page: a run like a calibration's, but the calibration's
+    /// result, if any, stays (Copy keeps working).
+    pub fn check_started(&mut self, step_mode: bool, now_ms: f64) {
+        let had_result = self.has_result;
+        self.run_started(step_mode, now_ms);
+        self.has_result = had_result;
+    }
+
     /// A TCP check finished with a verdict (shown with the tools; the calibration's
     /// result, if any, stays).
     pub fn check_finished(&mut self) {

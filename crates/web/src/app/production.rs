@@ -254,7 +254,7 @@ impl App {
             Ok(r) => {
                 self.send(&ClientMessage::Start);
                 self.runner = Some(r);
-                self.ui.run_started(step_mode, dom::now_ms());
+                self.ui.check_started(step_mode, dom::now_ms());
                 self.tools.check_note = Some(format!(
                     "Checking tool {n} against X {:.3}, Y {:.3}, Z {:.3} mm: {CHECK_MOVES} moves about the stored TCP...",
                     stored.x, stored.y, stored.z

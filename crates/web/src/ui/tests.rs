@@ -440,3 +440,22 @@ fn demo_mode_is_ready_without_a_bridge() {
     assert!(c.start.enabled && c.stop.enabled, "{c:?}");
     assert_eq!(c.banner, None);
 }
+
+#[test]
+fn a_tcp_check_runs_like_a_calibration_and_keeps_the_result() {
+    let mut ui = running();
+    ui.finished();
+    assert!(ui.controls(400.0).copy.enabled);
+    ui.check_started(false, 500.0);
+    let c = ui.controls(600.0);
+    assert!(c.pause.visible && c.stop.enabled && c.form_locked);
+    assert!(
+        c.copy.enabled,
+        "the calibration's result stays while a check runs"
+    );
+    ui.progress(7, 0, false, 700.0);
+    ui.check_finished();
+    let c = ui.controls(800.0);
+    assert!(c.copy.enabled && !c.form_locked && c.start.enabled);
+    assert!(c.status.starts_with("Finished in 7 moves"), "{}", c.status);
+}
