@@ -22,6 +22,9 @@ use crate::ui::Wait;
 pub const STATE_RETRY_MS: f64 = 500.0;
 /// Shortest wait after a move before a frame counts as showing its result, ms.
 pub const SETTLE_MS: f64 = 60.0;
+/// The first view of a run on the bridge's camera is a frame analysed this long after the
+/// start, ms: longer than a frame takes from exposure to the page (render, queue, transfer).
+pub const START_SETTLE_MS: f64 = 1000.0;
 /// The moves of a TCP check go to the bridge with ids from here: the session log never
 /// pairs them with the calibration's moves (`tcpcal solve` re-solves by move id).
 pub const CHECK_ID_BASE: u64 = 500_000_000;
@@ -539,9 +542,17 @@ impl Runner {
                 self.read_pose(id, input, out);
             }
             Next::Request(Request::Grab { id, .. }) => {
+                // Before the run's first move, the bridge's frames still in flight at the
+                // start (rendered, queued, being sent) may show the cell as it was before
+                // (a tool bent just before a check): their stamps are on the bridge's clock,
+                // which the page cannot compare with its own, so the first view waits.
+                let start_wait = match (self.last_move_id, input.frame.stamp_us, self.started_ms) {
+                    (None, Some(_), Some(start)) => start + START_SETTLE_MS,
+                    _ => 0.0,
+                };
                 self.pending = Pending::Frame {
                     request_id: id,
-                    after_ms: now_ms + SETTLE_MS,
+                    after_ms: (now_ms + SETTLE_MS).max(start_wait),
                     min_frame_id: self.min_frame_id,
                 };
             }

@@ -548,4 +548,28 @@ fn a_frame_captured_before_the_run_started_is_not_its_first_view() {
     p.tick(16.0);
     p.tick(16.0);
     assert_eq!(p.detections().len(), 1);
+    // With the bridge's stamps (its own clock): not a frame the page had received by the
+    // start, nor one arriving soon after it (it may have been exposed before).
+    let mut q = Page::new(false);
+    q.frame_stamped(q.now_ms, Some(1_000));
+    q.tick(16.0);
+    q.now_ms += 2.0 * SETTLE_MS;
+    q.tick(16.0);
+    q.tick(16.0);
+    assert!(
+        q.detections().is_empty(),
+        "a frame received before the start was used"
+    );
+    q.frame_stamped(q.now_ms, Some(2_000));
+    q.tick(16.0);
+    q.tick(16.0);
+    assert!(
+        q.detections().is_empty(),
+        "a frame in flight at the start was used"
+    );
+    q.now_ms += START_SETTLE_MS;
+    q.frame_stamped(q.now_ms, Some(3_000));
+    q.tick(16.0);
+    q.tick(16.0);
+    assert_eq!(q.detections().len(), 1);
 }
