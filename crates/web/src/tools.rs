@@ -138,6 +138,8 @@ pub struct Tools {
     pub last_check: Option<CheckEvent>,
     /// The last thing to say about a check (started, could not start, failed).
     pub check_note: Option<String>,
+    /// The newest check's corrected TCP has been written into its slot.
+    pub correction_written: bool,
     next_id: u64,
 }
 
@@ -498,6 +500,7 @@ impl Tools {
             check_read: None,
             last_check: None,
             check_note: None,
+            correction_written: false,
             next_id: TOOL_ID_BASE,
         }
     }
@@ -636,6 +639,14 @@ impl Tools {
         {
             self.restorable = Some((n, old));
         }
+        if outcome == ToolWriteOutcome::Written
+            && self
+                .last_check
+                .as_ref()
+                .is_some_and(|c| c.n == n && same_frame(&c.corrected(), &written))
+        {
+            self.correction_written = true;
+        }
         self.write = WriteFlow::Done {
             n,
             outcome,
@@ -671,7 +682,7 @@ impl Tools {
         let correct = self
             .last_check
             .as_ref()
-            .filter(|c| !c.result.passed)
+            .filter(|c| !c.result.passed && !self.correction_written)
             .map(|c| c.n);
         ToolButtons {
             write: button(
@@ -783,6 +794,57 @@ mod tests {
         ));
         t.cancel();
         assert_eq!(t.write, WriteFlow::Idle);
+    }
+
+    #[test]
+    fn a_written_correction_is_offered_no_more() {
+        let mut t = Tools::new();
+        let check = CheckEvent {
+            n: 1,
+            stored: TCP,
+            result: tcpcal_protocol::event::CheckResult {
+                deviation_mm: [0.2, -0.2, 0.1],
+                deviation_norm_mm: 0.3,
+                bound95_mm: 0.03,
+                passed: false,
+                tolerance_mm: 0.1,
+                corrected_tcp_mm: [4.31, -22.15, 187.68],
+                residual_rms_px: 0.1,
+                moves: 7,
+                images: 8,
+            },
+        };
+        let corrected = check.corrected();
+        t.last_check = Some(check);
+        let ctx = Context {
+            operator: true,
+            bridge: true,
+            running: false,
+            has_result: false,
+            n: 1,
+        };
+        assert!(t.buttons(&ctx).correct.enabled);
+        let Some(ClientMessage::ToolRead { id, .. }) =
+            t.begin_write(1, corrected, WhyWrite::Correction)
+        else {
+            panic!("no read")
+        };
+        t.on_tool_data(id, Some(TCP), "read");
+        let Some(ClientMessage::ToolWrite { id, .. }) = t.confirm() else {
+            panic!("no write")
+        };
+        t.on_written(
+            id,
+            1,
+            ToolWriteOutcome::Written,
+            Some(TCP),
+            corrected,
+            Some(corrected),
+            "ok",
+        );
+        assert!(t.correction_written);
+        assert!(!t.buttons(&ctx).correct.visible);
+        assert!(t.buttons(&ctx).restore.visible, "and it can be undone");
     }
 
     #[test]

@@ -215,8 +215,15 @@ pub fn show_check(doc: &Document, t: &Tools) {
                     } else {
                         let f = c.corrected();
                         format!(
-                            " Corrected TCP: X {:.3}, Y {:.3}, Z {:.3} mm.",
-                            f.x, f.y, f.z
+                            " Corrected TCP: X {:.3}, Y {:.3}, Z {:.3} mm{}",
+                            f.x,
+                            f.y,
+                            f.z,
+                            if t.correction_written {
+                                ", written into the tool: check it again."
+                            } else {
+                                "."
+                            }
                         )
                     }
                 ),

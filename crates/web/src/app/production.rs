@@ -309,6 +309,7 @@ impl App {
         );
         self.tools.check_note = None;
         self.tools.last_check = Some(c.clone());
+        self.tools.correction_written = false;
         self.show_tools();
     }
 
