@@ -408,17 +408,25 @@ pub fn draw_drift(
         );
         return;
     }
+    // The legend, right-aligned with room for its text.
     ctx.set_font("12px system-ui, sans-serif");
+    let check_label = "check (bars: 95% bound)";
+    let text_w = |t: &str| {
+        ctx.measure_text(t)
+            .map_or(8.0 * t.len() as f64, |m| m.width())
+    };
+    let x_check = width - 16.0 - text_w(check_label) - 12.0;
+    let x_calib = x_check - 24.0 - text_w("calibration") - 12.0;
     ctx.set_fill_style_str("#1d5ac8");
     ctx.begin_path();
-    let _ = ctx.arc(width - 250.0, 16.0, 4.0, 0.0, std::f64::consts::TAU);
+    let _ = ctx.arc(x_calib + 4.0, 16.0, 4.0, 0.0, std::f64::consts::TAU);
     ctx.fill();
     ctx.set_fill_style_str("#1d232b");
-    let _ = ctx.fill_text("calibration", width - 242.0, 20.0);
+    let _ = ctx.fill_text("calibration", x_calib + 12.0, 20.0);
     ctx.set_fill_style_str("#b35c00");
-    ctx.fill_rect(width - 160.0, 12.0, 8.0, 8.0);
+    ctx.fill_rect(x_check, 12.0, 8.0, 8.0);
     ctx.set_fill_style_str("#1d232b");
-    let _ = ctx.fill_text("check (bars: 95% bound)", width - 148.0, 20.0);
+    let _ = ctx.fill_text(check_label, x_check + 12.0, 20.0);
     let span = samples.iter().map(|s| s.0).fold(0.0f64, f64::max);
     let (div, unit) = drift_time_unit(span);
     let t_hi = if span > 0.0 { span / div * 1.05 } else { 1.0 };
