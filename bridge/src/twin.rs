@@ -17,6 +17,9 @@ const TICK: Duration = Duration::from_millis(5);
 /// The twin cell, shared by the robot link, the camera and the test endpoints.
 pub struct Twin {
     cell: Mutex<Cell>,
+    /// Bumped by every change of what the camera sees other than the robot's pose (a
+    /// tool bent through the test hook): a frame rendered before shows the old scene.
+    scene: std::sync::atomic::AtomicU64,
 }
 
 impl std::fmt::Debug for Twin {
@@ -38,6 +41,7 @@ impl Twin {
         let config = CellConfig::default_cell(seed).with_controller_tool(controller_tool);
         Arc::new(Self {
             cell: Mutex::new(Cell::new_or_home(config)),
+            scene: std::sync::atomic::AtomicU64::new(0),
         })
     }
 
@@ -47,6 +51,7 @@ impl Twin {
         let cell = Cell::new(config).map_err(|e| format!("the cell cannot be set up: {e}"))?;
         Ok(Arc::new(Self {
             cell: Mutex::new(cell),
+            scene: std::sync::atomic::AtomicU64::new(0),
         }))
     }
 
@@ -125,7 +130,14 @@ impl Twin {
     /// Test hook: bends the mounted tool by `shift_mm` (flange frame); the new truth.
     pub fn bend_tool(&self, shift_mm: [f64; 3]) -> Result<serde_json::Value, String> {
         self.lock().bend_tool(shift_mm)?;
+        self.scene.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
         Ok(self.ground_truth())
+    }
+
+    /// The version of what the camera sees besides the robot's pose: a render of an older
+    /// version is stale even at the same pose.
+    pub fn scene_version(&self) -> u64 {
+        self.scene.load(std::sync::atomic::Ordering::SeqCst)
     }
 
     /// The controller's own log of executed moves.

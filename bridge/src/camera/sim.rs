@@ -16,7 +16,8 @@ pub struct SimCamera {
     size: (u32, u32),
     fps: f64,
     next: Instant,
-    last: Option<(KukaFrame, Vec<u8>)>,
+    /// The last render with the pose and scene version it shows (reused while both hold).
+    last: Option<(KukaFrame, u64, Vec<u8>)>,
 }
 
 impl SimCamera {
@@ -46,13 +47,15 @@ impl CameraSource for SimCamera {
     fn grab(&mut self) -> Result<Image, CameraError> {
         pace(&mut self.next, self.fps);
         let flange = self.twin.true_flange();
+        let scene = self.twin.scene_version();
         let (w, h) = self.size;
         let pixels = match &self.last {
-            Some((pose, px)) if *pose == flange => px.clone(),
+            // The same pose of the same scene (a bent tool is another scene).
+            Some((pose, version, px)) if *pose == flange && *version == scene => px.clone(),
             _ => {
                 let exposure = self.twin.lock().expose(None);
                 let px = exposure.render().into_data();
-                self.last = Some((exposure.flange(), px.clone()));
+                self.last = Some((exposure.flange(), scene, px.clone()));
                 px
             }
         };
@@ -113,5 +116,23 @@ impl CameraSource for Pattern {
             height: self.height,
             pixels,
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_bent_tool_is_rendered_again_at_the_same_pose() {
+        let twin = Twin::new(1);
+        let mut cam = SimCamera::new(twin.clone(), 1000.0);
+        let before = cam.grab().map(|i| i.pixels).unwrap_or_default();
+        let again = cam.grab().map(|i| i.pixels).unwrap_or_default();
+        assert_eq!(before, again, "the same pose of the same scene is reused");
+        assert!(twin.bend_tool([0.5, 0.0, 0.0]).is_ok());
+        let bent = cam.grab().map(|i| i.pixels).unwrap_or_default();
+        assert!(!bent.is_empty());
+        assert_ne!(before, bent, "the cached frame of the unbent tool was served");
     }
 }
