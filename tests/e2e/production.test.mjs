@@ -156,10 +156,8 @@ test('calibrate, write to tool 1, check, bend 0.3 mm, check fails, correct, hist
     const err = Math.hypot(...d2.d.map((v, i) => v - real[i]));
     console.log(`# bent by ${shift.toFixed(3)} mm: deviation ${d2.norm} mm (${d2.d}), 95% bound ${d2.bound} mm; real deviation ${Math.hypot(...real).toFixed(4)} mm (${real.map((v) => v.toFixed(4))}); off by ${err.toFixed(4)} mm`);
     assert.ok(Math.abs(d2.norm - shift) < 0.05, `deviation ${d2.norm} mm for a bend of ${shift} mm`);
-    // The issue's 0.03 mm holds for `tcpcal simulate --study check` (0.030 at most over
-    // seeds, 95 % bound 0.038 from the calibration's end pose); this page-and-bridge path
-    // reports 0.033 mm off with a 0.24 mm bound, the same in every run (open in the report).
-    assert.ok(err < 0.05, `deviation off the real one by ${err} mm`);
+    // The issue's goal: within 0.03 mm of the real deviation.
+    assert.ok(err < 0.03, `deviation off the real one by ${err} mm`);
     assert.ok(err <= d2.bound, `the real deviation is inside the reported 95 % bound`);
     await op.locator('section.result').screenshot({ path: path.join(OUT_DIR, 'production-check-failed.png') });
 
