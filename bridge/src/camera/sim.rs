@@ -133,6 +133,9 @@ mod tests {
         assert!(twin.bend_tool([0.5, 0.0, 0.0]).is_ok());
         let bent = cam.grab().map(|i| i.pixels).unwrap_or_default();
         assert!(!bent.is_empty());
-        assert_ne!(before, bent, "the cached frame of the unbent tool was served");
+        assert_ne!(
+            before, bent,
+            "the cached frame of the unbent tool was served"
+        );
     }
 }
