@@ -398,8 +398,8 @@ impl App {
             ServerMessage::Tools { tools, records } => {
                 self.tools.tools = tools.clone();
                 self.tools.records = records.clone();
+                // The edit form is not refilled here: the operator may be typing in it.
                 self.tools.store_error = None;
-                self.fill_tool_form(self.hist_n());
             }
             ServerMessage::Event {
                 event: SessionEvent::Result(_) | SessionEvent::Check(_),
