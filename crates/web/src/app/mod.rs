@@ -3,6 +3,7 @@
 //! binds the page's elements to them. [`workflow`] carries out the runner's effects.
 
 mod picker;
+mod production;
 mod workflow;
 
 pub use picker::cell_from_query;
@@ -117,6 +118,8 @@ pub struct App {
     control_ticket: Option<String>,
     /// This operator page handed control over: its connection closes by design.
     handed_over: bool,
+    /// The production workflow: tool writes, checks, the library and its history.
+    tools: crate::tools::Tools,
 }
 
 /// Shared handle to the app.
@@ -613,6 +616,8 @@ fn on_text(app: &Shared, text: &str) {
             let next = connection::on_text(&app.borrow().state, text);
             let mut a = app.borrow_mut();
             a.set_state(next);
+            // The tool library and its history, for every page.
+            a.send(&ClientMessage::ToolsGet);
             let role = a.role;
             a.log(
                 Level::Info,
@@ -686,6 +691,8 @@ fn on_text(app: &Shared, text: &str) {
             } else if code == tcpcal_protocol::ErrorCode::Forbidden && !a.is_operator() {
                 a.ui.operator_refused(&message);
                 a.show_controls();
+            } else {
+                a.on_tool_refusal(code, &message);
             }
         }
         other => app.borrow_mut().on_server_message(other),
@@ -864,9 +871,11 @@ pub fn start() -> Result<Shared, JsValue> {
         result: None,
         control_ticket: None,
         handed_over: false,
+        tools: crate::tools::Tools::new(),
     }));
     install_view_controls(&app);
     workflow::install(&app);
+    production::install(&app);
     {
         let mut a = app.borrow_mut();
         let has_token = a.token.is_some();
@@ -885,6 +894,7 @@ pub fn start() -> Result<Shared, JsValue> {
     } else {
         connect(&app);
     }
+    app.borrow().show_tools();
     animation_loop(app.clone());
     Ok(app)
 }

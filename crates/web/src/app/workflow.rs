@@ -61,7 +61,7 @@ fn config_from_form(doc: &web_sys::Document) -> ProcedureConfig {
     cfg
 }
 
-fn motion_config(doc: &web_sys::Document) -> MotionConfig {
+pub(super) fn motion_config(doc: &web_sys::Document) -> MotionConfig {
     let mut m = MotionConfig::default();
     m.max_step_mm = dom::number(doc, "max-step", m.max_step_mm).max(1.0);
     m
@@ -312,6 +312,7 @@ impl App {
         if !self.is_demo() {
             self.send(&ClientMessage::Stop);
         }
+        self.check_interrupted("stopped by the operator");
         if let Some(r) = self.runner.as_mut() {
             r.stop();
         }
@@ -430,6 +431,7 @@ impl App {
     /// The bridge went away: the run going on is lost (the bridge ends or halts the move in
     /// flight by itself); after reconnecting the page says so and offers Start.
     pub fn on_bridge_lost(&mut self) {
+        self.check_interrupted("the bridge was lost");
         if let Some(r) = self.runner.as_mut() {
             r.stop();
         }
@@ -486,6 +488,7 @@ impl App {
                         _ => None,
                     }),
             },
+            received_id: self.received_frame_id,
         };
         let effects = match self.runner.as_mut() {
             Some(r) => r.tick(&input),
@@ -529,6 +532,8 @@ impl App {
                     self.send(&ClientMessage::GetState);
                 }
                 Effect::Ignored(why) => web_sys::console::warn_1(&why.into()),
+                Effect::CheckMove(k) => self.on_check_move(k),
+                Effect::CheckFailed(why) => self.on_check_failed(&why),
             }
         }
     }
@@ -596,6 +601,7 @@ impl App {
                 };
                 self.log(Level::Info, &format!("{who}: {}", r.tool_data_krl));
                 self.show_truth(r);
+                self.show_tools();
             }
             SessionEvent::Failed { reason } if own => {
                 self.ui.failed(reason);
@@ -613,6 +619,7 @@ impl App {
                     &format!("operator's calibration failed: {reason}"),
                 )
             }
+            SessionEvent::Check(c) => self.on_check_event(c, own),
         }
     }
 
@@ -637,6 +644,9 @@ impl App {
 
     /// Answers from the bridge that concern the runner or the observers.
     pub fn on_server_message(&mut self, msg: ServerMessage) {
+        if self.on_tool_message(&msg) {
+            return;
+        }
         match msg {
             ServerMessage::MoveResult {
                 id,
