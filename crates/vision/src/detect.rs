@@ -507,6 +507,7 @@ fn finish(
             (c.0 - u) * refined.dir.0 + (c.1 - v) * refined.dir.1
         })
         .fold(f64::MIN, f64::max);
+    let beyond = beyond - refined.ahead_px;
     if beyond > gap_tol {
         sigma_px = sigma_px.max(beyond);
     }

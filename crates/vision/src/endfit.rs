@@ -43,6 +43,17 @@ const SLANT_PARALLEL_DEG: f64 = 4.0;
 const SLANT_MAX_DEPTH_SHARE: f64 = 0.75;
 /// Largest RMS (px) of a circle that may be taken for a ball end.
 const BALL_MAX_RMS_PX: f64 = 1.0;
+/// A side line grown from the front shorter than this (px) may be a stretch of a curved
+/// front (a slanted end face's half ellipse): the side is then also grown from the back.
+const SHORT_SIDE_PX: f64 = 20.0;
+/// Model error of a slanted end face's centre, share of the half ellipse's depth (1 sigma):
+/// perspective moves the ellipse's centre off the image of the face's centre by about the
+/// depth times the face's angular radius (0.6 px for a 3 mm rod at 150 mm tilted 22.5 deg,
+/// `flat_3mm_1920x1200`).
+const SLANT_PERSPECTIVE_SHARE: f64 = 0.006;
+/// Angle difference of a slanted rod end's sides (to the coarse axis) taken as symmetric,
+/// rad (0.008 rad of perspective convergence for a 3 mm rod at 150 mm tilted 22.5 deg).
+const SLANT_ASYM_TOL_RAD: f64 = 0.01;
 /// Fewest points of a fitted side or front line.
 const MIN_FIT_POINTS: usize = 6;
 /// A side line starts with the points of this length behind its first point, px (times
@@ -118,6 +129,9 @@ pub(crate) struct Refined {
     /// Whether both sides (flanks or shank sides) were fitted: without them the end's
     /// middle comes from the outline's extent alone.
     pub(crate) sides: bool,
+    /// How far the end's outline reaches beyond the tip along `dir` by the fitted model, px
+    /// (the depth of a slanted end face's half ellipse, a ball's radius; 0 otherwise).
+    pub(crate) ahead_px: f64,
 }
 
 /// A point in the tip frame with its outward normal.
@@ -281,6 +295,46 @@ fn grow_side_from(side: &[(f64, f64)], sigma: f64, may_skip_start: bool) -> Opti
         }
     }
     Some(line)
+}
+
+/// A side's line grown forwards from the window's back end, where a rod's side is straight
+/// (a slanted end face's half ellipse turns into the side well ahead of it, so a side grown
+/// from the front may be a short stretch of that arc).
+fn back_side(side: &[(f64, f64)], sigma: f64) -> Option<Line> {
+    // Mirrored along the axis, the back end is the front: grow there, then mirror back.
+    let mirrored: Vec<(f64, f64)> = side.iter().rev().map(|p| (-p.0, p.1)).collect();
+    grow_side_from(&mirrored, sigma, false)
+        .map(|l| Line {
+            point: (-l.point.0, l.point.1),
+            dir: (-l.dir.0, l.dir.1),
+            ..l
+        })
+        .filter(|l| l.rms < MISMATCH_RMS_PX)
+}
+
+/// Whether every point of `pts` lies between the side lines `a`, `b` (within `tol` px
+/// outside them): an end face does, a ball wider than its stem does not.
+fn within_sides(a: &Line, b: &Line, pts: &[(f64, f64)], tol: f64) -> bool {
+    pts.iter().all(|&p| {
+        let (ta, tb) = (t_at(a, p.0), t_at(b, p.0));
+        p.1 >= ta.min(tb) - tol && p.1 <= ta.max(tb) + tol
+    })
+}
+
+/// The outline points ahead of where both side lines' inliers end.
+fn ahead_of(a: &Line, b: &Line, q: &[Q]) -> Vec<(f64, f64)> {
+    let end = |l: &Line| l.point.0 + 0.5 * l.span * l.dir.0.abs();
+    let s_end = end(a).max(end(b));
+    q.iter().map(|x| x.p).filter(|p| p.0 > s_end).collect()
+}
+
+/// Unit bisector of two side lines (oriented towards +s).
+fn bisector(a: &Line, b: &Line) -> Option<(f64, f64)> {
+    let o = |d: (f64, f64)| if d.0 < 0.0 { (-d.0, -d.1) } else { d };
+    let (da, db) = (o(a.dir), o(b.dir));
+    let s = (da.0 + db.0, da.1 + db.1);
+    let nrm = (s.0 * s.0 + s.1 * s.1).sqrt();
+    (nrm > 1e-9).then(|| (s.0 / nrm, s.1 / nrm))
 }
 
 /// The centre of a round end face seen at a slant (see the flat branch of the end fit), in
@@ -529,6 +583,26 @@ pub(crate) fn refine(pts: &[EdgePoint], frame: &Frame, sigma: f64) -> Result<Ref
     // with a flank the noise hid, say): neither ball candidate may take it.
     .filter(|c| c.rms < BALL_MAX_RMS_PX);
     let var_of = |l: &Line| l.rms.max(RMS_FLOOR_PX).powi(2);
+    // A rod's end face at a slant: the front a line fits badly, and the sides grown from the
+    // front ran into the half ellipse's arc (short). The sides grown from the back are used
+    // when they make the front a slanted face.
+    let short = |l: &Option<Line>| l.is_none_or(|l| l.span < SHORT_SIDE_PX);
+    let (fl, fr) = match (&front_line, flat_front) {
+        (Some(f), true) if f.rms > MISMATCH_RMS_PX && (short(&fl) || short(&fr)) => {
+            match (back_side(&left_k, sigma), back_side(&right_k, sigma)) {
+                (Some(a), Some(b))
+                    if within_sides(&a, &b, &ahead_of(&a, &b, &q), corner)
+                        && bisector(&a, &b)
+                            .and_then(|d| slant_between(&a, &b, d, f, &front_k, sigma))
+                            .is_some_and(|sl| sl.depth < SLANT_MAX_DEPTH_SHARE * sl.half) =>
+                {
+                    (Some(a), Some(b))
+                }
+                _ => (fl, fr),
+            }
+        }
+        _ => (fl, fr),
+    };
     // Axis: bisector of the side lines, or the frame's axis.
     let axis = match (&fl, &fr) {
         (Some(a), Some(b)) => {
@@ -569,6 +643,7 @@ pub(crate) fn refine(pts: &[EdgePoint], frame: &Frame, sigma: f64) -> Result<Ref
             && c.rms < 0.5 * flank_rms
     });
     let mut ball_dir = (1.0, 0.0);
+    let mut ahead_px = 0.0;
     let (tip, cov, kind, rms, extra) = if let Some(c) = ball.or(cone_ball) {
         // A blurred disc's 50 % iso-line lies inside it by sigma^2 / (2 R).
         let r = c.radius;
@@ -622,6 +697,7 @@ pub(crate) fn refine(pts: &[EdgePoint], frame: &Frame, sigma: f64) -> Result<Ref
         };
         ball_dir = d;
         let tip = (c.center.0 + big_r * d.0, c.center.1 + big_r * d.1);
+        ahead_px = big_r;
         let var = c.rms.max(RMS_FLOOR_PX).powi(2) * corr;
         let m = c.inv_normal;
         // tip = centre + R d: J = [I, d] over (cu, cv, R), plus the axis angle across d.
@@ -672,7 +748,15 @@ pub(crate) fn refine(pts: &[EdgePoint], frame: &Frame, sigma: f64) -> Result<Ref
                 // the ellipse's centre, not the line through the front.
                 if let Some(sl) = slant {
                     p = sl.centre;
-                    slanted = Some((sl.rms, sl.rms.max(RMS_FLOOR_PX).powi(2) * corr * sl.v0));
+                    ahead_px = sl.depth;
+                    // Under perspective the half ellipse's centre is not the image of the
+                    // face's centre: off by about depth x (face radius / distance) along the
+                    // axis, a model error the residuals do not show.
+                    let model = SLANT_PERSPECTIVE_SHARE * sl.depth;
+                    slanted = Some((
+                        sl.rms,
+                        sl.rms.max(RMS_FLOOR_PX).powi(2) * corr * sl.v0 + model * model,
+                    ));
                 }
                 let va = a.offset_variance(p, var_of(a), corr);
                 let vb = b.offset_variance(p, var_of(b), corr);
@@ -717,7 +801,15 @@ pub(crate) fn refine(pts: &[EdgePoint], frame: &Frame, sigma: f64) -> Result<Ref
         let asym = axis.map_or(0.0, |(a, b, _)| {
             let ang = |l: &Line| libm::atan2(l.dir.1.abs(), l.dir.0.abs());
             let lever = ((a.point.0 - p.0).abs() + (b.point.0 - p.0).abs()) * 0.5;
-            0.5 * (ang(a) - ang(b)).abs() * lever
+            // Between a rod's sides at a slant, perspective converges them (by the width
+            // over the distance times the sine of the tilt) and the coarse axis is good to
+            // a few milliradians: differences below SLANT_ASYM_TOL_RAD are no asymmetry.
+            let tol = if slanted.is_some() {
+                SLANT_ASYM_TOL_RAD
+            } else {
+                0.0
+            };
+            0.5 * ((ang(a) - ang(b)).abs() - tol).max(0.0) * lever
         });
         (
             p,
@@ -798,6 +890,7 @@ pub(crate) fn refine(pts: &[EdgePoint], frame: &Frame, sigma: f64) -> Result<Ref
         },
         confidence,
         sides: axis.is_some(),
+        ahead_px,
     })
 }
 
