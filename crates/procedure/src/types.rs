@@ -44,18 +44,31 @@ pub struct TipMeasurement {
     /// against the expected tip after a move applies either way.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub sigma_px: Option<f64>,
+    /// `Some(radius)`: the point is the centre of a ball or rounded end whose outline has this
+    /// radius, px ([`tcpcal_vision::Detection::ball`]); the procedure calibrates that centre
+    /// (one point of the tool in every view) and reports the TCP `radius` (in mm at the
+    /// measured scale) beyond it along the tool axis. `None`: the point is the tip itself
+    /// (and for detections from clients older than this field).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ball_radius_px: Option<f64>,
 }
 
 impl TipMeasurement {
     /// The tip of a detection made on an image whose top-left corner is `origin` in the full
     /// image (an area of interest), in full-image pixels.
+    /// A ball or rounded end gives its sphere's centre (see [`TipMeasurement::ball_radius_px`]).
     pub fn from_detection(d: &tcpcal_vision::Detection, origin: (usize, usize)) -> Self {
+        let (u, v, sigma, ball) = match d.ball {
+            Some(b) => (b.u, b.v, b.sigma_px, Some(b.radius_px)),
+            None => (d.u, d.v, d.sigma_px, None),
+        };
         Self {
-            u_px: d.u + origin.0 as f64,
-            v_px: d.v + origin.1 as f64,
+            u_px: u + origin.0 as f64,
+            v_px: v + origin.1 as f64,
             direction_deg: d.direction_deg,
             confidence: d.confidence,
-            sigma_px: Some(d.sigma_px),
+            sigma_px: Some(sigma),
+            ball_radius_px: ball,
         }
     }
 
@@ -66,6 +79,7 @@ impl TipMeasurement {
             && self.v_px.is_finite()
             && self.direction_deg.is_finite()
             && self.sigma_px.is_none_or(|s| s.is_finite() && s >= 0.0)
+            && self.ball_radius_px.is_none_or(|r| r.is_finite() && r > 0.0)
     }
 
     /// The 95 % radius of the tip, px (`TIP_95_FACTOR * sigma_px`), when the sigma is known.
@@ -550,6 +564,15 @@ pub enum DetectionProblem {
         "the detector reported no tip uncertainty (sigma_px), which this configuration requires; update the page or detector, or clear require_tip_sigma"
     )]
     NoSigma,
+    /// The end was measured as a ball (its sphere's centre) in some images and as a tip in
+    /// others, in every image tried: the two are different points of the tool.
+    #[error(
+        "the tool end was seen as a ball in some images and not in others ({images} images); check focus and backlight, and that the tool's end is clean"
+    )]
+    ShapeChanged {
+        /// Images tried.
+        images: usize,
+    },
 }
 
 /// Why a move was not planned (the reason of [`Failure::MotionCheck`]).
@@ -622,4 +645,45 @@ pub enum InputError {
         /// What.
         what: &'static str,
     },
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_ball_end_is_measured_at_its_centre_and_old_clients_still_parse() {
+        let d = tcpcal_vision::Detection {
+            u: 100.0,
+            v: 260.0,
+            direction_deg: 90.0,
+            confidence: 1.0,
+            sigma_px: 25.0,
+            ball: Some(tcpcal_vision::BallEnd {
+                u: 100.5,
+                v: 10.0,
+                radius_px: 250.0,
+                sigma_px: 0.02,
+            }),
+        };
+        let m = TipMeasurement::from_detection(&d, (10, 20));
+        assert_eq!((m.u_px, m.v_px), (110.5, 30.0));
+        assert_eq!((m.sigma_px, m.ball_radius_px), (Some(0.02), Some(250.0)));
+        assert!(m.is_usable());
+        let bad = TipMeasurement {
+            ball_radius_px: Some(f64::NAN),
+            ..m
+        };
+        assert!(!bad.is_usable());
+        // A detection serialised before the field existed.
+        let old: TipMeasurement = serde_json::from_str(
+            r#"{"u_px":1.0,"v_px":2.0,"direction_deg":90.0,"confidence":1.0,"sigma_px":0.1}"#,
+        )
+        .unwrap();
+        assert_eq!(old.ball_radius_px, None);
+        let plain =
+            TipMeasurement::from_detection(&tcpcal_vision::Detection { ball: None, ..d }, (0, 0));
+        assert_eq!((plain.u_px, plain.ball_radius_px), (100.0, None));
+        assert!(!serde_json::to_string(&plain).unwrap().contains("ball"));
+    }
 }

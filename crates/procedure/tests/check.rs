@@ -99,6 +99,7 @@ fn run_with(
                             direction_deg: 90.0,
                             confidence: 1.0,
                             sigma_px: Some(0.01),
+                            ball_radius_px: None,
                         })
                     },
                     full_size: (2048, 1600),

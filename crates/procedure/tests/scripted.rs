@@ -49,6 +49,7 @@ impl Camera {
             direction_deg: libm::atan2(-axis.z, axis.x).to_degrees(),
             confidence: 1.0,
             sigma_px: Some(0.05),
+            ball_radius_px: None,
         }
     }
 }

@@ -34,7 +34,15 @@ fn main() -> Result<(), String> {
                 let e = r.tool.x - driver.true_tcp_mm().x;
                 let f = r.tool.y - driver.true_tcp_mm().y;
                 let g = r.tool.z - driver.true_tcp_mm().z;
-                println!("done: TCP error ({e:+.4}, {f:+.4}, {g:+.4}) mm");
+                let found = nalgebra::Vector3::from(r.tool_axis);
+                let truth = driver.cell().true_tool_axis();
+                let axis_deg =
+                    libm::acos(found.normalize().dot(&truth.normalize()).clamp(-1.0, 1.0))
+                        .to_degrees();
+                println!(
+                    "done: TCP error ({e:+.4}, {f:+.4}, {g:+.4}) mm, axis error {axis_deg:.3} deg, camera abc {:?} scale {:?}",
+                    r.camera_abc_deg, r.camera_scale_mm_per_px
+                );
                 return Ok(());
             }
             Action::Failed(f) => {
@@ -52,8 +60,15 @@ fn main() -> Result<(), String> {
                     let (u, v) = (d.u + origin.0 as f64, d.v + origin.1 as f64);
                     let err = ((u - t.0).powi(2) + (v - t.1).powi(2)).sqrt();
                     let mark = if err > limit { " <-- off" } else { "" };
+                    let axis = cell.true_flange().to_isometry().rotation * cell.true_tool_axis();
+                    let back = cell
+                        .camera()
+                        .project(&(cell.true_tcp_base_mm() - axis * 5.0))
+                        .unwrap_or(t);
+                    let true_dir = libm::atan2(t.1 - back.1, t.0 - back.0).to_degrees();
+                    let dir_err = (d.direction_deg - true_dir + 540.0).rem_euclid(360.0) - 180.0;
                     println!(
-                        "frame {frame:3}: err {err:7.3} px ({:+.3}, {:+.3}) sigma {:.3} at ({:.0}, {:.0}) roi origin {origin:?} {}x{}{mark}",
+                        "frame {frame:3}: err {err:7.3} px ({:+.3}, {:+.3}) sigma {:.3} dir err {dir_err:+.3} deg at ({:.0}, {:.0}) roi origin {origin:?} {}x{}{mark}",
                         u - t.0,
                         v - t.1,
                         d.sigma_px,

@@ -78,3 +78,75 @@ fn a_short_wide_view_of_a_flat_end_is_right_or_refused() {
     }
     assert!(refused < 5, "every short view refused");
 }
+
+fn cell_of(name: &str) -> CellConfig {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../cells")
+        .join(name);
+    let desc = CellDesc::from_json(&std::fs::read_to_string(path).unwrap()).unwrap();
+    desc.to_config().unwrap()
+}
+
+/// Ball and rounded ends: the silhouette's front is the pole only when the axis lies in the
+/// image plane, so the detector reports the sphere's centre (one point of the tool in every
+/// view) with its radius; the procedure calibrates the centre and adds the radius along the
+/// axis. Tilted towards and away from the camera, the centre stays within 0.2 px of the
+/// projected true centre and inside its 95 % radius, and the radius within 0.5 %.
+#[test]
+fn a_ball_end_gives_its_sphere_centre_in_turned_views() {
+    for (name, radius_mm) in [
+        ("ball_4mm_on_2mm_stem.json", 2.0),
+        ("rounded_coarse_0.05.json", 6.0),
+    ] {
+        for (k, (axis, deg)) in [
+            (Vector3::x(), 22.5),
+            (Vector3::x(), -22.5),
+            (Vector3::y(), 15.0),
+            (Vector3::new(1.0, 1.0, 0.0), -20.0),
+        ]
+        .into_iter()
+        .enumerate()
+        {
+            let mut cfg = cell_of(name).with_start_offset(Vector3::zeros(), axis, deg);
+            cfg.seed = 90 + k as u64;
+            let mut cell = Cell::new(cfg).unwrap();
+            let axis_base = cell.true_flange().to_isometry().rotation * cell.true_tool_axis();
+            let centre = cell.true_tcp_base_mm() - axis_base * radius_mm;
+            let truth = cell.camera().project(&centre).unwrap();
+            let pole = cell.camera().project(&cell.true_tcp_base_mm()).unwrap();
+            let back = cell.camera().project(&(centre - axis_base)).unwrap();
+            let img = cell.grab(None);
+            let d = detect(&img).unwrap();
+            let b = d.ball.expect("a ball end is reported as one");
+            let e = ((b.u - truth.0).powi(2) + (b.v - truth.1).powi(2)).sqrt();
+            let r95 = TIP_95_FACTOR * b.sigma_px;
+            // The outline's radius in px: the sphere's radius over the distance, times the
+            // scale the axis shows between the centre and a point 1 mm behind it.
+            let px_per_mm = ((truth.0 - back.0).powi(2) + (truth.1 - back.1).powi(2)).sqrt()
+                / libm::sin(libm::acos(
+                    (centre - cell.camera().centre_base())
+                        .normalize()
+                        .dot(&axis_base)
+                        .abs(),
+                ));
+            let r_err = (b.radius_px / px_per_mm - radius_mm).abs() / radius_mm;
+            let front = ((d.u - pole.0).powi(2) + (d.v - pole.1).powi(2)).sqrt();
+            println!(
+                "{name} {deg} deg about {axis:?}: centre error {e:.3} px (95 % radius {r95:.3}), \
+                 radius error {:.2} %, front {front:.2} px from the pole",
+                100.0 * r_err
+            );
+            assert!(e <= 0.2, "{name} {deg} deg: centre {e} px off");
+            assert!(
+                e <= r95,
+                "{name} {deg} deg: centre error beyond its 95 % radius"
+            );
+            assert!(r95 <= DEFAULT_MAX_TIP_RADIUS95_PX, "{name}: not accepted");
+            assert!(
+                r_err <= 0.005,
+                "{name} {deg} deg: radius {} % off",
+                100.0 * r_err
+            );
+        }
+    }
+}

@@ -82,6 +82,24 @@ pub struct Detection {
     /// propagated to the tip). The true tip lies within `TIP_95_FACTOR * sigma_px` in at
     /// least 90 % of the validation renders (tests/accuracy_matrix.rs).
     pub sigma_px: f64,
+    /// For a ball or rounded end: the centre of its sphere, which stays one point of the tool
+    /// however it turns (the silhouette's front does not: it is the pole only when the axis
+    /// lies in the image plane). Calibrate this point and add the radius along the tool axis
+    /// for the pole. `None` for other ends.
+    pub ball: Option<BallEnd>,
+}
+
+/// The sphere of a ball or rounded end as the detector measured it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BallEnd {
+    /// Centre u, pixels.
+    pub u: f64,
+    /// Centre v, pixels.
+    pub v: f64,
+    /// Radius of the sphere's outline, pixels (corrected for the blur's inward shift).
+    pub radius_px: f64,
+    /// 1-sigma uncertainty of the centre, pixels (from the circle fit's residuals).
+    pub sigma_px: f64,
 }
 
 /// `TIP_95_FACTOR * sigma_px` is the 95 % radius of the tip (2-D normal: sqrt(chi2(2, 0.95))).
@@ -471,11 +489,23 @@ fn finish(
         }
         frame = Frame { o: tip, d: dir };
     }
-    let Some((refined, sigma)) = refined else {
+    let Some((mut refined, sigma)) = refined else {
         return Err(VisionError::TipNotMeasurable {
             reason: "the fit did not converge",
         });
     };
+    // A ball wider than its stem: the outline near it shows no axis (or a short piece of the
+    // stem), the stem behind it does (midpoints of its two edges on lines across it, with the
+    // ball's centre): the better measured axis is used.
+    if let Some((c, r, sd)) = refined.ball
+        && let Some((dir, sd_dir)) = stem_axis(img, mid, c, r, refined.dir)
+        && sd_dir < refined.ball_axis_sd
+    {
+        refined.dir = dir;
+        refined.tip = (c.0 + r * dir.0, c.1 + r * dir.1);
+        refined.sigma_px = (sd * sd + (r * sd_dir).powi(2)).sqrt();
+        refined.ball_axis_sd = sd_dir;
+    }
     if let Some(d) = dbg.as_deref_mut() {
         d.edges = Some(tip_edges(img, &frame, (-back, margin), half_t));
     }
@@ -533,7 +563,94 @@ fn finish(
         direction_deg: dir,
         confidence: refined.confidence,
         sigma_px,
+        ball: refined.ball.map(|(c, r, sd)| BallEnd {
+            u: c.0,
+            v: c.1,
+            radius_px: r,
+            // A fit far from the silhouette's end (see above) is no measurement of it.
+            sigma_px: if sigma_px > refined.sigma_px {
+                sd.max(sigma_px)
+            } else {
+                sd
+            },
+        }),
     })
+}
+
+/// Stations behind a ball's centre where its stem is measured, in ball radii behind the
+/// centre.
+const STEM_STATIONS_RADII: [f64; 3] = [1.5, 2.0, 2.5];
+/// Scan step along a line across the stem, px.
+const STEM_SCAN_STEP_PX: f64 = 0.5;
+
+/// Gray level at `p` (bilinear), `None` off the image.
+fn bilinear(img: &GrayImage, p: (f64, f64)) -> Option<f64> {
+    let (x, y) = (p.0 - 0.5, p.1 - 0.5);
+    if x < 0.0 || y < 0.0 {
+        return None;
+    }
+    let (i, j) = (x.floor() as usize, y.floor() as usize);
+    if i + 1 >= img.width() || j + 1 >= img.height() {
+        return None;
+    }
+    let (fx, fy) = (x - i as f64, y - j as f64);
+    let g = |i: usize, j: usize| img.get(i, j).map(f64::from);
+    let (a, b, c, d) = (g(i, j)?, g(i + 1, j)?, g(i, j + 1)?, g(i + 1, j + 1)?);
+    Some((a * (1.0 - fx) + b * fx) * (1.0 - fy) + (c * (1.0 - fx) + d * fx) * fy)
+}
+
+/// The axis of a ball's stem (unit, towards the ball) and its 1-sigma angle, rad: the
+/// midpoints of the stem's two edges (iso-level `mid` crossings, scanned from outside the
+/// ball's width inwards) on lines across `dir` behind the ball's centre `c` (radius `r`,
+/// px), fitted with the centre. `None` unless at least two stations show a stem narrower
+/// than the ball.
+fn stem_axis(
+    img: &GrayImage,
+    mid: f64,
+    c: (f64, f64),
+    r: f64,
+    dir: (f64, f64),
+) -> Option<((f64, f64), f64)> {
+    let frame = Frame { o: c, d: dir };
+    let mut pts = vec![(0.0, 0.0)];
+    for k in STEM_STATIONS_RADII {
+        let s = -k * r;
+        // From the outside in: where the level first drops below `mid` on each side.
+        let edge = |sign: f64| -> Option<f64> {
+            let steps = (r / STEM_SCAN_STEP_PX).ceil() as usize;
+            let mut prev = (r, bilinear(img, frame.image((s, sign * r)))?);
+            if prev.1 < mid {
+                return None;
+            }
+            for n in 1..=steps {
+                let t = r - n as f64 * STEM_SCAN_STEP_PX;
+                let v = bilinear(img, frame.image((s, sign * t)))?;
+                if v < mid {
+                    let f = (prev.1 - mid) / (prev.1 - v).max(1e-9);
+                    return Some(sign * (prev.0 - f * STEM_SCAN_STEP_PX));
+                }
+                prev = (t, v);
+            }
+            None
+        };
+        if let (Some(a), Some(b)) = (edge(-1.0), edge(1.0))
+            && b - a > 0.0
+            && b - a < 1.9 * r
+        {
+            pts.push((s, 0.5 * (a + b)));
+        }
+    }
+    if pts.len() < 3 {
+        return None;
+    }
+    let line = crate::fit::fit_line(&pts)?;
+    let d = if line.dir.0 < 0.0 {
+        (-line.dir.0, -line.dir.1)
+    } else {
+        line.dir
+    };
+    let sd = line.rms.max(0.05) / line.sxx.max(1e-9).sqrt();
+    Some((frame.image_dir(d), sd))
 }
 
 /// Distance from `p` to the nearest of the tool's coarse cells (their squares), when one is

@@ -132,6 +132,13 @@ pub(crate) struct Refined {
     /// How far the end's outline reaches beyond the tip along `dir` by the fitted model, px
     /// (the depth of a slanted end face's half ellipse, a ball's radius; 0 otherwise).
     pub(crate) ahead_px: f64,
+    /// A ball or rounded end: its circle's centre (image px), blur-corrected radius (px) and
+    /// the centre's 1-sigma (px). The centre is a fixed point of the tool however it turns,
+    /// the silhouette's front is not.
+    pub(crate) ball: Option<((f64, f64), f64, f64)>,
+    /// A ball end: 1-sigma of its axis direction, rad (the coarse axis' when the outline near
+    /// the ball shows no straight sides, a ball wider than its stem); 0 for other ends.
+    pub(crate) ball_axis_sd: f64,
 }
 
 /// A point in the tip frame with its outward normal.
@@ -644,6 +651,8 @@ pub(crate) fn refine(pts: &[EdgePoint], frame: &Frame, sigma: f64) -> Result<Ref
     });
     let mut ball_dir = (1.0, 0.0);
     let mut ahead_px = 0.0;
+    let mut ball_end: Option<((f64, f64), f64, f64)> = None;
+    let mut ball_axis_sd = 0.0;
     let (tip, cov, kind, rms, extra) = if let Some(c) = ball.or(cone_ball) {
         // A blurred disc's 50 % iso-line lies inside it by sigma^2 / (2 R).
         let r = c.radius;
@@ -696,10 +705,18 @@ pub(crate) fn refine(pts: &[EdgePoint], frame: &Frame, sigma: f64) -> Result<Ref
             _ => ((1.0, 0.0), UNSEEN_AXIS_SIGMA_RAD),
         };
         ball_dir = d;
+        ball_axis_sd = sd;
         let tip = (c.center.0 + big_r * d.0, c.center.1 + big_r * d.1);
         ahead_px = big_r;
         let var = c.rms.max(RMS_FLOOR_PX).powi(2) * corr;
         let m = c.inv_normal;
+        let centre_cov = [
+            [m[0][0] * var, m[0][1] * var],
+            [m[1][0] * var, m[1][1] * var],
+        ];
+        let centre_sigma =
+            (principal_sigma(centre_cov).powi(2) + MODEL_FLOOR_PX * MODEL_FLOOR_PX).sqrt();
+        ball_end = Some((c.center, big_r, centre_sigma));
         // tip = centre + R d: J = [I, d] over (cu, cv, R), plus the axis angle across d.
         let jm = [[1.0, 0.0, d.0], [0.0, 1.0, d.1]];
         let mut cov = [[0.0; 2]; 2];
@@ -891,6 +908,19 @@ pub(crate) fn refine(pts: &[EdgePoint], frame: &Frame, sigma: f64) -> Result<Ref
         confidence,
         sides: axis.is_some(),
         ahead_px,
+        ball_axis_sd,
+        ball: ball_end.map(|(c, r, sd)| {
+            let mismatch_sd = (sd * sd + mismatch * mismatch).sqrt();
+            (
+                frame.image(c),
+                r,
+                if mismatch_sd.is_finite() {
+                    mismatch_sd
+                } else {
+                    f64::MAX
+                },
+            )
+        }),
     })
 }
 

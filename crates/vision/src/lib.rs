@@ -38,5 +38,7 @@ mod profile;
 mod select;
 pub mod thinning;
 
-pub use detect::{DebugImages, Detection, TIP_95_FACTOR, TipKind, detect, detect_with_debug};
+pub use detect::{
+    BallEnd, DebugImages, Detection, TIP_95_FACTOR, TipKind, detect, detect_with_debug,
+};
 pub use mask::Mask;

@@ -370,6 +370,7 @@ mod tests {
             direction_deg: 90.0,
             confidence: 1.0,
             sigma_px: 0.05,
+            ball: None,
         };
         let (du, dv, mm) = centring_error(&d, 2048, 2048, 0.021);
         assert_eq!((du, dv), (3.0, 0.0));

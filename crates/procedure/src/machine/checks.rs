@@ -46,6 +46,8 @@ pub(super) enum Rejection {
     Disagrees { offset_px: f64, limit_px: f64 },
     /// No sigma, and one is required.
     NoSigma,
+    /// A ball centre where the calibration so far measured a tip, or the other way round.
+    ShapeChanged,
 }
 
 impl Rejection {
@@ -69,6 +71,7 @@ impl Rejection {
                 images,
             },
             Rejection::NoSigma => DetectionProblem::NoSigma,
+            Rejection::ShapeChanged => DetectionProblem::ShapeChanged { images },
         }
     }
 }
@@ -91,6 +94,9 @@ impl std::fmt::Display for Rejection {
                 "tip {offset_px:.1} px from where the move must have put it (limit {limit_px:.1} px)"
             ),
             Rejection::NoSigma => f.write_str("the detection carries no uncertainty"),
+            Rejection::ShapeChanged => {
+                f.write_str("the end was seen as a ball where it was not before, or the reverse")
+            }
         }
     }
 }
@@ -157,6 +163,14 @@ impl Procedure {
             self.config.max_tip_radius95_px,
             self.config.tip_prediction_share,
         );
+        // Every measurement of one calibration is of the same point: a ball's centre or the tip.
+        if self
+            .last_meas
+            .is_some_and(|l| l.tip.ball_radius_px.is_some() != m.tip.ball_radius_px.is_some())
+        {
+            self.tip_checks.checked += 1;
+            return Err(Rejection::ShapeChanged);
+        }
         let stats = &mut self.tip_checks;
         stats.checked += 1;
         match m.tip.radius95_px() {

@@ -80,8 +80,17 @@ impl Procedure {
             step: StepName::ToolAxis,
             reason: e.into(),
         })?;
-        let tool = axis.tool_frame;
-        let line = est.tcp_mm.try_normalize(1e-12).unwrap_or_else(Vector3::z);
+        // A ball or rounded end: the calibrated point is its sphere's centre; the TCP (its
+        // pole) lies one radius beyond it along the tool axis.
+        let pole =
+            ball_radius_mm(&cal, &solved).map_or_else(Vector3::zeros, |r| axis.axis_flange * r);
+        let at_pole = |p: [f64; 3]| [p[0] + pole.x, p[1] + pole.y, p[2] + pole.z];
+        let analytic: Vec<[f64; 3]> = analytic.into_iter().map(at_pole).collect();
+        let combined = combined.map(at_pole);
+        let tcp_mm = est.tcp_mm + pole;
+        let mut tool = axis.tool_frame;
+        (tool.x, tool.y, tool.z) = (tcp_mm.x, tcp_mm.y, tcp_mm.z);
+        let line = tcp_mm.try_normalize(1e-12).unwrap_or_else(Vector3::z);
         let axis_to_line = axis.axis_flange.angle(&line).to_degrees();
         let (ca, cb, cc) = abc_deg_from_rotation(&camera.rotation);
         let n = self.config.tool_number;
@@ -95,7 +104,7 @@ impl Procedure {
                 "$TOOL_DATA[{n}]={{X {:.3},Y {:.3},Z {:.3},A {:.3},B {:.3},C {:.3}}}",
                 tool.x, tool.y, tool.z, tool.a, tool.b, tool.c
             ),
-            rough_tcp_mm: v3(&stage2.rough_mm),
+            rough_tcp_mm: v3(&(stage2.rough_mm + pole)),
             analytic_tcp_mm: analytic,
             analytic_combined_tcp_mm: combined,
             second_stage_angles_deg: [
@@ -112,8 +121,33 @@ impl Procedure {
             observations: stage2.observations.len(),
         };
         let phase = Phase::Finished {
-            tcp_mm: Some(v3(&est.tcp_mm)),
+            tcp_mm: Some(v3(&tcp_mm)),
         };
         Ok(Transition::new(phase, Then::Done(Box::new(result))))
     }
+}
+
+/// The radius of a ball or rounded end in mm, when the second stage measured the centre of its
+/// sphere: the median outline radius of its views (px) at the camera base's scale (the
+/// views are centred, so at the depth the scale was measured at).
+fn ball_radius_mm(cal: &Calibrated, solved: &Solved) -> Option<f64> {
+    let mut radii: Vec<f64> = solved
+        .stage2
+        .done
+        .iter()
+        .flatten()
+        .filter_map(|(m, _)| m.tip.ball_radius_px)
+        .collect();
+    if radii.is_empty() {
+        return None;
+    }
+    radii.sort_by(f64::total_cmp);
+    let n = radii.len();
+    let median = if n % 2 == 1 {
+        radii[n / 2]
+    } else {
+        0.5 * (radii[n / 2 - 1] + radii[n / 2])
+    };
+    let scale = 0.5 * (cal.camera.alpha_mm_per_px + cal.camera.beta_mm_per_px);
+    Some(median * scale).filter(|r| r.is_finite())
 }

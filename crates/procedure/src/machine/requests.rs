@@ -398,6 +398,15 @@ impl Procedure {
                 let Some(robot) = self.robot else {
                     return Err(Failure::ControllerLost { step: self.step() });
                 };
+                // A tip near an edge of the area of interest inside the sensor may be a corner
+                // the area cut out of the tool (a flat rod's side and the area's edge pass
+                // for a cone's flanks): the whole image is looked at instead.
+                if let (Some(r), Some(view)) = (roi, self.view)
+                    && near_inner_edge(&tip, &r, view.size)
+                {
+                    self.issue_grab_with(None, attempt, 0);
+                    return Ok(());
+                }
                 let m = Meas {
                     flange: robot.flange,
                     axes: robot.axes,
@@ -440,5 +449,54 @@ impl Procedure {
                 }
             }
         }
+    }
+}
+
+/// A tip closer than this share of the area's shorter side to one of its edges inside the
+/// sensor is looked at again in the whole image.
+const ROI_INNER_EDGE_SHARE: f64 = 0.2;
+
+/// Whether `tip` (full-image px) lies near an edge of `roi` that is not the sensor's own
+/// edge (sensor `size`, px).
+fn near_inner_edge(tip: &TipMeasurement, roi: &Roi, size: (usize, usize)) -> bool {
+    let margin = ROI_INNER_EDGE_SHARE * roi.width.min(roi.height) as f64;
+    let (x0, y0) = (roi.x as f64, roi.y as f64);
+    let (x1, y1) = (x0 + roi.width as f64, y0 + roi.height as f64);
+    (roi.x > 0 && tip.u_px - x0 < margin)
+        || (roi.y > 0 && tip.v_px - y0 < margin)
+        || (roi.x + roi.width < size.0 && x1 - tip.u_px < margin)
+        || (roi.y + roi.height < size.1 && y1 - tip.v_px < margin)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn tip(u: f64, v: f64) -> TipMeasurement {
+        TipMeasurement {
+            u_px: u,
+            v_px: v,
+            direction_deg: 90.0,
+            confidence: 1.0,
+            sigma_px: Some(0.02),
+            ball_radius_px: None,
+        }
+    }
+
+    #[test]
+    fn a_tip_near_an_edge_the_area_cut_into_the_sensor_is_looked_at_whole() {
+        let roi = Roi {
+            x: 455,
+            y: 176,
+            width: 1024,
+            height: 1024,
+        };
+        let size = (1920, 1200);
+        // flat_3mm seed 709: the tip 14 px from the area's right edge, inside the sensor.
+        assert!(near_inner_edge(&tip(1465.0, 766.0), &roi, size));
+        assert!(!near_inner_edge(&tip(967.0, 688.0), &roi, size));
+        // The bottom edge of this area is the sensor's own (176 + 1024 = 1200): not cut.
+        assert!(!near_inner_edge(&tip(967.0, 1150.0), &roi, size));
+        assert!(near_inner_edge(&tip(967.0, 200.0), &roi, size));
     }
 }

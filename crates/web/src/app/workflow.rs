@@ -455,13 +455,9 @@ impl App {
                 stamp_us: self.last_frame_stamp_us,
             },
             detection: self.last_frame.as_ref().map(|(frame, det)| {
-                let tip = det.clone().map(|d| TipMeasurement {
-                    u_px: d.u,
-                    v_px: d.v,
-                    direction_deg: d.direction_deg,
-                    confidence: d.confidence,
-                    sigma_px: Some(d.sigma_px),
-                });
+                let tip = det
+                    .clone()
+                    .map(|d| TipMeasurement::from_detection(&d, (0, 0)));
                 (tip, (frame.width(), frame.height()))
             }),
             pose: match &self.backend {

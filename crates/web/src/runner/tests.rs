@@ -117,13 +117,7 @@ impl Page {
         let img = self.twin.grab();
         let size = (img.width(), img.height());
         let det = tcpcal_vision::detect(&img)
-            .map(|d| TipMeasurement {
-                u_px: d.u,
-                v_px: d.v,
-                direction_deg: d.direction_deg,
-                confidence: d.confidence,
-                sigma_px: Some(d.sigma_px),
-            })
+            .map(|d| TipMeasurement::from_detection(&d, (0, 0)))
             .map_err(|e| e.to_string());
         self.frame_id += 1;
         self.frame = FrameStamp {
