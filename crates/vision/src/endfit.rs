@@ -54,6 +54,11 @@ const SLANT_PERSPECTIVE_SHARE: f64 = 0.006;
 /// Angle difference of a slanted rod end's sides (to the coarse axis) taken as symmetric,
 /// rad (0.008 rad of perspective convergence for a 3 mm rod at 150 mm tilted 22.5 deg).
 const SLANT_ASYM_TOL_RAD: f64 = 0.01;
+/// Grid steps of a chisel face's depth search (and of its refinement).
+const CHISEL_DEPTH_STEPS: usize = 40;
+/// A chisel face's depth is this many times less certain than the front's mean offset (the
+/// depth trades against the centre along a shallow front).
+const CHISEL_DEPTH_SD_FACTOR: f64 = 3.0;
 /// Fewest points of a fitted side or front line.
 const MIN_FIT_POINTS: usize = 6;
 /// A side line starts with the points of this length behind its first point, px (times
@@ -436,13 +441,106 @@ fn slant_between(
 ) -> Option<Slant> {
     let o = |d: (f64, f64)| if d.0 < 0.0 { (-d.0, -d.1) } else { d };
     let (da, db) = (o(a.dir), o(b.dir));
-    if da.0 * db.0 + da.1 * db.1 < libm::cos(SLANT_PARALLEL_DEG.to_radians()) {
-        return None;
-    }
     let s_f = f.point.0;
     let (ta, tb) = (t_at(a, s_f), t_at(b, s_f));
     let mid = (s_f, 0.5 * (ta + tb));
-    slanted_face_centre(front, mid, d, 0.5 * (ta - tb).abs(), f.rms, sigma)
+    let half = 0.5 * (ta - tb).abs();
+    if da.0 * db.0 + da.1 * db.1 >= libm::cos(SLANT_PARALLEL_DEG.to_radians()) {
+        return slanted_face_centre(front, mid, d, half, f.rms, sigma);
+    }
+    chisel_face_centre(a, b, f, front, sigma)
+}
+
+/// A chisel's end face seen at a slant between converging flanks `a`, `b`: a
+/// half ellipse centred on the bisector, its axes along and across it (semi-axes `B`, `A`),
+/// touching both flanks. A shallow ellipse's front alone fixes only `s0 + B` and `B / A^2`;
+/// the tangency (`A^2 = h(s0)^2 - m^2 B^2` for flanks of half distance `h(s)`, slope `m`)
+/// fixes the rest. `B` is searched on a grid (then a finer one), `s0` fitted for each. Only
+/// for straight flanks at least as long as the face is wide.
+fn chisel_face_centre(
+    a: &Line,
+    b: &Line,
+    f: &Line,
+    front: &[(f64, f64)],
+    sigma: f64,
+) -> Option<Slant> {
+    let h = |s_: f64| 0.5 * (t_at(a, s_) - t_at(b, s_)).abs();
+    let tc = |s_: f64| 0.5 * (t_at(a, s_) + t_at(b, s_));
+    let m = h(f.point.0 + 1.0) - h(f.point.0);
+    let s_front = front.iter().map(|p| p.0).fold(f64::MIN, f64::max);
+    let half = h(s_front);
+    // Flanks at least as long as the face is wide, and straight: a ball's outline gives
+    // short "flanks" (where its arcs stay near a line) that a face's ellipse would fit too.
+    if !(half.is_finite() && half > 2.0 * sigma)
+        || front.len() < 2 * MIN_FIT_POINTS
+        || a.span.min(b.span) < half
+        || a.rms.max(b.rms) > MISMATCH_RMS_PX
+    {
+        return None;
+    }
+    // For a depth `bb`: (s0, A, rms, points used).
+    let fit = |bb: f64| -> Option<(f64, f64, f64, usize)> {
+        let mut s0 = s_front - bb;
+        let mut out = None;
+        for _ in 0..4 {
+            let aa2 = h(s0).powi(2) - m * m * bb * bb;
+            if aa2 <= 0.0 {
+                return None;
+            }
+            let aa = aa2.sqrt();
+            let t0 = tc(s0);
+            let rows: Vec<(f64, f64)> = front
+                .iter()
+                .filter_map(|p| {
+                    let r = (p.1 - t0) / aa;
+                    (r.abs() < SLANT_MAX_ACROSS).then(|| (p.0, (1.0 - r * r).sqrt()))
+                })
+                .collect();
+            if rows.len() < 2 * MIN_FIT_POINTS {
+                return None;
+            }
+            let n = rows.len() as f64;
+            s0 = rows.iter().map(|&(s_, w)| s_ - bb * w).sum::<f64>() / n;
+            let rms = (rows
+                .iter()
+                .map(|&(s_, w)| (s_ - s0 - bb * w).powi(2))
+                .sum::<f64>()
+                / (n - 2.0).max(1.0))
+            .sqrt();
+            out = Some((s0, aa, rms, rows.len()));
+        }
+        out
+    };
+    type Best = Option<(f64, (f64, f64, f64, usize))>;
+    let consider = |best: Best, bb: f64| -> Best {
+        match fit(bb) {
+            Some(r) if best.is_none_or(|(_, x)| r.2 < x.2) => Some((bb, r)),
+            _ => best,
+        }
+    };
+    let top = SLANT_MAX_DEPTH_SHARE * half;
+    let step = top / CHISEL_DEPTH_STEPS as f64;
+    let mut best: Best = (0..=CHISEL_DEPTH_STEPS).fold(None, |b, k| consider(b, k as f64 * step));
+    if let Some((b0, _)) = best {
+        best = (0..=CHISEL_DEPTH_STEPS).fold(best, |b, k| {
+            consider(
+                b,
+                (b0 - step + 2.0 * step * k as f64 / CHISEL_DEPTH_STEPS as f64).max(0.0),
+            )
+        });
+    }
+    let (bb, (s0, aa, rms, used)) = best?;
+    let corr = (CORR_POINTS_PER_SIGMA * sigma).max(1.0);
+    let sd_b = rms.max(RMS_FLOOR_PX) * (corr / used as f64).sqrt() * CHISEL_DEPTH_SD_FACTOR;
+    (bb > SLANT_MIN_DEPTH_SDS * sd_b && rms * SLANT_RMS_GAIN < f.rms).then(|| Slant {
+        centre: (s0, tc(s0)),
+        rms,
+        // s0 moves with B one for one along the front: its variance factor (times RMS^2 and
+        // correlation) is that of B's.
+        v0: (CHISEL_DEPTH_SD_FACTOR * CHISEL_DEPTH_SD_FACTOR) / used as f64,
+        depth: bb,
+        half: aa,
+    })
 }
 
 /// Where the line `l` crosses `s = s_`, its t (frame coordinates).
