@@ -54,6 +54,9 @@ const SLANT_PERSPECTIVE_SHARE: f64 = 0.006;
 /// Angle difference of a slanted rod end's sides (to the coarse axis) taken as symmetric,
 /// rad (0.008 rad of perspective convergence for a 3 mm rod at 150 mm tilted 22.5 deg).
 const SLANT_ASYM_TOL_RAD: f64 = 0.01;
+/// A chisel face's ellipse is fitted within this share of its half width from the axis: a
+/// shallow ellipse bends sharply near its ends, where blur moves the iso-line.
+const CHISEL_MAX_ACROSS: f64 = 0.75;
 /// Grid steps of a chisel face's depth search (and of its refinement).
 const CHISEL_DEPTH_STEPS: usize = 40;
 /// A chisel face's depth is this many times less certain than the front's mean offset (the
@@ -493,7 +496,7 @@ fn chisel_face_centre(
                 .iter()
                 .filter_map(|p| {
                     let r = (p.1 - t0) / aa;
-                    (r.abs() < SLANT_MAX_ACROSS).then(|| (p.0, (1.0 - r * r).sqrt()))
+                    (r.abs() < CHISEL_MAX_ACROSS).then(|| (p.0, (1.0 - r * r).sqrt()))
                 })
                 .collect();
             if rows.len() < 2 * MIN_FIT_POINTS {
