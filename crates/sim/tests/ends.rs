@@ -150,3 +150,32 @@ fn a_ball_end_gives_its_sphere_centre_in_turned_views() {
         }
     }
 }
+
+/// A chisel's end face at a slant: a shallow half ellipse between converging flanks, whose
+/// centre (the TCP) lies behind its front. Accepted detections are within 0.5 px of it, and
+/// most views are accepted.
+#[test]
+fn a_chisel_face_at_a_slant_gives_its_centre() {
+    let mut accepted = 0;
+    let views = [
+        (Vector3::x(), 5.0),
+        (Vector3::x(), -10.0),
+        (Vector3::x(), 22.5),
+        (Vector3::y(), 15.0),
+        (Vector3::new(1.0, 1.0, 0.0), -20.0),
+    ];
+    for (k, (axis, deg)) in views.into_iter().enumerate() {
+        let mut cfg =
+            cell_of("chisel_1280x1024.json").with_start_offset(Vector3::zeros(), axis, deg);
+        cfg.seed = 60 + k as u64;
+        match seen(cfg) {
+            Ok((e, r95)) if r95 <= DEFAULT_MAX_TIP_RADIUS95_PX => {
+                println!("chisel {deg} deg about {axis:?}: error {e:.3} px, 95 % radius {r95:.3}");
+                assert!(e <= 0.5, "chisel {deg} deg: {e} px off");
+                accepted += 1;
+            }
+            other => println!("chisel {deg} deg about {axis:?}: refused ({other:?})"),
+        }
+    }
+    assert!(accepted >= 4, "only {accepted} of 5 chisel views accepted");
+}
