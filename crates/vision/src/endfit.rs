@@ -57,6 +57,10 @@ const SLANT_ASYM_TOL_RAD: f64 = 0.01;
 /// A chisel face's ellipse is fitted within this share of its half width from the axis: a
 /// shallow ellipse bends sharply near its ends, where blur moves the iso-line.
 const CHISEL_MAX_ACROSS: f64 = 0.75;
+/// A chisel face's ellipse must fit this many times better than a straight front (its
+/// residual is about 0.1 px on the twin, perspective and the blurred ends, against 0.2 px of
+/// a line through a front 1.4 px deep).
+const CHISEL_RMS_GAIN: f64 = 1.5;
 /// Grid steps of a chisel face's depth search (and of its refinement).
 const CHISEL_DEPTH_STEPS: usize = 40;
 /// A chisel face's depth is this many times less certain than the front's mean offset (the
@@ -535,7 +539,7 @@ fn chisel_face_centre(
     let (bb, (s0, aa, rms, used)) = best?;
     let corr = (CORR_POINTS_PER_SIGMA * sigma).max(1.0);
     let sd_b = rms.max(RMS_FLOOR_PX) * (corr / used as f64).sqrt() * CHISEL_DEPTH_SD_FACTOR;
-    (bb > SLANT_MIN_DEPTH_SDS * sd_b && rms * SLANT_RMS_GAIN < f.rms).then(|| Slant {
+    (bb > SLANT_MIN_DEPTH_SDS * sd_b && rms * CHISEL_RMS_GAIN < f.rms).then(|| Slant {
         centre: (s0, tc(s0)),
         rms,
         // s0 moves with B one for one along the front: its variance factor (times RMS^2 and
