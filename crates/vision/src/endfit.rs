@@ -43,6 +43,29 @@ const SLANT_PARALLEL_DEG: f64 = 4.0;
 const SLANT_MAX_DEPTH_SHARE: f64 = 0.75;
 /// Largest RMS (px) of a circle that may be taken for a ball end.
 const BALL_MAX_RMS_PX: f64 = 1.0;
+/// A side line grown from the front shorter than this (px) may be a stretch of a curved
+/// front (a slanted end face's half ellipse): the side is then also grown from the back.
+const SHORT_SIDE_PX: f64 = 20.0;
+/// Model error of a slanted end face's centre, share of the half ellipse's depth (1 sigma):
+/// perspective moves the ellipse's centre off the image of the face's centre by about the
+/// depth times the face's angular radius (0.6 px for a 3 mm rod at 150 mm tilted 22.5 deg,
+/// `flat_3mm_1920x1200`).
+const SLANT_PERSPECTIVE_SHARE: f64 = 0.006;
+/// Angle difference of a slanted rod end's sides (to the coarse axis) taken as symmetric,
+/// rad (0.008 rad of perspective convergence for a 3 mm rod at 150 mm tilted 22.5 deg).
+const SLANT_ASYM_TOL_RAD: f64 = 0.01;
+/// A chisel face's ellipse is fitted within this share of its half width from the axis: a
+/// shallow ellipse bends sharply near its ends, where blur moves the iso-line.
+const CHISEL_MAX_ACROSS: f64 = 0.75;
+/// A chisel face's ellipse must fit this many times better than a straight front (its
+/// residual is about 0.1 px on the twin, perspective and the blurred ends, against 0.2 px of
+/// a line through a front 1.4 px deep).
+const CHISEL_RMS_GAIN: f64 = 1.5;
+/// Grid steps of a chisel face's depth search (and of its refinement).
+const CHISEL_DEPTH_STEPS: usize = 40;
+/// A chisel face's depth is this many times less certain than the front's mean offset (the
+/// depth trades against the centre along a shallow front).
+const CHISEL_DEPTH_SD_FACTOR: f64 = 3.0;
 /// Fewest points of a fitted side or front line.
 const MIN_FIT_POINTS: usize = 6;
 /// A side line starts with the points of this length behind its first point, px (times
@@ -118,6 +141,16 @@ pub(crate) struct Refined {
     /// Whether both sides (flanks or shank sides) were fitted: without them the end's
     /// middle comes from the outline's extent alone.
     pub(crate) sides: bool,
+    /// How far the end's outline reaches beyond the tip along `dir` by the fitted model, px
+    /// (the depth of a slanted end face's half ellipse, a ball's radius; 0 otherwise).
+    pub(crate) ahead_px: f64,
+    /// A ball or rounded end: its circle's centre (image px), blur-corrected radius (px) and
+    /// the centre's 1-sigma (px). The centre is a fixed point of the tool however it turns,
+    /// the silhouette's front is not.
+    pub(crate) ball: Option<((f64, f64), f64, f64)>,
+    /// A ball end: 1-sigma of its axis direction, rad (the coarse axis' when the outline near
+    /// the ball shows no straight sides, a ball wider than its stem); 0 for other ends.
+    pub(crate) ball_axis_sd: f64,
 }
 
 /// A point in the tip frame with its outward normal.
@@ -283,6 +316,46 @@ fn grow_side_from(side: &[(f64, f64)], sigma: f64, may_skip_start: bool) -> Opti
     Some(line)
 }
 
+/// A side's line grown forwards from the window's back end, where a rod's side is straight
+/// (a slanted end face's half ellipse turns into the side well ahead of it, so a side grown
+/// from the front may be a short stretch of that arc).
+fn back_side(side: &[(f64, f64)], sigma: f64) -> Option<Line> {
+    // Mirrored along the axis, the back end is the front: grow there, then mirror back.
+    let mirrored: Vec<(f64, f64)> = side.iter().rev().map(|p| (-p.0, p.1)).collect();
+    grow_side_from(&mirrored, sigma, false)
+        .map(|l| Line {
+            point: (-l.point.0, l.point.1),
+            dir: (-l.dir.0, l.dir.1),
+            ..l
+        })
+        .filter(|l| l.rms < MISMATCH_RMS_PX)
+}
+
+/// Whether every point of `pts` lies between the side lines `a`, `b` (within `tol` px
+/// outside them): an end face does, a ball wider than its stem does not.
+fn within_sides(a: &Line, b: &Line, pts: &[(f64, f64)], tol: f64) -> bool {
+    pts.iter().all(|&p| {
+        let (ta, tb) = (t_at(a, p.0), t_at(b, p.0));
+        p.1 >= ta.min(tb) - tol && p.1 <= ta.max(tb) + tol
+    })
+}
+
+/// The outline points ahead of where both side lines' inliers end.
+fn ahead_of(a: &Line, b: &Line, q: &[Q]) -> Vec<(f64, f64)> {
+    let end = |l: &Line| l.point.0 + 0.5 * l.span * l.dir.0.abs();
+    let s_end = end(a).max(end(b));
+    q.iter().map(|x| x.p).filter(|p| p.0 > s_end).collect()
+}
+
+/// Unit bisector of two side lines (oriented towards +s).
+fn bisector(a: &Line, b: &Line) -> Option<(f64, f64)> {
+    let o = |d: (f64, f64)| if d.0 < 0.0 { (-d.0, -d.1) } else { d };
+    let (da, db) = (o(a.dir), o(b.dir));
+    let s = (da.0 + db.0, da.1 + db.1);
+    let nrm = (s.0 * s.0 + s.1 * s.1).sqrt();
+    (nrm > 1e-9).then(|| (s.0 / nrm, s.1 / nrm))
+}
+
 /// The centre of a round end face seen at a slant (see the flat branch of the end fit), in
 /// frame coordinates: the front points `front` fitted by `s = s0 + b sqrt(1 - (t / half)^2)`
 /// in the frame of the axis through `mid` along `dir` (linear least squares in s0, b), with
@@ -375,13 +448,106 @@ fn slant_between(
 ) -> Option<Slant> {
     let o = |d: (f64, f64)| if d.0 < 0.0 { (-d.0, -d.1) } else { d };
     let (da, db) = (o(a.dir), o(b.dir));
-    if da.0 * db.0 + da.1 * db.1 < libm::cos(SLANT_PARALLEL_DEG.to_radians()) {
-        return None;
-    }
     let s_f = f.point.0;
     let (ta, tb) = (t_at(a, s_f), t_at(b, s_f));
     let mid = (s_f, 0.5 * (ta + tb));
-    slanted_face_centre(front, mid, d, 0.5 * (ta - tb).abs(), f.rms, sigma)
+    let half = 0.5 * (ta - tb).abs();
+    if da.0 * db.0 + da.1 * db.1 >= libm::cos(SLANT_PARALLEL_DEG.to_radians()) {
+        return slanted_face_centre(front, mid, d, half, f.rms, sigma);
+    }
+    chisel_face_centre(a, b, f, front, sigma)
+}
+
+/// A chisel's end face seen at a slant between converging flanks `a`, `b`: a
+/// half ellipse centred on the bisector, its axes along and across it (semi-axes `B`, `A`),
+/// touching both flanks. A shallow ellipse's front alone fixes only `s0 + B` and `B / A^2`;
+/// the tangency (`A^2 = h(s0)^2 - m^2 B^2` for flanks of half distance `h(s)`, slope `m`)
+/// fixes the rest. `B` is searched on a grid (then a finer one), `s0` fitted for each. Only
+/// for straight flanks at least as long as the face is wide.
+fn chisel_face_centre(
+    a: &Line,
+    b: &Line,
+    f: &Line,
+    front: &[(f64, f64)],
+    sigma: f64,
+) -> Option<Slant> {
+    let h = |s_: f64| 0.5 * (t_at(a, s_) - t_at(b, s_)).abs();
+    let tc = |s_: f64| 0.5 * (t_at(a, s_) + t_at(b, s_));
+    let m = h(f.point.0 + 1.0) - h(f.point.0);
+    let s_front = front.iter().map(|p| p.0).fold(f64::MIN, f64::max);
+    let half = h(s_front);
+    // Flanks at least as long as the face is wide, and straight: a ball's outline gives
+    // short "flanks" (where its arcs stay near a line) that a face's ellipse would fit too.
+    if !(half.is_finite() && half > 2.0 * sigma)
+        || front.len() < 2 * MIN_FIT_POINTS
+        || a.span.min(b.span) < half
+        || a.rms.max(b.rms) > MISMATCH_RMS_PX
+    {
+        return None;
+    }
+    // For a depth `bb`: (s0, A, rms, points used).
+    let fit = |bb: f64| -> Option<(f64, f64, f64, usize)> {
+        let mut s0 = s_front - bb;
+        let mut out = None;
+        for _ in 0..4 {
+            let aa2 = h(s0).powi(2) - m * m * bb * bb;
+            if aa2 <= 0.0 {
+                return None;
+            }
+            let aa = aa2.sqrt();
+            let t0 = tc(s0);
+            let rows: Vec<(f64, f64)> = front
+                .iter()
+                .filter_map(|p| {
+                    let r = (p.1 - t0) / aa;
+                    (r.abs() < CHISEL_MAX_ACROSS).then(|| (p.0, (1.0 - r * r).sqrt()))
+                })
+                .collect();
+            if rows.len() < 2 * MIN_FIT_POINTS {
+                return None;
+            }
+            let n = rows.len() as f64;
+            s0 = rows.iter().map(|&(s_, w)| s_ - bb * w).sum::<f64>() / n;
+            let rms = (rows
+                .iter()
+                .map(|&(s_, w)| (s_ - s0 - bb * w).powi(2))
+                .sum::<f64>()
+                / (n - 2.0).max(1.0))
+            .sqrt();
+            out = Some((s0, aa, rms, rows.len()));
+        }
+        out
+    };
+    type Best = Option<(f64, (f64, f64, f64, usize))>;
+    let consider = |best: Best, bb: f64| -> Best {
+        match fit(bb) {
+            Some(r) if best.is_none_or(|(_, x)| r.2 < x.2) => Some((bb, r)),
+            _ => best,
+        }
+    };
+    let top = SLANT_MAX_DEPTH_SHARE * half;
+    let step = top / CHISEL_DEPTH_STEPS as f64;
+    let mut best: Best = (0..=CHISEL_DEPTH_STEPS).fold(None, |b, k| consider(b, k as f64 * step));
+    if let Some((b0, _)) = best {
+        best = (0..=CHISEL_DEPTH_STEPS).fold(best, |b, k| {
+            consider(
+                b,
+                (b0 - step + 2.0 * step * k as f64 / CHISEL_DEPTH_STEPS as f64).max(0.0),
+            )
+        });
+    }
+    let (bb, (s0, aa, rms, used)) = best?;
+    let corr = (CORR_POINTS_PER_SIGMA * sigma).max(1.0);
+    let sd_b = rms.max(RMS_FLOOR_PX) * (corr / used as f64).sqrt() * CHISEL_DEPTH_SD_FACTOR;
+    (bb > SLANT_MIN_DEPTH_SDS * sd_b && rms * CHISEL_RMS_GAIN < f.rms).then(|| Slant {
+        centre: (s0, tc(s0)),
+        rms,
+        // s0 moves with B one for one along the front: its variance factor (times RMS^2 and
+        // correlation) is that of B's.
+        v0: (CHISEL_DEPTH_SD_FACTOR * CHISEL_DEPTH_SD_FACTOR) / used as f64,
+        depth: bb,
+        half: aa,
+    })
 }
 
 /// Where the line `l` crosses `s = s_`, its t (frame coordinates).
@@ -529,6 +695,26 @@ pub(crate) fn refine(pts: &[EdgePoint], frame: &Frame, sigma: f64) -> Result<Ref
     // with a flank the noise hid, say): neither ball candidate may take it.
     .filter(|c| c.rms < BALL_MAX_RMS_PX);
     let var_of = |l: &Line| l.rms.max(RMS_FLOOR_PX).powi(2);
+    // A rod's end face at a slant: the front a line fits badly, and the sides grown from the
+    // front ran into the half ellipse's arc (short). The sides grown from the back are used
+    // when they make the front a slanted face.
+    let short = |l: &Option<Line>| l.is_none_or(|l| l.span < SHORT_SIDE_PX);
+    let (fl, fr) = match (&front_line, flat_front) {
+        (Some(f), true) if f.rms > MISMATCH_RMS_PX && (short(&fl) || short(&fr)) => {
+            match (back_side(&left_k, sigma), back_side(&right_k, sigma)) {
+                (Some(a), Some(b))
+                    if within_sides(&a, &b, &ahead_of(&a, &b, &q), corner)
+                        && bisector(&a, &b)
+                            .and_then(|d| slant_between(&a, &b, d, f, &front_k, sigma))
+                            .is_some_and(|sl| sl.depth < SLANT_MAX_DEPTH_SHARE * sl.half) =>
+                {
+                    (Some(a), Some(b))
+                }
+                _ => (fl, fr),
+            }
+        }
+        _ => (fl, fr),
+    };
     // Axis: bisector of the side lines, or the frame's axis.
     let axis = match (&fl, &fr) {
         (Some(a), Some(b)) => {
@@ -569,6 +755,9 @@ pub(crate) fn refine(pts: &[EdgePoint], frame: &Frame, sigma: f64) -> Result<Ref
             && c.rms < 0.5 * flank_rms
     });
     let mut ball_dir = (1.0, 0.0);
+    let mut ahead_px = 0.0;
+    let mut ball_end: Option<((f64, f64), f64, f64)> = None;
+    let mut ball_axis_sd = 0.0;
     let (tip, cov, kind, rms, extra) = if let Some(c) = ball.or(cone_ball) {
         // A blurred disc's 50 % iso-line lies inside it by sigma^2 / (2 R).
         let r = c.radius;
@@ -621,9 +810,18 @@ pub(crate) fn refine(pts: &[EdgePoint], frame: &Frame, sigma: f64) -> Result<Ref
             _ => ((1.0, 0.0), UNSEEN_AXIS_SIGMA_RAD),
         };
         ball_dir = d;
+        ball_axis_sd = sd;
         let tip = (c.center.0 + big_r * d.0, c.center.1 + big_r * d.1);
+        ahead_px = big_r;
         let var = c.rms.max(RMS_FLOOR_PX).powi(2) * corr;
         let m = c.inv_normal;
+        let centre_cov = [
+            [m[0][0] * var, m[0][1] * var],
+            [m[1][0] * var, m[1][1] * var],
+        ];
+        let centre_sigma =
+            (principal_sigma(centre_cov).powi(2) + MODEL_FLOOR_PX * MODEL_FLOOR_PX).sqrt();
+        ball_end = Some((c.center, big_r, centre_sigma));
         // tip = centre + R d: J = [I, d] over (cu, cv, R), plus the axis angle across d.
         let jm = [[1.0, 0.0, d.0], [0.0, 1.0, d.1]];
         let mut cov = [[0.0; 2]; 2];
@@ -672,7 +870,15 @@ pub(crate) fn refine(pts: &[EdgePoint], frame: &Frame, sigma: f64) -> Result<Ref
                 // the ellipse's centre, not the line through the front.
                 if let Some(sl) = slant {
                     p = sl.centre;
-                    slanted = Some((sl.rms, sl.rms.max(RMS_FLOOR_PX).powi(2) * corr * sl.v0));
+                    ahead_px = sl.depth;
+                    // Under perspective the half ellipse's centre is not the image of the
+                    // face's centre: off by about depth x (face radius / distance) along the
+                    // axis, a model error the residuals do not show.
+                    let model = SLANT_PERSPECTIVE_SHARE * sl.depth;
+                    slanted = Some((
+                        sl.rms,
+                        sl.rms.max(RMS_FLOOR_PX).powi(2) * corr * sl.v0 + model * model,
+                    ));
                 }
                 let va = a.offset_variance(p, var_of(a), corr);
                 let vb = b.offset_variance(p, var_of(b), corr);
@@ -717,7 +923,15 @@ pub(crate) fn refine(pts: &[EdgePoint], frame: &Frame, sigma: f64) -> Result<Ref
         let asym = axis.map_or(0.0, |(a, b, _)| {
             let ang = |l: &Line| libm::atan2(l.dir.1.abs(), l.dir.0.abs());
             let lever = ((a.point.0 - p.0).abs() + (b.point.0 - p.0).abs()) * 0.5;
-            0.5 * (ang(a) - ang(b)).abs() * lever
+            // Between a rod's sides at a slant, perspective converges them (by the width
+            // over the distance times the sine of the tilt) and the coarse axis is good to
+            // a few milliradians: differences below SLANT_ASYM_TOL_RAD are no asymmetry.
+            let tol = if slanted.is_some() {
+                SLANT_ASYM_TOL_RAD
+            } else {
+                0.0
+            };
+            0.5 * ((ang(a) - ang(b)).abs() - tol).max(0.0) * lever
         });
         (
             p,
@@ -798,6 +1012,20 @@ pub(crate) fn refine(pts: &[EdgePoint], frame: &Frame, sigma: f64) -> Result<Ref
         },
         confidence,
         sides: axis.is_some(),
+        ahead_px,
+        ball_axis_sd,
+        ball: ball_end.map(|(c, r, sd)| {
+            let mismatch_sd = (sd * sd + mismatch * mismatch).sqrt();
+            (
+                frame.image(c),
+                r,
+                if mismatch_sd.is_finite() {
+                    mismatch_sd
+                } else {
+                    f64::MAX
+                },
+            )
+        }),
     })
 }
 
