@@ -63,8 +63,11 @@ pub const EXPECTED_TCP_BITS: [u64; 3] = [
 /// serialised layout only: the centring state no longer carries its unused start offset
 /// (TCP bits unchanged; with it the state hashed to 0x4b7d_ab70_8520_a637). Then for the
 /// vision's side growth that tells a bend from correlated noise (issue 14, cone30_blur_noise):
-/// TCP error 0.017611 -> 0.017608 mm (was 0xa75a_4ae8_cbeb_9162).
-pub const EXPECTED_FINGERPRINT: u64 = 0xd3be_b9a4_3d01_dc28;
+/// TCP error 0.017611 -> 0.017608 mm (was 0xa75a_4ae8_cbeb_9162). Then for the serialised
+/// layout only (TCP bits unchanged): the procedure keeps where its second stage began (the
+/// moves estimate learns its pace) and the result carries the tool axis's 95 % bound (was
+/// 0xd3be_b9a4_3d01_dc28).
+pub const EXPECTED_FINGERPRINT: u64 = 0x56da_e718_cf26_ec4f;
 
 #[cfg_attr(not(target_arch = "wasm32"), test)]
 #[allow(dead_code)]
