@@ -154,6 +154,7 @@ fn bridge_streams_the_gige_camera_over_websocket() {
             protocol_version: PROTOCOL_VERSION,
             token: Some("t".into()),
             client: "gige test".into(),
+            ticket: None,
         };
         ws.send(Message::text(hello.encode())).await.unwrap();
         let mut camera = None;

@@ -8,28 +8,17 @@ use std::time::Duration;
 
 mod common;
 
-use common::{TOKEN, Ws, send, serve_with, wait_within};
-use futures_util::{SinkExt, StreamExt};
+use common::{TOKEN, Ws, connect_with_ticket, send, serve_with, wait_within};
+use futures_util::StreamExt;
 use tcpcal_bridge::{ServiceOptions, start_services};
-use tcpcal_protocol::{
-    ClientMessage, ErrorCode, PROTOCOL_VERSION, RobotState, Role, ServerMessage,
-};
+use tcpcal_protocol::{ClientMessage, ErrorCode, RobotState, Role, ServerMessage};
 use tokio_tungstenite::tungstenite::Message;
 
 const WAIT: Duration = Duration::from_secs(30);
 const TICKET: &str = "ticket-of-page-b";
 
 async fn hello(addr: SocketAddr, token: Option<&str>, ticket: Option<&str>) -> (Ws, Role) {
-    let (mut ws, _) = tokio_tungstenite::connect_async(format!("ws://{addr}/ws"))
-        .await
-        .unwrap();
-    let hello = ClientMessage::Hello {
-        protocol_version: PROTOCOL_VERSION,
-        token: token.map(String::from),
-        client: "handover test".into(),
-        ticket: ticket.map(String::from),
-    };
-    ws.send(Message::text(hello.encode())).await.unwrap();
+    let mut ws = connect_with_ticket(addr, token, "handover test", ticket).await;
     let role = match wait_within(&mut ws, WAIT, |m| matches!(m, ServerMessage::Hello { .. })).await
     {
         ServerMessage::Hello { role, .. } => role,

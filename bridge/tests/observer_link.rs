@@ -9,10 +9,10 @@ use std::time::Duration;
 
 mod common;
 
-use common::{TOKEN, Ws, send, serve_with, wait_within};
-use futures_util::{SinkExt, StreamExt};
+use common::{TOKEN, Ws, connect_as, send, serve_with, wait_within};
+use futures_util::StreamExt;
 use tcpcal_bridge::{ServiceOptions, start_services};
-use tcpcal_protocol::{ClientMessage, ErrorCode, PROTOCOL_VERSION, Role, ServerMessage};
+use tcpcal_protocol::{ClientMessage, ErrorCode, Role, ServerMessage};
 use tokio_tungstenite::tungstenite::Message;
 
 const WAIT: Duration = Duration::from_secs(30);
@@ -20,16 +20,7 @@ const OBSERVER_TOKEN: &str = "observer-link-secret-1234";
 
 /// What the bridge answers a hello with `token`: the role, or the refusal.
 async fn hello(addr: SocketAddr, token: Option<&str>) -> (Ws, Result<Role, (ErrorCode, String)>) {
-    let (mut ws, _) = tokio_tungstenite::connect_async(format!("ws://{addr}/ws"))
-        .await
-        .unwrap();
-    let hello = ClientMessage::Hello {
-        protocol_version: PROTOCOL_VERSION,
-        token: token.map(String::from),
-        client: "observer link test".into(),
-        ticket: None,
-    };
-    ws.send(Message::text(hello.encode())).await.unwrap();
+    let mut ws = connect_as(addr, token, "observer link test").await;
     let first = wait_within(&mut ws, WAIT, |m| {
         matches!(m, ServerMessage::Hello { .. } | ServerMessage::Error { .. })
     })

@@ -102,6 +102,16 @@ pub async fn connect(addr: SocketAddr, token: Option<&str>) -> Ws {
 
 /// Connects and sends the hello naming the client `client`.
 pub async fn connect_as(addr: SocketAddr, token: Option<&str>, client: &str) -> Ws {
+    connect_with_ticket(addr, token, client, None).await
+}
+
+/// Connects and sends the hello, with the ticket of a request for control when given.
+pub async fn connect_with_ticket(
+    addr: SocketAddr,
+    token: Option<&str>,
+    client: &str,
+    ticket: Option<&str>,
+) -> Ws {
     let (mut ws, _) = tokio_tungstenite::connect_async(format!("ws://{addr}/ws"))
         .await
         .unwrap();
@@ -109,7 +119,7 @@ pub async fn connect_as(addr: SocketAddr, token: Option<&str>, client: &str) -> 
         protocol_version: PROTOCOL_VERSION,
         token: token.map(String::from),
         client: client.into(),
-        ticket: None,
+        ticket: ticket.map(String::from),
     };
     ws.send(Message::text(hello.encode())).await.unwrap();
     ws
