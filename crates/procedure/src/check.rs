@@ -367,8 +367,9 @@ impl TcpCheck {
                     && self
                         .plan_rotation(self.start_axes, &start, axis, angle)
                         .is_ok();
-                match self.plan(start) {
-                    Ok(back) if detour => {
+                // The way back is planned only when it is taken.
+                match detour.then(|| self.plan(start)) {
+                    Some(Ok(back)) => {
                         self.moves += 1;
                         self.issue(Pending::Detour { view: k }, |id| Request::Move {
                             id,
