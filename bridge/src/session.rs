@@ -109,6 +109,11 @@ fn lock<T>(m: &std::sync::Mutex<T>) -> std::sync::MutexGuard<'_, T> {
 /// Shortest and longest ticket of a request for control, characters.
 const TICKET_CHARS: std::ops::RangeInclusive<usize> = 8..=64;
 
+/// Now on the bridge's clock (the one its session log and frames are stamped with), Unix ms.
+fn unix_ms(services: &Services) -> u64 {
+    u64::try_from(services.hub.clock().unix_us() / 1000).unwrap_or(0)
+}
+
 /// At most `max` characters of `text`.
 fn clip(text: &str, max: usize) -> String {
     match text.char_indices().nth(max) {
@@ -249,9 +254,7 @@ pub(crate) async fn run(
     let robot = services.robot.clone();
     match role {
         Role::Operator => {
-            let since = std::time::SystemTime::now()
-                .duration_since(std::time::UNIX_EPOCH)
-                .map_or(0, |d| u64::try_from(d.as_millis()).unwrap_or(u64::MAX));
+            let since = unix_ms(&services);
             robot.update(|s| {
                 s.operator_connected = true;
                 s.operator_since_unix_ms = Some(since);
@@ -731,10 +734,12 @@ impl Session<'_> {
                     self.refuse(request, ErrorCode::Busy, message, None).await
                 }
             },
-            ClientMessage::RequestControl { ticket } => match self.request_control(ticket, robot) {
-                Ok(()) => true,
-                Err((code, message)) => self.refuse(request, code, message, None).await,
-            },
+            ClientMessage::RequestControl { ticket } => {
+                match self.request_control(ticket, robot, unix_ms(services)) {
+                    Ok(()) => true,
+                    Err((code, message)) => self.refuse(request, code, message, None).await,
+                }
+            }
             ClientMessage::AnswerControl { accept } => match self.answer_control(accept, robot) {
                 Ok(None) => true,
                 Ok(Some(to)) => {
@@ -754,6 +759,7 @@ impl Session<'_> {
         &self,
         ticket: String,
         robot: &crate::Robot,
+        since_unix_ms: u64,
     ) -> Result<(), (ErrorCode, String)> {
         if self.client.role == Role::Operator {
             return Err((
@@ -800,9 +806,6 @@ impl Session<'_> {
         let who = format!("the page at {ip}");
         handover.pending = Some((self.client.id, ticket, who.clone()));
         drop(handover);
-        let since_unix_ms = std::time::SystemTime::now()
-            .duration_since(std::time::UNIX_EPOCH)
-            .map_or(0, |d| u64::try_from(d.as_millis()).unwrap_or(u64::MAX));
         robot.update(|s| {
             s.control_request = Some(tcpcal_protocol::ControlRequest {
                 client: who.clone(),
