@@ -33,6 +33,11 @@ pub struct Row {
     pub rms_tcp_error_mm: Option<f64>,
     /// Largest tool-axis angle error of the successful runs, degrees.
     pub max_axis_error_deg: Option<f64>,
+    /// Largest real-tip excursion when turning about the TCP found, over the runs, mm
+    /// (`StudyRun::tip_excursion_mm`): what the TCP is judged by on an arm with kinematic errors.
+    pub max_tip_excursion_mm: Option<f64>,
+    /// The same for the true TCP (zero on an arm without kinematic errors), mm.
+    pub max_true_tcp_excursion_mm: Option<f64>,
     /// Mean robot moves per calibration.
     pub mean_moves: f64,
     /// The first failure's reason.
@@ -103,6 +108,9 @@ pub fn row(name: &str, desc: &CellDesc, r: &StudyReport) -> Row {
     let rms = (successes > 0)
         .then(|| (errors.iter().map(|e| e * e).sum::<f64>() / successes as f64).sqrt());
     let axis = axes.iter().copied().reduce(f64::max);
+    let largest = |f: fn(&tcpcal_sim::study::StudyRun) -> Option<f64>| {
+        r.runs.iter().filter_map(f).reduce(f64::max)
+    };
     let first_failure = r.runs.iter().find_map(|x| x.failure.clone());
     let pass = match &desc.impossible_by_design {
         Some(_) => successes == 0 && first_failure.as_ref().is_some_and(|f| !f.is_empty()),
@@ -121,6 +129,8 @@ pub fn row(name: &str, desc: &CellDesc, r: &StudyReport) -> Row {
         max_tcp_error_mm: max,
         rms_tcp_error_mm: rms,
         max_axis_error_deg: axis,
+        max_tip_excursion_mm: largest(|x| x.tip_excursion_mm),
+        max_true_tcp_excursion_mm: largest(|x| x.true_tcp_excursion_mm),
         mean_moves: r.moves_mean,
         first_failure,
         pass,
@@ -131,7 +141,7 @@ fn opt(v: Option<f64>, digits: usize) -> String {
     v.map_or("-".into(), |x| format!("{x:.digits$}"))
 }
 
-const HEADER: &str = "cell                                      ok     max mm   rms mm  axis deg  moves  bar   first failure\n";
+const HEADER: &str = "cell                                      ok     max mm   rms mm  axis deg  turn mm ours/true  moves  bar   first failure\n";
 
 /// One line of the table.
 fn line(r: &Row) -> String {
@@ -150,13 +160,18 @@ fn line(r: &Row) -> String {
         failure.push_str("...");
     }
     format!(
-        "{:<40} {:>2}/{:<2} {:>8} {:>8} {:>9} {:>6.1}  {:<5} {}\n",
+        "{:<40} {:>2}/{:<2} {:>8} {:>8} {:>9} {:>18} {:>6.1}  {:<5} {}\n",
         r.name,
         r.successes,
         r.runs,
         opt(r.max_tcp_error_mm, 4),
         opt(r.rms_tcp_error_mm, 4),
         opt(r.max_axis_error_deg, 3),
+        format!(
+            "{}/{}",
+            opt(r.max_tip_excursion_mm, 4),
+            opt(r.max_true_tcp_excursion_mm, 4)
+        ),
         r.mean_moves,
         bar,
         failure
@@ -217,6 +232,8 @@ pub fn run(dir: &Path, cfg: &StudyConfig, json: bool) -> Result<(), String> {
                 max_tcp_error_mm: None,
                 rms_tcp_error_mm: None,
                 max_axis_error_deg: None,
+                max_tip_excursion_mm: None,
+                max_true_tcp_excursion_mm: None,
                 mean_moves: 0.0,
                 first_failure: Some(e),
                 pass: false,

@@ -33,6 +33,9 @@ pub struct Kr10Model {
     pub errors: RobotErrors,
 }
 
+/// Turns of [`RobotErrors::tip_excursion_mm`] about each tool axis, degrees.
+pub const EXCURSION_ANGLES_DEG: [f64; 6] = [-30.0, -20.0, -10.0, 10.0, 20.0, 30.0];
+
 /// Kinematic errors of a real arm: the controller reports the nominal forward kinematics
 /// of its axes, the camera sees the arm with these errors (true = nominal + error).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -92,6 +95,38 @@ impl RobotErrors {
         // KUKA FLANGE relative to link 6: +90 deg about Y.
         let flange = r * rotation_from_abc_deg(0.0, 90.0, 0.0);
         KukaFrame::from_parts(&flange, &p)
+    }
+
+    /// How far the real tip moves when a controller computing with the nominal kinematics is
+    /// given `commanded_tcp_mm` and turns the tool about it by [`EXCURSION_ANGLES_DEG`] about
+    /// the tool's x, y and z from `axes_deg`, mm: the figure a TCP is judged by on an arm whose
+    /// kinematics are off (there, no TCP keeps the tip still, the true one included).
+    /// `None` when a turned pose has no axis solution.
+    pub fn tip_excursion_mm(
+        &self,
+        axes_deg: &[f64; 6],
+        commanded_tcp_mm: &Vector3<f64>,
+        true_tcp_mm: &Vector3<f64>,
+    ) -> Option<f64> {
+        let q0 = Axes(*axes_deg);
+        let f0 = forward(&q0);
+        let r0 = f0.rotation();
+        let tip = r0 * commanded_tcp_mm + f0.translation();
+        let real_tip = |q: &[f64; 6]| {
+            let f = self.true_flange(q);
+            f.rotation() * true_tcp_mm + f.translation()
+        };
+        let start = real_tip(axes_deg);
+        let mut worst: f64 = 0.0;
+        for axis in [Vector3::x_axis(), Vector3::y_axis(), Vector3::z_axis()] {
+            for deg in EXCURSION_ANGLES_DEG {
+                let r = r0 * Rotation3::from_axis_angle(&axis, deg.to_radians());
+                let flange = KukaFrame::from_parts(&r, &(tip - r * commanded_tcp_mm));
+                let q = tcpcal_robot::inverse_continuous(&flange, &q0).ok()?;
+                worst = worst.max((real_tip(&q.0) - start).norm());
+            }
+        }
+        Some(worst)
     }
 }
 
@@ -241,6 +276,29 @@ mod tests {
         c.write(names::SEQ, &seq.to_string()).unwrap();
         c.write(names::GO, "TRUE").unwrap();
         c.advance(100.0)
+    }
+
+    #[test]
+    fn the_tip_excursion_judges_a_tcp_by_how_the_nominal_controller_uses_it() {
+        let axes = [0.0, -60.0, 100.0, 10.0, 50.0, -5.0];
+        let tcp = Vector3::new(4.0, -22.0, 187.0);
+        let perfect = RobotErrors::default();
+        let still = perfect.tip_excursion_mm(&axes, &tcp, &tcp).unwrap();
+        assert!(still < 1e-9, "{still}");
+        // On a perfect arm a TCP 0.1 mm off moves the tip by 2 sin(15 deg) * 0.1 at 30 deg.
+        let off = Vector3::new(0.1, 0.0, 0.0);
+        let moved = perfect.tip_excursion_mm(&axes, &(tcp + off), &tcp).unwrap();
+        let expected = 2.0 * libm::sin(15f64.to_radians()) * 0.1;
+        assert!((moved - expected).abs() < 1e-6, "{moved} vs {expected}");
+        // A flange 0.3 mm longer than nominal: the true TCP moves the tip, the TCP 0.3 mm
+        // further along flange Z (what a calibration sees) keeps it still.
+        let longer = RobotErrors {
+            link_mm: [0.0, 0.0, 0.0, 0.0, 0.0, 0.3],
+            ..RobotErrors::default()
+        };
+        let seen = tcp + Vector3::new(0.0, 0.0, 0.3);
+        assert!(longer.tip_excursion_mm(&axes, &seen, &tcp).unwrap() < 1e-6);
+        assert!(longer.tip_excursion_mm(&axes, &tcp, &tcp).unwrap() > 0.1);
     }
 
     #[test]

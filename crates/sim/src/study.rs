@@ -80,6 +80,13 @@ pub struct StudyRun {
     /// Angle between the tool axis found and the true one, degrees.
     #[serde(default)]
     pub axis_error_deg: Option<f64>,
+    /// How far the real tip moves when the controller, given the TCP found, turns the tool
+    /// about it from the calibration's last pose (`RobotErrors::tip_excursion_mm`), mm.
+    #[serde(default)]
+    pub tip_excursion_mm: Option<f64>,
+    /// The same with the true TCP: on an arm with kinematic errors, not zero either.
+    #[serde(default)]
+    pub true_tcp_excursion_mm: Option<f64>,
 }
 
 /// Statistics of one method.
@@ -246,7 +253,10 @@ pub fn run_study_with(cfg: &StudyConfig, make: impl Fn(u64) -> CellConfig) -> St
             unchecked_moves: 0,
             sphere_tcp_mm: sphere,
             axis_error_deg: None,
+            tip_excursion_mm: None,
+            true_tcp_excursion_mm: None,
         };
+        let arm = cell_cfg.robot_errors;
         match Driver::new(cell_cfg) {
             Err(e) => run_rec.failure = Some(e.to_string()),
             Ok(mut driver) => {
@@ -264,6 +274,13 @@ pub fn run_study_with(cfg: &StudyConfig, make: impl Fn(u64) -> CellConfig) -> St
                                 let e = t - rep.true_tcp_mm;
                                 run_rec.tcp_mm = Some([t.x, t.y, t.z]);
                                 run_rec.error_mm = Some([e.x, e.y, e.z]);
+                                if let Some(last) = driver.cell().move_log().last() {
+                                    let truth = rep.true_tcp_mm;
+                                    run_rec.tip_excursion_mm =
+                                        arm.tip_excursion_mm(&last.to_deg, &t, &truth);
+                                    run_rec.true_tcp_excursion_mm =
+                                        arm.tip_excursion_mm(&last.to_deg, &truth, &truth);
+                                }
                                 let found = Vector3::from(r.tool_axis);
                                 run_rec.axis_error_deg = Some(
                                     libm::acos(
