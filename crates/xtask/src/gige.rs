@@ -19,7 +19,8 @@ fn aravis_dev_present() -> bool {
         .is_ok_and(|s| s.success())
 }
 
-/// Installs Aravis when missing and runs `cargo test -p tcpcal-bridge --features gige --test gige`.
+/// Installs Aravis when missing, runs clippy on the bridge with the `gige` feature and
+/// `cargo test -p tcpcal-bridge --features gige --test gige`.
 pub fn gige(root: &Path) -> Result<(), String> {
     if Path::new(FAKE_CAMERA).exists() && aravis_dev_present() {
         println!("[install] libaravis-dev, aravis-tools: present, skipped");
@@ -30,6 +31,22 @@ pub fn gige(root: &Path) -> Result<(), String> {
         )?;
     }
     let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".to_string());
+    // The feature's code is outside the default clippy run (it needs Aravis, installed here).
+    run_cmd(
+        Command::new(&cargo)
+            .args([
+                "clippy",
+                "-p",
+                "tcpcal-bridge",
+                "--features",
+                "gige",
+                "--all-targets",
+                "--",
+                "-D",
+                "warnings",
+            ])
+            .current_dir(root),
+    )?;
     run_cmd(
         Command::new(cargo)
             .args([
