@@ -243,8 +243,9 @@ struct Prepared {
     cand: crate::select::Candidate,
     wide: bool,
     cells: Vec<(usize, usize)>,
-    /// Coarse cells near a change of class (where the outline can be).
-    band: Vec<bool>,
+    /// Cells within this many cells of a change of class make the outline band (computed
+    /// on the tip window only, see [`Grid::edge_band_in`]).
+    band_reach: usize,
 }
 
 fn prepare(img: &GrayImage, mut dbg: Option<&mut DebugImages>) -> Result<Prepared, VisionError> {
@@ -309,7 +310,7 @@ fn prepare(img: &GrayImage, mut dbg: Option<&mut DebugImages>) -> Result<Prepare
             });
         }
     }
-    let band = grid.edge_band(((3.0 * MAX_BLUR_SIGMA_PX) / bin).ceil() as usize);
+    let band_reach = ((3.0 * MAX_BLUR_SIGMA_PX) / bin).ceil() as usize;
     Ok(Prepared {
         dark,
         bright,
@@ -318,7 +319,7 @@ fn prepare(img: &GrayImage, mut dbg: Option<&mut DebugImages>) -> Result<Prepare
         cand,
         wide,
         cells,
-        band,
+        band_reach,
     })
 }
 
@@ -338,8 +339,9 @@ fn finish(
         cand,
         wide,
         cells,
-        band,
+        band_reach,
     } = prep;
+    let band = *band_reach;
     let (dark, bright, wide) = (*dark, *bright, *wide);
     let id = cand.id;
     let b = grid.b;
@@ -371,6 +373,9 @@ fn finish(
     }
     let at_border =
         |(i, j): (usize, usize)| i == 0 || j == 0 || i + 1 == grid.bw || j + 1 == grid.bh;
+    // Cell centres and border flags, once (the profile passes below go over them often).
+    let centres: Vec<(f64, f64)> = cells.iter().map(|&(i, j)| grid.cell_center(i, j)).collect();
+    let border: Vec<bool> = cells.iter().map(|&c| at_border(c)).collect();
 
     // Coarse axis: from the contact towards the farthest cell, then the midline of the
     // width profile near the tip (bins cut by the image border left out), twice.
@@ -378,13 +383,13 @@ fn finish(
     // of a flat end, the cap of a ball), so the first axis points at the end's centre.
     let inside = match first_tip {
         FirstTip::FromContactCentre => None,
-        FirstTip::InsideFromContact => {
-            Some(crate::select::contact_distance(labels, grid.bw, grid.bh))
-        }
+        FirstTip::InsideFromContact => Some(crate::select::contact_distance(
+            labels, grid.bw, grid.bh, id, cells,
+        )),
     };
     let far_of = |i: usize, j: usize| -> f64 {
         match &inside {
-            Some(dist) => dist[j * grid.bw + i],
+            Some(dist) => dist.at(i, j),
             None => {
                 let (x, y) = (
                     i as f64 + 0.5 - cand.contact.0,
@@ -423,7 +428,7 @@ fn finish(
     };
     let mut profile;
     for _ in 0..3 {
-        profile = Profile::of(grid, cells, &frame, bin, &at_border);
+        profile = Profile::of(&centres, &border, &frame, bin);
         let Some((a, c)) = profile.midline(bin) else {
             break;
         };
@@ -436,12 +441,12 @@ fn finish(
         };
     }
     // The coarse tip: the outermost cell along the axis.
-    let s_max = cells
+    let s_max = centres
         .iter()
-        .map(|&(i, j)| frame.local(grid.cell_center(i, j)).0)
+        .map(|&c| frame.local(c).0)
         .fold(f64::MIN, f64::max);
     frame.o = frame.image((s_max + 0.5 * bin, 0.0));
-    profile = Profile::of(grid, cells, &frame, bin, &at_border);
+    profile = Profile::of(&centres, &border, &frame, bin);
     if let Some(d) = dbg.as_deref_mut() {
         d.coarse_tip = Some(frame.o);
     }
@@ -530,12 +535,9 @@ fn finish(
     };
     // The tip is the tool's end along its own direction: tool cells well beyond it mean the
     // fit measured some other corner of the silhouette; that distance becomes its sigma.
-    let beyond = cells
+    let beyond = centres
         .iter()
-        .map(|&(i, j)| {
-            let c = grid.cell_center(i, j);
-            (c.0 - u) * refined.dir.0 + (c.1 - v) * refined.dir.1
-        })
+        .map(|&c| (c.0 - u) * refined.dir.0 + (c.1 - v) * refined.dir.1)
         .fold(f64::MIN, f64::max);
     let beyond = beyond - refined.ahead_px;
     if beyond > gap_tol {
@@ -760,17 +762,18 @@ fn local_levels(
     frame: &Frame,
     s: (f64, f64),
     half_t: f64,
-    band: &[bool],
+    band_reach: usize,
 ) -> Option<(f64, f64)> {
     let (w, h) = (img.width(), img.height());
     let (x0, y0, x1, y1) = window_bbox(frame, s, half_t, w, h);
     let b = grid.b;
     let (gx0, gy0) = (x0 / b, y0 / b);
     let (gx1, gy1) = (x1.div_ceil(b).min(grid.bw), y1.div_ceil(b).min(grid.bh));
+    let band = grid.edge_band_in(band_reach, (gx0, gy0, gx1, gy1));
     let (mut sd, mut nd, mut sb, mut nb) = (0.0, 0usize, 0.0, 0usize);
     for gj in gy0..gy1 {
         for gi in gx0..gx1 {
-            if band[gj * grid.bw + gi] {
+            if band.at(gi, gj) {
                 continue;
             }
             let (i, j) = (gi * b + b / 2, gj * b + b / 2);
@@ -799,7 +802,7 @@ fn outline_points(
     s: (f64, f64),
     half_t: f64,
     mid: f64,
-    band: &[bool],
+    band_reach: usize,
     owner: &Owner,
 ) -> Vec<EdgePoint> {
     let grid = owner.grid;
@@ -808,6 +811,7 @@ fn outline_points(
     let b = grid.b;
     let (gx0, gy0) = (x0 / b, y0 / b);
     let (gx1, gy1) = (x1.div_ceil(b).min(grid.bw), y1.div_ceil(b).min(grid.bh));
+    let band = grid.edge_band_in(band_reach, (gx0, gy0, gx1, gy1));
     let d = img.data();
     let px = |i: usize, j: usize| f64::from(d[j * w + i]);
     let mut out = Vec::new();
@@ -818,7 +822,7 @@ fn outline_points(
     for gj in gy0..gy1 {
         for gi in gx0..gx1 {
             // Skip blocks whose whole neighbourhood is uniformly tool or background.
-            if !band[gj * grid.bw + gi] {
+            if !band.at(gi, gj) {
                 continue;
             }
             for j in gj * b..((gj + 1) * b).min(h) {

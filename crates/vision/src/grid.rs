@@ -107,37 +107,44 @@ impl Grid {
         }
     }
 
-    /// Cells within `reach` cells (Chebyshev distance) of a change of class: where the
-    /// outline can be. Linear time (separable running maximum).
-    pub(crate) fn edge_band(&self, reach: usize) -> Vec<bool> {
+    /// Cells of the region `[gx0, gx1) x [gy0, gy1)` (grid cells) within `reach` cells
+    /// (Chebyshev distance) of a change of class: where the outline can be. Works on the
+    /// region grown by `reach` only (separable running maximum), so its cost is the
+    /// region's, not the grid's.
+    pub(crate) fn edge_band_in(&self, reach: usize, region: (usize, usize, usize, usize)) -> Band {
         let (bw, bh) = (self.bw, self.bh);
-        let mut cls = Vec::with_capacity(bw * bh);
-        for j in 0..bh {
-            for i in 0..bw {
+        let (gx0, gy0) = (region.0.min(bw), region.1.min(bh));
+        let (gx1, gy1) = (region.2.clamp(gx0, bw), region.3.clamp(gy0, bh));
+        // Changes are needed on the region grown by `reach`, classes one cell further.
+        let (ex0, ey0) = (gx0.saturating_sub(reach), gy0.saturating_sub(reach));
+        let (ex1, ey1) = ((gx1 + reach).min(bw), (gy1 + reach).min(bh));
+        let (cx0, cy0) = (ex0.saturating_sub(1), ey0.saturating_sub(1));
+        let (cx1, cy1) = ((ex1 + 1).min(bw), (ey1 + 1).min(bh));
+        let cw = cx1 - cx0;
+        let mut cls = Vec::with_capacity(cw * (cy1 - cy0));
+        for j in cy0..cy1 {
+            for i in cx0..cx1 {
                 cls.push(self.class(i, j));
             }
         }
-        let mut change = vec![false; bw * bh];
-        for j in 0..bh {
-            for i in 0..bw {
-                let own = cls[j * bw + i];
+        let (ew, eh) = (ex1 - ex0, ey1 - ey0);
+        let mut change = vec![false; ew * eh];
+        for j in ey0..ey1 {
+            for i in ex0..ex1 {
+                let own = cls[(j - cy0) * cw + (i - cx0)];
                 let mut c = own == 1;
-                for (di, dj) in [(1i64, 0i64), (0, 1), (1, 1), (1, -1)] {
-                    let (ni, nj) = (i as i64 + di, j as i64 + dj);
-                    if ni >= 0 && nj >= 0 && (ni as usize) < bw && (nj as usize) < bh {
-                        let other = cls[nj as usize * bw + ni as usize];
-                        if other != own {
+                'n: for nj in j.saturating_sub(1)..(j + 2).min(bh) {
+                    for ni in i.saturating_sub(1)..(i + 2).min(bw) {
+                        if cls[(nj - cy0) * cw + (ni - cx0)] != own {
                             c = true;
-                            change[nj as usize * bw + ni as usize] = true;
+                            break 'n;
                         }
                     }
                 }
-                if c {
-                    change[j * bw + i] = true;
-                }
+                change[(j - ey0) * ew + (i - ex0)] = c;
             }
         }
-        // Dilate rows, then columns, with prefix counts.
+        // Dilate rows, then columns, with prefix counts (over the grown region).
         let dilate =
             |src: &[bool], len: usize, count: usize, stride: usize, step: usize| -> Vec<bool> {
                 let mut out = vec![false; src.len()];
@@ -154,13 +161,103 @@ impl Grid {
                 }
                 out
             };
-        let rows = dilate(&change, bw, bh, bw, 1);
-        dilate(&rows, bh, bw, 1, bw)
+        let rows = dilate(&change, ew, eh, ew, 1);
+        let grown = dilate(&rows, eh, ew, 1, ew);
+        let (w, h) = (gx1 - gx0, gy1 - gy0);
+        let mut bits = Vec::with_capacity(w * h);
+        for j in gy0..gy1 {
+            let row = (j - ey0) * ew;
+            bits.extend_from_slice(&grown[row + gx0 - ex0..row + gx1 - ex0]);
+        }
+        Band {
+            x0: gx0,
+            y0: gy0,
+            w,
+            bits,
+        }
     }
 
     pub(crate) fn cell_center(&self, i: usize, j: usize) -> (f64, f64) {
         let x = (i * self.b) as f64 + 0.5 * ((self.w - i * self.b).min(self.b)) as f64;
         let y = (j * self.b) as f64 + 0.5 * ((self.h - j * self.b).min(self.b)) as f64;
         (x, y)
+    }
+}
+
+/// The outline band of a region of the grid (see [`Grid::edge_band_in`]).
+pub(crate) struct Band {
+    x0: usize,
+    y0: usize,
+    w: usize,
+    bits: Vec<bool>,
+}
+
+impl Band {
+    /// Whether grid cell `(i, j)` (inside the region) is near a change of class.
+    pub(crate) fn at(&self, i: usize, j: usize) -> bool {
+        self.bits[(j - self.y0) * self.w + (i - self.x0)]
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A band of a sub-region equals the direct definition: a change of class (mixed, or
+    /// an 8-neighbour of another class) within `reach` cells.
+    #[test]
+    fn band_of_a_region_matches_the_definition() {
+        let (w, h) = (203, 157);
+        // A disc, a bar and a few specks, in 4 x 4 blocks (the last ones cut by the border).
+        let img = GrayImage::new(
+            w,
+            h,
+            (0..w * h)
+                .map(|k| {
+                    let (x, y) = ((k % w) as f64, (k / w) as f64);
+                    let disc = (x - 80.0).powi(2) + (y - 70.0).powi(2) < 40.0f64.powi(2);
+                    let bar = y > 130.0 && x > 20.0 && x < 190.0;
+                    let speck = (k * 7919) % 997 == 0;
+                    if disc || bar || speck { 20 } else { 220 }
+                })
+                .collect(),
+        )
+        .expect("valid size");
+        let g = Grid::new(&img, 4, 128);
+        let (bw, bh) = (g.bw as i64, g.bh as i64);
+        let change = |i: i64, j: i64| {
+            let own = g.class(i as usize, j as usize);
+            own == 1
+                || (-1..=1).any(|dj| {
+                    (-1..=1).any(|di| {
+                        let (ni, nj) = (i + di, j + dj);
+                        ni >= 0
+                            && nj >= 0
+                            && ni < bw
+                            && nj < bh
+                            && g.class(ni as usize, nj as usize) != own
+                    })
+                })
+        };
+        for reach in [0usize, 1, 3] {
+            for region in [
+                (0, 0, g.bw, g.bh),
+                (5, 7, 30, 22),
+                (40, 30, 60, 50),
+                (48, 0, 99, 3),
+            ] {
+                let band = g.edge_band_in(reach, region);
+                let r = reach as i64;
+                for j in region.1..region.3.min(g.bh) {
+                    for i in region.0..region.2.min(g.bw) {
+                        let want = ((j as i64 - r).max(0)..=(j as i64 + r).min(bh - 1)).any(|nj| {
+                            ((i as i64 - r).max(0)..=(i as i64 + r).min(bw - 1))
+                                .any(|ni| change(ni, nj))
+                        });
+                        assert_eq!(band.at(i, j), want, "cell ({i}, {j}), reach {reach}");
+                    }
+                }
+            }
+        }
     }
 }

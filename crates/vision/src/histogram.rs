@@ -49,23 +49,26 @@ pub fn histogram_sampled(img: &GrayImage, step: usize) -> [u32; LEVELS] {
     if step == 1 {
         return histogram(img);
     }
-    let mut h = [[0u32; LEVELS]; 2];
+    // Four partial histograms, so that runs of equal levels (the backlight) do not wait on
+    // one counter.
+    let mut h = [[0u32; LEVELS]; 4];
     for j in (0..img.height()).step_by(step) {
         let row = img.row(j);
-        let mut it = row.iter().step_by(step);
-        while let (Some(&a), Some(&b)) = (it.next(), it.next()) {
-            h[0][a as usize] += 1;
-            h[1][b as usize] += 1;
+        let span = 4 * step;
+        let mut chunks = row.chunks_exact(span);
+        for c in &mut chunks {
+            h[0][c[0] as usize] += 1;
+            h[1][c[step] as usize] += 1;
+            h[2][c[2 * step] as usize] += 1;
+            h[3][c[3 * step] as usize] += 1;
         }
-        if row.len().div_ceil(step) % 2 == 1
-            && let Some(&last) = row.get((row.len() - 1) / step * step)
-        {
-            h[0][last as usize] += 1;
+        for &v in chunks.remainder().iter().step_by(step) {
+            h[0][v as usize] += 1;
         }
     }
     let mut out = [0u32; LEVELS];
     for (k, o) in out.iter_mut().enumerate() {
-        *o = h[0][k] + h[1][k];
+        *o = h[0][k] + h[1][k] + h[2][k] + h[3][k];
     }
     out
 }

@@ -2,7 +2,6 @@
 //! widens (a nozzle, a needle's body) and its midline, on the coarse grid.
 
 use crate::detect::Frame;
-use crate::grid::Grid;
 
 /// The fit window reaches at least this far behind the tip, px.
 const MIN_WINDOW_BACK_PX: f64 = 24.0;
@@ -32,13 +31,9 @@ pub(crate) struct Profile {
 }
 
 impl Profile {
-    pub(crate) fn of(
-        grid: &Grid,
-        cells: &[(usize, usize)],
-        frame: &Frame,
-        bin: f64,
-        at_border: &dyn Fn((usize, usize)) -> bool,
-    ) -> Self {
+    /// The profile of the cells with centres `centres` (px), `border` telling which lie on
+    /// the image border.
+    pub(crate) fn of(centres: &[(f64, f64)], border: &[bool], frame: &Frame, bin: f64) -> Self {
         let nbins = ((MAX_PROFILE_PX / bin) as usize).max(4);
         let mut p = Profile {
             lo: vec![f64::MAX; nbins],
@@ -47,8 +42,8 @@ impl Profile {
         };
         let mut lo_b = vec![false; nbins];
         let mut hi_b = vec![false; nbins];
-        for &c in cells {
-            let q = frame.local(grid.cell_center(c.0, c.1));
+        for (&c, &edge) in centres.iter().zip(border) {
+            let q = frame.local(c);
             let s = -q.0;
             if s < -bin {
                 continue;
@@ -57,7 +52,6 @@ impl Profile {
             if k >= nbins {
                 continue;
             }
-            let edge = at_border(c);
             if q.1 < p.lo[k] {
                 p.lo[k] = q.1;
                 lo_b[k] = edge;

@@ -177,53 +177,89 @@ const CHAMFER: (f64, f64) = (1.0, 4.0 / 3.0);
 /// need a few more, and a bound keeps the cost linear).
 const CHAMFER_SWEEPS: usize = 4;
 
-/// Per cell, the distance (cells) to the nearest border cell of its own object, measured
-/// inside the object (chamfer sweeps that never cross to another label); 0 for background.
-pub(crate) fn contact_distance(labels: &Labels, bw: usize, bh: usize) -> Vec<f64> {
-    let l = &labels.labels;
-    let mut d = vec![f64::INFINITY; bw * bh];
-    for j in 0..bh {
-        for i in 0..bw {
-            let k = j * bw + i;
-            if l[k] == 0 || i == 0 || j == 0 || i + 1 == bw || j + 1 == bh {
-                d[k] = 0.0;
-            }
+/// Per cell of one object, the distance (cells) to the nearest of its cells on the image
+/// border, measured inside the object (chamfer sweeps that never leave it), on the object's
+/// bounding box only (other objects never reach into its distances).
+pub(crate) struct ContactDistance {
+    /// Bounding box origin (grid cells) and width of the stored box, with a one-cell pad.
+    x0: usize,
+    y0: usize,
+    pw: usize,
+    /// Distances on the padded box; 0 outside the object.
+    d: Vec<f64>,
+}
+
+impl ContactDistance {
+    /// The distance of grid cell `(i, j)`, which must be one of the object's cells.
+    pub(crate) fn at(&self, i: usize, j: usize) -> f64 {
+        self.d[(j + 1 - self.y0) * self.pw + (i + 1 - self.x0)]
+    }
+}
+
+/// See [`ContactDistance`]: `object` are the cells of label `id` on a `bw x bh` grid.
+pub(crate) fn contact_distance(
+    labels: &Labels,
+    bw: usize,
+    bh: usize,
+    id: u32,
+    object: &[(usize, usize)],
+) -> ContactDistance {
+    let (x0, y0, x1, y1) = object
+        .iter()
+        .fold((usize::MAX, usize::MAX, 0, 0), |a, &(i, j)| {
+            (a.0.min(i), a.1.min(j), a.2.max(i), a.3.max(j))
+        });
+    if object.is_empty() {
+        return ContactDistance {
+            x0: 0,
+            y0: 0,
+            pw: 0,
+            d: Vec::new(),
+        };
+    }
+    // A one-cell pad around the box: neighbours there are never of the object, so the
+    // sweeps need no bounds checks.
+    let (pw, ph) = (x1 - x0 + 3, y1 - y0 + 3);
+    let mut own = vec![false; pw * ph];
+    let mut d = vec![0.0f64; pw * ph];
+    for &(i, j) in object {
+        let k = (j + 1 - y0) * pw + (i + 1 - x0);
+        own[k] = labels.labels[j * bw + i] == id;
+        if own[k] && !(i == 0 || j == 0 || i + 1 == bw || j + 1 == bh) {
+            d[k] = f64::INFINITY;
         }
     }
-    let fwd: [(i64, i64, f64); 4] = [
-        (-1, 0, CHAMFER.0),
-        (-1, -1, CHAMFER.1),
-        (0, -1, CHAMFER.0),
-        (1, -1, CHAMFER.1),
+    // Neighbour offsets of the forward sweep (the backward sweep mirrors them).
+    let offs = [
+        (1isize, CHAMFER.0),
+        (pw as isize + 1, CHAMFER.1),
+        (pw as isize, CHAMFER.0),
+        (pw as isize - 1, CHAMFER.1),
     ];
-    let relax = |d: &mut Vec<f64>, i: usize, j: usize, sign: i64| -> bool {
-        let k = j * bw + i;
+    let relax = |d: &mut Vec<f64>, k: usize, sign: isize| -> bool {
         let mut best = d[k];
-        for &(di, dj, w) in &fwd {
-            let (ni, nj) = (i as i64 + sign * di, j as i64 + sign * dj);
-            if ni < 0 || nj < 0 || ni as usize >= bw || nj as usize >= bh {
-                continue;
-            }
-            let q = nj as usize * bw + ni as usize;
-            if l[q] == l[k] {
-                best = best.min(d[q] + w);
+        for &(o, w) in &offs {
+            let q = (k as isize - sign * o) as usize;
+            // No NaN here (distances are finite or infinite): a plain comparison, cheaper
+            // than f64::min and the same result.
+            let c = d[q] + w;
+            if own[q] && c < best {
+                best = c;
             }
         }
         let changed = best < d[k];
         d[k] = best;
         changed
     };
+    // The object's cells in raster order (the pad holds none).
+    let order: Vec<usize> = (0..pw * ph).filter(|&k| own[k]).collect();
     for _ in 0..CHAMFER_SWEEPS {
         let mut changed = false;
-        for j in 0..bh {
-            for i in 0..bw {
-                changed |= relax(&mut d, i, j, 1);
-            }
+        for &k in &order {
+            changed |= relax(&mut d, k, 1);
         }
-        for j in (0..bh).rev() {
-            for i in (0..bw).rev() {
-                changed |= relax(&mut d, i, j, -1);
-            }
+        for &k in order.iter().rev() {
+            changed |= relax(&mut d, k, -1);
         }
         if !changed {
             break;
@@ -235,7 +271,7 @@ pub(crate) fn contact_distance(labels: &Labels, bw: usize, bh: usize) -> Vec<f64
             *v = 0.0;
         }
     }
-    d
+    ContactDistance { x0, y0, pw, d }
 }
 
 /// Resolution of the axial coordinate in [`second_tip_prominence`]: buckets per cell.
