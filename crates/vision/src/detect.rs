@@ -17,7 +17,7 @@
 use crate::components::label;
 use crate::endfit::{self, CORNER_PAD_PX, CORNER_SIGMAS};
 use crate::error::VisionError;
-use crate::grid::Grid;
+use crate::grid::{BandCache, Grid};
 use crate::histogram::{Threshold, histogram_sampled, valley_threshold};
 use crate::mask::Mask;
 use crate::profile::Profile;
@@ -213,12 +213,13 @@ const STRATEGY_AGREE_PX: f64 = 1.0;
 
 fn run(img: &GrayImage, mut dbg: Option<&mut DebugImages>) -> Result<Detection, VisionError> {
     let prep = prepare(img, dbg.as_deref_mut())?;
-    let first = finish(img, &prep, dbg, FirstTip::FromContactCentre);
+    let mut bands = BandCache::new(prep.band_reach);
+    let first = finish(img, &prep, dbg, FirstTip::FromContactCentre, &mut bands);
     if !prep.wide {
         return first;
     }
     // A tool wider than the view: the two ways of finding the end must agree.
-    let second = finish(img, &prep, None, FirstTip::InsideFromContact);
+    let second = finish(img, &prep, None, FirstTip::InsideFromContact, &mut bands);
     match (first, second) {
         (Ok(a), Ok(b)) => {
             let d = ((a.u - b.u).powi(2) + (a.v - b.v).powi(2)).sqrt();
@@ -329,6 +330,7 @@ fn finish(
     prep: &Prepared,
     mut dbg: Option<&mut DebugImages>,
     first_tip: FirstTip,
+    bands: &mut BandCache,
 ) -> Result<Detection, VisionError> {
     let (w, h) = (img.width(), img.height());
     let Prepared {
@@ -339,9 +341,8 @@ fn finish(
         cand,
         wide,
         cells,
-        band_reach,
+        band_reach: _,
     } = prep;
-    let band = *band_reach;
     let (dark, bright, wide) = (*dark, *bright, *wide);
     let id = cand.id;
     let b = grid.b;
@@ -461,8 +462,10 @@ fn finish(
     // Levels from near the tip only, so an uneven backlight does not shift the iso-level.
     let level_back = back.min(LEVEL_BACK_PX);
     let level_half = profile.max_half_width(level_back, bin) + margin;
-    let (dark, bright) = local_levels(img, grid, &frame, (-level_back, margin), level_half, band)
-        .or_else(|| local_levels(img, grid, &frame, (-back, margin), half_t, band))
+    // The outline band of the whole fit window first: the level windows lie inside it.
+    bands.get(grid, window_cells(grid, &frame, (-back, margin), half_t));
+    let (dark, bright) = local_levels(img, grid, &frame, (-level_back, margin), level_half, bands)
+        .or_else(|| local_levels(img, grid, &frame, (-back, margin), half_t, bands))
         .unwrap_or((dark, bright));
     let mid = 0.5 * (dark + bright);
     let contrast = bright - dark;
@@ -475,7 +478,7 @@ fn finish(
     let coarse_tip = frame.o;
     let mut refined = None;
     for pass in 0..2 {
-        let pts = outline_points(img, &frame, (-back, margin), half_t, mid, band, &owner);
+        let pts = outline_points(img, &frame, (-back, margin), half_t, mid, bands, &owner);
         if let Some(d) = dbg.as_deref_mut() {
             d.edge_points = pts.iter().map(|e| e.p).collect();
         }
@@ -691,6 +694,19 @@ impl Owner<'_> {
     fn is_tool(&self, p: (f64, f64)) -> bool {
         let b = self.grid.b as f64;
         let (ci, cj) = ((p.0 / b) as i64, (p.1 / b) as i64);
+        // Only the tool's label (or none) around: the answer is whether there is any,
+        // without comparing distances.
+        let (mut any, mut other) = (false, false);
+        for j in (cj - OWNER_REACH).max(0)..=(cj + OWNER_REACH).min(self.grid.bh as i64 - 1) {
+            for i in (ci - OWNER_REACH).max(0)..=(ci + OWNER_REACH).min(self.grid.bw as i64 - 1) {
+                let l = self.labels[j as usize * self.grid.bw + i as usize];
+                any |= l != 0;
+                other |= l != 0 && l != self.id;
+            }
+        }
+        if !other {
+            return any;
+        }
         let mut best = (f64::MAX, 0u32);
         for dj in -OWNER_REACH..=OWNER_REACH {
             for di in -OWNER_REACH..=OWNER_REACH {
@@ -753,6 +769,23 @@ fn window_bbox(
     (cl(x0, w), cl(y0, h), cl(x1 + 1.0, w), cl(y1 + 1.0, h))
 }
 
+/// The grid cells `[gx0, gx1) x [gy0, gy1)` covering the window `s in [s0, s1], |t| <= half_t`.
+fn window_cells(
+    grid: &Grid,
+    frame: &Frame,
+    s: (f64, f64),
+    half_t: f64,
+) -> (usize, usize, usize, usize) {
+    let (x0, y0, x1, y1) = window_bbox(frame, s, half_t, grid.w, grid.h);
+    let b = grid.b;
+    (
+        x0 / b,
+        y0 / b,
+        x1.div_ceil(b).min(grid.bw),
+        y1.div_ceil(b).min(grid.bh),
+    )
+}
+
 /// Tool and background gray levels near the tip: means of sampled pixels of blocks away
 /// from the outline inside the window (so an uneven backlight does not shift the iso-level).
 /// `None` when either side has too few samples.
@@ -762,14 +795,11 @@ fn local_levels(
     frame: &Frame,
     s: (f64, f64),
     half_t: f64,
-    band_reach: usize,
+    bands: &mut BandCache,
 ) -> Option<(f64, f64)> {
-    let (w, h) = (img.width(), img.height());
-    let (x0, y0, x1, y1) = window_bbox(frame, s, half_t, w, h);
     let b = grid.b;
-    let (gx0, gy0) = (x0 / b, y0 / b);
-    let (gx1, gy1) = (x1.div_ceil(b).min(grid.bw), y1.div_ceil(b).min(grid.bh));
-    let band = grid.edge_band_in(band_reach, (gx0, gy0, gx1, gy1));
+    let (gx0, gy0, gx1, gy1) = window_cells(grid, frame, s, half_t);
+    let band = bands.get(grid, (gx0, gy0, gx1, gy1));
     let (mut sd, mut nd, mut sb, mut nb) = (0.0, 0usize, 0.0, 0usize);
     for gj in gy0..gy1 {
         for gi in gx0..gx1 {
@@ -802,16 +832,14 @@ fn outline_points(
     s: (f64, f64),
     half_t: f64,
     mid: f64,
-    band_reach: usize,
+    bands: &mut BandCache,
     owner: &Owner,
 ) -> Vec<EdgePoint> {
     let grid = owner.grid;
     let (w, h) = (img.width(), img.height());
-    let (x0, y0, x1, y1) = window_bbox(frame, s, half_t, w, h);
     let b = grid.b;
-    let (gx0, gy0) = (x0 / b, y0 / b);
-    let (gx1, gy1) = (x1.div_ceil(b).min(grid.bw), y1.div_ceil(b).min(grid.bh));
-    let band = grid.edge_band_in(band_reach, (gx0, gy0, gx1, gy1));
+    let (gx0, gy0, gx1, gy1) = window_cells(grid, frame, s, half_t);
+    let band = bands.get(grid, (gx0, gy0, gx1, gy1));
     let d = img.data();
     let px = |i: usize, j: usize| f64::from(d[j * w + i]);
     let mut out = Vec::new();

@@ -173,6 +173,7 @@ impl Grid {
             x0: gx0,
             y0: gy0,
             w,
+            h,
             bits,
         }
     }
@@ -189,10 +190,62 @@ pub(crate) struct Band {
     x0: usize,
     y0: usize,
     w: usize,
+    h: usize,
     bits: Vec<bool>,
 }
 
+/// The last outline band computed, reused while the requested regions lie inside it (the
+/// level and fit windows of one detection overlap; each band is computed on the union).
+pub(crate) struct BandCache {
+    reach: usize,
+    band: Option<Band>,
+}
+
+impl BandCache {
+    /// An empty cache for bands of `reach` cells.
+    pub(crate) fn new(reach: usize) -> Self {
+        Self { reach, band: None }
+    }
+
+    /// The band covering `region` (`[gx0, gx1) x [gy0, gy1)`, grid cells): the cached one
+    /// when it covers the region, otherwise one computed on the union of both.
+    pub(crate) fn get(&mut self, grid: &Grid, region: (usize, usize, usize, usize)) -> &Band {
+        let region = (
+            region.0.min(grid.bw),
+            region.1.min(grid.bh),
+            region.2.min(grid.bw),
+            region.3.min(grid.bh),
+        );
+        let union = match &self.band {
+            Some(b) if b.covers(region) => None,
+            Some(b) => Some((
+                b.x0.min(region.0),
+                b.y0.min(region.1),
+                (b.x0 + b.w).max(region.2),
+                (b.y0 + b.h).max(region.3),
+            )),
+            None => Some(region),
+        };
+        if union.is_some() {
+            self.band = None;
+        }
+        let (reach, r) = (self.reach, union.unwrap_or(region));
+        self.band.get_or_insert_with(|| grid.edge_band_in(reach, r))
+    }
+}
+
 impl Band {
+    /// Whether the region `[gx0, gx1) x [gy0, gy1)` lies inside the band's (an empty one
+    /// always does).
+    fn covers(&self, r: (usize, usize, usize, usize)) -> bool {
+        r.0 >= r.2
+            || r.1 >= r.3
+            || (r.0 >= self.x0
+                && r.1 >= self.y0
+                && r.2 <= self.x0 + self.w
+                && r.3 <= self.y0 + self.h)
+    }
+
     /// Whether grid cell `(i, j)` (inside the region) is near a change of class.
     pub(crate) fn at(&self, i: usize, j: usize) -> bool {
         self.bits[(j - self.y0) * self.w + (i - self.x0)]
