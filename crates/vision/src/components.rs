@@ -74,14 +74,13 @@ pub fn label(m: &Mask) -> Labels {
     let mut labels = vec![0u32; w * h];
     let mut id_of = vec![0u32; runs.len()];
     let mut sizes: Vec<usize> = Vec::new();
-    for r in 0..runs.len() {
+    for (r, &(j, s, e)) in runs.iter().enumerate() {
         let root = find(&mut parent, r as u32) as usize;
         if id_of[root] == 0 {
             sizes.push(0);
             id_of[root] = sizes.len() as u32;
         }
         let id = id_of[root];
-        let (j, s, e) = runs[r];
         sizes[id as usize - 1] += e - s;
         labels[j * w + s..j * w + e].fill(id);
     }
