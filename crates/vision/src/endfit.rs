@@ -488,35 +488,42 @@ fn chisel_face_centre(
     // For a depth `bb`: (s0, A, rms, points used).
     let fit = |bb: f64| -> Option<(f64, f64, f64, usize)> {
         let mut s0 = s_front - bb;
-        let mut out = None;
-        for _ in 0..4 {
+        const ROUNDS: usize = 4;
+        for round in 0..ROUNDS {
             let aa2 = h(s0).powi(2) - m * m * bb * bb;
             if aa2 <= 0.0 {
                 return None;
             }
             let aa = aa2.sqrt();
             let t0 = tc(s0);
-            let rows: Vec<(f64, f64)> = front
-                .iter()
-                .filter_map(|p| {
+            // The front points near the axis with their ellipse factor (no allocation: the
+            // search calls this some hundred times).
+            let rows = || {
+                front.iter().filter_map(move |p| {
                     let r = (p.1 - t0) / aa;
                     (r.abs() < CHISEL_MAX_ACROSS).then(|| (p.0, (1.0 - r * r).sqrt()))
                 })
-                .collect();
-            if rows.len() < 2 * MIN_FIT_POINTS {
+            };
+            let (mut used, mut sum) = (0usize, 0.0);
+            for (s_, w) in rows() {
+                used += 1;
+                sum += s_ - bb * w;
+            }
+            if used < 2 * MIN_FIT_POINTS {
                 return None;
             }
-            let n = rows.len() as f64;
-            s0 = rows.iter().map(|&(s_, w)| s_ - bb * w).sum::<f64>() / n;
-            let rms = (rows
-                .iter()
-                .map(|&(s_, w)| (s_ - s0 - bb * w).powi(2))
-                .sum::<f64>()
-                / (n - 2.0).max(1.0))
-            .sqrt();
-            out = Some((s0, aa, rms, rows.len()));
+            let n = used as f64;
+            s0 = sum / n;
+            if round + 1 == ROUNDS {
+                let rms = (rows()
+                    .map(|(s_, w)| (s_ - s0 - bb * w).powi(2))
+                    .sum::<f64>()
+                    / (n - 2.0).max(1.0))
+                .sqrt();
+                return Some((s0, aa, rms, used));
+            }
         }
-        out
+        None
     };
     type Best = Option<(f64, (f64, f64, f64, usize))>;
     let consider = |best: Best, bb: f64| -> Best {
