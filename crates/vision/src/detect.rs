@@ -17,7 +17,7 @@
 use crate::components::label;
 use crate::endfit::{self, CORNER_PAD_PX, CORNER_SIGMAS};
 use crate::error::VisionError;
-use crate::grid::Grid;
+use crate::grid::{BandCache, Grid};
 use crate::histogram::{Threshold, histogram_sampled, valley_threshold};
 use crate::mask::Mask;
 use crate::profile::Profile;
@@ -213,12 +213,13 @@ const STRATEGY_AGREE_PX: f64 = 1.0;
 
 fn run(img: &GrayImage, mut dbg: Option<&mut DebugImages>) -> Result<Detection, VisionError> {
     let prep = prepare(img, dbg.as_deref_mut())?;
-    let first = finish(img, &prep, dbg, FirstTip::FromContactCentre);
+    let mut bands = BandCache::new(prep.band_reach);
+    let first = finish(img, &prep, dbg, FirstTip::FromContactCentre, &mut bands);
     if !prep.wide {
         return first;
     }
     // A tool wider than the view: the two ways of finding the end must agree.
-    let second = finish(img, &prep, None, FirstTip::InsideFromContact);
+    let second = finish(img, &prep, None, FirstTip::InsideFromContact, &mut bands);
     match (first, second) {
         (Ok(a), Ok(b)) => {
             let d = ((a.u - b.u).powi(2) + (a.v - b.v).powi(2)).sqrt();
@@ -243,8 +244,9 @@ struct Prepared {
     cand: crate::select::Candidate,
     wide: bool,
     cells: Vec<(usize, usize)>,
-    /// Coarse cells near a change of class (where the outline can be).
-    band: Vec<bool>,
+    /// Cells within this many cells of a change of class make the outline band (computed
+    /// on the tip window only, see [`Grid::edge_band_in`]).
+    band_reach: usize,
 }
 
 fn prepare(img: &GrayImage, mut dbg: Option<&mut DebugImages>) -> Result<Prepared, VisionError> {
@@ -309,7 +311,7 @@ fn prepare(img: &GrayImage, mut dbg: Option<&mut DebugImages>) -> Result<Prepare
             });
         }
     }
-    let band = grid.edge_band(((3.0 * MAX_BLUR_SIGMA_PX) / bin).ceil() as usize);
+    let band_reach = ((3.0 * MAX_BLUR_SIGMA_PX) / bin).ceil() as usize;
     Ok(Prepared {
         dark,
         bright,
@@ -318,7 +320,7 @@ fn prepare(img: &GrayImage, mut dbg: Option<&mut DebugImages>) -> Result<Prepare
         cand,
         wide,
         cells,
-        band,
+        band_reach,
     })
 }
 
@@ -328,6 +330,7 @@ fn finish(
     prep: &Prepared,
     mut dbg: Option<&mut DebugImages>,
     first_tip: FirstTip,
+    bands: &mut BandCache,
 ) -> Result<Detection, VisionError> {
     let (w, h) = (img.width(), img.height());
     let Prepared {
@@ -338,7 +341,7 @@ fn finish(
         cand,
         wide,
         cells,
-        band,
+        band_reach: _,
     } = prep;
     let (dark, bright, wide) = (*dark, *bright, *wide);
     let id = cand.id;
@@ -371,6 +374,9 @@ fn finish(
     }
     let at_border =
         |(i, j): (usize, usize)| i == 0 || j == 0 || i + 1 == grid.bw || j + 1 == grid.bh;
+    // Cell centres and border flags, once (the profile passes below go over them often).
+    let centres: Vec<(f64, f64)> = cells.iter().map(|&(i, j)| grid.cell_center(i, j)).collect();
+    let border: Vec<bool> = cells.iter().map(|&c| at_border(c)).collect();
 
     // Coarse axis: from the contact towards the farthest cell, then the midline of the
     // width profile near the tip (bins cut by the image border left out), twice.
@@ -378,13 +384,13 @@ fn finish(
     // of a flat end, the cap of a ball), so the first axis points at the end's centre.
     let inside = match first_tip {
         FirstTip::FromContactCentre => None,
-        FirstTip::InsideFromContact => {
-            Some(crate::select::contact_distance(labels, grid.bw, grid.bh))
-        }
+        FirstTip::InsideFromContact => Some(crate::select::contact_distance(
+            labels, grid.bw, grid.bh, id, cells,
+        )),
     };
     let far_of = |i: usize, j: usize| -> f64 {
         match &inside {
-            Some(dist) => dist[j * grid.bw + i],
+            Some(dist) => dist.at(i, j),
             None => {
                 let (x, y) = (
                     i as f64 + 0.5 - cand.contact.0,
@@ -423,7 +429,7 @@ fn finish(
     };
     let mut profile;
     for _ in 0..3 {
-        profile = Profile::of(grid, cells, &frame, bin, &at_border);
+        profile = Profile::of(&centres, &border, &frame, bin);
         let Some((a, c)) = profile.midline(bin) else {
             break;
         };
@@ -436,12 +442,12 @@ fn finish(
         };
     }
     // The coarse tip: the outermost cell along the axis.
-    let s_max = cells
+    let s_max = centres
         .iter()
-        .map(|&(i, j)| frame.local(grid.cell_center(i, j)).0)
+        .map(|&c| frame.local(c).0)
         .fold(f64::MIN, f64::max);
     frame.o = frame.image((s_max + 0.5 * bin, 0.0));
-    profile = Profile::of(grid, cells, &frame, bin, &at_border);
+    profile = Profile::of(&centres, &border, &frame, bin);
     if let Some(d) = dbg.as_deref_mut() {
         d.coarse_tip = Some(frame.o);
     }
@@ -456,8 +462,10 @@ fn finish(
     // Levels from near the tip only, so an uneven backlight does not shift the iso-level.
     let level_back = back.min(LEVEL_BACK_PX);
     let level_half = profile.max_half_width(level_back, bin) + margin;
-    let (dark, bright) = local_levels(img, grid, &frame, (-level_back, margin), level_half, band)
-        .or_else(|| local_levels(img, grid, &frame, (-back, margin), half_t, band))
+    // The outline band of the whole fit window first: the level windows lie inside it.
+    bands.get(grid, window_cells(grid, &frame, (-back, margin), half_t));
+    let (dark, bright) = local_levels(img, grid, &frame, (-level_back, margin), level_half, bands)
+        .or_else(|| local_levels(img, grid, &frame, (-back, margin), half_t, bands))
         .unwrap_or((dark, bright));
     let mid = 0.5 * (dark + bright);
     let contrast = bright - dark;
@@ -470,7 +478,7 @@ fn finish(
     let coarse_tip = frame.o;
     let mut refined = None;
     for pass in 0..2 {
-        let pts = outline_points(img, &frame, (-back, margin), half_t, mid, band, &owner);
+        let pts = outline_points(img, &frame, (-back, margin), half_t, mid, bands, &owner);
         if let Some(d) = dbg.as_deref_mut() {
             d.edge_points = pts.iter().map(|e| e.p).collect();
         }
@@ -530,12 +538,9 @@ fn finish(
     };
     // The tip is the tool's end along its own direction: tool cells well beyond it mean the
     // fit measured some other corner of the silhouette; that distance becomes its sigma.
-    let beyond = cells
+    let beyond = centres
         .iter()
-        .map(|&(i, j)| {
-            let c = grid.cell_center(i, j);
-            (c.0 - u) * refined.dir.0 + (c.1 - v) * refined.dir.1
-        })
+        .map(|&c| (c.0 - u) * refined.dir.0 + (c.1 - v) * refined.dir.1)
         .fold(f64::MIN, f64::max);
     let beyond = beyond - refined.ahead_px;
     if beyond > gap_tol {
@@ -689,6 +694,19 @@ impl Owner<'_> {
     fn is_tool(&self, p: (f64, f64)) -> bool {
         let b = self.grid.b as f64;
         let (ci, cj) = ((p.0 / b) as i64, (p.1 / b) as i64);
+        // Only the tool's label (or none) around: the answer is whether there is any,
+        // without comparing distances.
+        let (mut any, mut other) = (false, false);
+        for j in (cj - OWNER_REACH).max(0)..=(cj + OWNER_REACH).min(self.grid.bh as i64 - 1) {
+            for i in (ci - OWNER_REACH).max(0)..=(ci + OWNER_REACH).min(self.grid.bw as i64 - 1) {
+                let l = self.labels[j as usize * self.grid.bw + i as usize];
+                any |= l != 0;
+                other |= l != 0 && l != self.id;
+            }
+        }
+        if !other {
+            return any;
+        }
         let mut best = (f64::MAX, 0u32);
         for dj in -OWNER_REACH..=OWNER_REACH {
             for di in -OWNER_REACH..=OWNER_REACH {
@@ -751,6 +769,23 @@ fn window_bbox(
     (cl(x0, w), cl(y0, h), cl(x1 + 1.0, w), cl(y1 + 1.0, h))
 }
 
+/// The grid cells `[gx0, gx1) x [gy0, gy1)` covering the window `s in [s0, s1], |t| <= half_t`.
+fn window_cells(
+    grid: &Grid,
+    frame: &Frame,
+    s: (f64, f64),
+    half_t: f64,
+) -> (usize, usize, usize, usize) {
+    let (x0, y0, x1, y1) = window_bbox(frame, s, half_t, grid.w, grid.h);
+    let b = grid.b;
+    (
+        x0 / b,
+        y0 / b,
+        x1.div_ceil(b).min(grid.bw),
+        y1.div_ceil(b).min(grid.bh),
+    )
+}
+
 /// Tool and background gray levels near the tip: means of sampled pixels of blocks away
 /// from the outline inside the window (so an uneven backlight does not shift the iso-level).
 /// `None` when either side has too few samples.
@@ -760,17 +795,15 @@ fn local_levels(
     frame: &Frame,
     s: (f64, f64),
     half_t: f64,
-    band: &[bool],
+    bands: &mut BandCache,
 ) -> Option<(f64, f64)> {
-    let (w, h) = (img.width(), img.height());
-    let (x0, y0, x1, y1) = window_bbox(frame, s, half_t, w, h);
     let b = grid.b;
-    let (gx0, gy0) = (x0 / b, y0 / b);
-    let (gx1, gy1) = (x1.div_ceil(b).min(grid.bw), y1.div_ceil(b).min(grid.bh));
+    let (gx0, gy0, gx1, gy1) = window_cells(grid, frame, s, half_t);
+    let band = bands.get(grid, (gx0, gy0, gx1, gy1));
     let (mut sd, mut nd, mut sb, mut nb) = (0.0, 0usize, 0.0, 0usize);
     for gj in gy0..gy1 {
         for gi in gx0..gx1 {
-            if band[gj * grid.bw + gi] {
+            if band.at(gi, gj) {
                 continue;
             }
             let (i, j) = (gi * b + b / 2, gj * b + b / 2);
@@ -799,15 +832,14 @@ fn outline_points(
     s: (f64, f64),
     half_t: f64,
     mid: f64,
-    band: &[bool],
+    bands: &mut BandCache,
     owner: &Owner,
 ) -> Vec<EdgePoint> {
     let grid = owner.grid;
     let (w, h) = (img.width(), img.height());
-    let (x0, y0, x1, y1) = window_bbox(frame, s, half_t, w, h);
     let b = grid.b;
-    let (gx0, gy0) = (x0 / b, y0 / b);
-    let (gx1, gy1) = (x1.div_ceil(b).min(grid.bw), y1.div_ceil(b).min(grid.bh));
+    let (gx0, gy0, gx1, gy1) = window_cells(grid, frame, s, half_t);
+    let band = bands.get(grid, (gx0, gy0, gx1, gy1));
     let d = img.data();
     let px = |i: usize, j: usize| f64::from(d[j * w + i]);
     let mut out = Vec::new();
@@ -818,7 +850,7 @@ fn outline_points(
     for gj in gy0..gy1 {
         for gi in gx0..gx1 {
             // Skip blocks whose whole neighbourhood is uniformly tool or background.
-            if !band[gj * grid.bw + gi] {
+            if !band.at(gi, gj) {
                 continue;
             }
             for j in gj * b..((gj + 1) * b).min(h) {
