@@ -224,9 +224,12 @@ fn run(img: &GrayImage, mut dbg: Option<&mut DebugImages>) -> Result<Detection, 
         (Ok(a), Ok(b)) => {
             let d = ((a.u - b.u).powi(2) + (a.v - b.v).powi(2)).sqrt();
             let mut best = if a.sigma_px <= b.sigma_px { a } else { b };
-            if d > STRATEGY_AGREE_PX {
-                best.sigma_px = best.sigma_px.max(d);
-            }
+            // Either may be the better one: their disagreement is part of the uncertainty.
+            best.sigma_px = if d > STRATEGY_AGREE_PX {
+                best.sigma_px.max(d)
+            } else {
+                best.sigma_px.max(0.5 * d)
+            };
             Ok(best)
         }
         (Ok(a), Err(_)) | (Err(_), Ok(a)) => Ok(a),

@@ -54,6 +54,17 @@ const SLANT_PERSPECTIVE_SHARE: f64 = 0.006;
 /// Angle difference of a slanted rod end's sides (to the coarse axis) taken as symmetric,
 /// rad (0.008 rad of perspective convergence for a 3 mm rod at 150 mm tilted 22.5 deg).
 const SLANT_ASYM_TOL_RAD: f64 = 0.01;
+/// Across-axis error of the coarse axis over a chisel's visible flanks, px: the tolerance
+/// of the flanks' angle difference to that axis is this over the shorter flank's length.
+/// In `chisel_1280x1024` symmetric flanks were up to 5 px over their length apart about the
+/// coarse axis (0.7 deg off in a short view near the border); the asymmetric wedge of the
+/// family render `chisel_003` (1.4 px off) is 8.9 px apart and must stay refused.
+const CHISEL_AXIS_PX: f64 = 6.0;
+/// Model error of a chisel's tip, px (1 sigma, in place of [`MODEL_FLOOR_PX`]): the blurred
+/// corners where the flanks meet the face, and perspective between the flanks, move it by
+/// up to 0.07 px on the family renders (`tests/accuracy_matrix.rs`), which the residuals do
+/// not show.
+const CHISEL_MODEL_PX: f64 = 0.03;
 /// A chisel face's ellipse is fitted within this share of its half width from the axis: a
 /// shallow ellipse bends sharply near its ends, where blur moves the iso-line.
 const CHISEL_MAX_ACROSS: f64 = 0.75;
@@ -471,6 +482,20 @@ fn chisel_face_centre(
     front: &[(f64, f64)],
     sigma: f64,
 ) -> Option<Slant> {
+    // The face's ellipse is symmetric about the flanks' bisector, not about the coarse axis
+    // of the frame (a few milliradians off): across a face 100 px wide such a tilt is as deep
+    // as a shallow ellipse. Fitted in the bisector's frame, the centre rotated back.
+    let d = bisector(a, b)?;
+    let to = |p: (f64, f64)| (p.0 * d.0 + p.1 * d.1, -p.0 * d.1 + p.1 * d.0);
+    let back = |q: (f64, f64)| (q.0 * d.0 - q.1 * d.1, q.0 * d.1 + q.1 * d.0);
+    let turn = |l: &Line| Line {
+        point: to(l.point),
+        dir: to(l.dir),
+        ..*l
+    };
+    let (a, b, f) = (&turn(a), &turn(b), &turn(f));
+    let front: Vec<(f64, f64)> = front.iter().map(|&p| to(p)).collect();
+    let front = &front[..];
     let h = |s_: f64| 0.5 * (t_at(a, s_) - t_at(b, s_)).abs();
     let tc = |s_: f64| 0.5 * (t_at(a, s_) + t_at(b, s_));
     let m = h(f.point.0 + 1.0) - h(f.point.0);
@@ -547,7 +572,7 @@ fn chisel_face_centre(
     let corr = (CORR_POINTS_PER_SIGMA * sigma).max(1.0);
     let sd_b = rms.max(RMS_FLOOR_PX) * (corr / used as f64).sqrt() * CHISEL_DEPTH_SD_FACTOR;
     (bb > SLANT_MIN_DEPTH_SDS * sd_b && rms * CHISEL_RMS_GAIN < f.rms).then(|| Slant {
-        centre: (s0, tc(s0)),
+        centre: back((s0, tc(s0))),
         rms,
         // s0 moves with B one for one along the front: its variance factor (times RMS^2 and
         // correlation) is that of B's.
@@ -933,7 +958,12 @@ pub(crate) fn refine(pts: &[EdgePoint], frame: &Frame, sigma: f64) -> Result<Ref
             // Between a rod's sides at a slant, perspective converges them (by the width
             // over the distance times the sine of the tilt) and the coarse axis is good to
             // a few milliradians: differences below SLANT_ASYM_TOL_RAD are no asymmetry.
-            let tol = if slanted.is_some() {
+            // Converging flanks (a chisel) are measured against the same coarse axis, which
+            // is good to about CHISEL_AXIS_PX over the visible flanks (its profile's blocks
+            // over a short view are coarse); its own bisector is what the tip uses.
+            let tol = if kind == TipKind::Chisel {
+                SLANT_ASYM_TOL_RAD.max(CHISEL_AXIS_PX / a.span.min(b.span).max(1.0))
+            } else if slanted.is_some() {
                 SLANT_ASYM_TOL_RAD
             } else {
                 0.0
@@ -996,11 +1026,13 @@ pub(crate) fn refine(pts: &[EdgePoint], frame: &Frame, sigma: f64) -> Result<Ref
     }
     // A residual RMS well above the edge noise means the end is not the fitted shape.
     let mismatch = MISMATCH_GAIN * (rms - MISMATCH_RMS_PX).max(0.0);
-    let sigma_px = (principal_sigma(cov).powi(2)
-        + MODEL_FLOOR_PX * MODEL_FLOOR_PX
-        + extra * extra
-        + mismatch * mismatch)
-        .sqrt();
+    let model = if kind == TipKind::Chisel {
+        CHISEL_MODEL_PX
+    } else {
+        MODEL_FLOOR_PX
+    };
+    let sigma_px =
+        (principal_sigma(cov).powi(2) + model * model + extra * extra + mismatch * mismatch).sqrt();
     let dir_local = match (kind, axis) {
         (TipKind::Rounded, _) => ball_dir,
         (_, None) => (1.0, 0.0),
