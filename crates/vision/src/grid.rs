@@ -120,29 +120,48 @@ impl Grid {
         let (ex1, ey1) = ((gx1 + reach).min(bw), (gy1 + reach).min(bh));
         let (cx0, cy0) = (ex0.saturating_sub(1), ey0.saturating_sub(1));
         let (cx1, cy1) = ((ex1 + 1).min(bw), (ey1 + 1).min(bh));
-        let cw = cx1 - cx0;
-        let mut cls = Vec::with_capacity(cw * (cy1 - cy0));
+        let (cw, ch) = (cx1 - cx0, cy1 - cy0);
+        let mut cls = Vec::with_capacity(cw * ch);
         for j in cy0..cy1 {
             for i in cx0..cx1 {
                 cls.push(self.class(i, j));
             }
         }
-        let (ew, eh) = (ex1 - ex0, ey1 - ey0);
-        let mut change = vec![false; ew * eh];
-        for j in ey0..ey1 {
-            for i in ex0..ex1 {
-                let own = cls[(j - cy0) * cw + (i - cx0)];
-                let mut c = own == 1;
-                'n: for nj in j.saturating_sub(1)..(j + 2).min(bh) {
-                    for ni in i.saturating_sub(1)..(i + 2).min(bw) {
-                        if cls[(nj - cy0) * cw + (ni - cx0)] != own {
-                            c = true;
-                            break 'n;
-                        }
+        // A change on the class region: mixed, or a class differing from an 8-neighbour's
+        // (each neighbouring pair compared once, both marked).
+        let mut mark = vec![false; cw * ch];
+        for j in 0..ch {
+            for i in 0..cw {
+                let k = j * cw + i;
+                let own = cls[k];
+                if own == 1 {
+                    mark[k] = true;
+                }
+                let mut pair = |q: usize| {
+                    if cls[q] != own {
+                        mark[k] = true;
+                        mark[q] = true;
+                    }
+                };
+                if i + 1 < cw {
+                    pair(k + 1);
+                }
+                if j + 1 < ch {
+                    pair(k + cw);
+                    if i + 1 < cw {
+                        pair(k + cw + 1);
+                    }
+                    if i > 0 {
+                        pair(k + cw - 1);
                     }
                 }
-                change[(j - ey0) * ew + (i - ex0)] = c;
             }
+        }
+        let (ew, eh) = (ex1 - ex0, ey1 - ey0);
+        let mut change = Vec::with_capacity(ew * eh);
+        for j in ey0..ey1 {
+            let row = (j - cy0) * cw;
+            change.extend_from_slice(&mark[row + ex0 - cx0..row + ex1 - cx0]);
         }
         // Dilate rows, then columns, with prefix counts (over the grown region).
         let dilate =
