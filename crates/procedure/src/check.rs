@@ -2,16 +2,26 @@
 //!
 //! From where the tip is in view, the flange is turned by `angle_deg` both ways about the
 //! camera's z (the optical axis), x and y axes through the *stored* TCP, and brought back
-//! (7 moves, 8 views).
-//! Were the stored TCP right, the tip would not move in the image: it is the centre of
-//! every rotation (the thesis' verification step, 4.6). A tool whose real tip sits `d` from
-//! the stored TCP (flange frame) is seen at `c + J_i d` in view i, with
-//! `J_i = S P R_pi^T R_F,i` (R_F,i the reported flange rotation, R_pi the camera base,
-//! P the image-plane projection, S the pixels per mm). Rotations about z fix d across the
-//! optical axis, those about x fix it along it; `c` and `d` are fitted by least squares to
-//! every view, and the 95 % bound of `d` comes from the fit's residuals. Sans-IO, with the
-//! procedure's [`Request`]s and [`Observation`]s, so every driver of the calibration can
-//! run it.
+//! to the start orientation shifted by a known step across the optical axis (7 moves,
+//! 8 views).
+//! Were the stored TCP right, the tip would not move in the image during the rotations: it
+//! is the centre of every rotation (the thesis' verification step, 4.6). A tool whose real
+//! tip sits `d` from the stored TCP (flange frame) is seen in view i at
+//! `c + S P R_pi^T (p_i + R_F,i d)`, with p_i the stored TCP in the base frame at the
+//! reported flange pose (`t_F,i + R_F,i tcp`, relative to the first view), R_F,i the
+//! reported flange rotation, R_pi the camera base, P the image-plane projection and S the
+//! pixels per mm (diagonal). Rotations about z fix d across the optical axis, those about x
+//! fix it along it.
+//!
+//! S is measured by the check itself, at the depth where the tip is: the last view differs
+//! from the first only by the known step, so its image shift is S times that step. A
+//! pinhole's scale is proportional to the depth of the tip, and the scale from the
+//! calibration holds only at the depth it was measured at (its planar moves run a ray step
+//! deeper than the tip then sits, about 6.7 % off on the reference twin), which would
+//! scale the reported deviation by as much. `c`, S and `d` are fitted together by Gauss-Newton
+//! least squares to every view, and the 95 % bound of `d` comes from the fit's residuals.
+//! Sans-IO, with the procedure's [`Request`]s and [`Observation`]s, so every driver of the
+//! calibration can run it.
 
 use nalgebra::{DMatrix, DVector, Matrix3, Vector2, Vector3};
 use serde::{Deserialize, Serialize};
@@ -45,6 +55,13 @@ const ANGLE_BACKOFF: f64 = 0.75;
 pub const MIN_CHECK_ANGLE_DEG: f64 = 20.0;
 /// A frame is grabbed again this many times when the tip is not found.
 const GRAB_ATTEMPTS: usize = 3;
+/// The step that measures the scale moves the tip at most this far along each image axis,
+/// mm (a 0.01 mm robot scatter is then 0.3 % of the scale)...
+const MAX_SCALE_STEP_MM: f64 = 5.0;
+/// ...and at most this share of half the shorter image side (it moves towards the centre).
+const SCALE_STEP_SHARE: f64 = 0.25;
+/// Gauss-Newton iterations of the fit at most (it is nearly linear: 3 to 4 suffice).
+const FIT_ITERATIONS: usize = 20;
 
 /// What the check needs to know: the stored TCP and the camera base of the last calibration.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -100,7 +117,15 @@ pub struct CheckResult {
     pub corrected_tcp_mm: [f64; 3],
     /// RMS of the fit's image residuals, px.
     pub residual_rms_px: f64,
-    /// Robot moves made (the last brings the flange back where it started).
+    /// The pixel scale alpha, beta the check measured where the tip is (mm per pixel along
+    /// u, v); the calibration's when the step that measures it could not be made.
+    #[serde(default)]
+    pub scale_mm_per_px: [f64; 2],
+    /// True when the scale was measured by the check (false: the calibration's was used).
+    #[serde(default)]
+    pub scale_measured: bool,
+    /// Robot moves made (the last brings the flange back to the start orientation, shifted
+    /// by the step that measures the scale).
     pub moves: usize,
     /// Frames used.
     pub images: usize,
@@ -180,6 +205,10 @@ pub struct TcpCheck {
     axes: Option<Axes>,
     /// Reported flange pose and tip of every view.
     views: Vec<(KukaFrame, Vector2<f64>)>,
+    /// Full image width and height, px (from the first frame).
+    full_size: Option<(usize, usize)>,
+    /// The last view is the start shifted by the scale step (not the start itself).
+    scale_step: bool,
     pending_flange: Option<KukaFrame>,
     moves: usize,
     images: usize,
@@ -245,6 +274,8 @@ impl TcpCheck {
             start_axes: None,
             axes: None,
             views: Vec::new(),
+            full_size: None,
+            scale_step: false,
             pending_flange: None,
             moves: 0,
             images: 0,
@@ -379,13 +410,46 @@ impl TcpCheck {
                     _ => self.issue_move(direct, k),
                 }
             }
-            // Back where the check started: one more view, with the robot's own scatter.
+            // Back to the start orientation, shifted across the optical axis by a known
+            // step: the image shift measures the scale. Where that move is refused, back
+            // to the start itself, and the calibration's scale is used.
             _ if k == n + 1 => {
-                let planned = self.plan(start);
-                self.issue_move(planned, k);
+                let stepped = self.scale_target(&start).map(|t| self.plan(t));
+                match stepped {
+                    Some(Ok(m)) => {
+                        self.scale_step = true;
+                        self.issue_move(Ok(m), k);
+                    }
+                    _ => {
+                        let planned = self.plan(start);
+                        self.issue_move(planned, k);
+                    }
+                }
             }
             _ => self.finish(),
         }
+    }
+
+    /// The start pose shifted across the optical axis (along camera x and y, towards the
+    /// image centre) by the scale step, or `None` before the first view.
+    fn scale_target(&self, start: &KukaFrame) -> Option<KukaFrame> {
+        let (w, h) = self.full_size?;
+        let tip0 = self.views.first()?.1;
+        let [alpha, beta] = self.config.camera_scale_mm_per_px;
+        let half_px = 0.5 * w.min(h) as f64;
+        let step = (SCALE_STEP_SHARE * half_px * alpha.min(beta)).min(MAX_SCALE_STEP_MM);
+        if !(step.is_finite() && step > 0.0) {
+            return None;
+        }
+        let toward = |at: f64, size: usize| if at < 0.5 * size as f64 { 1.0 } else { -1.0 };
+        let cam = Vector3::new(toward(tip0.x, w) * step, toward(tip0.y, h) * step, 0.0);
+        let base = self.camera.rotation * cam;
+        Some(KukaFrame {
+            x: start.x + base.x,
+            y: start.y + base.y,
+            z: start.z + base.z,
+            ..*start
+        })
     }
 
     /// An answer to the outstanding request.
@@ -449,14 +513,23 @@ impl TcpCheck {
             }
             (Pending::Grab { view, attempt }, obs) => {
                 let measured = match obs {
-                    Observation::Frame { image, origin, .. } => {
+                    Observation::Frame {
+                        image,
+                        origin,
+                        full_size,
+                        ..
+                    } => {
                         self.images += 1;
+                        self.full_size.get_or_insert(full_size);
                         tcpcal_vision::detect(&image)
                             .map(|d| TipMeasurement::from_detection(&d, origin))
                             .map_err(|e| e.to_string())
                     }
-                    Observation::Detection { result, .. } => {
+                    Observation::Detection {
+                        result, full_size, ..
+                    } => {
                         self.images += 1;
+                        self.full_size.get_or_insert(full_size);
                         result.and_then(|t| {
                             if t.is_usable() {
                                 Ok(t)
@@ -506,32 +579,81 @@ impl TcpCheck {
         Ok(())
     }
 
-    /// Fits `c` and `d` to every view.
+    /// Fits `c`, the scale and `d` to every view (see the module docs); the scale only
+    /// when the last view is the scale step.
     fn finish(&mut self) {
         let n = self.views.len();
         let r_pi_t = self.camera.rotation.inverse();
         let [alpha, beta] = self.config.camera_scale_mm_per_px;
-        let mut a = DMatrix::<f64>::zeros(2 * n, 5);
-        let mut b = DVector::<f64>::zeros(2 * n);
-        for (i, (flange, tip)) in self.views.iter().enumerate() {
-            let j: Matrix3<f64> = r_pi_t.matrix() * flange.rotation().matrix();
-            for row in 0..2 {
-                let s = if row == 0 { 1.0 / alpha } else { 1.0 / beta };
-                a[(2 * i + row, row)] = 1.0;
-                for col in 0..3 {
-                    a[(2 * i + row, 2 + col)] = s * j[(row, col)];
-                }
-                b[2 * i + row] = tip[row];
-            }
-        }
-        let ata = a.transpose() * &a;
-        let Some(inv) = ata.clone().try_inverse() else {
+        let tcp = Vector3::from(self.config.tcp_mm);
+        let Some((f0, _)) = self.views.first() else {
             self.fail(CheckError::Degenerate);
             return;
         };
-        let x = &inv * a.transpose() * &b;
-        let res = &b - &a * &x;
-        let dof = (2 * n).saturating_sub(5).max(1);
+        let p0 = f0.translation() + f0.rotation() * tcp;
+        // Per view: the stored TCP's offset from the first view (camera frame, mm), the
+        // map of d into the camera frame, the tip.
+        let rows: Vec<(Vector3<f64>, Matrix3<f64>, Vector2<f64>)> = self
+            .views
+            .iter()
+            .map(|(flange, tip)| {
+                let p = flange.translation() + flange.rotation() * tcp;
+                let h: Matrix3<f64> = r_pi_t.matrix() * flange.rotation().matrix();
+                (r_pi_t * (p - p0), h, *tip)
+            })
+            .collect();
+        let fit_scale = self.scale_step;
+        let unknowns = if fit_scale { 7 } else { 5 };
+        // x = [c_u, c_v, d_x, d_y, d_z, 1/alpha, 1/beta].
+        let mut x = DVector::<f64>::zeros(7);
+        x[0] = rows[0].2.x;
+        x[1] = rows[0].2.y;
+        x[5] = 1.0 / alpha;
+        x[6] = 1.0 / beta;
+        let model = |x: &DVector<f64>| {
+            let d = Vector3::new(x[2], x[3], x[4]);
+            let mut a = DMatrix::<f64>::zeros(2 * n, unknowns);
+            let mut res = DVector::<f64>::zeros(2 * n);
+            for (i, (g, h, tip)) in rows.iter().enumerate() {
+                let cam = g + h * d;
+                for row in 0..2 {
+                    let k = x[5 + row];
+                    let r = 2 * i + row;
+                    a[(r, row)] = 1.0;
+                    for col in 0..3 {
+                        a[(r, 2 + col)] = k * h[(row, col)];
+                    }
+                    if fit_scale {
+                        a[(r, 5 + row)] = cam[row];
+                    }
+                    res[r] = tip[row] - (x[row] + k * cam[row]);
+                }
+            }
+            (a, res)
+        };
+        let mut inv = None;
+        for _ in 0..FIT_ITERATIONS {
+            let (a, res) = model(&x);
+            let Some(i) = (a.transpose() * &a).try_inverse() else {
+                self.fail(CheckError::Degenerate);
+                return;
+            };
+            let step = &i * a.transpose() * res;
+            for (k, s) in step.iter().enumerate() {
+                x[k] += s;
+            }
+            inv = Some(i);
+            if step.rows(2, 3).norm() < 1e-9 {
+                break;
+            }
+        }
+        let (_, res) = model(&x);
+        let (Some(inv), true) = (inv, x[5] > 0.0 && x[6] > 0.0) else {
+            self.fail(CheckError::Degenerate);
+            return;
+        };
+        let (alpha, beta) = (1.0 / x[5], 1.0 / x[6]);
+        let dof = (2 * n).saturating_sub(unknowns).max(1);
         let rss = res.norm_squared();
         // Pixels are not square in general: the floor in px along the coarser axis.
         let floor_px = self.config.robot_sigma_mm.max(0.0) / alpha.min(beta);
@@ -551,6 +673,8 @@ impl TcpCheck {
             tolerance_mm: self.config.tolerance_mm,
             corrected_tcp_mm: [t[0] + d[0], t[1] + d[1], t[2] + d[2]],
             residual_rms_px: (rss / (2 * n) as f64).sqrt(),
+            scale_mm_per_px: [alpha, beta],
+            scale_measured: fit_scale,
             moves: self.moves,
             images: self.images,
         }));

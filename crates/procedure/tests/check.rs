@@ -45,6 +45,7 @@ fn run(d: Vector3<f64>, refuse_move: Option<usize>, blind: bool) -> CheckAction 
         refuse_move,
         blind,
         tcpcal_procedure::check::DEFAULT_ROBOT_SIGMA_MM,
+        1.0,
     )
 }
 
@@ -53,11 +54,13 @@ fn run_with(
     refuse_move: Option<usize>,
     blind: bool,
     robot_sigma_mm: f64,
+    stored_scale_factor: f64,
 ) -> CheckAction {
     let tcp = Vector3::new(1.0, -2.0, 150.0);
+    let stored_scale = SCALE.map(|s| s * stored_scale_factor);
     let mut check = TcpCheck::new(CheckConfig {
         robot_sigma_mm,
-        ..CheckConfig::new([tcp.x, tcp.y, tcp.z], ABC, SCALE)
+        ..CheckConfig::new([tcp.x, tcp.y, tcp.z], ABC, stored_scale)
     })
     .unwrap();
     let (flange0, axes0) = start();
@@ -119,7 +122,7 @@ fn a_known_deviation_is_found_and_judged_against_the_tolerance() {
         (Vector3::new(0.05, -0.03, 0.04), true),
         (Vector3::new(0.2, 0.1, -0.2), false),
     ] {
-        let CheckAction::Done(r) = run_with(d, None, false, 0.0) else {
+        let CheckAction::Done(r) = run_with(d, None, false, 0.0, 1.0) else {
             panic!("no result")
         };
         let got = Vector3::from(r.deviation_mm);
@@ -160,4 +163,24 @@ fn a_refused_move_and_a_tip_never_found_fail_with_what_to_do() {
         }),
         Err(CheckError::Config(_))
     ));
+}
+
+/// The calibration's pixel scale holds at the depth it was measured at (a pinhole's scale is
+/// proportional to depth); the check measures its own where the tip is, so a stored scale
+/// 6.7 % off (the twin's calibration: a ray step deeper) does not scale the deviation.
+#[test]
+fn the_check_measures_the_pixel_scale_where_the_tip_is() {
+    let d = Vector3::new(0.2, -0.15, 0.18);
+    for factor in [1.067, 0.95] {
+        let CheckAction::Done(r) = run_with(d, None, false, 0.0, factor) else {
+            panic!("no result")
+        };
+        assert!(r.scale_measured);
+        let got = Vector3::from(r.deviation_mm);
+        assert!((got - d).norm() < 1e-6, "stored scale x{factor}: {got} vs {d}");
+        for (m, s) in r.scale_mm_per_px.iter().zip(SCALE) {
+            assert!((m - s).abs() < 1e-9, "{m} vs {s}");
+        }
+        assert_eq!(r.moves, 7);
+    }
 }
