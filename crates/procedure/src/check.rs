@@ -1,9 +1,9 @@
 //! The TCP check (issue 15): is this tool still where the stored TCP says, in a few moves?
 //!
 //! From where the tip is in view, the flange is turned by `angle_deg` both ways about the
-//! camera's z (the optical axis), x and y axes through the *stored* TCP, and brought back
-//! to the start orientation shifted by a known step across the optical axis (7 moves,
-//! 8 views).
+//! camera's z (the optical axis), x and y axes through the *stored* TCP, once more about z
+//! (the in-plane deviation is seen only in those turns), and brought back to the start
+//! orientation shifted by a known step across the optical axis (8 moves, 9 views).
 //! Were the stored TCP right, the tip would not move in the image during the rotations: it
 //! is the centre of every rotation (the thesis' verification step, 4.6). A tool whose real
 //! tip sits `d` from the stored TCP (flange frame) is seen in view i at
@@ -256,7 +256,11 @@ impl TcpCheck {
         let a = config.angle_deg;
         Ok(Self {
             // No two in a row about the same axis: consecutive views differ by two
-            // orthogonal turns of `a` (56 deg for 40), not by 2a.
+            // orthogonal turns of `a` (56 deg for 40), not by 2a. The deviation across the
+            // optical axis shows only in the turns about z, along it only in those about
+            // x and y: a third turn about z balances the two (robot scatter 0.01 mm: worst
+            // error over 40 twin seeds 0.039 -> 0.027 mm). 45 deg would gain little more
+            // and loses a wire tip's precision (torch cell).
             rotations: vec![
                 (CameraAxis::Z, a),
                 (CameraAxis::X, a),
@@ -264,6 +268,7 @@ impl TcpCheck {
                 (CameraAxis::Y, a),
                 (CameraAxis::X, -a),
                 (CameraAxis::Y, -a),
+                (CameraAxis::Z, a),
             ],
             config,
             camera,
