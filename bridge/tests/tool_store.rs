@@ -260,6 +260,8 @@ async fn a_published_check_is_in_the_history_before_it_is_relayed() {
             tolerance_mm: 0.1,
             corrected_tcp_mm: [4.31, -22.05, 187.78],
             residual_rms_px: 0.08,
+            scale_mm_per_px: [0.021, 0.021],
+            scale_measured: true,
             moves: 7,
             images: 8,
         },

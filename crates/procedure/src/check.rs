@@ -1,9 +1,9 @@
 //! The TCP check (issue 15): is this tool still where the stored TCP says, in a few moves?
 //!
-//! From where the tip is in view, the flange is turned by `angle_deg` both ways about the
-//! camera's z (the optical axis), x and y axes through the *stored* TCP, once more about z
-//! (the in-plane deviation is seen only in those turns), and brought back to the start
-//! orientation shifted by a known step across the optical axis (8 moves, 9 views).
+//! From where the tip is in view, the flange is turned by `angle_deg` about the camera's z
+//! (the optical axis), x and y axes through the *stored* TCP (three turns about z, three
+//! about x and y, see [`TURNS`]), and brought back to the start orientation shifted by a
+//! known step across the optical axis (7 moves, 8 views).
 //! Were the stored TCP right, the tip would not move in the image during the rotations: it
 //! is the centre of every rotation (the thesis' verification step, 4.6). A tool whose real
 //! tip sits `d` from the stored TCP (flange frame) is seen in view i at
@@ -53,6 +53,23 @@ const ANGLE_BACKOFF: f64 = 0.75;
 /// ...down to this angle, degrees (below it the deviation along the optical axis is poorly
 /// determined; the check then fails with the motion check's reason).
 pub const MIN_CHECK_ANGLE_DEG: f64 = 20.0;
+/// The check's turns about the stored TCP from the start: camera axis and sign of the angle.
+/// No two in a row about the same axis: consecutive views differ by two orthogonal turns
+/// of `a` (56 deg for 40), not by 2a. The deviation across the optical axis shows only in
+/// the turns about z, the one along it only in those about x and y: with the robot's
+/// scatter the same in every view, three of each balance the errors (the two across the
+/// axis need the z turns, the one along it the others). Six turns with 3 + 3 against
+/// 2 + 4: worst error vs the twin's truth over 40 seeds 0.039 -> 0.029 mm.
+const TURNS: [(CameraAxis, f64); 6] = [
+    (CameraAxis::Z, 1.0),
+    (CameraAxis::X, 1.0),
+    (CameraAxis::Z, -1.0),
+    (CameraAxis::Y, 1.0),
+    (CameraAxis::Z, 1.0),
+    (CameraAxis::X, -1.0),
+];
+/// Moves of a check without detours: the turns and the way back (with the scale step).
+pub const CHECK_MOVES: usize = TURNS.len() + 1;
 /// A frame is grabbed again this many times when the tip is not found.
 const GRAB_ATTEMPTS: usize = 3;
 /// The step that measures the scale moves the tip at most this far along each image axis,
@@ -255,21 +272,7 @@ impl TcpCheck {
         let check = MotionCheck::new(config.motion);
         let a = config.angle_deg;
         Ok(Self {
-            // No two in a row about the same axis: consecutive views differ by two
-            // orthogonal turns of `a` (56 deg for 40), not by 2a. The deviation across the
-            // optical axis shows only in the turns about z, along it only in those about
-            // x and y: a third turn about z balances the two (robot scatter 0.01 mm: worst
-            // error over 40 twin seeds 0.039 -> 0.027 mm). 45 deg would gain little more
-            // and loses a wire tip's precision (torch cell).
-            rotations: vec![
-                (CameraAxis::Z, a),
-                (CameraAxis::X, a),
-                (CameraAxis::Z, -a),
-                (CameraAxis::Y, a),
-                (CameraAxis::X, -a),
-                (CameraAxis::Y, -a),
-                (CameraAxis::Z, a),
-            ],
+            rotations: TURNS.iter().map(|&(axis, sign)| (axis, sign * a)).collect(),
             config,
             camera,
             check,

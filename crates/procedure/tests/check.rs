@@ -128,7 +128,7 @@ fn a_known_deviation_is_found_and_judged_against_the_tolerance() {
         let got = Vector3::from(r.deviation_mm);
         assert!((got - d).norm() < 1e-6, "{got} vs {d}");
         assert_eq!(r.passed, pass);
-        assert_eq!(r.moves, 8);
+        assert_eq!(r.moves, 7);
         assert!(r.bound95_mm < 1e-6, "exact data: {}", r.bound95_mm);
         // With the robot's repeatability as a floor, exact data still has a bound.
         let CheckAction::Done(f) = run(d, None, false) else {
@@ -184,6 +184,6 @@ fn the_check_measures_the_pixel_scale_where_the_tip_is() {
         for (m, s) in r.scale_mm_per_px.iter().zip(SCALE) {
             assert!((m - s).abs() < 1e-9, "{m} vs {s}");
         }
-        assert_eq!(r.moves, 8);
+        assert_eq!(r.moves, 7);
     }
 }

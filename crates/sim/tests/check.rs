@@ -33,12 +33,12 @@ fn an_unchanged_tool_passes_and_a_bent_one_fails_with_its_shift() {
 /// move); the check turns that view less, down to 20 deg.
 #[test]
 fn the_check_works_on_a_cell_it_was_not_tuned_on() {
-    check_cell("cone22_1600_rolled18_yaw28.json", 1, 8);
+    check_cell("cone22_1600_rolled18_yaw28.json", 1, 7);
 }
 
 /// A torch on a 45 deg neck, its TCP 110+ mm off the flange axis: from one view to the
 /// next the flange swings so far that A1 would pass its per-move limit, so the check goes
-/// back through its start first (two detours: 10 moves). Before, every check failed there.
+/// back through its start first (detours: at most 10 moves). Before, every check failed there.
 /// (Seed 1's unchanged check fails at one view whose wire tip is too imprecise; it says so.)
 #[test]
 fn the_check_goes_back_through_its_start_when_a_turn_between_views_is_too_large() {

@@ -28,8 +28,8 @@ pub const START_SETTLE_MS: f64 = 1000.0;
 /// The moves of a TCP check go to the bridge with ids from here: the session log never
 /// pairs them with the calibration's moves (`tcpcal solve` re-solves by move id).
 pub const CHECK_ID_BASE: u64 = 500_000_000;
-/// Moves of a TCP check (six turns and the way back), for its progress.
-pub const CHECK_MOVES: usize = 7;
+/// Moves of a TCP check (its turns and the way back), for its progress.
+pub const CHECK_MOVES: usize = tcpcal_procedure::check::CHECK_MOVES;
 
 /// What the runner needs from the form when a calibration starts.
 #[derive(Debug, Clone)]

@@ -810,6 +810,8 @@ mod tests {
                 tolerance_mm: 0.1,
                 corrected_tcp_mm: [4.31, -22.15, 187.68],
                 residual_rms_px: 0.1,
+                scale_mm_per_px: [0.021, 0.021],
+                scale_measured: true,
                 moves: 7,
                 images: 8,
             },
