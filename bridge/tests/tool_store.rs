@@ -90,6 +90,7 @@ fn result(moves: usize) -> CalibrationResult {
         moves,
         images: moves,
         observations: moves,
+        reference_flange: Some(KukaFrame::new(650.0, 0.0, 300.0, 0.0, 90.0, 0.0)),
     }
 }
 

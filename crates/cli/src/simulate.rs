@@ -40,6 +40,10 @@ pub struct SimulateArgs {
     /// Print one JSON object instead of the table.
     #[arg(long)]
     json: bool,
+    /// With --study check: check as for a TCP read from `$TOOL_DATA` only, without the
+    /// calibration's reference pose (the check centres the tip first).
+    #[arg(long)]
+    without_reference: bool,
     /// With --study check: how far the bent tool's TCP is shifted, mm.
     #[arg(long, default_value_t = 0.3)]
     shift_mm: f64,
@@ -148,9 +152,11 @@ fn check_study(args: &SimulateArgs) -> Result<(), String> {
                 (Some(cfg), _) => {
                     let mut cfg = cfg.clone();
                     cfg.seed = seed;
-                    tcpcal_sim::check::check_run_on(&cfg, seed, shift)
+                    tcpcal_sim::check::check_run_on(&cfg, seed, shift, !args.without_reference)
                 }
-                (None, Some(px)) => tcpcal_sim::check::check_run(seed, px, shift),
+                (None, Some(px)) => {
+                    tcpcal_sim::check::check_run(seed, px, shift, !args.without_reference)
+                }
                 (None, None) => unreachable!("a sensor size or a cell"),
             };
             match run {

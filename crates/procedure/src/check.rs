@@ -77,6 +77,11 @@ const GRAB_ATTEMPTS: usize = 3;
 const MAX_SCALE_STEP_MM: f64 = 5.0;
 /// ...and at most this share of half the shorter image side (it moves towards the centre).
 const SCALE_STEP_SHARE: f64 = 0.25;
+/// Without a reference pose the tip is first centred in the image, to within this share of
+/// half the shorter image side (room for the turns and the scale step)...
+const CENTRE_TOLERANCE_SHARE: f64 = 0.1;
+/// ...in at most this many moves (then the check starts where the tip is).
+pub const MAX_CENTRING_MOVES: usize = 3;
 /// Gauss-Newton iterations of the fit at most (it is nearly linear: 3 to 4 suffice).
 const FIT_ITERATIONS: usize = 20;
 
@@ -99,6 +104,11 @@ pub struct CheckConfig {
     pub max_tip_radius95_px: f64,
     /// The robot's repeatability, mm (1 sigma per axis): a floor of the view-to-view scatter.
     pub robot_sigma_mm: f64,
+    /// The reference pose of the calibration the TCP comes from (the flange pose where its
+    /// tip was centred, base frame): the check's first move goes there. `None` (a TCP read
+    /// from `$TOOL_DATA` only): the tip is centred in the image first.
+    #[serde(default)]
+    pub reference: Option<KukaFrame>,
 }
 
 impl CheckConfig {
@@ -113,6 +123,7 @@ impl CheckConfig {
             motion: MotionConfig::default(),
             max_tip_radius95_px: 1.0,
             robot_sigma_mm: DEFAULT_ROBOT_SIGMA_MM,
+            reference: None,
         }
     }
 }
@@ -174,6 +185,11 @@ pub enum CheckError {
         "the controller did not complete a move of the check ({0}); check the robot, then check again"
     )]
     Move(String),
+    /// The move to the calibration's reference pose failed the motion check (nothing sent).
+    #[error(
+        "the move to the calibration's reference pose was refused by the motion check, nothing sent: {0}; jog the robot nearer to it and check again"
+    )]
+    Reference(String),
     /// The views do not determine the deviation.
     #[error("the views do not determine the TCP (degenerate geometry); recalibrate instead")]
     Degenerate,
@@ -205,6 +221,8 @@ enum Pending {
         view: usize,
         attempt: usize,
     },
+    /// To the reference pose, or a centring move, before the first view.
+    Approach,
 }
 
 /// The TCP check state machine (see the module docs).
@@ -230,6 +248,10 @@ pub struct TcpCheck {
     moves: usize,
     images: usize,
     end: Option<Result<CheckResult, CheckError>>,
+    /// The robot's pose was read.
+    pose_read: bool,
+    /// Centring moves made before the first view.
+    centring_moves: usize,
 }
 
 fn rotation_camera(abc: &[f64; 3]) -> nalgebra::Rotation3<f64> {
@@ -245,9 +267,12 @@ impl TcpCheck {
             .iter()
             .chain(config.camera_abc_deg.iter())
             .chain(config.camera_scale_mm_per_px.iter())
-            .all(|v| v.is_finite());
+            .all(|v| v.is_finite())
+            && config.reference.is_none_or(|r| r.is_finite());
         if !finite {
-            return Err(CheckError::Config("non-finite TCP or camera base".into()));
+            return Err(CheckError::Config(
+                "non-finite TCP, camera base or reference pose".into(),
+            ));
         }
         if !(config.angle_deg > 1.0 && config.angle_deg <= 45.0) {
             return Err(CheckError::Config(format!(
@@ -288,6 +313,8 @@ impl TcpCheck {
             moves: 0,
             images: 0,
             end: None,
+            pose_read: false,
+            centring_moves: 0,
         })
     }
 
@@ -305,7 +332,7 @@ impl TcpCheck {
                 Err(e) => CheckAction::Failed(e.clone()),
             };
         }
-        if self.outstanding.is_none() && self.start.is_none() {
+        if self.outstanding.is_none() && !self.pose_read {
             self.issue(Pending::ReadPose, |id| Request::ReadPose { id });
         }
         match &self.outstanding {
@@ -460,6 +487,25 @@ impl TcpCheck {
         })
     }
 
+    /// The flange pose that brings the tip seen at `tip` at `flange` to the image centre,
+    /// or `None` when it is there already (within [`CENTRE_TOLERANCE_SHARE`]).
+    fn centring_target(&self, flange: &KukaFrame, tip: &Vector2<f64>) -> Option<KukaFrame> {
+        let (w, h) = self.full_size?;
+        let centre = Vector2::new(0.5 * w as f64, 0.5 * h as f64);
+        let off = centre - tip;
+        if off.norm() <= CENTRE_TOLERANCE_SHARE * 0.5 * w.min(h) as f64 {
+            return None;
+        }
+        let [alpha, beta] = self.config.camera_scale_mm_per_px;
+        let base = self.camera.rotation * Vector3::new(off.x * alpha, off.y * beta, 0.0);
+        Some(KukaFrame {
+            x: flange.x + base.x,
+            y: flange.y + base.y,
+            z: flange.z + base.z,
+            ..*flange
+        })
+    }
+
     /// An answer to the outstanding request.
     pub fn handle(&mut self, obs: Observation) -> Result<(), InputError> {
         if self.end.is_some() {
@@ -483,10 +529,34 @@ impl TcpCheck {
                 if !flange.is_finite() || !axes.0.iter().all(|v| v.is_finite()) {
                     return Err(InputError::NonFinite { what: "pose" });
                 }
-                self.start = Some(flange);
-                self.start_axes = Some(axes);
+                self.pose_read = true;
+                self.axes = Some(axes);
+                match self.config.reference {
+                    // To the reference pose first; the check starts where it arrives.
+                    Some(reference) => match self.plan(reference) {
+                        Ok(motion) => {
+                            self.moves += 1;
+                            self.issue(Pending::Approach, |id| Request::Move { id, motion });
+                        }
+                        Err(e) => self.fail(CheckError::Reference(e.to_string())),
+                    },
+                    // No reference: the first frames centre the tip (see `handle` of a grab).
+                    None => {
+                        self.pending_flange = Some(flange);
+                        self.grab(0, 0);
+                    }
+                }
+            }
+            (Pending::Approach, Observation::MoveDone { flange, axes, .. }) => {
+                if !flange.is_finite() || !axes.0.iter().all(|v| v.is_finite()) {
+                    return Err(InputError::NonFinite { what: "pose" });
+                }
                 self.axes = Some(axes);
                 self.pending_flange = Some(flange);
+                if self.config.reference.is_some() {
+                    self.start = Some(flange);
+                    self.start_axes = Some(axes);
+                }
                 self.grab(0, 0);
             }
             (Pending::Move { view }, Observation::MoveDone { flange, axes, .. }) => {
@@ -511,12 +581,15 @@ impl TcpCheck {
                 }
             }
             (
-                Pending::Move { .. } | Pending::Detour { .. },
+                Pending::Move { .. } | Pending::Detour { .. } | Pending::Approach,
                 Observation::MoveRefused { reason, .. },
             ) => {
                 self.fail(CheckError::Move(reason));
             }
-            (Pending::Move { .. } | Pending::Detour { .. }, Observation::ReplyLost { .. }) => {
+            (
+                Pending::Move { .. } | Pending::Detour { .. } | Pending::Approach,
+                Observation::ReplyLost { .. },
+            ) => {
                 self.fail(CheckError::Move("no reply from the controller".into()));
             }
             (Pending::Grab { view, attempt }, obs) => {
@@ -563,6 +636,22 @@ impl TcpCheck {
                 });
                 match (tip, self.pending_flange) {
                     (Ok(tip), Some(flange)) => {
+                        if self.start.is_none() {
+                            // Without a reference pose: centre the tip first, then start.
+                            let centring = (self.centring_moves < MAX_CENTRING_MOVES)
+                                .then(|| self.centring_target(&flange, &tip))
+                                .flatten()
+                                .map(|t| self.plan(t));
+                            if let Some(Ok(motion)) = centring {
+                                self.moves += 1;
+                                self.centring_moves += 1;
+                                self.issue(Pending::Approach, |id| Request::Move { id, motion });
+                                return Ok(());
+                            }
+                            // Centred (or a centring move refused): the check starts here.
+                            self.start = Some(flange);
+                            self.start_axes = self.axes;
+                        }
                         self.views.push((flange, tip));
                         self.next_view();
                     }
@@ -577,7 +666,7 @@ impl TcpCheck {
                     expected: "the pose",
                 });
             }
-            (Pending::Move { .. } | Pending::Detour { .. }, _) => {
+            (Pending::Move { .. } | Pending::Detour { .. } | Pending::Approach, _) => {
                 return Err(InputError::WrongKind {
                     id,
                     expected: "the end of a move",

@@ -340,6 +340,11 @@ pub struct CalibrationResult {
     pub images: usize,
     /// Number of observations in the final least squares.
     pub observations: usize,
+    /// The reference pose: the flange pose (base frame) at which the tip was centred in the
+    /// image at the second stage's reference orientation; a later TCP check starts there,
+    /// where the calibration's camera base and scale were measured.
+    #[serde(default)]
+    pub reference_flange: Option<KukaFrame>,
 }
 
 /// Why the calibration stopped without a result. Every message says what to do; the

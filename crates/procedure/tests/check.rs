@@ -31,12 +31,21 @@ fn start() -> (KukaFrame, Axes) {
     (flange, sol.axes)
 }
 
-/// Where a tool whose tip is `tcp + d` (flange frame) is seen at `flange`.
-fn seen(flange: &KukaFrame, tcp: &Vector3<f64>, d: &Vector3<f64>) -> Vector2<f64> {
+/// Where a tool whose tip is `tcp + d` (flange frame) is seen at `flange`: the stored TCP at
+/// the start pose is seen `off_px` from the centre of the 2048 x 1600 image.
+fn seen(
+    flange: &KukaFrame,
+    tcp: &Vector3<f64>,
+    d: &Vector3<f64>,
+    off_px: Vector2<f64>,
+) -> Vector2<f64> {
     let r_pi = rotation_from_abc_deg(ABC[0], ABC[1], ABC[2]);
-    let tip = flange.translation() + flange.rotation() * (tcp + d);
-    let c = r_pi.inverse() * tip;
-    Vector2::new(1000.0 + c.x / SCALE[0], 800.0 + c.y / SCALE[1])
+    let cam = |f: &KukaFrame, d: &Vector3<f64>| {
+        let c = r_pi.inverse() * (f.translation() + f.rotation() * (tcp + d));
+        Vector2::new(c.x / SCALE[0], c.y / SCALE[1])
+    };
+    let origin = cam(&start().0, &Vector3::zeros());
+    Vector2::new(1024.0, 800.0) + off_px + cam(flange, d) - origin
 }
 
 fn run(d: Vector3<f64>, refuse_move: Option<usize>, blind: bool) -> CheckAction {
@@ -56,13 +65,35 @@ fn run_with(
     robot_sigma_mm: f64,
     stored_scale_factor: f64,
 ) -> CheckAction {
-    let tcp = Vector3::new(1.0, -2.0, 150.0);
     let stored_scale = SCALE.map(|s| s * stored_scale_factor);
-    let mut check = TcpCheck::new(CheckConfig {
+    let config = CheckConfig {
         robot_sigma_mm,
-        ..CheckConfig::new([tcp.x, tcp.y, tcp.z], ABC, stored_scale)
-    })
-    .unwrap();
+        ..CheckConfig::new(TCP, ABC, stored_scale)
+    };
+    run_config(
+        d,
+        refuse_move,
+        blind,
+        config,
+        Vector2::zeros(),
+        &mut Vec::new(),
+    )
+}
+
+const TCP: [f64; 3] = [1.0, -2.0, 150.0];
+
+/// The check with `config`, the tip seen `off_px` off the image centre at the start; the
+/// flange poses of the moves requested go to `targets`.
+fn run_config(
+    d: Vector3<f64>,
+    refuse_move: Option<usize>,
+    blind: bool,
+    config: CheckConfig,
+    off_px: Vector2<f64>,
+    targets: &mut Vec<KukaFrame>,
+) -> CheckAction {
+    let tcp = Vector3::from(TCP);
+    let mut check = TcpCheck::new(config).unwrap();
     let (flange0, axes0) = start();
     let mut at = (flange0, axes0);
     let mut moves = 0;
@@ -75,6 +106,7 @@ fn run_with(
             },
             CheckAction::Request(Request::Move { id, motion }) => {
                 moves += 1;
+                targets.push(motion.flange);
                 if refuse_move == Some(moves) {
                     Observation::MoveRefused {
                         id,
@@ -90,7 +122,7 @@ fn run_with(
                 }
             }
             CheckAction::Request(Request::Grab { id, .. }) => {
-                let p = seen(&at.0, &tcp, &d);
+                let p = seen(&at.0, &tcp, &d, off_px);
                 Observation::Detection {
                     id,
                     result: if blind {
@@ -186,4 +218,61 @@ fn the_check_measures_the_pixel_scale_where_the_tip_is() {
         }
         assert_eq!(r.moves, 7);
     }
+}
+
+/// With the calibration's reference pose the first move goes there (checked like every
+/// move) and the turns are made about the stored TCP from it.
+#[test]
+fn the_check_starts_at_the_calibration_reference_pose() {
+    let d = Vector3::new(0.1, 0.2, -0.15);
+    let (flange0, _) = start();
+    let reference = KukaFrame {
+        x: flange0.x + 3.0,
+        z: flange0.z - 2.0,
+        ..flange0
+    };
+    let config = CheckConfig {
+        robot_sigma_mm: 0.0,
+        reference: Some(reference),
+        ..CheckConfig::new(TCP, ABC, SCALE)
+    };
+    let mut targets = Vec::new();
+    let CheckAction::Done(r) = run_config(d, None, false, config, Vector2::zeros(), &mut targets)
+    else {
+        panic!("no result")
+    };
+    assert_eq!(targets.first(), Some(&reference));
+    assert!((Vector3::from(r.deviation_mm) - d).norm() < 1e-6, "{r:?}");
+    assert_eq!(r.moves, tcpcal_procedure::check::CHECK_MOVES + 1);
+    // The turns keep the stored TCP where it is at the reference pose.
+    let at = |f: &KukaFrame| f.translation() + f.rotation() * Vector3::from(TCP);
+    assert!((at(&targets[1]) - at(&reference)).norm() < 1e-6);
+}
+
+/// Without a reference pose (a TCP from `$TOOL_DATA` only) a tip off the image centre is
+/// centred first; the result is the same.
+#[test]
+fn without_a_reference_the_tip_is_centred_first() {
+    let d = Vector3::new(-0.12, 0.05, 0.2);
+    let config = CheckConfig {
+        robot_sigma_mm: 0.0,
+        ..CheckConfig::new(TCP, ABC, SCALE)
+    };
+    let mut targets = Vec::new();
+    let off = Vector2::new(400.0, -300.0);
+    let CheckAction::Done(r) = run_config(d, None, false, config, off, &mut targets) else {
+        panic!("no result")
+    };
+    assert!((Vector3::from(r.deviation_mm) - d).norm() < 1e-6, "{r:?}");
+    assert_eq!(r.moves, tcpcal_procedure::check::CHECK_MOVES + 1);
+    // The centring move is a translation that brings the (real) tip to the centre.
+    let (flange0, _) = start();
+    let back = Vector2::new(1024.0, 800.0) - seen(&flange0, &Vector3::from(TCP), &d, off);
+    let r_pi = rotation_from_abc_deg(ABC[0], ABC[1], ABC[2]);
+    let moved = r_pi.inverse() * (targets[0].translation() - flange0.translation());
+    assert!(
+        (moved.x - back.x * SCALE[0]).abs() < 1e-6 && (moved.y - back.y * SCALE[1]).abs() < 1e-6,
+        "{moved} {back}"
+    );
+    assert_eq!(targets[0].rotation(), flange0.rotation());
 }

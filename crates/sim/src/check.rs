@@ -13,6 +13,9 @@ use crate::driver::{Driver, DriverError, run};
 use crate::rng::SimRng;
 use crate::study::{StudyKind, cell_config};
 
+/// Where the tool comes back to the camera for its check, from the cell's start pose, in
+/// the camera frame (x, y across the optical axis, z along it), mm.
+const RETURN_OFFSET_MM: [f64; 3] = [4.0, -3.0, 2.0];
 /// Requests after which a check counts as runaway (a driver or check bug).
 const MAX_CHECK_REQUESTS: usize = 200;
 
@@ -60,17 +63,32 @@ pub struct CheckRun {
     pub moves: usize,
     /// Robot time of the check, s.
     pub robot_time_s: f64,
+    /// The check started with a move to the calibration's reference pose (false: it
+    /// centred the tip where the robot was, as for a TCP read from `$TOOL_DATA` only).
+    pub from_reference: bool,
 }
 
 /// Calibrates the default cell of `seed` (`sensor_px` camera), shifts the tool's TCP by
-/// `shift_mm` in a seeded random direction and checks it. Errors say what failed.
-pub fn check_run(seed: u64, sensor_px: usize, shift_mm: f64) -> Result<CheckRun, String> {
+/// `shift_mm` in a seeded random direction and checks it, from the calibration's reference
+/// pose when `from_reference` (else centring the tip from the cell's start pose). Errors
+/// say what failed.
+pub fn check_run(
+    seed: u64,
+    sensor_px: usize,
+    shift_mm: f64,
+    from_reference: bool,
+) -> Result<CheckRun, String> {
     let cfg = cell_config(StudyKind::Precision, seed, sensor_px);
-    check_run_on(&cfg, seed, shift_mm)
+    check_run_on(&cfg, seed, shift_mm, from_reference)
 }
 
 /// As [`check_run`] on the cell `cfg`.
-pub fn check_run_on(cfg: &CellConfig, seed: u64, shift_mm: f64) -> Result<CheckRun, String> {
+pub fn check_run_on(
+    cfg: &CellConfig,
+    seed: u64,
+    shift_mm: f64,
+    from_reference: bool,
+) -> Result<CheckRun, String> {
     let mut driver = Driver::new(cfg.clone()).map_err(|e| e.to_string())?;
     let mut procedure = Procedure::new(ProcedureConfig::default());
     let report = run(&mut procedure, &mut driver).map_err(|e| e.to_string())?;
@@ -87,14 +105,27 @@ pub fn check_run_on(cfg: &CellConfig, seed: u64, shift_mm: f64) -> Result<CheckR
     let mut later = cfg.clone();
     later.seed = seed.wrapping_add(1_000_003);
     later.tool.tcp_mm += shift;
+    // The tool comes back from production elsewhere: the cell's start pose moved across the
+    // optical axis (the tip off the image centre) and along it.
+    let [ca, cb, cc] = calib.camera_abc_deg;
+    let away = tcpcal_geometry::rotation_from_abc_deg(ca, cb, cc) * Vector3::from(RETURN_OFFSET_MM);
+    let f = &mut later.start_flange;
+    (f.x, f.y, f.z) = (f.x + away.x, f.y + away.y, f.z + away.z);
     let truth = later.tool.tcp_mm - stored;
     let mut driver = Driver::new(later).map_err(|e| e.to_string())?;
-    let mut check = TcpCheck::new(CheckConfig::new(
+    let mut config = CheckConfig::new(
         [stored.x, stored.y, stored.z],
         calib.camera_abc_deg,
         calib.camera_scale_mm_per_px,
-    ))
-    .map_err(|e| e.to_string())?;
+    );
+    if from_reference {
+        config.reference = Some(
+            calib
+                .reference_flange
+                .ok_or("the calibration has no reference pose")?,
+        );
+    }
+    let mut check = TcpCheck::new(config).map_err(|e| e.to_string())?;
     let result = run_check(&mut check, &mut driver)
         .map_err(|e| e.to_string())?
         .map_err(|e| e.to_string())?;
@@ -111,5 +142,6 @@ pub fn check_run_on(cfg: &CellConfig, seed: u64, shift_mm: f64) -> Result<CheckR
         passed: result.passed,
         moves: result.moves,
         robot_time_s: driver.robot_time_s(),
+        from_reference,
     })
 }

@@ -120,6 +120,7 @@ impl Procedure {
             moves: self.moves,
             images: self.images,
             observations: stage2.observations.len(),
+            reference_flange: Some(stage2.reference_flange()),
         };
         let phase = Phase::Finished {
             tcp_mm: Some(v3(&tcp_mm)),

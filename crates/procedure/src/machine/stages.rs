@@ -88,6 +88,11 @@ pub(super) struct Stage2 {
 }
 
 impl Stage2 {
+    /// The reference pose: pose 1's orientation at its translation centred in the image.
+    pub(super) fn reference_flange(&self) -> KukaFrame {
+        KukaFrame::from_parts(&self.ref_rotation, &self.ref_translation)
+    }
+
     /// The flange pose that turns the reference pose by `angle_deg` about `axis` (in
     /// `W_pi`) around the current TCP estimate.
     fn about_tcp(&self, cal: &Calibrated, axis: &[f64; 3], angle_deg: f64) -> KukaFrame {
