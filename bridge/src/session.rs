@@ -910,6 +910,7 @@ fn calibration_record(
         moves: u32::try_from(r.moves).ok(),
         outcome: "calibrated".into(),
         old: None,
+        reference: r.reference_flange,
         session: services.hub.log().map(|l| l.dir().display().to_string()),
         detail: serde_json::to_value(r).unwrap_or(Value::Null),
     }
@@ -931,6 +932,7 @@ fn check_record(
         moves: u32::try_from(r.moves).ok(),
         outcome: if r.passed { "passed" } else { "failed" }.into(),
         old: None,
+        reference: None,
         session: services.hub.log().map(|l| l.dir().display().to_string()),
         detail: json!({
             "stored": c.stored,

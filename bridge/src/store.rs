@@ -15,10 +15,11 @@ use tcpcal_geometry::KukaFrame;
 use tcpcal_protocol::{RecordKind, ToolInfo, ToolRecord};
 
 /// The schema this bridge writes.
-pub const SCHEMA_VERSION: i64 = 1;
+pub const SCHEMA_VERSION: i64 = 2;
 
 /// `MIGRATIONS[v]` brings a file from version `v` to `v + 1`.
-const MIGRATIONS: &[&str] = &["
+const MIGRATIONS: &[&str] = &[
+    "
     CREATE TABLE tools (
         n INTEGER PRIMARY KEY CHECK (n BETWEEN 1 AND 16),
         name TEXT NOT NULL,
@@ -42,7 +43,18 @@ const MIGRATIONS: &[&str] = &["
         detail TEXT NOT NULL
     );
     CREATE INDEX records_by_tool ON records (n, t_us);
-"];
+",
+    "
+    -- 2: the reference pose of a calibration (the flange pose where the tip was centred),
+    -- where a later check of its TCP starts.
+    ALTER TABLE records ADD COLUMN ref_x REAL;
+    ALTER TABLE records ADD COLUMN ref_y REAL;
+    ALTER TABLE records ADD COLUMN ref_z REAL;
+    ALTER TABLE records ADD COLUMN ref_a REAL;
+    ALTER TABLE records ADD COLUMN ref_b REAL;
+    ALTER TABLE records ADD COLUMN ref_c REAL;
+",
+];
 
 /// Why the store cannot be used.
 #[derive(Debug, thiserror::Error)]
@@ -92,6 +104,8 @@ pub struct NewRecord {
     pub outcome: String,
     /// A write's old value.
     pub old: Option<KukaFrame>,
+    /// A calibration's reference pose (flange, base frame), where its check starts.
+    pub reference: Option<KukaFrame>,
     /// Session log directory.
     pub session: Option<String>,
     /// Everything else, JSON.
@@ -252,7 +266,8 @@ impl Store {
         }
         let f = frame_cols(r.frame.as_ref());
         let o = frame_cols(r.old.as_ref());
-        for v in f.iter().chain(o.iter()) {
+        let p = frame_cols(r.reference.as_ref());
+        for v in f.iter().chain(o.iter()).chain(p.iter()) {
             finite("a frame value", *v)?;
         }
         finite("the 95 % bound", r.bound95_mm)?;
@@ -260,9 +275,10 @@ impl Store {
         let conn = self.lock();
         conn.execute(
             "INSERT INTO records (t_us, kind, n, x, y, z, a, b, c, bound95_mm, residual_mm,
-                 moves, outcome, old_x, old_y, old_z, old_a, old_b, old_c, software, session, detail)
+                 moves, outcome, old_x, old_y, old_z, old_a, old_b, old_c, software, session, detail,
+                 ref_x, ref_y, ref_z, ref_a, ref_b, ref_c)
              VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13, ?14, ?15, ?16, ?17,
-                 ?18, ?19, ?20, ?21, ?22)",
+                 ?18, ?19, ?20, ?21, ?22, ?23, ?24, ?25, ?26, ?27, ?28)",
             params![
                 t_us,
                 kind_text(r.kind),
@@ -286,6 +302,12 @@ impl Store {
                 env!("CARGO_PKG_VERSION"),
                 r.session,
                 r.detail.to_string(),
+                p[0],
+                p[1],
+                p[2],
+                p[3],
+                p[4],
+                p[5],
             ],
         )?;
         Ok(conn.last_insert_rowid())
@@ -311,7 +333,8 @@ impl Store {
         let conn = self.lock();
         let mut st = conn.prepare(&format!(
             "SELECT id, t_us, kind, n, x, y, z, a, b, c, bound95_mm, residual_mm, moves, outcome,
-                 old_x, old_y, old_z, old_a, old_b, old_c, software, session, detail
+                 old_x, old_y, old_z, old_a, old_b, old_c, software, session, detail,
+                 ref_x, ref_y, ref_z, ref_a, ref_b, ref_c
              FROM records {tail}"
         ))?;
         let rows = st.query_map(args, |r| {
@@ -345,6 +368,14 @@ impl Store {
                 software: r.get(20)?,
                 session: r.get(21)?,
                 detail: serde_json::from_str(&detail).unwrap_or(serde_json::Value::Null),
+                reference: frame_from([
+                    r.get(23)?,
+                    r.get(24)?,
+                    r.get(25)?,
+                    r.get(26)?,
+                    r.get(27)?,
+                    r.get(28)?,
+                ]),
             })
         })?;
         Ok(rows.collect::<Result<_, _>>()?)
@@ -379,6 +410,7 @@ mod tests {
             moves: None,
             outcome: "written".into(),
             old: Some(KukaFrame::identity()),
+            reference: None,
             session: None,
             detail: serde_json::json!({"message": "ok"}),
         }
@@ -430,6 +462,48 @@ mod tests {
         r.frame = Some(KukaFrame::new(f64::NAN, 0.0, 0.0, 0.0, 0.0, 0.0));
         assert!(matches!(s.add_record(&r, 1), Err(StoreError::Invalid(_))));
         assert!(s.history(None).unwrap().is_empty());
+    }
+
+    /// A file of schema 1 (before reference poses) is migrated in place: its rows stay,
+    /// without a reference pose; a calibration recorded after it keeps its own.
+    #[test]
+    fn a_version_1_file_is_migrated_and_reference_poses_are_kept() {
+        let d = dir("migrate");
+        std::fs::create_dir_all(&d).unwrap();
+        {
+            let c = Connection::open(d.join("tcpcal.sqlite")).unwrap();
+            c.execute_batch(MIGRATIONS[0]).unwrap();
+            c.pragma_update(None, "user_version", 1).unwrap();
+            c.execute(
+                "INSERT INTO records (t_us, kind, n, outcome, software, detail)
+                 VALUES (5, 'write', 1, 'written', '0.1.0', '{}')",
+                [],
+            )
+            .unwrap();
+        }
+        let reference = KukaFrame::new(650.0, -240.9, 450.0, 0.0, 90.0, 0.0);
+        {
+            let s = Store::open(&d).unwrap();
+            let old = s.history(None).unwrap();
+            assert_eq!(old.len(), 1);
+            assert_eq!(old[0].reference, None);
+            let mut cal = write(1);
+            cal.kind = RecordKind::Calibration;
+            cal.reference = Some(reference);
+            s.add_record(&cal, 6).unwrap();
+        }
+        let s = Store::open(&d).unwrap();
+        let v: i64 = s
+            .lock()
+            .pragma_query_value(None, "user_version", |r| r.get(0))
+            .unwrap();
+        assert_eq!(v, SCHEMA_VERSION);
+        let cal = s.latest(1, RecordKind::Calibration).unwrap().unwrap();
+        assert_eq!(cal.reference, Some(reference));
+        let mut bad = write(1);
+        bad.reference = Some(KukaFrame::new(f64::INFINITY, 0.0, 0.0, 0.0, 0.0, 0.0));
+        assert!(matches!(s.add_record(&bad, 7), Err(StoreError::Invalid(_))));
+        assert!(s.integrity_ok().unwrap());
     }
 
     #[test]

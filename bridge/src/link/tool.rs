@@ -216,6 +216,7 @@ impl Actor {
                 moves: None,
                 outcome: outcome_word(outcome).into(),
                 old: report.old,
+                reference: None,
                 session: session.as_ref().map(|p| p.display().to_string()),
                 detail: serde_json::json!({
                     "read_back": report.read_back,

@@ -30,7 +30,9 @@ use tcpcal_geometry::{KukaFrame, rotation_from_abc_deg};
 use tcpcal_robot::{Axes, MotionCheck, MotionConfig, MotionKind, MotionTarget};
 use thiserror::Error;
 
-use crate::types::{InputError, MoveRequest, Observation, Request, TipMeasurement};
+use crate::types::{
+    InputError, MoveRequest, Observation, Progress, Request, StepName, TipMeasurement,
+};
 
 /// Default angle of the check's rotations, degrees.
 pub const DEFAULT_CHECK_ANGLE_DEG: f64 = 40.0;
@@ -322,6 +324,50 @@ impl TcpCheck {
         let id = self.next_id;
         self.next_id += 1;
         self.outstanding = Some((id, pending, make(id)));
+    }
+
+    /// Where the check is, in the calibration's terms, so every page (the operator's and
+    /// the observers') shows it the same way: moves so far and the moves still expected
+    /// (the turns and the way back, plus the move to the reference pose until it is made).
+    pub fn progress(&self) -> Progress {
+        let approach = usize::from(self.config.reference.is_some() || self.centring_moves > 0);
+        let expected = CHECK_MOVES + approach + self.centring_moves.saturating_sub(1);
+        let left = match &self.end {
+            Some(_) => 0,
+            None => expected.saturating_sub(self.moves),
+        };
+        let message = match &self.end {
+            Some(Ok(r)) => format!(
+                "TCP check {}: deviation {:.3} mm (95 % bound {:.3} mm, tolerance {:.3} mm)",
+                if r.passed { "passed" } else { "failed" },
+                r.deviation_norm_mm,
+                r.bound95_mm,
+                r.tolerance_mm
+            ),
+            Some(Err(e)) => format!("TCP check stopped: {e}"),
+            None if self.start.is_none() && self.config.reference.is_some() => {
+                "TCP check: to the calibration's reference pose".into()
+            }
+            None if self.start.is_none() => "TCP check: centring the tip".into(),
+            None => format!(
+                "TCP check: move {} of {}, turning about the stored TCP",
+                self.moves,
+                self.moves + left
+            ),
+        };
+        Progress {
+            step: if self.end.is_some() {
+                StepName::Finished
+            } else {
+                StepName::Check
+            },
+            moves_done: self.moves,
+            images: self.images,
+            moves_left_estimate: left,
+            paused: false,
+            tcp_estimate_mm: None,
+            message,
+        }
     }
 
     /// What to do next.

@@ -107,6 +107,8 @@ pub enum StepName {
     ToolAxis,
     /// 7. Finished (result or failure).
     Finished,
+    /// A TCP check (not a calibration step): turns about a stored TCP ([`crate::TcpCheck`]).
+    Check,
 }
 
 impl StepName {
@@ -121,6 +123,7 @@ impl StepName {
             StepName::Verification => "verification",
             StepName::ToolAxis => "tool axis",
             StepName::Finished => "finished",
+            StepName::Check => "TCP check",
         }
     }
 }

@@ -66,4 +66,8 @@ pub struct ToolRecord {
     pub session: Option<String>,
     /// Everything else worth keeping (camera base, read back, message), as JSON.
     pub detail: serde_json::Value,
+    /// A calibration's reference pose (the flange pose where its tip was centred, base
+    /// frame): a check of its TCP starts there. `None` for other rows and older files.
+    #[serde(default)]
+    pub reference: Option<KukaFrame>,
 }

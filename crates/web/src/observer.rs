@@ -49,8 +49,9 @@ pub fn show_progress(doc: &Document, p: &Progress) {
     if let Some(bar) = dom::by_id::<web_sys::HtmlElement>(doc, "progress-bar") {
         let _ = bar.style().set_property("width", &format!("{pct:.0}%"));
     }
-    // "Finished" also ends a failed run: all stages are ticked by the result only.
-    if p.step != StepName::Finished {
+    // "Finished" also ends a failed run: all stages are ticked by the result only. A TCP
+    // check has none of the calibration's stages.
+    if p.step != StepName::Finished && p.step != StepName::Check {
         show_checklist(doc, Some(p.step));
     }
     set_text(doc, "progress-text", &p.message);

@@ -530,9 +530,15 @@ impl Runner {
                             out.push(Effect::Event(SessionEvent::Progress(progress)));
                         }
                     }
-                    Machine::Check { moves, .. } => {
+                    Machine::Check { check, moves, .. } => {
                         *moves += 1;
                         out.push(Effect::CheckMove(*moves));
+                        // Observers follow the check as they follow a calibration.
+                        let progress = check.progress();
+                        if self.last_progress.as_ref() != Some(&progress) {
+                            self.last_progress = Some(progress.clone());
+                            out.push(Effect::Event(SessionEvent::Progress(progress)));
+                        }
                     }
                 }
                 self.preview(id, &motion, now_ms, out);

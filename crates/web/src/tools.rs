@@ -284,6 +284,16 @@ pub fn latest_camera(records: &[ToolRecord]) -> Option<CameraBase> {
         })
 }
 
+/// The reference pose of the newest calibration in the history that has one (the flange
+/// pose where its tip was centred): where a check starts, with that calibration's camera.
+pub fn latest_reference(records: &[ToolRecord]) -> Option<KukaFrame> {
+    records
+        .iter()
+        .rev()
+        .filter(|r| r.kind == RecordKind::Calibration)
+        .find_map(|r| r.reference.filter(KukaFrame::is_finite))
+}
+
 /// "2026-12-17 17:24:33" (UTC) for a Unix time in microseconds.
 pub fn utc_text(t_us: i64) -> String {
     let secs = t_us.div_euclid(1_000_000);
@@ -731,6 +741,7 @@ mod tests {
             moves: Some(40),
             outcome: outcome.into(),
             old: None,
+            reference: None,
             software: "0.1.0".into(),
             session: None,
             detail: serde_json::json!({
@@ -915,6 +926,24 @@ mod tests {
         assert_eq!(t.stored_tcp(2, None), Some(other));
         assert_eq!(t.stored_tcp(2, Some(TCP)), Some(TCP));
         assert_eq!(t.tolerance_mm(1), DEFAULT_TOLERANCE_MM);
+    }
+
+    /// A check starts at the reference pose of the newest calibration that has one; an
+    /// older history (schema 1) has none and the check centres the tip instead.
+    #[test]
+    fn the_reference_pose_comes_from_the_newest_calibration_that_has_one() {
+        let pose = KukaFrame::new(650.0, -240.9, 450.0, 0.0, 90.0, 0.0);
+        let mut old = rec(1, RecordKind::Calibration, None, TCP, "calibrated");
+        old.reference = Some(pose);
+        let newer = rec(2, RecordKind::Calibration, None, TCP, "calibrated");
+        let mut check = rec(3, RecordKind::Check, Some(1), TCP, "passed");
+        check.reference = Some(KukaFrame::identity());
+        assert_eq!(latest_reference(&[old.clone(), newer.clone()]), Some(pose));
+        assert_eq!(latest_reference(&[old.clone(), check]), Some(pose));
+        assert_eq!(latest_reference(&[newer]), None);
+        let mut nan = rec(4, RecordKind::Calibration, None, TCP, "calibrated");
+        nan.reference = Some(KukaFrame::new(f64::NAN, 0.0, 0.0, 0.0, 0.0, 0.0));
+        assert_eq!(latest_reference(&[old, nan]), Some(pose));
     }
 
     #[test]

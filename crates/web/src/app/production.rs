@@ -226,6 +226,15 @@ impl App {
             .or_else(|| tools::latest_camera(&self.tools.records))
     }
 
+    /// The reference pose for a check, from the same calibration as [`Self::check_camera`]:
+    /// this page's result, else the history's newest; `None`: the check centres the tip.
+    fn check_reference(&self) -> Option<KukaFrame> {
+        match &self.result {
+            Some(r) => r.reference_flange,
+            None => tools::latest_reference(&self.tools.records),
+        }
+    }
+
     /// Starts the check of slot `n` against `read` (the slot as read, when it could be).
     fn start_check(&mut self, n: u8, read: Option<KukaFrame>, message: &str) {
         let Some(stored) = self.tools.stored_tcp(n, read) else {
@@ -247,6 +256,7 @@ impl App {
             camera.scale_mm_per_px,
         );
         config.tolerance_mm = self.tools.tolerance_mm(n);
+        config.reference = self.check_reference();
         config.motion = super::workflow::motion_config(&self.doc);
         let step_mode = dom::checked(&self.doc, "mode-step");
         let vel = dom::number(&self.doc, "speed", 20.0).clamp(1.0, 100.0) as u8;
@@ -291,9 +301,8 @@ impl App {
 
     /// A check result (this page's, or the operator's relayed).
     pub(super) fn on_check_event(&mut self, c: &tcpcal_protocol::event::CheckEvent, own: bool) {
-        if own {
-            self.ui.check_finished();
-        }
+        // An observer's status ends the run too (it followed the moves by the progress).
+        self.ui.check_finished();
         let r = &c.result;
         self.log(
             if r.passed { Level::Info } else { Level::Warn },

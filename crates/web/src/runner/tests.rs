@@ -498,6 +498,23 @@ fn a_tcp_check_is_previewed_move_by_move_with_its_own_ids_and_passes_an_unchange
     assert!(p.runner.is_finished(), "{:?}", p.events.last());
     assert_eq!(p.sent.len(), CHECK_MOVES);
     assert_eq!(p.check_moves, (1..=CHECK_MOVES).collect::<Vec<_>>());
+    // Observers follow it by the same progress events as a calibration: move k of n.
+    let progress: Vec<(usize, usize)> = p
+        .events
+        .iter()
+        .filter_map(|e| match e {
+            SessionEvent::Progress(pr) if pr.step == tcpcal_procedure::StepName::Check => {
+                Some((pr.moves_done, pr.moves_done + pr.moves_left_estimate))
+            }
+            _ => None,
+        })
+        .collect();
+    assert_eq!(
+        progress,
+        (1..=CHECK_MOVES)
+            .map(|k| (k, CHECK_MOVES))
+            .collect::<Vec<_>>()
+    );
     assert!(
         p.sent
             .iter()
