@@ -66,8 +66,9 @@ pub const EXPECTED_TCP_BITS: [u64; 3] = [
 /// TCP error 0.017611 -> 0.017608 mm (was 0xa75a_4ae8_cbeb_9162). Then for the serialised
 /// layout only (TCP bits unchanged): the procedure keeps where its second stage began (the
 /// moves estimate learns its pace) and the result carries the tool axis's 95 % bound (was
-/// 0xd3be_b9a4_3d01_dc28).
-pub const EXPECTED_FINGERPRINT: u64 = 0x56da_e718_cf26_ec4f;
+/// 0xd3be_b9a4_3d01_dc28). Then for the serialised layout only (TCP bits unchanged): the
+/// result carries its reference pose, where a TCP check starts (was 0x56da_e718_cf26_ec4f).
+pub const EXPECTED_FINGERPRINT: u64 = 0x330a_3c44_65f7_2e2d;
 
 #[cfg_attr(not(target_arch = "wasm32"), test)]
 #[allow(dead_code)]
