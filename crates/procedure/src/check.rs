@@ -1,9 +1,12 @@
 //! The TCP check (issue 15): is this tool still where the stored TCP says, in a few moves?
 //!
-//! From where the tip is in view, the flange is turned by `angle_deg` about the camera's z
-//! (the optical axis), x and y axes through the *stored* TCP (three turns about z, three
-//! about x and y, see [`TURNS`]), and brought back to the start orientation shifted by a
-//! known step across the optical axis (7 moves, 8 views).
+//! The check first moves to the reference pose of the calibration the TCP comes from (the
+//! flange pose where its tip was centred, [`CheckConfig::reference`]), or, without one (a
+//! TCP read from `$TOOL_DATA` only), centres the tip in the image where it is. From there
+//! the flange is turned by `angle_deg` about the camera's z (the optical axis), x and y
+//! axes through the *stored* TCP (three turns about z, three about x and y, see `TURNS`),
+//! and brought back to the start orientation shifted by a known step across the optical
+//! axis (7 moves and 8 views after the reference move).
 //! Were the stored TCP right, the tip would not move in the image during the rotations: it
 //! is the centre of every rotation (the thesis' verification step, 4.6). A tool whose real
 //! tip sits `d` from the stored TCP (flange frame) is seen in view i at
