@@ -90,6 +90,7 @@ fn result(moves: usize) -> CalibrationResult {
         moves,
         images: moves,
         observations: moves,
+        reference_flange: Some(KukaFrame::new(650.0, 0.0, 300.0, 0.0, 90.0, 0.0)),
     }
 }
 
@@ -260,6 +261,8 @@ async fn a_published_check_is_in_the_history_before_it_is_relayed() {
             tolerance_mm: 0.1,
             corrected_tcp_mm: [4.31, -22.05, 187.78],
             residual_rms_px: 0.08,
+            scale_mm_per_px: [0.021, 0.021],
+            scale_measured: true,
             moves: 7,
             images: 8,
         },

@@ -1,17 +1,30 @@
 //! The TCP check (issue 15): is this tool still where the stored TCP says, in a few moves?
 //!
-//! From where the tip is in view, the flange is turned by `angle_deg` both ways about the
-//! camera's z (the optical axis), x and y axes through the *stored* TCP, and brought back
-//! (7 moves, 8 views).
-//! Were the stored TCP right, the tip would not move in the image: it is the centre of
-//! every rotation (the thesis' verification step, 4.6). A tool whose real tip sits `d` from
-//! the stored TCP (flange frame) is seen at `c + J_i d` in view i, with
-//! `J_i = S P R_pi^T R_F,i` (R_F,i the reported flange rotation, R_pi the camera base,
-//! P the image-plane projection, S the pixels per mm). Rotations about z fix d across the
-//! optical axis, those about x fix it along it; `c` and `d` are fitted by least squares to
-//! every view, and the 95 % bound of `d` comes from the fit's residuals. Sans-IO, with the
-//! procedure's [`Request`]s and [`Observation`]s, so every driver of the calibration can
-//! run it.
+//! The check first moves to the reference pose of the calibration the TCP comes from (the
+//! flange pose where its tip was centred, [`CheckConfig::reference`]), or, without one (a
+//! TCP read from `$TOOL_DATA` only), centres the tip in the image where it is. From there
+//! the flange is turned by `angle_deg` about the camera's z (the optical axis), x and y
+//! axes through the *stored* TCP (three turns about z, three about x and y, see `TURNS`),
+//! and brought back to the start orientation shifted by a known step across the optical
+//! axis (7 moves and 8 views after the reference move).
+//! Were the stored TCP right, the tip would not move in the image during the rotations: it
+//! is the centre of every rotation (the thesis' verification step, 4.6). A tool whose real
+//! tip sits `d` from the stored TCP (flange frame) is seen in view i at
+//! `c + S P R_pi^T (p_i + R_F,i d)`, with p_i the stored TCP in the base frame at the
+//! reported flange pose (`t_F,i + R_F,i tcp`, relative to the first view), R_F,i the
+//! reported flange rotation, R_pi the camera base, P the image-plane projection and S the
+//! pixels per mm (diagonal). Rotations about z fix d across the optical axis, those about x
+//! fix it along it.
+//!
+//! S is measured by the check itself, at the depth where the tip is: the last view differs
+//! from the first only by the known step, so its image shift is S times that step. A
+//! pinhole's scale is proportional to the depth of the tip, and the scale from the
+//! calibration holds only at the depth it was measured at (its planar moves run a ray step
+//! deeper than the tip then sits, about 6.7 % off on the reference twin), which would
+//! scale the reported deviation by as much. `c`, S and `d` are fitted together by Gauss-Newton
+//! least squares to every view, and the 95 % bound of `d` comes from the fit's residuals.
+//! Sans-IO, with the procedure's [`Request`]s and [`Observation`]s, so every driver of the
+//! calibration can run it.
 
 use nalgebra::{DMatrix, DVector, Matrix3, Vector2, Vector3};
 use serde::{Deserialize, Serialize};
@@ -20,7 +33,9 @@ use tcpcal_geometry::{KukaFrame, rotation_from_abc_deg};
 use tcpcal_robot::{Axes, MotionCheck, MotionConfig, MotionKind, MotionTarget};
 use thiserror::Error;
 
-use crate::types::{InputError, MoveRequest, Observation, Request, TipMeasurement};
+use crate::types::{
+    InputError, MoveRequest, Observation, Progress, Request, StepName, TipMeasurement,
+};
 
 /// Default angle of the check's rotations, degrees.
 pub const DEFAULT_CHECK_ANGLE_DEG: f64 = 40.0;
@@ -43,8 +58,37 @@ const ANGLE_BACKOFF: f64 = 0.75;
 /// ...down to this angle, degrees (below it the deviation along the optical axis is poorly
 /// determined; the check then fails with the motion check's reason).
 pub const MIN_CHECK_ANGLE_DEG: f64 = 20.0;
+/// The check's turns about the stored TCP from the start: camera axis and sign of the angle.
+/// No two in a row about the same axis: consecutive views differ by two orthogonal turns
+/// of `a` (56 deg for 40), not by 2a. The deviation across the optical axis shows only in
+/// the turns about z, the one along it only in those about x and y: with the robot's
+/// scatter the same in every view, three of each balance the errors (the two across the
+/// axis need the z turns, the one along it the others). Six turns with 3 + 3 against
+/// 2 + 4: worst error vs the twin's truth over 40 seeds 0.039 -> 0.029 mm.
+const TURNS: [(CameraAxis, f64); 6] = [
+    (CameraAxis::Z, 1.0),
+    (CameraAxis::X, 1.0),
+    (CameraAxis::Z, -1.0),
+    (CameraAxis::Y, 1.0),
+    (CameraAxis::Z, 1.0),
+    (CameraAxis::X, -1.0),
+];
+/// Moves of a check without detours: the turns and the way back (with the scale step).
+pub const CHECK_MOVES: usize = TURNS.len() + 1;
 /// A frame is grabbed again this many times when the tip is not found.
 const GRAB_ATTEMPTS: usize = 3;
+/// The step that measures the scale moves the tip at most this far along each image axis,
+/// mm (a 0.01 mm robot scatter is then 0.3 % of the scale)...
+const MAX_SCALE_STEP_MM: f64 = 5.0;
+/// ...and at most this share of half the shorter image side (it moves towards the centre).
+const SCALE_STEP_SHARE: f64 = 0.25;
+/// Without a reference pose the tip is first centred in the image, to within this share of
+/// half the shorter image side (room for the turns and the scale step)...
+const CENTRE_TOLERANCE_SHARE: f64 = 0.1;
+/// ...in at most this many moves (then the check starts where the tip is).
+pub const MAX_CENTRING_MOVES: usize = 3;
+/// Gauss-Newton iterations of the fit at most (it is nearly linear: 3 to 4 suffice).
+const FIT_ITERATIONS: usize = 20;
 
 /// What the check needs to know: the stored TCP and the camera base of the last calibration.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -65,6 +109,11 @@ pub struct CheckConfig {
     pub max_tip_radius95_px: f64,
     /// The robot's repeatability, mm (1 sigma per axis): a floor of the view-to-view scatter.
     pub robot_sigma_mm: f64,
+    /// The reference pose of the calibration the TCP comes from (the flange pose where its
+    /// tip was centred, base frame): the check's first move goes there. `None` (a TCP read
+    /// from `$TOOL_DATA` only): the tip is centred in the image first.
+    #[serde(default)]
+    pub reference: Option<KukaFrame>,
 }
 
 impl CheckConfig {
@@ -79,6 +128,7 @@ impl CheckConfig {
             motion: MotionConfig::default(),
             max_tip_radius95_px: 1.0,
             robot_sigma_mm: DEFAULT_ROBOT_SIGMA_MM,
+            reference: None,
         }
     }
 }
@@ -100,7 +150,15 @@ pub struct CheckResult {
     pub corrected_tcp_mm: [f64; 3],
     /// RMS of the fit's image residuals, px.
     pub residual_rms_px: f64,
-    /// Robot moves made (the last brings the flange back where it started).
+    /// The pixel scale alpha, beta the check measured where the tip is (mm per pixel along
+    /// u, v); the calibration's when the step that measures it could not be made.
+    #[serde(default)]
+    pub scale_mm_per_px: [f64; 2],
+    /// True when the scale was measured by the check (false: the calibration's was used).
+    #[serde(default)]
+    pub scale_measured: bool,
+    /// Robot moves made (the last brings the flange back to the start orientation, shifted
+    /// by the step that measures the scale).
     pub moves: usize,
     /// Frames used.
     pub images: usize,
@@ -132,6 +190,11 @@ pub enum CheckError {
         "the controller did not complete a move of the check ({0}); check the robot, then check again"
     )]
     Move(String),
+    /// The move to the calibration's reference pose failed the motion check (nothing sent).
+    #[error(
+        "the move to the calibration's reference pose was refused by the motion check, nothing sent: {0}; jog the robot nearer to it and check again"
+    )]
+    Reference(String),
     /// The views do not determine the deviation.
     #[error("the views do not determine the TCP (degenerate geometry); recalibrate instead")]
     Degenerate,
@@ -163,6 +226,8 @@ enum Pending {
         view: usize,
         attempt: usize,
     },
+    /// To the reference pose, or a centring move, before the first view.
+    Approach,
 }
 
 /// The TCP check state machine (see the module docs).
@@ -180,10 +245,18 @@ pub struct TcpCheck {
     axes: Option<Axes>,
     /// Reported flange pose and tip of every view.
     views: Vec<(KukaFrame, Vector2<f64>)>,
+    /// Full image width and height, px (from the first frame).
+    full_size: Option<(usize, usize)>,
+    /// The last view is the start shifted by the scale step (not the start itself).
+    scale_step: bool,
     pending_flange: Option<KukaFrame>,
     moves: usize,
     images: usize,
     end: Option<Result<CheckResult, CheckError>>,
+    /// The robot's pose was read.
+    pose_read: bool,
+    /// Centring moves made before the first view.
+    centring_moves: usize,
 }
 
 fn rotation_camera(abc: &[f64; 3]) -> nalgebra::Rotation3<f64> {
@@ -199,9 +272,12 @@ impl TcpCheck {
             .iter()
             .chain(config.camera_abc_deg.iter())
             .chain(config.camera_scale_mm_per_px.iter())
-            .all(|v| v.is_finite());
+            .all(|v| v.is_finite())
+            && config.reference.is_none_or(|r| r.is_finite());
         if !finite {
-            return Err(CheckError::Config("non-finite TCP or camera base".into()));
+            return Err(CheckError::Config(
+                "non-finite TCP, camera base or reference pose".into(),
+            ));
         }
         if !(config.angle_deg > 1.0 && config.angle_deg <= 45.0) {
             return Err(CheckError::Config(format!(
@@ -226,16 +302,7 @@ impl TcpCheck {
         let check = MotionCheck::new(config.motion);
         let a = config.angle_deg;
         Ok(Self {
-            // No two in a row about the same axis: consecutive views differ by two
-            // orthogonal turns of `a` (56 deg for 40), not by 2a.
-            rotations: vec![
-                (CameraAxis::Z, a),
-                (CameraAxis::X, a),
-                (CameraAxis::Z, -a),
-                (CameraAxis::Y, a),
-                (CameraAxis::X, -a),
-                (CameraAxis::Y, -a),
-            ],
+            rotations: TURNS.iter().map(|&(axis, sign)| (axis, sign * a)).collect(),
             config,
             camera,
             check,
@@ -245,10 +312,14 @@ impl TcpCheck {
             start_axes: None,
             axes: None,
             views: Vec::new(),
+            full_size: None,
+            scale_step: false,
             pending_flange: None,
             moves: 0,
             images: 0,
             end: None,
+            pose_read: false,
+            centring_moves: 0,
         })
     }
 
@@ -256,6 +327,50 @@ impl TcpCheck {
         let id = self.next_id;
         self.next_id += 1;
         self.outstanding = Some((id, pending, make(id)));
+    }
+
+    /// Where the check is, in the calibration's terms, so every page (the operator's and
+    /// the observers') shows it the same way: moves so far and the moves still expected
+    /// (the turns and the way back, plus the move to the reference pose until it is made).
+    pub fn progress(&self) -> Progress {
+        let approach = usize::from(self.config.reference.is_some() || self.centring_moves > 0);
+        let expected = CHECK_MOVES + approach + self.centring_moves.saturating_sub(1);
+        let left = match &self.end {
+            Some(_) => 0,
+            None => expected.saturating_sub(self.moves),
+        };
+        let message = match &self.end {
+            Some(Ok(r)) => format!(
+                "TCP check {}: deviation {:.3} mm (95 % bound {:.3} mm, tolerance {:.3} mm)",
+                if r.passed { "passed" } else { "failed" },
+                r.deviation_norm_mm,
+                r.bound95_mm,
+                r.tolerance_mm
+            ),
+            Some(Err(e)) => format!("TCP check stopped: {e}"),
+            None if self.start.is_none() && self.config.reference.is_some() => {
+                "TCP check: to the calibration's reference pose".into()
+            }
+            None if self.start.is_none() => "TCP check: centring the tip".into(),
+            None => format!(
+                "TCP check: move {} of {}, turning about the stored TCP",
+                self.moves,
+                self.moves + left
+            ),
+        };
+        Progress {
+            step: if self.end.is_some() {
+                StepName::Finished
+            } else {
+                StepName::Check
+            },
+            moves_done: self.moves,
+            images: self.images,
+            moves_left_estimate: left,
+            paused: false,
+            tcp_estimate_mm: None,
+            message,
+        }
     }
 
     /// What to do next.
@@ -266,7 +381,7 @@ impl TcpCheck {
                 Err(e) => CheckAction::Failed(e.clone()),
             };
         }
-        if self.outstanding.is_none() && self.start.is_none() {
+        if self.outstanding.is_none() && !self.pose_read {
             self.issue(Pending::ReadPose, |id| Request::ReadPose { id });
         }
         match &self.outstanding {
@@ -379,13 +494,65 @@ impl TcpCheck {
                     _ => self.issue_move(direct, k),
                 }
             }
-            // Back where the check started: one more view, with the robot's own scatter.
+            // Back to the start orientation, shifted across the optical axis by a known
+            // step: the image shift measures the scale. Where that move is refused, back
+            // to the start itself, and the calibration's scale is used.
             _ if k == n + 1 => {
-                let planned = self.plan(start);
-                self.issue_move(planned, k);
+                let stepped = self.scale_target(&start).map(|t| self.plan(t));
+                match stepped {
+                    Some(Ok(m)) => {
+                        self.scale_step = true;
+                        self.issue_move(Ok(m), k);
+                    }
+                    _ => {
+                        let planned = self.plan(start);
+                        self.issue_move(planned, k);
+                    }
+                }
             }
             _ => self.finish(),
         }
+    }
+
+    /// The start pose shifted across the optical axis (along camera x and y, towards the
+    /// image centre) by the scale step, or `None` before the first view.
+    fn scale_target(&self, start: &KukaFrame) -> Option<KukaFrame> {
+        let (w, h) = self.full_size?;
+        let tip0 = self.views.first()?.1;
+        let [alpha, beta] = self.config.camera_scale_mm_per_px;
+        let half_px = 0.5 * w.min(h) as f64;
+        let step = (SCALE_STEP_SHARE * half_px * alpha.min(beta)).min(MAX_SCALE_STEP_MM);
+        if !(step.is_finite() && step > 0.0) {
+            return None;
+        }
+        let toward = |at: f64, size: usize| if at < 0.5 * size as f64 { 1.0 } else { -1.0 };
+        let cam = Vector3::new(toward(tip0.x, w) * step, toward(tip0.y, h) * step, 0.0);
+        let base = self.camera.rotation * cam;
+        Some(KukaFrame {
+            x: start.x + base.x,
+            y: start.y + base.y,
+            z: start.z + base.z,
+            ..*start
+        })
+    }
+
+    /// The flange pose that brings the tip seen at `tip` at `flange` to the image centre,
+    /// or `None` when it is there already (within [`CENTRE_TOLERANCE_SHARE`]).
+    fn centring_target(&self, flange: &KukaFrame, tip: &Vector2<f64>) -> Option<KukaFrame> {
+        let (w, h) = self.full_size?;
+        let centre = Vector2::new(0.5 * w as f64, 0.5 * h as f64);
+        let off = centre - tip;
+        if off.norm() <= CENTRE_TOLERANCE_SHARE * 0.5 * w.min(h) as f64 {
+            return None;
+        }
+        let [alpha, beta] = self.config.camera_scale_mm_per_px;
+        let base = self.camera.rotation * Vector3::new(off.x * alpha, off.y * beta, 0.0);
+        Some(KukaFrame {
+            x: flange.x + base.x,
+            y: flange.y + base.y,
+            z: flange.z + base.z,
+            ..*flange
+        })
     }
 
     /// An answer to the outstanding request.
@@ -411,10 +578,34 @@ impl TcpCheck {
                 if !flange.is_finite() || !axes.0.iter().all(|v| v.is_finite()) {
                     return Err(InputError::NonFinite { what: "pose" });
                 }
-                self.start = Some(flange);
-                self.start_axes = Some(axes);
+                self.pose_read = true;
+                self.axes = Some(axes);
+                match self.config.reference {
+                    // To the reference pose first; the check starts where it arrives.
+                    Some(reference) => match self.plan(reference) {
+                        Ok(motion) => {
+                            self.moves += 1;
+                            self.issue(Pending::Approach, |id| Request::Move { id, motion });
+                        }
+                        Err(e) => self.fail(CheckError::Reference(e.to_string())),
+                    },
+                    // No reference: the first frames centre the tip (see `handle` of a grab).
+                    None => {
+                        self.pending_flange = Some(flange);
+                        self.grab(0, 0);
+                    }
+                }
+            }
+            (Pending::Approach, Observation::MoveDone { flange, axes, .. }) => {
+                if !flange.is_finite() || !axes.0.iter().all(|v| v.is_finite()) {
+                    return Err(InputError::NonFinite { what: "pose" });
+                }
                 self.axes = Some(axes);
                 self.pending_flange = Some(flange);
+                if self.config.reference.is_some() {
+                    self.start = Some(flange);
+                    self.start_axes = Some(axes);
+                }
                 self.grab(0, 0);
             }
             (Pending::Move { view }, Observation::MoveDone { flange, axes, .. }) => {
@@ -439,24 +630,36 @@ impl TcpCheck {
                 }
             }
             (
-                Pending::Move { .. } | Pending::Detour { .. },
+                Pending::Move { .. } | Pending::Detour { .. } | Pending::Approach,
                 Observation::MoveRefused { reason, .. },
             ) => {
                 self.fail(CheckError::Move(reason));
             }
-            (Pending::Move { .. } | Pending::Detour { .. }, Observation::ReplyLost { .. }) => {
+            (
+                Pending::Move { .. } | Pending::Detour { .. } | Pending::Approach,
+                Observation::ReplyLost { .. },
+            ) => {
                 self.fail(CheckError::Move("no reply from the controller".into()));
             }
             (Pending::Grab { view, attempt }, obs) => {
                 let measured = match obs {
-                    Observation::Frame { image, origin, .. } => {
+                    Observation::Frame {
+                        image,
+                        origin,
+                        full_size,
+                        ..
+                    } => {
                         self.images += 1;
+                        self.full_size.get_or_insert(full_size);
                         tcpcal_vision::detect(&image)
                             .map(|d| TipMeasurement::from_detection(&d, origin))
                             .map_err(|e| e.to_string())
                     }
-                    Observation::Detection { result, .. } => {
+                    Observation::Detection {
+                        result, full_size, ..
+                    } => {
                         self.images += 1;
+                        self.full_size.get_or_insert(full_size);
                         result.and_then(|t| {
                             if t.is_usable() {
                                 Ok(t)
@@ -482,6 +685,22 @@ impl TcpCheck {
                 });
                 match (tip, self.pending_flange) {
                     (Ok(tip), Some(flange)) => {
+                        if self.start.is_none() {
+                            // Without a reference pose: centre the tip first, then start.
+                            let centring = (self.centring_moves < MAX_CENTRING_MOVES)
+                                .then(|| self.centring_target(&flange, &tip))
+                                .flatten()
+                                .map(|t| self.plan(t));
+                            if let Some(Ok(motion)) = centring {
+                                self.moves += 1;
+                                self.centring_moves += 1;
+                                self.issue(Pending::Approach, |id| Request::Move { id, motion });
+                                return Ok(());
+                            }
+                            // Centred (or a centring move refused): the check starts here.
+                            self.start = Some(flange);
+                            self.start_axes = self.axes;
+                        }
                         self.views.push((flange, tip));
                         self.next_view();
                     }
@@ -496,7 +715,7 @@ impl TcpCheck {
                     expected: "the pose",
                 });
             }
-            (Pending::Move { .. } | Pending::Detour { .. }, _) => {
+            (Pending::Move { .. } | Pending::Detour { .. } | Pending::Approach, _) => {
                 return Err(InputError::WrongKind {
                     id,
                     expected: "the end of a move",
@@ -506,32 +725,81 @@ impl TcpCheck {
         Ok(())
     }
 
-    /// Fits `c` and `d` to every view.
+    /// Fits `c`, the scale and `d` to every view (see the module docs); the scale only
+    /// when the last view is the scale step.
     fn finish(&mut self) {
         let n = self.views.len();
         let r_pi_t = self.camera.rotation.inverse();
         let [alpha, beta] = self.config.camera_scale_mm_per_px;
-        let mut a = DMatrix::<f64>::zeros(2 * n, 5);
-        let mut b = DVector::<f64>::zeros(2 * n);
-        for (i, (flange, tip)) in self.views.iter().enumerate() {
-            let j: Matrix3<f64> = r_pi_t.matrix() * flange.rotation().matrix();
-            for row in 0..2 {
-                let s = if row == 0 { 1.0 / alpha } else { 1.0 / beta };
-                a[(2 * i + row, row)] = 1.0;
-                for col in 0..3 {
-                    a[(2 * i + row, 2 + col)] = s * j[(row, col)];
-                }
-                b[2 * i + row] = tip[row];
-            }
-        }
-        let ata = a.transpose() * &a;
-        let Some(inv) = ata.clone().try_inverse() else {
+        let tcp = Vector3::from(self.config.tcp_mm);
+        let Some((f0, _)) = self.views.first() else {
             self.fail(CheckError::Degenerate);
             return;
         };
-        let x = &inv * a.transpose() * &b;
-        let res = &b - &a * &x;
-        let dof = (2 * n).saturating_sub(5).max(1);
+        let p0 = f0.translation() + f0.rotation() * tcp;
+        // Per view: the stored TCP's offset from the first view (camera frame, mm), the
+        // map of d into the camera frame, the tip.
+        let rows: Vec<(Vector3<f64>, Matrix3<f64>, Vector2<f64>)> = self
+            .views
+            .iter()
+            .map(|(flange, tip)| {
+                let p = flange.translation() + flange.rotation() * tcp;
+                let h: Matrix3<f64> = r_pi_t.matrix() * flange.rotation().matrix();
+                (r_pi_t * (p - p0), h, *tip)
+            })
+            .collect();
+        let fit_scale = self.scale_step;
+        let unknowns = if fit_scale { 7 } else { 5 };
+        // x = [c_u, c_v, d_x, d_y, d_z, 1/alpha, 1/beta].
+        let mut x = DVector::<f64>::zeros(7);
+        x[0] = rows[0].2.x;
+        x[1] = rows[0].2.y;
+        x[5] = 1.0 / alpha;
+        x[6] = 1.0 / beta;
+        let model = |x: &DVector<f64>| {
+            let d = Vector3::new(x[2], x[3], x[4]);
+            let mut a = DMatrix::<f64>::zeros(2 * n, unknowns);
+            let mut res = DVector::<f64>::zeros(2 * n);
+            for (i, (g, h, tip)) in rows.iter().enumerate() {
+                let cam = g + h * d;
+                for row in 0..2 {
+                    let k = x[5 + row];
+                    let r = 2 * i + row;
+                    a[(r, row)] = 1.0;
+                    for col in 0..3 {
+                        a[(r, 2 + col)] = k * h[(row, col)];
+                    }
+                    if fit_scale {
+                        a[(r, 5 + row)] = cam[row];
+                    }
+                    res[r] = tip[row] - (x[row] + k * cam[row]);
+                }
+            }
+            (a, res)
+        };
+        let mut inv = None;
+        for _ in 0..FIT_ITERATIONS {
+            let (a, res) = model(&x);
+            let Some(i) = (a.transpose() * &a).try_inverse() else {
+                self.fail(CheckError::Degenerate);
+                return;
+            };
+            let step = &i * a.transpose() * res;
+            for (k, s) in step.iter().enumerate() {
+                x[k] += s;
+            }
+            inv = Some(i);
+            if step.rows(2, 3).norm() < 1e-9 {
+                break;
+            }
+        }
+        let (_, res) = model(&x);
+        let (Some(inv), true) = (inv, x[5] > 0.0 && x[6] > 0.0) else {
+            self.fail(CheckError::Degenerate);
+            return;
+        };
+        let (alpha, beta) = (1.0 / x[5], 1.0 / x[6]);
+        let dof = (2 * n).saturating_sub(unknowns).max(1);
         let rss = res.norm_squared();
         // Pixels are not square in general: the floor in px along the coarser axis.
         let floor_px = self.config.robot_sigma_mm.max(0.0) / alpha.min(beta);
@@ -551,6 +819,8 @@ impl TcpCheck {
             tolerance_mm: self.config.tolerance_mm,
             corrected_tcp_mm: [t[0] + d[0], t[1] + d[1], t[2] + d[2]],
             residual_rms_px: (rss / (2 * n) as f64).sqrt(),
+            scale_mm_per_px: [alpha, beta],
+            scale_measured: fit_scale,
             moves: self.moves,
             images: self.images,
         }));

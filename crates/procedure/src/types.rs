@@ -107,6 +107,8 @@ pub enum StepName {
     ToolAxis,
     /// 7. Finished (result or failure).
     Finished,
+    /// A TCP check (not a calibration step): turns about a stored TCP ([`crate::TcpCheck`]).
+    Check,
 }
 
 impl StepName {
@@ -121,6 +123,7 @@ impl StepName {
             StepName::Verification => "verification",
             StepName::ToolAxis => "tool axis",
             StepName::Finished => "finished",
+            StepName::Check => "TCP check",
         }
     }
 }
@@ -340,6 +343,11 @@ pub struct CalibrationResult {
     pub images: usize,
     /// Number of observations in the final least squares.
     pub observations: usize,
+    /// The reference pose: the flange pose (base frame) at which the tip was centred in the
+    /// image at the second stage's reference orientation; a later TCP check starts there,
+    /// where the calibration's camera base and scale were measured.
+    #[serde(default)]
+    pub reference_flange: Option<KukaFrame>,
 }
 
 /// Why the calibration stopped without a result. Every message says what to do; the
