@@ -1,5 +1,9 @@
-//! The KUKA KR 10 R1100 sixx (KR AGILUS) as software sees it.
+//! KUKA six-axis arms as software sees them; the KR 10 R1100 sixx (KR AGILUS) of the thesis
+//! is the default.
 //!
+//! - [`model`]: robot models as data (URDF joint chain + OPW parameters), five shipped
+//!   KUKA arms, the `$ROBNAME[]`/`$TRAFONAME[]` check.
+//! - [`opw`]: the OPW parameters (opw_kinematics convention) the analytic FK/IK run on.
 //! - [`kinematics`]: forward kinematics (flange and every link frame), closed-form inverse
 //!   kinematics with all solutions and KUKA's Status/Turn bits.
 //! - [`motion`]: "simulate before execute": PTP/LIN interpolation as the controller moves,
@@ -13,15 +17,19 @@
 
 pub mod kinematics;
 pub mod limits;
+pub mod model;
 pub mod motion;
+pub mod opw;
 
 pub use kinematics::{
     IkSolution, KinematicsError, LinkFrames, forward, forward_isometry, inverse, inverse_all,
     inverse_continuous, inverse_with_configuration, link_frames, status_bits, turn_bits,
 };
 pub use limits::{Axes, HOME, JointLimits};
+pub use model::{DEFAULT_MODEL, ModelError, OpwFile, RobotModel, builtin_names};
 pub use motion::{
     MotionCheck, MotionConfig, MotionError, MotionKind, MotionPlan, MotionTarget, SingularityKind,
     WorkspaceBox,
 };
+pub use opw::OpwParameters;
 pub use tcpcal_geometry::KukaFrame;

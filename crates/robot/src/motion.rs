@@ -17,11 +17,9 @@ use nalgebra::{Isometry3, Translation3, UnitQuaternion};
 use serde::{Deserialize, Serialize};
 use tcpcal_geometry::{KukaFrame, wrap_deg};
 
-use crate::kinematics::{
-    IkSolution, KinematicsError, forward_isometry, inverse_all, inverse_continuous,
-    inverse_with_configuration, stretched_a3_deg, wrist_centre,
-};
+use crate::kinematics::{IkSolution, KinematicsError};
 use crate::limits::{Axes, JointLimits};
+use crate::opw::OpwParameters;
 
 /// Upper bound on interpolation points of one motion; finer configured steps are coarsened
 /// so that a hostile configuration cannot exhaust memory.
@@ -69,6 +67,8 @@ impl WorkspaceBox {
 pub struct MotionConfig {
     /// Axis limits and speeds.
     pub limits: JointLimits,
+    /// The arm's kinematics (default: the KR 10 R1100 sixx; see `RobotModel::motion_config`).
+    pub kinematics: OpwParameters,
     /// The TCP must stay inside this box.
     pub workspace: WorkspaceBox,
     /// Largest TCP translation one motion may make, mm.
@@ -105,6 +105,7 @@ impl Default for MotionConfig {
     fn default() -> Self {
         Self {
             limits: JointLimits::default(),
+            kinematics: OpwParameters::KR10_R1100_SIXX,
             workspace: WorkspaceBox::default(),
             max_step_mm: 500.0,
             max_step_deg: DEFAULT_MAX_STEP_DEG,
@@ -321,9 +322,9 @@ impl MotionCheck {
         }
         let tool_iso = tool.to_isometry();
         let tool_inv = tool_iso.inverse();
-        let start_tcp = forward_isometry(current) * tool_iso;
+        let start_tcp = cfg.kinematics.forward_isometry(current) * tool_iso;
         let target_tcp = match target {
-            MotionTarget::Axes(a) => forward_isometry(a) * tool_iso,
+            MotionTarget::Axes(a) => cfg.kinematics.forward_isometry(a) * tool_iso,
             MotionTarget::Pose { pose, .. } => pose.to_isometry(),
         };
         let translation_mm = (target_tcp.translation.vector - start_tcp.translation.vector).norm();
@@ -355,9 +356,13 @@ impl MotionCheck {
                         let flange = KukaFrame::from_isometry(&(pose.to_isometry() * tool_inv));
                         match configuration {
                             Some((s, t)) => {
-                                inverse_with_configuration(&flange, *s, *t, current, limits)?.axes
+                                cfg.kinematics
+                                    .inverse_with_configuration(&flange, *s, *t, current, limits)?
+                                    .axes
                             }
-                            None => inverse_all(&flange, current, limits)?
+                            None => cfg
+                                .kinematics
+                                .inverse_all(&flange, current, limits)?
                                 .first()
                                 .map(|s| s.axes)
                                 .ok_or(KinematicsError::OutsideLimits {
@@ -476,13 +481,15 @@ impl MotionCheck {
     /// The singularity at `axes`, if it is within the configured distances.
     pub fn singularity(&self, axes: &Axes) -> Option<SingularityKind> {
         let c = &self.config;
-        if wrap_deg(axes.0[4]).abs() < c.wrist_singularity_deg {
+        let k = &c.kinematics;
+        let chain = k.chain_axes(axes);
+        if wrap_deg(chain.0[4]).abs() < c.wrist_singularity_deg {
             return Some(SingularityKind::Wrist);
         }
-        if (axes.0[2] - stretched_a3_deg()).abs() < c.elbow_singularity_deg {
+        if (chain.0[2] - k.stretched_a3_deg()).abs() < c.elbow_singularity_deg {
             return Some(SingularityKind::Elbow);
         }
-        let wc = wrist_centre(&KukaFrame::from_isometry(&forward_isometry(axes)));
+        let wc = k.wrist_centre(&KukaFrame::from_isometry(&k.forward_isometry(axes)));
         if libm::hypot(wc.x, wc.y) < c.overhead_singularity_mm {
             return Some(SingularityKind::Overhead);
         }
@@ -507,7 +514,9 @@ impl MotionCheck {
                 fraction,
             });
         }
-        let tcp = (forward_isometry(axes) * tool).translation.vector;
+        let tcp = (self.config.kinematics.forward_isometry(axes) * tool)
+            .translation
+            .vector;
         let point_mm = [tcp.x, tcp.y, tcp.z];
         if !self.config.workspace.contains(&point_mm) {
             return Err(MotionError::OutsideWorkspace { point_mm, fraction });
@@ -540,7 +549,7 @@ impl MotionCheck {
         Ok(MotionPlan {
             kind: MotionKind::Ptp,
             path,
-            target: IkSolution::from_axes(*goal),
+            target: self.config.kinematics.solution(*goal),
             duration_s: c.limits.ptp_duration_s(current, goal, c.speed_fraction),
         })
     }
@@ -573,12 +582,14 @@ impl MotionCheck {
             let r: UnitQuaternion<f64> = start.rotation.slerp(&goal.rotation, f);
             let tcp = Isometry3::from_parts(Translation3::from(p), r);
             let flange = KukaFrame::from_isometry(&(tcp * tool_inv));
-            let q = inverse_continuous(&flange, &prev).map_err(|source| {
-                MotionError::PathUnreachable {
+            let q = self
+                .config
+                .kinematics
+                .inverse_continuous(&flange, &prev)
+                .map_err(|source| MotionError::PathUnreachable {
                     source,
                     fraction: f,
-                }
-            })?;
+                })?;
             if let Some((k, v)) = c.limits.first_violation(&q) {
                 return Err(self.limit_error(k, v, f));
             }
@@ -607,7 +618,7 @@ impl MotionCheck {
         Ok(MotionPlan {
             kind: MotionKind::Lin,
             path,
-            target: IkSolution::from_axes(prev),
+            target: self.config.kinematics.solution(prev),
             duration_s,
         })
     }

@@ -51,3 +51,17 @@ fn motion_check_in_the_browser() {
         .unwrap();
     assert!(plan.path.len() >= 50 && plan.duration_s > 0.0);
 }
+
+#[wasm_bindgen_test]
+fn shipped_models_load_and_round_trip_in_the_browser() {
+    // URDF parsing (urdf-rs) and the URDF/OPW cross-check run in wasm32 as well.
+    for model in tcpcal_robot::RobotModel::builtins().unwrap() {
+        let q = Axes([20.0, -80.0, 80.0, 30.0, 40.0, -20.0]);
+        let s = model.inverse(&model.forward(&q), &q).unwrap();
+        assert!(s.axes.max_abs_diff_deg(&q) < 1e-6, "{}: {s:?}", model.name);
+    }
+    let kr6 = tcpcal_robot::RobotModel::builtin("kr6_r700_sixx").unwrap();
+    let zero = kr6.forward(&Axes([0.0; 6]));
+    // 25 + 315 + 365 + 80 mm forward, 400 + 35 mm up.
+    assert!((zero.x - 785.0).abs() < 1e-9 && (zero.z - 435.0).abs() < 1e-9);
+}
