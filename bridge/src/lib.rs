@@ -159,8 +159,11 @@ pub struct ServiceOptions {
     pub cell: Option<tcpcal_sim::CellConfig>,
     /// Timing of the robot link.
     pub link: LinkConfig,
-    /// The motion check of every move.
+    /// The motion check of every move (its kinematics must be `robot_model`'s:
+    /// [`tcpcal_robot::RobotModel::apply_to`]).
     pub motion: MotionConfig,
+    /// The arm (`--robot-model`): the twin simulates it, the controller must report it.
+    pub robot_model: tcpcal_robot::RobotModel,
 }
 
 impl Default for ServiceOptions {
@@ -176,6 +179,7 @@ impl Default for ServiceOptions {
             cell: None,
             link: LinkConfig::default(),
             motion: MotionConfig::default(),
+            robot_model: tcpcal_robot::RobotModel::default(),
         }
     }
 }
@@ -194,7 +198,7 @@ pub fn start_services(opts: &ServiceOptions) -> Result<Services, String> {
     };
     let hub = Arc::new(Hub::new(log.clone()));
     let endpoint = match &opts.cell {
-        None => RobotEndpoint::parse(&opts.robot, opts.seed)?,
+        None => RobotEndpoint::parse_for(&opts.robot, opts.seed, &opts.robot_model)?,
         Some(cell) if opts.robot == "sim" => {
             RobotEndpoint::Twin(twin::Twin::from_cell(cell.clone())?)
         }
@@ -215,7 +219,13 @@ pub fn start_services(opts: &ServiceOptions) -> Result<Services, String> {
         let spec = CameraSpec::parse(&opts.camera).map_err(|e| e.to_string())?;
         Some(camera::start(spec, opts.fps, twin.clone(), hub.clock()).map_err(|e| e.to_string())?)
     };
-    let robot = Robot::start(endpoint, opts.link, opts.motion, hub.clone());
+    let robot = Robot::start_for(
+        opts.robot_model.clone(),
+        endpoint,
+        opts.link,
+        opts.motion,
+        hub.clone(),
+    );
     if let Some(store) = &store {
         robot.attach_store(store.clone(), opts.session_dir.clone());
     }

@@ -72,6 +72,12 @@ struct Args {
     /// KR C4, or `tcpcal krc-sim`).
     #[arg(long, default_value = "sim")]
     robot: String,
+    /// Robot model: a shipped name (kr6_r700_sixx, kr6_r900_sixx, kr10_r1100_sixx, kr16_2,
+    /// kr210_r2700_extra) or the path of a NAME.opw.json with NAME.urdf next to it. The
+    /// twin simulates it, the motion check uses it, and a controller whose $ROBNAME[] /
+    /// $TRAFONAME[] name another arm is never moved.
+    #[arg(long = "robot-model", value_name = "NAME|FILE", default_value = tcpcal_robot::DEFAULT_MODEL)]
+    robot_model: String,
     /// Camera: `sim` (twin camera), `pattern[:WxH]`, `folder:DIR`, `v4l:/dev/videoN`
     /// (feature v4l), `gige:ADDRESS` (feature gige), or `none`.
     #[arg(long, default_value = "sim")]
@@ -107,6 +113,31 @@ struct Args {
     /// Serve GET /test/ground-truth and /test/move-log (twin only, for end-to-end tests).
     #[arg(long)]
     test_hooks: bool,
+}
+
+/// A `--motion-config` file on top of the model's motion check: the fields the file gives
+/// replace the model's (limits, workspace, steps, ...); the kinematics are always the model's.
+fn motion_config_for(
+    model: &tcpcal_robot::RobotModel,
+    text: &str,
+) -> Result<tcpcal_bridge::MotionConfig, String> {
+    let mut merged = serde_json::to_value(model.motion_config()).map_err(|e| e.to_string())?;
+    let file: serde_json::Value = serde_json::from_str(text).map_err(|e| e.to_string())?;
+    let (Some(base), serde_json::Value::Object(fields)) = (merged.as_object_mut(), file) else {
+        return Err("expected a JSON object".into());
+    };
+    for (key, value) in fields {
+        if key == "kinematics" {
+            return Err(
+                "the kinematics come from --robot-model, not from the motion configuration".into(),
+            );
+        }
+        base.insert(key, value);
+    }
+    let mut config: tcpcal_bridge::MotionConfig =
+        serde_json::from_value(merged).map_err(|e| e.to_string())?;
+    config.kinematics = model.kinematics;
+    Ok(config)
 }
 
 fn main() -> ExitCode {
@@ -354,14 +385,18 @@ async fn run(args: Args) -> Result<(), String> {
             )
         })?;
     let addr = listener.local_addr().map_err(|e| e.to_string())?;
+    let robot_model = tcpcal_robot::RobotModel::resolve(&args.robot_model, |path| {
+        std::fs::read_to_string(path).map_err(|e| e.to_string())
+    })
+    .map_err(|e| format!("--robot-model: {e}"))?;
     let motion = match &args.motion_config {
         Some(path) => {
             let text = std::fs::read_to_string(path)
                 .map_err(|e| format!("cannot read {}: {e}", path.display()))?;
-            serde_json::from_str(&text)
+            motion_config_for(&robot_model, &text)
                 .map_err(|e| format!("{} is not a motion configuration: {e}", path.display()))?
         }
-        None => tcpcal_bridge::MotionConfig::default(),
+        None => robot_model.motion_config(),
     };
     if args.observer_binning == 0 {
         return Err("--observer-binning must be at least 1".into());
@@ -388,6 +423,7 @@ async fn run(args: Args) -> Result<(), String> {
         cell,
         link: tcpcal_bridge::LinkConfig::default(),
         motion,
+        robot_model: robot_model.clone(),
     })?;
     let config = Arc::new(Config {
         web_dir: args.web_dir,
@@ -414,6 +450,10 @@ async fn run(args: Args) -> Result<(), String> {
     println!(
         "tcpcal-bridge {} listening on {scheme}://{addr}/",
         env!("CARGO_PKG_VERSION")
+    );
+    println!(
+        "robot model: {} ({}); the controller must report $TRAFONAME[] with {:?}",
+        robot_model.name, robot_model.display_name, robot_model.trafoname
     );
     match &services.store {
         Some(store) => println!("tool history: {}", store.path().display()),

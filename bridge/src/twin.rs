@@ -38,7 +38,18 @@ impl Twin {
     /// Like [`Twin::new`], with `TCPCAL_TOOL` and `$TOOL` holding `controller_tool`, as a
     /// controller does that an earlier session (or the pendant) left a tool on.
     pub fn with_controller_tool(seed: u64, controller_tool: KukaFrame) -> Arc<Self> {
-        let config = CellConfig::default_cell(seed).with_controller_tool(controller_tool);
+        Self::for_model(tcpcal_robot::RobotModel::default(), seed, controller_tool)
+    }
+
+    /// The default cell of another arm (`--robot-model`): its kinematics, limits and
+    /// controller names, the tip and camera where that arm reaches them well.
+    pub fn for_model(
+        model: tcpcal_robot::RobotModel,
+        seed: u64,
+        controller_tool: KukaFrame,
+    ) -> Arc<Self> {
+        let config =
+            CellConfig::default_cell_for(model, seed).with_controller_tool(controller_tool);
         Arc::new(Self {
             cell: Mutex::new(Cell::new_or_home(config)),
             scene: std::sync::atomic::AtomicU64::new(0),

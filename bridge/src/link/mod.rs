@@ -34,7 +34,9 @@ pub use tcpcal_kuka::status_text;
 use tcpcal_protocol::{
     ErrorCode, LinkState, Motion, MoveOutcome, MoveRequest, MoveTarget, RobotState, ServerMessage,
 };
-use tcpcal_robot::{Axes, MotionCheck, MotionConfig, MotionKind, MotionPlan, MotionTarget};
+use tcpcal_robot::{
+    Axes, MotionCheck, MotionConfig, MotionKind, MotionPlan, MotionTarget, RobotModel,
+};
 use tokio::sync::{mpsc, watch};
 
 use crate::hub::Hub;
@@ -94,10 +96,19 @@ pub enum RobotEndpoint {
 }
 
 impl RobotEndpoint {
-    /// Parses `sim` or `kvp://HOST:PORT`.
+    /// Parses `sim` or `kvp://HOST:PORT` (the twin on the KR 10 R1100 sixx).
     pub fn parse(text: &str, seed: u64) -> Result<Self, String> {
+        Self::parse_for(text, seed, &RobotModel::default())
+    }
+
+    /// Parses `sim` (the twin of `model`) or `kvp://HOST:PORT`.
+    pub fn parse_for(text: &str, seed: u64, model: &RobotModel) -> Result<Self, String> {
         if text == "sim" {
-            return Ok(RobotEndpoint::Twin(Twin::new(seed)));
+            return Ok(RobotEndpoint::Twin(Twin::for_model(
+                model.clone(),
+                seed,
+                KukaFrame::identity(),
+            )));
         }
         let Some(rest) = text.strip_prefix("kvp://") else {
             return Err(format!(
@@ -348,8 +359,21 @@ pub fn controller_request(request: &MoveRequest) -> Result<MoveRequest, String> 
 }
 
 impl Robot {
-    /// Starts the link actor for `endpoint`; moves are checked against `motion`.
+    /// Starts the link actor for `endpoint` on the KR 10 R1100 sixx ([`Robot::start_for`]).
     pub fn start(
+        endpoint: RobotEndpoint,
+        link: LinkConfig,
+        motion: MotionConfig,
+        hub: Arc<Hub>,
+    ) -> Arc<Self> {
+        Self::start_for(RobotModel::default(), endpoint, link, motion, hub)
+    }
+
+    /// Starts the link actor for `endpoint`; moves are checked against `motion` (which
+    /// carries the arm's kinematics), and at every connect the controller's `$ROBNAME[]`
+    /// and `$TRAFONAME[]` must name `model`, or no move and no tool write is made.
+    pub fn start_for(
+        model: RobotModel,
         endpoint: RobotEndpoint,
         link: LinkConfig,
         motion: MotionConfig,
@@ -375,6 +399,7 @@ impl Robot {
             t.spawn_clock();
         }
         let actor = Actor {
+            model,
             endpoint,
             config: link,
             robot: Arc::downgrade(&robot),
@@ -592,7 +617,22 @@ fn check_motion(
         .map_err(|e| format!("motion refused by the bridge's check, nothing sent: {e}"))
 }
 
+/// Reads a CHAR[] variable as text (quotes removed).
+async fn read_name(conn: &mut Conn, name: &str) -> Result<String, String> {
+    let text = conn.call(name, Command::Read).await.map_err(|e| {
+        format!(
+            "cannot read {name} to check the robot model ({e}); the bridge does not move a robot it cannot identify"
+        )
+    })?;
+    Ok(match KrlValue::parse(&text) {
+        Ok(KrlValue::Str(s)) => s,
+        _ => text.trim().trim_matches('"').to_string(),
+    })
+}
+
 struct Actor {
+    /// The arm the bridge was started for (`--robot-model`).
+    model: RobotModel,
     endpoint: RobotEndpoint,
     config: LinkConfig,
     robot: std::sync::Weak<Robot>,
@@ -648,6 +688,13 @@ impl Actor {
                     continue;
                 }
             };
+            if let Err(e) = self.check_model(&mut conn).await {
+                // The controller runs another arm: never move it with these kinematics.
+                // Keep trying (slowly), so a corrected controller is picked up.
+                self.apply_snapshot(&snap, LinkState::Reconnecting, e);
+                tokio::time::sleep(self.config.backoff_max).await;
+                continue;
+            }
             backoff = self.config.backoff_min;
             self.apply_snapshot(
                 &snap,
@@ -786,6 +833,16 @@ impl Actor {
     /// The handshake's time: since the actor started, on tokio's clock.
     fn now(&self) -> Duration {
         self.origin.elapsed()
+    }
+
+    /// Reads `$ROBNAME[]` and `$TRAFONAME[]` and compares them with the chosen model; the
+    /// error is the operator's message (what the controller is, how to choose its model).
+    async fn check_model(&self, conn: &mut Conn) -> Result<(), String> {
+        let robname = read_name(conn, names::ROBNAME).await?;
+        let trafoname = read_name(conn, names::TRAFONAME).await?;
+        self.model
+            .check_controller_names(&robname, &trafoname)
+            .map_err(|e| format!("refusing to move: {e}"))
     }
 
     async fn snapshot(&self, conn: &mut Conn) -> Result<Snapshot, LinkError> {

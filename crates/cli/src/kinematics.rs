@@ -1,4 +1,5 @@
-//! `tcpcal fk` and `tcpcal ik`: the KR 10 R1100 sixx kinematics from the command line.
+//! `tcpcal fk` and `tcpcal ik`: the kinematics of a robot model (`--robot-model`, default
+//! the KR 10 R1100 sixx) from the command line.
 //!
 //! `fk` prints the flange pose (KUKA FLANGE frame, mm and degrees, R = Rz(a) Ry(b) Rx(c))
 //! as one JSON object; `ik` prints every solution within the software limits, nearest to
@@ -6,7 +7,31 @@
 
 use clap::Args;
 use serde::Serialize;
-use tcpcal_robot::{Axes, HOME, IkSolution, JointLimits, KukaFrame, forward, inverse_all};
+use tcpcal_robot::{Axes, DEFAULT_MODEL, IkSolution, KukaFrame, RobotModel};
+
+/// `--robot-model NAME|FILE`: a shipped model, or `NAME.opw.json` with `NAME.urdf` next to it.
+#[derive(Args, Debug, Clone)]
+pub struct RobotModelArg {
+    /// Robot model: a shipped name (kr6_r700_sixx, kr6_r900_sixx, kr10_r1100_sixx, kr16_2,
+    /// kr210_r2700_extra) or the path of a NAME.opw.json with NAME.urdf next to it.
+    #[arg(long = "robot-model", value_name = "NAME|FILE", default_value = DEFAULT_MODEL)]
+    pub robot_model: String,
+}
+
+impl RobotModelArg {
+    /// Loads the model (files are read here, in the shell).
+    pub fn load(&self) -> Result<RobotModel, String> {
+        load_robot_model(&self.robot_model)
+    }
+}
+
+/// Loads `--robot-model NAME|FILE`; the error lists the shipped names.
+pub fn load_robot_model(arg: &str) -> Result<RobotModel, String> {
+    RobotModel::resolve(arg, |path| {
+        std::fs::read_to_string(path).map_err(|e| e.to_string())
+    })
+    .map_err(|e| e.to_string())
+}
 
 /// Arguments of `tcpcal fk`.
 #[derive(Args, Debug)]
@@ -15,6 +40,8 @@ pub struct FkArgs {
     /// Axis values A1 A2 A3 A4 A5 A6 in degrees (controller axis values).
     #[arg(num_args = 6, value_names = ["A1", "A2", "A3", "A4", "A5", "A6"], value_parser = finite_number, required = true)]
     pub axes: Vec<f64>,
+    #[command(flatten)]
+    pub model: RobotModelArg,
 }
 
 /// Arguments of `tcpcal ik`.
@@ -28,6 +55,8 @@ pub struct IkArgs {
     /// them, and they decide A4 at a wrist singularity. Default HOME (0,-90,90,0,0,0).
     #[arg(long, allow_hyphen_values = true, value_name = "A1,..,A6")]
     pub near: Option<String>,
+    #[command(flatten)]
+    pub model: RobotModelArg,
 }
 
 /// A finite number (NaN and infinity are refused with a clear message).
@@ -46,7 +75,8 @@ fn six(values: &[f64], what: &str) -> Result<[f64; 6], String> {
 /// `tcpcal fk`: prints `{"x","y","z","a","b","c"}` of the flange pose.
 pub fn run_fk(args: &FkArgs) -> Result<(), String> {
     let axes = Axes(six(&args.axes, "axes")?);
-    let limits = JointLimits::default();
+    let model = args.model.load()?;
+    let limits = model.limits;
     if let Some((i, v)) = limits.first_violation(&axes) {
         eprintln!(
             "warning: A{} = {v} deg is outside its software limits {}..{} deg",
@@ -55,7 +85,7 @@ pub fn run_fk(args: &FkArgs) -> Result<(), String> {
             limits.max_deg[i]
         );
     }
-    let pose: KukaFrame = forward(&axes);
+    let pose: KukaFrame = model.forward(&axes);
     println!(
         "{}",
         serde_json::to_string(&pose).map_err(|e| e.to_string())?
@@ -80,8 +110,9 @@ struct IkOutput {
 pub fn run_ik(args: &IkArgs) -> Result<(), String> {
     let [x, y, z, a, b, c] = six(&args.pose, "pose")?;
     let pose = KukaFrame::new(x, y, z, a, b, c);
+    let model = args.model.load()?;
     let near = match &args.near {
-        None => HOME,
+        None => model.home,
         Some(text) => {
             let values = text
                 .split(',')
@@ -90,8 +121,7 @@ pub fn run_ik(args: &IkArgs) -> Result<(), String> {
             Axes(six(&values, "--near")?)
         }
     };
-    let solutions =
-        inverse_all(&pose, &near, &JointLimits::default()).map_err(|e| e.to_string())?;
+    let solutions = model.inverse_all(&pose, &near).map_err(|e| e.to_string())?;
     let out = IkOutput {
         pose,
         near: near.0,

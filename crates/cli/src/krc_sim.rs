@@ -60,6 +60,8 @@ pub struct KrcSimArgs {
     /// variable arrives, before it takes effect (a request lost with the link).
     #[arg(long = "drop-link-before-write", value_name = "NAME")]
     drop_link_before_write: Option<String>,
+    #[command(flatten)]
+    model: crate::kinematics::RobotModelArg,
 }
 
 /// Parses `X,Y,Z,A,B,C`.
@@ -256,11 +258,12 @@ pub fn run(args: &KrcSimArgs) -> Result<(), String> {
         return Err("--idle-timeout-s must be a positive number of seconds".into());
     }
     let idle = Duration::from_secs_f64(args.idle_timeout_s);
+    let model = args.model.load()?;
     let config = ControllerConfig {
         seed: args.seed,
         noise_sigma_mm: args.noise_mm,
         tool: args.tool.unwrap_or_else(KukaFrame::identity),
-        ..ControllerConfig::default()
+        ..ControllerConfig::for_model(&model)
     };
     let listener = TcpListener::bind(args.listen).map_err(|e| {
         format!(
@@ -272,12 +275,12 @@ pub fn run(args: &KrcSimArgs) -> Result<(), String> {
         .local_addr()
         .map_err(|e| format!("cannot read the bound address: {e}"))?;
     let twin = Arc::new(Mutex::new(Twin {
-        controller: Controller::new(config, Box::new(Kr10Model::default())),
+        controller: Controller::new(config, Box::new(Kr10Model::for_model(&model))),
         last: Instant::now(),
     }));
     println!(
-        "krc-sim: KUKAVARPROXY listening on {addr} (KR 10 R1100 sixx at HOME, seed {}, noise {} mm)",
-        args.seed, args.noise_mm
+        "krc-sim: KUKAVARPROXY listening on {addr} ({} at HOME, seed {}, noise {} mm)",
+        model.display_name, args.seed, args.noise_mm
     );
     flush();
 

@@ -53,6 +53,9 @@ pub struct SimulateArgs {
     /// Write the first frame of the cell (at its start pose) to this PNG and stop.
     #[arg(long, value_name = "PNG", requires = "cell")]
     snapshot: Option<PathBuf>,
+    /// The arm of the default cell (its tip point and camera follow the arm's reach).
+    #[command(flatten)]
+    model: crate::kinematics::RobotModelArg,
 }
 
 /// Runs the study and prints the table or the JSON.
@@ -67,6 +70,14 @@ pub fn run(args: &SimulateArgs) -> Result<(), String> {
         }
         procedure.second_stage_angle_deg = a;
     }
+    let custom_arm = args.model.robot_model != tcpcal_robot::DEFAULT_MODEL;
+    if custom_arm && (args.cell.is_some() || args.matrix.is_some() || args.study == Study::Check) {
+        return Err(
+            "--robot-model applies to the default cell of the accuracy and precision studies; \
+             cell descriptions and --study check run on the KR 10 R1100 sixx"
+                .into(),
+        );
+    }
     if args.study == Study::Check {
         return check_study(args);
     }
@@ -78,6 +89,7 @@ pub fn run(args: &SimulateArgs) -> Result<(), String> {
             Study::Precision => StudyKind::Precision,
         },
         procedure,
+        robot: args.model.load()?,
         ..StudyConfig::default()
     };
     if let Some(dir) = &args.matrix {

@@ -69,3 +69,86 @@ fn bad_input_exits_2_with_a_message() {
         assert!(out.is_empty(), "{args:?}: {out}");
     }
 }
+
+#[test]
+fn robot_model_chooses_the_arm_by_name_or_file() {
+    // KR 6 R700 sixx at all-zero axes: 25 + 315 + 365 + 80 mm forward, 400 + 35 mm up.
+    let (code, out, _) = tcpcal(&[
+        "fk",
+        "0",
+        "0",
+        "0",
+        "0",
+        "0",
+        "0",
+        "--robot-model",
+        "kr6_r700_sixx",
+    ]);
+    assert_eq!(code, 0);
+    let v: serde_json::Value = serde_json::from_str(out.trim()).unwrap();
+    assert!((v["x"].as_f64().unwrap() - 785.0).abs() < 1e-9, "{out}");
+    assert!((v["z"].as_f64().unwrap() - 435.0).abs() < 1e-9, "{out}");
+    // The same model from its files.
+    let file = format!(
+        "{}/../../robots/kr16_2.opw.json",
+        env!("CARGO_MANIFEST_DIR")
+    );
+    let (code, out, _) = tcpcal(&["fk", "0", "0", "0", "0", "0", "0", "--robot-model", &file]);
+    assert_eq!(code, 0);
+    let v: serde_json::Value = serde_json::from_str(out.trim()).unwrap();
+    // KR 16-2: 260 + 680 + 670 + 158 forward, 675 - 35 up.
+    assert!((v["x"].as_f64().unwrap() - 1768.0).abs() < 1e-9, "{out}");
+    assert!((v["z"].as_f64().unwrap() - 640.0).abs() < 1e-9, "{out}");
+    // IK on the chosen arm round-trips through its FK.
+    let (code, out, _) = tcpcal(&[
+        "ik",
+        "500",
+        "50",
+        "400",
+        "0",
+        "180",
+        "0",
+        "--robot-model",
+        "kr6_r900_sixx",
+    ]);
+    assert_eq!(code, 0, "{out}");
+    let v: serde_json::Value = serde_json::from_str(out.trim()).unwrap();
+    let axes: Vec<String> = v["solutions"][0]["axes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|a| a.as_f64().unwrap().to_string())
+        .collect();
+    let mut args = vec!["fk"];
+    args.extend(axes.iter().map(String::as_str));
+    args.extend(["--robot-model", "kr6_r900_sixx"]);
+    let (_, out, _) = tcpcal(&args);
+    let f: serde_json::Value = serde_json::from_str(out.trim()).unwrap();
+    assert!((f["x"].as_f64().unwrap() - 500.0).abs() < 1e-6, "{out}");
+    assert!((f["z"].as_f64().unwrap() - 400.0).abs() < 1e-6, "{out}");
+}
+
+#[test]
+fn an_unknown_robot_model_lists_the_shipped_ones() {
+    let (code, _, err) = tcpcal(&[
+        "fk",
+        "0",
+        "0",
+        "0",
+        "0",
+        "0",
+        "0",
+        "--robot-model",
+        "kr5_arc",
+    ]);
+    assert_eq!(code, 2);
+    for name in [
+        "kr6_r700_sixx",
+        "kr6_r900_sixx",
+        "kr10_r1100_sixx",
+        "kr16_2",
+        "kr210_r2700_extra",
+    ] {
+        assert!(err.contains(name), "{err}");
+    }
+}

@@ -29,6 +29,9 @@ pub mod names {
     pub const ROBNAME: &str = "$ROBNAME[]";
     /// CHAR[]: the robot model.
     pub const MODEL_NAME: &str = "$MODEL_NAME[]";
+    /// CHAR[]: the kinematics the controller runs (`$machine.dat`), e.g.
+    /// `#KR210R2700 EXTRA C4 FLR`; checked against the chosen robot model at connect.
+    pub const TRAFONAME: &str = "$TRAFONAME[]";
     /// E6AXIS: current axes (read-only).
     pub const AXIS_ACT: &str = "$AXIS_ACT";
     /// E6POS: current TCP pose in `$BASE` (read-only).

@@ -114,6 +114,16 @@ pub enum ModelError {
         /// Distance between the two flange positions, mm.
         difference_mm: f64,
     },
+    /// A model file could not be read by the shell.
+    #[error(
+        "cannot read robot model file {path}: {reason}; give a shipped name or the path of NAME.opw.json with NAME.urdf next to it"
+    )]
+    Read {
+        /// The file.
+        path: String,
+        /// Why (the I/O error).
+        reason: String,
+    },
     /// The controller reports another robot than the chosen model.
     #[error(
         "the controller reports $ROBNAME[] {robname:?} and $TRAFONAME[] {trafoname:?}, which is not a {display_name} (model {model}); start the bridge with --robot-model NAME for this robot (shipped: {})", known.join(", ")
@@ -141,10 +151,12 @@ pub struct OpwFile {
     pub name: String,
     /// Name for people, e.g. `KUKA KR 6 R700 sixx`.
     pub display_name: String,
-    /// What `$ROBNAME[]` contains on this robot's controller (compared upper case, letters and
-    /// digits only; empty accepts any name).
+    /// What `$ROBNAME[]` (the name the cell gave this robot in WorkVisual) must contain,
+    /// compared upper case, letters and digits only; empty (the shipped models) accepts any.
+    /// Set it to pin a bridge configuration to one physical robot.
     pub robname: String,
-    /// What `$TRAFONAME[]` contains on this robot's controller (compared as `robname`).
+    /// What `$TRAFONAME[]` (the kinematics the controller runs, from `$machine.dat`, e.g.
+    /// `#KR210R2700 EXTRA C4 FLR`) must contain, compared as `robname`.
     pub trafoname: String,
     /// KUKA HOME axes, degrees.
     pub home_deg: [f64; 6],
@@ -178,7 +190,7 @@ impl Default for RobotModel {
         Self {
             name: DEFAULT_MODEL.to_string(),
             display_name: "KUKA KR 10 R1100 sixx".to_string(),
-            robname: "KR10R1100SIXX".to_string(),
+            robname: String::new(),
             trafoname: "KR10R1100SIXX".to_string(),
             kinematics: OpwParameters::KR10_R1100_SIXX,
             limits: JointLimits::default(),
@@ -212,6 +224,35 @@ impl RobotModel {
                 known: builtin_names(),
             })
             .and_then(|(_, urdf, opw)| Self::from_urdf_and_opw(urdf, opw))
+    }
+
+    /// What `--robot-model NAME|FILE` names: a shipped model, or the files `NAME.opw.json` and
+    /// `NAME.urdf` (either path may be given; the other is next to it). `read` is the shell's
+    /// file reader, so this crate stays free of I/O.
+    pub fn resolve(
+        arg: &str,
+        read: impl Fn(&str) -> Result<String, String>,
+    ) -> Result<Self, ModelError> {
+        let looks_like_path = arg.ends_with(".json")
+            || arg.ends_with(".urdf")
+            || arg.contains('/')
+            || arg.contains('\\');
+        if !looks_like_path {
+            return Self::builtin(arg);
+        }
+        let stem = arg
+            .strip_suffix(".opw.json")
+            .or_else(|| arg.strip_suffix(".urdf"))
+            .or_else(|| arg.strip_suffix(".json"))
+            .unwrap_or(arg);
+        let (opw_path, urdf_path) = (format!("{stem}.opw.json"), format!("{stem}.urdf"));
+        let load = |path: &str| {
+            read(path).map_err(|reason| ModelError::Read {
+                path: path.to_string(),
+                reason,
+            })
+        };
+        Self::from_urdf_and_opw(&load(&urdf_path)?, &load(&opw_path)?)
     }
 
     /// Every shipped model.
@@ -312,14 +353,6 @@ impl RobotModel {
         }
     }
 
-    /// What a controller of this model reports as `$ROBNAME[]` (for the twin and krc-sim).
-    pub fn reported_robname(&self) -> String {
-        self.display_name
-            .strip_prefix("KUKA ")
-            .unwrap_or(&self.display_name)
-            .to_string()
-    }
-
     /// What a KR C4 of this model reports as `$TRAFONAME[]` (for the twin and krc-sim),
     /// in the form of `$machine.dat`, e.g. `#KR210R2700 EXTRA C4 FLR`.
     pub fn reported_trafoname(&self) -> String {
@@ -341,6 +374,18 @@ impl RobotModel {
                 max_mm: [radial, radial, height],
             },
             ..MotionConfig::default()
+        }
+    }
+
+    /// `config` with this arm's limits, kinematics and workspace box, everything else kept
+    /// (the default config on the KR 10 is returned unchanged).
+    pub fn apply_to(&self, config: &MotionConfig) -> MotionConfig {
+        let own = self.motion_config();
+        MotionConfig {
+            limits: own.limits,
+            kinematics: own.kinematics,
+            workspace: own.workspace,
+            ..*config
         }
     }
 

@@ -68,6 +68,9 @@ pub struct MotionConfig {
     /// Axis limits and speeds.
     pub limits: JointLimits,
     /// The arm's kinematics (default: the KR 10 R1100 sixx; see `RobotModel::motion_config`).
+    /// The default is not written, so configurations saved before robot models existed
+    /// serialise unchanged.
+    #[serde(skip_serializing_if = "OpwParameters::is_kr10_r1100_sixx")]
     pub kinematics: OpwParameters,
     /// The TCP must stay inside this box.
     pub workspace: WorkspaceBox,

@@ -82,6 +82,11 @@ impl OpwParameters {
         Axes(q)
     }
 
+    /// True for the default arm, the KR 10 R1100 sixx (serde leaves it out).
+    pub fn is_kr10_r1100_sixx(&self) -> bool {
+        *self == Self::KR10_R1100_SIXX
+    }
+
     /// True when the arm's signs and offsets are KUKA's (the mapping is the identity).
     pub fn is_kuka_convention(&self) -> bool {
         self.sign_corrections == Self::KUKA_SIGN_CORRECTIONS

@@ -288,19 +288,25 @@ fn a_urdf_that_disagrees_with_its_opw_file_is_refused() {
 fn controller_names_are_checked() {
     let kr210 = RobotModel::builtin("kr210_r2700_extra").unwrap();
     kr210
-        .check_controller_names("KR 210 R2700 extra", "#KR210R2700 EXTRA C4 FLR")
+        .check_controller_names("CELL 3 ROBOT", "#KR210R2700 EXTRA C4 FLR")
         .unwrap();
-    kr210
-        .check_controller_names(&kr210.reported_robname(), &kr210.reported_trafoname())
+    let mut pinned = kr210.clone();
+    pinned.robname = "cell 3 robot".into();
+    pinned
+        .check_controller_names("CELL 3 ROBOT", "#KR210R2700 EXTRA C4 FLR")
         .unwrap();
+    assert!(
+        pinned
+            .check_controller_names("CELL 4 ROBOT", "#KR210R2700 EXTRA C4 FLR")
+            .is_err()
+    );
     let err = kr210
         .check_controller_names("KR 6 R700 sixx", "#KR6R700SIXX C4SR FLR")
         .unwrap_err();
     assert!(err.to_string().contains("--robot-model"), "{err}");
     for m in RobotModel::builtins().unwrap() {
         for other in RobotModel::builtins().unwrap() {
-            let r =
-                m.check_controller_names(&other.reported_robname(), &other.reported_trafoname());
+            let r = m.check_controller_names("TCPCAL TWIN", &other.reported_trafoname());
             assert_eq!(
                 r.is_ok(),
                 m.name == other.name,

@@ -113,7 +113,13 @@ impl CameraModel {
     /// The default cell: looking horizontally along base +Y at the default tip from the -Y
     /// side at the working distance; image u along base +X, v along base -Z.
     pub fn default_cell() -> Self {
-        let [x, y, z] = DEFAULT_TIP_MM;
+        Self::default_cell_at(DEFAULT_TIP_MM)
+    }
+
+    /// [`CameraModel::default_cell`] looking at `tip_mm` instead of the default tip (the
+    /// default cell of another arm, [`default_tip_mm`]).
+    pub fn default_cell_at(tip_mm: [f64; 3]) -> Self {
+        let [x, y, z] = tip_mm;
         // Rx(-90 deg): camera x = base X, camera y = base -Z, camera z = base +Y.
         Self::reference(KukaFrame::new(
             x,
@@ -283,7 +289,35 @@ pub fn render(
 /// The flange pose of the default cell: tool pointing down (flange +Z along base -Z) with
 /// the reference tool's TCP at [`DEFAULT_TIP_MM`].
 pub fn default_flange_pose(tool: &ToolModel) -> KukaFrame {
-    let [x, y, z] = DEFAULT_TIP_MM;
+    flange_pose_for_tip(tool, DEFAULT_TIP_MM)
+}
+
+/// Where the default cell of `model` puts the tip (tool pointing down), base frame, mm.
+/// The KR 10 R1100 sixx: [`DEFAULT_TIP_MM`]. Another arm: the same posture scaled to its
+/// reach: the wrist centre at the KR 10's direction and relative distance from A2 (65 % of
+/// the reach, 27 deg above A2's plane), so the calibration's tilts stay well inside.
+pub fn default_tip_mm(model: &tcpcal_robot::RobotModel, tool: &ToolModel) -> [f64; 3] {
+    let k = &model.kinematics;
+    if k.is_kr10_r1100_sixx() {
+        return DEFAULT_TIP_MM;
+    }
+    let kr10 = tcpcal_robot::OpwParameters::KR10_R1100_SIXX;
+    // The KR 10's default wrist centre relative to its A2 axis.
+    let down = KukaFrame::new(0.0, 0.0, 0.0, 0.0, 180.0, 0.0).rotation();
+    let kr10_flange = default_flange_pose(tool);
+    let kr10_wrist = kr10_flange.translation() - down * Vector3::new(0.0, 0.0, kr10.c4_mm);
+    let rel = Vector3::new(kr10_wrist.x - kr10.a1_mm, 0.0, kr10_wrist.z - kr10.c1_mm);
+    let scale = (k.c2_mm + k.forearm_mm()) / (kr10.c2_mm + kr10.forearm_mm());
+    let wrist = Vector3::new(k.a1_mm, 0.0, k.c1_mm) + rel * scale;
+    let flange = wrist + down * Vector3::new(0.0, 0.0, k.c4_mm);
+    let tip = flange + down * tool.tcp_mm;
+    [tip.x, tip.y, tip.z]
+}
+
+/// The flange pose with the tool pointing down (flange +Z along base -Z) and the tool's TCP
+/// at `tip_mm`.
+pub fn flange_pose_for_tip(tool: &ToolModel, tip_mm: [f64; 3]) -> KukaFrame {
+    let [x, y, z] = tip_mm;
     // B 180: flange +Z = base -Z.
     let rot = KukaFrame::new(0.0, 0.0, 0.0, 0.0, 180.0, 0.0);
     let offset = rot.rotation() * tool.tcp_mm;

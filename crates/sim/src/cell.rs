@@ -15,15 +15,15 @@ use tcpcal_kuka::handshake::{HandshakeConfig, MoveSpec};
 use tcpcal_kuka::krl::KrlValue;
 use tcpcal_kuka::kvp::{self, Command, Reply, Request};
 use tcpcal_procedure::Roi;
-use tcpcal_robot::{Axes, JointLimits, inverse};
+use tcpcal_robot::{Axes, RobotModel};
 use tcpcal_vision::GrayImage;
 use tcpcal_vision::synth::RenderParams;
 use thiserror::Error;
 
-use crate::camera::{CameraModel, ToolModel, default_flange_pose, silhouette};
+use crate::camera::{CameraModel, ToolModel, default_tip_mm, flange_pose_for_tip, silhouette};
 use crate::controller::{
-    Controller, ControllerConfig, ControllerEvent, DEFAULT_NOISE_SIGMA_MM, HOME_AXES_DEG,
-    MoveRecord, VarError, names,
+    Controller, ControllerConfig, ControllerEvent, DEFAULT_NOISE_SIGMA_MM, MoveRecord, VarError,
+    names,
 };
 use crate::effects::{ImageEffects, Window, render_with_effects};
 use crate::kr10::{Kr10Model, RobotErrors};
@@ -84,25 +84,36 @@ pub struct CellConfig {
     pub robot_errors: RobotErrors,
     /// Axes the start pose's solution is chosen nearest to (HOME when `None`).
     pub start_near_axes: Option<[f64; 6]>,
+    /// The arm (kinematics, limits, the names its controller reports).
+    pub robot: RobotModel,
 }
 
 impl CellConfig {
     /// The default cell of the architecture: the reference camera and tool, the tip at the
     /// image centre, the tool pointing down, a null tool on the controller.
     pub fn default_cell(seed: u64) -> Self {
+        Self::default_cell_for(RobotModel::default(), seed)
+    }
+
+    /// The default cell on another arm: the same camera, tool and posture, with the tip
+    /// (and the camera's aim) at a point well inside that arm's reach
+    /// ([`crate::camera::default_tip_mm`]); the KR 10 gives [`CellConfig::default_cell`].
+    pub fn default_cell_for(robot: RobotModel, seed: u64) -> Self {
         let tool = ToolModel::default();
+        let tip = default_tip_mm(&robot, &tool);
         Self {
             seed,
             tool,
-            camera: CameraModel::default_cell(),
+            camera: CameraModel::default_cell_at(tip),
             render: RenderParams::default(),
-            start_flange: default_flange_pose(&tool),
+            start_flange: flange_pose_for_tip(&tool, tip),
             controller_tool: KukaFrame::identity(),
             robot_sigma_mm: DEFAULT_NOISE_SIGMA_MM,
             faults: Faults::default(),
             effects: ImageEffects::default(),
             robot_errors: RobotErrors::default(),
             start_near_axes: None,
+            robot,
         }
     }
 
@@ -143,13 +154,13 @@ impl CellConfig {
 
     /// The axes that put the flange at the start pose, the solution nearest HOME.
     pub fn start_axes(&self) -> Result<[f64; 6], CellError> {
-        inverse(
-            &self.start_flange,
-            &Axes::new(self.start_near_axes.unwrap_or(HOME_AXES_DEG)),
-            &JointLimits::default(),
-        )
-        .map(|s| s.axes.0)
-        .map_err(|e| CellError::StartUnreachable(e.to_string()))
+        self.robot
+            .inverse(
+                &self.start_flange,
+                &Axes::new(self.start_near_axes.unwrap_or(self.robot.home.0)),
+            )
+            .map(|s| s.axes.0)
+            .map_err(|e| CellError::StartUnreachable(e.to_string()))
     }
 }
 
@@ -249,7 +260,7 @@ impl Cell {
     /// Like [`Cell::new`], but a start pose without solution leaves the robot at HOME
     /// (the bridge and the page serve the twin anyway; the operator jogs from there).
     pub fn new_or_home(config: CellConfig) -> Self {
-        let axes = config.start_axes().unwrap_or(HOME_AXES_DEG);
+        let axes = config.start_axes().unwrap_or(config.robot.home.0);
         Self::at_axes(config, axes)
     }
 
@@ -260,11 +271,11 @@ impl Cell {
                 noise_sigma_mm: config.robot_sigma_mm,
                 tool: config.controller_tool,
                 initial_axes_deg: axes,
-                ..ControllerConfig::default()
+                ..ControllerConfig::for_model(&config.robot)
             },
             Box::new(Kr10Model {
                 errors: config.robot_errors,
-                ..Kr10Model::default()
+                ..Kr10Model::for_model(&config.robot)
             }),
         );
         Self {

@@ -46,8 +46,10 @@ pub use tcpcal_kuka::{names, status};
 
 /// Value of `$ROBNAME[]` in the twin.
 pub const DEFAULT_ROBNAME: &str = "TCPCAL TWIN KR10";
-/// Value of `$MODEL_NAME[]` in the twin.
+/// Value of `$MODEL_NAME[]` in the twin (default arm).
 pub const MODEL_NAME: &str = "KR 10 R1100 sixx";
+/// Value of `$TRAFONAME[]` in the twin (default arm), as a KR C4's `$machine.dat` has it.
+pub const DEFAULT_TRAFONAME: &str = "#KR10R1100SIXX C4 FLR";
 /// Default pose repeatability noise, sigma per Cartesian axis in mm (ARCHITECTURE "Digital twin defaults").
 pub const DEFAULT_NOISE_SIGMA_MM: f64 = 0.01;
 /// Cartesian speed limit `$VEL_MA.CP` of the KR AGILUS in mm/s.
@@ -77,6 +79,26 @@ pub struct ControllerConfig {
     pub ov_pro_pct: i32,
     /// `$ROBNAME[]`.
     pub robname: String,
+    /// `$MODEL_NAME[]`.
+    pub model_name: String,
+    /// `$TRAFONAME[]`.
+    pub trafoname: String,
+}
+
+impl ControllerConfig {
+    /// The defaults for a controller of `model`: its HOME, `$MODEL_NAME[]` and `$TRAFONAME[]`.
+    pub fn for_model(model: &tcpcal_robot::RobotModel) -> Self {
+        Self {
+            initial_axes_deg: model.home.0,
+            model_name: model
+                .display_name
+                .strip_prefix("KUKA ")
+                .unwrap_or(&model.display_name)
+                .to_string(),
+            trafoname: model.reported_trafoname(),
+            ..Self::default()
+        }
+    }
 }
 
 impl Default for ControllerConfig {
@@ -88,6 +110,8 @@ impl Default for ControllerConfig {
             initial_axes_deg: HOME_AXES_DEG,
             ov_pro_pct: PERCENT_MAX,
             robname: DEFAULT_ROBNAME.to_string(),
+            model_name: MODEL_NAME.to_string(),
+            trafoname: DEFAULT_TRAFONAME.to_string(),
         }
     }
 }
@@ -270,7 +294,16 @@ impl Controller {
             vars.insert(name.to_string(), Var { value, writable });
         };
         put(names::ROBNAME, KrlValue::Str(config.robname.clone()), false);
-        put(names::MODEL_NAME, KrlValue::Str(MODEL_NAME.into()), false);
+        put(
+            names::MODEL_NAME,
+            KrlValue::Str(config.model_name.clone()),
+            false,
+        );
+        put(
+            names::TRAFONAME,
+            KrlValue::Str(config.trafoname.clone()),
+            false,
+        );
         put(names::OV_PRO, KrlValue::Int(config.ov_pro_pct), true);
         put(names::SYS_TOOL, frame_value(&config.tool), true);
         put(names::SYS_BASE, frame_value(&KukaFrame::identity()), true);

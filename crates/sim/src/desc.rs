@@ -355,6 +355,7 @@ impl CellDesc {
             },
             robot_errors,
             start_near_axes,
+            robot: tcpcal_robot::RobotModel::default(),
         })
     }
 

@@ -62,8 +62,8 @@ impl Driver {
     /// A driver on a new cell at its start pose.
     pub fn new(config: CellConfig) -> Result<Self, DriverError> {
         Ok(Self {
+            check: MotionCheck::new(config.robot.motion_config()),
             cell: Cell::new(config)?,
-            check: MotionCheck::default(),
             move_requests: 0,
             unchecked_moves: 0,
             executed_moves: 0,

@@ -1,5 +1,6 @@
-//! The KR 10 R1100 sixx as the simulated controller's [`RobotModel`], on the robot crate's
-//! kinematics and limits.
+//! A KUKA arm (the KR 10 R1100 sixx by default, any `tcpcal_robot::RobotModel` with
+//! [`Kr10Model::for_model`]) as the simulated controller's [`RobotModel`], on the robot
+//! crate's kinematics and limits.
 //!
 //! PTP to a Cartesian target uses the solution with the target's Status and Turn when it
 //! gives them (as a KUKA PTP to an E6POS does), else the one nearest to the current axes.
@@ -12,10 +13,7 @@ use tcpcal_geometry::{KukaFrame, rotation_from_abc_deg};
 use tcpcal_robot::motion::{
     MotionCheck, MotionConfig, MotionError, MotionKind, MotionTarget, WorkspaceBox,
 };
-use tcpcal_robot::{
-    Axes, JointLimits, KinematicsError, forward, inverse, inverse_with_configuration, status_bits,
-    turn_bits,
-};
+use tcpcal_robot::{Axes, JointLimits, KinematicsError, OpwParameters, turn_bits};
 
 use crate::model::{MoveTarget, PlanError, RobotModel};
 
@@ -24,9 +22,11 @@ const CONTROLLER_WORKSPACE_MM: f64 = 1.0e6;
 /// Largest rotation of one LIN the twin controller allows, deg (no limit in practice).
 const CONTROLLER_MAX_STEP_DEG: f64 = 360.0;
 
-/// The KR 10 R1100 sixx with its software limits and axis speeds.
+/// A KUKA arm with its software limits and axis speeds (default: the KR 10 R1100 sixx).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct Kr10Model {
+    /// The arm's nominal kinematics.
+    pub kinematics: OpwParameters,
     /// Software limits and speeds (`$SOFTN_END`, `$SOFTP_END`, axis speeds).
     pub limits: JointLimits,
     /// How the real arm differs from the nominal kinematics the controller computes with.
@@ -40,8 +40,9 @@ pub struct RobotErrors {
     /// Zero (mastering) error of each axis A1..A6, degrees: the true joint angle is the
     /// reported one plus this.
     pub joint_zero_deg: [f64; 6],
-    /// Length error of each link, mm, along its nominal offset: A1 height (z 400), A2
-    /// offset (x 25), upper arm (x 560), A4 offset (z 35), forearm (x 515), wrist to flange (x 80).
+    /// Length error of each link, mm, along its nominal offset: A1 height (c1, KR 10 z 400),
+    /// A2 offset (a1, x 25), upper arm (c2, x 560), A4 offset (-a2, z 35), forearm (c3, x 515),
+    /// wrist to flange (c4, x 80).
     pub link_mm: [f64; 6],
 }
 
@@ -54,12 +55,15 @@ impl RobotErrors {
             .all(|v| *v == 0.0)
     }
 
-    /// The flange pose of the real arm for the reported axes: the chain of the robot
-    /// crate's `link_frames` with the link and zero errors applied.
+    /// The flange pose of the real KR 10 for the reported axes ([`RobotErrors::true_flange_of`]).
     pub fn true_flange(&self, axes_deg: &[f64; 6]) -> KukaFrame {
-        use tcpcal_robot::kinematics::{
-            A1_HEIGHT_MM, A2_OFFSET_MM, A4_OFFSET_MM, FOREARM_MM, UPPER_ARM_MM, WRIST_TO_FLANGE_MM,
-        };
+        self.true_flange_of(&OpwParameters::KR10_R1100_SIXX, axes_deg)
+    }
+
+    /// The flange pose of the real arm `k` for the reported axes: the chain of the robot
+    /// crate's `link_frames` with the link and zero errors applied.
+    /// Assumes KUKA's joint signs and offsets (every shipped model has them).
+    pub fn true_flange_of(&self, k: &OpwParameters, axes_deg: &[f64; 6]) -> KukaFrame {
         let q: Vec<f64> = axes_deg
             .iter()
             .zip(&self.joint_zero_deg)
@@ -67,12 +71,12 @@ impl RobotErrors {
             .collect();
         let l = &self.link_mm;
         let origins = [
-            Vector3::new(0.0, 0.0, A1_HEIGHT_MM + l[0]),
-            Vector3::new(A2_OFFSET_MM + l[1], 0.0, 0.0),
-            Vector3::new(UPPER_ARM_MM + l[2], 0.0, 0.0),
-            Vector3::new(0.0, 0.0, A4_OFFSET_MM + l[3]),
-            Vector3::new(FOREARM_MM + l[4], 0.0, 0.0),
-            Vector3::new(WRIST_TO_FLANGE_MM + l[5], 0.0, 0.0),
+            Vector3::new(0.0, 0.0, k.c1_mm + l[0]),
+            Vector3::new(k.a1_mm + l[1], 0.0, 0.0),
+            Vector3::new(k.c2_mm + l[2], 0.0, 0.0),
+            Vector3::new(0.0, 0.0, -k.a2_mm + l[3]),
+            Vector3::new(k.c3_mm + l[4], 0.0, 0.0),
+            Vector3::new(k.c4_mm + l[5], 0.0, 0.0),
         ];
         let rot = |axis: Unit<Vector3<f64>>, a: f64| Rotation3::from_axis_angle(&axis, a);
         let joints = [
@@ -105,6 +109,15 @@ fn refusal(e: KinematicsError) -> PlanError {
 }
 
 impl Kr10Model {
+    /// The arm of `model` (its kinematics and limits) without kinematic errors.
+    pub fn for_model(model: &tcpcal_robot::RobotModel) -> Self {
+        Self {
+            kinematics: model.kinematics,
+            limits: model.limits,
+            errors: RobotErrors::default(),
+        }
+    }
+
     /// LIN as the controller runs it: the robot crate's motion check (Cartesian
     /// interpolation, singularities, axis jumps), with no workspace box or step limit of its
     /// own (the controller's workspace monitoring is the cell's business; the bridge applies
@@ -117,6 +130,7 @@ impl Kr10Model {
     ) -> Result<[f64; 6], PlanError> {
         let config = MotionConfig {
             limits: self.limits,
+            kinematics: self.kinematics,
             workspace: WorkspaceBox {
                 min_mm: [-CONTROLLER_WORKSPACE_MM; 3],
                 max_mm: [CONTROLLER_WORKSPACE_MM; 3],
@@ -148,20 +162,23 @@ impl Kr10Model {
 
 impl RobotModel for Kr10Model {
     fn flange_pose(&self, axes_deg: &[f64; 6]) -> KukaFrame {
-        forward(&Axes(*axes_deg))
+        self.kinematics.forward(&Axes(*axes_deg))
     }
 
     fn true_flange_pose(&self, axes_deg: &[f64; 6]) -> KukaFrame {
         if self.errors.is_none() {
-            forward(&Axes(*axes_deg))
+            self.kinematics.forward(&Axes(*axes_deg))
         } else {
-            self.errors.true_flange(axes_deg)
+            self.errors.true_flange_of(&self.kinematics, axes_deg)
         }
     }
 
     fn status_turn(&self, axes_deg: &[f64; 6]) -> (i32, i32) {
         let a = Axes(*axes_deg);
-        (i32::from(status_bits(&a)), i32::from(turn_bits(&a)))
+        (
+            i32::from(self.kinematics.status_bits(&a)),
+            i32::from(turn_bits(&a)),
+        )
     }
 
     fn plan(&self, current_deg: &[f64; 6], target: &MoveTarget) -> Result<[f64; 6], PlanError> {
@@ -190,9 +207,15 @@ impl RobotModel for Kr10Model {
                                 "Status {s} / Turn {t} are not valid configuration bits"
                             )));
                         };
-                        inverse_with_configuration(flange, s, t, &current, &self.limits)
+                        self.kinematics.inverse_with_configuration(
+                            flange,
+                            s,
+                            t,
+                            &current,
+                            &self.limits,
+                        )
                     }
-                    _ => inverse(flange, &current, &self.limits),
+                    _ => self.kinematics.inverse(flange, &current, &self.limits),
                 }
                 .map_err(refusal)?;
                 Ok(sol.axes.0)
@@ -216,6 +239,7 @@ mod tests {
     use crate::controller::{Controller, ControllerConfig, ControllerEvent, names, status};
     use tcpcal_kuka::MoveType;
     use tcpcal_kuka::krl::KrlValue;
+    use tcpcal_robot::{forward, inverse};
 
     fn twin() -> Controller {
         Controller::new(

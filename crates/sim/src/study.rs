@@ -42,6 +42,9 @@ pub struct StudyConfig {
     pub procedure: ProcedureConfig,
     /// Camera sensor side, px (the reference camera has 2048).
     pub sensor_px: usize,
+    /// The arm of the default cell (the procedure's motion check takes its kinematics from
+    /// the cell's arm in every study).
+    pub robot: tcpcal_robot::RobotModel,
 }
 
 impl Default for StudyConfig {
@@ -52,6 +55,7 @@ impl Default for StudyConfig {
             kind: StudyKind::Accuracy,
             procedure: ProcedureConfig::default(),
             sensor_px: crate::camera::SENSOR_PX,
+            robot: tcpcal_robot::RobotModel::default(),
         }
     }
 }
@@ -154,7 +158,17 @@ fn stats(points: &[Vector3<f64>], truth: &Vector3<f64>) -> Option<MethodStats> {
 
 /// The cell of run `seed`: the default cell, with a random start for the accuracy study.
 pub fn cell_config(kind: StudyKind, seed: u64, sensor_px: usize) -> CellConfig {
-    let base = CellConfig::default_cell(seed).with_sensor_px(sensor_px);
+    cell_config_for(&tcpcal_robot::RobotModel::default(), kind, seed, sensor_px)
+}
+
+/// [`cell_config`] on the default cell of another arm ([`CellConfig::default_cell_for`]).
+pub fn cell_config_for(
+    robot: &tcpcal_robot::RobotModel,
+    kind: StudyKind,
+    seed: u64,
+    sensor_px: usize,
+) -> CellConfig {
+    let base = CellConfig::default_cell_for(robot.clone(), seed).with_sensor_px(sensor_px);
     match kind {
         StudyKind::Precision => base,
         StudyKind::Accuracy => {
@@ -222,7 +236,9 @@ pub fn cell_config_on(base: &CellConfig, kind: StudyKind, seed: u64) -> CellConf
 
 /// Runs the study on the default cell.
 pub fn run_study(cfg: &StudyConfig) -> StudyReport {
-    run_study_with(cfg, |seed| cell_config(cfg.kind, seed, cfg.sensor_px))
+    run_study_with(cfg, |seed| {
+        cell_config_for(&cfg.robot, cfg.kind, seed, cfg.sensor_px)
+    })
 }
 
 /// Runs the study on the cells `make` gives for each run's seed.
@@ -232,6 +248,7 @@ pub fn run_study_with(cfg: &StudyConfig, make: impl Fn(u64) -> CellConfig) -> St
     for k in 0..cfg.runs {
         let seed = cfg.seed.wrapping_add(k as u64);
         let cell_cfg = make(seed);
+        let robot = cell_cfg.robot.clone();
         truth = cell_cfg.tool.tcp_mm;
         let true_axis = cell_cfg.tool.axis_mm();
         let sphere = sphere_baseline(&cell_cfg, seed).map(|t| [t.x, t.y, t.z]);
@@ -250,7 +267,9 @@ pub fn run_study_with(cfg: &StudyConfig, make: impl Fn(u64) -> CellConfig) -> St
         match Driver::new(cell_cfg) {
             Err(e) => run_rec.failure = Some(e.to_string()),
             Ok(mut driver) => {
-                let mut p = Procedure::new(cfg.procedure.clone());
+                let mut procedure = cfg.procedure.clone();
+                procedure.motion = robot.apply_to(&procedure.motion);
+                let mut p = Procedure::new(procedure);
                 match run(&mut p, &mut driver) {
                     Err(e) => run_rec.failure = Some(e.to_string()),
                     Ok(rep) => {
