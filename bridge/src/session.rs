@@ -998,6 +998,7 @@ async fn session_loop(
             .as_ref()
             .map(|c| c.info.source.clone())
             .unwrap_or_else(|| "none".into()),
+        robot_model: Some(tcpcal_protocol::RobotModelInfo::of(robot.model())),
     };
     let mut greeting = vec![hello];
     if role == Role::Operator {

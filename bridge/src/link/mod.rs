@@ -255,6 +255,8 @@ pub struct Robot {
     start_tolerance_deg: f64,
     hub: Arc<Hub>,
     description: String,
+    /// The arm the bridge was started for.
+    model: RobotModel,
     /// Where tool writes are recorded (with the session log directory), once attached.
     store: std::sync::OnceLock<(Arc<crate::store::Store>, Option<std::path::PathBuf>)>,
 }
@@ -393,6 +395,7 @@ impl Robot {
             start_tolerance_deg: link.start_tolerance_deg,
             hub,
             description: endpoint.describe(),
+            model: model.clone(),
             store: std::sync::OnceLock::new(),
         });
         if let RobotEndpoint::Twin(t) = &endpoint {
@@ -425,6 +428,11 @@ impl Robot {
         session_dir: Option<std::path::PathBuf>,
     ) {
         let _ = self.store.set((store, session_dir));
+    }
+
+    /// The robot model the bridge was started for (`--robot-model`).
+    pub fn model(&self) -> &RobotModel {
+        &self.model
     }
 
     /// What the bridge drives, in words.

@@ -309,6 +309,31 @@ pub struct RobotState {
     pub message: String,
 }
 
+/// The robot model of the bridge, as the page needs it (preview and motion check).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RobotModelInfo {
+    /// Model name (`--robot-model`), e.g. `kr6_r700_sixx`.
+    pub name: String,
+    /// Name for people, e.g. `KUKA KR 6 R700 sixx`.
+    pub display_name: String,
+    /// OPW parameters: link lengths and offsets (mm), joint offsets and signs.
+    pub kinematics: tcpcal_robot::OpwParameters,
+    /// Software limits and axis speeds.
+    pub limits: tcpcal_robot::JointLimits,
+}
+
+impl RobotModelInfo {
+    /// What the page needs of `model`.
+    pub fn of(model: &tcpcal_robot::RobotModel) -> Self {
+        Self {
+            name: model.name.clone(),
+            display_name: model.display_name.clone(),
+            kinematics: model.kinematics,
+            limits: model.limits,
+        }
+    }
+}
+
 /// Messages from the bridge to the browser.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "op", rename_all = "snake_case")]
@@ -325,6 +350,10 @@ pub enum ServerMessage {
         robot: String,
         /// Which camera source the bridge streams (e.g. "sim").
         camera: String,
+        /// The robot model the bridge was started for (`--robot-model`), so the page draws
+        /// and checks that arm; absent from older bridges (the page then assumes the KR 10).
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        robot_model: Option<RobotModelInfo>,
     },
     /// Answer to [`ClientMessage::Ping`].
     Pong {
@@ -574,9 +603,24 @@ mod tests {
             role: Role::Observer,
             robot: "digital twin".into(),
             camera: "sim".into(),
+            robot_model: None,
         };
         let text = s.encode();
         assert!(text.contains(r#""role":"observer""#), "{text}");
+        assert!(!text.contains("robot_model"), "{text}");
+        assert_eq!(ServerMessage::decode(&text).ok(), Some(s));
+        // A bridge with a robot model tells the page its geometry.
+        let kr6 = tcpcal_robot::RobotModel::builtin("kr6_r700_sixx").expect("shipped");
+        let s = ServerMessage::Hello {
+            protocol_version: 1,
+            bridge_version: "0.1.0".into(),
+            role: Role::Operator,
+            robot: "digital twin".into(),
+            camera: "sim".into(),
+            robot_model: Some(RobotModelInfo::of(&kr6)),
+        };
+        let text = s.encode();
+        assert!(text.contains(r#""c2_mm":315.0"#), "{text}");
         assert_eq!(ServerMessage::decode(&text).ok(), Some(s));
     }
 

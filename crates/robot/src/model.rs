@@ -362,19 +362,7 @@ impl RobotModel {
     /// The motion check's defaults for this arm: its limits and kinematics, and a workspace
     /// box around its reach (KR 10: the historical +-1300 x 1700 mm box).
     pub fn motion_config(&self) -> MotionConfig {
-        let k = &self.kinematics;
-        let round_up = |mm: f64| libm::ceil(mm / 100.0) * 100.0 + 100.0;
-        let radial = round_up(k.reach_mm());
-        let height = round_up(k.c1_mm + k.c2_mm + k.forearm_mm() + k.c4_mm);
-        MotionConfig {
-            limits: self.limits,
-            kinematics: self.kinematics,
-            workspace: WorkspaceBox {
-                min_mm: [-radial, -radial, 0.0],
-                max_mm: [radial, radial, height],
-            },
-            ..MotionConfig::default()
-        }
+        motion_config_for(&self.kinematics, &self.limits)
     }
 
     /// `config` with this arm's limits, kinematics and workspace box, everything else kept
@@ -433,6 +421,23 @@ impl RobotModel {
     /// The axes with this arm's Status and Turn.
     pub fn solution(&self, axes: Axes) -> IkSolution {
         self.kinematics.solution(axes)
+    }
+}
+
+/// The motion check's defaults for the arm `k` with `limits` (see
+/// [`RobotModel::motion_config`]); for a page that knows only the kinematics and limits.
+pub fn motion_config_for(k: &OpwParameters, limits: &JointLimits) -> MotionConfig {
+    let round_up = |mm: f64| libm::ceil(mm / 100.0) * 100.0 + 100.0;
+    let radial = round_up(k.reach_mm());
+    let height = round_up(k.c1_mm + k.c2_mm + k.forearm_mm() + k.c4_mm);
+    MotionConfig {
+        limits: *limits,
+        kinematics: *k,
+        workspace: WorkspaceBox {
+            min_mm: [-radial, -radial, 0.0],
+            max_mm: [radial, radial, height],
+        },
+        ..MotionConfig::default()
     }
 }
 

@@ -125,6 +125,7 @@ pub fn scene_config(config: &CellConfig, true_tcp_base_mm: &nalgebra::Vector3<f6
         camera: cam.pose.to_isometry(),
         camera_half_field_mm: cam.mm_per_px_at(range) * cam.width_px as f64 / 2.0,
         camera_range_mm: range,
+        kinematics: config.robot.kinematics,
     }
 }
 

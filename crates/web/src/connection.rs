@@ -156,6 +156,7 @@ mod tests {
             role: Role::Operator,
             robot: "digital twin".into(),
             camera: "sim".into(),
+            robot_model: None,
         }
         .encode();
         let s = on_text(&ConnectionState::Connecting, &reply);
@@ -171,6 +172,7 @@ mod tests {
             role: Role::Observer,
             robot: String::new(),
             camera: String::new(),
+            robot_model: None,
         }
         .encode();
         assert_eq!(

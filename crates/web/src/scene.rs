@@ -5,7 +5,7 @@
 //! lit and the lines unlit.
 
 use nalgebra::{Isometry3, Point3, Vector3};
-use tcpcal_robot::{Axes, kinematics::link_frames};
+use tcpcal_robot::{Axes, OpwParameters};
 
 /// An RGB colour, components in 0..1.
 pub type Rgb = [f32; 3];
@@ -64,6 +64,8 @@ pub struct SceneConfig {
     pub camera_half_field_mm: f64,
     /// Distance from the camera to the plane where the field is given, mm.
     pub camera_range_mm: f64,
+    /// The arm drawn (link lengths and offsets; the bridge's robot model).
+    pub kinematics: OpwParameters,
 }
 
 fn to_f32(p: &Vector3<f64>) -> [f32; 3] {
@@ -162,9 +164,14 @@ impl Scene {
     }
 }
 
-/// The joint origins and the flange of the robot at `axes`, base frame, mm.
+/// The joint origins and the flange of the KR 10 at `axes`, base frame, mm.
 pub fn chain_points(axes: &Axes) -> [Vector3<f64>; 8] {
-    let f = link_frames(axes);
+    chain_points_of(&OpwParameters::KR10_R1100_SIXX, axes)
+}
+
+/// The joint origins and the flange of the arm `k` at `axes`, base frame, mm.
+pub fn chain_points_of(k: &OpwParameters, axes: &Axes) -> [Vector3<f64>; 8] {
+    let f = k.link_frames(axes);
     let mut pts = [Vector3::zeros(); 8];
     for (p, l) in pts[1..7].iter_mut().zip(f.links.iter()) {
         *p = l.translation.vector;
@@ -173,31 +180,41 @@ pub fn chain_points(axes: &Axes) -> [Vector3<f64>; 8] {
     pts
 }
 
-/// The TCP in the base frame for `axes` and a tool tip in the flange frame.
+/// The TCP of the KR 10 in the base frame for `axes` and a tool tip in the flange frame.
 pub fn tcp_in_base(axes: &Axes, tool_tip_mm: &Vector3<f64>) -> Vector3<f64> {
-    let f = link_frames(axes).flange;
+    tcp_in_base_of(&OpwParameters::KR10_R1100_SIXX, axes, tool_tip_mm)
+}
+
+/// The TCP of the arm `k` in the base frame for `axes` and a tool tip in the flange frame.
+pub fn tcp_in_base_of(k: &OpwParameters, axes: &Axes, tool_tip_mm: &Vector3<f64>) -> Vector3<f64> {
+    let f = k.link_frames(axes).flange;
     (f * Point3::from(*tool_tip_mm)).coords
 }
 
 /// Adds the robot (links, joints, tool) at `axes`; `tint` replaces the link colour (refused moves).
 pub fn add_robot(scene: &mut Scene, axes: &Axes, config: &SceneConfig, tint: Option<Rgb>) {
-    let frames = link_frames(axes);
-    let pts = chain_points(axes);
+    let k = &config.kinematics;
+    let frames = k.link_frames(axes);
+    let pts = chain_points_of(k, axes);
     let link = tint.unwrap_or(ROBOT);
+    // Link widths and housings scale with the arm's reach (the KR 10 is drawn at 1:1), the
+    // pedestal with the height of A2.
+    let scale = k.reach_mm() / OpwParameters::KR10_R1100_SIXX.reach_mm();
+    let pedestal = 220.0 * k.c1_mm / OpwParameters::KR10_R1100_SIXX.c1_mm;
     // Base pedestal, then the arm as boxes between joint origins.
     scene.cylinder(
         Vector3::zeros(),
-        Vector3::new(0.0, 0.0, 220.0),
-        130.0,
-        110.0,
+        Vector3::new(0.0, 0.0, pedestal),
+        130.0 * scale,
+        110.0 * scale,
         JOINT,
     );
-    let widths = [0.0, 150.0, 120.0, 110.0, 90.0, 80.0, 70.0];
+    let widths = [0.0, 150.0, 120.0, 110.0, 90.0, 80.0, 70.0].map(|w| w * scale);
     for i in 1..7 {
         scene.bone(pts[i], pts[i + 1], widths[i], link);
     }
     scene.bone(
-        Vector3::new(0.0, 0.0, 200.0),
+        Vector3::new(0.0, 0.0, pedestal - 20.0 * scale),
         pts[1],
         widths[1] + 20.0,
         link,
@@ -214,19 +231,14 @@ pub fn add_robot(scene: &mut Scene, axes: &Axes, config: &SceneConfig, tint: Opt
     for (i, (l, dir)) in frames.links.iter().zip(axes_dirs).enumerate() {
         let d = l.rotation * dir;
         let c = l.translation.vector;
-        let half = [90.0, 85.0, 70.0, 50.0, 50.0, 40.0][i];
-        scene.cylinder(
-            c - d * half,
-            c + d * half,
-            widths[i + 1].max(70.0) * 0.55,
-            widths[i + 1].max(70.0) * 0.55,
-            JOINT,
-        );
+        let half = [90.0, 85.0, 70.0, 50.0, 50.0, 40.0][i] * scale;
+        let radius = widths[i + 1].max(70.0 * scale) * 0.55;
+        scene.cylinder(c - d * half, c + d * half, radius, radius, JOINT);
     }
     // Tool: flange disc, rod to the cone, cone to the tip.
     let flange = frames.flange;
     let origin = flange.translation.vector;
-    let tip = tcp_in_base(axes, &config.tool_tip_mm);
+    let tip = tcp_in_base_of(k, axes, &config.tool_tip_mm);
     let z = flange.rotation * Vector3::z();
     scene.cylinder(origin - z * 8.0, origin, 32.0, 32.0, JOINT);
     let along = tip - origin;
@@ -279,8 +291,8 @@ pub fn add_floor(scene: &mut Scene) {
 pub fn add_path(scene: &mut Scene, path: &[Axes], config: &SceneConfig, color: Rgb) {
     for w in path.windows(2) {
         scene.line(
-            tcp_in_base(&w[0], &config.tool_tip_mm),
-            tcp_in_base(&w[1], &config.tool_tip_mm),
+            tcp_in_base_of(&config.kinematics, &w[0], &config.tool_tip_mm),
+            tcp_in_base_of(&config.kinematics, &w[1], &config.tool_tip_mm),
             color,
         );
     }
@@ -298,7 +310,46 @@ mod tests {
             camera: Isometry3::identity(),
             camera_half_field_mm: 21.5,
             camera_range_mm: 241.0,
+            kinematics: OpwParameters::KR10_R1100_SIXX,
         }
+    }
+
+    #[test]
+    fn the_chosen_arm_is_drawn_with_its_own_proportions() {
+        // A KR 210 R2700 extra at HOME: its flange 1765 mm out, 1784 mm up; the arm drawn
+        // reaches it and is drawn wider than the KR 10.
+        let kr210 = tcpcal_robot::RobotModel::builtin("kr210_r2700_extra").expect("shipped");
+        let big = SceneConfig {
+            kinematics: kr210.kinematics,
+            ..config()
+        };
+        let home = Axes([0.0, -90.0, 90.0, 0.0, 0.0, 0.0]);
+        let pts = chain_points_of(&big.kinematics, &home);
+        assert!((pts[7] - Vector3::new(1765.0, 0.0, 1784.0)).norm() < 1e-9);
+        let extent = |c: &SceneConfig| {
+            let mut s = Scene::default();
+            add_robot(&mut s, &home, c, None);
+            s.triangles
+                .iter()
+                .map(|v| v.pos[2])
+                .fold(f32::MIN, f32::max)
+        };
+        assert!(extent(&big) > 1784.0 && extent(&config()) < 1100.0);
+        let (mut a, mut b) = (Scene::default(), Scene::default());
+        add_robot(&mut a, &home, &big, None);
+        add_robot(&mut b, &home, &config(), None);
+        let width = |s: &Scene| {
+            s.triangles
+                .iter()
+                .map(|v| v.pos[1].abs())
+                .fold(0.0, f32::max)
+        };
+        assert!(
+            width(&a) > 1.5 * width(&b),
+            "{} vs {}",
+            width(&a),
+            width(&b)
+        );
     }
 
     #[test]

@@ -63,6 +63,9 @@ pub struct App {
     pub orbit: Orbit,
     /// What the 3D preview shows besides the robot.
     pub scene_config: SceneConfig,
+    /// The motion check of the arm the bridge drives (its robot model; the KR 10 until the
+    /// bridge's hello says otherwise).
+    pub arm_motion: tcpcal_robot::MotionConfig,
     /// Axes the preview draws the robot at when no move is animated.
     pub axes: Axes,
     /// The move being previewed, if any.
@@ -612,10 +615,16 @@ fn on_text(app: &Shared, text: &str) {
         }
     };
     match msg {
-        ServerMessage::Hello { .. } => {
+        ServerMessage::Hello { robot_model, .. } => {
             let next = connection::on_text(&app.borrow().state, text);
             let mut a = app.borrow_mut();
             a.set_state(next);
+            if let Some(arm) = robot_model {
+                // Draw and check the arm the bridge drives.
+                a.scene_config.kinematics = arm.kinematics;
+                a.arm_motion = tcpcal_robot::model::motion_config_for(&arm.kinematics, &arm.limits);
+                a.log(Level::Info, &format!("robot model: {}", arm.display_name));
+            }
             // The tool library and its history, for every page.
             a.send(&ClientMessage::ToolsGet);
             let role = a.role;
@@ -711,6 +720,7 @@ pub fn default_scene_config() -> SceneConfig {
         camera: pose,
         camera_half_field_mm: cam.mm_per_px_at(range) * cam.width_px as f64 / 2.0,
         camera_range_mm: range,
+        kinematics: tcpcal_robot::OpwParameters::KR10_R1100_SIXX,
     }
 }
 
@@ -842,6 +852,7 @@ pub fn start() -> Result<Shared, JsValue> {
         renderer,
         orbit: Orbit::default(),
         scene_config: default_scene_config(),
+        arm_motion: tcpcal_robot::MotionConfig::default(),
         axes: tcpcal_robot::HOME,
         planned: None,
         pending_frame: None,

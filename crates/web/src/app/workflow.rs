@@ -43,12 +43,12 @@ pub struct SessionRecord {
 }
 
 /// The procedure configuration from the form.
-fn config_from_form(doc: &web_sys::Document) -> ProcedureConfig {
+fn config_from_form(doc: &web_sys::Document, arm: &MotionConfig) -> ProcedureConfig {
     let mut cfg = ProcedureConfig::default();
     cfg.second_stage_angle_deg =
         dom::number(doc, "angle-z", cfg.second_stage_angle_deg).clamp(1.0, 60.0);
     cfg.y_rotation = dom::number(doc, "angle-y", 0.0) > 0.0;
-    cfg.motion = motion_config(doc);
+    cfg.motion = motion_config(doc, arm);
     if dom::checked(doc, "base-entered") {
         cfg.camera_base = Some(tcpcal_procedure::GivenCameraBase {
             abc_deg: [
@@ -61,8 +61,10 @@ fn config_from_form(doc: &web_sys::Document) -> ProcedureConfig {
     cfg
 }
 
-pub(super) fn motion_config(doc: &web_sys::Document) -> MotionConfig {
-    let mut m = MotionConfig::default();
+/// The motion check of the page: the arm's (`arm`, from the bridge's robot model) with the
+/// form's largest step.
+pub(super) fn motion_config(doc: &web_sys::Document, arm: &MotionConfig) -> MotionConfig {
+    let mut m = *arm;
     m.max_step_mm = dom::number(doc, "max-step", m.max_step_mm).max(1.0);
     m
 }
@@ -295,7 +297,7 @@ impl App {
         }
         let step_mode = dom::checked(&self.doc, "mode-step");
         let settings = RunnerSettings {
-            procedure: config_from_form(&self.doc),
+            procedure: config_from_form(&self.doc, &self.arm_motion),
             step_mode,
             vel_pct: dom::number(&self.doc, "speed", 20.0).clamp(1.0, 100.0) as u8,
         };
@@ -727,7 +729,7 @@ impl App {
             return;
         }
         let plan = check_move(
-            &motion_config(&self.doc),
+            &motion_config(&self.doc, &self.arm_motion),
             &from,
             &MotionTarget::Axes(target),
             MotionKind::Ptp,
