@@ -28,7 +28,7 @@ fn a_calibration_passes_on_the_twin_of_every_shipped_model() {
         let r = rep
             .outcome
             .as_ref()
-            .unwrap_or_else(|| panic!("{}: calibration failed: {:?}", model.name, p.progress()));
+            .unwrap_or_else(|e| panic!("{}: calibration failed: {e:?}", model.name));
         let found = nalgebra::Vector3::new(r.tool.x, r.tool.y, r.tool.z);
         let error = (found - rep.true_tcp_mm).norm();
         lines.push(format!(
