@@ -623,6 +623,7 @@ fn on_text(app: &Shared, text: &str) {
                 // Draw and check the arm the bridge drives.
                 a.scene_config.kinematics = arm.kinematics;
                 a.arm_motion = tcpcal_robot::model::motion_config_for(&arm.kinematics, &arm.limits);
+                set_text(&a.doc, "preview-arm", &arm.display_name);
                 a.log(Level::Info, &format!("robot model: {}", arm.display_name));
             }
             // The tool library and its history, for every page.
