@@ -16,6 +16,7 @@ fn hello_reply_connects_in_browser() {
         role: Role::Observer,
         robot: "digital twin".into(),
         camera: "sim".into(),
+        robot_model: None,
     }
     .encode();
     let state = connection::on_text(&ConnectionState::Connecting, &reply);
