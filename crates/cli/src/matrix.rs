@@ -42,6 +42,9 @@ pub struct Row {
     pub mean_moves: f64,
     /// The first failure's reason.
     pub first_failure: Option<String>,
+    /// True when the arm's kinematic errors move the real tip more than [`MAX_TCP_ERROR_MM`]
+    /// even with the true TCP ([`arm_limited`]); the row is then judged by tip stillness.
+    pub arm_limited: bool,
     /// True when the cell meets its bar (or, impossible by design, failed with a reason).
     pub pass: bool,
 }
@@ -94,6 +97,28 @@ pub fn snapshot(config: &CellConfig, png: &Path) -> Result<(), String> {
     Ok(())
 }
 
+/// True when even the true TCP lets the real tip move more than [`MAX_TCP_ERROR_MM`] in some
+/// run's turns under the nominal controller. There the arm, not the TCP, limits the accuracy:
+/// no tip measurement separates the tool's geometric TCP from the arm's kinematic errors (a
+/// longer flange link is a longer tool, `crates/sim/tests/arm_limits.rs`), so the TCP found is
+/// judged by whether it keeps the tip at least as still as the true TCP would, in every run.
+pub fn arm_limited(r: &StudyReport) -> bool {
+    r.runs
+        .iter()
+        .filter_map(|x| x.true_tcp_excursion_mm)
+        .any(|e| e > MAX_TCP_ERROR_MM)
+}
+
+/// True when every run gave a TCP that keeps the real tip at least as still as the true TCP.
+fn stiller_than_truth(r: &StudyReport) -> bool {
+    r.runs
+        .iter()
+        .all(|x| match (x.tip_excursion_mm, x.true_tcp_excursion_mm) {
+            (Some(ours), Some(truth)) => ours <= truth,
+            _ => false,
+        })
+}
+
 /// The matrix row of a study on a cell.
 pub fn row(name: &str, desc: &CellDesc, r: &StudyReport) -> Row {
     let errors: Vec<f64> = r
@@ -112,12 +137,17 @@ pub fn row(name: &str, desc: &CellDesc, r: &StudyReport) -> Row {
         r.runs.iter().filter_map(f).reduce(f64::max)
     };
     let first_failure = r.runs.iter().find_map(|x| x.failure.clone());
+    let limited = desc.impossible_by_design.is_none() && arm_limited(r);
     let pass = match &desc.impossible_by_design {
         Some(_) => successes == 0 && first_failure.as_ref().is_some_and(|f| !f.is_empty()),
         None => {
             successes == r.runs.len()
-                && max.is_some_and(|m| m <= MAX_TCP_ERROR_MM)
                 && axis.is_some_and(|a| a <= MAX_AXIS_ERROR_DEG)
+                && if limited {
+                    stiller_than_truth(r)
+                } else {
+                    max.is_some_and(|m| m <= MAX_TCP_ERROR_MM)
+                }
         }
     };
     Row {
@@ -133,6 +163,7 @@ pub fn row(name: &str, desc: &CellDesc, r: &StudyReport) -> Row {
         max_true_tcp_excursion_mm: largest(|x| x.true_tcp_excursion_mm),
         mean_moves: r.moves_mean,
         first_failure,
+        arm_limited: limited,
         pass,
     }
 }
@@ -145,10 +176,11 @@ const HEADER: &str = "cell                                      ok     max mm   
 
 /// One line of the table.
 fn line(r: &Row) -> String {
-    let bar = match (&r.impossible_by_design, r.pass) {
-        (Some(_), true) => "fails as designed",
-        (None, true) => "pass",
-        (_, false) => "MISS",
+    let bar = match (&r.impossible_by_design, r.pass, r.arm_limited) {
+        (Some(_), true, _) => "fails as designed",
+        (None, true, false) => "pass",
+        (None, true, true) => "pass (arm-limited: tip stiller than with the true TCP)",
+        (_, false, _) => "MISS",
     };
     let mut failure = r.first_failure.clone().unwrap_or_default();
     if failure.len() > 160 {
@@ -236,6 +268,7 @@ pub fn run(dir: &Path, cfg: &StudyConfig, json: bool) -> Result<(), String> {
                 max_true_tcp_excursion_mm: None,
                 mean_moves: 0.0,
                 first_failure: Some(e),
+                arm_limited: false,
                 pass: false,
             },
             Ok((desc, base)) => {
@@ -270,12 +303,103 @@ pub fn run(dir: &Path, cfg: &StudyConfig, json: bool) -> Result<(), String> {
         let mut msg = String::new();
         let _ = write!(
             msg,
-            "{} of {} cells missed the bar (success {n}/{n}, TCP <= {MAX_TCP_ERROR_MM} mm, axis <= {MAX_AXIS_ERROR_DEG} deg; impossible cells must fail with a reason): {}",
+            "{} of {} cells missed the bar (success {n}/{n}, TCP <= {MAX_TCP_ERROR_MM} mm, axis <= {MAX_AXIS_ERROR_DEG} deg; on an arm whose errors move the tip more than {MAX_TCP_ERROR_MM} mm even with the true TCP, the tip as still as with the true TCP in every run; impossible cells must fail with a reason): {}",
             missed.len(),
             rows.len(),
             missed.join(", "),
             n = cfg.runs
         );
         Err(msg)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use tcpcal_sim::StudyKind;
+    use tcpcal_sim::study::StudyRun;
+
+    /// A report of runs each with a TCP error, our tip excursion and the true TCP's, mm.
+    fn report(runs: &[(f64, f64, f64)]) -> StudyReport {
+        let runs = runs
+            .iter()
+            .enumerate()
+            .map(|(k, &(error, ours, truth))| StudyRun {
+                seed: k as u64,
+                tcp_mm: Some([0.0, 0.0, error]),
+                error_mm: Some([0.0, 0.0, error]),
+                failure: None,
+                moves: 50,
+                images: 50,
+                robot_time_s: 10.0,
+                unchecked_moves: 0,
+                sphere_tcp_mm: None,
+                axis_error_deg: Some(0.01),
+                tip_excursion_mm: Some(ours),
+                true_tcp_excursion_mm: Some(truth),
+            })
+            .collect();
+        StudyReport {
+            kind: StudyKind::Accuracy,
+            runs,
+            true_tcp_mm: [0.0; 3],
+            procedure: None,
+            sphere: None,
+            moves_mean: 50.0,
+            images_mean: 50.0,
+            robot_time_mean_s: 10.0,
+            failures: 0,
+            unchecked_moves: 0,
+        }
+    }
+
+    fn desc() -> CellDesc {
+        let mut d: CellDesc = serde_json::from_value(serde_json::json!({
+            "description": "test",
+            "seed": 1,
+            "camera": {"width_px": 640, "height_px": 480, "focal_px": 10000.0,
+                "aim": {"target_mm": [650, 0, 450], "direction": [0, 1, 0], "distance_mm": 240}},
+            "tool": {"family": "cone", "tcp_mm": [0, 0, 180], "rod_diameter_mm": 8, "half_angle_deg": 30},
+            "start": {"tcp": {"x": 650, "y": 0, "z": 450, "a": 0, "b": 180, "c": 0}}
+        }))
+        .expect("a valid cell");
+        d.impossible_by_design = None;
+        d
+    }
+
+    #[test]
+    fn a_well_mastered_arm_is_held_to_the_tcp_error() {
+        let ok = row(
+            "a",
+            &desc(),
+            &report(&[(0.03, 0.03, 0.02), (0.04, 0.03, 0.04)]),
+        );
+        assert!(!ok.arm_limited && ok.pass);
+        // Stiller than the truth does not excuse a TCP error above the bar where the true
+        // TCP itself keeps the tip within it.
+        let miss = row(
+            "a",
+            &desc(),
+            &report(&[(0.03, 0.03, 0.04), (0.06, 0.03, 0.04)]),
+        );
+        assert!(!miss.arm_limited && !miss.pass);
+    }
+
+    #[test]
+    fn an_arm_limited_cell_is_judged_by_tip_stillness_in_every_run() {
+        let still = row(
+            "a",
+            &desc(),
+            &report(&[(0.08, 0.07, 0.11), (0.06, 0.08, 0.12)]),
+        );
+        assert!(still.arm_limited && still.pass);
+        assert!(line(&still).contains("arm-limited"));
+        let worse = row(
+            "a",
+            &desc(),
+            &report(&[(0.03, 0.07, 0.11), (0.04, 0.13, 0.12)]),
+        );
+        assert!(worse.arm_limited && !worse.pass);
+        assert!(line(&worse).contains("MISS"));
     }
 }

@@ -326,7 +326,52 @@ pub fn check(root: &Path) -> Result<(), String> {
     }
     run_cmd(cmd.args(["--", "-D", "warnings"]))?;
     phase_done("clippy (wasm32)", t);
+    let t = phase("clippy (wasm32 test suites)");
+    let mut cmd = cargo();
+    cmd.current_dir(root)
+        .args(["clippy", "--target", WASM_TARGET, "--test", "wasm"]);
+    for name in wasm_test_packages(root)? {
+        cmd.args(["-p", &name]);
+    }
+    run_cmd(cmd.args(["--", "-D", "warnings"]))?;
+    phase_done("clippy (wasm32 test suites)", t);
     Ok(())
+}
+
+/// The packages under `crates/` with a `tests/wasm.rs` suite (run in headless Chromium): their
+/// wasm32 test targets are outside the `--lib` clippy run, so `check` lints them on their own.
+fn wasm_test_packages(root: &Path) -> Result<Vec<String>, String> {
+    let dir = root.join("crates");
+    let entries =
+        std::fs::read_dir(&dir).map_err(|e| format!("cannot read {}: {e}", dir.display()))?;
+    let mut names = Vec::new();
+    for entry in entries {
+        let path = entry
+            .map_err(|e| format!("cannot read {}: {e}", dir.display()))?
+            .path();
+        if !path.join("tests/wasm.rs").is_file() {
+            continue;
+        }
+        let manifest = path.join("Cargo.toml");
+        let text = std::fs::read_to_string(&manifest)
+            .map_err(|e| format!("cannot read {}: {e}", manifest.display()))?;
+        let name = text
+            .lines()
+            .find_map(|l| {
+                let (key, value) = l.split_once('=')?;
+                (key.trim() == "name").then(|| value.trim().trim_matches('"').to_string())
+            })
+            .ok_or_else(|| format!("{} has no package name", manifest.display()))?;
+        names.push(name);
+    }
+    names.sort();
+    if names.is_empty() {
+        return Err(format!(
+            "no crate under {} has tests/wasm.rs",
+            dir.display()
+        ));
+    }
+    Ok(names)
 }
 
 /// `cargo xtask bench NAME`.
