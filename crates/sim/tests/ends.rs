@@ -179,3 +179,59 @@ fn a_chisel_face_at_a_slant_gives_its_centre() {
     }
     assert!(accepted >= 4, "only {accepted} of 5 chisel views accepted");
 }
+
+/// A 1.2 mm needle at 0.05 mm/px (24 px across, the coarsest scale of issue 14): too few
+/// front points between the blurred corners to see its face's ellipse, unless the whole arc
+/// is used.
+fn thin_needle_cell() -> CellConfig {
+    let desc = CellDesc::from_json(
+        r#"{"description": "needle 1.2 x 20 mm from an 8 mm body, 640 x 480 at 0.05 mm/px, rolled 90 deg",
+            "seed": 3300,
+            "camera": {"width_px": 640, "height_px": 480, "focal_px": 4800,
+                       "aim": {"target_mm": [650, 0, 450], "direction": [0, 1, 0], "distance_mm": 240, "roll_deg": 90}},
+            "tool": {"family": "needle", "tcp_mm": [0, 0, 150], "rod_diameter_mm": 8,
+                     "needle_diameter_mm": 1.2, "needle_length_mm": 20},
+            "start": {"tcp": {"x": 650, "y": 0, "z": 450, "a": 0, "b": 180, "c": 0}}}"#,
+    )
+    .unwrap();
+    desc.to_config().unwrap()
+}
+
+#[test]
+fn a_thin_needle_at_a_coarse_scale_is_right_or_refused() {
+    // Seed 3303 of this cell's study took a face tilted 23 deg for its front: 4.7 px off
+    // with a sigma of 0.07 px. Every view is now right within its 95 % radius or refused;
+    // the clearly slanted ones (10 deg and more) are measured.
+    let views = [
+        (Vector3::x(), 0.0),
+        (Vector3::x(), 3.0),
+        (Vector3::x(), -3.0),
+        (Vector3::x(), 5.0),
+        (Vector3::x(), -6.0),
+        (Vector3::x(), 7.0),
+        (Vector3::x(), -8.0),
+        (Vector3::x(), 10.0),
+        (Vector3::x(), -22.5),
+        (Vector3::y(), 22.5),
+        (Vector3::new(1.0, 1.0, 0.0), 22.5),
+        (Vector3::new(1.0, -1.0, 0.0), -15.0),
+    ];
+    for (k, (axis, deg)) in views.into_iter().enumerate() {
+        let mut cfg = thin_needle_cell().with_start_offset(Vector3::zeros(), axis, deg);
+        cfg.seed = 90 + k as u64;
+        let (e, r95) = seen(cfg).unwrap();
+        let accepted = r95 <= DEFAULT_MAX_TIP_RADIUS95_PX;
+        println!("tilt {deg} deg about {axis:?}: error {e:.3} px, 95 % radius {r95:.3} px");
+        if accepted {
+            assert!(
+                e <= 1.0,
+                "{deg} deg about {axis:?}: silent wrong tip, {e} px off"
+            );
+        }
+        let slanted = deg.abs() >= 10.0 && axis.x != 0.0;
+        if slanted {
+            assert!(accepted, "{deg} deg about {axis:?}: refused ({r95} px)");
+            assert!(e <= 0.3, "{deg} deg about {axis:?}: {e} px off");
+        }
+    }
+}

@@ -34,13 +34,27 @@ const SLANT_MAX_ACROSS: f64 = 0.9;
 /// (a shallow ellipse a line fits well: a 5 deg tilt of a 1 mm wire at 0.02 mm/px is 2 px deep,
 /// a line through its front 0.6 px ahead of the face's centre) ...
 const SLANT_MIN_DEPTH_SDS: f64 = 3.0;
-/// ... and fit this many times better than a straight front.
+/// ... and fit this many times better than a straight front ...
 const SLANT_RMS_GAIN: f64 = 2.0;
+/// ... or merely better, when it is this many standard deviations deep: a face 300 px wide
+/// tilted 0.2 deg is a half ellipse 0.43 px deep measured to 0.03 px, which a line through
+/// its front fits with twice the noise only (`0.09` against `0.05` px, blur 1.5 px).
+const SLANT_SURE_DEPTH_SDS: f64 = 10.0;
 /// Sides within this angle are parallel (a rod's, whose end face may be seen at a slant), deg.
 const SLANT_PARALLEL_DEG: f64 = 4.0;
 /// A slanted end face's half ellipse is at most this share of the half width deep (a tilt of
 /// up to 50 deg); a rod's hemispherical end is a half circle (share 1), a ball end.
 const SLANT_MAX_DEPTH_SHARE: f64 = 0.75;
+/// A slanted face's arc (see `refit_on_arc`) takes outline points whose normal is within
+/// 50 deg of the axis ...
+const ARC_MIN_AXIAL: f64 = 0.643;
+/// ... within this share of the half width from the axis ...
+const ARC_MAX_ACROSS: f64 = 0.97;
+/// ... where the ellipse's curvature radius is at least this many blur sigmas (the blur's
+/// shift of the iso-line, sigma / 2 x this, is corrected; nearer the ends it is not linear).
+const ARC_MIN_RADIUS_SIGMAS: f64 = 3.0;
+/// Rounds of the arc refit (each re-centres and re-corrects the blur shift).
+const ARC_ROUNDS: usize = 3;
 /// Largest RMS (px) of a circle that may be taken for a ball end.
 const BALL_MAX_RMS_PX: f64 = 1.0;
 /// A side line grown from the front shorter than this (px) may be a stretch of a curved
@@ -374,38 +388,75 @@ fn bisector(a: &Line, b: &Line) -> Option<(f64, f64)> {
 /// unless the ellipse is clearly there: b beyond [`SLANT_MIN_DEPTH_SDS`] of its standard
 /// deviations and a fit at least [`SLANT_RMS_GAIN`] times tighter than the straight front's
 /// (`line_rms`).
+/// Once accepted, the ellipse is fitted again on the whole arc `arc` ([`refit_on_arc`]) when
+/// that measures its centre better.
 fn slanted_face_centre(
     front: &[(f64, f64)],
+    arc: &[Q],
     mid: (f64, f64),
     dir: (f64, f64),
     half: f64,
     line_rms: f64,
     sigma: f64,
 ) -> Option<Slant> {
+    let (sl, sd_b) = fit_face_ellipse(front, mid, dir, half, sigma)?;
+    let tighter = sl.rms * SLANT_RMS_GAIN < line_rms
+        || (sl.depth > SLANT_SURE_DEPTH_SDS * sd_b && sl.rms < line_rms);
+    if !(sl.depth > SLANT_MIN_DEPTH_SDS * sd_b && tighter) {
+        return None;
+    }
+    let var = |x: &Slant| x.rms.max(RMS_FLOOR_PX).powi(2) * x.v0;
+    Some(match refit_on_arc(arc, &sl, dir, sigma) {
+        Some((better, _)) if better.depth > 0.0 && var(&better) < var(&sl) => better,
+        _ => sl,
+    })
+}
+
+/// The half-ellipse fit of [`slanted_face_centre`] without its acceptance test, with the
+/// depth's standard deviation (px): also what a front taken as straight may hide.
+fn fit_face_ellipse(
+    front: &[(f64, f64)],
+    mid: (f64, f64),
+    dir: (f64, f64),
+    half: f64,
+    sigma: f64,
+) -> Option<(Slant, f64)> {
     if half.is_nan() || half <= 2.0 * sigma {
         return None;
     }
     let n = (-dir.1, dir.0);
-    let rows: Vec<(f64, f64)> = front
+    let rows: Vec<(f64, f64, f64)> = front
         .iter()
         .filter_map(|p| {
             let (x, y) = (p.0 - mid.0, p.1 - mid.1);
             let (s_, t_) = (x * dir.0 + y * dir.1, x * n.0 + y * n.1);
             let r = t_ / half;
-            (r.abs() < SLANT_MAX_ACROSS).then(|| (s_, (1.0 - r * r).sqrt()))
+            (r.abs() < SLANT_MAX_ACROSS).then(|| (s_, (1.0 - r * r).sqrt(), 1.0))
         })
         .collect();
-    if rows.len() < 2 * MIN_FIT_POINTS {
+    solve_face(&rows, mid, dir, half, sigma)
+}
+
+/// Weighted least squares of `s = s0 + b w` over `rows` (s, w, weight; weights of mean 1 count
+/// as that many points), as a [`Slant`] with the depth's standard deviation (px), neighbouring
+/// points correlated by the blur.
+fn solve_face(
+    rows: &[(f64, f64, f64)],
+    mid: (f64, f64),
+    dir: (f64, f64),
+    half: f64,
+    sigma: f64,
+) -> Option<(Slant, f64)> {
+    if rows.len() < MIN_FIT_POINTS {
         return None;
     }
-    // Normal equations of s = s0 + b w.
     let (mut n1, mut sw, mut sww, mut ss, mut ssw) = (0.0, 0.0, 0.0, 0.0, 0.0);
-    for &(s_, w) in &rows {
-        n1 += 1.0;
-        sw += w;
-        sww += w * w;
-        ss += s_;
-        ssw += s_ * w;
+    for &(s_, w, k) in rows {
+        n1 += k;
+        sw += k * w;
+        sww += k * w * w;
+        ss += k * s_;
+        ssw += k * s_ * w;
     }
     let det = n1 * sww - sw * sw;
     if det.abs() < 1e-9 * n1 * n1 {
@@ -413,22 +464,81 @@ fn slanted_face_centre(
     }
     let s0 = (ss * sww - sw * ssw) / det;
     let b = (n1 * ssw - sw * ss) / det;
+    let dof = (n1 * (1.0 - 2.0 / rows.len() as f64)).max(1.0);
     let rms = (rows
         .iter()
-        .map(|&(s_, w)| (s_ - s0 - b * w).powi(2))
+        .map(|&(s_, w, k)| k * (s_ - s0 - b * w).powi(2))
         .sum::<f64>()
-        / (n1 - 2.0).max(1.0))
-    .sqrt();
-    // The depth's standard deviation, with neighbouring points correlated by the blur.
+        / dof)
+        .sqrt();
     let corr = (CORR_POINTS_PER_SIGMA * sigma).max(1.0);
     let sd_b = rms.max(RMS_FLOOR_PX) * (corr * n1 / det).sqrt();
-    (b > SLANT_MIN_DEPTH_SDS * sd_b && rms * SLANT_RMS_GAIN < line_rms).then(|| Slant {
-        centre: (mid.0 + s0 * dir.0, mid.1 + s0 * dir.1),
-        rms,
-        v0: sww / det,
-        depth: b,
-        half,
-    })
+    Some((
+        Slant {
+            centre: (mid.0 + s0 * dir.0, mid.1 + s0 * dir.1),
+            rms,
+            v0: sww / det,
+            depth: b,
+            half,
+        },
+        sd_b,
+    ))
+}
+
+/// A slanted face's ellipse fitted again on the whole arc (`arc`: outline points with their
+/// normals, frame coordinates) rather than on the front points between the corners: across a
+/// thin rod those are a few, near the ellipse's apex, where the depth and the centre trade
+/// against each other. Each point is moved out by the blur's inward shift of a curved
+/// iso-line (sigma^2 / 2 rho at the ellipse's curvature radius rho there) and weighted by its
+/// normal's axial component squared (the residual is taken along the axis). Points where the
+/// ellipse bends within [`ARC_MIN_RADIUS_SIGMAS`] blur sigmas are left out.
+fn refit_on_arc(arc: &[Q], first: &Slant, dir: (f64, f64), sigma: f64) -> Option<(Slant, f64)> {
+    let n = (-dir.1, dir.0);
+    let (half, mut sl) = (first.half, *first);
+    let mut out = None;
+    for _ in 0..ARC_ROUNDS {
+        let b = sl.depth;
+        if b <= 0.0 {
+            return None;
+        }
+        // The fit's origin: the centre of the current ellipse; s0 is then a correction.
+        let c = sl.centre;
+        let rows: Vec<(f64, f64, f64)> = arc
+            .iter()
+            .filter_map(|q| {
+                let axial = q.n.0 * dir.0 + q.n.1 * dir.1;
+                if axial < ARC_MIN_AXIAL {
+                    return None;
+                }
+                let at = |p: (f64, f64)| {
+                    let (x, y) = (p.0 - c.0, p.1 - c.1);
+                    (x * dir.0 + y * dir.1, x * n.0 + y * n.1)
+                };
+                let (s_, t_) = at(q.p);
+                let r = t_ / half;
+                if r.abs() >= ARC_MAX_ACROSS || s_ < -CORNER_PAD_PX {
+                    return None;
+                }
+                let w2 = 1.0 - r * r;
+                let m2 = b * b * (1.0 - w2) + half * half * w2;
+                let rho = m2 * m2.sqrt() / (half * b);
+                if rho < ARC_MIN_RADIUS_SIGMAS * sigma {
+                    return None;
+                }
+                // The iso-line lies inside the edge by the shift, along the outward normal.
+                let shift = sigma * sigma / (2.0 * rho);
+                let (s_, t_) = at((q.p.0 + shift * q.n.0, q.p.1 + shift * q.n.1));
+                let r = (t_ / half).clamp(-1.0, 1.0);
+                Some((s_, (1.0 - r * r).sqrt(), axial * axial))
+            })
+            .collect();
+        let mean = rows.iter().map(|r| r.2).sum::<f64>() / rows.len().max(1) as f64;
+        let rows: Vec<(f64, f64, f64)> = rows.iter().map(|&(a, w, k)| (a, w, k / mean)).collect();
+        let (next, sd_b) = solve_face(&rows, c, dir, half, sigma)?;
+        sl = next;
+        out = Some((next, sd_b));
+    }
+    out
 }
 
 /// A round end face seen at a slant (see [`slanted_face_centre`]).
@@ -449,22 +559,29 @@ struct Slant {
 /// The slanted round end face between parallel side lines `a`, `b` (bisector `d`) whose front
 /// points `front` the line `f` fits: the ellipse's major axis joins the sides where `f` crosses
 /// them.
+/// True when the side lines `a`, `b` are parallel within [`SLANT_PARALLEL_DEG`] (a rod's
+/// sides, whose end face may be seen at a slant).
+fn parallel(a: &Line, b: &Line) -> bool {
+    let o = |d: (f64, f64)| if d.0 < 0.0 { (-d.0, -d.1) } else { d };
+    let (da, db) = (o(a.dir), o(b.dir));
+    da.0 * db.0 + da.1 * db.1 >= libm::cos(SLANT_PARALLEL_DEG.to_radians())
+}
+
 fn slant_between(
     a: &Line,
     b: &Line,
     d: (f64, f64),
     f: &Line,
     front: &[(f64, f64)],
+    arc: &[Q],
     sigma: f64,
 ) -> Option<Slant> {
-    let o = |d: (f64, f64)| if d.0 < 0.0 { (-d.0, -d.1) } else { d };
-    let (da, db) = (o(a.dir), o(b.dir));
     let s_f = f.point.0;
     let (ta, tb) = (t_at(a, s_f), t_at(b, s_f));
     let mid = (s_f, 0.5 * (ta + tb));
     let half = 0.5 * (ta - tb).abs();
-    if da.0 * db.0 + da.1 * db.1 >= libm::cos(SLANT_PARALLEL_DEG.to_radians()) {
-        return slanted_face_centre(front, mid, d, half, f.rms, sigma);
+    if parallel(a, b) {
+        return slanted_face_centre(front, arc, mid, d, half, f.rms, sigma);
     }
     chisel_face_centre(a, b, f, front, sigma)
 }
@@ -737,7 +854,7 @@ pub(crate) fn refine(pts: &[EdgePoint], frame: &Frame, sigma: f64) -> Result<Ref
                 (Some(a), Some(b))
                     if within_sides(&a, &b, &ahead_of(&a, &b, &q), corner)
                         && bisector(&a, &b)
-                            .and_then(|d| slant_between(&a, &b, d, f, &front_k, sigma))
+                            .and_then(|d| slant_between(&a, &b, d, f, &front_k, &q, sigma))
                             .is_some_and(|sl| sl.depth < SLANT_MAX_DEPTH_SHARE * sl.half) =>
                 {
                     (Some(a), Some(b))
@@ -761,7 +878,7 @@ pub(crate) fn refine(pts: &[EdgePoint], frame: &Frame, sigma: f64) -> Result<Ref
     // A round end face at a slant between parallel sides: a half ellipse, shallower than the
     // half circle of a rod's hemispherical end (a circle may fit it better than a line does).
     let slant = match (&axis, &front_line, flat_front) {
-        (Some((a, b, d)), Some(f), true) => slant_between(a, b, *d, f, &front_k, sigma),
+        (Some((a, b, d)), Some(f), true) => slant_between(a, b, *d, f, &front_k, &q, sigma),
         _ => None,
     };
     let slanted_face = slant.is_some_and(|sl| sl.depth < SLANT_MAX_DEPTH_SHARE * sl.half);
@@ -879,6 +996,8 @@ pub(crate) fn refine(pts: &[EdgePoint], frame: &Frame, sigma: f64) -> Result<Ref
         (tip, cov, TipKind::Rounded, c.rms, 0.0)
     } else if let (Some(f), true) = (front_line, flat_front) {
         let mut slanted: Option<(f64, f64)> = None;
+        // Depth of a half ellipse the straight front may hide (see below), px.
+        let mut hidden_depth = 0.0;
         let (p, axis_n, v_axis, rms_s) = match axis {
             Some((a, b, d)) => {
                 // Axis: midway between the side lines at the front, along the bisector.
@@ -911,6 +1030,14 @@ pub(crate) fn refine(pts: &[EdgePoint], frame: &Frame, sigma: f64) -> Result<Ref
                         sl.rms,
                         sl.rms.max(RMS_FLOOR_PX).powi(2) * corr * sl.v0 + model * model,
                     ));
+                } else if parallel(a, b) {
+                    // A rod's end face seen nearly edge-on, or across too few front points
+                    // (a thin needle at a coarse scale): its ellipse is not clearly there, but
+                    // the face's centre lies up to the fitted depth behind the straight front.
+                    // That depth is the tip's uncertainty along the axis.
+                    let half = 0.5 * (t_at(a, s_f) - t_at(b, s_f)).abs();
+                    hidden_depth = fit_face_ellipse(&front_k, mid, d, half, sigma)
+                        .map_or(0.0, |(sl, _)| sl.depth.max(0.0));
                 }
                 let va = a.offset_variance(p, var_of(a), corr);
                 let vb = b.offset_variance(p, var_of(b), corr);
@@ -939,7 +1066,10 @@ pub(crate) fn refine(pts: &[EdgePoint], frame: &Frame, sigma: f64) -> Result<Ref
         };
         let (vf, front_rms) = match slanted {
             Some((rms_e, v0)) => (v0, rms_e),
-            None => (f.offset_variance(p, var_of(&f), corr), f.rms),
+            None => (
+                f.offset_variance(p, var_of(&f), corr) + hidden_depth * hidden_depth,
+                f.rms,
+            ),
         };
         let kind = if axis.is_some_and(|(a, b, _)| {
             let o = |d: (f64, f64)| if d.0 < 0.0 { (-d.0, -d.1) } else { d };
@@ -1146,7 +1276,7 @@ mod tests {
             })
             .collect();
         let line = fit_line(&front).expect("front line");
-        let sl = slanted_face_centre(&front, (0.0, 0.0), (1.0, 0.0), half, line.rms, 1.1)
+        let sl = slanted_face_centre(&front, &[], (0.0, 0.0), (1.0, 0.0), half, line.rms, 1.1)
             .expect("the ellipse is significant");
         assert!(sl.centre.0.abs() < 0.02, "centre {:?}", sl.centre);
         assert!((sl.depth - depth).abs() < 0.05, "depth {}", sl.depth);
