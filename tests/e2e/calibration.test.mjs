@@ -6,30 +6,11 @@ import { test } from 'node:test';
 import assert from 'node:assert/strict';
 import path from 'node:path';
 import { rmSync, writeFileSync } from 'node:fs';
-import { startBridge, launchBrowser, watchErrors, OUT_DIR } from './lib.mjs';
+import {
+  startBridge, launchBrowser, watchErrors, OUT_DIR, getJson, parseToolData, waitForResult, TOOL_DATA_LINE,
+} from './lib.mjs';
 
 const CALIBRATION_TIMEOUT_MS = 8 * 60 * 1000;
-
-async function getJson(url) {
-  const r = await fetch(url);
-  assert.equal(r.status, 200, `GET ${url}`);
-  return r.json();
-}
-
-/** Parses `$TOOL_DATA[n]={X 1.0, Y 2.0, Z 3.0, A 0.0, B 0.0, C 0.0}`. */
-function parseToolData(line) {
-  const m = /^\$TOOL_DATA\[(\d+)\]=\{(.*)\}$/.exec(line.trim());
-  assert.ok(m, `not a $TOOL_DATA line: ${line}`);
-  const out = { n: Number(m[1]) };
-  for (const part of m[2].split(',')) {
-    const [k, v] = part.trim().split(/\s+/);
-    assert.ok(['X', 'Y', 'Z', 'A', 'B', 'C'].includes(k), `unexpected component ${k} in ${line}`);
-    out[k] = Number(v);
-    assert.ok(Number.isFinite(out[k]), `component ${k} is not a number in ${line}`);
-  }
-  for (const k of ['X', 'Y', 'Z', 'A', 'B', 'C']) assert.ok(k in out, `missing ${k} in ${line}`);
-  return out;
-}
 
 /** Number of distinct colours in a canvas (a blank canvas has one or two). */
 async function canvasColours(page, id) {
@@ -86,17 +67,8 @@ test('one-button calibration on the twin: result within 0.05 mm, observer sees i
     await obs.waitForFunction(() => /move [1-9]/.test(document.getElementById('run-status').textContent), null, { timeout: 60000 });
 
     // Wait for the result or a failure, reporting progress meanwhile.
-    const started = Date.now();
-    for (;;) {
-      const text = await op.locator('#tool-data').textContent();
-      if (/^\$TOOL_DATA\[\d+\]=\{X /.test(text)) break;
-      const failed = await op.locator('#error').isVisible() ? await op.locator('#error').textContent() : '';
-      assert.ok(!/Calibration failed/.test(failed), failed);
-      assert.ok(Date.now() - started < CALIBRATION_TIMEOUT_MS, `no result after ${CALIBRATION_TIMEOUT_MS} ms: ${await op.locator('#run-status').textContent()}`);
-      console.log(`# ${Math.round((Date.now() - started) / 1000)} s: ${await op.locator('#run-status').textContent()} ${await op.locator('#progress-text').textContent()}`);
-      await op.waitForTimeout(15000);
-    }
-    const line = await op.locator('#tool-data').textContent();
+    const { toolData: line, error } = await waitForResult(op, { timeoutMs: CALIBRATION_TIMEOUT_MS, progressMs: 15000 });
+    assert.match(line, TOOL_DATA_LINE, error);
     const tool = parseToolData(line);
     const truth = await getJson(`${bridge.url}test/ground-truth`);
     const [gx, gy, gz] = truth.tcp_flange_mm;

@@ -5,7 +5,9 @@
 import { test } from 'node:test';
 import assert from 'node:assert/strict';
 import path from 'node:path';
-import { startBridge, launchBrowser, watchErrors, OUT_DIR } from './lib.mjs';
+import {
+  startBridge, launchBrowser, watchErrors, OUT_DIR, waitForResult, TOOL_DATA_LINE,
+} from './lib.mjs';
 
 const RUN_TIMEOUT_MS = 5 * 60 * 1000;
 
@@ -16,16 +18,6 @@ async function openDemo(browser, url) {
   await page.goto(`${url}?demo`);
   await page.locator('#cell-picker').waitFor({ state: 'visible', timeout: 20000 });
   return { page, errors };
-}
-
-/** Waits until the calibration ends; resolves to { toolData, error }. */
-async function waitForEnd(page) {
-  await page.waitForFunction(() => /TOOL_DATA/.test(document.getElementById('tool-data').textContent) ||
-    /Calibration failed/.test(document.getElementById('error').textContent), null, { timeout: RUN_TIMEOUT_MS });
-  return {
-    toolData: await page.locator('#tool-data').textContent(),
-    error: await page.locator('#error').textContent(),
-  };
 }
 
 test('demo mode calibrates a picked cell within 0.05 mm of its ground truth', { timeout: RUN_TIMEOUT_MS + 60000 }, async () => {
@@ -47,8 +39,8 @@ test('demo mode calibrates a picked cell within 0.05 mm of its ground truth', { 
     assert.ok(await page.locator('#cell-select').isDisabled(), 'the cell cannot change while a calibration runs');
     await page.screenshot({ path: path.join(OUT_DIR, 'demo-cell-running.png') });
 
-    const end = await waitForEnd(page);
-    assert.match(end.toolData, /^\$TOOL_DATA\[\d+\]=\{X /, `no result: ${end.error}`);
+    const end = await waitForResult(page, { timeoutMs: RUN_TIMEOUT_MS });
+    assert.match(end.toolData, TOOL_DATA_LINE, `no result: ${end.error}`);
     const truth = await page.locator('#r-truth').textContent();
     const m = /error ([\d.]+) mm; tool axis ([\d.]+) deg off/.exec(truth);
     assert.ok(m, `no ground-truth line: ${truth}`);
@@ -74,7 +66,7 @@ test('an impossible demo cell fails with what the operator must change', { timeo
       await page.selectOption('#cell-select', cell);
       await page.locator('#cell-info', { hasText: 'Impossible by design' }).waitFor({ timeout: 10000 });
       await page.click('#btn-start');
-      const end = await waitForEnd(page);
+      const end = await waitForResult(page, { timeoutMs: RUN_TIMEOUT_MS });
       assert.match(end.error, advice, `${cell}: ${end.error}`);
       assert.doesNotMatch(end.toolData, /TOOL_DATA/, `${cell} must not give a result`);
       if (cell.includes('two_tools')) {

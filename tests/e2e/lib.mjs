@@ -1,5 +1,6 @@
 // Shared helpers of the browser end-to-end tests: start a bridge on a free
 // loopback port, launch Debian's Chromium through playwright-core.
+import assert from 'node:assert/strict';
 import { spawn } from 'node:child_process';
 import { mkdirSync } from 'node:fs';
 import path from 'node:path';
@@ -64,4 +65,60 @@ export function watchErrors(page) {
   page.on('pageerror', (e) => errors.push(String(e)));
   page.on('console', (m) => { if (m.type() === 'error') errors.push(m.text()); });
   return errors;
+}
+
+/** GETs `url` (a bridge test hook), asserts 200 and resolves to its JSON body. */
+export async function getJson(url) {
+  const r = await fetch(url);
+  assert.equal(r.status, 200, `GET ${url}`);
+  return r.json();
+}
+
+/** A calibration result line as the page shows it in #tool-data. */
+export const TOOL_DATA_LINE = /^\$TOOL_DATA\[\d+\]=\{X /;
+
+/** Parses `$TOOL_DATA[n]={X 1.0, Y 2.0, Z 3.0, A 0.0, B 0.0, C 0.0}`. */
+export function parseToolData(line) {
+  const m = /^\$TOOL_DATA\[(\d+)\]=\{(.*)\}$/.exec(line.trim());
+  assert.ok(m, `not a $TOOL_DATA line: ${line}`);
+  const out = { n: Number(m[1]) };
+  for (const part of m[2].split(',')) {
+    const [k, v] = part.trim().split(/\s+/);
+    assert.ok(['X', 'Y', 'Z', 'A', 'B', 'C'].includes(k), `unexpected component ${k} in ${line}`);
+    out[k] = Number(v);
+    assert.ok(Number.isFinite(out[k]), `component ${k} is not a number in ${line}`);
+  }
+  for (const k of ['X', 'Y', 'Z', 'A', 'B', 'C']) assert.ok(k in out, `missing ${k} in ${line}`);
+  return out;
+}
+
+/**
+ * Waits until the calibration running in `page` ends: #tool-data holds a $TOOL_DATA line or
+ * #error matches `failure` (by default, the calibration failed). Resolves to { toolData,
+ * error } (the test asserts which it wanted); throws, naming the run status, after
+ * `timeoutMs`. With `progressMs`, logs the run status and progress every `progressMs`
+ * meanwhile, so a long run shows where it is.
+ */
+export async function waitForResult(page, { timeoutMs, progressMs = timeoutMs, failure = /Calibration failed/ }) {
+  const started = Date.now();
+  const status = async () => `${await page.locator('#run-status').textContent()} ${await page.locator('#progress-text').textContent()}`;
+  const patterns = [TOOL_DATA_LINE.source, failure.source, failure.flags];
+  for (;;) {
+    const left = timeoutMs - (Date.now() - started);
+    if (left <= 0) throw new Error(`no result after ${timeoutMs} ms: ${await status()}`);
+    try {
+      await page.waitForFunction(([line, failed, flags]) =>
+        new RegExp(line).test(document.getElementById('tool-data').textContent) ||
+        new RegExp(failed, flags).test(document.getElementById('error').textContent),
+      patterns, { timeout: Math.min(left, progressMs) });
+      break;
+    } catch (e) {
+      if (e?.name !== 'TimeoutError') throw e;
+      if (progressMs < timeoutMs) console.log(`# ${Math.round((Date.now() - started) / 1000)} s: ${await status()}`);
+    }
+  }
+  return {
+    toolData: await page.locator('#tool-data').textContent(),
+    error: await page.locator('#error').textContent(),
+  };
 }

@@ -4,15 +4,11 @@
 import { test } from 'node:test';
 import assert from 'node:assert/strict';
 import path from 'node:path';
-import { startBridge, launchBrowser, watchErrors, OUT_DIR } from './lib.mjs';
+import {
+  startBridge, launchBrowser, watchErrors, OUT_DIR, getJson, parseToolData, waitForResult, TOOL_DATA_LINE,
+} from './lib.mjs';
 
 const CALIBRATION_TIMEOUT_MS = 8 * 60 * 1000;
-
-async function getJson(url) {
-  const r = await fetch(url);
-  assert.equal(r.status, 200, `GET ${url}`);
-  return r.json();
-}
 
 test('the KR 6 R700 sixx: named over the preview, drawn, and calibrated within 0.05 mm', { timeout: CALIBRATION_TIMEOUT_MS + 60000 }, async () => {
   const bridge = await startBridge(['--test-hooks', '--camera-fps', '5', '--robot-model', 'kr6_r700_sixx']);
@@ -30,21 +26,12 @@ test('the KR 6 R700 sixx: named over the preview, drawn, and calibrated within 0
     // A move the page checked with the KR 6's kinematics and the bridge accepted.
     await op.locator('#move-check.ok').waitFor({ timeout: 60000 });
     await op.locator('section.preview').screenshot({ path: path.join(OUT_DIR, 'preview-kr6-r700.png') });
-    const started = Date.now();
-    for (;;) {
-      const text = await op.locator('#tool-data').textContent();
-      if (/^\$TOOL_DATA\[\d+\]=\{X /.test(text)) break;
-      const failed = await op.locator('#error').isVisible() ? await op.locator('#error').textContent() : '';
-      assert.ok(!/Calibration failed/.test(failed), failed);
-      assert.ok(Date.now() - started < CALIBRATION_TIMEOUT_MS, `no result after ${CALIBRATION_TIMEOUT_MS} ms: ${await op.locator('#run-status').textContent()}`);
-      await op.waitForTimeout(5000);
-    }
-    const line = await op.locator('#tool-data').textContent();
-    const m = /X ([-\d.]+),\s*Y ([-\d.]+),\s*Z ([-\d.]+)/.exec(line);
-    assert.ok(m, line);
+    const { toolData: line, error } = await waitForResult(op, { timeoutMs: CALIBRATION_TIMEOUT_MS });
+    assert.match(line, TOOL_DATA_LINE, error);
+    const tool = parseToolData(line);
     const truth = await getJson(`${bridge.url}test/ground-truth`);
     const [gx, gy, gz] = truth.tcp_flange_mm;
-    const dist = Math.hypot(Number(m[1]) - gx, Number(m[2]) - gy, Number(m[3]) - gz);
+    const dist = Math.hypot(tool.X - gx, tool.Y - gy, tool.Z - gz);
     console.log(`# KR 6 R700 sixx: ${line}; ground truth ${gx}, ${gy}, ${gz}; distance ${dist.toFixed(4)} mm`);
     assert.ok(dist <= 0.05, `TCP ${dist} mm from the ground truth`);
     const moves = (await getJson(`${bridge.url}test/move-log`)).moves;

@@ -8,18 +8,12 @@ import { test } from 'node:test';
 import assert from 'node:assert/strict';
 import path from 'node:path';
 import { readFileSync, rmSync, writeFileSync } from 'node:fs';
-import { startBridge, launchBrowser, watchErrors, OUT_DIR } from './lib.mjs';
+import { startBridge, launchBrowser, watchErrors, OUT_DIR, getJson, waitForResult, TOOL_DATA_LINE } from './lib.mjs';
 
 const CALIBRATION_TIMEOUT_MS = 8 * 60 * 1000;
 const CHECK_TIMEOUT_MS = 3 * 60 * 1000;
 // The bend: 0.3 mm in the flange frame.
 const BEND = [0.2, -0.2, 0.1];
-
-async function getJson(url) {
-  const r = await fetch(url);
-  assert.equal(r.status, 200, `GET ${url}`);
-  return r.json();
-}
 
 /** Number of distinct colours in a canvas (a blank canvas has one or two). */
 async function canvasColours(page, id) {
@@ -103,15 +97,9 @@ test('calibrate, write to tool 1, check, bend 0.3 mm, check fails, correct, hist
     await op.fill('#speed', '100');
     await op.click('#btn-start');
     const started = Date.now();
-    for (;;) {
-      const text = await op.locator('#tool-data').textContent();
-      if (/^\$TOOL_DATA\[\d+\]=\{X /.test(text)) break;
-      const failed = await op.locator('#error').isVisible() ? await op.locator('#error').textContent() : '';
-      assert.ok(!/failed/.test(failed), failed);
-      assert.ok(Date.now() - started < CALIBRATION_TIMEOUT_MS, `no result: ${await op.locator('#run-status').textContent()}`);
-      await op.waitForTimeout(5000);
-    }
-    console.log(`# calibrated in ${Math.round((Date.now() - started) / 1000)} s: ${await op.locator('#tool-data').textContent()}`);
+    const { toolData, error } = await waitForResult(op, { timeoutMs: CALIBRATION_TIMEOUT_MS, failure: /failed/ });
+    assert.match(toolData, TOOL_DATA_LINE, error);
+    console.log(`# calibrated in ${Math.round((Date.now() - started) / 1000)} s: ${toolData}`);
 
     // The observer joins now (two pages rendering the twin's frames during the calibration
     // load a shared machine more than the twin's real-time controller tolerates): it sees the
