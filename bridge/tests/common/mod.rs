@@ -17,6 +17,7 @@ use tcpcal_bridge::{
 use tcpcal_protocol::{
     ClientMessage, LinkState, MoveOutcome, PROTOCOL_VERSION, RobotState, ServerMessage,
 };
+use tcpcal_robot::RobotModel;
 use tokio_tungstenite::tungstenite::Message;
 
 /// Operator token of the test bridges.
@@ -257,6 +258,67 @@ pub fn tcpcal_bin() -> PathBuf {
         .expect("cargo build tcpcal");
     assert!(status.success(), "cannot build tcpcal");
     target.join("debug/tcpcal")
+}
+
+/// Bridge options for `robot` (`sim` or `kvp://addr`) expecting the built-in arm `model`,
+/// with its motion limits and a link that reconnects quickly.
+pub fn model_options(robot: String, model: &str) -> ServiceOptions {
+    let robot_model = RobotModel::builtin(model).unwrap();
+    ServiceOptions {
+        robot,
+        camera: "none".into(),
+        link: LinkConfig {
+            request_timeout: Duration::from_secs(2),
+            backoff_min: Duration::from_millis(50),
+            backoff_max: Duration::from_millis(300),
+            ..LinkConfig::default()
+        },
+        motion: robot_model.motion_config(),
+        robot_model,
+        ..ServiceOptions::default()
+    }
+}
+
+/// A child process killed (and reaped) on drop, so a failed assertion leaks no simulator.
+pub struct KillOnDrop(pub Child);
+
+impl Drop for KillOnDrop {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+/// A `tcpcal krc-sim` of one robot model, a bridge on it expecting another (or the same)
+/// model, and an operator connected to that bridge; the simulator is killed on drop.
+pub struct SimBridge {
+    pub bridge: Bridge,
+    pub op: Ws,
+    /// The simulator's stdout lines.
+    pub log: Arc<Mutex<Vec<String>>>,
+    _sim: KillOnDrop,
+}
+
+/// Starts `tcpcal krc-sim --robot-model sim_model` and a bridge expecting `bridge_model` on
+/// it over KUKAVARPROXY, and connects the operator (what the link then reports is the test's).
+pub async fn bridge_on_sim(sim_model: &str, bridge_model: &str) -> SimBridge {
+    let log = Arc::new(Mutex::new(Vec::new()));
+    let (sim, addr) = spawn_sim(
+        &tcpcal_bin(),
+        "127.0.0.1:0",
+        &["--robot-model", sim_model],
+        &log,
+    );
+    let sim = KillOnDrop(sim);
+    let options = model_options(format!("kvp://{addr}"), bridge_model);
+    let bridge = serve_services(tcpcal_bridge::start_services(&options).unwrap()).await;
+    let op = connect(bridge.addr, Some(TOKEN)).await;
+    SimBridge {
+        bridge,
+        op,
+        log,
+        _sim: sim,
+    }
 }
 
 /// One `tcpcal krc-sim` process; its stdout lines go to `log`.
