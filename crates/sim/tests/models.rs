@@ -4,8 +4,10 @@
 //! release, like the other twin tests.
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
+use tcpcal_kuka::krl::KrlValue;
 use tcpcal_procedure::{Procedure, ProcedureConfig};
-use tcpcal_robot::RobotModel;
+use tcpcal_robot::{Axes, KukaFrame, RobotModel};
+use tcpcal_sim::controller::names;
 use tcpcal_sim::{CellConfig, Driver, run};
 
 /// The calibration bar of the issue, mm.
@@ -42,9 +44,33 @@ fn a_calibration_passes_on_the_twin_of_every_shipped_model() {
         ));
         assert!(error <= BAR_MM, "{}: error {error} mm", model.name);
         assert_eq!(rep.unchecked_moves, 0, "{}", model.name);
-        // The twin really ran this arm: its controller reported this arm's FK.
-        let log = twin.cell().controller().move_log();
-        assert!(!log.is_empty(), "{}", model.name);
+        // The twin really ran this arm: at the end axes of its last logged move, its
+        // controller reports this arm's FK ($BASE^-1 * FK * $TOOL) as $POS_ACT.
+        let controller = twin.cell().controller();
+        let last = controller
+            .move_log()
+            .last()
+            .unwrap_or_else(|| panic!("{}: no move logged", model.name));
+        let frame = |name: &str| -> KukaFrame {
+            KrlValue::parse(&controller.read(name).unwrap())
+                .unwrap()
+                .as_kuka_frame()
+                .unwrap()
+        };
+        let want = frame(names::SYS_BASE)
+            .inverse()
+            .compose(&model.forward(&Axes(last.to_deg)))
+            .compose(&frame(names::SYS_TOOL));
+        let got = frame(names::POS_ACT);
+        // Reports are rounded to 1e-6; the difference must be the identity to well below 1e-4.
+        let diff = want.inverse().compose(&got);
+        assert!(
+            [diff.x, diff.y, diff.z, diff.a, diff.b, diff.c]
+                .iter()
+                .all(|d| d.abs() < 1e-4),
+            "{}: $POS_ACT {got:?}, this arm's FK {want:?}",
+            model.name
+        );
     }
     println!("{}", lines.join("\n"));
 }
