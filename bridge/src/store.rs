@@ -142,6 +142,16 @@ fn frame_from(cols: [Option<f64>; 6]) -> Option<KukaFrame> {
     }
 }
 
+/// The frame in the six columns x, y, z, a, b, c of `r` from column `first`, `None` when any
+/// is NULL: one reader for a record's TCP, old value and reference pose.
+fn frame_at(r: &rusqlite::Row<'_>, first: usize) -> rusqlite::Result<Option<KukaFrame>> {
+    let mut cols = [None; 6];
+    for (i, c) in cols.iter_mut().enumerate() {
+        *c = r.get(first + i)?;
+    }
+    Ok(frame_from(cols))
+}
+
 fn kind_text(k: RecordKind) -> &'static str {
     match k {
         RecordKind::Calibration => "calibration",
@@ -345,37 +355,16 @@ impl Store {
                 t_us: r.get(1)?,
                 kind: kind_of(&kind),
                 n: r.get(3)?,
-                frame: frame_from([
-                    r.get(4)?,
-                    r.get(5)?,
-                    r.get(6)?,
-                    r.get(7)?,
-                    r.get(8)?,
-                    r.get(9)?,
-                ]),
+                frame: frame_at(r, 4)?,
                 bound95_mm: r.get(10)?,
                 residual_mm: r.get(11)?,
                 moves: r.get(12)?,
                 outcome: r.get(13)?,
-                old: frame_from([
-                    r.get(14)?,
-                    r.get(15)?,
-                    r.get(16)?,
-                    r.get(17)?,
-                    r.get(18)?,
-                    r.get(19)?,
-                ]),
+                old: frame_at(r, 14)?,
                 software: r.get(20)?,
                 session: r.get(21)?,
                 detail: serde_json::from_str(&detail).unwrap_or(serde_json::Value::Null),
-                reference: frame_from([
-                    r.get(23)?,
-                    r.get(24)?,
-                    r.get(25)?,
-                    r.get(26)?,
-                    r.get(27)?,
-                    r.get(28)?,
-                ]),
+                reference: frame_at(r, 23)?,
             })
         })?;
         Ok(rows.collect::<Result<_, _>>()?)
