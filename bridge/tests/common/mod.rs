@@ -292,7 +292,9 @@ impl Drop for KillOnDrop {
 /// A `tcpcal krc-sim` of one robot model, a bridge on it expecting another (or the same)
 /// model, and an operator connected to that bridge; the simulator is killed on drop.
 pub struct SimBridge {
+    /// The bridge on the simulator.
     pub bridge: Bridge,
+    /// The operator's WebSocket, hello sent.
     pub op: Ws,
     /// The simulator's stdout lines.
     pub log: Arc<Mutex<Vec<String>>>,
