@@ -21,7 +21,7 @@ use tcpcal_kuka::kvp::{FrameBuffer, Limits, encode_reply};
 use tcpcal_sim::controller::{
     Controller, ControllerConfig, ControllerEvent, DEFAULT_NOISE_SIGMA_MM,
 };
-use tcpcal_sim::kr10::Kr10Model;
+use tcpcal_sim::kr10::KukaArm;
 
 /// KUKAVARPROXY drops a client after this long without a request.
 const DEFAULT_IDLE_TIMEOUT_S: f64 = 30.0;
@@ -275,7 +275,7 @@ pub fn run(args: &KrcSimArgs) -> Result<(), String> {
         .local_addr()
         .map_err(|e| format!("cannot read the bound address: {e}"))?;
     let twin = Arc::new(Mutex::new(Twin {
-        controller: Controller::new(config, Box::new(Kr10Model::for_model(&model))),
+        controller: Controller::new(config, Box::new(KukaArm::for_model(&model))),
         last: Instant::now(),
     }));
     println!(

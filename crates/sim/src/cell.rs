@@ -26,7 +26,7 @@ use crate::controller::{
     names,
 };
 use crate::effects::{ImageEffects, Window, render_with_effects};
-use crate::kr10::{Kr10Model, RobotErrors};
+use crate::kr10::{KukaArm, RobotErrors};
 use crate::link::{MotionCheckFn, MoveRun, TwinLinkError, run_move};
 
 /// Multiplier that spreads the cell's seed over the per-frame noise seeds (the 64-bit
@@ -273,9 +273,9 @@ impl Cell {
                 initial_axes_deg: axes,
                 ..ControllerConfig::for_model(&config.robot)
             },
-            Box::new(Kr10Model {
+            Box::new(KukaArm {
                 errors: config.robot_errors,
-                ..Kr10Model::for_model(&config.robot)
+                ..KukaArm::for_model(&config.robot)
             }),
         );
         Self {

@@ -1,5 +1,5 @@
 //! A KUKA arm (the KR 10 R1100 sixx by default, any `tcpcal_robot::RobotModel` with
-//! [`Kr10Model::for_model`]) as the simulated controller's [`RobotModel`], on the robot
+//! [`KukaArm::for_model`]) as the simulated controller's [`RobotModel`], on the robot
 //! crate's kinematics and limits.
 //!
 //! PTP to a Cartesian target uses the solution with the target's Status and Turn when it
@@ -24,7 +24,7 @@ const CONTROLLER_MAX_STEP_DEG: f64 = 360.0;
 
 /// A KUKA arm with its software limits and axis speeds (default: the KR 10 R1100 sixx).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct Kr10Model {
+pub struct KukaArm {
     /// The arm's nominal kinematics.
     pub kinematics: OpwParameters,
     /// Software limits and speeds (`$SOFTN_END`, `$SOFTP_END`, axis speeds).
@@ -144,7 +144,7 @@ fn refusal(e: KinematicsError) -> PlanError {
     }
 }
 
-impl Kr10Model {
+impl KukaArm {
     /// The arm of `model` (its kinematics and limits) without kinematic errors.
     pub fn for_model(model: &tcpcal_robot::RobotModel) -> Self {
         Self {
@@ -196,7 +196,7 @@ impl Kr10Model {
     }
 }
 
-impl RobotModel for Kr10Model {
+impl RobotModel for KukaArm {
     fn flange_pose(&self, axes_deg: &[f64; 6]) -> KukaFrame {
         self.kinematics.forward(&Axes(*axes_deg))
     }
@@ -283,7 +283,7 @@ mod tests {
                 noise_sigma_mm: 0.0,
                 ..ControllerConfig::default()
             },
-            Box::new(Kr10Model::default()),
+            Box::new(KukaArm::default()),
         )
     }
 

@@ -118,7 +118,7 @@ pub fn run_move(
 mod tests {
     use super::*;
     use crate::controller::ControllerConfig;
-    use crate::kr10::Kr10Model;
+    use crate::kr10::KukaArm;
     use tcpcal_kuka::handshake::{MoveOutcome, MoveTarget};
     use tcpcal_kuka::names;
 
@@ -135,7 +135,7 @@ mod tests {
 
     #[test]
     fn two_moves_use_consecutive_sequence_numbers_and_reach_the_target() {
-        let mut c = Controller::new(ControllerConfig::default(), Box::new(Kr10Model::default()));
+        let mut c = Controller::new(ControllerConfig::default(), Box::new(KukaArm::default()));
         let target = [10.0, -80.0, 85.0, 0.0, 30.0, 5.0];
         let mut check = |_: &[f64; 6], _: &KukaFrame| {
             Ok(Checked {
@@ -164,7 +164,7 @@ mod tests {
 
     #[test]
     fn a_failed_check_moves_nothing() {
-        let mut c = Controller::new(ControllerConfig::default(), Box::new(Kr10Model::default()));
+        let mut c = Controller::new(ControllerConfig::default(), Box::new(KukaArm::default()));
         let mut check = |_: &[f64; 6], _: &KukaFrame| Err("A2 beyond its limit".to_string());
         let run = run_move(
             &mut c,

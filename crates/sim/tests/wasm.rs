@@ -14,7 +14,7 @@
 use tcpcal_kuka::MoveType;
 use tcpcal_sim::camera::{CameraModel, ToolModel, default_flange_pose, render};
 use tcpcal_sim::controller::{Controller, ControllerConfig, names, status};
-use tcpcal_sim::kr10::Kr10Model;
+use tcpcal_sim::kr10::KukaArm;
 use tcpcal_vision::synth::RenderParams;
 use wasm_bindgen_test::wasm_bindgen_test;
 
@@ -26,7 +26,7 @@ mod small_twin;
 
 #[wasm_bindgen_test]
 fn controller_moves_once_in_the_browser() {
-    let mut c = Controller::new(ControllerConfig::default(), Box::new(Kr10Model::default()));
+    let mut c = Controller::new(ControllerConfig::default(), Box::new(KukaArm::default()));
     c.write(
         names::TARGET_AX,
         "{A1 10, A2 -80, A3 85, A4 0, A5 30, A6 5}",
