@@ -585,9 +585,16 @@ fn finish(
     })
 }
 
-/// Stations behind a ball's centre where its stem is measured, in ball radii behind the
-/// centre.
-const STEM_STATIONS_RADII: [f64; 3] = [1.5, 2.0, 2.5];
+/// Stations behind a ball's centre where its stem is measured: from the ball's back (one
+/// radius behind the centre, where the stem's sides are clear of the ball's outline) to
+/// [`STEM_LAST_RADII`] radii, every [`STEM_STATIONS_PER_RADIUS`]-th of a radius. Dense
+/// stations from the ball's back keep the axis measured when the view (a region of
+/// interest) cuts the stem short behind the ball; those off the image are skipped.
+const STEM_FIRST_RADII: f64 = 1.0;
+/// The last stem station, ball radii behind the centre.
+const STEM_LAST_RADII: f64 = 2.5;
+/// Stem stations per ball radius.
+const STEM_STATIONS_PER_RADIUS: f64 = 8.0;
 /// Scan step along a line across the stem, px.
 const STEM_SCAN_STEP_PX: f64 = 0.5;
 
@@ -621,8 +628,10 @@ fn stem_axis(
 ) -> Option<((f64, f64), f64)> {
     let frame = Frame { o: c, d: dir };
     let mut pts = vec![(0.0, 0.0)];
-    for k in STEM_STATIONS_RADII {
-        let s = -k * r;
+    let stations =
+        ((STEM_LAST_RADII - STEM_FIRST_RADII) * STEM_STATIONS_PER_RADIUS).round() as usize;
+    for n in 0..=stations {
+        let s = -(STEM_FIRST_RADII + n as f64 / STEM_STATIONS_PER_RADIUS) * r;
         // From the outside in: where the level first drops below `mid` on each side.
         let edge = |sign: f64| -> Option<f64> {
             let steps = (r / STEM_SCAN_STEP_PX).ceil() as usize;
