@@ -151,6 +151,69 @@ fn a_ball_end_gives_its_sphere_centre_in_turned_views() {
     }
 }
 
+/// A 6 mm ball on a 3 mm stem at 0.01 mm/px (a 289 px radius) seen by a camera looking 26 deg
+/// down, as a cell built outside this repository has it (issue 14).
+const PITCHED_BALL_CELL: &str = r#"{
+  "description": "6 mm ball on 3 mm stem, 2048x1536 at 0.01, camera pitched 26 deg down",
+  "seed": 3500,
+  "camera": {
+    "width_px": 2048, "height_px": 1536, "focal_px": 20000.0,
+    "aim": { "target_mm": [650, 0, 450], "direction": [0, 0.9, -0.44], "distance_mm": 200 }
+  },
+  "tool": { "family": "ball", "tcp_mm": [0, 0, 170], "rod_diameter_mm": 3, "ball_diameter_mm": 6 },
+  "start": { "tcp": { "x": 650, "y": 0, "z": 450, "a": 0, "b": 180, "c": 0 } }
+}"#;
+
+/// The ball's tool direction in the 1024 x 1024 region of interest the procedure grabs once
+/// it has found the tip: the stem shows only some 180 px behind the ball there,
+/// and the direction must come from it, not from the coarse midline (+-0.1 deg, which put
+/// the calibrated tool axis 0.2-0.54 deg off). Every view within 0.01 deg of the projected
+/// true axis.
+#[test]
+fn a_large_ball_seen_by_a_pitched_camera_gives_its_axis_in_a_cropped_view() {
+    let desc = CellDesc::from_json(PITCHED_BALL_CELL).unwrap();
+    let (img_w, img_h) = (2048, 1536);
+    let views = [
+        (Vector3::x(), 12.0),
+        (Vector3::y(), 15.0),
+        (Vector3::y(), -8.0),
+        (Vector3::y(), 4.0),
+        (Vector3::new(1.0, 1.0, 0.0), -15.0),
+        (Vector3::new(1.0, -1.0, 0.0), 10.0),
+    ];
+    for (k, (axis, deg)) in views.into_iter().enumerate() {
+        let mut cfg = desc
+            .to_config()
+            .unwrap()
+            .with_start_offset(Vector3::zeros(), axis, deg);
+        cfg.seed = 140 + k as u64;
+        let mut cell = Cell::new(cfg).unwrap();
+        let axis_base = cell.true_flange().to_isometry().rotation * cell.true_tool_axis();
+        let tcp = cell.true_tcp_base_mm();
+        let t = cell.camera().project(&tcp).unwrap();
+        let back = cell.camera().project(&(tcp - axis_base * 5.0)).unwrap();
+        let true_deg = libm::atan2(t.1 - back.1, t.0 - back.0).to_degrees();
+        // As the procedure grabs it: 1024 px square, the tip 512 px from its left and 785 px
+        // from its top (the ball's centre some 480 px from the top, the stem 180 px above it).
+        let at = |c: f64, from: f64, size: usize| (c - from).clamp(0.0, size as f64 - 1024.0);
+        let roi = tcpcal_procedure::Roi {
+            x: at(t.0, 512.0, img_w) as usize,
+            y: at(t.1, 785.0, img_h) as usize,
+            width: 1024,
+            height: 1024,
+        };
+        let img = cell.grab(Some(&roi));
+        let d = detect(&img).unwrap();
+        assert!(d.ball.is_some(), "{deg} deg about {axis:?}: no ball reported");
+        let err = (d.direction_deg - true_deg + 540.0).rem_euclid(360.0) - 180.0;
+        println!("pitched ball {deg} deg about {axis:?}: direction error {err:+.4} deg");
+        assert!(
+            err.abs() <= 0.01,
+            "{deg} deg about {axis:?}: direction {err} deg off the tool axis"
+        );
+    }
+}
+
 /// A chisel's end face at a slant: a shallow half ellipse between converging flanks, whose
 /// centre (the TCP) lies behind its front. Accepted detections are within 0.5 px of it, and
 /// most views are accepted.
