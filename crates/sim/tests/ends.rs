@@ -204,7 +204,10 @@ fn a_large_ball_seen_by_a_pitched_camera_gives_its_axis_in_a_cropped_view() {
         };
         let img = cell.grab(Some(&roi));
         let d = detect(&img).unwrap();
-        assert!(d.ball.is_some(), "{deg} deg about {axis:?}: no ball reported");
+        assert!(
+            d.ball.is_some(),
+            "{deg} deg about {axis:?}: no ball reported"
+        );
         let err = (d.direction_deg - true_deg + 540.0).rem_euclid(360.0) - 180.0;
         println!("pitched ball {deg} deg about {axis:?}: direction error {err:+.4} deg");
         assert!(
