@@ -387,7 +387,7 @@ fn bisector(a: &Line, b: &Line) -> Option<(f64, f64)> {
 /// the fit's RMS (px) and the variance factor of s0 (times RMS^2 and correlation). `None`
 /// unless the ellipse is clearly there: b beyond [`SLANT_MIN_DEPTH_SDS`] of its standard
 /// deviations and a fit at least [`SLANT_RMS_GAIN`] times tighter than the straight front's
-/// (`line_rms`).
+/// (`line_rms`), or merely tighter when b is beyond [`SLANT_SURE_DEPTH_SDS`] of them.
 /// Once accepted, the ellipse is fitted again on the whole arc `arc` ([`refit_on_arc`]) when
 /// that measures its centre better.
 fn slanted_face_centre(
