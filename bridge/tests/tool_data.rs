@@ -11,7 +11,8 @@ use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use common::{
-    TOKEN, Ws, connect, idle_state, kvp_bridge, send, spawn_sim, tcpcal_bin, twin_bridge, wait_for,
+    TOKEN, Ws, connect, idle_state, kvp_bridge, log_has, send, spawn_sim, tcpcal_bin, twin_bridge,
+    wait_for,
 };
 use tcpcal_bridge::link::kvp::KvpConnection;
 use tcpcal_bridge::twin::Twin;
@@ -285,10 +286,9 @@ async fn krc_sim_link_dropped_after_the_write_reports_the_read_back() {
     assert_eq!(w.outcome, ToolWriteOutcome::Written, "{}", w.message);
     assert!(w.message.contains("dropped 1 time"), "{}", w.message);
     assert!(
-        log.lock()
-            .unwrap()
-            .iter()
-            .any(|l| l.contains("link dropped after"))
+        log_has(&log, "link dropped after", Duration::from_secs(10)).await,
+        "{:#?}",
+        log.lock().unwrap()
     );
     sim.kill().unwrap();
     sim.wait().unwrap();

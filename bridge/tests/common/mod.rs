@@ -361,6 +361,22 @@ pub fn spawn_sim(
     (child, addr.parse().expect("address"))
 }
 
+/// Waits up to `timeout` for a line of a krc-sim log containing `needle`: the simulator
+/// prints after it acts (a dropped link, say), and its output reaches the log through a
+/// reader thread, so a test that checks the log right after the bridge's reply may be early.
+pub async fn log_has(log: &Arc<Mutex<Vec<String>>>, needle: &str, timeout: Duration) -> bool {
+    let end = tokio::time::Instant::now() + timeout;
+    loop {
+        if log.lock().unwrap().iter().any(|l| l.contains(needle)) {
+            return true;
+        }
+        if tokio::time::Instant::now() >= end {
+            return false;
+        }
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+}
+
 /// The executed moves in a krc-sim log: (from axes, to axes) per `move seq=` line.
 pub fn sim_moves(log: &Arc<Mutex<Vec<String>>>) -> Vec<([f64; 6], [f64; 6])> {
     let parse = |s: &str| -> [f64; 6] {
