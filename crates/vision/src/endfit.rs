@@ -1071,11 +1071,7 @@ pub(crate) fn refine(pts: &[EdgePoint], frame: &Frame, sigma: f64) -> Result<Ref
                 f.rms,
             ),
         };
-        let kind = if axis.is_some_and(|(a, b, _)| {
-            let o = |d: (f64, f64)| if d.0 < 0.0 { (-d.0, -d.1) } else { d };
-            let (da, db) = (o(a.dir), o(b.dir));
-            (da.0 * db.0 + da.1 * db.1) < libm::cos(4f64.to_radians())
-        }) {
+        let kind = if axis.is_some_and(|(a, b, _)| !parallel(a, b)) {
             TipKind::Chisel
         } else {
             TipKind::Flat
