@@ -159,7 +159,7 @@ pub fn run(root: &Path) -> Result<(), String> {
     // 3. detect() as wasm in headless Chromium.
     install::wasm_target()?;
     install::wasm_bindgen_cli(root)?;
-    install::chromium()?;
+    install::debian(&[&install::CHROMIUM_NEED])?;
     let wasm_out = capture(
         Command::new(cargo())
             .args([

@@ -84,13 +84,22 @@ pub fn wasm_bindgen_cli(root: &Path) -> Result<(), String> {
         "wasm-bindgen-cli",
         &format!("installing {want} (found: {})", have.trim()),
     );
-    // No --locked: the registry mirror lacks some of the CLI's pinned dependencies.
-    run_cmd(Command::new(cargo()).args([
-        "install",
-        "wasm-bindgen-cli",
-        "--version",
-        &format!("={want}"),
-    ]))
+    // No --locked: the registry mirror lacks some of the CLI's pinned dependencies. The CLI
+    // only rewrites a few wasm files per run: built without LTO and at opt-level 1 it
+    // compiles in about half the time of its release profile, which a clean CI run pays.
+    run_cmd(
+        Command::new(cargo())
+            .env("CARGO_PROFILE_RELEASE_LTO", "false")
+            .env("CARGO_PROFILE_RELEASE_OPT_LEVEL", "1")
+            .env("CARGO_PROFILE_RELEASE_CODEGEN_UNITS", "16")
+            .env("CARGO_PROFILE_RELEASE_DEBUG", "false")
+            .args([
+                "install",
+                "wasm-bindgen-cli",
+                "--version",
+                &format!("={want}"),
+            ]),
+    )
 }
 
 fn is_root() -> bool {
@@ -127,21 +136,55 @@ pub fn apt(what: &str, packages: &[&str]) -> Result<(), String> {
     )
 }
 
+/// Debian packages that one part of the tests needs, and how to tell they are there.
+pub struct DebianNeed {
+    /// What they are, as the log names them.
+    pub what: &'static str,
+    /// The packages apt-get installs.
+    pub packages: &'static [&'static str],
+    /// True when they are installed already.
+    pub present: fn() -> bool,
+}
+
 /// Debian's Chromium and ChromeDriver (never a downloaded browser).
-pub fn chromium() -> Result<(), String> {
-    if Path::new(CHROMIUM).exists() && Path::new(CHROMEDRIVER).exists() {
-        say("chromium, chromium-driver", "present, skipped");
+pub const CHROMIUM_NEED: DebianNeed = DebianNeed {
+    what: "chromium, chromium-driver",
+    packages: CHROMIUM_PACKAGES,
+    present: || Path::new(CHROMIUM).exists() && Path::new(CHROMEDRIVER).exists(),
+};
+
+/// Node.js and npm for the browser end-to-end tests.
+pub const NODE_NEED: DebianNeed = DebianNeed {
+    what: "node.js, npm",
+    packages: &["nodejs", "npm"],
+    present: || output_of(Command::new("npm").arg("--version")).is_some(),
+};
+
+/// Installs every missing set of `needs` with one `apt-get update` and one `apt-get install`.
+pub fn debian(needs: &[&DebianNeed]) -> Result<(), String> {
+    let mut missing: Vec<&DebianNeed> = Vec::new();
+    for need in needs {
+        if (need.present)() {
+            say(need.what, "present, skipped");
+        } else {
+            missing.push(need);
+        }
+    }
+    if missing.is_empty() {
         return Ok(());
     }
-    apt("chromium, chromium-driver", CHROMIUM_PACKAGES)
+    let what: Vec<&str> = missing.iter().map(|n| n.what).collect();
+    let packages: Vec<&str> = missing
+        .iter()
+        .flat_map(|n| n.packages.iter().copied())
+        .collect();
+    apt(&what.join(", "), &packages)
 }
 
 /// The npm packages of `tests/e2e`, installed with `npm ci` when the lock file changed.
 pub fn npm_packages(root: &Path) -> Result<(), String> {
     let dir = root.join("tests/e2e");
-    if output_of(Command::new("npm").arg("--version")).is_none() {
-        apt("node.js, npm", &["nodejs", "npm"])?;
-    }
+    debian(&[&NODE_NEED])?;
     let lock = std::fs::read(dir.join("package-lock.json"))
         .map_err(|e| format!("cannot read tests/e2e/package-lock.json: {e}"))?;
     let stamp_path = dir.join("node_modules/.tcpcal-lock-stamp");

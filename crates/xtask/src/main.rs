@@ -16,6 +16,7 @@ mod gige;
 mod install;
 mod lints;
 mod steps;
+mod timing;
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;

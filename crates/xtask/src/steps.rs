@@ -1,12 +1,11 @@
 //! The xtask commands: what `run`, `test`, `check` and `bench` do, in order.
 
+use crate::install::{self, CHROMEDRIVER, CHROMIUM, run_cmd};
+use crate::timing::Steps;
+use crate::{WASM_TARGET, gige};
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
-use std::time::Instant;
-
-use crate::WASM_TARGET;
-use crate::install::{self, CHROMEDRIVER, CHROMIUM, run_cmd};
 
 /// Crates that must not be built for wasm32 (native shells).
 const NATIVE_ONLY: &[&str] = &["tcpcal-cli", "xtask", "tcpcal-bridge"];
@@ -15,30 +14,28 @@ fn cargo() -> Command {
     Command::new(std::env::var("CARGO").unwrap_or_else(|_| "cargo".to_string()))
 }
 
-fn phase(name: &str) -> Instant {
-    println!("\n[xtask] ==== {name} ====");
-    Instant::now()
+/// The profile the web app is built with: release for `run`; for the e2e tests the dev
+/// profile, whose wasm32 artifacts the wasm test suites have just built.
+#[derive(Clone, Copy)]
+enum WasmProfile {
+    Release,
+    Dev,
 }
 
-fn phase_done(name: &str, t: Instant) {
-    println!(
-        "[xtask] ==== {name}: ok in {:.1} s ====",
-        t.elapsed().as_secs_f64()
-    );
-}
-
-/// Builds `crates/web` for wasm32 in release and runs wasm-bindgen into `web/pkg`.
-fn build_wasm_app(root: &Path) -> Result<(), String> {
-    let t = phase("build the wasm app");
-    run_cmd(cargo().current_dir(root).args([
-        "build",
-        "--release",
-        "-p",
-        "tcpcal-web",
-        "--target",
-        WASM_TARGET,
-    ]))?;
-    let wasm = target_dir(root).join(format!("{WASM_TARGET}/release/tcpcal_web.wasm"));
+/// Builds `crates/web` for wasm32 and runs wasm-bindgen into `web/pkg`.
+fn build_wasm_app(root: &Path, profile: WasmProfile) -> Result<(), String> {
+    let mut cmd = cargo();
+    cmd.current_dir(root)
+        .args(["build", "-p", "tcpcal-web", "--target", WASM_TARGET]);
+    let dir = match profile {
+        WasmProfile::Release => {
+            cmd.arg("--release");
+            "release"
+        }
+        WasmProfile::Dev => "debug",
+    };
+    run_cmd(&mut cmd)?;
+    let wasm = target_dir(root).join(format!("{WASM_TARGET}/{dir}/tcpcal_web.wasm"));
     run_cmd(Command::new("wasm-bindgen").args([
         "--target",
         "web",
@@ -46,9 +43,7 @@ fn build_wasm_app(root: &Path) -> Result<(), String> {
         "--out-dir",
         &root.join("web/pkg").to_string_lossy(),
         &wasm.to_string_lossy(),
-    ]))?;
-    phase_done("build the wasm app", t);
-    Ok(())
+    ]))
 }
 
 fn target_dir(root: &Path) -> PathBuf {
@@ -59,16 +54,21 @@ fn target_dir(root: &Path) -> PathBuf {
 
 /// `cargo xtask run`: install, build, start the bridge on the digital twin.
 pub fn run(root: &Path, bridge_args: &[String]) -> Result<(), String> {
-    install::wasm_target()?;
-    install::wasm_bindgen_cli(root)?;
-    build_wasm_app(root)?;
-    let t = phase("build tcpcal-bridge");
-    run_cmd(
-        cargo()
-            .current_dir(root)
-            .args(["build", "--release", "-p", "tcpcal-bridge"]),
-    )?;
-    phase_done("build tcpcal-bridge", t);
+    let mut steps = Steps::default();
+    steps.run("install what is missing", || {
+        install::wasm_target()?;
+        install::wasm_bindgen_cli(root)
+    })?;
+    steps.run("build the wasm app (release)", || {
+        build_wasm_app(root, WasmProfile::Release)
+    })?;
+    steps.run("build tcpcal-bridge (release)", || {
+        run_cmd(
+            cargo()
+                .current_dir(root)
+                .args(["build", "--release", "-p", "tcpcal-bridge"]),
+        )
+    })?;
     let bridge = target_dir(root).join("release/tcpcal-bridge");
     let mut cmd = Command::new(bridge);
     cmd.arg("--web-dir").arg(root.join("web"));
@@ -97,21 +97,51 @@ fn exec(mut cmd: Command) -> Result<(), String> {
     run_cmd(&mut cmd)
 }
 
-/// Runs a command, echoing its output, and returns the output for inspection.
+/// Runs a command, echoing its stdout, and returns that output for inspection.
 fn run_capture(cmd: &mut Command) -> Result<String, String> {
+    capture(cmd, Stdio::inherit(), true)
+}
+
+/// Runs a command, echoing stdout and stderr (where nextest writes), and returns both.
+fn run_capture_all(cmd: &mut Command) -> Result<String, String> {
+    capture(cmd, Stdio::piped(), true)
+}
+
+/// Runs a command with stderr shown and returns its stdout without echoing it (JSON).
+fn run_quiet(cmd: &mut Command) -> Result<String, String> {
+    capture(cmd, Stdio::inherit(), false)
+}
+
+fn capture(cmd: &mut Command, stderr: Stdio, echo: bool) -> Result<String, String> {
     let shown = format!("{cmd:?}");
     let mut child = cmd
         .stdout(Stdio::piped())
-        .stderr(Stdio::inherit())
+        .stderr(stderr)
         .spawn()
         .map_err(|e| format!("cannot start {shown}: {e}"))?;
+    let err_reader = child.stderr.take().map(|err| {
+        std::thread::spawn(move || {
+            let mut all = String::new();
+            for line in BufReader::new(err).lines().map_while(Result::ok) {
+                eprintln!("{line}");
+                all.push_str(&line);
+                all.push('\n');
+            }
+            all
+        })
+    });
     let mut all = String::new();
     if let Some(out) = child.stdout.take() {
         for line in BufReader::new(out).lines().map_while(Result::ok) {
-            println!("{line}");
+            if echo {
+                println!("{line}");
+            }
             all.push_str(&line);
             all.push('\n');
         }
+    }
+    if let Some(reader) = err_reader {
+        all.push_str(&reader.join().unwrap_or_default());
     }
     let status = child.wait().map_err(|e| e.to_string())?;
     if status.success() {
@@ -169,103 +199,219 @@ fn wasm_suites(root: &Path) -> Result<Vec<(String, PathBuf)>, String> {
     Ok(suites)
 }
 
-/// `cargo xtask test`: `cargo xtask check` first (CI runs this, so style and lints are
-/// enforced there), then every test there is; fails if any part fails or runs no test.
+/// `cargo xtask test`: installs what is missing, `cargo xtask check`, then every test there
+/// is; fails if any part fails or runs no test. Each step's time is printed at the end.
 pub fn test(root: &Path) -> Result<(), String> {
-    check(root)?;
-    let t = phase("install what is missing");
+    let mut steps = Steps::default();
+    let result = test_steps(root, &mut steps);
+    print!("\n{}", steps.summary());
+    result
+}
+
+fn test_steps(root: &Path, steps: &mut Steps) -> Result<(), String> {
+    steps.run("install what is missing", || install_all(root))?;
+    check_steps(root, steps)?;
+    let bins = steps.run("build the native tests", || build_native_tests(root))?;
+    let native = steps.run("native tests", || native_tests(root))?;
+    let wasm = steps.run("wasm tests in headless Chromium", || wasm_tests(root))?;
+    steps.run("build the wasm app (dev profile)", || {
+        build_wasm_app(root, WasmProfile::Dev)
+    })?;
+    let e2e = steps.run(
+        "browser end-to-end (playwright-core, Debian chromium)",
+        || e2e_tests(root, &bins),
+    )?;
+    println!("\n[xtask] all tests passed: {native} native, {wasm} wasm in Chromium, {e2e} e2e");
+    Ok(())
+}
+
+/// Everything `test` needs: one apt-get run for the Debian packages, `npm ci`, and meanwhile
+/// (it compiles for minutes, the rest waits on the network) wasm-bindgen-cli.
+fn install_all(root: &Path) -> Result<(), String> {
     install::wasm_target()?;
-    install::wasm_bindgen_cli(root)?;
-    install::chromium()?;
-    install::npm_packages(root)?;
-    phase_done("install what is missing", t);
+    std::thread::scope(|scope| {
+        let cli = scope.spawn(|| install::wasm_bindgen_cli(root));
+        let rest = install::debian(&[
+            &install::CHROMIUM_NEED,
+            &gige::ARAVIS_NEED,
+            &install::NODE_NEED,
+        ])
+        .and_then(|()| install::npm_packages(root));
+        let cli = cli
+            .join()
+            .unwrap_or_else(|_| Err("the wasm-bindgen-cli install panicked".into()));
+        rest.and(cli)
+    })
+}
 
-    let t = phase("native tests (cargo test --workspace)");
-    let out = run_capture(cargo().current_dir(root).args(["test", "--workspace"]))?;
-    let native = passed_tests(&out);
-    if native == 0 {
-        return Err("cargo test --workspace ran no test".into());
-    }
-    println!("[xtask] native tests: {native} passed");
-    phase_done("native tests (cargo test --workspace)", t);
+/// The two binaries the e2e tests start, as the native test build made them.
+struct E2eBinaries {
+    bridge: PathBuf,
+    cli: PathBuf,
+}
 
-    let t = phase("wasm tests in headless Chromium (wasm-bindgen-test-runner)");
-    let suites = wasm_suites(root)?;
-    let mut wasm = 0;
-    for (name, dir) in &suites {
-        println!("[xtask] wasm suite of {name}");
+/// `cargo test --no-run` of the whole workspace in the one native configuration; returns
+/// the bridge and CLI binaries it built for the integration tests, which the e2e tests
+/// use too (a separate `cargo build` would unify other features and build them again).
+fn build_native_tests(root: &Path) -> Result<E2eBinaries, String> {
+    let json = run_quiet(
+        cargo()
+            .current_dir(root)
+            .args(["test", "--workspace", "--no-run"])
+            .args(gige::FEATURES)
+            .arg("--message-format=json-render-diagnostics"),
+    )?;
+    let bin = |package: &str, name: &str| {
+        built_binary(&json, package, name).ok_or_else(|| {
+            format!("the native test build did not report the {name} binary of {package}")
+        })
+    };
+    Ok(E2eBinaries {
+        bridge: bin("tcpcal-bridge", "tcpcal-bridge")?,
+        cli: bin("tcpcal-cli", "tcpcal")?,
+    })
+}
+
+/// The executable of the bin target `name` of `package` in cargo's JSON messages.
+fn built_binary(messages: &str, package: &str, name: &str) -> Option<PathBuf> {
+    messages
+        .lines()
+        .filter_map(|l| serde_json::from_str::<serde_json::Value>(l).ok())
+        .filter(|m| m["reason"] == "compiler-artifact")
+        .filter(|m| {
+            m["target"]["name"] == name
+                && m["target"]["kind"]
+                    .as_array()
+                    .is_some_and(|k| k.iter().any(|k| k == "bin"))
+                && m["package_id"]
+                    .as_str()
+                    .is_some_and(|id| id.contains(&format!("#{package}@")))
+        })
+        .find_map(|m| m["executable"].as_str().map(PathBuf::from))
+}
+
+/// True when cargo-nextest is installed (it is on the project's machine image).
+fn nextest_present() -> bool {
+    cargo()
+        .args(["nextest", "--version"])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .status()
+        .is_ok_and(|s| s.success())
+}
+
+/// Test processes nextest runs at once: most of the bridge's tests wait on sockets and the
+/// twin, so a third one keeps both cores busy.
+const NEXTEST_THREADS: &str = "3";
+
+/// The native tests, with cargo-nextest where it is installed (one process per test, every
+/// binary's tests side by side) and the doc tests, or `cargo test` where it is not.
+fn native_tests(root: &Path) -> Result<usize, String> {
+    if !nextest_present() {
+        println!("[xtask] cargo-nextest not installed: running cargo test");
         let out = run_capture(
             cargo()
-                .current_dir(dir)
-                .env("CHROMEDRIVER", CHROMEDRIVER)
-                .env("WASM_BINDGEN_TEST_TIMEOUT", "300")
-                .args([
-                    "test",
-                    "-p",
-                    name,
-                    "--target",
-                    WASM_TARGET,
-                    "--test",
-                    "wasm",
-                ]),
+                .current_dir(root)
+                .args(["test", "--workspace"])
+                .args(gige::FEATURES),
         )?;
-        let n = passed_tests(&out);
-        if n == 0 {
-            return Err(format!("the wasm suite of {name} ran no test"));
-        }
-        wasm += n;
+        return nonzero(passed_tests(&out), "cargo test --workspace");
     }
+    let out = run_capture_all(
+        cargo()
+            .current_dir(root)
+            .args(["nextest", "run", "--workspace", "--no-fail-fast"])
+            .args(["--test-threads", NEXTEST_THREADS])
+            .args(gige::FEATURES),
+    )?;
+    let tests = nonzero(nextest_passed(&out), "cargo nextest run --workspace")?;
+    let doc = run_capture(
+        cargo()
+            .current_dir(root)
+            .args(["test", "--workspace", "--doc"])
+            .args(gige::FEATURES),
+    )?;
+    let doc = passed_tests(&doc);
+    println!("[xtask] native tests: {tests} passed (nextest) and {doc} doc tests");
+    Ok(tests + doc)
+}
+
+/// `n`, or an error when `what` ran no test.
+fn nonzero(n: usize, what: &str) -> Result<usize, String> {
+    if n == 0 {
+        Err(format!("{what} ran no test"))
+    } else {
+        Ok(n)
+    }
+}
+
+/// "M passed" of nextest's `Summary [ t ] N tests run: M passed ...` line.
+fn nextest_passed(out: &str) -> usize {
+    out.lines()
+        .filter_map(|l| l.split_once(" tests run: ").map(|(_, rest)| rest))
+        .filter_map(|rest| rest.split_whitespace().next()?.parse::<usize>().ok())
+        .next_back()
+        .unwrap_or(0)
+}
+
+/// Every crate's `tests/wasm.rs` suite in headless Chromium, in one cargo run (each suite
+/// runs in its crate's directory, with its `webdriver.json`).
+fn wasm_tests(root: &Path) -> Result<usize, String> {
+    let suites = wasm_suites(root)?;
+    let mut cmd = cargo();
+    cmd.current_dir(root)
+        .env("CHROMEDRIVER", CHROMEDRIVER)
+        .env("WASM_BINDGEN_TEST_TIMEOUT", "300")
+        .args(["test", "--target", WASM_TARGET, "--test", "wasm"]);
+    for (name, _) in &suites {
+        cmd.args(["-p", name]);
+    }
+    let out = run_capture(&mut cmd)?;
+    let per_suite: Vec<usize> = out
+        .lines()
+        .filter(|l| l.trim_start().starts_with("test result:"))
+        .map(passed_tests)
+        .collect();
+    if per_suite.len() != suites.len() || per_suite.contains(&0) {
+        return Err(format!(
+            "{} wasm suites, but their passed counts are {per_suite:?}: a suite ran no test",
+            suites.len()
+        ));
+    }
+    let wasm = per_suite.iter().sum();
     println!(
         "[xtask] wasm tests in Chromium: {wasm} passed in {} suites",
         suites.len()
     );
-    phase_done(
-        "wasm tests in headless Chromium (wasm-bindgen-test-runner)",
-        t,
-    );
+    Ok(wasm)
+}
 
-    let t = phase("GigE Vision camera against arv-fake-gv-camera on 127.0.0.1");
-    crate::gige::gige(root)?;
-    phase_done(
-        "GigE Vision camera against arv-fake-gv-camera on 127.0.0.1",
-        t,
-    );
+/// Test files the e2e run executes side by side; each starts its own bridge and browser.
+const E2E_JOBS: &str = "2";
 
-    build_wasm_app(root)?;
-
-    let t = phase("browser end-to-end (playwright-core, Debian chromium)");
-    run_cmd(
-        cargo()
-            .current_dir(root)
-            .args(["build", "-p", "tcpcal-bridge", "-p", "tcpcal-cli"]),
-    )?;
+/// The playwright-core tests of `tests/e2e` against Debian's Chromium.
+fn e2e_tests(root: &Path, bins: &E2eBinaries) -> Result<usize, String> {
     let out_dir = target_dir(root).join("e2e");
     std::fs::create_dir_all(&out_dir).map_err(|e| format!("cannot create {out_dir:?}: {e}"))?;
+    let jobs = std::env::var("TCPCAL_E2E_JOBS").unwrap_or_else(|_| E2E_JOBS.to_string());
     let out = run_capture(
         Command::new("node")
             .current_dir(root.join("tests/e2e"))
-            .env(
-                "TCPCAL_BRIDGE",
-                target_dir(root).join("debug/tcpcal-bridge"),
-            )
-            .env("TCPCAL_CLI", target_dir(root).join("debug/tcpcal"))
+            .env("TCPCAL_BRIDGE", &bins.bridge)
+            .env("TCPCAL_CLI", &bins.cli)
             .env("TCPCAL_WEB_DIR", root.join("web"))
             .env("TCPCAL_E2E_OUT", &out_dir)
             .env("TCPCAL_CHROMIUM", CHROMIUM)
-            .args(["--test", "--test-reporter=tap", "--test-concurrency=1"])
+            .args(["--test", "--test-reporter=tap"])
+            .arg(format!("--test-concurrency={jobs}"))
             .args(e2e_files(root)?),
     )?;
-    let pass = tap_count(&out, "# pass");
-    if pass == 0 {
-        return Err("the browser end-to-end suite ran no test".into());
-    }
+    let pass = nonzero(tap_count(&out, "# pass"), "the browser end-to-end suite")?;
     println!(
         "[xtask] e2e tests: {pass} passed; screenshots in {}",
         out_dir.display()
     );
-    phase_done("browser end-to-end (playwright-core, Debian chromium)", t);
-    println!("\n[xtask] all tests passed: {native} native, {wasm} wasm in Chromium, {pass} e2e");
-    Ok(())
+    Ok(pass)
 }
 
 fn e2e_files(root: &Path) -> Result<Vec<String>, String> {
@@ -291,87 +437,59 @@ fn tap_count(out: &str, key: &str) -> usize {
 }
 
 /// `cargo xtask check`: what CI would reject on style and structure: the pure crates'
-/// clippy.toml, the dependency direction (`cargo metadata`), fmt, clippy native and wasm32.
+/// clippy.toml, the dependency direction (`cargo metadata`), fmt, clippy native (in the one
+/// native configuration, the `gige` feature on) and wasm32 (libraries and test suites).
 pub fn check(root: &Path) -> Result<(), String> {
-    install::wasm_target()?;
-    let t = phase("pure crates' clippy.toml");
-    crate::lints::check_pure_configs(root)?;
-    phase_done("pure crates' clippy.toml", t);
-    let t = phase("dependency direction (cargo metadata)");
-    crate::deps::check_dependency_direction(root)?;
-    phase_done("dependency direction (cargo metadata)", t);
-    let t = phase("cargo fmt --check");
-    run_cmd(
-        cargo()
-            .current_dir(root)
-            .args(["fmt", "--all", "--", "--check"]),
-    )?;
-    phase_done("cargo fmt --check", t);
-    let t = phase("clippy (native)");
-    run_cmd(cargo().current_dir(root).args([
-        "clippy",
-        "--workspace",
-        "--all-targets",
-        "--",
-        "-D",
-        "warnings",
-    ]))?;
-    phase_done("clippy (native)", t);
-    let t = phase("clippy (wasm32)");
-    let mut cmd = cargo();
-    cmd.current_dir(root)
-        .args(["clippy", "--target", WASM_TARGET, "--workspace", "--lib"]);
-    for name in NATIVE_ONLY {
-        cmd.args(["--exclude", name]);
-    }
-    run_cmd(cmd.args(["--", "-D", "warnings"]))?;
-    phase_done("clippy (wasm32)", t);
-    let t = phase("clippy (wasm32 test suites)");
-    let mut cmd = cargo();
-    cmd.current_dir(root)
-        .args(["clippy", "--target", WASM_TARGET, "--test", "wasm"]);
-    for name in wasm_test_packages(root)? {
-        cmd.args(["-p", &name]);
-    }
-    run_cmd(cmd.args(["--", "-D", "warnings"]))?;
-    phase_done("clippy (wasm32 test suites)", t);
-    Ok(())
+    let mut steps = Steps::default();
+    let result = steps
+        .run("install what is missing", || {
+            install::wasm_target()?;
+            install::debian(&[&gige::ARAVIS_NEED])
+        })
+        .and_then(|()| check_steps(root, &mut steps));
+    print!("\n{}", steps.summary());
+    result
 }
 
-/// The packages under `crates/` with a `tests/wasm.rs` suite (run in headless Chromium): their
-/// wasm32 test targets are outside the `--lib` clippy run, so `check` lints them on their own.
-fn wasm_test_packages(root: &Path) -> Result<Vec<String>, String> {
-    let dir = root.join("crates");
-    let entries =
-        std::fs::read_dir(&dir).map_err(|e| format!("cannot read {}: {e}", dir.display()))?;
-    let mut names = Vec::new();
-    for entry in entries {
-        let path = entry
-            .map_err(|e| format!("cannot read {}: {e}", dir.display()))?
-            .path();
-        if !path.join("tests/wasm.rs").is_file() {
-            continue;
+fn check_steps(root: &Path, steps: &mut Steps) -> Result<(), String> {
+    steps.run("pure crates' clippy.toml", || {
+        crate::lints::check_pure_configs(root)
+    })?;
+    steps.run("dependency direction (cargo metadata)", || {
+        crate::deps::check_dependency_direction(root)
+    })?;
+    steps.run("cargo fmt --check", || {
+        run_cmd(
+            cargo()
+                .current_dir(root)
+                .args(["fmt", "--all", "--", "--check"]),
+        )
+    })?;
+    steps.run("clippy (native, all targets)", || {
+        run_cmd(
+            cargo()
+                .current_dir(root)
+                .args(["clippy", "--workspace", "--all-targets"])
+                .args(gige::FEATURES)
+                .args(["--", "-D", "warnings"]),
+        )
+    })?;
+    steps.run("clippy (wasm32 libraries and test suites)", || {
+        let mut cmd = cargo();
+        cmd.current_dir(root).args([
+            "clippy",
+            "--target",
+            WASM_TARGET,
+            "--workspace",
+            "--lib",
+            "--test",
+            "wasm",
+        ]);
+        for name in NATIVE_ONLY {
+            cmd.args(["--exclude", name]);
         }
-        let manifest = path.join("Cargo.toml");
-        let text = std::fs::read_to_string(&manifest)
-            .map_err(|e| format!("cannot read {}: {e}", manifest.display()))?;
-        let name = text
-            .lines()
-            .find_map(|l| {
-                let (key, value) = l.split_once('=')?;
-                (key.trim() == "name").then(|| value.trim().trim_matches('"').to_string())
-            })
-            .ok_or_else(|| format!("{} has no package name", manifest.display()))?;
-        names.push(name);
-    }
-    names.sort();
-    if names.is_empty() {
-        return Err(format!(
-            "no crate under {} has tests/wasm.rs",
-            dir.display()
-        ));
-    }
-    Ok(names)
+        run_cmd(cmd.args(["--", "-D", "warnings"]))
+    })
 }
 
 /// `cargo xtask bench NAME`.
@@ -394,5 +512,32 @@ mod tests {
         assert_eq!(passed_tests(out), 7);
         assert_eq!(passed_tests("nothing"), 0);
         assert_eq!(tap_count("# tests 3\n# pass 3\n# fail 0\n", "# pass"), 3);
+    }
+
+    #[test]
+    fn counts_nextest_passes_from_its_summary() {
+        let out = "        PASS [   0.1s] (1/3) a\n     Summary [ 312.122s] 493 tests run: 492 passed (2 slow), 1 failed, 0 skipped\n";
+        assert_eq!(nextest_passed(out), 492);
+        assert_eq!(nextest_passed("Starting 3 tests"), 0);
+    }
+
+    #[test]
+    fn finds_the_bin_executables_in_cargo_messages() {
+        let msgs = concat!(
+            r#"{"reason":"compiler-artifact","package_id":"path+file:///w/bridge#tcpcal-bridge@0.1.0","target":{"name":"tcpcal_bridge","kind":["lib"]},"executable":null}"#,
+            "\n",
+            r#"{"reason":"compiler-artifact","package_id":"path+file:///w/bridge#tcpcal-bridge@0.1.0","target":{"name":"tcpcal-bridge","kind":["bin"]},"executable":"/w/target/debug/tcpcal-bridge"}"#,
+            "\nnot json\n",
+            r#"{"reason":"compiler-artifact","package_id":"path+file:///w/crates/cli#tcpcal-cli@0.1.0","target":{"name":"tcpcal","kind":["bin"]},"executable":"/w/target/debug/tcpcal"}"#,
+        );
+        assert_eq!(
+            built_binary(msgs, "tcpcal-bridge", "tcpcal-bridge"),
+            Some(PathBuf::from("/w/target/debug/tcpcal-bridge"))
+        );
+        assert_eq!(
+            built_binary(msgs, "tcpcal-cli", "tcpcal"),
+            Some(PathBuf::from("/w/target/debug/tcpcal"))
+        );
+        assert_eq!(built_binary(msgs, "tcpcal-cli", "tcpcal-bridge"), None);
     }
 }
