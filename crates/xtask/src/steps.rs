@@ -14,28 +14,24 @@ fn cargo() -> Command {
     Command::new(std::env::var("CARGO").unwrap_or_else(|_| "cargo".to_string()))
 }
 
-/// The profile the web app is built with: release for `run`; for the e2e tests the dev
-/// profile, whose wasm32 artifacts the wasm test suites have just built.
-#[derive(Clone, Copy)]
-enum WasmProfile {
-    Release,
-    Dev,
+/// Builds `crates/web` for wasm32 in release and binds it into `web/pkg` (`cargo xtask run`).
+fn build_release_wasm_app(root: &Path) -> Result<(), String> {
+    run_cmd(cargo().current_dir(root).args([
+        "build",
+        "--release",
+        "-p",
+        "tcpcal-web",
+        "--target",
+        WASM_TARGET,
+    ]))?;
+    bind_wasm_app(
+        root,
+        &target_dir(root).join(format!("{WASM_TARGET}/release/tcpcal_web.wasm")),
+    )
 }
 
-/// Builds `crates/web` for wasm32 and runs wasm-bindgen into `web/pkg`.
-fn build_wasm_app(root: &Path, profile: WasmProfile) -> Result<(), String> {
-    let mut cmd = cargo();
-    cmd.current_dir(root)
-        .args(["build", "-p", "tcpcal-web", "--target", WASM_TARGET]);
-    let dir = match profile {
-        WasmProfile::Release => {
-            cmd.arg("--release");
-            "release"
-        }
-        WasmProfile::Dev => "debug",
-    };
-    run_cmd(&mut cmd)?;
-    let wasm = target_dir(root).join(format!("{WASM_TARGET}/{dir}/tcpcal_web.wasm"));
+/// Runs wasm-bindgen on the web app's `.wasm` into `web/pkg`.
+fn bind_wasm_app(root: &Path, wasm: &Path) -> Result<(), String> {
     run_cmd(Command::new("wasm-bindgen").args([
         "--target",
         "web",
@@ -60,7 +56,7 @@ pub fn run(root: &Path, bridge_args: &[String]) -> Result<(), String> {
         install::wasm_bindgen_cli(root)
     })?;
     steps.run("build the wasm app (release)", || {
-        build_wasm_app(root, WasmProfile::Release)
+        build_release_wasm_app(root)
     })?;
     steps.run("build tcpcal-bridge (release)", || {
         run_cmd(
@@ -199,8 +195,9 @@ fn wasm_suites(root: &Path) -> Result<Vec<(String, PathBuf)>, String> {
     Ok(suites)
 }
 
-/// `cargo xtask test`: installs what is missing, `cargo xtask check`, then every test there
-/// is; fails if any part fails or runs no test. Each step's time is printed at the end.
+/// `cargo xtask test`: installs what is missing, does what `cargo xtask check` does (its
+/// clippy runs as part of the test builds), then every test there is; fails if any part
+/// fails or runs no test. Each step's time is printed at the end.
 pub fn test(root: &Path) -> Result<(), String> {
     let mut steps = Steps::default();
     let result = test_steps(root, &mut steps);
@@ -210,12 +207,17 @@ pub fn test(root: &Path) -> Result<(), String> {
 
 fn test_steps(root: &Path, steps: &mut Steps) -> Result<(), String> {
     steps.run("install what is missing", || install_all(root))?;
-    check_steps(root, steps)?;
-    let bins = steps.run("build the native tests", || build_native_tests(root))?;
+    static_checks(root, steps)?;
+    let bins = steps.run("build and clippy the native tests (all targets)", || {
+        build_native_tests(root)
+    })?;
     let native = steps.run("native tests", || native_tests(root))?;
+    let app = steps.run("build and clippy the wasm32 tests and app", || {
+        build_wasm_tests(root)
+    })?;
     let wasm = steps.run("wasm tests in headless Chromium", || wasm_tests(root))?;
-    steps.run("build the wasm app (dev profile)", || {
-        build_wasm_app(root, WasmProfile::Dev)
+    steps.run("bind the wasm app (wasm-bindgen)", || {
+        bind_wasm_app(root, &app)
     })?;
     let e2e = steps.run(
         "browser end-to-end (playwright-core, Debian chromium)",
@@ -223,6 +225,24 @@ fn test_steps(root: &Path, steps: &mut Steps) -> Result<(), String> {
     )?;
     println!("\n[xtask] all tests passed: {native} native, {wasm} wasm in Chromium, {e2e} e2e");
     Ok(())
+}
+
+/// Makes cargo compile the workspace's own crates through clippy-driver with `-D warnings`
+/// (what `cargo clippy` does, but with code generation), so one build both lints every
+/// target and makes the test binaries: `test` builds each configuration once. Every cargo
+/// run of `test` in that configuration goes through here, or it would rebuild the crates.
+fn linted(cmd: &mut Command) -> &mut Command {
+    let driver = Command::new("rustup")
+        .args(["which", "clippy-driver"])
+        .output()
+        .ok()
+        .filter(|o| o.status.success())
+        .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string())
+        .unwrap_or_else(|| "clippy-driver".to_string());
+    cmd.env("RUSTC_WORKSPACE_WRAPPER", driver).env(
+        "CLIPPY_ARGS",
+        "-D__CLIPPY_HACKERY__warnings__CLIPPY_HACKERY__",
+    )
 }
 
 /// Everything `test` needs: one apt-get run for the Debian packages, `npm ci`, and meanwhile
@@ -250,14 +270,15 @@ struct E2eBinaries {
     cli: PathBuf,
 }
 
-/// `cargo test --no-run` of the whole workspace in the one native configuration; returns
-/// the bridge and CLI binaries it built for the integration tests, which the e2e tests
-/// use too (a separate `cargo build` would unify other features and build them again).
+/// `cargo test --no-run` of every target of the workspace in the one native configuration,
+/// linted (clippy native); returns the bridge and CLI binaries it built for the integration
+/// tests, which the e2e tests use too (a separate `cargo build` would unify other features
+/// and build them again).
 fn build_native_tests(root: &Path) -> Result<E2eBinaries, String> {
     let json = run_quiet(
-        cargo()
+        linted(&mut cargo())
             .current_dir(root)
-            .args(["test", "--workspace", "--no-run"])
+            .args(["test", "--workspace", "--all-targets", "--no-run"])
             .args(gige::FEATURES)
             .arg("--message-format=json-render-diagnostics"),
     )?;
@@ -272,12 +293,17 @@ fn build_native_tests(root: &Path) -> Result<E2eBinaries, String> {
     })
 }
 
-/// The executable of the bin target `name` of `package` in cargo's JSON messages.
-fn built_binary(messages: &str, package: &str, name: &str) -> Option<PathBuf> {
+/// cargo's `compiler-artifact` messages among its JSON output lines.
+fn artifacts(messages: &str) -> impl Iterator<Item = serde_json::Value> + '_ {
     messages
         .lines()
         .filter_map(|l| serde_json::from_str::<serde_json::Value>(l).ok())
         .filter(|m| m["reason"] == "compiler-artifact")
+}
+
+/// The executable of the bin target `name` of `package` in cargo's JSON messages.
+fn built_binary(messages: &str, package: &str, name: &str) -> Option<PathBuf> {
+    artifacts(messages)
         .filter(|m| {
             m["target"]["name"] == name
                 && m["target"]["kind"]
@@ -288,6 +314,16 @@ fn built_binary(messages: &str, package: &str, name: &str) -> Option<PathBuf> {
                     .is_some_and(|id| id.contains(&format!("#{package}@")))
         })
         .find_map(|m| m["executable"].as_str().map(PathBuf::from))
+}
+
+/// The files cargo made for the library target `name` (e.g. a cdylib's `.wasm`).
+fn built_files(messages: &str, name: &str) -> Vec<PathBuf> {
+    artifacts(messages)
+        .filter(|m| m["target"]["name"] == name)
+        .filter_map(|m| m["filenames"].as_array().cloned())
+        .flatten()
+        .filter_map(|f| f.as_str().map(PathBuf::from))
+        .collect()
 }
 
 /// True when cargo-nextest is installed (it is on the project's machine image).
@@ -310,7 +346,7 @@ fn native_tests(root: &Path) -> Result<usize, String> {
     if !nextest_present() {
         println!("[xtask] cargo-nextest not installed: running cargo test");
         let out = run_capture(
-            cargo()
+            linted(&mut cargo())
                 .current_dir(root)
                 .args(["test", "--workspace"])
                 .args(gige::FEATURES),
@@ -318,7 +354,7 @@ fn native_tests(root: &Path) -> Result<usize, String> {
         return nonzero(passed_tests(&out), "cargo test --workspace");
     }
     let out = run_capture_all(
-        cargo()
+        linted(&mut cargo())
             .current_dir(root)
             .args(["nextest", "run", "--workspace", "--no-fail-fast"])
             .args(["--test-threads", NEXTEST_THREADS])
@@ -326,7 +362,7 @@ fn native_tests(root: &Path) -> Result<usize, String> {
     )?;
     let tests = nonzero(nextest_passed(&out), "cargo nextest run --workspace")?;
     let doc = run_capture(
-        cargo()
+        linted(&mut cargo())
             .current_dir(root)
             .args(["test", "--workspace", "--doc"])
             .args(gige::FEATURES),
@@ -354,19 +390,73 @@ fn nextest_passed(out: &str) -> usize {
         .unwrap_or(0)
 }
 
+/// `cargo test` of every crate's `tests/wasm.rs` suite for wasm32, in one cargo run.
+fn wasm_test_command(root: &Path, suites: &[(String, PathBuf)]) -> Command {
+    let mut cmd = cargo();
+    linted(&mut cmd)
+        .current_dir(root)
+        .env("CHROMEDRIVER", CHROMEDRIVER)
+        .env("WASM_BINDGEN_TEST_TIMEOUT", "300")
+        .args(["test", "--target", WASM_TARGET, "--test", "wasm"]);
+    for (name, _) in suites {
+        cmd.args(["-p", name]);
+    }
+    cmd
+}
+
+/// Builds the wasm suites, linted (clippy wasm32); returns the web app's `.wasm`, which that build makes as the
+/// cdylib of `tcpcal-web` (a separate `cargo build` of it would unify other features and
+/// overwrite the same unhashed file, so each would rebuild the other every time).
+fn build_wasm_tests(root: &Path) -> Result<PathBuf, String> {
+    let suites = wasm_suites(root)?;
+    let json = run_quiet(
+        wasm_test_command(root, &suites)
+            .arg("--no-run")
+            .arg("--message-format=json-render-diagnostics"),
+    )?;
+    // The suites' crates depend on every wasm32 library of the workspace, so this build
+    // lints them all (what `check`'s `clippy --target wasm32 --workspace --lib` covers).
+    let linted_libs: Vec<String> = artifacts(&json)
+        .filter_map(|m| m["target"]["name"].as_str().map(|n| n.replace('_', "-")))
+        .collect();
+    let missing: Vec<String> = workspace_packages(root)?
+        .into_iter()
+        .filter(|p| !NATIVE_ONLY.contains(&p.as_str()) && !linted_libs.contains(p))
+        .collect();
+    if !missing.is_empty() {
+        return Err(format!(
+            "the wasm32 test build did not build (and lint) {missing:?}: add a suite that depends on them"
+        ));
+    }
+    built_files(&json, "tcpcal_web")
+        .into_iter()
+        .find(|f| f.extension().is_some_and(|e| e == "wasm"))
+        .ok_or_else(|| "the wasm test build did not report tcpcal-web's .wasm".to_string())
+}
+
+/// The names of the workspace's packages (`cargo metadata --no-deps`).
+fn workspace_packages(root: &Path) -> Result<Vec<String>, String> {
+    let json = run_quiet(cargo().current_dir(root).args([
+        "metadata",
+        "--no-deps",
+        "--format-version",
+        "1",
+    ]))?;
+    let meta: serde_json::Value =
+        serde_json::from_str(&json).map_err(|e| format!("cargo metadata: {e}"))?;
+    Ok(meta["packages"]
+        .as_array()
+        .into_iter()
+        .flatten()
+        .filter_map(|p| p["name"].as_str().map(str::to_string))
+        .collect())
+}
+
 /// Every crate's `tests/wasm.rs` suite in headless Chromium, in one cargo run (each suite
 /// runs in its crate's directory, with its `webdriver.json`).
 fn wasm_tests(root: &Path) -> Result<usize, String> {
     let suites = wasm_suites(root)?;
-    let mut cmd = cargo();
-    cmd.current_dir(root)
-        .env("CHROMEDRIVER", CHROMEDRIVER)
-        .env("WASM_BINDGEN_TEST_TIMEOUT", "300")
-        .args(["test", "--target", WASM_TARGET, "--test", "wasm"]);
-    for (name, _) in &suites {
-        cmd.args(["-p", name]);
-    }
-    let out = run_capture(&mut cmd)?;
+    let out = run_capture(&mut wasm_test_command(root, &suites))?;
     let per_suite: Vec<usize> = out
         .lines()
         .filter(|l| l.trim_start().starts_with("test result:"))
@@ -451,7 +541,8 @@ pub fn check(root: &Path) -> Result<(), String> {
     result
 }
 
-fn check_steps(root: &Path, steps: &mut Steps) -> Result<(), String> {
+/// The checks that build nothing: the pure crates' clippy.toml, the dependency direction, fmt.
+fn static_checks(root: &Path, steps: &mut Steps) -> Result<(), String> {
     steps.run("pure crates' clippy.toml", || {
         crate::lints::check_pure_configs(root)
     })?;
@@ -464,7 +555,11 @@ fn check_steps(root: &Path, steps: &mut Steps) -> Result<(), String> {
                 .current_dir(root)
                 .args(["fmt", "--all", "--", "--check"]),
         )
-    })?;
+    })
+}
+
+fn check_steps(root: &Path, steps: &mut Steps) -> Result<(), String> {
+    static_checks(root, steps)?;
     steps.run("clippy (native, all targets)", || {
         run_cmd(
             cargo()
@@ -539,5 +634,13 @@ mod tests {
             Some(PathBuf::from("/w/target/debug/tcpcal"))
         );
         assert_eq!(built_binary(msgs, "tcpcal-cli", "tcpcal-bridge"), None);
+        let web = r#"{"reason":"compiler-artifact","target":{"name":"tcpcal_web","kind":["cdylib","rlib"]},"filenames":["/w/deps/tcpcal_web.wasm","/w/deps/libtcpcal_web.rlib"]}"#;
+        assert_eq!(
+            built_files(web, "tcpcal_web"),
+            vec![
+                PathBuf::from("/w/deps/tcpcal_web.wasm"),
+                PathBuf::from("/w/deps/libtcpcal_web.rlib")
+            ]
+        );
     }
 }
