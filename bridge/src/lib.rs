@@ -157,6 +157,8 @@ pub struct ServiceOptions {
     pub seed: u64,
     /// The twin cell to run instead of the default one (`--cell FILE`; needs robot `sim`).
     pub cell: Option<tcpcal_sim::CellConfig>,
+    /// Twin seconds per wall-clock second (`--twin-speed`; 1 is real time).
+    pub twin_speed: f64,
     /// Timing of the robot link.
     pub link: LinkConfig,
     /// The motion check of every move (its kinematics must be `robot_model`'s:
@@ -177,6 +179,7 @@ impl Default for ServiceOptions {
             log_frames: false,
             seed: 0,
             cell: None,
+            twin_speed: 1.0,
             link: LinkConfig::default(),
             motion: MotionConfig::default(),
             robot_model: tcpcal_robot::RobotModel::default(),
@@ -213,6 +216,9 @@ pub fn start_services(opts: &ServiceOptions) -> Result<Services, String> {
         RobotEndpoint::Twin(t) => Some(t.clone()),
         RobotEndpoint::Kvp(_) => None,
     };
+    if let Some(t) = &twin {
+        t.set_speed(opts.twin_speed);
+    }
     let camera = if opts.camera == "none" {
         None
     } else {

@@ -113,6 +113,22 @@ struct Args {
     /// Serve GET /test/ground-truth and /test/move-log (twin only, for end-to-end tests).
     #[arg(long)]
     test_hooks: bool,
+    /// How fast the twin's robot runs against the wall clock (1 real time, up to 10), for
+    /// tests that only wait for its moves.
+    #[arg(long, default_value_t = 1.0, value_parser = parse_twin_speed)]
+    twin_speed: f64,
+}
+
+/// `--twin-speed`: a factor from 0.1 to 10.
+fn parse_twin_speed(text: &str) -> Result<f64, String> {
+    let speed: f64 = text
+        .parse()
+        .map_err(|_| format!("{text:?} is not a number: give a factor such as 4"))?;
+    if (0.1..=10.0).contains(&speed) {
+        Ok(speed)
+    } else {
+        Err(format!("{speed} is outside 0.1..10 (1 is real time)"))
+    }
 }
 
 /// A `--motion-config` file on top of the model's motion check: the fields the file gives
@@ -420,6 +436,7 @@ async fn run(args: Args) -> Result<(), String> {
         data_dir: data_dir.clone(),
         log_frames: args.log_frames,
         seed: args.seed,
+        twin_speed: args.twin_speed,
         cell,
         link: tcpcal_bridge::LinkConfig::default(),
         motion,

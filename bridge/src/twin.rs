@@ -20,6 +20,9 @@ pub struct Twin {
     /// Bumped by every change of what the camera sees other than the robot's pose (a
     /// tool bent through the test hook): a frame rendered before shows the old scene.
     scene: std::sync::atomic::AtomicU64,
+    /// How many seconds of twin time pass per second of wall time (`--twin-speed`), as f64
+    /// bits: tests that only wait for the robot run it faster than real time.
+    speed_bits: std::sync::atomic::AtomicU64,
 }
 
 impl std::fmt::Debug for Twin {
@@ -53,6 +56,7 @@ impl Twin {
         Arc::new(Self {
             cell: Mutex::new(Cell::new_or_home(config)),
             scene: std::sync::atomic::AtomicU64::new(0),
+            speed_bits: std::sync::atomic::AtomicU64::new(1.0f64.to_bits()),
         })
     }
 
@@ -63,6 +67,7 @@ impl Twin {
         Ok(Arc::new(Self {
             cell: Mutex::new(cell),
             scene: std::sync::atomic::AtomicU64::new(0),
+            speed_bits: std::sync::atomic::AtomicU64::new(1.0f64.to_bits()),
         }))
     }
 
@@ -75,7 +80,17 @@ impl Twin {
             .unwrap_or_else(std::sync::PoisonError::into_inner)
     }
 
-    /// Advances the cell with the wall clock until the twin is dropped.
+    /// Runs the twin's clock `speed` times as fast as the wall clock (1 is real time).
+    pub fn set_speed(&self, speed: f64) {
+        self.speed_bits
+            .store(speed.to_bits(), std::sync::atomic::Ordering::SeqCst);
+    }
+
+    fn speed(&self) -> f64 {
+        f64::from_bits(self.speed_bits.load(std::sync::atomic::Ordering::SeqCst))
+    }
+
+    /// Advances the cell with the wall clock (times its speed) until the twin is dropped.
     pub fn spawn_clock(self: &Arc<Self>) {
         let weak = Arc::downgrade(self);
         tokio::spawn(async move {
@@ -85,7 +100,8 @@ impl Twin {
                 tick.tick().await;
                 let Some(twin) = weak.upgrade() else { break };
                 let now = Instant::now();
-                twin.lock().advance((now - last).as_secs_f64());
+                let dt = (now - last).as_secs_f64() * twin.speed();
+                twin.lock().advance(dt);
                 last = now;
             }
         });

@@ -7,7 +7,7 @@ import assert from 'node:assert/strict';
 import path from 'node:path';
 import { rmSync, writeFileSync } from 'node:fs';
 import {
-  startBridge, launchBrowser, watchErrors, OUT_DIR, getJson, parseToolData, waitForResult, TOOL_DATA_LINE,
+  startBridge, launchBrowser, watchErrors, OUT_DIR, getJson, parseToolData, waitForResult, TOOL_DATA_LINE, TWIN_FAST,
 } from './lib.mjs';
 
 const CALIBRATION_TIMEOUT_MS = 8 * 60 * 1000;
@@ -33,7 +33,7 @@ test('one-button calibration on the twin: result within 0.05 mm, observer sees i
   // The session log (every command, reply, state and result) stays in OUT_DIR.
   const sessionDir = path.join(OUT_DIR, 'session-calibration');
   rmSync(sessionDir, { recursive: true, force: true });
-  const bridge = await startBridge(['--test-hooks', '--camera-fps', '5', '--session-dir', sessionDir]);
+  const bridge = await startBridge([...TWIN_FAST, '--test-hooks', '--camera-fps', '5', '--session-dir', sessionDir]);
   const browser = await launchBrowser();
   try {
     const op = await browser.newPage({ viewport: { width: 1600, height: 1300 } });

@@ -21,6 +21,12 @@ function required(name) {
   return v;
 }
 
+/**
+ * Bridge arguments of a test that only waits for the twin's moves: its robot runs four times
+ * as fast as real time (the page, the checks and the camera are unchanged).
+ */
+export const TWIN_FAST = ['--twin-speed', '4'];
+
 /** Starts tcpcal-bridge on 127.0.0.1 with a free port; resolves to { url, token, proc, stop() }. */
 export async function startBridge(extraArgs = [], listen = '127.0.0.1:0') {
   const token = 'e2e-operator-token';

@@ -5,13 +5,13 @@ import { test } from 'node:test';
 import assert from 'node:assert/strict';
 import path from 'node:path';
 import {
-  startBridge, launchBrowser, watchErrors, OUT_DIR, getJson, parseToolData, waitForResult, TOOL_DATA_LINE,
+  startBridge, launchBrowser, watchErrors, OUT_DIR, getJson, parseToolData, waitForResult, TOOL_DATA_LINE, TWIN_FAST,
 } from './lib.mjs';
 
 const CALIBRATION_TIMEOUT_MS = 8 * 60 * 1000;
 
 test('the KR 6 R700 sixx: named over the preview, drawn, and calibrated within 0.05 mm', { timeout: CALIBRATION_TIMEOUT_MS + 60000 }, async () => {
-  const bridge = await startBridge(['--test-hooks', '--camera-fps', '5', '--robot-model', 'kr6_r700_sixx']);
+  const bridge = await startBridge([...TWIN_FAST, '--test-hooks', '--camera-fps', '5', '--robot-model', 'kr6_r700_sixx']);
   const browser = await launchBrowser();
   try {
     const op = await browser.newPage({ viewport: { width: 1400, height: 1000 } });

@@ -8,7 +8,7 @@ import { test } from 'node:test';
 import assert from 'node:assert/strict';
 import path from 'node:path';
 import { readFileSync, rmSync, writeFileSync } from 'node:fs';
-import { startBridge, launchBrowser, watchErrors, OUT_DIR, getJson, waitForResult, TOOL_DATA_LINE } from './lib.mjs';
+import { startBridge, launchBrowser, watchErrors, OUT_DIR, getJson, waitForResult, TOOL_DATA_LINE, TWIN_FAST } from './lib.mjs';
 
 const CALIBRATION_TIMEOUT_MS = 8 * 60 * 1000;
 const CHECK_TIMEOUT_MS = 3 * 60 * 1000;
@@ -78,7 +78,7 @@ test('calibrate, write to tool 1, check, bend 0.3 mm, check fails, correct, hist
   const sessionDir = path.join(OUT_DIR, 'session-production');
   rmSync(dataDir, { recursive: true, force: true });
   rmSync(sessionDir, { recursive: true, force: true });
-  const bridge = await startBridge(['--test-hooks', '--camera-fps', '5', '--data-dir', dataDir, '--session-dir', sessionDir]);
+  const bridge = await startBridge([...TWIN_FAST, '--test-hooks', '--camera-fps', '5', '--data-dir', dataDir, '--session-dir', sessionDir]);
   const browser = await launchBrowser();
   try {
     const op = await browser.newPage({ viewport: { width: 1600, height: 1300 } });

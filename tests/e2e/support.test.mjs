@@ -5,7 +5,7 @@
 import { test } from 'node:test';
 import assert from 'node:assert/strict';
 import path from 'node:path';
-import { startBridge, launchBrowser, watchErrors, OUT_DIR } from './lib.mjs';
+import { startBridge, launchBrowser, watchErrors, OUT_DIR, TWIN_FAST } from './lib.mjs';
 
 test('a supporter watches with the observer link, not without it, and not after it is revoked', { timeout: 120000 }, async () => {
   const bridge = await startBridge(['--camera-fps', '5', '--observer-link-everywhere']);
@@ -51,7 +51,7 @@ test('a supporter watches with the observer link, not without it, and not after 
 
 test('over https with a self-signed certificate: the operator calibrates, a supporter with the link sees it, one without is refused', { timeout: 300000 }, async () => {
   const cell = path.resolve('../../cells/cone45_vga.json');
-  const bridge = await startBridge(['--tls-self-signed', '--test-hooks', '--cell', cell, '--observer-link-everywhere']);
+  const bridge = await startBridge([...TWIN_FAST, '--tls-self-signed', '--test-hooks', '--cell', cell, '--observer-link-everywhere']);
   assert.ok(bridge.url.startsWith('https://127.0.0.1:'), bridge.url);
   assert.ok(bridge.spki, 'the bridge prints the key to trust');
   // The test trusts exactly this certificate's key, nothing else.

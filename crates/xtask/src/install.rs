@@ -181,10 +181,10 @@ pub fn debian(needs: &[&DebianNeed]) -> Result<(), String> {
     apt(&what.join(", "), &packages)
 }
 
-/// The npm packages of `tests/e2e`, installed with `npm ci` when the lock file changed.
+/// The npm packages of `tests/e2e`, installed with `npm ci` when the lock file changed
+/// (node.js and npm: [`NODE_NEED`]).
 pub fn npm_packages(root: &Path) -> Result<(), String> {
     let dir = root.join("tests/e2e");
-    debian(&[&NODE_NEED])?;
     let lock = std::fs::read(dir.join("package-lock.json"))
         .map_err(|e| format!("cannot read tests/e2e/package-lock.json: {e}"))?;
     let stamp_path = dir.join("node_modules/.tcpcal-lock-stamp");
