@@ -306,6 +306,8 @@ fn built_binary(messages: &str, package: &str, name: &str) -> Option<PathBuf> {
     artifacts(messages)
         .filter(|m| {
             m["target"]["name"] == name
+                // Not the bin's own unit-test harness, built from the same target.
+                && m["profile"]["test"] == false
                 && m["target"]["kind"]
                     .as_array()
                     .is_some_and(|k| k.iter().any(|k| k == "bin"))
@@ -621,9 +623,11 @@ mod tests {
         let msgs = concat!(
             r#"{"reason":"compiler-artifact","package_id":"path+file:///w/bridge#tcpcal-bridge@0.1.0","target":{"name":"tcpcal_bridge","kind":["lib"]},"executable":null}"#,
             "\n",
-            r#"{"reason":"compiler-artifact","package_id":"path+file:///w/bridge#tcpcal-bridge@0.1.0","target":{"name":"tcpcal-bridge","kind":["bin"]},"executable":"/w/target/debug/tcpcal-bridge"}"#,
+            r#"{"reason":"compiler-artifact","package_id":"path+file:///w/bridge#tcpcal-bridge@0.1.0","target":{"name":"tcpcal-bridge","kind":["bin"]},"profile":{"test":true},"executable":"/w/target/debug/deps/tcpcal_bridge-0123"}"#,
+            "\n",
+            r#"{"reason":"compiler-artifact","package_id":"path+file:///w/bridge#tcpcal-bridge@0.1.0","target":{"name":"tcpcal-bridge","kind":["bin"]},"profile":{"test":false},"executable":"/w/target/debug/tcpcal-bridge"}"#,
             "\nnot json\n",
-            r#"{"reason":"compiler-artifact","package_id":"path+file:///w/crates/cli#tcpcal-cli@0.1.0","target":{"name":"tcpcal","kind":["bin"]},"executable":"/w/target/debug/tcpcal"}"#,
+            r#"{"reason":"compiler-artifact","package_id":"path+file:///w/crates/cli#tcpcal-cli@0.1.0","target":{"name":"tcpcal","kind":["bin"]},"profile":{"test":false},"executable":"/w/target/debug/tcpcal"}"#,
         );
         assert_eq!(
             built_binary(msgs, "tcpcal-bridge", "tcpcal-bridge"),
