@@ -19,11 +19,14 @@ use tcpcal_kuka::kvp::{Command, Request};
 use tcpcal_protocol::{
     ClientMessage, KukaFrame, Motion, MoveOutcome, MoveRequest, MoveTarget, ServerMessage,
 };
-use tcpcal_robot::{Axes, JointLimits, forward, inverse_all};
+use tcpcal_robot::{Axes, JointLimits, OpwParameters};
 use tcpcal_sim::controller::names;
 
 // ---------------------------------------------------------------------------------------
 // Helpers
+
+/// The arm the twin and krc-sim run by default.
+const KR10: OpwParameters = OpwParameters::KR10_R1100_SIXX;
 
 /// How the moves of a scenario run: the twin's fast, or krc-sim's slow enough that each
 /// takes seconds as on a real arm (the bridge's reads then happen while the robot moves).
@@ -86,13 +89,15 @@ fn shifted(p: &KukaFrame, dx: f64) -> KukaFrame {
 }
 
 fn flange_distance(a: &[f64; 6], b: &[f64; 6]) -> f64 {
-    let (p, q) = (forward(&Axes(*a)), forward(&Axes(*b)));
+    let (p, q) = (KR10.forward(&Axes(*a)), KR10.forward(&Axes(*b)));
     ((p.x - q.x).powi(2) + (p.y - q.y).powi(2) + (p.z - q.z).powi(2)).sqrt()
 }
 
 /// Another configuration of the same flange pose: a wrist flip (A4 and A6 by ~180 deg).
 fn flipped_configuration(pose: &KukaFrame, axes: &[f64; 6]) -> (i32, i32) {
-    let sols = inverse_all(pose, &Axes(*axes), &JointLimits::default()).unwrap();
+    let sols = KR10
+        .inverse_all(pose, &Axes(*axes), &JointLimits::default())
+        .unwrap();
     let flip = sols
         .iter()
         .find(|s| (s.axes.0[3] - axes[3]).abs() > 90.0 && (s.axes.0[0] - axes[0]).abs() < 1.0)
@@ -486,7 +491,7 @@ async fn left_tool_scenario(
 ) {
     let st = idle_state(op).await;
     let axes = st.axes_deg.unwrap();
-    let flange = forward(&Axes(axes));
+    let flange = KR10.forward(&Axes(axes));
     let pose = st.pose.unwrap();
     assert!(
         (pose.x - flange.x).abs() < 2e-3

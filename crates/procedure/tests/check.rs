@@ -5,7 +5,10 @@
 use nalgebra::{Vector2, Vector3};
 use tcpcal_geometry::{KukaFrame, rotation_from_abc_deg};
 use tcpcal_procedure::{CheckAction, CheckConfig, CheckError, Observation, Request, TcpCheck};
-use tcpcal_robot::{Axes, JointLimits, inverse_all};
+use tcpcal_robot::{Axes, JointLimits, OpwParameters};
+
+/// The arm these tests are written for (the default model).
+const KR10: OpwParameters = OpwParameters::KR10_R1100_SIXX;
 
 const ABC: [f64; 3] = [0.0, 0.0, -90.0];
 const SCALE: [f64; 2] = [0.02, 0.021];
@@ -13,7 +16,8 @@ const SCALE: [f64; 2] = [0.02, 0.021];
 fn start() -> (KukaFrame, Axes) {
     let flange = KukaFrame::new(600.0, 0.0, 500.0, 0.0, 90.0, 0.0);
     let near = Axes([0.0, -90.0, 90.0, 0.0, 45.0, 0.0]);
-    let sol = inverse_all(&flange, &near, &JointLimits::default())
+    let sol = KR10
+        .inverse_all(&flange, &near, &JointLimits::default())
         .unwrap()
         .into_iter()
         .min_by(|a, b| {

@@ -11,7 +11,10 @@ use tcpcal_procedure::{
     Action, DetectionProblem, Failure, MoveRequest, Observation, Procedure, ProcedureConfig,
     Request, StepName, TipMeasurement,
 };
-use tcpcal_robot::{Axes, forward};
+use tcpcal_robot::{Axes, OpwParameters};
+
+/// The arm these tests are written for (the default model).
+const KR10: OpwParameters = OpwParameters::KR10_R1100_SIXX;
 
 /// A start away from the wrist singularity of HOME (A5 = 0).
 const START: Axes = Axes([0.0, -90.0, 90.0, 0.0, 30.0, 0.0]);
@@ -30,7 +33,7 @@ struct Camera {
 
 impl Camera {
     fn new(offset_px: [f64; 2]) -> Self {
-        let tip = Self::tip_mm(&forward(&START));
+        let tip = Self::tip_mm(&KR10.forward(&START));
         let origin = tip - Vector3::new(offset_px[0] * MM_PER_PX, 0.0, -offset_px[1] * MM_PER_PX);
         Self { origin }
     }
@@ -67,7 +70,7 @@ impl Cell {
     fn new(offset_px: [f64; 2]) -> Self {
         Self {
             camera: Camera::new(offset_px),
-            flange: forward(&START),
+            flange: KR10.forward(&START),
             axes: START,
             fov_px: 1000.0,
         }
@@ -454,7 +457,11 @@ fn tip_lost_in_the_second_stage_and_in_verification_uses_a_smaller_angle() {
         }
         let mut obs = cell.answer(&req);
         if let Observation::Detection { id, .. } = obs {
-            let rotated = cell.flange.rotation().angle_to(&forward(&START).rotation()) > 0.2;
+            let rotated = cell
+                .flange
+                .rotation()
+                .angle_to(&KR10.forward(&START).rotation())
+                > 0.2;
             let lose = (step == StepName::SecondStage && rotated && !lost_stage2)
                 || (step == StepName::Verification && !lost_verify);
             if lose {

@@ -6,16 +6,19 @@ use std::hint::black_box;
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use tcpcal_robot::{
-    Axes, JointLimits, KukaFrame, MotionCheck, MotionKind, MotionTarget, forward, inverse_all,
+    Axes, JointLimits, KukaFrame, MotionCheck, MotionKind, MotionTarget, OpwParameters,
 };
+
+/// The arm these tests are written for (the default model).
+const KR10: OpwParameters = OpwParameters::KR10_R1100_SIXX;
 
 fn bench(c: &mut Criterion) {
     let q = Axes([10.0, -60.0, 70.0, 20.0, 45.0, -30.0]);
-    let pose = forward(&q);
+    let pose = KR10.forward(&q);
     let limits = JointLimits::default();
-    c.bench_function("fk", |b| b.iter(|| forward(black_box(&q))));
+    c.bench_function("fk", |b| b.iter(|| KR10.forward(black_box(&q))));
     c.bench_function("ik_all_solutions", |b| {
-        b.iter(|| inverse_all(black_box(&pose), &q, &limits).unwrap())
+        b.iter(|| KR10.inverse_all(black_box(&pose), &q, &limits).unwrap())
     });
     let check = MotionCheck::default();
     let target = MotionTarget::Pose {

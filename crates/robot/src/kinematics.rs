@@ -5,8 +5,10 @@
 //! The maths runs on the KUKA joint chain those parameters describe (ROS-Industrial
 //! kuka_experimental; joint values equal the controller's axis values): A1 at z c1 rotating
 //! about -Z; A2 at x a1 about +Y; A3 at x c2 about +Y; A4 at z -a2 about -X; A5 at x c3
-//! about +Y; A6 at x c4 about -X. For the KR 10 R1100 sixx (the default, the free functions
-//! of this module): c1 400, a1 25, c2 560, a2 -35, c3 515, c4 80 mm. The flange frame is
+//! about +Y; A6 at x c4 about -X. For the KR 10 R1100 sixx (the default model):
+//! c1 400, a1 25, c2 560, a2 -35, c3 515, c4 80 mm. Every function takes the arm: the
+//! methods of [`OpwParameters`] (or of `RobotModel`, which adds its limits), so no caller
+//! can compute another arm's poses with the KR 10's numbers. The flange frame is
 //! KUKA's FLANGE (the URDF's `tool0`): the last link rotated +90 deg about Y, so +Z points
 //! out of the flange. KR 10, all axes 0: flange at {X 1180, Y 0, Z 435, A 0, B 90, C 0}.
 //!
@@ -36,19 +38,6 @@ use crate::limits::{Axes, JointLimits};
 
 pub use crate::opw::OpwParameters;
 
-/// KR 10 R1100 sixx: height of the A2 axis plane above the base (A1 joint origin z), mm.
-pub const A1_HEIGHT_MM: f64 = 400.0;
-/// Offset of the A2 axis from the A1 axis along the A1 frame's X, mm.
-pub const A2_OFFSET_MM: f64 = 25.0;
-/// Upper arm: A2 to A3, mm.
-pub const UPPER_ARM_MM: f64 = 560.0;
-/// Offset of the A4 axis above the A3 axis (along the arm's z), mm.
-pub const A4_OFFSET_MM: f64 = 35.0;
-/// Forearm: A3 to the wrist centre along the A4 axis, mm.
-pub const FOREARM_MM: f64 = 515.0;
-/// Wrist centre (A5 axis) to the flange face along the A6 axis, mm.
-pub const WRIST_TO_FLANGE_MM: f64 = 80.0;
-
 /// Below this |sin A5| the wrist is treated as exactly singular in the inverse (A4 and A6
 /// then rotate about the same line; only A4 + A6 is defined and A4 is kept from `near`).
 const WRIST_SINGULAR_SIN: f64 = 1e-10;
@@ -59,11 +48,6 @@ const SHOULDER_SINGULAR_MM: f64 = 1e-9;
 /// onto it instead of refused (rounding of FK output at the stretched position).
 const REACH_SLACK: f64 = 1e-12;
 
-/// The KR 10 R1100 sixx's A3 value in degrees at which the arm is stretched (S bit 1 flips
-/// there): atan2(A4 offset, forearm) = 3.888 deg.
-pub fn stretched_a3_deg() -> f64 {
-    OpwParameters::KR10_R1100_SIXX.stretched_a3_deg()
-}
 /// Why no axis values reach a pose.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum KinematicsError {
@@ -127,36 +111,6 @@ pub struct LinkFrames {
     pub flange: Isometry3<f64>,
 }
 
-/// The KR 10 R1100 sixx's flange pose in the base frame (KUKA FLANGE frame, +Z out).
-pub fn forward(axes: &Axes) -> KukaFrame {
-    OpwParameters::KR10_R1100_SIXX.forward(axes)
-}
-
-/// [`forward`] as a rigid transform (flange to base, mm).
-pub fn forward_isometry(axes: &Axes) -> Isometry3<f64> {
-    OpwParameters::KR10_R1100_SIXX.forward_isometry(axes)
-}
-
-/// Every link frame and the flange frame of the KR 10 R1100 sixx for the given axes.
-pub fn link_frames(axes: &Axes) -> LinkFrames {
-    OpwParameters::KR10_R1100_SIXX.link_frames(axes)
-}
-
-/// The wrist centre (intersection of A4, A5, A6) in the base frame for a KR 10 flange pose, mm.
-pub fn wrist_centre(flange: &KukaFrame) -> Vector3<f64> {
-    OpwParameters::KR10_R1100_SIXX.wrist_centre(flange)
-}
-
-/// X of the KR 10's wrist centre in the A1 coordinate system (negative: overhead area), mm.
-pub fn wrist_centre_x_in_a1_mm(axes: &Axes) -> f64 {
-    OpwParameters::KR10_R1100_SIXX.wrist_centre_x_in_a1_mm(axes)
-}
-
-/// KUKA Status S of the KR 10's axes (convention in the module doc).
-pub fn status_bits(axes: &Axes) -> u8 {
-    OpwParameters::KR10_R1100_SIXX.status_bits(axes)
-}
-
 /// KUKA Turn T of the axes: bit i set when axis A(i+1) is negative.
 pub fn turn_bits(axes: &Axes) -> u8 {
     axes.0
@@ -164,51 +118,6 @@ pub fn turn_bits(axes: &Axes) -> u8 {
         .enumerate()
         .filter(|(_, v)| **v < 0.0)
         .fold(0, |t, (i, _)| t | (1 << i))
-}
-
-impl IkSolution {
-    /// The KR 10 solution for `axes`, with its Status and Turn
-    /// ([`OpwParameters::solution`] for another arm).
-    pub fn from_axes(axes: Axes) -> Self {
-        OpwParameters::KR10_R1100_SIXX.solution(axes)
-    }
-}
-
-/// All KR 10 inverse-kinematics solutions of a flange pose within `limits`
-/// ([`OpwParameters::inverse_all`]).
-pub fn inverse_all(
-    flange: &KukaFrame,
-    near: &Axes,
-    limits: &JointLimits,
-) -> Result<Vec<IkSolution>, KinematicsError> {
-    OpwParameters::KR10_R1100_SIXX.inverse_all(flange, near, limits)
-}
-
-/// The KR 10 solution within `limits` nearest to `near` (see [`inverse_all`]).
-pub fn inverse(
-    flange: &KukaFrame,
-    near: &Axes,
-    limits: &JointLimits,
-) -> Result<IkSolution, KinematicsError> {
-    OpwParameters::KR10_R1100_SIXX.inverse(flange, near, limits)
-}
-
-/// The KR 10 solution within `limits` with the given Status and Turn
-/// ([`OpwParameters::inverse_with_configuration`]).
-pub fn inverse_with_configuration(
-    flange: &KukaFrame,
-    status: u8,
-    turn: u8,
-    near: &Axes,
-    limits: &JointLimits,
-) -> Result<IkSolution, KinematicsError> {
-    OpwParameters::KR10_R1100_SIXX.inverse_with_configuration(flange, status, turn, near, limits)
-}
-
-/// The KR 10 solution that continues smoothly from `near`, limits not applied
-/// ([`OpwParameters::inverse_continuous`]).
-pub fn inverse_continuous(flange: &KukaFrame, near: &Axes) -> Result<Axes, KinematicsError> {
-    OpwParameters::KR10_R1100_SIXX.inverse_continuous(flange, near)
 }
 
 impl OpwParameters {

@@ -21,10 +21,7 @@ pub mod model;
 pub mod motion;
 pub mod opw;
 
-pub use kinematics::{
-    IkSolution, KinematicsError, LinkFrames, forward, forward_isometry, inverse, inverse_all,
-    inverse_continuous, inverse_with_configuration, link_frames, status_bits, turn_bits,
-};
+pub use kinematics::{IkSolution, KinematicsError, LinkFrames, turn_bits};
 pub use limits::{Axes, HOME, JointLimits};
 pub use model::{DEFAULT_MODEL, ModelError, OpwFile, RobotModel, builtin_names};
 pub use motion::{

@@ -6,11 +6,10 @@ mod common;
 
 use common::{M_TO_MM, Rng, compare, homogeneous, rodrigues, rpy};
 use nalgebra::{Matrix3, Matrix4, Vector3};
-use tcpcal_robot::kinematics::stretched_a3_deg;
-use tcpcal_robot::{
-    Axes, HOME, JointLimits, KukaFrame, forward, forward_isometry, inverse, inverse_all,
-    inverse_with_configuration, link_frames, status_bits, turn_bits,
-};
+use tcpcal_robot::{Axes, HOME, JointLimits, KukaFrame, OpwParameters, turn_bits};
+
+/// The arm these tests are written for (the default model).
+const KR10: OpwParameters = OpwParameters::KR10_R1100_SIXX;
 
 /// URDF joints of kuka_experimental/kuka_kr10_support kr10r1100sixx_macro.xacro:
 /// (origin xyz in metres, axis). All origin rpy are zero.
@@ -41,7 +40,7 @@ fn urdf_chain(q_deg: &[f64; 6]) -> (Vec<Matrix4<f64>>, Matrix4<f64>) {
 
 #[test]
 fn reference_poses() {
-    let zero = forward(&Axes([0.0; 6]));
+    let zero = KR10.forward(&Axes([0.0; 6]));
     for (got, want) in [
         (zero.x, 1180.0),
         (zero.y, 0.0),
@@ -52,14 +51,14 @@ fn reference_poses() {
     ] {
         assert!((got - want).abs() < 1e-9, "{zero:?}");
     }
-    let home = forward(&HOME);
+    let home = KR10.forward(&HOME);
     assert!(
         (home.translation() - Vector3::new(620.0, 0.0, 995.0)).norm() < 1e-9,
         "{home:?}"
     );
     assert!((home.b - 90.0).abs() < 1e-9, "{home:?}");
     // A1 positive turns the arm towards -Y (axis -Z).
-    let turned = forward(&Axes([90.0, 0.0, 0.0, 0.0, 0.0, 0.0]));
+    let turned = KR10.forward(&Axes([90.0, 0.0, 0.0, 0.0, 0.0, 0.0]));
     assert!((turned.translation() - Vector3::new(0.0, -1180.0, 435.0)).norm() < 1e-9);
 }
 
@@ -71,14 +70,14 @@ fn fk_matches_urdf_on_1000_random_axis_vectors() {
     for _ in 0..1000 {
         let q = rng.axes_within(&limits);
         let (links, tool0) = urdf_chain(&q.0);
-        let (dp, da) = compare(&tool0, &forward_isometry(&q));
+        let (dp, da) = compare(&tool0, &KR10.forward_isometry(&q));
         worst_mm = worst_mm.max(dp);
         worst_rad = worst_rad.max(da);
         // The KukaFrame path (A, B, C) must describe the same transform.
-        let (dp2, da2) = compare(&tool0, &forward(&q).to_isometry());
+        let (dp2, da2) = compare(&tool0, &KR10.forward(&q).to_isometry());
         worst_mm = worst_mm.max(dp2);
         worst_rad = worst_rad.max(da2);
-        let frames = link_frames(&q);
+        let frames = KR10.link_frames(&q);
         for (m, iso) in links.iter().zip(frames.links.iter()) {
             let (dp, da) = compare(m, iso);
             worst_mm = worst_mm.max(dp);
@@ -96,9 +95,9 @@ fn fk_matches_urdf_on_1000_random_axis_vectors() {
 /// Away from the wrist (A5 = 0), elbow (stretched arm) and overhead (wrist centre on the
 /// A1 axis) singularities.
 fn regular(q: &Axes) -> bool {
-    let wc = tcpcal_robot::kinematics::wrist_centre(&forward(q));
+    let wc = KR10.wrist_centre(&KR10.forward(q));
     q.0[4].abs() > 5.0
-        && (q.0[2] - stretched_a3_deg()).abs() > 5.0
+        && (q.0[2] - KR10.stretched_a3_deg()).abs() > 5.0
         && libm::hypot(wc.x, wc.y) > 50.0
 }
 
@@ -113,8 +112,8 @@ fn ik_of_fk_returns_q() {
             continue;
         }
         tested += 1;
-        let pose = forward(&q);
-        let all = inverse_all(&pose, &q, &limits).unwrap();
+        let pose = KR10.forward(&q);
+        let all = KR10.inverse_all(&pose, &q, &limits).unwrap();
         assert!(
             all[0].axes.max_abs_diff_deg(&q) < 1e-6,
             "q {q:?} nearest {:?}",
@@ -123,20 +122,20 @@ fn ik_of_fk_returns_q() {
         // Every solution reaches the pose, and is within limits.
         for s in &all {
             assert!(limits.contains(&s.axes));
-            let p = forward(&s.axes);
+            let p = KR10.forward(&s.axes);
             assert!(
                 (p.translation() - pose.translation()).norm() < 1e-6,
                 "{s:?}"
             );
             let (_, da) = compare(&pose.to_isometry().to_homogeneous(), &p.to_isometry());
             assert!(da < 1e-9, "{s:?} rotation error {da}");
-            assert_eq!(s.status, status_bits(&s.axes));
+            assert_eq!(s.status, KR10.status_bits(&s.axes));
             assert_eq!(s.turn, turn_bits(&s.axes));
         }
         // Choosing by Status and Turn finds q again (near HOME, not near q).
-        let by_config =
-            inverse_with_configuration(&pose, status_bits(&q), turn_bits(&q), &HOME, &limits)
-                .unwrap();
+        let by_config = KR10
+            .inverse_with_configuration(&pose, KR10.status_bits(&q), turn_bits(&q), &HOME, &limits)
+            .unwrap();
         assert!(
             by_config.axes.max_abs_diff_deg(&q) < 1e-6,
             "{q:?} {by_config:?}"
@@ -154,8 +153,8 @@ fn eight_geometric_branches_with_distinct_configurations() {
         ..JointLimits::default()
     };
     let q = Axes([10.0, -60.0, 60.0, 20.0, 40.0, 30.0]);
-    let pose = forward(&q);
-    let all = inverse_all(&pose, &q, &wide).unwrap();
+    let pose = KR10.forward(&q);
+    let all = KR10.inverse_all(&pose, &q, &wide).unwrap();
     let mut configs: Vec<u8> = all.iter().map(|s| s.status).collect();
     configs.sort_unstable();
     configs.dedup();
@@ -166,7 +165,7 @@ fn eight_geometric_branches_with_distinct_configurations() {
 fn a6_turn_variants_are_listed() {
     let limits = JointLimits::default();
     let q = Axes([0.0, -80.0, 100.0, 0.0, 45.0, 100.0]);
-    let all = inverse_all(&forward(&q), &q, &limits).unwrap();
+    let all = KR10.inverse_all(&KR10.forward(&q), &q, &limits).unwrap();
     assert!(
         all.iter()
             .any(|s| (s.axes.0[5] - (100.0 - 360.0)).abs() < 1e-6)
@@ -174,7 +173,7 @@ fn a6_turn_variants_are_listed() {
     // Turn distinguishes them.
     let t_neg = all
         .iter()
-        .find(|s| s.axes.0[5] < 0.0 && s.status == status_bits(&q))
+        .find(|s| s.axes.0[5] < 0.0 && s.status == KR10.status_bits(&q))
         .unwrap();
     assert_ne!(t_neg.turn, turn_bits(&q));
 }
@@ -182,14 +181,14 @@ fn a6_turn_variants_are_listed() {
 #[test]
 fn wrist_singularity_keeps_a4_from_near() {
     let limits = JointLimits::default();
-    let pose = forward(&HOME);
+    let pose = KR10.forward(&HOME);
     let near = Axes([0.0, -90.0, 90.0, 30.0, 0.0, 0.0]);
-    let s = inverse(&pose, &near, &limits).unwrap();
+    let s = KR10.inverse(&pose, &near, &limits).unwrap();
     assert!((s.axes.0[3] - 30.0).abs() < 1e-9, "{s:?}");
     assert!((s.axes.0[5] + 30.0).abs() < 1e-9, "{s:?}");
-    let p = forward(&s.axes);
+    let p = KR10.forward(&s.axes);
     assert!((p.translation() - pose.translation()).norm() < 1e-9);
-    assert_eq!(status_bits(&HOME), 6);
+    assert_eq!(KR10.status_bits(&HOME), 6);
     assert_eq!(turn_bits(&HOME), 2);
 }
 
@@ -198,17 +197,17 @@ fn unreachable_and_bad_input() {
     let limits = JointLimits::default();
     let far = KukaFrame::new(3000.0, 0.0, 400.0, 0.0, 90.0, 0.0);
     assert!(matches!(
-        inverse(&far, &HOME, &limits),
+        KR10.inverse(&far, &HOME, &limits),
         Err(tcpcal_robot::KinematicsError::OutOfReach { .. })
     ));
     let nan = KukaFrame::new(f64::NAN, 0.0, 400.0, 0.0, 90.0, 0.0);
     assert!(matches!(
-        inverse(&nan, &HOME, &limits),
+        KR10.inverse(&nan, &HOME, &limits),
         Err(tcpcal_robot::KinematicsError::NonFinitePose)
     ));
     // Below the base, pointing up: reachable geometrically only with A2 beyond +45.
     let low = KukaFrame::new(300.0, 0.0, -300.0, 0.0, 0.0, 0.0);
-    assert!(inverse(&low, &HOME, &limits).is_err());
+    assert!(KR10.inverse(&low, &HOME, &limits).is_err());
 }
 
 /// Near the wrist and elbow singularities the individual axes are ill-conditioned, but
@@ -224,20 +223,20 @@ fn ik_solutions_reach_the_pose_near_singularities() {
             * if rng.next_f64() < 0.5 { -1.0 } else { 1.0 };
         match i % 3 {
             0 => q.0[4] = tiny,
-            1 => q.0[2] = stretched_a3_deg() + tiny,
+            1 => q.0[2] = KR10.stretched_a3_deg() + tiny,
             _ => {
                 q.0[4] = tiny;
-                q.0[2] = stretched_a3_deg() - tiny;
+                q.0[2] = KR10.stretched_a3_deg() - tiny;
             }
         }
-        let pose = forward(&q);
-        let Ok(all) = inverse_all(&pose, &q, &limits) else {
+        let pose = KR10.forward(&q);
+        let Ok(all) = KR10.inverse_all(&pose, &q, &limits) else {
             panic!("no solution for {q:?}");
         };
         for s in &all {
             let (dp, da) = compare(
                 &pose.to_isometry().to_homogeneous(),
-                &forward(&s.axes).to_isometry(),
+                &KR10.forward(&s.axes).to_isometry(),
             );
             worst_mm = worst_mm.max(dp);
             worst_rad = worst_rad.max(da);

@@ -3,11 +3,13 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use proptest::prelude::*;
-use tcpcal_robot::kinematics::stretched_a3_deg;
 use tcpcal_robot::{
     Axes, HOME, KukaFrame, MotionCheck, MotionConfig, MotionError, MotionKind, MotionTarget,
-    SingularityKind, WorkspaceBox, forward, inverse, status_bits, turn_bits,
+    OpwParameters, SingularityKind, WorkspaceBox, turn_bits,
 };
+
+/// The arm these tests are written for (the default model).
+const KR10: OpwParameters = OpwParameters::KR10_R1100_SIXX;
 
 /// The thesis tool (table 5.1): TCP in the flange frame.
 const TOOL: KukaFrame = KukaFrame::new(4.11, -21.95, 187.58, 0.0, 0.0, 0.0);
@@ -24,7 +26,9 @@ fn pose(p: KukaFrame) -> MotionTarget {
 /// Axes with the tool tip at the cell pose, nearest HOME.
 fn cell_axes() -> Axes {
     let flange = CELL_TIP.compose(&TOOL.inverse());
-    inverse(&flange, &HOME, &Default::default()).unwrap().axes
+    KR10.inverse(&flange, &HOME, &Default::default())
+        .unwrap()
+        .axes
 }
 
 #[test]
@@ -53,7 +57,7 @@ fn ptp_in_axis_space_is_synchronous() {
     }
     let mid = plan.path[plan.path.len() / 2];
     assert!((mid.0[0] / 10.0 - (mid.0[4] / 30.0)).abs() < 1e-12);
-    assert_eq!(plan.target.status, status_bits(&goal));
+    assert_eq!(plan.target.status, KR10.status_bits(&goal));
 }
 
 #[test]
@@ -64,7 +68,7 @@ fn ptp_to_pose_uses_nearest_or_requested_configuration() {
     let plan = check
         .check(&start, &pose(target), MotionKind::Ptp, &TOOL)
         .unwrap();
-    let reached = forward(&plan.target.axes).compose(&TOOL);
+    let reached = KR10.forward(&plan.target.axes).compose(&TOOL);
     assert!((reached.translation() - target.translation()).norm() < 1e-6);
     assert!(plan.target.axes.max_abs_diff_deg(&start) < 20.0);
     // The same pose with the wrist flipped (A5 negated, A4/A6 turned): S bit 2 changes.
@@ -141,7 +145,7 @@ fn joint_limit_is_reported_with_axis_and_value() {
 fn lin_path_is_straight_and_continuous() {
     let check = MotionCheck::default();
     let start = cell_axes();
-    let start_tcp = forward(&start).compose(&TOOL);
+    let start_tcp = KR10.forward(&start).compose(&TOOL);
     let target = KukaFrame::new(
         start_tcp.x + 40.0,
         start_tcp.y - 30.0,
@@ -156,14 +160,14 @@ fn lin_path_is_straight_and_continuous() {
     let (a, b) = (start_tcp.translation(), target.translation());
     let dir = (b - a).normalize();
     for q in &plan.path {
-        let p = forward(q).compose(&TOOL).translation();
+        let p = KR10.forward(q).compose(&TOOL).translation();
         let off_line = ((p - a) - dir * (p - a).dot(&dir)).norm();
         assert!(off_line < 1e-6, "{off_line}");
     }
     for w in plan.path.windows(2) {
         assert!(w[0].max_abs_diff_deg(&w[1]) < 5.0);
     }
-    let end = forward(&plan.target.axes).compose(&TOOL);
+    let end = KR10.forward(&plan.target.axes).compose(&TOOL);
     assert!((end.translation() - b).norm() < 1e-6);
     assert!(plan.path.len() > 50);
     // At least the path length at the configured 2 m/s.
@@ -174,7 +178,7 @@ fn lin_path_is_straight_and_continuous() {
 fn lin_through_a5_zero_is_a_wrist_singularity() {
     let check = MotionCheck::default();
     let start = Axes([0.0, -90.0, 90.0, 0.0, 10.0, 0.0]);
-    let target = forward(&Axes([0.0, -90.0, 90.0, 0.0, -10.0, 0.0]));
+    let target = KR10.forward(&Axes([0.0, -90.0, 90.0, 0.0, -10.0, 0.0]));
     let err = check
         .check(
             &start,
@@ -221,7 +225,7 @@ fn lin_past_the_wrist_singularity_jumps() {
     // The flange direction passes 0.3 deg beside the A4/A6 alignment: A4 swings by ~174 deg
     // within a few fine steps while A6 compensates.
     let start = Axes([0.0, -90.0, 90.0, 0.0, 3.0, 0.0]);
-    let target = forward(&Axes([0.0, -90.0, 90.0, 174.3, 3.0, -174.3]));
+    let target = KR10.forward(&Axes([0.0, -90.0, 90.0, 174.3, 3.0, -174.3]));
     let tool = KukaFrame::identity();
     let lax = MotionCheck::new(MotionConfig {
         wrist_singularity_deg: 0.0,
@@ -254,10 +258,10 @@ fn lin_past_the_wrist_singularity_jumps() {
 fn lin_to_stretched_arm_is_an_elbow_singularity() {
     let check = MotionCheck::default();
     let start = Axes([0.0, -40.0, 30.0, 0.0, 40.0, 0.0]);
-    let target = forward(&Axes([
+    let target = KR10.forward(&Axes([
         0.0,
         -40.0,
-        stretched_a3_deg() + 0.5,
+        KR10.stretched_a3_deg() + 0.5,
         0.0,
         40.0,
         0.0,
@@ -295,7 +299,10 @@ fn wrist_centre_on_a1_axis_is_an_overhead_singularity() {
     let wc = nalgebra::Vector3::new(5.0, 0.0, 1100.0);
     let p = wc + r * nalgebra::Vector3::new(0.0, 0.0, 80.0);
     let target = KukaFrame::new(p.x, p.y, p.z, 0.0, 45.0, 0.0);
-    let goal = inverse(&target, &HOME, &Default::default()).unwrap().axes;
+    let goal = KR10
+        .inverse(&target, &HOME, &Default::default())
+        .unwrap()
+        .axes;
     assert_eq!(
         strict.singularity(&goal),
         Some(SingularityKind::Overhead),
@@ -377,7 +384,7 @@ fn unreachable_and_invalid() {
     let start = Axes([0.0, -60.0, 60.0, 0.0, 30.0, 0.0]);
     let far_same_orientation = KukaFrame {
         x: 2500.0,
-        ..forward(&start)
+        ..KR10.forward(&start)
     };
     let lin = check.check(
         &start,
@@ -499,7 +506,7 @@ proptest! {
     ) {
         let (a1, a2, a3, a4, a5, a6) = current;
         let current = Axes([a1, a2, a3, a4, a5, a6]);
-        let start = forward(&current).compose(&TOOL);
+        let start = KR10.forward(&current).compose(&TOOL);
         let [dx, dy, dz, da, db, dc] = delta;
         let offset = KukaFrame::new(50.0 * dx, 50.0 * dy, 50.0 * dz, 10.0 * da, 10.0 * db, 10.0 * dc);
         let target = start.compose(&offset);
@@ -511,7 +518,7 @@ proptest! {
         if let Ok(plan) = check.check(&current, &pose(target), kind, &TOOL) {
             prop_assert!(plan.duration_s.is_finite() && plan.duration_s > 0.0);
             prop_assert!(plan.path.iter().all(Axes::is_finite));
-            let end = forward(&plan.target.axes).compose(&TOOL);
+            let end = KR10.forward(&plan.target.axes).compose(&TOOL);
             prop_assert!((end.translation() - target.translation()).norm() < 1e-6);
             prop_assert_eq!(plan.path.first(), Some(&current));
             prop_assert_eq!(plan.path.last(), Some(&plan.target.axes));
@@ -532,10 +539,10 @@ proptest! {
         let [x, y, z, a, b, c] = pose6;
         let pose = KukaFrame::new(x, y, z, a, b, c);
         let limits = tcpcal_robot::JointLimits::default();
-        if let Ok(all) = tcpcal_robot::inverse_all(&pose, &Axes(near), &limits) {
+        if let Ok(all) = KR10.inverse_all(&pose, &Axes(near), &limits) {
             for s in all {
                 prop_assert!(s.axes.is_finite() && limits.contains(&s.axes));
-                let p = forward(&s.axes);
+                let p = KR10.forward(&s.axes);
                 prop_assert!((p.translation() - pose.translation()).norm() < 1e-6 * (1.0 + pose.translation().norm()));
             }
         }

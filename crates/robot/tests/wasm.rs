@@ -4,19 +4,21 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use tcpcal_robot::{
-    Axes, HOME, JointLimits, KukaFrame, MotionCheck, MotionKind, MotionTarget, forward, inverse,
-    link_frames,
+    Axes, HOME, JointLimits, KukaFrame, MotionCheck, MotionKind, MotionTarget, OpwParameters,
 };
 use wasm_bindgen_test::wasm_bindgen_test;
+
+/// The arm these tests are written for (the default model).
+const KR10: OpwParameters = OpwParameters::KR10_R1100_SIXX;
 
 wasm_bindgen_test::wasm_bindgen_test_configure!(run_in_browser);
 
 #[wasm_bindgen_test]
 fn fk_reference_poses_in_the_browser() {
-    let home = forward(&HOME);
+    let home = KR10.forward(&HOME);
     assert!((home.x - 620.0).abs() < 1e-9 && home.y.abs() < 1e-9 && (home.z - 995.0).abs() < 1e-9);
     assert!((home.b - 90.0).abs() < 1e-9);
-    let zero = link_frames(&Axes([0.0; 6])).flange.translation.vector;
+    let zero = KR10.link_frames(&Axes([0.0; 6])).flange.translation.vector;
     assert!((zero.x - 1180.0).abs() < 1e-9 && (zero.z - 435.0).abs() < 1e-9);
 }
 
@@ -28,7 +30,7 @@ fn ik_round_trip_in_the_browser() {
         Axes([-120.0, -100.0, 120.0, -150.0, -60.0, 200.0]),
         Axes([45.0, -20.0, 30.0, 90.0, 80.0, 10.0]),
     ] {
-        let s = inverse(&forward(&q), &q, &limits).unwrap();
+        let s = KR10.inverse(&KR10.forward(&q), &q, &limits).unwrap();
         assert!(s.axes.max_abs_diff_deg(&q) < 1e-6, "{q:?} {s:?}");
     }
 }
@@ -36,7 +38,7 @@ fn ik_round_trip_in_the_browser() {
 #[wasm_bindgen_test]
 fn motion_check_in_the_browser() {
     let start = Axes([0.0, -60.0, 60.0, 0.0, 30.0, 0.0]);
-    let p = forward(&start);
+    let p = KR10.forward(&start);
     let target = KukaFrame { z: p.z - 50.0, ..p };
     let plan = MotionCheck::default()
         .check(

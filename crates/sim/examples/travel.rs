@@ -3,7 +3,7 @@
 //! (`cargo run --release -p tcpcal-sim --example travel -- RUNS`). The motion check's
 //! per-move limits (`MotionConfig::max_axis_step_deg`, `max_step_deg`) are set from it.
 use tcpcal_procedure::{Procedure, ProcedureConfig};
-use tcpcal_robot::{Axes, forward};
+use tcpcal_robot::Axes;
 use tcpcal_sim::study::cell_config;
 use tcpcal_sim::{Driver, StudyKind, run};
 
@@ -18,6 +18,7 @@ fn main() -> Result<(), String> {
     for kind in [StudyKind::Accuracy, StudyKind::Precision] {
         for seed in 0..runs {
             let cfg = cell_config(kind, seed, 2048);
+            let arm = cfg.robot.kinematics;
             let mut twin = Driver::new(cfg).map_err(|e| e.to_string())?;
             let mut p = Procedure::new(ProcedureConfig::default());
             let rep = run(&mut p, &mut twin).map_err(|e| e.to_string())?;
@@ -28,8 +29,8 @@ fn main() -> Result<(), String> {
                 for (i, v) in axis_max.iter_mut().enumerate() {
                     *v = v.max((m.to_deg[i] - m.from_deg[i]).abs());
                 }
-                let a = forward(&Axes(m.from_deg)).to_isometry();
-                let b = forward(&Axes(m.to_deg)).to_isometry();
+                let a = arm.forward(&Axes(m.from_deg)).to_isometry();
+                let b = arm.forward(&Axes(m.to_deg)).to_isometry();
                 rot_max = rot_max.max(a.rotation.angle_to(&b.rotation).to_degrees());
                 step_max = step_max.max((a.translation.vector - b.translation.vector).norm());
             }

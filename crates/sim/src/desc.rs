@@ -9,7 +9,7 @@
 use nalgebra::{Rotation3, Unit, Vector3};
 use serde::{Deserialize, Serialize};
 use tcpcal_geometry::KukaFrame;
-use tcpcal_robot::{Axes, forward};
+use tcpcal_robot::{Axes, OpwParameters};
 use tcpcal_vision::synth::{Clutter, RenderParams};
 use thiserror::Error;
 
@@ -486,7 +486,8 @@ impl CellDesc {
                 for (i, v) in q.iter().enumerate() {
                     ck.range(&format!("start.axes_deg[{i}]"), *v, -360.0, 360.0)?;
                 }
-                Ok((forward(&Axes(*q)), Some(*q)))
+                // The described cells run the KR 10 (`robot` below).
+                Ok((OpwParameters::KR10_R1100_SIXX.forward(&Axes(*q)), Some(*q)))
             }
             StartDesc::Flange(f) => {
                 ck.finite_frame("start.flange", f)?;

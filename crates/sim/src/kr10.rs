@@ -275,7 +275,6 @@ mod tests {
     use crate::controller::{Controller, ControllerConfig, ControllerEvent, names, status};
     use tcpcal_kuka::MoveType;
     use tcpcal_kuka::krl::KrlValue;
-    use tcpcal_robot::{forward, inverse};
 
     fn twin() -> Controller {
         Controller::new(
@@ -332,7 +331,7 @@ mod tests {
     #[test]
     fn errors_of_zero_give_the_nominal_arm_and_errors_move_the_true_flange() {
         let axes = [10.0, -80.0, 95.0, 20.0, -30.0, 40.0];
-        let nominal = forward(&Axes(axes));
+        let nominal = OpwParameters::KR10_R1100_SIXX.forward(&Axes(axes));
         let exact = RobotErrors::default().true_flange(&axes);
         assert!((exact.translation() - nominal.translation()).norm() < 1e-9);
         assert!(exact.rotation().angle_to(&nominal.rotation()) < 1e-12);
@@ -370,12 +369,13 @@ mod tests {
         // of the nearest solution, as the bridge sends them.
         let tool = KukaFrame::new(4.11, -21.95, 187.58, 0.0, 0.0, 0.0);
         let tcp = KukaFrame::new(650.0, 0.0, 450.0, 0.0, 180.0, 0.0);
-        let sol = inverse(
-            &tcp.compose(&tool.inverse()),
-            &tcpcal_robot::HOME,
-            &JointLimits::default(),
-        )
-        .unwrap();
+        let sol = OpwParameters::KR10_R1100_SIXX
+            .inverse(
+                &tcp.compose(&tool.inverse()),
+                &tcpcal_robot::HOME,
+                &JointLimits::default(),
+            )
+            .unwrap();
         let target = format!(
             "{{X 650, Y 0, Z 450, A 0, B 180, C 0, S {}, T {}}}",
             sol.status, sol.turn

@@ -5,7 +5,7 @@
 use nalgebra::{Isometry3, Point3, Vector3};
 use tcpcal_geometry::KukaFrame;
 use tcpcal_protocol::event::PlanEvent;
-use tcpcal_robot::{Axes, MotionCheck, MotionConfig, MotionKind, MotionTarget};
+use tcpcal_robot::{Axes, MotionCheck, MotionConfig, MotionKind, MotionTarget, OpwParameters};
 
 /// Smallest rotation (deg) or axis change (deg) a move summary mentions.
 const MENTION_DEG: f64 = 0.05;
@@ -64,17 +64,19 @@ fn camera_axis_name(v: &Vector3<f64>) -> Option<String> {
     })
 }
 
-/// Describes the move from `from` to `to` for a tool tip at `tool_tip_mm` (flange frame)
-/// and a camera at `camera` (base frame): the rotation or translation in camera axes,
-/// the axis changes and the tip's travel.
+/// Describes the move from `from` to `to` of the arm `arm` (the kinematics of the robot
+/// model the bridge drives) for a tool tip at `tool_tip_mm` (flange frame) and a camera at
+/// `camera` (base frame): the rotation or translation in camera axes, the axis changes and
+/// the tip's travel.
 pub fn describe(
+    arm: &OpwParameters,
     from: &Axes,
     to: &Axes,
     tool_tip_mm: &Vector3<f64>,
     camera: &Isometry3<f64>,
 ) -> MoveSummary {
-    let a = tcpcal_robot::forward_isometry(from);
-    let b = tcpcal_robot::forward_isometry(to);
+    let a = arm.forward_isometry(from);
+    let b = arm.forward_isometry(to);
     let tip = Point3::from(*tool_tip_mm);
     let tip_travel_mm = ((b * tip) - (a * tip)).norm();
     let rel = b.rotation * a.rotation.inverse();
@@ -174,7 +176,42 @@ pub fn check_move(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use tcpcal_robot::HOME;
+    use tcpcal_robot::{HOME, RobotModel};
+
+    const KR10: OpwParameters = OpwParameters::KR10_R1100_SIXX;
+
+    #[test]
+    fn the_preview_of_a_kr6_r700_move_names_that_arms_numbers() {
+        // An A2 move of 10 deg from the KR 6's HOME: the tip travels by the KR 6's arm
+        // lengths (an upper arm of 315 mm, not the KR 10's 560 mm).
+        let kr6 = RobotModel::builtin("kr6_r700_sixx").expect("shipped model");
+        let from = kr6.home;
+        let mut to = from;
+        to.0[1] += 10.0;
+        let tip = Vector3::new(0.0, 0.0, 150.0);
+        let camera = Isometry3::identity();
+        let s = describe(&kr6.kinematics, &from, &to, &tip, &camera);
+        let p = Point3::from(tip);
+        let kr6_travel = (kr6.forward_isometry(&to) * p - kr6.forward_isometry(&from) * p).norm();
+        let kr10_travel =
+            (KR10.forward_isometry(&to) * p - KR10.forward_isometry(&from) * p).norm();
+        assert!((s.tip_travel_mm - kr6_travel).abs() < 1e-9, "{s:?}");
+        assert!(
+            (kr6_travel - kr10_travel).abs() > 10.0,
+            "the arms must differ for this test to tell them apart: {kr6_travel} vs {kr10_travel}"
+        );
+        assert!(
+            s.text()
+                .contains(&format!("the tip travels {kr6_travel:.1} mm; A2 +10.0°")),
+            "{}",
+            s.text()
+        );
+        assert!(
+            !s.text().contains(&format!("{kr10_travel:.1} mm")),
+            "{}",
+            s.text()
+        );
+    }
 
     #[test]
     fn a_turn_of_a6_is_a_rotation_about_the_flange_axis_in_camera_words() {
@@ -182,9 +219,9 @@ mod tests {
         to.0[5] += 22.5;
         // A camera whose z axis is the flange's +Z at HOME (the flange points down at HOME
         // after A5 = 0? take it from the kinematics, so the test does not guess).
-        let f = tcpcal_robot::forward_isometry(&HOME);
+        let f = KR10.forward_isometry(&HOME);
         let camera = Isometry3::from_parts(nalgebra::Translation3::identity(), f.rotation);
-        let s = describe(&HOME, &to, &Vector3::new(0.0, 0.0, 100.0), &camera);
+        let s = describe(&KR10, &HOME, &to, &Vector3::new(0.0, 0.0, 100.0), &camera);
         assert!(
             s.sentence.starts_with("rotate 22.5 deg about the camera's"),
             "{}",
@@ -194,7 +231,7 @@ mod tests {
         assert_eq!(s.joints, vec![(6, 22.5)]);
         // A tip on the flange axis does not move when A6 turns.
         assert!(s.tip_travel_mm < 1e-6, "{}", s.tip_travel_mm);
-        let off = describe(&HOME, &to, &Vector3::new(10.0, 0.0, 100.0), &camera);
+        let off = describe(&KR10, &HOME, &to, &Vector3::new(10.0, 0.0, 100.0), &camera);
         // 2 * 10 mm * sin(11.25 deg) = 3.90 mm.
         assert!(
             (off.tip_travel_mm - 3.902).abs() < 0.01,
@@ -212,13 +249,13 @@ mod tests {
     fn a_pure_translation_names_its_camera_axis() {
         let camera = Isometry3::identity();
         let from = HOME;
-        let target = tcpcal_robot::forward(&from);
+        let target = KR10.forward(&from);
         let moved = KukaFrame {
             z: target.z + 5.0,
             ..target
         };
-        let to = tcpcal_robot::inverse_continuous(&moved, &from).expect("reachable");
-        let s = describe(&from, &to, &Vector3::zeros(), &camera);
+        let to = KR10.inverse_continuous(&moved, &from).expect("reachable");
+        let s = describe(&KR10, &from, &to, &Vector3::zeros(), &camera);
         assert_eq!(
             s.sentence,
             "move 5.0 mm along the camera's z axis, no rotation"

@@ -10,7 +10,7 @@ use tcpcal_kuka::handshake::{
     HandshakeConfig, MoveOutcome as HsOutcome, MoveSpec, MoveTarget as HsTarget,
 };
 use tcpcal_kuka::krl::KrlValue;
-use tcpcal_robot::{Axes, MotionCheck, MotionKind, MotionTarget, kinematics};
+use tcpcal_robot::{Axes, MotionCheck, MotionKind, MotionTarget, OpwParameters};
 use tcpcal_sim::controller::names;
 use tcpcal_sim::link::motion_check;
 use tcpcal_sim::{Cell, CellConfig};
@@ -22,21 +22,26 @@ const STEP_S: f64 = 0.05;
 /// The in-page twin.
 pub struct Twin {
     cell: Cell,
+    /// The cell's arm (its pose when the controller's report cannot be read).
+    arm: OpwParameters,
 }
 
 impl Twin {
     /// A twin with the reference tool in view of the default camera, seeded.
     pub fn new(seed: u64) -> Self {
+        let config = CellConfig::default_cell(seed);
         Self {
-            cell: Cell::new_or_home(CellConfig::default_cell(seed)),
+            arm: config.robot.kinematics,
+            cell: Cell::new_or_home(config),
         }
     }
 
     /// A twin of the cell `config` (a shipped `cells/*.json`), seeded by the cell; a start
     /// pose the robot cannot reach is an error (the page then keeps its current cell).
     pub fn from_config(config: CellConfig) -> Result<Self, String> {
+        let arm = config.robot.kinematics;
         Cell::new(config)
-            .map(|cell| Self { cell })
+            .map(|cell| Self { cell, arm })
             .map_err(|e| format!("the cell cannot be set up: {e}"))
     }
 
@@ -66,7 +71,7 @@ impl Twin {
         self.cell
             .reported_pose()
             .map(|(flange, _)| flange)
-            .unwrap_or_else(|_| kinematics::forward(&Axes(self.axes())))
+            .unwrap_or_else(|_| self.arm.forward(&Axes(self.axes())))
     }
 
     /// The camera's next frame: the robot's true pose, with fresh sensor noise.

@@ -570,6 +570,7 @@ impl App {
                 let plan = PlannedMove::from_event(p, dom::now_ms());
                 let summary = match (plan.path.first(), plan.path.last()) {
                     (Some(from), Some(to)) => Some(crate::plan::describe(
+                        &self.scene_config.kinematics,
                         from,
                         to,
                         &self.scene_config.tool_tip_mm,
