@@ -222,12 +222,49 @@ enum Pending {
     Detour {
         view: usize,
     },
+    /// A frame for view `view` at the reported flange pose `flange`.
     Grab {
         view: usize,
         attempt: usize,
+        flange: KukaFrame,
     },
     /// To the reference pose, or a centring move, before the first view.
     Approach,
+}
+
+/// Where the check is; each variant holds what that part of the check works with.
+#[derive(Debug, Clone, PartialEq)]
+enum Stage {
+    /// The first request reads the robot's pose.
+    ReadingPose,
+    /// Before the first view: the move to the reference pose, or centring the tip.
+    Approaching {
+        /// The last reported axes.
+        axes: Axes,
+        /// Centring moves made so far.
+        centring_moves: usize,
+    },
+    /// From the start: the turns about the stored TCP and the way back.
+    Turning(Turning),
+    /// The result, or why there is none.
+    Finished(Result<CheckResult, CheckError>),
+}
+
+/// The check once its start is known.
+#[derive(Debug, Clone, PartialEq)]
+struct Turning {
+    /// The flange pose where the check started.
+    start: KukaFrame,
+    /// The axes where the check started (detours go back there).
+    start_axes: Axes,
+    /// The last reported axes.
+    axes: Axes,
+    /// Reported flange pose and tip of every view.
+    views: Vec<(KukaFrame, Vector2<f64>)>,
+    /// The last view is the start shifted by the scale step (not the start itself).
+    scale_step: bool,
+    /// Centring moves made before the first view.
+    centring_moves: usize,
 }
 
 /// The TCP check state machine (see the module docs).
@@ -239,28 +276,23 @@ pub struct TcpCheck {
     rotations: Vec<(CameraAxis, f64)>,
     outstanding: Option<(u64, Pending, Request)>,
     next_id: u64,
-    start: Option<KukaFrame>,
-    /// The axes where the check started (detours go back there).
-    start_axes: Option<Axes>,
-    axes: Option<Axes>,
-    /// Reported flange pose and tip of every view.
-    views: Vec<(KukaFrame, Vector2<f64>)>,
     /// Full image width and height, px (from the first frame).
     full_size: Option<(usize, usize)>,
-    /// The last view is the start shifted by the scale step (not the start itself).
-    scale_step: bool,
-    pending_flange: Option<KukaFrame>,
     moves: usize,
     images: usize,
-    end: Option<Result<CheckResult, CheckError>>,
-    /// The robot's pose was read.
-    pose_read: bool,
-    /// Centring moves made before the first view.
-    centring_moves: usize,
+    stage: Stage,
 }
 
 fn rotation_camera(abc: &[f64; 3]) -> nalgebra::Rotation3<f64> {
     rotation_from_abc_deg(abc[0], abc[1], abc[2])
+}
+
+/// The reported pose, refused when it is not finite.
+fn finite_pose(flange: Option<&KukaFrame>, axes: &Axes) -> Result<(), InputError> {
+    if flange.is_some_and(|f| !f.is_finite()) || !axes.0.iter().all(|v| v.is_finite()) {
+        return Err(InputError::NonFinite { what: "pose" });
+    }
+    Ok(())
 }
 
 impl TcpCheck {
@@ -308,18 +340,10 @@ impl TcpCheck {
             check,
             outstanding: None,
             next_id: 1,
-            start: None,
-            start_axes: None,
-            axes: None,
-            views: Vec::new(),
             full_size: None,
-            scale_step: false,
-            pending_flange: None,
             moves: 0,
             images: 0,
-            end: None,
-            pose_read: false,
-            centring_moves: 0,
+            stage: Stage::ReadingPose,
         })
     }
 
@@ -333,36 +357,44 @@ impl TcpCheck {
     /// the observers') shows it the same way: moves so far and the moves still expected
     /// (the turns and the way back, plus the move to the reference pose until it is made).
     pub fn progress(&self) -> Progress {
-        let approach = usize::from(self.config.reference.is_some() || self.centring_moves > 0);
-        let expected = CHECK_MOVES + approach + self.centring_moves.saturating_sub(1);
-        let left = match &self.end {
-            Some(_) => 0,
-            None => expected.saturating_sub(self.moves),
+        let centring_moves = match &self.stage {
+            Stage::Approaching { centring_moves, .. } => *centring_moves,
+            Stage::Turning(t) => t.centring_moves,
+            Stage::ReadingPose | Stage::Finished(_) => 0,
         };
-        let message = match &self.end {
-            Some(Ok(r)) => format!(
+        let approach = usize::from(self.config.reference.is_some() || centring_moves > 0);
+        let expected = CHECK_MOVES + approach + centring_moves.saturating_sub(1);
+        let left = match &self.stage {
+            Stage::Finished(_) => 0,
+            Stage::ReadingPose | Stage::Approaching { .. } | Stage::Turning(_) => {
+                expected.saturating_sub(self.moves)
+            }
+        };
+        let message = match &self.stage {
+            Stage::Finished(Ok(r)) => format!(
                 "TCP check {}: deviation {:.3} mm (95 % bound {:.3} mm, tolerance {:.3} mm)",
                 if r.passed { "passed" } else { "failed" },
                 r.deviation_norm_mm,
                 r.bound95_mm,
                 r.tolerance_mm
             ),
-            Some(Err(e)) => format!("TCP check stopped: {e}"),
-            None if self.start.is_none() && self.config.reference.is_some() => {
+            Stage::Finished(Err(e)) => format!("TCP check stopped: {e}"),
+            Stage::ReadingPose | Stage::Approaching { .. } if self.config.reference.is_some() => {
                 "TCP check: to the calibration's reference pose".into()
             }
-            None if self.start.is_none() => "TCP check: centring the tip".into(),
-            None => format!(
+            Stage::ReadingPose | Stage::Approaching { .. } => "TCP check: centring the tip".into(),
+            Stage::Turning(_) => format!(
                 "TCP check: move {} of {}, turning about the stored TCP",
                 self.moves,
                 self.moves + left
             ),
         };
         Progress {
-            step: if self.end.is_some() {
-                StepName::Finished
-            } else {
-                StepName::Check
+            step: match self.stage {
+                Stage::Finished(_) => StepName::Finished,
+                Stage::ReadingPose | Stage::Approaching { .. } | Stage::Turning(_) => {
+                    StepName::Check
+                }
             },
             moves_done: self.moves,
             images: self.images,
@@ -375,14 +407,13 @@ impl TcpCheck {
 
     /// What to do next.
     pub fn poll(&mut self) -> CheckAction {
-        if let Some(end) = &self.end {
-            return match end {
-                Ok(r) => CheckAction::Done(r.clone()),
-                Err(e) => CheckAction::Failed(e.clone()),
-            };
-        }
-        if self.outstanding.is_none() && !self.pose_read {
-            self.issue(Pending::ReadPose, |id| Request::ReadPose { id });
+        match &self.stage {
+            Stage::Finished(Ok(r)) => return CheckAction::Done(r.clone()),
+            Stage::Finished(Err(e)) => return CheckAction::Failed(e.clone()),
+            Stage::ReadingPose if self.outstanding.is_none() => {
+                self.issue(Pending::ReadPose, |id| Request::ReadPose { id });
+            }
+            Stage::ReadingPose | Stage::Approaching { .. } | Stage::Turning(_) => {}
         }
         match &self.outstanding {
             Some((_, _, r)) => CheckAction::Request(r.clone()),
@@ -392,19 +423,41 @@ impl TcpCheck {
 
     fn fail(&mut self, e: CheckError) {
         self.outstanding = None;
-        self.end = Some(Err(e));
+        self.stage = Stage::Finished(Err(e));
     }
 
-    fn grab(&mut self, view: usize, attempt: usize) {
-        self.issue(Pending::Grab { view, attempt }, |id| Request::Grab {
-            id,
-            roi: None,
-        });
+    fn grab(&mut self, view: usize, attempt: usize, flange: KukaFrame) {
+        self.issue(
+            Pending::Grab {
+                view,
+                attempt,
+                flange,
+            },
+            |id| Request::Grab { id, roi: None },
+        );
+    }
+
+    /// The last reported axes, once the pose was read.
+    fn axes(&self) -> Option<Axes> {
+        match &self.stage {
+            Stage::Approaching { axes, .. } => Some(*axes),
+            Stage::Turning(t) => Some(t.axes),
+            Stage::ReadingPose | Stage::Finished(_) => None,
+        }
+    }
+
+    /// Records the axes the controller reported after a move.
+    fn set_axes(&mut self, reported: Axes) {
+        match &mut self.stage {
+            Stage::Approaching { axes, .. } => *axes = reported,
+            Stage::Turning(t) => t.axes = reported,
+            Stage::ReadingPose | Stage::Finished(_) => {}
+        }
     }
 
     /// The move to `flange` from the last reported axes, checked, or why not.
     fn plan(&self, flange: KukaFrame) -> Result<MoveRequest, CheckError> {
-        self.plan_from(self.axes, flange)
+        self.plan_from(self.axes(), flange)
     }
 
     /// The move to `flange` from `axes`, checked, or why not.
@@ -446,7 +499,7 @@ impl TcpCheck {
     /// poses reached, so views at different angles fit together.
     fn plan_rotation(
         &self,
-        from: Option<Axes>,
+        from: Axes,
         start: &KukaFrame,
         axis: CameraAxis,
         angle: f64,
@@ -457,7 +510,7 @@ impl TcpCheck {
             let planned =
                 rotate_about_camera_axis(&start.to_isometry(), &self.camera, axis, a, &tcp)
                     .map_err(|e| CheckError::Motion(e.to_string()))
-                    .and_then(|pose| self.plan_from(from, KukaFrame::from_isometry(&pose)));
+                    .and_then(|pose| self.plan_from(Some(from), KukaFrame::from_isometry(&pose)));
             match planned {
                 Err(CheckError::Motion(_)) if (a * ANGLE_BACKOFF).abs() >= MIN_CHECK_ANGLE_DEG => {
                     a *= ANGLE_BACKOFF;
@@ -469,19 +522,21 @@ impl TcpCheck {
 
     /// The next view's rotation, or the way back, or the result.
     fn next_view(&mut self) {
-        let Some(start) = self.start else { return };
+        let Stage::Turning(t) = &self.stage else {
+            return;
+        };
+        let (start, start_axes, axes) = (t.start, t.start_axes, t.axes);
         // Views so far: the start, then one per rotation.
-        let k = self.views.len();
+        let k = t.views.len();
+        let tip0 = t.views.first().map(|v| v.1);
         let n = self.rotations.len();
         match self.rotations.get(k.saturating_sub(1)) {
             Some(&(axis, angle)) if k >= 1 => {
-                let direct = self.plan_rotation(self.axes, &start, axis, angle);
+                let direct = self.plan_rotation(axes, &start, axis, angle);
                 // Refused from the previous view but fine from the start: go back first.
                 let detour = matches!(direct, Err(CheckError::Motion(_)))
                     && k >= 2
-                    && self
-                        .plan_rotation(self.start_axes, &start, axis, angle)
-                        .is_ok();
+                    && self.plan_rotation(start_axes, &start, axis, angle).is_ok();
                 // The way back is planned only when it is taken.
                 match detour.then(|| self.plan(start)) {
                     Some(Ok(back)) => {
@@ -498,10 +553,14 @@ impl TcpCheck {
             // step: the image shift measures the scale. Where that move is refused, back
             // to the start itself, and the calibration's scale is used.
             _ if k == n + 1 => {
-                let stepped = self.scale_target(&start).map(|t| self.plan(t));
+                let stepped = tip0
+                    .and_then(|tip0| self.scale_target(&start, &tip0))
+                    .map(|t| self.plan(t));
                 match stepped {
                     Some(Ok(m)) => {
-                        self.scale_step = true;
+                        if let Stage::Turning(t) = &mut self.stage {
+                            t.scale_step = true;
+                        }
                         self.issue_move(Ok(m), k);
                     }
                     _ => {
@@ -515,10 +574,9 @@ impl TcpCheck {
     }
 
     /// The start pose shifted across the optical axis (along camera x and y, towards the
-    /// image centre) by the scale step, or `None` before the first view.
-    fn scale_target(&self, start: &KukaFrame) -> Option<KukaFrame> {
+    /// image centre) by the scale step, the first view's tip at `tip0`.
+    fn scale_target(&self, start: &KukaFrame, tip0: &Vector2<f64>) -> Option<KukaFrame> {
         let (w, h) = self.full_size?;
-        let tip0 = self.views.first()?.1;
         let [alpha, beta] = self.config.camera_scale_mm_per_px;
         let half_px = 0.5 * w.min(h) as f64;
         let step = (SCALE_STEP_SHARE * half_px * alpha.min(beta)).min(MAX_SCALE_STEP_MM);
@@ -557,7 +615,7 @@ impl TcpCheck {
 
     /// An answer to the outstanding request.
     pub fn handle(&mut self, obs: Observation) -> Result<(), InputError> {
-        if self.end.is_some() {
+        if let Stage::Finished(_) = self.stage {
             return Err(InputError::Finished);
         }
         let Some((id, pending, _)) = self.outstanding else {
@@ -575,55 +633,42 @@ impl TcpCheck {
         self.outstanding = None;
         match (pending, obs) {
             (Pending::ReadPose, Observation::Pose { flange, axes, .. }) => {
-                if !flange.is_finite() || !axes.0.iter().all(|v| v.is_finite()) {
-                    return Err(InputError::NonFinite { what: "pose" });
-                }
-                self.pose_read = true;
-                self.axes = Some(axes);
-                match self.config.reference {
-                    // To the reference pose first; the check starts where it arrives.
-                    Some(reference) => match self.plan(reference) {
-                        Ok(motion) => {
-                            self.moves += 1;
-                            self.issue(Pending::Approach, |id| Request::Move { id, motion });
-                        }
-                        Err(e) => self.fail(CheckError::Reference(e.to_string())),
-                    },
-                    // No reference: the first frames centre the tip (see `handle` of a grab).
-                    None => {
-                        self.pending_flange = Some(flange);
-                        self.grab(0, 0);
-                    }
-                }
+                finite_pose(Some(&flange), &axes)?;
+                self.pose_read(flange, axes);
             }
             (Pending::Approach, Observation::MoveDone { flange, axes, .. }) => {
-                if !flange.is_finite() || !axes.0.iter().all(|v| v.is_finite()) {
-                    return Err(InputError::NonFinite { what: "pose" });
+                finite_pose(Some(&flange), &axes)?;
+                self.set_axes(axes);
+                if self.config.reference.is_some()
+                    && let Stage::Approaching { centring_moves, .. } = self.stage
+                {
+                    // At the reference pose: the check starts here.
+                    self.stage = Stage::Turning(Turning {
+                        start: flange,
+                        start_axes: axes,
+                        axes,
+                        views: Vec::new(),
+                        scale_step: false,
+                        centring_moves,
+                    });
                 }
-                self.axes = Some(axes);
-                self.pending_flange = Some(flange);
-                if self.config.reference.is_some() {
-                    self.start = Some(flange);
-                    self.start_axes = Some(axes);
-                }
-                self.grab(0, 0);
+                self.grab(0, 0, flange);
             }
             (Pending::Move { view }, Observation::MoveDone { flange, axes, .. }) => {
-                if !flange.is_finite() || !axes.0.iter().all(|v| v.is_finite()) {
-                    return Err(InputError::NonFinite { what: "pose" });
-                }
-                self.axes = Some(axes);
-                self.pending_flange = Some(flange);
-                self.grab(view, 0);
+                finite_pose(Some(&flange), &axes)?;
+                self.set_axes(axes);
+                self.grab(view, 0, flange);
             }
             (Pending::Detour { view }, Observation::MoveDone { axes, .. }) => {
-                if !axes.0.iter().all(|v| v.is_finite()) {
-                    return Err(InputError::NonFinite { what: "pose" });
-                }
-                self.axes = Some(axes);
-                match (self.start, self.rotations.get(view.saturating_sub(1))) {
+                finite_pose(None, &axes)?;
+                self.set_axes(axes);
+                let start = match &self.stage {
+                    Stage::Turning(t) => Some(t.start),
+                    Stage::ReadingPose | Stage::Approaching { .. } | Stage::Finished(_) => None,
+                };
+                match (start, self.rotations.get(view.saturating_sub(1))) {
                     (Some(start), Some(&(axis, angle))) => {
-                        let planned = self.plan_rotation(self.axes, &start, axis, angle);
+                        let planned = self.plan_rotation(axes, &start, axis, angle);
                         self.issue_move(planned, view);
                     }
                     _ => self.fail(CheckError::Degenerate),
@@ -641,72 +686,19 @@ impl TcpCheck {
             ) => {
                 self.fail(CheckError::Move("no reply from the controller".into()));
             }
-            (Pending::Grab { view, attempt }, obs) => {
-                let measured = match obs {
-                    Observation::Frame {
-                        image,
-                        origin,
-                        full_size,
-                        ..
-                    } => {
-                        self.images += 1;
-                        self.full_size.get_or_insert(full_size);
-                        tcpcal_vision::detect(&image)
-                            .map(|d| TipMeasurement::from_detection(&d, origin))
-                            .map_err(|e| e.to_string())
-                    }
-                    Observation::Detection {
-                        result, full_size, ..
-                    } => {
-                        self.images += 1;
-                        self.full_size.get_or_insert(full_size);
-                        result.and_then(|t| {
-                            if t.is_usable() {
-                                Ok(t)
-                            } else {
-                                Err("non-finite tip".into())
-                            }
-                        })
-                    }
-                    Observation::FrameLost { .. } => Err("no frame from the camera".into()),
-                    _ => {
-                        return Err(InputError::WrongKind {
-                            id,
-                            expected: "a frame or a detection",
-                        });
-                    }
-                };
-                // The same precision bar for a tip detected here and one detected elsewhere.
-                let tip = measured.and_then(|t| match t.radius95_px() {
-                    Some(r) if r > self.config.max_tip_radius95_px => Err(format!(
-                        "the tip could not be measured precisely enough (95 % radius {r:.2} px)"
-                    )),
-                    _ => Ok(Vector2::new(t.u_px, t.v_px)),
-                });
-                match (tip, self.pending_flange) {
-                    (Ok(tip), Some(flange)) => {
-                        if self.start.is_none() {
-                            // Without a reference pose: centre the tip first, then start.
-                            let centring = (self.centring_moves < MAX_CENTRING_MOVES)
-                                .then(|| self.centring_target(&flange, &tip))
-                                .flatten()
-                                .map(|t| self.plan(t));
-                            if let Some(Ok(motion)) = centring {
-                                self.moves += 1;
-                                self.centring_moves += 1;
-                                self.issue(Pending::Approach, |id| Request::Move { id, motion });
-                                return Ok(());
-                            }
-                            // Centred (or a centring move refused): the check starts here.
-                            self.start = Some(flange);
-                            self.start_axes = self.axes;
-                        }
-                        self.views.push((flange, tip));
-                        self.next_view();
-                    }
-                    (Err(_), _) if attempt + 1 < GRAB_ATTEMPTS => self.grab(view, attempt + 1),
-                    (Err(reason), _) => self.fail(CheckError::TipNotFound { view, reason }),
-                    (Ok(_), None) => self.fail(CheckError::Degenerate),
+            (
+                Pending::Grab {
+                    view,
+                    attempt,
+                    flange,
+                },
+                obs,
+            ) => {
+                let tip = self.measure(id, obs)?;
+                match tip {
+                    Ok(tip) => self.view_measured(flange, tip),
+                    Err(_) if attempt + 1 < GRAB_ATTEMPTS => self.grab(view, attempt + 1, flange),
+                    Err(reason) => self.fail(CheckError::TipNotFound { view, reason }),
                 }
             }
             (Pending::ReadPose, _) => {
@@ -725,22 +717,141 @@ impl TcpCheck {
         Ok(())
     }
 
+    /// The robot's pose is known: to the reference pose first (the check starts where it
+    /// arrives), or, without one, the first frames centre the tip.
+    fn pose_read(&mut self, flange: KukaFrame, axes: Axes) {
+        self.stage = Stage::Approaching {
+            axes,
+            centring_moves: 0,
+        };
+        match self.config.reference {
+            Some(reference) => match self.plan(reference) {
+                Ok(motion) => {
+                    self.moves += 1;
+                    self.issue(Pending::Approach, |id| Request::Move { id, motion });
+                }
+                Err(e) => self.fail(CheckError::Reference(e.to_string())),
+            },
+            None => self.grab(0, 0, flange),
+        }
+    }
+
+    /// The tip of a grab's answer (`Err`: why it cannot be used), or an input error when
+    /// the answer is not a frame.
+    fn measure(
+        &mut self,
+        id: u64,
+        obs: Observation,
+    ) -> Result<Result<Vector2<f64>, String>, InputError> {
+        let measured = match obs {
+            Observation::Frame {
+                image,
+                origin,
+                full_size,
+                ..
+            } => {
+                self.images += 1;
+                self.full_size.get_or_insert(full_size);
+                tcpcal_vision::detect(&image)
+                    .map(|d| TipMeasurement::from_detection(&d, origin))
+                    .map_err(|e| e.to_string())
+            }
+            Observation::Detection {
+                result, full_size, ..
+            } => {
+                self.images += 1;
+                self.full_size.get_or_insert(full_size);
+                result.and_then(|t| {
+                    if t.is_usable() {
+                        Ok(t)
+                    } else {
+                        Err("non-finite tip".into())
+                    }
+                })
+            }
+            Observation::FrameLost { .. } => Err("no frame from the camera".into()),
+            Observation::Pose { .. }
+            | Observation::MoveDone { .. }
+            | Observation::MoveRefused { .. }
+            | Observation::ReplyLost { .. } => {
+                return Err(InputError::WrongKind {
+                    id,
+                    expected: "a frame or a detection",
+                });
+            }
+        };
+        // The same precision bar for a tip detected here and one detected elsewhere.
+        Ok(measured.and_then(|t| match t.radius95_px() {
+            Some(r) if r > self.config.max_tip_radius95_px => Err(format!(
+                "the tip could not be measured precisely enough (95 % radius {r:.2} px)"
+            )),
+            _ => Ok(Vector2::new(t.u_px, t.v_px)),
+        }))
+    }
+
+    /// The tip seen at `tip` at the reported `flange`: before the start, a centring move
+    /// or the start itself; then one more view.
+    fn view_measured(&mut self, flange: KukaFrame, tip: Vector2<f64>) {
+        if let Stage::Approaching {
+            axes,
+            centring_moves,
+        } = self.stage
+        {
+            // Without a reference pose: centre the tip first, then start.
+            let centring = (centring_moves < MAX_CENTRING_MOVES)
+                .then(|| self.centring_target(&flange, &tip))
+                .flatten()
+                .map(|t| self.plan(t));
+            if let Some(Ok(motion)) = centring {
+                self.moves += 1;
+                self.stage = Stage::Approaching {
+                    axes,
+                    centring_moves: centring_moves + 1,
+                };
+                self.issue(Pending::Approach, |id| Request::Move { id, motion });
+                return;
+            }
+            // Centred (or a centring move refused): the check starts here.
+            self.stage = Stage::Turning(Turning {
+                start: flange,
+                start_axes: axes,
+                axes,
+                views: Vec::new(),
+                scale_step: false,
+                centring_moves,
+            });
+        }
+        match &mut self.stage {
+            Stage::Turning(t) => {
+                t.views.push((flange, tip));
+                self.next_view();
+            }
+            Stage::ReadingPose | Stage::Approaching { .. } | Stage::Finished(_) => {
+                self.fail(CheckError::Degenerate);
+            }
+        }
+    }
+
     /// Fits `c`, the scale and `d` to every view (see the module docs); the scale only
     /// when the last view is the scale step.
     fn finish(&mut self) {
-        let n = self.views.len();
+        let Stage::Turning(turning) = &self.stage else {
+            self.fail(CheckError::Degenerate);
+            return;
+        };
+        let views = &turning.views;
+        let n = views.len();
         let r_pi_t = self.camera.rotation.inverse();
         let [alpha, beta] = self.config.camera_scale_mm_per_px;
         let tcp = Vector3::from(self.config.tcp_mm);
-        let Some((f0, _)) = self.views.first() else {
+        let Some((f0, _)) = views.first() else {
             self.fail(CheckError::Degenerate);
             return;
         };
         let p0 = f0.translation() + f0.rotation() * tcp;
         // Per view: the stored TCP's offset from the first view (camera frame, mm), the
         // map of d into the camera frame, the tip.
-        let rows: Vec<(Vector3<f64>, Matrix3<f64>, Vector2<f64>)> = self
-            .views
+        let rows: Vec<(Vector3<f64>, Matrix3<f64>, Vector2<f64>)> = views
             .iter()
             .map(|(flange, tip)| {
                 let p = flange.translation() + flange.rotation() * tcp;
@@ -748,7 +859,7 @@ impl TcpCheck {
                 (r_pi_t * (p - p0), h, *tip)
             })
             .collect();
-        let fit_scale = self.scale_step;
+        let fit_scale = turning.scale_step;
         let unknowns = if fit_scale { 7 } else { 5 };
         // x = [c_u, c_v, d_x, d_y, d_z, 1/alpha, 1/beta].
         let mut x = DVector::<f64>::zeros(7);
@@ -811,7 +922,7 @@ impl TcpCheck {
         let d = [x[2], x[3], x[4]];
         let norm = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
         let t = self.config.tcp_mm;
-        self.end = Some(Ok(CheckResult {
+        self.stage = Stage::Finished(Ok(CheckResult {
             deviation_mm: d,
             deviation_norm_mm: norm,
             bound95_mm: (quantile * lmax).sqrt(),

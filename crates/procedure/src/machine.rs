@@ -34,7 +34,9 @@
 //! transition function [`Procedure::transition`]); `requests` holds the request/answer
 //! plumbing (ids, lost replies, frame retries), and one module per thesis step holds what that
 //! step computes: `base` (1), `centring` (2), `stages` (3, 4), `verify` (5), `axis` (6),
-//! `finish` (7); `checks` holds the checks every tip measurement passes before a step sees
+//! `finish` (7); `state` holds the data the phases carry between those steps (what a
+//! centring is for, the stages' measurements, the solution under verification), below the
+//! step modules so that none of them imports another; `checks` holds the checks every tip measurement passes before a step sees
 //! it (its 95 % radius, its distance to the tip a translation predicts). Each [`Phase`] variant carries what its step needs, so no step looks up a
 //! value that might not be there yet.
 
@@ -45,6 +47,7 @@ mod checks;
 mod finish;
 mod requests;
 mod stages;
+mod state;
 mod verify;
 
 use nalgebra::{Rotation3, Unit, Vector2, Vector3};
@@ -62,9 +65,9 @@ use crate::types::{
 pub use checks::TipChecks;
 
 use base::{Base, GivenBase};
-use centring::{Goal, Run};
+use centring::Run;
 use requests::Outstanding;
-use verify::Verify;
+use state::{Goal, Verify};
 
 /// Expected centring moves after a rotation, before the run has shown its own (for the
 /// progress estimate; on the shipped cells the second stage needs about 0.1).
@@ -140,8 +143,11 @@ enum Phase {
     },
     /// A verification rotation about the computed TCP.
     Verify { cal: Calibrated, verify: Verify },
-    /// Done or failed; the last TCP estimate stays for the progress report.
-    Finished { tcp_mm: Option<[f64; 3]> },
+    /// Done or failed (`outcome`); the last TCP estimate stays for the progress report.
+    Finished {
+        tcp_mm: Option<[f64; 3]>,
+        outcome: Outcome,
+    },
 }
 
 impl Phase {
@@ -160,8 +166,8 @@ impl Phase {
         match self {
             Phase::Rotated { goal, .. } | Phase::Centring { goal, .. } => goal.tcp_mm().map(v3),
             Phase::Verify { verify, .. } => Some(v3(&verify.solved.stage2.tcp_mm)),
-            Phase::Finished { tcp_mm } => *tcp_mm,
-            _ => None,
+            Phase::Finished { tcp_mm, .. } => *tcp_mm,
+            Phase::Start | Phase::Base(_) | Phase::GivenBase(_) => None,
         }
     }
 }
@@ -182,10 +188,8 @@ enum Then {
     Move(KukaFrame, MotionKind),
     /// Request this move, checked already.
     Checked(MoveRequest),
-    /// The calibration is finished with this result.
-    Done(Box<CalibrationResult>),
-    /// The calibration failed.
-    Failed(Failure),
+    /// Request nothing more: the phase entered is [`Phase::Finished`], which holds the outcome.
+    Stop,
 }
 
 impl Transition {
@@ -195,6 +199,16 @@ impl Transition {
             then,
             message: None,
         }
+    }
+
+    /// The end of the calibration with `outcome`, the last TCP estimate kept for the progress
+    /// report; its message is the result's KRL line or the failure's advice.
+    fn finished(tcp_mm: Option<[f64; 3]>, outcome: Outcome) -> Self {
+        let message = match &outcome {
+            Outcome::Done(result) => format!("done: {}", result.tool_data_krl),
+            Outcome::Failed(f) => f.to_string(),
+        };
+        Transition::new(Phase::Finished { tcp_mm, outcome }, Then::Stop).message(message)
     }
 
     fn message(mut self, message: String) -> Self {
@@ -224,7 +238,6 @@ pub struct Procedure {
     next_id: u64,
     outstanding: Option<Outstanding>,
     paused: bool,
-    outcome: Option<Outcome>,
     /// The controller's last report (none before the first pose read).
     robot: Option<RobotState>,
     /// The image geometry (none before the first frame that gave its size).
@@ -278,7 +291,6 @@ impl Procedure {
             next_id: 1,
             outstanding: None,
             paused: false,
-            outcome: None,
             robot: None,
             view: None,
             phase: Phase::Start,
@@ -301,8 +313,8 @@ impl Procedure {
     /// What to do next. A request handed out here must be answered with
     /// [`Procedure::handle`] (its id echoed) even when the procedure is paused meanwhile.
     pub fn poll(&mut self) -> Action<'_> {
-        if let Some(o) = &self.outcome {
-            return match o {
+        if let Phase::Finished { outcome, .. } = &self.phase {
+            return match outcome {
                 Outcome::Done(r) => Action::Done(r),
                 Outcome::Failed(f) => Action::Failed(f),
             };
@@ -335,7 +347,7 @@ impl Procedure {
 
     /// Stops the calibration: nothing more is requested.
     pub fn abort(&mut self) {
-        if self.outcome.is_none() {
+        if !self.is_finished() {
             let step = self.step();
             self.finish_failed(Failure::Aborted { step });
         }
@@ -343,23 +355,29 @@ impl Procedure {
 
     /// The result, once finished successfully.
     pub fn result(&self) -> Option<&CalibrationResult> {
-        match &self.outcome {
-            Some(Outcome::Done(r)) => Some(r),
+        match &self.phase {
+            Phase::Finished {
+                outcome: Outcome::Done(r),
+                ..
+            } => Some(r),
             _ => None,
         }
     }
 
     /// The failure, once failed.
     pub fn failure(&self) -> Option<&Failure> {
-        match &self.outcome {
-            Some(Outcome::Failed(f)) => Some(f),
+        match &self.phase {
+            Phase::Finished {
+                outcome: Outcome::Failed(f),
+                ..
+            } => Some(f),
             _ => None,
         }
     }
 
     /// True when finished (result or failure).
     pub fn is_finished(&self) -> bool {
-        self.outcome.is_some()
+        matches!(self.phase, Phase::Finished { .. })
     }
 
     /// Robot moves requested so far.
@@ -467,7 +485,18 @@ impl Procedure {
                 ..
             } => return stage2.plan.len(),
             Phase::Verify { verify, .. } => return verify.solved.stage2.plan.len(),
-            _ => {}
+            Phase::Start
+            | Phase::Base(_)
+            | Phase::GivenBase(_)
+            | Phase::Rotated {
+                goal: Goal::Initial { .. } | Goal::Stage1 { .. },
+                ..
+            }
+            | Phase::Centring {
+                goal: Goal::Initial { .. } | Goal::Stage1 { .. },
+                ..
+            }
+            | Phase::Finished { .. } => {}
         }
         let per_pass = if self.config.y_rotation { 7 } else { 5 };
         per_pass * self.config.passes.max(1)
@@ -476,8 +505,8 @@ impl Procedure {
     // ----------------------------------------------------------------------------------
     // The one place the phase changes
 
-    /// Enters the phase a step decided on and does what follows it: requests a move,
-    /// or records the result or the failure.
+    /// Enters the phase a step decided on and does what follows it: requests a move, or
+    /// nothing more once finished (the phase holds the result or the failure).
     fn transition(&mut self, t: Transition) -> Step {
         if let Some(message) = t.message {
             self.message = message;
@@ -498,15 +527,7 @@ impl Procedure {
                 self.issue_move(motion, false)
             }
             Then::Checked(motion) => self.issue_move(motion, false),
-            Then::Done(result) => {
-                self.message = format!("done: {}", result.tool_data_krl);
-                self.outcome = Some(Outcome::Done(result));
-                self.outstanding = None;
-                Ok(())
-            }
-            Then::Failed(f) => {
-                self.message = f.to_string();
-                self.outcome = Some(Outcome::Failed(f));
+            Then::Stop => {
                 self.outstanding = None;
                 Ok(())
             }
@@ -515,8 +536,28 @@ impl Procedure {
 
     fn finish_failed(&mut self, f: Failure) {
         let tcp_mm = self.phase.tcp_mm();
-        // Entering Finished with a failure requests nothing, so it cannot fail itself.
-        let _ = self.transition(Transition::new(Phase::Finished { tcp_mm }, Then::Failed(f)));
+        self.finish_failed_with(tcp_mm, f);
+    }
+
+    fn finish_failed_with(&mut self, tcp_mm: Option<[f64; 3]>, f: Failure) {
+        // Entering Finished requests nothing, so it cannot fail itself.
+        let _ = self.transition(Transition::finished(tcp_mm, Outcome::Failed(f)));
+    }
+
+    /// Runs `step` on the current phase, moved out of the procedure (its data is not
+    /// copied), and enters the phase the step decided on. When the step fails, the
+    /// calibration ends with the TCP estimate the phase had.
+    fn step_phase(&mut self, step: impl FnOnce(&mut Self, Phase) -> Step<Transition>) -> Step {
+        let tcp_mm = self.phase.tcp_mm();
+        // `Start` only holds the place while `step` runs: every path below replaces it.
+        let phase = std::mem::replace(&mut self.phase, Phase::Start);
+        match step(self, phase) {
+            Ok(t) => self.transition(t),
+            Err(f) => {
+                self.finish_failed_with(tcp_mm, f);
+                Ok(())
+            }
+        }
     }
 
     fn run(&mut self, r: Step) {
@@ -529,33 +570,40 @@ impl Procedure {
     // Measurements, dispatched to the step of the current phase
 
     fn on_measurement(&mut self, m: Meas) -> Step {
-        let t = match self.phase.clone() {
-            Phase::Start => self.start(m)?,
+        self.step_phase(|p, phase| match phase {
+            Phase::Start => p.start(m),
             Phase::Base(mut b) => {
                 b.samples.push(m);
-                self.base_step(b)?
+                p.base_step(b)
             }
-            Phase::GivenBase(g) => self.given_base(g, m)?,
-            Phase::Rotated { cal, goal } => self.start_centring(cal, goal, m)?,
-            Phase::Centring { cal, goal, run } => self.centring_step(cal, goal, run, m)?,
-            Phase::Verify { cal, verify } => self.verify_measured(cal, verify, m)?,
-            Phase::Finished { .. } => return Ok(()),
-        };
-        self.transition(t)
+            Phase::GivenBase(g) => p.given_base(g, m),
+            Phase::Rotated { cal, goal } => p.start_centring(cal, goal, m),
+            Phase::Centring { cal, goal, run } => p.centring_step(cal, goal, run, m),
+            Phase::Verify { cal, verify } => p.verify_measured(cal, verify, m),
+            // Finished stays as it is (no measurement is accepted then: `handle` refuses it).
+            Phase::Finished { tcp_mm, outcome } => Ok(Transition::new(
+                Phase::Finished { tcp_mm, outcome },
+                Then::Stop,
+            )),
+        })
     }
 
     /// No tip found even after the retries: after a rotation, a smaller one; otherwise the
     /// detector's reason ends the calibration.
     fn on_tip_lost(&mut self, reason: DetectionProblem) -> Step {
         let step = self.step();
-        let t = match self.phase.clone() {
-            Phase::Rotated { cal, goal } | Phase::Centring { cal, goal, .. } => match goal {
+        let detection = |reason: DetectionProblem| Failure::Detection {
+            step,
+            reason: reason.into(),
+        };
+        self.step_phase(|p, phase| match phase {
+            Phase::Rotated { cal, goal } | Phase::Centring { cal, goal, .. } => Ok(match goal {
                 Goal::Stage1 { pose, angle_deg } => {
                     let half = angle_deg / 2.0;
-                    if half < self.config.min_angle_deg {
+                    if half < p.config.min_angle_deg {
                         return Err(Failure::TipLeftView { step, angle_deg });
                     }
-                    self.stage1_rotate(cal, *pose, half)?
+                    p.stage1_rotate(cal, *pose, half)?
                 }
                 Goal::Stage2 {
                     stage2,
@@ -563,45 +611,32 @@ impl Procedure {
                     angle_deg,
                 } => {
                     if angle_deg <= 0.0 {
-                        return Err(Failure::Detection {
-                            step,
-                            reason: reason.into(),
-                        });
+                        return Err(detection(reason));
                     }
                     let half = angle_deg / 2.0;
-                    self.stage2_retry(cal, stage2, index, half)?
+                    p.stage2_retry(cal, stage2, index, half)?
                 }
-                Goal::Initial { .. } => {
-                    return Err(Failure::Detection {
-                        step,
-                        reason: reason.into(),
-                    });
-                }
+                Goal::Initial { .. } => return Err(detection(reason)),
             }
             .or_message(format!(
                 "tip lost after a rotation ({reason}); trying a smaller angle"
-            )),
-            Phase::Verify { cal, verify } => self.verify_retry(cal, verify)?.or_message(format!(
+            ))),
+            Phase::Verify { cal, verify } => Ok(p.verify_retry(cal, verify)?.or_message(format!(
                 "tip lost in verification ({reason}); smaller angle"
-            )),
-            Phase::Base(b) => match self.base_shorter(b) {
-                Some(t) => t?.or_message(format!(
+            ))),
+            Phase::Base(b) => match p.base_shorter(b) {
+                Some(t) => Ok(t?.or_message(format!(
                     "tip lost in a planar move ({reason}); shorter moves from the start pose"
-                )),
-                None => {
-                    return Err(Failure::Detection {
-                        step,
-                        reason: reason.into(),
-                    });
-                }
+                ))),
+                None => Err(detection(reason)),
             },
-            _ => {
-                return Err(Failure::Detection {
-                    step,
-                    reason: reason.into(),
-                });
-            }
-        };
-        self.transition(t)
+            // No rotation or planar move to make smaller: the detector's reason ends it.
+            Phase::Start | Phase::GivenBase(_) => Err(detection(reason)),
+            // Finished stays as it is (`handle` refuses answers then).
+            Phase::Finished { tcp_mm, outcome } => Ok(Transition::new(
+                Phase::Finished { tcp_mm, outcome },
+                Then::Stop,
+            )),
+        })
     }
 }

@@ -13,6 +13,7 @@ mod bench_bridge;
 mod bench_vision;
 mod deps;
 mod gige;
+mod imports;
 mod install;
 mod lints;
 mod steps;

@@ -291,7 +291,8 @@ fn tap_count(out: &str, key: &str) -> usize {
 }
 
 /// `cargo xtask check`: what CI would reject on style and structure: the pure crates'
-/// clippy.toml, the dependency direction (`cargo metadata`), fmt, clippy native and wasm32.
+/// clippy.toml, the dependency direction (`cargo metadata`), no import circle between the
+/// files of a crate, fmt, clippy native and wasm32.
 pub fn check(root: &Path) -> Result<(), String> {
     install::wasm_target()?;
     let t = phase("pure crates' clippy.toml");
@@ -300,6 +301,9 @@ pub fn check(root: &Path) -> Result<(), String> {
     let t = phase("dependency direction (cargo metadata)");
     crate::deps::check_dependency_direction(root)?;
     phase_done("dependency direction (cargo metadata)", t);
+    let t = phase("no import circle between the files of a crate");
+    crate::imports::check_import_circles(root)?;
+    phase_done("no import circle between the files of a crate", t);
     let t = phase("cargo fmt --check");
     run_cmd(
         cargo()

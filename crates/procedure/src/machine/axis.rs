@@ -6,7 +6,7 @@ use nalgebra::Vector2;
 use tcpcal_calib::{AxisView, CalibError, ToolAxis, tool_axis_with_camera};
 
 use super::Calibrated;
-use super::verify::Solved;
+use super::state::Solved;
 
 /// Standard deviation assumed for each detected tool direction, degrees (until the joint
 /// fit's residuals give their own).

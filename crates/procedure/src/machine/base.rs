@@ -11,7 +11,7 @@ use tcpcal_calib::{
 use tcpcal_geometry::rotation_from_abc_deg;
 use tcpcal_robot::MotionKind;
 
-use super::centring::Goal;
+use super::state::Goal;
 use super::{Calibrated, Meas, Phase, Procedure, Step, Then, Transition, View, frame_from};
 use crate::ProcedureConfig;
 use crate::types::{BaseProblem, DetectionProblem, Failure, StepName};

@@ -5,52 +5,14 @@ use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 use tcpcal_robot::MotionKind;
 
-use super::stages::{Stage1Pose, Stage2};
+use super::state::{Goal, Stage1Pose};
 use super::{Calibrated, Meas, Phase, Procedure, Step, Then, Transition, frame_from};
-use crate::types::{Failure, StepName};
+use crate::types::Failure;
 
 /// Algorithm 4.1 adapts a gain only when the commanded offset exceeded this many px.
 const MIN_ADAPT_PX: f64 = 0.5;
 /// Algorithm 4.1 gain limits (multiples of the fitted scale).
 const GAIN_RANGE: (f64, f64) = (1.0 / 16.0, 16.0);
-
-/// What a centred measurement is for, with what that step has measured so far.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub(super) enum Goal {
-    /// Centring after the camera base; `may_refine`: after the first planar moves, which
-    /// are then repeated at the centre.
-    Initial { may_refine: bool },
-    /// First stage, after a rotation by `angle_deg` about the flange.
-    Stage1 {
-        pose: Box<Stage1Pose>,
-        angle_deg: f64,
-    },
-    /// Second-stage orientation `index`, rotated by `angle_deg` about the TCP estimate.
-    Stage2 {
-        stage2: Box<Stage2>,
-        index: usize,
-        angle_deg: f64,
-    },
-}
-
-impl Goal {
-    /// The thesis step this centring belongs to.
-    pub(super) fn step(&self) -> StepName {
-        match self {
-            Goal::Initial { .. } => StepName::Centring,
-            Goal::Stage1 { .. } => StepName::FirstStage,
-            Goal::Stage2 { .. } => StepName::SecondStage,
-        }
-    }
-
-    /// The TCP estimate this step works with, if it has one yet.
-    pub(super) fn tcp_mm(&self) -> Option<&Vector3<f64>> {
-        match self {
-            Goal::Stage2 { stage2, .. } => Some(&stage2.tcp_mm),
-            _ => None,
-        }
-    }
-}
 
 /// The state of Algorithm 4.1.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]

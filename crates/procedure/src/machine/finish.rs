@@ -5,9 +5,8 @@ use nalgebra::Vector3;
 use tcpcal_calib::{AnalyticPoses, analytic_combined, analytic_tcp};
 use tcpcal_geometry::abc_deg_from_rotation;
 
-use super::stages::{AxisKind, Stage2};
-use super::verify::Solved;
-use super::{Calibrated, Meas, Phase, Procedure, Step, Then, Transition, axis, v3};
+use super::state::{AxisKind, Solved, Stage2};
+use super::{Calibrated, Meas, Outcome, Procedure, Step, Transition, axis, v3};
 use crate::types::{CalibrationResult, Failure, StepName};
 
 impl Stage2 {
@@ -122,10 +121,10 @@ impl Procedure {
             observations: stage2.observations.len(),
             reference_flange: Some(stage2.reference_flange()),
         };
-        let phase = Phase::Finished {
-            tcp_mm: Some(v3(&tcp_mm)),
-        };
-        Ok(Transition::new(phase, Then::Done(Box::new(result))))
+        Ok(Transition::finished(
+            Some(v3(&tcp_mm)),
+            Outcome::Done(Box::new(result)),
+        ))
     }
 }
 

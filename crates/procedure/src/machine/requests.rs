@@ -217,7 +217,7 @@ impl Procedure {
     /// Takes the answer to the outstanding request. A stale or mismatched observation is
     /// rejected and changes nothing.
     pub fn handle(&mut self, obs: Observation) -> Result<(), InputError> {
-        if self.outcome.is_some() {
+        if self.is_finished() {
             return Err(InputError::Finished);
         }
         let expected = self.outstanding.as_ref().map(|o| o.request.id());

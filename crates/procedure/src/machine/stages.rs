@@ -4,16 +4,13 @@
 //! optionally y of `W_pi`, in several passes, and every measurement near the centre is an
 //! observation of the image-plane least squares (4.17-4.18 generalised).
 
-use nalgebra::{Point3, Rotation3, Vector3};
-use serde::{Deserialize, Serialize};
+use nalgebra::Point3;
 use tcpcal_calib::{
     AnalyticPoses, CalibError, TcpEstimate, TipObservation, analytic_tcp, solve_image_plane,
 };
-use tcpcal_geometry::KukaFrame;
 use tcpcal_robot::MotionKind;
 
-use super::centring::Goal;
-use super::verify::Solved;
+use super::state::{AxisKind, Goal, Planned, Solved, Stage1Pose, Stage2};
 use super::{
     Calibrated, Meas, Phase, Procedure, Step, Then, Transition, frame_from, halving, rot_w,
 };
@@ -23,86 +20,6 @@ use crate::types::{CheckProblem, Failure, MoveRequest, StepName};
 const WIDEN_STEP_DEG: f64 = 7.5;
 /// Fewest observations the depth-filtered least squares must keep to replace the first one.
 const MIN_KEPT_OBSERVATIONS: usize = 8;
-
-/// The first-stage poses measured so far (pose 1 centred, then pose 2 after z).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub(super) enum Stage1Pose {
-    /// Rotating about z of `W_pi` from pose 1.
-    Z { p1: Meas },
-    /// Rotating about x of `W_pi` from pose 1; pose 2 is in.
-    X { p1: Meas, p2: Meas },
-}
-
-impl Stage1Pose {
-    /// True for the rotation about x (the second of the first stage).
-    pub(super) fn about_x(&self) -> bool {
-        matches!(self, Stage1Pose::X { .. })
-    }
-
-    fn p1(&self) -> &Meas {
-        match self {
-            Stage1Pose::Z { p1 } | Stage1Pose::X { p1, .. } => p1,
-        }
-    }
-}
-
-/// Rotation axes of `W_pi` used by the stages.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-pub(super) enum AxisKind {
-    /// The reference orientation of a pass (no rotation).
-    Reference,
-    /// About the optical axis.
-    Z,
-    /// About an image-plane axis (x of `W_pi`, turned by the pass angle).
-    X,
-    /// About the other image-plane axis.
-    Y,
-}
-
-/// One planned second-stage orientation.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub(super) struct Planned {
-    pub(super) pass: usize,
-    pub(super) kind: AxisKind,
-    /// +1 or -1.
-    pub(super) sign: f64,
-    /// Unit rotation axis in `W_pi`.
-    axis: [f64; 3],
-}
-
-/// What the second stage has: the rough TCP, the reference pose, the plan and what of it is
-/// measured, the least-squares observations and the current TCP estimate.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub(super) struct Stage2 {
-    /// The rough TCP of the first stage, flange frame, mm.
-    pub(super) rough_mm: Vector3<f64>,
-    /// Reference orientation (pose 1) and its translation centred by its pixel offset (4.15).
-    ref_rotation: Rotation3<f64>,
-    ref_translation: Vector3<f64>,
-    pub(super) plan: Vec<Planned>,
-    /// The centred measurement of each planned orientation and its angle, degrees.
-    pub(super) done: Vec<Option<(Meas, f64)>>,
-    pub(super) observations: Vec<Meas>,
-    /// The TCP estimate rotated about, flange frame, mm.
-    pub(super) tcp_mm: Vector3<f64>,
-}
-
-impl Stage2 {
-    /// The reference pose: pose 1's orientation at its translation centred in the image.
-    pub(super) fn reference_flange(&self) -> KukaFrame {
-        KukaFrame::from_parts(&self.ref_rotation, &self.ref_translation)
-    }
-
-    /// The flange pose that turns the reference pose by `angle_deg` about `axis` (in
-    /// `W_pi`) around the current TCP estimate.
-    fn about_tcp(&self, cal: &Calibrated, axis: &[f64; 3], angle_deg: f64) -> KukaFrame {
-        let camera = &cal.camera;
-        let (r_ref, t_ref) = (self.ref_rotation, self.ref_translation);
-        let c = r_ref * self.tcp_mm + t_ref;
-        let q = camera.rotation * rot_w(axis, angle_deg) * camera.rotation.inverse();
-        frame_from(&(q * r_ref), &(c + q * (t_ref - c)))
-    }
-}
 
 impl Procedure {
     /// Pose 2 (about z) or pose 3 (about x) of the first stage: pose 1 rotated about the

@@ -1,31 +1,9 @@
 //! Step 5, verification: rotations about the computed TCP, each about an axis mixing all
 //! three directions of `W_pi`; the tip's image-plane motion in mm must stay within the limit.
 
-use serde::{Deserialize, Serialize};
-use tcpcal_calib::TcpEstimate;
-
-use super::stages::Stage2;
+use super::state::{Solved, Verify};
 use super::{Calibrated, Meas, Phase, Procedure, Step, Then, Transition, halving};
 use crate::types::MoveRequest;
-
-/// The second stage's final solution and the verification residuals so far.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub(super) struct Solved {
-    /// The second stage, its TCP estimate the final solution.
-    pub(super) stage2: Stage2,
-    /// The final least squares.
-    pub(super) estimate: TcpEstimate,
-    /// Image-plane motion of the tip after each verification rotation, mm.
-    pub(super) residuals_mm: Vec<f64>,
-}
-
-/// Verification rotation `index`, by `angle_deg`, in flight.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub(super) struct Verify {
-    pub(super) solved: Box<Solved>,
-    pub(super) index: usize,
-    angle_deg: f64,
-}
 
 /// The axis (in `W_pi`) and sign of verification rotation `index`: axes mixing all three
 /// directions, alternating in sign.
