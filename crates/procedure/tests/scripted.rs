@@ -11,13 +11,16 @@ use tcpcal_procedure::{
     Action, DetectionProblem, Failure, MoveRequest, Observation, Procedure, ProcedureConfig,
     Request, StepName, TipMeasurement,
 };
-use tcpcal_robot::{Axes, OpwParameters};
-
-/// The arm these tests are written for (the default model).
-const KR10: OpwParameters = OpwParameters::KR10_R1100_SIXX;
+use tcpcal_robot::Axes;
+use tcpcal_robot::testing::Scenario;
 
 /// A start away from the wrist singularity of HOME (A5 = 0).
 const START: Axes = Axes([0.0, -90.0, 90.0, 0.0, 30.0, 0.0]);
+
+/// The KR 10 at [`START`]: the scripted robot's start.
+fn start() -> Scenario {
+    Scenario::kr10().from_axes(START)
+}
 /// Sensor size, px.
 const SIZE: (usize, usize) = (2048, 2048);
 /// Scale of the scripted camera, mm per px.
@@ -33,7 +36,7 @@ struct Camera {
 
 impl Camera {
     fn new(offset_px: [f64; 2]) -> Self {
-        let tip = Self::tip_mm(&KR10.forward(&START));
+        let tip = Self::tip_mm(&start().flange());
         let origin = tip - Vector3::new(offset_px[0] * MM_PER_PX, 0.0, -offset_px[1] * MM_PER_PX);
         Self { origin }
     }
@@ -70,8 +73,8 @@ impl Cell {
     fn new(offset_px: [f64; 2]) -> Self {
         Self {
             camera: Camera::new(offset_px),
-            flange: KR10.forward(&START),
-            axes: START,
+            flange: start().flange(),
+            axes: start().start,
             fov_px: 1000.0,
         }
     }
@@ -151,6 +154,19 @@ fn to_first_move(p: &mut Procedure, cell: &mut Cell) -> (u64, MoveRequest) {
     }
 }
 
+/// The scripted cell with the tip `offset_px` from the centre and a new procedure on it.
+fn script(offset_px: [f64; 2]) -> (Cell, Procedure) {
+    (Cell::new(offset_px), Procedure::new(config()))
+}
+
+/// To the first planar move, whose reply is then lost: the procedure reads the pose to find
+/// out whether it ran. The move and the id of that read.
+fn first_move_lost(p: &mut Procedure, cell: &mut Cell) -> (MoveRequest, u64) {
+    let (id, motion) = to_first_move(p, cell);
+    p.handle(Observation::ReplyLost { id }).unwrap();
+    (motion, read_id(p))
+}
+
 fn read_id(p: &mut Procedure) -> u64 {
     match next(p) {
         Request::ReadPose { id } => id,
@@ -160,8 +176,7 @@ fn read_id(p: &mut Procedure) -> u64 {
 
 #[test]
 fn lost_reply_of_a_move_that_ran_is_not_repeated() {
-    let mut cell = Cell::new([10.0, 5.0]);
-    let mut p = Procedure::new(config());
+    let (mut cell, mut p) = script([10.0, 5.0]);
     let (id, motion) = to_first_move(&mut p, &mut cell);
     cell.arrive(&motion);
     p.handle(Observation::ReplyLost { id }).unwrap();
@@ -173,11 +188,8 @@ fn lost_reply_of_a_move_that_ran_is_not_repeated() {
 
 #[test]
 fn lost_move_that_did_not_run_is_resent_once_then_fails() {
-    let mut cell = Cell::new([10.0, 5.0]);
-    let mut p = Procedure::new(config());
-    let (id, motion) = to_first_move(&mut p, &mut cell);
-    p.handle(Observation::ReplyLost { id }).unwrap();
-    let read = read_id(&mut p);
+    let (mut cell, mut p) = script([10.0, 5.0]);
+    let (motion, read) = first_move_lost(&mut p, &mut cell);
     p.handle(cell.pose(read)).unwrap();
     // The same target, checked again, not counted twice.
     let (id, resent) = match next(&mut p) {
@@ -200,11 +212,8 @@ fn lost_move_that_did_not_run_is_resent_once_then_fails() {
 
 #[test]
 fn lost_move_that_ended_elsewhere_fails_with_the_distance() {
-    let mut cell = Cell::new([10.0, 5.0]);
-    let mut p = Procedure::new(config());
-    let (id, _) = to_first_move(&mut p, &mut cell);
-    p.handle(Observation::ReplyLost { id }).unwrap();
-    let read = read_id(&mut p);
+    let (mut cell, mut p) = script([10.0, 5.0]);
+    let (_, read) = first_move_lost(&mut p, &mut cell);
     let mut moved = cell.flange;
     moved.z += 10.0;
     cell.flange = moved;
@@ -220,8 +229,7 @@ fn lost_move_that_ended_elsewhere_fails_with_the_distance() {
 
 #[test]
 fn a_controller_that_never_answers_the_pose_read_is_lost() {
-    let mut cell = Cell::new([10.0, 5.0]);
-    let mut p = Procedure::new(config());
+    let (mut cell, mut p) = script([10.0, 5.0]);
     let (id, _) = to_first_move(&mut p, &mut cell);
     p.handle(Observation::ReplyLost { id }).unwrap();
     for _ in 0..3 {
@@ -236,8 +244,7 @@ fn a_controller_that_never_answers_the_pose_read_is_lost() {
 
 #[test]
 fn refused_move_and_lost_frames_fail_with_what_to_do() {
-    let mut cell = Cell::new([10.0, 5.0]);
-    let mut p = Procedure::new(config());
+    let (mut cell, mut p) = script([10.0, 5.0]);
     let (id, _) = to_first_move(&mut p, &mut cell);
     p.handle(Observation::MoveRefused {
         id,
@@ -353,8 +360,7 @@ fn calibrate(p: &mut Procedure, cell: &mut Cell) -> (Result<[f64; 3], Failure>, 
 
 #[test]
 fn exact_observations_give_the_exact_tcp() {
-    let mut cell = Cell::new([80.0, -60.0]);
-    let mut p = Procedure::new(config());
+    let (mut cell, mut p) = script([80.0, -60.0]);
     let (tcp, _) = calibrate(&mut p, &mut cell);
     let tcp = tcp.unwrap();
     for k in 0..3 {
@@ -437,8 +443,7 @@ fn a_rotation_no_angle_of_which_passes_the_check_fails_with_the_check_reason() {
 fn tip_lost_in_the_second_stage_and_in_verification_uses_a_smaller_angle() {
     // Wide second-stage rotations (22.5 deg about the TCP) are fine; make the tip vanish
     // for the first wide rotation and for the first verification rotation.
-    let mut cell = Cell::new([10.0, 5.0]);
-    let mut p = Procedure::new(config());
+    let (mut cell, mut p) = script([10.0, 5.0]);
     let mut lost_stage2 = false;
     let mut lost_verify = false;
     let mut turns_after = Vec::new();
@@ -460,7 +465,7 @@ fn tip_lost_in_the_second_stage_and_in_verification_uses_a_smaller_angle() {
             let rotated = cell
                 .flange
                 .rotation()
-                .angle_to(&KR10.forward(&START).rotation())
+                .angle_to(&start().flange().rotation())
                 > 0.2;
             let lose = (step == StepName::SecondStage && rotated && !lost_stage2)
                 || (step == StepName::Verification && !lost_verify);
@@ -579,8 +584,7 @@ fn calibrate_tampered(
 
 /// The untampered result of the cell the tip-check tests use.
 fn reference_tcp() -> [f64; 3] {
-    let mut cell = Cell::new([80.0, -60.0]);
-    let mut p = Procedure::new(config());
+    let (mut cell, mut p) = script([80.0, -60.0]);
     let (tcp, _) = calibrate_tampered(&mut p, &mut cell, |_, _| {});
     assert_eq!(p.tip_checks().rejected, 0);
     tcp.unwrap()
@@ -594,18 +598,29 @@ fn first_after_centring_move(s: Seen) -> bool {
     s.step == StepName::FirstStage && s.after_translation && s.grab == 0
 }
 
-#[test]
-fn an_imprecise_detection_is_grabbed_again_and_the_next_one_used() {
-    let mut cell = Cell::new([80.0, -60.0]);
-    let mut p = Procedure::new(config());
+/// A calibration whose first tip after a first-stage centring move is changed by `change`
+/// (once: the grab again sees the true tip).
+fn calibrate_with_one_bad_tip(
+    p: &mut Procedure,
+    cell: &mut Cell,
+    change: impl Fn(&mut TipMeasurement),
+) -> (Result<[f64; 3], Failure>, Vec<String>) {
     let mut done = false;
-    let (tcp, messages) = calibrate_tampered(&mut p, &mut cell, |s, tip| {
+    let out = calibrate_tampered(p, cell, |s, tip| {
         if first_after_centring_move(s) && !done {
-            tip.sigma_px = Some(2.0);
+            change(tip);
             done = true;
         }
     });
-    assert!(done);
+    assert!(done, "no tip after a first-stage centring move was seen");
+    out
+}
+
+#[test]
+fn an_imprecise_detection_is_grabbed_again_and_the_next_one_used() {
+    let (mut cell, mut p) = script([80.0, -60.0]);
+    let (tcp, messages) =
+        calibrate_with_one_bad_tip(&mut p, &mut cell, |tip| tip.sigma_px = Some(2.0));
     // The re-grab's tip is the one used: the result is exactly the untampered one.
     assert_eq!(tcp.unwrap(), reference_tcp());
     assert_eq!(p.tip_checks().rejected, 1);
@@ -619,8 +634,7 @@ fn an_imprecise_detection_is_grabbed_again_and_the_next_one_used() {
 
 #[test]
 fn a_tip_that_stays_imprecise_fails_with_what_to_check() {
-    let mut cell = Cell::new([80.0, -60.0]);
-    let mut p = Procedure::new(config());
+    let (mut cell, mut p) = script([80.0, -60.0]);
     let (tcp, _) = calibrate_tampered(&mut p, &mut cell, |s, tip| {
         if s.step == StepName::FirstStage {
             tip.sigma_px = Some(1.3);
@@ -654,16 +668,8 @@ fn a_tip_that_stays_imprecise_fails_with_what_to_check() {
 
 #[test]
 fn a_confident_tip_30_px_off_after_a_translation_is_grabbed_again_never_used() {
-    let mut cell = Cell::new([80.0, -60.0]);
-    let mut p = Procedure::new(config());
-    let mut done = false;
-    let (tcp, messages) = calibrate_tampered(&mut p, &mut cell, |s, tip| {
-        if first_after_centring_move(s) && !done {
-            tip.u_px += 30.0;
-            done = true;
-        }
-    });
-    assert!(done);
+    let (mut cell, mut p) = script([80.0, -60.0]);
+    let (tcp, messages) = calibrate_with_one_bad_tip(&mut p, &mut cell, |tip| tip.u_px += 30.0);
     assert_eq!(tcp.unwrap(), reference_tcp());
     assert_eq!(p.tip_checks().rejected, 1);
     assert!(
@@ -676,8 +682,7 @@ fn a_confident_tip_30_px_off_after_a_translation_is_grabbed_again_never_used() {
 
 #[test]
 fn a_confident_tip_that_stays_30_px_off_fails_with_the_disagreement() {
-    let mut cell = Cell::new([80.0, -60.0]);
-    let mut p = Procedure::new(config());
+    let (mut cell, mut p) = script([80.0, -60.0]);
     let (tcp, _) = calibrate_tampered(&mut p, &mut cell, |s, tip| {
         if s.step == StepName::FirstStage && s.after_translation {
             tip.u_px += 30.0;
@@ -712,8 +717,7 @@ fn a_confident_tip_that_stays_30_px_off_fails_with_the_disagreement() {
 
 #[test]
 fn a_detection_without_sigma_is_used_unless_required() {
-    let mut cell = Cell::new([80.0, -60.0]);
-    let mut p = Procedure::new(config());
+    let (mut cell, mut p) = script([80.0, -60.0]);
     let (tcp, _) = calibrate_tampered(&mut p, &mut cell, |_, tip| tip.sigma_px = None);
     assert_eq!(tcp.unwrap(), reference_tcp());
     assert!(p.tip_checks().without_sigma > 0);
@@ -734,8 +738,7 @@ fn a_detection_without_sigma_is_used_unless_required() {
 
 #[test]
 fn a_non_finite_or_negative_sigma_is_refused() {
-    let mut cell = Cell::new([10.0, 5.0]);
-    let mut p = Procedure::new(config());
+    let (mut cell, mut p) = script([10.0, 5.0]);
     let (tcp, _) = calibrate_tampered(&mut p, &mut cell, |_, tip| tip.sigma_px = Some(-1.0));
     match tcp {
         Err(Failure::Detection { reason, .. }) => {

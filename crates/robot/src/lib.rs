@@ -9,6 +9,7 @@
 //! - [`motion`]: "simulate before execute": PTP/LIN interpolation as the controller moves,
 //!   reporting the first joint limit, singularity, workspace or step-size problem.
 //! - [`limits`]: axis values, software limits and axis speeds (thesis table 2.2).
+//! - `testing` (feature `testing`, for tests only): one move scenario builder.
 //!
 //! KRL value text (E6POS, E6AXIS, ...) moved to `tcpcal-kuka` (the controller protocol).
 //!
@@ -20,6 +21,8 @@ pub mod limits;
 pub mod model;
 pub mod motion;
 pub mod opw;
+#[cfg(feature = "testing")]
+pub mod testing;
 
 pub use kinematics::{IkSolution, KinematicsError, LinkFrames, turn_bits};
 pub use limits::{Axes, HOME, JointLimits};

@@ -11,10 +11,7 @@ use tcpcal_robot::{
 /// The arm these tests are written for (the default model).
 const KR10: OpwParameters = OpwParameters::KR10_R1100_SIXX;
 
-/// The thesis tool (table 5.1): TCP in the flange frame.
-const TOOL: KukaFrame = KukaFrame::new(4.11, -21.95, 187.58, 0.0, 0.0, 0.0);
-/// The twin's default tip pose: near (650, 0, 450), flange +Z along world -Z.
-const CELL_TIP: KukaFrame = KukaFrame::new(650.0, 0.0, 450.0, 0.0, 180.0, 0.0);
+use tcpcal_robot::testing::{CELL_TIP, Scenario, THESIS_TOOL as TOOL};
 
 fn pose(p: KukaFrame) -> MotionTarget {
     MotionTarget::Pose {
@@ -23,26 +20,23 @@ fn pose(p: KukaFrame) -> MotionTarget {
     }
 }
 
-/// Axes with the tool tip at the cell pose, nearest HOME.
-fn cell_axes() -> Axes {
-    let flange = CELL_TIP.compose(&TOOL.inverse());
-    KR10.inverse(&flange, &HOME, &Default::default())
+/// The thesis tool with its tip at the cell pose (the solution nearest HOME).
+fn cell() -> Scenario {
+    Scenario::kr10()
+        .with_tool(TOOL)
+        .with_tip_at(CELL_TIP)
         .unwrap()
-        .axes
+}
+
+/// The KR 10 without a tool from `start`.
+fn bare(start: Axes) -> Scenario {
+    Scenario::kr10().from_axes(start)
 }
 
 #[test]
 fn ptp_in_axis_space_is_synchronous() {
-    let check = MotionCheck::default();
     let goal = Axes([10.0, -80.0, 80.0, 5.0, 30.0, -20.0]);
-    let plan = check
-        .check(
-            &HOME,
-            &MotionTarget::Axes(goal),
-            MotionKind::Ptp,
-            &KukaFrame::identity(),
-        )
-        .unwrap();
+    let plan = Scenario::kr10().ptp_to_axes(goal).unwrap();
     assert_eq!(plan.path.first(), Some(&HOME));
     assert_eq!(plan.path.last(), Some(&goal));
     // 30 deg of A5 at 360 deg/s.
@@ -62,13 +56,11 @@ fn ptp_in_axis_space_is_synchronous() {
 
 #[test]
 fn ptp_to_pose_uses_nearest_or_requested_configuration() {
-    let check = MotionCheck::default();
-    let start = cell_axes();
+    let cell = cell();
+    let start = cell.start;
     let target = CELL_TIP.compose(&KukaFrame::new(10.0, 5.0, -3.0, 5.0, 0.0, 3.0));
-    let plan = check
-        .check(&start, &pose(target), MotionKind::Ptp, &TOOL)
-        .unwrap();
-    let reached = KR10.forward(&plan.target.axes).compose(&TOOL);
+    let plan = cell.to_pose(target, MotionKind::Ptp).unwrap();
+    let reached = cell.tcp_at(&plan.target.axes);
     assert!((reached.translation() - target.translation()).norm() < 1e-6);
     assert!(plan.target.axes.max_abs_diff_deg(&start) < 20.0);
     // The same pose with the wrist flipped (A5 negated, A4/A6 turned): S bit 2 changes.
@@ -81,25 +73,10 @@ fn ptp_to_pose_uses_nearest_or_requested_configuration() {
     };
     // The default check limits each axis' travel: a wrist flip at the same TCP is refused.
     assert!(matches!(
-        check.check(&start, &flip, MotionKind::Ptp, &TOOL),
+        cell.move_to(&flip, MotionKind::Ptp),
         Err(MotionError::AxisStepTooLarge { axis: 4, .. })
     ));
-    let wide = MotionCheck::new(MotionConfig {
-        max_step_deg: 360.0,
-        max_axis_step_deg: [360.0; 6],
-        ..Default::default()
-    });
-    let plan2 = wide
-        .check(
-            &start,
-            &MotionTarget::Pose {
-                pose: target,
-                configuration: Some((flipped_s, turn_bits(&flipped))),
-            },
-            MotionKind::Ptp,
-            &TOOL,
-        )
-        .unwrap();
+    let plan2 = cell.wide_steps().move_to(&flip, MotionKind::Ptp).unwrap();
     assert_eq!(plan2.target.status, flipped_s);
     assert!(
         plan2.target.axes.max_abs_diff_deg(&flipped) < 1e-6,
@@ -111,41 +88,22 @@ fn ptp_to_pose_uses_nearest_or_requested_configuration() {
 #[test]
 fn joint_limit_is_reported_with_axis_and_value() {
     // Steps wide enough that the limits, not the step size, refuse these moves.
-    let check = MotionCheck::new(MotionConfig {
-        max_step_deg: 360.0,
-        max_axis_step_deg: [360.0; 6],
-        ..Default::default()
-    });
+    let wide = Scenario::kr10().wide_steps();
     let goal = Axes([0.0, -90.0, 90.0, 0.0, 121.0, 0.0]);
-    let err = check
-        .check(
-            &HOME,
-            &MotionTarget::Axes(goal),
-            MotionKind::Ptp,
-            &KukaFrame::identity(),
-        )
-        .unwrap_err();
+    let err = wide.ptp_to_axes(goal).unwrap_err();
     assert!(
         matches!(err, MotionError::JointLimit { axis: 5, value_deg, .. } if value_deg == 121.0),
         "{err}"
     );
     let bad_start = Axes([171.0, -90.0, 90.0, 0.0, 0.0, 0.0]);
-    let err = check
-        .check(
-            &bad_start,
-            &MotionTarget::Axes(HOME),
-            MotionKind::Ptp,
-            &KukaFrame::identity(),
-        )
-        .unwrap_err();
+    let err = wide.from_axes(bad_start).ptp_to_axes(HOME).unwrap_err();
     assert!(matches!(err, MotionError::JointLimit { axis: 1, fraction, .. } if fraction == 0.0));
 }
 
 #[test]
 fn lin_path_is_straight_and_continuous() {
-    let check = MotionCheck::default();
-    let start = cell_axes();
-    let start_tcp = KR10.forward(&start).compose(&TOOL);
+    let cell = cell();
+    let start_tcp = cell.tcp();
     let target = KukaFrame::new(
         start_tcp.x + 40.0,
         start_tcp.y - 30.0,
@@ -154,20 +112,18 @@ fn lin_path_is_straight_and_continuous() {
         170.0,
         5.0,
     );
-    let plan = check
-        .check(&start, &pose(target), MotionKind::Lin, &TOOL)
-        .unwrap();
+    let plan = cell.to_pose(target, MotionKind::Lin).unwrap();
     let (a, b) = (start_tcp.translation(), target.translation());
     let dir = (b - a).normalize();
     for q in &plan.path {
-        let p = KR10.forward(q).compose(&TOOL).translation();
+        let p = cell.tcp_at(q).translation();
         let off_line = ((p - a) - dir * (p - a).dot(&dir)).norm();
         assert!(off_line < 1e-6, "{off_line}");
     }
     for w in plan.path.windows(2) {
         assert!(w[0].max_abs_diff_deg(&w[1]) < 5.0);
     }
-    let end = KR10.forward(&plan.target.axes).compose(&TOOL);
+    let end = cell.tcp_at(&plan.target.axes);
     assert!((end.translation() - b).norm() < 1e-6);
     assert!(plan.path.len() > 50);
     // At least the path length at the configured 2 m/s.
@@ -176,43 +132,18 @@ fn lin_path_is_straight_and_continuous() {
 
 #[test]
 fn lin_through_a5_zero_is_a_wrist_singularity() {
-    let check = MotionCheck::default();
-    let start = Axes([0.0, -90.0, 90.0, 0.0, 10.0, 0.0]);
+    let s = bare(Axes([0.0, -90.0, 90.0, 0.0, 10.0, 0.0]));
     let target = KR10.forward(&Axes([0.0, -90.0, 90.0, 0.0, -10.0, 0.0]));
-    let err = check
-        .check(
-            &start,
-            &pose(target),
-            MotionKind::Lin,
-            &KukaFrame::identity(),
-        )
-        .unwrap_err();
+    let err = s.to_pose(target, MotionKind::Lin).unwrap_err();
     assert!(
         matches!(err, MotionError::Singularity { kind: SingularityKind::Wrist, fraction, .. } if fraction > 0.3 && fraction < 0.5),
         "{err}"
     );
     // PTP does the same move without complaint (axis space), unless configured otherwise.
-    assert!(
-        check
-            .check(
-                &start,
-                &pose(target),
-                MotionKind::Ptp,
-                &KukaFrame::identity()
-            )
-            .is_ok()
-    );
-    let strict = MotionCheck::new(MotionConfig {
-        singularities_in_ptp: true,
-        ..Default::default()
-    });
+    assert!(s.to_pose(target, MotionKind::Ptp).is_ok());
+    let strict = s.with_config(|c| c.singularities_in_ptp = true);
     assert!(matches!(
-        strict.check(
-            &start,
-            &pose(target),
-            MotionKind::Ptp,
-            &KukaFrame::identity()
-        ),
+        strict.to_pose(target, MotionKind::Ptp),
         Err(MotionError::Singularity {
             kind: SingularityKind::Wrist,
             ..
@@ -224,24 +155,16 @@ fn lin_through_a5_zero_is_a_wrist_singularity() {
 fn lin_past_the_wrist_singularity_jumps() {
     // The flange direction passes 0.3 deg beside the A4/A6 alignment: A4 swings by ~174 deg
     // within a few fine steps while A6 compensates.
-    let start = Axes([0.0, -90.0, 90.0, 0.0, 3.0, 0.0]);
+    let s = bare(Axes([0.0, -90.0, 90.0, 0.0, 3.0, 0.0]));
     let target = KR10.forward(&Axes([0.0, -90.0, 90.0, 174.3, 3.0, -174.3]));
-    let tool = KukaFrame::identity();
-    let lax = MotionCheck::new(MotionConfig {
-        wrist_singularity_deg: 0.0,
-        ..Default::default()
-    });
-    let err = lax
-        .check(&start, &pose(target), MotionKind::Lin, &tool)
-        .unwrap_err();
+    let lax = s.clone().with_config(|c| c.wrist_singularity_deg = 0.0);
+    let err = lax.to_pose(target, MotionKind::Lin).unwrap_err();
     assert!(
         matches!(err, MotionError::AxisJump { axis, jump_deg, .. } if (axis == 4 || axis == 6) && jump_deg > 5.0),
         "{err}"
     );
     // With the default wrist threshold the singularity itself is reported.
-    let err = MotionCheck::default()
-        .check(&start, &pose(target), MotionKind::Lin, &tool)
-        .unwrap_err();
+    let err = s.to_pose(target, MotionKind::Lin).unwrap_err();
     assert!(
         matches!(
             err,
@@ -256,8 +179,7 @@ fn lin_past_the_wrist_singularity_jumps() {
 
 #[test]
 fn lin_to_stretched_arm_is_an_elbow_singularity() {
-    let check = MotionCheck::default();
-    let start = Axes([0.0, -40.0, 30.0, 0.0, 40.0, 0.0]);
+    let s = bare(Axes([0.0, -40.0, 30.0, 0.0, 40.0, 0.0]));
     let target = KR10.forward(&Axes([
         0.0,
         -40.0,
@@ -266,14 +188,7 @@ fn lin_to_stretched_arm_is_an_elbow_singularity() {
         40.0,
         0.0,
     ]));
-    let err = check
-        .check(
-            &start,
-            &pose(target),
-            MotionKind::Lin,
-            &KukaFrame::identity(),
-        )
-        .unwrap_err();
+    let err = s.to_pose(target, MotionKind::Lin).unwrap_err();
     assert!(
         matches!(
             err,
@@ -288,11 +203,10 @@ fn lin_to_stretched_arm_is_an_elbow_singularity() {
 
 #[test]
 fn wrist_centre_on_a1_axis_is_an_overhead_singularity() {
-    let strict = MotionCheck::new(MotionConfig {
-        singularities_in_ptp: true,
-        max_step_mm: 2000.0,
-        max_step_deg: 360.0,
-        ..Default::default()
+    let strict = Scenario::kr10().with_config(|c| {
+        c.singularities_in_ptp = true;
+        c.max_step_mm = 2000.0;
+        c.max_step_deg = 360.0;
     });
     // Flange tilted 45 deg, wrist centre 5 mm from the A1 axis at 1100 mm height.
     let r = tcpcal_geometry::rotation_from_abc_deg(0.0, 45.0, 0.0);
@@ -304,21 +218,14 @@ fn wrist_centre_on_a1_axis_is_an_overhead_singularity() {
         .unwrap()
         .axes;
     assert_eq!(
-        strict.singularity(&goal),
+        strict.check().singularity(&goal),
         Some(SingularityKind::Overhead),
         "{goal:?}"
     );
     // Turning A1 keeps the wrist centre on the A1 axis all the way.
     let mut start = goal;
     start.0[0] += 10.0;
-    let err = strict
-        .check(
-            &start,
-            &MotionTarget::Axes(goal),
-            MotionKind::Ptp,
-            &KukaFrame::identity(),
-        )
-        .unwrap_err();
+    let err = strict.from_axes(start).ptp_to_axes(goal).unwrap_err();
     assert!(
         matches!(
             err,
@@ -333,18 +240,15 @@ fn wrist_centre_on_a1_axis_is_an_overhead_singularity() {
 
 #[test]
 fn workspace_box_and_step_size() {
-    let boxed = MotionCheck::new(MotionConfig {
-        workspace: WorkspaceBox {
+    let cell = cell();
+    let boxed = cell.clone().with_config(|c| {
+        c.workspace = WorkspaceBox {
             min_mm: [500.0, -100.0, 400.0],
             max_mm: [800.0, 100.0, 700.0],
-        },
-        ..Default::default()
+        }
     });
-    let start = cell_axes();
     let out = CELL_TIP.compose(&KukaFrame::new(0.0, 0.0, 60.0, 0.0, 0.0, 0.0)); // 60 mm down
-    let err = boxed
-        .check(&start, &pose(out), MotionKind::Lin, &TOOL)
-        .unwrap_err();
+    let err = boxed.to_pose(out, MotionKind::Lin).unwrap_err();
     match err {
         MotionError::OutsideWorkspace { point_mm, fraction } => {
             assert!(point_mm[2] < 400.0 && point_mm[2] > 399.0, "{point_mm:?}");
@@ -352,16 +256,13 @@ fn workspace_box_and_step_size() {
         }
         other => panic!("{other}"),
     }
-    let check = MotionCheck::default();
     let far = CELL_TIP.compose(&KukaFrame::new(0.0, 0.0, 0.0, 0.0, 0.0, 0.0));
     let far = KukaFrame {
         x: far.x - 300.0,
         y: far.y + 450.0,
         ..far
     };
-    let err = check
-        .check(&start, &pose(far), MotionKind::Lin, &TOOL)
-        .unwrap_err();
+    let err = cell.to_pose(far, MotionKind::Lin).unwrap_err();
     assert!(
         matches!(err, MotionError::StepTooLarge { translation_mm, .. } if translation_mm > 500.0),
         "{err}"
@@ -370,28 +271,24 @@ fn workspace_box_and_step_size() {
 
 #[test]
 fn unreachable_and_invalid() {
-    let check = MotionCheck::new(MotionConfig {
-        max_step_mm: 1e9,
-        elbow_singularity_deg: 0.0,
-        max_axis_jump_deg: 360.0,
-        ..Default::default()
+    let lax = Scenario::kr10().with_config(|c| {
+        c.max_step_mm = 1e9;
+        c.elbow_singularity_deg = 0.0;
+        c.max_axis_jump_deg = 360.0;
     });
     let far = KukaFrame::new(2500.0, 0.0, 400.0, 0.0, 90.0, 0.0);
     assert!(matches!(
-        check.check(&HOME, &pose(far), MotionKind::Ptp, &KukaFrame::identity()),
+        lax.to_pose(far, MotionKind::Ptp),
         Err(MotionError::Unreachable(_))
     ));
-    let start = Axes([0.0, -60.0, 60.0, 0.0, 30.0, 0.0]);
+    let from = lax
+        .clone()
+        .from_axes(Axes([0.0, -60.0, 60.0, 0.0, 30.0, 0.0]));
     let far_same_orientation = KukaFrame {
         x: 2500.0,
-        ..KR10.forward(&start)
+        ..from.flange()
     };
-    let lin = check.check(
-        &start,
-        &pose(far_same_orientation),
-        MotionKind::Lin,
-        &KukaFrame::identity(),
-    );
+    let lin = from.to_pose(far_same_orientation, MotionKind::Lin);
     assert!(
         matches!(lin, Err(MotionError::PathUnreachable { .. })),
         "{:?}",
@@ -399,25 +296,12 @@ fn unreachable_and_invalid() {
     );
     let nan = Axes([f64::NAN, 0.0, 0.0, 0.0, 0.0, 0.0]);
     assert!(matches!(
-        check.check(
-            &nan,
-            &MotionTarget::Axes(HOME),
-            MotionKind::Ptp,
-            &KukaFrame::identity()
-        ),
+        lax.from_axes(nan).ptp_to_axes(HOME),
         Err(MotionError::InvalidInput { .. })
     ));
-    let zero_step = MotionCheck::new(MotionConfig {
-        interpolation_step_deg: 0.0,
-        ..Default::default()
-    });
+    let zero_step = Scenario::kr10().with_config(|c| c.interpolation_step_deg = 0.0);
     assert!(matches!(
-        zero_step.check(
-            &HOME,
-            &MotionTarget::Axes(HOME),
-            MotionKind::Ptp,
-            &KukaFrame::identity()
-        ),
+        zero_step.ptp_to_axes(HOME),
         Err(MotionError::InvalidInput { .. })
     ));
 }
