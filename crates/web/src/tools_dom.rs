@@ -6,32 +6,17 @@ use wasm_bindgen::JsCast;
 use web_sys::Document;
 
 use crate::dom::{self, set_text};
-use crate::tools::{self, ToolButton, ToolButtons, Tools, WriteFlow};
+use crate::tools::{self, ToolButton, Tools, WriteFlow};
 use tcpcal_protocol::{KukaFrame, ToolWriteOutcome};
 
-fn button(doc: &Document, id: &str, b: &ToolButton, prev: Option<&ToolButton>) {
+/// Writes production button `id` as `b` says (nothing when it equals `prev`).
+pub fn button(doc: &Document, id: &str, b: &ToolButton, prev: Option<&ToolButton>) {
     if prev == Some(b) {
         return;
     }
     dom::set_hidden(doc, id, !b.visible);
     dom::set_disabled(doc, id, !b.enabled);
     set_text(doc, id, &b.label);
-}
-
-/// Shows the production buttons; `prev` is what was shown (None: write everything).
-pub fn show_buttons(doc: &Document, b: &ToolButtons, prev: Option<&ToolButtons>) {
-    let all: [(&str, &ToolButton, Option<&ToolButton>); 7] = [
-        ("btn-write", &b.write, prev.map(|p| &p.write)),
-        ("btn-check", &b.check, prev.map(|p| &p.check)),
-        ("btn-restore", &b.restore, prev.map(|p| &p.restore)),
-        ("btn-write-confirm", &b.confirm, prev.map(|p| &p.confirm)),
-        ("btn-write-cancel", &b.cancel, prev.map(|p| &p.cancel)),
-        ("btn-correct", &b.correct, prev.map(|p| &p.correct)),
-        ("btn-tool-save", &b.save, prev.map(|p| &p.save)),
-    ];
-    for (id, b, p) in all {
-        button(doc, id, b, p);
-    }
 }
 
 /// Fills the table body `id` with `rows`; the first cell of each is its row header.

@@ -31,7 +31,8 @@ const FORM_IDS: [&str; 19] = [
     "study-runs",
 ];
 
-fn button(doc: &Document, id: &str, b: &Button, prev: Option<&Button>) {
+/// Writes button `id` as `b` says (nothing when it equals `prev`).
+pub fn button(doc: &Document, id: &str, b: &Button, prev: Option<&Button>) {
     if prev == Some(b) {
         return;
     }
@@ -40,38 +41,9 @@ fn button(doc: &Document, id: &str, b: &Button, prev: Option<&Button>) {
     set_text(doc, id, b.label);
 }
 
-/// Shows `c` on the page; `prev` is what was shown before (None: write everything).
+/// Shows `c` on the page but its buttons (the app writes those from its button registry,
+/// with [`button`]); `prev` is what was shown before (None: write everything).
 pub fn show(doc: &Document, c: &Controls, prev: Option<&Controls>) {
-    let buttons: [(&str, &Button, Option<&Button>); 13] = [
-        ("btn-start", &c.start, prev.map(|p| &p.start)),
-        ("btn-pause", &c.pause, prev.map(|p| &p.pause)),
-        ("btn-resume", &c.resume, prev.map(|p| &p.resume)),
-        ("btn-stop", &c.stop, prev.map(|p| &p.stop)),
-        ("btn-confirm", &c.confirm, prev.map(|p| &p.confirm)),
-        ("btn-manual", &c.manual, prev.map(|p| &p.manual)),
-        ("btn-study", &c.study, prev.map(|p| &p.study)),
-        ("btn-copy", &c.copy, prev.map(|p| &p.copy)),
-        ("btn-download", &c.download, prev.map(|p| &p.download)),
-        (
-            "btn-take-control",
-            &c.take_control,
-            prev.map(|p| &p.take_control),
-        ),
-        (
-            "btn-request-control",
-            &c.request_control,
-            prev.map(|p| &p.request_control),
-        ),
-        ("btn-hand-over", &c.hand_over, prev.map(|p| &p.hand_over)),
-        (
-            "btn-keep-control",
-            &c.keep_control,
-            prev.map(|p| &p.keep_control),
-        ),
-    ];
-    for (id, b, p) in buttons {
-        button(doc, id, b, p);
-    }
     // Start is the main action only when it starts; "Start over..." is not.
     if prev.map(|p| p.start.label) != Some(c.start.label)
         && let Some(el) = doc.get_element_by_id("btn-start")

@@ -2,6 +2,7 @@
 //! view, the 3D preview, the calibration runner, the session record and the study, and
 //! binds the page's elements to them. [`workflow`] carries out the runner's effects.
 
+mod buttons;
 mod picker;
 mod production;
 mod workflow;
@@ -218,6 +219,7 @@ impl App {
         if self.shown_controls.as_ref() == Some(&c) {
             return;
         }
+        self.show_screen_buttons(&c, self.shown_controls.as_ref());
         crate::ui_dom::show(&self.doc, &c, self.shown_controls.as_ref());
         self.shown_controls = Some(c);
     }
@@ -893,8 +895,7 @@ pub fn start() -> Result<Shared, JsValue> {
         let has_token = a.token.is_some();
         a.ui.set_has_token(has_token);
     }
-    let a = app.clone();
-    dom::on::<web_sys::Event>(&doc, "btn-take-control", "click", move |_| take_control(&a));
+    buttons::install(&app);
     picker::install(&app);
     crate::study::show_empty(&doc);
     crate::observer::clear_result(&doc);

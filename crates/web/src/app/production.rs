@@ -16,31 +16,9 @@ use crate::tools_dom;
 /// What the Tools view says in the demo.
 const DEMO_NOTE: &str = "The demo has no controller and keeps no history: writing to a tool, checking it and the Tools view need tcpcal-bridge (cargo xtask run).";
 
-/// A button's id and what a click on it does.
-type ButtonHandler = (&'static str, fn(&mut App));
-
 /// Wires the production buttons and the Tools view's inputs.
 pub fn install(app: &Shared) {
     let doc = app.borrow().doc.clone();
-    let handlers: [ButtonHandler; 8] = [
-        ("btn-write", App::write_pressed),
-        ("btn-write-confirm", App::write_confirmed),
-        ("btn-write-cancel", App::write_cancelled),
-        ("btn-restore", App::restore_pressed),
-        ("btn-check", App::check_pressed),
-        ("btn-correct", App::correct_pressed),
-        ("btn-tool-save", App::tool_save_pressed),
-        ("btn-csv", App::csv_pressed),
-    ];
-    for (id, handler) in handlers {
-        let a = app.clone();
-        dom::on::<web_sys::Event>(&doc, id, "click", move |_| {
-            let mut a = a.borrow_mut();
-            handler(&mut a);
-            a.show_tools();
-            a.show_controls();
-        });
-    }
     // The history follows the result's tool number; the edit form follows the history's.
     let a = app.clone();
     dom::on::<web_sys::Event>(&doc, "tool-number", "input", move |_| {
@@ -106,7 +84,7 @@ impl App {
             has_result: self.result.is_some(),
             n: self.tool_n(),
         };
-        tools_dom::show_buttons(&self.doc, &self.tools.buttons(&ctx), None);
+        self.show_tool_buttons(&self.tools.buttons(&ctx));
         tools_dom::show_write(&self.doc, &self.tools.write);
         tools_dom::show_check(&self.doc, &self.tools);
         tools_dom::show_library(&self.doc, &self.tools, self.hist_n());
@@ -160,7 +138,7 @@ impl App {
         }
     }
 
-    fn write_pressed(&mut self) {
+    pub(super) fn write_pressed(&mut self) {
         let Some(r) = &self.result else { return };
         let new = r.tool;
         let n = self.tool_n();
@@ -168,7 +146,7 @@ impl App {
         self.send_tool(msg);
     }
 
-    fn write_confirmed(&mut self) {
+    pub(super) fn write_confirmed(&mut self) {
         if !self.is_operator() {
             return;
         }
@@ -185,17 +163,17 @@ impl App {
         self.send_tool(msg);
     }
 
-    fn write_cancelled(&mut self) {
+    pub(super) fn write_cancelled(&mut self) {
         self.tools.cancel();
         self.log(Level::Info, "tool write cancelled: nothing written");
     }
 
-    fn restore_pressed(&mut self) {
+    pub(super) fn restore_pressed(&mut self) {
         let msg = self.tools.begin_restore();
         self.send_tool(msg);
     }
 
-    fn correct_pressed(&mut self) {
+    pub(super) fn correct_pressed(&mut self) {
         let Some(c) = self.tools.last_check.clone() else {
             return;
         };
@@ -205,7 +183,7 @@ impl App {
         self.send_tool(msg);
     }
 
-    fn check_pressed(&mut self) {
+    pub(super) fn check_pressed(&mut self) {
         if !self.is_operator() || self.is_demo() {
             return;
         }
@@ -322,7 +300,7 @@ impl App {
         self.show_tools();
     }
 
-    fn tool_save_pressed(&mut self) {
+    pub(super) fn tool_save_pressed(&mut self) {
         let d = self.doc.clone();
         let d = &d;
         let tool = tools::tool_from_form(
@@ -345,7 +323,7 @@ impl App {
         }
     }
 
-    fn csv_pressed(&mut self) {
+    pub(super) fn csv_pressed(&mut self) {
         let n = self.hist_n();
         let rows = tools::history(&self.tools.records, n);
         let text = tools::csv(&rows);

@@ -109,9 +109,6 @@ pub(super) fn update_prediction(doc: &web_sys::Document, mm_per_px: f64) {
     set_text(doc, "prediction", &text);
 }
 
-/// A button's id and what a click on it does.
-type ButtonHandler = (&'static str, fn(&mut App));
-
 /// Wires the workflow buttons and inputs.
 pub fn install(app: &Shared) {
     let (doc, mm_per_px) = {
@@ -126,30 +123,6 @@ pub fn install(app: &Shared) {
         });
     }
     update_prediction(&doc, mm_per_px);
-    let handlers: [ButtonHandler; 14] = [
-        ("btn-start", App::start_pressed),
-        ("btn-restart-yes", |a| a.restart_answer(true)),
-        ("btn-restart-no", |a| a.restart_answer(false)),
-        ("btn-stop", App::stop),
-        ("btn-pause", App::pause),
-        ("btn-resume", App::resume),
-        ("btn-confirm", App::confirm),
-        ("btn-copy", App::copy_tool_data),
-        ("btn-download", App::download_session),
-        ("btn-request-control", App::request_control),
-        ("btn-hand-over", |a| a.answer_control(true)),
-        ("btn-keep-control", |a| a.answer_control(false)),
-        ("btn-copy-observer", App::copy_observer_link),
-        ("btn-revoke-observer", App::revoke_observer_link),
-    ];
-    for (id, handler) in handlers {
-        let a = app.clone();
-        dom::on::<web_sys::Event>(&doc, id, "click", move |_| {
-            let mut a = a.borrow_mut();
-            handler(&mut a);
-            a.show_controls();
-        });
-    }
     for id in ["base-planar", "base-entered"] {
         dom::on::<web_sys::Event>(&doc, id, "change", {
             let doc = doc.clone();
@@ -165,17 +138,11 @@ pub fn install(app: &Shared) {
     dom::on::<web_sys::Event>(&doc, "tool-number", "input", move |_| {
         a.borrow().show_tool_data();
     });
-    let a = app.clone();
-    dom::on::<web_sys::Event>(&doc, "btn-manual", "click", move |_| {
-        a.borrow_mut().manual_move()
-    });
-    let a = app.clone();
-    dom::on::<web_sys::Event>(&doc, "btn-study", "click", move |_| start_study(&a));
 }
 
 /// Starts a study with the kind and number of runs from the form, one calibration per
 /// timeout so the page stays responsive.
-fn start_study(app: &Shared) {
+pub(super) fn start_study(app: &Shared) {
     {
         let mut a = app.borrow_mut();
         let kind = dom::by_id::<web_sys::HtmlSelectElement>(&a.doc, "study-kind")
@@ -262,7 +229,7 @@ impl App {
 
     /// Start pressed: begins a run when ready, asks first when one is going on, and
     /// otherwise says why not.
-    fn start_pressed(&mut self) {
+    pub(super) fn start_pressed(&mut self) {
         match self.ui.start_pressed(dom::now_ms()) {
             StartDecision::Begin => self.start_calibration(),
             StartDecision::Ask => {}
@@ -271,7 +238,7 @@ impl App {
     }
 
     /// The answer to "stop the run and start over?".
-    fn restart_answer(&mut self, start_over: bool) {
+    pub(super) fn restart_answer(&mut self, start_over: bool) {
         match self.ui.restart_answer(start_over, dom::now_ms()) {
             StartDecision::Begin => {
                 let at = self.ui.move_no();
@@ -348,7 +315,7 @@ impl App {
         }
     }
 
-    fn pause(&mut self) {
+    pub(super) fn pause(&mut self) {
         if !self.ui.pause() {
             return;
         }
@@ -364,7 +331,7 @@ impl App {
         );
     }
 
-    fn resume(&mut self) {
+    pub(super) fn resume(&mut self) {
         // Only a paused run resumes; after STOP or a lost bridge the run is over.
         if !self.ui.resume() {
             return;
@@ -381,13 +348,13 @@ impl App {
         );
     }
 
-    fn confirm(&mut self) {
+    pub(super) fn confirm(&mut self) {
         if let Some(r) = self.runner.as_mut() {
             r.confirm();
         }
     }
 
-    fn copy_tool_data(&mut self) {
+    pub(super) fn copy_tool_data(&mut self) {
         let text = self
             .doc
             .get_element_by_id("tool-data")
@@ -398,7 +365,7 @@ impl App {
     }
 
     /// Copies the observer link for the supporter.
-    fn copy_observer_link(&mut self) {
+    pub(super) fn copy_observer_link(&mut self) {
         let link = dom::by_id::<web_sys::HtmlInputElement>(&self.doc, "observer-link")
             .map(|i| i.value())
             .unwrap_or_default();
@@ -408,7 +375,7 @@ impl App {
     }
 
     /// A new observer link: pages watching with the old one are closed by the bridge.
-    fn revoke_observer_link(&mut self) {
+    pub(super) fn revoke_observer_link(&mut self) {
         if self.send(&ClientMessage::RevokeObserverLink) {
             set_text(
                 &self.doc,
@@ -715,7 +682,7 @@ impl App {
     }
 
     /// The operator's manual move (axes typed in): previewed, checked, and sent only when it passes.
-    fn manual_move(&mut self) {
+    pub(super) fn manual_move(&mut self) {
         let d = &self.doc;
         let target = Axes([
             dom::number(d, "man-a1", 0.0),
@@ -779,7 +746,7 @@ impl App {
         !finished
     }
 
-    fn download_session(&mut self) {
+    pub(super) fn download_session(&mut self) {
         let records: Vec<serde_json::Value> = self
             .session
             .iter()
