@@ -3,14 +3,15 @@
 //! binds the page's elements to them. [`workflow`] carries out the runner's effects.
 
 mod buttons;
+mod frames;
 mod picker;
 mod production;
+mod states;
 mod workflow;
 
 pub use picker::cell_from_query;
 
 use std::cell::RefCell;
-use std::collections::VecDeque;
 use std::rc::Rc;
 
 use nalgebra::Isometry3;
@@ -33,23 +34,22 @@ use crate::scene::{self, Scene, SceneConfig};
 use crate::study::Study;
 use crate::ui::{Controls, RobotFacts, Ui};
 use crate::view3d::{Orbit, Renderer};
+use frames::Frames;
+use states::{Drag, Handover, PageLink};
 use workflow::{Backend, SessionRecord};
 
 /// Delay before the page tries the bridge again after losing it, in ms.
 const RECONNECT_DELAY_MS: i32 = 1000;
 /// Most log lines kept on screen.
 const MAX_LOG_LINES: usize = 400;
-/// Frames used for the frame-rate estimate.
-const FPS_WINDOW: usize = 30;
 
 /// Everything the page holds.
 pub struct App {
     /// The page.
     pub doc: Document,
     url: String,
-    token: Option<String>,
-    /// The observer link's token this page was opened with (`#observer=`), if any.
-    watch_token: Option<String>,
+    /// The link this page was opened with (operator, observer or none).
+    link: PageLink,
     /// Connection to the bridge.
     pub state: ConnectionState,
     socket: Option<WebSocket>,
@@ -71,31 +71,12 @@ pub struct App {
     pub axes: Axes,
     /// The move being previewed, if any.
     pub planned: Option<PlannedMove>,
-    /// Newest frame not yet analysed.
-    pending_frame: Option<GrayImage>,
-    /// Newest analysed frame with its detection.
-    pub last_frame: Option<(GrayImage, Result<tcpcal_vision::Detection, String>)>,
-    frame_times: VecDeque<f64>,
-    /// When the newest analysed frame arrived, ms since page load.
-    pub last_frame_at_ms: f64,
-    /// Source id of the newest frame received (analysed or not).
-    pub received_frame_id: u64,
-    /// Source id of the pending frame.
-    pending_frame_id: u64,
-    /// Source id of the newest analysed frame.
-    pub last_frame_id: u64,
-    /// Capture time of the newest analysed frame on the page's clock, ms (estimated).
-    pub last_frame_capture_ms: f64,
-    pending_frame_capture_ms: f64,
-    /// The bridge's stamp of the newest analysed frame (its clock, us); `None` in demo mode.
-    pub last_frame_stamp_us: Option<u64>,
-    pending_frame_stamp_us: Option<u64>,
-    /// Smallest (receipt time - capture stamp) seen, ms: the bridge-to-page clock
-    /// offset plus the shortest delivery time.
-    clock_offset_ms: Option<f64>,
+    /// The camera frames: the one waiting, the newest analysed and their stamps.
+    pub frames: Frames,
     /// Object-side pixel size, mm/px (from the camera base calibration or the reference).
     pub mm_per_px: f64,
-    drag: Option<(f64, f64, bool)>,
+    /// What a mouse drag moves.
+    drag: Drag,
     log_len: usize,
     /// What the 3D view showed when last drawn (it is redrawn only on change).
     last_scene_key: Option<String>,
@@ -117,11 +98,8 @@ pub struct App {
     shown_controls: Option<Controls>,
     /// The last result shown, for the tool number and the download's name.
     result: Option<tcpcal_procedure::CalibrationResult>,
-    /// The ticket of this page's request for control, shown in the next hello once the
-    /// operator hands over.
-    control_ticket: Option<String>,
-    /// This operator page handed control over: its connection closes by design.
-    handed_over: bool,
+    /// Where this page stands in a hand-over of control.
+    handover: Handover,
     /// The production workflow: tool writes, checks, the library and its history.
     tools: crate::tools::Tools,
 }
@@ -183,7 +161,7 @@ impl App {
             ConnectionState::Connected { role, .. } => {
                 self.role = Some(*role);
                 if *role == Role::Operator {
-                    self.control_ticket = None;
+                    self.handover.request_ended();
                 }
                 self.ui.connected(*role, now);
                 if let Some(body) = self.doc.body() {
@@ -284,7 +262,7 @@ impl App {
         if self.send(&ClientMessage::RequestControl {
             ticket: ticket.clone(),
         }) {
-            self.control_ticket = Some(ticket);
+            self.handover = Handover::Requested(ticket);
             self.ui.request_sent();
             self.log(Level::Info, "asked the operator for control");
         }
@@ -331,22 +309,9 @@ impl App {
                     header.height as usize,
                     pixels.to_vec(),
                 ) {
-                    self.pending_frame = Some(img);
                     self.ui.frame(dom::now_ms());
-                    self.pending_frame_id = header.frame_id;
-                    self.received_frame_id = self.received_frame_id.max(header.frame_id);
-                    let now = dom::now_ms();
-                    let stamp_ms = header.timestamp_us as f64 / 1000.0;
-                    let offset = self
-                        .clock_offset_ms
-                        .map_or(now - stamp_ms, |o| o.min(now - stamp_ms));
-                    self.clock_offset_ms = Some(offset);
-                    self.pending_frame_capture_ms = stamp_ms + offset;
-                    self.pending_frame_stamp_us = Some(header.timestamp_us);
-                    self.frame_times.push_back(now);
-                    while self.frame_times.len() > FPS_WINDOW {
-                        self.frame_times.pop_front();
-                    }
+                    self.frames
+                        .received(img, header.frame_id, header.timestamp_us, dom::now_ms());
                 }
             }
             Ok(_) => {}
@@ -356,32 +321,21 @@ impl App {
 
     /// Analyses the newest frame (if any) and shows it with its detection.
     pub fn analyse_pending_frame(&mut self) {
-        let Some(frame) = self.pending_frame.take() else {
+        let Some(frame) = self.frames.take_pending() else {
             return;
         };
-        self.last_frame_id = self.pending_frame_id;
-        self.last_frame_capture_ms = self.pending_frame_capture_ms;
-        self.last_frame_stamp_us = self.pending_frame_stamp_us;
         self.show_frame(frame);
     }
 
     /// True while a received frame waits to be analysed.
     pub fn has_pending_frame(&self) -> bool {
-        self.pending_frame.is_some()
+        self.frames.has_pending()
     }
 
     /// A frame of the in-page twin (demo mode), shown like a camera frame.
     pub fn set_demo_frame(&mut self, frame: GrayImage) {
-        self.frame_times.push_back(dom::now_ms());
-        while self.frame_times.len() > FPS_WINDOW {
-            self.frame_times.pop_front();
-        }
-        self.received_frame_id += 1;
+        self.frames.rendered(frame, dom::now_ms());
         self.ui.frame(dom::now_ms());
-        self.pending_frame_id = self.received_frame_id;
-        self.pending_frame_capture_ms = dom::now_ms();
-        self.pending_frame_stamp_us = None;
-        self.pending_frame = Some(frame);
     }
 
     /// Detects on a frame and shows it.
@@ -391,12 +345,7 @@ impl App {
         let detect_ms = dom::now_ms() - t0;
         let result = result.map_err(|e| e.to_string());
         self.live.set_frame(&frame, &result, &dbg, self.mm_per_px);
-        let fps = match (self.frame_times.front(), self.frame_times.back()) {
-            (Some(a), Some(b)) if b > a && self.frame_times.len() > 1 => {
-                (self.frame_times.len() - 1) as f64 * 1000.0 / (b - a)
-            }
-            _ => 0.0,
-        };
+        let fps = self.frames.fps();
         self.live.stats = format!(
             "{}x{}  {:.1} fps  detection {:.1} ms",
             frame.width(),
@@ -405,8 +354,7 @@ impl App {
             detect_ms
         );
         set_text(&self.doc, "live-stats", &self.live.stats);
-        self.last_frame = Some((frame, result));
-        self.last_frame_at_ms = dom::now_ms();
+        self.frames.analysed(frame, result, dom::now_ms());
     }
 
     /// Draws both views for the current time.
@@ -502,10 +450,7 @@ pub fn connect(app: &Shared) {
         Closure::<dyn FnMut()>::new(move || {
             let a = app.borrow();
             if let Some(ws) = &a.socket {
-                let _ = ws.send_with_str(&connection::hello(
-                    a.token.clone().or_else(|| a.watch_token.clone()),
-                    a.control_ticket.clone(),
-                ));
+                let _ = ws.send_with_str(&connection::hello(a.link.token(), a.handover.ticket()));
             }
         })
     };
@@ -537,9 +482,9 @@ pub fn connect(app: &Shared) {
             {
                 let mut a = app.borrow_mut();
                 a.socket = None;
-                if a.handed_over {
+                if a.handover == Handover::HandedOver {
                     // Closed by design after a hand-over: come back read-only, at once.
-                    a.handed_over = false;
+                    a.handover = Handover::Idle;
                     drop(a);
                     connect(&app);
                     return;
@@ -693,12 +638,12 @@ fn on_text(app: &Shared, text: &str) {
                 // The link this page watches with was revoked: the bridge closes it.
                 a.set_state(ConnectionState::Refused(message.clone()));
             } else if code == tcpcal_protocol::ErrorCode::HandedOver {
-                a.handed_over = true;
+                a.handover = Handover::HandedOver;
                 a.show_controls();
             } else if a.ui.my_request() == crate::ui::MyRequest::Sent && !a.is_operator() {
                 // The only request a read-only page sends that can be refused.
                 a.ui.request_refused();
-                a.control_ticket = None;
+                a.handover.request_ended();
                 a.show_controls();
             } else if code == tcpcal_protocol::ErrorCode::Forbidden && !a.is_operator() {
                 a.ui.operator_refused(&message);
@@ -749,7 +694,7 @@ fn install_view_controls(app: &Shared) {
             o.direction = dom::checked(&d, "ov-direction");
             o.tip = dom::checked(&d, "ov-tip");
             o.centre = dom::checked(&d, "ov-centre");
-            if let Some((frame, _)) = a.last_frame.take() {
+            if let Some((frame, _)) = a.frames.last.take() {
                 a.show_frame(frame);
             }
         });
@@ -768,7 +713,12 @@ fn install_view_controls(app: &Shared) {
     for (id, live) in [("live-canvas", true), ("preview-canvas", false)] {
         let a = app.clone();
         dom::on::<MouseEvent>(&doc, id, "mousedown", move |e| {
-            a.borrow_mut().drag = Some((f64::from(e.client_x()), f64::from(e.client_y()), live));
+            let (x, y) = (f64::from(e.client_x()), f64::from(e.client_y()));
+            a.borrow_mut().drag = if live {
+                Drag::Live { x, y }
+            } else {
+                Drag::Preview { x, y }
+            };
         });
     }
     if let Some(window) = web_sys::window()
@@ -777,17 +727,21 @@ fn install_view_controls(app: &Shared) {
         let a = app.clone();
         dom::listen::<MouseEvent>(&root, "mousemove", move |e| {
             let mut a = a.borrow_mut();
-            let Some((x, y, live)) = a.drag else { return };
             let (nx, ny) = (f64::from(e.client_x()), f64::from(e.client_y()));
-            if live {
-                a.live.pan(nx - x, ny - y);
-            } else {
-                a.orbit.drag(nx - x, ny - y);
-            }
-            a.drag = Some((nx, ny, live));
+            a.drag = match a.drag {
+                Drag::None => return,
+                Drag::Live { x, y } => {
+                    a.live.pan(nx - x, ny - y);
+                    Drag::Live { x: nx, y: ny }
+                }
+                Drag::Preview { x, y } => {
+                    a.orbit.drag(nx - x, ny - y);
+                    Drag::Preview { x: nx, y: ny }
+                }
+            };
         });
         let a = app.clone();
-        dom::listen::<MouseEvent>(&root, "mouseup", move |_| a.borrow_mut().drag = None);
+        dom::listen::<MouseEvent>(&root, "mouseup", move |_| a.borrow_mut().drag = Drag::None);
     }
     {
         let a = app.clone();
@@ -825,8 +779,10 @@ pub fn start() -> Result<Shared, JsValue> {
     let location = window.location();
     let url = connection::ws_url(&location.protocol()?, &location.host()?);
     let hash = location.hash().unwrap_or_default();
-    let token = connection::token_from_hash(&hash);
-    let watch_token = connection::observer_token_from_hash(&hash);
+    let link = PageLink::new(
+        connection::token_from_hash(&hash),
+        connection::observer_token_from_hash(&hash),
+    );
     let live_canvas: HtmlCanvasElement = by_id(&doc, "live-canvas").ok_or("no live canvas")?;
     let live = LiveView::new(live_canvas, &doc)?;
     let renderer = by_id::<HtmlCanvasElement>(&doc, "preview-canvas").map(Renderer::new);
@@ -845,8 +801,7 @@ pub fn start() -> Result<Shared, JsValue> {
     let app = Rc::new(RefCell::new(App {
         doc: doc.clone(),
         url,
-        token,
-        watch_token,
+        link,
         state: ConnectionState::Connecting,
         socket: None,
         role: None,
@@ -858,20 +813,9 @@ pub fn start() -> Result<Shared, JsValue> {
         arm_motion: tcpcal_robot::MotionConfig::default(),
         axes: tcpcal_robot::HOME,
         planned: None,
-        pending_frame: None,
-        last_frame: None,
-        frame_times: VecDeque::new(),
-        last_frame_at_ms: 0.0,
-        received_frame_id: 0,
-        pending_frame_id: 0,
-        last_frame_id: 0,
-        last_frame_capture_ms: 0.0,
-        pending_frame_capture_ms: 0.0,
-        last_frame_stamp_us: None,
-        pending_frame_stamp_us: None,
-        clock_offset_ms: None,
+        frames: Frames::default(),
         mm_per_px: tcpcal_sim::camera::MM_PER_PX_AT_WORKING_DISTANCE,
-        drag: None,
+        drag: Drag::None,
         log_len: 0,
         last_scene_key: None,
         backend: Backend::Bridge,
@@ -883,8 +827,7 @@ pub fn start() -> Result<Shared, JsValue> {
         ui: Ui::new(),
         shown_controls: None,
         result: None,
-        control_ticket: None,
-        handed_over: false,
+        handover: Handover::Idle,
         tools: crate::tools::Tools::new(),
     }));
     install_view_controls(&app);
@@ -892,7 +835,7 @@ pub fn start() -> Result<Shared, JsValue> {
     production::install(&app);
     {
         let mut a = app.borrow_mut();
-        let has_token = a.token.is_some();
+        let has_token = a.link.is_operator();
         a.ui.set_has_token(has_token);
     }
     buttons::install(&app);

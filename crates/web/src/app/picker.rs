@@ -108,8 +108,7 @@ impl App {
         self.planned = None;
         self.runner = None;
         self.last_scene_key = None;
-        self.pending_frame = None;
-        self.last_frame = None;
+        self.frames.clear();
         self.demo_cell = Some(cell.file);
         let frame = twin.grab();
         self.backend = super::Backend::Demo(Box::new(twin));

@@ -15,7 +15,7 @@ use super::{App, Shared};
 use crate::dom::{self, Level, set_text};
 use crate::observer;
 use crate::plan::{PlannedMove, check_move};
-use crate::runner::{Effect, FrameStamp, MoveReport, Runner, RunnerSettings, TickInput};
+use crate::runner::{Effect, MoveReport, Runner, RunnerSettings, TickInput};
 use crate::study::Study;
 use crate::twin::Twin;
 use crate::ui::StartDecision;
@@ -431,13 +431,8 @@ impl App {
         }
         let input = TickInput {
             now_ms,
-            frame: FrameStamp {
-                analysed_ms: self.last_frame_at_ms,
-                id: self.last_frame_id,
-                captured_ms: self.last_frame_capture_ms,
-                stamp_us: self.last_frame_stamp_us,
-            },
-            detection: self.last_frame.as_ref().map(|(frame, det)| {
+            frame: self.frames.stamp,
+            detection: self.frames.last.as_ref().map(|(frame, det)| {
                 let tip = det
                     .clone()
                     .map(|d| TipMeasurement::from_detection(&d, (0, 0)));
@@ -453,7 +448,7 @@ impl App {
                         _ => None,
                     }),
             },
-            received_id: self.received_frame_id,
+            received_id: self.frames.received_id,
         };
         let effects = match self.runner.as_mut() {
             Some(r) => r.tick(&input),
@@ -476,7 +471,7 @@ impl App {
         let waiting = self
             .runner
             .as_ref()
-            .is_some_and(|r| r.wants_frame_after(self.last_frame_at_ms));
+            .is_some_and(|r| r.wants_frame_after(self.frames.stamp.analysed_ms));
         if !waiting || self.has_pending_frame() {
             return;
         }
@@ -650,7 +645,8 @@ impl App {
     fn on_move_result(&mut self, report: MoveReport) {
         // In demo mode the twin renders the frame after the move: the next id.
         let newest = self
-            .received_frame_id
+            .frames
+            .received_id
             .saturating_sub(u64::from(self.is_demo()));
         if let Some(axes) = report.axes_deg {
             self.axes = Axes(axes);
