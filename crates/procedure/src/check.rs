@@ -267,6 +267,20 @@ struct Turning {
     centring_moves: usize,
 }
 
+impl Turning {
+    /// The check starting at `flange`, `axes` (no view yet) after `centring_moves`.
+    fn at(flange: KukaFrame, axes: Axes, centring_moves: usize) -> Self {
+        Self {
+            start: flange,
+            start_axes: axes,
+            axes,
+            views: Vec::new(),
+            scale_step: false,
+            centring_moves,
+        }
+    }
+}
+
 /// The TCP check state machine (see the module docs).
 #[derive(Debug, Clone)]
 pub struct TcpCheck {
@@ -643,14 +657,7 @@ impl TcpCheck {
                     && let Stage::Approaching { centring_moves, .. } = self.stage
                 {
                     // At the reference pose: the check starts here.
-                    self.stage = Stage::Turning(Turning {
-                        start: flange,
-                        start_axes: axes,
-                        axes,
-                        views: Vec::new(),
-                        scale_step: false,
-                        centring_moves,
-                    });
+                    self.stage = Stage::Turning(Turning::at(flange, axes, centring_moves));
                 }
                 self.grab(0, 0, flange);
             }
@@ -812,14 +819,7 @@ impl TcpCheck {
                 return;
             }
             // Centred (or a centring move refused): the check starts here.
-            self.stage = Stage::Turning(Turning {
-                start: flange,
-                start_axes: axes,
-                axes,
-                views: Vec::new(),
-                scale_step: false,
-                centring_moves,
-            });
+            self.stage = Stage::Turning(Turning::at(flange, axes, centring_moves));
         }
         match &mut self.stage {
             Stage::Turning(t) => {
