@@ -68,7 +68,9 @@ pub const EXPECTED_TCP_BITS: [u64; 3] = [
 /// moves estimate learns its pace) and the result carries the tool axis's 95 % bound (was
 /// 0xd3be_b9a4_3d01_dc28). Then for the serialised layout only (TCP bits unchanged): the
 /// result carries its reference pose, where a TCP check starts (was 0x56da_e718_cf26_ec4f).
-pub const EXPECTED_FINGERPRINT: u64 = 0x330a_3c44_65f7_2e2d;
+/// Then for the serialised layout only (TCP bits and moves unchanged, issue 26): the outcome
+/// lives in the finished phase instead of a field beside it (was 0x330a_3c44_65f7_2e2d).
+pub const EXPECTED_FINGERPRINT: u64 = 0xfffd_8ad1_9c58_fa49;
 
 #[cfg_attr(not(target_arch = "wasm32"), test)]
 #[allow(dead_code)]
