@@ -5,6 +5,7 @@
 mod buttons;
 mod frames;
 mod picker;
+mod preview;
 mod production;
 mod states;
 mod workflow;
@@ -28,13 +29,13 @@ use web_sys::{
 use crate::connection::{self, ConnectionState};
 use crate::dom::{self, Level, by_id, set_text};
 use crate::live::LiveView;
-use crate::plan::PlannedMove;
 use crate::runner::Runner;
-use crate::scene::{self, Scene, SceneConfig};
+use crate::scene::SceneConfig;
 use crate::study::Study;
 use crate::ui::{Controls, RobotFacts, Ui};
-use crate::view3d::{Orbit, Renderer};
+use crate::view3d::Renderer;
 use frames::Frames;
+use preview::Preview;
 use states::{Drag, Handover, PageLink};
 use workflow::{Backend, SessionRecord};
 
@@ -59,18 +60,8 @@ pub struct App {
     pub robot: Option<RobotState>,
     /// Live camera view.
     pub live: LiveView,
-    renderer: Option<Renderer>,
-    /// 3D viewpoint.
-    pub orbit: Orbit,
-    /// What the 3D preview shows besides the robot.
-    pub scene_config: SceneConfig,
-    /// The motion check of the arm the bridge drives (its robot model; the KR 10 until the
-    /// bridge's hello says otherwise).
-    pub arm_motion: tcpcal_robot::MotionConfig,
-    /// Axes the preview draws the robot at when no move is animated.
-    pub axes: Axes,
-    /// The move being previewed, if any.
-    pub planned: Option<PlannedMove>,
+    /// The 3D preview: the arm, its motion check, the planned move, the viewpoint.
+    pub preview: Preview,
     /// The camera frames: the one waiting, the newest analysed and their stamps.
     pub frames: Frames,
     /// Object-side pixel size, mm/px (from the camera base calibration or the reference).
@@ -78,8 +69,6 @@ pub struct App {
     /// What a mouse drag moves.
     drag: Drag,
     log_len: usize,
-    /// What the 3D view showed when last drawn (it is redrawn only on change).
-    last_scene_key: Option<String>,
     /// Where moves go: the bridge or the in-page twin.
     backend: Backend,
     /// The calibration in progress (or finished), when one was started here.
@@ -206,7 +195,7 @@ impl App {
     /// caller then takes control).
     fn on_robot_state(&mut self, state: RobotState) -> bool {
         if let Some(axes) = state.axes_deg {
-            self.axes = Axes(axes);
+            self.preview.axes = Axes(axes);
             if self.robot.is_none() {
                 self.fill_manual_axes(&axes);
             }
@@ -223,7 +212,7 @@ impl App {
         );
         let link_ok = state.link == tcpcal_protocol::LinkState::Connected;
         // Without the robot's axes the preview draws a pose nobody measured: say so.
-        if self.renderer.is_some() {
+        if self.preview.renderer.is_some() {
             set_text(
                 &self.doc,
                 "preview-info",
@@ -360,65 +349,7 @@ impl App {
     /// Draws both views for the current time.
     pub fn draw(&mut self, now_ms: f64) {
         self.live.draw();
-        let Some(renderer) = &self.renderer else {
-            return;
-        };
-        // Redraw the 3D view only when what it shows changed or a move is animating:
-        // WebGL in software rendering costs a core at 60 fps.
-        let animating = self
-            .planned
-            .as_ref()
-            .is_some_and(|p| now_ms <= p.started_ms + p.duration_ms + 50.0);
-        let key = format!(
-            "{:?}|{:?}|{:?}|{}x{}",
-            self.axes,
-            self.orbit,
-            self.planned
-                .as_ref()
-                .map(|p| (p.started_ms, p.path.len(), p.refused.is_some())),
-            renderer.css_size().0,
-            renderer.css_size().1
-        );
-        if !animating && self.last_scene_key.as_deref() == Some(key.as_str()) {
-            return;
-        }
-        self.last_scene_key = Some(key);
-        let mut s = Scene::default();
-        scene::add_floor(&mut s);
-        scene::add_camera(&mut s, &self.scene_config);
-        let (axes, tint) = match &self.planned {
-            Some(p) if !p.path.is_empty() => {
-                let t = ((now_ms - p.started_ms) / p.duration_ms.max(1.0)).clamp(0.0, 1.0);
-                let i = ((p.path.len() - 1) as f64 * t).round() as usize;
-                let color = if p.refused.is_some() {
-                    scene::REFUSED
-                } else {
-                    scene::PATH
-                };
-                scene::add_path(&mut s, &p.path, &self.scene_config, color);
-                let last = p.path[p.path.len() - 1];
-                if t < 1.0 {
-                    // The preview animation: the arm runs along the path.
-                    (
-                        p.path[i.min(p.path.len() - 1)],
-                        p.refused.as_ref().map(|_| scene::REFUSED),
-                    )
-                } else {
-                    // Then the target stays as a ghost arm and the solid arm is where
-                    // the robot is (step mode waits here for the confirmation).
-                    let ghost = if p.refused.is_some() {
-                        scene::REFUSED
-                    } else {
-                        scene::GHOST
-                    };
-                    scene::add_robot(&mut s, &last, &self.scene_config, Some(ghost));
-                    (self.axes, None)
-                }
-            }
-            _ => (self.axes, None),
-        };
-        scene::add_robot(&mut s, &axes, &self.scene_config, tint);
-        renderer.draw(&s, &self.orbit);
+        self.preview.draw(now_ms);
     }
 }
 
@@ -568,8 +499,9 @@ fn on_text(app: &Shared, text: &str) {
             a.set_state(next);
             if let Some(arm) = robot_model {
                 // Draw and check the arm the bridge drives.
-                a.scene_config.kinematics = arm.kinematics;
-                a.arm_motion = tcpcal_robot::model::motion_config_for(&arm.kinematics, &arm.limits);
+                a.preview.scene.kinematics = arm.kinematics;
+                a.preview.arm_motion =
+                    tcpcal_robot::model::motion_config_for(&arm.kinematics, &arm.limits);
                 set_text(&a.doc, "preview-arm", &arm.display_name);
                 a.log(Level::Info, &format!("robot model: {}", arm.display_name));
             }
@@ -735,7 +667,7 @@ fn install_view_controls(app: &Shared) {
                     Drag::Live { x: nx, y: ny }
                 }
                 Drag::Preview { x, y } => {
-                    a.orbit.drag(nx - x, ny - y);
+                    a.preview.orbit.drag(nx - x, ny - y);
                     Drag::Preview { x: nx, y: ny }
                 }
             };
@@ -747,7 +679,7 @@ fn install_view_controls(app: &Shared) {
         let a = app.clone();
         dom::on::<WheelEvent>(&doc, "preview-canvas", "wheel", move |e| {
             e.prevent_default();
-            a.borrow_mut().orbit.zoom(e.delta_y());
+            a.borrow_mut().preview.orbit.zoom(e.delta_y());
         });
     }
 }
@@ -807,17 +739,11 @@ pub fn start() -> Result<Shared, JsValue> {
         role: None,
         robot: None,
         live,
-        renderer,
-        orbit: Orbit::default(),
-        scene_config: default_scene_config(),
-        arm_motion: tcpcal_robot::MotionConfig::default(),
-        axes: tcpcal_robot::HOME,
-        planned: None,
+        preview: Preview::new(renderer, default_scene_config()),
         frames: Frames::default(),
         mm_per_px: tcpcal_sim::camera::MM_PER_PX_AT_WORKING_DISTANCE,
         drag: Drag::None,
         log_len: 0,
-        last_scene_key: None,
         backend: Backend::Bridge,
         runner: None,
         session: Vec::new(),

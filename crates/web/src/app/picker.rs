@@ -98,16 +98,16 @@ impl App {
                 return;
             }
         };
-        self.scene_config = cells::scene_config(&cell.config, &twin.true_tcp_base_mm());
+        self.preview.scene = cells::scene_config(&cell.config, &twin.true_tcp_base_mm());
         self.mm_per_px = cell
             .config
             .camera
-            .mm_per_px_at(self.scene_config.camera_range_mm);
-        self.axes = Axes(twin.axes());
+            .mm_per_px_at(self.preview.scene.camera_range_mm);
+        self.preview.axes = Axes(twin.axes());
         self.fill_manual_axes(&twin.axes());
-        self.planned = None;
+        self.preview.planned = None;
         self.runner = None;
-        self.last_scene_key = None;
+        self.preview.last_key = None;
         self.frames.clear();
         self.demo_cell = Some(cell.file);
         let frame = twin.grab();

@@ -235,7 +235,7 @@ impl App {
         );
         config.tolerance_mm = self.tools.tolerance_mm(n);
         config.reference = self.check_reference();
-        config.motion = super::workflow::motion_config(&self.doc, &self.arm_motion);
+        config.motion = super::workflow::motion_config(&self.doc, &self.preview.arm_motion);
         let step_mode = dom::checked(&self.doc, "mode-step");
         let vel = dom::number(&self.doc, "speed", 20.0).clamp(1.0, 100.0) as u8;
         match Runner::new_check(config, n, stored, step_mode, vel) {

@@ -189,7 +189,7 @@ impl App {
     /// cell `cell` (below `cells/`) or the reference cell.
     pub fn start_demo(&mut self, cell: Option<&str>) {
         let twin = Twin::new(1);
-        self.axes = Axes(twin.axes());
+        self.preview.axes = Axes(twin.axes());
         self.fill_manual_axes(&twin.axes());
         self.role = Some(Role::Operator);
         self.ui.demo(dom::now_ms());
@@ -264,7 +264,7 @@ impl App {
         }
         let step_mode = dom::checked(&self.doc, "mode-step");
         let settings = RunnerSettings {
-            procedure: config_from_form(&self.doc, &self.arm_motion),
+            procedure: config_from_form(&self.doc, &self.preview.arm_motion),
             step_mode,
             vel_pct: dom::number(&self.doc, "speed", 20.0).clamp(1.0, 100.0) as u8,
         };
@@ -285,7 +285,7 @@ impl App {
         if let Some(r) = self.runner.as_mut() {
             r.stop();
         }
-        self.planned = None;
+        self.preview.planned = None;
         observer::clear_check(&self.doc);
         set_text(&self.doc, "progress-text", "");
         self.ui.stop();
@@ -404,7 +404,7 @@ impl App {
         if let Some(r) = self.runner.as_mut() {
             r.stop();
         }
-        self.planned = None;
+        self.preview.planned = None;
         observer::clear_check(&self.doc);
         let at = self.ui.move_no();
         let was_running = matches!(
@@ -532,16 +532,16 @@ impl App {
                 let plan = PlannedMove::from_event(p, dom::now_ms());
                 let summary = match (plan.path.first(), plan.path.last()) {
                     (Some(from), Some(to)) => Some(crate::plan::describe(
-                        &self.scene_config.kinematics,
+                        &self.preview.scene.kinematics,
                         from,
                         to,
-                        &self.scene_config.tool_tip_mm,
-                        &self.scene_config.camera,
+                        &self.preview.scene.tool_tip_mm,
+                        &self.preview.scene.camera,
                     )),
                     _ => None,
                 };
                 observer::show_check(&self.doc, &plan, summary.as_ref());
-                self.planned = Some(plan);
+                self.preview.planned = Some(plan);
             }
             SessionEvent::Detection(_) | SessionEvent::CameraBase(_) => {}
             SessionEvent::Progress(p) => {
@@ -649,9 +649,9 @@ impl App {
             .received_id
             .saturating_sub(u64::from(self.is_demo()));
         if let Some(axes) = report.axes_deg {
-            self.axes = Axes(axes);
+            self.preview.axes = Axes(axes);
         }
-        self.planned = None;
+        self.preview.planned = None;
         if report.outcome == MoveOutcome::Stopped {
             self.log(Level::Warn, "the move was halted by STOP");
         } else if report.outcome != MoveOutcome::Done {
@@ -688,12 +688,12 @@ impl App {
             dom::number(d, "man-a5", 0.0),
             dom::number(d, "man-a6", 0.0),
         ]);
-        let from = self.axes;
+        let from = self.preview.axes;
         if !self.is_operator() {
             return;
         }
         let plan = check_move(
-            &motion_config(&self.doc, &self.arm_motion),
+            &motion_config(&self.doc, &self.preview.arm_motion),
             &from,
             &MotionTarget::Axes(target),
             MotionKind::Ptp,
