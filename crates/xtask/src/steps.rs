@@ -529,7 +529,8 @@ fn tap_count(out: &str, key: &str) -> usize {
 }
 
 /// `cargo xtask check`: what CI would reject on style and structure: the pure crates'
-/// clippy.toml, the dependency direction (`cargo metadata`), fmt, clippy native (in the one
+/// clippy.toml, the dependency direction (`cargo metadata`), no import circle between the
+/// files of a crate, fmt, clippy native (in the one
 /// native configuration, the `gige` feature on) and wasm32 (libraries and test suites).
 pub fn check(root: &Path) -> Result<(), String> {
     let mut steps = Steps::default();
@@ -543,13 +544,17 @@ pub fn check(root: &Path) -> Result<(), String> {
     result
 }
 
-/// The checks that build nothing: the pure crates' clippy.toml, the dependency direction, fmt.
+/// The checks that build nothing: the pure crates' clippy.toml, the dependency direction, no
+/// import circle between the files of a crate, fmt.
 fn static_checks(root: &Path, steps: &mut Steps) -> Result<(), String> {
     steps.run("pure crates' clippy.toml", || {
         crate::lints::check_pure_configs(root)
     })?;
     steps.run("dependency direction (cargo metadata)", || {
         crate::deps::check_dependency_direction(root)
+    })?;
+    steps.run("no import circle between the files of a crate", || {
+        crate::imports::check_import_circles(root)
     })?;
     steps.run("cargo fmt --check", || {
         run_cmd(

@@ -2,14 +2,17 @@
 //! view, the 3D preview, the calibration runner, the session record and the study, and
 //! binds the page's elements to them. [`workflow`] carries out the runner's effects.
 
+mod buttons;
+mod frames;
 mod picker;
+mod preview;
 mod production;
+mod states;
 mod workflow;
 
 pub use picker::cell_from_query;
 
 use std::cell::RefCell;
-use std::collections::VecDeque;
 use std::rc::Rc;
 
 use nalgebra::Isometry3;
@@ -26,29 +29,28 @@ use web_sys::{
 use crate::connection::{self, ConnectionState};
 use crate::dom::{self, Level, by_id, set_text};
 use crate::live::LiveView;
-use crate::plan::PlannedMove;
 use crate::runner::Runner;
-use crate::scene::{self, Scene, SceneConfig};
+use crate::scene::SceneConfig;
 use crate::study::Study;
 use crate::ui::{Controls, RobotFacts, Ui};
-use crate::view3d::{Orbit, Renderer};
+use crate::view3d::Renderer;
+use frames::Frames;
+use preview::Preview;
+use states::{Drag, Handover, PageLink};
 use workflow::{Backend, SessionRecord};
 
 /// Delay before the page tries the bridge again after losing it, in ms.
 const RECONNECT_DELAY_MS: i32 = 1000;
 /// Most log lines kept on screen.
 const MAX_LOG_LINES: usize = 400;
-/// Frames used for the frame-rate estimate.
-const FPS_WINDOW: usize = 30;
 
 /// Everything the page holds.
 pub struct App {
     /// The page.
     pub doc: Document,
     url: String,
-    token: Option<String>,
-    /// The observer link's token this page was opened with (`#observer=`), if any.
-    watch_token: Option<String>,
+    /// The link this page was opened with (operator, observer or none).
+    link: PageLink,
     /// Connection to the bridge.
     pub state: ConnectionState,
     socket: Option<WebSocket>,
@@ -58,46 +60,15 @@ pub struct App {
     pub robot: Option<RobotState>,
     /// Live camera view.
     pub live: LiveView,
-    renderer: Option<Renderer>,
-    /// 3D viewpoint.
-    pub orbit: Orbit,
-    /// What the 3D preview shows besides the robot.
-    pub scene_config: SceneConfig,
-    /// The motion check of the arm the bridge drives (its robot model; the KR 10 until the
-    /// bridge's hello says otherwise).
-    pub arm_motion: tcpcal_robot::MotionConfig,
-    /// Axes the preview draws the robot at when no move is animated.
-    pub axes: Axes,
-    /// The move being previewed, if any.
-    pub planned: Option<PlannedMove>,
-    /// Newest frame not yet analysed.
-    pending_frame: Option<GrayImage>,
-    /// Newest analysed frame with its detection.
-    pub last_frame: Option<(GrayImage, Result<tcpcal_vision::Detection, String>)>,
-    frame_times: VecDeque<f64>,
-    /// When the newest analysed frame arrived, ms since page load.
-    pub last_frame_at_ms: f64,
-    /// Source id of the newest frame received (analysed or not).
-    pub received_frame_id: u64,
-    /// Source id of the pending frame.
-    pending_frame_id: u64,
-    /// Source id of the newest analysed frame.
-    pub last_frame_id: u64,
-    /// Capture time of the newest analysed frame on the page's clock, ms (estimated).
-    pub last_frame_capture_ms: f64,
-    pending_frame_capture_ms: f64,
-    /// The bridge's stamp of the newest analysed frame (its clock, us); `None` in demo mode.
-    pub last_frame_stamp_us: Option<u64>,
-    pending_frame_stamp_us: Option<u64>,
-    /// Smallest (receipt time - capture stamp) seen, ms: the bridge-to-page clock
-    /// offset plus the shortest delivery time.
-    clock_offset_ms: Option<f64>,
+    /// The 3D preview: the arm, its motion check, the planned move, the viewpoint.
+    pub preview: Preview,
+    /// The camera frames: the one waiting, the newest analysed and their stamps.
+    pub frames: Frames,
     /// Object-side pixel size, mm/px (from the camera base calibration or the reference).
     pub mm_per_px: f64,
-    drag: Option<(f64, f64, bool)>,
+    /// What a mouse drag moves.
+    drag: Drag,
     log_len: usize,
-    /// What the 3D view showed when last drawn (it is redrawn only on change).
-    last_scene_key: Option<String>,
     /// Where moves go: the bridge or the in-page twin.
     backend: Backend,
     /// The calibration in progress (or finished), when one was started here.
@@ -116,11 +87,8 @@ pub struct App {
     shown_controls: Option<Controls>,
     /// The last result shown, for the tool number and the download's name.
     result: Option<tcpcal_procedure::CalibrationResult>,
-    /// The ticket of this page's request for control, shown in the next hello once the
-    /// operator hands over.
-    control_ticket: Option<String>,
-    /// This operator page handed control over: its connection closes by design.
-    handed_over: bool,
+    /// Where this page stands in a hand-over of control.
+    handover: Handover,
     /// The production workflow: tool writes, checks, the library and its history.
     tools: crate::tools::Tools,
 }
@@ -182,7 +150,7 @@ impl App {
             ConnectionState::Connected { role, .. } => {
                 self.role = Some(*role);
                 if *role == Role::Operator {
-                    self.control_ticket = None;
+                    self.handover.request_ended();
                 }
                 self.ui.connected(*role, now);
                 if let Some(body) = self.doc.body() {
@@ -218,6 +186,7 @@ impl App {
         if self.shown_controls.as_ref() == Some(&c) {
             return;
         }
+        self.show_screen_buttons(&c, self.shown_controls.as_ref());
         crate::ui_dom::show(&self.doc, &c, self.shown_controls.as_ref());
         self.shown_controls = Some(c);
     }
@@ -226,7 +195,7 @@ impl App {
     /// caller then takes control).
     fn on_robot_state(&mut self, state: RobotState) -> bool {
         if let Some(axes) = state.axes_deg {
-            self.axes = Axes(axes);
+            self.preview.axes = Axes(axes);
             if self.robot.is_none() {
                 self.fill_manual_axes(&axes);
             }
@@ -243,7 +212,7 @@ impl App {
         );
         let link_ok = state.link == tcpcal_protocol::LinkState::Connected;
         // Without the robot's axes the preview draws a pose nobody measured: say so.
-        if self.renderer.is_some() {
+        if self.preview.renderer.is_some() {
             set_text(
                 &self.doc,
                 "preview-info",
@@ -282,7 +251,7 @@ impl App {
         if self.send(&ClientMessage::RequestControl {
             ticket: ticket.clone(),
         }) {
-            self.control_ticket = Some(ticket);
+            self.handover = Handover::Requested(ticket);
             self.ui.request_sent();
             self.log(Level::Info, "asked the operator for control");
         }
@@ -329,22 +298,9 @@ impl App {
                     header.height as usize,
                     pixels.to_vec(),
                 ) {
-                    self.pending_frame = Some(img);
                     self.ui.frame(dom::now_ms());
-                    self.pending_frame_id = header.frame_id;
-                    self.received_frame_id = self.received_frame_id.max(header.frame_id);
-                    let now = dom::now_ms();
-                    let stamp_ms = header.timestamp_us as f64 / 1000.0;
-                    let offset = self
-                        .clock_offset_ms
-                        .map_or(now - stamp_ms, |o| o.min(now - stamp_ms));
-                    self.clock_offset_ms = Some(offset);
-                    self.pending_frame_capture_ms = stamp_ms + offset;
-                    self.pending_frame_stamp_us = Some(header.timestamp_us);
-                    self.frame_times.push_back(now);
-                    while self.frame_times.len() > FPS_WINDOW {
-                        self.frame_times.pop_front();
-                    }
+                    self.frames
+                        .received(img, header.frame_id, header.timestamp_us, dom::now_ms());
                 }
             }
             Ok(_) => {}
@@ -354,32 +310,21 @@ impl App {
 
     /// Analyses the newest frame (if any) and shows it with its detection.
     pub fn analyse_pending_frame(&mut self) {
-        let Some(frame) = self.pending_frame.take() else {
+        let Some(frame) = self.frames.take_pending() else {
             return;
         };
-        self.last_frame_id = self.pending_frame_id;
-        self.last_frame_capture_ms = self.pending_frame_capture_ms;
-        self.last_frame_stamp_us = self.pending_frame_stamp_us;
         self.show_frame(frame);
     }
 
     /// True while a received frame waits to be analysed.
     pub fn has_pending_frame(&self) -> bool {
-        self.pending_frame.is_some()
+        self.frames.has_pending()
     }
 
     /// A frame of the in-page twin (demo mode), shown like a camera frame.
     pub fn set_demo_frame(&mut self, frame: GrayImage) {
-        self.frame_times.push_back(dom::now_ms());
-        while self.frame_times.len() > FPS_WINDOW {
-            self.frame_times.pop_front();
-        }
-        self.received_frame_id += 1;
+        self.frames.rendered(frame, dom::now_ms());
         self.ui.frame(dom::now_ms());
-        self.pending_frame_id = self.received_frame_id;
-        self.pending_frame_capture_ms = dom::now_ms();
-        self.pending_frame_stamp_us = None;
-        self.pending_frame = Some(frame);
     }
 
     /// Detects on a frame and shows it.
@@ -389,12 +334,7 @@ impl App {
         let detect_ms = dom::now_ms() - t0;
         let result = result.map_err(|e| e.to_string());
         self.live.set_frame(&frame, &result, &dbg, self.mm_per_px);
-        let fps = match (self.frame_times.front(), self.frame_times.back()) {
-            (Some(a), Some(b)) if b > a && self.frame_times.len() > 1 => {
-                (self.frame_times.len() - 1) as f64 * 1000.0 / (b - a)
-            }
-            _ => 0.0,
-        };
+        let fps = self.frames.fps();
         self.live.stats = format!(
             "{}x{}  {:.1} fps  detection {:.1} ms",
             frame.width(),
@@ -403,72 +343,13 @@ impl App {
             detect_ms
         );
         set_text(&self.doc, "live-stats", &self.live.stats);
-        self.last_frame = Some((frame, result));
-        self.last_frame_at_ms = dom::now_ms();
+        self.frames.analysed(frame, result, dom::now_ms());
     }
 
     /// Draws both views for the current time.
     pub fn draw(&mut self, now_ms: f64) {
         self.live.draw();
-        let Some(renderer) = &self.renderer else {
-            return;
-        };
-        // Redraw the 3D view only when what it shows changed or a move is animating:
-        // WebGL in software rendering costs a core at 60 fps.
-        let animating = self
-            .planned
-            .as_ref()
-            .is_some_and(|p| now_ms <= p.started_ms + p.duration_ms + 50.0);
-        let key = format!(
-            "{:?}|{:?}|{:?}|{}x{}",
-            self.axes,
-            self.orbit,
-            self.planned
-                .as_ref()
-                .map(|p| (p.started_ms, p.path.len(), p.refused.is_some())),
-            renderer.css_size().0,
-            renderer.css_size().1
-        );
-        if !animating && self.last_scene_key.as_deref() == Some(key.as_str()) {
-            return;
-        }
-        self.last_scene_key = Some(key);
-        let mut s = Scene::default();
-        scene::add_floor(&mut s);
-        scene::add_camera(&mut s, &self.scene_config);
-        let (axes, tint) = match &self.planned {
-            Some(p) if !p.path.is_empty() => {
-                let t = ((now_ms - p.started_ms) / p.duration_ms.max(1.0)).clamp(0.0, 1.0);
-                let i = ((p.path.len() - 1) as f64 * t).round() as usize;
-                let color = if p.refused.is_some() {
-                    scene::REFUSED
-                } else {
-                    scene::PATH
-                };
-                scene::add_path(&mut s, &p.path, &self.scene_config, color);
-                let last = p.path[p.path.len() - 1];
-                if t < 1.0 {
-                    // The preview animation: the arm runs along the path.
-                    (
-                        p.path[i.min(p.path.len() - 1)],
-                        p.refused.as_ref().map(|_| scene::REFUSED),
-                    )
-                } else {
-                    // Then the target stays as a ghost arm and the solid arm is where
-                    // the robot is (step mode waits here for the confirmation).
-                    let ghost = if p.refused.is_some() {
-                        scene::REFUSED
-                    } else {
-                        scene::GHOST
-                    };
-                    scene::add_robot(&mut s, &last, &self.scene_config, Some(ghost));
-                    (self.axes, None)
-                }
-            }
-            _ => (self.axes, None),
-        };
-        scene::add_robot(&mut s, &axes, &self.scene_config, tint);
-        renderer.draw(&s, &self.orbit);
+        self.preview.draw(now_ms);
     }
 }
 
@@ -500,10 +381,7 @@ pub fn connect(app: &Shared) {
         Closure::<dyn FnMut()>::new(move || {
             let a = app.borrow();
             if let Some(ws) = &a.socket {
-                let _ = ws.send_with_str(&connection::hello(
-                    a.token.clone().or_else(|| a.watch_token.clone()),
-                    a.control_ticket.clone(),
-                ));
+                let _ = ws.send_with_str(&connection::hello(a.link.token(), a.handover.ticket()));
             }
         })
     };
@@ -535,9 +413,9 @@ pub fn connect(app: &Shared) {
             {
                 let mut a = app.borrow_mut();
                 a.socket = None;
-                if a.handed_over {
+                if a.handover == Handover::HandedOver {
                     // Closed by design after a hand-over: come back read-only, at once.
-                    a.handed_over = false;
+                    a.handover = Handover::Idle;
                     drop(a);
                     connect(&app);
                     return;
@@ -621,8 +499,9 @@ fn on_text(app: &Shared, text: &str) {
             a.set_state(next);
             if let Some(arm) = robot_model {
                 // Draw and check the arm the bridge drives.
-                a.scene_config.kinematics = arm.kinematics;
-                a.arm_motion = tcpcal_robot::model::motion_config_for(&arm.kinematics, &arm.limits);
+                a.preview.scene.kinematics = arm.kinematics;
+                a.preview.arm_motion =
+                    tcpcal_robot::model::motion_config_for(&arm.kinematics, &arm.limits);
                 set_text(&a.doc, "preview-arm", &arm.display_name);
                 a.log(Level::Info, &format!("robot model: {}", arm.display_name));
             }
@@ -691,12 +570,12 @@ fn on_text(app: &Shared, text: &str) {
                 // The link this page watches with was revoked: the bridge closes it.
                 a.set_state(ConnectionState::Refused(message.clone()));
             } else if code == tcpcal_protocol::ErrorCode::HandedOver {
-                a.handed_over = true;
+                a.handover = Handover::HandedOver;
                 a.show_controls();
             } else if a.ui.my_request() == crate::ui::MyRequest::Sent && !a.is_operator() {
                 // The only request a read-only page sends that can be refused.
                 a.ui.request_refused();
-                a.control_ticket = None;
+                a.handover.request_ended();
                 a.show_controls();
             } else if code == tcpcal_protocol::ErrorCode::Forbidden && !a.is_operator() {
                 a.ui.operator_refused(&message);
@@ -747,7 +626,7 @@ fn install_view_controls(app: &Shared) {
             o.direction = dom::checked(&d, "ov-direction");
             o.tip = dom::checked(&d, "ov-tip");
             o.centre = dom::checked(&d, "ov-centre");
-            if let Some((frame, _)) = a.last_frame.take() {
+            if let Some((frame, _)) = a.frames.last.take() {
                 a.show_frame(frame);
             }
         });
@@ -766,7 +645,12 @@ fn install_view_controls(app: &Shared) {
     for (id, live) in [("live-canvas", true), ("preview-canvas", false)] {
         let a = app.clone();
         dom::on::<MouseEvent>(&doc, id, "mousedown", move |e| {
-            a.borrow_mut().drag = Some((f64::from(e.client_x()), f64::from(e.client_y()), live));
+            let (x, y) = (f64::from(e.client_x()), f64::from(e.client_y()));
+            a.borrow_mut().drag = if live {
+                Drag::Live { x, y }
+            } else {
+                Drag::Preview { x, y }
+            };
         });
     }
     if let Some(window) = web_sys::window()
@@ -775,23 +659,27 @@ fn install_view_controls(app: &Shared) {
         let a = app.clone();
         dom::listen::<MouseEvent>(&root, "mousemove", move |e| {
             let mut a = a.borrow_mut();
-            let Some((x, y, live)) = a.drag else { return };
             let (nx, ny) = (f64::from(e.client_x()), f64::from(e.client_y()));
-            if live {
-                a.live.pan(nx - x, ny - y);
-            } else {
-                a.orbit.drag(nx - x, ny - y);
-            }
-            a.drag = Some((nx, ny, live));
+            a.drag = match a.drag {
+                Drag::None => return,
+                Drag::Live { x, y } => {
+                    a.live.pan(nx - x, ny - y);
+                    Drag::Live { x: nx, y: ny }
+                }
+                Drag::Preview { x, y } => {
+                    a.preview.orbit.drag(nx - x, ny - y);
+                    Drag::Preview { x: nx, y: ny }
+                }
+            };
         });
         let a = app.clone();
-        dom::listen::<MouseEvent>(&root, "mouseup", move |_| a.borrow_mut().drag = None);
+        dom::listen::<MouseEvent>(&root, "mouseup", move |_| a.borrow_mut().drag = Drag::None);
     }
     {
         let a = app.clone();
         dom::on::<WheelEvent>(&doc, "preview-canvas", "wheel", move |e| {
             e.prevent_default();
-            a.borrow_mut().orbit.zoom(e.delta_y());
+            a.borrow_mut().preview.orbit.zoom(e.delta_y());
         });
     }
 }
@@ -823,8 +711,10 @@ pub fn start() -> Result<Shared, JsValue> {
     let location = window.location();
     let url = connection::ws_url(&location.protocol()?, &location.host()?);
     let hash = location.hash().unwrap_or_default();
-    let token = connection::token_from_hash(&hash);
-    let watch_token = connection::observer_token_from_hash(&hash);
+    let link = PageLink::new(
+        connection::token_from_hash(&hash),
+        connection::observer_token_from_hash(&hash),
+    );
     let live_canvas: HtmlCanvasElement = by_id(&doc, "live-canvas").ok_or("no live canvas")?;
     let live = LiveView::new(live_canvas, &doc)?;
     let renderer = by_id::<HtmlCanvasElement>(&doc, "preview-canvas").map(Renderer::new);
@@ -843,35 +733,17 @@ pub fn start() -> Result<Shared, JsValue> {
     let app = Rc::new(RefCell::new(App {
         doc: doc.clone(),
         url,
-        token,
-        watch_token,
+        link,
         state: ConnectionState::Connecting,
         socket: None,
         role: None,
         robot: None,
         live,
-        renderer,
-        orbit: Orbit::default(),
-        scene_config: default_scene_config(),
-        arm_motion: tcpcal_robot::MotionConfig::default(),
-        axes: tcpcal_robot::HOME,
-        planned: None,
-        pending_frame: None,
-        last_frame: None,
-        frame_times: VecDeque::new(),
-        last_frame_at_ms: 0.0,
-        received_frame_id: 0,
-        pending_frame_id: 0,
-        last_frame_id: 0,
-        last_frame_capture_ms: 0.0,
-        pending_frame_capture_ms: 0.0,
-        last_frame_stamp_us: None,
-        pending_frame_stamp_us: None,
-        clock_offset_ms: None,
+        preview: Preview::new(renderer, default_scene_config()),
+        frames: Frames::default(),
         mm_per_px: tcpcal_sim::camera::MM_PER_PX_AT_WORKING_DISTANCE,
-        drag: None,
+        drag: Drag::None,
         log_len: 0,
-        last_scene_key: None,
         backend: Backend::Bridge,
         runner: None,
         session: Vec::new(),
@@ -881,8 +753,7 @@ pub fn start() -> Result<Shared, JsValue> {
         ui: Ui::new(),
         shown_controls: None,
         result: None,
-        control_ticket: None,
-        handed_over: false,
+        handover: Handover::Idle,
         tools: crate::tools::Tools::new(),
     }));
     install_view_controls(&app);
@@ -890,11 +761,10 @@ pub fn start() -> Result<Shared, JsValue> {
     production::install(&app);
     {
         let mut a = app.borrow_mut();
-        let has_token = a.token.is_some();
+        let has_token = a.link.is_operator();
         a.ui.set_has_token(has_token);
     }
-    let a = app.clone();
-    dom::on::<web_sys::Event>(&doc, "btn-take-control", "click", move |_| take_control(&a));
+    buttons::install(&app);
     picker::install(&app);
     crate::study::show_empty(&doc);
     crate::observer::clear_result(&doc);

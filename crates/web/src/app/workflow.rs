@@ -15,7 +15,7 @@ use super::{App, Shared};
 use crate::dom::{self, Level, set_text};
 use crate::observer;
 use crate::plan::{PlannedMove, check_move};
-use crate::runner::{Effect, FrameStamp, MoveReport, Runner, RunnerSettings, TickInput};
+use crate::runner::{Effect, MoveReport, Runner, RunnerSettings, TickInput};
 use crate::study::Study;
 use crate::twin::Twin;
 use crate::ui::StartDecision;
@@ -109,9 +109,6 @@ pub(super) fn update_prediction(doc: &web_sys::Document, mm_per_px: f64) {
     set_text(doc, "prediction", &text);
 }
 
-/// A button's id and what a click on it does.
-type ButtonHandler = (&'static str, fn(&mut App));
-
 /// Wires the workflow buttons and inputs.
 pub fn install(app: &Shared) {
     let (doc, mm_per_px) = {
@@ -126,30 +123,6 @@ pub fn install(app: &Shared) {
         });
     }
     update_prediction(&doc, mm_per_px);
-    let handlers: [ButtonHandler; 14] = [
-        ("btn-start", App::start_pressed),
-        ("btn-restart-yes", |a| a.restart_answer(true)),
-        ("btn-restart-no", |a| a.restart_answer(false)),
-        ("btn-stop", App::stop),
-        ("btn-pause", App::pause),
-        ("btn-resume", App::resume),
-        ("btn-confirm", App::confirm),
-        ("btn-copy", App::copy_tool_data),
-        ("btn-download", App::download_session),
-        ("btn-request-control", App::request_control),
-        ("btn-hand-over", |a| a.answer_control(true)),
-        ("btn-keep-control", |a| a.answer_control(false)),
-        ("btn-copy-observer", App::copy_observer_link),
-        ("btn-revoke-observer", App::revoke_observer_link),
-    ];
-    for (id, handler) in handlers {
-        let a = app.clone();
-        dom::on::<web_sys::Event>(&doc, id, "click", move |_| {
-            let mut a = a.borrow_mut();
-            handler(&mut a);
-            a.show_controls();
-        });
-    }
     for id in ["base-planar", "base-entered"] {
         dom::on::<web_sys::Event>(&doc, id, "change", {
             let doc = doc.clone();
@@ -165,17 +138,11 @@ pub fn install(app: &Shared) {
     dom::on::<web_sys::Event>(&doc, "tool-number", "input", move |_| {
         a.borrow().show_tool_data();
     });
-    let a = app.clone();
-    dom::on::<web_sys::Event>(&doc, "btn-manual", "click", move |_| {
-        a.borrow_mut().manual_move()
-    });
-    let a = app.clone();
-    dom::on::<web_sys::Event>(&doc, "btn-study", "click", move |_| start_study(&a));
 }
 
 /// Starts a study with the kind and number of runs from the form, one calibration per
 /// timeout so the page stays responsive.
-fn start_study(app: &Shared) {
+pub(super) fn start_study(app: &Shared) {
     {
         let mut a = app.borrow_mut();
         let kind = dom::by_id::<web_sys::HtmlSelectElement>(&a.doc, "study-kind")
@@ -222,7 +189,7 @@ impl App {
     /// cell `cell` (below `cells/`) or the reference cell.
     pub fn start_demo(&mut self, cell: Option<&str>) {
         let twin = Twin::new(1);
-        self.axes = Axes(twin.axes());
+        self.preview.axes = Axes(twin.axes());
         self.fill_manual_axes(&twin.axes());
         self.role = Some(Role::Operator);
         self.ui.demo(dom::now_ms());
@@ -262,7 +229,7 @@ impl App {
 
     /// Start pressed: begins a run when ready, asks first when one is going on, and
     /// otherwise says why not.
-    fn start_pressed(&mut self) {
+    pub(super) fn start_pressed(&mut self) {
         match self.ui.start_pressed(dom::now_ms()) {
             StartDecision::Begin => self.start_calibration(),
             StartDecision::Ask => {}
@@ -271,7 +238,7 @@ impl App {
     }
 
     /// The answer to "stop the run and start over?".
-    fn restart_answer(&mut self, start_over: bool) {
+    pub(super) fn restart_answer(&mut self, start_over: bool) {
         match self.ui.restart_answer(start_over, dom::now_ms()) {
             StartDecision::Begin => {
                 let at = self.ui.move_no();
@@ -297,7 +264,7 @@ impl App {
         }
         let step_mode = dom::checked(&self.doc, "mode-step");
         let settings = RunnerSettings {
-            procedure: config_from_form(&self.doc, &self.arm_motion),
+            procedure: config_from_form(&self.doc, &self.preview.arm_motion),
             step_mode,
             vel_pct: dom::number(&self.doc, "speed", 20.0).clamp(1.0, 100.0) as u8,
         };
@@ -318,7 +285,7 @@ impl App {
         if let Some(r) = self.runner.as_mut() {
             r.stop();
         }
-        self.planned = None;
+        self.preview.planned = None;
         observer::clear_check(&self.doc);
         set_text(&self.doc, "progress-text", "");
         self.ui.stop();
@@ -348,7 +315,7 @@ impl App {
         }
     }
 
-    fn pause(&mut self) {
+    pub(super) fn pause(&mut self) {
         if !self.ui.pause() {
             return;
         }
@@ -364,7 +331,7 @@ impl App {
         );
     }
 
-    fn resume(&mut self) {
+    pub(super) fn resume(&mut self) {
         // Only a paused run resumes; after STOP or a lost bridge the run is over.
         if !self.ui.resume() {
             return;
@@ -381,13 +348,13 @@ impl App {
         );
     }
 
-    fn confirm(&mut self) {
+    pub(super) fn confirm(&mut self) {
         if let Some(r) = self.runner.as_mut() {
             r.confirm();
         }
     }
 
-    fn copy_tool_data(&mut self) {
+    pub(super) fn copy_tool_data(&mut self) {
         let text = self
             .doc
             .get_element_by_id("tool-data")
@@ -398,7 +365,7 @@ impl App {
     }
 
     /// Copies the observer link for the supporter.
-    fn copy_observer_link(&mut self) {
+    pub(super) fn copy_observer_link(&mut self) {
         let link = dom::by_id::<web_sys::HtmlInputElement>(&self.doc, "observer-link")
             .map(|i| i.value())
             .unwrap_or_default();
@@ -408,7 +375,7 @@ impl App {
     }
 
     /// A new observer link: pages watching with the old one are closed by the bridge.
-    fn revoke_observer_link(&mut self) {
+    pub(super) fn revoke_observer_link(&mut self) {
         if self.send(&ClientMessage::RevokeObserverLink) {
             set_text(
                 &self.doc,
@@ -437,7 +404,7 @@ impl App {
         if let Some(r) = self.runner.as_mut() {
             r.stop();
         }
-        self.planned = None;
+        self.preview.planned = None;
         observer::clear_check(&self.doc);
         let at = self.ui.move_no();
         let was_running = matches!(
@@ -464,13 +431,8 @@ impl App {
         }
         let input = TickInput {
             now_ms,
-            frame: FrameStamp {
-                analysed_ms: self.last_frame_at_ms,
-                id: self.last_frame_id,
-                captured_ms: self.last_frame_capture_ms,
-                stamp_us: self.last_frame_stamp_us,
-            },
-            detection: self.last_frame.as_ref().map(|(frame, det)| {
+            frame: self.frames.stamp,
+            detection: self.frames.last.as_ref().map(|(frame, det)| {
                 let tip = det
                     .clone()
                     .map(|d| TipMeasurement::from_detection(&d, (0, 0)));
@@ -486,7 +448,7 @@ impl App {
                         _ => None,
                     }),
             },
-            received_id: self.received_frame_id,
+            received_id: self.frames.received_id,
         };
         let effects = match self.runner.as_mut() {
             Some(r) => r.tick(&input),
@@ -509,7 +471,7 @@ impl App {
         let waiting = self
             .runner
             .as_ref()
-            .is_some_and(|r| r.wants_frame_after(self.last_frame_at_ms));
+            .is_some_and(|r| r.wants_frame_after(self.frames.stamp.analysed_ms));
         if !waiting || self.has_pending_frame() {
             return;
         }
@@ -570,15 +532,16 @@ impl App {
                 let plan = PlannedMove::from_event(p, dom::now_ms());
                 let summary = match (plan.path.first(), plan.path.last()) {
                     (Some(from), Some(to)) => Some(crate::plan::describe(
+                        &self.preview.scene.kinematics,
                         from,
                         to,
-                        &self.scene_config.tool_tip_mm,
-                        &self.scene_config.camera,
+                        &self.preview.scene.tool_tip_mm,
+                        &self.preview.scene.camera,
                     )),
                     _ => None,
                 };
                 observer::show_check(&self.doc, &plan, summary.as_ref());
-                self.planned = Some(plan);
+                self.preview.planned = Some(plan);
             }
             SessionEvent::Detection(_) | SessionEvent::CameraBase(_) => {}
             SessionEvent::Progress(p) => {
@@ -682,12 +645,13 @@ impl App {
     fn on_move_result(&mut self, report: MoveReport) {
         // In demo mode the twin renders the frame after the move: the next id.
         let newest = self
-            .received_frame_id
+            .frames
+            .received_id
             .saturating_sub(u64::from(self.is_demo()));
         if let Some(axes) = report.axes_deg {
-            self.axes = Axes(axes);
+            self.preview.axes = Axes(axes);
         }
-        self.planned = None;
+        self.preview.planned = None;
         if report.outcome == MoveOutcome::Stopped {
             self.log(Level::Warn, "the move was halted by STOP");
         } else if report.outcome != MoveOutcome::Done {
@@ -714,7 +678,7 @@ impl App {
     }
 
     /// The operator's manual move (axes typed in): previewed, checked, and sent only when it passes.
-    fn manual_move(&mut self) {
+    pub(super) fn manual_move(&mut self) {
         let d = &self.doc;
         let target = Axes([
             dom::number(d, "man-a1", 0.0),
@@ -724,12 +688,12 @@ impl App {
             dom::number(d, "man-a5", 0.0),
             dom::number(d, "man-a6", 0.0),
         ]);
-        let from = self.axes;
+        let from = self.preview.axes;
         if !self.is_operator() {
             return;
         }
         let plan = check_move(
-            &motion_config(&self.doc, &self.arm_motion),
+            &motion_config(&self.doc, &self.preview.arm_motion),
             &from,
             &MotionTarget::Axes(target),
             MotionKind::Ptp,
@@ -778,7 +742,7 @@ impl App {
         !finished
     }
 
-    fn download_session(&mut self) {
+    pub(super) fn download_session(&mut self) {
         let records: Vec<serde_json::Value> = self
             .session
             .iter()
