@@ -20,7 +20,7 @@ use tcpcal_vision::GrayImage;
 use tcpcal_vision::synth::RenderParams;
 use thiserror::Error;
 
-use crate::camera::{CameraModel, ToolModel, default_tip_mm, flange_pose_for_tip, silhouette};
+use crate::camera::CameraModel;
 use crate::controller::{
     Controller, ControllerConfig, ControllerEvent, DEFAULT_NOISE_SIGMA_MM, MoveRecord, VarError,
     names,
@@ -28,6 +28,8 @@ use crate::controller::{
 use crate::effects::{ImageEffects, Window, render_with_effects};
 use crate::kr10::{KukaArm, RobotErrors};
 use crate::link::{MotionCheckFn, MoveRun, TwinLinkError, run_move};
+use crate::scene::{default_tip_mm, flange_pose_for_tip};
+use crate::tool::{ToolModel, silhouette};
 
 /// Multiplier that spreads the cell's seed over the per-frame noise seeds (the 64-bit
 /// golden ratio, as in SplitMix64): frame k of seed s has noise seed `s * this + k + 1`.
@@ -97,7 +99,7 @@ impl CellConfig {
 
     /// The default cell on another arm: the same camera, tool and posture, with the tip
     /// (and the camera's aim) at a point well inside that arm's reach
-    /// ([`crate::camera::default_tip_mm`]); the KR 10 gives [`CellConfig::default_cell`].
+    /// ([`crate::scene::default_tip_mm`]); the KR 10 gives [`CellConfig::default_cell`].
     pub fn default_cell_for(robot: RobotModel, seed: u64) -> Self {
         let tool = ToolModel::default();
         let tip = default_tip_mm(&robot, &tool);

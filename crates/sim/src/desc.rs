@@ -13,11 +13,12 @@ use tcpcal_robot::{Axes, OpwParameters};
 use tcpcal_vision::synth::{Clutter, RenderParams};
 use thiserror::Error;
 
-use crate::camera::{Bend, CameraModel, TipGeometry, ToolModel};
+use crate::camera::CameraModel;
 use crate::cell::{CellConfig, Faults};
 use crate::controller::DEFAULT_NOISE_SIGMA_MM;
 use crate::effects::ImageEffects;
 use crate::kr10::RobotErrors;
+use crate::tool::{Bend, TipGeometry, ToolModel};
 
 mod check;
 #[cfg(test)]

@@ -31,6 +31,7 @@ pub mod kr10;
 pub mod link;
 pub mod model;
 pub mod rng;
+pub mod scene;
 pub mod study;
 pub mod tool;
 

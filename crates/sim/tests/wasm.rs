@@ -12,9 +12,11 @@
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
 use tcpcal_kuka::MoveType;
-use tcpcal_sim::camera::{CameraModel, ToolModel, default_flange_pose, render};
+use tcpcal_sim::camera::CameraModel;
 use tcpcal_sim::controller::{Controller, ControllerConfig, names, status};
 use tcpcal_sim::kr10::KukaArm;
+use tcpcal_sim::scene::{default_flange_pose, render};
+use tcpcal_sim::tool::ToolModel;
 use tcpcal_vision::synth::RenderParams;
 use wasm_bindgen_test::wasm_bindgen_test;
 

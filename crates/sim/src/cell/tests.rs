@@ -1,8 +1,8 @@
 //! Tests of the twin cell: start pose, frames and their noise, faults, ground truth.
 
 use super::*;
-use crate::camera::default_flange_pose;
 use crate::controller::HOME_AXES_DEG;
+use crate::scene::default_flange_pose;
 use tcpcal_kuka::handshake::{Checked, MoveOutcome, MoveTarget};
 
 /// Sensor side of the quick cells, px: the 8 mm rod is 380 px wide at the reference

@@ -1,7 +1,7 @@
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
 use super::*;
-use crate::camera::default_flange_pose;
+use crate::scene::default_flange_pose;
 
 const REFERENCE: &str = r#"{
   "description": "reference",

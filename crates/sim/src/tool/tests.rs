@@ -1,8 +1,9 @@
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
 use super::*;
-use crate::camera::{MM_PER_PX_AT_WORKING_DISTANCE, render};
+use crate::camera::MM_PER_PX_AT_WORKING_DISTANCE;
 use crate::effects::{ImageEffects, Window, render_with_effects};
+use crate::scene::render;
 use tcpcal_vision::synth::{Clutter, RenderParams, render_polygons};
 
 fn clean() -> RenderParams {

@@ -592,7 +592,7 @@ fn on_text(app: &Shared, text: &str) {
 pub fn default_scene_config() -> SceneConfig {
     let cam = tcpcal_sim::camera::CameraModel::default_cell();
     let pose: Isometry3<f64> = cam.pose.to_isometry();
-    let tool = tcpcal_sim::camera::ToolModel::default();
+    let tool = tcpcal_sim::tool::ToolModel::default();
     let range = tcpcal_sim::camera::reference_working_distance_mm();
     SceneConfig {
         tool_tip_mm: tool.tcp_mm,
