@@ -84,22 +84,13 @@ pub fn wasm_bindgen_cli(root: &Path) -> Result<(), String> {
         "wasm-bindgen-cli",
         &format!("installing {want} (found: {})", have.trim()),
     );
-    // No --locked: the registry mirror lacks some of the CLI's pinned dependencies. The CLI
-    // only rewrites a few wasm files per run: built without LTO and at opt-level 1 it
-    // compiles in about half the time of its release profile, which a clean CI run pays.
-    run_cmd(
-        Command::new(cargo())
-            .env("CARGO_PROFILE_RELEASE_LTO", "false")
-            .env("CARGO_PROFILE_RELEASE_OPT_LEVEL", "1")
-            .env("CARGO_PROFILE_RELEASE_CODEGEN_UNITS", "16")
-            .env("CARGO_PROFILE_RELEASE_DEBUG", "false")
-            .args([
-                "install",
-                "wasm-bindgen-cli",
-                "--version",
-                &format!("={want}"),
-            ]),
-    )
+    // No --locked: the registry mirror lacks some of the CLI's pinned dependencies.
+    run_cmd(Command::new(cargo()).args([
+        "install",
+        "wasm-bindgen-cli",
+        "--version",
+        &format!("={want}"),
+    ]))
 }
 
 fn is_root() -> bool {
