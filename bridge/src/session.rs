@@ -25,6 +25,7 @@ use tokio_tungstenite::tungstenite::protocol::frame::coding::CloseCode;
 use crate::http::RequestHead;
 use crate::hub::redact_tokens;
 use crate::log::SessionLog;
+use crate::store::Recorded;
 use crate::tls::Io;
 use crate::{Config, REQUEST_TIMEOUT, Services, Shared};
 
@@ -659,14 +660,18 @@ impl Session<'_> {
                 // A result or a check is in the tool history before anyone sees it relayed.
                 let row = match &event {
                     SessionEvent::Result(r) => {
-                        Some(("calibration result", calibration_record(r, services)))
+                        Some(("calibration result", Recorded::Calibration(r)))
                     }
-                    SessionEvent::Check(c) => Some(("check result", check_record(c, services))),
+                    SessionEvent::Check(c) => Some(("check result", Recorded::Check(c))),
                     _ => None,
                 };
                 let unrecorded = match (row, &services.store) {
                     (Some((what, row)), Some(store)) => store
-                        .add_record(&row, services.hub.clock().unix_us())
+                        .add_record(
+                            row,
+                            services.hub.log().map(|l| l.dir()),
+                            services.hub.clock().unix_us(),
+                        )
                         .err()
                         .map(|e| (what, e.to_string())),
                     // Without --data-dir nothing is kept, as the page is told at ToolsGet.
@@ -894,54 +899,6 @@ fn tools_message(services: &Services) -> Result<ServerMessage, String> {
     let tools = store.tools().map_err(|e| e.to_string())?;
     let records = store.history(None).map_err(|e| e.to_string())?;
     Ok(ServerMessage::Tools { tools, records })
-}
-
-/// The history row of a calibration result the page published.
-fn calibration_record(
-    r: &tcpcal_protocol::event::CalibrationResult,
-    services: &Services,
-) -> crate::store::NewRecord {
-    crate::store::NewRecord {
-        kind: tcpcal_protocol::RecordKind::Calibration,
-        n: None,
-        frame: Some(r.tool),
-        bound95_mm: Some(r.bound95_mm),
-        residual_mm: Some(r.verification_residual_mm),
-        moves: u32::try_from(r.moves).ok(),
-        outcome: "calibrated".into(),
-        old: None,
-        reference: r.reference_flange,
-        session: services.hub.log().map(|l| l.dir().display().to_string()),
-        detail: serde_json::to_value(r).unwrap_or(Value::Null),
-    }
-}
-
-/// The history row of a TCP check the page published: the TCP it measured (the stored
-/// one corrected), its 95 % bound, the deviation as the residual, passed or failed.
-fn check_record(
-    c: &tcpcal_protocol::event::CheckEvent,
-    services: &Services,
-) -> crate::store::NewRecord {
-    let r = &c.result;
-    crate::store::NewRecord {
-        kind: tcpcal_protocol::RecordKind::Check,
-        n: Some(c.n),
-        frame: Some(c.corrected()),
-        bound95_mm: Some(r.bound95_mm),
-        residual_mm: Some(r.deviation_norm_mm),
-        moves: u32::try_from(r.moves).ok(),
-        outcome: if r.passed { "passed" } else { "failed" }.into(),
-        old: None,
-        reference: None,
-        session: services.hub.log().map(|l| l.dir().display().to_string()),
-        detail: json!({
-            "stored": c.stored,
-            "deviation_mm": r.deviation_mm,
-            "tolerance_mm": r.tolerance_mm,
-            "residual_rms_px": r.residual_rms_px,
-            "images": r.images,
-        }),
-    }
 }
 
 /// A decode error for the session log: what kind and where, never the client's text

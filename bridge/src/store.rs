@@ -11,8 +11,13 @@ use std::path::{Path, PathBuf};
 use std::sync::{Mutex, MutexGuard};
 
 use rusqlite::{Connection, params};
+use serde::Serialize;
+use serde::de::DeserializeOwned;
 use tcpcal_geometry::KukaFrame;
-use tcpcal_protocol::{RecordKind, ToolInfo, ToolRecord};
+use tcpcal_kuka::tooldata::ToolWriteReport;
+use tcpcal_protocol::event::{CalibrationResult, CheckEvent};
+use tcpcal_protocol::tools::{CalibrationOutcome, CheckDetail, CheckVerdict, WriteDetail};
+use tcpcal_protocol::{RecordDetail, RecordKind, ToolInfo, ToolRecord};
 
 /// The schema this bridge writes.
 pub const SCHEMA_VERSION: i64 = 2;
@@ -85,31 +90,95 @@ pub enum StoreError {
     Sql(#[from] rusqlite::Error),
 }
 
-/// A history row to add (the id and time are given by the store).
-#[derive(Debug, Clone, PartialEq)]
-pub struct NewRecord {
-    /// What it records.
-    pub kind: RecordKind,
-    /// Tool slot, when known.
-    pub n: Option<u8>,
-    /// The TCP.
-    pub frame: Option<KukaFrame>,
-    /// 95 % bound, mm.
-    pub bound95_mm: Option<f64>,
-    /// Residual or deviation, mm.
-    pub residual_mm: Option<f64>,
-    /// Robot moves.
-    pub moves: Option<u32>,
-    /// Outcome in one word.
-    pub outcome: String,
-    /// A write's old value.
-    pub old: Option<KukaFrame>,
-    /// A calibration's reference pose (flange, base frame), where its check starts.
-    pub reference: Option<KukaFrame>,
-    /// Session log directory.
-    pub session: Option<String>,
-    /// Everything else, JSON.
-    pub detail: serde_json::Value,
+/// What a history row records, as the bridge learns of it: the row is made from it here.
+#[derive(Debug, Clone, Copy)]
+pub enum Recorded<'a> {
+    /// A calibration result the operator's page published.
+    Calibration(&'a CalibrationResult),
+    /// A TCP check the operator's page published.
+    Check(&'a CheckEvent),
+    /// A write of `$TOOL_DATA[n]` the link made (or refused to make).
+    Write(&'a ToolWriteReport),
+}
+
+/// The row of `what` at `t_us` (its id is given when it is added).
+fn row_of(what: Recorded<'_>, session: Option<&Path>, t_us: i64) -> ToolRecord {
+    let mut row = ToolRecord {
+        id: 0,
+        t_us,
+        kind: RecordKind::Write,
+        n: None,
+        frame: None,
+        bound95_mm: None,
+        residual_mm: None,
+        moves: None,
+        outcome: CalibrationOutcome::Calibrated.into(),
+        old: None,
+        software: env!("CARGO_PKG_VERSION").to_string(),
+        session: session.map(|p| p.display().to_string()),
+        detail: RecordDetail::default(),
+        reference: None,
+    };
+    match what {
+        Recorded::Calibration(r) => {
+            row.kind = RecordKind::Calibration;
+            row.frame = Some(r.tool);
+            row.bound95_mm = Some(r.bound95_mm);
+            row.residual_mm = Some(r.verification_residual_mm);
+            row.moves = u32::try_from(r.moves).ok();
+            row.reference = r.reference_flange;
+            row.detail = RecordDetail::Calibration(Box::new(r.clone()));
+        }
+        // The TCP it measured (the stored one corrected), its 95 % bound, the deviation as
+        // the residual, passed or failed.
+        Recorded::Check(c) => {
+            let r = &c.result;
+            row.kind = RecordKind::Check;
+            row.n = Some(c.n);
+            row.frame = Some(c.corrected());
+            row.bound95_mm = Some(r.bound95_mm);
+            row.residual_mm = Some(r.deviation_norm_mm);
+            row.moves = u32::try_from(r.moves).ok();
+            row.outcome = CheckVerdict::of(r.passed).into();
+            row.detail = RecordDetail::Check(CheckDetail {
+                stored: c.stored,
+                deviation_mm: r.deviation_mm,
+                tolerance_mm: r.tolerance_mm,
+                residual_rms_px: r.residual_rms_px,
+                images: r.images,
+            });
+        }
+        Recorded::Write(w) => {
+            row.n = Some(w.n);
+            row.frame = Some(w.written);
+            row.outcome = w.outcome.into();
+            row.old = w.old;
+            row.detail = RecordDetail::Write(WriteDetail {
+                read_back: w.read_back,
+                message: w.message.clone(),
+                request_id: w.id,
+            });
+        }
+    }
+    row
+}
+
+/// The word serde writes for `value` (a unit variant): the text of a column.
+fn word<T: Serialize>(value: &T) -> rusqlite::Result<String> {
+    match serde_json::to_value(value) {
+        Ok(serde_json::Value::String(w)) => Ok(w),
+        Ok(_) => Err(rusqlite::Error::ToSqlConversionFailure("not a word".into())),
+        Err(e) => Err(rusqlite::Error::ToSqlConversionFailure(Box::new(e))),
+    }
+}
+
+/// The value a column's word names; a word this bridge does not know is an error (never
+/// misread as another).
+fn from_word<T: DeserializeOwned>(r: &rusqlite::Row<'_>, col: usize) -> rusqlite::Result<T> {
+    let text: String = r.get(col)?;
+    serde_json::from_value(serde_json::Value::String(text)).map_err(|e| {
+        rusqlite::Error::FromSqlConversionFailure(col, rusqlite::types::Type::Text, Box::new(e))
+    })
 }
 
 /// The tool database (see the module docs).
@@ -150,22 +219,6 @@ fn frame_at(r: &rusqlite::Row<'_>, first: usize) -> rusqlite::Result<Option<Kuka
         *c = r.get(first + i)?;
     }
     Ok(frame_from(cols))
-}
-
-fn kind_text(k: RecordKind) -> &'static str {
-    match k {
-        RecordKind::Calibration => "calibration",
-        RecordKind::Check => "check",
-        RecordKind::Write => "write",
-    }
-}
-
-fn kind_of(text: &str) -> RecordKind {
-    match text {
-        "calibration" => RecordKind::Calibration,
-        "check" => RecordKind::Check,
-        _ => RecordKind::Write,
-    }
 }
 
 fn finite(what: &str, v: Option<f64>) -> Result<(), StoreError> {
@@ -267,8 +320,15 @@ impl Store {
         Ok(self.tools()?.into_iter().find(|t| t.n == n))
     }
 
-    /// Records one row at `t_us`; it is on disk when this returns. Returns its id.
-    pub fn add_record(&self, r: &NewRecord, t_us: i64) -> Result<i64, StoreError> {
+    /// Records the row of `what` at `t_us` (`session`: the session log it came from); it is
+    /// on disk when this returns. Returns the row as the history holds it.
+    pub fn add_record(
+        &self,
+        what: Recorded<'_>,
+        session: Option<&Path>,
+        t_us: i64,
+    ) -> Result<ToolRecord, StoreError> {
+        let mut r = row_of(what, session, t_us);
         if let Some(n) = r.n
             && !(1..=16).contains(&n)
         {
@@ -282,6 +342,8 @@ impl Store {
         }
         finite("the 95 % bound", r.bound95_mm)?;
         finite("the residual", r.residual_mm)?;
+        let detail = serde_json::to_string(&r.detail)
+            .map_err(|e| StoreError::Invalid(format!("the detail cannot be written: {e}")))?;
         let conn = self.lock();
         conn.execute(
             "INSERT INTO records (t_us, kind, n, x, y, z, a, b, c, bound95_mm, residual_mm,
@@ -290,8 +352,8 @@ impl Store {
              VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13, ?14, ?15, ?16, ?17,
                  ?18, ?19, ?20, ?21, ?22, ?23, ?24, ?25, ?26, ?27, ?28)",
             params![
-                t_us,
-                kind_text(r.kind),
+                r.t_us,
+                word(&r.kind)?,
                 r.n,
                 f[0],
                 f[1],
@@ -302,16 +364,16 @@ impl Store {
                 r.bound95_mm,
                 r.residual_mm,
                 r.moves,
-                r.outcome,
+                word(&r.outcome)?,
                 o[0],
                 o[1],
                 o[2],
                 o[3],
                 o[4],
                 o[5],
-                env!("CARGO_PKG_VERSION"),
+                r.software,
                 r.session,
-                r.detail.to_string(),
+                detail,
                 p[0],
                 p[1],
                 p[2],
@@ -320,7 +382,8 @@ impl Store {
                 p[5],
             ],
         )?;
-        Ok(conn.last_insert_rowid())
+        r.id = conn.last_insert_rowid();
+        Ok(r)
     }
 
     /// Every row (of tool `n`, or all), oldest first.
@@ -333,7 +396,7 @@ impl Store {
         Ok(self
             .rows(
                 "WHERE n = ?1 AND kind = ?2 ORDER BY id DESC LIMIT 1",
-                params![n, kind_text(kind)],
+                params![n, word(&kind)?],
             )?
             .pop())
     }
@@ -348,22 +411,23 @@ impl Store {
              FROM records {tail}"
         ))?;
         let rows = st.query_map(args, |r| {
-            let kind: String = r.get(2)?;
             let detail: String = r.get(22)?;
             Ok(ToolRecord {
                 id: r.get(0)?,
                 t_us: r.get(1)?,
-                kind: kind_of(&kind),
+                kind: from_word(r, 2)?,
                 n: r.get(3)?,
                 frame: frame_at(r, 4)?,
                 bound95_mm: r.get(10)?,
                 residual_mm: r.get(11)?,
                 moves: r.get(12)?,
-                outcome: r.get(13)?,
+                outcome: from_word(r, 13)?,
                 old: frame_at(r, 14)?,
                 software: r.get(20)?,
                 session: r.get(21)?,
-                detail: serde_json::from_str(&detail).unwrap_or(serde_json::Value::Null),
+                // Untyped JSON stays readable (`RecordDetail::Other`); only text that is
+                // not JSON at all is lost.
+                detail: serde_json::from_str(&detail).unwrap_or_default(),
                 reference: frame_at(r, 23)?,
             })
         })?;
@@ -382,6 +446,7 @@ impl Store {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use tcpcal_protocol::RecordOutcome;
 
     fn dir(name: &str) -> PathBuf {
         let d = std::env::temp_dir().join(format!("tcpcal-store-{name}-{}", std::process::id()));
@@ -389,20 +454,45 @@ mod tests {
         d
     }
 
-    fn write(n: u8) -> NewRecord {
-        NewRecord {
-            kind: RecordKind::Write,
-            n: Some(n),
-            frame: Some(KukaFrame::new(0.5, -1.0, 160.0, 0.0, 0.3, 0.0)),
-            bound95_mm: None,
-            residual_mm: None,
-            moves: None,
-            outcome: "written".into(),
+    fn write(n: u8) -> ToolWriteReport {
+        ToolWriteReport {
+            id: 7,
+            n,
+            outcome: tcpcal_protocol::ToolWriteOutcome::Written,
             old: Some(KukaFrame::identity()),
-            reference: None,
-            session: None,
-            detail: serde_json::json!({"message": "ok"}),
+            written: KukaFrame::new(0.5, -1.0, 160.0, 0.0, 0.3, 0.0),
+            read_back: Some(KukaFrame::new(0.5, -1.0, 160.0, 0.0, 0.3, 0.0)),
+            message: "ok".into(),
         }
+    }
+
+    fn calibration(reference: Option<KukaFrame>) -> CalibrationResult {
+        let tool = KukaFrame::new(4.11, -21.95, 187.58, 0.0, 6.7, 1.3);
+        CalibrationResult {
+            tool,
+            sigma_mm: [0.002; 3],
+            bound95_mm: 0.009,
+            verification_residual_mm: 0.004,
+            verification_residuals_mm: vec![0.004],
+            tool_data_krl: String::new(),
+            rough_tcp_mm: [tool.x, tool.y, tool.z],
+            analytic_tcp_mm: vec![],
+            analytic_combined_tcp_mm: None,
+            second_stage_angles_deg: [22.5, 22.5, 22.5],
+            tool_axis: [0.0, 0.0, 1.0],
+            axis_bound95_deg: 0.02,
+            axis_to_tcp_line_deg: 0.4,
+            camera_abc_deg: [0.0, 0.0, -90.0],
+            camera_scale_mm_per_px: [0.021, 0.021],
+            moves: 54,
+            images: 60,
+            observations: 40,
+            reference_flange: reference,
+        }
+    }
+
+    fn add(s: &Store, what: Recorded<'_>, t_us: i64) -> Result<i64, StoreError> {
+        s.add_record(what, None, t_us).map(|r| r.id)
     }
 
     #[test]
@@ -418,15 +508,21 @@ mod tests {
                 notes: String::new(),
             })
             .unwrap();
-            assert_eq!(s.add_record(&write(2), 10).unwrap(), 1);
-            assert_eq!(s.add_record(&write(3), 11).unwrap(), 2);
+            assert_eq!(add(&s, Recorded::Write(&write(2)), 10).unwrap(), 1);
+            assert_eq!(add(&s, Recorded::Write(&write(3)), 11).unwrap(), 2);
         }
         let s = Store::open(&d).unwrap();
         assert_eq!(s.tools().unwrap()[0].name, "torch");
         let h = s.history(Some(2)).unwrap();
         assert_eq!(h.len(), 1);
         assert_eq!(h[0].old, Some(KukaFrame::identity()));
-        assert_eq!(h[0].frame, write(2).frame);
+        assert_eq!(h[0].frame, Some(write(2).written));
+        assert_eq!(h[0].outcome, RecordOutcome::WRITTEN);
+        assert!(
+            matches!(&h[0].detail, RecordDetail::Write(d) if d.request_id == 7 && d.read_back == h[0].frame),
+            "{:?}",
+            h[0].detail
+        );
         assert_eq!(s.history(None).unwrap().len(), 2);
         assert_eq!(s.latest(3, RecordKind::Write).unwrap().unwrap().id, 2);
         assert!(s.latest(3, RecordKind::Check).unwrap().is_none());
@@ -448,8 +544,11 @@ mod tests {
         t.tolerance_mm = 0.0;
         assert!(matches!(s.save_tool(&t), Err(StoreError::Invalid(_))));
         let mut r = write(1);
-        r.frame = Some(KukaFrame::new(f64::NAN, 0.0, 0.0, 0.0, 0.0, 0.0));
-        assert!(matches!(s.add_record(&r, 1), Err(StoreError::Invalid(_))));
+        r.written = KukaFrame::new(f64::NAN, 0.0, 0.0, 0.0, 0.0, 0.0);
+        assert!(matches!(
+            add(&s, Recorded::Write(&r), 1),
+            Err(StoreError::Invalid(_))
+        ));
         assert!(s.history(None).unwrap().is_empty());
     }
 
@@ -476,10 +575,7 @@ mod tests {
             let old = s.history(None).unwrap();
             assert_eq!(old.len(), 1);
             assert_eq!(old[0].reference, None);
-            let mut cal = write(1);
-            cal.kind = RecordKind::Calibration;
-            cal.reference = Some(reference);
-            s.add_record(&cal, 6).unwrap();
+            add(&s, Recorded::Calibration(&calibration(Some(reference))), 6).unwrap();
         }
         let s = Store::open(&d).unwrap();
         let v: i64 = s
@@ -487,12 +583,62 @@ mod tests {
             .pragma_query_value(None, "user_version", |r| r.get(0))
             .unwrap();
         assert_eq!(v, SCHEMA_VERSION);
-        let cal = s.latest(1, RecordKind::Calibration).unwrap().unwrap();
+        let cal = s.history(None).unwrap().pop().unwrap();
+        assert_eq!(cal.kind, RecordKind::Calibration);
         assert_eq!(cal.reference, Some(reference));
-        let mut bad = write(1);
-        bad.reference = Some(KukaFrame::new(f64::INFINITY, 0.0, 0.0, 0.0, 0.0, 0.0));
-        assert!(matches!(s.add_record(&bad, 7), Err(StoreError::Invalid(_))));
+        let bad = calibration(Some(KukaFrame::new(f64::INFINITY, 0.0, 0.0, 0.0, 0.0, 0.0)));
+        assert!(matches!(
+            add(&s, Recorded::Calibration(&bad), 7),
+            Err(StoreError::Invalid(_))
+        ));
         assert!(s.integrity_ok().unwrap());
+    }
+
+    /// Rows as bridges wrote them before the outcome and the detail were typed (the same
+    /// words and JSON, by SQL here) read typed; a detail of no known shape is kept as read,
+    /// an outcome word nobody wrote makes the history unreadable rather than misread.
+    #[test]
+    fn rows_written_before_the_types_read_typed() {
+        let d = dir("untyped");
+        let s = Store::open(&d).unwrap();
+        let cal = serde_json::to_string(&calibration(None)).unwrap();
+        let rows = [
+            ("write", "written", r#"{"read_back":{"x":1.0,"y":2.0,"z":3.0,"a":0.0,"b":0.0,"c":0.0},"message":"ok","request_id":2000000001}"#.to_string()),
+            ("check", "passed", r#"{"stored":{"x":1.0,"y":2.0,"z":3.0,"a":0.0,"b":0.0,"c":0.0},"deviation_mm":[0.01,0.0,0.0],"tolerance_mm":0.1,"residual_rms_px":0.1,"images":8}"#.to_string()),
+            ("calibration", "calibrated", cal),
+            ("write", "not_written", "{}".to_string()),
+        ];
+        for (kind, outcome, detail) in &rows {
+            s.lock()
+                .execute(
+                    "INSERT INTO records (t_us, kind, n, outcome, software, detail)
+                     VALUES (5, ?1, 1, ?2, '0.1.0', ?3)",
+                    params![kind, outcome, detail],
+                )
+                .unwrap();
+        }
+        let h = s.history(None).unwrap();
+        assert_eq!(h.len(), 4);
+        assert!(matches!(&h[0].detail, RecordDetail::Write(w) if w.request_id == 2_000_000_001));
+        assert_eq!(h[1].outcome, RecordOutcome::Check(CheckVerdict::Passed));
+        assert!(matches!(&h[1].detail, RecordDetail::Check(c) if c.images == 8));
+        assert_eq!(
+            h[2].detail.calibration().map(|c| c.camera_abc_deg),
+            Some([0.0, 0.0, -90.0])
+        );
+        assert_eq!(
+            h[3].outcome,
+            RecordOutcome::Write(tcpcal_protocol::ToolWriteOutcome::NotWritten)
+        );
+        assert_eq!(h[3].detail, RecordDetail::Other(serde_json::json!({})));
+        s.lock()
+            .execute(
+                "INSERT INTO records (t_us, kind, outcome, software, detail)
+                 VALUES (6, 'write', 'perhaps', '0.1.0', '{}')",
+                [],
+            )
+            .unwrap();
+        assert!(matches!(s.history(None), Err(StoreError::Sql(_))));
     }
 
     #[test]

@@ -15,9 +15,10 @@ use std::time::Duration;
 use common::{TOKEN, Ws, connect, send, wait_for};
 use tcpcal_bridge::store::Store;
 use tcpcal_protocol::event::CalibrationResult;
+use tcpcal_protocol::tools::CheckVerdict;
 use tcpcal_protocol::{
-    ClientMessage, ErrorCode, KukaFrame, RecordKind, ServerMessage, SessionEvent, ToolInfo,
-    ToolWriteOutcome,
+    ClientMessage, ErrorCode, KukaFrame, RecordDetail, RecordKind, RecordOutcome, ServerMessage,
+    SessionEvent, ToolInfo, ToolWriteOutcome,
 };
 
 fn data_dir(name: &str) -> PathBuf {
@@ -198,7 +199,7 @@ async fn every_acknowledged_row_survives_a_sigkill_while_recording() {
             rows.iter().any(|r| r.kind == RecordKind::Write
                 && r.n == Some(*n)
                 && r.frame == Some(*f)
-                && r.outcome == "written"),
+                && r.outcome == RecordOutcome::WRITTEN),
             "write of tool {n} acknowledged but not recorded"
         );
     }
@@ -290,12 +291,16 @@ async fn a_published_check_is_in_the_history_before_it_is_relayed() {
         .find(|r| r.kind == RecordKind::Check)
         .expect("the check is recorded");
     assert_eq!(row.n, Some(3));
-    assert_eq!(row.outcome, "failed");
+    assert_eq!(row.outcome, RecordOutcome::Check(CheckVerdict::Failed));
     assert_eq!(row.frame, Some(check.corrected()));
     assert_eq!(row.residual_mm, Some(0.3));
     assert_eq!(row.bound95_mm, Some(0.012));
     assert_eq!(row.moves, Some(7));
-    assert_eq!(row.detail["stored"]["z"], 187.58);
+    assert!(
+        matches!(&row.detail, RecordDetail::Check(d) if d.stored.z == 187.58),
+        "{:?}",
+        row.detail
+    );
     bridge.kill().unwrap();
     bridge.wait().unwrap();
     let _ = std::fs::remove_dir_all(&data);

@@ -1004,15 +1004,7 @@ impl Actor {
                     if report.held {
                         self.held_seq = Some(report.seq);
                     }
-                    let outcome = match report.outcome {
-                        KukaOutcome::Done => MoveOutcome::Done,
-                        KukaOutcome::Stopped => MoveOutcome::Stopped,
-                        KukaOutcome::Refused => MoveOutcome::Refused,
-                        KukaOutcome::Rejected => MoveOutcome::Rejected,
-                        KukaOutcome::Dropped => MoveOutcome::Dropped,
-                        KukaOutcome::Timeout => MoveOutcome::Timeout,
-                        KukaOutcome::Interrupted => MoveOutcome::Interrupted,
-                    };
+                    let outcome = MoveOutcome::from(report.outcome);
                     if let (Some(snap), false) =
                         (&report.snapshot, report.outcome == KukaOutcome::Interrupted)
                     {

@@ -7,14 +7,11 @@ use std::sync::atomic::Ordering;
 use tcpcal_geometry::KukaFrame;
 use tcpcal_kuka::krl::KrlValue;
 use tcpcal_kuka::kvp::Command;
-use tcpcal_kuka::tooldata::{
-    ToolPoll, ToolWrite, ToolWriteOutcome as KukaToolOutcome, ToolWriteSpec, tool_data_name,
-};
-use tcpcal_protocol::{ErrorCode, LinkState, ServerMessage, ToolWriteOutcome};
+use tcpcal_kuka::tooldata::{ToolPoll, ToolWrite, ToolWriteSpec, tool_data_name};
+use tcpcal_protocol::{ErrorCode, LinkState, ServerMessage};
 
 use super::{Actor, Conn, LinkError, Refusal, Robot, Work, refusal};
-use crate::store::NewRecord;
-use tcpcal_protocol::RecordKind;
+use crate::store::Recorded;
 
 /// A tool-slot request on its way to the link actor.
 #[derive(Debug)]
@@ -73,29 +70,6 @@ impl Robot {
             return Err(refusal(ErrorCode::Busy, "the link is busy; try again"));
         }
         Ok(())
-    }
-}
-
-/// The outcome as one word of the history.
-pub(crate) fn outcome_word(o: ToolWriteOutcome) -> &'static str {
-    match o {
-        ToolWriteOutcome::Written => "written",
-        ToolWriteOutcome::Changed => "changed",
-        ToolWriteOutcome::Refused => "refused",
-        ToolWriteOutcome::Mismatch => "mismatch",
-        ToolWriteOutcome::NotWritten => "not_written",
-        ToolWriteOutcome::Interrupted => "interrupted",
-    }
-}
-
-fn outcome(o: KukaToolOutcome) -> ToolWriteOutcome {
-    match o {
-        KukaToolOutcome::Written => ToolWriteOutcome::Written,
-        KukaToolOutcome::Changed => ToolWriteOutcome::Changed,
-        KukaToolOutcome::Refused => ToolWriteOutcome::Refused,
-        KukaToolOutcome::Mismatch => ToolWriteOutcome::Mismatch,
-        KukaToolOutcome::NotWritten => ToolWriteOutcome::NotWritten,
-        KukaToolOutcome::Interrupted => ToolWriteOutcome::Interrupted,
     }
 }
 
@@ -202,29 +176,12 @@ impl Actor {
     /// Records the write (before anyone is told of it), frees the link, tells every client.
     fn finish_tool(&mut self, report: tcpcal_kuka::tooldata::ToolWriteReport) {
         self.tool_in_flight = None;
-        let outcome = outcome(report.outcome);
-        let mut message = report.message;
+        let mut message = report.message.clone();
         if let Some(robot) = self.robot.upgrade()
             && let Some((store, session)) = robot.store.get()
         {
-            let row = NewRecord {
-                kind: RecordKind::Write,
-                n: Some(report.n),
-                frame: Some(report.written),
-                bound95_mm: None,
-                residual_mm: None,
-                moves: None,
-                outcome: outcome_word(outcome).into(),
-                old: report.old,
-                reference: None,
-                session: session.as_ref().map(|p| p.display().to_string()),
-                detail: serde_json::json!({
-                    "read_back": report.read_back,
-                    "message": message,
-                    "request_id": report.id,
-                }),
-            };
-            if let Err(e) = store.add_record(&row, robot.hub.clock().unix_us()) {
+            let t_us = robot.hub.clock().unix_us();
+            if let Err(e) = store.add_record(Recorded::Write(&report), session.as_deref(), t_us) {
                 message = format!("{message}; NOT recorded in the tool history: {e}");
             }
         }
@@ -232,7 +189,7 @@ impl Actor {
         self.publish(&ServerMessage::ToolWritten {
             id: report.id,
             n: report.n,
-            outcome,
+            outcome: report.outcome,
             old: report.old,
             written: report.written,
             read_back: report.read_back,

@@ -42,8 +42,10 @@ pub struct ToolWriteSpec {
     pub expect_old: KukaFrame,
 }
 
-/// How a tool write ended.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+/// How a tool write ended: the one type for it, in the report, on the wire
+/// (`tool_written`, snake_case) and in the tool history's `outcome` column.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
 pub enum ToolWriteOutcome {
     /// Written and read back equal.
     Written,

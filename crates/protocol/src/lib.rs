@@ -14,7 +14,9 @@ pub mod frame;
 pub mod tools;
 
 pub use event::SessionEvent;
-pub use tools::{RecordKind, ToolInfo, ToolRecord};
+/// How a tool write ended: one type, the one of `tcpcal_kuka`'s tool-write state machine.
+pub use tcpcal_kuka::tooldata::ToolWriteOutcome;
+pub use tools::{RecordDetail, RecordKind, RecordOutcome, ToolInfo, ToolRecord};
 
 /// Version of the browser <-> bridge protocol; both sides refuse a mismatch.
 /// 3: session events are typed ([`SessionEvent`]) instead of a free `kind` and `data`.
@@ -229,23 +231,20 @@ pub enum MoveOutcome {
     Stopped,
 }
 
-/// How a tool write ended.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum ToolWriteOutcome {
-    /// Written and read back equal (0.001 mm / 0.001 deg).
-    Written,
-    /// The slot no longer held the value the operator confirmed: nothing written.
-    Changed,
-    /// The controller refused the write: the slot keeps its old value.
-    Refused,
-    /// Read back different from what was written: check the slot on the pendant.
-    Mismatch,
-    /// The link dropped after the write was sent; read back after the reconnect, the slot
-    /// holds its old value. Nothing was written again.
-    NotWritten,
-    /// The link dropped before the write was sent: nothing written.
-    Interrupted,
+impl From<tcpcal_kuka::handshake::MoveOutcome> for MoveOutcome {
+    /// How the handshake's end of a move reads on the wire.
+    fn from(o: tcpcal_kuka::handshake::MoveOutcome) -> Self {
+        use tcpcal_kuka::handshake::MoveOutcome as Hs;
+        match o {
+            Hs::Done => MoveOutcome::Done,
+            Hs::Stopped => MoveOutcome::Stopped,
+            Hs::Refused => MoveOutcome::Refused,
+            Hs::Rejected => MoveOutcome::Rejected,
+            Hs::Dropped => MoveOutcome::Dropped,
+            Hs::Timeout => MoveOutcome::Timeout,
+            Hs::Interrupted => MoveOutcome::Interrupted,
+        }
+    }
 }
 
 /// Where the link to the controller stands.

@@ -7,7 +7,9 @@
 use tcpcal_geometry::{KukaFrame, rotation_from_abc_deg};
 use tcpcal_protocol::event::CheckEvent;
 use tcpcal_protocol::tools::DEFAULT_TOLERANCE_MM;
-use tcpcal_protocol::{ClientMessage, RecordKind, ToolInfo, ToolRecord, ToolWriteOutcome};
+use tcpcal_protocol::{
+    ClientMessage, RecordKind, RecordOutcome, ToolInfo, ToolRecord, ToolWriteOutcome,
+};
 
 /// Tool request ids start here, far from the moves' ids (they share no namespace on the
 /// bridge, but the session log reads more easily).
@@ -199,7 +201,7 @@ pub fn belongs_to(records: &[ToolRecord], r: &ToolRecord, n: u8) -> bool {
             records.iter().any(|w| {
                 w.kind == RecordKind::Write
                     && w.n == Some(n)
-                    && w.outcome == "written"
+                    && w.outcome == RecordOutcome::WRITTEN
                     && w.t_us >= r.t_us
                     && w.frame.is_some_and(|wf| same_frame(&wf, &f))
             })
@@ -258,7 +260,9 @@ pub fn latest_written(records: &[ToolRecord], n: u8) -> Option<KukaFrame> {
     records
         .iter()
         .rev()
-        .find(|r| r.kind == RecordKind::Write && r.n == Some(n) && r.outcome == "written")
+        .find(|r| {
+            r.kind == RecordKind::Write && r.n == Some(n) && r.outcome == RecordOutcome::WRITTEN
+        })
         .and_then(|r| r.frame)
 }
 
@@ -270,10 +274,8 @@ pub fn latest_camera(records: &[ToolRecord]) -> Option<CameraBase> {
         .rev()
         .filter(|r| r.kind == RecordKind::Calibration)
         .find_map(|r| {
-            let abc: [f64; 3] =
-                serde_json::from_value(r.detail.get("camera_abc_deg")?.clone()).ok()?;
-            let scale: [f64; 2] =
-                serde_json::from_value(r.detail.get("camera_scale_mm_per_px")?.clone()).ok()?;
+            let c = r.detail.calibration()?;
+            let (abc, scale) = (c.camera_abc_deg, c.camera_scale_mm_per_px);
             abc.iter()
                 .chain(scale.iter())
                 .all(|v| v.is_finite())
@@ -379,7 +381,7 @@ pub fn history_cells(r: &ToolRecord) -> [String; 13] {
         opt(r.bound95_mm, 4),
         opt(r.residual_mm, 4),
         r.moves.map(|m| m.to_string()).unwrap_or_default(),
-        r.outcome.clone(),
+        r.outcome.word(),
         old,
     ]
 }
@@ -407,7 +409,7 @@ pub fn csv(rows: &[&ToolRecord]) -> String {
         cells.push(opt(r.bound95_mm, 6));
         cells.push(opt(r.residual_mm, 6));
         cells.push(r.moves.map(|m| m.to_string()).unwrap_or_default());
-        cells.push(r.outcome.clone());
+        cells.push(r.outcome.word());
         cells.extend(frame_cells(r.old.as_ref()));
         cells.push(r.software.clone());
         cells.push(r.session.clone().unwrap_or_default());
@@ -729,7 +731,39 @@ impl Tools {
 mod tests {
     use super::*;
 
+    /// A calibration result with the camera base of the reference cell.
+    fn calibrated(tool: KukaFrame) -> tcpcal_protocol::event::CalibrationResult {
+        tcpcal_protocol::event::CalibrationResult {
+            tool,
+            sigma_mm: [0.002; 3],
+            bound95_mm: 0.01,
+            verification_residual_mm: 0.004,
+            verification_residuals_mm: vec![0.004],
+            tool_data_krl: String::new(),
+            rough_tcp_mm: [tool.x, tool.y, tool.z],
+            analytic_tcp_mm: vec![],
+            analytic_combined_tcp_mm: None,
+            second_stage_angles_deg: [22.5, 22.5, 22.5],
+            tool_axis: [0.0, 0.0, 1.0],
+            axis_bound95_deg: 0.02,
+            axis_to_tcp_line_deg: 0.4,
+            camera_abc_deg: [0.0, 0.0, -90.0],
+            camera_scale_mm_per_px: [0.021, 0.021],
+            moves: 40,
+            images: 40,
+            observations: 40,
+            reference_flange: None,
+        }
+    }
+
     fn rec(id: i64, kind: RecordKind, n: Option<u8>, f: KukaFrame, outcome: &str) -> ToolRecord {
+        let outcome = RecordOutcome::from_word(outcome).unwrap_or_else(|| panic!("{outcome}"));
+        let detail = match kind {
+            RecordKind::Calibration => {
+                tcpcal_protocol::RecordDetail::Calibration(Box::new(calibrated(f)))
+            }
+            _ => tcpcal_protocol::RecordDetail::default(),
+        };
         ToolRecord {
             id,
             t_us: id * 1_000_000,
@@ -739,15 +773,12 @@ mod tests {
             bound95_mm: Some(0.01),
             residual_mm: Some(0.004),
             moves: Some(40),
-            outcome: outcome.into(),
+            outcome,
             old: None,
             reference: None,
             software: "0.1.0".into(),
             session: None,
-            detail: serde_json::json!({
-                "camera_abc_deg": [0.0, 0.0, -90.0],
-                "camera_scale_mm_per_px": [0.021, 0.021],
-            }),
+            detail,
         }
     }
 

@@ -6,9 +6,7 @@ use std::time::Duration;
 use tcpcal_geometry::KukaFrame;
 use tcpcal_protocol::{Motion, MoveOutcome, MoveRequest, MoveTarget, ServerMessage};
 
-use tcpcal_kuka::handshake::{
-    HandshakeConfig, MoveOutcome as HsOutcome, MoveSpec, MoveTarget as HsTarget,
-};
+use tcpcal_kuka::handshake::{HandshakeConfig, MoveSpec, MoveTarget as HsTarget};
 use tcpcal_kuka::krl::KrlValue;
 use tcpcal_robot::{Axes, MotionCheck, MotionKind, MotionTarget, kinematics};
 use tcpcal_sim::controller::names;
@@ -122,15 +120,7 @@ impl Twin {
             Ok(run) => run,
             Err(e) => return self.result(m.id, MoveOutcome::Rejected, e.to_string()),
         };
-        let outcome = match run.report.outcome {
-            HsOutcome::Done => MoveOutcome::Done,
-            HsOutcome::Stopped => MoveOutcome::Stopped,
-            HsOutcome::Rejected => MoveOutcome::Rejected,
-            HsOutcome::Dropped => MoveOutcome::Dropped,
-            HsOutcome::Timeout => MoveOutcome::Timeout,
-            HsOutcome::Interrupted => MoveOutcome::Interrupted,
-            HsOutcome::Refused => MoveOutcome::Refused,
-        };
+        let outcome = MoveOutcome::from(run.report.outcome);
         self.result(m.id, outcome, run.report.message)
     }
 
