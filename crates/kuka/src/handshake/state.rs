@@ -30,7 +30,8 @@ pub struct Snapshot {
 /// `$TOOL`, `$BASE`, `$POS_ACT`, `$AXIS_ACT`, and computes the flange pose.
 #[derive(Debug, Clone, PartialEq)]
 pub struct StateRead {
-    next: usize,
+    /// The variable read next (`None`: all were read).
+    next: Option<StateVar>,
     go: bool,
     done_seq: i32,
     status: i32,
@@ -41,17 +42,48 @@ pub struct StateRead {
     axes: Option<[f64; 6]>,
 }
 
-/// The variables a [`StateRead`] reads, in order.
-const STATE_NAMES: [&str; 8] = [
-    names::GO,
-    names::DONE_SEQ,
-    names::STATUS,
-    names::OV_PRO,
-    names::SYS_TOOL,
-    names::SYS_BASE,
-    names::POS_ACT,
-    names::AXIS_ACT,
-];
+/// One variable of a [`StateRead`]: each reply is taken by the variable it answers.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum StateVar {
+    Go,
+    DoneSeq,
+    Status,
+    Override,
+    Tool,
+    Base,
+    PosAct,
+    AxisAct,
+}
+
+impl StateVar {
+    /// The controller's name of the variable.
+    fn name(self) -> &'static str {
+        match self {
+            StateVar::Go => names::GO,
+            StateVar::DoneSeq => names::DONE_SEQ,
+            StateVar::Status => names::STATUS,
+            StateVar::Override => names::OV_PRO,
+            StateVar::Tool => names::SYS_TOOL,
+            StateVar::Base => names::SYS_BASE,
+            StateVar::PosAct => names::POS_ACT,
+            StateVar::AxisAct => names::AXIS_ACT,
+        }
+    }
+
+    /// The variable read after this one (the order of the read).
+    fn following(self) -> Option<StateVar> {
+        match self {
+            StateVar::Go => Some(StateVar::DoneSeq),
+            StateVar::DoneSeq => Some(StateVar::Status),
+            StateVar::Status => Some(StateVar::Override),
+            StateVar::Override => Some(StateVar::Tool),
+            StateVar::Tool => Some(StateVar::Base),
+            StateVar::Base => Some(StateVar::PosAct),
+            StateVar::PosAct => Some(StateVar::AxisAct),
+            StateVar::AxisAct => None,
+        }
+    }
+}
 
 impl Default for StateRead {
     fn default() -> Self {
@@ -63,7 +95,7 @@ impl StateRead {
     /// A fresh read of the controller's state.
     pub fn new() -> Self {
         Self {
-            next: 0,
+            next: Some(StateVar::Go),
             go: false,
             done_seq: 0,
             status: 0,
@@ -77,31 +109,36 @@ impl StateRead {
 
     /// The next variable to read, `None` when the snapshot is complete.
     pub fn poll(&self) -> Option<&'static str> {
-        STATE_NAMES.get(self.next).copied()
+        self.next.map(StateVar::name)
     }
 
     /// The reply to the last read of [`StateRead::poll`].
     pub fn handle_reply(&mut self, reply: &Reply) -> Result<(), HandshakeError> {
-        let Some(name) = self.poll() else {
+        let Some(var) = self.next else {
             return Ok(());
         };
-        match self.next {
-            0 => self.go = bool_of(name, reply)?,
-            1 => self.done_seq = int_of(name, reply)?,
-            2 => self.status = int_of(name, reply)?,
-            3 => self.override_pct = int_of(name, reply)?,
-            4 => self.tool = frame_of(name, reply)?,
-            5 => self.base = frame_of(name, reply)?,
-            6 => self.pos = value_of(name, reply)?.as_e6pos().ok().map(|p| p.to_kuka()),
-            _ => self.axes = value_of(name, reply)?.as_e6axis().ok().map(|a| a.a),
+        let name = var.name();
+        match var {
+            StateVar::Go => self.go = bool_of(name, reply)?,
+            StateVar::DoneSeq => self.done_seq = int_of(name, reply)?,
+            StateVar::Status => self.status = int_of(name, reply)?,
+            StateVar::Override => self.override_pct = int_of(name, reply)?,
+            StateVar::Tool => self.tool = frame_of(name, reply)?,
+            StateVar::Base => self.base = frame_of(name, reply)?,
+            StateVar::PosAct => {
+                self.pos = value_of(name, reply)?.as_e6pos().ok().map(|p| p.to_kuka());
+            }
+            StateVar::AxisAct => {
+                self.axes = value_of(name, reply)?.as_e6axis().ok().map(|a| a.a);
+            }
         }
-        self.next += 1;
+        self.next = var.following();
         Ok(())
     }
 
     /// The snapshot, once every variable was read.
     pub fn snapshot(&self) -> Option<Snapshot> {
-        if self.poll().is_some() {
+        if self.next.is_some() {
             return None;
         }
         Some(Snapshot {

@@ -3,7 +3,7 @@
 
 use std::fmt;
 
-use super::value::{E6Axis, E6Pos, KrlValue, Pos};
+use super::types::{E6Axis, E6Pos, KrlValue, Pos};
 
 /// A REAL as KRL text: Rust's shortest round-trip representation, always with a decimal
 /// point, exponent written `E` (`620.0`, `-0.0`, `1.0E-7`, `1.5E20`).

@@ -14,20 +14,24 @@
 //! and KRL bit/hex literals (`'B010'`, `'H1F'`). Malformed text gives a
 //! [`KrlParseError`] with the byte position and what was expected there.
 //!
-//! Split in three: [`value`] (the typed values and their accessors and KRL assignment),
-//! [`parse`] (the tolerant parser), [`format`] (text to send, with exact REAL round trip).
+//! Split by concern, each file importing only the ones below it: `types` (the typed values,
+//! plain data), `structs` (typed structures built from an aggregate's fields), [`value`]
+//! (accessors and KRL assignment), [`parse`] (the tolerant parser), [`format`] (text to
+//! send, with exact REAL round trip).
 
 mod error;
 pub mod format;
 pub mod parse;
 pub mod real;
+mod structs;
 #[cfg(all(test, not(target_arch = "wasm32")))]
 mod tests;
+mod types;
 pub mod value;
 
 pub use error::KrlParseError;
 pub use format::format_real;
-pub use value::{Aggregate, E6Axis, E6Pos, Frame, KrlValue, Pos};
+pub use types::{Aggregate, E6Axis, E6Pos, Frame, KrlValue, Pos};
 
 /// Aggregates nested deeper than this are refused (protects the stack against hostile text).
 pub const MAX_NESTING_DEPTH: usize = 32;
