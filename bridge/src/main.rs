@@ -1,4 +1,5 @@
 //! `tcpcal-bridge`: serves the tcpcal browser app and its WebSocket on one port.
+#![warn(clippy::too_many_lines)]
 
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
@@ -338,6 +339,27 @@ fn tls_of(args: &Args) -> Result<Option<tcpcal_bridge::tls::Tls>, String> {
     }
 }
 
+/// The operator token (given, or made) and the observer link's (given, or made; never the
+/// operator's).
+fn tokens(given_token: Option<String>, args: &Args) -> Result<(String, String), String> {
+    let token = match given_token {
+        Some(t) => t,
+        None => tcpcal_bridge::random_token()
+            .map_err(|e| format!("cannot make an operator token: {e}"))?,
+    };
+    let observer_token = match observer_token(args)? {
+        Some(t) if t == token => {
+            return Err(
+                "the observer token equals the operator token: give observers their own".into(),
+            );
+        }
+        Some(t) => t,
+        None => tcpcal_bridge::random_token()
+            .map_err(|e| format!("cannot make an observer token: {e}"))?,
+    };
+    Ok((token, observer_token))
+}
+
 async fn run(args: Args) -> Result<(), String> {
     check_listen(
         args.listen,
@@ -361,21 +383,7 @@ async fn run(args: Args) -> Result<(), String> {
             args.web_dir.display()
         ));
     }
-    let token = match given_token {
-        Some(t) => t,
-        None => tcpcal_bridge::random_token()
-            .map_err(|e| format!("cannot make an operator token: {e}"))?,
-    };
-    let observer_token = match observer_token(&args)? {
-        Some(t) if t == token => {
-            return Err(
-                "the observer token equals the operator token: give observers their own".into(),
-            );
-        }
-        Some(t) => t,
-        None => tcpcal_bridge::random_token()
-            .map_err(|e| format!("cannot make an observer token: {e}"))?,
-    };
+    let (token, observer_token) = tokens(given_token, &args)?;
     let listener = tokio::net::TcpListener::bind(args.listen)
         .await
         .map_err(|e| {

@@ -17,7 +17,7 @@ use tcpcal_geometry::KukaFrame;
 use tcpcal_kuka::tooldata::ToolWriteReport;
 use tcpcal_protocol::event::{CalibrationResult, CheckEvent};
 use tcpcal_protocol::tools::{CalibrationOutcome, CheckDetail, CheckVerdict, WriteDetail};
-use tcpcal_protocol::{RecordDetail, RecordKind, ToolInfo, ToolRecord};
+use tcpcal_protocol::{RecordDetail, RecordKind, SessionEvent, ToolInfo, ToolRecord};
 
 /// The schema this bridge writes.
 pub const SCHEMA_VERSION: i64 = 2;
@@ -99,6 +99,32 @@ pub enum Recorded<'a> {
     Check(&'a CheckEvent),
     /// A write of `$TOOL_DATA[n]` the link made (or refused to make).
     Write(&'a ToolWriteReport),
+}
+
+impl<'a> Recorded<'a> {
+    /// What a published session event records in the history, if anything (a result or a
+    /// check; the other events are only relayed and logged).
+    pub fn of_event(event: &'a SessionEvent) -> Option<Self> {
+        match event {
+            SessionEvent::Result(r) => Some(Recorded::Calibration(r)),
+            SessionEvent::Check(c) => Some(Recorded::Check(c)),
+            SessionEvent::Start { .. }
+            | SessionEvent::Plan(_)
+            | SessionEvent::Detection(_)
+            | SessionEvent::CameraBase(_)
+            | SessionEvent::Progress(_)
+            | SessionEvent::Failed { .. } => None,
+        }
+    }
+
+    /// In the operator's words ("the calibration result was NOT recorded ...").
+    pub fn what(&self) -> &'static str {
+        match self {
+            Recorded::Calibration(_) => "calibration result",
+            Recorded::Check(_) => "check result",
+            Recorded::Write(_) => "tool write",
+        }
+    }
 }
 
 /// The row of `what` at `t_us` (its id is given when it is added).

@@ -149,7 +149,7 @@ impl Actor {
                     ));
                 }
                 ToolPoll::Done(report) => {
-                    self.finish_tool(report);
+                    self.finish_tool(report).await;
                     return Ok(());
                 }
             };
@@ -166,7 +166,7 @@ impl Actor {
                 if let Some(w) = self.tool_in_flight.as_mut()
                     && let ToolPoll::Done(report) = w.poll()
                 {
-                    self.finish_tool(report);
+                    self.finish_tool(report).await;
                 }
                 return Err(e);
             }
@@ -174,14 +174,25 @@ impl Actor {
     }
 
     /// Records the write (before anyone is told of it), frees the link, tells every client.
-    fn finish_tool(&mut self, report: tcpcal_kuka::tooldata::ToolWriteReport) {
+    /// The row is written on a blocking thread: SQLite waits for the disk.
+    async fn finish_tool(&mut self, report: tcpcal_kuka::tooldata::ToolWriteReport) {
         self.tool_in_flight = None;
         let mut message = report.message.clone();
-        if let Some(robot) = self.robot.upgrade()
-            && let Some((store, session)) = robot.store.get()
-        {
-            let t_us = robot.hub.clock().unix_us();
-            if let Err(e) = store.add_record(Recorded::Write(&report), session.as_deref(), t_us) {
+        let store = self.robot.upgrade().and_then(|robot| {
+            let (store, session) = robot.store.get()?;
+            Some((store.clone(), session.clone(), robot.hub.clock().unix_us()))
+        });
+        if let Some((store, session, t_us)) = store {
+            let row = report.clone();
+            let added = tokio::task::spawn_blocking(move || {
+                store
+                    .add_record(Recorded::Write(&row), session.as_deref(), t_us)
+                    .map(|_| ())
+                    .map_err(|e| e.to_string())
+            })
+            .await
+            .unwrap_or_else(|e| Err(format!("the tool database task failed: {e}")));
+            if let Err(e) = added {
                 message = format!("{message}; NOT recorded in the tool history: {e}");
             }
         }

@@ -548,7 +548,68 @@ fn encode<T: Serialize>(msg: &T) -> String {
     })
 }
 
+/// Who may send a [`ClientMessage`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Access {
+    /// Every client, observers included.
+    Anyone,
+    /// The operator only; an observer's is refused ([`ErrorCode::Forbidden`]).
+    Operator,
+}
+
+/// Whether a [`ClientMessage`] changes something (logged in full as a command) or only asks.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Effect {
+    /// Changes the robot, the library, the session log or who is in control.
+    Command,
+    /// Asks or greets; counted, not logged one by one.
+    Query,
+}
+
 impl ClientMessage {
+    /// The one table of the client messages: `op`, who may send it, what it does. Every
+    /// variant has its row (no catch-all), so a new message cannot go unclassified.
+    fn row(&self) -> (&'static str, Access, Effect) {
+        use Access::{Anyone, Operator};
+        use Effect::{Command, Query};
+        match self {
+            ClientMessage::Hello { .. } => ("hello", Anyone, Query),
+            ClientMessage::Ping { .. } => ("ping", Anyone, Query),
+            ClientMessage::Move(_) => ("move", Operator, Command),
+            ClientMessage::Stop => ("stop", Anyone, Command),
+            ClientMessage::Start => ("start", Operator, Command),
+            ClientMessage::GetState => ("get_state", Anyone, Query),
+            ClientMessage::Publish { .. } => ("publish", Operator, Command),
+            ClientMessage::ToolRead { .. } => ("tool_read", Operator, Query),
+            ClientMessage::ToolsGet => ("tools_get", Anyone, Query),
+            ClientMessage::ToolSave { .. } => ("tool_save", Operator, Command),
+            ClientMessage::ToolWrite { .. } => ("tool_write", Operator, Command),
+            ClientMessage::RequestControl { .. } => ("request_control", Anyone, Query),
+            ClientMessage::RevokeObserverLink => ("revoke_observer_link", Operator, Command),
+            ClientMessage::AnswerControl { .. } => ("answer_control", Operator, Command),
+        }
+    }
+
+    /// The `op` tag of this message on the wire (one of [`CLIENT_OPS`]).
+    pub fn op(&self) -> &'static str {
+        self.row().0
+    }
+
+    /// Who may send it.
+    pub fn access(&self) -> Access {
+        self.row().1
+    }
+
+    /// True when only the operator may send it.
+    pub fn requires_operator(&self) -> bool {
+        self.access() == Access::Operator
+    }
+
+    /// True when it changes something: the bridge logs it in full, with who sent it.
+    pub fn is_command(&self) -> bool {
+        self.row().2 == Effect::Command
+    }
+
     /// Parses a text message received by the bridge.
     pub fn decode(text: &str) -> Result<Self, DecodeError> {
         if text.len() > MAX_TEXT_MESSAGE_BYTES {
@@ -688,6 +749,110 @@ mod tests {
                 "{old}"
             );
         }
+    }
+
+    /// One of each client message.
+    fn every_client_message() -> Vec<ClientMessage> {
+        let frame = KukaFrame::identity();
+        let tool = ToolInfo {
+            n: 1,
+            name: "cone".into(),
+            tip: String::new(),
+            tolerance_mm: 0.1,
+            notes: String::new(),
+        };
+        vec![
+            ClientMessage::Hello {
+                protocol_version: PROTOCOL_VERSION,
+                token: None,
+                client: "t".into(),
+                ticket: None,
+            },
+            ClientMessage::Ping { id: 1 },
+            ClientMessage::Move(MoveRequest {
+                id: 1,
+                motion: Motion::Ptp,
+                target: MoveTarget::Axes {
+                    axes_deg: [0.0, -90.0, 90.0, 0.0, 0.0, 0.0],
+                },
+                vel_pct: DEFAULT_VEL_PCT,
+                tool: None,
+                from_axes_deg: None,
+            }),
+            ClientMessage::Stop,
+            ClientMessage::Start,
+            ClientMessage::GetState,
+            ClientMessage::Publish {
+                event: SessionEvent::Start { step_mode: false },
+            },
+            ClientMessage::ToolRead { id: 1, n: 1 },
+            ClientMessage::ToolsGet,
+            ClientMessage::ToolSave { tool },
+            ClientMessage::ToolWrite {
+                id: 1,
+                n: 1,
+                frame,
+                expect_old: frame,
+            },
+            ClientMessage::RequestControl {
+                ticket: "ticket-0001".into(),
+            },
+            ClientMessage::RevokeObserverLink,
+            ClientMessage::AnswerControl { accept: false },
+        ]
+    }
+
+    /// `op()` is the tag serde writes, `CLIENT_OPS` lists exactly those, and the operator's
+    /// messages and the commands are the ones of the protocol's rules.
+    #[test]
+    fn every_client_message_names_its_op_access_and_effect() {
+        let all = every_client_message();
+        let mut ops: Vec<&str> = Vec::new();
+        for m in &all {
+            let v = serde_json::to_value(m).unwrap_or_default();
+            assert_eq!(v["op"], m.op(), "{m:?}");
+            ops.push(m.op());
+        }
+        let mut listed = CLIENT_OPS.to_vec();
+        listed.sort_unstable();
+        ops.sort_unstable();
+        assert_eq!(ops, listed);
+        let operator: Vec<&str> = all
+            .iter()
+            .filter(|m| m.requires_operator())
+            .map(ClientMessage::op)
+            .collect();
+        assert_eq!(
+            operator,
+            [
+                "move",
+                "start",
+                "publish",
+                "tool_read",
+                "tool_save",
+                "tool_write",
+                "revoke_observer_link",
+                "answer_control"
+            ]
+        );
+        let commands: Vec<&str> = all
+            .iter()
+            .filter(|m| m.is_command())
+            .map(ClientMessage::op)
+            .collect();
+        assert_eq!(
+            commands,
+            [
+                "move",
+                "stop",
+                "start",
+                "publish",
+                "tool_save",
+                "tool_write",
+                "revoke_observer_link",
+                "answer_control"
+            ]
+        );
     }
 
     #[test]
