@@ -5,7 +5,6 @@
 mod common;
 
 use common::{TOKEN, WAIT, connect, idle_state, serve_services, wait_for};
-use futures_util::StreamExt;
 use tcpcal_bridge::{ServiceOptions, start_services};
 use tcpcal_protocol::ServerMessage;
 use tcpcal_protocol::frame::decode_frame;

@@ -9,7 +9,7 @@ use std::time::Duration;
 
 mod common;
 
-use common::{Bridge, Ws, connect_as, send, serve_with, wait_within};
+use common::{Bridge, Socket, Ws, connect_as, connect_raw, send, serve_with, wait_within};
 use futures_util::{SinkExt, StreamExt};
 use tcpcal_bridge::{Config, ServiceOptions, start_services};
 use tcpcal_protocol::SessionEvent;
@@ -60,11 +60,11 @@ fn log_records(dir: &Path) -> Vec<serde_json::Value> {
 }
 
 /// The next text message that `pred` accepts (others are skipped).
-async fn wait_for(ws: &mut Ws, pred: impl FnMut(&ServerMessage) -> bool) -> ServerMessage {
+async fn wait_for(ws: &mut impl Socket, pred: impl FnMut(&ServerMessage) -> bool) -> ServerMessage {
     wait_within(ws, WAIT, pred).await
 }
 
-async fn role_of(ws: &mut Ws) -> Role {
+async fn role_of(ws: &mut impl Socket) -> Role {
     match wait_for(ws, |m| matches!(m, ServerMessage::Hello { .. })).await {
         ServerMessage::Hello { role, .. } => role,
         _ => unreachable!(),
@@ -258,7 +258,7 @@ async fn a_silent_operator_is_dropped_by_the_idle_timeout_a_reading_client_is_no
     let mut watcher = connect_as(b.addr, None, "watcher").await;
     assert_eq!(role_of(&mut watcher).await, Role::Observer);
     // Sends its hello, then is never polled again: it answers no Ping.
-    let mut silent = connect_as(b.addr, Some(TOKEN), "silent").await;
+    let mut silent = connect_raw(b.addr, Some(TOKEN), "silent", None).await;
     assert_eq!(role_of(&mut silent).await, Role::Operator);
     // The watcher only reads (its WebSocket library answers the bridge's pings) for several
     // idle timeouts; the silent operator's role is freed meanwhile and the bridge pauses.
@@ -293,10 +293,7 @@ async fn an_observer_may_stop_but_not_start_and_the_stop_is_logged_with_who_sent
     wait_connected(&mut op).await;
     let mut obs = connect_as(b.addr, None, "support-laptop").await;
     assert_eq!(role_of(&mut obs).await, Role::Observer);
-    let obs_addr = match obs.get_ref() {
-        tokio_tungstenite::MaybeTlsStream::Plain(s) => s.local_addr().unwrap(),
-        _ => unreachable!(),
-    };
+    let obs_addr = obs.local_addr();
 
     send(&mut obs, &ClientMessage::Stop).await;
     let seen = ping_collect(&mut obs, 1).await;
@@ -351,7 +348,7 @@ async fn a_flooding_observer_cannot_fill_the_log_or_starve_the_operator() {
     let b = start("none", Some(dir.clone()), |_| {}).await;
     let mut op = connect_as(b.addr, Some(TOKEN), "operator-page").await;
     wait_connected(&mut op).await;
-    let mut obs = connect_as(b.addr, None, "flooder").await;
+    let mut obs = connect_raw(b.addr, None, "flooder", None).await;
     assert_eq!(role_of(&mut obs).await, Role::Observer);
     let before = log_text(&dir).len();
 

@@ -10,7 +10,6 @@ use std::time::Duration;
 mod common;
 
 use common::{TOKEN, Ws, connect_as, send, serve_with, wait_within};
-use futures_util::StreamExt;
 use tcpcal_bridge::{ServiceOptions, start_services};
 use tcpcal_protocol::{ClientMessage, ErrorCode, Role, ServerMessage};
 use tokio_tungstenite::tungstenite::Message;

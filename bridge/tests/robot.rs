@@ -9,7 +9,6 @@ use std::time::Duration;
 mod common;
 
 use common::{Bridge, Ws, connect, send, serve_with, wait_within};
-use futures_util::{SinkExt, StreamExt};
 use tcpcal_bridge::{ServiceOptions, start_services};
 use tcpcal_protocol::event::{DetectionEvent, SessionEvent, TipOutcome};
 use tcpcal_protocol::frame::decode_frame;

@@ -2,6 +2,7 @@
 //! WebSocket clients, waiting for messages, and `tcpcal krc-sim` processes.
 #![allow(clippy::unwrap_used, clippy::expect_used, dead_code)]
 
+use std::future::Future;
 use std::io::{BufRead, BufReader};
 use std::net::SocketAddr;
 use std::path::PathBuf;
@@ -25,9 +26,126 @@ pub const TOKEN: &str = "common-test-token";
 /// Longest wait for any expected message.
 pub const WAIT: Duration = Duration::from_secs(60);
 
-/// A WebSocket client.
-pub type Ws =
+/// A WebSocket client as the library gives it: answers the bridge's pings only while
+/// someone reads it. For tests of clients that stall or stay silent on purpose.
+pub type RawWs =
     tokio_tungstenite::WebSocketStream<tokio_tungstenite::MaybeTlsStream<tokio::net::TcpStream>>;
+
+type WsError = tokio_tungstenite::tungstenite::Error;
+
+/// A WebSocket client that is read all the time, as a browser reads its socket: a task
+/// answers the bridge's pings and keeps what arrives until the test asks for it, so a
+/// client the test is not looking at (an observer while the operator writes a tool) is
+/// never dropped as unresponsive, however slow the machine.
+pub struct Ws {
+    incoming: tokio::sync::mpsc::UnboundedReceiver<Result<Message, WsError>>,
+    outgoing: tokio::sync::mpsc::UnboundedSender<(
+        Message,
+        tokio::sync::oneshot::Sender<Result<(), WsError>>,
+    )>,
+    local: SocketAddr,
+    _task: AbortOnDrop,
+}
+
+/// Ends the reading task with the client (dropping a `Ws` closes its connection).
+struct AbortOnDrop(tokio::task::JoinHandle<()>);
+
+impl Drop for AbortOnDrop {
+    fn drop(&mut self) {
+        self.0.abort();
+    }
+}
+
+impl Ws {
+    /// Keeps `ws` read from now on.
+    pub fn keep_reading(mut ws: RawWs) -> Self {
+        let local = match ws.get_ref() {
+            tokio_tungstenite::MaybeTlsStream::Plain(s) => s.local_addr().unwrap(),
+            _ => SocketAddr::from(([127, 0, 0, 1], 0)),
+        };
+        let (in_tx, incoming) = tokio::sync::mpsc::unbounded_channel();
+        let (outgoing, mut out_rx) = tokio::sync::mpsc::unbounded_channel::<(
+            Message,
+            tokio::sync::oneshot::Sender<Result<(), WsError>>,
+        )>();
+        let task = tokio::spawn(async move {
+            loop {
+                tokio::select! {
+                    m = ws.next() => {
+                        let Some(m) = m else { break };
+                        let end = m.is_err();
+                        if in_tx.send(m).is_err() || end {
+                            break;
+                        }
+                    }
+                    out = out_rx.recv() => {
+                        let Some((m, done)) = out else { break };
+                        let _ = done.send(ws.send(m).await);
+                    }
+                }
+            }
+        });
+        Self {
+            incoming,
+            outgoing,
+            local,
+            _task: AbortOnDrop(task),
+        }
+    }
+
+    /// The next message from the bridge (`None` once the connection is closed).
+    pub async fn next(&mut self) -> Option<Result<Message, WsError>> {
+        self.incoming.recv().await
+    }
+
+    /// Sends one message.
+    pub async fn send(&mut self, m: Message) -> Result<(), WsError> {
+        let (done, result) = tokio::sync::oneshot::channel();
+        if self.outgoing.send((m, done)).is_err() {
+            return Err(WsError::AlreadyClosed);
+        }
+        result.await.unwrap_or(Err(WsError::AlreadyClosed))
+    }
+
+    /// Starts the closing handshake.
+    pub async fn close(
+        &mut self,
+        frame: Option<tokio_tungstenite::tungstenite::protocol::CloseFrame>,
+    ) -> Result<(), WsError> {
+        self.send(Message::Close(frame)).await
+    }
+
+    /// This client's address, as the bridge sees its peer.
+    pub fn local_addr(&self) -> SocketAddr {
+        self.local
+    }
+}
+
+/// What the helpers below need of a client: kept reading ([`Ws`]) or raw ([`RawWs`]).
+pub trait Socket {
+    /// The next message from the bridge.
+    fn recv(&mut self) -> impl Future<Output = Option<Result<Message, WsError>>> + Send;
+    /// Sends one message.
+    fn send_message(&mut self, m: Message) -> impl Future<Output = Result<(), WsError>> + Send;
+}
+
+impl Socket for Ws {
+    fn recv(&mut self) -> impl Future<Output = Option<Result<Message, WsError>>> + Send {
+        self.next()
+    }
+    fn send_message(&mut self, m: Message) -> impl Future<Output = Result<(), WsError>> + Send {
+        self.send(m)
+    }
+}
+
+impl Socket for RawWs {
+    fn recv(&mut self) -> impl Future<Output = Option<Result<Message, WsError>>> + Send {
+        StreamExt::next(self)
+    }
+    fn send_message(&mut self, m: Message) -> impl Future<Output = Result<(), WsError>> + Send {
+        SinkExt::send(self, m)
+    }
+}
 
 /// A bridge serving `services` on an ephemeral port; dropped, it stops accepting.
 pub struct Bridge {
@@ -113,6 +231,16 @@ pub async fn connect_with_ticket(
     client: &str,
     ticket: Option<&str>,
 ) -> Ws {
+    Ws::keep_reading(connect_raw(addr, token, client, ticket).await)
+}
+
+/// Connects and sends the hello; the socket is read only when the test reads it.
+pub async fn connect_raw(
+    addr: SocketAddr,
+    token: Option<&str>,
+    client: &str,
+    ticket: Option<&str>,
+) -> RawWs {
     let (mut ws, _) = tokio_tungstenite::connect_async(format!("ws://{addr}/ws"))
         .await
         .unwrap();
@@ -127,19 +255,22 @@ pub async fn connect_with_ticket(
 }
 
 /// The next text message that `pred` accepts (others are skipped), within [`WAIT`].
-pub async fn wait_for(ws: &mut Ws, pred: impl FnMut(&ServerMessage) -> bool) -> ServerMessage {
+pub async fn wait_for(
+    ws: &mut impl Socket,
+    pred: impl FnMut(&ServerMessage) -> bool,
+) -> ServerMessage {
     wait_within(ws, WAIT, pred).await
 }
 
 /// The next text message that `pred` accepts (others are skipped), within `limit`.
 pub async fn wait_within(
-    ws: &mut Ws,
+    ws: &mut impl Socket,
     limit: Duration,
     mut pred: impl FnMut(&ServerMessage) -> bool,
 ) -> ServerMessage {
     tokio::time::timeout(limit, async {
         loop {
-            if let Message::Text(t) = ws.next().await.expect("open").expect("ok") {
+            if let Message::Text(t) = ws.recv().await.expect("open").expect("ok") {
                 let m = ServerMessage::decode(t.as_str()).expect("decode");
                 if pred(&m) {
                     return m;
@@ -152,8 +283,8 @@ pub async fn wait_within(
 }
 
 /// Sends one client message.
-pub async fn send(ws: &mut Ws, m: &ClientMessage) {
-    ws.send(Message::text(m.encode())).await.unwrap();
+pub async fn send(ws: &mut impl Socket, m: &ClientMessage) {
+    ws.send_message(Message::text(m.encode())).await.unwrap();
 }
 
 /// Asks for the state until the link is connected, the axes known and nothing moves.
