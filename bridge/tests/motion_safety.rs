@@ -571,9 +571,10 @@ async fn twin_program_restart_half_way_reports_the_pose_reached() {
     let st = idle_state(&mut op).await;
     let mut r = pose_move(1, Motion::Lin, shifted(&st.pose.unwrap(), 40.0), None);
     r.vel_pct = 2;
+    let start = twin.true_flange();
     send(&mut op, &ClientMessage::Move(r)).await;
     started(&mut op, 1).await;
-    tokio::time::sleep(Duration::from_millis(400)).await;
+    common::twin_moved(&twin, &start, 2.0).await;
     twin.restart_program();
     let res = result_of(&mut op, 1).await;
     assert_eq!(res.outcome, MoveOutcome::Dropped, "{}", res.message);
@@ -619,12 +620,13 @@ async fn krc_sim_link_drop_during_a_long_move_is_followed_to_its_end() {
     let (via, cut) = proxy(addr).await;
     let b = kvp_bridge(via).await;
     let mut op = connect(b.addr, Some(TOKEN)).await;
-    let mut target = idle_state(&mut op).await.axes_deg.unwrap();
+    let from = idle_state(&mut op).await.axes_deg.unwrap();
+    let mut target = from;
     target[0] += 25.0;
     // 25 deg at 3 % of 360 deg/s: about 2.3 s.
     send(&mut op, &ClientMessage::Move(axes_move(1, target, 3))).await;
     started(&mut op, 1).await;
-    tokio::time::sleep(Duration::from_millis(500)).await;
+    common::controller_moved(addr, &from, 1.0).await;
     cut.send_modify(|n| *n += 1);
     let res = result_of(&mut op, 1).await;
     assert_eq!(res.outcome, MoveOutcome::Done, "{}", res.message);
@@ -657,9 +659,10 @@ async fn stop_without_abort_support_keeps_the_move_held_until_the_program_is_res
     let mut op = connect(b.addr, Some(TOKEN)).await;
     let mut target = idle_state(&mut op).await.axes_deg.unwrap();
     target[0] += 20.0;
+    let start = twin.true_flange();
     send(&mut op, &ClientMessage::Move(axes_move(1, target, 1))).await;
     started(&mut op, 1).await;
-    tokio::time::sleep(Duration::from_millis(200)).await;
+    common::twin_moved(&twin, &start, 1.0).await;
     send(&mut op, &ClientMessage::Stop).await;
     let res = result_of(&mut op, 1).await;
     assert_eq!(res.outcome, MoveOutcome::Stopped, "{}", res.message);

@@ -373,6 +373,8 @@ async fn stop_and_lost_operator_pause_until_start() {
     // Stop during a slow move: the override drops to 0, the move is cancelled on the
     // controller (TCPCAL_ABORT) and its result says so.
     t[0] += 20.0;
+    let twin = b.services.twin.clone().unwrap();
+    let start = twin.true_flange();
     send(
         &mut op,
         &ClientMessage::Move(MoveRequest {
@@ -385,7 +387,7 @@ async fn stop_and_lost_operator_pause_until_start() {
     )
     .await;
     wait_for(&mut op, |m| matches!(m, ServerMessage::MoveStarted { .. })).await;
-    tokio::time::sleep(Duration::from_millis(200)).await;
+    common::twin_moved(&twin, &start, 1.0).await;
     send(&mut op, &ClientMessage::Stop).await;
     let (outcome, axes, message) = result_of(&mut op, 1).await;
     assert_eq!(outcome, MoveOutcome::Stopped, "{message}");
@@ -395,7 +397,6 @@ async fn stop_and_lost_operator_pause_until_start() {
         reached[0] > state.axes_deg.unwrap()[0] && reached[0] < t[0],
         "braked part way: {reached:?}"
     );
-    let twin = b.services.twin.clone().unwrap();
     let held = twin.true_flange();
     tokio::time::sleep(Duration::from_millis(300)).await;
     assert_eq!(twin.true_flange(), held, "no motion after stop");

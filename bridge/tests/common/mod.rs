@@ -525,3 +525,48 @@ pub fn sim_moves(log: &Arc<Mutex<Vec<String>>>) -> Vec<([f64; 6], [f64; 6])> {
         })
         .collect()
 }
+
+/// Waits (within [`WAIT`]) until the twin's flange stands more than `mm` from `from`: the
+/// move is under way, however fast or slow the machine runs the twin. Tests that act in
+/// the middle of a move wait for this instead of sleeping and hoping it is.
+pub async fn twin_moved(twin: &Twin, from: &tcpcal_protocol::KukaFrame, mm: f64) {
+    tokio::time::timeout(WAIT, async {
+        loop {
+            let f = twin.true_flange();
+            let d =
+                ((f.x - from.x).powi(2) + (f.y - from.y).powi(2) + (f.z - from.z).powi(2)).sqrt();
+            if d > mm {
+                return;
+            }
+            tokio::time::sleep(Duration::from_millis(5)).await;
+        }
+    })
+    .await
+    .expect("the twin moved in time");
+}
+
+/// Waits (within [`WAIT`]) until `$AXIS_ACT` of the controller at `addr` (read over a
+/// KUKAVARPROXY connection of its own) differs from `from` by more than `deg` on an axis.
+pub async fn controller_moved(addr: SocketAddr, from: &[f64; 6], deg: f64) {
+    use tcpcal_kuka::krl::KrlValue;
+    use tcpcal_kuka::kvp::Command;
+    let mut conn = tcpcal_bridge::link::kvp::KvpConnection::connect(addr, Duration::from_secs(2))
+        .await
+        .unwrap();
+    tokio::time::timeout(WAIT, async {
+        loop {
+            let reply = conn.call("$AXIS_ACT", Command::Read).await.unwrap();
+            let axes = KrlValue::parse(&reply.value)
+                .unwrap()
+                .as_e6axis()
+                .unwrap()
+                .a;
+            if axes.iter().zip(from).any(|(a, b)| (a - b).abs() > deg) {
+                return;
+            }
+            tokio::time::sleep(Duration::from_millis(10)).await;
+        }
+    })
+    .await
+    .expect("the controller moved in time");
+}
