@@ -83,7 +83,7 @@ async fn wait_connected(ws: &mut Ws) -> tcpcal_protocol::RobotState {
 }
 
 /// Sends a ping and returns every message before its pong.
-async fn ping_collect(ws: &mut Ws, id: u64) -> Vec<ServerMessage> {
+async fn ping_collect(ws: &mut impl Socket, id: u64) -> Vec<ServerMessage> {
     send(ws, &ClientMessage::Ping { id }).await;
     let mut seen = Vec::new();
     wait_for(ws, |m| {
@@ -281,6 +281,31 @@ async fn a_silent_operator_is_dropped_by_the_idle_timeout_a_reading_client_is_no
     )
     .await;
     drop(silent);
+}
+
+/// Issue 26, item 9: a client the test does not look at (an observer while the operator
+/// works) is still a reading client: its pings are answered, it is never dropped as
+/// unresponsive, however long the operator's part takes.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_client_left_unread_by_the_test_for_several_idle_timeouts_stays_connected() {
+    let b = start("none", None, quick).await;
+    let mut op = connect_as(b.addr, Some(TOKEN), "operator-page").await;
+    assert_eq!(role_of(&mut op).await, Role::Operator);
+    let mut obs = connect_as(b.addr, None, "watcher").await;
+    assert_eq!(role_of(&mut obs).await, Role::Observer);
+    // Three idle timeouts of the operator's traffic; the observer is not read meanwhile.
+    for id in 0..30 {
+        ping_collect(&mut op, id).await;
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    }
+    let seen = ping_collect(&mut obs, 99).await;
+    assert!(errors(&seen).is_empty(), "{seen:?}");
+    assert!(
+        !seen
+            .iter()
+            .any(|m| matches!(m, ServerMessage::State { state } if state.observers == 0)),
+        "the observer was dropped: {seen:?}"
+    );
 }
 
 // ---- 8: STOP is never refused ----
