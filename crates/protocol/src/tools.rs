@@ -214,7 +214,21 @@ impl RecordDetail {
     pub fn calibration(&self) -> Option<&CalibrationResult> {
         match self {
             RecordDetail::Calibration(c) => Some(c),
-            _ => None,
+            RecordDetail::Check(_) | RecordDetail::Write(_) | RecordDetail::Other(_) => None,
+        }
+    }
+
+    /// The camera base a calibration's row carries: `R_pi` as A, B, C (deg) and the pixel
+    /// scales (mm/px). Also from a result that no longer reads whole (a field JSON cannot
+    /// hold, such as a NaN written as null), as long as these fields do.
+    pub fn camera(&self) -> Option<([f64; 3], [f64; 2])> {
+        match self {
+            RecordDetail::Calibration(c) => Some((c.camera_abc_deg, c.camera_scale_mm_per_px)),
+            RecordDetail::Other(v) => Some((
+                serde_json::from_value(v.get("camera_abc_deg")?.clone()).ok()?,
+                serde_json::from_value(v.get("camera_scale_mm_per_px")?.clone()).ok()?,
+            )),
+            RecordDetail::Check(_) | RecordDetail::Write(_) => None,
         }
     }
 }
@@ -323,6 +337,20 @@ mod tests {
             Some([0.021, 0.0211])
         );
         assert_eq!(typed(&odd), Some(RecordDetail::Other(json!({}))));
+        assert_eq!(
+            cal.as_ref().and_then(RecordDetail::camera),
+            Some(([0.0, 0.0, -90.0], [0.021, 0.0211]))
+        );
+        // A result with a NaN (written as null) no longer reads whole: its camera still does.
+        let mut nan = calibration_detail();
+        nan["axis_to_tcp_line_deg"] = serde_json::Value::Null;
+        let nan = row("calibration", "calibrated", nan);
+        let detail = typed(&nan);
+        assert!(matches!(detail, Some(RecordDetail::Other(_))));
+        assert_eq!(
+            detail.as_ref().and_then(RecordDetail::camera),
+            Some(([0.0, 0.0, -90.0], [0.021, 0.0211]))
+        );
         // An outcome nobody wrote is refused rather than misread.
         assert!(serde_json::from_value::<ToolRecord>(row("write", "maybe", json!({}))).is_err());
     }

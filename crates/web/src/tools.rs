@@ -274,8 +274,7 @@ pub fn latest_camera(records: &[ToolRecord]) -> Option<CameraBase> {
         .rev()
         .filter(|r| r.kind == RecordKind::Calibration)
         .find_map(|r| {
-            let c = r.detail.calibration()?;
-            let (abc, scale) = (c.camera_abc_deg, c.camera_scale_mm_per_px);
+            let (abc, scale) = r.detail.camera()?;
             abc.iter()
                 .chain(scale.iter())
                 .all(|v| v.is_finite())
