@@ -9,6 +9,7 @@ use std::time::Duration;
 
 use clap::Parser;
 use tcpcal_bridge::{Config, serve};
+use tokio::signal::unix::{Signal, SignalKind, signal};
 
 /// Serves the tcpcal browser app, relays robot commands and streams camera frames.
 #[derive(Parser, Debug)]
@@ -297,16 +298,10 @@ fn warn_if_others_can_read(path: &Path) {
 }
 
 /// Waits for SIGINT (Ctrl-C) or SIGTERM and names the one that came.
-async fn stop_signal(mut term: tokio::signal::unix::Signal) -> &'static str {
+async fn stop_signal(signals: (Signal, Signal)) -> &'static str {
+    let (mut term, mut int) = signals;
     tokio::select! {
-        r = tokio::signal::ctrl_c() => match r {
-            Ok(()) => "SIGINT",
-            Err(e) => {
-                eprintln!("warning: cannot listen for Ctrl-C ({e}); stop the bridge with SIGTERM");
-                term.recv().await;
-                "SIGTERM"
-            }
-        },
+        _ = int.recv() => "SIGINT",
         _ = term.recv() => "SIGTERM",
     }
 }
@@ -484,14 +479,19 @@ async fn run(args: Args) -> Result<(), String> {
     if config.test_hooks {
         println!("test hooks on: /test/ground-truth, /test/move-log (never use in production)");
     }
-    let term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())
-        .map_err(|e| format!("cannot listen for SIGTERM: {e}"))?;
+    // Both handlers are in place before the line that says they are (a signal sent right
+    // after it must stop the bridge cleanly, not kill it).
+    let listen = |kind, name| signal(kind).map_err(|e| format!("cannot listen for {name}: {e}"));
+    let signals = (
+        listen(SignalKind::terminate(), "SIGTERM")?,
+        listen(SignalKind::interrupt(), "SIGINT")?,
+    );
     println!("press Ctrl-C (or send SIGTERM) to stop");
     let stopped_by = Arc::new(std::sync::OnceLock::new());
     let shutdown = {
         let stopped_by = stopped_by.clone();
         async move {
-            let _ = stopped_by.set(stop_signal(term).await);
+            let _ = stopped_by.set(stop_signal(signals).await);
         }
     };
     serve(listener, config, services.clone(), shutdown).await;
