@@ -100,15 +100,25 @@ fn flipped_configuration(pose: &KukaFrame, axes: &[f64; 6]) -> (i32, i32) {
     (i32::from(flip.status), i32::from(flip.turn))
 }
 
-/// krc-sim's log shows a move of the scenario that took seconds.
-fn assert_slow(log: &Arc<Mutex<Vec<String>>>) {
-    let secs: Vec<f64> = log
-        .lock()
-        .unwrap()
-        .iter()
-        .filter(|l| l.starts_with("move seq="))
-        .filter_map(|l| l.split("] in ").nth(1)?.split(' ').next()?.parse().ok())
-        .collect();
+/// krc-sim's log shows a move of the scenario that took seconds. The simulator prints a
+/// move after it ends and a reader thread carries the line, so it may trail the bridge's
+/// report on a busy machine: the log is read until it has the line (10 s at most).
+async fn assert_slow(log: &Arc<Mutex<Vec<String>>>) {
+    let secs = || -> Vec<f64> {
+        log.lock()
+            .unwrap()
+            .iter()
+            .filter(|l| l.starts_with("move seq="))
+            .filter_map(|l| l.split("] in ").nth(1)?.split(' ').next()?.parse().ok())
+            .collect()
+    };
+    for _ in 0..500 {
+        if secs().iter().any(|t| *t >= 1.0) {
+            break;
+        }
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    let secs = secs();
     eprintln!("krc-sim moves took {secs:?} s");
     assert!(
         secs.iter().any(|t| *t >= 1.0),
@@ -293,7 +303,9 @@ async fn twin_runs_the_checked_configuration_and_never_a_partial_one() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn krc_sim_runs_the_checked_configuration_and_never_a_partial_one() {
     let log = Arc::new(Mutex::new(Vec::new()));
-    let (mut sim, addr) = spawn_sim(&tcpcal_bin(), "127.0.0.1:0", &[], &log);
+    let (sim, addr) = spawn_sim(&tcpcal_bin(), "127.0.0.1:0", &[], &log);
+    // Killed on drop: a failed assertion leaks no simulator.
+    let mut sim = common::KillOnDrop(sim);
     let b = kvp_bridge(addr).await;
     let mut op = connect(b.addr, Some(TOKEN)).await;
     // krc-sim starts at HOME (A5 = 0, the wrist singularity): leave it first.
@@ -304,9 +316,9 @@ async fn krc_sim_runs_the_checked_configuration_and_never_a_partial_one() {
     assert_eq!(r.outcome, MoveOutcome::Done, "{}", r.message);
     let l = log.clone();
     st_scenario(&mut op, SLOW, &move || sim_moves(&l)).await;
-    assert_slow(&log);
-    sim.kill().unwrap();
-    sim.wait().unwrap();
+    assert_slow(&log).await;
+    sim.0.kill().unwrap();
+    sim.0.wait().unwrap();
 }
 
 // ---------------------------------------------------------------------------------------
@@ -365,7 +377,9 @@ async fn twin_refuses_a_move_previewed_from_where_the_robot_no_longer_is() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn krc_sim_refuses_a_move_previewed_from_where_the_robot_no_longer_is() {
     let log = Arc::new(Mutex::new(Vec::new()));
-    let (mut sim, addr) = spawn_sim(&tcpcal_bin(), "127.0.0.1:0", &[], &log);
+    let (sim, addr) = spawn_sim(&tcpcal_bin(), "127.0.0.1:0", &[], &log);
+    // Killed on drop: a failed assertion leaks no simulator.
+    let mut sim = common::KillOnDrop(sim);
     let b = kvp_bridge(addr).await;
     let mut op = connect(b.addr, Some(TOKEN)).await;
     idle_state(&mut op).await;
@@ -374,9 +388,9 @@ async fn krc_sim_refuses_a_move_previewed_from_where_the_robot_no_longer_is() {
         .unwrap();
     let l = log.clone();
     stale_scenario(&mut op, &mut other, SLOW, &move || sim_moves(&l).len()).await;
-    assert_slow(&log);
-    sim.kill().unwrap();
-    sim.wait().unwrap();
+    assert_slow(&log).await;
+    sim.0.kill().unwrap();
+    sim.0.wait().unwrap();
 }
 
 // ---------------------------------------------------------------------------------------
@@ -530,19 +544,21 @@ async fn twin_with_a_tool_left_on_the_controller_moves_the_flange_as_checked() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn krc_sim_with_a_tool_left_on_the_controller_moves_the_flange_as_checked() {
     let log = Arc::new(Mutex::new(Vec::new()));
-    let (mut sim, addr) = spawn_sim(
+    let (sim, addr) = spawn_sim(
         &tcpcal_bin(),
         "127.0.0.1:0",
         &["--tool", "0,0,150,0,0,0"],
         &log,
     );
+    // Killed on drop: a failed assertion leaks no simulator.
+    let mut sim = common::KillOnDrop(sim);
     let b = kvp_bridge(addr).await;
     let mut op = connect(b.addr, Some(TOKEN)).await;
     let l = log.clone();
     left_tool_scenario(&mut op, SLOW, &move || sim_moves(&l)).await;
-    assert_slow(&log);
-    sim.kill().unwrap();
-    sim.wait().unwrap();
+    assert_slow(&log).await;
+    sim.0.kill().unwrap();
+    sim.0.wait().unwrap();
 }
 
 // ---------------------------------------------------------------------------------------
@@ -616,7 +632,9 @@ async fn proxy(
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn krc_sim_link_drop_during_a_long_move_is_followed_to_its_end() {
     let log = Arc::new(Mutex::new(Vec::new()));
-    let (mut sim, addr) = spawn_sim(&tcpcal_bin(), "127.0.0.1:0", &[], &log);
+    let (sim, addr) = spawn_sim(&tcpcal_bin(), "127.0.0.1:0", &[], &log);
+    // Killed on drop: a failed assertion leaks no simulator.
+    let mut sim = common::KillOnDrop(sim);
     let (via, cut) = proxy(addr).await;
     let b = kvp_bridge(via).await;
     let mut op = connect(b.addr, Some(TOKEN)).await;
@@ -644,8 +662,8 @@ async fn krc_sim_link_drop_during_a_long_move_is_followed_to_its_end() {
         "{:#?}",
         log.lock().unwrap()
     );
-    sim.kill().unwrap();
-    sim.wait().unwrap();
+    sim.0.kill().unwrap();
+    sim.0.wait().unwrap();
 }
 
 // ---------------------------------------------------------------------------------------

@@ -255,7 +255,9 @@ async fn held_on(addr: std::net::SocketAddr, name: &str) -> KukaFrame {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn krc_sim_writes_reads_back_and_restores_a_tool() {
     let log = Arc::new(Mutex::new(Vec::new()));
-    let (mut sim, addr) = spawn_sim(&tcpcal_bin(), "127.0.0.1:0", &[], &log);
+    let (sim, addr) = spawn_sim(&tcpcal_bin(), "127.0.0.1:0", &[], &log);
+    // Killed on drop: a failed assertion leaks no simulator.
+    let mut sim = common::KillOnDrop(sim);
     let b = kvp_bridge(addr).await;
     let mut op = connect(b.addr, Some(TOKEN)).await;
     idle_state(&mut op).await;
@@ -266,19 +268,21 @@ async fn krc_sim_writes_reads_back_and_restores_a_tool() {
         &held_on(addr, "$TOOL_DATA[5]").await,
         &calibrated()
     ));
-    sim.kill().unwrap();
-    sim.wait().unwrap();
+    sim.0.kill().unwrap();
+    sim.0.wait().unwrap();
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn krc_sim_link_dropped_after_the_write_reports_the_read_back() {
     let log = Arc::new(Mutex::new(Vec::new()));
-    let (mut sim, addr) = spawn_sim(
+    let (sim, addr) = spawn_sim(
         &tcpcal_bin(),
         "127.0.0.1:0",
         &["--drop-link-after-write", "$TOOL_DATA[6]"],
         &log,
     );
+    // Killed on drop: a failed assertion leaks no simulator.
+    let mut sim = common::KillOnDrop(sim);
     let b = kvp_bridge(addr).await;
     let mut op = connect(b.addr, Some(TOKEN)).await;
     idle_state(&mut op).await;
@@ -290,19 +294,21 @@ async fn krc_sim_link_dropped_after_the_write_reports_the_read_back() {
         "{:#?}",
         log.lock().unwrap()
     );
-    sim.kill().unwrap();
-    sim.wait().unwrap();
+    sim.0.kill().unwrap();
+    sim.0.wait().unwrap();
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn krc_sim_write_lost_with_the_link_is_reported_and_not_retried() {
     let log = Arc::new(Mutex::new(Vec::new()));
-    let (mut sim, addr) = spawn_sim(
+    let (sim, addr) = spawn_sim(
         &tcpcal_bin(),
         "127.0.0.1:0",
         &["--drop-link-before-write", "$TOOL_DATA[7]"],
         &log,
     );
+    // Killed on drop: a failed assertion leaks no simulator.
+    let mut sim = common::KillOnDrop(sim);
     let b = kvp_bridge(addr).await;
     let mut op = connect(b.addr, Some(TOKEN)).await;
     idle_state(&mut op).await;
@@ -315,6 +321,6 @@ async fn krc_sim_write_lost_with_the_link_is_reported_and_not_retried() {
         &held_on(addr, "$TOOL_DATA[7]").await,
         &KukaFrame::identity()
     ));
-    sim.kill().unwrap();
-    sim.wait().unwrap();
+    sim.0.kill().unwrap();
+    sim.0.wait().unwrap();
 }
