@@ -314,6 +314,9 @@ async fn krc_sim_runs_the_checked_configuration_and_never_a_partial_one() {
     away[4] = 30.0;
     let r = request(&mut op, axes_move(100, away, 100)).await;
     assert_eq!(r.outcome, MoveOutcome::Done, "{}", r.message);
+    // The scenario counts the controller's moves from here: this one's line first.
+    let l = log.clone();
+    settled(&move || sim_moves(&l), 1).await;
     let l = log.clone();
     st_scenario(&mut op, SLOW, &move || sim_moves(&l)).await;
     assert_slow(&log).await;
@@ -655,7 +658,8 @@ async fn krc_sim_link_drop_during_a_long_move_is_followed_to_its_end() {
     back[0] -= 5.0;
     let res = request(&mut op, axes_move(2, back, 50)).await;
     assert_eq!(res.outcome, MoveOutcome::Done, "{}", res.message);
-    let moves = sim_moves(&log);
+    let l = log.clone();
+    let moves = settled(&move || sim_moves(&l), 2).await;
     assert_eq!(moves.len(), 2, "{:#?}", log.lock().unwrap());
     assert!(
         !log.lock().unwrap().iter().any(|l| l.starts_with("refused")),
