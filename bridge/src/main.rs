@@ -1,4 +1,5 @@
 //! `tcpcal-bridge`: serves the tcpcal browser app and its WebSocket on one port.
+#![warn(clippy::too_many_lines)]
 
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
@@ -8,6 +9,7 @@ use std::time::Duration;
 
 use clap::Parser;
 use tcpcal_bridge::{Config, serve};
+use tokio::signal::unix::{Signal, SignalKind, signal};
 
 /// Serves the tcpcal browser app, relays robot commands and streams camera frames.
 #[derive(Parser, Debug)]
@@ -312,16 +314,10 @@ fn warn_if_others_can_read(path: &Path) {
 }
 
 /// Waits for SIGINT (Ctrl-C) or SIGTERM and names the one that came.
-async fn stop_signal(mut term: tokio::signal::unix::Signal) -> &'static str {
+async fn stop_signal(signals: (Signal, Signal)) -> &'static str {
+    let (mut term, mut int) = signals;
     tokio::select! {
-        r = tokio::signal::ctrl_c() => match r {
-            Ok(()) => "SIGINT",
-            Err(e) => {
-                eprintln!("warning: cannot listen for Ctrl-C ({e}); stop the bridge with SIGTERM");
-                term.recv().await;
-                "SIGTERM"
-            }
-        },
+        _ = int.recv() => "SIGINT",
         _ = term.recv() => "SIGTERM",
     }
 }
@@ -354,6 +350,27 @@ fn tls_of(args: &Args) -> Result<Option<tcpcal_bridge::tls::Tls>, String> {
     }
 }
 
+/// The operator token (given, or made) and the observer link's (given, or made; never the
+/// operator's).
+fn tokens(given_token: Option<String>, args: &Args) -> Result<(String, String), String> {
+    let token = match given_token {
+        Some(t) => t,
+        None => tcpcal_bridge::random_token()
+            .map_err(|e| format!("cannot make an operator token: {e}"))?,
+    };
+    let observer_token = match observer_token(args)? {
+        Some(t) if t == token => {
+            return Err(
+                "the observer token equals the operator token: give observers their own".into(),
+            );
+        }
+        Some(t) => t,
+        None => tcpcal_bridge::random_token()
+            .map_err(|e| format!("cannot make an observer token: {e}"))?,
+    };
+    Ok((token, observer_token))
+}
+
 async fn run(args: Args) -> Result<(), String> {
     check_listen(
         args.listen,
@@ -377,21 +394,7 @@ async fn run(args: Args) -> Result<(), String> {
             args.web_dir.display()
         ));
     }
-    let token = match given_token {
-        Some(t) => t,
-        None => tcpcal_bridge::random_token()
-            .map_err(|e| format!("cannot make an operator token: {e}"))?,
-    };
-    let observer_token = match observer_token(&args)? {
-        Some(t) if t == token => {
-            return Err(
-                "the observer token equals the operator token: give observers their own".into(),
-            );
-        }
-        Some(t) => t,
-        None => tcpcal_bridge::random_token()
-            .map_err(|e| format!("cannot make an observer token: {e}"))?,
-    };
+    let (token, observer_token) = tokens(given_token, &args)?;
     let listener = tokio::net::TcpListener::bind(args.listen)
         .await
         .map_err(|e| {
@@ -493,14 +496,19 @@ async fn run(args: Args) -> Result<(), String> {
     if config.test_hooks {
         println!("test hooks on: /test/ground-truth, /test/move-log (never use in production)");
     }
-    let term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())
-        .map_err(|e| format!("cannot listen for SIGTERM: {e}"))?;
+    // Both handlers are in place before the line that says they are (a signal sent right
+    // after it must stop the bridge cleanly, not kill it).
+    let listen = |kind, name| signal(kind).map_err(|e| format!("cannot listen for {name}: {e}"));
+    let signals = (
+        listen(SignalKind::terminate(), "SIGTERM")?,
+        listen(SignalKind::interrupt(), "SIGINT")?,
+    );
     println!("press Ctrl-C (or send SIGTERM) to stop");
     let stopped_by = Arc::new(std::sync::OnceLock::new());
     let shutdown = {
         let stopped_by = stopped_by.clone();
         async move {
-            let _ = stopped_by.set(stop_signal(term).await);
+            let _ = stopped_by.set(stop_signal(signals).await);
         }
     };
     serve(listener, config, services.clone(), shutdown).await;

@@ -105,15 +105,25 @@ fn flipped_configuration(pose: &KukaFrame, axes: &[f64; 6]) -> (i32, i32) {
     (i32::from(flip.status), i32::from(flip.turn))
 }
 
-/// krc-sim's log shows a move of the scenario that took seconds.
-fn assert_slow(log: &Arc<Mutex<Vec<String>>>) {
-    let secs: Vec<f64> = log
-        .lock()
-        .unwrap()
-        .iter()
-        .filter(|l| l.starts_with("move seq="))
-        .filter_map(|l| l.split("] in ").nth(1)?.split(' ').next()?.parse().ok())
-        .collect();
+/// krc-sim's log shows a move of the scenario that took seconds. The simulator prints a
+/// move after it ends and a reader thread carries the line, so it may trail the bridge's
+/// report on a busy machine: the log is read until it has the line (10 s at most).
+async fn assert_slow(log: &Arc<Mutex<Vec<String>>>) {
+    let secs = || -> Vec<f64> {
+        log.lock()
+            .unwrap()
+            .iter()
+            .filter(|l| l.starts_with("move seq="))
+            .filter_map(|l| l.split("] in ").nth(1)?.split(' ').next()?.parse().ok())
+            .collect()
+    };
+    for _ in 0..500 {
+        if secs().iter().any(|t| *t >= 1.0) {
+            break;
+        }
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    let secs = secs();
     eprintln!("krc-sim moves took {secs:?} s");
     assert!(
         secs.iter().any(|t| *t >= 1.0),
@@ -298,7 +308,9 @@ async fn twin_runs_the_checked_configuration_and_never_a_partial_one() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn krc_sim_runs_the_checked_configuration_and_never_a_partial_one() {
     let log = Arc::new(Mutex::new(Vec::new()));
-    let (mut sim, addr) = spawn_sim(&tcpcal_bin(), "127.0.0.1:0", &[], &log);
+    let (sim, addr) = spawn_sim(&tcpcal_bin(), "127.0.0.1:0", &[], &log);
+    // Killed on drop: a failed assertion leaks no simulator.
+    let mut sim = common::KillOnDrop(sim);
     let b = kvp_bridge(addr).await;
     let mut op = connect(b.addr, Some(TOKEN)).await;
     // krc-sim starts at HOME (A5 = 0, the wrist singularity): leave it first.
@@ -307,11 +319,14 @@ async fn krc_sim_runs_the_checked_configuration_and_never_a_partial_one() {
     away[4] = 30.0;
     let r = request(&mut op, axes_move(100, away, 100)).await;
     assert_eq!(r.outcome, MoveOutcome::Done, "{}", r.message);
+    // The scenario counts the controller's moves from here: this one's line first.
+    let l = log.clone();
+    settled(&move || sim_moves(&l), 1).await;
     let l = log.clone();
     st_scenario(&mut op, SLOW, &move || sim_moves(&l)).await;
-    assert_slow(&log);
-    sim.kill().unwrap();
-    sim.wait().unwrap();
+    assert_slow(&log).await;
+    sim.0.kill().unwrap();
+    sim.0.wait().unwrap();
 }
 
 // ---------------------------------------------------------------------------------------
@@ -370,7 +385,9 @@ async fn twin_refuses_a_move_previewed_from_where_the_robot_no_longer_is() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn krc_sim_refuses_a_move_previewed_from_where_the_robot_no_longer_is() {
     let log = Arc::new(Mutex::new(Vec::new()));
-    let (mut sim, addr) = spawn_sim(&tcpcal_bin(), "127.0.0.1:0", &[], &log);
+    let (sim, addr) = spawn_sim(&tcpcal_bin(), "127.0.0.1:0", &[], &log);
+    // Killed on drop: a failed assertion leaks no simulator.
+    let mut sim = common::KillOnDrop(sim);
     let b = kvp_bridge(addr).await;
     let mut op = connect(b.addr, Some(TOKEN)).await;
     idle_state(&mut op).await;
@@ -379,9 +396,9 @@ async fn krc_sim_refuses_a_move_previewed_from_where_the_robot_no_longer_is() {
         .unwrap();
     let l = log.clone();
     stale_scenario(&mut op, &mut other, SLOW, &move || sim_moves(&l).len()).await;
-    assert_slow(&log);
-    sim.kill().unwrap();
-    sim.wait().unwrap();
+    assert_slow(&log).await;
+    sim.0.kill().unwrap();
+    sim.0.wait().unwrap();
 }
 
 // ---------------------------------------------------------------------------------------
@@ -535,19 +552,21 @@ async fn twin_with_a_tool_left_on_the_controller_moves_the_flange_as_checked() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn krc_sim_with_a_tool_left_on_the_controller_moves_the_flange_as_checked() {
     let log = Arc::new(Mutex::new(Vec::new()));
-    let (mut sim, addr) = spawn_sim(
+    let (sim, addr) = spawn_sim(
         &tcpcal_bin(),
         "127.0.0.1:0",
         &["--tool", "0,0,150,0,0,0"],
         &log,
     );
+    // Killed on drop: a failed assertion leaks no simulator.
+    let mut sim = common::KillOnDrop(sim);
     let b = kvp_bridge(addr).await;
     let mut op = connect(b.addr, Some(TOKEN)).await;
     let l = log.clone();
     left_tool_scenario(&mut op, SLOW, &move || sim_moves(&l)).await;
-    assert_slow(&log);
-    sim.kill().unwrap();
-    sim.wait().unwrap();
+    assert_slow(&log).await;
+    sim.0.kill().unwrap();
+    sim.0.wait().unwrap();
 }
 
 // ---------------------------------------------------------------------------------------
@@ -576,9 +595,10 @@ async fn twin_program_restart_half_way_reports_the_pose_reached() {
     let st = idle_state(&mut op).await;
     let mut r = pose_move(1, Motion::Lin, shifted(&st.pose.unwrap(), 40.0), None);
     r.vel_pct = 2;
+    let start = twin.true_flange();
     send(&mut op, &ClientMessage::Move(r)).await;
     started(&mut op, 1).await;
-    tokio::time::sleep(Duration::from_millis(400)).await;
+    common::twin_moved(&twin, &start, 2.0).await;
     twin.restart_program();
     let res = result_of(&mut op, 1).await;
     assert_eq!(res.outcome, MoveOutcome::Dropped, "{}", res.message);
@@ -620,16 +640,19 @@ async fn proxy(
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn krc_sim_link_drop_during_a_long_move_is_followed_to_its_end() {
     let log = Arc::new(Mutex::new(Vec::new()));
-    let (mut sim, addr) = spawn_sim(&tcpcal_bin(), "127.0.0.1:0", &[], &log);
+    let (sim, addr) = spawn_sim(&tcpcal_bin(), "127.0.0.1:0", &[], &log);
+    // Killed on drop: a failed assertion leaks no simulator.
+    let mut sim = common::KillOnDrop(sim);
     let (via, cut) = proxy(addr).await;
     let b = kvp_bridge(via).await;
     let mut op = connect(b.addr, Some(TOKEN)).await;
-    let mut target = idle_state(&mut op).await.axes_deg.unwrap();
+    let from = idle_state(&mut op).await.axes_deg.unwrap();
+    let mut target = from;
     target[0] += 25.0;
     // 25 deg at 3 % of 360 deg/s: about 2.3 s.
     send(&mut op, &ClientMessage::Move(axes_move(1, target, 3))).await;
     started(&mut op, 1).await;
-    tokio::time::sleep(Duration::from_millis(500)).await;
+    common::controller_moved(addr, &from, 1.0).await;
     cut.send_modify(|n| *n += 1);
     let res = result_of(&mut op, 1).await;
     assert_eq!(res.outcome, MoveOutcome::Done, "{}", res.message);
@@ -640,15 +663,16 @@ async fn krc_sim_link_drop_during_a_long_move_is_followed_to_its_end() {
     back[0] -= 5.0;
     let res = request(&mut op, axes_move(2, back, 50)).await;
     assert_eq!(res.outcome, MoveOutcome::Done, "{}", res.message);
-    let moves = sim_moves(&log);
+    let l = log.clone();
+    let moves = settled(&move || sim_moves(&l), 2).await;
     assert_eq!(moves.len(), 2, "{:#?}", log.lock().unwrap());
     assert!(
         !log.lock().unwrap().iter().any(|l| l.starts_with("refused")),
         "{:#?}",
         log.lock().unwrap()
     );
-    sim.kill().unwrap();
-    sim.wait().unwrap();
+    sim.0.kill().unwrap();
+    sim.0.wait().unwrap();
 }
 
 // ---------------------------------------------------------------------------------------
@@ -662,9 +686,10 @@ async fn stop_without_abort_support_keeps_the_move_held_until_the_program_is_res
     let mut op = connect(b.addr, Some(TOKEN)).await;
     let mut target = idle_state(&mut op).await.axes_deg.unwrap();
     target[0] += 20.0;
+    let start = twin.true_flange();
     send(&mut op, &ClientMessage::Move(axes_move(1, target, 1))).await;
     started(&mut op, 1).await;
-    tokio::time::sleep(Duration::from_millis(200)).await;
+    common::twin_moved(&twin, &start, 1.0).await;
     send(&mut op, &ClientMessage::Stop).await;
     let res = result_of(&mut op, 1).await;
     assert_eq!(res.outcome, MoveOutcome::Stopped, "{}", res.message);

@@ -7,14 +7,11 @@ use std::sync::atomic::Ordering;
 use tcpcal_geometry::KukaFrame;
 use tcpcal_kuka::krl::KrlValue;
 use tcpcal_kuka::kvp::Command;
-use tcpcal_kuka::tooldata::{
-    ToolPoll, ToolWrite, ToolWriteOutcome as KukaToolOutcome, ToolWriteSpec, tool_data_name,
-};
-use tcpcal_protocol::{ErrorCode, LinkState, ServerMessage, ToolWriteOutcome};
+use tcpcal_kuka::tooldata::{ToolPoll, ToolWrite, ToolWriteSpec, tool_data_name};
+use tcpcal_protocol::{ErrorCode, LinkState, ServerMessage};
 
 use super::{Actor, Conn, LinkError, Refusal, Robot, Work, refusal};
-use crate::store::NewRecord;
-use tcpcal_protocol::RecordKind;
+use crate::store::Recorded;
 
 /// A tool-slot request on its way to the link actor.
 #[derive(Debug)]
@@ -73,29 +70,6 @@ impl Robot {
             return Err(refusal(ErrorCode::Busy, "the link is busy; try again"));
         }
         Ok(())
-    }
-}
-
-/// The outcome as one word of the history.
-pub(crate) fn outcome_word(o: ToolWriteOutcome) -> &'static str {
-    match o {
-        ToolWriteOutcome::Written => "written",
-        ToolWriteOutcome::Changed => "changed",
-        ToolWriteOutcome::Refused => "refused",
-        ToolWriteOutcome::Mismatch => "mismatch",
-        ToolWriteOutcome::NotWritten => "not_written",
-        ToolWriteOutcome::Interrupted => "interrupted",
-    }
-}
-
-fn outcome(o: KukaToolOutcome) -> ToolWriteOutcome {
-    match o {
-        KukaToolOutcome::Written => ToolWriteOutcome::Written,
-        KukaToolOutcome::Changed => ToolWriteOutcome::Changed,
-        KukaToolOutcome::Refused => ToolWriteOutcome::Refused,
-        KukaToolOutcome::Mismatch => ToolWriteOutcome::Mismatch,
-        KukaToolOutcome::NotWritten => ToolWriteOutcome::NotWritten,
-        KukaToolOutcome::Interrupted => ToolWriteOutcome::Interrupted,
     }
 }
 
@@ -175,7 +149,7 @@ impl Actor {
                     ));
                 }
                 ToolPoll::Done(report) => {
-                    self.finish_tool(report);
+                    self.finish_tool(report).await;
                     return Ok(());
                 }
             };
@@ -192,7 +166,7 @@ impl Actor {
                 if let Some(w) = self.tool_in_flight.as_mut()
                     && let ToolPoll::Done(report) = w.poll()
                 {
-                    self.finish_tool(report);
+                    self.finish_tool(report).await;
                 }
                 return Err(e);
             }
@@ -200,31 +174,25 @@ impl Actor {
     }
 
     /// Records the write (before anyone is told of it), frees the link, tells every client.
-    fn finish_tool(&mut self, report: tcpcal_kuka::tooldata::ToolWriteReport) {
+    /// The row is written on a blocking thread: SQLite waits for the disk.
+    async fn finish_tool(&mut self, report: tcpcal_kuka::tooldata::ToolWriteReport) {
         self.tool_in_flight = None;
-        let outcome = outcome(report.outcome);
-        let mut message = report.message;
-        if let Some(robot) = self.robot.upgrade()
-            && let Some((store, session)) = robot.store.get()
-        {
-            let row = NewRecord {
-                kind: RecordKind::Write,
-                n: Some(report.n),
-                frame: Some(report.written),
-                bound95_mm: None,
-                residual_mm: None,
-                moves: None,
-                outcome: outcome_word(outcome).into(),
-                old: report.old,
-                reference: None,
-                session: session.as_ref().map(|p| p.display().to_string()),
-                detail: serde_json::json!({
-                    "read_back": report.read_back,
-                    "message": message,
-                    "request_id": report.id,
-                }),
-            };
-            if let Err(e) = store.add_record(&row, robot.hub.clock().unix_us()) {
+        let mut message = report.message.clone();
+        let store = self.robot.upgrade().and_then(|robot| {
+            let (store, session) = robot.store.get()?;
+            Some((store.clone(), session.clone(), robot.hub.clock().unix_us()))
+        });
+        if let Some((store, session, t_us)) = store {
+            let row = report.clone();
+            let added = tokio::task::spawn_blocking(move || {
+                store
+                    .add_record(Recorded::Write(&row), session.as_deref(), t_us)
+                    .map(|_| ())
+                    .map_err(|e| e.to_string())
+            })
+            .await
+            .unwrap_or_else(|e| Err(format!("the tool database task failed: {e}")));
+            if let Err(e) = added {
                 message = format!("{message}; NOT recorded in the tool history: {e}");
             }
         }
@@ -232,7 +200,7 @@ impl Actor {
         self.publish(&ServerMessage::ToolWritten {
             id: report.id,
             n: report.n,
-            outcome,
+            outcome: report.outcome,
             old: report.old,
             written: report.written,
             read_back: report.read_back,

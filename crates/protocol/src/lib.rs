@@ -14,7 +14,9 @@ pub mod frame;
 pub mod tools;
 
 pub use event::SessionEvent;
-pub use tools::{RecordKind, ToolInfo, ToolRecord};
+/// How a tool write ended: one type, the one of `tcpcal_kuka`'s tool-write state machine.
+pub use tcpcal_kuka::tooldata::ToolWriteOutcome;
+pub use tools::{RecordDetail, RecordKind, RecordOutcome, ToolInfo, ToolRecord};
 
 /// Version of the browser <-> bridge protocol; both sides refuse a mismatch.
 /// 3: session events are typed ([`SessionEvent`]) instead of a free `kind` and `data`.
@@ -229,23 +231,20 @@ pub enum MoveOutcome {
     Stopped,
 }
 
-/// How a tool write ended.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum ToolWriteOutcome {
-    /// Written and read back equal (0.001 mm / 0.001 deg).
-    Written,
-    /// The slot no longer held the value the operator confirmed: nothing written.
-    Changed,
-    /// The controller refused the write: the slot keeps its old value.
-    Refused,
-    /// Read back different from what was written: check the slot on the pendant.
-    Mismatch,
-    /// The link dropped after the write was sent; read back after the reconnect, the slot
-    /// holds its old value. Nothing was written again.
-    NotWritten,
-    /// The link dropped before the write was sent: nothing written.
-    Interrupted,
+impl From<tcpcal_kuka::handshake::MoveOutcome> for MoveOutcome {
+    /// How the handshake's end of a move reads on the wire.
+    fn from(o: tcpcal_kuka::handshake::MoveOutcome) -> Self {
+        use tcpcal_kuka::handshake::MoveOutcome as Hs;
+        match o {
+            Hs::Done => MoveOutcome::Done,
+            Hs::Stopped => MoveOutcome::Stopped,
+            Hs::Refused => MoveOutcome::Refused,
+            Hs::Rejected => MoveOutcome::Rejected,
+            Hs::Dropped => MoveOutcome::Dropped,
+            Hs::Timeout => MoveOutcome::Timeout,
+            Hs::Interrupted => MoveOutcome::Interrupted,
+        }
+    }
 }
 
 /// Where the link to the controller stands.
@@ -549,7 +548,68 @@ fn encode<T: Serialize>(msg: &T) -> String {
     })
 }
 
+/// Who may send a [`ClientMessage`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Access {
+    /// Every client, observers included.
+    Anyone,
+    /// The operator only; an observer's is refused ([`ErrorCode::Forbidden`]).
+    Operator,
+}
+
+/// Whether a [`ClientMessage`] changes something (logged in full as a command) or only asks.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Effect {
+    /// Changes the robot, the library, the session log or who is in control.
+    Command,
+    /// Asks or greets; counted, not logged one by one.
+    Query,
+}
+
 impl ClientMessage {
+    /// The one table of the client messages: `op`, who may send it, what it does. Every
+    /// variant has its row (no catch-all), so a new message cannot go unclassified.
+    fn row(&self) -> (&'static str, Access, Effect) {
+        use Access::{Anyone, Operator};
+        use Effect::{Command, Query};
+        match self {
+            ClientMessage::Hello { .. } => ("hello", Anyone, Query),
+            ClientMessage::Ping { .. } => ("ping", Anyone, Query),
+            ClientMessage::Move(_) => ("move", Operator, Command),
+            ClientMessage::Stop => ("stop", Anyone, Command),
+            ClientMessage::Start => ("start", Operator, Command),
+            ClientMessage::GetState => ("get_state", Anyone, Query),
+            ClientMessage::Publish { .. } => ("publish", Operator, Command),
+            ClientMessage::ToolRead { .. } => ("tool_read", Operator, Query),
+            ClientMessage::ToolsGet => ("tools_get", Anyone, Query),
+            ClientMessage::ToolSave { .. } => ("tool_save", Operator, Command),
+            ClientMessage::ToolWrite { .. } => ("tool_write", Operator, Command),
+            ClientMessage::RequestControl { .. } => ("request_control", Anyone, Query),
+            ClientMessage::RevokeObserverLink => ("revoke_observer_link", Operator, Command),
+            ClientMessage::AnswerControl { .. } => ("answer_control", Operator, Command),
+        }
+    }
+
+    /// The `op` tag of this message on the wire (one of [`CLIENT_OPS`]).
+    pub fn op(&self) -> &'static str {
+        self.row().0
+    }
+
+    /// Who may send it.
+    pub fn access(&self) -> Access {
+        self.row().1
+    }
+
+    /// True when only the operator may send it.
+    pub fn requires_operator(&self) -> bool {
+        self.access() == Access::Operator
+    }
+
+    /// True when it changes something: the bridge logs it in full, with who sent it.
+    pub fn is_command(&self) -> bool {
+        self.row().2 == Effect::Command
+    }
+
     /// Parses a text message received by the bridge.
     pub fn decode(text: &str) -> Result<Self, DecodeError> {
         if text.len() > MAX_TEXT_MESSAGE_BYTES {
@@ -689,6 +749,110 @@ mod tests {
                 "{old}"
             );
         }
+    }
+
+    /// One of each client message.
+    fn every_client_message() -> Vec<ClientMessage> {
+        let frame = KukaFrame::identity();
+        let tool = ToolInfo {
+            n: 1,
+            name: "cone".into(),
+            tip: String::new(),
+            tolerance_mm: 0.1,
+            notes: String::new(),
+        };
+        vec![
+            ClientMessage::Hello {
+                protocol_version: PROTOCOL_VERSION,
+                token: None,
+                client: "t".into(),
+                ticket: None,
+            },
+            ClientMessage::Ping { id: 1 },
+            ClientMessage::Move(MoveRequest {
+                id: 1,
+                motion: Motion::Ptp,
+                target: MoveTarget::Axes {
+                    axes_deg: [0.0, -90.0, 90.0, 0.0, 0.0, 0.0],
+                },
+                vel_pct: DEFAULT_VEL_PCT,
+                tool: None,
+                from_axes_deg: None,
+            }),
+            ClientMessage::Stop,
+            ClientMessage::Start,
+            ClientMessage::GetState,
+            ClientMessage::Publish {
+                event: SessionEvent::Start { step_mode: false },
+            },
+            ClientMessage::ToolRead { id: 1, n: 1 },
+            ClientMessage::ToolsGet,
+            ClientMessage::ToolSave { tool },
+            ClientMessage::ToolWrite {
+                id: 1,
+                n: 1,
+                frame,
+                expect_old: frame,
+            },
+            ClientMessage::RequestControl {
+                ticket: "ticket-0001".into(),
+            },
+            ClientMessage::RevokeObserverLink,
+            ClientMessage::AnswerControl { accept: false },
+        ]
+    }
+
+    /// `op()` is the tag serde writes, `CLIENT_OPS` lists exactly those, and the operator's
+    /// messages and the commands are the ones of the protocol's rules.
+    #[test]
+    fn every_client_message_names_its_op_access_and_effect() {
+        let all = every_client_message();
+        let mut ops: Vec<&str> = Vec::new();
+        for m in &all {
+            let v = serde_json::to_value(m).unwrap_or_default();
+            assert_eq!(v["op"], m.op(), "{m:?}");
+            ops.push(m.op());
+        }
+        let mut listed = CLIENT_OPS.to_vec();
+        listed.sort_unstable();
+        ops.sort_unstable();
+        assert_eq!(ops, listed);
+        let operator: Vec<&str> = all
+            .iter()
+            .filter(|m| m.requires_operator())
+            .map(ClientMessage::op)
+            .collect();
+        assert_eq!(
+            operator,
+            [
+                "move",
+                "start",
+                "publish",
+                "tool_read",
+                "tool_save",
+                "tool_write",
+                "revoke_observer_link",
+                "answer_control"
+            ]
+        );
+        let commands: Vec<&str> = all
+            .iter()
+            .filter(|m| m.is_command())
+            .map(ClientMessage::op)
+            .collect();
+        assert_eq!(
+            commands,
+            [
+                "move",
+                "stop",
+                "start",
+                "publish",
+                "tool_save",
+                "tool_write",
+                "revoke_observer_link",
+                "answer_control"
+            ]
+        );
     }
 
     #[test]
