@@ -420,8 +420,9 @@ impl App {
     /// One step of the runner per animation frame.
     pub fn tick(&mut self, now_ms: f64) {
         self.demo_refresh();
-        self.sync_picker();
         self.run_tick(now_ms);
+        // After the run's step: the frame that shows a run's result also frees the picker.
+        self.sync_picker();
         self.show_controls();
     }
 
