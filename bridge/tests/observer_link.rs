@@ -128,3 +128,60 @@ async fn pages_on_this_machine_watch_without_the_link_by_default() {
     let (_ws, answer) = hello(bridge.addr, None).await;
     assert_eq!(answer, Ok(Role::Observer));
 }
+
+/// The messages up to the first `state` of the greeting.
+async fn greeting_until_state(ws: &mut Ws) -> Vec<ServerMessage> {
+    let mut seen = Vec::new();
+    let done = tokio::time::timeout(WAIT, async {
+        while let Some(Ok(m)) = ws.next().await {
+            if let Message::Text(t) = m
+                && let Ok(m) = ServerMessage::decode(t.as_str())
+            {
+                let last = matches!(m, ServerMessage::State { .. });
+                seen.push(m);
+                if last {
+                    return;
+                }
+            }
+        }
+    })
+    .await;
+    assert!(done.is_ok(), "the greeting ends with a state: {seen:?}");
+    seen
+}
+
+fn errors(messages: &[ServerMessage]) -> Vec<String> {
+    messages
+        .iter()
+        .filter_map(|m| match m {
+            ServerMessage::Error { message, .. } => Some(message.clone()),
+            _ => None,
+        })
+        .collect()
+}
+
+/// Issue 27 part 6: the observer link's page is an observer as it asked, so its greeting
+/// has no error; a second operator tab is still told why it is read-only.
+#[tokio::test]
+async fn an_observer_with_the_observer_link_is_greeted_without_an_error() {
+    let services = start_services(&ServiceOptions::default()).unwrap();
+    let bridge = serve_with(services, TOKEN, |c| {
+        c.observer_token = OBSERVER_TOKEN.into();
+        c.loopback_observers_open = false;
+    })
+    .await;
+    let (mut op, answer) = hello(bridge.addr, Some(TOKEN)).await;
+    assert_eq!(answer, Ok(Role::Operator));
+    assert!(errors(&greeting_until_state(&mut op).await).is_empty());
+
+    let (mut watcher, answer) = hello(bridge.addr, Some(OBSERVER_TOKEN)).await;
+    assert_eq!(answer, Ok(Role::Observer));
+    let greeting = greeting_until_state(&mut watcher).await;
+    assert_eq!(errors(&greeting), Vec::<String>::new());
+
+    let (mut second_tab, answer) = hello(bridge.addr, Some(TOKEN)).await;
+    assert_eq!(answer, Ok(Role::Observer));
+    let told = errors(&greeting_until_state(&mut second_tab).await);
+    assert_eq!(told.len(), 1, "{told:?}");
+    assert!(told[0].contains("another operator"), "{}", told[0]);
+}

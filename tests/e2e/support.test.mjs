@@ -32,6 +32,13 @@ test('a supporter watches with the observer link, not without it, and not after 
     await supporter.locator('#status', { hasText: 'connected' }).waitFor({ timeout: 20000 });
     await supporter.locator('#banner', { hasText: 'read-only' }).waitFor({ timeout: 10000 });
     assert.ok(await supporter.locator('#support').isHidden(), 'a supporter is not given the link');
+    // Greeted as an observer (issue 27): the banner says it watches, and nothing on the page
+    // (banner, error bar, log) speaks of a wrong operator token.
+    const banner = await supporter.locator('#banner').textContent();
+    assert.match(banner, /You watch read-only with the observer link/, banner);
+    const page = await supporter.content();
+    assert.ok(!/wrong operator token/i.test(page), 'no "wrong operator token" on the observer link\'s page');
+    assert.ok(!/wrong operator token/i.test(await supporter.evaluate(() => document.body.innerText)));
     await supporter.screenshot({ path: path.join(OUT_DIR, 'support-observer.png') });
 
     // Revoked: the supporter is closed and told; the operator has a new link.

@@ -218,7 +218,9 @@ fn greeting(
             token: session.shared.observer_link.borrow().1.clone(),
         });
     }
-    if role == Role::Observer && admitted.sent_token {
+    // An observer that came with the observer link is what it asked to be: no error.
+    let told_why = admitted.wanted_operator || admitted.revocable.is_none();
+    if role == Role::Observer && admitted.sent_token && told_why {
         let message = if admitted.wanted_operator {
             "another operator is connected: you are an observer (read-only)"
         } else {

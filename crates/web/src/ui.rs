@@ -37,6 +37,22 @@ const ADVICE_VERBS: [&str; 14] = [
     "clean",
 ];
 
+/// The run status after a TCP check: its verdict, in the operator's words.
+fn check_status(moves: usize, v: &CheckVerdict) -> (String, Tone) {
+    let (word, tone) = if v.passed {
+        ("passed", Tone::Done)
+    } else {
+        ("failed", Tone::Warn)
+    };
+    (
+        format!(
+            "TCP check of tool {} {word} in {moves} moves: the tip is {:.3} mm from the stored TCP (tolerance {:.3} mm).",
+            v.tool, v.deviation_mm, v.tolerance_mm
+        ),
+        tone,
+    )
+}
+
 /// A failure reason with what to do first: "check that the backlight is on. (no dark
 /// object found ...)" from "no dark object found ...: check that the backlight is on".
 /// A reason without advice stays as it is.
@@ -155,6 +171,13 @@ pub enum Run {
         /// Moves it took.
         moves: usize,
     },
+    /// A TCP check ended with a verdict.
+    Checked {
+        /// Moves it took.
+        moves: usize,
+        /// What it found.
+        verdict: CheckVerdict,
+    },
     /// The calibration ended without a result.
     Failed {
         /// The move number when it failed.
@@ -162,6 +185,30 @@ pub enum Run {
         /// Why, saying what to do.
         reason: String,
     },
+}
+
+/// A TCP check's verdict as the run status says it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CheckVerdict {
+    /// The controller tool slot checked.
+    pub tool: u8,
+    /// True when the deviation is within the tolerance.
+    pub passed: bool,
+    /// How far the real tip is from the stored TCP, mm.
+    pub deviation_mm: f64,
+    /// The tolerance it was checked against, mm.
+    pub tolerance_mm: f64,
+}
+
+impl From<&tcpcal_protocol::event::CheckEvent> for CheckVerdict {
+    fn from(c: &tcpcal_protocol::event::CheckEvent) -> Self {
+        Self {
+            tool: c.n,
+            passed: c.result.passed,
+            deviation_mm: c.result.deviation_norm_mm,
+            tolerance_mm: c.result.tolerance_mm,
+        }
+    }
 }
 
 /// What the runner waits for, to time out waits that should not last.
@@ -304,6 +351,8 @@ pub struct Ui {
     operator_refused: Option<String>,
     /// This page was opened with the operator link (it holds the token).
     has_token: bool,
+    /// This page was opened with the observer link: it watches read-only by design.
+    observer_link: bool,
     /// When the operator in control connected, as "HH:MM" (local), when known.
     operator_since: Option<String>,
     robot: Option<RobotFacts>,
@@ -339,6 +388,7 @@ impl Ui {
             role: None,
             operator_refused: None,
             has_token: false,
+            observer_link: false,
             operator_since: None,
             robot: None,
             last_frame_ms: None,
@@ -376,6 +426,11 @@ impl Ui {
     /// The page was opened with the operator link (`#token=...`).
     pub fn set_has_token(&mut self, has: bool) {
         self.has_token = has;
+    }
+
+    /// The page was opened with the observer link (`#observer=...`).
+    pub fn set_observer_link(&mut self, has: bool) {
+        self.observer_link = has;
     }
 
     /// True when this read-only page may take control now: it has the operator link and
@@ -564,6 +619,9 @@ impl Ui {
     }
 
     fn read_only_text(&self) -> String {
+        if self.observer_link && !self.has_token {
+            return self.watcher_text();
+        }
         let who = match (
             &self.operator_since,
             self.robot.map(|r| r.operator_connected),
@@ -590,6 +648,21 @@ impl Ui {
         };
         format!(
             "{who}{why}: this page is read-only. You see the camera, the preview, the progress and the result.{request}"
+        )
+    }
+
+    /// The banner of a page opened with the observer link: it watches, as it asked to.
+    fn watcher_text(&self) -> String {
+        let operator = match (
+            &self.operator_since,
+            self.robot.map(|r| r.operator_connected),
+        ) {
+            (Some(since), Some(true)) => format!("the operator is in control since {since}"),
+            (None, Some(true)) => "the operator is in control".to_string(),
+            _ => "no operator is in control".to_string(),
+        };
+        format!(
+            "You watch read-only with the observer link ({operator}). You see the camera, the preview, the progress and the result."
         )
     }
 
@@ -703,11 +776,12 @@ impl Ui {
         self.has_result = had_result;
     }
 
-    /// A TCP check finished with a verdict (shown with the tools; the calibration's
+    /// A TCP check finished with this verdict (shown with the tools too; the calibration's
     /// result, if any, stays).
-    pub fn check_finished(&mut self) {
-        self.run = Run::Finished {
+    pub fn check_finished(&mut self, verdict: CheckVerdict) {
+        self.run = Run::Checked {
             moves: self.move_no,
+            verdict,
         };
         self.ask_restart = false;
         self.wait = None;
@@ -845,6 +919,7 @@ impl Ui {
                 format!("Finished in {moves} moves: the result is below."),
                 Tone::Done,
             ),
+            Run::Checked { moves, verdict } => check_status(*moves, verdict),
             Run::Failed { at_move, reason } => (
                 format!("Failed at move {at_move}: {}", lead_with_advice(reason)),
                 Tone::Bad,

@@ -763,6 +763,8 @@ pub fn start() -> Result<Shared, JsValue> {
         let mut a = app.borrow_mut();
         let has_token = a.link.is_operator();
         a.ui.set_has_token(has_token);
+        let observer_link = matches!(a.link, PageLink::Observer(_));
+        a.ui.set_observer_link(observer_link);
     }
     buttons::install(&app);
     picker::install(&app);

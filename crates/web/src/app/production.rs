@@ -280,7 +280,7 @@ impl App {
     /// A check result (this page's, or the operator's relayed).
     pub(super) fn on_check_event(&mut self, c: &tcpcal_protocol::event::CheckEvent, own: bool) {
         // An observer's status ends the run too (it followed the moves by the progress).
-        self.ui.check_finished();
+        self.ui.check_finished(c.into());
         let r = &c.result;
         self.log(
             if r.passed { Level::Info } else { Level::Warn },

@@ -543,8 +543,91 @@ fn a_tcp_check_runs_like_a_calibration_and_keeps_the_result() {
         "the calibration's result stays while a check runs"
     );
     ui.progress(7, 0, false, 700.0);
-    ui.check_finished();
+    ui.check_finished(verdict(true));
     let c = ui.controls(800.0);
     assert!(c.copy.enabled && !c.form_locked && c.start.enabled);
-    assert!(c.status.starts_with("Finished in 7 moves"), "{}", c.status);
+    assert_eq!(
+        c.status,
+        "TCP check of tool 3 passed in 7 moves: the tip is 0.120 mm from the stored TCP (tolerance 0.500 mm)."
+    );
+    assert_eq!(c.tone, Tone::Done);
+}
+
+fn verdict(passed: bool) -> CheckVerdict {
+    CheckVerdict {
+        tool: 3,
+        passed,
+        deviation_mm: if passed { 0.12 } else { 0.9 },
+        tolerance_mm: 0.5,
+    }
+}
+
+/// Issue 27 part 6: an observer that followed the operator's TCP check shows its verdict,
+/// not "Finished in 8 moves", after a calibration it saw finish too.
+#[test]
+fn an_observer_shows_the_verdict_of_the_operators_check() {
+    let mut ui = Ui::new();
+    ui.connected(Role::Observer, 0.0);
+    ui.run_started(false, 10.0);
+    ui.progress(30, 0, false, 20.0);
+    ui.finished();
+    ui.check_started(false, 30.0);
+    ui.progress(8, 0, false, 40.0);
+    ui.check_finished(verdict(false));
+    let c = ui.controls(50.0);
+    assert!(
+        c.status
+            .starts_with("TCP check of tool 3 failed in 8 moves"),
+        "{}",
+        c.status
+    );
+    assert!(c.status.contains("0.900 mm"), "{}", c.status);
+    assert!(!c.status.contains("Finished"), "{}", c.status);
+    assert_eq!(c.tone, Tone::Warn);
+}
+
+/// Issue 27 part 6: the observer link's page watches as it asked to: the banner says so
+/// and never speaks of a wrong operator token.
+#[test]
+fn the_observer_links_banner_says_it_watches_read_only() {
+    let mut ui = Ui::new();
+    ui.set_observer_link(true);
+    ui.connected(Role::Observer, 0.0);
+    ui.robot(
+        RobotFacts {
+            link_ok: true,
+            pose_known: true,
+            operator_connected: true,
+            ..RobotFacts::default()
+        },
+        Some("10:42".into()),
+    );
+    ui.frame(10.0);
+    let c = ui.controls(100.0);
+    let banner = c.banner.unwrap_or_default();
+    assert!(
+        banner.starts_with(
+            "You watch read-only with the observer link (the operator is in control since 10:42)."
+        ),
+        "{banner}"
+    );
+    assert!(!banner.contains("wrong"), "{banner}");
+    assert!(!c.take_control.visible && !c.request_control.visible);
+    // A page with the operator link is told as before.
+    let mut tab = Ui::new();
+    tab.set_has_token(true);
+    tab.connected(Role::Observer, 0.0);
+    tab.operator_refused("another operator is connected: you are an observer (read-only)");
+    tab.robot(
+        RobotFacts {
+            operator_connected: true,
+            ..RobotFacts::default()
+        },
+        None,
+    );
+    let banner = tab.controls(100.0).banner.unwrap_or_default();
+    assert!(
+        banner.starts_with("Another operator is in control"),
+        "{banner}"
+    );
 }
