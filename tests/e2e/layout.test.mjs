@@ -132,12 +132,20 @@ test('keyboard: Start right after STOP, a 3 px focus ring; axe finds nothing ser
     const page = await browser.newPage({ viewport: { width: 1280, height: 800 }, bypassCSP: true });
     await page.goto(`${bridge.url}#token=${bridge.token}`);
     await page.locator('#btn-start:enabled').waitFor({ timeout: 30000 });
+    // Tab from the top of the page, as after a click on its header: where keyboard navigation
+    // starts is otherwise wherever the page last put or took the focus while it loaded.
+    await page.mouse.click(2, 2);
     const order = [];
     for (let i = 0; i < 6 && order.at(-1) !== 'btn-start'; i++) {
       await page.keyboard.press('Tab');
       order.push(await page.evaluate(() => document.activeElement.id || document.activeElement.tagName));
     }
-    assert.equal(order[0], 'btn-stop', `first tab stop: ${order}`);
+    const state = await page.evaluate(() => ({
+      stop: document.getElementById('btn-stop').disabled ? 'STOP disabled' : 'STOP enabled',
+      status: document.getElementById('run-status').textContent,
+      banner: document.getElementById('banner').hidden ? '' : document.getElementById('banner').textContent,
+    }));
+    assert.equal(order[0], 'btn-stop', `first tab stop: ${order} (${JSON.stringify(state)})`);
     assert.ok(order.includes('btn-start') && order.length <= 4, `Start is reached within 4 tabs: ${order}`);
     const ring = await page.evaluate(() => {
       const s = getComputedStyle(document.activeElement);
