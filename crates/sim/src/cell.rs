@@ -209,7 +209,11 @@ impl Exposure {
         if self.blank {
             let mut blank = self.params;
             blank.object = blank.background;
-            return render_with_effects(&window, vec![vec![]], &ImageEffects::default(), &blank);
+            let light_only = ImageEffects {
+                response: self.effects.response.clone(),
+                ..ImageEffects::default()
+            };
+            return render_with_effects(&window, vec![vec![]], &light_only, &blank);
         }
         let shift = |polygons: Vec<Vec<(f64, f64)>>| -> Vec<Vec<(f64, f64)>> {
             polygons

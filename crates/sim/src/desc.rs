@@ -20,10 +20,12 @@ use crate::effects::ImageEffects;
 use crate::kr10::RobotErrors;
 
 mod check;
+mod response;
 #[cfg(test)]
 mod tests;
 
 use check::Checker;
+pub use response::{GlareDesc, ResponseDesc};
 
 /// Why a cell description was refused.
 #[derive(Debug, Clone, PartialEq, Error)]
@@ -107,6 +109,10 @@ pub struct CameraDesc {
     /// Or: where the camera looks from (exactly one of `pose` and `aim`).
     #[serde(default)]
     pub aim: Option<AimDesc>,
+    /// How the camera turns light into grey levels (gain and clipping, gamma or a lookup
+    /// table, glare); linear when absent.
+    #[serde(default)]
+    pub response: Option<ResponseDesc>,
 }
 
 /// Tool families.
@@ -323,6 +329,10 @@ impl CellDesc {
         let (start_flange, start_near_axes) = self.start_pose(&tool, &mut ck)?;
         let render = self.render_params(&mut ck)?;
         let effects = self.effects(&mut ck)?;
+        let response = match &self.camera.response {
+            Some(r) => r.to_response(&ck)?,
+            None => crate::response::CameraResponse::default(),
+        };
         let robot_errors = self.robot_errors(&mut ck)?;
         let sigma = self
             .robot
@@ -351,6 +361,7 @@ impl CellDesc {
             faults: Faults::default(),
             effects: ImageEffects {
                 second_tool,
+                response,
                 ..effects
             },
             robot_errors,
@@ -564,7 +575,7 @@ impl CellDesc {
         Ok(ImageEffects {
             vignetting: i.vignetting,
             clutter,
-            second_tool: None,
+            ..ImageEffects::default()
         })
     }
 

@@ -11,7 +11,8 @@
 //! * [`camera`]: the simulated camera (pinhole with radial distortion, ground truth).
 //! * [`tool`]: the tool families as surfaces of revolution (bent necks too), their silhouette.
 //! * [`desc`]: cells as data (JSON, serde only), converted into a [`CellConfig`].
-//! * [`effects`]: vignetting and clutter fixed in the camera image.
+//! * [`effects`]: vignetting and clutter fixed in the camera image, the camera's response.
+//! * [`response`]: the camera's response (gain and clipping, gamma, lookup table, glare).
 //! * [`rng`]: the seeded random generator behind every noise source.
 //! * [`driver`]: runs `tcpcal-procedure` against the twin (used by `tcpcal simulate`, the
 //!   page's studies and the tests); ground truth and injected faults stay on this side.
@@ -28,8 +29,10 @@ pub mod desc;
 pub mod driver;
 pub mod effects;
 pub mod kr10;
+mod light;
 pub mod link;
 pub mod model;
+pub mod response;
 pub mod rng;
 pub mod study;
 pub mod tool;

@@ -158,3 +158,74 @@ fn start_axes_and_second_tool_and_effects_convert() {
     assert_eq!(c.effects.clutter.len(), 1);
     assert_eq!(c.effects.vignetting, 0.3);
 }
+
+#[test]
+fn a_camera_response_converts_and_absent_is_linear() {
+    use crate::response::{CameraResponse, Glare, ToneCurve};
+    let plain = with(|_| {}).unwrap();
+    assert_eq!(plain.effects.response, CameraResponse::default());
+    assert!(plain.effects.is_none());
+    let c = with(|v| {
+        v["camera"]["response"] = serde_json::json!({"gain": 2.0, "gamma": 0.45,
+            "glare": {"share": 0.12, "sigma_px": 150}});
+    })
+    .unwrap();
+    assert_eq!(
+        c.effects.response,
+        CameraResponse {
+            gain: 2.0,
+            curve: ToneCurve::Gamma(0.45),
+            glare: Some(Glare {
+                share: 0.12,
+                sigma_px: 150.0
+            }),
+        }
+    );
+    let lut =
+        with(|v| v["camera"]["response"] = serde_json::json!({"lut": [0, 180, 255]})).unwrap();
+    assert_eq!(
+        lut.effects.response.curve,
+        ToneCurve::Lut(vec![0.0, 180.0, 255.0])
+    );
+    // Spelled out as the identity, the response is the linear one.
+    let identity =
+        with(|v| v["camera"]["response"] = serde_json::json!({"gain": 1, "gamma": 1})).unwrap();
+    assert!(identity.effects.response.is_linear());
+}
+
+#[test]
+fn a_bad_camera_response_names_the_field_and_what_is_allowed() {
+    let bad = |r: serde_json::Value| invalid_field(with(|v| v["camera"]["response"] = r.clone()));
+    let (f, m) = bad(serde_json::json!({"gain": 0}));
+    assert_eq!(f, "camera.response.gain");
+    assert!(m.contains("is 0") && m.contains("0.05 to 20"), "{m}");
+    let (f, m) = bad(serde_json::json!({"gamma": 5}));
+    assert_eq!(f, "camera.response.gamma");
+    assert!(m.contains("0.2 to 3"), "{m}");
+    let (f, m) = bad(serde_json::json!({"gamma": 0.45, "lut": [0, 255]}));
+    assert_eq!(f, "camera.response");
+    assert!(m.contains("both `gamma` and `lut`"), "{m}");
+    let (f, m) = bad(serde_json::json!({"lut": [0, 200, 150, 255]}));
+    assert_eq!(f, "camera.response.lut[2]");
+    assert!(m.contains("must not decrease"), "{m}");
+    let (f, m) = bad(serde_json::json!({"lut": [0, 300]}));
+    assert_eq!(f, "camera.response.lut[1]");
+    assert!(m.contains("0 to 255"), "{m}");
+    let (f, m) = bad(serde_json::json!({"lut": [10]}));
+    assert_eq!(f, "camera.response.lut (entries)");
+    assert!(m.contains("2 to 4096"), "{m}");
+    let (f, m) = bad(serde_json::json!({"glare": {"share": 0.8, "sigma_px": 100}}));
+    assert_eq!(f, "camera.response.glare.share");
+    assert!(m.contains("0 to 0.5"), "{m}");
+    let (f, _) = bad(serde_json::json!({"glare": {"share": 0.1, "sigma_px": 1}}));
+    assert_eq!(f, "camera.response.glare.sigma_px");
+    // An unknown field lists the allowed ones.
+    let e = with(|v| v["camera"]["response"] = serde_json::json!({"gama": 0.45})).unwrap_err();
+    let text = e.to_string();
+    assert!(
+        text.contains("unknown field `gama`") && text.contains("`gamma`") && text.contains("`lut`"),
+        "{text}"
+    );
+    let e = with(|v| v["camera"]["response"] = serde_json::json!({"gamma": "0.45"})).unwrap_err();
+    assert!(matches!(e, DescError::Syntax(_)), "{e}");
+}

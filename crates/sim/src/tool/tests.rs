@@ -179,7 +179,7 @@ fn vignetting_darkens_the_corners_and_clutter_is_drawn_in_image_pixels() {
             center: (150.0, 50.0),
             diameter_px: 10.0,
         }],
-        second_tool: None,
+        ..ImageEffects::default()
     };
     let img = render_with_effects(&window, square.clone(), &effects, &params);
     assert_eq!(img.get(100, 50), Some(220));
