@@ -38,6 +38,14 @@ pub struct Row {
     pub max_tip_excursion_mm: Option<f64>,
     /// The same for the true TCP (zero on an arm without kinematic errors), mm.
     pub max_true_tcp_excursion_mm: Option<f64>,
+    /// Largest 95 % bound the successful runs claimed for their TCP, mm.
+    pub max_bound95_mm: Option<f64>,
+    /// Successful runs whose TCP is further from the truth than their own 95 % bound: a
+    /// confident wrong number (issue 25).
+    pub silently_wrong: usize,
+    /// Mean TCP error along the true tool axis over the successful runs, mm (negative:
+    /// short of the tip).
+    pub mean_along_axis_mm: Option<f64>,
     /// Mean robot moves per calibration.
     pub mean_moves: f64,
     /// The first failure's reason.
@@ -137,6 +145,20 @@ pub fn row(name: &str, desc: &CellDesc, r: &StudyReport) -> Row {
         r.runs.iter().filter_map(f).reduce(f64::max)
     };
     let first_failure = r.runs.iter().find_map(|x| x.failure.clone());
+    let silently_wrong = r
+        .runs
+        .iter()
+        .filter(|x| match (x.error_mm, x.bound95_mm) {
+            (Some(e), Some(b)) => (e[0] * e[0] + e[1] * e[1] + e[2] * e[2]).sqrt() > b,
+            _ => false,
+        })
+        .count();
+    let along: Vec<f64> = r
+        .runs
+        .iter()
+        .filter_map(|x| x.error_along_axis_mm)
+        .collect();
+    let mean_along = (!along.is_empty()).then(|| along.iter().sum::<f64>() / along.len() as f64);
     let limited = desc.impossible_by_design.is_none() && arm_limited(r);
     let pass = match &desc.impossible_by_design {
         Some(_) => successes == 0 && first_failure.as_ref().is_some_and(|f| !f.is_empty()),
@@ -161,6 +183,9 @@ pub fn row(name: &str, desc: &CellDesc, r: &StudyReport) -> Row {
         max_axis_error_deg: axis,
         max_tip_excursion_mm: largest(|x| x.tip_excursion_mm),
         max_true_tcp_excursion_mm: largest(|x| x.true_tcp_excursion_mm),
+        max_bound95_mm: largest(|x| x.bound95_mm),
+        silently_wrong,
+        mean_along_axis_mm: mean_along,
         mean_moves: r.moves_mean,
         first_failure,
         arm_limited: limited,
@@ -172,7 +197,7 @@ fn opt(v: Option<f64>, digits: usize) -> String {
     v.map_or("-".into(), |x| format!("{x:.digits$}"))
 }
 
-const HEADER: &str = "cell                                      ok     max mm   rms mm  axis deg  turn mm ours/true  moves  bar   first failure\n";
+const HEADER: &str = "cell                                      ok     max mm   rms mm  along mm   b95 mm err>b95  axis deg  turn mm ours/true  moves  bar   first failure\n";
 
 /// One line of the table.
 fn line(r: &Row) -> String {
@@ -192,12 +217,15 @@ fn line(r: &Row) -> String {
         failure.push_str("...");
     }
     format!(
-        "{:<40} {:>2}/{:<2} {:>8} {:>8} {:>9} {:>18} {:>6.1}  {:<5} {}\n",
+        "{:<40} {:>2}/{:<2} {:>8} {:>8} {:>9} {:>8} {:>7} {:>9} {:>18} {:>6.1}  {:<5} {}\n",
         r.name,
         r.successes,
         r.runs,
         opt(r.max_tcp_error_mm, 4),
         opt(r.rms_tcp_error_mm, 4),
+        opt(r.mean_along_axis_mm, 4),
+        opt(r.max_bound95_mm, 4),
+        r.silently_wrong,
         opt(r.max_axis_error_deg, 3),
         format!(
             "{}/{}",
@@ -266,6 +294,9 @@ pub fn run(dir: &Path, cfg: &StudyConfig, json: bool) -> Result<(), String> {
                 max_axis_error_deg: None,
                 max_tip_excursion_mm: None,
                 max_true_tcp_excursion_mm: None,
+                max_bound95_mm: None,
+                silently_wrong: 0,
+                mean_along_axis_mm: None,
                 mean_moves: 0.0,
                 first_failure: Some(e),
                 arm_limited: false,
@@ -337,6 +368,8 @@ mod tests {
                 axis_error_deg: Some(0.01),
                 tip_excursion_mm: Some(ours),
                 true_tcp_excursion_mm: Some(truth),
+                bound95_mm: Some(0.05),
+                error_along_axis_mm: Some(-error),
             })
             .collect();
         StudyReport {
@@ -383,6 +416,18 @@ mod tests {
             &report(&[(0.03, 0.03, 0.04), (0.06, 0.03, 0.04)]),
         );
         assert!(!miss.arm_limited && !miss.pass);
+    }
+
+    #[test]
+    fn a_tcp_beyond_its_own_95_bound_counts_as_silently_wrong() {
+        let mut r = report(&[(0.03, 0.03, 0.0), (0.04, 0.03, 0.0), (0.01, 0.01, 0.0)]);
+        r.runs[0].bound95_mm = Some(0.02);
+        r.runs[2].bound95_mm = Some(0.0099);
+        let row = row("a", &desc(), &r);
+        assert_eq!(row.silently_wrong, 2);
+        assert_eq!(row.max_bound95_mm, Some(0.05));
+        assert!((row.mean_along_axis_mm.unwrap() + 0.08 / 3.0).abs() < 1e-12);
+        assert!(line(&row).contains(" 2 "), "{}", line(&row));
     }
 
     #[test]

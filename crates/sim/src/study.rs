@@ -91,6 +91,14 @@ pub struct StudyRun {
     /// The same with the true TCP: on an arm with kinematic errors, not zero either.
     #[serde(default)]
     pub true_tcp_excursion_mm: Option<f64>,
+    /// The 95 % bound the calibration claimed for its TCP, mm: a TCP further from the truth
+    /// than this is silently wrong.
+    #[serde(default)]
+    pub bound95_mm: Option<f64>,
+    /// The TCP error's component along the true tool axis, mm (negative: the TCP found is
+    /// short of the tip, as a silhouette shrunk by clipping or gamma puts it).
+    #[serde(default)]
+    pub error_along_axis_mm: Option<f64>,
 }
 
 /// Statistics of one method.
@@ -272,6 +280,8 @@ pub fn run_study_with(cfg: &StudyConfig, make: impl Fn(u64) -> CellConfig) -> St
             axis_error_deg: None,
             tip_excursion_mm: None,
             true_tcp_excursion_mm: None,
+            bound95_mm: None,
+            error_along_axis_mm: None,
         };
         let (arm, nominal) = (cell_cfg.robot_errors, cell_cfg.robot.kinematics);
         match Driver::new(cell_cfg) {
@@ -293,6 +303,8 @@ pub fn run_study_with(cfg: &StudyConfig, make: impl Fn(u64) -> CellConfig) -> St
                                 let e = t - rep.true_tcp_mm;
                                 run_rec.tcp_mm = Some([t.x, t.y, t.z]);
                                 run_rec.error_mm = Some([e.x, e.y, e.z]);
+                                run_rec.bound95_mm = Some(r.bound95_mm);
+                                run_rec.error_along_axis_mm = Some(e.dot(&true_axis));
                                 if let Some(last) = driver.cell().move_log().last() {
                                     let truth = rep.true_tcp_mm;
                                     run_rec.tip_excursion_mm =
