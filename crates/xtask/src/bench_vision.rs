@@ -3,7 +3,9 @@
 //! the images), the thesis' steps with OpenCV on the same images (threshold, GaussianBlur,
 //! Canny, HoughLines, ximgproc.thinning; `crates/vision/bench/opencv_bench.py` in a venv
 //! this task makes), our `detect()` as wasm in headless Chromium (the `wasm_detect` bench),
-//! the ratios ours/OpenCV and wasm/native, and the native peak memory.
+//! the ratios ours/OpenCV and wasm/native, and the native peak memory. The same images through
+//! an overexposed and a gamma-encoding camera (issue 25) are timed beside the linear ones, ours
+//! and OpenCV's, in the same run.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -15,6 +17,12 @@ use crate::install::{self, CHROMEDRIVER, run_cmd};
 const DEFAULT_IMAGES: u32 = 6;
 /// Renders per tool family for the OpenCV flank-fit comparison.
 const FAMILY_RENDERS: u32 = 8;
+/// The camera responses `bench_detect` times beside the linear images: the name of its line
+/// (`vision detect <name>:`) and of the folder it writes them to, and what the table calls it.
+const RESPONSES: &[(&str, &str)] = &[
+    ("overexposed", "overexposed 2x (clipped)"),
+    ("gamma", "gamma 0.45"),
+];
 /// Python packages of the OpenCV reference, from PyPI.
 const PY_PACKAGES: &[&str] = &["opencv-contrib-python-headless", "numpy"];
 
@@ -155,6 +163,23 @@ pub fn run(root: &Path) -> Result<(), String> {
     let cv_ms = number_after(&cv_out, "opencv thesis pipeline:", "ms/image")
         .ok_or("opencv_bench.py printed no `opencv thesis pipeline: <ms> ms/image` line")?;
     let cv_no_thin_ms = number_after(&cv_out, "opencv pipeline without thinning:", "ms/image");
+    // The same on the images through each camera response.
+    let mut by_response = Vec::new();
+    for (name, label) in RESPONSES {
+        let ours = number_after(&native_out, &format!("vision detect {name}:"), "ms/image")
+            .ok_or_else(|| format!("bench_detect printed no `vision detect {name}:` line"))?;
+        let out = capture(
+            Command::new(&python)
+                .arg(root.join("crates/vision/bench/opencv_bench.py"))
+                .arg(image_dir.join(name))
+                .args(["--threads", "1"])
+                .current_dir(root),
+        )?;
+        let cv = number_after(&out, "opencv thesis pipeline:", "ms/image").ok_or_else(|| {
+            format!("opencv_bench.py printed no `opencv thesis pipeline:` line on {name}")
+        })?;
+        by_response.push((*label, ours, cv));
+    }
 
     // 3. detect() as wasm in headless Chromium.
     install::wasm_target()?;
@@ -226,6 +251,18 @@ pub fn run(root: &Path) -> Result<(), String> {
     if let Some(m) = peak_mib {
         println!("  peak memory (native)          {m:10.1} MiB");
     }
+    println!("  by camera response (same images; ours, OpenCV thesis pipeline, ratio):");
+    println!(
+        "    {:<26}{native_ms:10.2} {cv_ms:10.2} ms/image {:8.4}",
+        "linear",
+        native_ms / cv_ms
+    );
+    for (label, ours, cv) in &by_response {
+        println!(
+            "    {label:<26}{ours:10.2} {cv:10.2} ms/image {:8.4}",
+            ours / cv
+        );
+    }
     let ratio_cv = native_ms / cv_ms;
     let ratio_wasm = wasm_ms / native_ms;
     println!("  ratio ours/OpenCV             {ratio_cv:10.4} (target <= 1.0)");
@@ -242,8 +279,12 @@ mod tests {
 
     #[test]
     fn parses_the_figures() {
-        let t = "x\nvision detect: 13.30 ms/image (4 images)\nvision detect peak memory: 24.6 MiB RSS\n";
+        let t = "x\nvision detect: 13.30 ms/image (4 images)\nvision detect peak memory: 24.6 MiB RSS\nvision detect gamma: 14.10 ms/image (4 images)\n";
         assert_eq!(number_after(t, "vision detect:", "ms/image"), Some(13.3));
+        assert_eq!(
+            number_after(t, "vision detect gamma:", "ms/image"),
+            Some(14.1)
+        );
         assert_eq!(
             number_after(t, "vision detect peak memory:", "MiB"),
             Some(24.6)
