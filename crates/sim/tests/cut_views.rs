@@ -71,7 +71,7 @@ fn cut_view(cfg: &CellConfig, fraction: f64, first: bool) -> Option<Seen> {
     let radius = cfg.tool.rod_diameter_mm / 2.0;
     // The ball's detection is its sphere's centre; every other end's is the TCP.
     let ball_radius = match cfg.tool.tip {
-        tcpcal_sim::camera::TipGeometry::Ball { diameter_mm } => Some(diameter_mm / 2.0),
+        tcpcal_sim::tool::TipGeometry::Ball { diameter_mm } => Some(diameter_mm / 2.0),
         _ => None,
     };
     let truth_base = tcp - axis * ball_radius.unwrap_or(0.0);
