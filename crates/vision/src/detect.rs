@@ -17,10 +17,13 @@
 use crate::components::label;
 use crate::endfit::{self, CORNER_PAD_PX, CORNER_SIGMAS};
 use crate::error::VisionError;
+use crate::geom::{EdgePoint, Frame};
 use crate::grid::{BandCache, Grid};
 use crate::histogram::{Threshold, histogram_sampled, valley_threshold};
+use crate::light::{GreyLevels, plan};
 use crate::mask::Mask;
 use crate::profile::Profile;
+use crate::response::{LEVELS, ResponseReport, ResponseSource};
 use crate::select::pick_tool;
 use crate::{GrayImage, filters};
 
@@ -137,64 +140,41 @@ pub struct DebugImages {
     pub tip_kind: Option<TipKind>,
     /// Coarse block size, pixels.
     pub block: usize,
+    /// The grey profile across the half-grey outline the response was estimated from:
+    /// (distance from the crossing along the normal, px; mean grey 0..1; samples).
+    pub edge_profile: Vec<(f64, f64, f64)>,
 }
 
-/// Finds the tool tip. See the module documentation.
+/// Finds the tool tip. See the module documentation. The camera's response is estimated
+/// from the image ([`detect_on_light`] with [`ResponseSource::Estimate`]).
 pub fn detect(img: &GrayImage) -> Result<Detection, VisionError> {
-    run(img, None)
+    run(img, &ResponseSource::Estimate, None).map(|m| m.detection)
+}
+
+/// A detection and the camera response it was measured with.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Measurement {
+    /// The tip (its `sigma_px` includes what the response leaves uncertain).
+    pub detection: Detection,
+    /// The response used, and the background's saturated share.
+    pub response: ResponseReport,
+}
+
+/// Finds the tool tip on the light: edges located where the light is half way between tool
+/// and background, through the response `source` gives (estimated or told).
+pub fn detect_on_light(
+    img: &GrayImage,
+    source: &ResponseSource,
+) -> Result<Measurement, VisionError> {
+    run(img, source, None)
 }
 
 /// Like [`detect`], also returning the intermediate images (binary, edges, skeleton) and
 /// points; the debug output is filled as far as the pipeline got.
 pub fn detect_with_debug(img: &GrayImage) -> (Result<Detection, VisionError>, DebugImages) {
     let mut dbg = DebugImages::default();
-    let r = run(img, Some(&mut dbg));
+    let r = run(img, &ResponseSource::Estimate, Some(&mut dbg)).map(|m| m.detection);
     (r, dbg)
-}
-
-/// Orthonormal frame along the tool axis: `s` along `d` (to the tip), `t` along `n`.
-#[derive(Debug, Clone, Copy)]
-pub(crate) struct Frame {
-    pub(crate) o: (f64, f64),
-    pub(crate) d: (f64, f64),
-}
-
-impl Frame {
-    fn n(&self) -> (f64, f64) {
-        (-self.d.1, self.d.0)
-    }
-    /// A direction in image coordinates expressed in the frame.
-    pub(crate) fn local_dir(&self, v: (f64, f64)) -> (f64, f64) {
-        let n = self.n();
-        (v.0 * self.d.0 + v.1 * self.d.1, v.0 * n.0 + v.1 * n.1)
-    }
-    /// A direction in the frame expressed in image coordinates.
-    pub(crate) fn image_dir(&self, q: (f64, f64)) -> (f64, f64) {
-        let n = self.n();
-        (q.0 * self.d.0 + q.1 * n.0, q.0 * self.d.1 + q.1 * n.1)
-    }
-    pub(crate) fn local(&self, p: (f64, f64)) -> (f64, f64) {
-        let (x, y) = (p.0 - self.o.0, p.1 - self.o.1);
-        let n = self.n();
-        (x * self.d.0 + y * self.d.1, x * n.0 + y * n.1)
-    }
-    pub(crate) fn image(&self, q: (f64, f64)) -> (f64, f64) {
-        let n = self.n();
-        (
-            self.o.0 + q.0 * self.d.0 + q.1 * n.0,
-            self.o.1 + q.0 * self.d.1 + q.1 * n.1,
-        )
-    }
-}
-
-/// One sub-pixel outline point.
-#[derive(Debug, Clone, Copy)]
-pub(crate) struct EdgePoint {
-    pub(crate) p: (f64, f64),
-    /// Intensity slope across the edge (gray levels / px, along the edge normal).
-    pub(crate) slope: f64,
-    /// Unit edge normal, pointing from the tool to the background.
-    pub(crate) normal: (f64, f64),
 }
 
 /// How the first tip estimate is found among the tool's coarse cells.
@@ -211,24 +191,44 @@ enum FirstTip {
 /// detection counts as ambiguous, px (its sigma becomes at least that distance).
 const STRATEGY_AGREE_PX: f64 = 1.0;
 
-fn run(img: &GrayImage, mut dbg: Option<&mut DebugImages>) -> Result<Detection, VisionError> {
+fn run(
+    img: &GrayImage,
+    source: &ResponseSource,
+    mut dbg: Option<&mut DebugImages>,
+) -> Result<Measurement, VisionError> {
     let prep = prepare(img, dbg.as_deref_mut())?;
     let mut bands = BandCache::new(prep.band_reach);
-    let first = finish(img, &prep, dbg, FirstTip::FromContactCentre, &mut bands);
+    let first = finish(
+        img,
+        &prep,
+        source,
+        dbg,
+        FirstTip::FromContactCentre,
+        &mut bands,
+    );
     if !prep.wide {
         return first;
     }
     // A tool wider than the view: the two ways of finding the end must agree.
-    let second = finish(img, &prep, None, FirstTip::InsideFromContact, &mut bands);
+    let second = finish(
+        img,
+        &prep,
+        source,
+        None,
+        FirstTip::InsideFromContact,
+        &mut bands,
+    );
     match (first, second) {
         (Ok(a), Ok(b)) => {
-            let d = ((a.u - b.u).powi(2) + (a.v - b.v).powi(2)).sqrt();
-            let mut best = if a.sigma_px <= b.sigma_px { a } else { b };
+            let (da, db) = (a.detection, b.detection);
+            let d = ((da.u - db.u).powi(2) + (da.v - db.v).powi(2)).sqrt();
+            let mut best = if da.sigma_px <= db.sigma_px { a } else { b };
             // Either may be the better one: their disagreement is part of the uncertainty.
-            best.sigma_px = if d > STRATEGY_AGREE_PX {
-                best.sigma_px.max(d)
+            let s = &mut best.detection.sigma_px;
+            *s = if d > STRATEGY_AGREE_PX {
+                s.max(d)
             } else {
-                best.sigma_px.max(0.5 * d)
+                s.max(0.5 * d)
             };
             Ok(best)
         }
@@ -242,6 +242,8 @@ fn run(img: &GrayImage, mut dbg: Option<&mut DebugImages>) -> Result<Detection, 
 struct Prepared {
     dark: f64,
     bright: f64,
+    /// Share of the background's (histogram) pixels at grey 255.
+    saturated_share: f64,
     grid: Grid,
     labels: crate::components::Labels,
     cand: crate::select::Candidate,
@@ -271,6 +273,7 @@ fn prepare(img: &GrayImage, mut dbg: Option<&mut DebugImages>) -> Result<Prepare
     let hist = histogram_sampled(img, step);
     let thr = valley_threshold(&hist)?;
     let (dark, bright) = refined_levels(&hist, &thr);
+    let saturated_share = saturated_share(&hist, thr.level);
     if let Some(d) = dbg.as_deref_mut() {
         d.threshold = Some(thr);
         d.binary = Some(crate::histogram::binarize(img, thr.level).to_image());
@@ -318,6 +321,7 @@ fn prepare(img: &GrayImage, mut dbg: Option<&mut DebugImages>) -> Result<Prepare
     Ok(Prepared {
         dark,
         bright,
+        saturated_share,
         grid,
         labels,
         cand,
@@ -331,14 +335,16 @@ fn prepare(img: &GrayImage, mut dbg: Option<&mut DebugImages>) -> Result<Prepare
 fn finish(
     img: &GrayImage,
     prep: &Prepared,
+    source: &ResponseSource,
     mut dbg: Option<&mut DebugImages>,
     first_tip: FirstTip,
     bands: &mut BandCache,
-) -> Result<Detection, VisionError> {
+) -> Result<Measurement, VisionError> {
     let (w, h) = (img.width(), img.height());
     let Prepared {
         dark,
         bright,
+        saturated_share,
         grid,
         labels,
         cand,
@@ -470,8 +476,6 @@ fn finish(
     let (dark, bright) = local_levels(img, grid, &frame, (-level_back, margin), level_half, bands)
         .or_else(|| local_levels(img, grid, &frame, (-back, margin), half_t, bands))
         .unwrap_or((dark, bright));
-    let mid = 0.5 * (dark + bright);
-    let contrast = bright - dark;
     let owner = Owner {
         labels: &labels.labels,
         grid,
@@ -479,37 +483,80 @@ fn finish(
     };
 
     let coarse_tip = frame.o;
+    let win = (-back, margin);
+    // The light stage: the outline at half grey tells the response (estimated or told),
+    // which says at which level (and with which shift) edges lie where the light puts them.
+    let grey_mid = 0.5 * (dark + bright);
+    let grey_pts = outline_points(img, &frame, win, half_t, grey_mid, None, bands, &owner);
+    let grey_sigma = edge_sigma(&grey_pts, bright - dark);
+    let levels = GreyLevels {
+        dark,
+        bright,
+        saturated_share: *saturated_share,
+    };
+    if let Some(d) = dbg.as_deref_mut() {
+        d.edge_profile = crate::light::debug_profile(img, &grey_pts, grey_sigma);
+    }
+    let (light, relocated) = plan(
+        img,
+        &grey_pts,
+        levels,
+        grey_sigma,
+        source,
+        &mut |lut, lv| outline_points(img, &frame, win, half_t, lv, lut, bands, &owner),
+    )?;
+    let mut first_pts = Some(shifted(relocated.unwrap_or(grey_pts), light.shift_px));
     let mut refined = None;
     for pass in 0..2 {
-        let pts = outline_points(img, &frame, (-back, margin), half_t, mid, bands, &owner);
+        let pts = match first_pts.take() {
+            Some(p) => p,
+            None => shifted(
+                outline_points(
+                    img,
+                    &frame,
+                    win,
+                    half_t,
+                    light.level,
+                    light.lut.as_ref(),
+                    bands,
+                    &owner,
+                ),
+                light.shift_px,
+            ),
+        };
         if let Some(d) = dbg.as_deref_mut() {
             d.edge_points = pts.iter().map(|e| e.p).collect();
         }
-        let slopes: Vec<f64> = pts.iter().map(|e| e.slope).collect();
-        let slope = crate::fit::median_of(&slopes).max(1e-6);
         // Total edge spread (blur and pixel), from the peak slope of an erf-shaped edge.
-        let sigma = (contrast / (SQRT_2PI * slope)).clamp(0.4, MAX_BLUR_SIGMA_PX * 2.0);
+        let sigma = light
+            .blur_px
+            .unwrap_or_else(|| edge_sigma(&pts, light.contrast))
+            .clamp(0.4, MAX_BLUR_SIGMA_PX * 2.0);
         let r = endfit::refine(&pts, &frame, sigma)?;
         let turn = (r.dir.0 * frame.d.0 + r.dir.1 * frame.d.1).clamp(-1.0, 1.0);
         let again = pass == 0 && libm::acos(turn).to_degrees() > RESAMPLE_ANGLE_DEG;
         let tip = r.tip;
         let dir = r.dir;
-        refined = Some((r, sigma));
+        refined = Some((r, sigma, pts));
         if !again {
             break;
         }
         frame = Frame { o: tip, d: dir };
     }
-    let Some((mut refined, sigma)) = refined else {
+    let Some((mut refined, sigma, pts)) = refined else {
         return Err(VisionError::TipNotMeasurable {
             reason: "the fit did not converge",
         });
+    };
+    let lit = Lit {
+        img,
+        lut: light.lut.as_ref(),
     };
     // A ball wider than its stem: the outline near it shows no axis (or a short piece of the
     // stem), the stem behind it does (midpoints of its two edges on lines across it, with the
     // ball's centre): the better measured axis is used.
     if let Some((c, r, sd)) = refined.ball
-        && let Some((dir, sd_dir)) = stem_axis(img, mid, c, r, refined.dir)
+        && let Some((dir, sd_dir)) = stem_axis(&lit, light.level, c, r, refined.dir)
         && sd_dir < refined.ball_axis_sd
     {
         refined.dir = dir;
@@ -527,6 +574,12 @@ fn finish(
         return Err(VisionError::TipNotMeasurable {
             reason: "the tool is wider than most of the view",
         });
+    }
+    // What the response leaves uncertain: the tip's move when every edge moves by its sigma.
+    let (tip_sd, centre_sd) = response_spread(&pts, &frame, sigma, &refined, light.edge_sd_px);
+    refined.sigma_px = refined.sigma_px.hypot(tip_sd);
+    if let Some(ball) = refined.ball.as_mut() {
+        ball.2 = ball.2.hypot(centre_sd);
     }
     let (u, v) = refined.tip;
     // A fine tip far from the coarse silhouette's end means a wrong model or segment: its
@@ -565,7 +618,7 @@ fn finish(
     if dir >= 360.0 {
         dir -= 360.0;
     }
-    Ok(Detection {
+    let detection = Detection {
         u,
         v,
         direction_deg: dir,
@@ -582,7 +635,73 @@ fn finish(
                 sd
             },
         }),
+    };
+    Ok(Measurement {
+        detection,
+        response: light.report,
     })
+}
+
+/// Below this edge sigma (px) the response's share of the tip's uncertainty is not computed.
+const MIN_EDGE_SD_PX: f64 = 1e-3;
+
+/// How far the tip (and a ball's centre) move when every outline point moves by `edge_sd`
+/// along its normal: the end fit run once more on the moved outline. A fit that fails on
+/// it counts as a move of four edge sigmas.
+fn response_spread(
+    pts: &[EdgePoint],
+    frame: &Frame,
+    sigma: f64,
+    refined: &endfit::Refined,
+    edge_sd: f64,
+) -> (f64, f64) {
+    if edge_sd < MIN_EDGE_SD_PX {
+        return (0.0, 0.0);
+    }
+    let moved = shifted(pts.to_vec(), edge_sd);
+    let Ok(r) = endfit::refine(&moved, frame, sigma) else {
+        return (4.0 * edge_sd, 4.0 * edge_sd);
+    };
+    let tip = (r.tip.0 - refined.tip.0).hypot(r.tip.1 - refined.tip.1);
+    let centre = match (r.ball, refined.ball) {
+        (Some(a), Some(b)) => (a.0.0 - b.0.0).hypot(a.0.1 - b.0.1),
+        _ => tip,
+    };
+    (tip, centre)
+}
+
+/// The outline points moved by `d` px along their normals (towards the background).
+fn shifted(mut pts: Vec<EdgePoint>, d: f64) -> Vec<EdgePoint> {
+    if d != 0.0 {
+        for e in &mut pts {
+            e.p = (e.p.0 + d * e.normal.0, e.p.1 + d * e.normal.1);
+        }
+    }
+    pts
+}
+
+/// Total edge spread (blur and pixel), px, from the median peak slope of erf-shaped edges
+/// of `contrast` (the slopes' units).
+fn edge_sigma(pts: &[EdgePoint], contrast: f64) -> f64 {
+    let slopes: Vec<f64> = pts.iter().map(|e| e.slope).collect();
+    let slope = crate::fit::median_of(&slopes).max(1e-12);
+    (contrast / (SQRT_2PI * slope)).clamp(0.4, MAX_BLUR_SIGMA_PX * 2.0)
+}
+
+/// The image's levels as the outline sees them: grey, or light through a table.
+struct Lit<'a> {
+    img: &'a GrayImage,
+    lut: Option<&'a [f64; LEVELS]>,
+}
+
+impl Lit<'_> {
+    fn at(&self, i: usize, j: usize) -> Option<f64> {
+        let g = self.img.get(i, j)?;
+        Some(match self.lut {
+            Some(t) => t[usize::from(g)],
+            None => f64::from(g),
+        })
+    }
 }
 
 /// Stations behind a ball's centre where its stem is measured: from the ball's back (one
@@ -598,18 +717,18 @@ const STEM_STATIONS_PER_RADIUS: f64 = 8.0;
 /// Scan step along a line across the stem, px.
 const STEM_SCAN_STEP_PX: f64 = 0.5;
 
-/// Gray level at `p` (bilinear), `None` off the image.
-fn bilinear(img: &GrayImage, p: (f64, f64)) -> Option<f64> {
+/// Level at `p` (bilinear), `None` off the image.
+fn bilinear(img: &Lit, p: (f64, f64)) -> Option<f64> {
     let (x, y) = (p.0 - 0.5, p.1 - 0.5);
     if x < 0.0 || y < 0.0 {
         return None;
     }
     let (i, j) = (x.floor() as usize, y.floor() as usize);
-    if i + 1 >= img.width() || j + 1 >= img.height() {
+    if i + 1 >= img.img.width() || j + 1 >= img.img.height() {
         return None;
     }
     let (fx, fy) = (x - i as f64, y - j as f64);
-    let g = |i: usize, j: usize| img.get(i, j).map(f64::from);
+    let g = |i: usize, j: usize| img.at(i, j);
     let (a, b, c, d) = (g(i, j)?, g(i + 1, j)?, g(i, j + 1)?, g(i + 1, j + 1)?);
     Some((a * (1.0 - fx) + b * fx) * (1.0 - fy) + (c * (1.0 - fx) + d * fx) * fy)
 }
@@ -620,7 +739,7 @@ fn bilinear(img: &GrayImage, p: (f64, f64)) -> Option<f64> {
 /// px), fitted with the centre. `None` unless at least two stations show a stem narrower
 /// than the ball.
 fn stem_axis(
-    img: &GrayImage,
+    img: &Lit,
     mid: f64,
     c: (f64, f64),
     r: f64,
@@ -741,6 +860,18 @@ impl Owner<'_> {
     }
 }
 
+/// Share of the background's pixels (above the threshold) at grey 255.
+fn saturated_share(hist: &[u32; 256], level: u8) -> f64 {
+    let bg: u64 = hist[usize::from(level) + 1..]
+        .iter()
+        .map(|&c| u64::from(c))
+        .sum();
+    if bg == 0 {
+        return 0.0;
+    }
+    f64::from(hist[255]) / bg as f64
+}
+
 /// Mean gray levels of the dark and bright modes (within +-8 levels of each peak).
 fn refined_levels(hist: &[u32; 256], thr: &Threshold) -> (f64, f64) {
     let mean_around = |p: u8| {
@@ -844,6 +975,7 @@ fn outline_points(
     s: (f64, f64),
     half_t: f64,
     mid: f64,
+    lut: Option<&[f64; LEVELS]>,
     bands: &mut BandCache,
     owner: &Owner,
 ) -> Vec<EdgePoint> {
@@ -853,7 +985,15 @@ fn outline_points(
     let (gx0, gy0, gx1, gy1) = window_cells(grid, frame, s, half_t);
     let band = bands.get(grid, (gx0, gy0, gx1, gy1));
     let d = img.data();
-    let px = |i: usize, j: usize| f64::from(d[j * w + i]);
+    let grey = |i: usize, j: usize| f64::from(d[j * w + i]);
+    let light = |i: usize, j: usize| lut.map_or(0.0, |t| t[usize::from(d[j * w + i])]);
+    let px = |i: usize, j: usize| {
+        if lut.is_some() {
+            light(i, j)
+        } else {
+            grey(i, j)
+        }
+    };
     let mut out = Vec::new();
     let in_window = |p: (f64, f64)| {
         let q = frame.local(p);
@@ -884,6 +1024,7 @@ fn outline_points(
                                         p,
                                         slope: g,
                                         normal: (gx / g, gy / g),
+                                        along_row: true,
                                     });
                                 }
                             }
@@ -905,6 +1046,7 @@ fn outline_points(
                                         p,
                                         slope: g,
                                         normal: (gx / g, gy / g),
+                                        along_row: false,
                                     });
                                 }
                             }

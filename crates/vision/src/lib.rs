@@ -29,16 +29,21 @@ pub mod detect;
 mod endfit;
 pub mod filters;
 pub mod fit;
+mod geom;
 mod grid;
 pub mod histogram;
 pub mod hough;
 pub mod keypoint;
+mod light;
 pub mod mask;
 mod profile;
+pub mod response;
 mod select;
 pub mod thinning;
 
 pub use detect::{
-    BallEnd, DebugImages, Detection, TIP_95_FACTOR, TipKind, detect, detect_with_debug,
+    BallEnd, DebugImages, Detection, Measurement, TIP_95_FACTOR, TipKind, detect, detect_on_light,
+    detect_with_debug,
 };
 pub use mask::Mask;
+pub use response::{CameraResponse, ResponseReport, ResponseSource};

@@ -1,0 +1,151 @@
+//! Issue 25: the detector measures on the light, whatever the camera's response. Every tool
+//! family, rendered by an independent renderer (tests/indep: blur in linear light, then the
+//! sensor), under linear, overexposed (clipped after the blur), gamma-encoded, glare and
+//! underexposed responses: no accepted tip farther from the truth than max(0.3 px, its 95 %
+//! radius), at least 90 % accepted, accepted mean error below 0.1 px. Prints the table.
+#![allow(clippy::expect_used, clippy::unwrap_used)]
+
+#[path = "light_cases.rs"]
+mod cases;
+mod indep;
+
+use cases::{ACCEPT_RADIUS95_PX, FAMILIES, RESPONSES, SLACK_PX, scene};
+use indep::{Scene, render};
+use tcpcal_vision::{CameraResponse, ResponseSource, TIP_95_FACTOR, detect_on_light};
+
+/// One cell of the table.
+#[derive(Default)]
+pub struct Cell {
+    pub n: usize,
+    pub accepted: usize,
+    pub sum: f64,
+    pub max: f64,
+    pub wrong: Vec<String>,
+}
+
+/// Detects the scene; records accepted, error, and whether a wrong tip was accepted.
+pub fn check(
+    sc: &Scene,
+    source: &ResponseSource,
+    cell: &mut Cell,
+    label: &str,
+) -> Option<CameraResponse> {
+    let img = render(sc);
+    cell.n += 1;
+    let m = detect_on_light(&img, source).ok()?;
+    let d = m.detection;
+    let r95 = TIP_95_FACTOR * d.sigma_px;
+    let e = (d.u - sc.tip.0).hypot(d.v - sc.tip.1);
+    if r95 > ACCEPT_RADIUS95_PX {
+        return Some(m.response.response);
+    }
+    cell.accepted += 1;
+    cell.sum += e;
+    cell.max = cell.max.max(e);
+    if e > SLACK_PX.max(r95) {
+        cell.wrong.push(format!(
+            "{label} seed {}: error {e:.3} px, 95 % radius {r95:.3} px ({:?}, blur {:.2}, {}x{})",
+            sc.seed, m.response.response, sc.blur_px, sc.width, sc.height
+        ));
+    }
+    Some(m.response.response)
+}
+
+fn short(r: &CameraResponse) -> String {
+    match r {
+        CameraResponse::Linear => "lin".into(),
+        CameraResponse::Gain(k) => format!("k{k:.2}"),
+        CameraResponse::Gamma(g) => format!("g{g:.2}"),
+        CameraResponse::GammaGain { gamma, gain } => format!("g{gamma:.2}k{gain:.2}"),
+        CameraResponse::Table(_) => "table".into(),
+    }
+}
+
+/// Runs the table over `sizes` with `per_cell` renders per family and response.
+pub fn table(sizes: &[(usize, usize)], per_cell: u64, seed0: u64) -> Vec<(usize, usize, Cell)> {
+    let mut out = Vec::new();
+    println!(
+        "{:12} {:8} {:>9} {:>8} {:>8}  responses seen",
+        "response", "family", "accepted", "mean px", "max px"
+    );
+    for (ri, &(rname, sensor)) in RESPONSES.iter().enumerate() {
+        for (fi, f) in FAMILIES.iter().enumerate() {
+            let mut cell = Cell::default();
+            let mut seen = Vec::new();
+            for s in 0..per_cell {
+                let seed = seed0 + 1000 * ri as u64 + 100 * fi as u64 + s;
+                let sc = scene(f, sensor, seed, sizes);
+                if let Some(r) = check(
+                    &sc,
+                    &ResponseSource::Estimate,
+                    &mut cell,
+                    &format!("{rname} {f}"),
+                ) {
+                    seen.push(short(&r));
+                }
+            }
+            println!(
+                "{:12} {:8} {:>4}/{:<4} {:>8.4} {:>8.4}  {}",
+                rname,
+                f,
+                cell.accepted,
+                cell.n,
+                cell.sum / cell.accepted.max(1) as f64,
+                cell.max,
+                seen.join(" ")
+            );
+            for w in &cell.wrong {
+                println!("    WRONG {w}");
+            }
+            out.push((ri, fi, cell));
+        }
+    }
+    out
+}
+
+/// Asserts the issue's criteria over a table: no accepted wrong tip; per response and per
+/// family at least 90 % accepted; accepted mean error below 0.1 px per response and family.
+pub fn assert_criteria(cells: &[(usize, usize, Cell)]) {
+    let wrong: Vec<&String> = cells.iter().flat_map(|c| &c.2.wrong).collect();
+    assert!(wrong.is_empty(), "accepted wrong tips: {wrong:#?}");
+    for (ri, (rname, _)) in RESPONSES.iter().enumerate() {
+        let (n, a, sum) = cells
+            .iter()
+            .filter(|c| c.0 == ri)
+            .fold((0, 0, 0.0), |acc, c| {
+                (acc.0 + c.2.n, acc.1 + c.2.accepted, acc.2 + c.2.sum)
+            });
+        assert!(a as f64 >= 0.9 * n as f64, "{rname}: accepted {a}/{n}");
+        assert!(
+            sum / (a.max(1) as f64) < 0.1,
+            "{rname}: mean {}",
+            sum / a as f64
+        );
+    }
+    for (fi, f) in FAMILIES.iter().enumerate() {
+        let (n, a, sum) = cells
+            .iter()
+            .filter(|c| c.1 == fi)
+            .fold((0, 0, 0.0), |acc, c| {
+                (acc.0 + c.2.n, acc.1 + c.2.accepted, acc.2 + c.2.sum)
+            });
+        assert!(a as f64 >= 0.9 * n as f64, "{f}: accepted {a}/{n}");
+        assert!(sum / a.max(1) as f64 <= 0.1, "{f}: mean {}", sum / a as f64);
+    }
+    for c in cells {
+        let mean = c.2.sum / c.2.accepted.max(1) as f64;
+        assert!(
+            mean < 0.1,
+            "{} {}: mean {mean}",
+            RESPONSES[c.0].0,
+            FAMILIES[c.1]
+        );
+    }
+}
+
+/// The tuned sizes: every family under every response.
+#[test]
+fn every_family_under_every_response() {
+    let cells = table(&[(480, 360), (640, 480), (800, 600)], 6, 0);
+    assert_criteria(&cells);
+}
