@@ -28,6 +28,16 @@ const PROFILE_PAD_PX: f64 = 2.0;
 const MAX_PROFILE_REACH_PX: f64 = 18.0;
 /// Share of the response's edge shift taken as the step model's own error (1 sigma).
 const MODEL_SHARE: f64 = 0.05;
+/// Share of the edge shift per unit of hidden step (half light over the clip's step
+/// fraction, less one) taken as model error at [`SHARP_BLUR_PX`] of blur ...
+const CLIP_MODEL_SHARE: f64 = 0.2;
+/// ... growing with the fourth power of this over the blur (px).
+const SHARP_BLUR_PX: f64 = 1.3;
+/// A clipped step must show at least this much of itself (px, from a tenth of the way up
+/// to the clip) for its response to be measured ...
+const MIN_VISIBLE_PX: f64 = 2.6;
+/// ... else its edge is in doubt by this many blur sigmas (1 sigma).
+const UNSEEN_SHIFT_BLURS: f64 = 0.75;
 /// Fewest edge points for a response estimate.
 const MIN_POINTS: usize = 40;
 
@@ -119,7 +129,7 @@ pub(crate) fn plan(
         return Ok((grey_plan(0.0, r, grey_sigma), None));
     };
     let response = est.response(clipped, told);
-    let model_sd = MODEL_SHARE * est.step.delta.abs();
+    let model_sd = model_sd(&est, clipped);
     let edge_sd = (est.delta_sd * est.delta_sd + model_sd * model_sd).sqrt();
     if est.gamma == Some(1.0) && !clipped {
         return Ok((grey_plan(edge_sd, response, est.step.s), None));
@@ -206,6 +216,27 @@ pub(crate) fn debug_profile(
 ) -> Vec<(f64, f64, f64)> {
     let reach = (PROFILE_REACH_SIGMAS * grey_sigma + PROFILE_PAD_PX).min(MAX_PROFILE_REACH_PX);
     EdgeProfile::collect(img, pts, grey_sigma, reach).means()
+}
+
+/// The step model's own error in the edge shift, px (1 sigma): a share of the shift, more
+/// when a clipped background leaves little of the step in view and the edge is sharp (the
+/// pixel's box then shapes the step's foot, which the blurred-step model does not carry).
+fn model_sd(est: &Estimate, clipped: bool) -> f64 {
+    let shift = est.step.delta.abs();
+    let mut sd = MODEL_SHARE * shift;
+    if clipped {
+        let (x_d, x_b) = (est.step.x_d, est.step.x_b);
+        let clip_y = ((1.0 - x_d) / (x_b - x_d)).clamp(1e-3, 1.0);
+        let hidden = (0.5 / clip_y - 1.0).max(0.0);
+        let sharp = (SHARP_BLUR_PX / est.step.s.max(0.1)).powi(4);
+        sd += CLIP_MODEL_SHARE * shift * hidden * sharp;
+        // Too little of the step below the clip to tell the response: the background's
+        // light could be anything above the clip, the step's middle a blur width away.
+        if est.visible_px < MIN_VISIBLE_PX {
+            sd = sd.max(UNSEEN_SHIFT_BLURS * est.step.s);
+        }
+    }
+    sd
 }
 
 /// The curve of a told response.

@@ -23,8 +23,9 @@ const SCAN_STEP_PX: f64 = 0.4;
 const BINS_PER_SIGMA: f64 = 6.0;
 /// Narrowest bin, px.
 const MIN_BIN_PX: f64 = 0.08;
-/// A scan stops where the grey level turns back by more than this (another edge).
-const TURN_BACK_GREY: f64 = 8.0;
+/// A scan stops where the grey level turns back by more than this (an edge outside the
+/// outline points; far above the noise, whose selection would bias the levels).
+const TURN_BACK_GREY: f64 = 40.0;
 /// Grey levels (0..1) from this on count as clipped.
 const CLIP_U: f64 = 0.975;
 /// The probit line uses bins whose step fraction lies in [Y_MIN, 1 - Y_MIN].
@@ -32,7 +33,7 @@ const Y_MIN: f64 = 0.03;
 /// Fewest bins on the probit line.
 const MIN_LINE_BINS: usize = 6;
 /// Gamma searched in this range, coarse step.
-const GAMMA_RANGE: (f64, f64, f64) = (0.3, 1.5, 0.05);
+const GAMMA_RANGE: (f64, f64, f64) = (0.3, 1.2, 0.05);
 /// A clipped background's light searched over full scale in [1, this].
 const MAX_GAIN: f64 = 12.0;
 /// A gamma within this of 1 counts as linear.
@@ -44,6 +45,15 @@ const F_SNAP: f64 = 30.0;
 /// Steps of the curvature estimates: gamma, and the log of a clipped background's light.
 const GAMMA_STEP: f64 = 0.02;
 const GAIN_LOG_STEP: f64 = 0.03;
+/// A fitted gamma this close to the end of its range counts as at the end.
+const BOUND_GAMMA: f64 = 0.02;
+/// ... and leaves the edge this many blur sigmas (beyond its whole shift) in doubt.
+const BOUND_BLURS: f64 = 0.5;
+/// Fits within this many residual variances of the best bound the response's edge shift.
+const INTERVAL_VARS: f64 = 4.0;
+/// Steps of the interval scans: gamma, and the log of a clipped background's light.
+const INTERVAL_GAMMA_STEP: f64 = 0.025;
+const INTERVAL_GAIN_STEPS: f64 = 40.0;
 /// The plateaus are the profile's bins beyond this share of its reach.
 const PLATEAU_SHARE: f64 = 0.75;
 /// Fewest samples of a plateau.
@@ -53,6 +63,10 @@ const MIN_PLATEAU_SAMPLES: f64 = 50.0;
 pub(crate) struct EdgeProfile {
     /// (samples, sum of t, sum of u) per bin.
     bins: Vec<(f64, f64, f64)>,
+    /// Histogram of grey levels per bin (their median is immune to the bias noise gets
+    /// through a non-linear response: the mean of a gamma-encoded noisy level is not the
+    /// level of the mean light, its median is).
+    hists: Vec<[u32; LEVELS]>,
 }
 
 /// One bin: mean distance, mean grey (0..1), samples.
@@ -73,6 +87,7 @@ impl EdgeProfile {
         let bw = (blur_px / BINS_PER_SIGMA).max(MIN_BIN_PX);
         let nb = (2.0 * reach_px / bw).ceil() as usize + 1;
         let mut bins = vec![(0.0, 0.0, 0.0); nb];
+        let mut hists = vec![[0u32; LEVELS]; nb];
         let clean = clean_points(pts, reach_px + 1.0);
         let stride = clean.len().div_ceil(MAX_PROFILE_POINTS).max(1);
         let (w, h) = (img.width() as i64, img.height() as i64);
@@ -99,7 +114,8 @@ impl EdgeProfile {
                     if t * dir < 0.0 || t.abs() > reach_px {
                         continue;
                     }
-                    let g = f64::from(d[(j * w + i) as usize]);
+                    let raw = d[(j * w + i) as usize];
+                    let g = f64::from(raw);
                     let rising = dir > 0.0;
                     if let Some(x) = extreme {
                         let back = if rising { x - g } else { g - x };
@@ -117,11 +133,12 @@ impl EdgeProfile {
                         bin.0 += 1.0;
                         bin.1 += t;
                         bin.2 += g / 255.0;
+                        hists[b][usize::from(raw)] += 1;
                     }
                 }
             }
         }
-        Self { bins }
+        Self { bins, hists }
     }
 
     /// (mean distance, mean grey, samples) of the non-empty bins.
@@ -132,14 +149,38 @@ impl EdgeProfile {
     fn bins(&self) -> Vec<Bin> {
         self.bins
             .iter()
-            .filter(|b| b.0 > 0.0)
-            .map(|b| Bin {
+            .enumerate()
+            .filter(|(_, b)| b.0 > 0.0)
+            .map(|(k, b)| Bin {
                 t: b.1 / b.0,
-                u: b.2 / b.0,
+                u: self
+                    .hists
+                    .get(k)
+                    .and_then(grouped_median)
+                    .map_or(b.2 / b.0, |m| m / 255.0),
                 n: b.0,
             })
             .collect()
     }
+}
+
+/// The median of integer levels read as a continuous variable (each level spread over
+/// [k - 0.5, k + 0.5]), so that noise dithers it between levels.
+fn grouped_median(h: &[u32; LEVELS]) -> Option<f64> {
+    let n: u64 = h.iter().map(|&c| u64::from(c)).sum();
+    if n == 0 {
+        return None;
+    }
+    let half = 0.5 * n as f64;
+    let mut cum = 0.0;
+    for (k, &c) in h.iter().enumerate() {
+        let c = f64::from(c);
+        if cum + c >= half && c > 0.0 {
+            return Some(k as f64 - 0.5 + (half - cum) / c);
+        }
+        cum += c;
+    }
+    None
 }
 
 /// Outline points (position, smoothed unit normal) with no other point within `reach`
@@ -331,6 +372,9 @@ pub(crate) struct Estimate {
     /// How much better the free power law fitted than the linear response (residual
     /// variances; 0 when told).
     pub(crate) f_stat: f64,
+    /// Width of the step's visible part below a clip (from a tenth of the way up to the
+    /// clip), px; infinite when the background does not clip.
+    pub(crate) visible_px: f64,
 }
 
 /// What of the response the caller fixed.
@@ -368,6 +412,7 @@ pub(crate) fn estimate(profile: &EdgeProfile, lv: Levels, known: Known) -> Optio
                 step,
                 delta_sd,
                 f_stat: 0.0,
+                visible_px: visible_width(&bins, lv),
             })
         }
         Known::Nothing => {
@@ -396,20 +441,58 @@ pub(crate) fn estimate(profile: &EdgeProfile, lv: Levels, known: Known) -> Optio
             let curve = Curve::Power(g);
             let sd_k = if lv.clipped {
                 let fk = |lk: f64| fit_step(&bins, lv, &curve, Some(libm::exp(lk)));
+                let (l0, l1) = (libm::log(curve.light(lv.u_b).max(1.0)), libm::log(MAX_GAIN));
+                let range = (l0, l1, (l1 - l0) / INTERVAL_GAIN_STEPS);
                 spread_1d(&fk, libm::log(chosen.x_b), GAIN_LOG_STEP, chosen, n_bins)
+                    .max(interval_sd(&fk, range, chosen, n_bins))
             } else {
                 0.0
             };
-            let sd_g = if linear { 0.0 } else { sd_g };
+            let (lo, hi, _) = GAMMA_RANGE;
+            let sd_g = if linear {
+                0.0
+            } else if g - lo < BOUND_GAMMA || hi - g < BOUND_GAMMA {
+                // The best power law at the end of the range: no response of the family
+                // fits; the whole step's offset is in doubt.
+                chosen.delta.abs() + BOUND_BLURS * chosen.s
+            } else {
+                sd_g.max(interval_sd(
+                    &free,
+                    (lo, hi, INTERVAL_GAMMA_STEP),
+                    step,
+                    n_bins,
+                ))
+            };
             Some(Estimate {
                 curve,
                 gamma: Some(g),
                 step: chosen,
                 delta_sd: sd_g.hypot(sd_k).max(hidden),
                 f_stat,
+                visible_px: visible_width(&bins, lv),
             })
         }
     }
+}
+
+/// How wide the step's part between a tenth of the way up and the clip is, px (infinite
+/// without a clip): the part of the profile that shows the response.
+fn visible_width(bins: &[Bin], lv: Levels) -> f64 {
+    if !lv.clipped {
+        return f64::INFINITY;
+    }
+    let foot = lv.u_d + 0.1 * (1.0 - lv.u_d);
+    // From the clip back to the foot (the tool side's far bins may hold other levels).
+    let Some(k) = bins.iter().position(|b| b.u >= CLIP_U) else {
+        return 0.0;
+    };
+    let hi = bins[k].t;
+    let lo = bins[..k]
+        .iter()
+        .rev()
+        .find(|b| b.u <= foot)
+        .map_or(hi, |b| b.t);
+    (hi - lo).max(0.0)
 }
 
 /// The tool's (and an unclipped background's) grey level from the profile's own ends,
@@ -489,6 +572,31 @@ fn search_1d<F: Fn(f64) -> Option<StepFit>>(
     }
 }
 
+/// 1-sigma of `delta` from the spread of the fits whose residual lies within
+/// [`INTERVAL_VARS`] residual variances of the best, scanned over `range` (lo, hi, step): a
+/// +-2-sigma interval's range over four. Catches the flat valleys and second minima the
+/// curvature at the best point does not see.
+fn interval_sd<F: Fn(f64) -> Option<StepFit>>(
+    f: &F,
+    range: (f64, f64, f64),
+    best: StepFit,
+    n: f64,
+) -> f64 {
+    let (lo, hi, step) = range;
+    let limit = best.chi2 + INTERVAL_VARS * noise_var(best, n);
+    let k = ((hi - lo) / step).round() as usize;
+    let (mut a, mut b) = (best.delta, best.delta);
+    for i in 0..=k {
+        if let Some(s) = f(lo + i as f64 * step)
+            && s.chi2 <= limit
+        {
+            a = a.min(s.delta);
+            b = b.max(s.delta);
+        }
+    }
+    0.25 * (b - a)
+}
+
 /// Residual variance per bin of the best fit (model misfit included: conservative).
 fn noise_var(best: StepFit, n_bins: f64) -> f64 {
     (best.chi2 / (n_bins - 4.0).max(1.0)).max(1e-12)
@@ -538,7 +646,10 @@ mod tests {
                 (100.0, 100.0 * t, 100.0 * u)
             })
             .collect();
-        EdgeProfile { bins }
+        EdgeProfile {
+            bins,
+            hists: Vec::new(),
+        }
     }
 
     #[test]
