@@ -69,6 +69,9 @@ const RESAMPLE_ANGLE_DEG: f64 = 2.0;
 /// reaching (from the contact's centre) less far than that contact is long, is a tool
 /// wider than the view.
 const WIDE_CONTACT_SHARE: f64 = 0.6;
+/// An apex on a tool whose reach from its border contact is below this share of the
+/// contact's length is refused as a cut corner.
+const STUB_REACH_SHARE: f64 = 1.0;
 /// The detected tool tip.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Detection {
@@ -158,6 +161,9 @@ pub struct Measurement {
     pub detection: Detection,
     /// The response used, and the background's saturated share.
     pub response: ResponseReport,
+    /// The tip's sigma from the end fit alone (before the response's share): what the two
+    /// first-tip strategies of a wide tool are compared by.
+    pub(crate) fit_sigma_px: f64,
 }
 
 /// Finds the tool tip on the light: edges located where the light is half way between tool
@@ -222,7 +228,11 @@ fn run(
         (Ok(a), Ok(b)) => {
             let (da, db) = (a.detection, b.detection);
             let d = ((da.u - db.u).powi(2) + (da.v - db.v).powi(2)).sqrt();
-            let mut best = if da.sigma_px <= db.sigma_px { a } else { b };
+            let mut best = if a.fit_sigma_px <= b.fit_sigma_px {
+                a
+            } else {
+                b
+            };
             // Either may be the better one: their disagreement is part of the uncertainty.
             let s = &mut best.detection.sigma_px;
             *s = if d > STRATEGY_AGREE_PX {
@@ -570,13 +580,33 @@ fn finish(
     if let Some(d) = dbg {
         d.tip_kind = Some(refined.kind);
     }
+    // An apex on a silhouette reaching less far into the view than its border contact is
+    // long: a corner of something cut by the border (a rod entering with one corner in
+    // view), whose outline there is the border's, not a tip's (issue 25).
+    if refined.kind == TipKind::Cone
+        && !wide
+        && cand.reach < STUB_REACH_SHARE * cand.contact_cells as f64
+    {
+        return Err(VisionError::TipNotMeasurable {
+            reason: "the silhouette reaches less far into the view than it is wide at the border, like a corner of a tool cut by the border; move the tool further into view",
+        });
+    }
     if wide && !refined.sides {
         return Err(VisionError::TipNotMeasurable {
             reason: "the tool is wider than most of the view",
         });
     }
+    let fit_sigma_px = refined.sigma_px;
     // What the response leaves uncertain: the tip's move when every edge moves by its sigma.
-    let (tip_sd, centre_sd) = response_spread(&pts, &frame, sigma, &refined, light.edge_sd_px);
+    // An assumed response's doubt goes to a rounded end's pole only: the procedure measures
+    // its centre, which a uniform edge shift does not move, and a thin needle (no straight
+    // edge with room for its step) would otherwise always be refused.
+    let edge_sd = if light.assumed && refined.kind != TipKind::Rounded {
+        0.0
+    } else {
+        light.edge_sd_px
+    };
+    let (tip_sd, centre_sd) = response_spread(&pts, &frame, sigma, &refined, edge_sd);
     refined.sigma_px = refined.sigma_px.hypot(tip_sd);
     if let Some(ball) = refined.ball.as_mut() {
         ball.2 = ball.2.hypot(centre_sd);
@@ -611,6 +641,12 @@ fn finish(
     if u < keep_off || v < keep_off || u > w as f64 - keep_off || v > h as f64 - keep_off {
         return Err(VisionError::TipOutsideImage);
     }
+    // The end cut by the image border (a rod's corner in view, an end half outside a crop):
+    // the outline's corner there is no tip (issue 25; issue 14's f7 gave one 164 px off).
+    let end_half = profile.max_half_width(back, bin);
+    if end_cut_by_border(&centres, &border, (u, v), refined.dir, end_half, bin) {
+        return Err(VisionError::TipOutsideImage);
+    }
     let mut dir = libm::atan2(refined.dir.1, refined.dir.0).to_degrees();
     if dir < 0.0 {
         dir += 360.0;
@@ -639,6 +675,34 @@ fn finish(
     Ok(Measurement {
         detection,
         response: light.report,
+        fit_sigma_px,
+    })
+}
+
+/// A tool cell on the image border this close to the tip (in end half widths, plus
+/// [`END_CUT_PAD_BLOCKS`] blocks) and not behind the end ...
+const END_CUT_HALF_WIDTHS: f64 = 2.0;
+/// ... (see [`END_CUT_HALF_WIDTHS`]) ...
+const END_CUT_PAD_BLOCKS: f64 = 4.0;
+/// ... where behind the end means more than this many end half widths back along the axis.
+const END_CUT_BACK_HALF_WIDTHS: f64 = 0.25;
+
+/// Whether a tool cell on the image border lies beside or ahead of the tip (within
+/// [`END_CUT_HALF_WIDTHS`] end half widths): the border cuts the end, and the outline's
+/// end there is the border's, not the tool's.
+fn end_cut_by_border(
+    centres: &[(f64, f64)],
+    border: &[bool],
+    tip: (f64, f64),
+    dir: (f64, f64),
+    end_half: f64,
+    bin: f64,
+) -> bool {
+    let reach = END_CUT_HALF_WIDTHS * end_half + END_CUT_PAD_BLOCKS * bin;
+    let back = END_CUT_BACK_HALF_WIDTHS * end_half + END_CUT_PAD_BLOCKS * bin;
+    centres.iter().zip(border).any(|(&c, &b)| {
+        let (x, y) = (c.0 - tip.0, c.1 - tip.1);
+        b && x.hypot(y) < reach && x * dir.0 + y * dir.1 > -back
     })
 }
 

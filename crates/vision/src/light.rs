@@ -38,6 +38,9 @@ const SHARP_BLUR_PX: f64 = 1.3;
 const MIN_VISIBLE_PX: f64 = 2.6;
 /// ... else its edge is in doubt by this many blur sigmas (1 sigma).
 const UNSEEN_SHIFT_BLURS: f64 = 0.75;
+/// Without straight edges to estimate it from, the response leaves the edges in doubt by
+/// this many blur sigmas (a gamma of 0.45 moves the half-grey crossing by about 0.4).
+const UNKNOWN_RESPONSE_BLURS: f64 = 0.4;
 /// Fewest edge points for a response estimate.
 const MIN_POINTS: usize = 40;
 
@@ -55,6 +58,9 @@ pub(crate) struct LightPlan {
     pub(crate) blur_px: Option<f64>,
     /// 1-sigma of the edge position the response leaves, px.
     pub(crate) edge_sd_px: f64,
+    /// The response was assumed (too few straight edges to estimate it): `edge_sd_px` is the
+    /// doubt a gamma camera would leave, not a measurement.
+    pub(crate) assumed: bool,
     /// What is reported.
     pub(crate) report: ResponseReport,
 }
@@ -92,6 +98,7 @@ pub(crate) fn plan(
         shift_px: 0.0,
         blur_px: None,
         edge_sd_px,
+        assumed: false,
         report: ResponseReport {
             response,
             told: told.is_some(),
@@ -124,9 +131,19 @@ pub(crate) fn plan(
         if clipped {
             return Err(VisionError::SaturatedBackground);
         }
-        // Too few edges to tell: the grey levels as they are.
+        // Too few straight edges to tell: the grey levels as they are, and (unless told)
+        // the doubt a gamma-encoded camera would leave at half grey.
+        let doubt = if told.is_some() {
+            0.0
+        } else {
+            UNKNOWN_RESPONSE_BLURS * grey_sigma
+        };
         let r = told.cloned().unwrap_or(CameraResponse::Linear);
-        return Ok((grey_plan(0.0, r, grey_sigma), None));
+        let plan = LightPlan {
+            assumed: told.is_none(),
+            ..grey_plan(doubt, r, grey_sigma)
+        };
+        return Ok((plan, None));
     };
     let response = est.response(clipped, told);
     let model_sd = model_sd(&est, clipped);
@@ -153,6 +170,7 @@ pub(crate) fn plan(
             shift_px: 0.0,
             blur_px: None,
             edge_sd_px: edge_sd,
+            assumed: false,
             report: report(est.step.s),
         };
         return Ok((plan, Some(pts)));
@@ -196,6 +214,7 @@ fn clipped_plan(
         shift_px: step.delta,
         blur_px: Some(step.s),
         edge_sd_px: 0.0,
+        assumed: false,
         report: report(step.s),
     };
     let edge_sd = plan.report.edge_shift_sd_px;

@@ -17,6 +17,10 @@ use crate::geom::EdgePoint;
 const MAX_PROFILE_POINTS: usize = 3000;
 /// A point's neighbours within the profile's reach must have normals within this, deg.
 const CLEAN_EDGE_DEG: f64 = 20.0;
+/// The neighbourhood checked reaches this many blurs beyond the profile.
+const CLEAN_BLURS: f64 = 3.0;
+/// ... and lie within this of its tangent, px.
+const CLEAN_DEV_PX: f64 = 0.35;
 /// Step along a normal when sampling the profile, px.
 const SCAN_STEP_PX: f64 = 0.4;
 /// Bins per total-blur sigma of the profile.
@@ -88,7 +92,8 @@ impl EdgeProfile {
         let nb = (2.0 * reach_px / bw).ceil() as usize + 1;
         let mut bins = vec![(0.0, 0.0, 0.0); nb];
         let mut hists = vec![[0u32; LEVELS]; nb];
-        let clean = clean_points(pts, reach_px + 1.0);
+        // Other edges within the scan plus their own blur would bend its ends.
+        let clean = clean_points(pts, reach_px + CLEAN_BLURS * blur_px + 1.0);
         let stride = clean.len().div_ceil(MAX_PROFILE_POINTS).max(1);
         let (w, h) = (img.width() as i64, img.height() as i64);
         let d = img.data();
@@ -226,7 +231,21 @@ fn clean_points(pts: &[EdgePoint], reach: f64) -> Vec<((f64, f64), (f64, f64))> 
             }
         }
         let norm = sum.0.hypot(sum.1).max(1e-12);
-        out.push((e.p, (sum.0 / norm, sum.1 / norm)));
+        let n = (sum.0 / norm, sum.1 / norm);
+        // Straight: every neighbour within reach on the tangent through the point (a
+        // curve's blurred step is not a straight edge's, and reads as a response).
+        for j in cj.saturating_sub(1)..=(cj + 1).min(gh - 1) {
+            for i in ci.saturating_sub(1)..=(ci + 1).min(gw - 1) {
+                for &k in &heads[j * gw + i] {
+                    let o = &pts[k as usize];
+                    let (dx, dy) = (o.p.0 - e.p.0, o.p.1 - e.p.1);
+                    if dx.hypot(dy) <= reach && (dx * n.0 + dy * n.1).abs() > CLEAN_DEV_PX {
+                        continue 'points;
+                    }
+                }
+            }
+        }
+        out.push((e.p, n));
     }
     out
 }
