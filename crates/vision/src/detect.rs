@@ -507,14 +507,43 @@ fn finish(
     if let Some(d) = dbg.as_deref_mut() {
         d.edge_profile = crate::light::debug_profile(img, &grey_pts, grey_sigma);
     }
-    let (light, relocated) = plan(
-        img,
-        &grey_pts,
-        levels,
-        grey_sigma,
-        source,
-        &mut |lut, lv| outline_points(img, &frame, win, half_t, lv, lut, bands, &owner),
-    )?;
+    let wide_back = (RESPONSE_BACK_SHARE * back).max(back + RESPONSE_BACK_PX);
+    let wide_half = profile.max_half_width(wide_back, bin) + margin;
+    let (light, relocated) = {
+        let bands = std::cell::RefCell::new(&mut *bands);
+        plan(
+            img,
+            &grey_pts,
+            levels,
+            grey_sigma,
+            source,
+            &mut |lut, lv| {
+                outline_points(
+                    img,
+                    &frame,
+                    win,
+                    half_t,
+                    lv,
+                    lut,
+                    &mut bands.borrow_mut(),
+                    &owner,
+                )
+            },
+            &mut || {
+                let win = (-wide_back, margin);
+                outline_points(
+                    img,
+                    &frame,
+                    win,
+                    wide_half,
+                    grey_mid,
+                    None,
+                    &mut bands.borrow_mut(),
+                    &owner,
+                )
+            },
+        )?
+    };
     let mut first_pts = Some(shifted(relocated.unwrap_or(grey_pts), light.shift_px));
     let mut refined = None;
     for pass in 0..2 {
@@ -705,6 +734,12 @@ fn end_cut_by_border(
         b && x.hypot(y) < reach && x * dir.0 + y * dir.1 > -back
     })
 }
+
+/// Without straight edges in the tip window the response is estimated from a window this
+/// many times as long (at least [`RESPONSE_BACK_PX`] longer) ...
+const RESPONSE_BACK_SHARE: f64 = 3.0;
+/// ... see [`RESPONSE_BACK_SHARE`], px.
+const RESPONSE_BACK_PX: f64 = 120.0;
 
 /// Below this edge sigma (px) the response's share of the tip's uncertainty is not computed.
 const MIN_EDGE_SD_PX: f64 = 1e-3;

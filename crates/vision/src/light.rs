@@ -82,6 +82,7 @@ pub(crate) fn plan(
     grey_sigma: f64,
     source: &ResponseSource,
     locate: &mut dyn FnMut(Option<&[f64; LEVELS]>, f64) -> Vec<EdgePoint>,
+    wider: &mut dyn FnMut() -> Vec<EdgePoint>,
 ) -> Result<(LightPlan, Option<Vec<EdgePoint>>), VisionError> {
     let clipped = lv.saturated_share > CLIPPED_SHARE;
     let told = match source {
@@ -124,9 +125,14 @@ pub(crate) fn plan(
         None => Known::Nothing,
         Some(r) => Known::Curve(curve_of(r), r.told_gain()),
     };
-    let est = (grey_pts.len() >= MIN_POINTS)
-        .then(|| EdgeProfile::collect(img, grey_pts, grey_sigma, reach))
-        .and_then(|p| estimate(&p, levels, known));
+    let from = |pts: &[EdgePoint]| {
+        (pts.len() >= MIN_POINTS)
+            .then(|| EdgeProfile::collect(img, pts, grey_sigma, reach))
+            .and_then(|p| estimate(&p, levels, known))
+    };
+    // A thin end (a needle, a torch's wire) has no straight edge with room for its step:
+    // the silhouette farther back (the body, the nozzle) shows the response.
+    let est = from(grey_pts).or_else(|| from(&wider()));
     let Some(est) = est else {
         if clipped {
             return Err(VisionError::SaturatedBackground);
