@@ -188,6 +188,10 @@ fn sensor_image(name: &str, background: f64, sensor: impl Fn(f64) -> f64) -> (Pa
 }
 
 #[test]
+#[allow(
+    clippy::disallowed_methods,
+    reason = "a test's own gamma curve and distance; no wasm bit-identity at stake"
+)]
 fn json_names_the_response_and_the_saturated_share() {
     // Linear: the response is linear and nothing saturates.
     let lin = detect_json(&data_dir().join("cone_down.pgm"));

@@ -32,7 +32,7 @@ fn main() {
                     let err = |m: &Result<tcpcal_vision::Measurement, _>| match m {
                         Ok(m) => format!(
                             "{:.3}/{:.3} {:?}",
-                            (m.detection.u - c.test.tip.0).hypot(m.detection.v - c.test.tip.1),
+                            libm::hypot(m.detection.u - c.test.tip.0, m.detection.v - c.test.tip.1),
                             m.detection.sigma_px,
                             m.response.response
                         ),

@@ -1,8 +1,6 @@
 //! Prints the edge profile and detection of one independent-style render (development aid
 //! for the light stage): `light_probe FAMILY RESPONSE_INDEX SEED`.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
-#[path = "../tests/light_cases.rs"]
-mod cases;
 #[path = "../tests/indep/mod.rs"]
 mod indep;
 
@@ -13,9 +11,9 @@ fn main() {
     let f = a.get(1).map_or("flat", String::as_str);
     let ri: usize = a.get(2).and_then(|s| s.parse().ok()).unwrap_or(0);
     let seed: u64 = a.get(3).and_then(|s| s.parse().ok()).unwrap_or(0);
-    let sc = cases::scene(
+    let sc = indep::cases::scene(
         f,
-        cases::RESPONSES[ri].1,
+        indep::cases::RESPONSES[ri].1,
         seed,
         &[(480, 360), (640, 480), (800, 600)],
     );
@@ -42,7 +40,7 @@ fn main() {
                 let d = m.detection;
                 println!(
                     "err {:.3} px sigma {:.3} resp {:?} edge_sd {:.4} blur {:.3} sat {:.3}",
-                    (d.u - sc.tip.0).hypot(d.v - sc.tip.1),
+                    libm::hypot(d.u - sc.tip.0, d.v - sc.tip.1),
                     d.sigma_px,
                     m.response.response,
                     m.response.edge_shift_sd_px,

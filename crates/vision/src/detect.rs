@@ -497,7 +497,18 @@ fn finish(
     // The light stage: the outline at half grey tells the response (estimated or told),
     // which says at which level (and with which shift) edges lie where the light puts them.
     let grey_mid = 0.5 * (dark + bright);
-    let grey_pts = outline_points(img, &frame, win, half_t, grey_mid, None, bands, &owner);
+    let grey_pts = outline_points(
+        img,
+        &frame,
+        win,
+        half_t,
+        Iso {
+            level: grey_mid,
+            lut: None,
+        },
+        bands,
+        &owner,
+    );
     let grey_sigma = edge_sigma(&grey_pts, bright - dark);
     let levels = GreyLevels {
         dark,
@@ -523,8 +534,7 @@ fn finish(
                     &frame,
                     win,
                     half_t,
-                    lv,
-                    lut,
+                    Iso { level: lv, lut },
                     &mut bands.borrow_mut(),
                     &owner,
                 )
@@ -536,8 +546,10 @@ fn finish(
                     &frame,
                     win,
                     wide_half,
-                    grey_mid,
-                    None,
+                    Iso {
+                        level: grey_mid,
+                        lut: None,
+                    },
                     &mut bands.borrow_mut(),
                     &owner,
                 )
@@ -555,8 +567,10 @@ fn finish(
                     &frame,
                     win,
                     half_t,
-                    light.level,
-                    light.lut.as_ref(),
+                    Iso {
+                        level: light.level,
+                        lut: light.lut.as_ref(),
+                    },
                     bands,
                     &owner,
                 ),
@@ -636,9 +650,9 @@ fn finish(
         light.edge_sd_px
     };
     let (tip_sd, centre_sd) = response_spread(&pts, &frame, sigma, &refined, edge_sd);
-    refined.sigma_px = refined.sigma_px.hypot(tip_sd);
+    refined.sigma_px = libm::hypot(refined.sigma_px, tip_sd);
     if let Some(ball) = refined.ball.as_mut() {
-        ball.2 = ball.2.hypot(centre_sd);
+        ball.2 = libm::hypot(ball.2, centre_sd);
     }
     let (u, v) = refined.tip;
     // A fine tip far from the coarse silhouette's end means a wrong model or segment: its
@@ -731,7 +745,7 @@ fn end_cut_by_border(
     let back = END_CUT_BACK_HALF_WIDTHS * end_half + END_CUT_PAD_BLOCKS * bin;
     centres.iter().zip(border).any(|(&c, &b)| {
         let (x, y) = (c.0 - tip.0, c.1 - tip.1);
-        b && x.hypot(y) < reach && x * dir.0 + y * dir.1 > -back
+        b && libm::hypot(x, y) < reach && x * dir.0 + y * dir.1 > -back
     })
 }
 
@@ -761,9 +775,9 @@ fn response_spread(
     let Ok(r) = endfit::refine(&moved, frame, sigma) else {
         return (4.0 * edge_sd, 4.0 * edge_sd);
     };
-    let tip = (r.tip.0 - refined.tip.0).hypot(r.tip.1 - refined.tip.1);
+    let tip = libm::hypot(r.tip.0 - refined.tip.0, r.tip.1 - refined.tip.1);
     let centre = match (r.ball, refined.ball) {
-        (Some(a), Some(b)) => (a.0.0 - b.0.0).hypot(a.0.1 - b.0.1),
+        (Some(a), Some(b)) => libm::hypot(a.0.0 - b.0.0, a.0.1 - b.0.1),
         _ => tip,
     };
     (tip, centre)
@@ -1066,6 +1080,14 @@ fn local_levels(
     (nd >= MIN_LEVEL_SAMPLES && nb >= MIN_LEVEL_SAMPLES).then(|| (sd / nd as f64, sb / nb as f64))
 }
 
+/// The level outline points are located at, and the table that makes grey levels light
+/// (`None`: the grey levels themselves).
+#[derive(Clone, Copy)]
+struct Iso<'a> {
+    level: f64,
+    lut: Option<&'a [f64; LEVELS]>,
+}
+
 /// Iso-level crossings along rows and columns inside the tip window, visiting only
 /// coarse blocks near the outline.
 fn outline_points(
@@ -1073,11 +1095,11 @@ fn outline_points(
     frame: &Frame,
     s: (f64, f64),
     half_t: f64,
-    mid: f64,
-    lut: Option<&[f64; LEVELS]>,
+    iso: Iso,
     bands: &mut BandCache,
     owner: &Owner,
 ) -> Vec<EdgePoint> {
+    let Iso { level: mid, lut } = iso;
     let grid = owner.grid;
     let (w, h) = (img.width(), img.height());
     let b = grid.b;
@@ -1123,7 +1145,6 @@ fn outline_points(
                                         p,
                                         slope: g,
                                         normal: (gx / g, gy / g),
-                                        along_row: true,
                                     });
                                 }
                             }
@@ -1145,7 +1166,6 @@ fn outline_points(
                                         p,
                                         slope: g,
                                         normal: (gx / g, gy / g),
-                                        along_row: false,
                                     });
                                 }
                             }

@@ -44,6 +44,4 @@ pub(crate) struct EdgePoint {
     pub(crate) slope: f64,
     /// Unit edge normal, pointing from the tool to the background.
     pub(crate) normal: (f64, f64),
-    /// Found between two pixels of a row (`true`) or of a column.
-    pub(crate) along_row: bool,
 }

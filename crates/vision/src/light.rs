@@ -44,6 +44,12 @@ const UNKNOWN_RESPONSE_BLURS: f64 = 0.4;
 /// Fewest edge points for a response estimate.
 const MIN_POINTS: usize = 40;
 
+/// Finds the outline again through a light table at a level.
+pub(crate) type Locate<'a> = dyn FnMut(Option<&[f64; LEVELS]>, f64) -> Vec<EdgePoint> + 'a;
+
+/// The plan and, when edges are located on light, the outline found there.
+pub(crate) type Planned = (LightPlan, Option<Vec<EdgePoint>>);
+
 /// How the outline is located, and what the response leaves uncertain.
 pub(crate) struct LightPlan {
     /// Light of each grey level when edges are located on light; `None`: on the grey levels.
@@ -81,9 +87,9 @@ pub(crate) fn plan(
     lv: GreyLevels,
     grey_sigma: f64,
     source: &ResponseSource,
-    locate: &mut dyn FnMut(Option<&[f64; LEVELS]>, f64) -> Vec<EdgePoint>,
+    locate: &mut Locate,
     wider: &mut dyn FnMut() -> Vec<EdgePoint>,
-) -> Result<(LightPlan, Option<Vec<EdgePoint>>), VisionError> {
+) -> Result<Planned, VisionError> {
     let clipped = lv.saturated_share > CLIPPED_SHARE;
     let told = match source {
         ResponseSource::Told(r) => {
@@ -191,9 +197,9 @@ fn clipped_plan(
     est: Estimate,
     lut: [f64; LEVELS],
     reach: f64,
-    locate: &mut dyn FnMut(Option<&[f64; LEVELS]>, f64) -> Vec<EdgePoint>,
+    locate: &mut Locate,
     report: impl Fn(f64) -> ResponseReport,
-) -> Result<(LightPlan, Option<Vec<EdgePoint>>), VisionError> {
+) -> Result<Planned, VisionError> {
     let (x_d, x_b) = (est.step.x_d, est.step.x_b);
     let clip_y = ((1.0 - x_d) / (x_b - x_d)).clamp(0.0, 1.0);
     let y = (CLIP_LEVEL_SHARE * clip_y).min(0.5);

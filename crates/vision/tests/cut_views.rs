@@ -4,11 +4,9 @@
 //! the end: each refused, or its tip within max(0.3 px, its 95 % radius) of the truth.
 #![allow(clippy::expect_used, clippy::unwrap_used)]
 
-#[path = "light_cases.rs"]
-mod cases;
 mod indep;
 
-use cases::{ACCEPT_RADIUS95_PX, FAMILIES, RESPONSES, SLACK_PX, end_of};
+use indep::cases::{ACCEPT_RADIUS95_PX, FAMILIES, RESPONSES, SLACK_PX, end_of};
 use indep::{Rng, Scene, render};
 use tcpcal_vision::{ResponseSource, TIP_95_FACTOR, detect_on_light};
 
@@ -75,7 +73,7 @@ fn cut_views_are_refused_or_within_their_radius() {
                     continue;
                 }
                 fa += 1;
-                let e = (d.u - truth.0).hypot(d.v - truth.1);
+                let e = libm::hypot(d.u - truth.0, d.v - truth.1);
                 if e > SLACK_PX.max(r95) {
                     wrong.push(format!(
                         "{f} {rname} seed {seed}: error {e:.2} px, 95 % radius {r95:.3} px, crop {:?} of {}x{}, tip {truth:?}",
@@ -88,27 +86,4 @@ fn cut_views_are_refused_or_within_their_radius() {
     }
     println!("cut views: {n}, refused {refused}, wrong {}", wrong.len());
     assert!(wrong.is_empty(), "{wrong:#?}");
-}
-
-#[test]
-#[ignore = "diagnosis"]
-fn print_one() {
-    let seed: u64 = std::env::var("CUT_SEED")
-        .ok()
-        .and_then(|s| s.parse().ok())
-        .unwrap_or(93004);
-    let f = std::env::var("CUT_FAMILY").unwrap_or_else(|_| "flat".into());
-    let ri: usize = std::env::var("CUT_RESPONSE")
-        .ok()
-        .and_then(|s| s.parse().ok())
-        .unwrap_or(0);
-    let sc = cut_scene(&f, seed, RESPONSES[ri].1);
-    let img = render(&sc);
-    println!("{sc:?}");
-    let (r, dbg) = tcpcal_vision::detect_with_debug(&img);
-    println!(
-        "{r:?} kind {:?} coarse {:?} block {}",
-        dbg.tip_kind, dbg.coarse_tip, dbg.block
-    );
-    let _ = std::fs::write("/tmp/v1_cut.pgm", img.to_pgm());
 }

@@ -5,21 +5,24 @@
 //! radius), at least 90 % accepted, accepted mean error below 0.1 px. Prints the table.
 #![allow(clippy::expect_used, clippy::unwrap_used)]
 
-#[path = "light_cases.rs"]
-mod cases;
 mod indep;
 
-use cases::{ACCEPT_RADIUS95_PX, FAMILIES, RESPONSES, SLACK_PX, scene};
+use indep::cases::{ACCEPT_RADIUS95_PX, FAMILIES, RESPONSES, SLACK_PX, scene};
 use indep::{Scene, render};
 use tcpcal_vision::{CameraResponse, ResponseSource, TIP_95_FACTOR, detect_on_light};
 
 /// One cell of the table.
 #[derive(Default)]
 pub struct Cell {
+    /// Renders.
     pub n: usize,
+    /// Accepted detections (95 % radius within the procedure's default).
     pub accepted: usize,
+    /// Sum and largest of the accepted tips' errors, px.
     pub sum: f64,
+    /// See `sum`.
     pub max: f64,
+    /// Accepted tips farther than max(0.3 px, their 95 % radius).
     pub wrong: Vec<String>,
 }
 
@@ -35,7 +38,7 @@ pub fn check(
     let m = detect_on_light(&img, source).ok()?;
     let d = m.detection;
     let r95 = TIP_95_FACTOR * d.sigma_px;
-    let e = (d.u - sc.tip.0).hypot(d.v - sc.tip.1);
+    let e = libm::hypot(d.u - sc.tip.0, d.v - sc.tip.1);
     if r95 > ACCEPT_RADIUS95_PX {
         return Some(m.response.response);
     }

@@ -220,7 +220,7 @@ fn clean_points(pts: &[EdgePoint], reach: f64) -> Vec<((f64, f64), (f64, f64))> 
             for i in ci.saturating_sub(1)..=(ci + 1).min(gw - 1) {
                 for &k in &heads[j * gw + i] {
                     let o = &pts[k as usize];
-                    if (o.p.0 - e.p.0).hypot(o.p.1 - e.p.1) > reach {
+                    if libm::hypot(o.p.0 - e.p.0, o.p.1 - e.p.1) > reach {
                         continue;
                     }
                     if o.normal.0 * e.normal.0 + o.normal.1 * e.normal.1 < cos_max {
@@ -230,7 +230,7 @@ fn clean_points(pts: &[EdgePoint], reach: f64) -> Vec<((f64, f64), (f64, f64))> 
                 }
             }
         }
-        let norm = sum.0.hypot(sum.1).max(1e-12);
+        let norm = libm::hypot(sum.0, sum.1).max(1e-12);
         let n = (sum.0 / norm, sum.1 / norm);
         // Straight: every neighbour within reach on the tangent through the point (a
         // curve's blurred step is not a straight edge's, and reads as a response).
@@ -239,7 +239,7 @@ fn clean_points(pts: &[EdgePoint], reach: f64) -> Vec<((f64, f64), (f64, f64))> 
                 for &k in &heads[j * gw + i] {
                     let o = &pts[k as usize];
                     let (dx, dy) = (o.p.0 - e.p.0, o.p.1 - e.p.1);
-                    if dx.hypot(dy) <= reach && (dx * n.0 + dy * n.1).abs() > CLEAN_DEV_PX {
+                    if libm::hypot(dx, dy) <= reach && (dx * n.0 + dy * n.1).abs() > CLEAN_DEV_PX {
                         continue 'points;
                     }
                 }
@@ -252,6 +252,10 @@ fn clean_points(pts: &[EdgePoint], reach: f64) -> Vec<((f64, f64), (f64, f64))> 
 
 /// Grey (0..1) to light (full scale 1) and back.
 #[derive(Clone, Copy)]
+#[allow(
+    clippy::large_enum_variant,
+    reason = "made once per image; a copy costs 2 KiB"
+)]
 pub(crate) enum Curve {
     /// u = x^gamma.
     Power(f64),
@@ -388,9 +392,6 @@ pub(crate) struct Estimate {
     pub(crate) step: StepFit,
     /// 1-sigma of `step.delta` from the response's uncertainty, px.
     pub(crate) delta_sd: f64,
-    /// How much better the free power law fitted than the linear response (residual
-    /// variances; 0 when told).
-    pub(crate) f_stat: f64,
     /// Width of the step's visible part below a clip (from a tenth of the way up to the
     /// clip), px; infinite when the background does not clip.
     pub(crate) visible_px: f64,
@@ -398,6 +399,10 @@ pub(crate) struct Estimate {
 
 /// What of the response the caller fixed.
 #[derive(Clone, Copy)]
+#[allow(
+    clippy::large_enum_variant,
+    reason = "made once per image; a copy costs 2 KiB"
+)]
 pub(crate) enum Known {
     /// Nothing: gamma (and a clipped background's light) are fitted.
     Nothing,
@@ -430,7 +435,6 @@ pub(crate) fn estimate(profile: &EdgeProfile, lv: Levels, known: Known) -> Optio
                 gamma: None,
                 step,
                 delta_sd,
-                f_stat: 0.0,
                 visible_px: visible_width(&bins, lv),
             })
         }
@@ -486,8 +490,7 @@ pub(crate) fn estimate(profile: &EdgeProfile, lv: Levels, known: Known) -> Optio
                 curve,
                 gamma: Some(g),
                 step: chosen,
-                delta_sd: sd_g.hypot(sd_k).max(hidden),
-                f_stat,
+                delta_sd: libm::hypot(sd_g, sd_k).max(hidden),
                 visible_px: visible_width(&bins, lv),
             })
         }

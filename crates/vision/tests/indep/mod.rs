@@ -7,6 +7,8 @@
 
 use tcpcal_vision::GrayImage;
 
+pub mod cases;
+
 /// A tool end, sizes in px. The tip is the origin of the tool frame: `s` along the axis
 /// (positive beyond the tip), `t` across it.
 #[derive(Debug, Clone, Copy)]
@@ -32,10 +34,12 @@ impl End {
     pub fn inside(&self, s: f64, t: f64) -> bool {
         let t = t.abs();
         match *self {
-            End::Cone { half_deg, r } => s <= 0.0 && t <= r.min(-s * half_deg.to_radians().tan()),
+            End::Cone { half_deg, r } => {
+                s <= 0.0 && t <= r.min(-s * libm::tan(half_deg.to_radians()))
+            }
             End::Flat { r } => s <= 0.0 && t <= r,
             End::Chisel { half_deg, r, f } => {
-                s <= 0.0 && t <= r.min(f - s * half_deg.to_radians().tan())
+                s <= 0.0 && t <= r.min(f - s * libm::tan(half_deg.to_radians()))
             }
             End::Rounded { r } => (s <= -r && t <= r) || (s + r) * (s + r) + t * t <= r * r,
             End::Ball { r, stem } => (s + r) * (s + r) + t * t <= r * r || (s <= -r && t <= stem),
@@ -106,7 +110,7 @@ const SUPER: usize = 8;
 pub fn render(sc: &Scene) -> GrayImage {
     let (w, h) = (sc.width, sc.height);
     let a = sc.dir_deg.to_radians();
-    let (d, n) = ((a.cos(), a.sin()), (-a.sin(), a.cos()));
+    let (d, n) = ((libm::cos(a), libm::sin(a)), (-libm::sin(a), libm::cos(a)));
     let inside = |x: f64, y: f64| {
         let (dx, dy) = (x - sc.tip.0, y - sc.tip.1);
         sc.end.inside(dx * d.0 + dy * d.1, dx * n.0 + dy * n.1)
@@ -122,7 +126,7 @@ pub fn render(sc: &Scene) -> GrayImage {
                 inside(x + 1.0, y + 1.0),
                 inside(x + 0.5, y + 0.5),
             ];
-            let near_tip = (x + 0.5 - sc.tip.0).hypot(y + 0.5 - sc.tip.1) < 6.0;
+            let near_tip = libm::hypot(x + 0.5 - sc.tip.0, y + 0.5 - sc.tip.1) < 6.0;
             let cov = if !near_tip && corners.iter().all(|&c| c == corners[0]) {
                 if corners[0] { 1.0 } else { 0.0 }
             } else {
@@ -159,7 +163,7 @@ pub fn render(sc: &Scene) -> GrayImage {
             Sensor::Gamma { exposure, gamma } => (exposure, gamma),
         };
         let x = exposure * l + rng.normal() * sc.noise_grey / 255.0;
-        let u = x.clamp(0.0, 1.0).powf(gamma);
+        let u = libm::pow(x.clamp(0.0, 1.0), gamma);
         data.push((u * 255.0).round().clamp(0.0, 255.0) as u8);
     }
     let img = GrayImage::new(w, h, data).expect("sizes match");
@@ -224,7 +228,7 @@ fn gauss(src: &[f64], w: usize, h: usize, sigma: f64) -> Vec<f64> {
     }
     let r = (4.0 * sigma).ceil() as i64;
     let k: Vec<f64> = (-r..=r)
-        .map(|x| (-(x * x) as f64 / (2.0 * sigma * sigma)).exp())
+        .map(|x| libm::exp(-(x * x) as f64 / (2.0 * sigma * sigma)))
         .collect();
     let sum: f64 = k.iter().sum();
     let k: Vec<f64> = k.iter().map(|v| v / sum).collect();
@@ -274,6 +278,6 @@ impl Rng {
     pub fn normal(&mut self) -> f64 {
         let u1 = self.uniform().max(1e-300);
         let u2 = self.uniform();
-        (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+        (-2.0 * libm::log(u1)).sqrt() * libm::cos(std::f64::consts::TAU * u2)
     }
 }

@@ -2,7 +2,7 @@
 //! tool families, camera responses, random poses.
 #![allow(dead_code)]
 
-use crate::indep::{End, Rng, Scene, Sensor};
+use super::{End, Rng, Scene, Sensor};
 
 /// A detection is accepted when its 95 % radius is at most this (the procedure's default
 /// `max_tip_radius95_px`).
