@@ -15,7 +15,7 @@ use tcpcal_vision::synth::{RandomRanges, random_tool_image};
 /// Image side length of the benchmark, pixels (the Basler acA2040-25gm).
 const SIDE: usize = 2048;
 /// Timed rounds over all images.
-const ROUNDS: usize = 5;
+const ROUNDS: usize = 10;
 
 fn main() {
     let args: Vec<String> = std::env::args().collect();
@@ -54,6 +54,7 @@ fn main() {
     // A developer tool timing itself natively: the pure-crate clock ban is for library code.
     #[allow(clippy::disallowed_methods)]
     let start = Instant::now();
+    let cpu_start = cpu_ticks();
     for _ in 0..ROUNDS {
         for t in &images {
             std::hint::black_box(detect(std::hint::black_box(&t.image)).ok());
@@ -65,6 +66,13 @@ fn main() {
         images.len(),
         err_sum / ok.max(1) as f64
     );
+    if let (Some(a), Some(b)) = (cpu_start, cpu_ticks()) {
+        // Clock ticks of 10 ms (Linux USER_HZ 100).
+        let cpu_ms = (b - a) as f64 * 10.0 / (ROUNDS * images.len()) as f64;
+        println!(
+            "vision detect cpu: {cpu_ms:.2} ms/image (user + system CPU time: steadier than the wall clock on a loaded machine)"
+        );
+    }
     println!("synth render: {render_ms:.2} ms/image ({SIDE}x{SIDE}, blur and noise)");
     if let Some(kib) = peak_rss_kib() {
         let images_mib = (images.len() * SIDE * SIDE) as f64 / (1024.0 * 1024.0);
@@ -80,4 +88,15 @@ fn peak_rss_kib() -> Option<u64> {
     let status = std::fs::read_to_string("/proc/self/status").ok()?;
     let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
     line.split_whitespace().nth(1)?.parse().ok()
+}
+
+/// User plus system CPU time of this process in clock ticks (Linux `/proc/self/stat`).
+fn cpu_ticks() -> Option<u64> {
+    let stat = std::fs::read_to_string("/proc/self/stat").ok()?;
+    // Fields after the command name (which is in parentheses and may hold spaces).
+    let rest = stat.rsplit_once(')')?.1;
+    let f: Vec<&str> = rest.split_whitespace().collect();
+    let utime: u64 = f.get(11)?.parse().ok()?;
+    let stime: u64 = f.get(12)?.parse().ok()?;
+    Some(utime + stime)
 }

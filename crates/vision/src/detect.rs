@@ -755,6 +755,12 @@ const RESPONSE_BACK_SHARE: f64 = 3.0;
 /// ... see [`RESPONSE_BACK_SHARE`], px.
 const RESPONSE_BACK_PX: f64 = 120.0;
 
+/// An edge sigma below this share of the fit's tip sigma is carried to the tip by
+/// [`MAX_SHIFT_GAIN`] instead of a second fit (it adds at most 4 % to the sigma) ...
+const SMALL_EDGE_SHARE: f64 = 0.075;
+/// ... the tip's move per px of edge shift at a 15 deg cone (1 / sin 15 deg).
+const MAX_SHIFT_GAIN: f64 = 3.9;
+
 /// Below this edge sigma (px) the response's share of the tip's uncertainty is not computed.
 const MIN_EDGE_SD_PX: f64 = 1e-3;
 
@@ -770,6 +776,11 @@ fn response_spread(
 ) -> (f64, f64) {
     if edge_sd < MIN_EDGE_SD_PX {
         return (0.0, 0.0);
+    }
+    // Small beside the fit's own sigma: bounded by the largest amplification of an edge
+    // shift at a tip (a sharp cone's 1 / sin of its half angle), without another fit.
+    if edge_sd < SMALL_EDGE_SHARE * refined.sigma_px {
+        return (MAX_SHIFT_GAIN * edge_sd, MAX_SHIFT_GAIN * edge_sd);
     }
     let moved = shifted(pts.to_vec(), edge_sd);
     let Ok(r) = endfit::refine(&moved, frame, sigma) else {

@@ -14,7 +14,7 @@ use crate::GrayImage;
 use crate::geom::EdgePoint;
 
 /// Most edge points whose scan lines make the profile (evenly spread over the outline).
-const MAX_PROFILE_POINTS: usize = 3000;
+const MAX_PROFILE_POINTS: usize = 300;
 /// A point's neighbours within the profile's reach must have normals within this, deg.
 const CLEAN_EDGE_DEG: f64 = 20.0;
 /// The neighbourhood checked reaches this many blurs beyond the profile.
@@ -22,9 +22,21 @@ const CLEAN_BLURS: f64 = 3.0;
 /// ... and lie within this of its tangent, px.
 const CLEAN_DEV_PX: f64 = 0.35;
 /// Step along a normal when sampling the profile, px.
-const SCAN_STEP_PX: f64 = 0.4;
+const SCAN_STEP_PX: f64 = 0.5;
 /// Bins per total-blur sigma of the profile.
 const BINS_PER_SIGMA: f64 = 6.0;
+/// Error of a bin's grouped median from the quantisation to whole grey levels, grey levels
+/// (a floor of the residual variance).
+const QUANT_FLOOR_GREY: f64 = 0.25;
+/// Step of the quick look around linear, gamma.
+const QUICK_GAMMA_STEP: f64 = 0.08;
+/// Golden-section steps after a scan (each shrinks the bracket to 0.618 of itself).
+const GOLDEN_STEPS: usize = 10;
+/// Most bins of a profile.
+const MAX_BINS: usize = 80;
+/// Every this-many-th neighbour is checked for a clean edge (the outline is dense: a corner
+/// or curve shows in a share of them as well).
+const NEIGHBOUR_STRIDE: usize = 3;
 /// Narrowest bin, px.
 const MIN_BIN_PX: f64 = 0.08;
 /// A scan stops where the grey level turns back by more than this (an edge outside the
@@ -56,8 +68,8 @@ const BOUND_BLURS: f64 = 0.5;
 /// Fits within this many residual variances of the best bound the response's edge shift.
 const INTERVAL_VARS: f64 = 4.0;
 /// Steps of the interval scans: gamma, and the log of a clipped background's light.
-const INTERVAL_GAMMA_STEP: f64 = 0.025;
-const INTERVAL_GAIN_STEPS: f64 = 40.0;
+const INTERVAL_GAMMA_STEP: f64 = 0.05;
+const INTERVAL_GAIN_STEPS: f64 = 24.0;
 /// The plateaus are the profile's bins beyond this share of its reach.
 const PLATEAU_SHARE: f64 = 0.75;
 /// Fewest samples of a plateau.
@@ -88,7 +100,9 @@ impl EdgeProfile {
     /// within reach whose normal turns by more than [`CLEAN_EDGE_DEG`] (corners, the far side
     /// of a thin needle, tight curves).
     pub(crate) fn collect(img: &GrayImage, pts: &[EdgePoint], blur_px: f64, reach_px: f64) -> Self {
-        let bw = (blur_px / BINS_PER_SIGMA).max(MIN_BIN_PX);
+        let bw = (blur_px / BINS_PER_SIGMA)
+            .max(MIN_BIN_PX)
+            .max(2.0 * reach_px / MAX_BINS as f64);
         let nb = (2.0 * reach_px / bw).ceil() as usize + 1;
         let mut bins = vec![(0.0, 0.0, 0.0); nb];
         let mut hists = vec![[0u32; LEVELS]; nb];
@@ -205,11 +219,24 @@ fn clean_points(pts: &[EdgePoint], reach: f64) -> Vec<((f64, f64), (f64, f64))> 
     let gw = ((x1 - x0) / c) as usize + 1;
     let gh = ((y1 - y0) / c) as usize + 1;
     let cell = |p: (f64, f64)| (((p.0 - x0) / c) as usize, ((p.1 - y0) / c) as usize);
-    let mut heads: Vec<Vec<u32>> = vec![Vec::new(); gw * gh];
+    // Points sorted by cell (a counting sort): `order[start[c]..start[c + 1]]` are cell c's.
+    let mut start = vec![0u32; gw * gh + 1];
+    for e in pts {
+        let (i, j) = cell(e.p);
+        start[j * gw + i + 1] += 1;
+    }
+    for c in 0..gw * gh {
+        start[c + 1] += start[c];
+    }
+    let mut fill = start.clone();
+    let mut order = vec![0u32; pts.len()];
     for (k, e) in pts.iter().enumerate() {
         let (i, j) = cell(e.p);
-        heads[j * gw + i].push(k as u32);
+        let slot = &mut fill[j * gw + i];
+        order[*slot as usize] = k as u32;
+        *slot += 1;
     }
+    let in_cell = |c: usize| &order[start[c] as usize..start[c + 1] as usize];
     let cos_max = libm::cos(CLEAN_EDGE_DEG.to_radians());
     let stride = pts.len().div_ceil(MAX_PROFILE_POINTS).max(1);
     let mut out = Vec::new();
@@ -218,7 +245,7 @@ fn clean_points(pts: &[EdgePoint], reach: f64) -> Vec<((f64, f64), (f64, f64))> 
         let mut sum = (0.0, 0.0);
         for j in cj.saturating_sub(1)..=(cj + 1).min(gh - 1) {
             for i in ci.saturating_sub(1)..=(ci + 1).min(gw - 1) {
-                for &k in &heads[j * gw + i] {
+                for &k in in_cell(j * gw + i).iter().step_by(NEIGHBOUR_STRIDE) {
                     let o = &pts[k as usize];
                     if libm::hypot(o.p.0 - e.p.0, o.p.1 - e.p.1) > reach {
                         continue;
@@ -236,7 +263,7 @@ fn clean_points(pts: &[EdgePoint], reach: f64) -> Vec<((f64, f64), (f64, f64))> 
         // curve's blurred step is not a straight edge's, and reads as a response).
         for j in cj.saturating_sub(1)..=(cj + 1).min(gh - 1) {
             for i in ci.saturating_sub(1)..=(ci + 1).min(gw - 1) {
-                for &k in &heads[j * gw + i] {
+                for &k in in_cell(j * gw + i).iter().step_by(NEIGHBOUR_STRIDE) {
                     let o = &pts[k as usize];
                     let (dx, dy) = (o.p.0 - e.p.0, o.p.1 - e.p.1);
                     if libm::hypot(dx, dy) <= reach && (dx * n.0 + dy * n.1).abs() > CLEAN_DEV_PX {
@@ -266,6 +293,7 @@ pub(crate) enum Curve {
 impl Curve {
     fn light(&self, u: f64) -> f64 {
         match self {
+            Curve::Power(g) if *g == 1.0 => u.max(0.0),
             Curve::Power(g) => libm::pow(u.max(0.0), 1.0 / g),
             Curve::Table(t) => {
                 let k = (u * 255.0).clamp(0.0, 255.0);
@@ -278,6 +306,7 @@ impl Curve {
     pub(crate) fn grey(&self, x: f64) -> (f64, f64) {
         let x = x.clamp(0.0, 1.0);
         match self {
+            Curve::Power(g) if *g == 1.0 => (x, 1.0),
             Curve::Power(g) => {
                 let u = libm::pow(x, *g);
                 (u, g * u / x.max(1e-9))
@@ -312,6 +341,8 @@ pub(crate) struct StepFit {
     pub(crate) delta: f64,
     /// Grey residual of the whole profile (sum over bins of samples x squared residual).
     chi2: f64,
+    /// Samples in the profile.
+    samples: f64,
 }
 
 /// The tool's and background's grey levels (0..1), and whether the background clips.
@@ -379,6 +410,7 @@ fn fit_step(bins: &[Bin], lv: Levels, curve: &Curve, x_b: Option<f64>) -> Option
         s,
         delta,
         chi2,
+        samples: bins.iter().map(|b| b.n).sum(),
     })
 }
 
@@ -447,9 +479,17 @@ pub(crate) fn estimate(profile: &EdgeProfile, lv: Levels, known: Known) -> Optio
                     fit_step(&bins, lv, &Curve::Power(g), None)
                 }
             };
+            let lin = free(1.0)?;
+            // A quick look around linear first: a parabola through gamma 1 -+ a step whose
+            // vertex stays near 1 and gains little over linear needs no wider search (the
+            // common case, and the cost of the estimate on a linear camera).
+            if !lv.clipped
+                && let Some(quick) = near_linear(&free, lin, n_bins)
+            {
+                return Some(quick);
+            }
             let (g, step) = search_1d(&free, GAMMA_RANGE)?;
             let sd_g = spread_1d(&free, g, GAMMA_STEP, step, n_bins);
-            let lin = free(1.0)?;
             // Linear unless the data say otherwise: how much better the free fit is than
             // the linear one, in units of the residual variance.
             let f_stat = (lin.chi2 - step.chi2).max(0.0) / noise_var(step, n_bins);
@@ -517,6 +557,39 @@ fn visible_width(bins: &[Bin], lv: Levels) -> f64 {
     (hi - lo).max(0.0)
 }
 
+/// The linear estimate when a parabola through gamma 1 and 1 -+ [`QUICK_GAMMA_STEP`] has
+/// its vertex inside that bracket and the vertex's fit gains less than [`F_SNAP`] over
+/// linear (the full search's own rule for linear); `None` to search the whole range.
+fn near_linear<F: Fn(f64) -> Option<StepFit>>(
+    free: &F,
+    lin: StepFit,
+    n_bins: f64,
+) -> Option<Estimate> {
+    let h = QUICK_GAMMA_STEP;
+    let (a, b) = (free(1.0 - h)?, free(1.0 + h)?);
+    let curv = a.chi2 + b.chi2 - 2.0 * lin.chi2;
+    if curv <= 0.0 {
+        return None;
+    }
+    let g = 1.0 + 0.5 * h * (a.chi2 - b.chi2) / curv;
+    if (g - 1.0).abs() > h {
+        return None;
+    }
+    let vertex = free(g)?;
+    let f_stat = (lin.chi2 - vertex.chi2).max(0.0) / noise_var(vertex, n_bins);
+    if f_stat >= F_SNAP {
+        return None;
+    }
+    let w = (f_stat / F_SNAP).min(1.0);
+    Some(Estimate {
+        curve: Curve::Power(1.0),
+        gamma: Some(1.0),
+        step: lin,
+        delta_sd: w * (lin.delta - vertex.delta).abs(),
+        visible_px: f64::INFINITY,
+    })
+}
+
 /// The tool's (and an unclipped background's) grey level from the profile's own ends,
 /// where the step has levelled off: the levels right at the edge (a halo of glare raises
 /// the tool's level near its outline above its mean).
@@ -572,7 +645,7 @@ fn search_1d<F: Fn(f64) -> Option<StepFit>>(
     const INV_PHI: f64 = 0.618_033_988_749_894_8;
     let (mut c, mut d) = (b - INV_PHI * (b - a), a + INV_PHI * (b - a));
     let (mut fc, mut fd) = (score(c), score(d));
-    for _ in 0..12 {
+    for _ in 0..GOLDEN_STEPS {
         if fc < fd {
             b = d;
             d = c;
@@ -621,7 +694,11 @@ fn interval_sd<F: Fn(f64) -> Option<StepFit>>(
 
 /// Residual variance per bin of the best fit (model misfit included: conservative).
 fn noise_var(best: StepFit, n_bins: f64) -> f64 {
-    (best.chi2 / (n_bins - 4.0).max(1.0)).max(1e-12)
+    // A bin's median of whole grey levels is off by a share of a level however many
+    // samples it holds: a floor that weighs more where the contrast spans few levels.
+    let q = QUANT_FLOOR_GREY / 255.0;
+    let floor = best.samples / n_bins.max(1.0) * q * q;
+    (best.chi2 / (n_bins - 4.0).max(1.0)).max(floor).max(1e-12)
 }
 
 /// 1-sigma of `delta` from parameter `x`'s uncertainty: the residual's curvature at `x`
