@@ -17,6 +17,7 @@
 use crate::components::label;
 use crate::endfit::{self, CORNER_PAD_PX, CORNER_SIGMAS};
 use crate::error::VisionError;
+pub use crate::geom::TipKind;
 use crate::geom::{EdgePoint, Frame};
 use crate::grid::{BandCache, Grid};
 use crate::histogram::{Threshold, histogram_sampled, valley_threshold};
@@ -111,19 +112,6 @@ pub struct BallEnd {
 /// `TIP_95_FACTOR * sigma_px` is the 95 % radius of the tip (2-D normal: sqrt(chi2(2, 0.95))).
 pub const TIP_95_FACTOR: f64 = 2.447_746_830_680_816;
 
-/// Which end shape the refinement recognised.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum TipKind {
-    /// Two flanks meeting at an apex.
-    Cone,
-    /// Flanks ending in a flat edge.
-    Chisel,
-    /// Parallel sides ending in a flat edge (flat rod, torch wire, needle).
-    Flat,
-    /// A rounded end (hemisphere, ball).
-    Rounded,
-}
-
 /// Intermediate results, for display and diagnosis.
 #[derive(Debug, Clone, Default)]
 pub struct DebugImages {
@@ -173,6 +161,16 @@ pub fn detect_on_light(
     source: &ResponseSource,
 ) -> Result<Measurement, VisionError> {
     run(img, source, None)
+}
+
+/// The camera response the detector uses for this image (estimated from its edges unless
+/// `source` tells it) with the background's saturated share: the function the bridge calls
+/// for a camera's response.
+pub fn estimate_response(
+    img: &GrayImage,
+    source: &ResponseSource,
+) -> Result<ResponseReport, VisionError> {
+    run(img, source, None).map(|m| m.response)
 }
 
 /// Like [`detect`], also returning the intermediate images (binary, edges, skeleton) and

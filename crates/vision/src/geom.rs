@@ -1,5 +1,5 @@
-//! The small geometric types the detector's stages share: the tool-axis frame and the
-//! sub-pixel outline points.
+//! The small types the detector's stages share: the tool-axis frame, the sub-pixel outline
+//! points and the end shape (so the end fit and the width profile need nothing of detect.rs).
 
 /// Orthonormal frame along the tool axis: `s` along `d` (to the tip), `t` along `n`.
 #[derive(Debug, Clone, Copy)]
@@ -44,4 +44,17 @@ pub(crate) struct EdgePoint {
     pub(crate) slope: f64,
     /// Unit edge normal, pointing from the tool to the background.
     pub(crate) normal: (f64, f64),
+}
+
+/// Which end shape the refinement recognised.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum TipKind {
+    /// Two flanks meeting at an apex.
+    Cone,
+    /// Flanks ending in a flat edge.
+    Chisel,
+    /// Parallel sides ending in a flat edge (flat rod, torch wire, needle).
+    Flat,
+    /// A rounded end (hemisphere, ball).
+    Rounded,
 }

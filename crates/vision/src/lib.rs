@@ -44,7 +44,7 @@ pub mod thinning;
 
 pub use detect::{
     BallEnd, DebugImages, Detection, Measurement, TIP_95_FACTOR, TipKind, detect, detect_on_light,
-    detect_with_debug,
+    detect_with_debug, estimate_response,
 };
 pub use mask::Mask;
 pub use response::{CameraResponse, ResponseReport, ResponseSource};

@@ -155,15 +155,6 @@ impl CameraResponse {
     }
 }
 
-/// The response the detector used for this image ([`crate::detect_on_light`]), estimated
-/// from its edges unless told: the function the bridge calls for a camera's response.
-pub fn estimate(
-    img: &crate::GrayImage,
-    source: &ResponseSource,
-) -> Result<ResponseReport, VisionError> {
-    crate::detect::detect_on_light(img, source).map(|m| m.response)
-}
-
 /// Standard normal cumulative distribution.
 pub(crate) fn phi_cdf(x: f64) -> f64 {
     0.5 * libm::erfc(-x * std::f64::consts::FRAC_1_SQRT_2)

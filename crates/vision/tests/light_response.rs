@@ -193,3 +193,24 @@ fn untuned_sizes_and_rolls() {
     let cells = table(&[(1024, 768), (1600, 1200), (720, 540)], 4, 500_000);
     assert_criteria(&cells);
 }
+
+/// The bridge's call: the response of a gamma-encoded render is estimated near its gamma,
+/// a told one is reported as told, and a linear render is linear.
+#[test]
+fn estimate_response_names_the_camera() {
+    use tcpcal_vision::estimate_response;
+    let sc = scene("cone30", RESPONSES[3].1, 11, &[(640, 480)]);
+    let img = render(&sc);
+    let r = estimate_response(&img, &ResponseSource::Estimate).expect("a response");
+    match r.response {
+        CameraResponse::Gamma(g) => assert!((g - 0.45).abs() < 0.05, "gamma {g}"),
+        other => panic!("{other:?}"),
+    }
+    assert!(!r.told && r.saturated_share < 0.05);
+    let told = ResponseSource::Told(CameraResponse::Gamma(0.45));
+    let t = estimate_response(&img, &told).expect("a response");
+    assert!(t.told && t.response == CameraResponse::Gamma(0.45));
+    let lin = render(&scene("cone30", RESPONSES[0].1, 11, &[(640, 480)]));
+    let l = estimate_response(&lin, &ResponseSource::Estimate).expect("a response");
+    assert_eq!(l.response, CameraResponse::Linear);
+}
