@@ -554,6 +554,8 @@ fn finish(
             },
         )?
     };
+    // The half-grey outline's blur is already known when it is the one used.
+    let mut known_sigma = relocated.is_none().then_some(grey_sigma);
     let mut first_pts = Some(shifted(relocated.unwrap_or(grey_pts), light.shift_px));
     let mut refined = None;
     for pass in 0..2 {
@@ -581,6 +583,7 @@ fn finish(
         // Total edge spread (blur and pixel), from the peak slope of an erf-shaped edge.
         let sigma = light
             .blur_px
+            .or(known_sigma.take())
             .unwrap_or_else(|| edge_sigma(&pts, light.contrast))
             .clamp(0.4, MAX_BLUR_SIGMA_PX * 2.0);
         let r = endfit::refine(&pts, &frame, sigma)?;
@@ -753,11 +756,13 @@ const RESPONSE_BACK_SHARE: f64 = 3.0;
 /// ... see [`RESPONSE_BACK_SHARE`], px.
 const RESPONSE_BACK_PX: f64 = 120.0;
 
-/// An edge sigma below this share of the fit's tip sigma is carried to the tip by
-/// [`MAX_SHIFT_GAIN`] instead of a second fit (it adds at most 4 % to the sigma) ...
-const SMALL_EDGE_SHARE: f64 = 0.075;
-/// ... the tip's move per px of edge shift at a 15 deg cone (1 / sin 15 deg).
+/// An edge sigma below this share of the fit's tip sigma is carried to the tip by the
+/// end's gain instead of a second fit ...
+const SMALL_EDGE_SHARE: f64 = 0.5;
+/// ... at most this (1 / sin 15 deg: the sharpest cone of the families) ...
 const MAX_SHIFT_GAIN: f64 = 3.9;
+/// ... from the outline points whose normals face forward by more than this cosine.
+const FORWARD_COS: f64 = 0.05;
 
 /// Below this edge sigma (px) the response's share of the tip's uncertainty is not computed.
 const MIN_EDGE_SD_PX: f64 = 1e-3;
@@ -775,10 +780,25 @@ fn response_spread(
     if edge_sd < MIN_EDGE_SD_PX {
         return (0.0, 0.0);
     }
-    // Small beside the fit's own sigma: bounded by the largest amplification of an edge
-    // shift at a tip (a sharp cone's 1 / sin of its half angle), without another fit.
+    // Small beside the fit's own sigma: carried to the tip by the end's own gain, without
+    // another fit. A rounded end's pole moves with its outline, its centre does not; an
+    // apex moves by the shift over the sine of its half angle (the forward-facing normals'
+    // share along the axis), a flat end by the shift.
     if edge_sd < SMALL_EDGE_SHARE * refined.sigma_px {
-        return (MAX_SHIFT_GAIN * edge_sd, MAX_SHIFT_GAIN * edge_sd);
+        if refined.kind == TipKind::Rounded {
+            return (edge_sd, 0.0);
+        }
+        let ahead: Vec<f64> = pts
+            .iter()
+            .map(|e| e.normal.0 * refined.dir.0 + e.normal.1 * refined.dir.1)
+            .filter(|&c| c > FORWARD_COS)
+            .collect();
+        let gain = if ahead.is_empty() {
+            MAX_SHIFT_GAIN
+        } else {
+            1.0 / crate::fit::median_of(&ahead).max(1.0 / MAX_SHIFT_GAIN)
+        };
+        return (gain * edge_sd, gain * edge_sd);
     }
     let moved = shifted(pts.to_vec(), edge_sd);
     let Ok(r) = endfit::refine(&moved, frame, sigma) else {

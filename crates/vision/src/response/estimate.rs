@@ -28,6 +28,8 @@ const BINS_PER_SIGMA: f64 = 6.0;
 /// Error of a bin's grouped median from the quantisation to whole grey levels, grey levels
 /// (a floor of the residual variance).
 const QUANT_FLOOR_GREY: f64 = 0.25;
+/// The quick look takes linear below this share of [`F_SNAP`].
+const QUICK_F_SHARE: f64 = 0.1;
 /// Step of the quick look around linear, gamma.
 const QUICK_GAMMA_STEP: f64 = 0.08;
 /// Golden-section steps after a scan (each shrinks the bracket to 0.618 of itself).
@@ -557,9 +559,9 @@ fn visible_width(bins: &[Bin], lv: Levels) -> f64 {
     (hi - lo).max(0.0)
 }
 
-/// The linear estimate when a parabola through gamma 1 and 1 -+ [`QUICK_GAMMA_STEP`] has
-/// its vertex inside that bracket and the vertex's fit gains less than [`F_SNAP`] over
-/// linear (the full search's own rule for linear); `None` to search the whole range.
+/// The linear estimate when a parabola through gamma 1 and 1 -+ [`QUICK_GAMMA_STEP`] gains
+/// less than [`QUICK_F_SHARE`] of [`F_SNAP`] over linear (at its vertex when inside the
+/// bracket, by its own minimum beyond); `None` to search the whole range.
 fn near_linear<F: Fn(f64) -> Option<StepFit>>(
     free: &F,
     lin: StepFit,
@@ -573,11 +575,19 @@ fn near_linear<F: Fn(f64) -> Option<StepFit>>(
     }
     let g = 1.0 + 0.5 * h * (a.chi2 - b.chi2) / curv;
     if (g - 1.0).abs() > h {
-        return None;
+        // Beyond the bracket: still linear when the parabola's own minimum gains little
+        // (a flat valley; a gamma camera's residual falls steeply from 1).
+        let gain = (a.chi2 - b.chi2) * (a.chi2 - b.chi2) / (8.0 * curv);
+        if gain / noise_var(lin, n_bins) >= QUICK_F_SHARE * F_SNAP {
+            return None;
+        }
     }
-    let vertex = free(g)?;
+    let (lo, hi, _) = GAMMA_RANGE;
+    let vertex = free(g.clamp(lo, hi))?;
     let f_stat = (lin.chi2 - vertex.chi2).max(0.0) / noise_var(vertex, n_bins);
-    if f_stat >= F_SNAP {
+    // Well below the full search's threshold: the global minimum may lie lower than this
+    // local one.
+    if f_stat >= QUICK_F_SHARE * F_SNAP {
         return None;
     }
     let w = (f_stat / F_SNAP).min(1.0);
