@@ -178,7 +178,8 @@ pub fn run(root: &Path) -> Result<(), String> {
         let cv = number_after(&out, "opencv thesis pipeline:", "ms/image").ok_or_else(|| {
             format!("opencv_bench.py printed no `opencv thesis pipeline:` line on {name}")
         })?;
-        by_response.push((*label, ours, cv));
+        let cv_no_thin = number_after(&out, "opencv pipeline without thinning:", "ms/image");
+        by_response.push((*label, ours, cv, cv_no_thin));
     }
 
     // 3. detect() as wasm in headless Chromium.
@@ -251,15 +252,14 @@ pub fn run(root: &Path) -> Result<(), String> {
     if let Some(m) = peak_mib {
         println!("  peak memory (native)          {m:10.1} MiB");
     }
-    println!("  by camera response (same images; ours, OpenCV thesis pipeline, ratio):");
     println!(
-        "    {:<26}{native_ms:10.2} {cv_ms:10.2} ms/image {:8.4}",
-        "linear",
-        native_ms / cv_ms
+        "  by camera response (same images; ms/image: ours, OpenCV, OpenCV w/o thinning; ratio ours/OpenCV):"
     );
-    for (label, ours, cv) in &by_response {
+    let rows = std::iter::once(("linear", native_ms, cv_ms, cv_no_thin_ms)).chain(by_response);
+    for (label, ours, cv, no_thin) in rows {
+        let no_thin = no_thin.map_or("-".to_string(), |v| format!("{v:.2}"));
         println!(
-            "    {label:<26}{ours:10.2} {cv:10.2} ms/image {:8.4}",
+            "    {label:<26}{ours:10.2} {cv:10.2} {no_thin:>10} {:8.4}",
             ours / cv
         );
     }
