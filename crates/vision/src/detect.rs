@@ -17,6 +17,7 @@
 use crate::components::label;
 use crate::endfit::{self, CORNER_PAD_PX, CORNER_SIGMAS};
 use crate::error::VisionError;
+pub use crate::geom::TipKind;
 use crate::geom::{EdgePoint, Frame};
 use crate::grid::{BandCache, Grid};
 use crate::histogram::{Threshold, histogram_sampled, valley_threshold};
@@ -111,19 +112,6 @@ pub struct BallEnd {
 /// `TIP_95_FACTOR * sigma_px` is the 95 % radius of the tip (2-D normal: sqrt(chi2(2, 0.95))).
 pub const TIP_95_FACTOR: f64 = 2.447_746_830_680_816;
 
-/// Which end shape the refinement recognised.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum TipKind {
-    /// Two flanks meeting at an apex.
-    Cone,
-    /// Flanks ending in a flat edge.
-    Chisel,
-    /// Parallel sides ending in a flat edge (flat rod, torch wire, needle).
-    Flat,
-    /// A rounded end (hemisphere, ball).
-    Rounded,
-}
-
 /// Intermediate results, for display and diagnosis.
 #[derive(Debug, Clone, Default)]
 pub struct DebugImages {
@@ -173,6 +161,16 @@ pub fn detect_on_light(
     source: &ResponseSource,
 ) -> Result<Measurement, VisionError> {
     run(img, source, None)
+}
+
+/// The camera response the detector uses for this image (estimated from its edges unless
+/// `source` tells it) with the background's saturated share: the function the bridge calls
+/// for a camera's response.
+pub fn estimate_response(
+    img: &GrayImage,
+    source: &ResponseSource,
+) -> Result<ResponseReport, VisionError> {
+    run(img, source, None).map(|m| m.response)
 }
 
 /// Like [`detect`], also returning the intermediate images (binary, edges, skeleton) and
@@ -755,6 +753,12 @@ const RESPONSE_BACK_SHARE: f64 = 3.0;
 /// ... see [`RESPONSE_BACK_SHARE`], px.
 const RESPONSE_BACK_PX: f64 = 120.0;
 
+/// An edge sigma below this share of the fit's tip sigma is carried to the tip by
+/// [`MAX_SHIFT_GAIN`] instead of a second fit (it adds at most 4 % to the sigma) ...
+const SMALL_EDGE_SHARE: f64 = 0.075;
+/// ... the tip's move per px of edge shift at a 15 deg cone (1 / sin 15 deg).
+const MAX_SHIFT_GAIN: f64 = 3.9;
+
 /// Below this edge sigma (px) the response's share of the tip's uncertainty is not computed.
 const MIN_EDGE_SD_PX: f64 = 1e-3;
 
@@ -770,6 +774,11 @@ fn response_spread(
 ) -> (f64, f64) {
     if edge_sd < MIN_EDGE_SD_PX {
         return (0.0, 0.0);
+    }
+    // Small beside the fit's own sigma: bounded by the largest amplification of an edge
+    // shift at a tip (a sharp cone's 1 / sin of its half angle), without another fit.
+    if edge_sd < SMALL_EDGE_SHARE * refined.sigma_px {
+        return (MAX_SHIFT_GAIN * edge_sd, MAX_SHIFT_GAIN * edge_sd);
     }
     let moved = shifted(pts.to_vec(), edge_sd);
     let Ok(r) = endfit::refine(&moved, frame, sigma) else {

@@ -179,7 +179,12 @@ pub fn run(root: &Path) -> Result<(), String> {
             format!("opencv_bench.py printed no `opencv thesis pipeline:` line on {name}")
         })?;
         let cv_no_thin = number_after(&out, "opencv pipeline without thinning:", "ms/image");
-        by_response.push((*label, ours, cv, cv_no_thin));
+        let cpu = number_after(
+            &native_out,
+            &format!("vision detect {name} cpu:"),
+            "ms/image",
+        );
+        by_response.push((*label, ours, cpu, cv, cv_no_thin));
     }
 
     // 3. detect() as wasm in headless Chromium.
@@ -253,13 +258,17 @@ pub fn run(root: &Path) -> Result<(), String> {
         println!("  peak memory (native)          {m:10.1} MiB");
     }
     println!(
-        "  by camera response (same images; ms/image: ours, OpenCV, OpenCV w/o thinning; ratio ours/OpenCV):"
+        "  by camera response (same images; ms/image: ours wall, ours CPU, OpenCV, OpenCV w/o thinning; ratio ours/OpenCV):"
     );
-    let rows = std::iter::once(("linear", native_ms, cv_ms, cv_no_thin_ms)).chain(by_response);
-    for (label, ours, cv, no_thin) in rows {
-        let no_thin = no_thin.map_or("-".to_string(), |v| format!("{v:.2}"));
+    let native_cpu = number_after(&native_out, "vision detect cpu:", "ms/image");
+    let rows =
+        std::iter::once(("linear", native_ms, native_cpu, cv_ms, cv_no_thin_ms)).chain(by_response);
+    let show = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.2}"));
+    for (label, ours, cpu, cv, no_thin) in rows {
         println!(
-            "    {label:<26}{ours:10.2} {cv:10.2} {no_thin:>10} {:8.4}",
+            "    {label:<26}{ours:10.2} {:>10} {cv:10.2} {:>10} {:8.4}",
+            show(cpu),
+            show(no_thin),
             ours / cv
         );
     }
