@@ -12,6 +12,10 @@ use std::time::{SystemTime, UNIX_EPOCH};
 
 use serde_json::{Value, json};
 
+pub mod retention;
+
+pub use retention::Retention;
+
 /// File name of the records inside a session directory.
 pub const RECORDS_FILE: &str = "session.jsonl";
 /// Subdirectory of the PNG frames.
@@ -24,6 +28,8 @@ pub struct SessionLog {
     inner: Mutex<Inner>,
     /// Microseconds since the Unix epoch (a parameter so tests can make the clock step back).
     clock: fn() -> u64,
+    /// How long and how much of the sessions beside this one is kept.
+    retention: Retention,
 }
 
 /// The records file and the newest timestamp written to it, under one lock.
@@ -70,7 +76,44 @@ impl SessionLog {
             dir: dir.to_path_buf(),
             inner: Mutex::new(Inner { file, last_us: 0 }),
             clock,
+            retention: Retention::default(),
         })
+    }
+
+    /// Keeps the session logs beside this one within `retention` (see [`SessionLog::prune`]).
+    pub fn with_retention(mut self, retention: Retention) -> Self {
+        self.retention = retention;
+        self
+    }
+
+    /// Prunes the sessions beside this one by the retention, oldest first, now (the bridge
+    /// calls it at start and after the session is written); each pruned session is
+    /// recorded here and said on stderr. Returns what was pruned.
+    pub fn prune(&self) -> Vec<retention::Prune> {
+        let (done, failed) = match retention::apply(&self.dir, &self.retention, SystemTime::now()) {
+            Ok(outcome) => outcome,
+            Err(e) => (Vec::new(), vec![e]),
+        };
+        for p in &done {
+            eprintln!(
+                "session log retention: pruned {} ({} kB, {})",
+                p.dir.display(),
+                p.bytes / 1000,
+                match p.reason {
+                    retention::Reason::Age => "older than the retention",
+                    retention::Reason::Size => "over the size cap",
+                }
+            );
+            self.record("bridge", json!({ "op": "session_pruned", "pruned": p }));
+        }
+        for why in &failed {
+            eprintln!("session log retention: {why}");
+            self.record(
+                "bridge",
+                json!({ "op": "session_prune_failed", "why": why }),
+            );
+        }
+        done
     }
 
     /// The session directory.

@@ -98,6 +98,14 @@ struct Args {
     /// no history is kept.
     #[arg(long)]
     data_dir: Option<PathBuf>,
+    /// With --session-dir: days the session logs beside it (the sibling directories with a
+    /// session.jsonl) are kept; older ones are pruned at start and at exit.
+    #[arg(long, default_value_t = tcpcal_bridge::log::retention::DEFAULT_RETENTION_DAYS)]
+    session_retention_days: u32,
+    /// With --session-dir: size cap of all session logs together, MB; the oldest go first.
+    /// The tool history (tcpcal.sqlite) is never pruned.
+    #[arg(long, default_value_t = tcpcal_bridge::log::retention::DEFAULT_MAX_MB)]
+    session_max_mb: u64,
     /// With --session-dir: also save the first frame after every completed move as PNG.
     #[arg(long)]
     log_frames: bool,
@@ -437,6 +445,10 @@ async fn run(args: Args) -> Result<(), String> {
         fps: args.camera_fps,
         session_dir: args.session_dir.clone(),
         data_dir: data_dir.clone(),
+        session_retention: tcpcal_bridge::log::Retention::new(
+            args.session_retention_days,
+            args.session_max_mb,
+        ),
         log_frames: args.log_frames,
         seed: args.seed,
         twin_speed: args.twin_speed,
