@@ -4,7 +4,7 @@
 //! light as they do in a real camera (the plain renderer of `tcpcal_vision::synth` rounds
 //! to grey levels right after the blur).
 
-use tcpcal_vision::synth::{Coverage, coverage_in};
+use tcpcal_vision::synth::{Coverage, bounding_box, coverage_in};
 
 /// Blur kernels extend to this many standard deviations (as the plain renderer's).
 const BLUR_KERNEL_SIGMAS: f64 = 4.0;
@@ -124,29 +124,6 @@ impl Halo {
         let bottom = g(ix, iy + 1) * (1.0 - tx) + g(ix + 1, iy + 1) * tx;
         top * (1.0 - ty) + bottom * ty
     }
-}
-
-/// Integer bounding box of the polygons, grown by `pad` and clipped to
-/// `[-pad, w + pad) x [-pad, h + pad)`.
-fn bounding_box(polygons: &[Vec<(f64, f64)>], pad: i64, w: i64, h: i64) -> (i64, i64, i64, i64) {
-    let (mut minx, mut miny, mut maxx, mut maxy) = (f64::MAX, f64::MAX, f64::MIN, f64::MIN);
-    for p in polygons.iter().flatten() {
-        if p.0.is_finite() && p.1.is_finite() {
-            minx = minx.min(p.0);
-            miny = miny.min(p.1);
-            maxx = maxx.max(p.0);
-            maxy = maxy.max(p.1);
-        }
-    }
-    if minx > maxx {
-        return (0, 0, 0, 0);
-    }
-    let clamp = |v: f64, lo: i64, hi: i64| -> i64 { v.max(lo as f64).min(hi as f64) as i64 };
-    let x0 = clamp(minx.floor() - pad as f64, -pad, w + pad);
-    let y0 = clamp(miny.floor() - pad as f64, -pad, h + pad);
-    let x1 = clamp(maxx.ceil() + 1.0 + pad as f64, -pad, w + pad);
-    let y1 = clamp(maxy.ceil() + 1.0 + pad as f64, -pad, h + pad);
-    (x0, y0, x1.max(x0), y1.max(y0))
 }
 
 /// Normalised 1-D Gaussian kernel reaching `reach` standard deviations.

@@ -156,8 +156,13 @@ pub fn coverage(width: usize, height: usize, polygons: &[Vec<(f64, f64)>]) -> Co
 }
 
 /// Integer bounding box of the polygons, grown by `pad` and clipped to
-/// `[-pad, w + pad) x [-pad, h + pad)`.
-fn bounding_box(polygons: &[Vec<(f64, f64)>], pad: i64, w: i64, h: i64) -> (i64, i64, i64, i64) {
+/// `[-pad, w + pad) x [-pad, h + pad)`: the pixels a render of them touches.
+pub fn bounding_box(
+    polygons: &[Vec<(f64, f64)>],
+    pad: i64,
+    w: i64,
+    h: i64,
+) -> (i64, i64, i64, i64) {
     let (mut minx, mut miny, mut maxx, mut maxy) = (f64::MAX, f64::MAX, f64::MIN, f64::MIN);
     for p in polygons.iter().flatten() {
         if p.0.is_finite() && p.1.is_finite() {
