@@ -9,6 +9,7 @@ use tokio::sync::broadcast;
 use tokio_tungstenite::tungstenite::Utf8Bytes;
 
 use crate::log::SessionLog;
+use crate::session::record::Record;
 
 /// Messages queued per client before a slow client starts losing the oldest (it then
 /// gets a fresh state instead).
@@ -57,6 +58,9 @@ pub struct Hub {
     tx: broadcast::Sender<Utf8Bytes>,
     log: Option<Arc<SessionLog>>,
     clock: BridgeClock,
+    /// The session as published so far (issue 27); held while a message is sent, so a
+    /// client that subscribes gets each message either in its snapshot or live, never both.
+    record: std::sync::Mutex<Record>,
 }
 
 impl Hub {
@@ -67,6 +71,7 @@ impl Hub {
             tx,
             log,
             clock: BridgeClock::start(),
+            record: Default::default(),
         }
     }
 
@@ -88,7 +93,24 @@ impl Hub {
                 Err(_) => log.record_text("server", &text),
             }
         }
+        let t_ms = u64::try_from(self.clock.unix_us() / 1000).unwrap_or(0);
+        let mut record = self.record();
+        record.note(msg, t_ms);
         let _ = self.tx.send(Utf8Bytes::from(text));
+    }
+
+    /// A receiver of everything published from now on, and the session so far (the
+    /// message a client is sent before live traffic).
+    pub(crate) fn subscribe_with_session(&self) -> (broadcast::Receiver<Utf8Bytes>, ServerMessage) {
+        let record = self.record();
+        (self.tx.subscribe(), record.greeting())
+    }
+
+    /// The session record, locked (also after a panic elsewhere: each change is one call).
+    pub(crate) fn record(&self) -> std::sync::MutexGuard<'_, Record> {
+        self.record
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
     }
 
     /// A receiver of everything published from now on.

@@ -109,6 +109,7 @@ impl<'a> Recorded<'a> {
             SessionEvent::Result(r) => Some(Recorded::Calibration(r)),
             SessionEvent::Check(c) => Some(Recorded::Check(c)),
             SessionEvent::Start { .. }
+            | SessionEvent::CheckStart { .. }
             | SessionEvent::Plan(_)
             | SessionEvent::Detection(_)
             | SessionEvent::CameraBase(_)

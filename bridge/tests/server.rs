@@ -86,8 +86,11 @@ async fn next_server(
     loop {
         match ws.next().await.expect("message").expect("ok") {
             Message::Text(t) => match ServerMessage::decode(t.as_str()).expect("decode") {
-                // State and camera announcements come unasked; these tests look past them.
-                ServerMessage::State { .. } | ServerMessage::Camera { .. } => continue,
+                // State, camera and session announcements come unasked; these tests look
+                // past them.
+                ServerMessage::State { .. }
+                | ServerMessage::Camera { .. }
+                | ServerMessage::Session { .. } => continue,
                 m => return m,
             },
             _ => continue,

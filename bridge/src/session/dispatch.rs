@@ -173,6 +173,7 @@ impl Session<'_> {
                 .request_control(ticket, robot, unix_ms(services))
                 .map(|()| None),
             ClientMessage::AnswerControl { accept } => self.answer_control(accept, robot),
+            ClientMessage::SessionGet { id } => past_session(id, services),
         };
         match answer {
             Ok(Some(reply)) => self.send(&reply).await,
@@ -268,6 +269,18 @@ impl Session<'_> {
     }
 }
 
+/// Session `id` of this bridge run, for a read-only view.
+fn past_session(id: u32, services: &Services) -> Answer {
+    let session = services.hub.record().session(id);
+    match session {
+        Some(session) => Ok(Some(ServerMessage::PastSession { session })),
+        None => Err((
+            ErrorCode::BadMessage,
+            format!("no session {id} in this bridge run: pick one of the list of today's sessions"),
+        )),
+    }
+}
+
 /// What a request is answered with: a reply to this client (or none), or a refusal.
 pub(super) type Answer = Result<Option<ServerMessage>, (ErrorCode, String)>;
 
@@ -300,7 +313,7 @@ async fn tools_message(services: &Services) -> Result<ServerMessage, String> {
 /// (serde quotes the offending value, which may be anything the client sent).
 fn decode_error_summary(e: &DecodeError) -> String {
     match e {
-        DecodeError::TooLarge(_) => e.to_string(),
+        DecodeError::TooLarge(_) | DecodeError::ServerTooLarge(_) => e.to_string(),
         DecodeError::Invalid(j) => match j.classify() {
             serde_json::error::Category::Syntax | serde_json::error::Category::Eof => format!(
                 "not JSON: syntax error at line {} column {}",

@@ -31,6 +31,7 @@ mod admission;
 mod dispatch;
 mod handover;
 mod limits;
+pub(crate) mod record;
 mod writer;
 
 use admission::Admitted;
@@ -170,6 +171,7 @@ fn left(client: &Client, services: &Services, shared: &Shared, handed_to: Option
             // A request to this operator is moot: the requester may take control now.
             lock(&shared.handover).pending = None;
             shared.operator_present.store(false, Ordering::SeqCst);
+            interrupted(services, handed_to.is_some());
             match handed_to {
                 Some(to) => robot.pause_for_handover(to),
                 None => robot.pause_for_lost_operator(),
@@ -188,6 +190,23 @@ fn left(client: &Client, services: &Services, shared: &Shared, handed_to: Option
                 .saturating_sub(1);
             robot.update(|s| s.observers = n);
         }
+    }
+}
+
+/// A run going on when its operator's page left ends as interrupted, on every page and in
+/// the session record (the robot pauses: nothing moves until the operator's Start).
+fn interrupted(services: &Services, handed_over: bool) {
+    use tcpcal_protocol::session::InterruptCause;
+    let cause = if handed_over {
+        InterruptCause::HandedOver
+    } else {
+        InterruptCause::OperatorLeft
+    };
+    let interruption = services.hub.record().interruption(cause);
+    if let Some(interruption) = interruption {
+        services
+            .hub
+            .publish(&ServerMessage::RunInterrupted { interruption });
     }
 }
 
@@ -289,12 +308,14 @@ async fn session_loop(
         write_timeout: config.session.write_timeout,
         counts: Counts::default(),
     };
-    // Subscribe before queueing the greeting so nothing published in between is lost.
-    let broadcast = services.hub.subscribe();
+    // Subscribe before queueing the greeting so nothing published in between is lost; the
+    // session so far comes with the subscription (each record in it or live, not both).
+    let (broadcast, so_far) = services.hub.subscribe_with_session();
     let mut link_rx = shared.observer_link.subscribe();
     for m in greeting(&session, admitted, services, binning) {
         let _ = session.tx.try_send(Message::text(m.encode()));
     }
+    let _ = session.tx.try_send(Message::text(so_far.encode()));
     let mut writer_task = tokio::spawn(writer::writer(
         sink,
         rx,

@@ -42,6 +42,14 @@ pub enum SessionEvent {
     /// A TCP check of a controller tool slot finished with a result (issue 15); the
     /// bridge records it in the tool history before relaying it.
     Check(Box<CheckEvent>),
+    /// The operator started a TCP check of a controller tool slot (issue 27: observers
+    /// follow a check as they follow a calibration).
+    CheckStart {
+        /// The tool slot checked, 1..16.
+        n: u8,
+        /// True when every move waits for the operator's confirmation.
+        step_mode: bool,
+    },
 }
 
 impl SessionEvent {
@@ -56,6 +64,7 @@ impl SessionEvent {
             SessionEvent::Result(_) => "result",
             SessionEvent::Failed { .. } => "failed",
             SessionEvent::Check(_) => "check",
+            SessionEvent::CheckStart { .. } => "check_start",
         }
     }
 }
@@ -230,6 +239,10 @@ mod tests {
             }),
             SessionEvent::Failed {
                 reason: "no tip".into(),
+            },
+            SessionEvent::CheckStart {
+                n: 2,
+                step_mode: false,
             },
             SessionEvent::Check(Box::new(CheckEvent {
                 n: 1,

@@ -11,9 +11,11 @@ pub use tcpcal_geometry::KukaFrame;
 
 pub mod event;
 pub mod frame;
+pub mod session;
 pub mod tools;
 
 pub use event::SessionEvent;
+pub use session::{SessionSnapshot, SessionSummary};
 /// How a tool write ended: one type, the one of `tcpcal_kuka`'s tool-write state machine.
 pub use tcpcal_kuka::tooldata::ToolWriteOutcome;
 pub use tools::{RecordDetail, RecordKind, RecordOutcome, ToolInfo, ToolRecord};
@@ -22,10 +24,16 @@ pub use tools::{RecordDetail, RecordKind, RecordOutcome, ToolInfo, ToolRecord};
 /// 3: session events are typed ([`SessionEvent`]) instead of a free `kind` and `data`.
 /// 4: the `check` session event (a TCP check's result, recorded in the tool history);
 /// a version-3 bridge could not read it, so a page of version 4 needs a bridge of 4.
-pub const PROTOCOL_VERSION: u32 = 4;
+/// 5: the session snapshot after hello, the day's sessions, `check_start` and
+/// `run_interrupted` (issue 27).
+pub const PROTOCOL_VERSION: u32 = 5;
 
-/// Largest text message either side accepts, in bytes.
+/// Largest text message the bridge accepts from a client, in bytes.
 pub const MAX_TEXT_MESSAGE_BYTES: usize = 64 * 1024;
+
+/// Largest text message a page accepts from the bridge, in bytes: a session snapshot
+/// ([`session::MAX_SNAPSHOT_BYTES`]) with room for its envelope.
+pub const MAX_SERVER_MESSAGE_BYTES: usize = session::MAX_SNAPSHOT_BYTES + 4096;
 
 /// Path of the WebSocket endpoint on the bridge's HTTP port.
 pub const WS_PATH: &str = "/ws";
@@ -127,6 +135,12 @@ pub enum ClientMessage {
         /// True hands control over; false keeps it.
         accept: bool,
     },
+    /// Anyone: one of the day's sessions ([`SessionSummary::id`]), answered to this client
+    /// as [`ServerMessage::PastSession`] (read-only: result, moves, log).
+    SessionGet {
+        /// The session's number.
+        id: u32,
+    },
 }
 
 /// The `op` values of [`ClientMessage`], to tell an unknown op from a malformed message.
@@ -145,6 +159,7 @@ pub const CLIENT_OPS: &[&str] = &[
     "request_control",
     "answer_control",
     "revoke_observer_link",
+    "session_get",
 ];
 
 /// Default speed of a move in percent of the axis speeds.
@@ -462,6 +477,26 @@ pub enum ServerMessage {
         /// The history.
         records: Vec<ToolRecord>,
     },
+    /// Right after the greeting: the current session as the bridge recorded it (a page
+    /// that joins late, or reloads, shows what happened before it came), and the day's
+    /// earlier sessions.
+    Session {
+        /// The current session (thinned when long).
+        current: SessionSnapshot,
+        /// The earlier sessions of this bridge run, oldest first.
+        earlier: Vec<SessionSummary>,
+    },
+    /// A run going on stopped because the page that ran it went away (sent to every
+    /// client); the bridge is paused until the operator presses Start.
+    RunInterrupted {
+        /// Where it stood and why.
+        interruption: session::Interruption,
+    },
+    /// Answer to [`ClientMessage::SessionGet`]: an earlier session, to be shown read-only.
+    PastSession {
+        /// The session.
+        session: SessionSnapshot,
+    },
     /// A request was refused or failed; the connection stays open.
     Error {
         /// Machine-readable kind of error.
@@ -514,6 +549,11 @@ pub enum DecodeError {
     /// Over [`MAX_TEXT_MESSAGE_BYTES`].
     #[error("message of {0} bytes is larger than the limit of {MAX_TEXT_MESSAGE_BYTES} bytes")]
     TooLarge(usize),
+    /// A message from the bridge over [`MAX_SERVER_MESSAGE_BYTES`].
+    #[error(
+        "message of {0} bytes from the bridge is larger than the limit of {MAX_SERVER_MESSAGE_BYTES} bytes"
+    )]
+    ServerTooLarge(usize),
     /// Not JSON, or not one of the known messages.
     #[error("message is not a valid tcpcal message: {0}")]
     Invalid(#[from] serde_json::Error),
@@ -526,7 +566,7 @@ impl DecodeError {
     /// The protocol error code to report for this failure.
     pub fn code(&self) -> ErrorCode {
         match self {
-            DecodeError::TooLarge(_) => ErrorCode::TooLarge,
+            DecodeError::TooLarge(_) | DecodeError::ServerTooLarge(_) => ErrorCode::TooLarge,
             DecodeError::Invalid(_) => ErrorCode::BadMessage,
             DecodeError::UnknownOp(_) => ErrorCode::UnknownOp,
         }
@@ -534,8 +574,8 @@ impl DecodeError {
 }
 
 fn decode<T: for<'de> Deserialize<'de>>(text: &str) -> Result<T, DecodeError> {
-    if text.len() > MAX_TEXT_MESSAGE_BYTES {
-        return Err(DecodeError::TooLarge(text.len()));
+    if text.len() > MAX_SERVER_MESSAGE_BYTES {
+        return Err(DecodeError::ServerTooLarge(text.len()));
     }
     Ok(serde_json::from_str(text)?)
 }
@@ -587,6 +627,7 @@ impl ClientMessage {
             ClientMessage::RequestControl { .. } => ("request_control", Anyone, Query),
             ClientMessage::RevokeObserverLink => ("revoke_observer_link", Operator, Command),
             ClientMessage::AnswerControl { .. } => ("answer_control", Operator, Command),
+            ClientMessage::SessionGet { .. } => ("session_get", Anyone, Query),
         }
     }
 
@@ -630,7 +671,7 @@ impl ClientMessage {
 }
 
 impl ServerMessage {
-    /// Parses a text message received by the browser.
+    /// Parses a text message received by the browser (up to [`MAX_SERVER_MESSAGE_BYTES`]).
     pub fn decode(text: &str) -> Result<Self, DecodeError> {
         decode(text)
     }
@@ -799,6 +840,7 @@ mod tests {
             },
             ClientMessage::RevokeObserverLink,
             ClientMessage::AnswerControl { accept: false },
+            ClientMessage::SessionGet { id: 1 },
         ]
     }
 
