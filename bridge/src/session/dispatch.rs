@@ -174,6 +174,7 @@ impl Session<'_> {
                 .map(|()| None),
             ClientMessage::AnswerControl { accept } => self.answer_control(accept, robot),
             ClientMessage::SessionGet { id } => past_session(id, services),
+            ClientMessage::SessionsGet => Ok(Some(sessions(services))),
         };
         match answer {
             Ok(Some(reply)) => self.send(&reply).await,
@@ -267,6 +268,12 @@ impl Session<'_> {
             )),
         }
     }
+}
+
+/// The list of this bridge run's sessions.
+fn sessions(services: &Services) -> ServerMessage {
+    let record = services.hub.record();
+    record.list()
 }
 
 /// Session `id` of this bridge run, for a read-only view.

@@ -404,6 +404,14 @@ impl Record {
         }
     }
 
+    /// The list of the sessions: the current one and the earlier ones.
+    pub(crate) fn list(&self) -> ServerMessage {
+        ServerMessage::Sessions {
+            current: self.current.summary(),
+            earlier: self.earlier.iter().map(|s| s.summary.clone()).collect(),
+        }
+    }
+
     /// Session `id` (an earlier one, or the current), to be shown read-only.
     pub(crate) fn session(&self, id: u32) -> Option<SessionSnapshot> {
         if id == self.current.id {

@@ -141,6 +141,9 @@ pub enum ClientMessage {
         /// The session's number.
         id: u32,
     },
+    /// Anyone: the list of the day's sessions, answered to this client as
+    /// [`ServerMessage::Sessions`] (a page asks after a run started or ended).
+    SessionsGet,
 }
 
 /// The `op` values of [`ClientMessage`], to tell an unknown op from a malformed message.
@@ -160,6 +163,7 @@ pub const CLIENT_OPS: &[&str] = &[
     "answer_control",
     "revoke_observer_link",
     "session_get",
+    "sessions_get",
 ];
 
 /// Default speed of a move in percent of the axis speeds.
@@ -492,6 +496,13 @@ pub enum ServerMessage {
         /// Where it stood and why.
         interruption: session::Interruption,
     },
+    /// Answer to [`ClientMessage::SessionsGet`]: the current session and the earlier ones.
+    Sessions {
+        /// The current session.
+        current: SessionSummary,
+        /// The earlier sessions of this bridge run, oldest first.
+        earlier: Vec<SessionSummary>,
+    },
     /// Answer to [`ClientMessage::SessionGet`]: an earlier session, to be shown read-only.
     PastSession {
         /// The session.
@@ -628,6 +639,7 @@ impl ClientMessage {
             ClientMessage::RevokeObserverLink => ("revoke_observer_link", Operator, Command),
             ClientMessage::AnswerControl { .. } => ("answer_control", Operator, Command),
             ClientMessage::SessionGet { .. } => ("session_get", Anyone, Query),
+            ClientMessage::SessionsGet => ("sessions_get", Anyone, Query),
         }
     }
 
@@ -841,6 +853,7 @@ mod tests {
             ClientMessage::RevokeObserverLink,
             ClientMessage::AnswerControl { accept: false },
             ClientMessage::SessionGet { id: 1 },
+            ClientMessage::SessionsGet,
         ]
     }
 

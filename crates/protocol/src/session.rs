@@ -187,9 +187,8 @@ pub struct SessionSnapshot {
 }
 
 impl SessionSnapshot {
-    /// The session's camera-base, result and check events, newest last (what a read-only
-    /// view of it shows).
-    pub fn events(&self) -> impl Iterator<Item = &SessionEvent> {
+    /// The operator page's events among the records, oldest first.
+    pub fn events(&self) -> impl DoubleEndedIterator<Item = &SessionEvent> {
         self.entries.iter().filter_map(|e| match &e.item {
             SessionItem::Event { event } => Some(event),
             _ => None,

@@ -13,6 +13,8 @@
 //! - `ui`: the operator screen's state machine (run, readiness, who is in control), pure,
 //!   from which every button follows; `ui_dom` writes it into the page;
 //! - `observer`, `study`: draw progress, results and studies, given the page;
+//!   `session_view`: the bridge's record of a session in words (the day's list, a past
+//!   session's log), pure;
 //! - `tools`: the production workflow's decisions (write and confirm, check, history),
 //!   pure; `tools_dom` writes them into the page;
 //! - `app`: owns the connection, the runner, the session record and the study, and
@@ -31,6 +33,7 @@ pub mod plan;
 pub mod plots;
 pub mod runner;
 pub mod scene;
+pub mod session_view;
 pub mod study;
 pub mod tools;
 pub mod tools_dom;

@@ -137,10 +137,18 @@ pub struct LiveView {
     mm_per_px: f64,
     /// Frame rate and detection time, shown in a corner.
     pub stats: String,
+    /// The tips the session's detections found so far, full-image pixels (issue 27: every
+    /// page draws the same ones, from the session's events).
+    tips: Vec<[f64; 2]>,
+    /// Width of the camera's full image, pixels (the frames may be binned); 0 when unknown.
+    sensor_width: u32,
     /// Set when the view must be redrawn (new frame, zoom, pan, resize).
     dirty: bool,
     drawn_size: (f64, f64),
 }
+
+/// Most session tips drawn on the image.
+const MAX_TIPS: usize = 4000;
 
 fn context_2d(canvas: &HtmlCanvasElement) -> Result<CanvasRenderingContext2d, String> {
     canvas
@@ -183,6 +191,8 @@ impl LiveView {
             error: None,
             mm_per_px: 0.021,
             stats: String::new(),
+            tips: Vec::new(),
+            sensor_width: 0,
             dirty: true,
             drawn_size: (0.0, 0.0),
         })
@@ -213,6 +223,33 @@ impl LiveView {
         self.detection = result.as_ref().ok().copied();
         self.error = result.as_ref().err().cloned();
         self.mm_per_px = mm_per_px;
+    }
+
+    /// The camera's full image is `width` pixels wide (the frames may be binned).
+    pub fn set_sensor_width(&mut self, width: u32) {
+        self.sensor_width = width;
+        self.dirty = true;
+    }
+
+    /// A tip the session's detection found, full-image pixels.
+    pub fn add_tip(&mut self, tip_px: [f64; 2]) {
+        // A session's tips are drawn as one trail; a very long one keeps its newest.
+        if self.tips.len() >= MAX_TIPS {
+            self.tips.drain(..MAX_TIPS / 2);
+        }
+        self.tips.push(tip_px);
+        self.dirty = true;
+    }
+
+    /// A new run: its tips start again.
+    pub fn clear_tips(&mut self) {
+        self.tips.clear();
+        self.dirty = true;
+    }
+
+    /// The tips drawn, full-image pixels.
+    pub fn tips(&self) -> &[[f64; 2]] {
+        &self.tips
     }
 
     /// Zooms at a canvas point (mouse wheel).
@@ -279,6 +316,19 @@ impl LiveView {
             ctx.set_stroke_style_str("#2ecc71");
             let (cx, cy) = to_canvas(w / 2.0, h / 2.0);
             cross(ctx, cx, cy, 12.0);
+        }
+        if self.overlays.tip && !self.tips.is_empty() {
+            // Frame pixels per full-image pixel (observers may get binned frames).
+            let k = if self.sensor_width > 0 {
+                w / f64::from(self.sensor_width)
+            } else {
+                1.0
+            };
+            ctx.set_fill_style_str("rgba(255, 210, 74, 0.85)");
+            for [u, v] in &self.tips {
+                let (x, y) = to_canvas(u * k, v * k);
+                ctx.fill_rect(x - 2.0, y - 2.0, 4.0, 4.0);
+            }
         }
         if let Some(d) = self.detection {
             if self.overlays.direction {

@@ -185,6 +185,16 @@ pub enum Run {
         /// Why, saying what to do.
         reason: String,
     },
+    /// The run stopped because the page that ran it went away (reloaded, closed): the
+    /// bridge paused the robot, nothing moves until the operator presses Start over.
+    Interrupted {
+        /// Moves done when it stopped.
+        at_move: usize,
+        /// Its estimate of the moves in all at that point.
+        of_about: usize,
+        /// What stopped it, in words.
+        why: String,
+    },
 }
 
 /// A TCP check's verdict as the run status says it.
@@ -802,6 +812,28 @@ impl Ui {
         self.confirm_pending = false;
     }
 
+    /// The run stopped at move `at_move` of about `of_about` because its page went away
+    /// (`why`): the bridge paused, the run is over.
+    pub fn interrupted(&mut self, at_move: usize, of_about: usize, why: &str) {
+        self.run = Run::Interrupted {
+            at_move,
+            of_about,
+            why: why.to_string(),
+        };
+        self.move_no = at_move;
+        self.moves_left = of_about.saturating_sub(at_move);
+        self.ask_restart = false;
+        self.wait = None;
+        self.confirm_pending = false;
+    }
+
+    /// The page caught up with a run that was going on before it came (the session's
+    /// records replayed): the pace of the time left counts from now.
+    pub fn caught_up(&mut self, now_ms: f64) {
+        self.run_started_ms = now_ms;
+        self.pace_from_move = self.move_no;
+    }
+
     /// Step mode: a checked move waits (true) or no longer waits for the confirmation.
     pub fn confirm_pending(&mut self, on: bool) {
         self.confirm_pending = on && self.run == Run::Running;
@@ -924,6 +956,26 @@ impl Ui {
                 format!("Failed at move {at_move}: {}", lead_with_advice(reason)),
                 Tone::Bad,
             ),
+            Run::Interrupted {
+                at_move,
+                of_about,
+                why,
+            } if self.in_control() => (
+                format!(
+                    "The run was interrupted at move {at_move} of about {of_about}: {why}. The bridge paused the robot: nothing moves until you press Start over."
+                ),
+                Tone::Warn,
+            ),
+            Run::Interrupted {
+                at_move,
+                of_about,
+                why,
+            } => (
+                format!(
+                    "The operator's run was interrupted at move {at_move} of about {of_about}: {why}."
+                ),
+                Tone::Warn,
+            ),
         }
     }
 
@@ -932,7 +984,11 @@ impl Ui {
         let control = self.in_control();
         let not_ready = self.not_ready(now_ms);
         let active = matches!(self.run, Run::Running | Run::Paused);
-        let start_label = if active { "Start over..." } else { "Start" };
+        let start_label = match self.run {
+            _ if active => "Start over...",
+            Run::Interrupted { .. } => "Start over",
+            _ => "Start",
+        };
         let start = Button::new(
             true,
             control && not_ready.is_none() && !self.ask_restart,

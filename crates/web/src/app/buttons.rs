@@ -73,7 +73,7 @@ const fn entry(id: &'static str, control: Control, handler: Handler) -> Entry {
 }
 
 /// Every button of `web/index.html`, in the page's order.
-pub const BUTTONS: [Entry; 25] = [
+pub const BUTTONS: [Entry; 27] = [
     entry(
         "btn-stop",
         Control::Screen(|c| &c.stop),
@@ -183,6 +183,16 @@ pub const BUTTONS: [Entry; 25] = [
         "btn-revoke-observer",
         Control::Page,
         Handler::Screen(App::revoke_observer_link),
+    ),
+    entry(
+        "btn-session-open",
+        Control::Page,
+        Handler::Plain(App::open_session),
+    ),
+    entry(
+        "btn-session-close",
+        Control::Page,
+        Handler::Plain(App::close_session),
     ),
     entry(
         "btn-tool-save",

@@ -7,6 +7,7 @@ mod frames;
 mod picker;
 mod preview;
 mod production;
+mod replay;
 mod states;
 mod workflow;
 
@@ -91,6 +92,8 @@ pub struct App {
     handover: Handover,
     /// The production workflow: tool writes, checks, the library and its history.
     tools: crate::tools::Tools,
+    /// The day's sessions as the bridge records them (issue 27).
+    sessions: replay::Sessions,
 }
 
 /// Shared handle to the app.
@@ -105,12 +108,12 @@ impl App {
         let Ok(li) = self.doc.create_element("li") else {
             return;
         };
-        li.set_text_content(Some(text));
-        li.set_class_name(match level {
-            Level::Info => "",
-            Level::Warn => "warn",
-            Level::Error => "error",
-        });
+        // A line of a replayed session says when it happened.
+        match &self.sessions.replaying_at {
+            Some(at) => li.set_text_content(Some(&format!("[{at}] {text}"))),
+            None => li.set_text_content(Some(text)),
+        }
+        li.set_class_name(level.class());
         let _ = list.append_child(&li);
         self.log_len += 1;
         if self.log_len > MAX_LOG_LINES
@@ -552,6 +555,7 @@ fn on_text(app: &Shared, text: &str) {
             binning,
             ..
         } => {
+            app.borrow_mut().live.set_sensor_width(width);
             app.borrow_mut().log(
                 Level::Info,
                 &format!("camera {source}: {width}x{height} at {fps} fps (binning {binning})"),
@@ -583,6 +587,16 @@ fn on_text(app: &Shared, text: &str) {
             } else {
                 a.on_tool_refusal(code, &message);
             }
+        }
+        ServerMessage::Session { current, earlier } => {
+            app.borrow_mut().on_session(current, earlier)
+        }
+        ServerMessage::Sessions { current, earlier } => {
+            app.borrow_mut().on_sessions(current, earlier)
+        }
+        ServerMessage::PastSession { session } => app.borrow_mut().show_past_session(&session),
+        ServerMessage::RunInterrupted { interruption } => {
+            app.borrow_mut().on_interrupted(&interruption)
         }
         other => app.borrow_mut().on_server_message(other),
     }
@@ -755,6 +769,7 @@ pub fn start() -> Result<Shared, JsValue> {
         result: None,
         handover: Handover::Idle,
         tools: crate::tools::Tools::new(),
+        sessions: replay::Sessions::default(),
     }));
     install_view_controls(&app);
     workflow::install(&app);

@@ -243,6 +243,8 @@ impl App {
                 self.send(&ClientMessage::Start);
                 self.runner = Some(r);
                 self.ui.check_started(step_mode, dom::now_ms());
+                // Observers and the session record follow the check from its start.
+                self.publish(SessionEvent::CheckStart { n, step_mode });
                 self.tools.check_note = Some(format!(
                     "Checking tool {n} against X {:.3}, Y {:.3}, Z {:.3} mm: {CHECK_MOVES} moves about the stored TCP...",
                     stored.x, stored.y, stored.z

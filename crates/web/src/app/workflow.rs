@@ -501,21 +501,23 @@ impl App {
 
     /// Shows an event of this page's calibration, keeps it for the session download and
     /// publishes it to the observers through the bridge.
-    fn publish(&mut self, event: SessionEvent) {
+    pub(super) fn publish(&mut self, event: SessionEvent) {
         self.show_event(&event, true);
         self.session.push(SessionRecord {
             t_ms: dom::now_ms(),
             event: event.clone(),
         });
         if self.is_operator() && !self.is_demo() {
-            self.send(&ClientMessage::Publish { event });
+            self.send(&ClientMessage::Publish { event: event.clone() });
+            self.refresh_sessions_after(&event);
         }
     }
 
     /// Shows a session event: this page's own (`own`) or the operator's, relayed.
-    fn show_event(&mut self, event: &SessionEvent, own: bool) {
+    pub(super) fn show_event(&mut self, event: &SessionEvent, own: bool) {
         match event {
             SessionEvent::Start { step_mode } => {
+                self.live.clear_tips();
                 self.ui.run_started(*step_mode, dom::now_ms());
                 self.result = None;
                 observer::clear_result(&self.doc);
@@ -544,7 +546,22 @@ impl App {
                 observer::show_check(&self.doc, &plan, summary.as_ref());
                 self.preview.planned = Some(plan);
             }
-            SessionEvent::Detection(_) | SessionEvent::CameraBase(_) => {}
+            SessionEvent::Detection(d) => {
+                if let tcpcal_protocol::event::TipOutcome::Found { tip_px } = d.outcome {
+                    self.live.add_tip(tip_px);
+                }
+            }
+            SessionEvent::CameraBase(_) => {}
+            SessionEvent::CheckStart { n, step_mode } => {
+                self.live.clear_tips();
+                if !own {
+                    self.ui.check_started(*step_mode, dom::now_ms());
+                    self.log(
+                        Level::Info,
+                        &format!("the operator started a TCP check of tool {n}"),
+                    );
+                }
+            }
             SessionEvent::Progress(p) => {
                 self.ui
                     .progress(p.moves_done, p.moves_left_estimate, p.paused, dom::now_ms());
@@ -638,7 +655,10 @@ impl App {
             ServerMessage::MoveStarted { .. } if !self.is_operator() => {
                 self.log(Level::Info, "operator's manual move started");
             }
-            ServerMessage::Event { event } if !self.is_operator() => self.show_event(&event, false),
+            ServerMessage::Event { event } if !self.is_operator() => {
+                self.show_event(&event, false);
+                self.refresh_sessions_after(&event);
+            }
             _ => {}
         }
     }

@@ -631,3 +631,43 @@ fn the_observer_links_banner_says_it_watches_read_only() {
         "{banner}"
     );
 }
+
+#[test]
+fn a_reloaded_operator_page_says_where_the_run_was_interrupted_and_offers_start_over() {
+    let mut ui = ready();
+    ui.interrupted(
+        7,
+        40,
+        "the operator's page was reloaded or closed (or lost its connection)",
+    );
+    let c = ui.controls(500.0);
+    assert!(
+        c.status.contains("interrupted at move 7 of about 40"),
+        "{}",
+        c.status
+    );
+    assert!(c.status.contains("reloaded or closed"), "{}", c.status);
+    assert!(c.status.contains("Start over"), "{}", c.status);
+    assert_eq!(c.start.label, "Start over");
+    assert!(c.start.enabled && !c.ask_restart);
+    // No run goes on: Start over begins a new one at once, without asking.
+    assert!(!c.pause.visible && !c.resume.visible);
+    assert_eq!(ui.start_pressed(600.0), StartDecision::Begin);
+    ui.run_started(false, 600.0);
+    assert_eq!(ui.controls(700.0).start.label, "Start over...");
+}
+
+#[test]
+fn an_observer_sees_the_operators_run_interrupted() {
+    let mut ui = Ui::new();
+    ui.connected(Role::Observer, 0.0);
+    ui.run_started(false, 0.0);
+    ui.progress(12, 28, false, 10.0);
+    ui.interrupted(12, 40, "control was handed over to another page");
+    let c = ui.controls(50.0);
+    assert_eq!(
+        c.status,
+        "The operator's run was interrupted at move 12 of about 40: control was handed over to another page."
+    );
+    assert!(!c.start.enabled);
+}
