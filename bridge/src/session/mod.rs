@@ -170,8 +170,9 @@ fn left(client: &Client, services: &Services, shared: &Shared, handed_to: Option
         Role::Operator => {
             // A request to this operator is moot: the requester may take control now.
             lock(&shared.handover).pending = None;
-            shared.operator_present.store(false, Ordering::SeqCst);
+            // Before the role is free: the next operator's snapshot holds the interruption.
             interrupted(services, handed_to.is_some());
+            shared.operator_present.store(false, Ordering::SeqCst);
             match handed_to {
                 Some(to) => robot.pause_for_handover(to),
                 None => robot.pause_for_lost_operator(),

@@ -41,7 +41,10 @@ pub fn status_text(status: &RunStatus) -> String {
             run,
             at_move,
             of_about,
-        } => format!("{} running: move {at_move} of about {of_about}", run_name(*run)),
+        } => format!(
+            "{} running: move {at_move} of about {of_about}",
+            run_name(*run)
+        ),
         RunStatus::Interrupted(i) => interruption_text(i),
         RunStatus::Finished { moves } => format!("calibration finished in {moves} moves"),
         RunStatus::Checked { n, passed } => format!(
@@ -107,7 +110,9 @@ fn event_line(event: &SessionEvent) -> Option<(Level, String)> {
                 if *step_mode { " (step by step)" } else { "" }
             ),
         ),
-        SessionEvent::CheckStart { n, .. } => (Level::Info, format!("TCP check of tool {n} started")),
+        SessionEvent::CheckStart { n, .. } => {
+            (Level::Info, format!("TCP check of tool {n} started"))
+        }
         SessionEvent::CameraBase(c) => (
             Level::Info,
             format!(
@@ -119,7 +124,7 @@ fn event_line(event: &SessionEvent) -> Option<(Level, String)> {
             Level::Info,
             format!("calibration finished: {}", r.tool_data_krl),
         ),
-        SessionEvent::Failed { reason } => (Level::Error, format!("calibration failed: {reason}")),
+        SessionEvent::Failed { reason } => (Level::Error, format!("failed: {reason}")),
         SessionEvent::Check(c) => {
             let r = &c.result;
             (

@@ -94,6 +94,8 @@ pub struct App {
     tools: crate::tools::Tools,
     /// The day's sessions as the bridge records them (issue 27).
     sessions: replay::Sessions,
+    /// What the session shown runs (a calibration or a check), for its words.
+    run_kind: tcpcal_protocol::session::RunKind,
 }
 
 /// Shared handle to the app.
@@ -770,6 +772,7 @@ pub fn start() -> Result<Shared, JsValue> {
         handover: Handover::Idle,
         tools: crate::tools::Tools::new(),
         sessions: replay::Sessions::default(),
+        run_kind: tcpcal_protocol::session::RunKind::Calibration,
     }));
     install_view_controls(&app);
     workflow::install(&app);

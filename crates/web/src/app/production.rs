@@ -270,6 +270,10 @@ impl App {
     /// The check stopped without a result.
     pub(super) fn on_check_failed(&mut self, reason: &str) {
         self.ui.failed(reason);
+        // Observers and the session record learn that the check ended without a verdict.
+        self.relay(SessionEvent::Failed {
+            reason: reason.to_string(),
+        });
         self.tools.check_note = Some(format!("The check stopped: {reason}"));
         self.log(Level::Error, &format!("TCP check failed: {reason}"));
         self.show_error(Some(&format!(

@@ -70,7 +70,10 @@ impl App {
     /// Shows the session's records as they came, as an observer saw them live.
     fn replay(&mut self, s: &SessionSnapshot) {
         let thinned = if s.thinned > 0 {
-            format!(", {} per-move records left out of a long session", s.thinned)
+            format!(
+                ", {} per-move records left out of a long session",
+                s.thinned
+            )
         } else {
             String::new()
         };

@@ -503,12 +503,20 @@ impl App {
     /// publishes it to the observers through the bridge.
     pub(super) fn publish(&mut self, event: SessionEvent) {
         self.show_event(&event, true);
+        self.relay(event);
+    }
+
+    /// Keeps an event of this page's run for the session download and publishes it to
+    /// the observers, without showing it here (the caller did).
+    pub(super) fn relay(&mut self, event: SessionEvent) {
         self.session.push(SessionRecord {
             t_ms: dom::now_ms(),
             event: event.clone(),
         });
         if self.is_operator() && !self.is_demo() {
-            self.send(&ClientMessage::Publish { event: event.clone() });
+            self.send(&ClientMessage::Publish {
+                event: event.clone(),
+            });
             self.refresh_sessions_after(&event);
         }
     }
@@ -518,6 +526,7 @@ impl App {
         match event {
             SessionEvent::Start { step_mode } => {
                 self.live.clear_tips();
+                self.run_kind = tcpcal_protocol::session::RunKind::Calibration;
                 self.ui.run_started(*step_mode, dom::now_ms());
                 self.result = None;
                 observer::clear_result(&self.doc);
@@ -554,6 +563,7 @@ impl App {
             SessionEvent::CameraBase(_) => {}
             SessionEvent::CheckStart { n, step_mode } => {
                 self.live.clear_tips();
+                self.run_kind = tcpcal_protocol::session::RunKind::Check { n: *n };
                 if !own {
                     self.ui.check_started(*step_mode, dom::now_ms());
                     self.log(
@@ -593,10 +603,13 @@ impl App {
             }
             SessionEvent::Failed { reason } => {
                 self.ui.failed(reason);
-                self.log(
-                    Level::Error,
-                    &format!("operator's calibration failed: {reason}"),
-                )
+                let what = match self.run_kind {
+                    tcpcal_protocol::session::RunKind::Calibration => "calibration".to_string(),
+                    tcpcal_protocol::session::RunKind::Check { n } => {
+                        format!("TCP check of tool {n}")
+                    }
+                };
+                self.log(Level::Error, &format!("operator's {what} failed: {reason}"))
             }
             SessionEvent::Check(c) => self.on_check_event(c, own),
         }
