@@ -194,7 +194,7 @@ impl Current {
         self.entries.retain(|s| {
             let keep = index >= half || s.kind == Kind::Essential || {
                 seen += 1;
-                seen % 2 == 0
+                seen.is_multiple_of(2)
             };
             index += 1;
             keep
