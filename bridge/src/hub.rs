@@ -83,7 +83,7 @@ impl Hub {
             match serde_json::from_str::<Value>(&text) {
                 Ok(mut value) => {
                     redact_tokens(&mut value);
-                    log.record("server", value);
+                    log.record("server", &value);
                 }
                 Err(_) => log.record_text("server", &text),
             }

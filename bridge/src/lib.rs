@@ -287,7 +287,7 @@ async fn log_frames_after_moves(log: Arc<log::SessionLog>, mut feed: CameraFeed,
                 packet.header.width,
                 packet.header.height,
                 &packet.pixels,
-                meta,
+                &meta,
             ) {
                 eprintln!("session log: {e}");
             }
@@ -429,7 +429,7 @@ pub async fn shutdown(services: &Services, signal: &str) {
     };
     log.record(
         "bridge",
-        serde_json::json!({
+        &serde_json::json!({
             "op": "bridge_stopped",
             "signal": signal,
             "move_in_flight": was_moving,

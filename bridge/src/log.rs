@@ -81,7 +81,7 @@ impl SessionLog {
     /// Appends one record `{msg, source, t_us}`; `msg` is a JSON object. The timestamp is
     /// taken under the log's lock and never goes below the previous record's, so `t_us`
     /// is non-decreasing in file order even when the system clock steps back.
-    pub fn record(&self, source: &str, msg: Value) {
+    pub fn record(&self, source: &str, msg: &Value) {
         // Everything but the timestamp is formatted before the lock (keys in the order
         // serde_json writes them); the line is finished and written under it.
         let mut text = format!(
@@ -114,7 +114,7 @@ impl SessionLog {
     /// Appends a protocol message given as JSON text.
     pub fn record_text(&self, source: &str, text: &str) {
         let msg = serde_json::from_str(text).unwrap_or(Value::String(text.to_string()));
-        self.record(source, msg);
+        self.record(source, &msg);
     }
 
     /// Writes a mono8 frame as PNG under `frames/` and records it; returns the file name.
@@ -124,7 +124,7 @@ impl SessionLog {
         width: u32,
         height: u32,
         pixels: &[u8],
-        meta: Value,
+        meta: &Value,
     ) -> Result<String, String> {
         let file = format!("{FRAMES_DIR}/{name}.png");
         let path = self.dir.join(&file);
@@ -132,7 +132,7 @@ impl SessionLog {
             .map_err(|e| format!("cannot write {}: {e}", path.display()))?;
         self.record(
             "frame",
-            json!({ "op": "frame", "file": file, "width": width, "height": height, "meta": meta }),
+            &json!({ "op": "frame", "file": file, "width": width, "height": height, "meta": meta }),
         );
         Ok(file)
     }
@@ -167,7 +167,7 @@ mod tests {
         let log =
             SessionLog::open_with_clock(&dir, backwards_clock).unwrap_or_else(|e| panic!("{e}"));
         for i in 0..5 {
-            log.record("test", json!({ "op": "n", "i": i }));
+            log.record("test", &json!({ "op": "n", "i": i }));
         }
         log.flush().unwrap_or_else(|e| panic!("{e}"));
         let text = std::fs::read_to_string(dir.join(RECORDS_FILE)).unwrap_or_default();

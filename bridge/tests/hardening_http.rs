@@ -244,7 +244,7 @@ fn log_timestamps_never_go_backwards_in_file_order() {
                 for i in 0..3000 {
                     log.record(
                         "test",
-                        serde_json::json!({ "op": "n", "t": t, "i": i, "pad": padding }),
+                        &serde_json::json!({ "op": "n", "t": t, "i": i, "pad": padding }),
                     );
                 }
             });
@@ -279,7 +279,7 @@ fn a_restarted_log_starts_on_a_new_line_after_a_torn_tail() {
     )
     .unwrap();
     let log = SessionLog::open(&dir).unwrap();
-    log.record("bridge", serde_json::json!({ "op": "after_restart" }));
+    log.record("bridge", &serde_json::json!({ "op": "after_restart" }));
     drop(log);
     let text = std::fs::read_to_string(dir.join(RECORDS_FILE)).unwrap();
     let lines: Vec<&str> = text.lines().collect();
@@ -288,7 +288,7 @@ fn a_restarted_log_starts_on_a_new_line_after_a_torn_tail() {
     assert_eq!(last["msg"]["op"], "after_restart");
     // A log that ends cleanly gets no blank line.
     let log = SessionLog::open(&dir).unwrap();
-    log.record("bridge", serde_json::json!({ "op": "again" }));
+    log.record("bridge", &serde_json::json!({ "op": "again" }));
     drop(log);
     let text = std::fs::read_to_string(dir.join(RECORDS_FILE)).unwrap();
     assert_eq!(text.lines().count(), 4, "{text}");
@@ -434,7 +434,7 @@ impl Bridge {
             let left = deadline.checked_duration_since(Instant::now())?;
             match self.lines.recv_timeout(left) {
                 Ok(l) if l.contains(needle) => return Some(l),
-                Ok(_) => continue,
+                Ok(_) => {}
                 Err(_) => return None,
             }
         }

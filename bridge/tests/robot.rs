@@ -334,7 +334,7 @@ async fn observers_cannot_command_and_bad_input_is_refused_while_others_are_serv
                         return Some(code);
                     }
                 }
-                Some(Ok(_)) => continue,
+                Some(Ok(_)) => {}
                 Some(Err(_)) | None => return None,
             }
         }

@@ -84,13 +84,12 @@ async fn next_server(
     >,
 ) -> ServerMessage {
     loop {
-        match ws.next().await.expect("message").expect("ok") {
-            Message::Text(t) => match ServerMessage::decode(t.as_str()).expect("decode") {
+        if let Message::Text(t) = ws.next().await.expect("message").expect("ok") {
+            match ServerMessage::decode(t.as_str()).expect("decode") {
                 // State and camera announcements come unasked; these tests look past them.
-                ServerMessage::State { .. } | ServerMessage::Camera { .. } => continue,
+                ServerMessage::State { .. } | ServerMessage::Camera { .. } => {}
                 m => return m,
-            },
-            _ => continue,
+            }
         }
     }
 }

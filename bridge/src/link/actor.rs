@@ -417,7 +417,7 @@ impl Actor {
             };
             let (name, command) = command;
             match conn.exchange(name, command).await {
-                Ok(reply) => f.handshake.handle_reply(reply)?,
+                Ok(reply) => f.handshake.handle_reply(&reply)?,
                 Err(e) => {
                     f.handshake.handle_link_lost();
                     return Err(e);

@@ -162,7 +162,7 @@ pub(super) async fn hello(
         if let Some(log) = services.hub.log() {
             log.record(
                 "bridge",
-                json!({ "op": "observer_refused", "peer": peer, "sent_token": token.is_some() }),
+                &json!({ "op": "observer_refused", "peer": peer, "sent_token": token.is_some() }),
             );
         }
         refuse(

@@ -63,15 +63,15 @@ impl Session<'_> {
         logged: Option<String>,
     ) -> bool {
         self.counts.refused += 1;
-        self.log_reply(request, code, logged.as_deref().unwrap_or(&message));
+        self.log_reply(&request, code, logged.as_deref().unwrap_or(&message));
         self.send(&error(code, message)).await
     }
 
-    pub(super) fn log_reply(&self, request: Value, code: ErrorCode, message: &str) {
+    pub(super) fn log_reply(&self, request: &Value, code: ErrorCode, message: &str) {
         if let Some(log) = &self.log {
             log.record(
                 "server",
-                json!({
+                &json!({
                     "op": "error",
                     "code": code,
                     "message": clip(message, MAX_LOGGED_MESSAGE_CHARS),
@@ -91,7 +91,7 @@ impl Session<'_> {
         if let Value::Object(map) = &mut v {
             map.insert("from".into(), self.client.json());
         }
-        log.record(self.client.source(), v);
+        log.record(self.client.source(), &v);
     }
 
     /// Answers a text message that did not decode.

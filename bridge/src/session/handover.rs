@@ -74,7 +74,7 @@ impl Session<'_> {
         if let Some(log) = &self.log {
             log.record(
                 "bridge",
-                json!({ "op": "control_requested", "by": self.client.json() }),
+                &json!({ "op": "control_requested", "by": self.client.json() }),
             );
         }
         Ok(())
@@ -127,7 +127,7 @@ impl Session<'_> {
         if let Some(log) = &self.log {
             log.record(
                 "bridge",
-                json!({ "op": "control_answered", "accept": accept, "to": who, "by": self.client.json() }),
+                &json!({ "op": "control_answered", "accept": accept, "to": who, "by": self.client.json() }),
             );
         }
         Ok(accept.then_some(who))

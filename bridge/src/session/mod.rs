@@ -125,7 +125,7 @@ pub(crate) async fn run(
         };
         log.record(
             "bridge",
-            json!({
+            &json!({
                 "op": "client_disconnected",
                 "role": client.role,
                 "client": client.json(),
@@ -146,7 +146,7 @@ fn joined(client: &Client, services: &Services, shared: &Shared) {
             robot.update(|s| {
                 s.operator_connected = true;
                 s.operator_since_unix_ms = Some(since);
-            })
+            });
         }
         Role::Observer => {
             let n = shared.observers.fetch_add(1, Ordering::SeqCst) + 1;
@@ -156,7 +156,7 @@ fn joined(client: &Client, services: &Services, shared: &Shared) {
     if let Some(log) = services.hub.log() {
         log.record(
             "bridge",
-            json!({ "op": "client_connected", "role": client.role, "client": client.name, "id": client.id, "peer": client.peer }),
+            &json!({ "op": "client_connected", "role": client.role, "client": client.name, "id": client.id, "peer": client.peer }),
         );
     }
 }
@@ -227,7 +227,7 @@ fn greeting(
             "wrong operator token: you are an observer (read-only)"
         };
         session.log_reply(
-            json!({ "op": "hello", "bytes": admitted.hello_bytes }),
+            &json!({ "op": "hello", "bytes": admitted.hello_bytes }),
             ErrorCode::Forbidden,
             message,
         );

@@ -268,7 +268,7 @@ pub fn analytic_tcp(
     let model_sigma = noise
         .image_plane_sigma_mm(camera.alpha_mm_per_px)
         .max(noise.image_plane_sigma_mm(camera.beta_mm_per_px));
-    let rss: f64 = residuals.iter().map(|r| r.norm_squared()).sum();
+    let rss: f64 = residuals.iter().map(nalgebra::Matrix::norm_squared).sum();
     let residual_sigma = Some((rss / dof as f64).sqrt());
     let sigma = effective_sigma(model_sigma, residual_sigma, dof);
     let scale = if model_sigma > 0.0 {
@@ -341,7 +341,7 @@ pub fn analytic_combined(
             b[3 * s + r] = bw[r];
         }
     }
-    let sol = solve_lsq(a, &b, COMBINED, HINT_ANALYTIC)?;
+    let sol = solve_lsq(&a, &b, COMBINED, HINT_ANALYTIC)?;
     let t = Vector3::new(sol.x[0], sol.x[1], sol.x[2]);
     let dof = rows - 3;
     // Whitened residuals have the per-equation variance sigma^2 (in mm).

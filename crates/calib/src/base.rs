@@ -103,7 +103,9 @@ pub fn pixel_scales_from_move(
 ) -> Result<Vector2<f64>> {
     ensure_finite(
         "pixel scale move",
-        [d_mm].iter().chain(first_px.iter()).chain(second_px.iter()),
+        std::iter::once(&d_mm)
+            .chain(first_px.iter())
+            .chain(second_px.iter()),
     )?;
     let du = second_px.x - first_px.x;
     let dv = second_px.y - first_px.y;

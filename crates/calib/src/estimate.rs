@@ -74,8 +74,16 @@ impl TcpEstimate {
     ) -> Self {
         let covariance_mm2 = (covariance_mm2 + covariance_mm2.transpose()) * 0.5;
         let n = residuals_mm.len().max(1) as f64;
-        let rms = (residuals_mm.iter().map(|r| r.norm_squared()).sum::<f64>() / n).sqrt();
-        let max = residuals_mm.iter().map(|r| r.norm()).fold(0.0, f64::max);
+        let rms = (residuals_mm
+            .iter()
+            .map(nalgebra::Matrix::norm_squared)
+            .sum::<f64>()
+            / n)
+            .sqrt();
+        let max = residuals_mm
+            .iter()
+            .map(nalgebra::Matrix::norm)
+            .fold(0.0, f64::max);
         Self {
             method,
             tcp_mm,

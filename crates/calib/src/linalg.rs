@@ -22,7 +22,7 @@ pub(crate) struct LsqSolution {
 
 /// Solves `min |A x - b|` with a full-rank check.
 pub(crate) fn solve_lsq(
-    a: DMatrix<f64>,
+    a: &DMatrix<f64>,
     b: &DVector<f64>,
     method: &'static str,
     hint: &'static str,
@@ -78,7 +78,7 @@ pub(crate) fn solve_lsq(
         }
     }
     let cov_unit = &vs * vs.transpose();
-    let residuals = &a * &x - b;
+    let residuals = a * &x - b;
     Ok(LsqSolution {
         x,
         cov_unit,

@@ -78,7 +78,7 @@ pub fn solve_fixed_point_with_offsets(
             b[3 * i + k] = off[k] - p[k];
         }
     }
-    let sol = solve_lsq(a, &b, FIXED_POINT, HINT_FIXED)?;
+    let sol = solve_lsq(&a, &b, FIXED_POINT, HINT_FIXED)?;
     let t = Vector3::new(sol.x[0], sol.x[1], sol.x[2]);
     let c = Vector3::new(sol.x[3], sol.x[4], sol.x[5]);
     let dof = 3 * n - 6;
@@ -156,7 +156,7 @@ pub fn solve_image_plane(
             b[2 * i + k] = w[k] * (off[k] - pc[k]);
         }
     }
-    let sol = solve_lsq(a, &b, IMAGE_PLANE, HINT_IMAGE)?;
+    let sol = solve_lsq(&a, &b, IMAGE_PLANE, HINT_IMAGE)?;
     let t = Vector3::new(sol.x[0], sol.x[1], sol.x[2]);
     let dof = 2 * n - 5;
     let residual_sigma = (dof > 0).then(|| (sol.residuals.norm_squared() / dof as f64).sqrt());

@@ -51,7 +51,7 @@ pub fn rotate_about_camera_axis(
     }
     ensure_finite(
         "rotation angle and centre",
-        [angle_deg].iter().chain(centre_flange_mm.iter()),
+        std::iter::once(&angle_deg).chain(centre_flange_mm.iter()),
     )?;
     let q = Rotation3::from_scaled_axis(camera.to_base(&axis.unit()) * angle_deg.to_radians());
     let r = flange.rotation.to_rotation_matrix();

@@ -85,7 +85,7 @@ pub fn four_point_sphere(poses: &[FlangePose], point_sigma_mm: f64) -> Result<Tc
         .collect();
     let dof = 3 * poses.len() - 6;
     let condition = solve_fixed_point(poses, 0.0).map_or(f64::INFINITY, |e| e.condition_number);
-    let rss: f64 = residuals.iter().map(|r| r.norm_squared()).sum();
+    let rss: f64 = residuals.iter().map(nalgebra::Matrix::norm_squared).sum();
     let residual_sigma = Some((rss / dof as f64).sqrt());
     let sigma = effective_sigma(point_sigma_mm, residual_sigma, dof);
     Ok(TcpEstimate::assemble(

@@ -92,7 +92,9 @@ struct Twin {
 fn sync(twin: &Mutex<Twin>) -> MutexGuard<'_, Twin> {
     // A panic while holding the lock cannot leave the controller inconsistent in a way that
     // matters more than stopping the server, so a poisoned lock is simply taken over.
-    let mut guard = twin.lock().unwrap_or_else(|p| p.into_inner());
+    let mut guard = twin
+        .lock()
+        .unwrap_or_else(std::sync::PoisonError::into_inner);
     let now = Instant::now();
     let dt = now.duration_since(guard.last).as_secs_f64();
     guard.last = now;
@@ -173,7 +175,9 @@ fn drops_after(request: &tcpcal_kuka::kvp::Request, armed: &DropOnWrite) -> bool
     if !matches!(request.command, tcpcal_kuka::kvp::Command::Write(_)) {
         return false;
     }
-    let mut guard = armed.lock().unwrap_or_else(|p| p.into_inner());
+    let mut guard = armed
+        .lock()
+        .unwrap_or_else(std::sync::PoisonError::into_inner);
     let hit = guard
         .as_deref()
         .is_some_and(|n| n.trim().eq_ignore_ascii_case(request.name.trim()));

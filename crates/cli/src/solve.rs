@@ -256,7 +256,7 @@ mod tests {
         let mut f = std::fs::File::create(dir.join(RECORDS_FILE)).unwrap_or_else(|e| panic!("{e}"));
         let mut line = |v: Value| {
             writeln!(f, "{}", json!({"t_us": 0, "source": "x", "msg": v}))
-                .unwrap_or_else(|e| panic!("{e}"))
+                .unwrap_or_else(|e| panic!("{e}"));
         };
         line(json!({"op": "event", "event": {"kind": "camera_base",
             "abc_deg": cam_abc, "alpha_mm_per_px": alpha, "beta_mm_per_px": beta, "reference_px": [1024.0, 1024.0]}}));

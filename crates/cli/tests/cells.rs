@@ -21,10 +21,8 @@ fn cell(target_x: f64, extra: serde_json::Value) -> String {
         "tool": { "family": "cone", "tcp_mm": [4.11, -21.95, 187.58], "rod_diameter_mm": 8, "half_angle_deg": 30 },
         "start": { "tcp": { "x": 650, "y": 0, "z": 450, "a": 0, "b": 180, "c": 0 } }
     });
-    if let (Some(m), Some(e)) = (v.as_object_mut(), extra.as_object()) {
-        for (k, x) in e {
-            m.insert(k.clone(), x.clone());
-        }
+    if let (Some(m), serde_json::Value::Object(e)) = (v.as_object_mut(), extra) {
+        m.extend(e);
     }
     v.to_string()
 }

@@ -25,7 +25,7 @@ fn a_protocol_2_session_log_re_solves_to_the_true_tcp() {
         serde_json::from_str(&stdout).unwrap_or_else(|e| panic!("{e}: {stdout}"));
     let tcp: Vec<f64> = v["tcp_mm"]
         .as_array()
-        .map(|a| a.iter().filter_map(|x| x.as_f64()).collect())
+        .map(|a| a.iter().filter_map(serde_json::Value::as_f64).collect())
         .unwrap_or_default();
     assert_eq!(tcp.len(), 3, "{stdout}");
     let err = tcp

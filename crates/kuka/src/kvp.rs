@@ -499,11 +499,11 @@ pub fn decode_reply(buf: &[u8], limits: &Limits) -> Result<Decoded<Reply>, KvpEr
     })
 }
 
-fn finish(msg_id: u16, body: Vec<u8>) -> Result<Vec<u8>, KvpError> {
+fn finish(msg_id: u16, body: &[u8]) -> Result<Vec<u8>, KvpError> {
     let mut out = Vec::with_capacity(HEADER_LEN + body.len());
     out.extend_from_slice(&msg_id.to_be_bytes());
     push_u16(&mut out, body.len(), "message body")?;
-    out.extend_from_slice(&body);
+    out.extend_from_slice(body);
     Ok(out)
 }
 
@@ -517,7 +517,7 @@ pub fn encode_request(request: &Request) -> Result<Vec<u8>, KvpError> {
         push_u16(&mut body, value.len(), "value")?;
         body.extend_from_slice(value.as_bytes());
     }
-    finish(request.msg_id, body)
+    finish(request.msg_id, &body)
 }
 
 /// Encodes a reply (server side). Fails only when the value exceeds the 16-bit length.
@@ -527,7 +527,7 @@ pub fn encode_reply(reply: &Reply) -> Result<Vec<u8>, KvpError> {
     push_u16(&mut body, reply.value.len(), "value")?;
     body.extend_from_slice(reply.value.as_bytes());
     body.extend_from_slice(if reply.ok { &TRAILER_OK } else { &TRAILER_FAIL });
-    finish(reply.msg_id, body)
+    finish(reply.msg_id, &body)
 }
 
 /// The error reply a server sends for a request it could not decode: same id,

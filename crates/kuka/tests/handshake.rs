@@ -160,13 +160,13 @@ fn drive(hs: &mut Handshake, c: &mut Fake, cancel_at: Option<Duration>) -> MoveR
         match hs.poll() {
             Poll::Read(n) => match c.call(n, None, now) {
                 Some(r) => {
-                    let _ = hs.handle_reply(r);
+                    let _ = hs.handle_reply(&r);
                 }
                 None => hs.handle_link_lost(),
             },
             Poll::Write(n, v) => match c.call(n, Some(v), now) {
                 Some(r) => {
-                    let _ = hs.handle_reply(r);
+                    let _ = hs.handle_reply(&r);
                 }
                 None => hs.handle_link_lost(),
             },
@@ -234,8 +234,8 @@ fn a_rejected_check_writes_no_target() {
     let mut now = Duration::ZERO;
     loop {
         match hs.poll() {
-            Poll::Read(n) => drop(hs.handle_reply(c.call(n, None, now).unwrap())),
-            Poll::Write(n, v) => drop(hs.handle_reply(c.call(n, Some(v), now).unwrap())),
+            Poll::Read(n) => drop(hs.handle_reply(&c.call(n, None, now).unwrap())),
+            Poll::Write(n, v) => drop(hs.handle_reply(&c.call(n, Some(v), now).unwrap())),
             Poll::Check { .. } => hs.handle_check(Err("A5 beyond its limit".into())),
             Poll::WaitUntil(t) => now = t,
             Poll::Done(r) => {
@@ -285,8 +285,8 @@ fn a_restarted_program_drops_the_request() {
     let r = loop {
         hs.handle_timeout(now);
         match hs.poll() {
-            Poll::Read(n) => drop(hs.handle_reply(c.call(n, None, now).unwrap())),
-            Poll::Write(n, v) => drop(hs.handle_reply(c.call(n, Some(v), now).unwrap())),
+            Poll::Read(n) => drop(hs.handle_reply(&c.call(n, None, now).unwrap())),
+            Poll::Write(n, v) => drop(hs.handle_reply(&c.call(n, Some(v), now).unwrap())),
             Poll::Check { .. } => hs.handle_check(Ok(checked())),
             Poll::Started { .. } => {}
             Poll::WaitUntil(t) => {
@@ -371,9 +371,9 @@ fn another_client_changing_the_request_stops_it_before_go() {
                 if n == names::VEL {
                     c.vars.insert(names::VEL, "100".into());
                 }
-                drop(hs.handle_reply(c.call(n, None, now).unwrap()))
+                drop(hs.handle_reply(&c.call(n, None, now).unwrap()));
             }
-            Poll::Write(n, v) => drop(hs.handle_reply(c.call(n, Some(v), now).unwrap())),
+            Poll::Write(n, v) => drop(hs.handle_reply(&c.call(n, Some(v), now).unwrap())),
             Poll::Check { .. } => hs.handle_check(Ok(checked())),
             Poll::WaitUntil(t) => now = t,
             Poll::Done(r) => break r,

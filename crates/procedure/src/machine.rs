@@ -576,7 +576,7 @@ impl Procedure {
                 b.samples.push(m);
                 p.base_step(b)
             }
-            Phase::GivenBase(g) => p.given_base(g, m),
+            Phase::GivenBase(g) => p.given_base(&g, m),
             Phase::Rotated { cal, goal } => p.start_centring(cal, goal, m),
             Phase::Centring { cal, goal, run } => p.centring_step(cal, goal, run, m),
             Phase::Verify { cal, verify } => p.verify_measured(cal, verify, m),
@@ -624,7 +624,7 @@ impl Procedure {
             Phase::Verify { cal, verify } => Ok(p.verify_retry(cal, verify)?.or_message(format!(
                 "tip lost in verification ({reason}); smaller angle"
             ))),
-            Phase::Base(b) => match p.base_shorter(b) {
+            Phase::Base(b) => match p.base_shorter(&b) {
                 Some(t) => Ok(t?.or_message(format!(
                     "tip lost in a planar move ({reason}); shorter moves from the start pose"
                 ))),

@@ -204,7 +204,7 @@ fn lost_move_that_did_not_run_is_resent_once_then_fails() {
     p.handle(cell.pose(read)).unwrap();
     match p.poll() {
         Action::Failed(Failure::RobotNotWhereExpected { step, .. }) => {
-            assert_eq!(*step, StepName::CameraBase)
+            assert_eq!(*step, StepName::CameraBase);
         }
         other => panic!("expected RobotNotWhereExpected, got {other:?}"),
     }
@@ -262,7 +262,7 @@ fn refused_move_and_lost_frames_fail_with_what_to_do() {
     }
     match p.failure() {
         Some(f @ Failure::Detection { reason, .. }) => {
-            assert!(reason.to_string().contains("cable"), "{f}")
+            assert!(reason.to_string().contains("cable"), "{f}");
         }
         other => panic!("expected a detection failure, got {other:?}"),
     }
@@ -317,7 +317,7 @@ fn missed_tip_in_the_area_of_interest_is_looked_for_in_the_full_frame_then_again
                 .unwrap();
             }
             Request::Grab { id, .. } => p.handle(no_tip(id)).unwrap(),
-            other => p.handle(cell.answer(&other)).unwrap(),
+            other @ Request::ReadPose { .. } => p.handle(cell.answer(&other)).unwrap(),
         }
     }
     // ... each half as long (5 mm -> 2.5, 1.25, 0.625, 0.3125), then the reason.
@@ -429,7 +429,7 @@ fn a_rotation_no_angle_of_which_passes_the_check_fails_with_the_check_reason() {
                 "{f}"
             );
             // The source chain reaches the robot crate's error.
-            let source = std::error::Error::source(&f).map(|s| s.to_string());
+            let source = std::error::Error::source(&f).map(ToString::to_string);
             assert!(
                 source.is_some_and(|s| s.contains("motion too large")),
                 "{f}"
@@ -730,7 +730,7 @@ fn a_detection_without_sigma_is_used_unless_required() {
     let (tcp, _) = calibrate_tampered(&mut p, &mut cell, |_, tip| tip.sigma_px = None);
     match tcp {
         Err(Failure::Detection { reason, .. }) => {
-            assert_eq!(reason.typed(), Some(&DetectionProblem::NoSigma))
+            assert_eq!(reason.typed(), Some(&DetectionProblem::NoSigma));
         }
         other => panic!("expected NoSigma, got {other:?}"),
     }
@@ -742,7 +742,7 @@ fn a_non_finite_or_negative_sigma_is_refused() {
     let (tcp, _) = calibrate_tampered(&mut p, &mut cell, |_, tip| tip.sigma_px = Some(-1.0));
     match tcp {
         Err(Failure::Detection { reason, .. }) => {
-            assert_eq!(reason.typed(), Some(&DetectionProblem::NonFinite))
+            assert_eq!(reason.typed(), Some(&DetectionProblem::NonFinite));
         }
         other => panic!("expected NonFinite, got {other:?}"),
     }

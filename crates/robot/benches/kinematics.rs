@@ -18,7 +18,7 @@ fn bench(c: &mut Criterion) {
     let limits = JointLimits::default();
     c.bench_function("fk", |b| b.iter(|| KR10.forward(black_box(&q))));
     c.bench_function("ik_all_solutions", |b| {
-        b.iter(|| KR10.inverse_all(black_box(&pose), &q, &limits).unwrap())
+        b.iter(|| KR10.inverse_all(black_box(&pose), &q, &limits).unwrap());
     });
     let check = MotionCheck::default();
     let target = MotionTarget::Pose {
@@ -39,14 +39,14 @@ fn bench(c: &mut Criterion) {
                     &KukaFrame::identity(),
                 )
                 .unwrap()
-        })
+        });
     });
     c.bench_function("motion_check_ptp_with_tool", |b| {
         b.iter(|| {
             check
                 .check(&q, black_box(&target), MotionKind::Ptp, &tool)
                 .unwrap()
-        })
+        });
     });
 }
 

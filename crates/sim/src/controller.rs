@@ -293,17 +293,9 @@ impl Controller {
         let mut put = |name: &str, value: KrlValue, writable: bool| {
             vars.insert(name.to_string(), Var { value, writable });
         };
-        put(names::ROBNAME, KrlValue::Str(config.robname.clone()), false);
-        put(
-            names::MODEL_NAME,
-            KrlValue::Str(config.model_name.clone()),
-            false,
-        );
-        put(
-            names::TRAFONAME,
-            KrlValue::Str(config.trafoname.clone()),
-            false,
-        );
+        put(names::ROBNAME, KrlValue::Str(config.robname), false);
+        put(names::MODEL_NAME, KrlValue::Str(config.model_name), false);
+        put(names::TRAFONAME, KrlValue::Str(config.trafoname), false);
         put(names::OV_PRO, KrlValue::Int(config.ov_pro_pct), true);
         put(names::SYS_TOOL, frame_value(&config.tool), true);
         put(names::SYS_BASE, frame_value(&KukaFrame::identity()), true);
@@ -581,7 +573,7 @@ impl Controller {
                 {
                     // The interrupt on TCPCAL_ABORT: BRAKE, RESUME past the move.
                     let m = m.clone();
-                    self.abort_move(m, &mut events);
+                    self.abort_move(&m, &mut events);
                     break;
                 }
                 Program::Moving(m) => {
@@ -608,7 +600,7 @@ impl Controller {
                     }
                     if m.progress >= 1.0 {
                         let m = m.clone();
-                        self.finish_move(m, &mut events);
+                        self.finish_move(&m, &mut events);
                     }
                     break;
                 }
@@ -744,7 +736,7 @@ impl Controller {
     }
 
     /// Ends a move where it is (KRL `BRAKE` then `RESUME` in the abort interrupt).
-    fn abort_move(&mut self, m: ActiveMove, events: &mut Vec<ControllerEvent>) {
+    fn abort_move(&mut self, m: &ActiveMove, events: &mut Vec<ControllerEvent>) {
         let reached = self.current_axes();
         self.axes = reached;
         self.program = Program::Waiting;
@@ -764,7 +756,7 @@ impl Controller {
         events.push(ControllerEvent::Aborted(record));
     }
 
-    fn finish_move(&mut self, m: ActiveMove, events: &mut Vec<ControllerEvent>) {
+    fn finish_move(&mut self, m: &ActiveMove, events: &mut Vec<ControllerEvent>) {
         self.axes = m.to;
         self.program = Program::Waiting;
         self.pose_error_mm = Vector3::new(

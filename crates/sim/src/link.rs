@@ -82,10 +82,10 @@ pub fn run_move(
         match hs.poll() {
             Poll::Read(name) => {
                 // A value the handshake cannot use ends in `Relink` below.
-                let _ = hs.handle_reply(reply(controller.read(name)));
+                let _ = hs.handle_reply(&reply(controller.read(name)));
             }
             Poll::Write(name, value) => {
-                let _ = hs.handle_reply(reply(controller.write(name, &value)));
+                let _ = hs.handle_reply(&reply(controller.write(name, &value)));
             }
             Poll::Check { axes, tool } => hs.handle_check(check(&axes, &tool)),
             Poll::Started { .. } => {}

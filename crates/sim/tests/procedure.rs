@@ -84,7 +84,7 @@ fn persistent_detection_failure_fails_cleanly_with_reason() {
     let (rep, _) = calibrate(twin, ProcedureConfig::default());
     match rep.outcome {
         Err(Failure::Detection { reason, .. }) => {
-            assert!(reason.to_string().contains("backlight"), "{reason}")
+            assert!(reason.to_string().contains("backlight"), "{reason}");
         }
         Err(Failure::TipLeftView { .. }) => {}
         other => panic!("expected a detection failure, got {other:?}"),

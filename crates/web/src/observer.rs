@@ -166,7 +166,7 @@ pub fn clear_check(doc: &Document) {
 /// in words (`summary`), the axis changes, the tip's travel, and whether it passed.
 pub fn show_check(doc: &Document, plan: &PlannedMove, summary: Option<&MoveSummary>) {
     if let Some(el) = doc.get_element_by_id("move-check") {
-        let what = summary.map(|s| s.text()).unwrap_or_default();
+        let what = summary.map(MoveSummary::text).unwrap_or_default();
         let _ = el.set_attribute(
             "title",
             &format!("{} interpolation points checked", plan.path.len()),

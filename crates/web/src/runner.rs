@@ -250,10 +250,14 @@ pub fn observation_for(report: &MoveReport) -> Observation {
             flange,
             axes: Axes(axes),
         },
-        (MoveOutcome::Done, _, _)
-        | (MoveOutcome::Interrupted | MoveOutcome::Timeout | MoveOutcome::Dropped, _, _) => {
-            Observation::ReplyLost { id }
-        }
+        (
+            MoveOutcome::Done
+            | MoveOutcome::Interrupted
+            | MoveOutcome::Timeout
+            | MoveOutcome::Dropped,
+            _,
+            _,
+        ) => Observation::ReplyLost { id },
         (MoveOutcome::Rejected | MoveOutcome::Refused | MoveOutcome::Stopped, _, _) => {
             Observation::MoveRefused {
                 id,

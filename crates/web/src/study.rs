@@ -111,7 +111,10 @@ impl Study {
             })
             .unwrap_or_default();
         let error = if self.accuracy {
-            let max_e = errors.iter().map(|e| e.norm()).fold(0.0, f64::max);
+            let max_e = errors
+                .iter()
+                .map(nalgebra::Matrix::norm)
+                .fold(0.0, f64::max);
             format!("; largest error against the true TCP {max_e:.4} mm")
         } else {
             String::new()

@@ -101,7 +101,7 @@ pub fn violations(g: &Graph) -> Vec<String> {
     }
     for (from, to, why) in FORBIDDEN {
         if let Some(path) = path_between(g, from, to) {
-            out.push(format!("{}: {from} must not depend on {to}: {why}", path));
+            out.push(format!("{path}: {from} must not depend on {to}: {why}"));
         }
     }
     out

@@ -30,7 +30,7 @@ pub fn missing(workspace_toml: &str, crate_toml: &str) -> Vec<String> {
     let have = disallowed_paths(crate_toml);
     disallowed_paths(workspace_toml)
         .into_iter()
-        .chain(PURE_BANS.iter().map(|s| s.to_string()))
+        .chain(PURE_BANS.iter().map(ToString::to_string))
         .filter(|p| !have.contains(p))
         .collect()
 }

@@ -251,7 +251,7 @@ impl Handshake {
             }
             self.last_tick = now;
             self.step = if self.held {
-                self.final_step(Some(Ending::Held))
+                Self::final_step(Some(Ending::Held))
             } else {
                 Step::FollowGo
             };
@@ -314,7 +314,7 @@ impl Handshake {
         let checked = match result {
             Ok(c) => c,
             Err(message) => {
-                self.step = self.abandon(MoveOutcome::Rejected, message);
+                self.step = Self::abandon(MoveOutcome::Rejected, message);
                 return;
             }
         };
@@ -339,7 +339,7 @@ impl Handshake {
     /// The controller's reply to the last [`Poll::Read`] or [`Poll::Write`]. An error means
     /// the link cannot be trusted: drop it and reconnect (the handshake waits in
     /// [`Poll::Relink`]).
-    pub fn handle_reply(&mut self, reply: Reply) -> Result<(), HandshakeError> {
+    pub fn handle_reply(&mut self, reply: &Reply) -> Result<(), HandshakeError> {
         match self.reply(reply) {
             Ok(()) => Ok(()),
             Err(e) => {
@@ -349,109 +349,68 @@ impl Handshake {
         }
     }
 
-    fn reply(&mut self, reply: Reply) -> Result<(), HandshakeError> {
+    fn reply(&mut self, reply: &Reply) -> Result<(), HandshakeError> {
         if self.abort_outstanding {
             self.abort_outstanding = false;
             self.abort_sent = true;
-            if reply == Reply::Refused {
+            if *reply == Reply::Refused {
                 // A tcpcal.src without TCPCAL_ABORT: the move is held at override 0.
                 self.held = true;
-                self.step = self.final_step(Some(Ending::Held));
+                self.step = Self::final_step(Some(Ending::Held));
             }
             return Ok(());
         }
-        let id = self.spec.id;
-        let tol = self.config.start_tolerance_deg;
         let step = std::mem::replace(&mut self.step, Step::LinkLost);
         self.step = match step {
-            Step::ReadGo => {
-                if bool_of(names::GO, &reply)? {
-                    let message = "TCPCAL_GO is still TRUE: the controller is executing an earlier request (or stopped with a message: look at the pendant); nothing sent".to_string();
-                    self.abandon(MoveOutcome::Refused, message)
-                } else {
-                    Step::ReadDone
-                }
-            }
+            Step::ReadGo => Self::go_read(reply)?,
             Step::ReadDone => {
-                self.done_seq = int_of(names::DONE_SEQ, &reply)?;
+                self.done_seq = int_of(names::DONE_SEQ, reply)?;
                 Step::WriteTool
             }
             Step::WriteTool => {
-                written(names::TOOL, &reply)?;
+                written(names::TOOL, reply)?;
                 Step::ReadTool
             }
-            Step::ReadTool => {
-                let held = frame_of(names::TOOL, &reply)?;
-                self.tool_held = held;
-                if frames_match(&held, &self.spec.tool) {
-                    Step::ReadAxes
-                } else {
-                    let message = format!(
-                        "the controller holds TCPCAL_TOOL {} after the bridge wrote {}; nothing moved",
-                        fmt_frame(&held),
-                        fmt_frame(&self.spec.tool)
-                    );
-                    self.abandon(MoveOutcome::Refused, message)
-                }
-            }
-            Step::ReadAxes => {
-                let axes = axes_of(names::AXIS_ACT, &reply)?;
-                self.axes_now = axes;
-                let from = self.spec.preview_from;
-                let (axis, apart) = axes_apart(&axes, &from);
-                if apart > tol {
-                    let message = format!(
-                        "the robot moved since this move was previewed (A{axis} is at {:.3} deg, the preview started at {:.3} deg): preview it again from the current pose; nothing sent",
-                        axes[axis - 1],
-                        from[axis - 1]
-                    );
-                    self.abandon(MoveOutcome::Rejected, message)
-                } else {
-                    Step::Check
-                }
-            }
+            Step::ReadTool => self.tool_read(reply)?,
+            Step::ReadAxes => self.axes_read(reply)?,
             Step::WriteTarget => {
-                written(self.spec.target.move_type().target_name(), &reply)?;
+                written(self.spec.target.move_type().target_name(), reply)?;
                 Step::WriteMove
             }
             Step::WriteMove => {
-                written(names::MOVE, &reply)?;
+                written(names::MOVE, reply)?;
                 Step::WriteVel
             }
             Step::WriteVel => {
-                written(names::VEL, &reply)?;
+                written(names::VEL, reply)?;
                 Step::WriteAbortClear
             }
             Step::WriteAbortClear => {
                 // A tcpcal.src without TCPCAL_ABORT refuses the write: no cancel possible.
-                self.abort_known = reply != Reply::Refused;
+                self.abort_known = *reply != Reply::Refused;
                 self.seq = next_seq(self.done_seq);
                 Step::WriteSeq
             }
             Step::WriteSeq => {
-                written(names::SEQ, &reply)?;
+                written(names::SEQ, reply)?;
                 Step::ReadTarget
             }
             Step::ReadTarget => {
-                let name = self.spec.target.move_type().target_name();
-                let held = value_of(name, &reply)?;
-                if !self.target_matches(&held) {
-                    self.mismatch = Some(format!("{name} reads {}", held.to_krl()));
-                }
+                self.target_read(reply)?;
                 Step::ReadMove
             }
             Step::ReadMove => {
                 let want = self.spec.target.move_type().code();
-                self.compare_int(names::MOVE, int_of(names::MOVE, &reply)?, want);
+                self.compare_int(names::MOVE, int_of(names::MOVE, reply)?, want);
                 Step::ReadVel
             }
             Step::ReadVel => {
                 let want = i32::from(self.spec.vel_pct);
-                self.compare_int(names::VEL, int_of(names::VEL, &reply)?, want);
+                self.compare_int(names::VEL, int_of(names::VEL, reply)?, want);
                 Step::ReadSeq
             }
             Step::ReadSeq => {
-                self.compare_int(names::SEQ, int_of(names::SEQ, &reply)?, self.seq);
+                self.compare_int(names::SEQ, int_of(names::SEQ, reply)?, self.seq);
                 if self.mismatch.is_none() && self.abort_known {
                     Step::ReadAbort
                 } else {
@@ -459,64 +418,36 @@ impl Handshake {
                 }
             }
             Step::ReadAbort => {
-                if bool_of(names::ABORT, &reply)? {
+                if bool_of(names::ABORT, reply)? {
                     self.mismatch =
                         Some("TCPCAL_ABORT reads TRUE after the bridge cleared it".into());
                 }
                 self.tool_or_verdict()
             }
             Step::ReadToolAgain => {
-                if !frames_match(&frame_of(names::TOOL, &reply)?, &self.tool_held) {
+                if !frames_match(&frame_of(names::TOOL, reply)?, &self.tool_held) {
                     self.mismatch = Some("TCPCAL_TOOL changed while the move was prepared".into());
                 }
                 self.verdict()
             }
-            Step::ReadAxesAgain => {
-                let last = axes_of(names::AXIS_ACT, &reply)?;
-                self.axes_last = last;
-                let (axis, apart) = axes_apart(&last, &self.axes_now);
-                if apart > tol {
-                    let message = format!(
-                        "the robot moved while the move was prepared (A{axis} {:.3} -> {:.3} deg): preview it again; nothing sent",
-                        self.axes_now[axis - 1],
-                        last[axis - 1]
-                    );
-                    self.abandon(MoveOutcome::Rejected, message)
-                } else if self.cancel_requested {
-                    let message = format!("move {id} was stopped before it started; nothing moved");
-                    self.abandon(MoveOutcome::Stopped, message)
-                } else {
-                    Step::Started
-                }
-            }
+            Step::ReadAxesAgain => self.axes_read_again(reply)?,
             Step::WriteGo => {
-                written(names::GO, &reply)?;
+                written(names::GO, reply)?;
                 self.last_tick = self.now;
                 Step::Wait(self.now + self.config.poll_interval)
             }
             Step::FollowGo => Step::FollowDone {
-                go: bool_of(names::GO, &reply)?,
+                go: bool_of(names::GO, reply)?,
             },
-            Step::FollowDone { go } => {
-                let done_now = int_of(names::DONE_SEQ, &reply)?;
-                if !go && done_now == self.seq {
-                    Step::FollowStatus(StatusFor::Finished)
-                } else if !go {
-                    Step::FollowStatus(StatusFor::Dropped)
-                } else if self.active > self.allowed {
-                    Step::FollowStatus(StatusFor::Timeout)
-                } else {
-                    Step::Wait(self.now + self.config.poll_interval)
-                }
-            }
+            Step::FollowDone { go } => self.done_followed(go, reply)?,
             Step::FollowStatus(kind) => {
-                let code = int_of(names::STATUS, &reply)?;
+                let code = int_of(names::STATUS, reply)?;
                 let ending = match kind {
                     StatusFor::Finished => Ending::Finished(code),
                     StatusFor::Dropped => Ending::Dropped(code),
                     StatusFor::Timeout => Ending::Timeout(code),
                 };
-                self.final_step(Some(ending))
+                Self::final_step(Some(ending))
             }
             Step::Final {
                 ending,
@@ -524,7 +455,7 @@ impl Handshake {
                 message,
                 mut read,
             } => {
-                read.handle_reply(&reply)?;
+                read.handle_reply(reply)?;
                 match read.snapshot() {
                     Some(snap) => Step::Done(self.report(ending, outcome, message, snap)),
                     None => Step::Final {
@@ -542,6 +473,97 @@ impl Handshake {
             | Step::Done(_)) => other,
         };
         Ok(())
+    }
+
+    /// `TCPCAL_GO` before anything is written: TRUE means an earlier request still runs.
+    fn go_read(reply: &Reply) -> Result<Step, HandshakeError> {
+        Ok(if bool_of(names::GO, reply)? {
+            let message = "TCPCAL_GO is still TRUE: the controller is executing an earlier request (or stopped with a message: look at the pendant); nothing sent".to_string();
+            Self::abandon(MoveOutcome::Refused, message)
+        } else {
+            Step::ReadDone
+        })
+    }
+
+    /// The tool read back after writing it: it must be the one written.
+    fn tool_read(&mut self, reply: &Reply) -> Result<Step, HandshakeError> {
+        let held = frame_of(names::TOOL, reply)?;
+        self.tool_held = held;
+        Ok(if frames_match(&held, &self.spec.tool) {
+            Step::ReadAxes
+        } else {
+            let message = format!(
+                "the controller holds TCPCAL_TOOL {} after the bridge wrote {}; nothing moved",
+                fmt_frame(&held),
+                fmt_frame(&self.spec.tool)
+            );
+            Self::abandon(MoveOutcome::Refused, message)
+        })
+    }
+
+    /// The axes before the move is sent: within tolerance of where its preview started.
+    fn axes_read(&mut self, reply: &Reply) -> Result<Step, HandshakeError> {
+        let axes = axes_of(names::AXIS_ACT, reply)?;
+        self.axes_now = axes;
+        let from = self.spec.preview_from;
+        let (axis, apart) = axes_apart(&axes, &from);
+        Ok(if apart > self.config.start_tolerance_deg {
+            let message = format!(
+                "the robot moved since this move was previewed (A{axis} is at {:.3} deg, the preview started at {:.3} deg): preview it again from the current pose; nothing sent",
+                axes[axis - 1],
+                from[axis - 1]
+            );
+            Self::abandon(MoveOutcome::Rejected, message)
+        } else {
+            Step::Check
+        })
+    }
+
+    /// The target read back: a difference is kept as the mismatch that stops the move.
+    fn target_read(&mut self, reply: &Reply) -> Result<(), HandshakeError> {
+        let name = self.spec.target.move_type().target_name();
+        let held = value_of(name, reply)?;
+        if !self.target_matches(&held) {
+            self.mismatch = Some(format!("{name} reads {}", held.to_krl()));
+        }
+        Ok(())
+    }
+
+    /// The axes read last before `TCPCAL_GO`: the robot must not have moved meanwhile,
+    /// and a stop asked for meanwhile ends the move here.
+    fn axes_read_again(&mut self, reply: &Reply) -> Result<Step, HandshakeError> {
+        let last = axes_of(names::AXIS_ACT, reply)?;
+        self.axes_last = last;
+        let (axis, apart) = axes_apart(&last, &self.axes_now);
+        Ok(if apart > self.config.start_tolerance_deg {
+            let message = format!(
+                "the robot moved while the move was prepared (A{axis} {:.3} -> {:.3} deg): preview it again; nothing sent",
+                self.axes_now[axis - 1],
+                last[axis - 1]
+            );
+            Self::abandon(MoveOutcome::Rejected, message)
+        } else if self.cancel_requested {
+            let id = self.spec.id;
+            let message = format!("move {id} was stopped before it started; nothing moved");
+            Self::abandon(MoveOutcome::Stopped, message)
+        } else {
+            Step::Started
+        })
+    }
+
+    /// `TCPCAL_DONE_SEQ` while following (`go`: `TCPCAL_GO` just read): finished, dropped,
+    /// over time, or poll again.
+    fn done_followed(&self, go: bool, reply: &Reply) -> Result<Step, HandshakeError> {
+        let done_now = int_of(names::DONE_SEQ, reply)?;
+        Ok(if !go && done_now == self.seq {
+            Step::FollowStatus(StatusFor::Finished)
+        } else if !go {
+            Step::FollowStatus(StatusFor::Dropped)
+        } else if self.active > self.allowed {
+            Step::FollowStatus(StatusFor::Timeout)
+        } else {
+            Step::Wait(self.now + self.config.poll_interval)
+        })
     }
 
     fn compare_int(&mut self, name: &str, got: i32, want: i32) {
@@ -567,7 +589,7 @@ impl Handshake {
                 let message = format!(
                     "another client changed the request on the controller ({m}); nothing moved"
                 );
-                self.abandon(MoveOutcome::Refused, message)
+                Self::abandon(MoveOutcome::Refused, message)
             }
             None => Step::ReadAxesAgain,
         }
@@ -587,7 +609,7 @@ impl Handshake {
         }
     }
 
-    fn abandon(&self, outcome: MoveOutcome, message: String) -> Step {
+    fn abandon(outcome: MoveOutcome, message: String) -> Step {
         Step::Final {
             ending: None,
             outcome,
@@ -596,7 +618,7 @@ impl Handshake {
         }
     }
 
-    fn final_step(&self, ending: Option<Ending>) -> Step {
+    fn final_step(ending: Option<Ending>) -> Step {
         Step::Final {
             ending,
             outcome: MoveOutcome::Done,

@@ -122,9 +122,7 @@ impl Parser<'_> {
         {
             self.pos += 1;
         }
-        self.text
-            .get(start..self.pos)
-            .map(|s| s.to_ascii_uppercase())
+        self.text.get(start..self.pos).map(str::to_ascii_uppercase)
     }
 
     fn string(&mut self) -> Result<KrlValue, KrlParseError> {

@@ -143,7 +143,7 @@ fn errors_say_where_and_what() {
         KrlValue::parse("\"open"),
         Err(KrlParseError::Unexpected { position: 0, .. })
     ));
-    let deep = "{A ".repeat(100) + &"}".repeat(100);
+    let deep = format!("{}{}", "{A ".repeat(100), "}".repeat(100));
     assert!(matches!(
         KrlValue::parse(&deep),
         Err(KrlParseError::TooDeep { .. })

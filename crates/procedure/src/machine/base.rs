@@ -213,8 +213,8 @@ impl Procedure {
     /// The tip left the view during the planar moves (a small field of view): the moves
     /// start again from the first pose at half the length, down to
     /// [`MIN_BASE_STEP_SHARE`] of the configured step; `None` when that is reached.
-    pub(super) fn base_shorter(&self, b: Base) -> Option<Step<Transition>> {
-        let (full, _) = self.full_steps_mm(&b);
+    pub(super) fn base_shorter(&self, b: &Base) -> Option<Step<Transition>> {
+        let (full, _) = self.full_steps_mm(b);
         let d = b.step_mm.unwrap_or(full) / 2.0;
         let first = *b.samples.first()?;
         if d < full * MIN_BASE_STEP_SHARE {
@@ -245,7 +245,7 @@ impl Procedure {
     }
 
     /// The diagonal move is done: alpha, beta from the tip's image motion (4.16).
-    pub(super) fn given_base(&self, g: GivenBase, m: Meas) -> Step<Transition> {
+    pub(super) fn given_base(&self, g: &GivenBase, m: Meas) -> Step<Transition> {
         let [a, b, c] = g.abc_deg;
         let scales =
             pixel_scales_from_move(self.config.base_step_mm, &g.start.tip_px(), &m.tip_px())

@@ -101,8 +101,8 @@ impl std::fmt::Display for Rejection {
     }
 }
 
-fn larger(a: Option<f64>, b: f64) -> Option<f64> {
-    Some(a.map_or(b, |a| a.max(b)))
+fn larger(a: Option<f64>, b: f64) -> f64 {
+    a.map_or(b, |a| a.max(b))
 }
 
 impl Procedure {
@@ -175,7 +175,7 @@ impl Procedure {
         stats.checked += 1;
         match m.tip.radius95_px() {
             Some(radius95_px) => {
-                stats.largest_radius95_px = larger(stats.largest_radius95_px, radius95_px);
+                stats.largest_radius95_px = Some(larger(stats.largest_radius95_px, radius95_px));
                 if !radius95_px.is_finite() || radius95_px > radius_limit {
                     return Err(Rejection::Imprecise {
                         radius95_px,
@@ -195,9 +195,11 @@ impl Procedure {
             let offset_px = (m.tip_px() - expected).norm();
             let stats = &mut self.tip_checks;
             stats.predicted += 1;
-            stats.largest_disagreement_px = larger(stats.largest_disagreement_px, offset_px);
-            stats.largest_disagreement_share =
-                larger(stats.largest_disagreement_share, offset_px / limit_px);
+            stats.largest_disagreement_px = Some(larger(stats.largest_disagreement_px, offset_px));
+            stats.largest_disagreement_share = Some(larger(
+                stats.largest_disagreement_share,
+                offset_px / limit_px,
+            ));
             if offset_px > limit_px {
                 return Err(Rejection::Disagrees {
                     offset_px,

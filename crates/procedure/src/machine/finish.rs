@@ -54,7 +54,7 @@ impl Stage2 {
 
 impl Procedure {
     /// Analytic solutions of the sets, tool axis and the result (steps 6 and 7).
-    pub(super) fn finish(&self, cal: Calibrated, solved: Box<Solved>) -> Step<Transition> {
+    pub(super) fn finish(&self, cal: Calibrated, solved: &Solved) -> Step<Transition> {
         let camera = cal.camera;
         let est = &solved.estimate;
         let stage2 = &solved.stage2;
@@ -75,14 +75,14 @@ impl Procedure {
         let combined = analytic_combined(&camera, &sets, &noise)
             .ok()
             .map(|e| v3(&e.tcp_mm));
-        let axis = axis::tool_axis(&cal, &solved).map_err(|e| Failure::Calibration {
+        let axis = axis::tool_axis(&cal, solved).map_err(|e| Failure::Calibration {
             step: StepName::ToolAxis,
             reason: e.into(),
         })?;
         // A ball or rounded end: the calibrated point is its sphere's centre; the TCP (its
         // pole) lies one radius beyond it along the tool axis.
         let pole =
-            ball_radius_mm(&cal, &solved).map_or_else(Vector3::zeros, |r| axis.axis_flange * r);
+            ball_radius_mm(&cal, solved).map_or_else(Vector3::zeros, |r| axis.axis_flange * r);
         let at_pole = |p: [f64; 3]| [p[0] + pole.x, p[1] + pole.y, p[2] + pole.z];
         let analytic: Vec<[f64; 3]> = analytic.into_iter().map(at_pole).collect();
         let combined = combined.map(at_pole);

@@ -60,7 +60,7 @@ impl Procedure {
             }
             index += 1;
         }
-        self.finish(cal, solved)
+        self.finish(cal, &solved)
     }
 
     /// The tip was lost after verification rotation `index`: the same at half the angle,

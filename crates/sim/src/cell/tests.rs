@@ -82,7 +82,7 @@ fn an_unreachable_start_is_an_error_or_home() {
     config.start_flange = KukaFrame::new(5000.0, 0.0, 0.0, 0.0, 180.0, 0.0);
     match Cell::new(config.clone()) {
         Err(e @ CellError::StartUnreachable(_)) => {
-            assert!(e.to_string().contains("workspace"), "{e}")
+            assert!(e.to_string().contains("workspace"), "{e}");
         }
         other => panic!("{other:?}"),
     }

@@ -69,12 +69,12 @@ fn values_out_of_range_name_the_field_and_the_range() {
     let (f, _) = invalid_field(with(|v| v["tool"]["half_angle_deg"] = 80.0.into()));
     assert_eq!(f, "tool.half_angle_deg");
     let (f, m) = invalid_field(with(|v| {
-        v["robot"] = serde_json::json!({"link_mm": [0, 0, 9, 0, 0, 0]})
+        v["robot"] = serde_json::json!({"link_mm": [0, 0, 9, 0, 0, 0]});
     }));
     assert_eq!(f, "robot.link_mm[2]");
     assert!(m.contains("-5 to 5"), "{m}");
     let (f, _) = invalid_field(with(|v| {
-        v["camera"]["pose"] = serde_json::json!({"x": 0, "y": 0, "z": 0, "a": 0, "b": 0, "c": 0})
+        v["camera"]["pose"] = serde_json::json!({"x": 0, "y": 0, "z": 0, "a": 0, "b": 0, "c": 0});
     }));
     assert_eq!(f, "camera");
 }

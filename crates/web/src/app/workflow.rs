@@ -119,7 +119,7 @@ pub fn install(app: &Shared) {
         let a = app.clone();
         dom::on::<web_sys::Event>(&doc, id, "input", move |_| {
             let a = a.borrow();
-            update_prediction(&a.doc, a.mm_per_px)
+            update_prediction(&a.doc, a.mm_per_px);
         });
     }
     update_prediction(&doc, mm_per_px);
@@ -251,7 +251,7 @@ impl App {
             }
             StartDecision::Ask => {}
             StartDecision::Refused(why) if start_over => {
-                self.log(Level::Warn, &format!("not started: {why}"))
+                self.log(Level::Warn, &format!("not started: {why}"));
             }
             StartDecision::Refused(_) => {}
         }
@@ -456,7 +456,7 @@ impl App {
             None => Vec::new(),
         };
         self.apply(effects);
-        let wait = self.runner.as_ref().and_then(|r| r.wait());
+        let wait = self.runner.as_ref().and_then(Runner::wait);
         if let Some(why) = self.ui.waiting(wait, now_ms) {
             // Nothing moves while the page waits for the pose or an image: the run ends.
             if let Some(r) = self.runner.as_mut() {
@@ -527,7 +527,7 @@ impl App {
                     } else {
                         "the operator started a calibration"
                     },
-                )
+                );
             }
             SessionEvent::Plan(p) => {
                 let plan = PlannedMove::from_event(p, dom::now_ms());
@@ -579,7 +579,7 @@ impl App {
                 self.log(
                     Level::Error,
                     &format!("operator's calibration failed: {reason}"),
-                )
+                );
             }
             SessionEvent::Check(c) => self.on_check_event(c, own),
         }
@@ -590,7 +590,7 @@ impl App {
     fn show_truth(&mut self, r: &tcpcal_procedure::CalibrationResult) {
         let truth = match &self.backend {
             super::Backend::Demo(twin) => Some((twin.true_tcp_mm(), twin.true_tool_axis())),
-            _ => None,
+            super::Backend::Bridge => None,
         };
         let Some((tcp, axis)) = truth else {
             dom::set_hidden(&self.doc, "r-truth", true);
@@ -618,7 +618,7 @@ impl App {
                 pose,
                 ended_us,
                 ..
-            } => self.on_move_result(MoveReport {
+            } => self.on_move_result(&MoveReport {
                 id,
                 outcome,
                 message,
@@ -643,7 +643,7 @@ impl App {
         }
     }
 
-    fn on_move_result(&mut self, report: MoveReport) {
+    fn on_move_result(&mut self, report: &MoveReport) {
         // In demo mode the twin renders the frame after the move: the next id.
         let newest = self
             .frames
@@ -662,7 +662,7 @@ impl App {
             );
         }
         if let Some(r) = self.runner.as_mut() {
-            let effects = r.on_move_result(&report, newest, dom::now_ms());
+            let effects = r.on_move_result(report, newest, dom::now_ms());
             self.apply(effects);
         }
     }
@@ -801,7 +801,7 @@ fn copy_text(doc: &web_sys::Document, text: &str, note_id: &'static str) {
     let Some(w) = web_sys::window() else { return };
     let d = doc.clone();
     let ok = wasm_bindgen::closure::Closure::<dyn FnMut(wasm_bindgen::JsValue)>::new(move |_| {
-        set_text(&d, note_id, "Copied")
+        set_text(&d, note_id, "Copied");
     });
     let d = doc.clone();
     let failed =
@@ -810,7 +810,7 @@ fn copy_text(doc: &web_sys::Document, text: &str, note_id: &'static str) {
                 &d,
                 note_id,
                 "Not copied: select the text and copy it by hand",
-            )
+            );
         });
     let _ = w
         .navigator()
