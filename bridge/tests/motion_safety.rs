@@ -19,14 +19,18 @@ use tcpcal_kuka::kvp::{Command, Request};
 use tcpcal_protocol::{
     ClientMessage, KukaFrame, Motion, MoveOutcome, MoveRequest, MoveTarget, ServerMessage,
 };
-use tcpcal_robot::{Axes, JointLimits, OpwParameters};
+use tcpcal_robot::Axes;
+use tcpcal_robot::testing::Scenario;
 use tcpcal_sim::controller::names;
 
 // ---------------------------------------------------------------------------------------
 // Helpers
 
-/// The arm the twin and krc-sim run by default.
-const KR10: OpwParameters = OpwParameters::KR10_R1100_SIXX;
+/// The arm the twin and krc-sim run by default (the KR 10 R1100 sixx) at `axes`, no tool:
+/// its poses are flange poses.
+fn arm_at(axes: &[f64; 6]) -> Scenario {
+    Scenario::kr10().from_axes(Axes(*axes))
+}
 
 /// How the moves of a scenario run: the twin's fast, or krc-sim's slow enough that each
 /// takes seconds as on a real arm (the bridge's reads then happen while the robot moves).
@@ -89,15 +93,13 @@ fn shifted(p: &KukaFrame, dx: f64) -> KukaFrame {
 }
 
 fn flange_distance(a: &[f64; 6], b: &[f64; 6]) -> f64 {
-    let (p, q) = (KR10.forward(&Axes(*a)), KR10.forward(&Axes(*b)));
-    ((p.x - q.x).powi(2) + (p.y - q.y).powi(2) + (p.z - q.z).powi(2)).sqrt()
+    (arm_at(a).flange().translation() - arm_at(b).flange().translation()).norm()
 }
 
 /// Another configuration of the same flange pose: a wrist flip (A4 and A6 by ~180 deg).
 fn flipped_configuration(pose: &KukaFrame, axes: &[f64; 6]) -> (i32, i32) {
-    let sols = KR10
-        .inverse_all(pose, &Axes(*axes), &JointLimits::default())
-        .unwrap();
+    let arm = arm_at(axes);
+    let sols = arm.model.inverse_all(pose, &arm.start).unwrap();
     let flip = sols
         .iter()
         .find(|s| (s.axes.0[3] - axes[3]).abs() > 90.0 && (s.axes.0[0] - axes[0]).abs() < 1.0)
@@ -155,6 +157,58 @@ fn twin_moves(twin: &Twin) -> Vec<(i64, [f64; 6], [f64; 6])> {
             )
         })
         .collect()
+}
+
+/// The (from, to) axes of every move the twin's controller executed, as the scenarios read them.
+fn twin_executed(twin: &Arc<Twin>) -> impl Fn() -> Vec<([f64; 6], [f64; 6])> + use<> {
+    let twin = Arc::clone(twin);
+    move || {
+        twin_moves(&twin)
+            .into_iter()
+            .map(|(_, f, to)| (f, to))
+            .collect()
+    }
+}
+
+/// A `tcpcal krc-sim` (killed on drop: a failed assertion leaks no simulator), a bridge on
+/// it over KUKAVARPROXY and the operator connected to that bridge.
+struct OnKrcSim {
+    sim: common::KillOnDrop,
+    addr: std::net::SocketAddr,
+    _bridge: common::Bridge,
+    op: Ws,
+    /// The simulator's stdout lines.
+    log: Arc<Mutex<Vec<String>>>,
+}
+
+/// Starts krc-sim with `extra` arguments, the bridge on it, and connects the operator.
+async fn on_krc_sim(extra: &[&str]) -> OnKrcSim {
+    let log = Arc::new(Mutex::new(Vec::new()));
+    let (sim, addr) = spawn_sim(&tcpcal_bin(), "127.0.0.1:0", extra, &log);
+    let sim = common::KillOnDrop(sim);
+    let bridge = kvp_bridge(addr).await;
+    let op = connect(bridge.addr, Some(TOKEN)).await;
+    OnKrcSim {
+        sim,
+        addr,
+        _bridge: bridge,
+        op,
+        log,
+    }
+}
+
+impl OnKrcSim {
+    /// The controller's (from, to) log of executed moves, as the scenarios read it.
+    fn executed(&self) -> impl Fn() -> Vec<([f64; 6], [f64; 6])> + use<> {
+        let log = self.log.clone();
+        move || sim_moves(&log)
+    }
+
+    /// Ends the simulator; it must stop when told.
+    fn stop(mut self) {
+        self.sim.0.kill().unwrap();
+        self.sim.0.wait().unwrap();
+    }
 }
 
 fn twin_call(twin: &Twin, name: &str, command: Command) -> String {
@@ -295,38 +349,24 @@ async fn twin_runs_the_checked_configuration_and_never_a_partial_one() {
     let twin = Twin::new(3);
     let b = twin_bridge(twin.clone()).await;
     let mut op = connect(b.addr, Some(TOKEN)).await;
-    let t = twin.clone();
-    st_scenario(&mut op, FAST, &move || {
-        twin_moves(&t)
-            .into_iter()
-            .map(|(_, f, to)| (f, to))
-            .collect()
-    })
-    .await;
+    st_scenario(&mut op, FAST, &twin_executed(&twin)).await;
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn krc_sim_runs_the_checked_configuration_and_never_a_partial_one() {
-    let log = Arc::new(Mutex::new(Vec::new()));
-    let (sim, addr) = spawn_sim(&tcpcal_bin(), "127.0.0.1:0", &[], &log);
-    // Killed on drop: a failed assertion leaks no simulator.
-    let mut sim = common::KillOnDrop(sim);
-    let b = kvp_bridge(addr).await;
-    let mut op = connect(b.addr, Some(TOKEN)).await;
+    let mut k = on_krc_sim(&[]).await;
     // krc-sim starts at HOME (A5 = 0, the wrist singularity): leave it first.
-    let home = idle_state(&mut op).await.axes_deg.unwrap();
+    let home = idle_state(&mut k.op).await.axes_deg.unwrap();
     let mut away = home;
     away[4] = 30.0;
-    let r = request(&mut op, axes_move(100, away, 100)).await;
+    let r = request(&mut k.op, axes_move(100, away, 100)).await;
     assert_eq!(r.outcome, MoveOutcome::Done, "{}", r.message);
     // The scenario counts the controller's moves from here: this one's line first.
-    let l = log.clone();
-    settled(&move || sim_moves(&l), 1).await;
-    let l = log.clone();
-    st_scenario(&mut op, SLOW, &move || sim_moves(&l)).await;
-    assert_slow(&log).await;
-    sim.0.kill().unwrap();
-    sim.0.wait().unwrap();
+    settled(&k.executed(), 1).await;
+    let executed = k.executed();
+    st_scenario(&mut k.op, SLOW, &executed).await;
+    assert_slow(&k.log).await;
+    k.stop();
 }
 
 // ---------------------------------------------------------------------------------------
@@ -384,21 +424,15 @@ async fn twin_refuses_a_move_previewed_from_where_the_robot_no_longer_is() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn krc_sim_refuses_a_move_previewed_from_where_the_robot_no_longer_is() {
-    let log = Arc::new(Mutex::new(Vec::new()));
-    let (sim, addr) = spawn_sim(&tcpcal_bin(), "127.0.0.1:0", &[], &log);
-    // Killed on drop: a failed assertion leaks no simulator.
-    let mut sim = common::KillOnDrop(sim);
-    let b = kvp_bridge(addr).await;
-    let mut op = connect(b.addr, Some(TOKEN)).await;
-    idle_state(&mut op).await;
-    let mut other = KvpConnection::connect(addr, Duration::from_secs(2))
+    let mut k = on_krc_sim(&[]).await;
+    idle_state(&mut k.op).await;
+    let mut other = KvpConnection::connect(k.addr, Duration::from_secs(2))
         .await
         .unwrap();
-    let l = log.clone();
-    stale_scenario(&mut op, &mut other, SLOW, &move || sim_moves(&l).len()).await;
-    assert_slow(&log).await;
-    sim.0.kill().unwrap();
-    sim.0.wait().unwrap();
+    let executed = k.executed();
+    stale_scenario(&mut k.op, &mut other, SLOW, &move || executed().len()).await;
+    assert_slow(&k.log).await;
+    k.stop();
 }
 
 // ---------------------------------------------------------------------------------------
@@ -508,7 +542,7 @@ async fn left_tool_scenario(
 ) {
     let st = idle_state(op).await;
     let axes = st.axes_deg.unwrap();
-    let flange = KR10.forward(&Axes(axes));
+    let flange = arm_at(&axes).flange();
     let pose = st.pose.unwrap();
     assert!(
         (pose.x - flange.x).abs() < 2e-3
@@ -539,34 +573,16 @@ async fn twin_with_a_tool_left_on_the_controller_moves_the_flange_as_checked() {
     let twin = Twin::with_controller_tool(6, KukaFrame::new(0.0, 0.0, 150.0, 0.0, 0.0, 0.0));
     let b = twin_bridge(twin.clone()).await;
     let mut op = connect(b.addr, Some(TOKEN)).await;
-    let t = twin.clone();
-    left_tool_scenario(&mut op, FAST, &move || {
-        twin_moves(&t)
-            .into_iter()
-            .map(|(_, f, to)| (f, to))
-            .collect()
-    })
-    .await;
+    left_tool_scenario(&mut op, FAST, &twin_executed(&twin)).await;
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn krc_sim_with_a_tool_left_on_the_controller_moves_the_flange_as_checked() {
-    let log = Arc::new(Mutex::new(Vec::new()));
-    let (sim, addr) = spawn_sim(
-        &tcpcal_bin(),
-        "127.0.0.1:0",
-        &["--tool", "0,0,150,0,0,0"],
-        &log,
-    );
-    // Killed on drop: a failed assertion leaks no simulator.
-    let mut sim = common::KillOnDrop(sim);
-    let b = kvp_bridge(addr).await;
-    let mut op = connect(b.addr, Some(TOKEN)).await;
-    let l = log.clone();
-    left_tool_scenario(&mut op, SLOW, &move || sim_moves(&l)).await;
-    assert_slow(&log).await;
-    sim.0.kill().unwrap();
-    sim.0.wait().unwrap();
+    let mut k = on_krc_sim(&["--tool", "0,0,150,0,0,0"]).await;
+    let executed = k.executed();
+    left_tool_scenario(&mut k.op, SLOW, &executed).await;
+    assert_slow(&k.log).await;
+    k.stop();
 }
 
 // ---------------------------------------------------------------------------------------
