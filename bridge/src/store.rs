@@ -472,6 +472,7 @@ impl Store {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use tcpcal_procedure::testing::calibration_result;
     use tcpcal_protocol::RecordOutcome;
 
     fn dir(name: &str) -> PathBuf {
@@ -495,25 +496,8 @@ mod tests {
     fn calibration(reference: Option<KukaFrame>) -> CalibrationResult {
         let tool = KukaFrame::new(4.11, -21.95, 187.58, 0.0, 6.7, 1.3);
         CalibrationResult {
-            tool,
-            sigma_mm: [0.002; 3],
-            bound95_mm: 0.009,
-            verification_residual_mm: 0.004,
-            verification_residuals_mm: vec![0.004],
-            tool_data_krl: String::new(),
-            rough_tcp_mm: [tool.x, tool.y, tool.z],
-            analytic_tcp_mm: vec![],
-            analytic_combined_tcp_mm: None,
-            second_stage_angles_deg: [22.5, 22.5, 22.5],
-            tool_axis: [0.0, 0.0, 1.0],
-            axis_bound95_deg: 0.02,
-            axis_to_tcp_line_deg: 0.4,
-            camera_abc_deg: [0.0, 0.0, -90.0],
-            camera_scale_mm_per_px: [0.021, 0.021],
-            moves: 54,
-            images: 60,
-            observations: 40,
             reference_flange: reference,
+            ..calibration_result(tool)
         }
     }
 

@@ -14,6 +14,7 @@ use std::time::Duration;
 
 use common::{TOKEN, Ws, connect, send, wait_for};
 use tcpcal_bridge::store::Store;
+use tcpcal_procedure::testing::calibration_result;
 use tcpcal_protocol::event::CalibrationResult;
 use tcpcal_protocol::tools::CheckVerdict;
 use tcpcal_protocol::{
@@ -73,25 +74,11 @@ fn spawn_bridge(data: &Path) -> (Child, SocketAddr) {
 fn result(moves: usize) -> CalibrationResult {
     let tool = KukaFrame::new(0.41, -1.08, 160.05 + moves as f64 * 1e-3, 0.0, 0.31, -0.15);
     CalibrationResult {
-        tool,
-        sigma_mm: [0.002; 3],
-        bound95_mm: 0.009,
-        verification_residual_mm: 0.004,
-        verification_residuals_mm: vec![0.004],
-        tool_data_krl: String::new(),
-        rough_tcp_mm: [tool.x, tool.y, tool.z],
-        analytic_tcp_mm: vec![],
-        analytic_combined_tcp_mm: None,
-        second_stage_angles_deg: [22.5, 22.5, 22.5],
-        tool_axis: [0.0, 0.0, 1.0],
-        axis_bound95_deg: 0.02,
-        axis_to_tcp_line_deg: 0.4,
-        camera_abc_deg: [0.0; 3],
-        camera_scale_mm_per_px: [0.02, 0.02],
         moves,
         images: moves,
         observations: moves,
         reference_flange: Some(KukaFrame::new(650.0, 0.0, 300.0, 0.0, 90.0, 0.0)),
+        ..calibration_result(tool)
     }
 }
 

@@ -32,6 +32,8 @@
 pub mod check;
 pub mod config;
 pub mod machine;
+#[cfg(feature = "testing")]
+pub mod testing;
 pub mod types;
 
 pub use check::{CheckAction, CheckConfig, CheckError, CheckResult, TcpCheck};

@@ -729,37 +729,13 @@ impl Tools {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    /// A calibration result with the camera base of the reference cell.
-    fn calibrated(tool: KukaFrame) -> tcpcal_protocol::event::CalibrationResult {
-        tcpcal_protocol::event::CalibrationResult {
-            tool,
-            sigma_mm: [0.002; 3],
-            bound95_mm: 0.01,
-            verification_residual_mm: 0.004,
-            verification_residuals_mm: vec![0.004],
-            tool_data_krl: String::new(),
-            rough_tcp_mm: [tool.x, tool.y, tool.z],
-            analytic_tcp_mm: vec![],
-            analytic_combined_tcp_mm: None,
-            second_stage_angles_deg: [22.5, 22.5, 22.5],
-            tool_axis: [0.0, 0.0, 1.0],
-            axis_bound95_deg: 0.02,
-            axis_to_tcp_line_deg: 0.4,
-            camera_abc_deg: [0.0, 0.0, -90.0],
-            camera_scale_mm_per_px: [0.021, 0.021],
-            moves: 40,
-            images: 40,
-            observations: 40,
-            reference_flange: None,
-        }
-    }
+    use tcpcal_procedure::testing::calibration_result;
 
     fn rec(id: i64, kind: RecordKind, n: Option<u8>, f: KukaFrame, outcome: &str) -> ToolRecord {
         let outcome = RecordOutcome::from_word(outcome).unwrap_or_else(|| panic!("{outcome}"));
         let detail = match kind {
             RecordKind::Calibration => {
-                tcpcal_protocol::RecordDetail::Calibration(Box::new(calibrated(f)))
+                tcpcal_protocol::RecordDetail::Calibration(Box::new(calibration_result(f)))
             }
             _ => tcpcal_protocol::RecordDetail::default(),
         };
