@@ -4,7 +4,7 @@
 //! One file `tcpcal.sqlite` in the data directory, WAL journal with `synchronous = FULL`:
 //! a row is on disk when [`Store::add_record`] returns, so whatever the page was told was
 //! recorded survives a SIGKILL (or a power cut) of the bridge. The schema carries its
-//! version in `PRAGMA user_version`; [`MIGRATIONS`] bring an older file up to date and a
+//! version in `PRAGMA user_version`; `MIGRATIONS` bring an older file up to date and a
 //! newer one is refused rather than misread.
 
 use std::path::{Path, PathBuf};

@@ -31,13 +31,13 @@
 
 //!
 //! Layout: this file is the state machine core (the [`Procedure`] API, the phases and the one
-//! transition function [`Procedure::transition`]); `requests` holds the request/answer
+//! transition function `Procedure::transition`); `requests` holds the request/answer
 //! plumbing (ids, lost replies, frame retries), and one module per thesis step holds what that
 //! step computes: `base` (1), `centring` (2), `stages` (3, 4), `verify` (5), `axis` (6),
 //! `finish` (7); `state` holds the data the phases carry between those steps (what a
 //! centring is for, the stages' measurements, the solution under verification), below the
 //! step modules so that none of them imports another; `checks` holds the checks every tip measurement passes before a step sees
-//! it (its 95 % radius, its distance to the tip a translation predicts). Each [`Phase`] variant carries what its step needs, so no step looks up a
+//! it (its 95 % radius, its distance to the tip a translation predicts). Each `Phase` variant carries what its step needs, so no step looks up a
 //! value that might not be there yet.
 
 mod axis;

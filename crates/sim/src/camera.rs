@@ -110,7 +110,7 @@ impl CameraModel {
     }
 
     /// [`CameraModel::default_cell`] looking at `tip_mm` instead of the default tip (the
-    /// default cell of another arm, [`default_tip_mm`]).
+    /// default cell of another arm, [`default_tip_mm`](crate::scene::default_tip_mm)).
     pub fn default_cell_at(tip_mm: [f64; 3]) -> Self {
         let [x, y, z] = tip_mm;
         // Rx(-90 deg): camera x = base X, camera y = base -Z, camera z = base +Y.

@@ -209,7 +209,7 @@ impl Driver {
     }
 
     /// Renders the tool at the robot's true pose, only inside `roi` when given; each frame
-    /// costs [`FRAME_TIME_S`] of robot time.
+    /// costs `FRAME_TIME_S` of robot time.
     pub fn grab(&mut self, roi: Option<&Roi>) -> GrayImage {
         self.frame_time_s += FRAME_TIME_S;
         self.cell.grab(roi)

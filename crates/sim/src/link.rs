@@ -28,7 +28,7 @@ pub struct MoveRun {
 /// Why the twin could not finish a handshake.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum TwinLinkError {
-    /// The handshake did not end within [`MAX_STEPS`] steps.
+    /// The handshake did not end within `MAX_STEPS` steps.
     #[error("the handshake with the twin did not end within {0} steps")]
     Runaway(usize),
 }

@@ -18,7 +18,7 @@ const AXIS_NAME_TOLERANCE_DEG: f64 = 10.0;
 pub struct MoveSummary {
     /// "rotate 22.5 deg about the camera's z axis", "move 5.0 mm along the camera's x axis".
     pub sentence: String,
-    /// Axis changes larger than [`MENTION_DEG`]: (axis number 1..6, change in deg).
+    /// Axis changes larger than `MENTION_DEG`: (axis number 1..6, change in deg).
     pub joints: Vec<(usize, f64)>,
     /// Straight-line distance the tool tip travels, mm.
     pub tip_travel_mm: f64,

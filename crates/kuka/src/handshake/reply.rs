@@ -4,7 +4,7 @@ use tcpcal_geometry::KukaFrame;
 
 use crate::krl::KrlValue;
 
-/// One reply of the controller to the last [`Poll::Read`] or [`Poll::Write`].
+/// One reply of the controller to the last [`Poll::Read`](super::Poll::Read) or [`Poll::Write`](super::Poll::Write).
 #[derive(Debug, Clone, PartialEq)]
 pub enum Reply {
     /// Success (`00 01 01` trailer) with the value text (a write echoes the value).

@@ -155,7 +155,7 @@ impl StateRead {
     }
 }
 
-/// Before `start` releases the override of a held move (see [`MoveReport::held`]): reads
+/// Before `start` releases the override of a held move (see [`MoveReport::held`](super::MoveReport::held)): reads
 /// `TCPCAL_GO` and `TCPCAL_SEQ`; the move is still held while GO is TRUE with its sequence.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct HeldCheck {

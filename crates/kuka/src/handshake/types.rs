@@ -116,19 +116,19 @@ pub struct MoveReport {
     /// `TCPCAL_SEQ` written (0 when it never was).
     pub seq: i32,
     /// `stop` could not cancel it (no `TCPCAL_ABORT`): the controller still holds it at
-    /// override 0; see [`HeldCheck`].
+    /// override 0; see [`HeldCheck`](super::HeldCheck).
     pub held: bool,
 }
 
 /// What the driver does next.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Poll {
-    /// Read the variable; answer with [`Handshake::handle_reply`].
+    /// Read the variable; answer with [`Handshake::handle_reply`](super::Handshake::handle_reply).
     Read(&'static str),
-    /// Write the value text; answer with [`Handshake::handle_reply`].
+    /// Write the value text; answer with [`Handshake::handle_reply`](super::Handshake::handle_reply).
     Write(&'static str, String),
     /// Run the motion check from `axes` with `tool` (the tool the controller holds); answer
-    /// with [`Handshake::handle_check`].
+    /// with [`Handshake::handle_check`](super::Handshake::handle_check).
     Check {
         /// `$AXIS_ACT`.
         axes: [f64; 6],
@@ -145,10 +145,10 @@ pub enum Poll {
         /// The checked target axes.
         target_axes: [f64; 6],
     },
-    /// Nothing to do before this time; call [`Handshake::handle_timeout`] then.
+    /// Nothing to do before this time; call [`Handshake::handle_timeout`](super::Handshake::handle_timeout) then.
     WaitUntil(Duration),
-    /// The link is lost: reconnect, read a [`Snapshot`] ([`StateRead`]) and call
-    /// [`Handshake::handle_reconnected`].
+    /// The link is lost: reconnect, read a [`Snapshot`] ([`StateRead`](super::StateRead)) and call
+    /// [`Handshake::handle_reconnected`](super::Handshake::handle_reconnected).
     Relink,
     /// The move is over.
     Done(MoveReport),

@@ -53,7 +53,7 @@ pub enum KrlParseError {
         /// The kind of value required.
         expected: &'static str,
     },
-    /// Aggregates nested deeper than [`MAX_NESTING_DEPTH`].
+    /// Aggregates nested deeper than [`MAX_NESTING_DEPTH`](super::MAX_NESTING_DEPTH).
     #[error("KRL aggregates nested deeper than {max} levels at byte {position}")]
     TooDeep {
         /// Byte offset of the opening brace that went too deep.

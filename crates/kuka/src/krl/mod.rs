@@ -2,7 +2,7 @@
 //!
 //! Typed values for the aggregates the calibration needs (E6POS, E6AXIS, FRAME, POS) and the
 //! scalars (BOOL, INT, REAL, CHAR strings, ENUM), [`KrlValue::parse`] for text as real
-//! controllers send it, and [`fmt::Display`] / [`KrlValue::to_krl`] for text to send.
+//! controllers send it, and [`Display`](std::fmt::Display) / [`KrlValue::to_krl`] for text to send.
 //!
 //! Round trip: `KrlValue::parse(&v.to_krl()) == Ok(v)` bit for bit for every finite value.
 //! REALs are written with Rust's shortest exact representation (always with a `.`, exponent
@@ -16,7 +16,7 @@
 //!
 //! Split by concern, each file importing only the ones below it: `types` (the typed values,
 //! plain data), `structs` (typed structures built from an aggregate's fields), [`value`]
-//! (accessors and KRL assignment), [`parse`] (the tolerant parser), [`format`] (text to
+//! (accessors and KRL assignment), [`parse`] (the tolerant parser), [`format`](mod@format) (text to
 //! send, with exact REAL round trip).
 
 mod error;

@@ -24,7 +24,7 @@ pub struct Pos {
     pub b: f64,
     /// C (about X) in degrees.
     pub c: f64,
-    /// Status bits S (see KUKA's Status, as `tcpcal_robot::status_bits` computes it), if given.
+    /// Status bits S (see KUKA's Status, as `tcpcal_robot::OpwParameters::status_bits` computes it), if given.
     pub s: Option<i32>,
     /// Turn bits T (see KUKA's Turn, as `tcpcal_robot::turn_bits` computes it), if given.
     pub t: Option<i32>,

@@ -1,5 +1,5 @@
 //! The typed KRL values' accessors and KRL assignment semantics (partial aggregates); the
-//! values themselves are in [`super::types`].
+//! values themselves are in `krl::types` (re-exported by [`krl`](super)).
 
 pub use super::types::{Aggregate, E6Axis, E6Pos, Frame, KrlValue, Pos};
 

@@ -1,6 +1,6 @@
 //! The page's app: owns the connection to the bridge (or the in-page twin), the live
 //! view, the 3D preview, the calibration runner, the session record and the study, and
-//! binds the page's elements to them. [`workflow`] carries out the runner's effects.
+//! binds the page's elements to them. `workflow` carries out the runner's effects.
 
 mod buttons;
 mod frames;
