@@ -84,16 +84,15 @@ async fn next_server(
     >,
 ) -> ServerMessage {
     loop {
-        match ws.next().await.expect("message").expect("ok") {
-            Message::Text(t) => match ServerMessage::decode(t.as_str()).expect("decode") {
+        if let Message::Text(t) = ws.next().await.expect("message").expect("ok") {
+            match ServerMessage::decode(t.as_str()).expect("decode") {
                 // State, camera and session announcements come unasked; these tests look
                 // past them.
                 ServerMessage::State { .. }
                 | ServerMessage::Camera { .. }
-                | ServerMessage::Session { .. } => continue,
+                | ServerMessage::Session { .. } => {}
                 m => return m,
-            },
-            _ => continue,
+            }
         }
     }
 }

@@ -28,7 +28,7 @@ pub struct MoveRun {
 /// Why the twin could not finish a handshake.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum TwinLinkError {
-    /// The handshake did not end within [`MAX_STEPS`] steps.
+    /// The handshake did not end within `MAX_STEPS` steps.
     #[error("the handshake with the twin did not end within {0} steps")]
     Runaway(usize),
 }
@@ -82,10 +82,10 @@ pub fn run_move(
         match hs.poll() {
             Poll::Read(name) => {
                 // A value the handshake cannot use ends in `Relink` below.
-                let _ = hs.handle_reply(reply(controller.read(name)));
+                let _ = hs.handle_reply(&reply(controller.read(name)));
             }
             Poll::Write(name, value) => {
-                let _ = hs.handle_reply(reply(controller.write(name, &value)));
+                let _ = hs.handle_reply(&reply(controller.write(name, &value)));
             }
             Poll::Check { axes, tool } => hs.handle_check(check(&axes, &tool)),
             Poll::Started { .. } => {}

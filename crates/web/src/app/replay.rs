@@ -28,10 +28,23 @@ pub struct Sessions {
     pub replaying_at: Option<String>,
 }
 
+/// Whether `event` changes the list of the day's sessions (a run started or ended): the
+/// page then asks the bridge for the list again.
+pub(super) fn changes_sessions(event: &SessionEvent) -> bool {
+    matches!(
+        event,
+        SessionEvent::Start { .. }
+            | SessionEvent::CheckStart { .. }
+            | SessionEvent::Result(_)
+            | SessionEvent::Failed { .. }
+            | SessionEvent::Check(_)
+    )
+}
+
 impl App {
     /// The session so far, sent by the bridge right after the hello: replayed unless this
     /// page already shows it (it reconnected after a short loss), and the list refreshed.
-    pub(super) fn on_session(&mut self, current: SessionSnapshot, earlier: Vec<SessionSummary>) {
+    pub(super) fn on_session(&mut self, current: &SessionSnapshot, earlier: Vec<SessionSummary>) {
         let id = current.summary.id;
         let seen = self.sessions.shown == Some(id);
         self.sessions.current = Some(current.summary.clone());
@@ -42,7 +55,7 @@ impl App {
             return;
         }
         self.sessions.shown = Some(id);
-        self.replay(&current);
+        self.replay(current);
     }
 
     /// The list of the day's sessions changed (a run started or ended here or live).
@@ -51,20 +64,6 @@ impl App {
         self.sessions.current = Some(current);
         self.sessions.earlier = earlier;
         self.show_session_list();
-    }
-
-    /// Asks the bridge for the list again after a record that changes it.
-    pub(super) fn refresh_sessions_after(&self, event: &SessionEvent) {
-        if matches!(
-            event,
-            SessionEvent::Start { .. }
-                | SessionEvent::CheckStart { .. }
-                | SessionEvent::Result(_)
-                | SessionEvent::Failed { .. }
-                | SessionEvent::Check(_)
-        ) {
-            self.send(&ClientMessage::SessionsGet);
-        }
     }
 
     /// Shows the session's records as they came, as an observer saw them live.
