@@ -8,7 +8,7 @@
 import { test } from 'node:test';
 import assert from 'node:assert/strict';
 import path from 'node:path';
-import { writeFileSync } from 'node:fs';
+import { rmSync, writeFileSync } from 'node:fs';
 import { startBridge, launchBrowser, watchErrors, OUT_DIR, getJson, waitForResult, TOOL_DATA_LINE, TWIN_FAST } from './lib.mjs';
 
 const CALIBRATION_TIMEOUT_MS = 8 * 60 * 1000;
@@ -60,8 +60,11 @@ async function openPage(browser, url, name) {
 }
 
 test('late observers see the session so far; a reloaded operator page says what was interrupted; earlier sessions open read-only', { timeout: CALIBRATION_TIMEOUT_MS + CHECK_TIMEOUT_MS + 240000 }, async () => {
-  // The reference cell: a TCP check needs its camera (the VGA cell's tip is too coarse).
-  const bridge = await startBridge([...TWIN_FAST, '--test-hooks', '--camera-fps', '5']);
+  // The reference cell: a TCP check needs its camera (the VGA cell's tip is too coarse);
+  // a check needs the tool history too.
+  const dataDir = path.join(OUT_DIR, 'data-late-join');
+  rmSync(dataDir, { recursive: true, force: true });
+  const bridge = await startBridge([...TWIN_FAST, '--test-hooks', '--camera-fps', '5', '--data-dir', dataDir]);
   const browser = await launchBrowser();
   const shot = (page, name) => page.screenshot({ path: path.join(OUT_DIR, `late-join-${name}.png`), fullPage: true });
   try {
