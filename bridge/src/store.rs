@@ -110,6 +110,7 @@ impl<'a> Recorded<'a> {
             SessionEvent::Check(c) => Some(Recorded::Check(c)),
             SessionEvent::Start { .. }
             | SessionEvent::CheckStart { .. }
+            | SessionEvent::Stopped { .. }
             | SessionEvent::Plan(_)
             | SessionEvent::Detection(_)
             | SessionEvent::CameraBase(_)

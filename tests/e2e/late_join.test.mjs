@@ -187,6 +187,7 @@ test('late observers see the session so far; a reloaded operator page says what 
     assert.equal(list.length, 3, list.join('\n'));
     assert.match(list[0], /^Session 1 · .* · TCP check of tool 1: (passed|failed) · \d+ moves/);
     assert.match(list[1], /^Session 2 · .* · calibration interrupted at move \d+ of about \d+: the operator's page was reloaded or closed/);
+    assert.match(list[2], /^Session 3 \(now\) · .* · stopped by the operator at move \d+/);
     await support.page.selectOption('#session-pick', '1');
     await support.page.click('#btn-session-open');
     await support.page.locator('#past-session').waitFor({ state: 'visible', timeout: 10000 });

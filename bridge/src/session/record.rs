@@ -168,6 +168,9 @@ impl Current {
                         reason: reason.clone(),
                     }
                 }
+                SessionEvent::Stopped { at_move } => {
+                    self.status = RunStatus::Stopped { at_move: *at_move }
+                }
                 SessionEvent::Check(c) => {
                     self.status = RunStatus::Checked {
                         n: c.n,
@@ -476,6 +479,15 @@ mod tests {
         assert!(matches!(earlier[0].status, RunStatus::Failed { .. }));
         assert_eq!(r.session(1).map(|s| s.entries.len()), Some(3));
         assert!(r.interruption(InterruptCause::OperatorLeft).is_some());
+        // A run the operator stopped is not interrupted when the page goes afterwards.
+        r.note(
+            &ServerMessage::Event {
+                event: SessionEvent::Stopped { at_move: 4 },
+            },
+            21,
+        );
+        assert_eq!(r.interruption(InterruptCause::OperatorLeft), None);
+        assert_eq!(r.current.status, RunStatus::Stopped { at_move: 4 });
     }
 
     #[test]

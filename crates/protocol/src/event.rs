@@ -50,6 +50,11 @@ pub enum SessionEvent {
         /// True when every move waits for the operator's confirmation.
         step_mode: bool,
     },
+    /// The operator pressed STOP during the run: it ended without a result at this move.
+    Stopped {
+        /// Moves done when it stopped.
+        at_move: usize,
+    },
 }
 
 impl SessionEvent {
@@ -65,6 +70,7 @@ impl SessionEvent {
             SessionEvent::Failed { .. } => "failed",
             SessionEvent::Check(_) => "check",
             SessionEvent::CheckStart { .. } => "check_start",
+            SessionEvent::Stopped { .. } => "stopped",
         }
     }
 }
@@ -244,6 +250,7 @@ mod tests {
                 n: 2,
                 step_mode: false,
             },
+            SessionEvent::Stopped { at_move: 4 },
             SessionEvent::Check(Box::new(CheckEvent {
                 n: 1,
                 stored: KukaFrame::new(4.11, -21.95, 187.58, 0.0, 6.7, 1.3),

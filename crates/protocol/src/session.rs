@@ -158,6 +158,11 @@ pub enum RunStatus {
         /// Why.
         reason: String,
     },
+    /// Stopped by the operator (STOP) at this move.
+    Stopped {
+        /// Moves done when it stopped.
+        at_move: usize,
+    },
 }
 
 /// One session of the day, as the list on the page shows it.

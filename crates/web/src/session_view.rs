@@ -52,6 +52,7 @@ pub fn status_text(status: &RunStatus) -> String {
             if *passed { "passed" } else { "failed" }
         ),
         RunStatus::Failed { reason } => format!("failed: {reason}"),
+        RunStatus::Stopped { at_move } => format!("stopped by the operator at move {at_move}"),
     }
 }
 
@@ -143,6 +144,10 @@ fn event_line(event: &SessionEvent) -> Option<(Level, String)> {
             Some(why) => (Level::Error, format!("move refused, not sent: {why}")),
             None => return None,
         },
+        SessionEvent::Stopped { at_move } => (
+            Level::Warn,
+            format!("stopped by the operator at move {at_move}"),
+        ),
         SessionEvent::Detection(_) | SessionEvent::Progress(_) => return None,
     };
     Some(line)

@@ -767,6 +767,16 @@ impl Ui {
         }
     }
 
+    /// The operator's run (seen by a page not in control, or replayed) was stopped at
+    /// `at_move`.
+    pub fn stopped_at(&mut self, at_move: usize) {
+        self.move_no = at_move;
+        self.run = Run::Stopped { at_move };
+        self.ask_restart = false;
+        self.wait = None;
+        self.confirm_pending = false;
+    }
+
     /// The calibration finished with a result.
     pub fn finished(&mut self) {
         self.run = Run::Finished {

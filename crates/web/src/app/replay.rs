@@ -38,6 +38,7 @@ pub(super) fn changes_sessions(event: &SessionEvent) -> bool {
             | SessionEvent::Result(_)
             | SessionEvent::Failed { .. }
             | SessionEvent::Check(_)
+            | SessionEvent::Stopped { .. }
     )
 }
 

@@ -281,6 +281,17 @@ impl App {
         if !self.is_demo() {
             self.send(&ClientMessage::Stop);
         }
+        // Observers and the session record learn that the run ended here.
+        if self.runner.as_ref().is_some_and(|r| !r.is_finished())
+            && matches!(
+                self.ui.run(),
+                crate::ui::Run::Running | crate::ui::Run::Paused
+            )
+        {
+            self.relay(SessionEvent::Stopped {
+                at_move: self.ui.move_no(),
+            });
+        }
         self.check_interrupted("stopped by the operator");
         if let Some(r) = self.runner.as_mut() {
             r.stop();
@@ -613,6 +624,15 @@ impl App {
                 self.log(Level::Error, &format!("operator's {what} failed: {reason}"));
             }
             SessionEvent::Check(c) => self.on_check_event(c, own),
+            SessionEvent::Stopped { at_move } => {
+                if !own {
+                    self.ui.stopped_at(*at_move);
+                    self.log(
+                        Level::Warn,
+                        &format!("the operator stopped the run at move {at_move}"),
+                    );
+                }
+            }
         }
     }
 
