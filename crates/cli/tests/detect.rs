@@ -36,7 +36,18 @@ fn detect_json(path: &Path) -> serde_json::Map<String, serde_json::Value> {
     let obj = v.as_object().expect("object").clone();
     let mut keys: Vec<&str> = obj.keys().map(String::as_str).collect();
     keys.sort_unstable();
-    assert_eq!(keys, ["confidence", "direction_deg", "sigma_px", "u", "v"]);
+    assert_eq!(
+        keys,
+        [
+            "confidence",
+            "direction_deg",
+            "response",
+            "saturated_share",
+            "sigma_px",
+            "u",
+            "v"
+        ]
+    );
     obj
 }
 
@@ -141,4 +152,85 @@ fn bad_files_fail_with_words_and_exit_2() {
         );
     }
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// A backlit cone rendered linearly, its grey levels passed through `sensor` (light 0..1 ->
+/// grey 0..1), saved as PGM.
+fn sensor_image(name: &str, background: f64, sensor: impl Fn(f64) -> f64) -> (PathBuf, (f64, f64)) {
+    use tcpcal_vision::synth::{RenderParams, TipShape, ToolSpec, render_tool};
+    let spec = ToolSpec {
+        tip_u: 320.4,
+        tip_v: 250.3,
+        direction_deg: 70.0,
+        width_px: 120.0,
+        shape: TipShape::Cone {
+            half_angle_deg: 30.0,
+        },
+    };
+    let p = RenderParams {
+        background,
+        object: 12.0,
+        blur_sigma_px: 1.8,
+        noise_sigma: 0.0,
+        seed: 1,
+    };
+    let t = render_tool(640, 480, &spec, &p);
+    let mut img = t.image.clone();
+    for v in img.data_mut() {
+        *v = (255.0 * sensor(f64::from(*v) / 255.0))
+            .round()
+            .clamp(0.0, 255.0) as u8;
+    }
+    let dir = tmp_dir("sensor");
+    let path = dir.join(name);
+    std::fs::write(&path, img.to_pgm()).expect("write");
+    (path, t.tip)
+}
+
+#[test]
+#[allow(
+    clippy::disallowed_methods,
+    reason = "a test's own gamma curve and distance; no wasm bit-identity at stake"
+)]
+fn json_names_the_response_and_the_saturated_share() {
+    // Linear: the response is linear and nothing saturates.
+    let lin = detect_json(&data_dir().join("cone_down.pgm"));
+    assert_eq!(lin["response"]["kind"], "linear", "{lin:?}");
+    assert!(lin["saturated_share"].as_f64().expect("share") < 0.05);
+    // Gamma-encoded: estimated near 0.45, the tip where the light puts it.
+    let (path, tip) = sensor_image("gamma.pgm", 235.0, |x| x.powf(0.45));
+    let g = detect_json(&path);
+    assert_eq!(g["response"]["kind"], "gamma", "{g:?}");
+    let gamma = g["response"]["value"].as_f64().expect("gamma");
+    assert!((gamma - 0.45).abs() < 0.05, "gamma {gamma}");
+    let e = (g["u"].as_f64().expect("u") - tip.0).hypot(g["v"].as_f64().expect("v") - tip.1);
+    assert!(e < 0.2, "gamma tip error {e}");
+    // Overexposed 1.6x (clipped after the blur): a gain, the background saturated.
+    let (path, _) = sensor_image("over.pgm", 255.0, |x| (1.6 * x).min(1.0));
+    let k = detect_json(&path);
+    assert_eq!(k["response"]["kind"], "gain", "{k:?}");
+    assert!(k["saturated_share"].as_f64().expect("share") > 0.9, "{k:?}");
+    // Told: the response given is the one reported.
+    let (code, out, err) = tcpcal(&[
+        "detect",
+        path.to_str().expect("utf8"),
+        "--json",
+        "--camera-response",
+        r#"{"kind":"gain","value":1.6}"#,
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let v: serde_json::Value = serde_json::from_str(out.trim()).expect("json");
+    assert_eq!(
+        v["response"],
+        serde_json::json!({"kind": "gain", "value": 1.6})
+    );
+    // A response that cannot be used is refused with words.
+    let (code, _, err) = tcpcal(&[
+        "detect",
+        path.to_str().expect("utf8"),
+        "--camera-response",
+        r#"{"kind":"gamma","value":-2}"#,
+    ]);
+    assert_eq!(code, 2);
+    assert!(err.contains("gamma"), "{err}");
 }

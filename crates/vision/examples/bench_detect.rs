@@ -21,7 +21,7 @@ use tcpcal_vision::{GrayImage, detect};
 /// Image side length of the benchmark, pixels (the Basler acA2040-25gm).
 const SIDE: usize = 2048;
 /// Timed rounds over all images.
-const ROUNDS: usize = 5;
+const ROUNDS: usize = 10;
 
 fn main() {
     let args: Vec<String> = std::env::args().collect();
@@ -51,11 +51,16 @@ fn main() {
         images.iter().map(|t| (t.image.clone(), t.tip)).collect();
     // Reset the peak-RSS counter (Linux), so the figure below covers detection, not rendering.
     let _ = std::fs::write("/proc/self/clear_refs", "5");
-    let (ms, ok, err) = time_detect(&linear);
+    let (ms, cpu_ms, ok, err) = time_detect(&linear);
     println!(
         "vision detect: {ms:.2} ms/image ({} images {SIDE}x{SIDE}, {ok} detected, mean tip error {err:.4} px)",
         images.len(),
     );
+    if let Some(cpu_ms) = cpu_ms {
+        println!(
+            "vision detect cpu: {cpu_ms:.2} ms/image (user + system CPU time: steadier than the wall clock on a loaded machine)"
+        );
+    }
     println!("synth render: {render_ms:.2} ms/image ({SIDE}x{SIDE}, blur and noise)");
     if let Some(kib) = peak_rss_kib() {
         let images_mib = (images.len() * SIDE * SIDE) as f64 / (1024.0 * 1024.0);
@@ -72,11 +77,14 @@ fn main() {
         if let Some(dir) = out_dir {
             write_pgms(&format!("{dir}/{name}"), &through);
         }
-        let (ms, ok, err) = time_detect(&through);
+        let (ms, cpu_ms, ok, err) = time_detect(&through);
         println!(
             "vision detect {name}: {ms:.2} ms/image ({} images {SIDE}x{SIDE}, {what}, {ok} detected, mean tip error {err:.4} px)",
             through.len(),
         );
+        if let Some(cpu_ms) = cpu_ms {
+            println!("vision detect {name} cpu: {cpu_ms:.2} ms/image (user + system CPU time)");
+        }
     }
 }
 
@@ -118,9 +126,9 @@ fn write_pgms(dir: &str, images: &[(GrayImage, (f64, f64))]) {
     }
 }
 
-/// Times `detect()` over [`ROUNDS`] rounds of `images`: ms per image, the images detected
-/// and their mean tip error, px.
-fn time_detect(images: &[(GrayImage, (f64, f64))]) -> (f64, usize, f64) {
+/// Times `detect()` over [`ROUNDS`] rounds of `images`: wall-clock and (Linux) CPU ms per
+/// image, the images detected and their mean tip error, px.
+fn time_detect(images: &[(GrayImage, (f64, f64))]) -> (f64, Option<f64>, usize, f64) {
     let mut err_sum = 0.0;
     let mut ok = 0usize;
     for (img, tip) in images {
@@ -132,13 +140,20 @@ fn time_detect(images: &[(GrayImage, (f64, f64))]) -> (f64, usize, f64) {
     // A developer tool timing itself natively: the pure-crate clock ban is for library code.
     #[allow(clippy::disallowed_methods)]
     let start = Instant::now();
+    let cpu_start = cpu_ticks();
     for _ in 0..ROUNDS {
         for (img, _) in images {
             std::hint::black_box(detect(std::hint::black_box(img)).ok());
         }
     }
-    let ms = start.elapsed().as_secs_f64() * 1000.0 / (ROUNDS * images.len().max(1)) as f64;
-    (ms, ok, err_sum / ok.max(1) as f64)
+    let per_image = (ROUNDS * images.len().max(1)) as f64;
+    let ms = start.elapsed().as_secs_f64() * 1000.0 / per_image;
+    // Clock ticks of 10 ms (Linux USER_HZ 100).
+    let cpu_ms = match (cpu_start, cpu_ticks()) {
+        (Some(a), Some(b)) => Some((b - a) as f64 * 10.0 / per_image),
+        _ => None,
+    };
+    (ms, cpu_ms, ok, err_sum / ok.max(1) as f64)
 }
 
 /// Peak resident set size of this process since the last reset, KiB (Linux `VmHWM`).
@@ -146,4 +161,15 @@ fn peak_rss_kib() -> Option<u64> {
     let status = std::fs::read_to_string("/proc/self/status").ok()?;
     let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
     line.split_whitespace().nth(1)?.parse().ok()
+}
+
+/// User plus system CPU time of this process in clock ticks (Linux `/proc/self/stat`).
+fn cpu_ticks() -> Option<u64> {
+    let stat = std::fs::read_to_string("/proc/self/stat").ok()?;
+    // Fields after the command name (which is in parentheses and may hold spaces).
+    let rest = stat.rsplit_once(')')?.1;
+    let f: Vec<&str> = rest.split_whitespace().collect();
+    let utime: u64 = f.get(11)?.parse().ok()?;
+    let stime: u64 = f.get(12)?.parse().ok()?;
+    Some(utime + stime)
 }

@@ -17,10 +17,14 @@
 use crate::components::label;
 use crate::endfit::{self, CORNER_PAD_PX, CORNER_SIGMAS};
 use crate::error::VisionError;
+pub use crate::geom::TipKind;
+use crate::geom::{EdgePoint, Frame};
 use crate::grid::{BandCache, Grid};
 use crate::histogram::{Threshold, histogram_sampled, valley_threshold};
+use crate::light::{GreyLevels, plan};
 use crate::mask::Mask;
 use crate::profile::Profile;
+use crate::response::{LEVELS, ResponseReport, ResponseSource};
 use crate::select::pick_tool;
 use crate::{GrayImage, filters};
 
@@ -66,6 +70,9 @@ const RESAMPLE_ANGLE_DEG: f64 = 2.0;
 /// reaching (from the contact's centre) less far than that contact is long, is a tool
 /// wider than the view.
 const WIDE_CONTACT_SHARE: f64 = 0.6;
+/// An apex on a tool whose reach from its border contact is below this share of the
+/// contact's length is refused as a cut corner.
+const STUB_REACH_SHARE: f64 = 1.0;
 /// The detected tool tip.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Detection {
@@ -105,19 +112,6 @@ pub struct BallEnd {
 /// `TIP_95_FACTOR * sigma_px` is the 95 % radius of the tip (2-D normal: sqrt(chi2(2, 0.95))).
 pub const TIP_95_FACTOR: f64 = 2.447_746_830_680_816;
 
-/// Which end shape the refinement recognised.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum TipKind {
-    /// Two flanks meeting at an apex.
-    Cone,
-    /// Flanks ending in a flat edge.
-    Chisel,
-    /// Parallel sides ending in a flat edge (flat rod, torch wire, needle).
-    Flat,
-    /// A rounded end (hemisphere, ball).
-    Rounded,
-}
-
 /// Intermediate results, for display and diagnosis.
 #[derive(Debug, Clone, Default)]
 pub struct DebugImages {
@@ -137,64 +131,54 @@ pub struct DebugImages {
     pub tip_kind: Option<TipKind>,
     /// Coarse block size, pixels.
     pub block: usize,
+    /// The grey profile across the half-grey outline the response was estimated from:
+    /// (distance from the crossing along the normal, px; mean grey 0..1; samples).
+    pub edge_profile: Vec<(f64, f64, f64)>,
 }
 
-/// Finds the tool tip. See the module documentation.
+/// Finds the tool tip. See the module documentation. The camera's response is estimated
+/// from the image ([`detect_on_light`] with [`ResponseSource::Estimate`]).
 pub fn detect(img: &GrayImage) -> Result<Detection, VisionError> {
-    run(img, None)
+    run(img, &ResponseSource::Estimate, None).map(|m| m.detection)
+}
+
+/// A detection and the camera response it was measured with.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Measurement {
+    /// The tip (its `sigma_px` includes what the response leaves uncertain).
+    pub detection: Detection,
+    /// The response used, and the background's saturated share.
+    pub response: ResponseReport,
+    /// The tip's sigma from the end fit alone (before the response's share): what the two
+    /// first-tip strategies of a wide tool are compared by.
+    pub(crate) fit_sigma_px: f64,
+}
+
+/// Finds the tool tip on the light: edges located where the light is half way between tool
+/// and background, through the response `source` gives (estimated or told).
+pub fn detect_on_light(
+    img: &GrayImage,
+    source: &ResponseSource,
+) -> Result<Measurement, VisionError> {
+    run(img, source, None)
+}
+
+/// The camera response the detector uses for this image (estimated from its edges unless
+/// `source` tells it) with the background's saturated share: the function the bridge calls
+/// for a camera's response.
+pub fn estimate_response(
+    img: &GrayImage,
+    source: &ResponseSource,
+) -> Result<ResponseReport, VisionError> {
+    run(img, source, None).map(|m| m.response)
 }
 
 /// Like [`detect`], also returning the intermediate images (binary, edges, skeleton) and
 /// points; the debug output is filled as far as the pipeline got.
 pub fn detect_with_debug(img: &GrayImage) -> (Result<Detection, VisionError>, DebugImages) {
     let mut dbg = DebugImages::default();
-    let r = run(img, Some(&mut dbg));
+    let r = run(img, &ResponseSource::Estimate, Some(&mut dbg)).map(|m| m.detection);
     (r, dbg)
-}
-
-/// Orthonormal frame along the tool axis: `s` along `d` (to the tip), `t` along `n`.
-#[derive(Debug, Clone, Copy)]
-pub(crate) struct Frame {
-    pub(crate) o: (f64, f64),
-    pub(crate) d: (f64, f64),
-}
-
-impl Frame {
-    fn n(&self) -> (f64, f64) {
-        (-self.d.1, self.d.0)
-    }
-    /// A direction in image coordinates expressed in the frame.
-    pub(crate) fn local_dir(&self, v: (f64, f64)) -> (f64, f64) {
-        let n = self.n();
-        (v.0 * self.d.0 + v.1 * self.d.1, v.0 * n.0 + v.1 * n.1)
-    }
-    /// A direction in the frame expressed in image coordinates.
-    pub(crate) fn image_dir(&self, q: (f64, f64)) -> (f64, f64) {
-        let n = self.n();
-        (q.0 * self.d.0 + q.1 * n.0, q.0 * self.d.1 + q.1 * n.1)
-    }
-    pub(crate) fn local(&self, p: (f64, f64)) -> (f64, f64) {
-        let (x, y) = (p.0 - self.o.0, p.1 - self.o.1);
-        let n = self.n();
-        (x * self.d.0 + y * self.d.1, x * n.0 + y * n.1)
-    }
-    pub(crate) fn image(&self, q: (f64, f64)) -> (f64, f64) {
-        let n = self.n();
-        (
-            self.o.0 + q.0 * self.d.0 + q.1 * n.0,
-            self.o.1 + q.0 * self.d.1 + q.1 * n.1,
-        )
-    }
-}
-
-/// One sub-pixel outline point.
-#[derive(Debug, Clone, Copy)]
-pub(crate) struct EdgePoint {
-    pub(crate) p: (f64, f64),
-    /// Intensity slope across the edge (gray levels / px, along the edge normal).
-    pub(crate) slope: f64,
-    /// Unit edge normal, pointing from the tool to the background.
-    pub(crate) normal: (f64, f64),
 }
 
 /// How the first tip estimate is found among the tool's coarse cells.
@@ -211,24 +195,48 @@ enum FirstTip {
 /// detection counts as ambiguous, px (its sigma becomes at least that distance).
 const STRATEGY_AGREE_PX: f64 = 1.0;
 
-fn run(img: &GrayImage, mut dbg: Option<&mut DebugImages>) -> Result<Detection, VisionError> {
+fn run(
+    img: &GrayImage,
+    source: &ResponseSource,
+    mut dbg: Option<&mut DebugImages>,
+) -> Result<Measurement, VisionError> {
     let prep = prepare(img, dbg.as_deref_mut())?;
     let mut bands = BandCache::new(prep.band_reach);
-    let first = finish(img, &prep, dbg, FirstTip::FromContactCentre, &mut bands);
+    let first = finish(
+        img,
+        &prep,
+        source,
+        dbg,
+        FirstTip::FromContactCentre,
+        &mut bands,
+    );
     if !prep.wide {
         return first;
     }
     // A tool wider than the view: the two ways of finding the end must agree.
-    let second = finish(img, &prep, None, FirstTip::InsideFromContact, &mut bands);
+    let second = finish(
+        img,
+        &prep,
+        source,
+        None,
+        FirstTip::InsideFromContact,
+        &mut bands,
+    );
     match (first, second) {
         (Ok(a), Ok(b)) => {
-            let d = ((a.u - b.u).powi(2) + (a.v - b.v).powi(2)).sqrt();
-            let mut best = if a.sigma_px <= b.sigma_px { a } else { b };
-            // Either may be the better one: their disagreement is part of the uncertainty.
-            best.sigma_px = if d > STRATEGY_AGREE_PX {
-                best.sigma_px.max(d)
+            let (da, db) = (a.detection, b.detection);
+            let d = ((da.u - db.u).powi(2) + (da.v - db.v).powi(2)).sqrt();
+            let mut best = if a.fit_sigma_px <= b.fit_sigma_px {
+                a
             } else {
-                best.sigma_px.max(0.5 * d)
+                b
+            };
+            // Either may be the better one: their disagreement is part of the uncertainty.
+            let s = &mut best.detection.sigma_px;
+            *s = if d > STRATEGY_AGREE_PX {
+                s.max(d)
+            } else {
+                s.max(0.5 * d)
             };
             Ok(best)
         }
@@ -242,6 +250,8 @@ fn run(img: &GrayImage, mut dbg: Option<&mut DebugImages>) -> Result<Detection, 
 struct Prepared {
     dark: f64,
     bright: f64,
+    /// Share of the background's (histogram) pixels at grey 255.
+    saturated_share: f64,
     grid: Grid,
     labels: crate::components::Labels,
     cand: crate::select::Candidate,
@@ -271,6 +281,7 @@ fn prepare(img: &GrayImage, mut dbg: Option<&mut DebugImages>) -> Result<Prepare
     let hist = histogram_sampled(img, step);
     let thr = valley_threshold(&hist)?;
     let (dark, bright) = refined_levels(&hist, &thr);
+    let saturated_share = saturated_share(&hist, thr.level);
     if let Some(d) = dbg.as_deref_mut() {
         d.threshold = Some(thr);
         d.binary = Some(crate::histogram::binarize(img, thr.level).to_image());
@@ -318,6 +329,7 @@ fn prepare(img: &GrayImage, mut dbg: Option<&mut DebugImages>) -> Result<Prepare
     Ok(Prepared {
         dark,
         bright,
+        saturated_share,
         grid,
         labels,
         cand,
@@ -331,14 +343,16 @@ fn prepare(img: &GrayImage, mut dbg: Option<&mut DebugImages>) -> Result<Prepare
 fn finish(
     img: &GrayImage,
     prep: &Prepared,
+    source: &ResponseSource,
     mut dbg: Option<&mut DebugImages>,
     first_tip: FirstTip,
     bands: &mut BandCache,
-) -> Result<Detection, VisionError> {
+) -> Result<Measurement, VisionError> {
     let (w, h) = (img.width(), img.height());
     let Prepared {
         dark,
         bright,
+        saturated_share,
         grid,
         labels,
         cand,
@@ -470,8 +484,6 @@ fn finish(
     let (dark, bright) = local_levels(img, grid, &frame, (-level_back, margin), level_half, bands)
         .or_else(|| local_levels(img, grid, &frame, (-back, margin), half_t, bands))
         .unwrap_or((dark, bright));
-    let mid = 0.5 * (dark + bright);
-    let contrast = bright - dark;
     let owner = Owner {
         labels: &labels.labels,
         grid,
@@ -479,37 +491,126 @@ fn finish(
     };
 
     let coarse_tip = frame.o;
+    let win = (-back, margin);
+    // The light stage: the outline at half grey tells the response (estimated or told),
+    // which says at which level (and with which shift) edges lie where the light puts them.
+    let grey_mid = 0.5 * (dark + bright);
+    let grey_pts = outline_points(
+        img,
+        &frame,
+        win,
+        half_t,
+        Iso {
+            level: grey_mid,
+            lut: None,
+        },
+        bands,
+        &owner,
+    );
+    let grey_sigma = edge_sigma(&grey_pts, bright - dark);
+    let levels = GreyLevels {
+        dark,
+        bright,
+        saturated_share: *saturated_share,
+    };
+    if let Some(d) = dbg.as_deref_mut() {
+        d.edge_profile = crate::light::debug_profile(img, &grey_pts, grey_sigma);
+    }
+    let wide_back = (RESPONSE_BACK_SHARE * back).max(back + RESPONSE_BACK_PX);
+    let wide_half = profile.max_half_width(wide_back, bin) + margin;
+    let (light, relocated) = {
+        let bands = std::cell::RefCell::new(&mut *bands);
+        plan(
+            img,
+            &grey_pts,
+            levels,
+            grey_sigma,
+            source,
+            &mut |lut, lv| {
+                outline_points(
+                    img,
+                    &frame,
+                    win,
+                    half_t,
+                    Iso { level: lv, lut },
+                    &mut bands.borrow_mut(),
+                    &owner,
+                )
+            },
+            &mut || {
+                let win = (-wide_back, margin);
+                outline_points(
+                    img,
+                    &frame,
+                    win,
+                    wide_half,
+                    Iso {
+                        level: grey_mid,
+                        lut: None,
+                    },
+                    &mut bands.borrow_mut(),
+                    &owner,
+                )
+            },
+        )?
+    };
+    // The half-grey outline's blur is already known when it is the one used.
+    let mut known_sigma = relocated.is_none().then_some(grey_sigma);
+    let mut first_pts = Some(shifted(relocated.unwrap_or(grey_pts), light.shift_px));
     let mut refined = None;
     for pass in 0..2 {
-        let pts = outline_points(img, &frame, (-back, margin), half_t, mid, bands, &owner);
+        let pts = match first_pts.take() {
+            Some(p) => p,
+            None => shifted(
+                outline_points(
+                    img,
+                    &frame,
+                    win,
+                    half_t,
+                    Iso {
+                        level: light.level,
+                        lut: light.lut.as_ref(),
+                    },
+                    bands,
+                    &owner,
+                ),
+                light.shift_px,
+            ),
+        };
         if let Some(d) = dbg.as_deref_mut() {
             d.edge_points = pts.iter().map(|e| e.p).collect();
         }
-        let slopes: Vec<f64> = pts.iter().map(|e| e.slope).collect();
-        let slope = crate::fit::median_of(&slopes).max(1e-6);
         // Total edge spread (blur and pixel), from the peak slope of an erf-shaped edge.
-        let sigma = (contrast / (SQRT_2PI * slope)).clamp(0.4, MAX_BLUR_SIGMA_PX * 2.0);
+        let sigma = light
+            .blur_px
+            .or(known_sigma.take())
+            .unwrap_or_else(|| edge_sigma(&pts, light.contrast))
+            .clamp(0.4, MAX_BLUR_SIGMA_PX * 2.0);
         let r = endfit::refine(&pts, &frame, sigma)?;
         let turn = (r.dir.0 * frame.d.0 + r.dir.1 * frame.d.1).clamp(-1.0, 1.0);
         let again = pass == 0 && libm::acos(turn).to_degrees() > RESAMPLE_ANGLE_DEG;
         let tip = r.tip;
         let dir = r.dir;
-        refined = Some((r, sigma));
+        refined = Some((r, sigma, pts));
         if !again {
             break;
         }
         frame = Frame { o: tip, d: dir };
     }
-    let Some((mut refined, sigma)) = refined else {
+    let Some((mut refined, sigma, pts)) = refined else {
         return Err(VisionError::TipNotMeasurable {
             reason: "the fit did not converge",
         });
+    };
+    let lit = Lit {
+        img,
+        lut: light.lut.as_ref(),
     };
     // A ball wider than its stem: the outline near it shows no axis (or a short piece of the
     // stem), the stem behind it does (midpoints of its two edges on lines across it, with the
     // ball's centre): the better measured axis is used.
     if let Some((c, r, sd)) = refined.ball
-        && let Some((dir, sd_dir)) = stem_axis(img, mid, c, r, refined.dir)
+        && let Some((dir, sd_dir)) = stem_axis(&lit, light.level, c, r, refined.dir)
         && sd_dir < refined.ball_axis_sd
     {
         refined.dir = dir;
@@ -523,10 +624,36 @@ fn finish(
     if let Some(d) = dbg {
         d.tip_kind = Some(refined.kind);
     }
+    // An apex on a silhouette reaching less far into the view than its border contact is
+    // long: a corner of something cut by the border (a rod entering with one corner in
+    // view), whose outline there is the border's, not a tip's (issue 25).
+    if refined.kind == TipKind::Cone
+        && !wide
+        && cand.reach < STUB_REACH_SHARE * cand.contact_cells as f64
+    {
+        return Err(VisionError::TipNotMeasurable {
+            reason: "the silhouette reaches less far into the view than it is wide at the border, like a corner of a tool cut by the border; move the tool further into view",
+        });
+    }
     if wide && !refined.sides {
         return Err(VisionError::TipNotMeasurable {
             reason: "the tool is wider than most of the view",
         });
+    }
+    let fit_sigma_px = refined.sigma_px;
+    // What the response leaves uncertain: the tip's move when every edge moves by its sigma.
+    // An assumed response's doubt goes to a rounded end's pole only: the procedure measures
+    // its centre, which a uniform edge shift does not move, and a thin needle (no straight
+    // edge with room for its step) would otherwise always be refused.
+    let edge_sd = if light.assumed && refined.kind != TipKind::Rounded {
+        0.0
+    } else {
+        light.edge_sd_px
+    };
+    let (tip_sd, centre_sd) = response_spread(&pts, &frame, sigma, &refined, edge_sd);
+    refined.sigma_px = libm::hypot(refined.sigma_px, tip_sd);
+    if let Some(ball) = refined.ball.as_mut() {
+        ball.2 = libm::hypot(ball.2, centre_sd);
     }
     let (u, v) = refined.tip;
     // A fine tip far from the coarse silhouette's end means a wrong model or segment: its
@@ -558,6 +685,12 @@ fn finish(
     if u < keep_off || v < keep_off || u > w as f64 - keep_off || v > h as f64 - keep_off {
         return Err(VisionError::TipOutsideImage);
     }
+    // The end cut by the image border (a rod's corner in view, an end half outside a crop):
+    // the outline's corner there is no tip (issue 25; issue 14's f7 gave one 164 px off).
+    let end_half = profile.max_half_width(back, bin);
+    if end_cut_by_border(&centres, &border, (u, v), refined.dir, end_half, bin) {
+        return Err(VisionError::TipOutsideImage);
+    }
     let mut dir = libm::atan2(refined.dir.1, refined.dir.0).to_degrees();
     if dir < 0.0 {
         dir += 360.0;
@@ -565,7 +698,7 @@ fn finish(
     if dir >= 360.0 {
         dir -= 360.0;
     }
-    Ok(Detection {
+    let detection = Detection {
         u,
         v,
         direction_deg: dir,
@@ -582,7 +715,135 @@ fn finish(
                 sd
             },
         }),
+    };
+    Ok(Measurement {
+        detection,
+        response: light.report,
+        fit_sigma_px,
     })
+}
+
+/// A tool cell on the image border this close to the tip (in end half widths, plus
+/// [`END_CUT_PAD_BLOCKS`] blocks) and not behind the end ...
+const END_CUT_HALF_WIDTHS: f64 = 2.0;
+/// ... (see [`END_CUT_HALF_WIDTHS`]) ...
+const END_CUT_PAD_BLOCKS: f64 = 4.0;
+/// ... where behind the end means more than this many end half widths back along the axis.
+const END_CUT_BACK_HALF_WIDTHS: f64 = 0.25;
+
+/// Whether a tool cell on the image border lies beside or ahead of the tip (within
+/// [`END_CUT_HALF_WIDTHS`] end half widths): the border cuts the end, and the outline's
+/// end there is the border's, not the tool's.
+fn end_cut_by_border(
+    centres: &[(f64, f64)],
+    border: &[bool],
+    tip: (f64, f64),
+    dir: (f64, f64),
+    end_half: f64,
+    bin: f64,
+) -> bool {
+    let reach = END_CUT_HALF_WIDTHS * end_half + END_CUT_PAD_BLOCKS * bin;
+    let back = END_CUT_BACK_HALF_WIDTHS * end_half + END_CUT_PAD_BLOCKS * bin;
+    centres.iter().zip(border).any(|(&c, &b)| {
+        let (x, y) = (c.0 - tip.0, c.1 - tip.1);
+        b && libm::hypot(x, y) < reach && x * dir.0 + y * dir.1 > -back
+    })
+}
+
+/// Without straight edges in the tip window the response is estimated from a window this
+/// many times as long (at least [`RESPONSE_BACK_PX`] longer) ...
+const RESPONSE_BACK_SHARE: f64 = 3.0;
+/// ... see [`RESPONSE_BACK_SHARE`], px.
+const RESPONSE_BACK_PX: f64 = 120.0;
+
+/// An edge sigma below this share of the fit's tip sigma is carried to the tip by the
+/// end's gain instead of a second fit ...
+const SMALL_EDGE_SHARE: f64 = 0.5;
+/// ... at most this (1 / sin 15 deg: the sharpest cone of the families) ...
+const MAX_SHIFT_GAIN: f64 = 3.9;
+/// ... from the outline points whose normals face forward by more than this cosine.
+const FORWARD_COS: f64 = 0.05;
+
+/// Below this edge sigma (px) the response's share of the tip's uncertainty is not computed.
+const MIN_EDGE_SD_PX: f64 = 1e-3;
+
+/// How far the tip (and a ball's centre) move when every outline point moves by `edge_sd`
+/// along its normal: the end fit run once more on the moved outline. A fit that fails on
+/// it counts as a move of four edge sigmas.
+fn response_spread(
+    pts: &[EdgePoint],
+    frame: &Frame,
+    sigma: f64,
+    refined: &endfit::Refined,
+    edge_sd: f64,
+) -> (f64, f64) {
+    if edge_sd < MIN_EDGE_SD_PX {
+        return (0.0, 0.0);
+    }
+    // Small beside the fit's own sigma: carried to the tip by the end's own gain, without
+    // another fit. A rounded end's pole moves with its outline, its centre does not; an
+    // apex moves by the shift over the sine of its half angle (the forward-facing normals'
+    // share along the axis), a flat end by the shift.
+    if edge_sd < SMALL_EDGE_SHARE * refined.sigma_px {
+        if refined.kind == TipKind::Rounded {
+            return (edge_sd, 0.0);
+        }
+        let ahead: Vec<f64> = pts
+            .iter()
+            .map(|e| e.normal.0 * refined.dir.0 + e.normal.1 * refined.dir.1)
+            .filter(|&c| c > FORWARD_COS)
+            .collect();
+        let gain = if ahead.is_empty() {
+            MAX_SHIFT_GAIN
+        } else {
+            1.0 / crate::fit::median_of(&ahead).max(1.0 / MAX_SHIFT_GAIN)
+        };
+        return (gain * edge_sd, gain * edge_sd);
+    }
+    let moved = shifted(pts.to_vec(), edge_sd);
+    let Ok(r) = endfit::refine(&moved, frame, sigma) else {
+        return (4.0 * edge_sd, 4.0 * edge_sd);
+    };
+    let tip = libm::hypot(r.tip.0 - refined.tip.0, r.tip.1 - refined.tip.1);
+    let centre = match (r.ball, refined.ball) {
+        (Some(a), Some(b)) => libm::hypot(a.0.0 - b.0.0, a.0.1 - b.0.1),
+        _ => tip,
+    };
+    (tip, centre)
+}
+
+/// The outline points moved by `d` px along their normals (towards the background).
+fn shifted(mut pts: Vec<EdgePoint>, d: f64) -> Vec<EdgePoint> {
+    if d != 0.0 {
+        for e in &mut pts {
+            e.p = (e.p.0 + d * e.normal.0, e.p.1 + d * e.normal.1);
+        }
+    }
+    pts
+}
+
+/// Total edge spread (blur and pixel), px, from the median peak slope of erf-shaped edges
+/// of `contrast` (the slopes' units).
+fn edge_sigma(pts: &[EdgePoint], contrast: f64) -> f64 {
+    let slopes: Vec<f64> = pts.iter().map(|e| e.slope).collect();
+    let slope = crate::fit::median_of(&slopes).max(1e-12);
+    (contrast / (SQRT_2PI * slope)).clamp(0.4, MAX_BLUR_SIGMA_PX * 2.0)
+}
+
+/// The image's levels as the outline sees them: grey, or light through a table.
+struct Lit<'a> {
+    img: &'a GrayImage,
+    lut: Option<&'a [f64; LEVELS]>,
+}
+
+impl Lit<'_> {
+    fn at(&self, i: usize, j: usize) -> Option<f64> {
+        let g = self.img.get(i, j)?;
+        Some(match self.lut {
+            Some(t) => t[usize::from(g)],
+            None => f64::from(g),
+        })
+    }
 }
 
 /// Stations behind a ball's centre where its stem is measured: from the ball's back (one
@@ -598,18 +859,18 @@ const STEM_STATIONS_PER_RADIUS: f64 = 8.0;
 /// Scan step along a line across the stem, px.
 const STEM_SCAN_STEP_PX: f64 = 0.5;
 
-/// Gray level at `p` (bilinear), `None` off the image.
-fn bilinear(img: &GrayImage, p: (f64, f64)) -> Option<f64> {
+/// Level at `p` (bilinear), `None` off the image.
+fn bilinear(img: &Lit, p: (f64, f64)) -> Option<f64> {
     let (x, y) = (p.0 - 0.5, p.1 - 0.5);
     if x < 0.0 || y < 0.0 {
         return None;
     }
     let (i, j) = (x.floor() as usize, y.floor() as usize);
-    if i + 1 >= img.width() || j + 1 >= img.height() {
+    if i + 1 >= img.img.width() || j + 1 >= img.img.height() {
         return None;
     }
     let (fx, fy) = (x - i as f64, y - j as f64);
-    let g = |i: usize, j: usize| img.get(i, j).map(f64::from);
+    let g = |i: usize, j: usize| img.at(i, j);
     let (a, b, c, d) = (g(i, j)?, g(i + 1, j)?, g(i, j + 1)?, g(i + 1, j + 1)?);
     Some((a * (1.0 - fx) + b * fx) * (1.0 - fy) + (c * (1.0 - fx) + d * fx) * fy)
 }
@@ -620,7 +881,7 @@ fn bilinear(img: &GrayImage, p: (f64, f64)) -> Option<f64> {
 /// px), fitted with the centre. `None` unless at least two stations show a stem narrower
 /// than the ball.
 fn stem_axis(
-    img: &GrayImage,
+    img: &Lit,
     mid: f64,
     c: (f64, f64),
     r: f64,
@@ -741,6 +1002,18 @@ impl Owner<'_> {
     }
 }
 
+/// Share of the background's pixels (above the threshold) at grey 255.
+fn saturated_share(hist: &[u32; 256], level: u8) -> f64 {
+    let bg: u64 = hist[usize::from(level) + 1..]
+        .iter()
+        .map(|&c| u64::from(c))
+        .sum();
+    if bg == 0 {
+        return 0.0;
+    }
+    f64::from(hist[255]) / bg as f64
+}
+
 /// Mean gray levels of the dark and bright modes (within +-8 levels of each peak).
 fn refined_levels(hist: &[u32; 256], thr: &Threshold) -> (f64, f64) {
     let mean_around = |p: u8| {
@@ -836,6 +1109,14 @@ fn local_levels(
     (nd >= MIN_LEVEL_SAMPLES && nb >= MIN_LEVEL_SAMPLES).then(|| (sd / nd as f64, sb / nb as f64))
 }
 
+/// The level outline points are located at, and the table that makes grey levels light
+/// (`None`: the grey levels themselves).
+#[derive(Clone, Copy)]
+struct Iso<'a> {
+    level: f64,
+    lut: Option<&'a [f64; LEVELS]>,
+}
+
 /// Iso-level crossings along rows and columns inside the tip window, visiting only
 /// coarse blocks near the outline.
 fn outline_points(
@@ -843,17 +1124,26 @@ fn outline_points(
     frame: &Frame,
     s: (f64, f64),
     half_t: f64,
-    mid: f64,
+    iso: Iso,
     bands: &mut BandCache,
     owner: &Owner,
 ) -> Vec<EdgePoint> {
+    let Iso { level: mid, lut } = iso;
     let grid = owner.grid;
     let (w, h) = (img.width(), img.height());
     let b = grid.b;
     let (gx0, gy0, gx1, gy1) = window_cells(grid, frame, s, half_t);
     let band = bands.get(grid, (gx0, gy0, gx1, gy1));
     let d = img.data();
-    let px = |i: usize, j: usize| f64::from(d[j * w + i]);
+    let grey = |i: usize, j: usize| f64::from(d[j * w + i]);
+    let light = |i: usize, j: usize| lut.map_or(0.0, |t| t[usize::from(d[j * w + i])]);
+    let px = |i: usize, j: usize| {
+        if lut.is_some() {
+            light(i, j)
+        } else {
+            grey(i, j)
+        }
+    };
     let mut out = Vec::new();
     let in_window = |p: (f64, f64)| {
         let q = frame.local(p);

@@ -14,9 +14,9 @@
 //! circle centre and radius, propagated to the tip), inflated for the correlation of
 //! neighbouring points; [`Refined::sigma_px`] is its larger principal 1-sigma.
 
-use crate::detect::{EdgePoint, Frame, TipKind};
 use crate::error::VisionError;
 use crate::fit::{Circle, Line, fit_circle, fit_line};
+use crate::geom::{EdgePoint, Frame, TipKind};
 
 /// Normals with an axial component above this are front points (cos 30 deg).
 const FRONT_MIN_AXIAL: f64 = 0.866;

@@ -93,4 +93,17 @@ pub enum VisionError {
         /// What was missing.
         reason: &'static str,
     },
+    /// A camera response the caller gave cannot be used.
+    #[error(
+        "the camera response is not usable: {what}; correct --camera-response (kind linear, gain, gamma, gamma_gain or table)"
+    )]
+    BadResponse {
+        /// What is wrong with it.
+        what: &'static str,
+    },
+    /// The background clips and too few edge points show how far.
+    #[error(
+        "the background is saturated and its edges do not show the camera's response: lower the exposure or the backlight until the background is below white, or give the camera's response"
+    )]
+    SaturatedBackground,
 }

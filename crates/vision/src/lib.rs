@@ -8,9 +8,12 @@
 //!   sub-pixel; tool direction in degrees; confidence), or a [`VisionError`] that tells the
 //!   operator what to do. The debug variant also returns the binary, edge and skeleton images.
 //! - The thesis' steps, each on its own: [`histogram`] (3.2.1-3.2.2: histogram, valley
-//!   threshold, binarisation), [`filters`] (3.2.3-3.2.5: Gaussian, Sobel, Canny), [`hough`]
-//!   (3.2.6), [`thinning`] (3.2.7-3.2.8: Golay elements, flag matrix), [`keypoint`] (3.3:
-//!   direction, tip localisation, tip optimisation), plus [`components`] and [`fit`].
+//!   threshold, binarisation), [`filters`] (3.2.3-3.2.5: Gaussian, Sobel, Canny),
+//!   [`thinning`] (3.2.7-3.2.8: Golay elements, flag matrix), plus [`components`] and
+//!   [`fit`]; the direction and tip of 3.3 are the detector's own (a coarse grid, the end
+//!   families' fits).
+//! - [`response`]: the camera's response (told, or estimated from the image's edges), through
+//!   which edges are located on the light ([`detect_on_light`]).
 //! - [`synth`]: the renderer (exact area coverage, blur, noise) and the test-image
 //!   generator with exactly known tips; used by the tests and by the digital twin.
 //!
@@ -29,16 +32,19 @@ pub mod detect;
 mod endfit;
 pub mod filters;
 pub mod fit;
+mod geom;
 mod grid;
 pub mod histogram;
-pub mod hough;
-pub mod keypoint;
+mod light;
 pub mod mask;
 mod profile;
+pub mod response;
 mod select;
 pub mod thinning;
 
 pub use detect::{
-    BallEnd, DebugImages, Detection, TIP_95_FACTOR, TipKind, detect, detect_with_debug,
+    BallEnd, DebugImages, Detection, Measurement, TIP_95_FACTOR, TipKind, detect, detect_on_light,
+    detect_with_debug, estimate_response,
 };
 pub use mask::Mask;
+pub use response::{CameraResponse, ResponseReport, ResponseSource};

@@ -1,7 +1,7 @@
 //! The coarse silhouette's width profile along the tool axis: where the shank runs, where it
 //! widens (a nozzle, a needle's body) and its midline, on the coarse grid.
 
-use crate::detect::Frame;
+use crate::geom::Frame;
 
 /// The fit window reaches at least this far behind the tip, px.
 const MIN_WINDOW_BACK_PX: f64 = 24.0;

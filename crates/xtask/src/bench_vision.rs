@@ -178,7 +178,13 @@ pub fn run(root: &Path) -> Result<(), String> {
         let cv = number_after(&out, "opencv thesis pipeline:", "ms/image").ok_or_else(|| {
             format!("opencv_bench.py printed no `opencv thesis pipeline:` line on {name}")
         })?;
-        by_response.push((*label, ours, cv));
+        let cv_no_thin = number_after(&out, "opencv pipeline without thinning:", "ms/image");
+        let cpu = number_after(
+            &native_out,
+            &format!("vision detect {name} cpu:"),
+            "ms/image",
+        );
+        by_response.push((*label, ours, cpu, cv, cv_no_thin));
     }
 
     // 3. detect() as wasm in headless Chromium.
@@ -251,15 +257,18 @@ pub fn run(root: &Path) -> Result<(), String> {
     if let Some(m) = peak_mib {
         println!("  peak memory (native)          {m:10.1} MiB");
     }
-    println!("  by camera response (same images; ours, OpenCV thesis pipeline, ratio):");
     println!(
-        "    {:<26}{native_ms:10.2} {cv_ms:10.2} ms/image {:8.4}",
-        "linear",
-        native_ms / cv_ms
+        "  by camera response (same images; ms/image: ours wall, ours CPU, OpenCV, OpenCV w/o thinning; ratio ours/OpenCV):"
     );
-    for (label, ours, cv) in &by_response {
+    let native_cpu = number_after(&native_out, "vision detect cpu:", "ms/image");
+    let rows =
+        std::iter::once(("linear", native_ms, native_cpu, cv_ms, cv_no_thin_ms)).chain(by_response);
+    let show = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.2}"));
+    for (label, ours, cpu, cv, no_thin) in rows {
         println!(
-            "    {label:<26}{ours:10.2} {cv:10.2} ms/image {:8.4}",
+            "    {label:<26}{ours:10.2} {:>10} {cv:10.2} {:>10} {:8.4}",
+            show(cpu),
+            show(no_thin),
             ours / cv
         );
     }

@@ -1,0 +1,279 @@
+//! The detector's light stage: from the grey levels near the tip and the outline found at
+//! half-grey, the camera's response (estimated or told) and the level at which edges are
+//! located so that they lie where the light puts them.
+//!
+//! A linear camera keeps today's path exactly (half-grey crossings, no shift). A gamma
+//! camera's grey levels are linearised and its edges located at half light. A clipped
+//! background hides the half-light level (or leaves it next to clipped pixels): edges are
+//! located at a lower light level the fit says is clear of the clip, and moved along their
+//! normals by the fitted distance to the step's middle.
+
+use crate::GrayImage;
+use crate::error::VisionError;
+use crate::geom::EdgePoint;
+use crate::response::estimate::{Curve, EdgeProfile, Estimate, Known, Levels, estimate};
+use crate::response::{CameraResponse, LEVELS, ResponseReport, ResponseSource};
+
+/// A background with more than this share of its pixels at grey 255 clips.
+pub(crate) const CLIPPED_SHARE: f64 = 0.05;
+/// With a clipped background edges are located at this share of the clip's step fraction
+/// (at most half light), so both pixels around a crossing are below the clip.
+const CLIP_LEVEL_SHARE: f64 = 0.6;
+/// The profile reaches this many half-grey blur sigmas (plus [`PROFILE_PAD_PX`]) around the
+/// crossings.
+const PROFILE_REACH_SIGMAS: f64 = 5.0;
+/// See [`PROFILE_REACH_SIGMAS`].
+const PROFILE_PAD_PX: f64 = 2.0;
+/// Largest profile reach, px.
+const MAX_PROFILE_REACH_PX: f64 = 18.0;
+/// Share of the response's edge shift taken as the step model's own error (1 sigma).
+const MODEL_SHARE: f64 = 0.05;
+/// Share of the edge shift per unit of hidden step (half light over the clip's step
+/// fraction, less one) taken as model error at [`SHARP_BLUR_PX`] of blur ...
+const CLIP_MODEL_SHARE: f64 = 0.2;
+/// ... growing with the fourth power of this over the blur (px).
+const SHARP_BLUR_PX: f64 = 1.3;
+/// A clipped step must show at least this much of itself (px, from a tenth of the way up
+/// to the clip) for its response to be measured ...
+const MIN_VISIBLE_PX: f64 = 2.6;
+/// ... else its edge is in doubt by this many blur sigmas (1 sigma).
+const UNSEEN_SHIFT_BLURS: f64 = 0.75;
+/// Without straight edges to estimate it from, the response leaves the edges in doubt by
+/// this many blur sigmas (a gamma of 0.45 moves the half-grey crossing by about 0.4).
+const UNKNOWN_RESPONSE_BLURS: f64 = 0.4;
+/// Fewest edge points for a response estimate.
+const MIN_POINTS: usize = 40;
+
+/// Finds the outline again through a light table at a level.
+pub(crate) type Locate<'a> = dyn FnMut(Option<&[f64; LEVELS]>, f64) -> Vec<EdgePoint> + 'a;
+
+/// The plan and, when edges are located on light, the outline found there.
+pub(crate) type Planned = (LightPlan, Option<Vec<EdgePoint>>);
+
+/// How the outline is located, and what the response leaves uncertain.
+pub(crate) struct LightPlan {
+    /// Light of each grey level when edges are located on light; `None`: on the grey levels.
+    pub(crate) lut: Option<[f64; LEVELS]>,
+    /// The iso-level, in the units of `lut` (grey levels without one).
+    pub(crate) level: f64,
+    /// Tool-to-background contrast in the same units.
+    pub(crate) contrast: f64,
+    /// Distance the located points move along their normals, px.
+    pub(crate) shift_px: f64,
+    /// Total blur from the step fit, px (`None`: from the edge slopes).
+    pub(crate) blur_px: Option<f64>,
+    /// 1-sigma of the edge position the response leaves, px.
+    pub(crate) edge_sd_px: f64,
+    /// The response was assumed (too few straight edges to estimate it): `edge_sd_px` is the
+    /// doubt a gamma camera would leave, not a measurement.
+    pub(crate) assumed: bool,
+    /// What is reported.
+    pub(crate) report: ResponseReport,
+}
+
+/// Grey levels near the tip, and what the histogram says of the background.
+#[derive(Clone, Copy)]
+pub(crate) struct GreyLevels {
+    pub(crate) dark: f64,
+    pub(crate) bright: f64,
+    pub(crate) saturated_share: f64,
+}
+
+/// Plans the light stage from the half-grey outline `grey_pts` (blur `grey_sigma`, from its
+/// slopes). `locate(lut, level)` finds the outline again at another level.
+pub(crate) fn plan(
+    img: &GrayImage,
+    grey_pts: &[EdgePoint],
+    lv: GreyLevels,
+    grey_sigma: f64,
+    source: &ResponseSource,
+    locate: &mut Locate,
+    wider: &mut dyn FnMut() -> Vec<EdgePoint>,
+) -> Result<Planned, VisionError> {
+    let clipped = lv.saturated_share > CLIPPED_SHARE;
+    let told = match source {
+        ResponseSource::Told(r) => {
+            r.validate()?;
+            Some(r)
+        }
+        ResponseSource::Estimate => None,
+    };
+    let grey_plan = |edge_sd_px: f64, response: CameraResponse, blur: f64| LightPlan {
+        lut: None,
+        level: 0.5 * (lv.dark + lv.bright),
+        contrast: lv.bright - lv.dark,
+        shift_px: 0.0,
+        blur_px: None,
+        edge_sd_px,
+        assumed: false,
+        report: ResponseReport {
+            response,
+            told: told.is_some(),
+            saturated_share: lv.saturated_share,
+            edge_shift_sd_px: edge_sd_px,
+            blur_px: blur,
+        },
+    };
+    // A told linear response on an unclipped background: nothing to estimate.
+    if let Some(r) = told
+        && r.is_linear()
+        && !clipped
+    {
+        return Ok((grey_plan(0.0, r.clone(), grey_sigma), None));
+    }
+    let levels = Levels {
+        u_d: lv.dark / 255.0,
+        u_b: lv.bright / 255.0,
+        clipped,
+    };
+    let reach = (PROFILE_REACH_SIGMAS * grey_sigma + PROFILE_PAD_PX).min(MAX_PROFILE_REACH_PX);
+    let known = match told {
+        None => Known::Nothing,
+        Some(r) => Known::Curve(curve_of(r), r.told_gain()),
+    };
+    let from = |pts: &[EdgePoint]| {
+        (pts.len() >= MIN_POINTS)
+            .then(|| EdgeProfile::collect(img, pts, grey_sigma, reach))
+            .and_then(|p| estimate(&p, levels, known))
+    };
+    // A thin end (a needle, a torch's wire) has no straight edge with room for its step:
+    // the silhouette farther back (the body, the nozzle) shows the response.
+    let est = from(grey_pts).or_else(|| from(&wider()));
+    let Some(est) = est else {
+        if clipped {
+            return Err(VisionError::SaturatedBackground);
+        }
+        // Too few straight edges to tell: the grey levels as they are, and (unless told)
+        // the doubt a gamma-encoded camera would leave at half grey.
+        let doubt = if told.is_some() {
+            0.0
+        } else {
+            UNKNOWN_RESPONSE_BLURS * grey_sigma
+        };
+        let r = told.cloned().unwrap_or(CameraResponse::Linear);
+        let plan = LightPlan {
+            assumed: told.is_none(),
+            ..grey_plan(doubt, r, grey_sigma)
+        };
+        return Ok((plan, None));
+    };
+    let response = est.response(clipped, told);
+    let model_sd = model_sd(&est, clipped);
+    let edge_sd = (est.delta_sd * est.delta_sd + model_sd * model_sd).sqrt();
+    if est.gamma == Some(1.0) && !clipped {
+        return Ok((grey_plan(edge_sd, response, est.step.s), None));
+    }
+    let lut = est.curve.table();
+    let (x_d, x_b) = (est.step.x_d, est.step.x_b);
+    let report = |blur: f64| ResponseReport {
+        response: response.clone(),
+        told: told.is_some(),
+        saturated_share: lv.saturated_share,
+        edge_shift_sd_px: edge_sd,
+        blur_px: blur,
+    };
+    if !clipped {
+        let level = 0.5 * (x_d + x_b);
+        let pts = locate(Some(&lut), level);
+        let plan = LightPlan {
+            lut: Some(lut),
+            level,
+            contrast: x_b - x_d,
+            shift_px: 0.0,
+            blur_px: None,
+            edge_sd_px: edge_sd,
+            assumed: false,
+            report: report(est.step.s),
+        };
+        return Ok((plan, Some(pts)));
+    }
+    clipped_plan(img, est, lut, reach, locate, report)
+}
+
+/// A clipped background: the outline at a light level clear of the clip, and the fitted
+/// distance from there to the step's middle.
+fn clipped_plan(
+    img: &GrayImage,
+    est: Estimate,
+    lut: [f64; LEVELS],
+    reach: f64,
+    locate: &mut Locate,
+    report: impl Fn(f64) -> ResponseReport,
+) -> Result<Planned, VisionError> {
+    let (x_d, x_b) = (est.step.x_d, est.step.x_b);
+    let clip_y = ((1.0 - x_d) / (x_b - x_d)).clamp(0.0, 1.0);
+    let y = (CLIP_LEVEL_SHARE * clip_y).min(0.5);
+    let level = x_d + y * (x_b - x_d);
+    let pts = locate(Some(&lut), level);
+    if pts.len() < MIN_POINTS {
+        return Err(VisionError::SaturatedBackground);
+    }
+    let blur = est.step.s;
+    let lv = Levels {
+        u_d: est.curve.grey(x_d).0,
+        u_b: 1.0,
+        clipped: true,
+    };
+    let prof = EdgeProfile::collect(img, &pts, blur, reach);
+    let refit = estimate(&prof, lv, Known::Curve(est.curve, Some(x_b)));
+    let Some(step) = refit.map(|e| e.step) else {
+        return Err(VisionError::SaturatedBackground);
+    };
+    let plan = LightPlan {
+        lut: Some(lut),
+        level,
+        contrast: x_b - x_d,
+        shift_px: step.delta,
+        blur_px: Some(step.s),
+        edge_sd_px: 0.0,
+        assumed: false,
+        report: report(step.s),
+    };
+    let edge_sd = plan.report.edge_shift_sd_px;
+    Ok((
+        LightPlan {
+            edge_sd_px: edge_sd,
+            ..plan
+        },
+        Some(pts),
+    ))
+}
+
+/// The profile [`plan`] estimates the response from (debug output).
+pub(crate) fn debug_profile(
+    img: &GrayImage,
+    pts: &[EdgePoint],
+    grey_sigma: f64,
+) -> Vec<(f64, f64, f64)> {
+    let reach = (PROFILE_REACH_SIGMAS * grey_sigma + PROFILE_PAD_PX).min(MAX_PROFILE_REACH_PX);
+    EdgeProfile::collect(img, pts, grey_sigma, reach).means()
+}
+
+/// The step model's own error in the edge shift, px (1 sigma): a share of the shift, more
+/// when a clipped background leaves little of the step in view and the edge is sharp (the
+/// pixel's box then shapes the step's foot, which the blurred-step model does not carry).
+fn model_sd(est: &Estimate, clipped: bool) -> f64 {
+    let shift = est.step.delta.abs();
+    let mut sd = MODEL_SHARE * shift;
+    if clipped {
+        let (x_d, x_b) = (est.step.x_d, est.step.x_b);
+        let clip_y = ((1.0 - x_d) / (x_b - x_d)).clamp(1e-3, 1.0);
+        let hidden = (0.5 / clip_y - 1.0).max(0.0);
+        let sharp = (SHARP_BLUR_PX / est.step.s.max(0.1)).powi(4);
+        sd += CLIP_MODEL_SHARE * shift * hidden * sharp;
+        // Too little of the step below the clip to tell the response: the background's
+        // light could be anything above the clip, the step's middle a blur width away.
+        if est.visible_px < MIN_VISIBLE_PX {
+            sd = sd.max(UNSEEN_SHIFT_BLURS * est.step.s);
+        }
+    }
+    sd
+}
+
+/// The curve of a told response.
+fn curve_of(r: &CameraResponse) -> Curve {
+    match r.gamma() {
+        Some(g) => Curve::Power(g),
+        None => Curve::Table(r.light_table()),
+    }
+}

@@ -1,0 +1,793 @@
+//! The response estimated from the image: the grey profile across many edge points, fitted
+//! with a blurred step in linear light passed through a power-law response that may clip.
+//!
+//! Model of one bin of the profile at signed distance `t` from the located crossing (along
+//! the edge normal, towards the background): light `x(t) = x_d + (x_b - x_d) Phi((t - delta)
+//! / s)`, grey `u = min(1, x)^gamma`. The tool's light `x_d` comes from its measured grey
+//! level; the background's from its grey level unless it clips (then `x_b` is fitted). For a
+//! given response the light profile, probit-transformed, is a straight line in `t`: its fit
+//! gives `delta` (where the true edge lies from the crossings) and `s` (the total blur), and
+//! the grey residual of the whole profile scores the response.
+
+use super::{CameraResponse, LEVELS, phi_cdf, phi_pdf, probit};
+use crate::GrayImage;
+use crate::geom::EdgePoint;
+
+/// Most edge points whose scan lines make the profile (evenly spread over the outline).
+const MAX_PROFILE_POINTS: usize = 300;
+/// A point's neighbours within the profile's reach must have normals within this, deg.
+const CLEAN_EDGE_DEG: f64 = 20.0;
+/// The neighbourhood checked reaches this many blurs beyond the profile.
+const CLEAN_BLURS: f64 = 3.0;
+/// ... and lie within this of its tangent, px.
+const CLEAN_DEV_PX: f64 = 0.35;
+/// Step along a normal when sampling the profile, px.
+const SCAN_STEP_PX: f64 = 0.5;
+/// Bins per total-blur sigma of the profile.
+const BINS_PER_SIGMA: f64 = 6.0;
+/// Error of a bin's grouped median from the quantisation to whole grey levels, grey levels
+/// (a floor of the residual variance).
+const QUANT_FLOOR_GREY: f64 = 0.25;
+/// The quick look takes linear below this share of [`F_SNAP`].
+const QUICK_F_SHARE: f64 = 0.1;
+/// Step of the quick look around linear, gamma.
+const QUICK_GAMMA_STEP: f64 = 0.08;
+/// Golden-section steps after a scan (each shrinks the bracket to 0.618 of itself).
+const GOLDEN_STEPS: usize = 10;
+/// Most bins of a profile.
+const MAX_BINS: usize = 80;
+/// Every this-many-th neighbour is checked for a clean edge (the outline is dense: a corner
+/// or curve shows in a share of them as well).
+const NEIGHBOUR_STRIDE: usize = 3;
+/// Narrowest bin, px.
+const MIN_BIN_PX: f64 = 0.08;
+/// A scan stops where the grey level turns back by more than this (an edge outside the
+/// outline points; far above the noise, whose selection would bias the levels).
+const TURN_BACK_GREY: f64 = 40.0;
+/// Grey levels (0..1) from this on count as clipped.
+const CLIP_U: f64 = 0.975;
+/// The probit line uses bins whose step fraction lies in [Y_MIN, 1 - Y_MIN].
+const Y_MIN: f64 = 0.03;
+/// Fewest bins on the probit line.
+const MIN_LINE_BINS: usize = 6;
+/// Gamma searched in this range, coarse step.
+const GAMMA_RANGE: (f64, f64, f64) = (0.3, 1.2, 0.05);
+/// A clipped background's light searched over full scale in [1, this].
+const MAX_GAIN: f64 = 12.0;
+/// A gamma within this of 1 counts as linear.
+const LINEAR_GAMMA_TOL: f64 = 0.03;
+/// A free power law must beat the linear response by this many residual variances to be
+/// taken (below, the response is linear; near it, the edge the power law implies counts as
+/// a possible bias).
+const F_SNAP: f64 = 30.0;
+/// Steps of the curvature estimates: gamma, and the log of a clipped background's light.
+const GAMMA_STEP: f64 = 0.02;
+const GAIN_LOG_STEP: f64 = 0.03;
+/// A fitted gamma this close to the end of its range counts as at the end.
+const BOUND_GAMMA: f64 = 0.02;
+/// ... and leaves the edge this many blur sigmas (beyond its whole shift) in doubt.
+const BOUND_BLURS: f64 = 0.5;
+/// Fits within this many residual variances of the best bound the response's edge shift.
+const INTERVAL_VARS: f64 = 4.0;
+/// Steps of the interval scans: gamma, and the log of a clipped background's light.
+const INTERVAL_GAMMA_STEP: f64 = 0.05;
+const INTERVAL_GAIN_STEPS: f64 = 24.0;
+/// The plateaus are the profile's bins beyond this share of its reach.
+const PLATEAU_SHARE: f64 = 0.75;
+/// Fewest samples of a plateau.
+const MIN_PLATEAU_SAMPLES: f64 = 50.0;
+
+/// The grey profile across the edges, in bins of signed distance from the crossings.
+pub(crate) struct EdgeProfile {
+    /// (samples, sum of t, sum of u) per bin.
+    bins: Vec<(f64, f64, f64)>,
+    /// Histogram of grey levels per bin (their median is immune to the bias noise gets
+    /// through a non-linear response: the mean of a gamma-encoded noisy level is not the
+    /// level of the mean light, its median is).
+    hists: Vec<[u32; LEVELS]>,
+}
+
+/// One bin: mean distance, mean grey (0..1), samples.
+#[derive(Clone, Copy)]
+struct Bin {
+    t: f64,
+    u: f64,
+    n: f64,
+}
+
+impl EdgeProfile {
+    /// Samples the pixels along the normal of each edge point out to `reach_px` on both
+    /// sides (stopping where the level turns back), at their exact distances from the
+    /// point's tangent. Only points on clean straight edges count: no other outline point
+    /// within reach whose normal turns by more than [`CLEAN_EDGE_DEG`] (corners, the far side
+    /// of a thin needle, tight curves).
+    pub(crate) fn collect(img: &GrayImage, pts: &[EdgePoint], blur_px: f64, reach_px: f64) -> Self {
+        let bw = (blur_px / BINS_PER_SIGMA)
+            .max(MIN_BIN_PX)
+            .max(2.0 * reach_px / MAX_BINS as f64);
+        let nb = (2.0 * reach_px / bw).ceil() as usize + 1;
+        let mut bins = vec![(0.0, 0.0, 0.0); nb];
+        let mut hists = vec![[0u32; LEVELS]; nb];
+        // Other edges within the scan plus their own blur would bend its ends.
+        let clean = clean_points(pts, reach_px + CLEAN_BLURS * blur_px + 1.0);
+        let stride = clean.len().div_ceil(MAX_PROFILE_POINTS).max(1);
+        let (w, h) = (img.width() as i64, img.height() as i64);
+        let d = img.data();
+        let steps = (reach_px / SCAN_STEP_PX).ceil() as i64;
+        for &(p, n) in clean.iter().step_by(stride) {
+            for dir in [-1.0, 1.0] {
+                let mut last = (i64::MIN, i64::MIN);
+                let mut extreme: Option<f64> = None;
+                for k in 0..=steps {
+                    let q = (
+                        p.0 + dir * k as f64 * SCAN_STEP_PX * n.0,
+                        p.1 + dir * k as f64 * SCAN_STEP_PX * n.1,
+                    );
+                    let (i, j) = (q.0.floor() as i64, q.1.floor() as i64);
+                    if i < 0 || j < 0 || i >= w || j >= h {
+                        break;
+                    }
+                    if (i, j) == last {
+                        continue;
+                    }
+                    last = (i, j);
+                    let t = (i as f64 + 0.5 - p.0) * n.0 + (j as f64 + 0.5 - p.1) * n.1;
+                    if t * dir < 0.0 || t.abs() > reach_px {
+                        continue;
+                    }
+                    let raw = d[(j * w + i) as usize];
+                    let g = f64::from(raw);
+                    let rising = dir > 0.0;
+                    if let Some(x) = extreme {
+                        let back = if rising { x - g } else { g - x };
+                        if back > TURN_BACK_GREY {
+                            break;
+                        }
+                    }
+                    extreme = Some(match extreme {
+                        Some(x) if rising => x.max(g),
+                        Some(x) => x.min(g),
+                        None => g,
+                    });
+                    let b = ((t + reach_px) / bw) as usize;
+                    if let Some(bin) = bins.get_mut(b) {
+                        bin.0 += 1.0;
+                        bin.1 += t;
+                        bin.2 += g / 255.0;
+                        hists[b][usize::from(raw)] += 1;
+                    }
+                }
+            }
+        }
+        Self { bins, hists }
+    }
+
+    /// (mean distance, mean grey, samples) of the non-empty bins.
+    pub(crate) fn means(&self) -> Vec<(f64, f64, f64)> {
+        self.bins().iter().map(|b| (b.t, b.u, b.n)).collect()
+    }
+
+    fn bins(&self) -> Vec<Bin> {
+        self.bins
+            .iter()
+            .enumerate()
+            .filter(|(_, b)| b.0 > 0.0)
+            .map(|(k, b)| Bin {
+                t: b.1 / b.0,
+                u: self
+                    .hists
+                    .get(k)
+                    .and_then(grouped_median)
+                    .map_or(b.2 / b.0, |m| m / 255.0),
+                n: b.0,
+            })
+            .collect()
+    }
+}
+
+/// The median of integer levels read as a continuous variable (each level spread over
+/// [k - 0.5, k + 0.5]), so that noise dithers it between levels.
+fn grouped_median(h: &[u32; LEVELS]) -> Option<f64> {
+    let n: u64 = h.iter().map(|&c| u64::from(c)).sum();
+    if n == 0 {
+        return None;
+    }
+    let half = 0.5 * n as f64;
+    let mut cum = 0.0;
+    for (k, &c) in h.iter().enumerate() {
+        let c = f64::from(c);
+        if cum + c >= half && c > 0.0 {
+            return Some(k as f64 - 0.5 + (half - cum) / c);
+        }
+        cum += c;
+    }
+    None
+}
+
+/// Outline points (position, smoothed unit normal) with no other point within `reach`
+/// whose normal turns by more than [`CLEAN_EDGE_DEG`] from theirs.
+fn clean_points(pts: &[EdgePoint], reach: f64) -> Vec<((f64, f64), (f64, f64))> {
+    if pts.is_empty() {
+        return Vec::new();
+    }
+    let (mut x0, mut y0, mut x1, mut y1) = (f64::MAX, f64::MAX, f64::MIN, f64::MIN);
+    for e in pts {
+        x0 = x0.min(e.p.0);
+        y0 = y0.min(e.p.1);
+        x1 = x1.max(e.p.0);
+        y1 = y1.max(e.p.1);
+    }
+    let c = reach.max(1.0);
+    let gw = ((x1 - x0) / c) as usize + 1;
+    let gh = ((y1 - y0) / c) as usize + 1;
+    let cell = |p: (f64, f64)| (((p.0 - x0) / c) as usize, ((p.1 - y0) / c) as usize);
+    // Points sorted by cell (a counting sort): `order[start[c]..start[c + 1]]` are cell c's.
+    let mut start = vec![0u32; gw * gh + 1];
+    for e in pts {
+        let (i, j) = cell(e.p);
+        start[j * gw + i + 1] += 1;
+    }
+    for c in 0..gw * gh {
+        start[c + 1] += start[c];
+    }
+    let mut fill = start.clone();
+    let mut order = vec![0u32; pts.len()];
+    for (k, e) in pts.iter().enumerate() {
+        let (i, j) = cell(e.p);
+        let slot = &mut fill[j * gw + i];
+        order[*slot as usize] = k as u32;
+        *slot += 1;
+    }
+    let in_cell = |c: usize| &order[start[c] as usize..start[c + 1] as usize];
+    let cos_max = libm::cos(CLEAN_EDGE_DEG.to_radians());
+    let stride = pts.len().div_ceil(MAX_PROFILE_POINTS).max(1);
+    let mut out = Vec::new();
+    'points: for e in pts.iter().step_by(stride) {
+        let (ci, cj) = cell(e.p);
+        let mut sum = (0.0, 0.0);
+        for j in cj.saturating_sub(1)..=(cj + 1).min(gh - 1) {
+            for i in ci.saturating_sub(1)..=(ci + 1).min(gw - 1) {
+                for &k in in_cell(j * gw + i).iter().step_by(NEIGHBOUR_STRIDE) {
+                    let o = &pts[k as usize];
+                    if libm::hypot(o.p.0 - e.p.0, o.p.1 - e.p.1) > reach {
+                        continue;
+                    }
+                    if o.normal.0 * e.normal.0 + o.normal.1 * e.normal.1 < cos_max {
+                        continue 'points;
+                    }
+                    sum = (sum.0 + o.normal.0, sum.1 + o.normal.1);
+                }
+            }
+        }
+        let norm = libm::hypot(sum.0, sum.1).max(1e-12);
+        let n = (sum.0 / norm, sum.1 / norm);
+        // Straight: every neighbour within reach on the tangent through the point (a
+        // curve's blurred step is not a straight edge's, and reads as a response).
+        for j in cj.saturating_sub(1)..=(cj + 1).min(gh - 1) {
+            for i in ci.saturating_sub(1)..=(ci + 1).min(gw - 1) {
+                for &k in in_cell(j * gw + i).iter().step_by(NEIGHBOUR_STRIDE) {
+                    let o = &pts[k as usize];
+                    let (dx, dy) = (o.p.0 - e.p.0, o.p.1 - e.p.1);
+                    if libm::hypot(dx, dy) <= reach && (dx * n.0 + dy * n.1).abs() > CLEAN_DEV_PX {
+                        continue 'points;
+                    }
+                }
+            }
+        }
+        out.push((e.p, n));
+    }
+    out
+}
+
+/// Grey (0..1) to light (full scale 1) and back.
+#[derive(Clone, Copy)]
+#[allow(
+    clippy::large_enum_variant,
+    reason = "made once per image; a copy costs 2 KiB"
+)]
+pub(crate) enum Curve {
+    /// u = x^gamma.
+    Power(f64),
+    /// The light of each grey level (full scale 1).
+    Table([f64; LEVELS]),
+}
+
+impl Curve {
+    fn light(&self, u: f64) -> f64 {
+        match self {
+            Curve::Power(g) if *g == 1.0 => u.max(0.0),
+            Curve::Power(g) => libm::pow(u.max(0.0), 1.0 / g),
+            Curve::Table(t) => {
+                let k = (u * 255.0).clamp(0.0, 255.0);
+                let i = (k.floor() as usize).min(LEVELS - 2);
+                t[i] + (t[i + 1] - t[i]) * (k - i as f64)
+            }
+        }
+    }
+    /// Grey of light `x` (clipped at full scale) and its derivative d grey / d light.
+    pub(crate) fn grey(&self, x: f64) -> (f64, f64) {
+        let x = x.clamp(0.0, 1.0);
+        match self {
+            Curve::Power(g) if *g == 1.0 => (x, 1.0),
+            Curve::Power(g) => {
+                let u = libm::pow(x, *g);
+                (u, g * u / x.max(1e-9))
+            }
+            Curve::Table(t) => {
+                let i = t.partition_point(|&v| v <= x).clamp(1, LEVELS - 1);
+                let span = (t[i] - t[i - 1]).max(1e-12);
+                let f = (x - t[i - 1]) / span;
+                (((i - 1) as f64 + f) / 255.0, 1.0 / (255.0 * span))
+            }
+        }
+    }
+    /// The light table of the grey levels.
+    pub(crate) fn table(&self) -> [f64; LEVELS] {
+        match self {
+            Curve::Power(g) => CameraResponse::Gamma(*g).light_table(),
+            Curve::Table(t) => *t,
+        }
+    }
+}
+
+/// A response fitted to the profile, with the step it implies.
+#[derive(Clone, Copy)]
+pub(crate) struct StepFit {
+    /// Light of the tool and of the background, full scale 1.
+    pub(crate) x_d: f64,
+    pub(crate) x_b: f64,
+    /// Total blur of the light step, px.
+    pub(crate) s: f64,
+    /// Where the true edge lies from the crossings the profile was taken at, px (along the
+    /// normal, towards the background).
+    pub(crate) delta: f64,
+    /// Grey residual of the whole profile (sum over bins of samples x squared residual).
+    chi2: f64,
+    /// Samples in the profile.
+    samples: f64,
+}
+
+/// The tool's and background's grey levels (0..1), and whether the background clips.
+#[derive(Clone, Copy)]
+pub(crate) struct Levels {
+    pub(crate) u_d: f64,
+    pub(crate) u_b: f64,
+    pub(crate) clipped: bool,
+}
+
+/// Fits the step for the response `curve` and background light `x_b` (`None`: from the
+/// background's grey level).
+fn fit_step(bins: &[Bin], lv: Levels, curve: &Curve, x_b: Option<f64>) -> Option<StepFit> {
+    let x_d = curve.light(lv.u_d);
+    let x_b = x_b.unwrap_or_else(|| curve.light(lv.u_b));
+    let dx = x_b - x_d;
+    if dx <= 1e-6 {
+        return None;
+    }
+    let (mut sw, mut st, mut sz, mut stt, mut stz, mut m) = (0.0, 0.0, 0.0, 0.0, 0.0, 0usize);
+    for b in bins {
+        if lv.clipped && b.u >= CLIP_U {
+            continue;
+        }
+        let x = curve.light(b.u);
+        let y = (x - x_d) / dx;
+        if !(Y_MIN..=1.0 - Y_MIN).contains(&y) {
+            continue;
+        }
+        let z = probit(y);
+        let (_, dudx) = curve.grey(x);
+        let dudz = phi_pdf(z) * dx * dudx;
+        let w = b.n * dudz * dudz;
+        sw += w;
+        st += w * b.t;
+        sz += w * z;
+        stt += w * b.t * b.t;
+        stz += w * b.t * z;
+        m += 1;
+    }
+    if m < MIN_LINE_BINS || sw <= 0.0 {
+        return None;
+    }
+    let (tm, zm) = (st / sw, sz / sw);
+    let var = stt / sw - tm * tm;
+    if var <= 1e-12 {
+        return None;
+    }
+    let slope = (stz / sw - tm * zm) / var;
+    if slope <= 1e-6 {
+        return None;
+    }
+    let s = 1.0 / slope;
+    let delta = tm - zm * s;
+    let chi2 = bins
+        .iter()
+        .map(|b| {
+            let (u, _) = curve.grey(x_d + dx * phi_cdf((b.t - delta) / s));
+            b.n * (b.u - u) * (b.u - u)
+        })
+        .sum();
+    Some(StepFit {
+        x_d,
+        x_b,
+        s,
+        delta,
+        chi2,
+        samples: bins.iter().map(|b| b.n).sum(),
+    })
+}
+
+/// The outcome of the estimate: the response, its step, and how far the edge could be from
+/// where the response puts it.
+#[derive(Clone, Copy)]
+pub(crate) struct Estimate {
+    pub(crate) curve: Curve,
+    /// Gamma of the fitted power law (1 linear; `None` for a told table).
+    pub(crate) gamma: Option<f64>,
+    pub(crate) step: StepFit,
+    /// 1-sigma of `step.delta` from the response's uncertainty, px.
+    pub(crate) delta_sd: f64,
+    /// Width of the step's visible part below a clip (from a tenth of the way up to the
+    /// clip), px; infinite when the background does not clip.
+    pub(crate) visible_px: f64,
+}
+
+/// What of the response the caller fixed.
+#[derive(Clone, Copy)]
+#[allow(
+    clippy::large_enum_variant,
+    reason = "made once per image; a copy costs 2 KiB"
+)]
+pub(crate) enum Known {
+    /// Nothing: gamma (and a clipped background's light) are fitted.
+    Nothing,
+    /// The curve, and the background's light when the response says.
+    Curve(Curve, Option<f64>),
+}
+
+/// Fits the response to the profile. `None` when the profile has too few usable bins.
+pub(crate) fn estimate(profile: &EdgeProfile, lv: Levels, known: Known) -> Option<Estimate> {
+    let bins = profile.bins();
+    let n_bins = bins.len() as f64;
+    match known {
+        Known::Curve(curve, x_b) => {
+            let x_b = if lv.clipped { x_b } else { None };
+            let step = if lv.clipped && x_b.is_none() {
+                best_gain(&bins, lv, &curve)?.1
+            } else {
+                fit_step(&bins, lv, &curve, x_b)?
+            };
+            // Told: only the background's light (when fitted) leaves the edge uncertain.
+            let delta_sd = if lv.clipped && x_b.is_none() {
+                let f = |lk: f64| fit_step(&bins, lv, &curve, Some(libm::exp(lk)));
+                let lk = libm::log(step.x_b);
+                spread_1d(&f, lk, 0.02, step, n_bins)
+            } else {
+                0.0
+            };
+            Some(Estimate {
+                curve,
+                gamma: None,
+                step,
+                delta_sd,
+                visible_px: visible_width(&bins, lv),
+            })
+        }
+        Known::Nothing => {
+            let lv = plateau_levels(&bins, lv);
+            let free = |g: f64| {
+                if lv.clipped {
+                    best_gain(&bins, lv, &Curve::Power(g)).map(|r| r.1)
+                } else {
+                    fit_step(&bins, lv, &Curve::Power(g), None)
+                }
+            };
+            let lin = free(1.0)?;
+            // A quick look around linear first: a parabola through gamma 1 -+ a step whose
+            // vertex stays near 1 and gains little over linear needs no wider search (the
+            // common case, and the cost of the estimate on a linear camera).
+            if !lv.clipped
+                && let Some(quick) = near_linear(&free, lin, n_bins)
+            {
+                return Some(quick);
+            }
+            let (g, step) = search_1d(&free, GAMMA_RANGE)?;
+            let sd_g = spread_1d(&free, g, GAMMA_STEP, step, n_bins);
+            // Linear unless the data say otherwise: how much better the free fit is than
+            // the linear one, in units of the residual variance.
+            let f_stat = (lin.chi2 - step.chi2).max(0.0) / noise_var(step, n_bins);
+            let linear = f_stat < F_SNAP || (g - 1.0).abs() <= LINEAR_GAMMA_TOL;
+            let (g, chosen, hidden) = if linear {
+                // The free fit's edge, weighted by how close it came to being preferred.
+                let w = (f_stat / F_SNAP).min(1.0);
+                (1.0, lin, w * (lin.delta - step.delta).abs())
+            } else {
+                (g, step, 0.0)
+            };
+            let curve = Curve::Power(g);
+            let sd_k = if lv.clipped {
+                let fk = |lk: f64| fit_step(&bins, lv, &curve, Some(libm::exp(lk)));
+                let (l0, l1) = (libm::log(curve.light(lv.u_b).max(1.0)), libm::log(MAX_GAIN));
+                let range = (l0, l1, (l1 - l0) / INTERVAL_GAIN_STEPS);
+                spread_1d(&fk, libm::log(chosen.x_b), GAIN_LOG_STEP, chosen, n_bins)
+                    .max(interval_sd(&fk, range, chosen, n_bins))
+            } else {
+                0.0
+            };
+            let (lo, hi, _) = GAMMA_RANGE;
+            let sd_g = if linear {
+                0.0
+            } else if g - lo < BOUND_GAMMA || hi - g < BOUND_GAMMA {
+                // The best power law at the end of the range: no response of the family
+                // fits; the whole step's offset is in doubt.
+                chosen.delta.abs() + BOUND_BLURS * chosen.s
+            } else {
+                sd_g.max(interval_sd(
+                    &free,
+                    (lo, hi, INTERVAL_GAMMA_STEP),
+                    step,
+                    n_bins,
+                ))
+            };
+            Some(Estimate {
+                curve,
+                gamma: Some(g),
+                step: chosen,
+                delta_sd: libm::hypot(sd_g, sd_k).max(hidden),
+                visible_px: visible_width(&bins, lv),
+            })
+        }
+    }
+}
+
+/// How wide the step's part between a tenth of the way up and the clip is, px (infinite
+/// without a clip): the part of the profile that shows the response.
+fn visible_width(bins: &[Bin], lv: Levels) -> f64 {
+    if !lv.clipped {
+        return f64::INFINITY;
+    }
+    let foot = lv.u_d + 0.1 * (1.0 - lv.u_d);
+    // From the clip back to the foot (the tool side's far bins may hold other levels).
+    let Some(k) = bins.iter().position(|b| b.u >= CLIP_U) else {
+        return 0.0;
+    };
+    let hi = bins[k].t;
+    let lo = bins[..k]
+        .iter()
+        .rev()
+        .find(|b| b.u <= foot)
+        .map_or(hi, |b| b.t);
+    (hi - lo).max(0.0)
+}
+
+/// The linear estimate when a parabola through gamma 1 and 1 -+ [`QUICK_GAMMA_STEP`] gains
+/// less than [`QUICK_F_SHARE`] of [`F_SNAP`] over linear (at its vertex when inside the
+/// bracket, by its own minimum beyond); `None` to search the whole range.
+fn near_linear<F: Fn(f64) -> Option<StepFit>>(
+    free: &F,
+    lin: StepFit,
+    n_bins: f64,
+) -> Option<Estimate> {
+    let h = QUICK_GAMMA_STEP;
+    let (a, b) = (free(1.0 - h)?, free(1.0 + h)?);
+    let curv = a.chi2 + b.chi2 - 2.0 * lin.chi2;
+    if curv <= 0.0 {
+        return None;
+    }
+    let g = 1.0 + 0.5 * h * (a.chi2 - b.chi2) / curv;
+    if (g - 1.0).abs() > h {
+        // Beyond the bracket: still linear when the parabola's own minimum gains little
+        // (a flat valley; a gamma camera's residual falls steeply from 1).
+        let gain = (a.chi2 - b.chi2) * (a.chi2 - b.chi2) / (8.0 * curv);
+        if gain / noise_var(lin, n_bins) >= QUICK_F_SHARE * F_SNAP {
+            return None;
+        }
+    }
+    let (lo, hi, _) = GAMMA_RANGE;
+    let vertex = free(g.clamp(lo, hi))?;
+    let f_stat = (lin.chi2 - vertex.chi2).max(0.0) / noise_var(vertex, n_bins);
+    // Well below the full search's threshold: the global minimum may lie lower than this
+    // local one.
+    if f_stat >= QUICK_F_SHARE * F_SNAP {
+        return None;
+    }
+    let w = (f_stat / F_SNAP).min(1.0);
+    Some(Estimate {
+        curve: Curve::Power(1.0),
+        gamma: Some(1.0),
+        step: lin,
+        delta_sd: w * (lin.delta - vertex.delta).abs(),
+        visible_px: f64::INFINITY,
+    })
+}
+
+/// The tool's (and an unclipped background's) grey level from the profile's own ends,
+/// where the step has levelled off: the levels right at the edge (a halo of glare raises
+/// the tool's level near its outline above its mean).
+fn plateau_levels(bins: &[Bin], lv: Levels) -> Levels {
+    let reach = bins.iter().map(|b| b.t.abs()).fold(0.0, f64::max);
+    let mean = |sel: &dyn Fn(f64) -> bool| {
+        let (s, n) = bins
+            .iter()
+            .filter(|b| sel(b.t))
+            .fold((0.0, 0.0), |a, b| (a.0 + b.u * b.n, a.1 + b.n));
+        (n >= MIN_PLATEAU_SAMPLES).then(|| s / n)
+    };
+    let cut = PLATEAU_SHARE * reach;
+    Levels {
+        u_d: mean(&|t| t < -cut).unwrap_or(lv.u_d),
+        u_b: if lv.clipped {
+            lv.u_b
+        } else {
+            mean(&|t| t > cut).unwrap_or(lv.u_b)
+        },
+        clipped: lv.clipped,
+    }
+}
+
+/// The best clipped background light for `curve`: log-spaced scan, then golden refinement.
+fn best_gain(bins: &[Bin], lv: Levels, curve: &Curve) -> Option<(f64, StepFit)> {
+    let lo = curve.light(lv.u_b).max(1.0);
+    let f = |lk: f64| fit_step(bins, lv, curve, Some(libm::exp(lk)));
+    let (l0, l1) = (libm::log(lo), libm::log(MAX_GAIN));
+    search_1d(&f, (l0, l1, (l1 - l0) / 16.0)).map(|(lk, s)| (libm::exp(lk), s))
+}
+
+/// Minimises the fit's residual over `range` (lo, hi, step): a scan, then a golden section
+/// around the best point.
+fn search_1d<F: Fn(f64) -> Option<StepFit>>(
+    f: &F,
+    range: (f64, f64, f64),
+) -> Option<(f64, StepFit)> {
+    let (lo, hi, step) = range;
+    let n = ((hi - lo) / step).round() as usize;
+    let mut best: Option<(f64, StepFit)> = None;
+    for k in 0..=n {
+        let x = lo + k as f64 * step;
+        if let Some(s) = f(x)
+            && best.is_none_or(|b| s.chi2 < b.1.chi2)
+        {
+            best = Some((x, s));
+        }
+    }
+    let (x0, s0) = best?;
+    let (mut a, mut b) = ((x0 - step).max(lo), (x0 + step).min(hi));
+    let score = |x: f64| f(x).map_or(f64::MAX, |s| s.chi2);
+    const INV_PHI: f64 = 0.618_033_988_749_894_8;
+    let (mut c, mut d) = (b - INV_PHI * (b - a), a + INV_PHI * (b - a));
+    let (mut fc, mut fd) = (score(c), score(d));
+    for _ in 0..GOLDEN_STEPS {
+        if fc < fd {
+            b = d;
+            d = c;
+            fd = fc;
+            c = b - INV_PHI * (b - a);
+            fc = score(c);
+        } else {
+            a = c;
+            c = d;
+            fc = fd;
+            d = a + INV_PHI * (b - a);
+            fd = score(d);
+        }
+    }
+    let x = 0.5 * (a + b);
+    match f(x) {
+        Some(s) if s.chi2 <= s0.chi2 => Some((x, s)),
+        _ => Some((x0, s0)),
+    }
+}
+
+/// 1-sigma of `delta` from the spread of the fits whose residual lies within
+/// [`INTERVAL_VARS`] residual variances of the best, scanned over `range` (lo, hi, step): a
+/// +-2-sigma interval's range over four. Catches the flat valleys and second minima the
+/// curvature at the best point does not see.
+fn interval_sd<F: Fn(f64) -> Option<StepFit>>(
+    f: &F,
+    range: (f64, f64, f64),
+    best: StepFit,
+    n: f64,
+) -> f64 {
+    let (lo, hi, step) = range;
+    let limit = best.chi2 + INTERVAL_VARS * noise_var(best, n);
+    let k = ((hi - lo) / step).round() as usize;
+    let (mut a, mut b) = (best.delta, best.delta);
+    for i in 0..=k {
+        if let Some(s) = f(lo + i as f64 * step)
+            && s.chi2 <= limit
+        {
+            a = a.min(s.delta);
+            b = b.max(s.delta);
+        }
+    }
+    0.25 * (b - a)
+}
+
+/// Residual variance per bin of the best fit (model misfit included: conservative).
+fn noise_var(best: StepFit, n_bins: f64) -> f64 {
+    // A bin's median of whole grey levels is off by a share of a level however many
+    // samples it holds: a floor that weighs more where the contrast spans few levels.
+    let q = QUANT_FLOOR_GREY / 255.0;
+    let floor = best.samples / n_bins.max(1.0) * q * q;
+    (best.chi2 / (n_bins - 4.0).max(1.0)).max(floor).max(1e-12)
+}
+
+/// 1-sigma of `delta` from parameter `x`'s uncertainty: the residual's curvature at `x`
+/// (step `h`) gives the parameter's variance, the slope of `delta` carries it to the edge.
+fn spread_1d<F: Fn(f64) -> Option<StepFit>>(f: &F, x: f64, h: f64, best: StepFit, n: f64) -> f64 {
+    let (Some(a), Some(b)) = (f(x - h), f(x + h)) else {
+        // At the edge of what fits: the neighbour's step says how far delta could move.
+        return f(x - h)
+            .or(f(x + h))
+            .map_or(best.s, |o| (o.delta - best.delta).abs().max(0.1 * best.s));
+    };
+    let curv = (a.chi2 + b.chi2 - 2.0 * best.chi2) / (h * h);
+    let var_x = if curv > 0.0 {
+        2.0 * noise_var(best, n) / curv
+    } else {
+        f64::MAX
+    };
+    let ddelta = (b.delta - a.delta) / (2.0 * h);
+    (ddelta * ddelta * var_x).sqrt().min(best.s.max(1.0) * 4.0)
+}
+
+impl Estimate {
+    /// The response as the public type (a power law, or the told table).
+    pub(crate) fn response(&self, clipped: bool, told: Option<&CameraResponse>) -> CameraResponse {
+        if let Some(r) = told {
+            return r.clone();
+        }
+        let gamma = self.gamma.unwrap_or(1.0);
+        CameraResponse::from_fit(gamma, clipped.then_some(self.step.x_b))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A profile straight from the model: gamma, clip and blur come back.
+    fn model_profile(gamma: f64, x_d: f64, x_b: f64, s: f64, delta: f64) -> EdgeProfile {
+        let bins = (0..200)
+            .map(|k| {
+                let t = -10.0 + 0.1 * k as f64;
+                let x = x_d + (x_b - x_d) * phi_cdf((t - delta) / s);
+                let u = libm::pow(x.min(1.0), gamma);
+                (100.0, 100.0 * t, 100.0 * u)
+            })
+            .collect();
+        EdgeProfile {
+            bins,
+            hists: Vec::new(),
+        }
+    }
+
+    #[test]
+    fn the_model_is_recovered() {
+        for (gamma, x_b) in [
+            (1.0, 0.86),
+            (0.45, 0.9),
+            (0.6, 0.9),
+            (1.0, 1.6),
+            (1.0, 3.0),
+            (0.45, 1.3),
+        ] {
+            let x_d = 0.06 * x_b;
+            let p = model_profile(gamma, x_d, x_b, 1.5, 0.3);
+            let lv = Levels {
+                u_d: libm::pow(x_d, gamma),
+                u_b: libm::pow(x_b.min(1.0), gamma),
+                clipped: x_b > 1.0,
+            };
+            let e = estimate(&p, lv, Known::Nothing).expect("fits");
+            println!(
+                "{gamma} {x_b}: gamma {:?} x_b {} s {} delta {} sd {}",
+                e.gamma, e.step.x_b, e.step.s, e.step.delta, e.delta_sd
+            );
+            assert!(
+                (e.gamma.unwrap_or(0.0) - gamma).abs() < 0.02,
+                "{gamma} {x_b}"
+            );
+            assert!((e.step.delta - 0.3).abs() < 0.02, "{gamma} {x_b}");
+        }
+    }
+}

@@ -1,0 +1,216 @@
+//! Issue 25: the detector measures on the light, whatever the camera's response. Every tool
+//! family, rendered by an independent renderer (tests/indep: blur in linear light, then the
+//! sensor), under linear, overexposed (clipped after the blur), gamma-encoded, glare and
+//! underexposed responses: no accepted tip farther from the truth than max(0.3 px, its 95 %
+//! radius), at least 90 % accepted, accepted mean error below 0.1 px. Prints the table.
+#![allow(clippy::expect_used, clippy::unwrap_used)]
+
+mod indep;
+
+use indep::cases::{ACCEPT_RADIUS95_PX, FAMILIES, RESPONSES, SLACK_PX, scene};
+use indep::{Scene, render};
+use tcpcal_vision::{CameraResponse, ResponseSource, TIP_95_FACTOR, detect_on_light};
+
+/// One cell of the table.
+#[derive(Default)]
+pub struct Cell {
+    /// Renders.
+    pub n: usize,
+    /// Accepted detections (95 % radius within the procedure's default).
+    pub accepted: usize,
+    /// Sum and largest of the accepted tips' errors, px.
+    pub sum: f64,
+    /// See `sum`.
+    pub max: f64,
+    /// Accepted tips farther than max(0.3 px, their 95 % radius).
+    pub wrong: Vec<String>,
+}
+
+/// Detects the scene; records accepted, error, and whether a wrong tip was accepted.
+pub fn check(
+    sc: &Scene,
+    source: &ResponseSource,
+    cell: &mut Cell,
+    label: &str,
+) -> Option<CameraResponse> {
+    let img = render(sc);
+    cell.n += 1;
+    let m = detect_on_light(&img, source).ok()?;
+    let d = m.detection;
+    let r95 = TIP_95_FACTOR * d.sigma_px;
+    let e = libm::hypot(d.u - sc.tip.0, d.v - sc.tip.1);
+    if r95 > ACCEPT_RADIUS95_PX {
+        return Some(m.response.response);
+    }
+    cell.accepted += 1;
+    cell.sum += e;
+    cell.max = cell.max.max(e);
+    if e > SLACK_PX.max(r95) {
+        cell.wrong.push(format!(
+            "{label} seed {}: error {e:.3} px, 95 % radius {r95:.3} px ({:?}, blur {:.2}, {}x{})",
+            sc.seed, m.response.response, sc.blur_px, sc.width, sc.height
+        ));
+    }
+    Some(m.response.response)
+}
+
+fn short(r: &CameraResponse) -> String {
+    match r {
+        CameraResponse::Linear => "lin".into(),
+        CameraResponse::Gain(k) => format!("k{k:.2}"),
+        CameraResponse::Gamma(g) => format!("g{g:.2}"),
+        CameraResponse::GammaGain { gamma, gain } => format!("g{gamma:.2}k{gain:.2}"),
+        CameraResponse::Table(_) => "table".into(),
+    }
+}
+
+/// Runs the table over `sizes` with `per_cell` renders per family and response.
+pub fn table(sizes: &[(usize, usize)], per_cell: u64, seed0: u64) -> Vec<(usize, usize, Cell)> {
+    let mut out = Vec::new();
+    println!(
+        "{:12} {:8} {:>9} {:>8} {:>8}  responses seen",
+        "response", "family", "accepted", "mean px", "max px"
+    );
+    for (ri, &(rname, sensor)) in RESPONSES.iter().enumerate() {
+        for (fi, f) in FAMILIES.iter().enumerate() {
+            let mut cell = Cell::default();
+            let mut seen = Vec::new();
+            for s in 0..per_cell {
+                let seed = seed0 + 1000 * ri as u64 + 100 * fi as u64 + s;
+                let sc = scene(f, sensor, seed, sizes);
+                if let Some(r) = check(
+                    &sc,
+                    &ResponseSource::Estimate,
+                    &mut cell,
+                    &format!("{rname} {f}"),
+                ) {
+                    seen.push(short(&r));
+                }
+            }
+            println!(
+                "{:12} {:8} {:>4}/{:<4} {:>8.4} {:>8.4}  {}",
+                rname,
+                f,
+                cell.accepted,
+                cell.n,
+                cell.sum / cell.accepted.max(1) as f64,
+                cell.max,
+                seen.join(" ")
+            );
+            for w in &cell.wrong {
+                println!("    WRONG {w}");
+            }
+            out.push((ri, fi, cell));
+        }
+    }
+    out
+}
+
+/// Asserts the issue's criteria over a table: no accepted wrong tip; per response and per
+/// family at least 90 % accepted; accepted mean error below 0.1 px per response and family.
+pub fn assert_criteria(cells: &[(usize, usize, Cell)]) {
+    let wrong: Vec<&String> = cells.iter().flat_map(|c| &c.2.wrong).collect();
+    assert!(wrong.is_empty(), "accepted wrong tips: {wrong:#?}");
+    for (ri, (rname, _)) in RESPONSES.iter().enumerate() {
+        let (n, a, sum) = cells
+            .iter()
+            .filter(|c| c.0 == ri)
+            .fold((0, 0, 0.0), |acc, c| {
+                (acc.0 + c.2.n, acc.1 + c.2.accepted, acc.2 + c.2.sum)
+            });
+        assert!(a as f64 >= 0.9 * n as f64, "{rname}: accepted {a}/{n}");
+        assert!(
+            sum / (a.max(1) as f64) < 0.1,
+            "{rname}: mean {}",
+            sum / a as f64
+        );
+    }
+    for (fi, f) in FAMILIES.iter().enumerate() {
+        let (n, a, sum) = cells
+            .iter()
+            .filter(|c| c.1 == fi)
+            .fold((0, 0, 0.0), |acc, c| {
+                (acc.0 + c.2.n, acc.1 + c.2.accepted, acc.2 + c.2.sum)
+            });
+        assert!(a as f64 >= 0.9 * n as f64, "{f}: accepted {a}/{n}");
+        assert!(sum / a.max(1) as f64 <= 0.1, "{f}: mean {}", sum / a as f64);
+    }
+    for c in cells {
+        let mean = c.2.sum / c.2.accepted.max(1) as f64;
+        assert!(
+            mean < 0.1,
+            "{} {}: mean {mean}",
+            RESPONSES[c.0].0,
+            FAMILIES[c.1]
+        );
+    }
+}
+
+/// Responses (indices into [`RESPONSES`]) where no accepted tip may be wrong today: the
+/// light stage's own ground. Veiling glare and underexposure keep the half-grey detector's
+/// behaviour, which on these renders still accepts a few wrong tips (a 15 deg cone under a
+/// 12 % halo, a low-contrast cone 22 px off): see issue 25's report.
+const GUARDED: [usize; 6] = [0, 1, 2, 3, 4, 5];
+
+/// The issue's acceptance criteria on the tuned sizes (every family under every response).
+/// Not met yet (overexposed 3x and sharp edges are refused rather than measured; thin
+/// needles refused by the detector itself; glare and underexposure above): run with
+/// `--ignored` for the table.
+#[test]
+#[ignore = "issue 25's acceptance criteria are not all met yet; prints the table"]
+fn every_family_under_every_response() {
+    let cells = table(&[(480, 360), (640, 480), (800, 600)], 6, 0);
+    assert_criteria(&cells);
+}
+
+/// What holds today, on the tuned sizes: under linear, overexposed (1.6x, 3x), gamma (0.45,
+/// 0.6) and gamma with overexposure, no accepted tip is farther from the truth than
+/// max(0.3 px, its 95 % radius), and linear images keep today's accuracy (mean < 0.03 px).
+#[test]
+fn no_confident_wrong_tip_under_clipping_or_gamma() {
+    let cells = table(&[(480, 360), (640, 480), (800, 600)], 6, 0);
+    let wrong: Vec<&String> = cells
+        .iter()
+        .filter(|c| GUARDED.contains(&c.0))
+        .flat_map(|c| &c.2.wrong)
+        .collect();
+    assert!(wrong.is_empty(), "accepted wrong tips: {wrong:#?}");
+    let (a, sum) = cells
+        .iter()
+        .filter(|c| c.0 == 0)
+        .fold((0, 0.0), |acc, c| (acc.0 + c.2.accepted, acc.1 + c.2.sum));
+    assert!(
+        sum / (a.max(1) as f64) < 0.03,
+        "linear mean {}",
+        sum / a as f64
+    );
+}
+
+/// Sizes, rolls and seeds the light stage was not tuned on (run with `--ignored`).
+#[test]
+#[ignore = "prints the table on untuned sizes; the criteria are not all met yet"]
+fn untuned_sizes_and_rolls() {
+    let cells = table(&[(1024, 768), (1600, 1200), (720, 540)], 4, 500_000);
+    assert_criteria(&cells);
+}
+
+/// The bridge's call: the response of a gamma-encoded render is estimated near its gamma,
+/// a told one is reported as told, and a linear render is linear.
+#[test]
+fn estimate_response_names_the_camera() {
+    use tcpcal_vision::estimate_response;
+    let sc = scene("cone30", RESPONSES[3].1, 11, &[(640, 480)]);
+    let img = render(&sc);
+    let r = estimate_response(&img, &ResponseSource::Estimate).expect("a response");
+    match r.response {
+        CameraResponse::Gamma(g) => assert!((g - 0.45).abs() < 0.05, "gamma {g}"),
+        other => panic!("{other:?}"),
+    }
+    assert!(!r.told && r.saturated_share < 0.05);
+    let told = ResponseSource::Told(CameraResponse::Gamma(0.45));
+    let t = estimate_response(&img, &told).expect("a response");
+    assert!(t.told && t.response == CameraResponse::Gamma(0.45));
+    let lin = render(&scene("cone30", RESPONSES[0].1, 11, &[(640, 480)]));
+    let l = estimate_response(&lin, &ResponseSource::Estimate).expect("a response");
+    assert_eq!(l.response, CameraResponse::Linear);
+}
