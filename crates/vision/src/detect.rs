@@ -70,9 +70,13 @@ const RESAMPLE_ANGLE_DEG: f64 = 2.0;
 /// reaching (from the contact's centre) less far than that contact is long, is a tool
 /// wider than the view.
 const WIDE_CONTACT_SHARE: f64 = 0.6;
-/// An apex on a tool whose reach from its border contact is below this share of the
-/// contact's length is refused as a cut corner.
-const STUB_REACH_SHARE: f64 = 1.0;
+/// An apex on a tool whose border contact spreads more than this many times as far along
+/// its axis as across it is refused as a corner of a tool cut lengthwise.
+const CONTACT_ALONG_SHARE: f64 = 2.0;
+/// An apex closer to its border contact's centre than this share of the contact's length
+/// has no shank in view: a right-angled corner cut by the border gives at most 0.6, a
+/// whole 45 deg cone with its shank's start in view more.
+const STUB_REACH_SHARE: f64 = 0.65;
 /// The detected tool tip.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Detection {
@@ -627,12 +631,16 @@ fn finish(
     // An apex on a silhouette reaching less far into the view than its border contact is
     // long: a corner of something cut by the border (a rod entering with one corner in
     // view), whose outline there is the border's, not a tip's (issue 25).
+    // An apex on a silhouette whose border contact runs along its axis rather than across
+    // it: a tool cut lengthwise by the border (a rod with one corner in view), whose corner
+    // there is the border's, not a tip's (issue 25).
     if refined.kind == TipKind::Cone
         && !wide
-        && cand.reach < STUB_REACH_SHARE * cand.contact_cells as f64
+        && (cand.reach < STUB_REACH_SHARE * cand.contact_cells as f64
+            || contact_along_axis(&centres, &border, refined.dir))
     {
         return Err(VisionError::TipNotMeasurable {
-            reason: "the silhouette reaches less far into the view than it is wide at the border, like a corner of a tool cut by the border; move the tool further into view",
+            reason: "the tool's border contact runs along its axis, like a tool cut lengthwise by the border; move the tool further into view",
         });
     }
     if wide && !refined.sides {
@@ -721,6 +729,26 @@ fn finish(
         response: light.report,
         fit_sigma_px,
     })
+}
+
+/// Whether the tool's border cells spread along `dir` more than [`CONTACT_ALONG_SHARE`]
+/// times as far as across it: a whole tool enters across the border, one cut lengthwise
+/// lies along it.
+fn contact_along_axis(centres: &[(f64, f64)], border: &[bool], dir: (f64, f64)) -> bool {
+    let on: Vec<(f64, f64)> = centres
+        .iter()
+        .zip(border)
+        .filter(|&(_, &b)| b)
+        .map(|(&c, _)| (c.0 * dir.0 + c.1 * dir.1, c.1 * dir.0 - c.0 * dir.1))
+        .collect();
+    let spread = |f: fn(&(f64, f64)) -> f64| {
+        let (lo, hi) = on
+            .iter()
+            .map(f)
+            .fold((f64::MAX, f64::MIN), |(lo, hi), x| (lo.min(x), hi.max(x)));
+        (hi - lo).max(0.0)
+    };
+    !on.is_empty() && spread(|p| p.0) > CONTACT_ALONG_SHARE * spread(|p| p.1)
 }
 
 /// A tool cell on the image border this close to the tip (in end half widths, plus

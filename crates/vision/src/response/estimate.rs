@@ -15,8 +15,9 @@ use crate::geom::EdgePoint;
 
 /// Most edge points whose scan lines make the profile (evenly spread over the outline).
 const MAX_PROFILE_POINTS: usize = 300;
-/// A point's neighbours within the profile's reach must have normals within this, deg.
-const CLEAN_EDGE_DEG: f64 = 20.0;
+/// A point's neighbours within the profile's reach must have normals turned by less than
+/// 90 deg (this cosine) from its own; smaller turns show as a bend of the fitted line.
+const OPPOSED_COS: f64 = 0.0;
 /// The neighbourhood checked reaches this many blurs beyond the profile.
 const CLEAN_BLURS: f64 = 3.0;
 /// ... and lie within this of its tangent, px.
@@ -99,7 +100,7 @@ impl EdgeProfile {
     /// Samples the pixels along the normal of each edge point out to `reach_px` on both
     /// sides (stopping where the level turns back), at their exact distances from the
     /// point's tangent. Only points on clean straight edges count: no other outline point
-    /// within reach whose normal turns by more than [`CLEAN_EDGE_DEG`] (corners, the far side
+    /// within reach whose normal turns by more than 90 deg, no bend or scatter about their line (corners, the far side
     /// of a thin needle, tight curves).
     pub(crate) fn collect(img: &GrayImage, pts: &[EdgePoint], blur_px: f64, reach_px: f64) -> Self {
         let bw = (blur_px / BINS_PER_SIGMA)
@@ -204,8 +205,8 @@ fn grouped_median(h: &[u32; LEVELS]) -> Option<f64> {
     None
 }
 
-/// Outline points (position, smoothed unit normal) with no other point within `reach`
-/// whose normal turns by more than [`CLEAN_EDGE_DEG`] from theirs.
+/// Outline points on straight edges (position and unit normal of the line fitted through
+/// their neighbours within `reach`).
 fn clean_points(pts: &[EdgePoint], reach: f64) -> Vec<((f64, f64), (f64, f64))> {
     if pts.is_empty() {
         return Vec::new();
@@ -239,11 +240,12 @@ fn clean_points(pts: &[EdgePoint], reach: f64) -> Vec<((f64, f64), (f64, f64))> 
         *slot += 1;
     }
     let in_cell = |c: usize| &order[start[c] as usize..start[c + 1] as usize];
-    let cos_max = libm::cos(CLEAN_EDGE_DEG.to_radians());
     let stride = pts.len().div_ceil(MAX_PROFILE_POINTS).max(1);
     let mut out = Vec::new();
+    let mut near = Vec::new();
     'points: for e in pts.iter().step_by(stride) {
         let (ci, cj) = cell(e.p);
+        near.clear();
         let mut sum = (0.0, 0.0);
         for j in cj.saturating_sub(1)..=(cj + 1).min(gh - 1) {
             for i in ci.saturating_sub(1)..=(ci + 1).min(gw - 1) {
@@ -252,31 +254,80 @@ fn clean_points(pts: &[EdgePoint], reach: f64) -> Vec<((f64, f64), (f64, f64))> 
                     if libm::hypot(o.p.0 - e.p.0, o.p.1 - e.p.1) > reach {
                         continue;
                     }
-                    if o.normal.0 * e.normal.0 + o.normal.1 * e.normal.1 < cos_max {
+                    // Another edge facing elsewhere within reach (a corner, a thin end's
+                    // far side): its light bends this one's profile.
+                    if o.normal.0 * e.normal.0 + o.normal.1 * e.normal.1 < OPPOSED_COS {
                         continue 'points;
                     }
                     sum = (sum.0 + o.normal.0, sum.1 + o.normal.1);
+                    near.push(o.p);
                 }
             }
         }
         let norm = libm::hypot(sum.0, sum.1).max(1e-12);
         let n = (sum.0 / norm, sum.1 / norm);
-        // Straight: every neighbour within reach on the tangent through the point (a
-        // curve's blurred step is not a straight edge's, and reads as a response).
-        for j in cj.saturating_sub(1)..=(cj + 1).min(gh - 1) {
-            for i in ci.saturating_sub(1)..=(ci + 1).min(gw - 1) {
-                for &k in in_cell(j * gw + i).iter().step_by(NEIGHBOUR_STRIDE) {
-                    let o = &pts[k as usize];
-                    let (dx, dy) = (o.p.0 - e.p.0, o.p.1 - e.p.1);
-                    if libm::hypot(dx, dy) <= reach && (dx * n.0 + dy * n.1).abs() > CLEAN_DEV_PX {
-                        continue 'points;
-                    }
-                }
-            }
-        }
-        out.push((e.p, n));
+        // Straight: the neighbours lie on a line through the point's neighbourhood (a
+        // curve's blurred step is not a straight edge's, and reads as a response); the
+        // point is taken on that line, which averages the noise of single crossings.
+        let Some((p, n)) = straight_fit(e.p, n, &near, reach) else {
+            continue;
+        };
+        out.push((p, n));
     }
     out
+}
+
+/// Fewest neighbours of a clean point.
+const MIN_NEIGHBOURS: usize = 8;
+
+/// The line through `near` (positions around `p`, whose mean normal is `n`): the point
+/// projected onto it and its normal, or `None` when the neighbours bend (a curve, a
+/// corner) or scatter by more than [`CLEAN_DEV_PX`] about it.
+fn straight_fit(
+    p: (f64, f64),
+    n: (f64, f64),
+    near: &[(f64, f64)],
+    reach: f64,
+) -> Option<((f64, f64), (f64, f64))> {
+    if near.len() < MIN_NEIGHBOURS {
+        return None;
+    }
+    let t = (-n.1, n.0);
+    // Least squares d = c0 + c1 s + c2 s^2 in the point's tangent frame, s scaled to reach.
+    let mut m = [[0.0f64; 3]; 3];
+    let mut r = [0.0f64; 3];
+    let rows: Vec<(f64, f64)> = near
+        .iter()
+        .map(|o| {
+            let (dx, dy) = (o.0 - p.0, o.1 - p.1);
+            ((dx * t.0 + dy * t.1) / reach, dx * n.0 + dy * n.1)
+        })
+        .collect();
+    for &(s, d) in &rows {
+        let v = [1.0, s, s * s];
+        for a in 0..3 {
+            for b in 0..3 {
+                m[a][b] += v[a] * v[b];
+            }
+            r[a] += v[a] * d;
+        }
+    }
+    let c = crate::fit::solve3(m, r)?;
+    let rms = (rows
+        .iter()
+        .map(|&(s, d)| (d - c[0] - c[1] * s - c[2] * s * s).powi(2))
+        .sum::<f64>()
+        / rows.len() as f64)
+        .sqrt();
+    if c[2].abs() > CLEAN_DEV_PX || rms > 2.0 * CLEAN_DEV_PX {
+        return None;
+    }
+    let q = (p.0 + c[0] * n.0, p.1 + c[0] * n.1);
+    // The slope c1 / reach turns the normal against the tangent.
+    let k = c[1] / reach;
+    let nn = (n.0 - k * t.0, n.1 - k * t.1);
+    let l = libm::hypot(nn.0, nn.1).max(1e-12);
+    Some((q, (nn.0 / l, nn.1 / l)))
 }
 
 /// Grey (0..1) to light (full scale 1) and back.
