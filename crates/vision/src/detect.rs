@@ -56,6 +56,16 @@ const FAR_SHARE: f64 = 0.92;
 const COARSE_GAP_BLOCKS: f64 = 4.0;
 /// See [`COARSE_GAP_BLOCKS`].
 const COARSE_GAP_SIGMAS: f64 = 8.0;
+/// The fine tip of an end with a front (flat, chisel) may lie this many blocks (plus
+/// [`FRONT_GAP_SIGMAS`] blur sigmas) from the coarse tip; farther, its sigma is that distance
+/// (on the light test's renders, right fronts lie within 1.1 px, wrong ones 10-26 px away),
+const FRONT_GAP_BLOCKS: f64 = 2.0;
+/// See [`FRONT_GAP_BLOCKS`].
+const FRONT_GAP_SIGMAS: f64 = 2.0;
+/// ... when the fit's axis also turned this far from the coarse axis, deg (the wrong fronts
+/// of the light test turned 17-22 deg; a right wide chisel of the accuracy matrix, 120 px
+/// from a coarse end on a poor coarse axis, 9 deg).
+const FRONT_TURN_DEG: f64 = 12.0;
 /// The tool and background levels are measured this far behind the tip, px.
 const LEVEL_BACK_PX: f64 = 64.0;
 /// An outline point's owner is looked for this many cells around it.
@@ -495,6 +505,7 @@ fn finish(
     };
 
     let coarse_tip = frame.o;
+    let coarse_dir = frame.d;
     let win = (-back, margin);
     // The light stage: the outline at half grey tells the response (estimated or told),
     // which says at which level (and with which shift) edges lie where the light puts them.
@@ -683,6 +694,21 @@ fn finish(
     let beyond = beyond - refined.ahead_px;
     if beyond > gap_tol {
         sigma_px = sigma_px.max(beyond);
+    }
+    // An end with a front (flat, chisel) ends where its coarse silhouette does: only an apex
+    // sets its coarse end back (by its blur over the sine of its half angle). A front far
+    // from the coarse end, on an axis turned well away from the coarse one, is a wrong model
+    // (a cone's flank taken for a chisel's front). A
+    // tool wider than the view has no coarse end to compare with (its fit is checked by the
+    // two first-tip strategies).
+    let front_gap = ((u - coarse_tip.0).powi(2) + (v - coarse_tip.1).powi(2)).sqrt();
+    let turn = (refined.dir.0 * coarse_dir.0 + refined.dir.1 * coarse_dir.1).clamp(-1.0, 1.0);
+    if !wide
+        && matches!(refined.kind, TipKind::Chisel | TipKind::Flat)
+        && libm::acos(turn).to_degrees() > FRONT_TURN_DEG
+        && front_gap > FRONT_GAP_BLOCKS * bin + FRONT_GAP_SIGMAS * sigma
+    {
+        sigma_px = sigma_px.max(front_gap);
     }
     let keep_off = CORNER_SIGMAS * sigma + CORNER_PAD_PX;
     if !(u.is_finite() && v.is_finite()) {

@@ -61,6 +61,8 @@ const LINEAR_GAMMA_TOL: f64 = 0.03;
 /// taken (below, the response is linear; near it, the edge the power law implies counts as
 /// a possible bias).
 const F_SNAP: f64 = 30.0;
+/// Samples per bin from which a profile's gain over linear counts in full ([`evidence`]).
+const MIN_SAMPLES_PER_BIN: f64 = 10.0;
 /// Steps of the curvature estimates: gamma, and the log of a clipped background's light.
 const GAMMA_STEP: f64 = 0.02;
 const GAIN_LOG_STEP: f64 = 0.03;
@@ -278,7 +280,7 @@ fn clean_points(pts: &[EdgePoint], reach: f64) -> Vec<((f64, f64), (f64, f64))> 
 }
 
 /// Fewest neighbours of a clean point.
-const MIN_NEIGHBOURS: usize = 8;
+const MIN_NEIGHBOURS: usize = 5;
 
 /// The line through `near` (positions around `p`, whose mean normal is `n`): the point
 /// projected onto it and its normal, or `None` when the neighbours bend (a curve, a
@@ -545,11 +547,13 @@ pub(crate) fn estimate(profile: &EdgeProfile, lv: Levels, known: Known) -> Optio
             let sd_g = spread_1d(&free, g, GAMMA_STEP, step, n_bins);
             // Linear unless the data say otherwise: how much better the free fit is than
             // the linear one, in units of the residual variance.
-            let f_stat = (lin.chi2 - step.chi2).max(0.0) / noise_var(step, n_bins);
+            let f_raw = (lin.chi2 - step.chi2).max(0.0) / noise_var(step, n_bins);
+            let f_stat = f_raw * evidence(step, n_bins);
             let linear = f_stat < F_SNAP || (g - 1.0).abs() <= LINEAR_GAMMA_TOL;
             let (g, chosen, hidden) = if linear {
                 // The free fit's edge, weighted by how close it came to being preferred.
-                let w = (f_stat / F_SNAP).min(1.0);
+                // (By the raw gain: a profile too thin to leave linear still leaves its doubt.)
+                let w = (f_raw / F_SNAP).min(1.0);
                 (1.0, lin, w * (lin.delta - step.delta).abs())
             } else {
                 (g, step, 0.0)
@@ -635,13 +639,14 @@ fn near_linear<F: Fn(f64) -> Option<StepFit>>(
     }
     let (lo, hi, _) = GAMMA_RANGE;
     let vertex = free(g.clamp(lo, hi))?;
-    let f_stat = (lin.chi2 - vertex.chi2).max(0.0) / noise_var(vertex, n_bins);
+    let f_raw = (lin.chi2 - vertex.chi2).max(0.0) / noise_var(vertex, n_bins);
+    let f_stat = f_raw * evidence(vertex, n_bins);
     // Well below the full search's threshold: the global minimum may lie lower than this
     // local one.
     if f_stat >= QUICK_F_SHARE * F_SNAP {
         return None;
     }
-    let w = (f_stat / F_SNAP).min(1.0);
+    let w = (f_raw / F_SNAP).min(1.0);
     Some(Estimate {
         curve: Curve::Power(1.0),
         gamma: Some(1.0),
@@ -751,6 +756,15 @@ fn interval_sd<F: Fn(f64) -> Option<StepFit>>(
         }
     }
     0.25 * (b - a)
+}
+
+/// How much a profile's gain over linear counts, in [0, 1]: full from
+/// [`MIN_SAMPLES_PER_BIN`] samples per bin on. With fewer, each bin holds a pixel or two of
+/// a handful of edge points, whose own position errors bend the whole profile alike (an
+/// underexposed flat end's 80 samples in 71 bins beat linear by 34 residual variances with
+/// gamma 0.72; gamma cameras' profiles hold 16-100 samples per bin).
+fn evidence(best: StepFit, n_bins: f64) -> f64 {
+    (best.samples / n_bins.max(1.0) / MIN_SAMPLES_PER_BIN).min(1.0)
 }
 
 /// Residual variance per bin of the best fit (model misfit included: conservative).
