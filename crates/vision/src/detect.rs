@@ -87,6 +87,10 @@ const CONTACT_ALONG_SHARE: f64 = 2.0;
 /// has no shank in view: a right-angled corner cut by the border gives at most 0.6, a
 /// whole 45 deg cone with its shank's start in view more.
 const STUB_REACH_SHARE: f64 = 0.65;
+/// The response's edge doubt counts this many times in the tip's sigma: one response
+/// moves every edge point the same way (nothing averages it out), and its estimate's
+/// spread is itself estimated from one image.
+const RESPONSE_COVER: f64 = 1.5;
 /// The detected tool tip.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Detection {
@@ -667,7 +671,7 @@ fn finish(
     let edge_sd = if light.assumed && refined.kind != TipKind::Rounded {
         0.0
     } else {
-        light.edge_sd_px
+        RESPONSE_COVER * light.edge_sd_px
     };
     let (tip_sd, centre_sd) = response_spread(&pts, &frame, sigma, &refined, edge_sd);
     refined.sigma_px = libm::hypot(refined.sigma_px, tip_sd);

@@ -549,11 +549,16 @@ pub(crate) fn estimate(profile: &EdgeProfile, lv: Levels, known: Known) -> Optio
             // the linear one, in units of the residual variance.
             let f_raw = (lin.chi2 - step.chi2).max(0.0) / noise_var(step, n_bins);
             let f_stat = f_raw * evidence(step, n_bins);
-            let linear = f_stat < F_SNAP || (g - 1.0).abs() <= LINEAR_GAMMA_TOL;
+            let (lo, hi, _) = GAMMA_RANGE;
+            // A power law pressed against the top of the range on an unclipped step: no
+            // camera expands its contrast; the lens's tails (heavier than a Gaussian's)
+            // bend the profile, not a response. Linear, with the free fit's edge as doubt.
+            let lens = !lv.clipped && g > 1.0 && hi - g < BOUND_GAMMA;
+            let linear = lens || f_stat < F_SNAP || (g - 1.0).abs() <= LINEAR_GAMMA_TOL;
             let (g, chosen, hidden) = if linear {
                 // The free fit's edge, weighted by how close it came to being preferred.
                 // (By the raw gain: a profile too thin to leave linear still leaves its doubt.)
-                let w = (f_raw / F_SNAP).min(1.0);
+                let w = if lens { 1.0 } else { (f_raw / F_SNAP).min(1.0) };
                 (1.0, lin, w * (lin.delta - step.delta).abs())
             } else {
                 (g, step, 0.0)
@@ -568,7 +573,6 @@ pub(crate) fn estimate(profile: &EdgeProfile, lv: Levels, known: Known) -> Optio
             } else {
                 0.0
             };
-            let (lo, hi, _) = GAMMA_RANGE;
             let sd_g = if linear {
                 0.0
             } else if g - lo < BOUND_GAMMA || hi - g < BOUND_GAMMA {
