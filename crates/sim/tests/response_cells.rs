@@ -7,7 +7,7 @@
 
 use nalgebra::Vector3;
 use tcpcal_procedure::config::DEFAULT_MAX_TIP_RADIUS95_PX;
-use tcpcal_sim::camera::TipGeometry;
+use tcpcal_sim::tool::TipGeometry;
 use tcpcal_sim::{Cell, CellConfig, CellDesc};
 use tcpcal_vision::{TIP_95_FACTOR, detect};
 

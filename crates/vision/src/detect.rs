@@ -24,7 +24,7 @@ use crate::histogram::{Threshold, histogram_sampled, valley_threshold};
 use crate::light::{GreyLevels, plan};
 use crate::mask::Mask;
 use crate::profile::Profile;
-use crate::response::{LEVELS, ResponseReport, ResponseSource};
+use crate::response::{CameraResponse, LEVELS, ResponseReport, ResponseSource};
 use crate::select::pick_tool;
 use crate::{GrayImage, filters};
 
@@ -87,7 +87,7 @@ const CONTACT_ALONG_SHARE: f64 = 2.0;
 /// has no shank in view: a right-angled corner cut by the border gives at most 0.6, a
 /// whole 45 deg cone with its shank's start in view more.
 const STUB_REACH_SHARE: f64 = 0.65;
-/// The response's edge doubt counts this many times in the tip's sigma: one response
+/// A non-linear response's edge doubt counts this many times in the tip's sigma: one response
 /// moves every edge point the same way (nothing averages it out), and its estimate's
 /// spread is itself estimated from one image.
 const RESPONSE_COVER: f64 = 1.5;
@@ -670,6 +670,8 @@ fn finish(
     // edge with room for its step) would otherwise always be refused.
     let edge_sd = if light.assumed && refined.kind != TipKind::Rounded {
         0.0
+    } else if light.report.response == CameraResponse::Linear {
+        light.edge_sd_px
     } else {
         RESPONSE_COVER * light.edge_sd_px
     };
