@@ -58,6 +58,9 @@ pub struct Config {
     pub test_hooks: bool,
     /// Binning of the frames sent to observers (1: full resolution).
     pub observer_binning: u8,
+    /// Most an observer's live view may cost, kbit/s (`--observer-max-kbps`); the bridge
+    /// adapts its JPEG quality and frame rate to less when the client's link carries less.
+    pub observer_max_kbps: u32,
     /// Most connections (HTTP and WebSocket) served at once; more are refused with 503.
     pub max_connections: usize,
     /// How long one write to a client may block before the client counts as not reading
@@ -114,6 +117,7 @@ impl Config {
             extra_origins: Vec::new(),
             test_hooks: false,
             observer_binning: camera::DEFAULT_OBSERVER_BINNING,
+            observer_max_kbps: camera::live::DEFAULT_OBSERVER_MAX_KBPS,
             max_connections: DEFAULT_MAX_CONNECTIONS,
             write_timeout: DEFAULT_WRITE_TIMEOUT,
             session: SessionLimits::default(),

@@ -90,6 +90,11 @@ struct Args {
     /// Binning of the frames sent to observers (1: full resolution, 2: half size, ...).
     #[arg(long, default_value_t = tcpcal_bridge::camera::DEFAULT_OBSERVER_BINNING)]
     observer_binning: u8,
+    /// Most one observer's live view may cost, kbit/s: observers get JPEG frames whose
+    /// quality and rate the bridge adapts to what each one's link carries, up to this
+    /// (the operator's page always gets every frame lossless).
+    #[arg(long, default_value_t = tcpcal_bridge::camera::live::DEFAULT_OBSERVER_MAX_KBPS)]
+    observer_max_kbps: u32,
     /// Session log directory: JSON lines of every command, reply, state and result.
     #[arg(long)]
     session_dir: Option<PathBuf>,
@@ -191,6 +196,9 @@ fn load_cell(path: &Path) -> Result<tcpcal_sim::CellConfig, String> {
         .and_then(|d| d.to_config())
         .map_err(|e| format!("{}: {e}", path.display()))
 }
+
+/// Least `--observer-max-kbps`: below it even a small live view takes seconds a frame.
+const MIN_OBSERVER_KBPS: u32 = 100;
 
 /// How long the exit waits for blocking tasks (camera reads, log writes) to end.
 const SHUTDOWN_GRACE: Duration = Duration::from_secs(2);
@@ -420,6 +428,11 @@ async fn run(args: Args) -> Result<(), String> {
     if args.observer_binning == 0 {
         return Err("--observer-binning must be at least 1".into());
     }
+    if args.observer_max_kbps < MIN_OBSERVER_KBPS {
+        return Err(format!(
+            "--observer-max-kbps must be at least {MIN_OBSERVER_KBPS}: below it even a small live view takes seconds a frame"
+        ));
+    }
     let cell = match &args.cell {
         None => None,
         Some(path) => Some(load_cell(path)?),
@@ -451,6 +464,7 @@ async fn run(args: Args) -> Result<(), String> {
         extra_origins: args.allow_origin,
         test_hooks: args.test_hooks,
         observer_binning: args.observer_binning,
+        observer_max_kbps: args.observer_max_kbps,
         max_connections: args.max_connections,
         write_timeout: tcpcal_bridge::DEFAULT_WRITE_TIMEOUT,
         session: tcpcal_bridge::SessionLimits::default(),

@@ -11,7 +11,7 @@ mod common;
 use common::{Bridge, Ws, connect, send, serve_with, wait_within};
 use tcpcal_bridge::{ServiceOptions, start_services};
 use tcpcal_protocol::event::{DetectionEvent, SessionEvent, TipOutcome};
-use tcpcal_protocol::frame::decode_frame;
+use tcpcal_protocol::frame::{PixelFormat, decode_frame};
 use tcpcal_protocol::{
     ClientMessage, ErrorCode, KukaFrame, LinkState, Motion, MoveOutcome, MoveRequest, MoveTarget,
     Role, ServerMessage,
@@ -470,7 +470,9 @@ async fn frames_full_for_operator_binned_for_observers_and_a_stalled_client_bloc
         } => assert_eq!((width, height, binning), (256, 128, 1)),
         _ => unreachable!(),
     }
-    async fn frames(ws: &mut Ws, n: usize) -> Vec<(u64, u32, u32, u8)> {
+    /// Frames as (id, width, height, binning); each one's pixels are checked against its
+    /// header: raw mono8 of that size, or (issue 27, observers) a JPEG that decodes to it.
+    async fn frames(ws: &mut Ws, n: usize, format: PixelFormat) -> Vec<(u64, u32, u32, u8)> {
         let mut out = Vec::new();
         while out.len() < n {
             if let Message::Binary(b) = tokio::time::timeout(WAIT, ws.next())
@@ -480,16 +482,23 @@ async fn frames_full_for_operator_binned_for_observers_and_a_stalled_client_bloc
                 .unwrap()
             {
                 let (h, px) = decode_frame(&b).unwrap();
-                assert_eq!(px.len(), (h.width * h.height) as usize);
+                assert_eq!(h.format, format);
+                match format {
+                    PixelFormat::Mono8 => assert_eq!(px.len(), (h.width * h.height) as usize),
+                    PixelFormat::Jpeg => {
+                        let img = image::load_from_memory(px).unwrap();
+                        assert_eq!((img.width(), img.height()), (h.width, h.height));
+                    }
+                }
                 out.push((h.frame_id, h.width, h.height, h.binning));
             }
         }
         out
     }
-    let f = frames(&mut op, 20).await;
+    let f = frames(&mut op, 20, PixelFormat::Mono8).await;
     assert!(f.iter().all(|&(_, w, h, bin)| (w, h, bin) == (256, 128, 1)));
     assert!(f.windows(2).all(|w| w[1].0 > w[0].0), "frame ids increase");
-    let g = frames(&mut obs, 5).await;
+    let g = frames(&mut obs, 5, PixelFormat::Jpeg).await;
     assert!(g.iter().all(|&(_, w, h, bin)| (w, h, bin) == (128, 64, 2)));
     ping_ok(&mut op, 1).await;
 }

@@ -20,9 +20,11 @@ use tokio::sync::watch;
 use crate::hub::BridgeClock;
 use crate::twin::Twin;
 
+pub mod feed;
 mod folder;
 #[cfg(feature = "gige")]
 pub mod gige;
+pub mod live;
 mod sim;
 #[cfg(feature = "v4l")]
 mod v4l;
@@ -159,7 +161,7 @@ impl CameraSpec {
     }
 }
 
-/// A captured frame, encoded once for all clients (full and binned).
+/// A captured frame, encoded once for all clients (full and binned, raw or JPEG).
 #[derive(Debug)]
 pub struct FramePacket {
     /// The header of the full-resolution frame.
@@ -167,7 +169,9 @@ pub struct FramePacket {
     /// The full-resolution pixels (for the session log).
     pub pixels: Arc<Vec<u8>>,
     full: Bytes,
-    binned: OnceLock<Bytes>,
+    binned: OnceLock<(FrameHeader, Vec<u8>)>,
+    binned_message: OnceLock<Bytes>,
+    jpeg: [OnceLock<Option<Bytes>>; live::QUALITY_LADDER.len()],
 }
 
 impl FramePacket {
@@ -178,7 +182,20 @@ impl FramePacket {
             pixels: Arc::new(pixels),
             full,
             binned: OnceLock::new(),
+            binned_message: OnceLock::new(),
+            jpeg: Default::default(),
         }
+    }
+
+    /// The frame at `binning` (computed once; the bridge has one observer binning).
+    fn view(&self, binning: u8) -> (FrameHeader, &[u8]) {
+        if binning <= 1 {
+            return (self.header, &self.pixels);
+        }
+        let (header, px) = self
+            .binned
+            .get_or_init(|| bin(&self.header, &self.pixels, binning));
+        (*header, px)
     }
 
     /// The binary message for a client: full resolution for `binning` 1, else each
@@ -187,13 +204,41 @@ impl FramePacket {
         if binning <= 1 {
             return self.full.clone();
         }
-        self.binned
+        self.binned_message
             .get_or_init(|| {
-                let (header, px) = bin(&self.header, &self.pixels, binning);
-                Bytes::from(encode_frame(&header, &px))
+                let (header, px) = self.view(binning);
+                Bytes::from(encode_frame(&header, px))
             })
             .clone()
     }
+
+    /// The frame at `binning` as a JPEG message at `step` of [`live::QUALITY_LADDER`]
+    /// (encoded once per step for all observers; CPU work: call it off the runtime).
+    /// `None` when the encoder refuses the image.
+    pub fn jpeg_message(&self, binning: u8, step: usize) -> Option<Bytes> {
+        let quality = *live::QUALITY_LADDER.get(step)?;
+        self.jpeg[step]
+            .get_or_init(|| {
+                let (header, px) = self.view(binning);
+                let jpeg = encode_jpeg(header.width, header.height, px, quality)?;
+                let header = FrameHeader {
+                    format: PixelFormat::Jpeg,
+                    ..header
+                };
+                Some(Bytes::from(encode_frame(&header, &jpeg)))
+            })
+            .clone()
+    }
+}
+
+/// A grayscale baseline JPEG of `pixels` (`None` when the encoder refuses the size).
+pub fn encode_jpeg(width: u32, height: u32, pixels: &[u8], quality: u8) -> Option<Vec<u8>> {
+    let (w, h) = (u16::try_from(width).ok()?, u16::try_from(height).ok()?);
+    let mut out = Vec::with_capacity(pixels.len() / 8);
+    jpeg_encoder::Encoder::new(&mut out, quality)
+        .encode(pixels, w, h, jpeg_encoder::ColorType::Luma)
+        .ok()?;
+    Some(out)
 }
 
 /// Mean of n x n blocks (the partial blocks at the right and bottom edges are dropped).

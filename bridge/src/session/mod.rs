@@ -23,6 +23,7 @@ use tokio_tungstenite::tungstenite::Message;
 use tokio_tungstenite::tungstenite::protocol::frame::CloseFrame;
 use tokio_tungstenite::tungstenite::protocol::frame::coding::CloseCode;
 
+use crate::camera::feed::FrameFeed;
 use crate::http::RequestHead;
 use crate::tls::Io;
 use crate::{Config, Services, Shared};
@@ -279,6 +280,11 @@ async fn session_loop(
         Role::Operator => 1,
         Role::Observer => config.observer_binning.max(1),
     };
+    let frames = services.camera.as_ref().map(|c| c.frames.clone());
+    let (frames, live_acks) = match client.role {
+        Role::Operator => (FrameFeed::raw(frames), None),
+        Role::Observer => FrameFeed::live(frames, binning, config.observer_max_kbps),
+    };
     let mut session = Session {
         client,
         wanted_operator: admitted.wanted_operator,
@@ -299,8 +305,7 @@ async fn session_loop(
         sink,
         rx,
         broadcast,
-        services.camera.as_ref().map(|c| c.frames.clone()),
-        binning,
+        frames,
         services.robot.clone(),
         config.session.write_timeout,
     ));
@@ -357,6 +362,12 @@ async fn session_loop(
         let Some(msg) = next else { break Ok(()) };
         // Anything at all from the client, a pong included, shows it is alive.
         idle.as_mut().reset(Instant::now() + limits.idle_timeout);
+        // The pong of a live-view frame paces that view; it is not the client's message.
+        if let (Ok(Message::Pong(p)), Some(acks)) = (&msg, &live_acks)
+            && acks.accept(p)
+        {
+            continue;
+        }
         match incoming(&mut session, msg, &mut limit, config, services).await {
             Flow::Next => {}
             Flow::End(result) => break result,

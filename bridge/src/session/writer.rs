@@ -7,62 +7,48 @@ use std::time::Duration;
 use futures_util::SinkExt;
 use futures_util::stream::SplitSink;
 use tcpcal_protocol::ServerMessage;
-use tokio::sync::{mpsc, watch};
+use tokio::sync::mpsc;
 use tokio_tungstenite::WebSocketStream;
 use tokio_tungstenite::tungstenite::{Message, Utf8Bytes};
 
+use crate::camera::feed::FrameFeed;
 use crate::tls::Io;
 
 /// Direct replies queued for one client (pongs, errors) before it counts as not reading.
 pub(super) const DIRECT_QUEUE: usize = 64;
 
 /// Writes to one client: direct replies first, then broadcasts (state, results), then the
-/// newest frame. A frame never queues: while one is being sent, newer ones replace each
-/// other in the watch channel and only the newest is sent next. Every write must finish
-/// within `write_timeout`; returns why it gave up, or `None` when told to stop.
+/// camera's [`FrameFeed`]. A frame never queues: while one is being sent, newer ones replace
+/// each other in the watch channel and only the newest is sent next (an observer's live
+/// view also skips frames its link cannot carry). Every write must finish within
+/// `write_timeout`; returns why it gave up, or `None` when told to stop.
 pub(super) async fn writer(
     mut sink: SplitSink<WebSocketStream<Io>, Message>,
     mut direct: mpsc::Receiver<Message>,
     mut broadcast: tokio::sync::broadcast::Receiver<Utf8Bytes>,
-    mut frames: Option<watch::Receiver<Option<Arc<crate::camera::FramePacket>>>>,
-    binning: u8,
+    mut frames: FrameFeed,
     robot: Arc<crate::Robot>,
     write_timeout: Duration,
 ) -> Option<String> {
     use tokio::sync::broadcast::error::RecvError;
-    if let Some(f) = frames.as_mut() {
-        f.mark_changed();
-    }
     loop {
-        let msg = tokio::select! {
+        let (msg, of_feed) = tokio::select! {
             biased;
             m = direct.recv() => match m {
-                Some(m) => m,
+                Some(m) => (m, false),
                 None => break,
             },
             b = broadcast.recv() => match b {
-                Ok(text) => Message::Text(text),
-                Err(RecvError::Lagged(_)) => Message::text(ServerMessage::State { state: robot.state() }.encode()),
+                Ok(text) => (Message::Text(text), false),
+                Err(RecvError::Lagged(_)) => (Message::text(ServerMessage::State { state: robot.state() }.encode()), false),
                 Err(RecvError::Closed) => break,
             },
-            changed = async {
-                match frames.as_mut() {
-                    Some(f) => f.changed().await,
-                    None => std::future::pending().await,
-                }
-            } => {
-                if changed.is_err() {
-                    frames = None;
-                    continue;
-                }
-                let packet = frames.as_mut().and_then(|f| f.borrow_and_update().clone());
-                match packet {
-                    Some(p) => Message::Binary(p.message(binning)),
-                    None => continue,
-                }
-            }
+            m = frames.next() => (m, true),
         };
         let closing = matches!(msg, Message::Close(_));
+        if !of_feed {
+            frames.wrote(msg.len());
+        }
         match tokio::time::timeout(write_timeout, sink.send(msg)).await {
             Ok(Ok(())) if closing => break,
             Ok(Ok(())) => {}

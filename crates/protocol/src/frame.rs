@@ -11,7 +11,7 @@
 //! | 16..24 | capture timestamp, microseconds since the bridge started, u64 |
 //! | 24..28 | width, u32 |
 //! | 28..32 | height, u32 |
-//! | 32.. | pixels, row-major, top row first |
+//! | 32.. | pixels, row-major, top row first ([`PixelFormat::Mono8`]), or one JPEG file of width x height ([`PixelFormat::Jpeg`]) |
 
 use serde::{Deserialize, Serialize};
 
@@ -30,18 +30,23 @@ pub const MAX_SIDE: u32 = 16_384;
 pub enum PixelFormat {
     /// One byte per pixel, 0 = black.
     Mono8 = 1,
+    /// A baseline JPEG file of the header's size: the observers' live view, lossy, which
+    /// a browser decodes natively (the operator measures on [`PixelFormat::Mono8`]).
+    Jpeg = 2,
 }
 
 impl PixelFormat {
-    /// Bytes per pixel.
-    pub fn bytes_per_pixel(self) -> usize {
+    /// Bytes per pixel of a raw format; `None` for a compressed one.
+    pub fn bytes_per_pixel(self) -> Option<usize> {
         match self {
-            PixelFormat::Mono8 => 1,
+            PixelFormat::Mono8 => Some(1),
+            PixelFormat::Jpeg => None,
         }
     }
     fn from_u8(v: u8) -> Option<Self> {
         match v {
             1 => Some(PixelFormat::Mono8),
+            2 => Some(PixelFormat::Jpeg),
             _ => None,
         }
     }
@@ -66,9 +71,11 @@ pub struct FrameHeader {
 }
 
 impl FrameHeader {
-    /// Number of pixel bytes that follow this header.
-    pub fn payload_len(&self) -> usize {
-        self.width as usize * self.height as usize * self.format.bytes_per_pixel()
+    /// Number of pixel bytes that follow this header, for a raw format (a JPEG's length
+    /// is its own).
+    pub fn payload_len(&self) -> Option<usize> {
+        let bpp = self.format.bytes_per_pixel()?;
+        Some(self.width as usize * self.height as usize * bpp)
     }
 }
 
@@ -95,6 +102,12 @@ pub enum FrameError {
         /// In the message.
         got: usize,
     },
+    /// A JPEG payload whose start of frame cannot be read.
+    #[error("the frame's JPEG payload is not a baseline JPEG file")]
+    BadJpeg,
+    /// The JPEG's own size differs from the header's.
+    #[error("the frame's JPEG is {0} x {1}, its header says otherwise")]
+    JpegSizeMismatch(u32, u32),
 }
 
 /// Writes a frame message: header then pixels.
@@ -150,13 +163,57 @@ pub fn decode_frame(msg: &[u8]) -> Result<(FrameHeader, &[u8]), FrameError> {
         return Err(FrameError::BadSize(header.width, header.height));
     }
     let pixels = &msg[HEADER_LEN..];
-    if pixels.len() != header.payload_len() {
-        return Err(FrameError::LengthMismatch {
-            expected: header.payload_len(),
-            got: pixels.len(),
-        });
+    match header.payload_len() {
+        Some(expected) if pixels.len() != expected => {
+            return Err(FrameError::LengthMismatch {
+                expected,
+                got: pixels.len(),
+            });
+        }
+        Some(_) => {}
+        None => {
+            let (w, h) = jpeg_size(pixels).ok_or(FrameError::BadJpeg)?;
+            if (w, h) != (header.width, header.height) {
+                return Err(FrameError::JpegSizeMismatch(w, h));
+            }
+        }
     }
     Ok((header, pixels))
+}
+
+/// Width and height from a JPEG's start-of-frame segment (`None` when there is none
+/// before the scan, or the file is cut short).
+pub fn jpeg_size(jpeg: &[u8]) -> Option<(u32, u32)> {
+    if jpeg.get(..2)? != [0xFF, 0xD8] {
+        return None;
+    }
+    let mut at = 2;
+    loop {
+        if *jpeg.get(at)? != 0xFF {
+            return None;
+        }
+        let marker = *jpeg.get(at + 1)?;
+        at += 2;
+        match marker {
+            // Fill bytes before a marker.
+            0xFF => at -= 1,
+            // Markers without a segment.
+            0x01 | 0xD0..=0xD7 => {}
+            // Start of frame (not DHT, JPG, DAC): length, precision, height, width.
+            0xC0..=0xCF if !matches!(marker, 0xC4 | 0xC8 | 0xCC) => {
+                let s = jpeg.get(at..at + 7)?;
+                let h = u32::from(u16::from_be_bytes([s[3], s[4]]));
+                let w = u32::from(u16::from_be_bytes([s[5], s[6]]));
+                return Some((w, h));
+            }
+            // Start of scan or end of image before any frame.
+            0xDA | 0xD9 => return None,
+            _ => {
+                let s = jpeg.get(at..at + 2)?;
+                at += usize::from(u16::from_be_bytes([s[0], s[1]]));
+            }
+        }
+    }
 }
 
 #[cfg(test)]
@@ -207,5 +264,40 @@ mod tests {
             decode_frame(&encode_frame(&big, &[])),
             Err(FrameError::BadSize(..))
         ));
+    }
+
+    /// The head of a JPEG file of 640 x 480: SOI, an APP0 segment, SOF0.
+    fn jpeg_head() -> Vec<u8> {
+        let mut j = vec![0xFF, 0xD8, 0xFF, 0xE0, 0x00, 0x04, b'J', b'F'];
+        j.extend_from_slice(&[0xFF, 0xC0, 0x00, 0x0B, 8, 0x01, 0xE0, 0x02, 0x80, 1, 1]);
+        j.extend_from_slice(&[0x11, 0x00, 0xFF, 0xD9]);
+        j
+    }
+
+    #[test]
+    fn a_jpeg_frame_carries_its_file_and_must_match_its_header() {
+        let jpeg = jpeg_head();
+        assert_eq!(jpeg_size(&jpeg), Some((640, 480)));
+        let h = FrameHeader {
+            width: 640,
+            height: 480,
+            format: PixelFormat::Jpeg,
+            ..header()
+        };
+        let msg = encode_frame(&h, &jpeg);
+        let (got, payload) = decode_frame(&msg).unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!((got, payload), (h, &jpeg[..]));
+        let wrong = FrameHeader { width: 320, ..h };
+        assert_eq!(
+            decode_frame(&encode_frame(&wrong, &jpeg)),
+            Err(FrameError::JpegSizeMismatch(640, 480))
+        );
+        for bad in [&jpeg[..9], &jpeg[2..], &[0xFF, 0xD8, 0xFF, 0xDA][..], &[]] {
+            assert_eq!(
+                decode_frame(&encode_frame(&h, bad)),
+                Err(FrameError::BadJpeg),
+                "{bad:?}"
+            );
+        }
     }
 }

@@ -4,6 +4,7 @@
 
 mod buttons;
 mod frames;
+mod jpeg;
 mod picker;
 mod preview;
 mod production;
@@ -16,7 +17,7 @@ use std::cell::RefCell;
 use std::rc::Rc;
 
 use nalgebra::Isometry3;
-use tcpcal_protocol::frame::{PixelFormat, decode_frame};
+use tcpcal_protocol::frame::{FrameHeader, PixelFormat, decode_frame};
 use tcpcal_protocol::{ClientMessage, RobotState, Role, ServerMessage};
 use tcpcal_robot::Axes;
 use tcpcal_vision::{DebugImages, GrayImage, detect_with_debug};
@@ -290,22 +291,11 @@ impl App {
         }
     }
 
-    fn on_binary(&mut self, bytes: &[u8]) {
-        match decode_frame(bytes) {
-            Ok((header, pixels)) if header.format == PixelFormat::Mono8 => {
-                if let Ok(img) = GrayImage::new(
-                    header.width as usize,
-                    header.height as usize,
-                    pixels.to_vec(),
-                ) {
-                    self.ui.frame(dom::now_ms());
-                    self.frames
-                        .received(img, header.frame_id, header.timestamp_us, dom::now_ms());
-                }
-            }
-            Ok(_) => {}
-            Err(e) => self.log(Level::Warn, &format!("bad camera frame: {e}")),
-        }
+    /// A camera frame as received (raw, or decoded from JPEG).
+    fn frame_arrived(&mut self, img: GrayImage, header: &FrameHeader) {
+        self.ui.frame(dom::now_ms());
+        self.frames
+            .received(img, header.frame_id, header.timestamp_us, dom::now_ms());
     }
 
     /// Analyses the newest frame (if any) and shows it with its detection.
@@ -353,6 +343,25 @@ impl App {
     }
 }
 
+/// A binary message: a camera frame, raw (the operator's) or JPEG (an observer's live
+/// view, decoded by the browser first).
+fn on_binary(app: &Shared, bytes: &[u8]) {
+    match decode_frame(bytes) {
+        Ok((header, pixels)) => match header.format {
+            PixelFormat::Mono8 => {
+                let (w, h) = (header.width as usize, header.height as usize);
+                if let Ok(img) = GrayImage::new(w, h, pixels.to_vec()) {
+                    app.borrow_mut().frame_arrived(img, &header);
+                }
+            }
+            PixelFormat::Jpeg => jpeg::decode(app, header, pixels),
+        },
+        Err(e) => app
+            .borrow_mut()
+            .log(Level::Warn, &format!("bad camera frame: {e}")),
+    }
+}
+
 fn schedule(f: impl FnOnce() + 'static, ms: i32) {
     let Some(window) = web_sys::window() else {
         return;
@@ -395,7 +404,7 @@ pub fn connect(app: &Shared) {
                 on_text(&app, &text);
             } else if let Ok(buf) = data.dyn_into::<js_sys::ArrayBuffer>() {
                 let bytes = js_sys::Uint8Array::new(&buf).to_vec();
-                app.borrow_mut().on_binary(&bytes);
+                on_binary(&app, &bytes);
             }
         })
     };
