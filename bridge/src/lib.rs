@@ -156,6 +156,9 @@ pub struct ServiceOptions {
     pub session_dir: Option<PathBuf>,
     /// Directory of the tool database (`tcpcal.sqlite`), if any.
     pub data_dir: Option<PathBuf>,
+    /// How long and how much of the session log is kept inside `session_dir` (the tool
+    /// history is never pruned).
+    pub session_retention: log::Retention,
     /// Also write a PNG of the first frame after every completed move.
     pub log_frames: bool,
     /// Seed of the twin's noise.
@@ -181,6 +184,7 @@ impl Default for ServiceOptions {
             fps: camera::DEFAULT_FPS,
             session_dir: None,
             data_dir: None,
+            session_retention: log::Retention::default(),
             log_frames: false,
             seed: 0,
             cell: None,
@@ -195,7 +199,11 @@ impl Default for ServiceOptions {
 /// Starts robot link, camera and session log (inside a tokio runtime).
 pub fn start_services(opts: &ServiceOptions) -> Result<Services, String> {
     let log = match &opts.session_dir {
-        Some(dir) => Some(Arc::new(log::SessionLog::open(dir)?)),
+        Some(dir) => {
+            let log = log::SessionLog::open(dir)?.with_retention(opts.session_retention);
+            log.prune();
+            Some(Arc::new(log))
+        }
         None => None,
     };
     let store = match &opts.data_dir {
@@ -441,7 +449,12 @@ pub async fn shutdown(services: &Services, signal: &str) {
         }),
     );
     let dir = log.dir().display().to_string();
-    match tokio::task::spawn_blocking(move || log.flush()).await {
+    // The session is written: the log is left within its retention.
+    let flushed = tokio::task::spawn_blocking(move || {
+        log.prune();
+        log.flush()
+    });
+    match flushed.await {
         Ok(Ok(())) => {}
         Ok(Err(e)) => eprintln!("session log: cannot flush {dir} to disk: {e}"),
         Err(e) => eprintln!("session log: flushing {dir} failed: {e}"),

@@ -1,16 +1,29 @@
 //! The session log: one directory per session with `session.jsonl` (one JSON object per
 //! line: every command, reply, state, move result and published detection/result) and,
 //! optionally, PNG frames under `frames/`. Each record is written with one `write` call
-//! as soon as it happens, so a crash loses nothing before the last record.
+//! as soon as it happens, so a crash loses nothing before the last record. The directory
+//! stays bounded by its [`Retention`]: full records files are archived beside it and the
+//! oldest archives and frames pruned ([`retention`]).
 
 use std::fs::{File, OpenOptions};
 use std::io::Write;
 use std::os::unix::fs::FileExt;
 use std::path::{Path, PathBuf};
 use std::sync::Mutex;
-use std::time::{SystemTime, UNIX_EPOCH};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, SystemTime, UNIX_EPOCH};
 
 use serde_json::{Value, json};
+
+pub mod retention;
+
+pub use retention::Retention;
+
+/// While the bridge writes, the retention is applied at least this often (and at every
+/// rotation, at start and at exit).
+const PRUNE_EVERY: Duration = Duration::from_secs(3600);
+/// Names of pruned files a `log_pruned` record lists at most (it counts them all).
+const MAX_PRUNED_NAMES: usize = 50;
 
 /// File name of the records inside a session directory.
 pub const RECORDS_FILE: &str = "session.jsonl";
@@ -24,13 +37,20 @@ pub struct SessionLog {
     inner: Mutex<Inner>,
     /// Microseconds since the Unix epoch (a parameter so tests can make the clock step back).
     clock: fn() -> u64,
+    /// How long and how much of the log is kept.
+    retention: Retention,
+    /// Set while the retention is applied (its own records must not start it again).
+    pruning: AtomicBool,
 }
 
-/// The records file and the newest timestamp written to it, under one lock.
+/// The records file, its size and the newest timestamp written to it, under one lock.
 #[derive(Debug)]
 struct Inner {
     file: File,
     last_us: u64,
+    bytes: u64,
+    /// When the retention was last applied, Unix us.
+    pruned_us: u64,
 }
 
 fn unix_us() -> u64 {
@@ -66,11 +86,34 @@ impl SessionLog {
                 path.display()
             );
         }
+        let bytes = file
+            .metadata()
+            .map_err(|e| format!("cannot read {}: {e}", path.display()))?
+            .len();
         Ok(Self {
             dir: dir.to_path_buf(),
-            inner: Mutex::new(Inner { file, last_us: 0 }),
+            inner: Mutex::new(Inner {
+                file,
+                last_us: 0,
+                bytes,
+                pruned_us: 0,
+            }),
             clock,
+            retention: Retention::default(),
+            pruning: AtomicBool::new(false),
         })
+    }
+
+    /// Keeps the log within `retention` (applied by [`SessionLog::prune`]).
+    pub fn with_retention(mut self, retention: Retention) -> Self {
+        self.retention = retention;
+        self
+    }
+
+    fn lock(&self) -> std::sync::MutexGuard<'_, Inner> {
+        self.inner
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
     }
 
     /// The session directory.
@@ -89,26 +132,110 @@ impl SessionLog {
             Value::String(source.to_string())
         );
         text.reserve(24);
-        let mut inner = self
-            .inner
-            .lock()
-            .unwrap_or_else(std::sync::PoisonError::into_inner);
+        let mut inner = self.lock();
         let t_us = inner.last_us.max((self.clock)());
         inner.last_us = t_us;
         text.push_str(&t_us.to_string());
         text.push_str("}\n");
-        if let Err(e) = inner.file.write_all(text.as_bytes()) {
-            eprintln!("session log: cannot write a record: {e}");
+        match inner.file.write_all(text.as_bytes()) {
+            Ok(()) => inner.bytes += text.len() as u64,
+            Err(e) => eprintln!("session log: cannot write a record: {e}"),
+        }
+        let full = inner.bytes >= self.retention.rotate_bytes();
+        if full {
+            self.rotate(&mut inner, t_us);
+        }
+        let due = full || t_us.saturating_sub(inner.pruned_us) >= PRUNE_EVERY.as_micros() as u64;
+        drop(inner);
+        if due {
+            self.prune();
+        }
+    }
+
+    /// Archives the records file under the time of its last record, `last_us`, and begins
+    /// a new one (on failure, writing goes on in the old one and is tried again a rotation
+    /// later).
+    fn rotate(&self, inner: &mut Inner, last_us: u64) {
+        inner.bytes = 0;
+        let current = self.dir.join(RECORDS_FILE);
+        let mut stamp = last_us;
+        let mut archive = self.dir.join(retention::archive_name(stamp));
+        while archive.exists() {
+            stamp += 1000;
+            archive = self.dir.join(retention::archive_name(stamp));
+        }
+        let reopened = std::fs::rename(&current, &archive)
+            .and_then(|()| OpenOptions::new().create(true).append(true).open(&current));
+        match reopened {
+            Ok(file) => inner.file = file,
+            Err(e) => eprintln!(
+                "session log: cannot archive {} as {}: {e}; writing on in it",
+                current.display(),
+                archive.display()
+            ),
+        }
+    }
+
+    /// Applies the retention now: archives the records file if it is full or older than
+    /// the retention (at start), then prunes the oldest archives and frames; what was
+    /// pruned is recorded (`log_pruned`) and said on stderr. Returns what was pruned.
+    pub fn prune(&self) -> Vec<retention::Prune> {
+        if self.pruning.swap(true, Ordering::AcqRel) {
+            return Vec::new();
+        }
+        let now = SystemTime::now();
+        {
+            let mut inner = self.lock();
+            inner.pruned_us = inner.last_us.max((self.clock)());
+            let modified = inner.file.metadata().and_then(|m| m.modified()).ok();
+            let stale = modified
+                .and_then(|m| now.duration_since(m).ok())
+                .is_some_and(|age| age > self.retention.max_age);
+            if inner.bytes >= self.retention.rotate_bytes() || (inner.bytes > 0 && stale) {
+                // Named after its last write (the previous run's, when found at start).
+                let last_us = modified
+                    .and_then(|m| m.duration_since(UNIX_EPOCH).ok())
+                    .map_or(inner.last_us, |d| d.as_micros() as u64);
+                self.rotate(&mut inner, last_us);
+            }
+        }
+        let (done, failed) = retention::apply(&self.dir, &self.retention, now);
+        self.report(&done, &failed);
+        self.pruning.store(false, Ordering::Release);
+        done
+    }
+
+    fn report(&self, done: &[retention::Prune], failed: &[String]) {
+        if !done.is_empty() {
+            let bytes: u64 = done.iter().map(|p| p.bytes).sum();
+            let by_age = done
+                .iter()
+                .filter(|p| p.reason == retention::Reason::Age)
+                .count();
+            eprintln!(
+                "session log retention: pruned {} files ({} kB) of {}: {by_age} older than {} days, {} over the {} MB cap",
+                done.len(),
+                bytes / 1000,
+                self.dir.display(),
+                self.retention.max_age.as_secs() / 86_400,
+                done.len() - by_age,
+                self.retention.max_bytes / 1_000_000
+            );
+            let names: Vec<&retention::Prune> = done.iter().take(MAX_PRUNED_NAMES).collect();
+            self.record(
+                "bridge",
+                json!({ "op": "log_pruned", "count": done.len(), "bytes": bytes, "files": names }),
+            );
+        }
+        for why in failed {
+            eprintln!("session log retention: {why}");
+            self.record("bridge", json!({ "op": "log_prune_failed", "why": why }));
         }
     }
 
     /// Makes every record written so far durable on disk (fsync); for shutdown.
     pub fn flush(&self) -> std::io::Result<()> {
-        let inner = self
-            .inner
-            .lock()
-            .unwrap_or_else(std::sync::PoisonError::into_inner);
-        inner.file.sync_data()
+        self.lock().file.sync_data()
     }
 
     /// Appends a protocol message given as JSON text.

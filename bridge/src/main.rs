@@ -103,6 +103,14 @@ struct Args {
     /// no history is kept.
     #[arg(long)]
     data_dir: Option<PathBuf>,
+    /// With --session-dir: days the session log's files are kept (archived records files
+    /// `session-*.jsonl` and `frames/*.png` inside it; the oldest go first).
+    #[arg(long, default_value_t = tcpcal_bridge::log::retention::DEFAULT_RETENTION_DAYS)]
+    session_retention_days: u32,
+    /// With --session-dir: size cap of the session log's files together, MB; beyond it the
+    /// oldest go first. Nothing outside --session-dir is pruned, and never the tool history.
+    #[arg(long, default_value_t = tcpcal_bridge::log::retention::DEFAULT_MAX_MB)]
+    session_log_max_mb: u64,
     /// With --session-dir: also save the first frame after every completed move as PNG.
     #[arg(long)]
     log_frames: bool,
@@ -379,6 +387,24 @@ fn tokens(given_token: Option<String>, args: &Args) -> Result<(String, String), 
     Ok((token, observer_token))
 }
 
+/// The numeric flags' bounds, with what to give instead.
+fn check_limits(args: &Args) -> Result<(), String> {
+    if args.observer_binning == 0 {
+        return Err("--observer-binning must be at least 1".into());
+    }
+    if args.session_retention_days == 0 || args.session_log_max_mb == 0 {
+        return Err(
+            "--session-retention-days and --session-log-max-mb must be at least 1 (without --session-dir no log is kept)".into(),
+        );
+    }
+    if args.observer_max_kbps < MIN_OBSERVER_KBPS {
+        return Err(format!(
+            "--observer-max-kbps must be at least {MIN_OBSERVER_KBPS}: below it even a small live view takes seconds a frame"
+        ));
+    }
+    Ok(())
+}
+
 async fn run(args: Args) -> Result<(), String> {
     check_listen(
         args.listen,
@@ -425,14 +451,7 @@ async fn run(args: Args) -> Result<(), String> {
         }
         None => robot_model.motion_config(),
     };
-    if args.observer_binning == 0 {
-        return Err("--observer-binning must be at least 1".into());
-    }
-    if args.observer_max_kbps < MIN_OBSERVER_KBPS {
-        return Err(format!(
-            "--observer-max-kbps must be at least {MIN_OBSERVER_KBPS}: below it even a small live view takes seconds a frame"
-        ));
-    }
+    check_limits(&args)?;
     let cell = match &args.cell {
         None => None,
         Some(path) => Some(load_cell(path)?),
@@ -450,6 +469,10 @@ async fn run(args: Args) -> Result<(), String> {
         fps: args.camera_fps,
         session_dir: args.session_dir.clone(),
         data_dir: data_dir.clone(),
+        session_retention: tcpcal_bridge::log::Retention::new(
+            args.session_retention_days,
+            args.session_log_max_mb,
+        ),
         log_frames: args.log_frames,
         seed: args.seed,
         twin_speed: args.twin_speed,
