@@ -261,3 +261,43 @@ impl LiveFeed {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn acks() -> (LiveAcks, watch::Receiver<u64>) {
+        let (acked, rx) = watch::channel(0);
+        let acks = LiveAcks {
+            sent: Arc::new(AtomicU64::new(0)),
+            acked,
+        };
+        (acks, rx)
+    }
+
+    fn pong(seq: u64) -> Vec<u8> {
+        match ping(seq) {
+            Message::Ping(p) => p.to_vec(),
+            _ => Vec::new(),
+        }
+    }
+
+    #[test]
+    fn only_pongs_of_frames_sent_and_not_yet_acknowledged_count() {
+        let (acks, rx) = acks();
+        assert!(!acks.accept(&pong(1)), "nothing sent yet");
+        acks.sent.store(3, Ordering::Release);
+        assert!(
+            !acks.accept(&[]),
+            "the keep-alive ping's pong is the client's"
+        );
+        assert!(!acks.accept(b"L123"), "cut short");
+        assert!(!acks.accept(&pong(4)), "a frame never sent");
+        assert!(acks.accept(&pong(2)));
+        assert_eq!(*rx.borrow(), 2);
+        assert!(!acks.accept(&pong(2)), "the same pong again");
+        assert!(!acks.accept(&pong(1)), "an older one");
+        assert!(acks.accept(&pong(3)));
+        assert_eq!(*rx.borrow(), 3);
+    }
+}

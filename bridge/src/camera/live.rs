@@ -8,9 +8,12 @@
 //!   it never queues them, so the view stays close to the camera;
 //! - every byte to the client (frames and messages) counts against `--observer-max-kbps`;
 //! - the quality starts at the lowest step (a new observer's first frames are small, so
-//!   even a slow link is never behind), steps down at once while the budget carries fewer
-//!   than [`TARGET_FPS_LOW`] frames per second of the current size, and up, one step per
-//!   [`STEP_HOLD`], while it carries more than [`TARGET_FPS_HIGH`].
+//!   even a slow link is never behind). Its frame rate is what the budget carries at the
+//!   current frame size or, when the link held frames back lately, what the link passed;
+//!   below [`TARGET_FPS_LOW`] the quality steps down at once, above [`TARGET_FPS_HIGH`] up
+//!   by one step per [`STEP_HOLD`] (per [`FPS_WINDOW`] while the link is short, and not for
+//!   [`LINK_HOLD`] after the link made it step down). The measured delivery rate only
+//!   decides whether a second frame may follow the first.
 
 use std::collections::VecDeque;
 use std::time::{Duration, Instant};
@@ -28,12 +31,14 @@ pub const MAX_QUEUE_DELAY: Duration = Duration::from_millis(300);
 pub const ACK_TIMEOUT: Duration = Duration::from_secs(5);
 /// The delivery rate is the best one measured over this window.
 pub const RATE_WINDOW: Duration = Duration::from_secs(3);
-/// Share of the measured delivery rate the view plans to use.
-pub const RATE_MARGIN: f64 = 0.85;
+/// Frame rates are counted over this window.
+pub const FPS_WINDOW: Duration = Duration::from_secs(1);
+/// After the link made the quality step down, it steps up no sooner than this.
+pub const LINK_HOLD: Duration = Duration::from_secs(3);
 /// Below this many frames per second at the current size, the quality steps down.
 pub const TARGET_FPS_LOW: f64 = 10.0;
 /// Above this many, it steps up.
-pub const TARGET_FPS_HIGH: f64 = 20.0;
+pub const TARGET_FPS_HIGH: f64 = 16.0;
 /// Shortest time between a quality step and a step up.
 pub const STEP_HOLD: Duration = Duration::from_millis(300);
 /// Where the quality starts, until the link has been measured: the lowest.
@@ -80,6 +85,13 @@ pub struct LivePacer {
     /// Running mean size of the frames at the current step, bytes.
     mean_bytes: Option<f64>,
     step_changed_at: Option<Instant>,
+    /// Send times of the last [`FPS_WINDOW`], and of the first frame.
+    sent_at: VecDeque<Instant>,
+    first_sent: Option<Instant>,
+    /// When an offer last waited for an acknowledgement (the link held frames back).
+    window_full_at: Option<Instant>,
+    /// When the link last made the quality step down.
+    link_down_at: Option<Instant>,
 }
 
 impl LivePacer {
@@ -96,6 +108,10 @@ impl LivePacer {
             step: START_STEP,
             mean_bytes: None,
             step_changed_at: None,
+            sent_at: VecDeque::new(),
+            first_sent: None,
+            window_full_at: None,
+            link_down_at: None,
         }
     }
 
@@ -115,7 +131,9 @@ impl LivePacer {
                 _ => false,
             };
             if !room {
-                return Pace::Ack(oldest.sent_at + ACK_TIMEOUT);
+                let retry = oldest.sent_at + ACK_TIMEOUT;
+                self.window_full_at = Some(now);
+                return Pace::Ack(retry);
             }
         }
         Pace::Send { step: self.step }
@@ -129,6 +147,7 @@ impl LivePacer {
         }
         let seq = self.next_seq;
         self.next_seq += 1;
+        self.first_sent.get_or_insert(now);
         self.in_flight.push_back(InFlight {
             seq,
             bytes: bytes as u64,
@@ -209,17 +228,41 @@ impl LivePacer {
             .mean_bytes
             .map_or(bytes as f64, |m| 0.7 * m + 0.3 * bytes as f64);
         self.mean_bytes = Some(mean);
-        let held = self
-            .step_changed_at
-            .is_some_and(|t| now.saturating_duration_since(t) < STEP_HOLD);
-        let budget = self
-            .rate()
-            .map_or(self.max_bytes_per_s, |r| r * RATE_MARGIN)
-            .min(self.max_bytes_per_s);
-        let fps = budget / mean.max(1.0);
+        self.sent_at.push_back(now);
+        while self
+            .sent_at
+            .front()
+            .is_some_and(|&t| now.saturating_duration_since(t) > FPS_WINDOW)
+        {
+            self.sent_at.pop_front();
+        }
+        let since = |t: Option<Instant>, d: Duration| {
+            t.is_some_and(|t| now.saturating_duration_since(t) < d)
+        };
+        // Frames a second at this size: what the budget carries, or, when the link held
+        // frames back, what it passed.
+        let budget_fps = self.max_bytes_per_s / mean.max(1.0);
+        let link_short = since(self.window_full_at, FPS_WINDOW)
+            && self
+                .first_sent
+                .is_some_and(|t| now.saturating_duration_since(t) >= FPS_WINDOW);
+        let link_fps = self.sent_at.len() as f64 / FPS_WINDOW.as_secs_f64();
+        let fps = if link_short {
+            link_fps.min(budget_fps)
+        } else {
+            budget_fps
+        };
+        // A step up waits until the frame rate was counted at this step.
+        let settle = if link_short { FPS_WINDOW } else { STEP_HOLD };
+        let room = fps > TARGET_FPS_HIGH
+            && !since(self.step_changed_at, settle)
+            && !since(self.link_down_at, LINK_HOLD);
         let step = if fps < TARGET_FPS_LOW {
+            if link_short {
+                self.link_down_at = Some(now);
+            }
             (self.step + 1).min(QUALITY_LADDER.len() - 1)
-        } else if fps > TARGET_FPS_HIGH && !held {
+        } else if room {
             self.step.saturating_sub(1)
         } else {
             self.step
@@ -349,6 +392,18 @@ mod tests {
         });
         assert_eq!(r.quality, QUALITY_LADDER[0], "{r:?}");
         assert!(r.fps > 24.0, "{r:?}");
+    }
+
+    #[test]
+    fn a_link_below_the_budget_sets_the_quality_and_never_queues() {
+        // 10 kB at quality 20 up to 27.5 kB at 90; the link carries 2 Mbit/s of the 4 allowed.
+        let r = run(DEFAULT_OBSERVER_MAX_KBPS, 2_000.0, 30.0, |q| {
+            5_000 + 250 * usize::from(q)
+        });
+        assert!(r.fps >= TARGET_FPS_LOW, "{r:?}");
+        assert!((50..=80).contains(&r.quality), "{r:?}");
+        assert!(r.worst_age < Duration::from_millis(400), "{r:?}");
+        assert!(r.kbps <= 2_000.0, "{r:?}");
     }
 
     #[test]
