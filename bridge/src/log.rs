@@ -224,12 +224,12 @@ impl SessionLog {
             let names: Vec<&retention::Prune> = done.iter().take(MAX_PRUNED_NAMES).collect();
             self.record(
                 "bridge",
-                json!({ "op": "log_pruned", "count": done.len(), "bytes": bytes, "files": names }),
+                &json!({ "op": "log_pruned", "count": done.len(), "bytes": bytes, "files": names }),
             );
         }
         for why in failed {
             eprintln!("session log retention: {why}");
-            self.record("bridge", json!({ "op": "log_prune_failed", "why": why }));
+            self.record("bridge", &json!({ "op": "log_prune_failed", "why": why }));
         }
     }
 

@@ -119,9 +119,9 @@ fn a_reused_session_dir_stays_under_its_cap_and_keeps_the_newest_records() {
         log.prune();
         for i in 0..1000 {
             last = run * 1000 + i;
-            log.record("test", json!({ "op": "n", "i": last, "pad": pad }));
+            log.record("test", &json!({ "op": "n", "i": last, "pad": pad }));
         }
-        log.record_frame(&format!("run-{run}"), 64, 64, &[128; 64 * 64], json!({}))
+        log.record_frame(&format!("run-{run}"), 64, 64, &[128; 64 * 64], &json!({}))
             .unwrap();
         drop(log);
         let bytes = log_bytes(&dir);
