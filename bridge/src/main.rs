@@ -90,6 +90,11 @@ struct Args {
     /// Binning of the frames sent to observers (1: full resolution, 2: half size, ...).
     #[arg(long, default_value_t = tcpcal_bridge::camera::DEFAULT_OBSERVER_BINNING)]
     observer_binning: u8,
+    /// Most one observer's live view may cost, kbit/s: observers get JPEG frames whose
+    /// quality and rate the bridge adapts to what each one's link carries, up to this
+    /// (the operator's page always gets every frame lossless).
+    #[arg(long, default_value_t = tcpcal_bridge::camera::live::DEFAULT_OBSERVER_MAX_KBPS)]
+    observer_max_kbps: u32,
     /// Session log directory: JSON lines of every command, reply, state and result.
     #[arg(long)]
     session_dir: Option<PathBuf>,
@@ -98,6 +103,14 @@ struct Args {
     /// no history is kept.
     #[arg(long)]
     data_dir: Option<PathBuf>,
+    /// With --session-dir: days the session log's files are kept (archived records files
+    /// `session-*.jsonl` and `frames/*.png` inside it; the oldest go first).
+    #[arg(long, default_value_t = tcpcal_bridge::log::retention::DEFAULT_RETENTION_DAYS)]
+    session_retention_days: u32,
+    /// With --session-dir: size cap of the session log's files together, MB; beyond it the
+    /// oldest go first. Nothing outside --session-dir is pruned, and never the tool history.
+    #[arg(long, default_value_t = tcpcal_bridge::log::retention::DEFAULT_MAX_MB)]
+    session_log_max_mb: u64,
     /// With --session-dir: also save the first frame after every completed move as PNG.
     #[arg(long)]
     log_frames: bool,
@@ -191,6 +204,9 @@ fn load_cell(path: &Path) -> Result<tcpcal_sim::CellConfig, String> {
         .and_then(|d| d.to_config())
         .map_err(|e| format!("{}: {e}", path.display()))
 }
+
+/// Least `--observer-max-kbps`: below it even a small live view takes seconds a frame.
+const MIN_OBSERVER_KBPS: u32 = 100;
 
 /// How long the exit waits for blocking tasks (camera reads, log writes) to end.
 const SHUTDOWN_GRACE: Duration = Duration::from_secs(2);
@@ -371,6 +387,24 @@ fn tokens(given_token: Option<String>, args: &Args) -> Result<(String, String), 
     Ok((token, observer_token))
 }
 
+/// The numeric flags' bounds, with what to give instead.
+fn check_limits(args: &Args) -> Result<(), String> {
+    if args.observer_binning == 0 {
+        return Err("--observer-binning must be at least 1".into());
+    }
+    if args.session_retention_days == 0 || args.session_log_max_mb == 0 {
+        return Err(
+            "--session-retention-days and --session-log-max-mb must be at least 1 (without --session-dir no log is kept)".into(),
+        );
+    }
+    if args.observer_max_kbps < MIN_OBSERVER_KBPS {
+        return Err(format!(
+            "--observer-max-kbps must be at least {MIN_OBSERVER_KBPS}: below it even a small live view takes seconds a frame"
+        ));
+    }
+    Ok(())
+}
+
 async fn run(args: Args) -> Result<(), String> {
     check_listen(
         args.listen,
@@ -417,9 +451,7 @@ async fn run(args: Args) -> Result<(), String> {
         }
         None => robot_model.motion_config(),
     };
-    if args.observer_binning == 0 {
-        return Err("--observer-binning must be at least 1".into());
-    }
+    check_limits(&args)?;
     let cell = match &args.cell {
         None => None,
         Some(path) => Some(load_cell(path)?),
@@ -437,6 +469,10 @@ async fn run(args: Args) -> Result<(), String> {
         fps: args.camera_fps,
         session_dir: args.session_dir.clone(),
         data_dir: data_dir.clone(),
+        session_retention: tcpcal_bridge::log::Retention::new(
+            args.session_retention_days,
+            args.session_log_max_mb,
+        ),
         log_frames: args.log_frames,
         seed: args.seed,
         twin_speed: args.twin_speed,
@@ -451,6 +487,7 @@ async fn run(args: Args) -> Result<(), String> {
         extra_origins: args.allow_origin,
         test_hooks: args.test_hooks,
         observer_binning: args.observer_binning,
+        observer_max_kbps: args.observer_max_kbps,
         max_connections: args.max_connections,
         write_timeout: tcpcal_bridge::DEFAULT_WRITE_TIMEOUT,
         session: tcpcal_bridge::SessionLimits::default(),
