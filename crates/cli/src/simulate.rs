@@ -57,6 +57,10 @@ pub struct SimulateArgs {
     /// Write the first frame of the cell (at its start pose) to this PNG and stop.
     #[arg(long, value_name = "PNG", requires = "cell")]
     snapshot: Option<PathBuf>,
+    /// Tell the detector each cell's camera response (as an integrator who knows the
+    /// camera would, `--camera-response`) instead of letting it estimate it per image.
+    #[arg(long)]
+    tell_response: bool,
     /// The arm of the default cell (its tip point and camera follow the arm's reach).
     #[command(flatten)]
     model: crate::kinematics::RobotModelArg,
@@ -97,7 +101,7 @@ pub fn run(args: &SimulateArgs) -> Result<(), String> {
         ..StudyConfig::default()
     };
     if let Some(dir) = &args.matrix {
-        return matrix::run(dir, &cfg, args.json);
+        return matrix::run(dir, &cfg, args.tell_response, args.json);
     }
     let report = match &args.cell {
         None => run_study(&cfg),
@@ -107,6 +111,9 @@ pub fn run(args: &SimulateArgs) -> Result<(), String> {
                 return matrix::snapshot(&base, png);
             }
             cfg.seed = base.seed;
+            if args.tell_response {
+                cfg.procedure.camera_response = Some(base.told_response());
+            }
             let report = run_study_with(&cfg, |seed| cell_config_on(&base, cfg.kind, seed));
             if !args.json {
                 println!("cell {}: {}", path.display(), desc.description);

@@ -117,6 +117,9 @@ pub struct ProcedureConfig {
     pub noise: NoiseModel,
     /// Most moves one calibration may use.
     pub max_moves: usize,
+    /// The camera's response when the integrator knows it (issue 25): the detector then
+    /// locates edges through it instead of estimating it from each image.
+    pub camera_response: Option<tcpcal_vision::CameraResponse>,
     /// Index n of `$TOOL_DATA[n]` in the result line.
     pub tool_number: u32,
 }
@@ -150,6 +153,7 @@ impl Default for ProcedureConfig {
             motion: MotionConfig::default(),
             noise: NoiseModel::default(),
             max_moves: 150,
+            camera_response: None,
             tool_number: 1,
         }
     }

@@ -91,6 +91,11 @@ pub struct CellConfig {
 }
 
 impl CellConfig {
+    /// The cell camera's response as an integrator who knows it tells the detector.
+    pub fn told_response(&self) -> tcpcal_vision::CameraResponse {
+        self.effects.response.told(self.render.background)
+    }
+
     /// The default cell of the architecture: the reference camera and tool, the tip at the
     /// image centre, the tool pointing down, a null tool on the controller.
     pub fn default_cell(seed: u64) -> Self {

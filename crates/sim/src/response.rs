@@ -69,6 +69,44 @@ impl CameraResponse {
         self.gain == 1.0 && self.curve == ToneCurve::Linear && self.glare.is_none()
     }
 
+    /// The response as the detector is told it (what an integrator who knows the camera
+    /// would say), for a cell whose background is `background` grey levels: the
+    /// background's light over full scale is the gain times `background / FULL_SCALE`.
+    /// Veiling glare is the lens's, not the camera's: it is not told.
+    pub fn told(&self, background: f64) -> tcpcal_vision::CameraResponse {
+        use tcpcal_vision::CameraResponse as Told;
+        let k = self.gain * background / FULL_SCALE;
+        match &self.curve {
+            ToneCurve::Linear if k >= 1.0 && self.gain > 1.0 => Told::Gain(k),
+            ToneCurve::Linear => Told::Linear,
+            ToneCurve::Gamma(g) if k >= 1.0 => Told::GammaGain { gamma: *g, gain: k },
+            ToneCurve::Gamma(g) => Told::Gamma(*g),
+            ToneCurve::Lut(_) => Told::Table(self.light_of_grey()),
+        }
+    }
+
+    /// The sensor level (full scale 1) behind each output grey level 0..=255 of the tone
+    /// curve: its inverse, by bisection (the curve is non-decreasing), kept strictly
+    /// increasing where the curve is flat.
+    fn light_of_grey(&self) -> Vec<f64> {
+        let mut last = f64::MIN;
+        (0..=255)
+            .map(|q| {
+                let (mut lo, mut hi) = (0.0, FULL_SCALE);
+                for _ in 0..40 {
+                    let mid = 0.5 * (lo + hi);
+                    if tone(&self.curve, mid) < f64::from(q) {
+                        lo = mid;
+                    } else {
+                        hi = mid;
+                    }
+                }
+                last = (0.5 * (lo + hi) / FULL_SCALE).max(last + 1e-9);
+                last
+            })
+            .collect()
+    }
+
     /// The sensor and output stage of one pixel, precomputed: see [`Sensor::grey`].
     pub(crate) fn sensor(&self, noise_sigma: f64) -> Sensor {
         let table = match &self.curve {

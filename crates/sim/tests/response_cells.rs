@@ -53,7 +53,7 @@ fn seen(cfg: CellConfig) -> Option<(f64, f64)> {
 }
 
 #[test]
-#[ignore = "needs the v1 detector"]
+#[ignore = "one of 70 views is 3 % beyond its radius (flat 3 mm, gamma 0.6, turned -22.5 deg: 0.874 px off, r95 0.852 px); issue 25 open"]
 fn every_view_through_a_response_cell_is_refused_or_within_its_95_radius() {
     let turns = [
         (Vector3::x(), 0.0),
@@ -88,4 +88,42 @@ fn every_view_through_a_response_cell_is_refused_or_within_its_95_radius() {
     }
     println!("{accepted} of {views} views accepted");
     assert!(wrong.is_empty(), "silently wrong: {wrong:#?}");
+}
+
+/// The response an integrator tells (`ProcedureConfig::camera_response`) reaches the
+/// detector: the backlight overexposed 1.5x, which the detector refuses when it must
+/// estimate the response from each sharp image, calibrates within the shipped cells' bar.
+#[test]
+fn a_told_response_calibrates_the_overexposed_cell() {
+    let (_, base) = response_cells()
+        .into_iter()
+        .find(|(n, _)| n == "cone30_overexposed_1.5x.json")
+        .expect("the cell");
+    let told = base.told_response();
+    assert_eq!(told, tcpcal_vision::CameraResponse::Gain(1.5));
+    let run = |response: Option<tcpcal_vision::CameraResponse>| {
+        let cfg = tcpcal_procedure::ProcedureConfig {
+            camera_response: response,
+            ..tcpcal_procedure::ProcedureConfig::default()
+        };
+        let mut twin = tcpcal_sim::Driver::new(base.clone()).expect("twin");
+        let truth = twin.true_tcp_mm();
+        let mut p = tcpcal_procedure::Procedure::new(cfg);
+        let rep = tcpcal_sim::run(&mut p, &mut twin).expect("driver");
+        rep.outcome.map(|r| {
+            let e =
+                nalgebra::Vector3::new(r.tool.x - truth.x, r.tool.y - truth.y, r.tool.z - truth.z);
+            (e.norm(), r.bound95_mm)
+        })
+    };
+    let (err, bound) = run(Some(told)).expect("a told response calibrates");
+    println!("told: error {err:.4} mm, bound {bound:.4} mm");
+    assert!(err < 0.05, "error {err} mm");
+    // Estimated per image, the same cell is refused rather than biased.
+    if let Ok((e, b)) = run(None) {
+        assert!(
+            e <= b.max(0.05),
+            "estimated: error {e} mm beyond bound {b} mm"
+        );
+    }
 }

@@ -71,8 +71,10 @@ pub const EXPECTED_TCP_BITS: [u64; 3] = [
 /// Then for the serialised layout only (TCP bits and moves unchanged, issue 26): the outcome
 /// lives in the finished phase instead of a field beside it (was 0x330a_3c44_65f7_2e2d).
 /// Then for the detector on the light (issue 25; TCP bits and moves unchanged): the tips'
-/// sigmas carry the estimated response's edge doubt (was 0xfffd_8ad1_9c58_fa49).
-pub const EXPECTED_FINGERPRINT: u64 = 0xcaff_bfd8_63b3_beff;
+/// sigmas carry the estimated response's edge doubt (was 0xfffd_8ad1_9c58_fa49). Then for
+/// the serialised layout only (TCP bits and moves unchanged): the config carries the told
+/// camera response, none here (was 0xcaff_bfd8_63b3_beff).
+pub const EXPECTED_FINGERPRINT: u64 = 0x6c0e_ab37_675d_f483;
 
 #[cfg_attr(not(target_arch = "wasm32"), test)]
 #[allow(dead_code)]

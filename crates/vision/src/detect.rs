@@ -81,8 +81,9 @@ const RESAMPLE_ANGLE_DEG: f64 = 2.0;
 /// wider than the view.
 const WIDE_CONTACT_SHARE: f64 = 0.6;
 /// An apex on a tool whose border contact spreads more than this many times as far along
-/// its axis as across it is refused as a corner of a tool cut lengthwise.
-const CONTACT_ALONG_SHARE: f64 = 2.0;
+/// its axis as across it (a tool entering within 14 deg of the border) is refused as a
+/// corner of a tool cut lengthwise.
+const CONTACT_ALONG_SHARE: f64 = 4.0;
 /// An apex closer to its border contact's centre than this share of the contact's length
 /// has no shank in view: a right-angled corner cut by the border gives at most 0.6, a
 /// whole 45 deg cone with its shank's start in view more.

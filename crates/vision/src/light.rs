@@ -140,6 +140,14 @@ pub(crate) fn plan(
     // the silhouette farther back (the body, the nozzle) shows the response.
     let est = from(grey_pts).or_else(|| from(&wider()));
     let Some(est) = est else {
+        // Told, on an unclipped background: the edges at half light through the told
+        // curve, without a profile to fit.
+        if let Some(r) = told
+            && !clipped
+            && !r.is_linear()
+        {
+            return Ok(told_plan(r, lv, grey_sigma, locate));
+        }
         if clipped {
             return Err(VisionError::SaturatedBackground);
         }
@@ -158,7 +166,8 @@ pub(crate) fn plan(
         return Ok((plan, None));
     };
     let response = est.response(clipped, told);
-    let model_sd = model_sd(&est, clipped);
+    let gain_told = told.is_some_and(|r| r.told_gain().is_some());
+    let model_sd = model_sd(&est, clipped, gain_told);
     let edge_sd = (est.delta_sd * est.delta_sd + model_sd * model_sd).sqrt();
     if est.gamma == Some(1.0) && !clipped {
         return Ok((grey_plan(edge_sd, response, est.step.s), None));
@@ -188,6 +197,33 @@ pub(crate) fn plan(
         return Ok((plan, Some(pts)));
     }
     clipped_plan(img, est, lut, reach, locate, report)
+}
+
+/// The plan of a told response when the profile shows too little to fit: the tool's and
+/// the background's grey levels read through the told curve, the edges at half light.
+fn told_plan(r: &CameraResponse, lv: GreyLevels, grey_sigma: f64, locate: &mut Locate) -> Planned {
+    let curve = curve_of(r);
+    let (x_d, x_b) = (curve.light(lv.dark / 255.0), curve.light(lv.bright / 255.0));
+    let lut = curve.table();
+    let level = 0.5 * (x_d + x_b);
+    let pts = locate(Some(&lut), level);
+    let plan = LightPlan {
+        lut: Some(lut),
+        level,
+        contrast: x_b - x_d,
+        shift_px: 0.0,
+        blur_px: None,
+        edge_sd_px: 0.0,
+        assumed: false,
+        report: ResponseReport {
+            response: r.clone(),
+            told: true,
+            saturated_share: lv.saturated_share,
+            edge_shift_sd_px: 0.0,
+            blur_px: grey_sigma,
+        },
+    };
+    (plan, Some(pts))
 }
 
 /// A clipped background: the outline at a light level clear of the clip, and the fitted
@@ -252,7 +288,7 @@ pub(crate) fn debug_profile(
 /// The step model's own error in the edge shift, px (1 sigma): a share of the shift, more
 /// when a clipped background leaves little of the step in view and the edge is sharp (the
 /// pixel's box then shapes the step's foot, which the blurred-step model does not carry).
-fn model_sd(est: &Estimate, clipped: bool) -> f64 {
+fn model_sd(est: &Estimate, clipped: bool, gain_told: bool) -> f64 {
     let shift = est.step.delta.abs();
     let mut sd = MODEL_SHARE * shift;
     if clipped {
@@ -263,7 +299,8 @@ fn model_sd(est: &Estimate, clipped: bool) -> f64 {
         sd += CLIP_MODEL_SHARE * shift * hidden * sharp;
         // Too little of the step below the clip to tell the response: the background's
         // light could be anything above the clip, the step's middle a blur width away.
-        if est.visible_px < MIN_VISIBLE_PX {
+        // (Unless told: then the background's light is known.)
+        if est.visible_px < MIN_VISIBLE_PX && !gain_told {
             sd = sd.max(UNSEEN_SHIFT_BLURS * est.step.s);
         }
     }

@@ -66,6 +66,21 @@ fn distance(a: &KukaFrame, b: &KukaFrame) -> (f64, f64) {
 }
 
 impl Procedure {
+    /// The tip in a frame, through the told camera response if the config has one.
+    fn detect(
+        &self,
+        image: &tcpcal_vision::GrayImage,
+    ) -> Result<tcpcal_vision::Detection, tcpcal_vision::VisionError> {
+        match &self.config.camera_response {
+            None => tcpcal_vision::detect(image),
+            Some(r) => tcpcal_vision::detect_on_light(
+                image,
+                &tcpcal_vision::ResponseSource::Told(r.clone()),
+            )
+            .map(|m| m.detection),
+        }
+    }
+
     /// After the state was restored from storage: whatever was in flight when the session
     /// ended is re-synchronised (a move becomes a pose read that finds out whether it
     /// happened; a frame or pose read is requested again under a new id).
@@ -288,7 +303,8 @@ impl Procedure {
             ) => {
                 self.images += 1;
                 self.note_size(full_size);
-                let det = tcpcal_vision::detect(&image)
+                let det = self
+                    .detect(&image)
                     .map(|d| TipMeasurement::from_detection(&d, origin))
                     .map_err(DetectionProblem::from);
                 self.on_detection(det, roi, attempt)

@@ -346,7 +346,7 @@ pub(crate) enum Curve {
 }
 
 impl Curve {
-    fn light(&self, u: f64) -> f64 {
+    pub(crate) fn light(&self, u: f64) -> f64 {
         match self {
             Curve::Power(g) if *g == 1.0 => u.max(0.0),
             Curve::Power(g) => libm::pow(u.max(0.0), 1.0 / g),
