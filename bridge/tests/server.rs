@@ -86,8 +86,11 @@ async fn next_server(
     loop {
         if let Message::Text(t) = ws.next().await.expect("message").expect("ok") {
             match ServerMessage::decode(t.as_str()).expect("decode") {
-                // State and camera announcements come unasked; these tests look past them.
-                ServerMessage::State { .. } | ServerMessage::Camera { .. } => {}
+                // State, camera and session announcements come unasked; these tests look
+                // past them.
+                ServerMessage::State { .. }
+                | ServerMessage::Camera { .. }
+                | ServerMessage::Session { .. } => {}
                 m => return m,
             }
         }

@@ -42,6 +42,19 @@ pub enum SessionEvent {
     /// A TCP check of a controller tool slot finished with a result (issue 15); the
     /// bridge records it in the tool history before relaying it.
     Check(Box<CheckEvent>),
+    /// The operator started a TCP check of a controller tool slot (issue 27: observers
+    /// follow a check as they follow a calibration).
+    CheckStart {
+        /// The tool slot checked, 1..16.
+        n: u8,
+        /// True when every move waits for the operator's confirmation.
+        step_mode: bool,
+    },
+    /// The operator pressed STOP during the run: it ended without a result at this move.
+    Stopped {
+        /// Moves done when it stopped.
+        at_move: usize,
+    },
 }
 
 impl SessionEvent {
@@ -56,6 +69,8 @@ impl SessionEvent {
             SessionEvent::Result(_) => "result",
             SessionEvent::Failed { .. } => "failed",
             SessionEvent::Check(_) => "check",
+            SessionEvent::CheckStart { .. } => "check_start",
+            SessionEvent::Stopped { .. } => "stopped",
         }
     }
 }
@@ -231,6 +246,11 @@ mod tests {
             SessionEvent::Failed {
                 reason: "no tip".into(),
             },
+            SessionEvent::CheckStart {
+                n: 2,
+                step_mode: false,
+            },
+            SessionEvent::Stopped { at_move: 4 },
             SessionEvent::Check(Box::new(CheckEvent {
                 n: 1,
                 stored: KukaFrame::new(4.11, -21.95, 187.58, 0.0, 6.7, 1.3),

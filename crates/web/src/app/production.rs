@@ -243,6 +243,8 @@ impl App {
                 self.send(&ClientMessage::Start);
                 self.runner = Some(r);
                 self.ui.check_started(step_mode, dom::now_ms());
+                // Observers and the session record follow the check from its start.
+                self.publish(SessionEvent::CheckStart { n, step_mode });
                 self.tools.check_note = Some(format!(
                     "Checking tool {n} against X {:.3}, Y {:.3}, Z {:.3} mm: {CHECK_MOVES} moves about the stored TCP...",
                     stored.x, stored.y, stored.z
@@ -268,6 +270,10 @@ impl App {
     /// The check stopped without a result.
     pub(super) fn on_check_failed(&mut self, reason: &str) {
         self.ui.failed(reason);
+        // Observers and the session record learn that the check ended without a verdict.
+        self.relay(SessionEvent::Failed {
+            reason: reason.to_string(),
+        });
         self.tools.check_note = Some(format!("The check stopped: {reason}"));
         self.log(Level::Error, &format!("TCP check failed: {reason}"));
         self.show_error(Some(&format!(

@@ -281,6 +281,17 @@ impl App {
         if !self.is_demo() {
             self.send(&ClientMessage::Stop);
         }
+        // Observers and the session record learn that the run ended here.
+        if self.runner.as_ref().is_some_and(|r| !r.is_finished())
+            && matches!(
+                self.ui.run(),
+                crate::ui::Run::Running | crate::ui::Run::Paused
+            )
+        {
+            self.relay(SessionEvent::Stopped {
+                at_move: self.ui.move_no(),
+            });
+        }
         self.check_interrupted("stopped by the operator");
         if let Some(r) = self.runner.as_mut() {
             r.stop();
@@ -501,21 +512,33 @@ impl App {
 
     /// Shows an event of this page's calibration, keeps it for the session download and
     /// publishes it to the observers through the bridge.
-    fn publish(&mut self, event: SessionEvent) {
+    pub(super) fn publish(&mut self, event: SessionEvent) {
         self.show_event(&event, true);
+        self.relay(event);
+    }
+
+    /// Keeps an event of this page's run for the session download and publishes it to
+    /// the observers, without showing it here (the caller did).
+    pub(super) fn relay(&mut self, event: SessionEvent) {
         self.session.push(SessionRecord {
             t_ms: dom::now_ms(),
             event: event.clone(),
         });
         if self.is_operator() && !self.is_demo() {
+            let changes_list = super::replay::changes_sessions(&event);
             self.send(&ClientMessage::Publish { event });
+            if changes_list {
+                self.send(&ClientMessage::SessionsGet);
+            }
         }
     }
 
     /// Shows a session event: this page's own (`own`) or the operator's, relayed.
-    fn show_event(&mut self, event: &SessionEvent, own: bool) {
+    pub(super) fn show_event(&mut self, event: &SessionEvent, own: bool) {
         match event {
             SessionEvent::Start { step_mode } => {
+                self.live.clear_tips();
+                self.run_kind = tcpcal_protocol::session::RunKind::Calibration;
                 self.ui.run_started(*step_mode, dom::now_ms());
                 self.result = None;
                 observer::clear_result(&self.doc);
@@ -544,7 +567,23 @@ impl App {
                 observer::show_check(&self.doc, &plan, summary.as_ref());
                 self.preview.planned = Some(plan);
             }
-            SessionEvent::Detection(_) | SessionEvent::CameraBase(_) => {}
+            SessionEvent::Detection(d) => {
+                if let tcpcal_protocol::event::TipOutcome::Found { tip_px } = d.outcome {
+                    self.live.add_tip(tip_px);
+                }
+            }
+            SessionEvent::CameraBase(_) => {}
+            SessionEvent::CheckStart { n, step_mode } => {
+                self.live.clear_tips();
+                self.run_kind = tcpcal_protocol::session::RunKind::Check { n: *n };
+                if !own {
+                    self.ui.check_started(*step_mode, dom::now_ms());
+                    self.log(
+                        Level::Info,
+                        &format!("the operator started a TCP check of tool {n}"),
+                    );
+                }
+            }
             SessionEvent::Progress(p) => {
                 self.ui
                     .progress(p.moves_done, p.moves_left_estimate, p.paused, dom::now_ms());
@@ -576,12 +615,24 @@ impl App {
             }
             SessionEvent::Failed { reason } => {
                 self.ui.failed(reason);
-                self.log(
-                    Level::Error,
-                    &format!("operator's calibration failed: {reason}"),
-                );
+                let what = match self.run_kind {
+                    tcpcal_protocol::session::RunKind::Calibration => "calibration".to_string(),
+                    tcpcal_protocol::session::RunKind::Check { n } => {
+                        format!("TCP check of tool {n}")
+                    }
+                };
+                self.log(Level::Error, &format!("operator's {what} failed: {reason}"));
             }
             SessionEvent::Check(c) => self.on_check_event(c, own),
+            SessionEvent::Stopped { at_move } => {
+                if !own {
+                    self.ui.stopped_at(*at_move);
+                    self.log(
+                        Level::Warn,
+                        &format!("the operator stopped the run at move {at_move}"),
+                    );
+                }
+            }
         }
     }
 
@@ -638,7 +689,12 @@ impl App {
             ServerMessage::MoveStarted { .. } if !self.is_operator() => {
                 self.log(Level::Info, "operator's manual move started");
             }
-            ServerMessage::Event { event } if !self.is_operator() => self.show_event(&event, false),
+            ServerMessage::Event { event } if !self.is_operator() => {
+                self.show_event(&event, false);
+                if super::replay::changes_sessions(&event) {
+                    self.send(&ClientMessage::SessionsGet);
+                }
+            }
             _ => {}
         }
     }
