@@ -182,19 +182,7 @@ pub(crate) fn plan(
         blur_px: blur,
     };
     if !clipped {
-        let level = 0.5 * (x_d + x_b);
-        let pts = locate(Some(&lut), level);
-        let plan = LightPlan {
-            lut: Some(lut),
-            level,
-            contrast: x_b - x_d,
-            shift_px: 0.0,
-            blur_px: None,
-            edge_sd_px: edge_sd,
-            assumed: false,
-            report: report(est.step.s),
-        };
-        return Ok((plan, Some(pts)));
+        return Ok(half_light_plan(lut, (x_d, x_b), report(est.step.s), locate));
     }
     clipped_plan(img, est, lut, reach, locate, report)
 }
@@ -203,8 +191,25 @@ pub(crate) fn plan(
 /// the background's grey levels read through the told curve, the edges at half light.
 fn told_plan(r: &CameraResponse, lv: GreyLevels, grey_sigma: f64, locate: &mut Locate) -> Planned {
     let curve = curve_of(r);
-    let (x_d, x_b) = (curve.light(lv.dark / 255.0), curve.light(lv.bright / 255.0));
-    let lut = curve.table();
+    let levels = (curve.light(lv.dark / 255.0), curve.light(lv.bright / 255.0));
+    let report = ResponseReport {
+        response: r.clone(),
+        told: true,
+        saturated_share: lv.saturated_share,
+        edge_shift_sd_px: 0.0,
+        blur_px: grey_sigma,
+    };
+    half_light_plan(curve.table(), levels, report, locate)
+}
+
+/// An unclipped step through `lut`: the outline at half way between the tool's and the
+/// background's light `(x_d, x_b)`, with the report's edge doubt.
+fn half_light_plan(
+    lut: [f64; LEVELS],
+    (x_d, x_b): (f64, f64),
+    report: ResponseReport,
+    locate: &mut Locate,
+) -> Planned {
     let level = 0.5 * (x_d + x_b);
     let pts = locate(Some(&lut), level);
     let plan = LightPlan {
@@ -213,15 +218,9 @@ fn told_plan(r: &CameraResponse, lv: GreyLevels, grey_sigma: f64, locate: &mut L
         contrast: x_b - x_d,
         shift_px: 0.0,
         blur_px: None,
-        edge_sd_px: 0.0,
+        edge_sd_px: report.edge_shift_sd_px,
         assumed: false,
-        report: ResponseReport {
-            response: r.clone(),
-            told: true,
-            saturated_share: lv.saturated_share,
-            edge_shift_sd_px: 0.0,
-            blur_px: grey_sigma,
-        },
+        report,
     };
     (plan, Some(pts))
 }
