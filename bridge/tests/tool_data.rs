@@ -21,7 +21,7 @@ use tcpcal_kuka::krl::real::frames_match;
 use tcpcal_kuka::kvp::Command;
 use tcpcal_protocol::{
     ClientMessage, ErrorCode, KukaFrame, Motion, MoveRequest, MoveTarget, ServerMessage,
-    ToolWriteOutcome,
+    ToolWriteOutcome, ToolWriteReport,
 };
 
 /// A calibrated TCP with numbers a 32-bit REAL does not hold exactly.
@@ -55,17 +55,17 @@ struct Written {
 async fn written_of(ws: &mut Ws, id: u64) -> Written {
     match wait_for(
         ws,
-        |m| matches!(m, ServerMessage::ToolWritten { id: i, .. } if *i == id),
+        |m| matches!(m, ServerMessage::ToolWritten(w) if w.id == id),
     )
     .await
     {
-        ServerMessage::ToolWritten {
+        ServerMessage::ToolWritten(ToolWriteReport {
             outcome,
             old,
             read_back,
             message,
             ..
-        } => Written {
+        }) => Written {
             outcome,
             old,
             read_back,

@@ -19,7 +19,7 @@ use tcpcal_protocol::event::CalibrationResult;
 use tcpcal_protocol::tools::CheckVerdict;
 use tcpcal_protocol::{
     ClientMessage, ErrorCode, KukaFrame, RecordDetail, RecordKind, RecordOutcome, ServerMessage,
-    SessionEvent, ToolInfo, ToolWriteOutcome,
+    SessionEvent, ToolInfo, ToolWriteOutcome, ToolWriteReport,
 };
 
 fn data_dir(name: &str) -> PathBuf {
@@ -133,7 +133,7 @@ async fn every_acknowledged_row_survives_a_sigkill_while_recording() {
                         m,
                         ServerMessage::Event {
                             event: SessionEvent::Result(_)
-                        } | ServerMessage::ToolWritten { .. }
+                        } | ServerMessage::ToolWritten(_)
                     )
                 })
                 .await
@@ -144,9 +144,9 @@ async fn every_acknowledged_row_survives_a_sigkill_while_recording() {
                         acked_results.push(r.moves);
                         got_result = true;
                     }
-                    ServerMessage::ToolWritten {
+                    ServerMessage::ToolWritten(ToolWriteReport {
                         outcome, written, ..
-                    } => {
+                    }) => {
                         assert_eq!(outcome, ToolWriteOutcome::Written);
                         slots[n as usize] = written;
                         acked_writes.push((n, written));

@@ -7,7 +7,7 @@ use std::sync::atomic::Ordering;
 use tcpcal_geometry::KukaFrame;
 use tcpcal_kuka::krl::KrlValue;
 use tcpcal_kuka::kvp::Command;
-use tcpcal_kuka::tooldata::{ToolPoll, ToolWrite, ToolWriteSpec, tool_data_name};
+use tcpcal_kuka::tooldata::{ToolPoll, ToolWrite, ToolWriteReport, ToolWriteSpec, tool_data_name};
 use tcpcal_protocol::{ErrorCode, LinkState, ServerMessage};
 
 use super::{Actor, Conn, LinkError, Refusal, Robot, Work, refusal};
@@ -175,7 +175,7 @@ impl Actor {
 
     /// Records the write (before anyone is told of it), frees the link, tells every client.
     /// The row is written on a blocking thread: SQLite waits for the disk.
-    async fn finish_tool(&mut self, report: tcpcal_kuka::tooldata::ToolWriteReport) {
+    async fn finish_tool(&mut self, report: ToolWriteReport) {
         self.tool_in_flight = None;
         let mut message = report.message.clone();
         let store = self.robot.upgrade().and_then(|robot| {
@@ -197,14 +197,9 @@ impl Actor {
             }
         }
         self.release();
-        self.publish(&ServerMessage::ToolWritten {
-            id: report.id,
-            n: report.n,
-            outcome: report.outcome,
-            old: report.old,
-            written: report.written,
-            read_back: report.read_back,
+        self.publish(&ServerMessage::ToolWritten(ToolWriteReport {
             message,
-        });
+            ..report
+        }));
     }
 }

@@ -12,7 +12,7 @@ use std::collections::VecDeque;
 use tcpcal_protocol::event::PlanEvent;
 use tcpcal_protocol::session::{
     InterruptCause, Interruption, MAX_SNAPSHOT_BYTES, MoveRecord, RunKind, RunStatus, SessionEntry,
-    SessionItem, SessionSnapshot, SessionSummary, ToolWriteRecord,
+    SessionItem, SessionSnapshot, SessionSummary,
 };
 use tcpcal_protocol::{ServerMessage, SessionEvent};
 
@@ -347,23 +347,7 @@ impl Record {
                 pose: *pose,
                 message: message.clone(),
             }),
-            ServerMessage::ToolWritten {
-                id,
-                n,
-                outcome,
-                old,
-                written,
-                read_back,
-                message,
-            } => SessionItem::ToolWrite(ToolWriteRecord {
-                id: *id,
-                n: *n,
-                outcome: *outcome,
-                old: *old,
-                written: *written,
-                read_back: *read_back,
-                message: message.clone(),
-            }),
+            ServerMessage::ToolWritten(report) => SessionItem::ToolWrite(report.clone()),
             ServerMessage::RunInterrupted { interruption } => {
                 SessionItem::Interrupted(interruption.clone())
             }

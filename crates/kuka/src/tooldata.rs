@@ -63,8 +63,9 @@ pub enum ToolWriteOutcome {
     Interrupted,
 }
 
-/// The end of one tool write, for the operator and the record.
-#[derive(Debug, Clone, PartialEq)]
+/// The end of one tool write, for the operator, the session record and the tool history: the
+/// one type the driver, the bridge's messages and the session log share.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct ToolWriteReport {
     /// The request's id.
     pub id: u64,

@@ -17,7 +17,7 @@ pub mod tools;
 pub use event::SessionEvent;
 pub use session::{SessionSnapshot, SessionSummary};
 /// How a tool write ended: one type, the one of `tcpcal_kuka`'s tool-write state machine.
-pub use tcpcal_kuka::tooldata::ToolWriteOutcome;
+pub use tcpcal_kuka::tooldata::{ToolWriteOutcome, ToolWriteReport};
 pub use tools::{RecordDetail, RecordKind, RecordOutcome, ToolInfo, ToolRecord};
 
 /// Version of the browser <-> bridge protocol; both sides refuse a mismatch.
@@ -452,22 +452,7 @@ pub enum ServerMessage {
         message: String,
     },
     /// How a [`ClientMessage::ToolWrite`] ended (sent to every client and logged).
-    ToolWritten {
-        /// The request's id.
-        id: u64,
-        /// Tool slot.
-        n: u8,
-        /// What happened.
-        outcome: ToolWriteOutcome,
-        /// The slot's value before the write (what "restore" writes back), when read.
-        old: Option<KukaFrame>,
-        /// The value sent, as the controller stores it (32-bit REALs).
-        written: KukaFrame,
-        /// The slot's value read after the write, when read.
-        read_back: Option<KukaFrame>,
-        /// In words, for the operator.
-        message: String,
-    },
+    ToolWritten(ToolWriteReport),
     /// To the operator only: the observer link's secret (a page opened with
     /// `#observer=TOKEN` may watch from another machine), at hello and after each revoke.
     ObserverLink {

@@ -9,7 +9,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::{KukaFrame, MoveOutcome, SessionEvent, ToolWriteOutcome};
+use crate::{KukaFrame, MoveOutcome, SessionEvent, ToolWriteReport};
 
 /// Largest snapshot the bridge sends, bytes of JSON: a page on a slow link gets it in a
 /// few seconds whatever the session's length.
@@ -37,7 +37,7 @@ pub enum SessionItem {
     /// A move ended.
     Move(MoveRecord),
     /// A write of `$TOOL_DATA[n]` ended.
-    ToolWrite(ToolWriteRecord),
+    ToolWrite(ToolWriteReport),
     /// The run stopped because the page that ran it went away.
     Interrupted(Interruption),
 }
@@ -52,25 +52,6 @@ pub struct MoveRecord {
     /// The flange pose after the move, when read.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub pose: Option<KukaFrame>,
-    /// In words.
-    pub message: String,
-}
-
-/// How one tool write ended, as the session keeps it.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct ToolWriteRecord {
-    /// The request's id.
-    pub id: u64,
-    /// Tool slot.
-    pub n: u8,
-    /// What happened.
-    pub outcome: ToolWriteOutcome,
-    /// The slot's value before the write, when read.
-    pub old: Option<KukaFrame>,
-    /// The value sent, as the controller stores it.
-    pub written: KukaFrame,
-    /// The slot's value read after the write, when read.
-    pub read_back: Option<KukaFrame>,
     /// In words.
     pub message: String,
 }

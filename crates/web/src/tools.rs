@@ -9,6 +9,7 @@ use tcpcal_protocol::event::CheckEvent;
 use tcpcal_protocol::tools::DEFAULT_TOLERANCE_MM;
 use tcpcal_protocol::{
     ClientMessage, RecordKind, RecordOutcome, ToolInfo, ToolRecord, ToolWriteOutcome,
+    ToolWriteReport,
 };
 
 /// Tool request ids start here, far from the moves' ids (they share no namespace on the
@@ -627,16 +628,16 @@ impl Tools {
 
     /// A write's outcome arrived (any page's: an observer sees the operator's).
     #[allow(clippy::too_many_arguments)]
-    pub fn on_written(
-        &mut self,
-        id: u64,
-        n: u8,
-        outcome: ToolWriteOutcome,
-        old: Option<KukaFrame>,
-        written: KukaFrame,
-        read_back: Option<KukaFrame>,
-        message: &str,
-    ) {
+    pub fn on_written(&mut self, report: &ToolWriteReport) {
+        let ToolWriteReport {
+            id,
+            n,
+            outcome,
+            old,
+            written,
+            read_back,
+            ref message,
+        } = *report;
         let ours = matches!(self.write, WriteFlow::Writing { id: want, .. } if want == id);
         let watching = !matches!(
             self.write,
@@ -664,7 +665,7 @@ impl Tools {
             old,
             written,
             read_back,
-            message: message.to_string(),
+            message: message.clone(),
         };
     }
 
@@ -784,15 +785,15 @@ mod tests {
             panic!("no write")
         };
         assert_eq!((frame, expect_old), (TCP, old));
-        t.on_written(
-            wid,
-            1,
-            ToolWriteOutcome::Written,
-            Some(old),
-            TCP,
-            Some(TCP),
-            "ok",
-        );
+        t.on_written(&ToolWriteReport {
+            id: wid,
+            n: 1,
+            outcome: ToolWriteOutcome::Written,
+            old: Some(old),
+            written: TCP,
+            read_back: Some(TCP),
+            message: "ok".into(),
+        });
         assert!(matches!(
             t.write,
             WriteFlow::Done {
@@ -852,15 +853,15 @@ mod tests {
         let Some(ClientMessage::ToolWrite { id, .. }) = t.confirm() else {
             panic!("no write")
         };
-        t.on_written(
+        t.on_written(&ToolWriteReport {
             id,
-            1,
-            ToolWriteOutcome::Written,
-            Some(TCP),
-            corrected,
-            Some(corrected),
-            "ok",
-        );
+            n: 1,
+            outcome: ToolWriteOutcome::Written,
+            old: Some(TCP),
+            written: corrected,
+            read_back: Some(corrected),
+            message: "ok".into(),
+        });
         assert!(t.correction_written);
         assert!(!t.buttons(&ctx).correct.visible);
         assert!(t.buttons(&ctx).restore.visible, "and it can be undone");

@@ -5,7 +5,7 @@
 
 use tcpcal_procedure::CheckConfig;
 use tcpcal_protocol::event::SessionEvent;
-use tcpcal_protocol::{ClientMessage, ErrorCode, KukaFrame, ServerMessage};
+use tcpcal_protocol::{ClientMessage, ErrorCode, KukaFrame, ServerMessage, ToolWriteReport};
 
 use super::{App, Shared};
 use crate::dom::{self, Level};
@@ -366,17 +366,14 @@ impl App {
                     );
                 }
             }
-            ServerMessage::ToolWritten {
-                id,
-                n,
-                outcome,
-                old,
-                written,
-                read_back,
-                message,
-            } => {
-                self.tools
-                    .on_written(*id, *n, *outcome, *old, *written, *read_back, message);
+            ServerMessage::ToolWritten(report) => {
+                self.tools.on_written(report);
+                let ToolWriteReport {
+                    n,
+                    outcome,
+                    message,
+                    ..
+                } = report;
                 let level = if *outcome == tcpcal_protocol::ToolWriteOutcome::Written {
                     Level::Info
                 } else {

@@ -90,15 +90,7 @@ impl App {
             match &e.item {
                 SessionItem::Event { event } => self.show_event(event, false),
                 SessionItem::ToolWrite(w) => {
-                    self.on_tool_message(&ServerMessage::ToolWritten {
-                        id: w.id,
-                        n: w.n,
-                        outcome: w.outcome,
-                        old: w.old,
-                        written: w.written,
-                        read_back: w.read_back,
-                        message: w.message.clone(),
-                    });
+                    self.on_tool_message(&ServerMessage::ToolWritten(w.clone()));
                 }
                 SessionItem::Move(_) => {}
                 SessionItem::Interrupted(i) => self.on_interrupted(i),
