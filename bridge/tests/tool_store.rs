@@ -241,19 +241,7 @@ async fn a_published_check_is_in_the_history_before_it_is_relayed() {
     let check = tcpcal_protocol::event::CheckEvent {
         n: 3,
         stored,
-        result: tcpcal_protocol::event::CheckResult {
-            deviation_mm: [0.2, -0.1, 0.2],
-            deviation_norm_mm: 0.3,
-            bound95_mm: 0.012,
-            passed: false,
-            tolerance_mm: 0.1,
-            corrected_tcp_mm: [4.31, -22.05, 187.78],
-            residual_rms_px: 0.08,
-            scale_mm_per_px: [0.021, 0.021],
-            scale_measured: true,
-            moves: 7,
-            images: 8,
-        },
+        result: tcpcal_procedure::testing::check_result(stored, [0.2, -0.1, 0.2]),
     };
     send(
         &mut op,
@@ -280,8 +268,8 @@ async fn a_published_check_is_in_the_history_before_it_is_relayed() {
     assert_eq!(row.n, Some(3));
     assert_eq!(row.outcome, RecordOutcome::Check(CheckVerdict::Failed));
     assert_eq!(row.frame, Some(check.corrected()));
-    assert_eq!(row.residual_mm, Some(0.3));
-    assert_eq!(row.bound95_mm, Some(0.012));
+    assert_eq!(row.residual_mm, Some(check.result.deviation_norm_mm));
+    assert_eq!(row.bound95_mm, Some(check.result.bound95_mm));
     assert_eq!(row.moves, Some(7));
     assert!(
         matches!(&row.detail, RecordDetail::Check(d) if d.stored.z == 187.58),

@@ -1,10 +1,12 @@
-//! Fixtures for the tests of the crates that store, show or send a calibration result (the
-//! `testing` feature; never in a shell): one plausible [`CalibrationResult`] instead of a
-//! copy of its twenty fields in every test file (`duplicates` listed them in bridge's
-//! store.rs and tests/tool_store.rs and web's tools.rs).
+//! Fixtures for the tests of the crates that store, show or send a calibration or a check
+//! result (the `testing` feature; never in a shell): one plausible [`CalibrationResult`] and
+//! one [`CheckResult`] instead of a copy of their fields in every test file (`duplicates`
+//! listed them in bridge's store.rs and tests/tool_store.rs, protocol's event.rs and web's
+//! tools.rs).
 
 use tcpcal_geometry::KukaFrame;
 
+use crate::check::CheckResult;
 use crate::types::CalibrationResult;
 
 /// A finished calibration of the tool `tool` in the reference cell: the camera base at
@@ -33,5 +35,26 @@ pub fn calibration_result(tool: KukaFrame) -> CalibrationResult {
         images: 40,
         observations: 40,
         reference_flange: None,
+    }
+}
+
+/// A check of the tool stored as `stored` that found the tip `deviation_mm` (flange frame)
+/// away from it: judged against a 0.1 mm tolerance, 95 % bound 0.02 mm, the corrected TCP
+/// the stored one plus the deviation, 7 moves and 8 images at 0.021 mm/px measured.
+pub fn check_result(stored: KukaFrame, deviation_mm: [f64; 3]) -> CheckResult {
+    let [dx, dy, dz] = deviation_mm;
+    let norm = (dx * dx + dy * dy + dz * dz).sqrt();
+    CheckResult {
+        deviation_mm,
+        deviation_norm_mm: norm,
+        bound95_mm: 0.02,
+        passed: norm <= 0.1,
+        tolerance_mm: 0.1,
+        corrected_tcp_mm: [stored.x + dx, stored.y + dy, stored.z + dz],
+        residual_rms_px: 0.1,
+        scale_mm_per_px: [0.021, 0.021],
+        scale_measured: true,
+        moves: 7,
+        images: 8,
     }
 }

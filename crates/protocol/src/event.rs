@@ -198,6 +198,7 @@ pub fn logged_event(msg: &Value) -> Result<SessionEvent, EventLogError> {
 mod tests {
     use super::*;
     use serde_json::json;
+    use tcpcal_procedure::testing::check_result;
 
     fn detection(move_id: u64, tip: [f64; 2]) -> SessionEvent {
         SessionEvent::Detection(DetectionEvent {
@@ -254,19 +255,10 @@ mod tests {
             SessionEvent::Check(Box::new(CheckEvent {
                 n: 1,
                 stored: KukaFrame::new(4.11, -21.95, 187.58, 0.0, 6.7, 1.3),
-                result: CheckResult {
-                    deviation_mm: [0.1, 0.2, -0.2],
-                    deviation_norm_mm: 0.3,
-                    bound95_mm: 0.02,
-                    passed: false,
-                    tolerance_mm: 0.1,
-                    corrected_tcp_mm: [4.21, -21.75, 187.38],
-                    residual_rms_px: 0.1,
-                    scale_mm_per_px: [0.021, 0.021],
-                    scale_measured: true,
-                    moves: 7,
-                    images: 8,
-                },
+                result: check_result(
+                    KukaFrame::new(4.11, -21.95, 187.58, 0.0, 6.7, 1.3),
+                    [0.1, 0.2, -0.2],
+                ),
             })),
         ];
         for e in events {
@@ -281,19 +273,10 @@ mod tests {
         let e = CheckEvent {
             n: 2,
             stored: KukaFrame::new(1.0, 2.0, 3.0, 10.0, 20.0, 30.0),
-            result: CheckResult {
-                deviation_mm: [0.5, 0.0, 0.0],
-                deviation_norm_mm: 0.5,
-                bound95_mm: 0.01,
-                passed: false,
-                tolerance_mm: 0.1,
-                corrected_tcp_mm: [1.5, 2.0, 3.0],
-                residual_rms_px: 0.1,
-                scale_mm_per_px: [0.021, 0.021],
-                scale_measured: true,
-                moves: 7,
-                images: 8,
-            },
+            result: check_result(
+                KukaFrame::new(1.0, 2.0, 3.0, 10.0, 20.0, 30.0),
+                [0.5, 0.0, 0.0],
+            ),
         };
         assert_eq!(
             e.corrected(),

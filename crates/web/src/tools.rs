@@ -820,19 +820,7 @@ mod tests {
         let check = CheckEvent {
             n: 1,
             stored: TCP,
-            result: tcpcal_protocol::event::CheckResult {
-                deviation_mm: [0.2, -0.2, 0.1],
-                deviation_norm_mm: 0.3,
-                bound95_mm: 0.03,
-                passed: false,
-                tolerance_mm: 0.1,
-                corrected_tcp_mm: [4.31, -22.15, 187.68],
-                residual_rms_px: 0.1,
-                scale_mm_per_px: [0.021, 0.021],
-                scale_measured: true,
-                moves: 7,
-                images: 8,
-            },
+            result: tcpcal_procedure::testing::check_result(TCP, [0.2, -0.2, 0.1]),
         };
         let corrected = check.corrected();
         t.last_check = Some(check);
