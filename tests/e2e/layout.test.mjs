@@ -130,6 +130,20 @@ test('keyboard: Start right after STOP, a 3 px focus ring; axe finds nothing ser
   try {
     // The bridge's CSP forbids inline scripts; bypassed only to inject axe-core.
     const page = await browser.newPage({ viewport: { width: 1280, height: 800 }, bypassCSP: true });
+    // What the page goes through (connection, STOP, Start, focus), so a failure says why.
+    await page.addInitScript(() => {
+      window.tcpcalTrace = [];
+      let last = '';
+      setInterval(() => {
+        const stop = document.getElementById('btn-stop');
+        const start = document.getElementById('btn-start');
+        if (!stop || !start) return;
+        const now = [document.getElementById('status')?.textContent, stop.disabled ? 'STOP off' : 'STOP on',
+          start.disabled ? 'Start off' : 'Start on', document.activeElement?.id || document.activeElement?.tagName,
+          document.getElementById('run-status')?.textContent].join(' | ');
+        if (now !== last) { window.tcpcalTrace.push(`${Math.round(performance.now())} ms: ${now}`); last = now; }
+      }, 10);
+    });
     await page.goto(`${bridge.url}#token=${bridge.token}`);
     await page.locator('#btn-start:enabled').waitFor({ timeout: 30000 });
     // Tab from the top of the page, as after a click on its header: where keyboard navigation
@@ -145,7 +159,10 @@ test('keyboard: Start right after STOP, a 3 px focus ring; axe finds nothing ser
       status: document.getElementById('run-status').textContent,
       banner: document.getElementById('banner').hidden ? '' : document.getElementById('banner').textContent,
     }));
-    assert.equal(order[0], 'btn-stop', `first tab stop: ${order} (${JSON.stringify(state)})`);
+    if (order[0] !== 'btn-stop') {
+      const trace = await page.evaluate(() => window.tcpcalTrace.join('\n'));
+      assert.fail(`first tab stop: ${order} (${JSON.stringify(state)})\npage trace:\n${trace}\nbridge log:\n${bridge.log().slice(-4000)}`);
+    }
     assert.ok(order.includes('btn-start') && order.length <= 4, `Start is reached within 4 tabs: ${order}`);
     const ring = await page.evaluate(() => {
       const s = getComputedStyle(document.activeElement);
