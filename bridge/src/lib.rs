@@ -17,6 +17,7 @@ pub mod camera;
 pub mod hub;
 pub mod link;
 pub mod log;
+pub mod plant;
 pub mod twin;
 
 mod http;

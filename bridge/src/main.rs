@@ -103,6 +103,15 @@ struct Args {
     /// no history is kept.
     #[arg(long)]
     data_dir: Option<PathBuf>,
+    /// File holding the plant database's URL, `postgres://user:password@host:port/db`
+    /// (add `?sslmode=require` for TLS, `&sslrootcert=CA.pem` for its CA; keep the file
+    /// chmod 600): the tool history is replicated there in the background. It may also
+    /// come from TCPCAL_PLANT_DB. Needs a tool history (--data-dir or --session-dir).
+    #[arg(long, value_name = "PATH")]
+    plant_db_file: Option<PathBuf>,
+    /// The cell's name in the plant database (default: the host name).
+    #[arg(long, value_name = "NAME")]
+    cell_name: Option<String>,
     /// With --session-dir: days the session log's files are kept (archived records files
     /// `session-*.jsonl` and `frames/*.png` inside it; the oldest go first).
     #[arg(long, default_value_t = tcpcal_bridge::log::retention::DEFAULT_RETENTION_DAYS)]
@@ -387,6 +396,48 @@ fn tokens(given_token: Option<String>, args: &Args) -> Result<(String, String), 
     Ok((token, observer_token))
 }
 
+/// Starts replicating the tool history to the plant database when one is given.
+fn start_plant(
+    args: &Args,
+    services: &tcpcal_bridge::Services,
+    model: &tcpcal_robot::RobotModel,
+) -> Result<(), String> {
+    use tcpcal_bridge::plant;
+    let Some(db) = plant::PlantDb::from_file_or_env(args.plant_db_file.as_deref())
+        .map_err(|e| e.to_string())?
+    else {
+        return Ok(());
+    };
+    if let Some(path) = &args.plant_db_file {
+        use std::os::unix::fs::PermissionsExt;
+        if std::fs::metadata(path).is_ok_and(|m| m.permissions().mode() & 0o077 != 0) {
+            eprintln!(
+                "warning: the plant database file {} (it holds a password) can be read by other users: chmod 600 it",
+                path.display()
+            );
+        }
+    }
+    let Some(store) = services.store.clone() else {
+        return Err("the plant database replicates the tool history: give --data-dir DIR (or --session-dir) to keep one".into());
+    };
+    let name = match &args.cell_name {
+        Some(n) if n.trim().is_empty() => return Err("--cell-name must not be empty".into()),
+        Some(n) => n.trim().to_string(),
+        None => plant::host_name()
+            .ok_or("cannot read the host name: give the cell's name with --cell-name")?,
+    };
+    println!("plant database: {} as cell {name:?}", db.shown);
+    plant::spawn(
+        store,
+        db,
+        plant::Cell {
+            name,
+            robot_model: model.name.clone(),
+        },
+    );
+    Ok(())
+}
+
 /// The numeric flags' bounds, with what to give instead.
 fn check_limits(args: &Args) -> Result<(), String> {
     if args.observer_binning == 0 {
@@ -481,6 +532,7 @@ async fn run(args: Args) -> Result<(), String> {
         motion,
         robot_model: robot_model.clone(),
     })?;
+    start_plant(&args, &services, &robot_model)?;
     let config = Arc::new(Config {
         web_dir: args.web_dir,
         token: token.clone(),

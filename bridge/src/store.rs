@@ -20,7 +20,7 @@ use tcpcal_protocol::tools::{CalibrationOutcome, CheckDetail, CheckVerdict, Writ
 use tcpcal_protocol::{RecordDetail, RecordKind, SessionEvent, ToolInfo, ToolRecord};
 
 /// The schema this bridge writes.
-pub const SCHEMA_VERSION: i64 = 2;
+pub const SCHEMA_VERSION: i64 = 3;
 
 /// `MIGRATIONS[v]` brings a file from version `v` to `v + 1`.
 const MIGRATIONS: &[&str] = &[
@@ -58,6 +58,20 @@ const MIGRATIONS: &[&str] = &[
     ALTER TABLE records ADD COLUMN ref_a REAL;
     ALTER TABLE records ADD COLUMN ref_b REAL;
     ALTER TABLE records ADD COLUMN ref_c REAL;
+",
+    "
+    -- 3: a globally unique id per record (the plant database stores each once, however
+    -- often it is sent) and one for this file (the origin of its row ids). A row inserted
+    -- without a uid (older code, SQL by hand) gets one at once.
+    ALTER TABLE records ADD COLUMN uid TEXT;
+    UPDATE records SET uid = lower(hex(randomblob(16))) WHERE uid IS NULL;
+    CREATE UNIQUE INDEX records_by_uid ON records (uid);
+    CREATE TRIGGER records_uid AFTER INSERT ON records WHEN NEW.uid IS NULL
+    BEGIN
+        UPDATE records SET uid = lower(hex(randomblob(16))) WHERE id = NEW.id;
+    END;
+    CREATE TABLE meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
+    INSERT INTO meta (key, value) VALUES ('origin', lower(hex(randomblob(16))));
 ",
 ];
 
@@ -214,6 +228,17 @@ fn from_word<T: DeserializeOwned>(r: &rusqlite::Row<'_>, col: usize) -> rusqlite
 pub struct Store {
     path: PathBuf,
     conn: Mutex<Connection>,
+    /// Woken on every new record or tool change (the plant replication waits on it).
+    changed: tokio::sync::Notify,
+}
+
+/// A record with its globally unique id, as the plant replication sends it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Replica {
+    /// The record's globally unique id (32 hex digits, made when it was recorded).
+    pub uid: String,
+    /// The record (its `id` is the row id in this file).
+    pub record: ToolRecord,
 }
 
 fn frame_cols(f: Option<&KukaFrame>) -> [Option<f64>; 6] {
@@ -286,7 +311,36 @@ impl Store {
         Ok(Self {
             path,
             conn: Mutex::new(conn),
+            changed: tokio::sync::Notify::new(),
         })
+    }
+
+    /// The id of this file (random, made with it): with a row id, where a record comes from.
+    pub fn origin(&self) -> Result<String, StoreError> {
+        Ok(self
+            .lock()
+            .query_row("SELECT value FROM meta WHERE key = 'origin'", [], |r| {
+                r.get(0)
+            })?)
+    }
+
+    /// Woken when a record is added or a tool saved (one waiter keeps one wake-up).
+    pub fn changed(&self) -> &tokio::sync::Notify {
+        &self.changed
+    }
+
+    /// At most `limit` records with a row id above `after`, oldest first, with their uids.
+    pub fn replicas_after(&self, after: i64, limit: u32) -> Result<Vec<Replica>, StoreError> {
+        let records = self.rows("WHERE id > ?1 ORDER BY id LIMIT ?2", params![after, limit])?;
+        let conn = self.lock();
+        let mut st = conn.prepare("SELECT uid FROM records WHERE id = ?1")?;
+        records
+            .into_iter()
+            .map(|record| {
+                let uid: String = st.query_row([record.id], |r| r.get(0))?;
+                Ok(Replica { uid, record })
+            })
+            .collect()
     }
 
     /// The database file.
@@ -323,6 +377,7 @@ impl Store {
              ON CONFLICT(n) DO UPDATE SET name = ?2, tip = ?3, tolerance_mm = ?4, notes = ?5",
             params![t.n, t.name, t.tip, t.tolerance_mm, t.notes],
         )?;
+        self.changed.notify_one();
         Ok(())
     }
 
@@ -411,6 +466,7 @@ impl Store {
             ],
         )?;
         r.id = conn.last_insert_rowid();
+        self.changed.notify_one();
         Ok(r)
     }
 
@@ -651,6 +707,60 @@ mod tests {
             )
             .unwrap();
         assert!(matches!(s.history(None), Err(StoreError::Sql(_))));
+    }
+
+    /// A file of schema 2 gets a distinct uid on each of its rows and an origin; rows
+    /// recorded later, or inserted by SQL without one, get theirs; the replication reads
+    /// them after a row id, in order.
+    #[test]
+    fn every_row_gets_a_unique_id_and_replicas_come_in_order() {
+        let d = dir("uid");
+        std::fs::create_dir_all(&d).unwrap();
+        {
+            let c = Connection::open(d.join("tcpcal.sqlite")).unwrap();
+            c.execute_batch(MIGRATIONS[0]).unwrap();
+            c.execute_batch(MIGRATIONS[1]).unwrap();
+            c.pragma_update(None, "user_version", 2).unwrap();
+            for t in [5, 6] {
+                c.execute(
+                    "INSERT INTO records (t_us, kind, n, outcome, software, detail)
+                     VALUES (?1, 'write', 1, 'written', '0.1.0', '{}')",
+                    [t],
+                )
+                .unwrap();
+            }
+        }
+        let s = Store::open(&d).unwrap();
+        add(&s, Recorded::Write(&write(2)), 7).unwrap();
+        s.lock()
+            .execute(
+                "INSERT INTO records (t_us, kind, n, outcome, software, detail)
+                 VALUES (8, 'write', 1, 'written', '0.1.0', '{}')",
+                [],
+            )
+            .unwrap();
+        let all = s.replicas_after(0, 100).unwrap();
+        let ids: Vec<i64> = all.iter().map(|r| r.record.id).collect();
+        assert_eq!(ids, vec![1, 2, 3, 4]);
+        let mut uids: Vec<&str> = all.iter().map(|r| r.uid.as_str()).collect();
+        assert!(uids.iter().all(|u| u.len() == 32), "{uids:?}");
+        uids.sort_unstable();
+        uids.dedup();
+        assert_eq!(uids.len(), 4, "the uids are distinct");
+        let after = s.replicas_after(2, 1).unwrap();
+        assert_eq!(after.len(), 1);
+        assert_eq!(after[0], all[2]);
+        let origin = s.origin().unwrap();
+        assert_eq!(origin.len(), 32);
+        drop(s);
+        let s = Store::open(&d).unwrap();
+        assert_eq!(
+            s.origin().unwrap(),
+            origin,
+            "the origin is the file's, kept"
+        );
+        assert_eq!(s.replicas_after(0, 100).unwrap(), all, "uids are kept");
+        assert!(s.integrity_ok().unwrap());
     }
 
     #[test]

@@ -11,6 +11,7 @@
 //!   4.16), and KUKA's 3-point base method (4.3.1).
 //! * [`axis`]: the tool axis from two views 90 deg apart (6.2).
 //! * [`stats`]: the chapter-5 statistics and the Nakagami model (5.5-5.10).
+//! * [`drift`]: drift of a tool across its checks: control limits, rules, trend, forecast.
 //! * [`motion`]: the flange poses the methods prescribe (rotation about a
 //!   camera axis through the flange or the TCP, centring step of 4.15).
 //!
@@ -63,6 +64,7 @@ pub mod axis;
 pub mod axis_joint;
 pub mod base;
 pub mod camera;
+pub mod drift;
 pub mod error;
 pub mod estimate;
 mod linalg;
