@@ -119,8 +119,8 @@ impl PlantDb {
             }
         }
         let tls = match mode.as_deref() {
-            None | Some("disable") | Some("allow") | Some("prefer") => Tls::Off,
-            Some("require") | Some("verify-ca") | Some("verify-full") => Tls::On { roots },
+            None | Some("disable" | "allow" | "prefer") => Tls::Off,
+            Some("require" | "verify-ca" | "verify-full") => Tls::On { roots },
             Some(_) => {
                 return Err(shape(
                     "sslmode must be disable, require, verify-ca or verify-full",
