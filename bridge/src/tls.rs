@@ -101,6 +101,11 @@ impl Tls {
         })
     }
 
+    /// The acceptor, for a server of its own (`tcpcal plant` serves its page with it).
+    pub fn acceptor(&self) -> TlsAcceptor {
+        self.acceptor.clone()
+    }
+
     /// The TLS handshake of one accepted connection.
     pub(crate) async fn accept(&self, stream: TcpStream) -> Result<Conn, String> {
         self.acceptor

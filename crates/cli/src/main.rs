@@ -12,6 +12,8 @@ mod detect;
 mod kinematics;
 mod krc_sim;
 mod matrix;
+mod plant;
+mod plant_view;
 mod simulate;
 mod solve;
 
@@ -42,6 +44,8 @@ enum Command {
     Simulate(simulate::SimulateArgs),
     /// Inverse kinematics: all axis solutions within limits of a flange pose X Y Z A B C.
     Ik(kinematics::IkArgs),
+    /// Serve the read-only plant page: every cell's tools, checks and drift from the plant database.
+    Plant(plant::PlantArgs),
     /// Re-solve a session recorded by tcpcal-bridge --session-dir offline and print the TCP.
     Solve(solve::SolveArgs),
 }
@@ -56,6 +60,7 @@ fn main() -> ExitCode {
         Command::Simulate(args) => simulate::run(&args),
         Command::Ik(args) => kinematics::run_ik(&args),
         Command::Solve(args) => solve::run(&args),
+        Command::Plant(args) => plant::run(&args),
         Command::Version => {
             println!(
                 "tcpcal {} (protocol {})",
