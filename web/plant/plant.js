@@ -77,7 +77,8 @@ function chart(t, axis) {
   const g = svg("svg", { viewBox: `0 0 ${W} ${H}`, class: "chart", role: "img", "aria-label": `${AXES[axis]} deviation of the checks over time` });
   const pts = t.checks;
   if (!pts.length) {
-    const s = svg("text", { x: L, y: H / 2 });
+    g.setAttribute("viewBox", `0 0 ${W} 40`);
+    const s = svg("text", { x: L, y: 24 });
     s.textContent = "no checks since the TCP was written";
     g.append(s);
     return g;
@@ -106,10 +107,13 @@ function chart(t, axis) {
   label(`-${tol.toFixed(3)} mm`, y(-tol) + 13, "tol-label", "#2e7d32");
   // Control limits of the individuals chart.
   if (a.limits) {
+    // Limits closer than a label's height share the mean's label.
+    const apart = y(a.limits.lower) - y(a.limits.upper) > 24;
     for (const [v, name] of [[a.limits.upper, "UCL"], [a.limits.mean, "mean"], [a.limits.lower, "LCL"]]) {
       g.append(svg("line", { x1: L, x2: W - R, y1: y(v), y2: y(v), stroke: "#5c6bc0", "stroke-dasharray": name === "mean" ? "2 3" : "6 4", class: `limit limit-${name.toLowerCase()}` }));
+      if (!apart && name !== "mean") continue;
       const s = svg("text", { x: L + 4, y: y(v) - 3, fill: "#3949ab" });
-      s.textContent = `${name} ${v.toFixed(3)}`;
+      s.textContent = apart ? `${name} ${v.toFixed(3)}` : `mean ${v.toFixed(3)} ± 3σ ${(3 * a.limits.sigma).toFixed(3)}`;
       g.append(s);
     }
   }
@@ -128,7 +132,8 @@ function chart(t, axis) {
   const ticks = 6;
   for (let i = 0; i <= ticks; i++) {
     const u = t0 + ((t1 - t0) * i) / ticks;
-    const s = svg("text", { x: x(u), y: H - B + 16, "text-anchor": "middle", class: "date-tick" });
+    const anchor = i === 0 ? "start" : i === ticks ? "end" : "middle";
+    const s = svg("text", { x: x(u), y: H - B + 16, "text-anchor": anchor, class: "date-tick" });
     s.textContent = t1 - t0 < 2 * DAY_US ? when(u).slice(5) : day(u);
     g.append(s);
     g.append(svg("line", { x1: x(u), x2: x(u), y1: H - B, y2: H - B + 4, stroke: "#8a94a3" }));
@@ -141,7 +146,7 @@ function chart(t, axis) {
   }
   if (leaves != null && leaves <= t1) {
     g.append(svg("line", { x1: x(leaves), x2: x(leaves), y1: T, y2: H - B, stroke: "#d84315", class: "leaves-marker" }));
-    const s = svg("text", { x: x(leaves) - 4, y: T + 10, "text-anchor": "end", fill: "#d84315" });
+    const s = svg("text", { x: x(leaves) - 4, y: H - B - 22, "text-anchor": "end", fill: "#d84315" });
     s.textContent = `leaves tolerance ${day(leaves)}`;
     g.append(s);
   }

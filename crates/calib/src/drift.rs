@@ -23,6 +23,10 @@ pub const RUN_ON_ONE_SIDE: usize = 9;
 pub const RUN_TRENDING: usize = 6;
 /// How many standard errors the slope must exceed to count as a drift (about 95 %).
 pub const SIGNIFICANT_SLOPE_SE: f64 = 2.0;
+/// Slowest change counted as a drift, mm per day (0.07 um a week: below any tolerance).
+pub const MIN_DRIFT_MM_PER_DAY: f64 = 1e-5;
+/// Differences below this (relative to the values' size) are rounding, not a side or a step.
+const ROUNDING: f64 = 1e-9;
 /// Fewest points a trend is fitted to.
 pub const MIN_TREND_POINTS: usize = 4;
 
@@ -92,10 +96,20 @@ pub struct RuleBreak {
 /// more than one). A run longer than the rule's marks each point past its length.
 pub fn rule_breaks(values: &[f64], limits: &ControlLimits) -> Vec<RuleBreak> {
     let mut out = Vec::new();
+    let eps = ROUNDING * (1.0 + limits.mean.abs() + limits.sigma);
+    let sign = |x: f64| -> i8 {
+        if x > eps {
+            1
+        } else if x < -eps {
+            -1
+        } else {
+            0
+        }
+    };
     let (mut side_run, mut last_side) = (0usize, 0i8);
     let (mut trend_run, mut last_dir) = (1usize, 0i8);
     for (i, &v) in values.iter().enumerate() {
-        if v > limits.upper || v < limits.lower {
+        if v > limits.upper + eps || v < limits.lower - eps {
             out.push(RuleBreak {
                 index: i,
                 rule: ControlRule::BeyondLimits,
@@ -133,16 +147,6 @@ pub fn rule_breaks(values: &[f64], limits: &ControlLimits) -> Vec<RuleBreak> {
         }
     }
     out
-}
-
-fn sign(x: f64) -> i8 {
-    if x > 0.0 {
-        1
-    } else if x < 0.0 {
-        -1
-    } else {
-        0
-    }
 }
 
 /// A least-squares line `value = intercept + slope * day`.
@@ -191,7 +195,8 @@ pub fn trend(points: &[(f64, f64)]) -> Option<Trend> {
         slope_per_day: slope,
         intercept,
         slope_se,
-        significant: slope.abs() > SIGNIFICANT_SLOPE_SE * slope_se,
+        significant: slope.abs() > SIGNIFICANT_SLOPE_SE * slope_se
+            && slope.abs() > MIN_DRIFT_MM_PER_DAY,
     })
 }
 
@@ -354,6 +359,11 @@ mod tests {
             .map(|i| (f64::from(i), if i % 2 == 0 { 0.01 } else { -0.01 }))
             .collect();
         assert!(!trend(&noise).unwrap().significant);
+        // A constant series, whatever its rounding, neither drifts nor breaks a rule.
+        let flat: Vec<(f64, f64)> = (0..6).map(|i| (20_000.0 + f64::from(i), 0.005)).collect();
+        assert!(!trend(&flat).unwrap().significant);
+        let values = [0.005; 6];
+        assert!(rule_breaks(&values, &control_limits(&values).unwrap()).is_empty());
         assert!(trend(&pts[..3]).is_none());
         assert!(trend(&[(1.0, 0.0), (1.0, 1.0), (1.0, 2.0), (1.0, 3.0)]).is_none());
     }

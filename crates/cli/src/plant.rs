@@ -120,9 +120,12 @@ fn tls_of(args: &PlantArgs) -> Result<Option<tcpcal_bridge::tls::Tls>, String> {
 }
 
 async fn serve(args: &PlantArgs) -> Result<(), String> {
-    let db = PlantDb::from_file_or_env(args.db_file.as_deref())
-        .map_err(|e| e.to_string())?
+    let mut db = PlantDb::from_file_or_env(args.db_file.as_deref())
+        .map_err(|e| e.to_string().replace("--plant-db-file", "--db-file"))?
         .ok_or("give the plant database with --db-file PATH (a file holding postgres://user:password@host:port/db) or TCPCAL_PLANT_DB")?;
+    if let Some(path) = &args.db_file {
+        db.source = format!("--db-file {}", path.display());
+    }
     let tls = tls_of(args)?;
     let token = read_token(args)?;
     let off_loopback = !args.listen.ip().is_loopback();
