@@ -151,6 +151,23 @@ pub const NODE_NEED: DebianNeed = DebianNeed {
     present: || output_of(Command::new("npm").arg("--version")).is_some(),
 };
 
+/// Debian's PostgreSQL server (the plant database tests start their own with `initdb` and
+/// `pg_ctl`) and the sqlite3 shell (the plant page's e2e test writes a cell's older history).
+pub const POSTGRES_NEED: DebianNeed = DebianNeed {
+    what: "postgresql, sqlite3",
+    packages: &["postgresql", "sqlite3"],
+    present: || postgres_present() && output_of(Command::new("sqlite3").arg("--version")).is_some(),
+};
+
+/// `initdb` on PATH or in Debian's /usr/lib/postgresql/N/bin.
+fn postgres_present() -> bool {
+    output_of(Command::new("sh").args(["-c", "command -v initdb"])).is_some()
+        || std::fs::read_dir("/usr/lib/postgresql").is_ok_and(|dirs| {
+            dirs.filter_map(Result::ok)
+                .any(|d| d.path().join("bin/initdb").is_file())
+        })
+}
+
 /// Installs every missing set of `needs` with one `apt-get update` and one `apt-get install`.
 pub fn debian(needs: &[&DebianNeed]) -> Result<(), String> {
     let mut missing: Vec<&DebianNeed> = Vec::new();

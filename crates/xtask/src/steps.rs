@@ -255,6 +255,7 @@ fn install_all(root: &Path) -> Result<(), String> {
             &install::CHROMIUM_NEED,
             &gige::ARAVIS_NEED,
             &install::NODE_NEED,
+            &install::POSTGRES_NEED,
         ])
         .and_then(|()| install::npm_packages(root));
         let cli = cli
