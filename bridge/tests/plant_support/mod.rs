@@ -27,6 +27,8 @@ pub struct Pg {
     pub port: u16,
     bin: PathBuf,
     as_postgres: bool,
+    /// Further server options (TLS).
+    extra: String,
 }
 
 /// The directory of initdb and pg_ctl: on PATH, else Debian's /usr/lib/postgresql/N/bin.
@@ -64,6 +66,21 @@ fn free_port() -> u16 {
 impl Pg {
     /// initdb in a fresh directory, start, and create the role and the database.
     pub async fn start(name: &str) -> Pg {
+        Self::start_with(name, None).await
+    }
+
+    /// As [`Pg::start`], serving TLS with a self-signed certificate for 127.0.0.1 and
+    /// localhost; returns the server and the certificate's PEM (the CA a client trusts).
+    pub async fn start_tls(name: &str) -> (Pg, String) {
+        let made = rcgen::generate_simple_self_signed(vec!["127.0.0.1".into(), "localhost".into()])
+            .unwrap();
+        let pem = made.cert.pem();
+        let pg =
+            Self::start_with(name, Some((pem.clone(), made.signing_key.serialize_pem()))).await;
+        (pg, pem)
+    }
+
+    async fn start_with(name: &str, tls: Option<(String, String)>) -> Pg {
         let dir = std::env::temp_dir().join(format!("tcpcal-pg-{name}-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&dir);
         std::fs::create_dir_all(&dir).unwrap();
@@ -72,6 +89,21 @@ impl Pg {
             .output()
             .is_ok_and(|o| String::from_utf8_lossy(&o.stdout).trim() == "0");
         std::fs::write(dir.join("pw"), SUPER_PASSWORD).unwrap();
+        let mut extra = String::new();
+        if let Some((cert, key)) = &tls {
+            use std::os::unix::fs::PermissionsExt;
+            std::fs::write(dir.join("server.crt"), cert).unwrap();
+            std::fs::write(dir.join("server.key"), key).unwrap();
+            std::fs::set_permissions(
+                dir.join("server.key"),
+                std::fs::Permissions::from_mode(0o600),
+            )
+            .unwrap();
+            extra = format!(
+                " -c ssl=on -c ssl_cert_file={0}/server.crt -c ssl_key_file={0}/server.key",
+                dir.display()
+            );
+        }
         if as_postgres {
             let ok = Command::new("chown")
                 .args(["-R", "postgres:postgres"])
@@ -86,6 +118,7 @@ impl Pg {
             port: free_port(),
             bin: pg_bin(),
             as_postgres,
+            extra,
         };
         let mut initdb = pg.cmd("initdb");
         initdb
@@ -142,9 +175,10 @@ impl Pg {
     /// Starts the server (again) on the same port; waits until it accepts connections.
     pub fn start_server(&self) {
         let opts = format!(
-            "-p {} -k {} -c listen_addresses=127.0.0.1 -c fsync=off",
+            "-p {} -k {} -c listen_addresses=127.0.0.1 -c fsync=off{}",
             self.port,
-            self.dir.display()
+            self.dir.display(),
+            self.extra
         );
         let log = self.dir.join("server.log");
         assert!(
