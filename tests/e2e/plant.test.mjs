@@ -215,6 +215,17 @@ test('the plant page shows two cells, a failed check and a drifting tool with th
     assert.equal(csv.length - 1, records, 'one line per record');
     assert.ok(csv.some((l) => l.startsWith('"weld-2",') && l.includes(',check,failed,1,')), 'the failed check is exported');
 
+    // The cell's own Tools view draws the same drift: dates, the band, the limits, the forecast.
+    const cellPage = await browser.newPage({ viewport: { width: 1600, height: 1300 } });
+    await cellPage.goto(`${cells[0].url}#token=${cells[0].token}`);
+    await cellPage.locator('#status', { hasText: 'connected' }).waitFor({ timeout: 20000 });
+    await cellPage.fill('#hist-n', '1');
+    await cellPage.dispatchEvent('#hist-n', 'input');
+    await cellPage.waitForFunction(() => document.querySelectorAll('#history-rows tr').length >= 14, null, { timeout: 10000 });
+    await cellPage.locator('#drift-canvas').scrollIntoViewIfNeeded();
+    await cellPage.locator('#drift-canvas').screenshot({ path: path.join(OUT_DIR, 'plant-cell-drift.png') });
+    await cellPage.close();
+
     // The database goes away: the page says so.
     db.stop();
     await page.reload();

@@ -383,8 +383,80 @@ pub fn drift_time_unit(span_s: f64) -> (f64, &'static str) {
     }
 }
 
+/// What the drift plot draws besides the measurements (issue 30): dates on the time axis,
+/// the tolerance band around the reference and the checks' control limits of X, Y, Z.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct DriftMarks {
+    /// Unix time of the first sample (time 0 of the samples), us.
+    pub t0_us: i64,
+    /// X, Y, Z: the tolerance band (low, high), mm.
+    pub bands: [Option<(f64, f64)>; 3],
+    /// X, Y, Z: the control limits (lower, mean, upper), mm.
+    pub limits: [Option<(f64, f64, f64)>; 3],
+}
+
+/// Date and time tick labels under `a` for [lo, hi] in units of `div` seconds after `t0_us`.
+fn date_ticks(ctx: &CanvasRenderingContext2d, a: Area, (lo, hi, div): (f64, f64, f64), t0_us: i64) {
+    let n = ((a.w / 110.0) as usize).clamp(2, 7);
+    ctx.set_stroke_style_str("#5b6573");
+    ctx.set_fill_style_str("#3d4550");
+    ctx.set_font("10px system-ui, sans-serif");
+    ctx.set_text_align("center");
+    let days = (hi - lo) * div > 3.0 * 86_400.0;
+    for i in 0..=n {
+        let t = lo + (hi - lo) * i as f64 / n as f64;
+        let px = a.x + a.w * (t - lo) / (hi - lo);
+        ctx.begin_path();
+        ctx.move_to(px, a.y + a.h);
+        ctx.line_to(px, a.y + a.h + 4.0);
+        ctx.stroke();
+        let text = crate::tools::utc_text(t0_us + (t * div * 1e6) as i64);
+        let label = if days { &text[..10] } else { &text[5..16] };
+        ctx.set_text_align(match i {
+            0 => "start",
+            _ if i == n => "end",
+            _ => "center",
+        });
+        let _ = ctx.fill_text(label, px, a.y + a.h + 13.0);
+    }
+    ctx.set_text_align("start");
+}
+
+/// The tolerance band and the control limits of a panel, under its measurements.
+fn band_and_limits(
+    ctx: &CanvasRenderingContext2d,
+    a: Area,
+    (lo, hi): (f64, f64),
+    band: Option<(f64, f64)>,
+    limits: Option<(f64, f64, f64)>,
+) {
+    let y = |v: f64| (a.y + a.h * (1.0 - (v - lo) / (hi - lo))).clamp(a.y, a.y + a.h);
+    if let Some((b0, b1)) = band {
+        ctx.set_fill_style_str("rgba(46, 125, 50, 0.13)");
+        ctx.fill_rect(a.x, y(b1), a.w, y(b0) - y(b1));
+        ctx.set_stroke_style_str("#2e7d32");
+        ctx.set_line_width(1.0);
+        ctx.begin_path();
+        let mid = y(0.5 * (b0 + b1));
+        ctx.move_to(a.x, mid);
+        ctx.line_to(a.x + a.w, mid);
+        ctx.stroke();
+    }
+    if let Some((l, m, u)) = limits {
+        ctx.set_stroke_style_str("#5c6bc0");
+        for (v, dash) in [(l, 6.0), (m, 2.0), (u, 6.0)] {
+            let _ = ctx.set_line_dash(&js_sys::Array::of2(&dash.into(), &4.0.into()));
+            ctx.begin_path();
+            ctx.move_to(a.x, y(v));
+            ctx.line_to(a.x + a.w, y(v));
+            ctx.stroke();
+        }
+        let _ = ctx.set_line_dash(&js_sys::Array::new());
+    }
+}
+
 /// Draws the drift of a tool's TCP: X, Y, Z (mm, with their 95 % bounds as bars) and the
-/// tool-axis angle (deg) against time since `since` (the first measurement, in words),
+/// tool-axis angle (deg) against the date (UTC), with `marks`' tolerance band and limits,
 /// calibrations as dots, checks as squares, into a canvas of `width` x `height`.
 pub fn draw_drift(
     ctx: &CanvasRenderingContext2d,
@@ -392,7 +464,7 @@ pub fn draw_drift(
     height: f64,
     samples: &[DriftSample],
     title: &str,
-    since: &str,
+    marks: &DriftMarks,
 ) {
     ctx.set_fill_style_str("#f4f5f7");
     ctx.fill_rect(0.0, 0.0, width, height);
@@ -428,7 +500,7 @@ pub fn draw_drift(
     ctx.set_fill_style_str("#1d232b");
     let _ = ctx.fill_text(check_label, x_check + 12.0, 20.0);
     let span = samples.iter().map(|s| s.0).fold(0.0f64, f64::max);
-    let (div, unit) = drift_time_unit(span);
+    let (div, _) = drift_time_unit(span);
     let t_hi = if span > 0.0 { span / div * 1.05 } else { 1.0 };
     let t_lo = if span > 0.0 { -span / div * 0.05 } else { -1.0 };
     let names = [
@@ -443,10 +515,20 @@ pub fn draw_drift(
     let panel_h = ((height - top - 30.0 - 3.0 * gap) / 4.0).max(40.0);
     let panel_w = (width - left - 16.0).max(60.0);
     for (k, (name, min_span)) in names.iter().enumerate() {
-        let vals: Vec<(f64, f64)> = samples
+        let mut vals: Vec<(f64, f64)> = samples
             .iter()
             .map(|s| (s.1[k], if k < 3 { s.2 } else { 0.0 }))
             .collect();
+        let (band, limits) = match k {
+            0..=2 => (marks.bands[k], marks.limits[k]),
+            _ => (None, None),
+        };
+        if let Some((b0, b1)) = band {
+            vals.extend([(b0, 0.0), (b1, 0.0)]);
+        }
+        if let Some((l, _, u)) = limits {
+            vals.extend([(l, 0.0), (u, 0.0)]);
+        }
         let (lo, hi) = drift_range(&vals, *min_span);
         let a = Area {
             x: left,
@@ -454,13 +536,10 @@ pub fn draw_drift(
             w: panel_w,
             h: panel_h,
         };
-        let x_label = if k == 3 {
-            format!("time since {since} [{unit}]")
-        } else {
-            String::new()
-        };
-        frame(ctx, a, name, &x_label);
-        x_ticks(ctx, a, t_lo, t_hi);
+        let x_label = if k == 3 { "date (UTC)" } else { "" };
+        frame(ctx, a, name, x_label);
+        band_and_limits(ctx, a, (lo, hi), band, limits);
+        date_ticks(ctx, a, (t_lo, t_hi, div), marks.t0_us);
         // Short panels: at least three values on the axis (y_ticks would give one).
         let (ts, decimals) = ticks(lo, hi, 5);
         draw_y_ticks(ctx, a, &ts, (lo, hi, 1.0), decimals);

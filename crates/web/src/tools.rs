@@ -254,6 +254,84 @@ pub fn drift(records: &[ToolRecord], n: u8) -> Vec<DriftPoint> {
         .collect()
 }
 
+/// What the drift plot draws over the measurements of a slot (issue 30), the same
+/// statistics as the plant page's (`tcpcal_calib::drift`): the tolerance band around the
+/// value the slot holds, the individuals-chart limits of the checks since it was written,
+/// and where their trend is heading.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DriftOverlay {
+    /// X, Y, Z of the value the slot holds (the reference), mm.
+    pub reference: Option<[f64; 3]>,
+    /// The tool's tolerance, mm.
+    pub tolerance_mm: f64,
+    /// X, Y, Z control limits of the checks' measured TCP (lower, mean, upper), mm.
+    pub limits: [Option<(f64, f64, f64)>; 3],
+    /// True when a check breaks a control rule.
+    pub out_of_control: bool,
+    /// The trend of the checks' deviation.
+    pub forecast: tcpcal_calib::drift::Forecast,
+}
+
+impl DriftOverlay {
+    /// "Z drifts +0.020 mm per week: outside the 0.100 mm tolerance in about 9 days", with
+    /// "checks break a control rule" when they do.
+    pub fn text(&self) -> String {
+        if self.out_of_control {
+            format!("{}; checks break a control rule", self.forecast)
+        } else {
+            self.forecast.to_string()
+        }
+    }
+}
+
+/// The overlay of slot `n` at `now_us`: its checks since the slot was last written.
+pub fn drift_overlay(
+    records: &[ToolRecord],
+    n: u8,
+    tolerance_mm: f64,
+    now_us: i64,
+) -> DriftOverlay {
+    use tcpcal_calib::drift;
+    const US_PER_DAY: f64 = 86_400e6;
+    let written = records.iter().rev().find(|r| {
+        r.kind == RecordKind::Write && r.n == Some(n) && r.outcome == RecordOutcome::WRITTEN
+    });
+    let since = written.map_or(i64::MIN, |r| r.t_us);
+    let checks: Vec<(&ToolRecord, [f64; 3])> = records
+        .iter()
+        .filter(|r| r.kind == RecordKind::Check && r.n == Some(n) && r.t_us >= since)
+        .filter_map(|r| match &r.detail {
+            tcpcal_protocol::RecordDetail::Check(d) => Some((r, d.deviation_mm)),
+            _ => None,
+        })
+        .collect();
+    let mut limits = [None; 3];
+    let mut trends = [None; 3];
+    let mut out_of_control = false;
+    for (i, (lim, trend)) in limits.iter_mut().zip(trends.iter_mut()).enumerate() {
+        let measured: Vec<f64> = checks
+            .iter()
+            .filter_map(|(r, _)| r.frame.map(|f| [f.x, f.y, f.z][i]))
+            .collect();
+        if let Some(l) = drift::control_limits(&measured) {
+            out_of_control |= !drift::rule_breaks(&measured, &l).is_empty();
+            *lim = Some((l.lower, l.mean, l.upper));
+        }
+        let points: Vec<(f64, f64)> = checks
+            .iter()
+            .map(|(r, d)| (r.t_us as f64 / US_PER_DAY, d[i]))
+            .collect();
+        *trend = drift::trend(&points);
+    }
+    DriftOverlay {
+        reference: written.and_then(|r| r.frame).map(|f| [f.x, f.y, f.z]),
+        tolerance_mm,
+        limits,
+        out_of_control,
+        forecast: drift::forecast(&trends, now_us as f64 / US_PER_DAY, tolerance_mm),
+    }
+}
+
 /// The value slot `n` holds according to the history: the newest write that read back
 /// equal.
 pub fn latest_written(records: &[ToolRecord], n: u8) -> Option<KukaFrame> {
@@ -932,6 +1010,54 @@ mod tests {
         assert_eq!(t.stored_tcp(2, None), Some(other));
         assert_eq!(t.stored_tcp(2, Some(TCP)), Some(TCP));
         assert_eq!(t.tolerance_mm(1), DEFAULT_TOLERANCE_MM);
+    }
+
+    /// Checks of slot 1 whose Z rises 0.02 mm a week after the write: the band is around
+    /// the written value, the limits come from the checks, the forecast says when it leaves.
+    #[test]
+    fn the_drift_overlay_has_the_band_the_limits_and_the_forecast() {
+        const DAY: i64 = 86_400_000_000;
+        let mut written = rec(1, RecordKind::Write, Some(1), TCP, "written");
+        written.t_us = 0;
+        let mut records = vec![written];
+        for i in 0..10 {
+            let dz = 0.02 / 7.0 * i as f64;
+            let mut r = rec(
+                2 + i,
+                RecordKind::Check,
+                Some(1),
+                KukaFrame::new(TCP.x, TCP.y, TCP.z + dz, TCP.a, TCP.b, TCP.c),
+                "passed",
+            );
+            r.t_us = i * DAY;
+            r.detail = tcpcal_protocol::RecordDetail::Check(tcpcal_protocol::tools::CheckDetail {
+                stored: TCP,
+                deviation_mm: [0.0, 0.0, dz],
+                tolerance_mm: 0.1,
+                residual_rms_px: 0.1,
+                images: 8,
+            });
+            records.push(r);
+        }
+        let o = drift_overlay(&records, 1, 0.1, 9 * DAY);
+        assert_eq!(o.reference, Some([TCP.x, TCP.y, TCP.z]));
+        let (lo, mean, hi) = o.limits[2].unwrap_or_else(|| panic!("Z limits"));
+        assert!(lo < mean && mean < hi && (mean - (TCP.z + 0.02 / 7.0 * 4.5)).abs() < 1e-9);
+        assert_eq!(o.forecast.axis, Some(2));
+        // 0.0257 mm at day 9, 0.0743 to go at 0.02/7 a day: 26 days.
+        let days = o.forecast.days_to_tolerance.unwrap_or(f64::NAN);
+        assert!((days - 26.0).abs() < 1e-6, "{days}");
+        assert!(o.out_of_control, "ten rising checks break the trend rule");
+        assert!(
+            o.text().starts_with(
+                "Z drifts +0.020 mm per week: outside the 0.100 mm tolerance in about 26 days"
+            ),
+            "{}",
+            o.text()
+        );
+        // Another slot: nothing to say.
+        let none = drift_overlay(&records, 2, 0.1, 9 * DAY);
+        assert_eq!((none.reference, none.forecast.axis), (None, None));
     }
 
     /// A check starts at the reference pose of the newest calibration that has one; an

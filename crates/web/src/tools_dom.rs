@@ -266,6 +266,11 @@ pub fn show_library(doc: &Document, t: &Tools, n: u8) {
     draw_drift(doc, t, n, &name);
 }
 
+/// Now, Unix microseconds (the browser's clock).
+fn now_us() -> i64 {
+    (js_sys::Date::now() * 1000.0) as i64
+}
+
 fn draw_drift(doc: &Document, t: &Tools, n: u8, name: &str) {
     let Some(canvas) = dom::by_id::<web_sys::HtmlCanvasElement>(doc, "drift-canvas") else {
         return;
@@ -284,7 +289,17 @@ fn draw_drift(doc: &Document, t: &Tools, n: u8, name: &str) {
             )
         })
         .collect();
-    let since = format!("{} UTC", tools::utc_text(t0));
+    let tolerance = t.tolerance_mm(n);
+    let overlay = tools::drift_overlay(&t.records, n, tolerance, now_us());
+    let marks = crate::plots::DriftMarks {
+        t0_us: t0,
+        bands: [0, 1, 2].map(|i| {
+            overlay
+                .reference
+                .map(|r| (r[i] - tolerance, r[i] + tolerance))
+        }),
+        limits: overlay.limits,
+    };
     if let Ok(Some(ctx)) = canvas.get_context("2d")
         && let Ok(ctx) = ctx.dyn_into::<web_sys::CanvasRenderingContext2d>()
     {
@@ -293,8 +308,8 @@ fn draw_drift(doc: &Document, t: &Tools, n: u8, name: &str) {
             f64::from(w),
             f64::from(h),
             &samples,
-            &format!("drift of {name}: measured TCP against time"),
-            &since,
+            &format!("drift of {name}: {}", overlay.text()),
+            &marks,
         );
     }
 }
