@@ -17,7 +17,7 @@ use tcpcal_bridge::plant::{PlantDb, schema};
 use tcpcal_bridge::store::{Recorded, Store};
 use tcpcal_kuka::tooldata::ToolWriteReport;
 use tcpcal_procedure::testing::calibration_result;
-use tcpcal_protocol::event::{CalibrationResult, CheckEvent, CheckResult};
+use tcpcal_protocol::event::{CalibrationResult, CheckEvent};
 use tcpcal_protocol::{
     ClientMessage, KukaFrame, LinkState, ServerMessage, SessionEvent, ToolInfo, ToolWriteOutcome,
 };
@@ -46,19 +46,7 @@ fn check(dz: f64) -> CheckEvent {
     CheckEvent {
         n: 1,
         stored,
-        result: CheckResult {
-            deviation_mm: [0.0, 0.0, dz],
-            deviation_norm_mm: dz.abs(),
-            bound95_mm: 0.01,
-            passed: dz.abs() <= 0.1,
-            tolerance_mm: 0.1,
-            corrected_tcp_mm: [stored.x, stored.y, stored.z + dz],
-            residual_rms_px: 0.1,
-            scale_mm_per_px: [0.021, 0.021],
-            scale_measured: true,
-            moves: 7,
-            images: 8,
-        },
+        result: tcpcal_procedure::testing::check_result(stored, [0.0, 0.0, dz]),
     }
 }
 
@@ -176,10 +164,7 @@ async fn records_replicate_and_nothing_is_lost_or_doubled_while_the_database_is_
     wait_for(&mut op, |m| {
         matches!(
             m,
-            ServerMessage::ToolWritten {
-                outcome: ToolWriteOutcome::Written,
-                ..
-            }
+            ServerMessage::ToolWritten(w) if w.outcome == ToolWriteOutcome::Written
         )
     })
     .await;
