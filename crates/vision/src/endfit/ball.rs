@@ -3,7 +3,7 @@
 //! behind the centre when they are parallel (a rod), else the coarse axis, whose doubt the
 //! tip's covariance carries across the axis.
 
-use super::sides::{bisector, grow_side, parallel3};
+use super::sides::{bisector, grow_side, parallel};
 use super::{EndFit, MISMATCH_RMS_PX, MODEL_FLOOR_PX, Outline, RMS_FLOOR_PX};
 use crate::fit::{Circle, Line};
 use crate::geom::{Cov2, TipKind, Vec2};
@@ -63,7 +63,7 @@ fn axis(o: &Outline, c: &Circle, big_r: f64) -> (Vec2, f64) {
     let unseen = (Vec2::new(1.0, 0.0), UNSEEN_AXIS_SIGMA_RAD);
     match (sl, sr) {
         (Some(a), Some(b)) if straight(&a, 10.0) && straight(&b, 10.0) => {
-            if !parallel3(&a, &b) {
+            if !parallel(&a, &b) {
                 return unseen;
             }
             let Some(d) = bisector(&a, &b) else {

@@ -26,7 +26,7 @@ use crate::fit::{Circle, Line, fit_circle, fit_line};
 use crate::geom::{Cov2, EdgePoint, Frame, TipKind, Vec2};
 use buckets::Buckets;
 use face::{SLANT_MAX_DEPTH_SHARE, Slant};
-use sides::{ahead_of, back_side, bisector, grow_side, parallel3, t_at, within_sides};
+use sides::{ahead_of, back_side, bisector, grow_side, parallel, t_at, within_sides};
 
 /// Normals with an axial component above this are front points (cos 30 deg).
 const FRONT_MIN_AXIAL: f64 = 0.866;
@@ -275,7 +275,7 @@ fn front_of(o: &Outline, fl: Option<&Line>, fr: Option<&Line>) -> (Option<Line>,
         return (fit_line(fk), true);
     }
     if let (Some(a), Some(b)) = (fl, fr)
-        && parallel3(a, b)
+        && parallel(a, b)
     {
         let (ta, tb) = (t_at(a, o.s_ext), t_at(b, o.s_ext));
         let mid = 0.5 * (ta + tb);

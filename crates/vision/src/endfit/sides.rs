@@ -172,11 +172,6 @@ pub(super) fn parallel(a: &Line, b: &Line) -> bool {
     along(a).dot(along(b)) >= libm::cos(PARALLEL_SIDES_DEG.to_radians())
 }
 
-/// TEMP: the 3 deg test.
-pub(super) fn parallel3(a: &Line, b: &Line) -> bool {
-    along(a).dot(along(b)) > libm::cos(3f64.to_radians())
-}
-
 /// Where the line `l` crosses `s = s_`, its t (frame coordinates).
 pub(super) fn t_at(l: &Line, s_: f64) -> f64 {
     if l.dir.0.abs() < 1e-9 {
