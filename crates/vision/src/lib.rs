@@ -27,19 +27,26 @@ pub mod synth;
 pub use error::VisionError;
 pub use image::GrayImage;
 
+mod coarse;
 pub mod components;
+mod debug;
 pub mod detect;
 mod endfit;
 pub mod filters;
 pub mod fit;
 mod geom;
 mod grid;
+mod guards;
 pub mod histogram;
 mod light;
 pub mod mask;
+mod outline;
+mod prepare;
 mod profile;
 pub mod response;
 mod select;
+mod spread;
+mod stem;
 pub mod thinning;
 
 pub use detect::{

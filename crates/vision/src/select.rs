@@ -47,6 +47,135 @@ fn perimeter(bw: usize, bh: usize) -> Vec<(usize, usize)> {
     p
 }
 
+/// Each object's contact with the image border, gathered along the perimeter: runs of
+/// border cells (separated by at most [`CONTACT_GAP_CELLS`]) with their lengths, its number
+/// of border cells and their centroid (grid cells).
+struct Contacts {
+    runs: Vec<usize>,
+    run_len: Vec<Vec<usize>>,
+    cells: Vec<usize>,
+    centre: Vec<(f64, f64)>,
+}
+
+impl Contacts {
+    /// The contacts of the objects `big` keeps (cyclic: the run that wraps around the start
+    /// of the perimeter is one run, not two).
+    fn of(labels: &Labels, bw: usize, bh: usize, big: impl Fn(u32) -> bool) -> Self {
+        let per = perimeter(bw, bh);
+        let n = labels.count;
+        let mut runs = vec![0usize; n];
+        let mut run_len: Vec<Vec<usize>> = vec![Vec::new(); n];
+        let mut cells = vec![0usize; n];
+        let mut sum = vec![(0.0f64, 0.0f64); n];
+        let mut last_seen = vec![usize::MAX; n];
+        let mut first_seen = vec![usize::MAX; n];
+        for (k, &(i, j)) in per.iter().enumerate() {
+            let id = labels.labels[j * bw + i];
+            if !big(id) {
+                continue;
+            }
+            let x = id as usize - 1;
+            if last_seen[x] == usize::MAX || k - last_seen[x] > CONTACT_GAP_CELLS + 1 {
+                runs[x] += 1;
+                run_len[x].push(0);
+            }
+            if let Some(l) = run_len[x].last_mut() {
+                *l += 1;
+            }
+            if first_seen[x] == usize::MAX {
+                first_seen[x] = k;
+            }
+            last_seen[x] = k;
+            cells[x] += 1;
+            sum[x].0 += i as f64 + 0.5;
+            sum[x].1 += j as f64 + 0.5;
+        }
+        for x in 0..n {
+            if runs[x] > 1 && first_seen[x] + per.len() - last_seen[x] <= CONTACT_GAP_CELLS + 1 {
+                runs[x] -= 1;
+                let last = run_len[x].pop().unwrap_or(0);
+                run_len[x][0] += last;
+            }
+        }
+        let centre = (0..n)
+            .map(|x| {
+                let c = cells[x].max(1) as f64;
+                (sum[x].0 / c, sum[x].1 / c)
+            })
+            .collect();
+        Self {
+            runs,
+            run_len,
+            cells,
+            centre,
+        }
+    }
+
+    /// Why no object enters from one place on the border: one whose second contact is short
+    /// is a tool whose tip is cut by the border; one crossing the image holds no tip; else
+    /// nothing reaches the border.
+    fn no_entry_error(&self) -> VisionError {
+        let n = self.runs.len();
+        let cut_tip = (0..n).any(|x| {
+            self.runs[x] == 2 && {
+                let (a, b) = (self.run_len[x][0], self.run_len[x][1]);
+                (a.min(b) as f64) < CUT_TIP_SHARE * a.max(b) as f64
+            }
+        });
+        if cut_tip {
+            VisionError::TipOutsideImage
+        } else if (0..n).any(|x| self.runs[x] > 1) {
+            VisionError::NoTipInView
+        } else {
+            VisionError::NotAtBorder
+        }
+    }
+}
+
+/// An object's farthest cell from its contact (grid cells) and its squared distance.
+type Farthest = ((usize, usize), f64);
+
+/// Per object entering from one place (`runs == 1`), its cell farthest from its contact's
+/// centroid and not on the image border (cells on the border are the contact itself, never
+/// the tip: a cone wider than the view has its contact's far ends on the border, its apex
+/// inside), with the squared distance, and its largest distance from the border (one pass).
+fn farthest_cells(
+    labels: &Labels,
+    bw: usize,
+    bh: usize,
+    c: &Contacts,
+) -> (Vec<Farthest>, Vec<usize>) {
+    let n = labels.count;
+    let mut far = vec![((0usize, 0usize), -1.0f64); n];
+    let mut depth = vec![0usize; n];
+    for j in 0..bh {
+        for i in 0..bw {
+            let id = labels.labels[j * bw + i];
+            if id == 0 {
+                continue;
+            }
+            let x = id as usize - 1;
+            if c.runs[x] != 1 {
+                continue;
+            }
+            let edge = i.min(j).min(bw - 1 - i).min(bh - 1 - j);
+            depth[x] = depth[x].max(edge);
+            if edge == 0 {
+                continue;
+            }
+            let (dx, dy) = (
+                i as f64 + 0.5 - c.centre[x].0,
+                j as f64 + 0.5 - c.centre[x].1,
+            );
+            let d2 = dx * dx + dy * dy;
+            if d2 > far[x].1 {
+                far[x] = ((i, j), d2);
+            }
+        }
+    }
+    (far, depth)
+}
+
 /// Picks the tool among the labelled objects of a `bw x bh` grid; objects smaller than
 /// `min_cells` are specks.
 pub(crate) fn pick_tool(
@@ -59,104 +188,25 @@ pub(crate) fn pick_tool(
     if !(1..=labels.count as u32).any(big) {
         return Err(VisionError::NoDarkObject);
     }
-    // Contact runs per object along the perimeter (cyclic).
-    let per = perimeter(bw, bh);
-    let n = labels.count;
-    let mut runs = vec![0usize; n];
-    let mut run_len: Vec<Vec<usize>> = vec![Vec::new(); n];
-    let mut cells = vec![0usize; n];
-    let mut sum = vec![(0.0f64, 0.0f64); n];
-    let mut last_seen = vec![usize::MAX; n];
-    let mut first_seen = vec![usize::MAX; n];
-    for (k, &(i, j)) in per.iter().enumerate() {
-        let id = labels.labels[j * bw + i];
-        if !big(id) {
-            continue;
-        }
-        let x = id as usize - 1;
-        if last_seen[x] == usize::MAX || k - last_seen[x] > CONTACT_GAP_CELLS + 1 {
-            runs[x] += 1;
-            run_len[x].push(0);
-        }
-        if let Some(l) = run_len[x].last_mut() {
-            *l += 1;
-        }
-        if first_seen[x] == usize::MAX {
-            first_seen[x] = k;
-        }
-        last_seen[x] = k;
-        cells[x] += 1;
-        sum[x].0 += i as f64 + 0.5;
-        sum[x].1 += j as f64 + 0.5;
-    }
-    // The run that wraps around the start of the perimeter is one run, not two.
-    for x in 0..n {
-        if runs[x] > 1 && first_seen[x] + per.len() - last_seen[x] <= CONTACT_GAP_CELLS + 1 {
-            runs[x] -= 1;
-            let last = run_len[x].pop().unwrap_or(0);
-            run_len[x][0] += last;
-        }
-    }
-    let entering: Vec<usize> = (0..n).filter(|&x| runs[x] == 1).collect();
+    let contacts = Contacts::of(labels, bw, bh, big);
+    let entering: Vec<usize> = (0..labels.count)
+        .filter(|&x| contacts.runs[x] == 1)
+        .collect();
     if entering.is_empty() {
-        // An object whose second contact is short is a tool whose tip is cut by the border.
-        let cut_tip = (0..n).any(|x| {
-            runs[x] == 2 && {
-                let (a, b) = (run_len[x][0], run_len[x][1]);
-                (a.min(b) as f64) < CUT_TIP_SHARE * a.max(b) as f64
-            }
-        });
-        return Err(if cut_tip {
-            VisionError::TipOutsideImage
-        } else if (0..n).any(|x| runs[x] > 1) {
-            VisionError::NoTipInView
-        } else {
-            VisionError::NotAtBorder
-        });
+        return Err(contacts.no_entry_error());
     }
-    // Centroid of each object's border contact (the entry, for the first axis guess).
-    let contact: Vec<(f64, f64)> = (0..n)
-        .map(|x| {
-            let c = cells[x].max(1) as f64;
-            (sum[x].0 / c, sum[x].1 / c)
+    let (far, depth) = farthest_cells(labels, bw, bh, &contacts);
+    let all: Vec<Candidate> = entering
+        .iter()
+        .map(|&x| Candidate {
+            id: x as u32 + 1,
+            contact: contacts.centre[x],
+            contact_cells: contacts.cells[x],
+            far: far[x].0,
+            reach: far[x].1.max(0.0).sqrt(),
+            depth: depth[x] as f64,
         })
         .collect();
-    // Farthest cell from the contact centroid, per entering object (one pass); cells on the
-    // image border are the contact itself, never the tip (a cone wider than the view has its
-    // contact's far ends on the border, its apex inside).
-    let mut far = vec![((0usize, 0usize), -1.0f64); n];
-    let mut depth = vec![0usize; n];
-    for j in 0..bh {
-        for i in 0..bw {
-            let id = labels.labels[j * bw + i];
-            if id == 0 {
-                continue;
-            }
-            let x = id as usize - 1;
-            if runs[x] != 1 {
-                continue;
-            }
-            let edge = i.min(j).min(bw - 1 - i).min(bh - 1 - j);
-            depth[x] = depth[x].max(edge);
-            if edge == 0 {
-                continue;
-            }
-            let (dx, dy) = (i as f64 + 0.5 - contact[x].0, j as f64 + 0.5 - contact[x].1);
-            let d2 = dx * dx + dy * dy;
-            if d2 > far[x].1 {
-                far[x] = ((i, j), d2);
-            }
-        }
-    }
-    let cand = |x: usize| Candidate {
-        id: x as u32 + 1,
-        contact: contact[x],
-        contact_cells: cells[x],
-        far: far[x].0,
-        reach: far[x].1.max(0.0).sqrt(),
-        depth: depth[x] as f64,
-    };
-    let all: Vec<Candidate> = entering.iter().map(|&x| cand(x)).collect();
     if all.len() == 1 {
         return Ok(all[0].clone());
     }

@@ -1,0 +1,222 @@
+//! The checks a fitted tip must pass before it is taken for the tool's end: a silhouette cut
+//! by the image border or lengthwise is refused (issue 25), and a tip far from the coarse
+//! silhouette's end (a wrong model or segment) gets a sigma of at least that distance.
+
+use crate::coarse::Coarse;
+use crate::endfit::{CORNER_PAD_PX, CORNER_SIGMAS, Refined};
+use crate::error::VisionError;
+use crate::geom::TipKind;
+use crate::grid::Grid;
+use crate::prepare::Prepared;
+
+/// An apex on a silhouette reaching less far into the view than its border contact is
+/// long: a corner of something cut by the border (a rod entering with one corner in view),
+/// whose outline there is the border's, not a tip's; so is an apex on a silhouette whose
+/// border contact runs along its axis rather than across it: a tool cut lengthwise by the
+/// border (issue 25). A tool wider than the view needs both sides of its end fitted.
+pub(crate) fn refuse_cut_end(
+    r: &Refined,
+    prep: &Prepared,
+    coarse: &Coarse,
+) -> Result<(), VisionError> {
+    let cand = &prep.cand;
+    if r.kind == TipKind::Cone
+        && !prep.wide
+        && (cand.reach < STUB_REACH_SHARE * cand.contact_cells as f64
+            || contact_along_axis(&coarse.centres, &coarse.border, r.dir))
+    {
+        return Err(VisionError::TipNotMeasurable {
+            reason: "the tool's border contact runs along its axis, like a tool cut lengthwise by the border; move the tool further into view",
+        });
+    }
+    if prep.wide && !r.sides {
+        return Err(VisionError::TipNotMeasurable {
+            reason: "the tool is wider than most of the view",
+        });
+    }
+    Ok(())
+}
+
+/// The tip's sigma, at least its distance from the coarse silhouette's end when that is
+/// far (a wrong model or segment, so no consumer takes it for an accurate tip); `sigma` is
+/// the edge blur, px.
+pub(crate) fn sigma_off_the_end(r: &Refined, prep: &Prepared, coarse: &Coarse, sigma: f64) -> f64 {
+    let (grid, bin) = (&prep.grid, prep.grid.b as f64);
+    let (u, v) = r.tip;
+    let coarse_tip = coarse.frame.o;
+    let gap_tol = COARSE_GAP_BLOCKS * bin + COARSE_GAP_SIGMAS * sigma;
+    let gap = gap_to_tool(grid, &prep.labels.labels, prep.cand.id, (u, v), gap_tol)
+        .unwrap_or_else(|| ((u - coarse_tip.0).powi(2) + (v - coarse_tip.1).powi(2)).sqrt());
+    let mut sigma_px = if gap > gap_tol {
+        r.sigma_px.max(gap)
+    } else {
+        r.sigma_px
+    };
+    // The tip is the tool's end along its own direction: tool cells well beyond it mean the
+    // fit measured some other corner of the silhouette; that distance becomes its sigma.
+    let beyond = coarse
+        .centres
+        .iter()
+        .map(|&c| (c.0 - u) * r.dir.0 + (c.1 - v) * r.dir.1)
+        .fold(f64::MIN, f64::max);
+    let beyond = beyond - r.ahead_px;
+    if beyond > gap_tol {
+        sigma_px = sigma_px.max(beyond);
+    }
+    // An end with a front (flat, chisel) ends where its coarse silhouette does: only an apex
+    // sets its coarse end back (by its blur over the sine of its half angle). A front far
+    // from the coarse end, on an axis turned well away from the coarse one, is a wrong model
+    // (a cone's flank taken for a chisel's front). A tool wider than the view has no coarse
+    // end to compare with (its fit is checked by the two first-tip strategies).
+    let coarse_dir = coarse.frame.d;
+    let front_gap = ((u - coarse_tip.0).powi(2) + (v - coarse_tip.1).powi(2)).sqrt();
+    let turn = (r.dir.0 * coarse_dir.0 + r.dir.1 * coarse_dir.1).clamp(-1.0, 1.0);
+    if !prep.wide
+        && matches!(r.kind, TipKind::Chisel | TipKind::Flat)
+        && libm::acos(turn).to_degrees() > FRONT_TURN_DEG
+        && front_gap > FRONT_GAP_BLOCKS * bin + FRONT_GAP_SIGMAS * sigma
+    {
+        sigma_px = sigma_px.max(front_gap);
+    }
+    sigma_px
+}
+
+/// Refuses a tip that did not converge, one within a corner's reach of the image border
+/// (`w x h`), and an end cut by the border (a rod's corner in view, an end half outside a
+/// crop: the outline's corner there is no tip; issue 25, issue 14's f7 gave one 164 px off).
+pub(crate) fn refuse_outside(
+    r: &Refined,
+    prep: &Prepared,
+    coarse: &Coarse,
+    (w, h): (usize, usize),
+    sigma: f64,
+) -> Result<(), VisionError> {
+    let (u, v) = r.tip;
+    let keep_off = CORNER_SIGMAS * sigma + CORNER_PAD_PX;
+    if !(u.is_finite() && v.is_finite()) {
+        return Err(VisionError::TipNotMeasurable {
+            reason: "the fit did not converge",
+        });
+    }
+    if u < keep_off || v < keep_off || u > w as f64 - keep_off || v > h as f64 - keep_off {
+        return Err(VisionError::TipOutsideImage);
+    }
+    let bin = prep.grid.b as f64;
+    let end_half = coarse
+        .profile
+        .max_half_width(coarse.profile.window_back(bin), bin);
+    if end_cut_by_border(
+        &coarse.centres,
+        &coarse.border,
+        (u, v),
+        r.dir,
+        end_half,
+        bin,
+    ) {
+        return Err(VisionError::TipOutsideImage);
+    }
+    Ok(())
+}
+
+/// The fine tip may lie this many blocks (plus [`COARSE_GAP_SIGMAS`] blur sigmas) from the
+/// coarse one: a cell is dark from half coverage on, and blur rounds a sharp apex off.
+const COARSE_GAP_BLOCKS: f64 = 4.0;
+
+/// See [`COARSE_GAP_BLOCKS`].
+const COARSE_GAP_SIGMAS: f64 = 8.0;
+
+/// The fine tip of an end with a front (flat, chisel) may lie this many blocks (plus
+/// [`FRONT_GAP_SIGMAS`] blur sigmas) from the coarse tip; farther, its sigma is that distance
+/// (on the light test's renders, right fronts lie within 1.1 px, wrong ones 10-26 px away),
+const FRONT_GAP_BLOCKS: f64 = 2.0;
+
+/// See [`FRONT_GAP_BLOCKS`].
+const FRONT_GAP_SIGMAS: f64 = 2.0;
+
+/// ... when the fit's axis also turned this far from the coarse axis, deg (the wrong fronts
+/// of the light test turned 17-22 deg; a right wide chisel of the accuracy matrix, 120 px
+/// from a coarse end on a poor coarse axis, 9 deg).
+const FRONT_TURN_DEG: f64 = 12.0;
+
+/// An apex on a tool whose border contact spreads more than this many times as far along
+/// its axis as across it (a tool entering within 14 deg of the border) is refused as a
+/// corner of a tool cut lengthwise.
+const CONTACT_ALONG_SHARE: f64 = 4.0;
+
+/// An apex closer to its border contact's centre than this share of the contact's length
+/// has no shank in view: a right-angled corner cut by the border gives at most 0.6, a
+/// whole 45 deg cone with its shank's start in view more.
+const STUB_REACH_SHARE: f64 = 0.65;
+
+/// Whether the tool's border cells spread along `dir` more than [`CONTACT_ALONG_SHARE`]
+/// times as far as across it: a whole tool enters across the border, one cut lengthwise
+/// lies along it.
+fn contact_along_axis(centres: &[(f64, f64)], border: &[bool], dir: (f64, f64)) -> bool {
+    let on: Vec<(f64, f64)> = centres
+        .iter()
+        .zip(border)
+        .filter(|&(_, &b)| b)
+        .map(|(&c, _)| (c.0 * dir.0 + c.1 * dir.1, c.1 * dir.0 - c.0 * dir.1))
+        .collect();
+    let spread = |f: fn(&(f64, f64)) -> f64| {
+        let (lo, hi) = on
+            .iter()
+            .map(f)
+            .fold((f64::MAX, f64::MIN), |(lo, hi), x| (lo.min(x), hi.max(x)));
+        (hi - lo).max(0.0)
+    };
+    !on.is_empty() && spread(|p| p.0) > CONTACT_ALONG_SHARE * spread(|p| p.1)
+}
+
+/// A tool cell on the image border this close to the tip (in end half widths, plus
+/// [`END_CUT_PAD_BLOCKS`] blocks) and not behind the end ...
+const END_CUT_HALF_WIDTHS: f64 = 2.0;
+
+/// ... (see [`END_CUT_HALF_WIDTHS`]) ...
+const END_CUT_PAD_BLOCKS: f64 = 4.0;
+
+/// ... where behind the end means more than this many end half widths back along the axis.
+const END_CUT_BACK_HALF_WIDTHS: f64 = 0.25;
+
+/// Whether a tool cell on the image border lies beside or ahead of the tip (within
+/// [`END_CUT_HALF_WIDTHS`] end half widths): the border cuts the end, and the outline's
+/// end there is the border's, not the tool's.
+fn end_cut_by_border(
+    centres: &[(f64, f64)],
+    border: &[bool],
+    tip: (f64, f64),
+    dir: (f64, f64),
+    end_half: f64,
+    bin: f64,
+) -> bool {
+    let reach = END_CUT_HALF_WIDTHS * end_half + END_CUT_PAD_BLOCKS * bin;
+    let back = END_CUT_BACK_HALF_WIDTHS * end_half + END_CUT_PAD_BLOCKS * bin;
+    centres.iter().zip(border).any(|(&c, &b)| {
+        let (x, y) = (c.0 - tip.0, c.1 - tip.1);
+        b && libm::hypot(x, y) < reach && x * dir.0 + y * dir.1 > -back
+    })
+}
+
+/// Distance from `p` to the nearest of the tool's coarse cells (their squares), when one is
+/// within `reach` px: a fine tip on the silhouette's outline is within a cell of it.
+fn gap_to_tool(grid: &Grid, labels: &[u32], id: u32, p: (f64, f64), reach: f64) -> Option<f64> {
+    let b = grid.b as f64;
+    let r = (reach / b).ceil() as i64 + 1;
+    let (ci, cj) = ((p.0 / b).floor() as i64, (p.1 / b).floor() as i64);
+    let mut best: Option<f64> = None;
+    for j in (cj - r).max(0)..=(cj + r).min(grid.bh as i64 - 1) {
+        for i in (ci - r).max(0)..=(ci + r).min(grid.bw as i64 - 1) {
+            if labels[j as usize * grid.bw + i as usize] != id {
+                continue;
+            }
+            let (x0, y0) = (i as f64 * b, j as f64 * b);
+            let dx = (x0 - p.0).max(p.0 - (x0 + b)).max(0.0);
+            let dy = (y0 - p.1).max(p.1 - (y0 + b)).max(0.0);
+            let d = (dx * dx + dy * dy).sqrt();
+            if best.is_none_or(|x| d < x) {
+                best = Some(d);
+            }
+        }
+    }
+    best.filter(|&d| d <= reach)
+}
