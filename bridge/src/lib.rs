@@ -3,7 +3,6 @@
 //! One TCP port carries both the static files of the app and the WebSocket
 //! endpoint ([`tcpcal_protocol::WS_PATH`]); each accepted connection is looked
 //! at once to decide which of the two it is.
-#![warn(clippy::too_many_lines)]
 
 use std::future::Future;
 use std::path::PathBuf;

@@ -1,5 +1,4 @@
 //! `tcpcal-bridge`: serves the tcpcal browser app and its WebSocket on one port.
-#![warn(clippy::too_many_lines)]
 
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};

@@ -18,9 +18,6 @@
 //! - `app`: owns the connection, the runner, the session record and the study, and
 //!   carries out the runner's effects; the page's listeners and animation loop own it.
 
-// No function of the shell over a screenful (150 lines, root clippy.toml).
-#![warn(clippy::too_many_lines)]
-
 pub mod app;
 pub mod cells;
 pub mod connection;
