@@ -23,8 +23,8 @@ fn fnv1a(bytes: &[u8]) -> u64 {
     h
 }
 
-fn main() {
-    let dir = "crates/vision/tests/data";
+/// The regression cases: name, tool and render parameters.
+fn cases() -> Vec<(&'static str, ToolSpec, RenderParams)> {
     let p = |blur: f64, noise: f64, bg: f64, obj: f64, seed: u64| RenderParams {
         background: bg,
         object: obj,
@@ -39,31 +39,16 @@ fn main() {
         width_px: w,
         shape,
     };
-    let cases: Vec<(&str, ToolSpec, RenderParams)> = vec![
+    let cone = |half_angle_deg: f64| TipShape::Cone { half_angle_deg };
+    vec![
         (
             "cone_down",
-            t(
-                241.37,
-                300.81,
-                93.0,
-                120.0,
-                TipShape::Cone {
-                    half_angle_deg: 30.0,
-                },
-            ),
+            t(241.37, 300.81, 93.0, 120.0, cone(30.0)),
             p(1.2, 1.5, 215.0, 25.0, 1),
         ),
         (
             "cone_diagonal",
-            t(
-                190.02,
-                211.5,
-                37.5,
-                64.0,
-                TipShape::Cone {
-                    half_angle_deg: 42.0,
-                },
-            ),
+            t(190.02, 211.5, 37.5, 64.0, cone(42.0)),
             p(0.6, 2.8, 190.0, 40.0, 2),
         ),
         (
@@ -106,39 +91,27 @@ fn main() {
         ),
         (
             "across_no_tip",
-            t(
-                900.0,
-                240.0,
-                0.0,
-                80.0,
-                TipShape::Cone {
-                    half_angle_deg: 30.0,
-                },
-            ),
+            t(900.0, 240.0, 0.0, 80.0, cone(30.0)),
             p(1.0, 1.0, 210.0, 30.0, 7),
         ),
         (
             "dim_low_contrast",
-            t(
-                240.0,
-                240.0,
-                90.0,
-                80.0,
-                TipShape::Cone {
-                    half_angle_deg: 30.0,
-                },
-            ),
+            t(240.0, 240.0, 90.0, 80.0, cone(30.0)),
             p(1.0, 1.0, 140.0, 122.0, 8),
         ),
-    ];
-    let mut json = String::from("[\n");
-    for (k, (name, spec, params)) in cases.iter().enumerate() {
-        let img = render_tool(SIDE, SIDE, spec, params);
-        let file = format!("{name}.pgm");
-        if let Err(e) = std::fs::write(format!("{dir}/{file}"), img.image.to_pgm()) {
-            eprintln!("cannot write {dir}/{file}: {e} (run from the workspace root)");
-            std::process::exit(2);
-        }
+    ]
+}
+
+/// Renders one case, writes its image to `dir` and returns its `expected.json` entry.
+fn entry(dir: &str, name: &str, spec: &ToolSpec, params: &RenderParams) -> String {
+    let mut json = String::new();
+    let img = render_tool(SIDE, SIDE, spec, params);
+    let file = format!("{name}.pgm");
+    if let Err(e) = std::fs::write(format!("{dir}/{file}"), img.image.to_pgm()) {
+        eprintln!("cannot write {dir}/{file}: {e} (run from the workspace root)");
+        std::process::exit(2);
+    }
+    {
         let hash = fnv1a(img.image.data());
         let _ = write!(
             json,
@@ -164,6 +137,16 @@ fn main() {
                 let _ = write!(json, "\"error\": \"{e:?}\"}}");
             }
         }
+    }
+    json
+}
+
+fn main() {
+    let dir = "crates/vision/tests/data";
+    let cases = cases();
+    let mut json = String::from("[\n");
+    for (k, (name, spec, params)) in cases.iter().enumerate() {
+        json.push_str(&entry(dir, name, spec, params));
         json.push_str(if k + 1 < cases.len() { ",\n" } else { "\n" });
     }
     json.push_str("]\n");

@@ -129,7 +129,7 @@ fn two_tools_whose_silhouettes_merge_are_refused_as_ambiguous() {
     let img = render_polygons(SIDE, SIDE, &[a, b], &params());
     match detect(&img) {
         Err(VisionError::TwoTipsInOneObject { notch_px }) => {
-            assert!((25..=60).contains(&notch_px), "notch {notch_px} px")
+            assert!((25..=60).contains(&notch_px), "notch {notch_px} px");
         }
         other => panic!("expected two tips in one object, got {other:?}"),
     }
