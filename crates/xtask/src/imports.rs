@@ -14,11 +14,7 @@ use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
 
 /// Crates whose circles are known and being removed elsewhere, with the reason.
-const EXEMPT: &[(&str, &str)] = &[(
-    "vision",
-    "detect.rs, endfit.rs and profile.rs import each other; their split into one file per \
-     concern is the vision issue's, not this check's",
-)];
+const EXEMPT: &[(&str, &str)] = &[];
 
 /// A crate's source file: its path (for messages), its module path and its text.
 #[derive(Debug, Clone)]

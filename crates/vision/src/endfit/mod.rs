@@ -463,7 +463,6 @@ fn finish(fit: &EndFit, frame: &Frame, sides: bool) -> Result<Refined, VisionErr
 
 #[cfg(test)]
 mod tests {
-    use super::face::slanted_face_centre;
     use super::*;
 
     /// Deterministic pseudo-noise in [-amp, amp] (a fixed LCG: tests stay reproducible).
@@ -540,7 +539,7 @@ mod tests {
             })
             .collect();
         let line = fit_line(&front).expect("front line");
-        let sl = slanted_face_centre(
+        let sl = face::slanted_face_centre(
             &front,
             &[],
             Vec2::new(0.0, 0.0),
