@@ -145,7 +145,7 @@ impl Current {
             SessionItem::Event { event } => match event {
                 SessionEvent::Start { .. } => self.status = running(RunKind::Calibration),
                 SessionEvent::CheckStart { n, .. } => {
-                    self.status = running(RunKind::Check { n: *n })
+                    self.status = running(RunKind::Check { n: *n });
                 }
                 SessionEvent::Progress(p) => {
                     if let RunStatus::Running {

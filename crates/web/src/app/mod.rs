@@ -600,14 +600,14 @@ fn on_text(app: &Shared, text: &str) {
             }
         }
         ServerMessage::Session { current, earlier } => {
-            app.borrow_mut().on_session(&current, earlier)
+            app.borrow_mut().on_session(&current, earlier);
         }
         ServerMessage::Sessions { current, earlier } => {
-            app.borrow_mut().on_sessions(current, earlier)
+            app.borrow_mut().on_sessions(current, earlier);
         }
         ServerMessage::PastSession { session } => app.borrow_mut().show_past_session(&session),
         ServerMessage::RunInterrupted { interruption } => {
-            app.borrow_mut().on_interrupted(&interruption)
+            app.borrow_mut().on_interrupted(&interruption);
         }
         other => app.borrow_mut().on_server_message(other),
     }
