@@ -213,3 +213,28 @@ fn estimate_response_names_the_camera() {
     let l = estimate_response(&lin, &ResponseSource::Estimate).expect("a response");
     assert_eq!(l.response, CameraResponse::Linear);
 }
+
+/// A needle whose end is too narrow for the corner margins to leave a straight front (8 px
+/// wide under 2-2.5 px of blur, seeds of the table's linear needles) is measured as a
+/// narrow flat end, within its 95 % radius, and accepted (it was refused before: its parallel
+/// sides were taken for a cone's flanks meeting far outside the image).
+#[test]
+fn a_narrow_needle_end_under_strong_blur_is_measured() {
+    for seed in [700, 701, 702] {
+        let sc = scene(
+            "needle",
+            RESPONSES[0].1,
+            seed,
+            &[(480, 360), (640, 480), (800, 600)],
+        );
+        let m = detect_on_light(&render(&sc), &ResponseSource::Estimate).expect("a tip");
+        let d = m.detection;
+        let r95 = TIP_95_FACTOR * d.sigma_px;
+        let e = libm::hypot(d.u - sc.tip.0, d.v - sc.tip.1);
+        assert!(r95 <= ACCEPT_RADIUS95_PX, "seed {seed}: 95 % radius {r95}");
+        assert!(
+            e <= r95,
+            "seed {seed}: error {e} beyond the 95 % radius {r95}"
+        );
+    }
+}

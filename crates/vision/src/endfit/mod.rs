@@ -7,6 +7,9 @@
 //! - [`flat`]: a flat front (chisel, flat end, torch wire, needle): the front line crossed
 //!   with the sides' bisector, or a slanted end face's centre ([`face`]);
 //! - [`cone`]: no flat front: the two side lines' intersection (cone apex);
+//! - [`narrow`]: parallel sides without a flat front (a needle's or wire's end too narrow
+//!   for the corner margins): the outline's crossing of the axis, moved out by the blur of a
+//!   strip's end;
 //! - [`ball`]: a front that a circle fits better than a line: a ball, tip = centre + radius
 //!   along the axis (radius corrected for the blur's inward shift of a curved iso-line).
 //!
@@ -19,6 +22,7 @@ mod buckets;
 mod cone;
 mod face;
 mod flat;
+mod narrow;
 mod sides;
 
 use crate::error::VisionError;
@@ -419,7 +423,18 @@ pub(crate) fn refine(pts: &[EdgePoint], frame: &Frame, sigma: f64) -> Result<Ref
     let fit = match select(&p, sigma)? {
         End::Ball(c) => ball::fit(&o, &c),
         End::Flat(f) => flat::fit(&o, &p, &f)?,
-        End::Cone(a, b) => cone::fit(&o, &a, &b, p.axis.map(|x| x.2))?,
+        End::Cone(a, b) => {
+            // Parallel "flanks" meet nowhere near the end: a narrow flat end, when its
+            // front shows it.
+            let narrow = p
+                .axis
+                .filter(|_| parallel(&a, &b))
+                .and_then(|(_, _, d)| narrow::fit(&o, &a, &b, d));
+            match narrow {
+                Some(f) => f,
+                None => cone::fit(&o, &a, &b, p.axis.map(|x| x.2))?,
+            }
+        }
     };
     finish(&fit, frame, p.axis.is_some())
 }
