@@ -298,13 +298,13 @@ fn on_light(
             grey_sigma,
             source,
             &mut |lut, lv| outline.points(frame, Iso { level: lv, lut }, &mut bands.borrow_mut()),
-            &mut || {
+            &mut |lut, lv| {
                 outline_points(
                     img,
                     frame,
                     (-wide_back, win.margin),
                     wide_half,
-                    grey,
+                    Iso { level: lv, lut },
                     &mut bands.borrow_mut(),
                     &outline.owner,
                 )

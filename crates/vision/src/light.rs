@@ -80,7 +80,9 @@ pub(crate) struct GreyLevels {
 }
 
 /// Plans the light stage from the half-grey outline `grey_pts` (blur `grey_sigma`, from its
-/// slopes). `locate(lut, level)` finds the outline again at another level.
+/// slopes). `locate(lut, level)` finds the outline again at another level; `wider(lut,
+/// level)` finds it in a longer window (for a thin end, whose own edges have no room for
+/// the step: the body or nozzle behind it shows the response).
 pub(crate) fn plan(
     img: &GrayImage,
     grey_pts: &[EdgePoint],
@@ -88,7 +90,7 @@ pub(crate) fn plan(
     grey_sigma: f64,
     source: &ResponseSource,
     locate: &mut Locate,
-    wider: &mut dyn FnMut() -> Vec<EdgePoint>,
+    wider: &mut Locate,
 ) -> Result<Planned, VisionError> {
     let clipped = lv.saturated_share > CLIPPED_SHARE;
     let told = match source {
@@ -138,7 +140,12 @@ pub(crate) fn plan(
     };
     // A thin end (a needle, a torch's wire) has no straight edge with room for its step:
     // the silhouette farther back (the body, the nozzle) shows the response.
-    let est = from(grey_pts).or_else(|| from(&wider()));
+    let grey_level = 0.5 * (lv.dark + lv.bright);
+    let mut from_wider = false;
+    let est = from(grey_pts).or_else(|| {
+        from_wider = true;
+        from(&wider(None, grey_level))
+    });
     let Some(est) = est else {
         // Told, on an unclipped background: the edges at half light through the told
         // curve, without a profile to fit.
@@ -184,7 +191,8 @@ pub(crate) fn plan(
     if !clipped {
         return Ok(half_light_plan(lut, (x_d, x_b), report(est.step.s), locate));
     }
-    clipped_plan(img, est, lut, reach, locate, report)
+    let refit_on = if from_wider { Some(wider) } else { None };
+    clipped_plan(img, est, lut, reach, (locate, refit_on), report)
 }
 
 /// The plan of a told response when the profile shows too little to fit: the tool's and
@@ -226,13 +234,15 @@ fn half_light_plan(
 }
 
 /// A clipped background: the outline at a light level clear of the clip, and the fitted
-/// distance from there to the step's middle.
+/// distance from there to the step's middle. The step is refitted on the tip window's
+/// outline at that level (`locate`), or on the longer window's (`refit_on`) when the
+/// response was estimated there (a thin end's edges have no room for the step).
 fn clipped_plan(
     img: &GrayImage,
     est: Estimate,
     lut: [f64; LEVELS],
     reach: f64,
-    locate: &mut Locate,
+    (locate, refit_on): (&mut Locate, Option<&mut Locate>),
     report: impl Fn(f64) -> ResponseReport,
 ) -> Result<Planned, VisionError> {
     let (x_d, x_b) = (est.step.x_d, est.step.x_b);
@@ -249,7 +259,17 @@ fn clipped_plan(
         u_b: 1.0,
         clipped: true,
     };
-    let prof = EdgeProfile::collect(img, &pts, blur, reach);
+    let wide_pts;
+    let step_pts = if let Some(wider) = refit_on {
+        wide_pts = wider(Some(&lut), level);
+        if wide_pts.len() < MIN_POINTS {
+            return Err(VisionError::SaturatedBackground);
+        }
+        &wide_pts
+    } else {
+        &pts
+    };
+    let prof = EdgeProfile::collect(img, step_pts, blur, reach);
     let refit = estimate(&prof, lv, Known::Curve(est.curve, Some(x_b)));
     let Some(step) = refit.map(|e| e.step) else {
         return Err(VisionError::SaturatedBackground);

@@ -238,3 +238,29 @@ fn a_narrow_needle_end_under_strong_blur_is_measured() {
         );
     }
 }
+
+/// Under a backlight overexposed 1.6x a needle's thin end has no straight edge with room for
+/// the clipped step: the body behind it shows the response, and the step is refitted there
+/// at the clip-clear level (it was refused as a saturated background before). Seeds of the
+/// table's overexposed needles.
+#[test]
+fn an_overexposed_needle_is_measured_through_its_body() {
+    for seed in [1702, 1704] {
+        let sc = scene(
+            "needle",
+            RESPONSES[1].1,
+            seed,
+            &[(480, 360), (640, 480), (800, 600)],
+        );
+        let m = detect_on_light(&render(&sc), &ResponseSource::Estimate).expect("a tip");
+        let d = m.detection;
+        let r95 = TIP_95_FACTOR * d.sigma_px;
+        let e = libm::hypot(d.u - sc.tip.0, d.v - sc.tip.1);
+        assert!(m.response.saturated_share > 0.5, "seed {seed}: not clipped");
+        assert!(r95 <= ACCEPT_RADIUS95_PX, "seed {seed}: 95 % radius {r95}");
+        assert!(
+            e <= r95,
+            "seed {seed}: error {e} beyond the 95 % radius {r95}"
+        );
+    }
+}
