@@ -213,3 +213,54 @@ fn estimate_response_names_the_camera() {
     let l = estimate_response(&lin, &ResponseSource::Estimate).expect("a response");
     assert_eq!(l.response, CameraResponse::Linear);
 }
+
+/// A needle whose end is too narrow for the corner margins to leave a straight front (8 px
+/// wide under 2-2.5 px of blur, seeds of the table's linear needles) is measured as a
+/// narrow flat end, within its 95 % radius, and accepted (it was refused before: its parallel
+/// sides were taken for a cone's flanks meeting far outside the image).
+#[test]
+fn a_narrow_needle_end_under_strong_blur_is_measured() {
+    for seed in [700, 701, 702] {
+        let sc = scene(
+            "needle",
+            RESPONSES[0].1,
+            seed,
+            &[(480, 360), (640, 480), (800, 600)],
+        );
+        let m = detect_on_light(&render(&sc), &ResponseSource::Estimate).expect("a tip");
+        let d = m.detection;
+        let r95 = TIP_95_FACTOR * d.sigma_px;
+        let e = libm::hypot(d.u - sc.tip.0, d.v - sc.tip.1);
+        assert!(r95 <= ACCEPT_RADIUS95_PX, "seed {seed}: 95 % radius {r95}");
+        assert!(
+            e <= r95,
+            "seed {seed}: error {e} beyond the 95 % radius {r95}"
+        );
+    }
+}
+
+/// Under a backlight overexposed 1.6x a needle's thin end has no straight edge with room for
+/// the clipped step: the body behind it shows the response, and the step is refitted there
+/// at the clip-clear level (it was refused as a saturated background before). Seeds of the
+/// table's overexposed needles.
+#[test]
+fn an_overexposed_needle_is_measured_through_its_body() {
+    for seed in [1702, 1704] {
+        let sc = scene(
+            "needle",
+            RESPONSES[1].1,
+            seed,
+            &[(480, 360), (640, 480), (800, 600)],
+        );
+        let m = detect_on_light(&render(&sc), &ResponseSource::Estimate).expect("a tip");
+        let d = m.detection;
+        let r95 = TIP_95_FACTOR * d.sigma_px;
+        let e = libm::hypot(d.u - sc.tip.0, d.v - sc.tip.1);
+        assert!(m.response.saturated_share > 0.5, "seed {seed}: not clipped");
+        assert!(r95 <= ACCEPT_RADIUS95_PX, "seed {seed}: 95 % radius {r95}");
+        assert!(
+            e <= r95,
+            "seed {seed}: error {e} beyond the 95 % radius {r95}"
+        );
+    }
+}
