@@ -174,6 +174,9 @@ pub struct ServiceOptions {
     pub motion: MotionConfig,
     /// The arm (`--robot-model`): the twin simulates it, the controller must report it.
     pub robot_model: tcpcal_robot::RobotModel,
+    /// The camera's response as the integrator knows it (`--camera-response`), told to
+    /// the backlight check's detector and written to the session log.
+    pub camera_response: Option<tcpcal_vision::CameraResponse>,
 }
 
 impl Default for ServiceOptions {
@@ -192,6 +195,7 @@ impl Default for ServiceOptions {
             link: LinkConfig::default(),
             motion: MotionConfig::default(),
             robot_model: tcpcal_robot::RobotModel::default(),
+            camera_response: None,
         }
     }
 }
@@ -236,7 +240,13 @@ pub fn start_services(opts: &ServiceOptions) -> Result<Services, String> {
         None
     } else {
         let spec = CameraSpec::parse(&opts.camera).map_err(|e| e.to_string())?;
-        Some(camera::start(spec, opts.fps, twin.clone(), hub.clock()).map_err(|e| e.to_string())?)
+        let feed = camera::start(spec, opts.fps, twin.clone(), hub.clock())
+            .map_err(|e| e.to_string())?
+            .with_response(opts.camera_response.clone());
+        if let Some(log) = &log {
+            log.record("bridge", &camera::log_record(&feed));
+        }
+        Some(feed)
     };
     let robot = Robot::start_for(
         opts.robot_model.clone(),

@@ -84,6 +84,11 @@ struct Args {
     /// (feature v4l), `gige:ADDRESS` (feature gige), or `none`.
     #[arg(long, default_value = "sim")]
     camera: String,
+    /// What is known of the camera's response, told to the detector of the backlight check:
+    /// `linear`, `gain:1.6` (clipped), `gamma:0.45`, `gamma:0.45,gain:1.3`, or the JSON of
+    /// `tcpcal detect --camera-response`. Without it the response is estimated per image.
+    #[arg(long, value_name = "RESPONSE", value_parser = parse_camera_response)]
+    camera_response: Option<tcpcal_vision::CameraResponse>,
     /// Frame rate of the sim, pattern and folder sources (and requested from GigE cameras).
     #[arg(long, default_value_t = tcpcal_bridge::camera::DEFAULT_FPS)]
     camera_fps: f64,
@@ -132,6 +137,11 @@ struct Args {
     /// tests that only wait for its moves.
     #[arg(long, default_value_t = 1.0, value_parser = parse_twin_speed)]
     twin_speed: f64,
+}
+
+/// `--camera-response`: a response in short form or JSON, its parameters checked.
+fn parse_camera_response(text: &str) -> Result<tcpcal_vision::CameraResponse, String> {
+    tcpcal_bridge::camera::response_arg::parse_response(text).map_err(|e| e.to_string())
 }
 
 /// `--twin-speed`: a factor from 0.1 to 10.
@@ -480,6 +490,7 @@ async fn run(args: Args) -> Result<(), String> {
         link: tcpcal_bridge::LinkConfig::default(),
         motion,
         robot_model: robot_model.clone(),
+        camera_response: args.camera_response.clone(),
     })?;
     let config = Arc::new(Config {
         web_dir: args.web_dir,

@@ -15,19 +15,27 @@ use std::time::{Duration, Instant};
 
 use bytes::Bytes;
 use tcpcal_protocol::frame::{FrameHeader, PixelFormat, encode_frame};
+use tcpcal_protocol::image::{BacklightReport, CheckPurpose};
+use tcpcal_vision::CameraResponse;
 use tokio::sync::watch;
 
 use crate::hub::BridgeClock;
 use crate::twin::Twin;
 
+pub mod backlight;
+mod check_service;
 pub mod feed;
 mod folder;
 #[cfg(feature = "gige")]
 pub mod gige;
 pub mod live;
+pub mod response_arg;
+pub mod settings;
 mod sim;
 #[cfg(feature = "v4l")]
 mod v4l;
+
+pub use check_service::backlight_answer;
 
 /// Default frame rate of the paced sources (the reference camera's 25 fps).
 pub const DEFAULT_FPS: f64 = 25.0;
@@ -74,6 +82,11 @@ pub trait CameraSource {
     fn fps(&self) -> f64;
     /// Blocks until the next image (paced sources sleep to keep their rate).
     fn grab(&mut self) -> Result<Image, CameraError>;
+    /// The camera's settings, when they can be read and set (`None`: a source such as a
+    /// folder or a V4L2 device whose exposure and gamma cannot be set from here).
+    fn controls(&mut self) -> Option<&mut dyn settings::CameraControls> {
+        None
+    }
 }
 
 /// Which source to open, parsed from the command line.
@@ -294,6 +307,62 @@ pub struct CameraFeed {
     pub frames: watch::Receiver<Option<Arc<FramePacket>>>,
     /// The source.
     pub info: CameraInfo,
+    /// Requests to the capture thread (the only one that may touch the camera).
+    commands: std::sync::mpsc::Sender<CameraCommand>,
+    /// The camera's response as the integrator told it (`--camera-response`).
+    told: Option<CameraResponse>,
+}
+
+/// A request the capture thread runs between two grabs.
+enum CameraCommand {
+    /// A backlight check; the report (or why the camera failed) goes to `reply`.
+    Backlight {
+        purpose: CheckPurpose,
+        told: Option<CameraResponse>,
+        reply: tokio::sync::oneshot::Sender<Result<BacklightReport, CameraError>>,
+    },
+}
+
+impl std::fmt::Debug for CameraCommand {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            CameraCommand::Backlight { purpose, .. } => write!(f, "Backlight({purpose:?})"),
+        }
+    }
+}
+
+impl CameraFeed {
+    /// The feed with the camera's response told (`--camera-response`): the backlight check
+    /// and the session log use it.
+    pub fn with_response(mut self, told: Option<CameraResponse>) -> Self {
+        self.told = told;
+        self
+    }
+
+    /// The camera's response as told, if it was.
+    pub fn told_response(&self) -> Option<&CameraResponse> {
+        self.told.as_ref()
+    }
+
+    /// Runs a backlight check on the capture thread (frames keep streaming meanwhile).
+    pub async fn backlight_check(
+        &self,
+        purpose: CheckPurpose,
+    ) -> Result<BacklightReport, CameraError> {
+        let (reply, answer) = tokio::sync::oneshot::channel();
+        let gone = || CameraError::Device {
+            source_name: self.info.source.clone(),
+            message: "the capture thread is not running: restart the bridge".into(),
+        };
+        self.commands
+            .send(CameraCommand::Backlight {
+                purpose,
+                told: self.told.clone(),
+                reply,
+            })
+            .map_err(|_| gone())?;
+        answer.await.map_err(|_| gone())?
+    }
 }
 
 /// Opens the source on its own thread and streams from it until the process ends.
@@ -307,6 +376,7 @@ pub fn start(
 ) -> Result<CameraFeed, CameraError> {
     let (tx, rx) = watch::channel(None);
     let (info_tx, info_rx) = std::sync::mpsc::channel();
+    let (commands, command_rx) = std::sync::mpsc::channel();
     let origin_unix_us = clock.origin_unix_us();
     std::thread::Builder::new()
         .name("camera".into())
@@ -326,7 +396,7 @@ pub fn start(
                 fps: source.fps(),
                 clock_origin_unix_us: origin_unix_us,
             }));
-            capture_loop(source.as_mut(), &tx, clock);
+            capture_loop(source.as_mut(), &tx, &command_rx, clock);
         })
         .map_err(|e| CameraError::Device {
             source_name: "camera thread".into(),
@@ -336,7 +406,25 @@ pub fn start(
         source_name: "camera thread".into(),
         message: "the capture thread ended while opening the camera".into(),
     })??;
-    Ok(CameraFeed { frames: rx, info })
+    Ok(CameraFeed {
+        frames: rx,
+        info,
+        commands,
+        told: None,
+    })
+}
+
+/// The session log's record of the camera in use: its source, size and the response
+/// told (`null`: estimated from each image).
+pub fn log_record(feed: &CameraFeed) -> serde_json::Value {
+    serde_json::json!({
+        "op": "camera",
+        "source": feed.info.source,
+        "width": feed.info.width,
+        "height": feed.info.height,
+        "fps": feed.info.fps,
+        "camera_response": feed.told_response(),
+    })
 }
 
 /// Pause after a failed grab before trying again.
@@ -345,30 +433,37 @@ const RETRY_AFTER_ERROR: Duration = Duration::from_millis(500);
 fn capture_loop(
     source: &mut dyn CameraSource,
     tx: &watch::Sender<Option<Arc<FramePacket>>>,
+    commands: &std::sync::mpsc::Receiver<CameraCommand>,
     clock: BridgeClock,
 ) {
     let mut frame_id = 0u64;
     let mut last_error = String::new();
+    let mut publish = |img: Image, stamp_us: u64| {
+        if img.pixels.len() != img.width as usize * img.height as usize {
+            return;
+        }
+        frame_id += 1;
+        let header = FrameHeader {
+            frame_id,
+            timestamp_us: stamp_us,
+            width: img.width,
+            height: img.height,
+            format: PixelFormat::Mono8,
+            binning: 1,
+        };
+        tx.send_replace(Some(Arc::new(FramePacket::new(header, img.pixels))));
+    };
     loop {
+        while let Ok(command) = commands.try_recv() {
+            run_command(source, command, &mut publish, &clock);
+        }
         // Stamped when the grab starts: no frame can show a scene from before its stamp
         // (the twin samples the robot pose then; a real camera exposes after it), which is
         // what the browser needs to tell frames taken after a move from stale ones.
         let grab_started_us = clock.now_us();
         match source.grab() {
             Ok(img) => {
-                if img.pixels.len() != img.width as usize * img.height as usize {
-                    continue;
-                }
-                frame_id += 1;
-                let header = FrameHeader {
-                    frame_id,
-                    timestamp_us: grab_started_us,
-                    width: img.width,
-                    height: img.height,
-                    format: PixelFormat::Mono8,
-                    binning: 1,
-                };
-                tx.send_replace(Some(Arc::new(FramePacket::new(header, img.pixels))));
+                publish(img, grab_started_us);
                 last_error.clear();
             }
             Err(e) => {
@@ -383,6 +478,31 @@ fn capture_loop(
         if tx.is_closed() && tx.receiver_count() == 0 {
             // Nobody holds the feed any more (the bridge is shutting down).
             return;
+        }
+    }
+}
+
+/// Runs one command on the capture thread; the frames it grabs are published, each
+/// stamped no later than its grab started (the end of the grab before it).
+fn run_command(
+    source: &mut dyn CameraSource,
+    command: CameraCommand,
+    publish: &mut dyn FnMut(Image, u64),
+    clock: &BridgeClock,
+) {
+    match command {
+        CameraCommand::Backlight {
+            purpose,
+            told,
+            reply,
+        } => {
+            let mut stamp = clock.now_us();
+            let mut seen = |img: &Image| {
+                publish(img.clone(), stamp);
+                stamp = clock.now_us();
+            };
+            let report = backlight::check(source, purpose, told.as_ref(), &mut seen);
+            let _ = reply.send(report);
         }
     }
 }

@@ -175,6 +175,9 @@ impl Session<'_> {
             ClientMessage::AnswerControl { accept } => self.answer_control(accept, robot),
             ClientMessage::SessionGet { id } => past_session(id, services),
             ClientMessage::SessionsGet => Ok(Some(sessions(services))),
+            ClientMessage::BacklightCheck { purpose } => {
+                crate::camera::backlight_answer(services, purpose).await
+            }
         };
         match answer {
             Ok(Some(reply)) => self.send(&reply).await,

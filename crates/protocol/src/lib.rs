@@ -11,6 +11,7 @@ pub use tcpcal_geometry::KukaFrame;
 
 pub mod event;
 pub mod frame;
+pub mod image;
 pub mod session;
 pub mod tools;
 
@@ -26,7 +27,8 @@ pub use tools::{RecordDetail, RecordKind, RecordOutcome, ToolInfo, ToolRecord};
 /// a version-3 bridge could not read it, so a page of version 4 needs a bridge of 4.
 /// 5: the session snapshot after hello, the day's sessions, `check_start` and
 /// `run_interrupted` (issue 27).
-pub const PROTOCOL_VERSION: u32 = 5;
+/// 6: `backlight_check` and the `backlight` report (issue 28).
+pub const PROTOCOL_VERSION: u32 = 6;
 
 /// Largest text message the bridge accepts from a client, in bytes.
 pub const MAX_TEXT_MESSAGE_BYTES: usize = 64 * 1024;
@@ -144,6 +146,13 @@ pub enum ClientMessage {
     /// Anyone: the list of the day's sessions, answered to this client as
     /// [`ServerMessage::Sessions`] (a page asks after a run started or ended).
     SessionsGet,
+    /// Operator only: run a backlight check on the camera (gamma and LUT off, the exposure
+    /// set for a bright unsaturated background, or advice for a camera that cannot be set);
+    /// the report goes to every client as [`ServerMessage::Backlight`] and to the log.
+    BacklightCheck {
+        /// Why it runs (a button, before a calibration or a TCP check).
+        purpose: image::CheckPurpose,
+    },
 }
 
 /// The `op` values of [`ClientMessage`], to tell an unknown op from a malformed message.
@@ -164,6 +173,7 @@ pub const CLIENT_OPS: &[&str] = &[
     "revoke_observer_link",
     "session_get",
     "sessions_get",
+    "backlight_check",
 ];
 
 /// Default speed of a move in percent of the axis speeds.
@@ -508,6 +518,11 @@ pub enum ServerMessage {
         /// The session.
         session: SessionSnapshot,
     },
+    /// A backlight check's report (sent to every client and logged).
+    Backlight {
+        /// The report.
+        report: Box<image::BacklightReport>,
+    },
     /// A request was refused or failed; the connection stays open.
     Error {
         /// Machine-readable kind of error.
@@ -552,6 +567,8 @@ pub enum ErrorCode {
     /// Watching from another machine needs the observer link (or it was revoked); the
     /// connection closes.
     ObserverLinkRequired,
+    /// The bridge has no camera, or the camera failed the request.
+    CameraUnavailable,
 }
 
 /// Why a received text message could not be used.
@@ -640,6 +657,7 @@ impl ClientMessage {
             ClientMessage::AnswerControl { .. } => ("answer_control", Operator, Command),
             ClientMessage::SessionGet { .. } => ("session_get", Anyone, Query),
             ClientMessage::SessionsGet => ("sessions_get", Anyone, Query),
+            ClientMessage::BacklightCheck { .. } => ("backlight_check", Operator, Command),
         }
     }
 

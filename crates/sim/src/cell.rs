@@ -204,6 +204,18 @@ impl Exposure {
         self.flange
     }
 
+    /// The camera's response this frame is rendered with (the cell's, unless changed).
+    pub fn response(&self) -> &crate::response::CameraResponse {
+        &self.effects.response
+    }
+
+    /// The same exposure rendered through `response` instead: the camera's settings
+    /// (exposure, gain, gamma) changed by the bridge's camera interface.
+    pub fn with_response(mut self, response: crate::response::CameraResponse) -> Self {
+        self.effects.response = response;
+        self
+    }
+
     /// Renders the backlit silhouette inside the area; a tool the camera cannot see
     /// (behind its lens plane) or a blanked frame gives the plain backlight.
     pub fn render(&self) -> GrayImage {
