@@ -872,6 +872,9 @@ mod tests {
             ClientMessage::AnswerControl { accept: false },
             ClientMessage::SessionGet { id: 1 },
             ClientMessage::SessionsGet,
+            ClientMessage::BacklightCheck {
+                purpose: image::CheckPurpose::Button,
+            },
         ]
     }
 
@@ -905,7 +908,8 @@ mod tests {
                 "tool_save",
                 "tool_write",
                 "revoke_observer_link",
-                "answer_control"
+                "answer_control",
+                "backlight_check"
             ]
         );
         let commands: Vec<&str> = all
@@ -923,7 +927,8 @@ mod tests {
                 "tool_save",
                 "tool_write",
                 "revoke_observer_link",
-                "answer_control"
+                "answer_control",
+                "backlight_check"
             ]
         );
     }
