@@ -15,6 +15,8 @@ use tcpcal_vision::{CameraResponse, GrayImage, ResponseSource, VisionError};
 use super::settings::{CameraControls, FRAME_BITS, choose_pixel_format, read_all};
 use super::{CameraError, CameraSource, Image};
 
+/// Grabs tried for one frame of the check before the camera counts as failing.
+const GRAB_ATTEMPTS: usize = 4;
 /// Most exposure steps of one check.
 pub const MAX_STEPS: usize = 6;
 /// The brightest background counts as on target within this share of the target.
@@ -124,12 +126,23 @@ fn settings_of(source: &mut dyn CameraSource) -> CameraSettings {
 fn grab(source: &mut dyn CameraSource, seen: &mut dyn FnMut(&Image)) -> Result<Image, CameraError> {
     let stale = source.controls().map_or(0, |c| c.frames_to_settle());
     for _ in 0..stale {
-        let img = source.grab()?;
-        seen(&img);
+        // A frame lost while settling is one fewer to drop.
+        if let Ok(img) = source.grab() {
+            seen(&img);
+        }
     }
-    let img = source.grab()?;
-    seen(&img);
-    Ok(img)
+    let mut failures = 0;
+    loop {
+        match source.grab() {
+            Ok(img) => {
+                seen(&img);
+                return Ok(img);
+            }
+            // An incomplete frame now and then (lost packets) is not the end of the check.
+            Err(_) if failures + 1 < GRAB_ATTEMPTS => failures += 1,
+            Err(e) => return Err(e),
+        }
+    }
 }
 
 /// Gamma and LUT off, the lowest gain, the pixel format: what is offered and settable.

@@ -5,8 +5,13 @@
 use std::net::{IpAddr, UdpSocket};
 
 use aravis::prelude::*;
-use aravis::{AcquisitionMode, Buffer, BufferStatus, Camera, GvDevice, PixelFormat, Stream};
+use aravis::{
+    AcquisitionMode, Buffer, BufferStatus, Camera, Device, GcAccessMode, GvDevice, PixelFormat,
+    Stream,
+};
+use tcpcal_protocol::image::{Feature, FeatureState, FeatureValue};
 
+use super::settings::{CameraControls, SettingError, flag, number};
 use super::{CameraError, CameraSource, Image};
 
 /// GVCP port of a GigE Vision device (only used to pick the local interface address;
@@ -151,5 +156,129 @@ impl CameraSource for GigeCamera {
         };
         self.stream.push_buffer(buffer);
         result
+    }
+    fn controls(&mut self) -> Option<&mut dyn CameraControls> {
+        Some(self)
+    }
+}
+
+/// The GenICam names a feature goes by, the standard one first (older cameras, and
+/// Aravis' fake camera, name exposure `ExposureTimeAbs` and gain `GainRaw`).
+fn names(feature: Feature) -> &'static [&'static str] {
+    match feature {
+        Feature::ExposureTime => &["ExposureTime", "ExposureTimeAbs"],
+        Feature::Gain => &["Gain", "GainRaw"],
+        Feature::GammaEnable => &["GammaEnable"],
+        Feature::Gamma => &["Gamma"],
+        Feature::LutEnable => &["LUTEnable"],
+        Feature::BlackLevel => &["BlackLevel", "BlackLevelRaw"],
+        Feature::PixelFormat => &["PixelFormat"],
+    }
+}
+
+/// The value of a feature `name` of `device` and its bounds, read as the kind it is.
+fn value_of(
+    device: &Device,
+    feature: Feature,
+    name: &str,
+) -> Option<(FeatureValue, Option<(f64, f64)>)> {
+    match feature {
+        Feature::GammaEnable | Feature::LutEnable => device
+            .boolean_feature_value(name)
+            .ok()
+            .map(|b| (FeatureValue::Flag(b), None)),
+        Feature::PixelFormat => device
+            .string_feature_value(name)
+            .ok()
+            .map(|v| (FeatureValue::Name(v.to_string()), None)),
+        _ => match device.float_feature_value(name) {
+            Ok(x) => Some((
+                FeatureValue::Number(x),
+                device.float_feature_bounds(name).ok(),
+            )),
+            Err(_) => device.integer_feature_value(name).ok().map(|x| {
+                let bounds = device
+                    .integer_feature_bounds(name)
+                    .ok()
+                    .map(|(a, b)| (a as f64, b as f64));
+                (FeatureValue::Number(x as f64), bounds)
+            }),
+        },
+    }
+}
+
+impl GigeCamera {
+    /// The camera's device and the name it gives `feature`, when it has it.
+    fn feature(&self, feature: Feature) -> Option<(Device, &'static str)> {
+        let device = self.camera.device()?;
+        let name = names(feature)
+            .iter()
+            .find(|n| device.is_feature_available(n).unwrap_or(false))?;
+        Some((device, name))
+    }
+}
+
+impl CameraControls for GigeCamera {
+    fn read(&mut self, feature: Feature) -> FeatureState {
+        let Some((device, name)) = self.feature(feature) else {
+            return FeatureState::Absent;
+        };
+        let Some((value, bounds)) = value_of(&device, feature, name) else {
+            return FeatureState::Absent;
+        };
+        match device.feature_access_mode(name) {
+            GcAccessMode::Ro => FeatureState::ReadOnly { value },
+            _ => FeatureState::Settable {
+                value,
+                min: bounds.map(|b| b.0),
+                max: bounds.map(|b| b.1),
+            },
+        }
+    }
+
+    fn set(&mut self, feature: Feature, value: &FeatureValue) -> Result<(), SettingError> {
+        let (device, name) = self.feature(feature).ok_or(SettingError::Absent(feature))?;
+        let failed = |e: aravis::glib::Error| SettingError::Device {
+            feature,
+            message: e.to_string(),
+        };
+        match feature {
+            Feature::GammaEnable | Feature::LutEnable => device
+                .set_boolean_feature_value(name, flag(feature, value)?)
+                .map_err(failed),
+            Feature::PixelFormat => match value {
+                // The frames carry 8 bits: another format would need a new frame format.
+                FeatureValue::Name(n) if n == "Mono8" => {
+                    device.set_string_feature_value(name, n).map_err(failed)
+                }
+                other => Err(SettingError::BadValue {
+                    feature,
+                    value: other.clone(),
+                    why: "the bridge streams Mono8 frames".into(),
+                }),
+            },
+            _ => {
+                let x = number(feature, value)?;
+                if device.float_feature_value(name).is_ok() {
+                    device.set_float_feature_value(name, x).map_err(failed)
+                } else {
+                    device
+                        .set_integer_feature_value(name, x.round() as i64)
+                        .map_err(failed)
+                }
+            }
+        }
+    }
+
+    fn pixel_formats(&mut self) -> Vec<String> {
+        self.camera
+            .dup_available_pixel_formats_as_strings()
+            .map(|v| v.iter().map(ToString::to_string).collect())
+            .unwrap_or_default()
+    }
+
+    fn frames_to_settle(&self) -> usize {
+        // The buffers queued were exposed before the change (and one in the camera).
+        BUFFERS + 1
     }
 }
