@@ -253,9 +253,14 @@ impl ImageStats {
             }
         };
         let saturated_share = share(u64::from(hist[LEVELS - 1]));
-        // A saturated background is a single peak at 255 (or none left of it): the split
-        // then still finds the tool when one is in view.
-        let split = valley_threshold(hist).ok();
+        // Split without the saturated bin first: a partly saturated background would
+        // otherwise show as two bright peaks (its clipped and its unclipped part). A wholly
+        // saturated one leaves a single peak then, and the full histogram splits it.
+        let mut unclipped = *hist;
+        unclipped[LEVELS - 1] = 0;
+        let split = valley_threshold(&unclipped)
+            .or_else(|_| valley_threshold(hist))
+            .ok();
         let first_background = split.map_or(0, |t| usize::from(t.level) + 1);
         let background: u64 = hist[first_background..].iter().map(|&c| u64::from(c)).sum();
         let brightest = quantile(hist, first_background, background, BRIGHTEST_QUANTILE);
@@ -544,6 +549,22 @@ mod tests {
             "background saturated on 40 % of the image: lower the exposure or the backlight"
         );
         assert!(r.is_bad_light());
+    }
+
+    #[test]
+    fn a_partly_saturated_background_is_one_background() {
+        let px: Vec<u8> = (0..100_000)
+            .map(|i| match i % 5 {
+                0 => 30,
+                1 | 2 => 230,
+                _ => 255,
+            })
+            .collect();
+        let s = ImageStats::of_pixels(&px);
+        assert_eq!(s.tool_level, Some(30));
+        assert_eq!(s.background_level, 230);
+        assert_eq!(s.brightest_background, 255);
+        assert!((s.saturated_share - 0.4).abs() < 1e-9);
     }
 
     #[test]
