@@ -80,7 +80,7 @@ pub fn check(
             };
             (Some(r.response), verdict)
         }
-        Err(e @ (VisionError::SaturatedBackground | VisionError::LowContrast { .. })) => (
+        Err(e) if unmeasurable(&e, &stats) => (
             None,
             LightVerdict::Unmeasurable {
                 reason: e.to_string(),
@@ -107,6 +107,16 @@ pub fn check(
         verdict,
         advice,
     })
+}
+
+/// True when the detector's failure is the light's: the background clipped beyond what the
+/// edges show, tool and background too close, or a white image (the tool clipped as well).
+fn unmeasurable(e: &VisionError, stats: &ImageStats) -> bool {
+    match e {
+        VisionError::SaturatedBackground | VisionError::LowContrast { .. } => true,
+        VisionError::NoDarkObject => stats.saturated_share > SATURATED_LIMIT,
+        _ => false,
+    }
 }
 
 /// The features a camera that can be set lacks; every one for a source that cannot.

@@ -170,3 +170,66 @@ fn the_exposure_factor_halves_while_saturated_and_stops_on_target() {
     let dark = ImageStats::of_pixels(&[20u8; 100]);
     assert_eq!(next_factor(&dark, 217.0), MAX_STEP_FACTOR);
 }
+
+/// The twin's camera as a source whose settings cannot be set (a camera seen through a
+/// folder or V4L2): the check can only measure.
+struct Unsettable(crate::camera::sim::SimCamera);
+
+impl CameraSource for Unsettable {
+    fn describe(&self) -> String {
+        "unsettable twin".into()
+    }
+    fn size(&self) -> (u32, u32) {
+        self.0.size()
+    }
+    fn fps(&self) -> f64 {
+        1000.0
+    }
+    fn grab(&mut self) -> Result<Image, CameraError> {
+        self.0.grab()
+    }
+}
+
+fn unsettable_twin(gain: f64) -> Unsettable {
+    let mut config = tcpcal_sim::CellConfig::default_cell(4);
+    config.effects.response.gain = gain;
+    let twin = crate::twin::Twin::from_cell(config).unwrap();
+    Unsettable(crate::camera::sim::SimCamera::new(twin, 1000.0))
+}
+
+#[test]
+fn a_saturated_image_the_detector_can_measure_is_advised_not_refused() {
+    let mut cam = unsettable_twin(2.0);
+    let r = check(&mut cam, CheckPurpose::Calibration, None, &mut |_| {}).unwrap();
+    assert_eq!(r.verdict, LightVerdict::Advised, "{:?}", r.advice);
+    assert!(!r.refuses());
+    assert!(
+        r.advice.iter().any(|a| a.starts_with(
+            "background saturated on 92 % of the image: lower the exposure or the backlight"
+        )),
+        "{:?}",
+        r.advice
+    );
+    // The estimate sees the clipped background's light: 2 x 220 / 255.
+    let Some(CameraResponse::Gain(k)) = r.response else {
+        panic!("{:?}", r.response)
+    };
+    assert!((k - 2.0 * 220.0 / 255.0).abs() < 0.1, "{k}");
+}
+
+#[test]
+fn an_image_the_detector_cannot_measure_refuses_with_its_reason() {
+    for gain in [8.0, 16.0] {
+        let mut cam = unsettable_twin(gain);
+        let r = check(&mut cam, CheckPurpose::Calibration, None, &mut |_| {}).unwrap();
+        let LightVerdict::Unmeasurable { reason } = &r.verdict else {
+            panic!("gain {gain}: {:?} {:?}", r.verdict, r.advice)
+        };
+        assert!(reason.contains("backlight"), "{reason}");
+        assert!(
+            r.advice
+                .iter()
+                .any(|a| a.contains("lower the exposure or the backlight"))
+        );
+    }
+}
