@@ -231,8 +231,7 @@ pub struct ImageStats {
     pub saturated_share: f64,
     /// Grey level of the tool (the dark histogram peak), when a tool is in view.
     pub tool_level: Option<u8>,
-    /// Grey level of the background (the bright peak; the top of the histogram without a
-    /// tool).
+    /// Grey level of the background: its most frequent level (saturated pixels included).
     pub background_level: u8,
     /// The brightest background: the 99.5 % quantile of the background's pixels.
     pub brightest_background: u8,
@@ -264,17 +263,16 @@ impl ImageStats {
         let first_background = split.map_or(0, |t| usize::from(t.level) + 1);
         let background: u64 = hist[first_background..].iter().map(|&c| u64::from(c)).sum();
         let brightest = quantile(hist, first_background, background, BRIGHTEST_QUANTILE);
-        let background_level = match split {
-            Some(t) => t.bright_peak,
-            None => mode(hist),
-        };
+        // The background's most frequent level, its saturated part included (a background
+        // clipped on most of the image is at full scale, whatever its unclipped rest shows).
+        let background_level = mode(hist, first_background);
         Self {
             pixels,
             saturated_share,
             tool_level: split.map(|t| t.dark_peak),
             background_level,
             brightest_background: brightest,
-            contrast: split.map(|t| t.bright_peak.saturating_sub(t.dark_peak)),
+            contrast: split.map(|t| background_level.saturating_sub(t.dark_peak)),
         }
     }
 
@@ -327,9 +325,9 @@ fn quantile(hist: &[u32; LEVELS], from: usize, count: u64, q: f64) -> u8 {
     u8::MAX
 }
 
-/// The most frequent grey level.
-fn mode(hist: &[u32; LEVELS]) -> u8 {
-    let level = (0..LEVELS).max_by_key(|&k| hist[k]).unwrap_or(0);
+/// The most frequent grey level from `from` on.
+fn mode(hist: &[u32; LEVELS], from: usize) -> u8 {
+    let level = (from..LEVELS).max_by_key(|&k| hist[k]).unwrap_or(0);
     u8::try_from(level).unwrap_or(u8::MAX)
 }
 
@@ -556,15 +554,20 @@ mod tests {
         let px: Vec<u8> = (0..100_000)
             .map(|i| match i % 5 {
                 0 => 30,
-                1 | 2 => 230,
+                1 => 230,
                 _ => 255,
             })
             .collect();
         let s = ImageStats::of_pixels(&px);
-        assert_eq!(s.tool_level, Some(30));
-        assert_eq!(s.background_level, 230);
+        assert_eq!(
+            s.tool_level,
+            Some(30),
+            "the clipped and unclipped parts are one"
+        );
+        assert_eq!(s.background_level, 255, "most of the background is clipped");
+        assert_eq!(s.contrast, Some(225));
         assert_eq!(s.brightest_background, 255);
-        assert!((s.saturated_share - 0.4).abs() < 1e-9);
+        assert!((s.saturated_share - 0.6).abs() < 1e-9);
     }
 
     #[test]

@@ -27,6 +27,8 @@ pub mod app;
 pub mod cells;
 pub mod connection;
 pub mod dom;
+pub mod histogram;
+pub mod image_light;
 pub mod live;
 pub mod observer;
 pub mod plan;

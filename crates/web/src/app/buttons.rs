@@ -73,7 +73,7 @@ const fn entry(id: &'static str, control: Control, handler: Handler) -> Entry {
 }
 
 /// Every button of `web/index.html`, in the page's order.
-pub const BUTTONS: [Entry; 27] = [
+pub const BUTTONS: [Entry; 28] = [
     entry(
         "btn-stop",
         Control::Screen(|c| &c.stop),
@@ -168,6 +168,11 @@ pub const BUTTONS: [Entry; 27] = [
         "btn-write-cancel",
         Control::Tool(|b| &b.cancel),
         Handler::Tools(App::write_cancelled),
+    ),
+    entry(
+        "btn-light-check",
+        Control::Page,
+        Handler::Screen(App::light_check_pressed),
     ),
     entry(
         "btn-manual",

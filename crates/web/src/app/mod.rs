@@ -5,6 +5,7 @@
 mod buttons;
 mod frames;
 mod jpeg;
+mod light;
 mod picker;
 mod preview;
 mod production;
@@ -97,6 +98,8 @@ pub struct App {
     sessions: replay::Sessions,
     /// What the session shown runs (a calibration or a check), for its words.
     run_kind: tcpcal_protocol::session::RunKind,
+    /// A calibration waiting for its backlight check (issue 28).
+    light_gate: light::LightGate,
 }
 
 /// Shared handle to the app.
@@ -328,6 +331,7 @@ impl App {
         let (result, dbg): (Result<_, _>, DebugImages) = detect_with_debug(&frame);
         let detect_ms = dom::now_ms() - t0;
         let result = result.map_err(|e| e.to_string());
+        crate::image_light::show_frame(&self.doc, &frame);
         self.live.set_frame(&frame, &result, &dbg, self.mm_per_px);
         let fps = self.frames.fps();
         self.live.stats = format!(
@@ -592,6 +596,8 @@ fn on_text(app: &Shared, text: &str) {
                 a.ui.request_refused();
                 a.handover.request_ended();
                 a.show_controls();
+            } else if code == tcpcal_protocol::ErrorCode::CameraUnavailable {
+                a.on_light_unavailable(&message);
             } else if code == tcpcal_protocol::ErrorCode::Forbidden && !a.is_operator() {
                 a.ui.operator_refused(&message);
                 a.show_controls();
@@ -609,6 +615,7 @@ fn on_text(app: &Shared, text: &str) {
         ServerMessage::RunInterrupted { interruption } => {
             app.borrow_mut().on_interrupted(&interruption)
         }
+        ServerMessage::Backlight { report } => app.borrow_mut().on_backlight(&report),
         other => app.borrow_mut().on_server_message(other),
     }
 }
@@ -782,6 +789,7 @@ pub fn start() -> Result<Shared, JsValue> {
         tools: crate::tools::Tools::new(),
         sessions: replay::Sessions::default(),
         run_kind: tcpcal_protocol::session::RunKind::Calibration,
+        light_gate: light::LightGate::default(),
     }));
     install_view_controls(&app);
     workflow::install(&app);

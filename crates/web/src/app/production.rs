@@ -241,6 +241,10 @@ impl App {
         match Runner::new_check(config, n, stored, step_mode, vel) {
             Ok(r) => {
                 self.send(&ClientMessage::Start);
+                // The light of every check in the session log (issue 28).
+                self.send(&ClientMessage::BacklightCheck {
+                    purpose: tcpcal_protocol::image::CheckPurpose::TcpCheck,
+                });
                 self.runner = Some(r);
                 self.ui.check_started(step_mode, dom::now_ms());
                 // Observers and the session record follow the check from its start.

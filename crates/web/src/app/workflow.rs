@@ -268,16 +268,21 @@ impl App {
             step_mode,
             vel_pct: dom::number(&self.doc, "speed", 20.0).clamp(1.0, 100.0) as u8,
         };
-        if !self.is_demo() {
+        self.runner = None;
+        if self.is_demo() {
+            self.runner = Some(Runner::new(settings));
+        } else {
             self.send(&ClientMessage::Start);
+            // The first move waits for the backlight check's report (issue 28).
+            self.start_after_light_check(settings);
         }
-        self.runner = Some(Runner::new(settings));
         self.session.clear();
         self.publish(SessionEvent::Start { step_mode });
     }
 
     /// Halts the robot and ends the run here (STOP, or the restart's first half).
     fn halt(&mut self) {
+        self.drop_light_gate();
         if !self.is_demo() {
             self.send(&ClientMessage::Stop);
         }

@@ -1,0 +1,86 @@
+//! The page's side of the backlight check (issue 28): the button, the check before a
+//! calibration's first move (the run's runner is made only when the report is in, and not
+//! at all when the detector says the image cannot be measured), and the reports shown.
+
+use tcpcal_protocol::image::{BacklightReport, CheckPurpose, LightVerdict};
+use tcpcal_protocol::{ClientMessage, SessionEvent};
+
+use super::App;
+use crate::dom::Level;
+use crate::runner::{Runner, RunnerSettings};
+
+/// A calibration waiting for its backlight check.
+#[derive(Default)]
+pub struct LightGate {
+    /// The run to start when the report is in.
+    pending: Option<RunnerSettings>,
+}
+
+impl App {
+    /// "Check the light" pressed.
+    pub(super) fn light_check_pressed(&mut self) {
+        if !self.is_operator() || self.is_demo() {
+            return;
+        }
+        if self.send(&ClientMessage::BacklightCheck {
+            purpose: CheckPurpose::Button,
+        }) {
+            crate::dom::set_text(&self.doc, "light-report", "checking the light...");
+            self.log(Level::Info, "backlight check asked");
+        }
+    }
+
+    /// Starts a calibration on the bridge after a backlight check: the run's first move
+    /// waits for the report.
+    pub(super) fn start_after_light_check(&mut self, settings: RunnerSettings) {
+        let asked = self.send(&ClientMessage::BacklightCheck {
+            purpose: CheckPurpose::Calibration,
+        });
+        if asked {
+            self.light_gate.pending = Some(settings);
+            crate::dom::set_text(
+                &self.doc,
+                "light-report",
+                "checking the light before the first move...",
+            );
+        } else {
+            self.runner = Some(Runner::new(settings));
+        }
+    }
+
+    /// A backlight check's report (every page gets every report).
+    pub(super) fn on_backlight(&mut self, report: &BacklightReport) {
+        crate::image_light::show_report(&self.doc, report);
+        self.log(
+            Level::Info,
+            &format!("backlight check: {}", report.summary()),
+        );
+        for advice in &report.advice {
+            self.log(Level::Warn, &format!("light: {advice}"));
+        }
+        let Some(settings) = self.light_gate.pending.take() else {
+            return;
+        };
+        match &report.verdict {
+            LightVerdict::Unmeasurable { reason } => {
+                let why = format!("the image cannot be measured: {reason}");
+                self.publish(SessionEvent::Failed { reason: why });
+            }
+            _ => self.runner = Some(Runner::new(settings)),
+        }
+    }
+
+    /// The bridge could not run the check (no camera, a camera error): a calibration
+    /// waiting for it goes on, the operator warned.
+    pub(super) fn on_light_unavailable(&mut self, message: &str) {
+        self.log(Level::Warn, &format!("backlight check not run: {message}"));
+        if let Some(settings) = self.light_gate.pending.take() {
+            self.runner = Some(Runner::new(settings));
+        }
+    }
+
+    /// The run ended before its check answered (STOP): nothing starts later.
+    pub(super) fn drop_light_gate(&mut self) {
+        self.light_gate.pending = None;
+    }
+}
