@@ -146,6 +146,7 @@ fn row_of(what: Recorded<'_>, session: Option<&Path>, t_us: i64) -> ToolRecord {
         session: session.map(|p| p.display().to_string()),
         detail: RecordDetail::default(),
         reference: None,
+        light: None,
     };
     match what {
         Recorded::Calibration(r) => {
@@ -356,7 +357,19 @@ impl Store {
         session: Option<&Path>,
         t_us: i64,
     ) -> Result<ToolRecord, StoreError> {
+        self.add_record_lit(what, session, t_us, None)
+    }
+
+    /// Like [`Store::add_record`], with the light of the backlight check before the run.
+    pub fn add_record_lit(
+        &self,
+        what: Recorded<'_>,
+        session: Option<&Path>,
+        t_us: i64,
+        light: Option<tcpcal_protocol::image::LightSummary>,
+    ) -> Result<ToolRecord, StoreError> {
         let mut r = row_of(what, session, t_us);
+        r.light = light;
         if let Some(n) = r.n
             && !(1..=16).contains(&n)
         {
@@ -370,7 +383,9 @@ impl Store {
         }
         finite("the 95 % bound", r.bound95_mm)?;
         finite("the residual", r.residual_mm)?;
-        let detail = serde_json::to_string(&r.detail)
+        let detail = serde_json::to_value(&r.detail)
+            .map(|d| tcpcal_protocol::image::detail_with_light(d, r.light.as_ref()))
+            .map(|d| d.to_string())
             .map_err(|e| StoreError::Invalid(format!("the detail cannot be written: {e}")))?;
         let conn = self.lock();
         conn.execute(
@@ -440,6 +455,9 @@ impl Store {
         ))?;
         let rows = st.query_map(args, |r| {
             let detail: String = r.get(22)?;
+            let mut detail: serde_json::Value =
+                serde_json::from_str(&detail).unwrap_or(serde_json::Value::Null);
+            let light = tcpcal_protocol::image::take_light(&mut detail);
             Ok(ToolRecord {
                 id: r.get(0)?,
                 t_us: r.get(1)?,
@@ -455,8 +473,9 @@ impl Store {
                 session: r.get(21)?,
                 // Untyped JSON stays readable (`RecordDetail::Other`); only text that is
                 // not JSON at all is lost.
-                detail: serde_json::from_str(&detail).unwrap_or_default(),
+                detail: serde_json::from_value(detail).unwrap_or_default(),
                 reference: frame_at(r, 23)?,
+                light,
             })
         })?;
         Ok(rows.collect::<Result<_, _>>()?)

@@ -191,3 +191,45 @@ async fn without_a_camera_the_check_says_so_and_observers_may_not_run_it() {
         }
     ));
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_history_keeps_the_light_of_the_check_beside_the_result() {
+    let data = temp_dir("history-data");
+    let b = bridge(ServiceOptions {
+        data_dir: Some(data.clone()),
+        ..ServiceOptions::default()
+    })
+    .await;
+    let report = check(&b).await;
+    let mut ws = connect_as(b.addr, Some(TOKEN), "operator 2").await;
+    wait_for(&mut ws, |m| matches!(m, ServerMessage::Hello { .. })).await;
+    let tool = tcpcal_protocol::KukaFrame::new(4.11, -21.95, 187.58, 0.0, 0.0, 0.0);
+    let result = tcpcal_procedure::testing::calibration_result(tool);
+    send(
+        &mut ws,
+        &ClientMessage::Publish {
+            event: tcpcal_protocol::SessionEvent::Result(Box::new(result)),
+        },
+    )
+    .await;
+    send(&mut ws, &ClientMessage::ToolsGet).await;
+    let ServerMessage::Tools { records, .. } =
+        wait_for(&mut ws, |m| matches!(m, ServerMessage::Tools { .. })).await
+    else {
+        unreachable!()
+    };
+    let light = records
+        .last()
+        .and_then(|r| r.light.clone())
+        .expect("the result's row has the light");
+    assert_eq!(
+        light.exposure_us,
+        report.after.number(Feature::ExposureTime)
+    );
+    assert_eq!(light.background_level, report.stats.background_level);
+    assert_eq!(light.tool_level, report.stats.tool_level);
+    // It is on disk: a store opened again reads it.
+    let store = tcpcal_bridge::store::Store::open(&data).unwrap();
+    let again = store.history(None).unwrap();
+    assert_eq!(again.last().and_then(|r| r.light.clone()), Some(light));
+}

@@ -15,7 +15,7 @@ use std::time::{Duration, Instant};
 
 use bytes::Bytes;
 use tcpcal_protocol::frame::{FrameHeader, PixelFormat, encode_frame};
-use tcpcal_protocol::image::{BacklightReport, CheckPurpose};
+use tcpcal_protocol::image::{BacklightReport, CheckPurpose, LightSummary};
 use tcpcal_vision::CameraResponse;
 use tokio::sync::watch;
 
@@ -311,6 +311,9 @@ pub struct CameraFeed {
     commands: std::sync::mpsc::Sender<CameraCommand>,
     /// The camera's response as the integrator told it (`--camera-response`).
     told: Option<CameraResponse>,
+    /// The light of the newest backlight check (the history keeps it beside the result
+    /// of the run it came before).
+    last_light: Arc<std::sync::Mutex<Option<LightSummary>>>,
 }
 
 /// A request the capture thread runs between two grabs.
@@ -344,7 +347,16 @@ impl CameraFeed {
         self.told.as_ref()
     }
 
-    /// Runs a backlight check on the capture thread (frames keep streaming meanwhile).
+    /// The light of the newest backlight check, if one ran.
+    pub fn last_light(&self) -> Option<LightSummary> {
+        self.last_light
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
+            .clone()
+    }
+
+    /// Runs a backlight check on the capture thread (frames keep streaming meanwhile);
+    /// its light is kept for the history.
     pub async fn backlight_check(
         &self,
         purpose: CheckPurpose,
@@ -361,7 +373,12 @@ impl CameraFeed {
                 reply,
             })
             .map_err(|_| gone())?;
-        answer.await.map_err(|_| gone())?
+        let report = answer.await.map_err(|_| gone())??;
+        *self
+            .last_light
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner) = Some(LightSummary::from(&report));
+        Ok(report)
     }
 }
 
@@ -411,6 +428,7 @@ pub fn start(
         info,
         commands,
         told: None,
+        last_light: Arc::default(),
     })
 }
 

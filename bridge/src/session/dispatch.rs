@@ -204,12 +204,17 @@ impl Session<'_> {
     async fn publish(&self, event: SessionEvent, services: &Services) -> Answer {
         let session = services.hub.log().map(|l| l.dir().to_path_buf());
         let t_us = services.hub.clock().unix_us();
+        // The light of the backlight check before the run, beside its result (issue 28).
+        let light = services
+            .camera
+            .as_ref()
+            .and_then(crate::camera::CameraFeed::last_light);
         let (event, unrecorded) = match services.store.clone() {
             Some(store) if Recorded::of_event(&event).is_some() => {
                 let task = tokio::task::spawn_blocking(move || {
                     let failed = Recorded::of_event(&event).and_then(|r| {
                         let what = r.what();
-                        let added = store.add_record(r, session.as_deref(), t_us);
+                        let added = store.add_record_lit(r, session.as_deref(), t_us, light);
                         added.err().map(|e| (what, e.to_string()))
                     });
                     (event, failed)

@@ -515,9 +515,127 @@ impl BacklightReport {
     }
 }
 
+/// The light of a run as the tool history keeps it beside the result: the camera's
+/// settings and the image's levels at the backlight check before it, so a drifting
+/// backlight can be told from a drifting tool.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct LightSummary {
+    /// Exposure time, us, when the camera says.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub exposure_us: Option<f64>,
+    /// Gain in the camera's unit, when it says.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub gain: Option<f64>,
+    /// The gamma in effect (`None`: off or not known).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub gamma: Option<f64>,
+    /// Share of the image at full scale.
+    pub saturated_share: f64,
+    /// Tool grey level, when a tool was in view.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tool_level: Option<u8>,
+    /// Background grey level.
+    pub background_level: u8,
+}
+
+impl From<&BacklightReport> for LightSummary {
+    fn from(r: &BacklightReport) -> Self {
+        let s = &r.after;
+        let gamma = match (s.flag(Feature::GammaEnable), s.number(Feature::Gamma)) {
+            (Some(false), _) => None,
+            (_, g) => g.filter(|g| *g != 1.0),
+        };
+        Self {
+            exposure_us: s.number(Feature::ExposureTime),
+            gain: s.number(Feature::Gain),
+            gamma,
+            saturated_share: r.stats.saturated_share,
+            tool_level: r.stats.tool_level,
+            background_level: r.stats.background_level,
+        }
+    }
+}
+
+impl LightSummary {
+    /// In a table cell: "exposure 2793 us, gain 0.0 · background 214, tool 25, 0.0 % saturated".
+    pub fn words(&self) -> String {
+        let mut camera = Vec::new();
+        if let Some(e) = self.exposure_us {
+            camera.push(format!("exposure {e:.0} us"));
+        }
+        if let Some(g) = self.gain {
+            camera.push(format!("gain {g:.1}"));
+        }
+        if let Some(g) = self.gamma {
+            camera.push(format!("gamma {g:.2}"));
+        }
+        let tool = self
+            .tool_level
+            .map_or_else(|| "no tool".to_string(), |t| format!("tool {t}"));
+        let image = format!(
+            "background {}, {tool}, {:.1} % saturated",
+            self.background_level,
+            100.0 * self.saturated_share
+        );
+        if camera.is_empty() {
+            image
+        } else {
+            format!("{} · {image}", camera.join(", "))
+        }
+    }
+}
+
+/// Key of the light inside a history row's stored detail (the history keeps it in the
+/// detail's JSON, so its file needs no new column).
+pub const LIGHT_KEY: &str = "light";
+
+/// A row's detail JSON with the light beside it (a detail that is not an object is kept
+/// as it is, without the light).
+pub fn detail_with_light(
+    mut detail: serde_json::Value,
+    light: Option<&LightSummary>,
+) -> serde_json::Value {
+    if let (Some(light), serde_json::Value::Object(map)) = (light, &mut detail)
+        && let Ok(v) = serde_json::to_value(light)
+    {
+        map.insert(LIGHT_KEY.into(), v);
+    }
+    detail
+}
+
+/// Takes the light out of a stored detail's JSON (the rest is the detail itself).
+pub fn take_light(detail: &mut serde_json::Value) -> Option<LightSummary> {
+    let serde_json::Value::Object(map) = detail else {
+        return None;
+    };
+    map.remove(LIGHT_KEY)
+        .and_then(|v| serde_json::from_value(v).ok())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_light_rides_in_the_detail_and_comes_out_again() {
+        let light = LightSummary {
+            exposure_us: Some(2793.0),
+            gain: Some(0.0),
+            gamma: None,
+            saturated_share: 0.0,
+            tool_level: Some(25),
+            background_level: 214,
+        };
+        assert_eq!(
+            light.words(),
+            "exposure 2793 us, gain 0.0 · background 214, tool 25, 0.0 % saturated"
+        );
+        let stored = detail_with_light(serde_json::json!({"images": 8}), Some(&light));
+        let mut read = stored.clone();
+        assert_eq!(take_light(&mut read), Some(light));
+        assert_eq!(read, serde_json::json!({"images": 8}));
+        assert_eq!(take_light(&mut serde_json::json!({"images": 8})), None);
+    }
 
     fn image(background: u8, tool: u8, tool_share: f64) -> Vec<u8> {
         let n = 100_000;

@@ -74,6 +74,10 @@ pub struct ToolRecord {
     /// frame): a check of its TCP starts there. `None` for other rows and older files.
     #[serde(default)]
     pub reference: Option<KukaFrame>,
+    /// The camera's settings and the image's levels at the backlight check before the run
+    /// (issue 28); `None` for writes, older rows and runs without a check.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub light: Option<crate::image::LightSummary>,
 }
 
 /// The one outcome word of a calibration row.

@@ -340,7 +340,7 @@ fn frame_cells(f: Option<&KukaFrame>) -> [String; 6] {
 }
 
 /// The history table's columns.
-pub const HISTORY_COLUMNS: [&str; 13] = [
+pub const HISTORY_COLUMNS: [&str; 14] = [
     "time (UTC)",
     "kind",
     "X [mm]",
@@ -354,10 +354,11 @@ pub const HISTORY_COLUMNS: [&str; 13] = [
     "moves",
     "outcome",
     "old value (X, Y, Z, A, B, C)",
+    "light (camera, levels)",
 ];
 
 /// One history row as the table's cells.
-pub fn history_cells(r: &ToolRecord) -> [String; 13] {
+pub fn history_cells(r: &ToolRecord) -> [String; 14] {
     let [x, y, z, a, b, c] = frame_cells(r.frame.as_ref());
     let old = r
         .old
@@ -382,6 +383,10 @@ pub fn history_cells(r: &ToolRecord) -> [String; 13] {
         r.moves.map(|m| m.to_string()).unwrap_or_default(),
         r.outcome.word(),
         old,
+        r.light
+            .as_ref()
+            .map(tcpcal_protocol::image::LightSummary::words)
+            .unwrap_or_default(),
     ]
 }
 
@@ -754,6 +759,7 @@ mod tests {
             software: "0.1.0".into(),
             session: None,
             detail,
+            light: None,
         }
     }
 
@@ -981,6 +987,19 @@ mod tests {
         let cells = history_cells(&r);
         assert_eq!(cells[11], "written");
         assert!(cells[12].starts_with("0.000, 0.000, 0.000"));
+        assert_eq!(cells[13], "", "a write has no light");
+        r.light = Some(tcpcal_protocol::image::LightSummary {
+            exposure_us: Some(2793.0),
+            gain: Some(0.0),
+            gamma: None,
+            saturated_share: 0.0,
+            tool_level: Some(25),
+            background_level: 214,
+        });
+        assert_eq!(
+            history_cells(&r)[13],
+            "exposure 2793 us, gain 0.0 · background 214, tool 25, 0.0 % saturated"
+        );
     }
 
     #[test]
