@@ -4,11 +4,14 @@
 // a plain-words reason on an overexposed one (the twin run with a cell whose camera
 // response overexposes the backlight 3x). "Check light" sets the twin's camera right
 // (the light turns green); a calibration started runs the check before its first move,
-// and the session log holds the check's settings and statistics ahead of every move.
+// and the session log holds the check's settings and statistics ahead of every move. A
+// camera that cannot be set (a folder of white images, the tool clipped as well) is told
+// what to change, and the calibration is refused before its first move because the
+// detector cannot measure it.
 import { test } from 'node:test';
 import assert from 'node:assert/strict';
 import path from 'node:path';
-import { readFileSync, rmSync } from 'node:fs';
+import { mkdirSync, readFileSync, rmSync, writeFileSync } from 'node:fs';
 import { startBridge, launchBrowser, watchErrors, OUT_DIR, TWIN_FAST } from './lib.mjs';
 
 const OVEREXPOSED_CELL = path.resolve('../../cells/response/ball_4mm_overexposed_3x.json');
@@ -103,8 +106,13 @@ test('an overexposed twin: red with what to change, set right by the check befor
     await page.waitForFunction(() => /Running: move [1-9]/.test(document.getElementById('run-status').textContent),
       null, { timeout: 120000 });
     await page.screenshot({ path: path.join(OUT_DIR, 'image-overexposed-checked-1024x768.png') });
+    // The first move is in the session log (written when the bridge accepted it).
+    let records = [];
+    for (let i = 0; i < 120 && !records.some((r) => r.msg?.op === 'move'); i++) {
+      await page.waitForTimeout(500);
+      records = sessionRecords(sessionDir);
+    }
     await page.click('#btn-stop');
-    const records = sessionRecords(sessionDir);
     const ops = records.map((r) => r.msg?.op);
     const check = ops.indexOf('backlight');
     const firstMove = ops.indexOf('move');
@@ -117,6 +125,40 @@ test('an overexposed twin: red with what to change, set right by the check befor
     const exposure = (s) => s.features.find((f) => f.feature === 'ExposureTime').value;
     assert.ok(exposure(report.after) < exposure(report.before) / 2.5,
       `exposure ${exposure(report.before)} -> ${exposure(report.after)} us`);
+    assert.deepEqual(errors, []);
+  } finally {
+    await browser.close();
+    await bridge.stop();
+  }
+});
+
+test('a white image from a camera that cannot be set: told what to change, refused before the first move', { timeout: 180000 }, async () => {
+  const images = path.join(OUT_DIR, 'image-white-folder');
+  rmSync(images, { recursive: true, force: true });
+  mkdirSync(images, { recursive: true });
+  const [w, h] = [320, 240];
+  writeFileSync(path.join(images, 'white.pgm'), Buffer.concat([Buffer.from(`P5\n${w} ${h}\n255\n`), Buffer.alloc(w * h, 255)]));
+  const sessionDir = path.join(OUT_DIR, 'session-image-white');
+  rmSync(sessionDir, { recursive: true, force: true });
+  const bridge = await startBridge(['--camera', `folder:${images}`, '--camera-fps', '5', '--session-dir', sessionDir]);
+  const browser = await launchBrowser();
+  try {
+    const { page, errors } = await operatorPage(browser, bridge);
+    const words = await imageLight(page, 'bad');
+    assert.equal(words, 'background saturated on 100 % of the image: lower the exposure or the backlight');
+    await page.click('#btn-start');
+    await page.locator('#error', { hasText: 'the image cannot be measured' }).waitFor({ timeout: 60000 });
+    assert.match(await page.locator('#error').textContent(),
+      /^Calibration failed: background saturated on 100 % of the image and the image cannot be measured \(no dark object found .*\): lower the exposure or the backlight$/);
+    const report = await page.locator('#light-report').textContent();
+    assert.match(report, /Cannot measure: /);
+    assert.match(report, /cannot be set from tcpcal/);
+    assert.match(report, /lower the exposure or the backlight/);
+    await page.screenshot({ path: path.join(OUT_DIR, 'image-white-refused-1024x768.png') });
+    const ops = sessionRecords(sessionDir).map((r) => r.msg?.op);
+    assert.ok(ops.includes('backlight'), 'the check is in the session log');
+    assert.ok(!ops.includes('move'), 'no move was sent');
+    // The page's own errors: none beyond what it shows the operator.
     assert.deepEqual(errors, []);
   } finally {
     await browser.close();

@@ -63,7 +63,19 @@ impl App {
         };
         match &report.verdict {
             LightVerdict::Unmeasurable { reason } => {
-                let why = format!("the image cannot be measured: {reason}");
+                // What is wrong with the light, then what to change: the light's advice
+                // (the detector's own advice would be about the tool).
+                let words = report.stats.readiness().words();
+                let why = match (
+                    report.stats.readiness().is_bad_light(),
+                    words.split_once(": "),
+                ) {
+                    (true, Some((what, advice))) => {
+                        let detector = reason.split_once(": ").map_or(reason.as_str(), |r| r.0);
+                        format!("{what} and the image cannot be measured ({detector}): {advice}")
+                    }
+                    _ => format!("the image cannot be measured: {reason}"),
+                };
                 self.publish(SessionEvent::Failed { reason: why });
             }
             _ => self.runner = Some(Runner::new(settings)),
