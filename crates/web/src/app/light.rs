@@ -7,19 +7,26 @@ use tcpcal_protocol::{ClientMessage, SessionEvent};
 
 use super::App;
 use crate::dom::Level;
-use crate::runner::{Runner, RunnerSettings};
+use crate::runner::Runner;
 
-/// A calibration waiting for its backlight check.
+/// A run (a calibration or a TCP check) waiting for its backlight check.
 #[derive(Default)]
 pub struct LightGate {
     /// The run to start when the report is in.
-    pending: Option<RunnerSettings>,
+    pending: Option<Runner>,
 }
 
 impl App {
     /// "Check the light" pressed.
     pub(super) fn light_check_pressed(&mut self) {
-        if !self.is_operator() || self.is_demo() {
+        if self.is_demo() {
+            self.log(
+                Level::Info,
+                "the twin in this page has no camera settings: the backlight check runs on a bridge's camera",
+            );
+            return;
+        }
+        if !self.is_operator() {
             return;
         }
         if self.send(&ClientMessage::BacklightCheck {
@@ -30,21 +37,18 @@ impl App {
         }
     }
 
-    /// Starts a calibration on the bridge after a backlight check: the run's first move
-    /// waits for the report.
-    pub(super) fn start_after_light_check(&mut self, settings: RunnerSettings) {
-        let asked = self.send(&ClientMessage::BacklightCheck {
-            purpose: CheckPurpose::Calibration,
-        });
-        if asked {
-            self.light_gate.pending = Some(settings);
+    /// Starts `run` on the bridge after a backlight check: its first move waits for the
+    /// report.
+    pub(super) fn start_after_light_check(&mut self, run: Runner, purpose: CheckPurpose) {
+        if self.send(&ClientMessage::BacklightCheck { purpose }) {
+            self.light_gate.pending = Some(run);
             crate::dom::set_text(
                 &self.doc,
                 "light-report",
                 "checking the light before the first move...",
             );
         } else {
-            self.runner = Some(Runner::new(settings));
+            self.runner = Some(run);
         }
     }
 
@@ -58,7 +62,7 @@ impl App {
         for advice in &report.advice {
             self.log(Level::Warn, &format!("light: {advice}"));
         }
-        let Some(settings) = self.light_gate.pending.take() else {
+        let Some(run) = self.light_gate.pending.take() else {
             return;
         };
         match &report.verdict {
@@ -78,7 +82,7 @@ impl App {
                 };
                 self.publish(SessionEvent::Failed { reason: why });
             }
-            _ => self.runner = Some(Runner::new(settings)),
+            _ => self.runner = Some(run),
         }
     }
 
@@ -86,8 +90,8 @@ impl App {
     /// waiting for it goes on, the operator warned.
     pub(super) fn on_light_unavailable(&mut self, message: &str) {
         self.log(Level::Warn, &format!("backlight check not run: {message}"));
-        if let Some(settings) = self.light_gate.pending.take() {
-            self.runner = Some(Runner::new(settings));
+        if let Some(run) = self.light_gate.pending.take() {
+            self.runner = Some(run);
         }
     }
 

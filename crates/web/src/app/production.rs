@@ -241,11 +241,9 @@ impl App {
         match Runner::new_check(config, n, stored, step_mode, vel) {
             Ok(r) => {
                 self.send(&ClientMessage::Start);
-                // The light of every check in the session log (issue 28).
-                self.send(&ClientMessage::BacklightCheck {
-                    purpose: tcpcal_protocol::image::CheckPurpose::TcpCheck,
-                });
-                self.runner = Some(r);
+                // The first move waits for the backlight check (issue 28).
+                self.runner = None;
+                self.start_after_light_check(r, tcpcal_protocol::image::CheckPurpose::TcpCheck);
                 self.ui.check_started(step_mode, dom::now_ms());
                 // Observers and the session record follow the check from its start.
                 self.publish(SessionEvent::CheckStart { n, step_mode });

@@ -274,7 +274,8 @@ impl App {
         } else {
             self.send(&ClientMessage::Start);
             // The first move waits for the backlight check's report (issue 28).
-            self.start_after_light_check(settings);
+            let purpose = tcpcal_protocol::image::CheckPurpose::Calibration;
+            self.start_after_light_check(Runner::new(settings), purpose);
         }
         self.session.clear();
         self.publish(SessionEvent::Start { step_mode });
