@@ -64,35 +64,7 @@ pub fn check(
         advice.push(readiness.words());
     }
     gamma_advice(&after, told, &mut advice);
-    let estimate = estimate(&last, told);
-    let (response, verdict) = match estimate {
-        Ok(r) => {
-            if !r.told && !r.response.is_linear() {
-                advice.push(format!(
-                    "the image looks gamma-encoded ({}): switch gamma and any lookup table off in the camera, or give --camera-response",
-                    response_words(&r.response)
-                ));
-            }
-            let verdict = if advice.is_empty() && readiness.is_ready() {
-                LightVerdict::Ready
-            } else {
-                LightVerdict::Advised
-            };
-            (Some(r.response), verdict)
-        }
-        Err(e) if unmeasurable(&e, &stats) => (
-            None,
-            LightVerdict::Unmeasurable {
-                reason: e.to_string(),
-            },
-        ),
-        Err(e) => {
-            advice.push(format!(
-                "the detector found no tool to judge the light by: {e}"
-            ));
-            (None, LightVerdict::Advised)
-        }
-    };
+    let (response, verdict) = judge(&last, &stats, told, &mut advice);
     Ok(BacklightReport {
         purpose,
         camera,
@@ -107,6 +79,44 @@ pub fn check(
         verdict,
         advice,
     })
+}
+
+/// The detector's response estimate on the final image and the verdict it leads to (the
+/// advice gathered so far decides between ready and advised).
+fn judge(
+    last: &Image,
+    stats: &ImageStats,
+    told: Option<&CameraResponse>,
+    advice: &mut Vec<String>,
+) -> (Option<CameraResponse>, LightVerdict) {
+    match estimate(last, told) {
+        Ok(r) => {
+            if !r.told && !r.response.is_linear() {
+                advice.push(format!(
+                    "the image looks gamma-encoded ({}): switch gamma and any lookup table off in the camera, or give --camera-response",
+                    response_words(&r.response)
+                ));
+            }
+            let verdict = if advice.is_empty() && stats.readiness().is_ready() {
+                LightVerdict::Ready
+            } else {
+                LightVerdict::Advised
+            };
+            (Some(r.response), verdict)
+        }
+        Err(e) if unmeasurable(&e, stats) => (
+            None,
+            LightVerdict::Unmeasurable {
+                reason: e.to_string(),
+            },
+        ),
+        Err(e) => {
+            advice.push(format!(
+                "the detector found no tool to judge the light by: {e}"
+            ));
+            (None, LightVerdict::Advised)
+        }
+    }
 }
 
 /// True when the detector's failure is the light's: the background clipped beyond what the
