@@ -12,6 +12,7 @@ mod common;
 use common::{Bridge, connect_as, send, serve_with, wait_for};
 use tcpcal_bridge::{ServiceOptions, start_services};
 use tcpcal_protocol::image::{BacklightReport, CheckPurpose, Feature, LightVerdict};
+use tcpcal_protocol::session::SessionItem;
 use tcpcal_protocol::{ClientMessage, ErrorCode, ServerMessage};
 
 const TOKEN: &str = "backlight-test-token";
@@ -152,6 +153,20 @@ async fn the_overexposed_twin_is_set_right_and_the_settings_are_logged() {
     assert!((settings["value"].as_f64().unwrap() - after).abs() < 1e-9);
     let camera = logged(&log, "camera");
     assert_eq!(camera[0]["msg"]["camera_response"]["kind"], "linear");
+    // A page that joins late sees the check in the session.
+    let mut late = connect_as(b.addr, None, "late observer").await;
+    let ServerMessage::Session { current, .. } =
+        wait_for(&mut late, |m| matches!(m, ServerMessage::Session { .. })).await
+    else {
+        unreachable!()
+    };
+    assert!(
+        current
+            .entries
+            .iter()
+            .any(|e| matches!(&e.item, SessionItem::Light(r) if **r == report)),
+        "the report is in the session snapshot"
+    );
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

@@ -54,7 +54,9 @@ impl Kind {
                 _ => Kind::Essential,
             },
             SessionItem::Move(_) => Kind::Move,
-            SessionItem::ToolWrite(_) | SessionItem::Interrupted(_) => Kind::Essential,
+            SessionItem::ToolWrite(_) | SessionItem::Interrupted(_) | SessionItem::Light(_) => {
+                Kind::Essential
+            }
         }
     }
 }
@@ -183,7 +185,7 @@ impl Current {
             },
             SessionItem::Move(_) => self.moves += 1,
             SessionItem::Interrupted(i) => self.status = RunStatus::Interrupted(i.clone()),
-            SessionItem::ToolWrite(_) => {}
+            SessionItem::ToolWrite(_) | SessionItem::Light(_) => {}
         }
     }
 
@@ -367,6 +369,7 @@ impl Record {
             ServerMessage::RunInterrupted { interruption } => {
                 SessionItem::Interrupted(interruption.clone())
             }
+            ServerMessage::Backlight { report } => SessionItem::Light(report.clone()),
             _ => return,
         };
         self.current.push(t_unix_ms, item);

@@ -40,6 +40,8 @@ pub enum SessionItem {
     ToolWrite(ToolWriteRecord),
     /// The run stopped because the page that ran it went away.
     Interrupted(Interruption),
+    /// A backlight check's report (issue 28): the camera's settings and the image's light.
+    Light(Box<crate::image::BacklightReport>),
 }
 
 /// How one move ended, as the session keeps it.

@@ -98,6 +98,14 @@ pub fn entry_line(e: &SessionEntry) -> Option<(Level, String)> {
             format!("$TOOL_DATA[{}] write: {:?}: {}", w.n, w.outcome, w.message),
         ),
         SessionItem::Interrupted(i) => (Level::Warn, format!("the {}", interruption_text(i))),
+        SessionItem::Light(r) => (
+            if r.refuses() {
+                Level::Error
+            } else {
+                Level::Info
+            },
+            format!("backlight check: {}", r.summary()),
+        ),
     };
     Some(line)
 }

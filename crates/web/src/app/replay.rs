@@ -102,6 +102,7 @@ impl App {
                 }
                 SessionItem::Move(_) => {}
                 SessionItem::Interrupted(i) => self.on_interrupted(i),
+                SessionItem::Light(r) => crate::image_light::show_report(&self.doc, r),
             }
         }
         self.sessions.replaying_at = None;
