@@ -282,6 +282,7 @@ mod tests {
                     images: 8,
                 }),
                 reference: None,
+                light: None,
             },
         }
     }
