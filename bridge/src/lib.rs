@@ -141,6 +141,9 @@ pub struct Services {
     pub hub: Arc<Hub>,
     /// The tool library and history, when the bridge keeps one (`--data-dir`).
     pub store: Option<Arc<store::Store>>,
+    /// The replication to the plant database's newest status, when it replicates
+    /// (`--plant-db-file`): told to each page at hello.
+    pub plant: Option<tokio::sync::watch::Receiver<tcpcal_protocol::plant::PlantDbStatus>>,
 }
 
 /// How to start the [`Services`].
@@ -267,6 +270,7 @@ pub fn start_services(opts: &ServiceOptions) -> Result<Services, String> {
         twin,
         hub,
         store,
+        plant: None,
     })
 }
 

@@ -405,17 +405,18 @@ fn tokens(given_token: Option<String>, args: &Args) -> Result<(String, String), 
     Ok((token, observer_token))
 }
 
-/// Starts replicating the tool history to the plant database when one is given.
+/// Starts replicating the tool history to the plant database when one is given; its status
+/// goes to every page as it changes.
 fn start_plant(
     args: &Args,
     services: &tcpcal_bridge::Services,
     model: &tcpcal_robot::RobotModel,
-) -> Result<(), String> {
+) -> Result<Option<PlantStatusRx>, String> {
     use tcpcal_bridge::plant;
     let Some(db) = plant::PlantDb::from_file_or_env(args.plant_db_file.as_deref())
         .map_err(|e| e.to_string())?
     else {
-        return Ok(());
+        return Ok(None);
     };
     if let Some(path) = &args.plant_db_file {
         use std::os::unix::fs::PermissionsExt;
@@ -436,7 +437,8 @@ fn start_plant(
             .ok_or("cannot read the host name: give the cell's name with --cell-name")?,
     };
     println!("plant database: {} as cell {name:?}", db.shown);
-    plant::spawn(
+    let shown = db.shown.clone();
+    let replication = plant::spawn(
         store,
         db,
         plant::Cell {
@@ -444,8 +446,11 @@ fn start_plant(
             robot_model: model.name.clone(),
         },
     );
-    Ok(())
+    Ok(Some(replication.publish_to(services.hub.clone(), shown)))
 }
+
+/// The plant replication's status as the pages are told it.
+type PlantStatusRx = tokio::sync::watch::Receiver<tcpcal_protocol::plant::PlantDbStatus>;
 
 /// The numeric flags' bounds, with what to give instead.
 fn check_limits(args: &Args) -> Result<(), String> {
@@ -523,7 +528,7 @@ async fn run(args: Args) -> Result<(), String> {
                 .join("tcpcal-data")
         })
     });
-    let services = tcpcal_bridge::start_services(&tcpcal_bridge::ServiceOptions {
+    let mut services = tcpcal_bridge::start_services(&tcpcal_bridge::ServiceOptions {
         robot: args.robot.clone(),
         camera: args.camera.clone(),
         fps: args.camera_fps,
@@ -542,7 +547,7 @@ async fn run(args: Args) -> Result<(), String> {
         robot_model: robot_model.clone(),
         camera_response: args.camera_response.clone(),
     })?;
-    start_plant(&args, &services, &robot_model)?;
+    services.plant = start_plant(&args, &services, &robot_model)?;
     let config = Arc::new(Config {
         web_dir: args.web_dir,
         token: token.clone(),

@@ -18,6 +18,7 @@ use tcpcal_bridge::store::{Recorded, Store};
 use tcpcal_kuka::tooldata::ToolWriteReport;
 use tcpcal_procedure::testing::calibration_result;
 use tcpcal_protocol::event::{CalibrationResult, CheckEvent};
+use tcpcal_protocol::plant::PlantDbState;
 use tcpcal_protocol::{
     ClientMessage, KukaFrame, LinkState, ServerMessage, SessionEvent, ToolInfo, ToolWriteOutcome,
 };
@@ -434,6 +435,27 @@ async fn a_wrong_password_or_an_unreachable_server_is_said_and_calibrations_go_o
         "{}",
         bridge.output()
     );
+    // The page is told too (under the Tools title), also one that connects later.
+    {
+        let mut later = connect(bridge.addr, None).await;
+        let told = wait_for(&mut later, |m| {
+            matches!(m, ServerMessage::PlantDb { status } if status.state == PlantDbState::Down)
+        })
+        .await;
+        let ServerMessage::PlantDb { status } = told else {
+            unreachable!()
+        };
+        assert!(status.message.contains(&said), "{}", status.message);
+        assert!(
+            status.message.contains("calibrations go on"),
+            "{}",
+            status.message
+        );
+        assert!(
+            !status.message.contains(wrong),
+            "the password is never sent"
+        );
+    }
     calibrate(&mut op, 32).await;
     assert_eq!(
         local_uids(&dir.join("a")).len(),

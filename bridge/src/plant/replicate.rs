@@ -14,8 +14,11 @@ use tokio_postgres::Client;
 
 use super::schema::{self, PlantError};
 use super::url::PlantDb;
+use crate::hub::Hub;
 use crate::store::{Replica, Store};
+use tcpcal_protocol::ServerMessage;
 use tcpcal_protocol::ToolInfo;
+use tcpcal_protocol::plant::{PlantDbState, PlantDbStatus};
 
 /// Records sent in one transaction.
 pub const BATCH: u32 = 200;
@@ -59,6 +62,61 @@ pub enum PlantStatus {
 pub struct Replication {
     /// The newest status.
     pub status: watch::Receiver<PlantStatus>,
+}
+
+impl PlantStatus {
+    /// The status as the pages are told it, for the database shown as `shown`.
+    pub fn for_page(&self, shown: &str) -> PlantDbStatus {
+        let (state, message) = match self {
+            PlantStatus::Connecting => (
+                PlantDbState::Connecting,
+                format!("connecting to the plant database {shown}"),
+            ),
+            PlantStatus::Synced { sent_up_to } => (
+                PlantDbState::Synced,
+                format!(
+                    "replicating to the plant database {shown} (the plant has this cell's records up to row {sent_up_to})"
+                ),
+            ),
+            PlantStatus::Down { error, .. } => (
+                PlantDbState::Down,
+                format!(
+                    "{error}; calibrations go on and are kept in the cell's history, sent when the database is back (retrying up to every {} s)",
+                    BACKOFF_MAX.as_secs()
+                ),
+            ),
+        };
+        PlantDbStatus {
+            state,
+            database: shown.to_string(),
+            message,
+        }
+    }
+}
+
+impl Replication {
+    /// Tells every client of `hub` (and the session log) each change of the status, from
+    /// now on; the receiver holds the newest, for the greeting of a page that connects later.
+    pub fn publish_to(&self, hub: Arc<Hub>, shown: String) -> watch::Receiver<PlantDbStatus> {
+        let mut status = self.status.clone();
+        let (tx, rx) = watch::channel(status.borrow().for_page(&shown));
+        tokio::spawn(async move {
+            loop {
+                let now = status.borrow_and_update().for_page(&shown);
+                // A retry that fails the same way again is no news.
+                if *tx.borrow() != now {
+                    hub.publish(&ServerMessage::PlantDb {
+                        status: now.clone(),
+                    });
+                    tx.send_replace(now);
+                }
+                if status.changed().await.is_err() {
+                    return;
+                }
+            }
+        });
+        rx
+    }
 }
 
 /// Starts replicating `store` to `db` as `cell` (inside a tokio runtime); status changes

@@ -234,6 +234,11 @@ fn greeting(
             .unwrap_or_else(|| "none".into()),
         robot_model: Some(tcpcal_protocol::RobotModelInfo::of(robot.model())),
     }];
+    if let Some(plant) = &services.plant {
+        greeting.push(ServerMessage::PlantDb {
+            status: plant.borrow().clone(),
+        });
+    }
     if role == Role::Operator {
         greeting.push(ServerMessage::ObserverLink {
             token: session.shared.observer_link.borrow().1.clone(),

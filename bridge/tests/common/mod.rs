@@ -174,6 +174,7 @@ pub async fn twin_bridge(twin: Arc<Twin>) -> Bridge {
         twin: Some(twin),
         hub,
         store: None,
+        plant: None,
     })
     .await
 }

@@ -12,6 +12,7 @@ pub use tcpcal_geometry::KukaFrame;
 pub mod event;
 pub mod frame;
 pub mod image;
+pub mod plant;
 pub mod session;
 pub mod tools;
 
@@ -27,7 +28,8 @@ pub use tools::{RecordDetail, RecordKind, RecordOutcome, ToolInfo, ToolRecord};
 /// a version-3 bridge could not read it, so a page of version 4 needs a bridge of 4.
 /// 5: the session snapshot after hello, the day's sessions, `check_start` and
 /// `run_interrupted` (issue 27).
-/// 6: `backlight_check` and the `backlight` report (issue 28).
+/// 6: `backlight_check` and the `backlight` report (issue 28), the `plant_db` status
+/// (issue 30).
 pub const PROTOCOL_VERSION: u32 = 6;
 
 /// Largest text message the bridge accepts from a client, in bytes.
@@ -463,6 +465,12 @@ pub enum ServerMessage {
     },
     /// How a [`ClientMessage::ToolWrite`] ended (sent to every client and logged).
     ToolWritten(ToolWriteReport),
+    /// Where the replication to the plant database stands (sent to every client at hello
+    /// and on each change, when the bridge replicates).
+    PlantDb {
+        /// The status.
+        status: plant::PlantDbStatus,
+    },
     /// To the operator only: the observer link's secret (a page opened with
     /// `#observer=TOKEN` may watch from another machine), at hello and after each revoke.
     ObserverLink {

@@ -616,6 +616,7 @@ fn on_text(app: &Shared, text: &str) {
             app.borrow_mut().on_interrupted(&interruption);
         }
         ServerMessage::Backlight { report } => app.borrow_mut().on_backlight(&report),
+        ServerMessage::PlantDb { status } => app.borrow_mut().on_plant_db(&status),
         other => app.borrow_mut().on_server_message(other),
     }
 }

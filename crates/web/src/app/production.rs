@@ -5,6 +5,7 @@
 
 use tcpcal_procedure::CheckConfig;
 use tcpcal_protocol::event::SessionEvent;
+use tcpcal_protocol::plant::{PlantDbState, PlantDbStatus};
 use tcpcal_protocol::{ClientMessage, ErrorCode, KukaFrame, ServerMessage, ToolWriteReport};
 
 use super::{App, Shared};
@@ -59,6 +60,27 @@ fn slot(doc: &web_sys::Document, id: &str) -> u8 {
 }
 
 impl App {
+    /// The bridge's replication to the plant database changed (or this page just
+    /// connected): said under the Tools title, and in the log when it is down.
+    pub(super) fn on_plant_db(&mut self, status: &PlantDbStatus) {
+        let down = status.state == PlantDbState::Down;
+        dom::set_text(
+            &self.doc,
+            "plant-status",
+            &format!("Plant database: {}", status.message),
+        );
+        if let Some(el) = self.doc.get_element_by_id("plant-status") {
+            el.set_class_name(if down {
+                "plant-status down"
+            } else {
+                "plant-status"
+            });
+        }
+        dom::set_hidden(&self.doc, "plant-status", false);
+        let level = if down { Level::Error } else { Level::Info };
+        self.log(level, &format!("plant database: {}", status.message));
+    }
+
     /// The result panel's tool number, 1..16.
     pub(super) fn tool_n(&self) -> u8 {
         slot(&self.doc, "tool-number")
