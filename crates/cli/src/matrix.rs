@@ -48,6 +48,18 @@ pub struct Row {
     pub mean_along_axis_mm: Option<f64>,
     /// Mean robot moves per calibration.
     pub mean_moves: f64,
+    /// Median and largest robot moves of one calibration over the runs (failed ones too).
+    pub median_moves: f64,
+    /// Largest robot moves of one calibration.
+    pub max_moves: usize,
+    /// Robot moves of every run, in seed order (for the matrix's median over all runs).
+    pub run_moves: Vec<usize>,
+    /// Mean frames per calibration.
+    pub mean_images: f64,
+    /// Mean simulated robot time per calibration, s.
+    pub mean_robot_time_s: f64,
+    /// Successful runs whose 95 % bound covers their true TCP error.
+    pub covered: usize,
     /// The first failure's reason.
     pub first_failure: Option<String>,
     /// True when the arm's kinematic errors move the real tip more than [`MAX_TCP_ERROR_MM`]
@@ -145,14 +157,9 @@ pub fn row(name: &str, desc: &CellDesc, r: &StudyReport) -> Row {
         r.runs.iter().filter_map(f).reduce(f64::max)
     };
     let first_failure = r.runs.iter().find_map(|x| x.failure.clone());
-    let silently_wrong = r
-        .runs
-        .iter()
-        .filter(|x| match (x.error_mm, x.bound95_mm) {
-            (Some(e), Some(b)) => (e[0] * e[0] + e[1] * e[1] + e[2] * e[2]).sqrt() > b,
-            _ => false,
-        })
-        .count();
+    let silently_wrong = r.runs.iter().filter(|x| covers(x) == Some(false)).count();
+    let covered = r.runs.iter().filter(|x| covers(x) == Some(true)).count();
+    let run_moves: Vec<usize> = r.runs.iter().map(|x| x.moves).collect();
     let along: Vec<f64> = r
         .runs
         .iter()
@@ -187,9 +194,34 @@ pub fn row(name: &str, desc: &CellDesc, r: &StudyReport) -> Row {
         silently_wrong,
         mean_along_axis_mm: mean_along,
         mean_moves: r.moves_mean,
+        median_moves: median(&run_moves),
+        max_moves: run_moves.iter().copied().max().unwrap_or(0),
+        run_moves,
+        mean_images: r.images_mean,
+        mean_robot_time_s: r.robot_time_mean_s,
+        covered,
         first_failure,
         arm_limited: limited,
         pass,
+    }
+}
+
+/// Whether a successful run's 95 % bound covers its true TCP error (`None`: failed run).
+pub fn covers(run: &tcpcal_sim::study::StudyRun) -> Option<bool> {
+    match (run.error_mm, run.bound95_mm) {
+        (Some(e), Some(b)) => Some((e[0] * e[0] + e[1] * e[1] + e[2] * e[2]).sqrt() <= b),
+        _ => None,
+    }
+}
+
+/// The median of counts (0 for none).
+pub fn median(values: &[usize]) -> f64 {
+    let mut v = values.to_vec();
+    v.sort_unstable();
+    match v.len() {
+        0 => 0.0,
+        n if n % 2 == 1 => v[n / 2] as f64,
+        n => 0.5 * (v[n / 2 - 1] + v[n / 2]) as f64,
     }
 }
 
@@ -197,7 +229,7 @@ fn opt(v: Option<f64>, digits: usize) -> String {
     v.map_or("-".into(), |x| format!("{x:.digits$}"))
 }
 
-const HEADER: &str = "cell                                      ok     max mm   rms mm  along mm   b95 mm err>b95  axis deg  turn mm ours/true  moves  bar   first failure\n";
+const HEADER: &str = "cell                                      ok     max mm   rms mm  along mm   b95 mm err>b95  axis deg  turn mm ours/true  moves med/max  images  robot s  bar   first failure\n";
 
 /// One line of the table.
 fn line(r: &Row) -> String {
@@ -217,7 +249,7 @@ fn line(r: &Row) -> String {
         failure.push_str("...");
     }
     format!(
-        "{:<40} {:>2}/{:<2} {:>8} {:>8} {:>9} {:>8} {:>7} {:>9} {:>18} {:>6.1}  {:<5} {}\n",
+        "{:<40} {:>2}/{:<2} {:>8} {:>8} {:>9} {:>8} {:>7} {:>9} {:>18} {:>6.1} {:>4.0}/{:<3} {:>7.1} {:>8.1}  {:<5} {}\n",
         r.name,
         r.successes,
         r.runs,
@@ -233,6 +265,10 @@ fn line(r: &Row) -> String {
             opt(r.max_true_tcp_excursion_mm, 4)
         ),
         r.mean_moves,
+        r.median_moves,
+        r.max_moves,
+        r.mean_images,
+        r.mean_robot_time_s,
         bar,
         failure
     )
@@ -298,6 +334,12 @@ pub fn run(dir: &Path, cfg: &StudyConfig, tell: bool, json: bool) -> Result<(), 
                 silently_wrong: 0,
                 mean_along_axis_mm: None,
                 mean_moves: 0.0,
+                median_moves: 0.0,
+                max_moves: 0,
+                run_moves: Vec::new(),
+                mean_images: 0.0,
+                mean_robot_time_s: 0.0,
+                covered: 0,
                 first_failure: Some(e),
                 arm_limited: false,
                 pass: false,
@@ -325,6 +367,8 @@ pub fn run(dir: &Path, cfg: &StudyConfig, tell: bool, json: bool) -> Result<(), 
             "{}",
             serde_json::to_string(&rows).map_err(|e| e.to_string())?
         );
+    } else {
+        print!("{}", summary(&rows));
     }
     let missed: Vec<&str> = rows
         .iter()
@@ -345,6 +389,32 @@ pub fn run(dir: &Path, cfg: &StudyConfig, tell: bool, json: bool) -> Result<(), 
         );
         Err(msg)
     }
+}
+
+/// The matrix's last lines: moves per calibration over every run of the cells that must
+/// calibrate (median, largest), and the share of successful runs whose 95 % bound covers
+/// their true TCP error.
+pub fn summary(rows: &[Row]) -> String {
+    let shipped: Vec<&Row> = rows
+        .iter()
+        .filter(|r| r.impossible_by_design.is_none())
+        .collect();
+    let moves: Vec<usize> = shipped.iter().flat_map(|r| r.run_moves.clone()).collect();
+    let successes: usize = shipped.iter().map(|r| r.successes).sum();
+    let covered: usize = shipped.iter().map(|r| r.covered).sum();
+    let share = if successes > 0 {
+        100.0 * covered as f64 / successes as f64
+    } else {
+        0.0
+    };
+    format!(
+        "moves per calibration over {} runs of {} cells: median {:.1}, max {}\n\
+         95 % bound covers the true TCP error in {covered} of {successes} successful runs ({share:.1} %)\n",
+        moves.len(),
+        shipped.len(),
+        median(&moves),
+        moves.iter().copied().max().unwrap_or(0),
+    )
 }
 
 #[cfg(test)]

@@ -206,6 +206,27 @@ fn check_study(args: &SimulateArgs) -> Result<(), String> {
 
 fn json(r: &StudyReport) -> Result<String, String> {
     let p = r.procedure.as_ref();
+    // Each run with its true error's length beside the bound it claimed, so coverage can be
+    // counted from the JSON alone.
+    let results = r
+        .runs
+        .iter()
+        .map(|run| {
+            let mut v = serde_json::to_value(run).map_err(|e| e.to_string())?;
+            if let Some(o) = v.as_object_mut() {
+                let norm = run
+                    .error_mm
+                    .map(|e| (e[0] * e[0] + e[1] * e[1] + e[2] * e[2]).sqrt());
+                o.insert("error_norm_mm".into(), serde_json::json!(norm));
+                o.insert(
+                    "bound95_covers_error".into(),
+                    serde_json::json!(matrix::covers(run)),
+                );
+            }
+            Ok(v)
+        })
+        .collect::<Result<Vec<_>, String>>()?;
+    let moves: Vec<usize> = r.runs.iter().map(|x| x.moves).collect();
     let value = serde_json::json!({
         "study": match r.kind { StudyKind::Accuracy => "accuracy", StudyKind::Precision => "precision" },
         "runs": r.runs.len(),
@@ -219,11 +240,13 @@ fn json(r: &StudyReport) -> Result<String, String> {
         "correlation_xy_zy_xz": p.map(|s| s.correlation),
         "nakagami_m_omega_mean_sd": p.map(|s| s.nakagami),
         "moves_mean": r.moves_mean,
+        "moves_median": matrix::median(&moves),
+        "moves_max": moves.iter().copied().max(),
         "images_mean": r.images_mean,
         "robot_time_mean_s": r.robot_time_mean_s,
         "unchecked_moves": r.unchecked_moves,
         "sphere": r.sphere,
-        "results": r.runs,
+        "results": results,
     });
     serde_json::to_string(&value).map_err(|e| e.to_string())
 }
@@ -277,9 +300,28 @@ fn table(r: &StudyReport) -> String {
         Some(s) => out += &row("4-point sphere baseline (same robot noise)", s),
         None => out += "4-point sphere baseline: not available\n",
     }
+    let moves: Vec<usize> = r.runs.iter().map(|x| x.moves).collect();
     out += &format!(
-        "\nper calibration: {:.1} robot moves, {:.1} images, {:.1} s simulated robot time; {} moves failed the re-check\n",
-        r.moves_mean, r.images_mean, r.robot_time_mean_s, r.unchecked_moves
+        "\nper calibration: {:.1} robot moves (median {:.1}, max {}), {:.1} images, {:.1} s simulated robot time; {} moves failed the re-check\n",
+        r.moves_mean,
+        matrix::median(&moves),
+        moves.iter().copied().max().unwrap_or(0),
+        r.images_mean,
+        r.robot_time_mean_s,
+        r.unchecked_moves
+    );
+    let covered = r
+        .runs
+        .iter()
+        .filter(|x| matrix::covers(x) == Some(true))
+        .count();
+    let successes = r
+        .runs
+        .iter()
+        .filter(|x| matrix::covers(x).is_some())
+        .count();
+    out += &format!(
+        "95 % bound covers the true TCP error in {covered} of {successes} successful runs\n"
     );
     for run in r.runs.iter().filter(|x| x.failure.is_some()) {
         out += &format!(

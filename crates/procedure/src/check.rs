@@ -157,8 +157,9 @@ pub struct CheckResult {
     /// True when the scale was measured by the check (false: the calibration's was used).
     #[serde(default)]
     pub scale_measured: bool,
-    /// Robot moves made (the last brings the flange back to the start orientation, shifted
-    /// by the step that measures the scale).
+    /// Robot moves made to measure (the last brings the flange back to the start
+    /// orientation, shifted by the step that measures the scale); the way back to the pose
+    /// the check started from follows the result and is not counted here.
     pub moves: usize,
     /// Frames used.
     pub images: usize,
@@ -230,6 +231,8 @@ enum Pending {
     },
     /// To the reference pose, or a centring move, before the first view.
     Approach,
+    /// Back to the pose the check started from, its outcome known.
+    Return,
 }
 
 /// Where the check is; each variant holds what that part of the check works with.
@@ -246,6 +249,8 @@ enum Stage {
     },
     /// From the start: the turns about the stored TCP and the way back.
     Turning(Turning),
+    /// On the way back to the pose the check started from (issue 29), the outcome known.
+    Returning(Result<CheckResult, CheckError>),
     /// The result, or why there is none.
     Finished(Result<CheckResult, CheckError>),
 }
@@ -295,6 +300,10 @@ pub struct TcpCheck {
     moves: usize,
     images: usize,
     stage: Stage,
+    /// The pose read at the start: the check ends by going back there.
+    start: Option<(KukaFrame, Axes)>,
+    /// The last reported axes, whatever the stage.
+    last_axes: Option<Axes>,
 }
 
 fn rotation_camera(abc: &[f64; 3]) -> nalgebra::Rotation3<f64> {
@@ -358,6 +367,8 @@ impl TcpCheck {
             moves: 0,
             images: 0,
             stage: Stage::ReadingPose,
+            start: None,
+            last_axes: None,
         })
     }
 
@@ -374,12 +385,13 @@ impl TcpCheck {
         let centring_moves = match &self.stage {
             Stage::Approaching { centring_moves, .. } => *centring_moves,
             Stage::Turning(t) => t.centring_moves,
-            Stage::ReadingPose | Stage::Finished(_) => 0,
+            Stage::ReadingPose | Stage::Returning(_) | Stage::Finished(_) => 0,
         };
         let approach = usize::from(self.config.reference.is_some() || centring_moves > 0);
         let expected = CHECK_MOVES + approach + centring_moves.saturating_sub(1);
         let left = match &self.stage {
             Stage::Finished(_) => 0,
+            Stage::Returning(_) => 1,
             Stage::ReadingPose | Stage::Approaching { .. } | Stage::Turning(_) => {
                 expected.saturating_sub(self.moves)
             }
@@ -393,6 +405,7 @@ impl TcpCheck {
                 r.tolerance_mm
             ),
             Stage::Finished(Err(e)) => format!("TCP check stopped: {e}"),
+            Stage::Returning(_) => "TCP check: back to the start pose".into(),
             Stage::ReadingPose | Stage::Approaching { .. } if self.config.reference.is_some() => {
                 "TCP check: to the calibration's reference pose".into()
             }
@@ -405,7 +418,7 @@ impl TcpCheck {
         };
         Progress {
             step: match self.stage {
-                Stage::Finished(_) => StepName::Finished,
+                Stage::Returning(_) | Stage::Finished(_) => StepName::Finished,
                 Stage::ReadingPose | Stage::Approaching { .. } | Stage::Turning(_) => {
                     StepName::Check
                 }
@@ -427,7 +440,10 @@ impl TcpCheck {
             Stage::ReadingPose if self.outstanding.is_none() => {
                 self.issue(Pending::ReadPose, |id| Request::ReadPose { id });
             }
-            Stage::ReadingPose | Stage::Approaching { .. } | Stage::Turning(_) => {}
+            Stage::ReadingPose
+            | Stage::Approaching { .. }
+            | Stage::Turning(_)
+            | Stage::Returning(_) => {}
         }
         match &self.outstanding {
             Some((_, _, r)) => CheckAction::Request(r.clone()),
@@ -436,8 +452,46 @@ impl TcpCheck {
     }
 
     fn fail(&mut self, e: CheckError) {
+        self.conclude(Err(e));
+    }
+
+    /// The check's outcome is known: back to the start pose first where the robot moved and
+    /// may move (not after the controller refused or lost a move) and the motion check
+    /// allows it, then finished.
+    fn conclude(&mut self, outcome: Result<CheckResult, CheckError>) {
         self.outstanding = None;
-        self.stage = Stage::Finished(Err(e));
+        let may_move = !matches!(outcome, Err(CheckError::Move(_)));
+        // To the flange pose reported at the start, the solution nearest to the axes now
+        // (as every other move: an axis at exactly 0 deg there may come back from the pose
+        // with the other Turn bit).
+        let back = match (self.start, self.last_axes) {
+            (Some((flange, start)), Some(now))
+                if may_move
+                    && now
+                        .0
+                        .iter()
+                        .zip(start.0.iter())
+                        .any(|(a, b)| (a - b).abs() > 0.01) =>
+            {
+                self.plan_from(Some(now), flange).ok()
+            }
+            _ => None,
+        };
+        match back {
+            Some(motion) => {
+                self.stage = Stage::Returning(outcome);
+                self.issue(Pending::Return, |id| Request::Move { id, motion });
+            }
+            None => self.stage = Stage::Finished(outcome),
+        }
+    }
+
+    /// The way back ended: the outcome stands.
+    fn end_return(&mut self) {
+        if let Stage::Returning(outcome) = std::mem::replace(&mut self.stage, Stage::ReadingPose) {
+            self.stage = Stage::Finished(outcome);
+        }
+        self.outstanding = None;
     }
 
     fn grab(&mut self, view: usize, attempt: usize, flange: KukaFrame) {
@@ -456,16 +510,17 @@ impl TcpCheck {
         match &self.stage {
             Stage::Approaching { axes, .. } => Some(*axes),
             Stage::Turning(t) => Some(t.axes),
-            Stage::ReadingPose | Stage::Finished(_) => None,
+            Stage::ReadingPose | Stage::Returning(_) | Stage::Finished(_) => None,
         }
     }
 
     /// Records the axes the controller reported after a move.
     fn set_axes(&mut self, reported: Axes) {
+        self.last_axes = Some(reported);
         match &mut self.stage {
             Stage::Approaching { axes, .. } => *axes = reported,
             Stage::Turning(t) => t.axes = reported,
-            Stage::ReadingPose | Stage::Finished(_) => {}
+            Stage::ReadingPose | Stage::Returning(_) | Stage::Finished(_) => {}
         }
     }
 
@@ -648,7 +703,23 @@ impl TcpCheck {
         match (pending, obs) {
             (Pending::ReadPose, Observation::Pose { flange, axes, .. }) => {
                 finite_pose(Some(&flange), &axes)?;
+                self.start.get_or_insert((flange, axes));
+                self.last_axes = Some(axes);
                 self.pose_read(flange, axes);
+            }
+            (Pending::Return, Observation::MoveDone { axes, .. }) => {
+                finite_pose(None, &axes)?;
+                self.last_axes = Some(axes);
+                self.end_return();
+            }
+            (Pending::Return, Observation::MoveRefused { .. } | Observation::ReplyLost { .. }) => {
+                self.end_return();
+            }
+            (Pending::Return, _) => {
+                return Err(InputError::WrongKind {
+                    id,
+                    expected: "the end of a move",
+                });
             }
             (Pending::Approach, Observation::MoveDone { flange, axes, .. }) => {
                 finite_pose(Some(&flange), &axes)?;
@@ -671,7 +742,10 @@ impl TcpCheck {
                 self.set_axes(axes);
                 let start = match &self.stage {
                     Stage::Turning(t) => Some(t.start),
-                    Stage::ReadingPose | Stage::Approaching { .. } | Stage::Finished(_) => None,
+                    Stage::ReadingPose
+                    | Stage::Approaching { .. }
+                    | Stage::Returning(_)
+                    | Stage::Finished(_) => None,
                 };
                 match (start, self.rotations.get(view.saturating_sub(1))) {
                     (Some(start), Some(&(axis, angle))) => {
@@ -826,7 +900,10 @@ impl TcpCheck {
                 t.views.push((flange, tip));
                 self.next_view();
             }
-            Stage::ReadingPose | Stage::Approaching { .. } | Stage::Finished(_) => {
+            Stage::ReadingPose
+            | Stage::Approaching { .. }
+            | Stage::Returning(_)
+            | Stage::Finished(_) => {
                 self.fail(CheckError::Degenerate);
             }
         }
@@ -922,7 +999,7 @@ impl TcpCheck {
         let d = [x[2], x[3], x[4]];
         let norm = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
         let t = self.config.tcp_mm;
-        self.stage = Stage::Finished(Ok(CheckResult {
+        self.conclude(Ok(CheckResult {
             deviation_mm: d,
             deviation_norm_mm: norm,
             bound95_mm: (quantile * lmax).sqrt(),

@@ -20,6 +20,9 @@ pub const DEFAULT_MAX_TIP_DISAGREEMENT_PX: f64 = 5.0;
 /// Default [`ProcedureConfig::tip_check_robot_mm`], mm: the KR 10's pose repeatability
 /// (+-0.02 mm) with margin for the small pose errors a real arm adds.
 pub const DEFAULT_TIP_CHECK_ROBOT_MM: f64 = 0.05;
+/// Default [`ProcedureConfig::roi_tool_mm`], mm: an 8 mm rod's radius and 2 mm of light
+/// beside it.
+pub const DEFAULT_ROI_TOOL_MM: f64 = 6.0;
 /// Default [`ProcedureConfig::tip_prediction_share`].
 pub const DEFAULT_TIP_PREDICTION_SHARE: f64 = 0.15;
 
@@ -108,9 +111,14 @@ pub struct ProcedureConfig {
     /// the field). Off by default: such detections are then only checked against the
     /// expected tip, their precision is unknown.
     pub require_tip_sigma: bool,
-    /// Side of the square area of interest requested once the tip position is known, px
-    /// (0: always full frames).
+    /// Smallest side of the square area of interest requested once the pixel scale is
+    /// known, px (0: always full frames). Before the camera base's first fit every frame is
+    /// whole.
     pub roi_px: usize,
+    /// The part of the tool around the tip the area of interest holds each way, mm (an
+    /// 8 mm rod's sides and the light beside them): converted to px with the measured scale,
+    /// so a fine camera gets a larger crop.
+    pub roi_tool_mm: f64,
     /// The motion check every move must pass before it is requested.
     pub motion: MotionConfig,
     /// Noise model of the uncertainty propagation.
@@ -122,6 +130,9 @@ pub struct ProcedureConfig {
     pub camera_response: Option<tcpcal_vision::CameraResponse>,
     /// Index n of `$TOOL_DATA[n]` in the result line.
     pub tool_number: u32,
+    /// End every calibration (result or failure) by moving back to the pose it started
+    /// from, where the motion check allows (issue 29): the next one starts there again.
+    pub return_to_start: bool,
 }
 
 impl Default for ProcedureConfig {
@@ -150,11 +161,13 @@ impl Default for ProcedureConfig {
             tip_prediction_share: DEFAULT_TIP_PREDICTION_SHARE,
             require_tip_sigma: false,
             roi_px: 1024,
+            roi_tool_mm: DEFAULT_ROI_TOOL_MM,
             motion: MotionConfig::default(),
             noise: NoiseModel::default(),
             max_moves: 150,
             camera_response: None,
             tool_number: 1,
+            return_to_start: true,
         }
     }
 }

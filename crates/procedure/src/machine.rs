@@ -46,6 +46,7 @@ mod centring;
 mod checks;
 mod finish;
 mod requests;
+mod returning;
 mod stages;
 mod state;
 mod verify;
@@ -143,6 +144,12 @@ enum Phase {
     },
     /// A verification rotation about the computed TCP.
     Verify { cal: Calibrated, verify: Verify },
+    /// Done or failed (`outcome`, kept until the robot is back): on the way back to the
+    /// pose the calibration started from.
+    Returning {
+        tcp_mm: Option<[f64; 3]>,
+        outcome: Outcome,
+    },
     /// Done or failed (`outcome`); the last TCP estimate stays for the progress report.
     Finished {
         tcp_mm: Option<[f64; 3]>,
@@ -157,7 +164,7 @@ impl Phase {
             Phase::Base(_) | Phase::GivenBase(_) => StepName::CameraBase,
             Phase::Rotated { goal, .. } | Phase::Centring { goal, .. } => goal.step(),
             Phase::Verify { .. } => StepName::Verification,
-            Phase::Finished { .. } => StepName::Finished,
+            Phase::Returning { .. } | Phase::Finished { .. } => StepName::Finished,
         }
     }
 
@@ -166,7 +173,7 @@ impl Phase {
         match self {
             Phase::Rotated { goal, .. } | Phase::Centring { goal, .. } => goal.tcp_mm().map(v3),
             Phase::Verify { verify, .. } => Some(v3(&verify.solved.stage2.tcp_mm)),
-            Phase::Finished { tcp_mm, .. } => *tcp_mm,
+            Phase::Returning { tcp_mm, .. } | Phase::Finished { tcp_mm, .. } => *tcp_mm,
             Phase::Start | Phase::Base(_) | Phase::GivenBase(_) => None,
         }
     }
@@ -240,6 +247,10 @@ pub struct Procedure {
     paused: bool,
     /// The controller's last report (none before the first pose read).
     robot: Option<RobotState>,
+    /// Where the robot stood at the first pose read: every calibration ends by going back
+    /// there (issue 29), so the next one starts where this one did.
+    #[serde(default)]
+    start: Option<RobotState>,
     /// The image geometry (none before the first frame that gave its size).
     view: Option<View>,
     phase: Phase,
@@ -257,6 +268,9 @@ pub struct Procedure {
     /// of the moves left learns from.
     #[serde(default)]
     stage2_from_move: Option<usize>,
+    /// Planned duration of the moves requested so far, s.
+    #[serde(default)]
+    motion_time_s: f64,
 }
 
 /// Internal result: a failure ends the procedure.
@@ -292,6 +306,7 @@ impl Procedure {
             outstanding: None,
             paused: false,
             robot: None,
+            start: None,
             view: None,
             phase: Phase::Start,
             moves: 0,
@@ -300,6 +315,7 @@ impl Procedure {
             last_meas: None,
             tip_checks: TipChecks::default(),
             stage2_from_move: None,
+            motion_time_s: 0.0,
         };
         p.issue_read(None, 0);
         p
@@ -345,9 +361,12 @@ impl Procedure {
         self.paused
     }
 
-    /// Stops the calibration: nothing more is requested.
+    /// Stops the calibration: nothing more is requested. On the way back to the start pose
+    /// the outcome stays what it was (the calibration had ended).
     pub fn abort(&mut self) {
-        if !self.is_finished() {
+        if matches!(self.phase, Phase::Returning { .. }) {
+            self.end_return(Some("stopped on the way back to the start pose".into()));
+        } else if !self.is_finished() {
             let step = self.step();
             self.finish_failed(Failure::Aborted { step });
         }
@@ -388,6 +407,11 @@ impl Procedure {
     /// Frames or detections received so far.
     pub fn images(&self) -> usize {
         self.images
+    }
+
+    /// Planned robot time of the moves requested so far, s.
+    pub fn robot_time_s(&self) -> f64 {
+        self.motion_time_s
     }
 
     /// What the tip checks (precision, agreement with the expected tip) saw so far.
@@ -467,6 +491,7 @@ impl Procedure {
             Phase::Verify { verify: v, .. } => {
                 (c.verification_rotations.saturating_sub(v.index)) as f64
             }
+            Phase::Returning { .. } => 1.0,
             Phase::Finished { .. } => 0.0,
         };
         left.round().max(0.0) as usize
@@ -496,6 +521,7 @@ impl Procedure {
                 goal: Goal::Initial { .. } | Goal::Stage1 { .. },
                 ..
             }
+            | Phase::Returning { .. }
             | Phase::Finished { .. } => {}
         }
         let per_pass = if self.config.y_rotation { 7 } else { 5 };
@@ -529,6 +555,7 @@ impl Procedure {
             Then::Checked(motion) => self.issue_move(motion, false),
             Then::Stop => {
                 self.outstanding = None;
+                self.begin_return();
                 Ok(())
             }
         }
@@ -580,9 +607,14 @@ impl Procedure {
             Phase::Rotated { cal, goal } => p.start_centring(cal, goal, m),
             Phase::Centring { cal, goal, run } => p.centring_step(cal, goal, run, m),
             Phase::Verify { cal, verify } => p.verify_measured(cal, verify, m),
-            // Finished stays as it is (no measurement is accepted then: `handle` refuses it).
+            // Finished stays as it is (no measurement is accepted then: `handle` refuses it),
+            // and so does the way back (no frame is requested on it).
             Phase::Finished { tcp_mm, outcome } => Ok(Transition::new(
                 Phase::Finished { tcp_mm, outcome },
+                Then::Stop,
+            )),
+            Phase::Returning { tcp_mm, outcome } => Ok(Transition::new(
+                Phase::Returning { tcp_mm, outcome },
                 Then::Stop,
             )),
         })
@@ -632,9 +664,14 @@ impl Procedure {
             },
             // No rotation or planar move to make smaller: the detector's reason ends it.
             Phase::Start | Phase::GivenBase(_) => Err(detection(reason)),
-            // Finished stays as it is (`handle` refuses answers then).
+            // Finished stays as it is (`handle` refuses answers then); no frame is requested
+            // on the way back.
             Phase::Finished { tcp_mm, outcome } => Ok(Transition::new(
                 Phase::Finished { tcp_mm, outcome },
+                Then::Stop,
+            )),
+            Phase::Returning { tcp_mm, outcome } => Ok(Transition::new(
+                Phase::Returning { tcp_mm, outcome },
                 Then::Stop,
             )),
         })

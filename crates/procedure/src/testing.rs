@@ -31,6 +31,7 @@ pub fn calibration_result(tool: KukaFrame) -> CalibrationResult {
         camera_scale_mm_per_px: [0.021, 0.021],
         moves: 40,
         images: 40,
+        robot_time_s: 30.0,
         observations: 40,
         reference_flange: None,
     }

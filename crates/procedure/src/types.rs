@@ -341,6 +341,10 @@ pub struct CalibrationResult {
     pub moves: usize,
     /// Frames used.
     pub images: usize,
+    /// Robot time of the calibration's moves as the motion check planned them, s (without
+    /// the time to grab and detect frames).
+    #[serde(default)]
+    pub robot_time_s: f64,
     /// Number of observations in the final least squares.
     pub observations: usize,
     /// The reference pose: the flange pose (base frame) at which the tip was centred in the

@@ -270,6 +270,78 @@ fn refused_move_and_lost_frames_fail_with_what_to_do() {
 
 #[test]
 fn missed_tip_in_the_area_of_interest_is_looked_for_in_the_full_frame_then_again() {
+    // The first area of interest comes once the camera base gave the pixel scale: in the
+    // centring after the first planar moves.
+    let mut cell = Cell::new([10.0, 5.0]);
+    let mut p = Procedure::new(ProcedureConfig::default());
+    let mut grabs = Vec::new();
+    for _ in 0..200 {
+        let req = next(&mut p);
+        if let Request::Grab { roi: Some(_), .. } = req {
+            break;
+        }
+        if let Request::Grab { roi: None, .. } = req {
+            grabs.push(p.step());
+        }
+        p.handle(cell.answer(&req)).unwrap();
+    }
+    // No crop before the scale is known: the start and the three planar moves were whole.
+    assert_eq!(grabs.len(), 4, "{grabs:?}");
+    assert!(
+        grabs
+            .iter()
+            .all(|s| matches!(s, StepName::Start | StepName::CameraBase)),
+        "{grabs:?}"
+    );
+    assert_eq!(p.step(), StepName::Centring);
+    let no_tip = |id| Observation::Detection {
+        id,
+        result: Err("no dark object found".into()),
+        full_size: SIZE,
+    };
+    let mut rois = Vec::new();
+    let back = loop {
+        match next(&mut p) {
+            Request::Grab { id, roi } => {
+                rois.push(roi.is_some());
+                p.handle(no_tip(id)).unwrap();
+            }
+            Request::Move { id, motion } => break (id, motion),
+            other @ Request::ReadPose { .. } => {
+                panic!("expected a grab or the way back, got {other:?}")
+            }
+        }
+    };
+    // The area of interest, the full frame, the full frame again (detection_attempts = 2),
+    // then the detector's reason (there is no move to make smaller in the centring), given
+    // once the robot is back where it started.
+    assert_eq!(rois, [true, false, false]);
+    assert!(p.failure().is_none());
+    for k in 0..6 {
+        assert!(
+            (back.1.axes.0[k] - START.0[k]).abs() < 1e-6,
+            "{:?}",
+            back.1.axes
+        );
+    }
+    cell.arrive(&back.1);
+    p.handle(Observation::MoveDone {
+        id: back.0,
+        flange: cell.flange,
+        axes: cell.axes,
+    })
+    .unwrap();
+    match p.failure() {
+        Some(Failure::Detection { step, reason }) => {
+            assert_eq!(*step, StepName::Centring);
+            assert_eq!(reason.to_string(), "no dark object found");
+        }
+        other => panic!("expected a detection failure, got {other:?}"),
+    }
+}
+
+#[test]
+fn a_tip_missed_after_the_first_planar_move_means_shorter_moves() {
     let mut cell = Cell::new([10.0, 5.0]);
     let mut p = Procedure::new(ProcedureConfig::default());
     let (id, motion) = to_first_move(&mut p, &mut cell);
@@ -286,7 +358,7 @@ fn missed_tip_in_the_area_of_interest_is_looked_for_in_the_full_frame_then_again
         result: Err("no dark object found".into()),
         full_size: SIZE,
     };
-    let rois: Vec<bool> = (0..3)
+    let rois: Vec<bool> = (0..2)
         .map(|_| {
             let req = next(&mut p);
             let Request::Grab { id, roi } = req else {
@@ -296,9 +368,10 @@ fn missed_tip_in_the_area_of_interest_is_looked_for_in_the_full_frame_then_again
             roi.is_some()
         })
         .collect();
-    // ROI, full frame, full frame again (detection_attempts = 2), then shorter planar moves
-    // from the start pose (the tip may have left a small view) ...
-    assert_eq!(rois, [true, false, false]);
+    // Before the pixel scale is known every frame is whole: the full frame, again
+    // (detection_attempts = 2), then shorter planar moves from the start pose (the tip may
+    // have left a small view) ...
+    assert_eq!(rois, [false, false]);
     assert!(p.failure().is_none(), "{:?}", p.failure());
     let mut steps_mm = Vec::new();
     for _ in 0..200 {
@@ -320,9 +393,11 @@ fn missed_tip_in_the_area_of_interest_is_looked_for_in_the_full_frame_then_again
             other @ Request::ReadPose { .. } => p.handle(cell.answer(&other)).unwrap(),
         }
     }
-    // ... each half as long (5 mm -> 2.5, 1.25, 0.625, 0.3125), then the reason.
-    assert_eq!(steps_mm.len(), 4, "{steps_mm:?}");
-    for (k, d) in steps_mm.iter().enumerate() {
+    // ... each half as long (5 mm -> 2.5, 1.25, 0.625, 0.3125), then the way back to the
+    // start pose, then the reason.
+    assert_eq!(steps_mm.len(), 5, "{steps_mm:?}");
+    assert!(steps_mm[4] < 1e-9, "{steps_mm:?}");
+    for (k, d) in steps_mm.iter().take(4).enumerate() {
         let want = 5.0 / f64::from(2u32 << k);
         assert!((d - want).abs() < 1e-6, "move {k}: {d} mm, want {want}");
     }

@@ -113,7 +113,10 @@ impl Procedure {
             Phase::Rotated { cal, .. }
             | Phase::Centring { cal, .. }
             | Phase::Verify { cal, .. } => Some(cal.camera),
-            Phase::Start | Phase::GivenBase(_) | Phase::Finished { .. } => None,
+            Phase::Start
+            | Phase::GivenBase(_)
+            | Phase::Returning { .. }
+            | Phase::Finished { .. } => None,
         }
     }
 

@@ -118,6 +118,7 @@ impl Procedure {
             camera_scale_mm_per_px: [camera.alpha_mm_per_px, camera.beta_mm_per_px],
             moves: self.moves,
             images: self.images,
+            robot_time_s: self.motion_time_s,
             observations: stage2.observations.len(),
             reference_flange: Some(stage2.reference_flange()),
         };

@@ -138,35 +138,49 @@ impl Procedure {
         self.issue_grab_with(roi, 0, 0);
     }
 
+    /// The area of interest of the next frame: none before the pixel scale is known (a crop
+    /// sized in pixels cuts a tool whose size in pixels is unknown: at 0.006 mm/px a 5 mm
+    /// planar move is 830 px and a 1024 px crop cut a 2 mm rod into a cone's apex, issue
+    /// 29); afterwards centred on where the tip is expected, its side from the scale: the
+    /// tool's part around the tip ([`ProcedureConfig::roi_tool_mm`] each way) and the tip
+    /// check's margin, at least [`ProcedureConfig::roi_px`].
+    ///
+    /// [`ProcedureConfig::roi_tool_mm`]: crate::ProcedureConfig::roi_tool_mm
+    /// [`ProcedureConfig::roi_px`]: crate::ProcedureConfig::roi_px
     fn roi(&self) -> Option<Roi> {
-        let side = self.config.roi_px;
         let View { size: (w, h), .. } = self.view?;
-        // Centred on where the tip is expected: near the last sample during the first planar
-        // moves (5 mm is about 240 px), where the first fit predicts it during the repeated
-        // ones (they cross the view), at the reference point once centring has begun.
-        let r = match &self.phase {
+        // Centred where the first fit predicts the tip during the repeated planar moves
+        // (they cross the view), at the reference point once centring has begun.
+        let (r, camera) = match &self.phase {
             Phase::Base(b) => {
-                let last = b.samples.last()?;
-                match (b.refine, self.robot) {
-                    (Some(c), Some(robot)) => {
-                        let d = robot.flange.translation() - last.flange.translation();
-                        let p = last.tip_px() + super::checks::image_shift(&c, &d);
-                        if p.iter().all(|v| v.is_finite()) {
-                            [p.x, p.y]
-                        } else {
-                            [last.tip.u_px, last.tip.v_px]
-                        }
-                    }
-                    _ => [last.tip.u_px, last.tip.v_px],
+                let (Some(c), Some(robot), Some(last)) = (b.refine, self.robot, b.samples.last())
+                else {
+                    return None;
+                };
+                let d = robot.flange.translation() - last.flange.translation();
+                let p = last.tip_px() + super::checks::image_shift(&c, &d);
+                if !p.iter().all(|v| v.is_finite()) {
+                    return None;
                 }
+                ([p.x, p.y], c)
             }
-            Phase::GivenBase(g) => [g.start.tip.u_px, g.start.tip.v_px],
-            Phase::Start | Phase::Finished { .. } => return None,
+            Phase::Start
+            | Phase::GivenBase(_)
+            | Phase::Returning { .. }
+            | Phase::Finished { .. } => {
+                return None;
+            }
             Phase::Rotated { cal, .. }
             | Phase::Centring { cal, .. }
-            | Phase::Verify { cal, .. } => cal.view.reference_px,
+            | Phase::Verify { cal, .. } => (cal.view.reference_px, cal.camera),
         };
-        if side == 0 || side >= w || side >= h {
+        let side = roi_side_px(
+            self.config.roi_px,
+            self.config.roi_tool_mm,
+            self.config.max_tip_disagreement_px,
+            camera.alpha_mm_per_px.min(camera.beta_mm_per_px),
+        )?;
+        if side >= w || side >= h {
             return None;
         }
         let x = (r[0] - side as f64 / 2.0)
@@ -219,14 +233,27 @@ impl Procedure {
                 max_moves: self.config.max_moves,
             });
         }
+        self.issue_counted(motion, resent);
+        Ok(())
+    }
+
+    /// The move back to the start pose: outside the budget (a calibration that used it all
+    /// still goes back), counted with the others.
+    pub(super) fn issue_return(&mut self, motion: MoveRequest) {
+        self.issue_counted(motion, false);
+    }
+
+    fn issue_counted(&mut self, motion: MoveRequest, resent: bool) {
         self.moves += 1;
+        if motion.duration_s.is_finite() {
+            self.motion_time_s += motion.duration_s.max(0.0);
+        }
         let id = self.new_id();
         self.outstanding = Some(Outstanding {
             request: Request::Move { id, motion },
             pending: Pending::Move { motion, resent },
             issued: false,
         });
-        Ok(())
     }
 
     /// Takes the answer to the outstanding request. A stale or mismatched observation is
@@ -257,7 +284,11 @@ impl Procedure {
                         what: "reported pose",
                     });
                 }
-                self.robot = Some(RobotState { flange, axes });
+                let state = RobotState { flange, axes };
+                self.robot = Some(state);
+                if after_lost.is_none() && self.start.is_none() {
+                    self.start = Some(state);
+                }
                 self.after_pose_read(after_lost)
             }
             (Pending::ReadPose { after_lost, reads }, Observation::ReplyLost { .. }) => {
@@ -277,7 +308,15 @@ impl Procedure {
                     });
                 }
                 self.robot = Some(RobotState { flange, axes });
-                self.issue_grab();
+                if self.returning() {
+                    self.end_return(None);
+                } else {
+                    self.issue_grab();
+                }
+                Ok(())
+            }
+            (Pending::Move { .. }, Observation::MoveRefused { reason, .. }) if self.returning() => {
+                self.end_return(Some(format!("the controller refused the move ({reason})")));
                 Ok(())
             }
             (Pending::Move { .. }, Observation::MoveRefused { reason, .. }) => {
@@ -285,6 +324,10 @@ impl Procedure {
                     step: self.step(),
                     reason,
                 })
+            }
+            (Pending::Move { .. }, Observation::ReplyLost { .. }) if self.returning() => {
+                self.end_return(Some("no reply from the controller to the move".into()));
+                Ok(())
             }
             (Pending::Move { motion, resent }, Observation::ReplyLost { .. }) => {
                 self.message =
@@ -364,6 +407,15 @@ impl Procedure {
 
     /// The pose read at the start, or after a lost reply: did the lost move run?
     fn after_pose_read(&mut self, after_lost: Option<LostMove>) -> Step {
+        if self.returning() {
+            // Restored on the way back: the outcome stands wherever the robot is now.
+            let problem = match (self.robot, self.start) {
+                (Some(r), Some(s)) if distance(&r.flange, &s.flange).0 < AT_POSE_MM => None,
+                _ => Some("the session restarted on the way back".into()),
+            };
+            self.end_return(problem);
+            return Ok(());
+        }
         let Some(lost) = after_lost else {
             self.issue_grab();
             return Ok(());
@@ -468,6 +520,21 @@ impl Procedure {
     }
 }
 
+/// Side of the area of interest, px: `tool_mm` of the tool each way from the tip at
+/// `scale_mm_per_px`, plus `margin_px` each way for a tip off its prediction, and at least
+/// `min_px`; `None` for no crop (`min_px` 0, or a scale that is no number).
+fn roi_side_px(min_px: usize, tool_mm: f64, margin_px: f64, scale_mm_per_px: f64) -> Option<usize> {
+    if min_px == 0 || !(scale_mm_per_px.is_finite() && scale_mm_per_px > 0.0) {
+        return None;
+    }
+    let half = tool_mm.max(0.0) / scale_mm_per_px + margin_px.max(0.0);
+    let side = (2.0 * half).ceil();
+    if !side.is_finite() {
+        return None;
+    }
+    Some((side as usize).max(min_px))
+}
+
 /// A tip closer than this share of the area's shorter side to one of its edges inside the
 /// sensor is looked at again in the whole image.
 const ROI_INNER_EDGE_SHARE: f64 = 0.2;
@@ -497,6 +564,16 @@ mod tests {
             sigma_px: Some(0.02),
             ball_radius_px: None,
         }
+    }
+
+    #[test]
+    fn the_crop_holds_the_tool_at_the_measured_scale() {
+        // 0.021 mm/px: 6 mm each way is 286 px, the 1024 px floor holds.
+        assert_eq!(roi_side_px(1024, 6.0, 5.0, 0.021), Some(1024));
+        // 0.006 mm/px (issue 14's f7): 6 mm each way is 1000 px, the crop 2010 px.
+        assert_eq!(roi_side_px(1024, 6.0, 5.0, 0.006), Some(2010));
+        assert_eq!(roi_side_px(0, 6.0, 5.0, 0.006), None);
+        assert_eq!(roi_side_px(1024, 6.0, 5.0, f64::NAN), None);
     }
 
     #[test]
