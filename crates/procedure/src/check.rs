@@ -429,6 +429,8 @@ impl TcpCheck {
             paused: false,
             tcp_estimate_mm: None,
             message,
+            bound95_mm: None,
+            target_bound95_mm: 0.0,
         }
     }
 

@@ -20,6 +20,17 @@ pub const DEFAULT_MAX_TIP_DISAGREEMENT_PX: f64 = 5.0;
 /// Default [`ProcedureConfig::tip_check_robot_mm`], mm: the KR 10's pose repeatability
 /// (+-0.02 mm) with margin for the small pose errors a real arm adds.
 pub const DEFAULT_TIP_CHECK_ROBOT_MM: f64 = 0.05;
+/// Default [`ProcedureConfig::second_stage_max_angle_deg`], degrees.
+pub const DEFAULT_SECOND_STAGE_MAX_ANGLE_DEG: f64 = 45.0;
+/// Default [`ProcedureConfig::stage1_usable_share`].
+pub const DEFAULT_STAGE1_USABLE_SHARE: f64 = 0.3;
+/// Default [`ProcedureConfig::second_stage_max_tilt_deg`], degrees.
+pub const DEFAULT_SECOND_STAGE_MAX_TILT_DEG: f64 = 30.0;
+/// Default [`ProcedureConfig::target_bound95_mm`], mm.
+pub const DEFAULT_TARGET_BOUND95_MM: f64 = 0.03;
+/// Default [`ProcedureConfig::target_axis_bound95_deg`], degrees: half the matrix's bar of
+/// 0.2 deg.
+pub const DEFAULT_TARGET_AXIS_BOUND95_DEG: f64 = 0.1;
 /// Default [`ProcedureConfig::roi_tool_mm`], mm: an 8 mm rod's radius and 2 mm of light
 /// beside it.
 pub const DEFAULT_ROI_TOOL_MM: f64 = 6.0;
@@ -54,12 +65,26 @@ pub struct ProcedureConfig {
     pub centring_tolerance_px: f64,
     /// Algorithm 4.1 gives up after this many moves.
     pub centring_max_moves: usize,
+    /// A first-stage view whose tip lies within this share of half the shorter image side
+    /// of the reference point is used where it is, not centred first (issue 29; 0: centre
+    /// every view as the thesis does). The analytic solution corrects each view by its
+    /// pixel offset (4.15): the tip moves `L * 1 deg` (3.3 mm on the reference tool, 160 px
+    /// at 0.021 mm/px), and a scale 0.1 % off moves the corrected translation by 3 um
+    /// against the robot's 10 um.
+    pub stage1_usable_share: f64,
     /// First-stage rotation about the flange, degrees.
     pub first_stage_angle_deg: f64,
     /// Second-stage rotation about the rough TCP, degrees.
     pub second_stage_angle_deg: f64,
-    /// Try up to this angle first where the motion check allows (`None`: only the angle above).
+    /// Try up to this angle first where the motion check allows (`None`: only the angle
+    /// above). The default, 45 deg, fixes the TCP along the optical axis 1.8 times better
+    /// per view than 22.5 deg (sin 45 / sin 22.5), so the bound reaches its target in about
+    /// six views instead of twenty (issue 29).
     pub second_stage_max_angle_deg: Option<f64>,
+    /// Turns about an image-plane axis (x, y of `W_pi`) stop at this angle, degrees: they
+    /// tilt the tool out of the image plane, and at 45 deg the silhouette's direction gave
+    /// tool axes 0.17-0.8 deg off on the twin where 30 deg kept them within 0.07 deg.
+    pub second_stage_max_tilt_deg: f64,
     /// Smallest rotation the procedure falls back to before failing, degrees.
     pub min_angle_deg: f64,
     /// Also rotate about y of `W_pi` in the second stage (thesis 4.45).
@@ -67,7 +92,10 @@ pub struct ProcedureConfig {
     /// Number of second-stage passes (initial positions combined, end of 4.6).
     pub passes: usize,
     /// Observations farther than this from the reference point (px) are not used in the
-    /// least squares (their pixel-offset correction relies on the scale more).
+    /// least squares (their pixel-offset correction relies on the scale more); a
+    /// second-stage view this close is used where it is, without centring it first (issue
+    /// 29: the scale at the tip's depth is within 0.1-1 % on the shipped cells, so 60 px
+    /// of 0.021 mm/px is corrected to 1-10 um).
     pub max_observation_offset_px: f64,
     /// Observations whose tip lies farther than this along the optical axis from the common
     /// point are left out of the final least squares, mm.
@@ -125,6 +153,12 @@ pub struct ProcedureConfig {
     pub noise: NoiseModel,
     /// Most moves one calibration may use.
     pub max_moves: usize,
+    /// The second stage stops once the TCP's 95 % bound is below this, mm (issue 29); its
+    /// plan (`passes` x 7 orientations) stays the cap.
+    pub target_bound95_mm: f64,
+    /// ... and once the tool axis' 95 % bound is below this, degrees (the axis comes from
+    /// the same views' tool directions, thesis 6.2).
+    pub target_axis_bound95_deg: f64,
     /// The camera's response when the integrator knows it (issue 25): the detector then
     /// locates edges through it instead of estimating it from each image.
     pub camera_response: Option<tcpcal_vision::CameraResponse>,
@@ -144,13 +178,15 @@ impl Default for ProcedureConfig {
             base_refine_share: 0.5,
             centring_tolerance_px: 2.0,
             centring_max_moves: 10,
+            stage1_usable_share: DEFAULT_STAGE1_USABLE_SHARE,
             first_stage_angle_deg: DEFAULT_FIRST_STAGE_ANGLE_DEG,
             second_stage_angle_deg: DEFAULT_SECOND_STAGE_ANGLE_DEG,
-            second_stage_max_angle_deg: None,
+            second_stage_max_angle_deg: Some(DEFAULT_SECOND_STAGE_MAX_ANGLE_DEG),
+            second_stage_max_tilt_deg: DEFAULT_SECOND_STAGE_MAX_TILT_DEG,
             min_angle_deg: 0.2,
             y_rotation: true,
             passes: 5,
-            max_observation_offset_px: 12.0,
+            max_observation_offset_px: 60.0,
             max_depth_offset_mm: 0.1,
             verification_rotations: 2,
             verification_limit_mm: 0.25,
@@ -165,6 +201,8 @@ impl Default for ProcedureConfig {
             motion: MotionConfig::default(),
             noise: NoiseModel::default(),
             max_moves: 150,
+            target_bound95_mm: DEFAULT_TARGET_BOUND95_MM,
+            target_axis_bound95_deg: DEFAULT_TARGET_AXIS_BOUND95_DEG,
             camera_response: None,
             tool_number: 1,
             return_to_start: true,

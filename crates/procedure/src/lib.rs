@@ -40,6 +40,6 @@ pub use check::{CheckAction, CheckConfig, CheckError, CheckResult, TcpCheck};
 pub use config::{GivenCameraBase, ProcedureConfig};
 pub use machine::{Procedure, TipChecks};
 pub use types::{
-    Action, CalibrationResult, DetectionProblem, Failure, InputError, MoveRequest, Observation,
-    Progress, Request, Roi, StepName, TipMeasurement,
+    Action, BoundShortfall, BoundTarget, CalibrationResult, DetectionProblem, Failure, InputError,
+    MoveRequest, Observation, Progress, Request, Roi, StepName, TipMeasurement,
 };

@@ -44,6 +44,7 @@ mod axis;
 mod base;
 mod centring;
 mod checks;
+mod choice;
 mod finish;
 mod requests;
 mod returning;
@@ -75,6 +76,8 @@ use state::{Goal, Verify};
 const EXPECTED_CENTRING_MOVES: f64 = 0.2;
 /// How many rotations the expectation above weighs against the run's own count.
 const CENTRING_PRIOR_ROTATIONS: f64 = 6.0;
+/// Second-stage orientations expected before the bound says how many it needs.
+const EXPECTED_STAGE2_ORIENTATIONS: usize = 10;
 
 /// One measurement: the reported pose and where the camera saw the tip.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -165,6 +168,22 @@ impl Phase {
             Phase::Rotated { goal, .. } | Phase::Centring { goal, .. } => goal.step(),
             Phase::Verify { .. } => StepName::Verification,
             Phase::Returning { .. } | Phase::Finished { .. } => StepName::Finished,
+        }
+    }
+
+    /// The TCP's latest 95 % bound, mm, once the second stage has one.
+    fn bound95_mm(&self) -> Option<f64> {
+        match self {
+            Phase::Rotated { goal, .. } | Phase::Centring { goal, .. } => match goal {
+                Goal::Stage2 { stage2, .. } => stage2.bound95_mm,
+                Goal::Initial { .. } | Goal::Stage1 { .. } => None,
+            },
+            Phase::Verify { verify, .. } => Some(verify.solved.estimate.bound95_mm),
+            Phase::Returning { outcome, .. } | Phase::Finished { outcome, .. } => match outcome {
+                Outcome::Done(r) => Some(r.bound95_mm),
+                Outcome::Failed(_) => None,
+            },
+            Phase::Start | Phase::Base(_) | Phase::GivenBase(_) => None,
         }
     }
 
@@ -434,6 +453,8 @@ impl Procedure {
             paused: self.paused,
             tcp_estimate_mm: self.phase.tcp_mm(),
             message: self.message.clone(),
+            bound95_mm: self.phase.bound95_mm(),
+            target_bound95_mm: self.config.target_bound95_mm,
         }
     }
 
@@ -442,18 +463,18 @@ impl Procedure {
         let mut per_rotation = 1.0 + EXPECTED_CENTRING_MOVES;
         if let (
             Phase::Rotated {
-                goal: Goal::Stage2 { index, .. },
+                goal: Goal::Stage2 { stage2, .. },
                 ..
             }
             | Phase::Centring {
-                goal: Goal::Stage2 { index, .. },
+                goal: Goal::Stage2 { stage2, .. },
                 ..
             },
             Some(from),
         ) = (&self.phase, self.stage2_from_move)
         {
             // The rotations begun so far took these moves: learn the pace from them.
-            let begun = (*index + 1) as f64;
+            let begun = (stage2.measured_count() + 1) as f64;
             let used = self.moves.saturating_sub(from) as f64;
             per_rotation = (used + CENTRING_PRIOR_ROTATIONS * per_rotation)
                 / (begun + CENTRING_PRIOR_ROTATIONS);
@@ -483,8 +504,11 @@ impl Procedure {
                 Goal::Stage1 { pose, .. } => {
                     (if pose.about_x() { 2.0 } else { 5.0 }) + stage2_total + verify
                 }
-                Goal::Stage2 { index, .. } => {
-                    let rest = self.stage2_plan_len().saturating_sub(index + 1) as f64;
+                Goal::Stage2 { stage2, .. } => {
+                    let rest = self
+                        .stage2_plan_len()
+                        .saturating_sub(stage2.measured_count() + 1)
+                        as f64;
                     rest * per_rotation + (per_rotation - 1.0) + verify
                 }
             },
@@ -497,10 +521,12 @@ impl Procedure {
         left.round().max(0.0) as usize
     }
 
-    /// Orientations of the second stage: planned once the rough TCP is known, estimated
-    /// from the configuration before.
+    /// Orientations the second stage is expected to measure in all: before it, an estimate
+    /// ([`EXPECTED_STAGE2_ORIENTATIONS`]); during it, those measured and as many more as
+    /// the bound needs to shrink to the target (a bound shrinks as one over the root of the
+    /// views), at most the plan's.
     fn stage2_plan_len(&self) -> usize {
-        match &self.phase {
+        let stage2 = match &self.phase {
             Phase::Rotated {
                 goal: Goal::Stage2 { stage2, .. },
                 ..
@@ -508,8 +534,8 @@ impl Procedure {
             | Phase::Centring {
                 goal: Goal::Stage2 { stage2, .. },
                 ..
-            } => return stage2.plan.len(),
-            Phase::Verify { verify, .. } => return verify.solved.stage2.plan.len(),
+            } => stage2,
+            Phase::Verify { verify, .. } => return verify.solved.stage2.measured_count(),
             Phase::Start
             | Phase::Base(_)
             | Phase::GivenBase(_)
@@ -522,10 +548,19 @@ impl Procedure {
                 ..
             }
             | Phase::Returning { .. }
-            | Phase::Finished { .. } => {}
-        }
-        let per_pass = if self.config.y_rotation { 7 } else { 5 };
-        per_pass * self.config.passes.max(1)
+            | Phase::Finished { .. } => return EXPECTED_STAGE2_ORIENTATIONS,
+        };
+        let n = stage2.measured_count();
+        let cap = stage2.plan.len();
+        let target = self.config.target_bound95_mm;
+        let wanted = match stage2.bound95_mm {
+            Some(b) if target > 0.0 && n > 0 => {
+                let more = n as f64 * ((b / target).powi(2) - 1.0);
+                n + more.ceil().max(0.0) as usize
+            }
+            _ => EXPECTED_STAGE2_ORIENTATIONS.max(n + 1),
+        };
+        wanted.min(cap)
     }
 
     // ----------------------------------------------------------------------------------

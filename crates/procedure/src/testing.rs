@@ -33,6 +33,7 @@ pub fn calibration_result(tool: KukaFrame) -> CalibrationResult {
         images: 40,
         robot_time_s: 30.0,
         observations: 40,
+        bound_target: None,
         reference_flange: None,
     }
 }

@@ -299,6 +299,13 @@ pub struct Progress {
     pub tcp_estimate_mm: Option<[f64; 3]>,
     /// The last thing that happened, in words.
     pub message: String,
+    /// The TCP's 95 % bound so far, mm, once the second stage has one: the page shows it
+    /// shrinking towards [`Progress::target_bound95_mm`].
+    #[serde(default)]
+    pub bound95_mm: Option<f64>,
+    /// The bound the calibration stops at, mm (0: none, as in a TCP check).
+    #[serde(default)]
+    pub target_bound95_mm: f64,
 }
 
 /// The calibrated tool.
@@ -347,11 +354,91 @@ pub struct CalibrationResult {
     pub robot_time_s: f64,
     /// Number of observations in the final least squares.
     pub observations: usize,
+    /// Whether the 95 % bound reached the target the calibration stops at, and if not why
+    /// it stopped (issue 29; absent in results older than the target).
+    #[serde(default)]
+    pub bound_target: Option<BoundTarget>,
     /// The reference pose: the flange pose (base frame) at which the tip was centred in the
     /// image at the second stage's reference orientation; a later TCP check starts there,
     /// where the calibration's camera base and scale were measured.
     #[serde(default)]
     pub reference_flange: Option<KukaFrame>,
+}
+
+/// How the second stage ended against its target 95 % bound
+/// ([`crate::ProcedureConfig::target_bound95_mm`]).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case", tag = "outcome")]
+pub enum BoundTarget {
+    /// The bound fell below the target: the calibration stopped there.
+    Reached {
+        /// The target, mm.
+        target_mm: f64,
+        /// Second-stage orientations measured.
+        orientations: usize,
+    },
+    /// The rotations ran out before: the result is usable with its own bound.
+    NotReached {
+        /// The target, mm.
+        target_mm: f64,
+        /// Second-stage orientations measured.
+        orientations: usize,
+        /// Why the bound stayed above the target.
+        reason: BoundShortfall,
+    },
+}
+
+/// Why the 95 % bound stayed above the target.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case", tag = "kind")]
+pub enum BoundShortfall {
+    /// The views scatter more than the noise model allows for: the robot's repeatability or
+    /// the tip's measurement limits the bound, not the number of views.
+    Scatter {
+        /// Scatter of one image-plane coordinate the residuals show, mm.
+        residual_sigma_mm: f64,
+        /// The noise model's, mm.
+        model_sigma_mm: f64,
+    },
+    /// Every rotation the plan holds was made or refused by the motion check (the cap).
+    RotationsUsed,
+}
+
+impl std::fmt::Display for BoundTarget {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            BoundTarget::Reached {
+                target_mm,
+                orientations,
+            } => write!(
+                f,
+                "95 % bound below the target {target_mm:.3} mm after {orientations} orientations"
+            ),
+            BoundTarget::NotReached {
+                target_mm,
+                orientations,
+                reason,
+            } => {
+                write!(
+                    f,
+                    "95 % bound above the target {target_mm:.3} mm after {orientations} orientations: "
+                )?;
+                match reason {
+                    BoundShortfall::Scatter {
+                        residual_sigma_mm,
+                        model_sigma_mm,
+                    } => write!(
+                        f,
+                        "the views scatter {residual_sigma_mm:.4} mm where {model_sigma_mm:.4} mm was expected (the robot's repeatability or a tip measured poorly); the result is usable with its own bound"
+                    ),
+                    BoundShortfall::RotationsUsed => write!(
+                        f,
+                        "every rotation the motion check allows was made; the result is usable with its own bound"
+                    ),
+                }
+            }
+        }
+    }
 }
 
 /// Why the calibration stopped without a result. Every message says what to do; the

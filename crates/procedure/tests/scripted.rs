@@ -134,9 +134,14 @@ fn next(p: &mut Procedure) -> Request {
     }
 }
 
+/// Full frames, the thesis' 22.5 deg second-stage turns and every first-stage view centred
+/// (as before issue 29), so that the tip checks after the first stage's centring moves and
+/// the halved angles stay where these tests look for them; `adaptive()` is the default.
 fn config() -> ProcedureConfig {
     ProcedureConfig {
         roi_px: 0,
+        second_stage_max_angle_deg: None,
+        stage1_usable_share: 0.0,
         ..ProcedureConfig::default()
     }
 }
@@ -836,4 +841,170 @@ fn measurements_and_configs_older_than_sigma_still_parse() {
         cfg.max_tip_radius95_px,
         ProcedureConfig::default().max_tip_radius95_px
     );
+}
+
+/// The default configuration (issue 29: views where they fall, turns chosen by what they
+/// teach, a stop at the target bound) with full frames.
+fn adaptive() -> ProcedureConfig {
+    ProcedureConfig {
+        roi_px: 0,
+        ..ProcedureConfig::default()
+    }
+}
+
+/// A whole run: the result, each move's (step, request, turn in deg), the messages.
+type Logged = (
+    Result<tcpcal_procedure::CalibrationResult, Failure>,
+    Vec<(StepName, MoveRequest, f64)>,
+    Vec<String>,
+);
+
+/// Runs to the end, answering every request the normal way, changing the tip of each
+/// detection with `tamper` (given the step and the number of detections so far); the
+/// result, each move's (step, request, turn in deg) and the progress messages.
+fn calibrate_logged(
+    p: &mut Procedure,
+    cell: &mut Cell,
+    mut tamper: impl FnMut(StepName, usize, &mut TipMeasurement),
+) -> Logged {
+    let (mut moves, mut messages, mut seen) = (Vec::new(), Vec::new(), 0);
+    for _ in 0..2000 {
+        let req = match p.poll() {
+            Action::Request(r) => r.clone(),
+            Action::Done(r) => return (Ok(r.clone()), moves, messages),
+            Action::Failed(f) => return (Err(f.clone()), moves, messages),
+            Action::Paused => panic!("paused"),
+        };
+        if let Request::Move { motion, .. } = &req {
+            let turn = cell.flange.rotation().angle_to(&motion.flange.rotation());
+            moves.push((p.step(), *motion, turn.to_degrees()));
+            messages.push(p.progress().message);
+        }
+        let step = p.step();
+        let mut obs = cell.answer(&req);
+        if let Observation::Detection {
+            result: Ok(tip), ..
+        } = &mut obs
+        {
+            tamper(step, seen, tip);
+            seen += 1;
+        }
+        p.handle(obs).unwrap();
+    }
+    panic!("the procedure did not end");
+}
+
+fn exact(r: &tcpcal_procedure::CalibrationResult) -> bool {
+    (r.tool.x - TCP[0]).abs() < 1e-3
+        && (r.tool.y - TCP[1]).abs() < 1e-3
+        && (r.tool.z - TCP[2]).abs() < 1e-3
+}
+
+#[test]
+fn the_second_stage_stops_once_the_bound_is_below_the_target() {
+    let (mut cell, _) = script([80.0, -60.0]);
+    let mut p = Procedure::new(adaptive());
+    let (r, moves, messages) = calibrate_logged(&mut p, &mut cell, |_, _, _| {});
+    let r = r.unwrap();
+    assert!(exact(&r), "{:?}", r.tool);
+    let target = ProcedureConfig::default().target_bound95_mm;
+    let Some(tcpcal_procedure::BoundTarget::Reached { orientations, .. }) = r.bound_target else {
+        panic!("{:?}", r.bound_target);
+    };
+    assert!(r.bound95_mm <= target, "{}", r.bound95_mm);
+    // Far fewer views than the 35 of the fixed plan, and no fewer than the stop allows.
+    assert!((4..=15).contains(&orientations), "{orientations}");
+    let stage2 = moves
+        .iter()
+        .filter(|(s, _, t)| *s == StepName::SecondStage && *t > 1e-6)
+        .count();
+    assert_eq!(stage2, orientations, "{moves:?}");
+    // Each turn says why it was chosen, with the bound it is predicted to leave.
+    assert!(
+        messages
+            .iter()
+            .filter(|m| m.starts_with("second stage: view"))
+            .all(|m| m.contains("is the largest; predicted 95 % bound")),
+        "{messages:?}"
+    );
+    // The progress showed the bound on its way to the target.
+    assert_eq!(p.progress().target_bound95_mm, target);
+    assert!(p.progress().bound95_mm.is_some_and(|b| b <= target));
+}
+
+#[test]
+fn a_target_out_of_reach_ends_with_the_bound_and_the_reason() {
+    let (mut cell, _) = script([80.0, -60.0]);
+    let mut p = Procedure::new(ProcedureConfig {
+        target_bound95_mm: 1e-4,
+        passes: 2,
+        ..adaptive()
+    });
+    let (r, _, _) = calibrate_logged(&mut p, &mut cell, |_, _, _| {});
+    // Not a failure: the result is usable with its own bound.
+    let r = r.unwrap();
+    assert!(exact(&r), "{:?}", r.tool);
+    match r.bound_target {
+        Some(tcpcal_procedure::BoundTarget::NotReached {
+            orientations,
+            reason,
+            target_mm,
+        }) => {
+            assert_eq!(target_mm, 1e-4);
+            // Every orientation of the two passes' plan (six turns each) was made.
+            assert_eq!(orientations, 12);
+            assert_eq!(reason, tcpcal_procedure::BoundShortfall::RotationsUsed);
+        }
+        other => panic!("{other:?}"),
+    }
+    assert!(r.bound95_mm > 1e-4);
+    let text = r.bound_target.unwrap().to_string();
+    assert!(text.contains("usable with its own bound"), "{text}");
+}
+
+#[test]
+fn a_turn_the_motion_check_refuses_is_not_requested_the_next_best_is() {
+    // A6 may not pass +4 deg: the turns about the optical axis one way are refused beyond
+    // that; the others, and the smaller ones, are taken instead.
+    let mut cfg = adaptive();
+    cfg.motion.limits.max_deg[5] = 4.0;
+    let (mut cell, _) = script([80.0, -60.0]);
+    let mut p = Procedure::new(cfg);
+    let (r, moves, _) = calibrate_logged(&mut p, &mut cell, |_, _, _| {});
+    let r = r.unwrap();
+    assert!(exact(&r), "{:?}", r.tool);
+    assert!(
+        moves.iter().all(|(_, m, _)| m.axes.0[5] <= 4.0 + 1e-9),
+        "{moves:?}"
+    );
+    // The unlimited run turns A6 beyond 4 deg in the second stage: the limit changed what
+    // was chosen.
+    let (mut cell, _) = script([80.0, -60.0]);
+    let mut free = Procedure::new(adaptive());
+    let (_, free_moves, _) = calibrate_logged(&mut free, &mut cell, |_, _, _| {});
+    assert!(free_moves.iter().any(|(_, m, _)| m.axes.0[5] > 4.0 + 1e-9));
+}
+
+#[test]
+fn a_view_outside_the_models_part_of_the_image_is_centred_first() {
+    // One first-stage view 3 px off: the rough TCP is then some 3 mm off, and the first
+    // wide turn about it puts the tip beyond the 60 px where views are used as they fall.
+    let (mut cell, _) = script([80.0, -60.0]);
+    let mut p = Procedure::new(adaptive());
+    let mut changed = false;
+    let (r, moves, _) = calibrate_logged(&mut p, &mut cell, |step, _, tip| {
+        if step == StepName::FirstStage && !changed {
+            tip.u_px += 3.0;
+            changed = true;
+        }
+    });
+    assert!(changed);
+    let r = r.unwrap();
+    // The first stage's views do not enter the least squares: the result is exact.
+    assert!(exact(&r), "{:?}", r.tool);
+    let recentred = moves
+        .iter()
+        .filter(|(s, _, t)| *s == StepName::SecondStage && *t < 1e-6)
+        .count();
+    assert!(recentred >= 1, "{moves:?}");
 }

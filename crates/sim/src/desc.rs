@@ -9,7 +9,7 @@
 use nalgebra::{Rotation3, Unit, Vector3};
 use serde::{Deserialize, Serialize};
 use tcpcal_geometry::KukaFrame;
-use tcpcal_robot::{Axes, OpwParameters};
+use tcpcal_robot::Axes;
 use tcpcal_vision::synth::{Clutter, RenderParams};
 use thiserror::Error;
 
@@ -202,7 +202,7 @@ pub enum StartDesc {
 }
 
 /// Kinematic errors of the real arm and its repeatability.
-#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct RobotDesc {
     /// Zero error per axis A1..A6, degrees (-1..1).
@@ -215,6 +215,11 @@ pub struct RobotDesc {
     /// Pose repeatability noise, sigma per axis, mm (the KR 10's 0.01 when absent).
     #[serde(default)]
     pub repeatability_sigma_mm: Option<f64>,
+    /// The arm, one of `robots/` by name (`tcpcal_robot::builtin_names`); the KR 10 R1100
+    /// sixx when absent. Its kinematics and limits are the controller's and the motion
+    /// check's.
+    #[serde(default)]
+    pub model: Option<String>,
 }
 
 /// A dark object in view that is not the tool, fixed in the camera image.
@@ -327,7 +332,19 @@ impl CellDesc {
         let mut ck = Checker;
         let camera = self.camera_model(&mut ck)?;
         let tool = self.tool_model(&mut ck)?;
-        let (start_flange, start_near_axes) = self.start_pose(&tool, &mut ck)?;
+        let robot = match &self.robot.model {
+            None => tcpcal_robot::RobotModel::default(),
+            Some(name) => {
+                tcpcal_robot::RobotModel::builtin(name).map_err(|e| DescError::Invalid {
+                    field: "robot.model".into(),
+                    message: format!(
+                        "{e}: one of {}",
+                        tcpcal_robot::model::builtin_names().join(", ")
+                    ),
+                })?
+            }
+        };
+        let (start_flange, start_near_axes) = self.start_pose(&tool, &robot, &mut ck)?;
         let render = self.render_params(&mut ck)?;
         let effects = self.effects(&mut ck)?;
         let response = match &self.camera.response {
@@ -367,7 +384,7 @@ impl CellDesc {
             },
             robot_errors,
             start_near_axes,
-            robot: tcpcal_robot::RobotModel::default(),
+            robot,
         })
     }
 
@@ -491,6 +508,7 @@ impl CellDesc {
     fn start_pose(
         &self,
         tool: &ToolModel,
+        robot: &tcpcal_robot::RobotModel,
         ck: &mut Checker,
     ) -> Result<(KukaFrame, Option<[f64; 6]>), DescError> {
         match &self.start {
@@ -498,8 +516,7 @@ impl CellDesc {
                 for (i, v) in q.iter().enumerate() {
                     ck.range(&format!("start.axes_deg[{i}]"), *v, -360.0, 360.0)?;
                 }
-                // The described cells run the KR 10 (`robot` below).
-                Ok((OpwParameters::KR10_R1100_SIXX.forward(&Axes(*q)), Some(*q)))
+                Ok((robot.forward(&Axes(*q)), Some(*q)))
             }
             StartDesc::Flange(f) => {
                 ck.finite_frame("start.flange", f)?;

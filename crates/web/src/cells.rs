@@ -28,6 +28,8 @@ macro_rules! shipped {
 /// holds exactly the files of the folder.
 pub const SHIPPED: &[ShippedCell] = shipped![
     "reference.json",
+    "arm_kr16_2.json",
+    "arm_kr6_r900_sixx.json",
     "ball_4mm_on_2mm_stem.json",
     "chisel_1280x1024.json",
     "cone12_2448x2048_offcentre.json",

@@ -54,7 +54,22 @@ pub fn show_progress(doc: &Document, p: &Progress) {
     if p.step != StepName::Finished && p.step != StepName::Check {
         show_checklist(doc, Some(p.step));
     }
-    set_text(doc, "progress-text", &p.message);
+    let text = match bound_text(p) {
+        Some(bound) => format!("{} ({bound})", p.message),
+        None => p.message.clone(),
+    };
+    set_text(doc, "progress-text", &text);
+}
+
+/// The TCP's 95 % bound shrinking towards the target the calibration stops at (issue 29),
+/// once the second stage has one.
+pub fn bound_text(p: &Progress) -> Option<String> {
+    let b = p.bound95_mm.filter(|b| b.is_finite())?;
+    let target = p.target_bound95_mm;
+    (target > 0.0).then(|| {
+        let state = if b <= target { "reached" } else { "to go" };
+        format!("95 % bound {b:.3} mm, target {target:.3} mm: {state}")
+    })
 }
 
 fn show_checklist(doc: &Document, step: Option<StepName>) {
@@ -211,5 +226,31 @@ mod tests {
                 .all(|(_, s)| *s == "done")
         );
         assert!(checklist(None).iter().all(|(_, s)| *s == "todo"));
+    }
+
+    #[test]
+    fn the_bound_is_shown_against_its_target_once_there_is_one() {
+        let mut p = Progress {
+            step: StepName::SecondStage,
+            moves_done: 15,
+            images: 15,
+            moves_left_estimate: 6,
+            paused: false,
+            tcp_estimate_mm: None,
+            message: String::new(),
+            bound95_mm: None,
+            target_bound95_mm: 0.03,
+        };
+        assert_eq!(bound_text(&p), None);
+        p.bound95_mm = Some(0.055);
+        assert_eq!(
+            bound_text(&p).as_deref(),
+            Some("95 % bound 0.055 mm, target 0.030 mm: to go")
+        );
+        p.bound95_mm = Some(0.026);
+        assert!(bound_text(&p).is_some_and(|t| t.ends_with("reached")));
+        // A TCP check has no target.
+        p.target_bound95_mm = 0.0;
+        assert_eq!(bound_text(&p), None);
     }
 }

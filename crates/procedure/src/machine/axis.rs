@@ -2,11 +2,11 @@
 //! the second-stage views, with the TCP known, fitted together with a correction of the
 //! camera base's rotation ([`tcpcal_calib::tool_axis_with_camera`]).
 
-use nalgebra::Vector2;
+use nalgebra::{Vector2, Vector3};
 use tcpcal_calib::{AxisView, CalibError, ToolAxis, tool_axis_with_camera};
 
 use super::Calibrated;
-use super::state::Solved;
+use super::state::{Solved, Stage2};
 
 /// Standard deviation assumed for each detected tool direction, degrees (until the joint
 /// fit's residuals give their own).
@@ -17,8 +17,16 @@ const CAMERA_SIGMA_DEG: f64 = 1.0;
 
 /// The tool axis from every centred second-stage view.
 pub(super) fn tool_axis(cal: &Calibrated, solved: &Solved) -> Result<ToolAxis, CalibError> {
-    let views: Vec<AxisView> = solved
-        .stage2
+    tool_axis_of(cal, &solved.stage2, &solved.estimate.tcp_mm)
+}
+
+/// The tool axis from the second-stage views measured so far, with the TCP `tcp_mm`.
+pub(super) fn tool_axis_of(
+    cal: &Calibrated,
+    stage2: &Stage2,
+    tcp_mm: &Vector3<f64>,
+) -> Result<ToolAxis, CalibError> {
+    let views: Vec<AxisView> = stage2
         .done
         .iter()
         .flatten()
@@ -33,7 +41,7 @@ pub(super) fn tool_axis(cal: &Calibrated, solved: &Solved) -> Result<ToolAxis, C
     tool_axis_with_camera(
         &cal.camera,
         &views,
-        &solved.estimate.tcp_mm,
+        tcp_mm,
         DIRECTION_SIGMA_DEG,
         CAMERA_SIGMA_DEG,
     )

@@ -7,7 +7,7 @@ use tcpcal_robot::MotionKind;
 
 use super::state::{Goal, Stage1Pose};
 use super::{Calibrated, Meas, Phase, Procedure, Step, Then, Transition, frame_from};
-use crate::types::Failure;
+use crate::types::{Failure, StepName};
 
 /// Algorithm 4.1 adapts a gain only when the commanded offset exceeded this many px.
 const MIN_ADAPT_PX: f64 = 0.5;
@@ -56,7 +56,18 @@ impl Procedure {
         } else {
             self.config.centring_tolerance_px
         };
-        if e.norm() <= tolerance {
+        // Issue 29: a view that the least squares (or the first stage's analytic solution,
+        // which corrects each view by its pixel offset, 4.15) can use where it is needs no
+        // centring: the next rotation is planned from the reference pose, not from here.
+        let usable_px = match &goal {
+            Goal::Initial { .. } => 0.0,
+            Goal::Stage1 { .. } => {
+                let (w, h) = cal.view.size;
+                self.config.stage1_usable_share.max(0.0) * 0.5 * w.min(h) as f64
+            }
+            Goal::Stage2 { .. } => self.config.max_observation_offset_px,
+        };
+        if e.norm() <= tolerance.max(usable_px) {
             return self.on_centred(cal, goal, m);
         }
         if run.moves >= self.config.centring_max_moves {
@@ -91,6 +102,18 @@ impl Procedure {
             &m.flange.rotation(),
             &(m.flange.translation() + camera.to_base(&delta_w)),
         );
+        // A second-stage view whose centring move the motion check refuses (a wide turn
+        // leaves the wrist near its singularity) is left as it is: the next orientation.
+        if matches!(goal, Goal::Stage2 { .. }) && self.plan(target, MotionKind::Lin).is_err() {
+            if let Goal::Stage2 { stage2, index, .. } = goal {
+                return self.stage2_next(cal, stage2, index);
+            }
+            return Err(Failure::Centring {
+                step: StepName::SecondStage,
+                iterations: run.moves,
+                offset_px: e.norm(),
+            });
+        }
         let run = Run {
             moves: run.moves + 1,
             gain,

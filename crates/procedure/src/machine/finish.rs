@@ -120,6 +120,7 @@ impl Procedure {
             images: self.images,
             robot_time_s: self.motion_time_s,
             observations: stage2.observations.len(),
+            bound_target: Some(solved.bound_target),
             reference_flange: Some(stage2.reference_flange()),
         };
         Ok(Transition::finished(

@@ -392,6 +392,21 @@ impl Procedure {
         Ok(())
     }
 
+    /// True where a rejected tip is followed by a shorter move or a smaller turn: the planar
+    /// moves, the second stage and the verification.
+    fn retries_smaller(&self) -> bool {
+        match &self.phase {
+            Phase::Base(_) | Phase::Verify { .. } => true,
+            Phase::Rotated { goal, .. } | Phase::Centring { goal, .. } => {
+                matches!(goal, super::state::Goal::Stage2 { .. })
+            }
+            Phase::Start
+            | Phase::GivenBase(_)
+            | Phase::Returning { .. }
+            | Phase::Finished { .. } => false,
+        }
+    }
+
     fn note_size(&mut self, full: (usize, usize)) {
         if self.view.is_none() && full.0 > 0 && full.1 > 0 {
             let reference_px = self
@@ -493,8 +508,10 @@ impl Procedure {
                         Ok(())
                     }
                     // In the planar moves an imprecise tip is mostly one leaving the
-                    // view: shorter moves are tried as for a lost tip.
-                    Err(rejection) if matches!(self.phase, super::Phase::Base(_)) => {
+                    // view: shorter moves are tried as for a lost tip; after a wide
+                    // second-stage or verification turn it is mostly a silhouette seen
+                    // at a slant (a chisel's or a flat end's): a smaller turn is tried.
+                    Err(rejection) if self.retries_smaller() => {
                         self.on_tip_lost(rejection.problem(attempt + 1))
                     }
                     Err(rejection) => Err(Failure::Detection {

@@ -12,14 +12,31 @@ use tcpcal_robot::MotionKind;
 
 use super::state::{AxisKind, Goal, Planned, Solved, Stage1Pose, Stage2};
 use super::{
-    Calibrated, Meas, Phase, Procedure, Step, Then, Transition, frame_from, halving, rot_w,
+    Calibrated, Meas, Phase, Procedure, Step, Then, Transition, choice, frame_from, halving, rot_w,
 };
-use crate::types::{CheckProblem, Failure, MoveRequest, StepName};
+use crate::types::{BoundShortfall, BoundTarget, CheckProblem, Failure, MoveRequest, StepName};
 
 /// Step by which a widened second-stage angle is reduced towards the base angle, degrees.
 const WIDEN_STEP_DEG: f64 = 7.5;
 /// Fewest observations the depth-filtered least squares must keep to replace the first one.
 const MIN_KEPT_OBSERVATIONS: usize = 8;
+/// The second stage stops at its target bound only after this many orientations.
+const MIN_STAGE2_ORIENTATIONS: usize = 4;
+/// Residuals scattering more than this multiple of the noise model name the scatter as why
+/// the bound stayed above the target.
+const SCATTER_SHARE: f64 = 1.2;
+
+/// True once rotations about z and about an image-plane axis are measured.
+fn has_both_axes(stage2: &Stage2) -> bool {
+    let kinds: Vec<AxisKind> = stage2
+        .plan
+        .iter()
+        .zip(&stage2.done)
+        .filter(|(_, d)| d.is_some())
+        .map(|(p, _)| p.kind)
+        .collect();
+    kinds.contains(&AxisKind::Z) && (kinds.contains(&AxisKind::X) || kinds.contains(&AxisKind::Y))
+}
 
 impl Procedure {
     /// Pose 2 (about z) or pose 3 (about x) of the first stage: pose 1 rotated about the
@@ -95,6 +112,8 @@ impl Procedure {
             plan,
             observations: vec![p1],
             tcp_mm: est.tcp_mm,
+            tried: Vec::new(),
+            bound95_mm: None,
         };
         Ok(self
             .stage2_next(cal, Box::new(stage2), 0)?
@@ -175,40 +194,133 @@ impl Procedure {
         })
     }
 
-    /// Requests second-stage orientation `index` (or the next feasible one).
+    /// The next second-stage orientation: the one, of those the plan holds and the motion
+    /// check allows, whose view is predicted to shrink the TCP's 95 % bound most (module
+    /// `choice`); or the final least squares once the bound is below the target, or once
+    /// no orientation is left (the cap). `_from` is the orientation just measured.
     pub(super) fn stage2_next(
         &self,
         cal: Calibrated,
-        stage2: Box<Stage2>,
-        mut index: usize,
+        mut stage2: Box<Stage2>,
+        _from: usize,
     ) -> Step<Transition> {
-        let mut skipped = None;
-        while let Some(&planned) = stage2.plan.get(index) {
-            let found = if planned.kind == AxisKind::Reference {
-                self.rotation_about_tcp(&cal, &stage2, &planned.axis, planned.sign, [0.0])
-            } else {
-                self.rotation_about_tcp(
-                    &cal,
-                    &stage2,
-                    &planned.axis,
-                    planned.sign,
-                    self.angle_candidates(),
-                )
-            };
-            if let Some((angle, motion)) = found {
-                return Ok(self.stage2_move(cal, stage2, index, angle, motion));
-            }
-            skipped = Some(format!(
-                "second stage: orientation {} skipped, no angle passes the motion check",
-                index + 1
-            ));
-            index += 1;
+        if let Some(target) = self.target_reached(&cal, &stage2) {
+            return self.finish_stage2(cal, stage2, target);
         }
-        let t = self.finish_stage2(cal, stage2)?;
-        Ok(match skipped {
-            Some(message) => t.or_message(message),
-            None => t,
+        let noise = self.config.noise;
+        let camera = cal.camera;
+        let seen: Vec<_> = stage2
+            .observations
+            .iter()
+            .map(|m| m.flange.rotation())
+            .collect();
+        let info = choice::information(&camera, &noise, &seen);
+        let now = choice::tcp_covariance(&camera, &noise, &info).map(|c| choice::bound95(&c));
+        // Every orientation left, at the widest angle the motion check allows, scored by
+        // the bound its view would leave; best first.
+        let mut ranked: Vec<(f64, usize, f64, MoveRequest)> = Vec::new();
+        let mut refused = 0;
+        for (index, planned) in stage2.plan.iter().enumerate() {
+            if planned.kind == AxisKind::Reference || stage2.was_tried(index) {
+                continue;
+            }
+            // Turns about an image-plane axis tilt the tool out of the image plane: they
+            // stop at the tilt limit, where its silhouette still gives a true direction.
+            let tilt = self.config.second_stage_max_tilt_deg;
+            let angles = self
+                .angle_candidates()
+                .filter(move |a| planned.kind == AxisKind::Z || *a <= tilt + 1e-9);
+            let found = self.rotation_about_tcp(&cal, &stage2, &planned.axis, planned.sign, angles);
+            let Some((angle, motion)) = found else {
+                refused += 1;
+                continue;
+            };
+            let r = motion.flange.rotation();
+            let after = info + choice::information(&camera, &noise, [&r]);
+            let score = choice::tcp_covariance(&camera, &noise, &after)
+                .map_or(f64::INFINITY, |c| choice::bound95(&c).0);
+            ranked.push((score, index, angle, motion));
+        }
+        ranked.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+        // Those the motion check refused at every angle are not tried again.
+        for (index, planned) in stage2.plan.clone().iter().enumerate() {
+            if planned.kind != AxisKind::Reference
+                && !stage2.was_tried(index)
+                && !ranked.iter().any(|r| r.1 == index)
+            {
+                stage2.mark_tried(index);
+            }
+        }
+        let Some((predicted, index, angle, motion)) = ranked.into_iter().next() else {
+            let target = self.target_missed(&cal, &stage2);
+            let t = self.finish_stage2(cal, stage2, target)?;
+            return Ok(if refused > 0 {
+                t.or_message(format!(
+                    "second stage: {refused} orientations skipped, no angle passes the motion check"
+                ))
+            } else {
+                t
+            });
+        };
+        let why = match now {
+            Some((b, dir)) => format!(
+                "{}; predicted 95 % bound {b:.3} -> {predicted:.3} mm",
+                choice::largest_bound_words(&camera, &stage2.ref_rotation, &dir)
+            ),
+            None => format!("predicted 95 % bound {predicted:.3} mm"),
+        };
+        let t = self.stage2_move(cal, stage2, index, angle, motion);
+        let said = t.message.clone().unwrap_or_default();
+        Ok(t.message(format!("{said}: {why}")))
+    }
+
+    /// The target reached once the rotations about z and an image-plane axis are in, at
+    /// least [`MIN_STAGE2_ORIENTATIONS`] orientations are measured and the latest least
+    /// squares' 95 % bound (its residuals' scatter included) is below the target.
+    fn target_reached(&self, cal: &Calibrated, stage2: &Stage2) -> Option<BoundTarget> {
+        let target = self.config.target_bound95_mm;
+        let orientations = stage2.measured_count();
+        let positive = target.is_finite() && target > 0.0;
+        if !positive || orientations < MIN_STAGE2_ORIENTATIONS || !has_both_axes(stage2) {
+            return None;
+        }
+        let est = self.solve_all(cal, stage2).ok()?;
+        if est.bound95_mm > target {
+            return None;
+        }
+        // The tool axis comes from the same views (6.2): its bound must be down too.
+        let axis = super::axis::tool_axis_of(cal, stage2, &est.tcp_mm).ok()?;
+        (axis.bound95_deg <= self.config.target_axis_bound95_deg).then_some(BoundTarget::Reached {
+            target_mm: target,
+            orientations,
         })
+    }
+
+    /// Why the bound stayed above the target once the rotations ran out.
+    fn target_missed(&self, cal: &Calibrated, stage2: &Stage2) -> BoundTarget {
+        let target = self.config.target_bound95_mm;
+        let orientations = stage2.measured_count();
+        let est = self.solve_all(cal, stage2).ok();
+        if let Some(e) = &est
+            && e.bound95_mm <= target
+        {
+            return BoundTarget::Reached {
+                target_mm: target,
+                orientations,
+            };
+        }
+        let reason = match est.and_then(|e| e.residual_sigma_mm.map(|r| (r, e.model_sigma_mm))) {
+            Some((r, m)) if r > SCATTER_SHARE * m => BoundShortfall::Scatter {
+                residual_sigma_mm: r,
+                model_sigma_mm: m,
+            },
+            _ => BoundShortfall::RotationsUsed,
+        };
+        BoundTarget::NotReached {
+            target_mm: target,
+            orientations,
+            reason,
+        }
     }
 
     /// The tip was lost at orientation `index`: the same orientation at `half_deg` or less,
@@ -221,31 +333,38 @@ impl Procedure {
         half_deg: f64,
     ) -> Step<Transition> {
         let Some(&planned) = stage2.plan.get(index) else {
-            return self.stage2_next(cal, stage2, index + 1);
+            return self.stage2_next(cal, stage2, index);
         };
         let angles = halving(half_deg, self.config.min_angle_deg);
         match self.rotation_about_tcp(&cal, &stage2, &planned.axis, planned.sign, angles) {
             Some((angle, motion)) => Ok(self.stage2_move(cal, stage2, index, angle, motion)),
-            None => self.stage2_next(cal, stage2, index + 1),
+            None => self.stage2_next(cal, stage2, index),
         }
     }
 
     fn stage2_move(
         &self,
         cal: Calibrated,
-        stage2: Box<Stage2>,
+        mut stage2: Box<Stage2>,
         index: usize,
         angle_deg: f64,
         motion: MoveRequest,
     ) -> Transition {
+        stage2.mark_tried(index);
+        let (kind, sign) = stage2
+            .plan
+            .get(index)
+            .map_or((AxisKind::Reference, 1.0), |p| (p.kind, p.sign));
         let message = format!(
-            "second stage: orientation {} of {} ({angle_deg:.1} deg about {:?})",
-            index + 1,
-            stage2.plan.len(),
-            stage2
-                .plan
-                .get(index)
-                .map_or(AxisKind::Reference, |p| p.kind)
+            "second stage: view {} (turn {:+.1} deg about {} of the camera)",
+            stage2.measured_count() + 1,
+            sign * angle_deg,
+            match kind {
+                AxisKind::Reference => "nothing",
+                AxisKind::Z => "z (the optical axis)",
+                AxisKind::X => "x",
+                AxisKind::Y => "y",
+            }
         );
         let goal = Goal::Stage2 {
             stage2,
@@ -303,11 +422,17 @@ impl Procedure {
             && est.tcp_mm.iter().all(|v| v.is_finite())
         {
             stage2.tcp_mm = est.tcp_mm;
+            stage2.bound95_mm = Some(est.bound95_mm).filter(|b| b.is_finite());
         }
     }
 
     /// The final least squares of the second stage, then the verification.
-    fn finish_stage2(&self, cal: Calibrated, mut stage2: Box<Stage2>) -> Step<Transition> {
+    fn finish_stage2(
+        &self,
+        cal: Calibrated,
+        mut stage2: Box<Stage2>,
+        bound_target: BoundTarget,
+    ) -> Step<Transition> {
         let est = self
             .solve_all(&cal, &stage2)
             .map_err(|e| Failure::Calibration {
@@ -315,14 +440,16 @@ impl Procedure {
                 reason: e.into(),
             })?;
         stage2.tcp_mm = est.tcp_mm;
+        stage2.bound95_mm = Some(est.bound95_mm).filter(|b| b.is_finite());
         let message = format!(
-            "TCP {:.3}, {:.3}, {:.3} mm (95 % bound {:.3} mm); verifying",
-            est.tcp_mm.x, est.tcp_mm.y, est.tcp_mm.z, est.bound95_mm
+            "TCP {:.3}, {:.3}, {:.3} mm ({bound_target}); verifying",
+            est.tcp_mm.x, est.tcp_mm.y, est.tcp_mm.z
         );
         let solved = Solved {
             stage2: *stage2,
             estimate: est,
             residuals_mm: Vec::new(),
+            bound_target,
         };
         Ok(self
             .verify_next(cal, Box::new(solved), 0)?

@@ -10,7 +10,7 @@ use tcpcal_calib::TcpEstimate;
 use tcpcal_geometry::KukaFrame;
 
 use super::{Calibrated, Meas, frame_from, rot_w};
-use crate::types::StepName;
+use crate::types::{BoundTarget, StepName};
 
 /// What a centred measurement is for, with what that step has measured so far.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -111,9 +111,36 @@ pub(super) struct Stage2 {
     pub(super) observations: Vec<Meas>,
     /// The TCP estimate rotated about, flange frame, mm.
     pub(super) tcp_mm: Vector3<f64>,
+    /// Orientations of the plan requested (or refused at every angle): not chosen again.
+    #[serde(default)]
+    pub(super) tried: Vec<bool>,
+    /// The 95 % bound of the latest least squares, mm.
+    #[serde(default)]
+    pub(super) bound95_mm: Option<f64>,
 }
 
 impl Stage2 {
+    /// True when orientation `index` was requested or refused already.
+    pub(super) fn was_tried(&self, index: usize) -> bool {
+        self.tried.get(index).copied().unwrap_or(false)
+            || self.done.get(index).is_some_and(Option::is_some)
+    }
+
+    /// Marks orientation `index` as requested or refused.
+    pub(super) fn mark_tried(&mut self, index: usize) {
+        if self.tried.len() < self.plan.len() {
+            self.tried.resize(self.plan.len(), false);
+        }
+        if let Some(t) = self.tried.get_mut(index) {
+            *t = true;
+        }
+    }
+
+    /// Orientations measured so far.
+    pub(super) fn measured_count(&self) -> usize {
+        self.done.iter().flatten().count()
+    }
+
     /// The reference pose: pose 1's orientation at its translation centred in the image.
     pub(super) fn reference_flange(&self) -> KukaFrame {
         KukaFrame::from_parts(&self.ref_rotation, &self.ref_translation)
@@ -139,6 +166,8 @@ pub(super) struct Solved {
     pub(super) estimate: TcpEstimate,
     /// Image-plane motion of the tip after each verification rotation, mm.
     pub(super) residuals_mm: Vec<f64>,
+    /// How the second stage ended against its target bound.
+    pub(super) bound_target: BoundTarget,
 }
 
 /// Verification rotation `index`, by `angle_deg`, in flight.
