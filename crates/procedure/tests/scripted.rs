@@ -1008,3 +1008,23 @@ fn a_view_outside_the_models_part_of_the_image_is_centred_first() {
         .count();
     assert!(recentred >= 1, "{moves:?}");
 }
+
+#[test]
+fn a_planar_move_goes_the_way_that_leaves_an_axis_more_room() {
+    // Reaching out along base X lowers A3; with A3 only 5 deg above its lower limit the
+    // first planar move goes the other way.
+    let first_move = |limit: Option<f64>| {
+        let mut cfg = adaptive();
+        if let Some(l) = limit {
+            cfg.motion.limits.min_deg[2] = l;
+        }
+        let (mut cell, mut p) = (Cell::new([10.0, 5.0]), Procedure::new(cfg));
+        let (_, motion) = to_first_move(&mut p, &mut cell);
+        (motion.axes.0[2], motion.flange.x - cell.flange.x)
+    };
+    let (free_a3, free_dx) = first_move(None);
+    assert!(free_dx > 0.0 && free_a3 < START.0[2], "{free_dx} {free_a3}");
+    let (a3, dx) = first_move(Some(START.0[2] - 5.0));
+    assert!((dx + 5.0).abs() < 1e-6, "{dx}");
+    assert!(a3 > START.0[2], "A3 {} -> {a3}", START.0[2]);
+}

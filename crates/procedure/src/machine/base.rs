@@ -45,6 +45,10 @@ pub(super) struct Base {
     pub(super) step_mm: Option<f64>,
 }
 
+/// A planar move is made the other way where this way leaves an axis closer than this to
+/// its limit, degrees.
+const AXIS_MARGIN_DEG: f64 = 10.0;
+
 /// The planar moves are shortened at most down to the configured step over this factor.
 const MIN_BASE_STEP_SHARE: f64 = 1.0 / 16.0;
 
@@ -133,7 +137,10 @@ impl Procedure {
                     let [x, y, z] = REFINE_PATTERN[n - 1];
                     c.to_base(&Vector3::new(x * d, y * d, z * along_ray * d / sideways))
                 }
-                None => [Vector3::x(), Vector3::y(), Vector3::z()][n - 1] * d,
+                None => {
+                    let axis = [Vector3::x(), Vector3::y(), Vector3::z()][n - 1] * d;
+                    axis * self.roomier_sign(&first, &last, &axis)
+                }
             };
             let target = frame_from(
                 &first.flange.rotation(),
@@ -159,6 +166,26 @@ impl Procedure {
             "camera base found (alpha {:.5} mm/px); centring the tip ({offset:.0} px away)",
             camera.alpha_mm_per_px
         )))
+    }
+
+    /// +1, or -1 where the planar move `step` from `last` would leave an axis nearer than
+    /// [`AXIS_MARGIN_DEG`] to its limit and the opposite move leaves more room (issue 29: a
+    /// calibration starts wherever the operator left the robot).
+    fn roomier_sign(&self, first: &Meas, last: &Meas, step: &Vector3<f64>) -> f64 {
+        let margin = |sign: f64| {
+            let target = frame_from(
+                &first.flange.rotation(),
+                &(last.flange.translation() + step * sign),
+            );
+            self.plan(target, MotionKind::Lin)
+                .map_or(f64::NEG_INFINITY, |m| self.limit_margin_deg(&m.axes))
+        };
+        let plus = margin(1.0);
+        if plus >= AXIS_MARGIN_DEG || margin(-1.0) <= plus {
+            1.0
+        } else {
+            -1.0
+        }
     }
 
     /// Camera base from chained moves spanning three independent directions (4.14).

@@ -197,6 +197,16 @@ impl Procedure {
         })
     }
 
+    /// The smallest distance of any axis to its limits, degrees.
+    pub(super) fn limit_margin_deg(&self, axes: &tcpcal_robot::Axes) -> f64 {
+        let l = &self.check.config.limits;
+        axes.0
+            .iter()
+            .zip(l.min_deg.iter().zip(l.max_deg.iter()))
+            .map(|(a, (lo, hi))| (a - lo).min(hi - a))
+            .fold(f64::INFINITY, f64::min)
+    }
+
     /// Checks a move from the last reported axes; the plan or the check's reason.
     pub(super) fn plan(
         &self,
