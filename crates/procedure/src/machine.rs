@@ -77,7 +77,9 @@ const EXPECTED_CENTRING_MOVES: f64 = 0.2;
 /// How many rotations the expectation above weighs against the run's own count.
 const CENTRING_PRIOR_ROTATIONS: f64 = 6.0;
 /// Second-stage orientations expected before the bound says how many it needs.
-const EXPECTED_STAGE2_ORIENTATIONS: usize = 10;
+const EXPECTED_STAGE2_ORIENTATIONS: usize = 9;
+/// From this many second-stage views on, the bound's shrinking estimates the views left.
+const BOUND_PACE_VIEWS: usize = 6;
 
 /// One measurement: the reported pose and where the camera saw the tip.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -480,14 +482,20 @@ impl Procedure {
                 / (begun + CENTRING_PRIOR_ROTATIONS);
         }
         let stage2_total = self.stage2_plan_len() as f64 * per_rotation;
-        let verify = c.verification_rotations as f64;
-        let stage1 = 2.0 * (1.0 + 2.0);
+        // The verification turns, then the way back to the start pose.
+        let verify = c.verification_rotations as f64 + f64::from(u8::from(c.return_to_start));
+        // Two turns; their views are used where they fall (not centred first).
+        let stage1 = if c.stage1_usable_share > 0.0 {
+            2.0
+        } else {
+            2.0 * (1.0 + 2.0)
+        };
         let base = if c.camera_base.is_some() {
             1.0
         } else {
             (base::BASE_MOVES + base::REFINE_MOVES) as f64 + 1.0
         };
-        let centre = 3.0;
+        let centre = 2.0;
         let left = match &self.phase {
             Phase::Start => base + centre + stage1 + stage2_total + verify,
             Phase::Base(b) => base::moves_left(b) as f64 + centre + stage1 + stage2_total + verify,
@@ -495,14 +503,15 @@ impl Procedure {
             Phase::Rotated { goal, .. } | Phase::Centring { goal, .. } => match goal {
                 Goal::Initial { may_refine } => {
                     let refine = if *may_refine {
-                        base::REFINE_MOVES as f64 + 2.0
+                        base::REFINE_MOVES as f64 + 1.0
                     } else {
                         0.0
                     };
-                    2.0 + refine + stage1 + stage2_total + verify
+                    1.0 + refine + stage1 + stage2_total + verify
                 }
                 Goal::Stage1 { pose, .. } => {
-                    (if pose.about_x() { 2.0 } else { 5.0 }) + stage2_total + verify
+                    let left = if pose.about_x() { 0.0 } else { 1.0 };
+                    left * stage1 / 2.0 + stage2_total + verify
                 }
                 Goal::Stage2 { stage2, .. } => {
                     let rest = self
@@ -514,6 +523,7 @@ impl Procedure {
             },
             Phase::Verify { verify: v, .. } => {
                 (c.verification_rotations.saturating_sub(v.index)) as f64
+                    + f64::from(u8::from(c.return_to_start))
             }
             Phase::Returning { .. } => 1.0,
             Phase::Finished { .. } => 0.0,
@@ -553,8 +563,9 @@ impl Procedure {
         let n = stage2.measured_count();
         let cap = stage2.plan.len();
         let target = self.config.target_bound95_mm;
+        // Before a handful of views the bound says little about the views still needed.
         let wanted = match stage2.bound95_mm {
-            Some(b) if target > 0.0 && n > 0 => {
+            Some(b) if target > 0.0 && n >= BOUND_PACE_VIEWS => {
                 let more = n as f64 * ((b / target).powi(2) - 1.0);
                 n + more.ceil().max(0.0) as usize
             }

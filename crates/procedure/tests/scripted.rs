@@ -951,8 +951,9 @@ fn a_target_out_of_reach_ends_with_the_bound_and_the_reason() {
             target_mm,
         }) => {
             assert_eq!(target_mm, 1e-4);
-            // Every orientation of the two passes' plan (six turns each) was made.
-            assert_eq!(orientations, 12);
+            // Every orientation of the two passes' plan was made: six turns each and, once
+            // no turn was left, the passes' reference orientations.
+            assert_eq!(orientations, 14);
             assert_eq!(reason, tcpcal_procedure::BoundShortfall::RotationsUsed);
         }
         other => panic!("{other:?}"),

@@ -11,6 +11,9 @@ use crate::types::{Failure, StepName};
 
 /// Algorithm 4.1 adapts a gain only when the commanded offset exceeded this many px.
 const MIN_ADAPT_PX: f64 = 0.5;
+/// The planar moves are repeated from a tip within this share of half the shorter image
+/// side of the reference point.
+const REFINE_START_SHARE: f64 = 0.02;
 /// Algorithm 4.1 gain limits (multiples of the fitted scale).
 const GAIN_RANGE: (f64, f64) = (1.0 / 16.0, 16.0);
 
@@ -60,7 +63,15 @@ impl Procedure {
         // which corrects each view by its pixel offset, 4.15) can use where it is needs no
         // centring: the next rotation is planned from the reference pose, not from here.
         let usable_px = match &goal {
-            Goal::Initial { .. } => 0.0,
+            // Before the planar moves are repeated: near the reference point is enough, the
+            // centring after them puts the tip on it (and the ray through a point 0.5 % of
+            // the image off tilts by 0.01-0.06 deg, which the tool axis fit's camera
+            // correction takes up).
+            Goal::Initial { may_refine: true } => {
+                let (w, h) = cal.view.size;
+                REFINE_START_SHARE * 0.5 * w.min(h) as f64
+            }
+            Goal::Initial { may_refine: false } => 0.0,
             Goal::Stage1 { .. } => {
                 let (w, h) = cal.view.size;
                 self.config.stage1_usable_share.max(0.0) * 0.5 * w.min(h) as f64

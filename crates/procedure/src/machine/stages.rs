@@ -201,10 +201,17 @@ impl Procedure {
     pub(super) fn stage2_next(
         &self,
         cal: Calibrated,
-        mut stage2: Box<Stage2>,
+        stage2: Box<Stage2>,
         _from: usize,
     ) -> Step<Transition> {
         if let Some(target) = self.target_reached(&cal, &stage2) {
+            // The verification turns about the TCP from the reference pose: where the first
+            // of them cannot be made from here, back to the reference orientation first.
+            if !self.can_verify_from_here(&cal, &stage2)
+                && let Some((index, motion)) = self.to_reference(&cal, &stage2)
+            {
+                return Ok(self.back_to_reference(cal, stage2, index, motion));
+            }
             return self.finish_stage2(cal, stage2, target);
         }
         let noise = self.config.noise;
@@ -242,16 +249,13 @@ impl Procedure {
             ranked.push((score, index, angle, motion));
         }
         ranked.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
-        // Those the motion check refused at every angle are not tried again.
-        for (index, planned) in stage2.plan.clone().iter().enumerate() {
-            if planned.kind != AxisKind::Reference
-                && !stage2.was_tried(index)
-                && !ranked.iter().any(|r| r.1 == index)
-            {
-                stage2.mark_tried(index);
-            }
-        }
         let Some((predicted, index, angle, motion)) = ranked.into_iter().next() else {
+            // No turn passes the motion check from here (a wide turn left the wrist far
+            // from the others): back to the reference orientation, a view of its own, and
+            // the turns are planned from there again.
+            if let Some((index, motion)) = self.to_reference(&cal, &stage2) {
+                return Ok(self.back_to_reference(cal, stage2, index, motion));
+            }
             let target = self.target_missed(&cal, &stage2);
             let t = self.finish_stage2(cal, stage2, target)?;
             return Ok(if refused > 0 {
@@ -272,6 +276,39 @@ impl Procedure {
         let t = self.stage2_move(cal, stage2, index, angle, motion);
         let said = t.message.clone().unwrap_or_default();
         Ok(t.message(format!("{said}: {why}")))
+    }
+
+    /// The next unmeasured reference orientation of the plan (a view like any other) and
+    /// its move, when the motion check allows it from here.
+    fn to_reference(&self, cal: &Calibrated, stage2: &Stage2) -> Option<(usize, MoveRequest)> {
+        let (index, planned) = stage2
+            .plan
+            .iter()
+            .enumerate()
+            .find(|(i, p)| p.kind == AxisKind::Reference && !stage2.was_tried(*i))?;
+        let (_, motion) =
+            self.rotation_about_tcp(cal, stage2, &planned.axis, planned.sign, [0.0])?;
+        Some((index, motion))
+    }
+
+    fn back_to_reference(
+        &self,
+        cal: Calibrated,
+        stage2: Box<Stage2>,
+        index: usize,
+        motion: MoveRequest,
+    ) -> Transition {
+        self.stage2_move(cal, stage2, index, 0.0, motion).message(
+            "second stage: back to the reference orientation (no turn passes the motion check from here)"
+                .into(),
+        )
+    }
+
+    /// True when the first verification turn passes the motion check from here.
+    fn can_verify_from_here(&self, cal: &Calibrated, stage2: &Stage2) -> bool {
+        let (axis, sign) = super::verify::verification_axis(0);
+        self.rotation_about_tcp(cal, stage2, &axis, sign, self.angle_candidates())
+            .is_some()
     }
 
     /// The target reached once the rotations about z and an image-plane axis are in, at

@@ -7,7 +7,7 @@ use crate::types::MoveRequest;
 
 /// The axis (in `W_pi`) and sign of verification rotation `index`: axes mixing all three
 /// directions, alternating in sign.
-fn verification_axis(index: usize) -> ([f64; 3], f64) {
+pub(super) fn verification_axis(index: usize) -> ([f64; 3], f64) {
     let s = if index.is_multiple_of(2) { 1.0 } else { -1.0 };
     let k = index as f64 * 0.7;
     ([libm::cos(k), s * libm::sin(k).abs().max(0.5), s], s)
