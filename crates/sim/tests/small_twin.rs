@@ -50,9 +50,9 @@ pub fn fingerprint(rep: &RunReport, p: &Procedure) -> u64 {
 /// `f64::to_bits` of the TCP X, Y, Z found natively (re-record with `--nocapture` when the
 /// vision, sim or procedure algorithms change).
 pub const EXPECTED_TCP_BITS: [u64; 3] = [
-    4616325326166020096,
-    13850240717409059225,
-    4640803563607280346,
+    4616293338786852832,
+    13850242057226918337,
+    4640803639282264974,
 ];
 
 /// [`fingerprint`] of the native run (re-record together with [`EXPECTED_TCP_BITS`]).
@@ -73,8 +73,11 @@ pub const EXPECTED_TCP_BITS: [u64; 3] = [
 /// Then for the detector on the light (issue 25; TCP bits and moves unchanged): the tips'
 /// sigmas carry the estimated response's edge doubt (was 0xfffd_8ad1_9c58_fa49). Then for
 /// the serialised layout only (TCP bits and moves unchanged): the config carries the told
-/// camera response, none here (was 0xcaff_bfd8_63b3_beff).
-pub const EXPECTED_FINGERPRINT: u64 = 0x6c0e_ab37_675d_f483;
+/// camera response, none here (was 0xcaff_bfd8_63b3_beff). Then for issue 29: second-stage
+/// views chosen by predicted covariance up to a 0.03 mm target bound, views used where they
+/// fall, and the way back to the start pose (26 -> 22 moves, TCP error 0.0176 -> 0.0201 mm
+/// on this small twin; was 0x6c0e_ab37_675d_f483).
+pub const EXPECTED_FINGERPRINT: u64 = 0x45a8_99e0_a22c_2201;
 
 #[cfg_attr(not(target_arch = "wasm32"), test)]
 #[allow(dead_code)]
