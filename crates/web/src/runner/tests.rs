@@ -476,7 +476,8 @@ fn a_tcp_check_is_previewed_move_by_move_with_its_own_ids_and_passes_an_unchange
     let mut p = Page::new(false);
     p.runner = Runner::new_check(config, 4, t, false, 30).unwrap_or_else(|e| panic!("{e}"));
     assert!(p.runner.is_check());
-    for _ in 0..CHECK_MOVES + 1 {
+    // The check's moves, then the way back to where it started (issue 29).
+    for _ in 0..CHECK_MOVES + 2 {
         if p.runner.is_finished() {
             break;
         }
@@ -496,8 +497,9 @@ fn a_tcp_check_is_previewed_move_by_move_with_its_own_ids_and_passes_an_unchange
         }
     }
     assert!(p.runner.is_finished(), "{:?}", p.events.last());
-    assert_eq!(p.sent.len(), CHECK_MOVES);
-    assert_eq!(p.check_moves, (1..=CHECK_MOVES).collect::<Vec<_>>());
+    // The check's moves and the way back to its start.
+    assert_eq!(p.sent.len(), CHECK_MOVES + 1);
+    assert_eq!(p.check_moves, (1..=CHECK_MOVES + 1).collect::<Vec<_>>());
     // Observers follow it by the same progress events as a calibration: move k of n.
     let progress: Vec<(usize, usize)> = p
         .events
@@ -526,7 +528,7 @@ fn a_tcp_check_is_previewed_move_by_move_with_its_own_ids_and_passes_an_unchange
         .iter()
         .filter(|e| matches!(e, SessionEvent::Plan(PlanEvent { refused: None, .. })))
         .count();
-    assert_eq!(plans, CHECK_MOVES);
+    assert_eq!(plans, CHECK_MOVES + 1);
     assert!(p.detections().is_empty());
     let Some(SessionEvent::Check(c)) = p.events.last() else {
         panic!("no check result: {:?}", p.events.last());
