@@ -307,7 +307,9 @@ impl Procedure {
     /// True when the first verification turn passes the motion check from here.
     fn can_verify_from_here(&self, cal: &Calibrated, stage2: &Stage2) -> bool {
         let (axis, sign) = super::verify::verification_axis(0);
-        self.rotation_about_tcp(cal, stage2, &axis, sign, self.angle_candidates())
+        let tilt = self.config.second_stage_max_tilt_deg;
+        let angles = self.angle_candidates().filter(move |a| *a <= tilt + 1e-9);
+        self.rotation_about_tcp(cal, stage2, &axis, sign, angles)
             .is_some()
     }
 

@@ -49,7 +49,11 @@ impl Procedure {
         mut index: usize,
     ) -> Step<Transition> {
         while index < self.config.verification_rotations {
-            let found = self.verification_rotation(&cal, &solved, index, self.angle_candidates());
+            // Its axis mixes the image-plane directions: it tilts the tool, so it stops at
+            // the tilt limit of the second stage's turns.
+            let tilt = self.config.second_stage_max_tilt_deg;
+            let angles = self.angle_candidates().filter(move |a| *a <= tilt + 1e-9);
+            let found = self.verification_rotation(&cal, &solved, index, angles);
             if let Some((angle, motion)) = found {
                 return Ok(
                     Self::verify_move(cal, solved, index, angle, motion).message(format!(
