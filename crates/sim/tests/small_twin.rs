@@ -76,8 +76,9 @@ pub const EXPECTED_TCP_BITS: [u64; 3] = [
 /// camera response, none here (was 0xcaff_bfd8_63b3_beff). Then for issue 29: second-stage
 /// views chosen by predicted covariance up to a 0.03 mm target bound, views used where they
 /// fall, and the way back to the start pose (26 -> 22 moves, TCP error 0.0176 -> 0.0201 mm
-/// on this small twin; was 0x6c0e_ab37_675d_f483).
-pub const EXPECTED_FINGERPRINT: u64 = 0x45a8_99e0_a22c_2201;
+/// on this small twin; was 0x6c0e_ab37_675d_f483), then for the verification turns stopping
+/// at the tilt limit (TCP bits and moves unchanged; was 0x45a8_99e0_a22c_2201).
+pub const EXPECTED_FINGERPRINT: u64 = 0xebe4_abca_643a_ca0b;
 
 #[cfg_attr(not(target_arch = "wasm32"), test)]
 #[allow(dead_code)]
