@@ -400,20 +400,28 @@ pub fn summary(rows: &[Row]) -> String {
         .filter(|r| r.impossible_by_design.is_none())
         .collect();
     let moves: Vec<usize> = shipped.iter().flat_map(|r| r.run_moves.clone()).collect();
-    let successes: usize = shipped.iter().map(|r| r.successes).sum();
-    let covered: usize = shipped.iter().map(|r| r.covered).sum();
-    let share = if successes > 0 {
-        100.0 * covered as f64 / successes as f64
-    } else {
-        0.0
+    let share = |rows: &[&Row]| {
+        let successes: usize = rows.iter().map(|r| r.successes).sum();
+        let covered: usize = rows.iter().map(|r| r.covered).sum();
+        let pct = if successes > 0 {
+            100.0 * covered as f64 / successes as f64
+        } else {
+            0.0
+        };
+        format!("{covered} of {successes} successful runs ({pct:.1} %)")
     };
+    // On an arm-limited cell the geometric TCP is not what any tip measurement finds (its
+    // arm's errors are a longer or shorter tool): its runs are counted apart.
+    let measurable: Vec<&Row> = shipped.iter().copied().filter(|r| !r.arm_limited).collect();
     format!(
         "moves per calibration over {} runs of {} cells: median {:.1}, max {}\n\
-         95 % bound covers the true TCP error in {covered} of {successes} successful runs ({share:.1} %)\n",
+         95 % bound covers the true TCP error in {}; without the arm-limited cells in {}\n",
         moves.len(),
         shipped.len(),
         median(&moves),
         moves.iter().copied().max().unwrap_or(0),
+        share(&shipped),
+        share(&measurable),
     )
 }
 
@@ -501,6 +509,35 @@ mod tests {
         assert_eq!(row.max_bound95_mm, Some(0.05));
         assert!((row.mean_along_axis_mm.unwrap() + 0.08 / 3.0).abs() < 1e-12);
         assert!(line(&row).contains(" 2 "), "{}", line(&row));
+    }
+
+    #[test]
+    fn the_summary_gives_the_median_moves_and_the_bound_coverage() {
+        let mut r = report(&[(0.03, 0.03, 0.0), (0.04, 0.03, 0.0), (0.06, 0.03, 0.0)]);
+        for (k, m) in [20, 24, 31].into_iter().enumerate() {
+            r.runs[k].moves = m;
+        }
+        let a = row("a", &desc(), &r);
+        assert_eq!((a.median_moves, a.max_moves, a.covered), (24.0, 31, 2));
+        let limited = Row {
+            arm_limited: true,
+            covered: 0,
+            run_moves: vec![40],
+            ..a.clone()
+        };
+        let text = summary(&[a, limited]);
+        assert!(
+            text.contains("over 4 runs of 2 cells: median 27.5, max 40"),
+            "{text}"
+        );
+        assert!(
+            text.contains("in 2 of 6 successful runs (33.3 %)"),
+            "{text}"
+        );
+        assert!(
+            text.contains("without the arm-limited cells in 2 of 3"),
+            "{text}"
+        );
     }
 
     #[test]
