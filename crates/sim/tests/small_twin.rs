@@ -50,9 +50,9 @@ pub fn fingerprint(rep: &RunReport, p: &Procedure) -> u64 {
 /// `f64::to_bits` of the TCP X, Y, Z found natively (re-record with `--nocapture` when the
 /// vision, sim or procedure algorithms change).
 pub const EXPECTED_TCP_BITS: [u64; 3] = [
-    4616293338786852832,
-    13850242057226918337,
-    4640803639282264974,
+    4616292414258064580,
+    13850244076954331894,
+    4640803672345549424,
 ];
 
 /// [`fingerprint`] of the native run (re-record together with [`EXPECTED_TCP_BITS`]).
@@ -77,8 +77,10 @@ pub const EXPECTED_TCP_BITS: [u64; 3] = [
 /// views chosen by predicted covariance up to a 0.03 mm target bound, views used where they
 /// fall, and the way back to the start pose (26 -> 22 moves, TCP error 0.0176 -> 0.0201 mm
 /// on this small twin; was 0x6c0e_ab37_675d_f483), then for the verification turns stopping
-/// at the tilt limit (TCP bits and moves unchanged; was 0x45a8_99e0_a22c_2201).
-pub const EXPECTED_FINGERPRINT: u64 = 0xebe4_abca_643a_ca0b;
+/// at the tilt limit (TCP bits and moves unchanged; was 0x45a8_99e0_a22c_2201), then for the
+/// tilt limit on the tool's angle to the image plane instead of the turn's (22 moves, TCP
+/// error 0.0201 -> 0.0197 mm; was 0xebe4_abca_643a_ca0b).
+pub const EXPECTED_FINGERPRINT: u64 = 0xbde4_5b2d_9858_bd1a;
 
 #[cfg_attr(not(target_arch = "wasm32"), test)]
 #[allow(dead_code)]

@@ -233,10 +233,10 @@ impl Procedure {
             }
             // Turns about an image-plane axis tilt the tool out of the image plane: they
             // stop at the tilt limit, where its silhouette still gives a true direction.
-            let tilt = self.config.second_stage_max_tilt_deg;
-            let angles = self
+            let angles: Vec<f64> = self
                 .angle_candidates()
-                .filter(move |a| planned.kind == AxisKind::Z || *a <= tilt + 1e-9);
+                .filter(|a| self.tilt_allows(&cal, &stage2, planned, *a))
+                .collect();
             let found = self.rotation_about_tcp(&cal, &stage2, &planned.axis, planned.sign, angles);
             let Some((angle, motion)) = found else {
                 refused += 1;
@@ -276,6 +276,32 @@ impl Procedure {
         let t = self.stage2_move(cal, stage2, index, angle, motion);
         let said = t.message.clone().unwrap_or_default();
         Ok(t.message(format!("{said}: {why}")))
+    }
+
+    /// True when turning by `angle_deg` as `planned` leaves the tool at most
+    /// [`crate::ProcedureConfig::second_stage_max_tilt_deg`] out of the image plane (or no
+    /// more than at the reference orientation): a silhouette seen at a slant gives a
+    /// biased tip and direction (at 45 deg, tool axes 0.17-0.8 deg off on the twin).
+    /// Turns about the tool's own line in the image tilt it little and may go wider.
+    fn tilt_allows(
+        &self,
+        cal: &Calibrated,
+        stage2: &Stage2,
+        planned: &Planned,
+        angle_deg: f64,
+    ) -> bool {
+        let Some(dir) = stage2.tcp_mm.try_normalize(1e-9) else {
+            return angle_deg <= self.config.second_stage_max_tilt_deg + 1e-9;
+        };
+        let tilt = |r: &nalgebra::Rotation3<f64>| {
+            let t = cal.camera.rotation.inverse() * (r * dir);
+            libm::asin(t.z.abs().min(1.0)).to_degrees()
+        };
+        let at_ref = tilt(&stage2.ref_rotation);
+        let turned = stage2
+            .about_tcp(cal, &planned.axis, planned.sign * angle_deg)
+            .rotation();
+        tilt(&turned) <= self.config.second_stage_max_tilt_deg.max(at_ref + 1.0)
     }
 
     /// The next unmeasured reference orientation of the plan (a view like any other) and
