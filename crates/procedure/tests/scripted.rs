@@ -1029,3 +1029,44 @@ fn a_planar_move_goes_the_way_that_leaves_an_axis_more_room() {
     assert!((dx + 5.0).abs() < 1e-6, "{dx}");
     assert!(a3 > START.0[2], "A3 {} -> {a3}", START.0[2]);
 }
+
+#[test]
+fn views_that_scatter_more_than_the_model_end_the_second_stage_with_that_reason() {
+    // Tips scattered by up to 1 px (0.02 mm) where the noise model expects 0.011 mm: a 0.01 mm
+    // bound would need far more views than the plan holds, so the second stage ends soon
+    // after ten views (of the plan's 35) with its bound and the scatter as the reason, not
+    // with a failure.
+    let (mut cell, _) = script([80.0, -60.0]);
+    let mut p = Procedure::new(ProcedureConfig {
+        target_bound95_mm: 0.01,
+        ..adaptive()
+    });
+    let (r, _, _) = calibrate_logged(&mut p, &mut cell, |step, k, tip| {
+        if step == StepName::SecondStage {
+            let s = ((k * 7919) % 11) as f64 / 5.0 - 1.0;
+            tip.u_px += s;
+            tip.v_px -= s;
+        }
+    });
+    let r = r.unwrap();
+    match r.bound_target {
+        Some(tcpcal_procedure::BoundTarget::NotReached {
+            orientations,
+            reason:
+                tcpcal_procedure::BoundShortfall::Scatter {
+                    residual_sigma_mm,
+                    model_sigma_mm,
+                },
+            ..
+        }) => {
+            assert_eq!(orientations, 10);
+            assert!(
+                residual_sigma_mm > 1.2 * model_sigma_mm,
+                "{residual_sigma_mm} {model_sigma_mm}"
+            );
+        }
+        other => panic!("{other:?}"),
+    }
+    assert!(r.bound95_mm > 0.01);
+    assert!(r.bound_target.unwrap().to_string().contains("scatter"));
+}

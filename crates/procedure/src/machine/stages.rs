@@ -22,6 +22,9 @@ const WIDEN_STEP_DEG: f64 = 7.5;
 const MIN_KEPT_OBSERVATIONS: usize = 8;
 /// The second stage stops at its target bound only after this many orientations.
 const MIN_STAGE2_ORIENTATIONS: usize = 4;
+/// From this many views on, a bound that cannot reach the target within the plan ends the
+/// second stage.
+const SCATTER_STOP_VIEWS: usize = 10;
 /// Residuals scattering more than this multiple of the noise model name the scatter as why
 /// the bound stayed above the target.
 const SCATTER_SHARE: f64 = 1.2;
@@ -214,6 +217,14 @@ impl Procedure {
             }
             return self.finish_stage2(cal, stage2, target);
         }
+        // A bound that, shrinking as one over the root of the views, would not reach the
+        // target within the plan: the views scatter more than the model allows (an arm with
+        // kinematic errors, a tip measured poorly). More turns would not help: the result
+        // ends here with its bound and that reason.
+        if self.out_of_reach(&cal, &stage2) {
+            let target = self.target_missed(&cal, &stage2);
+            return self.finish_stage2(cal, stage2, target);
+        }
         let noise = self.config.noise;
         let camera = cal.camera;
         let seen: Vec<_> = stage2
@@ -337,6 +348,24 @@ impl Procedure {
         let angles = self.angle_candidates().filter(move |a| *a <= tilt + 1e-9);
         self.rotation_about_tcp(cal, stage2, &axis, sign, angles)
             .is_some()
+    }
+
+    /// True once [`SCATTER_STOP_VIEWS`] views are in, the views scatter more than the noise
+    /// model allows, and the bound would need more views than the plan holds.
+    fn out_of_reach(&self, cal: &Calibrated, stage2: &Stage2) -> bool {
+        let n = stage2.measured_count();
+        let target = self.config.target_bound95_mm;
+        if n < SCATTER_STOP_VIEWS || !(target.is_finite() && target > 0.0) {
+            return false;
+        }
+        let Ok(est) = self.solve_all(cal, stage2) else {
+            return false;
+        };
+        let scatter = est
+            .residual_sigma_mm
+            .is_some_and(|r| r > SCATTER_SHARE * est.model_sigma_mm);
+        let needed = n as f64 * (est.bound95_mm / target).powi(2);
+        scatter && needed > stage2.plan.len() as f64
     }
 
     /// The target reached once the rotations about z and an image-plane axis are in, at
