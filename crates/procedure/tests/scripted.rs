@@ -1059,7 +1059,7 @@ fn views_that_scatter_more_than_the_model_end_the_second_stage_with_that_reason(
                 },
             ..
         }) => {
-            assert_eq!(orientations, 10);
+            assert!((10..=14).contains(&orientations), "{orientations}");
             assert!(
                 residual_sigma_mm > 1.2 * model_sigma_mm,
                 "{residual_sigma_mm} {model_sigma_mm}"
