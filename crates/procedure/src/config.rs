@@ -100,7 +100,10 @@ pub struct ProcedureConfig {
     /// Observations whose tip lies farther than this along the optical axis from the common
     /// point are left out of the final least squares, mm.
     pub max_depth_offset_mm: f64,
-    /// Number of verification rotations about the computed TCP.
+    /// Number of verification rotations about the computed TCP (one by default since issue
+    /// 29: an axis mixing all three directions of `W_pi`, at the tilt limit; the second stage
+    /// stops only once its bound is at the target, and the check of a stored TCP turns about
+    /// it six times).
     pub verification_rotations: usize,
     /// Verification fails when the tip moves more than this, mm.
     pub verification_limit_mm: f64,
@@ -188,7 +191,7 @@ impl Default for ProcedureConfig {
             passes: 5,
             max_observation_offset_px: 60.0,
             max_depth_offset_mm: 0.1,
-            verification_rotations: 2,
+            verification_rotations: 1,
             verification_limit_mm: 0.25,
             detection_attempts: 2,
             max_tip_radius95_px: DEFAULT_MAX_TIP_RADIUS95_PX,

@@ -134,14 +134,15 @@ fn next(p: &mut Procedure) -> Request {
     }
 }
 
-/// Full frames, the thesis' 22.5 deg second-stage turns and every first-stage view centred
-/// (as before issue 29), so that the tip checks after the first stage's centring moves and
+/// Full frames, the thesis' 22.5 deg second-stage turns, every first-stage view centred and
+/// two verification turns (as before issue 29), so that the tip checks after the first stage's centring moves and
 /// the halved angles stay where these tests look for them; `adaptive()` is the default.
 fn config() -> ProcedureConfig {
     ProcedureConfig {
         roi_px: 0,
         second_stage_max_angle_deg: None,
         stage1_usable_share: 0.0,
+        verification_rotations: 2,
         ..ProcedureConfig::default()
     }
 }

@@ -79,8 +79,9 @@ pub const EXPECTED_TCP_BITS: [u64; 3] = [
 /// on this small twin; was 0x6c0e_ab37_675d_f483), then for the verification turns stopping
 /// at the tilt limit (TCP bits and moves unchanged; was 0x45a8_99e0_a22c_2201), then for the
 /// tilt limit on the tool's angle to the image plane instead of the turn's (22 moves, TCP
-/// error 0.0201 -> 0.0197 mm; was 0xebe4_abca_643a_ca0b).
-pub const EXPECTED_FINGERPRINT: u64 = 0xbde4_5b2d_9858_bd1a;
+/// error 0.0201 -> 0.0197 mm; was 0xebe4_abca_643a_ca0b), then for one verification turn
+/// instead of two (TCP bits unchanged, 22 -> 21 moves; was 0xbde4_5b2d_9858_bd1a).
+pub const EXPECTED_FINGERPRINT: u64 = 0x5aa9_c76f_4b8f_c47f;
 
 #[cfg_attr(not(target_arch = "wasm32"), test)]
 #[allow(dead_code)]
