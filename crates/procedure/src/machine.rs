@@ -44,8 +44,10 @@ mod axis;
 mod base;
 mod centring;
 mod checks;
+mod choice;
 mod finish;
 mod requests;
+mod returning;
 mod stages;
 mod state;
 mod verify;
@@ -74,6 +76,10 @@ use state::{Goal, Verify};
 const EXPECTED_CENTRING_MOVES: f64 = 0.2;
 /// How many rotations the expectation above weighs against the run's own count.
 const CENTRING_PRIOR_ROTATIONS: f64 = 6.0;
+/// Second-stage orientations expected before the bound says how many it needs.
+const EXPECTED_STAGE2_ORIENTATIONS: usize = 9;
+/// From this many second-stage views on, the bound's shrinking estimates the views left.
+const BOUND_PACE_VIEWS: usize = 6;
 
 /// One measurement: the reported pose and where the camera saw the tip.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -143,6 +149,12 @@ enum Phase {
     },
     /// A verification rotation about the computed TCP.
     Verify { cal: Calibrated, verify: Verify },
+    /// Done or failed (`outcome`, kept until the robot is back): on the way back to the
+    /// pose the calibration started from.
+    Returning {
+        tcp_mm: Option<[f64; 3]>,
+        outcome: Outcome,
+    },
     /// Done or failed (`outcome`); the last TCP estimate stays for the progress report.
     Finished {
         tcp_mm: Option<[f64; 3]>,
@@ -157,7 +169,23 @@ impl Phase {
             Phase::Base(_) | Phase::GivenBase(_) => StepName::CameraBase,
             Phase::Rotated { goal, .. } | Phase::Centring { goal, .. } => goal.step(),
             Phase::Verify { .. } => StepName::Verification,
-            Phase::Finished { .. } => StepName::Finished,
+            Phase::Returning { .. } | Phase::Finished { .. } => StepName::Finished,
+        }
+    }
+
+    /// The TCP's latest 95 % bound, mm, once the second stage has one.
+    fn bound95_mm(&self) -> Option<f64> {
+        match self {
+            Phase::Rotated { goal, .. } | Phase::Centring { goal, .. } => match goal {
+                Goal::Stage2 { stage2, .. } => stage2.bound95_mm,
+                Goal::Initial { .. } | Goal::Stage1 { .. } => None,
+            },
+            Phase::Verify { verify, .. } => Some(verify.solved.estimate.bound95_mm),
+            Phase::Returning { outcome, .. } | Phase::Finished { outcome, .. } => match outcome {
+                Outcome::Done(r) => Some(r.bound95_mm),
+                Outcome::Failed(_) => None,
+            },
+            Phase::Start | Phase::Base(_) | Phase::GivenBase(_) => None,
         }
     }
 
@@ -166,7 +194,7 @@ impl Phase {
         match self {
             Phase::Rotated { goal, .. } | Phase::Centring { goal, .. } => goal.tcp_mm().map(v3),
             Phase::Verify { verify, .. } => Some(v3(&verify.solved.stage2.tcp_mm)),
-            Phase::Finished { tcp_mm, .. } => *tcp_mm,
+            Phase::Returning { tcp_mm, .. } | Phase::Finished { tcp_mm, .. } => *tcp_mm,
             Phase::Start | Phase::Base(_) | Phase::GivenBase(_) => None,
         }
     }
@@ -240,6 +268,10 @@ pub struct Procedure {
     paused: bool,
     /// The controller's last report (none before the first pose read).
     robot: Option<RobotState>,
+    /// Where the robot stood at the first pose read: every calibration ends by going back
+    /// there (issue 29), so the next one starts where this one did.
+    #[serde(default)]
+    start: Option<RobotState>,
     /// The image geometry (none before the first frame that gave its size).
     view: Option<View>,
     phase: Phase,
@@ -257,6 +289,9 @@ pub struct Procedure {
     /// of the moves left learns from.
     #[serde(default)]
     stage2_from_move: Option<usize>,
+    /// Planned duration of the moves requested so far, s.
+    #[serde(default)]
+    motion_time_s: f64,
 }
 
 /// Internal result: a failure ends the procedure.
@@ -292,6 +327,7 @@ impl Procedure {
             outstanding: None,
             paused: false,
             robot: None,
+            start: None,
             view: None,
             phase: Phase::Start,
             moves: 0,
@@ -300,6 +336,7 @@ impl Procedure {
             last_meas: None,
             tip_checks: TipChecks::default(),
             stage2_from_move: None,
+            motion_time_s: 0.0,
         };
         p.issue_read(None, 0);
         p
@@ -345,9 +382,12 @@ impl Procedure {
         self.paused
     }
 
-    /// Stops the calibration: nothing more is requested.
+    /// Stops the calibration: nothing more is requested. On the way back to the start pose
+    /// the outcome stays what it was (the calibration had ended).
     pub fn abort(&mut self) {
-        if !self.is_finished() {
+        if matches!(self.phase, Phase::Returning { .. }) {
+            self.end_return(Some("stopped on the way back to the start pose".into()));
+        } else if !self.is_finished() {
             let step = self.step();
             self.finish_failed(Failure::Aborted { step });
         }
@@ -390,6 +430,11 @@ impl Procedure {
         self.images
     }
 
+    /// Planned robot time of the moves requested so far, s.
+    pub fn robot_time_s(&self) -> f64 {
+        self.motion_time_s
+    }
+
     /// What the tip checks (precision, agreement with the expected tip) saw so far.
     pub fn tip_checks(&self) -> &TipChecks {
         &self.tip_checks
@@ -410,6 +455,8 @@ impl Procedure {
             paused: self.paused,
             tcp_estimate_mm: self.phase.tcp_mm(),
             message: self.message.clone(),
+            bound95_mm: self.phase.bound95_mm(),
+            target_bound95_mm: self.config.target_bound95_mm,
         }
     }
 
@@ -418,31 +465,37 @@ impl Procedure {
         let mut per_rotation = 1.0 + EXPECTED_CENTRING_MOVES;
         if let (
             Phase::Rotated {
-                goal: Goal::Stage2 { index, .. },
+                goal: Goal::Stage2 { stage2, .. },
                 ..
             }
             | Phase::Centring {
-                goal: Goal::Stage2 { index, .. },
+                goal: Goal::Stage2 { stage2, .. },
                 ..
             },
             Some(from),
         ) = (&self.phase, self.stage2_from_move)
         {
             // The rotations begun so far took these moves: learn the pace from them.
-            let begun = (*index + 1) as f64;
+            let begun = (stage2.measured_count() + 1) as f64;
             let used = self.moves.saturating_sub(from) as f64;
             per_rotation = (used + CENTRING_PRIOR_ROTATIONS * per_rotation)
                 / (begun + CENTRING_PRIOR_ROTATIONS);
         }
         let stage2_total = self.stage2_plan_len() as f64 * per_rotation;
-        let verify = c.verification_rotations as f64;
-        let stage1 = 2.0 * (1.0 + 2.0);
+        // The verification turns, then the way back to the start pose.
+        let verify = c.verification_rotations as f64 + f64::from(u8::from(c.return_to_start));
+        // Two turns; their views are used where they fall (not centred first).
+        let stage1 = if c.stage1_usable_share > 0.0 {
+            2.0
+        } else {
+            2.0 * (1.0 + 2.0)
+        };
         let base = if c.camera_base.is_some() {
             1.0
         } else {
             (base::BASE_MOVES + base::REFINE_MOVES) as f64 + 1.0
         };
-        let centre = 3.0;
+        let centre = 2.0;
         let left = match &self.phase {
             Phase::Start => base + centre + stage1 + stage2_total + verify,
             Phase::Base(b) => base::moves_left(b) as f64 + centre + stage1 + stage2_total + verify,
@@ -450,32 +503,40 @@ impl Procedure {
             Phase::Rotated { goal, .. } | Phase::Centring { goal, .. } => match goal {
                 Goal::Initial { may_refine } => {
                     let refine = if *may_refine {
-                        base::REFINE_MOVES as f64 + 2.0
+                        base::REFINE_MOVES as f64 + 1.0
                     } else {
                         0.0
                     };
-                    2.0 + refine + stage1 + stage2_total + verify
+                    1.0 + refine + stage1 + stage2_total + verify
                 }
                 Goal::Stage1 { pose, .. } => {
-                    (if pose.about_x() { 2.0 } else { 5.0 }) + stage2_total + verify
+                    let left = if pose.about_x() { 0.0 } else { 1.0 };
+                    left * stage1 / 2.0 + stage2_total + verify
                 }
-                Goal::Stage2 { index, .. } => {
-                    let rest = self.stage2_plan_len().saturating_sub(index + 1) as f64;
+                Goal::Stage2 { stage2, .. } => {
+                    let rest = self
+                        .stage2_plan_len()
+                        .saturating_sub(stage2.measured_count() + 1)
+                        as f64;
                     rest * per_rotation + (per_rotation - 1.0) + verify
                 }
             },
             Phase::Verify { verify: v, .. } => {
                 (c.verification_rotations.saturating_sub(v.index)) as f64
+                    + f64::from(u8::from(c.return_to_start))
             }
+            Phase::Returning { .. } => 1.0,
             Phase::Finished { .. } => 0.0,
         };
         left.round().max(0.0) as usize
     }
 
-    /// Orientations of the second stage: planned once the rough TCP is known, estimated
-    /// from the configuration before.
+    /// Orientations the second stage is expected to measure in all: before it, an estimate
+    /// ([`EXPECTED_STAGE2_ORIENTATIONS`]); during it, those measured and as many more as
+    /// the bound needs to shrink to the target (a bound shrinks as one over the root of the
+    /// views), at most the plan's.
     fn stage2_plan_len(&self) -> usize {
-        match &self.phase {
+        let stage2 = match &self.phase {
             Phase::Rotated {
                 goal: Goal::Stage2 { stage2, .. },
                 ..
@@ -483,8 +544,8 @@ impl Procedure {
             | Phase::Centring {
                 goal: Goal::Stage2 { stage2, .. },
                 ..
-            } => return stage2.plan.len(),
-            Phase::Verify { verify, .. } => return verify.solved.stage2.plan.len(),
+            } => stage2,
+            Phase::Verify { verify, .. } => return verify.solved.stage2.measured_count(),
             Phase::Start
             | Phase::Base(_)
             | Phase::GivenBase(_)
@@ -496,10 +557,21 @@ impl Procedure {
                 goal: Goal::Initial { .. } | Goal::Stage1 { .. },
                 ..
             }
-            | Phase::Finished { .. } => {}
-        }
-        let per_pass = if self.config.y_rotation { 7 } else { 5 };
-        per_pass * self.config.passes.max(1)
+            | Phase::Returning { .. }
+            | Phase::Finished { .. } => return EXPECTED_STAGE2_ORIENTATIONS,
+        };
+        let n = stage2.measured_count();
+        let cap = stage2.plan.len();
+        let target = self.config.target_bound95_mm;
+        // Before a handful of views the bound says little about the views still needed.
+        let wanted = match stage2.bound95_mm {
+            Some(b) if target > 0.0 && n >= BOUND_PACE_VIEWS => {
+                let more = n as f64 * ((b / target).powi(2) - 1.0);
+                n + more.ceil().max(0.0) as usize
+            }
+            _ => EXPECTED_STAGE2_ORIENTATIONS.max(n + 1),
+        };
+        wanted.min(cap)
     }
 
     // ----------------------------------------------------------------------------------
@@ -529,6 +601,7 @@ impl Procedure {
             Then::Checked(motion) => self.issue_move(motion, false),
             Then::Stop => {
                 self.outstanding = None;
+                self.begin_return();
                 Ok(())
             }
         }
@@ -580,9 +653,14 @@ impl Procedure {
             Phase::Rotated { cal, goal } => p.start_centring(cal, goal, m),
             Phase::Centring { cal, goal, run } => p.centring_step(cal, goal, run, m),
             Phase::Verify { cal, verify } => p.verify_measured(cal, verify, m),
-            // Finished stays as it is (no measurement is accepted then: `handle` refuses it).
+            // Finished stays as it is (no measurement is accepted then: `handle` refuses it),
+            // and so does the way back (no frame is requested on it).
             Phase::Finished { tcp_mm, outcome } => Ok(Transition::new(
                 Phase::Finished { tcp_mm, outcome },
+                Then::Stop,
+            )),
+            Phase::Returning { tcp_mm, outcome } => Ok(Transition::new(
+                Phase::Returning { tcp_mm, outcome },
                 Then::Stop,
             )),
         })
@@ -632,9 +710,14 @@ impl Procedure {
             },
             // No rotation or planar move to make smaller: the detector's reason ends it.
             Phase::Start | Phase::GivenBase(_) => Err(detection(reason)),
-            // Finished stays as it is (`handle` refuses answers then).
+            // Finished stays as it is (`handle` refuses answers then); no frame is requested
+            // on the way back.
             Phase::Finished { tcp_mm, outcome } => Ok(Transition::new(
                 Phase::Finished { tcp_mm, outcome },
+                Then::Stop,
+            )),
+            Phase::Returning { tcp_mm, outcome } => Ok(Transition::new(
+                Phase::Returning { tcp_mm, outcome },
                 Then::Stop,
             )),
         })

@@ -134,9 +134,15 @@ fn next(p: &mut Procedure) -> Request {
     }
 }
 
+/// Full frames, the thesis' 22.5 deg second-stage turns, every first-stage view centred and
+/// two verification turns (as before issue 29), so that the tip checks after the first stage's centring moves and
+/// the halved angles stay where these tests look for them; `adaptive()` is the default.
 fn config() -> ProcedureConfig {
     ProcedureConfig {
         roi_px: 0,
+        second_stage_max_angle_deg: None,
+        stage1_usable_share: 0.0,
+        verification_rotations: 2,
         ..ProcedureConfig::default()
     }
 }
@@ -270,6 +276,78 @@ fn refused_move_and_lost_frames_fail_with_what_to_do() {
 
 #[test]
 fn missed_tip_in_the_area_of_interest_is_looked_for_in_the_full_frame_then_again() {
+    // The first area of interest comes once the camera base gave the pixel scale: in the
+    // centring after the first planar moves.
+    let mut cell = Cell::new([10.0, 5.0]);
+    let mut p = Procedure::new(ProcedureConfig::default());
+    let mut grabs = Vec::new();
+    for _ in 0..200 {
+        let req = next(&mut p);
+        if let Request::Grab { roi: Some(_), .. } = req {
+            break;
+        }
+        if let Request::Grab { roi: None, .. } = req {
+            grabs.push(p.step());
+        }
+        p.handle(cell.answer(&req)).unwrap();
+    }
+    // No crop before the scale is known: the start and the three planar moves were whole.
+    assert_eq!(grabs.len(), 4, "{grabs:?}");
+    assert!(
+        grabs
+            .iter()
+            .all(|s| matches!(s, StepName::Start | StepName::CameraBase)),
+        "{grabs:?}"
+    );
+    assert_eq!(p.step(), StepName::Centring);
+    let no_tip = |id| Observation::Detection {
+        id,
+        result: Err("no dark object found".into()),
+        full_size: SIZE,
+    };
+    let mut rois = Vec::new();
+    let back = loop {
+        match next(&mut p) {
+            Request::Grab { id, roi } => {
+                rois.push(roi.is_some());
+                p.handle(no_tip(id)).unwrap();
+            }
+            Request::Move { id, motion } => break (id, motion),
+            other @ Request::ReadPose { .. } => {
+                panic!("expected a grab or the way back, got {other:?}")
+            }
+        }
+    };
+    // The area of interest, the full frame, the full frame again (detection_attempts = 2),
+    // then the detector's reason (there is no move to make smaller in the centring), given
+    // once the robot is back where it started.
+    assert_eq!(rois, [true, false, false]);
+    assert!(p.failure().is_none());
+    for k in 0..6 {
+        assert!(
+            (back.1.axes.0[k] - START.0[k]).abs() < 1e-6,
+            "{:?}",
+            back.1.axes
+        );
+    }
+    cell.arrive(&back.1);
+    p.handle(Observation::MoveDone {
+        id: back.0,
+        flange: cell.flange,
+        axes: cell.axes,
+    })
+    .unwrap();
+    match p.failure() {
+        Some(Failure::Detection { step, reason }) => {
+            assert_eq!(*step, StepName::Centring);
+            assert_eq!(reason.to_string(), "no dark object found");
+        }
+        other => panic!("expected a detection failure, got {other:?}"),
+    }
+}
+
+#[test]
+fn a_tip_missed_after_the_first_planar_move_means_shorter_moves() {
     let mut cell = Cell::new([10.0, 5.0]);
     let mut p = Procedure::new(ProcedureConfig::default());
     let (id, motion) = to_first_move(&mut p, &mut cell);
@@ -286,7 +364,7 @@ fn missed_tip_in_the_area_of_interest_is_looked_for_in_the_full_frame_then_again
         result: Err("no dark object found".into()),
         full_size: SIZE,
     };
-    let rois: Vec<bool> = (0..3)
+    let rois: Vec<bool> = (0..2)
         .map(|_| {
             let req = next(&mut p);
             let Request::Grab { id, roi } = req else {
@@ -296,9 +374,10 @@ fn missed_tip_in_the_area_of_interest_is_looked_for_in_the_full_frame_then_again
             roi.is_some()
         })
         .collect();
-    // ROI, full frame, full frame again (detection_attempts = 2), then shorter planar moves
-    // from the start pose (the tip may have left a small view) ...
-    assert_eq!(rois, [true, false, false]);
+    // Before the pixel scale is known every frame is whole: the full frame, again
+    // (detection_attempts = 2), then shorter planar moves from the start pose (the tip may
+    // have left a small view) ...
+    assert_eq!(rois, [false, false]);
     assert!(p.failure().is_none(), "{:?}", p.failure());
     let mut steps_mm = Vec::new();
     for _ in 0..200 {
@@ -320,9 +399,11 @@ fn missed_tip_in_the_area_of_interest_is_looked_for_in_the_full_frame_then_again
             other @ Request::ReadPose { .. } => p.handle(cell.answer(&other)).unwrap(),
         }
     }
-    // ... each half as long (5 mm -> 2.5, 1.25, 0.625, 0.3125), then the reason.
-    assert_eq!(steps_mm.len(), 4, "{steps_mm:?}");
-    for (k, d) in steps_mm.iter().enumerate() {
+    // ... each half as long (5 mm -> 2.5, 1.25, 0.625, 0.3125), then the way back to the
+    // start pose, then the reason.
+    assert_eq!(steps_mm.len(), 5, "{steps_mm:?}");
+    assert!(steps_mm[4] < 1e-9, "{steps_mm:?}");
+    for (k, d) in steps_mm.iter().take(4).enumerate() {
         let want = 5.0 / f64::from(2u32 << k);
         assert!((d - want).abs() < 1e-6, "move {k}: {d} mm, want {want}");
     }
@@ -761,4 +842,232 @@ fn measurements_and_configs_older_than_sigma_still_parse() {
         cfg.max_tip_radius95_px,
         ProcedureConfig::default().max_tip_radius95_px
     );
+}
+
+/// The default configuration (issue 29: views where they fall, turns chosen by what they
+/// teach, a stop at the target bound) with full frames.
+fn adaptive() -> ProcedureConfig {
+    ProcedureConfig {
+        roi_px: 0,
+        ..ProcedureConfig::default()
+    }
+}
+
+/// A whole run: the result, each move's (step, request, turn in deg), the messages.
+type Logged = (
+    Result<tcpcal_procedure::CalibrationResult, Failure>,
+    Vec<(StepName, MoveRequest, f64)>,
+    Vec<String>,
+);
+
+/// Runs to the end, answering every request the normal way, changing the tip of each
+/// detection with `tamper` (given the step and the number of detections so far); the
+/// result, each move's (step, request, turn in deg) and the progress messages.
+fn calibrate_logged(
+    p: &mut Procedure,
+    cell: &mut Cell,
+    mut tamper: impl FnMut(StepName, usize, &mut TipMeasurement),
+) -> Logged {
+    let (mut moves, mut messages, mut seen) = (Vec::new(), Vec::new(), 0);
+    for _ in 0..2000 {
+        let req = match p.poll() {
+            Action::Request(r) => r.clone(),
+            Action::Done(r) => return (Ok(r.clone()), moves, messages),
+            Action::Failed(f) => return (Err(f.clone()), moves, messages),
+            Action::Paused => panic!("paused"),
+        };
+        if let Request::Move { motion, .. } = &req {
+            let turn = cell.flange.rotation().angle_to(&motion.flange.rotation());
+            moves.push((p.step(), *motion, turn.to_degrees()));
+            messages.push(p.progress().message);
+        }
+        let step = p.step();
+        let mut obs = cell.answer(&req);
+        if let Observation::Detection {
+            result: Ok(tip), ..
+        } = &mut obs
+        {
+            tamper(step, seen, tip);
+            seen += 1;
+        }
+        p.handle(obs).unwrap();
+    }
+    panic!("the procedure did not end");
+}
+
+fn exact(r: &tcpcal_procedure::CalibrationResult) -> bool {
+    (r.tool.x - TCP[0]).abs() < 1e-3
+        && (r.tool.y - TCP[1]).abs() < 1e-3
+        && (r.tool.z - TCP[2]).abs() < 1e-3
+}
+
+#[test]
+fn the_second_stage_stops_once_the_bound_is_below_the_target() {
+    let (mut cell, _) = script([80.0, -60.0]);
+    let mut p = Procedure::new(adaptive());
+    let (r, moves, messages) = calibrate_logged(&mut p, &mut cell, |_, _, _| {});
+    let r = r.unwrap();
+    assert!(exact(&r), "{:?}", r.tool);
+    let target = ProcedureConfig::default().target_bound95_mm;
+    let Some(tcpcal_procedure::BoundTarget::Reached { orientations, .. }) = r.bound_target else {
+        panic!("{:?}", r.bound_target);
+    };
+    assert!(r.bound95_mm <= target, "{}", r.bound95_mm);
+    // Far fewer views than the 35 of the fixed plan, and no fewer than the stop allows.
+    assert!((4..=15).contains(&orientations), "{orientations}");
+    let stage2 = moves
+        .iter()
+        .filter(|(s, _, t)| *s == StepName::SecondStage && *t > 1e-6)
+        .count();
+    assert_eq!(stage2, orientations, "{moves:?}");
+    // Each turn says why it was chosen, with the bound it is predicted to leave.
+    assert!(
+        messages
+            .iter()
+            .filter(|m| m.starts_with("second stage: view"))
+            .all(|m| m.contains("is the largest; predicted 95 % bound")),
+        "{messages:?}"
+    );
+    // The progress showed the bound on its way to the target.
+    assert_eq!(p.progress().target_bound95_mm, target);
+    assert!(p.progress().bound95_mm.is_some_and(|b| b <= target));
+}
+
+#[test]
+fn a_target_out_of_reach_ends_with_the_bound_and_the_reason() {
+    let (mut cell, _) = script([80.0, -60.0]);
+    let mut p = Procedure::new(ProcedureConfig {
+        target_bound95_mm: 1e-4,
+        passes: 2,
+        ..adaptive()
+    });
+    let (r, _, _) = calibrate_logged(&mut p, &mut cell, |_, _, _| {});
+    // Not a failure: the result is usable with its own bound.
+    let r = r.unwrap();
+    assert!(exact(&r), "{:?}", r.tool);
+    match r.bound_target {
+        Some(tcpcal_procedure::BoundTarget::NotReached {
+            orientations,
+            reason,
+            target_mm,
+        }) => {
+            assert_eq!(target_mm, 1e-4);
+            // Every orientation of the two passes' plan was made: six turns each and, once
+            // no turn was left, the passes' reference orientations.
+            assert_eq!(orientations, 14);
+            assert_eq!(reason, tcpcal_procedure::BoundShortfall::RotationsUsed);
+        }
+        other => panic!("{other:?}"),
+    }
+    assert!(r.bound95_mm > 1e-4);
+    let text = r.bound_target.unwrap().to_string();
+    assert!(text.contains("usable with its own bound"), "{text}");
+}
+
+#[test]
+fn a_turn_the_motion_check_refuses_is_not_requested_the_next_best_is() {
+    // A6 may not pass +4 deg: the turns about the optical axis one way are refused beyond
+    // that; the others, and the smaller ones, are taken instead.
+    let mut cfg = adaptive();
+    cfg.motion.limits.max_deg[5] = 4.0;
+    let (mut cell, _) = script([80.0, -60.0]);
+    let mut p = Procedure::new(cfg);
+    let (r, moves, _) = calibrate_logged(&mut p, &mut cell, |_, _, _| {});
+    let r = r.unwrap();
+    assert!(exact(&r), "{:?}", r.tool);
+    assert!(
+        moves.iter().all(|(_, m, _)| m.axes.0[5] <= 4.0 + 1e-9),
+        "{moves:?}"
+    );
+    // The unlimited run turns A6 beyond 4 deg in the second stage: the limit changed what
+    // was chosen.
+    let (mut cell, _) = script([80.0, -60.0]);
+    let mut free = Procedure::new(adaptive());
+    let (_, free_moves, _) = calibrate_logged(&mut free, &mut cell, |_, _, _| {});
+    assert!(free_moves.iter().any(|(_, m, _)| m.axes.0[5] > 4.0 + 1e-9));
+}
+
+#[test]
+fn a_view_outside_the_models_part_of_the_image_is_centred_first() {
+    // One first-stage view 3 px off: the rough TCP is then some 3 mm off, and the first
+    // wide turn about it puts the tip beyond the 60 px where views are used as they fall.
+    let (mut cell, _) = script([80.0, -60.0]);
+    let mut p = Procedure::new(adaptive());
+    let mut changed = false;
+    let (r, moves, _) = calibrate_logged(&mut p, &mut cell, |step, _, tip| {
+        if step == StepName::FirstStage && !changed {
+            tip.u_px += 3.0;
+            changed = true;
+        }
+    });
+    assert!(changed);
+    let r = r.unwrap();
+    // The first stage's views do not enter the least squares: the result is exact.
+    assert!(exact(&r), "{:?}", r.tool);
+    let recentred = moves
+        .iter()
+        .filter(|(s, _, t)| *s == StepName::SecondStage && *t < 1e-6)
+        .count();
+    assert!(recentred >= 1, "{moves:?}");
+}
+
+#[test]
+fn a_planar_move_goes_the_way_that_leaves_an_axis_more_room() {
+    // Reaching out along base X lowers A3; with A3 only 5 deg above its lower limit the
+    // first planar move goes the other way.
+    let first_move = |limit: Option<f64>| {
+        let mut cfg = adaptive();
+        if let Some(l) = limit {
+            cfg.motion.limits.min_deg[2] = l;
+        }
+        let (mut cell, mut p) = (Cell::new([10.0, 5.0]), Procedure::new(cfg));
+        let (_, motion) = to_first_move(&mut p, &mut cell);
+        (motion.axes.0[2], motion.flange.x - cell.flange.x)
+    };
+    let (free_a3, free_dx) = first_move(None);
+    assert!(free_dx > 0.0 && free_a3 < START.0[2], "{free_dx} {free_a3}");
+    let (a3, dx) = first_move(Some(START.0[2] - 5.0));
+    assert!((dx + 5.0).abs() < 1e-6, "{dx}");
+    assert!(a3 > START.0[2], "A3 {} -> {a3}", START.0[2]);
+}
+
+#[test]
+fn views_that_scatter_more_than_the_model_end_the_second_stage_with_that_reason() {
+    // Tips scattered by up to 1 px (0.02 mm) where the noise model expects 0.011 mm: a 0.01 mm
+    // bound would need far more views than the plan holds, so the second stage ends soon
+    // after ten views (of the plan's 35) with its bound and the scatter as the reason, not
+    // with a failure.
+    let (mut cell, _) = script([80.0, -60.0]);
+    let mut p = Procedure::new(ProcedureConfig {
+        target_bound95_mm: 0.01,
+        ..adaptive()
+    });
+    let (r, _, _) = calibrate_logged(&mut p, &mut cell, |step, k, tip| {
+        if step == StepName::SecondStage {
+            let s = ((k * 7919) % 11) as f64 / 5.0 - 1.0;
+            tip.u_px += s;
+            tip.v_px -= s;
+        }
+    });
+    let r = r.unwrap();
+    match r.bound_target {
+        Some(tcpcal_procedure::BoundTarget::NotReached {
+            orientations,
+            reason:
+                tcpcal_procedure::BoundShortfall::Scatter {
+                    residual_sigma_mm,
+                    model_sigma_mm,
+                },
+            ..
+        }) => {
+            assert!((10..=14).contains(&orientations), "{orientations}");
+            assert!(
+                residual_sigma_mm > 1.2 * model_sigma_mm,
+                "{residual_sigma_mm} {model_sigma_mm}"
+            );
+        }
+        other => panic!("{other:?}"),
+    }
+    assert!(r.bound95_mm > 0.01);
+    assert!(r.bound_target.unwrap().to_string().contains("scatter"));
 }

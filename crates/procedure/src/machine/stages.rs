@@ -12,14 +12,34 @@ use tcpcal_robot::MotionKind;
 
 use super::state::{AxisKind, Goal, Planned, Solved, Stage1Pose, Stage2};
 use super::{
-    Calibrated, Meas, Phase, Procedure, Step, Then, Transition, frame_from, halving, rot_w,
+    Calibrated, Meas, Phase, Procedure, Step, Then, Transition, choice, frame_from, halving, rot_w,
 };
-use crate::types::{CheckProblem, Failure, MoveRequest, StepName};
+use crate::types::{BoundShortfall, BoundTarget, CheckProblem, Failure, MoveRequest, StepName};
 
 /// Step by which a widened second-stage angle is reduced towards the base angle, degrees.
 const WIDEN_STEP_DEG: f64 = 7.5;
 /// Fewest observations the depth-filtered least squares must keep to replace the first one.
 const MIN_KEPT_OBSERVATIONS: usize = 8;
+/// The second stage stops at its target bound only after this many orientations.
+const MIN_STAGE2_ORIENTATIONS: usize = 4;
+/// From this many views on, a bound that cannot reach the target within the plan ends the
+/// second stage.
+const SCATTER_STOP_VIEWS: usize = 10;
+/// Residuals scattering more than this multiple of the noise model name the scatter as why
+/// the bound stayed above the target.
+const SCATTER_SHARE: f64 = 1.2;
+
+/// True once rotations about z and about an image-plane axis are measured.
+fn has_both_axes(stage2: &Stage2) -> bool {
+    let kinds: Vec<AxisKind> = stage2
+        .plan
+        .iter()
+        .zip(&stage2.done)
+        .filter(|(_, d)| d.is_some())
+        .map(|(p, _)| p.kind)
+        .collect();
+    kinds.contains(&AxisKind::Z) && (kinds.contains(&AxisKind::X) || kinds.contains(&AxisKind::Y))
+}
 
 impl Procedure {
     /// Pose 2 (about z) or pose 3 (about x) of the first stage: pose 1 rotated about the
@@ -95,6 +115,8 @@ impl Procedure {
             plan,
             observations: vec![p1],
             tcp_mm: est.tcp_mm,
+            tried: Vec::new(),
+            bound95_mm: None,
         };
         Ok(self
             .stage2_next(cal, Box::new(stage2), 0)?
@@ -175,40 +197,224 @@ impl Procedure {
         })
     }
 
-    /// Requests second-stage orientation `index` (or the next feasible one).
+    /// The next second-stage orientation: the one, of those the plan holds and the motion
+    /// check allows, whose view is predicted to shrink the TCP's 95 % bound most (module
+    /// `choice`); or the final least squares once the bound is below the target, or once
+    /// no orientation is left (the cap). `_from` is the orientation just measured.
     pub(super) fn stage2_next(
         &self,
         cal: Calibrated,
         stage2: Box<Stage2>,
-        mut index: usize,
+        _from: usize,
     ) -> Step<Transition> {
-        let mut skipped = None;
-        while let Some(&planned) = stage2.plan.get(index) {
-            let found = if planned.kind == AxisKind::Reference {
-                self.rotation_about_tcp(&cal, &stage2, &planned.axis, planned.sign, [0.0])
-            } else {
-                self.rotation_about_tcp(
-                    &cal,
-                    &stage2,
-                    &planned.axis,
-                    planned.sign,
-                    self.angle_candidates(),
-                )
-            };
-            if let Some((angle, motion)) = found {
-                return Ok(self.stage2_move(cal, stage2, index, angle, motion));
+        if let Some(target) = self.target_reached(&cal, &stage2) {
+            // The verification turns about the TCP from the reference pose: where the first
+            // of them cannot be made from here, back to the reference orientation first.
+            if !self.can_verify_from_here(&cal, &stage2)
+                && let Some((index, motion)) = self.to_reference(&cal, &stage2)
+            {
+                return Ok(self.back_to_reference(cal, stage2, index, motion));
             }
-            skipped = Some(format!(
-                "second stage: orientation {} skipped, no angle passes the motion check",
-                index + 1
-            ));
-            index += 1;
+            return self.finish_stage2(cal, stage2, target);
         }
-        let t = self.finish_stage2(cal, stage2)?;
-        Ok(match skipped {
-            Some(message) => t.or_message(message),
-            None => t,
+        // A bound that, shrinking as one over the root of the views, would not reach the
+        // target within the plan: the views scatter more than the model allows (an arm with
+        // kinematic errors, a tip measured poorly). More turns would not help: the result
+        // ends here with its bound and that reason.
+        if self.out_of_reach(&cal, &stage2) {
+            let target = self.target_missed(&cal, &stage2);
+            return self.finish_stage2(cal, stage2, target);
+        }
+        let noise = self.config.noise;
+        let camera = cal.camera;
+        let seen: Vec<_> = stage2
+            .observations
+            .iter()
+            .map(|m| m.flange.rotation())
+            .collect();
+        let info = choice::information(&camera, &noise, &seen);
+        let now = choice::tcp_covariance(&camera, &noise, &info).map(|c| choice::bound95(&c));
+        // Every orientation left, at the widest angle the motion check allows, scored by
+        // the bound its view would leave; best first.
+        let mut ranked: Vec<(f64, usize, f64, MoveRequest)> = Vec::new();
+        let mut refused = 0;
+        for (index, planned) in stage2.plan.iter().enumerate() {
+            if planned.kind == AxisKind::Reference || stage2.was_tried(index) {
+                continue;
+            }
+            // Turns about an image-plane axis tilt the tool out of the image plane: they
+            // stop at the tilt limit, where its silhouette still gives a true direction.
+            let angles: Vec<f64> = self
+                .angle_candidates()
+                .filter(|a| self.tilt_allows(&cal, &stage2, planned, *a))
+                .collect();
+            let found = self.rotation_about_tcp(&cal, &stage2, &planned.axis, planned.sign, angles);
+            let Some((angle, motion)) = found else {
+                refused += 1;
+                continue;
+            };
+            let r = motion.flange.rotation();
+            let after = info + choice::information(&camera, &noise, [&r]);
+            let score = choice::tcp_covariance(&camera, &noise, &after)
+                .map_or(f64::INFINITY, |c| choice::bound95(&c).0);
+            ranked.push((score, index, angle, motion));
+        }
+        ranked.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+        let Some((predicted, index, angle, motion)) = ranked.into_iter().next() else {
+            // No turn passes the motion check from here (a wide turn left the wrist far
+            // from the others): back to the reference orientation, a view of its own, and
+            // the turns are planned from there again.
+            if let Some((index, motion)) = self.to_reference(&cal, &stage2) {
+                return Ok(self.back_to_reference(cal, stage2, index, motion));
+            }
+            let target = self.target_missed(&cal, &stage2);
+            let t = self.finish_stage2(cal, stage2, target)?;
+            return Ok(if refused > 0 {
+                t.or_message(format!(
+                    "second stage: {refused} orientations skipped, no angle passes the motion check"
+                ))
+            } else {
+                t
+            });
+        };
+        let why = match now {
+            Some((b, dir)) => format!(
+                "{}; predicted 95 % bound {b:.3} -> {predicted:.3} mm",
+                choice::largest_bound_words(&camera, &stage2.ref_rotation, &dir)
+            ),
+            None => format!("predicted 95 % bound {predicted:.3} mm"),
+        };
+        let t = self.stage2_move(cal, stage2, index, angle, motion);
+        let said = t.message.clone().unwrap_or_default();
+        Ok(t.message(format!("{said}: {why}")))
+    }
+
+    /// True when turning by `angle_deg` as `planned` leaves the tool at most
+    /// [`crate::ProcedureConfig::second_stage_max_tilt_deg`] out of the image plane (or no
+    /// more than at the reference orientation): a silhouette seen at a slant gives a
+    /// biased tip and direction (at 45 deg, tool axes 0.17-0.8 deg off on the twin).
+    /// Turns about the tool's own line in the image tilt it little and may go wider.
+    fn tilt_allows(
+        &self,
+        cal: &Calibrated,
+        stage2: &Stage2,
+        planned: &Planned,
+        angle_deg: f64,
+    ) -> bool {
+        let Some(dir) = stage2.tcp_mm.try_normalize(1e-9) else {
+            return angle_deg <= self.config.second_stage_max_tilt_deg + 1e-9;
+        };
+        let tilt = |r: &nalgebra::Rotation3<f64>| {
+            let t = cal.camera.rotation.inverse() * (r * dir);
+            libm::asin(t.z.abs().min(1.0)).to_degrees()
+        };
+        let at_ref = tilt(&stage2.ref_rotation);
+        let turned = stage2
+            .about_tcp(cal, &planned.axis, planned.sign * angle_deg)
+            .rotation();
+        tilt(&turned) <= self.config.second_stage_max_tilt_deg.max(at_ref + 1.0)
+    }
+
+    /// The next unmeasured reference orientation of the plan (a view like any other) and
+    /// its move, when the motion check allows it from here.
+    fn to_reference(&self, cal: &Calibrated, stage2: &Stage2) -> Option<(usize, MoveRequest)> {
+        let (index, planned) = stage2
+            .plan
+            .iter()
+            .enumerate()
+            .find(|(i, p)| p.kind == AxisKind::Reference && !stage2.was_tried(*i))?;
+        let (_, motion) =
+            self.rotation_about_tcp(cal, stage2, &planned.axis, planned.sign, [0.0])?;
+        Some((index, motion))
+    }
+
+    fn back_to_reference(
+        &self,
+        cal: Calibrated,
+        stage2: Box<Stage2>,
+        index: usize,
+        motion: MoveRequest,
+    ) -> Transition {
+        self.stage2_move(cal, stage2, index, 0.0, motion).message(
+            "second stage: back to the reference orientation (no turn passes the motion check from here)"
+                .into(),
+        )
+    }
+
+    /// True when the first verification turn passes the motion check from here.
+    fn can_verify_from_here(&self, cal: &Calibrated, stage2: &Stage2) -> bool {
+        let (axis, sign) = super::verify::verification_axis(0);
+        let tilt = self.config.second_stage_max_tilt_deg;
+        let angles = self.angle_candidates().filter(move |a| *a <= tilt + 1e-9);
+        self.rotation_about_tcp(cal, stage2, &axis, sign, angles)
+            .is_some()
+    }
+
+    /// True once [`SCATTER_STOP_VIEWS`] views are in, the views scatter more than the noise
+    /// model allows, and the bound would need more views than the plan holds.
+    fn out_of_reach(&self, cal: &Calibrated, stage2: &Stage2) -> bool {
+        let n = stage2.measured_count();
+        let target = self.config.target_bound95_mm;
+        if n < SCATTER_STOP_VIEWS || !(target.is_finite() && target > 0.0) {
+            return false;
+        }
+        let Ok(est) = self.solve_all(cal, stage2) else {
+            return false;
+        };
+        let scatter = est
+            .residual_sigma_mm
+            .is_some_and(|r| r > SCATTER_SHARE * est.model_sigma_mm);
+        let needed = n as f64 * (est.bound95_mm / target).powi(2);
+        scatter && needed > stage2.plan.len() as f64
+    }
+
+    /// The target reached once the rotations about z and an image-plane axis are in, at
+    /// least [`MIN_STAGE2_ORIENTATIONS`] orientations are measured and the latest least
+    /// squares' 95 % bound (its residuals' scatter included) is below the target.
+    fn target_reached(&self, cal: &Calibrated, stage2: &Stage2) -> Option<BoundTarget> {
+        let target = self.config.target_bound95_mm;
+        let orientations = stage2.measured_count();
+        let positive = target.is_finite() && target > 0.0;
+        if !positive || orientations < MIN_STAGE2_ORIENTATIONS || !has_both_axes(stage2) {
+            return None;
+        }
+        let est = self.solve_all(cal, stage2).ok()?;
+        if est.bound95_mm > target {
+            return None;
+        }
+        // The tool axis comes from the same views (6.2): its bound must be down too.
+        let axis = super::axis::tool_axis_of(cal, stage2, &est.tcp_mm).ok()?;
+        (axis.bound95_deg <= self.config.target_axis_bound95_deg).then_some(BoundTarget::Reached {
+            target_mm: target,
+            orientations,
         })
+    }
+
+    /// Why the bound stayed above the target once the rotations ran out.
+    fn target_missed(&self, cal: &Calibrated, stage2: &Stage2) -> BoundTarget {
+        let target = self.config.target_bound95_mm;
+        let orientations = stage2.measured_count();
+        let est = self.solve_all(cal, stage2).ok();
+        if let Some(e) = &est
+            && e.bound95_mm <= target
+        {
+            return BoundTarget::Reached {
+                target_mm: target,
+                orientations,
+            };
+        }
+        let reason = match est.and_then(|e| e.residual_sigma_mm.map(|r| (r, e.model_sigma_mm))) {
+            Some((r, m)) if r > SCATTER_SHARE * m => BoundShortfall::Scatter {
+                residual_sigma_mm: r,
+                model_sigma_mm: m,
+            },
+            _ => BoundShortfall::RotationsUsed,
+        };
+        BoundTarget::NotReached {
+            target_mm: target,
+            orientations,
+            reason,
+        }
     }
 
     /// The tip was lost at orientation `index`: the same orientation at `half_deg` or less,
@@ -221,31 +427,38 @@ impl Procedure {
         half_deg: f64,
     ) -> Step<Transition> {
         let Some(&planned) = stage2.plan.get(index) else {
-            return self.stage2_next(cal, stage2, index + 1);
+            return self.stage2_next(cal, stage2, index);
         };
         let angles = halving(half_deg, self.config.min_angle_deg);
         match self.rotation_about_tcp(&cal, &stage2, &planned.axis, planned.sign, angles) {
             Some((angle, motion)) => Ok(self.stage2_move(cal, stage2, index, angle, motion)),
-            None => self.stage2_next(cal, stage2, index + 1),
+            None => self.stage2_next(cal, stage2, index),
         }
     }
 
     fn stage2_move(
         &self,
         cal: Calibrated,
-        stage2: Box<Stage2>,
+        mut stage2: Box<Stage2>,
         index: usize,
         angle_deg: f64,
         motion: MoveRequest,
     ) -> Transition {
+        stage2.mark_tried(index);
+        let (kind, sign) = stage2
+            .plan
+            .get(index)
+            .map_or((AxisKind::Reference, 1.0), |p| (p.kind, p.sign));
         let message = format!(
-            "second stage: orientation {} of {} ({angle_deg:.1} deg about {:?})",
-            index + 1,
-            stage2.plan.len(),
-            stage2
-                .plan
-                .get(index)
-                .map_or(AxisKind::Reference, |p| p.kind)
+            "second stage: view {} (turn {:+.1} deg about {} of the camera)",
+            stage2.measured_count() + 1,
+            sign * angle_deg,
+            match kind {
+                AxisKind::Reference => "nothing",
+                AxisKind::Z => "z (the optical axis)",
+                AxisKind::X => "x",
+                AxisKind::Y => "y",
+            }
         );
         let goal = Goal::Stage2 {
             stage2,
@@ -303,11 +516,17 @@ impl Procedure {
             && est.tcp_mm.iter().all(|v| v.is_finite())
         {
             stage2.tcp_mm = est.tcp_mm;
+            stage2.bound95_mm = Some(est.bound95_mm).filter(|b| b.is_finite());
         }
     }
 
     /// The final least squares of the second stage, then the verification.
-    fn finish_stage2(&self, cal: Calibrated, mut stage2: Box<Stage2>) -> Step<Transition> {
+    fn finish_stage2(
+        &self,
+        cal: Calibrated,
+        mut stage2: Box<Stage2>,
+        bound_target: BoundTarget,
+    ) -> Step<Transition> {
         let est = self
             .solve_all(&cal, &stage2)
             .map_err(|e| Failure::Calibration {
@@ -315,14 +534,16 @@ impl Procedure {
                 reason: e.into(),
             })?;
         stage2.tcp_mm = est.tcp_mm;
+        stage2.bound95_mm = Some(est.bound95_mm).filter(|b| b.is_finite());
         let message = format!(
-            "TCP {:.3}, {:.3}, {:.3} mm (95 % bound {:.3} mm); verifying",
-            est.tcp_mm.x, est.tcp_mm.y, est.tcp_mm.z, est.bound95_mm
+            "TCP {:.3}, {:.3}, {:.3} mm ({bound_target}); verifying",
+            est.tcp_mm.x, est.tcp_mm.y, est.tcp_mm.z
         );
         let solved = Solved {
             stage2: *stage2,
             estimate: est,
             residuals_mm: Vec::new(),
+            bound_target,
         };
         Ok(self
             .verify_next(cal, Box::new(solved), 0)?
