@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 
 mod common;
 
-use common::{Bridge, connect_as, send, serve_with, wait_for};
+use common::{Bridge, Ws, connect_as, send, serve_with, wait_for};
 use tcpcal_bridge::{ServiceOptions, start_services};
 use tcpcal_protocol::image::{BacklightReport, CheckPurpose, Feature, LightVerdict};
 use tcpcal_protocol::session::SessionItem;
@@ -54,14 +54,19 @@ async fn bridge(options: ServiceOptions) -> Bridge {
 async fn check(b: &Bridge) -> BacklightReport {
     let mut ws = connect_as(b.addr, Some(TOKEN), "operator").await;
     wait_for(&mut ws, |m| matches!(m, ServerMessage::Hello { .. })).await;
+    check_on(&mut ws).await
+}
+
+/// The check's report, asked for on the operator's connection `ws`.
+async fn check_on(ws: &mut Ws) -> BacklightReport {
     send(
-        &mut ws,
+        ws,
         &ClientMessage::BacklightCheck {
             purpose: CheckPurpose::Calibration,
         },
     )
     .await;
-    match wait_for(&mut ws, |m| {
+    match wait_for(ws, |m| {
         matches!(
             m,
             ServerMessage::Backlight { .. } | ServerMessage::Error { .. }
@@ -215,9 +220,11 @@ async fn the_history_keeps_the_light_of_the_check_beside_the_result() {
         ..ServiceOptions::default()
     })
     .await;
-    let report = check(&b).await;
-    let mut ws = connect_as(b.addr, Some(TOKEN), "operator 2").await;
+    // One operator connection throughout: a second one made right after the first closed
+    // could be admitted before the bridge has seen the close, as an observer.
+    let mut ws = connect_as(b.addr, Some(TOKEN), "operator").await;
     wait_for(&mut ws, |m| matches!(m, ServerMessage::Hello { .. })).await;
+    let report = check_on(&mut ws).await;
     let tool = tcpcal_protocol::KukaFrame::new(4.11, -21.95, 187.58, 0.0, 0.0, 0.0);
     let result = tcpcal_procedure::testing::calibration_result(tool);
     send(
