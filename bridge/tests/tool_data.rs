@@ -122,11 +122,13 @@ async fn twin_writes_reads_back_and_restores_a_tool_and_observers_only_watch() {
     let twin = Twin::new(21);
     let b = twin_bridge(twin.clone()).await;
     let mut op = connect(b.addr, Some(TOKEN)).await;
-    let mut obs = connect(b.addr, None).await;
     idle_state(&mut op).await;
-    write_and_restore(&mut op, 1).await;
+    // The observer's socket is read while the operator writes (as a page reads its own): a
+    // socket left unread answers no ping, and under load the bridge would rightly drop it.
+    let mut obs = connect(b.addr, None).await;
+    wait_for(&mut obs, |m| matches!(m, ServerMessage::Hello { .. })).await;
+    let ((), w) = tokio::join!(write_and_restore(&mut op, 1), written_of(&mut obs, 2));
     // The observer saw the write and cannot write or read itself.
-    let w = written_of(&mut obs, 2).await;
     assert_eq!(w.outcome, ToolWriteOutcome::Written);
     send(
         &mut obs,
