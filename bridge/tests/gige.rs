@@ -5,8 +5,9 @@
 #![cfg(feature = "gige")]
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
+mod fake_gige;
+
 use std::path::PathBuf;
-use std::process::{Child, Command, Stdio};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
@@ -17,58 +18,22 @@ use tcpcal_protocol::frame::decode_frame;
 use tcpcal_protocol::{ClientMessage, PROTOCOL_VERSION, ServerMessage};
 use tokio_tungstenite::tungstenite::Message;
 
-const FAKE_CAMERA: &str = "arv-fake-gv-camera-0.8";
-const ADDRESS: &str = "127.0.0.1";
-
-/// One fake camera at a time: they would share the GVCP port of 127.0.0.1.
-static ONE_CAMERA: std::sync::Mutex<()> = std::sync::Mutex::new(());
-
-/// The fake camera, killed when dropped.
-struct Fake(Child);
-
-impl Drop for Fake {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
-
-/// Starts the fake camera on loopback and waits until it answers.
-fn fake_camera() -> Fake {
-    let child = Command::new(FAKE_CAMERA)
-        .args(["-i", ADDRESS])
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .expect("arv-fake-gv-camera-0.8 (apt install aravis-tools)");
-    Fake(child)
-}
+use fake_gige::{ADDRESS, fake_camera, until_it_answers};
 
 /// Opens the camera by address, retrying while the fake camera starts up.
 fn open_feed() -> camera::CameraFeed {
-    let deadline = Instant::now() + Duration::from_secs(20);
-    loop {
-        match camera::start(
+    until_it_answers(|| {
+        camera::start(
             CameraSpec::Gige(ADDRESS.into()),
             10.0,
             None,
             tcpcal_bridge::hub::BridgeClock::start(),
-        ) {
-            Ok(feed) => return feed,
-            Err(e) if Instant::now() < deadline => {
-                eprintln!("waiting for the fake camera: {e}");
-                std::thread::sleep(Duration::from_millis(300));
-            }
-            Err(e) => panic!("the fake GigE camera never answered: {e}"),
-        }
-    }
+        )
+    })
 }
 
 #[test]
 fn fake_gige_camera_streams_mono8_frames() {
-    let _one = ONE_CAMERA
-        .lock()
-        .unwrap_or_else(std::sync::PoisonError::into_inner);
     let _fake = fake_camera();
     let mut feed = open_feed();
     assert_eq!(feed.info.source, "gige:127.0.0.1");
@@ -112,9 +77,6 @@ fn fake_gige_camera_streams_mono8_frames() {
 
 #[test]
 fn bridge_streams_the_gige_camera_over_websocket() {
-    let _one = ONE_CAMERA
-        .lock()
-        .unwrap_or_else(std::sync::PoisonError::into_inner);
     let _fake = fake_camera();
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)

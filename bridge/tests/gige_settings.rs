@@ -6,8 +6,9 @@
 #![cfg(feature = "gige")]
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-use std::process::{Child, Command, Stdio};
-use std::time::{Duration, Instant};
+mod fake_gige;
+
+use std::time::Duration;
 
 use tcpcal_bridge::camera::backlight;
 use tcpcal_bridge::camera::gige::GigeCamera;
@@ -15,52 +16,15 @@ use tcpcal_bridge::camera::settings::{CameraControls, read_all};
 use tcpcal_bridge::camera::{self, CameraSource, CameraSpec};
 use tcpcal_protocol::image::{CheckPurpose, Feature, FeatureState, FeatureValue};
 
-const FAKE_CAMERA: &str = "arv-fake-gv-camera-0.8";
-const ADDRESS: &str = "127.0.0.1";
-
-/// One fake camera at a time: they would share the GVCP port of 127.0.0.1.
-static ONE_CAMERA: std::sync::Mutex<()> = std::sync::Mutex::new(());
-
-/// The fake camera, killed when dropped.
-struct Fake(Child);
-
-impl Drop for Fake {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
-
-fn fake_camera() -> Fake {
-    let child = Command::new(FAKE_CAMERA)
-        .args(["-i", ADDRESS])
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .expect("arv-fake-gv-camera-0.8 (apt install aravis-tools)");
-    Fake(child)
-}
+use fake_gige::{ADDRESS, fake_camera, until_it_answers};
 
 /// Opens the camera by address, retrying while the fake camera starts up.
 fn open() -> GigeCamera {
-    let deadline = Instant::now() + Duration::from_secs(20);
-    loop {
-        match GigeCamera::open(ADDRESS, 10.0) {
-            Ok(cam) => return cam,
-            Err(e) if Instant::now() < deadline => {
-                eprintln!("waiting for the fake camera: {e}");
-                std::thread::sleep(Duration::from_millis(300));
-            }
-            Err(e) => panic!("the fake GigE camera never answered: {e}"),
-        }
-    }
+    until_it_answers(|| GigeCamera::open(ADDRESS, 10.0))
 }
 
 #[test]
 fn the_fake_camera_offers_exposure_gain_and_pixel_format_and_lacks_gamma() {
-    let _one = ONE_CAMERA
-        .lock()
-        .unwrap_or_else(std::sync::PoisonError::into_inner);
     let _fake = fake_camera();
     let mut cam = open();
     let settings = read_all(&mut cam);
@@ -120,9 +84,6 @@ fn the_fake_camera_offers_exposure_gain_and_pixel_format_and_lacks_gamma() {
 
 #[test]
 fn the_backlight_check_sets_the_fake_camera_and_names_what_it_lacks() {
-    let _one = ONE_CAMERA
-        .lock()
-        .unwrap_or_else(std::sync::PoisonError::into_inner);
     let _fake = fake_camera();
     let mut cam = open();
     assert!(cam.set(Feature::Gain, &FeatureValue::Number(3.0)).is_ok());
@@ -169,26 +130,15 @@ fn the_backlight_check_sets_the_fake_camera_and_names_what_it_lacks() {
 
 #[test]
 fn the_feed_runs_the_check_on_its_capture_thread() {
-    let _one = ONE_CAMERA
-        .lock()
-        .unwrap_or_else(std::sync::PoisonError::into_inner);
     let _fake = fake_camera();
-    let deadline = Instant::now() + Duration::from_secs(20);
-    let feed = loop {
-        match camera::start(
+    let feed = until_it_answers(|| {
+        camera::start(
             CameraSpec::Gige(ADDRESS.into()),
             10.0,
             None,
             tcpcal_bridge::hub::BridgeClock::start(),
-        ) {
-            Ok(feed) => break feed,
-            Err(e) if Instant::now() < deadline => {
-                eprintln!("waiting for the fake camera: {e}");
-                std::thread::sleep(Duration::from_millis(300));
-            }
-            Err(e) => panic!("the fake GigE camera never answered: {e}"),
-        }
-    };
+        )
+    });
     let rt = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()
