@@ -17,6 +17,7 @@ pub mod hub;
 pub mod link;
 pub mod log;
 pub mod plant;
+pub mod serve_args;
 pub mod twin;
 
 mod http;

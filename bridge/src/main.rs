@@ -7,6 +7,7 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use clap::Parser;
+use tcpcal_bridge::serve_args::{SecretSource, TlsArgs, secret};
 use tcpcal_bridge::{Config, serve};
 use tokio::signal::unix::{Signal, SignalKind, signal};
 
@@ -19,28 +20,8 @@ struct Args {
     /// TLS (--tls-cert/--tls-key or --tls-self-signed) or --insecure-plain-http.
     #[arg(long, default_value = "127.0.0.1:8080")]
     listen: SocketAddr,
-    /// TLS certificate chain (PEM), with --tls-key: the page is served over https://.
-    #[arg(
-        long,
-        value_name = "PATH",
-        requires = "tls_key",
-        conflicts_with = "tls_self_signed"
-    )]
-    tls_cert: Option<PathBuf>,
-    /// TLS private key (PEM) of --tls-cert.
-    #[arg(long, value_name = "PATH", requires = "tls_cert")]
-    tls_key: Option<PathBuf>,
-    /// TLS with a self-signed certificate made at start (for the listen address, localhost
-    /// and --tls-name); its SHA-256 fingerprint is printed for the supporter to compare.
-    #[arg(long)]
-    tls_self_signed: bool,
-    /// A further name for the self-signed certificate (the cell PC's DNS name); repeatable.
-    #[arg(long = "tls-name", value_name = "NAME")]
-    tls_names: Vec<String>,
-    /// Serve plain HTTP off loopback: everyone on the network can read the camera and the
-    /// tokens in transit. Only for a network you trust completely.
-    #[arg(long)]
-    insecure_plain_http: bool,
+    #[command(flatten)]
+    tls: TlsArgs,
     /// Directory of the browser app (index.html, pkg/).
     #[arg(long, default_value = "web")]
     web_dir: PathBuf,
@@ -234,80 +215,6 @@ const TOKEN_ENV: &str = "TCPCAL_TOKEN";
 /// The environment variable that may carry the observer link's token.
 const OBSERVER_TOKEN_ENV: &str = "TCPCAL_OBSERVER_TOKEN";
 
-/// Where a secret may come from: a file, an environment variable, and (only for the
-/// operator token, with a warning) the command line.
-struct SecretSource<'a> {
-    what: &'a str,
-    file_flag: &'a str,
-    file: Option<&'a Path>,
-    env: &'a str,
-    cli_flag: &'a str,
-    cli: Option<&'a str>,
-}
-
-/// The secret from exactly one of its sources, or None when none is given.
-fn secret(src: &SecretSource) -> Result<Option<String>, String> {
-    let env = std::env::var_os(src.env);
-    let given: Vec<&str> = [
-        src.file.map(|_| src.file_flag),
-        env.as_ref().map(|_| src.env),
-        src.cli.map(|_| src.cli_flag),
-    ]
-    .into_iter()
-    .flatten()
-    .collect();
-    let what = src.what;
-    if given.len() > 1 {
-        return Err(format!(
-            "the {what} is given {} ways ({}): give exactly one ({} PATH or {}; unset the other)",
-            given.len(),
-            given.join(", "),
-            src.file_flag,
-            src.env
-        ));
-    }
-    let token = if let Some(path) = src.file {
-        let text = std::fs::read_to_string(path).map_err(|e| {
-            format!(
-                "cannot read the token file {}: {e} (write the {what} into it, one line)",
-                path.display()
-            )
-        })?;
-        warn_if_others_can_read(path);
-        let token = text.trim();
-        if token.is_empty() {
-            return Err(format!(
-                "the token file {} is empty: write the {what} into it (one line)",
-                path.display()
-            ));
-        }
-        token.to_string()
-    } else if let Some(value) = env {
-        let name = src.env;
-        let token = value
-            .into_string()
-            .map_err(|_| format!("{name} is not valid UTF-8: set it to a printable token"))?;
-        if token.trim().is_empty() {
-            return Err(format!(
-                "{name} is set but empty: set it to the {what} or unset it"
-            ));
-        }
-        token.trim().to_string()
-    } else if let Some(token) = src.cli {
-        if token.is_empty() {
-            return Err(format!("{} must not be empty", src.cli_flag));
-        }
-        eprintln!(
-            "warning: {} is visible to other users of this machine (ps, /proc/PID/cmdline); prefer {} PATH or {}",
-            src.cli_flag, src.file_flag, src.env
-        );
-        token.to_string()
-    } else {
-        return Ok(None);
-    };
-    Ok(Some(token))
-}
-
 /// The operator token from --token-file, TCPCAL_TOKEN or --token (at most one of them),
 /// or None when none is given.
 fn operator_token(args: &Args) -> Result<Option<String>, String> {
@@ -334,53 +241,12 @@ fn observer_token(args: &Args) -> Result<Option<String>, String> {
     })
 }
 
-/// Warns when a token file can be read by other users than its owner.
-fn warn_if_others_can_read(path: &Path) {
-    use std::os::unix::fs::PermissionsExt;
-    if let Ok(meta) = std::fs::metadata(path)
-        && meta.permissions().mode() & 0o077 != 0
-    {
-        eprintln!(
-            "warning: the token file {} can be read by other users: chmod 600 it",
-            path.display()
-        );
-    }
-}
-
 /// Waits for SIGINT (Ctrl-C) or SIGTERM and names the one that came.
 async fn stop_signal(signals: (Signal, Signal)) -> &'static str {
     let (mut term, mut int) = signals;
     tokio::select! {
         _ = int.recv() => "SIGINT",
         _ = term.recv() => "SIGTERM",
-    }
-}
-
-/// Why the bridge must not listen as asked: off loopback it needs TLS, unless plain HTTP is
-/// asked for explicitly.
-fn check_listen(listen: SocketAddr, tls: bool, insecure_plain_http: bool) -> Result<(), String> {
-    if !listen.ip().is_loopback() && !tls && !insecure_plain_http {
-        return Err(format!(
-            "listening on {listen} in plain HTTP would send the camera and the tokens over the network in clear text: give --tls-cert PATH --tls-key PATH, or --tls-self-signed (or, on a network you trust completely, --insecure-plain-http)"
-        ));
-    }
-    Ok(())
-}
-
-/// The TLS the arguments ask for, if any.
-fn tls_of(args: &Args) -> Result<Option<tcpcal_bridge::tls::Tls>, String> {
-    match (&args.tls_cert, &args.tls_key, args.tls_self_signed) {
-        (Some(cert), Some(key), _) => tcpcal_bridge::tls::Tls::from_pem_files(cert, key).map(Some),
-        (_, _, true) => {
-            let mut names = vec!["localhost".to_string(), "127.0.0.1".to_string()];
-            if !args.listen.ip().is_unspecified() {
-                names.push(args.listen.ip().to_string());
-            }
-            names.extend(args.tls_names.iter().cloned());
-            names.dedup();
-            tcpcal_bridge::tls::Tls::self_signed(&names).map(Some)
-        }
-        _ => Ok(None),
     }
 }
 
@@ -471,12 +337,9 @@ fn check_limits(args: &Args) -> Result<(), String> {
 }
 
 async fn run(args: Args) -> Result<(), String> {
-    check_listen(
-        args.listen,
-        args.tls_cert.is_some() || args.tls_self_signed,
-        args.insecure_plain_http,
-    )?;
-    let tls = tls_of(&args)?;
+    args.tls
+        .check_listen(args.listen, "the camera and the tokens")?;
+    let tls = args.tls.tls(args.listen)?;
     let given_token = operator_token(&args)?;
     if !args.listen.ip().is_loopback() && given_token.is_none() {
         return Err(format!(
@@ -620,25 +483,4 @@ async fn run(args: Args) -> Result<(), String> {
     tcpcal_bridge::shutdown(&services, signal).await;
     println!("tcpcal-bridge stopped ({signal})");
     Ok(())
-}
-
-#[cfg(test)]
-mod tests {
-    use super::check_listen;
-
-    #[test]
-    fn off_loopback_plain_http_needs_the_explicit_flag() {
-        let lan = "192.168.10.5:8080"
-            .parse()
-            .unwrap_or_else(|_| unreachable!());
-        let local = "127.0.0.1:8080".parse().unwrap_or_else(|_| unreachable!());
-        let refused = check_listen(lan, false, false).unwrap_err();
-        assert!(refused.contains("--tls-self-signed"), "{refused}");
-        assert!(check_listen(lan, true, false).is_ok());
-        assert!(check_listen(lan, false, true).is_ok());
-        assert!(
-            check_listen(local, false, false).is_ok(),
-            "loopback stays plain"
-        );
-    }
 }

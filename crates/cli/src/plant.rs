@@ -11,6 +11,7 @@ use std::time::Duration;
 
 use clap::Args;
 use tcpcal_bridge::plant::{PlantDb, read};
+use tcpcal_bridge::serve_args::{SecretSource, TlsArgs, secret};
 use tokio::io::{AsyncRead, AsyncReadExt, AsyncWrite, AsyncWriteExt};
 use tokio::sync::Mutex;
 
@@ -40,23 +41,8 @@ pub struct PlantArgs {
     /// File holding the page's token (one line); or TCPCAL_PLANT_TOKEN. Required off loopback.
     #[arg(long, value_name = "PATH")]
     token_file: Option<PathBuf>,
-    /// TLS certificate chain (PEM), with --tls-key.
-    #[arg(
-        long,
-        value_name = "PATH",
-        requires = "tls_key",
-        conflicts_with = "tls_self_signed"
-    )]
-    tls_cert: Option<PathBuf>,
-    /// TLS private key (PEM) of --tls-cert.
-    #[arg(long, value_name = "PATH", requires = "tls_cert")]
-    tls_key: Option<PathBuf>,
-    /// TLS with a self-signed certificate made at start (its fingerprint is printed).
-    #[arg(long)]
-    tls_self_signed: bool,
-    /// Serve plain HTTP off loopback (only on a network you trust completely).
-    #[arg(long)]
-    insecure_plain_http: bool,
+    #[command(flatten)]
+    tls: TlsArgs,
     /// A tool whose last check is older than this many days is due for a check.
     #[arg(long, default_value_t = 7.0)]
     check_interval_days: f64,
@@ -80,43 +66,16 @@ pub fn run(args: &PlantArgs) -> Result<(), String> {
     runtime.block_on(serve(args))
 }
 
+/// The page's token from --token-file or TCPCAL_PLANT_TOKEN (never the command line).
 fn read_token(args: &PlantArgs) -> Result<Option<String>, String> {
-    let env = std::env::var(TOKEN_ENV)
-        .ok()
-        .filter(|t| !t.trim().is_empty());
-    match (&args.token_file, env) {
-        (Some(_), Some(_)) => Err(format!(
-            "the token is given twice (--token-file and {TOKEN_ENV}): give one"
-        )),
-        (Some(path), None) => {
-            let t = std::fs::read_to_string(path)
-                .map_err(|e| format!("cannot read the token file {}: {e}", path.display()))?;
-            let t = t.trim().to_string();
-            if t.is_empty() {
-                return Err(format!(
-                    "the token file {} is empty: write the token into it",
-                    path.display()
-                ));
-            }
-            Ok(Some(t))
-        }
-        (None, Some(t)) => Ok(Some(t.trim().to_string())),
-        (None, None) => Ok(None),
-    }
-}
-
-fn tls_of(args: &PlantArgs) -> Result<Option<tcpcal_bridge::tls::Tls>, String> {
-    match (&args.tls_cert, &args.tls_key, args.tls_self_signed) {
-        (Some(c), Some(k), _) => tcpcal_bridge::tls::Tls::from_pem_files(c, k).map(Some),
-        (_, _, true) => {
-            let mut names = vec!["localhost".to_string(), "127.0.0.1".to_string()];
-            if !args.listen.ip().is_unspecified() {
-                names.push(args.listen.ip().to_string());
-            }
-            tcpcal_bridge::tls::Tls::self_signed(&names).map(Some)
-        }
-        _ => Ok(None),
-    }
+    secret(&SecretSource {
+        what: "plant page's token",
+        file_flag: "--token-file",
+        file: args.token_file.as_deref(),
+        env: TOKEN_ENV,
+        cli_flag: "",
+        cli: None,
+    })
 }
 
 async fn serve(args: &PlantArgs) -> Result<(), String> {
@@ -126,18 +85,14 @@ async fn serve(args: &PlantArgs) -> Result<(), String> {
     if let Some(path) = &args.db_file {
         db.source = format!("--db-file {}", path.display());
     }
-    let tls = tls_of(args)?;
+    args.tls
+        .check_listen(args.listen, "the plant's history and its token")?;
+    let tls = args.tls.tls(args.listen)?;
     let token = read_token(args)?;
     let off_loopback = !args.listen.ip().is_loopback();
     if off_loopback && token.is_none() {
         return Err(format!(
             "listening on {} shows the plant's history to the network: give a token with --token-file PATH or {TOKEN_ENV}",
-            args.listen
-        ));
-    }
-    if off_loopback && tls.is_none() && !args.insecure_plain_http {
-        return Err(format!(
-            "listening on {} in plain HTTP sends the token in clear text: give --tls-cert/--tls-key or --tls-self-signed (or --insecure-plain-http on a network you trust completely)",
             args.listen
         ));
     }
