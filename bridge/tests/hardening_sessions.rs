@@ -9,14 +9,14 @@ use std::time::Duration;
 
 mod common;
 
-use common::{Bridge, Socket, Ws, connect_as, connect_raw, send, serve_with, wait_within};
+use common::{
+    Bridge, Socket, Ws, axes_move, connect_as, connect_raw, send, serve_with, wait_connected,
+    wait_within,
+};
 use futures_util::{SinkExt, StreamExt};
 use tcpcal_bridge::{Config, ServiceOptions, start_services};
 use tcpcal_protocol::SessionEvent;
-use tcpcal_protocol::{
-    ClientMessage, ErrorCode, LinkState, Motion, MoveRequest, MoveTarget, PROTOCOL_VERSION, Role,
-    ServerMessage,
-};
+use tcpcal_protocol::{ClientMessage, ErrorCode, PROTOCOL_VERSION, Role, ServerMessage};
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio_tungstenite::tungstenite::Message;
 
@@ -71,17 +71,6 @@ async fn role_of(ws: &mut impl Socket) -> Role {
     }
 }
 
-async fn wait_connected(ws: &mut Ws) -> tcpcal_protocol::RobotState {
-    match wait_for(ws, |m| {
-        matches!(m, ServerMessage::State { state } if state.link == LinkState::Connected && state.axes_deg.is_some())
-    })
-    .await
-    {
-        ServerMessage::State { state } => state,
-        _ => unreachable!(),
-    }
-}
-
 /// Sends a ping and returns every message before its pong.
 async fn ping_collect(ws: &mut impl Socket, id: u64) -> Vec<ServerMessage> {
     send(ws, &ClientMessage::Ping { id }).await;
@@ -104,17 +93,6 @@ fn errors(seen: &[ServerMessage]) -> Vec<(ErrorCode, String)> {
             _ => None,
         })
         .collect()
-}
-
-fn axes_move(id: u64, axes_deg: [f64; 6]) -> ClientMessage {
-    ClientMessage::Move(MoveRequest {
-        id,
-        motion: Motion::Ptp,
-        target: MoveTarget::Axes { axes_deg },
-        vel_pct: 50,
-        tool: None,
-        from_axes_deg: None,
-    })
 }
 
 /// Connects with the token until the bridge grants the operator role (it frees the role only

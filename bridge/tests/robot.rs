@@ -8,13 +8,13 @@ use std::time::Duration;
 
 mod common;
 
-use common::{Bridge, Ws, connect, send, serve_with, wait_within};
+use common::{Bridge, Ws, axes_move, connect, send, serve_with, wait_connected, wait_within};
 use tcpcal_bridge::{ServiceOptions, start_services};
 use tcpcal_protocol::event::{DetectionEvent, SessionEvent, TipOutcome};
 use tcpcal_protocol::frame::{PixelFormat, decode_frame};
 use tcpcal_protocol::{
-    ClientMessage, ErrorCode, KukaFrame, LinkState, Motion, MoveOutcome, MoveRequest, MoveTarget,
-    Role, ServerMessage,
+    ClientMessage, ErrorCode, KukaFrame, Motion, MoveOutcome, MoveRequest, MoveTarget, Role,
+    ServerMessage,
 };
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio_tungstenite::tungstenite::Message;
@@ -42,28 +42,6 @@ async fn start_with(camera: &str, test_hooks: bool, session_dir: Option<PathBuf>
 /// The next text message that `pred` accepts (others are skipped).
 async fn wait_for(ws: &mut Ws, pred: impl FnMut(&ServerMessage) -> bool) -> ServerMessage {
     wait_within(ws, WAIT, pred).await
-}
-
-async fn wait_connected(ws: &mut Ws) -> tcpcal_protocol::RobotState {
-    match wait_for(ws, |m| {
-        matches!(m, ServerMessage::State { state } if state.link == LinkState::Connected && state.axes_deg.is_some())
-    })
-    .await
-    {
-        ServerMessage::State { state } => state,
-        _ => unreachable!(),
-    }
-}
-
-fn axes_move(id: u64, axes_deg: [f64; 6]) -> ClientMessage {
-    ClientMessage::Move(MoveRequest {
-        id,
-        motion: Motion::Ptp,
-        target: MoveTarget::Axes { axes_deg },
-        vel_pct: 50,
-        tool: None,
-        from_axes_deg: None,
-    })
 }
 
 async fn result_of(ws: &mut Ws, want: u64) -> (MoveOutcome, Option<[f64; 6]>, String) {

@@ -304,6 +304,30 @@ pub async fn idle_state(ws: &mut Ws) -> RobotState {
     }
 }
 
+/// Waits for a state with the link connected and the axes known.
+pub async fn wait_connected(ws: &mut Ws) -> RobotState {
+    match wait_for(ws, |m| {
+        matches!(m, ServerMessage::State { state } if state.link == LinkState::Connected && state.axes_deg.is_some())
+    })
+    .await
+    {
+        ServerMessage::State { state } => state,
+        _ => unreachable!(),
+    }
+}
+
+/// A PTP move to `axes_deg` at 50 % velocity, without a tool.
+pub fn axes_move(id: u64, axes_deg: [f64; 6]) -> ClientMessage {
+    ClientMessage::Move(tcpcal_protocol::MoveRequest {
+        id,
+        motion: tcpcal_protocol::Motion::Ptp,
+        target: tcpcal_protocol::MoveTarget::Axes { axes_deg },
+        vel_pct: 50,
+        tool: None,
+        from_axes_deg: None,
+    })
+}
+
 /// What a move result says.
 #[derive(Debug, Clone)]
 pub struct Finished {
