@@ -76,9 +76,19 @@ fn the_fake_camera_offers_exposure_gain_and_pixel_format_and_lacks_gamma() {
             .is_some_and(|e| e.to_string().contains("streams Mono8")),
         "Mono16 was accepted although the frames carry 8 bits"
     );
+    // Still streaming: a frame within a few grabs (UDP on a loaded machine loses a packet
+    // now and then, and an incomplete frame is dropped, as the backlight check does).
+    let mut errors = Vec::new();
+    let streams = (0..5).any(|_| match cam.grab() {
+        Ok(_) => true,
+        Err(e) => {
+            errors.push(e.to_string());
+            false
+        }
+    });
     assert!(
-        cam.grab().is_ok(),
-        "the camera still streams after the settings"
+        streams,
+        "the camera does not stream after the settings: {errors:?}"
     );
 }
 
