@@ -378,15 +378,19 @@ impl LiveView {
             return;
         }
         let box_h = 8.0 + 18.0 * lines.len() as f64;
+        let tip = self
+            .detection
+            .map(|d| (to_canvas(d.u, d.v).1, d.direction_deg));
+        let top = label_top(tip, ch, box_h);
         ctx.set_fill_style_str("rgba(0,0,0,0.6)");
-        ctx.fill_rect(8.0, 8.0, box_w, box_h);
+        ctx.fill_rect(8.0, top, box_w, box_h);
         ctx.set_fill_style_str(if self.detection.is_none() && self.error.is_some() {
             "#ff8080"
         } else {
             "#f0f0f0"
         });
         for (i, l) in lines.iter().enumerate() {
-            let _ = ctx.fill_text(l, 16.0, 24.0 + 18.0 * i as f64);
+            let _ = ctx.fill_text(l, 16.0, top + 16.0 + 18.0 * i as f64);
         }
     }
 }
@@ -394,6 +398,32 @@ impl LiveView {
 /// The width of `text` in the context's font, px.
 fn measure(ctx: &CanvasRenderingContext2d, text: &str) -> f64 {
     ctx.measure_text(text).map_or(0.0, |m| m.width())
+}
+
+/// Where the text panel's top goes on a view `view_h` px high: away from the tool, so the
+/// outline the operator judges stays visible. `tip` is the tip's canvas y and the tool axis
+/// (deg, image frame, from the stem to the tip); the panel goes to the end of the view the
+/// stem does not enter from, unless the tip itself lies there.
+pub fn label_top(tip: Option<(f64, f64)>, view_h: f64, box_h: f64) -> f64 {
+    const MARGIN: f64 = 8.0;
+    let top = MARGIN;
+    let bottom = (view_h - box_h - MARGIN).max(MARGIN);
+    let Some((tip_y, axis_deg)) = tip else {
+        return top;
+    };
+    let covers = |y: f64| tip_y >= y - 24.0 && tip_y <= y + box_h + 24.0;
+    // The axis points from the stem to the tip: pointing down, the stem is above.
+    let stem_above = libm::sin(axis_deg.to_radians()) > 0.0;
+    let (first, second) = if stem_above {
+        (bottom, top)
+    } else {
+        (top, bottom)
+    };
+    if covers(first) && !covers(second) {
+        second
+    } else {
+        first
+    }
 }
 
 /// `text` broken at spaces into lines no wider than `max_w` by `width` (a word longer
@@ -421,6 +451,20 @@ pub fn wrap(text: &str, max_w: f64, width: impl Fn(&str) -> f64) -> Vec<String> 
 
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn the_text_panel_keeps_off_the_tool() {
+        use super::label_top;
+        // A tool from the top (axis 90 deg, pointing down), tip in the middle: panel below.
+        assert_eq!(label_top(Some((140.0, 90.0)), 280.0, 80.0), 192.0);
+        // A tool from the bottom: panel on top.
+        assert_eq!(label_top(Some((140.0, -90.0)), 280.0, 80.0), 8.0);
+        // From the top with the tip low in the view: the panel would hide it, so on top.
+        assert_eq!(label_top(Some((240.0, 90.0)), 280.0, 80.0), 8.0);
+        // Nothing found: on top; a view too small for the panel: never above it.
+        assert_eq!(label_top(None, 280.0, 80.0), 8.0);
+        assert_eq!(label_top(Some((10.0, -90.0)), 50.0, 80.0), 8.0);
+    }
+
     use super::*;
 
     #[test]

@@ -875,9 +875,13 @@ impl Ui {
         Some(reason)
     }
 
-    /// "move 11 of about 39, about 30 s left" (the time from this run's pace so far).
+    /// "move 11 of about 39, about 30 s left" (the time from this run's pace so far);
+    /// before the procedure has planned a move, "preparing the first move".
     pub fn progress_text(&self, now_ms: f64) -> String {
         let total = self.move_no + self.moves_left;
+        if total == 0 {
+            return "preparing the first move".into();
+        }
         let mut text = format!("move {} of about {}", self.move_no, total);
         let paced = self.move_no.saturating_sub(self.pace_from_move);
         if !self.step_mode && paced >= 3 && self.moves_left > 0 {

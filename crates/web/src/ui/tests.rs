@@ -304,6 +304,14 @@ fn a_second_operator_tab_is_told_who_is_in_control() {
 
 #[test]
 fn an_observer_who_joins_mid_run_follows_it_from_the_progress() {
+    let mut early = Ui::new();
+    early.connected(Role::Observer, 0.0);
+    early.progress(0, 0, false, 0.0);
+    assert_eq!(
+        early.progress_text(0.0),
+        "preparing the first move",
+        "not \"move 0 of about 0\" while the light is checked"
+    );
     let mut ui = Ui::new();
     ui.connected(Role::Observer, 0.0);
     ui.progress(5, 30, false, 0.0);
