@@ -304,6 +304,8 @@ pub struct TcpCheck {
     start: Option<(KukaFrame, Axes)>,
     /// The last reported axes, whatever the stage.
     last_axes: Option<Axes>,
+    /// The camera response pooled over the check's frames (issue 25).
+    response_pool: tcpcal_vision::ResponsePool,
 }
 
 fn rotation_camera(abc: &[f64; 3]) -> nalgebra::Rotation3<f64> {
@@ -369,6 +371,7 @@ impl TcpCheck {
             stage: Stage::ReadingPose,
             start: None,
             last_axes: None,
+            response_pool: tcpcal_vision::ResponsePool::new(),
         })
     }
 
@@ -835,8 +838,9 @@ impl TcpCheck {
             } => {
                 self.images += 1;
                 self.full_size.get_or_insert(full_size);
-                tcpcal_vision::detect(&image)
-                    .map(|d| TipMeasurement::from_detection(&d, origin))
+                self.response_pool
+                    .detect(&image)
+                    .map(|m| TipMeasurement::from_detection(&m.detection, origin))
                     .map_err(|e| e.to_string())
             }
             Observation::Detection {

@@ -292,6 +292,10 @@ pub struct Procedure {
     /// Planned duration of the moves requested so far, s.
     #[serde(default)]
     motion_time_s: f64,
+    /// The camera response pooled over this run's frames (issue 25): one frame's clipped
+    /// edges tell it too loosely, the run's frames together tell it (unless it is told).
+    #[serde(default)]
+    response_pool: tcpcal_vision::ResponsePool,
 }
 
 /// Internal result: a failure ends the procedure.
@@ -337,6 +341,7 @@ impl Procedure {
             tip_checks: TipChecks::default(),
             stage2_from_move: None,
             motion_time_s: 0.0,
+            response_pool: tcpcal_vision::ResponsePool::new(),
         };
         p.issue_read(None, 0);
         p

@@ -35,7 +35,7 @@ use crate::outline::{
 };
 pub use crate::prepare::MIN_IMAGE_SIDE;
 use crate::prepare::{MAX_BLUR_SIGMA_PX, Prepared, prepare};
-use crate::response::{ResponseReport, ResponseSource};
+use crate::response::{ResponseEvidence, ResponseReport, ResponseSource};
 use crate::stem::{Lit, stem_axis};
 use crate::{GrayImage, guards, spread};
 
@@ -103,6 +103,9 @@ pub struct Measurement {
     /// The tip's sigma from the end fit alone (before the response's share): what the two
     /// first-tip strategies of a wide tool are compared by.
     pub(crate) fit_sigma_px: f64,
+    /// This frame's evidence on the response, when detected through a [`crate::ResponsePool`]
+    /// (what the pool adds).
+    pub evidence: Option<ResponseEvidence>,
 }
 
 /// Finds the tool tip on the light: edges located where the light is half way between tool
@@ -247,6 +250,7 @@ fn finish(
         detection: detection(&refined, sigma_px),
         response: light.report,
         fit_sigma_px,
+        evidence: light.evidence,
     })
 }
 

@@ -54,4 +54,6 @@ pub use detect::{
     detect_with_debug, estimate_response,
 };
 pub use mask::Mask;
-pub use response::{CameraResponse, ResponseReport, ResponseSource};
+pub use response::{
+    CameraResponse, PooledResponse, ResponseEvidence, ResponsePool, ResponseReport, ResponseSource,
+};

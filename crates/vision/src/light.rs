@@ -11,8 +11,12 @@
 use crate::GrayImage;
 use crate::error::VisionError;
 use crate::geom::EdgePoint;
-use crate::response::estimate::{Curve, EdgeProfile, Estimate, Known, Levels, estimate};
-use crate::response::{CameraResponse, LEVELS, ResponseReport, ResponseSource};
+use crate::response::estimate::{
+    Curve, EdgeProfile, Estimate, Known, Levels, estimate, grid_evidence,
+};
+use crate::response::{
+    CameraResponse, LEVELS, ResponseEvidence, ResponsePool, ResponseReport, ResponseSource,
+};
 
 /// A background with more than this share of its pixels at grey 255 clips.
 pub(crate) const CLIPPED_SHARE: f64 = 0.05;
@@ -69,6 +73,8 @@ pub(crate) struct LightPlan {
     pub(crate) assumed: bool,
     /// What is reported.
     pub(crate) report: ResponseReport,
+    /// This frame's evidence on the response (when pooling).
+    pub(crate) evidence: Option<ResponseEvidence>,
 }
 
 /// Grey levels near the tip, and what the histogram says of the background.
@@ -92,13 +98,66 @@ pub(crate) fn plan(
     locate: &mut Locate,
     wider: &mut Locate,
 ) -> Result<Planned, VisionError> {
+    let mut evidence = None;
+    let mut planned = plan_with(
+        img,
+        grey_pts,
+        lv,
+        grey_sigma,
+        source,
+        (locate, wider),
+        &mut evidence,
+    )?;
+    planned.0.evidence = evidence;
+    Ok(planned)
+}
+
+/// The estimate of the response from `profile`: through the pool when the source is one
+/// (this frame's evidence added to it, and left in `evidence`) and it holds enough
+/// frames, else the frame's own. The flag: through the pool.
+fn estimate_on(
+    profile: &EdgeProfile,
+    levels: Levels,
+    known: Known,
+    pool: Option<&ResponsePool>,
+    evidence: &mut Option<ResponseEvidence>,
+) -> Option<(Estimate, bool)> {
+    if let Some(pool) = pool
+        && let Some(chi) = grid_evidence(profile, levels)
+    {
+        let ev = ResponseEvidence::new(levels.clipped, chi);
+        let pooled = pool.with(&ev).response();
+        *evidence = Some(ev);
+        // An unclipped run the pool finds linear keeps the frame's own estimate (today's
+        // path for a linear camera).
+        if let Some(pr) = pooled
+            && pr.clipped == levels.clipped
+            && (levels.clipped || pr.response != CameraResponse::Linear)
+            && let Some(e) = estimate(profile, levels, Known::Pooled(pr.best, &pr.region))
+        {
+            return Some((e, true));
+        }
+    }
+    estimate(profile, levels, known).map(|e| (e, false))
+}
+
+/// See [`plan`]; the frame's evidence on the response goes to `evidence` when pooling.
+fn plan_with(
+    img: &GrayImage,
+    grey_pts: &[EdgePoint],
+    lv: GreyLevels,
+    grey_sigma: f64,
+    source: &ResponseSource,
+    (locate, wider): (&mut Locate, &mut Locate),
+    evidence: &mut Option<ResponseEvidence>,
+) -> Result<Planned, VisionError> {
     let clipped = lv.saturated_share > CLIPPED_SHARE;
     let told = match source {
         ResponseSource::Told(r) => {
             r.validate()?;
             Some(r)
         }
-        ResponseSource::Estimate => None,
+        ResponseSource::Estimate | ResponseSource::Pooled(_) => None,
     };
     let grey_plan = |edge_sd_px: f64, response: CameraResponse, blur: f64| LightPlan {
         lut: None,
@@ -108,6 +167,7 @@ pub(crate) fn plan(
         blur_px: None,
         edge_sd_px,
         assumed: false,
+        evidence: None,
         report: ResponseReport {
             response,
             told: told.is_some(),
@@ -133,19 +193,35 @@ pub(crate) fn plan(
         None => Known::Nothing,
         Some(r) => Known::Curve(curve_of(r), r.told_gain()),
     };
-    let from = |pts: &[EdgePoint]| {
-        (pts.len() >= MIN_POINTS)
-            .then(|| EdgeProfile::collect(img, pts, grey_sigma, reach))
-            .and_then(|p| estimate(&p, levels, known))
+    let pool = match source {
+        ResponseSource::Pooled(p) => Some(p.as_ref()),
+        _ => None,
     };
     // A thin end (a needle, a torch's wire) has no straight edge with room for its step:
     // the silhouette farther back (the body, the nozzle) shows the response.
     let grey_level = 0.5 * (lv.dark + lv.bright);
     let mut from_wider = false;
-    let est = from(grey_pts).or_else(|| {
-        from_wider = true;
-        from(&wider(None, grey_level))
-    });
+    let mut est = None;
+    for wide in [false, true] {
+        let wide_pts;
+        let pts: &[EdgePoint] = if wide {
+            wide_pts = wider(None, grey_level);
+            &wide_pts
+        } else {
+            grey_pts
+        };
+        if pts.len() < MIN_POINTS {
+            continue;
+        }
+        let profile = EdgeProfile::collect(img, pts, grey_sigma, reach);
+        est = estimate_on(&profile, levels, known, pool, evidence);
+        if est.is_some() {
+            from_wider = wide;
+            break;
+        }
+    }
+    let pooled = est.as_ref().is_some_and(|e| e.1);
+    let est = est.map(|e| e.0);
     let Some(est) = est else {
         // Told, on an unclipped background: the edges at half light through the told
         // curve, without a profile to fit.
@@ -173,7 +249,9 @@ pub(crate) fn plan(
         return Ok((plan, None));
     };
     let response = est.response(clipped, told);
-    let gain_told = told.is_some_and(|r| r.told_gain().is_some());
+    // Pooled: the run's frames tell the background's light as a told response does (the
+    // responses they cannot tell apart are in the estimate's own doubt).
+    let gain_told = pooled || told.is_some_and(|r| r.told_gain().is_some());
     let model_sd = model_sd(&est, clipped, gain_told);
     let edge_sd = (est.delta_sd * est.delta_sd + model_sd * model_sd).sqrt();
     if est.gamma == Some(1.0) && !clipped {
@@ -229,6 +307,7 @@ fn half_light_plan(
         edge_sd_px: report.edge_shift_sd_px,
         assumed: false,
         report,
+        evidence: None,
     };
     (plan, Some(pts))
 }
@@ -283,6 +362,7 @@ fn clipped_plan(
         edge_sd_px: 0.0,
         assumed: false,
         report: report(step.s),
+        evidence: None,
     };
     let edge_sd = plan.report.edge_shift_sd_px;
     Ok((

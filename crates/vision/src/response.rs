@@ -13,6 +13,9 @@
 //! background has a light above 1 (`gain` times full scale).
 
 pub(crate) mod estimate;
+pub(crate) mod pool;
+
+pub use pool::{MIN_POOL_FRAMES, PooledResponse, ResponseEvidence, ResponsePool};
 
 use serde::{Deserialize, Serialize};
 
@@ -51,6 +54,9 @@ pub enum ResponseSource {
     Estimate,
     /// Told by the caller (the camera's configured response).
     Told(CameraResponse),
+    /// Pooled over the run's earlier frames ([`ResponsePool::detect`]): this frame's evidence
+    /// is added to the pool, whose response is used once it holds enough frames.
+    Pooled(Box<ResponsePool>),
 }
 
 /// The response the detector used, with what it saw of the background.

@@ -264,3 +264,48 @@ fn an_overexposed_needle_is_measured_through_its_body() {
         );
     }
 }
+
+/// Issue 25's pool: the frames of one run through a clipped, gamma-encoded camera (chisels
+/// under gamma 0.45 overexposed 1.3x, where one frame's estimate takes the wrong response
+/// and refuses its tip). Through the pool every accepted tip lies within max(0.3 px, its
+/// 95 % radius), more of the run's frames are accepted than frame by frame, the pool's
+/// gammas hold the camera's, and the pool survives a store (serde) as the procedure keeps it.
+#[test]
+fn a_run_pooled_through_a_clipped_gamma_camera_is_measured_and_never_wrong() {
+    use tcpcal_vision::ResponsePool;
+    let sensor = RESPONSES[5].1;
+    let mut pool = ResponsePool::new();
+    let (mut alone, mut pooled) = (Cell::default(), Cell::default());
+    for seed in 0..8 {
+        let sc = scene("chisel", sensor, 52_000 + seed, &[(640, 480), (800, 600)]);
+        check(&sc, &ResponseSource::Estimate, &mut alone, "alone");
+        let img = render(&sc);
+        pooled.n += 1;
+        if let Ok(m) = pool.detect(&img) {
+            let d = m.detection;
+            let r95 = TIP_95_FACTOR * d.sigma_px;
+            let e = libm::hypot(d.u - sc.tip.0, d.v - sc.tip.1);
+            println!(
+                "seed {seed}: error {e:.3} px, 95 % radius {r95:.3} px, {:?}",
+                m.response.response
+            );
+            if r95 <= ACCEPT_RADIUS95_PX {
+                pooled.accepted += 1;
+                assert!(e <= SLACK_PX.max(r95), "seed {seed}: {e} px off, r95 {r95}");
+            }
+        }
+    }
+    println!(
+        "accepted alone {}/{}, pooled {}/{}",
+        alone.accepted, alone.n, pooled.accepted, pooled.n
+    );
+    assert!(alone.wrong.is_empty(), "{:?}", alone.wrong);
+    assert!(pooled.accepted > alone.accepted);
+    let r = pool.response().expect("a pooled response");
+    assert!(r.gamma_range.0 <= 0.45 && 0.45 <= r.gamma_range.1, "{r:?}");
+    let stored: ResponsePool =
+        serde_json::from_str(&serde_json::to_string(&pool).unwrap()).unwrap();
+    // (JSON keeps the sums to their last digit or so: the pooled response is what counts.)
+    assert_eq!(stored.response(), pool.response());
+    assert_eq!(stored.frames(), pool.frames());
+}

@@ -66,13 +66,14 @@ fn distance(a: &KukaFrame, b: &KukaFrame) -> (f64, f64) {
 }
 
 impl Procedure {
-    /// The tip in a frame, through the told camera response if the config has one.
+    /// The tip in a frame, through the told camera response if the config has one, else
+    /// through the response pooled over the run's frames (this one's added).
     fn detect(
-        &self,
+        &mut self,
         image: &tcpcal_vision::GrayImage,
     ) -> Result<tcpcal_vision::Detection, tcpcal_vision::VisionError> {
         match &self.config.camera_response {
-            None => tcpcal_vision::detect(image),
+            None => self.response_pool.detect(image).map(|m| m.detection),
             Some(r) => tcpcal_vision::detect_on_light(
                 image,
                 &tcpcal_vision::ResponseSource::Told(r.clone()),

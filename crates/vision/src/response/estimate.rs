@@ -490,11 +490,72 @@ pub(crate) struct Estimate {
     clippy::large_enum_variant,
     reason = "made once per image; a copy costs 2 KiB"
 )]
-pub(crate) enum Known {
+pub(crate) enum Known<'a> {
     /// Nothing: gamma (and a clipped background's light) are fitted.
     Nothing,
     /// The curve, and the background's light when the response says.
     Curve(Curve, Option<f64>),
+    /// Pooled over the run's frames: the best grid point, and the grid points the pool
+    /// cannot tell from it (the step is fitted at each: their spread is the edge's doubt).
+    Pooled(usize, &'a [usize]),
+}
+
+/// Gammas of the evidence grid: from this, in [`GRID_GAMMA_STEP`] steps, [`GRID_GAMMAS`] of them
+/// (0.30 to 1.20: gamma 1 is the grid's point [`GRID_LINEAR`]).
+const GRID_GAMMA_LO: f64 = 0.3;
+/// See [`GRID_GAMMA_LO`].
+const GRID_GAMMA_STEP: f64 = 0.05;
+/// See [`GRID_GAMMA_LO`].
+pub(crate) const GRID_GAMMAS: usize = 19;
+/// The grid's gamma index of a linear response.
+pub(crate) const GRID_LINEAR: usize = 14;
+/// A clipped background's light on the grid: log-spaced over [1, [`MAX_GAIN`]], this many.
+pub(crate) const GRID_GAINS: usize = 25;
+/// A grid point the profile cannot be fitted at scores this (finite, so sums stay finite).
+pub(crate) const UNFIT: f64 = 1e9;
+
+/// The response of evidence-grid point `k` (gamma index times gains plus gain index; an
+/// unclipped grid has one gain per gamma): gamma, and a clipped background's light.
+pub(crate) fn grid_point(k: usize, clipped: bool) -> (f64, Option<f64>) {
+    let nk = if clipped { GRID_GAINS } else { 1 };
+    let gamma = GRID_GAMMA_LO + GRID_GAMMA_STEP * (k / nk) as f64;
+    let gain = clipped.then(|| {
+        let f = (k % nk) as f64 / (GRID_GAINS - 1) as f64;
+        libm::exp(f * libm::log(MAX_GAIN))
+    });
+    (gamma, gain)
+}
+
+/// Points of the evidence grid.
+pub(crate) fn grid_len(clipped: bool) -> usize {
+    GRID_GAMMAS * if clipped { GRID_GAINS } else { 1 }
+}
+
+/// One frame's evidence on the response: at every grid point ([`grid_point`]) the profile's
+/// residual for that response (its step refitted), in units of the best point's residual
+/// variance and weighted by how much the profile counts ([`evidence`]). The camera's response
+/// is the same in every frame of a run, so these add up over the frames.
+pub(crate) fn grid_evidence(profile: &EdgeProfile, lv: Levels) -> Option<Vec<f64>> {
+    let bins = profile.bins();
+    let n_bins = bins.len() as f64;
+    let lv = plateau_levels(&bins, lv);
+    let fits: Vec<Option<StepFit>> = (0..grid_len(lv.clipped))
+        .map(|k| {
+            let (g, gain) = grid_point(k, lv.clipped);
+            fit_step(&bins, lv, &Curve::Power(g), gain)
+        })
+        .collect();
+    let best = fits
+        .iter()
+        .flatten()
+        .min_by(|a, b| a.chi2.total_cmp(&b.chi2))
+        .copied()?;
+    let scale = evidence(best, n_bins) / noise_var(best, n_bins);
+    Some(
+        fits.iter()
+            .map(|f| f.map_or(UNFIT, |f| (f.chi2 * scale).min(UNFIT)))
+            .collect(),
+    )
 }
 
 /// Fits the response to the profile. `None` when the profile has too few usable bins.
@@ -502,6 +563,7 @@ pub(crate) fn estimate(profile: &EdgeProfile, lv: Levels, known: Known) -> Optio
     let bins = profile.bins();
     let n_bins = bins.len() as f64;
     match known {
+        Known::Pooled(best, region) => pooled(&bins, lv, best, region),
         Known::Curve(curve, x_b) => {
             let x_b = if lv.clipped { x_b } else { None };
             let step = if lv.clipped && x_b.is_none() {
@@ -596,6 +658,36 @@ pub(crate) fn estimate(profile: &EdgeProfile, lv: Levels, known: Known) -> Optio
             })
         }
     }
+}
+
+/// The step of this frame at the pool's best response; its edge's doubt is the spread of the
+/// step's middle over the responses the pool cannot tell from the best (a +-2-sigma range
+/// over four, as [`interval_sd`]).
+fn pooled(bins: &[Bin], lv: Levels, best: usize, region: &[usize]) -> Option<Estimate> {
+    let lv = plateau_levels(bins, lv);
+    let at = |k: usize| {
+        let (g, gain) = grid_point(k, lv.clipped);
+        fit_step(bins, lv, &Curve::Power(g), gain).map(|s| (g, s))
+    };
+    let (g, step) = at(best)?;
+    let (mut lo, mut hi) = (step.delta, step.delta);
+    for &k in region {
+        match at(k) {
+            Some((_, s)) => {
+                lo = lo.min(s.delta);
+                hi = hi.max(s.delta);
+            }
+            // A response the pool allows that this profile cannot even fit: no bound.
+            None => return None,
+        }
+    }
+    Some(Estimate {
+        curve: Curve::Power(g),
+        gamma: Some(g),
+        step,
+        delta_sd: 0.25 * (hi - lo),
+        visible_px: visible_width(bins, lv),
+    })
 }
 
 /// How wide the step's part between a tenth of the way up and the clip is, px (infinite
