@@ -92,7 +92,10 @@ pub use base::{
 pub use camera::{CameraBase, TipObservation};
 pub use error::{CalibError, Result};
 pub use estimate::{TcpEstimate, TcpMethod};
-pub use lsq::{solve_fixed_point, solve_fixed_point_with_offsets, solve_image_plane};
+pub use lsq::{
+    image_plane_worst_shift_mm, solve_fixed_point, solve_fixed_point_with_offsets,
+    solve_image_plane,
+};
 pub use motion::{CameraAxis, centring_pose, rotate_about_camera_axis};
 pub use pose::{FlangePose, flange_pose_from_kuka};
 pub use sphere::four_point_sphere;

@@ -135,27 +135,8 @@ pub fn solve_image_plane(
     check_rotation_diversity(&poses)?;
 
     let rt = camera.rotation.inverse();
-    let sx = noise.image_plane_sigma_mm(camera.alpha_mm_per_px);
-    let sy = noise.image_plane_sigma_mm(camera.beta_mm_per_px);
-    let sref = sx.max(sy);
-    let weight = |s: f64| if s > 0.0 { sref / s } else { 1.0 };
-    let w = [weight(sx), weight(sy)];
-
+    let ImagePlaneSystem { a, b, w, sref } = image_plane_system(camera, observations, noise);
     let n = observations.len();
-    let mut a = DMatrix::zeros(2 * n, 5);
-    let mut b = DVector::zeros(2 * n);
-    for (i, o) in observations.iter().enumerate() {
-        let q = (rt * o.flange.rotation.to_rotation_matrix()).into_inner();
-        let pc = rt * o.flange.translation.vector;
-        let off = camera.image_offset_mm(&o.tip_px);
-        for k in 0..2 {
-            for j in 0..3 {
-                a[(2 * i + k, j)] = w[k] * q[(k, j)];
-            }
-            a[(2 * i + k, 3 + k)] = -w[k];
-            b[2 * i + k] = w[k] * (off[k] - pc[k]);
-        }
-    }
     let sol = solve_lsq(&a, &b, IMAGE_PLANE, HINT_IMAGE)?;
     let t = Vector3::new(sol.x[0], sol.x[1], sol.x[2]);
     let dof = 2 * n - 5;
@@ -186,4 +167,76 @@ pub fn solve_image_plane(
         sol.condition,
         None,
     ))
+}
+
+/// The weighted rows of [`solve_image_plane`]: two per observation (u and v of `W_pi`,
+/// each weighted by `sref / sigma` of its pixel scale), unknowns `t` and the image-plane
+/// coordinates of the fixed point.
+struct ImagePlaneSystem {
+    a: DMatrix<f64>,
+    b: DVector<f64>,
+    w: [f64; 2],
+    sref: f64,
+}
+
+fn image_plane_system(
+    camera: &CameraBase,
+    observations: &[TipObservation],
+    noise: &NoiseModel,
+) -> ImagePlaneSystem {
+    let rt = camera.rotation.inverse();
+    let sx = noise.image_plane_sigma_mm(camera.alpha_mm_per_px);
+    let sy = noise.image_plane_sigma_mm(camera.beta_mm_per_px);
+    let sref = sx.max(sy);
+    let weight = |s: f64| if s > 0.0 { sref / s } else { 1.0 };
+    let w = [weight(sx), weight(sy)];
+    let n = observations.len();
+    let mut a = DMatrix::zeros(2 * n, 5);
+    let mut b = DVector::zeros(2 * n);
+    for (i, o) in observations.iter().enumerate() {
+        let q = (rt * o.flange.rotation.to_rotation_matrix()).into_inner();
+        let pc = rt * o.flange.translation.vector;
+        let off = camera.image_offset_mm(&o.tip_px);
+        for k in 0..2 {
+            for j in 0..3 {
+                a[(2 * i + k, j)] = w[k] * q[(k, j)];
+            }
+            a[(2 * i + k, 3 + k)] = -w[k];
+            b[2 * i + k] = w[k] * (off[k] - pc[k]);
+        }
+    }
+    ImagePlaneSystem { a, b, w, sref }
+}
+
+/// The largest TCP shift (mm) that a systematic error of each view's tip of at most
+/// `per_view_mm` (an image-plane offset of that length in any direction, as an arm's
+/// kinematic errors give, which no number of views averages out) can cause in
+/// [`solve_image_plane`] of these observations: `per_view_mm sqrt(n lambda_max)` of the
+/// TCP block of `(A^T A)^-1`, the worst case of `|A^+ b|` over every `|b_i| <= per_view_mm`
+/// (weights included).
+pub fn image_plane_worst_shift_mm(
+    camera: &CameraBase,
+    observations: &[TipObservation],
+    noise: &NoiseModel,
+    per_view_mm: f64,
+) -> Result<f64> {
+    ensure_non_negative("per-view tip error (mm)", per_view_mm)?;
+    if per_view_mm == 0.0 {
+        return Ok(0.0);
+    }
+    camera.validate()?;
+    noise.validate()?;
+    for o in observations {
+        o.validate()?;
+    }
+    let sys = image_plane_system(camera, observations, noise);
+    let sol = solve_lsq(&sys.a, &sys.b, IMAGE_PLANE, HINT_IMAGE)?;
+    let tt: Matrix3<f64> = sol.cov_unit.fixed_view::<3, 3>(0, 0).into_owned();
+    let lmax = tt
+        .symmetric_eigenvalues()
+        .iter()
+        .copied()
+        .fold(0.0_f64, f64::max);
+    let wmax = sys.w[0].max(sys.w[1]);
+    Ok(per_view_mm * wmax * (observations.len() as f64 * lmax).sqrt())
 }

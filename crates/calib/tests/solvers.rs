@@ -7,7 +7,7 @@ mod common;
 use std::f64::consts::{FRAC_PI_2, FRAC_PI_4, FRAC_PI_8, PI};
 
 use common::{Cell, SplitMix64};
-use nalgebra::{Matrix3, Vector3};
+use nalgebra::{Matrix3, Vector2, Vector3};
 use tcpcal_calib::*;
 
 const EXACT_MM: f64 = 1e-9;
@@ -283,4 +283,54 @@ fn commanded_motions_feed_the_solver() {
     // Rotating about the TCP keeps the tip in place.
     let f4 = rotate_about_camera_axis(&f1, &cell.camera, CameraAxis::Y, 45.0, &cell.tcp).unwrap();
     assert!(((f4 * nalgebra::Point3::from(cell.tcp)).coords - cell.target).norm() < 1e-9);
+}
+
+#[test]
+fn systematic_tip_errors_shift_the_image_plane_tcp_no_more_than_the_worst_case() {
+    // Exact views (the twin cell has no noise by default), then every view's tip moved by a
+    // systematic error of at most 0.02 mm: the TCP moves, but never beyond the worst case.
+    let cell = Cell::twin();
+    let mut rng = SplitMix64::new(9);
+    let r1 = Cell::initial_rotation(tilt());
+    let obs: Vec<TipObservation> = (0..8)
+        .map(|k| {
+            let r = cell.rotate_cam(
+                &r1,
+                Vector3::new(1.0 - 0.2 * k as f64, 0.4 * k as f64, 1.0),
+                0.3 + 0.05 * k as f64,
+            );
+            let p = cell.centre(&(cell.target - r1 * cell.tcp), &r);
+            cell.observe(&r, &p, &mut rng)
+        })
+        .collect();
+    let noise = NoiseModel::default();
+    let exact = solve_image_plane(&cell.camera, &obs, &noise).unwrap();
+    let e = 0.02;
+    let worst = image_plane_worst_shift_mm(&cell.camera, &obs, &noise, e).unwrap();
+    assert!(worst >= e, "{worst}");
+    let mut largest: f64 = 0.0;
+    for trial in 0..200 {
+        let moved: Vec<TipObservation> = obs
+            .iter()
+            .map(|o| {
+                let a = rng.uniform() * std::f64::consts::TAU;
+                let len = if trial % 2 == 0 { e } else { e * rng.uniform() };
+                let mut o = *o;
+                o.tip_px += Vector2::new(
+                    len * libm::cos(a) / cell.camera.alpha_mm_per_px,
+                    len * libm::sin(a) / cell.camera.beta_mm_per_px,
+                );
+                o
+            })
+            .collect();
+        let est = solve_image_plane(&cell.camera, &moved, &noise).unwrap();
+        largest = largest.max((est.tcp_mm - exact.tcp_mm).norm());
+    }
+    assert!(largest > 0.0 && largest <= worst, "{largest} > {worst}");
+    // No error, no shift; a negative one is refused.
+    assert_eq!(
+        image_plane_worst_shift_mm(&cell.camera, &obs, &noise, 0.0).unwrap(),
+        0.0
+    );
+    assert!(image_plane_worst_shift_mm(&cell.camera, &obs, &noise, -1.0).is_err());
 }

@@ -31,6 +31,8 @@ pub const DEFAULT_TARGET_BOUND95_MM: f64 = 0.03;
 /// Default [`ProcedureConfig::target_axis_bound95_deg`], degrees: half the matrix's bar of
 /// 0.2 deg.
 pub const DEFAULT_TARGET_AXIS_BOUND95_DEG: f64 = 0.1;
+/// Default [`ProcedureConfig::move_budget`], moves.
+pub const DEFAULT_MOVE_BUDGET: usize = 32;
 /// Default [`ProcedureConfig::roi_tool_mm`], mm: an 8 mm rod's radius and 2 mm of light
 /// beside it.
 pub const DEFAULT_ROI_TOOL_MM: f64 = 6.0;
@@ -42,6 +44,23 @@ pub const DEFAULT_TIP_PREDICTION_SHARE: f64 = 0.15;
 pub struct GivenCameraBase {
     /// `R_pi` as KUKA A, B, C in degrees (columns: image u, image v, optical axis in base).
     pub abc_deg: [f64; 3],
+}
+
+/// What an arm's kinematic errors (mastering, link lengths: from its mastering report or a
+/// laser tracker's measurement) do to the tip of the tool at the calibration's place, beyond
+/// its repeatability (issue 29). No tip measurement sees them as an error of the arm: the
+/// part that turns with the flange is a longer or shorter tool to every view, and the rest
+/// changes from one turn to the next by the same amount in every calibration, so more views
+/// do not average it out. The result's 95 % bound is widened by what they can shift the TCP.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[serde(default)]
+pub struct ArmAccuracy {
+    /// The tip's error that turns with the flange (an offset in the flange frame), mm: it
+    /// enters the TCP as it is.
+    pub flange_offset_mm: f64,
+    /// The largest rest of the tip's error over turns of up to 45 deg about the tip (once a
+    /// common offset in the base and one in the flange frame are taken out), mm.
+    pub tip_spread_mm: f64,
 }
 
 /// Everything the procedure can be told.
@@ -154,8 +173,16 @@ pub struct ProcedureConfig {
     pub motion: MotionConfig,
     /// Noise model of the uncertainty propagation.
     pub noise: NoiseModel,
+    /// The arm's kinematic errors at the tip, when known (none by default: a mastered arm
+    /// whose errors are far below its repeatability).
+    pub arm_accuracy: ArmAccuracy,
     /// Most moves one calibration may use.
     pub max_moves: usize,
+    /// The moves a calibration aims to stay within (issue 29: an integrator's cycle time):
+    /// the second stage makes no turn that would leave too few of them for the verification
+    /// and the way back, and ends with its bound and that reason. `max_moves` stays the
+    /// guard that fails a calibration gone wrong.
+    pub move_budget: usize,
     /// The second stage stops once the TCP's 95 % bound is below this, mm (issue 29); its
     /// plan (`passes` x 7 orientations) stays the cap.
     pub target_bound95_mm: f64,
@@ -203,7 +230,9 @@ impl Default for ProcedureConfig {
             roi_tool_mm: DEFAULT_ROI_TOOL_MM,
             motion: MotionConfig::default(),
             noise: NoiseModel::default(),
+            arm_accuracy: ArmAccuracy::default(),
             max_moves: 150,
+            move_budget: DEFAULT_MOVE_BUDGET,
             target_bound95_mm: DEFAULT_TARGET_BOUND95_MM,
             target_axis_bound95_deg: DEFAULT_TARGET_AXIS_BOUND95_DEG,
             camera_response: None,

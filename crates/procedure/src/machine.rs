@@ -180,7 +180,7 @@ impl Phase {
                 Goal::Stage2 { stage2, .. } => stage2.bound95_mm,
                 Goal::Initial { .. } | Goal::Stage1 { .. } => None,
             },
-            Phase::Verify { verify, .. } => Some(verify.solved.estimate.bound95_mm),
+            Phase::Verify { verify, .. } => Some(verify.solved.bound95_mm()),
             Phase::Returning { outcome, .. } | Phase::Finished { outcome, .. } => match outcome {
                 Outcome::Done(r) => Some(r.bound95_mm),
                 Outcome::Failed(_) => None,
@@ -704,7 +704,7 @@ impl Procedure {
             ))),
             Phase::Base(b) => match p.base_shorter(&b) {
                 Some(t) => Ok(t?.or_message(format!(
-                    "tip lost in a planar move ({reason}); shorter moves from the start pose"
+                    "tip lost in a planar move ({reason}); the move again, shorter, from where the tip was last seen"
                 ))),
                 None => Err(detection(reason)),
             },

@@ -402,6 +402,17 @@ pub enum BoundShortfall {
     },
     /// Every rotation the plan holds was made or refused by the motion check (the cap).
     RotationsUsed,
+    /// The calibration's move budget ([`crate::ProcedureConfig::move_budget`]) was used.
+    MoveBudget {
+        /// The budget, moves.
+        moves: usize,
+    },
+    /// The arm's own kinematic errors ([`crate::config::ArmAccuracy`]) can shift the TCP by
+    /// this much whatever the number of views: the bound includes it.
+    ArmErrors {
+        /// What they can shift the TCP by, mm.
+        shift_mm: f64,
+    },
 }
 
 impl std::fmt::Display for BoundTarget {
@@ -434,6 +445,14 @@ impl std::fmt::Display for BoundTarget {
                     BoundShortfall::RotationsUsed => write!(
                         f,
                         "every rotation the motion check allows was made; the result is usable with its own bound"
+                    ),
+                    BoundShortfall::MoveBudget { moves } => write!(
+                        f,
+                        "the budget of {moves} moves was used; the result is usable with its own bound"
+                    ),
+                    BoundShortfall::ArmErrors { shift_mm } => write!(
+                        f,
+                        "the arm's own kinematic errors can shift the TCP by {shift_mm:.3} mm (a longer or shorter tool to every view), more views do not help; the result is usable with its own bound"
                     ),
                 }
             }

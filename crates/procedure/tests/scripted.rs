@@ -936,9 +936,11 @@ fn the_second_stage_stops_once_the_bound_is_below_the_target() {
 #[test]
 fn a_target_out_of_reach_ends_with_the_bound_and_the_reason() {
     let (mut cell, _) = script([80.0, -60.0]);
+    // No move budget: the plan's rotations are the cap here.
     let mut p = Procedure::new(ProcedureConfig {
         target_bound95_mm: 1e-4,
         passes: 2,
+        move_budget: usize::MAX,
         ..adaptive()
     });
     let (r, _, _) = calibrate_logged(&mut p, &mut cell, |_, _, _| {});
@@ -1038,8 +1040,10 @@ fn views_that_scatter_more_than_the_model_end_the_second_stage_with_that_reason(
     // after ten views (of the plan's 35) with its bound and the scatter as the reason, not
     // with a failure.
     let (mut cell, _) = script([80.0, -60.0]);
+    // No move budget: the scatter is what ends the second stage here.
     let mut p = Procedure::new(ProcedureConfig {
         target_bound95_mm: 0.01,
+        move_budget: usize::MAX,
         ..adaptive()
     });
     let (r, _, _) = calibrate_logged(&mut p, &mut cell, |step, k, tip| {
@@ -1070,4 +1074,77 @@ fn views_that_scatter_more_than_the_model_end_the_second_stage_with_that_reason(
     }
     assert!(r.bound95_mm > 0.01);
     assert!(r.bound_target.unwrap().to_string().contains("scatter"));
+}
+
+#[test]
+fn a_target_the_move_budget_cannot_reach_ends_with_the_bound_and_the_budget() {
+    let (mut cell, _) = script([80.0, -60.0]);
+    let mut p = Procedure::new(ProcedureConfig {
+        target_bound95_mm: 1e-4,
+        move_budget: 20,
+        ..adaptive()
+    });
+    let (r, moves, _) = calibrate_logged(&mut p, &mut cell, |_, _, _| {});
+    let r = r.unwrap();
+    assert!(exact(&r), "{:?}", r.tool);
+    // The verification turn and the way back included (the result counts the moves before
+    // the way back).
+    assert!(moves.len() <= 20, "{} moves: {moves:?}", moves.len());
+    assert_eq!(r.moves + 1, moves.len());
+    match r.bound_target {
+        Some(tcpcal_procedure::BoundTarget::NotReached { reason, .. }) => assert_eq!(
+            reason,
+            tcpcal_procedure::BoundShortfall::MoveBudget { moves: 20 }
+        ),
+        other => panic!("{other:?}"),
+    }
+    assert!(r.bound95_mm > 1e-4);
+    assert!(
+        r.bound_target
+            .unwrap()
+            .to_string()
+            .contains("budget of 20 moves")
+    );
+}
+
+#[test]
+fn an_arm_whose_errors_shift_the_tcp_widens_the_bound_by_that_and_says_so() {
+    let run = |arm: tcpcal_procedure::ArmAccuracy| {
+        let (mut cell, _) = script([80.0, -60.0]);
+        let mut p = Procedure::new(ProcedureConfig {
+            arm_accuracy: arm,
+            ..adaptive()
+        });
+        let (r, moves, _) = calibrate_logged(&mut p, &mut cell, |_, _, _| {});
+        (r.unwrap(), moves.len())
+    };
+    let (mastered, mastered_moves) = run(tcpcal_procedure::ArmAccuracy::default());
+    let (r, arm_moves) = run(tcpcal_procedure::ArmAccuracy {
+        flange_offset_mm: 0.04,
+        tip_spread_mm: 0.01,
+    });
+    // The views are exact: the TCP is, and only the bound says what the arm may add.
+    assert!(exact(&r), "{:?}", r.tool);
+    let Some(tcpcal_procedure::BoundTarget::NotReached {
+        reason: tcpcal_procedure::BoundShortfall::ArmErrors { shift_mm },
+        ..
+    }) = r.bound_target
+    else {
+        panic!("{:?}", r.bound_target);
+    };
+    // The flange offset as it is, and the spread at least once more.
+    assert!(shift_mm >= 0.05, "{shift_mm}");
+    assert!(r.bound95_mm >= shift_mm, "{} {shift_mm}", r.bound95_mm);
+    assert!(r.bound95_mm > mastered.bound95_mm + 0.04);
+    assert!(
+        r.bound_target
+            .unwrap()
+            .to_string()
+            .contains("kinematic errors")
+    );
+    // More views would not help: the views stop once their own bound is below the shift.
+    assert!(
+        arm_moves <= mastered_moves,
+        "{arm_moves} > {mastered_moves}"
+    );
 }

@@ -135,6 +135,82 @@ impl RobotErrors {
     }
 }
 
+/// Turns of [`RobotErrors::tip_accuracy_mm`] about the tool's x and y, degrees: up to the
+/// calibration's tilt limit (`ProcedureConfig::second_stage_max_tilt_deg`).
+pub const ACCURACY_TILTS_DEG: [f64; 6] = [-30.0, -20.0, -10.0, 10.0, 20.0, 30.0];
+/// ... and about its z, degrees: up to its widest turn about the optical axis.
+pub const ACCURACY_TURNS_DEG: [f64; 6] = [-45.0, -30.0, -15.0, 15.0, 30.0, 45.0];
+
+impl RobotErrors {
+    /// What these errors do to the tip `tcp_mm` (flange frame) of arm `k` at `axes_deg`
+    /// and over turns about it by [`ACCURACY_TILTS_DEG`] and [`ACCURACY_TURNS_DEG`], as a
+    /// mastering report or a laser tracker would give them: the tip's error (true minus
+    /// nominal) fitted as an offset in the base frame (no TCP measurement sees it) plus
+    /// one that turns with the flange (a longer or shorter tool), then the largest rest, mm:
+    /// `(|flange offset|, largest rest)`. `None` when too few turns have an axis solution
+    /// to fit them.
+    pub fn tip_accuracy_mm(
+        &self,
+        k: &OpwParameters,
+        axes_deg: &[f64; 6],
+        tcp_mm: &Vector3<f64>,
+    ) -> Option<(f64, f64)> {
+        let q0 = Axes(*axes_deg);
+        let f0 = k.forward(&q0);
+        let tip = f0.rotation() * tcp_mm + f0.translation();
+        let mut samples = vec![(f0.rotation(), self.tip_error(k, axes_deg, tcp_mm))];
+        let turns = [
+            (Vector3::x_axis(), ACCURACY_TILTS_DEG),
+            (Vector3::y_axis(), ACCURACY_TILTS_DEG),
+            (Vector3::z_axis(), ACCURACY_TURNS_DEG),
+        ];
+        for (axis, angles) in turns {
+            for deg in angles {
+                let r = f0.rotation() * Rotation3::from_axis_angle(&axis, deg.to_radians());
+                let flange = KukaFrame::from_parts(&r, &(tip - r * tcp_mm));
+                // A turn the arm cannot make there is no turn of the calibration either.
+                if let Ok(q) = k.inverse_continuous(&flange, &q0) {
+                    samples.push((r, self.tip_error(k, &q.0, tcp_mm)));
+                }
+            }
+        }
+        // d_i = w + R_i u in the least-squares sense: the normal equations of [I, R_i].
+        let mut ata = nalgebra::Matrix6::<f64>::zeros();
+        let mut atb = nalgebra::Vector6::<f64>::zeros();
+        for (r, d) in &samples {
+            let mut a = nalgebra::Matrix3x6::<f64>::zeros();
+            a.fixed_view_mut::<3, 3>(0, 0)
+                .copy_from(&nalgebra::Matrix3::identity());
+            a.fixed_view_mut::<3, 3>(0, 3).copy_from(r.matrix());
+            ata += a.transpose() * a;
+            atb += a.transpose() * d;
+        }
+        let x = ata.try_inverse()? * atb;
+        let (w, u) = (
+            x.fixed_rows::<3>(0).into_owned(),
+            x.fixed_rows::<3>(3).into_owned(),
+        );
+        let rest = samples
+            .iter()
+            .map(|(r, d)| (d - w - r * u).norm())
+            .fold(0.0, f64::max);
+        Some((u.norm(), rest))
+    }
+
+    /// The real tip minus the nominal one at `axes_deg`, base frame, mm.
+    fn tip_error(
+        &self,
+        k: &OpwParameters,
+        axes_deg: &[f64; 6],
+        tcp_mm: &Vector3<f64>,
+    ) -> Vector3<f64> {
+        let nominal = k.forward(&Axes(*axes_deg));
+        let real = self.true_flange_of(k, axes_deg);
+        (real.rotation() * tcp_mm + real.translation())
+            - (nominal.rotation() * tcp_mm + nominal.translation())
+    }
+}
+
 fn refusal(e: KinematicsError) -> PlanError {
     match e {
         KinematicsError::OutsideLimits { axis, value_deg } if axis >= 1 => {

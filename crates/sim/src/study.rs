@@ -249,6 +249,32 @@ pub fn cell_config_on(base: &CellConfig, kind: StudyKind, seed: u64) -> CellConf
     cfg.with_start_offset(offset, axis, tilt)
 }
 
+/// The tip error told where an arm's errors cannot be worked out, mm: the largest link
+/// error a cell description allows.
+const UNKNOWN_ARM_SPREAD_MM: f64 = 5.0;
+
+/// What the arm's kinematic errors do to the tool's tip at the start pose, as the procedure
+/// is told them (a mastering report's figures; none for an arm without errors). Where they
+/// cannot be worked out (no start axes, too few turns reachable), [`UNKNOWN_ARM_SPREAD_MM`]
+/// is told: the bound then says that little is known.
+fn arm_accuracy(
+    arm: &crate::kr10::RobotErrors,
+    nominal: &tcpcal_robot::OpwParameters,
+    start_axes: Option<[f64; 6]>,
+    tcp_mm: &Vector3<f64>,
+) -> tcpcal_procedure::ArmAccuracy {
+    if arm.is_none() {
+        return tcpcal_procedure::ArmAccuracy::default();
+    }
+    let (flange_offset_mm, tip_spread_mm) = start_axes
+        .and_then(|q| arm.tip_accuracy_mm(nominal, &q, tcp_mm))
+        .unwrap_or((0.0, UNKNOWN_ARM_SPREAD_MM));
+    tcpcal_procedure::ArmAccuracy {
+        flange_offset_mm,
+        tip_spread_mm,
+    }
+}
+
 /// Runs the study on the default cell.
 pub fn run_study(cfg: &StudyConfig) -> StudyReport {
     run_study_with(cfg, |seed| {
@@ -284,11 +310,13 @@ pub fn run_study_with(cfg: &StudyConfig, make: impl Fn(u64) -> CellConfig) -> St
             error_along_axis_mm: None,
         };
         let (arm, nominal) = (cell_cfg.robot_errors, cell_cfg.robot.kinematics);
+        let start_axes = cell_cfg.start_axes().ok();
         match Driver::new(cell_cfg) {
             Err(e) => run_rec.failure = Some(e.to_string()),
             Ok(mut driver) => {
                 let mut procedure = cfg.procedure.clone();
                 procedure.motion = robot.apply_to(&procedure.motion);
+                procedure.arm_accuracy = arm_accuracy(&arm, &nominal, start_axes, &truth);
                 let mut p = Procedure::new(procedure);
                 match run(&mut p, &mut driver) {
                     Err(e) => run_rec.failure = Some(e.to_string()),

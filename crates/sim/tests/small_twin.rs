@@ -50,9 +50,9 @@ pub fn fingerprint(rep: &RunReport, p: &Procedure) -> u64 {
 /// `f64::to_bits` of the TCP X, Y, Z found natively (re-record with `--nocapture` when the
 /// vision, sim or procedure algorithms change).
 pub const EXPECTED_TCP_BITS: [u64; 3] = [
-    4616292414258064580,
-    13850244076954331894,
-    4640803672345549424,
+    4616293638317265408,
+    13850242278910614104,
+    4640803583505429199,
 ];
 
 /// [`fingerprint`] of the native run (re-record together with [`EXPECTED_TCP_BITS`]).
@@ -80,8 +80,11 @@ pub const EXPECTED_TCP_BITS: [u64; 3] = [
 /// at the tilt limit (TCP bits and moves unchanged; was 0x45a8_99e0_a22c_2201), then for the
 /// tilt limit on the tool's angle to the image plane instead of the turn's (22 moves, TCP
 /// error 0.0201 -> 0.0197 mm; was 0xebe4_abca_643a_ca0b), then for one verification turn
-/// instead of two (TCP bits unchanged, 22 -> 21 moves; was 0xbde4_5b2d_9858_bd1a).
-pub const EXPECTED_FINGERPRINT: u64 = 0x5aa9_c76f_4b8f_c47f;
+/// instead of two (TCP bits unchanged, 22 -> 21 moves; was 0xbde4_5b2d_9858_bd1a), then
+/// for the verification view joining the final least squares, the move budget and the
+/// arm's accuracy in the config (21 moves, TCP error 0.0197 -> 0.0204 mm; was
+/// 0x5aa9_c76f_4b8f_c47f).
+pub const EXPECTED_FINGERPRINT: u64 = 0xe3ab_ce63_5252_b510;
 
 #[cfg_attr(not(target_arch = "wasm32"), test)]
 #[allow(dead_code)]

@@ -138,6 +138,7 @@ impl Procedure {
                     c.to_base(&Vector3::new(x * d, y * d, z * along_ray * d / sideways))
                 }
                 None => {
+                    let d = d.min(room_step_mm(&b, d));
                     let axis = [Vector3::x(), Vector3::y(), Vector3::z()][n - 1] * d;
                     axis * self.roomier_sign(&first, &last, &axis)
                 }
@@ -237,20 +238,21 @@ impl Procedure {
         Ok(fit.camera)
     }
 
-    /// The tip left the view during the planar moves (a small field of view): the moves
-    /// start again from the first pose at half the length, down to
-    /// [`MIN_BASE_STEP_SHARE`] of the configured step; `None` when that is reached.
+    /// The tip left the view during the planar moves (a small field of view): the move
+    /// is made again at half the length from the last pose where the tip was seen (the
+    /// samples before it stay: the fit takes chained moves of any length), and the moves
+    /// after it keep that length, down to [`MIN_BASE_STEP_SHARE`] of the configured step;
+    /// `None` when that is reached.
     pub(super) fn base_shorter(&self, b: &Base) -> Option<Step<Transition>> {
         let (full, _) = self.full_steps_mm(b);
         let d = b.step_mm.unwrap_or(full) / 2.0;
-        let first = *b.samples.first()?;
-        if d < full * MIN_BASE_STEP_SHARE {
+        if b.samples.is_empty() || d < full * MIN_BASE_STEP_SHARE {
             return None;
         }
         Some(self.base_step(Base {
             view: b.view,
             refine: b.refine,
-            samples: vec![first],
+            samples: b.samples.clone(),
             step_mm: Some(d),
         }))
     }
@@ -303,6 +305,36 @@ fn refine_step_mm(config: &ProcedureConfig, view: &View, camera: &CameraBase) ->
     let scale = camera.alpha_mm_per_px.min(camera.beta_mm_per_px);
     let d = config.base_refine_share * room_px * scale;
     if d.is_finite() { d.max(0.0) } else { 0.0 }
+}
+
+/// Share of the image's shorter side kept between the tip and the border after a planar
+/// move (the detector needs the tip and some of the tool inside the frame).
+const BORDER_SHARE: f64 = 0.1;
+
+/// The longest of the first planar moves (at most `d`, mm) that keeps the tip inside the
+/// image whichever way it goes (issue 29: on a small field of view a 5 mm move leaves it, and
+/// the moves start again shorter): the image moves so far say how many px a mm moves the tip
+/// at most. `d` before any move is measured, or where none moved the tip.
+fn room_step_mm(b: &Base, d: f64) -> f64 {
+    let px_per_mm = b
+        .samples
+        .windows(2)
+        .filter_map(|w| {
+            let mm = (w[1].flange.translation() - w[0].flange.translation()).norm();
+            (mm > 0.0).then(|| (w[1].tip_px() - w[0].tip_px()).norm() / mm)
+        })
+        .fold(0.0, f64::max);
+    let Some(last) = b.samples.last() else {
+        return d;
+    };
+    let (w, h) = (b.view.size.0 as f64, b.view.size.1 as f64);
+    let t = last.tip_px();
+    let room_px = t.x.min(w - t.x).min(t.y).min(h - t.y) - BORDER_SHARE * w.min(h);
+    if px_per_mm > 0.0 && room_px.is_finite() {
+        (room_px / px_per_mm).clamp(d * MIN_BASE_STEP_SHARE, d)
+    } else {
+        d
+    }
 }
 
 /// Number of planar moves of this pass: three at the start, the refine pattern at the

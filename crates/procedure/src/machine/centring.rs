@@ -114,8 +114,11 @@ impl Procedure {
             &(m.flange.translation() + camera.to_base(&delta_w)),
         );
         // A second-stage view whose centring move the motion check refuses (a wide turn
-        // leaves the wrist near its singularity) is left as it is: the next orientation.
-        if matches!(goal, Goal::Stage2 { .. }) && self.plan(target, MotionKind::Lin).is_err() {
+        // leaves the wrist near its singularity), or that the move budget leaves no move
+        // for, is left as it is: the next orientation.
+        if matches!(goal, Goal::Stage2 { .. })
+            && (self.budget_spent() || self.plan(target, MotionKind::Lin).is_err())
+        {
             if let Goal::Stage2 { stage2, index, .. } = goal {
                 return self.stage2_next(cal, stage2, index);
             }

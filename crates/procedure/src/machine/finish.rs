@@ -56,7 +56,9 @@ impl Procedure {
     /// Analytic solutions of the sets, tool axis and the result (steps 6 and 7).
     pub(super) fn finish(&self, cal: Calibrated, solved: &Solved) -> Step<Transition> {
         let camera = cal.camera;
-        let est = &solved.estimate;
+        // The verification views are in the observations now: the final least squares.
+        let (est, arm_shift_mm) = self.final_estimate(&cal, solved);
+        let est = &est;
         let stage2 = &solved.stage2;
         let residual = solved.residuals_mm.iter().copied().fold(0.0, f64::max);
         if residual > self.config.verification_limit_mm {
@@ -96,7 +98,7 @@ impl Procedure {
         let result = CalibrationResult {
             tool,
             sigma_mm: v3(&est.sigma_mm),
-            bound95_mm: est.bound95_mm,
+            bound95_mm: est.bound95_mm + arm_shift_mm,
             verification_residual_mm: residual,
             verification_residuals_mm: solved.residuals_mm.clone(),
             tool_data_krl: format!(

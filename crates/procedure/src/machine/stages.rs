@@ -6,7 +6,8 @@
 
 use nalgebra::Point3;
 use tcpcal_calib::{
-    AnalyticPoses, CalibError, TcpEstimate, TipObservation, analytic_tcp, solve_image_plane,
+    AnalyticPoses, CalibError, TcpEstimate, TipObservation, analytic_tcp,
+    image_plane_worst_shift_mm, solve_image_plane,
 };
 use tcpcal_robot::MotionKind;
 
@@ -28,6 +29,22 @@ const SCATTER_STOP_VIEWS: usize = 10;
 /// Residuals scattering more than this multiple of the noise model name the scatter as why
 /// the bound stayed above the target.
 const SCATTER_SHARE: f64 = 1.2;
+
+/// How the second stage ended once the arm's own shift of the TCP is added to its bound: a
+/// target reached by the views' bound but not with the shift is not reached, for that reason.
+fn with_arm_shift(target: BoundTarget, bound95_mm: f64, shift_mm: f64) -> BoundTarget {
+    match target {
+        BoundTarget::Reached {
+            target_mm,
+            orientations,
+        } if shift_mm > 0.0 && bound95_mm + shift_mm > target_mm => BoundTarget::NotReached {
+            target_mm,
+            orientations,
+            reason: BoundShortfall::ArmErrors { shift_mm },
+        },
+        other => other,
+    }
+}
 
 /// True once rotations about z and about an image-plane axis are measured.
 fn has_both_axes(stage2: &Stage2) -> bool {
@@ -222,7 +239,16 @@ impl Procedure {
         // kinematic errors, a tip measured poorly). More turns would not help: the result
         // ends here with its bound and that reason.
         if self.out_of_reach(&cal, &stage2) {
-            let target = self.target_missed(&cal, &stage2);
+            let target = self.target_missed(&cal, &stage2, BoundShortfall::RotationsUsed);
+            return self.finish_stage2(cal, stage2, target);
+        }
+        // One more turn would leave too few of the budget's moves for the verification and
+        // the way back: the result ends here with its bound.
+        if self.budget_spent() {
+            let budget = BoundShortfall::MoveBudget {
+                moves: self.config.move_budget,
+            };
+            let target = self.target_missed(&cal, &stage2, budget);
             return self.finish_stage2(cal, stage2, target);
         }
         let noise = self.config.noise;
@@ -267,7 +293,7 @@ impl Procedure {
             if let Some((index, motion)) = self.to_reference(&cal, &stage2) {
                 return Ok(self.back_to_reference(cal, stage2, index, motion));
             }
-            let target = self.target_missed(&cal, &stage2);
+            let target = self.target_missed(&cal, &stage2, BoundShortfall::RotationsUsed);
             let t = self.finish_stage2(cal, stage2, target)?;
             return Ok(if refused > 0 {
                 t.or_message(format!(
@@ -350,6 +376,14 @@ impl Procedure {
             .is_some()
     }
 
+    /// True when a further turn, the verification turns and the way back would take the
+    /// calibration past [`crate::ProcedureConfig::move_budget`] moves.
+    pub(super) fn budget_spent(&self) -> bool {
+        let c = &self.config;
+        let after = self.moves + 1 + c.verification_rotations + usize::from(c.return_to_start);
+        after > c.move_budget
+    }
+
     /// True once [`SCATTER_STOP_VIEWS`] views are in, the views scatter more than the noise
     /// model allows, and the bound would need more views than the plan holds.
     fn out_of_reach(&self, cal: &Calibrated, stage2: &Stage2) -> bool {
@@ -378,8 +412,10 @@ impl Procedure {
         if !positive || orientations < MIN_STAGE2_ORIENTATIONS || !has_both_axes(stage2) {
             return None;
         }
-        let est = self.solve_all(cal, stage2).ok()?;
-        if est.bound95_mm > target {
+        let (est, used) = self.solve_kept(cal, stage2).ok()?;
+        // More views do not shrink what the arm's own errors can shift the TCP by: once
+        // that is above the target, the views stop when their own bound is below it.
+        if est.bound95_mm > target.max(self.arm_shift_mm(cal, &used)) {
             return None;
         }
         // The tool axis comes from the same views (6.2): its bound must be down too.
@@ -390,8 +426,14 @@ impl Procedure {
         })
     }
 
-    /// Why the bound stayed above the target once the rotations ran out.
-    fn target_missed(&self, cal: &Calibrated, stage2: &Stage2) -> BoundTarget {
+    /// Why the bound stayed above the target once the second stage ended for `otherwise`
+    /// (the rotations or the moves ran out): the views' scatter where it is above the model.
+    fn target_missed(
+        &self,
+        cal: &Calibrated,
+        stage2: &Stage2,
+        otherwise: BoundShortfall,
+    ) -> BoundTarget {
         let target = self.config.target_bound95_mm;
         let orientations = stage2.measured_count();
         let est = self.solve_all(cal, stage2).ok();
@@ -408,7 +450,7 @@ impl Procedure {
                 residual_sigma_mm: r,
                 model_sigma_mm: m,
             },
-            _ => BoundShortfall::RotationsUsed,
+            _ => otherwise,
         };
         BoundTarget::NotReached {
             target_mm: target,
@@ -477,6 +519,15 @@ impl Procedure {
     /// common point (taken while the rotation centre was still rough) are therefore left
     /// out of the second solution.
     fn solve_all(&self, cal: &Calibrated, stage2: &Stage2) -> Result<TcpEstimate, CalibError> {
+        self.solve_kept(cal, stage2).map(|(est, _)| est)
+    }
+
+    /// [`Procedure::solve_all`] and the observations its solution used.
+    fn solve_kept(
+        &self,
+        cal: &Calibrated,
+        stage2: &Stage2,
+    ) -> Result<(TcpEstimate, Vec<TipObservation>), CalibError> {
         let camera = cal.camera;
         let obs: Vec<TipObservation> = stage2.observations.iter().map(Meas::observation).collect();
         let first = solve_image_plane(&camera, &obs, &self.config.noise)?;
@@ -493,9 +544,24 @@ impl Procedure {
             .filter(|o| depth(o) <= self.config.max_depth_offset_mm)
             .collect();
         if kept.len() == obs.len() || kept.len() < MIN_KEPT_OBSERVATIONS {
-            return Ok(first);
+            return Ok((first, obs));
         }
-        Ok(solve_image_plane(&camera, &kept, &self.config.noise).unwrap_or(first))
+        Ok(
+            match solve_image_plane(&camera, &kept, &self.config.noise) {
+                Ok(second) => (second, kept),
+                Err(_) => (first, obs),
+            },
+        )
+    }
+
+    /// How far the arm's own kinematic errors ([`crate::config::ArmAccuracy`]) can shift
+    /// the TCP that `used` gives, mm: the offset that turns with the flange as it is, and
+    /// the worst the rest can do through the least squares (0 for an arm without).
+    fn arm_shift_mm(&self, cal: &Calibrated, used: &[TipObservation]) -> f64 {
+        let arm = self.config.arm_accuracy;
+        let rest =
+            image_plane_worst_shift_mm(&cal.camera, used, &self.config.noise, arm.tip_spread_mm);
+        arm.flange_offset_mm.abs() + rest.unwrap_or(f64::INFINITY)
     }
 
     /// A new TCP estimate to rotate about, once rotations about z and an image-plane axis
@@ -520,6 +586,19 @@ impl Procedure {
         }
     }
 
+    /// The final least squares over the second stage's observations and the verification
+    /// views that joined them, and what the arm's errors can shift its TCP by, mm (the
+    /// second stage's solution where the new one fails).
+    pub(super) fn final_estimate(&self, cal: &Calibrated, solved: &Solved) -> (TcpEstimate, f64) {
+        match self.solve_kept(cal, &solved.stage2) {
+            Ok((est, used)) => {
+                let shift = self.arm_shift_mm(cal, &used);
+                (est, shift)
+            }
+            Err(_) => (solved.estimate.clone(), solved.arm_shift_mm),
+        }
+    }
+
     /// The final least squares of the second stage, then the verification.
     fn finish_stage2(
         &self,
@@ -527,12 +606,14 @@ impl Procedure {
         mut stage2: Box<Stage2>,
         bound_target: BoundTarget,
     ) -> Step<Transition> {
-        let est = self
-            .solve_all(&cal, &stage2)
+        let (est, used) = self
+            .solve_kept(&cal, &stage2)
             .map_err(|e| Failure::Calibration {
                 step: StepName::SecondStage,
                 reason: e.into(),
             })?;
+        let arm_shift_mm = self.arm_shift_mm(&cal, &used);
+        let bound_target = with_arm_shift(bound_target, est.bound95_mm, arm_shift_mm);
         stage2.tcp_mm = est.tcp_mm;
         stage2.bound95_mm = Some(est.bound95_mm).filter(|b| b.is_finite());
         let message = format!(
@@ -544,6 +625,7 @@ impl Procedure {
             estimate: est,
             residuals_mm: Vec::new(),
             bound_target,
+            arm_shift_mm,
         };
         Ok(self
             .verify_next(cal, Box::new(solved), 0)?

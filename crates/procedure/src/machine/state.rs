@@ -168,6 +168,16 @@ pub(super) struct Solved {
     pub(super) residuals_mm: Vec<f64>,
     /// How the second stage ended against its target bound.
     pub(super) bound_target: BoundTarget,
+    /// How far the arm's own kinematic errors can shift the TCP, mm (added to the bound).
+    #[serde(default)]
+    pub(super) arm_shift_mm: f64,
+}
+
+impl Solved {
+    /// The result's 95 % bound: the least squares' and what the arm's errors can add.
+    pub(super) fn bound95_mm(&self) -> f64 {
+        self.estimate.bound95_mm + self.arm_shift_mm
+    }
 }
 
 /// Verification rotation `index`, by `angle_deg`, in flight.

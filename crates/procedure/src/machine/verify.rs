@@ -86,6 +86,11 @@ impl Procedure {
     ) -> Step<Transition> {
         let off = cal.camera.image_offset_mm(&m.tip_px());
         v.solved.residuals_mm.push(off.norm());
+        // A turn about the TCP like the second stage's: where the tip stays in the part of
+        // the image the least squares uses, its view enters the final solution too.
+        if (cal.view.reference() - m.tip_px()).norm() <= self.config.max_observation_offset_px {
+            v.solved.stage2.observations.push(m);
+        }
         self.verify_next(cal, v.solved, v.index + 1)
     }
 }

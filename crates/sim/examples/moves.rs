@@ -1,0 +1,72 @@
+//! Developer probe: runs the procedure on one accuracy-study run of a cell and prints every
+//! move it requests with its step and the progress message that chose it, then the result
+//! against the truth (`cargo run --release -p tcpcal-sim --example moves -- CELL.json SEED`).
+use tcpcal_procedure::{Action, Procedure, ProcedureConfig, Request};
+use tcpcal_sim::{CellDesc, Driver, StudyKind};
+
+fn main() -> Result<(), String> {
+    let args: Vec<String> = std::env::args().collect();
+    let path = args.get(1).ok_or("usage: moves CELL.json SEED")?;
+    let text = std::fs::read_to_string(path).map_err(|e| e.to_string())?;
+    let desc = CellDesc::from_json(&text).map_err(|e| e.to_string())?;
+    let base = desc.to_config().map_err(|e| e.to_string())?;
+    let seed: u64 = args
+        .get(2)
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(base.seed);
+    let cfg = tcpcal_sim::study::cell_config_on(&base, StudyKind::Accuracy, seed);
+    let mut driver = Driver::new(cfg).map_err(|e| e.to_string())?;
+    let mut p = Procedure::new(ProcedureConfig::default());
+    for _ in 0..100_000 {
+        let request = match p.poll() {
+            Action::Request(r) => r.clone(),
+            Action::Paused => {
+                p.resume();
+                continue;
+            }
+            Action::Done(r) => {
+                let t = driver.true_tcp_mm();
+                let e = nalgebra::Vector3::new(r.tool.x - t.x, r.tool.y - t.y, r.tool.z - t.z);
+                println!(
+                    "done in {} moves, {} observations: TCP error ({:+.4}, {:+.4}, {:+.4}) |{:.4}| mm, bound95 {:.4} mm, {:?}",
+                    r.moves,
+                    r.observations,
+                    e.x,
+                    e.y,
+                    e.z,
+                    e.norm(),
+                    r.bound95_mm,
+                    r.bound_target
+                );
+                return Ok(());
+            }
+            Action::Failed(f) => {
+                println!("failed: {f}");
+                return Ok(());
+            }
+        };
+        if let Request::Move { .. } = &request {
+            let pr = p.progress();
+            println!("move {:2} {:?}: {}", pr.moves_done + 1, pr.step, pr.message);
+        }
+        let obs = driver.execute(&request).map_err(|e| e.to_string())?;
+        if let (Request::Grab { .. }, tcpcal_procedure::Observation::Frame { image, origin, .. }) =
+            (&request, &obs)
+        {
+            let cell = driver.cell();
+            let truth = cell.camera().project(&cell.true_tcp_base_mm());
+            match tcpcal_vision::detect(image) {
+                Ok(d) => println!(
+                    "    tip ({:.0}, {:.0}) px in {}x{} (truth {truth:?})",
+                    d.u + origin.0 as f64,
+                    d.v + origin.1 as f64,
+                    image.width(),
+                    image.height()
+                ),
+                Err(e) => println!("    no tip: {e} (truth {truth:?})"),
+            }
+        }
+        let _ = p.handle(obs);
+    }
+    Ok(())
+}
