@@ -59,6 +59,24 @@ test('one-button calibration on the twin: result within 0.05 mm, observer sees i
 
     // Full speed: the twin's moves are simulated in real time.
     await op.fill('#speed', '100');
+    // What the page says while it runs (issue 29: the bound shrinking towards the target),
+    // recorded in the page itself every 100 ms from the press of Start.
+    await op.evaluate(() => {
+      window.__bounds = [];
+      window.__said = [];
+      const t0 = performance.now();
+      const seen = () => {
+        const said = `${document.getElementById('run-status').textContent} | ${document.getElementById('progress-text').textContent}`;
+        const prev = window.__said[window.__said.length - 1];
+        if (!prev || prev.said !== said) window.__said.push({ t: ((performance.now() - t0) / 1000).toFixed(1), said });
+        const m = /95 % bound ([\d.]+) mm, target ([\d.]+) mm/.exec(document.getElementById('progress-text').textContent);
+        const last = window.__bounds[window.__bounds.length - 1];
+        if (m && (!last || last.bound !== Number(m[1]))) window.__bounds.push({ bound: Number(m[1]), target: Number(m[2]) });
+      };
+      window.__boundTimer = setInterval(seen, 100);
+    });
+    const movesBefore = (await getJson(`${bridge.url}test/move-log`)).moves.length;
+    const started = Date.now();
     await op.click('#btn-start');
     // Mid-run: the preview animates a planned move; the observer sees progress.
     await op.locator('#move-check.ok').waitFor({ timeout: 60000 });
@@ -66,9 +84,27 @@ test('one-button calibration on the twin: result within 0.05 mm, observer sees i
     assert.ok(await canvasColours(op, 'preview-canvas') > 20, '3D preview is not blank');
     await obs.waitForFunction(() => /move [1-9]/.test(document.getElementById('run-status').textContent), null, { timeout: 60000 });
 
+    // Mid-run: the bound is shown against its target.
+    await op.locator('#progress-text', { hasText: /95 % bound [\d.]+ mm, target/ }).waitFor({ timeout: CALIBRATION_TIMEOUT_MS });
+    await op.locator('section.run').screenshot({ path: path.join(OUT_DIR, 'calibration-bound.png') }).catch(() =>
+      op.screenshot({ path: path.join(OUT_DIR, 'calibration-bound.png') }));
+
     // Wait for the result or a failure, reporting progress meanwhile.
     const { toolData: line, error } = await waitForResult(op, { timeoutMs: CALIBRATION_TIMEOUT_MS, progressMs: 15000 });
     assert.match(line, TOOL_DATA_LINE, error);
+    const seconds = (Date.now() - started) / 1000;
+    const bounds = await op.evaluate(() => { clearInterval(window.__boundTimer); return window.__bounds; });
+    if (process.env.TCPCAL_E2E_TIMELINE) console.log((await op.evaluate(() => window.__said)).map((x) => `# ${x.t} s ${x.said}`).join('\n'));
+    // The calibration's moves: the twin's log from Start to the result (the way back to the
+    // start pose included).
+    const moves = (await getJson(`${bridge.url}test/move-log`)).moves.length - movesBefore;
+    console.log(`# Start to result in ${seconds.toFixed(1)} s, ${moves} moves; bound shown ${bounds.map((b) => b.bound.toFixed(3)).join(' -> ')} mm (target ${bounds[0]?.target} mm)`);
+    assert.ok(moves <= 24, `${moves} moves`);
+    // The bound went down towards the target, ending at it.
+    assert.ok(bounds.length >= 2, JSON.stringify(bounds));
+    const last = bounds[bounds.length - 1];
+    assert.ok(last.bound < bounds[0].bound, JSON.stringify(bounds));
+    assert.ok(last.bound <= last.target, JSON.stringify(bounds));
     const tool = parseToolData(line);
     const truth = await getJson(`${bridge.url}test/ground-truth`);
     const [gx, gy, gz] = truth.tcp_flange_mm;
