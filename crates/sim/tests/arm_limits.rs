@@ -76,3 +76,80 @@ fn a_longer_flange_link_and_a_longer_tool_look_the_same_to_the_camera() {
         "the long arm's TCP is {off:?} off its geometric TCP"
     );
 }
+
+#[test]
+fn an_arm_error_model_splits_into_a_longer_tool_and_a_rest_that_turns_change() {
+    let c = cell(CellConfig::default_cell(1801).tool.tcp_mm.z, 0.0);
+    let (k, q0, tcp) = (c.robot.kinematics, c.start_axes().unwrap(), c.tool.tcp_mm);
+    let of = |e: RobotErrors| e.tip_accuracy_mm(&k, &q0, &tcp).unwrap();
+    // A nominal arm: nothing.
+    let (offset, rest) = of(RobotErrors::default());
+    assert!(offset < 1e-9 && rest < 1e-9, "{offset} {rest}");
+    // A longer wrist-to-flange link is a longer tool: all of it turns with the flange.
+    let (offset, rest) = of(RobotErrors {
+        link_mm: [0.0, 0.0, 0.0, 0.0, 0.0, FLANGE_LINK_ERROR_MM],
+        ..RobotErrors::default()
+    });
+    assert!((offset - FLANGE_LINK_ERROR_MM).abs() < 1e-6, "{offset}");
+    assert!(rest < 1e-6, "{rest}");
+    // A higher A1 moves every pose alike: the base offset, which no view sees.
+    let (offset, rest) = of(RobotErrors {
+        link_mm: [0.3, 0.0, 0.0, 0.0, 0.0, 0.0],
+        ..RobotErrors::default()
+    });
+    assert!(offset < 1e-6 && rest < 1e-6, "{offset} {rest}");
+    // Zero errors of the axes change with the pose: a rest that more views do not average.
+    let (_, rest) = of(RobotErrors {
+        joint_zero_deg: [0.003, -0.004, 0.005, -0.003, 0.004, -0.005],
+        ..RobotErrors::default()
+    });
+    assert!(rest > 1e-3, "{rest}");
+}
+
+#[test]
+fn told_the_arm_error_model_the_bound_covers_the_geometric_tcp_and_says_why() {
+    // The shipped arm-limited cell's errors, on three runs of the default cell: the TCP found
+    // is off the geometric one by what the arm's errors make of it, and the bound says so.
+    let errors = RobotErrors {
+        joint_zero_deg: [0.003, -0.004, 0.005, -0.003, 0.004, -0.005],
+        link_mm: [0.2, -0.1, 0.3, 0.1, -0.2, 0.15],
+    };
+    for seed in [1801, 1802, 1803] {
+        let mut c = CellConfig::default_cell(seed);
+        c.robot_errors = errors;
+        let (k, q0, tcp) = (c.robot.kinematics, c.start_axes().unwrap(), c.tool.tcp_mm);
+        let (flange_offset_mm, tip_spread_mm) = errors.tip_accuracy_mm(&k, &q0, &tcp).unwrap();
+        let cfg = ProcedureConfig {
+            arm_accuracy: tcpcal_procedure::ArmAccuracy {
+                flange_offset_mm,
+                tip_spread_mm,
+            },
+            ..ProcedureConfig::default()
+        };
+        let mut twin = Driver::new(c).unwrap();
+        let rep = run(&mut Procedure::new(cfg), &mut twin).unwrap();
+        let r = rep.outcome.as_ref().unwrap();
+        let error = (Vector3::new(r.tool.x, r.tool.y, r.tool.z) - rep.true_tcp_mm).norm();
+        assert!(
+            error <= r.bound95_mm,
+            "seed {seed}: error {error} > bound {}",
+            r.bound95_mm
+        );
+        assert!(
+            matches!(
+                r.bound_target,
+                Some(tcpcal_procedure::BoundTarget::NotReached {
+                    reason: tcpcal_procedure::BoundShortfall::ArmErrors { .. },
+                    ..
+                })
+            ),
+            "seed {seed}: {:?}",
+            r.bound_target
+        );
+        assert!(
+            rep.moves <= ProcedureConfig::default().move_budget,
+            "{}",
+            rep.moves
+        );
+    }
+}
