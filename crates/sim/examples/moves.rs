@@ -1,6 +1,7 @@
 //! Developer probe: runs the procedure on one accuracy-study run of a cell and prints every
 //! move it requests with its step and the progress message that chose it, then the result
-//! against the truth (`cargo run --release -p tcpcal-sim --example moves -- CELL.json SEED`).
+//! against the truth (`cargo run --release -p tcpcal-sim --example moves -- CELL.json SEED`;
+//! `MOVES_ALL=1` adds every answer, message and the phase after it).
 use tcpcal_procedure::{Action, Procedure, ProcedureConfig, Request};
 use tcpcal_sim::{CellDesc, Driver, StudyKind};
 
@@ -45,9 +46,13 @@ fn main() -> Result<(), String> {
                 return Ok(());
             }
         };
-        if let Request::Move { .. } = &request {
+        if let Request::Move { motion, .. } = &request {
             let pr = p.progress();
-            println!("move {:2} {:?}: {}", pr.moves_done + 1, pr.step, pr.message);
+            let f = motion.flange;
+            println!(
+                "move {:2} {:?} to ({:.3}, {:.3}, {:.3}; {:.2}, {:.2}, {:.2}): {}",
+                pr.moves_done, pr.step, f.x, f.y, f.z, f.a, f.b, f.c, pr.message
+            );
         }
         let obs = driver.execute(&request).map_err(|e| e.to_string())?;
         if let (Request::Grab { .. }, tcpcal_procedure::Observation::Frame { image, origin, .. }) =
@@ -66,7 +71,34 @@ fn main() -> Result<(), String> {
                 Err(e) => println!("    no tip: {e} (truth {truth:?})"),
             }
         }
+        if std::env::var_os("MOVES_ALL").is_some() && !matches!(request, Request::Grab { .. }) {
+            let text = format!("{obs:?}");
+            println!("    answer: {}", &text[..text.len().min(200)]);
+        }
         let _ = p.handle(obs);
+        if std::env::var_os("MOVES_ALL").is_some() {
+            println!("    says: {}", p.progress().message);
+            if let Ok(v) = serde_json::to_value(&p) {
+                let phase = &v["phase"];
+                let kind = phase
+                    .as_object()
+                    .and_then(|o| o.keys().next().cloned())
+                    .unwrap_or_default();
+                let inner = &phase[&kind];
+                let goal = &inner["goal"];
+                let g = goal
+                    .as_object()
+                    .and_then(|o| o.keys().next().cloned())
+                    .unwrap_or_default();
+                println!(
+                    "    phase {kind} goal {g} index {} angle {} run {} tried {}",
+                    goal[&g]["index"],
+                    goal[&g]["angle_deg"],
+                    inner["run"],
+                    goal[&g]["stage2"]["tried"]
+                );
+            }
+        }
     }
     Ok(())
 }

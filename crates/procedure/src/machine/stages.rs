@@ -26,6 +26,10 @@ const MIN_STAGE2_ORIENTATIONS: usize = 4;
 /// From this many views on, a bound that cannot reach the target within the plan ends the
 /// second stage.
 const SCATTER_STOP_VIEWS: usize = 10;
+/// A turn ending this close to where the robot stands is no turn, mm ...
+const SAME_POSE_MM: f64 = 0.01;
+/// ... and degrees.
+const SAME_POSE_DEG: f64 = 0.01;
 /// Residuals scattering more than this multiple of the noise model name the scatter as why
 /// the bound stayed above the target.
 const SCATTER_SHARE: f64 = 1.2;
@@ -279,6 +283,11 @@ impl Procedure {
                 refused += 1;
                 continue;
             };
+            // A turn to where the robot already stands (the same turn of another pass, after
+            // a view that could not be centred) would show the same view again.
+            if self.already_there(&motion) {
+                continue;
+            }
             let r = motion.flange.rotation();
             let after = info + choice::information(&camera, &noise, [&r]);
             let score = choice::tcp_covariance(&camera, &noise, &after)
@@ -313,6 +322,20 @@ impl Procedure {
         let t = self.stage2_move(cal, stage2, index, angle, motion);
         let said = t.message.clone().unwrap_or_default();
         Ok(t.message(format!("{said}: {why}")))
+    }
+
+    /// True when `motion` ends where the robot was last reported (within 0.01 mm and
+    /// 0.01 deg).
+    fn already_there(&self, motion: &MoveRequest) -> bool {
+        self.robot.is_some_and(|r| {
+            let apart_mm = (r.flange.translation() - motion.flange.translation()).norm();
+            let apart_deg = r
+                .flange
+                .rotation()
+                .angle_to(&motion.flange.rotation())
+                .to_degrees();
+            apart_mm < SAME_POSE_MM && apart_deg < SAME_POSE_DEG
+        })
     }
 
     /// True when turning by `angle_deg` as `planned` leaves the tool at most
