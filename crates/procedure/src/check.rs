@@ -550,6 +550,7 @@ impl TcpCheck {
             axes: plan.target.axes,
             from_axes: axes,
             duration_s: plan.duration_s,
+            to_axes: false,
         })
     }
 

@@ -152,6 +152,12 @@ pub struct MoveRequest {
     pub from_axes: Axes,
     /// Duration predicted by the motion check, s.
     pub duration_s: f64,
+    /// Move to `axes` (an axis-specific PTP) rather than to the pose with `status` and
+    /// `turn`: the way back to the start pose (issue 29), whose axes the controller
+    /// reported; a pose with an axis at 0 deg there (A6 with the tool straight down) has
+    /// two Turn bits a rounding apart, and the controller's own check refused the other one.
+    #[serde(default)]
+    pub to_axes: bool,
 }
 
 /// What the procedure asks its environment to do next.

@@ -276,10 +276,14 @@ pub fn wire_move(id: u64, m: &tcpcal_procedure::MoveRequest, vel_pct: u8) -> Wir
             MotionKind::Lin => Motion::Lin,
             MotionKind::Ptp => Motion::Ptp,
         },
-        target: WireTarget::Pose {
-            pose: m.flange,
-            s: Some(i32::from(m.status)),
-            t: Some(i32::from(m.turn)),
+        target: if m.to_axes {
+            WireTarget::Axes { axes_deg: m.axes.0 }
+        } else {
+            WireTarget::Pose {
+                pose: m.flange,
+                s: Some(i32::from(m.status)),
+                t: Some(i32::from(m.turn)),
+            }
         },
         vel_pct,
         tool: None,

@@ -234,6 +234,7 @@ impl Procedure {
             axes: plan.target.axes,
             from_axes: robot.axes,
             duration_s: plan.duration_s,
+            to_axes: false,
         })
     }
 

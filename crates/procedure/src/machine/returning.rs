@@ -69,8 +69,14 @@ impl Procedure {
     /// other move, so the controller's S and T are those of the solution it will take;
     /// an axis at exactly 0 deg there may come back from the pose as -1e-9 with the other
     /// Turn bit).
+    ///
+    /// It is requested as a move to the start's axes ([`MoveRequest::to_axes`]), the
+    /// planned pose, Status and Turn beside them for an environment that moves to poses.
     fn plan_back(&self, start: &RobotState) -> Result<MoveRequest, CheckProblem> {
-        self.plan(start.flange, MotionKind::Ptp)
+        let mut motion = self.plan(start.flange, MotionKind::Ptp)?;
+        motion.axes = start.axes;
+        motion.to_axes = true;
+        Ok(motion)
     }
 
     /// The way back ended (`problem`: why the robot may not be at the start): the outcome
