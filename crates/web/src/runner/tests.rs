@@ -586,3 +586,38 @@ fn a_frame_captured_before_the_run_started_is_not_its_first_view() {
     q.tick(16.0);
     assert_eq!(q.detections().len(), 1);
 }
+
+#[test]
+fn the_way_back_is_sent_as_a_move_to_the_start_axes() {
+    // The start pose has A6 at 0 deg: its Turn bit is a rounding away from the other one, so
+    // the way back goes to the axes the controller reported there, not to the pose.
+    let start = Axes([0.0, -90.0, 90.0, 0.0, 30.0, 0.0]);
+    let motion = tcpcal_procedure::MoveRequest {
+        flange: tcpcal_geometry::KukaFrame::identity(),
+        kind: MotionKind::Ptp,
+        status: 2,
+        turn: 2,
+        axes: start,
+        from_axes: Axes([1.0, -80.0, 95.0, 5.0, 40.0, -3.0]),
+        duration_s: 1.0,
+        to_axes: true,
+    };
+    let wire = super::wire_move(7, &motion, 20);
+    assert_eq!(wire.target, WireTarget::Axes { axes_deg: start.0 });
+    let pose = super::wire_move(
+        7,
+        &tcpcal_procedure::MoveRequest {
+            to_axes: false,
+            ..motion
+        },
+        20,
+    );
+    assert!(matches!(
+        pose.target,
+        WireTarget::Pose {
+            s: Some(2),
+            t: Some(2),
+            ..
+        }
+    ));
+}
