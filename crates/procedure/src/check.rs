@@ -465,7 +465,8 @@ impl TcpCheck {
         let may_move = !matches!(outcome, Err(CheckError::Move(_)));
         // To the flange pose reported at the start, the solution nearest to the axes now
         // (as every other move: an axis at exactly 0 deg there may come back from the pose
-        // with the other Turn bit).
+        // with the other Turn bit), requested as a move to the start's axes (a controller's
+        // own check may round the pose to the other Turn bit).
         let back = match (self.start, self.last_axes) {
             (Some((flange, start)), Some(now))
                 if may_move
@@ -475,7 +476,11 @@ impl TcpCheck {
                         .zip(start.0.iter())
                         .any(|(a, b)| (a - b).abs() > 0.01) =>
             {
-                self.plan_from(Some(now), flange).ok()
+                self.plan_from(Some(now), flange).ok().map(|m| MoveRequest {
+                    axes: start,
+                    to_axes: true,
+                    ..m
+                })
             }
             _ => None,
         };
