@@ -83,8 +83,10 @@ pub const EXPECTED_TCP_BITS: [u64; 3] = [
 /// instead of two (TCP bits unchanged, 22 -> 21 moves; was 0xbde4_5b2d_9858_bd1a), then
 /// for the verification view joining the final least squares, the move budget and the
 /// arm's accuracy in the config (21 moves, TCP error 0.0197 -> 0.0204 mm; was
-/// 0x5aa9_c76f_4b8f_c47f).
-pub const EXPECTED_FINGERPRINT: u64 = 0xe3ab_ce63_5252_b510;
+/// 0x5aa9_c76f_4b8f_c47f), then for the serialised layout only (TCP bits and moves
+/// unchanged, issue 25): the procedure keeps the camera response pooled over its frames
+/// (was 0xe3ab_ce63_5252_b510).
+pub const EXPECTED_FINGERPRINT: u64 = 0x1913_d876_3ccb_a4a2;
 
 #[cfg_attr(not(target_arch = "wasm32"), test)]
 #[allow(dead_code)]
