@@ -3,20 +3,10 @@
 //! against the truth (`cargo run --release -p tcpcal-sim --example moves -- CELL.json SEED`;
 //! `MOVES_ALL=1` adds every answer, message and the phase after it).
 use tcpcal_procedure::{Action, Procedure, ProcedureConfig, Request};
-use tcpcal_sim::{CellDesc, Driver, StudyKind};
+mod probe;
 
 fn main() -> Result<(), String> {
-    let args: Vec<String> = std::env::args().collect();
-    let path = args.get(1).ok_or("usage: moves CELL.json SEED")?;
-    let text = std::fs::read_to_string(path).map_err(|e| e.to_string())?;
-    let desc = CellDesc::from_json(&text).map_err(|e| e.to_string())?;
-    let base = desc.to_config().map_err(|e| e.to_string())?;
-    let seed: u64 = args
-        .get(2)
-        .and_then(|s| s.parse().ok())
-        .unwrap_or(base.seed);
-    let cfg = tcpcal_sim::study::cell_config_on(&base, StudyKind::Accuracy, seed);
-    let mut driver = Driver::new(cfg).map_err(|e| e.to_string())?;
+    let mut driver = probe::study_driver("usage: moves CELL.json SEED")?;
     let mut p = Procedure::new(ProcedureConfig::default());
     for _ in 0..100_000 {
         let request = match p.poll() {

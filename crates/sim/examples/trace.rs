@@ -3,24 +3,14 @@
 //! (`cargo run --release -p tcpcal-sim --example trace -- CELL.json SEED`); frames whose
 //! detection is more than `TRACE_PX` (default 0.5) px off are written to /tmp/trace_N.pgm.
 use tcpcal_procedure::{Action, Observation, Procedure, ProcedureConfig, Request};
-use tcpcal_sim::{CellDesc, Driver, StudyKind};
+mod probe;
 
 fn main() -> Result<(), String> {
-    let args: Vec<String> = std::env::args().collect();
-    let path = args.get(1).ok_or("usage: trace CELL.json SEED")?;
-    let text = std::fs::read_to_string(path).map_err(|e| e.to_string())?;
-    let desc = CellDesc::from_json(&text).map_err(|e| e.to_string())?;
-    let base = desc.to_config().map_err(|e| e.to_string())?;
-    let seed: u64 = args
-        .get(2)
-        .and_then(|s| s.parse().ok())
-        .unwrap_or(base.seed);
+    let mut driver = probe::study_driver("usage: trace CELL.json SEED")?;
     let limit: f64 = std::env::var("TRACE_PX")
         .ok()
         .and_then(|v| v.parse().ok())
         .unwrap_or(0.5);
-    let cfg = tcpcal_sim::study::cell_config_on(&base, StudyKind::Accuracy, seed);
-    let mut driver = Driver::new(cfg).map_err(|e| e.to_string())?;
     let mut p = Procedure::new(ProcedureConfig::default());
     let mut frame = 0;
     for _ in 0..100_000 {
