@@ -3,10 +3,9 @@
 //! doubles nothing; a bridge killed with SIGKILL half way through a batch sends every
 //! record exactly once after its restart; two cells write concurrently; a wrong password or
 //! an unreachable server is said clearly in the log and calibrations go on.
-#![allow(clippy::unwrap_used, clippy::expect_used)]
 
-mod common;
-mod plant_support;
+use crate::common;
+use crate::plant_support;
 
 use std::path::PathBuf;
 use std::time::Duration;

@@ -1,11 +1,10 @@
 //! Issue 16, TLS: the page and the WebSocket over `https://` and `wss://` on one port with
 //! a self-signed certificate that the client trusts explicitly; a plain-HTTP client gets
 //! nothing. All on 127.0.0.1.
-#![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use std::sync::Arc;
 
-mod common;
+use crate::common;
 
 use common::{TOKEN, serve_with};
 use futures_util::{SinkExt, StreamExt};

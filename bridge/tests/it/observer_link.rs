@@ -2,12 +2,11 @@
 //! operator's page gets the link and can revoke it, which closes the pages that watch with
 //! it. On 127.0.0.1 with `loopback_observers_open` off, so that this machine's pages are
 //! treated as remote ones.
-#![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use std::net::SocketAddr;
 use std::time::Duration;
 
-mod common;
+use crate::common;
 
 use common::{TOKEN, Ws, connect_as, send, serve_with, wait_within};
 use tcpcal_bridge::{ServiceOptions, start_services};

@@ -1,13 +1,12 @@
 //! Issue 12, the session side: a stalled or silent operator is dropped as lost (7), STOP is
 //! never refused (8), a flooding client cannot fill the session log (10), replies to one
 //! client are logged (12) and a token never is (15). All on 127.0.0.1 with the twin.
-#![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
-mod common;
+use crate::common;
 
 use common::{
     Bridge, Socket, Ws, axes_move, connect_as, connect_raw, send, serve_with, wait_connected,

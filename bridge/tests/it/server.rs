@@ -1,5 +1,4 @@
 //! The bridge over real sockets on 127.0.0.1: static files, origin check, hello.
-#![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use std::path::PathBuf;
 use std::sync::Arc;

@@ -3,13 +3,12 @@
 //! kernel's socket buffers as the link's queue) gets at least 5 fps and is never more than
 //! 1 s behind the camera; a direct observer costs at most `--observer-max-kbps` (4 Mbit/s)
 //! at at least 5 fps; the operator meanwhile gets every frame, lossless. The figures are
-//! printed (`cargo test -p tcpcal-bridge --test observer_live -- --nocapture`).
-#![allow(clippy::unwrap_used, clippy::expect_used)]
+//! printed (`cargo test -p tcpcal-bridge --test it -- observer_live:: --nocapture`).
 
 use std::net::SocketAddr;
 use std::time::{Duration, SystemTime, UNIX_EPOCH};
 
-mod common;
+use crate::common;
 
 use common::{TOKEN, Ws, connect_as, serve_with};
 use tcpcal_bridge::camera::live::DEFAULT_OBSERVER_MAX_KBPS;

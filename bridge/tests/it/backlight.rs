@@ -3,11 +3,10 @@
 //! settings and the image statistics. A folder of overexposed images (a camera that cannot
 //! be set) is measured and the operator told what to change; the twin with an
 //! overexposed response is set right through its camera settings.
-#![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use std::path::{Path, PathBuf};
 
-mod common;
+use crate::common;
 
 use common::{Bridge, Ws, connect_as, send, serve_with, wait_for};
 use tcpcal_bridge::{ServiceOptions, start_services};

@@ -1,12 +1,11 @@
 //! The bridge with the in-process twin over real sockets on 127.0.0.1: moves and their
 //! results, roles, stop/start, a lost operator, refused input, frames, test hooks.
-#![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use std::net::SocketAddr;
 use std::path::PathBuf;
 use std::time::Duration;
 
-mod common;
+use crate::common;
 
 use common::{Bridge, Ws, axes_move, connect, send, serve_with, wait_connected, wait_within};
 use tcpcal_bridge::{ServiceOptions, start_services};

@@ -2,7 +2,6 @@
 //! bounded downloads, a connection cap, SIGTERM, the session log's order and torn tails,
 //! security headers, the Host check, symlinks out of the web dir, and the token sources.
 //! Everything talks to 127.0.0.1 only and every wait is bounded.
-#![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use std::io::{BufRead, BufReader, Read as _};
 use std::net::SocketAddr;

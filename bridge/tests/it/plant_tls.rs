@@ -1,10 +1,9 @@
 //! Issue 30: replication over TLS when the URL asks for it (`sslmode=require`): the server's
 //! certificate is verified against `sslrootcert`; one that is not trusted is refused with a
 //! clear message, nothing is sent in clear instead, and calibrations go on.
-#![allow(clippy::unwrap_used, clippy::expect_used)]
 
-mod common;
-mod plant_support;
+use crate::common;
+use crate::plant_support;
 
 use std::time::Duration;
 

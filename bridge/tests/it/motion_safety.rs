@@ -2,9 +2,8 @@
 //! move the bridge checked. Each case runs on the in-process twin and, for S/T, stale start,
 //! a tool left on the controller and a link drop, also against `tcpcal krc-sim` over
 //! KUKAVARPROXY with moves that take seconds. The controller's own move log is the witness.
-#![allow(clippy::unwrap_used, clippy::expect_used)]
 
-mod common;
+use crate::common;
 
 use std::sync::{Arc, Mutex};
 use std::time::Duration;

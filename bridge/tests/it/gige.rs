@@ -1,11 +1,10 @@
 //! GigE Vision for real: Aravis' fake GigE Vision camera (`arv-fake-gv-camera-0.8` from
 //! Debian's aravis-tools) on 127.0.0.1, opened by address (unicast only, no discovery
 //! broadcast), streamed through the bridge to a WebSocket client.
-//! Run with `cargo test -p tcpcal-bridge --features gige --test gige` (`cargo xtask test`).
+//! Run with `cargo test -p tcpcal-bridge --features gige --test it -- gige::` (`cargo xtask test`).
 #![cfg(feature = "gige")]
-#![allow(clippy::unwrap_used, clippy::expect_used)]
 
-mod fake_gige;
+use crate::fake_gige;
 
 use std::path::PathBuf;
 use std::sync::Arc;

@@ -3,7 +3,6 @@
 //! when older than `--session-retention-days` or while the log passes
 //! `--session-log-max-mb`; the current records file, the tool history (`tcpcal.sqlite`),
 //! sibling directories and other files always stay.
-#![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use std::fs::File;
 use std::io::{BufRead, BufReader};

@@ -1,12 +1,11 @@
 //! Issue 17: a read-only page that holds the operator link asks for control; the operator
 //! keeps it or hands it over, and the hand-over cannot be raced by another page with the
 //! token (the old operator's own reconnect included). On 127.0.0.1 with the twin.
-#![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use std::net::SocketAddr;
 use std::time::Duration;
 
-mod common;
+use crate::common;
 
 use common::{TOKEN, Ws, connect_with_ticket, send, serve_with, wait_within};
 use tcpcal_bridge::{ServiceOptions, start_services};

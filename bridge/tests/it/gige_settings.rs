@@ -2,11 +2,10 @@
 //! (`arv-fake-gv-camera-0.8` on 127.0.0.1, opened by address: nothing leaves loopback).
 //! It offers ExposureTimeAbs, GainRaw and PixelFormat (Mono8, Mono16, Bayer, RGB) and no
 //! gamma, LUT or black level: the check sets what it has and names what it lacks.
-//! Run with `cargo test -p tcpcal-bridge --features gige --test gige_settings`.
+//! Run with `cargo test -p tcpcal-bridge --features gige --test it -- gige_settings::`.
 #![cfg(feature = "gige")]
-#![allow(clippy::unwrap_used, clippy::expect_used)]
 
-mod fake_gige;
+use crate::fake_gige;
 
 use std::time::Duration;
 

@@ -2,9 +2,8 @@
 //! calibrations and controller writes; it is killed with SIGKILL while it records them,
 //! restarted on the same data directory, and every row the page was told about is there,
 //! in a consistent database. Observers read the library, only the operator changes it.
-#![allow(clippy::unwrap_used, clippy::expect_used)]
 
-mod common;
+use crate::common;
 
 use std::io::{BufRead, BufReader};
 use std::net::SocketAddr;

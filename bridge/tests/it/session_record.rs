@@ -3,11 +3,10 @@
 //! records with nothing lost or repeated; an operator page that goes away mid-run leaves an
 //! interrupted run and a paused robot; a Start after a run begins a new session and the
 //! earlier one can be opened. All on 127.0.0.1 with the twin, no camera.
-#![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use std::time::{Duration, Instant};
 
-mod common;
+use crate::common;
 
 use common::{Bridge, Ws, connect_as, send, serve_with, wait_for};
 use tcpcal_bridge::{ServiceOptions, start_services};

@@ -1,8 +1,7 @@
 //! `--cell`: the bridge's twin runs a shipped cell description, with that cell's camera (size,
 //! image) and start pose; a cell with a real robot is refused with what to change.
-#![allow(clippy::unwrap_used, clippy::expect_used)]
 
-mod common;
+use crate::common;
 
 use common::{TOKEN, WAIT, connect, idle_state, serve_services, wait_for};
 use tcpcal_bridge::{ServiceOptions, start_services};

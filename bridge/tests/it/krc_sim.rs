@@ -5,9 +5,8 @@
 //!
 //! The `tcpcal` binary comes from `TCPCAL_BIN`, else from this target directory (built by
 //! `cargo test --workspace`), else it is built here into a separate target directory.
-#![allow(clippy::unwrap_used, clippy::expect_used)]
 
-mod common;
+use crate::common;
 
 use std::path::PathBuf;
 use std::sync::{Arc, Mutex};

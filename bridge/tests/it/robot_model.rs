@@ -1,9 +1,8 @@
 //! The chosen robot model against what the controller reports: the bridge reads
 //! `$ROBNAME[]` and `$TRAFONAME[]` at connect and never moves an arm of another model.
 //! Against `tcpcal krc-sim --robot-model` over TCP on 127.0.0.1, and the in-process twin.
-#![allow(clippy::unwrap_used, clippy::expect_used)]
 
-mod common;
+use crate::common;
 
 use std::time::Duration;
 

@@ -3,9 +3,8 @@
 //! move runs, and from observers; a link dropped between the write and the read back is
 //! reported from a read back after the reconnect, never by writing again. On the
 //! in-process twin and against `tcpcal krc-sim` over KUKAVARPROXY (127.0.0.1 only).
-#![allow(clippy::unwrap_used, clippy::expect_used)]
 
-mod common;
+use crate::common;
 
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
