@@ -1,6 +1,6 @@
 //! The bridge's integration tests, one module per concern, in one test binary: each binary
 //! of its own linked the whole bridge with tokio, tungstenite and rustls again (22 of them
-//! took about 1000 s of the clean-clone CI's 1700 s of compilation). Run one concern with
+//! took 843 s of the 1710 s the workspace's test build compiled). Run one concern with
 //! `cargo test -p tcpcal-bridge --test it -- robot::` (or `cargo nextest run ... -E 'test(/^robot::/)'`).
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
