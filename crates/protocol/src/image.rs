@@ -618,14 +618,7 @@ mod tests {
 
     #[test]
     fn the_light_rides_in_the_detail_and_comes_out_again() {
-        let light = LightSummary {
-            exposure_us: Some(2793.0),
-            gain: Some(0.0),
-            gamma: None,
-            saturated_share: 0.0,
-            tool_level: Some(25),
-            background_level: 214,
-        };
+        let light = crate::testing::light_summary();
         assert_eq!(
             light.words(),
             "exposure 2793 us, gain 0.0 · background 214, tool 25, 0.0 % saturated"

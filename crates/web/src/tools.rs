@@ -480,7 +480,7 @@ fn csv_field(s: &str) -> String {
 /// The history rows as CSV (one header line, then one line per row, UTC times).
 pub fn csv(rows: &[&ToolRecord]) -> String {
     let mut out = String::from(
-        "time_utc,kind,tool,x_mm,y_mm,z_mm,a_deg,b_deg,c_deg,bound95_mm,residual_mm,moves,outcome,old_x_mm,old_y_mm,old_z_mm,old_a_deg,old_b_deg,old_c_deg,software,session\n",
+        "time_utc,kind,tool,x_mm,y_mm,z_mm,a_deg,b_deg,c_deg,bound95_mm,residual_mm,moves,outcome,old_x_mm,old_y_mm,old_z_mm,old_a_deg,old_b_deg,old_c_deg,software,session,exposure_us,gain,gamma,saturated_pct,tool_level,background_level\n",
     );
     for r in rows {
         let mut cells: Vec<String> = vec![
@@ -496,11 +496,28 @@ pub fn csv(rows: &[&ToolRecord]) -> String {
         cells.extend(frame_cells(r.old.as_ref()));
         cells.push(r.software.clone());
         cells.push(r.session.clone().unwrap_or_default());
+        cells.extend(light_cells(r.light.as_ref()));
         let line: Vec<String> = cells.iter().map(|c| csv_field(c)).collect();
         out.push_str(&line.join(","));
         out.push('\n');
     }
     out
+}
+
+/// The CSV's light columns: the camera's exposure, gain and gamma and the image's levels
+/// at the backlight check before the run, empty where not known (a write has none).
+fn light_cells(light: Option<&tcpcal_protocol::image::LightSummary>) -> [String; 6] {
+    let Some(l) = light else {
+        return Default::default();
+    };
+    [
+        opt(l.exposure_us, 1),
+        opt(l.gain, 3),
+        opt(l.gamma, 3),
+        format!("{:.2}", 100.0 * l.saturated_share),
+        l.tool_level.map(|t| t.to_string()).unwrap_or_default(),
+        l.background_level.to_string(),
+    ]
 }
 
 /// A tool of the library from the edit form; says what is wrong when it cannot be saved.
@@ -1098,23 +1115,28 @@ mod tests {
             "one quoted comma"
         );
         assert!(lines[1].starts_with("1970-01-01 00:00:01,write,1,4.110,-21.950,187.580,"));
-        assert!(lines[1].ends_with(",0.1.0,\"logs/a,b\""), "{}", lines[1]);
+        assert!(
+            lines[1].ends_with(",0.1.0,\"logs/a,b\",,,,,,"),
+            "a write has no light: {}",
+            lines[1]
+        );
         let cells = history_cells(&r);
         assert_eq!(cells[11], "written");
         assert!(cells[12].starts_with("0.000, 0.000, 0.000"));
         assert_eq!(cells[13], "", "a write has no light");
-        r.light = Some(tcpcal_protocol::image::LightSummary {
-            exposure_us: Some(2793.0),
-            gain: Some(0.0),
-            gamma: None,
-            saturated_share: 0.0,
-            tool_level: Some(25),
-            background_level: 214,
-        });
+        r.light = Some(tcpcal_protocol::testing::light_summary());
         assert_eq!(
             history_cells(&r)[13],
             "exposure 2793 us, gain 0.0 · background 214, tool 25, 0.0 % saturated"
         );
+        let lit = csv(&[&r]);
+        let lit: Vec<&str> = lit.lines().collect();
+        assert!(
+            lit[1].ends_with(",\"logs/a,b\",2793.0,0.000,,0.00,25,214"),
+            "the light's columns: {}",
+            lit[1]
+        );
+        assert_eq!(lit[0].split(',').count(), lit[1].split(',').count() - 1);
     }
 
     #[test]
