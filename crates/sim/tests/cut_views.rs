@@ -165,7 +165,6 @@ fn silent_wrong_cut_views(name: &str, cfg: &CellConfig) -> (usize, Vec<String>) 
 }
 
 #[test]
-#[ignore = "needs the v1 detector"]
 fn f7_seed_3706_cut_by_the_crop_is_refused_or_within_its_95_radius() {
     let base = CellDesc::from_json(F7).unwrap().to_config().unwrap();
     let mut views = 0;
@@ -188,7 +187,6 @@ fn f7_seed_3706_cut_by_the_crop_is_refused_or_within_its_95_radius() {
 }
 
 #[test]
-#[ignore = "needs the v1 detector"]
 fn cut_views_of_every_family_are_refused_or_within_their_95_radius() {
     let mut wrong = Vec::new();
     for name in [

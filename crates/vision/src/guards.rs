@@ -29,12 +29,51 @@ pub(crate) fn refuse_cut_end(
             reason: "the tool's border contact runs along its axis, like a tool cut lengthwise by the border; move the tool further into view",
         });
     }
+    // A tool wider than the view whose contact lies on two sides of the image, with a
+    // right-angled apex: a rod cut lengthwise by one border and entering through the other
+    // shows its end's corner in a wedge of the view exactly as a 45 deg cone's apex would
+    // (issue 14's f7, seed 3706: 165 px off with a 95 % radius of 0.04 px). One image
+    // cannot tell the two apart.
+    if prep.wide && corner_like(r) && contact_sides(prep) >= 2 {
+        return Err(VisionError::TipNotMeasurable {
+            reason: "a tool wider than the view touches two sides of the image: the corner of a rod cut lengthwise by the border looks like an apex; move the tool further into view",
+        });
+    }
     if prep.wide && !r.sides {
         return Err(VisionError::TipNotMeasurable {
             reason: "the tool is wider than most of the view",
         });
     }
     Ok(())
+}
+
+/// A side of the image holds part of the tool's border contact when this many of the
+/// tool's cells lie on it (a flank ending a cell or two past an image corner does not count).
+const SIDE_CONTACT_CELLS: usize = 3;
+
+/// A rod's corner seen from the side is a right angle: a cone's half angle this close
+/// to 45 deg, deg, could be one (projection and blur bend it by a few degrees).
+const CORNER_HALF_TOL_DEG: f64 = 8.0;
+
+/// Whether the fitted end is an apex whose flanks meet about as a rod's end face meets
+/// its side.
+fn corner_like(r: &Refined) -> bool {
+    r.kind == TipKind::Cone
+        && r.apex_half_deg
+            .is_some_and(|h| (h - 45.0).abs() <= CORNER_HALF_TOL_DEG)
+}
+
+/// How many sides of the image the tool's border contact lies on.
+fn contact_sides(prep: &Prepared) -> usize {
+    let g = &prep.grid;
+    let mut on = [0usize; 4];
+    for &(i, j) in &prep.cells {
+        on[0] += usize::from(i == 0);
+        on[1] += usize::from(i + 1 == g.bw);
+        on[2] += usize::from(j == 0);
+        on[3] += usize::from(j + 1 == g.bh);
+    }
+    on.iter().filter(|&&n| n >= SIDE_CONTACT_CELLS).count()
 }
 
 /// The tip's sigma, at least its distance from the coarse silhouette's end when that is

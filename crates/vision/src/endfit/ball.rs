@@ -41,6 +41,7 @@ pub(super) fn fit(o: &Outline, c: &Circle) -> EndFit {
         ahead_px: big_r,
         ball: Some((centre, big_r, centre_sigma)),
         ball_axis_sd: sd,
+        apex_half_deg: None,
     }
 }
 

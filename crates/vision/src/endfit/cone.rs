@@ -41,5 +41,6 @@ pub(super) fn fit(
         ahead_px: 0.0,
         ball: None,
         ball_axis_sd: 0.0,
+        apex_half_deg: Some(libm::asin(half_sin.min(1.0)).to_degrees()),
     })
 }

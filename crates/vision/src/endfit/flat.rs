@@ -86,6 +86,7 @@ pub(super) fn fit(o: &Outline, pieces: &Pieces, f: &Line) -> Result<EndFit, Visi
         ahead_px: on.ahead_px,
         ball: None,
         ball_axis_sd: 0.0,
+        apex_half_deg: None,
     })
 }
 

@@ -103,6 +103,8 @@ pub(crate) struct Refined {
     /// A ball end: 1-sigma of its axis direction, rad (the coarse axis' when the outline near
     /// the ball shows no straight sides, a ball wider than its stem); 0 for other ends.
     pub(crate) ball_axis_sd: f64,
+    /// A cone: the half angle between its flanks, deg (a rod's corner looks like 45 deg).
+    pub(crate) apex_half_deg: Option<f64>,
 }
 
 /// A point in the tip frame with its outward normal.
@@ -409,6 +411,8 @@ struct EndFit {
     ball: Option<(Vec2, f64, f64)>,
     /// See [`Refined::ball_axis_sd`].
     ball_axis_sd: f64,
+    /// See [`Refined::apex_half_deg`].
+    apex_half_deg: Option<f64>,
 }
 
 /// Fits the end to `pts` in `frame` (axis towards the tip); `sigma` is the edge blur, px.
@@ -469,6 +473,7 @@ fn finish(fit: &EndFit, frame: &Frame, sides: bool) -> Result<Refined, VisionErr
         sides,
         ahead_px: fit.ahead_px,
         ball_axis_sd: fit.ball_axis_sd,
+        apex_half_deg: fit.apex_half_deg,
         ball: fit.ball.map(|(c, r, sd)| {
             let mismatch_sd = (sd * sd + mismatch * mismatch).sqrt();
             (frame.image(c.tuple()), r, finite_or_max(mismatch_sd))

@@ -70,5 +70,6 @@ pub(super) fn fit(o: &Outline, a: &Line, b: &Line, d: Vec2) -> Option<EndFit> {
         ahead_px: 0.0,
         ball: None,
         ball_axis_sd: 0.0,
+        apex_half_deg: None,
     })
 }
