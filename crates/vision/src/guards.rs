@@ -34,7 +34,7 @@ pub(crate) fn refuse_cut_end(
     // shows its end's corner in a wedge of the view exactly as a 45 deg cone's apex would
     // (issue 14's f7, seed 3706: 165 px off with a 95 % radius of 0.04 px). One image
     // cannot tell the two apart.
-    if prep.wide && corner_like(r) && contact_sides(prep) >= 2 {
+    if prep.wide && corner_like(r) && contact_sides(prep) >= 2 && wedge_filled(r, prep) {
         return Err(VisionError::TipNotMeasurable {
             reason: "a tool wider than the view touches two sides of the image: the corner of a rod cut lengthwise by the border looks like an apex; move the tool further into view",
         });
@@ -61,6 +61,40 @@ fn corner_like(r: &Refined) -> bool {
     r.kind == TipKind::Cone
         && r.apex_half_deg
             .is_some_and(|h| (h - 45.0).abs() <= CORNER_HALF_TOL_DEG)
+}
+
+/// The wedge between an apex's flanks, narrowed by this much on each side, deg, and
+/// without the cells this close to the apex, px (blur rounds it) ...
+const WEDGE_MARGIN_DEG: f64 = 5.0;
+const WEDGE_SKIP_PX: f64 = 24.0;
+/// ... is filled by a rod's corner wherever it is in view; a cone on a rod whose shoulder
+/// is in view leaves background in it. Filled means this share of its cells is the tool.
+const WEDGE_FILLED_SHARE: f64 = 0.97;
+
+/// Whether the tool fills the part of its apex's wedge that is in view, as the corner of a
+/// rod cut lengthwise does (and a cone wider than the view, which one image cannot tell
+/// from it).
+fn wedge_filled(r: &Refined, prep: &Prepared) -> bool {
+    let Some(half) = r.apex_half_deg else {
+        return false;
+    };
+    let cos_in = libm::cos((half - WEDGE_MARGIN_DEG).max(1.0).to_radians());
+    let (g, labels) = (&prep.grid, &prep.labels.labels);
+    let (mut inside, mut tool) = (0usize, 0usize);
+    for j in 0..g.bh {
+        for i in 0..g.bw {
+            let c = g.cell_center(i, j);
+            let (x, y) = (c.0 - r.tip.0, c.1 - r.tip.1);
+            let d = libm::hypot(x, y);
+            // Behind the apex: against the direction it points in.
+            if d < WEDGE_SKIP_PX || -(x * r.dir.0 + y * r.dir.1) < cos_in * d {
+                continue;
+            }
+            inside += 1;
+            tool += usize::from(labels[j * g.bw + i] == prep.cand.id);
+        }
+    }
+    inside > 0 && tool as f64 >= WEDGE_FILLED_SHARE * inside as f64
 }
 
 /// How many sides of the image the tool's border contact lies on.
