@@ -21,7 +21,7 @@ pub const DEFAULT_MAX_TIP_DISAGREEMENT_PX: f64 = 5.0;
 /// (+-0.02 mm) with margin for the small pose errors a real arm adds.
 pub const DEFAULT_TIP_CHECK_ROBOT_MM: f64 = 0.05;
 /// Default [`ProcedureConfig::second_stage_max_angle_deg`], degrees.
-pub const DEFAULT_SECOND_STAGE_MAX_ANGLE_DEG: f64 = 45.0;
+pub const DEFAULT_SECOND_STAGE_MAX_ANGLE_DEG: f64 = 60.0;
 /// Default [`ProcedureConfig::stage1_usable_share`].
 pub const DEFAULT_STAGE1_USABLE_SHARE: f64 = 0.3;
 /// Default [`ProcedureConfig::second_stage_max_tilt_deg`], degrees.
@@ -108,6 +108,11 @@ pub struct ProcedureConfig {
     pub min_angle_deg: f64,
     /// Also rotate about y of `W_pi` in the second stage (thesis 4.45).
     pub y_rotation: bool,
+    /// Also rotate about axes halfway between the optical axis and the image-plane axes in
+    /// the second stage (issue 29): with the robot's repeatability the only noise that
+    /// matters, such a view fixes the TCP about as well as two views about the plain axes
+    /// within the same tilt limit, so the bound reaches its target in fewer moves.
+    pub mixed_axes: bool,
     /// Number of second-stage passes (initial positions combined, end of 4.6).
     pub passes: usize,
     /// Observations farther than this from the reference point (px) are not used in the
@@ -215,6 +220,7 @@ impl Default for ProcedureConfig {
             second_stage_max_tilt_deg: DEFAULT_SECOND_STAGE_MAX_TILT_DEG,
             min_angle_deg: 0.2,
             y_rotation: true,
+            mixed_axes: true,
             passes: 5,
             max_observation_offset_px: 60.0,
             max_depth_offset_mm: 0.1,

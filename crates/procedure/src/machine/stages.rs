@@ -50,16 +50,30 @@ fn with_arm_shift(target: BoundTarget, bound95_mm: f64, shift_mm: f64) -> BoundT
     }
 }
 
-/// True once rotations about z and about an image-plane axis are measured.
+/// True once rotations about z and about an image-plane axis are measured (a turn about a
+/// mixed axis counts for either, once two turns are in).
 fn has_both_axes(stage2: &Stage2) -> bool {
     let kinds: Vec<AxisKind> = stage2
         .plan
         .iter()
         .zip(&stage2.done)
-        .filter(|(_, d)| d.is_some())
+        .filter(|(p, d)| d.is_some() && p.kind != AxisKind::Reference)
         .map(|(p, _)| p.kind)
         .collect();
-    kinds.contains(&AxisKind::Z) && (kinds.contains(&AxisKind::X) || kinds.contains(&AxisKind::Y))
+    let mixed = kinds.contains(&AxisKind::Mixed);
+    let z = kinds.contains(&AxisKind::Z) || mixed;
+    let xy = kinds.contains(&AxisKind::X) || kinds.contains(&AxisKind::Y) || mixed;
+    z && xy && kinds.len() >= 2
+}
+
+/// The unit axis halfway between `z` and `lean * side` (both unit and orthogonal).
+fn halfway(z: &[f64; 3], side: &[f64; 3], lean: f64) -> [f64; 3] {
+    let h = std::f64::consts::FRAC_1_SQRT_2;
+    [
+        h * (z[0] + lean * side[0]),
+        h * (z[1] + lean * side[1]),
+        h * (z[2] + lean * side[2]),
+    ]
 }
 
 impl Procedure {
@@ -181,6 +195,21 @@ impl Procedure {
                         sign,
                         axis: ya,
                     });
+                }
+            }
+            if self.config.mixed_axes {
+                for side in [xa, ya] {
+                    for lean in [1.0, -1.0] {
+                        let axis = halfway(&za, &side, lean);
+                        for sign in [1.0, -1.0] {
+                            plan.push(Planned {
+                                pass,
+                                kind: AxisKind::Mixed,
+                                sign,
+                                axis,
+                            });
+                        }
+                    }
                 }
             }
         }
@@ -523,6 +552,7 @@ impl Procedure {
                 AxisKind::Z => "z (the optical axis)",
                 AxisKind::X => "x",
                 AxisKind::Y => "y",
+                AxisKind::Mixed => "an axis between z and the image plane",
             }
         );
         let goal = Goal::Stage2 {
@@ -590,17 +620,7 @@ impl Procedure {
     /// A new TCP estimate to rotate about, once rotations about z and an image-plane axis
     /// are in.
     pub(super) fn update_estimate(&self, cal: &Calibrated, stage2: &mut Stage2) {
-        let kinds: Vec<AxisKind> = stage2
-            .plan
-            .iter()
-            .zip(&stage2.done)
-            .filter(|(_, d)| d.is_some())
-            .map(|(p, _)| p.kind)
-            .collect();
-        let has_z = kinds.contains(&AxisKind::Z);
-        let has_xy = kinds.contains(&AxisKind::X) || kinds.contains(&AxisKind::Y);
-        if has_z
-            && has_xy
+        if has_both_axes(stage2)
             && let Ok(est) = self.solve_all(cal, stage2)
             && est.tcp_mm.iter().all(|v| v.is_finite())
         {

@@ -83,6 +83,11 @@ pub(super) enum AxisKind {
     X,
     /// About the other image-plane axis.
     Y,
+    /// About an axis halfway between the optical axis and an image-plane axis (issue 29):
+    /// one view teaches the depth and a direction across the optical axis together, and
+    /// turns the tool less out of the image plane than a turn about the image-plane axis
+    /// alone, so it may go wider under the tilt limit.
+    Mixed,
 }
 
 /// One planned second-stage orientation.
