@@ -954,9 +954,10 @@ fn a_target_out_of_reach_ends_with_the_bound_and_the_reason() {
             target_mm,
         }) => {
             assert_eq!(target_mm, 1e-4);
-            // Every orientation of the two passes' plan was made: six turns each and, once
-            // no turn was left, the passes' reference orientations.
-            assert_eq!(orientations, 14);
+            // Every orientation of the two passes' plan was made: six turns about the plain
+            // axes and eight about the mixed ones each and, once no turn was left, the
+            // passes' reference orientations.
+            assert_eq!(orientations, 30);
             assert_eq!(reason, tcpcal_procedure::BoundShortfall::RotationsUsed);
         }
         other => panic!("{other:?}"),
@@ -1038,12 +1039,14 @@ fn views_that_scatter_more_than_the_model_end_the_second_stage_with_that_reason(
     // Tips scattered by up to 1 px (0.02 mm) where the noise model expects 0.011 mm: a 0.01 mm
     // bound would need far more views than the plan holds, so the second stage ends soon
     // after ten views (of the plan's 35) with its bound and the scatter as the reason, not
-    // with a failure.
+    // with a failure. The plan without the mixed axes' turns: with them (75 orientations,
+    // each teaching more) the 0.01 mm bound is within reach (39 views).
     let (mut cell, _) = script([80.0, -60.0]);
     // No move budget: the scatter is what ends the second stage here.
     let mut p = Procedure::new(ProcedureConfig {
         target_bound95_mm: 0.01,
         move_budget: usize::MAX,
+        mixed_axes: false,
         ..adaptive()
     });
     let (r, _, _) = calibrate_logged(&mut p, &mut cell, |step, k, tip| {

@@ -4,7 +4,9 @@
 //! (what is left is the model's and the detector's own error), and prints per variant the
 //! rms error, its bias (mean error vector) and spread, the moves and the bound
 //! (`cargo run --release -p tcpcal-sim --example noise_split -- CELL.json [RUNS]`;
-//! `TARGET=mm` sets the target bound, `VARIANTS=full,robot0,image0,none` picks variants).
+//! `TARGET=mm` sets the target bound, `MAXANGLE=deg` the widest turn, `S1SHARE` the
+//! first stage's usable share, `MIXED=0` drops the mixed axes, `VARIANTS=full,robot0,image0,none`
+//! picks variants).
 use nalgebra::Vector3;
 use tcpcal_procedure::ProcedureConfig;
 use tcpcal_sim::study::cell_config_on;
@@ -26,6 +28,9 @@ fn main() -> Result<(), String> {
     }
     if let Some(a) = std::env::var("MAXANGLE").ok().and_then(|s| s.parse().ok()) {
         procedure.second_stage_max_angle_deg = Some(a);
+    }
+    if let Some(v) = std::env::var("S1SHARE").ok().and_then(|s| s.parse().ok()) {
+        procedure.stage1_usable_share = v;
     }
     if std::env::var("MIXED").is_ok_and(|v| v == "0") {
         procedure.mixed_axes = false;
