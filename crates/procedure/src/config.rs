@@ -96,9 +96,11 @@ pub struct ProcedureConfig {
     /// Second-stage rotation about the rough TCP, degrees.
     pub second_stage_angle_deg: f64,
     /// Try up to this angle first where the motion check allows (`None`: only the angle
-    /// above). The default, 45 deg, fixes the TCP along the optical axis 1.8 times better
-    /// per view than 22.5 deg (sin 45 / sin 22.5), so the bound reaches its target in about
-    /// six views instead of twenty (issue 29).
+    /// above). 45 deg fixes the TCP along the optical axis 1.8 times better per view than
+    /// 22.5 deg (sin 45 / sin 22.5); the default, 60 deg (the motion check allows 65 per
+    /// move), lets the turns about the optical axis and the mixed axes, which tilt the tool
+    /// little, go wider still (issue 29: with the mixed axes the matrix's rms TCP error fell
+    /// by 10-40 % for the same moves).
     pub second_stage_max_angle_deg: Option<f64>,
     /// Turns about an image-plane axis (x, y of `W_pi`) stop at this angle, degrees: they
     /// tilt the tool out of the image plane, and at 45 deg the silhouette's direction gave

@@ -51,7 +51,11 @@ fn chain(cfg: CellConfig, calibrations: usize, name: &str) -> usize {
         );
         let e = (Vector3::new(r.tool.x, r.tool.y, r.tool.z) - rep.true_tcp_mm).norm();
         assert!(e <= 0.05, "{name}: calibration {k}: TCP error {e:.4} mm");
-        assert_back(&format!("{name}: calibration {k}"), &from, &axes(&driver));
+        assert_back(
+            &format!("{name}: calibration {k} ({})", p.progress().message),
+            &from,
+            &axes(&driver),
+        );
         if k % 3 == 0 || k == calibrations {
             let from = axes(&driver);
             let mut config = CheckConfig::new(

@@ -3,7 +3,8 @@
 //! next Start finds the robot where the operator left it (back to back, the wrist otherwise
 //! climbed 19.5 deg a calibration until an axis limit refused the fifth Start).
 
-use tcpcal_robot::MotionKind;
+use tcpcal_geometry::KukaFrame;
+use tcpcal_robot::{MotionKind, MotionTarget};
 
 use super::{Outcome, Phase, Procedure, RobotState, Transition};
 use crate::types::{CheckProblem, Failure, MoveRequest};
@@ -74,6 +75,20 @@ impl Procedure {
     /// planned pose, Status and Turn beside them for an environment that moves to poses.
     fn plan_back(&self, start: &RobotState) -> Result<MoveRequest, CheckProblem> {
         let mut motion = self.plan(start.flange, MotionKind::Ptp)?;
+        // The move requested is the one to the start's axes: it is what must pass the
+        // check (the solution nearest to the axes now may be the other wrist configuration,
+        // 180 deg of A4 and A6 away from the start's).
+        let Some(robot) = self.robot else {
+            return Err(CheckProblem::PoseUnknown);
+        };
+        let plan = self.check.check(
+            &robot.axes,
+            &MotionTarget::Axes(start.axes),
+            MotionKind::Ptp,
+            &KukaFrame::identity(),
+        )?;
+        motion.duration_s = plan.duration_s;
+        (motion.status, motion.turn) = (plan.target.status, plan.target.turn);
         motion.axes = start.axes;
         motion.to_axes = true;
         Ok(motion)
@@ -94,6 +109,24 @@ impl Procedure {
             None => format!("{said}; back at the start pose"),
             Some(p) => format!("{said}; not back at the start pose: {p}"),
         };
+    }
+
+    /// True when the way back to the start pose passes the motion check from `axes` (or
+    /// there is no way back to make): a turn that leaves the wrist too far from the start's
+    /// for one motion (a wide turn near the wrist's singularity turns A4 by 95 deg) is not
+    /// made, so the calibration can end, and go back, wherever it stands.
+    pub(super) fn returnable_from(&self, axes: &tcpcal_robot::Axes) -> bool {
+        let Some(start) = self.start.filter(|_| self.config.return_to_start) else {
+            return true;
+        };
+        self.check
+            .check(
+                axes,
+                &MotionTarget::Axes(start.axes),
+                MotionKind::Ptp,
+                &KukaFrame::identity(),
+            )
+            .is_ok()
     }
 
     /// True on the way back.

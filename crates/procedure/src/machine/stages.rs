@@ -232,7 +232,8 @@ impl Procedure {
     }
 
     /// The first of `angles` whose rotation by `sign * angle` about `axis` (in `W_pi`) around
-    /// the TCP estimate passes the motion check, and its checked move.
+    /// the TCP estimate passes the motion check, and from whose end the way back to the
+    /// start pose passes it too, and its checked move.
     pub(super) fn rotation_about_tcp(
         &self,
         cal: &Calibrated,
@@ -243,7 +244,9 @@ impl Procedure {
     ) -> Option<(f64, MoveRequest)> {
         angles.into_iter().find_map(|angle| {
             let target = stage2.about_tcp(cal, axis, sign * angle);
-            self.plan(target, MotionKind::Ptp).ok().map(|m| (angle, m))
+            let motion = self.plan(target, MotionKind::Ptp).ok()?;
+            self.returnable_from(&motion.axes)
+                .then_some((angle, motion))
         })
     }
 
