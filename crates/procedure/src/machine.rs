@@ -80,6 +80,11 @@ const CENTRING_PRIOR_ROTATIONS: f64 = 6.0;
 const EXPECTED_STAGE2_ORIENTATIONS: usize = 9;
 /// From this many second-stage views on, the bound's shrinking estimates the views left.
 const BOUND_PACE_VIEWS: usize = 6;
+/// Second-stage views expected while the tool axis' bound is above its target: the joint
+/// fit of the axis with the camera's rotation needs eight views
+/// (`tcpcal_calib::tool_axis_with_camera`), and two more before its residuals tell their
+/// own sigma; its bound falls in steps, not as one over the root of the views.
+const EXPECTED_AXIS_VIEWS: usize = 10;
 
 /// One measurement: the reported pose and where the camera saw the tip.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -569,12 +574,20 @@ impl Procedure {
         let cap = stage2.plan.len();
         let target = self.config.target_bound95_mm;
         // Before a handful of views the bound says little about the views still needed.
-        let wanted = match stage2.bound95_mm {
+        let wanted = match stage2.best_bound95_mm.or(stage2.bound95_mm) {
             Some(b) if target > 0.0 && n >= BOUND_PACE_VIEWS => {
                 let more = n as f64 * ((b / target).powi(2) - 1.0);
                 n + more.ceil().max(0.0) as usize
             }
             _ => EXPECTED_STAGE2_ORIENTATIONS.max(n + 1),
+        };
+        let axis_done = stage2
+            .axis_bound95_deg
+            .is_some_and(|b| b <= self.config.target_axis_bound95_deg);
+        let wanted = if axis_done {
+            wanted
+        } else {
+            wanted.max(EXPECTED_AXIS_VIEWS.max(n + 1))
         };
         wanted.min(cap)
     }

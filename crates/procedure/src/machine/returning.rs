@@ -77,7 +77,8 @@ impl Procedure {
         let mut motion = self.plan(start.flange, MotionKind::Ptp)?;
         // The move requested is the one to the start's axes: it is what must pass the
         // check (the solution nearest to the axes now may be the other wrist configuration,
-        // 180 deg of A4 and A6 away from the start's).
+        // 180 deg of A4 and A6 away from the start's). Status and Turn stay those of the
+        // pose's plan (the axes' own plan gives another Turn bit for an axis at 0 deg).
         let Some(robot) = self.robot else {
             return Err(CheckProblem::PoseUnknown);
         };
@@ -88,7 +89,6 @@ impl Procedure {
             &KukaFrame::identity(),
         )?;
         motion.duration_s = plan.duration_s;
-        (motion.status, motion.turn) = (plan.target.status, plan.target.turn);
         motion.axes = start.axes;
         motion.to_axes = true;
         Ok(motion)

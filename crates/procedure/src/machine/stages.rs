@@ -152,6 +152,8 @@ impl Procedure {
             tcp_mm: est.tcp_mm,
             tried: Vec::new(),
             bound95_mm: None,
+            axis_bound95_deg: None,
+            best_bound95_mm: None,
         };
         Ok(self
             .stage2_next(cal, Box::new(stage2), 0)?
@@ -629,6 +631,14 @@ impl Procedure {
         {
             stage2.tcp_mm = est.tcp_mm;
             stage2.bound95_mm = Some(est.bound95_mm).filter(|b| b.is_finite());
+            stage2.best_bound95_mm = match (stage2.best_bound95_mm, stage2.bound95_mm) {
+                (Some(a), Some(b)) => Some(a.min(b)),
+                (a, b) => b.or(a),
+            };
+            stage2.axis_bound95_deg = super::axis::tool_axis_of(cal, stage2, &est.tcp_mm)
+                .ok()
+                .map(|a| a.bound95_deg)
+                .filter(|b| b.is_finite());
         }
     }
 

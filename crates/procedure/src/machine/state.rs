@@ -122,6 +122,15 @@ pub(super) struct Stage2 {
     /// The 95 % bound of the latest least squares, mm.
     #[serde(default)]
     pub(super) bound95_mm: Option<f64>,
+    /// The tool axis' 95 % bound from the same views, degrees: the second stage also waits
+    /// for it (the progress estimate counts on it).
+    #[serde(default)]
+    pub(super) axis_bound95_deg: Option<f64>,
+    /// The smallest TCP bound of the second stage so far, mm: its pace estimates the views
+    /// left (one view that scatters raises the latest bound for a while, not the views
+    /// needed).
+    #[serde(default)]
+    pub(super) best_bound95_mm: Option<f64>,
 }
 
 impl Stage2 {
