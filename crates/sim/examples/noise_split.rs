@@ -79,7 +79,7 @@ fn summary(variant: &str, report: &tcpcal_sim::StudyReport) {
         .map(|e| (e - mean).component_mul(&(e - mean)))
         .sum::<Vector3<f64>>()
         .map(|v| (v / n).sqrt());
-    let rms = (errors.iter().map(|e| e.norm_squared()).sum::<f64>() / n).sqrt();
+    let rms = (errors.iter().map(Vector3::norm_squared).sum::<f64>() / n).sqrt();
     let mut moves: Vec<usize> = report.runs.iter().map(|r| r.moves).collect();
     moves.sort_unstable();
     let bounds: Vec<f64> = report.runs.iter().filter_map(|r| r.bound95_mm).collect();
