@@ -50,16 +50,30 @@ fn with_arm_shift(target: BoundTarget, bound95_mm: f64, shift_mm: f64) -> BoundT
     }
 }
 
-/// True once rotations about z and about an image-plane axis are measured.
+/// True once rotations about z and about an image-plane axis are measured (a turn about a
+/// mixed axis counts for either, once two turns are in).
 fn has_both_axes(stage2: &Stage2) -> bool {
     let kinds: Vec<AxisKind> = stage2
         .plan
         .iter()
         .zip(&stage2.done)
-        .filter(|(_, d)| d.is_some())
+        .filter(|(p, d)| d.is_some() && p.kind != AxisKind::Reference)
         .map(|(p, _)| p.kind)
         .collect();
-    kinds.contains(&AxisKind::Z) && (kinds.contains(&AxisKind::X) || kinds.contains(&AxisKind::Y))
+    let mixed = kinds.contains(&AxisKind::Mixed);
+    let z = kinds.contains(&AxisKind::Z) || mixed;
+    let xy = kinds.contains(&AxisKind::X) || kinds.contains(&AxisKind::Y) || mixed;
+    z && xy && kinds.len() >= 2
+}
+
+/// The unit axis halfway between `z` and `lean * side` (both unit and orthogonal).
+fn halfway(z: &[f64; 3], side: &[f64; 3], lean: f64) -> [f64; 3] {
+    let h = std::f64::consts::FRAC_1_SQRT_2;
+    [
+        h * (z[0] + lean * side[0]),
+        h * (z[1] + lean * side[1]),
+        h * (z[2] + lean * side[2]),
+    ]
 }
 
 impl Procedure {
@@ -138,6 +152,8 @@ impl Procedure {
             tcp_mm: est.tcp_mm,
             tried: Vec::new(),
             bound95_mm: None,
+            axis_bound95_deg: None,
+            best_bound95_mm: None,
         };
         Ok(self
             .stage2_next(cal, Box::new(stage2), 0)?
@@ -183,6 +199,21 @@ impl Procedure {
                     });
                 }
             }
+            if self.config.mixed_axes {
+                for side in [xa, ya] {
+                    for lean in [1.0, -1.0] {
+                        let axis = halfway(&za, &side, lean);
+                        for sign in [1.0, -1.0] {
+                            plan.push(Planned {
+                                pass,
+                                kind: AxisKind::Mixed,
+                                sign,
+                                axis,
+                            });
+                        }
+                    }
+                }
+            }
         }
         plan
     }
@@ -203,7 +234,8 @@ impl Procedure {
     }
 
     /// The first of `angles` whose rotation by `sign * angle` about `axis` (in `W_pi`) around
-    /// the TCP estimate passes the motion check, and its checked move.
+    /// the TCP estimate passes the motion check, and from whose end the way back to the
+    /// start pose passes it too, and its checked move.
     pub(super) fn rotation_about_tcp(
         &self,
         cal: &Calibrated,
@@ -214,7 +246,9 @@ impl Procedure {
     ) -> Option<(f64, MoveRequest)> {
         angles.into_iter().find_map(|angle| {
             let target = stage2.about_tcp(cal, axis, sign * angle);
-            self.plan(target, MotionKind::Ptp).ok().map(|m| (angle, m))
+            let motion = self.plan(target, MotionKind::Ptp).ok()?;
+            self.returnable_from(&motion.axes)
+                .then_some((angle, motion))
         })
     }
 
@@ -523,6 +557,7 @@ impl Procedure {
                 AxisKind::Z => "z (the optical axis)",
                 AxisKind::X => "x",
                 AxisKind::Y => "y",
+                AxisKind::Mixed => "an axis between z and the image plane",
             }
         );
         let goal = Goal::Stage2 {
@@ -590,22 +625,20 @@ impl Procedure {
     /// A new TCP estimate to rotate about, once rotations about z and an image-plane axis
     /// are in.
     pub(super) fn update_estimate(&self, cal: &Calibrated, stage2: &mut Stage2) {
-        let kinds: Vec<AxisKind> = stage2
-            .plan
-            .iter()
-            .zip(&stage2.done)
-            .filter(|(_, d)| d.is_some())
-            .map(|(p, _)| p.kind)
-            .collect();
-        let has_z = kinds.contains(&AxisKind::Z);
-        let has_xy = kinds.contains(&AxisKind::X) || kinds.contains(&AxisKind::Y);
-        if has_z
-            && has_xy
+        if has_both_axes(stage2)
             && let Ok(est) = self.solve_all(cal, stage2)
             && est.tcp_mm.iter().all(|v| v.is_finite())
         {
             stage2.tcp_mm = est.tcp_mm;
             stage2.bound95_mm = Some(est.bound95_mm).filter(|b| b.is_finite());
+            stage2.best_bound95_mm = match (stage2.best_bound95_mm, stage2.bound95_mm) {
+                (Some(a), Some(b)) => Some(a.min(b)),
+                (a, b) => b.or(a),
+            };
+            stage2.axis_bound95_deg = super::axis::tool_axis_of(cal, stage2, &est.tcp_mm)
+                .ok()
+                .map(|a| a.bound95_deg)
+                .filter(|b| b.is_finite());
         }
     }
 

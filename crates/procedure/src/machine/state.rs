@@ -83,6 +83,11 @@ pub(super) enum AxisKind {
     X,
     /// About the other image-plane axis.
     Y,
+    /// About an axis halfway between the optical axis and an image-plane axis (issue 29):
+    /// one view teaches the depth and a direction across the optical axis together, and
+    /// turns the tool less out of the image plane than a turn about the image-plane axis
+    /// alone, so it may go wider under the tilt limit.
+    Mixed,
 }
 
 /// One planned second-stage orientation.
@@ -117,6 +122,15 @@ pub(super) struct Stage2 {
     /// The 95 % bound of the latest least squares, mm.
     #[serde(default)]
     pub(super) bound95_mm: Option<f64>,
+    /// The tool axis' 95 % bound from the same views, degrees: the second stage also waits
+    /// for it (the progress estimate counts on it).
+    #[serde(default)]
+    pub(super) axis_bound95_deg: Option<f64>,
+    /// The smallest TCP bound of the second stage so far, mm: its pace estimates the views
+    /// left (one view that scatters raises the latest bound for a while, not the views
+    /// needed).
+    #[serde(default)]
+    pub(super) best_bound95_mm: Option<f64>,
 }
 
 impl Stage2 {
