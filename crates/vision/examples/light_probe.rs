@@ -11,12 +11,20 @@ fn main() {
     let f = a.get(1).map_or("flat", String::as_str);
     let ri: usize = a.get(2).and_then(|s| s.parse().ok()).unwrap_or(0);
     let seed: u64 = a.get(3).and_then(|s| s.parse().ok()).unwrap_or(0);
-    let sc = indep::cases::scene(
-        f,
-        indep::cases::RESPONSES[ri].1,
-        seed,
-        &[(480, 360), (640, 480), (800, 600)],
-    );
+    // Sizes as the tests draw them: LIGHT_PROBE_SIZES=640x480,800x600 (default the tuned three).
+    let sizes: Vec<(usize, usize)> = std::env::var("LIGHT_PROBE_SIZES")
+        .ok()
+        .map(|v| {
+            v.split(',')
+                .filter_map(|p| {
+                    let (w, h) = p.split_once('x')?;
+                    Some((w.parse().ok()?, h.parse().ok()?))
+                })
+                .collect()
+        })
+        .filter(|v: &Vec<(usize, usize)>| !v.is_empty())
+        .unwrap_or_else(|| vec![(480, 360), (640, 480), (800, 600)]);
+    let sc = indep::cases::scene(f, indep::cases::RESPONSES[ri].1, seed, &sizes);
     let img = indep::render(&sc);
     let (_, dbg) = detect_with_debug(&img);
     if a.len() > 4 {
@@ -25,6 +33,9 @@ fn main() {
         }
     }
     println!("{sc:?}");
+    if let Ok(path) = std::env::var("LIGHT_PROBE_PGM") {
+        std::fs::write(path, img.to_pgm()).ok();
+    }
     let told: Option<tcpcal_vision::CameraResponse> =
         a.get(5).and_then(|j| serde_json::from_str(j).ok());
     for src in [

@@ -32,11 +32,6 @@ const PROFILE_PAD_PX: f64 = 2.0;
 const MAX_PROFILE_REACH_PX: f64 = 18.0;
 /// Share of the response's edge shift taken as the step model's own error (1 sigma).
 const MODEL_SHARE: f64 = 0.05;
-/// Share of the edge shift per unit of hidden step (half light over the clip's step
-/// fraction, less one) taken as model error at [`SHARP_BLUR_PX`] of blur ...
-const CLIP_MODEL_SHARE: f64 = 0.2;
-/// ... growing with the fourth power of this over the blur (px).
-const SHARP_BLUR_PX: f64 = 1.3;
 /// A clipped step must show at least this much of itself (px, from a tenth of the way up
 /// to the clip) for its response to be measured ...
 const MIN_VISIBLE_PX: f64 = 2.6;
@@ -213,8 +208,18 @@ fn plan_with(
         if pts.len() < MIN_POINTS {
             continue;
         }
-        let profile = EdgeProfile::collect(img, pts, grey_sigma, reach);
+        // A clipped step is measured on the sides' lines; an unclipped one first on the
+        // points' own lines (a linear camera's half-grey crossings carry no phase error to
+        // speak of: today's path, bit for bit), and again on the sides' lines when the
+        // response it shows is not linear.
+        let profile = EdgeProfile::collect(img, pts, grey_sigma, reach, clipped);
         est = estimate_on(&profile, levels, known, pool, evidence);
+        if !clipped && est.as_ref().is_some_and(|e| e.0.gamma != Some(1.0)) {
+            let sided = EdgeProfile::collect(img, pts, grey_sigma, reach, true);
+            if let Some(e) = estimate_on(&sided, levels, known, pool, evidence) {
+                est = Some(e);
+            }
+        }
         if est.is_some() {
             from_wider = wide;
             break;
@@ -348,7 +353,7 @@ fn clipped_plan(
     } else {
         &pts
     };
-    let prof = EdgeProfile::collect(img, step_pts, blur, reach);
+    let prof = EdgeProfile::collect(img, step_pts, blur, reach, true);
     let refit = estimate(&prof, lv, Known::Curve(est.curve, Some(x_b)));
     let Some(step) = refit.map(|e| e.step) else {
         return Err(VisionError::SaturatedBackground);
@@ -381,27 +386,23 @@ pub(crate) fn debug_profile(
     grey_sigma: f64,
 ) -> Vec<(f64, f64, f64)> {
     let reach = (PROFILE_REACH_SIGMAS * grey_sigma + PROFILE_PAD_PX).min(MAX_PROFILE_REACH_PX);
-    EdgeProfile::collect(img, pts, grey_sigma, reach).means()
+    EdgeProfile::collect(img, pts, grey_sigma, reach, false).means()
 }
 
-/// The step model's own error in the edge shift, px (1 sigma): a share of the shift, more
-/// when a clipped background leaves little of the step in view and the edge is sharp (the
-/// pixel's box then shapes the step's foot, which the blurred-step model does not carry).
+/// The step model's own error in the edge shift, px (1 sigma): a share of the shift, or a
+/// blur width when a clipped background leaves too little of the step in view to tell the
+/// response. (A term that grew with the hidden share of the step on sharp edges, for the
+/// pixel's box, is gone: the misfit it covered came from the points' own lines, see
+/// [`crate::response`]'s sides; the box changes the blurred step's foot by less than 0.1
+/// grey level at 0.7 px of blur.)
 fn model_sd(est: &Estimate, clipped: bool, gain_told: bool) -> f64 {
     let shift = est.step.delta.abs();
-    let mut sd = MODEL_SHARE * shift;
-    if clipped {
-        let (x_d, x_b) = (est.step.x_d, est.step.x_b);
-        let clip_y = ((1.0 - x_d) / (x_b - x_d)).clamp(1e-3, 1.0);
-        let hidden = (0.5 / clip_y - 1.0).max(0.0);
-        let sharp = (SHARP_BLUR_PX / est.step.s.max(0.1)).powi(4);
-        sd += CLIP_MODEL_SHARE * shift * hidden * sharp;
-        // Too little of the step below the clip to tell the response: the background's
-        // light could be anything above the clip, the step's middle a blur width away.
-        // (Unless told: then the background's light is known.)
-        if est.visible_px < MIN_VISIBLE_PX && !gain_told {
-            sd = sd.max(UNSEEN_SHIFT_BLURS * est.step.s);
-        }
+    let sd = MODEL_SHARE * shift;
+    // Too little of the step below the clip to tell the response: the background's light
+    // could be anything above the clip, the step's middle a blur width away. (Unless told,
+    // or pooled: then the background's light is known, or its doubt measured.)
+    if clipped && est.visible_px < MIN_VISIBLE_PX && !gain_told {
+        return sd.max(UNSEEN_SHIFT_BLURS * est.step.s);
     }
     sd
 }

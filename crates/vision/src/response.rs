@@ -12,8 +12,11 @@
 //! Light units: 1 is the sensor's full scale (grey 255) at the camera's gain; a clipped
 //! background has a light above 1 (`gain` times full scale).
 
+#[cfg(test)]
+mod diag;
 pub(crate) mod estimate;
 pub(crate) mod pool;
+mod sides;
 
 pub use pool::{MIN_POOL_FRAMES, PooledResponse, ResponseEvidence, ResponsePool};
 

@@ -9,6 +9,7 @@
 //! gives `delta` (where the true edge lies from the crossings) and `s` (the total blur), and
 //! the grey residual of the whole profile scores the response.
 
+use super::sides::on_sides;
 use super::{CameraResponse, LEVELS, phi_cdf, phi_pdf, probit};
 use crate::GrayImage;
 use crate::geom::EdgePoint;
@@ -103,8 +104,16 @@ impl EdgeProfile {
     /// sides (stopping where the level turns back), at their exact distances from the
     /// point's tangent. Only points on clean straight edges count: no other outline point
     /// within reach whose normal turns by more than 90 deg, no bend or scatter about their line (corners, the far side
-    /// of a thin needle, tight curves).
-    pub(crate) fn collect(img: &GrayImage, pts: &[EdgePoint], blur_px: f64, reach_px: f64) -> Self {
+    /// of a thin needle, tight curves). With `sides`, the points of each straight side are
+    /// taken on one line through the whole side ([`on_sides`]): the distances are then free
+    /// of the crossings' sub-pixel phase error, which a non-linear response makes large.
+    pub(crate) fn collect(
+        img: &GrayImage,
+        pts: &[EdgePoint],
+        blur_px: f64,
+        reach_px: f64,
+        sides: bool,
+    ) -> Self {
         let bw = (blur_px / BINS_PER_SIGMA)
             .max(MIN_BIN_PX)
             .max(2.0 * reach_px / MAX_BINS as f64);
@@ -113,6 +122,7 @@ impl EdgeProfile {
         let mut hists = vec![[0u32; LEVELS]; nb];
         // Other edges within the scan plus their own blur would bend its ends.
         let clean = clean_points(pts, reach_px + CLEAN_BLURS * blur_px + 1.0);
+        let clean = if sides { on_sides(&clean) } else { clean };
         let stride = clean.len().div_ceil(MAX_PROFILE_POINTS).max(1);
         let (w, h) = (img.width() as i64, img.height() as i64);
         let d = img.data();
@@ -900,6 +910,49 @@ impl Estimate {
         let gamma = self.gamma.unwrap_or(1.0);
         CameraResponse::from_fit(gamma, clipped.then_some(self.step.x_b))
     }
+}
+
+/// The clean points the profile scans from, for the diagnosis.
+#[cfg(test)]
+pub(crate) fn diag_clean_points(
+    pts: &[EdgePoint],
+    blur_px: f64,
+    reach_px: f64,
+) -> Vec<super::sides::Oriented> {
+    clean_points(pts, reach_px + CLEAN_BLURS * blur_px + 1.0)
+}
+
+/// The profile's bins (t, grey 0..1, samples) for the diagnosis.
+#[cfg(test)]
+pub(crate) fn diag_bins(profile: &EdgeProfile, _lv: Levels) -> Vec<(f64, f64, f64)> {
+    profile.bins().iter().map(|b| (b.t, b.u, b.n)).collect()
+}
+
+/// The step fitted at one response: delta, s, residual per sample (grey levels squared) and
+/// the model's grey per bin (for the diagnosis).
+#[cfg(test)]
+pub(crate) type DiagFit = (f64, f64, f64, Vec<f64>);
+
+/// The step fitted at one response, for the diagnosis.
+#[cfg(test)]
+pub(crate) fn diag_fit(
+    bins: &[(f64, f64, f64)],
+    lv: Levels,
+    curve: &Curve,
+    x_b: Option<f64>,
+) -> Option<DiagFit> {
+    let bins: Vec<Bin> = bins.iter().map(|&(t, u, n)| Bin { t, u, n }).collect();
+    let lv = plateau_levels(&bins, lv);
+    let f = fit_step(&bins, lv, curve, x_b)?;
+    let model = bins
+        .iter()
+        .map(|b| {
+            curve
+                .grey(f.x_d + (f.x_b - f.x_d) * phi_cdf((b.t - f.delta) / f.s))
+                .0
+        })
+        .collect();
+    Some((f.delta, f.s, f.chi2 / f.samples * 255.0 * 255.0, model))
 }
 
 #[cfg(test)]

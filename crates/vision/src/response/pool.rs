@@ -22,8 +22,11 @@ const REGION_VARS_PER_FRAME: f64 = 30.0;
 /// be taken (the single frame's threshold, see the estimate: a lens's heavier tails bend
 /// every frame's profile alike, so a systematic gain must not add up into a response).
 const SNAP_VARS_PER_FRAME: f64 = 30.0;
-/// Frames from which the pool's response is used (fewer: each frame's own estimate).
-pub const MIN_POOL_FRAMES: usize = 2;
+/// Frames from which the pool's response is used (fewer: each frame's own estimate). One:
+/// a run's first frame already takes its doubt from the responses its own grid cannot tell
+/// apart (a measured spread) rather than the single estimate's blur-wide allowance for a
+/// clipped step that shows little of itself.
+pub const MIN_POOL_FRAMES: usize = 1;
 
 /// One frame's evidence on the camera response: the residual of its edge profile at every
 /// response of a fixed grid (gamma 0.30-1.20, and a clipped background's light 1-12x full
