@@ -316,12 +316,31 @@ fn on_light(
         )?
     };
     let known_sigma = relocated.is_none().then_some(grey_sigma);
-    let first = shifted(relocated.unwrap_or(grey_pts), plan.shift_px);
+    let first = match relocated {
+        Some(pts) => shifted(pts, plan.shift_px),
+        None => follow_drift(img, grey_pts, frame, &plan),
+    };
     Ok(OnLight {
         plan,
         first,
         known_sigma,
     })
+}
+
+/// On the grey levels, the crossings moved onto a half level that drifts along the outline
+/// (veiling glare, an uneven backlight: [`crate::drift`]); as they are when it does not.
+fn follow_drift(
+    img: &GrayImage,
+    pts: Vec<EdgePoint>,
+    frame: &Frame,
+    light: &LightPlan,
+) -> Vec<EdgePoint> {
+    if light.lut.is_some() || light.shift_px != 0.0 {
+        return pts;
+    }
+    let half = 0.5 * light.contrast;
+    let levels = (light.level - half, light.level + half);
+    crate::drift::follow(img, &pts, frame, light.level, levels, light.report.blur_px).unwrap_or(pts)
 }
 
 /// The end fit and what it was fitted on.
@@ -360,7 +379,8 @@ fn fit_end(
                     level: light.level,
                     lut: light.lut.as_ref(),
                 };
-                shifted(outline.points(&frame, iso, bands), light.shift_px)
+                let pts = shifted(outline.points(&frame, iso, bands), light.shift_px);
+                follow_drift(outline.img, pts, &frame, &light)
             }
         };
         if let Some(d) = dbg.as_deref_mut() {

@@ -31,6 +31,7 @@ mod coarse;
 pub mod components;
 mod debug;
 pub mod detect;
+mod drift;
 mod endfit;
 pub mod filters;
 pub mod fit;

@@ -146,10 +146,10 @@ pub fn assert_criteria(cells: &[(usize, usize, Cell)]) {
     }
 }
 
-/// Responses (indices into [`RESPONSES`]) where no accepted tip may be wrong today: all but
-/// veiling glare, which on these renders still accepts one wrong tip (a 15 deg cone under a
-/// 12 % halo, 0.41 px off with a 95 % radius of 0.15 px): see issue 25's report.
-const GUARDED: [usize; 7] = [0, 1, 2, 3, 4, 5, 7];
+/// Responses (indices into [`RESPONSES`]) where no accepted tip may be wrong today: all of
+/// them (veiling glare too, since the crossings follow the half level the halo lifts along
+/// the outline: a 15 deg cone under a 12 % halo was 0.41 px off with a 95 % radius of 0.15 px).
+const GUARDED: [usize; 8] = [0, 1, 2, 3, 4, 5, 6, 7];
 
 /// The issue's acceptance criteria on the tuned sizes (every family under every response).
 /// Not met yet (overexposed 3x and sharp edges are refused rather than measured; thin
@@ -163,7 +163,7 @@ fn every_family_under_every_response() {
 }
 
 /// What holds today, on the tuned sizes: under linear, overexposed (1.6x, 3x), gamma (0.45,
-/// 0.6), gamma with overexposure and underexposure, no accepted tip is farther from the truth than
+/// 0.6), gamma with overexposure, veiling glare and underexposure, no accepted tip is farther from the truth than
 /// max(0.3 px, its 95 % radius), and linear images keep today's accuracy (mean < 0.03 px).
 #[test]
 fn no_confident_wrong_tip_under_clipping_or_gamma() {
