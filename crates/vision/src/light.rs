@@ -12,7 +12,7 @@ use crate::GrayImage;
 use crate::error::VisionError;
 use crate::geom::EdgePoint;
 use crate::response::estimate::{
-    Curve, EdgeProfile, Estimate, Known, Levels, estimate, grid_evidence,
+    Curve, EdgeProfile, Estimate, Known, Levels, estimate, grid_evidence, quick_look,
 };
 use crate::response::{
     CameraResponse, LEVELS, ResponseEvidence, ResponsePool, ResponseReport, ResponseSource,
@@ -136,6 +136,42 @@ fn estimate_on(
     estimate(profile, levels, known).map(|e| (e, false))
 }
 
+/// The estimate of an unclipped profile: on the points' own lines when it is linear (a
+/// linear camera's path, bit for bit), else on the sides' lines (`sided`). Estimated alone,
+/// the quick look around linear on the own lines decides first, so a gamma camera's frame
+/// is searched once, on the sides' lines.
+fn unclipped_estimate(
+    own: &EdgeProfile,
+    sided: impl Fn() -> EdgeProfile,
+    levels: Levels,
+    known: Known,
+    pool: Option<&ResponsePool>,
+    evidence: &mut Option<ResponseEvidence>,
+) -> Option<(Estimate, bool)> {
+    let linear = |e: &Option<(Estimate, bool)>| e.as_ref().is_some_and(|e| e.0.gamma == Some(1.0));
+    if pool.is_some() || !matches!(known, Known::Nothing) {
+        let first = estimate_on(own, levels, known, pool, evidence);
+        if first.is_none() || linear(&first) {
+            return first;
+        }
+        return estimate_on(&sided(), levels, known, pool, evidence).or(first);
+    }
+    if let Some(quick) = quick_look(own, levels) {
+        return Some((quick, false));
+    }
+    let on_sides = estimate_on(&sided(), levels, known, None, evidence);
+    if on_sides.is_some() && !linear(&on_sides) {
+        return on_sides;
+    }
+    // The sides' lines find it linear: the own lines' full search decides, as it did.
+    let first = estimate_on(own, levels, known, None, evidence);
+    if first.is_none() || linear(&first) {
+        first
+    } else {
+        on_sides.or(first)
+    }
+}
+
 /// See [`plan`]; the frame's evidence on the response goes to `evidence` when pooling.
 fn plan_with(
     img: &GrayImage,
@@ -213,13 +249,12 @@ fn plan_with(
         // speak of: today's path, bit for bit), and again on the sides' lines when the
         // response it shows is not linear.
         let profile = EdgeProfile::collect(img, pts, grey_sigma, reach, clipped);
-        est = estimate_on(&profile, levels, known, pool, evidence);
-        if !clipped && est.as_ref().is_some_and(|e| e.0.gamma != Some(1.0)) {
-            let sided = EdgeProfile::collect(img, pts, grey_sigma, reach, true);
-            if let Some(e) = estimate_on(&sided, levels, known, pool, evidence) {
-                est = Some(e);
-            }
-        }
+        est = if clipped {
+            estimate_on(&profile, levels, known, pool, evidence)
+        } else {
+            let sided = || EdgeProfile::collect(img, pts, grey_sigma, reach, true);
+            unclipped_estimate(&profile, sided, levels, known, pool, evidence)
+        };
         if est.is_some() {
             from_wider = wide;
             break;

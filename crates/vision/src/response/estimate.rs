@@ -670,6 +670,19 @@ pub(crate) fn estimate(profile: &EdgeProfile, lv: Levels, known: Known) -> Optio
     }
 }
 
+/// The quick look of [`estimate`] alone, on an unclipped profile: the linear estimate when
+/// the profile stays near linear, `None` when the full search is needed.
+pub(crate) fn quick_look(profile: &EdgeProfile, lv: Levels) -> Option<Estimate> {
+    if lv.clipped {
+        return None;
+    }
+    let bins = profile.bins();
+    let n_bins = bins.len() as f64;
+    let lv = plateau_levels(&bins, lv);
+    let free = |g: f64| fit_step(&bins, lv, &Curve::Power(g), None);
+    near_linear(&free, free(1.0)?, n_bins)
+}
+
 /// The step of this frame at the pool's best response; its edge's doubt is the spread of the
 /// step's middle over the responses the pool cannot tell from the best (a +-2-sigma range
 /// over four, as [`interval_sd`]).
