@@ -266,8 +266,9 @@ fn an_overexposed_needle_is_measured_through_its_body() {
 }
 
 /// Issue 25's pool: the frames of one run through a clipped, gamma-encoded camera (chisels
-/// under gamma 0.45 overexposed 1.3x, where one frame's estimate takes the wrong response
-/// and refuses its tip). Through the pool every accepted tip lies within max(0.3 px, its
+/// under gamma 0.45 overexposed 1.3x, where a frame's own estimate can leave a clipped step
+/// too little in view to tell its response, and refuses its tip: the run's first, seed 0,
+/// whose pool of one frame measures the doubt its grid leaves instead). Through the pool every accepted tip lies within max(0.3 px, its
 /// 95 % radius), more of the run's frames are accepted than frame by frame, the pool's
 /// gammas hold the camera's, and the pool survives a store (serde) as the procedure keeps it.
 #[test]

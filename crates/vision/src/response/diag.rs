@@ -543,7 +543,32 @@ fn diag_pool() {
                 "   pool: {:?} gamma {:?} gain {:?}",
                 r.response, r.gamma_range, r.gain_range
             );
+            if std::env::var("DIAG_SUMS").is_ok() {
+                sums(&pool);
+            }
         }
+    }
+}
+
+/// Per gamma of the pool's grid: the best gain and how far its pooled residual lies above
+/// the pool's best, in residual variances per frame.
+fn sums(pool: &super::ResponsePool) {
+    let sum = pool.diag_sum();
+    let nk = super::estimate::GRID_GAINS;
+    if sum.len() < nk * super::estimate::GRID_GAMMAS {
+        return;
+    }
+    let best = sum.iter().copied().fold(f64::MAX, f64::min);
+    for g in 0..super::estimate::GRID_GAMMAS {
+        let (k, v) = (0..nk)
+            .map(|k| (k, sum[g * nk + k]))
+            .fold((0, f64::MAX), |a, b| if b.1 < a.1 { b } else { a });
+        let (gamma, gain) = super::estimate::grid_point(g * nk + k, true);
+        println!(
+            "     g {gamma:.2}: best gain {:.2}, +{:.1} vars per frame",
+            gain.unwrap_or(1.0),
+            (v - best) / pool.frames() as f64
+        );
     }
 }
 

@@ -162,6 +162,14 @@ impl ResponsePool {
     }
 }
 
+#[cfg(test)]
+impl ResponsePool {
+    /// The pooled residual per grid point (for the diagnosis).
+    pub(crate) fn diag_sum(&self) -> &[f64] {
+        &self.sum
+    }
+}
+
 impl ResponseEvidence {
     pub(crate) fn new(clipped: bool, chi: Vec<f64>) -> Self {
         Self { clipped, chi }
