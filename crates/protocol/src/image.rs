@@ -557,6 +557,22 @@ impl From<&BacklightReport> for LightSummary {
 }
 
 impl LightSummary {
+    /// A fixture for the tests that store or show the light of a run (the `testing`
+    /// feature; never in a shell): the light after a backlight check on the twin's
+    /// overexposed ball cell, exposure 2793 us at gain 0, no gamma, nothing saturated,
+    /// tool at 25 and background at 214.
+    #[cfg(any(test, feature = "testing"))]
+    pub fn example() -> Self {
+        Self {
+            exposure_us: Some(2793.0),
+            gain: Some(0.0),
+            gamma: None,
+            saturated_share: 0.0,
+            tool_level: Some(25),
+            background_level: 214,
+        }
+    }
+
     /// In a table cell: "exposure 2793 us, gain 0.0 · background 214, tool 25, 0.0 % saturated".
     pub fn words(&self) -> String {
         let mut camera = Vec::new();
@@ -618,7 +634,7 @@ mod tests {
 
     #[test]
     fn the_light_rides_in_the_detail_and_comes_out_again() {
-        let light = crate::testing::light_summary();
+        let light = LightSummary::example();
         assert_eq!(
             light.words(),
             "exposure 2793 us, gain 0.0 · background 214, tool 25, 0.0 % saturated"

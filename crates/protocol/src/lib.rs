@@ -14,8 +14,6 @@ pub mod frame;
 pub mod image;
 pub mod plant;
 pub mod session;
-#[cfg(any(test, feature = "testing"))]
-pub mod testing;
 pub mod tools;
 
 pub use event::SessionEvent;

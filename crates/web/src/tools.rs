@@ -1124,7 +1124,7 @@ mod tests {
         assert_eq!(cells[11], "written");
         assert!(cells[12].starts_with("0.000, 0.000, 0.000"));
         assert_eq!(cells[13], "", "a write has no light");
-        r.light = Some(tcpcal_protocol::testing::light_summary());
+        r.light = Some(tcpcal_protocol::image::LightSummary::example());
         assert_eq!(
             history_cells(&r)[13],
             "exposure 2793 us, gain 0.0 · background 214, tool 25, 0.0 % saturated"
