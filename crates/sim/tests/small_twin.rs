@@ -50,9 +50,9 @@ pub fn fingerprint(rep: &RunReport, p: &Procedure) -> u64 {
 /// `f64::to_bits` of the TCP X, Y, Z found natively (re-record with `--nocapture` when the
 /// vision, sim or procedure algorithms change).
 pub const EXPECTED_TCP_BITS: [u64; 3] = [
-    4616311363203907416,
-    13850239604724253381,
-    4640804136372869324,
+    4616336461046390020,
+    13850242295976867011,
+    4640803982316083073,
 ];
 
 /// [`fingerprint`] of the native run (re-record together with [`EXPECTED_TCP_BITS`]).
@@ -87,11 +87,8 @@ pub const EXPECTED_TCP_BITS: [u64; 3] = [
 /// unchanged, issue 25): the procedure keeps the camera response pooled over its frames
 /// (was 0xe3ab_ce63_5252_b510), then for the second stage's turns about the mixed axes up
 /// to 60 deg, no turn whose way back is refused, and the axis' bound in the state (21 -> 22
-/// moves, TCP error 0.0204 -> 0.0211 mm on this small twin; was 0x1913_d876_3ccb_a4a2),
-/// then for the camera base's repetition at the centre in four moves instead of five, x and
-/// y still each measured over twice the step (22 -> 21 moves; TCP (4.1304, -21.9453,
-/// 187.5823) -> (4.1081, -21.9357, 187.5867) mm; was 0xca43_bef3_056f_1d5e).
-pub const EXPECTED_FINGERPRINT: u64 = 0x8d4c_daba_57ab_d881;
+/// moves, TCP error 0.0204 -> 0.0211 mm on this small twin; was 0x1913_d876_3ccb_a4a2).
+pub const EXPECTED_FINGERPRINT: u64 = 0xca43_bef3_056f_1d5e;
 
 #[cfg_attr(not(target_arch = "wasm32"), test)]
 #[allow(dead_code)]

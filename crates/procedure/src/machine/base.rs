@@ -19,14 +19,14 @@ use crate::types::{BaseProblem, DetectionProblem, Failure, StepName};
 /// Chained planar moves of the first camera-base step (base X, Y, Z).
 pub(super) const BASE_MOVES: usize = 3;
 /// The moves repeated at the reference point, chained, in `W_pi` (x, y in sideways steps,
-/// z in steps along the ray): along the ray first, then to (1, 1), (-1, 1) and (0, -1), so x
-/// and y are each measured over twice the step in four moves, not five (issue 29: a setup
-/// move fewer; it ends at (0, -1) as the five did).
-const REFINE_PATTERN: [[f64; 3]; 4] = [
+/// z in steps along the ray): along the ray first, then across the reference point to both
+/// sides in x and in y, so each sideways direction is measured over twice the step.
+const REFINE_PATTERN: [[f64; 3]; 5] = [
     [0.0, 0.0, 1.0],
-    [1.0, 1.0, 0.0],
+    [1.0, 0.0, 0.0],
     [-2.0, 0.0, 0.0],
-    [1.0, -2.0, 0.0],
+    [1.0, 1.0, 0.0],
+    [0.0, -2.0, 0.0],
 ];
 /// Number of moves repeated at the reference point.
 pub(super) const REFINE_MOVES: usize = REFINE_PATTERN.len();
