@@ -54,6 +54,32 @@ pub struct JointAxis {
     pub direction_sigma_deg: f64,
 }
 
+/// `J^T J`, summed in row order: nalgebra multiplies larger dynamic matrices through
+/// matrixmultiply, whose kernels natively may use FMA where wasm does not, and the browser
+/// must give the native run's bits (crates/sim/tests/wasm.rs).
+fn normal_matrix(j: &DMatrix<f64>) -> DMatrix<f64> {
+    let mut n = DMatrix::zeros(j.ncols(), j.ncols());
+    for row in j.row_iter() {
+        for a in 0..j.ncols() {
+            for b in 0..j.ncols() {
+                n[(a, b)] += row[a] * row[b];
+            }
+        }
+    }
+    n
+}
+
+/// `J^T r`, summed in row order (see [`normal_matrix`]).
+fn transpose_times(j: &DMatrix<f64>, r: &DVector<f64>) -> DVector<f64> {
+    let mut out = DVector::zeros(j.ncols());
+    for (row, ri) in j.row_iter().zip(r.iter()) {
+        for a in 0..j.ncols() {
+            out[a] += row[a] * ri;
+        }
+    }
+    out
+}
+
 /// Unit vectors completing `a` to an orthonormal frame.
 fn tangent(a: &Vector3<f64>) -> (Vector3<f64>, Vector3<f64>) {
     let helper = if a.x.abs() < 0.9 {
@@ -160,15 +186,15 @@ impl Problem<'_> {
         for _ in 0..MAX_ITERATIONS {
             let r = self.residuals(&x);
             let j = self.jacobian(&x);
-            let n = j.transpose() * &j;
-            let step = n.clone().cholesky()?.solve(&(-(j.transpose() * r)));
+            let n = normal_matrix(&j);
+            let step = n.clone().cholesky()?.solve(&(-transpose_times(&j, &r)));
             x += &step;
             if step.norm() < CONVERGED_RAD {
                 break;
             }
         }
         let j = self.jacobian(&x);
-        let n = j.transpose() * &j;
+        let n = normal_matrix(&j);
         x.iter().all(|v| v.is_finite()).then_some((x, n))
     }
 }

@@ -87,8 +87,11 @@ pub const EXPECTED_TCP_BITS: [u64; 3] = [
 /// unchanged, issue 25): the procedure keeps the camera response pooled over its frames
 /// (was 0xe3ab_ce63_5252_b510), then for the second stage's turns about the mixed axes up
 /// to 60 deg, no turn whose way back is refused, and the axis' bound in the state (21 -> 22
-/// moves, TCP error 0.0204 -> 0.0211 mm on this small twin; was 0x1913_d876_3ccb_a4a2).
-pub const EXPECTED_FINGERPRINT: u64 = 0xca43_bef3_056f_1d5e;
+/// moves, TCP error 0.0204 -> 0.0211 mm on this small twin; was 0x1913_d876_3ccb_a4a2), then
+/// for the joint tool-axis fit's normal equations summed in row order (the tool's A, B, C
+/// in the last bits; natively matrixmultiply's FMA kernels gave other bits than the
+/// browser: the wasm test failed; TCP bits unchanged; was 0xca43_bef3_056f_1d5e).
+pub const EXPECTED_FINGERPRINT: u64 = 0x1449_bd89_d7b4_0374;
 
 #[cfg_attr(not(target_arch = "wasm32"), test)]
 #[allow(dead_code)]
