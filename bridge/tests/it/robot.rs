@@ -7,7 +7,10 @@ use std::time::Duration;
 
 use crate::common;
 
-use common::{Bridge, Ws, axes_move, connect, send, serve_with, wait_connected, wait_within};
+use common::{
+    Bridge, Finished, WAIT, Ws, axes_move, connect, result_of, send, serve_with, wait_connected,
+    wait_for,
+};
 use tcpcal_bridge::{ServiceOptions, start_services};
 use tcpcal_protocol::event::{DetectionEvent, SessionEvent, TipOutcome};
 use tcpcal_protocol::frame::{PixelFormat, decode_frame};
@@ -19,8 +22,6 @@ use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio_tungstenite::tungstenite::Message;
 
 const TOKEN: &str = "robot-test-token";
-/// Longest wait for any expected message.
-const WAIT: Duration = Duration::from_secs(30);
 
 async fn start(camera: &str, test_hooks: bool) -> Bridge {
     start_with(camera, test_hooks, None).await
@@ -36,28 +37,6 @@ async fn start_with(camera: &str, test_hooks: bool, session_dir: Option<PathBuf>
     })
     .unwrap();
     serve_with(services, TOKEN, |c| c.test_hooks = test_hooks).await
-}
-
-/// The next text message that `pred` accepts (others are skipped).
-async fn wait_for(ws: &mut Ws, pred: impl FnMut(&ServerMessage) -> bool) -> ServerMessage {
-    wait_within(ws, WAIT, pred).await
-}
-
-async fn result_of(ws: &mut Ws, want: u64) -> (MoveOutcome, Option<[f64; 6]>, String) {
-    match wait_for(
-        ws,
-        |m| matches!(m, ServerMessage::MoveResult { id, .. } if *id == want),
-    )
-    .await
-    {
-        ServerMessage::MoveResult {
-            outcome,
-            axes_deg,
-            message,
-            ..
-        } => (outcome, axes_deg, message),
-        _ => unreachable!(),
-    }
 }
 
 async fn error_code(ws: &mut Ws) -> (ErrorCode, String) {
@@ -98,7 +77,12 @@ async fn operator_moves_and_observers_see_plan_and_result() {
     target[0] += 5.0;
     target[5] -= 3.0;
     send(&mut op, &axes_move(1, target)).await;
-    let (outcome, axes, message) = result_of(&mut op, 1).await;
+    let Finished {
+        outcome,
+        axes_deg: axes,
+        message,
+        ..
+    } = result_of(&mut op, 1).await;
     assert_eq!(outcome, MoveOutcome::Done, "{message}");
     let axes = axes.unwrap();
     for i in 0..6 {
@@ -113,7 +97,7 @@ async fn operator_moves_and_observers_see_plan_and_result() {
             ..
         }
     ));
-    assert_eq!(result_of(&mut obs, 1).await.0, MoveOutcome::Done);
+    assert_eq!(result_of(&mut obs, 1).await.outcome, MoveOutcome::Done);
     assert_eq!(moves_executed(&b), 1);
 
     // A Cartesian PTP to the reached pose moved back by 10 mm in Z.
@@ -138,7 +122,9 @@ async fn operator_moves_and_observers_see_plan_and_result() {
         }),
     )
     .await;
-    let (outcome, _, message) = result_of(&mut op, 2).await;
+    let Finished {
+        outcome, message, ..
+    } = result_of(&mut op, 2).await;
     assert_eq!(outcome, MoveOutcome::Done, "{message}");
     assert_eq!(moves_executed(&b), 2);
 
@@ -175,7 +161,7 @@ async fn unsafe_moves_are_rejected_before_the_controller() {
         message.contains("A1") || message.contains("too large"),
         "{message}"
     );
-    assert_eq!(result_of(&mut op, 10).await.0, MoveOutcome::Rejected);
+    assert_eq!(result_of(&mut op, 10).await.outcome, MoveOutcome::Rejected);
     // A step larger than the configured maximum.
     let pose = state.pose.unwrap();
     let far = KukaFrame {
@@ -337,7 +323,7 @@ async fn observers_cannot_command_and_bad_input_is_refused_while_others_are_serv
     let mut t = state.axes_deg.unwrap();
     t[3] += 2.0;
     send(&mut op, &axes_move(2, t)).await;
-    assert_eq!(result_of(&mut op, 2).await.0, MoveOutcome::Done);
+    assert_eq!(result_of(&mut op, 2).await.outcome, MoveOutcome::Done);
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -366,7 +352,12 @@ async fn stop_and_lost_operator_pause_until_start() {
     wait_for(&mut op, |m| matches!(m, ServerMessage::MoveStarted { .. })).await;
     common::twin_moved(&twin, &start, 1.0).await;
     send(&mut op, &ClientMessage::Stop).await;
-    let (outcome, axes, message) = result_of(&mut op, 1).await;
+    let Finished {
+        outcome,
+        axes_deg: axes,
+        message,
+        ..
+    } = result_of(&mut op, 1).await;
     assert_eq!(outcome, MoveOutcome::Stopped, "{message}");
     assert!(message.contains("will not resume"), "{message}");
     let reached = axes.unwrap();
@@ -427,7 +418,7 @@ async fn stop_and_lost_operator_pause_until_start() {
     )
     .await;
     send(&mut op2, &axes_move(4, t)).await;
-    assert_eq!(result_of(&mut op2, 4).await.0, MoveOutcome::Done);
+    assert_eq!(result_of(&mut op2, 4).await.outcome, MoveOutcome::Done);
     assert_eq!(moves_executed(&b), 2);
 }
 
@@ -537,7 +528,7 @@ async fn session_log_records_commands_results_and_frames() {
     let mut t = state.axes_deg.unwrap();
     t[0] += 1.0;
     send(&mut op, &axes_move(7, t)).await;
-    assert_eq!(result_of(&mut op, 7).await.0, MoveOutcome::Done);
+    assert_eq!(result_of(&mut op, 7).await.outcome, MoveOutcome::Done);
     send(
         &mut op,
         &ClientMessage::Publish {

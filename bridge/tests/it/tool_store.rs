@@ -5,11 +5,9 @@
 
 use crate::common;
 
-use std::io::{BufRead, BufReader};
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
-use std::time::Duration;
+use std::process::{Child, Stdio};
 
 use common::{TOKEN, Ws, connect, send, wait_for};
 use tcpcal_bridge::store::Store;
@@ -29,43 +27,11 @@ fn data_dir(name: &str) -> PathBuf {
 
 /// The bridge binary on the twin with a data directory; returns it and its address.
 fn spawn_bridge(data: &Path) -> (Child, SocketAddr) {
-    let web = Path::new(env!("CARGO_MANIFEST_DIR")).join("../web");
-    let mut child = Command::new(env!("CARGO_BIN_EXE_tcpcal-bridge"))
-        .args([
-            "--listen",
-            "127.0.0.1:0",
-            "--camera",
-            "none",
-            "--robot",
-            "sim",
-        ])
-        .arg("--web-dir")
-        .arg(web)
-        .arg("--data-dir")
-        .arg(data)
-        .env("TCPCAL_TOKEN", TOKEN)
-        .stdin(Stdio::null())
-        .stdout(Stdio::piped())
+    let mut child = common::twin_bridge_command(data)
         .stderr(Stdio::null())
         .spawn()
         .expect("start tcpcal-bridge");
-    let out = child.stdout.take().unwrap();
-    let (tx, rx) = std::sync::mpsc::channel();
-    std::thread::spawn(move || {
-        let mut tx = Some(tx);
-        for line in BufReader::new(out).lines().map_while(Result::ok) {
-            if let Some(rest) = line.split("listening on http://").nth(1)
-                && let Some(t) = tx.take()
-            {
-                let _ = t.send(rest.trim_end_matches('/').to_string());
-            }
-        }
-    });
-    let addr = rx
-        .recv_timeout(Duration::from_secs(60))
-        .expect("the bridge prints its address")
-        .parse()
-        .unwrap();
+    let addr = common::printed_address(child.stdout.take().unwrap(), |_| {});
     (child, addr)
 }
 

@@ -9,18 +9,8 @@ use tcpcal_procedure::{Action, Procedure, ProcedureConfig, Request, StepName};
 use tcpcal_sim::study::{StudyKind, cell_config_on};
 use tcpcal_sim::{CellDesc, Driver};
 
-/// Issue 14's f7, as `cut_views.rs` rebuilds it from its description there.
-const F7: &str = r#"{
-  "description": "f7 flat 2 mm, 2448x2048 at 0.006 mm/px, blur",
-  "seed": 3700,
-  "camera": {
-    "width_px": 2448, "height_px": 2048, "focal_px": 25000.0,
-    "aim": { "target_mm": [650, 0, 450], "direction": [0, 1, 0], "distance_mm": 150.0 }
-  },
-  "tool": { "family": "flat", "tcp_mm": [0.5, -1.0, 160.0], "rod_diameter_mm": 2 },
-  "start": { "tcp": { "x": 650, "y": 0, "z": 450, "a": 0, "b": 180, "c": 0 } },
-  "image": { "blur_sigma_px": 2.0 }
-}"#;
+/// Issue 14's f7 (the same file as `cut_views.rs` uses).
+const F7: &str = include_str!("data/f7_flat_2mm.json");
 
 #[test]
 fn f7_seed_3706_calibrates_with_whole_frames_until_the_scale_is_known() {

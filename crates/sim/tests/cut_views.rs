@@ -26,17 +26,7 @@ const CROP_PX: usize = 1024;
 const TOLERATED_PX: f64 = 0.3;
 
 /// Issue 14's f7: flat 2 mm rod, 2448 x 2048 at 0.006 mm/px (150 mm at 25 000 px), blur 2 px.
-const F7: &str = r#"{
-  "description": "f7 flat 2 mm, 2448x2048 at 0.006 mm/px, blur",
-  "seed": 3700,
-  "camera": {
-    "width_px": 2448, "height_px": 2048, "focal_px": 25000.0,
-    "aim": { "target_mm": [650, 0, 450], "direction": [0, 1, 0], "distance_mm": 150.0 }
-  },
-  "tool": { "family": "flat", "tcp_mm": [0.5, -1.0, 160.0], "rod_diameter_mm": 2 },
-  "start": { "tcp": { "x": 650, "y": 0, "z": 450, "a": 0, "b": 180, "c": 0 } },
-  "image": { "blur_sigma_px": 2.0 }
-}"#;
+const F7: &str = include_str!("data/f7_flat_2mm.json");
 
 fn cell_file(name: &str) -> CellConfig {
     let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))

@@ -122,6 +122,47 @@ fn opencv_venv(root: &Path) -> Result<PathBuf, String> {
     Ok(python)
 }
 
+/// Runs one of tcpcal-vision's examples in release with `args`; returns its output.
+fn vision_example(root: &Path, name: &str, args: &[std::ffi::OsString]) -> Result<String, String> {
+    capture(
+        Command::new(cargo())
+            .args([
+                "run",
+                "--quiet",
+                "--release",
+                "-p",
+                "tcpcal-vision",
+                "--example",
+                name,
+                "--",
+            ])
+            .args(args)
+            .current_dir(root),
+    )
+}
+
+/// The thesis' pipeline with OpenCV (one thread) on the images in `dir`: ms per image, and
+/// without the thinning step when it reports that.
+fn opencv_pipeline(python: &Path, root: &Path, dir: &Path) -> Result<(f64, Option<f64>), String> {
+    let out = capture(
+        Command::new(python)
+            .arg(root.join("crates/vision/bench/opencv_bench.py"))
+            .arg(dir)
+            .args(["--threads", "1"])
+            .current_dir(root),
+    )?;
+    let ms = number_after(&out, "opencv thesis pipeline:", "ms/image").ok_or_else(|| {
+        format!(
+            "opencv_bench.py printed no `opencv thesis pipeline: <ms> ms/image` line on {}",
+            dir.display()
+        )
+    })?;
+    Ok((
+        ms,
+        number_after(&out, "opencv pipeline without thinning:", "ms/image"),
+    ))
+}
+
 /// Runs the vision benchmark and prints the figures and ratios.
 pub fn run(root: &Path) -> Result<(), String> {
     let images = std::env::var("TCPCAL_BENCH_IMAGES")
@@ -131,21 +172,10 @@ pub fn run(root: &Path) -> Result<(), String> {
     let image_dir = target_dir(root).join("bench").join("vision-images");
 
     // 1. Native detect(), writing the images for OpenCV.
-    let native_out = capture(
-        Command::new(cargo())
-            .args([
-                "run",
-                "--quiet",
-                "--release",
-                "-p",
-                "tcpcal-vision",
-                "--example",
-                "bench_detect",
-                "--",
-            ])
-            .arg(images.to_string())
-            .arg(&image_dir)
-            .current_dir(root),
+    let native_out = vision_example(
+        root,
+        "bench_detect",
+        &[images.to_string().into(), image_dir.clone().into()],
     )?;
     let native_ms = number_after(&native_out, "vision detect:", "ms/image")
         .ok_or("bench_detect printed no `vision detect: <ms> ms/image` line")?;
@@ -153,32 +183,13 @@ pub fn run(root: &Path) -> Result<(), String> {
 
     // 2. The thesis' steps with OpenCV on the same images (one thread, as ours).
     let python = opencv_venv(root)?;
-    let cv_out = capture(
-        Command::new(&python)
-            .arg(root.join("crates/vision/bench/opencv_bench.py"))
-            .arg(&image_dir)
-            .args(["--threads", "1"])
-            .current_dir(root),
-    )?;
-    let cv_ms = number_after(&cv_out, "opencv thesis pipeline:", "ms/image")
-        .ok_or("opencv_bench.py printed no `opencv thesis pipeline: <ms> ms/image` line")?;
-    let cv_no_thin_ms = number_after(&cv_out, "opencv pipeline without thinning:", "ms/image");
+    let (cv_ms, cv_no_thin_ms) = opencv_pipeline(&python, root, &image_dir)?;
     // The same on the images through each camera response.
     let mut by_response = Vec::new();
     for (name, label) in RESPONSES {
         let ours = number_after(&native_out, &format!("vision detect {name}:"), "ms/image")
             .ok_or_else(|| format!("bench_detect printed no `vision detect {name}:` line"))?;
-        let out = capture(
-            Command::new(&python)
-                .arg(root.join("crates/vision/bench/opencv_bench.py"))
-                .arg(image_dir.join(name))
-                .args(["--threads", "1"])
-                .current_dir(root),
-        )?;
-        let cv = number_after(&out, "opencv thesis pipeline:", "ms/image").ok_or_else(|| {
-            format!("opencv_bench.py printed no `opencv thesis pipeline:` line on {name}")
-        })?;
-        let cv_no_thin = number_after(&out, "opencv pipeline without thinning:", "ms/image");
+        let (cv, cv_no_thin) = opencv_pipeline(&python, root, &image_dir.join(name))?;
         let cpu = number_after(
             &native_out,
             &format!("vision detect {name} cpu:"),
@@ -187,65 +198,9 @@ pub fn run(root: &Path) -> Result<(), String> {
         by_response.push((*label, ours, cpu, cv, cv_no_thin));
     }
 
-    // 3. detect() as wasm in headless Chromium.
-    install::wasm_target()?;
-    install::wasm_bindgen_cli(root)?;
-    install::debian(&[&install::CHROMIUM_NEED])?;
-    let wasm_out = capture(
-        Command::new(cargo())
-            .args([
-                "bench",
-                "-p",
-                "tcpcal-vision",
-                "--target",
-                crate::WASM_TARGET,
-                "--bench",
-                "wasm_detect",
-            ])
-            .env("CHROMEDRIVER", CHROMEDRIVER)
-            .current_dir(root.join("crates/vision")),
-    )?;
-    let wasm_ms =
-        criterion_mid_ms(&wasm_out).ok_or("the wasm bench printed no `time: [..]` line")?;
+    let wasm_ms = wasm_detect_ms(root)?;
+    families(root, &python)?;
 
-    // 4. Issue 14: the tool families (1600 x 1200) against the best OpenCV method a user
-    // would write (Otsu, contours, cv2.fitLine on the flanks, intersected), same renders.
-    let family_dir = target_dir(root).join("bench").join("family-renders");
-    let ours_fam = capture(
-        Command::new(cargo())
-            .args([
-                "run",
-                "--quiet",
-                "--release",
-                "-p",
-                "tcpcal-vision",
-                "--example",
-                "export_renders",
-                "--",
-            ])
-            .arg(&family_dir)
-            .arg(FAMILY_RENDERS.to_string())
-            .current_dir(root),
-    )?;
-    let ours_fam_ms = number_after(&ours_fam, "ours families:", "ms/image")
-        .ok_or("export_renders printed no `ours families: <ms> ms/image` line")?;
-    let cv_fam = capture(
-        Command::new(&python)
-            .arg(root.join("crates/vision/bench/opencv_baseline.py"))
-            .arg(&family_dir)
-            .current_dir(root),
-    )?;
-    let cv_fam_ms = number_after(&cv_fam, "opencv flank fit:", "ms/image")
-        .ok_or("opencv_baseline.py printed no `opencv flank fit: <ms> ms/image` line")?;
-
-    println!();
-    println!("tool families, 1600 x 1200, {FAMILY_RENDERS} renders per family");
-    println!("  ours                          {ours_fam_ms:10.2} ms/image");
-    println!("  OpenCV flank fit              {cv_fam_ms:10.2} ms/image");
-    println!(
-        "  ratio ours/OpenCV             {:10.4} (target <= 1.0)",
-        ours_fam_ms / cv_fam_ms
-    );
     println!();
     println!("vision benchmark, 2048 x 2048, {images} images");
     println!("  ours (native)                 {native_ms:10.2} ms/image");
@@ -279,6 +234,59 @@ pub fn run(root: &Path) -> Result<(), String> {
         println!("  ratio ours/OpenCV w/o thinning{:10.4}", native_ms / v);
     }
     println!("  ratio wasm/native             {ratio_wasm:10.2} (target <= 1.5)");
+    Ok(())
+}
+
+/// detect() as wasm in headless Chromium (criterion's middle estimate), ms per image.
+fn wasm_detect_ms(root: &Path) -> Result<f64, String> {
+    install::wasm_target()?;
+    install::wasm_bindgen_cli(root)?;
+    install::debian(&[&install::CHROMIUM_NEED])?;
+    let wasm_out = capture(
+        Command::new(cargo())
+            .args([
+                "bench",
+                "-p",
+                "tcpcal-vision",
+                "--target",
+                crate::WASM_TARGET,
+                "--bench",
+                "wasm_detect",
+            ])
+            .env("CHROMEDRIVER", CHROMEDRIVER)
+            .current_dir(root.join("crates/vision")),
+    )?;
+    criterion_mid_ms(&wasm_out).ok_or_else(|| "the wasm bench printed no `time: [..]` line".into())
+}
+
+/// Issue 14: the tool families (1600 x 1200) against the best OpenCV method a user would
+/// write (Otsu, contours, cv2.fitLine on the flanks, intersected), on the same renders.
+fn families(root: &Path, python: &Path) -> Result<(), String> {
+    let family_dir = target_dir(root).join("bench").join("family-renders");
+    let ours_fam = vision_example(
+        root,
+        "export_renders",
+        &[family_dir.clone().into(), FAMILY_RENDERS.to_string().into()],
+    )?;
+    let ours_fam_ms = number_after(&ours_fam, "ours families:", "ms/image")
+        .ok_or("export_renders printed no `ours families: <ms> ms/image` line")?;
+    let cv_fam = capture(
+        Command::new(python)
+            .arg(root.join("crates/vision/bench/opencv_baseline.py"))
+            .arg(&family_dir)
+            .current_dir(root),
+    )?;
+    let cv_fam_ms = number_after(&cv_fam, "opencv flank fit:", "ms/image")
+        .ok_or("opencv_baseline.py printed no `opencv flank fit: <ms> ms/image` line")?;
+
+    println!();
+    println!("tool families, 1600 x 1200, {FAMILY_RENDERS} renders per family");
+    println!("  ours                          {ours_fam_ms:10.2} ms/image");
+    println!("  OpenCV flank fit              {cv_fam_ms:10.2} ms/image");
+    println!(
+        "  ratio ours/OpenCV             {:10.4} (target <= 1.0)",
+        ours_fam_ms / cv_fam_ms
+    );
     Ok(())
 }
 

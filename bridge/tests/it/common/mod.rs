@@ -255,6 +255,53 @@ pub async fn connect_raw(
     ws
 }
 
+/// The bridge binary on the twin (no camera), on a free loopback port with its data in
+/// `data` and the common token: a command for callers to add arguments to and spawn.
+pub fn twin_bridge_command(data: &std::path::Path) -> Command {
+    let web = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../web");
+    let mut cmd = Command::new(env!("CARGO_BIN_EXE_tcpcal-bridge"));
+    cmd.args([
+        "--listen",
+        "127.0.0.1:0",
+        "--camera",
+        "none",
+        "--robot",
+        "sim",
+    ])
+    .arg("--web-dir")
+    .arg(web)
+    .arg("--data-dir")
+    .arg(data)
+    .env("TCPCAL_TOKEN", TOKEN)
+    .stdin(Stdio::null())
+    .stdout(Stdio::piped());
+    cmd
+}
+
+/// Reads a spawned bridge's stdout on a thread, giving each line to `each`, and returns the
+/// address it prints (within a minute).
+pub fn printed_address(
+    out: std::process::ChildStdout,
+    mut each: impl FnMut(String) + Send + 'static,
+) -> SocketAddr {
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        let mut tx = Some(tx);
+        for line in BufReader::new(out).lines().map_while(Result::ok) {
+            if let Some(rest) = line.split("listening on http://").nth(1)
+                && let Some(t) = tx.take()
+            {
+                let _ = t.send(rest.trim_end_matches('/').to_string());
+            }
+            each(line);
+        }
+    });
+    rx.recv_timeout(Duration::from_secs(60))
+        .expect("the bridge prints its address")
+        .parse()
+        .unwrap()
+}
+
 /// The next text message that `pred` accepts (others are skipped), within [`WAIT`].
 pub async fn wait_for(
     ws: &mut impl Socket,

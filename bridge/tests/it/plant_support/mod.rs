@@ -297,49 +297,17 @@ pub fn url_file(dir: &Path, url: &str) -> PathBuf {
 /// The bridge binary on the twin, history in `data`, replicating with the URL in
 /// `url_file` as `cell`; `extra` further arguments.
 pub fn spawn_bridge(data: &Path, url_file: &Path, cell: &str, extra: &[&str]) -> PlantBridge {
-    let web = Path::new(env!("CARGO_MANIFEST_DIR")).join("../web");
-    let mut child = Command::new(env!("CARGO_BIN_EXE_tcpcal-bridge"))
-        .args([
-            "--listen",
-            "127.0.0.1:0",
-            "--camera",
-            "none",
-            "--robot",
-            "sim",
-        ])
-        .arg("--web-dir")
-        .arg(web)
-        .arg("--data-dir")
-        .arg(data)
+    let mut child = super::common::twin_bridge_command(data)
         .arg("--plant-db-file")
         .arg(url_file)
         .args(["--cell-name", cell])
         .args(extra)
-        .env("TCPCAL_TOKEN", super::common::TOKEN)
         .env_remove("TCPCAL_PLANT_DB")
-        .stdin(Stdio::null())
-        .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
         .expect("start tcpcal-bridge");
     let log = Arc::new(Mutex::new(Vec::new()));
-    let (tx, rx) = std::sync::mpsc::channel();
-    let out = child.stdout.take().unwrap();
     let err = child.stderr.take().unwrap();
-    {
-        let log = log.clone();
-        std::thread::spawn(move || {
-            let mut tx = Some(tx);
-            for line in BufReader::new(out).lines().map_while(Result::ok) {
-                if let Some(rest) = line.split("listening on http://").nth(1)
-                    && let Some(t) = tx.take()
-                {
-                    let _ = t.send(rest.trim_end_matches('/').to_string());
-                }
-                log.lock().unwrap().push(line);
-            }
-        });
-    }
     {
         let log = log.clone();
         std::thread::spawn(move || {
@@ -348,11 +316,10 @@ pub fn spawn_bridge(data: &Path, url_file: &Path, cell: &str, extra: &[&str]) ->
             }
         });
     }
-    let addr = rx
-        .recv_timeout(Duration::from_secs(60))
-        .expect("the bridge prints its address")
-        .parse()
-        .unwrap();
+    let out_log = log.clone();
+    let addr = super::common::printed_address(child.stdout.take().unwrap(), move |line| {
+        out_log.lock().unwrap().push(line);
+    });
     PlantBridge { child, addr, log }
 }
 

@@ -1,18 +1,23 @@
 use super::*;
 
-/// A connected operator page at t = 0 with the robot and the camera ready.
-fn ready() -> Ui {
-    let mut ui = Ui::new();
-    ui.connected(Role::Operator, 0.0);
+/// The robot linked, its pose known and this page's operator connected (since 10:42).
+fn robot_ready(ui: &mut Ui, stopped: bool) {
     ui.robot(
         RobotFacts {
             link_ok: true,
             pose_known: true,
-            stopped: false,
+            stopped,
             operator_connected: true,
         },
         Some("10:42".into()),
     );
+}
+
+/// A connected operator page at t = 0 with the robot and the camera ready.
+fn ready() -> Ui {
+    let mut ui = Ui::new();
+    ui.connected(Role::Operator, 0.0);
+    robot_ready(&mut ui, false);
     ui.frame(100.0);
     ui
 }
@@ -259,15 +264,7 @@ fn a_second_operator_tab_is_told_who_is_in_control() {
     let mut ui = Ui::new();
     ui.connected(Role::Observer, 0.0);
     ui.operator_refused("another operator is connected: you are an observer (read-only)");
-    ui.robot(
-        RobotFacts {
-            link_ok: true,
-            pose_known: true,
-            operator_connected: true,
-            ..RobotFacts::default()
-        },
-        Some("10:42".into()),
-    );
+    robot_ready(&mut ui, false);
     ui.frame(10.0);
     let c = ui.controls(100.0);
     let banner = c.banner.unwrap_or_default();
@@ -290,15 +287,7 @@ fn a_second_operator_tab_is_told_who_is_in_control() {
             .status
             .starts_with("Running: move 13 of about 39")
     );
-    ui.robot(
-        RobotFacts {
-            link_ok: true,
-            pose_known: true,
-            stopped: true,
-            operator_connected: true,
-        },
-        Some("10:42".into()),
-    );
+    robot_ready(&mut ui, true);
     assert_eq!(ui.run(), &Run::Stopped { at_move: 13 });
 }
 
@@ -601,15 +590,7 @@ fn the_observer_links_banner_says_it_watches_read_only() {
     let mut ui = Ui::new();
     ui.set_observer_link(true);
     ui.connected(Role::Observer, 0.0);
-    ui.robot(
-        RobotFacts {
-            link_ok: true,
-            pose_known: true,
-            operator_connected: true,
-            ..RobotFacts::default()
-        },
-        Some("10:42".into()),
-    );
+    robot_ready(&mut ui, false);
     ui.frame(10.0);
     let c = ui.controls(100.0);
     let banner = c.banner.unwrap_or_default();
