@@ -39,6 +39,15 @@ async fn start_with(camera: &str, test_hooks: bool, session_dir: Option<PathBuf>
     serve_with(services, TOKEN, |c| c.test_hooks = test_hooks).await
 }
 
+/// The operator publishes the tip found after move `move_id`.
+async fn publish_found(ws: &mut Ws, move_id: u64, tip_px: [f64; 2]) {
+    let event = SessionEvent::Detection(DetectionEvent {
+        move_id: Some(move_id),
+        outcome: TipOutcome::Found { tip_px },
+    });
+    send(ws, &ClientMessage::Publish { event }).await;
+}
+
 async fn error_code(ws: &mut Ws) -> (ErrorCode, String) {
     match wait_for(ws, |m| matches!(m, ServerMessage::Error { .. })).await {
         ServerMessage::Error { code, message } => (code, message),
@@ -129,16 +138,7 @@ async fn operator_moves_and_observers_see_plan_and_result() {
     assert_eq!(moves_executed(&b), 2);
 
     // The operator publishes a detection: everyone gets it as an event.
-    send(
-        &mut op,
-        &ClientMessage::Publish {
-            event: SessionEvent::Detection(DetectionEvent {
-                move_id: Some(2),
-                outcome: TipOutcome::Found { tip_px: [1.5, 2.5] },
-            }),
-        },
-    )
-    .await;
+    publish_found(&mut op, 2, [1.5, 2.5]).await;
     assert!(matches!(
         wait_for(&mut obs, |m| matches!(m, ServerMessage::Event { .. })).await,
         ServerMessage::Event { event: SessionEvent::Detection(d) } if d.move_id == Some(2)
@@ -529,16 +529,7 @@ async fn session_log_records_commands_results_and_frames() {
     t[0] += 1.0;
     send(&mut op, &axes_move(7, t)).await;
     assert_eq!(result_of(&mut op, 7).await.outcome, MoveOutcome::Done);
-    send(
-        &mut op,
-        &ClientMessage::Publish {
-            event: SessionEvent::Detection(DetectionEvent {
-                move_id: Some(7),
-                outcome: TipOutcome::Found { tip_px: [3.0, 4.0] },
-            }),
-        },
-    )
-    .await;
+    publish_found(&mut op, 7, [3.0, 4.0]).await;
     ping_ok(&mut op, 1).await;
     // The frame after the move is written as PNG and recorded.
     let png = dir.join("frames/move-000007.png");
