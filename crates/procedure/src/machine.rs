@@ -178,6 +178,14 @@ impl Phase {
         }
     }
 
+    /// True in the steps before the second stage (camera base, centring, first stage).
+    fn before_stage2(&self) -> bool {
+        matches!(
+            self.step(),
+            StepName::Start | StepName::CameraBase | StepName::Centring | StepName::FirstStage
+        )
+    }
+
     /// The TCP's latest 95 % bound, mm, once the second stage has one.
     fn bound95_mm(&self) -> Option<f64> {
         match self {
@@ -301,6 +309,12 @@ pub struct Procedure {
     /// edges tell it too loosely, the run's frames together tell it (unless it is told).
     #[serde(default)]
     response_pool: tcpcal_vision::ResponsePool,
+    /// Every measurement the camera base and the first stage accepted (issue 29, "every
+    /// observation counts"): those at the reference point and depth are views of the fixed
+    /// point like the second stage's, each with its own robot repeatability, and join the
+    /// final least squares (not the stop rule's, which they would only end sooner).
+    #[serde(default)]
+    setup_views: Vec<Meas>,
 }
 
 /// Internal result: a failure ends the procedure.
@@ -347,6 +361,7 @@ impl Procedure {
             stage2_from_move: None,
             motion_time_s: 0.0,
             response_pool: tcpcal_vision::ResponsePool::new(),
+            setup_views: Vec::new(),
         };
         p.issue_read(None, 0);
         p
@@ -661,6 +676,9 @@ impl Procedure {
     // Measurements, dispatched to the step of the current phase
 
     fn on_measurement(&mut self, m: Meas) -> Step {
+        if self.phase.before_stage2() {
+            self.setup_views.push(m);
+        }
         self.step_phase(|p, phase| match phase {
             Phase::Start => p.start(m),
             Phase::Base(mut b) => {

@@ -29,6 +29,12 @@ fn main() -> Result<(), String> {
     if let Some(a) = std::env::var("MAXANGLE").ok().and_then(|s| s.parse().ok()) {
         procedure.second_stage_max_angle_deg = Some(a);
     }
+    if let Some(v) = std::env::var("DEPTH").ok().and_then(|s| s.parse().ok()) {
+        procedure.max_depth_offset_mm = v;
+    }
+    if let Some(v) = std::env::var("VERIFY").ok().and_then(|s| s.parse().ok()) {
+        procedure.verification_rotations = v;
+    }
     if let Some(v) = std::env::var("S1SHARE").ok().and_then(|s| s.parse().ok()) {
         procedure.stage1_usable_share = v;
     }

@@ -57,7 +57,7 @@ impl Procedure {
     pub(super) fn finish(&self, cal: Calibrated, solved: &Solved) -> Step<Transition> {
         let camera = cal.camera;
         // The verification views are in the observations now: the final least squares.
-        let (est, arm_shift_mm) = self.final_estimate(&cal, solved);
+        let (est, arm_shift_mm, used) = self.final_estimate(&cal, solved);
         let est = &est;
         let stage2 = &solved.stage2;
         let residual = solved.residuals_mm.iter().copied().fold(0.0, f64::max);
@@ -121,7 +121,7 @@ impl Procedure {
             moves: self.moves,
             images: self.images,
             robot_time_s: self.motion_time_s,
-            observations: stage2.observations.len(),
+            observations: used,
             bound_target: Some(solved.bound_target),
             reference_flange: Some(stage2.reference_flange()),
         };

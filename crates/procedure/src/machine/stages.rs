@@ -586,8 +586,17 @@ impl Procedure {
         cal: &Calibrated,
         stage2: &Stage2,
     ) -> Result<(TcpEstimate, Vec<TipObservation>), CalibError> {
+        self.solve_kept_of(cal, &stage2.observations)
+    }
+
+    /// [`Procedure::solve_kept`] over the views `views`.
+    fn solve_kept_of(
+        &self,
+        cal: &Calibrated,
+        views: &[Meas],
+    ) -> Result<(TcpEstimate, Vec<TipObservation>), CalibError> {
         let camera = cal.camera;
-        let obs: Vec<TipObservation> = stage2.observations.iter().map(Meas::observation).collect();
+        let obs: Vec<TipObservation> = views.iter().map(Meas::observation).collect();
         let first = solve_image_plane(&camera, &obs, &self.config.noise)?;
         let depth = |o: &TipObservation| {
             let tip = o.flange * Point3::from(first.tcp_mm);
@@ -642,17 +651,51 @@ impl Procedure {
         }
     }
 
-    /// The final least squares over the second stage's observations and the verification
-    /// views that joined them, and what the arm's errors can shift its TCP by, mm (the
+    /// The final least squares over the second stage's observations, the verification
+    /// views that joined them and the setup's views of the same point ([`Self::final_views`]),
+    /// what the arm's errors can shift its TCP by, mm, and how many views it used (the
     /// second stage's solution where the new one fails).
-    pub(super) fn final_estimate(&self, cal: &Calibrated, solved: &Solved) -> (TcpEstimate, f64) {
-        match self.solve_kept(cal, &solved.stage2) {
+    pub(super) fn final_estimate(
+        &self,
+        cal: &Calibrated,
+        solved: &Solved,
+    ) -> (TcpEstimate, f64, usize) {
+        let views = self.final_views(cal, &solved.stage2, &solved.estimate);
+        match self.solve_kept_of(cal, &views) {
             Ok((est, used)) => {
                 let shift = self.arm_shift_mm(cal, &used);
-                (est, shift)
+                (est, shift, used.len())
             }
-            Err(_) => (solved.estimate.clone(), solved.arm_shift_mm),
+            Err(_) => (
+                solved.estimate.clone(),
+                solved.arm_shift_mm,
+                solved.stage2.observations.len(),
+            ),
         }
+    }
+
+    /// The views of the final least squares: the second stage's and the verification's,
+    /// then those of the camera base and the first stage that are views of the same fixed
+    /// point: the tip as near the reference point as a second-stage view's must be, and
+    /// (with the second stage's solution `est`) at the depth of its fixed point within
+    /// [`crate::ProcedureConfig::max_depth_offset_mm`] (the planar moves along the ray are
+    /// not).
+    fn final_views(&self, cal: &Calibrated, stage2: &Stage2, est: &TcpEstimate) -> Vec<Meas> {
+        let camera = cal.camera;
+        let same_point = |m: &Meas| {
+            let near =
+                (cal.view.reference() - m.tip_px()).norm() <= self.config.max_observation_offset_px;
+            let tip = m.flange.to_isometry() * Point3::from(est.tcp_mm);
+            let depth = camera.to_camera(&(tip.coords - est.fixed_point_mm)).z.abs();
+            near && depth <= self.config.max_depth_offset_mm
+        };
+        let mut views = stage2.observations.clone();
+        for m in &self.setup_views {
+            if same_point(m) && !views.contains(m) {
+                views.push(*m);
+            }
+        }
+        views
     }
 
     /// The final least squares of the second stage, then the verification.
