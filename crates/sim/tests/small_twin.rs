@@ -50,9 +50,9 @@ pub fn fingerprint(rep: &RunReport, p: &Procedure) -> u64 {
 /// `f64::to_bits` of the TCP X, Y, Z found natively (re-record with `--nocapture` when the
 /// vision, sim or procedure algorithms change).
 pub const EXPECTED_TCP_BITS: [u64; 3] = [
-    4616336461046390020,
-    13850242295976867011,
-    4640803982316083073,
+    4616334686914731780,
+    13850242328356665172,
+    4640804056424473803,
 ];
 
 /// [`fingerprint`] of the native run (re-record together with [`EXPECTED_TCP_BITS`]).
@@ -90,8 +90,11 @@ pub const EXPECTED_TCP_BITS: [u64; 3] = [
 /// moves, TCP error 0.0204 -> 0.0211 mm on this small twin; was 0x1913_d876_3ccb_a4a2), then
 /// for the joint tool-axis fit's normal equations summed in row order (the tool's A, B, C
 /// in the last bits; natively matrixmultiply's FMA kernels gave other bits than the
-/// browser: the wasm test failed; TCP bits unchanged; was 0xca43_bef3_056f_1d5e).
-pub const EXPECTED_FINGERPRINT: u64 = 0x1449_bd89_d7b4_0374;
+/// browser: the wasm test failed; TCP bits unchanged; was 0xca43_bef3_056f_1d5e), then for
+/// the setup's views of the fixed point joining the final least squares (issue 29 item 1;
+/// 22 moves, TCP error 0.0211 -> 0.0199 mm on this small twin, the browser's TCP bits the
+/// same; was 0x1449_bd89_d7b4_0374).
+pub const EXPECTED_FINGERPRINT: u64 = 0x84d1_cdfe_b6ba_9c5b;
 
 #[cfg_attr(not(target_arch = "wasm32"), test)]
 #[allow(dead_code)]
@@ -100,8 +103,11 @@ fn small_calibration_gives_the_recorded_bits() {
     let r = rep.outcome.as_ref().expect("calibration");
     let bits = [r.tool.x.to_bits(), r.tool.y.to_bits(), r.tool.z.to_bits()];
     let fp = fingerprint(&rep, &p);
+    let t = rep.true_tcp_mm;
+    let error =
+        ((r.tool.x - t.x).powi(2) + (r.tool.y - t.y).powi(2) + (r.tool.z - t.z).powi(2)).sqrt();
     println!(
-        "bits {bits:?} fingerprint {fp:#018x} tcp {} {} {} moves {}",
+        "bits {bits:?} fingerprint {fp:#018x} tcp {} {} {} error {error:.4} mm moves {}",
         r.tool.x, r.tool.y, r.tool.z, rep.moves
     );
     assert_eq!(bits, EXPECTED_TCP_BITS);
