@@ -8,8 +8,8 @@
 use nalgebra::{Point3, Vector3};
 use tcpcal_geometry::KukaFrame;
 use tcpcal_procedure::{
-    Action, DetectionProblem, Failure, MoveRequest, Observation, Procedure, ProcedureConfig,
-    Request, StepName, TipMeasurement,
+    Action, BoundTarget, DetectionProblem, Failure, MoveRequest, Observation, Procedure,
+    ProcedureConfig, Request, StepName, TipMeasurement,
 };
 use tcpcal_robot::Axes;
 use tcpcal_robot::testing::Scenario;
@@ -448,6 +448,38 @@ fn exact_observations_give_the_exact_tcp() {
         assert!((tcp[k] - TCP[k]).abs() < 1e-3, "{tcp:?}");
     }
     assert_eq!(p.progress().step, StepName::Finished);
+}
+
+#[test]
+fn the_setups_views_of_the_reference_point_join_the_final_least_squares() {
+    let (mut cell, mut p) = script([80.0, -60.0]);
+    let (tcp, _) = calibrate(&mut p, &mut cell);
+    assert!(tcp.is_ok(), "{tcp:?}");
+    let Action::Done(r) = p.poll() else {
+        panic!("no result")
+    };
+    let orientations = match r.bound_target {
+        Some(BoundTarget::Reached { orientations, .. })
+        | Some(BoundTarget::NotReached { orientations, .. }) => orientations,
+        None => panic!("no bound target"),
+    };
+    // The exact camera needs no centring after a turn: the second stage alone gives the
+    // reference view, one per orientation and one per verification turn. The first
+    // stage's view after its turn about the optical axis (re-centred, at the reference
+    // depth) joins them.
+    let second_stage = 1 + orientations + config().verification_rotations;
+    assert!(
+        r.observations > second_stage,
+        "{} observations, {second_stage} from the second stage and the verification",
+        r.observations
+    );
+    for k in 0..3 {
+        assert!(
+            ([r.tool.x, r.tool.y, r.tool.z][k] - TCP[k]).abs() < 1e-3,
+            "{:?}",
+            r.tool
+        );
+    }
 }
 
 #[test]
