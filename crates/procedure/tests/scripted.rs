@@ -459,8 +459,10 @@ fn the_setups_views_of_the_reference_point_join_the_final_least_squares() {
         panic!("no result")
     };
     let orientations = match r.bound_target {
-        Some(BoundTarget::Reached { orientations, .. })
-        | Some(BoundTarget::NotReached { orientations, .. }) => orientations,
+        Some(
+            BoundTarget::Reached { orientations, .. }
+            | BoundTarget::NotReached { orientations, .. },
+        ) => orientations,
         None => panic!("no bound target"),
     };
     // The exact camera needs no centring after a turn: the second stage alone gives the
