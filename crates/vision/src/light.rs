@@ -30,8 +30,15 @@ const PROFILE_REACH_SIGMAS: f64 = 5.0;
 const PROFILE_PAD_PX: f64 = 2.0;
 /// Largest profile reach, px.
 const MAX_PROFILE_REACH_PX: f64 = 18.0;
-/// Share of the response's edge shift taken as the step model's own error (1 sigma).
+/// Share of the response's edge shift taken as the step model's own error (1 sigma) when
+/// the response is estimated.
 const MODEL_SHARE: f64 = 0.05;
+/// With a told response the step model's error is measured ([`Estimate::fit_sd`]), at
+/// least this share of the shift (1 sigma): a Gaussian blur through the pixel's box moves
+/// the half-light point extrapolated from a step clipped at a third of its height by under
+/// 1 % of the shift (0.95 % at 0.5 px of blur, 0.07 % at 1 px); the rest covers a lens whose
+/// blur is not quite Gaussian but bends the visible step too little to be seen.
+const TOLD_MODEL_SHARE: f64 = 0.02;
 /// A clipped step must show at least this much of itself (px, from a tenth of the way up
 /// to the clip) for its response to be measured ...
 const MIN_VISIBLE_PX: f64 = 2.6;
@@ -292,7 +299,11 @@ fn plan_with(
     // Pooled: the run's frames tell the background's light as a told response does (the
     // responses they cannot tell apart are in the estimate's own doubt).
     let gain_told = pooled || told.is_some_and(|r| r.told_gain().is_some());
-    let model_sd = model_sd(&est, clipped, gain_told);
+    let model_sd = if told.is_some() {
+        told_model_sd(&est)
+    } else {
+        model_sd(&est, clipped, gain_told)
+    };
     let edge_sd = (est.delta_sd * est.delta_sd + model_sd * model_sd).sqrt();
     if est.gamma == Some(1.0) && !clipped {
         return Ok((grey_plan(edge_sd, response, est.step.s), None));
@@ -310,7 +321,8 @@ fn plan_with(
         return Ok(half_light_plan(lut, (x_d, x_b), report(est.step.s), locate));
     }
     let refit_on = if from_wider { Some(wider) } else { None };
-    clipped_plan(img, est, lut, reach, (locate, refit_on), report)
+    let told_sd = told.map(|_| est.delta_sd);
+    clipped_plan(img, est, lut, reach, (locate, refit_on), told_sd, report)
 }
 
 /// The plan of a told response when the profile shows too little to fit: the tool's and
@@ -355,13 +367,16 @@ fn half_light_plan(
 /// A clipped background: the outline at a light level clear of the clip, and the fitted
 /// distance from there to the step's middle. The step is refitted on the tip window's
 /// outline at that level (`locate`), or on the longer window's (`refit_on`) when the
-/// response was estimated there (a thin end's edges have no room for the step).
+/// response was estimated there (a thin end's edges have no room for the step). A told
+/// response (`told_sd`: the doubt its fitted background light leaves) takes the refitted
+/// step's own measured doubt as the edge's.
 fn clipped_plan(
     img: &GrayImage,
     est: Estimate,
     lut: [f64; LEVELS],
     reach: f64,
     (locate, refit_on): (&mut Locate, Option<&mut Locate>),
+    told_sd: Option<f64>,
     report: impl Fn(f64) -> ResponseReport,
 ) -> Result<Planned, VisionError> {
     let (x_d, x_b) = (est.step.x_d, est.step.x_b);
@@ -390,9 +405,14 @@ fn clipped_plan(
     };
     let prof = EdgeProfile::collect(img, step_pts, blur, reach, true);
     let refit = estimate(&prof, lv, Known::Curve(est.curve, Some(x_b)));
-    let Some(step) = refit.map(|e| e.step) else {
+    let Some(refit) = refit else {
         return Err(VisionError::SaturatedBackground);
     };
+    let step = refit.step;
+    let mut report = report(step.s);
+    if let Some(sd) = told_sd {
+        report.edge_shift_sd_px = libm::hypot(sd, told_model_sd(&refit));
+    }
     let plan = LightPlan {
         lut: Some(lut),
         level,
@@ -401,7 +421,7 @@ fn clipped_plan(
         blur_px: Some(step.s),
         edge_sd_px: 0.0,
         assumed: false,
-        report: report(step.s),
+        report,
         evidence: None,
     };
     let edge_sd = plan.report.edge_shift_sd_px;
@@ -440,6 +460,12 @@ fn model_sd(est: &Estimate, clipped: bool, gain_told: bool) -> f64 {
         return sd.max(UNSEEN_SHIFT_BLURS * est.step.s);
     }
     sd
+}
+
+/// The step model's own error in the edge shift with a told response, px (1 sigma): the
+/// fit's measured doubt, at least [`TOLD_MODEL_SHARE`] of the shift.
+fn told_model_sd(est: &Estimate) -> f64 {
+    est.fit_sd.max(TOLD_MODEL_SHARE * est.step.delta.abs())
 }
 
 /// The curve of a told response.

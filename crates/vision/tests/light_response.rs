@@ -8,7 +8,7 @@
 mod indep;
 
 use indep::cases::{ACCEPT_RADIUS95_PX, FAMILIES, RESPONSES, SLACK_PX, scene};
-use indep::{Scene, render};
+use indep::{Scene, Sensor, render};
 use tcpcal_vision::{CameraResponse, ResponseSource, TIP_95_FACTOR, detect_on_light};
 
 /// One cell of the table.
@@ -64,26 +64,51 @@ fn short(r: &CameraResponse) -> String {
     }
 }
 
-/// Runs the table over `sizes` with `per_cell` renders per family and response.
+/// The response an integrator who knows the sensor tells the detector (veiling glare is the
+/// lens's, not the camera's: a glare sensor is told linear, as sim's cells are).
+pub fn told_of(sensor: Sensor) -> CameraResponse {
+    match sensor {
+        Sensor::Linear { exposure } if exposure > 1.0 => CameraResponse::Gain(exposure),
+        Sensor::Linear { .. } | Sensor::Glare { .. } => CameraResponse::Linear,
+        Sensor::Gamma { exposure, gamma } if exposure > 1.0 => CameraResponse::GammaGain {
+            gamma,
+            gain: exposure,
+        },
+        Sensor::Gamma { gamma, .. } => CameraResponse::Gamma(gamma),
+    }
+}
+
+/// Runs the table over `sizes` with `per_cell` renders per family and response, the
+/// response estimated.
 pub fn table(sizes: &[(usize, usize)], per_cell: u64, seed0: u64) -> Vec<(usize, usize, Cell)> {
+    table_with(sizes, per_cell, seed0, false)
+}
+
+/// [`table`], the response estimated or (`told`) told ([`told_of`] the sensor).
+pub fn table_with(
+    sizes: &[(usize, usize)],
+    per_cell: u64,
+    seed0: u64,
+    told: bool,
+) -> Vec<(usize, usize, Cell)> {
     let mut out = Vec::new();
     println!(
         "{:12} {:8} {:>9} {:>8} {:>8}  responses seen",
         "response", "family", "accepted", "mean px", "max px"
     );
     for (ri, &(rname, sensor)) in RESPONSES.iter().enumerate() {
+        let source = if told {
+            ResponseSource::Told(told_of(sensor))
+        } else {
+            ResponseSource::Estimate
+        };
         for (fi, f) in FAMILIES.iter().enumerate() {
             let mut cell = Cell::default();
             let mut seen = Vec::new();
             for s in 0..per_cell {
                 let seed = seed0 + 1000 * ri as u64 + 100 * fi as u64 + s;
                 let sc = scene(f, sensor, seed, sizes);
-                if let Some(r) = check(
-                    &sc,
-                    &ResponseSource::Estimate,
-                    &mut cell,
-                    &format!("{rname} {f}"),
-                ) {
+                if let Some(r) = check(&sc, &source, &mut cell, &format!("{rname} {f}")) {
                     seen.push(short(&r));
                 }
             }
@@ -185,11 +210,29 @@ fn no_confident_wrong_tip_under_clipping_or_gamma() {
     );
 }
 
+/// The acceptance criteria on the tuned sizes with the response told (the camera's
+/// configured response, [`told_of`] the sensor): the detector still measures the blur and
+/// the clipped step's position from the image.
+#[test]
+#[ignore = "issue 25's acceptance criteria with a told response; prints the table"]
+fn every_family_under_every_told_response() {
+    let cells = table_with(&[(480, 360), (640, 480), (800, 600)], 6, 0, true);
+    assert_criteria(&cells);
+}
+
 /// Sizes, rolls and seeds the light stage was not tuned on (run with `--ignored`).
 #[test]
 #[ignore = "prints the table on untuned sizes; the criteria are not all met yet"]
 fn untuned_sizes_and_rolls() {
     let cells = table(&[(1024, 768), (1600, 1200), (720, 540)], 4, 500_000);
+    assert_criteria(&cells);
+}
+
+/// [`untuned_sizes_and_rolls`] with the response told ([`told_of`] the sensor).
+#[test]
+#[ignore = "prints the table on untuned sizes with a told response; the criteria are not all met yet"]
+fn untuned_sizes_and_rolls_told() {
+    let cells = table_with(&[(1024, 768), (1600, 1200), (720, 540)], 4, 500_000, true);
     assert_criteria(&cells);
 }
 

@@ -479,6 +479,110 @@ fn fit_step(bins: &[Bin], lv: Levels, curve: &Curve, x_b: Option<f64>) -> Option
     })
 }
 
+/// A bend of the probit line counts in a told step's doubt beyond this many variances of
+/// the noise's own bend (3 sigma: a Gaussian blur through the pixel's box moves the
+/// extrapolated half-light point by under 1 % of the shift, a bend seen below that is noise;
+/// with 2 sigma, 3 more of the 54 told renders at 3x were refused for it, their errors 0.09-0.22 px).
+const BEND_NOISE_VARS: f64 = 9.0;
+
+/// The probit line's points of [`fit_step`] for `step`: (t, z, weight, samples) of each bin
+/// it used.
+fn line_points(
+    bins: &[Bin],
+    lv: Levels,
+    curve: &Curve,
+    step: StepFit,
+) -> Vec<(f64, f64, f64, f64)> {
+    let dx = step.x_b - step.x_d;
+    bins.iter()
+        .filter(|b| !(lv.clipped && b.u >= CLIP_U))
+        .filter_map(|b| {
+            let x = curve.light(b.u);
+            let y = (x - step.x_d) / dx;
+            if !(Y_MIN..=1.0 - Y_MIN).contains(&y) {
+                return None;
+            }
+            let z = probit(y);
+            let dudz = phi_pdf(z) * dx * curve.grey(x).1;
+            Some((b.t, z, b.n * dudz * dudz, b.n))
+        })
+        .collect()
+}
+
+/// 1-sigma of a fitted step's `delta` from the fit itself, px: the scatter of the probit
+/// line's points about it (at least a bin's quantisation error) carried to where the line
+/// crosses half light, and the distance a bend of the line (a quadratic through the same
+/// points: the blur is not exactly Gaussian, the pixel's box) moves that crossing. With a
+/// told response this is what is left uncertain of the edge: under a clip the half-light
+/// point lies beyond the visible part of the step, and is reached by extrapolation.
+fn fit_sd(bins: &[Bin], lv: Levels, curve: &Curve, step: StepFit) -> f64 {
+    let pts = line_points(bins, lv, curve, step);
+    let m = pts.len();
+    let sw: f64 = pts.iter().map(|p| p.2).sum();
+    if m < MIN_LINE_BINS || sw <= 0.0 {
+        return step.s;
+    }
+    let tm = pts.iter().map(|p| p.2 * p.0).sum::<f64>() / sw;
+    let slope = 1.0 / step.s;
+    let line = |t: f64| (t - step.delta) * slope;
+    let stt: f64 = pts.iter().map(|p| p.2 * (p.0 - tm) * (p.0 - tm)).sum();
+    let r2: f64 = pts.iter().map(|p| p.2 * (p.1 - line(p.0)).powi(2)).sum();
+    // Per unit weight (a sample's grey variance); a bin's median is off by a share of a
+    // grey level however many samples it holds.
+    let q = QUANT_FLOOR_GREY / 255.0;
+    let n_mean = pts.iter().map(|p| p.3).sum::<f64>() / m as f64;
+    let var_w = (r2 / (m as f64 - 2.0).max(1.0)).max(q * q * n_mean);
+    let d0 = step.delta - tm;
+    let stat = (var_w * (1.0 / sw + d0 * d0 / stt.max(1e-12))).sqrt() / slope;
+    // The bend: z = a + b (t - tm) + c (t - tm)^2 through the same points.
+    let mut a = [[0.0f64; 3]; 3];
+    let mut r = [0.0f64; 3];
+    for &(t, z, w, _) in &pts {
+        let v = [1.0, t - tm, (t - tm) * (t - tm)];
+        for i in 0..3 {
+            for j in 0..3 {
+                a[i][j] += w * v[i] * v[j];
+            }
+            r[i] += w * v[i] * z;
+        }
+    }
+    let Some(c) = crate::fit::solve3(a, r) else {
+        return step.s;
+    };
+    // The quadratic's crossing of z = 0 nearest the line's (its vertex, its nearest approach,
+    // when it does not cross).
+    let root = if c[2].abs() < 1e-12 {
+        if c[1].abs() < 1e-12 {
+            return step.s;
+        }
+        -c[0] / c[1]
+    } else {
+        let disc = c[1] * c[1] - 4.0 * c[2] * c[0];
+        if disc < 0.0 {
+            -c[1] / (2.0 * c[2])
+        } else {
+            let sq = disc.sqrt();
+            let (x1, x2) = ((-c[1] + sq) / (2.0 * c[2]), (-c[1] - sq) / (2.0 * c[2]));
+            if (x1 - d0).abs() < (x2 - d0).abs() {
+                x1
+            } else {
+                x2
+            }
+        }
+    };
+    let bend = (root - d0).abs().min(step.s);
+    // The part of the bend the points' scatter explains: the quadratic's prediction at the
+    // crossing varies by more than the line's, and the difference of the two nested fits by
+    // the excess (its square is subtracted, leaving the bend the data show beyond noise).
+    let v = [1.0, d0, d0 * d0];
+    let quad_var = crate::fit::solve3(a, v).map_or(f64::MAX, |x| {
+        var_w * (x[0] * v[0] + x[1] * v[1] + x[2] * v[2])
+    }) / (slope * slope);
+    let bend_noise = (quad_var - stat * stat).max(0.0);
+    let bend_sys = (bend * bend - BEND_NOISE_VARS * bend_noise).max(0.0).sqrt();
+    libm::hypot(stat, bend_sys)
+}
+
 /// The outcome of the estimate: the response, its step, and how far the edge could be from
 /// where the response puts it.
 #[derive(Clone, Copy)]
@@ -492,6 +596,10 @@ pub(crate) struct Estimate {
     /// Width of the step's visible part below a clip (from a tenth of the way up to the
     /// clip), px; infinite when the background does not clip.
     pub(crate) visible_px: f64,
+    /// 1-sigma of `step.delta` from the step fit itself (its scatter, and the bend of the
+    /// probit line a non-Gaussian blur leaves), px; measured for a told response only (0
+    /// otherwise: the estimated response's doubt covers it).
+    pub(crate) fit_sd: f64,
 }
 
 /// What of the response the caller fixed.
@@ -595,6 +703,7 @@ pub(crate) fn estimate(profile: &EdgeProfile, lv: Levels, known: Known) -> Optio
                 step,
                 delta_sd,
                 visible_px: visible_width(&bins, lv),
+                fit_sd: fit_sd(&bins, lv, &curve, step),
             })
         }
         Known::Nothing => {
@@ -665,6 +774,7 @@ pub(crate) fn estimate(profile: &EdgeProfile, lv: Levels, known: Known) -> Optio
                 step: chosen,
                 delta_sd: libm::hypot(sd_g, sd_k).max(hidden),
                 visible_px: visible_width(&bins, lv),
+                fit_sd: 0.0,
             })
         }
     }
@@ -710,6 +820,7 @@ fn pooled(bins: &[Bin], lv: Levels, best: usize, region: &[usize]) -> Option<Est
         step,
         delta_sd: 0.25 * (hi - lo),
         visible_px: visible_width(bins, lv),
+        fit_sd: 0.0,
     })
 }
 
@@ -772,6 +883,7 @@ fn near_linear<F: Fn(f64) -> Option<StepFit>>(
         step: lin,
         delta_sd: w * (lin.delta - vertex.delta).abs(),
         visible_px: f64::INFINITY,
+        fit_sd: 0.0,
     })
 }
 
