@@ -42,6 +42,10 @@ const TOLD_MODEL_SHARE: f64 = 0.02;
 /// A clipped step must show at least this much of itself (px, from a tenth of the way up
 /// to the clip) for its response to be measured ...
 const MIN_VISIBLE_PX: f64 = 2.6;
+/// ... or this much when its gamma is told and its gain pooled (at 1 px two sharp steps
+/// under 3x were accepted 0.6-1.0 px off; at 1.5 px none of 54 per response, at 2 px 6 of
+/// 54 more refused at 1.6x) ...
+const TOLD_GAMMA_MIN_VISIBLE_PX: f64 = 1.5;
 /// ... else its edge is in doubt by this many blur sigmas (1 sigma).
 const UNSEEN_SHIFT_BLURS: f64 = 0.75;
 /// Without straight edges to estimate it from, the response leaves the edges in doubt by
@@ -125,9 +129,9 @@ fn estimate_on(
     evidence: &mut Option<ResponseEvidence>,
 ) -> Option<(Estimate, bool)> {
     if let Some(pool) = pool
-        && let Some(chi) = grid_evidence(profile, levels)
+        && let Some(chi) = grid_evidence(profile, levels, pool.told_gamma())
     {
-        let ev = ResponseEvidence::new(levels.clipped, chi);
+        let ev = ResponseEvidence::new(levels.clipped, pool.told_gamma(), chi);
         let pooled = pool.with(&ev).response();
         *evidence = Some(ev);
         // An unclipped run the pool finds linear keeps the frame's own estimate (today's
@@ -135,7 +139,11 @@ fn estimate_on(
         if let Some(pr) = pooled
             && pr.clipped == levels.clipped
             && (levels.clipped || pr.response != CameraResponse::Linear)
-            && let Some(e) = estimate(profile, levels, Known::Pooled(pr.best, &pr.region))
+            && let Some(e) = estimate(
+                profile,
+                levels,
+                Known::Pooled(pr.best, &pr.region, pr.told_gamma),
+            )
         {
             return Some((e, true));
         }
@@ -190,12 +198,25 @@ fn plan_with(
     evidence: &mut Option<ResponseEvidence>,
 ) -> Result<Planned, VisionError> {
     let clipped = lv.saturated_share > CLIPPED_SHARE;
+    // A pool told the camera's gamma: an unclipped frame has nothing left to estimate (its
+    // response is told); a clipped one pools the background's light at that gamma.
+    let pool_gamma = match source {
+        ResponseSource::Pooled(p) => p.told_gamma(),
+        _ => None,
+    };
+    let gamma_told = pool_gamma.filter(|_| !clipped).map(|g| {
+        if g == 1.0 {
+            CameraResponse::Linear
+        } else {
+            CameraResponse::Gamma(g)
+        }
+    });
     let told = match source {
         ResponseSource::Told(r) => {
             r.validate()?;
             Some(r)
         }
-        ResponseSource::Estimate | ResponseSource::Pooled(_) => None,
+        ResponseSource::Estimate | ResponseSource::Pooled(_) => gamma_told.as_ref(),
     };
     let grey_plan = |edge_sd_px: f64, response: CameraResponse, blur: f64| LightPlan {
         lut: None,
@@ -227,12 +248,13 @@ fn plan_with(
         clipped,
     };
     let reach = (PROFILE_REACH_SIGMAS * grey_sigma + PROFILE_PAD_PX).min(MAX_PROFILE_REACH_PX);
-    let known = match told {
-        None => Known::Nothing,
-        Some(r) => Known::Curve(curve_of(r), r.told_gain()),
+    let known = match (told, pool_gamma) {
+        (Some(r), _) => Known::Curve(curve_of(r), r.told_gain()),
+        (None, Some(g)) => Known::Curve(Curve::Power(g), None),
+        (None, None) => Known::Nothing,
     };
     let pool = match source {
-        ResponseSource::Pooled(p) => Some(p.as_ref()),
+        ResponseSource::Pooled(p) if told.is_none() => Some(p.as_ref()),
         _ => None,
     };
     // A thin end (a needle, a torch's wire) has no straight edge with room for its step:
@@ -295,14 +317,28 @@ fn plan_with(
         };
         return Ok((plan, None));
     };
-    let response = est.response(clipped, told);
+    let response = match (told, pool_gamma) {
+        (None, Some(g)) => CameraResponse::from_fit(g, clipped.then_some(est.step.x_b)),
+        _ => est.response(clipped, told),
+    };
     // Pooled: the run's frames tell the background's light as a told response does (the
-    // responses they cannot tell apart are in the estimate's own doubt).
-    let gain_told = pooled || told.is_some_and(|r| r.told_gain().is_some());
-    let model_sd = if told.is_some() {
+    // responses they cannot tell apart are in the estimate's own doubt). At a told gamma
+    // the valley of gamma against gain is gone, and a sharp step barely in view fits one
+    // gain well whatever the truth (under 3x, gains of 1.2-1.4 with the pool's doubt at
+    // 0.1 px: tips 0.6-1.0 px off): it must show [`TOLD_GAMMA_MIN_VISIBLE_PX`] of itself.
+    let gain_told = told.is_some_and(|r| r.told_gain().is_some());
+    let min_visible = match (gain_told, pooled, pool_gamma) {
+        (true, _, _) => 0.0,
+        (false, true, None) => 0.0,
+        (false, true, Some(_)) => TOLD_GAMMA_MIN_VISIBLE_PX,
+        (false, false, _) => MIN_VISIBLE_PX,
+    };
+    // Told whole: the curve, and on a clipped background its light too.
+    let fully_told = told.is_some_and(|r| !clipped || r.told_gain().is_some());
+    let model_sd = if fully_told {
         told_model_sd(&est)
     } else {
-        model_sd(&est, clipped, gain_told)
+        model_sd(&est, clipped, min_visible)
     };
     let edge_sd = (est.delta_sd * est.delta_sd + model_sd * model_sd).sqrt();
     if est.gamma == Some(1.0) && !clipped {
@@ -321,7 +357,7 @@ fn plan_with(
         return Ok(half_light_plan(lut, (x_d, x_b), report(est.step.s), locate));
     }
     let refit_on = if from_wider { Some(wider) } else { None };
-    let told_sd = told.map(|_| est.delta_sd);
+    let told_sd = fully_told.then_some(est.delta_sd);
     clipped_plan(img, est, lut, reach, (locate, refit_on), told_sd, report)
 }
 
@@ -450,13 +486,13 @@ pub(crate) fn debug_profile(
 /// pixel's box, is gone: the misfit it covered came from the points' own lines, see
 /// [`crate::response`]'s sides; the box changes the blurred step's foot by less than 0.1
 /// grey level at 0.7 px of blur.)
-fn model_sd(est: &Estimate, clipped: bool, gain_told: bool) -> f64 {
+fn model_sd(est: &Estimate, clipped: bool, min_visible_px: f64) -> f64 {
     let shift = est.step.delta.abs();
     let sd = MODEL_SHARE * shift;
     // Too little of the step below the clip to tell the response: the background's light
-    // could be anything above the clip, the step's middle a blur width away. (Unless told,
-    // or pooled: then the background's light is known, or its doubt measured.)
-    if clipped && est.visible_px < MIN_VISIBLE_PX && !gain_told {
+    // could be anything above the clip, the step's middle a blur width away. (`min_visible_px`
+    // is 0 when told, or pooled: then the background's light is known, or its doubt measured.)
+    if clipped && est.visible_px < min_visible_px {
         return sd.max(UNSEEN_SHIFT_BLURS * est.step.s);
     }
     sd

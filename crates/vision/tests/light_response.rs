@@ -9,7 +9,7 @@ mod indep;
 
 use indep::cases::{ACCEPT_RADIUS95_PX, FAMILIES, RESPONSES, SLACK_PX, scene};
 use indep::{Scene, Sensor, render};
-use tcpcal_vision::{CameraResponse, ResponseSource, TIP_95_FACTOR, detect_on_light};
+use tcpcal_vision::{CameraResponse, ResponsePool, ResponseSource, TIP_95_FACTOR, detect_on_light};
 
 /// One cell of the table.
 #[derive(Default)]
@@ -78,18 +78,45 @@ pub fn told_of(sensor: Sensor) -> CameraResponse {
     }
 }
 
+/// Where the table's detections take the response from.
+#[derive(Clone, Copy, PartialEq)]
+pub enum Told {
+    /// Estimated from each image.
+    Nothing,
+    /// Told whole ([`told_of`] the sensor).
+    Response,
+    /// Told the gamma only (a camera that reports its tone curve, not how far its background
+    /// clips): a pool of the one frame at that gamma ([`ResponsePool::with_gamma`]).
+    Gamma,
+}
+
+/// The source of a sensor's detections under `told`.
+fn source_of(sensor: Sensor, told: Told) -> ResponseSource {
+    let gamma = match sensor {
+        Sensor::Gamma { gamma, .. } => gamma,
+        Sensor::Linear { .. } | Sensor::Glare { .. } => 1.0,
+    };
+    match told {
+        Told::Nothing => ResponseSource::Estimate,
+        Told::Response => ResponseSource::Told(told_of(sensor)),
+        Told::Gamma => ResponseSource::Pooled(Box::new(
+            ResponsePool::with_gamma(gamma).expect("a valid gamma"),
+        )),
+    }
+}
+
 /// Runs the table over `sizes` with `per_cell` renders per family and response, the
 /// response estimated.
 pub fn table(sizes: &[(usize, usize)], per_cell: u64, seed0: u64) -> Vec<(usize, usize, Cell)> {
-    table_with(sizes, per_cell, seed0, false)
+    table_with(sizes, per_cell, seed0, Told::Nothing)
 }
 
-/// [`table`], the response estimated or (`told`) told ([`told_of`] the sensor).
+/// [`table`], with the response estimated or told as `told` says.
 pub fn table_with(
     sizes: &[(usize, usize)],
     per_cell: u64,
     seed0: u64,
-    told: bool,
+    told: Told,
 ) -> Vec<(usize, usize, Cell)> {
     let mut out = Vec::new();
     println!(
@@ -97,11 +124,7 @@ pub fn table_with(
         "response", "family", "accepted", "mean px", "max px"
     );
     for (ri, &(rname, sensor)) in RESPONSES.iter().enumerate() {
-        let source = if told {
-            ResponseSource::Told(told_of(sensor))
-        } else {
-            ResponseSource::Estimate
-        };
+        let source = source_of(sensor, told);
         for (fi, f) in FAMILIES.iter().enumerate() {
             let mut cell = Cell::default();
             let mut seen = Vec::new();
@@ -216,7 +239,16 @@ fn no_confident_wrong_tip_under_clipping_or_gamma() {
 #[test]
 #[ignore = "issue 25's acceptance criteria with a told response; prints the table"]
 fn every_family_under_every_told_response() {
-    let cells = table_with(&[(480, 360), (640, 480), (800, 600)], 6, 0, true);
+    let cells = table_with(&[(480, 360), (640, 480), (800, 600)], 6, 0, Told::Response);
+    assert_criteria(&cells);
+}
+
+/// The acceptance criteria on the tuned sizes with the camera's gamma told and its gain
+/// estimated ([`Told::Gamma`]): what a camera that reports `GammaEnable`/`Gamma` leaves.
+#[test]
+#[ignore = "issue 25's acceptance criteria with a told gamma; prints the table"]
+fn every_family_under_every_response_told_gamma() {
+    let cells = table_with(&[(480, 360), (640, 480), (800, 600)], 6, 0, Told::Gamma);
     assert_criteria(&cells);
 }
 
@@ -232,7 +264,25 @@ fn untuned_sizes_and_rolls() {
 #[test]
 #[ignore = "prints the table on untuned sizes with a told response; the criteria are not all met yet"]
 fn untuned_sizes_and_rolls_told() {
-    let cells = table_with(&[(1024, 768), (1600, 1200), (720, 540)], 4, 500_000, true);
+    let cells = table_with(
+        &[(1024, 768), (1600, 1200), (720, 540)],
+        4,
+        500_000,
+        Told::Response,
+    );
+    assert_criteria(&cells);
+}
+
+/// [`untuned_sizes_and_rolls`] with the camera's gamma told and its gain estimated.
+#[test]
+#[ignore = "prints the table on untuned sizes with a told gamma; the criteria are not all met yet"]
+fn untuned_sizes_and_rolls_told_gamma() {
+    let cells = table_with(
+        &[(1024, 768), (1600, 1200), (720, 540)],
+        4,
+        500_000,
+        Told::Gamma,
+    );
     assert_criteria(&cells);
 }
 
@@ -316,7 +366,6 @@ fn an_overexposed_needle_is_measured_through_its_body() {
 /// gammas hold the camera's, and the pool survives a store (serde) as the procedure keeps it.
 #[test]
 fn a_run_pooled_through_a_clipped_gamma_camera_is_measured_and_never_wrong() {
-    use tcpcal_vision::ResponsePool;
     let sensor = RESPONSES[5].1;
     let mut pool = ResponsePool::new();
     let (mut alone, mut pooled) = (Cell::default(), Cell::default());
@@ -352,4 +401,61 @@ fn a_run_pooled_through_a_clipped_gamma_camera_is_measured_and_never_wrong() {
     // (JSON keeps the sums to their last digit or so: the pooled response is what counts.)
     assert_eq!(stored.response(), pool.response());
     assert_eq!(stored.frames(), pool.frames());
+}
+
+/// A camera that reports its gamma (GigE `GammaEnable`/`Gamma`) but not how far its
+/// background clips: the pool told that gamma ([`ResponsePool::with_gamma`]) estimates the
+/// background's light alone. On the run of the test above every accepted tip lies within
+/// max(0.3 px, its 95 % radius), six of eight are accepted (today 6: seeds 1 and 6 are
+/// refused, 13-14 px off, as the end's fit goes, not the response), closer to the truth on
+/// average than through the free pool (today 0.008 against 0.142 px), the pool keeps the
+/// told gamma and finds the gain, and a store (serde) keeps the gamma.
+#[test]
+fn a_pool_told_the_gamma_measures_the_gain_and_is_never_wrong() {
+    let sensor = RESPONSES[5].1;
+    let mut told = ResponsePool::with_gamma(0.45).expect("a valid gamma");
+    let mut free = ResponsePool::new();
+    let (mut n_told, mut n_free) = ((0, 0.0), (0, 0.0));
+    for seed in 0..8 {
+        let sc = scene("chisel", sensor, 52_000 + seed, &[(640, 480), (800, 600)]);
+        let img = render(&sc);
+        for (pool, n) in [(&mut told, &mut n_told), (&mut free, &mut n_free)] {
+            let Ok(m) = pool.detect(&img) else { continue };
+            let d = m.detection;
+            let r95 = TIP_95_FACTOR * d.sigma_px;
+            let e = libm::hypot(d.u - sc.tip.0, d.v - sc.tip.1);
+            println!(
+                "seed {seed}: error {e:.3} px, 95 % radius {r95:.3} px, {:?} edge {:.3}",
+                m.response.response, m.response.edge_shift_sd_px
+            );
+            if r95 <= ACCEPT_RADIUS95_PX {
+                n.0 += 1;
+                n.1 += e;
+                assert!(e <= SLACK_PX.max(r95), "seed {seed}: {e} px off, r95 {r95}");
+            }
+        }
+    }
+    let mean = |n: (usize, f64)| n.1 / n.0.max(1) as f64;
+    println!(
+        "accepted told gamma {}/8 (mean {:.3} px), free pool {}/8 (mean {:.3} px)",
+        n_told.0,
+        mean(n_told),
+        n_free.0,
+        mean(n_free)
+    );
+    assert!(n_told.0 >= 6, "told gamma accepted {}", n_told.0);
+    assert!(
+        mean(n_told) < mean(n_free),
+        "told {n_told:?}, free {n_free:?}"
+    );
+    let r = told.response().expect("a pooled response");
+    assert_eq!(r.gamma_range, (0.45, 0.45));
+    let (lo, hi) = r.gain_range.expect("a clipped run");
+    assert!(lo <= 1.3 && 1.3 <= hi, "{r:?}");
+    assert!(matches!(r.response, CameraResponse::GammaGain { gamma, .. } if gamma == 0.45));
+    let stored: ResponsePool =
+        serde_json::from_str(&serde_json::to_string(&told).unwrap()).unwrap();
+    assert_eq!(stored.told_gamma(), Some(0.45));
+    assert_eq!(stored.response(), told.response());
+    assert!(ResponsePool::with_gamma(0.0).is_err());
 }

@@ -563,7 +563,7 @@ fn sums(pool: &super::ResponsePool) {
         let (k, v) = (0..nk)
             .map(|k| (k, sum[g * nk + k]))
             .fold((0, f64::MAX), |a, b| if b.1 < a.1 { b } else { a });
-        let (gamma, gain) = super::estimate::grid_point(g * nk + k, true);
+        let (gamma, gain) = super::estimate::grid_point(g * nk + k, true, None);
         println!(
             "     g {gamma:.2}: best gain {:.2}, +{:.1} vars per frame",
             gain.unwrap_or(1.0),

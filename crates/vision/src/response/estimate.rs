@@ -613,9 +613,10 @@ pub(crate) enum Known<'a> {
     Nothing,
     /// The curve, and the background's light when the response says.
     Curve(Curve, Option<f64>),
-    /// Pooled over the run's frames: the best grid point, and the grid points the pool
-    /// cannot tell from it (the step is fitted at each: their spread is the edge's doubt).
-    Pooled(usize, &'a [usize]),
+    /// Pooled over the run's frames: the best grid point, the grid points the pool cannot
+    /// tell from it (the step is fitted at each: their spread is the edge's doubt), and the
+    /// gamma the pool was told (its grid is then that gamma's row).
+    Pooled(usize, &'a [usize], Option<f64>),
 }
 
 /// Gammas of the evidence grid: from this, in [`GRID_GAMMA_STEP`] steps, [`GRID_GAMMAS`] of them
@@ -633,33 +634,52 @@ pub(crate) const GRID_GAINS: usize = 25;
 pub(crate) const UNFIT: f64 = 1e9;
 
 /// The response of evidence-grid point `k` (gamma index times gains plus gain index; an
-/// unclipped grid has one gain per gamma): gamma, and a clipped background's light.
-pub(crate) fn grid_point(k: usize, clipped: bool) -> (f64, Option<f64>) {
-    let nk = if clipped { GRID_GAINS } else { 1 };
-    let gamma = GRID_GAMMA_LO + GRID_GAMMA_STEP * (k / nk) as f64;
+/// unclipped grid has one gain per gamma): gamma, and a clipped background's light. With a
+/// told gamma (`told_gamma`) the grid is that gamma's row alone: point `k` is its `k`-th gain.
+pub(crate) fn grid_point(k: usize, clipped: bool, told_gamma: Option<f64>) -> (f64, Option<f64>) {
+    let nk = grid_gains(clipped, told_gamma);
+    let gamma = told_gamma.unwrap_or(GRID_GAMMA_LO + GRID_GAMMA_STEP * (k / nk) as f64);
     let gain = clipped.then(|| {
-        let f = (k % nk) as f64 / (GRID_GAINS - 1) as f64;
+        let f = (k % nk) as f64 / (nk - 1) as f64;
         libm::exp(f * libm::log(MAX_GAIN))
     });
     (gamma, gain)
 }
 
-/// Points of the evidence grid.
-pub(crate) fn grid_len(clipped: bool) -> usize {
-    GRID_GAMMAS * if clipped { GRID_GAINS } else { 1 }
+/// A told gamma's grid row has this many gains (2.6 % apart: its neighbours bound the
+/// pooled edge's doubt from below, and one row costs a fifth of the whole grid).
+pub(crate) const TOLD_GAMMA_GAINS: usize = 97;
+
+/// Gains per gamma of the evidence grid.
+pub(crate) fn grid_gains(clipped: bool, told_gamma: Option<f64>) -> usize {
+    match (clipped, told_gamma) {
+        (false, _) => 1,
+        (true, None) => GRID_GAINS,
+        (true, Some(_)) => TOLD_GAMMA_GAINS,
+    }
+}
+
+/// Points of the evidence grid (see [`grid_point`]).
+pub(crate) fn grid_len(clipped: bool, told_gamma: Option<f64>) -> usize {
+    let rows = if told_gamma.is_some() { 1 } else { GRID_GAMMAS };
+    rows * grid_gains(clipped, told_gamma)
 }
 
 /// One frame's evidence on the response: at every grid point ([`grid_point`]) the profile's
 /// residual for that response (its step refitted), in units of the best point's residual
 /// variance and weighted by how much the profile counts ([`evidence`]). The camera's response
 /// is the same in every frame of a run, so these add up over the frames.
-pub(crate) fn grid_evidence(profile: &EdgeProfile, lv: Levels) -> Option<Vec<f64>> {
+pub(crate) fn grid_evidence(
+    profile: &EdgeProfile,
+    lv: Levels,
+    told_gamma: Option<f64>,
+) -> Option<Vec<f64>> {
     let bins = profile.bins();
     let n_bins = bins.len() as f64;
     let lv = plateau_levels(&bins, lv);
-    let fits: Vec<Option<StepFit>> = (0..grid_len(lv.clipped))
+    let fits: Vec<Option<StepFit>> = (0..grid_len(lv.clipped, told_gamma))
         .map(|k| {
-            let (g, gain) = grid_point(k, lv.clipped);
+            let (g, gain) = grid_point(k, lv.clipped, told_gamma);
             fit_step(&bins, lv, &Curve::Power(g), gain)
         })
         .collect();
@@ -681,7 +701,7 @@ pub(crate) fn estimate(profile: &EdgeProfile, lv: Levels, known: Known) -> Optio
     let bins = profile.bins();
     let n_bins = bins.len() as f64;
     match known {
-        Known::Pooled(best, region) => pooled(&bins, lv, best, region),
+        Known::Pooled(best, region, g) => pooled(&bins, lv, (best, region), g),
         Known::Curve(curve, x_b) => {
             let x_b = if lv.clipped { x_b } else { None };
             let step = if lv.clipped && x_b.is_none() {
@@ -689,11 +709,17 @@ pub(crate) fn estimate(profile: &EdgeProfile, lv: Levels, known: Known) -> Optio
             } else {
                 fit_step(&bins, lv, &curve, x_b)?
             };
-            // Told: only the background's light (when fitted) leaves the edge uncertain.
+            // Told: only the background's light (when fitted) leaves the edge uncertain, as
+            // much as when gamma is fitted too (its curvature at the best, and the spread
+            // over the fits within a few residual variances: a told curve on a clipped
+            // background whose light was taken from the curvature alone was 0.31 px off at
+            // a 95 % radius of 0.17 px, a cone under a 3x backlight told linear).
             let delta_sd = if lv.clipped && x_b.is_none() {
                 let f = |lk: f64| fit_step(&bins, lv, &curve, Some(libm::exp(lk)));
                 let lk = libm::log(step.x_b);
-                spread_1d(&f, lk, 0.02, step, n_bins)
+                let (l0, l1) = (libm::log(curve.light(lv.u_b).max(1.0)), libm::log(MAX_GAIN));
+                let range = (l0, l1, (l1 - l0) / INTERVAL_GAIN_STEPS);
+                spread_1d(&f, lk, 0.02, step, n_bins).max(interval_sd(&f, range, step, n_bins))
             } else {
                 0.0
             };
@@ -796,10 +822,15 @@ pub(crate) fn quick_look(profile: &EdgeProfile, lv: Levels) -> Option<Estimate> 
 /// The step of this frame at the pool's best response; its edge's doubt is the spread of the
 /// step's middle over the responses the pool cannot tell from the best (a +-2-sigma range
 /// over four, as [`interval_sd`]).
-fn pooled(bins: &[Bin], lv: Levels, best: usize, region: &[usize]) -> Option<Estimate> {
+fn pooled(
+    bins: &[Bin],
+    lv: Levels,
+    (best, region): (usize, &[usize]),
+    told_gamma: Option<f64>,
+) -> Option<Estimate> {
     let lv = plateau_levels(bins, lv);
     let at = |k: usize| {
-        let (g, gain) = grid_point(k, lv.clipped);
+        let (g, gain) = grid_point(k, lv.clipped, told_gamma);
         fit_step(bins, lv, &Curve::Power(g), gain).map(|s| (g, s))
     };
     let (g, step) = at(best)?;
@@ -1030,7 +1061,13 @@ impl Estimate {
     /// The response as the public type (a power law, or the told table).
     pub(crate) fn response(&self, clipped: bool, told: Option<&CameraResponse>) -> CameraResponse {
         if let Some(r) = told {
-            return r.clone();
+            // A told curve on a clipped background: the background's light was fitted.
+            return match r.gamma() {
+                Some(g) if clipped && r.told_gain().is_none() => {
+                    CameraResponse::from_fit(g, Some(self.step.x_b))
+                }
+                _ => r.clone(),
+            };
         }
         let gamma = self.gamma.unwrap_or(1.0);
         CameraResponse::from_fit(gamma, clipped.then_some(self.step.x_b))

@@ -9,7 +9,7 @@
 use serde::{Deserialize, Serialize};
 
 use super::CameraResponse;
-use super::estimate::{GRID_GAINS, GRID_GAMMAS, GRID_LINEAR, UNFIT, grid_len, grid_point};
+use super::estimate::{GRID_GAMMAS, GRID_LINEAR, UNFIT, grid_gains, grid_len, grid_point};
 use crate::detect::{Measurement, detect_on_light};
 use crate::{GrayImage, ResponseSource, VisionError};
 
@@ -35,6 +35,9 @@ pub const MIN_POOL_FRAMES: usize = 1;
 pub struct ResponseEvidence {
     /// The background clipped in this frame (its grid has a background light axis).
     pub clipped: bool,
+    /// The gamma the pool was told (the grid is then that gamma's row alone).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub told_gamma: Option<f64>,
     /// Residual per grid point.
     pub(crate) chi: Vec<f64>,
 }
@@ -47,6 +50,9 @@ pub struct ResponsePool {
     clipped: Option<bool>,
     frames: usize,
     sum: Vec<f64>,
+    /// The camera's gamma when it reports it ([`ResponsePool::with_gamma`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    told_gamma: Option<f64>,
 }
 
 /// What the pool says of the response.
@@ -65,12 +71,33 @@ pub struct PooledResponse {
     /// Grid points the pool cannot tell from the best (with the best's grid neighbours).
     pub(crate) region: Vec<usize>,
     pub(crate) clipped: bool,
+    /// The gamma the pool was told.
+    pub(crate) told_gamma: Option<f64>,
 }
 
 impl ResponsePool {
     /// An empty pool.
     pub fn new() -> Self {
         Self::default()
+    }
+
+    /// An empty pool for a camera that reports its tone curve (a GigE camera's
+    /// `GammaEnable` off: 1; on: its `Gamma`) but not how far its background clips: only
+    /// the background's light is pooled. One clipped frame cannot tell gamma from gain
+    /// (each gamma of 0.75-1.2 fits within a residual variance at its own gain, and their
+    /// edges lie 1.1-2.0 px apart); a told gamma leaves the gain, which the step's visible
+    /// part measures. The gamma is checked as [`CameraResponse::validate`] does.
+    pub fn with_gamma(gamma: f64) -> Result<Self, VisionError> {
+        CameraResponse::Gamma(gamma).validate()?;
+        Ok(Self {
+            told_gamma: Some(gamma),
+            ..Self::default()
+        })
+    }
+
+    /// The gamma the pool was told, if any.
+    pub fn told_gamma(&self) -> Option<f64> {
+        self.told_gamma
     }
 
     /// Frames pooled so far.
@@ -80,7 +107,10 @@ impl ResponsePool {
 
     /// Adds one frame's evidence (of the pool's kind: clipped or not).
     pub fn add(&mut self, e: &ResponseEvidence) {
-        if e.chi.len() != grid_len(e.clipped) || self.clipped.is_some_and(|c| c != e.clipped) {
+        if e.chi.len() != grid_len(e.clipped, self.told_gamma)
+            || e.told_gamma != self.told_gamma
+            || self.clipped.is_some_and(|c| c != e.clipped)
+        {
             return;
         }
         if self.clipped.is_none() {
@@ -107,17 +137,23 @@ impl ResponsePool {
         if self.frames < MIN_POOL_FRAMES {
             return None;
         }
-        let nk = if clipped { GRID_GAINS } else { 1 };
+        let nk = grid_gains(clipped, self.told_gamma);
+        let rows = self.sum.len() / nk;
         let argmin = |ks: &mut dyn Iterator<Item = usize>| {
             ks.min_by(|&a, &b| self.sum[a].total_cmp(&self.sum[b]))
         };
         let free = argmin(&mut (0..self.sum.len()))?;
-        let lin = argmin(&mut (GRID_LINEAR * nk..(GRID_LINEAR + 1) * nk))?;
-        let gain = (self.sum[lin] - self.sum[free]) / self.frames as f64;
-        let best = if gain < SNAP_VARS_PER_FRAME {
-            lin
-        } else {
+        // A told gamma's row: its best. Else linear unless a power law gains enough.
+        let best = if self.told_gamma.is_some() {
             free
+        } else {
+            let lin = argmin(&mut (GRID_LINEAR * nk..(GRID_LINEAR + 1) * nk))?;
+            let gain = (self.sum[lin] - self.sum[free]) / self.frames as f64;
+            if gain < SNAP_VARS_PER_FRAME {
+                lin
+            } else {
+                free
+            }
         };
         if self.sum[best] >= UNFIT {
             return None;
@@ -128,9 +164,10 @@ impl ResponsePool {
             .filter(|&k| {
                 let (g, q) = (k / nk, k % nk);
                 let neighbour = g.abs_diff(bg) <= 1 && q.abs_diff(bk) <= 1;
-                k != best && (self.sum[k] <= limit || neighbour) && k < GRID_GAMMAS * nk
+                k != best && (self.sum[k] <= limit || neighbour) && k < rows.min(GRID_GAMMAS) * nk
             })
             .collect();
+        let point = |k: usize| grid_point(k, clipped, self.told_gamma);
         let range = |f: &dyn Fn(usize) -> f64| {
             region
                 .iter()
@@ -138,15 +175,16 @@ impl ResponsePool {
                 .map(|&k| f(k))
                 .fold((f64::MAX, f64::MIN), |(a, b), x| (a.min(x), b.max(x)))
         };
-        let (gamma, gain_b) = grid_point(best, clipped);
+        let (gamma, gain_b) = point(best);
         Some(PooledResponse {
             response: CameraResponse::from_fit(gamma, gain_b),
             frames: self.frames,
-            gamma_range: range(&|k| grid_point(k, clipped).0),
-            gain_range: clipped.then(|| range(&|k| grid_point(k, clipped).1.unwrap_or(1.0))),
+            gamma_range: range(&|k| point(k).0),
+            gain_range: clipped.then(|| range(&|k| point(k).1.unwrap_or(1.0))),
             best,
             region,
             clipped,
+            told_gamma: self.told_gamma,
         })
     }
 
@@ -171,7 +209,11 @@ impl ResponsePool {
 }
 
 impl ResponseEvidence {
-    pub(crate) fn new(clipped: bool, chi: Vec<f64>) -> Self {
-        Self { clipped, chi }
+    pub(crate) fn new(clipped: bool, told_gamma: Option<f64>, chi: Vec<f64>) -> Self {
+        Self {
+            clipped,
+            told_gamma,
+            chi,
+        }
     }
 }
