@@ -34,6 +34,14 @@ fn response_cells() -> Vec<(String, CellConfig)> {
 /// The detection of the view of `cfg`: `None` when refused, else the distance to the truth
 /// (the TCP's projection; a ball's sphere centre) and the 95 % radius, px.
 fn seen(cfg: CellConfig) -> Option<(f64, f64)> {
+    seen_with(cfg, |img| detect(img).ok())
+}
+
+/// [`seen`], the tip found by `find`.
+fn seen_with(
+    cfg: CellConfig,
+    find: impl FnOnce(&tcpcal_vision::GrayImage) -> Option<tcpcal_vision::Detection>,
+) -> Option<(f64, f64)> {
     let ball_radius = match cfg.tool.tip {
         TipGeometry::Ball { diameter_mm } => Some(diameter_mm / 2.0),
         _ => None,
@@ -42,7 +50,7 @@ fn seen(cfg: CellConfig) -> Option<(f64, f64)> {
     let axis = cell.true_flange().to_isometry().rotation * cell.true_tool_axis();
     let truth_base = cell.true_tcp_base_mm() - axis * ball_radius.unwrap_or(0.0);
     let truth = cell.camera().project(&truth_base).unwrap();
-    let d = detect(&cell.grab(None)).ok()?;
+    let d = find(&cell.grab(None))?;
     let (u, v, sigma) = match (&d.ball, ball_radius) {
         (Some(b), Some(_)) => (b.u, b.v, b.sigma_px),
         _ => (d.u, d.v, d.sigma_px),
@@ -50,6 +58,58 @@ fn seen(cfg: CellConfig) -> Option<(f64, f64)> {
     let r95 = TIP_95_FACTOR * sigma;
     (r95 <= DEFAULT_MAX_TIP_RADIUS95_PX)
         .then(|| (((u - truth.0).powi(2) + (v - truth.1).powi(2)).sqrt(), r95))
+}
+
+/// The views of the test below, turned as the calibration turns the tool.
+const TURNS: [(f64, f64, f64, f64); 5] = [
+    (1.0, 0.0, 0.0, 0.0),
+    (1.0, 0.0, 0.0, 22.5),
+    (1.0, 0.0, 0.0, -22.5),
+    (0.0, 1.0, 0.0, 15.0),
+    (1.0, 1.0, 0.0, -20.0),
+];
+
+/// A camera that reports its gamma (GigE `GammaEnable`/`Gamma`; 1 for a linear one) and
+/// leaves its gain to the image: each cell's views through one pool told that gamma
+/// ([`tcpcal_vision::ResponsePool::with_gamma`], the run's earlier views pooled) are
+/// refused or within their 95 % radius (or 0.3 px), and more are accepted than estimated
+/// frame by frame (today 58 against 39 of 65; refused: the 3x cone's five, whose sharp
+/// step shows under 1.5 px of itself, and two of the 2x flat's; the lookup-table cell is
+/// left out, as no gamma tells its tone curve).
+#[test]
+fn views_through_a_pool_told_the_gamma_are_refused_or_within_their_radius() {
+    use tcpcal_sim::response::ToneCurve;
+    let (mut told, mut alone, mut views) = (0, 0, 0);
+    let mut wrong = Vec::new();
+    for (name, base) in response_cells() {
+        let gamma = match base.effects.response.curve {
+            ToneCurve::Linear => 1.0,
+            ToneCurve::Gamma(g) => g,
+            ToneCurve::Lut(_) => continue,
+        };
+        let mut pool = tcpcal_vision::ResponsePool::with_gamma(gamma).unwrap();
+        for (k, &(x, y, z, deg)) in TURNS.iter().enumerate() {
+            let mut cfg =
+                base.clone()
+                    .with_start_offset(Vector3::zeros(), Vector3::new(x, y, z), deg);
+            cfg.seed = base.seed + 50 + k as u64;
+            views += 1;
+            alone += usize::from(seen(cfg.clone()).is_some());
+            if let Some((e, r95)) = seen_with(cfg, |img| pool.detect(img).ok().map(|m| m.detection))
+            {
+                told += 1;
+                println!("{name} turned {deg} deg: {e:.3} px off, 95 % radius {r95:.3} px");
+                if e > r95.max(TOLERATED_PX) {
+                    wrong.push(format!(
+                        "{name} turned {deg} deg: {e:.3} px off, r95 {r95:.3}"
+                    ));
+                }
+            }
+        }
+    }
+    println!("told the gamma: {told} of {views} views accepted, estimated alone {alone}");
+    assert!(wrong.is_empty(), "silently wrong: {wrong:#?}");
+    assert!(told > alone, "told the gamma {told}, alone {alone}");
 }
 
 #[test]
