@@ -479,6 +479,110 @@ fn fit_step(bins: &[Bin], lv: Levels, curve: &Curve, x_b: Option<f64>) -> Option
     })
 }
 
+/// A bend of the probit line counts in a told step's doubt beyond this many variances of
+/// the noise's own bend (3 sigma: a Gaussian blur through the pixel's box moves the
+/// extrapolated half-light point by under 1 % of the shift, a bend seen below that is noise;
+/// with 2 sigma, 3 more of the 54 told renders at 3x were refused for it, their errors 0.09-0.22 px).
+const BEND_NOISE_VARS: f64 = 9.0;
+
+/// The probit line's points of [`fit_step`] for `step`: (t, z, weight, samples) of each bin
+/// it used.
+fn line_points(
+    bins: &[Bin],
+    lv: Levels,
+    curve: &Curve,
+    step: StepFit,
+) -> Vec<(f64, f64, f64, f64)> {
+    let dx = step.x_b - step.x_d;
+    bins.iter()
+        .filter(|b| !(lv.clipped && b.u >= CLIP_U))
+        .filter_map(|b| {
+            let x = curve.light(b.u);
+            let y = (x - step.x_d) / dx;
+            if !(Y_MIN..=1.0 - Y_MIN).contains(&y) {
+                return None;
+            }
+            let z = probit(y);
+            let dudz = phi_pdf(z) * dx * curve.grey(x).1;
+            Some((b.t, z, b.n * dudz * dudz, b.n))
+        })
+        .collect()
+}
+
+/// 1-sigma of a fitted step's `delta` from the fit itself, px: the scatter of the probit
+/// line's points about it (at least a bin's quantisation error) carried to where the line
+/// crosses half light, and the distance a bend of the line (a quadratic through the same
+/// points: the blur is not exactly Gaussian, the pixel's box) moves that crossing. With a
+/// told response this is what is left uncertain of the edge: under a clip the half-light
+/// point lies beyond the visible part of the step, and is reached by extrapolation.
+fn fit_sd(bins: &[Bin], lv: Levels, curve: &Curve, step: StepFit) -> f64 {
+    let pts = line_points(bins, lv, curve, step);
+    let m = pts.len();
+    let sw: f64 = pts.iter().map(|p| p.2).sum();
+    if m < MIN_LINE_BINS || sw <= 0.0 {
+        return step.s;
+    }
+    let tm = pts.iter().map(|p| p.2 * p.0).sum::<f64>() / sw;
+    let slope = 1.0 / step.s;
+    let line = |t: f64| (t - step.delta) * slope;
+    let stt: f64 = pts.iter().map(|p| p.2 * (p.0 - tm) * (p.0 - tm)).sum();
+    let r2: f64 = pts.iter().map(|p| p.2 * (p.1 - line(p.0)).powi(2)).sum();
+    // Per unit weight (a sample's grey variance); a bin's median is off by a share of a
+    // grey level however many samples it holds.
+    let q = QUANT_FLOOR_GREY / 255.0;
+    let n_mean = pts.iter().map(|p| p.3).sum::<f64>() / m as f64;
+    let var_w = (r2 / (m as f64 - 2.0).max(1.0)).max(q * q * n_mean);
+    let d0 = step.delta - tm;
+    let stat = (var_w * (1.0 / sw + d0 * d0 / stt.max(1e-12))).sqrt() / slope;
+    // The bend: z = a + b (t - tm) + c (t - tm)^2 through the same points.
+    let mut a = [[0.0f64; 3]; 3];
+    let mut r = [0.0f64; 3];
+    for &(t, z, w, _) in &pts {
+        let v = [1.0, t - tm, (t - tm) * (t - tm)];
+        for i in 0..3 {
+            for j in 0..3 {
+                a[i][j] += w * v[i] * v[j];
+            }
+            r[i] += w * v[i] * z;
+        }
+    }
+    let Some(c) = crate::fit::solve3(a, r) else {
+        return step.s;
+    };
+    // The quadratic's crossing of z = 0 nearest the line's (its vertex, its nearest approach,
+    // when it does not cross).
+    let root = if c[2].abs() < 1e-12 {
+        if c[1].abs() < 1e-12 {
+            return step.s;
+        }
+        -c[0] / c[1]
+    } else {
+        let disc = c[1] * c[1] - 4.0 * c[2] * c[0];
+        if disc < 0.0 {
+            -c[1] / (2.0 * c[2])
+        } else {
+            let sq = disc.sqrt();
+            let (x1, x2) = ((-c[1] + sq) / (2.0 * c[2]), (-c[1] - sq) / (2.0 * c[2]));
+            if (x1 - d0).abs() < (x2 - d0).abs() {
+                x1
+            } else {
+                x2
+            }
+        }
+    };
+    let bend = (root - d0).abs().min(step.s);
+    // The part of the bend the points' scatter explains: the quadratic's prediction at the
+    // crossing varies by more than the line's, and the difference of the two nested fits by
+    // the excess (its square is subtracted, leaving the bend the data show beyond noise).
+    let v = [1.0, d0, d0 * d0];
+    let quad_var = crate::fit::solve3(a, v).map_or(f64::MAX, |x| {
+        var_w * (x[0] * v[0] + x[1] * v[1] + x[2] * v[2])
+    }) / (slope * slope);
+    let bend_noise = (quad_var - stat * stat).max(0.0);
+    let bend_sys = (bend * bend - BEND_NOISE_VARS * bend_noise).max(0.0).sqrt();
+    libm::hypot(stat, bend_sys)
+}
+
 /// The outcome of the estimate: the response, its step, and how far the edge could be from
 /// where the response puts it.
 #[derive(Clone, Copy)]
@@ -492,6 +596,10 @@ pub(crate) struct Estimate {
     /// Width of the step's visible part below a clip (from a tenth of the way up to the
     /// clip), px; infinite when the background does not clip.
     pub(crate) visible_px: f64,
+    /// 1-sigma of `step.delta` from the step fit itself (its scatter, and the bend of the
+    /// probit line a non-Gaussian blur leaves), px; measured for a told response only (0
+    /// otherwise: the estimated response's doubt covers it).
+    pub(crate) fit_sd: f64,
 }
 
 /// What of the response the caller fixed.
@@ -505,9 +613,10 @@ pub(crate) enum Known<'a> {
     Nothing,
     /// The curve, and the background's light when the response says.
     Curve(Curve, Option<f64>),
-    /// Pooled over the run's frames: the best grid point, and the grid points the pool
-    /// cannot tell from it (the step is fitted at each: their spread is the edge's doubt).
-    Pooled(usize, &'a [usize]),
+    /// Pooled over the run's frames: the best grid point, the grid points the pool cannot
+    /// tell from it (the step is fitted at each: their spread is the edge's doubt), and the
+    /// gamma the pool was told (its grid is then that gamma's row).
+    Pooled(usize, &'a [usize], Option<f64>),
 }
 
 /// Gammas of the evidence grid: from this, in [`GRID_GAMMA_STEP`] steps, [`GRID_GAMMAS`] of them
@@ -525,33 +634,52 @@ pub(crate) const GRID_GAINS: usize = 25;
 pub(crate) const UNFIT: f64 = 1e9;
 
 /// The response of evidence-grid point `k` (gamma index times gains plus gain index; an
-/// unclipped grid has one gain per gamma): gamma, and a clipped background's light.
-pub(crate) fn grid_point(k: usize, clipped: bool) -> (f64, Option<f64>) {
-    let nk = if clipped { GRID_GAINS } else { 1 };
-    let gamma = GRID_GAMMA_LO + GRID_GAMMA_STEP * (k / nk) as f64;
+/// unclipped grid has one gain per gamma): gamma, and a clipped background's light. With a
+/// told gamma (`told_gamma`) the grid is that gamma's row alone: point `k` is its `k`-th gain.
+pub(crate) fn grid_point(k: usize, clipped: bool, told_gamma: Option<f64>) -> (f64, Option<f64>) {
+    let nk = grid_gains(clipped, told_gamma);
+    let gamma = told_gamma.unwrap_or(GRID_GAMMA_LO + GRID_GAMMA_STEP * (k / nk) as f64);
     let gain = clipped.then(|| {
-        let f = (k % nk) as f64 / (GRID_GAINS - 1) as f64;
+        let f = (k % nk) as f64 / (nk - 1) as f64;
         libm::exp(f * libm::log(MAX_GAIN))
     });
     (gamma, gain)
 }
 
-/// Points of the evidence grid.
-pub(crate) fn grid_len(clipped: bool) -> usize {
-    GRID_GAMMAS * if clipped { GRID_GAINS } else { 1 }
+/// A told gamma's grid row has this many gains (2.6 % apart: its neighbours bound the
+/// pooled edge's doubt from below, and one row costs a fifth of the whole grid).
+pub(crate) const TOLD_GAMMA_GAINS: usize = 97;
+
+/// Gains per gamma of the evidence grid.
+pub(crate) fn grid_gains(clipped: bool, told_gamma: Option<f64>) -> usize {
+    match (clipped, told_gamma) {
+        (false, _) => 1,
+        (true, None) => GRID_GAINS,
+        (true, Some(_)) => TOLD_GAMMA_GAINS,
+    }
+}
+
+/// Points of the evidence grid (see [`grid_point`]).
+pub(crate) fn grid_len(clipped: bool, told_gamma: Option<f64>) -> usize {
+    let rows = if told_gamma.is_some() { 1 } else { GRID_GAMMAS };
+    rows * grid_gains(clipped, told_gamma)
 }
 
 /// One frame's evidence on the response: at every grid point ([`grid_point`]) the profile's
 /// residual for that response (its step refitted), in units of the best point's residual
 /// variance and weighted by how much the profile counts ([`evidence`]). The camera's response
 /// is the same in every frame of a run, so these add up over the frames.
-pub(crate) fn grid_evidence(profile: &EdgeProfile, lv: Levels) -> Option<Vec<f64>> {
+pub(crate) fn grid_evidence(
+    profile: &EdgeProfile,
+    lv: Levels,
+    told_gamma: Option<f64>,
+) -> Option<Vec<f64>> {
     let bins = profile.bins();
     let n_bins = bins.len() as f64;
     let lv = plateau_levels(&bins, lv);
-    let fits: Vec<Option<StepFit>> = (0..grid_len(lv.clipped))
+    let fits: Vec<Option<StepFit>> = (0..grid_len(lv.clipped, told_gamma))
         .map(|k| {
-            let (g, gain) = grid_point(k, lv.clipped);
+            let (g, gain) = grid_point(k, lv.clipped, told_gamma);
             fit_step(&bins, lv, &Curve::Power(g), gain)
         })
         .collect();
@@ -573,7 +701,7 @@ pub(crate) fn estimate(profile: &EdgeProfile, lv: Levels, known: Known) -> Optio
     let bins = profile.bins();
     let n_bins = bins.len() as f64;
     match known {
-        Known::Pooled(best, region) => pooled(&bins, lv, best, region),
+        Known::Pooled(best, region, g) => pooled(&bins, lv, (best, region), g),
         Known::Curve(curve, x_b) => {
             let x_b = if lv.clipped { x_b } else { None };
             let step = if lv.clipped && x_b.is_none() {
@@ -581,11 +709,17 @@ pub(crate) fn estimate(profile: &EdgeProfile, lv: Levels, known: Known) -> Optio
             } else {
                 fit_step(&bins, lv, &curve, x_b)?
             };
-            // Told: only the background's light (when fitted) leaves the edge uncertain.
+            // Told: only the background's light (when fitted) leaves the edge uncertain, as
+            // much as when gamma is fitted too (its curvature at the best, and the spread
+            // over the fits within a few residual variances: a told curve on a clipped
+            // background whose light was taken from the curvature alone was 0.31 px off at
+            // a 95 % radius of 0.17 px, a cone under a 3x backlight told linear).
             let delta_sd = if lv.clipped && x_b.is_none() {
                 let f = |lk: f64| fit_step(&bins, lv, &curve, Some(libm::exp(lk)));
                 let lk = libm::log(step.x_b);
-                spread_1d(&f, lk, 0.02, step, n_bins)
+                let (l0, l1) = (libm::log(curve.light(lv.u_b).max(1.0)), libm::log(MAX_GAIN));
+                let range = (l0, l1, (l1 - l0) / INTERVAL_GAIN_STEPS);
+                spread_1d(&f, lk, 0.02, step, n_bins).max(interval_sd(&f, range, step, n_bins))
             } else {
                 0.0
             };
@@ -595,6 +729,7 @@ pub(crate) fn estimate(profile: &EdgeProfile, lv: Levels, known: Known) -> Optio
                 step,
                 delta_sd,
                 visible_px: visible_width(&bins, lv),
+                fit_sd: fit_sd(&bins, lv, &curve, step),
             })
         }
         Known::Nothing => {
@@ -665,6 +800,7 @@ pub(crate) fn estimate(profile: &EdgeProfile, lv: Levels, known: Known) -> Optio
                 step: chosen,
                 delta_sd: libm::hypot(sd_g, sd_k).max(hidden),
                 visible_px: visible_width(&bins, lv),
+                fit_sd: 0.0,
             })
         }
     }
@@ -686,10 +822,15 @@ pub(crate) fn quick_look(profile: &EdgeProfile, lv: Levels) -> Option<Estimate> 
 /// The step of this frame at the pool's best response; its edge's doubt is the spread of the
 /// step's middle over the responses the pool cannot tell from the best (a +-2-sigma range
 /// over four, as [`interval_sd`]).
-fn pooled(bins: &[Bin], lv: Levels, best: usize, region: &[usize]) -> Option<Estimate> {
+fn pooled(
+    bins: &[Bin],
+    lv: Levels,
+    (best, region): (usize, &[usize]),
+    told_gamma: Option<f64>,
+) -> Option<Estimate> {
     let lv = plateau_levels(bins, lv);
     let at = |k: usize| {
-        let (g, gain) = grid_point(k, lv.clipped);
+        let (g, gain) = grid_point(k, lv.clipped, told_gamma);
         fit_step(bins, lv, &Curve::Power(g), gain).map(|s| (g, s))
     };
     let (g, step) = at(best)?;
@@ -710,6 +851,7 @@ fn pooled(bins: &[Bin], lv: Levels, best: usize, region: &[usize]) -> Option<Est
         step,
         delta_sd: 0.25 * (hi - lo),
         visible_px: visible_width(bins, lv),
+        fit_sd: 0.0,
     })
 }
 
@@ -772,6 +914,7 @@ fn near_linear<F: Fn(f64) -> Option<StepFit>>(
         step: lin,
         delta_sd: w * (lin.delta - vertex.delta).abs(),
         visible_px: f64::INFINITY,
+        fit_sd: 0.0,
     })
 }
 
@@ -918,7 +1061,13 @@ impl Estimate {
     /// The response as the public type (a power law, or the told table).
     pub(crate) fn response(&self, clipped: bool, told: Option<&CameraResponse>) -> CameraResponse {
         if let Some(r) = told {
-            return r.clone();
+            // A told curve on a clipped background: the background's light was fitted.
+            return match r.gamma() {
+                Some(g) if clipped && r.told_gain().is_none() => {
+                    CameraResponse::from_fit(g, Some(self.step.x_b))
+                }
+                _ => r.clone(),
+            };
         }
         let gamma = self.gamma.unwrap_or(1.0);
         CameraResponse::from_fit(gamma, clipped.then_some(self.step.x_b))
