@@ -310,7 +310,12 @@ fn cell_files(dir: &Path) -> Result<Vec<PathBuf>, String> {
 
 /// Runs the matrix: the study on every cell of `dir`, a row each, printed as it finishes
 /// (or one JSON array at the end); `Err` when any cell misses its bar.
-pub fn run(dir: &Path, cfg: &StudyConfig, tell: bool, json: bool) -> Result<(), String> {
+pub fn run(
+    dir: &Path,
+    cfg: &StudyConfig,
+    response: crate::simulate::ResponseMode,
+    json: bool,
+) -> Result<(), String> {
     let files = cell_files(dir)?;
     let mut rows = Vec::new();
     if !json {
@@ -349,9 +354,7 @@ pub fn run(dir: &Path, cfg: &StudyConfig, tell: bool, json: bool) -> Result<(), 
                     seed: base.seed,
                     ..cfg.clone()
                 };
-                if tell {
-                    study.procedure.camera_response = Some(base.told_response());
-                }
+                response.apply(&mut study.procedure, &base);
                 let report = run_study_with(&study, |seed| cell_config_on(&base, study.kind, seed));
                 row(&name, &desc, &report)
             }

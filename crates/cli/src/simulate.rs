@@ -57,13 +57,50 @@ pub struct SimulateArgs {
     /// Write the first frame of the cell (at its start pose) to this PNG and stop.
     #[arg(long, value_name = "PNG", requires = "cell")]
     snapshot: Option<PathBuf>,
-    /// Tell the detector each cell's camera response (as an integrator who knows the
-    /// camera would, `--camera-response`) instead of letting it estimate it per image.
-    #[arg(long)]
+    /// What the detector is told of each cell's camera response: `reported` (the twin's
+    /// camera reports its gamma as a GigE camera does, the gain is left to the images),
+    /// `told` (the whole response, as an integrator who knows the camera would say it with
+    /// `--camera-response`) or `estimated` (nothing: the images alone).
+    #[arg(long, value_enum, default_value_t = ResponseMode::Reported)]
+    response: ResponseMode,
+    /// The same as `--response told`.
+    #[arg(long, conflicts_with = "response")]
     tell_response: bool,
     /// The arm of the default cell (its tip point and camera follow the arm's reach).
     #[command(flatten)]
     model: crate::kinematics::RobotModelArg,
+}
+
+/// What the detector is told of a cell's camera response.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum ResponseMode {
+    /// The camera reports its gamma (GigE `GammaEnable`/`Gamma`); the gain is estimated.
+    Reported,
+    /// The whole response is told (`--camera-response`).
+    Told,
+    /// Nothing is told: the response is estimated from the images.
+    Estimated,
+}
+
+impl ResponseMode {
+    /// Sets what the procedure is told of `cell`'s camera.
+    pub fn apply(self, procedure: &mut ProcedureConfig, cell: &tcpcal_sim::CellConfig) {
+        match self {
+            ResponseMode::Reported => procedure.camera_gamma = cell.reported_gamma(),
+            ResponseMode::Told => procedure.camera_response = Some(cell.told_response()),
+            ResponseMode::Estimated => {}
+        }
+    }
+}
+
+impl SimulateArgs {
+    fn response_mode(&self) -> ResponseMode {
+        if self.tell_response {
+            ResponseMode::Told
+        } else {
+            self.response
+        }
+    }
 }
 
 /// Runs the study and prints the table or the JSON.
@@ -101,7 +138,7 @@ pub fn run(args: &SimulateArgs) -> Result<(), String> {
         ..StudyConfig::default()
     };
     if let Some(dir) = &args.matrix {
-        return matrix::run(dir, &cfg, args.tell_response, args.json);
+        return matrix::run(dir, &cfg, args.response_mode(), args.json);
     }
     let report = match &args.cell {
         None => run_study(&cfg),
@@ -111,9 +148,7 @@ pub fn run(args: &SimulateArgs) -> Result<(), String> {
                 return matrix::snapshot(&base, png);
             }
             cfg.seed = base.seed;
-            if args.tell_response {
-                cfg.procedure.camera_response = Some(base.told_response());
-            }
+            args.response_mode().apply(&mut cfg.procedure, &base);
             let report = run_study_with(&cfg, |seed| cell_config_on(&base, cfg.kind, seed));
             if !args.json {
                 println!("cell {}: {}", path.display(), desc.description);

@@ -199,6 +199,12 @@ pub struct ProcedureConfig {
     /// The camera's response when the integrator knows it (issue 25): the detector then
     /// locates edges through it instead of estimating it from each image.
     pub camera_response: Option<tcpcal_vision::CameraResponse>,
+    /// The camera's gamma as the camera reports it (a GigE camera's `GammaEnable` off: 1,
+    /// on: its `Gamma`), its gain left to the images (issue 25): one clipped frame cannot
+    /// tell gamma from gain, and a known gamma leaves the gain to the step's visible part.
+    /// Unused when `camera_response` is told; a gamma the detector cannot use is ignored
+    /// (the response is then estimated, as without it).
+    pub camera_gamma: Option<f64>,
     /// Index n of `$TOOL_DATA[n]` in the result line.
     pub tool_number: u32,
     /// End every calibration (result or failure) by moving back to the pose it started
@@ -244,6 +250,7 @@ impl Default for ProcedureConfig {
             target_bound95_mm: DEFAULT_TARGET_BOUND95_MM,
             target_axis_bound95_deg: DEFAULT_TARGET_AXIS_BOUND95_DEG,
             camera_response: None,
+            camera_gamma: None,
             tool_number: 1,
             return_to_start: true,
         }

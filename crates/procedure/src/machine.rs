@@ -343,6 +343,7 @@ impl Procedure {
     /// A new calibration; the first request reads the robot pose.
     pub fn new(config: ProcedureConfig) -> Self {
         let check = MotionCheck::new(config.motion);
+        let config_gamma = config.camera_gamma;
         let mut p = Self {
             config,
             check,
@@ -360,7 +361,7 @@ impl Procedure {
             tip_checks: TipChecks::default(),
             stage2_from_move: None,
             motion_time_s: 0.0,
-            response_pool: tcpcal_vision::ResponsePool::new(),
+            response_pool: response_pool_for(config_gamma),
             setup_views: Vec::new(),
         };
         p.issue_read(None, 0);
@@ -758,4 +759,12 @@ impl Procedure {
             )),
         })
     }
+}
+
+/// The run's response pool: told the camera's gamma where it reports one the detector can
+/// use, else estimating the whole response.
+fn response_pool_for(gamma: Option<f64>) -> tcpcal_vision::ResponsePool {
+    gamma
+        .and_then(|g| tcpcal_vision::ResponsePool::with_gamma(g).ok())
+        .unwrap_or_default()
 }

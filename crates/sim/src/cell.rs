@@ -96,6 +96,12 @@ impl CellConfig {
         self.effects.response.told(self.render.background)
     }
 
+    /// The cell camera's gamma as the twin's camera reports it, like a GigE camera's
+    /// settings (see [`crate::response::CameraResponse::reported_gamma`]).
+    pub fn reported_gamma(&self) -> Option<f64> {
+        self.effects.response.reported_gamma()
+    }
+
     /// The default cell of the architecture: the reference camera and tool, the tip at the
     /// image centre, the tool pointing down, a null tool on the controller.
     pub fn default_cell(seed: u64) -> Self {

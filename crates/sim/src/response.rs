@@ -85,6 +85,18 @@ impl CameraResponse {
         }
     }
 
+    /// The tone curve's gamma as the camera reports it (a GigE camera's `GammaEnable` off:
+    /// 1, on: its `Gamma`), its gain left to the images: how bright the backlight makes the
+    /// background is the cell's, not a camera setting. `None` for a lookup table, which a
+    /// camera reports as no gamma.
+    pub fn reported_gamma(&self) -> Option<f64> {
+        match &self.curve {
+            ToneCurve::Linear => Some(1.0),
+            ToneCurve::Gamma(g) => Some(*g),
+            ToneCurve::Lut(_) => None,
+        }
+    }
+
     /// The sensor level (full scale 1) behind each output grey level 0..=255 of the tone
     /// curve: its inverse, by bisection (the curve is non-decreasing), kept strictly
     /// increasing where the curve is flat.
