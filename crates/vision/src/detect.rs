@@ -392,7 +392,7 @@ fn fit_end(
             .or(known_sigma.take())
             .unwrap_or_else(|| edge_sigma(&pts, light.contrast))
             .clamp(0.4, MAX_BLUR_SIGMA_PX * 2.0);
-        let r = endfit::refine(&pts, &frame, sigma)?;
+        let r = endfit::refine(&pts, &frame, sigma, light.located())?;
         let turn = (r.dir.0 * frame.d.0 + r.dir.1 * frame.d.1).clamp(-1.0, 1.0);
         let again = pass == 0 && libm::acos(turn).to_degrees() > RESAMPLE_ANGLE_DEG;
         let next = Frame { o: r.tip, d: r.dir };

@@ -70,6 +70,8 @@ pub(crate) struct LightPlan {
     pub(crate) contrast: f64,
     /// Distance the located points move along their normals, px.
     pub(crate) shift_px: f64,
+    /// The light's step fraction at the iso-level (0.5: half light; lower under a clip).
+    pub(crate) share: f64,
     /// Total blur from the step fit, px (`None`: from the edge slopes).
     pub(crate) blur_px: Option<f64>,
     /// 1-sigma of the edge position the response leaves, px.
@@ -81,6 +83,16 @@ pub(crate) struct LightPlan {
     pub(crate) report: ResponseReport,
     /// This frame's evidence on the response (when pooling).
     pub(crate) evidence: Option<ResponseEvidence>,
+}
+
+impl LightPlan {
+    /// Where the outline is located, for the end fit.
+    pub(crate) fn located(&self) -> crate::endfit::Located {
+        crate::endfit::Located {
+            cover: 1.0 - self.share,
+            shift: self.shift_px,
+        }
+    }
 }
 
 /// Grey levels near the tip, and what the histogram says of the background.
@@ -223,6 +235,7 @@ fn plan_with(
         level: 0.5 * (lv.dark + lv.bright),
         contrast: lv.bright - lv.dark,
         shift_px: 0.0,
+        share: 0.5,
         blur_px: None,
         edge_sd_px,
         assumed: false,
@@ -391,6 +404,7 @@ fn half_light_plan(
         level,
         contrast: x_b - x_d,
         shift_px: 0.0,
+        share: 0.5,
         blur_px: None,
         edge_sd_px: report.edge_shift_sd_px,
         assumed: false,
@@ -454,6 +468,7 @@ fn clipped_plan(
         level,
         contrast: x_b - x_d,
         shift_px: step.delta,
+        share: y,
         blur_px: Some(step.s),
         edge_sd_px: 0.0,
         assumed: false,

@@ -31,7 +31,8 @@ pub(crate) fn add_response_doubt(
     } else {
         RESPONSE_COVER * light.edge_sd_px
     };
-    let (tip_sd, centre_sd) = response_spread(pts, frame, sigma, refined, edge_sd);
+    let (tip_sd, centre_sd) =
+        response_spread(pts, (frame, light.located()), sigma, refined, edge_sd);
     refined.sigma_px = libm::hypot(refined.sigma_px, tip_sd);
     if let Some(ball) = refined.ball.as_mut() {
         ball.2 = libm::hypot(ball.2, centre_sd);
@@ -56,7 +57,7 @@ const MIN_EDGE_SD_PX: f64 = 1e-3;
 /// it counts as a move of four edge sigmas.
 fn response_spread(
     pts: &[EdgePoint],
-    frame: &Frame,
+    (frame, at): (&Frame, endfit::Located),
     sigma: f64,
     refined: &Refined,
     edge_sd: f64,
@@ -85,7 +86,7 @@ fn response_spread(
         return (gain * edge_sd, gain * edge_sd);
     }
     let moved = shifted(pts.to_vec(), edge_sd);
-    let Ok(r) = endfit::refine(&moved, frame, sigma) else {
+    let Ok(r) = endfit::refine(&moved, frame, sigma, at) else {
         return (4.0 * edge_sd, 4.0 * edge_sd);
     };
     let tip = libm::hypot(r.tip.0 - refined.tip.0, r.tip.1 - refined.tip.1);

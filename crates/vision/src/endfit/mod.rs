@@ -134,6 +134,8 @@ struct Outline {
     /// The left and right side points away from the corners, by s descending.
     left_k: Vec<(f64, f64)>,
     right_k: Vec<(f64, f64)>,
+    /// Where the points were located.
+    at: Located,
 }
 
 /// Which group a point's normal puts it in.
@@ -146,7 +148,7 @@ enum Group {
 }
 
 impl Outline {
-    fn of(pts: &[EdgePoint], frame: &Frame, sigma: f64) -> Self {
+    fn of(pts: &[EdgePoint], frame: &Frame, sigma: f64, at: Located) -> Self {
         let q: Vec<Q> = pts
             .iter()
             .map(|e| Q {
@@ -200,6 +202,7 @@ impl Outline {
             front_k,
             left_k,
             right_k,
+            at,
         }
     }
 
@@ -415,14 +418,32 @@ struct EndFit {
     apex_half_deg: Option<f64>,
 }
 
-/// Fits the end to `pts` in `frame` (axis towards the tip); `sigma` is the edge blur, px.
-pub(crate) fn refine(pts: &[EdgePoint], frame: &Frame, sigma: f64) -> Result<Refined, VisionError> {
+/// Where the outline was located: the tool's share of the light there (0.5: at half light),
+/// and how far the points were then moved along their normals onto a straight edge's half
+/// light (a clipped background: located below the clip, moved by the fitted step).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(crate) struct Located {
+    /// The tool's share of the blurred light at the located level (1 - the light's step
+    /// fraction).
+    pub(crate) cover: f64,
+    /// The move along the normals, px.
+    pub(crate) shift: f64,
+}
+
+/// Fits the end to `pts` in `frame` (axis towards the tip); `sigma` is the edge blur, px;
+/// `at` where the points were located.
+pub(crate) fn refine(
+    pts: &[EdgePoint],
+    frame: &Frame,
+    sigma: f64,
+    at: Located,
+) -> Result<Refined, VisionError> {
     if pts.len() < 3 * MIN_FIT_POINTS {
         return Err(VisionError::TipNotMeasurable {
             reason: "too few outline points near the tip",
         });
     }
-    let o = Outline::of(pts, frame, sigma);
+    let o = Outline::of(pts, frame, sigma, at);
     let p = Pieces::of(&o);
     let fit = match select(&p, sigma)? {
         End::Ball(c) => ball::fit(&o, &c),

@@ -4,7 +4,9 @@
 //! middle of a strip of half width `h` ending at `s = 0`, so the half-light iso-line crosses
 //! the axis `sigma probit(0.5 / (2 Phi(h / sigma) - 1))` inside the end, and off the axis
 //! by the coverage across at that `t`: each front point, moved out by its own share, gives
-//! the end.
+//! the end. Located at another level (below a clipped background's clip: the tool's share
+//! `C` of the light there), the iso-line lies `sigma probit(C / A(t))` inside the end, and
+//! the points are taken back from the straight edge's move onto half light first.
 
 use super::sides::t_at;
 use super::{EndFit, Outline, RMS_FLOOR_PX};
@@ -18,6 +20,9 @@ const MIN_HALF_SIGMAS: f64 = 1.0;
 /// Front points where the strip's blurred cross-section keeps at least this share of the
 /// tool's coverage fix the end (closer to the corners the iso-line turns into the sides).
 const MIN_COVERAGE: f64 = 0.6;
+/// ... and this much more than the tool's share of the light at the level located on (its
+/// iso-line lies far inside where the cross-section barely exceeds it).
+const LEVEL_MARGIN: f64 = 0.05;
 /// Fewest front points of the end.
 const MIN_POINTS: usize = 3;
 /// Outline points whose normal has an axial component above this face forward.
@@ -40,12 +45,20 @@ pub(super) fn fit(o: &Outline, a: &Line, b: &Line, d: Vec2) -> Option<EndFit> {
     }
     let mid = |s: f64| 0.5 * (t_at(a, s) + t_at(b, s));
     let cover = |t: f64| phi_cdf((h - t) / sigma) - phi_cdf((-h - t) / sigma);
+    let (level, shift) = (o.at.cover, o.at.shift);
+    // The iso-line exists only where the cross-section's coverage exceeds the level's.
+    let min_cover = if level > 0.5 {
+        MIN_COVERAGE.max(level + LEVEL_MARGIN)
+    } else {
+        MIN_COVERAGE
+    };
     let ends: Vec<f64> =
         o.q.iter()
             .filter(|x| x.n.x > FORWARD_MIN_AXIAL && x.p.x > s_e - h - 3.0 * sigma)
             .filter_map(|x| {
-                let c = cover(x.p.y - mid(x.p.x));
-                (c >= MIN_COVERAGE).then(|| x.p.x + sigma * probit(0.5 / c))
+                let (s, t) = (x.p.x - shift * x.n.x, x.p.y - shift * x.n.y);
+                let c = cover(t - mid(s));
+                (c >= min_cover).then(|| s + sigma * probit(level / c))
             })
             .collect();
     if ends.len() < MIN_POINTS {
@@ -55,7 +68,8 @@ pub(super) fn fit(o: &Outline, a: &Line, b: &Line, d: Vec2) -> Option<EndFit> {
     let s_end = ends.iter().sum::<f64>() / n;
     let rms = (ends.iter().map(|e| (e - s_end).powi(2)).sum::<f64>() / (n - 1.0)).sqrt();
     let var_end = rms.max(RMS_FLOOR_PX).powi(2) * o.corr / n;
-    let inside = sigma * probit(0.5 / cover(0.0));
+    // How far the end's iso-line lies inside a straight edge's at the level.
+    let inside = sigma * (probit(level / cover(0.0)) - probit(level));
     let tip = Vec2::new(s_end, mid(s_end));
     let model = MODEL_SIGMAS * sigma + 0.25 * inside.abs();
     let va = a.offset_variance(tip.tuple(), Outline::var_of(a), o.corr);
