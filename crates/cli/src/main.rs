@@ -14,6 +14,7 @@ mod krc_sim;
 mod matrix;
 mod plant;
 mod plant_view;
+mod response_mode;
 mod simulate;
 mod solve;
 

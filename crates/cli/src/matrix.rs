@@ -313,7 +313,7 @@ fn cell_files(dir: &Path) -> Result<Vec<PathBuf>, String> {
 pub fn run(
     dir: &Path,
     cfg: &StudyConfig,
-    response: crate::simulate::ResponseMode,
+    response: crate::response_mode::ResponseMode,
     json: bool,
 ) -> Result<(), String> {
     let files = cell_files(dir)?;

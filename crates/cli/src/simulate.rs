@@ -9,6 +9,7 @@ use tcpcal_sim::study::{MethodStats, cell_config_on};
 use tcpcal_sim::{StudyConfig, StudyKind, StudyReport, run_study, run_study_with};
 
 use crate::matrix;
+use crate::response_mode::ResponseMode;
 
 /// Which study to run.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -69,28 +70,6 @@ pub struct SimulateArgs {
     /// The arm of the default cell (its tip point and camera follow the arm's reach).
     #[command(flatten)]
     model: crate::kinematics::RobotModelArg,
-}
-
-/// What the detector is told of a cell's camera response.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
-pub enum ResponseMode {
-    /// The camera reports its gamma (GigE `GammaEnable`/`Gamma`); the gain is estimated.
-    Reported,
-    /// The whole response is told (`--camera-response`).
-    Told,
-    /// Nothing is told: the response is estimated from the images.
-    Estimated,
-}
-
-impl ResponseMode {
-    /// Sets what the procedure is told of `cell`'s camera.
-    pub fn apply(self, procedure: &mut ProcedureConfig, cell: &tcpcal_sim::CellConfig) {
-        match self {
-            ResponseMode::Reported => procedure.camera_gamma = cell.reported_gamma(),
-            ResponseMode::Told => procedure.camera_response = Some(cell.told_response()),
-            ResponseMode::Estimated => {}
-        }
-    }
 }
 
 impl SimulateArgs {
