@@ -42,7 +42,9 @@ fn an_overexposed_camera_that_reports_its_gamma_calibrates_and_one_that_does_not
     assert_eq!(base.reported_gamma(), Some(1.0));
     let seed = base.seed;
     let blind = calibrate(&base, seed, ProcedureConfig::default());
-    let why = blind.err().expect("refused when the response is estimated");
+    let Err(why) = blind else {
+        panic!("calibrated although the response was estimated from clipped frames");
+    };
     assert!(why.contains("precisely enough"), "{why}");
     let told = ProcedureConfig {
         camera_gamma: base.reported_gamma(),
