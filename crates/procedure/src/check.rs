@@ -381,6 +381,17 @@ impl TcpCheck {
         self.outstanding = Some((id, pending, make(id)));
     }
 
+    /// The camera's gamma as its settings report it (the backlight check before the first
+    /// move), for the detector to measure only the clip; taken only before the first frame,
+    /// true when taken.
+    pub fn set_camera_gamma(&mut self, gamma: Option<f64>) -> bool {
+        if self.images > 0 {
+            return false;
+        }
+        self.response_pool = crate::config::response_pool_for(gamma);
+        true
+    }
+
     /// Where the check is, in the calibration's terms, so every page (the operator's and
     /// the observers') shows it the same way: moves so far and the moves still expected
     /// (the turns and the way back, plus the move to the reference pose until it is made).

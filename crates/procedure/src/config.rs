@@ -256,3 +256,11 @@ impl Default for ProcedureConfig {
         }
     }
 }
+
+/// The run's response pool: told the camera's gamma where it reports one the detector can
+/// use, else estimating the whole response.
+pub(crate) fn response_pool_for(gamma: Option<f64>) -> tcpcal_vision::ResponsePool {
+    gamma
+        .and_then(|g| tcpcal_vision::ResponsePool::with_gamma(g).ok())
+        .unwrap_or_default()
+}

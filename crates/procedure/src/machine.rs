@@ -361,11 +361,24 @@ impl Procedure {
             tip_checks: TipChecks::default(),
             stage2_from_move: None,
             motion_time_s: 0.0,
-            response_pool: response_pool_for(config_gamma),
+            response_pool: crate::config::response_pool_for(config_gamma),
             setup_views: Vec::new(),
         };
         p.issue_read(None, 0);
         p
+    }
+
+    /// The camera's gamma as its settings report it (`ProcedureConfig::camera_gamma`), when
+    /// they are read after the run was made (the page's backlight check before the first
+    /// move). Taken only before the first frame, and not over a told response; true when
+    /// taken.
+    pub fn set_camera_gamma(&mut self, gamma: Option<f64>) -> bool {
+        if self.images > 0 || self.config.camera_response.is_some() {
+            return false;
+        }
+        self.config.camera_gamma = gamma;
+        self.response_pool = crate::config::response_pool_for(gamma);
+        true
     }
 
     /// The configuration in use.
@@ -759,12 +772,4 @@ impl Procedure {
             )),
         })
     }
-}
-
-/// The run's response pool: told the camera's gamma where it reports one the detector can
-/// use, else estimating the whole response.
-fn response_pool_for(gamma: Option<f64>) -> tcpcal_vision::ResponsePool {
-    gamma
-        .and_then(|g| tcpcal_vision::ResponsePool::with_gamma(g).ok())
-        .unwrap_or_default()
 }

@@ -1185,3 +1185,21 @@ fn an_arm_whose_errors_shift_the_tcp_widens_the_bound_by_that_and_says_so() {
         "{arm_moves} > {mastered_moves}"
     );
 }
+
+/// The camera's gamma read after the run was made (the page's backlight check before the
+/// first move) is taken before the first frame only, and never over a told response.
+#[test]
+fn the_cameras_gamma_is_taken_before_the_first_frame_only() {
+    let (mut cell, mut p) = script([0.0, 0.0]);
+    assert!(p.set_camera_gamma(Some(1.0)));
+    assert_eq!(p.config().camera_gamma, Some(1.0));
+    to_first_move(&mut p, &mut cell);
+    assert!(!p.set_camera_gamma(Some(0.45)));
+    assert_eq!(p.config().camera_gamma, Some(1.0));
+    let mut told = Procedure::new(ProcedureConfig {
+        camera_response: Some(tcpcal_vision::CameraResponse::Linear),
+        ..config()
+    });
+    assert!(!told.set_camera_gamma(Some(1.0)));
+    assert_eq!(told.config().camera_gamma, None);
+}

@@ -174,6 +174,20 @@ impl CameraSettings {
         }
     }
 
+    /// The gamma the camera says its output carries (`GammaEnable` off: 1; otherwise its
+    /// `Gamma`), so that the detector measures only how far the background clips (issue 25:
+    /// one clipped frame cannot tell gamma from gain). `None` when the camera does not say,
+    /// or a lookup table is on (its curve is not a gamma).
+    pub fn reported_gamma(&self) -> Option<f64> {
+        if self.flag(Feature::LutEnable) == Some(true) {
+            return None;
+        }
+        match (self.flag(Feature::GammaEnable), self.number(Feature::Gamma)) {
+            (Some(false), _) => Some(1.0),
+            (_, g) => g,
+        }
+    }
+
     /// The features the camera does not have at all.
     pub fn lacking(&self) -> Vec<Feature> {
         Feature::ALL
@@ -740,5 +754,33 @@ mod tests {
         assert!(json.contains(r#""access":"settable""#), "{json}");
         let back: CameraSettings = serde_json::from_str(&json).unwrap_or_default();
         assert_eq!(back, s);
+    }
+
+    #[test]
+    fn the_reported_gamma_is_what_the_camera_says_of_its_tone_curve() {
+        let reading = |feature, value| FeatureReading {
+            feature,
+            state: FeatureState::ReadOnly { value },
+        };
+        let with = |features| CameraSettings {
+            features,
+            pixel_formats: Vec::new(),
+        };
+        let off = reading(Feature::GammaEnable, FeatureValue::Flag(false));
+        let on = reading(Feature::GammaEnable, FeatureValue::Flag(true));
+        let g = reading(Feature::Gamma, FeatureValue::Number(0.45));
+        let lut = reading(Feature::LutEnable, FeatureValue::Flag(true));
+        assert_eq!(
+            with(vec![off.clone(), g.clone()]).reported_gamma(),
+            Some(1.0)
+        );
+        assert_eq!(
+            with(vec![on.clone(), g.clone()]).reported_gamma(),
+            Some(0.45)
+        );
+        assert_eq!(with(vec![g.clone()]).reported_gamma(), Some(0.45));
+        assert_eq!(with(vec![on]).reported_gamma(), None);
+        assert_eq!(with(vec![off, g, lut]).reported_gamma(), None);
+        assert_eq!(with(Vec::new()).reported_gamma(), None);
     }
 }

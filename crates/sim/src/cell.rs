@@ -280,6 +280,12 @@ pub struct Cell {
 }
 
 impl Cell {
+    /// The gamma the cell's camera reports, as a GigE camera's settings do (see
+    /// [`crate::response::CameraResponse::reported_gamma`]).
+    pub fn reported_gamma(&self) -> Option<f64> {
+        self.effects.response.reported_gamma()
+    }
+
     /// A cell with the robot at the start pose, its program waiting for `TCPCAL_GO`.
     pub fn new(config: CellConfig) -> Result<Self, CellError> {
         let axes = config.start_axes()?;

@@ -314,6 +314,16 @@ impl Runner {
         }
     }
 
+    /// The camera's gamma as its settings report it (the backlight check before the first
+    /// move), for the detector to measure only the gain; true when taken (before the first
+    /// frame; a calibration told its whole response keeps it).
+    pub fn set_camera_gamma(&mut self, gamma: Option<f64>) -> bool {
+        match &mut self.machine {
+            Machine::Calibration(p) => p.set_camera_gamma(gamma),
+            Machine::Check { check, .. } => check.set_camera_gamma(gamma),
+        }
+    }
+
     /// A TCP check of tool slot `n` whose stored TCP is `stored` (the check turns about
     /// `config.tcp_mm`), its moves at `vel_pct` and, with `step_mode`, each confirmed;
     /// fails when the configuration cannot be used (says why).

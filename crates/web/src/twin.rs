@@ -43,6 +43,12 @@ impl Twin {
             .map_err(|e| format!("the cell cannot be set up: {e}"))
     }
 
+    /// The gamma the cell's camera reports (as the bridge's twin camera does after its
+    /// backlight check): the demo's calibration measures only the clip.
+    pub fn reported_gamma(&self) -> Option<f64> {
+        self.cell.reported_gamma()
+    }
+
     /// Where the tool's true TCP is now, base frame, mm (for the preview's scale).
     pub fn true_tcp_base_mm(&self) -> nalgebra::Vector3<f64> {
         self.cell.true_tcp_base_mm()

@@ -82,7 +82,21 @@ impl App {
                 };
                 self.publish(SessionEvent::Failed { reason: why });
             }
-            _ => self.runner = Some(run),
+            _ => {
+                let mut run = run;
+                let gamma = report.after.reported_gamma();
+                if let Some(g) = gamma
+                    && run.set_camera_gamma(gamma)
+                {
+                    self.log(
+                        Level::Info,
+                        &format!(
+                            "the camera reports gamma {g:.2}: the detector measures the clip only"
+                        ),
+                    );
+                }
+                self.runner = Some(run);
+            }
         }
     }
 

@@ -269,8 +269,10 @@ impl App {
             vel_pct: dom::number(&self.doc, "speed", 20.0).clamp(1.0, 100.0) as u8,
         };
         self.runner = None;
-        if self.is_demo() {
-            self.runner = Some(Runner::new(settings));
+        if let Backend::Demo(twin) = &self.backend {
+            let mut run = Runner::new(settings);
+            run.set_camera_gamma(twin.reported_gamma());
+            self.runner = Some(run);
         } else {
             self.send(&ClientMessage::Start);
             // The first move waits for the backlight check's report (issue 28).
