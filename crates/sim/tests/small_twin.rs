@@ -93,8 +93,10 @@ pub const EXPECTED_TCP_BITS: [u64; 3] = [
 /// browser: the wasm test failed; TCP bits unchanged; was 0xca43_bef3_056f_1d5e), then for
 /// the setup's views of the fixed point joining the final least squares (issue 29 item 1;
 /// 22 moves, TCP error 0.0211 -> 0.0199 mm on this small twin, the browser's TCP bits the
-/// same; was 0x1449_bd89_d7b4_0374).
-pub const EXPECTED_FINGERPRINT: u64 = 0x84d1_cdfe_b6ba_9c5b;
+/// same; was 0x1449_bd89_d7b4_0374), then for the serialised layout only (TCP bits and
+/// moves unchanged, issue 25): the response pool keeps the gamma it was told and the config
+/// the gamma the camera reports, none here (was 0x84d1_cdfe_b6ba_9c5b).
+pub const EXPECTED_FINGERPRINT: u64 = 0xf8df_20c3_104c_a3e1;
 
 #[cfg_attr(not(target_arch = "wasm32"), test)]
 #[allow(dead_code)]
