@@ -60,7 +60,16 @@ fn seen_with(
         .then(|| (((u - truth.0).powi(2) + (v - truth.1).powi(2)).sqrt(), r95))
 }
 
-/// The views of the test below, turned as the calibration turns the tool.
+/// Prints an accepted view's error and radius, and records it in `wrong` when it lies
+/// beyond max(its 95 % radius, [`TOLERATED_PX`]).
+fn judge(view: &str, e: f64, r95: f64, wrong: &mut Vec<String>) {
+    println!("{view}: {e:.3} px off, 95 % radius {r95:.3} px");
+    if e > r95.max(TOLERATED_PX) {
+        wrong.push(format!("{view}: {e:.3} px off, r95 {r95:.3}"));
+    }
+}
+
+/// The views of the tests below, turned as the calibration turns the tool.
 const TURNS: [(f64, f64, f64, f64); 5] = [
     (1.0, 0.0, 0.0, 0.0),
     (1.0, 0.0, 0.0, 22.5),
@@ -78,14 +87,11 @@ const TURNS: [(f64, f64, f64, f64); 5] = [
 /// left out, as no gamma tells its tone curve).
 #[test]
 fn views_through_a_pool_told_the_gamma_are_refused_or_within_their_radius() {
-    use tcpcal_sim::response::ToneCurve;
     let (mut told, mut alone, mut views) = (0, 0, 0);
     let mut wrong = Vec::new();
     for (name, base) in response_cells() {
-        let gamma = match base.effects.response.curve {
-            ToneCurve::Linear => 1.0,
-            ToneCurve::Gamma(g) => g,
-            ToneCurve::Lut(_) => continue,
+        let Some(gamma) = base.reported_gamma() else {
+            continue;
         };
         let mut pool = tcpcal_vision::ResponsePool::with_gamma(gamma).unwrap();
         for (k, &(x, y, z, deg)) in TURNS.iter().enumerate() {
@@ -98,12 +104,7 @@ fn views_through_a_pool_told_the_gamma_are_refused_or_within_their_radius() {
             if let Some((e, r95)) = seen_with(cfg, |img| pool.detect(img).ok().map(|m| m.detection))
             {
                 told += 1;
-                println!("{name} turned {deg} deg: {e:.3} px off, 95 % radius {r95:.3} px");
-                if e > r95.max(TOLERATED_PX) {
-                    wrong.push(format!(
-                        "{name} turned {deg} deg: {e:.3} px off, r95 {r95:.3}"
-                    ));
-                }
+                judge(&format!("{name} turned {deg} deg"), e, r95, &mut wrong);
             }
         }
     }
@@ -115,33 +116,21 @@ fn views_through_a_pool_told_the_gamma_are_refused_or_within_their_radius() {
 #[test]
 #[ignore = "one of 70 views is 3 % beyond its radius (flat 3 mm, gamma 0.6, turned -22.5 deg: 0.874 px off, r95 0.852 px); issue 25 open"]
 fn every_view_through_a_response_cell_is_refused_or_within_its_95_radius() {
-    let turns = [
-        (Vector3::x(), 0.0),
-        (Vector3::x(), 22.5),
-        (Vector3::x(), -22.5),
-        (Vector3::y(), 15.0),
-        (Vector3::new(1.0, 1.0, 0.0), -20.0),
-    ];
     let mut wrong = Vec::new();
     let mut accepted = 0;
     let mut views = 0;
     for (name, base) in response_cells() {
-        for (k, (axis, deg)) in turns.iter().enumerate() {
-            let mut cfg = base
-                .clone()
-                .with_start_offset(Vector3::zeros(), *axis, *deg);
+        for (k, &(x, y, z, deg)) in TURNS.iter().enumerate() {
+            let mut cfg =
+                base.clone()
+                    .with_start_offset(Vector3::zeros(), Vector3::new(x, y, z), deg);
             cfg.seed = base.seed + 50 + k as u64;
             views += 1;
             match seen(cfg) {
                 None => println!("{name} turned {deg} deg: refused"),
                 Some((e, r95)) => {
                     accepted += 1;
-                    println!("{name} turned {deg} deg: {e:.3} px off, 95 % radius {r95:.3} px");
-                    if e > r95.max(TOLERATED_PX) {
-                        wrong.push(format!(
-                            "{name} turned {deg} deg: {e:.3} px off, r95 {r95:.3}"
-                        ));
-                    }
+                    judge(&format!("{name} turned {deg} deg"), e, r95, &mut wrong);
                 }
             }
         }
