@@ -64,7 +64,8 @@ struct Args {
     /// (feature v4l), `gige:ADDRESS` (feature gige), or `none`.
     #[arg(long, default_value = "sim")]
     camera: String,
-    /// What is known of the camera's response, told to the detector of the backlight check:
+    /// What is known of the camera's response, told to the detector of the backlight check
+    /// and of the calibration after it (while the check changed no setting it depends on):
     /// `linear`, `gain:1.6` (clipped), `gamma:0.45`, `gamma:0.45,gain:1.3`, or the JSON of
     /// `tcpcal detect --camera-response`. Without it the response is estimated per image.
     #[arg(long, value_name = "RESPONSE", value_parser = parse_camera_response)]

@@ -63,6 +63,7 @@ pub fn check(
     if !readiness.is_ready() {
         advice.push(readiness.words());
     }
+    let told = current_told(told, &before, &after, &mut advice);
     gamma_advice(&after, told, &mut advice);
     let (response, verdict) = judge(&last, &stats, told, &mut advice);
     Ok(BacklightReport {
@@ -94,7 +95,7 @@ fn judge(
             if !r.told && !r.response.is_linear() {
                 advice.push(format!(
                     "the image looks gamma-encoded ({}): switch gamma and any lookup table off in the camera, or give --camera-response",
-                    response_words(&r.response)
+                    r.response
                 ));
             }
             let verdict = if advice.is_empty() && stats.readiness().is_ready() {
@@ -292,6 +293,43 @@ pub fn next_factor(stats: &ImageStats, target: f64) -> f64 {
 }
 
 /// What to say about a gamma left on.
+/// The integrator's response while it still describes the frames: a check that changed a
+/// setting it depends on leaves it describing the frames before, so it is no longer used
+/// (and the operator told). A tone curve depends on the gamma, the lookup table, the black
+/// level and the pixel format; a clip (a gain told) on the exposure and gain as well.
+fn current_told<'a>(
+    told: Option<&'a CameraResponse>,
+    before: &CameraSettings,
+    after: &CameraSettings,
+    advice: &mut Vec<String>,
+) -> Option<&'a CameraResponse> {
+    let r = told?;
+    let tone = [
+        Feature::GammaEnable,
+        Feature::Gamma,
+        Feature::LutEnable,
+        Feature::BlackLevel,
+        Feature::PixelFormat,
+    ];
+    let depends: &[Feature] = match r {
+        CameraResponse::Linear | CameraResponse::Gamma(_) | CameraResponse::Table(_) => &tone,
+        CameraResponse::Gain(_) | CameraResponse::GammaGain { .. } => &Feature::ALL,
+    };
+    let changed: Vec<&str> = depends
+        .iter()
+        .filter(|f| before.state(**f).value() != after.state(**f).value())
+        .map(|f| f.genicam_name())
+        .collect();
+    if changed.is_empty() {
+        return Some(r);
+    }
+    advice.push(format!(
+        "the check changed {} from the settings the --camera-response given ({r}) describes: the detector measures the response itself",
+        changed.join(", ")
+    ));
+    None
+}
+
 fn gamma_advice(after: &CameraSettings, told: Option<&CameraResponse>, advice: &mut Vec<String>) {
     let gamma_on = after.flag(Feature::GammaEnable) == Some(true)
         || (after.flag(Feature::GammaEnable).is_none()
@@ -320,19 +358,6 @@ fn estimate(
         ResponseSource::Told(r.clone())
     });
     tcpcal_vision::estimate_response(&gray, &source)
-}
-
-/// A response in words ("gamma 0.45").
-fn response_words(r: &CameraResponse) -> String {
-    match r {
-        CameraResponse::Linear => "linear".into(),
-        CameraResponse::Gain(k) => format!("clipped, background {k:.2} x full scale"),
-        CameraResponse::Gamma(g) => format!("gamma {g:.2}"),
-        CameraResponse::GammaGain { gamma, gain } => {
-            format!("gamma {gamma:.2}, background {gain:.2} x full scale")
-        }
-        CameraResponse::Table(_) => "a lookup table".into(),
-    }
 }
 
 #[cfg(test)]

@@ -306,6 +306,9 @@ pub struct TcpCheck {
     last_axes: Option<Axes>,
     /// The camera response pooled over the check's frames (issue 25).
     response_pool: tcpcal_vision::ResponsePool,
+    /// The camera's whole response when the integrator told it ([`TcpCheck::tell_camera`]):
+    /// edges are then located through it, not the pool.
+    told_response: Option<tcpcal_vision::CameraResponse>,
 }
 
 fn rotation_camera(abc: &[f64; 3]) -> nalgebra::Rotation3<f64> {
@@ -372,6 +375,7 @@ impl TcpCheck {
             start: None,
             last_axes: None,
             response_pool: tcpcal_vision::ResponsePool::new(),
+            told_response: None,
         })
     }
 
@@ -390,6 +394,21 @@ impl TcpCheck {
         }
         self.response_pool = crate::config::response_pool_for(gamma);
         true
+    }
+
+    /// What the integrator told of the camera's response (as [`Procedure::tell_camera`]);
+    /// taken only before the first frame, true when taken.
+    ///
+    /// [`Procedure::tell_camera`]: crate::Procedure::tell_camera
+    pub fn tell_camera(&mut self, told: crate::config::CameraTold) -> bool {
+        match told {
+            crate::config::CameraTold::Gamma(g) => self.set_camera_gamma(Some(g)),
+            crate::config::CameraTold::Response(r) if self.images == 0 => {
+                self.told_response = Some(r);
+                true
+            }
+            crate::config::CameraTold::Response(_) => false,
+        }
     }
 
     /// Where the check is, in the calibration's terms, so every page (the operator's and
@@ -855,8 +874,14 @@ impl TcpCheck {
             } => {
                 self.images += 1;
                 self.full_size.get_or_insert(full_size);
-                self.response_pool
-                    .detect(&image)
+                let measured = match &self.told_response {
+                    Some(r) => tcpcal_vision::detect_on_light(
+                        &image,
+                        &tcpcal_vision::ResponseSource::Told(r.clone()),
+                    ),
+                    None => self.response_pool.detect(&image),
+                };
+                measured
                     .map(|m| TipMeasurement::from_detection(&m.detection, origin))
                     .map_err(|e| e.to_string())
             }

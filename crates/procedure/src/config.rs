@@ -257,6 +257,29 @@ impl Default for ProcedureConfig {
     }
 }
 
+/// What a run is told of its camera's response before its first frame (the integrator's
+/// `--camera-response`, passed on by the page's backlight check): a tone curve alone
+/// (linear, a gamma) leaves how far the backlight clips to the images, since the clip is
+/// the light's and not the camera's; a response with its clip, or a table, is used whole.
+#[derive(Debug, Clone, PartialEq)]
+pub enum CameraTold {
+    /// The camera's gamma (1: linear); the clip is measured.
+    Gamma(f64),
+    /// The whole response: edges are located through it.
+    Response(tcpcal_vision::CameraResponse),
+}
+
+impl From<tcpcal_vision::CameraResponse> for CameraTold {
+    fn from(r: tcpcal_vision::CameraResponse) -> Self {
+        use tcpcal_vision::CameraResponse as R;
+        match r {
+            R::Linear => Self::Gamma(1.0),
+            R::Gamma(g) => Self::Gamma(g),
+            whole @ (R::Gain(_) | R::GammaGain { .. } | R::Table(_)) => Self::Response(whole),
+        }
+    }
+}
+
 /// The run's response pool: told the camera's gamma where it reports one the detector can
 /// use, else estimating the whole response.
 pub(crate) fn response_pool_for(gamma: Option<f64>) -> tcpcal_vision::ResponsePool {

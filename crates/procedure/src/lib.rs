@@ -37,7 +37,7 @@ pub mod testing;
 pub mod types;
 
 pub use check::{CheckAction, CheckConfig, CheckError, CheckResult, TcpCheck};
-pub use config::{ArmAccuracy, GivenCameraBase, ProcedureConfig};
+pub use config::{ArmAccuracy, CameraTold, GivenCameraBase, ProcedureConfig};
 pub use machine::{Procedure, TipChecks};
 pub use types::{
     Action, BoundShortfall, BoundTarget, CalibrationResult, DetectionProblem, Failure, InputError,

@@ -381,6 +381,23 @@ impl Procedure {
         true
     }
 
+    /// What the integrator told of the camera's response, when it reaches the run after it
+    /// was made (the page's backlight check): a gamma as [`Procedure::set_camera_gamma`], a
+    /// whole response as `ProcedureConfig::camera_response`. Taken only before the first
+    /// frame and not over a response the config already tells; true when taken.
+    pub fn tell_camera(&mut self, told: crate::config::CameraTold) -> bool {
+        match told {
+            crate::config::CameraTold::Gamma(g) => self.set_camera_gamma(Some(g)),
+            crate::config::CameraTold::Response(r) => {
+                if self.images > 0 || self.config.camera_response.is_some() {
+                    return false;
+                }
+                self.config.camera_response = Some(r);
+                true
+            }
+        }
+    }
+
     /// The configuration in use.
     pub fn config(&self) -> &ProcedureConfig {
         &self.config

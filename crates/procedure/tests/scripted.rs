@@ -1203,3 +1203,34 @@ fn the_cameras_gamma_is_taken_before_the_first_frame_only() {
     assert!(!told.set_camera_gamma(Some(1.0)));
     assert_eq!(told.config().camera_gamma, None);
 }
+
+/// The integrator's `--camera-response`, passed on after the run was made: a tone curve
+/// alone leaves the clip to the frames (it is the backlight's), a response with its clip
+/// is used whole; either only before the first frame.
+#[test]
+fn a_told_camera_response_is_taken_before_the_first_frame_only() {
+    use tcpcal_procedure::CameraTold;
+    use tcpcal_vision::CameraResponse as R;
+    assert_eq!(CameraTold::from(R::Linear), CameraTold::Gamma(1.0));
+    assert_eq!(CameraTold::from(R::Gamma(0.45)), CameraTold::Gamma(0.45));
+    assert_eq!(
+        CameraTold::from(R::Gain(1.6)),
+        CameraTold::Response(R::Gain(1.6))
+    );
+    let (_, mut p) = script([0.0, 0.0]);
+    assert!(p.tell_camera(CameraTold::from(R::Gamma(0.6))));
+    assert_eq!(p.config().camera_gamma, Some(0.6));
+    assert_eq!(p.config().camera_response, None);
+    assert!(p.tell_camera(CameraTold::from(R::Gain(1.6))));
+    assert_eq!(p.config().camera_response, Some(R::Gain(1.6)));
+    assert!(
+        !p.tell_camera(CameraTold::from(R::Gain(2.0))),
+        "not over a told one"
+    );
+    assert_eq!(p.config().camera_response, Some(R::Gain(1.6)));
+    let (mut cell, mut p) = script([0.0, 0.0]);
+    to_first_move(&mut p, &mut cell);
+    assert!(!p.tell_camera(CameraTold::from(R::Gain(1.6))));
+    assert!(!p.tell_camera(CameraTold::from(R::Gamma(0.45))));
+    assert_eq!(p.config().camera_response, None);
+}

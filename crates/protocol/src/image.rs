@@ -491,7 +491,8 @@ pub struct BacklightReport {
     /// The camera response the detector used on the final image (told or estimated).
     #[serde(default)]
     pub response: Option<CameraResponse>,
-    /// True when the response was told (`--camera-response`).
+    /// True when the response was told (`--camera-response`) and still used: the check
+    /// changed none of the camera's settings it was told for.
     #[serde(default)]
     pub response_told: bool,
     /// The verdict.
@@ -502,7 +503,32 @@ pub struct BacklightReport {
     pub advice: Vec<String>,
 }
 
+/// What a calibration after a backlight check is told of the camera's response (issue 25).
+#[derive(Debug, Clone, PartialEq)]
+pub enum ResponseForRun {
+    /// The integrator's response (`--camera-response`): the check left the camera's
+    /// settings as they were, so it still describes the frames.
+    Told(CameraResponse),
+    /// The gamma the camera's settings report (the clip is measured from the frames).
+    Reported(f64),
+    /// Nothing usable is known: the response is estimated from the frames.
+    Estimated,
+}
+
 impl BacklightReport {
+    /// What the run that waited for this check is told of the camera's response: the
+    /// integrator's where the check still used it (it changed no setting), else the gamma
+    /// the camera reports with the settings left.
+    pub fn response_for_run(&self) -> ResponseForRun {
+        match (&self.response, self.response_told) {
+            (Some(r), true) => ResponseForRun::Told(r.clone()),
+            _ => self
+                .after
+                .reported_gamma()
+                .map_or(ResponseForRun::Estimated, ResponseForRun::Reported),
+        }
+    }
+
     /// True when a calibration must not start on this image.
     pub fn refuses(&self) -> bool {
         matches!(self.verdict, LightVerdict::Unmeasurable { .. })

@@ -79,6 +79,21 @@ pub struct ResponseReport {
     pub blur_px: f64,
 }
 
+/// The response in an operator's words ("gamma 0.45, background 1.30 x full scale").
+impl std::fmt::Display for CameraResponse {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Self::Linear => write!(f, "linear"),
+            Self::Gain(k) => write!(f, "clipped, background {k:.2} x full scale"),
+            Self::Gamma(g) => write!(f, "gamma {g:.2}"),
+            Self::GammaGain { gamma, gain } => {
+                write!(f, "gamma {gamma:.2}, background {gain:.2} x full scale")
+            }
+            Self::Table(_) => write!(f, "a lookup table"),
+        }
+    }
+}
+
 impl CameraResponse {
     /// Checks the parameters: gamma in (0, 5], gain positive, a table of 256 increasing
     /// finite values. The error tells the operator what to correct.

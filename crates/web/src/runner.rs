@@ -324,6 +324,16 @@ impl Runner {
         }
     }
 
+    /// What the integrator told of the camera's response (`--camera-response`, passed on
+    /// by the backlight check); true when taken (before the first frame; a calibration
+    /// told its whole response keeps it).
+    pub fn tell_camera(&mut self, told: tcpcal_procedure::CameraTold) -> bool {
+        match &mut self.machine {
+            Machine::Calibration(p) => p.tell_camera(told),
+            Machine::Check { check, .. } => check.tell_camera(told),
+        }
+    }
+
     /// A TCP check of tool slot `n` whose stored TCP is `stored` (the check turns about
     /// `config.tcp_mm`), its moves at `vel_pct` and, with `step_mode`, each confirmed;
     /// fails when the configuration cannot be used (says why).

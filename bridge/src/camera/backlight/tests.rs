@@ -233,3 +233,43 @@ fn an_image_the_detector_cannot_measure_refuses_with_its_reason() {
         );
     }
 }
+
+#[test]
+fn the_integrators_response_reaches_the_run_only_while_the_settings_are_as_told() {
+    use tcpcal_protocol::image::ResponseForRun;
+    // A camera that cannot be set keeps the settings the response was told for.
+    let told = CameraResponse::Gain(2.0 * 220.0 / 255.0);
+    let mut cam = unsettable_twin(2.0);
+    let r = check(
+        &mut cam,
+        CheckPurpose::Calibration,
+        Some(&told),
+        &mut |_| {},
+    )
+    .unwrap();
+    assert!(r.response_told);
+    assert_eq!(r.response_for_run(), ResponseForRun::Told(told.clone()));
+    // Estimated, the run is told nothing (the camera reports no gamma).
+    let r = check(&mut cam, CheckPurpose::Calibration, None, &mut |_| {}).unwrap();
+    assert_eq!(r.response_for_run(), ResponseForRun::Estimated);
+    // A settable camera the check turned gamma off on and gave another exposure: the told
+    // gamma describes other frames, the camera's own report is taken.
+    let mut cam = fake(400.0, true, true);
+    let gamma = CameraResponse::Gamma(0.45);
+    let r = check(
+        &mut cam,
+        CheckPurpose::Calibration,
+        Some(&gamma),
+        &mut |_| {},
+    )
+    .unwrap();
+    assert!(!r.response_told);
+    assert!(
+        r.advice
+            .iter()
+            .any(|a| a.starts_with("the check changed GammaEnable from the settings")),
+        "{:?}",
+        r.advice
+    );
+    assert_eq!(r.response_for_run(), ResponseForRun::Reported(1.0));
+}

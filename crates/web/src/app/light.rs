@@ -2,7 +2,7 @@
 //! calibration's first move (the run's runner is made only when the report is in, and not
 //! at all when the detector says the image cannot be measured), and the reports shown.
 
-use tcpcal_protocol::image::{BacklightReport, CheckPurpose, LightVerdict};
+use tcpcal_protocol::image::{BacklightReport, CheckPurpose, LightVerdict, ResponseForRun};
 use tcpcal_protocol::{ClientMessage, SessionEvent};
 
 use super::App;
@@ -84,19 +84,26 @@ impl App {
             }
             _ => {
                 let mut run = run;
-                let gamma = report.after.reported_gamma();
-                if let Some(g) = gamma
-                    && run.set_camera_gamma(gamma)
-                {
-                    self.log(
-                        Level::Info,
-                        &format!(
-                            "the camera reports gamma {g:.2}: the detector measures the clip only"
-                        ),
-                    );
-                }
+                self.tell_run_the_response(&mut run, report);
                 self.runner = Some(run);
             }
+        }
+    }
+
+    /// Tells `run` what the check knows of the camera's response (issue 25): the
+    /// integrator's where the check used it, else the camera's reported gamma.
+    fn tell_run_the_response(&mut self, run: &mut Runner, report: &BacklightReport) {
+        let words = match report.response_for_run() {
+            ResponseForRun::Told(r) => run
+                .tell_camera(r.clone().into())
+                .then(|| format!("the detector uses the camera response it was told: {r}")),
+            ResponseForRun::Reported(g) => run.set_camera_gamma(Some(g)).then(|| {
+                format!("the camera reports gamma {g:.2}: the detector measures the clip only")
+            }),
+            ResponseForRun::Estimated => None,
+        };
+        if let Some(words) = words {
+            self.log(Level::Info, &words);
         }
     }
 
