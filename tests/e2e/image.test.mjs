@@ -87,7 +87,10 @@ test('the Image light is green on the twin and the histogram fits 1024x768', { t
 test('an overexposed twin: red with what to change, set right by the check before the first move', { timeout: 300000 }, async () => {
   const sessionDir = path.join(OUT_DIR, 'session-image');
   rmSync(sessionDir, { recursive: true, force: true });
-  const bridge = await startBridge([...TWIN_FAST, '--camera-fps', '5', '--cell', OVEREXPOSED_CELL, '--session-dir', sessionDir]);
+  // The integrator says the camera is linear (issue 25): the check only changes the
+  // exposure, which a tone curve does not depend on, so the calibration is told it too.
+  const bridge = await startBridge([...TWIN_FAST, '--camera-fps', '5', '--cell', OVEREXPOSED_CELL, '--session-dir', sessionDir,
+    '--camera-response', 'linear']);
   const browser = await launchBrowser();
   try {
     const { page, errors } = await operatorPage(browser, bridge);
@@ -106,6 +109,7 @@ test('an overexposed twin: red with what to change, set right by the check befor
     await page.waitForFunction(() => /Running: move [1-9]/.test(document.getElementById('run-status').textContent),
       null, { timeout: 120000 });
     await page.screenshot({ path: path.join(OUT_DIR, 'image-overexposed-checked-1024x768.png') });
+    await page.locator('#log li', { hasText: 'the detector uses the camera response it was told: linear' }).waitFor({ timeout: 1000 });
     // The first move is in the session log (written when the bridge accepted it).
     let records = [];
     for (let i = 0; i < 120 && !records.some((r) => r.msg?.op === 'move'); i++) {
