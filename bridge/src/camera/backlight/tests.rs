@@ -240,29 +240,20 @@ fn the_integrators_response_reaches_the_run_only_while_the_settings_are_as_told(
     // A camera that cannot be set keeps the settings the response was told for.
     let told = CameraResponse::Gain(2.0 * 220.0 / 255.0);
     let mut cam = unsettable_twin(2.0);
-    let r = check(
-        &mut cam,
-        CheckPurpose::Calibration,
-        Some(&told),
-        &mut |_| {},
-    )
-    .unwrap();
+    let calibration = |cam: &mut dyn CameraSource, told| {
+        check(cam, CheckPurpose::Calibration, told, &mut |_| {}).unwrap()
+    };
+    let r = calibration(&mut cam, Some(&told));
     assert!(r.response_told);
     assert_eq!(r.response_for_run(), ResponseForRun::Told(told.clone()));
     // Estimated, the run is told nothing (the camera reports no gamma).
-    let r = check(&mut cam, CheckPurpose::Calibration, None, &mut |_| {}).unwrap();
+    let r = calibration(&mut cam, None);
     assert_eq!(r.response_for_run(), ResponseForRun::Estimated);
     // A settable camera the check turned gamma off on and gave another exposure: the told
     // gamma describes other frames, the camera's own report is taken.
     let mut cam = fake(400.0, true, true);
     let gamma = CameraResponse::Gamma(0.45);
-    let r = check(
-        &mut cam,
-        CheckPurpose::Calibration,
-        Some(&gamma),
-        &mut |_| {},
-    )
-    .unwrap();
+    let r = calibration(&mut cam, Some(&gamma));
     assert!(!r.response_told);
     assert!(
         r.advice
