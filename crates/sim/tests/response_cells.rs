@@ -42,14 +42,9 @@ fn seen_with(
     cfg: CellConfig,
     find: impl FnOnce(&tcpcal_vision::GrayImage) -> Option<tcpcal_vision::Detection>,
 ) -> Option<(f64, f64)> {
-    let ball_radius = match cfg.tool.tip {
-        TipGeometry::Ball { diameter_mm } => Some(diameter_mm / 2.0),
-        _ => None,
-    };
+    let ball_radius = ball_radius_of(&cfg);
+    let truth = truth_of(&cfg);
     let mut cell = Cell::new(cfg).unwrap();
-    let axis = cell.true_flange().to_isometry().rotation * cell.true_tool_axis();
-    let truth_base = cell.true_tcp_base_mm() - axis * ball_radius.unwrap_or(0.0);
-    let truth = cell.camera().project(&truth_base).unwrap();
     let d = find(&cell.grab(None))?;
     let (u, v, sigma) = match (&d.ball, ball_radius) {
         (Some(b), Some(_)) => (b.u, b.v, b.sigma_px),
@@ -58,6 +53,22 @@ fn seen_with(
     let r95 = TIP_95_FACTOR * sigma;
     (r95 <= DEFAULT_MAX_TIP_RADIUS95_PX)
         .then(|| (((u - truth.0).powi(2) + (v - truth.1).powi(2)).sqrt(), r95))
+}
+
+/// A ball end's radius, mm (`None` for other ends).
+fn ball_radius_of(cfg: &CellConfig) -> Option<f64> {
+    match cfg.tool.tip {
+        TipGeometry::Ball { diameter_mm } => Some(diameter_mm / 2.0),
+        _ => None,
+    }
+}
+
+/// Where the view of `cfg` shows the TCP (a ball's sphere centre), px.
+fn truth_of(cfg: &CellConfig) -> (f64, f64) {
+    let cell = Cell::new(cfg.clone()).unwrap();
+    let axis = cell.true_flange().to_isometry().rotation * cell.true_tool_axis();
+    let truth_base = cell.true_tcp_base_mm() - axis * ball_radius_of(cfg).unwrap_or(0.0);
+    cell.camera().project(&truth_base).unwrap()
 }
 
 /// Prints an accepted view's error and radius, and records it in `wrong` when it lies
@@ -113,8 +124,11 @@ fn views_through_a_pool_told_the_gamma_are_refused_or_within_their_radius() {
     assert!(told > alone, "told the gamma {told}, alone {alone}");
 }
 
+/// Every view estimated frame by frame (no pool, nothing told): refused or within its
+/// radius (today 44 of 70 accepted; the 3 mm flat end tilted 22.5 deg was 0.87 px off at
+/// an r95 of 0.85 px before its slanted face's centre was corrected for perspective, now
+/// 0.08 px).
 #[test]
-#[ignore = "one of 70 views is 3 % beyond its radius (flat 3 mm, gamma 0.6, turned -22.5 deg: 0.874 px off, r95 0.852 px); issue 25 open"]
 fn every_view_through_a_response_cell_is_refused_or_within_its_95_radius() {
     let mut wrong = Vec::new();
     let mut accepted = 0;
@@ -174,5 +188,88 @@ fn a_told_response_calibrates_the_overexposed_cell() {
             e <= b.max(0.05),
             "estimated: error {e} mm beyond bound {b} mm"
         );
+    }
+}
+
+/// Development aid (issue 25): every view of the response cells, per frame the estimate's
+/// and the told gamma's pool's response, the pool's gain range, the edge doubt and the true
+/// error. `DIAG_CELL=needle cargo test -p tcpcal-sim --release --test response_cells diag --
+/// --ignored --nocapture`; `DIAG_PGM_DIR=/tmp/x` also writes each view as a PGM.
+#[test]
+#[ignore = "a development aid: prints per view"]
+fn diag_views() {
+    use tcpcal_vision::{ResponseSource, detect_on_light};
+    let only = std::env::var("DIAG_CELL").unwrap_or_default();
+    let dir = std::env::var("DIAG_PGM_DIR").ok();
+    for (name, base) in response_cells() {
+        if !name.contains(&only) {
+            continue;
+        }
+        let gamma = base.reported_gamma();
+        let mut pool = gamma.map(|g| tcpcal_vision::ResponsePool::with_gamma(g).unwrap());
+        for (k, &(x, y, z, deg)) in TURNS.iter().enumerate() {
+            let mut cfg =
+                base.clone()
+                    .with_start_offset(Vector3::zeros(), Vector3::new(x, y, z), deg);
+            cfg.seed = base.seed + 50 + k as u64;
+            let mut img = None;
+            let show =
+                |tag: &str, m: Option<tcpcal_vision::Measurement>, e: Option<(f64, f64)>| match (
+                    m, e,
+                ) {
+                    (Some(m), Some((e, r95))) => println!(
+                        "{name} {deg:>5}: {tag:9} err {e:.3} r95 {r95:.3} sigma {:.3} \
+                         edge_sd {:.3} blur {:.2} {:?} tip {:.3},{:.3} dir {:.1}",
+                        m.detection.sigma_px,
+                        m.response.edge_shift_sd_px,
+                        m.response.blur_px,
+                        m.response.response,
+                        m.detection.u,
+                        m.detection.v,
+                        m.detection.direction_deg
+                    ),
+                    (Some(m), None) => println!(
+                        "{name} {deg:>5}: {tag:9} refused sigma {:.3} edge_sd {:.3} {:?}",
+                        m.detection.sigma_px, m.response.edge_shift_sd_px, m.response.response
+                    ),
+                    (None, _) => println!("{name} {deg:>5}: {tag:9} error"),
+                };
+            let run = |src: &ResponseSource| {
+                let mut got = None;
+                let e = seen_with(cfg.clone(), |im| {
+                    let m = detect_on_light(im, src).ok();
+                    got = m.clone();
+                    m.map(|m| m.detection)
+                });
+                (got, e)
+            };
+            let (m, e) = run(&ResponseSource::Estimate);
+            show("estimate", m, e);
+            let (m, e) = run(&ResponseSource::Told(base.told_response()));
+            show("told", m, e);
+            if let Some(pool) = pool.as_mut() {
+                let mut got = None;
+                let e = seen_with(cfg.clone(), |im| {
+                    img = Some(im.clone());
+                    let m = pool.detect(im).ok();
+                    got = m.clone();
+                    m.map(|m| m.detection)
+                });
+                let pr = pool.response();
+                show("pool", got, e);
+                if let Some(pr) = pr {
+                    println!(
+                        "    pool {} frames: {:?} gain range {:?}",
+                        pr.frames, pr.response, pr.gain_range
+                    );
+                }
+            }
+            if let (Some(d), Some(im)) = (&dir, &img) {
+                let p = format!("{d}/{}_{k}.pgm", name.trim_end_matches(".json"));
+                std::fs::write(&p, im.to_pgm()).unwrap();
+                let t = truth_of(&cfg);
+                println!("    {p}: truth {:.3},{:.3}", t.0, t.1);
+            }
+        }
     }
 }

@@ -113,15 +113,23 @@ fn between_sides(
     // major axis joins where the sides end; the face's centre is the ellipse's centre, not
     // the line through the front.
     if let Some(sl) = pieces.slant {
-        on.p = sl.centre;
-        on.ahead_px = sl.depth;
         // Under perspective the half ellipse's centre is not the image of the face's
-        // centre: off by about depth x (face radius / distance) along the axis, a model
-        // error the residuals do not show.
+        // centre. The part a tilt of the rod out of the image plane causes, a rod's (parallel)
+        // sides' convergence measures ([`tilt_correction`]); the part an off-axis view causes
+        // (by about depth x face radius / distance along the axis) is a model error the
+        // residuals do not show.
+        let (shift, v_shift) = if parallel(a, b) {
+            tilt_correction(o, (a, b), s_f, sl.half, sl.depth)
+        } else {
+            // A chisel's flanks converge by its wedge, not by perspective.
+            (0.0, 0.0)
+        };
+        on.p = sl.centre + d * shift;
+        on.ahead_px = sl.depth - shift;
         let model = SLANT_PERSPECTIVE_SHARE * sl.depth;
         on.slanted = Some((
             sl.rms,
-            sl.rms.max(RMS_FLOOR_PX).powi(2) * o.corr * sl.v0 + model * model,
+            sl.rms.max(RMS_FLOOR_PX).powi(2) * o.corr * sl.v0 + model * model + v_shift,
         ));
     } else if parallel(a, b) {
         // A rod's end face seen nearly edge-on, or across too few front points (a thin
@@ -137,6 +145,30 @@ fn between_sides(
     let vb = b.offset_variance(p, Outline::var_of(b), o.corr);
     on.v_axis = 0.25 * (va + vb);
     Ok(on)
+}
+
+/// The move along the axis (towards the tip, px) from a slanted face's half-ellipse centre
+/// to the image of the face's centre that the rod's tilt out of the image plane causes, with
+/// its variance. A rod tilted by `t` narrows (or widens) towards its end, `dw/ds = -2 h tan t
+/// / f` for half width `h` and focal length `f`, and the nearer half of its end face is
+/// magnified more than the farther: the ellipse's centre lies `h^2 sin t cos t / f` ahead of
+/// the face centre's image, which is `-dw/ds h cos^2 t / 2` with `cos^2 t = 1 - (depth /
+/// h)^2` (0.53 px for a 3 mm rod at 150 mm tilted 22.5 deg at 15000 px focal length; the
+/// sides converge by 0.008 rad).
+fn tilt_correction(
+    o: &Outline,
+    (a, b): (&Line, &Line),
+    s_f: f64,
+    half: f64,
+    depth: f64,
+) -> (f64, f64) {
+    let width = |s_: f64| (t_at(a, s_) - t_at(b, s_)).abs();
+    let dw_ds = width(s_f) - width(s_f - 1.0);
+    let cos2 = (1.0 - (depth / half).powi(2)).max(0.0);
+    let gain = 0.5 * half * cos2;
+    // Each side's slope is known to its residual variance over its spread along itself.
+    let slope_var = |l: &Line| Outline::var_of(l) * o.corr / l.sxx.max(1e-9);
+    (gain * dw_ds, gain * gain * (slope_var(a) + slope_var(b)))
 }
 
 /// No side lines: the front's own midpoint across the axis.
