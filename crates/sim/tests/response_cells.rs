@@ -207,11 +207,27 @@ fn diag_views() {
         }
         let gamma = base.reported_gamma();
         let mut pool = gamma.map(|g| tcpcal_vision::ResponsePool::with_gamma(g).unwrap());
-        for (k, &(x, y, z, deg)) in TURNS.iter().enumerate() {
+        let seeds: u64 = std::env::var("DIAG_SEEDS").map_or(0, |v| v.parse().unwrap());
+        let views: Vec<(usize, u64)> = if seeds > 0 {
+            // The start view of the runs of `tcpcal simulate --cell` (their random start).
+            (0..seeds).map(|s| (0, base.seed + s)).collect()
+        } else {
+            (0..TURNS.len())
+                .map(|k| (k, base.seed + 50 + k as u64))
+                .collect()
+        };
+        for (k, seed) in views {
+            let (x, y, z, deg) = TURNS[k];
             let mut cfg =
                 base.clone()
                     .with_start_offset(Vector3::zeros(), Vector3::new(x, y, z), deg);
-            cfg.seed = base.seed + 50 + k as u64;
+            cfg.seed = seed;
+            if seeds > 0 {
+                cfg =
+                    tcpcal_sim::study::cell_config_on(&base, tcpcal_sim::StudyKind::Accuracy, seed);
+                pool = gamma.map(|g| tcpcal_vision::ResponsePool::with_gamma(g).unwrap());
+                println!("seed {seed}");
+            }
             let mut img = None;
             let show =
                 |tag: &str, m: Option<tcpcal_vision::Measurement>, e: Option<(f64, f64)>| match (
@@ -237,7 +253,9 @@ fn diag_views() {
             let run = |src: &ResponseSource| {
                 let mut got = None;
                 let e = seen_with(cfg.clone(), |im| {
-                    let m = detect_on_light(im, src).ok();
+                    let m = detect_on_light(im, src)
+                        .map_err(|e| println!("    {e}"))
+                        .ok();
                     got = m.clone();
                     m.map(|m| m.detection)
                 });
@@ -251,7 +269,7 @@ fn diag_views() {
                 let mut got = None;
                 let e = seen_with(cfg.clone(), |im| {
                     img = Some(im.clone());
-                    let m = pool.detect(im).ok();
+                    let m = pool.detect(im).map_err(|e| println!("    {e}")).ok();
                     got = m.clone();
                     m.map(|m| m.detection)
                 });
@@ -265,7 +283,7 @@ fn diag_views() {
                 }
             }
             if let (Some(d), Some(im)) = (&dir, &img) {
-                let p = format!("{d}/{}_{k}.pgm", name.trim_end_matches(".json"));
+                let p = format!("{d}/{}_{k}_{seed}.pgm", name.trim_end_matches(".json"));
                 std::fs::write(&p, im.to_pgm()).unwrap();
                 let t = truth_of(&cfg);
                 println!("    {p}: truth {:.3},{:.3}", t.0, t.1);

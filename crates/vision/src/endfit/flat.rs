@@ -42,7 +42,8 @@ struct OnFront {
     rms_sides: f64,
     /// A slanted face's ellipse: its RMS (px) and the variance of its centre along the axis.
     slanted: Option<(f64, f64)>,
-    /// Depth of a half ellipse the straight front may hide, px.
+    /// Uncertainty along the axis (1 sigma, px) of a tip half way to the centre of a half
+    /// ellipse the straight front may hide.
     hidden_depth: f64,
     /// See [`super::Refined::ahead_px`].
     ahead_px: f64,
@@ -134,11 +135,20 @@ fn between_sides(
     } else if parallel(a, b) {
         // A rod's end face seen nearly edge-on, or across too few front points (a thin
         // needle at a coarse scale): its ellipse is not clearly there, but the face's centre
-        // lies up to the fitted depth behind the straight front. That depth is the tip's
-        // uncertainty along the axis.
+        // lies between the straight front (a face edge-on) and the fitted ellipse's centre,
+        // its depth behind. The tip is taken half way, with half the depth (and the depth's
+        // own sd) as its uncertainty along the axis: both ends of the bracket within 1 sigma
+        // (as the front with the whole depth as doubt was, at twice the doubt; a 0.4 mm
+        // needle tilted at the start, 0.37 px deep at 8.7 sds, was refused at r95 0.9 px
+        // told its response, the front 0.42 px ahead of the face's centre).
         let half = 0.5 * (t_at(a, s_f) - t_at(b, s_f)).abs();
-        on.hidden_depth = fit_face_ellipse(&o.front_k, mid, d, half, o.sigma)
-            .map_or(0.0, |(sl, _)| sl.depth.max(0.0));
+        if let Some((sl, sd_b)) = fit_face_ellipse(&o.front_k, mid, d, half, o.sigma)
+            && sl.depth > 0.0
+        {
+            on.p = on.p - d * (0.5 * sl.depth);
+            on.ahead_px = 0.5 * sl.depth;
+            on.hidden_depth = libm::hypot(0.5 * sl.depth, sd_b).min(sl.depth);
+        }
     }
     let p = on.p.tuple();
     let va = a.offset_variance(p, Outline::var_of(a), o.corr);

@@ -611,3 +611,25 @@ fn diag_local_levels() {
         }
     }
 }
+
+/// The detection of each PGM in `DIAG_PGM`, told `DIAG_GAIN` (with `DIAG_GAMMA`) when set,
+/// else estimated, with the response's edge doubt.
+#[test]
+#[ignore = "a development aid: reads the PGM files named in DIAG_PGM"]
+fn diag_detect() {
+    for path in std::env::var("DIAG_PGM").unwrap_or_default().split(',') {
+        let img = read_pgm(path);
+        let src = match std::env::var("DIAG_GAIN") {
+            Ok(g) => crate::ResponseSource::Told(super::CameraResponse::GammaGain {
+                gamma: env_f("DIAG_GAMMA", 1.0),
+                gain: g.parse().unwrap(),
+            }),
+            Err(_) => crate::ResponseSource::Estimate,
+        };
+        let m = crate::detect_on_light(&img, &src);
+        println!(
+            "{path}: {:?}",
+            m.map(|m| (m.detection, m.response.edge_shift_sd_px))
+        );
+    }
+}
