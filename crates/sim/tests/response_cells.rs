@@ -291,3 +291,72 @@ fn diag_views() {
         }
     }
 }
+
+/// Development aid (issue 25): one run of the procedure on a response cell as `tcpcal
+/// simulate --cell` runs it (the camera reports its gamma), every frame it grabs detected
+/// again through a pool of its own: the error against the truth, the 95 % radius, the edge
+/// doubt and the pool's gain range. `DIAG_CELL=torch DIAG_SEED=1000 cargo test -p tcpcal-sim
+/// --release --test response_cells diag_run -- --ignored --nocapture`.
+#[test]
+#[ignore = "a development aid: prints per frame"]
+fn diag_run() {
+    use tcpcal_procedure::{Action, Observation};
+    let only = std::env::var("DIAG_CELL").unwrap_or_default();
+    let seed: u64 = std::env::var("DIAG_SEED").map_or(0, |v| v.parse().unwrap());
+    let (name, base) = response_cells()
+        .into_iter()
+        .find(|(n, _)| n.contains(&only))
+        .expect("a cell");
+    let cfg = tcpcal_sim::study::cell_config_on(&base, tcpcal_sim::StudyKind::Accuracy, seed);
+    let pcfg = tcpcal_procedure::ProcedureConfig {
+        camera_gamma: base.reported_gamma(),
+        ..tcpcal_procedure::ProcedureConfig::default()
+    };
+    let mut pool = tcpcal_vision::ResponsePool::with_gamma(base.reported_gamma().unwrap()).unwrap();
+    let mut twin = tcpcal_sim::Driver::new(cfg).unwrap();
+    let mut p = tcpcal_procedure::Procedure::new(pcfg);
+    println!("{name} seed {seed}");
+    for _ in 0..2000 {
+        let request = match p.poll() {
+            Action::Request(r) => r.clone(),
+            Action::Paused => {
+                p.resume();
+                continue;
+            }
+            Action::Done(_) => return println!("done"),
+            Action::Failed(f) => return println!("failed: {f:?}"),
+        };
+        let obs = twin.execute(&request).unwrap();
+        if let Observation::Frame { image, origin, .. } = &obs {
+            let cell = twin.cell();
+            let axis = cell.true_flange().to_isometry().rotation * cell.true_tool_axis();
+            let r = ball_radius_of(&base).unwrap_or(0.0);
+            let t = cell
+                .camera()
+                .project(&(cell.true_tcp_base_mm() - axis * r))
+                .unwrap();
+            let t = (t.0 - origin.0 as f64, t.1 - origin.1 as f64);
+            if let Ok(d) = std::env::var("DIAG_PGM_DIR") {
+                let p = format!("{d}/run_{}.pgm", pool.frames() + 1);
+                std::fs::write(&p, image.to_pgm()).unwrap();
+                println!("    {p}: truth {:.3},{:.3}", t.0, t.1);
+            }
+            match pool.detect(image) {
+                Ok(m) => {
+                    let d = m.detection;
+                    println!(
+                        "frame {}: err {:.3} r95 {:.3} edge_sd {:.3} {:?} gain range {:?}",
+                        pool.frames(),
+                        libm::hypot(d.u - t.0, d.v - t.1),
+                        TIP_95_FACTOR * d.sigma_px,
+                        m.response.edge_shift_sd_px,
+                        m.response.response,
+                        pool.response().and_then(|r| r.gain_range)
+                    );
+                }
+                Err(e) => println!("frame: {e}"),
+            }
+        }
+        let _ = p.handle(obs);
+    }
+}
