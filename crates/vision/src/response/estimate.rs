@@ -1137,6 +1137,71 @@ mod tests {
         }
     }
 
+    /// The grey profile of a straight edge along a pixel axis (every phase), blurred in
+    /// light by `light(t)` (the step's share at distance `t` of a pixel's centre), through
+    /// gamma with the background's light `x_b` over full scale.
+    fn axis_profile(light: &dyn Fn(f64) -> f64, gamma: f64, x_d: f64, x_b: f64) -> EdgeProfile {
+        let bins = (0..400)
+            .map(|k| {
+                let t = -8.0 + 0.04 * k as f64;
+                let x = x_d + (x_b - x_d) * light(t);
+                (100.0, 100.0 * t, 100.0 * libm::pow(x.min(1.0), gamma))
+            })
+            .collect();
+        EdgeProfile {
+            bins,
+            hists: Vec::new(),
+        }
+    }
+
+    /// A lens's Gaussian blur integrated over the pixel's box (a continuous PSF): a told
+    /// gamma 0.45 on a backlight clipped 2x finds the gain and the edge, also along a pixel
+    /// axis. The twin's renderer blurs the pixels' coverage with a Gaussian sampled at whole
+    /// pixels instead: along an axis its step is piecewise linear (1 px pieces), and the same
+    /// fit puts the gain at 1.65 with the edge 0.23 px off (issue 25: the torch cell's
+    /// gain 1.64-1.77 against the true 2.0). Printed, with the doubt the fit gives it.
+    #[test]
+    fn a_pixel_box_integrated_lens_blur_gives_the_gain_along_a_pixel_axis() {
+        // The torch cell (gamma 0.45, 2x) and the cone cell (linear, 3x); the tool at grey
+        // 30 of 255 before the gain; blur 1 px.
+        for (gamma, x_b) in [(0.45, 2.0), (1.0, 3.0)] {
+            let s = 1.0;
+            let x_d = x_b * 30.0 / 255.0;
+            // The integral of Phi over the pixel: x Phi(x) + phi(x) at its two sides.
+            let int = |x: f64| x * phi_cdf(x) + phi_pdf(x);
+            let lens = |t: f64| s * (int((t + 0.5) / s) - int((t - 0.5) / s));
+            let r = (4.0 * s).ceil() as i32;
+            let w: Vec<f64> = (-r..=r)
+                .map(|k| libm::exp(-0.5 * (f64::from(k) / s).powi(2)))
+                .collect();
+            let sum: f64 = w.iter().sum();
+            let sampled = |t: f64| {
+                (-r..=r)
+                    .zip(&w)
+                    .map(|(k, wk)| wk / sum * (t + f64::from(k) + 0.5).clamp(0.0, 1.0))
+                    .sum::<f64>()
+            };
+            let lv = Levels {
+                u_d: libm::pow(x_d, gamma),
+                u_b: 1.0,
+                clipped: true,
+            };
+            let told = Known::Curve(Curve::Power(gamma), None);
+            let fit = |light: &dyn Fn(f64) -> f64| {
+                estimate(&axis_profile(light, gamma, x_d, x_b), lv, told).expect("fits")
+            };
+            let (e, t) = (fit(&lens), fit(&sampled));
+            for (name, e) in [("lens", e), ("sampled kernel", t)] {
+                println!(
+                    "gamma {gamma} gain {x_b}, {name}: gain {:.3} delta {:.3} s {:.3} delta_sd {:.3}",
+                    e.step.x_b, e.step.delta, e.step.s, e.delta_sd
+                );
+            }
+            assert!((e.step.x_b - x_b).abs() < 0.04 * x_b, "gain {}", e.step.x_b);
+            assert!(e.step.delta.abs() < 0.02, "delta {}", e.step.delta);
+        }
+    }
+
     #[test]
     fn the_model_is_recovered() {
         for (gamma, x_b) in [
