@@ -874,16 +874,13 @@ impl TcpCheck {
             } => {
                 self.images += 1;
                 self.full_size.get_or_insert(full_size);
-                let measured = match &self.told_response {
-                    Some(r) => tcpcal_vision::detect_on_light(
-                        &image,
-                        &tcpcal_vision::ResponseSource::Told(r.clone()),
-                    ),
-                    None => self.response_pool.detect(&image),
-                };
-                measured
-                    .map(|m| TipMeasurement::from_detection(&m.detection, origin))
-                    .map_err(|e| e.to_string())
+                crate::config::detect_through(
+                    self.told_response.as_ref(),
+                    &mut self.response_pool,
+                    &image,
+                )
+                .map(|m| TipMeasurement::from_detection(&m.detection, origin))
+                .map_err(|e| e.to_string())
             }
             Observation::Detection {
                 result, full_size, ..

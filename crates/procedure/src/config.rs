@@ -280,6 +280,21 @@ impl From<tcpcal_vision::CameraResponse> for CameraTold {
     }
 }
 
+/// The tip in a frame: through the whole response when the run was told one, else through
+/// the run's pool (this frame's evidence added to it).
+pub(crate) fn detect_through(
+    told: Option<&tcpcal_vision::CameraResponse>,
+    pool: &mut tcpcal_vision::ResponsePool,
+    image: &tcpcal_vision::GrayImage,
+) -> Result<tcpcal_vision::Measurement, tcpcal_vision::VisionError> {
+    match told {
+        Some(r) => {
+            tcpcal_vision::detect_on_light(image, &tcpcal_vision::ResponseSource::Told(r.clone()))
+        }
+        None => pool.detect(image),
+    }
+}
+
 /// The run's response pool: told the camera's gamma where it reports one the detector can
 /// use, else estimating the whole response.
 pub(crate) fn response_pool_for(gamma: Option<f64>) -> tcpcal_vision::ResponsePool {

@@ -373,7 +373,7 @@ impl Procedure {
     /// move). Taken only before the first frame, and not over a told response; true when
     /// taken.
     pub fn set_camera_gamma(&mut self, gamma: Option<f64>) -> bool {
-        if self.images > 0 || self.config.camera_response.is_some() {
+        if !self.can_be_told() {
             return false;
         }
         self.config.camera_gamma = gamma;
@@ -389,13 +389,19 @@ impl Procedure {
         match told {
             crate::config::CameraTold::Gamma(g) => self.set_camera_gamma(Some(g)),
             crate::config::CameraTold::Response(r) => {
-                if self.images > 0 || self.config.camera_response.is_some() {
+                if !self.can_be_told() {
                     return false;
                 }
                 self.config.camera_response = Some(r);
                 true
             }
         }
+    }
+
+    /// True while the camera's response may still be told: before the first frame, and
+    /// not over a response the config tells.
+    fn can_be_told(&self) -> bool {
+        self.images == 0 && self.config.camera_response.is_none()
     }
 
     /// The configuration in use.

@@ -72,14 +72,12 @@ impl Procedure {
         &mut self,
         image: &tcpcal_vision::GrayImage,
     ) -> Result<tcpcal_vision::Detection, tcpcal_vision::VisionError> {
-        match &self.config.camera_response {
-            None => self.response_pool.detect(image).map(|m| m.detection),
-            Some(r) => tcpcal_vision::detect_on_light(
-                image,
-                &tcpcal_vision::ResponseSource::Told(r.clone()),
-            )
-            .map(|m| m.detection),
-        }
+        crate::config::detect_through(
+            self.config.camera_response.as_ref(),
+            &mut self.response_pool,
+            image,
+        )
+        .map(|m| m.detection)
     }
 
     /// After the state was restored from storage: whatever was in flight when the session
