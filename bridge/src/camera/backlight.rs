@@ -292,7 +292,6 @@ pub fn next_factor(stats: &ImageStats, target: f64) -> f64 {
     }
 }
 
-/// What to say about a gamma left on.
 /// The integrator's response while it still describes the frames: a check that changed a
 /// setting it depends on leaves it describing the frames before, so it is no longer used
 /// (and the operator told). A tone curve depends on the gamma, the lookup table, the black
@@ -330,6 +329,7 @@ fn current_told<'a>(
     None
 }
 
+/// What to say about a gamma left on.
 fn gamma_advice(after: &CameraSettings, told: Option<&CameraResponse>, advice: &mut Vec<String>) {
     let gamma_on = after.flag(Feature::GammaEnable) == Some(true)
         || (after.flag(Feature::GammaEnable).is_none()
