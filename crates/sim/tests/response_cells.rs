@@ -65,9 +65,14 @@ fn ball_radius_of(cfg: &CellConfig) -> Option<f64> {
 
 /// Where the view of `cfg` shows the TCP (a ball's sphere centre), px.
 fn truth_of(cfg: &CellConfig) -> (f64, f64) {
-    let cell = Cell::new(cfg.clone()).unwrap();
+    truth_in(&Cell::new(cfg.clone()).unwrap(), ball_radius_of(cfg))
+}
+
+/// Where `cell`, its robot where it is now, shows the TCP (the sphere centre of a ball of
+/// `ball_radius` mm), px in the full image.
+fn truth_in(cell: &Cell, ball_radius: Option<f64>) -> (f64, f64) {
     let axis = cell.true_flange().to_isometry().rotation * cell.true_tool_axis();
-    let truth_base = cell.true_tcp_base_mm() - axis * ball_radius_of(cfg).unwrap_or(0.0);
+    let truth_base = cell.true_tcp_base_mm() - axis * ball_radius.unwrap_or(0.0);
     cell.camera().project(&truth_base).unwrap()
 }
 
@@ -328,13 +333,7 @@ fn diag_run() {
         };
         let obs = twin.execute(&request).unwrap();
         if let Observation::Frame { image, origin, .. } = &obs {
-            let cell = twin.cell();
-            let axis = cell.true_flange().to_isometry().rotation * cell.true_tool_axis();
-            let r = ball_radius_of(&base).unwrap_or(0.0);
-            let t = cell
-                .camera()
-                .project(&(cell.true_tcp_base_mm() - axis * r))
-                .unwrap();
+            let t = truth_in(twin.cell(), ball_radius_of(&base));
             let t = (t.0 - origin.0 as f64, t.1 - origin.1 as f64);
             if let Ok(d) = std::env::var("DIAG_PGM_DIR") {
                 let p = format!("{d}/run_{}.pgm", pool.frames() + 1);
