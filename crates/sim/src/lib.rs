@@ -29,6 +29,7 @@ pub mod desc;
 pub mod driver;
 pub mod effects;
 pub mod kr10;
+mod lens;
 mod light;
 pub mod link;
 pub mod model;

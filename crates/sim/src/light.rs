@@ -4,10 +4,9 @@
 //! light as they do in a real camera (the plain renderer of `tcpcal_vision::synth` rounds
 //! to grey levels right after the blur).
 
+use crate::lens;
 use tcpcal_vision::synth::{Coverage, bounding_box, coverage_in};
 
-/// Blur kernels extend to this many standard deviations (as the plain renderer's).
-const BLUR_KERNEL_SIGMAS: f64 = 4.0;
 /// Below this sigma (px) no blur is applied.
 const MIN_BLUR_SIGMA_PX: f64 = 1e-3;
 /// The glare halo reaches this many standard deviations.
@@ -43,14 +42,14 @@ impl Shadow {
             0.0
         };
         let pad = if sigma >= MIN_BLUR_SIGMA_PX {
-            (BLUR_KERNEL_SIGMAS * sigma).ceil() as i64 + 1
+            lens::pad_px(sigma)
         } else {
             0
         };
         let (x0, y0, x1, y1) = bounding_box(polygons, pad, size.0 as i64, size.1 as i64);
         let mut sharp = coverage_in(polygons, x0, y0, x1, y1);
         if sigma >= MIN_BLUR_SIGMA_PX {
-            blur(&mut sharp, sigma, BLUR_KERNEL_SIGMAS);
+            lens::blur_integrated(&mut sharp, polygons, sigma);
         }
         let halo = glare
             .filter(|(share, s)| *share > 0.0 && s.is_finite() && *s > 0.0)
@@ -104,7 +103,10 @@ impl Halo {
             })
             .collect();
         let mut grid = coverage_in(&coarse, gx0, gy0, gx1, gy1);
-        blur(&mut grid, sigma_px / cell_px, HALO_KERNEL_SIGMAS);
+        separable_blur(
+            &mut grid,
+            &gaussian_kernel(sigma_px / cell_px, HALO_KERNEL_SIGMAS),
+        );
         Self {
             grid,
             cell_px,
@@ -139,24 +141,24 @@ fn gaussian_kernel(sigma: f64, reach: f64) -> Vec<f32> {
     k.into_iter().map(|v| (v / s) as f32).collect()
 }
 
-/// Separable Gaussian blur of a coverage region in place (edges extended), skipping the
-/// windows of a row or column that hold one constant value.
-fn blur(cov: &mut Coverage, sigma: f64, reach: f64) {
+/// Separable blur of a coverage region in place by a symmetric, normalised `kernel` along
+/// rows then columns (edges extended), skipping the windows of a row or column that hold one
+/// constant value.
+pub(crate) fn separable_blur(cov: &mut Coverage, kernel: &[f32]) {
     let (w, h) = (cov.width, cov.height);
     if w == 0 || h == 0 {
         return;
     }
-    let kernel = gaussian_kernel(sigma, reach);
     let mut line = Vec::new();
     for y in 0..h {
         line.clear();
         line.extend_from_slice(&cov.values[y * w..(y + 1) * w]);
-        blur_line(&line, &kernel, |x, v| cov.values[y * w + x] = v);
+        blur_line(&line, kernel, |x, v| cov.values[y * w + x] = v);
     }
     for x in 0..w {
         line.clear();
         line.extend((0..h).map(|y| cov.values[y * w + x]));
-        blur_line(&line, &kernel, |y, v| cov.values[y * w + x] = v);
+        blur_line(&line, kernel, |y, v| cov.values[y * w + x] = v);
     }
 }
 

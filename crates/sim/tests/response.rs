@@ -72,25 +72,26 @@ fn where_shadow_is(c: f64) -> f64 {
     EDGE - 0.5 * (lo + hi) * s
 }
 
-/// The shadow of pixel i as the renderer makes it: the exact coverage of the pixel by the
-/// half plane, blurred by the normalised Gaussian sampled at whole pixels (4 sigma).
+/// The shadow of pixel i as a lens and a pixel make it: the half plane's blurred coverage
+/// Phi((EDGE - u) / BLUR) averaged over the pixel's box [i, i + 1] (midpoint quadrature).
 fn model_shadow(i: usize) -> f64 {
-    let r = (4.0 * BLUR).ceil() as i64;
-    let k = |d: i64| libm::exp(-((d * d) as f64) / (2.0 * BLUR * BLUR));
-    let norm: f64 = (-r..=r).map(k).sum();
-    (-r..=r)
-        .map(|d| k(d) * (EDGE - (i as i64 + d) as f64).clamp(0.0, 1.0))
+    let n = 4000;
+    (0..n)
+        .map(|k| phi((EDGE - (i as f64 + (k as f64 + 0.5) / n as f64)) / BLUR))
         .sum::<f64>()
-        / norm
+        / n as f64
 }
 
-/// Every pixel of row 20 is the model's grey `grey(shadow)`, rounded.
+/// Every pixel of row 20 is the model's grey `grey(shadow)`, rounded, within what the
+/// renderer's shadow may miss the exact one by (1e-3 of the step: the sim's lens tests).
 fn assert_row_is(img: &GrayImage, grey: impl Fn(f64) -> f64) {
     for i in 0..W {
-        let want = grey(model_shadow(i));
+        let c = model_shadow(i);
+        let want = grey(c);
+        let slack = 0.5 * (grey((c + 1e-3).min(1.0)) - grey((c - 1e-3).max(0.0))).abs();
         let got = f64::from(img.get(i, 20).unwrap());
         assert!(
-            (got - want).abs() <= 0.5 + 1e-3,
+            (got - want).abs() <= 0.5 + slack + 1e-3,
             "pixel {i}: {got}, the model says {want:.3}"
         );
     }
@@ -112,7 +113,7 @@ fn half_grey_crossing(img: &GrayImage) -> f64 {
 }
 
 #[test]
-fn the_identity_lookup_table_renders_as_the_plain_renderer() {
+fn the_identity_lookup_table_renders_as_the_plain_renderer_but_near_the_edge() {
     let p = params(220.0, 30.0, 1.5);
     let identity = CameraResponse {
         curve: ToneCurve::Lut(vec![0.0, 255.0]),
@@ -127,8 +128,15 @@ fn the_identity_lookup_table_renders_as_the_plain_renderer() {
         .map(|(x, y)| (i32::from(*x) - i32::from(*y)).abs())
         .collect();
     assert!(diff.iter().all(|d| *d <= 1), "differs by more than a level");
-    let same = diff.iter().filter(|d| **d == 0).count();
-    assert!(same * 1000 >= diff.len() * 999, "{same} of {}", diff.len());
+    // The plain renderer samples the lens blur at whole pixels, the response path integrates
+    // it over the pixel: they may differ by a rounding within the blur's reach of the edge only.
+    for (k, d) in diff.iter().enumerate() {
+        let u = (k % W) as f64 + 0.5;
+        assert!(
+            *d == 0 || (u - EDGE).abs() < 4.0 * BLUR + 1.0,
+            "pixel {k} differs, at {u}"
+        );
+    }
     // The linear response is the plain renderer, bit for bit.
     assert_eq!(render(CameraResponse::default(), &p), b);
 }

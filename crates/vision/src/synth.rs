@@ -107,27 +107,36 @@ impl Coverage {
 /// polygons are clamped to coverage 1. Cost: O(edge length + region area), with only a prefix
 /// sum touching interior pixels.
 pub fn coverage_in(polygons: &[Vec<(f64, f64)>], x0: i64, y0: i64, x1: i64, y1: i64) -> Coverage {
+    let segments = polygons
+        .iter()
+        .filter(|poly| poly.len() >= 3)
+        .flat_map(|poly| (0..poly.len()).map(|k| (poly[k], poly[(k + 1) % poly.len()])));
+    coverage_of_segments(segments, x0, y0, x1, y1)
+}
+
+/// Exact area coverage over the pixel region `[x0, x1) x [y0, y1)` of the closed outlines
+/// the directed `segments` form: only the segments that cross the region's rows matter, so
+/// a caller that knows which do can pass those alone (a band of rows of a large outline).
+pub fn coverage_of_segments(
+    segments: impl IntoIterator<Item = ((f64, f64), (f64, f64))>,
+    x0: i64,
+    y0: i64,
+    x1: i64,
+    y1: i64,
+) -> Coverage {
     let width = (x1 - x0).max(0) as usize;
     let height = (y1 - y0).max(0) as usize;
     let stride = width + 1;
     let mut acc = vec![0.0f64; stride * height];
     if width > 0 && height > 0 {
-        for poly in polygons {
-            let n = poly.len();
-            if n < 3 {
-                continue;
-            }
-            for k in 0..n {
-                let (ax, ay) = poly[k];
-                let (bx, by) = poly[(k + 1) % n];
-                add_segment(
-                    &mut acc,
-                    width,
-                    height,
-                    (ax - x0 as f64, ay - y0 as f64),
-                    (bx - x0 as f64, by - y0 as f64),
-                );
-            }
+        for ((ax, ay), (bx, by)) in segments {
+            add_segment(
+                &mut acc,
+                width,
+                height,
+                (ax - x0 as f64, ay - y0 as f64),
+                (bx - x0 as f64, by - y0 as f64),
+            );
         }
     }
     let mut values = vec![0.0f32; width * height];
