@@ -879,7 +879,7 @@ impl TcpCheck {
                     &mut self.response_pool,
                     &image,
                 )
-                .map(|m| TipMeasurement::from_detection(&m.detection, origin))
+                .map(|m| TipMeasurement::from_measurement(&m, origin))
                 .map_err(|e| e.to_string())
             }
             Observation::Detection {
@@ -908,9 +908,15 @@ impl TcpCheck {
         };
         // The same precision bar for a tip detected here and one detected elsewhere.
         Ok(measured.and_then(|t| match t.radius95_px() {
-            Some(r) if r > self.config.max_tip_radius95_px => Err(format!(
-                "the tip could not be measured precisely enough (95 % radius {r:.2} px)"
-            )),
+            Some(r) if r > self.config.max_tip_radius95_px => Err(match t.backlight_clip {
+                None => format!(
+                    "the tip could not be measured precisely enough (95 % radius {r:.2} px)"
+                ),
+                Some(c) => format!(
+                    "the tip could not be measured precisely enough (95 % radius {r:.2} px), with {:.0} % of the background at full white: lower the exposure, gain or backlight until the background is just below white, or tell the camera's response (--camera-response)",
+                    100.0 * c.saturated_share
+                ),
+            }),
             _ => Ok(Vector2::new(t.u_px, t.v_px)),
         }))
     }

@@ -40,6 +40,7 @@ pub use check::{CheckAction, CheckConfig, CheckError, CheckResult, TcpCheck};
 pub use config::{ArmAccuracy, CameraTold, GivenCameraBase, ProcedureConfig};
 pub use machine::{Procedure, TipChecks};
 pub use types::{
-    Action, BoundShortfall, BoundTarget, CalibrationResult, DetectionProblem, Failure, InputError,
-    MoveRequest, Observation, Progress, Request, Roi, StepName, TipMeasurement,
+    Action, BacklightClip, BoundShortfall, BoundTarget, CalibrationResult, DetectionProblem,
+    Failure, InputError, MoveRequest, Observation, Progress, Request, Roi, StepName,
+    TipMeasurement,
 };

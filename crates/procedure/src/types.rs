@@ -51,6 +51,21 @@ pub struct TipMeasurement {
     /// (and for detections from clients older than this field).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub ball_radius_px: Option<f64>,
+    /// `Some`: the background was clipped and the camera's response estimated from the
+    /// images, which may be why the tip is imprecise (the refusal then says so and what to
+    /// do). `None` when the response was told, nothing clipped, or the detector did not say.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub backlight_clip: Option<BacklightClip>,
+}
+
+/// A clipped backlight seen through an estimated camera response: a clipped edge shows
+/// less of itself below white, so where its light is half way can only be inferred.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct BacklightClip {
+    /// Share of the background's pixels at full scale (0..1).
+    pub saturated_share: f64,
+    /// 1-sigma uncertainty of the edges' position the estimated response leaves, px.
+    pub edge_shift_sd_px: f64,
 }
 
 impl TipMeasurement {
@@ -69,6 +84,21 @@ impl TipMeasurement {
             confidence: d.confidence,
             sigma_px: Some(sigma),
             ball_radius_px: ball,
+            backlight_clip: None,
+        }
+    }
+
+    /// The tip of a measurement (see [`TipMeasurement::from_detection`]), with the clipped
+    /// backlight it was measured through when the response was estimated.
+    pub fn from_measurement(m: &tcpcal_vision::Measurement, origin: (usize, usize)) -> Self {
+        let r = &m.response;
+        let clipped = !r.told && r.saturated_share > tcpcal_vision::CLIPPED_BACKGROUND_SHARE;
+        Self {
+            backlight_clip: clipped.then_some(BacklightClip {
+                saturated_share: r.saturated_share,
+                edge_shift_sd_px: r.edge_shift_sd_px,
+            }),
+            ..Self::from_detection(&m.detection, origin)
         }
     }
 
@@ -673,6 +703,23 @@ pub enum DetectionProblem {
         /// Images tried.
         images: usize,
     },
+    /// As [`DetectionProblem::Imprecise`], with the background clipped in the last image and
+    /// the response estimated: the likely cause, and what removes it.
+    #[error(
+        "the tip could not be measured precisely enough: 95 % radius {radius95_px:.2} px > {limit_px:.2} px in {images} images, with {saturated_pct:.0} % of the background at full white: a clipped backlight hides where the tool's edges are half lit (the estimated camera response leaves them {edge_shift_sd_px:.2} px uncertain); lower the exposure, gain or backlight until the background is just below white, or tell the camera's response (--camera-response)"
+    )]
+    ClippedBacklight {
+        /// 95 % radius of the last image, px.
+        radius95_px: f64,
+        /// The configured limit, px.
+        limit_px: f64,
+        /// Images tried.
+        images: usize,
+        /// Share of the background at full scale in the last image, percent.
+        saturated_pct: f64,
+        /// 1-sigma edge uncertainty the estimated response left, px.
+        edge_shift_sd_px: f64,
+    },
     /// The tip was seen farther from where the last move must have put it than
     /// [`crate::ProcedureConfig::max_tip_disagreement_px`] (plus its share of the move) allows.
     #[error(
@@ -799,6 +846,7 @@ mod tests {
         assert_eq!((m.sigma_px, m.ball_radius_px), (Some(0.02), Some(250.0)));
         assert!(m.is_usable());
         let bad = TipMeasurement {
+            backlight_clip: None,
             ball_radius_px: Some(f64::NAN),
             ..m
         };

@@ -139,6 +139,7 @@ fn run_config(
                             confidence: 1.0,
                             sigma_px: Some(0.01),
                             ball_radius_px: None,
+                            backlight_clip: None,
                         })
                     },
                     full_size: (2048, 1600),

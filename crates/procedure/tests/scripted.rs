@@ -56,6 +56,7 @@ impl Camera {
             confidence: 1.0,
             sigma_px: Some(0.05),
             ball_radius_px: None,
+            backlight_clip: None,
         }
     }
 }
@@ -777,6 +778,44 @@ fn a_tip_that_stays_imprecise_fails_with_what_to_check() {
     assert!(
         text.contains("precisely enough: 95 % radius 3.18 px > 1.00 px in 2 images")
             && text.contains("check focus, backlight and clutter near the tip"),
+        "{text}"
+    );
+}
+
+#[test]
+fn a_tip_imprecise_behind_a_clipped_backlight_says_to_lower_the_exposure() {
+    let (mut cell, mut p) = script([80.0, -60.0]);
+    let clip = tcpcal_procedure::BacklightClip {
+        saturated_share: 0.93,
+        edge_shift_sd_px: 0.8,
+    };
+    let (tcp, _) = calibrate_tampered(&mut p, &mut cell, |s, tip| {
+        if s.step == StepName::FirstStage {
+            tip.sigma_px = Some(1.3);
+            tip.backlight_clip = Some(clip);
+        }
+    });
+    let f = tcp.unwrap_err();
+    match &f {
+        Failure::Detection { reason, .. } => match reason.typed() {
+            Some(DetectionProblem::ClippedBacklight {
+                saturated_pct,
+                edge_shift_sd_px,
+                images,
+                ..
+            }) => {
+                assert!((saturated_pct - 93.0).abs() < 1e-9, "{saturated_pct}");
+                assert_eq!((*edge_shift_sd_px, *images), (0.8, 2));
+            }
+            other => panic!("expected ClippedBacklight, got {other:?}"),
+        },
+        other => panic!("expected a detection failure, got {other:?}"),
+    }
+    let text = f.to_string();
+    assert!(
+        text.contains("95 % radius 3.18 px > 1.00 px in 2 images, with 93 % of the background")
+            && text.contains("lower the exposure, gain or backlight")
+            && text.contains("--camera-response"),
         "{text}"
     );
 }

@@ -12,7 +12,7 @@ use serde::{Deserialize, Serialize};
 use tcpcal_calib::CameraBase;
 
 use super::{Meas, Phase, Procedure};
-use crate::types::DetectionProblem;
+use crate::types::{BacklightClip, DetectionProblem};
 
 /// Flange orientations closer than this count as the same (the move was a translation),
 /// degrees.
@@ -40,8 +40,12 @@ pub struct TipChecks {
 /// Why a detection was rejected.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub(super) enum Rejection {
-    /// 95 % radius above the limit.
-    Imprecise { radius95_px: f64, limit_px: f64 },
+    /// 95 % radius above the limit (with the clipped backlight it was seen through, if any).
+    Imprecise {
+        radius95_px: f64,
+        limit_px: f64,
+        clip: Option<BacklightClip>,
+    },
     /// Too far from the predicted tip.
     Disagrees { offset_px: f64, limit_px: f64 },
     /// No sigma, and one is required.
@@ -57,10 +61,22 @@ impl Rejection {
             Rejection::Imprecise {
                 radius95_px,
                 limit_px,
+                clip: None,
             } => DetectionProblem::Imprecise {
                 radius95_px,
                 limit_px,
                 images,
+            },
+            Rejection::Imprecise {
+                radius95_px,
+                limit_px,
+                clip: Some(clip),
+            } => DetectionProblem::ClippedBacklight {
+                radius95_px,
+                limit_px,
+                images,
+                saturated_pct: 100.0 * clip.saturated_share,
+                edge_shift_sd_px: clip.edge_shift_sd_px,
             },
             Rejection::Disagrees {
                 offset_px,
@@ -82,6 +98,7 @@ impl std::fmt::Display for Rejection {
             Rejection::Imprecise {
                 radius95_px,
                 limit_px,
+                ..
             } => write!(
                 f,
                 "tip too imprecise: 95 % radius {radius95_px:.2} px > {limit_px:.2} px"
@@ -183,6 +200,7 @@ impl Procedure {
                     return Err(Rejection::Imprecise {
                         radius95_px,
                         limit_px: radius_limit,
+                        clip: m.tip.backlight_clip,
                     });
                 }
             }

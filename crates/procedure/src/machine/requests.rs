@@ -71,13 +71,12 @@ impl Procedure {
     fn detect(
         &mut self,
         image: &tcpcal_vision::GrayImage,
-    ) -> Result<tcpcal_vision::Detection, tcpcal_vision::VisionError> {
+    ) -> Result<tcpcal_vision::Measurement, tcpcal_vision::VisionError> {
         crate::config::detect_through(
             self.config.camera_response.as_ref(),
             &mut self.response_pool,
             image,
         )
-        .map(|m| m.detection)
     }
 
     /// After the state was restored from storage: whatever was in flight when the session
@@ -358,7 +357,7 @@ impl Procedure {
                 self.note_size(full_size);
                 let det = self
                     .detect(&image)
-                    .map(|d| TipMeasurement::from_detection(&d, origin))
+                    .map(|m| TipMeasurement::from_measurement(&m, origin))
                     .map_err(DetectionProblem::from);
                 self.on_detection(det, roi, attempt)
             }
@@ -590,6 +589,7 @@ mod tests {
             confidence: 1.0,
             sigma_px: Some(0.02),
             ball_radius_px: None,
+            backlight_clip: None,
         }
     }
 
