@@ -1,6 +1,7 @@
 //! An independent renderer for the light tests: tool silhouettes as inside tests in the
-//! tool's frame, area coverage by supersampling, a Gaussian blur of the *light*, then the
-//! sensor (exposure, noise in light, clipping, gamma, veiling glare) and 8-bit rounding.
+//! tool's frame, the *light* blurred by a Gaussian lens and integrated over each pixel's box
+//! ([`lens`]), then the sensor (exposure, noise in light, clipping, gamma, veiling glare)
+//! and 8-bit rounding.
 //! Written apart from `tcpcal_vision::synth` and the twin's renderer on purpose: the
 //! detector must not lean on a renderer's conventions.
 #![allow(dead_code)]
@@ -8,6 +9,7 @@
 use tcpcal_vision::GrayImage;
 
 pub mod cases;
+pub mod lens;
 
 /// A tool end, sizes in px. The tip is the origin of the tool frame: `s` along the axis
 /// (positive beyond the tip), `t` across it.
@@ -44,6 +46,50 @@ impl End {
             End::Rounded { r } => (s <= -r && t <= r) || (s + r) * (s + r) + t * t <= r * r,
             End::Ball { r, stem } => (s + r) * (s + r) + t * t <= r * r || (s <= -r && t <= stem),
             End::Wire { r, len, body } => (s <= 0.0 && t <= r) || (s <= -len && t <= body),
+        }
+    }
+
+    /// A signed distance to the outline in the tool frame, negative inside, never larger in
+    /// size than the true distance (each part's exact distance, combined by min for a union
+    /// and max for an intersection): a pixel farther than its half diagonal is uniform.
+    pub fn distance(&self, s: f64, t: f64) -> f64 {
+        let t = t.abs();
+        // The flank |t| <= f - s tan(half): its line's signed distance.
+        let flank = |half_deg: f64, f: f64| {
+            let a = half_deg.to_radians();
+            (t - f) * libm::cos(a) + s * libm::sin(a)
+        };
+        let disc = |r: f64| libm::hypot(s + r, t) - r;
+        match *self {
+            End::Cone { half_deg, r } => s.max(t - r).max(flank(half_deg, 0.0)),
+            End::Flat { r } => s.max(t - r),
+            End::Chisel { half_deg, r, f } => s.max(t - r).max(flank(half_deg, f)),
+            End::Rounded { r } => disc(r).min((s + r).max(t - r)),
+            End::Ball { r, stem } => disc(r).min((s + r).max(t - stem)),
+            End::Wire { r, len, body } => (s.max(t - r)).min((s + len).max(t - body)),
+        }
+    }
+
+    /// The outline's corners in the tool frame (s, t), where two of its lines meet: a
+    /// fine cell near one is supersampled rather than cut by one straight edge.
+    pub fn corners(&self) -> Vec<(f64, f64)> {
+        let both = |s: f64, t: f64| [(s, t), (s, -t)];
+        let join = |half_deg: f64, r: f64, f: f64| -(r - f) / libm::tan(half_deg.to_radians());
+        match *self {
+            End::Cone { half_deg, r } => {
+                let mut c = both(join(half_deg, r, 0.0), r).to_vec();
+                c.push((0.0, 0.0));
+                c
+            }
+            End::Flat { r } => both(0.0, r).to_vec(),
+            End::Chisel { half_deg, r, f } => {
+                [both(0.0, f), both(join(half_deg, r, f), r)].concat()
+            }
+            End::Rounded { .. } => Vec::new(),
+            End::Ball { r, stem } => {
+                both(-r - libm::sqrt((r * r - stem * stem).max(0.0)), stem).to_vec()
+            }
+            End::Wire { r, len, body } => [both(0.0, r), both(-len, r), both(-len, body)].concat(),
         }
     }
 
@@ -103,49 +149,68 @@ pub struct Scene {
     pub crop: Option<(usize, usize, usize, usize)>,
 }
 
-/// Supersamples per pixel side where the outline crosses a pixel.
-const SUPER: usize = 8;
+/// A scene's silhouette placed in the image (px): the tool frame of its tip and direction.
+pub struct Placed {
+    end: End,
+    tip: (f64, f64),
+    /// Unit vectors along the axis (towards the tip) and across it.
+    d: (f64, f64),
+    n: (f64, f64),
+    corners: Vec<(f64, f64)>,
+}
 
-/// Renders a scene.
-pub fn render(sc: &Scene) -> GrayImage {
-    let (w, h) = (sc.width, sc.height);
-    let a = sc.dir_deg.to_radians();
-    let (d, n) = ((libm::cos(a), libm::sin(a)), (-libm::sin(a), libm::cos(a)));
-    let inside = |x: f64, y: f64| {
-        let (dx, dy) = (x - sc.tip.0, y - sc.tip.1);
-        sc.end.inside(dx * d.0 + dy * d.1, dx * n.0 + dy * n.1)
-    };
-    let mut light = vec![0.0f64; w * h];
-    for j in 0..h {
-        for i in 0..w {
-            let (x, y) = (i as f64, j as f64);
-            let corners = [
-                inside(x, y),
-                inside(x + 1.0, y),
-                inside(x, y + 1.0),
-                inside(x + 1.0, y + 1.0),
-                inside(x + 0.5, y + 0.5),
-            ];
-            let near_tip = libm::hypot(x + 0.5 - sc.tip.0, y + 0.5 - sc.tip.1) < 6.0;
-            let cov = if !near_tip && corners.iter().all(|&c| c == corners[0]) {
-                if corners[0] { 1.0 } else { 0.0 }
-            } else {
-                let mut k = 0usize;
-                for sj in 0..SUPER {
-                    for si in 0..SUPER {
-                        let (px, py) = (
-                            x + (si as f64 + 0.5) / SUPER as f64,
-                            y + (sj as f64 + 0.5) / SUPER as f64,
-                        );
-                        k += usize::from(inside(px, py));
-                    }
-                }
-                k as f64 / (SUPER * SUPER) as f64
-            };
-            light[j * w + i] = 1.0 - (1.0 - sc.tool_light) * cov;
+impl Placed {
+    /// The silhouette of `sc`.
+    pub fn of(sc: &Scene) -> Self {
+        let a = sc.dir_deg.to_radians();
+        let (d, n) = ((libm::cos(a), libm::sin(a)), (-libm::sin(a), libm::cos(a)));
+        let corners = sc
+            .end
+            .corners()
+            .iter()
+            .map(|&(s, t)| (sc.tip.0 + s * d.0 + t * n.0, sc.tip.1 + s * d.1 + t * n.1))
+            .collect();
+        Placed {
+            end: sc.end,
+            tip: sc.tip,
+            d,
+            n,
+            corners,
         }
     }
-    let mut light = gauss(&light, w, h, sc.blur_px);
+
+    fn frame(&self, x: f64, y: f64) -> (f64, f64) {
+        let (dx, dy) = (x - self.tip.0, y - self.tip.1);
+        (dx * self.d.0 + dy * self.d.1, dx * self.n.0 + dy * self.n.1)
+    }
+
+    /// Whether the image point (x, y) is inside the silhouette.
+    pub fn inside(&self, x: f64, y: f64) -> bool {
+        let (s, t) = self.frame(x, y);
+        self.end.inside(s, t)
+    }
+
+    /// [`End::distance`] at the image point (x, y), px.
+    pub fn distance(&self, x: f64, y: f64) -> f64 {
+        let (s, t) = self.frame(x, y);
+        self.end.distance(s, t)
+    }
+
+    /// The outline's corners in the image, px.
+    pub fn corners(&self) -> &[(f64, f64)] {
+        &self.corners
+    }
+}
+
+/// The light reaching each pixel, background 1: the silhouette's light blurred by the lens
+/// and integrated over the pixel ([`lens::cover`]), with the veiling glare; before the sensor.
+pub fn light(sc: &Scene) -> Vec<f64> {
+    let (w, h) = (sc.width, sc.height);
+    let cover = lens::cover(&Placed::of(sc), w, h, sc.blur_px);
+    let mut light: Vec<f64> = cover
+        .iter()
+        .map(|c| 1.0 - (1.0 - sc.tool_light) * c)
+        .collect();
     if let Sensor::Glare {
         share, sigma_px, ..
     } = sc.sensor
@@ -155,6 +220,13 @@ pub fn render(sc: &Scene) -> GrayImage {
             *l = (1.0 - share) * *l + share * g;
         }
     }
+    light
+}
+
+/// Renders a scene: its [`light`] through the sensor, rounded to 8 bits, cropped.
+pub fn render(sc: &Scene) -> GrayImage {
+    let (w, h) = (sc.width, sc.height);
+    let light = light(sc);
     let mut rng = Rng(sc.seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ 0xD1B5_4A32_D192_ED03);
     let mut data = Vec::with_capacity(w * h);
     for &l in &light {
@@ -216,42 +288,6 @@ fn box_pass(src: &[f64], w: usize, h: usize, r: i64, rows: bool) -> Vec<f64> {
                 out[k * w + line] = v;
             }
             acc += at(line, k as i64 + r + 1) - at(line, k as i64 - r);
-        }
-    }
-    out
-}
-
-/// Separable Gaussian blur (edges extended).
-fn gauss(src: &[f64], w: usize, h: usize, sigma: f64) -> Vec<f64> {
-    if sigma < 1e-3 {
-        return src.to_vec();
-    }
-    let r = (4.0 * sigma).ceil() as i64;
-    let k: Vec<f64> = (-r..=r)
-        .map(|x| libm::exp(-(x * x) as f64 / (2.0 * sigma * sigma)))
-        .collect();
-    let sum: f64 = k.iter().sum();
-    let k: Vec<f64> = k.iter().map(|v| v / sum).collect();
-    let mut tmp = vec![0.0; w * h];
-    for j in 0..h {
-        for i in 0..w {
-            let mut acc = 0.0;
-            for (o, kv) in k.iter().enumerate() {
-                let x = (i as i64 + o as i64 - r).clamp(0, w as i64 - 1) as usize;
-                acc += kv * src[j * w + x];
-            }
-            tmp[j * w + i] = acc;
-        }
-    }
-    let mut out = vec![0.0; w * h];
-    for j in 0..h {
-        for i in 0..w {
-            let mut acc = 0.0;
-            for (o, kv) in k.iter().enumerate() {
-                let y = (j as i64 + o as i64 - r).clamp(0, h as i64 - 1) as usize;
-                acc += kv * tmp[y * w + i];
-            }
-            out[j * w + i] = acc;
         }
     }
     out
