@@ -3,7 +3,7 @@
 //! (between converging flanks): the half-ellipse fits the flat family uses for the face's
 //! centre, and what a front taken as straight may hide.
 
-use super::sides::{bisector, parallel, t_at};
+use super::sides::{bisector, half_width_at, middle_at, parallel};
 use super::{
     CORNER_PAD_PX, CORR_POINTS_PER_SIGMA, MIN_FIT_POINTS, MISMATCH_RMS_PX, Q, RMS_FLOOR_PX,
 };
@@ -236,10 +236,7 @@ pub(super) fn slant_between(
     arc: &[Q],
     sigma: f64,
 ) -> Option<Slant> {
-    let across = |s_: f64| {
-        let (ta, tb) = (t_at(a, s_), t_at(b, s_));
-        (Vec2::new(s_, 0.5 * (ta + tb)), 0.5 * (ta - tb).abs())
-    };
+    let across = |s_: f64| (Vec2::new(s_, middle_at(a, b, s_)), half_width_at(a, b, s_));
     if parallel(a, b) {
         let (mid, half) = across(f.point.0);
         let first = slanted_face_centre(front, arc, mid, d, half, f.rms, sigma)?;
@@ -280,8 +277,8 @@ fn chisel_face_centre(
     let (a, b, f) = (&turn(a), &turn(b), &turn(f));
     let front: Vec<(f64, f64)> = front.iter().map(|&p| to(p)).collect();
     let front = &front[..];
-    let h = |s_: f64| 0.5 * (t_at(a, s_) - t_at(b, s_)).abs();
-    let tc = |s_: f64| 0.5 * (t_at(a, s_) + t_at(b, s_));
+    let h = |s_: f64| half_width_at(a, b, s_);
+    let tc = |s_: f64| middle_at(a, b, s_);
     let m = h(f.point.0 + 1.0) - h(f.point.0);
     let s_front = front.iter().map(|p| p.0).fold(f64::MIN, f64::max);
     let half = h(s_front);

@@ -4,7 +4,7 @@
 //! slant ([`super::face`]); without side lines, the front's own middle.
 
 use super::face::fit_face_ellipse;
-use super::sides::{normal_of, parallel, t_at};
+use super::sides::{half_width_at, middle_at, normal_of, parallel};
 use super::{EndFit, Outline, Pieces, RMS_FLOOR_PX};
 use crate::error::VisionError;
 use crate::fit::Line;
@@ -100,7 +100,7 @@ fn between_sides(
     (a, b, d): (&Line, &Line, Vec2),
 ) -> Result<OnFront, VisionError> {
     let s_f = f.point.0;
-    let mid = Vec2::new(s_f, 0.5 * (t_at(a, s_f) + t_at(b, s_f)));
+    let mid = Vec2::new(s_f, middle_at(a, b, s_f));
     let mut on = OnFront {
         p: crossing(f, mid, d)?,
         axis_n: d.perp(),
@@ -141,7 +141,7 @@ fn between_sides(
         // (as the front with the whole depth as doubt was, at twice the doubt; a 0.4 mm
         // needle tilted at the start, 0.37 px deep at 8.7 sds, was refused at r95 0.9 px
         // told its response, the front 0.42 px ahead of the face's centre).
-        let half = 0.5 * (t_at(a, s_f) - t_at(b, s_f)).abs();
+        let half = half_width_at(a, b, s_f);
         if let Some((sl, sd_b)) = fit_face_ellipse(&o.front_k, mid, d, half, o.sigma)
             && sl.depth > 0.0
         {
@@ -172,8 +172,8 @@ fn tilt_correction(
     half: f64,
     depth: f64,
 ) -> (f64, f64) {
-    let width = |s_: f64| (t_at(a, s_) - t_at(b, s_)).abs();
-    let dw_ds = width(s_f) - width(s_f - 1.0);
+    // The width's change per px along the axis (twice the half width's; exact in floats).
+    let dw_ds = 2.0 * (half_width_at(a, b, s_f) - half_width_at(a, b, s_f - 1.0));
     let cos2 = (1.0 - (depth / half).powi(2)).max(0.0);
     let gain = 0.5 * half * cos2;
     // Each side's slope is known to its residual variance over its spread along itself.

@@ -30,7 +30,9 @@ use crate::fit::{Circle, Line, fit_circle, fit_line};
 use crate::geom::{Cov2, EdgePoint, Frame, TipKind, Vec2};
 use buckets::Buckets;
 use face::{SLANT_MAX_DEPTH_SHARE, Slant};
-use sides::{ahead_of, back_side, bisector, grow_side, parallel, t_at, within_sides};
+use sides::{
+    ahead_of, back_side, bisector, grow_side, half_width_at, middle_at, parallel, within_sides,
+};
 
 /// Normals with an axial component above this are front points (cos 30 deg).
 const FRONT_MIN_AXIAL: f64 = 0.866;
@@ -286,9 +288,8 @@ fn front_of(o: &Outline, fl: Option<&Line>, fr: Option<&Line>) -> (Option<Line>,
     if let (Some(a), Some(b)) = (fl, fr)
         && parallel(a, b)
     {
-        let (ta, tb) = (t_at(a, o.s_ext), t_at(b, o.s_ext));
-        let mid = 0.5 * (ta + tb);
-        let keep = (0.5 * (ta - tb).abs() - NARROW_FRONT_SIGMAS * o.sigma).max(1.0);
+        let mid = middle_at(a, b, o.s_ext);
+        let keep = (half_width_at(a, b, o.s_ext) - NARROW_FRONT_SIGMAS * o.sigma).max(1.0);
         let narrow: Vec<(f64, f64)> = o
             .front
             .iter()

@@ -8,7 +8,7 @@
 //! `C` of the light there), the iso-line lies `sigma probit(C / A(t))` inside the end, and
 //! the points are taken back from the straight edge's move onto half light first.
 
-use super::sides::t_at;
+use super::sides::{half_width_at, middle_at};
 use super::{EndFit, Outline, RMS_FLOOR_PX};
 use crate::fit::Line;
 use crate::geom::{Cov2, TipKind, Vec2};
@@ -39,11 +39,11 @@ const MODEL_SIGMAS: f64 = 0.1;
 pub(super) fn fit(o: &Outline, a: &Line, b: &Line, d: Vec2) -> Option<EndFit> {
     let sigma = o.sigma;
     let s_e = o.s_ext;
-    let h = 0.5 * (t_at(a, s_e) - t_at(b, s_e)).abs();
+    let h = half_width_at(a, b, s_e);
     if h.is_nan() || h < MIN_HALF_SIGMAS * sigma {
         return None;
     }
-    let mid = |s: f64| 0.5 * (t_at(a, s) + t_at(b, s));
+    let mid = |s: f64| middle_at(a, b, s);
     let cover = |t: f64| phi_cdf((h - t) / sigma) - phi_cdf((-h - t) / sigma);
     let (level, shift) = (o.at.cover, o.at.shift);
     // The iso-line exists only where the cross-section's coverage exceeds the level's.

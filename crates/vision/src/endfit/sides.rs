@@ -181,6 +181,19 @@ pub(super) fn t_at(l: &Line, s_: f64) -> f64 {
     }
 }
 
+/// Half the distance across the axis between the side lines `a`, `b` at `s = s_` (frame
+/// coordinates, px): a rod's half width there, which sizes its end face's ellipse and, along
+/// the rod, measures how perspective narrows it. The one measure of it the end fits share.
+pub(super) fn half_width_at(a: &Line, b: &Line, s_: f64) -> f64 {
+    0.5 * (t_at(a, s_) - t_at(b, s_)).abs()
+}
+
+/// The `t` midway between the side lines `a`, `b` at `s = s_` (frame coordinates): where
+/// the axis between them passes there.
+pub(super) fn middle_at(a: &Line, b: &Line, s_: f64) -> f64 {
+    0.5 * (t_at(a, s_) + t_at(b, s_))
+}
+
 /// The line's direction folded towards the tip (+s).
 pub(super) fn along(l: &Line) -> Vec2 {
     Vec2::from(l.dir).towards_tip()
@@ -189,4 +202,42 @@ pub(super) fn along(l: &Line) -> Vec2 {
 /// The line's unit normal (its direction turned a quarter left).
 pub(super) fn normal_of(l: &Line) -> Vec2 {
     Vec2::from(l.dir).perp()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A line through `point` with direction `dir` (normalised).
+    fn line(point: (f64, f64), dir: (f64, f64)) -> Line {
+        let n = libm::hypot(dir.0, dir.1);
+        Line {
+            point,
+            dir: (dir.0 / n, dir.1 / n),
+            rms: 0.1,
+            inliers: 50,
+            span: 40.0,
+            sxx: 1000.0,
+        }
+    }
+
+    #[test]
+    fn half_width_and_middle_between_two_sides() {
+        // Diverging sides through (0, +-5) with slopes +-0.1: 5 px half width at s = 0, 6 at
+        // s = 10, centred on the axis.
+        let (a, b) = (line((0.0, 5.0), (1.0, 0.1)), line((0.0, -5.0), (1.0, -0.1)));
+        assert!((half_width_at(&a, &b, 0.0) - 5.0).abs() < 1e-12);
+        assert!((half_width_at(&a, &b, 10.0) - 6.0).abs() < 1e-12);
+        assert!(middle_at(&a, &b, 10.0).abs() < 1e-12);
+        // Off the axis, one line given against the axis, either order: at s = 4 the sides
+        // are at t = 7.4 and -1.7.
+        let (a, b) = (
+            line((2.0, 7.0), (1.0, 0.2)),
+            line((-3.0, -1.0), (-1.0, 0.1)),
+        );
+        for (p, q) in [(&a, &b), (&b, &a)] {
+            assert!((half_width_at(p, q, 4.0) - 4.55).abs() < 1e-12);
+            assert!((middle_at(p, q, 4.0) - 2.85).abs() < 1e-12);
+        }
+    }
 }
