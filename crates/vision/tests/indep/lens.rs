@@ -5,9 +5,9 @@
 //! pixel is uniform (farther from the outline than its half diagonal: exact), and on a fine
 //! grid of [`SUB`] x [`SUB`] cells, each with its exact area cover, where the outline is near.
 //! Every source cell's tap is k integrated over that cell, so a uniform source is exact and a
-//! cut cell errs only by where its cover lies inside it: at most f (1 - f) h^2 / 2 times the
-//! slope of k for a cell of side h cut at cover f: below 7.5e-4 of the step at sigma 0.7
-//! and h = 1/8. (A Gaussian sampled at whole-pixel offsets over each pixel's cover, as this
+//! cut cell errs only by where its cover lies inside it (to first order f (1 - f) h^2 / 2
+//! times the slope of k, for a cell of side h cut at cover f): at h = 1/8, 8.1e-4 of the step
+//! at sigma 0.7 and 2.0e-4 at 1.5, the largest in tests/indep_render.rs. (A Gaussian sampled at whole-pixel offsets over each pixel's cover, as this
 //! renderer did before, makes a step along a pixel axis piecewise linear in the edge's
 //! position: a clipped step's fit then read a gain of 2 as 1.65-1.71.)
 
