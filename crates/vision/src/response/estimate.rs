@@ -89,7 +89,24 @@ pub(crate) struct EdgeProfile {
     /// through a non-linear response: the mean of a gamma-encoded noisy level is not the
     /// level of the mean light, its median is).
     hists: Vec<[u32; LEVELS]>,
+    /// The same profile of each of [`PARTS`] runs of neighbouring edge points (their sums are
+    /// `bins` and `hists`): the estimate left without each in turn shows how much its edge
+    /// depends on where along the outline the profile was taken ([`parts_sd`]).
+    parts: Vec<Part>,
 }
+
+/// One run of edge points' profile: (samples, sum of t, sum of u) and the grey levels'
+/// histogram per bin.
+#[derive(Clone)]
+struct Part {
+    bins: Vec<(f64, f64, f64)>,
+    hists: Vec<[u32; LEVELS]>,
+}
+
+/// Runs of neighbouring edge points an estimated response's edge is refitted without, one
+/// at a time (a grouped jackknife: the profile's residuals are correlated within a run, the
+/// samples of one point share its position error and the part of the outline it lies on).
+const PARTS: usize = 6;
 
 /// One bin: mean distance, mean grey (0..1), samples.
 #[derive(Clone, Copy)]
@@ -118,8 +135,13 @@ impl EdgeProfile {
             .max(MIN_BIN_PX)
             .max(2.0 * reach_px / MAX_BINS as f64);
         let nb = (2.0 * reach_px / bw).ceil() as usize + 1;
-        let mut bins = vec![(0.0, 0.0, 0.0); nb];
-        let mut hists = vec![[0u32; LEVELS]; nb];
+        let mut parts = vec![
+            Part {
+                bins: vec![(0.0, 0.0, 0.0); nb],
+                hists: vec![[0u32; LEVELS]; nb],
+            };
+            PARTS
+        ];
         // Other edges within the scan plus their own blur would bend its ends.
         let clean = clean_points(pts, reach_px + CLEAN_BLURS * blur_px + 1.0);
         let clean = if sides { on_sides(&clean) } else { clean };
@@ -127,7 +149,9 @@ impl EdgeProfile {
         let (w, h) = (img.width() as i64, img.height() as i64);
         let d = img.data();
         let steps = (reach_px / SCAN_STEP_PX).ceil() as i64;
-        for &(p, n) in clean.iter().step_by(stride) {
+        let count = clean.len().div_ceil(stride).max(1);
+        for (idx, &(p, n)) in clean.iter().step_by(stride).enumerate() {
+            let part = &mut parts[idx * PARTS / count];
             for dir in [-1.0, 1.0] {
                 let mut last = (i64::MIN, i64::MIN);
                 let mut extreme: Option<f64> = None;
@@ -163,16 +187,21 @@ impl EdgeProfile {
                         None => g,
                     });
                     let b = ((t + reach_px) / bw) as usize;
-                    if let Some(bin) = bins.get_mut(b) {
+                    if let Some(bin) = part.bins.get_mut(b) {
                         bin.0 += 1.0;
                         bin.1 += t;
                         bin.2 += g / 255.0;
-                        hists[b][usize::from(raw)] += 1;
+                        part.hists[b][usize::from(raw)] += 1;
                     }
                 }
             }
         }
-        Self { bins, hists }
+        let total = sum_parts(&parts, None);
+        Self {
+            bins: total.bins,
+            hists: total.hists,
+            parts,
+        }
     }
 
     /// (mean distance, mean grey, samples) of the non-empty bins.
@@ -181,21 +210,52 @@ impl EdgeProfile {
     }
 
     fn bins(&self) -> Vec<Bin> {
-        self.bins
-            .iter()
-            .enumerate()
-            .filter(|(_, b)| b.0 > 0.0)
-            .map(|(k, b)| Bin {
-                t: b.1 / b.0,
-                u: self
-                    .hists
-                    .get(k)
-                    .and_then(grouped_median)
-                    .map_or(b.2 / b.0, |m| m / 255.0),
-                n: b.0,
-            })
-            .collect()
+        bins_of(&self.bins, &self.hists)
     }
+
+    /// The bins of the profile without part `k` (see [`EdgeProfile::parts`]).
+    fn bins_without(&self, k: usize) -> Vec<Bin> {
+        let rest = sum_parts(&self.parts, Some(k));
+        bins_of(&rest.bins, &rest.hists)
+    }
+}
+
+/// The sum of the parts, but for part `skip`.
+fn sum_parts(parts: &[Part], skip: Option<usize>) -> Part {
+    let nb = parts.first().map_or(0, |p| p.bins.len());
+    let nh = parts.first().map_or(0, |p| p.hists.len());
+    let mut out = Part {
+        bins: vec![(0.0, 0.0, 0.0); nb],
+        hists: vec![[0u32; LEVELS]; nh],
+    };
+    for (_, p) in parts.iter().enumerate().filter(|(k, _)| Some(*k) != skip) {
+        for (o, b) in out.bins.iter_mut().zip(&p.bins) {
+            *o = (o.0 + b.0, o.1 + b.1, o.2 + b.2);
+        }
+        for (o, h) in out.hists.iter_mut().zip(&p.hists) {
+            for (a, b) in o.iter_mut().zip(h) {
+                *a += b;
+            }
+        }
+    }
+    out
+}
+
+/// The non-empty bins of (samples, sum of t, sum of u) per bin, each at its grey levels'
+/// median when their histogram is kept (else their mean).
+fn bins_of(bins: &[(f64, f64, f64)], hists: &[[u32; LEVELS]]) -> Vec<Bin> {
+    bins.iter()
+        .enumerate()
+        .filter(|(_, b)| b.0 > 0.0)
+        .map(|(k, b)| Bin {
+            t: b.1 / b.0,
+            u: hists
+                .get(k)
+                .and_then(grouped_median)
+                .map_or(b.2 / b.0, |m| m / 255.0),
+            n: b.0,
+        })
+        .collect()
 }
 
 /// The median of integer levels read as a continuous variable (each level spread over
@@ -733,14 +793,9 @@ pub(crate) fn estimate(profile: &EdgeProfile, lv: Levels, known: Known) -> Optio
             })
         }
         Known::Nothing => {
+            let lv_in = lv;
             let lv = plateau_levels(&bins, lv);
-            let free = |g: f64| {
-                if lv.clipped {
-                    best_gain(&bins, lv, &Curve::Power(g)).map(|r| r.1)
-                } else {
-                    fit_step(&bins, lv, &Curve::Power(g), None)
-                }
-            };
+            let free = |g: f64| free_step(&bins, lv, g);
             let lin = free(1.0)?;
             // A quick look around linear first: a parabola through gamma 1 -+ a step whose
             // vertex stays near 1 and gains little over linear needs no wider search (the
@@ -794,16 +849,59 @@ pub(crate) fn estimate(profile: &EdgeProfile, lv: Levels, known: Known) -> Optio
                     n_bins,
                 ))
             };
+            // Where along the outline the profile was taken: a part whose step differs (a
+            // curved end's edges) pulls the response, and the edge with it, by more than
+            // the whole profile's residual shows.
+            let sd_p = if linear {
+                0.0
+            } else {
+                parts_sd(profile, lv_in, chosen.s)
+            };
             Some(Estimate {
                 curve,
                 gamma: Some(g),
                 step: chosen,
-                delta_sd: libm::hypot(sd_g, sd_k).max(hidden),
+                delta_sd: libm::hypot(sd_g, sd_k).max(hidden).max(sd_p),
                 visible_px: visible_width(&bins, lv),
                 fit_sd: 0.0,
             })
         }
     }
+}
+
+/// The step at gamma `g`, a clipped background's light fitted too.
+fn free_step(bins: &[Bin], lv: Levels, g: f64) -> Option<StepFit> {
+    if lv.clipped {
+        best_gain(bins, lv, &Curve::Power(g)).map(|r| r.1)
+    } else {
+        fit_step(bins, lv, &Curve::Power(g), None)
+    }
+}
+
+/// 1-sigma of the free fit's edge (`delta`) from the parts of the outline its profile was
+/// taken on: the grouped jackknife of the fit left without each part in turn (the parts'
+/// own residuals are correlated, which the whole profile's residual cannot show). A profile
+/// that cannot be fitted without one part leaves a blur width `s` in doubt.
+fn parts_sd(profile: &EdgeProfile, lv: Levels, s: f64) -> f64 {
+    let full: Vec<usize> = (0..profile.parts.len())
+        .filter(|&k| profile.parts[k].bins.iter().any(|b| b.0 > 0.0))
+        .collect();
+    let m = full.len();
+    if m < 2 {
+        return 0.0;
+    }
+    let mut deltas = Vec::with_capacity(m);
+    for &k in &full {
+        let bins = profile.bins_without(k);
+        let lv = plateau_levels(&bins, lv);
+        match search_1d(&|g: f64| free_step(&bins, lv, g), GAMMA_RANGE) {
+            Some((_, step)) => deltas.push(step.delta),
+            None => return s,
+        }
+    }
+    let mean = deltas.iter().sum::<f64>() / m as f64;
+    let ss: f64 = deltas.iter().map(|d| (d - mean) * (d - mean)).sum();
+    ((m as f64 - 1.0) / m as f64 * ss).sqrt()
 }
 
 /// The quick look of [`estimate`] alone, on an unclipped profile: the linear estimate when
@@ -1134,6 +1232,7 @@ mod tests {
         EdgeProfile {
             bins,
             hists: Vec::new(),
+            parts: Vec::new(),
         }
     }
 
@@ -1151,6 +1250,7 @@ mod tests {
         EdgeProfile {
             bins,
             hists: Vec::new(),
+            parts: Vec::new(),
         }
     }
 
@@ -1200,6 +1300,67 @@ mod tests {
             assert!((e.step.x_b - x_b).abs() < 0.04 * x_b, "gain {}", e.step.x_b);
             assert!(e.step.delta.abs() < 0.02, "delta {}", e.step.delta);
         }
+    }
+
+    /// A profile of parts (see [`EdgeProfile::parts`]), each a step of its own blur `s`
+    /// through gamma, its edge at `delta`.
+    fn parts_profile(gamma: f64, x_d: f64, x_b: f64, parts: &[(f64, f64)]) -> EdgeProfile {
+        let parts: Vec<Part> = parts
+            .iter()
+            .map(|&(s, delta)| Part {
+                bins: (0..200)
+                    .map(|k| {
+                        let t = -10.0 + 0.1 * k as f64;
+                        let x = x_d + (x_b - x_d) * phi_cdf((t - delta) / s);
+                        (100.0, 100.0 * t, 100.0 * libm::pow(x.min(1.0), gamma))
+                    })
+                    .collect(),
+                hists: Vec::new(),
+            })
+            .collect();
+        let total = sum_parts(&parts, None);
+        EdgeProfile {
+            bins: total.bins,
+            hists: total.hists,
+            parts,
+        }
+    }
+
+    /// Gamma 0.45 under a 1.3x backlight, the edge at 0 everywhere, but one part of the
+    /// outline (a curved end's, of six) blurred 1.2 px where the rest is 1.6 px: the mixture
+    /// is no blurred step of any response, the best power law (gamma 0.64, gain 1.17) is off
+    /// and its edge with it (0.36 px), by more than the whole profile's residual shows. The
+    /// edge's doubt covers the offset (the parts' jackknife: 0.35 px).
+    #[test]
+    fn an_outline_part_that_pulls_the_estimated_response_leaves_its_edge_in_doubt() {
+        let (gamma, x_b) = (0.45, 1.3);
+        let x_d = 0.08 * x_b;
+        let mut parts = vec![(1.6, 0.0); PARTS - 1];
+        parts.push((1.2, 0.0));
+        let p = parts_profile(gamma, x_d, x_b, &parts);
+        let lv = Levels {
+            u_d: libm::pow(x_d, gamma),
+            u_b: 1.0,
+            clipped: true,
+        };
+        let e = estimate(&p, lv, Known::Nothing).expect("fits");
+        let bins = p.bins();
+        let whole = parts_sd(&p, lv, e.step.s);
+        println!(
+            "gamma {:?} gain {:.3} delta {:.3} delta_sd {:.3} (parts {whole:.3}, {} bins)",
+            e.gamma,
+            e.step.x_b,
+            e.step.delta,
+            e.delta_sd,
+            bins.len()
+        );
+        let off = e.step.delta.abs();
+        assert!(off > 0.05, "the mixture should pull the edge: {off}");
+        assert!(
+            off < 2.0 * e.delta_sd,
+            "offset {off}, 1-sigma {}",
+            e.delta_sd
+        );
     }
 
     #[test]
