@@ -95,8 +95,11 @@ pub const EXPECTED_TCP_BITS: [u64; 3] = [
 /// 22 moves, TCP error 0.0211 -> 0.0199 mm on this small twin, the browser's TCP bits the
 /// same; was 0x1449_bd89_d7b4_0374), then for the serialised layout only (TCP bits and
 /// moves unchanged, issue 25): the response pool keeps the gamma it was told and the config
-/// the gamma the camera reports, none here (was 0x84d1_cdfe_b6ba_9c5b).
-pub const EXPECTED_FINGERPRINT: u64 = 0xf8df_20c3_104c_a3e1;
+/// the gamma the camera reports, none here (was 0x84d1_cdfe_b6ba_9c5b), then for the
+/// estimated response's grouped jackknife (issue 25; TCP bits and moves unchanged, a stored
+/// number of the pooled response differs, the state 9031 -> 9033 bytes; was
+/// 0xf8df_20c3_104c_a3e1).
+pub const EXPECTED_FINGERPRINT: u64 = 0xeef3_d7a3_1b1f_e7d5;
 
 #[cfg_attr(not(target_arch = "wasm32"), test)]
 #[allow(dead_code)]
