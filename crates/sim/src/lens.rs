@@ -82,7 +82,7 @@ impl LensKernel {
 pub(crate) fn blur_integrated(cov: &mut Coverage, polygons: &[Vec<(f64, f64)>], sigma: f64) {
     let kernel = LensKernel::new(sigma);
     let sharp = cov.clone();
-    crate::light::separable_blur(cov, &kernel.pixel_weights);
+    separable_blur(cov, &kernel.pixel_weights);
     let rows = RowSegments::new(polygons, &sharp, kernel.fine);
     for y in 0..sharp.height {
         for run in edge_runs(&sharp, y) {
@@ -221,6 +221,53 @@ fn add_detail(
     }
 }
 
+/// Separable blur of a coverage region in place by a symmetric, normalised `kernel` along
+/// rows then columns (edges extended), skipping the windows of a row or column that hold one
+/// constant value.
+pub(crate) fn separable_blur(cov: &mut Coverage, kernel: &[f32]) {
+    let (w, h) = (cov.width, cov.height);
+    if w == 0 || h == 0 {
+        return;
+    }
+    let mut line = Vec::new();
+    for y in 0..h {
+        line.clear();
+        line.extend_from_slice(&cov.values[y * w..(y + 1) * w]);
+        blur_line(&line, kernel, |x, v| cov.values[y * w + x] = v);
+    }
+    for x in 0..w {
+        line.clear();
+        line.extend((0..h).map(|y| cov.values[y * w + x]));
+        blur_line(&line, kernel, |y, v| cov.values[y * w + x] = v);
+    }
+}
+
+/// Blurs one line, calling `put` for every sample that changes.
+fn blur_line(src: &[f32], kernel: &[f32], mut put: impl FnMut(usize, f32)) {
+    let n = src.len();
+    let r = kernel.len() / 2;
+    // last_change[x]: the last index <= x where the value differs from the one before.
+    let mut last_change = vec![0usize; n];
+    for x in 1..n {
+        last_change[x] = if src[x] != src[x - 1] {
+            x
+        } else {
+            last_change[x - 1]
+        };
+    }
+    for x in 0..n {
+        let hi = (x + r).min(n - 1);
+        if last_change[hi] <= x.saturating_sub(r) {
+            continue;
+        }
+        let mut s = 0.0f32;
+        for (k, kv) in kernel.iter().enumerate() {
+            s += kv * src[(x + k).saturating_sub(r).min(n - 1)];
+        }
+        put(x, s);
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -272,7 +319,7 @@ mod tests {
         let poly = vec![vec![(edge, 0.0), (200.0, 0.0), (200.0, 60.0), (edge, 60.0)]];
         let (x0, y0, x1, y1) = bounding_box(&poly, pad_px(sigma), 200, 60);
         let mut cov = coverage_in(&poly, x0, y0, x1, y1);
-        crate::light::separable_blur(&mut cov, &LensKernel::new(sigma).pixel_weights);
+        separable_blur(&mut cov, &LensKernel::new(sigma).pixel_weights);
         let worst = (95..106)
             .map(|i| (f64::from(cov.at(i, 30)) - analytic(i as usize, edge, sigma)).abs())
             .fold(0.0, f64::max);

@@ -103,7 +103,7 @@ impl Halo {
             })
             .collect();
         let mut grid = coverage_in(&coarse, gx0, gy0, gx1, gy1);
-        separable_blur(
+        lens::separable_blur(
             &mut grid,
             &gaussian_kernel(sigma_px / cell_px, HALO_KERNEL_SIGMAS),
         );
@@ -139,53 +139,6 @@ fn gaussian_kernel(sigma: f64, reach: f64) -> Vec<f32> {
         .collect();
     let s: f64 = k.iter().sum();
     k.into_iter().map(|v| (v / s) as f32).collect()
-}
-
-/// Separable blur of a coverage region in place by a symmetric, normalised `kernel` along
-/// rows then columns (edges extended), skipping the windows of a row or column that hold one
-/// constant value.
-pub(crate) fn separable_blur(cov: &mut Coverage, kernel: &[f32]) {
-    let (w, h) = (cov.width, cov.height);
-    if w == 0 || h == 0 {
-        return;
-    }
-    let mut line = Vec::new();
-    for y in 0..h {
-        line.clear();
-        line.extend_from_slice(&cov.values[y * w..(y + 1) * w]);
-        blur_line(&line, kernel, |x, v| cov.values[y * w + x] = v);
-    }
-    for x in 0..w {
-        line.clear();
-        line.extend((0..h).map(|y| cov.values[y * w + x]));
-        blur_line(&line, kernel, |y, v| cov.values[y * w + x] = v);
-    }
-}
-
-/// Blurs one line, calling `put` for every sample that changes.
-fn blur_line(src: &[f32], kernel: &[f32], mut put: impl FnMut(usize, f32)) {
-    let n = src.len();
-    let r = kernel.len() / 2;
-    // last_change[x]: the last index <= x where the value differs from the one before.
-    let mut last_change = vec![0usize; n];
-    for x in 1..n {
-        last_change[x] = if src[x] != src[x - 1] {
-            x
-        } else {
-            last_change[x - 1]
-        };
-    }
-    for x in 0..n {
-        let hi = (x + r).min(n - 1);
-        if last_change[hi] <= x.saturating_sub(r) {
-            continue;
-        }
-        let mut s = 0.0f32;
-        for (k, kv) in kernel.iter().enumerate() {
-            s += kv * src[(x + k).saturating_sub(r).min(n - 1)];
-        }
-        put(x, s);
-    }
 }
 
 #[cfg(test)]
