@@ -6,7 +6,7 @@
 //! its box, and the pixels an outline crosses add what their sub-pixel detail changes,
 //! from a fine grid of cells computed for those pixels only.
 
-use tcpcal_vision::synth::{Coverage, coverage_of_segments};
+use tcpcal_vision::synth::{Coverage, closed_segments, coverage_of_segments};
 
 /// The kernel reaches this many standard deviations beyond the pixel box.
 const KERNEL_SIGMAS: f64 = 4.0;
@@ -100,10 +100,7 @@ struct RowSegments {
 impl RowSegments {
     fn new(polygons: &[Vec<(f64, f64)>], region: &Coverage, fine: usize) -> Self {
         let s = fine as f64;
-        let segments: Vec<_> = polygons
-            .iter()
-            .filter(|p| p.len() >= 3)
-            .flat_map(|p| (0..p.len()).map(|k| (p[k], p[(k + 1) % p.len()])))
+        let segments: Vec<_> = closed_segments(polygons)
             .map(|((ax, ay), (bx, by))| ((ax * s, ay * s), (bx * s, by * s)))
             .collect();
         let mut by_row = vec![Vec::new(); region.height];

@@ -107,11 +107,18 @@ impl Coverage {
 /// polygons are clamped to coverage 1. Cost: O(edge length + region area), with only a prefix
 /// sum touching interior pixels.
 pub fn coverage_in(polygons: &[Vec<(f64, f64)>], x0: i64, y0: i64, x1: i64, y1: i64) -> Coverage {
-    let segments = polygons
+    coverage_of_segments(closed_segments(polygons), x0, y0, x1, y1)
+}
+
+/// The directed segments of the closed `polygons` (each last vertex back to its first),
+/// skipping those with fewer than 3 vertices: what [`coverage_of_segments`] takes.
+pub fn closed_segments(
+    polygons: &[Vec<(f64, f64)>],
+) -> impl Iterator<Item = ((f64, f64), (f64, f64))> + '_ {
+    polygons
         .iter()
         .filter(|poly| poly.len() >= 3)
-        .flat_map(|poly| (0..poly.len()).map(|k| (poly[k], poly[(k + 1) % poly.len()])));
-    coverage_of_segments(segments, x0, y0, x1, y1)
+        .flat_map(|poly| (0..poly.len()).map(|k| (poly[k], poly[(k + 1) % poly.len()])))
 }
 
 /// Exact area coverage over the pixel region `[x0, x1) x [y0, y1)` of the closed outlines
