@@ -913,8 +913,9 @@ impl TcpCheck {
                     "the tip could not be measured precisely enough (95 % radius {r:.2} px)"
                 ),
                 Some(c) => format!(
-                    "the tip could not be measured precisely enough (95 % radius {r:.2} px), with {:.0} % of the background at full white: lower the exposure, gain or backlight until the background is just below white, or tell the camera's response (--camera-response)",
-                    100.0 * c.saturated_share
+                    "the tip could not be measured precisely enough (95 % radius {r:.2} px), with {:.0} % of the background at full white: {}",
+                    100.0 * c.saturated_share,
+                    crate::types::CLIPPED_BACKLIGHT_ADVICE
                 ),
             }),
             _ => Ok(Vector2::new(t.u_px, t.v_px)),

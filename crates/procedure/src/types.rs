@@ -92,7 +92,7 @@ impl TipMeasurement {
     /// backlight it was measured through when the response was estimated.
     pub fn from_measurement(m: &tcpcal_vision::Measurement, origin: (usize, usize)) -> Self {
         let r = &m.response;
-        let clipped = !r.told && r.saturated_share > tcpcal_vision::CLIPPED_BACKGROUND_SHARE;
+        let clipped = !r.told && r.background_clipped();
         Self {
             backlight_clip: clipped.then_some(BacklightClip {
                 saturated_share: r.saturated_share,
@@ -672,6 +672,10 @@ impl<'de, E> Deserialize<'de> for Cause<E> {
     }
 }
 
+/// What removes a clipped backlight's doubt, for the operator (the calibration's and the TCP
+/// check's refusals say the same).
+pub(crate) const CLIPPED_BACKLIGHT_ADVICE: &str = "lower the exposure, gain or backlight until the background is just below white, or tell the camera's response (--camera-response)";
+
 /// Why no tip measurement could be had (the reason of [`Failure::Detection`]).
 #[derive(Debug, Clone, PartialEq, Error)]
 pub enum DetectionProblem {
@@ -706,7 +710,8 @@ pub enum DetectionProblem {
     /// As [`DetectionProblem::Imprecise`], with the background clipped in the last image and
     /// the response estimated: the likely cause, and what removes it.
     #[error(
-        "the tip could not be measured precisely enough: 95 % radius {radius95_px:.2} px > {limit_px:.2} px in {images} images, with {saturated_pct:.0} % of the background at full white: a clipped backlight hides where the tool's edges are half lit (the estimated camera response leaves them {edge_shift_sd_px:.2} px uncertain); lower the exposure, gain or backlight until the background is just below white, or tell the camera's response (--camera-response)"
+        "the tip could not be measured precisely enough: 95 % radius {radius95_px:.2} px > {limit_px:.2} px in {images} images, with {saturated_pct:.0} % of the background at full white: a clipped backlight hides where the tool's edges are half lit (the estimated camera response leaves them {edge_shift_sd_px:.2} px uncertain); {advice}",
+        advice = CLIPPED_BACKLIGHT_ADVICE
     )]
     ClippedBacklight {
         /// 95 % radius of the last image, px.

@@ -54,7 +54,6 @@ pub use detect::{
     BallEnd, DebugImages, Detection, Measurement, TIP_95_FACTOR, TipKind, detect, detect_on_light,
     detect_with_debug, estimate_response,
 };
-pub use light::CLIPPED_SHARE as CLIPPED_BACKGROUND_SHARE;
 pub use mask::Mask;
 pub use response::{
     CameraResponse, PooledResponse, ResponseEvidence, ResponsePool, ResponseReport, ResponseSource,

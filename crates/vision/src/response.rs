@@ -79,6 +79,14 @@ pub struct ResponseReport {
     pub blur_px: f64,
 }
 
+impl ResponseReport {
+    /// True when the background clipped (more than [`crate::light::CLIPPED_SHARE`] of it at
+    /// grey 255): the edges' half-light level then lies above white, inferred, not seen.
+    pub fn background_clipped(&self) -> bool {
+        self.saturated_share > crate::light::CLIPPED_SHARE
+    }
+}
+
 /// The response in an operator's words ("gamma 0.45, background 1.30 x full scale").
 impl std::fmt::Display for CameraResponse {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
