@@ -15,11 +15,10 @@ use crate::response::estimate::{
     Curve, EdgeProfile, Estimate, Known, Levels, estimate, grid_evidence, quick_look,
 };
 use crate::response::{
-    CameraResponse, LEVELS, ResponseEvidence, ResponsePool, ResponseReport, ResponseSource,
+    CLIPPED_SHARE, CameraResponse, LEVELS, ResponseEvidence, ResponsePool, ResponseReport,
+    ResponseSource,
 };
 
-/// A background with more than this share of its pixels at grey 255 clips.
-pub(crate) const CLIPPED_SHARE: f64 = 0.05;
 /// With a clipped background edges are located at this share of the clip's step fraction
 /// (at most half light), so both pixels around a crossing are below the clip.
 const CLIP_LEVEL_SHARE: f64 = 0.6;

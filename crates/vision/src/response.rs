@@ -62,6 +62,9 @@ pub enum ResponseSource {
     Pooled(Box<ResponsePool>),
 }
 
+/// A background with more than this share of its pixels at grey 255 clips.
+pub(crate) const CLIPPED_SHARE: f64 = 0.05;
+
 /// The response the detector used, with what it saw of the background.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ResponseReport {
@@ -80,10 +83,10 @@ pub struct ResponseReport {
 }
 
 impl ResponseReport {
-    /// True when the background clipped (more than [`crate::light::CLIPPED_SHARE`] of it at
+    /// True when the background clipped (more than [`CLIPPED_SHARE`] of it at
     /// grey 255): the edges' half-light level then lies above white, inferred, not seen.
     pub fn background_clipped(&self) -> bool {
-        self.saturated_share > crate::light::CLIPPED_SHARE
+        self.saturated_share > CLIPPED_SHARE
     }
 }
 

@@ -73,7 +73,7 @@ pub(crate) fn outline_of(img: &GrayImage) -> Outline {
         lv: Levels {
             u_d: dark / 255.0,
             u_b: bright / 255.0,
-            clipped: prep.saturated_share > crate::light::CLIPPED_SHARE,
+            clipped: prep.saturated_share > crate::response::CLIPPED_SHARE,
         },
         tip: coarse.frame.o,
     }
