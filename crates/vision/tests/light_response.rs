@@ -24,6 +24,8 @@ pub struct Cell {
     pub max: f64,
     /// Accepted tips farther than max(0.3 px, their 95 % radius).
     pub wrong: Vec<String>,
+    /// Why each refused render was refused (the detector's error, or the 95 % radius).
+    pub refused: Vec<String>,
 }
 
 /// Detects the scene; records accepted, error, and whether a wrong tip was accepted.
@@ -35,11 +37,21 @@ pub fn check(
 ) -> Option<CameraResponse> {
     let img = render(sc);
     cell.n += 1;
-    let m = detect_on_light(&img, source).ok()?;
+    let m = match detect_on_light(&img, source) {
+        Ok(m) => m,
+        Err(err) => {
+            cell.refused.push(format!("seed {}: {err}", sc.seed));
+            return None;
+        }
+    };
     let d = m.detection;
     let r95 = TIP_95_FACTOR * d.sigma_px;
     let e = libm::hypot(d.u - sc.tip.0, d.v - sc.tip.1);
     if r95 > ACCEPT_RADIUS95_PX {
+        cell.refused.push(format!(
+            "seed {}: 95 % radius {r95:.2} px (response edge sd {:.2} px, error {e:.2} px)",
+            sc.seed, m.response.edge_shift_sd_px
+        ));
         return Some(m.response.response);
     }
     cell.accepted += 1;
@@ -147,6 +159,9 @@ pub fn table_with(
             );
             for w in &cell.wrong {
                 println!("    WRONG {w}");
+            }
+            for r in &cell.refused {
+                println!("    refused {r}");
             }
             out.push((ri, fi, cell));
         }
@@ -458,4 +473,30 @@ fn a_pool_told_the_gamma_measures_the_gain_and_is_never_wrong() {
     assert_eq!(stored.told_gamma(), Some(0.45));
     assert_eq!(stored.response(), told.response());
     assert!(ResponsePool::with_gamma(0.0).is_err());
+}
+
+/// A chisel whose front is short beside its blur (6.9-11 px half widths under 1.1-2.4 px of
+/// blur: the corner margins leave fewer than six front points) is measured as a chisel,
+/// within its 95 % radius, through the middle of its front between the converging flanks
+/// (it was taken for a cone whose flanks meet 19-26 px beyond the front, and refused).
+/// Scenes of the tables' chisels, linear.
+#[test]
+fn a_chisel_with_a_short_front_is_measured_as_a_chisel() {
+    for seed in [2402, 4400, 7403] {
+        let sc = scene(
+            "chisel",
+            RESPONSES[0].1,
+            seed,
+            &[(480, 360), (640, 480), (800, 600)],
+        );
+        let m = detect_on_light(&render(&sc), &ResponseSource::Estimate).expect("a tip");
+        let d = m.detection;
+        let r95 = TIP_95_FACTOR * d.sigma_px;
+        let e = libm::hypot(d.u - sc.tip.0, d.v - sc.tip.1);
+        assert!(r95 <= ACCEPT_RADIUS95_PX, "seed {seed}: 95 % radius {r95}");
+        assert!(
+            e <= r95,
+            "seed {seed}: error {e} beyond the 95 % radius {r95}"
+        );
+    }
 }

@@ -31,7 +31,8 @@ use crate::geom::{Cov2, EdgePoint, Frame, TipKind, Vec2};
 use buckets::Buckets;
 use face::{SLANT_MAX_DEPTH_SHARE, Slant};
 use sides::{
-    ahead_of, back_side, bisector, grow_side, half_width_at, middle_at, parallel, within_sides,
+    ahead_of, back_side, bisector, grow_side, half_width_at, middle_at, open_half_width_at,
+    parallel, within_sides,
 };
 
 /// Normals with an axial component above this are front points (cos 30 deg).
@@ -274,9 +275,10 @@ fn short(l: &Option<Line>) -> bool {
     l.is_none_or(|l| l.span < SHORT_SIDE_PX)
 }
 
-/// The front's line and whether the front is flat. A narrow flat end (needle, wire) under
-/// strong blur: the corner margins leave too little of the front, but between parallel
-/// sides its middle is straight and unbent.
+/// The front's line and whether the front is flat. A narrow flat end (needle, wire) or a
+/// chisel's short front under strong blur: the corner margins leave too little of the front,
+/// but between the sides (parallel, or converging and still apart there) its middle is
+/// straight and unbent.
 fn front_of(o: &Outline, fl: Option<&Line>, fr: Option<&Line>) -> (Option<Line>, bool) {
     let fk = &o.front_k;
     let front_span = fk.iter().map(|p| p.1).fold(f64::MIN, f64::max)
@@ -285,11 +287,15 @@ fn front_of(o: &Outline, fl: Option<&Line>, fr: Option<&Line>) -> (Option<Line>,
     if flat {
         return (fit_line(fk), true);
     }
-    if let (Some(a), Some(b)) = (fl, fr)
-        && parallel(a, b)
-    {
+    if let (Some(a), Some(b)) = (fl, fr) {
         let mid = middle_at(a, b, o.s_ext);
-        let keep = (half_width_at(a, b, o.s_ext) - NARROW_FRONT_SIGMAS * o.sigma).max(1.0);
+        let keep = if parallel(a, b) {
+            (half_width_at(a, b, o.s_ext) - NARROW_FRONT_SIGMAS * o.sigma).max(1.0)
+        } else {
+            // Converging flanks (a chisel's small front): the front's middle when the flanks
+            // are still apart at the outline's front (a cone's meet ahead of it).
+            open_half_width_at(a, b, o.s_ext) - NARROW_FRONT_SIGMAS * o.sigma
+        };
         let narrow: Vec<(f64, f64)> = o
             .front
             .iter()

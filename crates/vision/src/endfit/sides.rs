@@ -188,6 +188,12 @@ pub(super) fn half_width_at(a: &Line, b: &Line, s_: f64) -> f64 {
     0.5 * (t_at(a, s_) - t_at(b, s_)).abs()
 }
 
+/// [`half_width_at`], signed: positive while the left side `a` (t < 0) and the right side
+/// `b` are still apart at `s = s_`, negative beyond where they cross (a cone's apex).
+pub(super) fn open_half_width_at(a: &Line, b: &Line, s_: f64) -> f64 {
+    0.5 * (t_at(b, s_) - t_at(a, s_))
+}
+
 /// The `t` midway between the side lines `a`, `b` at `s = s_` (frame coordinates): where
 /// the axis between them passes there.
 pub(super) fn middle_at(a: &Line, b: &Line, s_: f64) -> f64 {

@@ -1,0 +1,68 @@
+//! A diagnostic, not a check: one scene of the light tables (tests/indep) under every sensor,
+//! the response told, to tell what the sensor changes from what the scene does.
+//! `DIAG_FAMILY=chisel DIAG_SEEDS=7403,7405 cargo test -p tcpcal-vision --release --test
+//! diag_scene -- --ignored --nocapture`.
+#![allow(clippy::expect_used, clippy::unwrap_used)]
+
+mod indep;
+
+use indep::cases::{RESPONSES, scene};
+use indep::{Sensor, render};
+use tcpcal_vision::{ResponseSource, TIP_95_FACTOR, detect_on_light, detect_with_debug};
+
+/// As tests/light_response.rs tells the sensor's response.
+fn told_of(sensor: Sensor) -> tcpcal_vision::CameraResponse {
+    use tcpcal_vision::CameraResponse;
+    match sensor {
+        Sensor::Linear { exposure } if exposure > 1.0 => CameraResponse::Gain(exposure),
+        Sensor::Linear { .. } | Sensor::Glare { .. } => CameraResponse::Linear,
+        Sensor::Gamma { exposure, gamma } if exposure > 1.0 => CameraResponse::GammaGain {
+            gamma,
+            gain: exposure,
+        },
+        Sensor::Gamma { gamma, .. } => CameraResponse::Gamma(gamma),
+    }
+}
+
+#[test]
+#[ignore = "a diagnostic: prints one scene under every sensor"]
+fn one_scene_under_every_sensor() {
+    let family = std::env::var("DIAG_FAMILY").unwrap_or_else(|_| "chisel".into());
+    let seeds: Vec<u64> = std::env::var("DIAG_SEEDS")
+        .unwrap_or_else(|_| "7403".into())
+        .split(',')
+        .filter_map(|s| s.trim().parse().ok())
+        .collect();
+    let sizes = [(480, 360), (640, 480), (800, 600)];
+    for seed in seeds {
+        for (name, sensor) in RESPONSES {
+            let sc = scene(&family, sensor, seed, &sizes);
+            let img = render(&sc);
+            let told = ResponseSource::Told(told_of(sensor));
+            let (_, dbg) = detect_with_debug(&img);
+            match detect_on_light(&img, &told) {
+                Ok(m) => {
+                    let d = m.detection;
+                    let e = libm::hypot(d.u - sc.tip.0, d.v - sc.tip.1);
+                    println!(
+                        "{seed} {name:12} {:?} err {e:7.3} r95 {:7.3} kind {:?} pts {} blur {:.2} {}x{}",
+                        (d.u, d.v),
+                        TIP_95_FACTOR * d.sigma_px,
+                        dbg.tip_kind,
+                        dbg.edge_points.len(),
+                        sc.blur_px,
+                        sc.width,
+                        sc.height
+                    );
+                }
+                Err(e) => println!("{seed} {name:12} refused: {e}"),
+            }
+        }
+        println!(
+            "  end {:?} tip {:?} dir {:.1}",
+            scene(&family, RESPONSES[0].1, seed, &sizes).end,
+            scene(&family, RESPONSES[0].1, seed, &sizes).tip,
+            scene(&family, RESPONSES[0].1, seed, &sizes).dir_deg
+        );
+    }
+}
