@@ -22,6 +22,7 @@
 //! tip far from the coarse end) and [`crate::spread`] (the response's share of the sigma)
 //! -> the tip with its sigma.
 
+use crate::beyond;
 use crate::coarse::{Coarse, FirstTip, skeleton};
 pub use crate::debug::DebugImages;
 use crate::endfit::{self, Refined};
@@ -245,6 +246,7 @@ fn finish(
     let fit_sigma_px = refined.sigma_px;
     spread::add_response_doubt(&mut refined, &light, &pts, &frame, sigma);
     let sigma_px = guards::sigma_off_the_end(&refined, prep, &coarse, sigma);
+    let sigma_px = beyond::sigma_with_what_lies_beyond(&refined, sigma_px, img, levels, sigma);
     guards::refuse_outside(&refined, prep, &coarse, (img.width(), img.height()), sigma)?;
     Ok(Measurement {
         detection: detection(&refined, sigma_px),

@@ -27,6 +27,7 @@ pub mod synth;
 pub use error::VisionError;
 pub use image::GrayImage;
 
+mod beyond;
 mod coarse;
 pub mod components;
 mod debug;

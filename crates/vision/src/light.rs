@@ -52,6 +52,9 @@ const UNSEEN_SHIFT_BLURS: f64 = 0.75;
 const UNKNOWN_RESPONSE_BLURS: f64 = 0.4;
 /// Fewest edge points for a response estimate.
 const MIN_POINTS: usize = 40;
+/// A told clipped response's half light is located directly when at most this share of
+/// full scale (a background up to 1.8x full scale: its edges' half light shows below white).
+const TOLD_HALF_LIGHT_MAX: f64 = 0.9;
 
 /// Finds the outline again through a light table at a level.
 pub(crate) type Locate<'a> = dyn FnMut(Option<&[f64; LEVELS]>, f64) -> Vec<EdgePoint> + 'a;
@@ -229,23 +232,8 @@ fn plan_with(
         }
         ResponseSource::Estimate | ResponseSource::Pooled(_) => gamma_told.as_ref(),
     };
-    let grey_plan = |edge_sd_px: f64, response: CameraResponse, blur: f64| LightPlan {
-        lut: None,
-        level: 0.5 * (lv.dark + lv.bright),
-        contrast: lv.bright - lv.dark,
-        shift_px: 0.0,
-        share: 0.5,
-        blur_px: None,
-        edge_sd_px,
-        assumed: false,
-        evidence: None,
-        report: ResponseReport {
-            response,
-            told: told.is_some(),
-            saturated_share: lv.saturated_share,
-            edge_shift_sd_px: edge_sd_px,
-            blur_px: blur,
-        },
+    let grey_plan = |edge_sd_px: f64, response: CameraResponse, blur: f64| {
+        grey_plan(lv, told.is_some(), edge_sd_px, response, blur)
     };
     // A told linear response on an unclipped background: nothing to estimate.
     if let Some(r) = told
@@ -304,30 +292,7 @@ fn plan_with(
     let pooled = est.as_ref().is_some_and(|e| e.1);
     let est = est.map(|e| e.0);
     let Some(est) = est else {
-        // Told, on an unclipped background: the edges at half light through the told
-        // curve, without a profile to fit.
-        if let Some(r) = told
-            && !clipped
-            && !r.is_linear()
-        {
-            return Ok(told_plan(r, lv, grey_sigma, locate));
-        }
-        if clipped {
-            return Err(VisionError::SaturatedBackground);
-        }
-        // Too few straight edges to tell: the grey levels as they are, and (unless told)
-        // the doubt a gamma-encoded camera would leave at half grey.
-        let doubt = if told.is_some() {
-            0.0
-        } else {
-            UNKNOWN_RESPONSE_BLURS * grey_sigma
-        };
-        let r = told.cloned().unwrap_or(CameraResponse::Linear);
-        let plan = LightPlan {
-            assumed: told.is_none(),
-            ..grey_plan(doubt, r, grey_sigma)
-        };
-        return Ok((plan, None));
+        return unfitted_plan(told, lv, grey_sigma, locate);
     };
     let response = match (told, pool_gamma) {
         (None, Some(g)) => CameraResponse::from_fit(g, clipped.then_some(est.step.x_b)),
@@ -370,7 +335,86 @@ fn plan_with(
     }
     let refit_on = if from_wider { Some(wider) } else { None };
     let told_sd = fully_told.then_some(est.delta_sd);
-    clipped_plan(img, est, lut, reach, (locate, refit_on), told_sd, report)
+    match clipped_plan(img, est, lut, reach, (locate, refit_on), told_sd, report) {
+        // A told gain whose step the tip window cannot refit: its half light, as told.
+        Err(VisionError::SaturatedBackground) => told
+            .and_then(|r| told_clipped_plan(r, lv, grey_sigma, locate))
+            .ok_or(VisionError::SaturatedBackground),
+        planned => planned,
+    }
+}
+
+/// The plan when the profile gave no estimate of the response: a told one's half light
+/// (unclipped, or clipped with its half light below white), a clipped background refused,
+/// else the grey levels as they are, with the doubt an unknown response leaves.
+fn unfitted_plan(
+    told: Option<&CameraResponse>,
+    lv: GreyLevels,
+    grey_sigma: f64,
+    locate: &mut Locate,
+) -> Result<Planned, VisionError> {
+    let clipped = lv.saturated_share > CLIPPED_SHARE;
+    // Told, on an unclipped background: the edges at half light through the told
+    // curve, without a profile to fit.
+    if let Some(r) = told
+        && !clipped
+        && !r.is_linear()
+    {
+        return Ok(told_plan(r, lv, grey_sigma, locate));
+    }
+    // Told whole on a clipped background whose half light shows below the clip (a
+    // thin end's edges too short for the step): the edges at half light, as told.
+    if let Some(r) = told
+        && clipped
+        && let Some(planned) = told_clipped_plan(r, lv, grey_sigma, locate)
+    {
+        return Ok(planned);
+    }
+    if clipped {
+        return Err(VisionError::SaturatedBackground);
+    }
+    // Too few straight edges to tell: the grey levels as they are, and (unless told)
+    // the doubt a gamma-encoded camera would leave at half grey.
+    let doubt = if told.is_some() {
+        0.0
+    } else {
+        UNKNOWN_RESPONSE_BLURS * grey_sigma
+    };
+    let r = told.cloned().unwrap_or(CameraResponse::Linear);
+    let plan = LightPlan {
+        assumed: told.is_none(),
+        ..grey_plan(lv, told.is_some(), doubt, r, grey_sigma)
+    };
+    Ok((plan, None))
+}
+
+/// The plan on the grey levels as they are: the outline at half grey (`told`: whether the
+/// response was told; `edge_sd_px`: the edge's doubt; `blur`: the edge blur, px).
+fn grey_plan(
+    lv: GreyLevels,
+    told: bool,
+    edge_sd_px: f64,
+    response: CameraResponse,
+    blur: f64,
+) -> LightPlan {
+    LightPlan {
+        lut: None,
+        level: 0.5 * (lv.dark + lv.bright),
+        contrast: lv.bright - lv.dark,
+        shift_px: 0.0,
+        share: 0.5,
+        blur_px: None,
+        edge_sd_px,
+        assumed: false,
+        evidence: None,
+        report: ResponseReport {
+            response,
+            told,
+            saturated_share: lv.saturated_share,
+            edge_shift_sd_px: edge_sd_px,
+            blur_px: blur,
+        },
+    }
 }
 
 /// The plan of a told response when the profile shows too little to fit: the tool's and
@@ -386,6 +430,32 @@ fn told_plan(r: &CameraResponse, lv: GreyLevels, grey_sigma: f64, locate: &mut L
         blur_px: grey_sigma,
     };
     half_light_plan(curve.table(), levels, report, locate)
+}
+
+/// The plan of a told response with its gain on a clipped background when the profile
+/// shows too little to fit: the edges at half way between the tool's light (its grey read
+/// through the told curve) and the told background light, when that lies at most
+/// [`TOLD_HALF_LIGHT_MAX`] of full scale (clear of the clip, where the step still slopes).
+fn told_clipped_plan(
+    r: &CameraResponse,
+    lv: GreyLevels,
+    grey_sigma: f64,
+    locate: &mut Locate,
+) -> Option<Planned> {
+    let gain = r.told_gain()?;
+    let curve = curve_of(r);
+    let levels = (curve.light(lv.dark / 255.0), gain);
+    if 0.5 * (levels.0 + levels.1) > TOLD_HALF_LIGHT_MAX {
+        return None;
+    }
+    let report = ResponseReport {
+        response: r.clone(),
+        told: true,
+        saturated_share: lv.saturated_share,
+        edge_shift_sd_px: 0.0,
+        blur_px: grey_sigma,
+    };
+    Some(half_light_plan(curve.table(), levels, report, locate))
 }
 
 /// An unclipped step through `lut`: the outline at half way between the tool's and the

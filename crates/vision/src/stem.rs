@@ -39,7 +39,7 @@ const STEM_STATIONS_PER_RADIUS: f64 = 8.0;
 const STEM_SCAN_STEP_PX: f64 = 0.5;
 
 /// Level at `p` (bilinear), `None` off the image.
-fn bilinear(img: &Lit, p: (f64, f64)) -> Option<f64> {
+pub(crate) fn bilinear(img: &Lit, p: (f64, f64)) -> Option<f64> {
     let (x, y) = (p.0 - 0.5, p.1 - 0.5);
     if x < 0.0 || y < 0.0 {
         return None;

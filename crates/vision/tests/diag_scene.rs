@@ -38,6 +38,12 @@ fn one_scene_under_every_sensor() {
         for (name, sensor) in RESPONSES {
             let sc = scene(&family, sensor, seed, &sizes);
             let img = render(&sc);
+            if let Ok(dir) = std::env::var("DIAG_PGM") {
+                let mut out = format!("P5\n{} {}\n255\n", img.width(), img.height()).into_bytes();
+                out.extend_from_slice(img.data());
+                let file = format!("{dir}/{family}_{seed}_{}.pgm", name.replace(' ', "_"));
+                std::fs::write(file, out).expect("the diagnostic image written");
+            }
             let told = ResponseSource::Told(told_of(sensor));
             let (_, dbg) = detect_with_debug(&img);
             match detect_on_light(&img, &told) {

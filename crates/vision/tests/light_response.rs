@@ -500,3 +500,62 @@ fn a_chisel_with_a_short_front_is_measured_as_a_chisel() {
         );
     }
 }
+
+/// A needle whose thin wire (6 px under 2.1 px of blur, lifted towards white by gamma 0.45)
+/// drops out of the coarse silhouette leaves the fit on its body's end, 92 px short of the
+/// wire's: the wire, dark ahead of that end, makes the tip's radius at least its length, so
+/// it is refused, told the response or not (it was accepted with a 95 % radius of 0.07 px).
+#[test]
+fn a_wire_beyond_the_fitted_end_is_never_taken_for_the_end() {
+    let sc = scene(
+        "needle",
+        RESPONSES[3].1,
+        6700,
+        &[(480, 360), (640, 480), (800, 600)],
+    );
+    let img = render(&sc);
+    for source in [
+        ResponseSource::Estimate,
+        ResponseSource::Told(told_of(RESPONSES[3].1)),
+    ] {
+        let Ok(m) = detect_on_light(&img, &source) else {
+            continue;
+        };
+        let d = m.detection;
+        let r95 = TIP_95_FACTOR * d.sigma_px;
+        let e = libm::hypot(d.u - sc.tip.0, d.v - sc.tip.1);
+        assert!(
+            r95 > ACCEPT_RADIUS95_PX || e <= SLACK_PX.max(r95),
+            "error {e} px accepted with a 95 % radius of {r95} px"
+        );
+    }
+}
+
+/// Told the gain of a backlight overexposed 1.6x, the edges' half light shows below white:
+/// where the tip window's edges are too short to refit the clipped step (a ball's cap, a
+/// needle's wire), the outline is located at the told half light instead (both were refused
+/// as "a saturated background" though the response was told). Accepted, within the radius.
+#[test]
+fn a_told_gain_locates_a_short_clipped_edge_at_its_half_light() {
+    for (family, seed) in [("ball", 1602), ("needle", 1700)] {
+        let sensor = RESPONSES[1].1;
+        let sc = scene(family, sensor, seed, &[(480, 360), (640, 480), (800, 600)]);
+        let source = ResponseSource::Told(told_of(sensor));
+        let m = detect_on_light(&render(&sc), &source).expect("a tip");
+        let d = m.detection;
+        let r95 = TIP_95_FACTOR * d.sigma_px;
+        let e = libm::hypot(d.u - sc.tip.0, d.v - sc.tip.1);
+        assert!(
+            m.response.saturated_share > 0.5,
+            "{family} {seed}: not clipped"
+        );
+        assert!(
+            r95 <= ACCEPT_RADIUS95_PX,
+            "{family} {seed}: 95 % radius {r95}"
+        );
+        assert!(
+            e <= r95,
+            "{family} {seed}: error {e} beyond the 95 % radius {r95}"
+        );
+    }
+}
