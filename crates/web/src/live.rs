@@ -42,10 +42,24 @@ const SKELETON_TINT: [u8; 3] = [255, 40, 200];
 
 /// The frame as RGBA with the raster overlays blended in (pure, tested natively).
 pub fn compose_rgba(frame: &GrayImage, dbg: &DebugImages, overlays: &Overlays) -> Vec<u8> {
+    let mut out = Vec::new();
+    compose_rgba_into(&mut out, frame, dbg, overlays);
+    out
+}
+
+/// [`compose_rgba`] into `out`, reusing its allocation: the live view composes every
+/// camera frame (2048 x 2048 at the camera's rate), so the 16 MB buffer is written in place
+/// and the overlays touch only their marked pixels.
+pub fn compose_rgba_into(
+    out: &mut Vec<u8>,
+    frame: &GrayImage,
+    dbg: &DebugImages,
+    overlays: &Overlays,
+) {
     let n = frame.width() * frame.height();
-    let mut out = Vec::with_capacity(n * 4);
-    for &g in frame.data() {
-        out.extend_from_slice(&[g, g, g, 255]);
+    out.resize(n * 4, 255);
+    for (px, &g) in out.chunks_exact_mut(4).zip(frame.data()) {
+        px.copy_from_slice(&[g, g, g, 255]);
     }
     let same_size =
         |img: &GrayImage| img.width() == frame.width() && img.height() == frame.height();
@@ -53,12 +67,10 @@ pub fn compose_rgba(frame: &GrayImage, dbg: &DebugImages, overlays: &Overlays) -
         let Some(img) = img.as_ref().filter(|i| same_size(i)) else {
             return;
         };
-        for (px, &m) in out.chunks_exact_mut(4).zip(img.data()) {
-            if m != 0 {
-                for c in 0..3 {
-                    px[c] = ((u16::from(px[c]) * (256 - alpha) + u16::from(tint[c]) * alpha) >> 8)
-                        as u8;
-                }
+        for (i, _) in img.data().iter().enumerate().filter(|&(_, &m)| m != 0) {
+            let px = &mut out[4 * i..4 * i + 3];
+            for (c, &t) in px.iter_mut().zip(&tint) {
+                *c = ((u16::from(*c) * (256 - alpha) + u16::from(t) * alpha) >> 8) as u8;
             }
         }
     };
@@ -71,7 +83,6 @@ pub fn compose_rgba(frame: &GrayImage, dbg: &DebugImages, overlays: &Overlays) -
     if overlays.skeleton {
         blend(&dbg.skeleton, SKELETON_TINT, 256);
     }
-    out
 }
 
 /// The centring error of a detection in px and mm (thesis Algorithm 4.1 works on it).
@@ -145,6 +156,8 @@ pub struct LiveView {
     /// Set when the view must be redrawn (new frame, zoom, pan, resize).
     dirty: bool,
     drawn_size: (f64, f64),
+    /// The RGBA of the newest frame, kept so the next one is composed without allocating.
+    rgba: Vec<u8>,
 }
 
 /// Most session tips drawn on the image.
@@ -195,6 +208,7 @@ impl LiveView {
             sensor_width: 0,
             dirty: true,
             drawn_size: (0.0, 0.0),
+            rgba: Vec::new(),
         })
     }
 
@@ -207,16 +221,19 @@ impl LiveView {
         mm_per_px: f64,
     ) {
         let (w, h) = (frame.width(), frame.height());
-        let rgba = compose_rgba(frame, dbg, &self.overlays);
+        compose_rgba_into(&mut self.rgba, frame, dbg, &self.overlays);
+        let rgba = &self.rgba;
         if self.frame_size != (w, h) {
             self.frame_canvas.set_width(w as u32);
             self.frame_canvas.set_height(h as u32);
             self.frame_size = (w, h);
             self.transform = None;
         }
-        if let Ok(data) =
-            ImageData::new_with_u8_clamped_array_and_sh(Clamped(&rgba), w as u32, h as u32)
-        {
+        if let Ok(data) = ImageData::new_with_u8_clamped_array_and_sh(
+            Clamped(rgba.as_slice()),
+            w as u32,
+            h as u32,
+        ) {
             let _ = self.frame_ctx.put_image_data(&data, 0.0, 0.0);
         }
         self.dirty = true;
@@ -480,6 +497,28 @@ mod tests {
         assert_eq!(rgba.len(), 32);
         assert_eq!(&rgba[0..4], &[100, 100, 100, 255]);
         assert_eq!(&rgba[4..8], &[255, 200, 0, 255]);
+    }
+
+    #[test]
+    fn a_reused_buffer_keeps_nothing_of_the_frame_before() {
+        let mut edges = GrayImage::filled(4, 2, 0);
+        edges.set(1, 0, 255);
+        let first = DebugImages {
+            edges: Some(edges),
+            ..Default::default()
+        };
+        let mut buf = Vec::new();
+        compose_rgba_into(
+            &mut buf,
+            &GrayImage::filled(4, 2, 100),
+            &first,
+            &Overlays::default(),
+        );
+        let frame = GrayImage::filled(4, 2, 30);
+        let none = DebugImages::default();
+        compose_rgba_into(&mut buf, &frame, &none, &Overlays::default());
+        assert_eq!(buf, compose_rgba(&frame, &none, &Overlays::default()));
+        assert_eq!(&buf[4..8], &[30, 30, 30, 255]);
     }
 
     #[test]
