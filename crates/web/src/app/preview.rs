@@ -41,29 +41,31 @@ impl Preview {
         }
     }
 
-    /// Draws the 3D view for the current time (only when what it shows changed or a move
-    /// is animating).
+    /// Draws the 3D view for the current time (only when what it shows changed, the
+    /// animated arm's pose included).
     pub fn draw(&mut self, now_ms: f64) {
         let Some(renderer) = &self.renderer else {
             return;
         };
-        // Redraw the 3D view only when what it shows changed or a move is animating:
-        // WebGL in software rendering costs a core at 60 fps.
-        let animating = self
+        // Redraw the 3D view only when what it shows changed: while a move is animated,
+        // when the arm reaches the next point of its path (a short path has a few, not one
+        // per display frame): WebGL in software rendering costs a core at 60 fps.
+        let shown_point = self
             .planned
             .as_ref()
-            .is_some_and(|p| now_ms <= p.started_ms + p.duration_ms + 50.0);
+            .and_then(|p| animated_point(p, now_ms));
         let key = format!(
-            "{:?}|{:?}|{:?}|{}x{}",
+            "{:?}|{:?}|{:?}|{:?}|{}x{}",
             self.axes,
             self.orbit,
             self.planned
                 .as_ref()
                 .map(|p| (p.started_ms, p.path.len(), p.refused.is_some())),
+            shown_point,
             renderer.css_size().0,
             renderer.css_size().1
         );
-        if !animating && self.last_key.as_deref() == Some(key.as_str()) {
+        if self.last_key.as_deref() == Some(key.as_str()) {
             return;
         }
         self.last_key = Some(key);
@@ -72,8 +74,6 @@ impl Preview {
         scene::add_camera(&mut s, &self.scene);
         let (axes, tint) = match &self.planned {
             Some(p) if !p.path.is_empty() => {
-                let t = ((now_ms - p.started_ms) / p.duration_ms.max(1.0)).clamp(0.0, 1.0);
-                let i = ((p.path.len() - 1) as f64 * t).round() as usize;
                 let color = if p.refused.is_some() {
                     scene::REFUSED
                 } else {
@@ -81,12 +81,9 @@ impl Preview {
                 };
                 scene::add_path(&mut s, &p.path, &self.scene, color);
                 let last = p.path[p.path.len() - 1];
-                if t < 1.0 {
+                if let Some(i) = shown_point {
                     // The preview animation: the arm runs along the path.
-                    (
-                        p.path[i.min(p.path.len() - 1)],
-                        p.refused.as_ref().map(|_| scene::REFUSED),
-                    )
+                    (p.path[i], p.refused.as_ref().map(|_| scene::REFUSED))
                 } else {
                     // Then the target stays as a ghost arm and the solid arm is where
                     // the robot is (step mode waits here for the confirmation).
@@ -103,5 +100,51 @@ impl Preview {
         };
         scene::add_robot(&mut s, &axes, &self.scene, tint);
         renderer.draw(&s, &self.orbit);
+    }
+}
+
+/// The point of `p`'s path the animation shows at `now_ms`, None once it is over (the
+/// target then stays as a ghost arm).
+fn animated_point(p: &PlannedMove, now_ms: f64) -> Option<usize> {
+    let t = ((now_ms - p.started_ms) / p.duration_ms.max(1.0)).clamp(0.0, 1.0);
+    (t < 1.0 && !p.path.is_empty()).then(|| {
+        let i = ((p.path.len() - 1) as f64 * t).round() as usize;
+        i.min(p.path.len() - 1)
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn planned(points: usize) -> PlannedMove {
+        PlannedMove {
+            path: vec![tcpcal_robot::HOME; points],
+            refused: None,
+            started_ms: 1000.0,
+            duration_ms: 450.0,
+        }
+    }
+
+    #[test]
+    fn the_animation_walks_the_path_then_ends() {
+        let p = planned(4);
+        assert_eq!(animated_point(&p, 1000.0), Some(0));
+        assert_eq!(animated_point(&p, 1225.0), Some(2));
+        assert_eq!(animated_point(&p, 1449.0), Some(3));
+        assert_eq!(animated_point(&p, 1450.0), None);
+        assert_eq!(animated_point(&planned(0), 1100.0), None);
+    }
+
+    #[test]
+    fn a_short_path_shows_as_many_poses_as_it_has_points() {
+        // At 60 frames per second the animation spans 27 display frames; a path of 4 points
+        // changes what the view shows 4 times, and only then is it drawn again.
+        let p = planned(4);
+        let mut shown: Vec<Option<usize>> = (0..30)
+            .map(|k| animated_point(&p, 1000.0 + f64::from(k) * 1000.0 / 60.0))
+            .collect();
+        shown.dedup();
+        assert_eq!(shown, vec![Some(0), Some(1), Some(2), Some(3), None]);
     }
 }
