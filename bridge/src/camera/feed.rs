@@ -1,6 +1,8 @@
-//! What one client is sent of the camera: the operator every frame lossless, an observer
-//! the live view of [`super::live`] (JPEG, paced by the pongs of the pings that follow its
-//! frames). The connection's reader hands those pongs over through [`LiveAcks`].
+//! What one client is sent of the camera: the operator every frame it reads, lossless (at
+//! most [`RAW_IN_FLIGHT`] sent and not yet read: the newest frame goes next, and a reply
+//! never waits behind a backlog of frames in the socket's and the browser's buffers), an
+//! observer the live view of [`super::live`] (JPEG, paced by the pongs of the pings that
+//! follow its frames). The connection's reader hands those pongs over through [`LiveAcks`].
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -11,7 +13,14 @@ use tokio::sync::watch;
 use tokio_tungstenite::tungstenite::Message;
 
 use super::FramePacket;
-use super::live::{LivePacer, Pace};
+use super::live::{ACK_TIMEOUT, LivePacer, Pace};
+
+/// Raw frames sent to the operator and not yet acknowledged (each is followed by a ping;
+/// its pong says the client has read that far) before the next frame waits. A page busy
+/// analysing a frame then gets the newest one next instead of a queue of older ones, and
+/// the move results and states sent between them are not held up behind megabytes of
+/// frames; a client that reads at the camera's rate gets every frame.
+pub const RAW_IN_FLIGHT: u64 = 2;
 
 /// Most bytes a WebSocket frame header from the bridge (unmasked) adds to a message.
 const WS_HEADER_BYTES: usize = 10;
@@ -86,22 +95,35 @@ pub struct LiveFeed {
 pub enum FrameFeed {
     /// No camera (or it ended).
     None,
-    /// Every frame, raw at this binning (the operator: lossless, for measurement).
-    Raw(Frames, u8),
+    /// Every frame the client reads, raw (the operator: lossless, for measurement).
+    Raw(Box<RawFeed>),
     /// The paced JPEG live view (an observer).
     Live(Box<LiveFeed>),
 }
 
 impl FrameFeed {
-    /// The operator's feed: every frame, full resolution.
-    pub fn raw(frames: Option<Frames>) -> Self {
-        match frames {
-            Some(mut f) => {
-                f.mark_changed();
-                FrameFeed::Raw(f, 1)
-            }
-            None => FrameFeed::None,
-        }
+    /// The operator's feed: every frame it reads, full resolution; the reader passes the
+    /// client's pongs to the [`LiveAcks`].
+    pub fn raw(frames: Option<Frames>) -> (Self, Option<LiveAcks>) {
+        let Some(mut frames) = frames else {
+            return (FrameFeed::None, None);
+        };
+        frames.mark_changed();
+        let sent = Arc::new(AtomicU64::new(0));
+        let (acks_tx, acked) = watch::channel(0);
+        let feed = RawFeed {
+            frames,
+            acked,
+            acks_open: true,
+            sent: sent.clone(),
+            sent_at: Vec::new(),
+            ping: None,
+        };
+        let acks = LiveAcks {
+            sent,
+            acked: acks_tx,
+        };
+        (FrameFeed::Raw(Box::new(feed)), Some(acks))
     }
 
     /// An observer's live view at `binning`, costing at most `max_kbps`; the reader passes
@@ -137,14 +159,11 @@ impl FrameFeed {
         loop {
             let next = match self {
                 FrameFeed::None => std::future::pending().await,
-                FrameFeed::Raw(frames, binning) => match frames.changed().await {
-                    Ok(()) => frames
-                        .borrow_and_update()
-                        .clone()
-                        .map(|p| Message::Binary(p.message(*binning))),
-                    Err(_) => {
+                FrameFeed::Raw(raw) => match raw.next().await {
+                    Some(m) => m,
+                    None => {
                         *self = FrameFeed::None;
-                        None
+                        continue;
                     }
                 },
                 FrameFeed::Live(live) => match live.next().await {
@@ -168,6 +187,57 @@ impl FrameFeed {
             live.pacer
                 .sent_other(bytes + WS_HEADER_BYTES, Instant::now());
         }
+    }
+}
+
+/// The operator's raw feed: every frame the client reads (see [`RAW_IN_FLIGHT`]).
+#[derive(Debug)]
+pub struct RawFeed {
+    frames: Frames,
+    acked: watch::Receiver<u64>,
+    acks_open: bool,
+    sent: Arc<AtomicU64>,
+    /// When each frame sent and not yet acknowledged went, oldest first, with its number.
+    sent_at: Vec<(u64, Instant)>,
+    ping: Option<Message>,
+}
+
+impl RawFeed {
+    /// The next frame or ping (`Some(None)`: nothing yet); `None` when the camera ended.
+    /// Cancel-safe: it takes a frame from the camera only when it returns it.
+    async fn next(&mut self) -> Option<Option<Message>> {
+        if let Some(p) = self.ping.take() {
+            return Some(Some(p));
+        }
+        let acked = *self.acked.borrow_and_update();
+        let now = Instant::now();
+        // Acknowledged, or unanswered for ACK_TIMEOUT (a client that answers no ping
+        // still gets frames): no longer in flight.
+        self.sent_at
+            .retain(|&(seq, at)| seq > acked && now.duration_since(at) < ACK_TIMEOUT);
+        if self.sent_at.len() as u64 >= RAW_IN_FLIGHT {
+            let oldest = self.sent_at.first().map_or(now, |&(_, at)| at);
+            let expiry = tokio::time::Instant::from_std(oldest + ACK_TIMEOUT);
+            tokio::select! {
+                changed = self.acked.changed(), if self.acks_open => {
+                    if changed.is_err() {
+                        // The reader is gone: frames count as delivered after ACK_TIMEOUT.
+                        self.acks_open = false;
+                    }
+                }
+                () = tokio::time::sleep_until(expiry) => {}
+            }
+            return Some(None);
+        }
+        self.frames.changed().await.ok()?;
+        let Some(packet) = self.frames.borrow_and_update().clone() else {
+            return Some(None);
+        };
+        let seq = self.sent.load(Ordering::Acquire) + 1;
+        self.sent.store(seq, Ordering::Release);
+        self.sent_at.push((seq, Instant::now()));
+        self.ping = Some(ping(seq));
+        Some(Some(Message::Binary(packet.message(1))))
     }
 }
 
@@ -299,5 +369,67 @@ mod tests {
         assert!(!acks.accept(&pong(1)), "an older one");
         assert!(acks.accept(&pong(3)));
         assert_eq!(*rx.borrow(), 3);
+    }
+
+    fn packet(id: u64) -> Arc<FramePacket> {
+        let header = tcpcal_protocol::frame::FrameHeader {
+            frame_id: id,
+            timestamp_us: id * 1000,
+            width: 2,
+            height: 2,
+            format: tcpcal_protocol::frame::PixelFormat::Mono8,
+            binning: 1,
+        };
+        Arc::new(FramePacket::new(header, vec![id as u8; 4]))
+    }
+
+    fn frame_id(m: &Message) -> Option<u64> {
+        match m {
+            Message::Binary(b) => tcpcal_protocol::frame::decode_frame(b)
+                .ok()
+                .map(|(h, _)| h.frame_id),
+            _ => None,
+        }
+    }
+
+    /// The next message of `feed` within 50 ms, None when it has none to give.
+    async fn next_now(feed: &mut FrameFeed) -> Option<Message> {
+        tokio::time::timeout(std::time::Duration::from_millis(50), feed.next())
+            .await
+            .ok()
+    }
+
+    #[tokio::test]
+    async fn the_operator_gets_the_newest_frame_once_it_read_the_ones_in_flight() {
+        let (tx, rx) = watch::channel(Some(packet(1)));
+        let (mut feed, acks) = FrameFeed::raw(Some(rx));
+        let acks = acks.expect("a raw feed takes acknowledgements");
+        let m = next_now(&mut feed).await.expect("the first frame");
+        assert_eq!(frame_id(&m), Some(1));
+        assert!(matches!(next_now(&mut feed).await, Some(Message::Ping(_))));
+        tx.send_replace(Some(packet(2)));
+        assert_eq!(frame_id(&next_now(&mut feed).await.expect("2")), Some(2));
+        assert!(matches!(next_now(&mut feed).await, Some(Message::Ping(_))));
+        // Two in flight, unread: frames 3 and 4 wait, and only the newest goes.
+        tx.send_replace(Some(packet(3)));
+        tx.send_replace(Some(packet(4)));
+        assert!(
+            next_now(&mut feed).await.is_none(),
+            "sent while two are unread"
+        );
+        assert!(acks.accept(&pong(1)));
+        assert_eq!(frame_id(&next_now(&mut feed).await.expect("4")), Some(4));
+        assert!(matches!(next_now(&mut feed).await, Some(Message::Ping(_))));
+        // Read as fast as it comes: every frame.
+        assert!(acks.accept(&pong(3)));
+        for id in 5..10 {
+            tx.send_replace(Some(packet(id)));
+            assert_eq!(
+                frame_id(&next_now(&mut feed).await.expect("frame")),
+                Some(id)
+            );
+            assert!(matches!(next_now(&mut feed).await, Some(Message::Ping(_))));
+            assert!(acks.accept(&pong(id - 1)));
+        }
     }
 }

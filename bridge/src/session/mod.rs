@@ -307,7 +307,7 @@ async fn session_loop(
     };
     let frames = services.camera.as_ref().map(|c| c.frames.clone());
     let (frames, live_acks) = match client.role {
-        Role::Operator => (FrameFeed::raw(frames), None),
+        Role::Operator => FrameFeed::raw(frames),
         Role::Observer => FrameFeed::live(frames, binning, config.observer_max_kbps),
     };
     let mut session = Session {
@@ -389,7 +389,7 @@ async fn session_loop(
         let Some(msg) = next else { break Ok(()) };
         // Anything at all from the client, a pong included, shows it is alive.
         idle.as_mut().reset(Instant::now() + limits.idle_timeout);
-        // The pong of a live-view frame paces that view; it is not the client's message.
+        // The pong of a camera frame paces the client's feed; it is not the client's message.
         if let (Ok(Message::Pong(p)), Some(acks)) = (&msg, &live_acks)
             && acks.accept(p)
         {
