@@ -82,20 +82,51 @@ fn twenty_calibrations_and_seven_checks_back_to_back_each_end_where_they_began()
     assert_eq!(checks, 7);
 }
 
+/// The tip 5 mm (about 240 px) off the image centre to each side and up and down, and
+/// 3 mm along the optical axis, the flange tilted by 4 deg: where the tip is still found.
+/// Each start is its own test (20 calibrations and 7 checks from it), so the five chains run
+/// side by side.
+const FIVE_STARTS: [([f64; 3], [f64; 3], f64); 5] = [
+    ([5.0, 0.0, 0.0], [0.0, 0.0, 1.0], 4.0),
+    ([-5.0, 0.0, 0.0], [0.0, 0.0, 1.0], -4.0),
+    ([0.0, 0.0, 5.0], [1.0, 0.0, 0.0], 4.0),
+    ([0.0, 0.0, -5.0], [1.0, 0.0, 0.0], -4.0),
+    ([3.0, 3.0, 3.0], [0.0, 1.0, 0.0], 4.0),
+];
+
+/// 20 calibrations and 7 checks back to back from start `i` of [`FIVE_STARTS`].
+fn back_to_back_from_start(i: usize) {
+    let (offset, axis, deg) = FIVE_STARTS[i];
+    let cfg = CellConfig::default_cell(290 + i as u64).with_start_offset(
+        Vector3::from(offset),
+        Vector3::from(axis),
+        deg,
+    );
+    let checks = chain(cfg, 20, &format!("start {i}"));
+    assert_eq!(checks, 7);
+}
+
 #[test]
-fn back_to_back_from_five_starts_across_the_view() {
-    // The tip 5 mm (about 240 px) off the image centre to each side and up and down, and
-    // 3 mm along the optical axis, the flange tilted by 4 deg: where the tip is still found.
-    let starts = [
-        (Vector3::new(5.0, 0.0, 0.0), Vector3::z(), 4.0),
-        (Vector3::new(-5.0, 0.0, 0.0), Vector3::z(), -4.0),
-        (Vector3::new(0.0, 0.0, 5.0), Vector3::x(), 4.0),
-        (Vector3::new(0.0, 0.0, -5.0), Vector3::x(), -4.0),
-        (Vector3::new(3.0, 3.0, 3.0), Vector3::y(), 4.0),
-    ];
-    for (i, (offset, axis, deg)) in starts.into_iter().enumerate() {
-        let cfg = CellConfig::default_cell(290 + i as u64).with_start_offset(offset, axis, deg);
-        let checks = chain(cfg, 20, &format!("start {i}"));
-        assert_eq!(checks, 7);
-    }
+fn back_to_back_from_start_0_5_mm_along_plus_x() {
+    back_to_back_from_start(0);
+}
+
+#[test]
+fn back_to_back_from_start_1_5_mm_along_minus_x() {
+    back_to_back_from_start(1);
+}
+
+#[test]
+fn back_to_back_from_start_2_5_mm_along_plus_z() {
+    back_to_back_from_start(2);
+}
+
+#[test]
+fn back_to_back_from_start_3_5_mm_along_minus_z() {
+    back_to_back_from_start(3);
+}
+
+#[test]
+fn back_to_back_from_start_4_3_mm_along_each_axis() {
+    back_to_back_from_start(4);
 }
