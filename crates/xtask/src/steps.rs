@@ -514,34 +514,12 @@ fn e2e_files(root: &Path) -> Result<Vec<String>, String> {
         .filter_map(|e| e.file_name().into_string().ok())
         .filter(|n| n.ends_with(".test.mjs"))
         .collect();
-    // The longest first, the rest by name: node starts the files in this order as jobs
-    // free up, so the long ones run side by side from the start and the short ones fill
-    // in at the end, and the jobs finish together.
-    files.sort_by_key(|f| {
-        (
-            E2E_LONGEST_FIRST
-                .iter()
-                .position(|l| l == f)
-                .unwrap_or(E2E_LONGEST_FIRST.len()),
-            f.clone(),
-        )
-    });
+    files.sort();
     if files.is_empty() {
         return Err("tests/e2e has no *.test.mjs file".into());
     }
     Ok(files)
 }
-
-/// The e2e files that take longest (a minute or more on the CI machine), longest first.
-const E2E_LONGEST_FIRST: &[&str] = &[
-    "late_join.test.mjs",
-    "production.test.mjs",
-    "operator.test.mjs",
-    "support.test.mjs",
-    "calibration.test.mjs",
-    "models.test.mjs",
-    "layout.test.mjs",
-];
 
 fn tap_count(out: &str, key: &str) -> usize {
     out.lines()
