@@ -422,14 +422,7 @@ fn grey_plan(
 fn told_plan(r: &CameraResponse, lv: GreyLevels, grey_sigma: f64, locate: &mut Locate) -> Planned {
     let curve = curve_of(r);
     let levels = (curve.light(lv.dark / 255.0), curve.light(lv.bright / 255.0));
-    let report = ResponseReport {
-        response: r.clone(),
-        told: true,
-        saturated_share: lv.saturated_share,
-        edge_shift_sd_px: 0.0,
-        blur_px: grey_sigma,
-    };
-    half_light_plan(curve.table(), levels, report, locate)
+    told_half_light(r, &curve, levels, lv, grey_sigma, locate)
 }
 
 /// The plan of a told response with its gain on a clipped background when the profile
@@ -445,9 +438,20 @@ fn told_clipped_plan(
     let gain = r.told_gain()?;
     let curve = curve_of(r);
     let levels = (curve.light(lv.dark / 255.0), gain);
-    if 0.5 * (levels.0 + levels.1) > TOLD_HALF_LIGHT_MAX {
-        return None;
-    }
+    (0.5 * (levels.0 + levels.1) <= TOLD_HALF_LIGHT_MAX)
+        .then(|| told_half_light(r, &curve, levels, lv, grey_sigma, locate))
+}
+
+/// The edges of a told response at half way between the tool's and the background's light
+/// `levels` (through `curve`), reported as told with no doubt of its own.
+fn told_half_light(
+    r: &CameraResponse,
+    curve: &Curve,
+    levels: (f64, f64),
+    lv: GreyLevels,
+    grey_sigma: f64,
+    locate: &mut Locate,
+) -> Planned {
     let report = ResponseReport {
         response: r.clone(),
         told: true,
@@ -455,7 +459,7 @@ fn told_clipped_plan(
         edge_shift_sd_px: 0.0,
         blur_px: grey_sigma,
     };
-    Some(half_light_plan(curve.table(), levels, report, locate))
+    half_light_plan(curve.table(), levels, report, locate)
 }
 
 /// An unclipped step through `lut`: the outline at half way between the tool's and the

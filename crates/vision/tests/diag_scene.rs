@@ -6,23 +6,9 @@
 
 mod indep;
 
-use indep::cases::{RESPONSES, scene};
-use indep::{Sensor, render};
+use indep::cases::{RESPONSES, scene, told_of};
+use indep::render;
 use tcpcal_vision::{ResponseSource, TIP_95_FACTOR, detect_on_light, detect_with_debug};
-
-/// As tests/light_response.rs tells the sensor's response.
-fn told_of(sensor: Sensor) -> tcpcal_vision::CameraResponse {
-    use tcpcal_vision::CameraResponse;
-    match sensor {
-        Sensor::Linear { exposure } if exposure > 1.0 => CameraResponse::Gain(exposure),
-        Sensor::Linear { .. } | Sensor::Glare { .. } => CameraResponse::Linear,
-        Sensor::Gamma { exposure, gamma } if exposure > 1.0 => CameraResponse::GammaGain {
-            gamma,
-            gain: exposure,
-        },
-        Sensor::Gamma { gamma, .. } => CameraResponse::Gamma(gamma),
-    }
-}
 
 #[test]
 #[ignore = "a diagnostic: prints one scene under every sensor"]

@@ -7,7 +7,7 @@
 
 mod indep;
 
-use indep::cases::{ACCEPT_RADIUS95_PX, FAMILIES, RESPONSES, SLACK_PX, scene};
+use indep::cases::{ACCEPT_RADIUS95_PX, FAMILIES, RESPONSES, SLACK_PX, scene, told_of};
 use indep::{Scene, Sensor, render};
 use tcpcal_vision::{CameraResponse, ResponsePool, ResponseSource, TIP_95_FACTOR, detect_on_light};
 
@@ -73,20 +73,6 @@ fn short(r: &CameraResponse) -> String {
         CameraResponse::Gamma(g) => format!("g{g:.2}"),
         CameraResponse::GammaGain { gamma, gain } => format!("g{gamma:.2}k{gain:.2}"),
         CameraResponse::Table(_) => "table".into(),
-    }
-}
-
-/// The response an integrator who knows the sensor tells the detector (veiling glare is the
-/// lens's, not the camera's: a glare sensor is told linear, as sim's cells are).
-pub fn told_of(sensor: Sensor) -> CameraResponse {
-    match sensor {
-        Sensor::Linear { exposure } if exposure > 1.0 => CameraResponse::Gain(exposure),
-        Sensor::Linear { .. } | Sensor::Glare { .. } => CameraResponse::Linear,
-        Sensor::Gamma { exposure, gamma } if exposure > 1.0 => CameraResponse::GammaGain {
-            gamma,
-            gain: exposure,
-        },
-        Sensor::Gamma { gamma, .. } => CameraResponse::Gamma(gamma),
     }
 }
 
@@ -322,6 +308,18 @@ fn estimate_response_names_the_camera() {
     assert_eq!(l.response, CameraResponse::Linear);
 }
 
+/// Detects `sc` through `source` and asserts it is accepted (95 % radius within the
+/// procedure's default) with its tip within that radius; `what` names it in a failure.
+fn assert_measured(sc: &Scene, source: &ResponseSource, what: &str) -> tcpcal_vision::Measurement {
+    let m = detect_on_light(&render(sc), source).expect("a tip");
+    let d = &m.detection;
+    let r95 = TIP_95_FACTOR * d.sigma_px;
+    let e = libm::hypot(d.u - sc.tip.0, d.v - sc.tip.1);
+    assert!(r95 <= ACCEPT_RADIUS95_PX, "{what}: 95 % radius {r95}");
+    assert!(e <= r95, "{what}: error {e} beyond the 95 % radius {r95}");
+    m
+}
+
 /// A needle whose end is too narrow for the corner margins to leave a straight front (8 px
 /// wide under 2-2.5 px of blur, seeds of the table's linear needles) is measured as a
 /// narrow flat end, within its 95 % radius, and accepted (it was refused before: its parallel
@@ -335,15 +333,7 @@ fn a_narrow_needle_end_under_strong_blur_is_measured() {
             seed,
             &[(480, 360), (640, 480), (800, 600)],
         );
-        let m = detect_on_light(&render(&sc), &ResponseSource::Estimate).expect("a tip");
-        let d = m.detection;
-        let r95 = TIP_95_FACTOR * d.sigma_px;
-        let e = libm::hypot(d.u - sc.tip.0, d.v - sc.tip.1);
-        assert!(r95 <= ACCEPT_RADIUS95_PX, "seed {seed}: 95 % radius {r95}");
-        assert!(
-            e <= r95,
-            "seed {seed}: error {e} beyond the 95 % radius {r95}"
-        );
+        assert_measured(&sc, &ResponseSource::Estimate, &format!("seed {seed}"));
     }
 }
 
@@ -360,16 +350,8 @@ fn an_overexposed_needle_is_measured_through_its_body() {
             seed,
             &[(480, 360), (640, 480), (800, 600)],
         );
-        let m = detect_on_light(&render(&sc), &ResponseSource::Estimate).expect("a tip");
-        let d = m.detection;
-        let r95 = TIP_95_FACTOR * d.sigma_px;
-        let e = libm::hypot(d.u - sc.tip.0, d.v - sc.tip.1);
+        let m = assert_measured(&sc, &ResponseSource::Estimate, &format!("seed {seed}"));
         assert!(m.response.saturated_share > 0.5, "seed {seed}: not clipped");
-        assert!(r95 <= ACCEPT_RADIUS95_PX, "seed {seed}: 95 % radius {r95}");
-        assert!(
-            e <= r95,
-            "seed {seed}: error {e} beyond the 95 % radius {r95}"
-        );
     }
 }
 
@@ -489,15 +471,7 @@ fn a_chisel_with_a_short_front_is_measured_as_a_chisel() {
             seed,
             &[(480, 360), (640, 480), (800, 600)],
         );
-        let m = detect_on_light(&render(&sc), &ResponseSource::Estimate).expect("a tip");
-        let d = m.detection;
-        let r95 = TIP_95_FACTOR * d.sigma_px;
-        let e = libm::hypot(d.u - sc.tip.0, d.v - sc.tip.1);
-        assert!(r95 <= ACCEPT_RADIUS95_PX, "seed {seed}: 95 % radius {r95}");
-        assert!(
-            e <= r95,
-            "seed {seed}: error {e} beyond the 95 % radius {r95}"
-        );
+        assert_measured(&sc, &ResponseSource::Estimate, &format!("seed {seed}"));
     }
 }
 
@@ -541,21 +515,10 @@ fn a_told_gain_locates_a_short_clipped_edge_at_its_half_light() {
         let sensor = RESPONSES[1].1;
         let sc = scene(family, sensor, seed, &[(480, 360), (640, 480), (800, 600)]);
         let source = ResponseSource::Told(told_of(sensor));
-        let m = detect_on_light(&render(&sc), &source).expect("a tip");
-        let d = m.detection;
-        let r95 = TIP_95_FACTOR * d.sigma_px;
-        let e = libm::hypot(d.u - sc.tip.0, d.v - sc.tip.1);
+        let m = assert_measured(&sc, &source, &format!("{family} {seed}"));
         assert!(
             m.response.saturated_share > 0.5,
             "{family} {seed}: not clipped"
-        );
-        assert!(
-            r95 <= ACCEPT_RADIUS95_PX,
-            "{family} {seed}: 95 % radius {r95}"
-        );
-        assert!(
-            e <= r95,
-            "{family} {seed}: error {e} beyond the 95 % radius {r95}"
         );
     }
 }

@@ -3,6 +3,7 @@
 #![allow(dead_code)]
 
 use super::{End, Rng, Scene, Sensor};
+use tcpcal_vision::CameraResponse;
 
 /// A detection is accepted when its 95 % radius is at most this (the procedure's default
 /// `max_tip_radius95_px`).
@@ -123,5 +124,19 @@ pub fn scene(f: &str, sensor: Sensor, seed: u64, sizes: &[(usize, usize)]) -> Sc
         sensor,
         seed,
         crop: None,
+    }
+}
+
+/// The response an integrator who knows the sensor tells the detector (veiling glare is the
+/// lens's, not the camera's: a glare sensor is told linear, as sim's cells are).
+pub fn told_of(sensor: Sensor) -> CameraResponse {
+    match sensor {
+        Sensor::Linear { exposure } if exposure > 1.0 => CameraResponse::Gain(exposure),
+        Sensor::Linear { .. } | Sensor::Glare { .. } => CameraResponse::Linear,
+        Sensor::Gamma { exposure, gamma } if exposure > 1.0 => CameraResponse::GammaGain {
+            gamma,
+            gain: exposure,
+        },
+        Sensor::Gamma { gamma, .. } => CameraResponse::Gamma(gamma),
     }
 }
