@@ -46,6 +46,21 @@ pub struct LiveAcks {
 }
 
 impl LiveAcks {
+    /// The reader's half with the feed's: the count of frames sent (shared) and the
+    /// acknowledgements as they come.
+    fn channel() -> (Self, Arc<AtomicU64>, watch::Receiver<u64>) {
+        let sent = Arc::new(AtomicU64::new(0));
+        let (acked, rx) = watch::channel(0);
+        (
+            Self {
+                sent: sent.clone(),
+                acked,
+            },
+            sent,
+            rx,
+        )
+    }
+
     /// True when `pong` acknowledges a live-view frame sent and not yet acknowledged (it
     /// is then the pacer's, not a message of the client's); false for any other pong.
     pub fn accept(&self, pong: &[u8]) -> bool {
@@ -109,19 +124,14 @@ impl FrameFeed {
             return (FrameFeed::None, None);
         };
         frames.mark_changed();
-        let sent = Arc::new(AtomicU64::new(0));
-        let (acks_tx, acked) = watch::channel(0);
+        let (acks, sent, acked) = LiveAcks::channel();
         let feed = RawFeed {
             frames,
             acked,
             acks_open: true,
-            sent: sent.clone(),
+            sent,
             sent_at: Vec::new(),
             ping: None,
-        };
-        let acks = LiveAcks {
-            sent,
-            acked: acks_tx,
         };
         (FrameFeed::Raw(Box::new(feed)), Some(acks))
     }
@@ -133,22 +143,17 @@ impl FrameFeed {
             return (FrameFeed::None, None);
         };
         frames.mark_changed();
-        let sent = Arc::new(AtomicU64::new(0));
-        let (acks_tx, acked) = watch::channel(0);
+        let (acks, sent, acked) = LiveAcks::channel();
         let feed = LiveFeed {
             frames,
             binning: binning.max(1),
             pacer: LivePacer::new(max_kbps),
             acked,
             acks_open: true,
-            sent: sent.clone(),
+            sent,
             wait: Wait::Frame,
             last_sent_id: 0,
             ping: None,
-        };
-        let acks = LiveAcks {
-            sent,
-            acked: acks_tx,
         };
         (FrameFeed::Live(Box::new(feed)), Some(acks))
     }

@@ -105,6 +105,13 @@ pub(crate) struct GreyLevels {
     pub(crate) saturated_share: f64,
 }
 
+impl GreyLevels {
+    /// Whether the background clipped (more than [`CLIPPED_SHARE`] of it at grey 255).
+    fn clipped(&self) -> bool {
+        self.saturated_share > CLIPPED_SHARE
+    }
+}
+
 /// Plans the light stage from the half-grey outline `grey_pts` (blur `grey_sigma`, from its
 /// slopes). `locate(lut, level)` finds the outline again at another level; `wider(lut,
 /// level)` finds it in a longer window (for a thin end, whose own edges have no room for
@@ -211,7 +218,7 @@ fn plan_with(
     (locate, wider): (&mut Locate, &mut Locate),
     evidence: &mut Option<ResponseEvidence>,
 ) -> Result<Planned, VisionError> {
-    let clipped = lv.saturated_share > CLIPPED_SHARE;
+    let clipped = lv.clipped();
     // A pool told the camera's gamma: an unclipped frame has nothing left to estimate (its
     // response is told); a clipped one pools the background's light at that gamma.
     let pool_gamma = match source {
@@ -232,15 +239,12 @@ fn plan_with(
         }
         ResponseSource::Estimate | ResponseSource::Pooled(_) => gamma_told.as_ref(),
     };
-    let grey_plan = |edge_sd_px: f64, response: CameraResponse, blur: f64| {
-        grey_plan(lv, told.is_some(), edge_sd_px, response, blur)
-    };
     // A told linear response on an unclipped background: nothing to estimate.
     if let Some(r) = told
         && r.is_linear()
         && !clipped
     {
-        return Ok((grey_plan(0.0, r.clone(), grey_sigma), None));
+        return Ok((grey_plan(lv, true, 0.0, r.clone(), grey_sigma), None));
     }
     let levels = Levels {
         u_d: lv.dark / 255.0,
@@ -319,7 +323,10 @@ fn plan_with(
     };
     let edge_sd = (est.delta_sd * est.delta_sd + model_sd * model_sd).sqrt();
     if est.gamma == Some(1.0) && !clipped {
-        return Ok((grey_plan(edge_sd, response, est.step.s), None));
+        return Ok((
+            grey_plan(lv, told.is_some(), edge_sd, response, est.step.s),
+            None,
+        ));
     }
     let lut = est.curve.table();
     let (x_d, x_b) = (est.step.x_d, est.step.x_b);
@@ -353,7 +360,7 @@ fn unfitted_plan(
     grey_sigma: f64,
     locate: &mut Locate,
 ) -> Result<Planned, VisionError> {
-    let clipped = lv.saturated_share > CLIPPED_SHARE;
+    let clipped = lv.clipped();
     // Told, on an unclipped background: the edges at half light through the told
     // curve, without a profile to fit.
     if let Some(r) = told

@@ -50,11 +50,10 @@ fn one_scene_under_every_sensor() {
                 Err(e) => println!("{seed} {name:12} refused: {e}"),
             }
         }
+        let truth = scene(&family, RESPONSES[0].1, seed, &sizes);
         println!(
             "  end {:?} tip {:?} dir {:.1}",
-            scene(&family, RESPONSES[0].1, seed, &sizes).end,
-            scene(&family, RESPONSES[0].1, seed, &sizes).tip,
-            scene(&family, RESPONSES[0].1, seed, &sizes).dir_deg
+            truth.end, truth.tip, truth.dir_deg
         );
     }
 }

@@ -11,6 +11,10 @@ use indep::cases::{ACCEPT_RADIUS95_PX, FAMILIES, RESPONSES, SLACK_PX, scene, tol
 use indep::{Scene, Sensor, render};
 use tcpcal_vision::{CameraResponse, ResponsePool, ResponseSource, TIP_95_FACTOR, detect_on_light};
 
+/// The image sizes the light stage was tuned on (the tuned tables' and the single scenes'
+/// of the tests below).
+const TUNED_SIZES: [(usize, usize); 3] = [(480, 360), (640, 480), (800, 600)];
+
 /// One cell of the table.
 #[derive(Default)]
 pub struct Cell {
@@ -207,7 +211,7 @@ const GUARDED: [usize; 8] = [0, 1, 2, 3, 4, 5, 6, 7];
 #[test]
 #[ignore = "issue 25's acceptance criteria are not all met yet; prints the table"]
 fn every_family_under_every_response() {
-    let cells = table(&[(480, 360), (640, 480), (800, 600)], 6, 0);
+    let cells = table(&TUNED_SIZES, 6, 0);
     assert_criteria(&cells);
 }
 
@@ -216,7 +220,7 @@ fn every_family_under_every_response() {
 /// max(0.3 px, its 95 % radius), and linear images keep today's accuracy (mean < 0.03 px).
 #[test]
 fn no_confident_wrong_tip_under_clipping_or_gamma() {
-    let cells = table(&[(480, 360), (640, 480), (800, 600)], 6, 0);
+    let cells = table(&TUNED_SIZES, 6, 0);
     let wrong: Vec<&String> = cells
         .iter()
         .filter(|c| GUARDED.contains(&c.0))
@@ -240,7 +244,7 @@ fn no_confident_wrong_tip_under_clipping_or_gamma() {
 #[test]
 #[ignore = "issue 25's acceptance criteria with a told response; prints the table"]
 fn every_family_under_every_told_response() {
-    let cells = table_with(&[(480, 360), (640, 480), (800, 600)], 6, 0, Told::Response);
+    let cells = table_with(&TUNED_SIZES, 6, 0, Told::Response);
     assert_criteria(&cells);
 }
 
@@ -249,7 +253,7 @@ fn every_family_under_every_told_response() {
 #[test]
 #[ignore = "issue 25's acceptance criteria with a told gamma; prints the table"]
 fn every_family_under_every_response_told_gamma() {
-    let cells = table_with(&[(480, 360), (640, 480), (800, 600)], 6, 0, Told::Gamma);
+    let cells = table_with(&TUNED_SIZES, 6, 0, Told::Gamma);
     assert_criteria(&cells);
 }
 
@@ -327,12 +331,7 @@ fn assert_measured(sc: &Scene, source: &ResponseSource, what: &str) -> tcpcal_vi
 #[test]
 fn a_narrow_needle_end_under_strong_blur_is_measured() {
     for seed in [700, 701, 702] {
-        let sc = scene(
-            "needle",
-            RESPONSES[0].1,
-            seed,
-            &[(480, 360), (640, 480), (800, 600)],
-        );
+        let sc = scene("needle", RESPONSES[0].1, seed, &TUNED_SIZES);
         assert_measured(&sc, &ResponseSource::Estimate, &format!("seed {seed}"));
     }
 }
@@ -344,12 +343,7 @@ fn a_narrow_needle_end_under_strong_blur_is_measured() {
 #[test]
 fn an_overexposed_needle_is_measured_through_its_body() {
     for seed in [1702, 1704] {
-        let sc = scene(
-            "needle",
-            RESPONSES[1].1,
-            seed,
-            &[(480, 360), (640, 480), (800, 600)],
-        );
+        let sc = scene("needle", RESPONSES[1].1, seed, &TUNED_SIZES);
         let m = assert_measured(&sc, &ResponseSource::Estimate, &format!("seed {seed}"));
         assert!(m.response.saturated_share > 0.5, "seed {seed}: not clipped");
     }
@@ -465,12 +459,7 @@ fn a_pool_told_the_gamma_measures_the_gain_and_is_never_wrong() {
 #[test]
 fn a_chisel_with_a_short_front_is_measured_as_a_chisel() {
     for seed in [2402, 4400, 7403] {
-        let sc = scene(
-            "chisel",
-            RESPONSES[0].1,
-            seed,
-            &[(480, 360), (640, 480), (800, 600)],
-        );
+        let sc = scene("chisel", RESPONSES[0].1, seed, &TUNED_SIZES);
         assert_measured(&sc, &ResponseSource::Estimate, &format!("seed {seed}"));
     }
 }
@@ -481,12 +470,7 @@ fn a_chisel_with_a_short_front_is_measured_as_a_chisel() {
 /// it is refused, told the response or not (it was accepted with a 95 % radius of 0.07 px).
 #[test]
 fn a_wire_beyond_the_fitted_end_is_never_taken_for_the_end() {
-    let sc = scene(
-        "needle",
-        RESPONSES[3].1,
-        6700,
-        &[(480, 360), (640, 480), (800, 600)],
-    );
+    let sc = scene("needle", RESPONSES[3].1, 6700, &TUNED_SIZES);
     let img = render(&sc);
     for source in [
         ResponseSource::Estimate,
@@ -513,7 +497,7 @@ fn a_wire_beyond_the_fitted_end_is_never_taken_for_the_end() {
 fn a_told_gain_locates_a_short_clipped_edge_at_its_half_light() {
     for (family, seed) in [("ball", 1602), ("needle", 1700)] {
         let sensor = RESPONSES[1].1;
-        let sc = scene(family, sensor, seed, &[(480, 360), (640, 480), (800, 600)]);
+        let sc = scene(family, sensor, seed, &TUNED_SIZES);
         let source = ResponseSource::Told(told_of(sensor));
         let m = assert_measured(&sc, &source, &format!("{family} {seed}"));
         assert!(
