@@ -6,10 +6,14 @@
 //! the background next to the edge falls by 6 grey levels over the 150 px behind the tip,
 //! and the tip came out 0.41 px back along the axis with a 95 % radius of 0.15 px).
 //!
-//! The levels beside each crossing (a few blurs out on both sides along its normal) give the
-//! local half level; its smooth trend along the axis moves each crossing to where the step
-//! crosses its own half level. A trend smaller than [`MIN_DRIFT_GREY`] leaves the outline as
-//! it is (a uniform backlight: today's crossings, bit for bit).
+//! The levels beside each crossing (a few blurs out on both sides along its normal) give its
+//! local half level, and it moves to where the step crosses that level. Where a side's level
+//! is not in reach (the far side of a thin end within the other edge's blur, an apex) the
+//! smooth trend of the half level along the axis stands in. The lift also changes across a
+//! flat end's front, which no trend along the axis follows (a 160 px front under a 12 % halo:
+//! 5 grey levels lower in its middle than at its corners, and the tip came out 0.22 px back
+//! with a 95 % radius of 0.06 px). A trend smaller than [`MIN_DRIFT_GREY`] leaves the outline
+//! as it is (a uniform backlight: today's crossings, bit for bit).
 
 use crate::GrayImage;
 use crate::geom::{EdgePoint, Frame};
@@ -65,16 +69,18 @@ pub(crate) fn follow(
         let (a, b, c) = (at(k)?, at(k + 1.0)?, at(k + 2.0)?);
         (a.max(b).max(c) - a.min(b).min(c) <= flat).then_some((a + b + c) / 3.0)
     };
-    let mut rows = Vec::new();
-    for e in pts {
-        let (Some(b), Some(t)) = (side(e, 1.0), side(e, -1.0)) else {
-            continue;
-        };
-        if b < bright - PLATEAU_SHARE * contrast || t > dark + PLATEAU_SHARE * contrast {
-            continue;
-        }
-        rows.push((frame.local(e.p).0, 0.5 * (b + t)));
-    }
+    // A crossing's own half level, when both its plateaus are in reach.
+    let own_half = |e: &EdgePoint| {
+        let (b, t) = (side(e, 1.0)?, side(e, -1.0)?);
+        (b >= bright - PLATEAU_SHARE * contrast && t <= dark + PLATEAU_SHARE * contrast)
+            .then_some(0.5 * (b + t))
+    };
+    let halves: Vec<Option<f64>> = pts.iter().map(own_half).collect();
+    let rows: Vec<(f64, f64)> = pts
+        .iter()
+        .zip(&halves)
+        .filter_map(|(e, h)| Some((frame.local(e.p).0, (*h)?)))
+        .collect();
     if rows.len() < MIN_SAMPLES {
         return None;
     }
@@ -84,8 +90,10 @@ pub(crate) fn follow(
     }
     Some(
         pts.iter()
-            .map(|e| {
-                let d = (trend.at(frame.local(e.p).0) - level) / e.slope.max(1e-9);
+            .zip(&halves)
+            .map(|(e, h)| {
+                let half = h.unwrap_or_else(|| trend.at(frame.local(e.p).0));
+                let d = (half - level) / e.slope.max(1e-9);
                 // A crossing never moves by more than the sample reach.
                 let d = d.clamp(-k, k);
                 EdgePoint {

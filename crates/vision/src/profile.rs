@@ -2,6 +2,7 @@
 //! widens (a nozzle, a needle's body) and its midline, on the coarse grid.
 
 use crate::geom::Frame;
+use crate::prepare::MAX_BLUR_SIGMA_PX;
 
 /// The fit window reaches at least this far behind the tip, px.
 const MIN_WINDOW_BACK_PX: f64 = 24.0;
@@ -11,8 +12,13 @@ const MAX_WINDOW_BACK_PX: f64 = 480.0;
 const MAX_PROFILE_PX: f64 = 1200.0;
 /// The coarse midline (axis) uses this much of the profile behind the tip, px.
 const MIDLINE_MAX_PX: f64 = 600.0;
-/// A step in width (nozzle front, needle body) is a widening over this many bins ...
+/// A step in width (nozzle front, needle body) is a widening over this many bins (at least
+/// [`STEP_MIN_SPAN_PX`]) ...
 const STEP_BINS: usize = 2;
+/// ... see [`STEP_BINS`], px: the blur fills the inside corner between a thin end and the
+/// wider body behind it over about two of its sigmas, so on fine grids the widening before
+/// the step is no longer parallel within the last few bins.
+const STEP_MIN_SPAN_PX: f64 = 2.0 * MAX_BLUR_SIGMA_PX;
 /// ... by more than this many blocks ...
 const STEP_MIN_BLOCKS: f64 = 6.0;
 /// ... and more than this share of the width before it (a 45 deg cone widens by 2 px/px).
@@ -110,9 +116,10 @@ impl Profile {
         let n = self.clean().max(1);
         let cap = ((MAX_WINDOW_BACK_PX / bin) as usize).min(n);
         let mut end = cap;
-        for k in 2 * STEP_BINS..cap {
-            let (w0, w1) = (self.width(k - STEP_BINS, bin), self.width(k, bin));
-            let wp = self.width(k - 2 * STEP_BINS, bin);
+        let span = STEP_BINS.max((STEP_MIN_SPAN_PX / bin).ceil() as usize);
+        for k in 2 * span..cap {
+            let (w0, w1) = (self.width(k - span, bin), self.width(k, bin));
+            let wp = self.width(k - 2 * span, bin);
             if w1 - w0 > (STEP_MIN_BLOCKS * bin).max(STEP_MIN_RATIO * w0)
                 && (w0 - wp).abs() <= PARALLEL_BLOCKS * bin
             {

@@ -1,7 +1,7 @@
 //! A diagnostic, not a check: one scene of the light tables (tests/indep) under every sensor,
 //! the response told, to tell what the sensor changes from what the scene does.
 //! `DIAG_FAMILY=chisel DIAG_SEEDS=7403,7405 cargo test -p tcpcal-vision --release --test
-//! diag_scene -- --ignored --nocapture`.
+//! diag_scene -- --ignored --nocapture` (`DIAG_SIZES=untuned` for the untuned tables' sizes).
 #![allow(clippy::expect_used, clippy::unwrap_used)]
 
 mod indep;
@@ -19,7 +19,11 @@ fn one_scene_under_every_sensor() {
         .split(',')
         .filter_map(|s| s.trim().parse().ok())
         .collect();
-    let sizes = [(480, 360), (640, 480), (800, 600)];
+    // The tuned tables' sizes, or with `DIAG_SIZES=untuned` the untuned tables'.
+    let sizes = match std::env::var("DIAG_SIZES").as_deref() {
+        Ok("untuned") => [(1024, 768), (1600, 1200), (720, 540)],
+        _ => [(480, 360), (640, 480), (800, 600)],
+    };
     for seed in seeds {
         for (name, sensor) in RESPONSES {
             let sc = scene(&family, sensor, seed, &sizes);

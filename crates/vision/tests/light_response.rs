@@ -242,7 +242,7 @@ fn no_confident_wrong_tip_under_clipping_or_gamma() {
 /// configured response, [`told_of`] the sensor): the detector still measures the blur and
 /// the clipped step's position from the image.
 #[test]
-#[ignore = "issue 25's acceptance criteria with a told response; prints the table"]
+#[ignore = "issue 25's acceptance criteria with a told response (met; a minute of a core): prints the table"]
 fn every_family_under_every_told_response() {
     let cells = table_with(&TUNED_SIZES, 6, 0, Told::Response);
     assert_criteria(&cells);
@@ -267,7 +267,7 @@ fn untuned_sizes_and_rolls() {
 
 /// [`untuned_sizes_and_rolls`] with the response told ([`told_of`] the sensor).
 #[test]
-#[ignore = "prints the table on untuned sizes with a told response; the criteria are not all met yet"]
+#[ignore = "issue 25's criteria on untuned sizes with a told response (met; a minute of a core): prints the table"]
 fn untuned_sizes_and_rolls_told() {
     let cells = table_with(
         &[(1024, 768), (1600, 1200), (720, 540)],
@@ -505,4 +505,58 @@ fn a_told_gain_locates_a_short_clipped_edge_at_its_half_light() {
             "{family} {seed}: not clipped"
         );
     }
+}
+
+/// A needle's wire whose step to the wider body the blur rounds (the inside corner fills over
+/// two blur sigmas, so on a 1 px grid the wire's width is no longer parallel in the last
+/// bins before the step) keeps its fit window on the wire: the wire's end is measured, within
+/// its 95 % radius (the window reached over the body, whose end face was fitted 41-48 px
+/// short of the wire's, and refused). Scenes of the tables' needles.
+#[test]
+fn a_wire_whose_step_to_the_body_the_blur_rounds_is_measured() {
+    for (seed, k) in [(703, 0), (703, 3), (2704, 2)] {
+        let sensor = RESPONSES[k].1;
+        let sc = scene("needle", sensor, seed, &TUNED_SIZES);
+        let source = ResponseSource::Told(told_of(sensor));
+        assert_measured(&sc, &source, &format!("seed {seed} {}", RESPONSES[k].0));
+    }
+}
+
+/// A wire narrower than the corner margin (7 px under 2.1 px of blur: three sigmas and a
+/// pixel on each side) has sides that left each other out as corners; parallel, they bend
+/// nothing across it, so they are kept away from the front only and the wire's end is
+/// measured as a narrow flat end, within its 95 % radius (it was refused: "the flanks of the
+/// tip could not be fitted").
+#[test]
+fn a_wire_narrower_than_the_corner_margin_is_measured() {
+    for k in [0, 7] {
+        let sensor = RESPONSES[k].1;
+        let sc = scene("needle", sensor, 6700, &TUNED_SIZES);
+        let source = ResponseSource::Told(told_of(sensor));
+        assert_measured(&sc, &source, RESPONSES[k].0);
+    }
+}
+
+/// Under a 12 % veiling halo a wide flat end's front is lifted less in its middle than at its
+/// corners (5 grey levels across a 160 px front), which the half level's trend along the axis
+/// cannot follow: each crossing moves onto its own half level, and the end is measured within
+/// its 95 % radius (it was 0.22 px back along the axis with a 95 % radius of 0.06 px). A scene
+/// of the untuned told table.
+#[test]
+fn a_flat_front_under_glare_is_located_on_its_own_half_level() {
+    let sensor = RESPONSES[6].1;
+    let sc = scene(
+        "flat",
+        sensor,
+        506_303,
+        &[(1024, 768), (1600, 1200), (720, 540)],
+    );
+    let m = assert_measured(
+        &sc,
+        &ResponseSource::Told(told_of(sensor)),
+        "flat under glare",
+    );
+    let d = m.detection;
+    let e = libm::hypot(d.u - sc.tip.0, d.v - sc.tip.1);
+    assert!(e < 0.05, "error {e} px");
 }

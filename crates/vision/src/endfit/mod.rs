@@ -179,12 +179,12 @@ impl Outline {
                 .map(|(x, _)| x.p.tuple())
                 .collect()
         };
-        // A group's points away from the other two groups, by s descending.
-        let keep = |v: &[(f64, f64)], k: Group| -> Vec<(f64, f64)> {
+        // A group's points away from the groups `by`, by s descending.
+        let keep = |v: &[(f64, f64)], by: &[Group]| -> Vec<(f64, f64)> {
             let others: Vec<(f64, f64)> = q
                 .iter()
                 .zip(&g)
-                .filter(|(_, gg)| **gg != k && **gg != Group::Neither)
+                .filter(|(_, gg)| by.contains(gg))
                 .map(|(x, _)| x.p.tuple())
                 .collect();
             let b = Buckets::new(&others, corner);
@@ -193,8 +193,22 @@ impl Outline {
             out
         };
         let (front, left, right) = (pick(Group::Front), pick(Group::Left), pick(Group::Right));
-        let (left_k, right_k) = (keep(&left, Group::Left), keep(&right, Group::Right));
-        let front_k = keep(&front, Group::Front);
+        let (mut left_k, mut right_k) = (
+            keep(&left, &[Group::Front, Group::Right]),
+            keep(&right, &[Group::Front, Group::Left]),
+        );
+        if left_k.len() < MIN_FIT_POINTS || right_k.len() < MIN_FIT_POINTS {
+            // A strip narrower than the corner margin (a needle's wire under strong blur):
+            // its sides left each other out, but parallel sides bend nothing across the
+            // strip. Kept away from the front only, when they are parallel.
+            let (l, r) = (keep(&left, &[Group::Front]), keep(&right, &[Group::Front]));
+            if let (Some(a), Some(b)) = (grow_side(&l, sigma), grow_side(&r, sigma))
+                && parallel(&a, &b)
+            {
+                (left_k, right_k) = (l, r);
+            }
+        }
+        let front_k = keep(&front, &[Group::Left, Group::Right]);
         Self {
             s_ext: q.iter().map(|x| x.p.x).fold(f64::MIN, f64::max),
             q,
