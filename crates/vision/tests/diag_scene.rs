@@ -1,7 +1,8 @@
 //! A diagnostic, not a check: one scene of the light tables (tests/indep) under every sensor,
 //! the response told, to tell what the sensor changes from what the scene does.
 //! `DIAG_FAMILY=chisel DIAG_SEEDS=7403,7405 cargo test -p tcpcal-vision --release --test
-//! diag_scene -- --ignored --nocapture` (`DIAG_SIZES=untuned` for the untuned tables' sizes).
+//! diag_scene -- --ignored --nocapture` (`DIAG_SIZES=untuned` for the untuned tables' sizes,
+//! `DIAG_ESTIMATE=1` to estimate the response instead of telling it).
 #![allow(clippy::expect_used, clippy::unwrap_used)]
 
 mod indep;
@@ -34,7 +35,12 @@ fn one_scene_under_every_sensor() {
                 let file = format!("{dir}/{family}_{seed}_{}.pgm", name.replace(' ', "_"));
                 std::fs::write(file, out).expect("the diagnostic image written");
             }
-            let told = ResponseSource::Told(told_of(sensor));
+            // `DIAG_ESTIMATE=1`: the response estimated, as the estimated tables do.
+            let told = if std::env::var("DIAG_ESTIMATE").is_ok() {
+                ResponseSource::Estimate
+            } else {
+                ResponseSource::Told(told_of(sensor))
+            };
             let (_, dbg) = detect_with_debug(&img);
             match detect_on_light(&img, &told) {
                 Ok(m) => {

@@ -560,3 +560,18 @@ fn a_flat_front_under_glare_is_located_on_its_own_half_level() {
     let e = libm::hypot(d.u - sc.tip.0, d.v - sc.tip.1);
     assert!(e < 0.05, "error {e} px");
 }
+
+/// Under a background at 22 % of full scale (56 grey levels of contrast) one crossing's
+/// normal, from a few pixels' differences, scatters by 7 deg and more: a fifth of a 45 deg
+/// cone's flank points turned within 30 deg of the axis and made a flat front, and the tip
+/// came out 22.6 px off (a chisel's 10.6 px), refused. A point is the front's only when its
+/// neighbours' normals agree: both measured within their 95 % radius. Scenes of the tables.
+#[test]
+fn a_low_contrast_flank_is_not_taken_for_a_front() {
+    for (family, seed) in [("cone45", 7205), ("chisel", 7405)] {
+        let sensor = RESPONSES[7].1;
+        let sc = scene(family, sensor, seed, &TUNED_SIZES);
+        let source = ResponseSource::Told(told_of(sensor));
+        assert_measured(&sc, &source, &format!("{family} {seed}"));
+    }
+}

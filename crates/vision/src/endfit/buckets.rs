@@ -1,5 +1,5 @@
 //! Bucket grid of outline points for the end fit's neighbour queries (which points lie
-//! within a corner's reach of another group), linear time.
+//! within a corner's reach of another group, which lie around a point), linear time.
 
 /// Bucket grid of points for neighbour queries within `cell` px (linear time).
 pub(super) struct Buckets {
@@ -8,7 +8,9 @@ pub(super) struct Buckets {
     y0: f64,
     w: usize,
     h: usize,
-    heads: Vec<Vec<(f64, f64)>>,
+    points: Vec<(f64, f64)>,
+    /// Per bucket, the indices of its points.
+    heads: Vec<Vec<usize>>,
 }
 
 impl Buckets {
@@ -26,41 +28,48 @@ impl Buckets {
         }
         let w = (((x1 - x0) / cell) as usize + 1).min(4096);
         let h = (((y1 - y0) / cell) as usize + 1).min(4096);
-        let mut heads = vec![Vec::new(); w * h];
         let mut b = Self {
             cell,
             x0,
             y0,
             w,
             h,
-            heads: Vec::new(),
+            points: pts.to_vec(),
+            heads: vec![Vec::new(); w * h],
         };
-        for &p in pts {
+        for (k, &p) in pts.iter().enumerate() {
             let (i, j) = b.idx(p);
-            heads[j * w + i].push(p);
+            b.heads[j * w + i].push(k);
         }
-        b.heads = heads;
         b
     }
+
     fn idx(&self, p: (f64, f64)) -> (usize, usize) {
         let i = (((p.0 - self.x0) / self.cell).max(0.0) as usize).min(self.w - 1);
         let j = (((p.1 - self.y0) / self.cell).max(0.0) as usize).min(self.h - 1);
         (i, j)
     }
-    /// Whether any stored point lies within `self.cell` of `p`.
-    pub(super) fn near(&self, p: (f64, f64)) -> bool {
+
+    /// Indices (into the points given to [`Buckets::new`]) of the points within
+    /// `self.cell` of `p`.
+    pub(super) fn within(&self, p: (f64, f64)) -> impl Iterator<Item = usize> + '_ {
         let (i, j) = self.idx(p);
         let r2 = self.cell * self.cell;
-        for jj in j.saturating_sub(1)..(j + 2).min(self.h) {
-            for ii in i.saturating_sub(1)..(i + 2).min(self.w) {
-                for q in &self.heads[jj * self.w + ii] {
-                    let (dx, dy) = (q.0 - p.0, q.1 - p.1);
-                    if dx * dx + dy * dy < r2 {
-                        return true;
-                    }
-                }
-            }
-        }
-        false
+        let cols = i.saturating_sub(1)..(i + 2).min(self.w);
+        (j.saturating_sub(1)..(j + 2).min(self.h))
+            .flat_map(move |jj| {
+                cols.clone()
+                    .flat_map(move |ii| self.heads[jj * self.w + ii].iter().copied())
+            })
+            .filter(move |&k| {
+                let q = self.points[k];
+                let (dx, dy) = (q.0 - p.0, q.1 - p.1);
+                dx * dx + dy * dy < r2
+            })
+    }
+
+    /// Whether any stored point lies within `self.cell` of `p`.
+    pub(super) fn near(&self, p: (f64, f64)) -> bool {
+        self.within(p).next().is_some()
     }
 }

@@ -141,6 +141,32 @@ struct Outline {
     at: Located,
 }
 
+/// Normals are averaged over the outline points within this distance before they group
+/// the points, px: one crossing's normal comes from a few pixels' differences, which a low
+/// contrast leaves noisy (a 45 deg cone's flanks under a background at 22 %: a fifth of
+/// their points within 30 deg of the axis, taken for a flat front).
+const GROUP_NORMAL_PX: f64 = 2.0;
+
+/// Each point's normal averaged over its neighbours within [`GROUP_NORMAL_PX`] (unit; its
+/// own where the average vanishes).
+fn group_normals(q: &[Q]) -> Vec<Vec2> {
+    let pos: Vec<(f64, f64)> = q.iter().map(|x| x.p.tuple()).collect();
+    let near = Buckets::new(&pos, GROUP_NORMAL_PX);
+    q.iter()
+        .map(|x| {
+            let (sx, sy) = near
+                .within(x.p.tuple())
+                .fold((0.0, 0.0), |a, k| (a.0 + q[k].n.x, a.1 + q[k].n.y));
+            let norm = libm::hypot(sx, sy);
+            if norm > 1e-9 {
+                Vec2::new(sx / norm, sy / norm)
+            } else {
+                x.n
+            }
+        })
+        .collect()
+}
+
 /// Which group a point's normal puts it in.
 #[derive(Clone, Copy, PartialEq, Eq)]
 enum Group {
@@ -160,18 +186,29 @@ impl Outline {
             })
             .collect();
         let corner = CORNER_SIGMAS * sigma + CORNER_PAD_PX;
-        let group = |x: &Q| -> Group {
-            if x.n.x > FRONT_MIN_AXIAL {
+        // A point is the front's only when its own normal and its neighbours' say so (a few
+        // flank points that noise turns forward make a flat front of a cone); else a side's
+        // by its neighbours' normal where that is a side's, by its own otherwise.
+        let group = |x: &Q, near: Vec2| -> Group {
+            let side_like = near.y.abs() > SIDE_MIN_CROSS;
+            let n = if side_like { near } else { x.n };
+            if x.n.x > FRONT_MIN_AXIAL && near.x > FRONT_MIN_AXIAL {
                 Group::Front
-            } else if x.n.y < -SIDE_MIN_CROSS && x.p.y < 0.0 {
+            } else if n.x > FRONT_MIN_AXIAL {
+                Group::Neither
+            } else if n.y < -SIDE_MIN_CROSS && x.p.y < 0.0 {
                 Group::Left
-            } else if x.n.y > SIDE_MIN_CROSS && x.p.y > 0.0 {
+            } else if n.y > SIDE_MIN_CROSS && x.p.y > 0.0 {
                 Group::Right
             } else {
                 Group::Neither
             }
         };
-        let g: Vec<Group> = q.iter().map(group).collect();
+        let g: Vec<Group> = q
+            .iter()
+            .zip(group_normals(&q))
+            .map(|(x, n)| group(x, n))
+            .collect();
         let pick = |k: Group| -> Vec<(f64, f64)> {
             q.iter()
                 .zip(&g)
