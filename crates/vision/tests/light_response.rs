@@ -455,10 +455,12 @@ fn a_pool_told_the_gamma_measures_the_gain_and_is_never_wrong() {
 /// blur: the corner margins leave fewer than six front points) is measured as a chisel,
 /// within its 95 % radius, through the middle of its front between the converging flanks
 /// (it was taken for a cone whose flanks meet 19-26 px beyond the front, and refused).
+/// Where that middle holds fewer than six points (5405: a 14 px front under 2.2 px of blur,
+/// 12.7 px short of the cone's apex) the front is taken square to the flanks' bisector.
 /// Scenes of the tables' chisels, linear.
 #[test]
 fn a_chisel_with_a_short_front_is_measured_as_a_chisel() {
-    for seed in [2402, 4400, 7403] {
+    for seed in [2402, 4400, 7403, 5405] {
         let sc = scene("chisel", RESPONSES[0].1, seed, &TUNED_SIZES);
         assert_measured(&sc, &ResponseSource::Estimate, &format!("seed {seed}"));
     }

@@ -358,8 +358,44 @@ fn front_of(o: &Outline, fl: Option<&Line>, fr: Option<&Line>) -> (Option<Line>,
         {
             return (Some(l), true);
         }
+        if !parallel(a, b)
+            && narrow.len() >= MIN_SHORT_FRONT_POINTS
+            && let Some(l) = bisector(a, b).and_then(|d| across_axis(&narrow, d))
+        {
+            return (Some(l), true);
+        }
     }
     (None, false)
+}
+
+/// Fewest points of a chisel's front too short for a free line (see [`across_axis`]).
+const MIN_SHORT_FRONT_POINTS: usize = 3;
+
+/// The line across the flanks' bisector `d` through the middle of `pts`: a chisel's front
+/// whose middle between the flanks, clear of the corners' blur, holds too few points for
+/// its own angle (a 14 px front under 2.2 px of blur: five points) is square to the axis.
+fn across_axis(pts: &[(f64, f64)], d: Vec2) -> Option<Line> {
+    let n = pts.len() as f64;
+    let c = pts
+        .iter()
+        .fold((0.0, 0.0), |a, p| (a.0 + p.0 / n, a.1 + p.1 / n));
+    let dir = d.perp();
+    let along = |p: &(f64, f64)| (p.0 - c.0) * dir.x + (p.1 - c.1) * dir.y;
+    let off = |p: &(f64, f64)| (p.0 - c.0) * d.x + (p.1 - c.1) * d.y;
+    let sxx = pts.iter().map(|p| along(p).powi(2)).sum::<f64>();
+    let (lo, hi) = pts
+        .iter()
+        .map(along)
+        .fold((f64::MAX, f64::MIN), |(lo, hi), a| (lo.min(a), hi.max(a)));
+    let rms = (pts.iter().map(|p| off(p).powi(2)).sum::<f64>() / (n - 1.0).max(1.0)).sqrt();
+    (sxx > 0.0).then_some(Line {
+        point: c,
+        dir: dir.tuple(),
+        rms,
+        inliers: pts.len(),
+        span: hi - lo,
+        sxx,
+    })
 }
 
 /// The ball candidate: a circle through the front and the side points near it. A cap's
