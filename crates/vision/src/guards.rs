@@ -171,10 +171,23 @@ pub(crate) fn refuse_outside(
             reason: "the fit did not converge",
         });
     }
-    if u < keep_off || v < keep_off || u > w as f64 - keep_off || v > h as f64 - keep_off {
+    let bin = prep.grid.b as f64;
+    let inside = |(x, y): (f64, f64), by: f64| {
+        x >= by && y >= by && x <= w as f64 - by && y <= h as f64 - by
+    };
+    if !inside((u, v), keep_off) {
+        // A tip fitted far outside a silhouette whose end lies well inside the view is an
+        // end no model fits (a wire's parallel sides taken for a cone's flanks), not a tool
+        // to jog.
+        let gap_tol = COARSE_GAP_BLOCKS * bin + COARSE_GAP_SIGMAS * sigma;
+        let c = coarse.frame.o;
+        if inside(c, gap_tol) && libm::hypot(u - c.0, v - c.1) > gap_tol {
+            return Err(VisionError::TipNotMeasurable {
+                reason: "no end model fits the silhouette's end",
+            });
+        }
         return Err(VisionError::TipOutsideImage);
     }
-    let bin = prep.grid.b as f64;
     let end_half = coarse
         .profile
         .max_half_width(coarse.profile.window_back(bin), bin);

@@ -9,7 +9,9 @@ mod indep;
 
 use indep::cases::{ACCEPT_RADIUS95_PX, FAMILIES, RESPONSES, SLACK_PX, scene, told_of};
 use indep::{Scene, Sensor, render};
-use tcpcal_vision::{CameraResponse, ResponsePool, ResponseSource, TIP_95_FACTOR, detect_on_light};
+use tcpcal_vision::{
+    CameraResponse, ResponsePool, ResponseSource, TIP_95_FACTOR, VisionError, detect_on_light,
+};
 
 /// The image sizes the light stage was tuned on (the tuned tables' and the single scenes'
 /// of the tests below).
@@ -575,5 +577,31 @@ fn a_low_contrast_flank_is_not_taken_for_a_front() {
         let sc = scene(family, sensor, seed, &TUNED_SIZES);
         let source = ResponseSource::Told(told_of(sensor));
         assert_measured(&sc, &source, &format!("{family} {seed}"));
+    }
+}
+
+/// A fit whose tip lands far outside the image while the silhouette's end lies well inside
+/// it (a needle's wire under a 3x clipped background whose narrow end could not be fitted:
+/// its parallel sides met as a cone's flanks 5700 px away) is refused as an end no model
+/// fits, not with "jog the tool towards the image centre", which would send the operator
+/// after a tool that is already there. A scene of the untuned told table.
+#[test]
+fn a_fit_far_outside_an_end_in_view_is_not_a_tool_to_jog() {
+    let sensor = RESPONSES[2].1;
+    let sc = scene(
+        "needle",
+        sensor,
+        504_700,
+        &[(1024, 768), (1600, 1200), (720, 540)],
+    );
+    let source = ResponseSource::Told(told_of(sensor));
+    match detect_on_light(&render(&sc), &source) {
+        Err(VisionError::TipNotMeasurable { .. }) => {}
+        Ok(m) => {
+            let d = m.detection;
+            let e = libm::hypot(d.u - sc.tip.0, d.v - sc.tip.1);
+            assert!(e <= TIP_95_FACTOR * d.sigma_px, "error {e} px accepted");
+        }
+        Err(other) => panic!("refused as {other:?}"),
     }
 }
