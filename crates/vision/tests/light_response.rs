@@ -16,6 +16,8 @@ use tcpcal_vision::{
 /// The image sizes the light stage was tuned on (the tuned tables' and the single scenes'
 /// of the tests below).
 const TUNED_SIZES: [(usize, usize); 3] = [(480, 360), (640, 480), (800, 600)];
+/// The sizes of the untuned tables (the light stage was not tuned on them).
+const UNTUNED_SIZES: [(usize, usize); 3] = [(1024, 768), (1600, 1200), (720, 540)];
 
 /// One cell of the table.
 #[derive(Default)]
@@ -263,7 +265,7 @@ fn every_family_under_every_response_told_gamma() {
 #[test]
 #[ignore = "prints the table on untuned sizes; the criteria are not all met yet"]
 fn untuned_sizes_and_rolls() {
-    let cells = table(&[(1024, 768), (1600, 1200), (720, 540)], 4, 500_000);
+    let cells = table(&UNTUNED_SIZES, 4, 500_000);
     assert_criteria(&cells);
 }
 
@@ -271,12 +273,7 @@ fn untuned_sizes_and_rolls() {
 #[test]
 #[ignore = "issue 25's criteria on untuned sizes with a told response (met; a minute of a core): prints the table"]
 fn untuned_sizes_and_rolls_told() {
-    let cells = table_with(
-        &[(1024, 768), (1600, 1200), (720, 540)],
-        4,
-        500_000,
-        Told::Response,
-    );
+    let cells = table_with(&UNTUNED_SIZES, 4, 500_000, Told::Response);
     assert_criteria(&cells);
 }
 
@@ -284,12 +281,7 @@ fn untuned_sizes_and_rolls_told() {
 #[test]
 #[ignore = "prints the table on untuned sizes with a told gamma; the criteria are not all met yet"]
 fn untuned_sizes_and_rolls_told_gamma() {
-    let cells = table_with(
-        &[(1024, 768), (1600, 1200), (720, 540)],
-        4,
-        500_000,
-        Told::Gamma,
-    );
+    let cells = table_with(&UNTUNED_SIZES, 4, 500_000, Told::Gamma);
     assert_criteria(&cells);
 }
 
@@ -530,14 +522,19 @@ fn a_wire_whose_step_to_the_body_the_blur_rounds_is_measured() {
 /// pixel on each side) has sides that left each other out as corners; parallel, they bend
 /// nothing across it, so they are kept away from the front only and the wire's end is
 /// measured as a narrow flat end, within its 95 % radius (it was refused: "the flanks of the
-/// tip could not be fitted").
+/// tip could not be fitted"). So is a wire about as wide as the margin (7.7 px under 2.2 px:
+/// untuned scene 504700), whose sides left each other out in part, all but seven points.
 #[test]
 fn a_wire_narrower_than_the_corner_margin_is_measured() {
-    for k in [0, 7] {
+    for (k, seed, sizes) in [
+        (0, 6700, &TUNED_SIZES),
+        (7, 6700, &TUNED_SIZES),
+        (4, 504_700, &UNTUNED_SIZES),
+    ] {
         let sensor = RESPONSES[k].1;
-        let sc = scene("needle", sensor, 6700, &TUNED_SIZES);
+        let sc = scene("needle", sensor, seed, sizes);
         let source = ResponseSource::Told(told_of(sensor));
-        assert_measured(&sc, &source, RESPONSES[k].0);
+        assert_measured(&sc, &source, &format!("{seed} {}", RESPONSES[k].0));
     }
 }
 
@@ -549,12 +546,7 @@ fn a_wire_narrower_than_the_corner_margin_is_measured() {
 #[test]
 fn a_flat_front_under_glare_is_located_on_its_own_half_level() {
     let sensor = RESPONSES[6].1;
-    let sc = scene(
-        "flat",
-        sensor,
-        506_303,
-        &[(1024, 768), (1600, 1200), (720, 540)],
-    );
+    let sc = scene("flat", sensor, 506_303, &UNTUNED_SIZES);
     let m = assert_measured(
         &sc,
         &ResponseSource::Told(told_of(sensor)),
@@ -588,12 +580,7 @@ fn a_low_contrast_flank_is_not_taken_for_a_front() {
 #[test]
 fn a_fit_far_outside_an_end_in_view_is_not_a_tool_to_jog() {
     let sensor = RESPONSES[2].1;
-    let sc = scene(
-        "needle",
-        sensor,
-        504_700,
-        &[(1024, 768), (1600, 1200), (720, 540)],
-    );
+    let sc = scene("needle", sensor, 504_700, &UNTUNED_SIZES);
     let source = ResponseSource::Told(told_of(sensor));
     match detect_on_light(&render(&sc), &source) {
         Err(VisionError::TipNotMeasurable { .. }) => {}

@@ -234,16 +234,15 @@ impl Outline {
             keep(&left, &[Group::Front, Group::Right]),
             keep(&right, &[Group::Front, Group::Left]),
         );
-        if left_k.len() < MIN_FIT_POINTS || right_k.len() < MIN_FIT_POINTS {
-            // A strip narrower than the corner margin (a needle's wire under strong blur):
-            // its sides left each other out, but parallel sides bend nothing across the
-            // strip. Kept away from the front only, when they are parallel.
-            let (l, r) = (keep(&left, &[Group::Front]), keep(&right, &[Group::Front]));
-            if let (Some(a), Some(b)) = (grow_side(&l, sigma), grow_side(&r, sigma))
-                && parallel(&a, &b)
-            {
-                (left_k, right_k) = (l, r);
-            }
+        // A strip about as narrow as the corner margin (a needle's wire under strong blur):
+        // its sides left each other out, wholly or in part, but parallel sides bend nothing
+        // across the strip. Kept away from the front only, when they are parallel.
+        let (l, r) = (keep(&left, &[Group::Front]), keep(&right, &[Group::Front]));
+        if (l.len() > left_k.len() || r.len() > right_k.len())
+            && let (Some(a), Some(b)) = (grow_side(&l, sigma), grow_side(&r, sigma))
+            && parallel(&a, &b)
+        {
+            (left_k, right_k) = (l, r);
         }
         let front_k = keep(&front, &[Group::Left, Group::Right]);
         Self {
