@@ -318,6 +318,21 @@ fn assert_measured(sc: &Scene, source: &ResponseSource, what: &str) -> tcpcal_vi
     m
 }
 
+/// [`assert_measured`] on the scene `seed` of `family` at `sizes` under the sensor
+/// `RESPONSES[k]`, its response told; returns the scene too.
+fn assert_told_measured(
+    family: &str,
+    k: usize,
+    seed: u64,
+    sizes: &[(usize, usize)],
+) -> (Scene, tcpcal_vision::Measurement) {
+    let sensor = RESPONSES[k].1;
+    let sc = scene(family, sensor, seed, sizes);
+    let source = ResponseSource::Told(told_of(sensor));
+    let m = assert_measured(&sc, &source, &format!("{family} {seed} {}", RESPONSES[k].0));
+    (sc, m)
+}
+
 /// A needle whose end is too narrow for the corner margins to leave a straight front (8 px
 /// wide under 2-2.5 px of blur, seeds of the table's linear needles) is measured as a
 /// narrow flat end, within its 95 % radius, and accepted (it was refused before: its parallel
@@ -492,10 +507,7 @@ fn a_wire_beyond_the_fitted_end_is_never_taken_for_the_end() {
 #[test]
 fn a_told_gain_locates_a_short_clipped_edge_at_its_half_light() {
     for (family, seed) in [("ball", 1602), ("needle", 1700)] {
-        let sensor = RESPONSES[1].1;
-        let sc = scene(family, sensor, seed, &TUNED_SIZES);
-        let source = ResponseSource::Told(told_of(sensor));
-        let m = assert_measured(&sc, &source, &format!("{family} {seed}"));
+        let (_, m) = assert_told_measured(family, 1, seed, &TUNED_SIZES);
         assert!(
             m.response.saturated_share > 0.5,
             "{family} {seed}: not clipped"
@@ -511,10 +523,7 @@ fn a_told_gain_locates_a_short_clipped_edge_at_its_half_light() {
 #[test]
 fn a_wire_whose_step_to_the_body_the_blur_rounds_is_measured() {
     for (seed, k) in [(703, 0), (703, 3), (2704, 2)] {
-        let sensor = RESPONSES[k].1;
-        let sc = scene("needle", sensor, seed, &TUNED_SIZES);
-        let source = ResponseSource::Told(told_of(sensor));
-        assert_measured(&sc, &source, &format!("seed {seed} {}", RESPONSES[k].0));
+        assert_told_measured("needle", k, seed, &TUNED_SIZES);
     }
 }
 
@@ -531,10 +540,7 @@ fn a_wire_narrower_than_the_corner_margin_is_measured() {
         (7, 6700, &TUNED_SIZES),
         (4, 504_700, &UNTUNED_SIZES),
     ] {
-        let sensor = RESPONSES[k].1;
-        let sc = scene("needle", sensor, seed, sizes);
-        let source = ResponseSource::Told(told_of(sensor));
-        assert_measured(&sc, &source, &format!("{seed} {}", RESPONSES[k].0));
+        assert_told_measured("needle", k, seed, sizes);
     }
 }
 
@@ -545,13 +551,7 @@ fn a_wire_narrower_than_the_corner_margin_is_measured() {
 /// of the untuned told table.
 #[test]
 fn a_flat_front_under_glare_is_located_on_its_own_half_level() {
-    let sensor = RESPONSES[6].1;
-    let sc = scene("flat", sensor, 506_303, &UNTUNED_SIZES);
-    let m = assert_measured(
-        &sc,
-        &ResponseSource::Told(told_of(sensor)),
-        "flat under glare",
-    );
+    let (sc, m) = assert_told_measured("flat", 6, 506_303, &UNTUNED_SIZES);
     let d = m.detection;
     let e = libm::hypot(d.u - sc.tip.0, d.v - sc.tip.1);
     assert!(e < 0.05, "error {e} px");
@@ -565,10 +565,7 @@ fn a_flat_front_under_glare_is_located_on_its_own_half_level() {
 #[test]
 fn a_low_contrast_flank_is_not_taken_for_a_front() {
     for (family, seed) in [("cone45", 7205), ("chisel", 7405)] {
-        let sensor = RESPONSES[7].1;
-        let sc = scene(family, sensor, seed, &TUNED_SIZES);
-        let source = ResponseSource::Told(told_of(sensor));
-        assert_measured(&sc, &source, &format!("{family} {seed}"));
+        assert_told_measured(family, 7, seed, &TUNED_SIZES);
     }
 }
 
