@@ -24,7 +24,7 @@ const STEP_MIN_BLOCKS: f64 = 6.0;
 /// ... and more than this share of the width before it (a 45 deg cone widens by 2 px/px).
 const STEP_MIN_RATIO: f64 = 1.0;
 /// Before a step in width the outline runs parallel: within this many blocks over the
-/// [`STEP_BINS`] before it.
+/// span ([`STEP_BINS`], at least [`STEP_MIN_SPAN_PX`]) before it.
 const PARALLEL_BLOCKS: f64 = 2.0;
 
 /// The coarse silhouette's extent across the axis per bin behind the tip.
