@@ -7,7 +7,7 @@
 
 mod indep;
 
-use indep::cases::{RESPONSES, scene, told_of};
+use indep::cases::{RESPONSES, TUNED_SIZES, UNTUNED_SIZES, scene, told_of};
 use indep::render;
 use tcpcal_vision::{ResponseSource, TIP_95_FACTOR, detect_on_light, detect_with_debug};
 
@@ -22,8 +22,8 @@ fn one_scene_under_every_sensor() {
         .collect();
     // The tuned tables' sizes, or with `DIAG_SIZES=untuned` the untuned tables'.
     let sizes = match std::env::var("DIAG_SIZES").as_deref() {
-        Ok("untuned") => [(1024, 768), (1600, 1200), (720, 540)],
-        _ => [(480, 360), (640, 480), (800, 600)],
+        Ok("untuned") => UNTUNED_SIZES,
+        _ => TUNED_SIZES,
     };
     for seed in seeds {
         for (name, sensor) in RESPONSES {

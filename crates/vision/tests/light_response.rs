@@ -7,17 +7,13 @@
 
 mod indep;
 
-use indep::cases::{ACCEPT_RADIUS95_PX, FAMILIES, RESPONSES, SLACK_PX, scene, told_of};
+use indep::cases::{
+    ACCEPT_RADIUS95_PX, FAMILIES, RESPONSES, SLACK_PX, TUNED_SIZES, UNTUNED_SIZES, scene, told_of,
+};
 use indep::{Scene, Sensor, render};
 use tcpcal_vision::{
     CameraResponse, ResponsePool, ResponseSource, TIP_95_FACTOR, VisionError, detect_on_light,
 };
-
-/// The image sizes the light stage was tuned on (the tuned tables' and the single scenes'
-/// of the tests below).
-const TUNED_SIZES: [(usize, usize); 3] = [(480, 360), (640, 480), (800, 600)];
-/// The sizes of the untuned tables (the light stage was not tuned on them).
-const UNTUNED_SIZES: [(usize, usize); 3] = [(1024, 768), (1600, 1200), (720, 540)];
 
 /// One cell of the table.
 #[derive(Default)]

@@ -11,6 +11,12 @@ pub const ACCEPT_RADIUS95_PX: f64 = 1.0;
 /// An accepted tip may be off by max(this, its 95 % radius).
 pub const SLACK_PX: f64 = 0.3;
 
+/// The image sizes the light stage was tuned on (the tuned tables' and the single scenes'
+/// of the tests below).
+pub const TUNED_SIZES: [(usize, usize); 3] = [(480, 360), (640, 480), (800, 600)];
+/// The sizes of the untuned tables (the light stage was not tuned on them).
+pub const UNTUNED_SIZES: [(usize, usize); 3] = [(1024, 768), (1600, 1200), (720, 540)];
+
 /// The responses of the table, plus linear.
 pub const RESPONSES: [(&str, Sensor); 8] = [
     ("linear", Sensor::Linear { exposure: 0.86 }),
