@@ -91,7 +91,19 @@ fn line_once(pts: &[(f64, f64)]) -> Option<Line> {
         sxy += x * y;
     }
     let ang = 0.5 * libm::atan2(2.0 * sxy, sxx - syy);
-    let dir = (libm::cos(ang), libm::sin(ang));
+    Some(line_along(pts, (mx, my), (libm::cos(ang), libm::sin(ang))))
+}
+
+/// The line through `pts` with the unit direction `dir` (a front known to lie square to an
+/// axis), through their centroid; `None` for fewer than two points.
+pub(crate) fn line_with_dir(pts: &[(f64, f64)], dir: (f64, f64)) -> Option<Line> {
+    (pts.len() >= 2).then(|| line_along(pts, centroid(pts), dir))
+}
+
+/// The line through the centroid `(mx, my)` of `pts` along the unit `dir`, with its
+/// residuals, span and spread along it.
+fn line_along(pts: &[(f64, f64)], (mx, my): (f64, f64), dir: (f64, f64)) -> Line {
+    let n = pts.len();
     let mut lo = f64::MAX;
     let mut hi = f64::MIN;
     let mut ss = 0.0;
@@ -108,14 +120,14 @@ fn line_once(pts: &[(f64, f64)]) -> Option<Line> {
         let along = (p.0 - mx) * dir.0 + (p.1 - my) * dir.1;
         sxx += along * along;
     }
-    Some(Line {
+    Line {
         point: (mx, my),
         dir,
         rms: (ss / n as f64).sqrt(),
         inliers: n,
         span: hi - lo,
         sxx,
-    })
+    }
 }
 
 /// Orthogonal-regression line through `pts`, with iterative trimming of outliers.

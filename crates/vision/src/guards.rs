@@ -117,7 +117,7 @@ pub(crate) fn sigma_off_the_end(r: &Refined, prep: &Prepared, coarse: &Coarse, s
     let (grid, bin) = (&prep.grid, prep.grid.b as f64);
     let (u, v) = r.tip;
     let coarse_tip = coarse.frame.o;
-    let gap_tol = COARSE_GAP_BLOCKS * bin + COARSE_GAP_SIGMAS * sigma;
+    let gap_tol = coarse_gap_tol(bin, sigma);
     let gap = gap_to_tool(grid, &prep.labels.labels, prep.cand.id, (u, v), gap_tol)
         .unwrap_or_else(|| ((u - coarse_tip.0).powi(2) + (v - coarse_tip.1).powi(2)).sqrt());
     let mut sigma_px = if gap > gap_tol {
@@ -179,7 +179,7 @@ pub(crate) fn refuse_outside(
         // A tip fitted far outside a silhouette whose end lies well inside the view is an
         // end no model fits (a wire's parallel sides taken for a cone's flanks), not a tool
         // to jog.
-        let gap_tol = COARSE_GAP_BLOCKS * bin + COARSE_GAP_SIGMAS * sigma;
+        let gap_tol = coarse_gap_tol(bin, sigma);
         let c = coarse.frame.o;
         if inside(c, gap_tol) && libm::hypot(u - c.0, v - c.1) > gap_tol {
             return Err(VisionError::TipNotMeasurable {
@@ -210,6 +210,12 @@ const COARSE_GAP_BLOCKS: f64 = 4.0;
 
 /// See [`COARSE_GAP_BLOCKS`].
 const COARSE_GAP_SIGMAS: f64 = 8.0;
+
+/// How far the fine tip may lie from the coarse one on a grid of `bin` px blocks under an
+/// edge blur of `sigma` px (see [`COARSE_GAP_BLOCKS`]).
+fn coarse_gap_tol(bin: f64, sigma: f64) -> f64 {
+    COARSE_GAP_BLOCKS * bin + COARSE_GAP_SIGMAS * sigma
+}
 
 /// The fine tip of an end with a front (flat, chisel) may lie this many blocks (plus
 /// [`FRONT_GAP_SIGMAS`] blur sigmas) from the coarse tip; farther, its sigma is that distance

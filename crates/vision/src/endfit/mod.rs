@@ -26,7 +26,7 @@ mod narrow;
 mod sides;
 
 use crate::error::VisionError;
-use crate::fit::{Circle, Line, fit_circle, fit_line};
+use crate::fit::{Circle, Line, fit_circle, fit_line, line_with_dir};
 use crate::geom::{Cov2, EdgePoint, Frame, TipKind, Vec2};
 use buckets::Buckets;
 use face::{SLANT_MAX_DEPTH_SHARE, Slant};
@@ -216,35 +216,37 @@ impl Outline {
                 .map(|(x, _)| x.p.tuple())
                 .collect()
         };
+        let (front, left, right) = (pick(Group::Front), pick(Group::Left), pick(Group::Right));
+        let (near_front, near_left, near_right) = (
+            Buckets::new(&front, corner),
+            Buckets::new(&left, corner),
+            Buckets::new(&right, corner),
+        );
         // A group's points away from the groups `by`, by s descending.
-        let keep = |v: &[(f64, f64)], by: &[Group]| -> Vec<(f64, f64)> {
-            let others: Vec<(f64, f64)> = q
+        let keep = |v: &[(f64, f64)], by: &[&Buckets]| -> Vec<(f64, f64)> {
+            let mut out: Vec<(f64, f64)> = v
                 .iter()
-                .zip(&g)
-                .filter(|(_, gg)| by.contains(gg))
-                .map(|(x, _)| x.p.tuple())
+                .copied()
+                .filter(|&p| !by.iter().any(|b| b.near(p)))
                 .collect();
-            let b = Buckets::new(&others, corner);
-            let mut out: Vec<(f64, f64)> = v.iter().copied().filter(|&p| !b.near(p)).collect();
             out.sort_by(|a, b| b.0.total_cmp(&a.0));
             out
         };
-        let (front, left, right) = (pick(Group::Front), pick(Group::Left), pick(Group::Right));
         let (mut left_k, mut right_k) = (
-            keep(&left, &[Group::Front, Group::Right]),
-            keep(&right, &[Group::Front, Group::Left]),
+            keep(&left, &[&near_front, &near_right]),
+            keep(&right, &[&near_front, &near_left]),
         );
         // A strip about as narrow as the corner margin (a needle's wire under strong blur):
         // its sides left each other out, wholly or in part, but parallel sides bend nothing
         // across the strip. Kept away from the front only, when they are parallel.
-        let (l, r) = (keep(&left, &[Group::Front]), keep(&right, &[Group::Front]));
+        let (l, r) = (keep(&left, &[&near_front]), keep(&right, &[&near_front]));
         if (l.len() > left_k.len() || r.len() > right_k.len())
             && let (Some(a), Some(b)) = (grow_side(&l, sigma), grow_side(&r, sigma))
             && parallel(&a, &b)
         {
             (left_k, right_k) = (l, r);
         }
-        let front_k = keep(&front, &[Group::Left, Group::Right]);
+        let front_k = keep(&front, &[&near_left, &near_right]);
         Self {
             s_ext: q.iter().map(|x| x.p.x).fold(f64::MIN, f64::max),
             q,
@@ -374,26 +376,12 @@ const MIN_SHORT_FRONT_POINTS: usize = 3;
 /// whose middle between the flanks, clear of the corners' blur, holds too few points for
 /// its own angle (a 14 px front under 2.2 px of blur: five points) is square to the axis.
 fn across_axis(pts: &[(f64, f64)], d: Vec2) -> Option<Line> {
+    let l = line_with_dir(pts, d.perp().tuple()).filter(|l| l.sxx > 0.0)?;
+    // One offset fitted, not a free line's two: its residual variance over n - 1.
     let n = pts.len() as f64;
-    let c = pts
-        .iter()
-        .fold((0.0, 0.0), |a, p| (a.0 + p.0 / n, a.1 + p.1 / n));
-    let dir = d.perp();
-    let along = |p: &(f64, f64)| (p.0 - c.0) * dir.x + (p.1 - c.1) * dir.y;
-    let off = |p: &(f64, f64)| (p.0 - c.0) * d.x + (p.1 - c.1) * d.y;
-    let sxx = pts.iter().map(|p| along(p).powi(2)).sum::<f64>();
-    let (lo, hi) = pts
-        .iter()
-        .map(along)
-        .fold((f64::MAX, f64::MIN), |(lo, hi), a| (lo.min(a), hi.max(a)));
-    let rms = (pts.iter().map(|p| off(p).powi(2)).sum::<f64>() / (n - 1.0).max(1.0)).sqrt();
-    (sxx > 0.0).then_some(Line {
-        point: c,
-        dir: dir.tuple(),
-        rms,
-        inliers: pts.len(),
-        span: hi - lo,
-        sxx,
+    Some(Line {
+        rms: l.rms * (n / (n - 1.0)).sqrt(),
+        ..l
     })
 }
 
